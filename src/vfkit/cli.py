@@ -1,0 +1,52 @@
+"""`vfkit ...`: the command line.
+
+Sub-commands live next to the code they drive; each such module has ``register(sub)``
+which adds its parsers (with ``set_defaults(func=...)``). This file only wires them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from vfkit.errors import VfkitError
+
+#: modules that contribute sub-commands (each has register(subparsers))
+COMMAND_MODULES = (
+    "vfkit.commands_core",
+    "vfkit.experiments.commands",
+    "vfkit.viz.commands",
+    "vfkit.sim.commands",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="vfkit", description="Virtual-fixture assistance for robot-aided surgery (VFI + QP)."
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name in COMMAND_MODULES:
+        try:
+            mod = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name == name:
+                continue
+            raise
+        mod.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except VfkitError as exc:
+        print(f"vfkit: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,36 @@
+"""Entry sphere: the shaft line of arm i stays within d_safe,rcm of its incision point.
+
+Paper Eq. (8): J_{l_z,i -> p} q_dot_i <= eta_rcm (D_safe,rcm - D_rcm), a safe zone on the
+squared line-to-point distance ([VFI] Eq. 34).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from vfkit.constraints.base import Blocks, VFIConstraint, Zone
+from vfkit.distances import line_to_point
+from vfkit.quat import Array
+from vfkit.robots import RobotState
+
+
+class EntrySphere(VFIConstraint):
+    def __init__(
+        self, *, arm: int, center: Array, radius_m: float, eta: float, margin_m: float = 0.0
+    ) -> None:
+        super().__init__(
+            name=f"entry_sphere.R{arm + 1}",
+            zone=Zone.SAFE,
+            eta=eta,
+            bound_m=radius_m,
+            margin_m=margin_m,
+        )
+        self.arm = arm
+        self.center = np.asarray(center, dtype=float)
+
+    def distance(self, states: Sequence[RobotState], t: float) -> tuple[float, Blocks, float]:
+        s = states[self.arm]
+        D, J, zeta = line_to_point(s.l, s.m, s.J_l, s.J_m, self.center)
+        return D, ((self.arm, J),), zeta

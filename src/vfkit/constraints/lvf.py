@@ -1,0 +1,51 @@
+"""Looping virtual fixtures (LVFs): a cylinder about R1's shaft cut by two planes.
+
+Paper Eq. (11) with REFERENCE.md's correction: R2's tooltip t2 stays within r_max of R1's
+shaft line (safe zone, squared line-to-point distance), and its signed offset along R1's
+shaft from R1's tooltip, s = <t2 - t1, l1>, stays in [d_min, d_max] (the planes pi_min and
+pi_max, normal l1, through t1 + d l1; one offset only, not the paper's double one).
+Each row has a q1 block (the fixture moves with R1) and a q2 block (t2 moves with R2).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from vfkit.constraints.base import Blocks, VFIConstraint, Zone
+from vfkit.distances import line_to_point, plane_to_point, point_to_line, point_to_plane
+from vfkit.robots import RobotState
+
+
+class LVFCylinder(VFIConstraint):
+    def __init__(self, *, r_max_m: float, eta: float, margin_m: float = 0.0) -> None:
+        super().__init__(
+            name="lvf.cylinder", zone=Zone.SAFE, eta=eta, bound_m=r_max_m, margin_m=margin_m
+        )
+
+    def distance(self, states: Sequence[RobotState], t: float) -> tuple[float, Blocks, float]:
+        s1, s2 = states[0], states[1]
+        D, J1, _ = line_to_point(s1.l, s1.m, s1.J_l, s1.J_m, s2.t)
+        _, J2, _ = point_to_line(s2.t, s2.J_t, s1.l, s1.m)
+        return D, ((0, J1), (1, J2)), 0.0
+
+
+class LVFPlane(VFIConstraint):
+    """``side='min'``: s >= d_min (restricted); ``side='max'``: s <= d_max (safe)."""
+
+    squared = False
+
+    def __init__(self, *, side: str, offset_m: float, eta: float, margin_m: float = 0.0) -> None:
+        zone = Zone.RESTRICTED if side == "min" else Zone.SAFE
+        super().__init__(
+            name=f"lvf.plane_{side}", zone=zone, eta=eta, bound_m=offset_m, margin_m=margin_m
+        )
+        self.side = side
+
+    def distance(self, states: Sequence[RobotState], t: float) -> tuple[float, Blocks, float]:
+        s1, s2 = states[0], states[1]
+        n = s1.l
+        d = float(s1.t @ n)
+        J_d = n @ s1.J_t + s1.t @ s1.J_l  # d<t1, l1>/dq1
+        D, J1, _ = plane_to_point(n, d, s1.J_l, J_d, s2.t)
+        _, J2, _ = point_to_plane(s2.t, s2.J_t, n, d)
+        return D, ((0, J1), (1, J2)), 0.0

@@ -1,0 +1,86 @@
+"""A plane with a fixed normal and a moving offset d(t), and the Kapoor-style variant.
+
+The "Why VFI" comparison (paper Section III): the tooltip of one arm is held on the plane
+<p, n> = d(t), d(t) = d0 + A sin(2 pi f t). Two opposite rows (signed point-to-plane
+distance [VFI] Eq. 59, residual zeta = -d_dot) leave d_dot = -eta_d D. The Kapoor-style
+constraint (Kapoor et al., ICRA 2006) has the same geometry and no term for the plane's
+velocity (``use_residual=False``), so it lags a moving plane.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from vfkit.constraints.base import Blocks, VFIConstraint, Zone
+from vfkit.distances import point_to_plane
+from vfkit.quat import Array
+from vfkit.robots import RobotState
+
+
+@dataclass(frozen=True)
+class SinusoidalOffset:
+    """d(t) = d0 + amplitude sin(2 pi frequency t) (m, m, Hz)."""
+
+    d0_m: float
+    amplitude_m: float = 0.01
+    frequency_hz: float = 0.1
+
+    def __call__(self, t: float) -> tuple[float, float]:
+        w = 2.0 * math.pi * self.frequency_hz
+        return (
+            self.d0_m + self.amplitude_m * math.sin(w * t),
+            self.amplitude_m * w * math.cos(w * t),
+        )
+
+
+class MovingPlaneSide(VFIConstraint):
+    """One side of the moving plane: ``side='above'`` keeps D >= 0, ``'below'`` D <= 0."""
+
+    squared = False
+
+    def __init__(
+        self,
+        *,
+        arm: int,
+        normal: Array,
+        offset: SinusoidalOffset,
+        side: str,
+        eta: float,
+        use_residual: bool = True,
+        slack: float = 1e-9,
+    ) -> None:
+        method = "vfi" if use_residual else "kapoor"
+        super().__init__(
+            name=f"plane_{method}.{side}",
+            zone=Zone.RESTRICTED if side == "above" else Zone.SAFE,
+            eta=eta,
+            bound_m=0.0,
+            use_residual=use_residual,
+            slack=slack,
+        )
+        n = np.asarray(normal, dtype=float)
+        self.normal = n / np.linalg.norm(n)
+        self.offset = offset
+        self.arm = arm
+
+    def distance(self, states: Sequence[RobotState], t: float) -> tuple[float, Blocks, float]:
+        s = states[self.arm]
+        d, d_dot = self.offset(t)
+        D, J, zeta = point_to_plane(s.t, s.J_t, self.normal, d, d_dot=d_dot)
+        return D, ((self.arm, J),), zeta
+
+
+def moving_plane(
+    *, arm: int, normal: Array, offset: SinusoidalOffset, eta: float, use_residual: bool = True
+) -> list[VFIConstraint]:
+    """Both rows that hold the tooltip on the moving plane."""
+    return [
+        MovingPlaneSide(
+            arm=arm, normal=normal, offset=offset, side=side, eta=eta, use_residual=use_residual
+        )
+        for side in ("above", "below")
+    ]

@@ -1,0 +1,227 @@
+"""The control QP over both arms: assembly (``build``) and solution (``step``) with daqp.
+
+min_{q_dot} 1/2 q_dot^T H q_dot + f^T q_dot  s.t.  W q_dot <= w,  lb <= q_dot <= ub.
+
+Rows are normalised to unit norm before solving (zero rows guarded) and daqp runs with
+``primal_tol = 1e-10``: its default absolute tolerance (1e-6) would accept violations of
+squared-distance rows whose norms are about 1e-3 (REFERENCE.md section 10).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import daqp
+import numpy as np
+
+from vfkit.constraints.base import RowConstraint
+from vfkit.constraints.joint_limits import JointLimits
+from vfkit.errors import ConfigError, NonFiniteInputError
+from vfkit.objectives.base import ObjectiveTerm, Pose
+from vfkit.quat import Array
+from vfkit.robots import Robot, RobotState
+
+#: ControlResult.status values
+OPTIMAL = "optimal"
+INFEASIBLE = "infeasible"
+SOLVER_ERROR = "solver_error"
+LIMIT_VIOLATION = "velocity_limit_violation"
+
+_DAQP_STATUS = {
+    1: OPTIMAL,
+    2: OPTIMAL,  # soft-optimal (no soft constraints used here)
+    -1: INFEASIBLE,
+    -2: "cycling",
+    -3: "unbounded",
+    -4: "iteration_limit",
+    -5: "nonconvex",
+    -6: "overdetermined_initial_active_set",
+}
+
+_ROW_NORM_FLOOR = 1e-12
+
+
+@dataclass(frozen=True)
+class QP:
+    """The assembled problem, testable on its own. W and w are before row normalisation."""
+
+    H: Array
+    f: Array
+    W: Array
+    w: Array
+    lb: Array
+    ub: Array
+    labels: tuple[str, ...]
+    bound_labels: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class ControlResult:
+    q_dot: Array
+    status: str
+    active: tuple[str, ...]
+    state_time_s: float
+    build_time_s: float
+    solve_time_s: float
+    states: tuple[RobotState, ...] = field(repr=False, default=())
+    iterations: int = 0
+    message: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.status == OPTIMAL
+
+
+def _check_finite(name: str, value: Array | float) -> None:
+    a = np.asarray(value, dtype=float)
+    if not np.isfinite(a).all():
+        raise NonFiniteInputError(name, a.tolist())
+
+
+class Controller:
+    """One QP per control step over q_dot = [q_dot_1; q_dot_2]."""
+
+    def __init__(
+        self,
+        *,
+        robots: Sequence[Robot],
+        constraints: Sequence[RowConstraint],
+        objectives: Sequence[ObjectiveTerm],
+        joint_limits: JointLimits | None = None,
+        primal_tol: float = 1e-10,
+        active_tol: float = 1e-9,
+        solver_hook: object = None,
+    ) -> None:
+        if not robots:
+            raise ConfigError("robots", robots, "one or two Robot objects")
+        self.robots = tuple(robots)
+        self.n = sum(r.n for r in self.robots)
+        self.constraints = tuple(constraints)
+        self.objectives = tuple(objectives)
+        self.joint_limits = joint_limits if joint_limits is not None else JointLimits(self.robots)
+        labels: list[str] = []
+        self._slices: list[slice] = []
+        for c in self.constraints:
+            k = len(c.labels)
+            self._slices.append(slice(len(labels), len(labels) + k))
+            labels.extend(c.labels)
+        if len(set(labels)) != len(labels):
+            raise ConfigError("constraints", labels, "distinct row labels")
+        self.labels = tuple(labels)
+        self.m = len(labels)
+        self.primal_tol = float(primal_tol)
+        self.active_tol = float(active_tol)
+        self._W = np.zeros((self.m, self.n))
+        self._w = np.zeros(self.m)
+        self._blower = np.full(self.n + self.m, -1e30)
+        self._bupper = np.zeros(self.n + self.m)
+        self._sense = np.zeros(self.n + self.m, dtype=np.int32)
+        self._zero = np.zeros(self.n)
+        self._all_labels = self.joint_limits.labels + self.labels
+        #: test hook: a callable(step_index) -> bool that makes the solver "fail" on that step
+        self.solver_hook = solver_hook
+        self._step_index = 0
+
+    # -- assembly ---------------------------------------------------------------------
+    def states(self, q: Array) -> tuple[RobotState, ...]:
+        out = []
+        i = 0
+        for r in self.robots:
+            out.append(r.state(q[i : i + r.n]))
+            i += r.n
+        return tuple(out)
+
+    def _fill(
+        self, states: Sequence[RobotState], t: float, targets: Sequence[Pose]
+    ) -> tuple[Array, Array]:
+        H = np.zeros((self.n, self.n))
+        f = np.zeros(self.n)
+        for term in self.objectives:
+            term.add(H, f, states, targets, t)
+        W, w = self._W, self._w
+        W.fill(0.0)
+        for c, sl in zip(self.constraints, self._slices):
+            c.fill(states, t, W[sl], w[sl])
+        return H, f
+
+    def build(self, states: Sequence[RobotState], t: float, targets: Sequence[Pose]) -> QP:
+        """Assemble the QP (copies of the work arrays), e.g. for tests and inspection."""
+        q = np.concatenate([s.q for s in states])
+        H, f = self._fill(states, t, targets)
+        lb, ub = self.joint_limits.bounds(q)
+        return QP(H, f, self._W.copy(), self._w.copy(), lb, ub, self.labels, self.joint_limits.labels)
+
+    def validate_inputs(self, q: Array, t: float, targets: Sequence[Pose]) -> None:
+        _check_finite("q", q)
+        _check_finite("t", t)
+        if len(targets) != len(self.robots):
+            raise ConfigError("targets", len(targets), f"one Pose per arm ({len(self.robots)})")
+        for i, p in enumerate(targets):
+            _check_finite(f"targets[{i}].t", p.t)
+            _check_finite(f"targets[{i}].r", p.r)
+            nr = float(np.linalg.norm(p.r))
+            if abs(nr - 1.0) > 1e-6:
+                raise ConfigError(f"targets[{i}].r", np.asarray(p.r).tolist(), "a unit quaternion")
+
+    # -- solve ------------------------------------------------------------------------
+    def step(self, q: Array, t: float, targets: Sequence[Pose]) -> ControlResult:
+        """Solve one control step. Never raises for a failed QP; never returns NaN."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.n,):
+            raise ConfigError("q", q.shape, f"an array of shape ({self.n},)")
+        self.validate_inputs(q, t, targets)
+        t0 = time.perf_counter()
+        states = self.states(q)
+        t1 = time.perf_counter()
+        H, f = self._fill(states, t, targets)
+        lb, ub = self.joint_limits.bounds(q)
+        W, w = self._W, self._w
+        norms = np.sqrt(np.einsum("ij,ij->i", W, W))
+        scale = 1.0 / np.maximum(norms, _ROW_NORM_FLOOR)
+        scale[norms < _ROW_NORM_FLOOR] = 1.0
+        A = W * scale[:, None]
+        bu = self._bupper
+        bu[: self.n] = ub
+        bu[self.n :] = w * scale
+        bl = self._blower
+        bl[: self.n] = lb
+        t2 = time.perf_counter()
+        self._step_index += 1
+        try:
+            if self.solver_hook is not None and self.solver_hook(self._step_index):  # type: ignore[operator]
+                raise RuntimeError("solver failure injected by solver_hook")
+            x, _, exitflag, info = daqp.solve(
+                H, f, A, bu, bl, self._sense, primal_tol=self.primal_tol
+            )
+        except Exception as exc:  # noqa: BLE001 - a solver fault must not escape the loop
+            t3 = time.perf_counter()
+            return ControlResult(
+                self._zero.copy(), SOLVER_ERROR, (), t1 - t0, t2 - t1, t3 - t2, states,
+                message=str(exc),
+            )
+        t3 = time.perf_counter()
+        status = _DAQP_STATUS.get(int(exitflag), f"daqp_exitflag_{int(exitflag)}")
+        if status != OPTIMAL:
+            return ControlResult(
+                self._zero.copy(), status, (), t1 - t0, t2 - t1, t3 - t2, states,
+                message=f"daqp exitflag {int(exitflag)}",
+            )
+        x = np.asarray(x, dtype=float)
+        if not np.isfinite(x).all():
+            return ControlResult(
+                self._zero.copy(), SOLVER_ERROR, (), t1 - t0, t2 - t1, t3 - t2, states,
+                message="non-finite solution",
+            )
+        vmax = self.joint_limits.q_dot_max
+        if np.any(np.abs(x) > vmax * (1.0 + 1e-6) + 1e-9):
+            return ControlResult(
+                self._zero.copy(), LIMIT_VIOLATION, (), t1 - t0, t2 - t1, t3 - t2, states,
+                message="solution outside the joint velocity limits",
+            )
+        lam = info["lam"]
+        active = tuple(self._all_labels[i] for i in np.flatnonzero(np.abs(lam) > self.active_tol))
+        return ControlResult(
+            x, OPTIMAL, active, t1 - t0, t2 - t1, t3 - t2, states, int(info.get("iterations", 0))
+        )

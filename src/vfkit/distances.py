@@ -1,0 +1,183 @@
+"""Distances between points, lines, planes and segments, with Jacobians and residuals.
+
+Each function implements one row of REFERENCE.md section 3 ([VFI] Eqs. 22, 32, 34, 39-47,
+55-56, 59) in 3-vector form: a pure quaternion's three imaginary parts. For a distance
+D(q, t), dD/dt = J q_dot + zeta; ``zeta`` (the residual) collects what moving workspace
+primitives contribute. Squared distances are in m^2, signed distances in m.
+
+Every function returns ``(D, J, zeta)`` with ``J`` of shape (n,) for the arm whose
+Jacobians were passed. For two arms, call it once per arm and stack the blocks (the
+constraint classes do this); the residual is then zero because both primitives are driven.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from vfkit.quat import Array
+
+#: Below this value of |l1 x l2|^2 (sin^2 of the angle) two lines are treated as parallel.
+#: 1e-12 = (1e-6 rad)^2: the non-parallel Jacobian's 1/sin factor stays under 1e6.
+PARALLEL_SIN2_THRESHOLD = 1e-12
+
+_ZERO3 = np.zeros(3)
+
+
+def _cross(a: Array, b: Array) -> Array:
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+def _cross_rows(a: Array, J: Array) -> Array:
+    """a x (each column of J), i.e. [a]x J."""
+    return np.array(
+        [a[1] * J[2] - a[2] * J[1], a[2] * J[0] - a[0] * J[2], a[0] * J[1] - a[1] * J[0]]
+    )
+
+
+def point_to_point(t: Array, J_t: Array, p: Array, p_dot: Array = _ZERO3) -> tuple[float, Array, float]:
+    """D = ||t - p||^2 ([VFI] Eq. 22)."""
+    e = t - p
+    return float(e @ e), 2.0 * (e @ J_t), float(-2.0 * (e @ p_dot))
+
+
+def point_to_line(
+    t: Array,
+    J_t: Array,
+    l: Array,
+    m: Array,
+    l_dot: Array = _ZERO3,
+    m_dot: Array = _ZERO3,
+) -> tuple[float, Array, float]:
+    """Robot point t to line (l, m): D = ||t x l - m||^2 ([VFI] Eq. 32)."""
+    e = _cross(t, l) - m
+    # d(t x l)/dq = -[l]x J_t, so J = 2 e^T (-[l]x) J_t = 2 (l x e)^T J_t ... sign checked by FD
+    J = 2.0 * (_cross(l, e) @ J_t)
+    zeta = 2.0 * float(e @ (_cross(t, l_dot) - m_dot))
+    return float(e @ e), J, zeta
+
+
+def line_to_point(
+    l: Array, m: Array, J_l: Array, J_m: Array, p: Array, p_dot: Array = _ZERO3
+) -> tuple[float, Array, float]:
+    """Robot line (l, m) to point p: D = ||p x l - m||^2 ([VFI] Eq. 34)."""
+    e = _cross(p, l) - m
+    J = 2.0 * (e @ (_cross_rows(p, J_l) - J_m))
+    zeta = 2.0 * float(e @ _cross(p_dot, l))
+    return float(e @ e), J, zeta
+
+
+def plane_to_point(
+    n: Array, d: float, J_n: Array, J_d: Array, p: Array, p_dot: Array = _ZERO3
+) -> tuple[float, Array, float]:
+    """Robot plane (n, d) to point p, signed: D = <p, n> - d ([VFI] Eqs. 55-56)."""
+    return float(p @ n - d), p @ J_n - J_d, float(p_dot @ n)
+
+
+def point_to_plane(
+    t: Array, J_t: Array, n: Array, d: float, n_dot: Array = _ZERO3, d_dot: float = 0.0
+) -> tuple[float, Array, float]:
+    """Robot point t to plane (n, d), signed: D = <t, n> - d ([VFI] Eq. 59)."""
+    return float(t @ n - d), n @ J_t, float(t @ n_dot - d_dot)
+
+
+def line_to_line(
+    l1: Array,
+    m1: Array,
+    J_l1: Array,
+    J_m1: Array,
+    l2: Array,
+    m2: Array,
+    l2_dot: Array = _ZERO3,
+    m2_dot: Array = _ZERO3,
+    *,
+    parallel_threshold: float = PARALLEL_SIN2_THRESHOLD,
+) -> tuple[float, Array, float]:
+    """Robot line 1 to workspace line 2, squared distance ([VFI] Eqs. 39-47).
+
+    Not parallel: D = (l1.m2 + m1.l2)^2 / |l1 x l2|^2. Parallel (|l1 x l2|^2 below
+    ``parallel_threshold``, instead of dqrobotics' exact test): D = |l1 x (m1 - m2 s)|^2
+    with s = sign(l1.l2), the distance between two parallel lines.
+    """
+    c = _cross(l1, l2)
+    c2 = float(c @ c)
+    if c2 > parallel_threshold:
+        recip = float(l1 @ m2 + m1 @ l2)
+        dr = m2 @ J_l1 + l2 @ J_m1
+        dc2 = 2.0 * (_cross(l2, c) @ J_l1)  # d|l1 x l2|^2 = 2 c.(dl1 x l2) = 2 (l2 x c).dl1
+        D = recip * recip / c2
+        J = 2.0 * recip / c2 * dr - D / c2 * dc2
+        dr_t = float(l1 @ m2_dot + m1 @ l2_dot)
+        dc2_t = 2.0 * float(c @ _cross(l1, l2_dot))
+        zeta = 2.0 * recip / c2 * dr_t - D / c2 * dc2_t
+        return D, J, zeta
+    s = 1.0 if float(l1 @ l2) >= 0 else -1.0
+    dm = m1 - s * m2
+    e = _cross(l1, dm)
+    D = float(e @ e)
+    # de = dl1 x dm + l1 x dm1 ;  dl1 x dm = -dm x dl1
+    J = 2.0 * (e @ (-_cross_rows(dm, J_l1) + _cross_rows(l1, J_m1)))
+    zeta = 2.0 * float(e @ _cross(l1, -s * m2_dot))
+    return D, J, zeta
+
+
+class SegmentDistance(NamedTuple):
+    """Squared distance between two segments, the closest points and both Jacobian blocks."""
+
+    value: float
+    J1: Array
+    J2: Array
+    s: float
+    u: float
+    c1: Array
+    c2: Array
+
+
+#: Squared segment-length product below which two segments are treated as parallel when
+#: solving for their closest points (Ericson, Real-Time Collision Detection, 5.1.9).
+_SEG_EPS = 1e-18
+
+
+def closest_parameters(a1: Array, b1: Array, a2: Array, b2: Array) -> tuple[float, float]:
+    """Parameters s, u in [0, 1] of the closest points a1 + s(b1-a1), a2 + u(b2-a2)."""
+    d1 = b1 - a1
+    d2 = b2 - a2
+    r = a1 - a2
+    a = float(d1 @ d1)
+    e = float(d2 @ d2)
+    f = float(d2 @ r)
+    c = float(d1 @ r)
+    b = float(d1 @ d2)
+    denom = a * e - b * b
+    # near-parallel: any s gives a closest pair; keep s = 0 as a stable choice
+    s = min(max((b * f - c * e) / denom, 0.0), 1.0) if denom > _SEG_EPS * a * e else 0.0
+    u = (b * s + f) / e
+    if u < 0.0:
+        u = 0.0
+        s = min(max(-c / a, 0.0), 1.0)
+    elif u > 1.0:
+        u = 1.0
+        s = min(max((b - c) / a, 0.0), 1.0)
+    return s, u
+
+
+def segment_to_segment(
+    a1: Array, b1: Array, J_a1: Array, J_b1: Array, a2: Array, b2: Array, J_a2: Array, J_b2: Array
+) -> SegmentDistance:
+    """Squared distance between segments [a1, b1] (arm 1) and [a2, b2] (arm 2).
+
+    By the envelope theorem the Jacobian of min_{s,u} |c1(s) - c2(u)|^2 is that of
+    |c1 - c2|^2 with s, u held at their optimum; it equals the dispatch of dqrobotics'
+    line_segment_to_line_segment_distance_jacobian (line-line, line-end or end-end) and
+    has no 1/sin(angle) factor, so near-parallel shafts cannot blow it up.
+    """
+    s, u = closest_parameters(a1, b1, a2, b2)
+    c1 = a1 + s * (b1 - a1)
+    c2 = a2 + u * (b2 - a2)
+    e = c1 - c2
+    J1 = 2.0 * (e @ ((1.0 - s) * J_a1 + s * J_b1))
+    J2 = -2.0 * (e @ ((1.0 - u) * J_a2 + u * J_b2))
+    return SegmentDistance(float(e @ e), J1, J2, s, u, c1, c2)

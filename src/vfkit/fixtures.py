@@ -1,0 +1,282 @@
+"""Fixture presets A1, A2, A3, B1, B2 and the Why-VFI plane, as data.
+
+Parameters are the paper's Table I (REFERENCE.md section 7); geometry is given in mm at
+this edge (``*_mm`` fields) and converted to SI when a controller is built. A preset can be
+overridden from a TOML file; every value is checked, and a bad one is refused with an
+error naming the field, the value and what is allowed.
+
+Objective (REFERENCE.md section 5), with beta entering as in Eq. (1):
+  A1, A2, B1 (no TGC):  beta F_1 + (1 - beta) F_2
+  A3, B2 (TGC):         gamma (beta F_1 + (1 - beta) F_2) + (1 - gamma)(G_1 + G_2) + damping
+where F_i = alpha f_t,i + (1 - alpha) f_r,i. ``damping_reading`` says how the damping enters:
+  "tracking" (default): f_Lambda inside F_i, so weighted with the tracking (gamma beta ...);
+  "literal": the paper's Eq. (12) read literally, f_Lambda,1 + f_Lambda,2 at full weight
+  (plus the copy inside F_i), which makes damping as strong as tracking when gamma = 0.01.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vfkit.errors import ConfigError
+
+DAMPING_READINGS = ("tracking", "literal")
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str
+    description: str
+    entry_spheres: bool = True
+    shaft_shaft: bool = False
+    lvf: bool = False
+    tgc: bool = False
+    # control parameters (paper Table I)
+    alpha: float = 0.999
+    beta: float = 0.6
+    gamma: float = 0.01
+    eta: float = 150.0
+    eta_d: float = 30.0
+    eta_rcm: float = 30.0
+    eta_guide: float = 1.0
+    damping: float = 0.02
+    eta_f: float = 50.0
+    eta_v: float = 0.5
+    motion_scaling: float = 0.5
+    # fixture geometry (mm, paper Table I)
+    r_min_mm: float = 3.5
+    r_max_mm: float = 20.0
+    r_guide_mm: float = 10.0
+    d_safe_rcm_mm: float = 2.5
+    d_pi_min_mm: float = -8.0
+    d_pi_max_mm: float = 10.0
+    # vfkit's own choices
+    margin_mm: float = 0.01
+    joint_limit_gain: float = 10.0
+    q_dot_max: float = 1.5
+    force_limit_n: float = 3.3
+    damping_reading: str = "tracking"
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+    # SI views -------------------------------------------------------------------------
+    @property
+    def r_min_m(self) -> float:
+        return self.r_min_mm * 1e-3
+
+    @property
+    def r_max_m(self) -> float:
+        return self.r_max_mm * 1e-3
+
+    @property
+    def r_guide_m(self) -> float:
+        return self.r_guide_mm * 1e-3
+
+    @property
+    def d_safe_rcm_m(self) -> float:
+        return self.d_safe_rcm_mm * 1e-3
+
+    @property
+    def d_pi_min_m(self) -> float:
+        return self.d_pi_min_mm * 1e-3
+
+    @property
+    def d_pi_max_m(self) -> float:
+        return self.d_pi_max_mm * 1e-3
+
+    @property
+    def margin_m(self) -> float:
+        return self.margin_mm * 1e-3
+
+    def replace(self, **changes: Any) -> Preset:
+        return dataclasses.replace(self, **changes)
+
+
+_UNIT_INTERVAL = ("alpha", "beta", "gamma")
+_NONNEG_GAINS = ("eta", "eta_d", "eta_rcm", "eta_guide", "damping", "eta_f", "eta_v")
+_POSITIVE = ("motion_scaling", "joint_limit_gain", "q_dot_max", "force_limit_n")
+_POS_LENGTHS = ("r_min_mm", "r_max_mm", "r_guide_mm", "d_safe_rcm_mm")
+
+UNITS = {
+    "r_min_mm": "mm", "r_max_mm": "mm", "r_guide_mm": "mm", "d_safe_rcm_mm": "mm",
+    "d_pi_min_mm": "mm", "d_pi_max_mm": "mm", "margin_mm": "mm", "eta": "1/s", "eta_d": "1/s",
+    "eta_rcm": "1/s", "eta_guide": "1/(m^2 s)", "eta_f": "N/m", "eta_v": "N s/m",
+    "joint_limit_gain": "1/s", "q_dot_max": "rad/s", "force_limit_n": "N",
+    "motion_scaling": "slave/master",
+}
+
+
+def validate(p: Preset) -> None:
+    for f in fields(p):
+        v = getattr(p, f.name)
+        if f.type in ("float", float):
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ConfigError(f.name, v, "a number")
+            if not np.isfinite(v):
+                raise ConfigError(f.name, v, "a finite number")
+        elif f.type in ("bool", bool) and not isinstance(v, bool):
+            raise ConfigError(f.name, v, "true or false")
+        elif f.type in ("str", str) and not isinstance(v, str):
+            raise ConfigError(f.name, v, "a string")
+    for k in _UNIT_INTERVAL:
+        v = getattr(p, k)
+        if not 0.0 <= v <= 1.0:
+            raise ConfigError(k, v, "a weight in [0, 1]")
+    for k in _NONNEG_GAINS:
+        if getattr(p, k) < 0:
+            raise ConfigError(k, getattr(p, k), "a gain >= 0")
+    for k in _POSITIVE:
+        if getattr(p, k) <= 0:
+            raise ConfigError(k, getattr(p, k), "a value > 0")
+    for k in _POS_LENGTHS:
+        if getattr(p, k) <= 0:
+            raise ConfigError(k, getattr(p, k), "a length > 0 mm")
+    if p.margin_mm < 0 or p.margin_mm > 0.5:
+        raise ConfigError("margin_mm", p.margin_mm, "0 <= margin_mm <= 0.5")
+    if p.r_guide_mm >= p.r_max_mm:
+        raise ConfigError("r_guide_mm", p.r_guide_mm, f"less than r_max_mm ({p.r_max_mm})")
+    if p.r_guide_mm <= p.r_min_mm:
+        raise ConfigError("r_guide_mm", p.r_guide_mm, f"greater than r_min_mm ({p.r_min_mm})")
+    if p.d_pi_min_mm >= p.d_pi_max_mm:
+        raise ConfigError("d_pi_min_mm", p.d_pi_min_mm, f"less than d_pi_max_mm ({p.d_pi_max_mm})")
+    if p.damping_reading not in DAMPING_READINGS:
+        raise ConfigError("damping_reading", p.damping_reading, f"one of {DAMPING_READINGS}")
+    if p.joint_limit_gain * 1e-3 > 1.0:
+        raise ConfigError("joint_limit_gain", p.joint_limit_gain, "at most 1000 1/s (1/dt at 1 ms)")
+
+
+PRESETS: dict[str, Preset] = {
+    "A1": Preset("A1", "entry spheres only (control group)"),
+    "A2": Preset("A2", "entry spheres + shaft-shaft collision avoidance", shaft_shaft=True),
+    "A3": Preset(
+        "A3", "entry spheres + LVFs (shaft-shaft, cylinder, planes) + TGC",
+        shaft_shaft=True, lvf=True, tgc=True,
+    ),
+    "B1": Preset("B1", "experiment: entry spheres + shaft-shaft avoidance", shaft_shaft=True),
+    "B2": Preset(
+        "B2", "experiment: entry spheres + LVFs + TGC", shaft_shaft=True, lvf=True, tgc=True
+    ),
+}
+
+
+@dataclass(frozen=True)
+class WhyVFIPreset:
+    """The moving-plane comparison (paper Section III, REFERENCE.md section 9)."""
+
+    eta: float = 150.0
+    eta_d: float = 30.0
+    alpha: float = 0.999
+    damping: float = 0.02
+    d_amplitude_mm: float = 10.0
+    d_frequency_hz: float = 0.1
+    start_distance_mm: float = 30.0
+    circle_radius_mm: float = 10.0
+    circle_period_s: float = 8.0
+    duration_s: float = 30.0
+    q_dot_max: float = 4.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+                raise ConfigError(f"why_vfi.{f.name}", v, "a finite number")
+            if f.name != "start_distance_mm" and v <= 0:
+                raise ConfigError(f"why_vfi.{f.name}", v, "a value > 0")
+
+
+WHY_VFI = WhyVFIPreset()
+
+
+def get_preset(name: str) -> Preset:
+    if name not in PRESETS:
+        raise ConfigError("preset", name, f"one of {sorted(PRESETS)}")
+    return PRESETS[name]
+
+
+def load_presets(path: str | Path) -> dict[str, Preset]:
+    """Presets with the overrides of a TOML file: one table per preset name, e.g.
+
+    [A3]
+    r_max_mm = 25.0
+
+    A table with a new name needs ``base = "A3"`` (the preset it starts from).
+    """
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(str(p), "<file>", f"valid TOML ({exc})") from None
+    except OSError as exc:
+        raise ConfigError(str(p), "<file>", f"a readable file ({exc.strerror})") from None
+    out = dict(PRESETS)
+    known = {f.name for f in fields(Preset)} - {"name"}
+    for name, table in data.items():
+        if not isinstance(table, dict):
+            raise ConfigError(name, table, "a table [NAME] of preset overrides")
+        table = dict(table)
+        base_name = table.pop("base", name)
+        if base_name not in out:
+            raise ConfigError(f"{name}.base", base_name, f"one of {sorted(out)}")
+        for k in table:
+            if k not in known:
+                raise ConfigError(f"{name}.{k}", table[k], f"a known key: {sorted(known)}")
+        base = out[base_name]
+        try:
+            out[name] = dataclasses.replace(base, name=name, **table)
+        except ConfigError as exc:
+            raise ConfigError(f"{name}.{exc.field}", exc.value, exc.allowed) from None
+    return out
+
+
+def make_controller(preset: Preset, workspace: Any) -> Any:
+    """The two-arm controller of a preset in a workspace (``vfkit.workspace.Workspace``)."""
+    from vfkit.constraints import EntrySphere, JointLimits, LVFCylinder, LVFPlane, ShaftShaft
+    from vfkit.controller import Controller
+    from vfkit.objectives import Damping, GuidanceCylinder, PoseTracking
+
+    robots = workspace.robots
+    for r in robots:
+        r.q_dot_max = np.full(r.n, preset.q_dot_max)
+    margin = preset.margin_m
+    cons: list[Any] = []
+    if preset.entry_spheres:
+        for i in range(2):
+            cons.append(
+                EntrySphere(
+                    arm=i, center=workspace.entry_points[i], radius_m=preset.d_safe_rcm_m,
+                    eta=preset.eta_rcm, margin_m=margin,
+                )
+            )
+    if preset.shaft_shaft or preset.lvf:
+        cons.append(ShaftShaft(r_min_m=preset.r_min_m, eta=preset.eta_d, margin_m=margin))
+    if preset.lvf:
+        cons.append(LVFCylinder(r_max_m=preset.r_max_m, eta=preset.eta_d, margin_m=margin))
+        cons.append(LVFPlane(side="min", offset_m=preset.d_pi_min_m, eta=preset.eta_d, margin_m=margin))
+        cons.append(LVFPlane(side="max", offset_m=preset.d_pi_max_m, eta=preset.eta_d, margin_m=margin))
+    g = preset.gamma if preset.tgc else 1.0
+    b = preset.beta
+    w1, w2 = g * b, g * (1.0 - b)
+    extra = 1.0 if (preset.tgc and preset.damping_reading == "literal") else 0.0
+    objs: list[Any] = [
+        PoseTracking(arm=0, weight=w1, alpha=preset.alpha, eta=preset.eta),
+        PoseTracking(arm=1, weight=w2, alpha=preset.alpha, eta=preset.eta),
+        Damping(arms=[0], weight=w1 + extra, lam=preset.damping),
+        Damping(arms=[1], weight=w2 + extra, lam=preset.damping),
+    ]
+    if preset.tgc:
+        objs.append(
+            GuidanceCylinder(weight=1.0 - g, r_guide_m=preset.r_guide_m, eta_guide=preset.eta_guide)
+        )
+    return Controller(
+        robots=robots,
+        constraints=cons,
+        objectives=objs,
+        joint_limits=JointLimits(robots, eta=preset.joint_limit_gain),
+    )

@@ -1,0 +1,54 @@
+"""Numerical inverse kinematics for set-up (not for control): damped least squares.
+
+Solves for a configuration whose tooltip is at ``tip`` and whose shaft points along
+``direction`` (5 DOF; the roll about the shaft is left to a secondary preference).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vfkit.errors import KinematicsError
+from vfkit.quat import Array
+from vfkit.robots import Robot
+
+
+def solve_tip_direction(
+    robot: Robot,
+    *,
+    tip: Array,
+    direction: Array,
+    q0: Array,
+    tol_m: float = 1e-10,
+    iterations: int = 500,
+) -> Array:
+    tip = np.asarray(tip, dtype=float)
+    d = np.asarray(direction, dtype=float)
+    d = d / np.linalg.norm(d)
+    q = np.asarray(q0, dtype=float).copy()
+    mid = 0.5 * (robot.q_min + robot.q_max)
+    for _ in range(iterations):
+        s = robot.state(q)
+        e = np.concatenate((tip - s.t, 0.3 * (d - s.l)))
+        if np.linalg.norm(e) < tol_m:
+            break
+        J = np.vstack((s.J_t, 0.3 * s.J_l))
+        lam = 1e-6
+        JJt = J @ J.T + lam * np.eye(6)
+        dq = J.T @ np.linalg.solve(JJt, e)
+        # null-space pull toward mid-range keeps the arm away from its limits
+        N = np.eye(robot.n) - np.linalg.pinv(J) @ J
+        dq += 0.05 * N @ (mid - q) * 0.1
+        step = np.linalg.norm(dq)
+        if step > 0.2:
+            dq *= 0.2 / step
+        q = np.clip(q + dq, robot.q_min + 1e-3, robot.q_max - 1e-3)
+    s = robot.state(q)
+    err = float(np.linalg.norm(tip - s.t))
+    ang = float(np.arccos(np.clip(s.l @ d, -1.0, 1.0)))
+    if err > 1e-7 or ang > 1e-6:
+        raise KinematicsError(
+            f"{robot.name}: inverse kinematics did not reach tip {tip.tolist()} along "
+            f"{d.tolist()} (position error {err:.3g} m, angle error {ang:.3g} rad)"
+        )
+    return q

@@ -1,0 +1,13 @@
+"""Objective terms: pose tracking, damping and the trajectory guidance cylinder."""
+
+from vfkit.objectives.base import Damping, ObjectiveTerm, Pose, PoseTracking, switching_rotation_error
+from vfkit.objectives.guidance import GuidanceCylinder
+
+__all__ = [
+    "Damping",
+    "GuidanceCylinder",
+    "ObjectiveTerm",
+    "Pose",
+    "PoseTracking",
+    "switching_rotation_error",
+]

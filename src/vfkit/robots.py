@@ -1,0 +1,189 @@
+"""DENSO VS050 with a straight instrument, and the per-step kinematic state of one arm.
+
+dqrobotics computes the pose and the pose Jacobian (DQ_SerialManipulatorDH); everything a
+constraint or objective needs is derived from them once per step into an immutable
+``RobotState`` (REFERENCE.md section 2), as 3-vectors: the pure-quaternion rows of the
+dqrobotics formulas without their always-zero real part.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+from dqrobotics import DQ, E_, k_
+from dqrobotics.robot_modeling import DQ_SerialManipulatorDH
+
+from vfkit.errors import ConfigError, NonFiniteInputError
+from vfkit.quat import Array, haminus4, hamiplus4
+
+PI = np.pi
+
+#: Standard DH of the DENSO VS050 (REFERENCE.md section 8): rows theta, d, a, alpha, type.
+VS050_DH: Array = np.array(
+    [
+        [0.0, -PI / 2, -PI / 2, 0.0, 0.0, 0.0],
+        [0.345, 0.0, 0.0, 0.255, 0.0, 0.070],
+        [0.0, 0.250, 0.010, 0.0, 0.0, 0.0],
+        [-PI / 2, 0.0, -PI / 2, PI / 2, -PI / 2, 0.0],
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    ]
+)
+VS050_Q_MIN: Array = np.deg2rad([-170.0, -120.0, -120.0, -270.0, -120.0, -360.0])
+VS050_Q_MAX: Array = np.deg2rad([170.0, 120.0, 151.0, 270.0, 120.0, 360.0])
+#: Joint velocity limit used by the controller (rad/s). Well below the VS050's rated speeds:
+#: it keeps the 1 ms Euler step's second-order overshoot far under 0.05 mm (REFERENCE.md 10).
+DEFAULT_Q_DOT_MAX: Array = np.full(6, 1.5)
+
+_C4 = np.diag([1.0, -1.0, -1.0, -1.0])
+
+
+def _operator_pattern() -> tuple[Array, Array]:
+    """Index/sign pattern of the 8 x 8 operator M(x) used in Robot.state (built once)."""
+
+    def full(x8: Array) -> Array:
+        rc = x8[:4] * _C4D
+        d = x8[4:]
+        out = np.zeros((8, 8))
+        out[:4, :4] = 2 * haminus4(rc)
+        out[:4, 4:] = 2 * hamiplus4(d)
+        out[4:, 4:] = 2 * haminus4(rc) @ _C4
+        return out
+
+    idx = np.zeros((8, 8), dtype=np.intp)
+    sign = np.zeros((8, 8))
+    for k in range(8):
+        e = np.zeros(8)
+        e[k] = 1.0
+        B = full(e)
+        nz = B != 0
+        idx[nz] = k
+        sign[nz] = B[nz]
+    return idx, sign
+
+
+_C4D = np.array([1.0, -1.0, -1.0, -1.0])
+_IDX8, _SIGN8 = _operator_pattern()
+_PERM8 = np.array([4, 5, 6, 7, 0, 1, 2, 3])
+_COLSIGN8 = np.array([1.0, 1.0, 1.0, 1.0, 1.0, -1.0, -1.0, -1.0])[:, None]
+_SK_IDX = np.array([[0, 2, 1], [2, 0, 0], [1, 0, 0]])
+_SK_SIGN = np.array([[0.0, -1.0, 1.0], [1.0, 0.0, -1.0], [-1.0, 1.0, 0.0]])
+_SK_SIGN_T = _SK_SIGN.T.copy()
+
+
+@dataclass(frozen=True)
+class Instrument:
+    """A straight rigid instrument along the flange z axis."""
+
+    length_m: float = 0.25
+    diameter_m: float = 0.0035
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.length_m) and 0.01 <= self.length_m <= 1.0):
+            raise ConfigError("instrument.length_m", self.length_m, "a length from 0.01 to 1.0 m")
+        if not (np.isfinite(self.diameter_m) and 0.0 < self.diameter_m <= 0.02):
+            raise ConfigError("instrument.diameter_m", self.diameter_m, "0 < diameter <= 0.02 m")
+
+
+class RobotState(NamedTuple):
+    """Kinematics of one arm at one configuration (world frame, SI).
+
+    Jacobians are 3 x n (or 4 x n, 8 x n) with respect to this arm's joints only.
+    ``t`` is the tooltip; the shaft runs from ``shaft_start`` (at the flange) to ``t``
+    along the unit direction ``l``; ``m = t x l`` is its Plücker moment.
+    """
+
+    q: Array
+    pose: Array  # vec8 of the unit dual quaternion of the tooltip frame
+    J_pose: Array  # 8 x n
+    r: Array  # vec4 rotation
+    J_r: Array  # 4 x n
+    t: Array  # 3, tooltip
+    J_t: Array  # 3 x n
+    J_w: Array  # 3 x n angular velocity Jacobian
+    l: Array  # 3, shaft direction (unit), flange -> tip
+    J_l: Array  # 3 x n
+    m: Array  # 3, Plücker moment t x l
+    J_m: Array  # 3 x n
+    shaft_start: Array  # 3
+    J_shaft_start: Array  # 3 x n
+
+    @property
+    def n(self) -> int:
+        return int(self.q.shape[0])
+
+
+def dq_from_pose(position: Array, rotation: Array) -> DQ:
+    """Unit dual quaternion r + eps 1/2 t r from a position (m) and a unit quaternion."""
+    r = DQ(np.asarray(rotation, dtype=float))
+    t = DQ(np.concatenate(([0.0], np.asarray(position, dtype=float))))
+    return r + E_ * 0.5 * t * r
+
+
+@dataclass
+class Robot:
+    """One VS050 arm holding a straight instrument, with its base frame in the world."""
+
+    name: str
+    base_position: Array = field(default_factory=lambda: np.zeros(3))
+    base_rotation: Array = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+    instrument: Instrument = field(default_factory=Instrument)
+    dh: Array = field(default_factory=lambda: VS050_DH.copy())
+    q_min: Array = field(default_factory=lambda: VS050_Q_MIN.copy())
+    q_max: Array = field(default_factory=lambda: VS050_Q_MAX.copy())
+    q_dot_max: Array = field(default_factory=lambda: DEFAULT_Q_DOT_MAX.copy())
+
+    def __post_init__(self) -> None:
+        self.base_position = np.asarray(self.base_position, dtype=float)
+        br = np.asarray(self.base_rotation, dtype=float)
+        nrm = float(np.linalg.norm(br))
+        if not np.isfinite(nrm) or abs(nrm - 1.0) > 1e-6:
+            raise ConfigError(f"{self.name}.base_rotation", br.tolist(), "a unit quaternion (w, x, y, z)")
+        self.base_rotation = br / nrm
+        self._kin = DQ_SerialManipulatorDH(np.asarray(self.dh, dtype=float))
+        self._kin.set_reference_frame(dq_from_pose(self.base_position, self.base_rotation))
+        self._kin.set_base_frame(dq_from_pose(self.base_position, self.base_rotation))
+        self._kin.set_effector(1 + E_ * 0.5 * self.instrument.length_m * k_)
+        self.n = int(self.dh.shape[1])
+
+    @property
+    def kinematics(self) -> DQ_SerialManipulatorDH:
+        """The dqrobotics model (base frame and instrument effector set)."""
+        return self._kin
+
+    def state(self, q: Array) -> RobotState:
+        """Compute, once, every kinematic quantity of this arm at q."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.n,):
+            raise ConfigError(f"{self.name}.q", q.shape, f"an array of shape ({self.n},)")
+        if not np.all(np.isfinite(q)):
+            raise NonFiniteInputError(f"{self.name}.q", q.tolist())
+        x8 = self._kin.fkm(q).vec8()
+        J = self._kin.pose_jacobian(q)
+        r = x8[:4]
+        # One 8 x 8 operator M(x) gives [vec4(J_t); vec4(J_w)] from [J_d; C4 J_r]:
+        # J_t = 2 H-(r*) J_d + 2 H+(d) C4 J_r and J_w = 2 H-(r*) J_r (REFERENCE.md 2).
+        M = x8[_IDX8] * _SIGN8
+        JJ = M @ (J[_PERM8] * _COLSIGN8)
+        J_t = JJ[1:4]
+        J_w = JJ[5:8]
+        t = (M[:4, 4:] @ (r * _C4D))[1:]  # t = 2 d r*
+        w, xq, yq, zq = r
+        l = np.array([2 * (xq * zq + w * yq), 2 * (yq * zq - w * xq), 1 - 2 * (xq * xq + yq * yq)])
+        SlT = l[_SK_IDX] * _SK_SIGN_T  # -[l]x
+        St = t[_SK_IDX] * _SK_SIGN  # [t]x
+        J_l = SlT @ J_w  # omega x l
+        m = St @ l
+        J_m = SlT @ J_t + St @ J_l
+        L = self.instrument.length_m
+        return RobotState(q, x8, J, r, J[:4], t, J_t, J_w, l, J_l, m, J_m, t - L * l, J_t - L * J_l)
+
+    def joint_positions(self, q: Array) -> Array:
+        """World positions of the base, each joint frame and the tooltip, (n + 2) x 3."""
+        q = np.asarray(q, dtype=float)
+        pts = [self.base_position.copy()]
+        for i in range(self.n):
+            pts.append(np.asarray(self._kin.fkm(q, i).translation().vec3()))
+        pts.append(np.asarray(self._kin.fkm(q).translation().vec3()))
+        return np.array(pts)
