@@ -19,6 +19,7 @@ COMMAND_MODULES = (
     "vfkit.experiments.commands",
     "vfkit.viz.commands",
     "vfkit.sim.commands",
+    "vfkit.safety.commands",
 )
 
 
