@@ -1,0 +1,119 @@
+"""`vfkit realtime-check`: the real-time loop on simulated arms with the real clock."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from vfkit.errors import ConfigError
+from vfkit.objectives import Pose
+from vfkit.quat import Array
+from vfkit.safety.guard import GuardConfig, SafetySupervisor
+from vfkit.safety.realtime import LoopStats, RealtimeRunner, SimulatedArms
+
+
+@dataclass
+class CircleMasters:
+    """A simulated pair of masters: R1 held still, R2's target on a circle about its start
+    tooltip (radius m, period s) in the plane normal to R1's shaft; one packet per call."""
+
+    start: tuple[Pose, Pose]
+    axis: Array
+    radius_m: float = 0.003
+    period_s: float = 2.0
+
+    def __call__(self, now_s: float) -> list[Pose]:
+        a = self.axis / np.linalg.norm(self.axis)
+        u = np.cross(a, [0.0, 0.0, 1.0])
+        if np.linalg.norm(u) < 1e-6:
+            u = np.cross(a, [1.0, 0.0, 0.0])
+        u /= np.linalg.norm(u)
+        v = np.cross(a, u)
+        ph = 2.0 * math.pi * now_s / self.period_s
+        p2 = self.start[1].t + self.radius_m * ((math.cos(ph) - 1.0) * u + math.sin(ph) * v)
+        return [self.start[0], Pose(p2, self.start[1].r)]
+
+
+@dataclass
+class SimulatedLoop:
+    runner: RealtimeRunner
+    supervisor: SafetySupervisor
+    arms: SimulatedArms
+    masters: CircleMasters
+
+
+def simulated_loop(
+    *, preset_name: str = "A3", rate_hz: float = 1000.0, config_path: str | None = None,
+    spin_us: float = 200.0,
+) -> SimulatedLoop:
+    """The loop of ``vfkit realtime-check``: workspace, preset controller, supervisor,
+    simulated arms (integrating at 1/rate) and the circle masters."""
+    from vfkit.fixtures import get_preset, load_presets, make_controller
+    from vfkit.workspace import build_workspace
+
+    if config_path:
+        presets = load_presets(config_path)
+        if preset_name not in presets:
+            raise ConfigError("preset", preset_name, f"one of {sorted(presets)}")
+        preset = presets[preset_name]
+    else:
+        preset = get_preset(preset_name)
+    ws = build_workspace()
+    ctrl = make_controller(preset, ws)
+    states = ctrl.states(ws.q0)
+    start = (Pose(states[0].t.copy(), states[0].r.copy()), Pose(states[1].t.copy(), states[1].r.copy()))
+    sup = SafetySupervisor(ctrl, start, config=GuardConfig())
+    arms = SimulatedArms(ws.q0, dt_s=1.0 / rate_hz)
+    masters = CircleMasters(start=start, axis=states[0].l.copy())
+
+    def step(q: Array, now_s: float) -> Array:
+        return sup.step(q, now_s, masters(now_s)).q_dot
+
+    runner = RealtimeRunner(robot=arms, step=step, rate_hz=rate_hz, spin_ns=int(spin_us * 1e3))
+    return SimulatedLoop(runner, sup, arms, masters)
+
+
+def format_report(stats: LoopStats, sup: SafetySupervisor) -> str:
+    lines = [
+        f"realtime-check: {stats.cycles} cycles at {stats.rate_hz:g} Hz in {stats.duration_s:.2f} s "
+        f"(stopped by {stats.stopped_by})",
+        f"  control step  p50 {stats.step_p50_s * 1e6:8.1f} us   p99 {stats.step_p99_s * 1e6:8.1f} us   "
+        f"max {stats.step_max_s * 1e6:8.1f} us",
+        f"  wake-up late  p99 {stats.wake_p99_s * 1e6:8.1f} us   max {stats.wake_max_s * 1e6:8.1f} us",
+        f"  late steps    {stats.late} ({stats.late_per_10k:.2f} per 10,000; target < 1)   "
+        f"skipped releases {stats.skipped}",
+        f"  safety events {dict(sup.counts) or 'none'}; safe stops {sup.safe_stops}",
+    ]
+    return "\n".join(lines)
+
+
+def _realtime_check(args: argparse.Namespace) -> int:
+    if not (math.isfinite(args.seconds) and args.seconds > 0):
+        raise ConfigError("--seconds", args.seconds, "a duration > 0 s")
+    loop = simulated_loop(
+        preset_name=args.preset, rate_hz=args.rate_hz, config_path=args.config, spin_us=args.spin_us
+    )
+    print(
+        f"running {args.seconds:g} s at {args.rate_hz:g} Hz, preset {args.preset}, simulated arms "
+        "(Ctrl-C stops the arms and prints the numbers so far)",
+        flush=True,
+    )
+    stats = loop.runner.run(duration_s=args.seconds)
+    print(format_report(stats, loop.supervisor))
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "realtime-check",
+        help="run the fixed-rate control loop on simulated arms and report step times and late steps",
+    )
+    p.add_argument("--seconds", type=float, default=60.0, help="how long to run [s] (default 60)")
+    p.add_argument("--preset", default="A3", help="fixture preset (default A3)")
+    p.add_argument("--rate-hz", type=float, default=1000.0, help="loop rate [Hz] (default 1000)")
+    p.add_argument("--spin-us", type=float, default=200.0, help="busy-wait before each release [us]")
+    p.add_argument("--config", help="a TOML file of preset overrides")
+    p.set_defaults(func=_realtime_check)

@@ -1,0 +1,312 @@
+"""Input guard between the masters and the controller, and the supervisory layer.
+
+``InputGuard`` checks every master packet (a desired slave pose per arm) before it reaches
+the controller: a pose with NaN or inf, a quaternion that is not unit, or a jump from the
+last good target larger than ``max_jump_m`` (position) or ``max_jump_rad`` (rotation) is
+rejected, and the last good target is held. A master silent for longer than ``timeout_s``
+makes BOTH arms stop smoothly: a velocity scale on the commanded q_dot ramps linearly from
+its current value to 0 within ``stop_time_s`` and back up (over the same time) when every
+master sends again.
+
+Scaling q_dot by s in [0, 1] keeps every VFI row satisfied: inside the allowed region
+``w >= 0`` so ``W (s q_dot) <= s w <= w``; outside it (``w < 0``) the scaled step still
+moves back toward the region, only slower. The joint-limit bounds contain 0, so they hold too.
+
+``SafetySupervisor`` wraps a controller: guard -> ``Controller.step`` -> fault handling
+(a failed, infeasible or out-of-limit result is a zero-velocity safe stop for that step,
+logged as an event; the next step runs normally) -> velocity scale. Everything is counted
+and logged with its reason (logger ``vfkit.safety``).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import Counter, deque
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from vfkit.errors import ConfigError, NonFiniteInputError
+from vfkit.objectives import Pose
+from vfkit.quat import Array
+
+log = logging.getLogger("vfkit.safety")
+
+#: rejection reasons (GuardEvent.reason)
+NON_FINITE = "non_finite"
+NON_UNIT_QUATERNION = "non_unit_quaternion"
+POSITION_JUMP = "position_jump"
+ROTATION_JUMP = "rotation_jump"
+BAD_SHAPE = "bad_shape"
+#: master-link events
+MASTER_TIMEOUT = "master_timeout"
+MASTER_RESUMED = "master_resumed"
+#: supervisor events
+SOLVER_FAULT = "solver_fault"
+VELOCITY_LIMIT = "velocity_limit"
+NON_FINITE_STATE = "non_finite_state"
+NON_FINITE_Q_DOT = "non_finite_q_dot"
+
+REJECTIONS = (NON_FINITE, NON_UNIT_QUATERNION, POSITION_JUMP, ROTATION_JUMP, BAD_SHAPE)
+
+
+@dataclass(frozen=True)
+class GuardConfig:
+    """Limits of the input guard (SI: m, rad, s).
+
+    ``max_jump_m`` / ``max_jump_rad``: largest accepted change from the last good target in
+    one packet. ``quat_norm_tol``: largest accepted | |r| - 1 |; accepted quaternions are
+    renormalised exactly. ``timeout_s``: a master silent for longer stops both arms.
+    ``stop_time_s``: the velocity scale goes from 1 to 0 (and back) in this time.
+    """
+
+    max_jump_m: float = 0.01
+    max_jump_rad: float = 0.35
+    quat_norm_tol: float = 1e-3
+    timeout_s: float = 0.05
+    stop_time_s: float = 0.1
+    max_events: int = 10_000
+
+    def __post_init__(self) -> None:
+        for name in ("max_jump_m", "max_jump_rad", "quat_norm_tol", "timeout_s", "stop_time_s"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ConfigError(f"guard.{name}", v, "a finite number > 0")
+        if self.max_jump_rad > math.pi:
+            raise ConfigError("guard.max_jump_rad", self.max_jump_rad, "at most pi rad")
+        if self.quat_norm_tol >= 0.5:
+            raise ConfigError("guard.quat_norm_tol", self.quat_norm_tol, "less than 0.5")
+        if isinstance(self.max_events, bool) or not isinstance(self.max_events, int) or self.max_events < 1:
+            raise ConfigError("guard.max_events", self.max_events, "an integer >= 1")
+
+
+@dataclass(frozen=True)
+class SafetyEvent:
+    """One logged event: ``arm`` is None for events that concern both arms."""
+
+    time_s: float
+    arm: int | None
+    reason: str
+    detail: str = ""
+
+
+def rotation_angle(r_a: Array, r_b: Array) -> float:
+    """Angle (rad, in [0, pi]) of the rotation between two unit quaternions (r and -r equal)."""
+    c = abs(float(np.dot(r_a, r_b)))
+    return 2.0 * math.acos(min(1.0, c))
+
+
+class EventLog:
+    """Counted, bounded event log shared by the guard and the supervisor."""
+
+    def __init__(self, max_events: int = 10_000) -> None:
+        self.events: deque[SafetyEvent] = deque(maxlen=max_events)
+        self.counts: Counter[str] = Counter()
+        self.total = 0
+
+    def since(self, total_before: int) -> list[SafetyEvent]:
+        """The events added after ``total`` was ``total_before`` (those still kept)."""
+        k = min(self.total - total_before, len(self.events))
+        return list(self.events)[len(self.events) - k :] if k > 0 else []
+
+    def add(self, event: SafetyEvent, *, level: int = logging.WARNING) -> None:
+        self.events.append(event)
+        self.total += 1
+        self.counts[event.reason] += 1
+        arm = "both arms" if event.arm is None else f"arm {event.arm + 1}"
+        log.log(level, "t=%.4f s %s: %s %s", event.time_s, arm, event.reason, event.detail)
+
+
+@dataclass
+class GuardOutput:
+    """What the guard passes on: targets to track and the velocity scale in [0, 1]."""
+
+    targets: list[Pose]
+    scale: float
+    stopped: bool
+    rejected: tuple[str | None, ...]
+
+
+@dataclass
+class _ArmState:
+    target: Pose
+    last_packet_s: float
+    timed_out: bool = False
+
+
+class InputGuard:
+    """Validates master packets; holds the last good target; stops both arms on silence."""
+
+    def __init__(
+        self, initial_targets: Sequence[Pose], *, config: GuardConfig | None = None,
+        start_time_s: float = 0.0, events: EventLog | None = None,
+    ) -> None:
+        self.config = config or GuardConfig()
+        self.log = events or EventLog(self.config.max_events)
+        self._arms: list[_ArmState] = []
+        for i, p in enumerate(initial_targets):
+            good, reason, detail = self._check_alone(p)
+            if not good:
+                raise ConfigError(
+                    f"initial_targets[{i}]", p, f"a finite pose with a unit quaternion ({reason}: {detail})"
+                )
+            self._arms.append(_ArmState(self._normalised(p), float(start_time_s)))
+        self._scale = 1.0
+        self._last_time = float(start_time_s)
+
+    # -- checks -------------------------------------------------------------------------
+    def _check_alone(self, p: Any) -> tuple[bool, str, str]:
+        try:
+            t = np.asarray(p.t, dtype=float)
+            r = np.asarray(p.r, dtype=float)
+        except (AttributeError, TypeError, ValueError) as exc:
+            return False, BAD_SHAPE, f"not a pose ({exc})"
+        if t.shape != (3,) or r.shape != (4,):
+            return False, BAD_SHAPE, f"shapes t{t.shape} r{r.shape}, expected (3,) and (4,)"
+        if not (np.isfinite(t).all() and np.isfinite(r).all()):
+            return False, NON_FINITE, f"t={t.tolist()} r={r.tolist()}"
+        nr = float(np.linalg.norm(r))
+        if abs(nr - 1.0) > self.config.quat_norm_tol:
+            return False, NON_UNIT_QUATERNION, f"|r| = {nr:.6g}"
+        return True, "", ""
+
+    @staticmethod
+    def _normalised(p: Pose) -> Pose:
+        r = np.asarray(p.r, dtype=float)
+        return Pose(np.array(p.t, dtype=float), r / np.linalg.norm(r))
+
+    def check(self, arm: int, pose: Any) -> tuple[str | None, str]:
+        """(None, "") if ``pose`` is acceptable for ``arm`` now, else (reason, detail)."""
+        good, reason, detail = self._check_alone(pose)
+        if not good:
+            return reason, detail
+        held = self._arms[arm].target
+        jump = float(np.linalg.norm(np.asarray(pose.t, dtype=float) - held.t))
+        if jump > self.config.max_jump_m:
+            return POSITION_JUMP, f"{jump * 1e3:.3f} mm > {self.config.max_jump_m * 1e3:.3f} mm"
+        r = np.asarray(pose.r, dtype=float)
+        ang = rotation_angle(r / np.linalg.norm(r), held.r)
+        if ang > self.config.max_jump_rad:
+            return ROTATION_JUMP, f"{ang:.4f} rad > {self.config.max_jump_rad:.4f} rad"
+        return None, ""
+
+    # -- per cycle ------------------------------------------------------------------------
+    @property
+    def targets(self) -> list[Pose]:
+        return [a.target for a in self._arms]
+
+    @property
+    def scale(self) -> float:
+        return self._scale
+
+    def resync(self, arm: int, pose: Pose, *, now_s: float) -> None:
+        """Accept ``pose`` as the held target without the jump check (e.g. after a deliberate
+        re-anchoring by the teleop mapping). It must still be finite with a unit quaternion."""
+        good, reason, detail = self._check_alone(pose)
+        if not good:
+            raise ConfigError(f"resync[{arm}]", pose, f"a finite pose with a unit quaternion ({reason})")
+        self._arms[arm].target = self._normalised(pose)
+        self.log.add(SafetyEvent(now_s, arm, "resync", ""), level=logging.INFO)
+
+    def update(self, now_s: float, packets: Sequence[Any | None]) -> GuardOutput:
+        """One control cycle: ``packets[i]`` is the pose master i sent since the last cycle,
+        or None if nothing arrived. Returns the targets to track and the velocity scale."""
+        if len(packets) != len(self._arms):
+            raise ConfigError("packets", len(packets), f"one entry per arm ({len(self._arms)})")
+        cfg = self.config
+        dt = max(0.0, float(now_s) - self._last_time)
+        self._last_time = float(now_s)
+        rejected: list[str | None] = []
+        for i, (a, p) in enumerate(zip(self._arms, packets)):
+            if p is None:
+                rejected.append(None)
+            else:
+                a.last_packet_s = float(now_s)
+                reason, detail = self.check(i, p)
+                rejected.append(reason)
+                if reason is None:
+                    a.target = self._normalised(p)
+                else:
+                    self.log.add(SafetyEvent(now_s, i, reason, detail))
+            silent = float(now_s) - a.last_packet_s > cfg.timeout_s
+            if silent and not a.timed_out:
+                a.timed_out = True
+                self.log.add(SafetyEvent(
+                    now_s, i, MASTER_TIMEOUT,
+                    f"no packet for {(now_s - a.last_packet_s) * 1e3:.1f} ms; stopping both arms",
+                ))
+            elif not silent and a.timed_out:
+                a.timed_out = False
+                self.log.add(SafetyEvent(now_s, i, MASTER_RESUMED, ""), level=logging.INFO)
+        stopped = any(a.timed_out for a in self._arms)
+        rate = dt / cfg.stop_time_s
+        self._scale = max(0.0, self._scale - rate) if stopped else min(1.0, self._scale + rate)
+        return GuardOutput(self.targets, self._scale, stopped, tuple(rejected))
+
+
+@dataclass
+class SupervisedResult:
+    """The q_dot to send (already safe: finite, within limits, scaled) and what happened."""
+
+    q_dot: Array
+    status: str
+    scale: float
+    result: Any = None
+    events: list[SafetyEvent] = field(default_factory=list)
+
+
+class SafetySupervisor:
+    """Guard + controller + fault handling: the one call a control loop makes per cycle."""
+
+    def __init__(
+        self, controller: Any, initial_targets: Sequence[Pose], *,
+        config: GuardConfig | None = None, start_time_s: float = 0.0,
+    ) -> None:
+        self.controller = controller
+        self.guard = InputGuard(initial_targets, config=config, start_time_s=start_time_s)
+        self.log = self.guard.log
+        self.q_dot_max = np.asarray(controller.joint_limits.q_dot_max, dtype=float)
+        self._zero = np.zeros(self.q_dot_max.shape)
+        self.steps = 0
+        self.safe_stops = 0
+        self._n_before = 0
+
+    @property
+    def counts(self) -> Counter[str]:
+        return self.log.counts
+
+    def _stop(self, now_s: float, reason: str, detail: str, scale: float, result: Any) -> SupervisedResult:
+        self.log.add(SafetyEvent(now_s, None, reason, detail))
+        self.safe_stops += 1
+        return SupervisedResult(self._zero.copy(), reason, scale, result, self.log.since(self._n_before))
+
+    def step(self, q: Array, now_s: float, packets: Sequence[Any | None]) -> SupervisedResult:
+        """One cycle: returns the joint velocities to send. Never raises for bad inputs,
+        solver faults or bad solutions; they all give a zero q_dot and a logged event."""
+        self.steps += 1
+        self._n_before = n_before = self.log.total
+        out = self.guard.update(now_s, packets)
+        q = np.asarray(q, dtype=float)
+        if q.shape != self._zero.shape or not np.isfinite(q).all():
+            return self._stop(now_s, NON_FINITE_STATE, f"q = {q.tolist()}", out.scale, None)
+        try:
+            res = self.controller.step(q, now_s, out.targets)
+        except NonFiniteInputError as exc:  # cannot happen through the guard; defence in depth
+            return self._stop(now_s, NON_FINITE_STATE, str(exc), out.scale, None)
+        if res.status != "optimal":
+            return self._stop(now_s, SOLVER_FAULT, f"{res.status}: {res.message}", out.scale, res)
+        q_dot = np.asarray(res.q_dot, dtype=float)
+        if not np.isfinite(q_dot).all():
+            return self._stop(now_s, NON_FINITE_Q_DOT, f"q_dot = {q_dot.tolist()}", out.scale, res)
+        excess = np.abs(q_dot) - self.q_dot_max * (1.0 + 1e-6)
+        if np.any(excess > 1e-9):
+            j = int(np.argmax(excess))
+            return self._stop(
+                now_s, VELOCITY_LIMIT,
+                f"joint {j}: |q_dot| = {abs(q_dot[j]):.6g} > {self.q_dot_max[j]:.6g} rad/s", out.scale, res,
+            )
+        new_events = self.log.since(n_before)
+        return SupervisedResult(q_dot * out.scale, res.status, out.scale, res, new_events)

@@ -1,0 +1,241 @@
+"""A fixed-rate control loop for a hardware (or simulated) pair of arms.
+
+Each cycle k has a release time ``t0 + k T`` and a deadline ``t0 + (k + 1) T`` (T = 1/rate).
+The loop waits for the release with a hybrid sleep (``time.sleep`` until ``spin_ns`` before
+it, then a busy wait on ``time.perf_counter_ns``), reads q, runs the control step (the
+supervisor: guard -> QP -> fault handling), sends q_dot and measures the step. A cycle
+whose q_dot is sent after its deadline is late; when the loop falls more than a whole
+period behind, the missed releases are skipped (and counted) instead of run back to back.
+
+Shutdown (``stop()``, SIGINT while ``run`` is active, or an exception in the step) always
+sends a zero q_dot to the arms first, then returns the statistics.
+
+Two back ends behind ``RobotInterface``: ``SimulatedArms`` (an Euler integrator of the
+commanded q_dot, for tests and ``vfkit realtime-check``) and ``CallbackArms``, which adapts
+a hardware driver's read/send functions and refuses to pass a non-finite or wrongly shaped
+command on. No driver lives here.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import signal
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from vfkit.errors import ConfigError, VfkitError
+from vfkit.quat import Array
+
+
+class RobotInterfaceError(VfkitError, RuntimeError):
+    """A robot back end got or returned something it must not (shape, NaN)."""
+
+
+@runtime_checkable
+class RobotInterface(Protocol):
+    """What the loop needs from the arms: read all joint positions, command all velocities."""
+
+    n: int
+
+    def read_q(self) -> Array:
+        """Joint positions of both arms (rad), shape (n,)."""
+        ...
+
+    def send_q_dot(self, q_dot: Array) -> None:
+        """Command joint velocities (rad/s), shape (n,); held until the next command."""
+        ...
+
+
+class SimulatedArms:
+    """Both arms as an integrator: each command is applied for ``dt_s`` (q += dt q_dot)."""
+
+    def __init__(self, q0: Array, *, dt_s: float = 1e-3) -> None:
+        q0 = np.asarray(q0, dtype=float)
+        if q0.ndim != 1 or not np.isfinite(q0).all():
+            raise ConfigError("q0", q0.tolist(), "a finite 1-D joint vector (rad)")
+        if not (math.isfinite(dt_s) and dt_s > 0):
+            raise ConfigError("dt_s", dt_s, "a finite step > 0 s")
+        self.q = q0.copy()
+        self.n = int(q0.size)
+        self.dt_s = float(dt_s)
+        self.last_q_dot = np.zeros(self.n)
+        self.sends = 0
+
+    def read_q(self) -> Array:
+        return self.q.copy()
+
+    def send_q_dot(self, q_dot: Array) -> None:
+        q_dot = np.asarray(q_dot, dtype=float)
+        if q_dot.shape != (self.n,) or not np.isfinite(q_dot).all():
+            raise RobotInterfaceError(f"q_dot must be finite with shape ({self.n},), got {q_dot!r}")
+        self.last_q_dot = q_dot.copy()
+        self.q += self.dt_s * q_dot
+        self.sends += 1
+
+
+class CallbackArms:
+    """Adapter for a hardware driver: ``read()`` -> q, ``send(q_dot)``; checks both ways."""
+
+    def __init__(self, *, n: int, read: Callable[[], Any], send: Callable[[Array], None]) -> None:
+        if n < 1:
+            raise ConfigError("n", n, "a joint count >= 1")
+        self.n = int(n)
+        self._read = read
+        self._send = send
+
+    def read_q(self) -> Array:
+        q = np.asarray(self._read(), dtype=float)
+        if q.shape != (self.n,):
+            raise RobotInterfaceError(f"driver returned q of shape {q.shape}, expected ({self.n},)")
+        return q
+
+    def send_q_dot(self, q_dot: Array) -> None:
+        q_dot = np.asarray(q_dot, dtype=float)
+        if q_dot.shape != (self.n,) or not np.isfinite(q_dot).all():
+            raise RobotInterfaceError(f"refusing to send q_dot {q_dot!r}: not finite with shape ({self.n},)")
+        self._send(q_dot)
+
+
+@dataclass(frozen=True)
+class LoopStats:
+    """Timing of a run. Step times are of the control step alone (read q to q_dot sent)."""
+
+    cycles: int
+    late: int
+    skipped: int
+    rate_hz: float
+    duration_s: float
+    step_p50_s: float
+    step_p99_s: float
+    step_max_s: float
+    wake_p99_s: float
+    wake_max_s: float
+    stopped_by: str
+
+    @property
+    def late_per_10k(self) -> float:
+        return 1e4 * self.late / self.cycles if self.cycles else 0.0
+
+    def summary(self) -> str:
+        return (
+            f"cycles {self.cycles} in {self.duration_s:.2f} s at {self.rate_hz:g} Hz; "
+            f"step p50 {self.step_p50_s * 1e6:.0f} us, p99 {self.step_p99_s * 1e6:.0f} us, "
+            f"max {self.step_max_s * 1e6:.0f} us; wake-up lateness p99 {self.wake_p99_s * 1e6:.0f} us, "
+            f"max {self.wake_max_s * 1e6:.0f} us; late steps {self.late} "
+            f"({self.late_per_10k:.2f} per 10,000), skipped releases {self.skipped}; "
+            f"stopped by {self.stopped_by}"
+        )
+
+
+StepFn = Callable[[Array, float], Array]
+
+
+class RealtimeRunner:
+    """Fixed-rate loop: ``step(q, now_s) -> q_dot`` on ``robot`` at ``rate_hz``."""
+
+    def __init__(
+        self, *, robot: RobotInterface, step: StepFn, rate_hz: float = 1000.0,
+        spin_ns: int = 200_000, disable_gc: bool = True,
+    ) -> None:
+        if not (math.isfinite(rate_hz) and 1.0 <= rate_hz <= 20_000.0):
+            raise ConfigError("rate_hz", rate_hz, "a rate in [1, 20000] Hz")
+        if spin_ns < 0:
+            raise ConfigError("spin_ns", spin_ns, "a busy-wait time >= 0 ns")
+        self.robot = robot
+        self.step_fn = step
+        self.rate_hz = float(rate_hz)
+        self.period_ns = int(round(1e9 / rate_hz))
+        self.spin_ns = int(spin_ns)
+        self.disable_gc = disable_gc
+        self._stop = threading.Event()
+        self._stopped_by = "duration"
+        self.zero_sent_on_stop = False
+
+    def stop(self, reason: str = "stop()") -> None:
+        """Ask the loop to stop at the next cycle (safe from a signal handler or thread)."""
+        self._stopped_by = reason
+        self._stop.set()
+
+    def _wait_until(self, t_ns: int) -> None:
+        remaining = t_ns - time.perf_counter_ns()
+        if remaining > self.spin_ns:
+            time.sleep((remaining - self.spin_ns) * 1e-9)
+        while time.perf_counter_ns() < t_ns:
+            pass
+
+    def _send_zero(self) -> None:
+        self.robot.send_q_dot(np.zeros(self.robot.n))
+        self.zero_sent_on_stop = True
+
+    def run(self, *, duration_s: float | None = None, max_cycles: int | None = None) -> LoopStats:
+        """Run until ``duration_s``, ``max_cycles``, ``stop()`` or SIGINT; zero q_dot is sent
+        to the arms before returning (also on an exception, which is then re-raised)."""
+        self._stop.clear()
+        self._stopped_by = "duration" if duration_s is not None else "max_cycles"
+        self.zero_sent_on_stop = False
+        old_handler = None
+        if threading.current_thread() is threading.main_thread():
+            old_handler = signal.signal(signal.SIGINT, lambda signum, frame: self.stop("SIGINT"))
+        cap = max_cycles if max_cycles is not None else (
+            int(math.ceil(duration_s * self.rate_hz)) if duration_s is not None else 1 << 62
+        )
+        steps = np.zeros(min(cap, 50_000_000) if cap < (1 << 62) else 1 << 20)
+        wakes = np.zeros_like(steps)
+        count = late = skipped = 0
+        period = self.period_ns
+        gc_was_enabled = gc.isenabled()
+        if self.disable_gc:
+            gc.collect()
+            gc.disable()
+        t_start = time.perf_counter_ns()
+        release = t_start + period
+        end_ns = t_start + int(duration_s * 1e9) if duration_s is not None else None
+        try:
+            while not self._stop.is_set() and count < cap:
+                if end_ns is not None and release > end_ns:
+                    break
+                self._wait_until(release)
+                woke = time.perf_counter_ns()
+                q = self.robot.read_q()
+                q_dot = self.step_fn(q, (release - t_start) * 1e-9)
+                self.robot.send_q_dot(q_dot)
+                done = time.perf_counter_ns()
+                if count >= steps.size:  # unbounded run: grow the buffers
+                    steps = np.concatenate([steps, np.zeros_like(steps)])
+                    wakes = np.concatenate([wakes, np.zeros_like(wakes)])
+                steps[count] = (done - woke) * 1e-9
+                wakes[count] = (woke - release) * 1e-9
+                count += 1
+                deadline = release + period
+                if done > deadline:
+                    late += 1
+                release = deadline
+                if done > release + period:  # more than a whole period behind: skip releases
+                    behind = (done - release) // period
+                    skipped += int(behind)
+                    release += int(behind) * period
+        finally:
+            self._send_zero()
+            if self.disable_gc and gc_was_enabled:
+                gc.enable()
+            if old_handler is not None:
+                signal.signal(signal.SIGINT, old_handler)
+        duration = (time.perf_counter_ns() - t_start) * 1e-9
+        s = steps[:count]
+        wk = wakes[:count]
+
+        def pct(a: Array, p: float) -> float:
+            return float(np.percentile(a, p)) if a.size else 0.0
+
+        return LoopStats(
+            cycles=count, late=late, skipped=skipped, rate_hz=self.rate_hz, duration_s=duration,
+            step_p50_s=pct(s, 50), step_p99_s=pct(s, 99), step_max_s=float(s.max()) if s.size else 0.0,
+            wake_p99_s=pct(wk, 99), wake_max_s=float(wk.max()) if wk.size else 0.0,
+            stopped_by=self._stopped_by,
+        )
