@@ -1,0 +1,449 @@
+"""The infant-thorax workspace as a MuJoCo model, and instrument-anatomy distance queries.
+
+The MJCF is generated in code from a ``vfkit.workspace.Workspace``:
+
+- each VS050 is a chain of bodies with hinge joints built from the SAME standard DH rows the
+  controller uses (``Robot.dh``): body i sits at frame i-1, its hinge turns about that
+  frame's z axis, and the fixed part Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i) places the next
+  body. The instrument is a 3.5 mm capsule along the flange z axis with a ``R*_tip`` site at
+  the instrument length, so the site is ``Robot.state(q).t``;
+- the thorax is either parametric (an ellipsoidal cavity wall tiled with thin boxes, ribs as
+  capsule chains outside it, holes in the wall at the two entry points, which lie in
+  intercostal spaces) or a user's anatomy mesh (STL or OBJ), drawn as given and split into
+  small convex patches for distance queries (MuJoCo collides meshes by their convex hull, so a
+  whole cavity mesh would be "inside" everywhere);
+- the entry spheres are visual only.
+
+All geoms have contype = conaffinity = 0: the model is kinematic (no contacts are generated
+by mj_forward); distances come from ``mujoco.mj_geomDistance`` on the anatomy geoms near each
+instrument (bounding-sphere broad phase in numpy, exact branch and bound after it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+
+from vfkit.errors import ConfigError, InputFormatError, KinematicsError
+from vfkit.quat import Array, axis_angle, from_matrix, qmul
+from vfkit.workspace import Workspace
+
+ARM_NAMES = ("R1", "R2")
+ARM_RGBA = ("0.55 0.62 0.75 1", "0.75 0.62 0.55 1")
+SHAFT_RGBA = "0.85 0.85 0.88 1"
+WALL_RGBA = "0.90 0.55 0.55 0.35"
+RIB_RGBA = "0.95 0.92 0.82 1"
+MESH_RGBA = "0.90 0.60 0.60 0.45"
+ENTRY_RGBA = "0.2 0.8 0.3 0.45"
+#: geom groups (MuJoCo visual groups 0..5)
+GROUP_ROBOT, GROUP_ANATOMY, GROUP_ENTRY, GROUP_COLLISION_ONLY = 0, 1, 2, 3
+
+MESH_UNITS = {"m": 1.0, "mm": 1e-3}
+
+
+def _f(v: Array | list[float] | tuple[float, ...]) -> str:
+    return " ".join(f"{float(x):.17g}" for x in np.asarray(v, dtype=float).ravel())
+
+
+def _unit(v: Array) -> Array:
+    return np.asarray(v, dtype=float) / float(np.linalg.norm(v))
+
+
+def _quat_z_to(n: Array, x_hint: Array) -> Array:
+    """Unit quaternion (w, x, y, z) of a frame with z along n and x near x_hint."""
+    z = _unit(n)
+    x = np.asarray(x_hint, dtype=float) - (np.asarray(x_hint, dtype=float) @ z) * z
+    if np.linalg.norm(x) < 1e-9:
+        x = np.cross(z, [1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.cross(z, [0.0, 1.0, 0.0])
+    x = _unit(x)
+    return from_matrix(np.column_stack((x, np.cross(z, x), z)))
+
+
+# ---------------------------------------------------------------------------------------
+# robots
+# ---------------------------------------------------------------------------------------
+def _arm_xml(ws: Workspace, i: int, *, link_radius_m: float) -> str:
+    robot = ws.robots[i]
+    name = ARM_NAMES[i]
+    dh = np.asarray(robot.dh, dtype=float)
+    if dh.shape[0] < 4 or np.any(dh[4] != 0):
+        raise ConfigError(f"{name}.dh", dh.tolist(), "standard DH rows with revolute joints only (type 0)")
+    L = robot.instrument.length_m
+    r_shaft = 0.5 * robot.instrument.diameter_m
+    lines = [
+        f'<body name="{name}_base" pos="{_f(robot.base_position)}" quat="{_f(robot.base_rotation)}">',
+        f'<geom name="{name}_pedestal" type="cylinder" size="{1.6 * link_radius_m:.6g} 0.02" '
+        f'pos="0 0 0.02" rgba="0.3 0.3 0.33 1" group="{GROUP_ROBOT}"/>',
+    ]
+    depth = 1
+    prev_pos, prev_quat = "0 0 0", "1 0 0 0"
+    for j in range(robot.n):
+        theta, d, a, alpha = dh[0, j], dh[1, j], dh[2, j], dh[3, j]
+        lo, hi = robot.q_min[j], robot.q_max[j]
+        lines.append(f'<body name="{name}_link{j + 1}" pos="{prev_pos}" quat="{prev_quat}">')
+        lines.append(
+            f'<joint name="{name}_q{j + 1}" type="hinge" axis="0 0 1" range="{lo:.17g} {hi:.17g}"/>'
+        )
+        # visual link from this joint to the next frame's origin (via the z offset d)
+        elbow = np.array([0.0, 0.0, d])
+        nxt = np.array([a * np.cos(theta), a * np.sin(theta), d])
+        rad = link_radius_m * (0.8 if j >= 3 else 1.0)
+        if abs(d) > 1e-9:
+            lines.append(
+                f'<geom type="capsule" fromto="0 0 0 {_f(elbow)}" size="{rad:.6g}" '
+                f'rgba="{ARM_RGBA[i]}" group="{GROUP_ROBOT}"/>'
+            )
+        if abs(a) > 1e-9:
+            lines.append(
+                f'<geom type="capsule" fromto="{_f(elbow)} {_f(nxt)}" size="{rad:.6g}" '
+                f'rgba="{ARM_RGBA[i]}" group="{GROUP_ROBOT}"/>'
+            )
+        if abs(d) <= 1e-9 and abs(a) <= 1e-9:
+            lines.append(
+                f'<geom type="sphere" size="{rad:.6g}" rgba="{ARM_RGBA[i]}" group="{GROUP_ROBOT}"/>'
+            )
+        q_fixed = qmul(axis_angle(np.array([0.0, 0.0, 1.0]), theta), axis_angle(np.array([1.0, 0.0, 0.0]), alpha))
+        prev_pos, prev_quat = _f(nxt), _f(q_fixed)
+        depth += 1
+    # flange frame = DH frame n; the instrument runs along its z axis
+    lines.append(f'<body name="{name}_flange" pos="{prev_pos}" quat="{prev_quat}">')
+    lines.append(
+        f'<geom name="{name}_shaft" type="capsule" fromto="0 0 0 0 0 {L:.17g}" size="{r_shaft:.6g}" '
+        f'rgba="{SHAFT_RGBA}" group="{GROUP_ROBOT}"/>'
+    )
+    lines.append(
+        f'<geom type="cylinder" size="{0.6 * link_radius_m:.6g} 0.015" pos="0 0 -0.005" '
+        f'rgba="0.25 0.25 0.3 1" group="{GROUP_ROBOT}"/>'
+    )
+    lines.append(f'<site name="{name}_tip" pos="0 0 {L:.17g}" size="{r_shaft:.6g}" rgba="1 0.3 0.1 1"/>')
+    lines.append("</body>")
+    lines.extend(["</body>"] * depth)
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------
+# parametric thorax
+# ---------------------------------------------------------------------------------------
+def rib_positions(ws: Workspace, *, spacing_m: float = 0.014) -> Array:
+    """y of each rib plane (m): the entry points sit midway in one intercostal space."""
+    th = ws.thorax
+    b = float(th.semi_axes[1])
+    y_gap = float(np.mean([e[1] for e in ws.entry_points])) - float(th.center[1])
+    ks = np.arange(-20, 20)
+    ys = y_gap + (ks + 0.5) * spacing_m
+    ys = ys[np.abs(ys) < 0.95 * b]
+    ys = ys[np.argsort(np.abs(ys - y_gap))][: th.rib_count]
+    return np.sort(ys) + float(th.center[1])
+
+
+def _thorax_xml(ws: Workspace, *, port_radius_m: float, n_lat: int = 16, n_lon: int = 32) -> str:
+    th = ws.thorax
+    c = np.asarray(th.center, dtype=float)
+    a, b, cz = (float(x) for x in th.semi_axes)
+    out: list[str] = []
+    # cavity wall: thin boxes tangent to the ellipsoid, outside it, none near an entry point
+    thick = 0.0015
+    for i in range(n_lat):
+        v = -np.pi / 2 + (i + 0.5) * np.pi / n_lat  # latitude about the y (long) axis
+        for k in range(n_lon):
+            u = (k + 0.5) * 2 * np.pi / n_lon
+            # the patient's long axis is y: rings in x-z planes
+            e = np.array([np.cos(v) * np.cos(u), np.sin(v), np.cos(v) * np.sin(u)])
+            p = c + e * np.array([a, b, cz])
+            nrm = _unit((p - c) / np.array([a * a, b * b, cz * cz]))
+            du = np.array([-np.sin(u) * a, 0.0, np.cos(u) * cz]) * np.cos(v)
+            dv = np.array([-np.sin(v) * np.cos(u) * a, np.cos(v) * b, -np.sin(v) * np.sin(u) * cz])
+            hu = 0.5 * np.linalg.norm(du) * 2 * np.pi / n_lon * 1.05 + 2e-4
+            hv = 0.5 * np.linalg.norm(dv) * np.pi / n_lat * 1.05
+            # the port: no tile reaches within port_radius_m of an entry point
+            if min(np.linalg.norm(p - ep) for ep in ws.entry_points) - np.hypot(hu, hv) < port_radius_m:
+                continue
+            quat = _quat_z_to(nrm, du)
+            out.append(
+                f'<geom name="wall_{i}_{k}" type="box" size="{hu:.6g} {hv:.6g} {thick / 2:.6g}" '
+                f'pos="{_f(p + nrm * thick / 2)}" quat="{_f(quat)}" rgba="{WALL_RGBA}" '
+                f'group="{GROUP_ANATOMY}"/>'
+            )
+    # ribs: rings in the planes y = y_k just outside the wall, as chains of capsules
+    rr = float(th.rib_radius_m)
+    for j, y in enumerate(rib_positions(ws)):
+        s = np.sqrt(max(1.0 - ((y - c[1]) / b) ** 2, 0.0))
+        ax, az = a * s, cz * s
+        n_seg = 24
+        angles = np.linspace(0.0, 2 * np.pi, n_seg + 1)
+        pts = [
+            c + np.array([(ax + rr) * np.cos(t), y - c[1], (az + rr) * np.sin(t)]) for t in angles
+        ]
+        for k in range(n_seg):
+            out.append(
+                f'<geom name="rib_{j}_{k}" type="capsule" fromto="{_f(pts[k])} {_f(pts[k + 1])}" '
+                f'size="{rr:.6g}" rgba="{RIB_RGBA}" group="{GROUP_ANATOMY}"/>'
+            )
+    return "\n".join(out)
+
+
+# ---------------------------------------------------------------------------------------
+# user anatomy mesh
+# ---------------------------------------------------------------------------------------
+def _read_obj(p: Path) -> tuple[Array, np.ndarray]:
+    verts: list[list[float]] = []
+    faces: list[list[int]] = []
+    for ln, line in enumerate(p.read_text(errors="replace").splitlines(), 1):
+        parts = line.split()
+        if not parts:
+            continue
+        try:
+            if parts[0] == "v":
+                verts.append([float(x) for x in parts[1:4]])
+            elif parts[0] == "f":
+                idx = [int(x.split("/")[0]) for x in parts[1:]]
+                idx = [i - 1 if i > 0 else len(verts) + i for i in idx]
+                faces.extend([idx[0], idx[k], idx[k + 1]] for k in range(1, len(idx) - 1))
+        except (ValueError, IndexError):
+            raise InputFormatError(str(p), ln, f"not an OBJ vertex or face line: {line.strip()!r}") from None
+    return np.array(verts, dtype=float).reshape(-1, 3), np.array(faces, dtype=np.int64).reshape(-1, 3)
+
+
+def _read_stl(p: Path) -> tuple[Array, np.ndarray]:
+    raw = p.read_bytes()
+    if len(raw) >= 84:
+        n = int(np.frombuffer(raw[80:84], dtype="<u4")[0])
+        if len(raw) == 84 + 50 * n:
+            rec = np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
+            tri = np.frombuffer(raw[84:], dtype=rec, count=n)["v"].astype(float)
+            return tri.reshape(-1, 3), np.arange(3 * n, dtype=np.int64).reshape(-1, 3)
+    text = raw.decode(errors="replace")
+    pts = [
+        [float(x) for x in line.split()[1:4]]
+        for line in text.splitlines()
+        if line.strip().startswith("vertex")
+    ]
+    if not pts or len(pts) % 3:
+        raise InputFormatError(str(p), 1, "neither a binary STL nor an ASCII STL with 3 vertices per facet")
+    return np.array(pts, dtype=float), np.arange(len(pts), dtype=np.int64).reshape(-1, 3)
+
+
+def load_mesh(path: str | Path, *, units: str = "m") -> tuple[Array, np.ndarray]:
+    """Vertices (world frame, m) and triangles (F x 3 indices) of an STL or OBJ file."""
+    p = Path(path)
+    if p.suffix.lower() not in (".stl", ".obj"):
+        raise ConfigError("anatomy_mesh", str(p), "an .stl or .obj file")
+    if not p.is_file():
+        raise ConfigError("anatomy_mesh", str(p), "an existing file")
+    if units not in MESH_UNITS:
+        raise ConfigError("mesh_units", units, f"one of {sorted(MESH_UNITS)}")
+    verts, faces = _read_obj(p) if p.suffix.lower() == ".obj" else _read_stl(p)
+    if len(faces) == 0 or faces.min() < 0 or faces.max() >= len(verts) or not np.isfinite(verts).all():
+        raise ConfigError("anatomy_mesh", str(p), "a mesh with finite vertices and valid triangles")
+    return verts * MESH_UNITS[units], faces
+
+
+def _mesh_xml(
+    path: Path, ws: Workspace, *, units: str, port_radius_m: float, patch_m: float
+) -> tuple[str, str]:
+    """(asset xml, geom xml): the mesh drawn whole, and convex patches for distances."""
+    verts, faces = load_mesh(path, units=units)
+    tri = verts[faces]  # F x 3 x 3
+    # drawn whole, as given (one extra unused-by-faces vertex keeps a flat mesh's hull valid)
+    lift = verts.mean(axis=0) + 1e-5 * _unit(np.cross(tri[0, 1] - tri[0, 0], tri[0, 2] - tri[0, 0]) + 1e-30)
+    face_str = " ".join(map(str, faces.ravel()))
+    assets = [
+        f'<mesh name="anatomy" vertex="{_f(np.vstack((verts, lift)))}" face="{face_str}" inertia="shell"/>'
+    ]
+    geoms = [
+        f'<geom name="anatomy_visual" type="mesh" mesh="anatomy" rgba="{MESH_RGBA}" '
+        f'group="{GROUP_ANATOMY}"/>'
+    ]
+    cen = tri.mean(axis=1)
+    keep = np.ones(len(faces), dtype=bool)
+    for ep in ws.entry_points:
+        keep &= np.linalg.norm(cen - ep, axis=1) >= port_radius_m
+    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    nn = np.linalg.norm(nrm, axis=1)
+    keep &= nn > 1e-16
+    nrm = nrm / np.maximum(nn, 1e-300)[:, None]
+    cells = np.floor(cen / patch_m).astype(np.int64)
+    groups: dict[tuple[int, int, int], list[int]] = {}
+    for fi in np.flatnonzero(keep):
+        groups.setdefault(tuple(cells[fi]), []).append(int(fi))
+    half = 1e-5  # patches get 20 um of thickness so that their convex hull has a volume
+    for g, idx in enumerate(groups.values()):
+        pts = tri[idx].reshape(-1, 3)
+        ofs = np.repeat(nrm[idx], 3, axis=0) * half
+        cloud = np.unique(np.round(np.vstack((pts + ofs, pts - ofs)), 12), axis=0)
+        assets.append(f'<mesh name="patch_{g}" vertex="{_f(cloud)}" inertia="shell"/>')
+        geoms.append(
+            f'<geom name="patch_{g}" type="mesh" mesh="patch_{g}" rgba="1 0 0 0.2" '
+            f'group="{GROUP_COLLISION_ONLY}"/>'
+        )
+    if not groups:
+        raise ConfigError("anatomy_mesh", str(path), "a mesh with faces away from the entry points")
+    return "\n".join(assets), "\n".join(geoms)
+
+
+# ---------------------------------------------------------------------------------------
+# the model
+# ---------------------------------------------------------------------------------------
+def build_mjcf(
+    ws: Workspace,
+    *,
+    anatomy_mesh: str | Path | None = None,
+    mesh_units: str = "m",
+    entry_radius_m: float = 0.0025,
+    port_radius_m: float = 0.006,
+    patch_m: float = 0.008,
+    link_radius_m: float = 0.035,
+) -> str:
+    """MJCF of both arms, the anatomy and the entry spheres (see the module docstring)."""
+    for fname, v in (("entry_radius_m", entry_radius_m), ("port_radius_m", port_radius_m),
+                     ("patch_m", patch_m), ("link_radius_m", link_radius_m)):
+        if not (np.isfinite(v) and 0 < v < 0.2):
+            raise ConfigError(fname, v, "a length from 0 to 0.2 m")
+    assets = ""
+    if anatomy_mesh is None:
+        anatomy = _thorax_xml(ws, port_radius_m=port_radius_m)
+    else:
+        assets, anatomy = _mesh_xml(
+            Path(anatomy_mesh), ws, units=mesh_units, port_radius_m=port_radius_m, patch_m=patch_m
+        )
+    entries = "\n".join(
+        f'<geom name="entry_{i + 1}" type="sphere" size="{entry_radius_m:.6g}" pos="{_f(ep)}" '
+        f'rgba="{ENTRY_RGBA}" group="{GROUP_ENTRY}"/>'
+        for i, ep in enumerate(ws.entry_points)
+    )
+    arms = "\n".join(_arm_xml(ws, i, link_radius_m=link_radius_m) for i in range(2))
+    return f"""<mujoco model="vfkit_infant_thorax">
+<compiler angle="radian" autolimits="true"/>
+<option gravity="0 0 0"/>
+<visual>
+  <global offwidth="1280" offheight="960"/>
+  <quality shadowsize="2048"/>
+  <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5"/>
+</visual>
+<default><geom contype="0" conaffinity="0"/></default>
+<asset>
+  <texture name="grid" type="2d" builtin="checker" rgb1="0.22 0.24 0.28" rgb2="0.18 0.2 0.23"
+    width="256" height="256"/>
+  <material name="floor" texture="grid" texrepeat="8 8"/>
+{assets}
+</asset>
+<worldbody>
+<light pos="0 0 1.5" dir="0 0 -1" diffuse="0.6 0.6 0.6"/>
+<light pos="0.5 -0.8 1.0" dir="-0.4 0.6 -0.7" diffuse="0.4 0.4 0.4"/>
+<geom name="floor" type="plane" size="1.2 1.2 0.01" pos="0 0 -0.4" material="floor" group="{GROUP_ROBOT}"/>
+<camera name="overview" pos="0.0 -1.35 0.75" xyaxes="1 0 0 0 0.48 0.88" fovy="45"/>
+{arms}
+{anatomy}
+{entries}
+</worldbody>
+</mujoco>
+"""
+
+
+class AnatomyDistance(NamedTuple):
+    """Per instrument: smallest signed distance to the anatomy (m, surface to surface;
+    negative = penetration), the anatomy geom's name and the closest points (2 x 3)."""
+
+    distance_m: Array  # (2,)
+    geom: tuple[str, str]
+    fromto: Array  # (2, 6): instrument point, anatomy point
+    collision: bool
+
+
+@dataclass
+class Scene:
+    """A compiled MuJoCo model of a workspace, with q -> kinematics and distance queries."""
+
+    workspace: Workspace
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    xml: str
+
+    @classmethod
+    def build(cls, ws: Workspace, **kwargs: object) -> Scene:
+        xml = build_mjcf(ws, **kwargs)  # type: ignore[arg-type]
+        try:
+            model = mujoco.MjModel.from_xml_string(xml)
+        except ValueError as exc:
+            raise KinematicsError(f"scene: MuJoCo could not compile the generated model ({exc})") from None
+        scene = cls(ws, model, mujoco.MjData(model), xml)
+        scene._setup()
+        return scene
+
+    def _setup(self) -> None:
+        m = self.model
+        if m.nq != 12:
+            raise KinematicsError(f"scene: expected 12 joints, the model has {m.nq}")
+        self.tip_sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{n}_tip") for n in ARM_NAMES]
+        self.shaft_geoms = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{n}_shaft") for n in ARM_NAMES]
+        names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or "" for g in range(m.ngeom)]
+        self.geom_names = names
+        self.anatomy_geoms = np.array(
+            [g for g, n in enumerate(names) if n.startswith(("wall_", "rib_", "patch_"))], dtype=np.int64
+        )
+        self.set_q(self.workspace.q0)
+        self._anat_center = self.data.geom_xpos[self.anatomy_geoms].copy()
+        self._anat_rbound = m.geom_rbound[self.anatomy_geoms].copy()
+        self._shaft_radius = np.array([0.5 * r.instrument.diameter_m for r in self.workspace.robots])
+        self._fromto = np.zeros(6)
+
+    def set_q(self, q: Array) -> None:
+        """Joint positions (12,) -> MuJoCo kinematics (mj_kinematics, no dynamics)."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (12,):
+            raise ConfigError("q", q.shape, "an array of shape (12,)")
+        self.data.qpos[:] = q
+        mujoco.mj_kinematics(self.model, self.data)
+
+    def tooltips(self, q: Array | None = None) -> Array:
+        """Tooltip positions (2 x 3, m) from MuJoCo's sites."""
+        if q is not None:
+            self.set_q(q)
+        return np.array([self.data.site_xpos[s] for s in self.tip_sites])
+
+    def anatomy_distances(self, q: Array | None = None, *, distmax_m: float = 0.05) -> AnatomyDistance:
+        """Smallest instrument-anatomy distance per instrument (mj_geomDistance).
+
+        Broad phase: a lower bound |shaft segment - geom centre| - rbound - shaft radius for
+        every anatomy geom; then exact distances in increasing order of that bound until the
+        bound exceeds the best distance found. Distances above ``distmax_m`` are reported as
+        ``distmax_m``.
+        """
+        if q is not None:
+            self.set_q(q)
+        m, d = self.model, self.data
+        dist = np.full(2, distmax_m)
+        geoms = ["", ""]
+        fromto = np.zeros((2, 6))
+        for i, g_shaft in enumerate(self.shaft_geoms):
+            a = d.geom_xpos[g_shaft]
+            R = d.geom_xmat[g_shaft].reshape(3, 3)
+            half = m.geom_size[g_shaft, 1]
+            p0, p1 = a - half * R[:, 2], a + half * R[:, 2]
+            seg = p1 - p0
+            s = np.clip((self._anat_center - p0) @ seg / (seg @ seg), 0.0, 1.0)
+            lb = (
+                np.linalg.norm(self._anat_center - (p0 + s[:, None] * seg), axis=1)
+                - self._anat_rbound
+                - self._shaft_radius[i]
+            )
+            order = np.argsort(lb)
+            for k in order:
+                if lb[k] >= dist[i]:
+                    break
+                g = int(self.anatomy_geoms[k])
+                val = mujoco.mj_geomDistance(m, d, g_shaft, g, float(dist[i]), self._fromto)
+                if val < dist[i]:
+                    dist[i] = val
+                    geoms[i] = self.geom_names[g]
+                    fromto[i] = self._fromto
+        return AnatomyDistance(dist, (geoms[0], geoms[1]), fromto, bool(np.any(dist < 0.0)))
+
+
+def build_scene(ws: Workspace, **kwargs: object) -> Scene:
+    """``Scene.build``: see ``build_mjcf`` for the options."""
+    return Scene.build(ws, **kwargs)
