@@ -9,6 +9,7 @@ squared-distance rows whose norms are about 1e-3 (REFERENCE.md section 10).
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -111,6 +112,15 @@ class Controller:
             raise ConfigError("constraints", labels, "distinct row labels")
         self.labels = tuple(labels)
         self.m = len(labels)
+        # terms whose (H, f) never change (damping) are summed once here
+        self._H_const = np.zeros((self.n, self.n))
+        f_const = np.zeros(self.n)
+        self._varying = []
+        for term in self.objectives:
+            if getattr(term, "constant", False):
+                term.add(self._H_const, f_const, (), (), 0.0)
+            else:
+                self._varying.append(term)
         self.primal_tol = float(primal_tol)
         self.active_tol = float(active_tol)
         self._W = np.zeros((self.m, self.n))
@@ -126,19 +136,23 @@ class Controller:
 
     # -- assembly ---------------------------------------------------------------------
     def states(self, q: Array) -> tuple[RobotState, ...]:
+        """Each arm's RobotState at q (all 12 joints); q must be finite."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.n,):
+            raise ConfigError("q", q.shape, f"an array of shape ({self.n},)")
         out = []
         i = 0
         for r in self.robots:
-            out.append(r.state(q[i : i + r.n]))
+            out.append(r.state_unchecked(q[i : i + r.n]))
             i += r.n
         return tuple(out)
 
     def _fill(
         self, states: Sequence[RobotState], t: float, targets: Sequence[Pose]
     ) -> tuple[Array, Array]:
-        H = np.zeros((self.n, self.n))
+        H = self._H_const.copy()
         f = np.zeros(self.n)
-        for term in self.objectives:
+        for term in self._varying:
             term.add(H, f, states, targets, t)
         W, w = self._W, self._w
         W.fill(0.0)
@@ -154,16 +168,24 @@ class Controller:
         return QP(H, f, self._W.copy(), self._w.copy(), lb, ub, self.labels, self.joint_limits.labels)
 
     def validate_inputs(self, q: Array, t: float, targets: Sequence[Pose]) -> None:
-        _check_finite("q", q)
-        _check_finite("t", t)
+        """Refuse NaN/inf (NonFiniteInputError) and non-unit target quaternions (ConfigError)."""
         if len(targets) != len(self.robots):
             raise ConfigError("targets", len(targets), f"one Pose per arm ({len(self.robots)})")
+        # fast path: one sum is finite iff every term is (a NaN or inf propagates)
+        parts = [q]
+        for p in targets:
+            parts.append(p.t)
+            parts.append(p.r)
+        if not math.isfinite(float(np.concatenate(parts).sum()) + float(t)):
+            _check_finite("q", q)
+            _check_finite("t", t)
+            for i, p in enumerate(targets):
+                _check_finite(f"targets[{i}].t", p.t)
+                _check_finite(f"targets[{i}].r", p.r)
         for i, p in enumerate(targets):
-            _check_finite(f"targets[{i}].t", p.t)
-            _check_finite(f"targets[{i}].r", p.r)
-            nr = float(np.linalg.norm(p.r))
-            if abs(nr - 1.0) > 1e-6:
-                raise ConfigError(f"targets[{i}].r", np.asarray(p.r).tolist(), "a unit quaternion")
+            r0, r1, r2, r3 = np.asarray(p.r, dtype=float).tolist()
+            if abs(r0 * r0 + r1 * r1 + r2 * r2 + r3 * r3 - 1.0) > 2e-6:
+                raise ConfigError(f"targets[{i}].r", [r0, r1, r2, r3], "a unit quaternion (w, x, y, z)")
 
     # -- solve ------------------------------------------------------------------------
     def step(self, q: Array, t: float, targets: Sequence[Pose]) -> ControlResult:
@@ -178,9 +200,8 @@ class Controller:
         H, f = self._fill(states, t, targets)
         lb, ub = self.joint_limits.bounds(q)
         W, w = self._W, self._w
-        norms = np.sqrt(np.einsum("ij,ij->i", W, W))
-        scale = 1.0 / np.maximum(norms, _ROW_NORM_FLOOR)
-        scale[norms < _ROW_NORM_FLOOR] = 1.0
+        # unit-norm rows; a (near-)zero row keeps its sign through the floor
+        scale = 1.0 / np.maximum(np.sqrt((W * W).sum(axis=1)), _ROW_NORM_FLOOR)
         A = W * scale[:, None]
         bu = self._bupper
         bu[: self.n] = ub

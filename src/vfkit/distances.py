@@ -17,6 +17,7 @@ from typing import NamedTuple
 import numpy as np
 
 from vfkit.quat import Array
+from vfkit.robots import RobotState
 
 #: Below this value of |l1 x l2|^2 (sin^2 of the angle) two lines are treated as parallel.
 #: 1e-12 = (1e-6 rad)^2: the non-parallel Jacobian's 1/sin factor stays under 1e6.
@@ -52,22 +53,48 @@ def point_to_line(
     l_dot: Array = _ZERO3,
     m_dot: Array = _ZERO3,
 ) -> tuple[float, Array, float]:
-    """Robot point t to line (l, m): D = ||t x l - m||^2 ([VFI] Eq. 32)."""
-    e = _cross(t, l) - m
-    # d(t x l)/dq = -[l]x J_t, so J = 2 e^T (-[l]x) J_t = 2 (l x e)^T J_t ... sign checked by FD
-    J = 2.0 * (_cross(l, e) @ J_t)
-    zeta = 2.0 * float(e @ (_cross(t, l_dot) - m_dot))
-    return float(e @ e), J, zeta
+    """Robot point t to line (l, m): D = ||t x l - m||^2 ([VFI] Eq. 32).
+
+    d(t x l)/dq = -[l]x J_t, so J = 2 e^T (-[l]x) J_t = 2 (l x e)^T J_t with e = t x l - m.
+    """
+    tx, ty, tz = t.tolist()
+    lx, ly, lz = l.tolist()
+    mx, my, mz = m.tolist()
+    ex = ty * lz - tz * ly - mx
+    ey = tz * lx - tx * lz - my
+    ez = tx * ly - ty * lx - mz
+    g = np.array((ly * ez - lz * ey, lz * ex - lx * ez, lx * ey - ly * ex))
+    J = 2.0 * (g @ J_t)
+    if l_dot is _ZERO3 and m_dot is _ZERO3:
+        zeta = 0.0
+    else:
+        v = _cross(t, l_dot) - m_dot
+        zeta = 2.0 * float(v[0] * ex + v[1] * ey + v[2] * ez)
+    return ex * ex + ey * ey + ez * ez, J, zeta
 
 
 def line_to_point(
     l: Array, m: Array, J_l: Array, J_m: Array, p: Array, p_dot: Array = _ZERO3
 ) -> tuple[float, Array, float]:
-    """Robot line (l, m) to point p: D = ||p x l - m||^2 ([VFI] Eq. 34)."""
-    e = _cross(p, l) - m
-    J = 2.0 * (e @ (_cross_rows(p, J_l) - J_m))
-    zeta = 2.0 * float(e @ _cross(p_dot, l))
-    return float(e @ e), J, zeta
+    """Robot line (l, m) to point p: D = ||p x l - m||^2 ([VFI] Eq. 34).
+
+    J = 2 e^T ([p]x J_l - J_m) = 2 ((e x p)^T J_l - e^T J_m), e = p x l - m.
+    """
+    px, py, pz = p.tolist()
+    lx, ly, lz = l.tolist()
+    mx, my, mz = m.tolist()
+    ex = py * lz - pz * ly - mx
+    ey = pz * lx - px * lz - my
+    ez = px * ly - py * lx - mz
+    # e^T [p]x = (e x p)^T ... since e.(p x v) = v.(e x p)
+    a = np.array((ey * pz - ez * py, ez * px - ex * pz, ex * py - ey * px))
+    J = 2.0 * (a @ J_l - np.array((ex, ey, ez)) @ J_m)
+    if p_dot is _ZERO3:
+        zeta = 0.0
+    else:
+        v = _cross(p_dot, l)
+        zeta = 2.0 * float(v[0] * ex + v[1] * ey + v[2] * ez)
+    return ex * ex + ey * ey + ez * ez, J, zeta
 
 
 def plane_to_point(
@@ -143,14 +170,18 @@ _SEG_EPS = 1e-18
 
 def closest_parameters(a1: Array, b1: Array, a2: Array, b2: Array) -> tuple[float, float]:
     """Parameters s, u in [0, 1] of the closest points a1 + s(b1-a1), a2 + u(b2-a2)."""
-    d1 = b1 - a1
-    d2 = b2 - a2
-    r = a1 - a2
-    a = float(d1 @ d1)
-    e = float(d2 @ d2)
-    f = float(d2 @ r)
-    c = float(d1 @ r)
-    b = float(d1 @ d2)
+    a1x, a1y, a1z = a1.tolist()
+    b1x, b1y, b1z = b1.tolist()
+    a2x, a2y, a2z = a2.tolist()
+    b2x, b2y, b2z = b2.tolist()
+    d1x, d1y, d1z = b1x - a1x, b1y - a1y, b1z - a1z
+    d2x, d2y, d2z = b2x - a2x, b2y - a2y, b2z - a2z
+    rx, ry, rz = a1x - a2x, a1y - a2y, a1z - a2z
+    a = d1x * d1x + d1y * d1y + d1z * d1z
+    e = d2x * d2x + d2y * d2y + d2z * d2z
+    f = d2x * rx + d2y * ry + d2z * rz
+    c = d1x * rx + d1y * ry + d1z * rz
+    b = d1x * d2x + d1y * d2y + d1z * d2z
     denom = a * e - b * b
     # near-parallel: any s gives a closest pair; keep s = 0 as a stable choice
     s = min(max((b * f - c * e) / denom, 0.0), 1.0) if denom > _SEG_EPS * a * e else 0.0
@@ -178,6 +209,48 @@ def segment_to_segment(
     c1 = a1 + s * (b1 - a1)
     c2 = a2 + u * (b2 - a2)
     e = c1 - c2
-    J1 = 2.0 * (e @ ((1.0 - s) * J_a1 + s * J_b1))
-    J2 = -2.0 * (e @ ((1.0 - u) * J_a2 + u * J_b2))
+    e2 = 2.0 * e
+    J1 = (1.0 - s) * (e2 @ J_a1) + s * (e2 @ J_b1)
+    J2 = -((1.0 - u) * (e2 @ J_a2) + u * (e2 @ J_b2))
     return SegmentDistance(float(e @ e), J1, J2, s, u, c1, c2)
+
+
+# -- shared pair geometry (computed once per step, used by several rows and terms) --------
+_pair_cache: tuple[object, object, object] = (None, None, None)
+_plane_cache: tuple[object, object, object] = (None, None, None)
+
+
+def shaft_line_to_tooltip(s1: RobotState, s2: RobotState) -> tuple[float, Array, Array]:
+    """Squared distance from R1's shaft line to R2's tooltip, with the q1 and q2 blocks.
+
+    Used by the LVF cylinder row and the TGC term of the same step: the result is cached
+    on the identity of the two (immutable) states.
+    """
+    global _pair_cache
+    c = _pair_cache
+    if c[0] is s1 and c[1] is s2:
+        return c[2]  # type: ignore[return-value]
+    D, J1, _ = line_to_point(s1.l, s1.m, s1.J_l, s1.J_m, s2.t)
+    _, J2, _ = point_to_line(s2.t, s2.J_t, s1.l, s1.m)
+    out = (D, J1, J2)
+    _pair_cache = (s1, s2, out)
+    return out
+
+
+def tooltip_offset_along_shaft(s1: RobotState, s2: RobotState) -> tuple[float, Array, Array]:
+    """s = <t2 - t1, l1>, R2's tooltip offset along R1's shaft from R1's tooltip (m).
+
+    Plane-to-point distance ([VFI] Eq. 55-56) for the plane of normal l1 through t1 (q1
+    block) and point-to-plane ([VFI] Eq. 59) for t2 (q2 block); cached like the above.
+    """
+    global _plane_cache
+    c = _plane_cache
+    if c[0] is s1 and c[1] is s2:
+        return c[2]  # type: ignore[return-value]
+    n = s1.l
+    dt = s2.t - s1.t
+    J1 = dt @ s1.J_l - n @ s1.J_t  # = t2^T J_n - J_d with d = <t1, n>
+    J2 = n @ s2.J_t
+    out = (float(dt @ n), J1, J2)
+    _plane_cache = (s1, s2, out)
+    return out

@@ -60,16 +60,21 @@ def _operator_pattern() -> tuple[Array, Array]:
         nz = B != 0
         idx[nz] = k
         sign[nz] = B[nz]
-    return idx, sign
+    # fold the input permutation [J_d; C4 J_r] into the operator: M_folded @ J
+    perm = np.array([4, 5, 6, 7, 0, 1, 2, 3])
+    colsign = np.array([1.0, 1.0, 1.0, 1.0, 1.0, -1.0, -1.0, -1.0])
+    idx_f = np.zeros_like(idx)
+    sign_f = np.zeros_like(sign)
+    idx_f[:, perm] = idx
+    sign_f[:, perm] = sign * colsign[None, :]
+    return idx_f, sign_f
 
 
 _C4D = np.array([1.0, -1.0, -1.0, -1.0])
 _IDX8, _SIGN8 = _operator_pattern()
-_PERM8 = np.array([4, 5, 6, 7, 0, 1, 2, 3])
-_COLSIGN8 = np.array([1.0, 1.0, 1.0, 1.0, 1.0, -1.0, -1.0, -1.0])[:, None]
-_SK_IDX = np.array([[0, 2, 1], [2, 0, 0], [1, 0, 0]])
-_SK_SIGN = np.array([[0.0, -1.0, 1.0], [1.0, 0.0, -1.0], [-1.0, 1.0, 0.0]])
-_SK_SIGN_T = _SK_SIGN.T.copy()
+#: only the rows of vec3(J_t) and vec3(J_w)
+_IDX6 = _IDX8[[1, 2, 3, 5, 6, 7]].copy()
+_SIGN6 = _SIGN8[[1, 2, 3, 5, 6, 7]].copy()
 
 
 @dataclass(frozen=True)
@@ -157,27 +162,72 @@ class Robot:
         q = np.asarray(q, dtype=float)
         if q.shape != (self.n,):
             raise ConfigError(f"{self.name}.q", q.shape, f"an array of shape ({self.n},)")
-        if not np.all(np.isfinite(q)):
+        if not np.isfinite(q).all():
             raise NonFiniteInputError(f"{self.name}.q", q.tolist())
-        x8 = self._kin.fkm(q).vec8()
-        J = self._kin.pose_jacobian(q)
-        r = x8[:4]
-        # One 8 x 8 operator M(x) gives [vec4(J_t); vec4(J_w)] from [J_d; C4 J_r]:
+        return self.state_unchecked(q)
+
+    def state_unchecked(self, q: Array) -> RobotState:
+        """``state`` without input checks, for callers that validated q already."""
+        kin = self._kin
+        x8 = kin.fkm(q).vec8()
+        J = kin.pose_jacobian(q)
+        # One 8 x 8 operator M(x) gives [vec4(J_t); vec4(J_w)] = M J, folding
         # J_t = 2 H-(r*) J_d + 2 H+(d) C4 J_r and J_w = 2 H-(r*) J_r (REFERENCE.md 2).
-        M = x8[_IDX8] * _SIGN8
-        JJ = M @ (J[_PERM8] * _COLSIGN8)
-        J_t = JJ[1:4]
-        J_w = JJ[5:8]
-        t = (M[:4, 4:] @ (r * _C4D))[1:]  # t = 2 d r*
-        w, xq, yq, zq = r
-        l = np.array([2 * (xq * zq + w * yq), 2 * (yq * zq - w * xq), 1 - 2 * (xq * xq + yq * yq)])
-        SlT = l[_SK_IDX] * _SK_SIGN_T  # -[l]x
-        St = t[_SK_IDX] * _SK_SIGN  # [t]x
-        J_l = SlT @ J_w  # omega x l
-        m = St @ l
-        J_m = SlT @ J_t + St @ J_l
+        G = (x8[_IDX6] * _SIGN6) @ J  # [J_t; J_w] (6 x n)
+        w, xq, yq, zq, d0, d1, d2, d3 = x8.tolist()
+        # t = 2 D(x) P(x)^*,  l = r k r^*
+        tx = 2.0 * (-d0 * xq + d1 * w - d2 * zq + d3 * yq)
+        ty = 2.0 * (-d0 * yq + d1 * zq + d2 * w - d3 * xq)
+        tz = 2.0 * (-d0 * zq - d1 * yq + d2 * xq + d3 * w)
+        lx = 2.0 * (xq * zq + w * yq)
+        ly = 2.0 * (yq * zq - w * xq)
+        lz = 1.0 - 2.0 * (xq * xq + yq * yq)
         L = self.instrument.length_m
-        return RobotState(q, x8, J, r, J[:4], t, J_t, J_w, l, J_l, m, J_m, t - L * l, J_t - L * J_l)
+        # With A = -[l]x and T = [t]x: J_l = A J_w (omega x l), J_m = A J_t + T A J_w
+        # (d(t x l) = dt x l + t x dl), J_shaft_start = J_t - L J_l. One 15 x 6 operator:
+        # rows [J_t; J_w; J_l; J_m; J_shaft_start] = B @ [J_t; J_w].
+        tl = tx * lx + ty * ly + tz * lz
+        TA = (  # [t]x (-[l]x) = (t.l) I - l t^T
+            (tl - lx * tx, -lx * ty, -lx * tz),
+            (-ly * tx, tl - ly * ty, -ly * tz),
+            (-lz * tx, -lz * ty, tl - lz * tz),
+        )
+        B = np.array(
+            (
+                (1.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+                (0.0, 1.0, 0.0, 0.0, 0.0, 0.0),
+                (0.0, 0.0, 1.0, 0.0, 0.0, 0.0),
+                (0.0, 0.0, 0.0, 1.0, 0.0, 0.0),
+                (0.0, 0.0, 0.0, 0.0, 1.0, 0.0),
+                (0.0, 0.0, 0.0, 0.0, 0.0, 1.0),
+                (0.0, 0.0, 0.0, 0.0, lz, -ly),
+                (0.0, 0.0, 0.0, -lz, 0.0, lx),
+                (0.0, 0.0, 0.0, ly, -lx, 0.0),
+                (0.0, lz, -ly) + TA[0],
+                (-lz, 0.0, lx) + TA[1],
+                (ly, -lx, 0.0) + TA[2],
+                (1.0, 0.0, 0.0, 0.0, -L * lz, L * ly),
+                (0.0, 1.0, 0.0, L * lz, 0.0, -L * lx),
+                (0.0, 0.0, 1.0, -L * ly, L * lx, 0.0),
+            )
+        )
+        K = B @ G
+        return RobotState(
+            q,
+            x8,
+            J,
+            x8[:4],
+            J[:4],
+            np.array((tx, ty, tz)),
+            K[0:3],
+            K[3:6],
+            np.array((lx, ly, lz)),
+            K[6:9],
+            np.array((ty * lz - tz * ly, tz * lx - tx * lz, tx * ly - ty * lx)),
+            K[9:12],
+            np.array((tx - L * lx, ty - L * ly, tz - L * lz)),
+            K[12:15],
+        )
 
     def joint_positions(self, q: Array) -> Array:
         """World positions of the base, each joint frame and the tooltip, (n + 2) x 3."""

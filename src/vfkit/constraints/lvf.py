@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from vfkit.constraints.base import Blocks, VFIConstraint, Zone
-from vfkit.distances import line_to_point, plane_to_point, point_to_line, point_to_plane
+from vfkit.distances import shaft_line_to_tooltip, tooltip_offset_along_shaft
 from vfkit.robots import RobotState
 
 
@@ -23,9 +23,7 @@ class LVFCylinder(VFIConstraint):
         )
 
     def distance(self, states: Sequence[RobotState], t: float) -> tuple[float, Blocks, float]:
-        s1, s2 = states[0], states[1]
-        D, J1, _ = line_to_point(s1.l, s1.m, s1.J_l, s1.J_m, s2.t)
-        _, J2, _ = point_to_line(s2.t, s2.J_t, s1.l, s1.m)
+        D, J1, J2 = shaft_line_to_tooltip(states[0], states[1])
         return D, ((0, J1), (1, J2)), 0.0
 
 
@@ -42,10 +40,5 @@ class LVFPlane(VFIConstraint):
         self.side = side
 
     def distance(self, states: Sequence[RobotState], t: float) -> tuple[float, Blocks, float]:
-        s1, s2 = states[0], states[1]
-        n = s1.l
-        d = float(s1.t @ n)
-        J_d = n @ s1.J_t + s1.t @ s1.J_l  # d<t1, l1>/dq1
-        D, J1, _ = plane_to_point(n, d, s1.J_l, J_d, s2.t)
-        _, J2, _ = point_to_plane(s2.t, s2.J_t, n, d)
+        D, J1, J2 = tooltip_offset_along_shaft(states[0], states[1])
         return D, ((0, J1), (1, J2)), 0.0

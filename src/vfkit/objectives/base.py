@@ -50,23 +50,29 @@ class PoseTracking(ObjectiveTerm):
         self.alpha = float(alpha)
         self.eta = float(eta)
         self.cols = slice(6 * arm, 6 * arm + 6)
+        wt = self.weight * self.alpha
+        wr = self.weight * (1.0 - self.alpha)
+        self._w = np.array([wt, wt, wt, wr, wr, wr, wr])[:, None]
 
     def add(
         self, H: Array, f: Array, states: Sequence[RobotState], targets: Sequence[Pose], t: float
     ) -> None:
         s = states[self.arm]
         target = targets[self.arm]
-        wt = self.weight * self.alpha
-        wr = self.weight * (1.0 - self.alpha)
-        et = self.eta * (s.t - target.t)
-        er = self.eta * switching_rotation_error(s.r, target.r)
-        Jt, Jr = s.J_t, s.J_r
-        H[self.cols, self.cols] += wt * (Jt.T @ Jt) + wr * (Jr.T @ Jr)
-        f[self.cols] += wt * (et @ Jt) + wr * (er @ Jr)
+        A = np.concatenate((s.J_t, s.J_r))  # 7 x n
+        b = np.concatenate((s.t - target.t, switching_rotation_error(s.r, target.r)))
+        WA = A * self._w
+        H[self.cols, self.cols] += A.T @ WA
+        f[self.cols] += (self.eta * b) @ WA
 
 
 class Damping(ObjectiveTerm):
-    """f_Lambda = ||Lambda q_dot||^2 with Lambda = lam I, times ``weight``, over ``arms``."""
+    """f_Lambda = ||Lambda q_dot||^2 with Lambda = lam I, times ``weight``, over ``arms``.
+
+    Constant: the controller adds it into H once, not every step.
+    """
+
+    constant = True
 
     def __init__(self, *, arms: Sequence[int], weight: float, lam: float) -> None:
         self.weight = float(weight)
@@ -77,3 +83,20 @@ class Damping(ObjectiveTerm):
         self, H: Array, f: Array, states: Sequence[RobotState], targets: Sequence[Pose], t: float
     ) -> None:
         H[self.idx, self.idx] += self.weight * self.lam * self.lam
+
+
+class JointTracking(ObjectiveTerm):
+    """||q_dot + eta (q - q_d)||^2 over all joints, times ``weight`` (joint-space target)."""
+
+    def __init__(self, *, q_target: Array, weight: float, eta: float) -> None:
+        self.q_target = np.asarray(q_target, dtype=float)
+        self.weight = float(weight)
+        self.eta = float(eta)
+
+    def add(
+        self, H: Array, f: Array, states: Sequence[RobotState], targets: Sequence[Pose], t: float
+    ) -> None:
+        q = np.concatenate([s.q for s in states])
+        n = q.shape[0]
+        H[:n, :n] += self.weight * np.eye(n)
+        f[:n] += self.weight * self.eta * (q - self.q_target)

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from vfkit.distances import line_to_point, point_to_line
+import numpy as np
+
+from vfkit.distances import shaft_line_to_tooltip
 from vfkit.objectives.base import ObjectiveTerm, Pose
 from vfkit.quat import Array
 from vfkit.robots import RobotState
@@ -23,19 +25,18 @@ class GuidanceCylinder(ObjectiveTerm):
 
     def error(self, states: Sequence[RobotState]) -> float:
         """D_{l_z1,t2} - r_guide^2 (m^2)."""
-        s1, s2 = states[0], states[1]
-        D, _, _ = line_to_point(s1.l, s1.m, s1.J_l, s1.J_m, s2.t)
+        D, _, _ = shaft_line_to_tooltip(states[0], states[1])
         return D - self.r_guide_m**2
 
     def add(
         self, H: Array, f: Array, states: Sequence[RobotState], targets: Sequence[Pose], t: float
     ) -> None:
-        s1, s2 = states[0], states[1]
-        D, J1, _ = line_to_point(s1.l, s1.m, s1.J_l, s1.J_m, s2.t)
-        _, J2, _ = point_to_line(s2.t, s2.J_t, s1.l, s1.m)
+        D, J1, J2 = shaft_line_to_tooltip(states[0], states[1])
         b = self.eta_guide * (D - self.r_guide_m**2)
         w = self.weight
-        H[:6, :6] += w * (J1[:, None] * J1[None, :])
-        H[6:, 6:] += w * (J2[:, None] * J2[None, :])
-        f[:6] += (w * b) * J1
-        f[6:] += (w * b) * J2
+        # G_1 and G_2 act on separate blocks: H += w [J1 0; 0 J2]^T [J1 0; 0 J2]
+        Jd = np.zeros((2, 12))
+        Jd[0, :6] = J1
+        Jd[1, 6:] = J2
+        H += w * (Jd.T @ Jd)
+        f += (w * b) * (Jd[0] + Jd[1])
