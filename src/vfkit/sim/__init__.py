@@ -1,0 +1,1 @@
+"""Simulation: simulated operators, the fixed-step teleoperation loop, trial metrics."""

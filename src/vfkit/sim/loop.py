@@ -1,0 +1,265 @@
+"""The fixed-step teleoperation loop (DESIGN.md "one control step").
+
+Each step (dt = 1 ms by default):
+  operator (hands) -> masters -> relative mapping -> controller QP -> Euler integration
+  -> Cartesian impedance force feedback (applied to the masters at the next step).
+The force of step k is computed from the slave state of step k and acts on the hands at
+step k + 1 (one sample of device latency).
+
+Every trial writes its time series to ``<log>.npz`` (and ``<log>.json`` with the set-up);
+the file is written in a ``finally`` block, so a failing run keeps what it logged.
+Completion: the accumulated angle of R2's tooltip about R1's shaft reaches 4 pi (two
+loops), or the timeout.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vfkit.fixtures import Preset, make_controller
+from vfkit.objectives import Pose
+from vfkit.quat import Array
+from vfkit.sim.operators import OperatorProfile, SimulatedOperator, View
+from vfkit.teleop.feedback import ForceFeedback
+from vfkit.teleop.master import CameraFrame, MasterDevice, RelativeMapping, default_camera
+from vfkit.workspace import Workspace, build_workspace
+
+#: log columns (SI); the npz holds one array per name
+LOG_FIELDS = (
+    "t", "tip1", "tip2", "l1", "l2", "target1", "target2", "master1", "master2",
+    "force1", "force2", "angle", "status", "active",
+)
+
+
+@dataclass
+class TrialSpec:
+    """One trial to run. ``seed`` fixes every random draw of the operator."""
+
+    preset: Preset
+    profile: OperatorProfile | None
+    seed: int
+    trial: int = 0
+    practice_index: int = 0
+    dt: float = 1e-3
+    timeout_s: float | None = None
+    log_path: str | None = None
+
+
+class TrialLog:
+    """Preallocated per-step arrays, saved to npz (also on failure)."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.k = 0
+        self.t = np.zeros(n)
+        self.v3 = {k: np.zeros((n, 3)) for k in LOG_FIELDS if k not in ("t", "angle", "status", "active")}
+        self.angle = np.zeros(n)
+        self.status = np.zeros(n, dtype=np.int8)
+        self.active = np.zeros(n, dtype=np.int64)
+
+    def record(self, t: float, angle: float, status: int, active: int, **vectors: Array) -> None:
+        k = self.k
+        self.t[k] = t
+        self.angle[k] = angle
+        self.status[k] = status
+        self.active[k] = active
+        for name, v in vectors.items():
+            self.v3[name][k] = v
+        self.k += 1
+
+    def arrays(self) -> dict[str, Array]:
+        k = self.k
+        out = {"t": self.t[:k], "angle": self.angle[:k], "status": self.status[:k], "active": self.active[:k]}
+        out.update({name: a[:k] for name, a in self.v3.items()})
+        return out
+
+    def save(self, path: str | Path, meta: dict[str, Any]) -> None:
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(p.with_suffix(".npz"), **self.arrays())
+        p.with_suffix(".json").write_text(json.dumps(meta, indent=1, default=str))
+
+
+def angle_basis(l1: Array, ref: Array) -> tuple[Array, Array]:
+    u = ref - (ref @ l1) * l1
+    u = u / np.linalg.norm(u)
+    return u, np.cross(l1, u)
+
+
+class AngleTracker:
+    """Accumulated angle of R2's tooltip about R1's shaft line (rad, unwrapped)."""
+
+    def __init__(self, ref: Array) -> None:
+        self.ref = np.asarray(ref, dtype=float)
+        self.prev: float | None = None
+        self.total = 0.0
+
+    def update(self, t1: Array, l1: Array, t2: Array) -> float:
+        u, v = angle_basis(l1, self.ref)
+        d = t2 - t1
+        a = float(np.arctan2(d @ v, d @ u))
+        if self.prev is not None:
+            da = a - self.prev
+            da = (da + np.pi) % (2 * np.pi) - np.pi
+            self.total += da
+        self.prev = a
+        return self.total
+
+
+class Teleop:
+    """Masters, mappings and force feedback of one two-arm set-up."""
+
+    def __init__(self, *, ws: Workspace, preset: Preset, ctrl: Any, camera: CameraFrame) -> None:
+        states = ctrl.states(ws.q0)
+        self.masters = (MasterDevice(), MasterDevice())
+        # master 1 held at the operator's left, master 2 at the right (master frame, m)
+        self.masters[0].position = np.array([-0.10, 0.0, 0.0])
+        self.masters[1].position = np.array([0.10, 0.0, 0.0])
+        self.mappings = tuple(
+            RelativeMapping(
+                camera=camera, motion_scaling=preset.motion_scaling,
+                slave_position=states[i].t, slave_rotation=states[i].r,
+                master_position=self.masters[i].position, master_orientation=self.masters[i].orientation,
+            )
+            for i in range(2)
+        )
+        self.feedback = ForceFeedback.from_preset(preset)
+
+
+_STATUS_CODES = {"optimal": 0}
+
+
+def status_code(status: str) -> int:
+    return _STATUS_CODES.get(status, 1)
+
+
+def active_mask(labels: tuple[str, ...], active: tuple[str, ...]) -> int:
+    m = 0
+    for a in active:
+        if a.startswith("joint."):
+            m |= 1 << 62
+        elif a in labels:
+            m |= 1 << labels.index(a)
+    return m
+
+
+def run_trial(
+    spec: TrialSpec,
+    *,
+    ws: Workspace | None = None,
+    master_source: Callable[[float, Teleop], bool] | None = None,
+    duration_s: float | None = None,
+    stop_at_completion: bool = True,
+) -> dict[str, Any]:
+    """Run one trial; returns the arrays (``log``), ``meta`` and wall-clock ``wall_s``.
+
+    With ``spec.profile`` a simulated operator drives the masters; otherwise
+    ``master_source(t, teleop)`` sets ``teleop.masters`` each step and returns False when
+    its data ends (the replay of a recorded master CSV).
+    """
+    ws = ws or build_workspace()
+    preset = spec.preset
+    ctrl = make_controller(preset, ws)
+    camera = default_camera(ws.suture_site)
+    tele = Teleop(ws=ws, preset=preset, ctrl=ctrl, camera=camera)
+    dt = spec.dt
+    if duration_s is None:
+        if spec.timeout_s is not None:
+            duration_s = spec.timeout_s
+        elif spec.profile is not None:
+            duration_s = 2.5 * spec.profile.loop_time_s + 5.0
+        else:
+            duration_s = 60.0
+    n = int(np.ceil(duration_s / dt))
+    op = None
+    if spec.profile is not None:
+        rng = np.random.default_rng(np.random.SeedSequence(spec.seed))
+        op = SimulatedOperator(
+            profile=spec.profile, rng=rng, camera=camera, mappings=tele.mappings, masters=tele.masters,
+            entry_point_2=ws.entry_points[1], shaft_direction_2=ws.shaft_directions[1],
+            r_guide_m=preset.r_guide_m, dt=dt, duration_s=duration_s + 1.0,
+            practice_index=spec.practice_index,
+        )
+    log = TrialLog(n)
+    tracker = AngleTracker(camera.R[:, 2])
+    q = ws.q0.copy()
+    states = ctrl.states(q)
+    F = (np.zeros(3), np.zeros(3))
+    labels = ctrl.labels
+    completion_s: float | None = None
+    qp_failures = 0
+    nonfinite = 0
+    failures: dict[str, int] = {}
+    jl_count = 0
+    jl_max = 0.0
+    t_wall = time.perf_counter()
+    meta: dict[str, Any] = {
+        "preset": asdict(preset), "profile": asdict(spec.profile) if spec.profile else None,
+        "seed": spec.seed, "trial": spec.trial, "dt": dt, "constraint_labels": list(labels),
+        "active_bit_joint": 62, "camera_R": camera.R.tolist(),
+        "entry_points": [e.tolist() for e in ws.entry_points],
+        "instrument_length_m": ws.robots[0].instrument.length_m,
+    }
+    try:
+        angle = tracker.update(states[0].t, states[0].l, states[1].t)
+        for k in range(n):
+            t = k * dt
+            if op is not None:
+                op.step(View(states[0].t, states[0].l, states[1].t, angle), F)
+            else:
+                assert master_source is not None
+                if not master_source(t, tele):
+                    break
+                F = (np.zeros(3), np.zeros(3))
+            targets = []
+            for i in range(2):
+                tp, tr = tele.mappings[i].update(tele.masters[i])
+                targets.append(Pose(tp.copy(), tr.copy()))
+            res = ctrl.step(q, t, targets)
+            states = res.states
+            if res.status != "optimal":
+                qp_failures += 1
+                failures[res.status] = failures.get(res.status, 0) + 1
+            angle = tracker.update(states[0].t, states[0].l, states[1].t)
+            F = tele.feedback.forces(
+                mappings=tele.mappings, tips=(states[0].t, states[1].t), l1=states[0].l,
+                master_velocities=(tele.masters[0].velocity, tele.masters[1].velocity),
+            )
+            log.record(
+                t, angle, status_code(res.status), active_mask(labels, res.active),
+                tip1=states[0].t, tip2=states[1].t, l1=states[0].l, l2=states[1].l,
+                target1=targets[0].t, target2=targets[1].t,
+                master1=tele.masters[0].position, master2=tele.masters[1].position,
+                force1=F[0], force2=F[1],
+            )
+            q_dot = res.q_dot
+            if not np.all(np.isfinite(q_dot)):
+                nonfinite += 1
+                q_dot = np.zeros_like(q_dot)
+            q = q + dt * q_dot
+            jl = ctrl.joint_limits.violation(q)
+            if jl > 0.0:
+                jl_count += 1
+                jl_max = max(jl_max, jl)
+            if completion_s is None and abs(angle) >= 4.0 * np.pi:
+                completion_s = t
+                if stop_at_completion:
+                    break
+    finally:
+        wall = time.perf_counter() - t_wall
+        meta.update(
+            completion_time_s=completion_s, completed=completion_s is not None, steps=log.k,
+            qp_failures=qp_failures, qp_failure_kinds=failures, nonfinite_outputs=nonfinite,
+            wall_s=wall, real_time_factor=(log.k * dt) / wall if wall > 0 else None,
+            joint_limit_violations=jl_count, joint_limit_violation_rad=jl_max,
+        )
+        if spec.log_path is not None:
+            log.save(spec.log_path, meta)
+    return {"log": log.arrays(), "meta": meta, "wall_s": wall, "workspace": ws, "final_q": q}

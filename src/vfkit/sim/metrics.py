@@ -1,0 +1,163 @@
+"""Trial metrics from a logged time series (all computed after the run, vectorised).
+
+* completion_time_s: when the accumulated angle of R2's tooltip about R1's shaft reached
+  4 pi (NaN if the trial timed out).
+* mean_error_mm: mean | ||radial(t2 - t1)|| - r_guide | over the looping phase (start to
+  completion), the distance from R2's tooltip to the guide cylinder surface (infinite
+  cylinder of radius r_guide about R1's shaft line, as the TGC's D_{l_z1,t2}).
+* shaft collisions: centre-line segment distance below r_min (3.5 mm = two radii); events
+  are entries into that state, plus the time spent in it.
+* anatomy collisions: points of each shaft deeper than ``wall_allowance_m`` past its entry
+  point that lie outside the thoracic-cavity ellipsoid (the instrument pushing into the
+  wall or the tip leaving the cavity). If ``vfkit.scene`` provides a
+  ``shaft_anatomy_distance(points)`` function it is used instead.
+* max entry-sphere distance: shaft line to entry point, per arm.
+* force mean and peak: norm of the force on the right master (master 2).
+* LVF: R2's tooltip inside the region r <= r_max, d_min <= <t2 - t1, l1> <= d_max; the
+  violation is how far outside (m), and whether it ever left after first entering.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from vfkit.quat import Array
+from vfkit.workspace import Thorax
+
+
+def segment_distances(p0: Array, p1: Array, q0: Array, q1: Array) -> Array:
+    """Distances between segments [p0, p1] and [q0, q1], row-wise (N x 3 inputs)."""
+    d1 = p1 - p0
+    d2 = q1 - q0
+    r = p0 - q0
+    a = np.einsum("ij,ij->i", d1, d1)
+    e = np.einsum("ij,ij->i", d2, d2)
+    f = np.einsum("ij,ij->i", d2, r)
+    c = np.einsum("ij,ij->i", d1, r)
+    b = np.einsum("ij,ij->i", d1, d2)
+    den = a * e - b * b
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(den > 1e-15 * a * e, np.clip((b * f - c * e) / den, 0.0, 1.0), 0.0)
+        t = (b * s + f) / e
+        s = np.where(t < 0.0, np.clip(-c / a, 0.0, 1.0), np.where(t > 1.0, np.clip((b - c) / a, 0.0, 1.0), s))
+        t = np.clip(t, 0.0, 1.0)
+    cp = p0 + s[:, None] * d1
+    cq = q0 + t[:, None] * d2
+    return np.linalg.norm(cp - cq, axis=1)
+
+
+def line_point_distances(tip: Array, l: Array, p: Array) -> Array:
+    d = p[None, :] - tip
+    return np.linalg.norm(np.cross(d, l), axis=1)
+
+
+def _events(mask: Array) -> int:
+    if mask.size == 0:
+        return 0
+    m = mask.astype(np.int8)
+    return int(m[0] + np.count_nonzero(np.diff(m) == 1))
+
+
+def shaft_distance_series(log: dict[str, Array], length_m: float) -> Array:
+    t1, t2, l1, l2 = log["tip1"], log["tip2"], log["l1"], log["l2"]
+    return segment_distances(t1 - length_m * l1, t1, t2 - length_m * l2, t2)
+
+
+def guide_error_series(log: dict[str, Array], r_guide_m: float) -> tuple[Array, Array, Array]:
+    """(signed radial error m, axial offset of t2 along l1 m, radial distance m)."""
+    d = log["tip2"] - log["tip1"]
+    l1 = log["l1"]
+    ax = np.einsum("ij,ij->i", d, l1)
+    rad = np.linalg.norm(d - ax[:, None] * l1, axis=1)
+    return rad - r_guide_m, ax, rad
+
+
+def anatomy_collisions(
+    log: dict[str, Array],
+    *,
+    entry_points: tuple[Array, Array],
+    thorax: Thorax,
+    wall_allowance_m: float = 0.004,
+    samples: int = 8,
+) -> tuple[int, float]:
+    """(events, time in s) with some inside-thorax shaft point outside the cavity wall."""
+    try:  # a scene model, if another module offers one
+        from vfkit import scene  # type: ignore[attr-defined]
+
+        scene_fn = getattr(scene, "shaft_anatomy_distance", None)
+    except ImportError:
+        scene_fn = None
+    n = len(log["t"])
+    if n == 0:
+        return 0, 0.0
+    hit = np.zeros(n, dtype=bool)
+    for arm, key in ((0, "1"), (1, "2")):
+        tip, l = log["tip" + key], log["l" + key]
+        depth = np.einsum("ij,ij->i", tip - entry_points[arm][None, :], l)  # tip depth past entry
+        for s in np.linspace(0.0, 1.0, samples):
+            back = s * np.maximum(depth - wall_allowance_m, 0.0)
+            pts = tip - back[:, None] * l
+            if scene_fn is not None:
+                hit |= np.asarray(scene_fn(pts)) < 0.0
+            else:
+                o = (pts - thorax.center) / thorax.semi_axes
+                hit |= np.einsum("ij,ij->i", o, o) > 1.0
+    dt = float(log["t"][1] - log["t"][0]) if n > 1 else 0.0
+    return _events(hit), float(hit.sum() * dt)
+
+
+def trial_metrics(
+    log: dict[str, Array],
+    meta: dict[str, Any],
+    *,
+    preset: Any,
+    entry_points: tuple[Array, Array],
+    thorax: Thorax,
+) -> dict[str, Any]:
+    """Every metric of one trial (SI inside, ``*_mm`` / ``*_n`` / ``*_s`` at this edge)."""
+    length = float(meta["instrument_length_m"])
+    t = log["t"]
+    n = len(t)
+    dt = float(meta["dt"])
+    comp = meta.get("completion_time_s")
+    end = n if comp is None else min(n, int(round(comp / dt)) + 1)
+    err, ax, rad = guide_error_series(log, preset.r_guide_m)
+    ss = shaft_distance_series(log, length)
+    coll = ss < preset.r_min_m
+    e1 = line_point_distances(log["tip1"], log["l1"], entry_points[0])
+    e2 = line_point_distances(log["tip2"], log["l2"], entry_points[1])
+    f2 = np.linalg.norm(log["force2"], axis=1)
+    f1 = np.linalg.norm(log["force1"], axis=1)
+    an_events, an_time = anatomy_collisions(log, entry_points=entry_points, thorax=thorax)
+    # LVF region (as in A3, whether or not it was enforced)
+    out_r = np.maximum(rad - preset.r_max_m, 0.0)
+    out_p = np.maximum(np.maximum(preset.d_pi_min_m - ax, ax - preset.d_pi_max_m), 0.0)
+    lvf_v = np.maximum(out_r, out_p)
+    inside = lvf_v <= 0.0
+    first_in = int(np.argmax(inside)) if inside.any() else n
+    lvf_after = float(lvf_v[first_in:].max()) if first_in < n else float("nan")
+    return {
+        "completion_time_s": float(comp) if comp is not None else float("nan"),
+        "completed": comp is not None,
+        "mean_error_mm": float(np.mean(np.abs(err[:end]))) * 1e3 if end > 0 else float("nan"),
+        "shaft_collisions": _events(coll),
+        "shaft_collision_time_s": float(coll.sum() * dt),
+        "min_shaft_distance_mm": float(ss.min()) * 1e3 if n else float("nan"),
+        "anatomy_collisions": an_events,
+        "anatomy_collision_time_s": an_time,
+        "max_rcm_distance_mm": float(max(e1.max(), e2.max())) * 1e3 if n else float("nan"),
+        "max_rcm_distance_mm_per_arm": [float(e1.max()) * 1e3, float(e2.max()) * 1e3] if n else [],
+        "mean_force_n": float(f2.mean()) if n else float("nan"),
+        "peak_force_n": float(f2.max()) if n else float("nan"),
+        "peak_force_left_n": float(f1.max()) if n else float("nan"),
+        "max_lvf_violation_mm": float(lvf_v.max()) * 1e3 if n else float("nan"),
+        "max_lvf_violation_after_entry_mm": lvf_after * 1e3,
+        "qp_failures": int(meta.get("qp_failures", 0)),
+        "nonfinite_outputs": int(meta.get("nonfinite_outputs", 0)),
+        "joint_limit_violations": int(meta.get("joint_limit_violations", 0)),
+        "joint_limit_violation_rad": float(meta.get("joint_limit_violation_rad", 0.0)),
+        "steps": n,
+        "wall_s": float(meta.get("wall_s", float("nan"))),
+    }

@@ -1,0 +1,312 @@
+"""Simulated operators for the double loop (paper Section V; REFERENCE.md section 9).
+
+What one simulated person does, every control step (dt = 1 ms):
+
+1. Sees the scene through the endoscope with a reaction delay ``reaction_delay_s``
+   (visual-motor loop; human reaction to visual errors is 150-250 ms).
+2. Keeps in mind an intended path: R2's tooltip twice around R1's shaft on a circle about
+   R1's shaft line (as they perceive it, delayed), at an axial offset ``axial_offset_m``
+   beyond R1's tip (so that R2's shaft passes beyond R1's tip). Their perception is
+   imperfect: a per-person radius bias and axial bias, plus slow drift (Ornstein-Uhlenbeck
+   processes) of the loop centre, radius and depth. Drift along the camera's view axis is
+   larger (the paper's users: "depth was hard to perceive" in the 2D image).
+3. Advances along the path at their own pace (``loop_time_s`` for two loops, with speed
+   jitter), never getting more than ``max_lead_rad`` ahead of where they see the tooltip
+   (if the robot is held back by a fixture they wait for it).
+4. Moves the hand so the master commands that path (they have learned the mapping), plus a
+   slow visual correction (a leaky integrator of the delayed tooltip-vs-intent error, with
+   the depth component seen only ``depth_perception`` as well) and physiological tremor
+   (8-12 Hz).
+5. Holds the master through a compliant hand: mass-spring-damper between the hand and the
+   master handle, so the master yields to the rendered force by about
+   F / hand_stiffness. A soft grip (expert, the paper's conjecture) yields more.
+   The non-dominant hand holds master 1 roughly still with the same kind of grip and a
+   smaller tremor.
+
+All trajectories of noise (drift, tremor, jitter) are pre-generated from the trial's seed,
+so a trial is reproducible whatever process runs it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+from scipy.signal import lfilter
+
+from vfkit.errors import ConfigError
+from vfkit.quat import Array, qmul
+from vfkit.teleop.master import CameraFrame, MasterDevice, RelativeMapping, rotation_between
+
+#: effective moving mass of hand + master handle (kg); a few hundred grams for a pen-grip
+#: haptic stylus held with the fingers and wrist
+HAND_MASS_KG = 0.3
+#: hand-master damping ratio (near-critical, as measured for wrist/finger endpoint dynamics)
+HAND_DAMPING_RATIO = 0.7
+
+
+@dataclass(frozen=True)
+class OperatorProfile:
+    """One simulated person. Lengths in metres (slave side unless said), times in seconds.
+
+    Parameter (typical range used) -- why:
+      hand_stiffness_n_per_m (120-600): grip stiffness of the hand on the master; human
+        endpoint stiffness is a few hundred N/m and rises with co-contraction (tense grip).
+      reaction_delay_s (0.17-0.25): visual reaction delay.
+      tremor_freq_hz (8-12), tremor_rms_m (0.1-0.35 mm, at the master): physiological tremor.
+      drift_sigma_m (0.5-2 mm), drift_tau_s (1.5-3 s): slow wandering of the perceived loop
+        (centre, radius, axial offset); the main source of guide error, i.e. skill.
+      radius_bias_m, axial_bias_m: a person's systematic error in loop size and depth.
+      depth_perception (0.3-0.8): fraction of an error along the view axis that is seen.
+      loop_time_s (11-16 s): own pace for two loops (paper's medians 14.6-17.1 s in sim).
+      speed_jitter (0.1-0.2): relative OU variation of the angular speed.
+      visual_gain_per_s (2), visual_leak_s (1): the visual correction loop (gain x leak ~ 2,
+        i.e. a proportional-like correction that does not fully cancel a held force).
+      max_lead_rad (0.6): how far ahead of the seen tooltip the intent may run.
+      r1_tremor_scale (0.5): non-dominant hand tremor relative to the dominant one.
+      learning (0.2): drift reduction with practice, 1 - learning (1 - exp(-k/4)) at the
+        k-th trial of the session.
+    """
+
+    name: str
+    hand_stiffness_n_per_m: float
+    reaction_delay_s: float
+    tremor_freq_hz: float
+    tremor_rms_m: float
+    drift_sigma_m: float
+    drift_tau_s: float
+    radius_bias_m: float
+    axial_bias_m: float
+    depth_perception: float
+    loop_time_s: float
+    speed_jitter: float = 0.15
+    visual_gain_per_s: float = 2.0
+    visual_leak_s: float = 1.0
+    max_lead_rad: float = 0.6
+    r1_tremor_scale: float = 0.5
+    learning: float = 0.2
+
+    def __post_init__(self) -> None:
+        for k, v in asdict(self).items():
+            if k == "name":
+                continue
+            if not np.isfinite(v):
+                raise ConfigError(f"operator.{k}", v, "a finite number")
+            if k not in ("radius_bias_m", "axial_bias_m") and v < 0:
+                raise ConfigError(f"operator.{k}", v, "a value >= 0")
+        if not 0.0 < self.depth_perception <= 1.0:
+            raise ConfigError("operator.depth_perception", self.depth_perception, "in (0, 1]")
+        if self.loop_time_s <= 0 or self.hand_stiffness_n_per_m <= 0:
+            raise ConfigError("operator.loop_time_s", self.loop_time_s, "a positive time")
+
+    def with_name(self, name: str) -> OperatorProfile:
+        return replace(self, name=name)
+
+
+def naive_profiles(n: int = 6, *, seed: int = 0) -> list[OperatorProfile]:
+    """``n`` distinct naive users (engineering students, no medical experience), seeded.
+
+    Tense grip (stiff), poorer depth perception, more drift and bias, a faster own pace.
+    """
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 7919]))
+    out = []
+    for i in range(n):
+        out.append(
+            OperatorProfile(
+                name=f"naive{i + 1}",
+                hand_stiffness_n_per_m=float(rng.uniform(250.0, 450.0)),
+                reaction_delay_s=float(rng.uniform(0.18, 0.25)),
+                tremor_freq_hz=float(rng.uniform(8.0, 12.0)),
+                tremor_rms_m=float(rng.uniform(0.15e-3, 0.35e-3)),
+                drift_sigma_m=float(rng.uniform(1.2e-3, 2.0e-3)),
+                drift_tau_s=float(rng.uniform(1.5, 3.0)),
+                radius_bias_m=float(rng.normal(0.0, 0.8e-3)),
+                axial_bias_m=float(rng.normal(0.0, 1.5e-3)),
+                depth_perception=float(rng.uniform(0.3, 0.5)),
+                loop_time_s=float(rng.uniform(11.0, 15.0)),
+            )
+        )
+    return out
+
+
+#: The intermediate surgeon: firm grip (moves the master "less softly"), moderate skill.
+INTERMEDIATE = OperatorProfile(
+    name="intermediate",
+    hand_stiffness_n_per_m=450.0,
+    reaction_delay_s=0.20,
+    tremor_freq_hz=9.5,
+    tremor_rms_m=0.2e-3,
+    drift_sigma_m=1.5e-3,
+    drift_tau_s=2.5,
+    radius_bias_m=0.8e-3,
+    axial_bias_m=1.0e-3,
+    depth_perception=0.5,
+    loop_time_s=16.0,
+    speed_jitter=0.12,
+    learning=0.05,
+)
+
+#: The expert surgeon: soft grip (paper's conjecture: more room for the fixtures to assist),
+#: small drift and bias, little tremor.
+EXPERT = OperatorProfile(
+    name="expert",
+    hand_stiffness_n_per_m=120.0,
+    reaction_delay_s=0.18,
+    tremor_freq_hz=10.5,
+    tremor_rms_m=0.1e-3,
+    drift_sigma_m=0.6e-3,
+    drift_tau_s=2.5,
+    radius_bias_m=0.3e-3,
+    axial_bias_m=0.5e-3,
+    depth_perception=0.8,
+    loop_time_s=16.0,
+    speed_jitter=0.08,
+    learning=0.05,
+)
+
+SURGEONS = (EXPERT, INTERMEDIATE)
+
+
+def _ou(rng: np.random.Generator, n: int, k: int, *, sigma: float, tau: float, dt: float) -> Array:
+    """n samples of k independent stationary OU processes (std sigma, time constant tau)."""
+    a = float(np.exp(-dt / tau))
+    b = sigma * np.sqrt(1.0 - a * a)
+    w = rng.standard_normal((n, k))
+    x = lfilter([b], [1.0, -a], w, axis=0)
+    x0 = rng.standard_normal(k) * sigma  # stationary start
+    return x + np.outer(a ** np.arange(1, n + 1), x0)
+
+
+@dataclass
+class View:
+    """What the operator sees at one instant (world frame, m)."""
+
+    t1: Array
+    l1: Array
+    t2: Array
+    angle: float  # accumulated angle of R2's tooltip about R1's shaft (rad)
+
+
+class SimulatedOperator:
+    """Both hands of one simulated person during one trial."""
+
+    def __init__(
+        self,
+        *,
+        profile: OperatorProfile,
+        rng: np.random.Generator,
+        camera: CameraFrame,
+        mappings: tuple[RelativeMapping, RelativeMapping],
+        masters: tuple[MasterDevice, MasterDevice],
+        entry_point_2: Array,
+        shaft_direction_2: Array,
+        r_guide_m: float,
+        axial_offset_m: float = 0.003,
+        dt: float = 1e-3,
+        duration_s: float = 60.0,
+        practice_index: int = 0,
+        basis_reference: Array | None = None,
+    ) -> None:
+        p = profile
+        self.p = p
+        self.dt = dt
+        self.camera = camera
+        self.mappings = mappings
+        self.masters = masters
+        self.entry2 = np.asarray(entry_point_2, dtype=float)
+        self.l2_0 = np.asarray(shaft_direction_2, dtype=float)
+        self.r2_0 = mappings[1].target_rotation.copy()
+        self.r_nominal = r_guide_m
+        self.axial_nominal = axial_offset_m
+        self.ref = camera.R[:, 2] if basis_reference is None else np.asarray(basis_reference, dtype=float)
+        n = int(np.ceil(duration_s / dt)) + 2
+        self.n = n
+        practice = 1.0 - p.learning * (1.0 - np.exp(-practice_index / 4.0))
+        sig = p.drift_sigma_m * practice
+        # drift: [centre u, centre v, radius, axial] with the view-axis part larger
+        self.drift = _ou(rng, n, 4, sigma=sig, tau=p.drift_tau_s, dt=dt)
+        self.depth_drift = _ou(rng, n, 1, sigma=sig * 0.8, tau=p.drift_tau_s * 1.5, dt=dt)[:, 0]
+        # tremor: 3 axes per hand, frequency-modulated sinusoid with OU amplitude modulation
+        tt = np.arange(n) * dt
+        self.tremor = np.zeros((2, n, 3))
+        for h, scale in ((0, p.r1_tremor_scale), (1, 1.0)):
+            f = p.tremor_freq_hz * (1.0 + _ou(rng, n, 3, sigma=0.05, tau=0.5, dt=dt))
+            phase = 2 * np.pi * np.cumsum(f, axis=0) * dt + rng.uniform(0, 2 * np.pi, 3)
+            amp = np.sqrt(2.0) * p.tremor_rms_m * scale
+            env = np.clip(1.0 + _ou(rng, n, 3, sigma=0.3, tau=0.3, dt=dt), 0.0, None)
+            self.tremor[h] = amp * env * np.sin(phase)
+        self.speed = np.clip(1.0 + _ou(rng, n, 1, sigma=p.speed_jitter, tau=1.0, dt=dt)[:, 0], 0.3, None)
+        self.r1_drift = _ou(rng, n, 3, sigma=0.3e-3, tau=3.0, dt=dt)  # non-dominant hand, master m
+        _ = tt
+        self.delay_steps = max(1, int(round(p.reaction_delay_s / dt)))
+        self._views: list[View] = []
+        self._intents: list[Array] = []
+        self.progress = 0.0  # planned angle travelled (rad)
+        self.total_angle = 4.0 * np.pi
+        self.c_vis = np.zeros(3)
+        self.hand_home = [m.position.copy() for m in masters]
+        self.theta0: float | None = None
+        K = p.hand_stiffness_n_per_m
+        self.K = K
+        self.B = 2.0 * HAND_DAMPING_RATIO * np.sqrt(K * HAND_MASS_KG)
+        self.h_prev = [m.position.copy() for m in masters]
+        self.k = 0
+        self.intent = np.zeros(3)
+
+    def _basis(self, l1: Array) -> tuple[Array, Array]:
+        u = self.ref - (self.ref @ l1) * l1
+        u = u / np.linalg.norm(u)
+        return u, np.cross(l1, u)
+
+    def intended_point(self, view: View, theta: float, k: int) -> Array:
+        """Where this person means R2's tooltip to be, at path angle theta (world m)."""
+        p = self.p
+        u, v = self._basis(view.l1)
+        d = self.drift[min(k, self.n - 1)]
+        r = self.r_nominal + p.radius_bias_m + d[2]
+        a = self.axial_nominal + p.axial_bias_m + d[3]
+        view_axis = self.camera.R[:, 2]
+        depth = (1.0 / p.depth_perception - 1.0) * self.depth_drift[min(k, self.n - 1)]
+        centre = view.t1 + a * view.l1 + d[0] * u + d[1] * v + depth * view_axis
+        return centre + r * (np.cos(theta) * u + np.sin(theta) * v)
+
+    def step(self, view: View, forces: tuple[Array, Array]) -> None:
+        """Advance both hands and masters by one dt, given the current view and master forces."""
+        p, dt, k = self.p, self.dt, self.k
+        self._views.append(view)
+        if self.theta0 is None:
+            u, v = self._basis(view.l1)
+            d = view.t2 - view.t1
+            self.theta0 = float(np.arctan2(d @ v, d @ u))
+        seen = self._views[max(0, len(self._views) - 1 - self.delay_steps)]
+        # pace: own speed with a smooth 1 s start, no further ahead than max_lead of the seen tip
+        omega = self.total_angle / p.loop_time_s * min(1.0, (k * dt) / 1.0 + 0.05)
+        self.progress = min(self.progress + omega * self.speed[min(k, self.n - 1)] * dt,
+                            seen.angle + p.max_lead_rad)
+        theta = self.theta0 + self.progress
+        intent = self.intended_point(seen, theta, k)
+        self.intent = intent
+        self._intents.append(intent)
+        # visual correction from the delayed tooltip vs the delayed intent
+        if len(self._intents) > self.delay_steps:
+            e_world = self._intents[-1 - self.delay_steps] - seen.t2
+            e_m = self.mappings[1].slave_to_master_vector(e_world)
+            e_m[2] *= p.depth_perception
+            self.c_vis += dt * (p.visual_gain_per_s * e_m - self.c_vis / p.visual_leak_s)
+        h2 = self.mappings[1].master_position_for(intent) + self.c_vis + self.tremor[1, min(k, self.n - 1)]
+        h1 = self.hand_home[0] + self.r1_drift[min(k, self.n - 1)] + self.tremor[0, min(k, self.n - 1)]
+        # intended orientation of R2: the shaft pivoting about its entry point toward the intent
+        r_world = qmul(rotation_between(self.l2_0, intent - self.entry2), self.r2_0)
+        self.masters[1].orientation = self.mappings[1].master_orientation_for(r_world)
+        for i, h in enumerate((h1, h2)):
+            m = self.masters[i]
+            h_dot = (h - self.h_prev[i]) / dt
+            acc = (self.K * (h - m.position) + self.B * (h_dot - m.velocity) + forces[i]) / HAND_MASS_KG
+            m.velocity = m.velocity + dt * acc
+            m.position = m.position + dt * m.velocity
+            self.h_prev[i] = h
+        if len(self._views) > 4 * self.delay_steps + 10:  # bounded memory
+            drop = len(self._views) - 2 * self.delay_steps - 5
+            del self._views[:drop]
+            del self._intents[:drop]
+        self.k += 1

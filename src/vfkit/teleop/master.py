@@ -1,0 +1,178 @@
+"""Master devices and the relative-motion mapping to the slaves, in the endoscope frame.
+
+The master frame is the endoscopic camera's point of view (paper footnote on Eqs. 15-16):
+x to the right of the image, y up in the image, z out of the screen toward the operator.
+A master displacement dp (master frame, m) asks the slave for R_cam dp * motion_scaling
+(world frame); rotations are mapped without scaling, conjugated by the camera rotation.
+
+Clutch convention: ``clutch = True`` means the pedal is pressed, the master is decoupled
+and moving it does nothing; when the clutch is released the mapping re-anchors (the
+master's pose at that instant and the slave's current desired pose become the new
+reference), so no jump is commanded.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vfkit.errors import ConfigError
+from vfkit.quat import Array, conj, from_matrix, qmul, rotation_matrix
+
+
+def _unit(v: Array) -> Array:
+    v = np.asarray(v, dtype=float)
+    return v / np.linalg.norm(v)
+
+
+@dataclass(frozen=True)
+class CameraFrame:
+    """The endoscope camera: position (m, world) and rotation matrix world <- camera.
+
+    Columns of ``R`` are the camera (= master) x (image right), y (image up) and
+    z (toward the viewer) axes in world coordinates.
+    """
+
+    position: Array
+    R: Array
+
+    @property
+    def rotation(self) -> Array:
+        """The camera rotation as a unit quaternion (w, x, y, z)."""
+        return from_matrix(self.R)
+
+    def to_world(self, v_master: Array) -> Array:
+        return self.R @ np.asarray(v_master, dtype=float)
+
+    def to_master(self, v_world: Array) -> Array:
+        return self.R.T @ np.asarray(v_world, dtype=float)
+
+
+def look_at(*, position: Array, target: Array, up: Array = (0.0, 0.0, 1.0)) -> CameraFrame:
+    """A camera at ``position`` looking at ``target`` with the world ``up`` up in the image."""
+    p = np.asarray(position, dtype=float)
+    view = _unit(np.asarray(target, dtype=float) - p)
+    z = -view
+    x = np.cross(view, np.asarray(up, dtype=float))
+    if np.linalg.norm(x) < 1e-9:
+        raise ConfigError("camera.up", list(up), "a direction not parallel to the view direction")
+    x = _unit(x)
+    y = np.cross(z, x)
+    return CameraFrame(p, np.column_stack((x, y, z)))
+
+
+def default_camera(suture_site: Array | None = None) -> CameraFrame:
+    """The endoscope used in vfkit's simulations.
+
+    It enters from the patient's front (world -y side, between the two instruments, which
+    come from -x and +x) 60 mm from the suture site and 40 mm above it, looking down at the
+    site: R1 appears on the left of the image, R2 on the right, as in the paper's
+    endoscopic view; "up" in the image is world +z projected.
+    """
+    site = np.zeros(3) if suture_site is None else np.asarray(suture_site, dtype=float)
+    return look_at(position=site + np.array([0.0, -0.060, 0.040]), target=site)
+
+
+@dataclass
+class MasterDevice:
+    """One master interface: handle position (m) and orientation in the master frame, clutch."""
+
+    position: Array = field(default_factory=lambda: np.zeros(3))
+    orientation: Array = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+    velocity: Array = field(default_factory=lambda: np.zeros(3))
+    clutch: bool = False
+
+
+class RelativeMapping:
+    """Relative master -> slave mapping with motion scaling and clutch re-anchoring.
+
+    t_d = t_anchor + s R_cam (p - p_anchor);  r_d = (q_cam dr q_cam*) r_anchor,
+    dr = r_master r_master_anchor*.  One instance per master-slave pair.
+    """
+
+    def __init__(
+        self,
+        *,
+        camera: CameraFrame,
+        motion_scaling: float,
+        slave_position: Array,
+        slave_rotation: Array,
+        master_position: Array,
+        master_orientation: Array,
+    ) -> None:
+        if not (np.isfinite(motion_scaling) and motion_scaling > 0):
+            raise ConfigError("motion_scaling", motion_scaling, "a finite value > 0")
+        self.camera = camera
+        self.scaling = float(motion_scaling)
+        self._qc = camera.rotation
+        self._R = camera.R
+        self.target_position = np.asarray(slave_position, dtype=float).copy()
+        self.target_rotation = np.asarray(slave_rotation, dtype=float).copy()
+        self._anchor(master_position, master_orientation)
+        self._clutched = False
+
+    def _anchor(self, master_position: Array, master_orientation: Array) -> None:
+        self.master_anchor_p = np.asarray(master_position, dtype=float).copy()
+        self.master_anchor_r = np.asarray(master_orientation, dtype=float).copy()
+        self.slave_anchor_p = self.target_position.copy()
+        self.slave_anchor_r = self.target_rotation.copy()
+
+    def update(self, master: MasterDevice) -> tuple[Array, Array]:
+        """The desired slave pose (position m, world; unit quaternion) for this master state."""
+        if master.clutch:
+            self._clutched = True
+            return self.target_position, self.target_rotation
+        if self._clutched:  # clutch released: re-anchor, no jump
+            self._anchor(master.position, master.orientation)
+            self._clutched = False
+        dp = master.position - self.master_anchor_p
+        self.target_position = self.slave_anchor_p + self.scaling * (self._R @ dp)
+        dr = qmul(master.orientation, conj(self.master_anchor_r))
+        dr_world = qmul(qmul(self._qc, dr), conj(self._qc))
+        r = qmul(dr_world, self.slave_anchor_r)
+        self.target_rotation = r / np.linalg.norm(r)
+        return self.target_position, self.target_rotation
+
+    def master_position_for(self, slave_position: Array) -> Array:
+        """The master position that would ask for ``slave_position`` (the mapping's inverse)."""
+        d = np.asarray(slave_position, dtype=float) - self.slave_anchor_p
+        return self.master_anchor_p + (self._R.T @ d) / self.scaling
+
+    def master_orientation_for(self, slave_rotation: Array) -> Array:
+        """The master orientation that would ask for ``slave_rotation``."""
+        dr_world = qmul(np.asarray(slave_rotation, dtype=float), conj(self.slave_anchor_r))
+        dr = qmul(qmul(conj(self._qc), dr_world), self._qc)
+        r = qmul(dr, self.master_anchor_r)
+        return r / np.linalg.norm(r)
+
+    def slave_to_master_vector(self, v_world: Array) -> Array:
+        """A slave-side displacement (m, world) as the master displacement that commands it."""
+        return (self._R.T @ np.asarray(v_world, dtype=float)) / self.scaling
+
+
+def rotation_between(a: Array, b: Array) -> Array:
+    """The smallest rotation (unit quaternion) taking unit vector a to unit vector b."""
+    a = _unit(a)
+    b = _unit(b)
+    c = float(a @ b)
+    axis = np.cross(a, b)
+    s = float(np.linalg.norm(axis))
+    if s < 1e-12:
+        if c > 0:
+            return np.array([1.0, 0.0, 0.0, 0.0])
+        perp = _unit(np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0]))
+        return np.concatenate(([0.0], perp))
+    half = 0.5 * np.arctan2(s, c)
+    return np.concatenate(([np.cos(half)], np.sin(half) * axis / s))
+
+
+__all__ = [
+    "CameraFrame",
+    "MasterDevice",
+    "RelativeMapping",
+    "default_camera",
+    "look_at",
+    "rotation_between",
+    "rotation_matrix",
+]
