@@ -35,7 +35,7 @@ from vfkit.workspace import Workspace
 ARM_NAMES = ("R1", "R2")
 ARM_RGBA = ("0.55 0.62 0.75 1", "0.75 0.62 0.55 1")
 SHAFT_RGBA = "0.85 0.85 0.88 1"
-WALL_RGBA = "0.90 0.55 0.55 0.35"
+WALL_RGBA = "0.90 0.55 0.55 0.12"
 RIB_RGBA = "0.95 0.92 0.82 1"
 MESH_RGBA = "0.90 0.60 0.60 0.45"
 ENTRY_RGBA = "0.2 0.8 0.3 0.45"
@@ -43,6 +43,7 @@ ENTRY_RGBA = "0.2 0.8 0.3 0.45"
 GROUP_ROBOT, GROUP_ANATOMY, GROUP_ENTRY, GROUP_COLLISION_ONLY = 0, 1, 2, 3
 
 MESH_UNITS = {"m": 1.0, "mm": 1e-3}
+_EX, _EZ = np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])
 
 
 def _f(v: Array | list[float] | tuple[float, ...]) -> str:
@@ -106,7 +107,7 @@ def _arm_xml(ws: Workspace, i: int, *, link_radius_m: float) -> str:
             lines.append(
                 f'<geom type="sphere" size="{rad:.6g}" rgba="{ARM_RGBA[i]}" group="{GROUP_ROBOT}"/>'
             )
-        q_fixed = qmul(axis_angle(np.array([0.0, 0.0, 1.0]), theta), axis_angle(np.array([1.0, 0.0, 0.0]), alpha))
+        q_fixed = qmul(axis_angle(_EZ, theta), axis_angle(_EX, alpha))
         prev_pos, prev_quat = _f(nxt), _f(q_fixed)
         depth += 1
     # flange frame = DH frame n; the instrument runs along its z axis
@@ -297,8 +298,13 @@ def build_mjcf(
     port_radius_m: float = 0.006,
     patch_m: float = 0.008,
     link_radius_m: float = 0.035,
+    cameras: dict[str, tuple[Array, Array]] | None = None,
 ) -> str:
-    """MJCF of both arms, the anatomy and the entry spheres (see the module docstring)."""
+    """MJCF of both arms, the anatomy and the entry spheres (see the module docstring).
+
+    ``cameras`` adds named cameras: name -> (position m, rotation matrix world <- camera,
+    columns x = image right, y = image up, z = toward the viewer), e.g. the endoscope.
+    """
     for fname, v in (("entry_radius_m", entry_radius_m), ("port_radius_m", port_radius_m),
                      ("patch_m", patch_m), ("link_radius_m", link_radius_m)):
         if not (np.isfinite(v) and 0 < v < 0.2):
@@ -316,12 +322,17 @@ def build_mjcf(
         for i, ep in enumerate(ws.entry_points)
     )
     arms = "\n".join(_arm_xml(ws, i, link_radius_m=link_radius_m) for i in range(2))
+    cams = "\n".join(
+        f'<camera name="{n}" pos="{_f(p)}" xyaxes="{_f(np.asarray(R)[:, :2].T)}" fovy="70"/>'
+        for n, (p, R) in (cameras or {}).items()
+    )
     return f"""<mujoco model="vfkit_infant_thorax">
 <compiler angle="radian" autolimits="true"/>
 <option gravity="0 0 0"/>
 <visual>
   <global offwidth="1280" offheight="960"/>
-  <quality shadowsize="2048"/>
+  <quality shadowsize="0" offsamples="2"/>
+  <map znear="0.004"/>
   <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5"/>
 </visual>
 <default><geom contype="0" conaffinity="0"/></default>
@@ -332,10 +343,11 @@ def build_mjcf(
 {assets}
 </asset>
 <worldbody>
-<light pos="0 0 1.5" dir="0 0 -1" diffuse="0.6 0.6 0.6"/>
-<light pos="0.5 -0.8 1.0" dir="-0.4 0.6 -0.7" diffuse="0.4 0.4 0.4"/>
+<light pos="0 0 1.5" dir="0 0 -1" diffuse="0.6 0.6 0.6" castshadow="false"/>
+<light pos="0.5 -0.8 1.0" dir="-0.4 0.6 -0.7" diffuse="0.4 0.4 0.4" castshadow="false"/>
 <geom name="floor" type="plane" size="1.2 1.2 0.01" pos="0 0 -0.4" material="floor" group="{GROUP_ROBOT}"/>
-<camera name="overview" pos="0.0 -1.35 0.75" xyaxes="1 0 0 0 0.48 0.88" fovy="45"/>
+<camera name="overview" pos="0.0 -0.95 0.42" xyaxes="1 0 0 0 0.42 0.91" fovy="45"/>
+{cams}
 {arms}
 {anatomy}
 {entries}
@@ -398,6 +410,7 @@ class Scene:
             raise ConfigError("q", q.shape, "an array of shape (12,)")
         self.data.qpos[:] = q
         mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)
 
     def tooltips(self, q: Array | None = None) -> Array:
         """Tooltip positions (2 x 3, m) from MuJoCo's sites."""

@@ -1,0 +1,1 @@
+"""Visualisation: report figures (plots), offscreen rendering (render), the browser demo (demo)."""

@@ -1,0 +1,111 @@
+"""Reading logged trials for rendering and replay.
+
+A trial log is an ``.npz`` with at least ``t`` (N,) in s and ``q`` (N, 12) in rad, and
+optionally ``preset`` (a string, e.g. "A3"). Other arrays are kept as they are.
+
+Logs of ``vfkit.sim`` that have no ``q`` but the tooltips and shaft directions (``tip1``,
+``l1``, ``tip2``, ``l2``) are accepted too: q is then recovered by inverse kinematics
+(warm-started, resampled to ``ik_rate_hz``; the roll about each shaft is not logged and
+is left to the IK), and the preset is read from the sibling ``.json`` when it names one.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from vfkit.errors import ConfigError, InputFormatError
+from vfkit.fixtures import PRESETS
+from vfkit.quat import Array
+
+
+@dataclass(frozen=True)
+class TrialLog:
+    t: Array
+    q: Array
+    preset: str = "A3"
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def q_at(self, time_s: float) -> Array:
+        """q at a time (s), linearly interpolated, clamped to the logged interval."""
+        i = int(np.clip(np.searchsorted(self.t, time_s), 1, len(self.t) - 1))
+        t0, t1 = self.t[i - 1], self.t[i]
+        a = 0.0 if t1 <= t0 else float(np.clip((time_s - t0) / (t1 - t0), 0.0, 1.0))
+        return (1 - a) * self.q[i - 1] + a * self.q[i]
+
+
+def save_trial_log(path: str | Path, *, t: Array, q: Array, preset: str, **extra: Array) -> None:
+    np.savez_compressed(
+        path, t=np.asarray(t, float), q=np.asarray(q, float), preset=np.array(preset), **extra
+    )
+
+
+def _preset_from_json(p: Path) -> str:
+    js = p.with_suffix(".json")
+    if js.is_file():
+        try:
+            meta = json.loads(js.read_text())
+        except (OSError, ValueError):
+            return "A3"
+        for key in ("preset", "condition"):
+            v = meta.get(key) if isinstance(meta, dict) else None
+            if isinstance(v, dict):
+                v = v.get("name")
+            if isinstance(v, str) and v in PRESETS:
+                return v
+    return "A3"
+
+
+def _q_from_tips(t: Array, data: dict[str, np.ndarray], rate_hz: float) -> tuple[Array, Array]:
+    from vfkit.ik import solve_tip_direction
+    from vfkit.workspace import build_workspace
+
+    ws = build_workspace()
+    if len(t) < 2:
+        return t, np.zeros((len(t), 12))
+    ts = np.arange(t[0], t[-1] + 1e-12, 1.0 / rate_hz)
+    idx = np.clip(np.searchsorted(t, ts), 0, len(t) - 1)
+    q = np.zeros((len(ts), 12))
+    seed = ws.q0.copy()
+    for k, i in enumerate(idx):
+        for arm, robot in enumerate(ws.robots):
+            tip = data[f"tip{arm + 1}"][i]
+            l_dir = data[f"l{arm + 1}"][i]
+            seed[6 * arm : 6 * arm + 6] = solve_tip_direction(
+                robot, tip=tip, direction=l_dir, q0=seed[6 * arm : 6 * arm + 6], tol_m=1e-9
+            )
+        q[k] = seed
+    return ts, q
+
+
+def load_trial_log(path: str | Path, *, ik_rate_hz: float = 50.0) -> TrialLog:
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError("trial_log", str(p), "an existing .npz trial log")
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except (OSError, ValueError) as exc:
+        raise InputFormatError(str(p), 0, f"not a readable .npz file ({exc})") from None
+    if "t" not in data:
+        raise InputFormatError(str(p), 0, "array 't' is missing (needs t (N,) and q (N, 12))")
+    t = np.asarray(data.pop("t"), dtype=float).ravel()
+    if "q" not in data and all(k in data for k in ("tip1", "l1", "tip2", "l2")):
+        t, q = _q_from_tips(t, data, ik_rate_hz)
+    elif "q" not in data:
+        raise InputFormatError(str(p), 0, "array 'q' (N, 12) is missing (or tip1, l1, tip2, l2 for IK)")
+    else:
+        q = np.asarray(data.pop("q"), dtype=float)
+    if q.ndim != 2 or q.shape[1] != 12 or q.shape[0] != t.shape[0] or len(t) < 2:
+        raise InputFormatError(
+            str(p), 0, f"q has shape {q.shape}, t {t.shape}: need (N, 12) and (N,), N >= 2"
+        )
+    if not (np.isfinite(t).all() and np.isfinite(q).all()) or np.any(np.diff(t) < 0):
+        raise InputFormatError(str(p), 0, "t and q must be finite and t non-decreasing")
+    preset = str(data.pop("preset")) if "preset" in data else _preset_from_json(p)
+    if preset not in PRESETS:
+        raise ConfigError("trial_log.preset", preset, f"one of {sorted(PRESETS)}")
+    return TrialLog(t, q, preset, data)
