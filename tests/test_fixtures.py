@@ -1,0 +1,73 @@
+"""Presets: the paper's parameters, TOML overrides, and refusals that name the field."""
+
+import numpy as np
+import pytest
+
+from vfkit.cli import main
+from vfkit.errors import ConfigError
+from vfkit.fixtures import PRESETS, get_preset, load_presets, make_controller
+
+
+def test_paper_parameters():
+    p = get_preset("A3")
+    assert (p.alpha, p.beta, p.gamma, p.eta, p.eta_d, p.eta_rcm, p.eta_guide) == (0.999, 0.6, 0.01, 150, 30, 30, 1)
+    assert (p.damping, p.eta_f, p.eta_v, p.motion_scaling) == (0.02, 50, 0.5, 0.5)
+    assert (p.r_min_mm, p.r_max_mm, p.r_guide_mm, p.d_safe_rcm_mm) == (3.5, 20, 10, 2.5)
+    assert (p.d_pi_min_mm, p.d_pi_max_mm) == (-8, 10)
+    assert p.r_max_m == pytest.approx(0.020)
+
+
+def test_conditions(workspace):
+    rows = {n: set(make_controller(p, workspace).labels) for n, p in PRESETS.items()}
+    assert rows["A1"] == {"entry_sphere.R1", "entry_sphere.R2"}
+    assert rows["A2"] == rows["A1"] | {"shaft_shaft"}
+    assert rows["A3"] == rows["A2"] | {"lvf.cylinder", "lvf.plane_min", "lvf.plane_max"}
+    assert rows["B1"] == rows["A2"] and rows["B2"] == rows["A3"]
+
+
+@pytest.mark.parametrize(
+    "text, field",
+    [
+        ("[A3]\nr_max_mm = -1.0\n", "A3.r_max_mm"),
+        ("[A3]\nr_guide_mm = 25.0\n", "A3.r_guide_mm"),
+        ("[A3]\nd_pi_min_mm = 12.0\n", "A3.d_pi_min_mm"),
+        ("[A3]\nwhatever = 1\n", "A3.whatever"),
+        ('[A3]\neta = "fast"\n', "A3.eta"),
+        ("[A3]\ngamma = 1.5\n", "A3.gamma"),
+        ("[A3]\nlvf = 3\n", "A3.lvf"),
+        ('[MINE]\nbase = "Z9"\n', "MINE.base"),
+        ("[A3]\nr_min_mm = nan\n", "A3.r_min_mm"),
+    ],
+)
+def test_bad_toml_refused_naming_the_field(tmp_path, text, field):
+    f = tmp_path / "p.toml"
+    f.write_text(text)
+    with pytest.raises(ConfigError) as e:
+        load_presets(f)
+    assert e.value.field == field
+    assert field in str(e.value) and "allowed" in str(e.value)
+
+
+def test_toml_override_and_new_preset(tmp_path):
+    f = tmp_path / "p.toml"
+    f.write_text('[A3]\nr_max_mm = 25\n[WIDE]\nbase = "A3"\nr_guide_mm = 12.5\n')
+    p = load_presets(f)
+    assert p["A3"].r_max_mm == 25 and p["WIDE"].r_guide_mm == 12.5 and p["WIDE"].lvf
+    assert get_preset("A3").r_max_mm == 20  # the built-in preset is untouched
+
+
+def test_unknown_preset():
+    with pytest.raises(ConfigError, match="preset"):
+        get_preset("A4")
+
+
+def test_cli_presets_lists_units(capsys, tmp_path):
+    assert main(["presets"]) == 0
+    out = capsys.readouterr().out
+    assert "r_guide_mm [mm]" in out and "A3" in out and "B2" in out and "why-vfi" in out
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[A3]\nr_max_mm = -3\n")
+    assert main(["presets", "--config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "A3.r_max_mm" in err and "Traceback" not in err
+    assert np.isfinite(get_preset("B2").r_max_m)
