@@ -1,0 +1,61 @@
+"""`vfkit render` and `vfkit demo`."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from vfkit.errors import ConfigError
+from vfkit.fixtures import PRESETS
+
+
+def _render(args: argparse.Namespace) -> int:
+    from vfkit.viz.render import render_trial
+    from vfkit.viz.trial_log import load_trial_log
+
+    log = load_trial_log(args.trial_log)
+    info = render_trial(
+        log, Path(args.out), fps=args.fps, width=args.width, height=args.height,
+        progress=not args.quiet, max_frames=args.max_frames,
+    )
+    print(f"wrote {args.out}: {int(info['frames'])} frames in {info['seconds']:.2f} s "
+          f"({info['fps_rendered']:.1f} frames/s)")
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from vfkit.viz.demo import DemoServer
+
+    if args.preset not in ("A1", "A2", "A3"):
+        raise ConfigError("--preset", args.preset, "one of A1, A2, A3")
+    if not 0 <= args.port <= 65535:
+        raise ConfigError("--port", args.port, "a TCP port from 0 to 65535")
+    server = DemoServer(host=args.host, port=args.port, preset=args.preset, replay=args.replay)
+    server.start()
+    print(f"vfkit demo on http://{args.host}:{server.port} (Ctrl-C to stop)", flush=True)
+    try:
+        server.wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.stop()
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("render", help="render a logged trial (endoscope | overview) to .mp4 or .gif")
+    p.add_argument("trial_log", help="trial log .npz (t, q[, preset]) or a vfkit.sim log")
+    p.add_argument("--out", required=True, help="output video, .mp4 or .gif")
+    p.add_argument("--fps", type=float, default=30.0, help="frames per second of the video")
+    p.add_argument("--width", type=int, default=480, help="width of each half (pixels)")
+    p.add_argument("--height", type=int, default=360, help="height (pixels)")
+    p.add_argument("--max-frames", type=int, default=None, help="render only the first N frames")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_render)
+
+    d = sub.add_parser("demo", help="interactive browser demo (viser): drag the masters")
+    d.add_argument("--host", default="127.0.0.1", help="address to bind (default loopback only)")
+    d.add_argument("--port", type=int, default=8080, help="TCP port (0 = any free port)")
+    d.add_argument("--preset", default="A3", choices=sorted(k for k in PRESETS if k.startswith("A")))
+    d.add_argument("--replay", default=None, help="play a logged trial with a time slider")
+    d.set_defaults(func=_demo)

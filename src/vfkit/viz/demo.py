@@ -1,0 +1,491 @@
+"""`vfkit demo`: the live browser demo (viser).
+
+Two transform-control handles are the masters (one clutch toggle each); their relative motion
+is mapped to the slaves with motion scaling (``vfkit.teleop.RelativeMapping``, 1/2 in the
+presets) in the endoscope camera frame. The controller runs in its own thread at a fixed
+1 kHz step in simulated time, kept in step with the wall clock (catching up when late; a
+step that ends more than one period after its deadline counts as late); the scene is sent
+to the browser at about 30 Hz, whatever the browser's frame rate. Forces on the masters are
+the Cartesian impedance feedback of ``vfkit.teleop.ForceFeedback``; a browser cannot push
+the hand, so they are drawn as arrows and given in newtons.
+
+Every master can also be moved with the "master offset" number inputs (mm, world axes), so
+the demo (and its end-to-end test) can be driven without dragging a 3D gizmo.
+``--replay LOG`` plays a logged trial with a time slider instead.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+import viser
+
+from vfkit.errors import ConfigError
+from vfkit.fixtures import get_preset, make_controller
+from vfkit.objectives import Pose
+from vfkit.quat import Array, conj, from_matrix, qmul
+from vfkit.scene import GROUP_COLLISION_ONLY, Scene, build_scene
+from vfkit.teleop import ForceFeedback, MasterDevice, RelativeMapping, default_camera
+from vfkit.viz.overlay import build_overlay
+from vfkit.viz.trial_log import TrialLog, load_trial_log
+from vfkit.workspace import build_workspace
+
+DT = 1e-3
+SCENE_HZ = 30.0
+CONDITIONS = ("A1", "A2", "A3")
+#: master handles start this far from the tooltips (world m), on each arm's side
+HANDLE_OFFSETS = (np.array([-0.03, -0.02, 0.02]), np.array([0.03, -0.02, 0.02]))
+FORCE_ARROW_M_PER_N = 0.01
+
+
+# ---------------------------------------------------------------------------------------
+# meshes of MuJoCo geoms
+# ---------------------------------------------------------------------------------------
+def _uv_sphere(n: int = 12) -> tuple[Array, np.ndarray]:
+    th = np.linspace(0, np.pi, n + 1)
+    ph = np.linspace(0, 2 * np.pi, 2 * n, endpoint=False)
+    v = np.array([[np.sin(a) * np.cos(b), np.sin(a) * np.sin(b), np.cos(a)] for a in th for b in ph])
+    f = []
+    m = 2 * n
+    for i in range(n):
+        for j in range(m):
+            a, b = i * m + j, i * m + (j + 1) % m
+            c, d = a + m, b + m
+            f += [[a, c, b], [b, c, d]]
+    return v, np.array(f, dtype=np.int64)
+
+
+def _cylinder(radius: float, half: float, n: int = 24) -> tuple[Array, np.ndarray]:
+    ang = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    ring = np.column_stack((radius * np.cos(ang), radius * np.sin(ang), np.zeros(n)))
+    v = np.vstack((ring + [0, 0, -half], ring + [0, 0, half], [[0, 0, -half], [0, 0, half]]))
+    f = []
+    for j in range(n):
+        k = (j + 1) % n
+        f += [[j, k, n + j], [k, n + k, n + j], [2 * n, k, j], [2 * n + 1, n + j, n + k]]
+    return v, np.array(f, dtype=np.int64)
+
+
+def geom_mesh(model: mujoco.MjModel, g: int) -> tuple[Array, np.ndarray] | None:
+    """Vertices (geom frame) and faces of geom g, or None for planes and unknown types."""
+    t = int(model.geom_type[g])
+    s = model.geom_size[g]
+    G = mujoco.mjtGeom
+    if t == G.mjGEOM_SPHERE:
+        v, f = _uv_sphere(8)
+        return v * s[0], f
+    if t == G.mjGEOM_CAPSULE:
+        v, f = _uv_sphere(8)
+        v = v * s[0]
+        v[:, 2] += np.where(v[:, 2] >= 0, s[1], -s[1])
+        return v, f
+    if t == G.mjGEOM_CYLINDER:
+        return _cylinder(s[0], s[1])
+    if t == G.mjGEOM_BOX:
+        c = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float) * s
+        f = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                      [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+        return c, f
+    if t == G.mjGEOM_MESH:
+        mid = int(model.geom_dataid[g])
+        va, vn = int(model.mesh_vertadr[mid]), int(model.mesh_vertnum[mid])
+        fa, fn = int(model.mesh_faceadr[mid]), int(model.mesh_facenum[mid])
+        return np.array(model.mesh_vert[va : va + vn], dtype=float), np.array(model.mesh_face[fa : fa + fn])
+    return None
+
+
+def _rgb(rgba: Array) -> tuple[int, int, int]:
+    return (int(255 * rgba[0]), int(255 * rgba[1]), int(255 * rgba[2]))
+
+
+def _quat_of_axis(axis: Array) -> Array:
+    z = axis / np.linalg.norm(axis)
+    x = np.cross(z, [1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.cross(z, [0.0, 1.0, 0.0])
+    x /= np.linalg.norm(x)
+    return from_matrix(np.column_stack((x, np.cross(z, x), z)))
+
+
+# ---------------------------------------------------------------------------------------
+# the server
+# ---------------------------------------------------------------------------------------
+@dataclass
+class LoopStats:
+    steps: int = 0
+    late_steps: int = 0
+    wall_s: float = 0.0
+    max_step_s: float = 0.0
+
+    @property
+    def rate_hz(self) -> float:
+        return self.steps / self.wall_s if self.wall_s > 0 else 0.0
+
+
+@dataclass
+class Readout:
+    """What the page shows, in SI (the page shows mm and N)."""
+
+    forces_n: tuple[Array, Array] = field(default_factory=lambda: (np.zeros(3), np.zeros(3)))
+    shaft_distance_m: float = float("nan")
+    guide_error_m: float = float("nan")
+    status: str = "-"
+    active: tuple[str, ...] = ()
+    tips: tuple[Array, Array] = field(default_factory=lambda: (np.zeros(3), np.zeros(3)))
+    anatomy_m: tuple[float, float] = (float("nan"), float("nan"))
+
+
+class DemoServer:
+    """The demo: a viser server, a 1 kHz control thread and a ~30 Hz scene thread."""
+
+    def __init__(
+        self, *, host: str = "127.0.0.1", port: int = 8080, preset: str = "A3",
+        replay: str | Path | None = None,
+    ) -> None:
+        if preset not in CONDITIONS:
+            raise ConfigError("preset", preset, f"one of {CONDITIONS}")
+        self.host = host
+        self.requested_port = port
+        self.ws = build_workspace()
+        self.preset = get_preset(preset)
+        self.camera = default_camera(self.ws.suture_site)
+        self.scene: Scene = build_scene(self.ws, entry_radius_m=self.preset.d_safe_rcm_m)
+        self.replay: TrialLog | None = load_trial_log(replay) if replay is not None else None
+        self.lock = threading.Lock()
+        self.q = self.ws.q0.copy()
+        self.sim_time = 0.0
+        self.stats = LoopStats()
+        self.readout = Readout()
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._pending_preset: str | None = None
+        self._reset_requested = False
+        s = self.ws.robots[0].state(self.q[:6]), self.ws.robots[1].state(self.q[6:])
+        self.handle_home = [s[i].t + HANDLE_OFFSETS[i] for i in range(2)]
+        self.handle_pos = [p.copy() for p in self.handle_home]
+        self.handle_wxyz = [np.array([1.0, 0.0, 0.0, 0.0]) for _ in range(2)]
+        self.clutch = [False, False]
+        self.server: viser.ViserServer | None = None
+
+    # -- master mapping ------------------------------------------------------------------
+    def _master_pose(self, i: int) -> tuple[Array, Array]:
+        """Handle pose (world) -> master device pose (camera frame)."""
+        qc = self.camera.rotation
+        p = self.camera.R.T @ self.handle_pos[i]
+        r = qmul(qmul(conj(qc), self.handle_wxyz[i]), qc)
+        return p, r
+
+    def _new_control(self) -> None:
+        self.ctrl = make_controller(self.preset, self.ws)
+        self.fb = ForceFeedback.from_preset(self.preset)
+        states = self.ctrl.states(self.q)
+        self.mappings: list[RelativeMapping] = []
+        self.masters: list[MasterDevice] = []
+        for i in range(2):
+            p, r = self._master_pose(i)
+            self.masters.append(MasterDevice(position=p, orientation=r, clutch=self.clutch[i]))
+            self.mappings.append(
+                RelativeMapping(
+                    camera=self.camera, motion_scaling=self.preset.motion_scaling,
+                    slave_position=states[i].t, slave_rotation=states[i].r,
+                    master_position=p, master_orientation=r,
+                )
+            )
+        self._master_prev = [m.position.copy() for m in self.masters]
+        self._master_vel = [np.zeros(3), np.zeros(3)]
+
+    # -- control thread ------------------------------------------------------------------
+    def _control_loop(self) -> None:
+        with self.lock:
+            self._new_control()
+        t_wall0 = time.perf_counter()
+        k = 0
+        while not self._stop.is_set():
+            now = time.perf_counter() - t_wall0
+            if (k + 1) * DT > now:
+                time.sleep(min(0.0005, (k + 1) * DT - now))
+                continue
+            ts = time.perf_counter()
+            with self.lock:
+                self._one_step(k * DT)
+            te = time.perf_counter()
+            k += 1
+            self.stats.steps = k
+            self.stats.wall_s = te - t_wall0
+            self.stats.max_step_s = max(self.stats.max_step_s, te - ts)
+            if te - t_wall0 > (k + 1) * DT:
+                self.stats.late_steps += 1
+
+    def _one_step(self, t: float) -> None:
+        if self._pending_preset is not None:
+            self.preset = get_preset(self._pending_preset)
+            self._pending_preset = None
+            self._new_control()
+        if self._reset_requested:
+            self._reset_requested = False
+            self.q = self.ws.q0.copy()
+            self._new_control()
+        targets = []
+        for i in range(2):
+            p, r = self._master_pose(i)
+            m = self.masters[i]
+            v = (p - self._master_prev[i]) / DT
+            self._master_vel[i] = 0.95 * self._master_vel[i] + 0.05 * v  # 20 ms low-pass
+            self._master_prev[i] = p
+            m.position, m.orientation, m.velocity, m.clutch = p, r, self._master_vel[i], self.clutch[i]
+            tp, tr = self.mappings[i].update(m)
+            targets.append(Pose(tp.copy(), tr.copy()))
+        res = self.ctrl.step(self.q, t, targets)
+        self.q = self.q + DT * res.q_dot
+        self.sim_time = t + DT
+        s1, s2 = res.states
+        f1, f2 = self.fb.forces(
+            mappings=(self.mappings[0], self.mappings[1]), tips=(s1.t, s2.t), l1=s1.l,
+            master_velocities=(self._master_vel[0], self._master_vel[1]),
+        )
+        r = self.readout
+        r.forces_n = (f1, f2)
+        r.status = res.status
+        r.active = res.active
+        r.tips = (s1.t.copy(), s2.t.copy())
+
+    # -- scene ---------------------------------------------------------------------------
+    def _build_page(self, server: viser.ViserServer) -> None:
+        m = self.scene.model
+        self.scene.set_q(self.q)
+        server.scene.set_up_direction("+z")
+        server.scene.add_grid("/floor", width=1.5, height=1.5, cell_size=0.05, position=(0, 0, -0.4))
+        self._body_nodes: dict[int, Any] = {}
+        static: dict[tuple[int, int, int, float], list[tuple[Array, np.ndarray]]] = {}
+        for b in range(m.nbody):
+            for g in range(m.ngeom):
+                if m.geom_bodyid[g] != b or m.geom_group[g] == GROUP_COLLISION_ONLY:
+                    continue
+                mesh = geom_mesh(m, g)
+                if mesh is None:
+                    continue
+                v, f = mesh
+                R = np.zeros(9)
+                mujoco.mju_quat2Mat(R, m.geom_quat[g])
+                v_body = v @ R.reshape(3, 3).T + m.geom_pos[g]
+                rgba = m.geom_rgba[g]
+                if b == 0:
+                    key = (*_rgb(rgba), float(rgba[3]))
+                    static.setdefault(key, []).append((v_body, f))
+                else:
+                    name = f"/robots/{mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b)}"
+                    if b not in self._body_nodes:
+                        self._body_nodes[b] = server.scene.add_frame(name, show_axes=False)
+                    server.scene.add_mesh_simple(
+                        f"{name}/g{g}", v_body, f, color=_rgb(rgba),
+                        opacity=float(rgba[3]) if rgba[3] < 1 else None,
+                    )
+        for j, (key, parts) in enumerate(static.items()):
+            vs, fs, off = [], [], 0
+            for v, f in parts:
+                vs.append(v)
+                fs.append(f + off)
+                off += len(v)
+            server.scene.add_mesh_simple(
+                f"/anatomy/part{j}", np.vstack(vs), np.vstack(fs), color=key[:3],
+                opacity=key[3] if key[3] < 1 else None, side="double",
+            )
+        self._fixture_nodes: dict[str, Any] = {}
+        self._make_fixture_nodes(server)
+        self._closest = server.scene.add_line_segments(
+            "/fixtures/closest", np.zeros((1, 2, 3)), (255, 30, 30), thickness=4.0, thickness_units="screen"
+        )
+        self._arrows = server.scene.add_line_segments(
+            "/forces", np.zeros((2, 2, 3)), (255, 120, 0), thickness=6.0, thickness_units="screen"
+        )
+        self._handles = []
+        for i in range(2):
+            h = server.scene.add_transform_controls(
+                f"/master{i + 1}", scale=0.03, position=self.handle_pos[i], disable_sliders=True
+            )
+            h.on_update(self._handle_callback(i))
+            self._handles.append(h)
+            server.scene.add_label(f"/master{i + 1}/label", f"master R{i + 1}", position=(0, 0, 0.012))
+        self._update_scene_nodes()
+
+    def _make_fixture_nodes(self, server: viser.ViserServer) -> None:
+        states = self.ws.robots[0].state(self.q[:6]), self.ws.robots[1].state(self.q[6:])
+        ov = build_overlay(states, get_preset("A3"))
+        for c in ov.cylinders:
+            v, f = _cylinder(c.radius_m, c.half_length_m, 48)
+            self._fixture_nodes[c.name] = server.scene.add_mesh_simple(
+                f"/fixtures/{c.name}", v, f, color=_rgb(np.array(c.rgba)), opacity=c.rgba[3], side="double"
+            )
+
+    def _update_scene_nodes(self) -> None:
+        with self.lock:
+            q = self.q.copy() if self.replay is None else self._replay_q()
+            preset = self.preset
+            readout = self.readout
+        sc = self.scene
+        sc.set_q(q)
+        d = sc.data
+        for b, node in self._body_nodes.items():
+            node.position = d.xpos[b].copy()
+            node.wxyz = d.xquat[b].copy()
+        states = self.ws.robots[0].state(q[:6]), self.ws.robots[1].state(q[6:])
+        ov = build_overlay(states, preset)
+        shown = {c.name: c for c in ov.cylinders}
+        for name, node in self._fixture_nodes.items():
+            c = shown.get(name)
+            node.visible = c is not None
+            if c is not None:
+                node.position = c.center
+                node.wxyz = _quat_of_axis(c.axis)
+        if ov.segments:
+            self._closest.points = np.array([[ov.segments[0].a, ov.segments[0].b]])
+            self._closest.visible = True
+        else:
+            self._closest.visible = False
+        F = [self.camera.R @ f for f in readout.forces_n]
+        self._arrows.points = np.array(
+            [[self.handle_pos[i], self.handle_pos[i] + FORCE_ARROW_M_PER_N * F[i]] for i in range(2)]
+        )
+        anat = sc.anatomy_distances(distmax_m=0.02)
+        with self.lock:
+            self.readout.shaft_distance_m = ov.shaft_distance_m
+            self.readout.guide_error_m = ov.guide_error_m
+            self.readout.anatomy_m = (float(anat.distance_m[0]), float(anat.distance_m[1]))
+            if self.replay is not None:
+                self.readout.tips = (states[0].t.copy(), states[1].t.copy())
+
+    def _replay_q(self) -> Array:
+        assert self.replay is not None
+        return self.replay.q_at(float(self._time_slider.value))
+
+    def _handle_callback(self, i: int) -> Any:
+        def cb(_: Any) -> None:
+            h = self._handles[i]
+            with self.lock:
+                self.handle_pos[i] = np.asarray(h.position, dtype=float).copy()
+                self.handle_wxyz[i] = np.asarray(h.wxyz, dtype=float).copy()
+
+        return cb
+
+    def _build_gui(self, server: viser.ViserServer) -> None:
+        gui = server.gui
+        gui.add_markdown("**vfkit demo**: VFI + QP, two VS050 arms, infant thorax")
+        if self.replay is None:
+            self._cond = gui.add_dropdown("Condition", CONDITIONS, initial_value=self.preset.name)
+
+            @self._cond.on_update
+            def _(_: Any) -> None:
+                with self.lock:
+                    self._pending_preset = str(self._cond.value)
+
+            reset = gui.add_button("Reset")
+
+            @reset.on_click
+            def _(_: Any) -> None:
+                with self.lock:
+                    self._reset_requested = True
+                    self.handle_pos = [p.copy() for p in self.handle_home]
+                    self.handle_wxyz = [np.array([1.0, 0.0, 0.0, 0.0]) for _ in range(2)]
+                for h, p in zip(self._handles, self.handle_home):
+                    h.position = p
+                    h.wxyz = (1.0, 0.0, 0.0, 0.0)
+
+            self._offsets = []
+            for i in range(2):
+                with gui.add_folder(f"Master R{i + 1}"):
+                    clutch = gui.add_checkbox(f"R{i + 1} clutch", False)
+                    clutch.on_update(self._clutch_callback(i, clutch))
+                    off = gui.add_vector3(f"R{i + 1} offset (mm)", (0.0, 0.0, 0.0), step=1.0)
+                    off.on_update(self._offset_callback(i, off))
+                    self._offsets.append(off)
+        else:
+            T = float(self.replay.t[-1])
+            self._time_slider = gui.add_slider("time (s)", 0.0, T, step=0.01, initial_value=0.0)
+            self._play = gui.add_checkbox("play", True)
+        with gui.add_folder("Read-outs"):
+            self._ro = {
+                k: gui.add_text(k, "-", disabled=True)
+                for k in ("F1 (N)", "F2 (N)", "shaft-shaft (mm)", "tip-guide error (mm)",
+                          "QP status", "active", "anatomy clearance (mm)", "loop")
+            }
+
+    def _clutch_callback(self, i: int, h: Any) -> Any:
+        def cb(_: Any) -> None:
+            with self.lock:
+                self.clutch[i] = bool(h.value)
+
+        return cb
+
+    def _offset_callback(self, i: int, h: Any) -> Any:
+        def cb(_: Any) -> None:
+            p = self.handle_home[i] + 1e-3 * np.asarray(h.value, dtype=float)
+            with self.lock:
+                self.handle_pos[i] = p
+            self._handles[i].position = p
+
+        return cb
+
+    def _update_readouts(self) -> None:
+        with self.lock:
+            r = self.readout
+            f1, f2 = (float(np.linalg.norm(f)) for f in r.forces_n)
+            vals = {
+                "F1 (N)": f"{f1:.3f}",
+                "F2 (N)": f"{f2:.3f}",
+                "shaft-shaft (mm)": f"{1e3 * r.shaft_distance_m:.2f}",
+                "tip-guide error (mm)": f"{1e3 * r.guide_error_m:.2f}",
+                "QP status": r.status if self.replay is None else "replay",
+                "active": ", ".join(r.active) or "none",
+                "anatomy clearance (mm)": f"{1e3 * r.anatomy_m[0]:.1f} / {1e3 * r.anatomy_m[1]:.1f}",
+                "loop": f"{self.stats.rate_hz:.0f} Hz, late {self.stats.late_steps}",
+            }
+        for k, v in vals.items():
+            if self._ro[k].value != v:
+                self._ro[k].value = v
+
+    def _scene_loop(self) -> None:
+        period = 1.0 / SCENE_HZ
+        last = time.perf_counter()
+        k = 0
+        while not self._stop.is_set():
+            t0 = time.perf_counter()
+            if self.replay is not None and self._play.value:
+                T = float(self.replay.t[-1])
+                self._time_slider.value = float((self._time_slider.value + (t0 - last)) % max(T, 1e-9))
+            last = t0
+            self._update_scene_nodes()
+            if k % 3 == 0:
+                self._update_readouts()
+            k += 1
+            self._stop.wait(max(0.0, period - (time.perf_counter() - t0)))
+
+    # -- lifecycle -----------------------------------------------------------------------
+    def start(self) -> None:
+        server = viser.ViserServer(host=self.host, port=self.requested_port, verbose=False)
+        self.server = server
+        self.port = server.get_port()
+        self._build_gui(server)
+        self._build_page(server)
+        if self.replay is None:
+            self._threads.append(threading.Thread(target=self._control_loop, name="vfkit-ctrl", daemon=True))
+        self._threads.append(threading.Thread(target=self._scene_loop, name="vfkit-scene", daemon=True))
+        # the control thread must get the GIL back within a fraction of its 1 ms period
+        sys.setswitchinterval(2e-4)
+        for t in self._threads:
+            t.start()
+
+    def wait(self) -> None:
+        while not self._stop.is_set():
+            self._stop.wait(0.5)
+
+    def stop(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout=2.0)
+        if self.server is not None:
+            self.server.stop()
