@@ -33,8 +33,20 @@ from vfkit.workspace import Workspace, build_workspace
 
 #: log columns (SI); the npz holds one array per name
 LOG_FIELDS = (
-    "t", "tip1", "tip2", "l1", "l2", "target1", "target2", "master1", "master2",
-    "force1", "force2", "angle", "status", "active",
+    "t",
+    "tip1",
+    "tip2",
+    "l1",
+    "l2",
+    "target1",
+    "target2",
+    "master1",
+    "master2",
+    "force1",
+    "force2",
+    "angle",
+    "status",
+    "active",
 )
 
 
@@ -124,9 +136,12 @@ class Teleop:
         self.masters[1].position = np.array([0.10, 0.0, 0.0])
         self.mappings = tuple(
             RelativeMapping(
-                camera=camera, motion_scaling=preset.motion_scaling,
-                slave_position=states[i].t, slave_rotation=states[i].r,
-                master_position=self.masters[i].position, master_orientation=self.masters[i].orientation,
+                camera=camera,
+                motion_scaling=preset.motion_scaling,
+                slave_position=states[i].t,
+                slave_rotation=states[i].r,
+                master_position=self.masters[i].position,
+                master_orientation=self.masters[i].orientation,
             )
             for i in range(2)
         )
@@ -182,9 +197,16 @@ def run_trial(
     if spec.profile is not None:
         rng = np.random.default_rng(np.random.SeedSequence(spec.seed))
         op = SimulatedOperator(
-            profile=spec.profile, rng=rng, camera=camera, mappings=tele.mappings, masters=tele.masters,
-            entry_point_2=ws.entry_points[1], shaft_direction_2=ws.shaft_directions[1],
-            r_guide_m=preset.r_guide_m, dt=dt, duration_s=duration_s + 1.0,
+            profile=spec.profile,
+            rng=rng,
+            camera=camera,
+            mappings=tele.mappings,
+            masters=tele.masters,
+            entry_point_2=ws.entry_points[1],
+            shaft_direction_2=ws.shaft_directions[1],
+            r_guide_m=preset.r_guide_m,
+            dt=dt,
+            duration_s=duration_s + 1.0,
             practice_index=spec.practice_index,
         )
     log = TrialLog(n)
@@ -201,9 +223,14 @@ def run_trial(
     jl_max = 0.0
     t_wall = time.perf_counter()
     meta: dict[str, Any] = {
-        "preset": asdict(preset), "profile": asdict(spec.profile) if spec.profile else None,
-        "seed": spec.seed, "trial": spec.trial, "dt": dt, "constraint_labels": list(labels),
-        "active_bit_joint": 62, "camera_R": camera.R.tolist(),
+        "preset": asdict(preset),
+        "profile": asdict(spec.profile) if spec.profile else None,
+        "seed": spec.seed,
+        "trial": spec.trial,
+        "dt": dt,
+        "constraint_labels": list(labels),
+        "active_bit_joint": 62,
+        "camera_R": camera.R.tolist(),
         "entry_points": [e.tolist() for e in ws.entry_points],
         "instrument_length_m": ws.robots[0].instrument.length_m,
     }
@@ -229,15 +256,26 @@ def run_trial(
                 failures[res.status] = failures.get(res.status, 0) + 1
             angle = tracker.update(states[0].t, states[0].l, states[1].t)
             F = tele.feedback.forces(
-                mappings=tele.mappings, tips=(states[0].t, states[1].t), l1=states[0].l,
+                mappings=tele.mappings,
+                tips=(states[0].t, states[1].t),
+                l1=states[0].l,
                 master_velocities=(tele.masters[0].velocity, tele.masters[1].velocity),
             )
             log.record(
-                t, angle, status_code(res.status), active_mask(labels, res.active),
-                tip1=states[0].t, tip2=states[1].t, l1=states[0].l, l2=states[1].l,
-                target1=targets[0].t, target2=targets[1].t,
-                master1=tele.masters[0].position, master2=tele.masters[1].position,
-                force1=F[0], force2=F[1],
+                t,
+                angle,
+                status_code(res.status),
+                active_mask(labels, res.active),
+                tip1=states[0].t,
+                tip2=states[1].t,
+                l1=states[0].l,
+                l2=states[1].l,
+                target1=targets[0].t,
+                target2=targets[1].t,
+                master1=tele.masters[0].position,
+                master2=tele.masters[1].position,
+                force1=F[0],
+                force2=F[1],
             )
             q_dot = res.q_dot
             if not np.all(np.isfinite(q_dot)):
@@ -255,10 +293,16 @@ def run_trial(
     finally:
         wall = time.perf_counter() - t_wall
         meta.update(
-            completion_time_s=completion_s, completed=completion_s is not None, steps=log.k,
-            qp_failures=qp_failures, qp_failure_kinds=failures, nonfinite_outputs=nonfinite,
-            wall_s=wall, real_time_factor=(log.k * dt) / wall if wall > 0 else None,
-            joint_limit_violations=jl_count, joint_limit_violation_rad=jl_max,
+            completion_time_s=completion_s,
+            completed=completion_s is not None,
+            steps=log.k,
+            qp_failures=qp_failures,
+            qp_failure_kinds=failures,
+            nonfinite_outputs=nonfinite,
+            wall_s=wall,
+            real_time_factor=(log.k * dt) / wall if wall > 0 else None,
+            joint_limit_violations=jl_count,
+            joint_limit_violation_rad=jl_max,
         )
         if spec.log_path is not None:
             log.save(spec.log_path, meta)

@@ -281,8 +281,9 @@ class SimulatedOperator:
         seen = self._views[max(0, len(self._views) - 1 - self.delay_steps)]
         # pace: own speed with a smooth 1 s start, no further ahead than max_lead of the seen tip
         omega = self.total_angle / p.loop_time_s * min(1.0, (k * dt) / 1.0 + 0.05)
-        self.progress = min(self.progress + omega * self.speed[min(k, self.n - 1)] * dt,
-                            seen.angle + p.max_lead_rad)
+        self.progress = min(
+            self.progress + omega * self.speed[min(k, self.n - 1)] * dt, seen.angle + p.max_lead_rad
+        )
         theta = self.theta0 + self.progress
         intent = self.intended_point(seen, theta, k)
         self.intent = intent

@@ -1,0 +1,1 @@
+"""The paper's experiments: Why-VFI moving plane, the simulation study, the surgeon experiment."""

@@ -1,0 +1,89 @@
+"""Figures of the study and the experiment (matplotlib, Agg)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vfkit.sim.metrics import shaft_distance_series
+
+
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def load_log(prefix: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    p = Path(prefix)
+    with np.load(p.with_suffix(".npz")) as z:
+        log = {k: z[k] for k in z.files}
+    meta = json.loads(p.with_suffix(".json").read_text())
+    return log, meta
+
+
+def force_distance_figure(path: Path, rows: Sequence[dict[str, Any]]) -> None:
+    """Paper Fig. 9: force norm on the right master (top), shaft-shaft distance (bottom)."""
+    plt = _plt()
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    r_min = None
+    for r in rows:
+        log, meta = load_log(r["log"])
+        t = log["t"]
+        a1.plot(
+            t,
+            np.linalg.norm(log["force2"], axis=1),
+            label=f"{r['condition']} ({r['operator']}, trial {r['trial']})",
+        )
+        d = shaft_distance_series(log, meta["instrument_length_m"])
+        r_min = meta["preset"]["r_min_mm"]
+        a2.plot(t, d * 1e3 - r_min, label=r["condition"])
+    a1.set_ylabel("|force| right master [N]")
+    a1.legend(fontsize=8)
+    a1.grid(alpha=0.3)
+    a2.axhline(0.0, color="k", lw=0.8)
+    a2.set_ylabel(f"shaft-shaft distance - r_min ({r_min} mm) [mm]")
+    a2.set_xlabel("time [s]")
+    a2.grid(alpha=0.3)
+    a2.legend(fontsize=8)
+    a2.set_title("signed distance between shaft surfaces (< 0: collision)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def distribution_figure(
+    path: Path, rows: Sequence[dict[str, Any]], conditions: Sequence[str], *, by_operator: bool = False
+) -> None:
+    """Box plots of the mean guide error and of the completion time per condition."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(9, 4))
+    groups: list[tuple[str, list[dict[str, Any]]]] = []
+    if by_operator:
+        ops = sorted({r["operator"] for r in rows})
+        for o in ops:
+            for c in conditions:
+                groups.append((f"{o}\n{c}", [r for r in rows if r["operator"] == o and r["condition"] == c]))
+    else:
+        groups = [(c, [r for r in rows if r["condition"] == c]) for c in conditions]
+    for ax, key, label in (
+        (axes[0], "mean_error_mm", "mean guide error [mm]"),
+        (axes[1], "completion_time_s", "completion time [s]"),
+    ):
+        data = [[x[key] for x in g if np.isfinite(x[key])] for _, g in groups]
+        ax.boxplot(data)
+        ax.set_xticks(range(1, len(groups) + 1), [g[0] for g in groups], fontsize=8)
+        for i, d in enumerate(data):
+            ax.plot(np.full(len(d), i + 1) + np.linspace(-0.08, 0.08, len(d)), d, ".", alpha=0.6)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

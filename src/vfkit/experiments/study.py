@@ -1,0 +1,335 @@
+"""The simulation study (A1-A3, naive users) and the surgeon experiment (B1-B2).
+
+Design: replicated balanced Latin squares (Williams 1949). For three conditions the six
+sequences ABC, BCA, CAB, ACB, CBA, BAC are carry-over balanced; operator o in block b
+(the b-th replicate, one trial of each condition) uses sequence (o + b) mod 6, so users
+and trial blocks are both blocking factors. The order sets the operator's practice index
+(their drift shrinks a little with practice, ``OperatorProfile.learning``).
+
+Seeds: each trial's operator noise comes from SeedSequence([seed, operator, condition,
+trial]) -- distinct per condition, as a person never repeats a motion exactly -- so results
+do not depend on how many processes (--jobs) run the trials or in which order.
+
+Statistics: scipy.stats.wilcoxon (two-tailed signed-rank), paired by (operator, trial).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import multiprocessing as mp
+import os
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.stats import wilcoxon
+
+from vfkit.errors import ConfigError
+from vfkit.fixtures import Preset, get_preset
+from vfkit.sim.loop import TrialSpec, run_trial
+from vfkit.sim.metrics import trial_metrics
+from vfkit.sim.operators import SURGEONS, OperatorProfile, naive_profiles
+
+TRIAL_COLUMNS = (
+    "operator",
+    "condition",
+    "trial",
+    "completion_time_s",
+    "mean_error_mm",
+    "shaft_collisions",
+    "min_shaft_distance_mm",
+    "anatomy_collisions",
+    "max_rcm_distance_mm",
+    "mean_force_n",
+    "peak_force_n",
+)
+
+
+def williams_sequences(k: int) -> list[list[int]]:
+    """Carry-over balanced sequences of k conditions (2k of them for odd k, k for even k)."""
+    base = [0]
+    lo, hi = 1, k - 1
+    for j in range(1, k):
+        if j % 2 == 1:
+            base.append(lo)
+            lo += 1
+        else:
+            base.append(hi)
+            hi -= 1
+    seqs = [[(c + r) % k for c in base] for r in range(k)]
+    if k % 2 == 1:
+        seqs += [list(reversed(s)) for s in seqs]
+    return seqs
+
+
+@dataclass(frozen=True)
+class Task:
+    operator_index: int
+    profile: OperatorProfile
+    condition: str
+    condition_index: int
+    trial: int
+    practice_index: int
+    seed: int
+    preset: Preset
+    log_path: str | None
+
+
+def trial_seed(seed: int, operator: int, condition: int, trial: int) -> int:
+    return int(np.random.SeedSequence([seed, operator, condition, trial]).generate_state(1)[0])
+
+
+def latin_square_tasks(
+    *,
+    profiles: Sequence[OperatorProfile],
+    conditions: Sequence[str],
+    trials: int,
+    seed: int,
+    log_dir: Path | None,
+    presets: dict[str, Preset] | None = None,
+) -> list[Task]:
+    seqs = williams_sequences(len(conditions))
+    tasks = []
+    for o, prof in enumerate(profiles):
+        k = 0
+        for b in range(trials):
+            for ci in seqs[(o + b) % len(seqs)]:
+                cond = conditions[ci]
+                preset = (presets or {}).get(cond) or get_preset(cond)
+                log = str(log_dir / f"{cond}_{prof.name}_t{b + 1}") if log_dir is not None else None
+                tasks.append(Task(o, prof, cond, ci, b + 1, k, trial_seed(seed, o, ci, b), preset, log))
+                k += 1
+    return tasks
+
+
+def random_order_tasks(
+    *,
+    profiles: Sequence[OperatorProfile],
+    conditions: Sequence[str],
+    trials: int,
+    seed: int,
+    log_dir: Path | None,
+) -> list[Task]:
+    """The experiment: each surgeon does every condition ``trials`` times in a random order."""
+    tasks = []
+    for o, prof in enumerate(profiles):
+        order = [(ci, b) for ci in range(len(conditions)) for b in range(trials)]
+        rng = np.random.default_rng(np.random.SeedSequence([seed, 104729, o]))
+        order = [order[i] for i in rng.permutation(len(order))]
+        for k, (ci, b) in enumerate(order):
+            cond = conditions[ci]
+            log = str(log_dir / f"{cond}_{prof.name}_t{b + 1}") if log_dir is not None else None
+            tasks.append(Task(o, prof, cond, ci, b + 1, k, trial_seed(seed, o, ci, b), get_preset(cond), log))
+    return tasks
+
+
+def run_task(task: Task) -> dict[str, Any]:
+    spec = TrialSpec(
+        preset=task.preset,
+        profile=task.profile,
+        seed=task.seed,
+        trial=task.trial,
+        practice_index=task.practice_index,
+        log_path=task.log_path,
+    )
+    r = run_trial(spec)
+    ws = r["workspace"]
+    m = trial_metrics(r["log"], r["meta"], preset=task.preset, entry_points=ws.entry_points, thorax=ws.thorax)
+    m.update(
+        operator=task.profile.name,
+        condition=task.condition,
+        trial=task.trial,
+        practice_index=task.practice_index,
+        seed=task.seed,
+        log=task.log_path,
+        real_time_factor=r["meta"]["real_time_factor"],
+    )
+    return m
+
+
+def run_tasks(tasks: Sequence[Task], *, jobs: int = 1, progress: Any = None) -> list[dict[str, Any]]:
+    """Run every task (in ``jobs`` processes); results in task order whatever ``jobs``."""
+    if jobs < 1:
+        raise ConfigError("jobs", jobs, "an integer >= 1")
+    results: list[dict[str, Any] | None] = [None] * len(tasks)
+    if jobs == 1:
+        for i, t in enumerate(tasks):
+            results[i] = run_task(t)
+            if progress is not None:
+                progress.update(1)
+    else:
+        ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as ex:
+            futs = {ex.submit(run_task, t): i for i, t in enumerate(tasks)}
+            from concurrent.futures import as_completed
+
+            for f in as_completed(futs):
+                results[futs[f]] = f.result()
+                if progress is not None:
+                    progress.update(1)
+    return [r for r in results if r is not None]
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return "nan" if not np.isfinite(v) else f"{v:.6g}"
+    return str(v)
+
+
+def write_trials_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(TRIAL_COLUMNS)
+        for r in rows:
+            w.writerow([_fmt(r[c]) for c in TRIAL_COLUMNS])
+
+
+def condition_summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    times = np.array([r["completion_time_s"] for r in rows], dtype=float)
+    errs = np.array([r["mean_error_mm"] for r in rows], dtype=float)
+    return {
+        "median_time_s": float(np.nanmedian(times)) if np.isfinite(times).any() else float("nan"),
+        "mean_error_mm": float(np.nanmean(errs)) if np.isfinite(errs).any() else float("nan"),
+        "shaft_collisions": int(sum(r["shaft_collisions"] for r in rows)),
+        "anatomy_collisions": int(sum(r["anatomy_collisions"] for r in rows)),
+        "trials": len(rows),
+        "completed": int(sum(bool(r["completed"]) for r in rows)),
+        "trials_with_shaft_collision": int(sum(r["shaft_collisions"] > 0 for r in rows)),
+        "shaft_collision_time_s": float(sum(r["shaft_collision_time_s"] for r in rows)),
+        "min_shaft_distance_mm": float(min(r["min_shaft_distance_mm"] for r in rows)),
+        "max_rcm_distance_mm": float(max(r["max_rcm_distance_mm"] for r in rows)),
+        "mean_force_n": float(np.mean([r["mean_force_n"] for r in rows])),
+        "peak_force_n": float(max(r["peak_force_n"] for r in rows)),
+        "qp_failures": int(sum(r["qp_failures"] for r in rows)),
+        "median_error_mm": float(np.nanmedian(errs)) if np.isfinite(errs).any() else float("nan"),
+    }
+
+
+def paired_wilcoxon(rows: Sequence[dict[str, Any]], a: str, b: str) -> dict[str, Any]:
+    """Two-tailed Wilcoxon signed-rank of condition a vs b, paired by (operator, trial)."""
+    ka = {(r["operator"], r["trial"]): r for r in rows if r["condition"] == a}
+    kb = {(r["operator"], r["trial"]): r for r in rows if r["condition"] == b}
+    keys = sorted(set(ka) & set(kb))
+    out: dict[str, Any] = {"pairs": len(keys)}
+    for metric, name in (("completion_time_s", "time_p"), ("mean_error_mm", "error_p")):
+        x = np.array([ka[k][metric] for k in keys], dtype=float)
+        y = np.array([kb[k][metric] for k in keys], dtype=float)
+        ok = np.isfinite(x) & np.isfinite(y)
+        if ok.sum() < 1 or np.all(x[ok] == y[ok]):
+            out[name] = float("nan") if ok.sum() < 1 else 1.0
+            continue
+        out[name] = float(wilcoxon(x[ok], y[ok], alternative="two-sided").pvalue)
+    return out
+
+
+def summarize(rows: Sequence[dict[str, Any]], conditions: Sequence[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "conditions": {c: condition_summary([r for r in rows if r["condition"] == c]) for c in conditions},
+        "wilcoxon": {},
+    }
+    for i in range(len(conditions)):
+        for j in range(i + 1, len(conditions)):
+            a, b = conditions[i], conditions[j]
+            out["wilcoxon"][f"{a}-{b}"] = paired_wilcoxon(rows, a, b)
+    return out
+
+
+def _json_safe(o: Any) -> Any:
+    if isinstance(o, float) and not np.isfinite(o):
+        return None
+    if isinstance(o, dict):
+        return {k: _json_safe(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [_json_safe(v) for v in o]
+    return o
+
+
+def write_json(path: Path, data: dict[str, Any]) -> None:
+    path.write_text(json.dumps(_json_safe(data), indent=2))
+
+
+def run_study(
+    out: str | Path,
+    *,
+    operators: int = 6,
+    trials: int = 5,
+    seed: int = 0,
+    jobs: int = 1,
+    progress: Any = None,
+    figures: bool = True,
+) -> dict[str, Any]:
+    """A1, A2, A3 with ``operators`` naive users x ``trials``; writes trials.csv, summary.json, figures."""
+    if operators < 1 or trials < 1:
+        raise ConfigError("operators/trials", (operators, trials), "integers >= 1")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    conds = ("A1", "A2", "A3")
+    tasks = latin_square_tasks(
+        profiles=naive_profiles(operators, seed=seed),
+        conditions=conds,
+        trials=trials,
+        seed=seed,
+        log_dir=out / "logs",
+    )
+    if progress is not None and getattr(progress, "total", None) is None:
+        progress.total = len(tasks)
+    rows = run_tasks(tasks, jobs=jobs, progress=progress)
+    write_trials_csv(out / "trials.csv", rows)
+    summary = summarize(rows, conds)
+    summary["design"] = {
+        "operators": operators,
+        "trials": trials,
+        "seed": seed,
+        "sequences": ["".join(conds[i][-1] for i in s) for s in williams_sequences(3)],
+    }
+    summary["real_time_factor_median"] = float(np.median([r["real_time_factor"] for r in rows]))
+    write_json(out / "summary.json", summary)
+    if figures:
+        from vfkit.experiments.figures import distribution_figure, force_distance_figure
+
+        pick = [next(r for r in rows if r["condition"] == c) for c in conds]
+        force_distance_figure(out / "force_shaft_distance.png", pick)
+        distribution_figure(out / "distributions.png", rows, conds)
+    return summary
+
+
+def run_experiment(
+    out: str | Path,
+    *,
+    trials: int = 5,
+    seed: int = 0,
+    jobs: int = 1,
+    progress: Any = None,
+    profiles: Sequence[OperatorProfile] = SURGEONS,
+    figures: bool = True,
+) -> dict[str, Any]:
+    """B1, B2 with the expert and intermediate surgeon profiles."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    conds = ("B1", "B2")
+    tasks = random_order_tasks(
+        profiles=profiles, conditions=conds, trials=trials, seed=seed, log_dir=out / "logs"
+    )
+    rows = run_tasks(tasks, jobs=jobs, progress=progress)
+    write_trials_csv(out / "trials.csv", rows)
+    summary = summarize(rows, conds)
+    summary["profiles"] = {}
+    for p in profiles:
+        pr = [r for r in rows if r["operator"] == p.name]
+        summary["profiles"][p.name] = {
+            "conditions": {c: condition_summary([r for r in pr if r["condition"] == c]) for c in conds},
+            "wilcoxon": {"B1-B2": paired_wilcoxon(pr, "B1", "B2")},
+        }
+    summary["design"] = {"profiles": [p.name for p in profiles], "trials": trials, "seed": seed}
+    write_json(out / "summary.json", summary)
+    if figures:
+        from vfkit.experiments.figures import distribution_figure, force_distance_figure
+
+        pick = [next(r for r in rows if r["condition"] == c) for c in conds]
+        force_distance_figure(out / "force_shaft_distance.png", pick)
+        distribution_figure(out / "distributions.png", rows, conds, by_operator=True)
+    return summary

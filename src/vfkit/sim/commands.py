@@ -1,0 +1,83 @@
+"""`vfkit simulate`: replay a recorded master CSV through a preset."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vfkit.fixtures import get_preset
+from vfkit.sim.loop import Teleop, TrialSpec, run_trial
+from vfkit.sim.master_csv import read_master_csv
+from vfkit.sim.metrics import trial_metrics
+
+
+def simulate(
+    *, preset_name: str, master_csv: str | Path, out: str | Path, dt: float = 1e-3
+) -> dict[str, Any]:
+    """Replay the masters of ``master_csv`` through preset ``preset_name``; write log + metrics.json."""
+    rec = read_master_csv(master_csv)
+    preset = get_preset(preset_name)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    origin: list[np.ndarray] = []
+
+    def source(t: float, tele: Teleop) -> bool:
+        s = rec.sample(t)
+        if s is None:
+            return False
+        pos, ori, cl, vel = s
+        if not origin:  # the first sample is where the masters are when the mapping was anchored
+            origin.extend(p.copy() for p in pos)
+            for i in range(2):
+                m = tele.mappings[i]
+                m.master_anchor_p = pos[i].copy()
+                m.master_anchor_r = ori[i].copy()
+        for i in range(2):
+            m = tele.masters[i]
+            m.position, m.orientation, m.clutch, m.velocity = pos[i], ori[i], cl[i], vel[i]
+        return True
+
+    spec = TrialSpec(preset=preset, profile=None, seed=0, log_path=str(out / "trial"), dt=dt)
+    r = run_trial(spec, master_source=source, duration_s=float(rec.t[-1]) + dt, stop_at_completion=False)
+    ws = r["workspace"]
+    m = trial_metrics(r["log"], r["meta"], preset=preset, entry_points=ws.entry_points, thorax=ws.thorax)
+    after = m["max_lvf_violation_after_entry_mm"]
+    metrics = {
+        "preset": preset_name,
+        "duration_s": float(rec.t[-1]),
+        "min_shaft_distance_mm": m["min_shaft_distance_mm"],
+        "max_rcm_distance_mm": m["max_rcm_distance_mm_per_arm"],
+        "max_lvf_violation_mm": after if np.isfinite(after) else m["max_lvf_violation_mm"],
+        "joint_limit_violations": m["joint_limit_violations"],
+        "qp_failures": m["qp_failures"],
+        "qp_failure_kinds": r["meta"]["qp_failure_kinds"],
+        "nonfinite_outputs": m["nonfinite_outputs"],
+        "mean_error_mm": m["mean_error_mm"],
+        "shaft_collisions": m["shaft_collisions"],
+        "anatomy_collisions": m["anatomy_collisions"],
+        "completion_time_s": m["completion_time_s"] if m["completed"] else None,
+        "mean_force_n": m["mean_force_n"],
+        "peak_force_n": m["peak_force_n"],
+        "real_time_factor": r["meta"]["real_time_factor"],
+        "log": str(out / "trial.npz"),
+    }
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    return metrics
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    m = simulate(preset_name=args.preset, master_csv=args.master_csv, out=args.out)
+    print(json.dumps(m, indent=2))
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("simulate", help="replay a recorded master CSV through a preset")
+    p.add_argument("--preset", required=True, help="A1, A2, A3, B1 or B2")
+    p.add_argument("--master-csv", required=True, help="t, m1_x..m1_qz, m2_x..m2_qz [, m1_clutch, m2_clutch]")
+    p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(func=_cmd)
