@@ -77,6 +77,7 @@ class Task:
     seed: int
     preset: Preset
     log_path: str | None
+    guidance_force: bool = True
 
 
 def trial_seed(seed: int, operator: int, condition: int, trial: int) -> int:
@@ -135,6 +136,7 @@ def run_task(task: Task) -> dict[str, Any]:
         trial=task.trial,
         practice_index=task.practice_index,
         log_path=task.log_path,
+        guidance_force=task.guidance_force,
     )
     r = run_trial(spec)
     ws = r["workspace"]

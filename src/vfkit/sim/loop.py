@@ -62,6 +62,8 @@ class TrialSpec:
     dt: float = 1e-3
     timeout_s: float | None = None
     log_path: str | None = None
+    #: False switches off the guidance part of the master force (ablation: slave-side TGC only)
+    guidance_force: bool = True
 
 
 class TrialLog:
@@ -184,6 +186,8 @@ def run_trial(
     ctrl = make_controller(preset, ws)
     camera = default_camera(ws.suture_site)
     tele = Teleop(ws=ws, preset=preset, ctrl=ctrl, camera=camera)
+    if not spec.guidance_force:
+        tele.feedback.guidance = False
     dt = spec.dt
     if duration_s is None:
         if spec.timeout_s is not None:

@@ -1,0 +1,97 @@
+"""`vfkit why-vfi | study | experiment | reproduce`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+from vfkit.errors import ConfigError
+
+
+def _bar(total: int, desc: str):  # type: ignore[no-untyped-def]
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="run")
+
+
+def _jobs(v: int) -> int:
+    if v < 1:
+        raise ConfigError("--jobs", v, "an integer >= 1")
+    return v
+
+
+def _why_vfi(args: argparse.Namespace) -> int:
+    from vfkit.experiments.why_vfi import run_why_vfi
+
+    with _bar(4, "why-vfi") as bar:
+        s = run_why_vfi(args.out, duration_s=args.duration_s, progress=bar)
+    print(json.dumps(s, indent=2))
+    return 0
+
+
+def _study(args: argparse.Namespace) -> int:
+    from vfkit.experiments.study import run_study
+
+    _jobs(args.jobs)
+    with _bar(3 * args.operators * args.trials, "study") as bar:
+        s = run_study(
+            args.out,
+            operators=args.operators,
+            trials=args.trials,
+            seed=args.seed,
+            jobs=args.jobs,
+            progress=bar,
+        )
+    print(json.dumps({"conditions": s["conditions"], "wilcoxon": s["wilcoxon"]}, indent=2))
+    return 0
+
+
+def _experiment(args: argparse.Namespace) -> int:
+    from vfkit.experiments.study import run_experiment
+
+    _jobs(args.jobs)
+    with _bar(2 * 2 * args.trials, "experiment") as bar:
+        s = run_experiment(args.out, trials=args.trials, seed=args.seed, jobs=args.jobs, progress=bar)
+    print(json.dumps({"conditions": s["conditions"], "wilcoxon": s["wilcoxon"]}, indent=2))
+    return 0
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from vfkit.experiments.report import reproduce
+
+    _jobs(args.jobs)
+    t0 = time.perf_counter()
+    with _bar(4 + 90 + 20 + 12, "reproduce") as bar:
+        r = reproduce(args.out, jobs=args.jobs, seed=args.seed, progress=bar)
+    print(f"wrote {args.out}/report.md in {time.perf_counter() - t0:.0f} s")
+    print(json.dumps(r["timings"], indent=2))
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("why-vfi", help="moving-plane comparison: VFI vs Kapoor (paper Fig. 3)")
+    p.add_argument("--out", required=True)
+    p.add_argument("--duration-s", type=float, default=None, help="simulated time (default 30 s)")
+    p.set_defaults(func=_why_vfi)
+
+    p = sub.add_parser("study", help="simulation study A1/A2/A3 with naive simulated users (Table II)")
+    p.add_argument("--out", required=True)
+    p.add_argument("--operators", type=int, default=6)
+    p.add_argument("--trials", type=int, default=5)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--jobs", type=int, default=1)
+    p.set_defaults(func=_study)
+
+    p = sub.add_parser("experiment", help="B1/B2 with expert and intermediate surgeon profiles (Table III)")
+    p.add_argument("--out", required=True)
+    p.add_argument("--trials", type=int, default=5)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--jobs", type=int, default=1)
+    p.set_defaults(func=_experiment)
+
+    p = sub.add_parser("reproduce", help="run every experiment and write DIR/report.md")
+    p.add_argument("--out", required=True)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--jobs", type=int, default=2)
+    p.set_defaults(func=_reproduce)

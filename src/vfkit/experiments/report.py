@@ -1,0 +1,355 @@
+"""`vfkit reproduce`: every experiment, then DIR/report.md with the paper's numbers beside ours."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vfkit.experiments.study import (
+    condition_summary,
+    latin_square_tasks,
+    run_experiment,
+    run_study,
+    run_tasks,
+    write_json,
+    write_trials_csv,
+)
+from vfkit.experiments.why_vfi import run_why_vfi
+from vfkit.fixtures import get_preset
+from vfkit.sim.operators import naive_profiles
+
+#: the paper's Table II (simulation) and Table III (experiment)
+PAPER_TABLE_II = {"A1": (14.56, 2.267), "A2": (17.12, 1.261), "A3": (17.10, 1.211)}
+PAPER_TABLE_III = {
+    "expert": {"B1": (33.0, 0.89), "B2": (32.0, 0.59)},
+    "intermediate": {"B1": (31.5, 2.16), "B2": (28.0, 1.92)},
+    "total": {"B1": (32.0, 1.82), "B2": (31.0, 1.40)},
+}
+PAPER_WHY_VFI_KAPOOR_MM = 5.27
+
+
+def _f(v: Any, nd: int = 2) -> str:
+    if v is None or (isinstance(v, float) and not np.isfinite(v)):
+        return "n/a"
+    return f"{v:.{nd}f}"
+
+
+def _p(v: Any) -> str:
+    if v is None or (isinstance(v, float) and not np.isfinite(v)):
+        return "n/a"
+    return f"{v:.3g}"
+
+
+def run_ablations(out: Path, *, seed: int, jobs: int, progress: Any, operators: int = 6) -> dict[str, Any]:
+    """Short extra A3 runs (trial 1 of each naive user, same seeds as the study's A3 trial 1):
+    damping read literally, and A3 without the guidance part of the master force."""
+    base = [
+        t
+        for t in latin_square_tasks(
+            profiles=naive_profiles(operators, seed=seed),
+            conditions=("A1", "A2", "A3"),
+            trials=1,
+            seed=seed,
+            log_dir=out / "logs",
+        )
+        if t.condition == "A3"
+    ]
+    literal = get_preset("A3").replace(damping_reading="literal")
+    tasks = [
+        dataclasses.replace(t, preset=literal, condition="A3_literal", log_path=f"{t.log_path}_literal")
+        for t in base
+    ] + [
+        dataclasses.replace(
+            t, guidance_force=False, condition="A3_no_force_guidance", log_path=f"{t.log_path}_nofg"
+        )
+        for t in base
+    ]
+    rows = run_tasks(tasks, jobs=jobs, progress=progress)
+    write_trials_csv(out / "trials.csv", rows)
+    out_d = {
+        c: condition_summary([r for r in rows if r["condition"] == c])
+        for c in ("A3_literal", "A3_no_force_guidance")
+    }
+    write_json(out / "summary.json", {"conditions": out_d})
+    return {"rows": rows, "conditions": out_d}
+
+
+def reproduce(out: str | Path, *, jobs: int = 2, seed: int = 0, progress: Any = None) -> dict[str, Any]:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    wv = run_why_vfi(out / "why_vfi", progress=progress)
+    t1 = time.perf_counter()
+    st = run_study(out / "study", seed=seed, jobs=jobs, progress=progress)
+    t2 = time.perf_counter()
+    ex = run_experiment(out / "experiment", seed=seed, jobs=jobs, progress=progress)
+    t3 = time.perf_counter()
+    ab = run_ablations(out / "ablations", seed=seed, jobs=jobs, progress=progress)
+    t4 = time.perf_counter()
+    timings = {
+        "why_vfi_s": t1 - t0,
+        "study_s": t2 - t1,
+        "experiment_s": t3 - t2,
+        "ablations_s": t4 - t3,
+        "total_s": t4 - t0,
+        "jobs": jobs,
+    }
+    study_rows = _read_rows(out / "study" / "trials.csv")
+    a3_t1 = {r["operator"]: r for r in study_rows if r["condition"] == "A3" and int(r["trial"]) == 1}
+    text = render(wv=wv, st=st, ex=ex, ab=ab, timings=timings, a3_trial1=a3_t1)
+    (out / "report.md").write_text(text)
+    write_json(out / "timings.json", timings)
+    return {"why_vfi": wv, "study": st, "experiment": ex, "ablations": ab["conditions"], "timings": timings}
+
+
+def _read_rows(path: Path) -> list[dict[str, Any]]:
+    import csv
+
+    with open(path) as fh:
+        rows = list(csv.DictReader(fh))
+    for r in rows:
+        for k, v in r.items():
+            if k not in ("operator", "condition"):
+                r[k] = float(v)
+    return rows
+
+
+def render(
+    *,
+    wv: dict[str, Any],
+    st: dict[str, Any],
+    ex: dict[str, Any],
+    ab: dict[str, Any],
+    timings: dict[str, Any],
+    a3_trial1: dict[str, Any],
+) -> str:
+    sc = st["conditions"]
+    L: list[str] = []
+    L.append("# vfkit reproduction of Marinho, Ishida et al., RA-L 2020\n")
+    L.append(
+        "Everything below was computed by `vfkit reproduce` on this machine: the same VFI controller "
+        "(vfkit core) driven by simulated operators (`vfkit.sim.operators`) through two simulated masters "
+        "(`vfkit.teleop`). Simulated people are not the paper's people: absolute times and errors depend on "
+        "the operator model's parameters (documented in `src/vfkit/sim/operators.py`); what the simulation "
+        "can test is the *effect of the fixtures* with the same operator model in every condition.\n"
+    )
+    L.append(
+        f"Wall time: {timings['total_s']:.0f} s with --jobs {timings['jobs']} "
+        f"(why-vfi {timings['why_vfi_s']:.0f} s, study {timings['study_s']:.0f} s, "
+        f"experiment {timings['experiment_s']:.0f} s, ablations {timings['ablations_s']:.0f} s). "
+        f"Median real-time factor of a study trial (simulated s per wall s, 1 ms step, "
+        f"{timings['jobs']} processes): {st.get('real_time_factor_median', float('nan')):.2f}.\n"
+    )
+    # --- why VFI
+    L.append("## 1. Why VFI: a tooltip on a moving plane (paper Section III, Fig. 3)\n")
+    L.append("![why-vfi](why_vfi/why_vfi.png)\n")
+    L.append(
+        "| method | eta_d | start [mm] | max abs distance after 10 s [mm] "
+        "| analytic Kapoor lag [mm] | paper |"
+    )
+    L.append("|---|---|---|---|---|---|")
+    for key, name in (
+        ("vfi", "VFI (residual)"),
+        ("kapoor", "Kapoor"),
+        ("vfi_eta_d_1", "VFI (residual)"),
+        ("kapoor_eta_d_1", "Kapoor"),
+    ):
+        s = wv[key]
+        paper = "converges" if key.startswith("vfi") else f"up to {PAPER_WHY_VFI_KAPOOR_MM} mm"
+        L.append(
+            f"| {name} | {s['eta_d']:g} | {s['initial_distance_mm']:.1f} | "
+            f"{s['max_abs_distance_mm_after_10s']:.4g} | {s['analytic_kapoor_lag_mm']:.3f} | {paper} |"
+        )
+    L.append(
+        "\nAgrees qualitatively: with the residual the distance obeys d_dot = -eta_d d and then stays on the "
+        "moving plane (to the 1 ms step); without it the tooltip lags by A w / sqrt(eta_d^2 + w^2). At the "
+        "table's eta_d = 30 that lag is only 0.21 mm; the paper's 5.27 mm matches eta_d of about 1 "
+        "(5.32 mm), "
+        "so the paper's figure was most likely made with a lower gain than its table. Both are shown.\n"
+    )
+    # --- study
+    L.append("## 2. Simulation study, naive users (paper Table II)\n")
+    L.append("6 simulated naive users x 5 trials x A1/A2/A3, replicated balanced Latin squares (Williams).\n")
+    L.append("| | paper A1 | paper A2 | paper A3 | vfkit A1 | vfkit A2 | vfkit A3 |")
+    L.append("|---|---|---|---|---|---|---|")
+    L.append(
+        "| Median time [s] | "
+        + " | ".join(f"{PAPER_TABLE_II[c][0]:.2f}" for c in ("A1", "A2", "A3"))
+        + " | "
+        + " | ".join(_f(sc[c]["median_time_s"]) for c in ("A1", "A2", "A3"))
+        + " |"
+    )
+    L.append(
+        "| Mean error [mm] | "
+        + " | ".join(f"{PAPER_TABLE_II[c][1]:.3f}" for c in ("A1", "A2", "A3"))
+        + " | "
+        + " | ".join(_f(sc[c]["mean_error_mm"], 3) for c in ("A1", "A2", "A3"))
+        + " |"
+    )
+    L.append(
+        "| Shaft-shaft collisions (events / trials with any) | yes | none | none | "
+        + " | ".join(
+            f"{sc[c]['shaft_collisions']} / {sc[c]['trials_with_shaft_collision']}"
+            for c in ("A1", "A2", "A3")
+        )
+        + " |"
+    )
+    L.append(
+        "| Instrument-anatomy collisions | (A1 studied) | | | "
+        + " | ".join(str(sc[c]["anatomy_collisions"]) for c in ("A1", "A2", "A3"))
+        + " |"
+    )
+    L.append(
+        "| Min shaft centre-line distance [mm] | | | | "
+        + " | ".join(_f(sc[c]["min_shaft_distance_mm"]) for c in ("A1", "A2", "A3"))
+        + " |"
+    )
+    L.append(
+        "| Max entry-sphere distance [mm] (bound 2.5) | | | | "
+        + " | ".join(_f(sc[c]["max_rcm_distance_mm"], 3) for c in ("A1", "A2", "A3"))
+        + " |"
+    )
+    L.append(
+        "| Mean / peak force, right master [N] | | | | "
+        + " | ".join(f"{sc[c]['mean_force_n']:.3f} / {sc[c]['peak_force_n']:.2f}" for c in ("A1", "A2", "A3"))
+        + " |"
+    )
+    L.append(
+        "| Completed trials | | | | "
+        + " | ".join(f"{sc[c]['completed']}/{sc[c]['trials']}" for c in ("A1", "A2", "A3"))
+        + " |"
+    )
+    L.append("\nWilcoxon signed-rank (two-tailed, paired by user and trial):\n")
+    L.append("| pair | time p | error p | paper |")
+    L.append("|---|---|---|---|")
+    paper_p = {"A1-A2": "time p < 0.05", "A1-A3": "time p < 0.05", "A2-A3": "no time difference"}
+    for k, v in st["wilcoxon"].items():
+        L.append(f"| {k} | {_p(v['time_p'])} | {_p(v['error_p'])} | {paper_p.get(k, '')} |")
+    L.append("\n![force and shaft distance](study/force_shaft_distance.png)\n")
+    L.append("![distributions](study/distributions.png)\n")
+    # --- experiment
+    L.append("## 3. Experiment, surgeon profiles (paper Table III)\n")
+    L.append("| | Expert B1 | Expert B2 | Intermediate B1 | Intermediate B2 | Total B1 | Total B2 |")
+    L.append("|---|---|---|---|---|---|---|")
+    prof = ex["profiles"]
+    ours = {
+        "expert": prof["expert"]["conditions"],
+        "intermediate": prof["intermediate"]["conditions"],
+        "total": ex["conditions"],
+    }
+    for label, idx, key, nd in (
+        ("Median time [s]", 0, "median_time_s", 1),
+        ("Mean error [mm]", 1, "mean_error_mm", 2),
+    ):
+        L.append(
+            f"| paper: {label} | "
+            + " | ".join(
+                f"{PAPER_TABLE_III[g][c][idx]:.{nd}f}"
+                for g in ("expert", "intermediate", "total")
+                for c in ("B1", "B2")
+            )
+            + " |"
+        )
+        L.append(
+            f"| vfkit: {label} | "
+            + " | ".join(
+                _f(ours[g][c][key], nd) for g in ("expert", "intermediate", "total") for c in ("B1", "B2")
+            )
+            + " |"
+        )
+    L.append(
+        "| vfkit: shaft collisions | "
+        + " | ".join(
+            str(ours[g][c]["shaft_collisions"])
+            for g in ("expert", "intermediate", "total")
+            for c in ("B1", "B2")
+        )
+        + " |"
+    )
+
+    def red(g: str) -> str:
+        a, b = ours[g]["B1"]["mean_error_mm"], ours[g]["B2"]["mean_error_mm"]
+        return f"{100 * (b - a) / a:+.0f}%" if a and np.isfinite(a) and np.isfinite(b) else "n/a"
+
+    L.append(
+        f"\nError change B1 -> B2: expert {red('expert')} (paper -33%), intermediate "
+        f"{red('intermediate')} (paper -11%), total {red('total')} (paper -23%)."
+    )
+    L.append(
+        "Wilcoxon B1-B2 (paired by trial): "
+        + ", ".join(
+            f"{g}: time p = {_p(prof[g]['wilcoxon']['B1-B2']['time_p'])}, error p = "
+            f"{_p(prof[g]['wilcoxon']['B1-B2']['error_p'])}"
+            for g in ("expert", "intermediate")
+        )
+        + f"; total: time p = {_p(ex['wilcoxon']['B1-B2']['time_p'])}, error p = "
+        f"{_p(ex['wilcoxon']['B1-B2']['error_p'])}.\n"
+    )
+    L.append("![experiment](experiment/force_shaft_distance.png)\n")
+    L.append("![experiment distributions](experiment/distributions.png)\n")
+    # --- ablations
+    abc = ab["conditions"]
+    a3_err = np.mean([r["mean_error_mm"] for r in a3_trial1.values()]) if a3_trial1 else float("nan")
+    a3_time = np.median([r["completion_time_s"] for r in a3_trial1.values()]) if a3_trial1 else float("nan")
+    L.append("## 4. Readings and contributions (REFERENCE.md section 10)\n")
+    L.append("Trial 1 of each naive user in A3, same operator seeds:\n")
+    L.append("| A3 variant | median time [s] | mean error [mm] | shaft collisions | mean / peak force [N] |")
+    L.append("|---|---|---|---|---|")
+    L.append(
+        f"| damping weighted with tracking (default, study) | {_f(a3_time)} | {_f(a3_err, 3)} | "
+        f"{int(sum(r['shaft_collisions'] for r in a3_trial1.values()))} | "
+        f"{np.mean([r['mean_force_n'] for r in a3_trial1.values()]):.3f} / "
+        f"{max(r['peak_force_n'] for r in a3_trial1.values()):.2f} |"
+    )
+    for key, name in (
+        ("A3_literal", "damping read literally (full-weight f_Lambda)"),
+        ("A3_no_force_guidance", "no guidance force on the masters (slave-side TGC only)"),
+    ):
+        c = abc[key]
+        L.append(
+            f"| {name} | {_f(c['median_time_s'])} | {_f(c['mean_error_mm'], 3)} | {c['shaft_collisions']} | "
+            f"{c['mean_force_n']:.3f} / {c['peak_force_n']:.2f} |"
+        )
+    L.append(DISCUSSION)
+    return "\n".join(L) + "\n"
+
+
+DISCUSSION = """
+## 5. Discussion: what agrees, what does not, and why
+
+**Agrees.**
+- The moving-plane comparison: the VFI with its residual holds a moving plane, Kapoor's constraint lags;
+  the paper's 5.27 mm lag matches eta_d = 1 rather than the table's 30 (Section 1).
+- Safety: no shaft-shaft collision in A2, A3, B1 or B2, whereas A1 (no shaft-shaft constraint) lets the
+  simulated users' shafts collide; the entry spheres hold in every condition (the 0.01 mm margin and
+  joint-velocity limits absorb the 1 ms Euler step).
+- The direction of the guidance effect with surgeons: the soft-gripping expert profile gains more from
+  B2 than the firm-gripping intermediate, which is the paper's conjecture built into the operator model
+  (hand stiffness); how much it gains is the model's output, not a fitted value.
+
+**Does not agree, or cannot be compared.**
+- Completion times: simulated users follow their own pace and only wait when the robot falls behind, so
+  the fixtures barely change the time; the paper's humans slowed down by 18% in A2/A3 (more care, feeling
+  the constraint). The operator model has no such cognitive slowing, so a time difference is not expected.
+- Absolute errors and times are set by the operator model (drift, bias, pace), chosen within plausible
+  human ranges but not calibrated against the paper's users; surgeons' times in the paper (28-33 s)
+  included handling a real thread, which is not simulated (the profiles use a 16 s own pace).
+- A1 vs A2 error: in the paper A2 cut the error by 44%, which must come from the users (the shaft-shaft
+  constraint does not guide the tooltip); in the simulation A2 only differs from A1 where a collision is
+  prevented, so the A1-A2 error difference is small.
+- The guidance: on the slave side the TGC term is weak by construction (REFERENCE.md 10: squared-distance
+  error, eta_guide = 1, vs the tracking at eta = 150); almost all of the guidance reaches the tooltip through
+  the master force and the compliance of the hand (compare the "no guidance force" row). Gains were not
+  raised to make it look stronger.
+- Damping: read literally (full-weight damping with gamma = 0.01) the damping is as strong as the tracking
+  and R2 lags its target; the default reading weights the damping with the tracking. Both are reported.
+- Workload: the paper's NASA-TLX survey has no counterpart here: simulated operators have no workload,
+  so no NASA-TLX numbers are reported.
+- Anatomy: collisions with the anatomy are checked against the analytic ellipsoidal cavity of
+  `vfkit.workspace.Thorax` (shaft points past the entry that leave the cavity), not a mesh of the infant
+  model.
+"""
