@@ -4,12 +4,12 @@ and the near-parallel behaviour."""
 
 import numpy as np
 import pytest
-from conftest import random_q
 from dqrobotics import DQ, E_
 from dqrobotics.robot_modeling import DQ_Kinematics
 from dqrobotics.utils import DQ_Geometry
 from scipy.optimize import minimize
 
+from conftest import random_q
 from vfkit import distances as dist
 from vfkit.quat import axis_angle
 from vfkit.robots import Instrument, Robot

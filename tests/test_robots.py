@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
-from conftest import random_q
 from dqrobotics import DQ
 from dqrobotics.robot_modeling import DQ_Kinematics
 
+from conftest import random_q
 from vfkit.errors import ConfigError, NonFiniteInputError
 from vfkit.quat import axis_angle, rotation_matrix
 from vfkit.robots import VS050_DH, Instrument, Robot
@@ -89,7 +89,7 @@ def test_angular_velocity_jacobian_integrates_rotation(robot):
         R1 = rotation_matrix(robot.state(q + h * qd).r)
         Omega = (R1 - R0) / (2 * h) @ rotation_matrix(s.r).T
         w = np.array([Omega[2, 1], Omega[0, 2], Omega[1, 0]])
-        np.testing.assert_allclose(s.J_w @ qd, w, atol=1e-6)
+        np.testing.assert_allclose(robot.angular_velocity_jacobian(s) @ qd, w, atol=1e-6)
 
 
 def test_translation_and_line_jacobians_match_dqrobotics(robot):

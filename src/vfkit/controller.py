@@ -116,11 +116,18 @@ class Controller:
         self._H_const = np.zeros((self.n, self.n))
         f_const = np.zeros(self.n)
         self._varying = []
+        self._row_terms: list[tuple[ObjectiveTerm, slice]] = []
+        k = 0
         for term in self.objectives:
             if getattr(term, "constant", False):
                 term.add(self._H_const, f_const, (), (), 0.0)
+            elif term.n_rows > 0:
+                self._row_terms.append((term, slice(k, k + term.n_rows)))
+                k += term.n_rows
             else:
                 self._varying.append(term)
+        self._A_obj = np.zeros((k, self.n))
+        self._b_obj = np.zeros(k)
         self.primal_tol = float(primal_tol)
         self.active_tol = float(active_tol)
         self._W = np.zeros((self.m, self.n))
@@ -150,12 +157,15 @@ class Controller:
     def _fill(
         self, states: Sequence[RobotState], t: float, targets: Sequence[Pose]
     ) -> tuple[Array, Array]:
-        H = self._H_const.copy()
-        f = np.zeros(self.n)
+        A, b = self._A_obj, self._b_obj
+        for term, sl in self._row_terms:
+            term.fill_rows(A[sl], b[sl], states, targets, t)
+        H = A.T @ A + self._H_const
+        f = A.T @ b
         for term in self._varying:
             term.add(H, f, states, targets, t)
+        # each row writes the same blocks every step, so W needs no zeroing between steps
         W, w = self._W, self._w
-        W.fill(0.0)
         for c, sl in zip(self.constraints, self._slices):
             c.fill(states, t, W[sl], w[sl])
         return H, f

@@ -7,7 +7,7 @@ building DQ objects would cost more than the arithmetic itself.
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 Array = NDArray[np.float64]
 
@@ -82,7 +82,7 @@ def from_matrix(R: Array) -> Array:
     return q if q[0] >= 0 else -q
 
 
-def axis_angle(axis: Array, angle: float) -> Array:
+def axis_angle(axis: ArrayLike, angle: float) -> Array:
     a = np.asarray(axis, dtype=float)
     a = a / np.linalg.norm(a)
     return np.concatenate(([np.cos(angle / 2)], np.sin(angle / 2) * a))

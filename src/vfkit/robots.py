@@ -13,10 +13,10 @@ from typing import NamedTuple
 
 import numpy as np
 from dqrobotics import DQ, E_, k_
-from dqrobotics.robot_modeling import DQ_SerialManipulatorDH
+from dqrobotics.robot_modeling import DQ_Kinematics, DQ_SerialManipulatorDH
 
 from vfkit.errors import ConfigError, NonFiniteInputError
-from vfkit.quat import Array, haminus4, hamiplus4
+from vfkit.quat import Array, haminus4
 
 PI = np.pi
 
@@ -36,45 +36,9 @@ VS050_Q_MAX: Array = np.deg2rad([170.0, 120.0, 151.0, 270.0, 120.0, 360.0])
 #: it keeps the 1 ms Euler step's second-order overshoot far under 0.05 mm (REFERENCE.md 10).
 DEFAULT_Q_DOT_MAX: Array = np.full(6, 1.5)
 
-_C4 = np.diag([1.0, -1.0, -1.0, -1.0])
-
-
-def _operator_pattern() -> tuple[Array, Array]:
-    """Index/sign pattern of the 8 x 8 operator M(x) used in Robot.state (built once)."""
-
-    def full(x8: Array) -> Array:
-        rc = x8[:4] * _C4D
-        d = x8[4:]
-        out = np.zeros((8, 8))
-        out[:4, :4] = 2 * haminus4(rc)
-        out[:4, 4:] = 2 * hamiplus4(d)
-        out[4:, 4:] = 2 * haminus4(rc) @ _C4
-        return out
-
-    idx = np.zeros((8, 8), dtype=np.intp)
-    sign = np.zeros((8, 8))
-    for k in range(8):
-        e = np.zeros(8)
-        e[k] = 1.0
-        B = full(e)
-        nz = B != 0
-        idx[nz] = k
-        sign[nz] = B[nz]
-    # fold the input permutation [J_d; C4 J_r] into the operator: M_folded @ J
-    perm = np.array([4, 5, 6, 7, 0, 1, 2, 3])
-    colsign = np.array([1.0, 1.0, 1.0, 1.0, 1.0, -1.0, -1.0, -1.0])
-    idx_f = np.zeros_like(idx)
-    sign_f = np.zeros_like(sign)
-    idx_f[:, perm] = idx
-    sign_f[:, perm] = sign * colsign[None, :]
-    return idx_f, sign_f
 
 
 _C4D = np.array([1.0, -1.0, -1.0, -1.0])
-_IDX8, _SIGN8 = _operator_pattern()
-#: only the rows of vec3(J_t) and vec3(J_w)
-_IDX6 = _IDX8[[1, 2, 3, 5, 6, 7]].copy()
-_SIGN6 = _SIGN8[[1, 2, 3, 5, 6, 7]].copy()
 
 
 @dataclass(frozen=True)
@@ -106,7 +70,6 @@ class RobotState(NamedTuple):
     J_r: Array  # 4 x n
     t: Array  # 3, tooltip
     J_t: Array  # 3 x n
-    J_w: Array  # 3 x n angular velocity Jacobian
     l: Array  # 3, shaft direction (unit), flange -> tip
     J_l: Array  # 3 x n
     m: Array  # 3, Plücker moment t x l
@@ -167,15 +130,19 @@ class Robot:
         return self.state_unchecked(q)
 
     def state_unchecked(self, q: Array) -> RobotState:
-        """``state`` without input checks, for callers that validated q already."""
+        """``state`` without input checks, for callers that validated q already.
+
+        dqrobotics' C++ DQ_Kinematics gives the translation and line Jacobians
+        (REFERENCE.md section 2); the pure-quaternion rows 1:4 are the 3-vector forms.
+        """
         kin = self._kin
-        x8 = kin.fkm(q).vec8()
+        x = kin.fkm(q)
         J = kin.pose_jacobian(q)
-        # One 8 x 8 operator M(x) gives [vec4(J_t); vec4(J_w)] = M J, folding
-        # J_t = 2 H-(r*) J_d + 2 H+(d) C4 J_r and J_w = 2 H-(r*) J_r (REFERENCE.md 2).
-        G = (x8[_IDX6] * _SIGN6) @ J  # [J_t; J_w] (6 x n)
+        Jt4 = DQ_Kinematics.translation_jacobian(J, x)
+        Jl8 = DQ_Kinematics.line_jacobian(J, x, k_)
+        x8 = x.vec8()
         w, xq, yq, zq, d0, d1, d2, d3 = x8.tolist()
-        # t = 2 D(x) P(x)^*,  l = r k r^*
+        # t = 2 D(x) P(x)^*,  l = r k r^*,  m = t x l
         tx = 2.0 * (-d0 * xq + d1 * w - d2 * zq + d3 * yq)
         ty = 2.0 * (-d0 * yq + d1 * zq + d2 * w - d3 * xq)
         tz = 2.0 * (-d0 * zq - d1 * yq + d2 * xq + d3 * w)
@@ -183,35 +150,8 @@ class Robot:
         ly = 2.0 * (yq * zq - w * xq)
         lz = 1.0 - 2.0 * (xq * xq + yq * yq)
         L = self.instrument.length_m
-        # With A = -[l]x and T = [t]x: J_l = A J_w (omega x l), J_m = A J_t + T A J_w
-        # (d(t x l) = dt x l + t x dl), J_shaft_start = J_t - L J_l. One 15 x 6 operator:
-        # rows [J_t; J_w; J_l; J_m; J_shaft_start] = B @ [J_t; J_w].
-        tl = tx * lx + ty * ly + tz * lz
-        TA = (  # [t]x (-[l]x) = (t.l) I - l t^T
-            (tl - lx * tx, -lx * ty, -lx * tz),
-            (-ly * tx, tl - ly * ty, -ly * tz),
-            (-lz * tx, -lz * ty, tl - lz * tz),
-        )
-        B = np.array(
-            (
-                (1.0, 0.0, 0.0, 0.0, 0.0, 0.0),
-                (0.0, 1.0, 0.0, 0.0, 0.0, 0.0),
-                (0.0, 0.0, 1.0, 0.0, 0.0, 0.0),
-                (0.0, 0.0, 0.0, 1.0, 0.0, 0.0),
-                (0.0, 0.0, 0.0, 0.0, 1.0, 0.0),
-                (0.0, 0.0, 0.0, 0.0, 0.0, 1.0),
-                (0.0, 0.0, 0.0, 0.0, lz, -ly),
-                (0.0, 0.0, 0.0, -lz, 0.0, lx),
-                (0.0, 0.0, 0.0, ly, -lx, 0.0),
-                (0.0, lz, -ly) + TA[0],
-                (-lz, 0.0, lx) + TA[1],
-                (ly, -lx, 0.0) + TA[2],
-                (1.0, 0.0, 0.0, 0.0, -L * lz, L * ly),
-                (0.0, 1.0, 0.0, L * lz, 0.0, -L * lx),
-                (0.0, 0.0, 1.0, -L * ly, L * lx, 0.0),
-            )
-        )
-        K = B @ G
+        J_t = Jt4[1:4]
+        J_l = Jl8[1:4]
         return RobotState(
             q,
             x8,
@@ -219,15 +159,19 @@ class Robot:
             x8[:4],
             J[:4],
             np.array((tx, ty, tz)),
-            K[0:3],
-            K[3:6],
+            J_t,
             np.array((lx, ly, lz)),
-            K[6:9],
+            J_l,
             np.array((ty * lz - tz * ly, tz * lx - tx * lz, tx * ly - ty * lx)),
-            K[9:12],
+            Jl8[5:8],
             np.array((tx - L * lx, ty - L * ly, tz - L * lz)),
-            K[12:15],
+            J_t - L * J_l,
         )
+
+    def angular_velocity_jacobian(self, state: RobotState) -> Array:
+        """J_w (3 x n) with omega = J_w q_dot: vec3 of 2 J_r-part of (r_dot r*)."""
+        rc = state.r * _C4D
+        return (2.0 * (haminus4(rc) @ state.J_r))[1:]
 
     def joint_positions(self, q: Array) -> Array:
         """World positions of the base, each joint frame and the tooltip, (n + 2) x 3."""

@@ -9,13 +9,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from vfkit.ik import solve_tip_direction
 from vfkit.quat import Array, axis_angle
 from vfkit.robots import Instrument, Robot
 
 
-def _unit(v: Array) -> Array:
+def _unit(v: ArrayLike) -> Array:
     v = np.asarray(v, dtype=float)
     return v / np.linalg.norm(v)
 

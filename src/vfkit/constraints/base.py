@@ -88,6 +88,10 @@ class VFIConstraint(RowConstraint):
         self.use_residual = use_residual
         self.margin_m = float(margin_m)
         self.slack = float(slack)
+        # a boundary that does not move is turned into D_safe once, not every step
+        self._static_safe = (
+            self.safe_distance(0.0) if type(self).boundary is VFIConstraint.boundary else None
+        )
 
     @property
     def labels(self) -> tuple[str, ...]:
@@ -118,7 +122,10 @@ class VFIConstraint(RowConstraint):
 
     def fill(self, states: Sequence[RobotState], t: float, W: Array, w: Array) -> None:
         D, blocks, zeta = self.distance(states, t)
-        D_safe, D_safe_dot = self.safe_distance(t)
+        if self._static_safe is None:
+            D_safe, D_safe_dot = self.safe_distance(t)
+        else:
+            D_safe, D_safe_dot = self._static_safe
         zeta_safe = (zeta - D_safe_dot) if self.use_residual else 0.0
         row = W[0]
         if self.zone is Zone.RESTRICTED:

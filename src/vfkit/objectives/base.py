@@ -24,7 +24,18 @@ class Pose(NamedTuple):
 
 
 class ObjectiveTerm(ABC):
+    """A term w ||A q_dot + b||^2. Terms with ``n_rows`` > 0 write sqrt(w) A and sqrt(w) b
+    into the controller's stacked least-squares rows (``fill_rows``), so that H = A^T A and
+    f = A^T b come from one product each; other terms add into (H, f) directly."""
+
     weight: float
+    n_rows: int = 0
+
+    def fill_rows(
+        self, A: Array, b: Array, states: Sequence[RobotState], targets: Sequence[Pose], t: float
+    ) -> None:
+        """Write this term's rows (A zeroed outside its blocks by the caller)."""
+        raise NotImplementedError
 
     @abstractmethod
     def add(
@@ -53,6 +64,18 @@ class PoseTracking(ObjectiveTerm):
         wt = self.weight * self.alpha
         wr = self.weight * (1.0 - self.alpha)
         self._w = np.array([wt, wt, wt, wr, wr, wr, wr])[:, None]
+        self._sw = np.sqrt(self._w)
+        self._sw_eta = self._sw[:, 0] * self.eta
+
+    n_rows = 7
+
+    def fill_rows(
+        self, A: Array, b: Array, states: Sequence[RobotState], targets: Sequence[Pose], t: float
+    ) -> None:
+        s = states[self.arm]
+        target = targets[self.arm]
+        A[:, self.cols] = np.concatenate((s.J_t, s.J_r)) * self._sw
+        b[:] = np.concatenate((s.t - target.t, switching_rotation_error(s.r, target.r))) * self._sw_eta
 
     def add(
         self, H: Array, f: Array, states: Sequence[RobotState], targets: Sequence[Pose], t: float

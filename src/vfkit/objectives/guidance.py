@@ -7,6 +7,7 @@ G_1 moves R1 (its cylinder) toward R2's tooltip, G_2 moves R2's tooltip toward t
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -27,6 +28,17 @@ class GuidanceCylinder(ObjectiveTerm):
         """D_{l_z1,t2} - r_guide^2 (m^2)."""
         D, _, _ = shaft_line_to_tooltip(states[0], states[1])
         return D - self.r_guide_m**2
+
+    n_rows = 2
+
+    def fill_rows(
+        self, A: Array, b: Array, states: Sequence[RobotState], targets: Sequence[Pose], t: float
+    ) -> None:
+        D, J1, J2 = shaft_line_to_tooltip(states[0], states[1])
+        sw = math.sqrt(self.weight)
+        A[0, :6] = sw * J1
+        A[1, 6:] = sw * J2
+        b[:] = sw * self.eta_guide * (D - self.r_guide_m**2)
 
     def add(
         self, H: Array, f: Array, states: Sequence[RobotState], targets: Sequence[Pose], t: float
