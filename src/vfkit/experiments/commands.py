@@ -61,6 +61,12 @@ def _reproduce(args: argparse.Namespace) -> int:
     from vfkit.experiments.report import reproduce
 
     _jobs(args.jobs)
+    if args.report_only:
+        from vfkit.experiments.report import render_from_dir
+
+        render_from_dir(args.out)
+        print(f"re-rendered {args.out}/report.md")
+        return 0
     t0 = time.perf_counter()
     with _bar(4 + 90 + 20 + 12, "reproduce") as bar:
         r = reproduce(args.out, jobs=args.jobs, seed=args.seed, progress=bar)
@@ -94,4 +100,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--out", required=True)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--jobs", type=int, default=2)
+    p.add_argument(
+        "--report-only", action="store_true", help="re-render report.md from a previous run's files in --out"
+    )
     p.set_defaults(func=_reproduce)

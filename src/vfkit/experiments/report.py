@@ -106,6 +106,29 @@ def reproduce(out: str | Path, *, jobs: int = 2, seed: int = 0, progress: Any = 
     return {"why_vfi": wv, "study": st, "experiment": ex, "ablations": ab["conditions"], "timings": timings}
 
 
+def render_from_dir(out: str | Path) -> str:
+    """Re-render DIR/report.md from the files a previous ``reproduce`` wrote (no simulation)."""
+    import json
+
+    out = Path(out)
+
+    def load(p: str) -> dict[str, Any]:
+        return json.loads((out / p).read_text())
+
+    study_rows = _read_rows(out / "study" / "trials.csv")
+    a3_t1 = {r["operator"]: r for r in study_rows if r["condition"] == "A3" and int(r["trial"]) == 1}
+    text = render(
+        wv=load("why_vfi/why_vfi.json"),
+        st=load("study/summary.json"),
+        ex=load("experiment/summary.json"),
+        ab=load("ablations/summary.json"),
+        timings=load("timings.json"),
+        a3_trial1=a3_t1,
+    )
+    (out / "report.md").write_text(text)
+    return text
+
+
 def _read_rows(path: Path) -> list[dict[str, Any]]:
     import csv
 
@@ -314,42 +337,115 @@ def render(
             f"| {name} | {_f(c['median_time_s'])} | {_f(c['mean_error_mm'], 3)} | {c['shaft_collisions']} | "
             f"{c['mean_force_n']:.3f} / {c['peak_force_n']:.2f} |"
         )
-    L.append(DISCUSSION)
+    L.append(discussion(st=st, ex=ex, ab=ab, a3_err=float(a3_err)))
     return "\n".join(L) + "\n"
 
 
-DISCUSSION = """
-## 5. Discussion: what agrees, what does not, and why
+def discussion(*, st: dict[str, Any], ex: dict[str, Any], ab: dict[str, Any], a3_err: float) -> str:
+    """The discussion, with every claim about our numbers computed from them."""
+    sc = st["conditions"]
+    ec = ex["conditions"]
+    prof = ex["profiles"]
+    L = ["\n## 5. Discussion: what agrees, what does not, and why\n"]
+    safe = [c for c in ("A2", "A3") if sc[c]["shaft_collisions"] == 0] + [
+        c for c in ("B1", "B2") if ec[c]["shaft_collisions"] == 0
+    ]
+    rcm = max(sc[c]["max_rcm_distance_mm"] for c in sc) if sc else float("nan")
+    rcm = max([rcm] + [ec[c]["max_rcm_distance_mm"] for c in ec])
+    L.append(
+        "**Safety.** "
+        + (
+            f"No shaft-shaft collision in {', '.join(safe)}"
+            + (
+                ""
+                if len(safe) == 4
+                else f" (collisions in {', '.join(set(('A2', 'A3', 'B1', 'B2')) - set(safe))})"
+            )
+            + f"; A1, with no shaft-shaft constraint, had {sc['A1']['shaft_collisions']} collision events in "
+            f"{sc['A1']['trials_with_shaft_collision']} of {sc['A1']['trials']} trials (paper: collisions "
+            "only in A1). "
+            f"The largest entry-sphere distance over all trials was {rcm:.3f} mm for a 2.5 mm sphere (0.01 "
+            "mm margin "
+            "in the bounds and the joint-velocity limit keep the 1 ms Euler step within 0.05 mm). "
+            f"Instrument-anatomy collisions: {sum(sc[c]['anatomy_collisions'] for c in sc)} in the study, "
+            "checked "
+            "against the analytic ellipsoidal cavity of `vfkit.workspace.Thorax` (shaft points past the "
+            "entry that "
+            "leave the cavity), not a mesh of the infant model; a 10 mm loop at the suture site stays far "
+            "from "
+            "that wall, so this metric cannot reproduce the paper's A1 anatomy observations.\n"
+        )
+    )
+    e1, e2, e3 = (sc[c]["mean_error_mm"] for c in ("A1", "A2", "A3"))
 
-**Agrees.**
-- The moving-plane comparison: the VFI with its residual holds a moving plane, Kapoor's constraint lags;
-  the paper's 5.27 mm lag matches eta_d = 1 rather than the table's 30 (Section 1).
-- Safety: no shaft-shaft collision in A2, A3, B1 or B2, whereas A1 (no shaft-shaft constraint) lets the
-  simulated users' shafts collide; the entry spheres hold in every condition (the 0.01 mm margin and
-  joint-velocity limits absorb the 1 ms Euler step).
-- The direction of the guidance effect with surgeons: the soft-gripping expert profile gains more from
-  B2 than the firm-gripping intermediate, which is the paper's conjecture built into the operator model
-  (hand stiffness); how much it gains is the model's output, not a fitted value.
+    def pct(a: float, b: float) -> str:
+        return f"{100 * (b - a) / a:+.0f}%"
 
-**Does not agree, or cannot be compared.**
-- Completion times: simulated users follow their own pace and only wait when the robot falls behind, so
-  the fixtures barely change the time; the paper's humans slowed down by 18% in A2/A3 (more care, feeling
-  the constraint). The operator model has no such cognitive slowing, so a time difference is not expected.
-- Absolute errors and times are set by the operator model (drift, bias, pace), chosen within plausible
-  human ranges but not calibrated against the paper's users; surgeons' times in the paper (28-33 s)
-  included handling a real thread, which is not simulated (the profiles use a 16 s own pace).
-- A1 vs A2 error: in the paper A2 cut the error by 44%, which must come from the users (the shaft-shaft
-  constraint does not guide the tooltip); in the simulation A2 only differs from A1 where a collision is
-  prevented, so the A1-A2 error difference is small.
-- The guidance: on the slave side the TGC term is weak by construction (REFERENCE.md 10: squared-distance
-  error, eta_guide = 1, vs the tracking at eta = 150); almost all of the guidance reaches the tooltip through
-  the master force and the compliance of the hand (compare the "no guidance force" row). Gains were not
-  raised to make it look stronger.
-- Damping: read literally (full-weight damping with gamma = 0.01) the damping is as strong as the tracking
-  and R2 lags its target; the default reading weights the damping with the tracking. Both are reported.
-- Workload: the paper's NASA-TLX survey has no counterpart here: simulated operators have no workload,
-  so no NASA-TLX numbers are reported.
-- Anatomy: collisions with the anatomy are checked against the analytic ellipsoidal cavity of
-  `vfkit.workspace.Thorax` (shaft points past the entry that leave the cavity), not a mesh of the infant
-  model.
-"""
+    L.append(
+        f"**Guide error (study).** vfkit: A1 {e1:.3f}, A2 {e2:.3f}, A3 {e3:.3f} mm (A1->A2 {pct(e1, e2)}, "
+        f"A2->A3 {pct(e2, e3)}); paper: 2.267, 1.261, 1.211 mm (-44%, -4%). In the simulation the "
+        "shaft-shaft "
+        "constraint changes the tooltip path only where it prevents a collision, so A1 and A2 differ little; "
+        "the paper's 44% A1->A2 reduction must come from how its users behaved when they could rely on the "
+        "collision avoidance (less hesitation and fewer detours), which this operator model does not "
+        "represent. "
+        "The A2->A3 change is what the guidance does for a simulated user with the hand stiffness of "
+        "`vfkit.sim.operators`.\n"
+    )
+    t1, t2, t3 = (sc[c]["median_time_s"] for c in ("A1", "A2", "A3"))
+    L.append(
+        f"**Completion time.** vfkit medians {t1:.2f} / {t2:.2f} / {t3:.2f} s vs the paper's 14.56 / 17.12 / "
+        "17.10 s. Simulated users move at their own pace and wait only when the robot falls behind their "
+        "intent; the paper's users slowed down by 18% in A2/A3, a human effect (care, feeling the constraint "
+        "on the master) the model does not include. The pace parameters were chosen in the paper's range, so "
+        "absolute times are an input, not a result.\n"
+    )
+    ee = {
+        g: (prof[g]["conditions"]["B1"]["mean_error_mm"], prof[g]["conditions"]["B2"]["mean_error_mm"])
+        for g in prof
+    }
+    parts = [f"{g} {a:.2f} -> {b:.2f} mm ({pct(a, b)})" for g, (a, b) in ee.items()]
+    more = None
+    if "expert" in ee and "intermediate" in ee:
+        rx = (ee["expert"][1] - ee["expert"][0]) / ee["expert"][0]
+        ri = (ee["intermediate"][1] - ee["intermediate"][0]) / ee["intermediate"][0]
+        more = "more" if rx < ri else "less"
+    L.append(
+        f"**Surgeon profiles (B1 -> B2).** {'; '.join(parts)} (paper: expert 0.89 -> 0.59 mm, -33%; "
+        "intermediate 2.16 -> 1.92 mm, -11%). "
+        + (
+            f"The soft-gripping expert profile gains {more} than the firm-gripping intermediate. "
+            if more
+            else ""
+        )
+        + "The paper's conjecture (softer grip, more room for the fixtures) is built into the profiles as "
+        "hand "
+        "stiffness (120 vs 450 N/m); the size of the gain is the model's output, not a fitted value. Their "
+        "B1 errors are set by the profiles' drift and bias parameters. Times in the paper (28-33 s) include "
+        "handling a real thread, not simulated here.\n"
+    )
+    lit = ab["conditions"]["A3_literal"]
+    nofg = ab["conditions"]["A3_no_force_guidance"]
+    L.append(
+        "**Where the guidance comes from.** On trial 1 of each user in A3 the mean error was "
+        f"{a3_err:.3f} mm with the master guidance force and {nofg['mean_error_mm']:.3f} mm without it "
+        "(slave-side "
+        "TGC only). The TGC objective is weak by construction (REFERENCE.md 10: squared-distance error, "
+        "eta_guide = 1, against the tracking at eta = 150), so most of the guidance reaches the tooltip "
+        "through "
+        "the master force and the yielding hand. Gains were not raised to make it look stronger.\n"
+    )
+    L.append(
+        "**Damping reading.** With the damping read literally (full-weight f_Lambda while the tracking is "
+        f"scaled by gamma = 0.01) the same A3 trials gave {lit['mean_error_mm']:.3f} mm and a median time of "
+        f"{lit['median_time_s']:.2f} s (vs {a3_err:.3f} mm with the default reading, damping weighted with "
+        "the "
+        "tracking): the literal reading makes damping as strong as tracking, so R2 lags its target.\n"
+    )
+    L.append(
+        "**Not reproduced.** The NASA-TLX workload survey (paper Fig. 10) has no counterpart: simulated "
+        "operators have no workload, so no NASA-TLX numbers are reported. The users' comments (motion "
+        "scaling, "
+        "depth perception) are reflected only in the model's depth-perception parameter.\n"
+    )
+    return "\n".join(L)

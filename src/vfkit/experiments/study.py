@@ -78,6 +78,7 @@ class Task:
     preset: Preset
     log_path: str | None
     guidance_force: bool = True
+    timeout_s: float | None = None
 
 
 def trial_seed(seed: int, operator: int, condition: int, trial: int) -> int:
@@ -137,6 +138,7 @@ def run_task(task: Task) -> dict[str, Any]:
         practice_index=task.practice_index,
         log_path=task.log_path,
         guidance_force=task.guidance_force,
+        timeout_s=task.timeout_s,
     )
     r = run_trial(spec)
     ws = r["workspace"]
