@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import daqp
 import numpy as np
 
-from vfkit.constraints.base import RowConstraint
+from vfkit.constraints.base import RowConstraint, VFIConstraint
 from vfkit.constraints.joint_limits import JointLimits
 from vfkit.errors import ConfigError, NonFiniteInputError
 from vfkit.objectives.base import ObjectiveTerm, Pose
@@ -112,6 +112,29 @@ class Controller:
             raise ConfigError("constraints", labels, "distinct row labels")
         self.labels = tuple(labels)
         self.m = len(labels)
+        # Rows of W and of the least-squares objective A are linear in each arm's stacked
+        # K = [J_t; J_l; J_m; J_r] (13 x 6): the terms write plain-float coefficients C and
+        # one product C blockdiag(K_1, K_2) per step replaces a few small products per row.
+        na = len(self.robots)
+        self._Kbd = np.zeros((13 * na, self.n))
+        self._kb_rows = [slice(13 * i, 13 * i + 13) for i in range(na)]
+        cols = []
+        j = 0
+        for r in self.robots:
+            cols.append(slice(j, j + r.n))
+            j += r.n
+        self._kb_cols = cols
+        self._fast: list[tuple[VFIConstraint, int]] = []
+        self._generic: list[tuple[RowConstraint, slice]] = []
+        sgn = np.ones(self.m)
+        for c, sl in zip(self.constraints, self._slices):
+            if isinstance(c, VFIConstraint):
+                self._fast.append((c, sl.start))
+                sgn[sl.start] = c.sign
+            else:
+                self._generic.append((c, sl))
+        self._sgn = sgn[:, None]
+        self._CW = np.zeros((self.m, 13 * na))
         # terms whose (H, f) never change (damping) are summed once here
         self._H_const = np.zeros((self.n, self.n))
         f_const = np.zeros(self.n)
@@ -126,7 +149,9 @@ class Controller:
                 k += term.n_rows
             else:
                 self._varying.append(term)
-        self._A_obj = np.zeros((k, self.n))
+        self._CA = np.zeros((k, 13 * na))
+        for term, sl in self._row_terms:
+            term.init_coefficients(self._CA[sl])
         self._b_obj = np.zeros(k)
         self.primal_tol = float(primal_tol)
         self.active_tol = float(active_tol)
@@ -157,17 +182,26 @@ class Controller:
     def _fill(
         self, states: Sequence[RobotState], t: float, targets: Sequence[Pose]
     ) -> tuple[Array, Array]:
-        A, b = self._A_obj, self._b_obj
+        Kbd = self._Kbd
+        for s, rows, cols in zip(states, self._kb_rows, self._kb_cols):
+            Kbd[rows, cols] = s.K
+        C, b = self._CA, self._b_obj
         for term, sl in self._row_terms:
-            term.fill_rows(A[sl], b[sl], states, targets, t)
+            term.fill_rows(C[sl], b[sl], states, targets, t)
+        A = C @ Kbd
         H = A.T @ A + self._H_const
         f = A.T @ b
         for term in self._varying:
             term.add(H, f, states, targets, t)
-        # each row writes the same blocks every step, so W needs no zeroing between steps
-        W, w = self._W, self._w
-        for c, sl in zip(self.constraints, self._slices):
+        CW, w = self._CW, self._w
+        for c, k in self._fast:
+            cblocks, w[k] = c.row(states, t)
+            for arm, coeffs in cblocks:
+                CW[k, 13 * arm : 13 * arm + 9] = coeffs
+        W = (CW @ Kbd) * self._sgn
+        for c, sl in self._generic:
             c.fill(states, t, W[sl], w[sl])
+        self._W = W
         return H, f
 
     def build(self, states: Sequence[RobotState], t: float, targets: Sequence[Pose]) -> QP:

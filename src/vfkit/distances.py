@@ -254,3 +254,102 @@ def tooltip_offset_along_shaft(s1: RobotState, s2: RobotState) -> tuple[float, A
     out = (float(dt @ n), J1, J2)
     _plane_cache = (s1, s2, out)
     return out
+
+
+# -- coefficient forms ----------------------------------------------------------------------
+# Every distance Jacobian above is a linear combination of one arm's J_t, J_l and J_m:
+# J = c . [J_t; J_l; J_m] for a 9-vector c of plain floats. The controller stacks all rows'
+# coefficients and multiplies once per arm by RobotState.K (whose first 9 rows are
+# [J_t; J_l; J_m]), instead of a few small numpy products per row. Tests check that
+# every coefficient form reproduces the Jacobian of its function above.
+
+Coeffs = tuple[float, float, float, float, float, float, float, float, float]
+
+
+def line_to_point_coeffs(l: Array, m: Array, p: Array) -> tuple[float, Coeffs]:
+    """``line_to_point`` as (D, c): J = 2 (e x p)^T J_l - 2 e^T J_m, e = p x l - m."""
+    px, py, pz = p.tolist()
+    lx, ly, lz = l.tolist()
+    mx, my, mz = m.tolist()
+    ex = py * lz - pz * ly - mx
+    ey = pz * lx - px * lz - my
+    ez = px * ly - py * lx - mz
+    return ex * ex + ey * ey + ez * ez, (
+        0.0, 0.0, 0.0,
+        2.0 * (ey * pz - ez * py), 2.0 * (ez * px - ex * pz), 2.0 * (ex * py - ey * px),
+        -2.0 * ex, -2.0 * ey, -2.0 * ez,
+    )
+
+
+def point_to_line_coeffs(t: Array, l: Array, m: Array) -> tuple[float, Coeffs]:
+    """``point_to_line`` as (D, c): J = 2 (l x e)^T J_t, e = t x l - m."""
+    tx, ty, tz = t.tolist()
+    lx, ly, lz = l.tolist()
+    mx, my, mz = m.tolist()
+    ex = ty * lz - tz * ly - mx
+    ey = tz * lx - tx * lz - my
+    ez = tx * ly - ty * lx - mz
+    return ex * ex + ey * ey + ez * ez, (
+        2.0 * (ly * ez - lz * ey), 2.0 * (lz * ex - lx * ez), 2.0 * (lx * ey - ly * ex),
+        0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+    )
+
+
+def shaft_to_shaft_coeffs(
+    s1: RobotState, length1_m: float, s2: RobotState, length2_m: float
+) -> tuple[float, Coeffs, Coeffs, float, float]:
+    """``segment_to_segment`` of the two shafts [t - L l, t] as (D, c1, c2, s, u).
+
+    The closest point of shaft i is t_i - (1 - s) L_i l_i, so its Jacobian is
+    J_t - (1 - s) L_i J_l and J1 = 2 e^T (J_t1 - (1 - s) L1 J_l1), e = c1 - c2.
+    """
+    s, u = closest_parameters(s1.shaft_start, s1.t, s2.shaft_start, s2.t)
+    t1x, t1y, t1z = s1.t.tolist()
+    l1x, l1y, l1z = s1.l.tolist()
+    t2x, t2y, t2z = s2.t.tolist()
+    l2x, l2y, l2z = s2.l.tolist()
+    k1 = (1.0 - s) * length1_m
+    k2 = (1.0 - u) * length2_m
+    ex = (t1x - k1 * l1x) - (t2x - k2 * l2x)
+    ey = (t1y - k1 * l1y) - (t2y - k2 * l2y)
+    ez = (t1z - k1 * l1z) - (t2z - k2 * l2z)
+    ax, ay, az = 2.0 * ex, 2.0 * ey, 2.0 * ez
+    c1 = (ax, ay, az, -k1 * ax, -k1 * ay, -k1 * az, 0.0, 0.0, 0.0)
+    c2 = (-ax, -ay, -az, k2 * ax, k2 * ay, k2 * az, 0.0, 0.0, 0.0)
+    return ex * ex + ey * ey + ez * ez, c1, c2, s, u
+
+
+_pair_coeff_cache: tuple[object, object, object] = (None, None, None)
+_plane_coeff_cache: tuple[object, object, object] = (None, None, None)
+
+
+def shaft_line_to_tooltip_coeffs(s1: RobotState, s2: RobotState) -> tuple[float, Coeffs, Coeffs]:
+    """``shaft_line_to_tooltip`` as (D, c1, c2), cached per pair of states."""
+    global _pair_coeff_cache
+    c = _pair_coeff_cache
+    if c[0] is s1 and c[1] is s2:
+        return c[2]  # type: ignore[return-value]
+    D, c1 = line_to_point_coeffs(s1.l, s1.m, s2.t)
+    _, c2 = point_to_line_coeffs(s2.t, s1.l, s1.m)
+    out = (D, c1, c2)
+    _pair_coeff_cache = (s1, s2, out)
+    return out
+
+
+def tooltip_offset_along_shaft_coeffs(s1: RobotState, s2: RobotState) -> tuple[float, Coeffs, Coeffs]:
+    """``tooltip_offset_along_shaft`` as (s, c1, c2): J1 = (t2 - t1)^T J_l1 - l1^T J_t1."""
+    global _plane_coeff_cache
+    c = _plane_coeff_cache
+    if c[0] is s1 and c[1] is s2:
+        return c[2]  # type: ignore[return-value]
+    nx, ny, nz = s1.l.tolist()
+    t1x, t1y, t1z = s1.t.tolist()
+    t2x, t2y, t2z = s2.t.tolist()
+    dx, dy, dz = t2x - t1x, t2y - t1y, t2z - t1z
+    out = (
+        dx * nx + dy * ny + dz * nz,
+        (-nx, -ny, -nz, dx, dy, dz, 0.0, 0.0, 0.0),
+        (nx, ny, nz, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+    )
+    _plane_coeff_cache = (s1, s2, out)
+    return out

@@ -255,7 +255,14 @@ def make_controller(preset: Preset, workspace: Any) -> Any:
                 )
             )
     if preset.shaft_shaft or preset.lvf:
-        cons.append(ShaftShaft(r_min_m=preset.r_min_m, eta=preset.eta_d, margin_m=margin))
+        cons.append(
+            ShaftShaft(
+                r_min_m=preset.r_min_m,
+                eta=preset.eta_d,
+                lengths_m=(robots[0].instrument.length_m, robots[1].instrument.length_m),
+                margin_m=margin,
+            )
+        )
     if preset.lvf:
         cons.append(LVFCylinder(r_max_m=preset.r_max_m, eta=preset.eta_d, margin_m=margin))
         cons.append(LVFPlane(side="min", offset_m=preset.d_pi_min_m, eta=preset.eta_d, margin_m=margin))

@@ -75,11 +75,17 @@ class RobotState(NamedTuple):
     m: Array  # 3, Plücker moment t x l
     J_m: Array  # 3 x n
     shaft_start: Array  # 3
-    J_shaft_start: Array  # 3 x n
+    K: Array  # 13 x n stacked [J_t; J_l; J_m; J_r] (J_t, J_l, J_m, J_r are views of it)
+    length_m: float  # instrument length: shaft_start = t - length_m l
 
     @property
     def n(self) -> int:
         return int(self.q.shape[0])
+
+    @property
+    def J_shaft_start(self) -> Array:
+        """3 x n Jacobian of shaft_start (computed on demand: the controller does not need it)."""
+        return self.J_t - self.length_m * self.J_l
 
 
 def dq_from_pose(position: Array, rotation: Array) -> DQ:
@@ -150,22 +156,22 @@ class Robot:
         ly = 2.0 * (yq * zq - w * xq)
         lz = 1.0 - 2.0 * (xq * xq + yq * yq)
         L = self.instrument.length_m
-        J_t = Jt4[1:4]
-        J_l = Jl8[1:4]
+        K = np.concatenate((Jt4[1:4], Jl8[1:4], Jl8[5:8], J[:4]))
         return RobotState(
             q,
             x8,
             J,
             x8[:4],
-            J[:4],
+            K[9:13],
             np.array((tx, ty, tz)),
-            J_t,
+            K[0:3],
             np.array((lx, ly, lz)),
-            J_l,
+            K[3:6],
             np.array((ty * lz - tz * ly, tz * lx - tx * lz, tx * ly - ty * lx)),
-            Jl8[5:8],
+            K[6:9],
             np.array((tx - L * lx, ty - L * ly, tz - L * lz)),
-            J_t - L * J_l,
+            K,
+            L,
         )
 
     def angular_velocity_jacobian(self, state: RobotState) -> Array:

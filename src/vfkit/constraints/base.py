@@ -43,6 +43,8 @@ class RowConstraint(ABC):
 
 
 Blocks = tuple[tuple[int, Array], ...]
+#: (arm, 9 coefficients c) with J_block = c . [J_t; J_l; J_m] of that arm (RobotState.K[:9])
+CoeffBlocks = tuple[tuple[int, tuple[float, ...]], ...]
 
 
 class VFIConstraint(RowConstraint):
@@ -98,8 +100,30 @@ class VFIConstraint(RowConstraint):
         return (self.name,)
 
     @abstractmethod
+    def coefficients(self, states: Sequence[RobotState], t: float) -> tuple[float, CoeffBlocks, float]:
+        """(D, ((arm, c), ...), zeta) at time t; J_block = c . [J_t; J_l; J_m] (the geometry)."""
+
     def distance(self, states: Sequence[RobotState], t: float) -> tuple[float, Blocks, float]:
         """(D, ((arm, J_block), ...), zeta) at time t."""
+        D, cblocks, zeta = self.coefficients(states, t)
+        return D, tuple((arm, np.asarray(c) @ states[arm].K[:9]) for arm, c in cblocks), zeta
+
+    @property
+    def sign(self) -> float:
+        """+1 for a safe zone (J q_dot <= ...), -1 for a restricted zone (-J q_dot <= ...)."""
+        return 1.0 if self.zone is Zone.SAFE else -1.0
+
+    def row(self, states: Sequence[RobotState], t: float) -> tuple[CoeffBlocks, float]:
+        """The row as (unsigned coefficient blocks, w); the row itself is sign * J."""
+        D, cblocks, zeta = self.coefficients(states, t)
+        if self._static_safe is None:
+            D_safe, D_safe_dot = self.safe_distance(t)
+        else:
+            D_safe, D_safe_dot = self._static_safe
+        zeta_safe = (zeta - D_safe_dot) if self.use_residual else 0.0
+        if self.zone is Zone.RESTRICTED:
+            return cblocks, self.eta * (D - D_safe) + zeta_safe + self.slack
+        return cblocks, self.eta * (D_safe - D) - zeta_safe + self.slack
 
     def boundary(self, t: float) -> tuple[float, float]:
         """(bound in metres, its rate in m/s) at time t; override for a moving boundary."""
@@ -121,18 +145,8 @@ class VFIConstraint(RowConstraint):
         return max(0.0, b - dist) if self.zone is Zone.RESTRICTED else max(0.0, dist - b)
 
     def fill(self, states: Sequence[RobotState], t: float, W: Array, w: Array) -> None:
-        D, blocks, zeta = self.distance(states, t)
-        if self._static_safe is None:
-            D_safe, D_safe_dot = self.safe_distance(t)
-        else:
-            D_safe, D_safe_dot = self._static_safe
-        zeta_safe = (zeta - D_safe_dot) if self.use_residual else 0.0
+        cblocks, w[0] = self.row(states, t)
         row = W[0]
-        if self.zone is Zone.RESTRICTED:
-            for arm, J in blocks:
-                row[ARM_COLUMNS[arm]] = -J
-            w[0] = self.eta * (D - D_safe) + zeta_safe + self.slack
-        else:
-            for arm, J in blocks:
-                row[ARM_COLUMNS[arm]] = J
-            w[0] = self.eta * (D_safe - D) - zeta_safe + self.slack
+        sign = self.sign
+        for arm, c in cblocks:
+            row[ARM_COLUMNS[arm]] = sign * (np.asarray(c) @ states[arm].K[:9])

@@ -10,8 +10,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from vfkit.constraints.base import Blocks, VFIConstraint, Zone
-from vfkit.distances import line_to_point
+from vfkit.constraints.base import CoeffBlocks, VFIConstraint, Zone
+from vfkit.distances import line_to_point_coeffs
 from vfkit.quat import Array
 from vfkit.robots import RobotState
 
@@ -30,7 +30,7 @@ class EntrySphere(VFIConstraint):
         self.arm = arm
         self.center = np.asarray(center, dtype=float)
 
-    def distance(self, states: Sequence[RobotState], t: float) -> tuple[float, Blocks, float]:
+    def coefficients(self, states: Sequence[RobotState], t: float) -> tuple[float, CoeffBlocks, float]:
         s = states[self.arm]
-        D, J, zeta = line_to_point(s.l, s.m, s.J_l, s.J_m, self.center)
-        return D, ((self.arm, J),), zeta
+        D, c = line_to_point_coeffs(s.l, s.m, self.center)
+        return D, ((self.arm, c),), 0.0

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from vfkit.constraints.base import Blocks, VFIConstraint, Zone
-from vfkit.distances import shaft_line_to_tooltip, tooltip_offset_along_shaft
+from vfkit.constraints.base import CoeffBlocks, VFIConstraint, Zone
+from vfkit.distances import shaft_line_to_tooltip_coeffs, tooltip_offset_along_shaft_coeffs
 from vfkit.robots import RobotState
 
 
@@ -22,9 +22,9 @@ class LVFCylinder(VFIConstraint):
             name="lvf.cylinder", zone=Zone.SAFE, eta=eta, bound_m=r_max_m, margin_m=margin_m
         )
 
-    def distance(self, states: Sequence[RobotState], t: float) -> tuple[float, Blocks, float]:
-        D, J1, J2 = shaft_line_to_tooltip(states[0], states[1])
-        return D, ((0, J1), (1, J2)), 0.0
+    def coefficients(self, states: Sequence[RobotState], t: float) -> tuple[float, CoeffBlocks, float]:
+        D, c1, c2 = shaft_line_to_tooltip_coeffs(states[0], states[1])
+        return D, ((0, c1), (1, c2)), 0.0
 
 
 class LVFPlane(VFIConstraint):
@@ -39,6 +39,6 @@ class LVFPlane(VFIConstraint):
         )
         self.side = side
 
-    def distance(self, states: Sequence[RobotState], t: float) -> tuple[float, Blocks, float]:
-        D, J1, J2 = tooltip_offset_along_shaft(states[0], states[1])
-        return D, ((0, J1), (1, J2)), 0.0
+    def coefficients(self, states: Sequence[RobotState], t: float) -> tuple[float, CoeffBlocks, float]:
+        D, c1, c2 = tooltip_offset_along_shaft_coeffs(states[0], states[1])
+        return D, ((0, c1), (1, c2)), 0.0

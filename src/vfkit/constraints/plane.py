@@ -15,8 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vfkit.constraints.base import Blocks, VFIConstraint, Zone
-from vfkit.distances import point_to_plane
+from vfkit.constraints.base import CoeffBlocks, VFIConstraint, Zone
 from vfkit.quat import Array
 from vfkit.robots import RobotState
 
@@ -64,14 +63,15 @@ class MovingPlaneSide(VFIConstraint):
         )
         n = np.asarray(normal, dtype=float)
         self.normal = n / np.linalg.norm(n)
+        self._coeffs = (*self.normal.tolist(), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self.offset = offset
         self.arm = arm
 
-    def distance(self, states: Sequence[RobotState], t: float) -> tuple[float, Blocks, float]:
+    def coefficients(self, states: Sequence[RobotState], t: float) -> tuple[float, CoeffBlocks, float]:
+        """Signed point-to-plane distance ([VFI] Eq. 59): J = n^T J_t, zeta = -d_dot."""
         s = states[self.arm]
         d, d_dot = self.offset(t)
-        D, J, zeta = point_to_plane(s.t, s.J_t, self.normal, d, d_dot=d_dot)
-        return D, ((self.arm, J),), zeta
+        return float(s.t @ self.normal) - d, ((self.arm, self._coeffs),), -d_dot
 
 
 def moving_plane(

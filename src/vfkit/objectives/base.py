@@ -31,10 +31,16 @@ class ObjectiveTerm(ABC):
     weight: float
     n_rows: int = 0
 
+    def init_coefficients(self, C: Array) -> None:
+        """Write the constant part of this term's coefficient rows (once, at set-up).
+
+        Rows are over the stacked per-arm K = [J_t; J_l; J_m; J_r] (13 columns per arm): the
+        least-squares rows are A = C blockdiag(K_1, K_2) (see ``Controller``)."""
+
     def fill_rows(
-        self, A: Array, b: Array, states: Sequence[RobotState], targets: Sequence[Pose], t: float
+        self, C: Array, b: Array, states: Sequence[RobotState], targets: Sequence[Pose], t: float
     ) -> None:
-        """Write this term's rows (A zeroed outside its blocks by the caller)."""
+        """Write this step's coefficient rows C (already scaled by sqrt(weight)) and b."""
         raise NotImplementedError
 
     @abstractmethod
@@ -69,12 +75,19 @@ class PoseTracking(ObjectiveTerm):
 
     n_rows = 7
 
+    def init_coefficients(self, C: Array) -> None:
+        base = 13 * self.arm
+        sw = self._sw[:, 0]
+        for i in range(3):
+            C[i, base + i] = sw[i]  # sqrt(w_t) J_t
+        for j in range(4):
+            C[3 + j, base + 9 + j] = sw[3 + j]  # sqrt(w_r) J_r
+
     def fill_rows(
-        self, A: Array, b: Array, states: Sequence[RobotState], targets: Sequence[Pose], t: float
+        self, C: Array, b: Array, states: Sequence[RobotState], targets: Sequence[Pose], t: float
     ) -> None:
         s = states[self.arm]
         target = targets[self.arm]
-        A[:, self.cols] = np.concatenate((s.J_t, s.J_r)) * self._sw
         b[:] = np.concatenate((s.t - target.t, switching_rotation_error(s.r, target.r))) * self._sw_eta
 
     def add(

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from vfkit.distances import shaft_line_to_tooltip
+from vfkit.distances import shaft_line_to_tooltip, shaft_line_to_tooltip_coeffs
 from vfkit.objectives.base import ObjectiveTerm, Pose
 from vfkit.quat import Array
 from vfkit.robots import RobotState
@@ -32,12 +32,12 @@ class GuidanceCylinder(ObjectiveTerm):
     n_rows = 2
 
     def fill_rows(
-        self, A: Array, b: Array, states: Sequence[RobotState], targets: Sequence[Pose], t: float
+        self, C: Array, b: Array, states: Sequence[RobotState], targets: Sequence[Pose], t: float
     ) -> None:
-        D, J1, J2 = shaft_line_to_tooltip(states[0], states[1])
+        D, c1, c2 = shaft_line_to_tooltip_coeffs(states[0], states[1])
         sw = math.sqrt(self.weight)
-        A[0, :6] = sw * J1
-        A[1, 6:] = sw * J2
+        C[0, 0:9] = [sw * x for x in c1]
+        C[1, 13:22] = [sw * x for x in c2]
         b[:] = sw * self.eta_guide * (D - self.r_guide_m**2)
 
     def add(

@@ -1,0 +1,119 @@
+"""Every constraint's distance: FD of both arms' Jacobian blocks on seeded random
+configurations, the coefficient fast path equal to the direct distance functions, and the
+row signs of safe and restricted zones."""
+
+import numpy as np
+import pytest
+
+from vfkit import distances as dist
+from vfkit.constraints import EntrySphere, LVFCylinder, LVFPlane, ShaftShaft, Zone
+from vfkit.constraints.plane import MovingPlaneSide, SinusoidalOffset
+from vfkit.controller import Controller
+from vfkit.objectives import Damping
+
+N = 50
+H = 1e-7
+
+
+def all_constraints(ws):
+    return [
+        EntrySphere(arm=0, center=ws.entry_points[0], radius_m=0.0025, eta=30.0),
+        EntrySphere(arm=1, center=ws.entry_points[1], radius_m=0.0025, eta=30.0),
+        ShaftShaft(r_min_m=0.0035, eta=30.0, lengths_m=(0.25, 0.25)),
+        LVFCylinder(r_max_m=0.02, eta=30.0),
+        LVFPlane(side="min", offset_m=-0.008, eta=30.0),
+        LVFPlane(side="max", offset_m=0.010, eta=30.0),
+        MovingPlaneSide(arm=1, normal=[0.2, 0.1, 1.0], offset=SinusoidalOffset(d0_m=0.01), side="below", eta=30.0),
+    ]
+
+
+def _states(ws, q):
+    return ws.robots[0].state(q[:6]), ws.robots[1].state(q[6:])
+
+
+def _random_pair(ws, rng):
+    q = ws.q0 + rng.normal(scale=0.3, size=12)
+    return np.clip(q, np.concatenate([r.q_min for r in ws.robots]), np.concatenate([r.q_max for r in ws.robots]))
+
+
+@pytest.mark.parametrize("index", range(7))
+def test_constraint_jacobian_blocks_fd(workspace, index):
+    con = all_constraints(workspace)[index]
+    rng = np.random.default_rng(100 + index)
+    done = 0
+    while done < N:
+        q = _random_pair(workspace, rng)
+        D, blocks, _ = con.distance(_states(workspace, q), 0.3)
+        if isinstance(con, ShaftShaft):
+            s, u = dist.closest_parameters(*(x for st in _states(workspace, q) for x in (st.shaft_start, st.t)))
+            # a finite-difference test must not sit on a closest-point switch
+            if any(0.0 < abs(v - b) < 1e-3 for v in (s, u) for b in (0.0, 1.0)):
+                continue
+        J = np.zeros(12)
+        for arm, Jb in blocks:
+            J[6 * arm : 6 * arm + 6] = Jb
+        fd = np.zeros(12)
+        for j in range(12):
+            dq = np.zeros(12)
+            dq[j] = H
+            fd[j] = (con.distance(_states(workspace, q + dq), 0.3)[0] - con.distance(_states(workspace, q - dq), 0.3)[0]) / (2 * H)
+        np.testing.assert_allclose(J, fd, atol=1e-6)
+        done += 1
+
+
+def test_coefficients_match_direct_functions(workspace):
+    rng = np.random.default_rng(7)
+    for _ in range(N):
+        q = _random_pair(workspace, rng)
+        s1, s2 = _states(workspace, q)
+        D, J1, _ = dist.line_to_point(s1.l, s1.m, s1.J_l, s1.J_m, s2.t)
+        Dc, c = dist.line_to_point_coeffs(s1.l, s1.m, s2.t)
+        assert Dc == pytest.approx(D, rel=1e-12, abs=1e-18)
+        np.testing.assert_allclose(np.asarray(c) @ s1.K[:9], J1, atol=1e-14)
+        D, J2, _ = dist.point_to_line(s2.t, s2.J_t, s1.l, s1.m)
+        Dc, c = dist.point_to_line_coeffs(s2.t, s1.l, s1.m)
+        np.testing.assert_allclose(np.asarray(c) @ s2.K[:9], J2, atol=1e-14)
+        sd = dist.segment_to_segment(s1.shaft_start, s1.t, s1.J_shaft_start, s1.J_t, s2.shaft_start, s2.t, s2.J_shaft_start, s2.J_t)
+        Dc, c1, c2, _, _ = dist.shaft_to_shaft_coeffs(s1, 0.25, s2, 0.25)
+        assert Dc == pytest.approx(sd.value, rel=1e-10, abs=1e-18)
+        np.testing.assert_allclose(np.asarray(c1) @ s1.K[:9], sd.J1, atol=1e-13)
+        np.testing.assert_allclose(np.asarray(c2) @ s2.K[:9], sd.J2, atol=1e-13)
+        off, J1, J2 = dist.tooltip_offset_along_shaft(s1, s2)
+        offc, c1, c2 = dist.tooltip_offset_along_shaft_coeffs(s1, s2)
+        assert offc == pytest.approx(off, abs=1e-15)
+        np.testing.assert_allclose(np.asarray(c1) @ s1.K[:9], J1, atol=1e-13)
+        np.testing.assert_allclose(np.asarray(c2) @ s2.K[:9], J2, atol=1e-13)
+
+
+def test_fast_rows_equal_generic_fill(workspace):
+    """The controller's batched rows equal each constraint's own fill()."""
+    cons = all_constraints(workspace)
+    ctrl = Controller(robots=workspace.robots, constraints=cons, objectives=[Damping(arms=[0, 1], weight=1, lam=0.1)])
+    rng = np.random.default_rng(8)
+    for _ in range(10):
+        q = _random_pair(workspace, rng)
+        st = ctrl.states(q)
+        qp = ctrl.build(st, 0.7, [])
+        for k, c in enumerate(cons):
+            W = np.zeros((1, 12))
+            w = np.zeros(1)
+            c.fill(st, 0.7, W, w)
+            np.testing.assert_allclose(qp.W[k], W[0], atol=1e-15)
+            assert qp.w[k] == pytest.approx(w[0], rel=1e-12, abs=1e-18)
+
+
+def test_zone_signs(workspace):
+    """A safe zone row bounds +J q_dot from above, a restricted zone bounds -J q_dot."""
+    q = workspace.q0.copy()
+    st = _states(workspace, q)
+    for c in all_constraints(workspace):
+        D, blocks, zeta = c.distance(st, 0.0)
+        W = np.zeros((1, 12))
+        w = np.zeros(1)
+        c.fill(st, 0.0, W, w)
+        arm, J = blocks[0]
+        sign = 1.0 if c.zone is Zone.SAFE else -1.0
+        np.testing.assert_allclose(W[0, 6 * arm : 6 * arm + 6], sign * J, atol=1e-15)
+        D_safe, _ = c.safe_distance(0.0)
+        expected = c.eta * (D_safe - D) - zeta if c.zone is Zone.SAFE else c.eta * (D - D_safe) + zeta
+        assert w[0] == pytest.approx(expected + c.slack, rel=1e-12, abs=1e-15)
