@@ -194,13 +194,13 @@ class Controller:
         for term in self._varying:
             term.add(H, f, states, targets, t)
         CW, w = self._CW, self._w
-        for c, k in self._fast:
-            cblocks, w[k] = c.row(states, t)
+        for vfi, k in self._fast:
+            cblocks, w[k] = vfi.row(states, t)
             for arm, coeffs in cblocks:
                 CW[k, 13 * arm : 13 * arm + 9] = coeffs
         W = (CW @ Kbd) * self._sgn
-        for c, sl in self._generic:
-            c.fill(states, t, W[sl], w[sl])
+        for other, sl in self._generic:
+            other.fill(states, t, W[sl], w[sl])
         self._W = W
         return H, f
 

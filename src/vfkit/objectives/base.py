@@ -36,6 +36,7 @@ class ObjectiveTerm(ABC):
 
         Rows are over the stacked per-arm K = [J_t; J_l; J_m; J_r] (13 columns per arm): the
         least-squares rows are A = C blockdiag(K_1, K_2) (see ``Controller``)."""
+        return None
 
     def fill_rows(
         self, C: Array, b: Array, states: Sequence[RobotState], targets: Sequence[Pose], t: float

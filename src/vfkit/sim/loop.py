@@ -15,6 +15,7 @@ loops), or the timeout.
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -28,7 +29,7 @@ from vfkit.objectives import Pose
 from vfkit.quat import Array
 from vfkit.sim.operators import OperatorProfile, SimulatedOperator, View
 from vfkit.teleop.feedback import ForceFeedback
-from vfkit.teleop.master import CameraFrame, MasterDevice, RelativeMapping, default_camera
+from vfkit.teleop.master import CameraFrame, MasterDevice, RelativeMapping, cross3, default_camera
 from vfkit.workspace import Workspace, build_workspace
 
 #: log columns (SI); the npz holds one array per name
@@ -103,8 +104,8 @@ class TrialLog:
 
 def angle_basis(l1: Array, ref: Array) -> tuple[Array, Array]:
     u = ref - (ref @ l1) * l1
-    u = u / np.linalg.norm(u)
-    return u, np.cross(l1, u)
+    u = u / math.sqrt(float(u @ u))
+    return u, cross3(l1, u)
 
 
 class AngleTracker:
@@ -118,7 +119,7 @@ class AngleTracker:
     def update(self, t1: Array, l1: Array, t2: Array) -> float:
         u, v = angle_basis(l1, self.ref)
         d = t2 - t1
-        a = float(np.arctan2(d @ v, d @ u))
+        a = math.atan2(float(d @ v), float(d @ u))
         if self.prev is not None:
             da = a - self.prev
             da = (da + np.pi) % (2 * np.pi) - np.pi

@@ -29,6 +29,7 @@ so a trial is reproducible whatever process runs it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, replace
 
 import numpy as np
@@ -36,7 +37,7 @@ from scipy.signal import lfilter
 
 from vfkit.errors import ConfigError
 from vfkit.quat import Array, qmul
-from vfkit.teleop.master import CameraFrame, MasterDevice, RelativeMapping, rotation_between
+from vfkit.teleop.master import CameraFrame, MasterDevice, RelativeMapping, cross3, rotation_between
 
 #: effective moving mass of hand + master handle (kg); a few hundred grams for a pen-grip
 #: haptic stylus held with the fingers and wrist
@@ -255,8 +256,8 @@ class SimulatedOperator:
 
     def _basis(self, l1: Array) -> tuple[Array, Array]:
         u = self.ref - (self.ref @ l1) * l1
-        u = u / np.linalg.norm(u)
-        return u, np.cross(l1, u)
+        u = u / math.sqrt(float(u @ u))
+        return u, cross3(l1, u)
 
     def intended_point(self, view: View, theta: float, k: int) -> Array:
         """Where this person means R2's tooltip to be, at path angle theta (world m)."""

@@ -23,6 +23,8 @@ For master i, in the master (camera) frame:
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from vfkit.errors import ConfigError
@@ -37,7 +39,7 @@ def guide_error(t1: Array, l1: Array, t2: Array, r_guide_m: float) -> tuple[Arra
     """
     d = t2 - t1
     radial = d - (d @ l1) * l1
-    rho = float(np.sqrt(radial @ radial))
+    rho = math.sqrt(float(radial @ radial))
     if rho < 1e-12:
         return np.zeros(3), -r_guide_m
     e = rho - r_guide_m
@@ -79,7 +81,7 @@ class ForceFeedback:
         )
 
     def saturate(self, F: Array) -> Array:
-        n = float(np.linalg.norm(F))
+        n = math.sqrt(float(F @ F))
         if n > self.force_limit_n:
             return F * (self.force_limit_n / n)
         return F

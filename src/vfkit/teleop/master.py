@@ -13,12 +13,13 @@ reference), so no jump is commanded.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from vfkit.errors import ConfigError
-from vfkit.quat import Array, conj, from_matrix, qmul, rotation_matrix
+from vfkit.quat import Array, conj, from_matrix, haminus4, hamiplus4, qmul, rotation_matrix
 
 
 def _unit(v: Array) -> Array:
@@ -117,6 +118,20 @@ class RelativeMapping:
         self.master_anchor_r = np.asarray(master_orientation, dtype=float).copy()
         self.slave_anchor_p = self.target_position.copy()
         self.slave_anchor_r = self.target_rotation.copy()
+        # r_d = q_c r_m r_ma* q_c* r_sa is linear in r_m: r_d = M r_m (M orthogonal)
+        right = qmul(qmul(conj(self.master_anchor_r), conj(self._qc)), self.slave_anchor_r)
+        self._M = hamiplus4(self._qc) @ haminus4(right)
+
+    @property
+    def master_anchor_r(self) -> Array:
+        return self._master_anchor_r
+
+    @master_anchor_r.setter
+    def master_anchor_r(self, r: Array) -> None:
+        self._master_anchor_r = np.asarray(r, dtype=float).copy()
+        if hasattr(self, "slave_anchor_r"):
+            right = qmul(qmul(conj(self._master_anchor_r), conj(self._qc)), self.slave_anchor_r)
+            self._M = hamiplus4(self._qc) @ haminus4(right)
 
     def update(self, master: MasterDevice) -> tuple[Array, Array]:
         """The desired slave pose (position m, world; unit quaternion) for this master state."""
@@ -128,10 +143,8 @@ class RelativeMapping:
             self._clutched = False
         dp = master.position - self.master_anchor_p
         self.target_position = self.slave_anchor_p + self.scaling * (self._R @ dp)
-        dr = qmul(master.orientation, conj(self.master_anchor_r))
-        dr_world = qmul(qmul(self._qc, dr), conj(self._qc))
-        r = qmul(dr_world, self.slave_anchor_r)
-        self.target_rotation = r / np.linalg.norm(r)
+        r = self._M @ master.orientation
+        self.target_rotation = r / math.sqrt(float(r @ r))
         return self.target_position, self.target_rotation
 
     def master_position_for(self, slave_position: Array) -> Array:
@@ -141,30 +154,34 @@ class RelativeMapping:
 
     def master_orientation_for(self, slave_rotation: Array) -> Array:
         """The master orientation that would ask for ``slave_rotation``."""
-        dr_world = qmul(np.asarray(slave_rotation, dtype=float), conj(self.slave_anchor_r))
-        dr = qmul(qmul(conj(self._qc), dr_world), self._qc)
-        r = qmul(dr, self.master_anchor_r)
-        return r / np.linalg.norm(r)
+        r = self._M.T @ np.asarray(slave_rotation, dtype=float)
+        return r / math.sqrt(float(r @ r))
 
     def slave_to_master_vector(self, v_world: Array) -> Array:
         """A slave-side displacement (m, world) as the master displacement that commands it."""
         return (self._R.T @ np.asarray(v_world, dtype=float)) / self.scaling
 
 
+def cross3(a: Array, b: Array) -> Array:
+    """a x b for 3-vectors (faster than np.cross for one pair)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def rotation_between(a: Array, b: Array) -> Array:
     """The smallest rotation (unit quaternion) taking unit vector a to unit vector b."""
-    a = _unit(a)
-    b = _unit(b)
+    a = a / math.sqrt(float(a @ a))
+    b = b / math.sqrt(float(b @ b))
     c = float(a @ b)
-    axis = np.cross(a, b)
-    s = float(np.linalg.norm(axis))
+    axis = cross3(a, b)
+    s = math.sqrt(float(axis @ axis))
     if s < 1e-12:
         if c > 0:
             return np.array([1.0, 0.0, 0.0, 0.0])
         perp = _unit(np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0]))
         return np.concatenate(([0.0], perp))
-    half = 0.5 * np.arctan2(s, c)
-    return np.concatenate(([np.cos(half)], np.sin(half) * axis / s))
+    half = 0.5 * math.atan2(s, c)
+    sh = math.sin(half) / s
+    return np.array([math.cos(half), axis[0] * sh, axis[1] * sh, axis[2] * sh])
 
 
 __all__ = [

@@ -471,6 +471,12 @@ class DemoServer:
         self.port = server.get_port()
         self._build_gui(server)
         self._build_page(server)
+
+        @server.on_client_connect
+        def _(client: viser.ClientHandle) -> None:
+            client.camera.position = (0.0, -0.55, 0.30)
+            client.camera.look_at = (0.0, 0.0, 0.0)
+            client.camera.up_direction = (0.0, 0.0, 1.0)
         if self.replay is None:
             self._threads.append(threading.Thread(target=self._control_loop, name="vfkit-ctrl", daemon=True))
         self._threads.append(threading.Thread(target=self._scene_loop, name="vfkit-scene", daemon=True))
