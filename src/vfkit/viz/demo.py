@@ -248,11 +248,11 @@ class DemoServer:
             mappings=(self.mappings[0], self.mappings[1]), tips=(s1.t, s2.t), l1=s1.l,
             master_velocities=(self._master_vel[0], self._master_vel[1]),
         )
-        r = self.readout
-        r.forces_n = (f1, f2)
-        r.status = res.status
-        r.active = res.active
-        r.tips = (s1.t.copy(), s2.t.copy())
+        ro = self.readout
+        ro.forces_n = (f1, f2)
+        ro.status = res.status
+        ro.active = res.active
+        ro.tips = (s1.t.copy(), s2.t.copy())
 
     # -- scene ---------------------------------------------------------------------------
     def _build_page(self, server: viser.ViserServer) -> None:
@@ -327,6 +327,10 @@ class DemoServer:
             q = self.q.copy() if self.replay is None else self._replay_q()
             preset = self.preset
             readout = self.readout
+        key = (q.tobytes(), preset.name, tuple(p.tobytes() for p in self.handle_pos))
+        if key == getattr(self, "_last_key", None):
+            return  # nothing moved: send nothing, so the browser need not redraw
+        self._last_key = key
         sc = self.scene
         sc.set_q(q)
         d = sc.data
@@ -405,10 +409,10 @@ class DemoServer:
                     self._offsets.append(off)
         else:
             T = float(self.replay.t[-1])
-            self._time_slider = gui.add_slider("time (s)", 0.0, T, step=0.01, initial_value=0.0)
+            self._time_slider: Any = gui.add_slider("time (s)", 0.0, T, step=0.01, initial_value=0.0)
             self._play = gui.add_checkbox("play", True)
         with gui.add_folder("Read-outs"):
-            self._ro = {
+            self._ro: dict[str, Any] = {
                 k: gui.add_text(k, "-", disabled=True)
                 for k in ("F1 (N)", "F2 (N)", "shaft-shaft (mm)", "tip-guide error (mm)",
                           "QP status", "active", "anatomy clearance (mm)", "loop")

@@ -39,7 +39,7 @@ class TrialLog:
 
 def save_trial_log(path: str | Path, *, t: Array, q: Array, preset: str, **extra: Array) -> None:
     np.savez_compressed(
-        path, t=np.asarray(t, float), q=np.asarray(q, float), preset=np.array(preset), **extra
+        path, t=np.asarray(t, float), q=np.asarray(q, float), preset=np.array(preset), **extra  # type: ignore[arg-type]
     )
 
 
