@@ -225,6 +225,7 @@ def run_trial(
     nonfinite = 0
     failures: dict[str, int] = {}
     jl_count = 0
+    q_min, q_max = ctrl.joint_limits.q_min, ctrl.joint_limits.q_max
     jl_max = 0.0
     t_wall = time.perf_counter()
     meta: dict[str, Any] = {
@@ -287,7 +288,7 @@ def run_trial(
                 nonfinite += 1
                 q_dot = np.zeros_like(q_dot)
             q = q + dt * q_dot
-            jl = ctrl.joint_limits.violation(q)
+            jl = float(np.max(np.maximum(q - q_max, q_min - q)))
             if jl > 0.0:
                 jl_count += 1
                 jl_max = max(jl_max, jl)
