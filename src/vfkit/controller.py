@@ -42,6 +42,7 @@ _DAQP_STATUS = {
 }
 
 _ROW_NORM_FLOOR = 1e-12
+_PAD4 = (0.0, 0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -135,6 +136,11 @@ class Controller:
                 self._generic.append((c, sl))
         self._sgn = sgn[:, None]
         self._CW = np.zeros((self.m, 13 * na))
+        # coefficient rows are assembled as tuples (one array built per step); generic rows
+        # stay zero here and are written after the product
+        zero_row = (0.0,) * (13 * na)
+        self._rows: list[tuple[float, ...]] = [zero_row] * self.m
+        self._pads = [((0.0,) * (13 * i), (0.0,) * (13 * (na - i) - 9)) for i in range(na)]
         # terms whose (H, f) never change (damping) are summed once here
         self._H_const = np.zeros((self.n, self.n))
         f_const = np.zeros(self.n)
@@ -193,11 +199,22 @@ class Controller:
         f = A.T @ b
         for term in self._varying:
             term.add(H, f, states, targets, t)
-        CW, w = self._CW, self._w
+        w = self._w
+        rows = self._rows
+        pad = self._pads
         for vfi, k in self._fast:
             cblocks, w[k] = vfi.row(states, t)
-            for arm, coeffs in cblocks:
-                CW[k, 13 * arm : 13 * arm + 9] = coeffs
+            if len(cblocks) == 1:
+                arm, coeffs = cblocks[0]
+                rows[k] = pad[arm][0] + coeffs + pad[arm][1]
+            elif len(cblocks) == 2 and cblocks[0][0] == 0 and cblocks[1][0] == 1:
+                rows[k] = cblocks[0][1] + _PAD4 + cblocks[1][1] + _PAD4
+            else:
+                full = [0.0] * (13 * len(self.robots))
+                for arm, coeffs in cblocks:
+                    full[13 * arm : 13 * arm + 9] = coeffs
+                rows[k] = tuple(full)
+        CW = np.array(rows) if rows else self._CW
         W = (CW @ Kbd) * self._sgn
         for other, sl in self._generic:
             other.fill(states, t, W[sl], w[sl])

@@ -24,6 +24,12 @@ from vfkit.robots import RobotState
 PARALLEL_SIN2_THRESHOLD = 1e-12
 
 _ZERO3 = np.zeros(3)
+Vec3 = Array | tuple[float, float, float]
+
+
+def _f3(v: Vec3) -> tuple[float, float, float]:
+    """Three plain floats (numpy scalars make scalar arithmetic ~10x slower)."""
+    return v if type(v) is tuple else tuple(v.tolist())  # type: ignore[union-attr,return-value]
 
 
 def _cross(a: Array, b: Array) -> Array:
@@ -168,12 +174,12 @@ class SegmentDistance(NamedTuple):
 _SEG_EPS = 1e-18
 
 
-def closest_parameters(a1: Array, b1: Array, a2: Array, b2: Array) -> tuple[float, float]:
+def closest_parameters(a1: Vec3, b1: Vec3, a2: Vec3, b2: Vec3) -> tuple[float, float]:
     """Parameters s, u in [0, 1] of the closest points a1 + s(b1-a1), a2 + u(b2-a2)."""
-    a1x, a1y, a1z = a1.tolist()
-    b1x, b1y, b1z = b1.tolist()
-    a2x, a2y, a2z = a2.tolist()
-    b2x, b2y, b2z = b2.tolist()
+    a1x, a1y, a1z = _f3(a1)
+    b1x, b1y, b1z = _f3(b1)
+    a2x, a2y, a2z = _f3(a2)
+    b2x, b2y, b2z = _f3(b2)
     d1x, d1y, d1z = b1x - a1x, b1y - a1y, b1z - a1z
     d2x, d2y, d2z = b2x - a2x, b2y - a2y, b2z - a2z
     rx, ry, rz = a1x - a2x, a1y - a2y, a1z - a2z
@@ -266,11 +272,11 @@ def tooltip_offset_along_shaft(s1: RobotState, s2: RobotState) -> tuple[float, A
 Coeffs = tuple[float, float, float, float, float, float, float, float, float]
 
 
-def line_to_point_coeffs(l: Array, m: Array, p: Array) -> tuple[float, Coeffs]:
+def line_to_point_coeffs(l: Vec3, m: Vec3, p: Vec3) -> tuple[float, Coeffs]:
     """``line_to_point`` as (D, c): J = 2 (e x p)^T J_l - 2 e^T J_m, e = p x l - m."""
-    px, py, pz = p.tolist()
-    lx, ly, lz = l.tolist()
-    mx, my, mz = m.tolist()
+    px, py, pz = _f3(p)
+    lx, ly, lz = _f3(l)
+    mx, my, mz = _f3(m)
     ex = py * lz - pz * ly - mx
     ey = pz * lx - px * lz - my
     ez = px * ly - py * lx - mz
@@ -281,11 +287,11 @@ def line_to_point_coeffs(l: Array, m: Array, p: Array) -> tuple[float, Coeffs]:
     )
 
 
-def point_to_line_coeffs(t: Array, l: Array, m: Array) -> tuple[float, Coeffs]:
+def point_to_line_coeffs(t: Vec3, l: Vec3, m: Vec3) -> tuple[float, Coeffs]:
     """``point_to_line`` as (D, c): J = 2 (l x e)^T J_t, e = t x l - m."""
-    tx, ty, tz = t.tolist()
-    lx, ly, lz = l.tolist()
-    mx, my, mz = m.tolist()
+    tx, ty, tz = _f3(t)
+    lx, ly, lz = _f3(l)
+    mx, my, mz = _f3(m)
     ex = ty * lz - tz * ly - mx
     ey = tz * lx - tx * lz - my
     ez = tx * ly - ty * lx - mz
@@ -303,11 +309,10 @@ def shaft_to_shaft_coeffs(
     The closest point of shaft i is t_i - (1 - s) L_i l_i, so its Jacobian is
     J_t - (1 - s) L_i J_l and J1 = 2 e^T (J_t1 - (1 - s) L1 J_l1), e = c1 - c2.
     """
-    s, u = closest_parameters(s1.shaft_start, s1.t, s2.shaft_start, s2.t)
-    t1x, t1y, t1z = s1.t.tolist()
-    l1x, l1y, l1z = s1.l.tolist()
-    t2x, t2y, t2z = s2.t.tolist()
-    l2x, l2y, l2z = s2.l.tolist()
+    g1, g2 = s1.geom, s2.geom
+    s, u = closest_parameters(g1[9:12], g1[0:3], g2[9:12], g2[0:3])
+    t1x, t1y, t1z, l1x, l1y, l1z = g1[0:6]
+    t2x, t2y, t2z, l2x, l2y, l2z = g2[0:6]
     k1 = (1.0 - s) * length1_m
     k2 = (1.0 - u) * length2_m
     ex = (t1x - k1 * l1x) - (t2x - k2 * l2x)
@@ -329,8 +334,10 @@ def shaft_line_to_tooltip_coeffs(s1: RobotState, s2: RobotState) -> tuple[float,
     c = _pair_coeff_cache
     if c[0] is s1 and c[1] is s2:
         return c[2]  # type: ignore[return-value]
-    D, c1 = line_to_point_coeffs(s1.l, s1.m, s2.t)
-    _, c2 = point_to_line_coeffs(s2.t, s1.l, s1.m)
+    g1, g2 = s1.geom, s2.geom
+    l1, m1, t2 = g1[3:6], g1[6:9], g2[0:3]
+    D, c1 = line_to_point_coeffs(l1, m1, t2)
+    _, c2 = point_to_line_coeffs(t2, l1, m1)
     out = (D, c1, c2)
     _pair_coeff_cache = (s1, s2, out)
     return out
@@ -342,9 +349,8 @@ def tooltip_offset_along_shaft_coeffs(s1: RobotState, s2: RobotState) -> tuple[f
     c = _plane_coeff_cache
     if c[0] is s1 and c[1] is s2:
         return c[2]  # type: ignore[return-value]
-    nx, ny, nz = s1.l.tolist()
-    t1x, t1y, t1z = s1.t.tolist()
-    t2x, t2y, t2z = s2.t.tolist()
+    t1x, t1y, t1z, nx, ny, nz = s1.geom[0:6]
+    t2x, t2y, t2z = s2.geom[0:3]
     dx, dy, dz = t2x - t1x, t2y - t1y, t2z - t1z
     out = (
         dx * nx + dy * ny + dz * nz,

@@ -77,6 +77,7 @@ class RobotState(NamedTuple):
     shaft_start: Array  # 3
     K: Array  # 13 x n stacked [J_t; J_l; J_m; J_r] (J_t, J_l, J_m, J_r are views of it)
     length_m: float  # instrument length: shaft_start = t - length_m l
+    geom: tuple[float, ...]  # t, l, m, shaft_start as 12 plain floats (for scalar math)
 
     @property
     def n(self) -> int:
@@ -157,6 +158,8 @@ class Robot:
         lz = 1.0 - 2.0 * (xq * xq + yq * yq)
         L = self.instrument.length_m
         K = np.concatenate((Jt4[1:4], Jl8[1:4], Jl8[5:8], J[:4]))
+        mx, my, mz = ty * lz - tz * ly, tz * lx - tx * lz, tx * ly - ty * lx
+        sx, sy, sz = tx - L * lx, ty - L * ly, tz - L * lz
         return RobotState(
             q,
             x8,
@@ -167,11 +170,12 @@ class Robot:
             K[0:3],
             np.array((lx, ly, lz)),
             K[3:6],
-            np.array((ty * lz - tz * ly, tz * lx - tx * lz, tx * ly - ty * lx)),
+            np.array((mx, my, mz)),
             K[6:9],
-            np.array((tx - L * lx, ty - L * ly, tz - L * lz)),
+            np.array((sx, sy, sz)),
             K,
             L,
+            (tx, ty, tz, lx, ly, lz, mx, my, mz, sx, sy, sz),
         )
 
     def angular_velocity_jacobian(self, state: RobotState) -> Array:

@@ -90,6 +90,7 @@ class VFIConstraint(RowConstraint):
         self.use_residual = use_residual
         self.margin_m = float(margin_m)
         self.slack = float(slack)
+        self._restricted = zone is Zone.RESTRICTED
         # a boundary that does not move is turned into D_safe once, not every step
         self._static_safe = (
             self.safe_distance(0.0) if type(self).boundary is VFIConstraint.boundary else None
@@ -116,12 +117,10 @@ class VFIConstraint(RowConstraint):
     def row(self, states: Sequence[RobotState], t: float) -> tuple[CoeffBlocks, float]:
         """The row as (unsigned coefficient blocks, w); the row itself is sign * J."""
         D, cblocks, zeta = self.coefficients(states, t)
-        if self._static_safe is None:
-            D_safe, D_safe_dot = self.safe_distance(t)
-        else:
-            D_safe, D_safe_dot = self._static_safe
+        static = self._static_safe
+        D_safe, D_safe_dot = self.safe_distance(t) if static is None else static
         zeta_safe = (zeta - D_safe_dot) if self.use_residual else 0.0
-        if self.zone is Zone.RESTRICTED:
+        if self._restricted:
             return cblocks, self.eta * (D - D_safe) + zeta_safe + self.slack
         return cblocks, self.eta * (D_safe - D) - zeta_safe + self.slack
 

@@ -29,8 +29,9 @@ class EntrySphere(VFIConstraint):
         )
         self.arm = arm
         self.center = np.asarray(center, dtype=float)
+        self._center_f = tuple(self.center.tolist())
 
     def coefficients(self, states: Sequence[RobotState], t: float) -> tuple[float, CoeffBlocks, float]:
-        s = states[self.arm]
-        D, c = line_to_point_coeffs(s.l, s.m, self.center)
+        g = states[self.arm].geom
+        D, c = line_to_point_coeffs(g[3:6], g[6:9], self._center_f)
         return D, ((self.arm, c),), 0.0

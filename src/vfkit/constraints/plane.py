@@ -69,9 +69,10 @@ class MovingPlaneSide(VFIConstraint):
 
     def coefficients(self, states: Sequence[RobotState], t: float) -> tuple[float, CoeffBlocks, float]:
         """Signed point-to-plane distance ([VFI] Eq. 59): J = n^T J_t, zeta = -d_dot."""
-        s = states[self.arm]
+        tx, ty, tz = states[self.arm].geom[0:3]
+        nx, ny, nz = self._coeffs[0:3]
         d, d_dot = self.offset(t)
-        return float(s.t @ self.normal) - d, ((self.arm, self._coeffs),), -d_dot
+        return tx * nx + ty * ny + tz * nz - d, ((self.arm, self._coeffs),), -d_dot
 
 
 def moving_plane(

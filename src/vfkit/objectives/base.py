@@ -51,6 +51,10 @@ class ObjectiveTerm(ABC):
         """Add this term (already weighted) into H and f in place."""
 
 
+def _floats(v: Array | Sequence[float]) -> list[float]:
+    return v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]
+
+
 def switching_rotation_error(r: Array, r_d: Array) -> Array:
     """r - r_d or r + r_d, whichever is smaller (r and -r_d are the same rotation)."""
     return r - r_d if float(r @ r_d) >= 0.0 else r + r_d
@@ -72,7 +76,8 @@ class PoseTracking(ObjectiveTerm):
         wr = self.weight * (1.0 - self.alpha)
         self._w = np.array([wt, wt, wt, wr, wr, wr, wr])[:, None]
         self._sw = np.sqrt(self._w)
-        self._sw_eta = self._sw[:, 0] * self.eta
+        self._k_t = float(np.sqrt(wt) * self.eta)
+        self._k_r = float(np.sqrt(wr) * self.eta)
 
     n_rows = 7
 
@@ -87,9 +92,18 @@ class PoseTracking(ObjectiveTerm):
     def fill_rows(
         self, C: Array, b: Array, states: Sequence[RobotState], targets: Sequence[Pose], t: float
     ) -> None:
-        s = states[self.arm]
+        g = states[self.arm].geom
         target = targets[self.arm]
-        b[:] = np.concatenate((s.t - target.t, switching_rotation_error(s.r, target.r))) * self._sw_eta
+        dx, dy, dz = _floats(target.t)
+        r0, r1, r2, r3 = states[self.arm].pose[:4].tolist()
+        d0, d1, d2, d3 = _floats(target.r)
+        if r0 * d0 + r1 * d1 + r2 * d2 + r3 * d3 < 0.0:  # switching error: r + r_d
+            d0, d1, d2, d3 = -d0, -d1, -d2, -d3
+        kt, kr = self._k_t, self._k_r
+        b[:] = (
+            kt * (g[0] - dx), kt * (g[1] - dy), kt * (g[2] - dz),
+            kr * (r0 - d0), kr * (r1 - d1), kr * (r2 - d2), kr * (r3 - d3),
+        )
 
     def add(
         self, H: Array, f: Array, states: Sequence[RobotState], targets: Sequence[Pose], t: float
