@@ -189,8 +189,8 @@ class Controller:
         self, states: Sequence[RobotState], t: float, targets: Sequence[Pose]
     ) -> tuple[Array, Array]:
         Kbd = self._Kbd
-        for s, rows, cols in zip(states, self._kb_rows, self._kb_cols):
-            Kbd[rows, cols] = s.K
+        for s, krows, kcols in zip(states, self._kb_rows, self._kb_cols):
+            Kbd[krows, kcols] = s.K
         C, b = self._CA, self._b_obj
         for term, sl in self._row_terms:
             term.fill_rows(C[sl], b[sl], states, targets, t)

@@ -24,7 +24,7 @@ from vfkit.robots import RobotState
 PARALLEL_SIN2_THRESHOLD = 1e-12
 
 _ZERO3 = np.zeros(3)
-Vec3 = Array | tuple[float, float, float]
+Vec3 = Array | tuple[float, ...]
 
 
 def _f3(v: Vec3) -> tuple[float, float, float]:
