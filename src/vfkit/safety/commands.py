@@ -47,7 +47,7 @@ class SimulatedLoop:
 
 def simulated_loop(
     *, preset_name: str = "A3", rate_hz: float = 1000.0, config_path: str | None = None,
-    spin_us: float = 200.0,
+    spin_us: float = 200.0, rt_priority: int = 0, cpu: int | None = None,
 ) -> SimulatedLoop:
     """The loop of ``vfkit realtime-check``: workspace, preset controller, supervisor,
     simulated arms (integrating at 1/rate) and the circle masters."""
@@ -72,7 +72,9 @@ def simulated_loop(
     def step(q: Array, now_s: float) -> Array:
         return sup.step(q, now_s, masters(now_s)).q_dot
 
-    runner = RealtimeRunner(robot=arms, step=step, rate_hz=rate_hz, spin_ns=int(spin_us * 1e3))
+    runner = RealtimeRunner(
+        robot=arms, step=step, rate_hz=rate_hz, spin_ns=int(spin_us * 1e3), rt_priority=rt_priority, cpu=cpu
+    )
     return SimulatedLoop(runner, sup, arms, masters)
 
 
@@ -94,7 +96,8 @@ def _realtime_check(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.seconds) and args.seconds > 0):
         raise ConfigError("--seconds", args.seconds, "a duration > 0 s")
     loop = simulated_loop(
-        preset_name=args.preset, rate_hz=args.rate_hz, config_path=args.config, spin_us=args.spin_us
+        preset_name=args.preset, rate_hz=args.rate_hz, config_path=args.config, spin_us=args.spin_us,
+        rt_priority=args.rt_priority, cpu=args.cpu,
     )
     print(
         f"running {args.seconds:g} s at {args.rate_hz:g} Hz, preset {args.preset}, simulated arms "
@@ -102,6 +105,8 @@ def _realtime_check(args: argparse.Namespace) -> int:
         flush=True,
     )
     stats = loop.runner.run(duration_s=args.seconds)
+    if loop.runner.scheduling:
+        print(f"  scheduling: {loop.runner.scheduling}")
     print(format_report(stats, loop.supervisor))
     return 0
 
@@ -116,4 +121,6 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--rate-hz", type=float, default=1000.0, help="loop rate [Hz] (default 1000)")
     p.add_argument("--spin-us", type=float, default=200.0, help="busy-wait before each release [us]")
     p.add_argument("--config", help="a TOML file of preset overrides")
+    p.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority 1..99 (0: off, default)")
+    p.add_argument("--cpu", type=int, default=None, help="pin the loop to this CPU")
     p.set_defaults(func=_realtime_check)

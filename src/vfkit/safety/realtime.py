@@ -7,6 +7,9 @@ supervisor: guard -> QP -> fault handling), sends q_dot and measures the step. A
 whose q_dot is sent after its deadline is late; when the loop falls more than a whole
 period behind, the missed releases are skipped (and counted) instead of run back to back.
 
+``rt_priority`` > 0 asks for SCHED_FIFO at that priority and ``cpu`` pins the loop to one
+CPU (best effort, restored after the run; the outcome is in ``scheduling``).
+
 Shutdown (``stop()``, SIGINT while ``run`` is active, or an exception in the step) always
 sends a zero q_dot to the arms first, then returns the statistics.
 
@@ -20,6 +23,7 @@ from __future__ import annotations
 
 import gc
 import math
+import os
 import signal
 import threading
 import time
@@ -141,7 +145,7 @@ class RealtimeRunner:
 
     def __init__(
         self, *, robot: RobotInterface, step: StepFn, rate_hz: float = 1000.0,
-        spin_ns: int = 200_000, disable_gc: bool = True,
+        spin_ns: int = 200_000, disable_gc: bool = True, rt_priority: int = 0, cpu: int | None = None,
     ) -> None:
         if not (math.isfinite(rate_hz) and 1.0 <= rate_hz <= 20_000.0):
             raise ConfigError("rate_hz", rate_hz, "a rate in [1, 20000] Hz")
@@ -153,6 +157,12 @@ class RealtimeRunner:
         self.period_ns = int(round(1e9 / rate_hz))
         self.spin_ns = int(spin_ns)
         self.disable_gc = disable_gc
+        if not 0 <= rt_priority <= 99:
+            raise ConfigError("rt_priority", rt_priority, "0 (off) or a SCHED_FIFO priority in 1..99")
+        self.rt_priority = int(rt_priority)
+        self.cpu = cpu
+        #: what the scheduling request achieved ("" when none was asked for)
+        self.scheduling = ""
         self._stop = threading.Event()
         self._stopped_by = "duration"
         self.zero_sent_on_stop = False
@@ -168,6 +178,36 @@ class RealtimeRunner:
             time.sleep((remaining - self.spin_ns) * 1e-9)
         while time.perf_counter_ns() < t_ns:
             pass
+
+    def _enter_realtime(self) -> Any:
+        """Ask for SCHED_FIFO and/or a CPU (best effort; Linux). Returns what to restore."""
+        saved: dict[str, Any] = {}
+        notes = []
+        if self.cpu is not None and hasattr(os, "sched_setaffinity"):
+            try:
+                saved["affinity"] = os.sched_getaffinity(0)
+                os.sched_setaffinity(0, {self.cpu})
+                notes.append(f"pinned to CPU {self.cpu}")
+            except OSError as exc:
+                notes.append(f"CPU pinning refused ({exc.strerror})")
+        if self.rt_priority and hasattr(os, "sched_setscheduler"):
+            try:
+                saved["policy"] = (os.sched_getscheduler(0), os.sched_getparam(0))
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+                notes.append(f"SCHED_FIFO priority {self.rt_priority}")
+            except OSError as exc:
+                saved.pop("policy", None)
+                notes.append(f"SCHED_FIFO refused ({exc.strerror})")
+        self.scheduling = "; ".join(notes)
+        return saved
+
+    @staticmethod
+    def _leave_realtime(saved: dict[str, Any]) -> None:
+        if "policy" in saved:
+            policy, param = saved["policy"]
+            os.sched_setscheduler(0, policy, param)
+        if "affinity" in saved:
+            os.sched_setaffinity(0, saved["affinity"])
 
     def _send_zero(self) -> None:
         self.robot.send_q_dot(np.zeros(self.robot.n))
@@ -193,6 +233,7 @@ class RealtimeRunner:
         if self.disable_gc:
             gc.collect()
             gc.disable()
+        saved = self._enter_realtime()
         t_start = time.perf_counter_ns()
         release = t_start + period
         end_ns = t_start + int(duration_s * 1e9) if duration_s is not None else None
@@ -222,6 +263,7 @@ class RealtimeRunner:
                     release += int(behind) * period
         finally:
             self._send_zero()
+            self._leave_realtime(saved)
             if self.disable_gc and gc_was_enabled:
                 gc.enable()
             if old_handler is not None:
