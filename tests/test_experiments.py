@@ -101,7 +101,10 @@ def test_study_command_one_operator_one_trial(tmp_path: Path) -> None:
 
 
 def test_experiment_expert_one_trial(tmp_path: Path) -> None:
-    s = run_experiment(tmp_path, trials=1, profiles=(EXPERT,), jobs=2)
+    import dataclasses
+
+    quick = dataclasses.replace(EXPERT, loop_time_s=10.0)  # a faster pace keeps the test short
+    s = run_experiment(tmp_path, trials=1, profiles=(quick,), jobs=2)
     assert set(s["conditions"]) == {"B1", "B2"}
     assert "expert" in s["profiles"]
     rows = []

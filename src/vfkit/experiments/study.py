@@ -142,7 +142,9 @@ def run_task(task: Task) -> dict[str, Any]:
     )
     r = run_trial(spec)
     ws = r["workspace"]
-    m = trial_metrics(r["log"], r["meta"], preset=task.preset, entry_points=ws.entry_points, thorax=ws.thorax)
+    m = trial_metrics(
+        r["log"], r["meta"], preset=task.preset, entry_points=ws.entry_points, thorax=ws.thorax, workspace=ws
+    )
     m.update(
         operator=task.profile.name,
         condition=task.condition,

@@ -63,7 +63,7 @@ def run_plane(
     ctrl = Controller(
         robots=[robot],
         constraints=moving_plane(
-            arm=0, normal=[0, 0, 1], offset=offset, eta=eta_d, use_residual=use_residual
+            arm=0, normal=np.array([0.0, 0.0, 1.0]), offset=offset, eta=eta_d, use_residual=use_residual
         ),
         objectives=[
             PoseTracking(arm=0, weight=1.0, alpha=preset.alpha, eta=preset.eta),

@@ -37,14 +37,16 @@ def simulate(
                 m.master_anchor_p = pos[i].copy()
                 m.master_anchor_r = ori[i].copy()
         for i in range(2):
-            m = tele.masters[i]
-            m.position, m.orientation, m.clutch, m.velocity = pos[i], ori[i], cl[i], vel[i]
+            dev = tele.masters[i]
+            dev.position, dev.orientation, dev.clutch, dev.velocity = pos[i], ori[i], cl[i], vel[i]
         return True
 
     spec = TrialSpec(preset=preset, profile=None, seed=0, log_path=str(out / "trial"), dt=dt)
     r = run_trial(spec, master_source=source, duration_s=float(rec.t[-1]) + dt, stop_at_completion=False)
     ws = r["workspace"]
-    m = trial_metrics(r["log"], r["meta"], preset=preset, entry_points=ws.entry_points, thorax=ws.thorax)
+    m = trial_metrics(
+        r["log"], r["meta"], preset=preset, entry_points=ws.entry_points, thorax=ws.thorax, workspace=ws
+    )
     after = m["max_lvf_violation_after_entry_mm"]
     metrics = {
         "preset": preset_name,

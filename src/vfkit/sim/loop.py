@@ -78,9 +78,11 @@ class TrialLog:
         self.angle = np.zeros(n)
         self.status = np.zeros(n, dtype=np.int8)
         self.active = np.zeros(n, dtype=np.int64)
+        self.q = np.zeros((n, 12))
 
-    def record(self, t: float, angle: float, status: int, active: int, **vectors: Array) -> None:
+    def record(self, t: float, angle: float, status: int, active: int, q: Array, **vectors: Array) -> None:
         k = self.k
+        self.q[k] = q
         self.t[k] = t
         self.angle[k] = angle
         self.status[k] = status
@@ -89,16 +91,26 @@ class TrialLog:
             self.v3[name][k] = v
         self.k += 1
 
-    def arrays(self) -> dict[str, Array]:
+    def arrays(self) -> dict[str, np.ndarray]:
         k = self.k
-        out = {"t": self.t[:k], "angle": self.angle[:k], "status": self.status[:k], "active": self.active[:k]}
+        out: dict[str, np.ndarray] = {
+            "t": self.t[:k],
+            "angle": self.angle[:k],
+            "status": self.status[:k],
+            "active": self.active[:k],
+            "q": self.q[:k],
+        }
         out.update({name: a[:k] for name, a in self.v3.items()})
         return out
 
-    def save(self, path: str | Path, meta: dict[str, Any]) -> None:
+    def save(
+        self, path: str | Path, meta: dict[str, Any], derived: dict[str, np.ndarray] | None = None
+    ) -> None:
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(p.with_suffix(".npz"), **self.arrays())
+        arrays = self.arrays()
+        arrays.update(derived or {})
+        np.savez_compressed(p.with_suffix(".npz"), **arrays)  # type: ignore[arg-type]
         p.with_suffix(".json").write_text(json.dumps(meta, indent=1, default=str))
 
 
@@ -137,7 +149,7 @@ class Teleop:
         # master 1 held at the operator's left, master 2 at the right (master frame, m)
         self.masters[0].position = np.array([-0.10, 0.0, 0.0])
         self.masters[1].position = np.array([0.10, 0.0, 0.0])
-        self.mappings = tuple(
+        self.mappings: tuple[RelativeMapping, RelativeMapping] = tuple(  # type: ignore[assignment]
             RelativeMapping(
                 camera=camera,
                 motion_scaling=preset.motion_scaling,
@@ -166,6 +178,24 @@ def active_mask(labels: tuple[str, ...], active: tuple[str, ...]) -> int:
         elif a in labels:
             m |= 1 << labels.index(a)
     return m
+
+
+def derived_series(log: dict[str, np.ndarray], *, ws: Workspace, preset: Preset) -> dict[str, np.ndarray]:
+    """The per-step distances computed from the logged poses (saved next to them, in m / N)."""
+    from vfkit.sim.metrics import guide_error_series, line_point_distances, shaft_distance_series
+
+    if len(log["t"]) == 0:
+        return {}
+    err, ax, _ = guide_error_series(log, preset.r_guide_m)
+    return {
+        "shaft_distance": shaft_distance_series(log, ws.robots[0].instrument.length_m),
+        "guide_error": err,
+        "axial_offset": ax,
+        "entry_distance1": line_point_distances(log["tip1"], log["l1"], ws.entry_points[0]),
+        "entry_distance2": line_point_distances(log["tip2"], log["l2"], ws.entry_points[1]),
+        "force1_norm": np.linalg.norm(log["force1"], axis=1),
+        "force2_norm": np.linalg.norm(log["force2"], axis=1),
+    }
 
 
 def run_trial(
@@ -272,6 +302,7 @@ def run_trial(
                 angle,
                 status_code(res.status),
                 active_mask(labels, res.active),
+                q,
                 tip1=states[0].t,
                 tip2=states[1].t,
                 l1=states[0].l,
@@ -311,5 +342,5 @@ def run_trial(
             joint_limit_violation_rad=jl_max,
         )
         if spec.log_path is not None:
-            log.save(spec.log_path, meta)
+            log.save(spec.log_path, meta, derived_series(log.arrays(), ws=ws, preset=preset))
     return {"log": log.arrays(), "meta": meta, "wall_s": wall, "workspace": ws, "final_q": q}

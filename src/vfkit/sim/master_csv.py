@@ -28,7 +28,7 @@ class MasterRecording:
     t: Array  # N
     position: Array  # 2 x N x 3
     orientation: Array  # 2 x N x 4
-    clutch: Array  # 2 x N bool
+    clutch: np.ndarray  # 2 x N bool
 
     def sample(self, time_s: float) -> tuple[list[Array], list[Array], list[bool], list[Array]] | None:
         """Positions, orientations, clutch and velocities at time_s (None after the end)."""

@@ -7,10 +7,11 @@
   cylinder of radius r_guide about R1's shaft line, as the TGC's D_{l_z1,t2}).
 * shaft collisions: centre-line segment distance below r_min (3.5 mm = two radii); events
   are entries into that state, plus the time spent in it.
-* anatomy collisions: points of each shaft deeper than ``wall_allowance_m`` past its entry
-  point that lie outside the thoracic-cavity ellipsoid (the instrument pushing into the
-  wall or the tip leaving the cavity). If ``vfkit.scene`` provides a
-  ``shaft_anatomy_distance(points)`` function it is used instead.
+* anatomy collisions: with the MuJoCo scene (``vfkit.scene``, ribs and thoracic wall), the
+  signed instrument-anatomy distance of ``Scene.anatomy_distances`` sampled every
+  ``scene_stride_s`` (25 ms: a call costs about 0.5 ms); negative = penetration. Without
+  the scene (no MuJoCo): shaft points deeper than ``wall_allowance_m`` past the entry
+  point that lie outside the analytic cavity ellipsoid.
 * max entry-sphere distance: shaft line to entry point, per arm.
 * force mean and peak: norm of the force on the right master (master 2).
 * LVF: R2's tooltip inside the region r <= r_max, d_min <= <t2 - t1, l1> <= d_max; the
@@ -81,17 +82,25 @@ def anatomy_collisions(
     thorax: Thorax,
     wall_allowance_m: float = 0.004,
     samples: int = 8,
+    workspace: Any = None,
+    scene_stride_s: float = 0.025,
 ) -> tuple[int, float]:
     """(events, time in s) with some inside-thorax shaft point outside the cavity wall."""
-    try:  # a scene model, if another module offers one
-        from vfkit import scene  # type: ignore[attr-defined]
-
-        scene_fn = getattr(scene, "shaft_anatomy_distance", None)
-    except ImportError:
-        scene_fn = None
     n = len(log["t"])
     if n == 0:
         return 0, 0.0
+    dt = float(log["t"][1] - log["t"][0]) if n > 1 else 0.0
+    if workspace is not None and "q" in log:
+        try:
+            from vfkit.scene import build_scene
+        except ImportError:  # no MuJoCo: the analytic cavity below
+            build_scene = None  # type: ignore[assignment]
+        if build_scene is not None:
+            sc = build_scene(workspace)
+            stride = max(1, int(round(scene_stride_s / dt))) if dt > 0 else 1
+            idx = np.arange(0, n, stride)
+            hits = np.array([bool(sc.anatomy_distances(log["q"][k]).collision) for k in idx])
+            return _events(hits), float(hits.sum() * stride * dt)
     hit = np.zeros(n, dtype=bool)
     for arm, key in ((0, "1"), (1, "2")):
         tip, l = log["tip" + key], log["l" + key]
@@ -99,12 +108,8 @@ def anatomy_collisions(
         for s in np.linspace(0.0, 1.0, samples):
             back = s * np.maximum(depth - wall_allowance_m, 0.0)
             pts = tip - back[:, None] * l
-            if scene_fn is not None:
-                hit |= np.asarray(scene_fn(pts)) < 0.0
-            else:
-                o = (pts - thorax.center) / thorax.semi_axes
-                hit |= np.einsum("ij,ij->i", o, o) > 1.0
-    dt = float(log["t"][1] - log["t"][0]) if n > 1 else 0.0
+            o = (pts - thorax.center) / thorax.semi_axes
+            hit |= np.einsum("ij,ij->i", o, o) > 1.0
     return _events(hit), float(hit.sum() * dt)
 
 
@@ -115,6 +120,7 @@ def trial_metrics(
     preset: Any,
     entry_points: tuple[Array, Array],
     thorax: Thorax,
+    workspace: Any = None,
 ) -> dict[str, Any]:
     """Every metric of one trial (SI inside, ``*_mm`` / ``*_n`` / ``*_s`` at this edge)."""
     length = float(meta["instrument_length_m"])
@@ -130,7 +136,9 @@ def trial_metrics(
     e2 = line_point_distances(log["tip2"], log["l2"], entry_points[1])
     f2 = np.linalg.norm(log["force2"], axis=1)
     f1 = np.linalg.norm(log["force1"], axis=1)
-    an_events, an_time = anatomy_collisions(log, entry_points=entry_points, thorax=thorax)
+    an_events, an_time = anatomy_collisions(
+        log, entry_points=entry_points, thorax=thorax, workspace=workspace
+    )
     # LVF region (as in A3, whether or not it was enforced)
     out_r = np.maximum(rad - preset.r_max_m, 0.0)
     out_p = np.maximum(np.maximum(preset.d_pi_min_m - ax, ax - preset.d_pi_max_m), 0.0)

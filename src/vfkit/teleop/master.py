@@ -17,6 +17,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from vfkit.errors import ConfigError
 from vfkit.quat import Array, conj, from_matrix, haminus4, hamiplus4, qmul, rotation_matrix
@@ -50,14 +51,16 @@ class CameraFrame:
         return self.R.T @ np.asarray(v_world, dtype=float)
 
 
-def look_at(*, position: Array, target: Array, up: Array = (0.0, 0.0, 1.0)) -> CameraFrame:
+def look_at(*, position: ArrayLike, target: ArrayLike, up: ArrayLike = (0.0, 0.0, 1.0)) -> CameraFrame:
     """A camera at ``position`` looking at ``target`` with the world ``up`` up in the image."""
     p = np.asarray(position, dtype=float)
     view = _unit(np.asarray(target, dtype=float) - p)
     z = -view
     x = np.cross(view, np.asarray(up, dtype=float))
     if np.linalg.norm(x) < 1e-9:
-        raise ConfigError("camera.up", list(up), "a direction not parallel to the view direction")
+        raise ConfigError(
+            "camera.up", np.asarray(up).tolist(), "a direction not parallel to the view direction"
+        )
     x = _unit(x)
     y = np.cross(z, x)
     return CameraFrame(p, np.column_stack((x, y, z)))
