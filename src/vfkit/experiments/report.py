@@ -222,8 +222,11 @@ def render(
         + " |"
     )
     L.append(
-        "| Instrument-anatomy collisions | (A1 studied) | | | "
-        + " | ".join(str(sc[c]["anatomy_collisions"]) for c in ("A1", "A2", "A3"))
+        "| Instrument-anatomy contacts (events / trials with any) | (A1 studied) | | | "
+        + " | ".join(
+            f"{sc[c]['anatomy_collisions']} / {sc[c].get('trials_with_anatomy_collision', 'n/a')}"
+            for c in ("A1", "A2", "A3")
+        )
         + " |"
     )
     L.append(
@@ -341,6 +344,41 @@ def render(
     return "\n".join(L) + "\n"
 
 
+def anatomy_text(sc: dict[str, Any], ec: dict[str, Any]) -> str:
+    """The instrument-anatomy paragraph, from the numbers."""
+    parts = [
+        f"{c} {d[c]['anatomy_collisions']} events in {d[c].get('trials_with_anatomy_collision', 'n/a')}"
+        f"/{d[c]['trials']} trials"
+        for d in (sc, ec)
+        for c in d
+    ]
+    geoms = sorted({g for d in (sc, ec) for c in d for g in d[c].get("anatomy_geoms_hit", [])})
+    ribs = any(g.startswith("rib_") for g in geoms)
+    hit_conds = [c for d in (sc, ec) for c in d if d[c]["anatomy_collisions"] > 0]
+    every = len(hit_conds) == len(sc) + len(ec)
+    exits = sum(d[c].get("cavity_wall_exits", 0) for d in (sc, ec) for c in d)
+    text = (
+        "\n\n**Instrument-anatomy contacts** (MuJoCo scene of `vfkit.scene`, ribs and thoracic wall, signed "
+        "distance sampled every 25 ms): "
+        + "; ".join(parts)
+        + f". Geoms touched: {', '.join(geoms) or 'none'}. "
+    )
+    if ribs:
+        text += (
+            "The entry sphere lets the shaft's centre line move 2.5 mm from the entry point, and with the "
+            "1.75 mm shaft radius that reaches the ribs next to the port in vfkit's scene, so these contacts "
+            + ("occur in every condition" if every else f"occur in {', '.join(hit_conds)}")
+            + ": no preset constrains the shaft-rib distance beyond the entry sphere, "
+            "and they measure the scene's rib clearance rather than a difference between the fixtures. "
+            "(A smaller d_safe,rcm or wider intercostal spacing in the scene would remove them.) "
+        )
+    text += (
+        f"Tooltips or shafts leaving the analytic cavity ellipsoid: {exits}; a 10 mm loop at the suture site "
+        "stays far from the cavity wall, so the paper's A1 anatomy observations are not reproduced.\n"
+    )
+    return text
+
+
 def discussion(*, st: dict[str, Any], ex: dict[str, Any], ab: dict[str, Any], a3_err: float) -> str:
     """The discussion, with every claim about our numbers computed from them."""
     sc = st["conditions"]
@@ -367,13 +405,7 @@ def discussion(*, st: dict[str, Any], ex: dict[str, Any], ab: dict[str, Any], a3
             f"The largest entry-sphere distance over all trials was {rcm:.3f} mm for a 2.5 mm sphere (0.01 "
             "mm margin "
             "in the bounds and the joint-velocity limit keep the 1 ms Euler step within 0.05 mm). "
-            f"Instrument-anatomy collisions: {sum(sc[c]['anatomy_collisions'] for c in sc)} in the study, "
-            "checked "
-            "against the analytic ellipsoidal cavity of `vfkit.workspace.Thorax` (shaft points past the "
-            "entry that "
-            "leave the cavity), not a mesh of the infant model; a 10 mm loop at the suture site stays far "
-            "from "
-            "that wall, so this metric cannot reproduce the paper's A1 anatomy observations.\n"
+            + anatomy_text(sc, ec)
         )
     )
     e1, e2, e3 = (sc[c]["mean_error_mm"] for c in ("A1", "A2", "A3"))

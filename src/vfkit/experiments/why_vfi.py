@@ -142,17 +142,20 @@ def _figure(path: Path, runs: dict[str, dict[str, Any]]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
-    for ax, (a, b, eta) in zip(
-        axes, (("vfi", "kapoor", WHY_VFI.eta_d), ("vfi_eta_d_1", "kapoor_eta_d_1", 1.0))
-    ):
+    fig, axes = plt.subplots(3, 1, figsize=(7, 8.5), sharex=True)
+    panels = (
+        ("vfi", "kapoor", WHY_VFI.eta_d, (-8, 32), "eta_d = 30 (paper's table)"),
+        ("vfi", "kapoor", WHY_VFI.eta_d, (-0.3, 0.3), "eta_d = 30, zoom"),
+        ("vfi_eta_d_1", "kapoor_eta_d_1", 1.0, (-8, 32), "eta_d = 1 (matches the paper's 5.27 mm lag)"),
+    )
+    for ax, (a, b, _eta, ylim, title) in zip(axes, panels):
         t = runs[a]["t"]
         ax.plot(t, runs[b]["distance_m"] * 1e3, label="Kapoor et al. (no velocity term)", color="tab:red")
         ax.plot(t, runs[a]["distance_m"] * 1e3, label="VFI (with residual)", color="tab:blue")
         ax.axhline(0.0, color="k", lw=0.5)
         ax.set_ylabel("distance to plane [mm]")
-        ax.set_title(f"eta_d = {eta:g}")
-        ax.set_ylim(-8, 32)
+        ax.set_title(title)
+        ax.set_ylim(*ylim)
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right")
     axes[-1].set_xlabel("time [s]")

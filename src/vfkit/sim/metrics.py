@@ -84,6 +84,7 @@ def anatomy_collisions(
     samples: int = 8,
     workspace: Any = None,
     scene_stride_s: float = 0.025,
+    geoms_hit: set[str] | None = None,
 ) -> tuple[int, float]:
     """(events, time in s) with some inside-thorax shaft point outside the cavity wall."""
     n = len(log["t"])
@@ -99,7 +100,11 @@ def anatomy_collisions(
             sc = build_scene(workspace)
             stride = max(1, int(round(scene_stride_s / dt))) if dt > 0 else 1
             idx = np.arange(0, n, stride)
-            hits = np.array([bool(sc.anatomy_distances(log["q"][k]).collision) for k in idx])
+            res = [sc.anatomy_distances(log["q"][k]) for k in idx]
+            hits = np.array([bool(r.collision) for r in res])
+            if geoms_hit is not None:
+                for r in res:
+                    geoms_hit.update(g for g, d in zip(r.geom, r.distance_m) if d < 0.0)
             return _events(hits), float(hits.sum() * stride * dt)
     hit = np.zeros(n, dtype=bool)
     for arm, key in ((0, "1"), (1, "2")):
@@ -136,9 +141,11 @@ def trial_metrics(
     e2 = line_point_distances(log["tip2"], log["l2"], entry_points[1])
     f2 = np.linalg.norm(log["force2"], axis=1)
     f1 = np.linalg.norm(log["force1"], axis=1)
+    hit_geoms: set[str] = set()
     an_events, an_time = anatomy_collisions(
-        log, entry_points=entry_points, thorax=thorax, workspace=workspace
+        log, entry_points=entry_points, thorax=thorax, workspace=workspace, geoms_hit=hit_geoms
     )
+    cavity_events, _ = anatomy_collisions(log, entry_points=entry_points, thorax=thorax)
     # LVF region (as in A3, whether or not it was enforced)
     out_r = np.maximum(rad - preset.r_max_m, 0.0)
     out_p = np.maximum(np.maximum(preset.d_pi_min_m - ax, ax - preset.d_pi_max_m), 0.0)
@@ -155,6 +162,8 @@ def trial_metrics(
         "min_shaft_distance_mm": float(ss.min()) * 1e3 if n else float("nan"),
         "anatomy_collisions": an_events,
         "anatomy_collision_time_s": an_time,
+        "anatomy_geoms_hit": sorted(hit_geoms),
+        "cavity_wall_exits": cavity_events,
         "max_rcm_distance_mm": float(max(e1.max(), e2.max())) * 1e3 if n else float("nan"),
         "max_rcm_distance_mm_per_arm": [float(e1.max()) * 1e3, float(e2.max()) * 1e3] if n else [],
         "mean_force_n": float(f2.mean()) if n else float("nan"),
