@@ -188,7 +188,7 @@ def test_start_outside_a_fixture_is_driven_back_without_infeasibility(name: str,
     states = ctrl.states(q)
     v0 = next(c for c in ctrl.constraints if c.name == name).violation(states, 0.0)
     assert v0 > 1e-3  # really outside, by more than a millimetre
-    others = [c for c in ctrl.constraints if c.name != name]
+    others = [c for c in ctrl.constraints if c.name != name and hasattr(c, "violation")]
     assert all(c.violation(states, 0.0) == 0.0 for c in others)
     history = []
     for k in range(800):

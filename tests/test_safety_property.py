@@ -57,15 +57,16 @@ segments = st.one_of(
 scenarios = st.lists(segments, min_size=3, max_size=14)
 
 
-def _run(preset_name: str, segs: list[Segment], report: LoopReport) -> None:
+def _run(preset_name: str, segs: list[Segment], total: LoopReport) -> None:
+    report = LoopReport()  # per example, so that a failure (and its shrinking) is this example's
     ctrl = make_controller(get_preset(preset_name), _WS)
     states = ctrl.states(_WS.q0)
     start = [Pose(s.t.copy(), s.r.copy()) for s in states]
     sup = SafetySupervisor(ctrl, start, config=GuardConfig())
     masters = AdversarialMasters(start, segs)
-    before = report.steps
     run_closed_loop(supervisor=sup, masters=masters, q0=_WS.q0, steps=STEPS_PER_EXAMPLE, report=report)
-    assert report.steps - before == STEPS_PER_EXAMPLE
+    total.merge(report)
+    assert report.steps == STEPS_PER_EXAMPLE
     bad = report.violations(tol_m=TOL_M, tol_rad=TOL_RAD)
     assert not bad, f"{preset_name} {segs}: {bad}"
     assert not report.never_inside, report.never_inside

@@ -136,6 +136,17 @@ class LoopReport:
     statuses: Counter[str] = field(default_factory=Counter)
     never_inside: tuple[str, ...] = ()
 
+    def merge(self, other: LoopReport) -> None:
+        """Fold another run's report into this one (worst cases, sums)."""
+        self.steps += other.steps
+        for k, v in other.max_violation.items():
+            self.max_violation[k] = max(self.max_violation.get(k, 0.0), v)
+        self.max_joint_violation_rad = max(self.max_joint_violation_rad, other.max_joint_violation_rad)
+        self.max_q_dot_ratio = max(self.max_q_dot_ratio, other.max_q_dot_ratio)
+        self.non_finite_q_dot += other.non_finite_q_dot
+        self.statuses.update(other.statuses)
+        self.never_inside = tuple(sorted(set(self.never_inside) | set(other.never_inside)))
+
     def violations(self, *, tol_m: float = 5e-5, tol_rad: float = 1e-3) -> list[str]:
         """Human-readable list of everything beyond tolerance (empty when all is well)."""
         out = [f"{k}: {v * 1e3:.4f} mm" for k, v in self.max_violation.items() if v > tol_m]
@@ -157,12 +168,14 @@ def run_closed_loop(
     rep = report or LoopReport()
     q = np.asarray(q0, dtype=float).copy()
     vmax = np.asarray(ctrl.joint_limits.q_dot_max, dtype=float)
-    inside = {c.name: False for c in ctrl.constraints}
-    for c in ctrl.constraints:
+    # fixtures with a geometric boundary (rate limits such as an entry-point speed have none)
+    fixtures = [c for c in ctrl.constraints if callable(getattr(c, "violation", None))]
+    inside = {c.name: False for c in fixtures}
+    for c in fixtures:
         rep.max_violation.setdefault(c.name, 0.0)
 
     def check(states: Sequence[object], t: float) -> None:
-        for c in ctrl.constraints:
+        for c in fixtures:
             v = float(c.violation(states, t))
             if inside[c.name]:
                 if v > rep.max_violation[c.name]:
