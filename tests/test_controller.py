@@ -258,3 +258,22 @@ def test_damping_reading_is_an_option(workspace):
     assert H_lit[0, 0] - H_trk[0, 0] == pytest.approx(lam2, rel=1e-9)
     with pytest.raises(ConfigError, match="damping_reading"):
         get_preset("A3").replace(damping_reading="other")
+
+
+@pytest.mark.parametrize("preset", ["A2", "A3"])
+def test_discrete_time_step_input_no_overshoot(workspace, preset):
+    """REFERENCE.md 10: a 1 ms Euler step with fast joints can overshoot a continuous-time
+    guarantee. vfkit's deliberate choice: joint velocity limits (1.5 rad/s) plus a 0.01 mm
+    margin in every bound. A 3 cm step of R2's target (R2 snapping around R1) stays within
+    0.05 mm of every boundary."""
+    ctrl = make_controller(get_preset(preset), workspace)
+    q = workspace.q0.copy()
+    s0 = ctrl.states(q)
+    hold = hold_targets(s0)
+    worst = {c.name: 0.0 for c in ctrl.constraints}
+    for goal in (s0[0].t - 0.03 * s0[0].l, s0[1].t + np.array([0.0, 0.03, -0.01]), s0[0].t + 0.02 * s0[0].l):
+        q, log = run(ctrl, q, lambda t, st, g=goal: [hold[0], Pose(g, hold[1].r)], 800)
+        for name, v in worst_violation(ctrl, log).items():
+            worst[name] = max(worst[name], v)
+        assert max(np.max(np.abs(r.q_dot)) for _, r in log) <= 1.5 + 1e-9
+    assert all(v <= TOL_M for v in worst.values()), worst

@@ -19,7 +19,8 @@ def test_paper_parameters():
 
 def test_conditions(workspace):
     rows = {n: set(make_controller(p, workspace).labels) for n, p in PRESETS.items()}
-    assert rows["A1"] == {"entry_sphere.R1", "entry_sphere.R2"}
+    speed = {f"entry_speed.R{i}.{d}" for i in (1, 2) for d in ("u+", "u-", "v+", "v-")}
+    assert rows["A1"] == {"entry_sphere.R1", "entry_sphere.R2"} | speed
     assert rows["A2"] == rows["A1"] | {"shaft_shaft"}
     assert rows["A3"] == rows["A2"] | {"lvf.cylinder", "lvf.plane_min", "lvf.plane_max"}
     assert rows["B1"] == rows["A2"] and rows["B2"] == rows["A3"]

@@ -12,12 +12,13 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import daqp
 import numpy as np
 
-from vfkit.constraints.base import RowConstraint, VFIConstraint
+from vfkit.constraints.base import CoefficientRows, RowConstraint, VFIConstraint
 from vfkit.constraints.joint_limits import JointLimits
 from vfkit.errors import ConfigError, NonFiniteInputError
 from vfkit.objectives.base import ObjectiveTerm, Pose
@@ -59,15 +60,17 @@ class QP:
     bound_labels: tuple[str, ...]
 
 
-@dataclass(frozen=True)
-class ControlResult:
+class ControlResult(NamedTuple):
+    """One step's outcome: q_dot (zero unless status is "optimal"), the reason, the labels of
+    the active rows and bounds (nonzero multipliers), timings (s) and the arm states used."""
+
     q_dot: Array
     status: str
     active: tuple[str, ...]
     state_time_s: float
     build_time_s: float
     solve_time_s: float
-    states: tuple[RobotState, ...] = field(repr=False, default=())
+    states: tuple[RobotState, ...] = ()
     iterations: int = 0
     message: str = ""
 
@@ -126,16 +129,27 @@ class Controller:
             j += r.n
         self._kb_cols = cols
         self._fast: list[tuple[VFIConstraint, int]] = []
+        self._multi: list[tuple[CoefficientRows, slice]] = []
         self._generic: list[tuple[RowConstraint, slice]] = []
         sgn = np.ones(self.m)
         for c, sl in zip(self.constraints, self._slices):
             if isinstance(c, VFIConstraint):
                 self._fast.append((c, sl.start))
                 sgn[sl.start] = c.sign
+            elif isinstance(c, CoefficientRows):
+                self._multi.append((c, sl))
+                sgn[sl] = c.signs
             else:
                 self._generic.append((c, sl))
         self._sgn = sgn[:, None]
         self._CW = np.zeros((self.m, 13 * na))
+        self._v = np.zeros(self.m)
+        self._rate = np.zeros(self.m)
+        mask = np.zeros(self.m)
+        for c, k in self._fast:
+            mask[k] = 1.0 if c.discrete_correction else 0.0
+        self._correct = mask
+        self._prev: tuple[float, Array, Array] | None = None  # (t, v, dv/dt predicted)
         # coefficient rows are assembled as tuples (one array built per step); generic rows
         # stay zero here and are written after the product
         zero_row = (0.0,) * (13 * na)
@@ -202,8 +216,9 @@ class Controller:
         w = self._w
         rows = self._rows
         pad = self._pads
+        v, rate = self._v, self._rate
         for vfi, k in self._fast:
-            cblocks, w[k] = vfi.row(states, t)
+            cblocks, w[k], v[k], rate[k] = vfi.row(states, t)
             if len(cblocks) == 1:
                 arm, coeffs = cblocks[0]
                 rows[k] = pad[arm][0] + coeffs + pad[arm][1]
@@ -214,6 +229,12 @@ class Controller:
                 for arm, coeffs in cblocks:
                     full[13 * arm : 13 * arm + 9] = coeffs
                 rows[k] = tuple(full)
+        for mc, sl in self._multi:
+            k = sl.start
+            for cblocks, w[k] in mc.rows(states, t):
+                arm, coeffs = cblocks[0]
+                rows[k] = pad[arm][0] + coeffs + pad[arm][1]
+                k += 1
         CW = np.array(rows) if rows else self._CW
         W = (CW @ Kbd) * self._sgn
         for other, sl in self._generic:
@@ -222,7 +243,8 @@ class Controller:
         return H, f
 
     def build(self, states: Sequence[RobotState], t: float, targets: Sequence[Pose]) -> QP:
-        """Assemble the QP (copies of the work arrays), e.g. for tests and inspection."""
+        """Assemble the continuous-time QP (copies of the work arrays), e.g. for tests and
+        inspection; ``step`` solves it with the discrete-time correction of its rows."""
         q = np.concatenate([s.q for s in states])
         H, f = self._fill(states, t, targets)
         lb, ub = self.joint_limits.bounds(q)
@@ -248,7 +270,31 @@ class Controller:
             if abs(r0 * r0 + r1 * r1 + r2 * r2 + r3 * r3 - 1.0) > 2e-6:
                 raise ConfigError(f"targets[{i}].r", [r0, r1, r2, r3], "a unit quaternion (w, x, y, z)")
 
+    def _discrete_correction(self, t: float, w: Array) -> Array:
+        """Tighten rows by what the previous 1 ms step actually lost to linearisation.
+
+        The VFI guarantee is for continuous time; with an Euler step a squared distance also
+        changes by a second-order term (sliding along an entry sphere at speed u adds about
+        (u dt)^2 per step, unseen by the row). After each optimal step the predicted rate of
+        each row's excess v is kept; at the next step the measured change of v minus the
+        prediction is that error, and w is tightened by its positive part over the step.
+        Skipped after a failed step, a reset or a time step outside (0, 0.1] s.
+        """
+        prev = self._prev
+        if prev is None or not self.m:
+            return w
+        t_prev, v_prev, rate_prev = prev
+        h = t - t_prev
+        if not 0.0 < h <= 0.1:
+            return w
+        err = (self._v - v_prev) - rate_prev * h
+        return w - np.maximum(err, 0.0) * self._correct / h
+
     # -- solve ------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the previous step (after a jump in q or time, e.g. a simulator reset)."""
+        self._prev = None
+
     def step(self, q: Array, t: float, targets: Sequence[Pose]) -> ControlResult:
         """Solve one control step. Never raises for a failed QP; never returns NaN."""
         q = np.asarray(q, dtype=float)
@@ -261,6 +307,7 @@ class Controller:
         H, f = self._fill(states, t, targets)
         lb, ub = self.joint_limits.bounds(q)
         W, w = self._W, self._w
+        w = self._discrete_correction(t, w)
         # unit-norm rows; a (near-)zero row keeps its sign through the floor
         scale = 1.0 / np.maximum(np.sqrt((W * W).sum(axis=1)), _ROW_NORM_FLOOR)
         A = W * scale[:, None]
@@ -278,6 +325,7 @@ class Controller:
                 H, f, A, bu, bl, self._sense, primal_tol=self.primal_tol
             )
         except Exception as exc:  # noqa: BLE001 - a solver fault must not escape the loop
+            self._prev = None
             t3 = time.perf_counter()
             return ControlResult(
                 self._zero.copy(), SOLVER_ERROR, (), t1 - t0, t2 - t1, t3 - t2, states,
@@ -286,22 +334,26 @@ class Controller:
         t3 = time.perf_counter()
         status = _DAQP_STATUS.get(int(exitflag), f"daqp_exitflag_{int(exitflag)}")
         if status != OPTIMAL:
+            self._prev = None
             return ControlResult(
                 self._zero.copy(), status, (), t1 - t0, t2 - t1, t3 - t2, states,
                 message=f"daqp exitflag {int(exitflag)}",
             )
         x = np.asarray(x, dtype=float)
         if not np.isfinite(x).all():
+            self._prev = None
             return ControlResult(
                 self._zero.copy(), SOLVER_ERROR, (), t1 - t0, t2 - t1, t3 - t2, states,
                 message="non-finite solution",
             )
         vmax = self.joint_limits.q_dot_max
         if np.any(np.abs(x) > vmax * (1.0 + 1e-6) + 1e-9):
+            self._prev = None
             return ControlResult(
                 self._zero.copy(), LIMIT_VIOLATION, (), t1 - t0, t2 - t1, t3 - t2, states,
                 message="solution outside the joint velocity limits",
             )
+        self._prev = (t, self._v.copy(), W @ x + self._rate)
         lam = info["lam"]
         active = tuple(self._all_labels[i] for i in np.flatnonzero(np.abs(lam) > self.active_tol))
         return ControlResult(

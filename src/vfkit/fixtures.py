@@ -60,6 +60,7 @@ class Preset:
     margin_mm: float = 0.01
     joint_limit_gain: float = 10.0
     q_dot_max: float = 1.5
+    rcm_speed_max_mm_s: float = 100.0
     force_limit_n: float = 3.3
     damping_reading: str = "tracking"
 
@@ -101,7 +102,7 @@ class Preset:
 
 _UNIT_INTERVAL = ("alpha", "beta", "gamma")
 _NONNEG_GAINS = ("eta", "eta_d", "eta_rcm", "eta_guide", "damping", "eta_f", "eta_v")
-_POSITIVE = ("motion_scaling", "joint_limit_gain", "q_dot_max", "force_limit_n")
+_POSITIVE = ("motion_scaling", "joint_limit_gain", "q_dot_max", "force_limit_n", "rcm_speed_max_mm_s")
 _POS_LENGTHS = ("r_min_mm", "r_max_mm", "r_guide_mm", "d_safe_rcm_mm")
 
 UNITS = {
@@ -109,7 +110,7 @@ UNITS = {
     "d_pi_min_mm": "mm", "d_pi_max_mm": "mm", "margin_mm": "mm", "eta": "1/s", "eta_d": "1/s",
     "eta_rcm": "1/s", "eta_guide": "1/(m^2 s)", "eta_f": "N/m", "eta_v": "N s/m",
     "joint_limit_gain": "1/s", "q_dot_max": "rad/s", "force_limit_n": "N",
-    "motion_scaling": "slave/master",
+    "motion_scaling": "slave/master", "rcm_speed_max_mm_s": "mm/s",
 }
 
 
@@ -237,7 +238,14 @@ def load_presets(path: str | Path) -> dict[str, Preset]:
 
 def make_controller(preset: Preset, workspace: Any) -> Any:
     """The two-arm controller of a preset in a workspace (``vfkit.workspace.Workspace``)."""
-    from vfkit.constraints import EntrySphere, JointLimits, LVFCylinder, LVFPlane, ShaftShaft
+    from vfkit.constraints import (
+        EntryPointSpeed,
+        EntrySphere,
+        JointLimits,
+        LVFCylinder,
+        LVFPlane,
+        ShaftShaft,
+    )
     from vfkit.controller import Controller
     from vfkit.objectives import Damping, GuidanceCylinder, PoseTracking
 
@@ -252,6 +260,12 @@ def make_controller(preset: Preset, workspace: Any) -> Any:
                 EntrySphere(
                     arm=i, center=workspace.entry_points[i], radius_m=preset.d_safe_rcm_m,
                     eta=preset.eta_rcm, margin_m=margin,
+                )
+            )
+        for i in range(2):
+            cons.append(
+                EntryPointSpeed(
+                    arm=i, center=workspace.entry_points[i], speed_max_m_s=preset.rcm_speed_max_mm_s * 1e-3
                 )
             )
     if preset.shaft_shaft or preset.lvf:

@@ -1,7 +1,7 @@
 """VFI constraints: one class per idea; the paper's LVF is a bundle of them."""
 
-from vfkit.constraints.base import ARM_COLUMNS, RowConstraint, VFIConstraint, Zone
-from vfkit.constraints.entry_sphere import EntrySphere
+from vfkit.constraints.base import ARM_COLUMNS, CoefficientRows, RowConstraint, VFIConstraint, Zone
+from vfkit.constraints.entry_sphere import EntryPointSpeed, EntrySphere
 from vfkit.constraints.joint_limits import JointLimits
 from vfkit.constraints.lvf import LVFCylinder, LVFPlane
 from vfkit.constraints.plane import MovingPlaneSide, SinusoidalOffset, moving_plane
@@ -9,6 +9,8 @@ from vfkit.constraints.shaft_shaft import ShaftShaft
 
 __all__ = [
     "ARM_COLUMNS",
+    "CoefficientRows",
+    "EntryPointSpeed",
     "EntrySphere",
     "JointLimits",
     "LVFCylinder",

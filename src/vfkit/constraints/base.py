@@ -41,10 +41,34 @@ class RowConstraint(ABC):
     def fill(self, states: Sequence[RobotState], t: float, W: Array, w: Array) -> None:
         """Write this block's rows into W (k x n_total, zeroed by the caller) and w (k,)."""
 
+    def violation(self, states: Sequence[RobotState], t: float) -> float:
+        """How far a geometric boundary is crossed (m); 0 for blocks without one (rate limits)."""
+        return 0.0
+
 
 Blocks = tuple[tuple[int, Array], ...]
 #: (arm, 9 coefficients c) with J_block = c . [J_t; J_l; J_m] of that arm (RobotState.K[:9])
 CoeffBlocks = tuple[tuple[int, tuple[float, ...]], ...]
+
+
+class CoefficientRows(RowConstraint):
+    """Rows given as plain-float coefficients over each arm's K (the controller's fast path).
+
+    ``rows`` returns one (coefficient blocks, w) per row; row k is signs[k] * (c . K).
+    """
+
+    #: the constant sign of each row
+    signs: tuple[float, ...]
+
+    @abstractmethod
+    def rows(self, states: Sequence[RobotState], t: float) -> list[tuple[CoeffBlocks, float]]:
+        """The rows of this block."""
+
+    def fill(self, states: Sequence[RobotState], t: float, W: Array, w: Array) -> None:
+        for k, (cblocks, wk) in enumerate(self.rows(states, t)):
+            w[k] = wk
+            for arm, c in cblocks:
+                W[k, ARM_COLUMNS[arm]] = self.signs[k] * (np.asarray(c) @ states[arm].K[:9])
 
 
 class VFIConstraint(RowConstraint):
@@ -91,6 +115,10 @@ class VFIConstraint(RowConstraint):
         self.margin_m = float(margin_m)
         self.slack = float(slack)
         self._restricted = zone is Zone.RESTRICTED
+        #: feed the previous step's measured linearisation error forward (Controller.step);
+        #: on for squared distances, where sliding along the boundary costs D a second-order
+        #: (v dt)^2 per step that the first-order row cannot see (REFERENCE.md section 10)
+        self.discrete_correction = self.squared and use_residual
         # a boundary that does not move is turned into D_safe once, not every step
         self._static_safe = (
             self.safe_distance(0.0) if type(self).boundary is VFIConstraint.boundary else None
@@ -114,15 +142,21 @@ class VFIConstraint(RowConstraint):
         """+1 for a safe zone (J q_dot <= ...), -1 for a restricted zone (-J q_dot <= ...)."""
         return 1.0 if self.zone is Zone.SAFE else -1.0
 
-    def row(self, states: Sequence[RobotState], t: float) -> tuple[CoeffBlocks, float]:
-        """The row as (unsigned coefficient blocks, w); the row itself is sign * J."""
+    def row(self, states: Sequence[RobotState], t: float) -> tuple[CoeffBlocks, float, float, float]:
+        """The row as (unsigned coefficient blocks, w, v, rate); the row itself is sign * J.
+
+        v = sign (D - D_safe) is the signed excess over the boundary (<= 0 allowed) and
+        rate = sign zeta_safe what the moving primitives add to dv/dt, so that
+        dv/dt = sign J q_dot + rate and w = -eta v - rate + slack.
+        """
         D, cblocks, zeta = self.coefficients(states, t)
         static = self._static_safe
         D_safe, D_safe_dot = self.safe_distance(t) if static is None else static
         zeta_safe = (zeta - D_safe_dot) if self.use_residual else 0.0
         if self._restricted:
-            return cblocks, self.eta * (D - D_safe) + zeta_safe + self.slack
-        return cblocks, self.eta * (D_safe - D) - zeta_safe + self.slack
+            v = D_safe - D
+            return cblocks, self.eta * (D - D_safe) + zeta_safe + self.slack, v, -zeta_safe
+        return cblocks, self.eta * (D_safe - D) - zeta_safe + self.slack, D - D_safe, zeta_safe
 
     def boundary(self, t: float) -> tuple[float, float]:
         """(bound in metres, its rate in m/s) at time t; override for a moving boundary."""
@@ -144,7 +178,7 @@ class VFIConstraint(RowConstraint):
         return max(0.0, b - dist) if self.zone is Zone.RESTRICTED else max(0.0, dist - b)
 
     def fill(self, states: Sequence[RobotState], t: float, W: Array, w: Array) -> None:
-        cblocks, w[0] = self.row(states, t)
+        cblocks, w[0], _, _ = self.row(states, t)
         row = W[0]
         sign = self.sign
         for arm, c in cblocks:

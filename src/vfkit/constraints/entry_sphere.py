@@ -2,16 +2,26 @@
 
 Paper Eq. (8): J_{l_z,i -> p} q_dot_i <= eta_rcm (D_safe,rcm - D_rcm), a safe zone on the
 squared line-to-point distance ([VFI] Eq. 34).
+
+``EntryPointSpeed`` is vfkit's addition for discrete time: the row above only limits the
+shaft's motion toward the sphere's surface, so within one 1 ms step the shaft may slide
+along it at any speed, and sliding by u dt at the 2.5 mm sphere raises the distance by a
+second-order (u dt)^2 / (2 d) that no first-order row sees (0.25 mm measured with 1.5 rad/s
+joints). Limiting the lateral speed of the shaft at the incision to u_max bounds that to
+u_max^2 dt^2 / d per step (4 um at 0.1 m/s); the controller's discrete-time correction
+removes what still accumulates while sliding.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
 
-from vfkit.constraints.base import CoeffBlocks, VFIConstraint, Zone
+from vfkit.constraints.base import CoeffBlocks, CoefficientRows, VFIConstraint, Zone
 from vfkit.distances import line_to_point_coeffs
+from vfkit.errors import ConfigError
 from vfkit.quat import Array
 from vfkit.robots import RobotState
 
@@ -35,3 +45,41 @@ class EntrySphere(VFIConstraint):
         g = states[self.arm].geom
         D, c = line_to_point_coeffs(g[3:6], g[6:9], self._center_f)
         return D, ((self.arm, c),), 0.0
+
+
+class EntryPointSpeed(CoefficientRows):
+    """|u_k . de/dt| <= speed_max for two directions u_k normal to the shaft, where
+    e = p x l - m is the shaft line's offset from the incision point p (4 rows)."""
+
+    def __init__(self, *, arm: int, center: Array, speed_max_m_s: float) -> None:
+        if not (math.isfinite(speed_max_m_s) and speed_max_m_s > 0):
+            raise ConfigError(f"entry_speed.R{arm + 1}.speed_max_m_s", speed_max_m_s, "a speed > 0 m/s")
+        self.name = f"entry_speed.R{arm + 1}"
+        self.arm = arm
+        self.center = np.asarray(center, dtype=float)
+        self._p = tuple(self.center.tolist())
+        self.speed_max_m_s = float(speed_max_m_s)
+        self._labels = tuple(f"{self.name}.{d}" for d in ("u+", "u-", "v+", "v-"))
+        self.signs = (1.0, -1.0, 1.0, -1.0)
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        return self._labels
+
+    def rows(self, states: Sequence[RobotState], t: float) -> list[tuple[CoeffBlocks, float]]:
+        lx, ly, lz = states[self.arm].geom[3:6]
+        # a unit vector normal to l, then the second by the cross product
+        if abs(lx) < 0.9:
+            ax, ay, az = 0.0, -lz, ly  # l x (1, 0, 0)
+        else:
+            ax, ay, az = lz, 0.0, -lx  # l x (0, 1, 0)
+        n = math.sqrt(ax * ax + ay * ay + az * az)
+        ux, uy, uz = ax / n, ay / n, az / n
+        vx, vy, vz = ly * uz - lz * uy, lz * ux - lx * uz, lx * uy - ly * ux
+        px, py, pz = self._p
+        vmax = self.speed_max_m_s
+        # u . de = (u x p) . dl - u . dm ; each direction twice (signs +1, -1)
+        a = self.arm
+        cu = ((a, (0.0, 0.0, 0.0, uy * pz - uz * py, uz * px - ux * pz, ux * py - uy * px, -ux, -uy, -uz)),)
+        cv = ((a, (0.0, 0.0, 0.0, vy * pz - vz * py, vz * px - vx * pz, vx * py - vy * px, -vx, -vy, -vz)),)
+        return [(cu, vmax), (cu, vmax), (cv, vmax), (cv, vmax)]
