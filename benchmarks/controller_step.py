@@ -121,6 +121,22 @@ class DQBaseline:
             row[6 * i : 6 * i + 6] = Jd
             rows.append(row)
             rhs.append(p.eta_rcm * (p.d_safe_rcm_m**2 - D))
+        # entry-point lateral speed (vfkit's discrete-time rows, so both QPs are the same):
+        # u . de/dt with e = p x l - m, from the DQ line Jacobian
+        for i, arm in enumerate(arms):
+            Jl = arm[4]
+            lv = vec4(arm[7])[1:]
+            a = np.cross(lv, [1.0, 0, 0]) if abs(lv[0]) < 0.9 else np.cross(lv, [0, 1.0, 0])
+            u = a / np.linalg.norm(a)
+            v = np.cross(lv, u)
+            pv = vec4(self.entry[i])[1:]
+            Je = np.cross(pv, Jl[1:4].T).T - Jl[5:8]
+            for d in (u, v):
+                for sgn in (1.0, -1.0):
+                    row = np.zeros(12)
+                    row[6 * i : 6 * i + 6] = sgn * (d @ Je)
+                    rows.append(row)
+                    rhs.append(p.rcm_speed_max_mm_s * 1e-3)
         # shaft-shaft (segments)
         Jseg = DQ_Kinematics.line_segment_to_line_segment_distance_jacobian(
             a1[4], a1[10], a1[2], a1[8], a1[9], a1[5], a2[8], a2[9], a2[5]

@@ -117,3 +117,34 @@ def test_zone_signs(workspace):
         D_safe, _ = c.safe_distance(0.0)
         expected = c.eta * (D_safe - D) - zeta if c.zone is Zone.SAFE else c.eta * (D - D_safe) + zeta
         assert w[0] == pytest.approx(expected + c.slack, rel=1e-12, abs=1e-15)
+
+
+def test_entry_point_speed_rows_fd(workspace):
+    """Row k of EntryPointSpeed is signs[k] u_k . de/dq with e = p x l - m (FD-checked)."""
+    from vfkit.constraints import EntryPointSpeed
+
+    con = EntryPointSpeed(arm=1, center=workspace.entry_points[1], speed_max_m_s=0.1)
+    rng = np.random.default_rng(9)
+    for _ in range(N):
+        q = _random_pair(workspace, rng)
+        st = _states(workspace, q)
+        W = np.zeros((4, 12))
+        w = np.zeros(4)
+        con.fill(st, 0.0, W, w)
+        assert np.all(w == 0.1)
+        rows = con.rows(st, 0.0)
+
+        def e_of(x):
+            s = workspace.robots[1].state(x[6:])
+            return np.cross(workspace.entry_points[1], s.l) - s.m
+
+        J_e = np.zeros((3, 6))
+        for j in range(6):
+            dq = np.zeros(12)
+            dq[6 + j] = H
+            J_e[:, j] = (e_of(q + dq) - e_of(q - dq)) / (2 * H)
+        for k, (cblocks, _) in enumerate(rows):
+            c = np.asarray(cblocks[0][1])
+            u = -c[6:9]  # the coefficient on J_m is -u
+            assert abs(u @ st[1].l) < 1e-12 and abs(np.linalg.norm(u) - 1) < 1e-12
+            np.testing.assert_allclose(W[k, 6:], con.signs[k] * (u @ J_e), atol=1e-6)
