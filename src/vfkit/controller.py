@@ -182,6 +182,8 @@ class Controller:
         self._sense = np.zeros(self.n + self.m, dtype=np.int32)
         self._zero = np.zeros(self.n)
         self._all_labels = self.joint_limits.labels + self.labels
+        #: a solution beyond this |q_dot| is refused (limits plus solver round-off)
+        self._v_accept = self.joint_limits.q_dot_max * (1.0 + 1e-6) + 1e-9
         #: test hook: a callable(step_index) -> bool that makes the solver "fail" on that step
         self.solver_hook = solver_hook
         self._step_index = 0
@@ -340,14 +342,13 @@ class Controller:
                 message=f"daqp exitflag {int(exitflag)}",
             )
         x = np.asarray(x, dtype=float)
-        if not np.isfinite(x).all():
+        if not math.isfinite(float(x.sum())):
             self._prev = None
             return ControlResult(
                 self._zero.copy(), SOLVER_ERROR, (), t1 - t0, t2 - t1, t3 - t2, states,
                 message="non-finite solution",
             )
-        vmax = self.joint_limits.q_dot_max
-        if np.any(np.abs(x) > vmax * (1.0 + 1e-6) + 1e-9):
+        if (np.abs(x) > self._v_accept).any():
             self._prev = None
             return ControlResult(
                 self._zero.copy(), LIMIT_VIOLATION, (), t1 - t0, t2 - t1, t3 - t2, states,
@@ -355,7 +356,8 @@ class Controller:
             )
         self._prev = (t, self._v.copy(), W @ x + self._rate)
         lam = info["lam"]
-        active = tuple(self._all_labels[i] for i in np.flatnonzero(np.abs(lam) > self.active_tol))
+        labels = self._all_labels
+        active = tuple([labels[i] for i in (np.abs(lam) > self.active_tol).nonzero()[0].tolist()])
         return ControlResult(
             x, OPTIMAL, active, t1 - t0, t2 - t1, t3 - t2, states, int(info.get("iterations", 0))
         )
