@@ -74,8 +74,14 @@ def run_ablations(out: Path, *, seed: int, jobs: int, progress: Any, operators: 
         c: condition_summary([r for r in rows if r["condition"] == c])
         for c in ("A3_literal", "A3_no_force_guidance")
     }
-    write_json(out / "summary.json", {"conditions": out_d})
-    return {"rows": rows, "conditions": out_d}
+    a2 = [
+        r
+        for r in _read_rows(out.parent / "study" / "trials.csv")
+        if r["condition"] == "A2" and r["trial"] == 1
+    ]
+    a2_err = float(np.mean([r["mean_error_mm"] for r in a2])) if a2 else float("nan")
+    write_json(out / "summary.json", {"conditions": out_d, "a2_trial1_error_mm": a2_err})
+    return {"rows": rows, "conditions": out_d, "a2_trial1_error_mm": a2_err}
 
 
 def reproduce(out: str | Path, *, jobs: int = 2, seed: int = 0, progress: Any = None) -> dict[str, Any]:
@@ -417,8 +423,10 @@ def discussion(*, st: dict[str, Any], ex: dict[str, Any], ab: dict[str, Any], a3
         f"**Guide error (study).** vfkit: A1 {e1:.3f}, A2 {e2:.3f}, A3 {e3:.3f} mm (A1->A2 {pct(e1, e2)}, "
         f"A2->A3 {pct(e2, e3)}); paper: 2.267, 1.261, 1.211 mm (-44%, -4%). In the simulation the "
         "shaft-shaft "
-        "constraint changes the tooltip path only where it prevents a collision, so A1 and A2 differ little; "
-        "the paper's 44% A1->A2 reduction must come from how its users behaved when they could rely on the "
+        "constraint changes the tooltip path only where it prevents a collision"
+        + (", so A1 and A2 differ little; " if abs(e2 - e1) < 0.2 * e1 else "; ")
+        + "the paper's 44% A1->A2 reduction probably comes from how its users behaved when they could rely "
+        "on the "
         "collision avoidance (less hesitation and fewer detours), which this operator model does not "
         "represent. "
         "The A2->A3 change is what the guidance does for a simulated user with the hand stiffness of "
@@ -456,23 +464,36 @@ def discussion(*, st: dict[str, Any], ex: dict[str, Any], ab: dict[str, Any], a3
         "B1 errors are set by the profiles' drift and bias parameters. Times in the paper (28-33 s) include "
         "handling a real thread, not simulated here.\n"
     )
+    a2_err = ab.get("a2_trial1_error_mm", float("nan"))
     lit = ab["conditions"]["A3_literal"]
     nofg = ab["conditions"]["A3_no_force_guidance"]
     L.append(
-        "**Where the guidance comes from.** On trial 1 of each user in A3 the mean error was "
-        f"{a3_err:.3f} mm with the master guidance force and {nofg['mean_error_mm']:.3f} mm without it "
-        "(slave-side "
-        "TGC only). The TGC objective is weak by construction (REFERENCE.md 10: squared-distance error, "
-        "eta_guide = 1, against the tracking at eta = 150), so most of the guidance reaches the tooltip "
-        "through "
-        "the master force and the yielding hand. Gains were not raised to make it look stronger.\n"
+        "**Where the guidance comes from.** On trial 1 of each user (the A3 variants share their seeds) "
+        "the mean error was "
+        f"{a2_err:.3f} mm in A2, {nofg['mean_error_mm']:.3f} mm in A3 without the guidance part of the "
+        "master "
+        f"force (slave-side LVFs + TGC only) and {a3_err:.3f} mm in full A3. "
+        + (
+            "The master force accounts for "
+            f"{100 * (nofg['mean_error_mm'] - a3_err) / (a2_err - a3_err):.0f}% "
+            "of the A2->A3 reduction on these trials. "
+            if np.isfinite(a2_err) and abs(a2_err - a3_err) > 1e-9
+            else ""
+        )
+        + "The TGC objective is weak by construction (REFERENCE.md 10: squared-distance error, eta_guide = "
+        "1, "
+        "against the tracking at eta = 150); the rest of the guidance reaches the tooltip through the master "
+        "force and the yielding hand. Gains were not raised to make it look stronger.\n"
     )
     L.append(
         "**Damping reading.** With the damping read literally (full-weight f_Lambda while the tracking is "
         f"scaled by gamma = 0.01) the same A3 trials gave {lit['mean_error_mm']:.3f} mm and a median time of "
         f"{lit['median_time_s']:.2f} s (vs {a3_err:.3f} mm with the default reading, damping weighted with "
         "the "
-        "tracking): the literal reading makes damping as strong as tracking, so R2 lags its target.\n"
+        "tracking): the literal reading makes damping as strong as tracking, so R2 lags its target and the "
+        "simulated user waits for it. Its median time happens to be closer to the paper's A3 time (17.10 s) "
+        "and its error farther from the paper's; which reading the paper's implementation used cannot be "
+        "decided from these numbers alone.\n"
     )
     L.append(
         "**Not reproduced.** The NASA-TLX workload survey (paper Fig. 10) has no counterpart: simulated "
