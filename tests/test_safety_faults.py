@@ -3,8 +3,8 @@ a silenced master, NaN poses, bad solutions, and a start state outside the fixtu
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -52,6 +52,13 @@ def test_solver_failure_on_chosen_steps_is_a_logged_safe_stop_then_resumes() -> 
         q = q + DT * out.q_dot
     assert statuses[53] == "optimal" and np.linalg.norm(sup.step(q, 0.3, _moving_targets(start, 0.3)).q_dot) > 0
     assert sup.counts["solver_fault"] == 4 and sup.safe_stops == 4
+
+
+def replace(res, **changes):  # type: ignore[no-untyped-def]
+    """ControlResult with some fields changed (a NamedTuple or a dataclass)."""
+    if hasattr(res, "_replace"):
+        return res._replace(**changes)
+    return dataclasses.replace(res, **changes)
 
 
 class _FakeController:
