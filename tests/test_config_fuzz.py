@@ -159,9 +159,8 @@ def test_good_file_still_loads(tmp_path: Path) -> None:
     assert presets["A3"].r_max_mm == 25.0 and presets["Mine"].eta == 100 and presets["Mine"].shaft_shaft
 
 
-# Found by this fuzzer: load_presets lets these escape as other exception types (core bug,
-# reported; see /tmp/repro_config_crash.py). strict: this fails once the core fixes them.
-@pytest.mark.xfail(strict=True, raises=(TypeError, UnicodeDecodeError), reason="core bug in load_presets")
+# Found by this fuzzer: load_presets used to let these escape as TypeError and
+# UnicodeDecodeError; fixed in the core, kept as a regression test.
 @pytest.mark.parametrize(
     "data", [b"[A3]\nbase = [1]\n", b"[A3]\nbase = { x = 1 }\n", b"[A3]\nr_max_mm = 1 # \xff\xfe\n"],
     ids=["base-list", "base-table", "not-utf8"],

@@ -38,6 +38,8 @@ def test_conditions(workspace):
         ("[A3]\nlvf = 3\n", "A3.lvf"),
         ('[MINE]\nbase = "Z9"\n', "MINE.base"),
         ("[A3]\nr_min_mm = nan\n", "A3.r_min_mm"),
+        ("[A3]\nbase = [1]\n", "A3.base"),
+        ("[A3]\nbase = { x = 1 }\n", "A3.base"),
     ],
 )
 def test_bad_toml_refused_naming_the_field(tmp_path, text, field):

@@ -211,9 +211,11 @@ def load_presets(path: str | Path) -> dict[str, Preset]:
     """
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text())
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(str(p), "<file>", f"valid TOML ({exc})") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(str(p), "<file>", f"UTF-8 text (byte {exc.start} is not)") from None
     except OSError as exc:
         raise ConfigError(str(p), "<file>", f"a readable file ({exc.strerror})") from None
     out = dict(PRESETS)
@@ -223,7 +225,7 @@ def load_presets(path: str | Path) -> dict[str, Preset]:
             raise ConfigError(name, table, "a table [NAME] of preset overrides")
         table = dict(table)
         base_name = table.pop("base", name)
-        if base_name not in out:
+        if not isinstance(base_name, str) or base_name not in out:
             raise ConfigError(f"{name}.base", base_name, f"one of {sorted(out)}")
         for k in table:
             if k not in known:
