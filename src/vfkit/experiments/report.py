@@ -482,8 +482,9 @@ def discussion(*, st: dict[str, Any], ex: dict[str, Any], ab: dict[str, Any], a3
         )
         + "The TGC objective is weak by construction (REFERENCE.md 10: squared-distance error, eta_guide = "
         "1, "
-        "against the tracking at eta = 150); the rest of the guidance reaches the tooltip through the master "
-        "force and the yielding hand. Gains were not raised to make it look stronger.\n"
+        "against the tracking at eta = 150), so on the slave side it can do little; what the master force "
+        "adds "
+        "acts through the yielding hand. Gains were not raised to make it look stronger.\n"
     )
     L.append(
         "**Damping reading.** With the damping read literally (full-weight f_Lambda while the tracking is "
