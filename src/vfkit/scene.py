@@ -129,8 +129,13 @@ def _arm_xml(ws: Workspace, i: int, *, link_radius_m: float) -> str:
 # ---------------------------------------------------------------------------------------
 # parametric thorax
 # ---------------------------------------------------------------------------------------
-def rib_positions(ws: Workspace, *, spacing_m: float = 0.014) -> Array:
-    """y of each rib plane (m): the entry points sit midway in one intercostal space."""
+def rib_positions(ws: Workspace, *, spacing_m: float = 0.020) -> Array:
+    """y of each rib plane (m): the entry points sit midway in one intercostal space.
+
+    20 mm centre to centre: each shaft (1.75 mm radius) may sway 2.5 mm inside its entry
+    sphere and crosses the rib plane obliquely, and the two entry points are 3 mm apart
+    in y, so a 5 mm rib leaves a narrower space touching the shafts at the start pose.
+    """
     th = ws.thorax
     b = float(th.semi_axes[1])
     y_gap = float(np.mean([e[1] for e in ws.entry_points])) - float(th.center[1])
