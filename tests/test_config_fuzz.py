@@ -104,8 +104,12 @@ def bad_files(draw: st.DrawFn) -> tuple[str, set[str]]:
         value = draw(st.sampled_from(["5", '"A3"', "[1, 2]", "true"]))
         return f"{name} = {value}\n", {name}
     if kind == "base":
-        bad = draw(st.from_regex(r"[A-Za-z0-9_]{1,8}", fullmatch=True).filter(lambda b: b not in PRESETS))
-        return f'[{name}]\nbase = "{bad}"\n{extras}', {f"{name}.base"}
+        bad = draw(st.one_of(
+            st.from_regex(r"[A-Za-z0-9_]{1,8}", fullmatch=True).filter(lambda b: b not in PRESETS)
+            .map(lambda b: f'"{b}"'),
+            st.sampled_from(["[1]", '["A3"]', "{ x = 1 }", "5", "true", "2.5", "1979-05-27"]),
+        ))
+        return f"[{name}]\nbase = {bad}\n{extras}", {f"{name}.base"}
     key, value, ok = draw({"range": _range_bad(), "type": _type_bad(), "unknown": unknown_key}[kind])
     lines = [f"{key} = {value}\n"] + [ln + "\n" for ln in extras.splitlines() if not ln.startswith(key + " ")]
     order = draw(st.permutations(lines))
@@ -144,6 +148,17 @@ def test_malformed_toml_is_a_config_error_naming_the_file(text: str, tmp_path: P
     with pytest.raises(ConfigError) as exc:
         load_presets(path)
     assert exc.value.field == str(path) and "valid TOML" in exc.value.allowed
+
+
+@SETTINGS
+@given(data=st.binary(min_size=1, max_size=60))
+def test_arbitrary_bytes_never_crash_the_loader(data: bytes, tmp_path: Path) -> None:
+    path = tmp_path / "bytes.toml"
+    path.write_bytes(data)
+    try:
+        load_presets(path)
+    except ConfigError as exc:
+        assert exc.field == str(path) or exc.field.split(".")[0] in tomllib.loads(data.decode())
 
 
 def test_missing_file_is_a_config_error(tmp_path: Path) -> None:

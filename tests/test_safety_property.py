@@ -139,3 +139,30 @@ def test_a_worst_case_stream_is_rejected_and_held() -> None:
     assert sup.counts["non_finite"] == 40  # 20 steps x both arms
     assert sup.counts["master_timeout"] == 1 and sup.counts["master_resumed"] == 1
     assert np.isfinite(q).all()
+
+
+#: Found by this property test on core 717464c (before the entry-point speed rows): the
+#: entry spheres were left by 0.50 mm (R1) and 0.92 mm (R2). Kept as a regression case.
+REGRESSION_717464C = [
+    Segment(kind='clutch', steps=69, arm=1, amplitude=0.0, frequency_hz=0.0, direction=(1.3759913300280387e-301, 0.10172853156337136, -0.4122295281709961)),
+    Segment(kind='nan', steps=15, arm=1, amplitude=0.0, frequency_hz=0.0, direction=(-0.9614862694860573, -0.5815177720819865, 2.220446049250313e-16)),
+    Segment(kind='drift', steps=191, arm=0, amplitude=0.1909756908405279, frequency_hz=0.0, direction=(0.9489655259764849, 0.15320018280275272, -0.75826317673739)),
+    Segment(kind='clutch', steps=262, arm=1, amplitude=0.0, frequency_hz=0.0, direction=(-0.1752649189278388, -0.0, -0.84606498369596)),
+    Segment(kind='spin', steps=270, arm=1, amplitude=1.9803630757893123, frequency_hz=0.0, direction=(0.7507473624811172, -0.5559641105548762, 0.18428644217121293)),
+    Segment(kind='clutch', steps=96, arm=0, amplitude=0.0, frequency_hz=0.0, direction=(-8.688663239209735e-145, -0.669119054837596, 0.879046601517719)),
+    Segment(kind='nonunit', steps=16, arm=1, amplitude=0.706172253542215, frequency_hz=0.0, direction=(0.06315070520516897, 0.41320617963624007, 0.60516670483449)),
+    Segment(kind='hold', steps=101, arm=2, amplitude=0.0, frequency_hz=0.0, direction=(0.3217705716515613, -7.313930248979583e-243, 0.6157988811532826)),
+    Segment(kind='clutch', steps=206, arm=1, amplitude=0.0, frequency_hz=0.0, direction=(0.6890557485125925, -0.8128832774400547, 1.5502251548337682e-173)),
+    Segment(kind='jump', steps=87, arm=1, amplitude=0.03989935805956319, frequency_hz=0.0, direction=(0.720437150377562, 0.02, 0.9421812458030665)),
+    Segment(kind='drift', steps=332, arm=2, amplitude=0.1609807117894161, frequency_hz=0.0, direction=(-1.6589267583692184e-244, -7.92141260855369e-91, -0.5127939512928065)),
+    Segment(kind='spin', steps=324, arm=0, amplitude=14.326987695946478, frequency_hz=0.0, direction=(1.5966587019648809e-108, -0.2872157112105359, -4.125036309907169e-225)),
+    Segment(kind='drift', steps=324, arm=0, amplitude=0.19262154886289964, frequency_hz=0.0, direction=(-0.3164692045075709, 6.342973786801503e-68, 0.9636887349699639)),
+    Segment(kind='jump', steps=23, arm=1, amplitude=0.050708881206119175, frequency_hz=0.0, direction=(-1.4800297894039435e-131, 0.5966710503922488, 0.5785708910318372)),
+]
+
+
+def test_regression_entry_sphere_overshoot_found_on_717464c() -> None:
+    rep = LoopReport()
+    _run("A3", REGRESSION_717464C, rep)
+    assert rep.steps == STEPS_PER_EXAMPLE
+    assert max(rep.max_violation[n] for n in ("entry_sphere.R1", "entry_sphere.R2")) <= TOL_M
