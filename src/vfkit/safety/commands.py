@@ -25,15 +25,17 @@ class CircleMasters:
     radius_m: float = 0.003
     period_s: float = 2.0
 
-    def __call__(self, now_s: float) -> list[Pose]:
+    def __post_init__(self) -> None:
         a = self.axis / np.linalg.norm(self.axis)
         u = np.cross(a, [0.0, 0.0, 1.0])
         if np.linalg.norm(u) < 1e-6:
             u = np.cross(a, [1.0, 0.0, 0.0])
-        u /= np.linalg.norm(u)
-        v = np.cross(a, u)
+        self._u = u / np.linalg.norm(u)
+        self._v = np.cross(a, self._u)
+
+    def __call__(self, now_s: float) -> list[Pose]:
         ph = 2.0 * math.pi * now_s / self.period_s
-        p2 = self.start[1].t + self.radius_m * ((math.cos(ph) - 1.0) * u + math.sin(ph) * v)
+        p2 = self.start[1].t + self.radius_m * ((math.cos(ph) - 1.0) * self._u + math.sin(ph) * self._v)
         return [self.start[0], Pose(p2, self.start[1].r)]
 
 

@@ -93,9 +93,18 @@ class SafetyEvent:
     detail: str = ""
 
 
+def _all_finite(*arrays: Array) -> bool:
+    """No NaN or inf in any array: one float sum each on the fast path (NaN and inf
+    propagate into it); only when the sum is not finite (perhaps an overflow) the full test."""
+    for a in arrays:
+        if not math.isfinite(float(a.sum())) and not bool(np.isfinite(a).all()):
+            return False
+    return True
+
+
 def rotation_angle(r_a: Array, r_b: Array) -> float:
     """Angle (rad, in [0, pi]) of the rotation between two unit quaternions (r and -r equal)."""
-    c = abs(float(np.dot(r_a, r_b)))
+    c = abs(float(r_a @ r_b))
     return 2.0 * math.acos(min(1.0, c))
 
 
@@ -166,17 +175,18 @@ class InputGuard:
             return False, BAD_SHAPE, f"not a pose ({exc})"
         if t.shape != (3,) or r.shape != (4,):
             return False, BAD_SHAPE, f"shapes t{t.shape} r{r.shape}, expected (3,) and (4,)"
-        if not (np.isfinite(t).all() and np.isfinite(r).all()):
+        if not _all_finite(t, r):
             return False, NON_FINITE, f"t={t.tolist()} r={r.tolist()}"
-        nr = float(np.linalg.norm(r))
+        nr = math.sqrt(float(r @ r))
         if abs(nr - 1.0) > self.config.quat_norm_tol:
             return False, NON_UNIT_QUATERNION, f"|r| = {nr:.6g}"
         return True, "", ""
 
     @staticmethod
     def _normalised(p: Pose) -> Pose:
-        r = np.asarray(p.r, dtype=float)
-        return Pose(np.array(p.t, dtype=float), r / np.linalg.norm(r))
+        r = np.array(p.r, dtype=float)
+        r /= math.sqrt(float(r @ r))
+        return Pose(np.array(p.t, dtype=float), r)
 
     def check(self, arm: int, pose: Any) -> tuple[str | None, str]:
         """(None, "") if ``pose`` is acceptable for ``arm`` now, else (reason, detail)."""
@@ -184,11 +194,12 @@ class InputGuard:
         if not good:
             return reason, detail
         held = self._arms[arm].target
-        jump = float(np.linalg.norm(np.asarray(pose.t, dtype=float) - held.t))
+        dt = np.asarray(pose.t, dtype=float) - held.t
+        jump = math.sqrt(float(dt @ dt))
         if jump > self.config.max_jump_m:
             return POSITION_JUMP, f"{jump * 1e3:.3f} mm > {self.config.max_jump_m * 1e3:.3f} mm"
         r = np.asarray(pose.r, dtype=float)
-        ang = rotation_angle(r / np.linalg.norm(r), held.r)
+        ang = rotation_angle(r / math.sqrt(float(r @ r)), held.r)
         if ang > self.config.max_jump_rad:
             return ROTATION_JUMP, f"{ang:.4f} rad > {self.config.max_jump_rad:.4f} rad"
         return None, ""
@@ -270,6 +281,7 @@ class SafetySupervisor:
         self.log = self.guard.log
         self.q_dot_max = np.asarray(controller.joint_limits.q_dot_max, dtype=float)
         self._zero = np.zeros(self.q_dot_max.shape)
+        self._q_dot_bound = self.q_dot_max * (1.0 + 1e-6) + 1e-9
         self.steps = 0
         self.safe_stops = 0
         self._n_before = 0
@@ -290,7 +302,7 @@ class SafetySupervisor:
         self._n_before = n_before = self.log.total
         out = self.guard.update(now_s, packets)
         q = np.asarray(q, dtype=float)
-        if q.shape != self._zero.shape or not np.isfinite(q).all():
+        if q.shape != self._zero.shape or not _all_finite(q):
             return self._stop(now_s, NON_FINITE_STATE, f"q = {q.tolist()}", out.scale, None)
         try:
             res = self.controller.step(q, now_s, out.targets)
@@ -299,14 +311,15 @@ class SafetySupervisor:
         if res.status != "optimal":
             return self._stop(now_s, SOLVER_FAULT, f"{res.status}: {res.message}", out.scale, res)
         q_dot = np.asarray(res.q_dot, dtype=float)
-        if not np.isfinite(q_dot).all():
+        if q_dot.shape != self._zero.shape or not _all_finite(q_dot):
             return self._stop(now_s, NON_FINITE_Q_DOT, f"q_dot = {q_dot.tolist()}", out.scale, res)
-        excess = np.abs(q_dot) - self.q_dot_max * (1.0 + 1e-6)
-        if np.any(excess > 1e-9):
+        if float(np.max(np.abs(q_dot) - self._q_dot_bound)) > 0.0:
+            excess = np.abs(q_dot) - self.q_dot_max
             j = int(np.argmax(excess))
             return self._stop(
                 now_s, VELOCITY_LIMIT,
                 f"joint {j}: |q_dot| = {abs(q_dot[j]):.6g} > {self.q_dot_max[j]:.6g} rad/s", out.scale, res,
             )
-        new_events = self.log.since(n_before)
-        return SupervisedResult(q_dot * out.scale, res.status, out.scale, res, new_events)
+        new_events = self.log.since(n_before) if self.log.total > n_before else []
+        q_dot = q_dot if out.scale == 1.0 else q_dot * out.scale
+        return SupervisedResult(q_dot, res.status, out.scale, res, new_events)
