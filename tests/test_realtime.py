@@ -61,6 +61,9 @@ def test_backends_satisfy_the_protocol_and_check_their_inputs() -> None:
         CallbackArms(n=12, read=lambda: np.zeros(3), send=sent.append).read_q()
     with pytest.raises(ConfigError):
         RealtimeRunner(robot=arms, step=_const_step, rate_hz=0.0)
+    with pytest.raises(ConfigError) as exc:
+        RealtimeRunner(robot=arms, step=_const_step, spin_ns=1_000_000, rt_priority=50)
+    assert exc.value.field == "spin_ns"
 
 
 def test_runs_at_1khz_reports_stats_and_ends_with_zero_command() -> None:

@@ -8,7 +8,10 @@ whose q_dot is sent after its deadline is late; when the loop falls more than a 
 period behind, the missed releases are skipped (and counted) instead of run back to back.
 
 ``rt_priority`` > 0 asks for SCHED_FIFO at that priority and ``cpu`` pins the loop to one
-CPU (best effort, restored after the run; the outcome is in ``scheduling``).
+CPU (best effort, restored after the run; the outcome is in ``scheduling``). A pure busy
+wait (``spin_ns`` >= the period) keeps caches and the CPU warm (measured here: step p50 166
+instead of 280 us) but must not be combined with SCHED_FIFO: RT throttling then stalls the
+loop ~50 ms every second, so that combination is refused.
 
 Shutdown (``stop()``, SIGINT while ``run`` is active, or an exception in the step) always
 sends a zero q_dot to the arms first, then returns the statistics.
@@ -159,6 +162,12 @@ class RealtimeRunner:
         self.disable_gc = disable_gc
         if not 0 <= rt_priority <= 99:
             raise ConfigError("rt_priority", rt_priority, "0 (off) or a SCHED_FIFO priority in 1..99")
+        if rt_priority and self.spin_ns >= 0.9 * self.period_ns:
+            raise ConfigError(
+                "spin_ns", spin_ns,
+                "under 90% of the period with rt_priority (Linux RT throttling stalls a SCHED_FIFO task "
+                "that never sleeps for ~50 ms each second)",
+            )
         self.rt_priority = int(rt_priority)
         self.cpu = cpu
         #: what the scheduling request achieved ("" when none was asked for)
