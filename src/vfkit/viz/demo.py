@@ -478,8 +478,9 @@ class DemoServer:
 
         @server.on_client_connect
         def _(client: viser.ClientHandle) -> None:
-            client.camera.position = (0.0, -0.55, 0.30)
-            client.camera.look_at = (0.0, 0.0, 0.0)
+            # frame the thorax and both instruments (the arms' bases stay partly in view)
+            client.camera.position = (0.0, -0.26, 0.17)
+            client.camera.look_at = (0.0, 0.0, 0.01)
             client.camera.up_direction = (0.0, 0.0, 1.0)
         if self.replay is None:
             self._threads.append(threading.Thread(target=self._control_loop, name="vfkit-ctrl", daemon=True))
