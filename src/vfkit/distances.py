@@ -45,6 +45,14 @@ def _cross_rows(a: Array, J: Array) -> Array:
     )
 
 
+def _line_offset(p: Vec3, l: Vec3, m: Vec3) -> tuple[float, float, float]:
+    """e = p x l - m: the offset of point p from line (l, m), |e| its distance."""
+    px, py, pz = _f3(p)
+    lx, ly, lz = _f3(l)
+    mx, my, mz = _f3(m)
+    return py * lz - pz * ly - mx, pz * lx - px * lz - my, px * ly - py * lx - mz
+
+
 def point_to_point(t: Array, J_t: Array, p: Array, p_dot: Array = _ZERO3) -> tuple[float, Array, float]:
     """D = ||t - p||^2 ([VFI] Eq. 22)."""
     e = t - p
@@ -63,12 +71,8 @@ def point_to_line(
 
     d(t x l)/dq = -[l]x J_t, so J = 2 e^T (-[l]x) J_t = 2 (l x e)^T J_t with e = t x l - m.
     """
-    tx, ty, tz = t.tolist()
-    lx, ly, lz = l.tolist()
-    mx, my, mz = m.tolist()
-    ex = ty * lz - tz * ly - mx
-    ey = tz * lx - tx * lz - my
-    ez = tx * ly - ty * lx - mz
+    ex, ey, ez = _line_offset(t, l, m)
+    lx, ly, lz = _f3(l)
     g = np.array((ly * ez - lz * ey, lz * ex - lx * ez, lx * ey - ly * ex))
     J = 2.0 * (g @ J_t)
     if l_dot is _ZERO3 and m_dot is _ZERO3:
@@ -86,12 +90,8 @@ def line_to_point(
 
     J = 2 e^T ([p]x J_l - J_m) = 2 ((e x p)^T J_l - e^T J_m), e = p x l - m.
     """
-    px, py, pz = p.tolist()
-    lx, ly, lz = l.tolist()
-    mx, my, mz = m.tolist()
-    ex = py * lz - pz * ly - mx
-    ey = pz * lx - px * lz - my
-    ez = px * ly - py * lx - mz
+    ex, ey, ez = _line_offset(p, l, m)
+    px, py, pz = _f3(p)
     # e^T [p]x = (e x p)^T ... since e.(p x v) = v.(e x p)
     a = np.array((ey * pz - ez * py, ez * px - ex * pz, ex * py - ey * px))
     J = 2.0 * (a @ J_l - np.array((ex, ey, ez)) @ J_m)
@@ -274,12 +274,8 @@ Coeffs = tuple[float, float, float, float, float, float, float, float, float]
 
 def line_to_point_coeffs(l: Vec3, m: Vec3, p: Vec3) -> tuple[float, Coeffs]:
     """``line_to_point`` as (D, c): J = 2 (e x p)^T J_l - 2 e^T J_m, e = p x l - m."""
-    px, py, pz = _f3(p)
-    lx, ly, lz = _f3(l)
-    mx, my, mz = _f3(m)
-    ex = py * lz - pz * ly - mx
-    ey = pz * lx - px * lz - my
-    ez = px * ly - py * lx - mz
+    px, py, pz = p = _f3(p)
+    ex, ey, ez = _line_offset(p, l, m)
     return ex * ex + ey * ey + ez * ez, (
         0.0, 0.0, 0.0,
         2.0 * (ey * pz - ez * py), 2.0 * (ez * px - ex * pz), 2.0 * (ex * py - ey * px),
@@ -289,12 +285,8 @@ def line_to_point_coeffs(l: Vec3, m: Vec3, p: Vec3) -> tuple[float, Coeffs]:
 
 def point_to_line_coeffs(t: Vec3, l: Vec3, m: Vec3) -> tuple[float, Coeffs]:
     """``point_to_line`` as (D, c): J = 2 (l x e)^T J_t, e = t x l - m."""
-    tx, ty, tz = _f3(t)
-    lx, ly, lz = _f3(l)
-    mx, my, mz = _f3(m)
-    ex = ty * lz - tz * ly - mx
-    ey = tz * lx - tx * lz - my
-    ez = tx * ly - ty * lx - mz
+    lx, ly, lz = l = _f3(l)
+    ex, ey, ez = _line_offset(t, l, m)
     return ex * ex + ey * ey + ez * ez, (
         2.0 * (ly * ez - lz * ey), 2.0 * (lz * ex - lx * ez), 2.0 * (lx * ey - ly * ex),
         0.0, 0.0, 0.0, 0.0, 0.0, 0.0,

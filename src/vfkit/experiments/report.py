@@ -408,9 +408,9 @@ def discussion(*, st: dict[str, Any], ex: dict[str, Any], ab: dict[str, Any], a3
             + f"; A1, with no shaft-shaft constraint, had {sc['A1']['shaft_collisions']} collision events in "
             f"{sc['A1']['trials_with_shaft_collision']} of {sc['A1']['trials']} trials (paper: collisions "
             "only in A1). "
-            f"The largest entry-sphere distance over all trials was {rcm:.3f} mm for a 2.5 mm sphere (0.01 "
-            "mm margin "
-            "in the bounds and the joint-velocity limit keep the 1 ms Euler step within 0.05 mm). "
+            f"The largest entry-sphere distance over all trials was {rcm:.3f} mm for a 2.5 mm sphere (a "
+            "0.01 mm margin in the bounds, the joint-velocity limit, the entry-point lateral-speed rows "
+            "and the discrete-time correction keep the 1 ms Euler step within 0.05 mm). "
             + anatomy_text(sc, ec)
         )
     )
