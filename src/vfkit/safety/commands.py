@@ -95,10 +95,13 @@ def format_report(stats: LoopStats, sup: SafetySupervisor) -> str:
 
 
 def _realtime_check(args: argparse.Namespace) -> int:
+    spin_us = args.spin_us
+    if spin_us is None:
+        spin_us = 200.0 if args.rt_priority else 1e6 / args.rate_hz if args.rate_hz > 0 else 200.0
     if not (math.isfinite(args.seconds) and args.seconds > 0):
         raise ConfigError("--seconds", args.seconds, "a duration > 0 s")
     loop = simulated_loop(
-        preset_name=args.preset, rate_hz=args.rate_hz, config_path=args.config, spin_us=args.spin_us,
+        preset_name=args.preset, rate_hz=args.rate_hz, config_path=args.config, spin_us=spin_us,
         rt_priority=args.rt_priority, cpu=args.cpu,
     )
     print(
@@ -121,7 +124,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--seconds", type=float, default=60.0, help="how long to run [s] (default 60)")
     p.add_argument("--preset", default="A3", help="fixture preset (default A3)")
     p.add_argument("--rate-hz", type=float, default=1000.0, help="loop rate [Hz] (default 1000)")
-    p.add_argument("--spin-us", type=float, default=200.0, help="busy-wait before each release [us]")
+    p.add_argument(
+        "--spin-us", type=float, default=None,
+        help="busy-wait before each release [us] (default: the whole period, a pure busy wait, which "
+        "keeps the CPU warm and the deadlines met; 200 with --rt-priority, which refuses a pure spin)",
+    )
     p.add_argument("--config", help="a TOML file of preset overrides")
     p.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority 1..99 (0: off, default)")
     p.add_argument("--cpu", type=int, default=None, help="pin the loop to this CPU")
