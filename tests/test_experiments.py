@@ -84,7 +84,7 @@ def test_study_command_one_operator_one_trial(tmp_path: Path) -> None:
         )
     assert set(s["wilcoxon"]) == {"A1-A2", "A1-A3", "A2-A3"}
     assert {"time_p", "error_p"} <= set(s["wilcoxon"]["A1-A2"])
-    for f in ("force_shaft_distance.png", "distributions.png"):
+    for f in ("force_shaft_distance.png", "distributions.png", "loop_paths.png"):
         assert (tmp_path / f).exists()
     ws = build_workspace()
     full = []

@@ -87,3 +87,31 @@ def distribution_figure(
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def loop_paths_figure(path: Path, rows: Sequence[dict[str, Any]]) -> None:
+    """R2's tooltip path about R1's shaft in R1's shaft frame, with the guide cylinder (and
+    the LVF cylinder and planes where the condition has them), one 3D panel per trial."""
+    from vfkit.viz.plots import plot_loop_3d, to_shaft_frame
+
+    plt = _plt()
+    fig = plt.figure(figsize=(5.0 * len(rows), 5.0))
+    for k, r in enumerate(rows):
+        log, meta = load_log(r["log"])
+        p = meta["preset"]
+        P = to_shaft_frame(log["tip2"], log["tip1"], log["l1"])
+        lvf = bool(p.get("lvf"))
+        ax = fig.add_subplot(1, len(rows), k + 1, projection="3d")
+        plot_loop_3d(
+            P,
+            r_guide_m=p["r_guide_mm"] * 1e-3,
+            r_max_m=p["r_max_mm"] * 1e-3 if lvf else None,
+            d_min_m=p["d_pi_min_mm"] * 1e-3 if lvf else None,
+            d_max_m=p["d_pi_max_mm"] * 1e-3 if lvf else None,
+            ax=ax,
+            title=f"{r['condition']} ({r['operator']}, trial {r['trial']}): "
+            f"mean error {r['mean_error_mm']:.2f} mm",
+        )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

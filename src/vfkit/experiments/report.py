@@ -262,6 +262,7 @@ def render(
     for k, v in st["wilcoxon"].items():
         L.append(f"| {k} | {_p(v['time_p'])} | {_p(v['error_p'])} | {paper_p.get(k, '')} |")
     L.append("\n![force and shaft distance](study/force_shaft_distance.png)\n")
+    L.append("\n![R2's tooltip about R1's shaft, with the guide cylinder](study/loop_paths.png)\n")
     L.append("![distributions](study/distributions.png)\n")
     # --- experiment
     L.append("## 3. Experiment, surgeon profiles (paper Table III)\n")
@@ -322,6 +323,7 @@ def render(
         f"{_p(ex['wilcoxon']['B1-B2']['error_p'])}.\n"
     )
     L.append("![experiment](experiment/force_shaft_distance.png)\n")
+    L.append("![experiment loop paths](experiment/loop_paths.png)\n")
     L.append("![experiment distributions](experiment/distributions.png)\n")
     # --- ablations
     abc = ab["conditions"]

@@ -299,10 +299,11 @@ def run_study(
     summary["real_time_factor_median"] = float(np.median([r["real_time_factor"] for r in rows]))
     write_json(out / "summary.json", summary)
     if figures:
-        from vfkit.experiments.figures import distribution_figure, force_distance_figure
+        from vfkit.experiments.figures import distribution_figure, force_distance_figure, loop_paths_figure
 
         pick = [next(r for r in rows if r["condition"] == c) for c in conds]
         force_distance_figure(out / "force_shaft_distance.png", pick)
+        loop_paths_figure(out / "loop_paths.png", pick)
         distribution_figure(out / "distributions.png", rows, conds)
     return summary
 
@@ -337,9 +338,10 @@ def run_experiment(
     summary["design"] = {"profiles": [p.name for p in profiles], "trials": trials, "seed": seed}
     write_json(out / "summary.json", summary)
     if figures:
-        from vfkit.experiments.figures import distribution_figure, force_distance_figure
+        from vfkit.experiments.figures import distribution_figure, force_distance_figure, loop_paths_figure
 
         pick = [next(r for r in rows if r["condition"] == c) for c in conds]
         force_distance_figure(out / "force_shaft_distance.png", pick)
+        loop_paths_figure(out / "loop_paths.png", pick)
         distribution_figure(out / "distributions.png", rows, conds, by_operator=True)
     return summary
