@@ -160,3 +160,37 @@ def test_malformed_master_csv_is_refused(tmp_path: Path, kind: str, reason: str)
     assert ei.value.path == str(p)
     # the CLI reports it as an error (exit 2), not a traceback
     assert main(["simulate", "--preset", "A1", "--master-csv", str(p), "--out", str(tmp_path / "o")]) == 2
+
+
+def _plate(path: Path, center_mm: np.ndarray, half_mm: float) -> None:
+    c = center_mm
+    v = [c + [-half_mm, -half_mm, 0], c + [half_mm, -half_mm, 0], c + [half_mm, half_mm, 0], c + [-half_mm, half_mm, 0]]
+    lines = [f"v {p[0]:.6f} {p[1]:.6f} {p[2]:.6f}" for p in v] + ["f 1 2 3", "f 1 3 4"]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_simulate_with_a_user_anatomy_mesh(tmp_path: Path) -> None:
+    """--anatomy-mesh: collisions are measured against the user's mesh (here a plate that
+    R1's shaft passes through, then one far away)."""
+    from vfkit.workspace import build_workspace
+
+    ws = build_workspace()
+    s1 = ws.robots[0].state(ws.q0[:6])
+    crossing = s1.t - 0.020 * s1.l  # a point on R1's shaft, 20 mm behind its tip
+    csv_path = tmp_path / "m.csv"
+    _write_csv(csv_path, _good_rows(200))
+    results = {}
+    for name, center in (("through", crossing), ("far", crossing + [0.0, 0.0, 0.03])):
+        mesh = tmp_path / f"{name}.obj"
+        _plate(mesh, center * 1e3, 4.0)
+        out = tmp_path / name
+        args = ["simulate", "--preset", "A2", "--master-csv", str(csv_path), "--out", str(out)]
+        assert main([*args, "--anatomy-mesh", str(mesh), "--mesh-units", "mm"]) == 0
+        results[name] = json.loads((out / "metrics.json").read_text())
+        assert results[name]["anatomy"] == str(mesh)
+    assert results["through"]["anatomy_collisions"] >= 1
+    assert results["far"]["anatomy_collisions"] == 0
+    bad = tmp_path / "bad.ply"
+    bad.write_text("ply\n")
+    assert main(["simulate", "--preset", "A2", "--master-csv", str(csv_path), "--out", str(tmp_path / "x"),
+                 "--anatomy-mesh", str(bad)]) == 2

@@ -16,10 +16,25 @@ from vfkit.sim.metrics import trial_metrics
 
 
 def simulate(
-    *, preset_name: str, master_csv: str | Path, out: str | Path, dt: float = 1e-3
+    *,
+    preset_name: str,
+    master_csv: str | Path,
+    out: str | Path,
+    dt: float = 1e-3,
+    anatomy_mesh: str | Path | None = None,
+    mesh_units: str = "m",
 ) -> dict[str, Any]:
-    """Replay the masters of ``master_csv`` through preset ``preset_name``; write log + metrics.json."""
+    """Replay the masters of ``master_csv`` through preset ``preset_name``; write log + metrics.json.
+
+    With ``anatomy_mesh`` (STL or OBJ) the instrument-anatomy collisions are measured against
+    that mesh instead of the parametric thorax."""
     rec = read_master_csv(master_csv)
+    scene_options: dict[str, Any] = {}
+    if anatomy_mesh is not None:
+        from vfkit.scene import load_mesh
+
+        load_mesh(Path(anatomy_mesh), units=mesh_units)  # refuse a bad mesh before simulating
+        scene_options = {"anatomy_mesh": anatomy_mesh, "mesh_units": mesh_units}
     preset = get_preset(preset_name)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -45,7 +60,8 @@ def simulate(
     r = run_trial(spec, master_source=source, duration_s=float(rec.t[-1]) + dt, stop_at_completion=False)
     ws = r["workspace"]
     m = trial_metrics(
-        r["log"], r["meta"], preset=preset, entry_points=ws.entry_points, thorax=ws.thorax, workspace=ws
+        r["log"], r["meta"], preset=preset, entry_points=ws.entry_points, thorax=ws.thorax, workspace=ws,
+        scene_options=scene_options,
     )
     after = m["max_lvf_violation_after_entry_mm"]
     metrics = {
@@ -66,13 +82,17 @@ def simulate(
         "peak_force_n": m["peak_force_n"],
         "real_time_factor": r["meta"]["real_time_factor"],
         "log": str(out / "trial.npz"),
+        "anatomy": str(anatomy_mesh) if anatomy_mesh is not None else "parametric thorax",
     }
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     return metrics
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    m = simulate(preset_name=args.preset, master_csv=args.master_csv, out=args.out)
+    m = simulate(
+        preset_name=args.preset, master_csv=args.master_csv, out=args.out,
+        anatomy_mesh=args.anatomy_mesh, mesh_units=args.mesh_units,
+    )
     print(json.dumps(m, indent=2))
     return 0
 
@@ -82,4 +102,6 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--preset", required=True, help="A1, A2, A3, B1 or B2")
     p.add_argument("--master-csv", required=True, help="t, m1_x..m1_qz, m2_x..m2_qz [, m1_clutch, m2_clutch]")
     p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--anatomy-mesh", default=None, help="an STL or OBJ anatomy for the collision metrics")
+    p.add_argument("--mesh-units", default="m", choices=("m", "mm"), help="units of the mesh file")
     p.set_defaults(func=_cmd)

@@ -85,6 +85,7 @@ def anatomy_collisions(
     workspace: Any = None,
     scene_stride_s: float = 0.025,
     geoms_hit: set[str] | None = None,
+    scene_options: dict[str, Any] | None = None,
 ) -> tuple[int, float]:
     """(events, time in s) with some inside-thorax shaft point outside the cavity wall."""
     n = len(log["t"])
@@ -97,7 +98,7 @@ def anatomy_collisions(
         except ImportError:  # no MuJoCo: the analytic cavity below
             build_scene = None  # type: ignore[assignment]
         if build_scene is not None:
-            sc = build_scene(workspace)
+            sc = build_scene(workspace, **(scene_options or {}))
             stride = max(1, int(round(scene_stride_s / dt))) if dt > 0 else 1
             idx = np.arange(0, n, stride)
             res = [sc.anatomy_distances(log["q"][k]) for k in idx]
@@ -126,8 +127,12 @@ def trial_metrics(
     entry_points: tuple[Array, Array],
     thorax: Thorax,
     workspace: Any = None,
+    scene_options: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Every metric of one trial (SI inside, ``*_mm`` / ``*_n`` / ``*_s`` at this edge)."""
+    """Every metric of one trial (SI inside, ``*_mm`` / ``*_n`` / ``*_s`` at this edge).
+
+    ``scene_options`` go to ``vfkit.scene.build_scene`` (e.g. ``anatomy_mesh`` and
+    ``mesh_units`` for a user's anatomy instead of the parametric thorax)."""
     length = float(meta["instrument_length_m"])
     t = log["t"]
     n = len(t)
@@ -143,7 +148,8 @@ def trial_metrics(
     f1 = np.linalg.norm(log["force1"], axis=1)
     hit_geoms: set[str] = set()
     an_events, an_time = anatomy_collisions(
-        log, entry_points=entry_points, thorax=thorax, workspace=workspace, geoms_hit=hit_geoms
+        log, entry_points=entry_points, thorax=thorax, workspace=workspace, geoms_hit=hit_geoms,
+        scene_options=scene_options,
     )
     cavity_events, _ = anatomy_collisions(log, entry_points=entry_points, thorax=thorax)
     # LVF region (as in A3, whether or not it was enforced)
