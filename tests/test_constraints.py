@@ -19,7 +19,7 @@ def all_constraints(ws):
     return [
         EntrySphere(arm=0, center=ws.entry_points[0], radius_m=0.0025, eta=30.0),
         EntrySphere(arm=1, center=ws.entry_points[1], radius_m=0.0025, eta=30.0),
-        ShaftShaft(r_min_m=0.0035, eta=30.0, lengths_m=(0.25, 0.25)),
+        ShaftShaft(r_min_m=0.0035, eta=30.0),
         LVFCylinder(r_max_m=0.02, eta=30.0),
         LVFPlane(side="min", offset_m=-0.008, eta=30.0),
         LVFPlane(side="max", offset_m=0.010, eta=30.0),
@@ -74,11 +74,14 @@ def test_coefficients_match_direct_functions(workspace):
         Dc, c = dist.point_to_line_coeffs(s2.t, s1.l, s1.m)
         np.testing.assert_allclose(np.asarray(c) @ s2.K[:9], J2, atol=1e-14)
         sd = dist.segment_to_segment(s1.shaft_start, s1.t, s1.J_shaft_start, s1.J_t, s2.shaft_start, s2.t, s2.J_shaft_start, s2.J_t)
-        Dc, c1, c2, _, _ = dist.shaft_to_shaft_coeffs(s1, 0.25, s2, 0.25)
+        Dc, c1, c2, _, _ = dist.shaft_to_shaft_coeffs(s1, s2)
         assert Dc == pytest.approx(sd.value, rel=1e-10, abs=1e-18)
         np.testing.assert_allclose(np.asarray(c1) @ s1.K[:9], sd.J1, atol=1e-13)
         np.testing.assert_allclose(np.asarray(c2) @ s2.K[:9], sd.J2, atol=1e-13)
-        off, J1, J2 = dist.tooltip_offset_along_shaft(s1, s2)
+        # independent: the plane of normal l1 through t1 (q1 block) and t2 (q2 block)
+        n, d = s1.l, float(s1.t @ s1.l)
+        off, J1, _ = dist.plane_to_point(n, d, s1.J_l, n @ s1.J_t + s1.t @ s1.J_l, s2.t)
+        _, J2, _ = dist.point_to_plane(s2.t, s2.J_t, n, d)
         offc, c1, c2 = dist.tooltip_offset_along_shaft_coeffs(s1, s2)
         assert offc == pytest.approx(off, abs=1e-15)
         np.testing.assert_allclose(np.asarray(c1) @ s1.K[:9], J1, atol=1e-13)

@@ -158,7 +158,6 @@ def test_joint_targets_beyond_limits(workspace):
 
 def _why_vfi(workspace, use_residual, eta_d=30.0, seconds=12.0):
     robot = workspace.robots[0]
-    robot.q_dot_max = np.full(6, 4.0)
     q = workspace.q0[:6].copy()
     s0 = robot.state(q)
     offset = SinusoidalOffset(d0_m=float(s0.t[2]) - 0.030, amplitude_m=0.01, frequency_hz=0.1)
@@ -166,7 +165,7 @@ def _why_vfi(workspace, use_residual, eta_d=30.0, seconds=12.0):
         robots=[robot],
         constraints=moving_plane(arm=0, normal=[0, 0, 1], offset=offset, eta=eta_d, use_residual=use_residual),
         objectives=[PoseTracking(arm=0, weight=1.0, alpha=0.999, eta=150.0), Damping(arms=[0], weight=1.0, lam=0.02)],
-        joint_limits=JointLimits([robot]),
+        joint_limits=JointLimits([robot], q_dot_max=4.0),
     )
     out = []
     for k in range(int(seconds / DT)):
@@ -177,7 +176,6 @@ def _why_vfi(workspace, use_residual, eta_d=30.0, seconds=12.0):
         assert res.status == OPTIMAL, (k, res.message)
         q = q + DT * res.q_dot
         out.append((t, float(robot.state(q).t[2] - offset(t + DT)[0])))
-    robot.q_dot_max = np.full(6, 1.5)
     return np.array(out)
 
 

@@ -221,47 +221,6 @@ def segment_to_segment(
     return SegmentDistance(float(e @ e), J1, J2, s, u, c1, c2)
 
 
-# -- shared pair geometry (computed once per step, used by several rows and terms) --------
-_pair_cache: tuple[object, object, object] = (None, None, None)
-_plane_cache: tuple[object, object, object] = (None, None, None)
-
-
-def shaft_line_to_tooltip(s1: RobotState, s2: RobotState) -> tuple[float, Array, Array]:
-    """Squared distance from R1's shaft line to R2's tooltip, with the q1 and q2 blocks.
-
-    Used by the LVF cylinder row and the TGC term of the same step: the result is cached
-    on the identity of the two (immutable) states.
-    """
-    global _pair_cache
-    c = _pair_cache
-    if c[0] is s1 and c[1] is s2:
-        return c[2]  # type: ignore[return-value]
-    D, J1, _ = line_to_point(s1.l, s1.m, s1.J_l, s1.J_m, s2.t)
-    _, J2, _ = point_to_line(s2.t, s2.J_t, s1.l, s1.m)
-    out = (D, J1, J2)
-    _pair_cache = (s1, s2, out)
-    return out
-
-
-def tooltip_offset_along_shaft(s1: RobotState, s2: RobotState) -> tuple[float, Array, Array]:
-    """s = <t2 - t1, l1>, R2's tooltip offset along R1's shaft from R1's tooltip (m).
-
-    Plane-to-point distance ([VFI] Eq. 55-56) for the plane of normal l1 through t1 (q1
-    block) and point-to-plane ([VFI] Eq. 59) for t2 (q2 block); cached like the above.
-    """
-    global _plane_cache
-    c = _plane_cache
-    if c[0] is s1 and c[1] is s2:
-        return c[2]  # type: ignore[return-value]
-    n = s1.l
-    dt = s2.t - s1.t
-    J1 = dt @ s1.J_l - n @ s1.J_t  # = t2^T J_n - J_d with d = <t1, n>
-    J2 = n @ s2.J_t
-    out = (float(dt @ n), J1, J2)
-    _plane_cache = (s1, s2, out)
-    return out
-
-
 # -- coefficient forms ----------------------------------------------------------------------
 # Every distance Jacobian above is a linear combination of one arm's J_t, J_l and J_m:
 # J = c . [J_t; J_l; J_m] for a 9-vector c of plain floats. The controller stacks all rows'
@@ -293,9 +252,7 @@ def point_to_line_coeffs(t: Vec3, l: Vec3, m: Vec3) -> tuple[float, Coeffs]:
     )
 
 
-def shaft_to_shaft_coeffs(
-    s1: RobotState, length1_m: float, s2: RobotState, length2_m: float
-) -> tuple[float, Coeffs, Coeffs, float, float]:
+def shaft_to_shaft_coeffs(s1: RobotState, s2: RobotState) -> tuple[float, Coeffs, Coeffs, float, float]:
     """``segment_to_segment`` of the two shafts [t - L l, t] as (D, c1, c2, s, u).
 
     The closest point of shaft i is t_i - (1 - s) L_i l_i, so its Jacobian is
@@ -305,8 +262,8 @@ def shaft_to_shaft_coeffs(
     s, u = closest_parameters(g1[9:12], g1[0:3], g2[9:12], g2[0:3])
     t1x, t1y, t1z, l1x, l1y, l1z = g1[0:6]
     t2x, t2y, t2z, l2x, l2y, l2z = g2[0:6]
-    k1 = (1.0 - s) * length1_m
-    k2 = (1.0 - u) * length2_m
+    k1 = (1.0 - s) * s1.length_m
+    k2 = (1.0 - u) * s2.length_m
     ex = (t1x - k1 * l1x) - (t2x - k2 * l2x)
     ey = (t1y - k1 * l1y) - (t2y - k2 * l2y)
     ez = (t1z - k1 * l1z) - (t2z - k2 * l2z)
@@ -321,7 +278,10 @@ _plane_coeff_cache: tuple[object, object, object] = (None, None, None)
 
 
 def shaft_line_to_tooltip_coeffs(s1: RobotState, s2: RobotState) -> tuple[float, Coeffs, Coeffs]:
-    """``shaft_line_to_tooltip`` as (D, c1, c2), cached per pair of states."""
+    """Squared distance from R1's shaft line to R2's tooltip as (D, c1, c2): the q1 block
+    is ``line_to_point``, the q2 block ``point_to_line``. The LVF cylinder row and the TGC
+    term of one step share it: the result is cached on the identity of the two (immutable)
+    states."""
     global _pair_coeff_cache
     c = _pair_coeff_cache
     if c[0] is s1 and c[1] is s2:
@@ -336,7 +296,10 @@ def shaft_line_to_tooltip_coeffs(s1: RobotState, s2: RobotState) -> tuple[float,
 
 
 def tooltip_offset_along_shaft_coeffs(s1: RobotState, s2: RobotState) -> tuple[float, Coeffs, Coeffs]:
-    """``tooltip_offset_along_shaft`` as (s, c1, c2): J1 = (t2 - t1)^T J_l1 - l1^T J_t1."""
+    """s = <t2 - t1, l1>, R2's tooltip offset along R1's shaft from R1's tooltip (m), as
+    (s, c1, c2): plane-to-point ([VFI] Eqs. 55-56) for the plane of normal l1 through t1
+    (J1 = (t2 - t1)^T J_l1 - l1^T J_t1) and point-to-plane ([VFI] Eq. 59) for t2
+    (J2 = l1^T J_t2); cached like the above (both LVF planes use it)."""
     global _plane_coeff_cache
     c = _plane_coeff_cache
     if c[0] is s1 and c[1] is s2:

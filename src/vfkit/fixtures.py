@@ -252,8 +252,6 @@ def make_controller(preset: Preset, workspace: Any) -> Any:
     from vfkit.objectives import Damping, GuidanceCylinder, PoseTracking
 
     robots = workspace.robots
-    for r in robots:
-        r.q_dot_max = np.full(r.n, preset.q_dot_max)
     margin = preset.margin_m
     cons: list[Any] = []
     if preset.entry_spheres:
@@ -271,14 +269,7 @@ def make_controller(preset: Preset, workspace: Any) -> Any:
                 )
             )
     if preset.shaft_shaft or preset.lvf:
-        cons.append(
-            ShaftShaft(
-                r_min_m=preset.r_min_m,
-                eta=preset.eta_d,
-                lengths_m=(robots[0].instrument.length_m, robots[1].instrument.length_m),
-                margin_m=margin,
-            )
-        )
+        cons.append(ShaftShaft(r_min_m=preset.r_min_m, eta=preset.eta_d, margin_m=margin))
     if preset.lvf:
         cons.append(LVFCylinder(r_max_m=preset.r_max_m, eta=preset.eta_d, margin_m=margin))
         cons.append(LVFPlane(side="min", offset_m=preset.d_pi_min_m, eta=preset.eta_d, margin_m=margin))
@@ -301,5 +292,5 @@ def make_controller(preset: Preset, workspace: Any) -> Any:
         robots=robots,
         constraints=cons,
         objectives=objs,
-        joint_limits=JointLimits(robots, eta=preset.joint_limit_gain),
+        joint_limits=JointLimits(robots, eta=preset.joint_limit_gain, q_dot_max=preset.q_dot_max),
     )

@@ -38,7 +38,7 @@ def solve_tip_direction(
         dq = J.T @ np.linalg.solve(JJt, e)
         # null-space pull toward mid-range keeps the arm away from its limits
         N = np.eye(robot.n) - np.linalg.pinv(J) @ J
-        dq += 0.05 * N @ (mid - q) * 0.1
+        dq += 0.005 * N @ (mid - q)
         step = np.linalg.norm(dq)
         if step > 0.2:
             dq *= 0.2 / step

@@ -45,11 +45,6 @@ def qmul(a: Array, b: Array) -> Array:
     )
 
 
-def skew(v: Array) -> Array:
-    """[v]x so that skew(v) @ u = v x u."""
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
 def rotation_matrix(r: Array) -> Array:
     """Rotation matrix of the unit quaternion r."""
     w, x, y, z = r

@@ -99,7 +99,7 @@ def build_workspace(
     entries = (thorax.wall_point(site, -l1), thorax.wall_point(tip2, -l2))
     robots = []
     qs = []
-    for i, (l, tip, name) in enumerate(((l1, site, "R1"), (l2, tip2, "R2"))):
+    for l, tip, name in ((l1, site, "R1"), (l2, tip2, "R2")):
         # base on the floor beside the patient, rotated to face the entry point
         flange = tip - instrument.length_m * l
         horiz = _unit([flange[0] - tip[0], flange[1] - tip[1], 0.0])
@@ -110,7 +110,6 @@ def build_workspace(
         q_seed = np.array([0.0, 0.3, 1.2, 0.0, 0.8, 0.0])
         qs.append(solve_tip_direction(robot, tip=tip, direction=l, q0=q_seed))
         robots.append(robot)
-        _ = i
     return Workspace(
         robots=(robots[0], robots[1]),
         entry_points=(entries[0], entries[1]),

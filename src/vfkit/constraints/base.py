@@ -172,7 +172,7 @@ class VFIConstraint(RowConstraint):
 
     def violation(self, states: Sequence[RobotState], t: float) -> float:
         """How far the true boundary (no margin) is crossed, in metres (0 when allowed)."""
-        D, _, _ = self.distance(states, t)
+        D, _, _ = self.coefficients(states, t)
         b, _ = self.boundary(t)
         dist = float(np.sqrt(max(D, 0.0))) if self.squared else D
         return max(0.0, b - dist) if self.zone is Zone.RESTRICTED else max(0.0, dist - b)

@@ -17,13 +17,21 @@ from vfkit.robots import Robot
 
 
 class JointLimits:
-    def __init__(self, robots: Sequence[Robot], *, eta: float = 10.0) -> None:
+    def __init__(
+        self, robots: Sequence[Robot], *, eta: float = 10.0, q_dot_max: float | None = None
+    ) -> None:
+        """``q_dot_max`` (rad/s, every joint) overrides the robots' own velocity limits."""
         if not (np.isfinite(eta) and eta > 0):
             raise ConfigError("joint_limits.eta", eta, "a finite gain > 0 (1/s)")
+        if q_dot_max is not None and not (np.isfinite(q_dot_max) and q_dot_max > 0):
+            raise ConfigError("joint_limits.q_dot_max", q_dot_max, "a finite speed > 0 rad/s")
         self.eta = float(eta)
         self.q_min = np.concatenate([r.q_min for r in robots])
         self.q_max = np.concatenate([r.q_max for r in robots])
-        self.q_dot_max = np.concatenate([r.q_dot_max for r in robots])
+        if q_dot_max is None:
+            self.q_dot_max = np.concatenate([r.q_dot_max for r in robots])
+        else:
+            self.q_dot_max = np.full(self.q_min.shape, float(q_dot_max))
         self.labels = tuple(
             f"joint.{r.name}.q{j + 1}" for r in robots for j in range(r.n)
         )

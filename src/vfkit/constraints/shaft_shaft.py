@@ -15,19 +15,11 @@ from vfkit.robots import RobotState
 
 
 class ShaftShaft(VFIConstraint):
-    def __init__(
-        self,
-        *,
-        r_min_m: float,
-        eta: float,
-        lengths_m: tuple[float, float],
-        margin_m: float = 0.0,
-    ) -> None:
+    def __init__(self, *, r_min_m: float, eta: float, margin_m: float = 0.0) -> None:
         super().__init__(
             name="shaft_shaft", zone=Zone.RESTRICTED, eta=eta, bound_m=r_min_m, margin_m=margin_m
         )
-        self.lengths_m = (float(lengths_m[0]), float(lengths_m[1]))
 
     def coefficients(self, states: Sequence[RobotState], t: float) -> tuple[float, CoeffBlocks, float]:
-        D, c1, c2, _, _ = shaft_to_shaft_coeffs(states[0], self.lengths_m[0], states[1], self.lengths_m[1])
+        D, c1, c2, _, _ = shaft_to_shaft_coeffs(states[0], states[1])
         return D, ((0, c1), (1, c2)), 0.0

@@ -53,7 +53,6 @@ def run_plane(
     """Distance (m, signed) of the tooltip to the moving plane over time, and the status counts."""
     ws = build_workspace()
     robot = ws.robots[0]
-    robot.q_dot_max = np.full(robot.n, preset.q_dot_max)
     q = ws.q0[:6].copy()
     s0 = robot.state(q)
     d0 = float(s0.t[2]) - preset.start_distance_mm * 1e-3
@@ -69,7 +68,7 @@ def run_plane(
             PoseTracking(arm=0, weight=1.0, alpha=preset.alpha, eta=preset.eta),
             Damping(arms=[0], weight=1.0, lam=preset.damping),
         ],
-        joint_limits=JointLimits([robot]),
+        joint_limits=JointLimits([robot], q_dot_max=preset.q_dot_max),
     )
     T = preset.duration_s if duration_s is None else duration_s
     n = int(round(T / dt))

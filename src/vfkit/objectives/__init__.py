@@ -6,7 +6,6 @@ from vfkit.objectives.base import (
     ObjectiveTerm,
     Pose,
     PoseTracking,
-    switching_rotation_error,
 )
 from vfkit.objectives.guidance import GuidanceCylinder
 
@@ -17,5 +16,4 @@ __all__ = [
     "ObjectiveTerm",
     "Pose",
     "PoseTracking",
-    "switching_rotation_error",
 ]

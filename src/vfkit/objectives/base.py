@@ -6,7 +6,7 @@ w A^T b to f (the common factor 2 is dropped from both).
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
+from abc import ABC
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -44,20 +44,30 @@ class ObjectiveTerm(ABC):
         """Write this step's coefficient rows C (already scaled by sqrt(weight)) and b."""
         raise NotImplementedError
 
-    @abstractmethod
     def add(
         self, H: Array, f: Array, states: Sequence[RobotState], targets: Sequence[Pose], t: float
     ) -> None:
-        """Add this term (already weighted) into H and f in place."""
+        """Add this term (already weighted) into H and f in place.
+
+        For row terms this is derived from ``init_coefficients``/``fill_rows`` (one
+        implementation of each term); other terms override it."""
+        if self.n_rows <= 0:
+            raise NotImplementedError(f"{type(self).__name__} defines neither add nor fill_rows")
+        na = len(states)
+        C = np.zeros((self.n_rows, 13 * na))
+        b = np.zeros(self.n_rows)
+        self.init_coefficients(C)
+        self.fill_rows(C, b, states, targets, t)
+        Kbd = np.zeros((13 * na, 6 * na))
+        for i, s in enumerate(states):
+            Kbd[13 * i : 13 * i + 13, 6 * i : 6 * i + 6] = s.K
+        A = C @ Kbd
+        H += A.T @ A
+        f += A.T @ b
 
 
 def _floats(v: Array | Sequence[float]) -> list[float]:
     return v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]
-
-
-def switching_rotation_error(r: Array, r_d: Array) -> Array:
-    """r - r_d or r + r_d, whichever is smaller (r and -r_d are the same rotation)."""
-    return r - r_d if float(r @ r_d) >= 0.0 else r + r_d
 
 
 class PoseTracking(ObjectiveTerm):
@@ -71,11 +81,9 @@ class PoseTracking(ObjectiveTerm):
         self.weight = float(weight)
         self.alpha = float(alpha)
         self.eta = float(eta)
-        self.cols = slice(6 * arm, 6 * arm + 6)
         wt = self.weight * self.alpha
         wr = self.weight * (1.0 - self.alpha)
-        self._w = np.array([wt, wt, wt, wr, wr, wr, wr])[:, None]
-        self._sw = np.sqrt(self._w)
+        self._sw = np.sqrt([wt, wt, wt, wr, wr, wr, wr])
         self._k_t = float(np.sqrt(wt) * self.eta)
         self._k_r = float(np.sqrt(wr) * self.eta)
 
@@ -83,7 +91,7 @@ class PoseTracking(ObjectiveTerm):
 
     def init_coefficients(self, C: Array) -> None:
         base = 13 * self.arm
-        sw = self._sw[:, 0]
+        sw = self._sw
         for i in range(3):
             C[i, base + i] = sw[i]  # sqrt(w_t) J_t
         for j in range(4):
@@ -97,24 +105,14 @@ class PoseTracking(ObjectiveTerm):
         dx, dy, dz = _floats(target.t)
         r0, r1, r2, r3 = states[self.arm].pose[:4].tolist()
         d0, d1, d2, d3 = _floats(target.r)
-        if r0 * d0 + r1 * d1 + r2 * d2 + r3 * d3 < 0.0:  # switching error: r + r_d
+        # switching rotation error: r - r_d, or r + r_d when -r_d is the closer of the two
+        if r0 * d0 + r1 * d1 + r2 * d2 + r3 * d3 < 0.0:
             d0, d1, d2, d3 = -d0, -d1, -d2, -d3
         kt, kr = self._k_t, self._k_r
         b[:] = (
             kt * (g[0] - dx), kt * (g[1] - dy), kt * (g[2] - dz),
             kr * (r0 - d0), kr * (r1 - d1), kr * (r2 - d2), kr * (r3 - d3),
         )
-
-    def add(
-        self, H: Array, f: Array, states: Sequence[RobotState], targets: Sequence[Pose], t: float
-    ) -> None:
-        s = states[self.arm]
-        target = targets[self.arm]
-        A = np.concatenate((s.J_t, s.J_r))  # 7 x n
-        b = np.concatenate((s.t - target.t, switching_rotation_error(s.r, target.r)))
-        WA = A * self._w
-        H[self.cols, self.cols] += A.T @ WA
-        f[self.cols] += (self.eta * b) @ WA
 
 
 class Damping(ObjectiveTerm):

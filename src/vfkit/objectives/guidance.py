@@ -10,9 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-import numpy as np
-
-from vfkit.distances import shaft_line_to_tooltip, shaft_line_to_tooltip_coeffs
+from vfkit.distances import shaft_line_to_tooltip_coeffs
 from vfkit.objectives.base import ObjectiveTerm, Pose
 from vfkit.quat import Array
 from vfkit.robots import RobotState
@@ -24,11 +22,6 @@ class GuidanceCylinder(ObjectiveTerm):
         self.r_guide_m = float(r_guide_m)
         self.eta_guide = float(eta_guide)
 
-    def error(self, states: Sequence[RobotState]) -> float:
-        """D_{l_z1,t2} - r_guide^2 (m^2)."""
-        D, _, _ = shaft_line_to_tooltip(states[0], states[1])
-        return D - self.r_guide_m**2
-
     n_rows = 2
 
     def fill_rows(
@@ -39,16 +32,3 @@ class GuidanceCylinder(ObjectiveTerm):
         C[0, 0:9] = [sw * x for x in c1]
         C[1, 13:22] = [sw * x for x in c2]
         b[:] = sw * self.eta_guide * (D - self.r_guide_m**2)
-
-    def add(
-        self, H: Array, f: Array, states: Sequence[RobotState], targets: Sequence[Pose], t: float
-    ) -> None:
-        D, J1, J2 = shaft_line_to_tooltip(states[0], states[1])
-        b = self.eta_guide * (D - self.r_guide_m**2)
-        w = self.weight
-        # G_1 and G_2 act on separate blocks: H += w [J1 0; 0 J2]^T [J1 0; 0 J2]
-        Jd = np.zeros((2, 12))
-        Jd[0, :6] = J1
-        Jd[1, 6:] = J2
-        H += w * (Jd.T @ Jd)
-        f += (w * b) * (Jd[0] + Jd[1])
