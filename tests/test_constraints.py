@@ -88,20 +88,22 @@ def test_coefficients_match_direct_functions(workspace):
         np.testing.assert_allclose(np.asarray(c2) @ s2.K[:9], J2, atol=1e-13)
 
 
-def test_fast_rows_equal_generic_fill(workspace):
-    """The controller's batched rows equal each constraint's own fill()."""
+@pytest.mark.parametrize("backend", ["compiled", "reference"])
+def test_controller_rows_equal_each_constraints_own_rows(workspace, backend):
+    """The controller's assembled rows equal each constraint's own fill_rows (both paths)."""
     cons = all_constraints(workspace)
-    ctrl = Controller(robots=workspace.robots, constraints=cons, objectives=[Damping(arms=[0, 1], weight=1, lam=0.1)])
+    ctrl = Controller(
+        robots=workspace.robots, constraints=cons, objectives=[Damping(arms=[0, 1], weight=1, lam=0.1)],
+        backend=backend,
+    )
     rng = np.random.default_rng(8)
     for _ in range(10):
         q = _random_pair(workspace, rng)
-        st = ctrl.states(q)
+        st = _states(workspace, q)
         qp = ctrl.build(st, 0.7, [])
         for k, c in enumerate(cons):
-            W = np.zeros((1, 12))
-            w = np.zeros(1)
-            c.fill(st, 0.7, W, w)
-            np.testing.assert_allclose(qp.W[k], W[0], atol=1e-15)
+            W, w = c.rows(st, 0.7)
+            np.testing.assert_allclose(qp.W[k], W[0], rtol=1e-12, atol=1e-15)
             assert qp.w[k] == pytest.approx(w[0], rel=1e-12, abs=1e-18)
 
 
@@ -111,9 +113,7 @@ def test_zone_signs(workspace):
     st = _states(workspace, q)
     for c in all_constraints(workspace):
         D, blocks, zeta = c.distance(st, 0.0)
-        W = np.zeros((1, 12))
-        w = np.zeros(1)
-        c.fill(st, 0.0, W, w)
+        W, w = c.rows(st, 0.0)
         arm, J = blocks[0]
         sign = 1.0 if c.zone is Zone.SAFE else -1.0
         np.testing.assert_allclose(W[0, 6 * arm : 6 * arm + 6], sign * J, atol=1e-15)
@@ -131,11 +131,9 @@ def test_entry_point_speed_rows_fd(workspace):
     for _ in range(N):
         q = _random_pair(workspace, rng)
         st = _states(workspace, q)
-        W = np.zeros((4, 12))
-        w = np.zeros(4)
-        con.fill(st, 0.0, W, w)
+        W, w = con.rows(st, 0.0)
         assert np.all(w == 0.1)
-        rows = con.rows(st, 0.0)
+        directions = con.directions(st[1])
 
         def e_of(x):
             s = workspace.robots[1].state(x[6:])
@@ -146,8 +144,8 @@ def test_entry_point_speed_rows_fd(workspace):
             dq = np.zeros(12)
             dq[6 + j] = H
             J_e[:, j] = (e_of(q + dq) - e_of(q - dq)) / (2 * H)
-        for k, (cblocks, _) in enumerate(rows):
-            c = np.asarray(cblocks[0][1])
-            u = -c[6:9]  # the coefficient on J_m is -u
+        for k in range(4):
+            u = np.asarray(directions[k // 2])
+            sign = (1.0, -1.0)[k % 2]
             assert abs(u @ st[1].l) < 1e-12 and abs(np.linalg.norm(u) - 1) < 1e-12
-            np.testing.assert_allclose(W[k, 6:], con.signs[k] * (u @ J_e), atol=1e-6)
+            np.testing.assert_allclose(W[k, 6:], sign * (u @ J_e), atol=1e-6)

@@ -1,5 +1,10 @@
 """The control QP over both arms: assembly (``build``) and solution (``step``) with daqp.
 
+Two backends compute the same QP: ``"compiled"`` (the default) runs ``vfkit.kernel``, one
+numba call per step for kinematics, rows and objective; ``"reference"`` builds it from the
+dqrobotics-backed ``Robot.state`` and each constraint's ``fill_rows``, and is the oracle
+the compiled path is tested against (docs/controller.md).
+
 min_{q_dot} 1/2 q_dot^T H q_dot + f^T q_dot  s.t.  W q_dot <= w,  lb <= q_dot <= ub.
 
 Rows are normalised to unit norm before solving (zero rows guarded) and daqp runs with
@@ -18,12 +23,14 @@ from typing import NamedTuple
 import daqp
 import numpy as np
 
-from vfkit.constraints.base import CoefficientRows, RowConstraint, VFIConstraint
+from vfkit import kernel as kn
+from vfkit.constraints.base import RowConstraint
 from vfkit.constraints.joint_limits import JointLimits
 from vfkit.errors import ConfigError, NonFiniteInputError
+from vfkit.layout import K_ROWS, arm_block
 from vfkit.objectives.base import ObjectiveTerm, Pose
 from vfkit.quat import Array
-from vfkit.robots import Robot, RobotState
+from vfkit.robots import Geom, Robot, RobotState, dq_from_pose
 
 #: ControlResult.status values
 OPTIMAL = "optimal"
@@ -43,7 +50,7 @@ _DAQP_STATUS = {
 }
 
 _ROW_NORM_FLOOR = 1e-12
-_PAD4 = (0.0, 0.0, 0.0, 0.0)
+BACKENDS = ("compiled", "reference")
 
 
 @dataclass(frozen=True)
@@ -85,8 +92,95 @@ def _check_finite(name: str, value: Array | float) -> None:
         raise NonFiniteInputError(name, a.tolist())
 
 
+class KernelState:
+    """One arm's kinematics from the compiled kernel, with the fields of ``RobotState``.
+
+    Views into one step's state buffer (``vfkit.kernel`` S_* layout), made on access;
+    ``J_pose`` (not needed by the controller) is computed by dqrobotics on demand.
+    """
+
+    __slots__ = ("robot", "q", "_S", "_n")
+
+    def __init__(self, robot: Robot, q: Array, S: Array) -> None:
+        self.robot = robot
+        self.q = q
+        self._S = S
+        self._n = robot.n
+
+    @property
+    def n(self) -> int:
+        return self._n
+
+    @property
+    def pose(self) -> Array:
+        return self._S[kn.S_POSE : kn.S_POSE + 8]
+
+    @property
+    def r(self) -> Array:
+        return self._S[kn.S_POSE : kn.S_POSE + 4]
+
+    @property
+    def t(self) -> Array:
+        return self._S[kn.S_T : kn.S_T + 3]
+
+    @property
+    def l(self) -> Array:
+        return self._S[kn.S_L : kn.S_L + 3]
+
+    @property
+    def m(self) -> Array:
+        return self._S[kn.S_M : kn.S_M + 3]
+
+    @property
+    def shaft_start(self) -> Array:
+        return self._S[kn.S_S : kn.S_S + 3]
+
+    @property
+    def K(self) -> Array:
+        return self._S[kn.S_K : kn.S_K + K_ROWS * self._n].reshape(K_ROWS, self._n)
+
+    @property
+    def J_t(self) -> Array:
+        return self.K[0:3]
+
+    @property
+    def J_l(self) -> Array:
+        return self.K[3:6]
+
+    @property
+    def J_m(self) -> Array:
+        return self.K[6:9]
+
+    @property
+    def J_r(self) -> Array:
+        return self.K[9:13]
+
+    @property
+    def J_pose(self) -> Array:
+        return np.asarray(self.robot.kinematics.pose_jacobian(self.q))
+
+    @property
+    def J_shaft_start(self) -> Array:
+        return self.J_t - self.length_m * self.J_l
+
+    @property
+    def length_m(self) -> float:
+        return self.robot.instrument.length_m
+
+    @property
+    def geom(self) -> Geom:
+        g = self._S[kn.S_T : kn.S_K].tolist()
+        return Geom(tuple(g[0:3]), tuple(g[3:6]), tuple(g[6:9]), tuple(g[9:12]))  # type: ignore[arg-type]
+
+
 class Controller:
-    """One QP per control step over q_dot = [q_dot_1; q_dot_2]."""
+    """One QP per control step over q_dot = [q_dot_1; q_dot_2].
+
+    Every constraint writes its rows through ``RowConstraint.fill_rows`` as coefficients
+    over each arm's K = [J_t; J_l; J_m; J_r] (``vfkit.layout``); the compiled backend
+    runs the blocks that have a ``kernel_rows`` form inside ``vfkit.kernel`` and the
+    others (a user's own types) through ``fill_rows``, into the same arrays.
+    """
 
     def __init__(
         self,
@@ -98,85 +192,116 @@ class Controller:
         primal_tol: float = 1e-10,
         active_tol: float = 1e-9,
         solver_hook: object = None,
+        backend: str = "compiled",
     ) -> None:
         if not robots:
             raise ConfigError("robots", robots, "one or two Robot objects")
+        if backend not in BACKENDS:
+            raise ConfigError("backend", backend, f"one of {BACKENDS}")
+        self.backend = backend
         self.robots = tuple(robots)
         self.n = sum(r.n for r in self.robots)
+        na = len(self.robots)
         self.constraints = tuple(constraints)
         self.objectives = tuple(objectives)
         self.joint_limits = joint_limits if joint_limits is not None else JointLimits(self.robots)
         labels: list[str] = []
         self._slices: list[slice] = []
+        correct: list[bool] = []
         for c in self.constraints:
             k = len(c.labels)
             self._slices.append(slice(len(labels), len(labels) + k))
             labels.extend(c.labels)
+            corr = tuple(c.corrections)
+            if len(corr) != k:
+                raise ConfigError(f"{c.name}.corrections", corr, f"{k} flags (one per row)")
+            correct.extend(corr)
         if len(set(labels)) != len(labels):
             raise ConfigError("constraints", labels, "distinct row labels")
         self.labels = tuple(labels)
         self.m = len(labels)
-        # Rows of W and of the least-squares objective A are linear in each arm's stacked
-        # K = [J_t; J_l; J_m; J_r] (13 x 6): the terms write plain-float coefficients C and
-        # one product C blockdiag(K_1, K_2) per step replaces a few small products per row.
-        na = len(self.robots)
-        self._Kbd = np.zeros((13 * na, self.n))
-        self._kb_rows = [slice(13 * i, 13 * i + 13) for i in range(na)]
+        self._correct = np.array(correct, dtype=float)
         cols = []
         j = 0
         for r in self.robots:
             cols.append(slice(j, j + r.n))
             j += r.n
-        self._kb_cols = cols
-        self._fast: list[tuple[VFIConstraint, int]] = []
-        self._multi: list[tuple[CoefficientRows, slice]] = []
-        self._generic: list[tuple[RowConstraint, slice]] = []
-        sgn = np.ones(self.m)
-        for c, sl in zip(self.constraints, self._slices):
-            if isinstance(c, VFIConstraint):
-                self._fast.append((c, sl.start))
-                sgn[sl.start] = c.sign
-            elif isinstance(c, CoefficientRows):
-                self._multi.append((c, sl))
-                sgn[sl] = c.signs
-            else:
-                self._generic.append((c, sl))
-        self._sgn = sgn[:, None]
-        self._CW = np.zeros((self.m, 13 * na))
-        self._v = np.zeros(self.m)
-        self._rate = np.zeros(self.m)
-        mask = np.zeros(self.m)
-        for c, k in self._fast:
-            mask[k] = 1.0 if c.discrete_correction else 0.0
-        self._correct = mask
-        self._prev: tuple[float, Array, Array] | None = None  # (t, v, dv/dt predicted)
-        # coefficient rows are assembled as tuples (one array built per step); generic rows
-        # stay zero here and are written after the product
-        zero_row = (0.0,) * (13 * na)
-        self._rows: list[tuple[float, ...]] = [zero_row] * self.m
-        self._pads = [((0.0,) * (13 * i), (0.0,) * (13 * (na - i) - 9)) for i in range(na)]
-        # terms whose (H, f) never change (damping) are summed once here
+        self._cols = cols
+        # objective: constant terms (damping) are summed once, H and f
         self._H_const = np.zeros((self.n, self.n))
-        f_const = np.zeros(self.n)
-        self._varying = []
-        self._row_terms: list[tuple[ObjectiveTerm, slice]] = []
-        k = 0
+        self._f_const = np.zeros(self.n)
+        kernel_terms: list[kn.KernelTerm] = []
+        py_row_terms: list[ObjectiveTerm] = []
+        self._py_add_terms: list[ObjectiveTerm] = []
         for term in self.objectives:
-            if getattr(term, "constant", False):
-                term.add(self._H_const, f_const, (), (), 0.0)
+            if term.constant:
+                term.add(self._H_const, self._f_const, (), (), 0.0)
+                continue
+            kt = term.kernel_term() if backend == "compiled" else None
+            if kt is not None:
+                kernel_terms.append(kt)
             elif term.n_rows > 0:
-                self._row_terms.append((term, slice(k, k + term.n_rows)))
-                k += term.n_rows
+                py_row_terms.append(term)
             else:
-                self._varying.append(term)
-        self._CA = np.zeros((k, 13 * na))
-        for term, sl in self._row_terms:
+                self._py_add_terms.append(term)
+        # least-squares rows computed in Python (all of them on the reference path)
+        self._py_row_terms: list[tuple[ObjectiveTerm, slice]] = []
+        k = 0
+        for term in py_row_terms:
+            self._py_row_terms.append((term, slice(k, k + term.n_rows)))
+            k += term.n_rows
+        self._CA = np.zeros((k, K_ROWS * na))
+        for term, sl in self._py_row_terms:
             term.init_coefficients(self._CA[sl])
+        self._CA0 = self._CA.copy()
         self._b_obj = np.zeros(k)
-        self.primal_tol = float(primal_tol)
-        self.active_tol = float(active_tol)
+        # constraint rows: kernel blocks and Python blocks
+        krows: list[kn.KernelRow] = []
+        kout: list[int] = []
+        self._py_blocks: list[tuple[RowConstraint, slice]] = []
+        for c, sl in zip(self.constraints, self._slices):
+            kr = c.kernel_rows() if backend == "compiled" else None
+            if kr is not None:
+                if len(kr) != sl.stop - sl.start:
+                    raise ConfigError(f"{c.name}.kernel_rows", len(kr), f"{sl.stop - sl.start} rows")
+                krows.extend(kr)
+                kout.extend(range(sl.start, sl.stop))
+            else:
+                self._py_blocks.append((c, sl))
+        self._CW = np.zeros((self.m, K_ROWS * na))
         self._W = np.zeros((self.m, self.n))
         self._w = np.zeros(self.m)
+        self._v = np.zeros(self.m)
+        self._rate = np.zeros(self.m)
+        self._Kbd = np.zeros((K_ROWS * na, self.n))
+        # compiled tables
+        self._nj = np.array([r.n for r in self.robots], dtype=np.int64)
+        self._col0 = np.array([c.start for c in cols], dtype=np.int64)
+        njmax = int(self._nj.max())
+        dh = np.zeros((na, 5, njmax))
+        for i, r in enumerate(self.robots):
+            dh[i, :, : r.n] = np.asarray(r.dh, dtype=float)[:5]
+        self._dh = dh
+        self._base = np.array(
+            [dq_from_pose(r.base_position, r.base_rotation).vec8() for r in self.robots], dtype=float
+        )
+        self._L = np.array([r.instrument.length_m for r in self.robots], dtype=float)
+        self._ns = kn.state_size(njmax)
+        self._work = np.zeros((njmax + 2, 8))
+        self._rip, self._rfp = kn.pack_rows(krows, kout)
+        self._tip, self._tfp = kn.pack_terms(kernel_terms)
+        nk = sum(kn.TERM_ROWS[t.op] for t in kernel_terms)
+        self._A_k = np.zeros((nk, self.n))
+        self._b_k = np.zeros(nk)
+        self._targets = np.zeros((na, 7))
+        self._H = np.zeros((self.n, self.n))
+        self._f = np.zeros(self.n)
+        self._prev = np.zeros(2)  # (valid, t) of the previous optimal step
+        self._prev_v = np.zeros(self.m)
+        self._prev_rate = np.zeros(self.m)
+        self.primal_tol = float(primal_tol)
+        self.active_tol = float(active_tol)
+        self._A = np.zeros((self.m, self.n))
         self._blower = np.full(self.n + self.m, -1e30)
         self._bupper = np.zeros(self.n + self.m)
         self._sense = np.zeros(self.n + self.m, dtype=np.int32)
@@ -187,70 +312,89 @@ class Controller:
         #: test hook: a callable(step_index) -> bool that makes the solver "fail" on that step
         self.solver_hook = solver_hook
         self._step_index = 0
+        self._model: daqp.Model | None = None
 
     # -- assembly ---------------------------------------------------------------------
     def states(self, q: Array) -> tuple[RobotState, ...]:
-        """Each arm's RobotState at q (all 12 joints); q must be finite."""
+        """Each arm's RobotState at q (all joints); q must be finite."""
         q = np.asarray(q, dtype=float)
         if q.shape != (self.n,):
             raise ConfigError("q", q.shape, f"an array of shape ({self.n},)")
-        out = []
-        i = 0
-        for r in self.robots:
-            out.append(r.state_unchecked(q[i : i + r.n]))
-            i += r.n
-        return tuple(out)
+        if self.backend == "compiled":
+            S = np.empty((len(self.robots), self._ns))
+            kn.all_kinematics(self._dh, self._nj, self._base, self._L, self._col0, q, S, self._work)
+            return self._kernel_states(q, S)
+        return tuple(r.state_unchecked(q[c]) for r, c in zip(self.robots, self._cols))
+
+    def _kernel_states(self, q: Array, S: Array) -> tuple[RobotState, ...]:
+        return tuple(
+            KernelState(r, q[c], S[i]) for i, (r, c) in enumerate(zip(self.robots, self._cols))
+        )  # type: ignore[return-value]
+
+    def _python_rows(self, states: Sequence[RobotState], t: float, targets: Sequence[Pose]) -> None:
+        """The rows and terms computed in Python (all of them on the reference path)."""
+        Kbd = self._Kbd
+        for i, (s, c) in enumerate(zip(states, self._cols)):
+            Kbd[arm_block(i), c] = s.K
+        if self._py_blocks:
+            C = self._CW
+            C[:] = 0.0
+            W, w, v, rate = self._W, self._w, self._v, self._rate
+            for con, sl in self._py_blocks:
+                con.fill_rows(states, t, C[sl], w[sl], v[sl], rate[sl])
+                W[sl] = C[sl] @ Kbd
+        if self._py_row_terms:
+            C, b = self._CA, self._b_obj
+            C[:] = self._CA0
+            for term, sl in self._py_row_terms:
+                term.fill_rows(C[sl], b[sl], states, targets, t)
+            A = C @ Kbd
+            self._H += A.T @ A
+            self._f += A.T @ b
+        for term in self._py_add_terms:
+            term.add(self._H, self._f, states, targets, t)
 
     def _fill(
-        self, states: Sequence[RobotState], t: float, targets: Sequence[Pose]
-    ) -> tuple[Array, Array]:
-        Kbd = self._Kbd
-        for s, krows, kcols in zip(states, self._kb_rows, self._kb_cols):
-            Kbd[krows, kcols] = s.K
-        C, b = self._CA, self._b_obj
-        for term, sl in self._row_terms:
-            term.fill_rows(C[sl], b[sl], states, targets, t)
-        A = C @ Kbd
-        H = A.T @ A + self._H_const
-        f = A.T @ b
-        for term in self._varying:
-            term.add(H, f, states, targets, t)
-        w = self._w
-        rows = self._rows
-        pad = self._pads
-        v, rate = self._v, self._rate
-        for vfi, k in self._fast:
-            cblocks, w[k], v[k], rate[k] = vfi.row(states, t)
-            if len(cblocks) == 1:
-                arm, coeffs = cblocks[0]
-                rows[k] = pad[arm][0] + coeffs + pad[arm][1]
-            elif len(cblocks) == 2 and cblocks[0][0] == 0 and cblocks[1][0] == 1:
-                rows[k] = cblocks[0][1] + _PAD4 + cblocks[1][1] + _PAD4
-            else:
-                full = [0.0] * (13 * len(self.robots))
-                for arm, coeffs in cblocks:
-                    full[13 * arm : 13 * arm + 9] = coeffs
-                rows[k] = tuple(full)
-        for mc, sl in self._multi:
-            k = sl.start
-            for cblocks, w[k] in mc.rows(states, t):
-                arm, coeffs = cblocks[0]
-                rows[k] = pad[arm][0] + coeffs + pad[arm][1]
-                k += 1
-        CW = np.array(rows) if rows else self._CW
-        W = (CW @ Kbd) * self._sgn
-        for other, sl in self._generic:
-            other.fill(states, t, W[sl], w[sl])
-        self._W = W
-        return H, f
+        self, q: Array, t: float, targets: Sequence[Pose]
+    ) -> tuple[RobotState, ...]:
+        """Compute this step's states, W, w, v, rate, H and f into the work arrays."""
+        if self.backend == "reference":
+            states = self.states(q)
+            self._H[:] = self._H_const
+            self._f[:] = self._f_const
+            self._python_rows(states, t, targets)
+            return states
+        tg = self._targets
+        for i, p in enumerate(targets):
+            tg[i, 0:3] = p.t
+            tg[i, 3:7] = p.r
+        S = np.empty((len(self.robots), self._ns))
+        rc = kn.step_kernel(
+            self._dh, self._nj, self._base, self._L, self._col0, q, float(t), tg, S, self._work,
+            self._rip, self._rfp, self._W, self._w, self._v, self._rate,
+            self._tip, self._tfp, self._A_k, self._b_k, self._H, self._f, self._H_const, self._f_const,
+        )
+        if rc != 0:
+            self.validate_inputs(q, t, targets)  # raises with the field's name
+            raise NonFiniteInputError("inputs", "?")  # pragma: no cover - kernel and check agree
+        states = self._kernel_states(q, S)
+        if self._py_blocks or self._py_row_terms or self._py_add_terms:
+            self._python_rows(states, t, targets)
+        return states
 
     def build(self, states: Sequence[RobotState], t: float, targets: Sequence[Pose]) -> QP:
-        """Assemble the continuous-time QP (copies of the work arrays), e.g. for tests and
-        inspection; ``step`` solves it with the discrete-time correction of its rows."""
+        """Assemble the continuous-time QP at the configuration of ``states`` (copies of the
+        work arrays), e.g. for tests and inspection; ``step`` solves it with the
+        discrete-time correction of its rows."""
         q = np.concatenate([s.q for s in states])
-        H, f = self._fill(states, t, targets)
+        if len(targets) != len(self.robots):
+            targets = [Pose(s.t, s.r) for s in states]
+        self._fill(q, t, targets)
         lb, ub = self.joint_limits.bounds(q)
-        return QP(H, f, self._W.copy(), self._w.copy(), lb, ub, self.labels, self.joint_limits.labels)
+        return QP(
+            self._H.copy(), self._f.copy(), self._W.copy(), self._w.copy(), lb, ub,
+            self.labels, self.joint_limits.labels,
+        )
 
     def validate_inputs(self, q: Array, t: float, targets: Sequence[Pose]) -> None:
         """Refuse NaN/inf (NonFiniteInputError) and non-unit target quaternions (ConfigError)."""
@@ -281,83 +425,106 @@ class Controller:
         each row's excess v is kept; at the next step the measured change of v minus the
         prediction is that error, and w is tightened by its positive part over the step.
         Skipped after a failed step, a reset or a time step outside (0, 0.1] s.
+        (The compiled backend does the same in ``kernel.finish_kernel``.)
         """
-        prev = self._prev
-        if prev is None or not self.m:
+        if self._prev[0] == 0.0 or not self.m:
             return w
-        t_prev, v_prev, rate_prev = prev
-        h = t - t_prev
+        h = t - self._prev[1]
         if not 0.0 < h <= 0.1:
             return w
-        err = (self._v - v_prev) - rate_prev * h
+        err = (self._v - self._prev_v) - self._prev_rate * h
         return w - np.maximum(err, 0.0) * self._correct / h
+
+    def _qp_data(self, q: Array, t: float) -> None:
+        """Bounds, corrected w and unit-norm rows into the daqp arrays."""
+        n = self.n
+        if self.backend == "compiled":
+            kn.finish_kernel(
+                q, float(t), self._W, self._w, self._v, self._correct, self._prev, self._prev_v,
+                self._prev_rate, self.joint_limits.q_min, self.joint_limits.q_max,
+                self.joint_limits.q_dot_max, self.joint_limits.eta, self._A, self._bupper, self._blower,
+            )
+            return
+        lb, ub = self.joint_limits.bounds(q)
+        W = self._W
+        w = self._discrete_correction(t, self._w)
+        # unit-norm rows; a (near-)zero row keeps its sign through the floor
+        scale = 1.0 / np.maximum(np.sqrt((W * W).sum(axis=1)), _ROW_NORM_FLOOR)
+        self._A[:] = W * scale[:, None]
+        self._bupper[:n] = ub
+        self._bupper[n:] = w * scale
+        self._blower[:n] = lb
+
+    def _solve(self) -> tuple[Array, int, Array, int]:
+        """One daqp solve with a workspace reused across steps (x, exitflag, lam, iterations)."""
+        model = self._model
+        if model is None:
+            model = daqp.Model()
+            flag, _ = model.setup(self._H, self._f, self._A, self._bupper, self._blower, self._sense)
+            if flag < 0:
+                return self._zero.copy(), int(flag), self._zero, 0
+            settings = model.settings
+            settings["primal_tol"] = self.primal_tol
+            model.settings = settings
+            self._model = model
+        else:
+            if self.m:
+                model.update(H=self._H, f=self._f, A=self._A, bupper=self._bupper, blower=self._blower)
+            else:  # daqp 0.11 cannot update an empty A
+                model.update(H=self._H, f=self._f, bupper=self._bupper, blower=self._blower)
+        x, _, exitflag, info = model.solve()
+        return x, int(exitflag), info["lam"], int(info.get("iterations", 0))
 
     # -- solve ------------------------------------------------------------------------
     def reset(self) -> None:
         """Forget the previous step (after a jump in q or time, e.g. a simulator reset)."""
-        self._prev = None
+        self._prev[0] = 0.0
 
     def step(self, q: Array, t: float, targets: Sequence[Pose]) -> ControlResult:
         """Solve one control step. Never raises for a failed QP; never returns NaN."""
         q = np.asarray(q, dtype=float)
         if q.shape != (self.n,):
             raise ConfigError("q", q.shape, f"an array of shape ({self.n},)")
-        self.validate_inputs(q, t, targets)
+        if len(targets) != len(self.robots):
+            raise ConfigError("targets", len(targets), f"one Pose per arm ({len(self.robots)})")
         t0 = time.perf_counter()
-        states = self.states(q)
+        if self.backend == "reference":
+            self.validate_inputs(q, t, targets)
+        states = self._fill(q, t, targets)
         t1 = time.perf_counter()
-        H, f = self._fill(states, t, targets)
-        lb, ub = self.joint_limits.bounds(q)
-        W, w = self._W, self._w
-        w = self._discrete_correction(t, w)
-        # unit-norm rows; a (near-)zero row keeps its sign through the floor
-        scale = 1.0 / np.maximum(np.sqrt((W * W).sum(axis=1)), _ROW_NORM_FLOOR)
-        A = W * scale[:, None]
-        bu = self._bupper
-        bu[: self.n] = ub
-        bu[self.n :] = w * scale
-        bl = self._blower
-        bl[: self.n] = lb
+        self._qp_data(q, t)
         t2 = time.perf_counter()
         self._step_index += 1
         try:
             if self.solver_hook is not None and self.solver_hook(self._step_index):  # type: ignore[operator]
                 raise RuntimeError("solver failure injected by solver_hook")
-            x, _, exitflag, info = daqp.solve(
-                H, f, A, bu, bl, self._sense, primal_tol=self.primal_tol
-            )
+            x, exitflag, lam, iterations = self._solve()
         except Exception as exc:  # noqa: BLE001 - a solver fault must not escape the loop
-            self._prev = None
+            self._prev[0] = 0.0
+            self._model = None
             t3 = time.perf_counter()
             return ControlResult(
-                self._zero.copy(), SOLVER_ERROR, (), t1 - t0, t2 - t1, t3 - t2, states,
-                message=str(exc),
+                self._zero.copy(), SOLVER_ERROR, (), t1 - t0, t2 - t1, t3 - t2, states, message=str(exc),
             )
         t3 = time.perf_counter()
-        status = _DAQP_STATUS.get(int(exitflag), f"daqp_exitflag_{int(exitflag)}")
+        status = _DAQP_STATUS.get(exitflag, f"daqp_exitflag_{exitflag}")
         if status != OPTIMAL:
-            self._prev = None
+            self._prev[0] = 0.0
             return ControlResult(
                 self._zero.copy(), status, (), t1 - t0, t2 - t1, t3 - t2, states,
-                message=f"daqp exitflag {int(exitflag)}",
+                message=f"daqp exitflag {exitflag}",
             )
         x = np.asarray(x, dtype=float)
-        if not math.isfinite(float(x.sum())):
-            self._prev = None
-            return ControlResult(
-                self._zero.copy(), SOLVER_ERROR, (), t1 - t0, t2 - t1, t3 - t2, states,
-                message="non-finite solution",
+        acc = kn.accept_kernel(
+            x, self._v_accept, self._W, self._v, self._rate, float(t), self._prev, self._prev_v,
+            self._prev_rate,
+        )
+        if acc != 0:
+            reason, msg = (
+                (SOLVER_ERROR, "non-finite solution") if acc == 1
+                else (LIMIT_VIOLATION, "solution outside the joint velocity limits")
             )
-        if (np.abs(x) > self._v_accept).any():
-            self._prev = None
-            return ControlResult(
-                self._zero.copy(), LIMIT_VIOLATION, (), t1 - t0, t2 - t1, t3 - t2, states,
-                message="solution outside the joint velocity limits",
-            )
-        self._prev = (t, self._v.copy(), W @ x + self._rate)
-        lam = info["lam"]
+            return ControlResult(self._zero.copy(), reason, (), t1 - t0, t2 - t1, t3 - t2, states, message=msg)
         labels = self._all_labels
         active = tuple([labels[i] for i in (np.abs(lam) > self.active_tol).nonzero()[0].tolist()])
-        return ControlResult(
-            x, OPTIMAL, active, t1 - t0, t2 - t1, t3 - t2, states, int(info.get("iterations", 0))
-        )
+        return ControlResult(x, OPTIMAL, active, t1 - t0, t2 - t1, t3 - t2, states, iterations)

@@ -259,9 +259,9 @@ def shaft_to_shaft_coeffs(s1: RobotState, s2: RobotState) -> tuple[float, Coeffs
     J_t - (1 - s) L_i J_l and J1 = 2 e^T (J_t1 - (1 - s) L1 J_l1), e = c1 - c2.
     """
     g1, g2 = s1.geom, s2.geom
-    s, u = closest_parameters(g1[9:12], g1[0:3], g2[9:12], g2[0:3])
-    t1x, t1y, t1z, l1x, l1y, l1z = g1[0:6]
-    t2x, t2y, t2z, l2x, l2y, l2z = g2[0:6]
+    s, u = closest_parameters(g1.s, g1.t, g2.s, g2.t)
+    (t1x, t1y, t1z), (l1x, l1y, l1z) = g1.t, g1.l
+    (t2x, t2y, t2z), (l2x, l2y, l2z) = g2.t, g2.l
     k1 = (1.0 - s) * s1.length_m
     k2 = (1.0 - u) * s2.length_m
     ex = (t1x - k1 * l1x) - (t2x - k2 * l2x)
@@ -287,7 +287,7 @@ def shaft_line_to_tooltip_coeffs(s1: RobotState, s2: RobotState) -> tuple[float,
     if c[0] is s1 and c[1] is s2:
         return c[2]  # type: ignore[return-value]
     g1, g2 = s1.geom, s2.geom
-    l1, m1, t2 = g1[3:6], g1[6:9], g2[0:3]
+    l1, m1, t2 = g1.l, g1.m, g2.t
     D, c1 = line_to_point_coeffs(l1, m1, t2)
     _, c2 = point_to_line_coeffs(t2, l1, m1)
     out = (D, c1, c2)
@@ -304,8 +304,8 @@ def tooltip_offset_along_shaft_coeffs(s1: RobotState, s2: RobotState) -> tuple[f
     c = _plane_coeff_cache
     if c[0] is s1 and c[1] is s2:
         return c[2]  # type: ignore[return-value]
-    t1x, t1y, t1z, nx, ny, nz = s1.geom[0:6]
-    t2x, t2y, t2z = s2.geom[0:3]
+    (t1x, t1y, t1z), (nx, ny, nz) = s1.geom.t, s1.geom.l
+    t2x, t2y, t2z = s2.geom.t
     dx, dy, dz = t2x - t1x, t2y - t1y, t2z - t1z
     out = (
         dx * nx + dy * ny + dz * nz,

@@ -16,6 +16,7 @@ from dqrobotics import DQ, E_, k_
 from dqrobotics.robot_modeling import DQ_Kinematics, DQ_SerialManipulatorDH
 
 from vfkit.errors import ConfigError, NonFiniteInputError
+from vfkit.layout import K_L, K_M, K_R, K_T
 from vfkit.quat import Array, haminus4
 
 PI = np.pi
@@ -55,6 +56,18 @@ class Instrument:
             raise ConfigError("instrument.diameter_m", self.diameter_m, "0 < diameter <= 0.02 m")
 
 
+Vec3f = tuple[float, float, float]
+
+
+class Geom(NamedTuple):
+    """The state's points and vectors as plain floats (fast scalar math in Python)."""
+
+    t: Vec3f  # tooltip
+    l: Vec3f  # shaft direction
+    m: Vec3f  # Plücker moment t x l
+    s: Vec3f  # shaft start t - L l
+
+
 class RobotState(NamedTuple):
     """Kinematics of one arm at one configuration (world frame, SI).
 
@@ -77,7 +90,7 @@ class RobotState(NamedTuple):
     shaft_start: Array  # 3
     K: Array  # 13 x n stacked [J_t; J_l; J_m; J_r] (J_t, J_l, J_m, J_r are views of it)
     length_m: float  # instrument length: shaft_start = t - length_m l
-    geom: tuple[float, ...]  # t, l, m, shaft_start as 12 plain floats (for scalar math)
+    geom: Geom  # t, l, m, shaft_start as plain floats (for scalar math)
 
     @property
     def n(self) -> int:
@@ -157,7 +170,7 @@ class Robot:
         ly = 2.0 * (yq * zq - w * xq)
         lz = 1.0 - 2.0 * (xq * xq + yq * yq)
         L = self.instrument.length_m
-        K = np.concatenate((Jt4[1:4], Jl8[1:4], Jl8[5:8], J[:4]))
+        K = np.concatenate((Jt4[1:4], Jl8[1:4], Jl8[5:8], J[:4]))  # layout.K_T, K_L, K_M, K_R
         mx, my, mz = ty * lz - tz * ly, tz * lx - tx * lz, tx * ly - ty * lx
         sx, sy, sz = tx - L * lx, ty - L * ly, tz - L * lz
         return RobotState(
@@ -165,17 +178,17 @@ class Robot:
             x8,
             J,
             x8[:4],
-            K[9:13],
+            K[K_R],
             np.array((tx, ty, tz)),
-            K[0:3],
+            K[K_T],
             np.array((lx, ly, lz)),
-            K[3:6],
+            K[K_L],
             np.array((mx, my, mz)),
-            K[6:9],
+            K[K_M],
             np.array((sx, sy, sz)),
             K,
             L,
-            (tx, ty, tz, lx, ly, lz, mx, my, mz, sx, sy, sz),
+            Geom((tx, ty, tz), (lx, ly, lz), (mx, my, mz), (sx, sy, sz)),
         )
 
     def angular_velocity_jacobian(self, state: RobotState) -> Array:

@@ -1,6 +1,6 @@
 """VFI constraints: one class per idea; the paper's LVF is a bundle of them."""
 
-from vfkit.constraints.base import ARM_COLUMNS, CoefficientRows, RowConstraint, VFIConstraint, Zone
+from vfkit.constraints.base import RowConstraint, VFIConstraint, Zone, stacked_K
 from vfkit.constraints.entry_sphere import EntryPointSpeed, EntrySphere
 from vfkit.constraints.joint_limits import JointLimits
 from vfkit.constraints.lvf import LVFCylinder, LVFPlane
@@ -8,8 +8,6 @@ from vfkit.constraints.plane import MovingPlaneSide, SinusoidalOffset, moving_pl
 from vfkit.constraints.shaft_shaft import ShaftShaft
 
 __all__ = [
-    "ARM_COLUMNS",
-    "CoefficientRows",
     "EntryPointSpeed",
     "EntrySphere",
     "JointLimits",
@@ -22,4 +20,5 @@ __all__ = [
     "VFIConstraint",
     "Zone",
     "moving_plane",
+    "stacked_K",
 ]

@@ -11,15 +11,14 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from enum import Enum
+from typing import Any
 
 import numpy as np
 
 from vfkit.errors import ConfigError
+from vfkit.layout import GEOM_ROWS, K_ROWS, arm_block, arm_geom_block
 from vfkit.quat import Array
 from vfkit.robots import RobotState
-
-#: arm index -> column slice of q_dot, for two 6-joint arms
-ARM_COLUMNS = (slice(0, 6), slice(6, 12))
 
 
 class Zone(Enum):
@@ -28,7 +27,13 @@ class Zone(Enum):
 
 
 class RowConstraint(ABC):
-    """A block of rows of ``W q_dot <= w``; row k always means the same thing."""
+    """A block of rows of ``W q_dot <= w``; row k always means the same thing.
+
+    The one row contract: ``fill_rows`` writes the block's rows as coefficients over each
+    arm's K = [J_t; J_l; J_m; J_r] (``vfkit.layout``) into preallocated arrays, so that
+    W = C blockdiag(K_1, K_2, ...). A block whose math the compiled kernel knows also
+    describes itself with ``kernel_rows`` (then ``fill_rows`` is its reference form).
+    """
 
     name: str
 
@@ -38,37 +43,51 @@ class RowConstraint(ABC):
         """One stable label per row."""
 
     @abstractmethod
-    def fill(self, states: Sequence[RobotState], t: float, W: Array, w: Array) -> None:
-        """Write this block's rows into W (k x n_total, zeroed by the caller) and w (k,)."""
+    def fill_rows(
+        self, states: Sequence[RobotState], t: float, C: Array, w: Array, v: Array, rate: Array
+    ) -> None:
+        """Write this block's k rows: C (k x K_ROWS * n_arms, zeroed by the caller) with
+        the row's sign included, w (k,), the signed excess v over the boundary (<= 0 is
+        allowed; 0 for rows without a boundary) and rate, what moving primitives add to
+        dv/dt (dv/dt = W q_dot + rate)."""
+
+    @property
+    def corrections(self) -> tuple[bool, ...]:
+        """Per row: feed the measured one-step linearisation error forward (Controller)."""
+        return (False,) * len(self.labels)
+
+    def kernel_rows(self) -> list[Any] | None:
+        """This block as ``vfkit.kernel.KernelRow`` s, or None (the Python fallback)."""
+        return None
+
+    def rows(self, states: Sequence[RobotState], t: float) -> tuple[Array, Array]:
+        """(W, w) of this block over all joints of all arms (for tests and inspection)."""
+        na = len(states)
+        k = len(self.labels)
+        C = np.zeros((k, K_ROWS * na))
+        w = np.zeros(k)
+        self.fill_rows(states, t, C, w, np.zeros(k), np.zeros(k))
+        return C @ stacked_K(states), w
 
     def violation(self, states: Sequence[RobotState], t: float) -> float:
         """How far a geometric boundary is crossed (m); 0 for blocks without one (rate limits)."""
         return 0.0
 
 
+def stacked_K(states: Sequence[RobotState]) -> Array:
+    """blockdiag(K_1, K_2, ...): (K_ROWS * n_arms) x n_joints."""
+    n = sum(s.n for s in states)
+    out = np.zeros((K_ROWS * len(states), n))
+    j = 0
+    for i, s in enumerate(states):
+        out[arm_block(i), j : j + s.n] = s.K
+        j += s.n
+    return out
+
+
 Blocks = tuple[tuple[int, Array], ...]
-#: (arm, 9 coefficients c) with J_block = c . [J_t; J_l; J_m] of that arm (RobotState.K[:9])
+#: (arm, GEOM_ROWS coefficients c) with J_block = c . [J_t; J_l; J_m] of that arm
 CoeffBlocks = tuple[tuple[int, tuple[float, ...]], ...]
-
-
-class CoefficientRows(RowConstraint):
-    """Rows given as plain-float coefficients over each arm's K (the controller's fast path).
-
-    ``rows`` returns one (coefficient blocks, w) per row; row k is signs[k] * (c . K).
-    """
-
-    #: the constant sign of each row
-    signs: tuple[float, ...]
-
-    @abstractmethod
-    def rows(self, states: Sequence[RobotState], t: float) -> list[tuple[CoeffBlocks, float]]:
-        """The rows of this block."""
-
-    def fill(self, states: Sequence[RobotState], t: float, W: Array, w: Array) -> None:
-        for k, (cblocks, wk) in enumerate(self.rows(states, t)):
-            w[k] = wk
-            for arm, c in cblocks:
-                W[k, ARM_COLUMNS[arm]] = self.signs[k] * (np.asarray(c) @ states[arm].K[:9])
 
 
 class VFIConstraint(RowConstraint):
@@ -135,7 +154,7 @@ class VFIConstraint(RowConstraint):
     def distance(self, states: Sequence[RobotState], t: float) -> tuple[float, Blocks, float]:
         """(D, ((arm, J_block), ...), zeta) at time t."""
         D, cblocks, zeta = self.coefficients(states, t)
-        return D, tuple((arm, np.asarray(c) @ states[arm].K[:9]) for arm, c in cblocks), zeta
+        return D, tuple((arm, np.asarray(c) @ states[arm].K[:GEOM_ROWS]) for arm, c in cblocks), zeta
 
     @property
     def sign(self) -> float:
@@ -177,9 +196,35 @@ class VFIConstraint(RowConstraint):
         dist = float(np.sqrt(max(D, 0.0))) if self.squared else D
         return max(0.0, b - dist) if self.zone is Zone.RESTRICTED else max(0.0, dist - b)
 
-    def fill(self, states: Sequence[RobotState], t: float, W: Array, w: Array) -> None:
-        cblocks, w[0], _, _ = self.row(states, t)
-        row = W[0]
+    @property
+    def corrections(self) -> tuple[bool, ...]:
+        return (self.discrete_correction,)
+
+    def fill_rows(
+        self, states: Sequence[RobotState], t: float, C: Array, w: Array, v: Array, rate: Array
+    ) -> None:
+        cblocks, w[0], v[0], rate[0] = self.row(states, t)
         sign = self.sign
+        row = C[0]
         for arm, c in cblocks:
-            row[ARM_COLUMNS[arm]] = sign * (np.asarray(c) @ states[arm].K[:9])
+            row[arm_geom_block(arm)] = [sign * x for x in c]
+
+    def kernel_geometry(self) -> tuple[int, tuple[int, ...], tuple[float, ...], int] | None:
+        """(opcode, arms, float params, int param) of this distance in ``vfkit.kernel``, or
+        None for a type the kernel does not know (it then runs in Python)."""
+        return None
+
+    def kernel_rows(self) -> list[Any] | None:
+        from vfkit.kernel import KernelRow
+
+        geo = self.kernel_geometry()
+        if geo is None or self._static_safe is None:
+            return None
+        op, arms, params, iparam = geo
+        d_safe, d_safe_dot = self._static_safe
+        return [
+            KernelRow(
+                op, arms, self._restricted, self.use_residual, self.discrete_correction,
+                self.eta, d_safe, d_safe_dot, self.slack, self.sign, params, iparam,
+            )
+        ]

@@ -16,12 +16,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
-from vfkit.constraints.base import CoeffBlocks, CoefficientRows, VFIConstraint, Zone
+from vfkit.constraints.base import CoeffBlocks, RowConstraint, VFIConstraint, Zone
 from vfkit.distances import line_to_point_coeffs
 from vfkit.errors import ConfigError
+from vfkit.layout import K_L, K_M, K_ROWS
 from vfkit.quat import Array
 from vfkit.robots import RobotState
 
@@ -43,11 +45,16 @@ class EntrySphere(VFIConstraint):
 
     def coefficients(self, states: Sequence[RobotState], t: float) -> tuple[float, CoeffBlocks, float]:
         g = states[self.arm].geom
-        D, c = line_to_point_coeffs(g[3:6], g[6:9], self._center_f)
+        D, c = line_to_point_coeffs(g.l, g.m, self._center_f)
         return D, ((self.arm, c),), 0.0
 
+    def kernel_geometry(self) -> tuple[int, tuple[int, ...], tuple[float, ...], int]:
+        from vfkit.kernel import OP_LINE_TO_POINT
 
-class EntryPointSpeed(CoefficientRows):
+        return OP_LINE_TO_POINT, (self.arm,), self._center_f, 0
+
+
+class EntryPointSpeed(RowConstraint):
     """|u_k . de/dt| <= speed_max for two directions u_k normal to the shaft, where
     e = p x l - m is the shaft line's offset from the incision point p (4 rows)."""
 
@@ -66,8 +73,9 @@ class EntryPointSpeed(CoefficientRows):
     def labels(self) -> tuple[str, ...]:
         return self._labels
 
-    def rows(self, states: Sequence[RobotState], t: float) -> list[tuple[CoeffBlocks, float]]:
-        lx, ly, lz = states[self.arm].geom[3:6]
+    def directions(self, state: RobotState) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """The two unit directions u, v normal to the shaft (u, v, l right-handed)."""
+        lx, ly, lz = state.geom.l
         # a unit vector normal to l, then the second by the cross product
         if abs(lx) < 0.9:
             ax, ay, az = 0.0, -lz, ly  # l x (1, 0, 0)
@@ -76,10 +84,33 @@ class EntryPointSpeed(CoefficientRows):
         n = math.sqrt(ax * ax + ay * ay + az * az)
         ux, uy, uz = ax / n, ay / n, az / n
         vx, vy, vz = ly * uz - lz * uy, lz * ux - lx * uz, lx * uy - ly * ux
+        return (ux, uy, uz), (vx, vy, vz)
+
+    def fill_rows(
+        self, states: Sequence[RobotState], t: float, C: Array, w: Array, v: Array, rate: Array
+    ) -> None:
         px, py, pz = self._p
-        vmax = self.speed_max_m_s
+        base = K_ROWS * self.arm
         # u . de = (u x p) . dl - u . dm ; each direction twice (signs +1, -1)
-        a = self.arm
-        cu = ((a, (0.0, 0.0, 0.0, uy * pz - uz * py, uz * px - ux * pz, ux * py - uy * px, -ux, -uy, -uz)),)
-        cv = ((a, (0.0, 0.0, 0.0, vy * pz - vz * py, vz * px - vx * pz, vx * py - vy * px, -vx, -vy, -vz)),)
-        return [(cu, vmax), (cu, vmax), (cv, vmax), (cv, vmax)]
+        for k, (dx, dy, dz) in enumerate(self.directions(states[self.arm])):
+            for j, sign in enumerate((1.0, -1.0)):
+                row = C[2 * k + j]
+                row[base + K_L.start : base + K_L.stop] = (
+                    sign * (dy * pz - dz * py), sign * (dz * px - dx * pz), sign * (dx * py - dy * px),
+                )
+                row[base + K_M.start : base + K_M.stop] = (-sign * dx, -sign * dy, -sign * dz)
+        w[:] = self.speed_max_m_s
+        v[:] = 0.0
+        rate[:] = 0.0
+
+    def kernel_rows(self) -> list[Any]:
+        from vfkit.kernel import OP_ENTRY_SPEED, KernelRow
+
+        return [
+            KernelRow(
+                OP_ENTRY_SPEED, (self.arm,), False, False, False, 0.0, 0.0, 0.0, 0.0, sign,
+                (*self._p, self.speed_max_m_s), direction,
+            )
+            for direction in (0, 1)
+            for sign in (1.0, -1.0)
+        ]

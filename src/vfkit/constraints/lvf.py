@@ -26,6 +26,11 @@ class LVFCylinder(VFIConstraint):
         D, c1, c2 = shaft_line_to_tooltip_coeffs(states[0], states[1])
         return D, ((0, c1), (1, c2)), 0.0
 
+    def kernel_geometry(self) -> tuple[int, tuple[int, ...], tuple[float, ...], int]:
+        from vfkit.kernel import OP_LINE_TO_TOOLTIP
+
+        return OP_LINE_TO_TOOLTIP, (0, 1), (), 0
+
 
 class LVFPlane(VFIConstraint):
     """``side='min'``: s >= d_min (restricted); ``side='max'``: s <= d_max (safe)."""
@@ -42,3 +47,8 @@ class LVFPlane(VFIConstraint):
     def coefficients(self, states: Sequence[RobotState], t: float) -> tuple[float, CoeffBlocks, float]:
         D, c1, c2 = tooltip_offset_along_shaft_coeffs(states[0], states[1])
         return D, ((0, c1), (1, c2)), 0.0
+
+    def kernel_geometry(self) -> tuple[int, tuple[int, ...], tuple[float, ...], int]:
+        from vfkit.kernel import OP_OFFSET_ALONG_SHAFT
+
+        return OP_OFFSET_ALONG_SHAFT, (0, 1), (), 0

@@ -69,10 +69,19 @@ class MovingPlaneSide(VFIConstraint):
 
     def coefficients(self, states: Sequence[RobotState], t: float) -> tuple[float, CoeffBlocks, float]:
         """Signed point-to-plane distance ([VFI] Eq. 59): J = n^T J_t, zeta = -d_dot."""
-        tx, ty, tz = states[self.arm].geom[0:3]
+        tx, ty, tz = states[self.arm].geom.t
         nx, ny, nz = self._coeffs[0:3]
         d, d_dot = self.offset(t)
         return tx * nx + ty * ny + tz * nz - d, ((self.arm, self._coeffs),), -d_dot
+
+    def kernel_geometry(self) -> tuple[int, tuple[int, ...], tuple[float, ...], int] | None:
+        from vfkit.kernel import OP_TOOLTIP_TO_PLANE
+
+        o = self.offset
+        if type(o) is not SinusoidalOffset:
+            return None
+        params = (*self._coeffs[0:3], o.d0_m, o.amplitude_m, o.frequency_hz)
+        return OP_TOOLTIP_TO_PLANE, (self.arm,), params, 0
 
 
 def moving_plane(

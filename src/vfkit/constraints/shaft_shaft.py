@@ -23,3 +23,8 @@ class ShaftShaft(VFIConstraint):
     def coefficients(self, states: Sequence[RobotState], t: float) -> tuple[float, CoeffBlocks, float]:
         D, c1, c2, _, _ = shaft_to_shaft_coeffs(states[0], states[1])
         return D, ((0, c1), (1, c2)), 0.0
+
+    def kernel_geometry(self) -> tuple[int, tuple[int, ...], tuple[float, ...], int]:
+        from vfkit.kernel import OP_SEGMENT_SEGMENT
+
+        return OP_SEGMENT_SEGMENT, (0, 1), (), 0

@@ -8,10 +8,11 @@ from __future__ import annotations
 
 from abc import ABC
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
+from vfkit.layout import K_R, K_ROWS, K_T, arm_block
 from vfkit.quat import Array
 from vfkit.robots import RobotState
 
@@ -30,12 +31,18 @@ class ObjectiveTerm(ABC):
 
     weight: float
     n_rows: int = 0
+    #: (H, f) never change: the controller adds them once, at set-up
+    constant: bool = False
+
+    def kernel_term(self) -> Any:
+        """This term as a ``vfkit.kernel.KernelTerm``, or None (computed in Python)."""
+        return None
 
     def init_coefficients(self, C: Array) -> None:
         """Write the constant part of this term's coefficient rows (once, at set-up).
 
-        Rows are over the stacked per-arm K = [J_t; J_l; J_m; J_r] (13 columns per arm): the
-        least-squares rows are A = C blockdiag(K_1, K_2) (see ``Controller``)."""
+        Rows are over the stacked per-arm K = [J_t; J_l; J_m; J_r] (``layout.K_ROWS`` columns
+        per arm): the least-squares rows are A = C blockdiag(K_1, K_2) (see ``Controller``)."""
         return None
 
     def fill_rows(
@@ -53,15 +60,13 @@ class ObjectiveTerm(ABC):
         implementation of each term); other terms override it."""
         if self.n_rows <= 0:
             raise NotImplementedError(f"{type(self).__name__} defines neither add nor fill_rows")
-        na = len(states)
-        C = np.zeros((self.n_rows, 13 * na))
+        from vfkit.constraints.base import stacked_K
+
+        C = np.zeros((self.n_rows, K_ROWS * len(states)))
         b = np.zeros(self.n_rows)
         self.init_coefficients(C)
         self.fill_rows(C, b, states, targets, t)
-        Kbd = np.zeros((13 * na, 6 * na))
-        for i, s in enumerate(states):
-            Kbd[13 * i : 13 * i + 13, 6 * i : 6 * i + 6] = s.K
-        A = C @ Kbd
+        A = C @ stacked_K(states)
         H += A.T @ A
         f += A.T @ b
 
@@ -90,12 +95,17 @@ class PoseTracking(ObjectiveTerm):
     n_rows = 7
 
     def init_coefficients(self, C: Array) -> None:
-        base = 13 * self.arm
+        base = arm_block(self.arm).start
         sw = self._sw
         for i in range(3):
-            C[i, base + i] = sw[i]  # sqrt(w_t) J_t
+            C[i, base + K_T.start + i] = sw[i]  # sqrt(w_t) J_t
         for j in range(4):
-            C[3 + j, base + 9 + j] = sw[3 + j]  # sqrt(w_r) J_r
+            C[3 + j, base + K_R.start + j] = sw[3 + j]  # sqrt(w_r) J_r
+
+    def kernel_term(self) -> Any:
+        from vfkit.kernel import TERM_POSE, KernelTerm
+
+        return KernelTerm(TERM_POSE, (self.arm,), (float(self._sw[0]), float(self._sw[3]), self._k_t, self._k_r))
 
     def fill_rows(
         self, C: Array, b: Array, states: Sequence[RobotState], targets: Sequence[Pose], t: float
@@ -109,8 +119,9 @@ class PoseTracking(ObjectiveTerm):
         if r0 * d0 + r1 * d1 + r2 * d2 + r3 * d3 < 0.0:
             d0, d1, d2, d3 = -d0, -d1, -d2, -d3
         kt, kr = self._k_t, self._k_r
+        tx, ty, tz = g.t
         b[:] = (
-            kt * (g[0] - dx), kt * (g[1] - dy), kt * (g[2] - dz),
+            kt * (tx - dx), kt * (ty - dy), kt * (tz - dz),
             kr * (r0 - d0), kr * (r1 - d1), kr * (r2 - d2), kr * (r3 - d3),
         )
 

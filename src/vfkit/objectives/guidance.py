@@ -10,7 +10,10 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+from typing import Any
+
 from vfkit.distances import shaft_line_to_tooltip_coeffs
+from vfkit.layout import arm_geom_block
 from vfkit.objectives.base import ObjectiveTerm, Pose
 from vfkit.quat import Array
 from vfkit.robots import RobotState
@@ -29,6 +32,11 @@ class GuidanceCylinder(ObjectiveTerm):
     ) -> None:
         D, c1, c2 = shaft_line_to_tooltip_coeffs(states[0], states[1])
         sw = math.sqrt(self.weight)
-        C[0, 0:9] = [sw * x for x in c1]
-        C[1, 13:22] = [sw * x for x in c2]
+        C[0, arm_geom_block(0)] = [sw * x for x in c1]
+        C[1, arm_geom_block(1)] = [sw * x for x in c2]
         b[:] = sw * self.eta_guide * (D - self.r_guide_m**2)
+
+    def kernel_term(self) -> Any:
+        from vfkit.kernel import TERM_GUIDE, KernelTerm
+
+        return KernelTerm(TERM_GUIDE, (0, 1), (math.sqrt(self.weight), self.r_guide_m**2, self.eta_guide))

@@ -1,0 +1,550 @@
+"""The compiled control step (numba): kinematics, constraint rows, objective and QP data.
+
+One call per step (``step_kernel``) computes, for every arm, the DH kinematics (pose, the
+stacked K = [J_t; J_l; J_m; J_r] of ``vfkit.layout``, tooltip, shaft line and shaft start),
+then every built-in constraint row and the objective's H and f, the discrete-time
+correction, the joint-velocity bounds and the unit-norm rows handed to daqp, all written
+into arrays the ``Controller`` preallocates. The dqrobotics path (``backend="reference"``)
+computes the same numbers and is the oracle of this module's tests.
+
+Constraints and objective terms describe themselves to the kernel as rows of two small
+tables (``KernelRow`` / ``KernelTerm``, built once): an opcode, integer parameters (arms)
+and float parameters (points, normals, gains). Anything without a kernel form falls back
+to its Python ``fill_rows`` (see ``docs/extending.md``), between ``step_kernel`` and
+``finish_kernel``.
+
+The math of each opcode is the one of the reference class named beside it; the formulas
+are in ``docs/vfi.md``. Compiled once per machine and cached on disk (``cache=True``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from vfkit.layout import GEOM_ROWS, K_ROWS
+
+# -- state buffer layout, per arm ------------------------------------------------------------
+#: pose (vec8 of the tooltip frame's unit dual quaternion)
+S_POSE = 0
+#: tooltip t, shaft direction l, moment m = t x l, shaft start s = t - L l (3 each)
+S_T = 8
+S_L = 11
+S_M = 14
+S_S = 17
+#: K = [J_t; J_l; J_m; J_r], K_ROWS x n_joints, row-major
+S_K = 20
+
+
+def state_size(n_joints: int) -> int:
+    return S_K + K_ROWS * n_joints
+
+
+# -- opcodes ---------------------------------------------------------------------------------
+#: constraint rows (int params: op, arm_a, arm_b, restricted, use_residual, correct, i6,
+#: output row)
+OP_LINE_TO_POINT = 1  # EntrySphere: shaft line of arm_a to a fixed point p (squared)
+OP_ENTRY_SPEED = 2  # EntryPointSpeed: one of the 4 lateral-speed rows (i6 = direction 0/1)
+OP_SEGMENT_SEGMENT = 3  # ShaftShaft: shaft segments of arm_a and arm_b (squared)
+OP_LINE_TO_TOOLTIP = 4  # LVFCylinder: shaft line of arm_a to tooltip of arm_b (squared)
+OP_OFFSET_ALONG_SHAFT = 5  # LVFPlane: <t_b - t_a, l_a> (signed)
+OP_TOOLTIP_TO_PLANE = 6  # MovingPlaneSide: <t_a, n> - d(t), d = d0 + A sin(2 pi f t)
+
+#: objective terms
+TERM_POSE = 1  # PoseTracking: 7 rows over arm_a (floats: sw_t, sw_r, k_t, k_r)
+TERM_GUIDE = 2  # GuidanceCylinder: 2 rows (floats: sw, r_guide^2, eta_guide)
+
+N_IPAR = 8
+N_FPAR = 12
+# float params of a constraint row: eta, D_safe, D_safe_dot, slack, sign, then op params
+F_ETA, F_DSAFE, F_DSAFE_DOT, F_SLACK, F_SIGN, F_P = 0, 1, 2, 3, 4, 5
+I_OP, I_A, I_B, I_RESTRICTED, I_RESIDUAL, I_CORRECT, I_6, I_OUT = range(8)
+
+
+class KernelRow(NamedTuple):
+    """One constraint row as the kernel sees it (see the opcodes above)."""
+
+    op: int
+    arms: tuple[int, ...]
+    restricted: bool
+    use_residual: bool
+    correct: bool
+    eta: float
+    d_safe: float
+    d_safe_dot: float
+    slack: float
+    sign: float
+    params: tuple[float, ...] = ()
+    iparam: int = 0
+
+
+class KernelTerm(NamedTuple):
+    """One objective term as the kernel sees it."""
+
+    op: int
+    arms: tuple[int, ...]
+    params: tuple[float, ...]
+
+
+def pack_rows(rows: list[KernelRow], out_rows: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """The kernel's constraint tables; row k is written to W[out_rows[k]]."""
+    ip = np.zeros((len(rows), N_IPAR), dtype=np.int64)
+    fp = np.zeros((len(rows), N_FPAR))
+    for k, r in enumerate(rows):
+        a = r.arms[0] if r.arms else 0
+        b = r.arms[1] if len(r.arms) > 1 else a
+        ip[k, :8] = (
+            r.op, a, b, int(r.restricted), int(r.use_residual), int(r.correct), r.iparam, out_rows[k],
+        )
+        fp[k, :5] = (r.eta, r.d_safe, r.d_safe_dot, r.slack, r.sign)
+        if len(r.params) > N_FPAR - F_P:
+            raise ValueError(f"kernel row {k}: at most {N_FPAR - F_P} float params")
+        fp[k, F_P : F_P + len(r.params)] = r.params
+    return ip, fp
+
+
+def pack_terms(terms: list[KernelTerm]) -> tuple[np.ndarray, np.ndarray]:
+    ip = np.zeros((len(terms), 4), dtype=np.int64)
+    fp = np.zeros((len(terms), 8))
+    for k, term in enumerate(terms):
+        a = term.arms[0]
+        b = term.arms[1] if len(term.arms) > 1 else a
+        ip[k, :3] = (term.op, a, b)
+        fp[k, : len(term.params)] = term.params
+    return ip, fp
+
+
+TERM_ROWS = {TERM_POSE: 7, TERM_GUIDE: 2}
+
+
+# -- quaternion helpers ----------------------------------------------------------------------
+@njit(cache=True, inline="always")
+def _qmul(a0, a1, a2, a3, b0, b1, b2, b3):  # type: ignore[no-untyped-def]
+    return (
+        a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
+        a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
+        a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
+        a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
+    )
+
+
+@njit(cache=True)
+def _dqmul(x, y, out):  # type: ignore[no-untyped-def]
+    """out = x y for dual quaternions as vec8 (out may not alias x or y)."""
+    p = _qmul(x[0], x[1], x[2], x[3], y[0], y[1], y[2], y[3])
+    d1 = _qmul(x[0], x[1], x[2], x[3], y[4], y[5], y[6], y[7])
+    d2 = _qmul(x[4], x[5], x[6], x[7], y[0], y[1], y[2], y[3])
+    for i in range(4):
+        out[i] = p[i]
+        out[4 + i] = d1[i] + d2[i]
+
+
+@njit(cache=True)
+def _dh_dq(theta, d, a, alpha, out):  # type: ignore[no-untyped-def]
+    """Rz(theta) Tz(d) Tx(a) Rx(alpha) as a unit dual quaternion (standard DH)."""
+    ct, st = math.cos(0.5 * theta), math.sin(0.5 * theta)
+    ca, sa = math.cos(0.5 * alpha), math.sin(0.5 * alpha)
+    # rotation r = rz(theta) rx(alpha)
+    r0, r1, r2, r3 = ct * ca, ct * sa, st * sa, st * ca
+    # translation p = rz(theta) (a, 0, d) rz(theta)^*  (Tz(d) Tx(a) after Rz)
+    px, py, pz = a * math.cos(theta), a * math.sin(theta), d
+    dd = _qmul(0.0, px, py, pz, r0, r1, r2, r3)
+    out[0], out[1], out[2], out[3] = r0, r1, r2, r3
+    out[4], out[5], out[6], out[7] = 0.5 * dd[0], 0.5 * dd[1], 0.5 * dd[2], 0.5 * dd[3]
+
+
+@njit(cache=True, inline="always")
+def _translation(x):  # type: ignore[no-untyped-def]
+    """t = 2 D(x) P(x)^* (vector part)."""
+    tt = _qmul(x[4], x[5], x[6], x[7], x[0], -x[1], -x[2], -x[3])
+    return 2.0 * tt[1], 2.0 * tt[2], 2.0 * tt[3]
+
+
+@njit(cache=True)
+def arm_kinematics(dh, nj, base, L, q, S, work):  # type: ignore[no-untyped-def]
+    """Kinematics of one arm into its state buffer S (see S_* offsets).
+
+    dh: 5 x nj (theta, d, a, alpha, type: 0 revolute, 1 prismatic); base: vec8 of the
+    reference frame; L: instrument length along the flange z axis; q: nj joint values;
+    work: (nj + 2) x 8 scratch. Same convention and products as dqrobotics'
+    DQ_SerialManipulatorDH with the effector 1 + eps L/2 k.
+    """
+    frames = work  # frames[i] = pose of frame i-1 (frames[0] = base)
+    for i in range(8):
+        frames[0, i] = base[i]
+    jd = np.empty(8)
+    for i in range(nj):
+        if dh[4, i] == 0.0:
+            _dh_dq(dh[0, i] + q[i], dh[1, i], dh[2, i], dh[3, i], jd)
+        else:
+            _dh_dq(dh[0, i], dh[1, i] + q[i], dh[2, i], dh[3, i], jd)
+        _dqmul(frames[i], jd, frames[i + 1])
+    eff = np.zeros(8)
+    eff[0] = 1.0
+    eff[7] = 0.5 * L
+    x = frames[nj + 1]
+    _dqmul(frames[nj], eff, x)
+    for i in range(8):
+        S[S_POSE + i] = x[i]
+    r0, r1, r2, r3 = x[0], x[1], x[2], x[3]
+    tx, ty, tz = _translation(x)
+    # l = r k r^*
+    lx = 2.0 * (r1 * r3 + r0 * r2)
+    ly = 2.0 * (r2 * r3 - r0 * r1)
+    lz = 1.0 - 2.0 * (r1 * r1 + r2 * r2)
+    mx, my, mz = ty * lz - tz * ly, tz * lx - tx * lz, tx * ly - ty * lx
+    S[S_T], S[S_T + 1], S[S_T + 2] = tx, ty, tz
+    S[S_L], S[S_L + 1], S[S_L + 2] = lx, ly, lz
+    S[S_M], S[S_M + 1], S[S_M + 2] = mx, my, mz
+    S[S_S], S[S_S + 1], S[S_S + 2] = tx - L * lx, ty - L * ly, tz - L * lz
+    K = S[S_K:].reshape((K_ROWS, nj))
+    for i in range(nj):
+        f = frames[i]
+        # joint axis z_{i-1} in the world and the frame origin p_{i-1}
+        wx = 2.0 * (f[1] * f[3] + f[0] * f[2])
+        wy = 2.0 * (f[2] * f[3] - f[0] * f[1])
+        wz = 1.0 - 2.0 * (f[1] * f[1] + f[2] * f[2])
+        if dh[4, i] == 0.0:
+            px, py, pz = _translation(f)
+            ex, ey, ez = tx - px, ty - py, tz - pz
+            # J_t = w x (t - p), J_l = w x l, J_m = J_t x l + t x J_l, J_r = 1/2 w r
+            jtx, jty, jtz = wy * ez - wz * ey, wz * ex - wx * ez, wx * ey - wy * ex
+            jlx, jly, jlz = wy * lz - wz * ly, wz * lx - wx * lz, wx * ly - wy * lx
+            jr = _qmul(0.0, wx, wy, wz, r0, r1, r2, r3)
+            K[9, i], K[10, i], K[11, i], K[12, i] = 0.5 * jr[0], 0.5 * jr[1], 0.5 * jr[2], 0.5 * jr[3]
+        else:
+            jtx, jty, jtz = wx, wy, wz
+            jlx, jly, jlz = 0.0, 0.0, 0.0
+            K[9, i], K[10, i], K[11, i], K[12, i] = 0.0, 0.0, 0.0, 0.0
+        K[0, i], K[1, i], K[2, i] = jtx, jty, jtz
+        K[3, i], K[4, i], K[5, i] = jlx, jly, jlz
+        K[6, i] = (jty * lz - jtz * ly) + (ty * jlz - tz * jly)
+        K[7, i] = (jtz * lx - jtx * lz) + (tz * jlx - tx * jlz)
+        K[8, i] = (jtx * ly - jty * lx) + (tx * jly - ty * jlx)
+
+
+@njit(cache=True)
+def all_kinematics(dh, nj, base, L, col0, q, S, work):  # type: ignore[no-untyped-def]
+    for a in range(S.shape[0]):
+        arm_kinematics(dh[a], nj[a], base[a], L[a], q[col0[a] : col0[a] + nj[a]], S[a], work)
+
+
+# -- closest points of two segments (Ericson 5.1.9), as distances.closest_parameters -------
+_SEG_EPS = 1e-18
+
+
+@njit(cache=True)
+def _closest_parameters(a1x, a1y, a1z, b1x, b1y, b1z, a2x, a2y, a2z, b2x, b2y, b2z):  # type: ignore[no-untyped-def]
+    d1x, d1y, d1z = b1x - a1x, b1y - a1y, b1z - a1z
+    d2x, d2y, d2z = b2x - a2x, b2y - a2y, b2z - a2z
+    rx, ry, rz = a1x - a2x, a1y - a2y, a1z - a2z
+    a = d1x * d1x + d1y * d1y + d1z * d1z
+    e = d2x * d2x + d2y * d2y + d2z * d2z
+    f = d2x * rx + d2y * ry + d2z * rz
+    c = d1x * rx + d1y * ry + d1z * rz
+    b = d1x * d2x + d1y * d2y + d1z * d2z
+    denom = a * e - b * b
+    if denom > _SEG_EPS * a * e:
+        s = min(max((b * f - c * e) / denom, 0.0), 1.0)
+    else:
+        s = 0.0
+    u = (b * s + f) / e
+    if u < 0.0:
+        u = 0.0
+        s = min(max(-c / a, 0.0), 1.0)
+    elif u > 1.0:
+        u = 1.0
+        s = min(max((b - c) / a, 0.0), 1.0)
+    return s, u
+
+
+@njit(cache=True)
+def _row_geometry(ip, fp, S, L, t, ca, cb):  # type: ignore[no-untyped-def]
+    """(D, zeta) of one constraint row; writes its coefficient blocks ca (arm a), cb (arm b)."""
+    op = ip[I_OP]
+    A = S[ip[I_A]]
+    B = S[ip[I_B]]
+    for i in range(GEOM_ROWS):
+        ca[i] = 0.0
+        cb[i] = 0.0
+    if op == OP_LINE_TO_POINT or op == OP_LINE_TO_TOOLTIP:
+        # line (l, m) of arm a to point p: e = p x l - m, D = |e|^2,
+        # J_a = 2 (e x p) . J_l - 2 e . J_m   (distances.line_to_point_coeffs)
+        if op == OP_LINE_TO_POINT:
+            px, py, pz = fp[F_P], fp[F_P + 1], fp[F_P + 2]
+        else:
+            px, py, pz = B[S_T], B[S_T + 1], B[S_T + 2]
+        lx, ly, lz = A[S_L], A[S_L + 1], A[S_L + 2]
+        ex = py * lz - pz * ly - A[S_M]
+        ey = pz * lx - px * lz - A[S_M + 1]
+        ez = px * ly - py * lx - A[S_M + 2]
+        ca[3] = 2.0 * (ey * pz - ez * py)
+        ca[4] = 2.0 * (ez * px - ex * pz)
+        ca[5] = 2.0 * (ex * py - ey * px)
+        ca[6], ca[7], ca[8] = -2.0 * ex, -2.0 * ey, -2.0 * ez
+        if op == OP_LINE_TO_TOOLTIP:
+            # the tooltip's own block: 2 (l x e) . J_t   (distances.point_to_line_coeffs)
+            cb[0] = 2.0 * (ly * ez - lz * ey)
+            cb[1] = 2.0 * (lz * ex - lx * ez)
+            cb[2] = 2.0 * (lx * ey - ly * ex)
+        return ex * ex + ey * ey + ez * ez, 0.0
+    if op == OP_SEGMENT_SEGMENT:
+        # distances.shaft_to_shaft_coeffs
+        s, u = _closest_parameters(
+            A[S_S], A[S_S + 1], A[S_S + 2], A[S_T], A[S_T + 1], A[S_T + 2],
+            B[S_S], B[S_S + 1], B[S_S + 2], B[S_T], B[S_T + 1], B[S_T + 2],
+        )
+        k1 = (1.0 - s) * L[ip[I_A]]
+        k2 = (1.0 - u) * L[ip[I_B]]
+        ex = (A[S_T] - k1 * A[S_L]) - (B[S_T] - k2 * B[S_L])
+        ey = (A[S_T + 1] - k1 * A[S_L + 1]) - (B[S_T + 1] - k2 * B[S_L + 1])
+        ez = (A[S_T + 2] - k1 * A[S_L + 2]) - (B[S_T + 2] - k2 * B[S_L + 2])
+        ax, ay, az = 2.0 * ex, 2.0 * ey, 2.0 * ez
+        ca[0], ca[1], ca[2] = ax, ay, az
+        ca[3], ca[4], ca[5] = -k1 * ax, -k1 * ay, -k1 * az
+        cb[0], cb[1], cb[2] = -ax, -ay, -az
+        cb[3], cb[4], cb[5] = k2 * ax, k2 * ay, k2 * az
+        return ex * ex + ey * ey + ez * ez, 0.0
+    if op == OP_OFFSET_ALONG_SHAFT:
+        # distances.tooltip_offset_along_shaft_coeffs
+        nx, ny, nz = A[S_L], A[S_L + 1], A[S_L + 2]
+        dx, dy, dz = B[S_T] - A[S_T], B[S_T + 1] - A[S_T + 1], B[S_T + 2] - A[S_T + 2]
+        ca[0], ca[1], ca[2] = -nx, -ny, -nz
+        ca[3], ca[4], ca[5] = dx, dy, dz
+        cb[0], cb[1], cb[2] = nx, ny, nz
+        return dx * nx + dy * ny + dz * nz, 0.0
+    if op == OP_TOOLTIP_TO_PLANE:
+        # constraints.plane.MovingPlaneSide: D = <t, n> - d(t), zeta = -d_dot
+        nx, ny, nz = fp[F_P], fp[F_P + 1], fp[F_P + 2]
+        d0, amp, freq = fp[F_P + 3], fp[F_P + 4], fp[F_P + 5]
+        w = 2.0 * math.pi * freq
+        d = d0 + amp * math.sin(w * t)
+        d_dot = amp * w * math.cos(w * t)
+        ca[0], ca[1], ca[2] = nx, ny, nz
+        return A[S_T] * nx + A[S_T + 1] * ny + A[S_T + 2] * nz - d, -d_dot
+    if op == OP_ENTRY_SPEED:
+        # constraints.entry_sphere.EntryPointSpeed: u . de/dt = (u x p) . dl - u . dm
+        lx, ly, lz = A[S_L], A[S_L + 1], A[S_L + 2]
+        if abs(lx) < 0.9:
+            bx, by, bz = 0.0, -lz, ly
+        else:
+            bx, by, bz = lz, 0.0, -lx
+        nb = math.sqrt(bx * bx + by * by + bz * bz)
+        ux, uy, uz = bx / nb, by / nb, bz / nb
+        if ip[I_6] == 1:
+            ux, uy, uz = ly * uz - lz * uy, lz * ux - lx * uz, lx * uy - ly * ux
+        px, py, pz = fp[F_P], fp[F_P + 1], fp[F_P + 2]
+        ca[3] = uy * pz - uz * py
+        ca[4] = uz * px - ux * pz
+        ca[5] = ux * py - uy * px
+        ca[6], ca[7], ca[8] = -ux, -uy, -uz
+        return 0.0, 0.0
+    return math.nan, math.nan
+
+
+@njit(cache=True)
+def _coef_times_K(c, S_arm, nj, scale, out):  # type: ignore[no-untyped-def]
+    """out[j] += scale * sum_i c[i] K[i, j] over the GEOM_ROWS rows of K."""
+    K = S_arm[S_K:].reshape((K_ROWS, nj))
+    for i in range(GEOM_ROWS):
+        ci = c[i] * scale
+        if ci != 0.0:
+            for j in range(nj):
+                out[j] += ci * K[i, j]
+
+
+@njit(cache=True)
+def constraint_rows(rip, rfp, S, L, nj, col0, t, W, w, v, rate):  # type: ignore[no-untyped-def]
+    """Every kernel constraint row: W (zeroed here), w, v (signed excess), rate."""
+    ca = np.empty(GEOM_ROWS)
+    cb = np.empty(GEOM_ROWS)
+    for kk in range(rip.shape[0]):
+        ip = rip[kk]
+        fp = rfp[kk]
+        k = ip[I_OUT]
+        row = W[k]
+        for j in range(row.shape[0]):
+            row[j] = 0.0
+        D, zeta = _row_geometry(ip, fp, S, L, t, ca, cb)
+        sign = fp[F_SIGN]
+        a, b = ip[I_A], ip[I_B]
+        _coef_times_K(ca, S[a], nj[a], sign, row[col0[a] : col0[a] + nj[a]])
+        if b != a:
+            _coef_times_K(cb, S[b], nj[b], sign, row[col0[b] : col0[b] + nj[b]])
+        if ip[I_OP] == OP_ENTRY_SPEED:
+            w[k] = fp[F_P + 3]
+            v[k] = 0.0
+            rate[k] = 0.0
+            continue
+        d_safe = fp[F_DSAFE]
+        zeta_safe = (zeta - fp[F_DSAFE_DOT]) if ip[I_RESIDUAL] != 0 else 0.0
+        eta = fp[F_ETA]
+        if ip[I_RESTRICTED] != 0:
+            v[k] = d_safe - D
+            w[k] = eta * (D - d_safe) + zeta_safe + fp[F_SLACK]
+            rate[k] = -zeta_safe
+        else:
+            v[k] = D - d_safe
+            w[k] = eta * (d_safe - D) - zeta_safe + fp[F_SLACK]
+            rate[k] = zeta_safe
+
+
+@njit(cache=True)
+def objective(tip, tfp, S, L, nj, col0, targets, A, b, H, f, H_const, f_const):  # type: ignore[no-untyped-def]
+    """Stacked least-squares rows A, b of the kernel terms; H = A^T A + H_const,
+    f = A^T b + f_const."""
+    A[:, :] = 0.0
+    ca = np.empty(GEOM_ROWS)
+    cb = np.empty(GEOM_ROWS)
+    k = 0
+    for i in range(tip.shape[0]):
+        op = tip[i, 0]
+        a = tip[i, 1]
+        bb = tip[i, 2]
+        p = tfp[i]
+        if op == TERM_POSE:
+            Sa = S[a]
+            K = Sa[S_K:].reshape((K_ROWS, nj[a]))
+            c0 = col0[a]
+            sw_t, sw_r, kt, kr = p[0], p[1], p[2], p[3]
+            for r in range(3):
+                for j in range(nj[a]):
+                    A[k + r, c0 + j] = sw_t * K[r, j]
+                b[k + r] = kt * (Sa[S_T + r] - targets[a, r])
+            d0, d1, d2, d3 = targets[a, 3], targets[a, 4], targets[a, 5], targets[a, 6]
+            if Sa[0] * d0 + Sa[1] * d1 + Sa[2] * d2 + Sa[3] * d3 < 0.0:
+                d0, d1, d2, d3 = -d0, -d1, -d2, -d3
+            for r in range(4):
+                for j in range(nj[a]):
+                    A[k + 3 + r, c0 + j] = sw_r * K[9 + r, j]
+            b[k + 3] = kr * (Sa[0] - d0)
+            b[k + 4] = kr * (Sa[1] - d1)
+            b[k + 5] = kr * (Sa[2] - d2)
+            b[k + 6] = kr * (Sa[3] - d3)
+            k += 7
+        elif op == TERM_GUIDE:
+            # objectives.guidance.GuidanceCylinder: line of arm a to tooltip of arm bb
+            ip = np.zeros(N_IPAR, dtype=np.int64)
+            ip[I_OP] = OP_LINE_TO_TOOLTIP
+            ip[I_A] = a
+            ip[I_B] = bb
+            D, _ = _row_geometry(ip, p, S, L, 0.0, ca, cb)
+            sw, r2, eg = p[0], p[1], p[2]
+            _coef_times_K(ca, S[a], nj[a], sw, A[k, col0[a] : col0[a] + nj[a]])
+            _coef_times_K(cb, S[bb], nj[bb], sw, A[k + 1, col0[bb] : col0[bb] + nj[bb]])
+            b[k] = sw * eg * (D - r2)
+            b[k + 1] = b[k]
+            k += 2
+    n = H.shape[0]
+    for i in range(n):
+        for j in range(i, n):
+            acc = H_const[i, j]
+            for r in range(k):
+                acc += A[r, i] * A[r, j]
+            H[i, j] = acc
+            H[j, i] = acc
+        acc = f_const[i]
+        for r in range(k):
+            acc += A[r, i] * b[r]
+        f[i] = acc
+
+
+@njit(cache=True)
+def check_inputs(q, t, targets):  # type: ignore[no-untyped-def]
+    """0 if q, t and targets are finite and every target quaternion is unit (2e-6), else 1."""
+    acc = t
+    for i in range(q.shape[0]):
+        acc += q[i]
+    for a in range(targets.shape[0]):
+        for i in range(7):
+            acc += targets[a, i]
+    if not math.isfinite(acc):
+        return 1
+    for a in range(targets.shape[0]):
+        n2 = 0.0
+        for i in range(3, 7):
+            n2 += targets[a, i] * targets[a, i]
+        if abs(n2 - 1.0) > 2e-6:
+            return 1
+    return 0
+
+
+@njit(cache=True)
+def step_kernel(  # type: ignore[no-untyped-def]
+    dh, nj, base, L, col0, q, t, targets, S, work,
+    rip, rfp, W, w, v, rate,
+    tip, tfp, A, b, H, f, H_const, f_const,
+):
+    """Kinematics, kernel constraint rows and the kernel objective of one step.
+    Returns 1 when an input is not finite or a target quaternion is not unit (nothing else
+    is computed then), else 0."""
+    if check_inputs(q, t, targets) != 0:
+        return 1
+    all_kinematics(dh, nj, base, L, col0, q, S, work)
+    constraint_rows(rip, rfp, S, L, nj, col0, t, W, w, v, rate)
+    objective(tip, tfp, S, L, nj, col0, targets, A, b, H, f, H_const, f_const)
+    return 0
+
+
+@njit(cache=True)
+def finish_kernel(  # type: ignore[no-untyped-def]
+    q, t, W, w, v, correct, prev, prev_v, prev_rate,
+    q_min, q_max, q_dot_max, eta_jl, A_out, bu, bl,
+):
+    """Discrete-time correction of w, joint-velocity bounds and unit-norm rows for daqp.
+
+    prev = (valid, t_prev): the previous optimal step's row excess prev_v and its
+    predicted rate prev_rate (see Controller._discrete_correction)."""
+    n = q.shape[0]
+    m = W.shape[0]
+    h = t - prev[1]
+    use = prev[0] != 0.0 and 0.0 < h <= 0.1
+    for i in range(n):
+        vmax = q_dot_max[i]
+        ub = min(vmax, eta_jl * (q_max[i] - q[i]))
+        lb = max(-vmax, -eta_jl * (q[i] - q_min[i]))
+        bu[i] = max(ub, -vmax)
+        bl[i] = min(lb, vmax)
+    for k in range(m):
+        wk = w[k]
+        if use and correct[k] != 0.0:
+            err = (v[k] - prev_v[k]) - prev_rate[k] * h
+            if err > 0.0:
+                wk = wk - err * correct[k] / h
+        nrm = 0.0
+        for j in range(n):
+            nrm += W[k, j] * W[k, j]
+        s = 1.0 / max(math.sqrt(nrm), 1e-12)
+        for j in range(n):
+            A_out[k, j] = W[k, j] * s
+        bu[n + k] = wk * s
+        bl[n + k] = -1e30
+
+
+@njit(cache=True)
+def accept_kernel(x, v_accept, W, v, rate, t, prev, prev_v, prev_rate):  # type: ignore[no-untyped-def]
+    """0: x is finite and within |x| <= v_accept, and the prediction for the next step's
+    correction is stored; 1: non-finite; 2: over the velocity limits (prev cleared)."""
+    n = x.shape[0]
+    acc = 0.0
+    for i in range(n):
+        acc += x[i]
+    if not math.isfinite(acc):
+        prev[0] = 0.0
+        return 1
+    for i in range(n):
+        if abs(x[i]) > v_accept[i]:
+            prev[0] = 0.0
+            return 2
+    for k in range(W.shape[0]):
+        acc = rate[k]
+        for j in range(n):
+            acc += W[k, j] * x[j]
+        prev_rate[k] = acc
+        prev_v[k] = v[k]
+    prev[0] = 1.0
+    prev[1] = t
+    return 0
