@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-
 from typing import Any
 
 from vfkit.distances import shaft_line_to_tooltip_coeffs
