@@ -18,7 +18,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import daqp
 import numpy as np
@@ -124,7 +124,7 @@ class KernelState:
         return self._S[kn.S_T : kn.S_T + 3]
 
     @property
-    def l(self) -> Array:
+    def l(self) -> Array:  # noqa: E743 - RobotState's field name
         return self._S[kn.S_L : kn.S_L + 3]
 
     @property
@@ -327,9 +327,10 @@ class Controller:
         return tuple(r.state_unchecked(q[c]) for r, c in zip(self.robots, self._cols))
 
     def _kernel_states(self, q: Array, S: Array) -> tuple[RobotState, ...]:
-        return tuple(
+        out: Any = tuple(
             KernelState(r, q[c], S[i]) for i, (r, c) in enumerate(zip(self.robots, self._cols))
-        )  # type: ignore[return-value]
+        )
+        return out  # KernelState has RobotState's fields (duck-typed)
 
     def _python_rows(self, states: Sequence[RobotState], t: float, targets: Sequence[Pose]) -> None:
         """The rows and terms computed in Python (all of them on the reference path)."""
@@ -524,7 +525,9 @@ class Controller:
                 (SOLVER_ERROR, "non-finite solution") if acc == 1
                 else (LIMIT_VIOLATION, "solution outside the joint velocity limits")
             )
-            return ControlResult(self._zero.copy(), reason, (), t1 - t0, t2 - t1, t3 - t2, states, message=msg)
+            return ControlResult(
+                self._zero.copy(), reason, (), t1 - t0, t2 - t1, t3 - t2, states, message=msg
+            )
         labels = self._all_labels
         active = tuple([labels[i] for i in (np.abs(lam) > self.active_tol).nonzero()[0].tolist()])
         return ControlResult(x, OPTIMAL, active, t1 - t0, t2 - t1, t3 - t2, states, iterations)

@@ -105,7 +105,8 @@ class PoseTracking(ObjectiveTerm):
     def kernel_term(self) -> Any:
         from vfkit.kernel import TERM_POSE, KernelTerm
 
-        return KernelTerm(TERM_POSE, (self.arm,), (float(self._sw[0]), float(self._sw[3]), self._k_t, self._k_r))
+        params = (float(self._sw[0]), float(self._sw[3]), self._k_t, self._k_r)
+        return KernelTerm(TERM_POSE, (self.arm,), params)
 
     def fill_rows(
         self, C: Array, b: Array, states: Sequence[RobotState], targets: Sequence[Pose], t: float
