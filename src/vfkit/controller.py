@@ -99,13 +99,18 @@ class KernelState:
     ``J_pose`` (not needed by the controller) is computed by dqrobotics on demand.
     """
 
-    __slots__ = ("robot", "q", "_S", "_n")
+    __slots__ = ("robot", "_q", "_cols", "_S", "_n")
 
-    def __init__(self, robot: Robot, q: Array, S: Array) -> None:
+    def __init__(self, robot: Robot, q: Array, cols: slice, S: Array) -> None:
         self.robot = robot
-        self.q = q
+        self._q = q
+        self._cols = cols
         self._S = S
         self._n = robot.n
+
+    @property
+    def q(self) -> Array:
+        return self._q[self._cols]
 
     @property
     def n(self) -> int:
@@ -313,6 +318,10 @@ class Controller:
         self.solver_hook = solver_hook
         self._step_index = 0
         self._model: daqp.Model | None = None
+        self._all_compiled = backend == "compiled" and not (
+            self._py_blocks or self._py_row_terms or self._py_add_terms
+        )
+        self._active_cache: dict[bytes, tuple[str, ...]] = {}
 
     # -- assembly ---------------------------------------------------------------------
     def states(self, q: Array) -> tuple[RobotState, ...]:
@@ -328,7 +337,7 @@ class Controller:
 
     def _kernel_states(self, q: Array, S: Array) -> tuple[RobotState, ...]:
         out: Any = tuple(
-            KernelState(r, q[c], S[i]) for i, (r, c) in enumerate(zip(self.robots, self._cols))
+            KernelState(r, q, c, S[i]) for i, (r, c) in enumerate(zip(self.robots, self._cols))
         )
         return out  # KernelState has RobotState's fields (duck-typed)
 
@@ -356,9 +365,10 @@ class Controller:
             term.add(self._H, self._f, states, targets, t)
 
     def _fill(
-        self, q: Array, t: float, targets: Sequence[Pose]
+        self, q: Array, t: float, targets: Sequence[Pose], finish: bool = False
     ) -> tuple[RobotState, ...]:
-        """Compute this step's states, W, w, v, rate, H and f into the work arrays."""
+        """Compute this step's states, W, w, v, rate, H and f into the work arrays; with
+        ``finish`` (compiled, all rows in the kernel) also the daqp data of ``_qp_data``."""
         if self.backend == "reference":
             states = self.states(q)
             self._H[:] = self._H_const
@@ -370,16 +380,19 @@ class Controller:
             tg[i, 0:3] = p.t
             tg[i, 3:7] = p.r
         S = np.empty((len(self.robots), self._ns))
+        jl = self.joint_limits
         rc = kn.step_kernel(
             self._dh, self._nj, self._base, self._L, self._col0, q, float(t), tg, S, self._work,
             self._rip, self._rfp, self._W, self._w, self._v, self._rate,
             self._tip, self._tfp, self._A_k, self._b_k, self._H, self._f, self._H_const, self._f_const,
+            finish, self._correct, self._prev, self._prev_v, self._prev_rate,
+            jl.q_min, jl.q_max, jl.q_dot_max, jl.eta, self._A, self._bupper, self._blower,
         )
         if rc != 0:
             self.validate_inputs(q, t, targets)  # raises with the field's name
             raise NonFiniteInputError("inputs", "?")  # pragma: no cover - kernel and check agree
         states = self._kernel_states(q, S)
-        if self._py_blocks or self._py_row_terms or self._py_add_terms:
+        if not self._all_compiled:
             self._python_rows(states, t, targets)
         return states
 
@@ -491,9 +504,11 @@ class Controller:
         t0 = time.perf_counter()
         if self.backend == "reference":
             self.validate_inputs(q, t, targets)
-        states = self._fill(q, t, targets)
+        fused = self._all_compiled
+        states = self._fill(q, t, targets, finish=fused)
         t1 = time.perf_counter()
-        self._qp_data(q, t)
+        if not fused:
+            self._qp_data(q, t)
         t2 = time.perf_counter()
         self._step_index += 1
         try:
@@ -528,6 +543,16 @@ class Controller:
             return ControlResult(
                 self._zero.copy(), reason, (), t1 - t0, t2 - t1, t3 - t2, states, message=msg
             )
-        labels = self._all_labels
-        active = tuple([labels[i] for i in (np.abs(lam) > self.active_tol).nonzero()[0].tolist()])
-        return ControlResult(x, OPTIMAL, active, t1 - t0, t2 - t1, t3 - t2, states, iterations)
+        return ControlResult(x, OPTIMAL, self._active(lam), t1 - t0, t2 - t1, t3 - t2, states, iterations)
+
+    def _active(self, lam: Array) -> tuple[str, ...]:
+        """Labels of the bounds and rows with a nonzero multiplier (cached by index set)."""
+        idx = (np.abs(lam) > self.active_tol).nonzero()[0]
+        key = idx.tobytes()
+        out = self._active_cache.get(key)
+        if out is None:
+            labels = self._all_labels
+            out = tuple([labels[i] for i in idx.tolist()])
+            if len(self._active_cache) < 4096:
+                self._active_cache[key] = out
+        return out

@@ -262,11 +262,11 @@ def _closest_parameters(a1x, a1y, a1z, b1x, b1y, b1z, a2x, a2y, a2z, b2x, b2y, b
 
 
 @njit(cache=True)
-def _row_geometry(ip, fp, S, L, t, ca, cb):  # type: ignore[no-untyped-def]
+def _row_geometry(rip, rfp, kk, S, L, t, ca, cb):  # type: ignore[no-untyped-def]
     """(D, zeta) of one constraint row; writes its coefficient blocks ca (arm a), cb (arm b)."""
-    op = ip[I_OP]
-    A = S[ip[I_A]]
-    B = S[ip[I_B]]
+    op = rip[kk, I_OP]
+    ia = rip[kk, I_A]
+    ib = rip[kk, I_B]
     for i in range(GEOM_ROWS):
         ca[i] = 0.0
         cb[i] = 0.0
@@ -274,13 +274,13 @@ def _row_geometry(ip, fp, S, L, t, ca, cb):  # type: ignore[no-untyped-def]
         # line (l, m) of arm a to point p: e = p x l - m, D = |e|^2,
         # J_a = 2 (e x p) . J_l - 2 e . J_m   (distances.line_to_point_coeffs)
         if op == OP_LINE_TO_POINT:
-            px, py, pz = fp[F_P], fp[F_P + 1], fp[F_P + 2]
+            px, py, pz = rfp[kk, F_P], rfp[kk, F_P + 1], rfp[kk, F_P + 2]
         else:
-            px, py, pz = B[S_T], B[S_T + 1], B[S_T + 2]
-        lx, ly, lz = A[S_L], A[S_L + 1], A[S_L + 2]
-        ex = py * lz - pz * ly - A[S_M]
-        ey = pz * lx - px * lz - A[S_M + 1]
-        ez = px * ly - py * lx - A[S_M + 2]
+            px, py, pz = S[ib, S_T], S[ib, S_T + 1], S[ib, S_T + 2]
+        lx, ly, lz = S[ia, S_L], S[ia, S_L + 1], S[ia, S_L + 2]
+        ex = py * lz - pz * ly - S[ia, S_M]
+        ey = pz * lx - px * lz - S[ia, S_M + 1]
+        ez = px * ly - py * lx - S[ia, S_M + 2]
         ca[3] = 2.0 * (ey * pz - ez * py)
         ca[4] = 2.0 * (ez * px - ex * pz)
         ca[5] = 2.0 * (ex * py - ey * px)
@@ -294,14 +294,14 @@ def _row_geometry(ip, fp, S, L, t, ca, cb):  # type: ignore[no-untyped-def]
     if op == OP_SEGMENT_SEGMENT:
         # distances.shaft_to_shaft_coeffs
         s, u = _closest_parameters(
-            A[S_S], A[S_S + 1], A[S_S + 2], A[S_T], A[S_T + 1], A[S_T + 2],
-            B[S_S], B[S_S + 1], B[S_S + 2], B[S_T], B[S_T + 1], B[S_T + 2],
+            S[ia, S_S], S[ia, S_S + 1], S[ia, S_S + 2], S[ia, S_T], S[ia, S_T + 1], S[ia, S_T + 2],
+            S[ib, S_S], S[ib, S_S + 1], S[ib, S_S + 2], S[ib, S_T], S[ib, S_T + 1], S[ib, S_T + 2],
         )
-        k1 = (1.0 - s) * L[ip[I_A]]
-        k2 = (1.0 - u) * L[ip[I_B]]
-        ex = (A[S_T] - k1 * A[S_L]) - (B[S_T] - k2 * B[S_L])
-        ey = (A[S_T + 1] - k1 * A[S_L + 1]) - (B[S_T + 1] - k2 * B[S_L + 1])
-        ez = (A[S_T + 2] - k1 * A[S_L + 2]) - (B[S_T + 2] - k2 * B[S_L + 2])
+        k1 = (1.0 - s) * L[rip[kk, I_A]]
+        k2 = (1.0 - u) * L[rip[kk, I_B]]
+        ex = (S[ia, S_T] - k1 * S[ia, S_L]) - (S[ib, S_T] - k2 * S[ib, S_L])
+        ey = (S[ia, S_T + 1] - k1 * S[ia, S_L + 1]) - (S[ib, S_T + 1] - k2 * S[ib, S_L + 1])
+        ez = (S[ia, S_T + 2] - k1 * S[ia, S_L + 2]) - (S[ib, S_T + 2] - k2 * S[ib, S_L + 2])
         ax, ay, az = 2.0 * ex, 2.0 * ey, 2.0 * ez
         ca[0], ca[1], ca[2] = ax, ay, az
         ca[3], ca[4], ca[5] = -k1 * ax, -k1 * ay, -k1 * az
@@ -310,33 +310,33 @@ def _row_geometry(ip, fp, S, L, t, ca, cb):  # type: ignore[no-untyped-def]
         return ex * ex + ey * ey + ez * ez, 0.0
     if op == OP_OFFSET_ALONG_SHAFT:
         # distances.tooltip_offset_along_shaft_coeffs
-        nx, ny, nz = A[S_L], A[S_L + 1], A[S_L + 2]
-        dx, dy, dz = B[S_T] - A[S_T], B[S_T + 1] - A[S_T + 1], B[S_T + 2] - A[S_T + 2]
+        nx, ny, nz = S[ia, S_L], S[ia, S_L + 1], S[ia, S_L + 2]
+        dx, dy, dz = S[ib, S_T] - S[ia, S_T], S[ib, S_T + 1] - S[ia, S_T + 1], S[ib, S_T + 2] - S[ia, S_T + 2]
         ca[0], ca[1], ca[2] = -nx, -ny, -nz
         ca[3], ca[4], ca[5] = dx, dy, dz
         cb[0], cb[1], cb[2] = nx, ny, nz
         return dx * nx + dy * ny + dz * nz, 0.0
     if op == OP_TOOLTIP_TO_PLANE:
         # constraints.plane.MovingPlaneSide: D = <t, n> - d(t), zeta = -d_dot
-        nx, ny, nz = fp[F_P], fp[F_P + 1], fp[F_P + 2]
-        d0, amp, freq = fp[F_P + 3], fp[F_P + 4], fp[F_P + 5]
+        nx, ny, nz = rfp[kk, F_P], rfp[kk, F_P + 1], rfp[kk, F_P + 2]
+        d0, amp, freq = rfp[kk, F_P + 3], rfp[kk, F_P + 4], rfp[kk, F_P + 5]
         w = 2.0 * math.pi * freq
         d = d0 + amp * math.sin(w * t)
         d_dot = amp * w * math.cos(w * t)
         ca[0], ca[1], ca[2] = nx, ny, nz
-        return A[S_T] * nx + A[S_T + 1] * ny + A[S_T + 2] * nz - d, -d_dot
+        return S[ia, S_T] * nx + S[ia, S_T + 1] * ny + S[ia, S_T + 2] * nz - d, -d_dot
     if op == OP_ENTRY_SPEED:
         # constraints.entry_sphere.EntryPointSpeed: u . de/dt = (u x p) . dl - u . dm
-        lx, ly, lz = A[S_L], A[S_L + 1], A[S_L + 2]
+        lx, ly, lz = S[ia, S_L], S[ia, S_L + 1], S[ia, S_L + 2]
         if abs(lx) < 0.9:
             bx, by, bz = 0.0, -lz, ly
         else:
             bx, by, bz = lz, 0.0, -lx
         nb = math.sqrt(bx * bx + by * by + bz * bz)
         ux, uy, uz = bx / nb, by / nb, bz / nb
-        if ip[I_6] == 1:
+        if rip[kk, I_6] == 1:
             ux, uy, uz = ly * uz - lz * uy, lz * ux - lx * uz, lx * uy - ly * ux
-        px, py, pz = fp[F_P], fp[F_P + 1], fp[F_P + 2]
+        px, py, pz = rfp[kk, F_P], rfp[kk, F_P + 1], rfp[kk, F_P + 2]
         ca[3] = uy * pz - uz * py
         ca[4] = uz * px - ux * pz
         ca[5] = ux * py - uy * px
@@ -346,14 +346,14 @@ def _row_geometry(ip, fp, S, L, t, ca, cb):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def _coef_times_K(c, S_arm, nj, scale, out):  # type: ignore[no-untyped-def]
-    """out[j] += scale * sum_i c[i] K[i, j] over the GEOM_ROWS rows of K."""
-    K = S_arm[S_K:].reshape((K_ROWS, nj))
+def _coef_times_K(c, S, arm, nj, scale, out, row, col):  # type: ignore[no-untyped-def]
+    """out[row, col + j] += scale * sum_i c[i] K_arm[i, j] over the GEOM_ROWS rows of K."""
     for i in range(GEOM_ROWS):
         ci = c[i] * scale
         if ci != 0.0:
+            base = S_K + i * nj
             for j in range(nj):
-                out[j] += ci * K[i, j]
+                out[row, col + j] += ci * S[arm, base + j]
 
 
 @njit(cache=True)
@@ -362,94 +362,103 @@ def constraint_rows(rip, rfp, S, L, nj, col0, t, W, w, v, rate):  # type: ignore
     ca = np.empty(GEOM_ROWS)
     cb = np.empty(GEOM_ROWS)
     for kk in range(rip.shape[0]):
-        ip = rip[kk]
-        fp = rfp[kk]
-        k = ip[I_OUT]
-        row = W[k]
-        for j in range(row.shape[0]):
-            row[j] = 0.0
-        D, zeta = _row_geometry(ip, fp, S, L, t, ca, cb)
-        sign = fp[F_SIGN]
-        a, b = ip[I_A], ip[I_B]
-        _coef_times_K(ca, S[a], nj[a], sign, row[col0[a] : col0[a] + nj[a]])
+        k = rip[kk, I_OUT]
+        for j in range(W.shape[1]):
+            W[k, j] = 0.0
+        D, zeta = _row_geometry(rip, rfp, kk, S, L, t, ca, cb)
+        sign = rfp[kk, F_SIGN]
+        a, b = rip[kk, I_A], rip[kk, I_B]
+        _coef_times_K(ca, S, a, nj[a], sign, W, k, col0[a])
         if b != a:
-            _coef_times_K(cb, S[b], nj[b], sign, row[col0[b] : col0[b] + nj[b]])
-        if ip[I_OP] == OP_ENTRY_SPEED:
-            w[k] = fp[F_P + 3]
+            _coef_times_K(cb, S, b, nj[b], sign, W, k, col0[b])
+        if rip[kk, I_OP] == OP_ENTRY_SPEED:
+            w[k] = rfp[kk, F_P + 3]
             v[k] = 0.0
             rate[k] = 0.0
             continue
-        d_safe = fp[F_DSAFE]
-        zeta_safe = (zeta - fp[F_DSAFE_DOT]) if ip[I_RESIDUAL] != 0 else 0.0
-        eta = fp[F_ETA]
-        if ip[I_RESTRICTED] != 0:
+        d_safe = rfp[kk, F_DSAFE]
+        zeta_safe = (zeta - rfp[kk, F_DSAFE_DOT]) if rip[kk, I_RESIDUAL] != 0 else 0.0
+        eta = rfp[kk, F_ETA]
+        if rip[kk, I_RESTRICTED] != 0:
             v[k] = d_safe - D
-            w[k] = eta * (D - d_safe) + zeta_safe + fp[F_SLACK]
+            w[k] = eta * (D - d_safe) + zeta_safe + rfp[kk, F_SLACK]
             rate[k] = -zeta_safe
         else:
             v[k] = D - d_safe
-            w[k] = eta * (d_safe - D) - zeta_safe + fp[F_SLACK]
+            w[k] = eta * (d_safe - D) - zeta_safe + rfp[kk, F_SLACK]
             rate[k] = zeta_safe
 
 
 @njit(cache=True)
 def objective(tip, tfp, S, L, nj, col0, targets, A, b, H, f, H_const, f_const):  # type: ignore[no-untyped-def]
     """Stacked least-squares rows A, b of the kernel terms; H = A^T A + H_const,
-    f = A^T b + f_const."""
-    A[:, :] = 0.0
+    f = A^T b + f_const. Each row of A is nonzero on one arm's columns only, so the
+    products run over that arm's block."""
     ca = np.empty(GEOM_ROWS)
     cb = np.empty(GEOM_ROWS)
+    n = H.shape[0]
+    for i in range(n):
+        f[i] = f_const[i]
+        for j in range(n):
+            H[i, j] = H_const[i, j]
+    gip = np.zeros((1, N_IPAR), dtype=np.int64)
     k = 0
     for i in range(tip.shape[0]):
         op = tip[i, 0]
         a = tip[i, 1]
         bb = tip[i, 2]
-        p = tfp[i]
         if op == TERM_POSE:
-            Sa = S[a]
-            K = Sa[S_K:].reshape((K_ROWS, nj[a]))
             c0 = col0[a]
-            sw_t, sw_r, kt, kr = p[0], p[1], p[2], p[3]
-            for r in range(3):
-                for j in range(nj[a]):
-                    A[k + r, c0 + j] = sw_t * K[r, j]
-                b[k + r] = kt * (Sa[S_T + r] - targets[a, r])
+            na = nj[a]
+            sw_t, sw_r, kt, kr = tfp[i, 0], tfp[i, 1], tfp[i, 2], tfp[i, 3]
             d0, d1, d2, d3 = targets[a, 3], targets[a, 4], targets[a, 5], targets[a, 6]
-            if Sa[0] * d0 + Sa[1] * d1 + Sa[2] * d2 + Sa[3] * d3 < 0.0:
+            if S[a, 0] * d0 + S[a, 1] * d1 + S[a, 2] * d2 + S[a, 3] * d3 < 0.0:
                 d0, d1, d2, d3 = -d0, -d1, -d2, -d3
-            for r in range(4):
-                for j in range(nj[a]):
-                    A[k + 3 + r, c0 + j] = sw_r * K[9 + r, j]
-            b[k + 3] = kr * (Sa[0] - d0)
-            b[k + 4] = kr * (Sa[1] - d1)
-            b[k + 5] = kr * (Sa[2] - d2)
-            b[k + 6] = kr * (Sa[3] - d3)
+            for r in range(7):
+                if r < 3:
+                    kr_row, sw = r, sw_t  # sqrt(w_t) J_t
+                    br = kt * (S[a, S_T + r] - targets[a, r])
+                else:
+                    kr_row, sw = 9 + (r - 3), sw_r  # sqrt(w_r) J_r
+                    dd = (d0, d1, d2, d3)[r - 3]
+                    br = kr * (S[a, r - 3] - dd)
+                base = S_K + kr_row * na
+                for j in range(n):
+                    A[k + r, j] = 0.0
+                for j in range(na):
+                    A[k + r, c0 + j] = sw * S[a, base + j]
+                b[k + r] = br
+                _accumulate_row(A, b, k + r, c0, na, H, f)
             k += 7
         elif op == TERM_GUIDE:
             # objectives.guidance.GuidanceCylinder: line of arm a to tooltip of arm bb
-            ip = np.zeros(N_IPAR, dtype=np.int64)
-            ip[I_OP] = OP_LINE_TO_TOOLTIP
-            ip[I_A] = a
-            ip[I_B] = bb
-            D, _ = _row_geometry(ip, p, S, L, 0.0, ca, cb)
-            sw, r2, eg = p[0], p[1], p[2]
-            _coef_times_K(ca, S[a], nj[a], sw, A[k, col0[a] : col0[a] + nj[a]])
-            _coef_times_K(cb, S[bb], nj[bb], sw, A[k + 1, col0[bb] : col0[bb] + nj[bb]])
+            gip[0, I_OP] = OP_LINE_TO_TOOLTIP
+            gip[0, I_A] = a
+            gip[0, I_B] = bb
+            D, _ = _row_geometry(gip, tfp, 0, S, L, 0.0, ca, cb)  # reads no float params
+            sw, r2, eg = tfp[i, 0], tfp[i, 1], tfp[i, 2]
+            for j in range(n):
+                A[k, j] = 0.0
+                A[k + 1, j] = 0.0
+            _coef_times_K(ca, S, a, nj[a], sw, A, k, col0[a])
+            _coef_times_K(cb, S, bb, nj[bb], sw, A, k + 1, col0[bb])
             b[k] = sw * eg * (D - r2)
             b[k + 1] = b[k]
+            _accumulate_row(A, b, k, col0[a], nj[a], H, f)
+            _accumulate_row(A, b, k + 1, col0[bb], nj[bb], H, f)
             k += 2
-    n = H.shape[0]
-    for i in range(n):
-        for j in range(i, n):
-            acc = H_const[i, j]
-            for r in range(k):
-                acc += A[r, i] * A[r, j]
-            H[i, j] = acc
-            H[j, i] = acc
-        acc = f_const[i]
-        for r in range(k):
-            acc += A[r, i] * b[r]
-        f[i] = acc
+
+
+@njit(cache=True, inline="always")
+def _accumulate_row(A, b, r, c0, na, H, f):  # type: ignore[no-untyped-def]
+    """H += A_r^T A_r and f += A_r^T b_r for a row nonzero on columns c0 .. c0 + na."""
+    br = b[r]
+    for i in range(c0, c0 + na):
+        ai = A[r, i]
+        if ai != 0.0:
+            f[i] += ai * br
+            for j in range(c0, c0 + na):
+                H[i, j] += ai * A[r, j]
 
 
 @njit(cache=True)
@@ -477,8 +486,10 @@ def step_kernel(  # type: ignore[no-untyped-def]
     dh, nj, base, L, col0, q, t, targets, S, work,
     rip, rfp, W, w, v, rate,
     tip, tfp, A, b, H, f, H_const, f_const,
+    finish, correct, prev, prev_v, prev_rate, q_min, q_max, q_dot_max, eta_jl, A_out, bu, bl,
 ):
-    """Kinematics, kernel constraint rows and the kernel objective of one step.
+    """Kinematics, kernel constraint rows and the kernel objective of one step, and with
+    ``finish`` also ``finish_kernel`` (when no Python block has rows to add in between).
     Returns 1 when an input is not finite or a target quaternion is not unit (nothing else
     is computed then), else 0."""
     if check_inputs(q, t, targets) != 0:
@@ -486,6 +497,10 @@ def step_kernel(  # type: ignore[no-untyped-def]
     all_kinematics(dh, nj, base, L, col0, q, S, work)
     constraint_rows(rip, rfp, S, L, nj, col0, t, W, w, v, rate)
     objective(tip, tfp, S, L, nj, col0, targets, A, b, H, f, H_const, f_const)
+    if finish:
+        finish_kernel(
+            q, t, W, w, v, correct, prev, prev_v, prev_rate, q_min, q_max, q_dot_max, eta_jl, A_out, bu, bl
+        )
     return 0
 
 

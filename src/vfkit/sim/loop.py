@@ -24,9 +24,11 @@ from typing import Any
 
 import numpy as np
 
+from vfkit.fileio import save_npz, write_text
 from vfkit.fixtures import Preset, make_controller
 from vfkit.objectives import Pose
 from vfkit.quat import Array
+from vfkit.sim.fast import angle_of
 from vfkit.sim.operators import OperatorProfile, SimulatedOperator, View
 from vfkit.teleop.feedback import ForceFeedback
 from vfkit.teleop.master import CameraFrame, MasterDevice, RelativeMapping, cross3, default_camera
@@ -75,6 +77,10 @@ class TrialLog:
         self.k = 0
         self.t = np.zeros(n)
         self.v3 = {k: np.zeros((n, 3)) for k in LOG_FIELDS if k not in ("t", "angle", "status", "active")}
+        # record_step writes the STEP_FIELDS of one step with one assignment
+        self._step_block = np.zeros((n, len(self.STEP_FIELDS), 3))
+        for i, name in enumerate(self.STEP_FIELDS):
+            self.v3[name] = self._step_block[:, i, :]
         self.angle = np.zeros(n)
         self.status = np.zeros(n, dtype=np.int8)
         self.active = np.zeros(n, dtype=np.int64)
@@ -89,6 +95,24 @@ class TrialLog:
         self.active[k] = active
         for name, v in vectors.items():
             self.v3[name][k] = v
+        self.k += 1
+
+    #: the order of ``record_step``'s vectors
+    STEP_FIELDS = (
+        "tip1", "tip2", "l1", "l2", "target1", "target2", "master1", "master2", "force1", "force2",
+    )
+
+    def record_step(
+        self, t: float, angle: float, status: int, active: int, q: Array, vectors: tuple[Array, ...]
+    ) -> None:
+        """``record`` with the vectors of STEP_FIELDS given in that order (the trial loop)."""
+        k = self.k
+        self.q[k] = q
+        self.t[k] = t
+        self.angle[k] = angle
+        self.status[k] = status
+        self.active[k] = active
+        self._step_block[k] = vectors
         self.k += 1
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -110,8 +134,8 @@ class TrialLog:
         p.parent.mkdir(parents=True, exist_ok=True)
         arrays = self.arrays()
         arrays.update(derived or {})
-        np.savez_compressed(p.with_suffix(".npz"), **arrays)  # type: ignore[arg-type]
-        p.with_suffix(".json").write_text(json.dumps(meta, indent=1, default=str))
+        save_npz(p.with_suffix(".npz"), arrays)
+        write_text(p.with_suffix(".json"), json.dumps(meta, indent=1, default=str))
 
 
 def angle_basis(l1: Array, ref: Array) -> tuple[Array, Array]:
@@ -129,9 +153,7 @@ class AngleTracker:
         self.total = 0.0
 
     def update(self, t1: Array, l1: Array, t2: Array) -> float:
-        u, v = angle_basis(l1, self.ref)
-        d = t2 - t1
-        a = math.atan2(float(d @ v), float(d @ u))
+        a = angle_of(self.ref, np.asarray(t1, dtype=float), np.asarray(l1, dtype=float), np.asarray(t2, dtype=float))
         if self.prev is not None:
             da = a - self.prev
             da = (da + np.pi) % (2 * np.pi) - np.pi
@@ -272,6 +294,10 @@ def run_trial(
     }
     try:
         angle = tracker.update(states[0].t, states[0].l, states[1].t)
+        m1, m2 = tele.mappings
+        d1, d2 = tele.masters
+        feedback = tele.feedback
+        zero3 = np.zeros(3)
         for k in range(n):
             t = k * dt
             if op is not None:
@@ -280,46 +306,29 @@ def run_trial(
                 assert master_source is not None
                 if not master_source(t, tele):
                     break
-                F = (np.zeros(3), np.zeros(3))
-            targets = []
-            for i in range(2):
-                tp, tr = tele.mappings[i].update(tele.masters[i])
-                targets.append(Pose(tp.copy(), tr.copy()))
+                F = (zero3, zero3)
+            targets = (Pose(*m1.update(d1)), Pose(*m2.update(d2)))  # fresh arrays each step
             res = ctrl.step(q, t, targets)
             states = res.states
             if res.status != "optimal":
                 qp_failures += 1
                 failures[res.status] = failures.get(res.status, 0) + 1
-            angle = tracker.update(states[0].t, states[0].l, states[1].t)
-            F = tele.feedback.forces(
-                mappings=tele.mappings,
-                tips=(states[0].t, states[1].t),
-                l1=states[0].l,
-                master_velocities=(tele.masters[0].velocity, tele.masters[1].velocity),
+            s1, s2 = states
+            tip1, l1, tip2 = s1.t, s1.l, s2.t
+            angle = tracker.update(tip1, l1, tip2)
+            F = feedback.forces(
+                mappings=tele.mappings, tips=(tip1, tip2), l1=l1, master_velocities=(d1.velocity, d2.velocity),
             )
-            log.record(
-                t,
-                angle,
-                status_code(res.status),
-                active_mask(labels, res.active),
-                q,
-                tip1=states[0].t,
-                tip2=states[1].t,
-                l1=states[0].l,
-                l2=states[1].l,
-                target1=targets[0].t,
-                target2=targets[1].t,
-                master1=tele.masters[0].position,
-                master2=tele.masters[1].position,
-                force1=F[0],
-                force2=F[1],
+            log.record_step(
+                t, angle, status_code(res.status), active_mask(labels, res.active), q,
+                (tip1, tip2, l1, s2.l, targets[0].t, targets[1].t, d1.position, d2.position, F[0], F[1]),
             )
             q_dot = res.q_dot
-            if not np.all(np.isfinite(q_dot)):
+            if not math.isfinite(float(q_dot.sum())):
                 nonfinite += 1
                 q_dot = np.zeros_like(q_dot)
             q = q + dt * q_dot
-            jl = float(np.max(np.maximum(q - q_max, q_min - q)))
+            jl = max(float((q - q_max).max()), float((q_min - q).max()))
             if jl > 0.0:
                 jl_count += 1
                 jl_max = max(jl_max, jl)

@@ -29,15 +29,15 @@ so a trial is reproducible whatever process runs it.
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 from scipy.signal import lfilter
 
 from vfkit.errors import ConfigError
-from vfkit.quat import Array, qmul
-from vfkit.teleop.master import CameraFrame, MasterDevice, RelativeMapping, cross3, rotation_between
+from vfkit.quat import Array
+from vfkit.sim import fast
+from vfkit.teleop.master import CameraFrame, MasterDevice, RelativeMapping
 
 #: effective moving mass of hand + master handle (kg); a few hundred grams for a pen-grip
 #: haptic stylus held with the fingers and wrist
@@ -228,7 +228,6 @@ class SimulatedOperator:
         self.drift = _ou(rng, n, 4, sigma=sig, tau=p.drift_tau_s, dt=dt)
         self.depth_drift = _ou(rng, n, 1, sigma=sig * 0.8, tau=p.drift_tau_s * 1.5, dt=dt)[:, 0]
         # tremor: 3 axes per hand, frequency-modulated sinusoid with OU amplitude modulation
-        tt = np.arange(n) * dt
         self.tremor = np.zeros((2, n, 3))
         for h, scale in ((0, p.r1_tremor_scale), (1, 1.0)):
             f = p.tremor_freq_hz * (1.0 + _ou(rng, n, 3, sigma=0.05, tau=0.5, dt=dt))
@@ -238,77 +237,83 @@ class SimulatedOperator:
             self.tremor[h] = amp * env * np.sin(phase)
         self.speed = np.clip(1.0 + _ou(rng, n, 1, sigma=p.speed_jitter, tau=1.0, dt=dt)[:, 0], 0.3, None)
         self.r1_drift = _ou(rng, n, 3, sigma=0.3e-3, tau=3.0, dt=dt)  # non-dominant hand, master m
-        _ = tt
         self.delay_steps = max(1, int(round(p.reaction_delay_s / dt)))
-        self._views: list[View] = []
-        self._intents: list[Array] = []
-        self.progress = 0.0  # planned angle travelled (rad)
         self.total_angle = 4.0 * np.pi
-        self.c_vis = np.zeros(3)
         self.hand_home = [m.position.copy() for m in masters]
-        self.theta0: float | None = None
         K = p.hand_stiffness_n_per_m
         self.K = K
         self.B = 2.0 * HAND_DAMPING_RATIO * np.sqrt(K * HAND_MASS_KG)
-        self.h_prev = [m.position.copy() for m in masters]
         self.k = 0
-        self.intent = np.zeros(3)
+        # the per-step numerics run in vfkit.sim.fast.operator_step
+        par = np.zeros(fast.N_OP_PARAMS)
+        par[fast.P_DT] = dt
+        par[fast.P_DELAY] = self.delay_steps
+        par[fast.P_TOTAL] = self.total_angle
+        par[fast.P_LOOP_T] = p.loop_time_s
+        par[fast.P_MAX_LEAD] = p.max_lead_rad
+        par[fast.P_R_NOM] = self.r_nominal
+        par[fast.P_R_BIAS] = p.radius_bias_m
+        par[fast.P_AX_NOM] = self.axial_nominal
+        par[fast.P_AX_BIAS] = p.axial_bias_m
+        par[fast.P_DEPTH] = p.depth_perception
+        par[fast.P_VGAIN] = p.visual_gain_per_s
+        par[fast.P_VLEAK] = p.visual_leak_s
+        par[fast.P_K] = K
+        par[fast.P_B] = self.B
+        par[fast.P_MASS] = HAND_MASS_KG
+        self._par = par
+        self._st = np.zeros(fast.OP_STATE)
+        self._st[fast.OP_THETA0] = np.nan
+        for i, m in enumerate(masters):
+            self._st[fast.OP_HPREV + 3 * i : fast.OP_HPREV + 3 * i + 3] = m.position
+        self._views = np.zeros((n, 10))  # t1, l1, t2, angle of every step (delayed sight)
+        self._intents = np.zeros((n, 3))
+        self._view = np.zeros(10)
+        self._forces = np.zeros((2, 3))
 
-    def _basis(self, l1: Array) -> tuple[Array, Array]:
-        u = self.ref - (self.ref @ l1) * l1
-        u = u / math.sqrt(float(u @ u))
-        return u, cross3(l1, u)
+    @property
+    def progress(self) -> float:
+        """Planned angle travelled so far (rad)."""
+        return float(self._st[fast.OP_PROGRESS])
 
-    def intended_point(self, view: View, theta: float, k: int) -> Array:
-        """Where this person means R2's tooltip to be, at path angle theta (world m)."""
-        p = self.p
-        u, v = self._basis(view.l1)
-        d = self.drift[min(k, self.n - 1)]
-        r = self.r_nominal + p.radius_bias_m + d[2]
-        a = self.axial_nominal + p.axial_bias_m + d[3]
-        view_axis = self.camera.R[:, 2]
-        depth = (1.0 / p.depth_perception - 1.0) * self.depth_drift[min(k, self.n - 1)]
-        centre = view.t1 + a * view.l1 + d[0] * u + d[1] * v + depth * view_axis
-        return centre + r * (np.cos(theta) * u + np.sin(theta) * v)
+    @property
+    def intent(self) -> Array:
+        """Where this person means R2's tooltip to be now (world m)."""
+        return self._intents[max(self.k - 1, 0)].copy()
 
     def step(self, view: View, forces: tuple[Array, Array]) -> None:
-        """Advance both hands and masters by one dt, given the current view and master forces."""
-        p, dt, k = self.p, self.dt, self.k
-        self._views.append(view)
-        if self.theta0 is None:
-            u, v = self._basis(view.l1)
-            d = view.t2 - view.t1
-            self.theta0 = float(np.arctan2(d @ v, d @ u))
-        seen = self._views[max(0, len(self._views) - 1 - self.delay_steps)]
-        # pace: own speed with a smooth 1 s start, no further ahead than max_lead of the seen tip
-        omega = self.total_angle / p.loop_time_s * min(1.0, (k * dt) / 1.0 + 0.05)
-        self.progress = min(
-            self.progress + omega * self.speed[min(k, self.n - 1)] * dt, seen.angle + p.max_lead_rad
+        """Advance both hands and masters by one dt, given the current view and master forces.
+
+        1. the view seen ``delay_steps`` ago; 2. the pace along the path, never more than
+        ``max_lead_rad`` ahead of the seen tooltip; 3. the intended point on the perceived
+        loop (drift, biases, depth); 4. the hand: the master position that commands the
+        intent, plus the leaky visual correction and tremor; R2's orientation pivoting
+        about its entry point; 5. each hand-master mass-spring-damper with the force felt.
+        (The numerics: ``vfkit.sim.fast.operator_step``.)
+        """
+        if self.k >= self._views.shape[0]:  # beyond duration_s: noise holds its last sample
+            self._views = np.concatenate((self._views, np.zeros_like(self._views)))
+            self._intents = np.concatenate((self._intents, np.zeros_like(self._intents)))
+        v = self._view
+        v[0:3] = view.t1
+        v[3:6] = view.l1
+        v[6:9] = view.t2
+        v[9] = view.angle
+        F = self._forces
+        F[0] = forces[0]
+        F[1] = forces[1]
+        m1, m2 = self.masters
+        mpos = np.array((m1.position, m2.position), dtype=float)
+        mvel = np.array((m1.velocity, m2.velocity), dtype=float)
+        orient = np.empty(4)
+        mp = self.mappings[1]
+        fast.operator_step(
+            self.k, self._par, self._st, self._views, self._intents, self.drift, self.depth_drift,
+            self.tremor, self.speed, self.r1_drift, self.camera.R, self.ref,
+            mp.master_anchor_p, mp.slave_anchor_p, mp.scaling, mp._M, self.entry2, self.l2_0, self.r2_0,
+            self.hand_home[0], v, F, mpos, mvel, orient,
         )
-        theta = self.theta0 + self.progress
-        intent = self.intended_point(seen, theta, k)
-        self.intent = intent
-        self._intents.append(intent)
-        # visual correction from the delayed tooltip vs the delayed intent
-        if len(self._intents) > self.delay_steps:
-            e_world = self._intents[-1 - self.delay_steps] - seen.t2
-            e_m = self.mappings[1].slave_to_master_vector(e_world)
-            e_m[2] *= p.depth_perception
-            self.c_vis += dt * (p.visual_gain_per_s * e_m - self.c_vis / p.visual_leak_s)
-        h2 = self.mappings[1].master_position_for(intent) + self.c_vis + self.tremor[1, min(k, self.n - 1)]
-        h1 = self.hand_home[0] + self.r1_drift[min(k, self.n - 1)] + self.tremor[0, min(k, self.n - 1)]
-        # intended orientation of R2: the shaft pivoting about its entry point toward the intent
-        r_world = qmul(rotation_between(self.l2_0, intent - self.entry2), self.r2_0)
-        self.masters[1].orientation = self.mappings[1].master_orientation_for(r_world)
-        for i, h in enumerate((h1, h2)):
-            m = self.masters[i]
-            h_dot = (h - self.h_prev[i]) / dt
-            acc = (self.K * (h - m.position) + self.B * (h_dot - m.velocity) + forces[i]) / HAND_MASS_KG
-            m.velocity = m.velocity + dt * acc
-            m.position = m.position + dt * m.velocity
-            self.h_prev[i] = h
-        if len(self._views) > 4 * self.delay_steps + 10:  # bounded memory
-            drop = len(self._views) - 2 * self.delay_steps - 5
-            del self._views[:drop]
-            del self._intents[:drop]
+        m1.position, m2.position = mpos[0], mpos[1]
+        m1.velocity, m2.velocity = mvel[0], mvel[1]
+        m2.orientation = orient
         self.k += 1

@@ -94,16 +94,21 @@ class ForceFeedback:
         l1: Array,
         master_velocities: tuple[Array, Array],
     ) -> tuple[Array, Array]:
-        """(Gamma_1, Gamma_2) in the master frame (N), saturated."""
-        out = []
-        g_world, _ = guide_error(tips[0], l1, tips[1], self.r_guide_m)
-        for i in range(2):
-            m = mappings[i]
-            t_err = m.slave_to_master_vector(m.target_position - tips[i])
-            F = -self.eta_f * self.gamma * t_err - self.eta_v * master_velocities[i]
-            if self.guidance:
-                g = m.slave_to_master_vector(g_world)
-                sign = 1.0 if i == 0 else -1.0
-                F = F + sign * self.eta_f * (1.0 - self.gamma) * g
-            out.append(self.saturate(F))
+        """(Gamma_1, Gamma_2) in the master frame (N), saturated.
+
+        t_err_i and g are seen from master i as ``m.slave_to_master_vector`` (R_cam^T / s);
+        the numerics are ``vfkit.sim.fast.feedback_forces``."""
+        from vfkit.sim.fast import feedback_forces
+
+        m1, m2 = mappings
+        out = np.empty((2, 3))
+        feedback_forces(
+            np.array((m1.target_position, m2.target_position), dtype=float),
+            np.array((tips[0], tips[1]), dtype=float),
+            np.asarray(l1, dtype=float),
+            np.array((master_velocities[0], master_velocities[1]), dtype=float),
+            np.array((m1._R, m2._R)),
+            np.array((m1.scaling, m2.scaling)),
+            self.eta_f, self.eta_v, self.gamma, self.guidance, self.r_guide_m, self.force_limit_n, out,
+        )
         return out[0], out[1]

@@ -144,11 +144,17 @@ class RelativeMapping:
         if self._clutched:  # clutch released: re-anchor, no jump
             self._anchor(master.position, master.orientation)
             self._clutched = False
-        dp = master.position - self.master_anchor_p
-        self.target_position = self.slave_anchor_p + self.scaling * (self._R @ dp)
-        r = self._M @ master.orientation
-        self.target_rotation = r / math.sqrt(float(r @ r))
-        return self.target_position, self.target_rotation
+        from vfkit.sim.fast import mapping_update
+
+        p = np.empty(3)
+        r = np.empty(4)
+        mapping_update(
+            self.master_anchor_p, self.slave_anchor_p, self.scaling, self._R, self._M,
+            np.asarray(master.position, dtype=float), np.asarray(master.orientation, dtype=float), p, r,
+        )
+        self.target_position = p
+        self.target_rotation = r
+        return p, r
 
     def master_position_for(self, slave_position: Array) -> Array:
         """The master position that would ask for ``slave_position`` (the mapping's inverse)."""

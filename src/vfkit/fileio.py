@@ -1,0 +1,63 @@
+"""Atomic file writes: a run that fails half-way never leaves a half-written file.
+
+Each writer writes to a temporary file in the target's directory and renames it over the
+target (``os.replace`` is atomic on POSIX), so a reader sees the old file or the new one.
+``save_npz`` is ``np.savez_compressed`` with a fast deflate level (1): trial logs are mostly
+smooth float series, level 1 gives nearly the same size at a fraction of the time.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import zipfile
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+
+@contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """A temporary path next to ``path``; renamed over it when the block ends normally."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.replace(tmp, p)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def write_text(path: str | Path, text: str) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+
+
+def write_json(path: str | Path, data: Any, **kwargs: Any) -> None:
+    """JSON with NaN/inf refused (``allow_nan=False``) unless the caller says otherwise."""
+    kwargs.setdefault("allow_nan", False)
+    write_text(path, json.dumps(data, **kwargs))
+
+
+def save_npz(path: str | Path, arrays: Mapping[str, Any], *, level: int = 1) -> None:
+    """Arrays to a compressed .npz that ``np.load`` reads, written atomically."""
+    with atomic_path(path) as tmp:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=level) as zf:
+            for name, value in arrays.items():
+                a = np.asanyarray(value)
+                with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
+                    _write_array(f, a)
+
+
+def _write_array(f: IO[bytes], a: np.ndarray) -> None:
+    np.lib.format.write_array(f, a, allow_pickle=False)

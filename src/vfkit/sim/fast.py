@@ -1,0 +1,212 @@
+"""Compiled (numba) per-step numerics of the simulation: operator, mapping, feedback, angle.
+
+Each function is the float-for-float port of the method named in its docstring (the
+classes keep their interfaces and call these); a 15 s trial then spends its time in the
+controller, not in a few hundred small numpy operations per step. Cached on disk like
+``vfkit.kernel``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# operator state vector: progress, theta0 (nan until the first step), c_vis (3), h_prev (2 x 3)
+OP_PROGRESS, OP_THETA0, OP_CVIS, OP_HPREV = 0, 1, 2, 5
+OP_STATE = 11
+# operator parameter vector (see SimulatedOperator.__init__)
+(
+    P_DT, P_DELAY, P_TOTAL, P_LOOP_T, P_MAX_LEAD, P_R_NOM, P_R_BIAS, P_AX_NOM, P_AX_BIAS,
+    P_DEPTH, P_VGAIN, P_VLEAK, P_K, P_B, P_MASS,
+) = range(15)
+N_OP_PARAMS = 15
+
+
+@njit(cache=True, inline="always")
+def _basis(ref, lx, ly, lz):  # type: ignore[no-untyped-def]
+    """u: ref made normal to l (unit), v = l x u (SimulatedOperator._basis, angle_basis)."""
+    d = ref[0] * lx + ref[1] * ly + ref[2] * lz
+    ux, uy, uz = ref[0] - d * lx, ref[1] - d * ly, ref[2] - d * lz
+    n = math.sqrt(ux * ux + uy * uy + uz * uz)
+    ux, uy, uz = ux / n, uy / n, uz / n
+    return ux, uy, uz, ly * uz - lz * uy, lz * ux - lx * uz, lx * uy - ly * ux
+
+
+@njit(cache=True)
+def rotation_between(ax, ay, az, bx, by, bz):  # type: ignore[no-untyped-def]
+    """teleop.master.rotation_between as a 4-tuple."""
+    na = math.sqrt(ax * ax + ay * ay + az * az)
+    nb = math.sqrt(bx * bx + by * by + bz * bz)
+    ax, ay, az = ax / na, ay / na, az / na
+    bx, by, bz = bx / nb, by / nb, bz / nb
+    c = ax * bx + ay * by + az * bz
+    cx, cy, cz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    s = math.sqrt(cx * cx + cy * cy + cz * cz)
+    if s < 1e-12:
+        if c > 0:
+            return 1.0, 0.0, 0.0, 0.0
+        if abs(ax) < 0.9:
+            px, py, pz = 0.0, az, -ay  # a x (1, 0, 0)
+        else:
+            px, py, pz = -az, 0.0, ax  # a x (0, 1, 0)
+        n = math.sqrt(px * px + py * py + pz * pz)
+        return 0.0, px / n, py / n, pz / n
+    half = 0.5 * math.atan2(s, c)
+    sh = math.sin(half) / s
+    return math.cos(half), cx * sh, cy * sh, cz * sh
+
+
+@njit(cache=True)
+def operator_step(  # type: ignore[no-untyped-def]
+    k, par, st, views, intents, drift, depth_drift, tremor, speed, r1_drift, R, ref,
+    m_anchor_p, s_anchor_p, scaling, M, entry2, l2_0, r2_0, hand_home1,
+    view, forces, mpos, mvel, morient2,
+):
+    """SimulatedOperator.step: both hands and masters advanced by one dt.
+
+    views: n x 10 (t1, l1, t2, angle per step), intents: n x 3 (filled here);
+    mpos, mvel: 2 x 3 master positions and velocities (updated in place); morient2: the
+    new orientation of master 2."""
+    n = drift.shape[0]
+    kk = min(k, n - 1)
+    dt = par[P_DT]
+    delay = int(par[P_DELAY])
+    for i in range(10):
+        views[k, i] = view[i]
+    if math.isnan(st[OP_THETA0]):
+        ux, uy, uz, vx, vy, vz = _basis(ref, view[3], view[4], view[5])
+        dx, dy, dz = view[6] - view[0], view[7] - view[1], view[8] - view[2]
+        st[OP_THETA0] = math.atan2(dx * vx + dy * vy + dz * vz, dx * ux + dy * uy + dz * uz)
+    seen = views[max(0, k - delay)]
+    omega = par[P_TOTAL] / par[P_LOOP_T] * min(1.0, (k * dt) / 1.0 + 0.05)
+    st[OP_PROGRESS] = min(st[OP_PROGRESS] + omega * speed[kk] * dt, seen[9] + par[P_MAX_LEAD])
+    theta = st[OP_THETA0] + st[OP_PROGRESS]
+    # intended_point(seen, theta, k)
+    lx, ly, lz = seen[3], seen[4], seen[5]
+    ux, uy, uz, vx, vy, vz = _basis(ref, lx, ly, lz)
+    r = par[P_R_NOM] + par[P_R_BIAS] + drift[kk, 2]
+    a = par[P_AX_NOM] + par[P_AX_BIAS] + drift[kk, 3]
+    depth = (1.0 / par[P_DEPTH] - 1.0) * depth_drift[kk]
+    ct, sn = math.cos(theta), math.sin(theta)
+    for i in range(3):
+        ui = (ux, uy, uz)[i]
+        vi = (vx, vy, vz)[i]
+        centre = seen[i] + a * seen[3 + i] + drift[kk, 0] * ui + drift[kk, 1] * vi + depth * R[i, 2]
+        intents[k, i] = centre + r * (ct * ui + sn * vi)
+    intent = intents[k]
+    if k + 1 > delay:
+        old = intents[k - delay]
+        e0, e1, e2 = old[0] - seen[6], old[1] - seen[7], old[2] - seen[8]
+        for i in range(3):
+            em = (R[0, i] * e0 + R[1, i] * e1 + R[2, i] * e2) / scaling
+            if i == 2:
+                em *= par[P_DEPTH]
+            c = st[OP_CVIS + i]
+            st[OP_CVIS + i] = c + dt * (par[P_VGAIN] * em - c / par[P_VLEAK])
+    # hand targets: h2 = master_position_for(intent) + c_vis + tremor, h1 = home + drift + tremor
+    d0, d1, d2 = intent[0] - s_anchor_p[0], intent[1] - s_anchor_p[1], intent[2] - s_anchor_p[2]
+    h = np.empty((2, 3))
+    for i in range(3):
+        h[1, i] = (
+            m_anchor_p[i] + (R[0, i] * d0 + R[1, i] * d1 + R[2, i] * d2) / scaling
+            + st[OP_CVIS + i] + tremor[1, kk, i]
+        )
+        h[0, i] = hand_home1[i] + r1_drift[kk, i] + tremor[0, kk, i]
+    # orientation of R2: the shaft pivoting about its entry point toward the intent
+    q0, q1, q2, q3 = rotation_between(
+        l2_0[0], l2_0[1], l2_0[2], intent[0] - entry2[0], intent[1] - entry2[1], intent[2] - entry2[2]
+    )
+    b0, b1, b2, b3 = r2_0[0], r2_0[1], r2_0[2], r2_0[3]
+    rw = (
+        q0 * b0 - q1 * b1 - q2 * b2 - q3 * b3,
+        q0 * b1 + q1 * b0 + q2 * b3 - q3 * b2,
+        q0 * b2 - q1 * b3 + q2 * b0 + q3 * b1,
+        q0 * b3 + q1 * b2 - q2 * b1 + q3 * b0,
+    )
+    nrm = 0.0
+    for i in range(4):
+        acc = 0.0
+        for j in range(4):
+            acc += M[j, i] * rw[j]
+        morient2[i] = acc
+        nrm += acc * acc
+    nrm = math.sqrt(nrm)
+    for i in range(4):
+        morient2[i] /= nrm
+    Kh, Bh, mass = par[P_K], par[P_B], par[P_MASS]
+    for hand in range(2):
+        for i in range(3):
+            hi = h[hand, i]
+            h_dot = (hi - st[OP_HPREV + 3 * hand + i]) / dt
+            acc = (Kh * (hi - mpos[hand, i]) + Bh * (h_dot - mvel[hand, i]) + forces[hand, i]) / mass
+            mvel[hand, i] = mvel[hand, i] + dt * acc
+            mpos[hand, i] = mpos[hand, i] + dt * mvel[hand, i]
+            st[OP_HPREV + 3 * hand + i] = hi
+
+
+@njit(cache=True)
+def mapping_update(m_anchor_p, s_anchor_p, scaling, R, M, position, orientation, out_p, out_r):  # type: ignore[no-untyped-def]
+    """RelativeMapping.update (unclutched): t_d = t_a + s R (p - p_a), r_d = M r_m / |M r_m|."""
+    d0 = position[0] - m_anchor_p[0]
+    d1 = position[1] - m_anchor_p[1]
+    d2 = position[2] - m_anchor_p[2]
+    for i in range(3):
+        out_p[i] = s_anchor_p[i] + scaling * (R[i, 0] * d0 + R[i, 1] * d1 + R[i, 2] * d2)
+    nrm = 0.0
+    for i in range(4):
+        acc = 0.0
+        for j in range(4):
+            acc += M[i, j] * orientation[j]
+        out_r[i] = acc
+        nrm += acc * acc
+    nrm = math.sqrt(nrm)
+    for i in range(4):
+        out_r[i] /= nrm
+
+
+@njit(cache=True)
+def feedback_forces(  # type: ignore[no-untyped-def]
+    targets, tips, l1, velocities, Rs, scalings, eta_f, eta_v, gamma, guidance, r_guide, f_max, out
+):
+    """ForceFeedback.forces: out (2 x 3, master frame, N), saturated at f_max; Rs[i] is
+    mapping i's camera rotation (world <- master)."""
+    # guide_error(t1, l1, t2, r_guide)
+    d0, d1, d2 = tips[1, 0] - tips[0, 0], tips[1, 1] - tips[0, 1], tips[1, 2] - tips[0, 2]
+    ax = d0 * l1[0] + d1 * l1[1] + d2 * l1[2]
+    rx, ry, rz = d0 - ax * l1[0], d1 - ax * l1[1], d2 - ax * l1[2]
+    rho = math.sqrt(rx * rx + ry * ry + rz * rz)
+    if rho < 1e-12:
+        gx, gy, gz = 0.0, 0.0, 0.0
+    else:
+        e = (rho - r_guide) / rho
+        gx, gy, gz = e * rx, e * ry, e * rz
+    for arm in range(2):
+        s = scalings[arm]
+        R = Rs[arm]
+        e0 = targets[arm, 0] - tips[arm, 0]
+        e1 = targets[arm, 1] - tips[arm, 1]
+        e2 = targets[arm, 2] - tips[arm, 2]
+        sign = 1.0 if arm == 0 else -1.0
+        n2 = 0.0
+        for i in range(3):
+            t_err = (R[0, i] * e0 + R[1, i] * e1 + R[2, i] * e2) / s
+            F = -eta_f * gamma * t_err - eta_v * velocities[arm, i]
+            if guidance:
+                g = (R[0, i] * gx + R[1, i] * gy + R[2, i] * gz) / s
+                F = F + sign * eta_f * (1.0 - gamma) * g
+            out[arm, i] = F
+            n2 += F * F
+        nrm = math.sqrt(n2)
+        if nrm > f_max:
+            for i in range(3):
+                out[arm, i] *= f_max / nrm
+
+
+@njit(cache=True)
+def angle_of(ref, t1, l1, t2):  # type: ignore[no-untyped-def]
+    """The angle of t2 about the line (t1, l1) in the basis of angle_basis(l1, ref)."""
+    ux, uy, uz, vx, vy, vz = _basis(ref, l1[0], l1[1], l1[2])
+    d0, d1, d2 = t2[0] - t1[0], t2[1] - t1[1], t2[2] - t1[2]
+    return math.atan2(d0 * vx + d1 * vy + d2 * vz, d0 * ux + d1 * uy + d2 * uz)
