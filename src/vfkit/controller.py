@@ -274,54 +274,103 @@ class Controller:
             else:
                 self._py_blocks.append((c, sl))
         self._CW = np.zeros((self.m, K_ROWS * na))
-        self._W = np.zeros((self.m, self.n))
-        self._w = np.zeros(self.m)
-        self._v = np.zeros(self.m)
-        self._rate = np.zeros(self.m)
         self._Kbd = np.zeros((K_ROWS * na, self.n))
-        # compiled tables
-        self._nj = np.array([r.n for r in self.robots], dtype=np.int64)
-        self._col0 = np.array([c.start for c in cols], dtype=np.int64)
-        njmax = int(self._nj.max())
-        dh = np.zeros((na, 5, njmax))
-        for i, r in enumerate(self.robots):
-            dh[i, :, : r.n] = np.asarray(r.dh, dtype=float)[:5]
-        self._dh = dh
-        self._base = np.array(
-            [dq_from_pose(r.base_position, r.base_rotation).vec8() for r in self.robots], dtype=float
-        )
-        self._L = np.array([r.instrument.length_m for r in self.robots], dtype=float)
-        self._ns = kn.state_size(njmax)
-        self._work = np.zeros((njmax + 2, 8))
-        self._rip, self._rfp = kn.pack_rows(krows, kout)
-        self._tip, self._tfp = kn.pack_terms(kernel_terms)
-        nk = sum(kn.TERM_ROWS[t.op] for t in kernel_terms)
-        self._A_k = np.zeros((nk, self.n))
-        self._b_k = np.zeros(nk)
-        self._targets = np.zeros((na, 7))
-        self._H = np.zeros((self.n, self.n))
-        self._f = np.zeros(self.n)
-        self._prev = np.zeros(2)  # (valid, t) of the previous optimal step
-        self._prev_v = np.zeros(self.m)
-        self._prev_rate = np.zeros(self.m)
+        self._init_buffers(krows, kout, kernel_terms)
         self.primal_tol = float(primal_tol)
         self.active_tol = float(active_tol)
-        self._A = np.zeros((self.m, self.n))
-        self._blower = np.full(self.n + self.m, -1e30)
-        self._bupper = np.zeros(self.n + self.m)
         self._sense = np.zeros(self.n + self.m, dtype=np.int32)
         self._zero = np.zeros(self.n)
         self._all_labels = self.joint_limits.labels + self.labels
-        #: a solution beyond this |q_dot| is refused (limits plus solver round-off)
-        self._v_accept = self.joint_limits.q_dot_max * (1.0 + 1e-6) + 1e-9
         #: test hook: a callable(step_index) -> bool that makes the solver "fail" on that step
         self.solver_hook = solver_hook
         self._step_index = 0
         self._model: daqp.Model | None = None
-        self._all_compiled = backend == "compiled" and not (
+        self._all_compiled = self._all_compiled_plan()
+        self._active_cache: dict[bytes, tuple[str, ...]] = {}
+
+    def _init_buffers(
+        self, krows: list[kn.KernelRow], kout: list[int], kernel_terms: list[kn.KernelTerm]
+    ) -> None:
+        """Every work array as a view into one float and one int buffer (kernel.L_* layout):
+        the compiled step is then one call with a handful of arguments."""
+        na, n, m = len(self.robots), self.n, self.m
+        nj = np.array([r.n for r in self.robots], dtype=np.int64)
+        njmax = int(nj.max())
+        nar = sum(kn.TERM_ROWS[t.op] for t in kernel_terms)
+        fsz = kn.float_slots(n, m, na, njmax, len(krows), len(kernel_terms), nar)
+        isz = kn.int_slots(na, len(krows), len(kernel_terms))
+        lay = np.zeros(kn.N_LAYOUT, dtype=np.int64)
+        lay[[kn.L_N, kn.L_M, kn.L_NA, kn.L_NJMAX]] = (n, m, na, njmax)
+        lay[[kn.L_NKROWS, kn.L_NTERMS, kn.L_NAROWS]] = (len(krows), len(kernel_terms), nar)
+        lay[kn.L_FINISH] = int(self._all_compiled_plan())
+        off = 0
+        for slot, size in fsz.items():
+            lay[slot] = off
+            off += size
+        fb = np.zeros(off)
+        off = 0
+        for slot, size in isz.items():
+            lay[slot] = off
+            off += size
+        ib = np.zeros(max(off, 1), dtype=np.int64)
+        self._lay, self._fb, self._ib = lay, fb, ib
+
+        def fv(slot: int, *shape: int) -> Array:
+            return fb[lay[slot] : lay[slot] + fsz[slot]].reshape(shape)
+
+        def iv(slot: int, *shape: int) -> Array:
+            return ib[lay[slot] : lay[slot] + isz[slot]].reshape(shape)
+
+        self._nj, self._col0 = iv(kn.L_NJ, na), iv(kn.L_COL0, na)
+        self._nj[:] = nj
+        self._col0[:] = [c.start for c in self._cols]
+        self._dh = fv(kn.L_DH, na, 5, njmax)
+        for i, r in enumerate(self.robots):
+            self._dh[i, :, : r.n] = np.asarray(r.dh, dtype=float)[:5]
+        self._base = fv(kn.L_BASE, na, 8)
+        self._base[:] = [dq_from_pose(r.base_position, r.base_rotation).vec8() for r in self.robots]
+        self._L = fv(kn.L_LEN, na)
+        self._L[:] = [r.instrument.length_m for r in self.robots]
+        self._ns = kn.state_size(njmax)
+        self._work = fv(kn.L_WORK, njmax + 2, 8)
+        rip, rfp = kn.pack_rows(krows, kout)
+        self._rip, self._rfp = iv(kn.L_RIP, len(krows), kn.N_IPAR), fv(kn.L_RFP, len(krows), kn.N_FPAR)
+        self._rip[:] = rip
+        self._rfp[:] = rfp
+        tip, tfp = kn.pack_terms(kernel_terms)
+        self._tip, self._tfp = iv(kn.L_TIP, len(kernel_terms), 4), fv(kn.L_TFP, len(kernel_terms), 8)
+        self._tip[:] = tip
+        self._tfp[:] = tfp
+        self._W, self._w = fv(kn.L_W, m, n), fv(kn.L_w, m)
+        self._v, self._rate = fv(kn.L_V, m), fv(kn.L_RATE, m)
+        self._A_k, self._b_k = fv(kn.L_A, nar, n), fv(kn.L_B, nar)
+        self._H, self._f = fv(kn.L_H, n, n), fv(kn.L_F, n)
+        Hc, fc = self._H_const, self._f_const
+        self._H_const, self._f_const = fv(kn.L_HC, n, n), fv(kn.L_FC, n)
+        self._H_const[:] = Hc
+        self._f_const[:] = fc
+        corr = self._correct
+        self._correct = fv(kn.L_CORR, m)
+        self._correct[:] = corr
+        self._prev = fv(kn.L_PREV, 2)  # (valid, t) of the previous optimal step
+        self._prev_v, self._prev_rate = fv(kn.L_PREVV, m), fv(kn.L_PREVR, m)
+        jl = self.joint_limits
+        fv(kn.L_QMIN, n)[:] = jl.q_min
+        fv(kn.L_QMAX, n)[:] = jl.q_max
+        fv(kn.L_QDMAX, n)[:] = jl.q_dot_max
+        fv(kn.L_ETAJL, 1)[:] = jl.eta
+        self._A = fv(kn.L_AOUT, m, n)
+        self._bupper, self._blower = fv(kn.L_BU, n + m), fv(kn.L_BL, n + m)
+        self._blower[:] = -1e30
+        self._targets = fv(kn.L_TG, na, 7)
+        #: a solution beyond this |q_dot| is refused (limits plus solver round-off)
+        self._v_accept = fv(kn.L_VACC, n)
+        self._v_accept[:] = jl.q_dot_max * (1.0 + 1e-6) + 1e-9
+
+    def _all_compiled_plan(self) -> bool:
+        return self.backend == "compiled" and not (
             self._py_blocks or self._py_row_terms or self._py_add_terms
         )
-        self._active_cache: dict[bytes, tuple[str, ...]] = {}
 
     # -- assembly ---------------------------------------------------------------------
     def states(self, q: Array) -> tuple[RobotState, ...]:
@@ -380,14 +429,8 @@ class Controller:
             tg[i, 0:3] = p.t
             tg[i, 3:7] = p.r
         S = np.empty((len(self.robots), self._ns))
-        jl = self.joint_limits
-        rc = kn.step_kernel(
-            self._dh, self._nj, self._base, self._L, self._col0, q, float(t), tg, S, self._work,
-            self._rip, self._rfp, self._W, self._w, self._v, self._rate,
-            self._tip, self._tfp, self._A_k, self._b_k, self._H, self._f, self._H_const, self._f_const,
-            finish, self._correct, self._prev, self._prev_v, self._prev_rate,
-            jl.q_min, jl.q_max, jl.q_dot_max, jl.eta, self._A, self._bupper, self._blower,
-        )
+        self._lay[kn.L_FINISH] = int(finish)
+        rc = kn.step_entry(self._lay, self._ib, self._fb, q, float(t), S)
         if rc != 0:
             self.validate_inputs(q, t, targets)  # raises with the field's name
             raise NonFiniteInputError("inputs", "?")  # pragma: no cover - kernel and check agree
@@ -453,11 +496,7 @@ class Controller:
         """Bounds, corrected w and unit-norm rows into the daqp arrays."""
         n = self.n
         if self.backend == "compiled":
-            kn.finish_kernel(
-                q, float(t), self._W, self._w, self._v, self._correct, self._prev, self._prev_v,
-                self._prev_rate, self.joint_limits.q_min, self.joint_limits.q_max,
-                self.joint_limits.q_dot_max, self.joint_limits.eta, self._A, self._bupper, self._blower,
-            )
+            kn.finish_entry(self._lay, self._fb, q, float(t))
             return
         lb, ub = self.joint_limits.bounds(q)
         W = self._W
@@ -531,10 +570,7 @@ class Controller:
                 message=f"daqp exitflag {exitflag}",
             )
         x = np.asarray(x, dtype=float)
-        acc = kn.accept_kernel(
-            x, self._v_accept, self._W, self._v, self._rate, float(t), self._prev, self._prev_v,
-            self._prev_rate,
-        )
+        acc = kn.accept_entry(self._lay, self._fb, x, float(t))
         if acc != 0:
             reason, msg = (
                 (SOLVER_ERROR, "non-finite solution") if acc == 1

@@ -1,6 +1,6 @@
 """The compiled control step (numba): kinematics, constraint rows, objective and QP data.
 
-One call per step (``step_kernel``) computes, for every arm, the DH kinematics (pose, the
+One call per step (``step_entry``) computes, for every arm, the DH kinematics (pose, the
 stacked K = [J_t; J_l; J_m; J_r] of ``vfkit.layout``, tooltip, shaft line and shaft start),
 then every built-in constraint row and the objective's H and f, the discrete-time
 correction, the joint-velocity bounds and the unit-norm rows handed to daqp, all written
@@ -10,8 +10,8 @@ computes the same numbers and is the oracle of this module's tests.
 Constraints and objective terms describe themselves to the kernel as rows of two small
 tables (``KernelRow`` / ``KernelTerm``, built once): an opcode, integer parameters (arms)
 and float parameters (points, normals, gains). Anything without a kernel form falls back
-to its Python ``fill_rows`` (see ``docs/extending.md``), between ``step_kernel`` and
-``finish_kernel``.
+to its Python ``fill_rows`` (see ``docs/extending.md``), between ``step_entry`` and
+``finish_entry``.
 
 The math of each opcode is the one of the reference class named beside it; the formulas
 are in ``docs/vfi.md``. Compiled once per machine and cached on disk (``cache=True``).
@@ -482,29 +482,6 @@ def check_inputs(q, t, targets):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def step_kernel(  # type: ignore[no-untyped-def]
-    dh, nj, base, L, col0, q, t, targets, S, work,
-    rip, rfp, W, w, v, rate,
-    tip, tfp, A, b, H, f, H_const, f_const,
-    finish, correct, prev, prev_v, prev_rate, q_min, q_max, q_dot_max, eta_jl, A_out, bu, bl,
-):
-    """Kinematics, kernel constraint rows and the kernel objective of one step, and with
-    ``finish`` also ``finish_kernel`` (when no Python block has rows to add in between).
-    Returns 1 when an input is not finite or a target quaternion is not unit (nothing else
-    is computed then), else 0."""
-    if check_inputs(q, t, targets) != 0:
-        return 1
-    all_kinematics(dh, nj, base, L, col0, q, S, work)
-    constraint_rows(rip, rfp, S, L, nj, col0, t, W, w, v, rate)
-    objective(tip, tfp, S, L, nj, col0, targets, A, b, H, f, H_const, f_const)
-    if finish:
-        finish_kernel(
-            q, t, W, w, v, correct, prev, prev_v, prev_rate, q_min, q_max, q_dot_max, eta_jl, A_out, bu, bl
-        )
-    return 0
-
-
-@njit(cache=True)
 def finish_kernel(  # type: ignore[no-untyped-def]
     q, t, W, w, v, correct, prev, prev_v, prev_rate,
     q_min, q_max, q_dot_max, eta_jl, A_out, bu, bl,
@@ -563,3 +540,111 @@ def accept_kernel(x, v_accept, W, v, rate, t, prev, prev_v, prev_rate):  # type:
     prev[0] = 1.0
     prev[1] = t
     return 0
+
+
+# -- one buffer per type: the step is one call with a handful of arguments ----------------------
+# (numba's dispatcher spends ~0.1 us per array argument; the Controller's work arrays are
+# numpy views into one float buffer and one int buffer, and the entry points below cut the
+# same views from them)
+#: slots of the layout vector: offsets into fbuf / ibuf and the sizes
+(
+    L_N, L_M, L_NA, L_NJMAX, L_NS, L_NKROWS, L_NTERMS, L_NAROWS, L_FINISH,
+    # int buffer
+    L_NJ, L_COL0, L_RIP, L_TIP,
+    # float buffer
+    L_DH, L_BASE, L_LEN, L_RFP, L_W, L_w, L_V, L_RATE, L_TFP, L_A, L_B, L_H, L_F, L_HC, L_FC,
+    L_CORR, L_PREV, L_PREVV, L_PREVR, L_QMIN, L_QMAX, L_QDMAX, L_ETAJL, L_AOUT, L_BU, L_BL,
+    L_TG, L_WORK, L_VACC,
+) = range(42)
+N_LAYOUT = 42
+
+
+def float_slots(n: int, m: int, na: int, njmax: int, nkrows: int, nterms: int, narows: int) -> dict[int, int]:
+    """Sizes of the float buffer's parts, by layout slot."""
+    return {
+        L_DH: na * 5 * njmax, L_BASE: na * 8, L_LEN: na, L_RFP: nkrows * N_FPAR,
+        L_W: m * n, L_w: m, L_V: m, L_RATE: m, L_TFP: nterms * 8, L_A: narows * n, L_B: narows,
+        L_H: n * n, L_F: n, L_HC: n * n, L_FC: n, L_CORR: m, L_PREV: 2, L_PREVV: m, L_PREVR: m,
+        L_QMIN: n, L_QMAX: n, L_QDMAX: n, L_ETAJL: 1, L_AOUT: m * n, L_BU: n + m, L_BL: n + m,
+        L_TG: na * 7, L_WORK: (njmax + 2) * 8, L_VACC: n,
+    }
+
+
+def int_slots(na: int, nkrows: int, nterms: int) -> dict[int, int]:
+    return {L_NJ: na, L_COL0: na, L_RIP: nkrows * N_IPAR, L_TIP: nterms * 4}
+
+
+@njit(cache=True)
+def step_entry(lay, ib, fb, q, t, S):  # type: ignore[no-untyped-def]
+    """``step_kernel`` on the views of the two buffers (see the L_* layout)."""
+    n, m, na, njmax = lay[L_N], lay[L_M], lay[L_NA], lay[L_NJMAX]
+    nkr, nt, nar = lay[L_NKROWS], lay[L_NTERMS], lay[L_NAROWS]
+    nj = ib[lay[L_NJ] : lay[L_NJ] + na]
+    col0 = ib[lay[L_COL0] : lay[L_COL0] + na]
+    rip = ib[lay[L_RIP] : lay[L_RIP] + nkr * N_IPAR].reshape((nkr, N_IPAR))
+    tip = ib[lay[L_TIP] : lay[L_TIP] + nt * 4].reshape((nt, 4))
+    dh = fb[lay[L_DH] : lay[L_DH] + na * 5 * njmax].reshape((na, 5, njmax))
+    base = fb[lay[L_BASE] : lay[L_BASE] + na * 8].reshape((na, 8))
+    L = fb[lay[L_LEN] : lay[L_LEN] + na]
+    rfp = fb[lay[L_RFP] : lay[L_RFP] + nkr * N_FPAR].reshape((nkr, N_FPAR))
+    W = fb[lay[L_W] : lay[L_W] + m * n].reshape((m, n))
+    w = fb[lay[L_w] : lay[L_w] + m]
+    v = fb[lay[L_V] : lay[L_V] + m]
+    rate = fb[lay[L_RATE] : lay[L_RATE] + m]
+    tfp = fb[lay[L_TFP] : lay[L_TFP] + nt * 8].reshape((nt, 8))
+    A = fb[lay[L_A] : lay[L_A] + nar * n].reshape((nar, n))
+    b = fb[lay[L_B] : lay[L_B] + nar]
+    H = fb[lay[L_H] : lay[L_H] + n * n].reshape((n, n))
+    f = fb[lay[L_F] : lay[L_F] + n]
+    Hc = fb[lay[L_HC] : lay[L_HC] + n * n].reshape((n, n))
+    fc = fb[lay[L_FC] : lay[L_FC] + n]
+    tg = fb[lay[L_TG] : lay[L_TG] + na * 7].reshape((na, 7))
+    work = fb[lay[L_WORK] : lay[L_WORK] + (njmax + 2) * 8].reshape((njmax + 2, 8))
+    if check_inputs(q, t, tg) != 0:
+        return 1
+    all_kinematics(dh, nj, base, L, col0, q, S, work)
+    constraint_rows(rip, rfp, S, L, nj, col0, t, W, w, v, rate)
+    objective(tip, tfp, S, L, nj, col0, tg, A, b, H, f, Hc, fc)
+    if lay[L_FINISH] != 0:
+        finish_entry(lay, fb, q, t)
+    return 0
+
+
+@njit(cache=True)
+def finish_entry(lay, fb, q, t):  # type: ignore[no-untyped-def]
+    """``finish_kernel`` on the views of the float buffer."""
+    n, m = lay[L_N], lay[L_M]
+    finish_kernel(
+        q, t,
+        fb[lay[L_W] : lay[L_W] + m * n].reshape((m, n)),
+        fb[lay[L_w] : lay[L_w] + m],
+        fb[lay[L_V] : lay[L_V] + m],
+        fb[lay[L_CORR] : lay[L_CORR] + m],
+        fb[lay[L_PREV] : lay[L_PREV] + 2],
+        fb[lay[L_PREVV] : lay[L_PREVV] + m],
+        fb[lay[L_PREVR] : lay[L_PREVR] + m],
+        fb[lay[L_QMIN] : lay[L_QMIN] + n],
+        fb[lay[L_QMAX] : lay[L_QMAX] + n],
+        fb[lay[L_QDMAX] : lay[L_QDMAX] + n],
+        fb[lay[L_ETAJL]],
+        fb[lay[L_AOUT] : lay[L_AOUT] + m * n].reshape((m, n)),
+        fb[lay[L_BU] : lay[L_BU] + n + m],
+        fb[lay[L_BL] : lay[L_BL] + n + m],
+    )
+
+
+@njit(cache=True)
+def accept_entry(lay, fb, x, t):  # type: ignore[no-untyped-def]
+    """``accept_kernel`` on the views of the float buffer."""
+    n, m = lay[L_N], lay[L_M]
+    return accept_kernel(
+        x,
+        fb[lay[L_VACC] : lay[L_VACC] + n],
+        fb[lay[L_W] : lay[L_W] + m * n].reshape((m, n)),
+        fb[lay[L_V] : lay[L_V] + m],
+        fb[lay[L_RATE] : lay[L_RATE] + m],
+        t,
+        fb[lay[L_PREV] : lay[L_PREV] + 2],
+        fb[lay[L_PREVV] : lay[L_PREVV] + m],
+        fb[lay[L_PREVR] : lay[L_PREVR] + m],
+    )
