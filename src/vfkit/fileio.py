@@ -2,8 +2,8 @@
 
 Each writer writes to a temporary file in the target's directory and renames it over the
 target (``os.replace`` is atomic on POSIX), so a reader sees the old file or the new one.
-``save_npz`` is ``np.savez_compressed`` with a fast deflate level (1): trial logs are mostly
-smooth float series, level 1 gives nearly the same size at a fraction of the time.
+``save_npz`` writes an .npz that ``np.load`` reads, stored without compression by default:
+a trial log's float64 series deflate by only ~10% (5.9 -> 5.3 MB) at 14x the write time.
 """
 
 from __future__ import annotations
@@ -49,10 +49,11 @@ def write_json(path: str | Path, data: Any, **kwargs: Any) -> None:
     write_text(path, json.dumps(data, **kwargs))
 
 
-def save_npz(path: str | Path, arrays: Mapping[str, Any], *, level: int = 1) -> None:
-    """Arrays to a compressed .npz that ``np.load`` reads, written atomically."""
+def save_npz(path: str | Path, arrays: Mapping[str, Any], *, level: int = 0) -> None:
+    """Arrays to an .npz that ``np.load`` reads, written atomically; ``level`` 1-9 deflates."""
+    comp = zipfile.ZIP_DEFLATED if level > 0 else zipfile.ZIP_STORED
     with atomic_path(path) as tmp:
-        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=level) as zf:
+        with zipfile.ZipFile(tmp, "w", compression=comp, compresslevel=level if level > 0 else None) as zf:
             for name, value in arrays.items():
                 a = np.asanyarray(value)
                 with zf.open(f"{name}.npy", "w", force_zip64=True) as f:

@@ -58,6 +58,67 @@ def rotation_between(ax, ay, az, bx, by, bz):  # type: ignore[no-untyped-def]
     return math.cos(half), cx * sh, cy * sh, cz * sh
 
 
+# the operator's arrays as views of one buffer (offsets in a layout vector, n = steps)
+(
+    OB_N, OB_PAR, OB_ST, OB_VIEWS, OB_INTENTS, OB_DRIFT, OB_DEPTH, OB_TREMOR, OB_SPEED, OB_R1DRIFT,
+    OB_R, OB_REF, OB_ENTRY2, OB_L20, OB_R20, OB_HOME1, OB_VIEW, OB_FORCES, OB_MPOS, OB_MVEL,
+    OB_MORIENT2,
+) = range(21)
+N_OB = 21
+
+
+def operator_slots(n: int) -> dict[int, tuple[int, ...]]:
+    """Shapes of the operator buffer's parts, by layout slot."""
+    return {
+        OB_PAR: (N_OP_PARAMS,), OB_ST: (OP_STATE,), OB_VIEWS: (n, 10), OB_INTENTS: (n, 3),
+        OB_DRIFT: (n, 4), OB_DEPTH: (n,), OB_TREMOR: (2, n, 3), OB_SPEED: (n,), OB_R1DRIFT: (n, 3),
+        OB_R: (3, 3), OB_REF: (3,), OB_ENTRY2: (3,), OB_L20: (3,), OB_R20: (4,), OB_HOME1: (3,),
+        OB_VIEW: (10,), OB_FORCES: (2, 3), OB_MPOS: (2, 3), OB_MVEL: (2, 3), OB_MORIENT2: (4,),
+    }
+
+
+def make_buffer(slots: dict[int, tuple[int, ...]], n_layout: int) -> tuple[np.ndarray, np.ndarray, dict[int, np.ndarray]]:
+    """(layout, buffer, views): one float buffer with a view per slot."""
+    lay = np.zeros(n_layout, dtype=np.int64)
+    off = 0
+    for slot, shape in slots.items():
+        lay[slot] = off
+        off += int(np.prod(shape))
+    buf = np.zeros(off)
+    views = {slot: buf[lay[slot] : lay[slot] + int(np.prod(shape))].reshape(shape) for slot, shape in slots.items()}
+    return lay, buf, views
+
+
+@njit(cache=True)
+def operator_entry(k, lay, b, m_anchor_p, s_anchor_p, scaling, M):  # type: ignore[no-untyped-def]
+    """``operator_step`` on the views of the operator buffer."""
+    n = lay[OB_N]
+    operator_step(
+        k,
+        b[lay[OB_PAR] : lay[OB_PAR] + N_OP_PARAMS],
+        b[lay[OB_ST] : lay[OB_ST] + OP_STATE],
+        b[lay[OB_VIEWS] : lay[OB_VIEWS] + 10 * n].reshape((n, 10)),
+        b[lay[OB_INTENTS] : lay[OB_INTENTS] + 3 * n].reshape((n, 3)),
+        b[lay[OB_DRIFT] : lay[OB_DRIFT] + 4 * n].reshape((n, 4)),
+        b[lay[OB_DEPTH] : lay[OB_DEPTH] + n],
+        b[lay[OB_TREMOR] : lay[OB_TREMOR] + 6 * n].reshape((2, n, 3)),
+        b[lay[OB_SPEED] : lay[OB_SPEED] + n],
+        b[lay[OB_R1DRIFT] : lay[OB_R1DRIFT] + 3 * n].reshape((n, 3)),
+        b[lay[OB_R] : lay[OB_R] + 9].reshape((3, 3)),
+        b[lay[OB_REF] : lay[OB_REF] + 3],
+        m_anchor_p, s_anchor_p, scaling, M,
+        b[lay[OB_ENTRY2] : lay[OB_ENTRY2] + 3],
+        b[lay[OB_L20] : lay[OB_L20] + 3],
+        b[lay[OB_R20] : lay[OB_R20] + 4],
+        b[lay[OB_HOME1] : lay[OB_HOME1] + 3],
+        b[lay[OB_VIEW] : lay[OB_VIEW] + 10],
+        b[lay[OB_FORCES] : lay[OB_FORCES] + 6].reshape((2, 3)),
+        b[lay[OB_MPOS] : lay[OB_MPOS] + 6].reshape((2, 3)),
+        b[lay[OB_MVEL] : lay[OB_MVEL] + 6].reshape((2, 3)),
+        b[lay[OB_MORIENT2] : lay[OB_MORIENT2] + 4],
+    )
+
+
 @njit(cache=True)
 def operator_step(  # type: ignore[no-untyped-def]
     k, par, st, views, intents, drift, depth_drift, tremor, speed, r1_drift, R, ref,
@@ -66,20 +127,22 @@ def operator_step(  # type: ignore[no-untyped-def]
 ):
     """SimulatedOperator.step: both hands and masters advanced by one dt.
 
-    views: n x 10 (t1, l1, t2, angle per step), intents: n x 3 (filled here);
+    views: n x 10 (t1, l1, t2, angle per step), intents: n x 3 (filled here), both used as
+    rings of n entries beyond step n (n is far above the reaction delay);
     mpos, mvel: 2 x 3 master positions and velocities (updated in place); morient2: the
     new orientation of master 2."""
     n = drift.shape[0]
     kk = min(k, n - 1)
     dt = par[P_DT]
     delay = int(par[P_DELAY])
+    kr = k % n
     for i in range(10):
-        views[k, i] = view[i]
+        views[kr, i] = view[i]
     if math.isnan(st[OP_THETA0]):
         ux, uy, uz, vx, vy, vz = _basis(ref, view[3], view[4], view[5])
         dx, dy, dz = view[6] - view[0], view[7] - view[1], view[8] - view[2]
         st[OP_THETA0] = math.atan2(dx * vx + dy * vy + dz * vz, dx * ux + dy * uy + dz * uz)
-    seen = views[max(0, k - delay)]
+    seen = views[max(0, k - delay) % n]
     omega = par[P_TOTAL] / par[P_LOOP_T] * min(1.0, (k * dt) / 1.0 + 0.05)
     st[OP_PROGRESS] = min(st[OP_PROGRESS] + omega * speed[kk] * dt, seen[9] + par[P_MAX_LEAD])
     theta = st[OP_THETA0] + st[OP_PROGRESS]
@@ -94,10 +157,10 @@ def operator_step(  # type: ignore[no-untyped-def]
         ui = (ux, uy, uz)[i]
         vi = (vx, vy, vz)[i]
         centre = seen[i] + a * seen[3 + i] + drift[kk, 0] * ui + drift[kk, 1] * vi + depth * R[i, 2]
-        intents[k, i] = centre + r * (ct * ui + sn * vi)
-    intent = intents[k]
+        intents[kr, i] = centre + r * (ct * ui + sn * vi)
+    intent = intents[kr]
     if k + 1 > delay:
-        old = intents[k - delay]
+        old = intents[(k - delay) % n]
         e0, e1, e2 = old[0] - seen[6], old[1] - seen[7], old[2] - seen[8]
         for i in range(3):
             em = (R[0, i] * e0 + R[1, i] * e1 + R[2, i] * e2) / scaling
@@ -168,12 +231,13 @@ def mapping_update(m_anchor_p, s_anchor_p, scaling, R, M, position, orientation,
 
 @njit(cache=True)
 def feedback_forces(  # type: ignore[no-untyped-def]
-    targets, tips, l1, velocities, Rs, scalings, eta_f, eta_v, gamma, guidance, r_guide, f_max, out
+    target1, target2, tip1, tip2, l1, vel1, vel2, R1, R2, s1, s2,
+    eta_f, eta_v, gamma, guidance, r_guide, f_max, out,
 ):
-    """ForceFeedback.forces: out (2 x 3, master frame, N), saturated at f_max; Rs[i] is
-    mapping i's camera rotation (world <- master)."""
+    """ForceFeedback.forces: out (2 x 3, master frame, N), saturated at f_max; R_i and s_i
+    are mapping i's camera rotation (world <- master) and motion scaling."""
     # guide_error(t1, l1, t2, r_guide)
-    d0, d1, d2 = tips[1, 0] - tips[0, 0], tips[1, 1] - tips[0, 1], tips[1, 2] - tips[0, 2]
+    d0, d1, d2 = tip2[0] - tip1[0], tip2[1] - tip1[1], tip2[2] - tip1[2]
     ax = d0 * l1[0] + d1 * l1[1] + d2 * l1[2]
     rx, ry, rz = d0 - ax * l1[0], d1 - ax * l1[1], d2 - ax * l1[2]
     rho = math.sqrt(rx * rx + ry * ry + rz * rz)
@@ -183,16 +247,17 @@ def feedback_forces(  # type: ignore[no-untyped-def]
         e = (rho - r_guide) / rho
         gx, gy, gz = e * rx, e * ry, e * rz
     for arm in range(2):
-        s = scalings[arm]
-        R = Rs[arm]
-        e0 = targets[arm, 0] - tips[arm, 0]
-        e1 = targets[arm, 1] - tips[arm, 1]
-        e2 = targets[arm, 2] - tips[arm, 2]
-        sign = 1.0 if arm == 0 else -1.0
+        if arm == 0:
+            s, R, target, tip, vel, sign = s1, R1, target1, tip1, vel1, 1.0
+        else:
+            s, R, target, tip, vel, sign = s2, R2, target2, tip2, vel2, -1.0
+        e0 = target[0] - tip[0]
+        e1 = target[1] - tip[1]
+        e2 = target[2] - tip[2]
         n2 = 0.0
         for i in range(3):
             t_err = (R[0, i] * e0 + R[1, i] * e1 + R[2, i] * e2) / s
-            F = -eta_f * gamma * t_err - eta_v * velocities[arm, i]
+            F = -eta_f * gamma * t_err - eta_v * vel[i]
             if guidance:
                 g = (R[0, i] * gx + R[1, i] * gy + R[2, i] * gz) / s
                 F = F + sign * eta_f * (1.0 - gamma) * g
@@ -202,6 +267,15 @@ def feedback_forces(  # type: ignore[no-untyped-def]
         if nrm > f_max:
             for i in range(3):
                 out[arm, i] *= f_max / nrm
+
+
+@njit(cache=True)
+def limit_excess(q, q_min, q_max):  # type: ignore[no-untyped-def]
+    """max over joints of (q - q_max, q_min - q): > 0 when a limit is crossed (rad)."""
+    worst = -math.inf
+    for i in range(q.shape[0]):
+        worst = max(worst, q[i] - q_max[i], q_min[i] - q[i])
+    return worst
 
 
 @njit(cache=True)

@@ -28,7 +28,7 @@ from vfkit.fileio import save_npz, write_text
 from vfkit.fixtures import Preset, make_controller
 from vfkit.objectives import Pose
 from vfkit.quat import Array
-from vfkit.sim.fast import angle_of
+from vfkit.sim.fast import angle_of, limit_excess
 from vfkit.sim.operators import OperatorProfile, SimulatedOperator, View
 from vfkit.teleop.feedback import ForceFeedback
 from vfkit.teleop.master import CameraFrame, MasterDevice, RelativeMapping, cross3, default_camera
@@ -153,7 +153,8 @@ class AngleTracker:
         self.total = 0.0
 
     def update(self, t1: Array, l1: Array, t2: Array) -> float:
-        a = angle_of(self.ref, np.asarray(t1, dtype=float), np.asarray(l1, dtype=float), np.asarray(t2, dtype=float))
+        f64 = np.float64
+        a = angle_of(self.ref, np.asarray(t1, dtype=f64), np.asarray(l1, dtype=f64), np.asarray(t2, dtype=f64))
         if self.prev is not None:
             da = a - self.prev
             da = (da + np.pi) % (2 * np.pi) - np.pi
@@ -298,6 +299,7 @@ def run_trial(
         d1, d2 = tele.masters
         feedback = tele.feedback
         zero3 = np.zeros(3)
+        masks: dict[tuple[str, ...], int] = {}
         for k in range(n):
             t = k * dt
             if op is not None:
@@ -317,10 +319,14 @@ def run_trial(
             tip1, l1, tip2 = s1.t, s1.l, s2.t
             angle = tracker.update(tip1, l1, tip2)
             F = feedback.forces(
-                mappings=tele.mappings, tips=(tip1, tip2), l1=l1, master_velocities=(d1.velocity, d2.velocity),
+                mappings=tele.mappings, tips=(tip1, tip2), l1=l1,
+                master_velocities=(d1.velocity, d2.velocity),
             )
+            mask = masks.get(res.active)
+            if mask is None:
+                mask = masks[res.active] = active_mask(labels, res.active)
             log.record_step(
-                t, angle, status_code(res.status), active_mask(labels, res.active), q,
+                t, angle, status_code(res.status), mask, q,
                 (tip1, tip2, l1, s2.l, targets[0].t, targets[1].t, d1.position, d2.position, F[0], F[1]),
             )
             q_dot = res.q_dot
@@ -328,7 +334,7 @@ def run_trial(
                 nonfinite += 1
                 q_dot = np.zeros_like(q_dot)
             q = q + dt * q_dot
-            jl = max(float((q - q_max).max()), float((q_min - q).max()))
+            jl = limit_excess(q, q_min, q_max)
             if jl > 0.0:
                 jl_count += 1
                 jl_max = max(jl_max, jl)

@@ -261,15 +261,28 @@ class SimulatedOperator:
         par[fast.P_K] = K
         par[fast.P_B] = self.B
         par[fast.P_MASS] = HAND_MASS_KG
-        self._par = par
-        self._st = np.zeros(fast.OP_STATE)
+        lay, buf, views = fast.make_buffer(fast.operator_slots(n), fast.N_OB)
+        lay[fast.OB_N] = n
+        self._lay, self._buf = lay, buf
+        views[fast.OB_PAR][:] = par
+        for slot, value in (
+            (fast.OB_DRIFT, self.drift), (fast.OB_DEPTH, self.depth_drift), (fast.OB_TREMOR, self.tremor),
+            (fast.OB_SPEED, self.speed), (fast.OB_R1DRIFT, self.r1_drift), (fast.OB_R, camera.R),
+            (fast.OB_REF, self.ref), (fast.OB_ENTRY2, self.entry2), (fast.OB_L20, self.l2_0),
+            (fast.OB_R20, self.r2_0), (fast.OB_HOME1, self.hand_home[0]),
+        ):
+            views[slot][...] = value
+        # the noise trajectories are read from the buffer from now on
+        self.drift, self.depth_drift, self.tremor = views[fast.OB_DRIFT], views[fast.OB_DEPTH], views[fast.OB_TREMOR]
+        self.speed, self.r1_drift = views[fast.OB_SPEED], views[fast.OB_R1DRIFT]
+        self._st = views[fast.OB_ST]
         self._st[fast.OP_THETA0] = np.nan
         for i, m in enumerate(masters):
             self._st[fast.OP_HPREV + 3 * i : fast.OP_HPREV + 3 * i + 3] = m.position
-        self._views = np.zeros((n, 10))  # t1, l1, t2, angle of every step (delayed sight)
-        self._intents = np.zeros((n, 3))
-        self._view = np.zeros(10)
-        self._forces = np.zeros((2, 3))
+        self._intents = views[fast.OB_INTENTS]  # the intended point of each step (ring of n)
+        self._view = views[fast.OB_VIEW]
+        self._forces = views[fast.OB_FORCES]
+        self._mpos, self._mvel, self._morient = views[fast.OB_MPOS], views[fast.OB_MVEL], views[fast.OB_MORIENT2]
 
     @property
     def progress(self) -> float:
@@ -279,7 +292,7 @@ class SimulatedOperator:
     @property
     def intent(self) -> Array:
         """Where this person means R2's tooltip to be now (world m)."""
-        return self._intents[max(self.k - 1, 0)].copy()
+        return self._intents[max(self.k - 1, 0) % self.n].copy()
 
     def step(self, view: View, forces: tuple[Array, Array]) -> None:
         """Advance both hands and masters by one dt, given the current view and master forces.
@@ -291,9 +304,6 @@ class SimulatedOperator:
         about its entry point; 5. each hand-master mass-spring-damper with the force felt.
         (The numerics: ``vfkit.sim.fast.operator_step``.)
         """
-        if self.k >= self._views.shape[0]:  # beyond duration_s: noise holds its last sample
-            self._views = np.concatenate((self._views, np.zeros_like(self._views)))
-            self._intents = np.concatenate((self._intents, np.zeros_like(self._intents)))
         v = self._view
         v[0:3] = view.t1
         v[3:6] = view.l1
@@ -303,17 +313,15 @@ class SimulatedOperator:
         F[0] = forces[0]
         F[1] = forces[1]
         m1, m2 = self.masters
-        mpos = np.array((m1.position, m2.position), dtype=float)
-        mvel = np.array((m1.velocity, m2.velocity), dtype=float)
-        orient = np.empty(4)
+        mpos, mvel = self._mpos, self._mvel
+        mpos[0] = m1.position
+        mpos[1] = m2.position
+        mvel[0] = m1.velocity
+        mvel[1] = m2.velocity
         mp = self.mappings[1]
-        fast.operator_step(
-            self.k, self._par, self._st, self._views, self._intents, self.drift, self.depth_drift,
-            self.tremor, self.speed, self.r1_drift, self.camera.R, self.ref,
-            mp.master_anchor_p, mp.slave_anchor_p, mp.scaling, mp._M, self.entry2, self.l2_0, self.r2_0,
-            self.hand_home[0], v, F, mpos, mvel, orient,
-        )
-        m1.position, m2.position = mpos[0], mpos[1]
-        m1.velocity, m2.velocity = mvel[0], mvel[1]
-        m2.orientation = orient
+        fast.operator_entry(self.k, self._lay, self._buf, mp.master_anchor_p, mp.slave_anchor_p, mp.scaling, mp._M)
+        # fresh arrays for the masters (a caller may keep the previous step's)
+        m1.position, m2.position = mpos[0].copy(), mpos[1].copy()
+        m1.velocity, m2.velocity = mvel[0].copy(), mvel[1].copy()
+        m2.orientation = self._morient.copy()
         self.k += 1

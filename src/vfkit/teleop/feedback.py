@@ -102,13 +102,12 @@ class ForceFeedback:
 
         m1, m2 = mappings
         out = np.empty((2, 3))
+        f64 = np.float64
         feedback_forces(
-            np.array((m1.target_position, m2.target_position), dtype=float),
-            np.array((tips[0], tips[1]), dtype=float),
-            np.asarray(l1, dtype=float),
-            np.array((master_velocities[0], master_velocities[1]), dtype=float),
-            np.array((m1._R, m2._R)),
-            np.array((m1.scaling, m2.scaling)),
+            m1.target_position.astype(f64, copy=False), m2.target_position.astype(f64, copy=False),
+            np.asarray(tips[0], dtype=f64), np.asarray(tips[1], dtype=f64), np.asarray(l1, dtype=f64),
+            np.asarray(master_velocities[0], dtype=f64), np.asarray(master_velocities[1], dtype=f64),
+            m1._R, m2._R, m1.scaling, m2.scaling,
             self.eta_f, self.eta_v, self.gamma, self.guidance, self.r_guide_m, self.force_limit_n, out,
         )
         return out[0], out[1]
