@@ -77,7 +77,9 @@ def operator_slots(n: int) -> dict[int, tuple[int, ...]]:
     }
 
 
-def make_buffer(slots: dict[int, tuple[int, ...]], n_layout: int) -> tuple[np.ndarray, np.ndarray, dict[int, np.ndarray]]:
+def make_buffer(
+    slots: dict[int, tuple[int, ...]], n_layout: int
+) -> tuple[np.ndarray, np.ndarray, dict[int, np.ndarray]]:
     """(layout, buffer, views): one float buffer with a view per slot."""
     lay = np.zeros(n_layout, dtype=np.int64)
     off = 0
@@ -85,7 +87,9 @@ def make_buffer(slots: dict[int, tuple[int, ...]], n_layout: int) -> tuple[np.nd
         lay[slot] = off
         off += int(np.prod(shape))
     buf = np.zeros(off)
-    views = {slot: buf[lay[slot] : lay[slot] + int(np.prod(shape))].reshape(shape) for slot, shape in slots.items()}
+    views = {
+        slot: buf[lay[slot] : lay[slot] + int(np.prod(shape))].reshape(shape) for slot, shape in slots.items()
+    }
     return lay, buf, views
 
 

@@ -154,7 +154,9 @@ class AngleTracker:
 
     def update(self, t1: Array, l1: Array, t2: Array) -> float:
         f64 = np.float64
-        a = angle_of(self.ref, np.asarray(t1, dtype=f64), np.asarray(l1, dtype=f64), np.asarray(t2, dtype=f64))
+        a = angle_of(
+            self.ref, np.asarray(t1, dtype=f64), np.asarray(l1, dtype=f64), np.asarray(t2, dtype=f64)
+        )
         if self.prev is not None:
             da = a - self.prev
             da = (da + np.pi) % (2 * np.pi) - np.pi

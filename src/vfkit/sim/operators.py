@@ -273,7 +273,8 @@ class SimulatedOperator:
         ):
             views[slot][...] = value
         # the noise trajectories are read from the buffer from now on
-        self.drift, self.depth_drift, self.tremor = views[fast.OB_DRIFT], views[fast.OB_DEPTH], views[fast.OB_TREMOR]
+        self.drift, self.depth_drift = views[fast.OB_DRIFT], views[fast.OB_DEPTH]
+        self.tremor = views[fast.OB_TREMOR]
         self.speed, self.r1_drift = views[fast.OB_SPEED], views[fast.OB_R1DRIFT]
         self._st = views[fast.OB_ST]
         self._st[fast.OP_THETA0] = np.nan
@@ -282,7 +283,8 @@ class SimulatedOperator:
         self._intents = views[fast.OB_INTENTS]  # the intended point of each step (ring of n)
         self._view = views[fast.OB_VIEW]
         self._forces = views[fast.OB_FORCES]
-        self._mpos, self._mvel, self._morient = views[fast.OB_MPOS], views[fast.OB_MVEL], views[fast.OB_MORIENT2]
+        self._mpos, self._mvel = views[fast.OB_MPOS], views[fast.OB_MVEL]
+        self._morient = views[fast.OB_MORIENT2]
 
     @property
     def progress(self) -> float:
@@ -319,7 +321,9 @@ class SimulatedOperator:
         mvel[0] = m1.velocity
         mvel[1] = m2.velocity
         mp = self.mappings[1]
-        fast.operator_entry(self.k, self._lay, self._buf, mp.master_anchor_p, mp.slave_anchor_p, mp.scaling, mp._M)
+        fast.operator_entry(
+            self.k, self._lay, self._buf, mp.master_anchor_p, mp.slave_anchor_p, mp.scaling, mp._M
+        )
         # fresh arrays for the masters (a caller may keep the previous step's)
         m1.position, m2.position = mpos[0].copy(), mpos[1].copy()
         m1.velocity, m2.velocity = mvel[0].copy(), mvel[1].copy()
