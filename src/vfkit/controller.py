@@ -318,7 +318,7 @@ class Controller:
         def fv(slot: int, *shape: int) -> Array:
             return fb[lay[slot] : lay[slot] + fsz[slot]].reshape(shape)
 
-        def iv(slot: int, *shape: int) -> Array:
+        def iv(slot: int, *shape: int) -> np.ndarray:
             return ib[lay[slot] : lay[slot] + isz[slot]].reshape(shape)
 
         self._nj, self._col0 = iv(kn.L_NJ, na), iv(kn.L_COL0, na)
