@@ -1,18 +1,37 @@
-"""Benchmark: Controller.step for the A3 preset along a double-loop trajectory.
+"""Benchmark: one A3 control step, vfkit against fair baselines measured in the same run.
 
-Prints the median and p99 time of one step (split into state, build and solve) over at
-least 10,000 steps, the same for a baseline in the style of the dqrobotics examples
-(every row rebuilt from DQ objects each step, solved with DQ_QuadprogSolver), measured in
-the same run, and their ratio; then the step time as extra VFI rows are added.
+Along the same double-loop trajectory (R2's target twice around R1's shaft) it times:
 
-    python benchmarks/controller_step.py [--steps 10000]
+* vfkit, compiled backend (the default): ``Controller.step``;
+* vfkit, reference backend (dqrobotics ``Robot.state`` + Python rows): ``backend="reference"``;
+* a straightforward dqrobotics implementation of the same QP, written as a user of
+  dqrobotics would: each quantity computed once per step from ``DQ_Kinematics`` /
+  ``DQ_Geometry``, each row built once, joint limits as bounds, solved with daqp
+  (``daqp.solve``) and, as a second variant, with dqrobotics' ``DQ_QuadprogSolver``;
+* the bare daqp solve of the very QPs the compiled step solved (recorded, then replayed):
+  ``daqp.solve`` from scratch, and ``daqp.Model.update + solve`` (the reused workspace);
+* mink (when installed) on a comparable two-arm problem: two frame tasks, velocity,
+  configuration and shaft-capsule collision limits, daqp, on the same arms (MuJoCo model
+  from ``vfkit.scene``); none of the entry spheres, LVF, TGC or residuals.
+
+Then the step time as extra VFI rows are added, and the compile cost: the first call with
+an empty numba cache (a fresh process) and with a warm one.
+
+    python benchmarks/controller_step.py [--steps 10000] [--cpu 1] [--skip-compile]
+
+Print only: speed is measured here, never asserted in a test.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
+import sys
+import tempfile
 import time
 
+import daqp
 import numpy as np
 from dqrobotics import DQ, E_, cross, dot, k_, vec4
 from dqrobotics.robot_modeling import DQ_Kinematics
@@ -20,12 +39,15 @@ from dqrobotics.solvers import DQ_QuadprogSolver
 from dqrobotics.utils import DQ_Geometry
 
 from vfkit.constraints import EntrySphere
+from vfkit.controller import Controller
 from vfkit.fixtures import get_preset, make_controller
 from vfkit.objectives import Pose
 from vfkit.workspace import build_workspace
 
+DT = 1e-3
 
-def double_loop_targets(ws, ctrl, steps: int, dt: float):
+
+def double_loop_targets(ws, ctrl, steps: int):
     s0 = ctrl.states(ws.q0)
     l1 = s0[0].l
     u = s0[1].t - s0[0].t
@@ -34,47 +56,48 @@ def double_loop_targets(ws, ctrl, steps: int, dt: float):
     r = np.linalg.norm(u)
     u /= r
     v = np.cross(l1, u)
-    T = steps * dt
+    T = steps * DT
     out = []
     for k in range(steps):
-        ang = 4 * np.pi * k * dt / T
+        ang = 4 * np.pi * k * DT / T
         p = s0[0].t + ax * l1 + r * (np.cos(ang) * u + np.sin(ang) * v)
-        out.append([Pose(s0[0].t, s0[0].r), Pose(p, s0[1].r)])
+        out.append([Pose(s0[0].t.copy(), s0[0].r.copy()), Pose(p, s0[1].r.copy())])
     return out
 
 
-def run_vfkit(ctrl, q0, targets, dt):
+def run_controller(ctrl, q0, targets, record=None):
     q = q0.copy()
-    st, bu, so, tot = [], [], [], []
+    tot = np.empty(len(targets))
     for k, tg in enumerate(targets):
         t0 = time.perf_counter()
-        res = ctrl.step(q, k * dt, tg)
-        tot.append(time.perf_counter() - t0)
-        st.append(res.state_time_s)
-        bu.append(res.build_time_s)
-        so.append(res.solve_time_s)
-        q = q + dt * res.q_dot
-    return np.array(tot), np.array(st), np.array(bu), np.array(so)
+        res = ctrl.step(q, k * DT, tg)
+        tot[k] = time.perf_counter() - t0
+        if record is not None:
+            record.append((ctrl._H.copy(), ctrl._f.copy(), ctrl._A.copy(), ctrl._bupper.copy(), ctrl._blower.copy()))
+        q = q + DT * res.q_dot
+    return tot
 
 
-class DQBaseline:
-    """The same A3 QP, written the way the dqrobotics examples do it: DQ objects and
-    DQ_Kinematics distance Jacobians for every row, numpy objective, DQ_QuadprogSolver."""
+class PlainDQ:
+    """The A3 QP written directly against dqrobotics: every quantity once per step, every
+    row once, daqp with the joint limits as simple bounds (or DQ_QuadprogSolver, which
+    has no bounds, with them as rows)."""
 
-    def __init__(self, ws, preset):
-        self.ws = ws
+    def __init__(self, ws, preset, solver: str = "daqp"):
         self.p = preset
         self.kins = [r.kinematics for r in ws.robots]
-        self.L = ws.robots[0].instrument.length_m
-        self.solver = DQ_QuadprogSolver()
+        self.L = [r.instrument.length_m for r in ws.robots]
+        self.solver = solver
+        self.qp = DQ_QuadprogSolver() if solver == "quadprog" else None
         self.entry = [DQ([0.0, *e]) for e in ws.entry_points]
+        self.entry_v = [np.asarray(e, dtype=float) for e in ws.entry_points]
         self.qmin = np.concatenate([r.q_min for r in ws.robots])
         self.qmax = np.concatenate([r.q_max for r in ws.robots])
-        self.vmax = np.concatenate([r.q_dot_max for r in ws.robots])
+        self.vmax = np.full(12, preset.q_dot_max)
+        self.prev = None
 
     def step(self, q, t, targets):
         p = self.p
-        t0 = time.perf_counter()
         arms = []
         for i, kin in enumerate(self.kins):
             qi = q[6 * i : 6 * i + 6]
@@ -87,20 +110,19 @@ class DQBaseline:
             r = x.rotation()
             l = r * k_ * r.conj()
             line = l + E_ * cross(tr, l)
-            start = tr - self.L * l
-            Js = Jt - self.L * Jl[:4]
+            start = tr - self.L[i] * l
+            Js = Jt - self.L[i] * Jl[:4]
             arms.append((x, J, Jt, Jr, Jl, tr, r, l, line, start, Js))
-        t1 = time.perf_counter()
-        # objective: gamma (beta F1 + (1-beta) F2) + (1-gamma)(G1 + G2) + damping (as vfkit)
+        # objective: gamma (beta F1 + (1-beta) F2) + (1-gamma)(G1 + G2), damping with F_i
         H = np.zeros((12, 12))
         f = np.zeros(12)
         w = [p.gamma * p.beta, p.gamma * (1 - p.beta)]
         for i, (_x, _J, Jt, Jr, _Jl, tr, r, _l, _line, _start, _Js) in enumerate(arms):
             sl = slice(6 * i, 6 * i + 6)
-            td = DQ([0.0, *targets[i].t])
-            rd = DQ(targets[i].r)
-            et = vec4(tr - td)
-            er = vec4(r - rd) if vec4(r) @ vec4(rd) >= 0 else vec4(r + rd)
+            et = vec4(tr) - np.concatenate(([0.0], targets[i].t))
+            rv = vec4(r)
+            rd = targets[i].r
+            er = rv - rd if rv @ rd >= 0 else rv + rd
             H[sl, sl] += w[i] * (p.alpha * Jt.T @ Jt + (1 - p.alpha) * Jr.T @ Jr + p.damping**2 * np.eye(6))
             f[sl] += w[i] * p.eta * (p.alpha * Jt.T @ et + (1 - p.alpha) * Jr.T @ er)
         a1, a2 = arms
@@ -112,32 +134,29 @@ class DQBaseline:
         H[6:, 6:] += (1 - p.gamma) * J2.T @ J2
         f[:6] += (1 - p.gamma) * p.eta_guide * Derr * J1.ravel()
         f[6:] += (1 - p.gamma) * p.eta_guide * Derr * J2.ravel()
-        rows, rhs = [], []
-        # entry spheres
+        W = np.zeros((14, 12))
+        b = np.zeros(14)
+        margin = p.margin_m
+        # entry spheres (squared line-to-point distance)
         for i, arm in enumerate(arms):
-            Jd = DQ_Kinematics.line_to_point_distance_jacobian(arm[4], arm[8], self.entry[i])
+            W[i, 6 * i : 6 * i + 6] = DQ_Kinematics.line_to_point_distance_jacobian(arm[4], arm[8], self.entry[i])
             D = DQ_Geometry.point_to_line_squared_distance(self.entry[i], arm[8])
-            row = np.zeros(12)
-            row[6 * i : 6 * i + 6] = Jd
-            rows.append(row)
-            rhs.append(p.eta_rcm * (p.d_safe_rcm_m**2 - D))
-        # entry-point lateral speed (vfkit's discrete-time rows, so both QPs are the same):
-        # u . de/dt with e = p x l - m, from the DQ line Jacobian
+            b[i] = p.eta_rcm * ((p.d_safe_rcm_m - margin) ** 2 - D)
+        # entry-point lateral speed (vfkit's discrete-time rows, so both QPs are the same)
+        k = 2
         for i, arm in enumerate(arms):
             Jl = arm[4]
             lv = vec4(arm[7])[1:]
             a = np.cross(lv, [1.0, 0, 0]) if abs(lv[0]) < 0.9 else np.cross(lv, [0, 1.0, 0])
             u = a / np.linalg.norm(a)
             v = np.cross(lv, u)
-            pv = vec4(self.entry[i])[1:]
-            Je = np.cross(pv, Jl[1:4].T).T - Jl[5:8]
+            Je = np.cross(self.entry_v[i], Jl[1:4].T).T - Jl[5:8]
             for d in (u, v):
                 for sgn in (1.0, -1.0):
-                    row = np.zeros(12)
-                    row[6 * i : 6 * i + 6] = sgn * (d @ Je)
-                    rows.append(row)
-                    rhs.append(p.rcm_speed_max_mm_s * 1e-3)
-        # shaft-shaft (segments)
+                    W[k, 6 * i : 6 * i + 6] = sgn * (d @ Je)
+                    b[k] = p.rcm_speed_max_mm_s * 1e-3
+                    k += 1
+        # shaft-shaft (segments), restricted zone
         Jseg = DQ_Kinematics.line_segment_to_line_segment_distance_jacobian(
             a1[4], a1[10], a1[2], a1[8], a1[9], a1[5], a2[8], a2[9], a2[5]
         )
@@ -145,91 +164,228 @@ class DQBaseline:
             a2[4], a2[10], a2[2], a2[8], a2[9], a2[5], a1[8], a1[9], a1[5]
         )
         Dss = DQ_Geometry.line_segment_to_line_segment_squared_distance(a1[8], a1[9], a1[5], a2[8], a2[9], a2[5])
-        rows.append(np.concatenate((-Jseg.ravel(), -Jseg2.ravel())))
-        rhs.append(p.eta_d * (Dss - p.r_min_m**2))
+        W[10, :6], W[10, 6:] = -Jseg.ravel(), -Jseg2.ravel()
+        b[10] = p.eta_d * (Dss - (p.r_min_m + margin) ** 2)
         # LVF cylinder
-        rows.append(np.concatenate((J1.ravel(), J2.ravel())))
-        rhs.append(p.eta_d * (p.r_max_m**2 - Dg))
-        # LVF planes: plane of normal l1 through t1, point t2
+        W[11, :6], W[11, 6:] = J1.ravel(), J2.ravel()
+        b[11] = p.eta_d * ((p.r_max_m - margin) ** 2 - Dg)
+        # LVF planes: the plane of normal l1 through t1, and t2
         Jpl = DQ_Kinematics.plane_jacobian(a1[1], a1[0], k_)
         plane = a1[7] + E_ * dot(a1[5], a1[7])
         Jp1 = DQ_Kinematics.plane_to_point_distance_jacobian(Jpl, a2[5])
         Jp2 = DQ_Kinematics.point_to_plane_distance_jacobian(a2[2], a2[5], plane)
         s = float(vec4(dot(a2[5] - a1[5], a1[7]))[0])
-        rows.append(-np.concatenate((Jp1.ravel(), Jp2.ravel())))
-        rhs.append(p.eta_d * (s - p.d_pi_min_m))
-        rows.append(np.concatenate((Jp1.ravel(), Jp2.ravel())))
-        rhs.append(p.eta_d * (p.d_pi_max_m - s))
-        # joint limits as rows
-        I = np.eye(12)
+        W[12, :6], W[12, 6:] = -Jp1.ravel(), -Jp2.ravel()
+        b[12] = p.eta_d * (s - (p.d_pi_min_m + margin))
+        W[13, :6], W[13, 6:] = Jp1.ravel(), Jp2.ravel()
+        b[13] = p.eta_d * ((p.d_pi_max_m - margin) - s)
         ub = np.minimum(self.vmax, p.joint_limit_gain * (self.qmax - q))
         lb = np.maximum(-self.vmax, -p.joint_limit_gain * (q - self.qmin))
-        A = np.vstack((np.array(rows), I, -I))
-        b = np.concatenate((rhs, ub, -lb))
-        t2 = time.perf_counter()
-        x = self.solver.solve_quadratic_program(H, f, A, b, None, None)
-        t3 = time.perf_counter()
-        return np.asarray(x), t1 - t0, t2 - t1, t3 - t2
+        if self.solver == "quadprog":
+            I = np.eye(12)
+            x = self.qp.solve_quadratic_program(
+                H, f, np.vstack((W, I, -I)), np.concatenate((b, ub, -lb)), None, None
+            )
+            return np.asarray(x)
+        scale = 1.0 / np.maximum(np.linalg.norm(W, axis=1), 1e-12)
+        x, _, flag, _ = daqp.solve(
+            H, f, W * scale[:, None], np.concatenate((ub, b * scale)),
+            np.concatenate((lb, np.full(14, -1e30))), np.zeros(26, dtype=np.int32), primal_tol=1e-10,
+        )
+        return np.asarray(x) if flag > 0 else np.zeros(12)
 
 
-def run_baseline(base, q0, targets, dt):
+def run_plain(base, q0, targets):
     q = q0.copy()
-    tot, st, bu, so = [], [], [], []
+    tot = np.empty(len(targets))
     for k, tg in enumerate(targets):
         t0 = time.perf_counter()
-        x, a, b, c = base.step(q, k * dt, tg)
-        tot.append(time.perf_counter() - t0)
-        st.append(a)
-        bu.append(b)
-        so.append(c)
-        q = q + dt * x
-    return np.array(tot), np.array(st), np.array(bu), np.array(so)
+        x = base.step(q, k * DT, tg)
+        tot[k] = time.perf_counter() - t0
+        q = q + DT * x
+    return tot, q
 
 
-def fmt(name, arrs):
-    tot, st, bu, so = (a * 1e6 for a in arrs)
-    return (
-        f"{name:<28} median {np.median(tot):7.1f} us  p99 {np.percentile(tot, 99):7.1f} us   "
-        f"(state {np.median(st):5.1f}, build {np.median(bu):5.1f}, solve {np.median(so):5.1f})"
-    )
+def run_bare(records):
+    fresh = np.empty(len(records))
+    sense = np.zeros(records[0][3].shape[0], dtype=np.int32)
+    for k, (H, f, A, bu, bl) in enumerate(records):
+        t0 = time.perf_counter()
+        daqp.solve(H, f, A, bu, bl, sense, primal_tol=1e-10)
+        fresh[k] = time.perf_counter() - t0
+    model = daqp.Model()
+    H, f, A, bu, bl = records[0]
+    model.setup(H, f, A, bu, bl, sense)
+    s = model.settings
+    s["primal_tol"] = 1e-10
+    model.settings = s
+    reuse = np.empty(len(records))
+    for k, (H, f, A, bu, bl) in enumerate(records):
+        t0 = time.perf_counter()
+        model.update(H=H, f=f, A=A, bupper=bu, blower=bl)
+        model.solve()
+        reuse[k] = time.perf_counter() - t0
+    return fresh, reuse
+
+
+def run_mink(ws, targets, steps):
+    """mink on the two VS050 arms: two frame tasks (tooltip sites), configuration,
+    velocity and shaft-shaft collision limits, daqp. Returns step times or None."""
+    try:
+        import mink
+    except ImportError:
+        return None
+    from vfkit.scene import build_scene
+
+    scene = build_scene(ws)
+    model = scene.model
+    cfg = mink.Configuration(model)
+    cfg.update(ws.q0.copy())
+    tasks = [
+        mink.FrameTask(f"R{i + 1}_tip", "site", position_cost=1.0, orientation_cost=0.03, lm_damping=1e-6)
+        for i in range(2)
+    ]
+    names = [model.joint(j).name for j in range(model.njnt)]
+    limits = [
+        mink.ConfigurationLimit(model),
+        mink.VelocityLimit(model, {n: 1.5 for n in names}),
+        mink.CollisionAvoidanceLimit(
+            model, geom_pairs=[(["R1_shaft"], ["R2_shaft"])], minimum_distance_from_collisions=0.0035,
+            collision_detection_distance=0.02,
+        ),
+    ]
+    tot = np.empty(steps)
+    for k in range(steps):
+        tg = targets[k]
+        for i in range(2):
+            tasks[i].set_target(mink.SE3.from_rotation_and_translation(mink.SO3(tg[i].r), tg[i].t))
+        t0 = time.perf_counter()
+        v = mink.solve_ik(cfg, tasks, DT, solver="daqp", damping=1e-6, limits=limits)
+        cfg.integrate_inplace(v, DT)
+        tot[k] = time.perf_counter() - t0
+    return tot
+
+
+COMPILE_PROBE = """
+import time
+t0 = time.perf_counter()
+from vfkit.fixtures import get_preset, make_controller
+from vfkit.objectives import Pose
+from vfkit.workspace import build_workspace
+ws = build_workspace(); c = make_controller(get_preset("A3"), ws)
+t1 = time.perf_counter()
+st = c.states(ws.q0); tg = [Pose(s.t, s.r) for s in st]
+c.step(ws.q0, 0.0, tg)
+t2 = time.perf_counter()
+ts = []
+for k in range(1, 2001):
+    a = time.perf_counter(); c.step(ws.q0, k * 1e-3, tg); ts.append(time.perf_counter() - a)
+import statistics
+print(t1 - t0, t2 - t1, statistics.median(ts[:50]), statistics.median(ts))
+"""
+
+
+def compile_times():
+    with tempfile.TemporaryDirectory() as d:
+        env = dict(os.environ, NUMBA_CACHE_DIR=d)
+        out = []
+        for _ in ("cold", "warm"):
+            r = subprocess.run([sys.executable, "-c", COMPILE_PROBE], env=env, capture_output=True, text=True, check=True)
+            out.append([float(x) for x in r.stdout.split()])
+    return out
+
+
+def stats(a):
+    a = np.asarray(a) * 1e6
+    return float(np.median(a)), float(np.percentile(a, 99))
+
+
+def line(name, a):
+    m, p = stats(a)
+    return f"  {name:<44} median {m:8.1f} us   p99 {p:8.1f} us"
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--steps", type=int, default=10000)
-    ap.add_argument("--baseline-steps", type=int, default=None)
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--steps", type=int, default=10000, help="steps of the double loop (default 10000)")
+    ap.add_argument("--baseline-steps", type=int, default=3000, help="steps for the slow baselines (default 3000)")
+    ap.add_argument("--cpu", type=int, default=None, help="pin this process to one CPU (default: not pinned)")
+    ap.add_argument("--skip-compile", action="store_true", help="do not measure the compile times")
     args = ap.parse_args()
-    dt = 1e-3
+    if args.cpu is not None:
+        os.sched_setaffinity(0, {args.cpu})
     ws = build_workspace()
     preset = get_preset("A3")
     ctrl = make_controller(preset, ws)
-    targets = double_loop_targets(ws, ctrl, args.steps, dt)
-    run_vfkit(ctrl, ws.q0, targets[:500], dt)  # warm-up
-    ours = run_vfkit(ctrl, ws.q0, targets, dt)
-    base = DQBaseline(ws, preset)
-    nb = args.baseline_steps or args.steps
-    theirs = run_baseline(base, ws.q0, targets[:nb], dt)
-    print(f"A3 double loop, {args.steps} steps (baseline {nb}), dt = 1 ms")
-    print(fmt("vfkit Controller.step", ours))
-    print(fmt("dqrobotics-style baseline", theirs))
-    print(f"ratio (baseline / vfkit, medians): {np.median(theirs[0]) / np.median(ours[0]):.2f}x")
-    print("\nstep time as VFI rows are added (entry-sphere-type rows on R1):")
-    for extra in (0, 10, 50, 200):
-        c = make_controller(preset, ws)
+    ref = Controller(
+        robots=ctrl.robots, constraints=ctrl.constraints, objectives=ctrl.objectives,
+        joint_limits=ctrl.joint_limits, backend="reference",
+    )
+    targets = double_loop_targets(ws, ctrl, args.steps)
+    nb = min(args.baseline_steps, args.steps)
+    run_controller(ctrl, ws.q0, targets[:1000])  # warm-up (JIT from the cache, daqp workspace)
+    records: list = []
+    comp = run_controller(ctrl, ws.q0, targets, record=records)
+    refs = run_controller(ref, ws.q0, targets[:nb])
+    plain_daqp, q_plain = run_plain(PlainDQ(ws, preset, "daqp"), ws.q0, targets[:nb])
+    plain_qp, _ = run_plain(PlainDQ(ws, preset, "quadprog"), ws.q0, targets[:nb])
+    fresh, reuse = run_bare(records)
+    mink_t = run_mink(ws, targets, nb)
+    # same QP? the plain daqp implementation ends where the compiled controller does
+    q_c = ws.q0.copy()
+    ctrl.reset()
+    for k, tg in enumerate(targets[:nb]):
+        q_c = q_c + DT * ctrl.step(q_c, k * DT, tg).q_dot
+    print(f"A3 double loop, dt = 1 ms: {args.steps} steps (slow baselines {nb}), "
+          f"{ctrl.m} rows + {ctrl.n} bounds; pinned to CPU {args.cpu}" if args.cpu is not None else
+          f"A3 double loop, dt = 1 ms: {args.steps} steps (slow baselines {nb}), {ctrl.m} rows + {ctrl.n} bounds")
+    print(line("vfkit compiled (Controller.step)", comp))
+    print(line("vfkit reference (backend='reference')", refs))
+    print(line("plain dqrobotics + daqp.solve", plain_daqp))
+    print(line("plain dqrobotics + DQ_QuadprogSolver", plain_qp))
+    print(line("bare daqp.solve of the same QPs (replayed)", fresh))
+    print(line("bare daqp.Model update+solve (replayed)", reuse))
+    if mink_t is not None:
+        print(line("mink 2 frame tasks + limits, daqp", mink_t))
+    else:
+        print("  mink: not installed (pip install mink) - skipped")
+    mc = stats(comp)[0]
+    print("ratios (medians):")
+    print(f"  plain dqrobotics + daqp / compiled      {stats(plain_daqp)[0] / mc:6.2f}x  (target >= 5)")
+    print(f"  plain dqrobotics + quadprog / compiled  {stats(plain_qp)[0] / mc:6.2f}x")
+    print(f"  reference / compiled                    {stats(refs)[0] / mc:6.2f}x")
+    print(f"  compiled / bare daqp.solve              {mc / stats(fresh)[0]:6.2f}x  (target <= 3)")
+    print(f"  compiled / bare Model update+solve      {mc / stats(reuse)[0]:6.2f}x")
+    if mink_t is not None:
+        print(f"  mink / compiled                         {stats(mink_t)[0] / mc:6.2f}x  (target >= 3)")
+    print(f"  |q_plain - q_compiled| after {nb} steps: {np.max(np.abs(q_plain - q_c)):.2e} rad (same QP)")
+    print("\nstep time as VFI rows are added (entry-sphere rows on R1, compiled):")
+    xs, ys = [], []
+    for extra in (0, 10, 50, 100, 200):
         more = []
         for k in range(extra):
             con = EntrySphere(arm=0, center=ws.entry_points[0], radius_m=0.0025 + 1e-4 * (k + 1), eta=30.0)
             con.name = f"extra.{k}"
             more.append(con)
-        c2 = type(c)(
-            robots=c.robots,
-            constraints=list(c.constraints) + more,
-            objectives=c.objectives,
-            joint_limits=c.joint_limits,
+        c2 = Controller(
+            robots=ctrl.robots, constraints=list(ctrl.constraints) + more, objectives=ctrl.objectives,
+            joint_limits=ctrl.joint_limits,
         )
-        r = run_vfkit(c2, ws.q0, targets[:2000], dt)
-        print(f"  +{extra:<4d} rows ({c2.m:3d} total): median {np.median(r[0]) * 1e6:7.1f} us, "
-              f"p99 {np.percentile(r[0], 99) * 1e6:7.1f} us")
+        run_controller(c2, ws.q0, targets[:300])
+        r = run_controller(c2, ws.q0, targets[:3000])
+        m, p = stats(r)
+        xs.append(c2.m)
+        ys.append(m)
+        print(f"  +{extra:<4d} rows ({c2.m:3d} total): median {m:7.1f} us, p99 {p:7.1f} us")
+    slope = np.polyfit(xs, ys, 1)[0]
+    print(f"  fitted cost per extra row: {slope:.3f} us (target <= 0.5)")
+    if not args.skip_compile:
+        (imp_c, first_c, early_c, med_c), (imp_w, first_w, early_w, med_w) = compile_times()
+        print("\ncompile cost (fresh processes, NUMBA_CACHE_DIR empty then filled):")
+        print(f"  cold cache: import+set-up {imp_c:.2f} s, first step {first_c:.2f} s (compiles), "
+              f"then median {early_c * 1e6:.1f} us over the next 50 steps, {med_c * 1e6:.1f} us over 2000")
+        print(f"  warm cache: import+set-up {imp_w:.2f} s, first step {first_w:.2f} s (loads), "
+              f"then median {early_w * 1e6:.1f} us over the next 50 steps, {med_w * 1e6:.1f} us over 2000")
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -80,6 +81,19 @@ def simulated_loop(
     return SimulatedLoop(runner, sup, arms, masters)
 
 
+def warm_up(loop: SimulatedLoop, steps: int = 2000) -> None:
+    """Run the loop's controller ``steps`` times off the clock, through a throw-away
+    supervisor on a copy of the arms (loads or compiles the numba kernel, sets up daqp's
+    workspace, warms the caches); the real arms, supervisor and counts are untouched."""
+    ctrl = loop.supervisor.controller
+    sup = SafetySupervisor(ctrl, loop.masters.start, config=GuardConfig())
+    q = loop.arms.q.copy()
+    dt = 1.0 / loop.runner.rate_hz
+    for k in range(steps):
+        q = q + dt * sup.step(q, k * dt, loop.masters(k * dt)).q_dot
+    ctrl.reset()
+
+
 def format_report(stats: LoopStats, sup: SafetySupervisor) -> str:
     lines = [
         f"realtime-check: {stats.cycles} cycles at {stats.rate_hz:g} Hz in {stats.duration_s:.2f} s "
@@ -89,6 +103,9 @@ def format_report(stats: LoopStats, sup: SafetySupervisor) -> str:
         f"  wake-up late  p99 {stats.wake_p99_s * 1e6:8.1f} us   max {stats.wake_max_s * 1e6:8.1f} us",
         f"  late steps    {stats.late} ({stats.late_per_10k:.2f} per 10,000; target < 1)   "
         f"skipped releases {stats.skipped}",
+        f"    by cause: overrun {stats.late_overrun} (the step needed more CPU time than the period; "
+        f"must be 0), preempted {stats.late_preempted} (descheduled during the step), "
+        f"wake-up {stats.late_wakeup} (not scheduled in time)",
         f"  safety events {dict(sup.counts) or 'none'}; safe stops {sup.safe_stops}",
     ]
     return "\n".join(lines)
@@ -104,6 +121,9 @@ def _realtime_check(args: argparse.Namespace) -> int:
         preset_name=args.preset, rate_hz=args.rate_hz, config_path=args.config, spin_us=spin_us,
         rt_priority=args.rt_priority, cpu=args.cpu,
     )
+    t0 = time.perf_counter()
+    warm_up(loop)
+    print(f"warm-up: {time.perf_counter() - t0:.2f} s (compiled kernel loaded, caches warm)", flush=True)
     print(
         f"running {args.seconds:g} s at {args.rate_hz:g} Hz, preset {args.preset}, simulated arms "
         "(Ctrl-C stops the arms and prints the numbers so far)",

@@ -32,6 +32,7 @@ import numpy as np
 from vfkit.errors import ConfigError, NonFiniteInputError
 from vfkit.objectives import Pose
 from vfkit.quat import Array
+from vfkit.safety.fastcheck import check_pose
 
 log = logging.getLogger("vfkit.safety")
 
@@ -222,6 +223,26 @@ class InputGuard:
         self._arms[arm].target = self._normalised(pose)
         self.log.add(SafetyEvent(now_s, arm, "resync", ""), level=logging.INFO)
 
+    def _fast_accept(self, a: _ArmState, p: Any) -> bool:
+        """The compiled check for a well-formed, acceptable packet: True when accepted (the
+        held target is then the normalised packet); False sends it through ``check``."""
+        t = getattr(p, "t", None)
+        r = getattr(p, "r", None)
+        if not (
+            type(t) is np.ndarray and type(r) is np.ndarray and t.dtype == np.float64
+            and r.dtype == np.float64 and t.shape == (3,) and r.shape == (4,)
+        ):
+            return False
+        cfg = self.config
+        nt, nr = np.empty(3), np.empty(4)
+        code, _ = check_pose(
+            t, r, a.target.t, a.target.r, cfg.quat_norm_tol, cfg.max_jump_m, cfg.max_jump_rad, nt, nr
+        )
+        if code != 0:
+            return False
+        a.target = Pose(nt, nr)
+        return True
+
     def update(self, now_s: float, packets: Sequence[Any | None]) -> GuardOutput:
         """One control cycle: ``packets[i]`` is the pose master i sent since the last cycle,
         or None if nothing arrived. Returns the targets to track and the velocity scale."""
@@ -236,12 +257,16 @@ class InputGuard:
                 rejected.append(None)
             else:
                 a.last_packet_s = float(now_s)
-                reason, detail = self.check(i, p)
-                rejected.append(reason)
-                if reason is None:
-                    a.target = self._normalised(p)
+                fast = self._fast_accept(a, p)
+                if fast:
+                    rejected.append(None)
                 else:
-                    self.log.add(SafetyEvent(now_s, i, reason, detail))
+                    reason, detail = self.check(i, p)
+                    rejected.append(reason)
+                    if reason is None:
+                        a.target = self._normalised(p)
+                    else:
+                        self.log.add(SafetyEvent(now_s, i, reason, detail))
             silent = float(now_s) - a.last_packet_s > cfg.timeout_s
             if silent and not a.timed_out:
                 a.timed_out = True

@@ -7,6 +7,16 @@ supervisor: guard -> QP -> fault handling), sends q_dot and measures the step. A
 whose q_dot is sent after its deadline is late; when the loop falls more than a whole
 period behind, the missed releases are skipped (and counted) instead of run back to back.
 
+Each late step gets one cause, from the step's wall time and its CPU time
+(``time.thread_time_ns``):
+
+* ``overrun``: the step itself needed more CPU time than the period (the code is too slow:
+  this must be 0);
+* ``preempted``: the step's wall time was over budget but its CPU time was not (the
+  process was descheduled during the step);
+* ``wake-up``: the step fitted its budget but the loop woke too late (the process was not
+  scheduled in time; no code prevents that on a virtual machine).
+
 ``rt_priority`` > 0 asks for SCHED_FIFO at that priority and ``cpu`` pins the loop to one
 CPU (best effort, restored after the run; the outcome is in ``scheduling``). A pure busy
 wait (``spin_ns`` >= the period) keeps caches and the CPU warm (measured here: step p50 166
@@ -116,6 +126,9 @@ class LoopStats:
     cycles: int
     late: int
     skipped: int
+    late_overrun: int
+    late_preempted: int
+    late_wakeup: int
     rate_hz: float
     duration_s: float
     step_p50_s: float
@@ -135,7 +148,8 @@ class LoopStats:
             f"step p50 {self.step_p50_s * 1e6:.0f} us, p99 {self.step_p99_s * 1e6:.0f} us, "
             f"max {self.step_max_s * 1e6:.0f} us; wake-up lateness p99 {self.wake_p99_s * 1e6:.0f} us, "
             f"max {self.wake_max_s * 1e6:.0f} us; late steps {self.late} "
-            f"({self.late_per_10k:.2f} per 10,000), skipped releases {self.skipped}; "
+            f"({self.late_per_10k:.2f} per 10,000: {self.late_overrun} overrun, "
+            f"{self.late_preempted} preempted, {self.late_wakeup} wake-up), skipped releases {self.skipped}; "
             f"stopped by {self.stopped_by}"
         )
 
@@ -237,6 +251,8 @@ class RealtimeRunner:
         steps = np.zeros(min(cap, 50_000_000) if cap < (1 << 62) else 1 << 20)
         wakes = np.zeros_like(steps)
         count = late = skipped = 0
+        overrun = preempted = wakeup = 0
+        cpu_clock = time.thread_time_ns
         period = self.period_ns
         gc_was_enabled = gc.isenabled()
         if self.disable_gc:
@@ -252,10 +268,12 @@ class RealtimeRunner:
                     break
                 self._wait_until(release)
                 woke = time.perf_counter_ns()
+                cpu0 = cpu_clock()
                 q = self.robot.read_q()
                 q_dot = self.step_fn(q, (release - t_start) * 1e-9)
                 self.robot.send_q_dot(q_dot)
                 done = time.perf_counter_ns()
+                cpu1 = cpu_clock()
                 if count >= steps.size:  # unbounded run: grow the buffers
                     steps = np.concatenate([steps, np.zeros_like(steps)])
                     wakes = np.concatenate([wakes, np.zeros_like(wakes)])
@@ -265,6 +283,12 @@ class RealtimeRunner:
                 deadline = release + period
                 if done > deadline:
                     late += 1
+                    if cpu1 - cpu0 > period:
+                        overrun += 1
+                    elif done - woke > period:
+                        preempted += 1
+                    else:
+                        wakeup += 1
                 release = deadline
                 if done > release + period:  # more than a whole period behind: skip releases
                     behind = (done - release) // period
@@ -285,7 +309,8 @@ class RealtimeRunner:
             return float(np.percentile(a, p)) if a.size else 0.0
 
         return LoopStats(
-            cycles=count, late=late, skipped=skipped, rate_hz=self.rate_hz, duration_s=duration,
+            cycles=count, late=late, skipped=skipped, late_overrun=overrun, late_preempted=preempted,
+            late_wakeup=wakeup, rate_hz=self.rate_hz, duration_s=duration,
             step_p50_s=pct(s, 50), step_p99_s=pct(s, 99), step_max_s=float(s.max()) if s.size else 0.0,
             wake_p99_s=pct(wk, 99), wake_max_s=float(wk.max()) if wk.size else 0.0,
             stopped_by=self._stopped_by,
