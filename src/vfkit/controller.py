@@ -277,6 +277,8 @@ class Controller:
         self._Kbd = np.zeros((K_ROWS * na, self.n))
         self._init_buffers(krows, kout, kernel_terms)
         self.primal_tol = float(primal_tol)
+        if self._use_c:
+            kn.set_primal_tol(self._lay, self._fb, self.primal_tol)
         self.active_tol = float(active_tol)
         self._sense = np.zeros(self.n + self.m, dtype=np.int32)
         self._zero = np.zeros(self.n)
@@ -298,7 +300,7 @@ class Controller:
         njmax = int(nj.max())
         nar = sum(kn.TERM_ROWS[t.op] for t in kernel_terms)
         fsz = kn.float_slots(n, m, na, njmax, len(krows), len(kernel_terms), nar)
-        isz = kn.int_slots(na, len(krows), len(kernel_terms))
+        isz = kn.int_slots(na, len(krows), len(kernel_terms), n, m)
         lay = np.zeros(kn.N_LAYOUT, dtype=np.int64)
         lay[[kn.L_N, kn.L_M, kn.L_NA, kn.L_NJMAX]] = (n, m, na, njmax)
         lay[[kn.L_NKROWS, kn.L_NTERMS, kn.L_NAROWS]] = (len(krows), len(kernel_terms), nar)
@@ -366,6 +368,11 @@ class Controller:
         #: a solution beyond this |q_dot| is refused (limits plus solver round-off)
         self._v_accept = fv(kn.L_VACC, n)
         self._v_accept[:] = jl.q_dot_max * (1.0 + 1e-6) + 1e-9
+        self._x, self._lam = fv(kn.L_X, n), fv(kn.L_LAM, n + m)
+        #: the whole step (rows, objective and daqp) in one compiled call (kernel.daqp_c_ready)
+        self._use_c = bool(lay[kn.L_FINISH]) and kn.daqp_c_ready()
+        if self._use_c:
+            kn.fill_daqp_structs(lay, ib, fb, n, m)
 
     def _all_compiled_plan(self) -> bool:
         return self.backend == "compiled" and not (
@@ -533,6 +540,37 @@ class Controller:
         """Forget the previous step (after a jump in q or time, e.g. a simulator reset)."""
         self._prev[0] = 0.0
 
+    def _step_c(self, q: Array, t: float, targets: Sequence[Pose]) -> ControlResult:
+        """``step`` as one compiled call: kernel, daqp's C solve and the acceptance checks."""
+        t0 = time.perf_counter()
+        tg = self._targets
+        for i, p in enumerate(targets):
+            tg[i, 0:3] = p.t
+            tg[i, 3:7] = p.r
+        S = np.empty((len(self.robots), self._ns))
+        code, exitflag, iterations = kn.step_solve_entry(self._lay, self._ib, self._fb, q, float(t), S)
+        t1 = time.perf_counter()
+        if code == 1:
+            self.validate_inputs(q, t, targets)  # raises with the field's name
+            raise NonFiniteInputError("inputs", "?")  # pragma: no cover - kernel and check agree
+        self._step_index += 1
+        res = self._ib[self._lay[kn.L_RES] :].view(np.float64)
+        solve_s = float(res[6] + res[7])  # DAQPResult.solve_time + setup_time
+        states = self._kernel_states(q, S)
+        if code == 0:
+            return ControlResult(
+                self._x.copy(), OPTIMAL, self._active(self._lam), 0.0, t1 - t0 - solve_s, solve_s, states,
+                iterations,
+            )
+        if code == 2:
+            status = _DAQP_STATUS.get(exitflag, f"daqp_exitflag_{exitflag}")
+            msg = f"daqp exitflag {exitflag}"
+        elif code == 3:
+            status, msg = SOLVER_ERROR, "non-finite solution"
+        else:
+            status, msg = LIMIT_VIOLATION, "solution outside the joint velocity limits"
+        return ControlResult(self._zero.copy(), status, (), 0.0, t1 - t0 - solve_s, solve_s, states, message=msg)
+
     def step(self, q: Array, t: float, targets: Sequence[Pose]) -> ControlResult:
         """Solve one control step. Never raises for a failed QP; never returns NaN."""
         q = np.asarray(q, dtype=float)
@@ -540,6 +578,8 @@ class Controller:
             raise ConfigError("q", q.shape, f"an array of shape ({self.n},)")
         if len(targets) != len(self.robots):
             raise ConfigError("targets", len(targets), f"one Pose per arm ({len(self.robots)})")
+        if self._use_c and self.solver_hook is None:
+            return self._step_c(q, t, targets)
         t0 = time.perf_counter()
         if self.backend == "reference":
             self.validate_inputs(q, t, targets)

@@ -23,7 +23,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, types
 
 from vfkit.layout import GEOM_ROWS, K_ROWS
 
@@ -555,8 +555,15 @@ def accept_kernel(x, v_accept, W, v, rate, t, prev, prev_v, prev_rate):  # type:
     L_DH, L_BASE, L_LEN, L_RFP, L_W, L_w, L_V, L_RATE, L_TFP, L_A, L_B, L_H, L_F, L_HC, L_FC,
     L_CORR, L_PREV, L_PREVV, L_PREVR, L_QMIN, L_QMAX, L_QDMAX, L_ETAJL, L_AOUT, L_BU, L_BL,
     L_TG, L_WORK, L_VACC,
-) = range(42)
-N_LAYOUT = 42
+    # the daqp C call: x, lam and the settings struct (float buffer); the problem and result
+    # structs and the int32 sense vector (int buffer); their addresses
+    L_X, L_LAM, L_SETTINGS, L_PROB, L_RES, L_SENSE, L_ADDR_PROB, L_ADDR_RES, L_ADDR_SET,
+) = range(51)
+N_LAYOUT = 51
+#: sizes (in 8-byte words) reserved for daqp's structs; they hold the known leading fields,
+#: the rest stays zero (NULL pointers, zero counts: no hierarchy, no binaries)
+DAQP_STRUCT_WORDS = 32
+DAQP_SETTINGS_WORDS = 64
 
 
 def float_slots(n: int, m: int, na: int, njmax: int, nkrows: int, nterms: int, narows: int) -> dict[int, int]:
@@ -567,11 +574,15 @@ def float_slots(n: int, m: int, na: int, njmax: int, nkrows: int, nterms: int, n
         L_H: n * n, L_F: n, L_HC: n * n, L_FC: n, L_CORR: m, L_PREV: 2, L_PREVV: m, L_PREVR: m,
         L_QMIN: n, L_QMAX: n, L_QDMAX: n, L_ETAJL: 1, L_AOUT: m * n, L_BU: n + m, L_BL: n + m,
         L_TG: na * 7, L_WORK: (njmax + 2) * 8, L_VACC: n,
+        L_X: n, L_LAM: n + m, L_SETTINGS: DAQP_SETTINGS_WORDS,
     }
 
 
-def int_slots(na: int, nkrows: int, nterms: int) -> dict[int, int]:
-    return {L_NJ: na, L_COL0: na, L_RIP: nkrows * N_IPAR, L_TIP: nterms * 4}
+def int_slots(na: int, nkrows: int, nterms: int, n: int = 0, m: int = 0) -> dict[int, int]:
+    return {
+        L_NJ: na, L_COL0: na, L_RIP: nkrows * N_IPAR, L_TIP: nterms * 4,
+        L_PROB: DAQP_STRUCT_WORDS, L_RES: DAQP_STRUCT_WORDS, L_SENSE: (n + m + 1) // 2,
+    }
 
 
 @njit(cache=True)
@@ -647,4 +658,151 @@ def accept_entry(lay, fb, x, t):  # type: ignore[no-untyped-def]
         fb[lay[L_PREV] : lay[L_PREV] + 2],
         fb[lay[L_PREVV] : lay[L_PREVV] + m],
         fb[lay[L_PREVR] : lay[L_PREVR] + m],
+    )
+
+
+# -- the QP solve inside the kernel: daqp's C entry point --------------------------------------
+# daqp_quadprog(DAQPResult*, DAQPProblem*, DAQPSettings*) is exported by the daqp wheel's
+# extension module. vfkit calls it from the compiled step (no Python in between) only for the
+# daqp versions whose struct layout it was checked against (``daqp_c_ready``); any other
+# version takes the Python ``daqp.Model`` path, with the same results.
+TESTED_DAQP_VERSIONS = ("0.11.0",)
+_daqp_quadprog = types.ExternalFunction("daqp_quadprog", types.int32(types.int64, types.int64, types.int64))
+_DAQP_C: bool | None = None
+
+
+def _load_daqp_library() -> bool:
+    try:
+        from importlib.metadata import version
+
+        import daqp
+        import llvmlite.binding as llb
+
+        if version("daqp") not in TESTED_DAQP_VERSIONS:
+            return False
+        llb.load_library_permanently(daqp.__file__)
+        return True
+    except Exception:  # noqa: BLE001 - any failure means: use the Python path
+        return False
+
+
+def fill_daqp_structs(lay, ib, fb, n: int, m: int) -> None:  # type: ignore[no-untyped-def]
+    """Write daqp's problem, result and settings structs into the buffers (once per
+    Controller: the arrays they point to never move) and their addresses into ``lay``."""
+    import ctypes
+
+    import daqp
+
+    def addr_f(slot: int) -> int:
+        return int(fb.ctypes.data + 8 * lay[slot])
+
+    def addr_i(slot: int) -> int:
+        return int(ib.ctypes.data + 8 * lay[slot])
+
+    prob = ib[lay[L_PROB] : lay[L_PROB] + DAQP_STRUCT_WORDS]
+    prob[:] = 0
+    pi = prob.view(np.int32)
+    pi[0], pi[1], pi[2] = n, n + m, n  # n, m (bounds + rows), ms (simple bounds)
+    prob[2:8] = (addr_f(L_H), addr_f(L_F), addr_f(L_AOUT), addr_f(L_BU), addr_f(L_BL), addr_i(L_SENSE))
+    res = ib[lay[L_RES] : lay[L_RES] + DAQP_STRUCT_WORDS]
+    res[:] = 0
+    res[0], res[1] = addr_f(L_X), addr_f(L_LAM)
+    sett = fb[lay[L_SETTINGS] : lay[L_SETTINGS] + DAQP_SETTINGS_WORDS]
+    sett[:] = 0.0
+    lib = ctypes.CDLL(daqp.__file__)
+    lib.daqp_default_settings(ctypes.c_void_p(int(sett.ctypes.data)))
+    lay[L_ADDR_PROB], lay[L_ADDR_RES], lay[L_ADDR_SET] = addr_i(L_PROB), addr_i(L_RES), int(sett.ctypes.data)
+
+
+def set_primal_tol(lay, fb, tol: float) -> None:  # type: ignore[no-untyped-def]
+    fb[lay[L_SETTINGS]] = tol  # DAQPSettings.primal_tol is the first field
+
+
+@njit(cache=True)
+def _exitflag(lay, ib):  # type: ignore[no-untyped-def]
+    """DAQPResult.exitflag (int32 after x, lam, fval, soft_slack) and .iter."""
+    w = ib[lay[L_RES] + 4]
+    e = w & 0xFFFFFFFF
+    if e >= 0x80000000:
+        e -= 0x100000000
+    return e, (w >> 32) & 0xFFFFFFFF
+
+
+@njit(cache=True)
+def solve_entry(lay, ib, fb):  # type: ignore[no-untyped-def]
+    """daqp_quadprog on the buffers' QP; returns (exitflag, iterations)."""
+    n, m = lay[L_N], lay[L_M]
+    for i in range(lay[L_SENSE], lay[L_SENSE] + (n + m + 1) // 2):
+        ib[i] = 0
+    _daqp_quadprog(lay[L_ADDR_RES], lay[L_ADDR_PROB], lay[L_ADDR_SET])
+    return _exitflag(lay, ib)
+
+
+@njit(cache=True)
+def step_solve_entry(lay, ib, fb, q, t, S):  # type: ignore[no-untyped-def]
+    """The whole compiled step: ``step_entry`` (with finish), daqp, ``accept_entry``.
+    Returns (code, exitflag, iterations): code 0 optimal, 1 bad input, 2 daqp not optimal,
+    3 non-finite solution, 4 solution over the velocity limits."""
+    lay[L_FINISH] = 1  # the daqp data must be this step's (build() may have cleared it)
+    if step_entry(lay, ib, fb, q, t, S) != 0:
+        return 1, 0, 0
+    e, it = solve_entry(lay, ib, fb)
+    if e != 1 and e != 2:
+        fb[lay[L_PREV]] = 0.0
+        return 2, e, it
+    n = lay[L_N]
+    acc = accept_entry(lay, fb, fb[lay[L_X] : lay[L_X] + n], t)
+    if acc != 0:
+        return 2 + acc, e, it
+    return 0, e, it
+
+
+def daqp_c_ready() -> bool:
+    """True when the compiled step may call daqp's C entry point: a tested daqp version,
+    its library loaded, and a check QP solved through it equal to ``daqp.solve``."""
+    global _DAQP_C
+    if _DAQP_C is not None:
+        return _DAQP_C
+    ok = _load_daqp_library()
+    if ok:
+        try:
+            ok = _self_check()
+        except Exception:  # noqa: BLE001
+            ok = False
+    _DAQP_C = ok
+    return ok
+
+
+def _self_check() -> bool:
+    import daqp
+
+    rng = np.random.default_rng(0)
+    n, m = 4, 3
+    lay = np.zeros(N_LAYOUT, dtype=np.int64)
+    lay[L_N], lay[L_M] = n, m
+    fs = {L_H: n * n, L_F: n, L_AOUT: m * n, L_BU: n + m, L_BL: n + m, L_X: n, L_LAM: n + m,
+          L_SETTINGS: DAQP_SETTINGS_WORDS}
+    off = 0
+    for k, v in fs.items():
+        lay[k] = off
+        off += v
+    fb = np.zeros(off)
+    lay[L_PROB], lay[L_RES], lay[L_SENSE] = 0, DAQP_STRUCT_WORDS, 2 * DAQP_STRUCT_WORDS
+    ib = np.zeros(2 * DAQP_STRUCT_WORDS + (n + m + 1) // 2, dtype=np.int64)
+    fill_daqp_structs(lay, ib, fb, n, m)
+    set_primal_tol(lay, fb, 1e-10)
+    M = rng.normal(size=(n, n))
+    H = M @ M.T + n * np.eye(n)
+    f = rng.normal(size=n)
+    A = rng.normal(size=(m, n))
+    bu = np.concatenate((np.full(n, 0.3), rng.uniform(-0.2, 0.2, m)))
+    bl = np.concatenate((np.full(n, -0.3), np.full(m, -1e30)))
+    for k, v in ((L_H, H.ravel()), (L_F, f), (L_AOUT, A.ravel()), (L_BU, bu), (L_BL, bl)):
+        fb[lay[k] : lay[k] + v.size] = v
+    e, _ = solve_entry(lay, ib, fb)
+    x_ref, _, e_ref, info = daqp.solve(H, f, A, bu, bl, np.zeros(n + m, dtype=np.int32), primal_tol=1e-10)
+    x = fb[lay[L_X] : lay[L_X] + n]
+    lam = fb[lay[L_LAM] : lay[L_LAM] + n + m]
+    return bool(
+        e == e_ref and np.allclose(x, x_ref, atol=1e-12) and np.allclose(lam, info["lam"], atol=1e-12)
     )
