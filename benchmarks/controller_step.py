@@ -324,8 +324,10 @@ def main() -> None:
     targets = double_loop_targets(ws, ctrl, args.steps)
     nb = min(args.baseline_steps, args.steps)
     run_controller(ctrl, ws.q0, targets[:1000])  # warm-up (JIT from the cache, daqp workspace)
-    records: list = []
-    comp = run_controller(ctrl, ws.q0, targets, record=records)
+    comp = run_controller(ctrl, ws.q0, targets)
+    records: list = []  # the QPs the compiled step solved, for the bare-solve replay (untimed pass)
+    ctrl.reset()
+    run_controller(ctrl, ws.q0, targets, record=records)
     refs = run_controller(ref, ws.q0, targets[:nb])
     plain_daqp, q_plain = run_plain(PlainDQ(ws, preset, "daqp"), ws.q0, targets[:nb])
     plain_qp, _ = run_plain(PlainDQ(ws, preset, "quadprog"), ws.q0, targets[:nb])

@@ -280,6 +280,8 @@ class Controller:
         if self._use_c:
             kn.set_primal_tol(self._lay, self._fb, self.primal_tol)
         self.active_tol = float(active_tol)
+        self._fb[self._lay[kn.L_ACTIVE_TOL]] = self.active_tol
+        self._active_by_mask: dict[int, tuple[str, ...]] = {}
         self._sense = np.zeros(self.n + self.m, dtype=np.int32)
         self._zero = np.zeros(self.n)
         self._all_labels = self.joint_limits.labels + self.labels
@@ -548,7 +550,7 @@ class Controller:
             tg[i, 0:3] = p.t
             tg[i, 3:7] = p.r
         S = np.empty((len(self.robots), self._ns))
-        code, exitflag, iterations = kn.step_solve_entry(self._lay, self._ib, self._fb, q, float(t), S)
+        code, exitflag, iterations, mask = kn.step_solve_entry(self._lay, self._ib, self._fb, q, float(t), S)
         t1 = time.perf_counter()
         if code == 1:
             self.validate_inputs(q, t, targets)  # raises with the field's name
@@ -558,9 +560,13 @@ class Controller:
         solve_s = float(res[6] + res[7])  # DAQPResult.solve_time + setup_time
         states = self._kernel_states(q, S)
         if code == 0:
+            active = self._active_by_mask.get(mask) if mask >= 0 else None
+            if active is None:
+                active = self._active(self._lam)
+                if mask >= 0 and len(self._active_by_mask) < 4096:
+                    self._active_by_mask[mask] = active
             return ControlResult(
-                self._x.copy(), OPTIMAL, self._active(self._lam), 0.0, t1 - t0 - solve_s, solve_s, states,
-                iterations,
+                self._x.copy(), OPTIMAL, active, 0.0, t1 - t0 - solve_s, solve_s, states, iterations
             )
         if code == 2:
             status = _DAQP_STATUS.get(exitflag, f"daqp_exitflag_{exitflag}")
@@ -569,7 +575,9 @@ class Controller:
             status, msg = SOLVER_ERROR, "non-finite solution"
         else:
             status, msg = LIMIT_VIOLATION, "solution outside the joint velocity limits"
-        return ControlResult(self._zero.copy(), status, (), 0.0, t1 - t0 - solve_s, solve_s, states, message=msg)
+        return ControlResult(
+            self._zero.copy(), status, (), 0.0, t1 - t0 - solve_s, solve_s, states, message=msg
+        )
 
     def step(self, q: Array, t: float, targets: Sequence[Pose]) -> ControlResult:
         """Solve one control step. Never raises for a failed QP; never returns NaN."""

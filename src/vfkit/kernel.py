@@ -558,8 +558,9 @@ def accept_kernel(x, v_accept, W, v, rate, t, prev, prev_v, prev_rate):  # type:
     # the daqp C call: x, lam and the settings struct (float buffer); the problem and result
     # structs and the int32 sense vector (int buffer); their addresses
     L_X, L_LAM, L_SETTINGS, L_PROB, L_RES, L_SENSE, L_ADDR_PROB, L_ADDR_RES, L_ADDR_SET,
-) = range(51)
-N_LAYOUT = 51
+    L_ACTIVE_TOL,
+) = range(52)
+N_LAYOUT = 52
 #: sizes (in 8-byte words) reserved for daqp's structs; they hold the known leading fields,
 #: the rest stays zero (NULL pointers, zero counts: no hierarchy, no binaries)
 DAQP_STRUCT_WORDS = 32
@@ -574,7 +575,7 @@ def float_slots(n: int, m: int, na: int, njmax: int, nkrows: int, nterms: int, n
         L_H: n * n, L_F: n, L_HC: n * n, L_FC: n, L_CORR: m, L_PREV: 2, L_PREVV: m, L_PREVR: m,
         L_QMIN: n, L_QMAX: n, L_QDMAX: n, L_ETAJL: 1, L_AOUT: m * n, L_BU: n + m, L_BL: n + m,
         L_TG: na * 7, L_WORK: (njmax + 2) * 8, L_VACC: n,
-        L_X: n, L_LAM: n + m, L_SETTINGS: DAQP_SETTINGS_WORDS,
+        L_X: n, L_LAM: n + m, L_SETTINGS: DAQP_SETTINGS_WORDS, L_ACTIVE_TOL: 1,
     }
 
 
@@ -741,20 +742,30 @@ def solve_entry(lay, ib, fb):  # type: ignore[no-untyped-def]
 @njit(cache=True)
 def step_solve_entry(lay, ib, fb, q, t, S):  # type: ignore[no-untyped-def]
     """The whole compiled step: ``step_entry`` (with finish), daqp, ``accept_entry``.
-    Returns (code, exitflag, iterations): code 0 optimal, 1 bad input, 2 daqp not optimal,
-    3 non-finite solution, 4 solution over the velocity limits."""
+    Returns (code, exitflag, iterations, active): code 0 optimal, 1 bad input, 2 daqp not
+    optimal, 3 non-finite solution, 4 solution over the velocity limits; ``active`` the
+    bitmask of the bounds and rows with |lam| > active_tol (-1 when there are more than 62)."""
     lay[L_FINISH] = 1  # the daqp data must be this step's (build() may have cleared it)
     if step_entry(lay, ib, fb, q, t, S) != 0:
-        return 1, 0, 0
+        return 1, 0, 0, 0
     e, it = solve_entry(lay, ib, fb)
     if e != 1 and e != 2:
         fb[lay[L_PREV]] = 0.0
-        return 2, e, it
-    n = lay[L_N]
+        return 2, e, it, 0
+    n, m = lay[L_N], lay[L_M]
     acc = accept_entry(lay, fb, fb[lay[L_X] : lay[L_X] + n], t)
     if acc != 0:
-        return 2 + acc, e, it
-    return 0, e, it
+        return 2 + acc, e, it, 0
+    mask = 0
+    if n + m <= 62:
+        tol = fb[lay[L_ACTIVE_TOL]]
+        lam0 = lay[L_LAM]
+        for i in range(n + m):
+            if abs(fb[lam0 + i]) > tol:
+                mask |= 1 << i
+    else:
+        mask = -1
+    return 0, e, it, mask
 
 
 def daqp_c_ready() -> bool:
