@@ -808,8 +808,8 @@ def _self_check() -> bool:
     A = rng.normal(size=(m, n))
     bu = np.concatenate((np.full(n, 0.3), rng.uniform(-0.2, 0.2, m)))
     bl = np.concatenate((np.full(n, -0.3), np.full(m, -1e30)))
-    for k, v in ((L_H, H.ravel()), (L_F, f), (L_AOUT, A.ravel()), (L_BU, bu), (L_BL, bl)):
-        fb[lay[k] : lay[k] + v.size] = v
+    for slot, arr in ((L_H, H.ravel()), (L_F, f), (L_AOUT, A.ravel()), (L_BU, bu), (L_BL, bl)):
+        fb[lay[slot] : lay[slot] + arr.size] = arr
     e, _ = solve_entry(lay, ib, fb)
     x_ref, _, e_ref, info = daqp.solve(H, f, A, bu, bl, np.zeros(n + m, dtype=np.int32), primal_tol=1e-10)
     x = fb[lay[L_X] : lay[L_X] + n]
