@@ -15,6 +15,43 @@ from numba import njit
 
 
 @njit(cache=True)
+def q_dot_excess(q_dot, bound):  # type: ignore[no-untyped-def]
+    """(finite, index of the worst joint, its excess |q_dot| - bound): one pass."""
+    worst = -math.inf
+    j = 0
+    for i in range(q_dot.shape[0]):
+        v = q_dot[i]
+        if not math.isfinite(v):
+            return False, i, math.inf
+        e = abs(v) - bound[i]
+        if e > worst:
+            worst = e
+            j = i
+    return True, j, worst
+
+
+@njit(cache=True)
+def all_finite(a):  # type: ignore[no-untyped-def]
+    for i in range(a.shape[0]):
+        if not math.isfinite(a[i]):
+            return False
+    return True
+
+
+@njit(cache=True)
+def check_two(t1, r1, t2, r2, held, quat_tol, max_jump_m, max_jump_rad, out):  # type: ignore[no-untyped-def]
+    """``check_pose`` for two arms at once (held, out: 2 x 7 rows t, r); True when both
+    packets are accepted (out then holds the new normalised targets)."""
+    c1, _ = check_pose(t1, r1, held[0, 0:3], held[0, 3:7], quat_tol, max_jump_m, max_jump_rad,
+                       out[0, 0:3], out[0, 3:7])
+    if c1 != 0:
+        return False
+    c2, _ = check_pose(t2, r2, held[1, 0:3], held[1, 3:7], quat_tol, max_jump_m, max_jump_rad,
+                       out[1, 0:3], out[1, 3:7])
+    return c2 == 0
+
+
+@njit(cache=True)
 def check_pose(t, r, held_t, held_r, quat_tol, max_jump_m, max_jump_rad, out_t, out_r):  # type: ignore[no-untyped-def]
     acc = 0.0
     for i in range(3):

@@ -32,7 +32,7 @@ import numpy as np
 from vfkit.errors import ConfigError, NonFiniteInputError
 from vfkit.objectives import Pose
 from vfkit.quat import Array
-from vfkit.safety.fastcheck import check_pose
+from vfkit.safety.fastcheck import all_finite, check_pose, check_two, q_dot_excess
 
 log = logging.getLogger("vfkit.safety")
 
@@ -243,11 +243,49 @@ class InputGuard:
         a.target = Pose(nt, nr)
         return True
 
+    def _update_two(self, now_s: float, packets: Sequence[Any | None]) -> GuardOutput | None:
+        """The common cycle in one compiled call: two well-formed packets, both acceptable,
+        no arm timed out. Anything else (None here) takes the general path of ``update``."""
+        if len(packets) != 2 or any(a.timed_out for a in self._arms):
+            return None
+        arrays = []
+        for p in packets:
+            t = getattr(p, "t", None)
+            r = getattr(p, "r", None)
+            if not (
+                type(t) is np.ndarray and type(r) is np.ndarray and t.dtype == np.float64
+                and r.dtype == np.float64 and t.shape == (3,) and r.shape == (4,)
+            ):
+                return None
+            arrays.append((t, r))
+        a1, a2 = self._arms
+        held = np.empty((2, 7))
+        held[0, 0:3] = a1.target.t
+        held[0, 3:7] = a1.target.r
+        held[1, 0:3] = a2.target.t
+        held[1, 3:7] = a2.target.r
+        out = np.empty((2, 7))
+        cfg = self.config
+        (t1, r1), (t2, r2) = arrays
+        if not check_two(t1, r1, t2, r2, held, cfg.quat_norm_tol, cfg.max_jump_m, cfg.max_jump_rad, out):
+            return None
+        now = float(now_s)
+        dt = max(0.0, now - self._last_time)
+        self._last_time = now
+        a1.last_packet_s = a2.last_packet_s = now
+        a1.target = Pose(out[0, 0:3], out[0, 3:7])
+        a2.target = Pose(out[1, 0:3], out[1, 3:7])
+        self._scale = min(1.0, self._scale + dt / cfg.stop_time_s)
+        return GuardOutput([a1.target, a2.target], self._scale, False, (None, None))
+
     def update(self, now_s: float, packets: Sequence[Any | None]) -> GuardOutput:
         """One control cycle: ``packets[i]`` is the pose master i sent since the last cycle,
         or None if nothing arrived. Returns the targets to track and the velocity scale."""
         if len(packets) != len(self._arms):
             raise ConfigError("packets", len(packets), f"one entry per arm ({len(self._arms)})")
+        fast = self._update_two(now_s, packets)
+        if fast is not None:
+            return fast
         cfg = self.config
         dt = max(0.0, float(now_s) - self._last_time)
         self._last_time = float(now_s)
@@ -327,7 +365,7 @@ class SafetySupervisor:
         self._n_before = n_before = self.log.total
         out = self.guard.update(now_s, packets)
         q = np.asarray(q, dtype=float)
-        if q.shape != self._zero.shape or not _all_finite(q):
+        if q.shape != self._zero.shape or not all_finite(q):
             return self._stop(now_s, NON_FINITE_STATE, f"q = {q.tolist()}", out.scale, None)
         try:
             res = self.controller.step(q, now_s, out.targets)
@@ -336,9 +374,12 @@ class SafetySupervisor:
         if res.status != "optimal":
             return self._stop(now_s, SOLVER_FAULT, f"{res.status}: {res.message}", out.scale, res)
         q_dot = np.asarray(res.q_dot, dtype=float)
-        if q_dot.shape != self._zero.shape or not _all_finite(q_dot):
+        if q_dot.shape != self._zero.shape:
             return self._stop(now_s, NON_FINITE_Q_DOT, f"q_dot = {q_dot.tolist()}", out.scale, res)
-        if float(np.max(np.abs(q_dot) - self._q_dot_bound)) > 0.0:
+        finite, _, excess_max = q_dot_excess(q_dot, self._q_dot_bound)
+        if not finite:
+            return self._stop(now_s, NON_FINITE_Q_DOT, f"q_dot = {q_dot.tolist()}", out.scale, res)
+        if excess_max > 0.0:
             excess = np.abs(q_dot) - self.q_dot_max
             j = int(np.argmax(excess))
             return self._stop(

@@ -48,6 +48,7 @@ import numpy as np
 
 from vfkit.errors import ConfigError, VfkitError
 from vfkit.quat import Array
+from vfkit.safety.fastcheck import all_finite
 
 
 class RobotInterfaceError(VfkitError, RuntimeError):
@@ -89,7 +90,7 @@ class SimulatedArms:
 
     def send_q_dot(self, q_dot: Array) -> None:
         q_dot = np.asarray(q_dot, dtype=float)
-        if q_dot.shape != (self.n,) or not np.isfinite(q_dot).all():
+        if q_dot.shape != (self.n,) or not all_finite(q_dot):
             raise RobotInterfaceError(f"q_dot must be finite with shape ({self.n},), got {q_dot!r}")
         self.last_q_dot = q_dot.copy()
         self.q += self.dt_s * q_dot
