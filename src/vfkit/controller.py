@@ -92,6 +92,15 @@ def _check_finite(name: str, value: Array | float) -> None:
         raise NonFiniteInputError(name, a.tolist())
 
 
+def _two_target_arrays(targets: Sequence[Pose]) -> tuple[Array, Array, Array, Array] | None:
+    """(t1, r1, t2, r2) when both targets are float64 arrays of shape (3,) and (4,)."""
+    (t1, r1), (t2, r2) = targets
+    for a, k in ((t1, 3), (r1, 4), (t2, 3), (r2, 4)):
+        if type(a) is not np.ndarray or a.dtype != np.float64 or a.shape != (k,):
+            return None
+    return t1, r1, t2, r2
+
+
 class KernelState:
     """One arm's kinematics from the compiled kernel, with the fields of ``RobotState``.
 
@@ -545,19 +554,25 @@ class Controller:
     def _step_c(self, q: Array, t: float, targets: Sequence[Pose]) -> ControlResult:
         """``step`` as one compiled call: kernel, daqp's C solve and the acceptance checks."""
         t0 = time.perf_counter()
-        tg = self._targets
-        for i, p in enumerate(targets):
-            tg[i, 0:3] = p.t
-            tg[i, 3:7] = p.r
         S = np.empty((len(self.robots), self._ns))
-        code, exitflag, iterations, mask = kn.step_solve_entry(self._lay, self._ib, self._fb, q, float(t), S)
+        arrays = _two_target_arrays(targets) if len(targets) == 2 else None
+        if arrays is not None:
+            code, exitflag, iterations, mask, solve_s = kn.step_solve_entry2(
+                self._lay, self._ib, self._fb, q, float(t), S, *arrays
+            )
+        else:
+            tg = self._targets
+            for i, p in enumerate(targets):
+                tg[i, 0:3] = p.t
+                tg[i, 3:7] = p.r
+            code, exitflag, iterations, mask, solve_s = kn.step_solve_entry(
+                self._lay, self._ib, self._fb, q, float(t), S
+            )
         t1 = time.perf_counter()
         if code == 1:
             self.validate_inputs(q, t, targets)  # raises with the field's name
             raise NonFiniteInputError("inputs", "?")  # pragma: no cover - kernel and check agree
         self._step_index += 1
-        res = self._ib[self._lay[kn.L_RES] :].view(np.float64)
-        solve_s = float(res[6] + res[7])  # DAQPResult.solve_time + setup_time
         states = self._kernel_states(q, S)
         if code == 0:
             active = self._active_by_mask.get(mask) if mask >= 0 else None
@@ -587,6 +602,8 @@ class Controller:
         if len(targets) != len(self.robots):
             raise ConfigError("targets", len(targets), f"one Pose per arm ({len(self.robots)})")
         if self._use_c and self.solver_hook is None:
+            if q.dtype != np.float64 or not q.flags.c_contiguous:
+                q = np.ascontiguousarray(q, dtype=np.float64)
             return self._step_c(q, t, targets)
         t0 = time.perf_counter()
         if self.backend == "reference":

@@ -740,22 +740,40 @@ def solve_entry(lay, ib, fb):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
+def step_solve_entry2(lay, ib, fb, q, t, S, t1, r1, t2, r2):  # type: ignore[no-untyped-def]
+    """``step_solve_entry`` for two arms with the targets (t_i, r_i) as arrays: the target
+    table is filled here, not by numpy calls in Python (a 1 kHz loop runs with cold caches,
+    where each numpy call costs several microseconds)."""
+    tg = lay[L_TG]
+    for i in range(3):
+        fb[tg + i] = t1[i]
+        fb[tg + 7 + i] = t2[i]
+    for i in range(4):
+        fb[tg + 3 + i] = r1[i]
+        fb[tg + 10 + i] = r2[i]
+    return step_solve_entry(lay, ib, fb, q, t, S)
+
+
+@njit(cache=True)
 def step_solve_entry(lay, ib, fb, q, t, S):  # type: ignore[no-untyped-def]
     """The whole compiled step: ``step_entry`` (with finish), daqp, ``accept_entry``.
     Returns (code, exitflag, iterations, active): code 0 optimal, 1 bad input, 2 daqp not
     optimal, 3 non-finite solution, 4 solution over the velocity limits; ``active`` the
-    bitmask of the bounds and rows with |lam| > active_tol (-1 when there are more than 62)."""
+    bitmask of the bounds and rows with |lam| > active_tol (-1 when there are more than 62),
+    then daqp's own solve + setup time (s)."""
     lay[L_FINISH] = 1  # the daqp data must be this step's (build() may have cleared it)
     if step_entry(lay, ib, fb, q, t, S) != 0:
-        return 1, 0, 0, 0
+        return 1, 0, 0, 0, 0.0
     e, it = solve_entry(lay, ib, fb)
+    res = lay[L_RES]
+    solve_s = _as_double(ib[res + 6]) + _as_double(ib[res + 7])  # DAQPResult solve + setup time
     if e != 1 and e != 2:
         fb[lay[L_PREV]] = 0.0
-        return 2, e, it, 0
+        return 2, e, it, 0, solve_s
     n, m = lay[L_N], lay[L_M]
     acc = accept_entry(lay, fb, fb[lay[L_X] : lay[L_X] + n], t)
     if acc != 0:
-        return 2 + acc, e, it, 0
+        return 2 + acc, e, it, 0, solve_s
     mask = 0
     if n + m <= 62:
         tol = fb[lay[L_ACTIVE_TOL]]
@@ -765,7 +783,15 @@ def step_solve_entry(lay, ib, fb, q, t, S):  # type: ignore[no-untyped-def]
                 mask |= 1 << i
     else:
         mask = -1
-    return 0, e, it, mask
+    return 0, e, it, mask, solve_s
+
+
+@njit(cache=True)
+def _as_double(word):  # type: ignore[no-untyped-def]
+    """The float64 whose bits are the int64 ``word``."""
+    a = np.empty(1, dtype=np.int64)
+    a[0] = word
+    return a.view(np.float64)[0]
 
 
 def daqp_c_ready() -> bool:
