@@ -295,8 +295,7 @@ class InputGuard:
                 rejected.append(None)
             else:
                 a.last_packet_s = float(now_s)
-                fast = self._fast_accept(a, p)
-                if fast:
+                if self._fast_accept(a, p):
                     rejected.append(None)
                 else:
                     reason, detail = self.check(i, p)

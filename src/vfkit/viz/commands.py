@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
 from vfkit.errors import ConfigError
@@ -30,7 +31,12 @@ def _demo(args: argparse.Namespace) -> int:
         raise ConfigError("--preset", args.preset, "one of A1, A2, A3")
     if not 0 <= args.port <= 65535:
         raise ConfigError("--port", args.port, "a TCP port from 0 to 65535")
-    server = DemoServer(host=args.host, port=args.port, preset=args.preset, replay=args.replay)
+    if args.control_cpu is not None and args.control_cpu not in os.sched_getaffinity(0):
+        cpus = sorted(os.sched_getaffinity(0))
+        raise ConfigError("--control-cpu", args.control_cpu, f"one of the CPUs {cpus}")
+    server = DemoServer(
+        host=args.host, port=args.port, preset=args.preset, replay=args.replay, control_cpu=args.control_cpu
+    )
     server.start()
     print(f"vfkit demo on http://{args.host}:{server.port} (Ctrl-C to stop)", flush=True)
     try:
@@ -58,4 +64,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     d.add_argument("--port", type=int, default=8080, help="TCP port (0 = any free port)")
     d.add_argument("--preset", default="A3", choices=sorted(k for k in PRESETS if k.startswith("A")))
     d.add_argument("--replay", default=None, help="play a logged trial with a time slider")
+    d.add_argument(
+        "--control-cpu", type=int, default=None,
+        help="pin the 1 kHz control process to this CPU (default: not pinned)",
+    )
     d.set_defaults(func=_demo)

@@ -2,12 +2,14 @@
 
 Two transform-control handles are the masters (one clutch toggle each); their relative motion
 is mapped to the slaves with motion scaling (``vfkit.teleop.RelativeMapping``, 1/2 in the
-presets) in the endoscope camera frame. The controller runs in its own thread at a fixed
-1 kHz step in simulated time, kept in step with the wall clock (catching up when late; a
-step that ends more than one period after its deadline counts as late); the scene is sent
-to the browser at about 30 Hz, whatever the browser's frame rate. Forces on the masters are
-the Cartesian impedance feedback of ``vfkit.teleop.ForceFeedback``; a browser cannot push
-the hand, so they are drawn as arrows and given in newtons.
+presets) in the endoscope camera frame. The controller runs in its own process
+(``vfkit.viz.control_process``: a thread of the web server's process cannot hold 1 kHz
+against the server's GIL use) at a fixed 1 kHz, warmed up before its clock starts; a step
+that ends after its deadline counts as late and a loop more than a period behind skips
+releases. The scene is sent to the browser at about 30 Hz, whatever the browser's frame
+rate. Forces on the masters are the Cartesian impedance feedback of
+``vfkit.teleop.ForceFeedback``; a browser cannot push the hand, so they are drawn as arrows
+and given in newtons.
 
 Every master can also be moved with the "master offset" number inputs (mm, world axes), so
 the demo (and its end-to-end test) can be driven without dragging a 3D gizmo.
@@ -16,7 +18,6 @@ the demo (and its end-to-end test) can be driven without dragging a 3D gizmo.
 
 from __future__ import annotations
 
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -29,10 +30,10 @@ import viser
 
 from vfkit.errors import ConfigError
 from vfkit.fixtures import get_preset, make_controller
-from vfkit.objectives import Pose
-from vfkit.quat import Array, conj, from_matrix, qmul
+from vfkit.quat import Array, from_matrix
 from vfkit.scene import GROUP_COLLISION_ONLY, Scene, build_scene
-from vfkit.teleop import ForceFeedback, MasterDevice, RelativeMapping, default_camera
+from vfkit.teleop import default_camera
+from vfkit.viz import control_process as cp
 from vfkit.viz.overlay import build_overlay
 from vfkit.viz.trial_log import TrialLog, load_trial_log
 from vfkit.workspace import build_workspace
@@ -117,10 +118,19 @@ def _quat_of_axis(axis: Array) -> Array:
 # ---------------------------------------------------------------------------------------
 @dataclass
 class LoopStats:
+    """The control thread's timing: a step is late when it ends after its deadline (its
+    release plus one period); a loop more than a period behind skips releases (counted)
+    instead of running steps back to back."""
+
     steps: int = 0
     late_steps: int = 0
+    skipped: int = 0
     wall_s: float = 0.0
     max_step_s: float = 0.0
+    warm_up_s: float = 0.0
+    late_overrun: int = 0
+    late_wake: int = 0
+    priority: str = ""
 
     @property
     def rate_hz(self) -> float:
@@ -145,7 +155,7 @@ class DemoServer:
 
     def __init__(
         self, *, host: str = "127.0.0.1", port: int = 8080, preset: str = "A3",
-        replay: str | Path | None = None,
+        replay: str | Path | None = None, control_cpu: int | None = None,
     ) -> None:
         if preset not in CONDITIONS:
             raise ConfigError("preset", preset, f"one of {CONDITIONS}")
@@ -157,102 +167,95 @@ class DemoServer:
         self.scene: Scene = build_scene(self.ws, entry_radius_m=self.preset.d_safe_rcm_m)
         self.replay: TrialLog | None = load_trial_log(replay) if replay is not None else None
         self.lock = threading.Lock()
-        self.q = self.ws.q0.copy()
-        self.sim_time = 0.0
-        self.stats = LoopStats()
+        self._q0 = self.ws.q0.copy()
         self.readout = Readout()
+        self._shm: Any = None
+        self._table: Array | None = None
+        self._proc: Any = None
+        self._reset_count = 0
+        self._labels: dict[str, tuple[str, ...]] = {}
+        #: pin the control process to this CPU (None: let the OS choose)
+        self.control_cpu = control_cpu
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
-        self._pending_preset: str | None = None
-        self._reset_requested = False
-        s = self.ws.robots[0].state(self.q[:6]), self.ws.robots[1].state(self.q[6:])
+        s = self.ws.robots[0].state(self._q0[:6]), self.ws.robots[1].state(self._q0[6:])
         self.handle_home = [s[i].t + HANDLE_OFFSETS[i] for i in range(2)]
         self.handle_pos = [p.copy() for p in self.handle_home]
         self.handle_wxyz = [np.array([1.0, 0.0, 0.0, 0.0]) for _ in range(2)]
         self.clutch = [False, False]
         self.server: viser.ViserServer | None = None
 
-    # -- master mapping ------------------------------------------------------------------
-    def _master_pose(self, i: int) -> tuple[Array, Array]:
-        """Handle pose (world) -> master device pose (camera frame)."""
-        qc = self.camera.rotation
-        p = self.camera.R.T @ self.handle_pos[i]
-        r = qmul(qmul(conj(qc), self.handle_wxyz[i]), qc)
-        return p, r
+    # -- the control process -------------------------------------------------------------
+    @property
+    def q(self) -> Array:
+        """The arms' joints now (rad): the control process's latest step."""
+        if self._table is None:
+            return self._q0.copy()
+        return cp.read_seq(self._table, cp.OUT_SEQ, cp.OUT_Q, cp.OUT_Q + 12)
 
-    def _new_control(self) -> None:
-        self.ctrl = make_controller(self.preset, self.ws)
-        self.fb = ForceFeedback.from_preset(self.preset)
-        states = self.ctrl.states(self.q)
-        self.mappings: list[RelativeMapping] = []
-        self.masters: list[MasterDevice] = []
-        for i in range(2):
-            p, r = self._master_pose(i)
-            self.masters.append(MasterDevice(position=p, orientation=r, clutch=self.clutch[i]))
-            self.mappings.append(
-                RelativeMapping(
-                    camera=self.camera, motion_scaling=self.preset.motion_scaling,
-                    slave_position=states[i].t, slave_rotation=states[i].r,
-                    master_position=p, master_orientation=r,
-                )
-            )
-        self._master_prev = [m.position.copy() for m in self.masters]
-        self._master_vel = [np.zeros(3), np.zeros(3)]
-
-    # -- control thread ------------------------------------------------------------------
-    def _control_loop(self) -> None:
-        with self.lock:
-            self._new_control()
-        t_wall0 = time.perf_counter()
-        k = 0
-        while not self._stop.is_set():
-            now = time.perf_counter() - t_wall0
-            if (k + 1) * DT > now:
-                time.sleep(min(0.0005, (k + 1) * DT - now))
-                continue
-            ts = time.perf_counter()
-            with self.lock:
-                self._one_step(k * DT)
-            te = time.perf_counter()
-            k += 1
-            self.stats.steps = k
-            self.stats.wall_s = te - t_wall0
-            self.stats.max_step_s = max(self.stats.max_step_s, te - ts)
-            if te - t_wall0 > (k + 1) * DT:
-                self.stats.late_steps += 1
-
-    def _one_step(self, t: float) -> None:
-        if self._pending_preset is not None:
-            self.preset = get_preset(self._pending_preset)
-            self._pending_preset = None
-            self._new_control()
-        if self._reset_requested:
-            self._reset_requested = False
-            self.q = self.ws.q0.copy()
-            self._new_control()
-        targets = []
-        for i in range(2):
-            p, r = self._master_pose(i)
-            m = self.masters[i]
-            v = (p - self._master_prev[i]) / DT
-            self._master_vel[i] = 0.95 * self._master_vel[i] + 0.05 * v  # 20 ms low-pass
-            self._master_prev[i] = p
-            m.position, m.orientation, m.velocity, m.clutch = p, r, self._master_vel[i], self.clutch[i]
-            tp, tr = self.mappings[i].update(m)
-            targets.append(Pose(tp.copy(), tr.copy()))
-        res = self.ctrl.step(self.q, t, targets)
-        self.q = self.q + DT * res.q_dot
-        self.sim_time = t + DT
-        s1, s2 = res.states
-        f1, f2 = self.fb.forces(
-            mappings=(self.mappings[0], self.mappings[1]), tips=(s1.t, s2.t), l1=s1.l,
-            master_velocities=(self._master_vel[0], self._master_vel[1]),
+    @property
+    def stats(self) -> LoopStats:
+        if self._table is None:
+            return LoopStats()
+        o = cp.read_seq(self._table, cp.OUT_SEQ, cp.OUT_STEPS, cp.SIZE).tolist()
+        steps, late, skipped, wall, max_step, warm = o[:6]
+        overrun, wake, prio = o[cp.OUT_LATE_OVERRUN - cp.OUT_STEPS :]
+        return LoopStats(
+            int(steps), int(late), int(skipped), wall, max_step, warm, int(overrun), int(wake),
+            ("normal priority", "raised nice level", "SCHED_FIFO")[int(prio)],
         )
-        ro = self.readout
-        ro.forces_n = (f1, f2)
-        ro.status = res.status
-        ro.active = res.active
-        ro.tips = (s1.t.copy(), s2.t.copy())
+
+    def _push_inputs(self) -> None:
+        """The handles, clutches, preset and reset count to the control process."""
+        if self._table is None:
+            return
+        cp.write_seq(self._table, cp.IN_SEQ, {
+            cp.IN_HPOS: np.concatenate(self.handle_pos), cp.IN_HWXYZ: np.concatenate(self.handle_wxyz),
+            cp.IN_CLUTCH: np.array(self.clutch, dtype=float),
+            cp.IN_PRESET: CONDITIONS.index(self.preset.name), cp.IN_RESET: self._reset_count,
+        })
+
+    def _pull(self) -> None:
+        """The control process's forces, tooltips, status and active rows into ``readout``."""
+        if self._table is None:
+            return
+        o = cp.read_seq(self._table, cp.OUT_SEQ, cp.OUT_FORCES, cp.OUT_ACTIVE + 1)
+        f, tips = o[0:6], o[6:12]
+        status = int(o[12])
+        mask = int(o[13])
+        labels = self._labels.get(self.preset.name)
+        if labels is None:
+            c = make_controller(self.preset, self.ws)
+            labels = self._labels[self.preset.name] = c.joint_limits.labels + c.labels
+        active = tuple(lab for i, lab in enumerate(labels) if mask >= 0 and mask >> i & 1)
+        with self.lock:
+            ro = self.readout
+            ro.forces_n = (f[0:3].copy(), f[3:6].copy())
+            ro.tips = (tips[0:3].copy(), tips[3:6].copy())
+            ro.status = cp.STATUSES[status] if 0 <= status < len(cp.STATUSES) else "error"
+            ro.active = active
+
+    def _start_control(self) -> None:
+        import multiprocessing as mp
+        from multiprocessing import shared_memory
+
+        self._shm = shared_memory.SharedMemory(create=True, size=8 * cp.SIZE)
+        self._table = np.ndarray((cp.SIZE,), dtype=np.float64, buffer=self._shm.buf)
+        self._table[:] = 0.0
+        self._push_inputs()
+        ctx = mp.get_context("spawn")
+        self._proc = ctx.Process(
+            target=cp.control_main, args=(self._shm.name, self.preset.name, self.control_cpu),
+            name="vfkit-ctrl", daemon=True,
+        )
+        self._proc.start()
+        deadline = time.time() + 300.0  # a first run on a machine compiles the kernel (~15 s)
+        while self._table[cp.OUT_READY] == 0.0:
+            if self._table[cp.OUT_ERROR] != 0.0 or not self._proc.is_alive() or time.time() > deadline:
+                self.stop()
+                raise RuntimeError("vfkit demo: the control process did not start (see its traceback above)")
+            time.sleep(0.02)
+        self._pull()
 
     # -- scene ---------------------------------------------------------------------------
     def _build_page(self, server: viser.ViserServer) -> None:
@@ -323,8 +326,9 @@ class DemoServer:
             )
 
     def _update_scene_nodes(self) -> None:
+        self._pull()
+        q = self.q if self.replay is None else self._replay_q()
         with self.lock:
-            q = self.q.copy() if self.replay is None else self._replay_q()
             preset = self.preset
             readout = self.readout
         key = (q.tobytes(), preset.name, tuple(p.tobytes() for p in self.handle_pos))
@@ -373,6 +377,7 @@ class DemoServer:
             with self.lock:
                 self.handle_pos[i] = np.asarray(h.position, dtype=float).copy()
                 self.handle_wxyz[i] = np.asarray(h.wxyz, dtype=float).copy()
+                self._push_inputs()
 
         return cb
 
@@ -385,16 +390,18 @@ class DemoServer:
             @self._cond.on_update
             def _(_: Any) -> None:
                 with self.lock:
-                    self._pending_preset = str(self._cond.value)
+                    self.preset = get_preset(str(self._cond.value))
+                    self._push_inputs()
 
             reset = gui.add_button("Reset")
 
             @reset.on_click
             def _(_: Any) -> None:
                 with self.lock:
-                    self._reset_requested = True
+                    self._reset_count += 1
                     self.handle_pos = [p.copy() for p in self.handle_home]
                     self.handle_wxyz = [np.array([1.0, 0.0, 0.0, 0.0]) for _ in range(2)]
+                    self._push_inputs()
                 for h, p in zip(self._handles, self.handle_home):
                     h.position = p
                     h.wxyz = (1.0, 0.0, 0.0, 0.0)
@@ -422,6 +429,7 @@ class DemoServer:
         def cb(_: Any) -> None:
             with self.lock:
                 self.clutch[i] = bool(h.value)
+                self._push_inputs()
 
         return cb
 
@@ -430,11 +438,13 @@ class DemoServer:
             p = self.handle_home[i] + 1e-3 * np.asarray(h.value, dtype=float)
             with self.lock:
                 self.handle_pos[i] = p
+                self._push_inputs()
             self._handles[i].position = p
 
         return cb
 
     def _update_readouts(self) -> None:
+        st = self.stats
         with self.lock:
             r = self.readout
             f1, f2 = (float(np.linalg.norm(f)) for f in r.forces_n)
@@ -446,7 +456,7 @@ class DemoServer:
                 "QP status": r.status if self.replay is None else "replay",
                 "active": ", ".join(r.active) or "none",
                 "anatomy clearance (mm)": f"{1e3 * r.anatomy_m[0]:.1f} / {1e3 * r.anatomy_m[1]:.1f}",
-                "loop": f"{self.stats.rate_hz:.0f} Hz, late {self.stats.late_steps}",
+                "loop": f"{st.rate_hz:.0f} Hz, late {st.late_steps} of {st.steps}",
             }
         for k, v in vals.items():
             if self._ro[k].value != v:
@@ -483,10 +493,8 @@ class DemoServer:
             client.camera.look_at = (0.0, 0.0, 0.01)
             client.camera.up_direction = (0.0, 0.0, 1.0)
         if self.replay is None:
-            self._threads.append(threading.Thread(target=self._control_loop, name="vfkit-ctrl", daemon=True))
+            self._start_control()
         self._threads.append(threading.Thread(target=self._scene_loop, name="vfkit-scene", daemon=True))
-        # the control thread must get the GIL back within a fraction of its 1 ms period
-        sys.setswitchinterval(2e-4)
         for t in self._threads:
             t.start()
 
@@ -496,6 +504,18 @@ class DemoServer:
 
     def stop(self) -> None:
         self._stop.set()
+        if self._table is not None:
+            self._table[cp.IN_STOP] = 1.0
+        if self._proc is not None:
+            self._proc.join(timeout=5.0)
+            if self._proc.is_alive():
+                self._proc.terminate()
+            self._proc = None
+        if self._shm is not None:
+            self._table = None
+            self._shm.close()
+            self._shm.unlink()
+            self._shm = None
         for t in self._threads:
             t.join(timeout=2.0)
         if self.server is not None:

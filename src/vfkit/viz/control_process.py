@@ -1,0 +1,264 @@
+"""The demo's 1 kHz control loop in its own process, talking to the page through shared memory.
+
+A thread of the web server's process cannot hold 1 kHz: the server's threads keep the GIL
+for milliseconds at a time (serialising scene messages, handling the websocket), measured
+at 860-880 Hz with ~50 late steps per 1,000 while a page was connected. Here the loop owns a
+process (and its GIL); the page's process writes the masters' handles and commands into a
+small shared float64 table and reads back q, forces, tooltips, status and loop statistics.
+
+Both directions use a sequence counter (a seqlock): the writer makes it odd, writes, makes
+it even; a reader retries until it sees the same even value before and after its copy, so it
+never uses a half-written pose.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from multiprocessing import shared_memory
+from typing import Any
+
+import numpy as np
+
+#: the shared table (float64 slots)
+IN_SEQ = 0
+IN_HPOS = 1  # 2 x 3 handle positions (world m)
+IN_HWXYZ = 7  # 2 x 4 handle orientations
+IN_CLUTCH = 15  # 2
+IN_PRESET = 17  # index into CONDITIONS
+IN_RESET = 18  # incremented by each reset request
+IN_STOP = 19
+OUT_SEQ = 20
+OUT_Q = 21  # 12
+OUT_T = 33
+OUT_FORCES = 34  # 2 x 3 (master frame, N)
+OUT_TIPS = 40  # 2 x 3
+OUT_STATUS = 46  # index into STATUSES, -1 other
+OUT_ACTIVE = 47  # bitmask over the controller's bound and row labels (-1: too many)
+OUT_STEPS = 48
+OUT_LATE = 49
+OUT_SKIPPED = 50
+OUT_WALL = 51
+OUT_MAX_STEP = 52
+OUT_WARM_UP = 53
+OUT_READY = 54
+OUT_ERROR = 55
+OUT_LATE_OVERRUN = 56  # late steps whose own CPU time exceeded the period
+OUT_LATE_WAKE = 57  # late steps that woke late or were descheduled (the rest)
+OUT_PRIORITY = 58  # 2: SCHED_FIFO, 1: raised nice level, 0: normal
+SIZE = 59
+
+CONDITIONS = ("A1", "A2", "A3")
+STATUSES = ("optimal", "infeasible", "solver_error", "velocity_limit_violation", "iteration_limit")
+DT = 1e-3
+
+
+def write_seq(a: np.ndarray, seq: int, fields: dict[int, Any]) -> None:
+    a[seq] += 1.0
+    for k, v in fields.items():
+        v = np.asarray(v, dtype=float).ravel()
+        a[k : k + v.size] = v
+    a[seq] += 1.0
+
+
+def read_seq(a: np.ndarray, seq: int, lo: int, hi: int) -> np.ndarray:
+    """A consistent copy of slots lo..hi (the writer is never half-way through)."""
+    while True:
+        s1 = a[seq]
+        if int(s1) % 2 == 0:
+            out = a[lo:hi].copy()
+            if a[seq] == s1:
+                return out
+        time.sleep(0)
+
+
+def control_main(shm_name: str, preset_name: str, cpu: int | None = None) -> None:
+    """The control process: the demo's controller, mappings and feedback at 1 kHz
+    (pinned to ``cpu`` when given)."""
+    import os
+
+    if cpu is not None:
+        try:
+            os.sched_setaffinity(0, {cpu})
+        except (OSError, AttributeError):
+            pass
+    shm = shared_memory.SharedMemory(name=shm_name)
+    try:
+        _run(np.ndarray((SIZE,), dtype=np.float64, buffer=shm.buf), preset_name)
+    except Exception:  # noqa: BLE001 - reported to the page's process, which stops
+        traceback.print_exc()
+        a = np.ndarray((SIZE,), dtype=np.float64, buffer=shm.buf)
+        a[OUT_ERROR] = 1.0
+    finally:
+        shm.close()
+
+
+class _Control:
+    """Controller, masters and mappings of one preset (rebuilt on a preset change or reset)."""
+
+    def __init__(
+        self, ws: Any, preset: Any, camera: Any, q: np.ndarray, handles: np.ndarray, clutch: np.ndarray
+    ) -> None:
+        from vfkit.fixtures import make_controller
+        from vfkit.teleop import ForceFeedback, MasterDevice, RelativeMapping
+
+        self.camera = camera
+        self.ctrl = make_controller(preset, ws)
+        self.fb = ForceFeedback.from_preset(preset)
+        states = self.ctrl.states(q)
+        self.masters = []
+        self.mappings = []
+        for i in range(2):
+            p, r = self.master_pose(handles, i)
+            self.masters.append(MasterDevice(position=p, orientation=r, clutch=bool(clutch[i])))
+            self.mappings.append(
+                RelativeMapping(
+                    camera=camera, motion_scaling=preset.motion_scaling,
+                    slave_position=states[i].t, slave_rotation=states[i].r,
+                    master_position=p, master_orientation=r,
+                )
+            )
+        self.prev = [m.position.copy() for m in self.masters]
+        self.vel = [np.zeros(3), np.zeros(3)]
+        labels = self.ctrl.joint_limits.labels + self.ctrl.labels
+        self.n_labels = len(labels)
+
+    def master_pose(self, handles: np.ndarray, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Handle pose (world) -> master device pose (camera frame)."""
+        from vfkit.quat import conj, qmul
+
+        qc = self.camera.rotation
+        pos = handles[IN_HPOS - IN_HPOS + 3 * i : IN_HPOS - IN_HPOS + 3 * i + 3]
+        wxyz = handles[IN_HWXYZ - IN_HPOS + 4 * i : IN_HWXYZ - IN_HPOS + 4 * i + 4]
+        return self.camera.R.T @ pos, qmul(qmul(conj(qc), wxyz), qc)
+
+    def warm_up(self, q: np.ndarray, steps: int = 1000) -> None:
+        from vfkit.objectives import Pose
+
+        states = self.ctrl.states(q)
+        hold = [Pose(s.t.copy(), s.r.copy()) for s in states]
+        x = q.copy()
+        for k in range(steps):
+            x = x + DT * self.ctrl.step(x, k * DT, hold).q_dot
+        self.ctrl.reset()
+
+    def step(self, q: np.ndarray, t: float, handles: np.ndarray, clutch: np.ndarray) -> tuple[Any, Any]:
+        from vfkit.objectives import Pose
+
+        targets = []
+        for i in range(2):
+            p, r = self.master_pose(handles, i)
+            m = self.masters[i]
+            v = (p - self.prev[i]) / DT
+            self.vel[i] = 0.95 * self.vel[i] + 0.05 * v  # 20 ms low-pass
+            self.prev[i] = p
+            m.position, m.orientation, m.velocity, m.clutch = p, r, self.vel[i], bool(clutch[i])
+            targets.append(Pose(*self.mappings[i].update(m)))
+        res = self.ctrl.step(q, t, targets)
+        s1, s2 = res.states
+        f = self.fb.forces(
+            mappings=(self.mappings[0], self.mappings[1]), tips=(s1.t, s2.t), l1=s1.l,
+            master_velocities=(self.vel[0], self.vel[1]),
+        )
+        return res, f
+
+
+def _realtime_priority() -> str:
+    """Best effort: SCHED_FIFO (the loop sleeps most of each period, so RT throttling does
+    not apply), else the highest nice level; what was obtained, for the page."""
+    import os
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        return "SCHED_FIFO 10"
+    except (OSError, AttributeError):
+        pass
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, -10)
+        return "nice -10"
+    except (OSError, AttributeError):
+        return "normal priority"
+
+
+def _run(a: np.ndarray, preset_name: str) -> None:
+    from vfkit.fixtures import get_preset
+    from vfkit.teleop import default_camera
+    from vfkit.workspace import build_workspace
+
+    ws = build_workspace()
+    camera = default_camera(ws.suture_site)
+    q = ws.q0.copy()
+    inputs = read_seq(a, IN_SEQ, IN_HPOS, IN_STOP + 1)
+    preset_idx = int(inputs[IN_PRESET - IN_HPOS])
+    reset_count = inputs[IN_RESET - IN_HPOS]
+    preset = get_preset(CONDITIONS[preset_idx] if 0 <= preset_idx < len(CONDITIONS) else preset_name)
+    t0 = time.perf_counter()
+    ctl = _Control(ws, preset, camera, q, inputs, inputs[IN_CLUTCH - IN_HPOS : IN_CLUTCH - IN_HPOS + 2])
+    ctl.warm_up(q)
+    warm = time.perf_counter() - t0
+    res, f = ctl.step(q, 0.0, inputs, inputs[IN_CLUTCH - IN_HPOS : IN_CLUTCH - IN_HPOS + 2])
+    ctl.ctrl.reset()
+    write_seq(a, OUT_SEQ, {OUT_Q: q, OUT_TIPS: np.concatenate([s.t for s in res.states]), OUT_WARM_UP: warm})
+    prio = _realtime_priority()
+    a[OUT_PRIORITY] = 2.0 if prio.startswith("SCHED") else 1.0 if prio.startswith("nice") else 0.0
+    a[OUT_READY] = 1.0
+    late_overrun = late_wake = 0
+    cpu_clock = time.thread_time_ns
+    period = int(DT * 1e9)
+    spin = 150_000
+    t_wall0 = time.perf_counter_ns()
+    release = t_wall0 + period
+    k = steps = late = skipped = 0
+    max_step = 0.0
+    while a[IN_STOP] == 0.0:
+        remaining = release - time.perf_counter_ns()
+        if remaining > spin:
+            time.sleep((remaining - spin) * 1e-9)
+            continue
+        while time.perf_counter_ns() < release:
+            pass
+        ts = time.perf_counter_ns()
+        c0 = cpu_clock()
+        inputs = read_seq(a, IN_SEQ, IN_HPOS, IN_STOP + 1)
+        clutch = inputs[IN_CLUTCH - IN_HPOS : IN_CLUTCH - IN_HPOS + 2]
+        new_idx = int(inputs[IN_PRESET - IN_HPOS])
+        new_reset = inputs[IN_RESET - IN_HPOS]
+        if new_idx != preset_idx or new_reset != reset_count:
+            if new_reset != reset_count:
+                q = ws.q0.copy()
+            preset_idx, reset_count = new_idx, new_reset
+            preset = get_preset(CONDITIONS[preset_idx])
+            ctl = _Control(ws, preset, camera, q, inputs, clutch)
+        res, f = ctl.step(q, k * DT, inputs, clutch)
+        q = q + DT * res.q_dot
+        k += 1
+        status = STATUSES.index(res.status) if res.status in STATUSES else -1
+        labels = ctl.ctrl.joint_limits.labels + ctl.ctrl.labels
+        mask = 0
+        if len(labels) <= 52:
+            for lab in res.active:
+                mask |= 1 << labels.index(lab)
+        else:
+            mask = -1
+        te = time.perf_counter_ns()
+        c1 = cpu_clock()
+        steps += 1
+        max_step = max(max_step, (te - ts) * 1e-9)
+        deadline = release + period
+        if te > deadline:
+            late += 1
+            if c1 - c0 > period:
+                late_overrun += 1
+            else:
+                late_wake += 1
+        release = deadline
+        if te > release + period:  # more than a whole period behind: skip releases
+            behind = (te - release) // period
+            skipped += int(behind)
+            release += int(behind) * period
+        write_seq(a, OUT_SEQ, {
+            OUT_Q: q, OUT_T: k * DT, OUT_FORCES: np.concatenate(f),
+            OUT_TIPS: np.concatenate([s.t for s in res.states]), OUT_STATUS: status, OUT_ACTIVE: mask,
+            OUT_STEPS: steps, OUT_LATE: late, OUT_SKIPPED: skipped, OUT_WALL: (te - t_wall0) * 1e-9,
+            OUT_MAX_STEP: max_step, OUT_LATE_OVERRUN: late_overrun, OUT_LATE_WAKE: late_wake,
+        })
