@@ -238,8 +238,13 @@ def load_presets(path: str | Path) -> dict[str, Preset]:
     return out
 
 
-def make_controller(preset: Preset, workspace: Any) -> Any:
-    """The two-arm controller of a preset in a workspace (``vfkit.workspace.Workspace``)."""
+def make_controller(preset: Preset, workspace: Any, *, backend: str | None = None) -> Any:
+    """The two-arm controller of a preset in a workspace (``vfkit.workspace.Workspace``).
+
+    ``backend``: "compiled" (the numba kernel) or "reference" (dqrobotics); by default the
+    ``VFKIT_BACKEND`` environment variable, else "compiled" (see ``Controller``)."""
+    import os
+
     from vfkit.constraints import (
         EntryPointSpeed,
         EntrySphere,
@@ -293,4 +298,5 @@ def make_controller(preset: Preset, workspace: Any) -> Any:
         constraints=cons,
         objectives=objs,
         joint_limits=JointLimits(robots, eta=preset.joint_limit_gain, q_dot_max=preset.q_dot_max),
+        backend=backend or os.environ.get("VFKIT_BACKEND", "compiled"),
     )

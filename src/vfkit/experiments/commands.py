@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 
 from vfkit.errors import ConfigError
@@ -61,6 +62,8 @@ def _reproduce(args: argparse.Namespace) -> int:
     from vfkit.experiments.report import reproduce
 
     _jobs(args.jobs)
+    if args.backend:
+        os.environ["VFKIT_BACKEND"] = args.backend  # inherited by the worker processes
     if args.report_only:
         from vfkit.experiments.report import render_from_dir
 
@@ -102,5 +105,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument(
         "--report-only", action="store_true", help="re-render report.md from a previous run's files in --out"
+    )
+    p.add_argument(
+        "--backend", choices=("compiled", "reference"), default=None,
+        help="controller implementation (default: compiled; reference = the dqrobotics oracle, ~8x slower)",
     )
     p.set_defaults(func=_reproduce)
