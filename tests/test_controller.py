@@ -214,16 +214,18 @@ def test_failed_qp_is_a_safe_stop(workspace, a3):
     res = a3.step(q, 0.0, hold)
     assert res.status == "solver_error" and np.all(res.q_dot == 0.0)
     a3.solver_hook = None
-    # an infeasible QP: demand the shaft stay both inside and outside at once
+    # an entry sphere 50 mm away is violated, but relaxable (it may be returned to slowly)
     from vfkit.constraints import EntrySphere
 
-    bad = Controller(
+    far = Controller(
         robots=workspace.robots,
         constraints=[EntrySphere(arm=0, center=workspace.entry_points[0] + np.array([0.05, 0, 0]), radius_m=0.001, eta=1e6)],
         objectives=a3.objectives,
     )
-    res = bad.step(q, 0.0, hold)
-    assert res.status == "infeasible" and np.all(res.q_dot == 0.0)
+    res = far.step(q, 0.0, hold)
+    assert res.status == "optimal" and res.relaxed == ("entry_sphere.R1",)
+    # what no relaxation can satisfy (two boundaries that need opposite motions not to
+    # grow) is a safe stop: tests/test_recovery.py::test_what_no_relaxation_satisfies_is_a_safe_stop
 
 
 def test_daqp_tolerance_rows_hold_tightly(workspace, a3):

@@ -80,6 +80,8 @@ class ControlResult(NamedTuple):
     states: tuple[RobotState, ...] = ()
     iterations: int = 0
     message: str = ""
+    #: rows that gave way this step (the strict QP was infeasible; see Controller)
+    relaxed: tuple[str, ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -232,6 +234,24 @@ class Controller:
             correct.extend(corr)
         if len(set(labels)) != len(labels):
             raise ConfigError("constraints", labels, "distinct row labels")
+        prio: list[int] = []
+        bound: list[bool] = []
+        for c in self.constraints:
+            k = len(c.labels)
+            b = tuple(c.boundaries)
+            if len(b) != k:
+                raise ConfigError(f"{c.name}.boundaries", b, f"{k} flags (one per row)")
+            p = getattr(c, "priority", 2)
+            if isinstance(p, bool) or not isinstance(p, int) or not 0 <= p <= 6:
+                raise ConfigError(f"{c.name}.priority", p, "an integer from 0 to 6 (higher wins)")
+            prio.extend([p] * k)
+            bound.extend(b)
+        #: the price of relaxing each row (per unit of its normalised rate), by priority
+        self._relax_price = 10.0 ** np.array(prio, dtype=float)
+        self._boundary = np.array(bound, dtype=bool)
+        #: steps solved with relaxed rows, and how often each row gave way
+        self.relaxed_steps = 0
+        self.relaxed_counts: dict[str, int] = {}
         self.labels = tuple(labels)
         self.m = len(labels)
         self._correct = np.array(correct, dtype=float)
@@ -546,6 +566,74 @@ class Controller:
         x, _, exitflag, info = model.solve()
         return x, int(exitflag), info["lam"], int(info.get("iterations", 0))
 
+    def _solve_relaxed(self) -> tuple[Array, int, tuple[str, ...], Array]:
+        """The QP with the rows allowed to give way, when the strict one is infeasible.
+
+        Each row k gets a slack s_k >= 0: W_k q_dot - s_k <= w_k, priced at
+        10^priority s_k + 1e-3 s_k^2 / 2 (exact penalty: a row gives way only when nothing
+        cheaper can). A boundary row may give way only down to "its excess does not grow"
+        (W_k q_dot <= -rate_k, i.e. s_k <= max(0, -rate_k - w_k)): a violated boundary is
+        returned to more slowly, never left further; a satisfied one is not relaxed at
+        all. A rate-limit row (the entry-point speed) may give way entirely. Joint position
+        and velocity limits stay hard. Returns (q_dot, exitflag, relaxed labels, lam).
+        """
+        n, m = self.n, self.m
+        A = self._A
+        bu_rows = self._bupper[n:]
+        norms = np.maximum(np.sqrt((self._W * self._W).sum(axis=1)), _ROW_NORM_FLOOR)
+        w_corr = bu_rows * norms  # this step's w, with the discrete-time correction
+        smax = np.where(self._boundary, np.maximum(0.0, -self._rate - w_corr) / norms, 1e30)
+        idx = np.flatnonzero(smax > 0.0)
+        r = idx.size
+        if r == 0:
+            return self._zero.copy(), -1, (), np.zeros(n + m)
+        H2 = np.zeros((n + r, n + r))
+        H2[:n, :n] = self._H
+        H2[n:, n:] = 1e-3 * np.eye(r)
+        f2 = np.concatenate((self._f, self._relax_price[idx]))
+        A2 = np.zeros((m, n + r))
+        A2[:, :n] = A
+        A2[idx, n + np.arange(r)] = -1.0
+        bu2 = np.concatenate((self._bupper[:n], smax[idx], bu_rows))
+        bl2 = np.concatenate((self._blower[:n], np.zeros(r), np.full(m, -1e30)))
+        x, _, exitflag, info = daqp.solve(
+            H2, f2, A2, bu2, bl2, np.zeros(n + r + m, dtype=np.int32), primal_tol=self.primal_tol
+        )
+        if exitflag not in (1, 2):
+            return self._zero.copy(), int(exitflag), (), np.zeros(n + m)
+        x = np.asarray(x, dtype=float)
+        s = x[n:]
+        gave = tuple(self.labels[int(k)] for k, sk in zip(idx, s) if sk > 1e-9)
+        lam = info["lam"]
+        lam_std = np.concatenate((lam[:n], lam[n + r :]))
+        return x[:n].copy(), int(exitflag), gave, lam_std
+
+    def _relaxed_result(
+        self, t: float, states: tuple[RobotState, ...], times: tuple[float, float, float]
+    ) -> ControlResult:
+        """Solve the relaxed QP after an infeasible strict one; a safe stop if even that fails."""
+        x, exitflag, gave, lam = self._solve_relaxed()
+        if exitflag not in (1, 2):
+            self._prev[0] = 0.0
+            return ControlResult(
+                self._zero.copy(), INFEASIBLE, (), *times, states,
+                message=f"infeasible even with every row relaxed to 'its excess does not grow' "
+                f"(daqp exitflag {exitflag})",
+            )
+        acc = kn.accept_kernel(
+            x, self._v_accept, self._W, self._v, self._rate, float(t), self._prev, self._prev_v,
+            self._prev_rate,
+        )
+        if acc != 0:
+            reason = SOLVER_ERROR if acc == 1 else LIMIT_VIOLATION
+            return ControlResult(self._zero.copy(), reason, (), *times, states, message="relaxed solve")
+        self.relaxed_steps += 1
+        for lab in gave:
+            self.relaxed_counts[lab] = self.relaxed_counts.get(lab, 0) + 1
+        return ControlResult(
+            x, OPTIMAL, self._active(lam), *times, states, message="relaxed", relaxed=gave,
+        )
+
     # -- solve ------------------------------------------------------------------------
     def reset(self) -> None:
         """Forget the previous step (after a jump in q or time, e.g. a simulator reset)."""
@@ -583,6 +671,8 @@ class Controller:
             return ControlResult(
                 self._x.copy(), OPTIMAL, active, 0.0, t1 - t0 - solve_s, solve_s, states, iterations
             )
+        if code == 2 and exitflag == -1:
+            return self._relaxed_result(t, states, (0.0, t1 - t0 - solve_s, solve_s))
         if code == 2:
             status = _DAQP_STATUS.get(exitflag, f"daqp_exitflag_{exitflag}")
             msg = f"daqp exitflag {exitflag}"
@@ -628,6 +718,8 @@ class Controller:
             )
         t3 = time.perf_counter()
         status = _DAQP_STATUS.get(exitflag, f"daqp_exitflag_{exitflag}")
+        if exitflag == -1:
+            return self._relaxed_result(t, states, (t1 - t0, t2 - t1, t3 - t2))
         if status != OPTIMAL:
             self._prev[0] = 0.0
             return ControlResult(

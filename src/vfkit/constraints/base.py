@@ -36,11 +36,22 @@ class RowConstraint(ABC):
     """
 
     name: str
+    #: rank in the priority order when rows conflict (higher wins; joint limits are above
+    #: every row and never relaxed): shaft-shaft 4 > entry spheres 3 > LVF (and other
+    #: boundaries) 2 > entry-point speed 1. See ``Controller`` and docs/controller.md.
+    priority: int = 2
 
     @property
     @abstractmethod
     def labels(self) -> tuple[str, ...]:
         """One stable label per row."""
+
+    @property
+    def boundaries(self) -> tuple[bool, ...]:
+        """Per row: True when the row guards a boundary (its v is a signed excess); such a
+        row may be relaxed only down to "v does not grow". False for rate limits, which
+        may give way entirely (at their priority's price)."""
+        return (True,) * len(self.labels)
 
     @abstractmethod
     def fill_rows(

@@ -29,6 +29,8 @@ from vfkit.robots import RobotState
 
 
 class EntrySphere(VFIConstraint):
+    priority = 3
+
     def __init__(
         self, *, arm: int, center: Array, radius_m: float, eta: float, margin_m: float = 0.0
     ) -> None:
@@ -58,6 +60,8 @@ class EntryPointSpeed(RowConstraint):
     """|u_k . de/dt| <= speed_max for two directions u_k normal to the shaft, where
     e = p x l - m is the shaft line's offset from the incision point p (4 rows)."""
 
+    priority = 1
+
     def __init__(self, *, arm: int, center: Array, speed_max_m_s: float) -> None:
         if not (math.isfinite(speed_max_m_s) and speed_max_m_s > 0):
             raise ConfigError(f"entry_speed.R{arm + 1}.speed_max_m_s", speed_max_m_s, "a speed > 0 m/s")
@@ -72,6 +76,10 @@ class EntryPointSpeed(RowConstraint):
     @property
     def labels(self) -> tuple[str, ...]:
         return self._labels
+
+    @property
+    def boundaries(self) -> tuple[bool, ...]:
+        return (False, False, False, False)
 
     def directions(self, state: RobotState) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         """The two unit directions u, v normal to the shaft (u, v, l right-handed)."""

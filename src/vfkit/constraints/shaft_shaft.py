@@ -15,6 +15,7 @@ from vfkit.robots import RobotState
 
 
 class ShaftShaft(VFIConstraint):
+    priority = 4
     def __init__(self, *, r_min_m: float, eta: float, margin_m: float = 0.0) -> None:
         super().__init__(
             name="shaft_shaft", zone=Zone.RESTRICTED, eta=eta, bound_m=r_min_m, margin_m=margin_m
