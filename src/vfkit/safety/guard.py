@@ -50,6 +50,7 @@ SOLVER_FAULT = "solver_fault"
 VELOCITY_LIMIT = "velocity_limit"
 NON_FINITE_STATE = "non_finite_state"
 NON_FINITE_Q_DOT = "non_finite_q_dot"
+RELAXED = "relaxed"
 
 REJECTIONS = (NON_FINITE, NON_UNIT_QUATERNION, POSITION_JUMP, ROTATION_JUMP, BAD_SHAPE)
 
@@ -385,6 +386,8 @@ class SafetySupervisor:
                 now_s, VELOCITY_LIMIT,
                 f"joint {j}: |q_dot| = {abs(q_dot[j]):.6g} > {self.q_dot_max[j]:.6g} rad/s", out.scale, res,
             )
+        if getattr(res, "relaxed", ()):  # the strict QP was infeasible: the rows that gave way
+            self.log.add(SafetyEvent(now_s, None, RELAXED, ", ".join(res.relaxed)), level=logging.INFO)
         new_events = self.log.since(n_before) if self.log.total > n_before else []
         q_dot = q_dot if out.scale == 1.0 else q_dot * out.scale
         return SupervisedResult(q_dot, res.status, out.scale, res, new_events)

@@ -277,6 +277,7 @@ def run_trial(
     labels = ctrl.labels
     completion_s: float | None = None
     qp_failures = 0
+    relaxed_steps = 0
     nonfinite = 0
     failures: dict[str, int] = {}
     jl_count = 0
@@ -314,6 +315,8 @@ def run_trial(
             targets = (Pose(*m1.update(d1)), Pose(*m2.update(d2)))  # fresh arrays each step
             res = ctrl.step(q, t, targets)
             states = res.states
+            if res.relaxed:
+                relaxed_steps += 1
             if res.status != "optimal":
                 qp_failures += 1
                 failures[res.status] = failures.get(res.status, 0) + 1
@@ -351,6 +354,7 @@ def run_trial(
             completed=completion_s is not None,
             steps=log.k,
             qp_failures=qp_failures,
+            relaxed_steps=relaxed_steps,
             qp_failure_kinds=failures,
             nonfinite_outputs=nonfinite,
             wall_s=wall,
