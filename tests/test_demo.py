@@ -50,7 +50,7 @@ def browser():
 def _open(browser, server):
     page = browser.new_page(viewport={"width": 960, "height": 600})
     page.goto(f"http://127.0.0.1:{server.port}", wait_until="domcontentloaded")
-    _readout(page, "F2 (N)").wait_for(timeout=20000)
+    _readout(page, "F2 (N)").wait_for(timeout=90000)  # generous: CI machines are loaded
     return page
 
 
@@ -78,14 +78,14 @@ def test_drive_r2_master_from_the_page(server, browser):
     tip0 = server.readout.tips[1].copy()
     f2_before = _readout(page, "F2 (N)").input_value()
     _set_offset(page, 2, 2, 20.0)  # master R2 up 20 mm -> R2's tooltip up ~10 mm
-    deadline = time.time() + 6.0
+    deadline = time.time() + 60.0  # conditions, not clocks: wait for the motion
     while time.time() < deadline and server.readout.tips[1][2] - tip0[2] < 0.008:
         time.sleep(0.1)
     moved = server.readout.tips[1] - tip0
     assert moved[2] > 0.008, moved  # up, about half of the master's 20 mm
     assert abs(moved[2]) > 2 * max(abs(moved[0]), abs(moved[1])), moved
     # the guidance force (R2 is now off the guide cylinder) shows on the page
-    deadline = time.time() + 3.0
+    deadline = time.time() + 60.0
     while time.time() < deadline and _readout(page, "F2 (N)").input_value() == f2_before:
         time.sleep(0.1)
     assert _readout(page, "F2 (N)").input_value() != f2_before
@@ -96,15 +96,23 @@ def test_drive_r2_master_from_the_page(server, browser):
     _set_offset(page, 2, 2, 0.0)
     _set_offset(page, 2, 0, -90.0)
     closest = np.inf
-    t_end = time.time() + 3.0
-    while time.time() < t_end:
+    t_end = time.time() + 60.0
+    settled = None
+    while time.time() < t_end:  # until the push has reached the shaft and held there 1 s
         closest = min(closest, _shaft_distance(server))
+        if closest < r_min + 0.5e-3 and settled is None:
+            settled = time.time()
+        if settled is not None and time.time() - settled > 1.0:
+            break
         time.sleep(0.02)
     assert closest >= r_min - 1e-6, closest
     # the push really happened: the master went 90 mm toward R1, R2's tooltip was stopped
     assert server.handle_pos[1][0] - server.handle_home[1][0] == pytest.approx(-0.09)
     assert closest < r_min + 0.5e-3, closest
     assert server.readout.status == "optimal"
+    deadline = time.time() + 30.0
+    while time.time() < deadline and float(_readout(page, "F2 (N)").input_value()) <= 0.1:
+        time.sleep(0.1)
     assert float(_readout(page, "F2 (N)").input_value()) > 0.1  # the fixture is felt
     SHOTS.mkdir(parents=True, exist_ok=True)
     page.wait_for_timeout(300)
@@ -126,13 +134,13 @@ def test_second_tab_does_not_break_the_first(server, browser):
     time.sleep(0.5)
     b.close()
     loop_before = _readout(a, "loop").input_value()
-    deadline = time.time() + 5.0
+    deadline = time.time() + 60.0
     while time.time() < deadline and _readout(a, "loop").input_value() == loop_before:
         time.sleep(0.1)
     assert _readout(a, "loop").input_value() != loop_before  # tab A still gets updates
     home = server.handle_home[0].copy()
     _set_offset(a, 1, 1, 0.0)
-    deadline = time.time() + 3.0
+    deadline = time.time() + 60.0
     while time.time() < deadline and np.linalg.norm(server.handle_pos[0] - home) > 1e-9:
         time.sleep(0.05)
     assert np.linalg.norm(server.handle_pos[0] - home) < 1e-9  # and still drives the demo
