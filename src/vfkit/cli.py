@@ -11,7 +11,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from vfkit.errors import VfkitError
+from vfkit.errors import RunInterruptedError, VfkitError
 
 #: modules that contribute sub-commands (each has register(subparsers))
 COMMAND_MODULES = (
@@ -44,6 +44,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
+    except RunInterruptedError as exc:
+        print(f"\nvfkit: {exc}", file=sys.stderr)
+        return 130 if exc.reason == "interrupted" else 1
+    except KeyboardInterrupt:
+        print("\nvfkit: interrupted", file=sys.stderr)
+        return 130
     except VfkitError as exc:
         print(f"vfkit: error: {exc}", file=sys.stderr)
         return 2

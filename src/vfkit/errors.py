@@ -36,5 +36,20 @@ class InputFormatError(VfkitError, ValueError):
         super().__init__(f"{path}, line {line}: {reason}")
 
 
+class RunInterruptedError(VfkitError):
+    """A run of many trials stopped early (Ctrl-C, a killed worker, a full disk); what
+    finished is kept and ``--resume`` finishes the rest."""
+
+    def __init__(self, reason: str, kept: int, total: int, where: str) -> None:
+        self.reason = reason
+        self.kept = kept
+        self.total = total
+        self.where = where
+        super().__init__(
+            f"{reason}: kept {kept} of {total} finished trials in {where}; "
+            "rerun the same command with --resume to finish the rest"
+        )
+
+
 class KinematicsError(VfkitError, RuntimeError):
     """Inverse kinematics or scene set-up could not reach what was asked."""

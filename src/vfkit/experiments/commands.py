@@ -43,6 +43,7 @@ def _study(args: argparse.Namespace) -> int:
             seed=args.seed,
             jobs=args.jobs,
             progress=bar,
+            resume=args.resume,
         )
     print(json.dumps({"conditions": s["conditions"], "wilcoxon": s["wilcoxon"]}, indent=2))
     return 0
@@ -53,7 +54,9 @@ def _experiment(args: argparse.Namespace) -> int:
 
     _jobs(args.jobs)
     with _bar(2 * 2 * args.trials, "experiment") as bar:
-        s = run_experiment(args.out, trials=args.trials, seed=args.seed, jobs=args.jobs, progress=bar)
+        s = run_experiment(
+            args.out, trials=args.trials, seed=args.seed, jobs=args.jobs, progress=bar, resume=args.resume
+        )
     print(json.dumps({"conditions": s["conditions"], "wilcoxon": s["wilcoxon"]}, indent=2))
     return 0
 
@@ -72,7 +75,7 @@ def _reproduce(args: argparse.Namespace) -> int:
         return 0
     t0 = time.perf_counter()
     with _bar(4 + 90 + 20 + 12, "reproduce") as bar:
-        r = reproduce(args.out, jobs=args.jobs, seed=args.seed, progress=bar)
+        r = reproduce(args.out, jobs=args.jobs, seed=args.seed, progress=bar, resume=args.resume)
     print(f"wrote {args.out}/report.md in {time.perf_counter() - t0:.0f} s")
     print(json.dumps(r["timings"], indent=2))
     return 0
@@ -84,25 +87,29 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--duration-s", type=float, default=None, help="simulated time (default 30 s)")
     p.set_defaults(func=_why_vfi)
 
+    resume_help = "finish an interrupted run in --out: trials already done there are not run again"
     p = sub.add_parser("study", help="simulation study A1/A2/A3 with naive simulated users (Table II)")
-    p.add_argument("--out", required=True)
-    p.add_argument("--operators", type=int, default=6)
-    p.add_argument("--trials", type=int, default=5)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--jobs", type=int, default=1)
+    p.add_argument("--out", required=True, help="output directory (trials.csv, summary.json, figures, logs/)")
+    p.add_argument("--operators", type=int, default=6, help="simulated naive users (default 6)")
+    p.add_argument("--trials", type=int, default=5, help="trials per user and condition (default 5)")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the users and their noise (default 0)")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--resume", action="store_true", help=resume_help)
     p.set_defaults(func=_study)
 
     p = sub.add_parser("experiment", help="B1/B2 with expert and intermediate surgeon profiles (Table III)")
-    p.add_argument("--out", required=True)
-    p.add_argument("--trials", type=int, default=5)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--jobs", type=int, default=1)
+    p.add_argument("--out", required=True, help="output directory (trials.csv, summary.json, figures, logs/)")
+    p.add_argument("--trials", type=int, default=5, help="trials per surgeon and condition (default 5)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--resume", action="store_true", help=resume_help)
     p.set_defaults(func=_experiment)
 
     p = sub.add_parser("reproduce", help="run every experiment and write DIR/report.md")
-    p.add_argument("--out", required=True)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--out", required=True, help="output directory (one folder per experiment, report.md)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--resume", action="store_true", help=resume_help)
     p.add_argument(
         "--report-only", action="store_true", help="re-render report.md from a previous run's files in --out"
     )

@@ -19,6 +19,7 @@ from vfkit.experiments.study import (
     write_trials_csv,
 )
 from vfkit.experiments.why_vfi import run_why_vfi
+from vfkit.fileio import write_text
 from vfkit.fixtures import get_preset
 from vfkit.sim.operators import naive_profiles
 
@@ -44,7 +45,9 @@ def _p(v: Any) -> str:
     return f"{v:.3g}"
 
 
-def run_ablations(out: Path, *, seed: int, jobs: int, progress: Any, operators: int = 6) -> dict[str, Any]:
+def run_ablations(
+    out: Path, *, seed: int, jobs: int, progress: Any, operators: int = 6, resume: bool = False
+) -> dict[str, Any]:
     """Short extra A3 runs (trial 1 of each naive user, same seeds as the study's A3 trial 1):
     damping read literally, and A3 without the guidance part of the master force."""
     base = [
@@ -68,7 +71,7 @@ def run_ablations(out: Path, *, seed: int, jobs: int, progress: Any, operators: 
         )
         for t in base
     ]
-    rows = run_tasks(tasks, jobs=jobs, progress=progress)
+    rows = run_tasks(tasks, jobs=jobs, progress=progress, resume=resume)
     write_trials_csv(out / "trials.csv", rows)
     out_d = {
         c: condition_summary([r for r in rows if r["condition"] == c])
@@ -84,17 +87,19 @@ def run_ablations(out: Path, *, seed: int, jobs: int, progress: Any, operators: 
     return {"rows": rows, "conditions": out_d, "a2_trial1_error_mm": a2_err}
 
 
-def reproduce(out: str | Path, *, jobs: int = 2, seed: int = 0, progress: Any = None) -> dict[str, Any]:
+def reproduce(
+    out: str | Path, *, jobs: int = 2, seed: int = 0, progress: Any = None, resume: bool = False
+) -> dict[str, Any]:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     wv = run_why_vfi(out / "why_vfi", progress=progress)
     t1 = time.perf_counter()
-    st = run_study(out / "study", seed=seed, jobs=jobs, progress=progress)
+    st = run_study(out / "study", seed=seed, jobs=jobs, progress=progress, resume=resume)
     t2 = time.perf_counter()
-    ex = run_experiment(out / "experiment", seed=seed, jobs=jobs, progress=progress)
+    ex = run_experiment(out / "experiment", seed=seed, jobs=jobs, progress=progress, resume=resume)
     t3 = time.perf_counter()
-    ab = run_ablations(out / "ablations", seed=seed, jobs=jobs, progress=progress)
+    ab = run_ablations(out / "ablations", seed=seed, jobs=jobs, progress=progress, resume=resume)
     t4 = time.perf_counter()
     timings = {
         "why_vfi_s": t1 - t0,
@@ -107,7 +112,7 @@ def reproduce(out: str | Path, *, jobs: int = 2, seed: int = 0, progress: Any = 
     study_rows = _read_rows(out / "study" / "trials.csv")
     a3_t1 = {r["operator"]: r for r in study_rows if r["condition"] == "A3" and int(r["trial"]) == 1}
     text = render(wv=wv, st=st, ex=ex, ab=ab, timings=timings, a3_trial1=a3_t1)
-    (out / "report.md").write_text(text)
+    write_text(out / "report.md", text)
     write_json(out / "timings.json", timings)
     return {"why_vfi": wv, "study": st, "experiment": ex, "ablations": ab["conditions"], "timings": timings}
 
@@ -131,7 +136,7 @@ def render_from_dir(out: str | Path) -> str:
         timings=load("timings.json"),
         a3_trial1=a3_t1,
     )
-    (out / "report.md").write_text(text)
+    write_text(out / "report.md", text)
     return text
 
 

@@ -16,11 +16,17 @@ Statistics: scipy.stats.wilcoxon (two-tailed signed-rank), paired by (operator, 
 from __future__ import annotations
 
 import csv
+import dataclasses
+import hashlib
+import io
 import json
+import math
 import multiprocessing as mp
 import os
+import signal
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,7 +34,9 @@ from typing import Any
 import numpy as np
 from scipy.stats import wilcoxon
 
-from vfkit.errors import ConfigError
+from vfkit.errors import ConfigError, RunInterruptedError
+from vfkit.fileio import write_json as write_json_atomic
+from vfkit.fileio import write_text
 from vfkit.fixtures import Preset, get_preset
 from vfkit.sim.loop import TrialSpec, run_trial
 from vfkit.sim.metrics import trial_metrics
@@ -157,27 +165,114 @@ def run_task(task: Task) -> dict[str, Any]:
     return m
 
 
-def run_tasks(tasks: Sequence[Task], *, jobs: int = 1, progress: Any = None) -> list[dict[str, Any]]:
-    """Run every task (in ``jobs`` processes); results in task order whatever ``jobs``."""
+def _result_path(task: Task) -> Path | None:
+    return Path(f"{task.log_path}.result.json") if task.log_path else None
+
+
+def _fingerprint(task: Task) -> str:
+    """Everything that decides a trial's outcome (not where its log goes)."""
+    key = dataclasses.replace(task, log_path=None)
+    return hashlib.sha256(repr(key).encode()).hexdigest()[:16]
+
+
+def _save_result(task: Task, row: dict[str, Any]) -> None:
+    p = _result_path(task)
+    if p is None:
+        return
+    nan_keys = [k for k, v in row.items() if isinstance(v, float) and not math.isfinite(v)]
+    write_json_atomic(p, {"fingerprint": _fingerprint(task), "row": _json_safe(row), "nan_keys": nan_keys})
+
+
+def _load_result(task: Task) -> dict[str, Any] | None:
+    """The saved row of a finished trial, if it is there and is this task's."""
+    p = _result_path(task)
+    if p is None or not p.is_file():
+        return None
+    try:
+        data = json.loads(p.read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(data, dict) or data.get("fingerprint") != _fingerprint(task):
+        return None
+    row = data["row"]
+    for k in data.get("nan_keys", []):
+        row[k] = float("nan")
+    return row
+
+
+def _ignore_sigint() -> None:
+    """Worker initializer: Ctrl-C goes to the parent, which stops the workers itself."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def run_tasks(
+    tasks: Sequence[Task], *, jobs: int = 1, progress: Any = None, resume: bool = False
+) -> list[dict[str, Any]]:
+    """Run every task (in ``jobs`` processes); results in task order whatever ``jobs``.
+
+    Each finished trial's row is saved next to its log (``LOG.result.json``, atomically) as
+    soon as it finishes. With ``resume`` the trials whose saved row matches the task are not
+    run again. Ctrl-C, a killed worker or a write error stops the run within a second and
+    raises ``RunInterruptedError`` (what finished is kept).
+    """
     if jobs < 1:
         raise ConfigError("jobs", jobs, "an integer >= 1")
     results: list[dict[str, Any] | None] = [None] * len(tasks)
-    if jobs == 1:
-        for i, t in enumerate(tasks):
-            results[i] = run_task(t)
+    todo = []
+    for i, t in enumerate(tasks):
+        row = _load_result(t) if resume else None
+        if row is not None:
+            results[i] = row
             if progress is not None:
                 progress.update(1)
-    else:
-        ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as ex:
-            futs = {ex.submit(run_task, t): i for i, t in enumerate(tasks)}
-            from concurrent.futures import as_completed
+        else:
+            todo.append(i)
+    where = str(Path(tasks[0].log_path).parent) if tasks and tasks[0].log_path else "memory"
 
-            for f in as_completed(futs):
-                results[futs[f]] = f.result()
-                if progress is not None:
-                    progress.update(1)
+    def done(i: int, row: dict[str, Any]) -> None:
+        results[i] = row
+        _save_result(tasks[i], row)
+        if progress is not None:
+            progress.update(1)
+
+    def kept() -> int:
+        return sum(r is not None for r in results)
+
+    try:
+        if jobs == 1:
+            for i in todo:
+                done(i, run_task(tasks[i]))
+        elif todo:
+            ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
+            ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_ignore_sigint)
+            try:
+                futs = {ex.submit(run_task, tasks[i]): i for i in todo}
+                for f in as_completed(futs):
+                    done(futs[f], f.result())
+            except BaseException:
+                _stop_pool(ex)
+                raise
+            ex.shutdown(wait=True)
+    except KeyboardInterrupt:
+        raise RunInterruptedError("interrupted", kept(), len(tasks), where) from None
+    except BrokenProcessPool:
+        raise RunInterruptedError("a worker process died", kept(), len(tasks), where) from None
+    except OSError as exc:
+        raise RunInterruptedError(f"could not write ({exc.strerror})", kept(), len(tasks), where) from None
     return [r for r in results if r is not None]
+
+
+def _stop_pool(ex: ProcessPoolExecutor) -> None:
+    """Stop the workers now (not after their current trial): terminate, then reap."""
+    procs = list(getattr(ex, "_processes", {}).values())
+    for p in procs:
+        try:
+            p.terminate()
+        except Exception:  # noqa: BLE001 - already gone
+            pass
+    ex.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        p.join(timeout=1.0)
 
 
 def _fmt(v: Any) -> str:
@@ -187,11 +282,12 @@ def _fmt(v: Any) -> str:
 
 
 def write_trials_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(TRIAL_COLUMNS)
-        for r in rows:
-            w.writerow([_fmt(r[c]) for c in TRIAL_COLUMNS])
+    buf = io.StringIO(newline="")
+    w = csv.writer(buf)
+    w.writerow(TRIAL_COLUMNS)
+    for r in rows:
+        w.writerow([_fmt(r[c]) for c in TRIAL_COLUMNS])
+    write_text(path, buf.getvalue())
 
 
 def condition_summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
@@ -259,7 +355,8 @@ def _json_safe(o: Any) -> Any:
 
 
 def write_json(path: Path, data: dict[str, Any]) -> None:
-    path.write_text(json.dumps(_json_safe(data), indent=2))
+    """JSON with NaN/inf written as null (standard readers refuse NaN), atomically."""
+    write_json_atomic(path, _json_safe(data), indent=2)
 
 
 def run_study(
@@ -271,6 +368,7 @@ def run_study(
     jobs: int = 1,
     progress: Any = None,
     figures: bool = True,
+    resume: bool = False,
 ) -> dict[str, Any]:
     """A1, A2, A3 with ``operators`` naive users x ``trials``; writes trials.csv, summary.json, figures."""
     if operators < 1 or trials < 1:
@@ -287,7 +385,7 @@ def run_study(
     )
     if progress is not None and getattr(progress, "total", None) is None:
         progress.total = len(tasks)
-    rows = run_tasks(tasks, jobs=jobs, progress=progress)
+    rows = run_tasks(tasks, jobs=jobs, progress=progress, resume=resume)
     write_trials_csv(out / "trials.csv", rows)
     summary = summarize(rows, conds)
     summary["design"] = {
@@ -317,6 +415,7 @@ def run_experiment(
     progress: Any = None,
     profiles: Sequence[OperatorProfile] = SURGEONS,
     figures: bool = True,
+    resume: bool = False,
 ) -> dict[str, Any]:
     """B1, B2 with the expert and intermediate surgeon profiles."""
     out = Path(out)
@@ -325,7 +424,7 @@ def run_experiment(
     tasks = random_order_tasks(
         profiles=profiles, conditions=conds, trials=trials, seed=seed, log_dir=out / "logs"
     )
-    rows = run_tasks(tasks, jobs=jobs, progress=progress)
+    rows = run_tasks(tasks, jobs=jobs, progress=progress, resume=resume)
     write_trials_csv(out / "trials.csv", rows)
     summary = summarize(rows, conds)
     summary["profiles"] = {}
