@@ -136,7 +136,39 @@ def _realtime_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def _stress(args: argparse.Namespace) -> int:
+    import json
+
+    from vfkit.safety.stress import run_case, run_stress
+
+    if args.replay is not None:
+        c = run_case(args.replay, args.case_steps)
+        c.pop("segments")
+        print(json.dumps(c, indent=2))
+        return 1 if c["failed"] else 0
+    from tqdm import tqdm
+
+    with tqdm(total=args.steps, desc="stress", unit="step", unit_scale=True) as bar:
+        s = run_stress(steps=args.steps, jobs=args.jobs, seed=args.seed, out=args.out, progress=bar)
+    print(json.dumps(s, indent=2))
+    print(f"wrote {args.out}/summary.json")
+    return 1 if s["failing_seeds"] else 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    s = sub.add_parser(
+        "stress",
+        help="seeded adversarial master streams through guard, controller and simulated arms; "
+        "writes DIR/summary.json (crossings, non-finite outputs, relaxed steps, safe stops)",
+    )
+    s.add_argument("--steps", type=int, default=100_000, help="control steps in all (default 100000)")
+    s.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    s.add_argument("--seed", type=int, default=0, help="seed of the case seeds (default 0)")
+    s.add_argument("--out", default="out/stress", help="output directory (default out/stress)")
+    s.add_argument("--replay", type=int, default=None, help="run the one case of this case seed and print it")
+    s.add_argument("--case-steps", type=int, default=5000, help="steps of a replayed case (default 5000)")
+    s.set_defaults(func=_stress)
+
     p = sub.add_parser(
         "realtime-check",
         help="run the fixed-rate control loop on simulated arms and report step times and late steps",

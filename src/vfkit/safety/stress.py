@@ -1,0 +1,249 @@
+"""`vfkit stress`: seeded adversarial runs of the whole loop (guard, controller, arms).
+
+Each case is drawn from one integer seed (so a failing case replays with ``--replay SEED``):
+a preset (A1..B2) with a few random valid overrides of its parameters (written out as the
+TOML a user would give to ``--config``), a start pose (the computed start, or bumped by
+N(0, 0.03 rad) per joint so that shafts and tooltips start outside their fixtures), and a
+master stream of segments: 10 cm jumps, fast spins, 10-50 Hz shaking, NaN and inf bursts,
+non-unit quaternions, dropouts (also longer than the guard's timeout), clutching, drifts
+and holds (``vfkit.safety.scenarios``). The case runs through ``SafetySupervisor`` and the
+compiled controller on simulated arms integrating q += dt q_dot at dt = 1 ms.
+
+Measured over every step: each fixture's crossing beyond its boundary from the moment the
+state is first inside it (a start outside is first returned to), joint-limit excursions,
+non-finite outputs, |q_dot| over its limit, relaxed steps, safe stops, QP failures and the
+smallest distance to every boundary. A case fails on a crossing beyond 0.05 mm (1e-3 rad
+for joints), a non-finite output or a velocity over its limit; the summary lists the seeds
+of failing cases.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vfkit.errors import ConfigError
+from vfkit.fileio import write_json
+
+TOL_M = 5e-5
+TOL_RAD = 1e-3
+CASE_STEPS = 5000
+PRESET_NAMES = ("A1", "A2", "A3", "B1", "B2")
+#: parameters a case may override, with the ranges drawn from (units in the names)
+OVERRIDES: dict[str, tuple[float, float]] = {
+    "r_max_mm": (15.0, 30.0),
+    "r_guide_mm": (6.0, 14.0),
+    "d_safe_rcm_mm": (1.5, 4.0),
+    "d_pi_min_mm": (-12.0, -4.0),
+    "d_pi_max_mm": (6.0, 14.0),
+    "eta_d": (5.0, 60.0),
+    "eta_rcm": (5.0, 60.0),
+    "gamma": (0.005, 0.1),
+    "beta": (0.3, 0.8),
+    "eta_guide": (0.1, 5.0),
+    "q_dot_max": (0.5, 1.5),
+    "margin_mm": (0.01, 0.05),
+    "rcm_speed_max_mm_s": (50.0, 150.0),
+}
+
+
+def _segments(rng: np.random.Generator, steps: int) -> list[Any]:
+    from vfkit.safety.scenarios import Segment
+
+    out: list[Any] = []
+    total = 0
+    while total < steps:
+        kind = str(rng.choice(
+            ["drift", "jump", "spin", "oscillate", "nan", "nonunit", "drop", "clutch", "hold"],
+            p=[0.16, 0.14, 0.12, 0.14, 0.08, 0.06, 0.1, 0.1, 0.1],
+        ))
+        n = int({
+            "drift": rng.integers(50, 600), "jump": rng.integers(1, 300), "spin": rng.integers(50, 400),
+            "oscillate": rng.integers(100, 600), "nan": rng.integers(1, 40), "nonunit": rng.integers(1, 30),
+            "drop": rng.integers(1, 200), "clutch": rng.integers(20, 400), "hold": rng.integers(10, 200),
+        }[kind])
+        amp = float({
+            "drift": rng.uniform(0.0, 0.2), "jump": rng.uniform(0.001, 0.1), "spin": rng.uniform(1.0, 20.0),
+            "oscillate": rng.uniform(0.0005, 0.008), "nonunit": rng.uniform(0.01, 2.0),
+        }.get(kind, 0.0))
+        d = rng.normal(size=3)
+        out.append(Segment(
+            kind=kind, steps=n, arm=int(rng.integers(0, 3)), amplitude=amp,
+            frequency_hz=float(rng.uniform(10.0, 50.0)) if kind == "oscillate" else 0.0,
+            direction=tuple(float(x) for x in d / np.linalg.norm(d)),  # type: ignore[arg-type]
+        ))
+        total += n
+    return out
+
+
+def draw_case(seed: int, steps: int = CASE_STEPS) -> dict[str, Any]:
+    """The case of ``seed``: preset, overrides (and their TOML), start, segments."""
+    from vfkit.fixtures import get_preset
+
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 7919]))
+    name = str(rng.choice(PRESET_NAMES))
+    overrides: dict[str, float] = {}
+    for _ in range(50):  # redraw until the overrides make a valid preset
+        keys = rng.choice(sorted(OVERRIDES), size=int(rng.integers(0, 4)), replace=False)
+        overrides = {str(k): round(float(rng.uniform(*OVERRIDES[str(k)])), 4) for k in keys}
+        try:
+            get_preset(name).replace(**overrides)
+            break
+        except ConfigError:
+            continue
+    else:  # pragma: no cover - 50 invalid draws in a row
+        overrides = {}
+    toml = f"[{name}]\n" + "".join(f"{k} = {v!r}\n" for k, v in overrides.items())
+    bumped = bool(rng.random() < 0.35)
+    bump = rng.normal(scale=0.03, size=12) if bumped else np.zeros(12)
+    return {
+        "seed": seed, "preset": name, "overrides": overrides, "toml": toml,
+        "start": "bumped" if bumped else "q0", "bump": bump, "segments": _segments(rng, steps),
+        "steps": steps,
+    }
+
+
+def run_case(seed: int, steps: int = CASE_STEPS) -> dict[str, Any]:
+    """Run one case; its report as plain data."""
+    from vfkit.fixtures import get_preset, make_controller
+    from vfkit.objectives import Pose
+    from vfkit.safety import GuardConfig, SafetySupervisor
+    from vfkit.safety.scenarios import AdversarialMasters
+    from vfkit.workspace import build_workspace
+
+    case = draw_case(seed, steps)
+    # the guard logs every rejected packet; here they are counted, not printed
+    logging.getLogger("vfkit").setLevel(logging.ERROR)
+    ws = build_workspace()
+    preset = get_preset(case["preset"]).replace(**case["overrides"])
+    ctrl = make_controller(preset, ws)
+    q = ws.q0 + case["bump"]
+    states = ctrl.states(ws.q0)
+    start = [Pose(s.t.copy(), s.r.copy()) for s in states]
+    sup = SafetySupervisor(ctrl, start, config=GuardConfig())
+    masters = AdversarialMasters(start, case["segments"])
+    fixtures = [c for c in ctrl.constraints if any(c.boundaries)]  # not the entry-point speed rows
+    inside = {c.name: False for c in fixtures}
+    worst = {c.name: 0.0 for c in fixtures}
+    vmax = np.asarray(ctrl.joint_limits.q_dot_max, dtype=float)
+    statuses: Counter[str] = Counter()
+    nonfinite = relaxed = 0
+    joint = 0.0
+    speed = 0.0
+    t0 = time.perf_counter()
+    for k in range(steps):
+        t = k * 1e-3
+        out = sup.step(q, t, masters.next())
+        res = out.result
+        st = res.states if res is not None and res.states else ctrl.states(q)
+        for c in fixtures:
+            v = float(c.violation(st, t))
+            if inside[c.name]:
+                worst[c.name] = max(worst[c.name], v)
+            elif v == 0.0:
+                inside[c.name] = True
+        joint = max(joint, ctrl.joint_limits.violation(q))
+        statuses[out.status] += 1
+        if res is not None and res.relaxed:
+            relaxed += 1
+        if not np.isfinite(out.q_dot).all():
+            nonfinite += 1
+            continue
+        speed = max(speed, float(np.max(np.abs(out.q_dot) / vmax)))
+        q = q + 1e-3 * out.q_dot
+    wall = time.perf_counter() - t0
+    crossings = {k: v for k, v in worst.items() if v > TOL_M}
+    failed = bool(crossings) or joint > TOL_RAD or nonfinite > 0 or speed > 1.0 + 1e-6
+    return {
+        "seed": seed, "preset": case["preset"], "overrides": case["overrides"], "toml": case["toml"],
+        "start": case["start"], "steps": steps, "wall_s": wall,
+        "worst_crossing_m": worst, "crossings": crossings,
+        "never_inside": [k for k, v in inside.items() if not v],
+        "max_joint_violation_rad": joint, "max_q_dot_ratio": speed, "non_finite_outputs": nonfinite,
+        "relaxed_steps": relaxed, "safe_stops": sup.safe_stops, "statuses": dict(statuses),
+        "qp_failures": sum(n for s, n in statuses.items() if s == "solver_fault"), "failed": failed,
+        "segments": [dataclasses.asdict(s) for s in case["segments"]],
+    }
+
+
+def summarize(
+    cases: list[dict[str, Any]], *, seed: int, requested_steps: int, wall_s: float
+) -> dict[str, Any]:
+    crossings: Counter[str] = Counter()
+    worst: dict[str, float] = {}
+    statuses: Counter[str] = Counter()
+    for c in cases:
+        for k, v in c["worst_crossing_m"].items():
+            worst[k] = max(worst.get(k, 0.0), v)
+            if v > TOL_M:
+                crossings[k] += 1
+        statuses.update(c["statuses"])
+    steps = sum(c["steps"] for c in cases)
+    return {
+        "seed": seed, "requested_steps": requested_steps, "steps": steps, "cases": len(cases),
+        "wall_s": wall_s, "steps_per_s": steps / wall_s if wall_s > 0 else None,
+        "tolerance_mm": TOL_M * 1e3, "tolerance_joint_rad": TOL_RAD,
+        "cases_with_crossing_by_constraint": dict(crossings),
+        "worst_crossing_mm": {k: v * 1e3 for k, v in sorted(worst.items())},
+        "max_joint_violation_rad": max((c["max_joint_violation_rad"] for c in cases), default=0.0),
+        "max_q_dot_ratio": max((c["max_q_dot_ratio"] for c in cases), default=0.0),
+        "non_finite_outputs": sum(c["non_finite_outputs"] for c in cases),
+        "relaxed_steps": sum(c["relaxed_steps"] for c in cases),
+        "safe_stops": sum(c["safe_stops"] for c in cases),
+        "qp_failures": sum(c["qp_failures"] for c in cases),
+        "statuses": dict(statuses),
+        "cases_started_outside": sum(c["start"] == "bumped" for c in cases),
+        "presets": dict(Counter(c["preset"] for c in cases)),
+        "failing_seeds": [c["seed"] for c in cases if c["failed"]],
+        "replay": "vfkit stress --replay SEED",
+    }
+
+
+def case_seeds(seed: int, n: int) -> list[int]:
+    return [int(x) for x in np.random.SeedSequence(seed).generate_state(n, dtype=np.uint32)]
+
+
+def run_stress(
+    *, steps: int, jobs: int, seed: int, out: str | Path, progress: Any = None
+) -> dict[str, Any]:
+    """Cases of CASE_STEPS steps until ``steps``; writes out/summary.json (and a file per
+    failing case, with its TOML and segments)."""
+    if steps < 1:
+        raise ConfigError("--steps", steps, "at least 1")
+    if jobs < 1:
+        raise ConfigError("--jobs", jobs, "an integer >= 1")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    n = math.ceil(steps / CASE_STEPS)
+    seeds = case_seeds(seed, n)
+    sizes = [min(CASE_STEPS, steps - i * CASE_STEPS) for i in range(n)]
+    t0 = time.perf_counter()
+    cases: list[dict[str, Any]] = []
+    if jobs == 1:
+        for s, k in zip(seeds, sizes):
+            cases.append(run_case(s, k))
+            if progress is not None:
+                progress.update(k)
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as ex:
+            futs = [ex.submit(run_case, s, k) for s, k in zip(seeds, sizes)]
+            for f in as_completed(futs):
+                c = f.result()
+                cases.append(c)
+                if progress is not None:
+                    progress.update(c["steps"])
+    cases.sort(key=lambda c: seeds.index(c["seed"]))
+    summary = summarize(cases, seed=seed, requested_steps=steps, wall_s=time.perf_counter() - t0)
+    for c in cases:
+        if c["failed"]:
+            write_json(out / f"failing_case_{c['seed']}.json", c, indent=1)
+    write_json(out / "summary.json", summary, indent=2)
+    return summary
