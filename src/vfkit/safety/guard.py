@@ -353,6 +353,23 @@ class SafetySupervisor:
     def counts(self) -> Counter[str]:
         return self.log.counts
 
+    def follow_mappings(self, mappings: Sequence[Any], masters: Sequence[Any], now_s: float) -> list[Pose]:
+        """The packets of teleoperated masters (``RelativeMapping.update`` of each), with the
+        guard kept in step with the mappings: when a mapping re-anchors (clutch released),
+        it continues from the target the guard holds (after a rejected jump that is not the
+        mapping's own), and ``InputGuard.resync`` is called, so that a clutch followed by a
+        large hand move is a re-positioning, not a jump."""
+        packets = []
+        for i, (mp, m) in enumerate(zip(mappings, masters)):
+            tp, tr = mp.update(m)
+            if mp.reanchored:
+                held = self.guard.targets[i]
+                mp.reanchor_to(held.t, held.r, m)
+                self.guard.resync(i, held, now_s=now_s)
+                tp, tr = mp.target_position, mp.target_rotation
+            packets.append(Pose(np.array(tp, dtype=float), np.array(tr, dtype=float)))
+        return packets
+
     def _stop(self, now_s: float, reason: str, detail: str, scale: float, result: Any) -> SupervisedResult:
         self.log.add(SafetyEvent(now_s, None, reason, detail))
         self.safe_stops += 1

@@ -115,6 +115,8 @@ class RelativeMapping:
         self.target_rotation = np.asarray(slave_rotation, dtype=float).copy()
         self._anchor(master_position, master_orientation)
         self._clutched = False
+        #: True on the update that re-anchored (the clutch was just released)
+        self.reanchored = False
 
     def _anchor(self, master_position: Array, master_orientation: Array) -> None:
         self.master_anchor_p = np.asarray(master_position, dtype=float).copy()
@@ -138,12 +140,14 @@ class RelativeMapping:
 
     def update(self, master: MasterDevice) -> tuple[Array, Array]:
         """The desired slave pose (position m, world; unit quaternion) for this master state."""
+        self.reanchored = False
         if master.clutch:
             self._clutched = True
             return self.target_position, self.target_rotation
         if self._clutched:  # clutch released: re-anchor, no jump
             self._anchor(master.position, master.orientation)
             self._clutched = False
+            self.reanchored = True
         from vfkit.sim.fast import mapping_update
 
         p = np.empty(3)
@@ -155,6 +159,13 @@ class RelativeMapping:
         self.target_position = p
         self.target_rotation = r
         return p, r
+
+    def reanchor_to(self, slave_position: Array, slave_rotation: Array, master: MasterDevice) -> None:
+        """Continue from this slave pose (e.g. the target the safety guard holds) with the
+        master where it is now: the next update asks for exactly this pose."""
+        self.target_position = np.asarray(slave_position, dtype=float).copy()
+        self.target_rotation = np.asarray(slave_rotation, dtype=float).copy()
+        self._anchor(master.position, master.orientation)
 
     def master_position_for(self, slave_position: Array) -> Array:
         """The master position that would ask for ``slave_position`` (the mapping's inverse)."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from pathlib import Path
 
 from vfkit.errors import ConfigError
@@ -24,6 +25,17 @@ def _render(args: argparse.Namespace) -> int:
     return 0
 
 
+def host_warning(host: str) -> str | None:
+    """The warning printed when the demo listens beyond this machine (None on loopback)."""
+    if host in ("127.0.0.1", "localhost", "::1"):
+        return None
+    return (
+        f"warning: vfkit demo listens on {host}: anyone who can reach this address can drive the "
+        "(simulated) arms from the page; there is no authentication. Use the default 127.0.0.1 "
+        "unless this network is yours alone."
+    )
+
+
 def _demo(args: argparse.Namespace) -> int:
     from vfkit.viz.demo import DemoServer
 
@@ -37,6 +49,9 @@ def _demo(args: argparse.Namespace) -> int:
     server = DemoServer(
         host=args.host, port=args.port, preset=args.preset, replay=args.replay, control_cpu=args.control_cpu
     )
+    warn = host_warning(args.host)
+    if warn:
+        print(warn, file=sys.stderr, flush=True)
     server.start()
     print(f"vfkit demo on http://{args.host}:{server.port} (Ctrl-C to stop)", flush=True)
     try:

@@ -9,10 +9,16 @@ small shared float64 table and reads back q, forces, tooltips, status and loop s
 Both directions use a sequence counter (a seqlock): the writer makes it odd, writes, makes
 it even; a reader retries until it sees the same even value before and after its copy, so it
 never uses a half-written pose.
+
+What the page sets (a dragged handle, numbers typed into the offset boxes) is where the
+master should go: the master handle moves there at a hand's pace (at most 0.25 m/s and
+3 rad/s), and every master packet passes the same input guard as any master
+(``SafetySupervisor``, with the clutch re-anchoring kept in step with it).
 """
 
 from __future__ import annotations
 
+import math
 import time
 import traceback
 from multiprocessing import shared_memory
@@ -51,6 +57,9 @@ SIZE = 59
 CONDITIONS = ("A1", "A2", "A3")
 STATUSES = ("optimal", "infeasible", "solver_error", "velocity_limit_violation", "iteration_limit")
 DT = 1e-3
+#: how fast the master handle follows what the page sets (m/s, rad/s)
+HANDLE_SPEED_M_S = 0.25
+HANDLE_RATE_RAD_S = 3.0
 
 
 def write_seq(a: np.ndarray, seq: int, fields: dict[int, Any]) -> None:
@@ -122,6 +131,12 @@ class _Control:
         self.vel = [np.zeros(3), np.zeros(3)]
         labels = self.ctrl.joint_limits.labels + self.ctrl.labels
         self.n_labels = len(labels)
+        from vfkit.objectives import Pose
+        from vfkit.safety import GuardConfig, SafetySupervisor
+
+        start = [Pose(s.t.copy(), s.r.copy()) for s in states]
+        self.sup = SafetySupervisor(self.ctrl, start, config=GuardConfig())
+        self.handles = np.array(handles, dtype=float).copy()  # where the masters are now
 
     def master_pose(self, handles: np.ndarray, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Handle pose (world) -> master device pose (camera frame)."""
@@ -142,25 +157,46 @@ class _Control:
             x = x + DT * self.ctrl.step(x, k * DT, hold).q_dot
         self.ctrl.reset()
 
-    def step(self, q: np.ndarray, t: float, handles: np.ndarray, clutch: np.ndarray) -> tuple[Any, Any]:
-        from vfkit.objectives import Pose
-
-        targets = []
+    def _follow(self, goal: np.ndarray) -> None:
+        """Move the master handles toward what the page set, at a hand's pace."""
+        h = self.handles
         for i in range(2):
-            p, r = self.master_pose(handles, i)
+            p = slice(3 * i, 3 * i + 3)
+            d = goal[p] - h[p]
+            n = float(np.linalg.norm(d))
+            step = HANDLE_SPEED_M_S * DT
+            h[p] = goal[p] if n <= step else h[p] + d * (step / n)
+            r = slice(6 + 4 * i, 6 + 4 * i + 4)
+            a, b = h[r], goal[r]
+            if a @ b < 0.0:
+                b = -b
+            ang = 2.0 * math.acos(min(1.0, abs(float(a @ b))))
+            rstep = HANDLE_RATE_RAD_S * DT
+            w = 1.0 if ang <= rstep else rstep / ang
+            x = (1.0 - w) * a + w * b
+            h[r] = x / np.linalg.norm(x)
+
+    def step(self, q: np.ndarray, t: float, handles: np.ndarray, clutch: np.ndarray) -> tuple[Any, Any, Any]:
+        self._follow(handles)
+        for i in range(2):
+            p, r = self.master_pose(self.handles, i)
             m = self.masters[i]
             v = (p - self.prev[i]) / DT
             self.vel[i] = 0.95 * self.vel[i] + 0.05 * v  # 20 ms low-pass
             self.prev[i] = p
             m.position, m.orientation, m.velocity, m.clutch = p, r, self.vel[i], bool(clutch[i])
-            targets.append(Pose(*self.mappings[i].update(m)))
-        res = self.ctrl.step(q, t, targets)
+        packets = self.sup.follow_mappings(self.mappings, self.masters, t)
+        out = self.sup.step(q, t, packets)
+        res = out.result
+        if res is None:  # the supervisor stopped before the controller ran: hold still
+            res = self.ctrl.step(q, t, self.sup.guard.targets)
+        res = res._replace(q_dot=out.q_dot, status=out.status)
         s1, s2 = res.states
         f = self.fb.forces(
             mappings=(self.mappings[0], self.mappings[1]), tips=(s1.t, s2.t), l1=s1.l,
             master_velocities=(self.vel[0], self.vel[1]),
         )
-        return res, f
+        return res, f, out
 
 
 def _realtime_priority() -> str:
@@ -196,7 +232,7 @@ def _run(a: np.ndarray, preset_name: str) -> None:
     ctl = _Control(ws, preset, camera, q, inputs, inputs[IN_CLUTCH - IN_HPOS : IN_CLUTCH - IN_HPOS + 2])
     ctl.warm_up(q)
     warm = time.perf_counter() - t0
-    res, f = ctl.step(q, 0.0, inputs, inputs[IN_CLUTCH - IN_HPOS : IN_CLUTCH - IN_HPOS + 2])
+    res, f, _ = ctl.step(q, 0.0, inputs, inputs[IN_CLUTCH - IN_HPOS : IN_CLUTCH - IN_HPOS + 2])
     ctl.ctrl.reset()
     write_seq(a, OUT_SEQ, {OUT_Q: q, OUT_TIPS: np.concatenate([s.t for s in res.states]), OUT_WARM_UP: warm})
     prio = _realtime_priority()
@@ -229,7 +265,7 @@ def _run(a: np.ndarray, preset_name: str) -> None:
             preset_idx, reset_count = new_idx, new_reset
             preset = get_preset(CONDITIONS[preset_idx])
             ctl = _Control(ws, preset, camera, q, inputs, clutch)
-        res, f = ctl.step(q, k * DT, inputs, clutch)
+        res, f, _ = ctl.step(q, k * DT, inputs, clutch)
         q = q + DT * res.q_dot
         k += 1
         status = STATUSES.index(res.status) if res.status in STATUSES else -1
