@@ -9,7 +9,7 @@ min_{q_dot} 1/2 q_dot^T H q_dot + f^T q_dot  s.t.  W q_dot <= w,  lb <= q_dot <=
 
 Rows are normalised to unit norm before solving (zero rows guarded) and daqp runs with
 ``primal_tol = 1e-10``: its default absolute tolerance (1e-6) would accept violations of
-squared-distance rows whose norms are about 1e-3 (REFERENCE.md section 10).
+squared-distance rows whose norms are about 1e-3 (docs/controller.md, discrete time).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Distances between points, lines, planes and segments, with Jacobians and residuals.
 
-Each function implements one row of REFERENCE.md section 3 ([VFI] Eqs. 22, 32, 34, 39-47,
+Each function implements one row of docs/vfi.md section 2 ([VFI] Eqs. 22, 32, 34, 39-47,
 55-56, 59) in 3-vector form: a pure quaternion's three imaginary parts. For a distance
 D(q, t), dD/dt = J q_dot + zeta; ``zeta`` (the residual) collects what moving workspace
 primitives contribute. Squared distances are in m^2, signed distances in m.

@@ -1,11 +1,11 @@
 """Fixture presets A1, A2, A3, B1, B2 and the Why-VFI plane, as data.
 
-Parameters are the paper's Table I (REFERENCE.md section 7); geometry is given in mm at
+Parameters are the paper's Table I (docs/paper.md); geometry is given in mm at
 this edge (``*_mm`` fields) and converted to SI when a controller is built. A preset can be
 overridden from a TOML file; every value is checked, and a bad one is refused with an
 error naming the field, the value and what is allowed.
 
-Objective (REFERENCE.md section 5), with beta entering as in Eq. (1):
+Objective (docs/controller.md), with beta entering as in Eq. (1):
   A1, A2, B1 (no TGC):  beta F_1 + (1 - beta) F_2
   A3, B2 (TGC):         gamma (beta F_1 + (1 - beta) F_2) + (1 - gamma)(G_1 + G_2) + damping
 where F_i = alpha f_t,i + (1 - alpha) f_r,i. ``damping_reading`` says how the damping enters:
@@ -169,7 +169,7 @@ PRESETS: dict[str, Preset] = {
 
 @dataclass(frozen=True)
 class WhyVFIPreset:
-    """The moving-plane comparison (paper Section III, REFERENCE.md section 9)."""
+    """The moving-plane comparison (paper Section III, docs/paper.md)."""
 
     eta: float = 150.0
     eta_d: float = 30.0

@@ -2,7 +2,7 @@
 
 dqrobotics computes the pose and the pose Jacobian (DQ_SerialManipulatorDH); everything a
 constraint or objective needs is derived from them once per step into an immutable
-``RobotState`` (REFERENCE.md section 2), as 3-vectors: the pure-quaternion rows of the
+``RobotState`` (docs/vfi.md section 1), as 3-vectors: the pure-quaternion rows of the
 dqrobotics formulas without their always-zero real part.
 """
 
@@ -21,7 +21,7 @@ from vfkit.quat import Array, haminus4
 
 PI = np.pi
 
-#: Standard DH of the DENSO VS050 (REFERENCE.md section 8): rows theta, d, a, alpha, type.
+#: Standard DH of the DENSO VS050 (docs/paper.md): rows theta, d, a, alpha, type.
 VS050_DH: Array = np.array(
     [
         [0.0, -PI / 2, -PI / 2, 0.0, 0.0, 0.0],
@@ -34,7 +34,7 @@ VS050_DH: Array = np.array(
 VS050_Q_MIN: Array = np.deg2rad([-170.0, -120.0, -120.0, -270.0, -120.0, -360.0])
 VS050_Q_MAX: Array = np.deg2rad([170.0, 120.0, 151.0, 270.0, 120.0, 360.0])
 #: Joint velocity limit used by the controller (rad/s). Well below the VS050's rated speeds:
-#: it keeps the 1 ms Euler step's second-order overshoot far under 0.05 mm (REFERENCE.md 10).
+#: it keeps the 1 ms Euler step's second-order overshoot far under 0.05 mm (docs/controller.md).
 DEFAULT_Q_DOT_MAX: Array = np.full(6, 1.5)
 
 
@@ -153,7 +153,7 @@ class Robot:
         """``state`` without input checks, for callers that validated q already.
 
         dqrobotics' C++ DQ_Kinematics gives the translation and line Jacobians
-        (REFERENCE.md section 2); the pure-quaternion rows 1:4 are the 3-vector forms.
+        (docs/vfi.md section 1); the pure-quaternion rows 1:4 are the 3-vector forms.
         """
         kin = self._kin
         x = kin.fkm(q)

@@ -68,7 +68,7 @@ class Workspace:
 
 #: Shaft directions (tip-pointing) at the start: R1 enters from the left lateral chest wall,
 #: R2 from the right, both tilted down; 112 degrees apart, so that R2 can loop around R1's
-#: tip with its shaft passing beyond it (REFERENCE.md section 10, "looping needs segments").
+#: tip with its shaft passing beyond it (docs/controller.md, discrete time, "looping needs segments").
 DEFAULT_DIRECTIONS = (_unit([1.0, 0.3, -0.6]), _unit([-1.0, 0.3, -0.6]))
 
 

@@ -1,7 +1,7 @@
 """Base classes of the linear constraints ``W q_dot <= w`` of the control QP.
 
 A ``RowConstraint`` owns a fixed number of rows over ALL joints of all arms, with stable
-labels. ``VFIConstraint`` is the vector-field inequality of REFERENCE.md section 4: a
+labels. ``VFIConstraint`` is the vector-field inequality of docs/vfi.md section 3: a
 subclass supplies only the geometry (distance, Jacobian blocks, residual); the base class
 turns it into a row for a safe zone (stay inside) or a restricted zone (stay outside).
 """
@@ -102,7 +102,7 @@ CoeffBlocks = tuple[tuple[int, tuple[float, ...]], ...]
 
 
 class VFIConstraint(RowConstraint):
-    """One vector-field inequality row ([VFI] Eqs. 13-14; REFERENCE.md section 4).
+    """One vector-field inequality row ([VFI] Eqs. 13-14; docs/vfi.md section 3).
 
     Restricted zone (D >= D_safe):  -J q_dot <= eta (D - D_safe) + zeta_safe
     Safe zone       (D <= D_safe):   J q_dot <= eta (D_safe - D) - zeta_safe
@@ -111,7 +111,7 @@ class VFIConstraint(RowConstraint):
 
     ``bound_m`` is the boundary as a distance in metres (for squared distances
     D_safe = bound_m^2). ``margin_m`` moves the boundary into the allowed region by that
-    much, a deliberate allowance for the 1 ms Euler step (REFERENCE.md section 10).
+    much, a deliberate allowance for the 1 ms Euler step (docs/controller.md, discrete time).
     ``slack`` (units of D per second) is added to w: 1e-9 lets two opposite rows that
     leave a single allowed value stay consistent.
     """
@@ -147,7 +147,7 @@ class VFIConstraint(RowConstraint):
         self._restricted = zone is Zone.RESTRICTED
         #: feed the previous step's measured linearisation error forward (Controller.step);
         #: on for squared distances, where sliding along the boundary costs D a second-order
-        #: (v dt)^2 per step that the first-order row cannot see (REFERENCE.md section 10)
+        #: (v dt)^2 per step that the first-order row cannot see (docs/controller.md, discrete time)
         self.discrete_correction = self.squared and use_residual
         # a boundary that does not move is turned into D_safe once, not every step
         self._static_safe = (

@@ -1,6 +1,6 @@
 """Looping virtual fixtures (LVFs): a cylinder about R1's shaft cut by two planes.
 
-Paper Eq. (11) with REFERENCE.md's correction: R2's tooltip t2 stays within r_max of R1's
+Paper Eq. (11) with the correction in docs/vfi.md section 4: R2's tooltip t2 stays within r_max of R1's
 shaft line (safe zone, squared line-to-point distance), and its signed offset along R1's
 shaft from R1's tooltip, s = <t2 - t1, l1>, stays in [d_min, d_max] (the planes pi_min and
 pi_max, normal l1, through t1 + d l1; one offset only, not the paper's double one).

@@ -1,7 +1,7 @@
 """Shaft-shaft collision avoidance: the two instrument shafts (segments) stay r_min apart.
 
 A restricted zone on the squared segment-segment distance between the shaft centre lines
-([VFI] Eq. 64 with segments, REFERENCE.md section 3). r_min is the sum of the two radii
+([VFI] Eq. 64 with segments, docs/vfi.md section 2). r_min is the sum of the two radii
 (3.5 mm for two 3.5 mm shafts).
 """
 

@@ -334,7 +334,7 @@ def render(
     abc = ab["conditions"]
     a3_err = np.mean([r["mean_error_mm"] for r in a3_trial1.values()]) if a3_trial1 else float("nan")
     a3_time = np.median([r["completion_time_s"] for r in a3_trial1.values()]) if a3_trial1 else float("nan")
-    L.append("## 4. Readings and contributions (REFERENCE.md section 10)\n")
+    L.append("## 4. Readings and contributions (docs/controller.md, discrete time)\n")
     L.append("Trial 1 of each naive user in A3, same operator seeds:\n")
     L.append("| A3 variant | median time [s] | mean error [mm] | shaft collisions | mean / peak force [N] |")
     L.append("|---|---|---|---|---|")
@@ -487,7 +487,7 @@ def discussion(*, st: dict[str, Any], ex: dict[str, Any], ab: dict[str, Any], a3
             if np.isfinite(a2_err) and abs(a2_err - a3_err) > 1e-9
             else ""
         )
-        + "The TGC objective is weak by construction (REFERENCE.md 10: squared-distance error, eta_guide = "
+        + "The TGC objective is weak by construction (docs/controller.md: squared-distance error, eta_guide = "
         "1, "
         "against the tracking at eta = 150), so on the slave side it can do little; what the master force "
         "adds "

@@ -1,4 +1,4 @@
-""" "Why VFI" (paper Section III; REFERENCE.md sections 9-10): a tooltip held on a moving plane.
+""" "Why VFI" (paper Section III; docs/paper.md): a tooltip held on a moving plane.
 
 One arm (R1 of the standard workspace), plane normal z, offset
 d(t) = d0 + 10 mm sin(2 pi 0.1 t); d0 is chosen so the tooltip starts 30 mm above it. The

@@ -1,4 +1,4 @@
-"""The fixed-step teleoperation loop (DESIGN.md "one control step").
+"""The fixed-step teleoperation loop (docs/controller.md).
 
 Each step (dt = 1 ms by default):
   operator (hands) -> masters -> relative mapping -> controller QP -> Euler integration

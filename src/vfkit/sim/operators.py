@@ -1,4 +1,4 @@
-"""Simulated operators for the double loop (paper Section V; REFERENCE.md section 9).
+"""Simulated operators for the double loop (paper Section V; docs/paper.md).
 
 What one simulated person does, every control step (dt = 1 ms):
 

@@ -1,4 +1,4 @@
-"""Cartesian impedance force feedback with guidance (paper Eqs. 15-16, REFERENCE.md 6).
+"""Cartesian impedance force feedback with guidance (paper Eqs. 15-16, docs/vfi.md section 4).
 
 For master i, in the master (camera) frame:
 
