@@ -487,7 +487,7 @@ def discussion(*, st: dict[str, Any], ex: dict[str, Any], ab: dict[str, Any], a3
             if np.isfinite(a2_err) and abs(a2_err - a3_err) > 1e-9
             else ""
         )
-        + "The TGC objective is weak by construction (docs/controller.md: squared-distance error, eta_guide = "
+        + "The TGC objective is weak by construction (squared-distance error, eta_guide = "
         "1, "
         "against the tracking at eta = 150), so on the slave side it can do little; what the master force "
         "adds "

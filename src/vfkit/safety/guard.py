@@ -148,6 +148,16 @@ class _ArmState:
     timed_out: bool = False
 
 
+def _well_formed(p: Any) -> bool:
+    """A pose of float64 arrays of shape (3,) and (4,) (the compiled checks' fast path)."""
+    t = getattr(p, "t", None)
+    r = getattr(p, "r", None)
+    return (
+        type(t) is np.ndarray and type(r) is np.ndarray and t.dtype == np.float64
+        and r.dtype == np.float64 and t.shape == (3,) and r.shape == (4,)
+    )
+
+
 class InputGuard:
     """Validates master packets; holds the last good target; stops both arms on silence."""
 
@@ -227,13 +237,9 @@ class InputGuard:
     def _fast_accept(self, a: _ArmState, p: Any) -> bool:
         """The compiled check for a well-formed, acceptable packet: True when accepted (the
         held target is then the normalised packet); False sends it through ``check``."""
-        t = getattr(p, "t", None)
-        r = getattr(p, "r", None)
-        if not (
-            type(t) is np.ndarray and type(r) is np.ndarray and t.dtype == np.float64
-            and r.dtype == np.float64 and t.shape == (3,) and r.shape == (4,)
-        ):
+        if not _well_formed(p):
             return False
+        t, r = p.t, p.r
         cfg = self.config
         nt, nr = np.empty(3), np.empty(4)
         code, _ = check_pose(
@@ -249,16 +255,9 @@ class InputGuard:
         no arm timed out. Anything else (None here) takes the general path of ``update``."""
         if len(packets) != 2 or any(a.timed_out for a in self._arms):
             return None
-        arrays = []
-        for p in packets:
-            t = getattr(p, "t", None)
-            r = getattr(p, "r", None)
-            if not (
-                type(t) is np.ndarray and type(r) is np.ndarray and t.dtype == np.float64
-                and r.dtype == np.float64 and t.shape == (3,) and r.shape == (4,)
-            ):
-                return None
-            arrays.append((t, r))
+        if not (_well_formed(packets[0]) and _well_formed(packets[1])):
+            return None
+        arrays = [(p.t, p.r) for p in packets if p is not None]
         a1, a2 = self._arms
         held = np.empty((2, 7))
         held[0, 0:3] = a1.target.t

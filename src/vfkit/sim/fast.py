@@ -192,16 +192,7 @@ def operator_step(  # type: ignore[no-untyped-def]
         q0 * b2 - q1 * b3 + q2 * b0 + q3 * b1,
         q0 * b3 + q1 * b2 - q2 * b1 + q3 * b0,
     )
-    nrm = 0.0
-    for i in range(4):
-        acc = 0.0
-        for j in range(4):
-            acc += M[j, i] * rw[j]
-        morient2[i] = acc
-        nrm += acc * acc
-    nrm = math.sqrt(nrm)
-    for i in range(4):
-        morient2[i] /= nrm
+    _unit_product(M, rw[0], rw[1], rw[2], rw[3], True, morient2)  # master_orientation_for
     Kh, Bh, mass = par[P_K], par[P_B], par[P_MASS]
     for hand in range(2):
         for i in range(3):
@@ -221,16 +212,23 @@ def mapping_update(m_anchor_p, s_anchor_p, scaling, R, M, position, orientation,
     d2 = position[2] - m_anchor_p[2]
     for i in range(3):
         out_p[i] = s_anchor_p[i] + scaling * (R[i, 0] * d0 + R[i, 1] * d1 + R[i, 2] * d2)
+    _unit_product(M, orientation[0], orientation[1], orientation[2], orientation[3], False, out_r)
+
+
+@njit(cache=True)
+def _unit_product(M, v0, v1, v2, v3, transpose, out):  # type: ignore[no-untyped-def]
+    """out = M v / |M v| (or M^T v) for a 4 x 4 M (the mapping's rotation map)."""
+    v = (v0, v1, v2, v3)
     nrm = 0.0
     for i in range(4):
         acc = 0.0
         for j in range(4):
-            acc += M[i, j] * orientation[j]
-        out_r[i] = acc
+            acc += (M[j, i] if transpose else M[i, j]) * v[j]
+        out[i] = acc
         nrm += acc * acc
     nrm = math.sqrt(nrm)
     for i in range(4):
-        out_r[i] /= nrm
+        out[i] /= nrm
 
 
 @njit(cache=True)
