@@ -27,6 +27,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="vfkit", description="Virtual-fixture assistance for robot-aided surgery (VFI + QP)."
     )
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        v = version("vfkit")
+    except PackageNotFoundError:  # pragma: no cover - running from a source tree
+        v = "unknown (not installed)"
+    parser.add_argument("--version", action="version", version=f"vfkit {v}")
     sub = parser.add_subparsers(dest="command", required=True)
     for name in COMMAND_MODULES:
         try:

@@ -9,6 +9,7 @@ a trial log's float64 series deflate by only ~10% (5.9 -> 5.3 MB) at 14x the wri
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 import zipfile
@@ -43,10 +44,33 @@ def write_text(path: str | Path, text: str) -> None:
         tmp.write_text(text, encoding="utf-8")
 
 
+def json_safe(o: Any) -> Any:
+    """``o`` with every NaN or infinity replaced by null (standard JSON has neither); in a
+    mapping, ``KEY_note`` beside it says what the value was."""
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if isinstance(o, np.floating | np.integer):
+        return json_safe(o.item())
+    if isinstance(o, np.ndarray):
+        return json_safe(o.tolist())
+    if isinstance(o, dict):
+        out: dict[Any, Any] = {}
+        for k, v in o.items():
+            if isinstance(v, float | np.floating) and not math.isfinite(float(v)):
+                out[k] = None
+                out[f"{k}_note"] = f"{float(v)} (not a number: undefined or never reached in this run)"
+            else:
+                out[k] = json_safe(v)
+        return out
+    if isinstance(o, list | tuple):
+        return [json_safe(v) for v in o]
+    return o
+
+
 def write_json(path: str | Path, data: Any, **kwargs: Any) -> None:
-    """JSON with NaN/inf refused (``allow_nan=False``) unless the caller says otherwise."""
+    """Standard JSON (NaN/inf as null, see ``json_safe``), written atomically."""
     kwargs.setdefault("allow_nan", False)
-    write_text(path, json.dumps(data, **kwargs))
+    write_text(path, json.dumps(json_safe(data), **kwargs))
 
 
 def save_npz(path: str | Path, arrays: Mapping[str, Any], *, level: int = 0) -> None:

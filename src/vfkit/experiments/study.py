@@ -180,7 +180,8 @@ def _save_result(task: Task, row: dict[str, Any]) -> None:
     if p is None:
         return
     nan_keys = [k for k, v in row.items() if isinstance(v, float) and not math.isfinite(v)]
-    write_json_atomic(p, {"fingerprint": _fingerprint(task), "row": _json_safe(row), "nan_keys": nan_keys})
+    clean = {k: (None if k in nan_keys else v) for k, v in row.items()}
+    write_json_atomic(p, {"fingerprint": _fingerprint(task), "row": clean, "nan_keys": nan_keys})
 
 
 def _load_result(task: Task) -> dict[str, Any] | None:
@@ -344,19 +345,9 @@ def summarize(rows: Sequence[dict[str, Any]], conditions: Sequence[str]) -> dict
     return out
 
 
-def _json_safe(o: Any) -> Any:
-    if isinstance(o, float) and not np.isfinite(o):
-        return None
-    if isinstance(o, dict):
-        return {k: _json_safe(v) for k, v in o.items()}
-    if isinstance(o, list | tuple):
-        return [_json_safe(v) for v in o]
-    return o
-
-
 def write_json(path: Path, data: dict[str, Any]) -> None:
     """JSON with NaN/inf written as null (standard readers refuse NaN), atomically."""
-    write_json_atomic(path, _json_safe(data), indent=2)
+    write_json_atomic(path, data, indent=2)
 
 
 def run_study(

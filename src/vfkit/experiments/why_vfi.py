@@ -12,7 +12,6 @@ where Kapoor's analytic lag A w / sqrt(eta_d^2 + w^2) is 5.3 mm (the paper's 5.2
 from __future__ import annotations
 
 import csv
-import json
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +19,7 @@ import numpy as np
 
 from vfkit.constraints import JointLimits, SinusoidalOffset, moving_plane
 from vfkit.controller import Controller
+from vfkit.fileio import write_json
 from vfkit.fixtures import WHY_VFI, WhyVFIPreset
 from vfkit.objectives import Damping, Pose, PoseTracking
 from vfkit.quat import Array
@@ -130,7 +130,7 @@ def run_why_vfi(out: str | Path, *, duration_s: float | None = None, progress: A
         cols = [runs[k]["distance_m"] * 1e3 for k in runs]
         for i in range(len(t)):
             wr.writerow([f"{t[i]:.3f}"] + [f"{c[i]:.6f}" for c in cols])
-    (out / "why_vfi.json").write_text(json.dumps(summary, indent=2))
+    write_json(out / "why_vfi.json", summary, indent=2)
     _figure(out / "why_vfi.png", runs)
     return summary
 

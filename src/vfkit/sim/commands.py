@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from vfkit.fileio import write_json
 from vfkit.fixtures import get_preset
 from vfkit.sim.loop import Teleop, TrialSpec, run_trial
 from vfkit.sim.master_csv import read_master_csv
@@ -84,7 +85,7 @@ def simulate(
         "log": str(out / "trial.npz"),
         "anatomy": str(anatomy_mesh) if anatomy_mesh is not None else "parametric thorax",
     }
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    write_json(out / "metrics.json", metrics, indent=2)
     return metrics
 
 

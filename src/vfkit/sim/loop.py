@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from vfkit.fileio import save_npz, write_text
+from vfkit.fileio import json_safe, save_npz, write_text
 from vfkit.fixtures import Preset, make_controller
 from vfkit.objectives import Pose
 from vfkit.quat import Array
@@ -135,7 +135,8 @@ class TrialLog:
         arrays = self.arrays()
         arrays.update(derived or {})
         save_npz(p.with_suffix(".npz"), arrays)
-        write_text(p.with_suffix(".json"), json.dumps(meta, indent=1, default=str))
+        text = json.dumps(json_safe(meta), indent=1, default=str, allow_nan=False)
+        write_text(p.with_suffix(".json"), text)
 
 
 def angle_basis(l1: Array, ref: Array) -> tuple[Array, Array]:
