@@ -25,6 +25,9 @@ def _start(out: Path) -> subprocess.Popen:
     return subprocess.Popen(
         _vfkit(*ARGS, "--out", str(out)), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True,  # its own process group, like a terminal's foreground job
+        # and SIGINT at its default, as in a terminal (a background job of a non-interactive
+        # shell, e.g. a CI script, inherits SIGINT ignored)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
 
 
