@@ -85,3 +85,31 @@ def test_killed_worker_is_reported_and_resumable(tmp_path, uninterrupted):
     r = subprocess.run(_vfkit(*ARGS, "--out", str(out), "--resume"), capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     assert (out / "trials.csv").read_text() == uninterrupted
+
+
+def test_full_disk_stops_with_what_was_kept(tmp_path, monkeypatch):
+    """A write that fails (ENOSPC) half-way: the run stops with RunInterruptedError, the
+    trials saved before it stay, and nothing half-written is left."""
+    import errno
+
+    from vfkit.errors import RunInterruptedError
+    from vfkit.experiments import study
+
+    real = study.write_json_atomic
+    calls = {"n": 0}
+
+    def flaky(path, data, **kw):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(path, data, **kw)
+
+    monkeypatch.setattr(study, "write_json_atomic", flaky)
+    with pytest.raises(RunInterruptedError) as exc:
+        study.run_study(tmp_path, operators=1, trials=2, seed=3, jobs=1, figures=False)
+    assert exc.value.kept == 2 and exc.value.total == 6 and "No space left" in str(exc.value)
+    assert len(list((tmp_path / "logs").glob("*.result.json"))) == 2  # the third write failed
+    assert not list(tmp_path.rglob("*.tmp"))
+    monkeypatch.setattr(study, "write_json_atomic", real)
+    study.run_study(tmp_path, operators=1, trials=2, seed=3, jobs=1, figures=False, resume=True)
+    assert (tmp_path / "trials.csv").is_file()

@@ -231,8 +231,8 @@ def run_tasks(
     where = str(Path(tasks[0].log_path).parent) if tasks and tasks[0].log_path else "memory"
 
     def done(i: int, row: dict[str, Any]) -> None:
+        _save_result(tasks[i], row)  # kept means saved: a failed write is not counted
         results[i] = row
-        _save_result(tasks[i], row)
         if progress is not None:
             progress.update(1)
 
