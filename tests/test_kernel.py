@@ -242,3 +242,9 @@ def test_mixed_compiled_and_python_blocks_equal_reference(workspace):
         a, b = comp.build(st, 0.0, tg), ref.build(st, 0.0, tg)
         for f in ("H", "f", "W", "w"):
             _close(getattr(a, f), getattr(b, f), f)
+
+
+def test_make_controller_takes_extra_constraints(workspace):
+    z0 = float(make_controller(get_preset("A3"), workspace).states(workspace.q0)[1].t[2]) - 0.01
+    ctrl = make_controller(get_preset("A3"), workspace, extra_constraints=[Floor(z0)])
+    assert ctrl.labels[-1] == "floor" and len(ctrl._py_blocks) == 1

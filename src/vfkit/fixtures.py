@@ -238,8 +238,11 @@ def load_presets(path: str | Path) -> dict[str, Preset]:
     return out
 
 
-def make_controller(preset: Preset, workspace: Any, *, backend: str | None = None) -> Any:
-    """The two-arm controller of a preset in a workspace (``vfkit.workspace.Workspace``).
+def make_controller(
+    preset: Preset, workspace: Any, *, backend: str | None = None, extra_constraints: Any = ()
+) -> Any:
+    """The two-arm controller of a preset in a workspace (``vfkit.workspace.Workspace``),
+    with ``extra_constraints`` (a user's ``RowConstraint`` s, docs/extending.md) appended.
 
     ``backend``: "compiled" (the numba kernel) or "reference" (dqrobotics); by default the
     ``VFKIT_BACKEND`` environment variable, else "compiled" (see ``Controller``)."""
@@ -293,6 +296,7 @@ def make_controller(preset: Preset, workspace: Any, *, backend: str | None = Non
         objs.append(
             GuidanceCylinder(weight=1.0 - g, r_guide_m=preset.r_guide_m, eta_guide=preset.eta_guide)
         )
+    cons.extend(extra_constraints)
     return Controller(
         robots=robots,
         constraints=cons,
