@@ -34,3 +34,17 @@ def test_why_vfi_short_run_writes_standard_json(tmp_path):
     d = _strict((tmp_path / "why_vfi.json").read_text())
     assert d["vfi"]["max_abs_distance_mm_after_10s"] is None  # 2 s < 10 s: undefined, said so
     assert "max_abs_distance_mm_after_10s_note" in d["vfi"]
+
+
+def test_study_and_simulate_take_a_config(tmp_path):
+    cfg = tmp_path / "my.toml"
+    cfg.write_text("[A3]\nr_max_mm = 25.0\n\n[MINE]\nbase = \"A2\"\nr_min_mm = 4.0\n")
+    out = tmp_path / "st"
+    assert cli.main(["study", "--out", str(out), "--operators", "1", "--trials", "1", "--config", str(cfg)]) == 0
+    meta = json.loads((out / "logs" / "A3_naive1_t1.json").read_text())
+    assert meta["preset"]["r_max_mm"] == 25.0
+    from vfkit.fixtures import resolve_preset
+
+    assert resolve_preset("MINE", cfg).r_min_mm == 4.0
+    with pytest.raises(Exception, match="MINE2"):
+        resolve_preset("MINE2", cfg)

@@ -238,6 +238,15 @@ def load_presets(path: str | Path) -> dict[str, Preset]:
     return out
 
 
+def resolve_preset(name: str, config_path: str | Path | None = None) -> Preset:
+    """Preset ``name``, from the built-in ones or those a TOML ``config_path`` defines."""
+    presets = load_presets(config_path) if config_path else PRESETS
+    if name not in presets:
+        where = f"built in or defined in {config_path}" if config_path else "built in"
+        raise ConfigError("preset", name, f"one of {sorted(presets)} ({where})")
+    return presets[name]
+
+
 def make_controller(
     preset: Preset, workspace: Any, *, backend: str | None = None, extra_constraints: Any = ()
 ) -> Any:

@@ -35,6 +35,11 @@ def _study(args: argparse.Namespace) -> int:
     from vfkit.experiments.study import run_study
 
     _jobs(args.jobs)
+    presets = None
+    if args.config:
+        from vfkit.fixtures import load_presets
+
+        presets = load_presets(args.config)
     with _bar(3 * args.operators * args.trials, "study") as bar:
         s = run_study(
             args.out,
@@ -44,6 +49,7 @@ def _study(args: argparse.Namespace) -> int:
             jobs=args.jobs,
             progress=bar,
             resume=args.resume,
+            presets=presets,
         )
     print(json.dumps({"conditions": s["conditions"], "wilcoxon": s["wilcoxon"]}, indent=2))
     return 0
@@ -95,6 +101,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--seed", type=int, default=0, help="random seed of the users and their noise (default 0)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--resume", action="store_true", help=resume_help)
+    p.add_argument("--config", default=None, help="a TOML file of preset overrides, e.g. [A3] r_max_mm = 25")
     p.set_defaults(func=_study)
 
     p = sub.add_parser("experiment", help="B1/B2 with expert and intermediate surgeon profiles (Table III)")

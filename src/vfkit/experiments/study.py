@@ -360,8 +360,10 @@ def run_study(
     progress: Any = None,
     figures: bool = True,
     resume: bool = False,
+    presets: dict[str, Preset] | None = None,
 ) -> dict[str, Any]:
-    """A1, A2, A3 with ``operators`` naive users x ``trials``; writes trials.csv, summary.json, figures."""
+    """A1, A2, A3 (or their versions in ``presets``, e.g. from a --config TOML) with
+    ``operators`` naive users x ``trials``; writes trials.csv, summary.json, figures."""
     if operators < 1 or trials < 1:
         raise ConfigError("operators/trials", (operators, trials), "integers >= 1")
     out = Path(out)
@@ -373,6 +375,7 @@ def run_study(
         trials=trials,
         seed=seed,
         log_dir=out / "logs",
+        presets=presets,
     )
     if progress is not None and getattr(progress, "total", None) is None:
         progress.total = len(tasks)

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from vfkit.fileio import write_json
-from vfkit.fixtures import get_preset
+from vfkit.fixtures import resolve_preset
 from vfkit.sim.loop import Teleop, TrialSpec, run_trial
 from vfkit.sim.master_csv import read_master_csv
 from vfkit.sim.metrics import trial_metrics
@@ -24,8 +24,10 @@ def simulate(
     dt: float = 1e-3,
     anatomy_mesh: str | Path | None = None,
     mesh_units: str = "m",
+    config_path: str | Path | None = None,
 ) -> dict[str, Any]:
-    """Replay the masters of ``master_csv`` through preset ``preset_name``; write log + metrics.json.
+    """Replay the masters of ``master_csv`` through preset ``preset_name`` (built in, or
+    defined in the TOML ``config_path``); write log + metrics.json.
 
     With ``anatomy_mesh`` (STL or OBJ) the instrument-anatomy collisions are measured against
     that mesh instead of the parametric thorax."""
@@ -36,7 +38,7 @@ def simulate(
 
         load_mesh(Path(anatomy_mesh), units=mesh_units)  # refuse a bad mesh before simulating
         scene_options = {"anatomy_mesh": anatomy_mesh, "mesh_units": mesh_units}
-    preset = get_preset(preset_name)
+    preset = resolve_preset(preset_name, config_path)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     origin: list[np.ndarray] = []
@@ -92,7 +94,7 @@ def simulate(
 def _cmd(args: argparse.Namespace) -> int:
     m = simulate(
         preset_name=args.preset, master_csv=args.master_csv, out=args.out,
-        anatomy_mesh=args.anatomy_mesh, mesh_units=args.mesh_units,
+        anatomy_mesh=args.anatomy_mesh, mesh_units=args.mesh_units, config_path=args.config,
     )
     print(json.dumps(m, indent=2))
     return 0
@@ -100,7 +102,8 @@ def _cmd(args: argparse.Namespace) -> int:
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("simulate", help="replay a recorded master CSV through a preset")
-    p.add_argument("--preset", required=True, help="A1, A2, A3, B1 or B2")
+    p.add_argument("--preset", required=True, help="A1, A2, A3, B1, B2 or a preset of --config")
+    p.add_argument("--config", default=None, help="a TOML file of preset overrides and new presets")
     p.add_argument("--master-csv", required=True, help="t, m1_x..m1_qz, m2_x..m2_qz [, m1_clutch, m2_clutch]")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--anatomy-mesh", default=None, help="an STL or OBJ anatomy for the collision metrics")
