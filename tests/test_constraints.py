@@ -7,7 +7,7 @@ import pytest
 
 from vfkit import distances as dist
 from vfkit.constraints import EntrySphere, LVFCylinder, LVFPlane, ShaftShaft, Zone
-from vfkit.constraints.plane import MovingPlaneSide, SinusoidalOffset
+from vfkit.constraints.plane import MovingPlaneSide, SinusoidalOffset, TooltipPlane
 from vfkit.controller import Controller
 from vfkit.objectives import Damping
 
@@ -24,6 +24,7 @@ def all_constraints(ws):
         LVFPlane(side="min", offset_m=-0.008, eta=30.0),
         LVFPlane(side="max", offset_m=0.010, eta=30.0),
         MovingPlaneSide(arm=1, normal=[0.2, 0.1, 1.0], offset=SinusoidalOffset(d0_m=0.01), side="below", eta=30.0),
+        TooltipPlane(arm=1, normal=[0.0, 0.3, 1.0], offset_m=-0.05, side="above", eta=10.0),
     ]
 
 
@@ -36,7 +37,13 @@ def _random_pair(ws, rng):
     return np.clip(q, np.concatenate([r.q_min for r in ws.robots]), np.concatenate([r.q_max for r in ws.robots]))
 
 
-@pytest.mark.parametrize("index", range(7))
+def _count():
+    from vfkit.workspace import build_workspace
+
+    return len(all_constraints(build_workspace()))
+
+
+@pytest.mark.parametrize("index", range(_count()))  # every type in all_constraints, no list to keep
 def test_constraint_jacobian_blocks_fd(workspace, index):
     con = all_constraints(workspace)[index]
     rng = np.random.default_rng(100 + index)

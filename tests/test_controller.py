@@ -277,3 +277,23 @@ def test_discrete_time_step_input_no_overshoot(workspace, preset):
             worst[name] = max(worst[name], v)
         assert max(np.max(np.abs(r.q_dot)) for _, r in log) <= 1.5 + 1e-9
     assert all(v <= TOL_M for v in worst.values()), worst
+
+
+def test_keep_out_plane_holds_while_the_target_goes_10_mm_beyond(workspace):
+    """A fixed keep-out floor under R2's tooltip (TooltipPlane, 2 mm below it): the target is
+    driven 10 mm through it; the tooltip stops at the plane (0.05 mm) and is pushed against it."""
+    from vfkit.constraints import TooltipPlane
+
+    base = make_controller(get_preset("A3"), workspace)
+    s0 = base.states(workspace.q0)
+    z0 = float(s0[1].t[2]) - 0.002
+    floor = TooltipPlane(arm=1, normal=[0.0, 0.0, 1.0], offset_m=z0, side="above", eta=10.0)
+    ctrl = make_controller(get_preset("A3"), workspace, extra_constraints=[floor])
+    assert not ctrl._py_blocks  # it runs inside the compiled kernel
+    hold = hold_targets(s0)
+    goal = Pose(s0[1].t - np.array([0.0, 0.0, 0.012]), hold[1].r)
+    q, log = run(ctrl, workspace.q0.copy(), lambda t, st: [hold[0], goal], 3000)
+    lowest = min(float(st[1].t[2]) for st, _ in log)
+    assert lowest >= z0 - TOL_M
+    assert lowest < z0 + 0.5e-3  # it really pushed against the floor
+    assert any(floor.name in r.active for _, r in log)

@@ -4,7 +4,7 @@ from vfkit.constraints.base import RowConstraint, VFIConstraint, Zone, stacked_K
 from vfkit.constraints.entry_sphere import EntryPointSpeed, EntrySphere
 from vfkit.constraints.joint_limits import JointLimits
 from vfkit.constraints.lvf import LVFCylinder, LVFPlane
-from vfkit.constraints.plane import MovingPlaneSide, SinusoidalOffset, moving_plane
+from vfkit.constraints.plane import MovingPlaneSide, SinusoidalOffset, TooltipPlane, moving_plane
 from vfkit.constraints.shaft_shaft import ShaftShaft
 
 __all__ = [
@@ -17,6 +17,7 @@ __all__ = [
     "RowConstraint",
     "ShaftShaft",
     "SinusoidalOffset",
+    "TooltipPlane",
     "VFIConstraint",
     "Zone",
     "moving_plane",

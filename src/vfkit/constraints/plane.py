@@ -94,3 +94,45 @@ def moving_plane(
         )
         for side in ("above", "below")
     ]
+
+
+class TooltipPlane(VFIConstraint):
+    """A fixed plane for one arm's tooltip: ``side='above'`` keeps ⟨t, n⟩ ≥ offset (a
+    keep-out floor or wall, restricted zone), ``'below'`` keeps ⟨t, n⟩ ≤ offset (safe zone).
+    The signed point-to-plane distance of docs/vfi.md section 2 ([VFI] Eq. 59)."""
+
+    squared = False
+
+    def __init__(
+        self, *, arm: int, normal: Array, offset_m: float, side: str = "above", eta: float = 10.0,
+        margin_m: float = 1e-5, name: str | None = None,
+    ) -> None:
+        from vfkit.errors import ConfigError
+
+        if side not in ("above", "below"):
+            raise ConfigError("side", side, "'above' (keep <t, n> >= offset) or 'below'")
+        n = np.asarray(normal, dtype=float)
+        nn = float(np.linalg.norm(n)) if n.shape == (3,) else 0.0
+        if not (math.isfinite(nn) and nn > 1e-9):
+            raise ConfigError("normal", np.asarray(normal).tolist(), "a finite nonzero 3-vector")
+        if not math.isfinite(offset_m):
+            raise ConfigError("offset_m", offset_m, "a finite offset (m)")
+        super().__init__(
+            name=name or f"plane.R{arm + 1}.{side}",
+            zone=Zone.RESTRICTED if side == "above" else Zone.SAFE,
+            eta=eta, bound_m=0.0, margin_m=margin_m,
+        )
+        self.normal = n / nn
+        self.offset_m = float(offset_m)
+        self.arm = arm
+        self._coeffs = (*self.normal.tolist(), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+    def coefficients(self, states: Sequence[RobotState], t: float) -> tuple[float, CoeffBlocks, float]:
+        tx, ty, tz = states[self.arm].geom.t
+        nx, ny, nz = self._coeffs[0:3]
+        return tx * nx + ty * ny + tz * nz - self.offset_m, ((self.arm, self._coeffs),), 0.0
+
+    def kernel_geometry(self) -> tuple[int, tuple[int, ...], tuple[float, ...], int]:
+        from vfkit.kernel import OP_TOOLTIP_TO_PLANE
+
+        return OP_TOOLTIP_TO_PLANE, (self.arm,), (*self._coeffs[0:3], self.offset_m, 0.0, 0.0), 0
