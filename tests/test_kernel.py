@@ -248,3 +248,17 @@ def test_make_controller_takes_extra_constraints(workspace):
     z0 = float(make_controller(get_preset("A3"), workspace).states(workspace.q0)[1].t[2]) - 0.01
     ctrl = make_controller(get_preset("A3"), workspace, extra_constraints=[Floor(z0)])
     assert ctrl.labels[-1] == "floor" and len(ctrl._py_blocks) == 1
+
+
+def test_targets_may_be_dqrobotics_dq(workspace):
+    ctrl = make_controller(get_preset("A3"), workspace)
+    st = ctrl.states(workspace.q0)
+    poses = [Pose(s.t + 0.001, s.r) for s in st]
+    dqs = [p.to_dq() for p in poses]
+    back = Pose.from_dq(dqs[1])
+    np.testing.assert_allclose(back.t, poses[1].t, atol=1e-15)
+    np.testing.assert_allclose(back.r, poses[1].r, atol=1e-15)
+    a = ctrl.step(workspace.q0, 0.0, poses)
+    ctrl.reset()
+    b = ctrl.step(workspace.q0, 0.0, dqs)
+    np.testing.assert_allclose(a.q_dot, b.q_dot, atol=1e-12)

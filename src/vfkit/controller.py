@@ -691,6 +691,8 @@ class Controller:
             raise ConfigError("q", q.shape, f"an array of shape ({self.n},)")
         if len(targets) != len(self.robots):
             raise ConfigError("targets", len(targets), f"one Pose per arm ({len(self.robots)})")
+        if not all(isinstance(p, tuple) for p in targets):  # dqrobotics DQ targets
+            targets = [p if isinstance(p, tuple) else Pose.from_dq(p) for p in targets]
         if self._use_c and self.solver_hook is None:
             if q.dtype != np.float64 or not q.flags.c_contiguous:
                 q = np.ascontiguousarray(q, dtype=np.float64)

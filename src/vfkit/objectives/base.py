@@ -23,6 +23,17 @@ class Pose(NamedTuple):
     t: Array
     r: Array
 
+    @classmethod
+    def from_dq(cls, x: Any) -> Pose:
+        """From a dqrobotics unit dual quaternion r + eps 1/2 t r."""
+        return cls(np.asarray(x.translation().vec3(), dtype=float), np.asarray(x.P().vec4(), dtype=float))
+
+    def to_dq(self) -> Any:
+        """As a dqrobotics ``DQ`` (r + eps 1/2 t r)."""
+        from vfkit.robots import dq_from_pose
+
+        return dq_from_pose(self.t, self.r)
+
 
 class ObjectiveTerm(ABC):
     """A term w ||A q_dot + b||^2. Terms with ``n_rows`` > 0 write sqrt(w) A and sqrt(w) b
