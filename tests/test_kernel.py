@@ -262,3 +262,33 @@ def test_targets_may_be_dqrobotics_dq(workspace):
     ctrl.reset()
     b = ctrl.step(workspace.q0, 0.0, dqs)
     np.testing.assert_allclose(a.q_dot, b.q_dot, atol=1e-12)
+
+
+def test_arms_with_different_joint_counts(workspace):
+    """A 7-joint arm beside a 6-joint VS050: compiled and reference agree (any serial DH arm)."""
+    from vfkit.constraints import EntrySphere, ShaftShaft
+    from vfkit.robots import VS050_DH, Robot
+
+    dh7 = np.zeros((5, 7))
+    dh7[:, :6] = VS050_DH
+    dh7[:, 6] = [0.0, 0.05, 0.0, np.pi / 2, 0.0]
+    r1 = Robot("A", dh=dh7, q_min=np.full(7, -3.0), q_max=np.full(7, 3.0), q_dot_max=np.full(7, 1.5),
+               base_position=np.array([-0.5, 0.0, 0.0]))
+    r2 = Robot("B", base_position=np.array([0.5, 0.0, 0.0]))
+    kw = dict(
+        robots=[r1, r2],
+        constraints=[EntrySphere(arm=0, center=[0.0, 0.0, 0.3], radius_m=0.5, eta=10.0), ShaftShaft(r_min_m=0.0035, eta=10.0)],
+        objectives=[PoseTracking(arm=0, weight=1.0, alpha=0.9, eta=10.0), PoseTracking(arm=1, weight=1.0, alpha=0.9, eta=10.0),
+                    Damping(arms=[0, 1], weight=1.0, lam=0.1)],
+        joint_limits=JointLimits([r1, r2]),
+    )
+    comp, ref = Controller(**kw), Controller(**kw, backend="reference")
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        q = rng.uniform(-1.0, 1.0, 13)
+        st = ref.states(q)
+        tg = [Pose(s.t + 0.01, s.r) for s in st]
+        a, b = comp.build(st, 0.0, tg), ref.build(st, 0.0, tg)
+        for f in ("H", "f", "W", "w"):
+            _close(getattr(a, f), getattr(b, f), f)
+        np.testing.assert_allclose(comp.states(q)[0].K, st[0].K, atol=1e-13)

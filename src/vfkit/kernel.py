@@ -200,7 +200,7 @@ def arm_kinematics(dh, nj, base, L, q, S, work):  # type: ignore[no-untyped-def]
     S[S_L], S[S_L + 1], S[S_L + 2] = lx, ly, lz
     S[S_M], S[S_M + 1], S[S_M + 2] = mx, my, mz
     S[S_S], S[S_S + 1], S[S_S + 2] = tx - L * lx, ty - L * ly, tz - L * lz
-    K = S[S_K:].reshape((K_ROWS, nj))
+    K = S[S_K : S_K + K_ROWS * nj].reshape((K_ROWS, nj))
     for i in range(nj):
         f = frames[i]
         # joint axis z_{i-1} in the world and the frame origin p_{i-1}
