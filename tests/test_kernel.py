@@ -292,3 +292,15 @@ def test_arms_with_different_joint_counts(workspace):
         for f in ("H", "f", "W", "w"):
             _close(getattr(a, f), getattr(b, f), f)
         np.testing.assert_allclose(comp.states(q)[0].K, st[0].K, atol=1e-13)
+
+
+def test_malformed_targets_name_the_field(workspace):
+    from vfkit.errors import ConfigError
+
+    ctrl = make_controller(get_preset("A3"), workspace)
+    st = ctrl.states(workspace.q0)
+    with pytest.raises(ConfigError, match=r"targets\[1\]"):
+        ctrl.step(workspace.q0, 0.0, [Pose(st[0].t, st[0].r), Pose([0.0, 1.0], st[1].r)])
+    # lists are fine (the slower packing path)
+    res = ctrl.step(workspace.q0, 0.0, [Pose(list(st[0].t), list(st[0].r)), Pose(st[1].t, st[1].r)])
+    assert res.status == OPTIMAL

@@ -462,10 +462,7 @@ class Controller:
             self._f[:] = self._f_const
             self._python_rows(states, t, targets)
             return states
-        tg = self._targets
-        for i, p in enumerate(targets):
-            tg[i, 0:3] = p.t
-            tg[i, 3:7] = p.r
+        self._pack_targets(targets)
         S = np.empty((len(self.robots), self._ns))
         self._lay[kn.L_FINISH] = int(finish)
         rc = kn.step_entry(self._lay, self._ib, self._fb, q, float(t), S)
@@ -476,6 +473,17 @@ class Controller:
         if not self._all_compiled:
             self._python_rows(states, t, targets)
         return states
+
+    def _pack_targets(self, targets: Sequence[Pose]) -> None:
+        tg = self._targets
+        for i, p in enumerate(targets):
+            try:
+                tg[i, 0:3] = p.t
+                tg[i, 3:7] = p.r
+            except (ValueError, TypeError, AttributeError):
+                raise ConfigError(
+                    f"targets[{i}]", p, "a Pose: t of shape (3,) in m and r, a unit quaternion of shape (4,)"
+                ) from None
 
     def build(self, states: Sequence[RobotState], t: float, targets: Sequence[Pose]) -> QP:
         """Assemble the continuous-time QP at the configuration of ``states`` (copies of the
@@ -649,10 +657,7 @@ class Controller:
                 self._lay, self._ib, self._fb, q, float(t), S, *arrays
             )
         else:
-            tg = self._targets
-            for i, p in enumerate(targets):
-                tg[i, 0:3] = p.t
-                tg[i, 3:7] = p.r
+            self._pack_targets(targets)
             code, exitflag, iterations, mask, solve_s = kn.step_solve_entry(
                 self._lay, self._ib, self._fb, q, float(t), S
             )
