@@ -1,6 +1,13 @@
 """VFI constraints: one class per idea; the paper's LVF is a bundle of them."""
 
-from vfkit.constraints.base import RowConstraint, VFIConstraint, Zone, stacked_K
+from vfkit.constraints.base import (
+    CONSTRAINT_TYPES,
+    RowConstraint,
+    VFIConstraint,
+    Zone,
+    register_constraint,
+    stacked_K,
+)
 from vfkit.constraints.entry_sphere import EntryPointSpeed, EntrySphere
 from vfkit.constraints.joint_limits import JointLimits
 from vfkit.constraints.lvf import LVFCylinder, LVFPlane
@@ -8,6 +15,8 @@ from vfkit.constraints.plane import MovingPlaneSide, SinusoidalOffset, TooltipPl
 from vfkit.constraints.shaft_shaft import ShaftShaft
 
 __all__ = [
+    "CONSTRAINT_TYPES",
+    "register_constraint",
     "EntryPointSpeed",
     "EntrySphere",
     "JointLimits",

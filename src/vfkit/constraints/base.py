@@ -84,6 +84,11 @@ class RowConstraint(ABC):
         """How far a geometric boundary is crossed (m); 0 for blocks without one (rate limits)."""
         return 0.0
 
+    @classmethod
+    def example(cls, workspace: Any) -> RowConstraint:
+        """An instance in ``workspace`` for the registry's tests (see register_constraint)."""
+        raise NotImplementedError(f"{cls.__name__} gives no example")
+
 
 def stacked_K(states: Sequence[RobotState]) -> Array:
     """blockdiag(K_1, K_2, ...): (K_ROWS * n_arms) x n_joints."""
@@ -99,6 +104,31 @@ def stacked_K(states: Sequence[RobotState]) -> Array:
 Blocks = tuple[tuple[int, Array], ...]
 #: (arm, GEOM_ROWS coefficients c) with J_block = c . [J_t; J_l; J_m] of that arm
 CoeffBlocks = tuple[tuple[int, tuple[float, ...]], ...]
+
+
+#: every constraint type by name (``register_constraint``); the tests iterate it, so a type
+#: registered here, a user's included, is finite-difference checked without a list to keep
+CONSTRAINT_TYPES: dict[str, type[RowConstraint]] = {}
+
+
+def register_constraint(name: str) -> Any:
+    """Class decorator: register a constraint type under ``name``. The class must give
+    ``example(workspace)``, an instance the registry's tests can check."""
+
+    def deco(cls: type[RowConstraint]) -> type[RowConstraint]:
+        if not isinstance(name, str) or not name:
+            raise ConfigError("constraint type name", name, "a non-empty string")
+        if name in CONSTRAINT_TYPES and CONSTRAINT_TYPES[name] is not cls:
+            raise ConfigError(
+                "constraint type name", name, f"a name not taken (by {CONSTRAINT_TYPES[name].__name__})"
+            )
+        if getattr(cls.example, "__func__", None) is RowConstraint.example.__func__:  # type: ignore[attr-defined]
+            raise ConfigError(f"{cls.__name__}.example", None, "a classmethod example(workspace) -> instance")
+        cls.type_name = name  # type: ignore[attr-defined]
+        CONSTRAINT_TYPES[name] = cls
+        return cls
+
+    return deco
 
 
 class VFIConstraint(RowConstraint):

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from vfkit.constraints.base import CoeffBlocks, RowConstraint, VFIConstraint, Zone
+from vfkit.constraints.base import CoeffBlocks, RowConstraint, VFIConstraint, Zone, register_constraint
 from vfkit.distances import line_to_point_coeffs
 from vfkit.errors import ConfigError
 from vfkit.layout import K_L, K_M, K_ROWS
@@ -28,7 +28,12 @@ from vfkit.quat import Array
 from vfkit.robots import RobotState
 
 
+@register_constraint("entry_sphere")
 class EntrySphere(VFIConstraint):
+
+    @classmethod
+    def example(cls, workspace: Any) -> EntrySphere:
+        return cls(arm=0, center=workspace.entry_points[0], radius_m=0.0025, eta=30.0)
     priority = 3
 
     def __init__(
@@ -56,9 +61,14 @@ class EntrySphere(VFIConstraint):
         return OP_LINE_TO_POINT, (self.arm,), self._center_f, 0
 
 
+@register_constraint("entry_point_speed")
 class EntryPointSpeed(RowConstraint):
     """|u_k . de/dt| <= speed_max for two directions u_k normal to the shaft, where
     e = p x l - m is the shaft line's offset from the incision point p (4 rows)."""
+
+    @classmethod
+    def example(cls, workspace: Any) -> EntryPointSpeed:
+        return cls(arm=1, center=workspace.entry_points[1], speed_max_m_s=0.1)
 
     priority = 1
 

@@ -10,13 +10,19 @@ Each row has a q1 block (the fixture moves with R1) and a q2 block (t2 moves wit
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
-from vfkit.constraints.base import CoeffBlocks, VFIConstraint, Zone
+from vfkit.constraints.base import CoeffBlocks, VFIConstraint, Zone, register_constraint
 from vfkit.distances import shaft_line_to_tooltip_coeffs, tooltip_offset_along_shaft_coeffs
 from vfkit.robots import RobotState
 
 
+@register_constraint("lvf_cylinder")
 class LVFCylinder(VFIConstraint):
+
+    @classmethod
+    def example(cls, workspace: Any) -> LVFCylinder:
+        return cls(r_max_m=0.02, eta=30.0)
     def __init__(self, *, r_max_m: float, eta: float, margin_m: float = 0.0) -> None:
         super().__init__(
             name="lvf.cylinder", zone=Zone.SAFE, eta=eta, bound_m=r_max_m, margin_m=margin_m
@@ -32,8 +38,13 @@ class LVFCylinder(VFIConstraint):
         return OP_LINE_TO_TOOLTIP, (0, 1), (), 0
 
 
+@register_constraint("lvf_plane")
 class LVFPlane(VFIConstraint):
     """``side='min'``: s >= d_min (restricted); ``side='max'``: s <= d_max (safe)."""
+
+    @classmethod
+    def example(cls, workspace: Any) -> LVFPlane:
+        return cls(side="min", offset_m=-0.008, eta=30.0)
 
     squared = False
 

@@ -12,10 +12,11 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from vfkit.constraints.base import CoeffBlocks, VFIConstraint, Zone
+from vfkit.constraints.base import CoeffBlocks, VFIConstraint, Zone, register_constraint
 from vfkit.quat import Array
 from vfkit.robots import RobotState
 
@@ -36,8 +37,14 @@ class SinusoidalOffset:
         )
 
 
+@register_constraint("moving_plane")
 class MovingPlaneSide(VFIConstraint):
     """One side of the moving plane: ``side='above'`` keeps D >= 0, ``'below'`` D <= 0."""
+
+    @classmethod
+    def example(cls, workspace: Any) -> MovingPlaneSide:
+        off = SinusoidalOffset(d0_m=0.01)
+        return cls(arm=1, normal=np.array([0.2, 0.1, 1.0]), offset=off, side="below", eta=30.0)
 
     squared = False
 
@@ -96,10 +103,15 @@ def moving_plane(
     ]
 
 
+@register_constraint("tooltip_plane")
 class TooltipPlane(VFIConstraint):
     """A fixed plane for one arm's tooltip: ``side='above'`` keeps ⟨t, n⟩ ≥ offset (a
     keep-out floor or wall, restricted zone), ``'below'`` keeps ⟨t, n⟩ ≤ offset (safe zone).
     The signed point-to-plane distance of docs/vfi.md section 2 ([VFI] Eq. 59)."""
+
+    @classmethod
+    def example(cls, workspace: Any) -> TooltipPlane:
+        return cls(arm=1, normal=np.array([0.0, 0.3, 1.0]), offset_m=-0.05, side="above", eta=10.0)
 
     squared = False
 

@@ -8,13 +8,19 @@ A restricted zone on the squared segment-segment distance between the shaft cent
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
-from vfkit.constraints.base import CoeffBlocks, VFIConstraint, Zone
+from vfkit.constraints.base import CoeffBlocks, VFIConstraint, Zone, register_constraint
 from vfkit.distances import shaft_to_shaft_coeffs
 from vfkit.robots import RobotState
 
 
+@register_constraint("shaft_shaft")
 class ShaftShaft(VFIConstraint):
+
+    @classmethod
+    def example(cls, workspace: Any) -> ShaftShaft:
+        return cls(r_min_m=0.0035, eta=30.0)
     priority = 4
     def __init__(self, *, r_min_m: float, eta: float, margin_m: float = 0.0) -> None:
         super().__init__(

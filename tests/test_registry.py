@@ -1,0 +1,87 @@
+"""One extension point: every registered constraint type, a user's included (registered in
+this file alone), is finite-difference checked, and computed the same by both backends.
+The parametrisation comes from the registry: there is no list to keep."""
+
+import numpy as np
+import pytest
+
+from vfkit.constraints import CONSTRAINT_TYPES, VFIConstraint, Zone, register_constraint
+from vfkit.controller import Controller
+from vfkit.distances import closest_parameters
+from vfkit.objectives import Damping
+
+
+@register_constraint("test_tooltip_keep_in")
+class TooltipKeepIn(VFIConstraint):
+    """A user's type: ||t - c||^2 <= r^2 for one arm's tooltip (defined in this test file)."""
+
+    def __init__(self, *, arm, center, radius_m, eta=10.0):
+        super().__init__(name=f"keep_in.R{arm + 1}", zone=Zone.SAFE, eta=eta, bound_m=radius_m)
+        self.arm = arm
+        self.center = tuple(float(x) for x in center)
+
+    @classmethod
+    def example(cls, workspace):
+        return cls(arm=1, center=workspace.entry_points[1], radius_m=0.2)
+
+    def coefficients(self, states, t):
+        tx, ty, tz = states[self.arm].geom.t
+        e = (tx - self.center[0], ty - self.center[1], tz - self.center[2])
+        return e[0] ** 2 + e[1] ** 2 + e[2] ** 2, ((self.arm, (2 * e[0], 2 * e[1], 2 * e[2], 0, 0, 0, 0, 0, 0)),), 0.0
+
+
+NAMES = sorted(CONSTRAINT_TYPES)
+H = 1e-7
+
+
+def test_every_registered_type_is_checked():
+    assert len(NAMES) == len(CONSTRAINT_TYPES) >= 8 and "test_tooltip_keep_in" in NAMES
+    with pytest.raises(Exception, match="not taken"):
+        register_constraint("entry_sphere")(TooltipKeepIn)
+
+
+def _states(ws, q):
+    return ws.robots[0].state(q[:6]), ws.robots[1].state(q[6:])
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_registered_type_jacobian_fd(workspace, name):
+    con = CONSTRAINT_TYPES[name].example(workspace)
+    if not isinstance(con, VFIConstraint):
+        pytest.skip(f"{name} is a rate limit, not a distance: its rows are checked below")
+    rng = np.random.default_rng(abs(hash(name)) % 2**32)
+    lo = np.concatenate([r.q_min for r in workspace.robots])
+    hi = np.concatenate([r.q_max for r in workspace.robots])
+    done = 0
+    while done < 20:
+        q = np.clip(workspace.q0 + rng.normal(scale=0.3, size=12), lo, hi)
+        st = _states(workspace, q)
+        s, u = closest_parameters(st[0].shaft_start, st[0].t, st[1].shaft_start, st[1].t)
+        if any(0.0 < abs(v - b) < 1e-3 for v in (s, u) for b in (0.0, 1.0)):
+            continue  # not on a closest-point switch of the segment distances
+        D, blocks, _ = con.distance(st, 0.3)
+        J = np.zeros(12)
+        for arm, Jb in blocks:
+            J[6 * arm : 6 * arm + 6] = Jb
+        fd = np.zeros(12)
+        for j in range(12):
+            dq = np.zeros(12)
+            dq[j] = H
+            fd[j] = (con.distance(_states(workspace, q + dq), 0.3)[0] - con.distance(_states(workspace, q - dq), 0.3)[0]) / (2 * H)
+        np.testing.assert_allclose(J, fd, atol=1e-6, err_msg=name)
+        done += 1
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_registered_type_rows_same_on_both_backends(workspace, name):
+    con = CONSTRAINT_TYPES[name].example(workspace)
+    kw = dict(robots=workspace.robots, constraints=[con], objectives=[Damping(arms=[0, 1], weight=1.0, lam=0.1)])
+    comp, ref = Controller(**kw), Controller(**kw, backend="reference")
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = workspace.q0 + rng.normal(scale=0.2, size=12)
+        st = _states(workspace, q)
+        a, b = comp.build(st, 0.4, []), ref.build(st, 0.4, [])
+        for x, y in ((a.W, b.W), (a.w, b.w), (a.W, con.rows(st, 0.4)[0])):
+            scale = max(float(np.max(np.abs(y))), 1e-300)
+            np.testing.assert_allclose(x, y, rtol=1e-10, atol=1e-10 * scale, err_msg=name)
