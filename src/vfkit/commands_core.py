@@ -11,7 +11,10 @@ from vfkit.fixtures import PRESETS, UNITS, WHY_VFI, load_presets
 def _presets(args: argparse.Namespace) -> int:
     presets = load_presets(args.config) if args.config else PRESETS
     names = list(presets)
-    keys = [f.name for f in fields(next(iter(presets.values()))) if f.name not in ("name", "description")]
+    keys = [
+        f.name for f in fields(next(iter(presets.values())))
+        if f.name not in ("name", "description", "constraints")
+    ]
     width = max(len(k) + len(UNITS.get(k, "")) + 3 for k in keys)
     print(" " * width + "".join(f"{n:>10}" for n in names))
     for k in keys:
@@ -24,6 +27,8 @@ def _presets(args: argparse.Namespace) -> int:
     print()
     for n in names:
         print(f"{n}: {presets[n].description}")
+        for spec in presets[n].constraints:
+            print("    + " + ", ".join(f"{k} = {v}" for k, v in spec))
     print("\nwhy-vfi (moving plane):")
     for f in fields(WHY_VFI):
         print(f"  {f.name} = {getattr(WHY_VFI, f.name)}")

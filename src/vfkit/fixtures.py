@@ -63,6 +63,9 @@ class Preset:
     rcm_speed_max_mm_s: float = 100.0
     force_limit_n: float = 3.3
     damping_reading: str = "tracking"
+    #: extra constraints as specs (TOML ``[[NAME.constraints]]`` tables): each a tuple of
+    #: (key, value) pairs with ``type`` (a registered constraint type) and its parameters
+    constraints: tuple[tuple[tuple[str, Any], ...], ...] = ()
 
     def __post_init__(self) -> None:
         validate(self)
@@ -227,10 +230,14 @@ def load_presets(path: str | Path) -> dict[str, Preset]:
         base_name = table.pop("base", name)
         if not isinstance(base_name, str) or base_name not in out:
             raise ConfigError(f"{name}.base", base_name, f"one of {sorted(out)}")
+        specs = table.pop("constraints", None)
         for k in table:
             if k not in known:
-                raise ConfigError(f"{name}.{k}", table[k], f"a known key: {sorted(known)}")
+                hint = _did_you_mean(k, known)
+                raise ConfigError(f"{name}.{k}", table[k], f"a known key{hint} (in {p}): {sorted(known)}")
         base = out[base_name]
+        if specs is not None:
+            table["constraints"] = base.constraints + _constraint_specs(p, name, specs)
         try:
             out[name] = dataclasses.replace(base, name=name, **table)
         except ConfigError as exc:
@@ -245,6 +252,81 @@ def resolve_preset(name: str, config_path: str | Path | None = None) -> Preset:
         where = f"built in or defined in {config_path}" if config_path else "built in"
         raise ConfigError("preset", name, f"one of {sorted(presets)} ({where})")
     return presets[name]
+
+
+def _did_you_mean(word: str, options: Any) -> str:
+    import difflib
+
+    close = difflib.get_close_matches(word, list(options), n=1)
+    return f' (did you mean "{close[0]}"?)' if close else ""
+
+
+def _freeze(v: Any) -> Any:
+    return tuple(_freeze(x) for x in v) if isinstance(v, list) else v
+
+
+def _constraint_specs(path: Path, preset: str, specs: Any) -> tuple[tuple[tuple[str, Any], ...], ...]:
+    """``[[NAME.constraints]]`` tables as frozen specs, each checked by building it."""
+    from vfkit.constraints import CONSTRAINT_TYPES
+
+    if not isinstance(specs, list) or not all(isinstance(s, dict) for s in specs):
+        raise ConfigError(f"{path}: [{preset}].constraints", specs, "an array of tables [[NAME.constraints]]")
+    out = []
+    for i, spec in enumerate(specs):
+        where = f"{path}: [[{preset}.constraints]] #{i + 1}"
+        kind = spec.get("type")
+        if kind not in CONSTRAINT_TYPES:
+            hint = _did_you_mean(str(kind), CONSTRAINT_TYPES)
+            raise ConfigError(
+                f"{where}.type", kind, f"a registered constraint type{hint}: {sorted(CONSTRAINT_TYPES)}"
+            )
+        frozen = tuple(sorted((k, _freeze(v)) for k, v in spec.items()))
+        build_constraint(frozen, None, where=where)  # refuse a bad spec now, naming the field
+        out.append(frozen)
+    return tuple(out)
+
+
+def build_constraint(spec: tuple[tuple[str, Any], ...], workspace: Any, *, where: str = "constraint") -> Any:
+    """A constraint from its spec: ``type`` names a registered type; ``arm`` is 1-based (R1,
+    R2); a ``*_mm`` value is given to the constructor as ``*_m`` in metres; lists become
+    arrays. A point named ``center = "entry1"`` / ``"entry2"`` / ``"suture_site"`` is taken
+    from the workspace. Errors name the spec, the field and what is allowed."""
+    import inspect
+
+    from vfkit.constraints import CONSTRAINT_TYPES
+
+    d = dict(spec)
+    cls = CONSTRAINT_TYPES[d.pop("type")]
+    params = inspect.signature(cls.__init__).parameters
+    kwargs: dict[str, Any] = {}
+    for k, v in d.items():
+        key, val = k, v
+        if k.endswith("_mm"):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+                raise ConfigError(f"{where}.{k}", v, "a finite number (mm)")
+            key, val = k[:-3] + "_m", float(v) * 1e-3
+        elif k == "arm":
+            if v not in (1, 2):
+                raise ConfigError(f"{where}.arm", v, "1 (R1) or 2 (R2)")
+            val = int(v) - 1
+        elif isinstance(v, tuple):
+            val = np.asarray(v, dtype=float)
+        elif isinstance(v, str) and v in ("entry1", "entry2", "suture_site"):
+            if workspace is None:
+                val = np.zeros(3)
+            else:
+                val = workspace.suture_site if v == "suture_site" else workspace.entry_points[int(v[-1]) - 1]
+        if key not in params:
+            allowed = sorted(n[:-2] + "_mm" if n.endswith("_m") else n for n in params if n != "self")
+            hint = _did_you_mean(k, allowed)
+            raise ConfigError(f"{where}.{k}", v, f"a parameter of {cls.__name__}{hint}: {allowed}")
+        kwargs[key] = val
+    try:
+        return cls(**kwargs)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}.{exc.field}", exc.value, exc.allowed) from None
+    except TypeError as exc:
+        raise ConfigError(where, dict(spec), f"the parameters of {cls.__name__} ({exc})") from None
 
 
 def make_controller(
@@ -305,6 +387,7 @@ def make_controller(
         objs.append(
             GuidanceCylinder(weight=1.0 - g, r_guide_m=preset.r_guide_m, eta_guide=preset.eta_guide)
         )
+    cons.extend(build_constraint(s, workspace) for s in preset.constraints)
     cons.extend(extra_constraints)
     return Controller(
         robots=robots,
