@@ -34,8 +34,15 @@ NAMES = sorted(CONSTRAINT_TYPES)
 H = 1e-7
 
 
-def test_every_registered_type_is_checked():
-    assert len(NAMES) == len(CONSTRAINT_TYPES) >= 8 and "test_tooltip_keep_in" in NAMES
+def test_every_registered_type_is_checked(workspace):
+    """The parametrised checks below cover the types registered when this module was
+    imported; types registered later (other test files, a user's plugin) are checked here."""
+    assert len(NAMES) >= 8 and "test_tooltip_keep_in" in NAMES
+    late = sorted(set(CONSTRAINT_TYPES) - set(NAMES))
+    for name in late:
+        test_registered_type_jacobian_fd(workspace, name)
+        test_registered_type_rows_same_on_both_backends(workspace, name)
+    assert len(NAMES) + len(late) == len(CONSTRAINT_TYPES)
     with pytest.raises(Exception, match="not taken"):
         register_constraint("entry_sphere")(TooltipKeepIn)
 
@@ -48,7 +55,7 @@ def _states(ws, q):
 def test_registered_type_jacobian_fd(workspace, name):
     con = CONSTRAINT_TYPES[name].example(workspace)
     if not isinstance(con, VFIConstraint):
-        pytest.skip(f"{name} is a rate limit, not a distance: its rows are checked below")
+        return  # a rate limit, not a distance: its rows are checked below
     rng = np.random.default_rng(abs(hash(name)) % 2**32)
     lo = np.concatenate([r.q_min for r in workspace.robots])
     hi = np.concatenate([r.q_max for r in workspace.robots])
