@@ -48,3 +48,12 @@ def test_study_and_simulate_take_a_config(tmp_path):
     assert resolve_preset("MINE", cfg).r_min_mm == 4.0
     with pytest.raises(Exception, match="MINE2"):
         resolve_preset("MINE2", cfg)
+
+
+def test_experiment_takes_a_config(tmp_path):
+    cfg = tmp_path / "b2.toml"
+    cfg.write_text("[B2]\nr_max_mm = 22.0\n")
+    out = tmp_path / "ex"
+    assert cli.main(["experiment", "--out", str(out), "--trials", "1", "--config", str(cfg)]) == 0
+    meta = json.loads((out / "logs" / "B2_expert_t1.json").read_text())
+    assert meta["preset"]["r_max_mm"] == 22.0

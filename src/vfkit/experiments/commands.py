@@ -22,6 +22,15 @@ def _jobs(v: int) -> int:
     return v
 
 
+def _config_presets(args: argparse.Namespace) -> dict | None:  # type: ignore[type-arg]
+    """The presets of ``--config`` (None without it)."""
+    if not getattr(args, "config", None):
+        return None
+    from vfkit.fixtures import load_presets
+
+    return load_presets(args.config)
+
+
 def _why_vfi(args: argparse.Namespace) -> int:
     from vfkit.experiments.why_vfi import run_why_vfi
 
@@ -61,7 +70,8 @@ def _experiment(args: argparse.Namespace) -> int:
     _jobs(args.jobs)
     with _bar(2 * 2 * args.trials, "experiment") as bar:
         s = run_experiment(
-            args.out, trials=args.trials, seed=args.seed, jobs=args.jobs, progress=bar, resume=args.resume
+            args.out, trials=args.trials, seed=args.seed, jobs=args.jobs, progress=bar, resume=args.resume,
+            presets=_config_presets(args),
         )
     print(json.dumps({"conditions": s["conditions"], "wilcoxon": s["wilcoxon"]}, indent=2))
     return 0
@@ -81,7 +91,10 @@ def _reproduce(args: argparse.Namespace) -> int:
         return 0
     t0 = time.perf_counter()
     with _bar(4 + 90 + 20 + 12, "reproduce") as bar:
-        r = reproduce(args.out, jobs=args.jobs, seed=args.seed, progress=bar, resume=args.resume)
+        r = reproduce(
+            args.out, jobs=args.jobs, seed=args.seed, progress=bar, resume=args.resume,
+            presets=_config_presets(args),
+        )
     print(f"wrote {args.out}/report.md in {time.perf_counter() - t0:.0f} s")
     print(json.dumps(r["timings"], indent=2))
     return 0
@@ -110,6 +123,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--resume", action="store_true", help=resume_help)
+    p.add_argument("--config", default=None, help="a TOML file of preset overrides, e.g. [B2] r_max_mm = 25")
     p.set_defaults(func=_experiment)
 
     p = sub.add_parser("reproduce", help="run every experiment and write DIR/report.md")
@@ -117,6 +131,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--resume", action="store_true", help=resume_help)
+    p.add_argument("--config", default=None, help="a TOML file of preset overrides for A1..B2")
     p.add_argument(
         "--report-only", action="store_true", help="re-render report.md from a previous run's files in --out"
     )

@@ -88,16 +88,21 @@ def run_ablations(
 
 
 def reproduce(
-    out: str | Path, *, jobs: int = 2, seed: int = 0, progress: Any = None, resume: bool = False
+    out: str | Path, *, jobs: int = 2, seed: int = 0, progress: Any = None, resume: bool = False,
+    presets: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
+    """Every experiment and out/report.md; ``presets`` (e.g. from a --config TOML) replace the
+    built-in A1..B2 where they define them."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     wv = run_why_vfi(out / "why_vfi", progress=progress)
     t1 = time.perf_counter()
-    st = run_study(out / "study", seed=seed, jobs=jobs, progress=progress, resume=resume)
+    st = run_study(out / "study", seed=seed, jobs=jobs, progress=progress, resume=resume, presets=presets)
     t2 = time.perf_counter()
-    ex = run_experiment(out / "experiment", seed=seed, jobs=jobs, progress=progress, resume=resume)
+    ex = run_experiment(
+        out / "experiment", seed=seed, jobs=jobs, progress=progress, resume=resume, presets=presets
+    )
     t3 = time.perf_counter()
     ab = run_ablations(out / "ablations", seed=seed, jobs=jobs, progress=progress, resume=resume)
     t4 = time.perf_counter()

@@ -123,6 +123,7 @@ def random_order_tasks(
     trials: int,
     seed: int,
     log_dir: Path | None,
+    presets: dict[str, Preset] | None = None,
 ) -> list[Task]:
     """The experiment: each surgeon does every condition ``trials`` times in a random order."""
     tasks = []
@@ -133,7 +134,8 @@ def random_order_tasks(
         for k, (ci, b) in enumerate(order):
             cond = conditions[ci]
             log = str(log_dir / f"{cond}_{prof.name}_t{b + 1}") if log_dir is not None else None
-            tasks.append(Task(o, prof, cond, ci, b + 1, k, trial_seed(seed, o, ci, b), get_preset(cond), log))
+            preset = (presets or {}).get(cond) or get_preset(cond)
+            tasks.append(Task(o, prof, cond, ci, b + 1, k, trial_seed(seed, o, ci, b), preset, log))
     return tasks
 
 
@@ -410,13 +412,14 @@ def run_experiment(
     profiles: Sequence[OperatorProfile] = SURGEONS,
     figures: bool = True,
     resume: bool = False,
+    presets: dict[str, Preset] | None = None,
 ) -> dict[str, Any]:
     """B1, B2 with the expert and intermediate surgeon profiles."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     conds = ("B1", "B2")
     tasks = random_order_tasks(
-        profiles=profiles, conditions=conds, trials=trials, seed=seed, log_dir=out / "logs"
+        profiles=profiles, conditions=conds, trials=trials, seed=seed, log_dir=out / "logs", presets=presets
     )
     rows = run_tasks(tasks, jobs=jobs, progress=progress, resume=resume)
     write_trials_csv(out / "trials.csv", rows)
