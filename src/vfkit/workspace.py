@@ -7,6 +7,7 @@ origin at the suture site, z up, x from R1's side to R2's side. Millimetres neve
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -118,3 +119,68 @@ def build_workspace(
         q0=np.concatenate(qs),
         shaft_directions=(l1, l2),
     )
+
+
+def workspace_to_dict(ws: Workspace) -> dict[str, Any]:
+    """The workspace as plain data (SI), as trial logs record it (``workspace_from_dict``)."""
+    return {
+        "robots": [
+            {
+                "name": r.name, "base_position_m": r.base_position.tolist(),
+                "base_rotation": r.base_rotation.tolist(), "dh": np.asarray(r.dh, dtype=float).tolist(),
+                "q_min_rad": r.q_min.tolist(), "q_max_rad": r.q_max.tolist(),
+                "q_dot_max_rad_s": r.q_dot_max.tolist(),
+                "instrument_length_m": r.instrument.length_m,
+                "instrument_diameter_m": r.instrument.diameter_m,
+            }
+            for r in ws.robots
+        ],
+        "entry_points_m": [np.asarray(e, dtype=float).tolist() for e in ws.entry_points],
+        "suture_site_m": np.asarray(ws.suture_site, dtype=float).tolist(),
+        "thorax": {
+            "center_m": ws.thorax.center.tolist(), "semi_axes_m": ws.thorax.semi_axes.tolist(),
+            "rib_count": ws.thorax.rib_count, "rib_radius_m": ws.thorax.rib_radius_m,
+        },
+        "q0_rad": np.asarray(ws.q0, dtype=float).tolist(),
+        "shaft_directions": [np.asarray(d, dtype=float).tolist() for d in ws.shaft_directions],
+    }
+
+
+def workspace_from_dict(d: Any, *, where: str = "workspace") -> Workspace:
+    """The workspace ``workspace_to_dict`` wrote; errors name the field."""
+    from vfkit.errors import ConfigError
+
+    def vec(x: Any, n: int, field_name: str) -> Array:
+        a = np.asarray(x, dtype=float)
+        if a.shape != (n,) or not np.isfinite(a).all():
+            raise ConfigError(f"{where}.{field_name}", x, f"{n} finite numbers")
+        return a
+
+    try:
+        robots = []
+        for i, r in enumerate(d["robots"]):
+            robots.append(Robot(
+                str(r["name"]), vec(r["base_position_m"], 3, f"robots[{i}].base_position_m"),
+                vec(r["base_rotation"], 4, f"robots[{i}].base_rotation"),
+                Instrument(float(r["instrument_length_m"]), float(r["instrument_diameter_m"])),
+                np.asarray(r["dh"], dtype=float), np.asarray(r["q_min_rad"], dtype=float),
+                np.asarray(r["q_max_rad"], dtype=float), np.asarray(r["q_dot_max_rad_s"], dtype=float),
+            ))
+        th = d["thorax"]
+        return Workspace(
+            robots=(robots[0], robots[1]),
+            entry_points=(vec(d["entry_points_m"][0], 3, "entry_points_m[0]"),
+                          vec(d["entry_points_m"][1], 3, "entry_points_m[1]")),
+            suture_site=vec(d["suture_site_m"], 3, "suture_site_m"),
+            thorax=Thorax(
+                vec(th["center_m"], 3, "thorax.center_m"), vec(th["semi_axes_m"], 3, "thorax.semi_axes_m"),
+                int(th["rib_count"]), float(th["rib_radius_m"]),
+            ),
+            q0=np.asarray(d["q0_rad"], dtype=float),
+            shaft_directions=(vec(d["shaft_directions"][0], 3, "shaft_directions[0]"),
+                              vec(d["shaft_directions"][1], 3, "shaft_directions[1]")),
+        )
+    except (KeyError, IndexError, TypeError) as exc:
+        raise ConfigError(
+            where, "<recorded workspace>", f"the fields workspace_to_dict writes ({exc!r})"
+        ) from None

@@ -32,7 +32,7 @@ from vfkit.sim.fast import angle_of, limit_excess
 from vfkit.sim.operators import OperatorProfile, SimulatedOperator, View
 from vfkit.teleop.feedback import ForceFeedback
 from vfkit.teleop.master import CameraFrame, MasterDevice, RelativeMapping, cross3, default_camera
-from vfkit.workspace import Workspace, build_workspace
+from vfkit.workspace import Workspace, build_workspace, workspace_to_dict
 
 #: log columns (SI); the npz holds one array per name
 LOG_FIELDS = (
@@ -296,6 +296,7 @@ def run_trial(
         "camera_R": camera.R.tolist(),
         "entry_points": [e.tolist() for e in ws.entry_points],
         "instrument_length_m": ws.robots[0].instrument.length_m,
+        "workspace": workspace_to_dict(ws),
     }
     try:
         angle = tracker.update(states[0].t, states[0].l, states[1].t)

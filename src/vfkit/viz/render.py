@@ -120,7 +120,7 @@ def render_frames(log: TrialLog, *, fps: float = 30.0, width: int = 480, height:
     times = frame_times(log, fps)
     if max_frames is not None:
         times = times[:max_frames]
-    r = TrialRenderer(preset=get_preset(log.preset), width=width, height=height)
+    r = TrialRenderer(preset=get_preset(log.preset), width=width, height=height, ws=log.workspace)
     try:
         for ts in tqdm(times, desc="render", unit="frame", disable=not progress):
             yield r.frame(log.q_at(float(ts)))

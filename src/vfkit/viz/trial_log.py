@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -28,6 +29,8 @@ class TrialLog:
     q: Array
     preset: str = "A3"
     extra: dict[str, np.ndarray] = field(default_factory=dict)
+    #: the workspace the trial ran in (from its JSON record; None: the default workspace)
+    workspace: Any = None
 
     def q_at(self, time_s: float) -> Array:
         """q at a time (s), linearly interpolated, clamped to the logged interval."""
@@ -108,4 +111,20 @@ def load_trial_log(path: str | Path, *, ik_rate_hz: float = 50.0) -> TrialLog:
     preset = str(data.pop("preset")) if "preset" in data else _preset_from_json(p)
     if preset not in PRESETS:
         raise ConfigError("trial_log.preset", preset, f"one of {sorted(PRESETS)}")
-    return TrialLog(t, q, preset, data)
+    return TrialLog(t, q, preset, data, _recorded_workspace(p))
+
+
+def _recorded_workspace(p: Path) -> Any:
+    """The workspace a vfkit.sim log recorded beside it (LOG.json), or None."""
+    js = p.with_suffix(".json")
+    if not js.is_file():
+        return None
+    try:
+        meta = json.loads(js.read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(meta, dict) or "workspace" not in meta:
+        return None
+    from vfkit.workspace import workspace_from_dict
+
+    return workspace_from_dict(meta["workspace"], where=f"{js}: workspace")
