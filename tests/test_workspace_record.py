@@ -16,7 +16,8 @@ from vfkit.viz.trial_log import load_trial_log
 from vfkit.workspace import build_workspace, workspace_from_dict, workspace_to_dict
 
 
-def _moved(ws, dx=np.array([0.05, 0.0, 0.0])):
+def _moved(ws, dx=(0.05, 0.0, 0.0)):
+    dx = np.asarray(dx)
     r = ws.robots[1]
     moved = Robot(r.name, r.base_position + dx, r.base_rotation, r.instrument)
     s = r.state(ws.q0[6:])
