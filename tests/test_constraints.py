@@ -5,6 +5,7 @@ row signs of safe and restricted zones."""
 import numpy as np
 import pytest
 
+from conftest import check_distance_fd
 from vfkit import distances as dist
 from vfkit.constraints import EntrySphere, LVFCylinder, LVFPlane, ShaftShaft, Zone
 from vfkit.constraints.plane import MovingPlaneSide, SinusoidalOffset, TooltipPlane
@@ -45,27 +46,7 @@ def _count():
 
 @pytest.mark.parametrize("index", range(_count()))  # every type in all_constraints, no list to keep
 def test_constraint_jacobian_blocks_fd(workspace, index):
-    con = all_constraints(workspace)[index]
-    rng = np.random.default_rng(100 + index)
-    done = 0
-    while done < N:
-        q = _random_pair(workspace, rng)
-        D, blocks, _ = con.distance(_states(workspace, q), 0.3)
-        if isinstance(con, ShaftShaft):
-            s, u = dist.closest_parameters(*(x for st in _states(workspace, q) for x in (st.shaft_start, st.t)))
-            # a finite-difference test must not sit on a closest-point switch
-            if any(0.0 < abs(v - b) < 1e-3 for v in (s, u) for b in (0.0, 1.0)):
-                continue
-        J = np.zeros(12)
-        for arm, Jb in blocks:
-            J[6 * arm : 6 * arm + 6] = Jb
-        fd = np.zeros(12)
-        for j in range(12):
-            dq = np.zeros(12)
-            dq[j] = H
-            fd[j] = (con.distance(_states(workspace, q + dq), 0.3)[0] - con.distance(_states(workspace, q - dq), 0.3)[0]) / (2 * H)
-        np.testing.assert_allclose(J, fd, atol=1e-6)
-        done += 1
+    check_distance_fd(workspace, all_constraints(workspace)[index], np.random.default_rng(100 + index), N)
 
 
 def test_coefficients_match_direct_functions(workspace):

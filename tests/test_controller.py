@@ -1,6 +1,6 @@
 """Closed-loop behaviour at dt = 1 ms: each constraint pushed against, never crossed by
 more than 0.05 mm (1e-3 rad for joints), the QP feasible throughout; and released targets
-are reached. Plus the pitfalls of REFERENCE.md section 10."""
+are reached. Plus the discrete-time pitfalls of docs/controller.md."""
 
 import numpy as np
 import pytest
@@ -187,7 +187,7 @@ def test_moving_plane_vfi_tracks_and_kapoor_lags(workspace):
     vfi_err = np.max(np.abs(vfi[after, 1]))
     kap_err = np.max(np.abs(kap[after, 1]))
     assert vfi_err < 0.5e-3
-    # Kapoor's lag A w / sqrt(eta^2 + w^2) = 0.21 mm at eta_d = 30 (REFERENCE.md 10)
+    # Kapoor's lag A w / sqrt(eta^2 + w^2) = 0.21 mm at eta_d = 30 (docs/paper.md)
     assert kap_err == pytest.approx(0.01 * 0.2 * np.pi / np.hypot(30.0, 0.2 * np.pi), rel=0.1)
     assert kap_err > 5 * vfi_err
 
@@ -262,7 +262,7 @@ def test_damping_reading_is_an_option(workspace):
 
 @pytest.mark.parametrize("preset", ["A2", "A3"])
 def test_discrete_time_step_input_no_overshoot(workspace, preset):
-    """REFERENCE.md 10: a 1 ms Euler step with fast joints can overshoot a continuous-time
+    """docs/controller.md (discrete time): a 1 ms Euler step with fast joints can overshoot a continuous-time
     guarantee. vfkit's deliberate choice: joint velocity limits (1.5 rad/s) plus a 0.01 mm
     margin in every bound. A 3 cm step of R2's target (R2 snapping around R1) stays within
     0.05 mm of every boundary."""

@@ -54,15 +54,12 @@ def test_ctrl_c_keeps_finished_trials_and_resume_finishes(tmp_path, uninterrupte
     out = tmp_path / "run"
     proc = _start(out)
     _wait_for_results(out, 3, proc)
-    t0 = time.time()
     os.killpg(proc.pid, signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    took = time.time() - t0
+    _, err = proc.communicate(timeout=60)  # it stops (how fast: benchmarks/interrupt.py)
     assert proc.returncode == 130, err
     lines = [ln for ln in err.strip().splitlines() if ln.startswith("vfkit:")]
     assert len(lines) == 1 and "interrupted: kept" in lines[0] and "--resume" in lines[0], err
     assert "Traceback" not in err
-    assert took < 10.0, took  # within a second on a quiet machine; CI machines are loaded
     kept = len(list((out / "logs").glob("*.result.json")))
     assert 3 <= kept < 18
     assert not (out / "trials.csv").exists()  # no table pretending to be whole

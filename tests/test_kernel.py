@@ -3,6 +3,7 @@ row, W, w, H and f at 200+ seeded random configurations (1e-10 relative), 5,000-
 loops of each preset giving the same q (1e-9 rad), the Python fallback for blocks the kernel
 does not know, and two bugs of the previous assembly (each test fails on it)."""
 
+import zlib
 from collections.abc import Sequence
 
 import daqp
@@ -50,7 +51,7 @@ def test_compiled_qp_equals_reference(workspace, name):
     comp = make_controller(get_preset(name), workspace)
     ref = _pair(comp, "reference")
     assert not comp._py_blocks and not comp._py_row_terms  # all of the preset is compiled
-    rng = np.random.default_rng(hash(name) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(name.encode()))
     for _ in range(N_CONFIGS):
         q = workspace.q0 + rng.normal(scale=0.15, size=12)
         t = float(rng.uniform(0, 20))

@@ -1,4 +1,4 @@
-"""Objective terms against their formulas written out independently (REFERENCE.md 5),
+"""Objective terms against their formulas written out independently (docs/controller.md),
 through the same path the controller uses (``add`` is derived from the stacked rows)."""
 
 import numpy as np

@@ -2,12 +2,14 @@
 this file alone), is finite-difference checked, and computed the same by both backends.
 The parametrisation comes from the registry: there is no list to keep."""
 
+import zlib
+
 import numpy as np
 import pytest
 
+from conftest import check_distance_fd
 from vfkit.constraints import CONSTRAINT_TYPES, VFIConstraint, Zone, register_constraint
 from vfkit.controller import Controller
-from vfkit.distances import closest_parameters
 from vfkit.objectives import Damping
 
 
@@ -56,27 +58,7 @@ def test_registered_type_jacobian_fd(workspace, name):
     con = CONSTRAINT_TYPES[name].example(workspace)
     if not isinstance(con, VFIConstraint):
         return  # a rate limit, not a distance: its rows are checked below
-    rng = np.random.default_rng(abs(hash(name)) % 2**32)
-    lo = np.concatenate([r.q_min for r in workspace.robots])
-    hi = np.concatenate([r.q_max for r in workspace.robots])
-    done = 0
-    while done < 20:
-        q = np.clip(workspace.q0 + rng.normal(scale=0.3, size=12), lo, hi)
-        st = _states(workspace, q)
-        s, u = closest_parameters(st[0].shaft_start, st[0].t, st[1].shaft_start, st[1].t)
-        if any(0.0 < abs(v - b) < 1e-3 for v in (s, u) for b in (0.0, 1.0)):
-            continue  # not on a closest-point switch of the segment distances
-        D, blocks, _ = con.distance(st, 0.3)
-        J = np.zeros(12)
-        for arm, Jb in blocks:
-            J[6 * arm : 6 * arm + 6] = Jb
-        fd = np.zeros(12)
-        for j in range(12):
-            dq = np.zeros(12)
-            dq[j] = H
-            fd[j] = (con.distance(_states(workspace, q + dq), 0.3)[0] - con.distance(_states(workspace, q - dq), 0.3)[0]) / (2 * H)
-        np.testing.assert_allclose(J, fd, atol=1e-6, err_msg=name)
-        done += 1
+    check_distance_fd(workspace, con, np.random.default_rng(zlib.crc32(name.encode())), 20)
 
 
 @pytest.mark.parametrize("name", NAMES)

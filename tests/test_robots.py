@@ -44,7 +44,7 @@ def robot():
 def test_flange_at_zero_matches_reference():
     r = Robot("R", instrument=Instrument(length_m=0.25))
     s = r.state(np.zeros(6))
-    # REFERENCE.md 8: at q = 0 the flange is at (-0.01, 0, 0.92) m; the shaft points up
+    # docs/paper.md (robot): at q = 0 the flange is at (-0.01, 0, 0.92) m; the shaft points up
     np.testing.assert_allclose(s.shaft_start, [-0.01, 0.0, 0.92], atol=1e-12)
     np.testing.assert_allclose(s.t, [-0.01, 0.0, 1.17], atol=1e-12)
 

@@ -224,28 +224,23 @@ class Controller:
         labels: list[str] = []
         self._slices: list[slice] = []
         correct: list[bool] = []
-        for c in self.constraints:
+        prio: list[int] = []
+        bound: list[bool] = []
+        for c in self.constraints:  # per row: label, correction, priority, boundary
             k = len(c.labels)
             self._slices.append(slice(len(labels), len(labels) + k))
             labels.extend(c.labels)
-            corr = tuple(c.corrections)
-            if len(corr) != k:
-                raise ConfigError(f"{c.name}.corrections", corr, f"{k} flags (one per row)")
-            correct.extend(corr)
-        if len(set(labels)) != len(labels):
-            raise ConfigError("constraints", labels, "distinct row labels")
-        prio: list[int] = []
-        bound: list[bool] = []
-        for c in self.constraints:
-            k = len(c.labels)
-            b = tuple(c.boundaries)
-            if len(b) != k:
-                raise ConfigError(f"{c.name}.boundaries", b, f"{k} flags (one per row)")
+            for what, flags in (("corrections", tuple(c.corrections)), ("boundaries", tuple(c.boundaries))):
+                if len(flags) != k:
+                    raise ConfigError(f"{c.name}.{what}", flags, f"{k} flags (one per row)")
+            correct.extend(c.corrections)
+            bound.extend(c.boundaries)
             p = getattr(c, "priority", 2)
             if isinstance(p, bool) or not isinstance(p, int) or not 0 <= p <= 6:
                 raise ConfigError(f"{c.name}.priority", p, "an integer from 0 to 6 (higher wins)")
             prio.extend([p] * k)
-            bound.extend(b)
+        if len(set(labels)) != len(labels):
+            raise ConfigError("constraints", labels, "distinct row labels")
         #: the price of relaxing each row (per unit of its normalised rate), by priority
         self._relax_price = 10.0 ** np.array(prio, dtype=float)
         self._boundary = np.array(bound, dtype=bool)
@@ -335,7 +330,6 @@ class Controller:
         lay = np.zeros(kn.N_LAYOUT, dtype=np.int64)
         lay[[kn.L_N, kn.L_M, kn.L_NA, kn.L_NJMAX]] = (n, m, na, njmax)
         lay[[kn.L_NKROWS, kn.L_NTERMS, kn.L_NAROWS]] = (len(krows), len(kernel_terms), nar)
-        lay[kn.L_FINISH] = int(self._all_compiled_plan())
         off = 0
         for slot, size in fsz.items():
             lay[slot] = off
@@ -365,7 +359,7 @@ class Controller:
         self._L = fv(kn.L_LEN, na)
         self._L[:] = [r.instrument.length_m for r in self.robots]
         self._ns = kn.state_size(njmax)
-        self._work = fv(kn.L_WORK, njmax + 2, 8)
+        self._work = fv(kn.L_WORK, njmax + kn.WORK_EXTRA, 8)
         rip, rfp = kn.pack_rows(krows, kout)
         self._rip, self._rfp = iv(kn.L_RIP, len(krows), kn.N_IPAR), fv(kn.L_RFP, len(krows), kn.N_FPAR)
         self._rip[:] = rip
@@ -401,7 +395,7 @@ class Controller:
         self._v_accept[:] = jl.q_dot_max * (1.0 + 1e-6) + 1e-9
         self._x, self._lam = fv(kn.L_X, n), fv(kn.L_LAM, n + m)
         #: the whole step (rows, objective and daqp) in one compiled call (kernel.daqp_c_ready)
-        self._use_c = bool(lay[kn.L_FINISH]) and kn.daqp_c_ready()
+        self._use_c = self._all_compiled_plan() and kn.daqp_c_ready()
         if self._use_c:
             kn.fill_daqp_structs(lay, ib, fb, n, m)
 
@@ -464,8 +458,7 @@ class Controller:
             return states
         self._pack_targets(targets)
         S = np.empty((len(self.robots), self._ns))
-        self._lay[kn.L_FINISH] = int(finish)
-        rc = kn.step_entry(self._lay, self._ib, self._fb, q, float(t), S)
+        rc = kn.step_entry(self._lay, self._ib, self._fb, q, float(t), S, finish)
         if rc != 0:
             self.validate_inputs(q, t, targets)  # raises with the field's name
             raise NonFiniteInputError("inputs", "?")  # pragma: no cover - kernel and check agree

@@ -16,7 +16,7 @@ import zipfile
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 
@@ -81,8 +81,5 @@ def save_npz(path: str | Path, arrays: Mapping[str, Any], *, level: int = 0) -> 
             for name, value in arrays.items():
                 a = np.asanyarray(value)
                 with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
-                    _write_array(f, a)
+                    np.lib.format.write_array(f, a, allow_pickle=False)
 
-
-def _write_array(f: IO[bytes], a: np.ndarray) -> None:
-    np.lib.format.write_array(f, a, allow_pickle=False)

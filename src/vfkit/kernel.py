@@ -169,20 +169,23 @@ def arm_kinematics(dh, nj, base, L, q, S, work):  # type: ignore[no-untyped-def]
 
     dh: 5 x nj (theta, d, a, alpha, type: 0 revolute, 1 prismatic); base: vec8 of the
     reference frame; L: instrument length along the flange z axis; q: nj joint values;
-    work: (nj + 2) x 8 scratch. Same convention and products as dqrobotics'
-    DQ_SerialManipulatorDH with the effector 1 + eps L/2 k.
+    work: (njmax + WORK_EXTRA) x 8 scratch (the frames, then two rows for the joint and
+    effector dual quaternions: nothing is allocated per call). Same convention and products
+    as dqrobotics' DQ_SerialManipulatorDH with the effector 1 + eps L/2 k.
     """
     frames = work  # frames[i] = pose of frame i-1 (frames[0] = base)
     for i in range(8):
         frames[0, i] = base[i]
-    jd = np.empty(8)
+    jd = work[work.shape[0] - 2]
+    eff = work[work.shape[0] - 1]
     for i in range(nj):
         if dh[4, i] == 0.0:
             _dh_dq(dh[0, i] + q[i], dh[1, i], dh[2, i], dh[3, i], jd)
         else:
             _dh_dq(dh[0, i], dh[1, i] + q[i], dh[2, i], dh[3, i], jd)
         _dqmul(frames[i], jd, frames[i + 1])
-    eff = np.zeros(8)
+    for i in range(8):
+        eff[i] = 0.0
     eff[0] = 1.0
     eff[7] = 0.5 * L
     x = frames[nj + 1]
@@ -357,10 +360,11 @@ def _coef_times_K(c, S, arm, nj, scale, out, row, col):  # type: ignore[no-untyp
 
 
 @njit(cache=True)
-def constraint_rows(rip, rfp, S, L, nj, col0, t, W, w, v, rate):  # type: ignore[no-untyped-def]
-    """Every kernel constraint row: W (zeroed here), w, v (signed excess), rate."""
-    ca = np.empty(GEOM_ROWS)
-    cb = np.empty(GEOM_ROWS)
+def constraint_rows(rip, rfp, S, L, nj, col0, t, W, w, v, rate, scratch):  # type: ignore[no-untyped-def]
+    """Every kernel constraint row: W (zeroed here), w, v (signed excess), rate.
+    ``scratch``: 2 GEOM_ROWS floats for the two coefficient blocks."""
+    ca = scratch[0:GEOM_ROWS]
+    cb = scratch[GEOM_ROWS : 2 * GEOM_ROWS]
     for kk in range(rip.shape[0]):
         k = rip[kk, I_OUT]
         for j in range(W.shape[1]):
@@ -390,18 +394,17 @@ def constraint_rows(rip, rfp, S, L, nj, col0, t, W, w, v, rate):  # type: ignore
 
 
 @njit(cache=True)
-def objective(tip, tfp, S, L, nj, col0, targets, A, b, H, f, H_const, f_const):  # type: ignore[no-untyped-def]
+def objective(tip, tfp, S, L, nj, col0, targets, A, b, H, f, H_const, f_const, scratch, gip):  # type: ignore[no-untyped-def]
     """Stacked least-squares rows A, b of the kernel terms; H = A^T A + H_const,
     f = A^T b + f_const. Each row of A is nonzero on one arm's columns only, so the
     products run over that arm's block."""
-    ca = np.empty(GEOM_ROWS)
-    cb = np.empty(GEOM_ROWS)
+    ca = scratch[0:GEOM_ROWS]
+    cb = scratch[GEOM_ROWS : 2 * GEOM_ROWS]
     n = H.shape[0]
     for i in range(n):
         f[i] = f_const[i]
         for j in range(n):
             H[i, j] = H_const[i, j]
-    gip = np.zeros((1, N_IPAR), dtype=np.int64)
     k = 0
     for i in range(tip.shape[0]):
         op = tip[i, 0]
@@ -548,7 +551,7 @@ def accept_kernel(x, v_accept, W, v, rate, t, prev, prev_v, prev_rate):  # type:
 # same views from them)
 #: slots of the layout vector: offsets into fbuf / ibuf and the sizes
 (
-    L_N, L_M, L_NA, L_NJMAX, L_NS, L_NKROWS, L_NTERMS, L_NAROWS, L_FINISH,
+    L_N, L_M, L_NA, L_NJMAX, L_NKROWS, L_NTERMS, L_NAROWS,
     # int buffer
     L_NJ, L_COL0, L_RIP, L_TIP,
     # float buffer
@@ -558,9 +561,11 @@ def accept_kernel(x, v_accept, W, v, rate, t, prev, prev_v, prev_rate):  # type:
     # the daqp C call: x, lam and the settings struct (float buffer); the problem and result
     # structs and the int32 sense vector (int buffer); their addresses
     L_X, L_LAM, L_SETTINGS, L_PROB, L_RES, L_SENSE, L_ADDR_PROB, L_ADDR_RES, L_ADDR_SET,
-    L_ACTIVE_TOL,
+    L_ACTIVE_TOL, L_SCRATCH, L_GIP,
 ) = range(52)
 N_LAYOUT = 52
+#: rows of the kinematics scratch beyond the n_joints + 2 frames (joint and effector DQs)
+WORK_EXTRA = 4
 #: sizes (in 8-byte words) reserved for daqp's structs; they hold the known leading fields,
 #: the rest stays zero (NULL pointers, zero counts: no hierarchy, no binaries)
 DAQP_STRUCT_WORDS = 32
@@ -574,7 +579,7 @@ def float_slots(n: int, m: int, na: int, njmax: int, nkrows: int, nterms: int, n
         L_W: m * n, L_w: m, L_V: m, L_RATE: m, L_TFP: nterms * 8, L_A: narows * n, L_B: narows,
         L_H: n * n, L_F: n, L_HC: n * n, L_FC: n, L_CORR: m, L_PREV: 2, L_PREVV: m, L_PREVR: m,
         L_QMIN: n, L_QMAX: n, L_QDMAX: n, L_ETAJL: 1, L_AOUT: m * n, L_BU: n + m, L_BL: n + m,
-        L_TG: na * 7, L_WORK: (njmax + 2) * 8, L_VACC: n,
+        L_TG: na * 7, L_WORK: (njmax + WORK_EXTRA) * 8, L_VACC: n, L_SCRATCH: 2 * GEOM_ROWS,
         L_X: n, L_LAM: n + m, L_SETTINGS: DAQP_SETTINGS_WORDS, L_ACTIVE_TOL: 1,
     }
 
@@ -582,13 +587,15 @@ def float_slots(n: int, m: int, na: int, njmax: int, nkrows: int, nterms: int, n
 def int_slots(na: int, nkrows: int, nterms: int, n: int = 0, m: int = 0) -> dict[int, int]:
     return {
         L_NJ: na, L_COL0: na, L_RIP: nkrows * N_IPAR, L_TIP: nterms * 4,
-        L_PROB: DAQP_STRUCT_WORDS, L_RES: DAQP_STRUCT_WORDS, L_SENSE: (n + m + 1) // 2,
+        L_PROB: DAQP_STRUCT_WORDS, L_RES: DAQP_STRUCT_WORDS, L_SENSE: (n + m + 1) // 2, L_GIP: N_IPAR,
     }
 
 
 @njit(cache=True)
-def step_entry(lay, ib, fb, q, t, S):  # type: ignore[no-untyped-def]
-    """``step_kernel`` on the views of the two buffers (see the L_* layout)."""
+def step_entry(lay, ib, fb, q, t, S, finish):  # type: ignore[no-untyped-def]
+    """Kinematics, every kernel row and the objective on the views of the two buffers (see
+    the L_* layout); with ``finish`` also ``finish_entry`` (when no Python block adds rows in
+    between). Returns 1 when an input is not finite or a target quaternion is not unit."""
     n, m, na, njmax = lay[L_N], lay[L_M], lay[L_NA], lay[L_NJMAX]
     nkr, nt, nar = lay[L_NKROWS], lay[L_NTERMS], lay[L_NAROWS]
     nj = ib[lay[L_NJ] : lay[L_NJ] + na]
@@ -611,13 +618,15 @@ def step_entry(lay, ib, fb, q, t, S):  # type: ignore[no-untyped-def]
     Hc = fb[lay[L_HC] : lay[L_HC] + n * n].reshape((n, n))
     fc = fb[lay[L_FC] : lay[L_FC] + n]
     tg = fb[lay[L_TG] : lay[L_TG] + na * 7].reshape((na, 7))
-    work = fb[lay[L_WORK] : lay[L_WORK] + (njmax + 2) * 8].reshape((njmax + 2, 8))
+    work = fb[lay[L_WORK] : lay[L_WORK] + (njmax + WORK_EXTRA) * 8].reshape((njmax + WORK_EXTRA, 8))
+    scratch = fb[lay[L_SCRATCH] : lay[L_SCRATCH] + 2 * GEOM_ROWS]
+    gip = ib[lay[L_GIP] : lay[L_GIP] + N_IPAR].reshape((1, N_IPAR))
     if check_inputs(q, t, tg) != 0:
         return 1
     all_kinematics(dh, nj, base, L, col0, q, S, work)
-    constraint_rows(rip, rfp, S, L, nj, col0, t, W, w, v, rate)
-    objective(tip, tfp, S, L, nj, col0, tg, A, b, H, f, Hc, fc)
-    if lay[L_FINISH] != 0:
+    constraint_rows(rip, rfp, S, L, nj, col0, t, W, w, v, rate, scratch)
+    objective(tip, tfp, S, L, nj, col0, tg, A, b, H, f, Hc, fc, scratch, gip)
+    if finish:
         finish_entry(lay, fb, q, t)
     return 0
 
@@ -761,8 +770,7 @@ def step_solve_entry(lay, ib, fb, q, t, S):  # type: ignore[no-untyped-def]
     optimal, 3 non-finite solution, 4 solution over the velocity limits; ``active`` the
     bitmask of the bounds and rows with |lam| > active_tol (-1 when there are more than 62),
     then daqp's own solve + setup time (s)."""
-    lay[L_FINISH] = 1  # the daqp data must be this step's (build() may have cleared it)
-    if step_entry(lay, ib, fb, q, t, S) != 0:
+    if step_entry(lay, ib, fb, q, t, S, True) != 0:
         return 1, 0, 0, 0, 0.0
     e, it = solve_entry(lay, ib, fb)
     res = lay[L_RES]

@@ -158,6 +158,29 @@ class LoopStats:
 StepFn = Callable[[Array, float], Array]
 
 
+def late_cause(*, release_ns: int, woke_ns: int, done_ns: int, cpu_ns: int, period_ns: int) -> str | None:
+    """None for a step done by its deadline (release + period), else why it was late:
+    "overrun" (its own CPU time exceeded the period), "preempted" (its wall time did, its
+    CPU time did not) or "wake-up" (it fitted, but the loop woke too late)."""
+    if done_ns <= release_ns + period_ns:
+        return None
+    if cpu_ns > period_ns:
+        return "overrun"
+    if done_ns - woke_ns > period_ns:
+        return "preempted"
+    return "wake-up"
+
+
+def next_release(release_ns: int, period_ns: int, done_ns: int) -> tuple[int, int]:
+    """(the next release, releases skipped): a loop more than a whole period behind skips
+    the missed releases instead of running steps back to back."""
+    nxt = release_ns + period_ns
+    if done_ns > nxt + period_ns:
+        behind = (done_ns - nxt) // period_ns
+        return nxt + behind * period_ns, int(behind)
+    return nxt, 0
+
+
 class RealtimeRunner:
     """Fixed-rate loop: ``step(q, now_s) -> q_dot`` on ``robot`` at ``rate_hz``."""
 
@@ -281,20 +304,16 @@ class RealtimeRunner:
                 steps[count] = (done - woke) * 1e-9
                 wakes[count] = (woke - release) * 1e-9
                 count += 1
-                deadline = release + period
-                if done > deadline:
+                cause = late_cause(
+                    release_ns=release, woke_ns=woke, done_ns=done, cpu_ns=cpu1 - cpu0, period_ns=period
+                )
+                if cause is not None:
                     late += 1
-                    if cpu1 - cpu0 > period:
-                        overrun += 1
-                    elif done - woke > period:
-                        preempted += 1
-                    else:
-                        wakeup += 1
-                release = deadline
-                if done > release + period:  # more than a whole period behind: skip releases
-                    behind = (done - release) // period
-                    skipped += int(behind)
-                    release += int(behind) * period
+                    overrun += cause == "overrun"
+                    preempted += cause == "preempted"
+                    wakeup += cause == "wake-up"
+                release, missed = next_release(release, period, done)
+                skipped += missed
         finally:
             self._send_zero()
             self._leave_realtime(saved)

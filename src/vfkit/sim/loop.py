@@ -86,17 +86,6 @@ class TrialLog:
         self.active = np.zeros(n, dtype=np.int64)
         self.q = np.zeros((n, 12))
 
-    def record(self, t: float, angle: float, status: int, active: int, q: Array, **vectors: Array) -> None:
-        k = self.k
-        self.q[k] = q
-        self.t[k] = t
-        self.angle[k] = angle
-        self.status[k] = status
-        self.active[k] = active
-        for name, v in vectors.items():
-            self.v3[name][k] = v
-        self.k += 1
-
     #: the order of ``record_step``'s vectors
     STEP_FIELDS = (
         "tip1", "tip2", "l1", "l2", "target1", "target2", "master1", "master2", "force1", "force2",
@@ -105,7 +94,7 @@ class TrialLog:
     def record_step(
         self, t: float, angle: float, status: int, active: int, q: Array, vectors: tuple[Array, ...]
     ) -> None:
-        """``record`` with the vectors of STEP_FIELDS given in that order (the trial loop)."""
+        """One step: scalars, q, and the vectors of STEP_FIELDS in that order (one assignment)."""
         k = self.k
         self.q[k] = q
         self.t[k] = t

@@ -187,10 +187,12 @@ class _Control:
             m.position, m.orientation, m.velocity, m.clutch = p, r, self.vel[i], bool(clutch[i])
         packets = self.sup.follow_mappings(self.mappings, self.masters, t)
         out = self.sup.step(q, t, packets)
-        res = out.result
-        if res is None:  # the supervisor stopped before the controller ran: hold still
-            res = self.ctrl.step(q, t, self.sup.guard.targets)
-        res = res._replace(q_dot=out.q_dot, status=out.status)
+        if out.result is None:  # the supervisor stopped before the controller ran: hold still
+            from vfkit.controller import ControlResult
+
+            res = ControlResult(out.q_dot, out.status, (), 0.0, 0.0, 0.0, self.ctrl.states(q))
+        else:
+            res = out.result._replace(q_dot=out.q_dot, status=out.status)
         s1, s2 = res.states
         f = self.fb.forces(
             mappings=(self.mappings[0], self.mappings[1]), tips=(s1.t, s2.t), l1=s1.l,
@@ -218,6 +220,7 @@ def _realtime_priority() -> str:
 
 def _run(a: np.ndarray, preset_name: str) -> None:
     from vfkit.fixtures import get_preset
+    from vfkit.safety.realtime import late_cause, next_release
     from vfkit.teleop import default_camera
     from vfkit.workspace import build_workspace
 
@@ -280,18 +283,15 @@ def _run(a: np.ndarray, preset_name: str) -> None:
         c1 = cpu_clock()
         steps += 1
         max_step = max(max_step, (te - ts) * 1e-9)
-        deadline = release + period
-        if te > deadline:
+        cause = late_cause(release_ns=release, woke_ns=ts, done_ns=te, cpu_ns=c1 - c0, period_ns=period)
+        if cause is not None:
             late += 1
-            if c1 - c0 > period:
+            if cause == "overrun":
                 late_overrun += 1
-            else:
+            else:  # preempted or woke late: not scheduled in time
                 late_wake += 1
-        release = deadline
-        if te > release + period:  # more than a whole period behind: skip releases
-            behind = (te - release) // period
-            skipped += int(behind)
-            release += int(behind) * period
+        release, missed = next_release(release, period, te)
+        skipped += missed
         write_seq(a, OUT_SEQ, {
             OUT_Q: q, OUT_T: k * DT, OUT_FORCES: np.concatenate(f),
             OUT_TIPS: np.concatenate([s.t for s in res.states]), OUT_STATUS: status, OUT_ACTIVE: mask,
