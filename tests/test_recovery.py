@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from vfkit.constraints import JointLimits, RowConstraint
-from vfkit.controller import INFEASIBLE, OPTIMAL, Controller
+from vfkit.controller import INFEASIBLE, OPTIMAL, PRIMAL_TOL, Controller, excess_growth_tolerance
 from vfkit.distances import line_to_point_coeffs
 from vfkit.fixtures import get_preset, make_controller
 from vfkit.layout import K_T
@@ -18,6 +18,12 @@ from vfkit.objectives import Damping, Pose, PoseTracking
 
 DT = 1e-3
 TOL_M = 0.05e-3
+#: how much a violated boundary's distance may grow in one step (docs/controller.md, "When
+#: rows conflict"): excess_growth_tolerance with |W_k| <= 2 d |grad d| for a squared
+#: distance row (D = d^2, so a growth of D by x is one of d by x / 2d), |grad d| <= sqrt(12)
+#: m/rad (no point of the VS050 and its instrument is 1 m from a joint axis), plus the
+#: round-off of evaluating d from 0.5 m coordinates (a few ulp: 1e-15 m). About 7e-13 m.
+STEP_TOL_M = excess_growth_tolerance(np.sqrt(12.0) * 1.0, DT, PRIMAL_TOL) + 1e-15
 SLOW = bool(os.environ.get("VFKIT_SLOW"))
 
 
@@ -79,8 +85,9 @@ def test_shaft_outside_its_entry_sphere_returns(workspace, arm, outside_mm):
     assert all(res.status == OPTIMAL for res in log), {res.status for res in log}
     d = [entry_distance(workspace, res.states, arm) for res in log]  # at q_k, before step k
     inside = next(k for k, v in enumerate(d) if v <= r)
-    # the distance decreases at every step until the shaft is back inside
-    assert all(d[k + 1] < d[k] for k in range(inside)), max(d[k + 1] - d[k] for k in range(inside))
+    # the distance never grows (beyond the solver's tolerance) until the shaft is back inside
+    growth = max(d[k + 1] - d[k] for k in range(inside))
+    assert growth <= STEP_TOL_M, growth
     assert inside * DT < 2.0
     assert max(d[inside:]) <= r + TOL_M  # and stays inside
     # no hard boundary crossed on the way: joint limits; the other arm stays in its sphere
@@ -110,7 +117,7 @@ def test_tooltip_outside_the_lvf_returns(workspace):
     assert all(res.status == OPTIMAL for res in log)
     v = [_violations(ctrl, res.states)["lvf.cylinder"] for res in log]
     back = next(k for k, x in enumerate(v) if x == 0.0)
-    assert all(v[k + 1] < v[k] for k in range(back))
+    assert max(v[k + 1] - v[k] for k in range(back)) <= STEP_TOL_M
     assert back * DT < 2.0
     for res in log:  # nothing that held at the start is crossed on the way
         for name, x in _violations(ctrl, res.states).items():
@@ -130,7 +137,7 @@ def test_touching_shafts_separate(workspace):
     assert all(res.status == OPTIMAL for res in log)
     v = [_violations(ctrl, res.states)["shaft_shaft"] for res in log]
     back = next(k for k, x in enumerate(v) if x == 0.0)
-    assert all(v[k + 1] <= v[k] + 1e-12 for k in range(back))
+    assert max(v[k + 1] - v[k] for k in range(back)) <= STEP_TOL_M
     assert back * DT < 2.0
 
 
@@ -150,7 +157,7 @@ def test_joint_at_its_limit(workspace):
     assert max(jl.violation(np.concatenate([s.q for s in res.states])) for res in log) <= 1e-9  # solver tolerance
     d = [entry_distance(workspace, res.states, 1) for res in log]
     inside = next(k for k, v in enumerate(d) if v <= r)
-    assert all(d[k + 1] < d[k] for k in range(inside))
+    assert max(d[k + 1] - d[k] for k in range(inside)) <= STEP_TOL_M
     assert max(_violations(ctrl, log[-1].states).values()) == 0.0
 
 

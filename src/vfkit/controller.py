@@ -23,6 +23,7 @@ from typing import Any, NamedTuple
 import daqp
 import numpy as np
 
+from vfkit import fixedla as fla
 from vfkit import kernel as kn
 from vfkit.constraints.base import RowConstraint
 from vfkit.constraints.joint_limits import JointLimits
@@ -50,6 +51,22 @@ _DAQP_STATUS = {
 }
 
 _ROW_NORM_FLOOR = 1e-12
+#: daqp's primal tolerance on the unit-norm rows (see ``excess_growth_tolerance``)
+PRIMAL_TOL = 1e-10
+
+
+def excess_growth_tolerance(row_norm: float, dt: float, primal_tol: float = PRIMAL_TOL) -> float:
+    """The most a violated boundary row's excess may grow in one step of ``dt`` s under the
+    relaxation's contract (docs/controller.md, "When rows conflict"): 2 dt primal_tol |W_k|,
+    in the row's own unit (m for a signed distance, m^2 for a squared one).
+
+    The relaxed QP bounds the row by W_k q_dot <= -rate_k - c_k (c_k the discrete-time
+    correction): daqp holds the unit-norm row W_k / |W_k| to ``primal_tol`` and the slack's
+    bound to ``primal_tol`` again, so W_k q_dot may exceed its bound by 2 primal_tol |W_k|
+    for the step. Not in this bound: the change of the one-step linearisation error from
+    one step to the next, which the correction (estimated at the previous step) cannot see;
+    it is third order in dt."""
+    return 2.0 * dt * primal_tol * row_norm
 BACKENDS = ("compiled", "reference")
 
 
@@ -264,7 +281,7 @@ class Controller:
         constraints: Sequence[RowConstraint],
         objectives: Sequence[ObjectiveTerm],
         joint_limits: JointLimits | None = None,
-        primal_tol: float = 1e-10,
+        primal_tol: float = PRIMAL_TOL,
         active_tol: float = 1e-9,
         solver_hook: object = None,
         backend: str = "compiled",
@@ -500,15 +517,15 @@ class Controller:
             W, w, v, rate = self._W, self._w, self._v, self._rate
             for con, sl in self._py_blocks:
                 con.fill_rows(states, t, C[sl], w[sl], v[sl], rate[sl])
-                W[sl] = C[sl] @ Kbd
+                W[sl] = fla.matmul(C[sl], Kbd)
         if self._py_row_terms:
             C, b = self._CA, self._b_obj
             C[:] = self._CA0
             for term, sl in self._py_row_terms:
                 term.fill_rows(C[sl], b[sl], states, targets, t)
-            A = C @ Kbd
-            self._H += A.T @ A
-            self._f += A.T @ b
+            A = fla.matmul(C, Kbd)
+            self._H += fla.gram(A)
+            self._f += fla.vecmat(b, A)
         for term in self._py_add_terms:
             term.add(self._H, self._f, states, targets, t)
 
@@ -656,8 +673,11 @@ class Controller:
         A = self._A
         bu_rows = self._bupper[n:]
         norms = np.maximum(np.sqrt((self._W * self._W).sum(axis=1)), _ROW_NORM_FLOOR)
-        w_corr = bu_rows * norms  # this step's w, with the discrete-time correction
-        smax = np.where(self._boundary, np.maximum(0.0, -self._rate - w_corr) / norms, 1e30)
+        # W_k q_dot - s_k <= w_corr_k (this step's w with the discrete-time correction c_k =
+        # w_k - w_corr_k >= 0) and s_k <= -rate_k - w_k give W_k q_dot <= -rate_k - c_k: the
+        # excess does not grow over the step, its one-step linearisation error included
+        # (bounded by -rate_k alone, a boundary sliding at u left by about (u dt)^2 a step)
+        smax = np.where(self._boundary, np.maximum(0.0, -self._rate - self._w) / norms, 1e30)
         idx = np.flatnonzero(smax > 0.0)
         r = idx.size
         if r == 0:

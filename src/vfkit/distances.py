@@ -16,6 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from vfkit import fixedla as fla
 from vfkit.quat import Array
 from vfkit.robots import RobotState
 
@@ -56,7 +57,7 @@ def _line_offset(p: Vec3, l: Vec3, m: Vec3) -> tuple[float, float, float]:
 def point_to_point(t: Array, J_t: Array, p: Array, p_dot: Array = _ZERO3) -> tuple[float, Array, float]:
     """D = ||t - p||^2 ([VFI] Eq. 22)."""
     e = t - p
-    return float(e @ e), 2.0 * (e @ J_t), float(-2.0 * (e @ p_dot))
+    return fla.dot(e, e), 2.0 * fla.vecmat(e, J_t), -2.0 * fla.dot(e, p_dot)
 
 
 def point_to_line(
@@ -74,7 +75,7 @@ def point_to_line(
     ex, ey, ez = _line_offset(t, l, m)
     lx, ly, lz = _f3(l)
     g = np.array((ly * ez - lz * ey, lz * ex - lx * ez, lx * ey - ly * ex))
-    J = 2.0 * (g @ J_t)
+    J = 2.0 * fla.vecmat(g, J_t)
     if l_dot is _ZERO3 and m_dot is _ZERO3:
         zeta = 0.0
     else:
@@ -94,7 +95,7 @@ def line_to_point(
     px, py, pz = _f3(p)
     # e^T [p]x = (e x p)^T ... since e.(p x v) = v.(e x p)
     a = np.array((ey * pz - ez * py, ez * px - ex * pz, ex * py - ey * px))
-    J = 2.0 * (a @ J_l - np.array((ex, ey, ez)) @ J_m)
+    J = 2.0 * (fla.vecmat(a, J_l) - fla.vecmat(np.array((ex, ey, ez)), J_m))
     if p_dot is _ZERO3:
         zeta = 0.0
     else:
@@ -107,14 +108,14 @@ def plane_to_point(
     n: Array, d: float, J_n: Array, J_d: Array, p: Array, p_dot: Array = _ZERO3
 ) -> tuple[float, Array, float]:
     """Robot plane (n, d) to point p, signed: D = <p, n> - d ([VFI] Eqs. 55-56)."""
-    return float(p @ n - d), p @ J_n - J_d, float(p_dot @ n)
+    return fla.dot(p, n) - d, fla.vecmat(p, J_n) - J_d, fla.dot(p_dot, n)
 
 
 def point_to_plane(
     t: Array, J_t: Array, n: Array, d: float, n_dot: Array = _ZERO3, d_dot: float = 0.0
 ) -> tuple[float, Array, float]:
     """Robot point t to plane (n, d), signed: D = <t, n> - d ([VFI] Eq. 59)."""
-    return float(t @ n - d), n @ J_t, float(t @ n_dot - d_dot)
+    return fla.dot(t, n) - d, fla.vecmat(n, J_t), fla.dot(t, n_dot) - d_dot
 
 
 def line_to_line(
@@ -136,24 +137,24 @@ def line_to_line(
     with s = sign(l1.l2), the distance between two parallel lines.
     """
     c = _cross(l1, l2)
-    c2 = float(c @ c)
+    c2 = fla.dot(c, c)
     if c2 > parallel_threshold:
-        recip = float(l1 @ m2 + m1 @ l2)
-        dr = m2 @ J_l1 + l2 @ J_m1
-        dc2 = 2.0 * (_cross(l2, c) @ J_l1)  # d|l1 x l2|^2 = 2 c.(dl1 x l2) = 2 (l2 x c).dl1
+        recip = fla.dot(l1, m2) + fla.dot(m1, l2)
+        dr = fla.vecmat(m2, J_l1) + fla.vecmat(l2, J_m1)
+        dc2 = 2.0 * fla.vecmat(_cross(l2, c), J_l1)  # d|l1 x l2|^2 = 2 c.(dl1 x l2) = 2 (l2 x c).dl1
         D = recip * recip / c2
         J = 2.0 * recip / c2 * dr - D / c2 * dc2
-        dr_t = float(l1 @ m2_dot + m1 @ l2_dot)
-        dc2_t = 2.0 * float(c @ _cross(l1, l2_dot))
+        dr_t = fla.dot(l1, m2_dot) + fla.dot(m1, l2_dot)
+        dc2_t = 2.0 * fla.dot(c, _cross(l1, l2_dot))
         zeta = 2.0 * recip / c2 * dr_t - D / c2 * dc2_t
         return D, J, zeta
-    s = 1.0 if float(l1 @ l2) >= 0 else -1.0
+    s = 1.0 if fla.dot(l1, l2) >= 0 else -1.0
     dm = m1 - s * m2
     e = _cross(l1, dm)
-    D = float(e @ e)
+    D = fla.dot(e, e)
     # de = dl1 x dm + l1 x dm1 ;  dl1 x dm = -dm x dl1
-    J = 2.0 * (e @ (-_cross_rows(dm, J_l1) + _cross_rows(l1, J_m1)))
-    zeta = 2.0 * float(e @ _cross(l1, -s * m2_dot))
+    J = 2.0 * fla.vecmat(e, -_cross_rows(dm, J_l1) + _cross_rows(l1, J_m1))
+    zeta = 2.0 * fla.dot(e, _cross(l1, -s * m2_dot))
     return D, J, zeta
 
 
@@ -216,9 +217,9 @@ def segment_to_segment(
     c2 = a2 + u * (b2 - a2)
     e = c1 - c2
     e2 = 2.0 * e
-    J1 = (1.0 - s) * (e2 @ J_a1) + s * (e2 @ J_b1)
-    J2 = -((1.0 - u) * (e2 @ J_a2) + u * (e2 @ J_b2))
-    return SegmentDistance(float(e @ e), J1, J2, s, u, c1, c2)
+    J1 = (1.0 - s) * fla.vecmat(e2, J_a1) + s * fla.vecmat(e2, J_b1)
+    J2 = -((1.0 - u) * fla.vecmat(e2, J_a2) + u * fla.vecmat(e2, J_b2))
+    return SegmentDistance(fla.dot(e, e), J1, J2, s, u, c1, c2)
 
 
 # -- coefficient forms ----------------------------------------------------------------------

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from vfkit import fixedla as fla
 from vfkit.errors import KinematicsError
 from vfkit.quat import Array
 from vfkit.robots import Robot
@@ -33,7 +34,7 @@ def solve_tip_direction(
         raise KinematicsError(
             f"{robot.name}: inverse kinematics did not reach tip {np.asarray(tip, dtype=float).tolist()} "
             "along "
-            f"{(d / np.linalg.norm(d)).tolist()} (position error {err:.3g} m, angle error {ang:.3g} rad)"
+            f"{fla.unit(d).tolist()} (position error {err:.3g} m, angle error {ang:.3g} rad)"
         )
     return q
 
@@ -50,26 +51,28 @@ def tip_direction_ik(
     """``solve_tip_direction`` without the check: (q, position error m, angle error rad)."""
     tip = np.asarray(tip, dtype=float)
     d = np.asarray(direction, dtype=float)
-    d = d / np.linalg.norm(d)
+    d = fla.unit(d)
     q = np.asarray(q0, dtype=float).copy()
     mid = 0.5 * (robot.q_min + robot.q_max)
     for _ in range(iterations):
         s = robot.state(q)
         e = np.concatenate((tip - s.t, 0.3 * (d - s.l)))
-        if np.linalg.norm(e) < tol_m:
+        if fla.norm(e) < tol_m:
             break
         J = np.vstack((s.J_t, 0.3 * s.J_l))
         lam = 1e-6
-        JJt = J @ J.T + lam * np.eye(6)
-        dq = J.T @ np.linalg.solve(JJt, e)
-        # null-space pull toward mid-range keeps the arm away from its limits
-        N = np.eye(robot.n) - np.linalg.pinv(J) @ J
-        dq += 0.005 * N @ (mid - q)
-        step = np.linalg.norm(dq)
+        JJt = fla.matmul(J, J.T) + lam * np.eye(6)
+        dq = fla.vecmat(fla.solve(JJt, e), J)  # J^T (J J^T + lam I)^-1 e
+        # null-space pull toward mid-range keeps the arm away from its limits: the damped
+        # projector I - J^T (J J^T + lam I)^-1 J (numpy's pinv would leave the rank-5 shaft
+        # direction's near-zero singular value to its cut-off and to the CPU's BLAS kernel)
+        N = np.eye(robot.n) - fla.matmul(J.T, fla.solve(JJt, J))
+        dq += 0.005 * fla.matvec(N, mid - q)
+        step = fla.norm(dq)
         if step > 0.2:
             dq *= 0.2 / step
         q = np.clip(q + dq, robot.q_min + 1e-3, robot.q_max - 1e-3)
     s = robot.state(q)
-    err = float(np.linalg.norm(tip - s.t))
-    ang = float(np.arccos(np.clip(s.l @ d, -1.0, 1.0)))
+    err = fla.norm(tip - s.t)
+    ang = float(np.arccos(np.clip(fla.dot(s.l, d), -1.0, 1.0)))
     return q, err, ang

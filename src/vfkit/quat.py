@@ -9,6 +9,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from vfkit import fixedla as fla
+
 Array = NDArray[np.float64]
 
 
@@ -73,16 +75,16 @@ def from_matrix(R: Array) -> Array:
     else:
         s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
         q = np.array([(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s])
-    q = q / np.linalg.norm(q)
+    q = fla.unit(q)
     return q if q[0] >= 0 else -q
 
 
 def axis_angle(axis: ArrayLike, angle: float) -> Array:
     a = np.asarray(axis, dtype=float)
-    a = a / np.linalg.norm(a)
+    a = fla.unit(a)
     return np.concatenate(([np.cos(angle / 2)], np.sin(angle / 2) * a))
 
 
 def rotate(r: Array, v: Array) -> Array:
     """r v r* for a 3-vector v."""
-    return rotation_matrix(r) @ np.asarray(v, dtype=float)
+    return fla.matvec(rotation_matrix(r), np.asarray(v, dtype=float))

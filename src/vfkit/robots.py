@@ -15,6 +15,7 @@ import numpy as np
 from dqrobotics import DQ, E_, k_
 from dqrobotics.robot_modeling import DQ_Kinematics, DQ_SerialManipulatorDH
 
+from vfkit import fixedla as fla
 from vfkit.errors import ConfigError, NonFiniteInputError
 from vfkit.layout import K_L, K_M, K_R, K_T
 from vfkit.quat import Array, haminus4
@@ -125,7 +126,7 @@ class Robot:
     def __post_init__(self) -> None:
         self.base_position = np.asarray(self.base_position, dtype=float)
         br = np.asarray(self.base_rotation, dtype=float)
-        nrm = float(np.linalg.norm(br))
+        nrm = fla.norm(br)
         if not np.isfinite(nrm) or abs(nrm - 1.0) > 1e-6:
             raise ConfigError(f"{self.name}.base_rotation", br.tolist(), "a unit quaternion (w, x, y, z)")
         self.base_rotation = br / nrm
@@ -203,7 +204,7 @@ class Robot:
     def angular_velocity_jacobian(self, state: RobotState) -> Array:
         """J_w (3 x n) with omega = J_w q_dot: vec3 of 2 J_r-part of (r_dot r*)."""
         rc = state.r * _C4D
-        return (2.0 * (haminus4(rc) @ state.J_r))[1:]
+        return (2.0 * fla.matmul(haminus4(rc), state.J_r))[1:]
 
     def joint_positions(self, q: Array) -> Array:
         """World positions of the base, each joint frame and the tooltip, (n + 2) x 3."""

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from vfkit import fixedla as fla
 from vfkit.ik import tip_direction_ik
 from vfkit.quat import Array, axis_angle
 from vfkit.robots import Instrument, Robot
@@ -20,7 +21,7 @@ from vfkit.robots import Instrument, Robot
 
 def _unit(v: ArrayLike) -> Array:
     v = np.asarray(v, dtype=float)
-    return v / np.linalg.norm(v)
+    return fla.unit(v)
 
 
 @dataclass(frozen=True)
@@ -45,15 +46,15 @@ class Thorax:
         """Where the ray origin + s direction (s > 0) leaves the ellipsoid."""
         o = (np.asarray(origin, dtype=float) - self.center) / self.semi_axes
         d = np.asarray(direction, dtype=float) / self.semi_axes
-        a = d @ d
-        b = 2 * o @ d
-        c = o @ o - 1.0
+        a = fla.dot(d, d)
+        b = 2 * fla.dot(o, d)
+        c = fla.dot(o, o) - 1.0
         s = (-b + np.sqrt(b * b - 4 * a * c)) / (2 * a)
         return np.asarray(origin, dtype=float) + s * np.asarray(direction, dtype=float)
 
     def inside(self, p: Array) -> bool:
         o = (np.asarray(p, dtype=float) - self.center) / self.semi_axes
-        return bool(o @ o <= 1.0)
+        return bool(fla.dot(o, o) <= 1.0)
 
 
 @dataclass(frozen=True)
@@ -149,7 +150,7 @@ def build_workspace(
         if r2_offset is None:
             # perpendicular to l1, toward R2's side and slightly ahead along l1
             side = _unit(np.cross(l1, [0.0, 1.0, 0.0]))
-            if side @ np.array([1.0, 0.0, 0.0]) < 0:
+            if side[0] < 0:
                 side = -side
             r2_offset = 0.010 * _unit(np.cross(np.cross(l1, side), l1)) + 0.003 * l1
         tip2 = site + np.asarray(r2_offset, dtype=float)
@@ -164,7 +165,7 @@ def build_workspace(
         inst = p.instrument or instrument
         if p.entry_point is not None:
             entry = np.asarray(p.entry_point, dtype=float)
-            off = float(np.linalg.norm(np.cross(entry - tip, l)))
+            off = fla.norm(np.cross(entry - tip, l))
             if off > 1e-6:
                 raise ConfigError(
                     f"{where}.{name}.entry_point_mm", (entry * 1e3).round(3).tolist(),
@@ -172,7 +173,7 @@ def build_workspace(
                     f"along {np.round(l, 4).tolist()} (it is {off * 1e3:.3g} mm off it; "
                     "omit direction to take it from the entry point)",
                 )
-            if float((tip - entry) @ l) >= inst.length_m:
+            if fla.dot(tip - entry, l) >= inst.length_m:
                 raise ConfigError(
                     f"{where}.{name}.entry_point_mm", (entry * 1e3).round(3).tolist(),
                     f"less than the instrument length ({inst.length_m * 1e3:.0f} mm) behind the tip",
@@ -181,7 +182,7 @@ def build_workspace(
             entry = thorax.wall_point(tip, -l)
         flange = tip - inst.length_m * l
         horiz = np.array([flange[0] - tip[0], flange[1] - tip[1], 0.0])
-        if np.linalg.norm(horiz) < 1e-9:
+        if fla.norm(horiz) < 1e-9:
             horiz = np.array([1.0, 0.0, 0.0]) * (1.0 if i == 1 else -1.0)
         horiz = _unit(horiz)
         if p.base_position is not None:
@@ -222,7 +223,7 @@ def build_workspace(
             raise ConfigError(f"{where}.{name}.q_seed_deg", np.rad2deg(seed).tolist(), f"{n} joint values")
         q_ik, err, ang = tip_direction_ik(robot, tip=tip, direction=l, q0=seed)
         if err > 1e-7 or ang > 1e-6:
-            reach = float(np.linalg.norm(flange - base))
+            reach = fla.norm(flange - base)
             raise ConfigError(
                 f"{where}.{name}",
                 {"base_position_mm": np.round(base * 1e3, 1).tolist(),
@@ -451,7 +452,7 @@ def _arm(table: Any, where: str) -> ArmPlacement:
                                    ("base_offset_mm", "base_offset", 1e-3), ("direction", "direction", 1.0)):
         if key in a:
             kw[field_name] = _vec(a[key], 3, f"{where}.{key}", scale)
-    if "direction" in kw and float(np.linalg.norm(kw["direction"])) < 1e-9:
+    if "direction" in kw and fla.norm(kw["direction"]) < 1e-9:
         raise ConfigError(f"{where}.direction", a["direction"], "a nonzero vector")
     if "base_yaw_deg" in a:
         kw["base_yaw"] = np.deg2rad(_num(a["base_yaw_deg"], f"{where}.base_yaw_deg"))

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from vfkit import fixedla as fla
 from vfkit.errors import ConfigError
 from vfkit.layout import GEOM_ROWS, K_ROWS, arm_block, arm_geom_block
 from vfkit.quat import Array
@@ -93,7 +94,7 @@ class RowConstraint(ABC):
         C = np.zeros((k, K_ROWS * na))
         w = np.zeros(k)
         self.fill_rows(states, t, C, w, np.zeros(k), np.zeros(k))
-        return C @ stacked_K(states), w
+        return fla.matmul(C, stacked_K(states)), w
 
     def violation(self, states: Sequence[RobotState], t: float) -> float:
         """How far a geometric boundary is crossed (m); 0 for blocks without one (rate limits)."""
@@ -220,7 +221,7 @@ class VFIConstraint(RowConstraint):
     def distance(self, states: Sequence[RobotState], t: float) -> tuple[float, Blocks, float]:
         """(D, ((arm, J_block), ...), zeta) at time t."""
         D, cblocks, zeta = self.coefficients(states, t)
-        return D, tuple((arm, np.asarray(c) @ states[arm].K[:GEOM_ROWS]) for arm, c in cblocks), zeta
+        return D, tuple((arm, fla.vecmat(c, states[arm].K[:GEOM_ROWS])) for arm, c in cblocks), zeta
 
     @property
     def sign(self) -> float:

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from vfkit import fixedla as fla
 from vfkit.constraints.base import CoeffBlocks, VFIConstraint, Zone, register_constraint
 from vfkit.distances import (
     PARALLEL_SIN2_THRESHOLD,
@@ -54,7 +55,7 @@ def _vec3(value: Any, field: str, *, unit: bool = False) -> Vec3:
     if a.shape != (3,) or not np.isfinite(a).all():
         raise ConfigError(field, _plain(value), "a finite 3-vector")
     if unit:
-        n = float(np.linalg.norm(a))
+        n = fla.norm(a)
         if n < 1e-9:
             raise ConfigError(field, a.tolist(), "a nonzero 3-vector (it is normalised)")
         a = a / n
@@ -444,7 +445,7 @@ class PointPlane(_Pair):
         t2 = _q0_states(workspace)[1].t
         n = np.array([0.0, 0.3, 1.0]) / math.hypot(0.3, 1.0)
         return cls(
-            arm=1, normal=n, offset_m=float(t2 @ n) - 0.003, zone="restricted", eta=20.0,
+            arm=1, normal=n, offset_m=fla.dot(t2, n) - 0.003, zone="restricted", eta=20.0,
             velocity_m_s=[0.0, 0.0, 0.0005], amplitude_m=0.001, frequency_hz=0.3,
         )
 

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from vfkit import fixedla as fla
 from vfkit.constraints.base import CoeffBlocks, VFIConstraint, Zone, register_constraint
 from vfkit.quat import Array
 from vfkit.robots import RobotState
@@ -80,7 +81,7 @@ class MovingPlaneSide(VFIConstraint):
             slack=slack,
         )
         n = np.asarray(normal, dtype=float)
-        self.normal = n / np.linalg.norm(n)
+        self.normal = fla.unit(n)
         self._coeffs = (*self.normal.tolist(), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self.offset = offset
         self.arm = arm
@@ -135,7 +136,7 @@ class TooltipPlane(VFIConstraint):
         if side not in ("above", "below"):
             raise ConfigError("side", side, "'above' (keep <t, n> >= offset) or 'below'")
         n = np.asarray(normal, dtype=float)
-        nn = float(np.linalg.norm(n)) if n.shape == (3,) else 0.0
+        nn = fla.norm(n) if n.shape == (3,) else 0.0
         if not (math.isfinite(nn) and nn > 1e-9):
             raise ConfigError("normal", np.asarray(normal).tolist(), "a finite nonzero 3-vector")
         if not math.isfinite(offset_m):

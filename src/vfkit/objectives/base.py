@@ -12,6 +12,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from vfkit import fixedla as fla
 from vfkit.layout import K_R, K_ROWS, K_T, arm_block
 from vfkit.quat import Array
 from vfkit.robots import RobotState
@@ -97,9 +98,9 @@ class ObjectiveTerm(ABC):
         b = np.zeros(self.n_rows)
         self.init_coefficients(C)
         self.fill_rows(C, b, states, targets, t)
-        A = C @ stacked_K(states)
-        H += A.T @ A
-        f += A.T @ b
+        A = fla.matmul(C, stacked_K(states))
+        H += fla.gram(A)
+        f += fla.vecmat(b, A)
 
 
 def _floats(v: Array | Sequence[float]) -> list[float]:

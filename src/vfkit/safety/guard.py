@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from vfkit import fixedla as fla
 from vfkit.errors import ConfigError, NonFiniteInputError
 from vfkit.objectives import Pose
 from vfkit.quat import Array
@@ -106,7 +107,7 @@ def _all_finite(*arrays: Array) -> bool:
 
 def rotation_angle(r_a: Array, r_b: Array) -> float:
     """Angle (rad, in [0, pi]) of the rotation between two unit quaternions (r and -r equal)."""
-    c = abs(float(r_a @ r_b))
+    c = abs(fla.dot(r_a, r_b))
     return 2.0 * math.acos(min(1.0, c))
 
 
@@ -189,7 +190,7 @@ class InputGuard:
             return False, BAD_SHAPE, f"shapes t{t.shape} r{r.shape}, expected (3,) and (4,)"
         if not _all_finite(t, r):
             return False, NON_FINITE, f"t={t.tolist()} r={r.tolist()}"
-        nr = math.sqrt(float(r @ r))
+        nr = fla.norm(r)
         if abs(nr - 1.0) > self.config.quat_norm_tol:
             return False, NON_UNIT_QUATERNION, f"|r| = {nr:.6g}"
         return True, "", ""
@@ -197,7 +198,7 @@ class InputGuard:
     @staticmethod
     def _normalised(p: Pose) -> Pose:
         r = np.array(p.r, dtype=float)
-        r /= math.sqrt(float(r @ r))
+        r /= fla.norm(r)
         return Pose(np.array(p.t, dtype=float), r)
 
     def check(self, arm: int, pose: Any) -> tuple[str | None, str]:
@@ -207,11 +208,11 @@ class InputGuard:
             return reason, detail
         held = self._arms[arm].target
         dt = np.asarray(pose.t, dtype=float) - held.t
-        jump = math.sqrt(float(dt @ dt))
+        jump = fla.norm(dt)
         if jump > self.config.max_jump_m:
             return POSITION_JUMP, f"{jump * 1e3:.3f} mm > {self.config.max_jump_m * 1e3:.3f} mm"
         r = np.asarray(pose.r, dtype=float)
-        ang = rotation_angle(r / math.sqrt(float(r @ r)), held.r)
+        ang = rotation_angle(r / fla.norm(r), held.r)
         if ang > self.config.max_jump_rad:
             return ROTATION_JUMP, f"{ang:.4f} rad > {self.config.max_jump_rad:.4f} rad"
         return None, ""

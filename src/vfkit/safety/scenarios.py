@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vfkit import fixedla as fla
 from vfkit.errors import ConfigError
 from vfkit.objectives import Pose
 from vfkit.quat import Array, axis_angle, qmul
@@ -81,7 +82,7 @@ class AdversarialMasters:
             return [self._pose(i) for i in range(len(self.start))]
         seg = self.segments[self._seg]
         d = np.asarray(seg.direction, dtype=float)
-        nd = float(np.linalg.norm(d))
+        nd = fla.norm(d)
         d = d / nd if nd > 1e-9 else np.array([1.0, 0.0, 0.0])
         out: list[Pose | None] = []
         for i in range(len(self.start)):

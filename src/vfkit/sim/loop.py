@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from vfkit import fixedla as fla
 from vfkit.fileio import json_safe, save_npz, write_text
 from vfkit.fixtures import Preset, make_controller
 from vfkit.objectives import Pose
@@ -136,8 +137,8 @@ class TrialLog:
 def angle_basis(l1: Array, ref: Array) -> tuple[Array, Array]:
     """An orthonormal pair (u, v) normal to the unit axis ``l1``, u the part of ``ref``
     normal to it: the frame in which R2's tooltip's angle about R1's shaft is measured."""
-    u = ref - (ref @ l1) * l1
-    u = u / math.sqrt(float(u @ u))
+    u = ref - fla.dot(ref, l1) * l1
+    u = u / fla.norm(u)
     return u, cross3(l1, u)
 
 
@@ -218,8 +219,8 @@ def derived_series(log: dict[str, np.ndarray], *, ws: Workspace, preset: Preset)
         "axial_offset": ax,
         "entry_distance1": line_point_distances(log["tip1"], log["l1"], ws.entry_points[0]),
         "entry_distance2": line_point_distances(log["tip2"], log["l2"], ws.entry_points[1]),
-        "force1_norm": np.linalg.norm(log["force1"], axis=1),
-        "force2_norm": np.linalg.norm(log["force2"], axis=1),
+        "force1_norm": fla.row_norms(log["force1"]),
+        "force2_norm": fla.row_norms(log["force2"]),
     }
 
 

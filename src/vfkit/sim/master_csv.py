@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vfkit import fixedla as fla
 from vfkit.errors import InputFormatError
 from vfkit.quat import Array
 
@@ -48,10 +49,10 @@ class MasterRecording:
             p0, p1 = self.position[i, k], self.position[i, k1]
             pos.append(p0 + a * (p1 - p0))
             q0, q1 = self.orientation[i, k], self.orientation[i, k1]
-            if q0 @ q1 < 0:
+            if fla.dot(q0, q1) < 0:
                 q1 = -q1
             q = q0 + a * (q1 - q0)
-            ori.append(q / np.linalg.norm(q))
+            ori.append(q / fla.norm(q))
             cl.append(bool(self.clutch[i, k if a < 0.5 else k1]))
             vel.append((p1 - p0) / (t[k1] - t[k]) if k1 != k else np.zeros(3))
         return pos, ori, cl, vel
@@ -102,7 +103,7 @@ def read_master_csv(path: str | Path) -> MasterRecording:
                 )
             prev_t = vals[0]
             for i, base in ((1, 4), (2, 11)):
-                qn = float(np.linalg.norm(vals[base : base + 4]))
+                qn = fla.norm(vals[base : base + 4])
                 if abs(qn - 1.0) > QUAT_TOL:
                     raise InputFormatError(
                         p,
@@ -115,7 +116,7 @@ def read_master_csv(path: str | Path) -> MasterRecording:
     a = np.array(rows)
     pos = np.stack([a[:, 1:4], a[:, 8:11]])
     ori = np.stack([a[:, 4:8], a[:, 11:15]])
-    ori = ori / np.linalg.norm(ori, axis=2, keepdims=True)
+    ori = ori / np.sqrt((ori * ori).sum(axis=2, keepdims=True))
     clutch = np.stack([a[:, 15] > 0.5, a[:, 16] > 0.5])
     return MasterRecording(a[:, 0] - a[0, 0], pos, ori, clutch)
 

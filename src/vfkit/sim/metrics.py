@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from vfkit import fixedla as fla
 from vfkit.quat import Array
 from vfkit.workspace import Thorax
 
@@ -33,11 +34,11 @@ def segment_distances(p0: Array, p1: Array, q0: Array, q1: Array) -> Array:
     d1 = p1 - p0
     d2 = q1 - q0
     r = p0 - q0
-    a = np.einsum("ij,ij->i", d1, d1)
-    e = np.einsum("ij,ij->i", d2, d2)
-    f = np.einsum("ij,ij->i", d2, r)
-    c = np.einsum("ij,ij->i", d1, r)
-    b = np.einsum("ij,ij->i", d1, d2)
+    a = fla.row_dots(d1, d1)
+    e = fla.row_dots(d2, d2)
+    f = fla.row_dots(d2, r)
+    c = fla.row_dots(d1, r)
+    b = fla.row_dots(d1, d2)
     den = a * e - b * b
     with np.errstate(divide="ignore", invalid="ignore"):
         s = np.where(den > 1e-15 * a * e, np.clip((b * f - c * e) / den, 0.0, 1.0), 0.0)
@@ -46,14 +47,14 @@ def segment_distances(p0: Array, p1: Array, q0: Array, q1: Array) -> Array:
         t = np.clip(t, 0.0, 1.0)
     cp = p0 + s[:, None] * d1
     cq = q0 + t[:, None] * d2
-    return np.linalg.norm(cp - cq, axis=1)
+    return fla.row_norms(cp - cq)
 
 
 def line_point_distances(tip: Array, l: Array, p: Array) -> Array:
     """Per sample: the distance (m) from point ``p`` to the line through ``tip[k]`` along the
     unit ``l[k]`` (e.g. a shaft to its entry point)."""
     d = p[None, :] - tip
-    return np.linalg.norm(np.cross(d, l), axis=1)
+    return fla.row_norms(np.cross(d, l))
 
 
 def _events(mask: Array) -> int:
@@ -74,8 +75,8 @@ def guide_error_series(log: dict[str, Array], r_guide_m: float) -> tuple[Array, 
     """(signed radial error m, axial offset of t2 along l1 m, radial distance m)."""
     d = log["tip2"] - log["tip1"]
     l1 = log["l1"]
-    ax = np.einsum("ij,ij->i", d, l1)
-    rad = np.linalg.norm(d - ax[:, None] * l1, axis=1)
+    ax = fla.row_dots(d, l1)
+    rad = fla.row_norms(d - ax[:, None] * l1)
     return rad - r_guide_m, ax, rad
 
 
@@ -114,12 +115,12 @@ def anatomy_collisions(
     hit = np.zeros(n, dtype=bool)
     for arm, key in ((0, "1"), (1, "2")):
         tip, l = log["tip" + key], log["l" + key]
-        depth = np.einsum("ij,ij->i", tip - entry_points[arm][None, :], l)  # tip depth past entry
+        depth = fla.row_dots(tip - entry_points[arm][None, :], l)  # tip depth past entry
         for s in np.linspace(0.0, 1.0, samples):
             back = s * np.maximum(depth - wall_allowance_m, 0.0)
             pts = tip - back[:, None] * l
             o = (pts - thorax.center) / thorax.semi_axes
-            hit |= np.einsum("ij,ij->i", o, o) > 1.0
+            hit |= fla.row_dots(o, o) > 1.0
     return _events(hit), float(hit.sum() * dt)
 
 
@@ -148,8 +149,8 @@ def trial_metrics(
     coll = ss < preset.r_min_m
     e1 = line_point_distances(log["tip1"], log["l1"], entry_points[0])
     e2 = line_point_distances(log["tip2"], log["l2"], entry_points[1])
-    f2 = np.linalg.norm(log["force2"], axis=1)
-    f1 = np.linalg.norm(log["force1"], axis=1)
+    f2 = fla.row_norms(log["force2"])
+    f1 = fla.row_norms(log["force1"])
     hit_geoms: set[str] = set()
     an_events, an_time = anatomy_collisions(
         log, entry_points=entry_points, thorax=thorax, workspace=workspace, geoms_hit=hit_geoms,

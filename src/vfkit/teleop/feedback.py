@@ -23,10 +23,9 @@ For master i, in the master (camera) frame:
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
+from vfkit import fixedla as fla
 from vfkit.errors import ConfigError
 from vfkit.quat import Array
 from vfkit.teleop.master import RelativeMapping
@@ -38,8 +37,8 @@ def guide_error(t1: Array, l1: Array, t2: Array, r_guide_m: float) -> tuple[Arra
     t_c is the point of the (infinite) guide cylinder about R1's shaft line closest to t2.
     """
     d = t2 - t1
-    radial = d - (d @ l1) * l1
-    rho = math.sqrt(float(radial @ radial))
+    radial = d - fla.dot(d, l1) * l1
+    rho = fla.norm(radial)
     if rho < 1e-12:
         return np.zeros(3), -r_guide_m
     e = rho - r_guide_m
@@ -81,7 +80,7 @@ class ForceFeedback:
         )
 
     def saturate(self, F: Array) -> Array:
-        n = math.sqrt(float(F @ F))
+        n = fla.norm(F)
         if n > self.force_limit_n:
             return F * (self.force_limit_n / n)
         return F

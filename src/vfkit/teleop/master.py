@@ -19,13 +19,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
+from vfkit import fixedla as fla
 from vfkit.errors import ConfigError
 from vfkit.quat import Array, conj, from_matrix, haminus4, hamiplus4, qmul, rotation_matrix
 
 
 def _unit(v: Array) -> Array:
-    v = np.asarray(v, dtype=float)
-    return v / np.linalg.norm(v)
+    return fla.unit(v)
 
 
 @dataclass(frozen=True)
@@ -45,10 +45,10 @@ class CameraFrame:
         return from_matrix(self.R)
 
     def to_world(self, v_master: Array) -> Array:
-        return self.R @ np.asarray(v_master, dtype=float)
+        return fla.matvec(self.R, np.asarray(v_master, dtype=float))
 
     def to_master(self, v_world: Array) -> Array:
-        return self.R.T @ np.asarray(v_world, dtype=float)
+        return fla.vecmat(np.asarray(v_world, dtype=float), self.R)
 
 
 def look_at(*, position: ArrayLike, target: ArrayLike, up: ArrayLike = (0.0, 0.0, 1.0)) -> CameraFrame:
@@ -57,7 +57,7 @@ def look_at(*, position: ArrayLike, target: ArrayLike, up: ArrayLike = (0.0, 0.0
     view = _unit(np.asarray(target, dtype=float) - p)
     z = -view
     x = np.cross(view, np.asarray(up, dtype=float))
-    if np.linalg.norm(x) < 1e-9:
+    if fla.norm(x) < 1e-9:
         raise ConfigError(
             "camera.up", np.asarray(up).tolist(), "a direction not parallel to the view direction"
         )
@@ -125,7 +125,7 @@ class RelativeMapping:
         self.slave_anchor_r = self.target_rotation.copy()
         # r_d = q_c r_m r_ma* q_c* r_sa is linear in r_m: r_d = M r_m (M orthogonal)
         right = qmul(qmul(conj(self.master_anchor_r), conj(self._qc)), self.slave_anchor_r)
-        self._M = hamiplus4(self._qc) @ haminus4(right)
+        self._M = fla.matmul(hamiplus4(self._qc), haminus4(right))
 
     @property
     def master_anchor_r(self) -> Array:
@@ -136,7 +136,7 @@ class RelativeMapping:
         self._master_anchor_r = np.asarray(r, dtype=float).copy()
         if hasattr(self, "slave_anchor_r"):
             right = qmul(qmul(conj(self._master_anchor_r), conj(self._qc)), self.slave_anchor_r)
-            self._M = hamiplus4(self._qc) @ haminus4(right)
+            self._M = fla.matmul(hamiplus4(self._qc), haminus4(right))
 
     def update(self, master: MasterDevice) -> tuple[Array, Array]:
         """The desired slave pose (position m, world; unit quaternion) for this master state."""
@@ -170,16 +170,16 @@ class RelativeMapping:
     def master_position_for(self, slave_position: Array) -> Array:
         """The master position that would ask for ``slave_position`` (the mapping's inverse)."""
         d = np.asarray(slave_position, dtype=float) - self.slave_anchor_p
-        return self.master_anchor_p + (self._R.T @ d) / self.scaling
+        return self.master_anchor_p + fla.vecmat(d, self._R) / self.scaling
 
     def master_orientation_for(self, slave_rotation: Array) -> Array:
         """The master orientation that would ask for ``slave_rotation``."""
-        r = self._M.T @ np.asarray(slave_rotation, dtype=float)
-        return r / math.sqrt(float(r @ r))
+        r = fla.vecmat(np.asarray(slave_rotation, dtype=float), self._M)
+        return r / fla.norm(r)
 
     def slave_to_master_vector(self, v_world: Array) -> Array:
         """A slave-side displacement (m, world) as the master displacement that commands it."""
-        return (self._R.T @ np.asarray(v_world, dtype=float)) / self.scaling
+        return fla.vecmat(np.asarray(v_world, dtype=float), self._R) / self.scaling
 
 
 def cross3(a: Array, b: Array) -> Array:
@@ -189,11 +189,11 @@ def cross3(a: Array, b: Array) -> Array:
 
 def rotation_between(a: Array, b: Array) -> Array:
     """The smallest rotation (unit quaternion) taking unit vector a to unit vector b."""
-    a = a / math.sqrt(float(a @ a))
-    b = b / math.sqrt(float(b @ b))
-    c = float(a @ b)
+    a = a / fla.norm(a)
+    b = b / fla.norm(b)
+    c = fla.dot(a, b)
     axis = cross3(a, b)
-    s = math.sqrt(float(axis @ axis))
+    s = fla.norm(axis)
     if s < 1e-12:
         if c > 0:
             return np.array([1.0, 0.0, 0.0, 0.0])
