@@ -11,6 +11,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from vfkit import procs
 from vfkit.errors import RunInterruptedError, VfkitError
 
 #: modules that contribute sub-commands (each has register(subparsers))
@@ -52,10 +53,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        with procs.sigterm_raises():  # kill PID stops a run as Ctrl-C does (vfkit.procs)
+            return int(args.func(args) or 0)
     except RunInterruptedError as exc:
         print(f"\nvfkit: {exc}", file=sys.stderr)
+        if exc.reason == procs.TERMINATED:
+            return procs.EXIT_TERMINATED
         return 130 if exc.reason == "interrupted" else 1
+    except procs.Terminated:
+        print(f"\nvfkit: {procs.TERMINATED}", file=sys.stderr)
+        return procs.EXIT_TERMINATED
     except KeyboardInterrupt:
         print("\nvfkit: interrupted", file=sys.stderr)
         return 130

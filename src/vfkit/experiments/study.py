@@ -38,6 +38,7 @@ from vfkit.errors import ConfigError, RunInterruptedError
 from vfkit.fileio import write_json as write_json_atomic
 from vfkit.fileio import write_text
 from vfkit.fixtures import Preset, get_preset
+from vfkit.procs import init_child, stop_reason
 from vfkit.sim.loop import TrialSpec, run_trial
 from vfkit.sim.metrics import trial_metrics
 from vfkit.sim.operators import SURGEONS, OperatorProfile, naive_profiles, with_model
@@ -285,7 +286,10 @@ def run_tasks(
                 done(i, run_task(tasks[i]))
         elif todo:
             ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
-            ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_ignore_sigint)
+            ex = ProcessPoolExecutor(
+                max_workers=jobs, mp_context=ctx,
+                initializer=init_child, initargs=(os.getpid(), _ignore_sigint),  # vfkit.procs
+            )
             try:
                 futs = {ex.submit(in_worker, run_task, tasks[i]): i for i in todo}
                 for f in as_completed(futs):
@@ -294,8 +298,8 @@ def run_tasks(
                 _stop_pool(ex)
                 raise
             ex.shutdown(wait=True)
-    except KeyboardInterrupt:
-        raise RunInterruptedError("interrupted", kept(), len(tasks), where) from None
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM in a CLI run (vfkit.procs)
+        raise RunInterruptedError(stop_reason(exc), kept(), len(tasks), where) from None
     except BrokenProcessPool:
         raise RunInterruptedError("a worker process died", kept(), len(tasks), where) from None
     except OSError as exc:

@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import os
 import time
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -32,6 +33,7 @@ import numpy as np
 
 from vfkit.errors import ConfigError
 from vfkit.fileio import write_json
+from vfkit.procs import init_child
 
 TOL_M = 5e-5
 TOL_RAD = 1e-3
@@ -236,7 +238,7 @@ def run_stress(
             if progress is not None:
                 progress.update(k)
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as ex:
+        with ProcessPoolExecutor(max_workers=jobs, initializer=init_child, initargs=(os.getpid(),)) as ex:
             futs = [ex.submit(run_case, s, k, workspace) for s, k in zip(seeds, sizes)]
             for f in as_completed(futs):
                 c = f.result()

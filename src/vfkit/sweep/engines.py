@@ -22,6 +22,7 @@ from typing import Any
 
 from vfkit.errors import ConfigError
 from vfkit.experiments.study import Task, _ignore_sigint, _stop_pool, in_worker, run_task
+from vfkit.procs import init_child
 from vfkit.sweep.table import failed_metrics, pick_metrics
 
 ENGINES = ("local", "ray")
@@ -44,7 +45,10 @@ def run_local(items: Sequence[tuple[Any, Task]], *, jobs: int, on_result: OnResu
             on_result(key, trial_row(task))
         return
     ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
-    ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_ignore_sigint)
+    ex = ProcessPoolExecutor(
+        max_workers=jobs, mp_context=ctx,
+        initializer=init_child, initargs=(os.getpid(), _ignore_sigint),  # vfkit.procs
+    )
     try:
         # a bounded window of submitted trials: a stop cancels little, memory stays small
         it = iter(items)

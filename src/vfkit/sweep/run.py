@@ -11,6 +11,7 @@ from typing import Any
 from vfkit.errors import ConfigError, RunInterruptedError
 from vfkit.fileio import write_json
 from vfkit.fixtures import _did_you_mean
+from vfkit.procs import stop_reason
 from vfkit.sweep.engines import ENGINES, import_ray, run_local, run_ray
 from vfkit.sweep.spec import PRESET_PARAMETERS, SweepSpec, build_plan, load_spec
 from vfkit.sweep.table import PartWriter, build_rows, read_parts, write_table
@@ -132,8 +133,8 @@ def run_sweep(
             run_local(todo, jobs=jobs, on_result=on_result)
         else:
             run_ray(todo, jobs=jobs, address=address, on_result=on_result)
-    except KeyboardInterrupt:
-        raise RunInterruptedError("interrupted", len(results), len(plan), where) from None
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM in a CLI run (vfkit.procs)
+        raise RunInterruptedError(stop_reason(exc), len(results), len(plan), where) from None
     except BrokenProcessPool:
         raise RunInterruptedError("a worker process died", len(results), len(plan), where) from None
     except OSError as exc:

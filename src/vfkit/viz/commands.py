@@ -75,9 +75,9 @@ def _demo(args: argparse.Namespace) -> int:
     warn = host_warning(args.host)
     if warn:
         print(warn, file=sys.stderr, flush=True)
-    server.start()
-    print(f"vfkit demo on http://{args.host}:{server.port} (Ctrl-C to stop)", flush=True)
-    try:
+    try:  # Ctrl-C or SIGTERM (vfkit.procs.Terminated, a KeyboardInterrupt), even while starting
+        server.start()
+        print(f"vfkit demo on http://{args.host}:{server.port} (Ctrl-C to stop)", flush=True)
         server.wait()
     except KeyboardInterrupt:
         pass

@@ -80,14 +80,29 @@ def read_seq(a: np.ndarray, seq: int, lo: int, hi: int) -> np.ndarray:
         time.sleep(0)
 
 
+def _on_sigterm(signum: int, frame: Any) -> None:
+    raise SystemExit(128 + signum)  # unwinds: the shared memory is closed on the way out
+
+
 def control_main(
-    shm_name: str, presets: Any, cpu: int | None = None, workspace: Any = None
+    shm_name: str, presets: Any, cpu: int | None = None, workspace: Any = None,
+    parent_pid: int | None = None,
 ) -> None:
     """The control process: the demo's controller, mappings and feedback at 1 kHz
     (pinned to ``cpu`` when given). ``presets``: the demo's conditions (``Preset`` s, the
-    page selects one by index); ``workspace``: a ``Workspace`` (None: the infant thorax)."""
+    page selects one by index); ``workspace``: a ``Workspace`` (None: the infant thorax).
+    ``parent_pid``: the demo's process (its ``os.getpid()``); this process ends when that
+    one does, however it ends (``vfkit.procs``). Ctrl-C is left to the demo, which stops
+    this process through the shared table; SIGTERM stops it at once."""
     import os
+    import signal
 
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    if parent_pid is not None:
+        from vfkit.procs import bind_to_parent
+
+        bind_to_parent(parent_pid)
     if cpu is not None:
         try:
             os.sched_setaffinity(0, {cpu})

@@ -258,6 +258,7 @@ class DemoServer:
 
     def _start_control(self) -> None:
         import multiprocessing as mp
+        import os
         from multiprocessing import shared_memory
 
         self._shm = shared_memory.SharedMemory(create=True, size=8 * cp.SIZE)
@@ -267,7 +268,7 @@ class DemoServer:
         ctx = mp.get_context("spawn")
         self._proc = ctx.Process(
             target=cp.control_main,
-            args=(self._shm.name, tuple(self.presets.values()), self.control_cpu, self.ws),
+            args=(self._shm.name, tuple(self.presets.values()), self.control_cpu, self.ws, os.getpid()),
             name="vfkit-ctrl", daemon=True,
         )
         self._proc.start()
@@ -529,9 +530,13 @@ class DemoServer:
         if self._table is not None:
             self._table[cp.IN_STOP] = 1.0
         if self._proc is not None:
-            self._proc.join(timeout=5.0)
+            # a running loop sees IN_STOP within a period; one still starting up (compiling,
+            # warming up) does not look at it yet: SIGTERM stops it at once
+            running = self._table is not None and self._table[cp.OUT_READY] != 0.0
+            self._proc.join(timeout=5.0 if running else 0.0)
             if self._proc.is_alive():
                 self._proc.terminate()
+                self._proc.join(timeout=5.0)
             self._proc = None
         if self._shm is not None:
             self._table = None
@@ -539,6 +544,7 @@ class DemoServer:
             self._shm.unlink()
             self._shm = None
         for t in self._threads:
-            t.join(timeout=2.0)
+            if t.ident is not None:  # started
+                t.join(timeout=2.0)
         if self.server is not None:
             self.server.stop()

@@ -1,0 +1,144 @@
+"""Processes vfkit starts end when their parent ends, however the parent ends.
+
+Every process vfkit starts (the demo's 1 kHz control process, the worker pools of
+``vfkit study``, ``experiment``, ``sweep`` and ``stress``) calls ``bind_to_parent`` first
+(a pool through ``init_child``, its initializer). Two mechanisms, so that neither a missed
+signal nor another OS leaves an orphan running:
+
+* the OS's parent-death signal: on Linux, ``prctl(PR_SET_PDEATHSIG, SIGTERM)``, so the
+  kernel sends the child SIGTERM the moment its parent dies (SIGKILL of the parent
+  included). A parent that died *before* the child ran prctl is caught by comparing
+  ``os.getppid()`` with the parent's pid recorded before the child was started. (Linux
+  sends the signal when the *thread* that started the child ends: vfkit starts its
+  processes from the main thread, which lives as long as the process.)
+* a watcher, everywhere (macOS, the BSDs): a daemon thread that looks at ``os.getppid()``
+  every ``POLL_S`` s; when the parent is gone (the child was re-parented) it sends the
+  child SIGTERM (where the parent-death signal was not set), and if the child is still
+  running ``GRACE_S`` s later it ends it with ``os._exit``.
+
+SIGTERM then ends the child the way its own code stops: the control process unwinds and
+closes its shared memory, a pool worker unwinds its trial (no half-written temporary file
+is left, ``vfkit.fileio.atomic_path``) and exits.
+
+In the parent, a CLI run (``vfkit.cli.main``) turns SIGTERM into ``Terminated`` (a
+``KeyboardInterrupt``), so ``kill PID``, systemd, docker or a supervisor stop vfkit as
+Ctrl-C does: the pools are stopped, what finished is kept, the demo stops its control
+process, and the exit status is 143 (128 + SIGTERM).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any
+
+#: prctl option: the signal the kernel sends this process when its parent dies (linux/prctl.h)
+PR_SET_PDEATHSIG = 1
+#: how often the watcher thread looks at the parent (s)
+POLL_S = 0.25
+#: an orphan asked to stop (SIGTERM) and still running after this long ends at once (s)
+GRACE_S = 3.0
+#: ``RunInterruptedError.reason`` of a run stopped by SIGTERM
+TERMINATED = "terminated (SIGTERM)"
+#: exit status of a run stopped by SIGTERM (as the signal's default action gives)
+EXIT_TERMINATED = 128 + int(signal.SIGTERM)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM received by a CLI run: raised in its main thread, where it is handled as
+    Ctrl-C is (it is a ``KeyboardInterrupt``), with ``TERMINATED`` as the reason."""
+
+
+def stop_reason(exc: BaseException) -> str:
+    """The ``RunInterruptedError`` reason for a ``KeyboardInterrupt``: Ctrl-C or SIGTERM."""
+    return TERMINATED if isinstance(exc, Terminated) else "interrupted"
+
+
+def set_parent_death_signal(sig: int = signal.SIGTERM) -> bool:
+    """Ask the kernel to send ``sig`` to this process when its parent dies (Linux only);
+    whether that was set."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return int(libc.prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _orphaned(parent_pid: int) -> bool:
+    return os.getppid() != parent_pid
+
+
+def watch_parent(
+    parent_pid: int, *, signal_self: bool = True, poll_s: float = POLL_S, grace_s: float = GRACE_S
+) -> threading.Thread:
+    """Start the daemon thread that ends this process once ``parent_pid`` is no longer its
+    parent: SIGTERM to itself (unless ``signal_self`` is False: the kernel's parent-death
+    signal already went), then ``os._exit`` if it still runs ``grace_s`` later."""
+
+    def watch() -> None:
+        while not _orphaned(parent_pid):
+            time.sleep(poll_s)
+        if signal_self:
+            try:
+                os.kill(os.getpid(), signal.SIGTERM)
+            except OSError:
+                pass
+        time.sleep(grace_s)
+        os._exit(EXIT_TERMINATED)
+
+    th = threading.Thread(target=watch, name="vfkit-parent-watch", daemon=True)
+    th.start()
+    return th
+
+
+def bind_to_parent(parent_pid: int) -> None:
+    """Make this (child) process end when ``parent_pid``, the process that started it,
+    ends: the parent-death signal (Linux), the check that the parent did not die before it
+    was set, and the watcher thread. Call it first thing in the child; ``parent_pid`` is
+    ``os.getpid()`` of the parent, taken before the child was started."""
+    pdeath = set_parent_death_signal(signal.SIGTERM)
+    if _orphaned(parent_pid):  # the parent died before prctl ran: no signal will come
+        os._exit(EXIT_TERMINATED)
+    watch_parent(parent_pid, signal_self=not pdeath)
+
+
+def init_child(parent_pid: int, initializer: Callable[..., Any] | None = None, *initargs: Any) -> None:
+    """A process pool's initializer: SIGTERM back at its default (a forked worker inherits
+    the CLI's handler), ``bind_to_parent``, then ``initializer(*initargs)``. Use it as
+    ``ProcessPoolExecutor(..., initializer=init_child, initargs=(os.getpid(), init, ...))``."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    bind_to_parent(parent_pid)
+    if initializer is not None:
+        initializer(*initargs)
+
+
+def _already_stopping(signum: int, frame: Any) -> None:
+    """A further SIGTERM while the first one's stop is under way: let that stop finish."""
+
+
+def _raise_terminated(signum: int, frame: Any) -> None:
+    signal.signal(signal.SIGTERM, _already_stopping)
+    raise Terminated()
+
+
+@contextmanager
+def sigterm_raises() -> Iterator[None]:
+    """In the block, SIGTERM raises ``Terminated`` in the main thread (once: a second
+    SIGTERM lets the stop finish); the previous handler is back afterwards. Outside the
+    main thread (where no handler can be set) it does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
