@@ -200,3 +200,36 @@ def row_dots(A: Any, B: Any) -> Array:
     """A_k . B_k for each row k (numpy's ``einsum("ij,ij->i", A, B)``), by numpy's
     element-wise product and its sum, which use no BLAS."""
     return (_f64(A) * _f64(B)).sum(axis=1)  # type: ignore[no-any-return]
+
+
+# -- element-wise functions through the C library, not numpy's CPU-dispatched loops ----------
+# numpy evaluates np.sin, np.exp, np.power ... on float64 arrays with SIMD loops chosen for
+# the CPU (AVX-512 machines take other loops, and other bits, than AVX2 ones); these call
+# the C library's scalar functions, element by element, as ``math`` does.
+
+
+@njit(cache=True)
+def _sin_flat(x, out):  # type: ignore[no-untyped-def]
+    for i in range(x.shape[0]):
+        out[i] = math.sin(x[i])
+
+
+@njit(cache=True)
+def _powers(a, n, out):  # type: ignore[no-untyped-def]
+    for k in range(n):
+        out[k] = math.pow(a, float(k + 1))
+
+
+def sin(x: Any) -> Array:
+    """sin of every element (the C library's sin, as ``math.sin``)."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    out = np.empty_like(x)
+    _sin_flat(x.reshape(-1), out.reshape(-1))
+    return out
+
+
+def powers(a: float, n: int) -> Array:
+    """[a^1, a^2, ..., a^n] (the C library's pow, as ``math.pow``)."""
+    out = np.empty(int(n))
+    _powers(float(a), int(n), out)
+    return out

@@ -6,6 +6,8 @@ Solves for a configuration whose tooltip is at ``tip`` and whose shaft points al
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from vfkit import fixedla as fla
@@ -74,5 +76,5 @@ def tip_direction_ik(
         q = np.clip(q + dq, robot.q_min + 1e-3, robot.q_max - 1e-3)
     s = robot.state(q)
     err = fla.norm(tip - s.t)
-    ang = float(np.arccos(np.clip(fla.dot(s.l, d), -1.0, 1.0)))
+    ang = math.acos(min(1.0, max(-1.0, fla.dot(s.l, d))))
     return q, err, ang

@@ -6,6 +6,8 @@ building DQ objects would cost more than the arithmetic itself.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -82,7 +84,7 @@ def from_matrix(R: Array) -> Array:
 def axis_angle(axis: ArrayLike, angle: float) -> Array:
     a = np.asarray(axis, dtype=float)
     a = fla.unit(a)
-    return np.concatenate(([np.cos(angle / 2)], np.sin(angle / 2) * a))
+    return np.concatenate(([math.cos(angle / 2)], math.sin(angle / 2) * a))
 
 
 def rotate(r: Array, v: Array) -> Array:

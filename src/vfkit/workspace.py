@@ -6,6 +6,7 @@ origin at the suture site, z up, x from R1's side to R2's side. Millimetres neve
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -192,7 +193,7 @@ def build_workspace(
             base[2] = base_height_m
         if p.base_offset is not None:
             base = base + np.asarray(p.base_offset, dtype=float)
-        yaw = float(np.arctan2(-horiz[1], -horiz[0])) if p.base_yaw is None else float(p.base_yaw)
+        yaw = math.atan2(-horiz[1], -horiz[0]) if p.base_yaw is None else float(p.base_yaw)
         dh = VS050_DH.copy() if p.dh is None else np.asarray(p.dh, dtype=float)
         n = dh.shape[1]
         if p.dh is not None and n != 6 and (p.q_min is None or p.q_max is None):

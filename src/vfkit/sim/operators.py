@@ -77,12 +77,14 @@ one (s = 1; the drift equals the pre-generated one up to rounding).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 from scipy.signal import lfilter
 
+from vfkit import fixedla as fla
 from vfkit.errors import ConfigError
 from vfkit.quat import Array
 from vfkit.sim import fast
@@ -251,12 +253,12 @@ SURGEONS = (EXPERT, INTERMEDIATE)
 
 def _ou(rng: np.random.Generator, n: int, k: int, *, sigma: float, tau: float, dt: float) -> Array:
     """n samples of k independent stationary OU processes (std sigma, time constant tau)."""
-    a = float(np.exp(-dt / tau))
-    b = sigma * np.sqrt(1.0 - a * a)
+    a = math.exp(-dt / tau)
+    b = sigma * math.sqrt(1.0 - a * a)
     w = rng.standard_normal((n, k))
     x = lfilter([b], [1.0, -a], w, axis=0)
     x0 = rng.standard_normal(k) * sigma  # stationary start
-    return x + np.outer(a ** np.arange(1, n + 1), x0)
+    return x + np.outer(fla.powers(a, n), x0)
 
 
 @dataclass
@@ -305,7 +307,7 @@ class SimulatedOperator:
         self.ref = camera.R[:, 2] if basis_reference is None else np.asarray(basis_reference, dtype=float)
         n = int(np.ceil(duration_s / dt)) + 2
         self.n = n
-        practice = 1.0 - p.learning * (1.0 - np.exp(-practice_index / 4.0))
+        practice = 1.0 - p.learning * (1.0 - math.exp(-practice_index / 4.0))
         sig = p.drift_sigma_m * practice
         # drift: [centre u, centre v, radius, axial] with the view-axis part larger
         self.drift = _ou(rng, n, 4, sigma=sig, tau=p.drift_tau_s, dt=dt)
@@ -317,7 +319,7 @@ class SimulatedOperator:
             phase = 2 * np.pi * np.cumsum(f, axis=0) * dt + rng.uniform(0, 2 * np.pi, 3)
             amp = np.sqrt(2.0) * p.tremor_rms_m * scale
             env = np.clip(1.0 + _ou(rng, n, 3, sigma=0.3, tau=0.3, dt=dt), 0.0, None)
-            self.tremor[h] = amp * env * np.sin(phase)
+            self.tremor[h] = amp * env * fla.sin(phase)
         self.speed = np.clip(1.0 + _ou(rng, n, 1, sigma=p.speed_jitter, tau=1.0, dt=dt)[:, 0], 0.3, None)
         self.r1_drift = _ou(rng, n, 3, sigma=0.3e-3, tau=3.0, dt=dt)  # non-dominant hand, master m
         self.delay_steps = max(1, int(round(p.reaction_delay_s / dt)))
@@ -346,7 +348,7 @@ class SimulatedOperator:
         par[fast.P_MASS] = HAND_MASS_KG
         # the reactive model's (docs/operators.md); the paced model does not read them
         par[fast.P_MODEL] = fast.MODEL_REACTIVE if p.model == "reactive" else fast.MODEL_PACED
-        par[fast.P_DRIFT_A] = np.exp(-dt / p.drift_tau_s) if p.drift_tau_s > 0 else 0.0
+        par[fast.P_DRIFT_A] = math.exp(-dt / p.drift_tau_s) if p.drift_tau_s > 0 else 0.0
         par[fast.P_F_TH] = p.force_threshold_n
         par[fast.P_C_REF] = max(0.5 * p.effective_width_sd * sig, 1e-9)
         par[fast.P_CARE] = p.care_exponent
