@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from vfkit import fixedla as fla
 from vfkit.cliutil import add_config_workspace, workspace_from_args
 from vfkit.errors import ConfigError
 from vfkit.objectives import Pose
@@ -29,11 +30,11 @@ class CircleMasters:
     period_s: float = 2.0
 
     def __post_init__(self) -> None:
-        a = self.axis / np.linalg.norm(self.axis)
+        a = fla.unit(self.axis)
         u = np.cross(a, [0.0, 0.0, 1.0])
-        if np.linalg.norm(u) < 1e-6:
+        if fla.norm(u) < 1e-6:
             u = np.cross(a, [1.0, 0.0, 0.0])
-        self._u = u / np.linalg.norm(u)
+        self._u = fla.unit(u)
         self._v = np.cross(a, self._u)
 
     def __call__(self, now_s: float) -> list[Pose]:

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from vfkit import fixedla as fla
 from vfkit.errors import ConfigError
 from vfkit.fileio import write_json
 from vfkit.procs import init_child
@@ -80,7 +81,7 @@ def _segments(rng: np.random.Generator, steps: int) -> list[Any]:
         out.append(Segment(
             kind=kind, steps=n, arm=int(rng.integers(0, 3)), amplitude=amp,
             frequency_hz=float(rng.uniform(10.0, 50.0)) if kind == "oscillate" else 0.0,
-            direction=tuple(float(x) for x in d / np.linalg.norm(d)),  # type: ignore[arg-type]
+            direction=tuple(float(x) for x in fla.unit(d)),  # type: ignore[arg-type]
         ))
         total += n
     return out
