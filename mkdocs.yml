@@ -25,6 +25,7 @@ nav:
       - vfkit.workspace: api/workspace.md
       - vfkit.robots: api/robots.md
       - vfkit.distances: api/distances.md
+      - vfkit.fixedla: api/fixedla.md
       - vfkit.teleop: api/teleop.md
       - vfkit.sim: api/sim.md
       - vfkit.safety: api/safety.md
