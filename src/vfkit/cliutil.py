@@ -29,3 +29,103 @@ def workspace_from_args(args: argparse.Namespace) -> Any:
     from vfkit.workspace import named_workspace
 
     return named_workspace(getattr(args, "workspace", None), getattr(args, "config", None))
+
+
+CONDITIONS_HELP = (
+    "the presets to run, comma-separated: built-in ones (vfkit presets) or ones --config defines, "
+    "e.g. A2,A3,MINE (default {default})"
+)
+
+
+def add_conditions(p: argparse.ArgumentParser, default: tuple[str, ...]) -> None:
+    """Add ``--conditions A,B,...`` (the presets a study or experiment compares)."""
+    p.add_argument(
+        "--conditions", default=None, metavar="A,B,...",
+        help=CONDITIONS_HELP.format(default=",".join(default)),
+    )
+
+
+def file_preset_names(config: str | None) -> list[str]:
+    """The preset tables a ``--config`` file has (overrides of built-in presets and new ones),
+    in the file's order; [] without a file."""
+    if not config:
+        return []
+    from vfkit.fileio import read_toml
+    from vfkit.fixtures import NON_PRESET_TABLES
+
+    return [k for k in read_toml(config, "a readable file") if k not in NON_PRESET_TABLES]
+
+
+def parse_conditions(
+    text: str | None, default: tuple[str, ...], presets: Any, config: str | None
+) -> tuple[str, ...]:
+    """The names of ``--conditions`` (``default`` when not given), each checked against
+    ``presets`` (the built-in ones, with those of ``config`` when given)."""
+    from vfkit.errors import ConfigError
+    from vfkit.fixtures import _did_you_mean
+
+    if text is None:
+        return default
+    names = tuple(s.strip() for s in str(text).split(","))
+    if not names or any(not s for s in names):
+        raise ConfigError(
+            "--conditions", text, "preset names separated by commas, e.g. A2,A3,MINE (no empty name)"
+        )
+    seen: set[str] = set()
+    for s in names:
+        if s in seen:
+            raise ConfigError("--conditions", text, f"each preset once ({s} is named twice)")
+        seen.add(s)
+        if s not in presets:
+            where = f"built in or defined in {config}" if config else "built in; --config FILE adds a file's"
+            hint = _did_you_mean(s, presets)
+            raise ConfigError("--conditions", s, f"one of {sorted(presets)} ({where}){hint}")
+    return names
+
+
+def preset_sources(names: Any, config: str | None) -> dict[str, str]:
+    """Where each preset of ``names`` comes from: ``config`` (the file defines or overrides
+    it) or "built in"."""
+    in_file = set(file_preset_names(config))
+    return {n: (str(config) if n in in_file else "built in") for n in names}
+
+
+def warn_unused_presets(command: str, config: str | None, run: Any, *, hint: str | None = None) -> list[str]:
+    """One line on stderr naming the presets ``config`` defines that ``command`` will not run
+    (those not in ``run``); returns their names. ``{conditions}`` in ``hint`` becomes the
+    run's conditions and the unused ones, comma-separated."""
+    import sys
+
+    unused = [n for n in file_preset_names(config) if n not in set(run)]
+    if unused:
+        tables = ", ".join(f"[{n}]" for n in unused)
+        print(
+            f"vfkit {command}: warning: {config} defines {tables}, which this run does not use "
+            f"(it runs {', '.join(run)})"
+            + (f"; {hint.replace('{conditions}', ','.join([*run, *unused]))}" if hint else ""),
+            file=sys.stderr,
+        )
+    return unused
+
+
+FORCE_HELP = (
+    "replace the results already in --out: the files this command writes there are deleted first, "
+    "nothing else (default off: a folder holding results is refused{unless})"
+)
+
+
+def add_force(p: argparse.ArgumentParser, *, resume: bool = True) -> None:
+    """Add ``--force`` (for a command that refuses to write over the results in --out)."""
+    unless = " unless --resume or --force" if resume else ""
+    p.add_argument("--force", action="store_true", help=FORCE_HELP.format(unless=unless))
+
+
+def check_out(args: argparse.Namespace, command: str) -> None:
+    """Refuse an --out that holds results of ``command`` unless --resume or --force (and with
+    --force delete them first): ``vfkit.outdir.prepare_out``."""
+    from vfkit.outdir import prepare_out
+
+    prepare_out(
+        args.out, command, resume=bool(getattr(args, "resume", False)),
+        force=bool(getattr(args, "force", False)), can_resume=hasattr(args, "resume"),
+    )

@@ -7,7 +7,16 @@ import json
 import os
 import time
 
-from vfkit.cliutil import add_config_workspace, workspace_from_args
+from vfkit.cliutil import (
+    add_conditions,
+    add_config_workspace,
+    add_force,
+    check_out,
+    parse_conditions,
+    preset_sources,
+    warn_unused_presets,
+    workspace_from_args,
+)
 from vfkit.errors import ConfigError
 from vfkit.sim.operators import OPERATOR_MODELS
 
@@ -33,11 +42,28 @@ def _config_presets(args: argparse.Namespace) -> dict | None:  # type: ignore[ty
     return load_presets(args.config)
 
 
+def _conditions(
+    args: argparse.Namespace, command: str, default: tuple[str, ...]
+) -> tuple[tuple[str, ...], dict | None, dict[str, str]]:  # type: ignore[type-arg]
+    """(the conditions to run, the --config presets or None, where each condition's preset
+    comes from); warns about the file's presets that are not run."""
+    from vfkit.fixtures import PRESETS
+
+    presets = _config_presets(args)
+    conds = parse_conditions(args.conditions, default, presets or PRESETS, args.config)
+    warn_unused_presets(
+        command, args.config, conds,
+        hint="--conditions {conditions} runs them too",
+    )
+    return conds, presets, preset_sources(conds, args.config)
+
+
 def _why_vfi(args: argparse.Namespace) -> int:
     from vfkit.experiments.why_vfi import run_why_vfi
     from vfkit.fixtures import WHY_VFI, load_why_vfi
 
     why = load_why_vfi(args.config) if args.config else WHY_VFI
+    check_out(args, "why-vfi")
     with _bar(4, "why-vfi") as bar:
         s = run_why_vfi(
             args.out, duration_s=args.duration_s, progress=bar, workspace=workspace_from_args(args), why=why
@@ -47,12 +73,13 @@ def _why_vfi(args: argparse.Namespace) -> int:
 
 
 def _study(args: argparse.Namespace) -> int:
-    from vfkit.experiments.study import run_study
+    from vfkit.experiments.study import STUDY_CONDITIONS, run_study
 
     _jobs(args.jobs)
-    presets = _config_presets(args)
+    conds, presets, sources = _conditions(args, "study", STUDY_CONDITIONS)
     ws = workspace_from_args(args)
-    with _bar(3 * args.operators * args.trials, "study") as bar:
+    check_out(args, "study")
+    with _bar(len(conds) * args.operators * args.trials, "study") as bar:
         s = run_study(
             args.out,
             operators=args.operators,
@@ -64,20 +91,26 @@ def _study(args: argparse.Namespace) -> int:
             presets=presets,
             workspace=ws,
             operator_model=args.operator_model,
+            conditions=conds,
+            sources=sources,
         )
     print(json.dumps({"conditions": s["conditions"], "wilcoxon": s["wilcoxon"]}, indent=2))
     return 0
 
 
 def _experiment(args: argparse.Namespace) -> int:
-    from vfkit.experiments.study import run_experiment
+    from vfkit.experiments.study import EXPERIMENT_CONDITIONS, run_experiment
+    from vfkit.sim.operators import SURGEONS
 
     _jobs(args.jobs)
-    with _bar(2 * 2 * args.trials, "experiment") as bar:
+    conds, presets, sources = _conditions(args, "experiment", EXPERIMENT_CONDITIONS)
+    ws = workspace_from_args(args)
+    check_out(args, "experiment")
+    with _bar(len(SURGEONS) * len(conds) * args.trials, "experiment") as bar:
         s = run_experiment(
             args.out, trials=args.trials, seed=args.seed, jobs=args.jobs, progress=bar, resume=args.resume,
-            presets=_config_presets(args), workspace=workspace_from_args(args),
-            operator_model=args.operator_model,
+            presets=presets, workspace=ws,
+            operator_model=args.operator_model, conditions=conds, sources=sources,
         )
     print(json.dumps({"conditions": s["conditions"], "wilcoxon": s["wilcoxon"]}, indent=2))
     return 0
@@ -96,12 +129,19 @@ def _reproduce(args: argparse.Namespace) -> int:
         print(f"re-rendered {args.out}/report.md")
         return 0
     t0 = time.perf_counter()
-    from vfkit.experiments.report import reproduce_runs
+    from vfkit.experiments.report import REPRODUCE_CONDITIONS, reproduce_runs
+
+    warn_unused_presets(
+        "reproduce", args.config, REPRODUCE_CONDITIONS,
+        hint="vfkit study (or experiment) --config FILE --conditions NAME,... runs them",
+    )
+    presets, ws = _config_presets(args), workspace_from_args(args)
+    check_out(args, "reproduce")
 
     with _bar(reproduce_runs(), "reproduce") as bar:
         r = reproduce(
             args.out, jobs=args.jobs, seed=args.seed, progress=bar, resume=args.resume,
-            presets=_config_presets(args), workspace=workspace_from_args(args),
+            presets=presets, workspace=ws, sources=preset_sources(REPRODUCE_CONDITIONS, args.config),
         )
     print(f"wrote {args.out}/report.md in {time.perf_counter() - t0:.0f} s")
     print(json.dumps(r["timings"], indent=2))
@@ -121,6 +161,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "default: none",
     )
     add_config_workspace(p, config=False)
+    add_force(p, resume=False)
     p.set_defaults(func=_why_vfi)
 
     resume_help = (
@@ -138,7 +179,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--seed", type=int, default=0, help="random seed of the users and their noise (default 0)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--resume", action="store_true", help=resume_help)
+    add_force(p)
     add_config_workspace(p)
+    add_conditions(p, ("A1", "A2", "A3"))
     p.add_argument("--operator-model", choices=OPERATOR_MODELS, default="paced", help=model_help)
     p.set_defaults(func=_study)
 
@@ -148,7 +191,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--resume", action="store_true", help=resume_help)
+    add_force(p)
     add_config_workspace(p)
+    add_conditions(p, ("B1", "B2"))
     p.add_argument("--operator-model", choices=OPERATOR_MODELS, default="paced", help=model_help)
     p.set_defaults(func=_experiment)
 
@@ -159,6 +204,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--resume", action="store_true", help=resume_help)
+    add_force(p)
     add_config_workspace(p)
     p.add_argument(
         "--report-only", action="store_true",

@@ -31,6 +31,8 @@ PAPER_TABLE_III = {
     "total": {"B1": (32.0, 1.82), "B2": (31.0, 1.40)},
 }
 PAPER_WHY_VFI_KAPOOR_MM = 5.27
+#: the presets ``reproduce`` runs (a --config file's others are named in a warning)
+REPRODUCE_CONDITIONS = ("A1", "A2", "A3", "B1", "B2")
 
 
 def _f(v: Any, nd: int = 2) -> str:
@@ -91,11 +93,12 @@ def run_ablations(
 
 def reproduce(
     out: str | Path, *, jobs: int = 2, seed: int = 0, progress: Any = None, resume: bool = False,
-    presets: dict[str, Any] | None = None, workspace: Any = None,
+    presets: dict[str, Any] | None = None, workspace: Any = None, sources: dict[str, str] | None = None,
 ) -> dict[str, Any]:
     """Every experiment and out/report.md; ``presets`` (e.g. from a --config TOML) replace the
-    built-in A1..B2 where they define them; ``workspace`` (``vfkit.workspace.Workspace``)
-    replaces the infant-thorax set-up."""
+    built-in A1..B2 where they define them (``sources``: where each came from, for the
+    summaries and the report); ``workspace`` (``vfkit.workspace.Workspace``) replaces the
+    infant-thorax set-up."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -103,12 +106,12 @@ def reproduce(
     t1 = time.perf_counter()
     st = run_study(
         out / "study", seed=seed, jobs=jobs, progress=progress, resume=resume, presets=presets,
-        workspace=workspace,
+        workspace=workspace, sources=sources,
     )
     t2 = time.perf_counter()
     ex = run_experiment(
         out / "experiment", seed=seed, jobs=jobs, progress=progress, resume=resume, presets=presets,
-        workspace=workspace,
+        workspace=workspace, sources=sources,
     )
     t3 = time.perf_counter()
     ab = run_ablations(
@@ -119,7 +122,7 @@ def reproduce(
     # small parameter sweep (`vfkit sweep` runs large ones)
     sr = run_study(
         out / "study_reactive", seed=seed, jobs=jobs, progress=progress, resume=resume, presets=presets,
-        workspace=workspace, operator_model="reactive",
+        workspace=workspace, operator_model="reactive", sources=sources,
     )
     t5 = time.perf_counter()
     from vfkit.sweep import report_section, run_sweep, small_spec
@@ -163,6 +166,11 @@ class _Forward:
     def update(self, n: int = 1) -> None:
         if self.bar is not None:
             self.bar.update(n)
+
+    def write(self, msg: str, file: Any = None) -> None:
+        from vfkit.experiments.study import progress_note
+
+        progress_note(self.bar, msg)
 
 
 def reproduce_runs(jobs: int = 2) -> int:

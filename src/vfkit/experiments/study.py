@@ -147,7 +147,48 @@ def random_order_tasks(
     return tasks
 
 
+#: a trial cut short (Ctrl-C, a stopped worker, an error) keeps its log under this name,
+#: ``LOG.partial.npz`` / ``LOG.partial.json``: never read as a finished trial, run again on --resume
+PARTIAL = ".partial"
+
+
+def partial_paths(log_path: str | Path) -> tuple[Path, Path]:
+    """Where the log of a trial that was cut short is kept (``LOG.partial.npz``, ``.json``)."""
+    return Path(f"{log_path}{PARTIAL}.npz"), Path(f"{log_path}{PARTIAL}.json")
+
+
+def _log_files(log_path: str | Path) -> tuple[Path, ...]:
+    """Every file of one trial's log: LOG.npz, LOG.json, LOG.result.json and the partial ones."""
+    return (Path(f"{log_path}.npz"), Path(f"{log_path}.json"), Path(f"{log_path}.result.json"),
+            *partial_paths(log_path))
+
+
+def _mark_partial(log_path: str, exc: BaseException) -> None:
+    """Rename a cut-short trial's log to ``LOG.partial.*`` and flag it in its set-up JSON."""
+    npz, js = Path(f"{log_path}.npz"), Path(f"{log_path}.json")
+    pnpz, pjs = partial_paths(log_path)
+    try:
+        if npz.is_file():
+            os.replace(npz, pnpz)
+        if js.is_file():
+            meta = json.loads(js.read_text())
+            meta.update(partial=True, stopped_by=type(exc).__name__)
+            write_text(pjs, json.dumps(meta, indent=1, allow_nan=False))
+            js.unlink()
+    except (OSError, ValueError):
+        pass  # best effort on the way out: the run is stopping anyway
+
+
+def _was_cut_short(task: Task) -> bool:
+    return bool(task.log_path) and partial_paths(str(task.log_path))[0].is_file()
+
+
 def run_task(task: Task) -> dict[str, Any]:
+    """Run one trial and its metrics. Its log (if any) is ``LOG.npz`` / ``LOG.json`` when the
+    trial ran to its end, ``LOG.partial.npz`` / ``.partial.json`` when it was cut short."""
+    if task.log_path:
+        for f in _log_files(task.log_path):  # what an earlier run left: this trial replaces it
+            f.unlink(missing_ok=True)
     spec = TrialSpec(
         preset=task.preset,
         profile=task.profile,
@@ -159,7 +200,12 @@ def run_task(task: Task) -> dict[str, Any]:
         timeout_s=task.timeout_s,
         workspace=task.workspace,
     )
-    r = run_trial(spec)
+    try:
+        r = run_trial(spec)
+    except BaseException as exc:
+        if task.log_path:
+            _mark_partial(task.log_path, exc)
+        raise
     ws = r["workspace"]
     m = trial_metrics(
         r["log"], r["meta"], preset=task.preset, entry_points=ws.entry_points, thorax=ws.thorax, workspace=ws
@@ -247,15 +293,27 @@ def in_worker(fn: Any, *args: Any) -> Any:
         _IN_TASK = False
 
 
+def progress_note(progress: Any, msg: str) -> None:
+    """A line on stderr, above a tqdm bar (``progress.write``) when there is one."""
+    import sys
+
+    write = getattr(progress, "write", None)
+    if callable(write):
+        write(msg, file=sys.stderr)
+    else:
+        print(msg, file=sys.stderr, flush=True)
+
+
 def run_tasks(
     tasks: Sequence[Task], *, jobs: int = 1, progress: Any = None, resume: bool = False
 ) -> list[dict[str, Any]]:
     """Run every task (in ``jobs`` processes); results in task order whatever ``jobs``.
 
     Each finished trial's row is saved next to its log (``LOG.result.json``, atomically) as
-    soon as it finishes. With ``resume`` the trials whose saved row matches the task are not
-    run again. Ctrl-C, a killed worker or a write error stops the run within a second and
-    raises ``RunInterruptedError`` (what finished is kept).
+    soon as it finishes; a trial cut short leaves ``LOG.partial.npz`` and no row. With
+    ``resume`` the trials whose saved row matches the task are not run again ("kept N,
+    running M" on stderr, the bar starting at N). Ctrl-C, a killed worker or a write error
+    stops the run within a second and raises ``RunInterruptedError`` (what finished is kept).
     """
     if jobs < 1:
         raise ConfigError("jobs", jobs, "an integer >= 1")
@@ -265,11 +323,20 @@ def run_tasks(
         row = _load_result(t) if resume else None
         if row is not None:
             results[i] = row
-            if progress is not None:
-                progress.update(1)
         else:
             todo.append(i)
     where = str(Path(tasks[0].log_path).parent) if tasks and tasks[0].log_path else "memory"
+    if resume:
+        n_kept = len(tasks) - len(todo)
+        cut = sum(1 for i in todo if _was_cut_short(tasks[i]))
+        progress_note(
+            progress,
+            f"resume {where}: kept {n_kept}, running {len(todo)}"
+            + (f" ({cut} of them cut short before)" if cut else ""),
+        )
+        if progress is not None and n_kept:
+            progress.update(n_kept)
+            getattr(progress, "refresh", lambda: None)()
 
     def done(i: int, row: dict[str, Any]) -> None:
         _save_result(tasks[i], row)  # kept means saved: a failed write is not counted
@@ -394,6 +461,38 @@ def write_json(path: Path, data: dict[str, Any]) -> None:
     write_json_atomic(path, data, indent=2)
 
 
+#: the conditions of ``vfkit study`` and ``vfkit experiment`` (the paper's) unless told others
+STUDY_CONDITIONS = ("A1", "A2", "A3")
+EXPERIMENT_CONDITIONS = ("B1", "B2")
+
+
+def _check_conditions(conditions: Sequence[str], presets: dict[str, Preset] | None) -> tuple[str, ...]:
+    """The condition names as a tuple, each a preset of ``presets`` or a built-in one, none twice."""
+    conds = tuple(conditions)
+    if not conds or len(set(conds)) != len(conds):
+        raise ConfigError("conditions", list(conds), "one or more preset names, each once")
+    for c in conds:
+        if c not in (presets or {}):
+            get_preset(c)  # a ConfigError naming the built-in ones
+    return conds
+
+
+def describe_presets(
+    conds: Sequence[str], presets: dict[str, Preset] | None, sources: dict[str, str] | None
+) -> dict[str, dict[str, str]]:
+    """Per condition: where its preset came from (``sources``, else "built in" for a
+    built-in preset unchanged and "given" for one of ``presets`` that is not) and its
+    description (for summary.json and the report)."""
+    from vfkit.fixtures import PRESETS
+
+    out = {}
+    for c in conds:
+        p = (presets or {}).get(c) or get_preset(c)
+        src = (sources or {}).get(c) or ("built in" if PRESETS.get(c) == p else "given")
+        out[c] = {"source": src, "description": p.description}
+    return out
+
+
 def run_study(
     out: str | Path,
     *,
@@ -407,14 +506,18 @@ def run_study(
     presets: dict[str, Preset] | None = None,
     workspace: Workspace | None = None,
     operator_model: str = "paced",
+    conditions: Sequence[str] = STUDY_CONDITIONS,
+    sources: dict[str, str] | None = None,
 ) -> dict[str, Any]:
-    """A1, A2, A3 (or their versions in ``presets``, e.g. from a --config TOML) with
-    ``operators`` naive users x ``trials``; writes trials.csv, summary.json, figures."""
+    """The ``conditions`` (default A1, A2, A3; each a built-in preset or one of ``presets``,
+    e.g. from a --config TOML) with ``operators`` naive users x ``trials``; writes
+    trials.csv, summary.json, figures. ``sources`` says where each preset came from (for
+    the summary; default "built in" or "given")."""
     if operators < 1 or trials < 1:
         raise ConfigError("operators/trials", (operators, trials), "integers >= 1")
+    conds = _check_conditions(conditions, presets)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    conds = ("A1", "A2", "A3")
     tasks = latin_square_tasks(
         profiles=with_model(naive_profiles(operators, seed=seed), operator_model),
         conditions=conds,
@@ -433,7 +536,9 @@ def run_study(
         "operators": operators,
         "trials": trials,
         "seed": seed,
-        "sequences": ["".join(conds[i][-1] for i in s) for s in williams_sequences(3)],
+        "conditions": list(conds),
+        "presets": describe_presets(conds, presets, sources),
+        "sequences": ["-".join(conds[i] for i in s) for s in williams_sequences(len(conds))],
         "operator_model": operator_model,
     }
     summary["real_time_factor_median"] = float(np.median([r["real_time_factor"] for r in rows]))
@@ -461,11 +566,13 @@ def run_experiment(
     presets: dict[str, Preset] | None = None,
     workspace: Workspace | None = None,
     operator_model: str = "paced",
+    conditions: Sequence[str] = EXPERIMENT_CONDITIONS,
+    sources: dict[str, str] | None = None,
 ) -> dict[str, Any]:
-    """B1, B2 with the expert and intermediate surgeon profiles."""
+    """The ``conditions`` (default B1, B2) with the expert and intermediate surgeon profiles."""
+    conds = _check_conditions(conditions, presets)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    conds = ("B1", "B2")
     tasks = random_order_tasks(
         profiles=with_model(profiles, operator_model), conditions=conds, trials=trials, seed=seed,
         log_dir=out / "logs", presets=presets,
@@ -479,10 +586,13 @@ def run_experiment(
         pr = [r for r in rows if r["operator"] == p.name]
         summary["profiles"][p.name] = {
             "conditions": {c: condition_summary([r for r in pr if r["condition"] == c]) for c in conds},
-            "wilcoxon": {"B1-B2": paired_wilcoxon(pr, "B1", "B2")},
+            "wilcoxon": {
+                f"{a}-{b}": paired_wilcoxon(pr, a, b) for i, a in enumerate(conds) for b in conds[i + 1:]
+            },
         }
     summary["design"] = {
         "profiles": [p.name for p in profiles], "trials": trials, "seed": seed,
+        "conditions": list(conds), "presets": describe_presets(conds, presets, sources),
         "operator_model": operator_model,
     }
     write_json(out / "summary.json", summary)

@@ -151,6 +151,9 @@ def _stress(args: argparse.Namespace) -> int:
         return 1 if c["failed"] else 0
     from tqdm import tqdm
 
+    from vfkit.cliutil import check_out
+
+    check_out(args, "stress")
     with tqdm(total=args.steps, desc="stress", unit="step", unit_scale=True) as bar:
         s = run_stress(
             steps=args.steps, jobs=args.jobs, seed=args.seed, out=args.out, progress=bar,
@@ -171,6 +174,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     s.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     s.add_argument("--seed", type=int, default=0, help="seed of the case seeds (default 0)")
     s.add_argument("--out", default="out/stress", help="output directory (default out/stress)")
+    s.add_argument(
+        "--force", action="store_true",
+        help="replace the results already in --out: its summary.json and failing_case_*.json are deleted "
+        "first (default off: a folder holding results is refused)",
+    )
     s.add_argument(
         "--replay", type=int, default=None,
         help="run the one case of this case seed and print it (default: none, run --steps)",

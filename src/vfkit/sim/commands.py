@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from vfkit.cliutil import add_config_workspace
+from vfkit.cliutil import add_config_workspace, add_force
 from vfkit.fileio import write_json
 from vfkit.fixtures import resolve_preset
 from vfkit.sim.loop import Teleop, TrialSpec, run_trial
@@ -97,7 +97,7 @@ def simulate(
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from vfkit.cliutil import workspace_from_args
+    from vfkit.cliutil import check_out, workspace_from_args
 
     m = simulate(
         preset_name=args.preset, master_csv=args.master_csv, out=args.out,
@@ -108,6 +108,7 @@ def _cmd(args: argparse.Namespace) -> int:
     return 0
 
 
+    check_out(args, "simulate")
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("simulate", help="replay a recorded master CSV through a preset")
     p.add_argument("--preset", required=True, help="A1, A2, A3, B1, B2 or a preset of --config (required)")
@@ -129,3 +130,4 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--mesh-units", default="m", choices=("m", "mm"), help="units of the mesh file (default m)"
     )
     p.set_defaults(func=_cmd)
+    add_force(p, resume=False)

@@ -44,6 +44,9 @@ def _cmd(args: argparse.Namespace) -> int:
         from vfkit.errors import ConfigError
 
         raise ConfigError("SPEC", None, "a sweep spec TOML file (only --report-only runs without one)")
+    from vfkit.cliutil import check_out
+
+    check_out(args, "sweep")
     bar = _Bar()
     t0 = time.perf_counter()
     try:
@@ -104,6 +107,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         action="store_true",
         help="finish an interrupted sweep in --out: trials saved there are not run again (default: off)",
     )
+    from vfkit.cliutil import add_force
+
+    add_force(p)
     p.add_argument(
         "--report-only",
         action="store_true",

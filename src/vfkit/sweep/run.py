@@ -116,6 +116,10 @@ def run_sweep(
     )
     by_key = {p.key: p for p in plan}
     todo = [(p.key, p.task) for p in plan if p.key not in results]
+    if resume:
+        from vfkit.experiments.study import progress_note
+
+        progress_note(progress, f"resume {out}: kept {resumed}, running {len(todo)}")
     _start_progress(progress, len(plan), resumed)
     writer = PartWriter(out)
 

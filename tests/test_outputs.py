@@ -1,0 +1,180 @@
+"""An --out that holds results is never written over without --resume or --force; a trial
+cut short is kept as LOG.partial.* and never counted; --resume says what it kept."""
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from vfkit import cli
+from vfkit.errors import RunInterruptedError
+
+TINY = ["--operators", "1", "--trials", "1"]
+
+
+def _one_error_line(capsys) -> str:
+    err = [ln for ln in capsys.readouterr().err.strip().splitlines() if ln]
+    assert len(err) == 1, err
+    return err[0]
+
+
+# (command line, a file of that command's results in --out)
+def _commands(tmp_path: Path) -> list[tuple[list[str], str]]:
+    spec = Path(__file__).resolve().parents[1] / "examples" / "sweeps" / "tiny.toml"
+    return [
+        (["study", *TINY], "trials.csv"),
+        (["experiment", "--trials", "1"], "logs/B1_expert_t1.result.json"),
+        (["reproduce"], "study/summary.json"),
+        (["sweep", str(spec)], "trials.parquet"),
+        (["simulate", "--preset", "A3", "--master-csv", str(tmp_path / "m.csv")], "metrics.json"),
+        (["why-vfi", "--duration-s", "1"], "why_vfi.json"),
+        (["stress", "--steps", "100", "--jobs", "1"], "summary.json"),
+    ]
+
+
+def test_every_command_refuses_an_out_with_results(tmp_path, capsys):
+    for args, result in _commands(tmp_path):
+        out = tmp_path / f"out_{args[0]}"
+        (out / result).parent.mkdir(parents=True, exist_ok=True)
+        (out / result).write_text("{}")
+        (out / "notes.txt").write_text("mine")
+        assert cli.main([args[0], "--out", str(out), *args[1:]]) == 2, args
+        line = _one_error_line(capsys)
+        assert line.startswith(f"vfkit: error: --out = '{out}'"), line
+        assert Path(result).name in line or "1 file in " in line, line
+        assert "--force" in line
+        assert ("--resume" in line) == (args[0] not in ("simulate", "why-vfi", "stress")), line
+        assert (out / result).read_text() == "{}" and (out / "notes.txt").is_file()  # nothing touched
+
+
+def test_resume_and_force_together_are_refused(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert cli.main(["study", "--out", str(out), *TINY, "--resume", "--force"]) == 2
+    assert "--resume/--force" in _one_error_line(capsys)
+
+
+def test_an_out_without_results_is_used_as_it_is(tmp_path):
+    from vfkit.outdir import prepare_out
+
+    out = tmp_path / "o"
+    assert prepare_out(out, "study") == []  # missing
+    out.mkdir()
+    (out / "my.toml").write_text("[A3]\n")
+    (out / "logs").mkdir()
+    assert prepare_out(out, "study") == []  # only the user's files, an empty logs/
+
+
+def test_force_replaces_only_the_commands_own_files(tmp_path):
+    out = tmp_path / "o"
+    (out / "logs").mkdir(parents=True)
+    old = ["trials.csv", "summary.json", "loop_paths.png", "logs/A2_naive9_t7.npz", "logs/A2_naive9_t7.json",
+           "logs/A2_naive9_t7.result.json"]
+    for f in old:
+        (out / f).write_text("old")
+    (out / "notes.txt").write_text("mine")
+    (out / "logs" / "README").write_text("mine too")
+    assert cli.main(["study", "--out", str(out), *TINY, "--conditions", "A2", "--force"]) == 0
+    assert not (out / "logs" / "A2_naive9_t7.npz").exists() and not (out / "logs" / "A2_naive9_t7.json").exists()
+    assert (out / "notes.txt").read_text() == "mine" and (out / "logs" / "README").is_file()
+    with open(out / "trials.csv") as fh:
+        assert [r["condition"] for r in csv.DictReader(fh)] == ["A2"]
+    logs = sorted(p.name for p in (out / "logs").iterdir())
+    assert logs == ["A2_naive1_t1.json", "A2_naive1_t1.npz", "A2_naive1_t1.result.json", "README"]
+
+
+def test_force_in_reproduce_clears_each_part(tmp_path):
+    from vfkit.outdir import prepare_out
+
+    out = tmp_path / "r"
+    for f in ("report.md", "study/trials.csv", "study/logs/A1_naive1_t1.npz", "sweep/parts/part-0.jsonl",
+              "sweep/trials.parquet", "study/mine.txt"):
+        (out / f).parent.mkdir(parents=True, exist_ok=True)
+        (out / f).write_text("old")
+    assert len(prepare_out(out, "reproduce", force=True)) == 5
+    assert sorted(str(p.relative_to(out)) for p in out.rglob("*")) == ["study", "study/mine.txt"]
+
+
+def _interrupt_after(monkeypatch, steps: int) -> None:
+    """The next trial raises KeyboardInterrupt (as Ctrl-C would) after ``steps`` control steps."""
+    import vfkit.sim.loop as loop
+
+    real = loop.limit_excess
+    calls = {"n": 0}
+
+    def counting(*a):
+        calls["n"] += 1
+        if calls["n"] == steps:
+            raise KeyboardInterrupt
+        return real(*a)
+
+    monkeypatch.setattr(loop, "limit_excess", counting)
+
+
+def test_a_trial_cut_short_is_partial_and_resume_says_what_it_kept(tmp_path, monkeypatch, capsys):
+    import vfkit.sim.loop as loop
+    from vfkit.experiments.study import run_study
+
+    out = tmp_path / "s"
+    logs = out / "logs"
+    # operator 1, block 1 of the Latin square of A1, A2 runs A1 then A2: cut A1 short
+    _interrupt_after(monkeypatch, 200)
+    with pytest.raises(RunInterruptedError):
+        run_study(out, operators=1, trials=1, conditions=("A1", "A2"), figures=False)
+    monkeypatch.undo()
+    names = sorted(p.name for p in logs.iterdir())
+    assert names == ["A1_naive1_t1.partial.json", "A1_naive1_t1.partial.npz"], names
+    meta = json.loads((logs / "A1_naive1_t1.partial.json").read_text())
+    assert meta["partial"] is True and meta["stopped_by"] == "KeyboardInterrupt" and meta["completed"] is False
+    assert not (out / "trials.csv").exists()
+
+    args = ["study", "--out", str(out), *TINY, "--conditions", "A1,A2"]
+    assert cli.main(args) == 2  # a partial log is a result too: refused without --resume / --force
+    assert "--resume" in _one_error_line(capsys)
+
+    # the next run finishes A1, then is cut short 200 steps into A2
+    real = loop.limit_excess
+    after = {"n": 0}
+
+    def cut_a2(*a):
+        if (logs / "A1_naive1_t1.result.json").is_file():
+            after["n"] += 1
+            if after["n"] == 200:
+                raise KeyboardInterrupt
+        return real(*a)
+
+    monkeypatch.setattr(loop, "limit_excess", cut_a2)
+    assert cli.main([*args, "--resume"]) == 130
+    err = capsys.readouterr().err
+    assert "kept 0, running 2 (1 of them cut short before)" in err, err
+    assert (logs / "A1_naive1_t1.result.json").is_file() and (logs / "A2_naive1_t1.partial.npz").is_file()
+    assert not (logs / "A1_naive1_t1.partial.npz").exists()  # the finished run replaced it
+    monkeypatch.undo()
+
+    assert cli.main([*args, "--resume"]) == 0
+    err = capsys.readouterr().err
+    assert "kept 1, running 1 (1 of them cut short before)" in err, err
+    assert "2/2" in err  # the bar started at 1 (one trial run: it ends at 2 of 2)
+    with open(out / "trials.csv") as fh:
+        assert [r["condition"] for r in csv.DictReader(fh)] == ["A1", "A2"]
+    assert not list(logs.glob("*.partial.*"))
+
+
+def test_resume_starts_the_bar_at_what_it_kept(tmp_path, capsys):
+    from vfkit.experiments.study import run_study
+
+    class Bar:
+        total = None
+
+        def __init__(self):
+            self.calls = []
+
+        def update(self, n=1):
+            self.calls.append(n)
+
+    out = tmp_path / "s"
+    run_study(out, operators=1, trials=1, conditions=("A2",), figures=False)
+    bar = Bar()
+    run_study(out, operators=1, trials=1, conditions=("A2",), figures=False, resume=True, progress=bar)
+    assert bar.calls == [1]
+    assert "kept 1, running 0" in capsys.readouterr().err
