@@ -33,6 +33,7 @@ from vfkit.objectives import Pose
 from vfkit.quat import Array
 from vfkit.sim.fast import angle_of, limit_excess
 from vfkit.sim.operators import OperatorProfile, SimulatedOperator, View
+from vfkit.sim.rowstats import RowExtremes
 from vfkit.teleop.feedback import ForceFeedback
 from vfkit.teleop.master import CameraFrame, MasterDevice, RelativeMapping, cross3, default_camera
 from vfkit.workspace import Workspace, build_workspace, workspace_to_dict
@@ -231,8 +232,12 @@ def run_trial(
     master_source: Callable[[float, Teleop], bool] | None = None,
     duration_s: float | None = None,
     stop_at_completion: bool = True,
+    row_extremes: bool = False,
 ) -> dict[str, Any]:
     """Run one trial; returns the arrays (``log``), ``meta`` and wall-clock ``wall_s``.
+
+    With ``row_extremes`` every constraint row's worst distance and margin is tracked
+    (``vfkit.sim.rowstats``; ``meta["rows"]`` by label in mm, ``meta["rows_without_distance"]``).
 
     With ``spec.profile`` a simulated operator drives the masters; otherwise
     ``master_source(t, teleop)`` sets ``teleop.masters`` each step and returns False when
@@ -298,6 +303,7 @@ def run_trial(
         "instrument_length_m": ws.robots[0].instrument.length_m,
         "workspace": workspace_to_dict(ws),
     }
+    rows = RowExtremes(labels) if row_extremes else None
     try:
         angle = tracker.update(states[0].t, states[0].l, states[1].t)
         m1, m2 = tele.mappings
@@ -317,6 +323,8 @@ def run_trial(
             targets = (Pose(*m1.update(d1)), Pose(*m2.update(d2)))  # fresh arrays each step
             res = ctrl.step(q, t, targets)
             states = res.states
+            if rows is not None:
+                rows.update(res)
             if res.relaxed:
                 relaxed_steps += 1
             if res.status != "optimal":
@@ -357,6 +365,7 @@ def run_trial(
             steps=log.k,
             qp_failures=qp_failures,
             relaxed_steps=relaxed_steps,
+            relaxed_rows=dict(ctrl.relaxed_counts),
             qp_failure_kinds=failures,
             nonfinite_outputs=nonfinite,
             wall_s=wall,
@@ -364,6 +373,9 @@ def run_trial(
             joint_limit_violations=jl_count,
             joint_limit_violation_rad=jl_max,
         )
+        if rows is not None:
+            meta["rows"] = rows.as_dict()
+            meta["rows_without_distance"] = rows.without_distance()
         if spec.log_path is not None:
             log.save(spec.log_path, meta, derived_series(log.arrays(), ws=ws, preset=preset))
     return {"log": log.arrays(), "meta": meta, "wall_s": wall, "workspace": ws, "final_q": q}
