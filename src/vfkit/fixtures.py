@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from vfkit import fixedla as fla
 from vfkit.errors import ConfigError
 from vfkit.fileio import read_toml
 
@@ -414,6 +415,7 @@ def _spec_kwargs(cls: Any, d: dict[str, Any], workspace: Any, where: str) -> dic
 
     params = inspect.signature(cls.__init__).parameters
     kwargs: dict[str, Any] = {}
+    given: dict[str, str] = {}  # constructor key -> the key the user wrote
     for k, v in d.items():
         key, val = k, v
         if k.endswith(("_mm", "_mm_s", "_deg")):
@@ -455,13 +457,117 @@ def _spec_kwargs(cls: Any, d: dict[str, Any], workspace: Any, where: str) -> dic
             hint = _did_you_mean(k, allowed)
             raise ConfigError(f"{where}.{k}", v, f"a parameter of {cls.__name__}{hint}: {allowed}")
         kwargs[key] = val
+        given[key] = k
+    _refuse_far_geometry(kwargs, given, d, workspace, where)
     return kwargs
+
+
+#: geometry further than this from the suture site (m) is taken for a unit slip and refused
+FAR_FROM_SUTURE_SITE_M = 1.0
+#: constructor parameters that are workspace points (m)
+_POINT_PARAMS = ("point", "center")
+
+
+def _refuse_far_geometry(
+    kwargs: dict[str, Any], given: dict[str, str], d: dict[str, Any], workspace: Any, where: str
+) -> None:
+    """Refuse a point, plane or length more than ``FAR_FROM_SUTURE_SITE_M`` from the suture
+    site (``workspace``'s, else the origin): in a thorax that is a unit slip (millimetres
+    written where metres are read: ``point = [7.87, 5.07, 13.88]`` is 16 m away). The error
+    names the key, its value, how far it is and the key in millimetres to use instead."""
+    site = np.zeros(3) if workspace is None else np.asarray(workspace.suture_site, dtype=float)
+    limit = FAR_FROM_SUTURE_SITE_M
+    for key, k in given.items():
+        v, user = kwargs[key], d[k]
+        if isinstance(user, str) or key.endswith("_m_s"):
+            continue  # a named workspace point; a speed
+        arr = np.asarray(v, dtype=float) if isinstance(v, (int, float, np.ndarray)) else None
+        if arr is None:
+            continue
+        if key in _POINT_PARAMS and arr.shape == (3,):
+            far = float(fla.norm(arr - site))
+            what = f"a point within {limit:g} m of the suture site; this one is {far:.3g} m from it"
+        elif key == "offset_m" and arr.ndim == 0 and "normal" in kwargs:
+            n = np.asarray(kwargs["normal"], dtype=float)
+            nn = float(fla.norm(n))
+            if nn < 1e-9:
+                continue
+            far = abs(float(arr) - float(fla.dot(site, n)) / nn)
+            what = f"a plane within {limit:g} m of the suture site; this one passes {far:.3g} m from it"
+        elif key.endswith("_m") and arr.ndim == 0:
+            far = abs(float(arr))
+            what = f"a length of at most {limit:g} m; this one is {far:.3g} m"
+        else:
+            continue
+        if far <= limit:
+            continue
+        user = list(user) if isinstance(user, tuple) else user
+        if k.endswith("_mm"):
+            hint = f" ({k} is in millimetres: {user!r} mm is {far:.3g} m)"
+        else:
+            stem = k[:-2] if k.endswith("_m") else k
+            hint = f": did you mean millimetres? use {stem}_mm = {user!r} (mm), or give it in metres"
+        raise ConfigError(f"{where}.{k}", user, f"{what}, outside any workspace{hint}")
+
+
+#: a constructor's parameter that holds the boundary under another name (VFIConstraint's)
+_BOUND_ALIASES = ("radius_m", "r_max_m", "r_min_m", "offset_m")
+
+
+def _user_field(param: str, d: dict[str, Any]) -> tuple[str, str] | None:
+    """(the key the user wrote, its unit "mm", "mm/s" or "deg") for constructor parameter
+    ``param`` of a spec ``d`` whose key had a unit converted at this edge, else None."""
+    candidates = [param] if param != "bound_m" else list(_BOUND_ALIASES)
+    for p in candidates:
+        if p.endswith("_m_s"):
+            keys = [(p[:-4] + "_mm_s", "mm/s")]
+        elif p.endswith("_m"):
+            keys = [(p[:-2] + "_mm", "mm")]
+        elif p.endswith("_rad"):
+            keys = [(p[:-4] + "_deg", "deg")]
+        else:
+            keys = [(p + "_mm", "mm"), (p + "_mm_s", "mm/s"), (p + "_deg", "deg")]
+        for key, unit in keys:
+            if key in d:
+                return key, unit
+    return None
+
+
+def _in_user_unit(value: Any, unit: str) -> Any:
+    """A value in SI (m, m/s, rad) back in the user's ``unit`` (mm, mm/s, deg)."""
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return value
+    a = np.rad2deg(a) if unit == "deg" else a * 1e3
+    out = np.round(a, 9)
+    return out.tolist() if out.ndim else float(out)
+
+
+def _allowed_in_user_unit(allowed: str, unit: str) -> str:
+    """``allowed`` with its numbers in m, m/s or rad restated in mm, mm/s or deg."""
+    import re
+
+    si = {"mm": "m", "mm/s": "m/s", "deg": "rad"}[unit]
+
+    def sub(m: re.Match[str]) -> str:
+        x = float(m.group(1))
+        return f"{_in_user_unit(x, unit):g} {unit}"
+
+    return re.sub(r"(-?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?) " + re.escape(si) + r"(?![\w/])", sub, allowed)
 
 
 def _construct(cls: Any, kwargs: dict[str, Any], spec: Any, where: str) -> Any:
     try:
         return cls(**kwargs)
     except ConfigError as exc:
+        # name the key the user wrote, in the user's unit (radius_mm = -2.0, not radius_m = -0.002)
+        user = _user_field(exc.field.rsplit(".", 1)[-1], dict(spec))
+        if user is not None:
+            key, unit = user
+            raise ConfigError(
+                f"{where}.{key}", _in_user_unit(exc.value, unit), _allowed_in_user_unit(exc.allowed, unit)
+            ) from None
         raise ConfigError(f"{where}.{exc.field}", exc.value, exc.allowed) from None
     except TypeError as exc:
         raise ConfigError(where, dict(spec), f"the parameters of {cls.__name__} ({exc})") from None

@@ -425,7 +425,46 @@ def workspace_from_table(
             raise ConfigError(f"{where}.mesh_units", t["mesh_units"], '"m" or "mm"')
         kw["mesh_units"] = t["mesh_units"]
     kw["arms"] = tuple(_arm(t[n], f"{where}.{n}") if n in t else None for n in ("R1", "R2"))
+    _refuse_far(t, kw, where)
     return build_workspace(**kw)
+
+
+#: a workspace point further than this from the suture site (m) is refused as a unit slip
+#: (the same limit as ``vfkit.fixtures.FAR_FROM_SUTURE_SITE_M``); a base may stand up to
+#: ``base_distance_mm``'s 3 m away
+FAR_POINT_M = 1.0
+FAR_BASE_M = 3.0
+
+
+def _refuse_far(t: dict[str, Any], kw: dict[str, Any], where: str) -> None:
+    """Refuse tips, entry points, R2's offset and the thorax centre more than 1 m from the
+    suture site and bases more than 3 m from it, naming the field, its value and the unit."""
+    from vfkit.errors import ConfigError
+
+    site = kw.get("suture_site", np.zeros(3))
+    checks: list[tuple[str, Any, Array, float]] = []
+    if "r2_offset" in kw:
+        checks.append(("r2_offset_mm", t["r2_offset_mm"], site + kw["r2_offset"], FAR_POINT_M))
+    if "thorax" in kw and "center_mm" in t["thorax"]:
+        checks.append(("thorax.center_mm", t["thorax"]["center_mm"], kw["thorax"].center, FAR_POINT_M))
+    for name, arm in zip(("R1", "R2"), kw["arms"]):
+        if arm is None:
+            continue
+        for key, p, limit in (
+            ("tip_mm", arm.tip, FAR_POINT_M), ("entry_point_mm", arm.entry_point, FAR_POINT_M),
+            ("base_position_mm", arm.base_position, FAR_BASE_M),
+        ):
+            if p is not None:
+                checks.append((f"{name}.{key}", t[name][key], p, limit))
+    for key, user, p, limit in checks:
+        far = float(fla.norm(np.asarray(p, dtype=float) - site))
+        if far > limit:
+            raise ConfigError(
+                f"{where}.{key}", user,
+                f"a point within {limit * 1e3:g} mm of the suture site; this one is {far:.3g} m from "
+                f"it, outside any workspace (the field is in millimetres: {user!r} mm is {far:.3g} m "
+                "away; a value written in another unit?)",
+            )
 
 
 def _instrument(table: Any, where: str) -> Instrument:
