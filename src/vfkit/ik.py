@@ -41,6 +41,13 @@ def solve_tip_direction(
     return q
 
 
+def _normal_pair(l: Array) -> tuple[Array, Array]:
+    """Two unit vectors u, v with (u, v, l) orthonormal, for a unit l."""
+    a = np.array([1.0, 0.0, 0.0]) if abs(l[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = fla.unit(np.cross(l, a))
+    return u, np.cross(l, u)
+
+
 def tip_direction_ik(
     robot: Robot,
     *,
@@ -65,10 +72,15 @@ def tip_direction_ik(
         lam = 1e-6
         JJt = fla.matmul(J, J.T) + lam * np.eye(6)
         dq = fla.vecmat(fla.solve(JJt, e), J)  # J^T (J J^T + lam I)^-1 e
-        # null-space pull toward mid-range keeps the arm away from its limits: the damped
-        # projector I - J^T (J J^T + lam I)^-1 J (numpy's pinv would leave the rank-5 shaft
-        # direction's near-zero singular value to its cut-off and to the CPU's BLAS kernel)
-        N = np.eye(robot.n) - fla.matmul(J.T, fla.solve(JJt, J))
+        # null-space pull toward mid-range keeps the arm away from its limits, through the
+        # exact projector onto the null space of the 5 independent task rows: J's rows
+        # span those of J_t and of J_l along two directions u, v normal to l (l^T J_l = 0,
+        # since |l| = 1). numpy's pinv(J) @ J is the same projector in exact arithmetic but
+        # leaves the sixth, near-zero singular value to its cut-off and the CPU's BLAS kernel;
+        # a damped one would leak into the task and stall the error near 1e-7 m.
+        u, v = _normal_pair(s.l)
+        J5 = np.vstack((s.J_t, 0.3 * fla.vecmat(u, s.J_l), 0.3 * fla.vecmat(v, s.J_l)))
+        N = np.eye(robot.n) - fla.matmul(J5.T, fla.solve(fla.matmul(J5, J5.T) + 1e-14 * np.eye(5), J5))
         dq += 0.005 * fla.matvec(N, mid - q)
         step = fla.norm(dq)
         if step > 0.2:
