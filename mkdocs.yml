@@ -32,6 +32,7 @@ nav:
       - vfkit.interop: api/interop.md
       - vfkit.sweep: api/sweep.md
       - vfkit.errors: api/errors.md
+      - vfkit.procs: api/procs.md
 plugins:
   - search
   # the API reference (docs/api/) from the docstrings: griffe reads src/ statically

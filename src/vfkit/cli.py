@@ -69,6 +69,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except VfkitError as exc:
         print(f"vfkit: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:
+        if exc.filename is None:
+            raise
+        # a file the command could not read or write (permissions, a folder, a full disk)
+        print(f"vfkit: error: {exc.filename}: {exc.strerror or exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

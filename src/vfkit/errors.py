@@ -27,13 +27,14 @@ class NonFiniteInputError(VfkitError, ValueError):
 
 
 class InputFormatError(VfkitError, ValueError):
-    """A data file (master CSV, trial log) is malformed; names the line and the reason."""
+    """A data file (master CSV, trial log, mesh) is malformed or damaged; names the file,
+    the line (``line`` 0: the file as a whole, e.g. a binary one) and the reason."""
 
     def __init__(self, path: str, line: int, reason: str) -> None:
         self.path = path
         self.line = line
         self.reason = reason
-        super().__init__(f"{path}, line {line}: {reason}")
+        super().__init__(f"{path}, line {line}: {reason}" if line > 0 else f"{path}: {reason}")
 
 
 class RunInterruptedError(VfkitError):

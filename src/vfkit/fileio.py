@@ -4,6 +4,9 @@ Each writer writes to a temporary file in the target's directory and renames it 
 target (``os.replace`` is atomic on POSIX), so a reader sees the old file or the new one.
 ``save_npz`` writes an .npz that ``np.load`` reads, stored without compression by default:
 a trial log's float64 series deflate by only ~10% (5.9 -> 5.3 MB) at 14x the write time.
+
+The readers of a user's files (``read_npz``, ``read_json``, ``read_toml``) turn a damaged
+file into one error naming the file and what is wrong (``InputFormatError``, ``ConfigError``).
 """
 
 from __future__ import annotations
@@ -107,3 +110,111 @@ def read_toml(path: str | Path, what: str = "a readable file") -> dict[str, Any]
         raise ConfigError(str(p), "<file>", f"UTF-8 text (byte {exc.start} is not)") from None
     except OSError as exc:
         raise ConfigError(str(p), "<file>", f"{what} ({exc.strerror})") from None
+
+
+# ---------------------------------------------------------------------------------------
+# reading a user's files: a damaged file is one error naming it and what is wrong
+# ---------------------------------------------------------------------------------------
+_ZIP_MAGIC = (b"PK\x03\x04", b"PK\x05\x06")  # a zip's first entry, or an empty zip
+_NPZ_IS = "an .npz (a zip archive of .npy arrays, as vfkit study and simulate write)"
+
+
+def _looks_like(head: bytes) -> str:
+    """A few words on what a file's first bytes are, for an error message."""
+    if head.startswith(b"\x93NUMPY"):
+        return "a single .npy array"
+    if head.startswith((b"\x1f\x8b", b"BZh", b"\xfd7zXZ", b"\x28\xb5\x2f\xfd")):
+        return "a compressed file (gzip, bzip2, xz or zstd)"
+    try:
+        text = head.decode("utf-8")
+    except UnicodeDecodeError:
+        text = ""
+    if not text or any(ord(c) < 32 and c not in "\t\n\r" for c in text):
+        return f"binary data starting {head[:8]!r}"
+    first = text.strip().splitlines()[0][:40] if text.strip() else ""
+    return f"text starting {first!r}" if first else "blank text"
+
+
+def read_npz(path: str | Path) -> dict[str, np.ndarray]:
+    """Every array of an .npz file, read now (no pickled objects). An unreadable, empty,
+    truncated or otherwise damaged file, or one that is no .npz, is an ``InputFormatError``
+    naming the file and what is wrong (never a zipfile or numpy traceback)."""
+    import zlib
+
+    from vfkit.errors import InputFormatError
+
+    p = Path(path)
+
+    def bad(reason: str) -> InputFormatError:
+        return InputFormatError(str(p), 0, reason)
+
+    try:
+        with p.open("rb") as fh:
+            head = fh.read(64)
+            size = os.fstat(fh.fileno()).st_size
+    except OSError as exc:
+        raise bad(f"cannot be read ({exc.strerror})") from None
+    if size == 0:
+        raise bad(f"the file is empty (0 bytes); {_NPZ_IS} is needed")
+    if not head.startswith(_ZIP_MAGIC):
+        raise bad(f"not a readable .npz file: it holds {_looks_like(head)}; {_NPZ_IS} is needed")
+    if not zipfile.is_zipfile(p):
+        raise bad(
+            f"truncated or damaged: the zip archive's directory (at its end) is missing, {size} bytes "
+            "(a write or copy cut short?)"
+        )
+    def what(exc: BaseException) -> str:
+        name = type(exc).__name__
+        return f"{type(exc).__module__}.{name}: {exc}" if name == "error" else f"{name}: {exc}"
+
+    damaged = (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, NotImplementedError,
+               RuntimeError, KeyError, MemoryError)
+    out: dict[str, np.ndarray] = {}
+    try:
+        z = np.load(p, allow_pickle=False)
+    except damaged as exc:
+        raise bad(f"damaged .npz ({what(exc)})") from None
+    with z:
+        for name in z.files:
+            try:
+                out[name] = z[name]
+            except ValueError as exc:
+                if "allow_pickle" in str(exc):
+                    reason = f"array '{name}' holds Python objects (pickled), which vfkit does not load"
+                    raise bad(reason) from None
+                raise bad(f"array '{name}' is damaged or not a .npy array ({exc})") from None
+            except damaged as exc:
+                raise bad(f"array '{name}' is damaged ({what(exc)})") from None
+    return out
+
+
+def numeric(a: np.ndarray, name: str, path: str | Path) -> np.ndarray:
+    """An array read from a file as float64; one of strings, objects or other non-numbers
+    is an ``InputFormatError`` naming the file and the array."""
+    from vfkit.errors import InputFormatError
+
+    if a.dtype.kind not in "biuf":
+        raise InputFormatError(str(path), 0, f"array '{name}' holds {a.dtype} values, not numbers")
+    return np.asarray(a, dtype=float)
+
+
+def read_json(path: str | Path) -> Any:
+    """A JSON file's content; an unreadable, non-UTF-8 or invalid file is an
+    ``InputFormatError`` naming the file (and the line of a syntax error)."""
+    from vfkit.errors import InputFormatError
+
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputFormatError(str(p), 0, f"cannot be read ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        reason = f"not UTF-8 text (byte {exc.start} is not): not a JSON file"
+        raise InputFormatError(str(p), 0, reason) from None
+    if not text.strip():
+        raise InputFormatError(str(p), 0, "the file is empty: JSON is needed")
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        reason = f"not valid JSON ({exc.msg}, column {exc.colno})"
+        raise InputFormatError(str(p), exc.lineno, reason) from None

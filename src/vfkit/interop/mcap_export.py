@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from vfkit.errors import ConfigError, InputFormatError
+from vfkit.fileio import numeric
 from vfkit.interop import ros2_messages as msgs
 
 #: the joint names of /vfkit/joint_states for two VS050s, in the order of the log's q
@@ -125,16 +126,12 @@ def check_rate(rate_hz: Any) -> float | None:
 
 
 def _read_meta(npz: Path) -> tuple[dict[str, Any], str | None]:
+    from vfkit.fileio import read_json
+
     js = npz.with_suffix(".json")
     if not js.is_file():
         return {}, None
-    try:
-        text = js.read_text(encoding="utf-8")
-        meta = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputFormatError(str(js), exc.lineno, f"not valid JSON ({exc.msg})") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputFormatError(str(js), 0, f"not a readable UTF-8 file ({exc})") from None
+    meta = read_json(js)  # a damaged file: one InputFormatError naming it
     if not isinstance(meta, dict):
         raise InputFormatError(str(js), 1, f"a JSON object is needed, not {type(meta).__name__}")
     return meta, js.name
@@ -169,7 +166,7 @@ def _vectors(data: dict[str, np.ndarray], n: int, where: str) -> dict[str, np.nd
     out: dict[str, np.ndarray] = {}
     for k in ("tip1", "tip2", "l1", "l2", "target1", "target2", "force1", "force2"):
         if k in data:
-            a = np.asarray(data[k], dtype=float)
+            a = numeric(data[k], k, Path(where))
             if a.shape != (n, 3):
                 raise InputFormatError(where, 0, f"array '{k}' has shape {a.shape}, need ({n}, 3) like t")
             out[k] = a
@@ -317,7 +314,7 @@ def export_mcap(
     """
     from mcap.writer import CompressionType, Writer
 
-    from vfkit.fileio import atomic_path, json_safe
+    from vfkit.fileio import atomic_path, json_safe, read_npz
     from vfkit.viz.trial_log import load_trial_log
     from vfkit.workspace import build_workspace
 
@@ -328,12 +325,12 @@ def export_mcap(
     src = resolve_log_path(log_path)
     if out.resolve() == src.resolve():
         raise ConfigError("out", str(out), "a file other than the log")
-    try:  # t first: a bad rate is refused before any inverse kinematics runs
-        with np.load(src, allow_pickle=False) as z:
-            has_q = "q" in z.files
-            t_log = np.asarray(z["t"], dtype=float).ravel() if "t" in z.files else None
-    except (OSError, ValueError):
-        t_log = None  # load_trial_log says why
+    # t first: a bad rate is refused before any inverse kinematics runs; a damaged file is
+    # refused here in one line (read_npz), a readable one without t by load_trial_log
+    arrays = read_npz(src)
+    has_q = "q" in arrays
+    t_log = numeric(arrays["t"], "t", src).ravel() if "t" in arrays else None
+    del arrays
     if t_log is not None:
         if len(t_log) < 2 or not np.all(np.diff(t_log) > 0):
             raise InputFormatError(str(src), 0, "t must have two samples or more and increase strictly")

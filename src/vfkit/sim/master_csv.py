@@ -3,13 +3,16 @@
 Columns: t, m1_x, m1_y, m1_z, m1_qw, m1_qx, m1_qy, m1_qz, the same for m2_, and optional
 m1_clutch, m2_clutch (0/1). Positions in metres in the master (camera) frame, time in
 seconds, quaternions (w, x, y, z). A malformed file is refused with
-``InputFormatError(path, line, reason)``: missing column, empty or non-numeric value,
-NaN/inf, time not increasing, non-unit quaternion (|norm - 1| > 1e-3), clutch not 0/1.
+``InputFormatError(path, line, reason)``: not UTF-8 text (a binary or damaged file), missing
+column, empty or non-numeric value, NaN/inf, time not increasing, non-unit quaternion
+(|norm - 1| > 1e-3), clutch not 0/1.
 """
 
 from __future__ import annotations
 
 import csv
+import io
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -58,14 +61,45 @@ class MasterRecording:
         return pos, ori, cl, vel
 
 
-def read_master_csv(path: str | Path) -> MasterRecording:
+def _text(path: str | Path) -> str:
+    """The file as text (UTF-8, an Excel byte-order mark allowed); a binary or damaged file
+    is refused, naming the line of its first bad byte."""
     p = str(path)
     try:
-        fh = open(path, newline="")
+        raw = Path(path).read_bytes()
     except OSError as exc:
         raise InputFormatError(p, 0, f"cannot read the file ({exc.strerror})") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise InputFormatError(
+            p, line, f"byte {exc.start} (0x{raw[exc.start]:02x}) is not UTF-8 text: a CSV file of numbers "
+            "is needed",
+        ) from None
+    if "\0" in text:
+        line = text[: text.index("\0")].count("\n") + 1
+        raise InputFormatError(p, line, "a NUL byte: binary data, not a CSV file of numbers")
+    return text
+
+
+def _rows(reader: Iterator[list[str]], p: str) -> Iterator[list[str]]:
+    """The CSV reader's rows; a row it cannot parse is refused with its line."""
+    while True:
+        try:
+            row = next(reader)
+        except StopIteration:
+            return
+        except csv.Error as exc:
+            raise InputFormatError(p, getattr(reader, "line_num", 0), f"not a CSV row ({exc})") from None
+        yield row
+
+
+def read_master_csv(path: str | Path) -> MasterRecording:
+    p = str(path)
+    fh = io.StringIO(_text(path), newline="")
     with fh:
-        reader = csv.reader(fh)
+        reader = _rows(csv.reader(fh), p)
         try:
             header = next(reader)
         except StopIteration:

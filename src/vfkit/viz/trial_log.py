@@ -11,7 +11,6 @@ is left to the IK), and the preset is read from the sibling ``.json`` when it na
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from vfkit.errors import ConfigError, InputFormatError
+from vfkit.fileio import numeric, read_json, read_npz
 from vfkit.fixtures import PRESETS
 from vfkit.quat import Array
 
@@ -54,14 +54,10 @@ def save_trial_log(path: str | Path, *, t: Array, q: Array, preset: str, **extra
 
 
 def _preset_from_json(p: Path) -> str:
-    js = p.with_suffix(".json")
-    if js.is_file():
-        try:
-            meta = json.loads(js.read_text())
-        except (OSError, ValueError):
-            return "A3"
+    meta = _recorded_meta(p)
+    if meta:
         for key in ("preset", "condition"):
-            v = meta.get(key) if isinstance(meta, dict) else None
+            v = meta.get(key)
             if isinstance(v, dict):
                 v = v.get("name")
             if isinstance(v, str) and v in PRESETS:
@@ -99,14 +95,10 @@ def load_trial_log(path: str | Path, *, ik_rate_hz: float = 50.0) -> TrialLog:
     p = Path(path)
     if not p.is_file():
         raise ConfigError("trial_log", str(p), "an existing .npz trial log")
-    try:
-        with np.load(p, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as exc:
-        raise InputFormatError(str(p), 0, f"not a readable .npz file ({exc})") from None
+    data = read_npz(p)  # a damaged file: one InputFormatError naming it
     if "t" not in data:
         raise InputFormatError(str(p), 0, "array 't' is missing (needs t (N,) and q (N, 12))")
-    t = np.asarray(data.pop("t"), dtype=float).ravel()
+    t = numeric(data.pop("t"), "t", p).ravel()
     ws = _recorded_workspace(p)
     nq = len(ws.q0) if ws is not None else 12
     if "q" not in data and all(k in data for k in ("tip1", "l1", "tip2", "l2")):
@@ -114,7 +106,7 @@ def load_trial_log(path: str | Path, *, ik_rate_hz: float = 50.0) -> TrialLog:
     elif "q" not in data:
         raise InputFormatError(str(p), 0, f"array 'q' (N, {nq}) is missing (or tip1, l1, tip2, l2 for IK)")
     else:
-        q = np.asarray(data.pop("q"), dtype=float)
+        q = numeric(data.pop("q"), "q", p)
     if q.ndim != 2 or q.shape[1] != nq or q.shape[0] != t.shape[0] or len(t) < 2:
         raise InputFormatError(
             str(p), 0, f"q has shape {q.shape}, t {t.shape}: need (N, {nq}) and (N,), N >= 2"
@@ -138,15 +130,16 @@ def load_trial_log(path: str | Path, *, ik_rate_hz: float = 50.0) -> TrialLog:
 
 
 def _recorded_meta(p: Path) -> dict[str, Any]:
-    """The JSON record a vfkit.sim log keeps beside it (LOG.json), or {}."""
+    """The JSON record a vfkit.sim log keeps beside it (LOG.json), or {} when there is none;
+    a damaged one is refused (``InputFormatError``) rather than replaced by defaults."""
     js = p.with_suffix(".json")
     if not js.is_file():
         return {}
-    try:
-        meta = json.loads(js.read_text())
-    except (OSError, ValueError):
-        return {}
-    return meta if isinstance(meta, dict) else {}
+    meta = read_json(js)
+    if not isinstance(meta, dict):
+        what = type(meta).__name__
+        raise InputFormatError(str(js), 0, f"a JSON object is needed (the trial's record), not {what}")
+    return meta
 
 
 def _recorded_workspace(p: Path) -> Any:
