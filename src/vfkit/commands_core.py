@@ -70,7 +70,48 @@ def _presets(args: argparse.Namespace) -> int:
     print("\nwhy-vfi (moving plane):")
     for f in fields(WHY_VFI):
         print(f"  {f.name} = {getattr(WHY_VFI, f.name)}")
+    print()
+    print(describe_workspace(args.workspace, args.config))
     return 0
+
+
+def describe_workspace(workspace_path: str | None = None, config_path: str | None = None) -> str:
+    """The workspace the presets run in, as the ``[workspace]`` keys would place it (mm, deg):
+    the suture site and, per arm, its base position, its base yaw (absolute, about world z)
+    and its start tooltip, shaft direction and entry point."""
+    import math
+
+    import numpy as np
+
+    from vfkit.workspace import named_workspace
+
+    ws = named_workspace(workspace_path, config_path)
+    source = workspace_path or (config_path if ws is not None else None)
+    if ws is None:
+        from vfkit.workspace import build_workspace
+
+        ws = build_workspace()
+
+    def mm(v: Any) -> str:
+        return "[" + ", ".join(f"{round(x * 1e3, 1) + 0.0:.1f}" for x in np.asarray(v, dtype=float)) + "]"
+
+    origin = f"the [workspace] of {source}" if source else "the paper's infant-thorax set-up"
+    lines = [
+        f"workspace ({origin}; docs/toml.md, the workspace table):",
+        f"  suture_site_mm = {mm(ws.suture_site)}",
+    ]
+    for i, r in enumerate(ws.robots):
+        w, _, _, z = (float(x) for x in r.base_rotation)
+        yaw = math.degrees(2.0 * math.atan2(z, w))
+        yaw = (yaw + 180.0) % 360.0 - 180.0
+        st = r.state(ws.q0[sum(x.n for x in ws.robots[:i]) :][: r.n])
+        lines.append(
+            f"  {r.name}: base_position_mm = {mm(r.base_position)}, base_yaw_deg = {yaw:.1f} "
+            "(absolute, about world z; by default facing the entry point)\n"
+            f"      tip_mm = {mm(st.t)}, direction = [{', '.join(f'{x:.3f}' for x in st.l)}], "
+            f"entry_point_mm = {mm(ws.entry_points[i])}"
+        )
+    return "\n".join(lines)
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -84,5 +125,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--expand", default=None, metavar="NAME",
         help="print preset NAME as TOML with every constraint and objective term as a spec "
         "(the switches off; loading it gives the same controller); default: list all presets",
+    )
+    p.add_argument(
+        "--workspace", default=None, metavar="FILE",
+        help="a TOML file whose [workspace] table places the arms, for the workspace printed "
+        "after the presets (docs/toml.md); default: the [workspace] of --config, else the paper's "
+        "infant-thorax set-up",
     )
     p.set_defaults(func=_presets)

@@ -95,9 +95,15 @@ class RowDiagnostic(NamedTuple):
     """
 
     distance_m: float
+    """The row's distance (m): the square root of a squared distance, or the signed one
+    (a plane's); NaN for a rate-limit row."""
     bound_m: float
+    """The row's boundary at that time (m), without the constraint's ``margin_m`` allowance."""
     slack_m: float
+    """The signed room to the boundary (m): > 0 on the allowed side, < 0 when crossed by
+    that much (bound - distance in a safe zone, distance - bound in a restricted one)."""
     active: bool
+    """Whether the row's multiplier was nonzero (it is in ``ControlResult.active``)."""
 
 
 class _RowTable:
@@ -110,6 +116,15 @@ class _RowTable:
         self.blocks = tuple(blocks)
         #: flat index of row 0's distance in the step buffer (after the arm states)
         self.offset = offset
+
+    def __repr__(self) -> str:
+        labels = [label for con, _, _ in self.blocks for label in con.labels]
+        kernel = sum(sl.stop - sl.start for _, sl, k in self.blocks if k)
+        shown = ", ".join(labels[:4]) + (f", ... {labels[-1]}" if len(labels) > 4 else "")
+        return (
+            f"<row table: {len(labels)} rows in {len(self.blocks)} constraints ({shown}); "
+            f"{kernel} computed by the kernel, {len(labels) - kernel} in Python>"
+        )
 
     def diagnostics(self, res: ControlResult) -> dict[str, RowDiagnostic]:
         active = set(res.active)
@@ -132,26 +147,40 @@ class ControlResult(NamedTuple):
     ``diagnostics()`` gives every row's distance, bound and slack by label."""
 
     q_dot: Array
+    """The joint velocities to apply (rad/s, both arms' joints, R1's first); zero unless
+    ``status`` is ``OPTIMAL``."""
     status: str
+    """``OPTIMAL`` ("optimal"), ``INFEASIBLE``, ``SOLVER_ERROR``, ``LIMIT_VIOLATION`` or
+    another daqp status; anything but ``OPTIMAL`` is a safe stop (zero ``q_dot``)."""
     active: tuple[str, ...]
+    """Labels of the rows and joint bounds with a nonzero multiplier (the ones that shaped
+    ``q_dot``)."""
     state_time_s: float
+    """Wall-clock time (s) spent computing the arm states (0 when the compiled step does it
+    all in one call)."""
     build_time_s: float
+    """Wall-clock time (s) spent building the QP (rows, objective)."""
     solve_time_s: float
+    """Wall-clock time (s) spent in the solver (daqp)."""
     states: tuple[RobotState, ...] = ()
+    """The arm states (poses, Jacobians) the step used, one per arm."""
     iterations: int = 0
+    """The solver's iterations (0 after a relaxed or failed solve)."""
     message: str = ""
-    #: rows that gave way this step (the strict QP was infeasible; see Controller)
+    """Why the step did not give ``OPTIMAL``, or "relaxed"; empty otherwise."""
     relaxed: tuple[str, ...] = ()
-    #: the step's time (s)
+    """Rows that gave way this step (the strict QP was infeasible; see ``Controller``)."""
     t: float = math.nan
-    #: the controller's row table (for ``diagnostics``)
+    """The step's time (s)."""
     row_table: _RowTable | None = None
-    #: the compiled step's output: the arm states, then each kernel row's distance
-    #: (``vfkit.kernel.step_buffer_shape``); None on the reference backend
+    """The controller's row table: which constraint owns each row (for ``diagnostics``)."""
     step_buffer: Array | None = None
+    """The compiled step's output: the arm states, then each kernel row's distance
+    (``vfkit.kernel.step_buffer_shape``); None on the reference backend."""
 
     @property
     def ok(self) -> bool:
+        """``status == OPTIMAL``."""
         return self.status == OPTIMAL
 
     def diagnostics(self) -> dict[str, RowDiagnostic]:
