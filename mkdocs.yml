@@ -3,6 +3,13 @@ site_description: Virtual-fixture assistance (vector-field inequalities, one QP 
 docs_dir: docs
 site_dir: site
 strict: true
+# a link to a missing page or anchor fails the strict build (mkdocs 1.6 only reports anchors
+# at INFO otherwise)
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
 nav:
   - Home: index.md
   - The VFI method: vfi.md

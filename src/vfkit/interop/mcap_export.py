@@ -470,10 +470,15 @@ def export_mcap(
             skipped[label] = f"its topic {base} is taken by another constraint"
             continue
         seen.add(base)
-        for name, arr in (("distance", dist), ("margin", margin)):
+        descriptions = (
+            f"{label} distance (m): {what}",
+            f"{label} margin (m): the signed room to its boundary, > 0 where the constraint is met, "
+            f"< 0 crossed by that much (no margin_mm allowance); its distance: {what}",
+        )
+        for name, arr, text in (("distance", dist, descriptions[0]), ("margin", margin, descriptions[1])):
             streams.append(_Stream(f"{base}/{name}", "std_msgs/msg/Float64", ns,
                                    (lambda a: lambda i, s: msgs.float64_msg(float(a[i])))(arr),
-                                   f"{label} {name}: {what}{fk_note}"))
+                                   f"{text}{fk_note}"))
 
     # write, in time order (rosbag2 plays in file order) ------------------------------
     t_all = np.concatenate([s.times_ns for s in streams])
