@@ -18,12 +18,35 @@ from vfkit.objectives import Damping, Pose, PoseTracking
 
 DT = 1e-3
 TOL_M = 0.05e-3
-#: how much a violated boundary's distance may grow in one step (docs/controller.md, "When
-#: rows conflict"): excess_growth_tolerance with |W_k| <= 2 d |grad d| for a squared
-#: distance row (D = d^2, so a growth of D by x is one of d by x / 2d), |grad d| <= sqrt(12)
-#: m/rad (no point of the VS050 and its instrument is 1 m from a joint axis), plus the
-#: round-off of evaluating d from 0.5 m coordinates (a few ulp: 1e-15 m). About 7e-13 m.
+#: how much a violated boundary's distance may grow in one step beyond the Euler step's
+#: second-order term (docs/controller.md, "When rows conflict"): excess_growth_tolerance with
+#: |W_k| <= 2 d |grad d| for a squared distance row (D = d^2, so a growth of D by x is one of d
+#: by x / 2d), |grad d| <= sqrt(12) m/rad (no point of the VS050 and its instrument is 1 m
+#: from a joint axis), plus the round-off of evaluating d from 0.5 m coordinates (a few ulp:
+#: 1e-15 m). About 7e-13 m.
 STEP_TOL_M = excess_growth_tolerance(np.sqrt(12.0) * 1.0, DT, PRIMAL_TOL) + 1e-15
+
+
+def step_allowance(e0, e1):
+    """The most a keep-in squared-distance row's distance |e| may grow over one step with a
+    non-increasing first-order prediction: D = |e|^2 changes by 2 e0.de + |de|^2 with the
+    first part <= 0 (up to the solver: STEP_TOL_M), so d grows by at most
+    |de|^2 / (|e0| + |e1|) (docs/controller.md, "The tolerance")."""
+    de = np.asarray(e1) - np.asarray(e0)
+    return float(de @ de) / (float(np.linalg.norm(e0)) + float(np.linalg.norm(e1))) + STEP_TOL_M
+
+
+def entry_offset(ws, states, arm):
+    """e = p x l - m: the offset of the entry point from the shaft line (|e| its distance)."""
+    g = states[arm].geom
+    return np.cross(ws.entry_points[arm], g.l) - np.asarray(g.m)
+
+
+def never_grows(offsets, until):
+    """(worst growth beyond the allowance, step) over the steps before ``until``."""
+    d = [float(np.linalg.norm(e)) for e in offsets]
+    worst = max((d[k + 1] - d[k] - step_allowance(offsets[k], offsets[k + 1]), k) for k in range(until))
+    return worst
 SLOW = bool(os.environ.get("VFKIT_SLOW"))
 
 
@@ -85,9 +108,10 @@ def test_shaft_outside_its_entry_sphere_returns(workspace, arm, outside_mm):
     assert all(res.status == OPTIMAL for res in log), {res.status for res in log}
     d = [entry_distance(workspace, res.states, arm) for res in log]  # at q_k, before step k
     inside = next(k for k, v in enumerate(d) if v <= r)
-    # the distance never grows (beyond the solver's tolerance) until the shaft is back inside
-    growth = max(d[k + 1] - d[k] for k in range(inside))
-    assert growth <= STEP_TOL_M, growth
+    # the distance never grows (beyond the solver's tolerance and the Euler step's second-order
+    # term) until the shaft is back inside
+    worst, k = never_grows([entry_offset(workspace, res.states, arm) for res in log], inside)
+    assert worst <= 0.0, (worst, k)
     assert inside * DT < 2.0
     assert max(d[inside:]) <= r + TOL_M  # and stays inside
     # no hard boundary crossed on the way: joint limits; the other arm stays in its sphere
@@ -117,7 +141,10 @@ def test_tooltip_outside_the_lvf_returns(workspace):
     assert all(res.status == OPTIMAL for res in log)
     v = [_violations(ctrl, res.states)["lvf.cylinder"] for res in log]
     back = next(k for k, x in enumerate(v) if x == 0.0)
-    assert max(v[k + 1] - v[k] for k in range(back)) <= STEP_TOL_M
+    # R2's tooltip's offset from R1's shaft line: t2 x l1 - m1
+    offs = [np.cross(res.states[1].t, res.states[0].l) - res.states[0].m for res in log]
+    worst, k = never_grows(offs, back)
+    assert worst <= 0.0, (worst, k)
     assert back * DT < 2.0
     for res in log:  # nothing that held at the start is crossed on the way
         for name, x in _violations(ctrl, res.states).items():
@@ -157,7 +184,8 @@ def test_joint_at_its_limit(workspace):
     assert max(jl.violation(np.concatenate([s.q for s in res.states])) for res in log) <= 1e-9  # solver tolerance
     d = [entry_distance(workspace, res.states, 1) for res in log]
     inside = next(k for k, v in enumerate(d) if v <= r)
-    assert max(d[k + 1] - d[k] for k in range(inside)) <= STEP_TOL_M
+    worst, k = never_grows([entry_offset(workspace, res.states, 1) for res in log], inside)
+    assert worst <= 0.0, (worst, k)
     assert max(_violations(ctrl, log[-1].states).values()) == 0.0
 
 
