@@ -64,7 +64,9 @@ class Ros2Participant:
         topic, h = self._topic(ros_topic, ros_type)
         return DataWriter(self.dp, topic, qos=endpoint_qos(qos, h))
 
-    def subscription(self, ros_topic: str, ros_type: str, qos: str = "default", depth: int | None = None) -> Any:
+    def subscription(
+        self, ros_topic: str, ros_type: str, qos: str = "default", depth: int | None = None
+    ) -> Any:
         from cyclonedds.sub import DataReader
 
         topic, h = self._topic(ros_topic, ros_type)
