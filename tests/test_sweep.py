@@ -27,6 +27,17 @@ ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "examples" / "sweeps" / "tiny.toml"
 
 
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory) -> Path:
+    """The tiny example with its trials cut at 4 s (none completes): the runs that test the
+    machinery (jobs, interrupts, resume) stay short."""
+    p = tmp_path_factory.mktemp("quick") / "quick.toml"
+    text = TINY.read_text()
+    assert "timeout_s = 20.0" in text
+    p.write_text(text.replace("timeout_s = 20.0", "timeout_s = 4.0"))
+    return p
+
+
 def base_spec() -> dict:
     return {
         "seed": 1,
@@ -255,10 +266,18 @@ def test_random_design_is_seeded():
 # runs: engines, jobs, kill and resume
 # ---------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory):
-    """The tiny example sweep, uninterrupted, one process, with its report."""
+def reference(tmp_path_factory, quick):
+    """The quick sweep, uninterrupted, one process, with its report."""
     out = tmp_path_factory.mktemp("sweep_ref")
-    r = run_sweep(TINY, out, jobs=1)
+    r = run_sweep(quick, out, jobs=1)
+    return out, r
+
+
+@pytest.fixture(scope="module")
+def tiny_example(tmp_path_factory):
+    """examples/sweeps/tiny.toml as a user first runs it."""
+    out = tmp_path_factory.mktemp("sweep_tiny")
+    r = run_sweep(TINY, out, jobs=2)
     return out, r
 
 
@@ -267,7 +286,7 @@ def _same_table(a: Path, b: Path) -> None:
     assert (a / "trials.csv").read_bytes() == (b / "trials.csv").read_bytes()
 
 
-def test_tiny_sweep_table_has_a_row_per_trial_with_every_column(reference):
+def test_quick_sweep_table_has_a_row_per_trial_with_every_column(reference):
     out, r = reference
     t = read_table(out)
     assert r["trials"] == r["ran"] == 8 and r["failed"] == 0
@@ -292,8 +311,8 @@ def test_tiny_sweep_table_has_a_row_per_trial_with_every_column(reference):
     assert all(s == 4000 for s in t["steps"])
 
 
-def test_jobs_do_not_change_the_table(reference, tmp_path):
-    run_sweep(TINY, tmp_path, jobs=2, report=False)
+def test_jobs_do_not_change_the_table(reference, quick, tmp_path):
+    run_sweep(quick, tmp_path, jobs=2, report=False)
     _same_table(reference[0], tmp_path)
 
 
@@ -314,27 +333,28 @@ class StopAfter:
             raise KeyboardInterrupt
 
 
-def test_interrupt_then_resume_gives_the_uninterrupted_table(reference, tmp_path):
+def test_interrupt_then_resume_gives_the_uninterrupted_table(reference, quick, tmp_path, capsys):
     bar = StopAfter(3)
     with pytest.raises(RunInterruptedError) as e:
-        run_sweep(TINY, tmp_path, jobs=2, progress=bar, report=False)
+        run_sweep(quick, tmp_path, jobs=2, progress=bar, report=False)
     assert e.value.kept >= 3 and e.value.total == 8
     assert sum(len(v) for v in read_parts(tmp_path).values()) == e.value.kept
     assert not (tmp_path / "trials.parquet").exists()
     bar2 = StopAfter(100)
-    r = run_sweep(TINY, tmp_path, jobs=1, resume=True, progress=bar2, report=False)
+    r = run_sweep(quick, tmp_path, jobs=1, resume=True, progress=bar2, report=False)
     assert bar2.started == (8, e.value.kept) and r["resumed"] == e.value.kept and r["ran"] == 8 - e.value.kept
+    assert f"kept {e.value.kept}, running {8 - e.value.kept}" in capsys.readouterr().err
     _same_table(reference[0], tmp_path)
-    r = run_sweep(TINY, tmp_path, jobs=1, resume=True, report=False)  # nothing left: the same table again
+    r = run_sweep(quick, tmp_path, jobs=1, resume=True, report=False)  # nothing left: the same table again
     assert r["ran"] == 0
     _same_table(reference[0], tmp_path)
 
 
-def test_sigkill_then_resume_gives_the_uninterrupted_table(reference, tmp_path):
+def test_sigkill_then_resume_gives_the_uninterrupted_table(reference, quick, tmp_path):
     """A process killed with SIGKILL in the middle of the sweep (and a part line cut short)."""
     code = (
         "import sys; from vfkit.sweep.run import run_sweep; "
-        f"run_sweep({str(TINY)!r}, {str(tmp_path)!r}, jobs=1, report=False)"
+        f"run_sweep({str(quick)!r}, {str(tmp_path)!r}, jobs=1, report=False)"
     )
     proc = subprocess.Popen([sys.executable, "-c", code], env={**os.environ, "MUJOCO_GL": "egl"})
     try:
@@ -351,14 +371,14 @@ def test_sigkill_then_resume_gives_the_uninterrupted_table(reference, tmp_path):
     part = next((tmp_path / PARTS_DIR).glob("part-*.jsonl"))
     with open(part, "a") as f:
         f.write('{"key":[1,1,1,1],"fp":"x","metr')  # a write cut short by a kill
-    r = run_sweep(TINY, tmp_path, jobs=2, resume=True, report=False)
+    r = run_sweep(quick, tmp_path, jobs=2, resume=True, report=False)
     assert r["resumed"] == saved
     _same_table(reference[0], tmp_path)
 
 
-def test_ray_engine_gives_the_same_table(reference, tmp_path):
+def test_ray_engine_gives_the_same_table(reference, quick, tmp_path):
     pytest.importorskip("ray", reason="Ray is not installed (pip install 'vfkit[ray]')")
-    run_sweep(TINY, tmp_path, engine="ray", jobs=2, report=False)
+    run_sweep(quick, tmp_path, engine="ray", jobs=2, report=False)
     _same_table(reference[0], tmp_path)
 
 
@@ -392,11 +412,21 @@ def test_a_trial_that_raises_is_recorded_and_the_sweep_goes_on(monkeypatch):
     assert all(m["error"] == "" and m["mean_error_mm"] == 1.5 for k, m in got.items() if k[2] == 1)
 
 
-def test_report_of_the_tiny_sweep(reference):
-    out, r = reference
+def test_report_of_the_tiny_sweep(tiny_example):
+    """The first sweep a user runs completes its trials and fills its figures; its report
+    names its spec file."""
+    out, r = tiny_example
+    t = read_table(out)
+    assert r["trials"] == r["ran"] == 8 and r["failed"] == 0
+    assert all(t["completed"]) and all(np.isfinite(t["completion_time_s"]))
     text = (out / "report.md").read_text()
-    for s in ("## Findings", "Pareto front", "Sobol", "Power", "r_guide_mm"):
-        assert s in text
+    for s in ("## Findings", "Pareto front", "Sobol", "Power", "r_guide_mm", f"Spec: `{TINY}`"):
+        assert s in text, s
+    assert "no value" not in text and "n/a" not in text.split("## Power")[0]
+    s = json.loads((out / "summary.json").read_text())
+    for c in ("A2", "A3"):
+        for m in ("mean_error_mm", "completion_time_s"):
+            assert all(np.isfinite(s["points"][c][m]["mean"])), (c, m)
     for fig in ("effect_r_guide_mm.png", "pareto.png", "sensitivity.png", "power.png"):
         assert (out / fig).stat().st_size > 10_000, fig
     json.loads(
@@ -472,7 +502,7 @@ def test_sobol_indices_of_an_additive_function():
     r = rep.sobol_grid(M, (3, 4), n_boot=300)
     for i in range(2):
         assert r["S1_low"][i] <= S[i] + 0.02 and S[i] - 0.02 <= r["S1_high"][i]
-    assert r["noise_share"] < 0.01
+    assert r["noise_ratio"] < 0.01
 
 
 def test_points_anova_separates_point_effects_from_operator_noise():
@@ -481,9 +511,9 @@ def test_points_anova_separates_point_effects_from_operator_noise():
     rng = np.random.default_rng(9)
     M = rng.normal(0, 2.0, size=(40, 1)) + rng.normal(0, 0.3, size=(40, 9))
     null = rep.points_anova(M)
-    assert null["p"] > 0.05 and null["noise_share"] > 0.3
+    assert null["p"] > 0.05 and null["noise_ratio"] > 0.3
     eff = rep.points_anova(M + np.linspace(0, 0.4, 9)[None, :])
-    assert eff["p"] < 1e-6 and eff["noise_share"] == pytest.approx(1 / eff["F"])
+    assert eff["p"] < 1e-6 and eff["noise_ratio"] == pytest.approx(1 / eff["F"])
 
 
 def test_src_of_a_linear_function():

@@ -62,9 +62,10 @@ def force_distance_figure(path: Path, rows: Sequence[dict[str, Any]]) -> None:
 def distribution_figure(
     path: Path, rows: Sequence[dict[str, Any]], conditions: Sequence[str], *, by_operator: bool = False
 ) -> None:
-    """Box plots of the mean guide error and of the completion time per condition."""
+    """Box plots of the mean guide error and of the completion time per condition (per
+    operator and condition with ``by_operator``), every trial drawn once as a dot over them
+    (the boxes draw no outlier markers of their own)."""
     plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(9, 4))
     groups: list[tuple[str, list[dict[str, Any]]]] = []
     if by_operator:
         ops = sorted({r["operator"] for r in rows})
@@ -73,17 +74,27 @@ def distribution_figure(
                 groups.append((f"{o}\n{c}", [r for r in rows if r["operator"] == o and r["condition"] == c]))
     else:
         groups = [(c, [r for r in rows if r["condition"] == c]) for c in conditions]
+    fig, axes = plt.subplots(1, 2, figsize=(max(9.0, 1.2 * len(groups) + 4.0), 4.4))
+    xlabel = "surgeon profile / condition" if by_operator else "condition"
     for ax, key, label in (
         (axes[0], "mean_error_mm", "mean guide error [mm]"),
         (axes[1], "completion_time_s", "completion time [s]"),
     ):
         data = [[x[key] for x in g if np.isfinite(x[key])] for _, g in groups]
-        ax.boxplot(data)
+        ax.boxplot(data, showfliers=False, medianprops={"color": "k"}, widths=0.5)
         ax.set_xticks(range(1, len(groups) + 1), [g[0] for g in groups], fontsize=8)
         for i, d in enumerate(data):
-            ax.plot(np.full(len(d), i + 1) + np.linspace(-0.08, 0.08, len(d)), d, ".", alpha=0.6)
+            ax.plot(np.full(len(d), i + 1) + np.linspace(-0.12, 0.12, len(d)), d, ".", color=f"C{i % 10}",
+                    alpha=0.7)
+        missing = [len(g) - len(d) for (_, g), d in zip(groups, data)]
+        if any(missing):
+            ax.set_title(f"{sum(missing)} trial(s) without a value left out (not completed)", fontsize=8)
         ax.set_ylabel(label)
+        ax.set_xlabel(xlabel)
         ax.grid(alpha=0.3)
+    fig.suptitle(
+        "One dot per trial; box: quartiles and median, whiskers to the last trial within 1.5 IQR", fontsize=9
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -91,16 +102,24 @@ def distribution_figure(
 
 def loop_paths_figure(path: Path, rows: Sequence[dict[str, Any]]) -> None:
     """R2's tooltip path about R1's shaft in R1's shaft frame, with the guide cylinder (and
-    the LVF cylinder and planes where the condition has them), one 3D panel per trial."""
-    from vfkit.viz.plots import plot_loop_3d, to_shaft_frame
+    the LVF cylinder and planes where the condition has them), one 3D panel per trial, every
+    panel to the same scale; each panel's legend says what its cylinders are."""
+    from vfkit.viz.plots import LOOP_CAPTION, loop_limits, plot_loop_3d, to_shaft_frame
 
     plt = _plt()
-    fig = plt.figure(figsize=(5.0 * len(rows), 5.0))
-    for k, r in enumerate(rows):
+    panels = []
+    for r in rows:
         log, meta = load_log(r["log"])
         p = meta["preset"]
         P = to_shaft_frame(log["tip2"], log["tip1"], log["l1"])
-        lvf = bool(p.get("lvf"))
+        panels.append((r, p, P, bool(p.get("lvf"))))
+    limits = loop_limits(
+        [1e3 * P for _, _, P, _ in panels],
+        [x for _, p, _, lvf in panels for x in ([p["r_guide_mm"]] + ([p["r_max_mm"]] if lvf else []))],
+        [x for _, p, _, lvf in panels for x in ([p["d_pi_min_mm"], p["d_pi_max_mm"]] if lvf else [])] + [0.0],
+    )
+    fig = plt.figure(figsize=(5.2 * len(rows), 5.6))
+    for k, (r, p, P, lvf) in enumerate(panels):
         ax = fig.add_subplot(1, len(rows), k + 1, projection="3d")
         plot_loop_3d(
             P,
@@ -109,9 +128,15 @@ def loop_paths_figure(path: Path, rows: Sequence[dict[str, Any]]) -> None:
             d_min_m=p["d_pi_min_mm"] * 1e-3 if lvf else None,
             d_max_m=p["d_pi_max_mm"] * 1e-3 if lvf else None,
             ax=ax,
+            limits=limits,
+            tgc=bool(p.get("tgc")),
             title=f"{r['condition']} ({r['operator']}, trial {r['trial']}): "
             f"mean error {r['mean_error_mm']:.2f} mm",
         )
-    fig.tight_layout()
+    fig.suptitle(
+        "R2's tooltip about R1's shaft, in R1's shaft frame (all panels to one scale, mm)", fontsize=11
+    )
+    fig.text(0.5, 0.03, LOOP_CAPTION, ha="center", va="bottom", fontsize=8.5, wrap=True)
+    fig.subplots_adjust(left=0.02, right=0.96, top=0.9, bottom=0.24, wspace=0.12)
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -9,8 +9,9 @@ Methods (each function below is one of them, usable on any table):
   resamples operators (not trials): the operators are the population the sweep samples.
 * ``sobol_grid``: first-order and total variance-based (Sobol) indices of a full grid,
   computed exactly from the grid of design-point means (the ANOVA decomposition of a full
-  factorial with equal weights), with a bootstrap interval over operators, and the share of
-  the variance the operators' sampling noise alone would give (``noise_share``).
+  factorial with equal weights), with a bootstrap interval over operators, and whether the
+  points differ beyond the operators' noise at all (``points_anova``: F, p and the noise
+  ratio 1 / F, the variance between point means noise alone would give over the one seen).
 * ``src_indices``: standardized regression coefficients (SRC) of the design-point means on
   the design values, for random designs; SRC^2 sums to R^2 for independent inputs.
 * ``power_curve``: the power of the study's test (two-sided paired Wilcoxon signed-rank on
@@ -145,26 +146,28 @@ def points_anova(M: np.ndarray) -> dict[str, Any]:
     replication of per-operator point means M (operators x points; the same operators at
     every point, so an operator's own level cancels out of the differences between points):
     F = MS_points / MS_residual with (P - 1, (O - 1)(P - 1)) degrees of freedom, its p-value,
-    and the noise share 1 / F (the part of the variance between point means the operator x
-    point noise alone would give). Operators without a value at every point are left out."""
+    and the noise ratio 1 / F: the variance between point means that the operator x point
+    noise alone would give, over the variance seen (a ratio, not a share: about 1 or more when
+    the points differ no more than noise would make them, near 0 when the differences are far
+    beyond noise). Operators without a value at every point are left out."""
     from scipy.stats import f as f_dist
 
     M = np.asarray(M, dtype=float)
     M = M[np.all(np.isfinite(M), axis=1)]
     O, P = M.shape
     if O < 2 or P < 2:
-        return {"F": math.nan, "p": math.nan, "noise_share": math.nan, "operators": int(O)}
+        return {"F": math.nan, "p": math.nan, "noise_ratio": math.nan, "operators": int(O)}
     pm = M.mean(axis=0)
     r = M - M.mean(axis=1, keepdims=True) - pm[None, :] + M.mean()
     ms_points = O * float(((pm - pm.mean()) ** 2).sum()) / (P - 1)
     ms_res = float((r**2).sum()) / ((O - 1) * (P - 1))
     if ms_res <= 0:
-        return {"F": math.inf, "p": 0.0, "noise_share": 0.0, "operators": int(O)}
+        return {"F": math.inf, "p": 0.0, "noise_ratio": 0.0, "operators": int(O)}
     F = ms_points / ms_res
     return {
         "F": F,
         "p": float(f_dist.sf(F, P - 1, (O - 1) * (P - 1))),
-        "noise_share": 1.0 / F if F > 0 else math.inf,
+        "noise_ratio": 1.0 / F if F > 0 else math.inf,
         "operators": int(O),
     }
 
@@ -197,7 +200,7 @@ def sobol_grid(
         "ST_low": np.nanquantile(STb, a, axis=0).tolist(),
         "ST_high": np.nanquantile(STb, 1 - a, axis=0).tolist(),
         "variance": float(Y.var()),
-        "noise_share": an["noise_share"],
+        "noise_ratio": an["noise_ratio"],
         "anova_F": an["F"],
         "anova_p": an["p"],
     }
@@ -554,9 +557,70 @@ def _fig_effect(path: Path, d: _Data, name: str, eff: Mapping[str, Any]) -> None
     plt.close(fig)
 
 
-def _fig_pareto(path: Path, d: _Data, pp: Mapping[str, Any], front: Mapping[str, list[int]]) -> None:
+def _group_label(d: _Data, idx: Sequence[int]) -> str:
+    """One label for design points that (nearly) coincide: the values they share once, the
+    others listed, e.g. "r_guide_mm 8, gamma 0.003 / 0.01"."""
+    if len(idx) == 1:
+        return d.point_label(idx[0])
+    keys = list(d.points[idx[0]]["values"])
+    parts = []
+    for k in keys:
+        vals = []
+        for i in idx:
+            v = _label(d.points[i]["values"][k])
+            if v not in vals:
+                vals.append(v)
+        parts.append(f"{k} {' / '.join(vals)}")
+    return ", ".join(parts)
+
+
+def place_labels(ax: Any, items: Sequence[tuple[float, float, str]], *, fontsize: float = 7.0) -> list[Any]:
+    """Annotate each (x, y, text) next to its point where the label overlaps neither an
+    earlier label nor another labelled point (the first free spot among offsets around the
+    point, farther out if need be; else the least crowded one). Returns the annotations."""
+    fig = ax.figure
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    offsets = [(5, 5), (5, -5), (-5, 5), (-5, -5), (5, 16), (5, -16), (-5, 16), (-5, -16), (14, 0), (-14, 0),
+               (5, 28), (5, -28), (-5, 28), (-5, -28)]
+    pts = [ax.transData.transform((x, y)) for x, y, _ in items]
+    placed: list[Any] = []
+    out = []
+    for k, (x, y, text) in enumerate(items):
+        best = None
+        for dx, dy in offsets:
+            ann = ax.annotate(
+                text, (x, y), xytext=(dx, dy), textcoords="offset points", fontsize=fontsize,
+                ha="left" if dx >= 0 else "right", va="bottom" if dy >= 0 else "top",
+                bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8},
+            )
+            bb = ann.get_window_extent(renderer).expanded(1.02, 1.05)
+            hits = sum(bb.overlaps(o) for o in placed) + sum(
+                bb.contains(*pts[j]) for j in range(len(items)) if j != k
+            )
+            inside = ax.bbox.contains(bb.x0, bb.y0) and ax.bbox.contains(bb.x1, bb.y1)
+            score = hits + (0 if inside else 0.5)
+            if best is None or score < best[0]:
+                if best is not None:
+                    best[1].remove()
+                best = (score, ann, bb)
+            else:
+                ann.remove()
+            if score == 0:
+                break
+        assert best is not None
+        placed.append(best[2])
+        out.append(best[1])
+    return out
+
+
+def _fig_pareto(
+    path: Path, d: _Data, pp: Mapping[str, Any], front: Mapping[str, list[int]],
+    sens: Mapping[str, Any] | None = None,
+) -> None:
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(8.5, 6.5))
+    fig, ax = plt.subplots(figsize=(9.0, 7.2))
+    labels: list[tuple[float, float, str]] = []
     for ci, c in enumerate(d.conditions):
         e = pp[c]["mean_error_mm"]
         t = pp[c]["completion_time_s"]
@@ -572,7 +636,7 @@ def _fig_pareto(path: Path, d: _Data, pp: Mapping[str, Any], front: Mapping[str,
             color=col,
             alpha=0.55,
             capsize=2,
-            label=f"{c} design points",
+            label=f"{c} design points (bars: 95 % CI)",
         )
         f = sorted(front[c], key=lambda i: em[i])
         if f:
@@ -591,11 +655,7 @@ def _fig_pareto(path: Path, d: _Data, pp: Mapping[str, Any], front: Mapping[str,
                     g.append(i)
                 else:
                     groups.append([i])
-            for g in groups:
-                ax.annotate(
-                    "\n".join(d.point_label(i) for i in g), (em[g[0]], tm[g[0]]), fontsize=7,
-                    xytext=(4, 4), textcoords="offset points",
-                )
+            labels += [(float(em[g[0]]), float(tm[g[0]]), f"{c}: {_group_label(d, g)}") for g in groups]
     if not any(
         np.isfinite(np.asarray(pp[c]["completion_time_s"]["mean"], dtype=float)).any() for c in d.conditions
     ):
@@ -619,22 +679,47 @@ def _fig_pareto(path: Path, d: _Data, pp: Mapping[str, Any], front: Mapping[str,
         )
     ax.set_xlabel("mean guide error (mm), lower is better")
     ax.set_ylabel("completion time (s), lower is better")
-    ax.set_title(f"Error against time over design points (mean of {d.n_ops} operators, 95 % bootstrap CI)")
+    ax.set_title(f"Error against time over design points (mean of {d.n_ops} operators)")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    ax.legend(fontsize=8, loc="best")
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
+    place_labels(ax, labels)
+    note = (
+        f"Error bars: 95 % bootstrap interval of each point's mean over the {d.n_ops} operators "
+        "(resampling operators): they hold the operators' spread from one another. Overlapping bars do not "
+        "make points alike: the same operators are at every point, so their own level cancels out of the "
+        "differences between points, which the two-way ANOVA tests"
+    )
+    if sens and sens.get("conditions") and d.kind == "grid":
+        bits = []
+        for c in d.conditions:
+            r = sens["conditions"][c]
+            pe = r["mean_error_mm"].get("anova_p", math.nan)
+            pt = r["completion_time_s"].get("anova_p", math.nan)
+            bits.append(f"{c}: error p = {_p(pe)}, time p = {_p(pt)}")
+        note += " (" + "; ".join(bits) + "; p >= 0.05: not distinguishable from noise)."
+    else:
+        note += " (report.md, 'Which parameters matter')."
+    import textwrap
+
+    fig.text(0.01, 0.01, textwrap.fill(note, 150), fontsize=7.5, ha="left", va="bottom")
+    fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
 def _fig_sensitivity(path: Path, d: _Data, sens: Mapping[str, Any]) -> None:
+    """The indices per metric and condition; for a grid, where the ANOVA says the design
+    points are not distinguishable from the operators' noise the bars are hatched and pale
+    and the panel says so (the indices then only split noise)."""
     plt = _plt()
-    fig, axes = plt.subplots(1, len(REPORT_METRICS), figsize=(14, 4.2), sharey=d.kind == "grid")
+    fig, axes = plt.subplots(1, len(REPORT_METRICS), figsize=(14, 4.6), sharey=d.kind == "grid")
     names = [p["name"] for p in d.params] if d.kind == "grid" else sens.get("parameters", [])
     k = len(names)
     nc = len(d.conditions)
     w = 0.8 / max(nc, 1)
+    any_noise = False
     for ax, (metric, label, _) in zip(axes, REPORT_METRICS):
+        notes = []
         for ci, c in enumerate(d.conditions):
             r = sens["conditions"][c][metric]
             key = "S1" if d.kind == "grid" else "SRC"
@@ -642,6 +727,8 @@ def _fig_sensitivity(path: Path, d: _Data, sens: Mapping[str, Any]) -> None:
             lo = np.asarray(r.get(f"{key}_low", v), dtype=float)
             hi = np.asarray(r.get(f"{key}_high", v), dtype=float)
             x = np.arange(k) + (ci - (nc - 1) / 2) * w
+            noise = d.kind == "grid" and anova_says_noise(r)
+            any_noise |= noise
             ax.bar(
                 x,
                 v,
@@ -650,19 +737,37 @@ def _fig_sensitivity(path: Path, d: _Data, sens: Mapping[str, Any]) -> None:
                 capsize=3,
                 label=c,
                 color=f"C{ci}",
+                alpha=0.3 if noise else 1.0,
+                hatch="//" if noise else None,
+                edgecolor=f"C{ci}",
             )
             if d.kind == "grid":
                 ax.plot(x, r["ST"], "k_", ms=12, mew=2, label="total index" if ci == 0 else None)
+                pa = r.get("anova_p", math.nan)
+                notes.append(f"{c}: ANOVA p = {_p(pa)}" + (" (noise)" if noise else ""))
         ax.set_xticks(np.arange(k), names, rotation=15)
         ax.set_title(label)
+        if d.kind == "grid":
+            ax.set_ylim(min(0.0, ax.get_ylim()[0]), 1.35)  # S1 <= 1: room above for the notes
         ax.axhline(0, color="k", lw=0.5)
         ax.grid(alpha=0.3, axis="y")
+        if notes:
+            ax.text(0.02, 0.98, "\n".join(notes), transform=ax.transAxes, ha="left", va="top", fontsize=7.5,
+                    bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "0.7", "alpha": 0.9})
     axes[0].set_ylabel(
         "first-order Sobol index S1" if d.kind == "grid" else "standardized regression coefficient"
     )
-    axes[0].legend(fontsize=8)
+    axes[-1].legend(fontsize=8, loc="upper right")
     fig.suptitle(f"Which parameters matter: {sens['method']} (95 % bootstrap CI over operators)")
-    fig.tight_layout()
+    if any_noise:
+        fig.text(
+            0.5, 0.005,
+            "Hatched, pale bars: the ANOVA finds the design points not distinguishable from the operators' "
+            "noise (p >= 0.05); their indices only split that noise between the parameters, and no "
+            "parameter can be said to matter.",
+            ha="center", va="bottom", fontsize=8,
+        )
+    fig.tight_layout(rect=(0, 0.05 if any_noise else 0, 1, 1))
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
 
@@ -780,17 +885,8 @@ def _findings(
                 continue
             i = int(np.nanargmax(np.abs(v)))
             ci = _ci(v[i], r[key + "_low"][i], r[key + "_high"][i])
-            s = f"{c}, {label}: {names[i]} matters most ({key} {ci}"
-            if len(names) == 1:
-                s += ", the only parameter"
-            if d.kind == "grid":
-                pa = r.get("anova_p", math.nan)
-                s += f"; noise share {r['noise_share']:.2f}, points differ: ANOVA p = {_p(pa)}"
-                if math.isfinite(pa) and pa >= 0.05:
-                    s += ", not distinguishable from the operators' noise"
-            else:
-                s += f"; R^2 {r['R2']:.2f}"
-            lines.append(s + ").")
+            lines.append(sensitivity_finding(c, label, names[i], key, ci, r, grid=d.kind == "grid",
+                                             only=len(names) == 1))
     if front.get(c):
         lines.append(
             f"{c}: Pareto front of error against time: " + "; ".join(d.point_label(i) for i in front[c]) + "."
@@ -830,6 +926,46 @@ def _findings(
     return lines
 
 
+ALPHA = 0.05
+
+
+def anova_says_noise(r: Mapping[str, Any]) -> bool:
+    """True when the ANOVA of a grid's points (``points_anova``) does not find them different
+    beyond the operators' noise (p >= 0.05, or no p)."""
+    pa = r.get("anova_p", math.nan)
+    return not (isinstance(pa, (int, float)) and math.isfinite(pa) and pa < ALPHA)
+
+
+def sensitivity_finding(
+    c: str, label: str, name: str, key: str, ci: str, r: Mapping[str, Any], *, grid: bool, only: bool
+) -> str:
+    """One finding on which parameter matters, worded by the ANOVA for a grid: a parameter
+    "matters most" only when the points differ beyond the operators' noise."""
+    if not grid:
+        return (
+            f"{c}, {label}: {name} has the largest standardized regression coefficient ({key} {ci}"
+            + (", the only parameter" if only else "")
+            + f"; R^2 {r['R2']:.2f})."
+        )
+    pa = r.get("anova_p", math.nan)
+    ratio = r.get("noise_ratio", math.nan)
+    if anova_says_noise(r):
+        return (
+            f"{c}, {label}: the design points do not differ beyond the operators' noise (ANOVA p = "
+            f"{_p(pa)}; noise ratio 1/F = {_f2(ratio)}), so no parameter can be said to matter; the "
+            f"Sobol indices (largest: {name}, {key} {ci}) then only split that noise."
+        )
+    return (
+        f"{c}, {label}: {name} matters most ({key} {ci}" + (", the only parameter" if only else "")
+        + f"; the design points differ beyond the operators' noise: ANOVA p = {_p(pa)}, noise ratio "
+        f"1/F = {_f2(ratio)})."
+    )
+
+
+def _f2(v: Any) -> str:
+    return f"{v:.2f}" if isinstance(v, (int, float)) and math.isfinite(v) else "n/a"
+
+
 def _n80(n: int | None) -> str:
     return str(n) if n is not None else f"> {POWER_NS[-1]}"
 
@@ -857,7 +993,7 @@ def render_report(out: str | Path) -> dict[str, Any]:
         fn = f"effect_{_safe(name)}.png"
         _fig_effect(out / fn, d, name, eff[name])
         figs[f"effect:{name}"] = fn
-    _fig_pareto(out / "pareto.png", d, pp, front)
+    _fig_pareto(out / "pareto.png", d, pp, front, sens)
     figs["pareto"] = "pareto.png"
     if sens.get("conditions") and (d.kind == "grid" or sens.get("parameters")):
         _fig_sensitivity(out / "sensitivity.png", d, sens)
@@ -909,7 +1045,8 @@ def _markdown(
         f"{s['total_trials']} trials; seed {s['seed']}"
         + ("; common random numbers across design points" if s.get("common_random_numbers") else "")
         + (f"; simulated time limit {s['timeout_s']:g} s per trial" if s.get("timeout_s") else "")
-        + f". Spec: `{s['source']}`. Table: `trials.parquet` (also `trials.csv`), one row per trial."
+        + f". Spec: {_spec_source(s['source'])}. Table: `trials.parquet` (also `trials.csv`), one row per "
+        "trial."
     )
     L.append("")
     if d.params:
@@ -1001,8 +1138,11 @@ def _markdown(
             "part of "
             "x_i's effect that comes through interactions. Whether the points differ beyond noise at all: "
             "the two-way ANOVA (operators x points, no replication; the same operators at every point) "
-            "F = MS_points / MS_residual and its p-value; the noise share 1 / F is the part of Var(Y) the "
-            "operator x point noise alone would give. With p >= 0.05 the indices describe noise."
+            "F = MS_points / MS_residual and its p-value; the noise ratio 1 / F is the variance between "
+            "point means that the operator x point noise alone would give, over the variance seen (a "
+            "ratio, not a share: about 1 or more when the points differ no more than noise would make "
+            "them). With p >= 0.05 the points are not distinguishable from noise and the indices only "
+            "split that noise between the parameters: such rows are marked *noise*."
         )
         L.append("")
         names = [p["name"] for p in d.params]
@@ -1011,7 +1151,7 @@ def _markdown(
             + " | ".join(f"S1 {n}" for n in names)
             + " | "
             + " | ".join(f"ST {n}" for n in names)
-            + " | noise share | ANOVA p |"
+            + " | noise ratio 1/F | ANOVA p |"
         )
         L.append("|" + " --- |" * (4 + 2 * len(names)))
         for c in d.conditions:
@@ -1025,7 +1165,8 @@ def _markdown(
                 L.append(
                     f"| {c} | {label} | "
                     + " | ".join(s1 + st)
-                    + f" | {r['noise_share']:.2f} | {_p(r.get('anova_p', math.nan))} |"
+                    + f" | {_f2(r['noise_ratio'])} | {_p(r.get('anova_p', math.nan))}"
+                    + (" (*noise*)" if anova_says_noise(r) else "") + " |"
                 )
     else:
         L.append(
@@ -1102,6 +1243,15 @@ def _markdown(
     )
     L.append("")
     return "\n".join(L)
+
+
+def _spec_source(source: str) -> str:
+    """The spec's name for the report: its file, or what gave it as a dict."""
+    if source == "spec":
+        return "given as a dict to `vfkit.sweep.run_sweep` (no file); written out in full in `sweep.json`"
+    if source.endswith(".toml"):
+        return f"`{source}` (also written out in full in `sweep.json`)"
+    return f"{source} (written out in full in `sweep.json`)"
 
 
 def report_section(out: str | Path, *, link_prefix: str | None = None, heading: str = "##") -> str:

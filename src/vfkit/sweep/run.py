@@ -61,6 +61,7 @@ def run_sweep(
     resume: bool = False,
     progress: Any = None,
     report: bool = True,
+    source: str | None = None,
 ) -> dict[str, Any]:
     """Run a sweep (a spec, its dict or its TOML file) into ``out``: ``trials.parquet`` (and
     ``.csv``), ``sweep.json``, ``run.json``, ``report.md`` and its figures (docs/sweep.md).
@@ -69,8 +70,9 @@ def run_sweep(
     CPUs, or the cluster at ``address``). ``resume``: the trials saved in ``out`` (whose
     fingerprint matches) are not run again; without it every trial runs. ``progress``: a
     tqdm-like bar (``update(n)``; ``start(total=, done=)`` if it has one). Ctrl-C, a dead
-    worker or a write error raise ``RunInterruptedError``; what finished is kept. Returns the
-    run's numbers (and with ``report`` the report's summary)."""
+    worker or a write error raise ``RunInterruptedError``; what finished is kept. ``source``
+    names a spec given as a dict (in errors, sweep.json and the report; a file is named by its
+    path). Returns the run's numbers (and with ``report`` the report's summary)."""
     if engine not in ENGINES:
         raise ConfigError("--engine", engine, f"one of {list(ENGINES)}{_did_you_mean(str(engine), ENGINES)}")
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
@@ -79,7 +81,7 @@ def run_sweep(
         raise ConfigError("--address", address, "nothing unless --engine ray (the Ray cluster to run on)")
     if engine == "ray":
         import_ray()  # a missing Ray is refused before anything is planned
-    spec = load_spec(spec_or_path)
+    spec = load_spec(spec_or_path, source=source)
     points, plan = build_plan(spec)
     out = Path(out)
     # without resume every trial runs again; rows saved earlier stay in parts/ (a saved row

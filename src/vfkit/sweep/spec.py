@@ -361,12 +361,14 @@ def _where(src: str, table: str, key: str | None = None) -> str:
     return f"{src}: [{table}]" + (f".{key}" if key is not None else "")
 
 
-def load_spec(spec: SweepSpec | Mapping[str, Any] | str | Path) -> SweepSpec:
-    """A checked ``SweepSpec`` from a TOML file, a dict of the same structure or a spec."""
+def load_spec(spec: SweepSpec | Mapping[str, Any] | str | Path, *, source: str | None = None) -> SweepSpec:
+    """A checked ``SweepSpec`` from a TOML file, a dict of the same structure or a spec.
+    ``source`` names a dict in errors and the report (default "spec"; a file is named by
+    its path)."""
     if isinstance(spec, SweepSpec):
         return spec
     if isinstance(spec, Mapping):
-        return parse_spec(spec, source="spec", base_dir=Path.cwd())
+        return parse_spec(spec, source=source or "spec", base_dir=Path.cwd())
     p = Path(spec)
     data = read_toml(p, 'a readable sweep spec file')
     return parse_spec(data, source=str(p), base_dir=p.parent, default_name=p.stem)
