@@ -58,11 +58,11 @@ def _inputs():
         "operator_model": "paced", "custom_operators": [], "nominal": 2,
         "error": {"A2": (1.9, 1.7, 2.1), "A3": (1.76, 1.6, 1.9)},
         "pair": {"diff": -0.14, "diff_low": -0.4, "diff_high": 0.1, "p_all": 0.32, "operators": 16, "n80": 60},
-        "population": {"mean |radius bias| [mm]": 0.71, "mean drift sigma [mm]": 1.6},
-        "corr": {"|radius bias| [mm]": 0.8}, "corr_condition": "A3",
+        "population": {"|radius bias|": 0.71, "drift sigma": 1.6},
+        "corr": {"|radius bias|": 0.8, "drift sigma": 0.05}, "corr_condition": "A3",
     }
     return dict(wv=wv, st=st, ex=ex, ab=ab, timings=timings, a3_trial1=a3_t1, reactive=st,
-                sweep_md="### Beyond the paper: a parameter sweep (small)\n\n- a finding\n", sweep=sweep,
+                sweep_md="### Beyond the paper: a parameter sweep (small)\n\nA grid design.\n\n- a finding\n", sweep=sweep,
                 study_rows=srows)
 
 
@@ -75,6 +75,8 @@ def test_sections_are_numbered_once_each_and_name_their_operators():
         body = text.split(head, 1)[1].split("\n## ", 1)[0]
         assert "Operators:" in body, head
     assert "6 simulated naive users (`naive_profiles(6, seed=0)`" in text
+    sweep_part = text.split("### Beyond the paper: a parameter sweep", 1)[1]
+    assert sweep_part.index("Operators: 16 simulated operators") < sweep_part.index("- a finding")
     assert "A3 from `my.toml`, the others built in" in text  # the conditions and where they came from
 
 
@@ -84,7 +86,9 @@ def test_the_sweep_is_reconciled_with_the_study():
     para = text.split("**The sweep beside section 2.**", 1)[1].split("\n", 1)[0]
     a3 = inp["st"]["conditions"]["A3"]["mean_error_mm"]
     assert "1.76 mm [1.60, 1.90]" in para and f"{a3:.2f} mm in section 2" in para
-    assert "other individuals" in para and "(r = +0.80)" in para
+    assert "other individuals" in para and "goes with |radius bias| (r = +0.80), not with drift sigma" in para
+    pop = rep.study_population(inp["st"]["design"])["|radius bias|"]
+    assert f"|radius bias| {pop:.2f} mm (section 2) vs 0.71 mm (sweep)" in para
     assert f"p = {inp['st']['wilcoxon']['A2-A3']['error_p']:.3g} pairs its 30 (user, trial)" in para
     assert "with one value per user" in para and "over 6 users" in para
     assert "The sweep's p = 0.32 tests 16 operators" in para and "n = 60 operators" in para

@@ -127,7 +127,10 @@ def reproduce(
     t5 = time.perf_counter()
     from vfkit.sweep import report_section, run_sweep, small_spec
 
-    run_sweep(small_spec(), out / "sweep", jobs=jobs, resume=resume, progress=_Forward(progress))
+    run_sweep(
+        small_spec(), out / "sweep", jobs=jobs, resume=resume, progress=_Forward(progress),
+        source="`vfkit.sweep.small_spec()`, the small sweep of `vfkit reproduce`",
+    )
     t6 = time.perf_counter()
     timings = {
         "why_vfi_s": t1 - t0,
@@ -143,7 +146,8 @@ def reproduce(
     a3_t1 = {r["operator"]: r for r in study_rows if r["condition"] == "A3" and int(r["trial"]) == 1}
     text = render(
         wv=wv, st=st, ex=ex, ab=ab, timings=timings, a3_trial1=a3_t1, reactive=sr,
-        sweep_md=report_section(out / "sweep", heading="###"),
+        sweep_md=report_section(out / "sweep", heading="###", title="A parameter sweep"),
+        sweep=sweep_facts(out / "sweep"), study_rows=study_rows,
     )
     write_text(out / "report.md", text)
     write_json(out / "timings.json", timings)
@@ -203,11 +207,224 @@ def render_from_dir(out: str | Path) -> str:
         a3_trial1=a3_t1,
         reactive=load("study_reactive/summary.json") if (out / "study_reactive/summary.json").is_file()
         else None,
-        sweep_md=report_section(out / "sweep", heading="###") if (out / "sweep/sweep.json").is_file()
-        else None,
+        sweep_md=report_section(out / "sweep", heading="###", title="A parameter sweep")
+        if (out / "sweep/sweep.json").is_file() else None,
+        sweep=sweep_facts(out / "sweep") if (out / "sweep/sweep.json").is_file() else None,
+        study_rows=study_rows,
     )
     write_text(out / "report.md", text)
     return text
+
+
+#: operator parameters compared between populations: (name, unit, OperatorProfile field,
+#: scale to the unit, sweep table column); a name in |..| is averaged as an absolute value
+POPULATION_PARAMS = (
+    ("|radius bias|", "mm", "radius_bias_m", 1e3, "operator.radius_bias_mm"),
+    ("drift sigma", "mm", "drift_sigma_m", 1e3, "operator.drift_sigma_mm"),
+    ("own pace for two loops", "s", "loop_time_s", 1.0, "operator.loop_time_s"),
+    ("hand stiffness", "N/m", "hand_stiffness_n_per_m", 1.0, "operator.hand_stiffness_n_per_m"),
+)
+UNITS = {name: unit for name, unit, *_ in POPULATION_PARAMS}
+
+
+def study_population(design: dict[str, Any]) -> dict[str, float]:
+    """The study's naive users (``naive_profiles`` of its design) summarized as POPULATION_PARAMS."""
+    profs = naive_profiles(int(design.get("operators", 6)), seed=int(design.get("seed", 0)))
+    out = {}
+    for name, _, field, scale, _ in POPULATION_PARAMS:
+        v = np.array([getattr(p, field) for p in profs], dtype=float) * scale
+        out[name] = float(np.mean(np.abs(v) if "|" in name else v))
+    return out
+
+
+def sweep_facts(sweep_dir: str | Path) -> dict[str, Any] | None:
+    """What the report needs of a finished sweep to set it beside the study: its operators
+    (how many, drawn how, their parameters), and at the paper's values the A2 and A3 errors
+    and the A2-vs-A3 test (``vfkit.sweep.report``'s summary.json)."""
+    import json
+
+    d = Path(sweep_dir)
+    if not (d / "sweep.json").is_file() or not (d / "summary.json").is_file():
+        return None
+    spec = json.loads((d / "sweep.json").read_text())
+    summ = json.loads((d / "summary.json").read_text())
+    nominal = spec.get("nominal_point")
+    out: dict[str, Any] = {
+        "name": spec["name"],
+        "n_operators": int(spec["operators"]["n"]),
+        "trials": int(spec["trials"]),
+        "points": len(spec["points"]),
+        "common_random_numbers": bool(spec.get("common_random_numbers")),
+        "operator_model": spec.get("operator_model") or "paced",
+        "custom_operators": _custom_operator_dists(spec["operators"]),
+        "nominal": nominal,
+        "error": {},
+        "pair": None,
+        "population": {},
+    }
+    if nominal is not None:
+        for c, pm in summ.get("points", {}).items():
+            e = pm["mean_error_mm"]
+            out["error"][c] = (e["mean"][nominal], e["low"][nominal], e["high"][nominal])
+        pw = summ.get("power")
+        if pw:
+            out["pair"] = pw["points"][nominal]["error"]
+    try:
+        from vfkit.sweep.table import read_table
+
+        t = read_table(d)
+        ops = np.asarray(t["operator"], dtype=int)
+        first = [int(np.flatnonzero(ops == o)[0]) for o in sorted(set(ops.tolist()))]
+        for name, _, _, _, col in POPULATION_PARAMS:
+            if col in t:
+                v = np.asarray([t[col][i] for i in first], dtype=float)
+                out["population"][name] = float(np.mean(np.abs(v) if "|" in name else v))
+        # who the operators are: each one's A3 error at the paper's values against their parameters
+        primary = spec.get("primary_condition", "A3")
+        if nominal is not None:
+            sel = [
+                i for i in range(len(ops))
+                if int(t["point"][i]) == nominal and t["condition"][i] == primary
+            ]
+            e = np.asarray([t["mean_error_mm"][i] for i in sel], dtype=float)
+            out["corr_condition"] = primary
+            out["corr"] = {}
+            for name, _, _, _, col in POPULATION_PARAMS[:2]:
+                if col in t and len(sel) >= 3:
+                    x = np.asarray([t[col][i] for i in sel], dtype=float)
+                    x = np.abs(x) if "|" in name else x
+                    ok = np.isfinite(x) & np.isfinite(e)
+                    if ok.sum() >= 3 and np.std(x[ok]) > 0 and np.std(e[ok]) > 0:
+                        out["corr"][name] = float(np.corrcoef(x[ok], e[ok])[0, 1])
+    except Exception:  # noqa: BLE001 - the comparison is left out, not the report
+        pass
+    return out
+
+
+def _custom_operator_dists(operators: dict[str, Any]) -> list[str]:
+    """The operator parameters a sweep draws otherwise than its default population."""
+    from vfkit.sweep.spec import DEFAULT_OPERATOR_DISTS
+
+    return sorted(
+        k for k, v in operators.items()
+        if k != "n" and (k not in DEFAULT_OPERATOR_DISTS or DEFAULT_OPERATOR_DISTS[k].describe() != v)
+    )
+
+
+def _person_level_test(rows: list[dict[str, Any]], a: str, b: str) -> tuple[float, float, int]:
+    """(mean of b - a over users, two-sided Wilcoxon p, users): one value per user (the mean
+    of their trials), as the sweep tests its operators."""
+    from scipy.stats import wilcoxon
+
+    users = sorted({r["operator"] for r in rows})
+    da = []
+    for u in users:
+        xa = [r["mean_error_mm"] for r in rows if r["operator"] == u and r["condition"] == a]
+        xb = [r["mean_error_mm"] for r in rows if r["operator"] == u and r["condition"] == b]
+        if xa and xb:
+            da.append(float(np.nanmean(xb) - np.nanmean(xa)))
+    d = np.asarray(da)
+    if len(d) < 2 or np.all(d == 0):
+        return float(np.mean(d)) if len(d) else float("nan"), float("nan"), len(d)
+    return float(np.mean(d)), float(wilcoxon(d, alternative="two-sided").pvalue), len(d)
+
+
+def reconcile_text(
+    *, st: dict[str, Any], study_rows: list[dict[str, Any]] | None, a2_t1: float, a3_t1: float,
+    sweep: dict[str, Any],
+) -> str:
+    """Why the sweep's A3 error and A2-vs-A3 p differ from the study's, from the numbers."""
+    design = st.get("design", {})
+    n_users, n_trials = design.get("operators", 6), design.get("trials", 5)
+    sc = st["conditions"]
+    L = [f"**The sweep beside section 2.** The sweep's {sweep['n_operators']} operators are not "
+         f"section 2's {n_users} users: "]
+    if not sweep["custom_operators"]:
+        L.append(
+            "they are drawn from the same ranges (`vfkit.sim.operators.naive_profiles`'s, the sweep's "
+            "default population) but are other individuals, "
+        )
+    else:
+        L.append(f"the spec draws their {', '.join(sweep['custom_operators'])} from its own distributions, ")
+    L.append(
+        f"and each runs {sweep['trials']} trial per condition at each design point (section 2: {n_trials} "
+        "per user, the later ones with practice)"
+        + (", with the same operator noise at every point" if sweep["common_random_numbers"] else "")
+        + ". "
+    )
+    pop_s = study_population(design) if design else {}
+    pop_w = sweep.get("population", {})
+    common = [k for k in pop_s if k in pop_w]
+    if common:
+        L.append(
+            "Their means: "
+            + "; ".join(f"{k} {pop_s[k]:.2f} {UNITS[k]} (section 2) vs {pop_w[k]:.2f} {UNITS[k]} (sweep)"
+                        for k in common)
+            + ". "
+        )
+    err = sweep.get("error", {})
+    if "A3" in err and "A3" in sc:
+        m, lo, hi = err["A3"]
+        L.append(
+            f"At the paper's values the sweep's A3 error is {_f(m, 2)} mm [{_f(lo, 2)}, {_f(hi, 2)}] against "
+            f"{_f(sc['A3']['mean_error_mm'], 2)} mm in section 2 ({_f(a3_t1, 2)} mm over trial 1 alone)"
+        )
+        if "A2" in err and "A2" in sc:
+            L.append(
+                f"; A2: {_f(err['A2'][0], 2)} against {_f(sc['A2']['mean_error_mm'], 2)} mm "
+                f"({_f(a2_t1, 2)} mm over trial 1)"
+            )
+        L.append(". The fixtures are the same code in both; the gap is who the operators are")
+        corr = sweep.get("corr") or {}
+        strong = {k: v for k, v in corr.items() if abs(v) >= 0.3}
+        weak = {k: v for k, v in corr.items() if abs(v) < 0.3}
+        cond = sweep.get("corr_condition", "A3")
+        if strong:
+            weak_txt = " or ".join(f"{k} (r = {v:+.2f})" for k, v in weak.items())
+            L.append(
+                f": across the sweep's operators their {cond} error at the paper's values goes with "
+                + " and ".join(f"{k} (r = {v:+.2f})" for k, v in strong.items())
+                + (f", not with {weak_txt}" if weak else "")
+                + ", and in "
+                + " and ".join(
+                    f"{k} the two groups differ ({pop_s[k]:.2f} vs {pop_w[k]:.2f} {UNITS[k]})"
+                    for k in strong if k in pop_s and k in pop_w
+                )
+                + "; a mean over a few people moves with such draws"
+            )
+        elif corr:
+            L.append(
+                f": across the sweep's operators their {cond} error shows no clear relation to "
+                + " or ".join(f"{k} (r = {v:+.2f})" for k, v in corr.items())
+                + ", so the gap is the spread between two small samples of people"
+            )
+        L.append(". ")
+    pair = sweep.get("pair")
+    w = st.get("wilcoxon", {}).get("A2-A3")
+    if pair and w:
+        diff, p_person, n_person = (
+            _person_level_test(study_rows, "A2", "A3") if study_rows else (float("nan"), float("nan"), 0)
+        )
+        L.append(
+            f"A2 vs A3 on the error: section 2's p = {_p(w['error_p'])} pairs its {w['pairs']} (user, trial) "
+            f"trials, which are {n_users} people's repeated trials rather than {w['pairs']} independent "
+            "people; "
+        )
+        if n_person:
+            L.append(
+                f"with one value per user (the mean of their trials, as the sweep tests its operators) it is "
+                f"p = {_p(p_person)} for a mean A3 - A2 difference of {diff:+.3f} mm over {n_person} users. "
+            )
+        n80 = pair.get("n80")
+        L.append(
+            f"The sweep's p = {_p(pair['p_all'])} tests {pair['operators']} operators' single trials, for a "
+            f"difference of {pair['diff']:+.3f} mm [{pair['diff_low']:+.3f}, {pair['diff_high']:+.3f}]; its "
+            "power analysis puts 80 % power at "
+            + (f"n = {n80} operators" if n80 is not None else "more than 200 operators")
+            + ". The two p-values answer different questions (these users' trials, the sweep's people) with "
+            "different numbers of independent values; neither set of numbers was tuned to agree.\n"
+        )
+    return "".join(L)
 
 
 def _read_rows(path: Path) -> list[dict[str, Any]]:
@@ -232,8 +449,14 @@ def render(
     a3_trial1: dict[str, Any],
     reactive: dict[str, Any] | None = None,
     sweep_md: str | None = None,
+    sweep: dict[str, Any] | None = None,
+    study_rows: list[dict[str, Any]] | None = None,
 ) -> str:
+    """report.md from the parts' summaries. Sections are numbered in order; each says which
+    simulated operators it uses; ``sweep`` (``sweep_facts``) sets the sweep beside the study."""
     sc = st["conditions"]
+    sd = st.get("design", {})
+    n_users, n_trials = int(sd.get("operators", 6)), int(sd.get("trials", 5))
     L: list[str] = []
     L.append("# vfkit reproduction of Marinho, Ishida et al., RA-L 2020\n")
     L.append(
@@ -246,7 +469,10 @@ def render(
     L.append(
         f"Wall time: {timings['total_s']:.0f} s with --jobs {timings['jobs']} "
         f"(why-vfi {timings['why_vfi_s']:.0f} s, study {timings['study_s']:.0f} s, "
-        f"experiment {timings['experiment_s']:.0f} s, ablations {timings['ablations_s']:.0f} s). "
+        f"experiment {timings['experiment_s']:.0f} s, ablations {timings['ablations_s']:.0f} s"
+        + (f", reactive study {timings['study_reactive_s']:.0f} s" if "study_reactive_s" in timings else "")
+        + (f", sweep {timings['sweep_s']:.0f} s" if "sweep_s" in timings else "")
+        + "). "
         f"Median real-time factor of a study trial (simulated s per wall s, 1 ms step, "
         f"{timings['jobs']} processes): {st.get('real_time_factor_median', float('nan')):.2f}.\n"
     )
@@ -279,7 +505,13 @@ def render(
     )
     # --- study
     L.append("## 2. Simulation study, naive users (paper Table II)\n")
-    L.append("6 simulated naive users x 5 trials x A1/A2/A3, replicated balanced Latin squares (Williams).\n")
+    L.append(
+        f"Operators: {n_users} simulated naive users (`naive_profiles({n_users}, seed={sd.get('seed', 0)})`, "
+        f"docs/operators.md; {sd.get('operator_model', 'paced')} model) x {n_trials} trials x "
+        f"{'/'.join(sc)}, replicated balanced Latin squares (Williams). "
+        + _conditions_line(sd, sc)
+        + "\n"
+    )
     L.append("| | paper A1 | paper A2 | paper A3 | vfkit A1 | vfkit A2 | vfkit A3 |")
     L.append("|---|---|---|---|---|---|---|")
     L.append(
@@ -343,6 +575,14 @@ def render(
     L.append("![distributions](study/distributions.png)\n")
     # --- experiment
     L.append("## 3. Experiment, surgeon profiles (paper Table III)\n")
+    ed = ex.get("design", {})
+    L.append(
+        f"Operators: the {' and '.join(ed.get('profiles', ['expert', 'intermediate']))} surgeon profiles "
+        "(fixed parameters, docs/operators.md; not section 2's users), "
+        f"{ed.get('trials', 5)} trials per condition each in a random order. "
+        + _conditions_line(ed, ex["conditions"])
+        + "\n"
+    )
     L.append("| | Expert B1 | Expert B2 | Intermediate B1 | Intermediate B2 | Total B1 | Total B2 |")
     L.append("|---|---|---|---|---|---|---|")
     prof = ex["profiles"]
@@ -407,7 +647,7 @@ def render(
     a3_err = np.mean([r["mean_error_mm"] for r in a3_trial1.values()]) if a3_trial1 else float("nan")
     a3_time = np.median([r["completion_time_s"] for r in a3_trial1.values()]) if a3_trial1 else float("nan")
     L.append("## 4. Readings and contributions (docs/controller.md, discrete time)\n")
-    L.append("Trial 1 of each naive user in A3, same operator seeds:\n")
+    L.append(f"Operators: trial 1 of each of section 2's {n_users} naive users in A3, same operator seeds:\n")
     L.append("| A3 variant | median time [s] | mean error [mm] | shaft collisions | mean / peak force [N] |")
     L.append("|---|---|---|---|---|")
     L.append(
@@ -427,17 +667,47 @@ def render(
         )
     L.append(discussion(st=st, ex=ex, ab=ab, a3_err=float(a3_err)))
     if reactive is not None or sweep_md:
-        L.append("## 5. Beyond the paper\n")
+        L.append("## 6. Beyond the paper\n")
     if reactive is not None:
-        L.extend(_reactive_section(st["conditions"], reactive["conditions"]))
+        L.extend(_reactive_section(st["conditions"], reactive["conditions"], n_users=n_users))
     if sweep_md:
+        if sweep is not None:
+            head, _, rest = sweep_md.partition("\n\n")
+            first, _, rest = rest.partition("\n\n")
+            who = (
+                f"Operators: {sweep['n_operators']} simulated operators drawn by the sweep "
+                f"({sweep['operator_model']} model), {sweep['trials']} trial per condition and design "
+                f"point; not section 2's {n_users} users (see below)."
+            )
+            sweep_md = f"{head}\n\n{first}\n\n{who}\n\n{rest}"
         L.append(sweep_md)
+        if sweep is not None:
+            a2_t1 = float(ab.get("a2_trial1_error_mm", float("nan")))
+            L.append(
+                reconcile_text(st=st, study_rows=study_rows, a2_t1=a2_t1, a3_t1=float(a3_err), sweep=sweep)
+            )
         L.append(
             "\nA larger sweep (e.g. the 3 x 3 grid over r_guide x gamma with 50 operators of "
             "`examples/sweeps/rguide_gamma.toml`) runs with `vfkit sweep SPEC.toml --out DIR --jobs N`, "
             "on this machine or a Ray cluster (`--engine ray --address ADDR`); docs/sweep.md.\n"
         )
     return "\n".join(L) + "\n"
+
+
+def _conditions_line(design: dict[str, Any], conds: Any) -> str:
+    """'Conditions: A1, A2, A3 (built-in presets).' or which came from a --config file."""
+    pres = design.get("presets") or {}
+    names = list(design.get("conditions") or list(conds))
+    if not pres:
+        return f"Conditions: {', '.join(names)}."
+    own = {c: v["source"] for c, v in pres.items() if v.get("source") != "built in"}
+    if not own:
+        return f"Conditions: {', '.join(names)} (built-in presets)."
+    return (
+        f"Conditions: {', '.join(names)}; "
+        + "; ".join(f"{c} from `{src}`" for c, src in own.items())
+        + (", the others built in." if len(own) < len(names) else ".")
+    )
 
 
 def anatomy_text(sc: dict[str, Any], ec: dict[str, Any]) -> str:
@@ -595,12 +865,13 @@ def discussion(*, st: dict[str, Any], ex: dict[str, Any], ab: dict[str, Any], a3
     return "\n".join(L)
 
 
-def _reactive_section(paced: dict[str, Any], reactive: dict[str, Any]) -> list[str]:
+def _reactive_section(paced: dict[str, Any], reactive: dict[str, Any], *, n_users: int = 6) -> list[str]:
     """The study under both operator models, side by side with the paper (docs/operators.md)."""
     conds = ("A1", "A2", "A3")
     L = ["### The study with operators who react to what they feel\n"]
     L.append(
-        "The same 6 naive users, seeds and Latin squares as section 2, with the second operator model "
+        f"Operators: the same {n_users} naive users, seeds and Latin squares as section 2, with the second "
+        "operator model "
         "(`--operator-model reactive`, docs/operators.md): their pace slows with the clearance they see "
         "to the other shaft (steering law) and with force that resists their motion above the detection "
         "threshold, and their drift shrinks when they are slower (signal-dependent noise). Its parameters "

@@ -1254,10 +1254,12 @@ def _spec_source(source: str) -> str:
     return f"{source} (written out in full in `sweep.json`)"
 
 
-def report_section(out: str | Path, *, link_prefix: str | None = None, heading: str = "##") -> str:
+def report_section(
+    out: str | Path, *, link_prefix: str | None = None, heading: str = "##", title: str | None = None
+) -> str:
     """A markdown summary of the sweep in ``out`` (its findings and two figures) for another
     report; figure links are ``link_prefix``/FILE (default: the folder's name, for a report
-    in ``out``'s parent)."""
+    in ``out``'s parent); ``title`` replaces "Beyond the paper: a parameter sweep (NAME)"."""
     out = Path(out)
     summary_path = out / "summary.json"
     if not summary_path.is_file():
@@ -1266,7 +1268,7 @@ def report_section(out: str | Path, *, link_prefix: str | None = None, heading: 
     spec = json.loads((out / "sweep.json").read_text())
     prefix = out.name if link_prefix is None else link_prefix
     pre = f"{prefix}/" if prefix else ""
-    L = [f"{heading} Beyond the paper: a parameter sweep ({spec['name']})", ""]
+    L = [f"{heading} {title or 'Beyond the paper: a parameter sweep'} ({spec['name']})", ""]
     params = ", ".join(f"`{p['name']}`" for p in spec["parameters"]) or "no parameter"
     L.append(
         f"A {spec['design']['kind']} design over {params} ({len(spec['points'])} points), "
