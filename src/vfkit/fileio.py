@@ -3,7 +3,9 @@
 Each writer writes to a temporary file in the target's directory and renames it over the
 target (``os.replace`` is atomic on POSIX), so a reader sees the old file or the new one.
 ``save_npz`` writes an .npz that ``np.load`` reads, stored without compression by default:
-a trial log's float64 series deflate by only ~10% (5.9 -> 5.3 MB) at 14x the write time.
+a trial log's float64 series deflate by only ~10% (5.9 -> 5.3 MB) at 14x the write time;
+``deflate=NAMES`` compresses only the arrays that pay for it (a trial log's ``t``, ``status``
+and ``active``: 110 kB -> 34 kB, 0.2 kB in a few ms; measured in docs/index.md, "Trial logs").
 
 The readers of a user's files (``read_npz``, ``read_json``, ``read_toml``) turn a damaged
 file into one error naming the file and what is wrong (``InputFormatError``, ``ConfigError``).
@@ -16,7 +18,7 @@ import math
 import os
 import tempfile
 import zipfile
-from collections.abc import Iterator, Mapping
+from collections.abc import Collection, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -83,13 +85,19 @@ def write_json(path: str | Path, data: Any, **kwargs: Any) -> None:
     write_text(path, json.dumps(json_safe(data), **kwargs))
 
 
-def save_npz(path: str | Path, arrays: Mapping[str, Any], *, level: int = 0) -> None:
-    """Arrays to an .npz that ``np.load`` reads, written atomically; ``level`` 1-9 deflates."""
-    comp = zipfile.ZIP_DEFLATED if level > 0 else zipfile.ZIP_STORED
+def save_npz(
+    path: str | Path, arrays: Mapping[str, Any], *, level: int = 0, deflate: Collection[str] = ()
+) -> None:
+    """Arrays to an .npz that ``np.load`` reads, written atomically; ``level`` 1-9 deflates
+    every array, ``deflate`` names the only arrays to deflate (at ``level``, default 1)."""
     with atomic_path(path) as tmp:
-        with zipfile.ZipFile(tmp, "w", compression=comp, compresslevel=level if level > 0 else None) as zf:
+        with zipfile.ZipFile(tmp, "w") as zf:
             for name, value in arrays.items():
                 a = np.asanyarray(value)
+                packed = name in deflate or (level > 0 and not deflate)
+                # ZipFile.open(name, "w") takes the member's method from these two attributes
+                zf.compression = zipfile.ZIP_DEFLATED if packed else zipfile.ZIP_STORED
+                zf.compresslevel = (level or 1) if packed else None
                 with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
                     np.lib.format.write_array(f, a, allow_pickle=False)
 

@@ -56,6 +56,15 @@ LOG_FIELDS = (
     "active",
 )
 
+#: series a saved log holds as float32 (7 significant digits, 1e-8 m on a master or target
+#: position): no metric, figure table or comparison is computed from them. Every other float
+#: series (t, q, the tooltips and shafts, the forces, the distances saved beside them) stays
+#: float64, so metrics of a re-read log equal those of the run (docs/index.md, "Trial logs").
+LOG_FLOAT32 = frozenset({"angle", "target1", "target2", "master1", "master2"})
+#: the arrays deflated on save (the others are float noise below the 4th byte: deflate gains
+#: ~10% on them at ~20x the write time)
+LOG_DEFLATE = ("t", "status", "active")
+
 
 @dataclass
 class TrialSpec:
@@ -128,9 +137,9 @@ class TrialLog:
     ) -> None:
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
-        arrays = self.arrays()
+        arrays = {k: (a.astype(np.float32) if k in LOG_FLOAT32 else a) for k, a in self.arrays().items()}
         arrays.update(derived or {})
-        save_npz(p.with_suffix(".npz"), arrays)
+        save_npz(p.with_suffix(".npz"), arrays, deflate=LOG_DEFLATE)
         text = json.dumps(json_safe(meta), indent=1, default=str, allow_nan=False)
         write_text(p.with_suffix(".json"), text)
 
