@@ -23,6 +23,7 @@ COMMAND_MODULES = (
     "vfkit.safety.commands",
     "vfkit.sweep.commands",
     "vfkit.interop.commands",
+    "vfkit.ros2.commands",
 )
 
 

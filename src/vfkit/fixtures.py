@@ -33,7 +33,7 @@ from vfkit.fileio import read_toml
 
 DAMPING_READINGS = ("tracking", "literal")
 #: top-level tables of a config file that are not presets
-NON_PRESET_TABLES = ("workspace", "why_vfi")
+NON_PRESET_TABLES = ("workspace", "why_vfi", "ros2")
 
 
 @dataclass(frozen=True)

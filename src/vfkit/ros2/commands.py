@@ -1,0 +1,117 @@
+"""`vfkit ros2 run | fake-robot | fake-master`: the live node and its hardware stand-ins."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+
+def _needs_cyclone() -> None:
+    try:
+        import cyclonedds  # noqa: F401
+    except ImportError:
+        from vfkit.errors import ConfigError
+
+        raise ConfigError("vfkit ros2", "cyclonedds missing", "pip install 'vfkit[ros2]'") from None
+
+
+def _config(args: argparse.Namespace) -> Any:
+    from vfkit.ros2.config import load_config
+
+    return load_config(args.config, args.profile)
+
+
+def _workspace(args: argparse.Namespace) -> Any:
+    from vfkit.cliutil import workspace_from_args
+    from vfkit.workspace import build_workspace
+
+    return workspace_from_args(args) or build_workspace()
+
+
+def _run(args: argparse.Namespace) -> int:
+    _needs_cyclone()
+    from vfkit.fixtures import resolve_preset
+    from vfkit.ros2.live import run_live
+
+    out = run_live(
+        preset=resolve_preset(args.preset, args.config),
+        workspace=_workspace(args),
+        config=_config(args),
+        duration_s=args.seconds,
+        ready_timeout_s=args.ready_timeout,
+    )
+    print(json.dumps(out, indent=1))
+    return 0
+
+
+def _fake_robot(args: argparse.Namespace) -> int:
+    _needs_cyclone()
+    from vfkit.ros2.fakes import FakeRobot
+
+    fr = FakeRobot(
+        workspace=_workspace(args),
+        config=_config(args),
+        latency_ms=args.latency_ms,
+        dropout=args.dropout,
+    )
+    print(json.dumps(fr.run(args.seconds, record=args.record)))
+    return 0
+
+
+def _fake_master(args: argparse.Namespace) -> int:
+    _needs_cyclone()
+    from vfkit.ros2.fakes import FakeMaster
+    from vfkit.sim.master_csv import read_master_csv
+
+    fm = FakeMaster(recording=read_master_csv(args.master_csv), config=_config(args))
+    print(json.dumps(fm.run(wait_s=args.wait, log=args.log)))
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    from vfkit.cliutil import add_config_workspace
+
+    p = sub.add_parser("ros2", help="the live ROS 2 node and its stand-ins (docs/ros2.md)")
+    s = p.add_subparsers(dest="ros2_command", required=True)
+
+    def common(q: argparse.ArgumentParser) -> None:
+        add_config_workspace(q)
+        q.add_argument(
+            "--profile",
+            choices=("sas", "crtk"),
+            default=None,
+            help="robot topics as sas_robot_driver's or CRTK's (default: the [ros2] table's, else sas)",
+        )
+        q.add_argument(
+            "--seconds", type=float, default=None, help="stop after this long (default: until Ctrl-C)"
+        )
+
+    r = s.add_parser(
+        "run", help="the 1 kHz node: masters in, QP step, robot commands and master wrenches out"
+    )
+    r.add_argument("--preset", required=True, help="A1, A2, A3, B1, B2 or a preset of --config (required)")
+    common(r)
+    r.add_argument(
+        "--ready-timeout",
+        type=float,
+        default=10.0,
+        help="seconds to wait for both arms' joint states (and limits) (default 10)",
+    )
+    r.set_defaults(func=_run)
+    f = s.add_parser("fake-robot", help="two simulated arms behind a sas (or CRTK) driver's topics")
+    common(f)
+    f.add_argument("--latency-ms", type=float, default=0.0, help="delay of the joint states (default 0)")
+    f.add_argument(
+        "--dropout", type=float, default=0.0, help="fraction of joint-state samples dropped (default 0)"
+    )
+    f.add_argument("--record", default=None, metavar="FILE.npz", help="save the published t, q on exit")
+    f.set_defaults(func=_fake_robot)
+    m = s.add_parser("fake-master", help="two haptic devices replaying a recorded master CSV")
+    common(m)
+    m.add_argument("--master-csv", required=True, help="the recording (the columns of vfkit simulate)")
+    m.add_argument(
+        "--wait", type=float, default=30.0, help="seconds to wait for the node's first wrench (default 30)"
+    )
+    m.add_argument("--log", default=None, metavar="FILE.npz", help="save the wrenches received on exit")
+    m.set_defaults(func=_fake_master)

@@ -1,0 +1,185 @@
+"""The ``[ros2]`` table of a TOML file: which topics vfkit's live node uses (docs/ros2.md).
+
+```toml
+[ros2]
+profile = "sas"                    # sas (sas_robot_driver) or crtk (dVRK-style) robots
+arms = ["/vfkit/R1", "/vfkit/R2"]  # each robot driver's namespace
+masters = ["/vfkit/M1", "/vfkit/M2"]  # each haptic device's namespace (CRTK)
+command = "velocities"             # sas: velocities or positions
+watchdog_ms = 20.0                 # robot joint states older than this stop the arms
+master_timeout_ms = 100.0          # master poses older than this hold the arms
+diagnostics = "/vfkit/diagnostics"
+rearm = "/vfkit/rearm"             # a message here re-arms after a stop
+spin_us = 200.0                    # busy wait before each 1 ms release (0: sleep only)
+
+[ros2.remap]                       # any topic by its role, e.g.
+"R1.joint_states" = "/my_robot/get/joint_states"
+```
+
+Roles of an arm (R1, R2): ``joint_states``, ``q_min``, ``q_max`` (sas only), ``command``; of a
+master (M1, M2): ``pose``, ``buttons``, ``wrench``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from vfkit.errors import ConfigError
+from vfkit.ros2.names import check_topic
+
+PROFILES = ("sas", "crtk")
+ARM_ROLES = ("joint_states", "q_min", "q_max", "command")
+MASTER_ROLES = ("pose", "buttons", "wrench")
+_KEYS = (
+    "profile",
+    "arms",
+    "masters",
+    "command",
+    "watchdog_ms",
+    "master_timeout_ms",
+    "diagnostics",
+    "rearm",
+    "remap",
+    "rate_hz",
+    "jump_rad",
+    "spin_us",
+)
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One topic of the live node: its ROS 2 name, type and QoS profile."""
+
+    name: str
+    type: str
+    qos: str = "default"
+    depth: int | None = None
+
+
+@dataclass(frozen=True)
+class Ros2Config:
+    profile: str = "sas"
+    arms: tuple[str, ...] = ("/vfkit/R1", "/vfkit/R2")
+    masters: tuple[str, ...] = ("/vfkit/M1", "/vfkit/M2")
+    command: str = "velocities"
+    watchdog_ms: float = 20.0
+    master_timeout_ms: float = 100.0
+    diagnostics: str = "/vfkit/diagnostics"
+    rearm: str = "/vfkit/rearm"
+    rate_hz: float = 1000.0
+    #: a joint-state sample that moves a joint by more than this from the last one is a fault
+    jump_rad: float = 0.05
+    #: the loop's busy wait before each release (RealtimeRunner.spin_ns); 0 sleeps only
+    spin_us: float = 200.0
+    remap: dict[str, str] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.profile not in PROFILES:
+            raise ConfigError("[ros2].profile", self.profile, f"one of {list(PROFILES)}")
+        if self.command not in ("velocities", "positions"):
+            raise ConfigError("[ros2].command", self.command, "velocities or positions")
+        if self.profile == "crtk" and self.command != "positions":
+            object.__setattr__(self, "command", "positions")  # CRTK servo_jp is a position command
+        if not (isinstance(self.spin_us, (int, float)) and 0 <= self.spin_us < 1e6 / self.rate_hz):
+            raise ConfigError("[ros2].spin_us", self.spin_us, "0 or more, under one period")
+        for key in ("watchdog_ms", "master_timeout_ms", "rate_hz", "jump_rad"):
+            v = getattr(self, key)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"[ros2].{key}", v, "a finite number > 0")
+        if len(self.arms) != 2 or len(self.masters) != 2:
+            raise ConfigError("[ros2].arms/masters", (self.arms, self.masters), "two namespaces each")
+        for i, ns in enumerate(self.arms + self.masters):
+            check_topic(ns, f"[ros2].{'arms' if i < 2 else 'masters'}[{i % 2}]")
+        valid = {f"R{i}.{r}" for i in (1, 2) for r in ARM_ROLES} | {
+            f"M{i}.{r}" for i in (1, 2) for r in MASTER_ROLES
+        }
+        for k, v in self.remap.items():
+            if k not in valid:
+                raise ConfigError(f"[ros2.remap].{k}", v, f"a role: one of {sorted(valid)}")
+            check_topic(v, f"[ros2.remap].{k}")
+
+    def arm_topic(self, arm: int, role: str) -> Topic:
+        ns = check_topic(self.arms[arm])
+        if self.profile == "sas":
+            name, typ = {
+                "joint_states": (f"{ns}/get/joint_states", "sensor_msgs/msg/JointState"),
+                "q_min": (f"{ns}/get/joint_positions_min", "std_msgs/msg/Float64MultiArray"),
+                "q_max": (f"{ns}/get/joint_positions_max", "std_msgs/msg/Float64MultiArray"),
+                "command": (f"{ns}/set/target_joint_{self.command}", "std_msgs/msg/Float64MultiArray"),
+            }[role]
+            depth = 1  # sas_robot_driver's publishers and subscriptions keep the last sample
+        else:
+            if role in ("q_min", "q_max"):
+                raise ConfigError("[ros2].profile", "crtk", "a profile with joint limits on topics (sas)")
+            name, typ = {
+                "joint_states": (f"{ns}/measured_js", "sensor_msgs/msg/JointState"),
+                "command": (f"{ns}/servo_jp", "sensor_msgs/msg/JointState"),
+            }[role]
+            depth = 1
+        return Topic(self.remap.get(f"R{arm + 1}.{role}", name), typ, "default", depth)
+
+    def master_topic(self, master: int, role: str) -> Topic:
+        ns = check_topic(self.masters[master])
+        name, typ = {
+            "pose": (f"{ns}/measured_cp", "geometry_msgs/msg/PoseStamped"),
+            "buttons": (f"{ns}/buttons", "sensor_msgs/msg/Joy"),
+            "wrench": (f"{ns}/servo_cf", "geometry_msgs/msg/WrenchStamped"),
+        }[role]
+        return Topic(self.remap.get(f"M{master + 1}.{role}", name), typ, "default", 1)
+
+    def topics(self) -> list[tuple[str, Topic, str]]:
+        """Every topic: (role, topic, "in" or "out" for the live node)."""
+        out = []
+        for a in range(2):
+            for role in ARM_ROLES:
+                if self.profile == "crtk" and role in ("q_min", "q_max"):
+                    continue
+                out.append(
+                    (f"R{a + 1}.{role}", self.arm_topic(a, role), "out" if role == "command" else "in")
+                )
+        for m in range(2):
+            for role in MASTER_ROLES:
+                out.append(
+                    (f"M{m + 1}.{role}", self.master_topic(m, role), "out" if role == "wrench" else "in")
+                )
+        out.append(("diagnostics", Topic(self.diagnostics, "diagnostic_msgs/msg/DiagnosticArray"), "out"))
+        out.append(("rearm", Topic(self.rearm, "sensor_msgs/msg/Joy"), "in"))
+        return out
+
+
+def config_from_table(table: Any, where: str = "[ros2]") -> Ros2Config:
+    """A Ros2Config from a parsed ``[ros2]`` table (unknown keys refused with their name)."""
+    if table is None:
+        return Ros2Config()
+    if not isinstance(table, dict):
+        raise ConfigError(where, table, "a table")
+    for k in table:
+        if k not in _KEYS:
+            raise ConfigError(f"{where}.{k}", table[k], f"one of the keys {list(_KEYS)}")
+    kw: dict[str, Any] = {}
+    for k, v in table.items():
+        if k in ("arms", "masters"):
+            if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+                raise ConfigError(f"{where}.{k}", v, "a list of two namespaces")
+            kw[k] = tuple(v)
+        elif k == "remap":
+            if not isinstance(v, dict) or not all(isinstance(x, str) for x in v.values()):
+                raise ConfigError(f"{where}.remap", v, "a table of role = topic")
+            kw[k] = dict(v)
+        else:
+            kw[k] = v
+    return Ros2Config(**kw)
+
+
+def load_config(path: str | None, profile: str | None = None) -> Ros2Config:
+    """The ``[ros2]`` table of a TOML file (defaults without one), with ``profile`` overriding."""
+    table: dict[str, Any] = {}
+    if path:
+        from vfkit.fileio import read_toml
+
+        table = dict(read_toml(path).get("ros2", {}))
+    if profile:
+        table["profile"] = profile
+    return config_from_table(table)

@@ -1,0 +1,263 @@
+"""Stand-ins for the hardware on the same ROS 2 topics, each its own process:
+``vfkit ros2 fake-robot`` (both arms behind a sas_robot_driver-style interface, or CRTK) and
+``vfkit ros2 fake-master`` (two haptic devices replaying a recorded master CSV).
+
+The fake robot integrates the commands it receives (velocities held until the next one, for
+at most ``command_timeout_s``; positions taken as they come), publishes joint states at
+``rate_hz`` (optionally late by ``latency_ms`` and dropping a fraction ``dropout`` of
+them) and its joint limits at 10 Hz, and refuses commands while more than one publisher is
+on a command topic (as sas_robot_driver does). ``record`` saves what it published: t, q.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vfkit.quat import Array
+from vfkit.ros2 import msgs as _msgs
+from vfkit.ros2.config import Ros2Config
+from vfkit.ros2.endpoint import Ros2Participant
+from vfkit.ros2.live import stamp_now
+
+msgs: Any = _msgs  # Cyclone's IDL field types are not types mypy knows
+
+
+def _log(msg: str) -> None:
+    print(f"vfkit ros2: {msg}", file=sys.stderr, flush=True)
+
+
+def _sleep_until(t: float) -> None:
+    """Sleep (no busy wait: the stand-ins share the machine with the node)."""
+    d = t - time.monotonic()
+    if d > 0:
+        time.sleep(d)
+
+
+class FakeRobot:
+    def __init__(
+        self,
+        *,
+        workspace: Any,
+        config: Ros2Config,
+        rate_hz: float = 1000.0,
+        latency_ms: float = 0.0,
+        dropout: float = 0.0,
+        seed: int = 0,
+        command_timeout_s: float = 0.05,
+    ) -> None:
+        self.ws = workspace
+        self.cfg = config
+        self.part = Ros2Participant()
+        self.n = [r.n for r in workspace.robots]
+        self.q = [
+            np.asarray(workspace.q0[sum(self.n[:a]) : sum(self.n[: a + 1])], dtype=float).copy()
+            for a in range(2)
+        ]
+        self.q_dot = [np.zeros(k) for k in self.n]
+        self.cmd_t = [-math.inf, -math.inf]
+        self.rate_hz = float(rate_hz)
+        self.latency_s = float(latency_ms) * 1e-3
+        self.dropout = float(dropout)
+        self.rng = np.random.default_rng(seed)
+        self.command_timeout_s = float(command_timeout_s)
+        c = config
+        self.js_out = [
+            self.part.publisher(c.arm_topic(a, "joint_states").name, "sensor_msgs/msg/JointState", "default")
+            for a in range(2)
+        ]
+        self.lim_out = (
+            [
+                (
+                    self.part.publisher(c.arm_topic(a, "q_min").name, "std_msgs/msg/Float64MultiArray"),
+                    self.part.publisher(c.arm_topic(a, "q_max").name, "std_msgs/msg/Float64MultiArray"),
+                )
+                for a in range(2)
+            ]
+            if c.profile == "sas"
+            else []
+        )
+        self.cmd_topics = [c.arm_topic(a, "command") for a in range(2)]
+        self.cmd_in = [self.part.subscription(t.name, t.type, t.qos, 16) for t in self.cmd_topics]
+        self.refusing = [False, False]
+        self.history: list[tuple[float, Array]] = []
+        self.commands = [0, 0]
+
+    def _take_commands(self, now: float) -> None:
+        for a in range(2):
+            pubs = self.cmd_in[a].get_matched_publications()
+            if len(pubs) > 1:
+                if not self.refusing[a]:
+                    _log(
+                        f"refusing commands on {self.cmd_topics[a].name}: {len(pubs)} publishers "
+                        "(one node may command an arm)"
+                    )
+                self.refusing[a] = True
+                self.q_dot[a][:] = 0.0
+                self.cmd_in[a].take(N=64)
+                continue
+            if self.refusing[a]:
+                _log(f"{self.cmd_topics[a].name}: one publisher again, accepting commands")
+            self.refusing[a] = False
+            got = [x for x in self.cmd_in[a].take(N=64) if hasattr(x, "data") or hasattr(x, "position")]
+            if not got:
+                continue
+            s = got[-1]
+            v = np.asarray(s.data if hasattr(s, "data") else s.position, dtype=float)
+            if v.shape != (self.n[a],) or not np.isfinite(v).all():
+                _log(f"ignored a command on {self.cmd_topics[a].name}: {v.tolist()}")
+                continue
+            self.commands[a] += len(got)
+            self.cmd_t[a] = now
+            if self.cfg.command == "velocities":
+                self.q_dot[a] = v
+            else:
+                self.q[a] = np.clip(v, self.ws.robots[a].q_min, self.ws.robots[a].q_max)
+                self.q_dot[a][:] = 0.0
+
+    def run(self, duration_s: float | None = None, record: str | None = None) -> dict[str, Any]:
+        dt = 1.0 / self.rate_hz
+        t0 = time.monotonic()
+        k = 0
+        pending: collections.deque[tuple[float, list[Array]]] = collections.deque()
+        try:
+            while duration_s is None or time.monotonic() - t0 < duration_s:
+                release = t0 + k * dt
+                _sleep_until(release)
+                now = time.monotonic()
+                self._take_commands(now)
+                for a in range(2):
+                    if now - self.cmd_t[a] > self.command_timeout_s:
+                        self.q_dot[a][:] = 0.0  # a driver's own watchdog
+                    r = self.ws.robots[a]
+                    self.q[a] = np.clip(self.q[a] + dt * self.q_dot[a], r.q_min, r.q_max)
+                self.history.append((now - t0, np.concatenate(self.q)))
+                pending.append((now + self.latency_s, [q.copy() for q in self.q]))
+                while pending and pending[0][0] <= now:
+                    _, qs = pending.popleft()
+                    if self.dropout and self.rng.random() < self.dropout:
+                        continue
+                    st = stamp_now()
+                    for a in range(2):
+                        self.js_out[a].write(
+                            msgs.JointState(
+                                header=msgs.Header(st, f"R{a + 1}"),
+                                name=[f"R{a + 1}_joint{j + 1}" for j in range(self.n[a])],
+                                position=[float(v) for v in qs[a]],
+                            )
+                        )
+                if k % max(1, int(self.rate_hz / 10)) == 0:
+                    for a, (lo, hi) in enumerate(self.lim_out):
+                        r = self.ws.robots[a]
+                        lo.write(msgs.Float64MultiArray(data=[float(v) for v in r.q_min]))
+                        hi.write(msgs.Float64MultiArray(data=[float(v) for v in r.q_max]))
+                k += 1
+        except KeyboardInterrupt:
+            pass
+        finally:
+            if record:
+                t = np.array([h[0] for h in self.history])
+                q = np.array([h[1] for h in self.history]) if self.history else np.zeros((0, sum(self.n)))
+                from vfkit.fileio import save_npz
+
+                save_npz(Path(record), {"t": t, "q": q})
+        return {"steps": k, "commands": self.commands}
+
+
+class FakeMaster:
+    """Two masters replaying a recording: pose and buttons (clutch) at ``rate_hz`` from the
+    moment the node answers with a wrench (the first sample is repeated until then, so the
+    node anchors its mappings there); the wrenches received are logged."""
+
+    def __init__(self, *, recording: Any, config: Ros2Config, rate_hz: float = 1000.0) -> None:
+        self.rec = recording
+        self.cfg = config
+        self.rate_hz = float(rate_hz)
+        self.part = Ros2Participant()
+        self.pose_out = [
+            self.part.publisher(config.master_topic(m, "pose").name, "geometry_msgs/msg/PoseStamped")
+            for m in range(2)
+        ]
+        self.btn_out = [
+            self.part.publisher(config.master_topic(m, "buttons").name, "sensor_msgs/msg/Joy")
+            for m in range(2)
+        ]
+        self.wrench_in = [
+            self.part.subscription(
+                config.master_topic(m, "wrench").name, "geometry_msgs/msg/WrenchStamped", "default", 64
+            )
+            for m in range(2)
+        ]
+        self.wrenches: list[tuple[float, int, Array]] = []
+
+    def _publish(self, sample: Any) -> None:
+        pos, ori, cl, _ = sample
+        st = stamp_now()
+        for m in range(2):
+            p, q = pos[m], ori[m]
+            self.pose_out[m].write(
+                msgs.PoseStamped(
+                    header=msgs.Header(st, "master"),
+                    pose=msgs.Pose(
+                        msgs.Point(*map(float, p)),
+                        msgs.Quaternion(float(q[1]), float(q[2]), float(q[3]), float(q[0])),
+                    ),
+                )
+            )
+            self.btn_out[m].write(msgs.Joy(header=msgs.Header(st, ""), axes=[], buttons=[int(bool(cl[m]))]))
+
+    def _take_wrenches(self, t: float) -> bool:
+        got = False
+        for m in range(2):
+            for s in self.wrench_in[m].take(N=64):
+                if not hasattr(s, "wrench"):  # an InvalidSample (the node's writer went away)
+                    continue
+                f = s.wrench.force
+                self.wrenches.append((t, m, np.array([f.x, f.y, f.z])))
+                got = True
+        return got
+
+    def run(self, *, wait_s: float = 30.0, log: str | None = None) -> dict[str, Any]:
+        dt = 1.0 / self.rate_hz
+        first = self.rec.sample(0.0)
+        t_wait = time.monotonic() + wait_s
+        while not self._take_wrenches(-1.0):
+            if time.monotonic() > t_wait:
+                _log(f"no wrench from the node within {wait_s:g} s; replaying anyway")
+                break
+            self._publish(first)
+            time.sleep(dt)
+        t0 = time.monotonic()
+        k = 0
+        try:
+            while True:
+                _sleep_until(t0 + k * dt)
+                t = k * dt
+                s = self.rec.sample(t)
+                if s is None:
+                    break
+                self._publish(s)
+                self._take_wrenches(t)
+                k += 1
+        except KeyboardInterrupt:
+            pass
+        finally:
+            if log:
+                from vfkit.fileio import save_npz
+
+                w = self.wrenches
+                save_npz(
+                    Path(log),
+                    {
+                        "t": np.array([x[0] for x in w]),
+                        "master": np.array([x[1] for x in w], dtype=np.int64),
+                        "force": np.array([x[2] for x in w]) if w else np.zeros((0, 3)),
+                    },
+                )
+        return {"samples": k, "wrenches": len(self.wrenches)}

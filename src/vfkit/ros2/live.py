@@ -1,0 +1,458 @@
+"""vfkit as the live ROS 2 node between two masters and two robots (``vfkit ros2 run``).
+
+Per 1 ms cycle (``RealtimeRunner``): the latest joint states of both arms and the latest
+master poses and buttons are taken from their topics; the masters drive the camera-frame
+relative mappings (motion scaling, clutch re-anchoring) into pose packets; the
+``SafetySupervisor`` checks them (``InputGuard``: NaN, jumps, non-unit quaternions, a
+silent master) and solves the step's QP; the joint velocities (or the positions they lead
+to) go out on each arm's command topic, the impedance and guidance forces on each master's
+wrench topic, and every 20 ms the per-row distances, margins, relaxed rows and the status
+on the diagnostics topic.
+
+Safety, beyond the supervisor's: the loop starts only when every arm has sent joint states
+(and, with the sas profile, its joint limits, which narrow the model's); it never publishes
+a non-finite value; robot joint states older than ``watchdog_ms`` or a sample that moves a
+joint by more than ``jump_rad`` stop the arms (a zero velocity command, then nothing) and
+say why; after a stop the node waits for an explicit re-arm (any message on the ``rearm``
+topic): the mappings then continue from where the arms are, never jumping to a target.
+A second publisher already on a command topic keeps the node from starting.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from vfkit.errors import ConfigError, VfkitError
+from vfkit.quat import Array
+from vfkit.ros2 import msgs as _msgs
+from vfkit.ros2.config import Ros2Config, Topic
+from vfkit.ros2.endpoint import Ros2Participant
+
+DIAG_PERIOD_S = 0.02
+
+msgs: Any = _msgs  # Cyclone's IDL field types are not types mypy knows
+
+
+class Ros2Error(VfkitError, RuntimeError):
+    """The ROS 2 side is not as the node needs it (no robot, a second commander...)."""
+
+
+def stamp_now() -> msgs.Time:
+    ns = time.time_ns()
+    return msgs.Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+class Latest:
+    """The newest sample of a subscription and when it arrived (monotonic s)."""
+
+    def __init__(self, part: Ros2Participant, topic: Topic) -> None:
+        self.topic = topic
+        self.reader = part.subscription(topic.name, topic.type, topic.qos, topic.depth)
+        self._cls = _msgs.TYPES[topic.type][0]
+        self.sample: Any = None
+        self.t_s = -math.inf
+        self.count = 0
+
+    def poll(self, now_s: float) -> bool:
+        """Take what arrived; True when something new did."""
+        got = [x for x in self.reader.take(N=64) if isinstance(x, self._cls)]  # not InvalidSample
+        if not got:
+            return False
+        self.sample = got[-1]
+        self.t_s = now_s
+        self.count += len(got)
+        return True
+
+
+def _f64_array(values: Array) -> msgs.Float64MultiArray:
+    return msgs.Float64MultiArray(data=[float(v) for v in values])
+
+
+class LiveNode:
+    """The live loop's state: subscriptions, publishers, controller, supervisor, mappings."""
+
+    def __init__(
+        self,
+        *,
+        preset: Any,
+        workspace: Any,
+        config: Ros2Config,
+        part: Ros2Participant | None = None,
+        log: Any = None,
+    ) -> None:
+        self.preset = preset
+        self.ws = workspace
+        self.cfg = config
+        self.part = part or Ros2Participant()
+        self.log = log or (lambda msg: print(f"vfkit ros2: {msg}", file=sys.stderr, flush=True))
+        self.n_arm = [r.n for r in workspace.robots]
+        self.cols = [slice(sum(self.n_arm[:i]), sum(self.n_arm[: i + 1])) for i in range(2)]
+        c = config
+        self.js = [Latest(self.part, c.arm_topic(a, "joint_states")) for a in range(2)]
+        self.lim = (
+            [
+                (Latest(self.part, c.arm_topic(a, "q_min")), Latest(self.part, c.arm_topic(a, "q_max")))
+                for a in range(2)
+            ]
+            if c.profile == "sas"
+            else []
+        )
+        self.pose = [Latest(self.part, c.master_topic(m, "pose")) for m in range(2)]
+        self.buttons = [Latest(self.part, c.master_topic(m, "buttons")) for m in range(2)]
+        self.rearm_in = Latest(self.part, Topic(c.rearm, "sensor_msgs/msg/Joy", "default", 10))
+        self._command_topics = [c.arm_topic(a, "command") for a in range(2)]
+        self.cmd_out: list[Any] = []
+        self.wrench_out = [
+            self.part.publisher(c.master_topic(m, "wrench").name, "geometry_msgs/msg/WrenchStamped")
+            for m in range(2)
+        ]
+        self.diag_out = self.part.publisher(c.diagnostics, "diagnostic_msgs/msg/DiagnosticArray")
+        self.stopped: str | None = "not started"
+        self.stops: list[tuple[float, str]] = []
+        self.q = np.zeros(sum(self.n_arm))
+        self.q_cmd: Array | None = None
+        self._prev_js: list[Array | None] = [None, None]
+        self._prev_t = [0.0, 0.0]
+        self._zero_sent = False
+        self._last_diag = -math.inf
+        self._master_seen = [False, False]
+        self._master_prev: list[tuple[float, Array] | None] = [None, None]
+        self.commands_sent = 0
+        self.seq = 0
+        self.ctrl: Any = None
+        self.sup: Any = None
+
+    # -- start-up ------------------------------------------------------------------------
+    def refuse_other_commanders(self, wait_s: float = 0.5) -> None:
+        """Ros2Error when another node already publishes on a command topic."""
+        probes = [self.part.subscription(t.name, t.type, t.qos, t.depth) for t in self._command_topics]
+        t_end = time.monotonic() + wait_s
+        while time.monotonic() < t_end:
+            for t, r in zip(self._command_topics, probes):
+                if r.get_matched_publications():
+                    raise Ros2Error(
+                        f"another publisher is already on {t.name}: one node commands an arm "
+                        "(as sas_robot_driver accepts one); stop it first"
+                    )
+            time.sleep(0.02)
+        for r in probes:
+            del r
+
+    def wait_ready(self, timeout_s: float) -> None:
+        """Block until every arm has sent joint states (and limits with sas); then build the
+        controller with the model's joint limits narrowed to the drivers'."""
+        t_end = time.monotonic() + timeout_s
+        need = self.js + [x for pair in self.lim for x in pair]
+        while True:
+            now = time.monotonic()
+            for s in need:
+                s.poll(now)
+            missing = [s.topic.name for s in need if s.sample is None]
+            if not missing:
+                break
+            if now > t_end:
+                raise Ros2Error(
+                    f"no message within {timeout_s:g} s on {', '.join(missing)}: is the robot driver running?"
+                )
+            time.sleep(0.005)
+        robots = list(self.ws.robots)
+        for a in range(2):
+            q = np.asarray(self.js[a].sample.position, dtype=float)
+            if q.shape != (self.n_arm[a],) or not np.isfinite(q).all():
+                raise Ros2Error(
+                    f"{self.js[a].topic.name}: {q.size} joint positions {q.tolist()}, expected "
+                    f"{self.n_arm[a]} finite values for arm R{a + 1}"
+                )
+            if self.lim:
+                lo = np.asarray(self.lim[a][0].sample.data, dtype=float)
+                hi = np.asarray(self.lim[a][1].sample.data, dtype=float)
+                if (
+                    lo.shape != q.shape
+                    or hi.shape != q.shape
+                    or not (np.isfinite(lo).all() and np.isfinite(hi).all())
+                ):
+                    raise Ros2Error(
+                        f"R{a + 1}: the driver's joint limits {lo.tolist()} .. {hi.tolist()} "
+                        f"are not {q.size} finite values each"
+                    )
+                r = robots[a]
+                q_min, q_max = np.maximum(r.q_min, lo), np.minimum(r.q_max, hi)
+                if np.any(q_min >= q_max):
+                    raise Ros2Error(f"R{a + 1}: the driver's joint limits do not overlap the model's")
+                robots[a] = replace(r, q_min=q_min, q_max=q_max)
+            self.q[self.cols[a]] = q
+            self._prev_js[a] = q.copy()
+            self._prev_t[a] = self.js[a].t_s
+        self.ws = replace(self.ws, robots=tuple(robots))
+        self._build()
+        self.stopped = None
+        self.log(f"ready: joint states from both arms; preset {self.preset.name}, profile {self.cfg.profile}")
+
+    def _build(self) -> None:
+        from vfkit.fixtures import make_controller
+        from vfkit.objectives import Pose
+        from vfkit.safety.guard import SafetySupervisor
+        from vfkit.sim.loop import Teleop
+        from vfkit.teleop.master import default_camera
+
+        self.ctrl = make_controller(self.preset, self.ws)
+        self._q_dot_max = np.asarray(self.ctrl.joint_limits.q_dot_max, dtype=float)
+        states = self.ctrl.states(self.q)
+        self.sup = SafetySupervisor(self.ctrl, [Pose(s.t.copy(), s.r.copy()) for s in states])
+        ws_now = replace(self.ws, q0=self.q.copy())
+        self.tele = Teleop(
+            ws=ws_now, preset=self.preset, ctrl=self.ctrl, camera=default_camera(self.ws.suture_site)
+        )
+        self.states = states
+        for t in self._command_topics:
+            self.cmd_out.append(self.part.publisher(t.name, t.type, t.qos))
+
+    # -- the cycle -------------------------------------------------------------------------
+    def read_q(self) -> Array:
+        now = time.monotonic()
+        for a, s in enumerate(self.js):
+            if s.poll(now):
+                q = np.asarray(s.sample.position, dtype=float)
+                if q.shape != (self.n_arm[a],) or not np.isfinite(q).all():
+                    self._stop(f"R{a + 1} sent joint states {q.tolist()} (not {self.n_arm[a]} finite values)")
+                    continue
+                prev = self._prev_js[a]
+                if prev is not None and self.stopped is None:
+                    # a joint can move q_dot_max dt between two samples dt apart; more is a fault
+                    dt_s = max(now - self._prev_t[a], 0.0)
+                    allowed = self.cfg.jump_rad + 1.5 * self._q_dot_max[self.cols[a]] * dt_s
+                    excess = np.abs(q - prev) - allowed
+                    if np.any(excess > 0.0):
+                        j = int(np.argmax(excess))
+                        self._stop(
+                            f"R{a + 1}'s joint {j + 1} jumped by {abs(q[j] - prev[j]):.4f} rad between two "
+                            f"samples {dt_s * 1e3:.1f} ms apart (allowed {allowed[j]:.4f} rad: jump_rad "
+                            f"{self.cfg.jump_rad:g} + 1.5 q_dot_max dt)"
+                        )
+                self._prev_t[a] = now
+                self._prev_js[a] = q
+                self.q[self.cols[a]] = q
+            age_ms = (now - s.t_s) * 1e3
+            if self.stopped is None and age_ms > self.cfg.watchdog_ms:
+                self._stop(
+                    f"R{a + 1}'s joint states are {age_ms:.1f} ms old "
+                    f"(watchdog {self.cfg.watchdog_ms:g} ms): "
+                    "is its driver running?"
+                )
+        return self.q.copy()
+
+    def _stop(self, why: str) -> None:
+        if self.stopped is None:
+            self.stopped = why
+            self.stops.append((time.monotonic(), why))
+            self.log(f"STOPPED: {why}; publish on {self.cfg.rearm} to re-arm")
+            self._zero_sent = False
+
+    def _masters(self, now: float) -> list[bool]:
+        """Update the master devices from their topics; which sent something new."""
+        fresh = [False, False]
+        for m in range(2):
+            dev = self.tele.masters[m]
+            if self.buttons[m].poll(now):
+                b = list(self.buttons[m].sample.buttons)
+                dev.clutch = bool(b and b[0])
+            if self.pose[m].poll(now):
+                p = self.pose[m].sample.pose
+                pos = np.array([p.position.x, p.position.y, p.position.z])
+                ori = np.array([p.orientation.w, p.orientation.x, p.orientation.y, p.orientation.z])
+                prev = self._master_prev[m]
+                if prev is not None and now > prev[0] and np.isfinite(pos).all():
+                    dev.velocity = (pos - prev[1]) / max(now - prev[0], 1e-3)
+                self._master_prev[m] = (now, pos)
+                if not self._master_seen[m]:  # the first sample anchors the mapping
+                    self._master_seen[m] = True
+                    mp = self.tele.mappings[m]
+                    if (
+                        np.isfinite(pos).all()
+                        and np.isfinite(ori).all()
+                        and abs(float(ori @ ori) - 1.0) < 1e-3
+                    ):
+                        mp.master_anchor_p = pos.copy()
+                        mp.master_anchor_r = ori / math.sqrt(float(ori @ ori))
+                dev.position, dev.orientation = pos, ori
+                fresh[m] = True
+        return fresh
+
+    def step(self, q: Array, now_s: float) -> Array:
+        """The supervised step: q_dot to send (zeros when stopped)."""
+        zero = np.zeros_like(q)
+        now = time.monotonic()
+        if self.rearm_in.poll(now) and self.stopped is not None:
+            self._rearm(now_s)
+        fresh = self._masters(now)
+        if self.stopped is not None:
+            self._diagnostics(now, None)
+            return zero
+        if not any(self._master_seen):
+            packets: list[Any] = [None, None]
+            self.sup.guard._last_time = now_s  # noqa: SLF001 - no master yet: hold without a timeout
+            for a in self.sup.guard._arms:  # noqa: SLF001
+                a.last_packet_s = now_s
+        else:
+            packets = self.sup.follow_mappings(self.tele.mappings, self.tele.masters, now_s)
+            packets = [p if fresh[i] else None for i, p in enumerate(packets)]
+        out = self.sup.step(q, now_s, packets)
+        res = out.result
+        if res is not None:
+            self.states = res.states
+        q_dot = np.asarray(out.q_dot, dtype=float)
+        if not np.isfinite(q_dot).all():  # the supervisor never returns one; never publish one
+            q_dot = zero
+        self._forces()
+        self._diagnostics(now, out)
+        return q_dot
+
+    def _forces(self) -> None:
+        s1, s2 = self.states[0], self.states[1]
+        d1, d2 = self.tele.masters
+        F = self.tele.feedback.forces(
+            mappings=self.tele.mappings,
+            tips=(s1.t, s2.t),
+            l1=s1.l,
+            master_velocities=(d1.velocity, d2.velocity),
+        )
+        st = stamp_now()
+        for m in range(2):
+            f = F[m]
+            if np.isfinite(f).all():
+                self.wrench_out[m].write(
+                    msgs.WrenchStamped(
+                        header=msgs.Header(st, "master"),
+                        wrench=msgs.Wrench(msgs.Vector3(*map(float, f)), msgs.Vector3()),
+                    )
+                )
+
+    def send_q_dot(self, q_dot: Array) -> None:
+        if not self.cmd_out:
+            return
+        q_dot = np.asarray(q_dot, dtype=float)
+        if not np.isfinite(q_dot).all():
+            q_dot = np.zeros_like(q_dot)
+        if self.stopped is not None:
+            if self._zero_sent or self.cfg.command == "positions":
+                return  # a stop sends one zero velocity, then nothing (a position command holds)
+            q_dot = np.zeros_like(q_dot)
+            self._zero_sent = True
+        dt = 1.0 / self.cfg.rate_hz
+        for a in range(2):
+            qa = q_dot[self.cols[a]]
+            if self.cfg.command == "velocities":
+                self.cmd_out[a].write(_f64_array(qa))
+            else:
+                target = self.q[self.cols[a]] + dt * qa
+                if self.cfg.profile == "sas":
+                    self.cmd_out[a].write(_f64_array(target))
+                else:
+                    self.cmd_out[a].write(
+                        msgs.JointState(
+                            header=msgs.Header(stamp_now(), ""), position=[float(v) for v in target]
+                        )
+                    )
+        self.commands_sent += 1
+
+    def _rearm(self, now_s: float) -> None:
+        now = time.monotonic()
+        stale = [a for a, s in enumerate(self.js) if (now - s.t_s) * 1e3 > self.cfg.watchdog_ms]
+        if stale:
+            self.log(f"re-arm refused: R{stale[0] + 1}'s joint states are still stale")
+            return
+        from vfkit.objectives import Pose
+
+        self.ctrl.reset()
+        states = self.ctrl.states(self.q)
+        for i in range(2):
+            pose = Pose(states[i].t.copy(), states[i].r.copy())
+            self.tele.mappings[i].reanchor_to(pose.t, pose.r, self.tele.masters[i])
+            self.sup.guard.resync(i, pose, now_s=now_s)
+        self.states = states
+        self.log(f"re-armed after: {self.stopped}")
+        self.stopped = None
+
+    def _diagnostics(self, now: float, out: Any) -> None:
+        if now - self._last_diag < DIAG_PERIOD_S:
+            return
+        self._last_diag = now
+        values = []
+        level, message = msgs.OK, "running"
+        if self.stopped is not None:
+            level, message = msgs.ERROR, f"stopped: {self.stopped}"
+        elif out is not None:
+            if out.status != "optimal":
+                level, message = msgs.WARN, f"safe stop this step: {out.status}"
+            res = out.result
+            if res is not None:
+                for label, d in res.diagnostics().items():
+                    if math.isfinite(d.distance_m):
+                        values.append(msgs.KeyValue(f"{label}.distance_mm", f"{d.distance_m * 1e3:.4f}"))
+                        values.append(msgs.KeyValue(f"{label}.margin_mm", f"{d.slack_m * 1e3:.4f}"))
+                if res.relaxed:
+                    values.append(msgs.KeyValue("relaxed", ",".join(res.relaxed)))
+            values.append(msgs.KeyValue("velocity_scale", f"{out.scale:.3f}"))
+        values.append(msgs.KeyValue("commands_sent", str(self.commands_sent)))
+        self.diag_out.write(
+            msgs.DiagnosticArray(
+                header=msgs.Header(stamp_now(), ""),
+                status=[
+                    msgs.DiagnosticStatus(
+                        level=level, name="vfkit", message=message, hardware_id="vfkit", values=values
+                    )
+                ],
+            )
+        )
+
+
+def run_live(
+    *,
+    preset: Any,
+    workspace: Any,
+    config: Ros2Config,
+    duration_s: float | None = None,
+    ready_timeout_s: float = 10.0,
+    log: Any = None,
+) -> dict[str, Any]:
+    """``vfkit ros2 run``: wait for the robots, then the fixed-rate loop until ``duration_s``
+    (or Ctrl-C / SIGTERM); returns the loop's statistics and the node's stops."""
+    from vfkit.safety.realtime import RealtimeRunner
+
+    if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
+        raise ConfigError("--seconds", duration_s, "a duration > 0 s")
+    node = LiveNode(preset=preset, workspace=workspace, config=config, log=log)
+    node.refuse_other_commanders()
+    node.wait_ready(ready_timeout_s)
+
+    class _Arms:
+        n = int(sum(node.n_arm))
+
+        def read_q(self) -> Array:
+            return node.read_q()
+
+        def send_q_dot(self, q_dot: Array) -> None:
+            node.send_q_dot(q_dot)
+
+    runner = RealtimeRunner(
+        robot=_Arms(), step=node.step, rate_hz=config.rate_hz, spin_ns=int(config.spin_us * 1e3)
+    )
+    try:
+        stats = runner.run(duration_s=duration_s)
+    finally:
+        node._stop("vfkit ros2 run ended")  # noqa: SLF001
+        node.send_q_dot(np.zeros(int(sum(node.n_arm))))
+    return {
+        "loop": stats.summary(),
+        "late_per_10k": stats.late_per_10k,
+        "cycles": stats.cycles,
+        "stops": [why for _, why in node.stops],
+        "commands_sent": node.commands_sent,
+        "safety_events": dict(node.sup.counts) if node.sup else {},
+    }
