@@ -285,7 +285,11 @@ class DemoServer:
         m = self.scene.model
         self.scene.set_q(self.q)
         server.scene.set_up_direction("+z")
-        server.scene.add_grid("/floor", width=1.5, height=1.5, cell_size=0.05, position=(0, 0, -0.4))
+        self._light_scene(server)
+        server.scene.add_grid(
+            "/floor", width=1.5, height=1.5, cell_size=0.05, position=(0, 0, -0.4),
+            cell_color=(70, 76, 88), section_color=(110, 118, 132), shadow_opacity=0.0,
+        )
         self._body_nodes: dict[int, Any] = {}
         static: dict[tuple[int, int, int, float], list[tuple[Array, np.ndarray]]] = {}
         for b in range(m.nbody):
@@ -339,13 +343,34 @@ class DemoServer:
             server.scene.add_label(f"/master{i + 1}/label", f"master R{i + 1}", position=(0, 0, 0.012))
         self._update_scene_nodes()
 
+    @staticmethod
+    def _light_scene(server: viser.ViserServer) -> None:
+        """A dark background and fixed lights (ambient + key + fill): under software WebGL
+        (no GPU) viser's default environment lighting washed the scene out to faint grey on
+        white; these keep the shafts, arms, thorax and fixtures apart at any renderer."""
+        server.gui.configure_theme(dark_mode=True, show_share_button=False)
+        bg = np.empty((2, 2, 3), dtype=np.uint8)
+        bg[0], bg[1] = (34, 38, 48), (18, 20, 26)  # top lighter: a slight vertical gradient
+        server.scene.set_background_image(bg, format="png")
+        server.scene.configure_environment_map(None, environment_intensity=0.0)
+        server.scene.configure_default_lights(enabled=False, cast_shadow=False)
+        server.scene.add_light_ambient("/lights/ambient", color=(255, 255, 255), intensity=0.55)
+        key = _quat_of_axis(np.array([0.3, 0.5, -1.0]))  # from above, behind the camera
+        server.scene.add_light_directional("/lights/key", intensity=2.2, wxyz=tuple(key),
+                                           position=(-0.3, -0.5, 1.0))
+        server.scene.add_light_directional("/lights/fill", intensity=0.8, color=(200, 215, 255),
+                                           wxyz=tuple(_quat_of_axis(np.array([-0.4, 0.6, 0.3]))),
+                                           position=(0.4, -0.6, -0.3))
+
     def _make_fixture_nodes(self, server: viser.ViserServer) -> None:
         states = self._arm_states(self.q)
         ov = build_overlay(states, get_preset("A3"))
         for c in ov.cylinders:
             v, f = _cylinder(c.radius_m, c.half_length_m, 48)
             self._fixture_nodes[c.name] = server.scene.add_mesh_simple(
-                f"/fixtures/{c.name}", v, f, color=_rgb(np.array(c.rgba)), opacity=c.rgba[3], side="double"
+                f"/fixtures/{c.name}", v, f, color=_rgb(np.array(c.rgba)),
+                # 1.6x the overlay's opacity: still see-through, yet clear on the dark background
+                opacity=min(1.0, 1.6 * c.rgba[3]), side="double",
             )
 
     def _update_scene_nodes(self) -> None:
