@@ -99,6 +99,7 @@ def simulate(
 def _cmd(args: argparse.Namespace) -> int:
     from vfkit.cliutil import check_out, workspace_from_args
 
+    check_out(args, "simulate")
     m = simulate(
         preset_name=args.preset, master_csv=args.master_csv, out=args.out,
         anatomy_mesh=args.anatomy_mesh, mesh_units=args.mesh_units, config_path=args.config,
@@ -108,7 +109,6 @@ def _cmd(args: argparse.Namespace) -> int:
     return 0
 
 
-    check_out(args, "simulate")
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("simulate", help="replay a recorded master CSV through a preset")
     p.add_argument("--preset", required=True, help="A1, A2, A3, B1, B2 or a preset of --config (required)")
@@ -121,6 +121,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument(
         "--out", required=True, help="output directory (required): trial.npz, trial.json, metrics.json"
     )
+    add_force(p, resume=False)
     p.add_argument(
         "--anatomy-mesh", default=None,
         help="an STL or OBJ anatomy for the collision metrics (default: the workspace's, else the "
@@ -130,4 +131,3 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--mesh-units", default="m", choices=("m", "mm"), help="units of the mesh file (default m)"
     )
     p.set_defaults(func=_cmd)
-    add_force(p, resume=False)
