@@ -5,7 +5,7 @@
 profile = "sas"                    # sas (sas_robot_driver) or crtk (dVRK-style) robots
 arms = ["/vfkit/R1", "/vfkit/R2"]  # each robot driver's namespace
 masters = ["/vfkit/M1", "/vfkit/M2"]  # each haptic device's namespace (CRTK)
-command = "velocities"             # sas: velocities or positions
+command = "positions"              # sas: positions (q + dt q_dot, held if vfkit stalls) or velocities
 watchdog_ms = 20.0                 # robot joint states older than this stop the arms
 master_timeout_ms = 100.0          # master poses older than this hold the arms
 diagnostics = "/vfkit/diagnostics"
@@ -45,6 +45,7 @@ _KEYS = (
     "rate_hz",
     "jump_rad",
     "spin_us",
+    "follow_rad",
 )
 
 
@@ -63,7 +64,9 @@ class Ros2Config:
     profile: str = "sas"
     arms: tuple[str, ...] = ("/vfkit/R1", "/vfkit/R2")
     masters: tuple[str, ...] = ("/vfkit/M1", "/vfkit/M2")
-    command: str = "velocities"
+    #: positions: q + dt q_dot each cycle, which a driver holds if vfkit stalls (as the authors'
+    #: VS050 driver takes them); velocities are held too, and run on while vfkit stalls
+    command: str = "positions"
     watchdog_ms: float = 20.0
     master_timeout_ms: float = 100.0
     diagnostics: str = "/vfkit/diagnostics"
@@ -71,6 +74,8 @@ class Ros2Config:
     rate_hz: float = 1000.0
     #: a joint-state sample that moves a joint by more than this from the last one is a fault
     jump_rad: float = 0.05
+    #: with position commands: an arm more than this behind its commanded position is a fault
+    follow_rad: float = 0.1
     #: the loop's busy wait before each release (RealtimeRunner.spin_ns); 0 sleeps only
     spin_us: float = 200.0
     remap: dict[str, str] = field(default_factory=dict)
@@ -84,7 +89,7 @@ class Ros2Config:
             object.__setattr__(self, "command", "positions")  # CRTK servo_jp is a position command
         if not (isinstance(self.spin_us, (int, float)) and 0 <= self.spin_us < 1e6 / self.rate_hz):
             raise ConfigError("[ros2].spin_us", self.spin_us, "0 or more, under one period")
-        for key in ("watchdog_ms", "master_timeout_ms", "rate_hz", "jump_rad"):
+        for key in ("watchdog_ms", "master_timeout_ms", "rate_hz", "jump_rad", "follow_rad"):
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"[ros2].{key}", v, "a finite number > 0")

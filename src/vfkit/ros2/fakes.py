@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import collections
 import math
+import struct
 import sys
 import time
 from pathlib import Path
@@ -21,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from vfkit.quat import Array
+from vfkit.ros2 import fastcdr
 from vfkit.ros2 import msgs as _msgs
 from vfkit.ros2.config import Ros2Config
 from vfkit.ros2.endpoint import Ros2Participant
@@ -86,6 +88,7 @@ class FakeRobot:
         self.cmd_topics = [c.arm_topic(a, "command") for a in range(2)]
         self.cmd_in = [self.part.subscription(t.name, t.type, t.qos, 16) for t in self.cmd_topics]
         self.refusing = [False, False]
+        self.names = [[f"R{a + 1}_joint{j + 1}" for j in range(self.n[a])] for a in range(2)]
         self.history: list[tuple[float, Array]] = []
         self.commands = [0, 0]
 
@@ -105,15 +108,21 @@ class FakeRobot:
             if self.refusing[a]:
                 _log(f"{self.cmd_topics[a].name}: one publisher again, accepting commands")
             self.refusing[a] = False
-            got = [x for x in self.cmd_in[a].take(N=64) if hasattr(x, "data") or hasattr(x, "position")]
-            if not got:
+            data, n_got = fastcdr.take_newest_bytes(self.cmd_in[a])
+            if data is None:
                 continue
-            s = got[-1]
-            v = np.asarray(s.data if hasattr(s, "data") else s.position, dtype=float)
+            try:
+                vals = (
+                    fastcdr.float64_data(data) if self.cfg.profile == "sas" else fastcdr.joint_state(data)[2]
+                )
+            except (ValueError, struct.error, UnicodeDecodeError):
+                _log(f"ignored a malformed command on {self.cmd_topics[a].name}")
+                continue
+            v = np.asarray(vals, dtype=float)
             if v.shape != (self.n[a],) or not np.isfinite(v).all():
                 _log(f"ignored a command on {self.cmd_topics[a].name}: {v.tolist()}")
                 continue
-            self.commands[a] += len(got)
+            self.commands[a] += n_got
             self.cmd_t[a] = now
             if self.cfg.command == "velocities":
                 self.q_dot[a] = v
@@ -137,7 +146,7 @@ class FakeRobot:
                         self.q_dot[a][:] = 0.0  # a driver's own watchdog
                     r = self.ws.robots[a]
                     self.q[a] = np.clip(self.q[a] + dt * self.q_dot[a], r.q_min, r.q_max)
-                self.history.append((now - t0, np.concatenate(self.q)))
+                self.history.append((now, np.concatenate(self.q)))
                 pending.append((now + self.latency_s, [q.copy() for q in self.q]))
                 while pending and pending[0][0] <= now:
                     _, qs = pending.popleft()
@@ -145,18 +154,17 @@ class FakeRobot:
                         continue
                     st = stamp_now()
                     for a in range(2):
-                        self.js_out[a].write(
-                            msgs.JointState(
-                                header=msgs.Header(st, f"R{a + 1}"),
-                                name=[f"R{a + 1}_joint{j + 1}" for j in range(self.n[a])],
-                                position=[float(v) for v in qs[a]],
-                            )
+                        fastcdr.write_raw(
+                            self.js_out[a],
+                            fastcdr.joint_state_bytes(
+                                st.sec, st.nanosec, f"R{a + 1}", self.names[a], qs[a].tolist()
+                            ),
                         )
                 if k % max(1, int(self.rate_hz / 10)) == 0:
                     for a, (lo, hi) in enumerate(self.lim_out):
                         r = self.ws.robots[a]
-                        lo.write(msgs.Float64MultiArray(data=[float(v) for v in r.q_min]))
-                        hi.write(msgs.Float64MultiArray(data=[float(v) for v in r.q_max]))
+                        fastcdr.write_raw(lo, fastcdr.float64_multiarray(r.q_min.tolist()))
+                        fastcdr.write_raw(hi, fastcdr.float64_multiarray(r.q_max.tolist()))
                 k += 1
         except KeyboardInterrupt:
             pass
@@ -166,7 +174,8 @@ class FakeRobot:
                 q = np.array([h[1] for h in self.history]) if self.history else np.zeros((0, sum(self.n)))
                 from vfkit.fileio import save_npz
 
-                save_npz(Path(record), {"t": t, "q": q})
+                # t: time.monotonic() (one clock for every process of the machine)
+                save_npz(Path(record), {"t_monotonic": t, "q": q})
         return {"steps": k, "commands": self.commands}
 
 
@@ -201,16 +210,15 @@ class FakeMaster:
         st = stamp_now()
         for m in range(2):
             p, q = pos[m], ori[m]
-            self.pose_out[m].write(
-                msgs.PoseStamped(
-                    header=msgs.Header(st, "master"),
-                    pose=msgs.Pose(
-                        msgs.Point(*map(float, p)),
-                        msgs.Quaternion(float(q[1]), float(q[2]), float(q[3]), float(q[0])),
-                    ),
-                )
+            fastcdr.write_raw(
+                self.pose_out[m],
+                fastcdr.pose_stamped_bytes(
+                    st.sec, st.nanosec, "master", [float(x) for x in p], [float(x) for x in q]
+                ),
             )
-            self.btn_out[m].write(msgs.Joy(header=msgs.Header(st, ""), axes=[], buttons=[int(bool(cl[m]))]))
+            fastcdr.write_raw(
+                self.btn_out[m], fastcdr.joy_bytes(st.sec, st.nanosec, "", (), (int(bool(cl[m])),))
+            )
 
     def _take_wrenches(self, t: float) -> bool:
         got = False
@@ -233,7 +241,7 @@ class FakeMaster:
                 break
             self._publish(first)
             time.sleep(dt)
-        t0 = time.monotonic()
+        t0 = self.t0 = time.monotonic()
         k = 0
         try:
             while True:
@@ -255,6 +263,8 @@ class FakeMaster:
                 save_npz(
                     Path(log),
                     {
+                        # when the replay started, on time.monotonic() (the fake robot's clock too)
+                        "t0_monotonic": np.array([getattr(self, "t0", math.nan)]),
                         "t": np.array([x[0] for x in w]),
                         "master": np.array([x[1] for x in w], dtype=np.int64),
                         "force": np.array([x[2] for x in w]) if w else np.zeros((0, 3)),

@@ -21,6 +21,7 @@ A second publisher already on a command topic keeps the node from starting.
 from __future__ import annotations
 
 import math
+import struct
 import sys
 import time
 from dataclasses import replace
@@ -30,6 +31,7 @@ import numpy as np
 
 from vfkit.errors import ConfigError, VfkitError
 from vfkit.quat import Array
+from vfkit.ros2 import fastcdr
 from vfkit.ros2 import msgs as _msgs
 from vfkit.ros2.config import Ros2Config, Topic
 from vfkit.ros2.endpoint import Ros2Participant
@@ -48,30 +50,46 @@ def stamp_now() -> msgs.Time:
     return msgs.Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
+def _decode_js(b: bytes) -> tuple[float, tuple[float, ...]]:
+    sec, nsec, pos = fastcdr.joint_state(b)
+    return sec + 1e-9 * nsec, pos
+
+
+#: the hot topics' decoders (vfkit.ros2.fastcdr); others are deserialised by Cyclone
+_DECODERS: dict[str, Any] = {
+    "sensor_msgs/msg/JointState": _decode_js,  # (stamp s, positions)
+    "std_msgs/msg/Float64MultiArray": fastcdr.float64_data,  # data
+    "geometry_msgs/msg/PoseStamped": fastcdr.pose_stamped,  # (position, (w, x, y, z))
+    "sensor_msgs/msg/Joy": fastcdr.joy_buttons,  # buttons
+}
+
+
 class Latest:
-    """The newest sample of a subscription and when it arrived (monotonic s)."""
+    """The newest sample of a subscription (decoded) and when it arrived (monotonic s)."""
 
     def __init__(self, part: Ros2Participant, topic: Topic) -> None:
         self.topic = topic
         self.reader = part.subscription(topic.name, topic.type, topic.qos, topic.depth)
-        self._cls = _msgs.TYPES[topic.type][0]
+        cls = _msgs.TYPES[topic.type][0]
+        self._decode = _DECODERS.get(topic.type, cls.deserialize)
         self.sample: Any = None
         self.t_s = -math.inf
         self.count = 0
+        self.bad = 0
 
     def poll(self, now_s: float) -> bool:
-        """Take what arrived; True when something new did."""
-        got = [x for x in self.reader.take(N=64) if isinstance(x, self._cls)]  # not InvalidSample
-        if not got:
+        """Take what arrived (the newest valid sample); True when something new did."""
+        data, n = fastcdr.take_newest_bytes(self.reader)
+        if data is None:
             return False
-        self.sample = got[-1]
+        try:
+            self.sample = self._decode(data)
+        except (ValueError, struct.error, UnicodeDecodeError):
+            self.bad += 1  # a malformed sample: as if nothing arrived
+            return False
         self.t_s = now_s
-        self.count += len(got)
+        self.count += n
         return True
-
-
-def _f64_array(values: Array) -> msgs.Float64MultiArray:
-    return msgs.Float64MultiArray(data=[float(v) for v in values])
 
 
 class LiveNode:
@@ -125,6 +143,8 @@ class LiveNode:
         self._master_prev: list[tuple[float, Array] | None] = [None, None]
         self.commands_sent = 0
         self.seq = 0
+        self._step_dt = 0.0
+        self._last_step_s: float | None = None
         self.ctrl: Any = None
         self.sup: Any = None
 
@@ -163,15 +183,15 @@ class LiveNode:
             time.sleep(0.005)
         robots = list(self.ws.robots)
         for a in range(2):
-            q = np.asarray(self.js[a].sample.position, dtype=float)
+            q = np.asarray(self.js[a].sample[1], dtype=float)
             if q.shape != (self.n_arm[a],) or not np.isfinite(q).all():
                 raise Ros2Error(
                     f"{self.js[a].topic.name}: {q.size} joint positions {q.tolist()}, expected "
                     f"{self.n_arm[a]} finite values for arm R{a + 1}"
                 )
             if self.lim:
-                lo = np.asarray(self.lim[a][0].sample.data, dtype=float)
-                hi = np.asarray(self.lim[a][1].sample.data, dtype=float)
+                lo = np.asarray(self.lim[a][0].sample, dtype=float)
+                hi = np.asarray(self.lim[a][1].sample, dtype=float)
                 if (
                     lo.shape != q.shape
                     or hi.shape != q.shape
@@ -188,7 +208,7 @@ class LiveNode:
                 robots[a] = replace(r, q_min=q_min, q_max=q_max)
             self.q[self.cols[a]] = q
             self._prev_js[a] = q.copy()
-            self._prev_t[a] = self.js[a].t_s
+            self._prev_t[a] = self.js[a].sample[0] or self.js[a].t_s
         self.ws = replace(self.ws, robots=tuple(robots))
         self._build()
         self.stopped = None
@@ -218,14 +238,16 @@ class LiveNode:
         now = time.monotonic()
         for a, s in enumerate(self.js):
             if s.poll(now):
-                q = np.asarray(s.sample.position, dtype=float)
+                t_pub, pos = s.sample
+                q = np.asarray(pos, dtype=float)
                 if q.shape != (self.n_arm[a],) or not np.isfinite(q).all():
                     self._stop(f"R{a + 1} sent joint states {q.tolist()} (not {self.n_arm[a]} finite values)")
                     continue
                 prev = self._prev_js[a]
                 if prev is not None and self.stopped is None:
                     # a joint can move q_dot_max dt between two samples dt apart; more is a fault
-                    dt_s = max(now - self._prev_t[a], 0.0)
+                    # between the driver's stamps (else the arrivals)
+                    dt_s = max((t_pub if t_pub > 0 else now) - self._prev_t[a], 0.0)
                     allowed = self.cfg.jump_rad + 1.5 * self._q_dot_max[self.cols[a]] * dt_s
                     excess = np.abs(q - prev) - allowed
                     if np.any(excess > 0.0):
@@ -235,7 +257,7 @@ class LiveNode:
                             f"samples {dt_s * 1e3:.1f} ms apart (allowed {allowed[j]:.4f} rad: jump_rad "
                             f"{self.cfg.jump_rad:g} + 1.5 q_dot_max dt)"
                         )
-                self._prev_t[a] = now
+                self._prev_t[a] = t_pub or now
                 self._prev_js[a] = q
                 self.q[self.cols[a]] = q
             age_ms = (now - s.t_s) * 1e3
@@ -260,12 +282,12 @@ class LiveNode:
         for m in range(2):
             dev = self.tele.masters[m]
             if self.buttons[m].poll(now):
-                b = list(self.buttons[m].sample.buttons)
+                b = list(self.buttons[m].sample)
                 dev.clutch = bool(b and b[0])
             if self.pose[m].poll(now):
-                p = self.pose[m].sample.pose
-                pos = np.array([p.position.x, p.position.y, p.position.z])
-                ori = np.array([p.orientation.w, p.orientation.x, p.orientation.y, p.orientation.z])
+                pp, qq = self.pose[m].sample
+                pos = np.array(pp)
+                ori = np.array(qq)
                 prev = self._master_prev[m]
                 if prev is not None and now > prev[0] and np.isfinite(pos).all():
                     dev.velocity = (pos - prev[1]) / max(now - prev[0], 1e-3)
@@ -288,6 +310,8 @@ class LiveNode:
         """The supervised step: q_dot to send (zeros when stopped)."""
         zero = np.zeros_like(q)
         now = time.monotonic()
+        self._step_dt = now_s - self._last_step_s if self._last_step_s is not None else 0.0
+        self._last_step_s = now_s
         if self.rearm_in.poll(now) and self.stopped is not None:
             self._rearm(now_s)
         fresh = self._masters(now)
@@ -326,11 +350,9 @@ class LiveNode:
         for m in range(2):
             f = F[m]
             if np.isfinite(f).all():
-                self.wrench_out[m].write(
-                    msgs.WrenchStamped(
-                        header=msgs.Header(st, "master"),
-                        wrench=msgs.Wrench(msgs.Vector3(*map(float, f)), msgs.Vector3()),
-                    )
+                fastcdr.write_raw(
+                    self.wrench_out[m],
+                    fastcdr.wrench_stamped(st.sec, st.nanosec, "master", f.tolist(), (0.0, 0.0, 0.0)),
                 )
 
     def send_q_dot(self, q_dot: Array) -> None:
@@ -344,15 +366,30 @@ class LiveNode:
                 return  # a stop sends one zero velocity, then nothing (a position command holds)
             q_dot = np.zeros_like(q_dot)
             self._zero_sent = True
-        dt = 1.0 / self.cfg.rate_hz
+        # a position command moves the arm by q_dot over the time since the last step: the
+        # loop's own period, longer when it fell behind (skipped releases), at most 5 periods
+        period = 1.0 / self.cfg.rate_hz
+        dt = min(max(self._step_dt, period), 5.0 * period)
         for a in range(2):
             qa = q_dot[self.cols[a]]
             if self.cfg.command == "velocities":
-                self.cmd_out[a].write(_f64_array(qa))
+                fastcdr.write_raw(self.cmd_out[a], fastcdr.float64_multiarray(qa.tolist()))
             else:
-                target = self.q[self.cols[a]] + dt * qa
+                # streamed from the last commanded position, not the measured one: a measurement
+                # a cycle old would take back part of the last command every cycle
+                if self.q_cmd is None:
+                    self.q_cmd = self.q.copy()
+                c = self.cols[a]
+                target = self.q_cmd[c] + dt * qa
+                self.q_cmd[c] = target
+                lag = float(np.max(np.abs(target - self.q[c])))
+                if lag > self.cfg.follow_rad and self.stopped is None:
+                    self._stop(
+                        f"R{a + 1} does not follow its position commands: {lag:.3f} rad behind "
+                        f"(follow_rad {self.cfg.follow_rad:g})"
+                    )
                 if self.cfg.profile == "sas":
-                    self.cmd_out[a].write(_f64_array(target))
+                    fastcdr.write_raw(self.cmd_out[a], fastcdr.float64_multiarray(target.tolist()))
                 else:
                     self.cmd_out[a].write(
                         msgs.JointState(
@@ -376,6 +413,7 @@ class LiveNode:
             self.tele.mappings[i].reanchor_to(pose.t, pose.r, self.tele.masters[i])
             self.sup.guard.resync(i, pose, now_s=now_s)
         self.states = states
+        self.q_cmd = self.q.copy()
         self.log(f"re-armed after: {self.stopped}")
         self.stopped = None
 
@@ -446,7 +484,9 @@ def run_live(
     try:
         stats = runner.run(duration_s=duration_s)
     finally:
-        node._stop("vfkit ros2 run ended")  # noqa: SLF001
+        if node.stopped is None:  # the end of the run: one last zero velocity (positions hold)
+            node.stopped = "the run ended"
+            node._zero_sent = False  # noqa: SLF001
         node.send_q_dot(np.zeros(int(sum(node.n_arm))))
     return {
         "loop": stats.summary(),

@@ -1,0 +1,238 @@
+"""The live loop's hot messages as CDR bytes without Cyclone's Python serialiser.
+
+Cyclone DDS's Python binding serialises and deserialises a sample field by field in Python
+(tens of microseconds for a JointState); at 1 kHz with six subscriptions and four
+publications that is most of the millisecond. The node therefore writes its command and
+wrench messages from ``struct`` layouts (the same bytes, tested against Cyclone and rosbags in
+tests/test_ros2_wire.py) and, of all the samples that arrived on a topic since the last
+cycle, deserialises only the newest.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Sequence
+from typing import Any
+
+from cyclonedds.core import InstanceState, SampleState, ViewState
+
+try:  # the binding's C entry points (cyclonedds 11)
+    from cyclonedds._clayer import ddspy_take, ddspy_write
+except ImportError:  # pragma: no cover - another binding version: the slow, safe path
+    ddspy_take = ddspy_write = None
+
+HEADER = b"\x00\x01\x00\x00"  # XCDR1, little endian
+_MASK = SampleState.Any | ViewState.Any | InstanceState.Any
+
+
+def _string(s: str, offset: int) -> tuple[bytes, int]:
+    b = s.encode() + b"\x00"
+    pad = -offset % 4
+    out = b"\x00" * pad + struct.pack("<I", len(b)) + b
+    return out, offset + len(out)
+
+
+def float64_multiarray(values: Sequence[float]) -> bytes:
+    """std_msgs/msg/Float64MultiArray with an empty layout."""
+    n = len(values)
+    # dim count, data_offset, data count at 0, 4, 8; doubles from 12, aligned to 16
+    body = struct.pack("<III", 0, 0, n)
+    if n:
+        body += b"\x00" * 4 + struct.pack(f"<{n}d", *values)
+    return HEADER + body
+
+
+def wrench_stamped(
+    sec: int, nanosec: int, frame_id: str, force: Sequence[float], torque: Sequence[float]
+) -> bytes:
+    """geometry_msgs/msg/WrenchStamped."""
+    body = struct.pack("<iI", sec, nanosec)
+    s, off = _string(frame_id, len(body))
+    body += s
+    body += b"\x00" * (-off % 8)
+    body += struct.pack("<6d", *force, *torque)
+    return HEADER + body
+
+
+def padded(data: bytes) -> bytes:
+    """What DataWriter.write hands the C layer: the bytes padded to a multiple of 4."""
+    return data.ljust((len(data) + 3) & ~3, b"\x00")
+
+
+def write_raw(writer: Any, data: bytes) -> None:
+    """Write pre-serialised CDR bytes on a Cyclone DataWriter."""
+    if ddspy_write is None:  # pragma: no cover
+        writer.write(type(writer.data_type).deserialize(data))
+        return
+    ret = ddspy_write(writer._ref, padded(data))  # noqa: SLF001
+    if ret < 0:
+        from cyclonedds.core import DDSException
+
+        raise DDSException(ret, f"writing on {writer!r}")
+
+
+def take_newest(reader: Any, cls: Any, n: int = 64) -> tuple[Any, int]:
+    """(the newest valid sample of everything waiting, deserialised; how many arrived)."""
+    if ddspy_take is None:  # pragma: no cover
+        got = [x for x in reader.take(N=n) if isinstance(x, cls)]
+        return (got[-1] if got else None), len(got)
+    ret = ddspy_take(reader._ref, _MASK, n)  # noqa: SLF001
+    if isinstance(ret, int):
+        from cyclonedds.core import DDSException
+
+        raise DDSException(ret, f"taking from {reader!r}")
+    valid = [data for data, info in ret if info.valid_data]
+    if not valid:
+        return None, 0
+    return cls.deserialize(valid[-1]), len(valid)
+
+
+def take_newest_bytes(reader: Any, n: int = 64) -> tuple[bytes | None, int]:
+    """(the newest valid sample's CDR bytes, how many arrived) without deserialising."""
+    if ddspy_take is None:  # pragma: no cover
+        got = [x for x in reader.take(N=n) if getattr(getattr(x, "sample_info", None), "valid_data", True)]
+        return (got[-1].serialize() if got else None), len(got)
+    ret = ddspy_take(reader._ref, _MASK, n)  # noqa: SLF001
+    if isinstance(ret, int):
+        from cyclonedds.core import DDSException
+
+        raise DDSException(ret, f"taking from {reader!r}")
+    valid = [data for data, info in ret if info.valid_data]
+    return (valid[-1] if valid else None), len(valid)
+
+
+class _Cursor:
+    """Reads CDR fields in order, aligning each to its size from the end of the 4-byte header."""
+
+    __slots__ = ("b", "o")
+
+    def __init__(self, b: bytes) -> None:
+        if len(b) < 4 or b[1] != 1:
+            raise ValueError("not little-endian XCDR1 data")
+        self.b = b
+        self.o = 4
+
+    def _al(self, n: int) -> None:
+        self.o += -(self.o - 4) % n
+
+    def u32(self) -> int:
+        self._al(4)
+        (v,) = struct.unpack_from("<I", self.b, self.o)
+        self.o += 4
+        return int(v)
+
+    def i32(self) -> int:
+        self._al(4)
+        (v,) = struct.unpack_from("<i", self.b, self.o)
+        self.o += 4
+        return int(v)
+
+    def string(self) -> str:
+        n = self.u32()
+        s = self.b[self.o : self.o + n - 1].decode()
+        self.o += n
+        return s
+
+    def f64s(self, n: int) -> tuple[float, ...]:
+        if n == 0:
+            return ()
+        self._al(8)
+        v = struct.unpack_from(f"<{n}d", self.b, self.o)
+        self.o += 8 * n
+        return v
+
+    def i32s(self, n: int) -> tuple[int, ...]:
+        if n == 0:
+            return ()
+        self._al(4)
+        v = struct.unpack_from(f"<{n}i", self.b, self.o)
+        self.o += 4 * n
+        return v
+
+
+def joint_state(data: bytes) -> tuple[int, int, tuple[float, ...]]:
+    """(stamp sec, nanosec, positions) of a sensor_msgs/msg/JointState."""
+    c = _Cursor(data)
+    sec, nsec = c.i32(), c.u32()
+    c.string()
+    for _ in range(c.u32()):
+        c.string()
+    pos = c.f64s(c.u32())
+    return sec, nsec, pos
+
+
+def pose_stamped(data: bytes) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
+    """(position, orientation as w, x, y, z) of a geometry_msgs/msg/PoseStamped."""
+    c = _Cursor(data)
+    c.i32()
+    c.u32()
+    c.string()
+    x, y, z, qx, qy, qz, qw = c.f64s(7)
+    return (x, y, z), (qw, qx, qy, qz)
+
+
+def joy_buttons(data: bytes) -> tuple[int, ...]:
+    """The buttons of a sensor_msgs/msg/Joy."""
+    c = _Cursor(data)
+    c.i32()
+    c.u32()
+    c.string()
+    n_axes = c.u32()
+    if n_axes:
+        c._al(4)  # noqa: SLF001
+        c.o += 4 * n_axes
+    return c.i32s(c.u32())
+
+
+def float64_data(data: bytes) -> tuple[float, ...]:
+    """The data of a std_msgs/msg/Float64MultiArray."""
+    c = _Cursor(data)
+    for _ in range(c.u32()):
+        c.string()
+        c.u32()
+        c.u32()
+    c.u32()  # data_offset
+    return c.f64s(c.u32())
+
+
+def _writer(sec: int, nanosec: int, frame_id: str) -> Any:
+    from vfkit.interop.ros2_messages import CdrWriter
+
+    w = CdrWriter()
+    w.int32(sec)
+    w.uint32(nanosec)
+    w.string(frame_id)
+    return w
+
+
+def joint_state_bytes(
+    sec: int, nanosec: int, frame_id: str, names: Sequence[str], positions: Sequence[float]
+) -> bytes:
+    """sensor_msgs/msg/JointState with positions only (empty velocity and effort)."""
+    w = _writer(sec, nanosec, frame_id)
+    w.string_seq(names)
+    w.float64_seq(positions)
+    w.float64_seq(())
+    w.float64_seq(())
+    return w.bytes()  # type: ignore[no-any-return]
+
+
+def pose_stamped_bytes(
+    sec: int, nanosec: int, frame_id: str, position: Sequence[float], wxyz: Sequence[float]
+) -> bytes:
+    """geometry_msgs/msg/PoseStamped from a position and a (w, x, y, z) quaternion."""
+    w = _writer(sec, nanosec, frame_id)
+    w.float64(*position, wxyz[1], wxyz[2], wxyz[3], wxyz[0])
+    return w.bytes()  # type: ignore[no-any-return]
+
+
+def joy_bytes(sec: int, nanosec: int, frame_id: str, axes: Sequence[float], buttons: Sequence[int]) -> bytes:
+    """sensor_msgs/msg/Joy."""
+    w = _writer(sec, nanosec, frame_id)
+    w.uint32(len(axes))
+    if axes:
+        w.buf.extend(struct.pack(f"<{len(axes)}f", *axes))
+    w.uint32(len(buttons))
+    if buttons:
+        w.buf.extend(struct.pack(f"<{len(buttons)}i", *buttons))
+    return w.bytes()  # type: ignore[no-any-return]
