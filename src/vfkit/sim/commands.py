@@ -65,7 +65,10 @@ def simulate(
     spec = TrialSpec(
         preset=preset, profile=None, seed=0, log_path=str(out / "trial"), dt=dt, workspace=workspace
     )
-    r = run_trial(spec, master_source=source, duration_s=float(rec.t[-1]) + dt, stop_at_completion=False)
+    r = run_trial(
+        spec, master_source=source, duration_s=float(rec.t[-1]) + dt, stop_at_completion=False,
+        row_extremes=True,
+    )
     ws = r["workspace"]
     m = trial_metrics(
         r["log"], r["meta"], preset=preset, entry_points=ws.entry_points, thorax=ws.thorax, workspace=ws,
@@ -81,6 +84,8 @@ def simulate(
         "joint_limit_violations": m["joint_limit_violations"],
         "qp_failures": m["qp_failures"],
         "qp_failure_kinds": r["meta"]["qp_failure_kinds"],
+        "relaxed_steps": r["meta"]["relaxed_steps"],
+        "relaxed_rows": r["meta"]["relaxed_rows"],
         "nonfinite_outputs": m["nonfinite_outputs"],
         "mean_error_mm": m["mean_error_mm"],
         "shaft_collisions": m["shaft_collisions"],
@@ -91,6 +96,10 @@ def simulate(
         "real_time_factor": r["meta"]["real_time_factor"],
         "log": str(out / "trial.npz"),
         "anatomy": str(anatomy_mesh or ws.anatomy_mesh or "parametric thorax"),
+        # every constraint row (the preset's and the file's), by label: its worst distance, its
+        # smallest margin (signed room to the boundary, < 0 crossed) and bound; vfkit.sim.rowstats
+        "rows": r["meta"]["rows"],
+        "rows_without_distance": r["meta"]["rows_without_distance"],
     }
     write_json(out / "metrics.json", metrics, indent=2)
     return metrics
