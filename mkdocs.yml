@@ -17,6 +17,7 @@ nav:
   - Adding a constraint type: extending.md
   - TOML files: toml.md
   - Exporting to ROS 2 (MCAP): export.md
+  - Live on ROS 2: ros2.md
   - Simulated operators: operators.md
   - Parameter sweeps: sweep.md
   - The paper's setup: paper.md
@@ -37,6 +38,7 @@ nav:
       - vfkit.sim: api/sim.md
       - vfkit.safety: api/safety.md
       - vfkit.interop: api/interop.md
+      - vfkit.ros2: api/ros2.md
       - vfkit.sweep: api/sweep.md
       - vfkit.errors: api/errors.md
       - vfkit.procs: api/procs.md

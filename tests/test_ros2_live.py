@@ -188,3 +188,169 @@ def test_distributed_loop_holds_the_fixtures_and_agrees_with_simulate(tmp_path):
     assert -0.02 <= done_live - done_sim <= 0.25, (done_sim, done_live)
     assert abs(e_live - e_sim) <= 0.25, (e_sim, e_live)
     assert w["force"].shape[0] > 1000  # the masters received the node's wrenches
+
+
+def _hold_recording(path: Path, seconds: float, *, bad: dict[int, str] | None = None) -> None:
+    """Masters holding still for ``seconds`` (so the arms hold), with ``bad`` rows: at sample k
+    a NaN, a 10 cm jump or a non-unit quaternion on master 2 (the CSV reader refuses those, so
+    these go out through FakeMaster's publisher directly: see _bad_master)."""
+    cols = ["t"] + [f"m{i}_{k}" for i in (1, 2) for k in ("x", "y", "z", "qw", "qx", "qy", "qz")]
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        for k in range(int(seconds * 1000) + 1):
+            w.writerow([f"{k * 1e-3:.3f}", -0.1, 0.0, 0.0, 1, 0, 0, 0, 0.1, 0.0, 0.0, 1, 0, 0, 0])
+
+
+def _excess_during(tmp: Path) -> float:
+    rec = np.load(tmp / "robot.npz")
+    return max(_fixture_excess(rec["q"]).values())
+
+
+def _node_stderr_until(node, text: str, timeout: float = 40.0) -> str:
+    """Read the node's stderr (raw, from its file descriptor) until ``text`` appears or the
+    timeout: what it said so far."""
+    import selectors
+
+    fd = node.stderr.fileno()
+    sel = selectors.DefaultSelector()
+    sel.register(fd, selectors.EVENT_READ)
+    seen = b""
+    t_end = time.monotonic() + timeout
+    while text.encode() not in seen and time.monotonic() < t_end:
+        if sel.select(timeout=0.2):
+            chunk = os.read(fd, 65536)
+            if not chunk:
+                break
+            seen += chunk
+    sel.close()
+    return seen.decode(errors="replace")
+
+
+def test_robot_killed_mid_run_stops_the_commands_within_the_watchdog_and_says_why(tmp_path):
+    _hold_recording(tmp_path / "masters.csv", 20.0)
+    env = _env(tmp_path, 72)
+    robot, node, mast = _start(tmp_path, env, seconds=5.0)
+    said = _node_stderr_until(node, "ready")
+    assert "ready" in said, said
+    time.sleep(1.0)
+    robot.send_signal(signal.SIGKILL)
+    t_kill = time.monotonic()
+    said += _node_stderr_until(node, "STOPPED", timeout=10.0)
+    t_said = time.monotonic()
+    mast.terminate()
+    (_, _), (ns, ne), _ = _finish(robot, node, mast)
+    assert "STOPPED" in said and "joint states are" in said and "watchdog" in said, said + ne
+    # it noticed within the watchdog (300 ms here) plus a reading of stderr
+    assert t_said - t_kill < 0.3 + 1.0, t_said - t_kill
+    assert '"commands_sent"' in ns
+
+
+def test_master_killed_the_arms_hold(tmp_path):
+    _hold_recording(tmp_path / "masters.csv", 30.0)
+    env = _env(tmp_path, 73)
+    robot, node, mast = _start(tmp_path, env, seconds=5.0)
+    said = _node_stderr_until(node, "ready")
+    time.sleep(2.0)
+    mast.send_signal(signal.SIGKILL)
+    (_, _), (ns, ne), _ = _finish(robot, node, mast)
+    assert "STOPPED" not in said + ne, said + ne
+    out = __import__("json").loads(ns)
+    assert out["safety_events"].get("master_timeout", 0) >= 1, out  # the guard saw the silence
+    rec = np.load(tmp_path / "robot.npz")
+    q = rec["q"]
+    # after the master died the arms hold: no joint moves more than 1 mrad over the rest
+    t = rec["t_monotonic"]
+    late = q[t > t[-1] - 2.0]  # the last 2 s, well after the master died
+    assert late.size and np.max(np.abs(late - late[0])) < 1e-3
+    assert _excess_during(tmp_path) <= 0.05e-3
+
+
+def test_bad_master_packets_are_rejected_and_no_boundary_is_crossed(tmp_path):
+    """NaN, a 10 cm jump and a non-unit quaternion published on master 2's pose topic."""
+    from vfkit.ros2 import fastcdr
+    from vfkit.ros2.config import load_config
+    from vfkit.ros2.endpoint import Ros2Participant
+
+    env = _env(tmp_path, 74)
+    (tmp_path / "ros2.toml").write_text(CONFIG)
+    cfg = ["--config", str(tmp_path / "ros2.toml")]
+    robot = subprocess.Popen(
+        VFKIT + ["fake-robot", *cfg, "--seconds", "12", "--record", str(tmp_path / "robot.npz")],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    node = subprocess.Popen(
+        VFKIT + ["run", "--preset", "A3", *cfg, "--seconds", "5", "--ready-timeout", "30"],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    saved = dict(os.environ)
+    try:
+        os.environ.update(CYCLONEDDS_URI=env["CYCLONEDDS_URI"], ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"])
+        part = Ros2Participant()
+        c = load_config(str(tmp_path / "ros2.toml"))
+        pose = [part.publisher(c.master_topic(m, "pose").name, "geometry_msgs/msg/PoseStamped") for m in range(2)]
+        said = _node_stderr_until(node, "ready")
+        assert "ready" in said, said
+        good = [(-0.1, 0.0, 0.0), (0.1, 0.0, 0.0)]
+        # each bad packet sent for 10 samples: the node takes the newest sample of each cycle
+        bad = {k0 + i: v for k0, v in ((800, (float("nan"), 0.0, 0.0)), (1600, (0.2, 0.0, 0.0)), (2400, "quat"))
+               for i in range(10)}
+        for k in range(3200):
+            for m in range(2):
+                p, q = good[m], (1.0, 0.0, 0.0, 0.0)
+                if m == 1 and k in bad:
+                    if bad[k] == "quat":
+                        q = (0.7, 0.0, 0.0, 0.0)
+                    else:
+                        p = bad[k]
+                fastcdr.write_raw(pose[m], fastcdr.pose_stamped_bytes(0, 0, "master", p, q))
+            time.sleep(0.001)
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)
+    (_, _), (ns, ne) = _finish(robot, node)
+    out = __import__("json").loads(ns)
+    ev = out["safety_events"]
+    assert ev.get("non_finite", 0) >= 1 and ev.get("position_jump", 0) >= 1, ev
+    assert ev.get("non_unit_quaternion", 0) >= 1, ev
+    assert _excess_during(tmp_path) <= 0.05e-3
+
+
+def test_a_second_publisher_on_a_command_topic_is_refused(tmp_path):
+    from vfkit.ros2.config import load_config
+    from vfkit.ros2.endpoint import Ros2Participant
+
+    env = _env(tmp_path, 75)
+    (tmp_path / "ros2.toml").write_text(CONFIG)
+    cfg = ["--config", str(tmp_path / "ros2.toml")]
+    robot = subprocess.Popen(
+        VFKIT + ["fake-robot", *cfg, "--seconds", "8"], env=env, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True,
+    )
+    saved = dict(os.environ)
+    try:
+        os.environ.update(CYCLONEDDS_URI=env["CYCLONEDDS_URI"], ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"])
+        part = Ros2Participant()
+        c = load_config(str(tmp_path / "ros2.toml"))
+        t = c.arm_topic(0, "command")
+        other = part.publisher(t.name, t.type)  # another node commanding R1
+        node = subprocess.run(
+            VFKIT + ["run", "--preset", "A3", *cfg, "--seconds", "2", "--ready-timeout", "20"],
+            env=env, capture_output=True, text=True, timeout=120,
+        )
+        from vfkit.ros2 import fastcdr
+
+        # two publishers on R1's command topic: the fake robot refuses both, as sas does
+        other2 = Ros2Participant().publisher(t.name, t.type)
+        for _ in range(400):
+            fastcdr.write_raw(other, fastcdr.float64_multiarray([0.3] * 6))
+            fastcdr.write_raw(other2, fastcdr.float64_multiarray([0.3] * 6))
+            time.sleep(0.002)
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)
+    assert node.returncode != 0 and "another publisher is already on" in node.stderr, node.stderr
+    assert "Traceback" not in node.stderr
+    robot.terminate()
+    _, re_ = robot.communicate(timeout=30)
+    assert "refusing commands on /vfkit/R1/set/target_joint_positions: 2 publishers" in re_, re_

@@ -86,7 +86,7 @@ class FakeRobot:
             else []
         )
         self.cmd_topics = [c.arm_topic(a, "command") for a in range(2)]
-        self.cmd_in = [self.part.subscription(t.name, t.type, t.qos, 16) for t in self.cmd_topics]
+        self.cmd_in = [self.part.subscription(t.name, t.type, t.qos, 256) for t in self.cmd_topics]
         self.refusing = [False, False]
         self.names = [[f"R{a + 1}_joint{j + 1}" for j in range(self.n[a])] for a in range(2)]
         self.history: list[tuple[float, Array]] = []
@@ -108,7 +108,7 @@ class FakeRobot:
             if self.refusing[a]:
                 _log(f"{self.cmd_topics[a].name}: one publisher again, accepting commands")
             self.refusing[a] = False
-            data, n_got = fastcdr.take_newest_bytes(self.cmd_in[a])
+            data, n_got = fastcdr.take_newest_bytes(self.cmd_in[a], 256)
             if data is None:
                 continue
             try:

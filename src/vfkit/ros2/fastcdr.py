@@ -161,14 +161,14 @@ def joint_state(data: bytes) -> tuple[int, int, tuple[float, ...]]:
     return sec, nsec, pos
 
 
-def pose_stamped(data: bytes) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
-    """(position, orientation as w, x, y, z) of a geometry_msgs/msg/PoseStamped."""
+def pose_stamped(data: bytes) -> tuple[tuple[float, float, float], tuple[float, float, float, float], float]:
+    """(position, orientation as w, x, y, z, stamp s) of a geometry_msgs/msg/PoseStamped."""
     c = _Cursor(data)
-    c.i32()
-    c.u32()
+    sec = c.i32()
+    nsec = c.u32()
     c.string()
     x, y, z, qx, qy, qz, qw = c.f64s(7)
-    return (x, y, z), (qw, qx, qy, qz)
+    return (x, y, z), (qw, qx, qy, qz), sec + 1e-9 * nsec
 
 
 def joy_buttons(data: bytes) -> tuple[int, ...]:

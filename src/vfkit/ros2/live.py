@@ -144,6 +144,11 @@ class LiveNode:
         self.commands_sent = 0
         self.seq = 0
         self._step_dt = 0.0
+        self._now_s = 0.0
+        self._master_stamp = [0.0, 0.0]
+        #: per command: wall time of the write minus the newest master pose's stamp (s)
+        self.latency = np.zeros(1 << 16)
+        self.n_latency = 0
         self._last_step_s: float | None = None
         self.ctrl: Any = None
         self.sup: Any = None
@@ -285,9 +290,15 @@ class LiveNode:
                 b = list(self.buttons[m].sample)
                 dev.clutch = bool(b and b[0])
             if self.pose[m].poll(now):
-                pp, qq = self.pose[m].sample
+                pp, qq, self._master_stamp[m] = self.pose[m].sample
                 pos = np.array(pp)
                 ori = np.array(qq)
+                reason = self._bad_master_pose(pos, ori)
+                if reason is not None:  # refused before the mapping (it would normalise it)
+                    from vfkit.safety.guard import SafetyEvent
+
+                    self.sup.log.add(SafetyEvent(self._now_s, m, reason, f"master {m + 1}: {pp} {qq}"))
+                    continue
                 prev = self._master_prev[m]
                 if prev is not None and now > prev[0] and np.isfinite(pos).all():
                     dev.velocity = (pos - prev[1]) / max(now - prev[0], 1e-3)
@@ -306,10 +317,21 @@ class LiveNode:
                 fresh[m] = True
         return fresh
 
+    def _bad_master_pose(self, pos: Array, ori: Array) -> str | None:
+        """The guard's reason to refuse a master pose as it arrives, or None."""
+        from vfkit.safety.guard import NON_FINITE, NON_UNIT_QUATERNION
+
+        if not (np.isfinite(pos).all() and np.isfinite(ori).all()):
+            return NON_FINITE
+        if abs(math.sqrt(float(ori @ ori)) - 1.0) > self.sup.guard.config.quat_norm_tol:
+            return NON_UNIT_QUATERNION
+        return None
+
     def step(self, q: Array, now_s: float) -> Array:
         """The supervised step: q_dot to send (zeros when stopped)."""
         zero = np.zeros_like(q)
         now = time.monotonic()
+        self._now_s = now_s
         self._step_dt = now_s - self._last_step_s if self._last_step_s is not None else 0.0
         self._last_step_s = now_s
         if self.rearm_in.poll(now) and self.stopped is not None:
@@ -397,6 +419,12 @@ class LiveNode:
                         )
                     )
         self.commands_sent += 1
+        stamp = max(self._master_stamp)
+        if stamp > 0.0 and self.stopped is None:
+            if self.n_latency == self.latency.size:
+                self.latency = np.concatenate((self.latency, np.zeros_like(self.latency)))
+            self.latency[self.n_latency] = time.time() - stamp
+            self.n_latency += 1
 
     def _rearm(self, now_s: float) -> None:
         now = time.monotonic()
@@ -495,4 +523,13 @@ def run_live(
         "stops": [why for _, why in node.stops],
         "commands_sent": node.commands_sent,
         "safety_events": dict(node.sup.counts) if node.sup else {},
+        "master_to_command_ms": _percentiles(node.latency[: node.n_latency] * 1e3),
+        "bad_samples": {s.topic.name: s.bad for s in node.js + node.pose + node.buttons if s.bad},
     }
+
+
+def _percentiles(x: Array) -> dict[str, float]:
+    if not x.size:
+        return {}
+    out = {f"p{p}": round(float(np.percentile(x, p)), 3) for p in (50, 90, 99)}
+    return out | {"max": round(float(x.max()), 3)}

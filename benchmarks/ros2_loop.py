@@ -1,0 +1,85 @@
+"""Benchmark: the distributed loop over ROS 2 on this machine (docs/ros2.md).
+
+Starts `vfkit ros2 fake-robot`, `vfkit ros2 run --preset A3` and `vfkit ros2 fake-master`
+(a recording of the double loop, repeated to the duration) on loopback, then prints:
+master-sample-to-command latency p50/p90/p99/max (the node's write time minus the newest
+master pose's stamp: waiting for the next cycle, the step and the transport in), the node's
+late steps per 10^4 by cause, commands sent by the node and received by the robot (lost =
+sent - received; reliable QoS, the robot's reader keeps 256), and each process's CPU use.
+
+    python benchmarks/ros2_loop.py [--seconds 60] [--watchdog-ms 20] [--spin-us 200]
+
+Print only: speed is measured here, never asserted in a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+
+def cpu_s(pid: int) -> float:
+    """utime + stime of a process so far (s), from /proc."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--watchdog-ms", type=float, default=20.0)
+    ap.add_argument("--spin-us", type=float, default=200.0)
+    args = ap.parse_args()
+    import test_ros2_live as t
+
+    tmp = Path(tempfile.mkdtemp(prefix="vfkit-ros2-bench-"))
+    t.DURATION_S = args.seconds
+    t.LOOP_S = 8.0
+    t.write_loop_recording(tmp / "masters.csv", loops=2.0 * args.seconds / 10.0)
+    (tmp / "lo.xml").write_text(t.LOOPBACK)
+    (tmp / "ros2.toml").write_text(f"[ros2]\nwatchdog_ms = {args.watchdog_ms}\nspin_us = {args.spin_us}\n")
+    env = dict(os.environ, CYCLONEDDS_URI=f"file://{tmp / 'lo.xml'}", ROS_DOMAIN_ID="77")
+    cfg = ["--config", str(tmp / "ros2.toml")]
+    vf = [sys.executable, "-m", "vfkit.cli", "ros2"]
+    pipes = dict(stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    robot = subprocess.Popen(vf + ["fake-robot", *cfg, "--seconds", str(args.seconds + 12)], **pipes)
+    node = subprocess.Popen(vf + ["run", "--preset", "A3", *cfg, "--seconds", str(args.seconds + 4)], **pipes)
+    time.sleep(2.0)
+    master = subprocess.Popen(vf + ["fake-master", *cfg, "--master-csv", str(tmp / "masters.csv")], **pipes)
+    procs = {"fake-robot": robot, "node": node, "fake-master": master}
+    t0 = time.monotonic()
+    c0 = {k: cpu_s(p.pid) for k, p in procs.items()}
+    time.sleep(args.seconds)
+    wall = time.monotonic() - t0
+    c1 = {k: cpu_s(p.pid) for k, p in procs.items() if p.poll() is None}
+    outs = {k: p.communicate(timeout=120) for k, p in procs.items()}
+    n = json.loads(outs["node"][0])
+    r = json.loads(outs["fake-robot"][0].strip().splitlines()[-1])
+    print(f"{args.seconds:g} s of the double loop, watchdog {args.watchdog_ms:g} ms, spin {args.spin_us:g} us")
+    print(f"master sample -> command latency (ms): {n['master_to_command_ms']}")
+    print(f"node loop: {n['loop']}")
+    print(f"late steps per 10^4: {n['late_per_10k']:.1f}")
+    print(f"node stops: {n['stops'] or 'none'}")
+    sent, got = n["commands_sent"], r["commands"]
+    print(f"commands sent {sent}, received by the robot {got} (lost per arm: {[sent - g for g in got]})")
+    for k in procs:
+        if k in c1:
+            print(f"CPU {k}: {100 * (c1[k] - c0[k]) / wall:.0f}% of one core")
+    for k, (_, err) in outs.items():
+        tail = [x for x in err.splitlines() if x.strip()][-3:]
+        if tail:
+            print(f"{k} said: " + " | ".join(tail))
+
+
+if __name__ == "__main__":
+    main()
