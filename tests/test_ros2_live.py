@@ -90,7 +90,7 @@ def _start(tmp: Path, env: dict[str, str], *, seconds: float, master: bool = Tru
     (tmp / "ros2.toml").write_text(CONFIG)
     cfg = ["--config", str(tmp / "ros2.toml")]
     robot = subprocess.Popen(
-        VFKIT + ["fake-robot", *cfg, "--seconds", str(seconds + 8), "--record", str(tmp / "robot.npz")],
+        VFKIT + ["fake-robot", *cfg, "--seconds", str(seconds + 30), "--record", str(tmp / "robot.npz")],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     node = subprocess.Popen(
@@ -107,19 +107,23 @@ def _start(tmp: Path, env: dict[str, str], *, seconds: float, master: bool = Tru
     return robot, node, mast
 
 
-def _finish(*procs, timeout: float = 90.0):
-    out = []
-    for p in procs:
+def _finish(robot, node, mast=None, timeout: float = 90.0):
+    """Wait for the node to end, then stop the stand-ins (SIGTERM: they save what they
+    recorded and exit); (stdout, stderr) of each."""
+    out = {}
+    for name, p in (("node", node), ("robot", robot), ("master", mast)):
         if p is None:
-            out.append(("", ""))
+            out[name] = ("", "")
             continue
+        if name != "node" and p.poll() is None:
+            p.terminate()
         try:
             so, se = p.communicate(timeout=timeout)
         except subprocess.TimeoutExpired:
             p.kill()
             so, se = p.communicate()
-        out.append((so, se))
-    return out
+        out[name] = (so, se)
+    return out["robot"], out["node"], out["master"]
 
 
 def _fixture_excess(q: np.ndarray) -> dict[str, float]:
@@ -308,7 +312,7 @@ def test_bad_master_packets_are_rejected_and_no_boundary_is_crossed(tmp_path):
     finally:
         os.environ.clear()
         os.environ.update(saved)
-    (_, _), (ns, ne) = _finish(robot, node)
+    (_, _), (ns, ne), _ = _finish(robot, node)
     out = __import__("json").loads(ns)
     ev = out["safety_events"]
     assert ev.get("non_finite", 0) >= 1 and ev.get("position_jump", 0) >= 1, ev
