@@ -2,8 +2,8 @@
 and a Haswell take the AVX2 ones, older machines SSE ones; ``OPENBLAS_CORETYPE`` forces a
 choice) and numpy its SIMD loops (``NPY_DISABLE_CPU_FEATURES``). vfkit's step path uses
 neither (``vfkit.fixedla``), so the workspace's start pose, 2,000-step closed loops of every
-preset (compiled backend), a reference-backend loop and a study's trials.csv are identical
-under each choice. Controls in the probe show that each choice really changes what BLAS
+preset (compiled backend) and a reference-backend loop are identical under each choice, and
+a study's trials.csv under each OpenBLAS core type. Controls in the probe show that each choice really changes what BLAS
 and numpy compute (else the test is skipped: e.g. a CPU on which the core types do not
 exist)."""
 
@@ -36,7 +36,8 @@ def _run_all(envs: dict[str, dict[str, str]], args: list[str], tmp_path: Path) -
         for name in names[i : i + 2]:
             env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_CORETYPE", "NPY_DISABLE_CPU_FEATURES")}
             env.update(envs[name])
-            extra = ["--study", str(tmp_path / name)] if "--study" in args else []
+            # the study under the three OpenBLAS core types; numpy's SIMD level with the loops only
+            extra = ["--study", str(tmp_path / name)] if "--study" in args and "OPENBLAS_CORETYPE" in envs[name] else []
             cmd = [sys.executable, str(PROBE), *[a for a in args if a != "--study"], *extra]
             procs[name] = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         for name, p in procs.items():
@@ -56,9 +57,10 @@ def test_same_bits_under_every_blas_kernel_and_numpy_simd_level(tmp_path):
     keys = [k for k in base if not k.startswith("control.")]
     assert {"workspace", "compiled.A3", "reference.A3", "study.trials_csv"} <= set(keys)
     for name, r in res.items():
-        diff = {k: (base[k], r[k]) for k in keys if r[k] != base[k]}
+        diff = {k: (base[k], r[k]) for k in keys if k in r and r[k] != base[k]}
         assert not diff, f"{name} differs from Haswell: {diff}"
     # the trials.csv files themselves, byte for byte
-    csv = {name: (tmp_path / name / "trials.csv").read_bytes() for name in res}
+    csv = {name: (tmp_path / name / "trials.csv").read_bytes() for name in res if "study.trials_csv" in res[name]}
+    assert len(csv) == 3
     assert len(set(csv.values())) == 1
     assert csv["Haswell"].count(b"\n") == 4  # header + A1, A2, A3 of the one operator

@@ -177,9 +177,10 @@ def test_distributed_loop_holds_the_fixtures_and_agrees_with_simulate(tmp_path):
     log = np.load(tmp_path / "sim" / "trial.npz")
     e_sim, done_sim = _loop_metrics(log["t"], log["tip1"], log["l1"], log["tip2"], get_preset("A3").r_guide_m)
     ctrl = make_controller(get_preset("A3"), build_workspace())
-    st = [ctrl.states(qk) for qk in q[keep]]
+    every = 2  # every 2nd published sample (~2 ms): finer than the completion tolerance
+    st = [ctrl.states(qk) for qk in q[keep][::every]]
     e_live, done_live = _loop_metrics(
-        t[keep], np.array([s[0].t for s in st]), np.array([s[0].l for s in st]), np.array([s[1].t for s in st]),
+        t[keep][::every], np.array([s[0].t for s in st]), np.array([s[0].l for s in st]), np.array([s[1].t for s in st]),
         get_preset("A3").r_guide_m,
     )
     assert done_sim is not None and done_live is not None, (done_sim, done_live)
@@ -250,6 +251,7 @@ def test_robot_killed_mid_run_stops_the_commands_within_the_watchdog_and_says_wh
     assert '"commands_sent"' in ns
 
 
+@pytest.mark.slow  # CI: the bad-packets test ends with its master falling silent, the same for the node
 def test_master_killed_the_arms_hold(tmp_path):
     _hold_recording(tmp_path / "masters.csv", 30.0)
     env = _env(tmp_path, 73)
@@ -284,7 +286,7 @@ def test_bad_master_packets_are_rejected_and_no_boundary_is_crossed(tmp_path):
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     node = subprocess.Popen(
-        VFKIT + ["run", "--preset", "A3", *cfg, "--seconds", "5", "--ready-timeout", "30"],
+        VFKIT + ["run", "--preset", "A3", *cfg, "--seconds", "7", "--ready-timeout", "30"],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     saved = dict(os.environ)
@@ -299,7 +301,7 @@ def test_bad_master_packets_are_rejected_and_no_boundary_is_crossed(tmp_path):
         # each bad packet sent for 10 samples: the node takes the newest sample of each cycle
         bad = {k0 + i: v for k0, v in ((800, (float("nan"), 0.0, 0.0)), (1600, (0.2, 0.0, 0.0)), (2400, "quat"))
                for i in range(10)}
-        for k in range(3200):
+        for k in range(3200):  # 3.2 s of master packets
             for m in range(2):
                 p, q = good[m], (1.0, 0.0, 0.0, 0.0)
                 if m == 1 and k in bad:
@@ -309,6 +311,7 @@ def test_bad_master_packets_are_rejected_and_no_boundary_is_crossed(tmp_path):
                         p = bad[k]
                 fastcdr.write_raw(pose[m], fastcdr.pose_stamped_bytes(0, 0, "master", p, q))
             time.sleep(0.001)
+        t_silent = time.monotonic()  # then the masters fall silent, as a killed master process does
     finally:
         os.environ.clear()
         os.environ.update(saved)
@@ -317,7 +320,12 @@ def test_bad_master_packets_are_rejected_and_no_boundary_is_crossed(tmp_path):
     ev = out["safety_events"]
     assert ev.get("non_finite", 0) >= 1 and ev.get("position_jump", 0) >= 1, ev
     assert ev.get("non_unit_quaternion", 0) >= 1, ev
+    assert ev.get("master_timeout", 0) >= 1, ev  # the silence was seen
     assert _excess_during(tmp_path) <= 0.05e-3
+    rec = np.load(tmp_path / "robot.npz")
+    t, q = rec["t_monotonic"], rec["q"]
+    late = q[(t > t_silent + 0.5) & (t < t_silent + 2.0)]  # the arms hold once the masters are silent
+    assert late.size and np.max(np.abs(late - late[0])) < 1e-3
 
 
 def test_a_second_publisher_on_a_command_topic_is_refused(tmp_path):

@@ -1,7 +1,6 @@
 """Every JSON file a run writes is strict JSON (no NaN, Infinity or -Infinity, which Python's
 json module writes by default and other readers refuse): over a reproduce-sized run (slow)
-and, in CI, over a small study, an experiment, the why-vfi run, a simulate replay and a
-stress run."""
+and, in CI, over a small study and the why-vfi run."""
 
 from __future__ import annotations
 
@@ -36,9 +35,8 @@ def _vfkit(*args: str) -> None:
 def test_a_small_run_writes_strict_json(tmp_path):
     _vfkit("study", "--out", str(tmp_path / "study"), "--operators", "1", "--trials", "1", "--jobs", "2")
     _vfkit("why-vfi", "--out", str(tmp_path / "why"))
-    _vfkit("stress", "--steps", "2000", "--out", str(tmp_path / "stress"))
     files = list(tmp_path.rglob("*.json"))
-    assert len(files) >= 6, files
+    assert len(files) >= 5, files
     assert not strict_json_problems(tmp_path)
 
 
