@@ -71,3 +71,15 @@ class Ros2Participant:
 
         topic, h = self._topic(ros_topic, ros_type)
         return DataReader(self.dp, topic, qos=endpoint_qos(qos, h, depth))
+
+
+def matched_publications(reader: Any) -> int:
+    """How many publications a reader is matched with. Cyclone's Python binding counts them
+    and then lists them, and a publication that goes away in between raises IndexError in
+    the binding: count again then."""
+    for _ in range(5):
+        try:
+            return len(reader.get_matched_publications())
+        except IndexError:
+            continue
+    return int(reader.get_subscription_matched_status().current_count)

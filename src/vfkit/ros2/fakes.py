@@ -25,7 +25,7 @@ from vfkit.quat import Array
 from vfkit.ros2 import fastcdr
 from vfkit.ros2 import msgs as _msgs
 from vfkit.ros2.config import Ros2Config
-from vfkit.ros2.endpoint import Ros2Participant
+from vfkit.ros2.endpoint import Ros2Participant, matched_publications
 from vfkit.ros2.live import stamp_now
 
 msgs: Any = _msgs  # Cyclone's IDL field types are not types mypy knows
@@ -94,11 +94,11 @@ class FakeRobot:
 
     def _take_commands(self, now: float) -> None:
         for a in range(2):
-            pubs = self.cmd_in[a].get_matched_publications()
-            if len(pubs) > 1:
+            n_pubs = matched_publications(self.cmd_in[a])
+            if n_pubs > 1:
                 if not self.refusing[a]:
                     _log(
-                        f"refusing commands on {self.cmd_topics[a].name}: {len(pubs)} publishers "
+                        f"refusing commands on {self.cmd_topics[a].name}: {n_pubs} publishers "
                         "(one node may command an arm)"
                     )
                 self.refusing[a] = True

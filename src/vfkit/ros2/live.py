@@ -34,7 +34,7 @@ from vfkit.quat import Array
 from vfkit.ros2 import fastcdr
 from vfkit.ros2 import msgs as _msgs
 from vfkit.ros2.config import Ros2Config, Topic
-from vfkit.ros2.endpoint import Ros2Participant
+from vfkit.ros2.endpoint import Ros2Participant, matched_publications
 
 DIAG_PERIOD_S = 0.02
 
@@ -160,7 +160,7 @@ class LiveNode:
         t_end = time.monotonic() + wait_s
         while time.monotonic() < t_end:
             for t, r in zip(self._command_topics, probes):
-                if r.get_matched_publications():
+                if matched_publications(r):
                     raise Ros2Error(
                         f"another publisher is already on {t.name}: one node commands an arm "
                         "(as sas_robot_driver accepts one); stop it first"
