@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from vfkit import fixedla as fla
 from vfkit.errors import ConfigError, VfkitError
 from vfkit.quat import Array
 from vfkit.ros2 import fastcdr
@@ -305,14 +306,9 @@ class LiveNode:
                 self._master_prev[m] = (now, pos)
                 if not self._master_seen[m]:  # the first sample anchors the mapping
                     self._master_seen[m] = True
-                    mp = self.tele.mappings[m]
-                    if (
-                        np.isfinite(pos).all()
-                        and np.isfinite(ori).all()
-                        and abs(float(ori @ ori) - 1.0) < 1e-3
-                    ):
-                        mp.master_anchor_p = pos.copy()
-                        mp.master_anchor_r = ori / math.sqrt(float(ori @ ori))
+                    mp = self.tele.mappings[m]  # (a bad pose was refused above)
+                    mp.master_anchor_p = pos.copy()
+                    mp.master_anchor_r = fla.unit(ori)
                 dev.position, dev.orientation = pos, ori
                 fresh[m] = True
         return fresh
@@ -323,7 +319,7 @@ class LiveNode:
 
         if not (np.isfinite(pos).all() and np.isfinite(ori).all()):
             return NON_FINITE
-        if abs(math.sqrt(float(ori @ ori)) - 1.0) > self.sup.guard.config.quat_norm_tol:
+        if abs(fla.norm(ori) - 1.0) > self.sup.guard.config.quat_norm_tol:
             return NON_UNIT_QUATERNION
         return None
 
