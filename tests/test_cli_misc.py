@@ -43,6 +43,7 @@ def test_study_and_simulate_take_a_config(tmp_path):
     assert cli.main(["study", "--out", str(out), "--operators", "1", "--trials", "1", "--config", str(cfg)]) == 0
     meta = json.loads((out / "logs" / "A3_naive1_t1.json").read_text())
     assert meta["preset"]["r_max_mm"] == 25.0
+    assert meta["log_every"] == 10  # the study's saved logs keep every 10th step by default
     from vfkit.fixtures import resolve_preset
 
     assert resolve_preset("MINE", cfg).r_min_mm == 4.0
@@ -57,3 +58,11 @@ def test_experiment_takes_a_config(tmp_path):
     assert cli.main(["experiment", "--out", str(out), "--trials", "1", "--config", str(cfg)]) == 0
     meta = json.loads((out / "logs" / "B2_expert_t1.json").read_text())
     assert meta["preset"]["r_max_mm"] == 22.0
+
+
+def test_log_every_below_one_is_refused_by_name(tmp_path, capsys):
+    rc = cli.main(["study", "--out", str(tmp_path / "x"), "--operators", "1", "--trials", "1",
+                   "--log-every", "0"])
+    assert rc != 0
+    assert "--log-every" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()

@@ -104,3 +104,44 @@ def test_old_format_log_still_reads(trial: dict[str, Any]) -> None:
     assert np.array_equal(tl.q, r["log"]["q"])
     assert all(v.dtype != np.float32 for v in tl.extra.values())
     _same(_metrics({"t": tl.t, "q": tl.q, **tl.extra}, r, preset), _metrics(r["log"], r, preset))
+
+
+def test_a_decimated_log_keeps_every_nth_step_and_the_runs_extremes(tmp_path: Path) -> None:
+    """log_every=10 (the study's default): steps 0, 10, 20, ... and the last, bit for bit; the
+    .json keeps the 1 kHz extremes of the distances and forces; about a tenth of the size."""
+    import json
+
+    from vfkit.sim.loop import BULK_LOG_EVERY, derived_series, extremes
+
+    preset = get_preset("A3")
+    spec = TrialSpec(preset=preset, profile=naive_profiles(1)[0], seed=5, timeout_s=1.234,
+                     log_path=str(tmp_path / "d"), log_every=BULK_LOG_EVERY)
+    r = run_trial(spec)
+    full = r["log"]
+    n = len(full["t"])
+    a = read_npz(tmp_path / "d.npz")
+    keep = np.arange(0, n, BULK_LOG_EVERY)
+    if keep[-1] != n - 1:
+        keep = np.append(keep, n - 1)
+    assert np.array_equal(a["t"], full["t"][keep])
+    for k, v in full.items():
+        ref = v[keep].astype(np.float32) if k in LOG_FLOAT32 else v[keep]
+        assert np.array_equal(a[k], ref), k
+    meta = json.loads((tmp_path / "d.json").read_text())
+    assert meta["log_every"] == BULK_LOG_EVERY
+    ex = extremes(derived_series(full, ws=r["workspace"], preset=preset))
+    assert meta["extremes_1khz"] == ex
+    assert ex["min_shaft_distance"] <= float(a["shaft_distance"].min())
+    # the same trial saved with every step
+    spec1 = TrialSpec(preset=preset, profile=naive_profiles(1)[0], seed=5, timeout_s=1.234,
+                      log_path=str(tmp_path / "f"))
+    run_trial(spec1)
+    assert (tmp_path / "d.npz").stat().st_size < 0.13 * (tmp_path / "f.npz").stat().st_size
+
+
+@pytest.mark.parametrize("bad", [0, -3, 2.5, True])
+def test_log_every_must_be_a_positive_integer(bad: Any) -> None:
+    from vfkit.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="log_every"):
+        TrialSpec(preset=get_preset("A3"), profile=None, seed=0, log_every=bad)

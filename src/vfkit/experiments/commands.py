@@ -33,6 +33,17 @@ def _jobs(v: int) -> int:
     return v
 
 
+def _log_every(v: int | None) -> int:
+    """--log-every (None: the bulk default, ``vfkit.sim.loop.BULK_LOG_EVERY``)."""
+    from vfkit.sim.loop import BULK_LOG_EVERY
+
+    if v is None:
+        return BULK_LOG_EVERY
+    if v < 1:
+        raise ConfigError("--log-every", v, "an integer >= 1 (1: save every control step)")
+    return v
+
+
 def _config_presets(args: argparse.Namespace) -> dict | None:  # type: ignore[type-arg]
     """The presets of ``--config`` (None without it)."""
     if not getattr(args, "config", None):
@@ -93,6 +104,7 @@ def _study(args: argparse.Namespace) -> int:
             operator_model=args.operator_model,
             conditions=conds,
             sources=sources,
+            log_every=_log_every(args.log_every),
         )
     print(json.dumps({"conditions": s["conditions"], "wilcoxon": s["wilcoxon"]}, indent=2))
     return 0
@@ -111,6 +123,7 @@ def _experiment(args: argparse.Namespace) -> int:
             args.out, trials=args.trials, seed=args.seed, jobs=args.jobs, progress=bar, resume=args.resume,
             presets=presets, workspace=ws,
             operator_model=args.operator_model, conditions=conds, sources=sources,
+            log_every=_log_every(args.log_every),
         )
     print(json.dumps({"conditions": s["conditions"], "wilcoxon": s["wilcoxon"]}, indent=2))
     return 0
@@ -168,6 +181,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "finish an interrupted run in --out: trials already done there are not run again (default off)"
     )
     out_help = "output directory (required): trials.csv, summary.json, figures, logs/"
+    log_every_help = (
+        "the saved trial logs keep every N-th control step and the last (default 10: 100 Hz at the "
+        "1 ms step; "
+        "1 keeps every step). The metrics are computed from every step either way (docs/index.md)"
+    )
     model_help = (
         "how the simulated people move (docs/operators.md): paced = at their own pace whatever they "
         "feel; reactive = slower against resisting force and near the other shaft (default paced)"
@@ -183,6 +201,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     add_config_workspace(p)
     add_conditions(p, ("A1", "A2", "A3"))
     p.add_argument("--operator-model", choices=OPERATOR_MODELS, default="paced", help=model_help)
+    p.add_argument("--log-every", type=int, default=None, metavar="N",
+                   help=log_every_help)
     p.set_defaults(func=_study)
 
     p = sub.add_parser("experiment", help="B1/B2 with expert and intermediate surgeon profiles (Table III)")
@@ -195,6 +215,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     add_config_workspace(p)
     add_conditions(p, ("B1", "B2"))
     p.add_argument("--operator-model", choices=OPERATOR_MODELS, default="paced", help=model_help)
+    p.add_argument("--log-every", type=int, default=None, metavar="N",
+                   help=log_every_help)
     p.set_defaults(func=_experiment)
 
     p = sub.add_parser("reproduce", help="run every experiment and write DIR/report.md")

@@ -39,7 +39,7 @@ from vfkit.fileio import write_json as write_json_atomic
 from vfkit.fileio import write_text
 from vfkit.fixtures import Preset, get_preset
 from vfkit.procs import init_child, stop_reason
-from vfkit.sim.loop import TrialSpec, run_trial
+from vfkit.sim.loop import BULK_LOG_EVERY, TrialSpec, run_trial
 from vfkit.sim.metrics import trial_metrics
 from vfkit.sim.operators import SURGEONS, OperatorProfile, naive_profiles, with_model
 from vfkit.workspace import Workspace, workspace_to_dict
@@ -91,6 +91,10 @@ class Task:
     timeout_s: float | None = None
     #: the workspace the trial runs in (``vfkit.workspace``); None = the default infant thorax
     workspace: Workspace | None = None
+    #: the saved log keeps every ``log_every``-th step (docs/index.md, "Trial logs"); the
+    #: metrics are computed from every step in memory, so this does not change a result (and
+    #: is left out of the resume fingerprint)
+    log_every: int = dataclasses.field(default=BULK_LOG_EVERY, repr=False)
 
 
 def trial_seed(seed: int, operator: int, condition: int, trial: int) -> int:
@@ -106,6 +110,7 @@ def latin_square_tasks(
     log_dir: Path | None,
     presets: dict[str, Preset] | None = None,
     workspace: Workspace | None = None,
+    log_every: int = BULK_LOG_EVERY,
 ) -> list[Task]:
     seqs = williams_sequences(len(conditions))
     tasks = []
@@ -117,7 +122,7 @@ def latin_square_tasks(
                 preset = (presets or {}).get(cond) or get_preset(cond)
                 log = str(log_dir / f"{cond}_{prof.name}_t{b + 1}") if log_dir is not None else None
                 tasks.append(Task(o, prof, cond, ci, b + 1, k, trial_seed(seed, o, ci, b), preset, log,
-                              workspace=workspace))
+                              workspace=workspace, log_every=log_every))
                 k += 1
     return tasks
 
@@ -131,6 +136,7 @@ def random_order_tasks(
     log_dir: Path | None,
     presets: dict[str, Preset] | None = None,
     workspace: Workspace | None = None,
+    log_every: int = BULK_LOG_EVERY,
 ) -> list[Task]:
     """The experiment: each surgeon does every condition ``trials`` times in a random order."""
     tasks = []
@@ -143,7 +149,7 @@ def random_order_tasks(
             log = str(log_dir / f"{cond}_{prof.name}_t{b + 1}") if log_dir is not None else None
             preset = (presets or {}).get(cond) or get_preset(cond)
             tasks.append(Task(o, prof, cond, ci, b + 1, k, trial_seed(seed, o, ci, b), preset, log,
-                              workspace=workspace))
+                              workspace=workspace, log_every=log_every))
     return tasks
 
 
@@ -196,6 +202,7 @@ def run_task(task: Task) -> dict[str, Any]:
         trial=task.trial,
         practice_index=task.practice_index,
         log_path=task.log_path,
+        log_every=task.log_every,
         guidance_force=task.guidance_force,
         timeout_s=task.timeout_s,
         workspace=task.workspace,
@@ -508,6 +515,7 @@ def run_study(
     operator_model: str = "paced",
     conditions: Sequence[str] = STUDY_CONDITIONS,
     sources: dict[str, str] | None = None,
+    log_every: int = BULK_LOG_EVERY,
 ) -> dict[str, Any]:
     """The ``conditions`` (default A1, A2, A3; each a built-in preset or one of ``presets``,
     e.g. from a --config TOML) with ``operators`` naive users x ``trials``; writes
@@ -526,6 +534,7 @@ def run_study(
         log_dir=out / "logs",
         presets=presets,
         workspace=workspace,
+        log_every=log_every,
     )
     if progress is not None and getattr(progress, "total", None) is None:
         progress.total = len(tasks)
@@ -568,6 +577,7 @@ def run_experiment(
     operator_model: str = "paced",
     conditions: Sequence[str] = EXPERIMENT_CONDITIONS,
     sources: dict[str, str] | None = None,
+    log_every: int = BULK_LOG_EVERY,
 ) -> dict[str, Any]:
     """The ``conditions`` (default B1, B2) with the expert and intermediate surgeon profiles."""
     conds = _check_conditions(conditions, presets)
@@ -576,7 +586,7 @@ def run_experiment(
     tasks = random_order_tasks(
         profiles=with_model(profiles, operator_model), conditions=conds, trials=trials, seed=seed,
         log_dir=out / "logs", presets=presets,
-        workspace=workspace,
+        workspace=workspace, log_every=log_every,
     )
     rows = run_tasks(tasks, jobs=jobs, progress=progress, resume=resume)
     write_trials_csv(out / "trials.csv", rows)

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from vfkit import fixedla as fla
+from vfkit.errors import ConfigError
 from vfkit.fileio import json_safe, save_npz, write_text
 from vfkit.fixtures import Preset, make_controller
 from vfkit.objectives import Pose
@@ -64,6 +65,11 @@ LOG_FLOAT32 = frozenset({"angle", "target1", "target2", "master1", "master2"})
 #: the arrays deflated on save (the others are float noise below the 4th byte: deflate gains
 #: ~10% on them at ~20x the write time)
 LOG_DEFLATE = ("t", "status", "active")
+#: the saved log of a study, experiment, sweep or reproduce trial keeps every 10th step
+#: (100 Hz; ``--log-every 1`` keeps all): the metrics are computed from every step in
+#: memory before the log is saved, and the run's 1 kHz extremes are in its .json
+#: (``meta["extremes_1khz"]``), so this changes no result (docs/index.md, "Trial logs")
+BULK_LOG_EVERY = 10
 
 
 @dataclass
@@ -83,6 +89,14 @@ class TrialSpec:
     #: the workspace (None: ``build_workspace()``, the default infant thorax); a ``ws``
     #: argument of ``run_trial`` takes precedence
     workspace: Workspace | None = None
+    #: the saved log keeps every ``log_every``-th step and the last one (1: every step);
+    #: ``run_trial``'s returned log always has every step
+    log_every: int = 1
+
+    def __post_init__(self) -> None:
+        le = self.log_every
+        if isinstance(le, bool) or not isinstance(le, (int, np.integer)) or le < 1:
+            raise ConfigError("log_every", le, "an integer >= 1 (1: save every step)")
 
 
 class TrialLog:
@@ -133,12 +147,20 @@ class TrialLog:
         return out
 
     def save(
-        self, path: str | Path, meta: dict[str, Any], derived: dict[str, np.ndarray] | None = None
+        self, path: str | Path, meta: dict[str, Any], derived: dict[str, np.ndarray] | None = None,
+        *, every: int = 1,
     ) -> None:
+        """Write ``path.npz`` and ``path.json``; with ``every`` > 1 the npz keeps steps 0,
+        every, 2 every, ... and the last step (the values of those steps, bit for bit)."""
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
         arrays = {k: (a.astype(np.float32) if k in LOG_FLOAT32 else a) for k, a in self.arrays().items()}
         arrays.update(derived or {})
+        if every > 1 and self.k > 0:
+            keep = np.arange(0, self.k, every)
+            if keep[-1] != self.k - 1:
+                keep = np.append(keep, self.k - 1)
+            arrays = {k: a[keep] for k, a in arrays.items()}
         save_npz(p.with_suffix(".npz"), arrays, deflate=LOG_DEFLATE)
         text = json.dumps(json_safe(meta), indent=1, default=str, allow_nan=False)
         write_text(p.with_suffix(".json"), text)
@@ -232,6 +254,25 @@ def derived_series(log: dict[str, np.ndarray], *, ws: Workspace, preset: Preset)
         "force1_norm": fla.row_norms(log["force1"]),
         "force2_norm": fla.row_norms(log["force2"]),
     }
+
+
+#: (series of ``derived_series``, "min" or "max") in each trial's ``meta["extremes_1khz"]``
+EXTREMES = (
+    ("shaft_distance", "min"), ("guide_error", "max"), ("entry_distance1", "max"),
+    ("entry_distance2", "max"), ("force1_norm", "max"), ("force2_norm", "max"),
+)
+
+
+def extremes(derived: dict[str, np.ndarray]) -> dict[str, float | None]:
+    """Each series' worst value over every step (SI), whatever steps the saved log keeps."""
+    out: dict[str, float | None] = {}
+    for name, how in EXTREMES:
+        a = derived.get(name)
+        if a is None or len(a) == 0 or not np.isfinite(a).any():
+            out[f"{how}_{name}"] = None
+        else:
+            out[f"{how}_{name}"] = float(np.nanmin(a) if how == "min" else np.nanmax(a))
+    return out
 
 
 def run_trial(
@@ -386,5 +427,7 @@ def run_trial(
             meta["rows"] = rows.as_dict()
             meta["rows_without_distance"] = rows.without_distance()
         if spec.log_path is not None:
-            log.save(spec.log_path, meta, derived_series(log.arrays(), ws=ws, preset=preset))
+            derived = derived_series(log.arrays(), ws=ws, preset=preset)
+            meta.update(log_every=spec.log_every, extremes_1khz=extremes(derived))
+            log.save(spec.log_path, meta, derived, every=spec.log_every)
     return {"log": log.arrays(), "meta": meta, "wall_s": wall, "workspace": ws, "final_q": q}
