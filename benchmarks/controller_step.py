@@ -14,10 +14,16 @@ Along the same double-loop trajectory (R2's target twice around R1's shaft) it t
   configuration and shaft-capsule collision limits, daqp, on the same arms (MuJoCo model
   from ``vfkit.scene``); none of the entry spheres, LVF, TGC or residuals.
 
+Side by side with the compiled step, the supervised cycle as the live loop runs it
+(``vfkit ros2 run``, ``vfkit realtime-check``): ``SafetySupervisor.step`` with two master
+packets (fresh ``Pose`` arrays each cycle, built outside the timed call as
+``follow_mappings`` builds them), i.e. input guard + ``Controller.step`` + the q and q_dot
+checks, and the guard's own share in that loop (target: supervised <= 2x compiled).
+
 Then the step time as extra VFI rows are added, and the compile cost: the first call with
 an empty numba cache (a fresh process) and with a warm one.
 
-    python benchmarks/controller_step.py [--steps 10000] [--cpu 1] [--skip-compile]
+    python benchmarks/controller_step.py [--steps 10000] [--cpu 1] [--skip-compile] [--supervised-only]
 
 Print only: speed is measured here, never asserted in a test.
 """
@@ -195,6 +201,70 @@ class PlainDQ:
         return np.asarray(x) if flag > 0 else np.zeros(12)
 
 
+def master_packets(targets):
+    """The packets of the live loop: each cycle a fresh Pose of fresh arrays per arm."""
+    return [[Pose(np.array(p.t, dtype=float), np.array(p.r, dtype=float)) for p in tg] for tg in targets]
+
+
+def supervised_section(make_ctrl, q0, targets, block: int = 100):
+    """The compiled step, the supervised cycle (``SafetySupervisor.step(q, now, [packet 1,
+    packet 2])``) and the input guard alone inside the same loop (``InputGuard.update``, then
+    the compiled step on its targets), each on its own controller along the same trajectory,
+    timed per call and interleaved in blocks of ``block`` steps, so that a load change on a
+    shared machine hits all three alike. Returns the three arrays of step times."""
+    from vfkit.safety import InputGuard, SafetySupervisor
+
+    packets = master_packets(targets)
+    n = len(targets)
+
+    def fresh():
+        c_comp, c_sup, c_guard = make_ctrl(), make_ctrl(), make_ctrl()
+        return (c_comp, SafetySupervisor(c_sup, packets[0]), c_guard, InputGuard(packets[0]),
+                [q0.copy(), q0.copy(), q0.copy()])
+
+    def blocks(c_comp, sup, c_guard, guard, qs, stop, times=None):
+        for k0 in range(0, stop, block):
+            ks = range(k0, min(k0 + block, stop))
+            for k in ks:
+                t0 = time.perf_counter()
+                res = c_comp.step(qs[0], k * DT, targets[k])
+                t1 = time.perf_counter()
+                qs[0] = qs[0] + DT * res.q_dot
+                if times is not None:
+                    times[0][k] = t1 - t0
+            for k in ks:
+                t0 = time.perf_counter()
+                out = sup.step(qs[1], k * DT, packets[k])
+                t1 = time.perf_counter()
+                qs[1] = qs[1] + DT * out.q_dot
+                if times is not None:
+                    times[1][k] = t1 - t0
+            for k in ks:
+                t0 = time.perf_counter()
+                g = guard.update(k * DT, packets[k])
+                t1 = time.perf_counter()
+                qs[2] = qs[2] + DT * c_guard.step(qs[2], k * DT, g.targets).q_dot
+                if times is not None:
+                    times[2][k] = t1 - t0
+
+    blocks(*fresh(), min(n, 1000))  # warm-up (JIT from the cache, daqp workspaces)
+    c_comp, sup, c_guard, guard, qs = fresh()
+    times = [np.empty(n), np.empty(n), np.empty(n)]
+    blocks(c_comp, sup, c_guard, guard, qs, n, times)
+    if sup.log.total or guard.log.total:
+        raise RuntimeError(f"the supervised benchmark logged events: {dict(sup.log.counts)} {dict(guard.log.counts)}")
+    return times
+
+
+def print_supervised(comp, sup, guard) -> None:
+    print("supervised cycle, as the live loop runs it (interleaved in blocks of 100 steps, same trajectory):")
+    print(line("compiled step (Controller.step)", comp))
+    print(line("supervised (SafetySupervisor.step, 2 pkts)", sup))
+    print(line("  of which input guard (InputGuard.update)", guard))
+    (mc, pc), (ms, ps) = stats(comp), stats(sup)
+    print(f"  supervised / compiled: median {ms / mc:5.2f}x, p99 {ps / pc:5.2f}x  (target <= 2)")
+
+
 def run_plain(base, q0, targets):
     q = q0.copy()
     tot = np.empty(len(targets))
@@ -311,6 +381,8 @@ def main() -> None:
     ap.add_argument("--baseline-steps", type=int, default=3000, help="steps for the slow baselines (default 3000)")
     ap.add_argument("--cpu", type=int, default=None, help="pin this process to one CPU (default: not pinned)")
     ap.add_argument("--skip-compile", action="store_true", help="do not measure the compile times")
+    ap.add_argument("--supervised-only", action="store_true",
+                    help="only the compiled step beside the supervised cycle (quick)")
     args = ap.parse_args()
     if args.cpu is not None:
         os.sched_setaffinity(0, {args.cpu})
@@ -324,6 +396,12 @@ def main() -> None:
     targets = double_loop_targets(ws, ctrl, args.steps)
     nb = min(args.baseline_steps, args.steps)
     run_controller(ctrl, ws.q0, targets[:1000])  # warm-up (JIT from the cache, daqp workspace)
+    supervised = supervised_section(lambda: make_controller(preset, ws), ws.q0, targets)
+    if args.supervised_only:
+        pin = f"pinned to CPU {args.cpu}" if args.cpu is not None else "not pinned"
+        print(f"A3 double loop, dt = 1 ms: {args.steps} steps, {pin}")
+        print_supervised(*supervised)
+        return
     comp = run_controller(ctrl, ws.q0, targets)
     records: list = []  # the QPs the compiled step solved, for the bare-solve replay (untimed pass)
     ctrl.reset()
@@ -361,6 +439,8 @@ def main() -> None:
     if mink_t is not None:
         print(f"  mink / compiled                         {stats(mink_t)[0] / mc:6.2f}x  (target >= 3)")
     print(f"  |q_plain - q_compiled| after {nb} steps: {np.max(np.abs(q_plain - q_c)):.2e} rad (same QP)")
+    print()
+    print_supervised(*supervised)
     print("\nstep time as VFI rows are added (entry-sphere rows on R1, compiled):")
     xs, ys = [], []
     for extra in (0, 10, 50, 100, 200):

@@ -39,15 +39,15 @@ def all_finite(a):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def check_two(t1, r1, t2, r2, held, quat_tol, max_jump_m, max_jump_rad, out):  # type: ignore[no-untyped-def]
-    """``check_pose`` for two arms at once (held, out: 2 x 7 rows t, r); True when both
-    packets are accepted (out then holds the new normalised targets)."""
-    c1, _ = check_pose(t1, r1, held[0, 0:3], held[0, 3:7], quat_tol, max_jump_m, max_jump_rad,
-                       out[0, 0:3], out[0, 3:7])
+def check_two(t1, r1, h1_t, h1_r, t2, r2, h2_t, h2_r, quat_tol, max_jump_m, max_jump_rad,  # type: ignore[no-untyped-def]
+              o1_t, o1_r, o2_t, o2_r):
+    """``check_pose`` for two arms in one call (packet, held target and output of arm 1,
+    then of arm 2); True when both packets are accepted (the outputs then hold the new
+    normalised targets; on False they may be partly written and are to be discarded)."""
+    c1, _ = check_pose(t1, r1, h1_t, h1_r, quat_tol, max_jump_m, max_jump_rad, o1_t, o1_r)
     if c1 != 0:
         return False
-    c2, _ = check_pose(t2, r2, held[1, 0:3], held[1, 3:7], quat_tol, max_jump_m, max_jump_rad,
-                       out[1, 0:3], out[1, 3:7])
+    c2, _ = check_pose(t2, r2, h2_t, h2_r, quat_tol, max_jump_m, max_jump_rad, o2_t, o2_r)
     return c2 == 0
 
 

@@ -149,6 +149,18 @@ class _ArmState:
     timed_out: bool = False
 
 
+_F64 = np.dtype(np.float64)
+
+
+def _pose_arrays(t: Any, r: Any) -> bool:
+    """t, r float64 arrays of shape (3,) and (4,): the compiled checks' fast path (a dtype
+    object that is not numpy's own float64 one only takes the general path)."""
+    return (
+        type(t) is np.ndarray and type(r) is np.ndarray and t.dtype is _F64 and r.dtype is _F64
+        and t.shape == (3,) and r.shape == (4,)
+    )
+
+
 def _well_formed(p: Any) -> bool:
     """A pose of float64 arrays of shape (3,) and (4,) (the compiled checks' fast path)."""
     t = getattr(p, "t", None)
@@ -252,32 +264,57 @@ class InputGuard:
         return True
 
     def _update_two(self, now_s: float, packets: Sequence[Any | None]) -> GuardOutput | None:
-        """The common cycle in one compiled call: two well-formed packets, both acceptable,
-        no arm timed out. Anything else (None here) takes the general path of ``update``."""
-        if len(packets) != 2 or any(a.timed_out for a in self._arms):
+        """The common cycle of two arms without an event, in at most one compiled call: each
+        packet well formed and acceptable, or None from a master not yet silent for longer
+        than the timeout, and no arm timed out. It changes nothing and returns None when
+        anything else happens (a rejection, a timeout, a resumption, a bad shape): the
+        general path of ``update`` then handles the cycle (and logs what happened). On this
+        path nothing but the output and the new targets is allocated."""
+        arms = self._arms
+        if len(arms) != 2 or len(packets) != 2:
             return None
-        if not (_well_formed(packets[0]) and _well_formed(packets[1])):
+        a1, a2 = arms
+        if a1.timed_out or a2.timed_out:
             return None
-        arrays = [(p.t, p.r) for p in packets if p is not None]
-        a1, a2 = self._arms
-        held = np.empty((2, 7))
-        held[0, 0:3] = a1.target.t
-        held[0, 3:7] = a1.target.r
-        held[1, 0:3] = a2.target.t
-        held[1, 3:7] = a2.target.r
-        out = np.empty((2, 7))
-        cfg = self.config
-        (t1, r1), (t2, r2) = arrays
-        if not check_two(t1, r1, t2, r2, held, cfg.quat_norm_tol, cfg.max_jump_m, cfg.max_jump_rad, out):
-            return None
+        p1, p2 = packets
         now = float(now_s)
-        dt = max(0.0, now - self._last_time)
+        cfg = self.config
+        h1, h2 = a1.target, a2.target
+        if p1 is not None and p2 is not None:
+            t1, r1 = getattr(p1, "t", None), getattr(p1, "r", None)
+            t2, r2 = getattr(p2, "t", None), getattr(p2, "r", None)
+            if not (_pose_arrays(t1, r1) and _pose_arrays(t2, r2)):
+                return None
+            n1t, n1r, n2t, n2r = np.empty(3), np.empty(4), np.empty(3), np.empty(4)
+            if not check_two(t1, r1, h1.t, h1.r, t2, r2, h2.t, h2.r, cfg.quat_norm_tol, cfg.max_jump_m,
+                             cfg.max_jump_rad, n1t, n1r, n2t, n2r):
+                return None
+            a1.last_packet_s = a2.last_packet_s = now
+            a1.target = h1 = Pose(n1t, n1r)
+            a2.target = h2 = Pose(n2t, n2r)
+        elif p1 is None and p2 is None:
+            if now - a1.last_packet_s > cfg.timeout_s or now - a2.last_packet_s > cfg.timeout_s:
+                return None
+        else:
+            a, p, quiet = (a1, p1, a2) if p2 is None else (a2, p2, a1)
+            if now - quiet.last_packet_s > cfg.timeout_s:
+                return None
+            t, r = getattr(p, "t", None), getattr(p, "r", None)
+            if not _pose_arrays(t, r):
+                return None
+            nt, nr = np.empty(3), np.empty(4)
+            code, _ = check_pose(t, r, a.target.t, a.target.r, cfg.quat_norm_tol, cfg.max_jump_m,
+                                 cfg.max_jump_rad, nt, nr)
+            if code != 0:
+                return None
+            a.last_packet_s = now
+            a.target = Pose(nt, nr)
+            h1, h2 = a1.target, a2.target
+        dt = now - self._last_time
         self._last_time = now
-        a1.last_packet_s = a2.last_packet_s = now
-        a1.target = Pose(out[0, 0:3], out[0, 3:7])
-        a2.target = Pose(out[1, 0:3], out[1, 3:7])
-        self._scale = min(1.0, self._scale + dt / cfg.stop_time_s)
-        return GuardOutput([a1.target, a2.target], self._scale, False, (None, None))
+        if self._scale != 1.0:  # (1.0 + a rate >= 0, capped at 1.0, is 1.0)
+            self._scale = min(1.0, self._scale + max(0.0, dt) / cfg.stop_time_s)
+        return GuardOutput([h1, h2], self._scale, False, (None, None))
 
     def update(self, now_s: float, packets: Sequence[Any | None]) -> GuardOutput:
         """One control cycle: ``packets[i]`` is the pose master i sent since the last cycle,
@@ -381,7 +418,8 @@ class SafetySupervisor:
         self.steps += 1
         self._n_before = n_before = self.log.total
         out = self.guard.update(now_s, packets)
-        q = np.asarray(q, dtype=float)
+        if type(q) is not np.ndarray or q.dtype is not _F64:
+            q = np.asarray(q, dtype=float)
         if q.shape != self._zero.shape or not all_finite(q):
             return self._stop(now_s, NON_FINITE_STATE, f"q = {q.tolist()}", out.scale, None)
         try:
@@ -390,7 +428,9 @@ class SafetySupervisor:
             return self._stop(now_s, NON_FINITE_STATE, str(exc), out.scale, None)
         if res.status != "optimal":
             return self._stop(now_s, SOLVER_FAULT, f"{res.status}: {res.message}", out.scale, res)
-        q_dot = np.asarray(res.q_dot, dtype=float)
+        q_dot = res.q_dot
+        if type(q_dot) is not np.ndarray or q_dot.dtype is not _F64:
+            q_dot = np.asarray(q_dot, dtype=float)
         if q_dot.shape != self._zero.shape:
             return self._stop(now_s, NON_FINITE_Q_DOT, f"q_dot = {q_dot.tolist()}", out.scale, res)
         finite, _, excess_max = q_dot_excess(q_dot, self._q_dot_bound)
