@@ -769,15 +769,20 @@ class Controller:
         S = np.empty(self._S_shape)
         arrays = _two_target_arrays(targets) if len(targets) == 2 else None
         if arrays is not None:
-            code, exitflag, iterations, mask, solve_s = kn.step_solve_entry2(
-                self._lay, self._ib, self._fb, q, float(t), S, *arrays
-            )
+            out = kn.step_solve_entry2(self._lay, self._ib, self._fb, q, float(t), S, *arrays)
         else:
             self._pack_targets(targets)
-            code, exitflag, iterations, mask, solve_s = kn.step_solve_entry(
-                self._lay, self._ib, self._fb, q, float(t), S
-            )
-        t1 = time.perf_counter()
+            out = kn.step_solve_entry(self._lay, self._ib, self._fb, q, float(t), S)
+        return self._kernel_result(q, t, targets, S, out, t0, time.perf_counter())
+
+    def _kernel_result(
+        self, q: Array, t: float, targets: Sequence[Pose], S: Array,
+        out: tuple[int, int, int, int, float], t0: float, t1: float,
+    ) -> ControlResult:
+        """The ControlResult of a compiled step that returned ``out`` = (code, exitflag,
+        iterations, active mask, solve seconds) with its state buffer ``S`` (``_step_c``, and
+        ``vfkit.sim.compiled`` for the steps its compiled loop hands back)."""
+        code, exitflag, iterations, mask, solve_s = out
         if code == 1 or code == 5:
             self._kernel_failed(code, q, t, targets)
         self._step_index += 1

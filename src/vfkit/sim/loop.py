@@ -32,6 +32,7 @@ from vfkit.fileio import json_safe, save_npz, write_text
 from vfkit.fixtures import Preset, make_controller
 from vfkit.objectives import Pose
 from vfkit.quat import Array
+from vfkit.sim.compiled import EV_DONE, EV_KERNEL, CompiledSteps
 from vfkit.sim.fast import angle_of, limit_excess
 from vfkit.sim.operators import OperatorProfile, SimulatedOperator, View
 from vfkit.sim.rowstats import RowExtremes
@@ -283,8 +284,15 @@ def run_trial(
     duration_s: float | None = None,
     stop_at_completion: bool = True,
     row_extremes: bool = False,
+    compiled: bool | None = None,
 ) -> dict[str, Any]:
     """Run one trial; returns the arrays (``log``), ``meta`` and wall-clock ``wall_s``.
+
+    ``compiled`` (default: whenever it can) runs the steps of a simulated operator with the
+    compiled controller as one compiled call per block of steps (``vfkit.sim.compiled``);
+    False runs every step through the Python objects (the reference the compiled path is
+    tested against: both give the same bits). Replays (``master_source``), ``row_extremes``,
+    the reference backend and a controller with rows computed in Python use the Python path.
 
     With ``row_extremes`` every constraint row's worst distance and margin is tracked
     (``vfkit.sim.rowstats``; ``meta["rows"]`` by label in mm, ``meta["rows_without_distance"]``).
@@ -354,6 +362,7 @@ def run_trial(
         "workspace": workspace_to_dict(ws),
     }
     rows = RowExtremes(labels) if row_extremes else None
+    runner: CompiledSteps | None = None
     try:
         angle = tracker.update(states[0].t, states[0].l, states[1].t)
         m1, m2 = tele.mappings
@@ -361,54 +370,85 @@ def run_trial(
         feedback = tele.feedback
         zero3 = np.zeros(3)
         masks: dict[tuple[str, ...], int] = {}
-        for k in range(n):
-            t = k * dt
-            if op is not None:
-                op.step(View(states[0].t, states[0].l, states[1].t, angle), F)
-            else:
-                assert master_source is not None
-                if not master_source(t, tele):
-                    break
-                F = (zero3, zero3)
-            targets = (Pose(*m1.update(d1)), Pose(*m2.update(d2)))  # fresh arrays each step
-            res = ctrl.step(q, t, targets)
-            states = res.states
-            if rows is not None:
-                rows.update(res)
-            if res.relaxed:
-                relaxed_steps += 1
-            if res.status != "optimal":
-                qp_failures += 1
-                failures[res.status] = failures.get(res.status, 0) + 1
-            s1, s2 = states
-            tip1, l1, tip2 = s1.t, s1.l, s2.t
-            angle = tracker.update(tip1, l1, tip2)
-            F = feedback.forces(
-                mappings=tele.mappings, tips=(tip1, tip2), l1=l1,
-                master_velocities=(d1.velocity, d2.velocity),
+        if compiled is not False and op is not None and not row_extremes:
+            runner = CompiledSteps.make(ctrl, tele, op, log, tracker, q, F, dt, stop_at_completion)
+        if compiled and runner is None:
+            raise ConfigError(
+                "compiled", True,
+                "a trial with a simulated operator, the compiled backend and no row_extremes (see run_trial)",
             )
-            mask = masks.get(res.active)
-            if mask is None:
-                mask = masks[res.active] = active_mask(labels, res.active)
-            log.record_step(
-                t, angle, status_code(res.status), mask, q,
-                (tip1, tip2, l1, s2.l, targets[0].t, targets[1].t, d1.position, d2.position, F[0], F[1]),
-            )
-            q_dot = res.q_dot
-            if not math.isfinite(float(q_dot.sum())):
-                nonfinite += 1
-                q_dot = np.zeros_like(q_dot)
-            q = q + dt * q_dot
-            jl = limit_excess(q, q_min, q_max)
-            if jl > 0.0:
-                jl_count += 1
-                jl_max = max(jl_max, jl)
-            if completion_s is None and abs(angle) >= 4.0 * np.pi:
-                completion_s = t
-                if stop_at_completion:
+        if runner is not None:
+            k = 0
+            while k < n:
+                k, event = runner.block(k, n)
+                if event != EV_KERNEL:
+                    if event == EV_DONE:
+                        break
+                    continue
+                res = runner.kernel_result(k)  # a step the kernel did not solve: as ctrl.step
+                if res.relaxed:
+                    relaxed_steps += 1
+                if res.status != "optimal":
+                    qp_failures += 1
+                    failures[res.status] = failures.get(res.status, 0) + 1
+                mask = masks.get(res.active)
+                if mask is None:
+                    mask = masks[res.active] = active_mask(labels, res.active)
+                done = runner.finish(k, res.q_dot, status_code(res.status), mask)
+                k += 1
+                if done:
                     break
+        else:
+            for k in range(n):
+                t = k * dt
+                if op is not None:
+                    op.step(View(states[0].t, states[0].l, states[1].t, angle), F)
+                else:
+                    assert master_source is not None
+                    if not master_source(t, tele):
+                        break
+                    F = (zero3, zero3)
+                targets = (Pose(*m1.update(d1)), Pose(*m2.update(d2)))  # fresh arrays each step
+                res = ctrl.step(q, t, targets)
+                states = res.states
+                if rows is not None:
+                    rows.update(res)
+                if res.relaxed:
+                    relaxed_steps += 1
+                if res.status != "optimal":
+                    qp_failures += 1
+                    failures[res.status] = failures.get(res.status, 0) + 1
+                s1, s2 = states
+                tip1, l1, tip2 = s1.t, s1.l, s2.t
+                angle = tracker.update(tip1, l1, tip2)
+                F = feedback.forces(
+                    mappings=tele.mappings, tips=(tip1, tip2), l1=l1,
+                    master_velocities=(d1.velocity, d2.velocity),
+                )
+                mask = masks.get(res.active)
+                if mask is None:
+                    mask = masks[res.active] = active_mask(labels, res.active)
+                log.record_step(
+                    t, angle, status_code(res.status), mask, q,
+                    (tip1, tip2, l1, s2.l, targets[0].t, targets[1].t, d1.position, d2.position, F[0], F[1]),
+                )
+                q_dot = res.q_dot
+                if not math.isfinite(float(q_dot.sum())):
+                    nonfinite += 1
+                    q_dot = np.zeros_like(q_dot)
+                q = q + dt * q_dot
+                jl = limit_excess(q, q_min, q_max)
+                if jl > 0.0:
+                    jl_count += 1
+                    jl_max = max(jl_max, jl)
+                if completion_s is None and abs(angle) >= 4.0 * np.pi:
+                    completion_s = t
+                    if stop_at_completion:
+                        break
     finally:
         wall = time.perf_counter() - t_wall
+        if runner is not None:
+            q, completion_s, jl_count, jl_max, nonfinite = runner.results()
         meta.update(
             completion_time_s=completion_s,
             completed=completion_s is not None,
