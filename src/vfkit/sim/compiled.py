@@ -25,6 +25,7 @@ from numba import njit
 
 from vfkit import kernel as kn
 from vfkit.sim import fast
+from vfkit.teleop.master import RelativeMapping
 
 #: steps per compiled call at most
 BLOCK_STEPS = 1000
@@ -184,17 +185,17 @@ def run_block(  # type: ignore[no-untyped-def]
     return k_end, EV_END
 
 
-def mapping_vector(mappings: tuple[object, object], orientation1: np.ndarray) -> np.ndarray:
+def mapping_vector(mappings: tuple[RelativeMapping, RelativeMapping], orientation1: np.ndarray) -> np.ndarray:
     """The ``mp`` vector of two RelativeMappings (unclutched, their anchors fixed) and
     master 1's orientation (master 2's is the operator's)."""
     mp = np.zeros(2 * MP_SIZE)
     for i, m in enumerate(mappings):
         v = mp[i * MP_SIZE : (i + 1) * MP_SIZE]
-        v[MP_MA : MP_MA + 3] = m.master_anchor_p  # type: ignore[attr-defined]
-        v[MP_SA : MP_SA + 3] = m.slave_anchor_p  # type: ignore[attr-defined]
-        v[MP_SC] = m.scaling  # type: ignore[attr-defined]
-        v[MP_R : MP_R + 9] = np.asarray(m._R, dtype=float).ravel()  # type: ignore[attr-defined]
-        v[MP_M : MP_M + 16] = np.asarray(m._M, dtype=float).ravel()  # type: ignore[attr-defined]
+        v[MP_MA : MP_MA + 3] = m.master_anchor_p
+        v[MP_SA : MP_SA + 3] = m.slave_anchor_p
+        v[MP_SC] = m.scaling
+        v[MP_R : MP_R + 9] = m._R.ravel()
+        v[MP_M : MP_M + 16] = m._M.ravel()
     mp[MP_OR : MP_OR + 4] = orientation1
     return mp
 
