@@ -29,11 +29,12 @@ from vfkit.constraints import (
     TooltipPlane,
     Zone,
 )
-from vfkit.constraints.pairs import Motion, line_line_coeffs
+from vfkit.constraints.pairs import Motion
 from vfkit.controller import OPTIMAL, Controller
 from vfkit.errors import ConfigError
 from vfkit.fixtures import get_preset, load_presets, make_controller
 from vfkit.objectives import Damping, Pose
+from vfkit.rowtypes import LINE_LINE
 
 DT = 1e-3
 TOL_M = 0.05e-3
@@ -246,7 +247,9 @@ def test_line_line_parallel_branch(workspace):
     # two arms' parallel shafts: c2 = 0 exactly gives the parallel coefficients, with the
     # second line's moment block of opposite sign (s = sign(l1.l2))
     for s in (1.0, -1.0):
-        D, c1, c2, _ = line_line_coeffs((0.0, 0.0, 1.0), (0.0, 0.003, 0.0), (0.0, 0.0, s), (0.0, 0.0, 0.0))
+        ga = (0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.003, 0.0, 0.0, 0.0, 0.0)  # t, l, m, s
+        gb = (0.0, 0.0, 0.0, 0.0, 0.0, s, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        D, c1, c2, _ = LINE_LINE.evaluate(ga, gb, 0.1, 0.1, (0.0,) * LINE_LINE.size, 1, 0.0)
         assert D == pytest.approx(0.003**2)
         assert c1[6:] == tuple(-s * x for x in c2[6:]) and not any(c2[:6])
 

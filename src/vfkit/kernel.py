@@ -27,7 +27,18 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, types
 
+from vfkit.geometry import PARALLEL_SIN2_THRESHOLD  # noqa: F401 - re-exported (tests)
 from vfkit.layout import GEOM_ROWS, K_ROWS
+from vfkit.rowtypes import ROW_TYPES_BY_CODE
+from vfkit.rowtypes import entry_speed as rt_entry_speed
+from vfkit.rowtypes import line_line as rt_line_line
+from vfkit.rowtypes import line_point as rt_line_point
+from vfkit.rowtypes import plane_point as rt_plane_point
+from vfkit.rowtypes import point_line as rt_point_line
+from vfkit.rowtypes import point_plane as rt_point_plane
+from vfkit.rowtypes import point_point as rt_point_point
+from vfkit.rowtypes import segment_segment as rt_segment_segment
+from vfkit.rowtypes.base import FIRST_EXTERN_CODE, MAX_PARAMS, call_extern
 
 # -- state buffer layout, per arm ------------------------------------------------------------
 #: pose (vec8 of the tooltip frame's unit dual quaternion)
@@ -45,31 +56,32 @@ def state_size(n_joints: int) -> int:
     return S_K + K_ROWS * n_joints
 
 
-# -- opcodes ---------------------------------------------------------------------------------
-#: constraint rows (int params: op, arm_a, arm_b, restricted, use_residual, correct, i6,
-#: output row)
-OP_LINE_TO_POINT = 1  # EntrySphere, LinePoint: shaft line of arm_a to a point p (squared; p, motion)
-OP_ENTRY_SPEED = 2  # EntryPointSpeed: one of the 4 lateral-speed rows (i6 = direction 0/1)
-OP_SEGMENT_SEGMENT = 3  # ShaftShaft, SegmentSegment: shaft segments of arm_a and arm_b (squared)
-OP_LINE_TO_TOOLTIP = 4  # LVFCylinder, LinePoint/PointLine (two arms): shaft line of arm_a to tooltip of arm_b
-OP_OFFSET_ALONG_SHAFT = 5  # LVFPlane, PlanePoint (two arms): <t_b - t_a, l_a> (signed)
-OP_TOOLTIP_TO_PLANE = 6  # MovingPlaneSide, PointPlane: <t_a, n> - d(t), d = d0 + d_rate t + A sin(2 pi f t)
-# the generic pairs of vfkit.constraints.pairs (a workspace primitive moves by the
-# translation o(t) = v t + a sin(2 pi f t), 7 float params "motion": v, a, f; see _motion)
-OP_POINT_TO_POINT = 7  # PointPoint: |t_a - p|^2, p moving (i6 = 0) or the tooltip of arm_b (i6 = 1)
-OP_POINT_TO_LINE = 8  # PointLine: tooltip of arm_a to a moving workspace line (point, axis)
-OP_PLANE_TO_POINT = 9  # PlanePoint: <p - t_a, l_a>, the plane of arm_a's shaft to a moving point
-OP_LINE_TO_LINE = 10  # LineLine: shaft line of arm_a to a moving workspace line (i6 = 0) or arm_b's (i6 = 1)
+# -- constraint rows: the compiled row types of vfkit.rowtypes -------------------------------
+#: a row's code is its row type's (``vfkit.rowtypes``, one module per type: the geometry, its
+#: parameter schema and its doc); codes from ``FIRST_EXTERN_CODE`` on are types outside vfkit,
+#: called through their C entry point. The names below are the built-in codes.
+OP_LINE_TO_POINT = rt_line_point.ROW.code  # shaft line to a point (i6 = 1: arm b's tooltip)
+OP_ENTRY_SPEED = rt_entry_speed.ROW.code  # one of the 4 lateral-speed rows (i6 = direction 0/1)
+OP_SEGMENT_SEGMENT = rt_segment_segment.ROW.code  # shaft segments of arm_a and arm_b (squared)
+OP_TOOLTIP_TO_PLANE = rt_point_plane.ROW.code  # <t_a, n> - d(t)
+OP_POINT_TO_POINT = rt_point_point.ROW.code  # |t_a - p|^2 (i6 = 1: p the tooltip of arm_b)
+OP_POINT_TO_LINE = rt_point_line.ROW.code  # tooltip of arm_a to a moving workspace line
+OP_PLANE_TO_POINT = rt_plane_point.ROW.code  # <p - t_a, l_a> (i6 = 1: p the tooltip of arm_b)
+OP_LINE_TO_LINE = rt_line_line.ROW.code  # shaft line of arm_a to a moving line (i6 = 1: arm_b's shaft)
 
 #: objective terms
 TERM_POSE = 1  # PoseTracking: 7 rows over arm_a (floats: sw_t, sw_r, k_t, k_r)
 TERM_GUIDE = 2  # GuidanceCylinder: 2 rows (floats: sw, r_guide^2, eta_guide)
 
-N_IPAR = 8
+N_IPAR = 9
 N_FPAR = 20
-# float params of a constraint row: eta, D_safe, D_safe_dot, slack, sign, then op params
+# float params of a constraint row: eta, D_safe, D_safe_dot, slack, sign, then the row type's
+# params (its schema, packed by RowType.pack)
 F_ETA, F_DSAFE, F_DSAFE_DOT, F_SLACK, F_SIGN, F_P = 0, 1, 2, 3, 4, 5
-I_OP, I_A, I_B, I_RESTRICTED, I_RESIDUAL, I_CORRECT, I_6, I_OUT = range(8)
+#: int params: the row type's code, the arms, zone, residual, correction, the type's flag
+#: (i6), the output row, and the C entry point's address for a type outside vfkit
+I_OP, I_A, I_B, I_RESTRICTED, I_RESIDUAL, I_CORRECT, I_6, I_OUT, I_FN = range(9)
+assert N_FPAR - F_P == MAX_PARAMS
 
 
 class KernelRow(NamedTuple):
@@ -104,8 +116,12 @@ def pack_rows(rows: list[KernelRow], out_rows: list[int]) -> tuple[np.ndarray, n
     for k, r in enumerate(rows):
         a = r.arms[0] if r.arms else 0
         b = r.arms[1] if len(r.arms) > 1 else a
-        ip[k, :8] = (
-            r.op, a, b, int(r.restricted), int(r.use_residual), int(r.correct), r.iparam, out_rows[k],
+        rt = ROW_TYPES_BY_CODE.get(r.op)
+        if rt is None:
+            raise ValueError(f"kernel row {k}: no row type with code {r.op} (vfkit.rowtypes)")
+        fn = 0 if rt.builtin else rt.extern_address()
+        ip[k, :] = (
+            r.op, a, b, int(r.restricted), int(r.use_residual), int(r.correct), r.iparam, out_rows[k], fn,
         )
         fp[k, :5] = (r.eta, r.d_safe, r.d_safe_dot, r.slack, r.sign)
         if len(r.params) > N_FPAR - F_P:
@@ -244,225 +260,42 @@ def all_kinematics(dh, nj, base, L, col0, q, S, work):  # type: ignore[no-untype
         arm_kinematics(dh[a], nj[a], base[a], L[a], q[col0[a] : col0[a] + nj[a]], S[a], work)
 
 
-# -- closest points of two segments (Ericson 5.1.9), as distances.closest_parameters -------
-_SEG_EPS = 1e-18
-#: as distances.PARALLEL_SIN2_THRESHOLD (tests check they are equal): below this
-#: |l1 x l2|^2 two lines are treated as parallel
-PARALLEL_SIN2_THRESHOLD = 1e-12
-
-
 @njit(cache=True)
-def _closest_parameters(a1x, a1y, a1z, b1x, b1y, b1z, a2x, a2y, a2z, b2x, b2y, b2z):  # type: ignore[no-untyped-def]
-    d1x, d1y, d1z = b1x - a1x, b1y - a1y, b1z - a1z
-    d2x, d2y, d2z = b2x - a2x, b2y - a2y, b2z - a2z
-    rx, ry, rz = a1x - a2x, a1y - a2y, a1z - a2z
-    a = d1x * d1x + d1y * d1y + d1z * d1z
-    e = d2x * d2x + d2y * d2y + d2z * d2z
-    f = d2x * rx + d2y * ry + d2z * rz
-    c = d1x * rx + d1y * ry + d1z * rz
-    b = d1x * d2x + d1y * d2y + d1z * d2z
-    denom = a * e - b * b
-    if denom > _SEG_EPS * a * e:
-        s = min(max((b * f - c * e) / denom, 0.0), 1.0)
-    else:
-        s = 0.0
-    u = (b * s + f) / e
-    if u < 0.0:
-        u = 0.0
-        s = min(max(-c / a, 0.0), 1.0)
-    elif u > 1.0:
-        u = 1.0
-        s = min(max((b - c) / a, 0.0), 1.0)
-    return s, u
-
-
-@njit(cache=True, inline="always")
-def _motion(rfp, kk, off, t):  # type: ignore[no-untyped-def]
-    """The translation o(t) = v t + a sin(2 pi f t) of a workspace primitive and its rate,
-    from the 7 float params v (3), a (3), f at ``off`` (constraints.pairs.Motion)."""
-    w = 2.0 * math.pi * rfp[kk, off + 6]
-    sn = math.sin(w * t)
-    cw = w * math.cos(w * t)
-    ox = rfp[kk, off] * t + rfp[kk, off + 3] * sn
-    oy = rfp[kk, off + 1] * t + rfp[kk, off + 4] * sn
-    oz = rfp[kk, off + 2] * t + rfp[kk, off + 5] * sn
-    vx = rfp[kk, off] + rfp[kk, off + 3] * cw
-    vy = rfp[kk, off + 1] + rfp[kk, off + 4] * cw
-    vz = rfp[kk, off + 2] + rfp[kk, off + 5] * cw
-    return ox, oy, oz, vx, vy, vz
-
-
-@njit(cache=True)
-def _row_geometry(rip, rfp, kk, S, L, t, ca, cb):  # type: ignore[no-untyped-def]
-    """(D, zeta) of one constraint row; writes its coefficient blocks ca (arm a), cb (arm b)."""
+def _row_geometry(rip, rfp, kk, S, L, t, ca, cb, zb):  # type: ignore[no-untyped-def]
+    """(D, zeta) of one constraint row; its row type's ``geometry`` writes the coefficient
+    blocks ca (arm a) and cb (arm b). ``zb``: one float, the residual of a type outside vfkit."""
     op = rip[kk, I_OP]
     ia = rip[kk, I_A]
     ib = rip[kk, I_B]
     for i in range(GEOM_ROWS):
         ca[i] = 0.0
         cb[i] = 0.0
-    if op == OP_LINE_TO_POINT or op == OP_LINE_TO_TOOLTIP:
-        # line (l, m) of arm a to point p: e = p x l - m, D = |e|^2,
-        # J_a = 2 (e x p) . J_l - 2 e . J_m   (distances.line_to_point_coeffs);
-        # a moving p adds zeta = 2 e . (p_dot x l)   (distances.line_to_point)
-        lx, ly, lz = S[ia, S_L], S[ia, S_L + 1], S[ia, S_L + 2]
-        vx, vy, vz = 0.0, 0.0, 0.0
-        if op == OP_LINE_TO_POINT:
-            ox, oy, oz, vx, vy, vz = _motion(rfp, kk, F_P + 3, t)
-            px, py, pz = rfp[kk, F_P] + ox, rfp[kk, F_P + 1] + oy, rfp[kk, F_P + 2] + oz
-        else:
-            px, py, pz = S[ib, S_T], S[ib, S_T + 1], S[ib, S_T + 2]
-        ex = py * lz - pz * ly - S[ia, S_M]
-        ey = pz * lx - px * lz - S[ia, S_M + 1]
-        ez = px * ly - py * lx - S[ia, S_M + 2]
-        ca[3] = 2.0 * (ey * pz - ez * py)
-        ca[4] = 2.0 * (ez * px - ex * pz)
-        ca[5] = 2.0 * (ex * py - ey * px)
-        ca[6], ca[7], ca[8] = -2.0 * ex, -2.0 * ey, -2.0 * ez
-        if op == OP_LINE_TO_TOOLTIP:
-            # the tooltip's own block: 2 (l x e) . J_t   (distances.point_to_line_coeffs)
-            cb[0] = 2.0 * (ly * ez - lz * ey)
-            cb[1] = 2.0 * (lz * ex - lx * ez)
-            cb[2] = 2.0 * (lx * ey - ly * ex)
-            return ex * ex + ey * ey + ez * ez, 0.0
-        zeta = 2.0 * (ex * (vy * lz - vz * ly) + ey * (vz * lx - vx * lz) + ez * (vx * ly - vy * lx))
-        return ex * ex + ey * ey + ez * ez, zeta
+    ga = S[ia, S_T:S_K]
+    gb = S[ib, S_T:S_K]
+    p = rfp[kk, F_P:]
+    La, Lb, flag = L[ia], L[ib], rip[kk, I_6]
+    if op == OP_LINE_TO_POINT:
+        return rt_line_point.geometry(ga, gb, La, Lb, p, flag, t, ca, cb)
     if op == OP_POINT_TO_POINT:
-        # constraints.pairs.PointPoint: e = t_a - p, D = |e|^2, J_a = 2 e . J_t,
-        # J_b = -2 e . J_t (p the tooltip of arm b), zeta = -2 e . p_dot (p moving)
-        vx, vy, vz = 0.0, 0.0, 0.0
-        if rip[kk, I_6] == 1:
-            px, py, pz = S[ib, S_T], S[ib, S_T + 1], S[ib, S_T + 2]
-        else:
-            ox, oy, oz, vx, vy, vz = _motion(rfp, kk, F_P + 3, t)
-            px, py, pz = rfp[kk, F_P] + ox, rfp[kk, F_P + 1] + oy, rfp[kk, F_P + 2] + oz
-        ex, ey, ez = S[ia, S_T] - px, S[ia, S_T + 1] - py, S[ia, S_T + 2] - pz
-        ca[0], ca[1], ca[2] = 2.0 * ex, 2.0 * ey, 2.0 * ez
-        cb[0], cb[1], cb[2] = -2.0 * ex, -2.0 * ey, -2.0 * ez
-        return ex * ex + ey * ey + ez * ez, -2.0 * (ex * vx + ey * vy + ez * vz)
+        return rt_point_point.geometry(ga, gb, La, Lb, p, flag, t, ca, cb)
     if op == OP_POINT_TO_LINE:
-        # constraints.pairs.PointLine: the line through p(t) along the unit axis u,
-        # e = t_a x u - p x u, D = |e|^2, J_a = 2 (u x e) . J_t, zeta = -2 e . (p_dot x u)
-        ox, oy, oz, vx, vy, vz = _motion(rfp, kk, F_P + 6, t)
-        px, py, pz = rfp[kk, F_P] + ox, rfp[kk, F_P + 1] + oy, rfp[kk, F_P + 2] + oz
-        ux, uy, uz = rfp[kk, F_P + 3], rfp[kk, F_P + 4], rfp[kk, F_P + 5]
-        dx, dy, dz = S[ia, S_T] - px, S[ia, S_T + 1] - py, S[ia, S_T + 2] - pz
-        ex, ey, ez = dy * uz - dz * uy, dz * ux - dx * uz, dx * uy - dy * ux
-        ca[0] = 2.0 * (uy * ez - uz * ey)
-        ca[1] = 2.0 * (uz * ex - ux * ez)
-        ca[2] = 2.0 * (ux * ey - uy * ex)
-        zeta = -2.0 * (ex * (vy * uz - vz * uy) + ey * (vz * ux - vx * uz) + ez * (vx * uy - vy * ux))
-        return ex * ex + ey * ey + ez * ez, zeta
+        return rt_point_line.geometry(ga, gb, La, Lb, p, flag, t, ca, cb)
     if op == OP_PLANE_TO_POINT:
-        # constraints.pairs.PlanePoint: D = <p - t_a, l_a> ([VFI] Eqs. 55-56 for the plane
-        # of normal l_a through t_a), J_a = -l_a . J_t + (p - t_a) . J_l, zeta = p_dot . l_a
-        ox, oy, oz, vx, vy, vz = _motion(rfp, kk, F_P + 3, t)
-        nx, ny, nz = S[ia, S_L], S[ia, S_L + 1], S[ia, S_L + 2]
-        dx = rfp[kk, F_P] + ox - S[ia, S_T]
-        dy = rfp[kk, F_P + 1] + oy - S[ia, S_T + 1]
-        dz = rfp[kk, F_P + 2] + oz - S[ia, S_T + 2]
-        ca[0], ca[1], ca[2] = -nx, -ny, -nz
-        ca[3], ca[4], ca[5] = dx, dy, dz
-        return dx * nx + dy * ny + dz * nz, vx * nx + vy * ny + vz * nz
+        return rt_plane_point.geometry(ga, gb, La, Lb, p, flag, t, ca, cb)
     if op == OP_LINE_TO_LINE:
-        # constraints.pairs.LineLine ([VFI] Eqs. 39-47, distances.line_to_line): line 1 the
-        # shaft of arm a; line 2 the shaft of arm b (i6 = 1) or the workspace line through
-        # p(t) along u (l2 = u, m2 = p x u, m2_dot = p_dot x u)
-        l1x, l1y, l1z = S[ia, S_L], S[ia, S_L + 1], S[ia, S_L + 2]
-        m1x, m1y, m1z = S[ia, S_M], S[ia, S_M + 1], S[ia, S_M + 2]
-        wx, wy, wz = 0.0, 0.0, 0.0  # m2_dot
-        if rip[kk, I_6] == 1:
-            l2x, l2y, l2z = S[ib, S_L], S[ib, S_L + 1], S[ib, S_L + 2]
-            m2x, m2y, m2z = S[ib, S_M], S[ib, S_M + 1], S[ib, S_M + 2]
-        else:
-            ox, oy, oz, vx, vy, vz = _motion(rfp, kk, F_P + 6, t)
-            px, py, pz = rfp[kk, F_P] + ox, rfp[kk, F_P + 1] + oy, rfp[kk, F_P + 2] + oz
-            l2x, l2y, l2z = rfp[kk, F_P + 3], rfp[kk, F_P + 4], rfp[kk, F_P + 5]
-            m2x, m2y, m2z = py * l2z - pz * l2y, pz * l2x - px * l2z, px * l2y - py * l2x
-            wx, wy, wz = vy * l2z - vz * l2y, vz * l2x - vx * l2z, vx * l2y - vy * l2x
-        cx, cy, cz = l1y * l2z - l1z * l2y, l1z * l2x - l1x * l2z, l1x * l2y - l1y * l2x
-        c2 = cx * cx + cy * cy + cz * cz
-        if c2 > PARALLEL_SIN2_THRESHOLD:
-            recip = l1x * m2x + l1y * m2y + l1z * m2z + m1x * l2x + m1y * l2y + m1z * l2z
-            D = recip * recip / c2
-            g = 2.0 * recip / c2
-            h = 2.0 * D / c2
-            # d recip = m2 . dl1 + l2 . dm1 + m1 . dl2 + l1 . dm2
-            # d |l1 x l2|^2 = 2 (l2 x c) . dl1 + 2 (c x l1) . dl2
-            ca[3] = g * m2x - h * (l2y * cz - l2z * cy)
-            ca[4] = g * m2y - h * (l2z * cx - l2x * cz)
-            ca[5] = g * m2z - h * (l2x * cy - l2y * cx)
-            ca[6], ca[7], ca[8] = g * l2x, g * l2y, g * l2z
-            cb[3] = g * m1x - h * (cy * l1z - cz * l1y)
-            cb[4] = g * m1y - h * (cz * l1x - cx * l1z)
-            cb[5] = g * m1z - h * (cx * l1y - cy * l1x)
-            cb[6], cb[7], cb[8] = g * l1x, g * l1y, g * l1z
-            return D, g * (l1x * wx + l1y * wy + l1z * wz)
-        # parallel: e = l1 x (m1 - s m2), s = sign(l1 . l2), D = |e|^2
-        s = 1.0 if l1x * l2x + l1y * l2y + l1z * l2z >= 0.0 else -1.0
-        dx, dy, dz = m1x - s * m2x, m1y - s * m2y, m1z - s * m2z
-        ex, ey, ez = l1y * dz - l1z * dy, l1z * dx - l1x * dz, l1x * dy - l1y * dx
-        # de = dl1 x dm + l1 x (dm1 - s dm2):  2 (dm x e) . dl1 + 2 (e x l1) . (dm1 - s dm2)
-        fx, fy, fz = ey * l1z - ez * l1y, ez * l1x - ex * l1z, ex * l1y - ey * l1x
-        ca[3] = 2.0 * (dy * ez - dz * ey)
-        ca[4] = 2.0 * (dz * ex - dx * ez)
-        ca[5] = 2.0 * (dx * ey - dy * ex)
-        ca[6], ca[7], ca[8] = 2.0 * fx, 2.0 * fy, 2.0 * fz
-        cb[6], cb[7], cb[8] = -2.0 * s * fx, -2.0 * s * fy, -2.0 * s * fz
-        return ex * ex + ey * ey + ez * ez, -2.0 * s * (fx * wx + fy * wy + fz * wz)
+        return rt_line_line.geometry(ga, gb, La, Lb, p, flag, t, ca, cb)
     if op == OP_SEGMENT_SEGMENT:
-        # distances.shaft_to_shaft_coeffs
-        s, u = _closest_parameters(
-            S[ia, S_S], S[ia, S_S + 1], S[ia, S_S + 2], S[ia, S_T], S[ia, S_T + 1], S[ia, S_T + 2],
-            S[ib, S_S], S[ib, S_S + 1], S[ib, S_S + 2], S[ib, S_T], S[ib, S_T + 1], S[ib, S_T + 2],
-        )
-        k1 = (1.0 - s) * L[rip[kk, I_A]]
-        k2 = (1.0 - u) * L[rip[kk, I_B]]
-        ex = (S[ia, S_T] - k1 * S[ia, S_L]) - (S[ib, S_T] - k2 * S[ib, S_L])
-        ey = (S[ia, S_T + 1] - k1 * S[ia, S_L + 1]) - (S[ib, S_T + 1] - k2 * S[ib, S_L + 1])
-        ez = (S[ia, S_T + 2] - k1 * S[ia, S_L + 2]) - (S[ib, S_T + 2] - k2 * S[ib, S_L + 2])
-        ax, ay, az = 2.0 * ex, 2.0 * ey, 2.0 * ez
-        ca[0], ca[1], ca[2] = ax, ay, az
-        ca[3], ca[4], ca[5] = -k1 * ax, -k1 * ay, -k1 * az
-        cb[0], cb[1], cb[2] = -ax, -ay, -az
-        cb[3], cb[4], cb[5] = k2 * ax, k2 * ay, k2 * az
-        return ex * ex + ey * ey + ez * ez, 0.0
-    if op == OP_OFFSET_ALONG_SHAFT:
-        # distances.tooltip_offset_along_shaft_coeffs
-        nx, ny, nz = S[ia, S_L], S[ia, S_L + 1], S[ia, S_L + 2]
-        dx, dy, dz = S[ib, S_T] - S[ia, S_T], S[ib, S_T + 1] - S[ia, S_T + 1], S[ib, S_T + 2] - S[ia, S_T + 2]
-        ca[0], ca[1], ca[2] = -nx, -ny, -nz
-        ca[3], ca[4], ca[5] = dx, dy, dz
-        cb[0], cb[1], cb[2] = nx, ny, nz
-        return dx * nx + dy * ny + dz * nz, 0.0
+        return rt_segment_segment.geometry(ga, gb, La, Lb, p, flag, t, ca, cb)
     if op == OP_TOOLTIP_TO_PLANE:
-        # constraints.plane.MovingPlaneSide, constraints.pairs.PointPlane: D = <t, n> - d(t),
-        # d(t) = d0 + d_rate t + A sin(2 pi f t), zeta = -d_dot
-        nx, ny, nz = rfp[kk, F_P], rfp[kk, F_P + 1], rfp[kk, F_P + 2]
-        d0, amp, freq = rfp[kk, F_P + 3], rfp[kk, F_P + 4], rfp[kk, F_P + 5]
-        d_rate = rfp[kk, F_P + 6]
-        w = 2.0 * math.pi * freq
-        d = d0 + d_rate * t + amp * math.sin(w * t)
-        d_dot = d_rate + amp * w * math.cos(w * t)
-        ca[0], ca[1], ca[2] = nx, ny, nz
-        return S[ia, S_T] * nx + S[ia, S_T + 1] * ny + S[ia, S_T + 2] * nz - d, -d_dot
+        return rt_point_plane.geometry(ga, gb, La, Lb, p, flag, t, ca, cb)
     if op == OP_ENTRY_SPEED:
-        # constraints.entry_sphere.EntryPointSpeed: u . de/dt = (u x p) . dl - u . dm
-        lx, ly, lz = S[ia, S_L], S[ia, S_L + 1], S[ia, S_L + 2]
-        if abs(lx) < 0.9:
-            bx, by, bz = 0.0, -lz, ly
-        else:
-            bx, by, bz = lz, 0.0, -lx
-        nb = math.sqrt(bx * bx + by * by + bz * bz)
-        ux, uy, uz = bx / nb, by / nb, bz / nb
-        if rip[kk, I_6] == 1:
-            ux, uy, uz = ly * uz - lz * uy, lz * ux - lx * uz, lx * uy - ly * ux
-        px, py, pz = rfp[kk, F_P], rfp[kk, F_P + 1], rfp[kk, F_P + 2]
-        ca[3] = uy * pz - uz * py
-        ca[4] = uz * px - ux * pz
-        ca[5] = ux * py - uy * px
-        ca[6], ca[7], ca[8] = -ux, -uy, -uz
-        return 0.0, 0.0
+        return rt_entry_speed.geometry(ga, gb, La, Lb, p, flag, t, ca, cb)
+    if op >= FIRST_EXTERN_CODE:
+        D = call_extern(
+            rip[kk, I_FN], ga.ctypes.data, gb.ctypes.data, La, Lb, p.ctypes.data, flag, t,
+            ca.ctypes.data, cb.ctypes.data, zb.ctypes.data,
+        )
+        return D, zb[0]
     return math.nan, math.nan
 
 
@@ -481,25 +314,22 @@ def _coef_times_K(c, S, arm, nj, scale, out, row, col):  # type: ignore[no-untyp
 def constraint_rows(rip, rfp, S, L, nj, col0, t, W, w, v, rate, scratch, dist):  # type: ignore[no-untyped-def]
     """Every kernel constraint row: W (zeroed here), w, v (signed excess), rate, and the
     row's distance D into dist[row] (ControlResult.diagnostics reads it).
-    ``scratch``: 2 GEOM_ROWS floats for the two coefficient blocks."""
+    ``scratch``: 2 GEOM_ROWS + 1 floats for the two coefficient blocks and a residual.
+    A rate limit (entry-point speed) is a row with eta = 0, D = 0 and its bound as slack."""
     ca = scratch[0:GEOM_ROWS]
     cb = scratch[GEOM_ROWS : 2 * GEOM_ROWS]
+    zb = scratch[2 * GEOM_ROWS : 2 * GEOM_ROWS + 1]
     for kk in range(rip.shape[0]):
         k = rip[kk, I_OUT]
         for j in range(W.shape[1]):
             W[k, j] = 0.0
-        D, zeta = _row_geometry(rip, rfp, kk, S, L, t, ca, cb)
+        D, zeta = _row_geometry(rip, rfp, kk, S, L, t, ca, cb, zb)
         dist[k] = D
         sign = rfp[kk, F_SIGN]
         a, b = rip[kk, I_A], rip[kk, I_B]
         _coef_times_K(ca, S, a, nj[a], sign, W, k, col0[a])
         if b != a:
             _coef_times_K(cb, S, b, nj[b], sign, W, k, col0[b])
-        if rip[kk, I_OP] == OP_ENTRY_SPEED:
-            w[k] = rfp[kk, F_P + 3]
-            v[k] = 0.0
-            rate[k] = 0.0
-            continue
         d_safe = rfp[kk, F_DSAFE]
         zeta_safe = (zeta - rfp[kk, F_DSAFE_DOT]) if rip[kk, I_RESIDUAL] != 0 else 0.0
         eta = rfp[kk, F_ETA]
@@ -514,7 +344,7 @@ def constraint_rows(rip, rfp, S, L, nj, col0, t, W, w, v, rate, scratch, dist): 
 
 
 @njit(cache=True)
-def objective(tip, tfp, S, L, nj, col0, targets, A, b, H, f, H_const, f_const, scratch, gip):  # type: ignore[no-untyped-def]
+def objective(tip, tfp, S, L, nj, col0, targets, A, b, H, f, H_const, f_const, scratch):  # type: ignore[no-untyped-def]
     """Stacked least-squares rows A, b of the kernel terms; H = A^T A + H_const,
     f = A^T b + f_const. Each row of A is nonzero on one arm's columns only, so the
     products run over that arm's block."""
@@ -554,11 +384,14 @@ def objective(tip, tfp, S, L, nj, col0, targets, A, b, H, f, H_const, f_const, s
                 _accumulate_row(A, b, k + r, c0, na, H, f)
             k += 7
         elif op == TERM_GUIDE:
-            # objectives.guidance.GuidanceCylinder: line of arm a to tooltip of arm bb
-            gip[0, I_OP] = OP_LINE_TO_TOOLTIP
-            gip[0, I_A] = a
-            gip[0, I_B] = bb
-            D, _ = _row_geometry(gip, tfp, 0, S, L, 0.0, ca, cb)  # reads no float params
+            # objectives.guidance.GuidanceCylinder: line of arm a to the tooltip of arm bb
+            # (row type line_point, flag 1: it reads no float params)
+            for j in range(GEOM_ROWS):
+                ca[j] = 0.0
+                cb[j] = 0.0
+            D, _ = rt_line_point.geometry(
+                S[a, S_T:S_K], S[bb, S_T:S_K], L[a], L[bb], tfp[i], 1, 0.0, ca, cb
+            )
             sw, r2, eg = tfp[i, 0], tfp[i, 1], tfp[i, 2]
             for j in range(n):
                 A[k, j] = 0.0
@@ -681,7 +514,7 @@ def accept_kernel(x, v_accept, W, v, rate, t, prev, prev_v, prev_rate):  # type:
     # the daqp C call: x, lam and the settings struct (float buffer); the problem and result
     # structs and the int32 sense vector (int buffer); their addresses
     L_X, L_LAM, L_SETTINGS, L_PROB, L_RES, L_SENSE, L_ADDR_PROB, L_ADDR_RES, L_ADDR_SET,
-    L_ACTIVE_TOL, L_SCRATCH, L_GIP,
+    L_ACTIVE_TOL, L_SCRATCH, L_GIP,  # L_GIP: unused (the guidance term's former fake row)
 ) = range(52)
 N_LAYOUT = 52
 #: rows of the kinematics scratch beyond the n_joints + 2 frames (joint and effector DQs)
@@ -699,7 +532,7 @@ def float_slots(n: int, m: int, na: int, njmax: int, nkrows: int, nterms: int, n
         L_W: m * n, L_w: m, L_V: m, L_RATE: m, L_TFP: nterms * 8, L_A: narows * n, L_B: narows,
         L_H: n * n, L_F: n, L_HC: n * n, L_FC: n, L_CORR: m, L_PREV: 2, L_PREVV: m, L_PREVR: m,
         L_QMIN: n, L_QMAX: n, L_QDMAX: n, L_ETAJL: 1, L_AOUT: m * n, L_BU: n + m, L_BL: n + m,
-        L_TG: na * 7, L_WORK: (njmax + WORK_EXTRA) * 8, L_VACC: n, L_SCRATCH: 2 * GEOM_ROWS,
+        L_TG: na * 7, L_WORK: (njmax + WORK_EXTRA) * 8, L_VACC: n, L_SCRATCH: 2 * GEOM_ROWS + 1,
         L_X: n, L_LAM: n + m, L_SETTINGS: DAQP_SETTINGS_WORDS, L_ACTIVE_TOL: 1,
     }
 
@@ -707,7 +540,7 @@ def float_slots(n: int, m: int, na: int, njmax: int, nkrows: int, nterms: int, n
 def int_slots(na: int, nkrows: int, nterms: int, n: int = 0, m: int = 0) -> dict[int, int]:
     return {
         L_NJ: na, L_COL0: na, L_RIP: nkrows * N_IPAR, L_TIP: nterms * 4,
-        L_PROB: DAQP_STRUCT_WORDS, L_RES: DAQP_STRUCT_WORDS, L_SENSE: (n + m + 1) // 2, L_GIP: N_IPAR,
+        L_PROB: DAQP_STRUCT_WORDS, L_RES: DAQP_STRUCT_WORDS, L_SENSE: (n + m + 1) // 2,
     }
 
 
@@ -752,13 +585,12 @@ def step_entry(lay, ib, fb, q, t, S, finish):  # type: ignore[no-untyped-def]
     fc = fb[lay[L_FC] : lay[L_FC] + n]
     tg = fb[lay[L_TG] : lay[L_TG] + na * 7].reshape((na, 7))
     work = fb[lay[L_WORK] : lay[L_WORK] + (njmax + WORK_EXTRA) * 8].reshape((njmax + WORK_EXTRA, 8))
-    scratch = fb[lay[L_SCRATCH] : lay[L_SCRATCH] + 2 * GEOM_ROWS]
-    gip = ib[lay[L_GIP] : lay[L_GIP] + N_IPAR].reshape((1, N_IPAR))
+    scratch = fb[lay[L_SCRATCH] : lay[L_SCRATCH] + 2 * GEOM_ROWS + 1]
     if check_inputs(q, t, tg) != 0:
         return 1
     all_kinematics(dh, nj, base, L, col0, q, S, work)
     constraint_rows(rip, rfp, S, L, nj, col0, t, W, w, v, rate, scratch, dist)
-    objective(tip, tfp, S, L, nj, col0, tg, A, b, H, f, Hc, fc, scratch, gip)
+    objective(tip, tfp, S, L, nj, col0, tg, A, b, H, f, Hc, fc, scratch)
     if finish:
         finish_entry(lay, fb, q, t)
     return 0

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from enum import Enum
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -290,22 +290,75 @@ class VFIConstraint(RowConstraint):
         for arm, c in cblocks:
             row[arm_geom_block(arm)] = [sign * x for x in c]
 
-    def kernel_geometry(self) -> tuple[int, tuple[int, ...], tuple[float, ...], int] | None:
-        """(opcode, arms, float params, int param) of this distance in ``vfkit.kernel``, or
-        None for a type the kernel does not know (it then runs in Python)."""
+    def kernel_spec(self) -> KernelSpec | None:
+        """This distance as a compiled row type (``KernelSpec``), or None for a type the
+        kernel does not know (it then runs in Python). See ``CompiledConstraint``."""
         return None
+
+    def _packed_spec(self) -> tuple[Any, tuple[int, ...], tuple[float, ...], int] | None:
+        """(row type, arms, packed float params, flag) of ``kernel_spec``, packed once."""
+        cached = self.__dict__.get("_packed")
+        if cached is None:
+            spec = self.kernel_spec()
+            if spec is None:
+                return None
+            rt = spec.row_type
+            cached = (rt, tuple(spec.arms), rt.pack(spec.params, self.name), int(spec.flag))
+            self.__dict__["_packed"] = cached
+        return cached  # type: ignore[no-any-return]
 
     def kernel_rows(self) -> list[Any] | None:
         from vfkit.kernel import KernelRow
 
-        geo = self.kernel_geometry()
-        if geo is None or self._static_safe is None:
+        spec = self._packed_spec()
+        if spec is None or self._static_safe is None:
             return None
-        op, arms, params, iparam = geo
+        rt, arms, params, flag = spec
         d_safe, d_safe_dot = self._static_safe
         return [
             KernelRow(
-                op, arms, self._restricted, self.use_residual, self.discrete_correction,
-                self.eta, d_safe, d_safe_dot, self.slack, self.sign, params, iparam,
+                rt.code, arms, self._restricted, self.use_residual, self.discrete_correction,
+                self.eta, d_safe, d_safe_dot, self.slack, self.sign, params, flag,
             )
         ]
+
+
+class KernelSpec(NamedTuple):
+    """A distance as a compiled row type: the ``vfkit.rowtypes`` type, the arms (one, or
+    two: the second is the type's arm b), its float parameters by name (the type's schema)
+    and its integer flag (a variant of the type, e.g. 1: the second primitive is arm b's)."""
+
+    row_type: Any
+    arms: tuple[int, ...]
+    params: Mapping[str, Any]
+    flag: int = 0
+
+
+class CompiledConstraint(VFIConstraint):
+    """A ``VFIConstraint`` whose distance is a compiled row type: give ``kernel_spec()``
+    and nothing else. ``coefficients`` (the reference path, the diagnostics, the tests) is
+    the row type's own geometry run as Python (``RowType.evaluate``), so the compiled and
+    the reference rows come from one text. The spec is packed once, at first use: the
+    parameters are fixed after construction."""
+
+    def coefficients(self, states: Sequence[RobotState], t: float) -> tuple[float, CoeffBlocks, float]:
+        spec = self._packed_spec()
+        if spec is None:
+            raise NotImplementedError(f"{type(self).__name__}: neither kernel_spec() nor coefficients()")
+        rt, arms, p, flag = spec
+        a = arms[0]
+        sa = states[a]
+        ga = _flat_geom(sa)
+        if len(arms) == 1:
+            D, ca, _, zeta = rt.evaluate(ga, ga, sa.length_m, sa.length_m, p, flag, t)
+            return D, ((a, ca),), zeta
+        b = arms[1]
+        sb = states[b]
+        D, ca, cb, zeta = rt.evaluate(ga, _flat_geom(sb), sa.length_m, sb.length_m, p, flag, t)
+        return D, ((a, ca), (b, cb)), zeta
+
+
+def _flat_geom(state: RobotState) -> tuple[float, ...]:
+    """An arm's geometry vector (t, l, m, s: ``vfkit.geometry.G_*``) from its state."""
+    g = state.geom
+    return g[0] + g[1] + g[2] + g[3]  # type: ignore[no-any-return]

@@ -20,45 +20,37 @@ from typing import Any
 
 import numpy as np
 
-from vfkit.constraints.base import CoeffBlocks, RowConstraint, VFIConstraint, Zone, register_constraint
-from vfkit.distances import line_to_point_coeffs
+from vfkit.constraints.base import RowConstraint, Zone, register_constraint
+from vfkit.constraints.pairs import LinePoint
 from vfkit.errors import ConfigError
-from vfkit.layout import K_L, K_M, K_ROWS
+from vfkit.geometry import normal_basis, python_twin
+from vfkit.layout import GEOM_ROWS, K_ROWS
 from vfkit.quat import Array
 from vfkit.robots import RobotState
+from vfkit.rowtypes import ENTRY_SPEED
+
+_basis = python_twin(normal_basis)
 
 
 @register_constraint("entry_sphere")
-class EntrySphere(VFIConstraint):
+class EntrySphere(LinePoint):
+    """The entry sphere of arm ``arm``: a safe ``LinePoint`` from its shaft line to the
+    incision point ``center`` (label ``entry_sphere.R<arm>``, priority 3, no margin by default)."""
+
+    priority = 3
 
     @classmethod
     def example(cls, workspace: Any) -> EntrySphere:
         return cls(arm=0, center=workspace.entry_points[0], radius_m=0.0025, eta=30.0)
-    priority = 3
 
     def __init__(
         self, *, arm: int, center: Array, radius_m: float, eta: float, margin_m: float = 0.0
     ) -> None:
         super().__init__(
-            name=f"entry_sphere.R{arm + 1}",
-            zone=Zone.SAFE,
-            eta=eta,
-            bound_m=radius_m,
-            margin_m=margin_m,
+            arm=arm, point=center, radius_m=radius_m, zone=Zone.SAFE, eta=eta, margin_m=margin_m,
+            priority=3, name=f"entry_sphere.R{arm + 1}",
         )
-        self.arm = arm
         self.center = np.asarray(center, dtype=float)
-        self._center_f = tuple(self.center.tolist())
-
-    def coefficients(self, states: Sequence[RobotState], t: float) -> tuple[float, CoeffBlocks, float]:
-        g = states[self.arm].geom
-        D, c = line_to_point_coeffs(g.l, g.m, self._center_f)
-        return D, ((self.arm, c),), 0.0
-
-    def kernel_geometry(self) -> tuple[int, tuple[int, ...], tuple[float, ...], int]:
-        from vfkit.kernel import OP_LINE_TO_POINT
-
-        return OP_LINE_TO_POINT, (self.arm,), self._center_f, 0
 
 
 @register_constraint("entry_point_speed")
@@ -83,7 +75,6 @@ class EntryPointSpeed(RowConstraint):
         self._p = tuple(self.center.tolist())
         self.speed_max_m_s = float(speed_max_m_s)
         self._labels = tuple(f"{self.name}.{d}" for d in ("u+", "u-", "v+", "v-"))
-        self.signs = (1.0, -1.0, 1.0, -1.0)
 
     @property
     def labels(self) -> tuple[str, ...]:
@@ -94,43 +85,36 @@ class EntryPointSpeed(RowConstraint):
         return (False, False, False, False)
 
     def directions(self, state: RobotState) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-        """The two unit directions u, v normal to the shaft (u, v, l right-handed)."""
+        """The two unit directions u, v normal to the shaft (u, v, l right-handed;
+        ``vfkit.geometry.normal_basis``)."""
         lx, ly, lz = state.geom.l
-        # a unit vector normal to l, then the second by the cross product
-        if abs(lx) < 0.9:
-            ax, ay, az = 0.0, -lz, ly  # l x (1, 0, 0)
-        else:
-            ax, ay, az = lz, 0.0, -lx  # l x (0, 1, 0)
-        n = math.sqrt(ax * ax + ay * ay + az * az)
-        ux, uy, uz = ax / n, ay / n, az / n
-        vx, vy, vz = ly * uz - lz * uy, lz * ux - lx * uz, lx * uy - ly * ux
-        return (ux, uy, uz), (vx, vy, vz)
+        return _basis(lx, ly, lz, 0), _basis(lx, ly, lz, 1)
 
     def fill_rows(
         self, states: Sequence[RobotState], t: float, C: Array, w: Array, v: Array, rate: Array
     ) -> None:
-        px, py, pz = self._p
+        # u . de = (u x p) . dl - u . dm (row type entry_speed); each direction twice (+1, -1)
+        st = states[self.arm]
+        g = st.geom
+        ga = g[0] + g[1] + g[2] + g[3]
         base = K_ROWS * self.arm
-        # u . de = (u x p) . dl - u . dm ; each direction twice (signs +1, -1)
-        for k, (dx, dy, dz) in enumerate(self.directions(states[self.arm])):
+        for k in range(2):
+            _, c, _, _ = ENTRY_SPEED.evaluate(ga, ga, st.length_m, st.length_m, self._p, k, t)
             for j, sign in enumerate((1.0, -1.0)):
-                row = C[2 * k + j]
-                row[base + K_L.start : base + K_L.stop] = (
-                    sign * (dy * pz - dz * py), sign * (dz * px - dx * pz), sign * (dx * py - dy * px),
-                )
-                row[base + K_M.start : base + K_M.stop] = (-sign * dx, -sign * dy, -sign * dz)
+                C[2 * k + j, base : base + GEOM_ROWS] = [sign * x for x in c]
         w[:] = self.speed_max_m_s
         v[:] = 0.0
         rate[:] = 0.0
 
     def kernel_rows(self) -> list[Any]:
-        from vfkit.kernel import OP_ENTRY_SPEED, KernelRow
+        """Four ``entry_speed`` rows: a rate limit is a row with eta = 0 and D = 0 whose
+        bound speed_max is its slack (w = speed_max, v = rate = 0)."""
+        from vfkit.kernel import KernelRow
 
+        p = ENTRY_SPEED.pack({"point": self._p}, self.name)
+        speed = self.speed_max_m_s
         return [
-            KernelRow(
-                OP_ENTRY_SPEED, (self.arm,), False, False, False, 0.0, 0.0, 0.0, 0.0, sign,
-                (*self._p, self.speed_max_m_s), direction,
-            )
-            for direction in (0, 1)
+            KernelRow(ENTRY_SPEED.code, (self.arm,), False, False, False, 0.0, 0.0, 0.0, speed, sign, p, k)
+            for k in (0, 1)
             for sign in (1.0, -1.0)
         ]

@@ -12,36 +12,40 @@ A moving workspace primitive is translated by o(t) = v t + A u sin(2 pi f t)
 the row, so the fixture is tracked, not lagged ([VFI] Eqs. 13-14). Pairs of two arms have
 no residual: both primitives are driven by the QP.
 
-The distances, Jacobians and residuals are those of docs/vfi.md section 2; the types and
-their compiled opcodes are listed in docs/vfi.md section 5. The paper's fixtures are
-instances: ``EntrySphere`` is a safe ``LinePoint`` at the incision point, ``LVFCylinder`` a
-safe ``LinePoint`` from R1's shaft to R2's tooltip, ``LVFPlane`` a ``PlanePoint`` from R1's
-tooltip plane to R2's tooltip and ``ShaftShaft`` a restricted ``SegmentSegment``.
+Each class checks its parameters and names its compiled row type (``kernel_spec``: a
+module of ``vfkit.rowtypes``, which holds the distance, the Jacobian blocks and the
+residual once, for the kernel and for the reference path alike); the formulas are in
+docs/vfi.md sections 2 and 5. The paper's fixtures are thin subclasses:
+``EntrySphere`` is a safe ``LinePoint`` at the incision point, ``LVFCylinder`` a safe
+``LinePoint`` from R1's shaft to R2's tooltip, ``LVFPlane`` a ``PlanePoint`` from R1's
+tooltip plane to R2's tooltip, ``ShaftShaft`` a restricted ``SegmentSegment`` and
+``TooltipPlane`` a ``PointPlane``.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from vfkit import fixedla as fla
-from vfkit.constraints.base import CoeffBlocks, VFIConstraint, Zone, register_constraint
-from vfkit.distances import (
-    PARALLEL_SIN2_THRESHOLD,
-    line_to_point_coeffs,
-    point_to_line_coeffs,
-    shaft_to_shaft_coeffs,
-    tooltip_offset_along_shaft_coeffs,
-)
+from vfkit import rowtypes
+from vfkit.constraints.base import CompiledConstraint, KernelSpec, Zone, register_constraint
 from vfkit.errors import ConfigError
-from vfkit.robots import RobotState
+from vfkit.geometry import motion as _motion_c
+from vfkit.geometry import plane_offset as _plane_offset_c
+from vfkit.geometry import python_twin
 
 Vec3 = tuple[float, float, float]
 _ZERO: Vec3 = (0.0, 0.0, 0.0)
+_ZERO7 = (0.0,) * 7
+#: the parameters of a row whose second primitive is the other arm's (the type reads none)
+_NO_POINT = {"point": _ZERO, "motion": _ZERO7}
+_NO_LINE = {"point": _ZERO, "axis": _ZERO, "motion": _ZERO7}
+_motion = python_twin(_motion_c)
+_plane_offset = python_twin(_plane_offset_c)
 _ROBOT_NAMES = {"R1": 0, "R2": 1}
 
 
@@ -134,18 +138,12 @@ class Motion:
         return (*self.velocity_m_s, a * ux, a * uy, a * uz, self.frequency_hz)
 
     def __call__(self, t: float) -> tuple[Vec3, Vec3]:
-        """(o(t), do/dt), evaluated as the kernel does."""
-        vx, vy, vz, ax, ay, az, f = self.params
-        w = 2.0 * math.pi * f
-        sn = math.sin(w * t)
-        cw = w * math.cos(w * t)
-        return (
-            (vx * t + ax * sn, vy * t + ay * sn, vz * t + az * sn),
-            (vx + ax * cw, vy + ay * cw, vz + az * cw),
-        )
+        """(o(t), do/dt), evaluated as the kernel does (``vfkit.geometry.motion``)."""
+        ox, oy, oz, vx, vy, vz = _motion(self.params, 0, t)
+        return (ox, oy, oz), (vx, vy, vz)
 
 
-class _Pair(VFIConstraint):
+class _Pair(CompiledConstraint):
     """What every pair shares: the arm(s), zone, gains, the name and a moving primitive."""
 
     arm: int
@@ -222,21 +220,8 @@ class _Pair(VFIConstraint):
             self.axis = None if axis is None else _vec3(axis, f"{kind}.axis", unit=True)
         return motion
 
-    def _point_at(self, p0: Vec3, t: float) -> tuple[Vec3, Vec3]:
-        """The workspace point p0 + o(t) and its velocity."""
-        (ox, oy, oz), pd = self.motion(t)
-        return (p0[0] + ox, p0[1] + oy, p0[2] + oz), pd
 
-
-def _cross(a: Vec3, b: Vec3) -> Vec3:
-    return a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
-
-
-def _dot(a: Vec3, b: Vec3) -> float:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _q0_states(ws: Any) -> list[RobotState]:
+def _q0_states(ws: Any) -> list[Any]:
     out, j = [], 0
     for r in ws.robots:
         out.append(r.state(ws.q0[j : j + r.n]))
@@ -276,26 +261,12 @@ class PointPoint(_Pair):
             velocity_m_s=[0.0005, 0.0, 0.0], amplitude_m=0.001, frequency_hz=0.5, direction=[0, 0, 1],
         )
 
-    def coefficients(self, states: Sequence[RobotState], t: float) -> tuple[float, CoeffBlocks, float]:
-        tx, ty, tz = states[self.arm].geom.t
+    def kernel_spec(self) -> KernelSpec:
         if self.other_arm is not None:
-            (px, py, pz), pd = states[self.other_arm].geom.t, _ZERO
-        else:
-            (px, py, pz), pd = self._point_at(self.point, t)  # type: ignore[arg-type]
-        ex, ey, ez = tx - px, ty - py, tz - pz
-        c = (2.0 * ex, 2.0 * ey, 2.0 * ez, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        D = ex * ex + ey * ey + ez * ez
-        zeta = -2.0 * (ex * pd[0] + ey * pd[1] + ez * pd[2])
-        if self.other_arm is not None:
-            return D, ((self.arm, c), (self.other_arm, tuple(-x for x in c))), 0.0  # type: ignore[misc]
-        return D, ((self.arm, c),), zeta
-
-    def kernel_geometry(self) -> tuple[int, tuple[int, ...], tuple[float, ...], int]:
-        from vfkit.kernel import OP_POINT_TO_POINT
-
-        if self.other_arm is not None:
-            return OP_POINT_TO_POINT, (self.arm, self.other_arm), (), 1
-        return OP_POINT_TO_POINT, (self.arm,), (*self.point, *self.motion.params), 0  # type: ignore[misc]
+            return KernelSpec(rowtypes.POINT_POINT, (self.arm, self.other_arm), _NO_POINT, 1)
+        return KernelSpec(
+            rowtypes.POINT_POINT, (self.arm,), {"point": self.point, "motion": self.motion.params}
+        )
 
 
 # -- point - line ---------------------------------------------------------------------------------
@@ -331,27 +302,13 @@ class PointLine(_Pair):
             zone="restricted", eta=20.0, amplitude_m=0.001, frequency_hz=0.4, direction=[0, 1, 1],
         )
 
-    def coefficients(self, states: Sequence[RobotState], t: float) -> tuple[float, CoeffBlocks, float]:
-        g = states[self.arm].geom
-        if self.other_arm is not None:
-            go = states[self.other_arm].geom
-            D, c_line = line_to_point_coeffs(go.l, go.m, g.t)
-            _, c_tip = point_to_line_coeffs(g.t, go.l, go.m)
-            return D, ((self.arm, c_tip), (self.other_arm, c_line)), 0.0
-        u = self.axis
-        p, pd = self._point_at(self.point, t)  # type: ignore[arg-type]
-        d = (g.t[0] - p[0], g.t[1] - p[1], g.t[2] - p[2])
-        e = _cross(d, u)  # type: ignore[arg-type]  # t x u - p x u
-        g2 = _cross(u, e)  # type: ignore[arg-type]
-        c = (2.0 * g2[0], 2.0 * g2[1], 2.0 * g2[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        return _dot(e, e), ((self.arm, c),), -2.0 * _dot(e, _cross(pd, u))  # type: ignore[arg-type]
-
-    def kernel_geometry(self) -> tuple[int, tuple[int, ...], tuple[float, ...], int]:
-        from vfkit.kernel import OP_LINE_TO_TOOLTIP, OP_POINT_TO_LINE
-
-        if self.other_arm is not None:
-            return OP_LINE_TO_TOOLTIP, (self.other_arm, self.arm), (), 0
-        return OP_POINT_TO_LINE, (self.arm,), (*self.point, *self.axis, *self.motion.params), 0  # type: ignore[misc]
+    def kernel_spec(self) -> KernelSpec:
+        if self.other_arm is not None:  # the other arm's shaft line to this arm's tooltip
+            return KernelSpec(rowtypes.LINE_POINT, (self.other_arm, self.arm), _NO_POINT, 1)
+        return KernelSpec(
+            rowtypes.POINT_LINE, (self.arm,),
+            {"point": self.point, "axis": self.axis, "motion": self.motion.params},
+        )
 
 
 # -- line - point ---------------------------------------------------------------------------------
@@ -386,25 +343,12 @@ class LinePoint(_Pair):
             amplitude_m=0.001, frequency_hz=0.3, direction=[1.0, 0.0, 0.0],
         )
 
-    def coefficients(self, states: Sequence[RobotState], t: float) -> tuple[float, CoeffBlocks, float]:
-        g = states[self.arm].geom
+    def kernel_spec(self) -> KernelSpec:
         if self.other_arm is not None:
-            p = states[self.other_arm].geom.t
-            D, c_line = line_to_point_coeffs(g.l, g.m, p)
-            _, c_tip = point_to_line_coeffs(p, g.l, g.m)
-            return D, ((self.arm, c_line), (self.other_arm, c_tip)), 0.0
-        p, pd = self._point_at(self.point, t)  # type: ignore[arg-type]
-        D, c = line_to_point_coeffs(g.l, g.m, p)
-        e = _cross(p, g.l)
-        e = (e[0] - g.m[0], e[1] - g.m[1], e[2] - g.m[2])
-        return D, ((self.arm, c),), 2.0 * _dot(e, _cross(pd, g.l))
-
-    def kernel_geometry(self) -> tuple[int, tuple[int, ...], tuple[float, ...], int]:
-        from vfkit.kernel import OP_LINE_TO_POINT, OP_LINE_TO_TOOLTIP
-
-        if self.other_arm is not None:
-            return OP_LINE_TO_TOOLTIP, (self.arm, self.other_arm), (), 0
-        return OP_LINE_TO_POINT, (self.arm,), (*self.point, *self.motion.params), 0  # type: ignore[misc]
+            return KernelSpec(rowtypes.LINE_POINT, (self.arm, self.other_arm), _NO_POINT, 1)
+        return KernelSpec(
+            rowtypes.LINE_POINT, (self.arm,), {"point": self.point, "motion": self.motion.params}
+        )
 
 
 # -- point - plane --------------------------------------------------------------------------------
@@ -450,20 +394,16 @@ class PointPlane(_Pair):
         )
 
     def plane_offset(self, t: float) -> tuple[float, float]:
-        """(d(t), d_dot(t))."""
+        """(d(t), d_dot(t)) (``vfkit.geometry.plane_offset``)."""
         d0, amp, f, d_rate = self._plane
-        w = 2.0 * math.pi * f
-        return d0 + d_rate * t + amp * math.sin(w * t), d_rate + amp * w * math.cos(w * t)
+        return _plane_offset(d0, amp, f, d_rate, t)  # type: ignore[no-any-return]
 
-    def coefficients(self, states: Sequence[RobotState], t: float) -> tuple[float, CoeffBlocks, float]:
-        d, d_dot = self.plane_offset(t)
-        return _dot(states[self.arm].geom.t, self.normal) - d, ((self.arm, self._coeffs),), -d_dot
-
-    def kernel_geometry(self) -> tuple[int, tuple[int, ...], tuple[float, ...], int]:
-        from vfkit.kernel import OP_TOOLTIP_TO_PLANE
-
+    def kernel_spec(self) -> KernelSpec:
         d0, amp, f, d_rate = self._plane
-        return OP_TOOLTIP_TO_PLANE, (self.arm,), (*self.normal, d0, amp, f, d_rate), 0
+        return KernelSpec(
+            rowtypes.POINT_PLANE, (self.arm,),
+            {"normal": self.normal, "d0": d0, "amplitude": amp, "frequency": f, "d_rate": d_rate},
+        )
 
 
 # -- plane - point --------------------------------------------------------------------------------
@@ -504,59 +444,15 @@ class PlanePoint(_Pair):
             amplitude_m=0.001, frequency_hz=0.5, direction=[0.0, 0.0, 1.0],
         )
 
-    def coefficients(self, states: Sequence[RobotState], t: float) -> tuple[float, CoeffBlocks, float]:
+    def kernel_spec(self) -> KernelSpec:
         if self.other_arm is not None:
-            D, c1, c2 = tooltip_offset_along_shaft_coeffs(states[self.arm], states[self.other_arm])
-            return D, ((self.arm, c1), (self.other_arm, c2)), 0.0
-        g = states[self.arm].geom
-        p, pd = self._point_at(self.point, t)  # type: ignore[arg-type]
-        nx, ny, nz = g.l
-        dx, dy, dz = p[0] - g.t[0], p[1] - g.t[1], p[2] - g.t[2]
-        c = (-nx, -ny, -nz, dx, dy, dz, 0.0, 0.0, 0.0)
-        return dx * nx + dy * ny + dz * nz, ((self.arm, c),), pd[0] * nx + pd[1] * ny + pd[2] * nz
-
-    def kernel_geometry(self) -> tuple[int, tuple[int, ...], tuple[float, ...], int]:
-        from vfkit.kernel import OP_OFFSET_ALONG_SHAFT, OP_PLANE_TO_POINT
-
-        if self.other_arm is not None:
-            return OP_OFFSET_ALONG_SHAFT, (self.arm, self.other_arm), (), 0
-        return OP_PLANE_TO_POINT, (self.arm,), (*self.point, *self.motion.params), 0  # type: ignore[misc]
+            return KernelSpec(rowtypes.PLANE_POINT, (self.arm, self.other_arm), _NO_POINT, 1)
+        return KernelSpec(
+            rowtypes.PLANE_POINT, (self.arm,), {"point": self.point, "motion": self.motion.params}
+        )
 
 
 # -- line - line ----------------------------------------------------------------------------------
-def line_line_coeffs(
-    l1: Vec3, m1: Vec3, l2: Vec3, m2: Vec3, m2_dot: Vec3 = _ZERO
-) -> tuple[float, tuple[float, ...], tuple[float, ...], float]:
-    """Squared line-line distance ([VFI] Eqs. 39-47, ``distances.line_to_line``) as
-    (D, c1, c2, zeta): J_1 = c1 . [J_t; J_l; J_m] of line 1's arm, J_2 = c2 . [...] of line 2's
-    (when it is an arm's), zeta for a line 2 that translates (l2_dot = 0, m2_dot given).
-
-    Not parallel (|l1 x l2|^2 > PARALLEL_SIN2_THRESHOLD): D = r^2 / |c|^2 with
-    r = l1.m2 + m1.l2, c = l1 x l2; dr = m2.dl1 + l2.dm1 + m1.dl2 + l1.dm2 and
-    d|c|^2 = 2 (l2 x c).dl1 + 2 (c x l1).dl2. Parallel: D = |l1 x (m1 - s m2)|^2, s = sign(l1.l2).
-    """
-    c = _cross(l1, l2)
-    c2 = _dot(c, c)
-    if c2 > PARALLEL_SIN2_THRESHOLD:
-        recip = _dot(l1, m2) + _dot(m1, l2)
-        D = recip * recip / c2
-        g = 2.0 * recip / c2
-        h = 2.0 * D / c2
-        a1 = _cross(l2, c)
-        a2 = _cross(c, l1)
-        c1 = (0.0, 0.0, 0.0, *(g * m2[i] - h * a1[i] for i in range(3)), *(g * l2[i] for i in range(3)))
-        cb = (0.0, 0.0, 0.0, *(g * m1[i] - h * a2[i] for i in range(3)), *(g * l1[i] for i in range(3)))
-        return D, c1, cb, g * _dot(l1, m2_dot)
-    s = 1.0 if _dot(l1, l2) >= 0.0 else -1.0
-    dm = (m1[0] - s * m2[0], m1[1] - s * m2[1], m1[2] - s * m2[2])
-    e = _cross(l1, dm)
-    f = _cross(e, l1)
-    a = _cross(dm, e)
-    c1 = (0.0, 0.0, 0.0, 2.0 * a[0], 2.0 * a[1], 2.0 * a[2], 2.0 * f[0], 2.0 * f[1], 2.0 * f[2])
-    cb = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -2.0 * s * f[0], -2.0 * s * f[1], -2.0 * s * f[2])
-    return _dot(e, e), c1, cb, -2.0 * s * _dot(f, m2_dot)
-
-
 @register_constraint("line_line")
 class LineLine(_Pair):
     """Shaft line of ``arm`` to a line, squared: D = (l1.m2 + m1.l2)^2 / |l1 x l2|^2
@@ -591,23 +487,13 @@ class LineLine(_Pair):
             frequency_hz=0.4, direction=[1.0, 0.0, 0.0],
         )
 
-    def coefficients(self, states: Sequence[RobotState], t: float) -> tuple[float, CoeffBlocks, float]:
-        g = states[self.arm].geom
+    def kernel_spec(self) -> KernelSpec:
         if self.other_arm is not None:
-            go = states[self.other_arm].geom
-            D, c1, c2, _ = line_line_coeffs(g.l, g.m, go.l, go.m)
-            return D, ((self.arm, c1), (self.other_arm, c2)), 0.0  # type: ignore[return-value]
-        u = self.axis
-        p, pd = self._point_at(self.point, t)  # type: ignore[arg-type]
-        D, c1, _, zeta = line_line_coeffs(g.l, g.m, u, _cross(p, u), _cross(pd, u))  # type: ignore[arg-type]
-        return D, ((self.arm, c1),), zeta  # type: ignore[return-value]
-
-    def kernel_geometry(self) -> tuple[int, tuple[int, ...], tuple[float, ...], int]:
-        from vfkit.kernel import OP_LINE_TO_LINE
-
-        if self.other_arm is not None:
-            return OP_LINE_TO_LINE, (self.arm, self.other_arm), (), 1
-        return OP_LINE_TO_LINE, (self.arm,), (*self.point, *self.axis, *self.motion.params), 0  # type: ignore[misc]
+            return KernelSpec(rowtypes.LINE_LINE, (self.arm, self.other_arm), _NO_LINE, 1)
+        return KernelSpec(
+            rowtypes.LINE_LINE, (self.arm,),
+            {"point": self.point, "axis": self.axis, "motion": self.motion.params},
+        )
 
 
 # -- segment - segment ----------------------------------------------------------------------------
@@ -635,14 +521,8 @@ class SegmentSegment(_Pair):
     def example(cls, workspace: Any) -> SegmentSegment:
         return cls(radius_m=0.02, zone="safe", eta=20.0)
 
-    def coefficients(self, states: Sequence[RobotState], t: float) -> tuple[float, CoeffBlocks, float]:
-        D, c1, c2, _, _ = shaft_to_shaft_coeffs(states[self.arm], states[self.other_arm])  # type: ignore[index]
-        return D, ((self.arm, c1), (self.other_arm, c2)), 0.0  # type: ignore[return-value]
-
-    def kernel_geometry(self) -> tuple[int, tuple[int, ...], tuple[float, ...], int]:
-        from vfkit.kernel import OP_SEGMENT_SEGMENT
-
-        return OP_SEGMENT_SEGMENT, (self.arm, self.other_arm), (), 0  # type: ignore[return-value]
+    def kernel_spec(self) -> KernelSpec:
+        return KernelSpec(rowtypes.SEGMENT_SEGMENT, (self.arm, self.other_arm), {})  # type: ignore[arg-type]
 
 
 PAIR_TYPES = (PointPoint, PointLine, LinePoint, PointPlane, PlanePoint, LineLine, SegmentSegment)

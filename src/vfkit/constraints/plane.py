@@ -9,7 +9,6 @@ velocity (``use_residual=False``), so it lags a moving plane.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -17,9 +16,22 @@ from typing import Any
 import numpy as np
 
 from vfkit import fixedla as fla
-from vfkit.constraints.base import CoeffBlocks, VFIConstraint, Zone, register_constraint
+from vfkit.constraints.base import (
+    CoeffBlocks,
+    CompiledConstraint,
+    KernelSpec,
+    VFIConstraint,
+    Zone,
+    register_constraint,
+)
+from vfkit.constraints.pairs import PointPlane
+from vfkit.errors import ConfigError
+from vfkit.geometry import plane_offset, python_twin
 from vfkit.quat import Array
 from vfkit.robots import RobotState
+from vfkit.rowtypes import POINT_PLANE
+
+_plane_offset = python_twin(plane_offset)
 
 
 @dataclass(frozen=True)
@@ -31,16 +43,15 @@ class SinusoidalOffset:
     frequency_hz: float = 0.1
 
     def __call__(self, t: float) -> tuple[float, float]:
-        w = 2.0 * math.pi * self.frequency_hz
-        return (
-            self.d0_m + self.amplitude_m * math.sin(w * t),
-            self.amplitude_m * w * math.cos(w * t),
-        )
+        """(d(t), d_dot(t)) (``vfkit.geometry.plane_offset`` without a drift)."""
+        return _plane_offset(self.d0_m, self.amplitude_m, self.frequency_hz, 0.0, t)  # type: ignore[no-any-return]
 
 
 @register_constraint("moving_plane")
-class MovingPlaneSide(VFIConstraint):
-    """One side of the moving plane: ``side='above'`` keeps D >= 0, ``'below'`` D <= 0."""
+class MovingPlaneSide(CompiledConstraint):
+    """One side of the moving plane: ``side='above'`` keeps D >= 0, ``'below'`` D <= 0.
+    With a ``SinusoidalOffset`` it is the row type ``point_plane``; any other callable
+    offset runs in Python."""
 
     @classmethod
     def example(cls, workspace: Any) -> MovingPlaneSide:
@@ -61,12 +72,8 @@ class MovingPlaneSide(VFIConstraint):
         slack: float = 1e-9,
     ) -> None:
         if side not in ("above", "below"):
-            from vfkit.errors import ConfigError
-
             raise ConfigError("moving_plane.side", side, "'above' (keep D >= 0) or 'below' (D <= 0)")
         if not callable(offset):
-            from vfkit.errors import ConfigError
-
             raise ConfigError(
                 "moving_plane.offset", offset,
                 "a SinusoidalOffset (Python only; in TOML use point_plane with motion)",
@@ -88,19 +95,22 @@ class MovingPlaneSide(VFIConstraint):
 
     def coefficients(self, states: Sequence[RobotState], t: float) -> tuple[float, CoeffBlocks, float]:
         """Signed point-to-plane distance ([VFI] Eq. 59): J = n^T J_t, zeta = -d_dot."""
+        if type(self.offset) is SinusoidalOffset:
+            return super().coefficients(states, t)
         tx, ty, tz = states[self.arm].geom.t
         nx, ny, nz = self._coeffs[0:3]
         d, d_dot = self.offset(t)
         return tx * nx + ty * ny + tz * nz - d, ((self.arm, self._coeffs),), -d_dot
 
-    def kernel_geometry(self) -> tuple[int, tuple[int, ...], tuple[float, ...], int] | None:
-        from vfkit.kernel import OP_TOOLTIP_TO_PLANE
-
+    def kernel_spec(self) -> KernelSpec | None:
         o = self.offset
         if type(o) is not SinusoidalOffset:
             return None
-        params = (*self._coeffs[0:3], o.d0_m, o.amplitude_m, o.frequency_hz)
-        return OP_TOOLTIP_TO_PLANE, (self.arm,), params, 0
+        return KernelSpec(
+            POINT_PLANE, (self.arm,),
+            {"normal": self._coeffs[0:3], "d0": o.d0_m, "amplitude": o.amplitude_m,
+             "frequency": o.frequency_hz, "d_rate": 0.0},
+        )
 
 
 def moving_plane(
@@ -116,47 +126,23 @@ def moving_plane(
 
 
 @register_constraint("tooltip_plane")
-class TooltipPlane(VFIConstraint):
+class TooltipPlane(PointPlane):
     """A fixed plane for one arm's tooltip: ``side='above'`` keeps ⟨t, n⟩ ≥ offset (a
     keep-out floor or wall, restricted zone), ``'below'`` keeps ⟨t, n⟩ ≤ offset (safe zone).
-    The signed point-to-plane distance of docs/vfi.md section 2 ([VFI] Eq. 59)."""
+    The signed point-to-plane distance of docs/vfi.md section 2 ([VFI] Eq. 59): a fixed
+    ``PointPlane`` labelled ``plane.R<arm>.<side>``."""
 
     @classmethod
     def example(cls, workspace: Any) -> TooltipPlane:
         return cls(arm=1, normal=np.array([0.0, 0.3, 1.0]), offset_m=-0.05, side="above", eta=10.0)
 
-    squared = False
-
     def __init__(
         self, *, arm: int, normal: Array, offset_m: float, side: str = "above", eta: float = 10.0,
         margin_m: float = 1e-5, name: str | None = None,
     ) -> None:
-        from vfkit.errors import ConfigError
-
         if side not in ("above", "below"):
             raise ConfigError("side", side, "'above' (keep <t, n> >= offset) or 'below'")
-        n = np.asarray(normal, dtype=float)
-        nn = fla.norm(n) if n.shape == (3,) else 0.0
-        if not (math.isfinite(nn) and nn > 1e-9):
-            raise ConfigError("normal", np.asarray(normal).tolist(), "a finite nonzero 3-vector")
-        if not math.isfinite(offset_m):
-            raise ConfigError("offset_m", offset_m, "a finite offset (m)")
         super().__init__(
-            name=name or f"plane.R{arm + 1}.{side}",
-            zone=Zone.RESTRICTED if side == "above" else Zone.SAFE,
-            eta=eta, bound_m=0.0, margin_m=margin_m,
+            arm=arm, normal=normal, offset_m=offset_m, zone=Zone.RESTRICTED if side == "above" else Zone.SAFE,
+            eta=eta, margin_m=margin_m, name=name or f"plane.R{arm + 1}.{side}",
         )
-        self.normal = n / nn
-        self.offset_m = float(offset_m)
-        self.arm = arm
-        self._coeffs = (*self.normal.tolist(), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-
-    def coefficients(self, states: Sequence[RobotState], t: float) -> tuple[float, CoeffBlocks, float]:
-        tx, ty, tz = states[self.arm].geom.t
-        nx, ny, nz = self._coeffs[0:3]
-        return tx * nx + ty * ny + tz * nz - self.offset_m, ((self.arm, self._coeffs),), 0.0
-
-    def kernel_geometry(self) -> tuple[int, tuple[int, ...], tuple[float, ...], int]:
-        from vfkit.kernel import OP_TOOLTIP_TO_PLANE
-
-        return OP_TOOLTIP_TO_PLANE, (self.arm,), (*self._coeffs[0:3], self.offset_m, 0.0, 0.0), 0
