@@ -1,17 +1,39 @@
 """One extension point: every registered constraint type, a user's included (registered in
 this file alone), is finite-difference checked, and computed the same by both backends
-(rows and per-row diagnostics); vfkit's own types run inside the compiled kernel.
+(rows and per-row diagnostics); vfkit's own types run inside the compiled kernel, and so
+does a user's compiled type (one class and one registration here, and the example of
+docs/extending.md run as its own module). A row type's parameter schema that does not match
+its function is refused at registration, naming the parameter.
 The parametrisation comes from the registry: there is no list to keep."""
 
+import importlib
+import inspect
+import re
+import sys
 import zlib
+from pathlib import Path
 
 import numpy as np
 import pytest
+from numba import njit
 
 from conftest import check_distance_fd
-from vfkit.constraints import CONSTRAINT_TYPES, VFIConstraint, Zone, register_constraint
-from vfkit.controller import Controller
-from vfkit.objectives import Damping, Pose
+from vfkit import kernel
+from vfkit.constraints import (
+    CONSTRAINT_TYPES,
+    CompiledConstraint,
+    KernelSpec,
+    VFIConstraint,
+    Zone,
+    register_constraint,
+)
+from vfkit.controller import OPTIMAL, Controller
+from vfkit.errors import ConfigError
+from vfkit.geometry import G_L, G_T
+from vfkit.objectives import Damping, Pose, PoseTracking
+from vfkit.rowtypes import ROW_TYPES, Param, offsets
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
 
 
 @register_constraint("test_tooltip_keep_in")
@@ -31,6 +53,42 @@ class TooltipKeepIn(VFIConstraint):
         tx, ty, tz = states[self.arm].geom.t
         e = (tx - self.center[0], ty - self.center[1], tz - self.center[2])
         return e[0] ** 2 + e[1] ** 2 + e[2] ** 2, ((self.arm, (2 * e[0], 2 * e[1], 2 * e[2], 0, 0, 0, 0, 0, 0)),), 0.0
+
+
+# -- a user's compiled pair type: one class, one registration ------------------------------------
+TSP_PARAMS = (Param("depth"),)
+(P_DEPTH,) = offsets(TSP_PARAMS)
+
+
+@njit(cache=True)
+def tooltip_shaft_point(ga, gb, La, Lb, p, flag, t, ca, cb):
+    """|t_a - q_b|^2 with q_b = t_b - depth l_b, the point ``depth`` back along arm b's shaft."""
+    d = p[P_DEPTH]
+    ex = ga[G_T] - (gb[G_T] - d * gb[G_L])
+    ey = ga[G_T + 1] - (gb[G_T + 1] - d * gb[G_L + 1])
+    ez = ga[G_T + 2] - (gb[G_T + 2] - d * gb[G_L + 2])
+    ca[0], ca[1], ca[2] = 2.0 * ex, 2.0 * ey, 2.0 * ez
+    cb[0], cb[1], cb[2] = -2.0 * ex, -2.0 * ey, -2.0 * ez
+    cb[3], cb[4], cb[5] = 2.0 * d * ex, 2.0 * d * ey, 2.0 * d * ez
+    return ex * ex + ey * ey + ez * ez, 0.0
+
+
+@register_constraint("test_tooltip_shaft_point", geometry=tooltip_shaft_point, params=TSP_PARAMS)
+class TooltipShaftPoint(CompiledConstraint):
+    """A user's compiled pair: arm ``arm``'s tooltip keeps ``radius_m`` from the point
+    ``depth_m`` back along ``other_arm``'s shaft (defined in this test file)."""
+
+    def __init__(self, *, arm=1, other_arm=0, depth_m, radius_m, eta=10.0, zone="restricted"):
+        super().__init__(name=f"shaft_point.R{arm + 1}", zone=Zone.parse(zone), eta=eta, bound_m=radius_m,
+                         margin_m=1e-5)
+        self.arm, self.other_arm, self.depth_m = arm, other_arm, float(depth_m)
+
+    @classmethod
+    def example(cls, workspace):
+        return cls(depth_m=0.05, radius_m=0.01)
+
+    def kernel_spec(self):
+        return KernelSpec(self.row_type, (self.arm, self.other_arm), {"depth": self.depth_m})
 
 
 NAMES = sorted(CONSTRAINT_TYPES)
@@ -84,5 +142,125 @@ def test_registered_type_rows_same_on_both_backends(workspace, name):
     assert list(da) == list(con.labels) == list(db)
     for label in con.labels:
         np.testing.assert_allclose(da[label][:3], db[label][:3], rtol=0, atol=1e-9, err_msg=name)
-    if type(con).__module__.startswith("vfkit."):
-        assert not comp._py_blocks, f"{name}: vfkit's own type runs on the Python fallback"
+    if type(con).__module__.startswith("vfkit.") or isinstance(con, CompiledConstraint):
+        assert not comp._py_blocks, f"{name}: a compiled type runs on the Python fallback"
+
+
+def test_a_users_compiled_type_runs_in_the_kernel_by_its_c_entry_point(workspace):
+    con = TooltipShaftPoint.example(workspace)
+    rt = TooltipShaftPoint.row_type
+    assert rt.name == "test_tooltip_shaft_point" and not rt.builtin
+    (row,) = con.kernel_rows()
+    assert row.op == rt.code and row.params == (0.05,)
+    ip, _ = kernel.pack_rows([row], [0])
+    assert ip[0, kernel.I_FN] == rt.extern_address() != 0
+    ctrl = Controller(robots=workspace.robots, constraints=[con],
+                      objectives=[Damping(arms=[0, 1], weight=1.0, lam=0.1)])
+    assert not ctrl._py_blocks
+    st = ctrl.states(workspace.q0)
+    D, blocks, zeta = con.coefficients(st, 0.0)
+    q2 = st[0].t - 0.05 * st[0].l
+    assert D == pytest.approx(float(np.sum((st[1].t - q2) ** 2)), rel=1e-12)
+    res = ctrl.step(workspace.q0, 0.0, [Pose(s.t, s.r) for s in st])
+    assert res.diagnostics()["shaft_point.R2"].distance_m == pytest.approx(np.sqrt(D), rel=1e-12)
+
+
+def _bad_geometry_source(reads):
+    """A row-type function (in its own namespace) that reads the P_ offsets ``reads``."""
+    ns = {"njit": njit, "G_T": G_T}
+    body = " + ".join(f"p[{n}]" for n in reads) or "0.0"
+    src = f"def geometry(ga, gb, La, Lb, p, flag, t, ca, cb):\n    return ga[G_T] + {body}, 0.0\n"
+    exec(src, ns)  # noqa: S102 - a test's fixture
+    return ns
+
+
+@pytest.mark.parametrize(
+    "params, reads, offsets_given, named",
+    [
+        ((Param("dept"),), ["P_DEPTH"], {"P_DEPTH": 0}, "depth"),  # misnamed in the schema
+        ((Param("depth"), Param("radius")), ["P_DEPTH"], {"P_DEPTH": 0, "P_RADIUS": 1}, "radius"),  # never read
+        ((Param("depth"),), ["P_DEPTH", "P_RADIUS"], {"P_DEPTH": 0, "P_RADIUS": 1}, "radius"),  # missing
+        ((Param("point", 3), Param("depth")), ["P_POINT", "P_DEPTH"], {"P_POINT": 0, "P_DEPTH": 1}, "depth"),  # order
+    ],
+)
+def test_a_wrong_schema_is_refused_at_registration_naming_the_parameter(params, reads, offsets_given, named):
+    ns = _bad_geometry_source(reads)
+    ns.update(offsets_given)
+    geometry = njit(ns["geometry"])
+    before = set(CONSTRAINT_TYPES)
+
+    class Bad(CompiledConstraint):
+        @classmethod
+        def example(cls, workspace):
+            raise AssertionError
+
+    with pytest.raises(ConfigError) as e:
+        register_constraint("test_bad_schema", geometry=geometry, params=params)(Bad)
+    assert named in str(e.value.field) or e.value.value == named, (e.value.field, e.value.value)
+    assert set(CONSTRAINT_TYPES) == before and "test_bad_schema" not in ROW_TYPES
+
+
+def test_kernel_params_by_name_are_checked_when_packed():
+    rt = TooltipShaftPoint.row_type
+    assert rt.pack({"depth": 0.1}) == (0.1,)
+    with pytest.raises(ConfigError, match="depth"):
+        rt.pack({})
+    with pytest.raises(ConfigError, match="depth"):
+        rt.pack({"dpth": 0.1})
+    with pytest.raises(ConfigError, match="1 float"):
+        rt.pack({"depth": (0.1, 0.2)})
+
+
+def test_every_built_in_row_type_is_dispatched_by_the_kernel():
+    src = inspect.getsource(kernel._row_geometry.py_func)
+    for name, rt in ROW_TYPES.items():
+        if rt.builtin:
+            mod = rt.geometry.py_func.__module__.rsplit(".", 1)[1]
+            assert f"rt_{mod}.geometry(" in src, f"row type {name} is not in kernel._row_geometry"
+            assert getattr(kernel, [k for k in dir(kernel) if k.startswith("OP_") and getattr(kernel, k) == rt.code][0]) == rt.code
+
+
+def _docs_example():
+    """The Python block of docs/extending.md that defines the compiled type (``# my_orbit.py``)."""
+    text = (DOCS / "extending.md").read_text(encoding="utf-8")
+    (block,) = [b for b in re.findall(r"^```python\n(.*?)^```", text, flags=re.S | re.M) if b.startswith("# my_orbit.py")]
+    return block
+
+
+def test_the_compiled_type_of_docs_extending_md_end_to_end(workspace, tmp_path, monkeypatch):
+    """The docs' example as a module outside the package: registered by importing it,
+    finite-difference checked, the same rows on both backends without the Python fallback,
+    and its moving boundary held to 0.05 mm in closed loop with the target outside it."""
+    (tmp_path / "my_orbit.py").write_text(_docs_example(), encoding="utf-8")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    name = "orbit_keep_in"
+    CONSTRAINT_TYPES.pop(name, None)  # a second run in one process imports it afresh
+    ROW_TYPES.pop(name, None)
+    sys.modules.pop("my_orbit", None)
+    mod = importlib.import_module("my_orbit")
+    try:
+        assert CONSTRAINT_TYPES[name] is mod.OrbitKeepIn
+        test_registered_type_jacobian_fd(workspace, name)
+        test_registered_type_rows_same_on_both_backends(workspace, name)
+        con = mod.OrbitKeepIn.example(workspace)
+        ctrl = Controller(
+            robots=workspace.robots, constraints=[con],
+            objectives=[PoseTracking(arm=1, weight=1.0, alpha=0.999, eta=50.0), Damping(arms=[0, 1], weight=1.0, lam=0.01)],
+        )
+        assert not ctrl._py_blocks
+        st0 = ctrl.states(workspace.q0)
+        goal = Pose(st0[1].t + np.array([0.0, 0.0, 0.012]), st0[1].r)  # 12 mm away: outside the 5 mm sphere
+        q = workspace.q0.copy()
+        worst, active = 0.0, 0
+        for k in range(1500):
+            t = k * 1e-3
+            res = ctrl.step(q, t, [Pose(st0[0].t, st0[0].r), goal])
+            assert res.status == OPTIMAL
+            active += con.name in res.active
+            q = q + 1e-3 * res.q_dot
+            worst = max(worst, con.violation(ctrl.states(q), t + 1e-3))
+        assert active > 100 and worst <= 0.05e-3, (active, worst)
+    finally:
+        CONSTRAINT_TYPES.pop(name, None)
+        ROW_TYPES.pop(name, None)
+        sys.modules.pop("my_orbit", None)

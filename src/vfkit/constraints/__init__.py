@@ -2,6 +2,8 @@
 
 from vfkit.constraints.base import (
     CONSTRAINT_TYPES,
+    CompiledConstraint,
+    KernelSpec,
     RowConstraint,
     VFIConstraint,
     Zone,
@@ -26,6 +28,8 @@ from vfkit.constraints.shaft_shaft import ShaftShaft
 
 __all__ = [
     "CONSTRAINT_TYPES",
+    "CompiledConstraint",
+    "KernelSpec",
     "register_constraint",
     "EntryPointSpeed",
     "EntrySphere",

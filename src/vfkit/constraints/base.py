@@ -137,9 +137,15 @@ CoeffBlocks = tuple[tuple[int, tuple[float, ...]], ...]
 CONSTRAINT_TYPES: dict[str, type[RowConstraint]] = {}
 
 
-def register_constraint(name: str) -> Any:
+def register_constraint(name: str, *, geometry: Any = None, params: Sequence[Any] = ()) -> Any:
     """Class decorator: register a constraint type under ``name``. The class must give
-    ``example(workspace)``, an instance the registry's tests can check."""
+    ``example(workspace)``, an instance the registry's tests can check.
+
+    With ``geometry`` (a numba function) and ``params`` (its schema, ``vfkit.rowtypes.Param``
+    s) it also registers a compiled row type of the same name (``vfkit.rowtypes.base``) as
+    ``cls.row_type``: a ``CompiledConstraint`` then names it in ``kernel_spec`` and runs in
+    the compiled step. A schema that does not match the function is a ``ConfigError`` here,
+    naming the parameter."""
 
     def deco(cls: type[RowConstraint]) -> type[RowConstraint]:
         if not isinstance(name, str) or not name:
@@ -150,6 +156,10 @@ def register_constraint(name: str) -> Any:
             )
         if getattr(cls.example, "__func__", None) is RowConstraint.example.__func__:  # type: ignore[attr-defined]
             raise ConfigError(f"{cls.__name__}.example", None, "a classmethod example(workspace) -> instance")
+        if geometry is not None:
+            from vfkit.rowtypes import register_row_type
+
+            cls.row_type = register_row_type(name, geometry, params, doc=cls.__doc__ or "")  # type: ignore[attr-defined]
         cls.type_name = name  # type: ignore[attr-defined]
         CONSTRAINT_TYPES[name] = cls
         return cls
