@@ -18,6 +18,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from time import perf_counter as _clock
 from typing import Any, NamedTuple
 
 import daqp
@@ -199,13 +200,24 @@ def _check_finite(name: str, value: Array | float) -> None:
         raise NonFiniteInputError(name, a.tolist())
 
 
+_F64 = np.dtype(np.float64)
+_ND = np.ndarray
+
+
 def _two_target_arrays(targets: Sequence[Pose]) -> tuple[Array, Array, Array, Array] | None:
-    """(t1, r1, t2, r2) when both targets are float64 arrays of shape (3,) and (4,)."""
-    (t1, r1), (t2, r2) = targets
-    for a, k in ((t1, 3), (r1, 4), (t2, 3), (r2, 4)):
-        if type(a) is not np.ndarray or a.dtype != np.float64 or a.shape != (k,):
-            return None
-    return t1, r1, t2, r2
+    """(t1, r1, t2, r2) when both targets are float64 arrays of shape (3,) and (4,) (checked
+    with ``is``: a few hundred nanoseconds, where isinstance and dtype equality take microseconds)."""
+    try:
+        (t1, r1), (t2, r2) = targets
+    except (TypeError, ValueError):
+        return None
+    if (
+        type(t1) is _ND and type(r1) is _ND and type(t2) is _ND and type(r2) is _ND
+        and t1.dtype is _F64 and r1.dtype is _F64 and t2.dtype is _F64 and r2.dtype is _F64
+        and t1.shape == (3,) and r1.shape == (4,) and t2.shape == (3,) and r2.shape == (4,)
+    ):
+        return t1, r1, t2, r2
+    return None
 
 
 class KernelState:
@@ -361,6 +373,8 @@ class Controller:
             cols.append(slice(j, j + r.n))
             j += r.n
         self._cols = cols
+        self._robot_cols = tuple(zip(self.robots, cols))
+        self._na, self._q_shape = na, (self.n,)
         # objective: constant terms (damping) are summed once, H and f
         self._H_const = np.zeros((self.n, self.n))
         self._f_const = np.zeros(self.n)
@@ -530,9 +544,13 @@ class Controller:
         return tuple(r.state_unchecked(q[c]) for r, c in zip(self.robots, self._cols))
 
     def _kernel_states(self, q: Array, S: Array) -> tuple[RobotState, ...]:
-        out: Any = tuple(
-            KernelState(r, q, c, S[i]) for i, (r, c) in enumerate(zip(self.robots, self._cols))
-        )
+        rc = self._robot_cols
+        out: Any
+        if len(rc) == 2:  # the usual two arms without a generator (a 1 kHz loop pays for it)
+            (r0, c0), (r1, c1) = rc
+            out = (KernelState(r0, q, c0, S[0]), KernelState(r1, q, c1, S[1]))
+        else:
+            out = tuple(KernelState(r, q, c, S[i]) for i, (r, c) in enumerate(rc))
         return out  # KernelState has RobotState's fields (duck-typed)
 
     def _python_rows(self, states: Sequence[RobotState], t: float, targets: Sequence[Pose]) -> None:
@@ -765,15 +783,17 @@ class Controller:
 
     def _step_c(self, q: Array, t: float, targets: Sequence[Pose]) -> ControlResult:
         """``step`` as one compiled call: kernel, daqp's C solve and the acceptance checks."""
-        t0 = time.perf_counter()
+        t0 = _clock()
         S = np.empty(self._S_shape)
         arrays = _two_target_arrays(targets) if len(targets) == 2 else None
         if arrays is not None:
             out = kn.step_solve_entry2(self._lay, self._ib, self._fb, q, float(t), S, *arrays)
         else:
+            if not all(isinstance(p, tuple) for p in targets):  # dqrobotics DQ targets
+                targets = [p if isinstance(p, tuple) else Pose.from_dq(p) for p in targets]
             self._pack_targets(targets)
             out = kn.step_solve_entry(self._lay, self._ib, self._fb, q, float(t), S)
-        return self._kernel_result(q, t, targets, S, out, t0, time.perf_counter())
+        return self._kernel_result(q, t, targets, S, out, t0, _clock())
 
     def _kernel_result(
         self, q: Array, t: float, targets: Sequence[Pose], S: Array,
@@ -813,6 +833,13 @@ class Controller:
 
     def step(self, q: Array, t: float, targets: Sequence[Pose]) -> ControlResult:
         """Solve one control step. Never raises for a failed QP; never returns NaN."""
+        if (  # the compiled step with a float64 q as the live loop and the simulator pass it
+            self._use_c and self.solver_hook is None and type(q) is _ND and q.dtype is _F64
+            and q.shape == self._q_shape and q.flags.c_contiguous
+        ):
+            if len(targets) != self._na:
+                raise ConfigError("targets", len(targets), f"one Pose per arm ({self._na})")
+            return self._step_c(q, t, targets)
         q = np.asarray(q, dtype=float)
         if q.shape != (self.n,):
             raise ConfigError("q", q.shape, f"an array of shape ({self.n},)")
