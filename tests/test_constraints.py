@@ -1,6 +1,6 @@
 """Every constraint's distance: FD of both arms' Jacobian blocks on seeded random
-configurations, the coefficient fast path equal to the direct distance functions, and the
-row signs of safe and restricted zones."""
+configurations, the row types' coefficient form equal to the direct distance functions,
+and the row signs of safe and restricted zones."""
 
 import numpy as np
 import pytest
@@ -49,31 +49,34 @@ def test_constraint_jacobian_blocks_fd(workspace, index):
     check_distance_fd(workspace, all_constraints(workspace)[index], np.random.default_rng(100 + index), N)
 
 
-def test_coefficients_match_direct_functions(workspace):
+def test_row_types_match_the_direct_distance_functions(workspace):
+    """The fixtures' rows (their row types run as Python) against vfkit.distances' own
+    full-Jacobian functions, written independently."""
+    cyl, shafts = LVFCylinder(r_max_m=0.02, eta=30.0), ShaftShaft(r_min_m=0.0035, eta=30.0)
+    plane = LVFPlane(side="min", offset_m=-0.008, eta=30.0)
     rng = np.random.default_rng(7)
     for _ in range(N):
         q = _random_pair(workspace, rng)
         s1, s2 = _states(workspace, q)
         D, J1, _ = dist.line_to_point(s1.l, s1.m, s1.J_l, s1.J_m, s2.t)
-        Dc, c = dist.line_to_point_coeffs(s1.l, s1.m, s2.t)
+        _, J2, _ = dist.point_to_line(s2.t, s2.J_t, s1.l, s1.m)
+        Dc, blocks, _ = cyl.distance((s1, s2), 0.0)
         assert Dc == pytest.approx(D, rel=1e-12, abs=1e-18)
-        np.testing.assert_allclose(np.asarray(c) @ s1.K[:9], J1, atol=1e-14)
-        D, J2, _ = dist.point_to_line(s2.t, s2.J_t, s1.l, s1.m)
-        Dc, c = dist.point_to_line_coeffs(s2.t, s1.l, s1.m)
-        np.testing.assert_allclose(np.asarray(c) @ s2.K[:9], J2, atol=1e-14)
+        np.testing.assert_allclose(dict(blocks)[0], J1, atol=1e-14)
+        np.testing.assert_allclose(dict(blocks)[1], J2, atol=1e-14)
         sd = dist.segment_to_segment(s1.shaft_start, s1.t, s1.J_shaft_start, s1.J_t, s2.shaft_start, s2.t, s2.J_shaft_start, s2.J_t)
-        Dc, c1, c2, _, _ = dist.shaft_to_shaft_coeffs(s1, s2)
+        Dc, blocks, _ = shafts.distance((s1, s2), 0.0)
         assert Dc == pytest.approx(sd.value, rel=1e-10, abs=1e-18)
-        np.testing.assert_allclose(np.asarray(c1) @ s1.K[:9], sd.J1, atol=1e-13)
-        np.testing.assert_allclose(np.asarray(c2) @ s2.K[:9], sd.J2, atol=1e-13)
+        np.testing.assert_allclose(dict(blocks)[0], sd.J1, atol=1e-13)
+        np.testing.assert_allclose(dict(blocks)[1], sd.J2, atol=1e-13)
         # independent: the plane of normal l1 through t1 (q1 block) and t2 (q2 block)
         n, d = s1.l, float(s1.t @ s1.l)
         off, J1, _ = dist.plane_to_point(n, d, s1.J_l, n @ s1.J_t + s1.t @ s1.J_l, s2.t)
         _, J2, _ = dist.point_to_plane(s2.t, s2.J_t, n, d)
-        offc, c1, c2 = dist.tooltip_offset_along_shaft_coeffs(s1, s2)
+        offc, blocks, _ = plane.distance((s1, s2), 0.0)
         assert offc == pytest.approx(off, abs=1e-15)
-        np.testing.assert_allclose(np.asarray(c1) @ s1.K[:9], J1, atol=1e-13)
-        np.testing.assert_allclose(np.asarray(c2) @ s2.K[:9], J2, atol=1e-13)
+        np.testing.assert_allclose(dict(blocks)[0], J1, atol=1e-13)
+        np.testing.assert_allclose(dict(blocks)[1], J2, atol=1e-13)
 
 
 @pytest.mark.parametrize("backend", ["compiled", "reference"])
@@ -111,7 +114,7 @@ def test_zone_signs(workspace):
 
 
 def test_entry_point_speed_rows_fd(workspace):
-    """Row k of EntryPointSpeed is signs[k] u_k . de/dq with e = p x l - m (FD-checked)."""
+    """Row k of EntryPointSpeed is (+1, -1)[k % 2] u_(k // 2) . de/dq with e = p x l - m (FD-checked)."""
     from vfkit.constraints import EntryPointSpeed
 
     con = EntryPointSpeed(arm=1, center=workspace.entry_points[1], speed_max_m_s=0.1)

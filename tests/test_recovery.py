@@ -11,7 +11,7 @@ import pytest
 
 from vfkit.constraints import JointLimits, RowConstraint
 from vfkit.controller import INFEASIBLE, OPTIMAL, PRIMAL_TOL, Controller, excess_growth_tolerance
-from vfkit.distances import line_to_point_coeffs
+from vfkit.distances import line_to_point
 from vfkit.fixtures import get_preset, make_controller
 from vfkit.layout import K_T
 from vfkit.objectives import Damping, Pose, PoseTracking
@@ -52,7 +52,7 @@ SLOW = bool(os.environ.get("VFKIT_SLOW"))
 
 def entry_distance(ws, states, arm):
     s = states[arm]
-    return float(np.sqrt(line_to_point_coeffs(s.geom.l, s.geom.m, tuple(ws.entry_points[arm]))[0]))
+    return float(np.sqrt(line_to_point(s.l, s.m, s.J_l, s.J_m, ws.entry_points[arm])[0]))
 
 
 def moved(ws, arm, offset, steps=2500):

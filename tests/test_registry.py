@@ -220,6 +220,13 @@ def test_every_built_in_row_type_is_dispatched_by_the_kernel():
             assert getattr(kernel, [k for k in dir(kernel) if k.startswith("OP_") and getattr(kernel, k) == rt.code][0]) == rt.code
 
 
+def test_every_built_in_row_type_is_in_the_table_of_docs_vfi_md():
+    text = (DOCS / "vfi.md").read_text(encoding="utf-8").split("## 5. Generic primitive pairs", 1)[1]
+    for name, rt in ROW_TYPES.items():
+        if rt.builtin and name != "entry_speed":  # a rate limit: docs/vfi.md section 4, EntryPointSpeed
+            assert f"| `{name}`" in text or f"`{name}` (" in text, f"docs/vfi.md section 5 does not list row type {name}"
+
+
 def _docs_example():
     """The Python block of docs/extending.md that defines the compiled type (``# my_orbit.py``)."""
     text = (DOCS / "extending.md").read_text(encoding="utf-8")

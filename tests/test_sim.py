@@ -52,6 +52,27 @@ def test_segment_distance_matches_brute_force() -> None:
     )
 
 
+def test_the_shaft_metric_and_the_shaft_constraint_agree() -> None:
+    """segment_distances (the collision metric) is the square root of the segment_segment
+    row's D, near-parallel shafts included: one closest-points routine, one threshold."""
+    from vfkit.rowtypes import SEGMENT_SEGMENT
+
+    rng = np.random.default_rng(2)
+    t1, t2 = rng.normal(scale=0.05, size=(40, 3)), rng.normal(scale=0.05, size=(40, 3))
+    l1 = rng.normal(size=(40, 3))
+    l2 = rng.normal(size=(40, 3))
+    l2[:20] = l1[:20] + rng.normal(scale=1e-8, size=(20, 3))  # sin^2 about 1e-16: near parallel
+    l1 /= np.linalg.norm(l1, axis=1)[:, None]
+    l2 /= np.linalg.norm(l2, axis=1)[:, None]
+    L = 0.25
+    d = segment_distances(t1 - L * l1, t1, t2 - L * l2, t2)
+    for k in range(40):
+        ga = (*t1[k], *l1[k], *np.cross(t1[k], l1[k]), *(t1[k] - L * l1[k]))
+        gb = (*t2[k], *l2[k], *np.cross(t2[k], l2[k]), *(t2[k] - L * l2[k]))
+        D = SEGMENT_SEGMENT.evaluate(ga, gb, L, L, (), 0, 0.0)[0]
+        assert d[k] == pytest.approx(np.sqrt(D), rel=1e-9, abs=1e-15), k
+
+
 def test_short_trial_is_reproducible_and_logs_survive_a_failure(tmp_path: Path) -> None:
     spec = TrialSpec(
         preset=get_preset("A3"),

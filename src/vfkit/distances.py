@@ -6,8 +6,14 @@ D(q, t), dD/dt = J q_dot + zeta; ``zeta`` (the residual) collects what moving wo
 primitives contribute. Squared distances are in m^2, signed distances in m.
 
 Every function returns ``(D, J, zeta)`` with ``J`` of shape (n,) for the arm whose
-Jacobians were passed. For two arms, call it once per arm and stack the blocks (the
-constraint classes do this); the residual is then zero because both primitives are driven.
+Jacobians were passed. For two arms, call it once per arm and stack the blocks; the
+residual is then zero because both primitives are driven.
+
+These are the formulas with full Jacobians, written independently of the controller's: the
+rows themselves come from the compiled row types (``vfkit.rowtypes``, in coefficient form
+over each arm's K), and the tests check each row type against the function here. The
+shared pieces (closest points of two segments, the parallel-line threshold) are
+``vfkit.geometry``'s.
 """
 
 from __future__ import annotations
@@ -17,12 +23,8 @@ from typing import NamedTuple
 import numpy as np
 
 from vfkit import fixedla as fla
+from vfkit.geometry import PARALLEL_SIN2_THRESHOLD, closest_parameters_py
 from vfkit.quat import Array
-from vfkit.robots import RobotState
-
-#: Below this value of |l1 x l2|^2 (sin^2 of the angle) two lines are treated as parallel.
-#: 1e-12 = (1e-6 rad)^2: the non-parallel Jacobian's 1/sin factor stays under 1e6.
-PARALLEL_SIN2_THRESHOLD = 1e-12
 
 _ZERO3 = np.zeros(3)
 Vec3 = Array | tuple[float, ...]
@@ -170,36 +172,10 @@ class SegmentDistance(NamedTuple):
     c2: Array
 
 
-#: Squared segment-length product below which two segments are treated as parallel when
-#: solving for their closest points (Ericson, Real-Time Collision Detection, 5.1.9).
-_SEG_EPS = 1e-18
-
-
 def closest_parameters(a1: Vec3, b1: Vec3, a2: Vec3, b2: Vec3) -> tuple[float, float]:
-    """Parameters s, u in [0, 1] of the closest points a1 + s(b1-a1), a2 + u(b2-a2)."""
-    a1x, a1y, a1z = _f3(a1)
-    b1x, b1y, b1z = _f3(b1)
-    a2x, a2y, a2z = _f3(a2)
-    b2x, b2y, b2z = _f3(b2)
-    d1x, d1y, d1z = b1x - a1x, b1y - a1y, b1z - a1z
-    d2x, d2y, d2z = b2x - a2x, b2y - a2y, b2z - a2z
-    rx, ry, rz = a1x - a2x, a1y - a2y, a1z - a2z
-    a = d1x * d1x + d1y * d1y + d1z * d1z
-    e = d2x * d2x + d2y * d2y + d2z * d2z
-    f = d2x * rx + d2y * ry + d2z * rz
-    c = d1x * rx + d1y * ry + d1z * rz
-    b = d1x * d2x + d1y * d2y + d1z * d2z
-    denom = a * e - b * b
-    # near-parallel: any s gives a closest pair; keep s = 0 as a stable choice
-    s = min(max((b * f - c * e) / denom, 0.0), 1.0) if denom > _SEG_EPS * a * e else 0.0
-    u = (b * s + f) / e
-    if u < 0.0:
-        u = 0.0
-        s = min(max(-c / a, 0.0), 1.0)
-    elif u > 1.0:
-        u = 1.0
-        s = min(max((b - c) / a, 0.0), 1.0)
-    return s, u
+    """Parameters s, u in [0, 1] of the closest points a1 + s(b1-a1), a2 + u(b2-a2)
+    (``vfkit.geometry.closest_parameters``, the kernel's, run as Python)."""
+    return closest_parameters_py(a1, b1, a2, b2)
 
 
 def segment_to_segment(
@@ -220,98 +196,3 @@ def segment_to_segment(
     J1 = (1.0 - s) * fla.vecmat(e2, J_a1) + s * fla.vecmat(e2, J_b1)
     J2 = -((1.0 - u) * fla.vecmat(e2, J_a2) + u * fla.vecmat(e2, J_b2))
     return SegmentDistance(fla.dot(e, e), J1, J2, s, u, c1, c2)
-
-
-# -- coefficient forms ----------------------------------------------------------------------
-# Every distance Jacobian above is a linear combination of one arm's J_t, J_l and J_m:
-# J = c . [J_t; J_l; J_m] for a 9-vector c of plain floats. The controller stacks all rows'
-# coefficients and multiplies once per arm by RobotState.K (whose first 9 rows are
-# [J_t; J_l; J_m]), instead of a few small numpy products per row. Tests check that
-# every coefficient form reproduces the Jacobian of its function above.
-
-Coeffs = tuple[float, float, float, float, float, float, float, float, float]
-
-
-def line_to_point_coeffs(l: Vec3, m: Vec3, p: Vec3) -> tuple[float, Coeffs]:
-    """``line_to_point`` as (D, c): J = 2 (e x p)^T J_l - 2 e^T J_m, e = p x l - m."""
-    px, py, pz = p = _f3(p)
-    ex, ey, ez = _line_offset(p, l, m)
-    return ex * ex + ey * ey + ez * ez, (
-        0.0, 0.0, 0.0,
-        2.0 * (ey * pz - ez * py), 2.0 * (ez * px - ex * pz), 2.0 * (ex * py - ey * px),
-        -2.0 * ex, -2.0 * ey, -2.0 * ez,
-    )
-
-
-def point_to_line_coeffs(t: Vec3, l: Vec3, m: Vec3) -> tuple[float, Coeffs]:
-    """``point_to_line`` as (D, c): J = 2 (l x e)^T J_t, e = t x l - m."""
-    lx, ly, lz = l = _f3(l)
-    ex, ey, ez = _line_offset(t, l, m)
-    return ex * ex + ey * ey + ez * ez, (
-        2.0 * (ly * ez - lz * ey), 2.0 * (lz * ex - lx * ez), 2.0 * (lx * ey - ly * ex),
-        0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-    )
-
-
-def shaft_to_shaft_coeffs(s1: RobotState, s2: RobotState) -> tuple[float, Coeffs, Coeffs, float, float]:
-    """``segment_to_segment`` of the two shafts [t - L l, t] as (D, c1, c2, s, u).
-
-    The closest point of shaft i is t_i - (1 - s) L_i l_i, so its Jacobian is
-    J_t - (1 - s) L_i J_l and J1 = 2 e^T (J_t1 - (1 - s) L1 J_l1), e = c1 - c2.
-    """
-    g1, g2 = s1.geom, s2.geom
-    s, u = closest_parameters(g1.s, g1.t, g2.s, g2.t)
-    (t1x, t1y, t1z), (l1x, l1y, l1z) = g1.t, g1.l
-    (t2x, t2y, t2z), (l2x, l2y, l2z) = g2.t, g2.l
-    k1 = (1.0 - s) * s1.length_m
-    k2 = (1.0 - u) * s2.length_m
-    ex = (t1x - k1 * l1x) - (t2x - k2 * l2x)
-    ey = (t1y - k1 * l1y) - (t2y - k2 * l2y)
-    ez = (t1z - k1 * l1z) - (t2z - k2 * l2z)
-    ax, ay, az = 2.0 * ex, 2.0 * ey, 2.0 * ez
-    c1 = (ax, ay, az, -k1 * ax, -k1 * ay, -k1 * az, 0.0, 0.0, 0.0)
-    c2 = (-ax, -ay, -az, k2 * ax, k2 * ay, k2 * az, 0.0, 0.0, 0.0)
-    return ex * ex + ey * ey + ez * ez, c1, c2, s, u
-
-
-_pair_coeff_cache: tuple[object, object, object] = (None, None, None)
-_plane_coeff_cache: tuple[object, object, object] = (None, None, None)
-
-
-def shaft_line_to_tooltip_coeffs(s1: RobotState, s2: RobotState) -> tuple[float, Coeffs, Coeffs]:
-    """Squared distance from R1's shaft line to R2's tooltip as (D, c1, c2): the q1 block
-    is ``line_to_point``, the q2 block ``point_to_line``. The LVF cylinder row and the TGC
-    term of one step share it: the result is cached on the identity of the two (immutable)
-    states."""
-    global _pair_coeff_cache
-    c = _pair_coeff_cache
-    if c[0] is s1 and c[1] is s2:
-        return c[2]  # type: ignore[return-value]
-    g1, g2 = s1.geom, s2.geom
-    l1, m1, t2 = g1.l, g1.m, g2.t
-    D, c1 = line_to_point_coeffs(l1, m1, t2)
-    _, c2 = point_to_line_coeffs(t2, l1, m1)
-    out = (D, c1, c2)
-    _pair_coeff_cache = (s1, s2, out)
-    return out
-
-
-def tooltip_offset_along_shaft_coeffs(s1: RobotState, s2: RobotState) -> tuple[float, Coeffs, Coeffs]:
-    """s = <t2 - t1, l1>, R2's tooltip offset along R1's shaft from R1's tooltip (m), as
-    (s, c1, c2): plane-to-point ([VFI] Eqs. 55-56) for the plane of normal l1 through t1
-    (J1 = (t2 - t1)^T J_l1 - l1^T J_t1) and point-to-plane ([VFI] Eq. 59) for t2
-    (J2 = l1^T J_t2); cached like the above (both LVF planes use it)."""
-    global _plane_coeff_cache
-    c = _plane_coeff_cache
-    if c[0] is s1 and c[1] is s2:
-        return c[2]  # type: ignore[return-value]
-    (t1x, t1y, t1z), (nx, ny, nz) = s1.geom.t, s1.geom.l
-    t2x, t2y, t2z = s2.geom.t
-    dx, dy, dz = t2x - t1x, t2y - t1y, t2z - t1z
-    out = (
-        dx * nx + dy * ny + dz * nz,
-        (-nx, -ny, -nz, dx, dy, dz, 0.0, 0.0, 0.0),
-        (nx, ny, nz, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
-    )
-    _plane_coeff_cache = (s1, s2, out)
-    return out

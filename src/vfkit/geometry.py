@@ -8,6 +8,7 @@ One definition of each formula that more than one place needs:
 * ``PARALLEL_SIN2_THRESHOLD``: below this |l1 x l2|^2 two lines are parallel (line-line row).
 * ``motion``: the translation o(t) = v t + a sin(2 pi f t) of a moving workspace primitive
   (``constraints.pairs.Motion``) and its rate.
+* ``point_or_tooltip``: a row's second point, a moving workspace point or arm b's tooltip.
 * ``plane_offset``: d(t) = d0 + d_rate t + A sin(2 pi f t) of a moving plane and its rate.
 * ``normal_basis``: two unit directions normal to a shaft (the entry-point speed rows).
 
@@ -92,6 +93,17 @@ def motion(p, off, t):  # type: ignore[no-untyped-def]
     vy = p[off + 1] + p[off + 4] * cw
     vz = p[off + 2] + p[off + 5] * cw
     return ox, oy, oz, vx, vy, vz
+
+
+@njit(cache=True, inline="always")
+def point_or_tooltip(p, off_point, off_motion, gb, flag, t):  # type: ignore[no-untyped-def]
+    """The second point primitive of a row and its velocity: the workspace point
+    p[off_point:] moved by ``motion`` (p[off_motion:]) with flag 0, arm b's tooltip
+    (geometry vector ``gb``, velocity 0: it is driven by the QP) with flag 1."""
+    if flag == 1:
+        return gb[G_T], gb[G_T + 1], gb[G_T + 2], 0.0, 0.0, 0.0
+    ox, oy, oz, vx, vy, vz = motion(p, off_motion, t)
+    return p[off_point] + ox, p[off_point + 1] + oy, p[off_point + 2] + oz, vx, vy, vz
 
 
 @njit(cache=True, inline="always")

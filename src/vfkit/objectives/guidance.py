@@ -11,11 +11,13 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-from vfkit.distances import shaft_line_to_tooltip_coeffs
 from vfkit.layout import arm_geom_block
 from vfkit.objectives.base import ObjectiveTerm, Pose, register_objective
 from vfkit.quat import Array
 from vfkit.robots import RobotState
+from vfkit.rowtypes import LINE_POINT
+
+_NO_PARAMS = (0.0,) * LINE_POINT.size
 
 
 @register_objective("guidance_cylinder")
@@ -30,7 +32,13 @@ class GuidanceCylinder(ObjectiveTerm):
     def fill_rows(
         self, C: Array, b: Array, states: Sequence[RobotState], targets: Sequence[Pose], t: float
     ) -> None:
-        D, c1, c2 = shaft_line_to_tooltip_coeffs(states[0], states[1])
+        # R1's shaft line to R2's tooltip: the row type line_point with flag 1 (as the kernel)
+        s1, s2 = states[0], states[1]
+        g1, g2 = s1.geom, s2.geom
+        D, c1, c2, _ = LINE_POINT.evaluate(
+            g1[0] + g1[1] + g1[2] + g1[3], g2[0] + g2[1] + g2[2] + g2[3], s1.length_m, s2.length_m,
+            _NO_PARAMS, 1, t,
+        )
         sw = math.sqrt(self.weight)
         C[0, arm_geom_block(0)] = [sw * x for x in c1]
         C[1, arm_geom_block(1)] = [sw * x for x in c2]

@@ -8,7 +8,7 @@ moving by ``geometry.motion`` (flag 0: zeta = 2 e . (p_dot x l)) or the tooltip 
 
 from numba import njit
 
-from vfkit.geometry import G_L, G_M, G_T, motion
+from vfkit.geometry import G_L, G_M, point_or_tooltip
 from vfkit.rowtypes.base import Param, offsets, register_row_type
 
 PARAMS = (Param("point", 3), Param("motion", 7))
@@ -18,12 +18,7 @@ P_POINT, P_MOTION = offsets(PARAMS)
 @njit(cache=True)
 def geometry(ga, gb, La, Lb, p, flag, t, ca, cb):  # type: ignore[no-untyped-def]
     lx, ly, lz = ga[G_L], ga[G_L + 1], ga[G_L + 2]
-    vx, vy, vz = 0.0, 0.0, 0.0
-    if flag == 1:
-        px, py, pz = gb[G_T], gb[G_T + 1], gb[G_T + 2]
-    else:
-        ox, oy, oz, vx, vy, vz = motion(p, P_MOTION, t)
-        px, py, pz = p[P_POINT] + ox, p[P_POINT + 1] + oy, p[P_POINT + 2] + oz
+    px, py, pz, vx, vy, vz = point_or_tooltip(p, P_POINT, P_MOTION, gb, flag, t)
     ex = py * lz - pz * ly - ga[G_M]
     ey = pz * lx - px * lz - ga[G_M + 1]
     ez = px * ly - py * lx - ga[G_M + 2]

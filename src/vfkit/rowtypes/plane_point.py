@@ -8,7 +8,7 @@ tooltip of arm b (flag 1: J_b = l_a . J_t, zeta = 0; the LVF planes). ``PlanePoi
 
 from numba import njit
 
-from vfkit.geometry import G_L, G_T, motion
+from vfkit.geometry import G_L, G_T, point_or_tooltip
 from vfkit.rowtypes.base import Param, offsets, register_row_type
 
 PARAMS = (Param("point", 3), Param("motion", 7))
@@ -18,18 +18,13 @@ P_POINT, P_MOTION = offsets(PARAMS)
 @njit(cache=True)
 def geometry(ga, gb, La, Lb, p, flag, t, ca, cb):  # type: ignore[no-untyped-def]
     nx, ny, nz = ga[G_L], ga[G_L + 1], ga[G_L + 2]
-    if flag == 1:
-        dx, dy, dz = gb[G_T] - ga[G_T], gb[G_T + 1] - ga[G_T + 1], gb[G_T + 2] - ga[G_T + 2]
-        ca[0], ca[1], ca[2] = -nx, -ny, -nz
-        ca[3], ca[4], ca[5] = dx, dy, dz
-        cb[0], cb[1], cb[2] = nx, ny, nz
-        return dx * nx + dy * ny + dz * nz, 0.0
-    ox, oy, oz, vx, vy, vz = motion(p, P_MOTION, t)
-    dx = p[P_POINT] + ox - ga[G_T]
-    dy = p[P_POINT + 1] + oy - ga[G_T + 1]
-    dz = p[P_POINT + 2] + oz - ga[G_T + 2]
+    px, py, pz, vx, vy, vz = point_or_tooltip(p, P_POINT, P_MOTION, gb, flag, t)
+    dx, dy, dz = px - ga[G_T], py - ga[G_T + 1], pz - ga[G_T + 2]
     ca[0], ca[1], ca[2] = -nx, -ny, -nz
     ca[3], ca[4], ca[5] = dx, dy, dz
+    if flag == 1:
+        cb[0], cb[1], cb[2] = nx, ny, nz
+        return dx * nx + dy * ny + dz * nz, 0.0
     return dx * nx + dy * ny + dz * nz, vx * nx + vy * ny + vz * nz
 
 

@@ -7,7 +7,7 @@ J_b = -2 e . J_t). ``PointPoint`` uses it.
 
 from numba import njit
 
-from vfkit.geometry import G_T, motion
+from vfkit.geometry import G_T, point_or_tooltip
 from vfkit.rowtypes.base import Param, offsets, register_row_type
 
 PARAMS = (Param("point", 3), Param("motion", 7))
@@ -16,12 +16,7 @@ P_POINT, P_MOTION = offsets(PARAMS)
 
 @njit(cache=True)
 def geometry(ga, gb, La, Lb, p, flag, t, ca, cb):  # type: ignore[no-untyped-def]
-    vx, vy, vz = 0.0, 0.0, 0.0
-    if flag == 1:
-        px, py, pz = gb[G_T], gb[G_T + 1], gb[G_T + 2]
-    else:
-        ox, oy, oz, vx, vy, vz = motion(p, P_MOTION, t)
-        px, py, pz = p[P_POINT] + ox, p[P_POINT + 1] + oy, p[P_POINT + 2] + oz
+    px, py, pz, vx, vy, vz = point_or_tooltip(p, P_POINT, P_MOTION, gb, flag, t)
     ex, ey, ez = ga[G_T] - px, ga[G_T + 1] - py, ga[G_T + 2] - pz
     ca[0], ca[1], ca[2] = 2.0 * ex, 2.0 * ey, 2.0 * ez
     cb[0], cb[1], cb[2] = -2.0 * ex, -2.0 * ey, -2.0 * ez

@@ -25,28 +25,21 @@ from typing import Any
 import numpy as np
 
 from vfkit import fixedla as fla
+from vfkit.geometry import closest_parameters_rows
 from vfkit.quat import Array
 from vfkit.workspace import Thorax
 
 
 def segment_distances(p0: Array, p1: Array, q0: Array, q1: Array) -> Array:
-    """Distances between segments [p0, p1] and [q0, q1], row-wise (N x 3 inputs)."""
-    d1 = p1 - p0
-    d2 = q1 - q0
-    r = p0 - q0
-    a = fla.row_dots(d1, d1)
-    e = fla.row_dots(d2, d2)
-    f = fla.row_dots(d2, r)
-    c = fla.row_dots(d1, r)
-    b = fla.row_dots(d1, d2)
-    den = a * e - b * b
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = np.where(den > 1e-15 * a * e, np.clip((b * f - c * e) / den, 0.0, 1.0), 0.0)
-        t = (b * s + f) / e
-        s = np.where(t < 0.0, np.clip(-c / a, 0.0, 1.0), np.where(t > 1.0, np.clip((b - c) / a, 0.0, 1.0), s))
-        t = np.clip(t, 0.0, 1.0)
-    cp = p0 + s[:, None] * d1
-    cq = q0 + t[:, None] * d2
+    """Distances between segments [p0, p1] and [q0, q1], row-wise (N x 3 inputs), at the
+    closest points of ``vfkit.geometry.closest_parameters`` (the shaft-shaft row's own, with
+    its parallel threshold: the metric and the constraint agree on which points are closest)."""
+    p0, p1, q0, q1 = (np.ascontiguousarray(x, dtype=float) for x in (p0, p1, q0, q1))
+    s = np.empty(p0.shape[0])
+    t = np.empty(p0.shape[0])
+    closest_parameters_rows(p0, p1, q0, q1, s, t)
+    cp = p0 + s[:, None] * (p1 - p0)
+    cq = q0 + t[:, None] * (q1 - q0)
     return fla.row_norms(cp - cq)
 
 
