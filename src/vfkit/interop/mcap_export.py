@@ -312,9 +312,7 @@ def export_mcap(
     epoch). Returns a summary: topics with their types, message counts and sources, and
     what the log did not allow to export (``skipped``). See docs/export.md.
     """
-    from mcap.writer import CompressionType, Writer
-
-    from vfkit.fileio import atomic_path, json_safe, read_npz
+    from vfkit.fileio import atomic_path, read_npz
     from vfkit.viz.trial_log import load_trial_log
     from vfkit.workspace import build_workspace
 
@@ -364,28 +362,10 @@ def export_mcap(
 
     # metadata and the master frame, once at the first time ---------------------------
     first = ns[:1]
-    meta_text = json.dumps(json_safe(meta), separators=(",", ":"), allow_nan=False)  # standard JSON
-    streams.append(_Stream("/vfkit/meta", "std_msgs/msg/String", first,
-                           lambda i, s: msgs.string_msg(meta_text),
-                           f"{meta_name or 'no metadata file: {}'}", latched=True))
-    cam_R = meta.get("camera_R")
-    if cam_R is not None:
-        from vfkit.quat import from_matrix
-        from vfkit.teleop.master import default_camera
-
-        cam = default_camera(ws.suture_site)
-        if np.allclose(cam.R, np.asarray(cam_R, dtype=float), atol=1e-12):
-            tf = (WORLD_FRAME, MASTER_FRAME, cam.position.tolist(), msgs.quaternion_xyzw(from_matrix(cam.R)))
-            streams.append(_Stream("/tf_static", "tf2_msgs/msg/TFMessage", first,
-                                   lambda i, s: msgs.tf_message(s, [tf]),
-                                   "world -> master: the simulation's endoscope camera", latched=True))
-        else:
-            skipped["/tf_static"] = "the logged camera_R is not the simulation's default camera"
-    else:
-        skipped["/tf_static"] = "the metadata has no camera_R"
+    streams.append(meta_stream(first, meta, f"{meta_name or 'no metadata file: {}'}"))
+    streams += tf_static_streams(first, ws, meta.get("camera_R"), skipped)
 
     # joint states ---------------------------------------------------------------------
-    js_enc = msgs.JointStateEncoder(joint_names(ws))
     if has_q:
         assert q_log is not None
         vel = _velocity(q_log, t_log)[idx]
@@ -399,21 +379,103 @@ def export_mcap(
         js_source = (f"q recovered by inverse kinematics at {rate or 50.0:g} Hz from the logged tooltips "
                      "and shaft directions (vfkit.viz.trial_log); velocity: forward difference")
     assert qs is not None
-    streams.append(_Stream("/vfkit/joint_states", "sensor_msgs/msg/JointState", js_ns,
-                           lambda i, s: js_enc(s, qs[i].tolist(), vel[i].tolist()), js_source))
+    streams.append(joint_state_stream(js_ns, ws, qs, vel, js_source))
 
-    # tooltip and target poses ---------------------------------------------------------
+    # tooltip and target poses, master forces, distances --------------------------------
+    rots = {arm: tooltip_rotations(ws, arm, q_sel, v) for arm in (1, 2)}
+    streams += pose_streams(ns, v, rots, fk_poses, skipped)
+    streams += wrench_streams(ns, v, skipped)
+    streams += distance_streams(ns, v, ws=ws, preset=preset, q=q_sel, t=t_sel, skipped=skipped,
+                                fk_poses=bool(fk_poses))
+
+    # write, in time order (rosbag2 plays in file order) ------------------------------
+    with atomic_path(out) as tmp:
+        with open(tmp, "wb") as fh:
+            w = BagWriter(fh)
+            n_msgs, t_min, t_max = w.write(streams)
+            w.finish({"vfkit.export": {
+                "source_log": src.name,
+                "rate_hz": "every logged step" if rate is None else f"{rate:g}",
+                "start_time_ns": str(start),
+                "joint_states": js_source,
+                "docs": "docs/export.md",
+            }})
+        _readable(tmp)
+    return {
+        "log": str(src),
+        "out": str(out),
+        "messages": n_msgs,
+        "start_time_ns": t_min,
+        "end_time_ns": t_max,
+        "rate_hz": rate,
+        "log_rate_hz": float(1.0 / np.median(np.diff(t_log))),
+        "steps_logged": n,
+        "steps_exported": int(len(idx)),
+        "topics": {s.topic: {"type": s.schema, "messages": int(len(s.times_ns)), "source": s.source}
+                   for s in streams},
+        "skipped": skipped,
+    }
+
+
+# ---------------------------------------------------------------------------------------
+# the channels, as streams of messages (also what ``vfkit ros2 run --record/--foxglove``
+# writes from the live loop: vfkit.ros2.telemetry)
+# ---------------------------------------------------------------------------------------
+def meta_stream(first_ns: np.ndarray, meta: dict[str, Any], source: str) -> _Stream:
+    """``/vfkit/meta``: the metadata as standard JSON, once (latched)."""
+    from vfkit.fileio import json_safe
+
+    meta_text = json.dumps(json_safe(meta), separators=(",", ":"), allow_nan=False)  # standard JSON
+    return _Stream("/vfkit/meta", "std_msgs/msg/String", first_ns,
+                   lambda i, s: msgs.string_msg(meta_text), source, latched=True)
+
+
+def tf_static_streams(first_ns: np.ndarray, ws: Any, cam_R: Any, skipped: dict[str, str]) -> list[_Stream]:
+    """``/tf_static`` world -> master, once, when ``cam_R`` is the simulation's default
+    camera (else nothing, and why in ``skipped``)."""
+    if cam_R is None:
+        skipped["/tf_static"] = "the metadata has no camera_R"
+        return []
+    from vfkit.quat import from_matrix
+    from vfkit.teleop.master import default_camera
+
+    cam = default_camera(ws.suture_site)
+    if not np.allclose(cam.R, np.asarray(cam_R, dtype=float), atol=1e-12):
+        skipped["/tf_static"] = "the logged camera_R is not the simulation's default camera"
+        return []
+    tf = (WORLD_FRAME, MASTER_FRAME, cam.position.tolist(), msgs.quaternion_xyzw(from_matrix(cam.R)))
+    return [_Stream("/tf_static", "tf2_msgs/msg/TFMessage", first_ns,
+                    lambda i, s: msgs.tf_message(s, [tf]),
+                    "world -> master: the simulation's endoscope camera", latched=True)]
+
+
+def joint_state_stream(ns: np.ndarray, ws: Any, q: np.ndarray, vel: np.ndarray, source: str) -> _Stream:
+    """``/vfkit/joint_states``: q (rad) and the joint velocity (rad/s) of each sample."""
+    js_enc = msgs.JointStateEncoder(joint_names(ws))
+    return _Stream("/vfkit/joint_states", "sensor_msgs/msg/JointState", ns,
+                   lambda i, s: js_enc(s, q[i].tolist(), vel[i].tolist()), source)
+
+
+def tooltip_rotations(ws: Any, arm: int, q: np.ndarray | None, v: dict[str, np.ndarray]
+                      ) -> tuple[np.ndarray | None, str]:
+    """(N, 4) tooltip rotations (x, y, z, w) of ``arm`` and where they come from: forward
+    kinematics of q, else the shaft direction ``l<arm>``, else None."""
+    if q is not None:
+        return fk_rotations(ws.robots[arm - 1], q[:, _cols(ws, arm)]), "forward kinematics of the logged q"
+    if f"l{arm}" in v:
+        return (shaft_quaternion(v[f"l{arm}"]),
+                "z axis = the logged shaft direction (shortest rotation from world z)")
+    return None, ""
+
+
+def pose_streams(ns: np.ndarray, v: dict[str, np.ndarray], rots: dict[int, tuple[np.ndarray | None, str]],
+                 fk_poses: Any, skipped: dict[str, str]) -> list[_Stream]:
+    """``/vfkit/R{1,2}/tooltip_pose`` (``tip<arm>`` and ``rots[arm]``) and ``.../target_pose``
+    (``target<arm>``, identity orientation); ``fk_poses``: the arms whose tips are by FK."""
     pose = msgs.PoseStampedEncoder(WORLD_FRAME)
+    streams = []
     for arm in (1, 2):
-        robot = ws.robots[arm - 1]
-        if q_sel is not None:
-            rot = fk_rotations(robot, q_sel[:, _cols(ws, arm)])
-            rot_source = "forward kinematics of the logged q"
-        elif f"l{arm}" in v:
-            rot = shaft_quaternion(v[f"l{arm}"])
-            rot_source = "z axis = the logged shaft direction (shortest rotation from world z)"
-        else:
-            rot, rot_source = None, ""
+        rot, rot_source = rots[arm]
         tip = v.get(f"tip{arm}")
         pos_source = "position: " + (
             "forward kinematics of the logged q" if arm in fk_poses else f"logged tip{arm}"
@@ -435,9 +497,13 @@ def export_mcap(
                 (lambda p: lambda i, s: pose(s, p[i].tolist(), (0.0, 0.0, 0.0, 1.0)))(target),
                 f"position: logged target{arm}; orientation: not logged (identity)",
             ))
+    return streams
 
-    # master forces --------------------------------------------------------------------
+
+def wrench_streams(ns: np.ndarray, v: dict[str, np.ndarray], skipped: dict[str, str]) -> list[_Stream]:
+    """``/vfkit/master{1,2}/wrench``: ``force<m>`` (N, master frame), torque 0."""
     wrench = msgs.WrenchStampedEncoder(MASTER_FRAME)
+    streams = []
     for m in (1, 2):
         f = v.get(f"force{m}")
         if f is None:
@@ -448,8 +514,16 @@ def export_mcap(
             (lambda a: lambda i, s: wrench(s, a[i].tolist(), (0.0, 0.0, 0.0)))(f),
             f"force: logged force{m} (N, master frame); torque: none fed back (0)",
         ))
+    return streams
 
-    # distances ------------------------------------------------------------------------
+
+def distance_streams(ns: np.ndarray, v: dict[str, np.ndarray], *, ws: Any, preset: Any,
+                     q: np.ndarray | None, t: np.ndarray, skipped: dict[str, str],
+                     fk_poses: bool = False) -> list[_Stream]:
+    """``/vfkit/guidance/guide_error`` and every constraint's ``/vfkit/constraints/<label>/
+    distance`` and ``.../margin`` (the built-in fixtures from the tooltips and shafts, the
+    preset's own constraints from q)."""
+    streams = []
     series: list[tuple[str, np.ndarray, np.ndarray, str]] = []
     if all(k in v for k in ("tip1", "l1", "tip2", "l2")):
         from vfkit.sim.metrics import guide_error_series
@@ -461,7 +535,7 @@ def export_mcap(
                                "R2's tooltip to the guide cylinder about R1's shaft (signed radial error)"))
     else:
         skipped["/vfkit/constraints"] = "the log has no tip1, l1, tip2, l2"
-    series += extra_constraint_distances(preset, ws, q_sel, t_sel, skipped)
+    series += extra_constraint_distances(preset, ws, q, t, skipped)
     seen: set[str] = set()
     fk_note = " (tooltips and shafts by forward kinematics of the logged q)" if fk_poses else ""
     for label, dist, margin, what in series:
@@ -479,58 +553,74 @@ def export_mcap(
             streams.append(_Stream(f"{base}/{name}", "std_msgs/msg/Float64", ns,
                                    (lambda a: lambda i, s: msgs.float64_msg(float(a[i])))(arr),
                                    f"{text}{fk_note}"))
+    return streams
 
-    # write, in time order (rosbag2 plays in file order) ------------------------------
+
+def time_order(streams: list[_Stream]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(stream index, message index, time ns) of every message, in time order, the
+    streams' order within one time (all topics of one step together)."""
     t_all = np.concatenate([s.times_ns for s in streams])
     s_all = np.concatenate([np.full(len(s.times_ns), k) for k, s in enumerate(streams)])
     i_all = np.concatenate([np.arange(len(s.times_ns)) for s in streams])
     order = np.lexsort((s_all, t_all))
-    from importlib.metadata import version
+    return s_all[order], i_all[order], t_all[order]
 
-    library = f"vfkit {version('vfkit')}, mcap {version('mcap')}"
-    with atomic_path(out) as tmp:
-        with open(tmp, "wb") as fh:
-            w = Writer(fh, compression=CompressionType.ZSTD)
-            w.start(profile="ros2", library=library)
-            schema_ids: dict[str, int] = {}
-            channels = []
-            for s in streams:
-                if s.schema not in schema_ids:
-                    schema_ids[s.schema] = w.register_schema(
-                        s.schema, "ros2msg", msgs.DEFINITIONS[s.schema].encode("utf-8")
-                    )
-                channels.append(w.register_channel(
-                    s.topic, "cdr", schema_ids[s.schema],
-                    {
-                        "offered_qos_profiles": qos_profiles_yaml(transient_local=s.latched),
-                        "topic_type_hash": msgs.TYPE_HASHES[s.schema],
-                    },
-                ))
-            for k in order:
-                sn, i = int(s_all[k]), int(i_all[k])
-                stamp = int(t_all[k])
-                w.add_message(channels[sn], log_time=stamp, data=streams[sn].encode(i, stamp),
-                              publish_time=stamp, sequence=i)
-            w.add_metadata("vfkit.export", {
-                "source_log": src.name,
-                "rate_hz": "every logged step" if rate is None else f"{rate:g}",
-                "start_time_ns": str(start),
-                "joint_states": js_source,
-                "docs": "docs/export.md",
-            })
-            w.finish()
-        _readable(tmp)
-    return {
-        "log": str(src),
-        "out": str(out),
-        "messages": int(len(order)),
-        "start_time_ns": int(t_all.min()),
-        "end_time_ns": int(t_all.max()),
-        "rate_hz": rate,
-        "log_rate_hz": float(1.0 / np.median(np.diff(t_log))),
-        "steps_logged": n,
-        "steps_exported": int(len(idx)),
-        "topics": {s.topic: {"type": s.schema, "messages": int(len(s.times_ns)), "source": s.source}
-                   for s in streams},
-        "skipped": skipped,
-    }
+
+class BagWriter:
+    """An MCAP file in the ``ros2`` profile, as ``vfkit export`` writes it: each schema and
+    channel registered once (by type and topic), messages written in time order with a
+    sequence number per channel, a metadata record, then the summary.
+
+    ``write`` may be called many times (the live recorder writes batch after batch)."""
+
+    def __init__(self, fh: Any) -> None:
+        from importlib.metadata import version
+
+        from mcap.writer import CompressionType, Writer
+
+        self._w = Writer(fh, compression=CompressionType.ZSTD)
+        self._w.start(profile="ros2", library=f"vfkit {version('vfkit')}, mcap {version('mcap')}")
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._sent: dict[int, int] = {}
+        self.messages = 0
+
+    def channel(self, s: _Stream) -> int:
+        """The channel of ``s``'s topic (registered, with its schema, the first time)."""
+        ch = self._channels.get(s.topic)
+        if ch is None:
+            if s.schema not in self._schemas:
+                self._schemas[s.schema] = self._w.register_schema(
+                    s.schema, "ros2msg", msgs.DEFINITIONS[s.schema].encode("utf-8")
+                )
+            ch = self._channels[s.topic] = self._w.register_channel(
+                s.topic, "cdr", self._schemas[s.schema],
+                {
+                    "offered_qos_profiles": qos_profiles_yaml(transient_local=s.latched),
+                    "topic_type_hash": msgs.TYPE_HASHES[s.schema],
+                },
+            )
+            self._sent[ch] = 0
+        return ch
+
+    def write(self, streams: list[_Stream]) -> tuple[int, int, int]:
+        """Every message of ``streams``, in time order; (messages, first ns, last ns)."""
+        streams = [s for s in streams if len(s.times_ns)]
+        if not streams:
+            return 0, 0, 0
+        channels = [self.channel(s) for s in streams]
+        base = [self._sent[ch] for ch in channels]
+        s_ord, i_ord, t_ord = time_order(streams)
+        for sn, i, stamp in zip(s_ord.tolist(), i_ord.tolist(), t_ord.tolist()):
+            self._w.add_message(channels[sn], log_time=stamp, data=streams[sn].encode(i, stamp),
+                                publish_time=stamp, sequence=base[sn] + i)
+        for s, ch in zip(streams, channels):
+            self._sent[ch] += len(s.times_ns)
+        self.messages += len(t_ord)
+        return len(t_ord), int(t_ord[0]), int(t_ord[-1])
+
+    def finish(self, metadata: dict[str, dict[str, str]]) -> None:
+        """The metadata records, then the summary section and footer: the file is complete."""
+        for name, data in metadata.items():
+            self._w.add_metadata(name, data)
+        self._w.finish()

@@ -29,6 +29,36 @@ def _workspace(args: argparse.Namespace) -> Any:
     return workspace_from_args(args) or build_workspace()
 
 
+def _rate(text: str) -> float | None:
+    """``--record-rate-hz``: a number of Hz > 0, or 'all' (every cycle: None)."""
+    from vfkit.errors import ConfigError
+
+    if text.strip().lower() in ("all", "every"):
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        raise ConfigError("--record-rate-hz", text, "a rate in Hz > 0, or 'all' (every cycle)") from None
+    return v  # range checked against the loop's rate by vfkit.ros2.telemetry
+
+
+def _q0(text: str | None) -> Any:
+    """``--q0``: comma-separated joint positions (rad) of both arms."""
+    if text is None:
+        return None
+    import numpy as np
+
+    from vfkit.errors import ConfigError
+
+    try:
+        q = np.array([float(x) for x in text.split(",")])
+    except ValueError:
+        raise ConfigError("--q0", text, "comma-separated joint positions in rad") from None
+    if not np.isfinite(q).all():
+        raise ConfigError("--q0", text, "finite joint positions in rad")
+    return q
+
+
 def _run(args: argparse.Namespace) -> int:
     _needs_cyclone()
     from vfkit.fixtures import resolve_preset
@@ -40,6 +70,11 @@ def _run(args: argparse.Namespace) -> int:
         config=_config(args),
         duration_s=args.seconds,
         ready_timeout_s=args.ready_timeout,
+        record=args.record,
+        record_rate_hz=_rate(args.record_rate_hz),
+        foxglove_port=args.foxglove,
+        foxglove_host=args.foxglove_host,
+        foxglove_rate_hz=args.foxglove_rate_hz,
     )
     print(json.dumps(out, indent=1))
     return 0
@@ -54,6 +89,7 @@ def _fake_robot(args: argparse.Namespace) -> int:
         config=_config(args),
         latency_ms=args.latency_ms,
         dropout=args.dropout,
+        q0=_q0(args.q0),
     )
     print(json.dumps(fr.run(args.seconds, record=args.record)))
     return 0
@@ -98,6 +134,35 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         default=10.0,
         help="seconds to wait for both arms' joint states (and limits) (default 10)",
     )
+    r.add_argument(
+        "--record",
+        default=None,
+        metavar="OUT.mcap",
+        help="write the channels of vfkit export (docs/export.md) to this ROS 2 bag while running; "
+        "OUT.partial.mcap until the node stops",
+    )
+    r.add_argument(
+        "--record-rate-hz",
+        default="100",
+        metavar="HZ",
+        help="steps per second recorded, or 'all' for every cycle (default 100; about 0.25 ms of CPU "
+        "per recorded step)",
+    )
+    r.add_argument(
+        "--foxglove",
+        type=int,
+        default=None,
+        metavar="PORT",
+        help="stream the same channels to Foxglove (WebSocket server on PORT; 0: any free port)",
+    )
+    r.add_argument(
+        "--foxglove-host", default="127.0.0.1",
+        help="the address the Foxglove server binds (default 127.0.0.1)",
+    )
+    r.add_argument(
+        "--foxglove-rate-hz", type=float, default=50.0, metavar="HZ",
+        help="steps per second streamed (default 50)",
+    )
     r.set_defaults(func=_run)
     f = s.add_parser("fake-robot", help="two simulated arms behind a sas (or CRTK) driver's topics")
     common(f)
@@ -106,6 +171,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--dropout", type=float, default=0.0, help="fraction of joint-state samples dropped (default 0)"
     )
     f.add_argument("--record", default=None, metavar="FILE.npz", help="save the published t, q on exit")
+    f.add_argument(
+        "--q0", default=None, metavar="Q1,...,Qn",
+        help="the arms' joint positions at start, rad (default the workspace's q0)",
+    )
     f.set_defaults(func=_fake_robot)
     m = s.add_parser("fake-master", help="two haptic devices replaying a recorded master CSV")
     common(m)

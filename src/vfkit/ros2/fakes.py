@@ -53,15 +53,18 @@ class FakeRobot:
         dropout: float = 0.0,
         seed: int = 0,
         command_timeout_s: float = 0.05,
+        q0: Any = None,
     ) -> None:
         self.ws = workspace
         self.cfg = config
         self.part = Ros2Participant()
         self.n = [r.n for r in workspace.robots]
-        self.q = [
-            np.asarray(workspace.q0[sum(self.n[:a]) : sum(self.n[: a + 1])], dtype=float).copy()
-            for a in range(2)
-        ]
+        q_start = np.asarray(workspace.q0 if q0 is None else q0, dtype=float)
+        if q_start.shape != (sum(self.n),):
+            from vfkit.errors import ConfigError
+
+            raise ConfigError("q0", q_start.tolist(), f"{sum(self.n)} joint positions (rad), both arms")
+        self.q = [q_start[sum(self.n[:a]) : sum(self.n[: a + 1])].copy() for a in range(2)]
         self.q_dot = [np.zeros(k) for k in self.n]
         self.cmd_t = [-math.inf, -math.inf]
         self.rate_hz = float(rate_hz)

@@ -153,6 +153,10 @@ class LiveNode:
         self._last_step_s: float | None = None
         self.ctrl: Any = None
         self.sup: Any = None
+        #: --record / --foxglove (vfkit.ros2.telemetry): fed each cycle by run_live
+        self.telemetry: Any = None
+        self.q_in: Array | None = None  # the q of the current step
+        self.forces: tuple[Array, Array] = (np.zeros(3), np.zeros(3))  # last sent to the masters
 
     # -- start-up ------------------------------------------------------------------------
     def refuse_other_commanders(self, wait_s: float = 0.5) -> None:
@@ -328,6 +332,7 @@ class LiveNode:
         zero = np.zeros_like(q)
         now = time.monotonic()
         self._now_s = now_s
+        self.q_in = q
         self._step_dt = now_s - self._last_step_s if self._last_step_s is not None else 0.0
         self._last_step_s = now_s
         if self.rearm_in.poll(now) and self.stopped is not None:
@@ -335,6 +340,8 @@ class LiveNode:
         fresh = self._masters(now)
         if self.stopped is not None:
             self._diagnostics(now, None)
+            if self.telemetry is not None:  # the recorded tooltips follow the arms while they hold
+                self.states = self.ctrl.states(q)
             return zero
         if not any(self._master_seen):
             packets: list[Any] = [None, None]
@@ -364,6 +371,7 @@ class LiveNode:
             l1=s1.l,
             master_velocities=(d1.velocity, d2.velocity),
         )
+        self.forces = F
         st = stamp_now()
         for m in range(2):
             f = F[m]
@@ -482,37 +490,74 @@ def run_live(
     duration_s: float | None = None,
     ready_timeout_s: float = 10.0,
     log: Any = None,
+    record: str | None = None,
+    record_rate_hz: float | None = 100.0,
+    foxglove_port: int | None = None,
+    foxglove_host: str = "127.0.0.1",
+    foxglove_rate_hz: float = 50.0,
 ) -> dict[str, Any]:
     """``vfkit ros2 run``: wait for the robots, then the fixed-rate loop until ``duration_s``
-    (or Ctrl-C / SIGTERM); returns the loop's statistics and the node's stops."""
+    (or Ctrl-C / SIGTERM); returns the loop's statistics and the node's stops.
+
+    ``record``: write the export's channels to this .mcap while running (``record_rate_hz``,
+    None: every cycle); ``foxglove_port``: stream them to Foxglove at ``foxglove_rate_hz``
+    (vfkit.ros2.telemetry). The file is finished and renamed however the run ends."""
+    from dataclasses import asdict
+
+    from vfkit.ros2.telemetry import Telemetry
     from vfkit.safety.realtime import RealtimeRunner
 
     if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
         raise ConfigError("--seconds", duration_s, "a duration > 0 s")
+    tel = None
+    if record is not None or foxglove_port is not None:
+        tel = Telemetry(
+            workspace=workspace, preset=preset, loop_rate_hz=config.rate_hz, record=record,
+            record_rate_hz=record_rate_hz, foxglove_port=foxglove_port, foxglove_host=foxglove_host,
+            foxglove_rate_hz=foxglove_rate_hz, log=log,
+            meta={"ros2": asdict(config) | {"topics": {r: t.name for r, t, _ in config.topics()}}},
+        )
     node = LiveNode(preset=preset, workspace=workspace, config=config, log=log)
-    node.refuse_other_commanders()
-    node.wait_ready(ready_timeout_s)
-
-    class _Arms:
-        n = int(sum(node.n_arm))
-
-        def read_q(self) -> Array:
-            return node.read_q()
-
-        def send_q_dot(self, q_dot: Array) -> None:
-            node.send_q_dot(q_dot)
-
-    runner = RealtimeRunner(
-        robot=_Arms(), step=node.step, rate_hz=config.rate_hz, spin_ns=int(config.spin_us * 1e3)
-    )
+    if tel is not None:
+        tel.start()  # a file that cannot be written or a port in use: refused before anything moves
+    stats = None
     try:
-        stats = runner.run(duration_s=duration_s)
+        node.refuse_other_commanders()
+        node.wait_ready(ready_timeout_s)
+        if tel is not None:
+            tel.ws = node.ws  # the drivers' joint limits, for the recorded set-up
+        node.telemetry = tel
+
+        class _Arms:
+            n = int(sum(node.n_arm))
+
+            def read_q(self) -> Array:
+                return node.read_q()
+
+            def send_q_dot(self, q_dot: Array) -> None:
+                node.send_q_dot(q_dot)
+                if tel is not None and node.q_in is not None:
+                    tel.push(node._now_s, node.q_in, q_dot, node.states, node.sup.guard.targets, node.forces)  # noqa: SLF001
+
+        runner = RealtimeRunner(
+            robot=_Arms(), step=node.step, rate_hz=config.rate_hz, spin_ns=int(config.spin_us * 1e3)
+        )
+        try:
+            stats = runner.run(duration_s=duration_s)
+        finally:
+            if node.stopped is None:  # the end of the run: one last zero velocity (positions hold)
+                node.stopped = "the run ended"
+                node._zero_sent = False  # noqa: SLF001
+            node.send_q_dot(np.zeros(int(sum(node.n_arm))))
     finally:
-        if node.stopped is None:  # the end of the run: one last zero velocity (positions hold)
-            node.stopped = "the run ended"
-            node._zero_sent = False  # noqa: SLF001
-        node.send_q_dot(np.zeros(int(sum(node.n_arm))))
-    return {
+        tel_summary = None
+        if tel is not None:  # however the run ends (SIGTERM, Ctrl-C, an error): a complete file
+            tel_summary = tel.close({
+                "stops": "; ".join(why for _, why in node.stops) or "none",
+                "commands_sent": str(node.commands_sent),
+                "stopped_by": stats.stopped_by if stats is not None else "an exception (SIGTERM?)",
+            })
+    out = {
         "loop": stats.summary(),
         "late_per_10k": stats.late_per_10k,
         "cycles": stats.cycles,
@@ -522,6 +567,9 @@ def run_live(
         "master_to_command_ms": _percentiles(node.latency[: node.n_latency] * 1e3),
         "bad_samples": {s.topic.name: s.bad for s in node.js + node.pose + node.buttons if s.bad},
     }
+    if tel_summary is not None:
+        out["telemetry"] = tel_summary
+    return out
 
 
 def _percentiles(x: Array) -> dict[str, float]:
