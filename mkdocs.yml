@@ -16,6 +16,7 @@ nav:
   - The controller: controller.md
   - Adding a constraint type: extending.md
   - TOML files: toml.md
+  - Robots and calibration: robots.md
   - Exporting to ROS 2 (MCAP): export.md
   - Live on ROS 2: ros2.md
   - Simulated operators: operators.md

@@ -24,6 +24,7 @@ COMMAND_MODULES = (
     "vfkit.sweep.commands",
     "vfkit.interop.commands",
     "vfkit.ros2.commands",
+    "vfkit.calibrate_commands",
 )
 
 
