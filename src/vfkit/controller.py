@@ -26,6 +26,7 @@ import numpy as np
 
 from vfkit import fixedla as fla
 from vfkit import kernel as kn
+from vfkit.chain import CH_WIDTH
 from vfkit.constraints.base import RowConstraint
 from vfkit.constraints.joint_limits import JointLimits
 from vfkit.errors import ConfigError, NonFiniteInputError
@@ -477,8 +478,14 @@ class Controller:
         self._nj[:] = nj
         self._col0[:] = [c.start for c in self._cols]
         self._dh = fv(kn.L_DH, na, 5, njmax)
+        self._chain = fv(kn.L_CHAIN, na, njmax + 1, CH_WIDTH)
+        self._kind = iv(kn.L_KIND, na)
         for i, r in enumerate(self.robots):
-            self._dh[i, :, : r.n] = np.asarray(r.dh, dtype=float)[:5]
+            if r.chain is not None:  # a general chain (vfkit.chain): URDF, MDH, ...
+                self._chain[i] = r.chain.packed(njmax)
+                self._kind[i] = 1
+            else:
+                self._dh[i, :, : r.n] = np.asarray(r.dh, dtype=float)[:5]
         self._base = fv(kn.L_BASE, na, 8)
         self._base[:] = [dq_from_pose(r.base_position, r.base_rotation).vec8() for r in self.robots]
         self._L = fv(kn.L_LEN, na)
@@ -539,7 +546,9 @@ class Controller:
             raise ConfigError("q", q.shape, f"an array of shape ({self.n},)")
         if self.backend == "compiled":
             S = np.empty((len(self.robots), self._ns))
-            kn.all_kinematics(self._dh, self._nj, self._base, self._L, self._col0, q, S, self._work)
+            kn.any_kinematics(
+                self._dh, self._chain, self._kind, self._nj, self._base, self._L, self._col0, q, S, self._work
+            )
             return self._kernel_states(q, S)
         return tuple(r.state_unchecked(q[c]) for r, c in zip(self.robots, self._cols))
 

@@ -10,13 +10,15 @@ later at no cost to the step. The dqrobotics path (``backend="reference"``)
 computes the same numbers and is the oracle of this module's tests.
 
 Constraints and objective terms describe themselves to the kernel as rows of two small
-tables (``KernelRow`` / ``KernelTerm``, built once): an opcode, integer parameters (arms)
-and float parameters (points, normals, gains). Anything without a kernel form falls back
-to its Python ``fill_rows`` (see ``docs/extending.md``), between ``step_entry`` and
-``finish_entry``.
+tables (``KernelRow`` / ``KernelTerm``, built once): a code, integer parameters (arms, a
+flag) and float parameters (gains, then the row type's own). Anything without a kernel form
+falls back to its Python ``fill_rows`` (see ``docs/extending.md``), between ``step_entry``
+and ``finish_entry``.
 
-The math of each opcode is the one of the reference class named beside it; the formulas
-are in ``docs/vfi.md``. Compiled once per machine and cached on disk (``cache=True``).
+A constraint row's geometry is its row type's (``vfkit.rowtypes``, one module each: a numba
+function and its named parameter schema; ``_row_geometry`` dispatches on the code); the
+reference backend runs the same functions as plain Python, and the formulas are in
+``docs/vfi.md``. Compiled once per machine and cached on disk (``cache=True``).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, types
 
+from vfkit.chain import CH_WIDTH, chain_kinematics
 from vfkit.geometry import PARALLEL_SIN2_THRESHOLD  # noqa: F401 - re-exported (tests)
 from vfkit.layout import GEOM_ROWS, K_ROWS
 from vfkit.rowtypes import ROW_TYPES_BY_CODE
@@ -85,7 +88,9 @@ assert N_FPAR - F_P == MAX_PARAMS
 
 
 class KernelRow(NamedTuple):
-    """One constraint row as the kernel sees it (see the opcodes above)."""
+    """One constraint row as the kernel sees it: ``op`` the row type's code, ``params`` its
+    float parameters packed by ``RowType.pack``, ``iparam`` the type's flag (built by
+    ``VFIConstraint.kernel_rows``)."""
 
     op: int
     arms: tuple[int, ...]
@@ -258,6 +263,18 @@ def all_kinematics(dh, nj, base, L, col0, q, S, work):  # type: ignore[no-untype
     """Every arm's kinematics into S[arm] (S may have more rows: see step_buffer_shape)."""
     for a in range(dh.shape[0]):
         arm_kinematics(dh[a], nj[a], base[a], L[a], q[col0[a] : col0[a] + nj[a]], S[a], work)
+
+
+@njit(cache=True)
+def any_kinematics(dh, ch, kind, nj, base, L, col0, q, S, work):  # type: ignore[no-untyped-def]
+    """``all_kinematics`` where an arm may be a general chain (kind[a] = 1: ``ch[a]``, the
+    packed ``vfkit.chain.Chain``) or a DH table (kind[a] = 0: ``dh[a]``)."""
+    for a in range(dh.shape[0]):
+        qa = q[col0[a] : col0[a] + nj[a]]
+        if kind[a] == 1:
+            chain_kinematics(ch[a], nj[a], base[a], L[a], qa, S[a], work)
+        else:
+            arm_kinematics(dh[a], nj[a], base[a], L[a], qa, S[a], work)
 
 
 @njit(cache=True)
@@ -515,8 +532,11 @@ def accept_kernel(x, v_accept, W, v, rate, t, prev, prev_v, prev_rate):  # type:
     # structs and the int32 sense vector (int buffer); their addresses
     L_X, L_LAM, L_SETTINGS, L_PROB, L_RES, L_SENSE, L_ADDR_PROB, L_ADDR_RES, L_ADDR_SET,
     L_ACTIVE_TOL, L_SCRATCH, L_GIP,  # L_GIP: unused (the guidance term's former fake row)
-) = range(52)
-N_LAYOUT = 52
+    # arms given as general chains (vfkit.chain): per arm 0 (DH table in L_DH) or 1 (packed
+    # chain in L_CHAIN) in the int buffer
+    L_CHAIN, L_KIND,
+) = range(54)
+N_LAYOUT = 54
 #: rows of the kinematics scratch beyond the n_joints + 2 frames (joint and effector DQs)
 WORK_EXTRA = 4
 #: sizes (in 8-byte words) reserved for daqp's structs; they hold the known leading fields,
@@ -534,6 +554,7 @@ def float_slots(n: int, m: int, na: int, njmax: int, nkrows: int, nterms: int, n
         L_QMIN: n, L_QMAX: n, L_QDMAX: n, L_ETAJL: 1, L_AOUT: m * n, L_BU: n + m, L_BL: n + m,
         L_TG: na * 7, L_WORK: (njmax + WORK_EXTRA) * 8, L_VACC: n, L_SCRATCH: 2 * GEOM_ROWS + 1,
         L_X: n, L_LAM: n + m, L_SETTINGS: DAQP_SETTINGS_WORDS, L_ACTIVE_TOL: 1,
+        L_CHAIN: na * (njmax + 1) * CH_WIDTH,
     }
 
 
@@ -541,6 +562,7 @@ def int_slots(na: int, nkrows: int, nterms: int, n: int = 0, m: int = 0) -> dict
     return {
         L_NJ: na, L_COL0: na, L_RIP: nkrows * N_IPAR, L_TIP: nterms * 4,
         L_PROB: DAQP_STRUCT_WORDS, L_RES: DAQP_STRUCT_WORDS, L_SENSE: (n + m + 1) // 2,
+        L_KIND: na,
     }
 
 
@@ -569,6 +591,8 @@ def step_entry(lay, ib, fb, q, t, S, finish):  # type: ignore[no-untyped-def]
     rip = ib[lay[L_RIP] : lay[L_RIP] + nkr * N_IPAR].reshape((nkr, N_IPAR))
     tip = ib[lay[L_TIP] : lay[L_TIP] + nt * 4].reshape((nt, 4))
     dh = fb[lay[L_DH] : lay[L_DH] + na * 5 * njmax].reshape((na, 5, njmax))
+    ch = fb[lay[L_CHAIN] : lay[L_CHAIN] + na * (njmax + 1) * CH_WIDTH].reshape((na, njmax + 1, CH_WIDTH))
+    kind = ib[lay[L_KIND] : lay[L_KIND] + na]
     base = fb[lay[L_BASE] : lay[L_BASE] + na * 8].reshape((na, 8))
     L = fb[lay[L_LEN] : lay[L_LEN] + na]
     rfp = fb[lay[L_RFP] : lay[L_RFP] + nkr * N_FPAR].reshape((nkr, N_FPAR))
@@ -588,7 +612,7 @@ def step_entry(lay, ib, fb, q, t, S, finish):  # type: ignore[no-untyped-def]
     scratch = fb[lay[L_SCRATCH] : lay[L_SCRATCH] + 2 * GEOM_ROWS + 1]
     if check_inputs(q, t, tg) != 0:
         return 1
-    all_kinematics(dh, nj, base, L, col0, q, S, work)
+    any_kinematics(dh, ch, kind, nj, base, L, col0, q, S, work)
     constraint_rows(rip, rfp, S, L, nj, col0, t, W, w, v, rate, scratch, dist)
     objective(tip, tfp, S, L, nj, col0, tg, A, b, H, f, Hc, fc, scratch)
     if finish:

@@ -9,13 +9,14 @@ dqrobotics formulas without their always-zero real part.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from dqrobotics import DQ, E_, k_
 from dqrobotics.robot_modeling import DQ_Kinematics, DQ_SerialManipulatorDH
 
 from vfkit import fixedla as fla
+from vfkit.chain import Chain, ChainKinematics
 from vfkit.errors import ConfigError, NonFiniteInputError
 from vfkit.layout import K_L, K_M, K_R, K_T
 from vfkit.quat import Array, haminus4
@@ -112,7 +113,10 @@ def dq_from_pose(position: Array, rotation: Array) -> DQ:
 
 @dataclass
 class Robot:
-    """One VS050 arm holding a straight instrument, with its base frame in the world."""
+    """One arm holding a straight instrument, with its base frame in the world: the VS050's
+    standard DH table by default, another ``dh`` table (5 x n: theta, d, a, alpha, type), or
+    any serial ``chain`` (``vfkit.chain.Chain``: URDF, modified DH, prismatic joints; it then
+    replaces ``dh``). The instrument is mounted along the flange z axis (docs/robots.md)."""
 
     name: str
     base_position: Array = field(default_factory=lambda: np.zeros(3))
@@ -122,6 +126,7 @@ class Robot:
     q_min: Array = field(default_factory=lambda: VS050_Q_MIN.copy())
     q_max: Array = field(default_factory=lambda: VS050_Q_MAX.copy())
     q_dot_max: Array = field(default_factory=lambda: DEFAULT_Q_DOT_MAX.copy())
+    chain: Chain | None = None
 
     def __post_init__(self) -> None:
         self.base_position = np.asarray(self.base_position, dtype=float)
@@ -130,11 +135,30 @@ class Robot:
         if not np.isfinite(nrm) or abs(nrm - 1.0) > 1e-6:
             raise ConfigError(f"{self.name}.base_rotation", br.tolist(), "a unit quaternion (w, x, y, z)")
         self.base_rotation = br / nrm
-        self._kin = DQ_SerialManipulatorDH(np.asarray(self.dh, dtype=float))
-        self._kin.set_reference_frame(dq_from_pose(self.base_position, self.base_rotation))
-        self._kin.set_base_frame(dq_from_pose(self.base_position, self.base_rotation))
-        self._kin.set_effector(1 + E_ * 0.5 * self.instrument.length_m * k_)
-        self.n = int(self.dh.shape[1])
+        base = dq_from_pose(self.base_position, self.base_rotation)
+        self._kin: Any
+        if self.chain is not None:
+            self._kin = ChainKinematics(self.chain, base, self.instrument.length_m)
+            self.n = self.chain.n
+            self.dh = np.zeros((5, 0))
+        else:
+            self._kin = DQ_SerialManipulatorDH(np.asarray(self.dh, dtype=float))
+            self._kin.set_reference_frame(base)
+            self._kin.set_base_frame(base)
+            self._kin.set_effector(1 + E_ * 0.5 * self.instrument.length_m * k_)
+            self.n = int(self.dh.shape[1])
+        for name in ("q_min", "q_max", "q_dot_max"):
+            v = np.asarray(getattr(self, name), dtype=float)
+            if v.shape != (self.n,):
+                raise ConfigError(f"{self.name}.{name}", v.tolist(), f"{self.n} values (one per joint)")
+            setattr(self, name, v)
+
+    @property
+    def prismatic(self) -> Array:
+        """Per joint: True where the joint is prismatic (its q in m, q_dot in m/s)."""
+        if self.chain is not None:
+            return self.chain.prismatic
+        return np.asarray(self.dh, dtype=float)[4] != 0.0
 
     def __getstate__(self) -> dict[str, object]:
         """Pickled without the dqrobotics model (rebuilt on unpickling), so that a
@@ -146,8 +170,9 @@ class Robot:
         self.__post_init__()
 
     @property
-    def kinematics(self) -> DQ_SerialManipulatorDH:
-        """The dqrobotics model (base frame and instrument effector set)."""
+    def kinematics(self) -> Any:
+        """The dqrobotics model (base frame and instrument effector set): a
+        DQ_SerialManipulatorDH, or for a ``chain`` its ``ChainKinematics`` (fkm, pose_jacobian)."""
         return self._kin
 
     def state(self, q: Array) -> RobotState:
