@@ -264,6 +264,12 @@ def _same_rows_on_both_backends(ws, con, qs, ts):
         for x, y in ((a.W, b.W), (a.w, b.w), (a.W, con.rows(st, t)[0]), (a.w, con.rows(st, t)[1])):
             scale = max(float(np.max(np.abs(y))), 1e-300)
             np.testing.assert_allclose(x, y, rtol=1e-10, atol=1e-10 * scale, err_msg=con.name)
+        # one formula: at the kernel's own states the reference path's row (its row type's
+        # geometry run as Python) has the kernel's distance, bound and excess to the bit
+        sk = comp.states(q)
+        comp.build(sk, t, [])
+        _, w, v, rate = con.row(sk, t)
+        assert (comp._w[0], comp._v[0], comp._rate[0]) == (w, v, rate), con.name
 
 
 @pytest.mark.parametrize("i", IDS)
