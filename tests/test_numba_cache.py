@@ -1,0 +1,47 @@
+"""vfkit's numba cache is keyed by its compiled sources (vfkit.numba_cache): numba itself only
+checks a cached function's own file, so a kernel change under an unchanged caller (the compiled
+trial calls the kernel) would load stale machine code that reads the buffers by an old layout."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from vfkit import numba_cache
+
+
+def _pkg(tmp_path: Path) -> Path:
+    root = tmp_path / "pkg"
+    root.mkdir()
+    (root / "kernel.py").write_text("from numba import njit\n")
+    (root / "caller.py").write_text("import numba\n")
+    (root / "cli.py").write_text("print('no compiled code')\n")
+    return root
+
+
+def test_the_key_follows_every_compiled_file_and_only_those(tmp_path: Path) -> None:
+    root = _pkg(tmp_path)
+    k0 = numba_cache.source_key(root)
+    os.utime(root / "cli.py", ns=(1, 1))
+    assert numba_cache.source_key(root) == k0  # not a numba file
+    os.utime(root / "kernel.py", ns=(2, 2))  # a callee edited, its callers untouched
+    k1 = numba_cache.source_key(root)
+    assert k1 != k0
+    (root / "caller.py").write_text("import numba  # edited\n")
+    assert numba_cache.source_key(root) not in (k0, k1)
+
+
+def test_numba_caches_in_the_keyed_directory_and_children_share_it(tmp_path: Path) -> None:
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "base"))
+    code = "import os, vfkit; from numba.core import config; print(os.environ['NUMBA_CACHE_DIR'], config.CACHE_DIR)"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    env_dir, numba_dir = out.stdout.split()
+    assert env_dir == numba_dir
+    assert Path(env_dir).parent == tmp_path / "base"
+    assert Path(env_dir).name == f"vfkit-{numba_cache.source_key()}"
+    # a child started with the parent's environment keeps the same directory (not nested)
+    env2 = dict(os.environ, NUMBA_CACHE_DIR=env_dir)
+    out2 = subprocess.run([sys.executable, "-c", code], env=env2, capture_output=True, text=True, check=True)
+    assert out2.stdout.split() == [env_dir, env_dir]
