@@ -16,7 +16,7 @@ def _pkg(tmp_path: Path) -> Path:
     root = tmp_path / "pkg"
     root.mkdir()
     (root / "kernel.py").write_text("from numba import njit\n")
-    (root / "caller.py").write_text("import numba\n")
+    (root / "caller.py").write_text("from numba import njit\n")
     (root / "cli.py").write_text("print('no compiled code')\n")
     return root
 
@@ -29,7 +29,7 @@ def test_the_key_follows_every_compiled_file_and_only_those(tmp_path: Path) -> N
     os.utime(root / "kernel.py", ns=(2, 2))  # a callee edited, its callers untouched
     k1 = numba_cache.source_key(root)
     assert k1 != k0
-    (root / "caller.py").write_text("import numba  # edited\n")
+    (root / "caller.py").write_text("from numba import njit  # edited\n")
     assert numba_cache.source_key(root) not in (k0, k1)
 
 

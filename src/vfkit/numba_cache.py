@@ -8,8 +8,8 @@ changes a callee but not its caller, numba would load the caller's stale machine
 may read the kernel's buffers by an old layout: wrong numbers, without an error.
 
 So the cache is one directory per state of vfkit's compiled sources: ``<base>/vfkit-<key>``,
-the key a hash of every ``.py`` file of the package that uses numba (relative path, size,
-modification time). The
+the key a hash of every ``.py`` file of the package that defines compiled code (relative
+path, size, modification time). The
 base is ``NUMBA_CACHE_DIR`` when set, else ``VFKIT_CACHE_DIR``, else
 ``$XDG_CACHE_HOME/vfkit/numba`` (``~/.cache/vfkit/numba``). Directories of earlier states
 are removed when more than ``KEEP`` are there and they are older than a day. This module
@@ -31,13 +31,15 @@ KEEP = 4
 
 def source_key(root: Path | None = None) -> str:
     """A hash of the package's compiled sources: relative path, size and modification time
-    of each .py file that uses numba (the others cannot change compiled code)."""
+    of each .py file that defines compiled code (``njit``, ``cfunc``; the others cannot
+    change it)."""
     root = root or Path(__file__).resolve().parent
     h = hashlib.sha256()
     for p in sorted(root.rglob("*.py")):
         try:
             st = p.stat()
-            if b"numba" not in p.read_bytes():
+            text = p.read_bytes()
+            if b"njit" not in text and b"cfunc" not in text:
                 continue
         except OSError:  # pragma: no cover - a file removed while we list
             continue
