@@ -2,11 +2,15 @@
 
 The MJCF is generated in code from a ``vfkit.workspace.Workspace``:
 
-- each VS050 is a chain of bodies with hinge joints built from the SAME standard DH rows the
-  controller uses (``Robot.dh``): body i sits at frame i-1, its hinge turns about that
-  frame's z axis, and the fixed part Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i) places the next
-  body. The instrument is a 3.5 mm capsule along the flange z axis with a ``R*_tip`` site at
-  the instrument length, so the site is ``Robot.state(q).t``;
+- each arm is a chain of bodies built from the SAME kinematics the controller uses. A DH arm
+  (``Robot.dh``, the VS050's by default, all joints revolute): body i sits at frame i-1, its
+  hinge turns about that frame's z axis, and the fixed part Rz(theta_i) Tz(d_i) Tx(a_i)
+  Rx(alpha_i) places the next body. A ``Robot.chain`` arm (URDF, modified DH, prismatic
+  joints; a DH table with prismatic rows goes this way as ``Chain.from_dh``): body j sits at
+  joint j's fixed origin, with a hinge about or a slide along the joint's axis, and the
+  flange body at the chain's ``end``. Either way the instrument is a capsule along the
+  flange z axis with a ``R*_tip`` site at the instrument length, so the site is
+  ``Robot.state(q).t``;
 - the thorax is either parametric (an ellipsoidal cavity wall tiled with thin boxes, ribs as
   capsule chains outside it, holes in the wall at the two entry points, which lie in
   intercostal spaces) or a user's anatomy mesh (STL or OBJ), drawn as given and split into
@@ -28,8 +32,9 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
+from vfkit.chain import Chain
 from vfkit.errors import ConfigError, InputFormatError, KinematicsError
-from vfkit.quat import Array, axis_angle, from_matrix, qmul
+from vfkit.quat import Array, axis_angle, conj, from_matrix, qmul
 from vfkit.workspace import Workspace
 
 ARM_NAMES = ("R1", "R2")
@@ -68,11 +73,26 @@ def _quat_z_to(n: Array, x_hint: Array) -> Array:
 # robots
 # ---------------------------------------------------------------------------------------
 def _arm_xml(ws: Workspace, i: int, *, link_radius_m: float) -> str:
+    """One arm's bodies: from its ``chain`` when it has one, else from its DH rows (all
+    revolute: the DH path below; with prismatic rows: as ``Chain.from_dh`` of them)."""
     robot = ws.robots[i]
     name = ARM_NAMES[i]
+    if robot.chain is not None:
+        return _chain_arm_xml(ws, i, robot.chain, link_radius_m=link_radius_m)
     dh = np.asarray(robot.dh, dtype=float)
-    if dh.shape[0] < 4 or np.any(dh[4] != 0):
-        raise ConfigError(f"{name}.dh", dh.tolist(), "standard DH rows with revolute joints only (type 0)")
+    if dh.ndim != 2 or dh.shape[0] != 5 or not np.all((dh[4] == 0) | (dh[4] == 1)):
+        raise ConfigError(
+            f"{name}.dh", dh.tolist(), "standard DH rows (theta, d, a, alpha, type 0 revolute / 1 prismatic)"
+        )
+    if np.any(dh[4] == 1):
+        return _chain_arm_xml(ws, i, Chain.from_dh(dh, source=f"{name}.dh"), link_radius_m=link_radius_m)
+    return _dh_arm_xml(ws, i, dh, link_radius_m=link_radius_m)
+
+
+def _dh_arm_xml(ws: Workspace, i: int, dh: Array, *, link_radius_m: float) -> str:
+    """A revolute standard-DH arm: body j at DH frame j-1, its hinge about that frame's z."""
+    robot = ws.robots[i]
+    name = ARM_NAMES[i]
     L = robot.instrument.length_m
     r_shaft = 0.5 * robot.instrument.diameter_m
     lines = [
@@ -123,6 +143,132 @@ def _arm_xml(ws: Workspace, i: int, *, link_radius_m: float) -> str:
     lines.append(f'<site name="{name}_tip" pos="0 0 {L:.17g}" size="{r_shaft:.6g}" rgba="1 0.3 0.1 1"/>')
     lines.append("</body>")
     lines.extend(["</body>"] * depth)
+    return "\n".join(lines)
+
+
+def _origin_pos_quat(x: Array | tuple[float, ...]) -> tuple[Array, Array]:
+    """(translation, rotation quaternion w x y z) of a unit dual quaternion (vec8):
+    r = x[:4], t = 2 D(x) r^* (its vector part)."""
+    x = np.asarray(x, dtype=float)
+    r = x[:4]
+    t = 2.0 * qmul(x[4:], conj(r))[1:]
+    return t, r
+
+
+def _limits_attr(lo: float, hi: float) -> str:
+    """A joint's ``range`` attribute, or none for unbounded or empty limits."""
+    if np.isfinite(lo) and np.isfinite(hi) and lo < hi:
+        return f' range="{lo:.17g} {hi:.17g}"'
+    return ""
+
+
+def _chain_arm_xml(ws: Workspace, i: int, chain: Chain, *, link_radius_m: float) -> str:
+    """A serial chain arm (``vfkit.chain.Chain``): body j at joint j's origin in body j-1 (the
+    base for j = 1), a hinge about (revolute) or slide along (prismatic) the joint's axis, a
+    capsule from each joint's origin to the next's (the base's to the first joint's in the
+    base body), then the flange body at ``chain.end`` holding the instrument along its z axis,
+    exactly as the DH path mounts it.
+
+    Link radii taper from ``link_radius_m`` at the base to 0.4 of it at the flange, and a
+    link is never thicker than half its length (but at least 1.5 shaft radii), so that short
+    wrist offsets stay small; zero-length links (coincident joint origins, as a URDF's
+    shoulder and wrist often have) draw nothing, their neighbours' capsule caps cover them.
+    The base stands on a pedestal unless the first joint sits at the base frame itself (the
+    dVRK PSM's base frame is its remote centre of motion, in the patient's port).
+    A prismatic joint also draws its travel (q_min to q_max along the axis) as a thin rail
+    in the parent body, and a link lying along a prismatic joint's axis line (the link the
+    joint carries along it, or the one leading to it) is an insertion stage's instrument: it
+    is drawn as thin as the shaft (1.5 shaft radii). The dVRK PSM, whose chain is its
+    instrument's line through a virtual remote centre, is thus drawn as a thin rod and its
+    insertion rail, not as a fat link through the port.
+    """
+    robot = ws.robots[i]
+    name = ARM_NAMES[i]
+    n = chain.n
+    if robot.n != n:
+        raise ConfigError(f"{name}.chain", n, f"{robot.n} joints, as the robot has")
+    L = robot.instrument.length_m
+    r_shaft = 0.5 * robot.instrument.diameter_m
+    rgba = ARM_RGBA[i]
+    poses = [_origin_pos_quat(j.origin) for j in chain.joints]
+    end_pos, end_quat = _origin_pos_quat(chain.end)
+
+    def axis_in_parent(j: int) -> Array:
+        """Joint j's axis in its parent body (j - 1's, or the base's)."""
+        R = np.empty(9)
+        mujoco.mju_quat2Mat(R, poses[j][1])
+        return R.reshape(3, 3) @ np.asarray(chain.joints[j].axis, dtype=float)
+
+    def on_insertion(k: int, to: Array) -> bool:
+        """Link k (in body k) lies along a prismatic joint's axis line: joint k's own (it
+        carries the link along it) or joint k + 1's (the link leads to it)."""
+        u = _unit(to)
+        if k >= 1 and chain.joints[k - 1].prismatic:
+            if abs(abs(u @ np.asarray(chain.joints[k - 1].axis, dtype=float)) - 1.0) < 1e-9:
+                return True
+        return k < n and chain.joints[k].prismatic and bool(abs(abs(u @ axis_in_parent(k)) - 1.0) < 1e-9)
+
+    def radius(k: int, length: float) -> float:
+        # link k: 0 = base -> joint 1, k = joint k -> joint k + 1 (or the flange for k = n)
+        taper = link_radius_m * (1.0 - 0.6 * k / n)
+        return max(min(taper, 0.5 * length), min(taper, 1.5 * r_shaft))
+
+    def link(k: int, to: Array) -> list[str]:
+        length = float(np.linalg.norm(to))
+        if length > 1e-9 and on_insertion(k, to):
+            return [
+                f'<geom name="{name}_link{k}_geom" type="capsule" fromto="0 0 0 {_f(to)}" '
+                f'size="{1.5 * r_shaft:.6g}" rgba="{SHAFT_RGBA}" group="{GROUP_ROBOT}"/>'
+            ]
+        if length <= 1e-9:
+            if k == 0:
+                return []
+            # nothing drawn, but a moving body needs a mass (the model is kinematic only)
+            return ['<inertial pos="0 0 0" mass="1e-3" diaginertia="1e-9 1e-9 1e-9"/>']
+        return [
+            f'<geom name="{name}_link{k}_geom" type="capsule" fromto="0 0 0 {_f(to)}" '
+            f'size="{radius(k, length):.6g}" rgba="{rgba}" group="{GROUP_ROBOT}"/>'
+        ]
+
+    lines = [f'<body name="{name}_base" pos="{_f(robot.base_position)}" quat="{_f(robot.base_rotation)}">']
+    if np.linalg.norm(poses[0][0]) > 1e-9:  # a base frame at the first joint (the PSM's RCM) has none
+        lines.append(
+            f'<geom name="{name}_pedestal" type="cylinder" size="{1.6 * radius(0, np.inf):.6g} 0.02" '
+            f'pos="0 0 0.02" rgba="0.3 0.3 0.33 1" group="{GROUP_ROBOT}"/>'
+        )
+    lines.extend(link(0, poses[0][0]))
+    for j, joint in enumerate(chain.joints):
+        pos, quat = poses[j]
+        axis = np.asarray(joint.axis, dtype=float)
+        lo, hi = float(robot.q_min[j]), float(robot.q_max[j])
+        if joint.prismatic and np.isfinite(lo) and np.isfinite(hi) and hi > lo:
+            # the travel, in the parent body: origin + R(origin) axis q for q in [lo, hi]
+            ax_parent = axis_in_parent(j)
+            lines.append(
+                f'<geom name="{name}_rail{j + 1}" type="capsule" '
+                f'fromto="{_f(pos + lo * ax_parent)} {_f(pos + hi * ax_parent)}" '
+                f'size="{max(0.3 * radius(j, np.inf), r_shaft):.6g}" rgba="0.35 0.35 0.4 1" '
+                f'group="{GROUP_ROBOT}"/>'
+            )
+        lines.append(f'<body name="{name}_link{j + 1}" pos="{_f(pos)}" quat="{_f(quat)}">')
+        kind = "slide" if joint.prismatic else "hinge"
+        lines.append(
+            f'<joint name="{name}_q{j + 1}" type="{kind}" axis="{_f(axis)}"{_limits_attr(lo, hi)}/>'
+        )
+        lines.extend(link(j + 1, poses[j + 1][0] if j + 1 < n else end_pos))
+    # the flange (chain.end) and the instrument along its z axis, as in the DH path
+    lines.append(f'<body name="{name}_flange" pos="{_f(end_pos)}" quat="{_f(end_quat)}">')
+    lines.append(
+        f'<geom name="{name}_shaft" type="capsule" fromto="0 0 0 0 0 {L:.17g}" size="{r_shaft:.6g}" '
+        f'rgba="{SHAFT_RGBA}" group="{GROUP_ROBOT}"/>'
+    )
+    lines.append(
+        f'<geom type="cylinder" size="{max(0.6 * radius(n, np.inf), 1.2 * r_shaft):.6g} 0.015" '
+        f'pos="0 0 -0.005" rgba="0.25 0.25 0.3 1" group="{GROUP_ROBOT}"/>'
+    )
+    lines.append(f'<site name="{name}_tip" pos="0 0 {L:.17g}" size="{r_shaft:.6g}" rgba="1 0.3 0.1 1"/>')
+    lines.append("</body>")
+    lines.extend(["</body>"] * (n + 1))
     return "\n".join(lines)
 
 
