@@ -187,10 +187,26 @@ class Telemetry:
             self._fox = (foxglove, ctx, server)
             self.url = f"ws://{self.foxglove_host}:{server.port}"
             self.log(f"Foxglove: open a Foxglove WebSocket connection to {self.url}")
+        self._warm_up()
         self._switch = sys.getswitchinterval()
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         self._thread = threading.Thread(target=self._run, name="vfkit-telemetry", daemon=True)
         self._thread.start()
+
+    def _warm_up(self) -> None:
+        """Build and encode one row's messages once, before the loop runs: the first call of
+        the distance functions loads (or, after a change, compiles) their numba code, which
+        holds the GIL for up to seconds; in the writer thread that would stall the loop."""
+        c = self.lay.cols
+        row = np.zeros((1, self.lay.width))
+        row[0, c["q"]] = np.asarray(self.ws.q0, dtype=float)
+        for k in ("l1", "l2"):
+            row[0, c[k]] = (0.0, 0.0, 1.0)
+        for k in ("r1", "r2"):
+            row[0, c[k]] = (1.0, 0.0, 0.0, 0.0)
+        row[0, c["tip2"]] = (0.01, 0.0, 0.0)
+        for st in self.streams(row):
+            st.encode(0, int(st.times_ns[0]))
 
     def _abandon_file(self) -> None:
         if self._fh is not None and self.path is not None:
