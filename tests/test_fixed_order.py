@@ -15,11 +15,11 @@ import pytest
 from vfkit import fixedla as fla
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "vfkit"
-#: the step path: set-up (workspace, IK, presets), both controller backends, constraints and
-#: objectives, teleoperation, the simulator and operator models, metrics, the safety layer
+#: the step path: set-up (workspace, IK, presets), both controller backends, constraints, their
+#: compiled row types and the shared geometry, objectives, teleoperation, the simulator and operator models, metrics, the safety layer
 STEP_PATH = [
-    "controller.py", "kernel.py", "distances.py", "ik.py", "workspace.py", "robots.py", "quat.py",
-    "fixtures.py", "layout.py", "constraints", "objectives", "teleop", "sim", "safety",
+    "controller.py", "kernel.py", "distances.py", "geometry.py", "ik.py", "workspace.py", "robots.py",
+    "quat.py", "fixtures.py", "layout.py", "constraints", "rowtypes", "objectives", "teleop", "sim", "safety",
 ]
 BLAS_CALLS = {"dot", "vdot", "inner", "outer_product", "matmul", "einsum", "tensordot", "linalg", "kron"}
 DISPATCHED = {
