@@ -1,7 +1,7 @@
 """Serial chains of any kind (vfkit.chain) against Pinocchio, an independent implementation:
 the tool frame's pose, its translation Jacobian and its rotation Jacobian (LOCAL_WORLD_ALIGNED)
 agree to 1e-12 at 10^4 seeded random configurations for a UR5 and a Panda (URDF files in
-tests/data/robots), the VS050 as a URDF equivalent of its DH table and the dVRK PSM from its
+examples/robots), the VS050 as a URDF equivalent of its DH table and the dVRK PSM from its
 published modified-DH parameters; the VS050 chain gives today's DH kernel state; the
 reference path (dqrobotics products) agrees with the compiled one."""
 
@@ -25,7 +25,7 @@ from vfkit.chain import (  # noqa: E402
 from vfkit.errors import ConfigError  # noqa: E402
 from vfkit.robots import VS050_DH  # noqa: E402
 
-DATA = Path(__file__).parent / "data" / "robots"
+DATA = Path(__file__).parent.parent / "examples" / "robots"
 L = 0.25  # instrument length along the flange z axis
 N_CONFIGS = 10_000
 TOL = 1e-12

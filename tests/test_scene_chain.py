@@ -17,7 +17,7 @@ from vfkit.robots import VS050_DH, Robot
 from vfkit.scene import _arm_xml, build_mjcf, build_scene
 from vfkit.workspace import build_workspace
 
-PANDA = Path(__file__).parent / "data" / "robots" / "panda.urdf"
+PANDA = Path(__file__).parent.parent / "examples" / "robots" / "panda.urdf"
 #: the dVRK PSM's modified DH (as tests/test_chain.py): yaw, pitch, insertion (prismatic), roll, wrist
 PSM_MDH = np.array([
     [np.pi / 2, -np.pi / 2, 0.0, 0.0, -np.pi / 2, -np.pi / 2],

@@ -224,6 +224,13 @@ class Chain:
         return _chain_from_urdf(Path(path), base_link, tip_link)
 
 
+def with_tool_offset(chain: Chain, offset: Array) -> Chain:
+    """The chain with its flange moved by ``offset`` (m, in the flange frame): where the
+    instrument is mounted, its shaft along the flange z axis."""
+    end = dq_mul(np.asarray(chain.end, dtype=np.float64), dq_translation(offset))
+    return Chain(chain.joints, tuple(end), chain.q_min, chain.q_max, chain.q_dot_max, source=chain.source)
+
+
 def _kind(v: float, where: str) -> bool:
     if v == 0.0:
         return False

@@ -272,7 +272,13 @@ def _apply_tables(
     package's own file) a table without ``base`` starts from the ``Preset`` defaults."""
     out = dict(presets)
     known = {f.name for f in fields(Preset)} - {"name"}
+    if "plugins" in data and not table_prefix:  # modules that register constraint types
+        from vfkit.plugins import import_plugins
+
+        import_plugins(data["plugins"], base=Path(where).parent, where=where)
     for name, table in data.items():
+        if name == "plugins" and not table_prefix:
+            continue
         if name in NON_PRESET_TABLES and not table_prefix:
             continue  # [workspace] is read by vfkit.workspace.resolve_workspace
         if not isinstance(table, dict):
@@ -396,6 +402,10 @@ def _constraint_specs(
     for i, spec in enumerate(specs):
         where = f"{path}: [[{preset}.{kind}]] #{i + 1}"
         t = spec.get("type")
+        if t not in types and kind == "constraints":
+            from vfkit.plugins import load_entry_points
+
+            load_entry_points()  # an installed package's types (entry points vfkit.constraints)
         if t not in types:
             hint = _did_you_mean(str(t), types)
             raise ConfigError(f"{where}.type", t, f"a registered {what} type{hint}: {sorted(types)}")
@@ -675,6 +685,12 @@ def make_controller(
 
     robots = workspace.robots
     cspecs, ospecs = named_specs(preset)
+    ports = getattr(workspace, "ports", (True, True))
+    if not all(ports):  # an arm without a port (a mechanical remote centre) has no entry rows
+        entry = ("entry_sphere", "entry_point_speed")
+        cspecs = tuple(
+            sp for sp in cspecs if not (dict(sp).get("type") in entry and not ports[dict(sp)["arm"] - 1])
+        )
     cons: list[Any] = [build_constraint(sp, workspace, where=f"{preset.name}.constraints") for sp in cspecs]
     objs: list[Any] = [build_objective(sp, workspace, where=f"{preset.name}.objectives") for sp in ospecs]
     cons.extend(extra_constraints)

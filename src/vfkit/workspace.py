@@ -71,6 +71,8 @@ class Workspace:
     #: a user's anatomy mesh (STL or OBJ path) instead of the parametric thorax, and its units
     anatomy_mesh: str | None = None
     mesh_units: str = "m"
+    #: per arm: True when it enters through a port (entry sphere and entry-point speed rows)
+    ports: tuple[bool, bool] = (True, True)
 
 
 #: Shaft directions (tip-pointing) at the start: R1 enters from the left lateral chest wall,
@@ -106,6 +108,18 @@ class ArmPlacement:
     q_dot_max: Array | None = None
     q_seed: Array | None = None
     instrument: Instrument | None = None
+    #: any serial chain (``vfkit.chain.Chain``: a URDF, a modified DH table, prismatic
+    #: joints) instead of ``dh``; its limits (from the URDF) are the defaults of q_min/q_max
+    chain: Any = None
+    #: the base's full rotation (unit quaternion w, x, y, z); overrides ``base_yaw``
+    base_rotation: Array | None = None
+    #: the arm holds its instrument through a port (an entry sphere and the entry-point speed
+    #: limit at ``entry_point``); False for an arm with a mechanical remote centre (the PSM)
+    port: bool = True
+    #: the arm's base origin is its remote centre of motion, its instrument along the base's
+    #: -z axis at q = 0 (the dVRK PSM): the base is placed at the entry point, -z along the
+    #: start shaft direction (``base_position``/``base_rotation`` then must be absent)
+    rcm: bool = False
 
 
 #: the IK seed of the default arm (rad): elbow up, wrist bent toward the patient
@@ -186,7 +200,9 @@ def build_workspace(
         if fla.norm(horiz) < 1e-9:
             horiz = np.array([1.0, 0.0, 0.0]) * (1.0 if i == 1 else -1.0)
         horiz = _unit(horiz)
-        if p.base_position is not None:
+        if p.rcm:  # the base origin is the remote centre: at the entry point, -z along the shaft
+            base = entry.copy()
+        elif p.base_position is not None:
             base = np.asarray(p.base_position, dtype=float).copy()
         else:
             base = flange + base_distance_m * horiz
@@ -194,29 +210,37 @@ def build_workspace(
         if p.base_offset is not None:
             base = base + np.asarray(p.base_offset, dtype=float)
         yaw = math.atan2(-horiz[1], -horiz[0]) if p.base_yaw is None else float(p.base_yaw)
-        dh = VS050_DH.copy() if p.dh is None else np.asarray(p.dh, dtype=float)
-        n = dh.shape[1]
-        if p.dh is not None and n != 6 and (p.q_min is None or p.q_max is None):
-            raise ConfigError(f"{where}.{name}.q_min_deg", None,
-                              f"joint limits for the {n}-joint DH table (q_min_deg and q_max_deg)")
-        robot = Robot(
-            name, base, axis_angle([0, 0, 1], yaw), inst, dh,
-            VS050_Q_MIN.copy() if p.q_min is None else np.asarray(p.q_min, dtype=float),
-            VS050_Q_MAX.copy() if p.q_max is None else np.asarray(p.q_max, dtype=float),
-            (DEFAULT_Q_DOT_MAX.copy() if n == 6 else np.full(n, DEFAULT_Q_DOT_MAX[0]))
-            if p.q_dot_max is None else np.asarray(p.q_dot_max, dtype=float),
-        )
-        for fname, arr in (("q_min_deg", robot.q_min), ("q_max_deg", robot.q_max),
-                           ("q_dot_max_deg_s", robot.q_dot_max)):
-            if arr.shape != (n,):
-                raise ConfigError(f"{where}.{name}.{fname}", np.rad2deg(arr).tolist(),
-                                  f"{n} values (one per joint of the DH table)")
+        rot = (axis_angle([0, 0, 1], yaw) if p.base_rotation is None
+               else np.asarray(p.base_rotation, dtype=float))
+        if p.rcm:
+            rot = _minus_z_along(l, horiz)
+        if p.chain is not None:
+            robot = _chain_robot(name, base, rot, inst, p, where)
+            n = robot.n
+        else:
+            dh = VS050_DH.copy() if p.dh is None else np.asarray(p.dh, dtype=float)
+            n = dh.shape[1]
+            if p.dh is not None and n != 6 and (p.q_min is None or p.q_max is None):
+                raise ConfigError(f"{where}.{name}.q_min_deg", None,
+                                  f"joint limits for the {n}-joint DH table (q_min_deg and q_max_deg)")
+            for fname, arr in (("q_min_deg", p.q_min), ("q_max_deg", p.q_max),
+                               ("q_dot_max_deg_s", p.q_dot_max)):
+                if arr is not None and np.asarray(arr).shape != (n,):
+                    raise ConfigError(f"{where}.{name}.{fname}", np.rad2deg(arr).tolist(),
+                                      f"{n} values (one per joint of the DH table)")
+            robot = Robot(
+                name, base, rot, inst, dh,
+                VS050_Q_MIN.copy() if p.q_min is None else np.asarray(p.q_min, dtype=float),
+                VS050_Q_MAX.copy() if p.q_max is None else np.asarray(p.q_max, dtype=float),
+                (DEFAULT_Q_DOT_MAX.copy() if n == 6 else np.full(n, DEFAULT_Q_DOT_MAX[0]))
+                if p.q_dot_max is None else np.asarray(p.q_dot_max, dtype=float),
+            )
         if np.any(robot.q_min >= robot.q_max):
             raise ConfigError(f"{where}.{name}.q_min_deg", np.rad2deg(robot.q_min).tolist(),
                               "below q_max_deg joint by joint")
         if p.q_seed is not None:
             seed = np.asarray(p.q_seed, dtype=float)
-        elif n == 6:
+        elif n == 6 and p.chain is None:
             seed = DEFAULT_Q_SEED
         else:
             seed = 0.5 * (robot.q_min + robot.q_max)
@@ -246,7 +270,70 @@ def build_workspace(
         shaft_directions=(l1, l2),
         anatomy_mesh=anatomy_mesh,
         mesh_units=mesh_units,
+        ports=(pl[0].port, pl[1].port),
     )
+
+
+def _minus_z_along(l: Array, horiz: Array) -> Array:
+    """A base rotation whose -z axis is ``l`` and whose x axis is as horizontal as it can be
+    (toward ``horiz``), as a unit quaternion."""
+    from vfkit.chain import dq_from_matrix
+
+    z = -_unit(l)
+    x = np.asarray(horiz, dtype=float) - fla.dot(np.asarray(horiz, dtype=float), z) * z
+    if fla.norm(x) < 1e-9:
+        x = np.array([1.0, 0.0, 0.0]) - z[0] * z
+    x = _unit(x)
+    y = np.cross(z, x)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2] = x, y, z
+    return dq_from_matrix(T)[:4]
+
+
+def _chain_robot(name: str, base: Array, rot: Array, inst: Instrument, p: ArmPlacement, where: str) -> Robot:
+    """The Robot of a chain arm: limits from the placement, else the chain's (URDF)."""
+    from vfkit.errors import ConfigError
+    from vfkit.robots import DEFAULT_Q_DOT_MAX
+
+    ch = p.chain
+    n = ch.n
+    lim = {}
+    for key, given, own in (("q_min", p.q_min, ch.q_min), ("q_max", p.q_max, ch.q_max),
+                            ("q_dot_max", p.q_dot_max, ch.q_dot_max)):
+        v = given if given is not None else own
+        if v is None and key == "q_dot_max":
+            v = np.where(ch.prismatic, 0.1, DEFAULT_Q_DOT_MAX[0])  # 0.1 m/s, 1.5 rad/s
+        if v is None:
+            raise ConfigError(f"{where}.{name}.{key}_deg", None,
+                              f"joint limits for the {n}-joint chain ({ch.source}: it gives none)")
+        v = np.asarray(v, dtype=float)
+        if v.shape != (n,) or not np.isfinite(v).all():
+            raise ConfigError(f"{where}.{name}.{key}", v.tolist(), f"{n} finite values (one per joint)")
+        lim[key] = v
+    return Robot(name, base, rot, inst, chain=ch, q_min=lim["q_min"], q_max=lim["q_max"],
+                 q_dot_max=lim["q_dot_max"])
+
+
+def chain_to_dict(ch: Any) -> dict[str, Any]:
+    """A chain as plain data (``chain_from_dict``)."""
+    return {
+        "joints": [
+            {"name": j.name, "origin": list(j.origin), "axis": list(j.axis), "prismatic": j.prismatic}
+            for j in ch.joints
+        ],
+        "end": list(ch.end), "source": ch.source,
+    }
+
+
+def chain_from_dict(d: Any) -> Any:
+    from vfkit.chain import Chain, ChainJoint
+
+    joints = tuple(
+        ChainJoint(str(j["name"]), tuple(float(x) for x in j["origin"]),
+                   (float(j["axis"][0]), float(j["axis"][1]), float(j["axis"][2])), bool(j["prismatic"]))
+        for j in d["joints"]
+    )
+    return Chain(joints, tuple(float(x) for x in d["end"]), source=str(d.get("source", "")))
 
 
 def workspace_to_dict(ws: Workspace) -> dict[str, Any]:
@@ -258,6 +345,7 @@ def workspace_to_dict(ws: Workspace) -> dict[str, Any]:
                 "base_rotation": r.base_rotation.tolist(), "dh": np.asarray(r.dh, dtype=float).tolist(),
                 "q_min_rad": r.q_min.tolist(), "q_max_rad": r.q_max.tolist(),
                 "q_dot_max_rad_s": r.q_dot_max.tolist(),
+                **({"chain": chain_to_dict(r.chain)} if r.chain is not None else {}),
                 "instrument_length_m": r.instrument.length_m,
                 "instrument_diameter_m": r.instrument.diameter_m,
             }
@@ -273,6 +361,7 @@ def workspace_to_dict(ws: Workspace) -> dict[str, Any]:
         "shaft_directions": [np.asarray(d, dtype=float).tolist() for d in ws.shaft_directions],
         "anatomy_mesh": ws.anatomy_mesh,
         "mesh_units": ws.mesh_units,
+        **({"ports": list(ws.ports)} if ws.ports != (True, True) else {}),
     }
 
 
@@ -295,6 +384,7 @@ def workspace_from_dict(d: Any, *, where: str = "workspace") -> Workspace:
                 Instrument(float(r["instrument_length_m"]), float(r["instrument_diameter_m"])),
                 np.asarray(r["dh"], dtype=float), np.asarray(r["q_min_rad"], dtype=float),
                 np.asarray(r["q_max_rad"], dtype=float), np.asarray(r["q_dot_max_rad_s"], dtype=float),
+                chain_from_dict(r["chain"]) if "chain" in r else None,
             ))
         th = d["thorax"]
         return Workspace(
@@ -311,6 +401,7 @@ def workspace_from_dict(d: Any, *, where: str = "workspace") -> Workspace:
                               vec(d["shaft_directions"][1], 3, "shaft_directions[1]")),
             anatomy_mesh=d.get("anatomy_mesh"),
             mesh_units=str(d.get("mesh_units", "m")),
+            ports=(bool(d.get("ports", (True, True))[0]), bool(d.get("ports", (True, True))[1])),
         )
     except (KeyError, IndexError, TypeError) as exc:
         raise ConfigError(
@@ -330,8 +421,10 @@ _INSTRUMENT_KEYS = {"length_mm", "diameter_mm"}
 _ARM_KEYS = {
     "tip_mm", "direction", "entry_point_mm", "base_position_mm", "base_offset_mm", "base_yaw_deg",
     "q_seed_deg", "q_min_deg", "q_max_deg", "q_dot_max_deg_s", "instrument", "dh",
+    "mdh", "urdf", "base_link", "tip_link", "base_rotation", "tool_offset_mm",
+    "q_seed_mm", "q_min_mm", "q_max_mm", "q_dot_max_mm_s", "port", "rcm",
 }
-_DH_KEYS = {"theta_deg", "theta_rad", "d_mm", "a_mm", "alpha_deg", "alpha_rad"}
+_DH_KEYS = {"theta_deg", "theta_rad", "d_mm", "a_mm", "alpha_deg", "alpha_rad", "type"}
 
 
 def _check_keys(table: Any, known: set[str], where: str) -> dict[str, Any]:
@@ -424,7 +517,7 @@ def workspace_from_table(
         if t["mesh_units"] not in ("m", "mm"):
             raise ConfigError(f"{where}.mesh_units", t["mesh_units"], '"m" or "mm"')
         kw["mesh_units"] = t["mesh_units"]
-    kw["arms"] = tuple(_arm(t[n], f"{where}.{n}") if n in t else None for n in ("R1", "R2"))
+    kw["arms"] = tuple(_arm(t[n], f"{where}.{n}", base_dir) if n in t else None for n in ("R1", "R2"))
     _refuse_far(t, kw, where)
     return build_workspace(**kw)
 
@@ -482,7 +575,7 @@ def _instrument(table: Any, where: str) -> Instrument:
                           exc.allowed.replace(" m", " m (in mm: x 1000)")) from None
 
 
-def _arm(table: Any, where: str) -> ArmPlacement:
+def _arm(table: Any, where: str, base_dir: str | Path | None = None) -> ArmPlacement:
     from vfkit.errors import ConfigError
 
     a = _check_keys(table, _ARM_KEYS, where)
@@ -496,17 +589,107 @@ def _arm(table: Any, where: str) -> ArmPlacement:
         raise ConfigError(f"{where}.direction", a["direction"], "a nonzero vector")
     if "base_yaw_deg" in a:
         kw["base_yaw"] = np.deg2rad(_num(a["base_yaw_deg"], f"{where}.base_yaw_deg"))
-    for key, field_name in (("q_seed_deg", "q_seed"), ("q_min_deg", "q_min"), ("q_max_deg", "q_max"),
-                            ("q_dot_max_deg_s", "q_dot_max")):
-        if key in a:
-            kw[field_name] = np.deg2rad(_vec(a[key], None, f"{where}.{key}"))
-    if "q_dot_max" in kw and np.any(kw["q_dot_max"] <= 0):
-        raise ConfigError(f"{where}.q_dot_max_deg_s", a["q_dot_max_deg_s"], "speeds > 0 deg/s")
+    if "base_rotation" in a:
+        r = _vec(a["base_rotation"], 4, f"{where}.base_rotation")
+        if abs(fla.norm(r) - 1.0) > 1e-6:
+            raise ConfigError(f"{where}.base_rotation", a["base_rotation"],
+                              "a unit quaternion [w, x, y, z]")
+        if "base_yaw_deg" in a:
+            raise ConfigError(f"{where}.base_yaw_deg", a["base_yaw_deg"],
+                              "absent when base_rotation is given")
+        kw["base_rotation"] = r / fla.norm(r)
     if "instrument" in a:
         kw["instrument"] = _instrument(a["instrument"], f"{where}.instrument")
+    kinds = [k for k in ("dh", "mdh", "urdf") if k in a]
+    if len(kinds) > 1:
+        raise ConfigError(f"{where}.{kinds[1]}", kinds, "one of dh, mdh or urdf per arm")
+    prismatic = None
     if "dh" in a:
         kw["dh"] = _dh(a["dh"], f"{where}.dh")
+        prismatic = kw["dh"][4] != 0.0
+    elif "mdh" in a:
+        from vfkit.chain import Chain
+
+        kw["chain"] = Chain.from_mdh(_dh(a["mdh"], f"{where}.mdh"), source=f"{where}.mdh")
+    elif "urdf" in a:
+        kw["chain"] = _urdf_chain(a, where, base_dir)
+    for key in ("base_link", "tip_link"):
+        if key in a and "urdf" not in a:
+            raise ConfigError(f"{where}.{key}", a[key], "given with urdf only")
+    if "tool_offset_mm" in a:
+        if "chain" not in kw:
+            raise ConfigError(f"{where}.tool_offset_mm", a["tool_offset_mm"], "given with mdh or urdf only")
+        from vfkit.chain import with_tool_offset
+
+        off = _vec(a["tool_offset_mm"], 3, f"{where}.tool_offset_mm", 1e-3)
+        kw["chain"] = with_tool_offset(kw["chain"], off)
+    if "chain" in kw:
+        prismatic = kw["chain"].prismatic
+    _joint_values(a, kw, where, prismatic)
+    for key in ("port", "rcm"):
+        if key in a:
+            if not isinstance(a[key], bool):
+                raise ConfigError(f"{where}.{key}", a[key], "true or false")
+            kw[key] = a[key]
+    if kw.get("rcm"):
+        for key in ("base_position_mm", "base_rotation", "base_yaw_deg", "base_offset_mm"):
+            if key in a:
+                raise ConfigError(f"{where}.{key}", a[key],
+                                  "absent with rcm = true (the base is at the entry point)")
+        kw.setdefault("port", False)
+    if "q_dot_max" in kw and np.any(kw["q_dot_max"] <= 0):
+        raise ConfigError(f"{where}.q_dot_max_deg_s", a.get("q_dot_max_deg_s"), "speeds > 0")
     return ArmPlacement(**kw)
+
+
+def _urdf_chain(a: dict[str, Any], where: str, base_dir: str | Path | None) -> Any:
+    from vfkit.chain import Chain
+    from vfkit.errors import ConfigError
+
+    f = a["urdf"]
+    if not isinstance(f, str) or not f:
+        raise ConfigError(f"{where}.urdf", f, "a path to a URDF file")
+    for key in ("base_link", "tip_link"):
+        if not isinstance(a.get(key), str):
+            raise ConfigError(f"{where}.{key}", a.get(key), "the name of a link of the URDF (with urdf)")
+    p = Path(f)
+    if not p.is_absolute() and base_dir is not None:
+        p = Path(base_dir) / p
+    if not p.is_file():
+        raise ConfigError(f"{where}.urdf", f, f"an existing URDF file (looked for {p})")
+    return Chain.from_urdf(p.resolve(), base_link=a["base_link"], tip_link=a["tip_link"])
+
+
+def _joint_values(a: dict[str, Any], kw: dict[str, Any], where: str, prismatic: Array | None) -> None:
+    """Joint limits and seeds in their units at the edge: the ``_deg`` lists hold the revolute
+    joints' values, the ``_mm`` lists the prismatic joints' (each in joint order)."""
+    from vfkit.errors import ConfigError
+
+    for deg, mm, field_name in (
+        ("q_seed_deg", "q_seed_mm", "q_seed"), ("q_min_deg", "q_min_mm", "q_min"),
+        ("q_max_deg", "q_max_mm", "q_max"), ("q_dot_max_deg_s", "q_dot_max_mm_s", "q_dot_max"),
+    ):
+        if prismatic is None or not np.any(prismatic):
+            if mm in a:
+                raise ConfigError(f"{where}.{mm}", a[mm], "given for an arm with prismatic joints only")
+            if deg in a:
+                kw[field_name] = np.deg2rad(_vec(a[deg], None, f"{where}.{deg}"))
+            continue
+        pri = np.asarray(prismatic, dtype=bool)
+        rev = np.logical_not(pri)
+        if (deg in a) != (mm in a) and np.any(rev):
+            missing = mm if deg in a else deg
+            other = deg if deg in a else mm
+            raise ConfigError(f"{where}.{missing}", None,
+                              f"given with {other} (revolute joints in deg, prismatic in mm)")
+        if mm not in a:
+            continue
+        n_rev, n_pri = int(rev.sum()), int(pri.sum())
+        v = np.zeros(len(pri))
+        if n_rev:
+            v[rev] = np.deg2rad(_vec(a[deg], n_rev, f"{where}.{deg}"))
+        v[pri] = _vec(a[mm], n_pri, f"{where}.{mm}", 1e-3)
+        kw[field_name] = v
 
 
 def _dh(table: Any, where: str) -> Array:
@@ -530,7 +713,12 @@ def _dh(table: Any, where: str) -> Array:
     assert n is not None
     if not 1 <= n <= 12:
         raise ConfigError(f"{where}.theta", n, "from 1 to 12 joints")
-    rows.append(np.zeros(n))  # revolute joints
+    kinds = np.zeros(n)  # revolute joints unless "type" says otherwise
+    if "type" in d:
+        kinds = _vec(d["type"], n, f"{where}.type")
+        if not np.all((kinds == 0.0) | (kinds == 1.0)):
+            raise ConfigError(f"{where}.type", d["type"], f"{n} values, 0 (revolute) or 1 (prismatic)")
+    rows.append(kinds)
     return np.vstack(rows)
 
 

@@ -20,7 +20,8 @@ class JointLimits:
     def __init__(
         self, robots: Sequence[Robot], *, eta: float = 10.0, q_dot_max: float | None = None
     ) -> None:
-        """``q_dot_max`` (rad/s, every joint) overrides the robots' own velocity limits."""
+        """``q_dot_max`` (rad/s, every revolute joint) overrides the robots' own velocity
+        limits; prismatic joints keep theirs (m/s)."""
         if not (np.isfinite(eta) and eta > 0):
             raise ConfigError("joint_limits.eta", eta, "a finite gain > 0 (1/s)")
         if q_dot_max is not None and not (np.isfinite(q_dot_max) and q_dot_max > 0):
@@ -28,10 +29,10 @@ class JointLimits:
         self.eta = float(eta)
         self.q_min = np.concatenate([r.q_min for r in robots])
         self.q_max = np.concatenate([r.q_max for r in robots])
-        if q_dot_max is None:
-            self.q_dot_max = np.concatenate([r.q_dot_max for r in robots])
-        else:
-            self.q_dot_max = np.full(self.q_min.shape, float(q_dot_max))
+        self.q_dot_max = np.concatenate([r.q_dot_max for r in robots])
+        if q_dot_max is not None:  # rad/s: the revolute joints (a prismatic one keeps its m/s)
+            prismatic = np.concatenate([r.prismatic for r in robots])
+            self.q_dot_max = np.where(prismatic, self.q_dot_max, float(q_dot_max))
         self.labels = tuple(
             f"joint.{r.name}.q{j + 1}" for r in robots for j in range(r.n)
         )

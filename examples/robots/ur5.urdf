@@ -1,5 +1,5 @@
 <?xml version="1.0"?>
-<!-- Universal Robots UR5 (ROS-Industrial universal_robot ur_description, BSD-3-Clause), as shipped by example-robot-data 6.0.0 (BSD-2-Clause, LAAS-CNRS et al.); kinematics only: visual, collision and inertial elements removed by vfkit's tests/data/robots/README.md procedure -->
+<!-- Universal Robots UR5 (ROS-Industrial universal_robot ur_description, BSD-3-Clause), as shipped by example-robot-data 6.0.0 (BSD-2-Clause, LAAS-CNRS et al.); kinematics only: visual, collision and inertial elements removed by examples/robots/README.md -->
 <robot name="ur5">
   <link name="base_link" />
   <joint name="shoulder_pan_joint" type="revolute">

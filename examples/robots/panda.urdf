@@ -1,5 +1,5 @@
 <?xml version="1.0"?>
-<!-- Franka Emika Panda (franka_ros franka_description, Apache License 2.0), as shipped by example-robot-data 6.0.0 (BSD-2-Clause, LAAS-CNRS et al.); kinematics only: visual, collision and inertial elements removed by vfkit's tests/data/robots/README.md procedure -->
+<!-- Franka Emika Panda (franka_ros franka_description, Apache License 2.0), as shipped by example-robot-data 6.0.0 (BSD-2-Clause, LAAS-CNRS et al.); kinematics only: visual, collision and inertial elements removed by examples/robots/README.md -->
 <robot name="panda">
   <link name="panda_link0" />
   <link name="panda_link1" />
