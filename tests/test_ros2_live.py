@@ -7,9 +7,12 @@ handled as docs/ros2.md says."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -42,11 +45,31 @@ LOOP_S = 8.0
 DURATION_S = 10.0
 
 
-def _env(tmp: Path, domain: int) -> dict[str, str]:
+#: each test run has its own five DDS domains (by its process id): two runs at once on one
+#: machine (loopback peers) on the same domain would see each other's robots and nodes
+DOMAIN0 = 1 + 5 * (os.getpid() % 46)
+
+
+def _env(tmp: Path, k: int) -> dict[str, str]:
+    """The processes' environment: loopback only, on this run's domain ``k`` (0..4)."""
     (tmp / "lo.xml").write_text(LOOPBACK)
     env = dict(os.environ)
-    env.update(CYCLONEDDS_URI=f"file://{tmp / 'lo.xml'}", ROS_DOMAIN_ID=str(domain))
+    env.update(CYCLONEDDS_URI=f"file://{tmp / 'lo.xml'}", ROS_DOMAIN_ID=str(DOMAIN0 + k))
     return env
+
+
+@contextlib.contextmanager
+def _on_domain(env: dict[str, str]):
+    """The test process itself on the processes' DDS domain and loopback configuration while
+    the block runs (Cyclone reads both variables as a participant is made); the environment
+    is restored after."""
+    saved = dict(os.environ)
+    try:
+        os.environ.update(CYCLONEDDS_URI=env["CYCLONEDDS_URI"], ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"])
+        yield
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)
 
 
 def write_loop_recording(path: Path, *, loops: float = 2.0) -> None:
@@ -86,15 +109,20 @@ def write_loop_recording(path: Path, *, loops: float = 2.0) -> None:
             w.writerow([f"{t:.3f}", *m1, 1.0, 0.0, 0.0, 0.0, *mp, *mr])
 
 
-def _start(tmp: Path, env: dict[str, str], *, seconds: float, master: bool = True):
-    (tmp / "ros2.toml").write_text(CONFIG)
-    cfg = ["--config", str(tmp / "ros2.toml")]
-    robot = subprocess.Popen(
-        VFKIT + ["fake-robot", *cfg, "--seconds", str(seconds + 30), "--record", str(tmp / "robot.npz")],
+def _robot(tmp: Path, env: dict[str, str], *, seconds: float, record: str = "robot.npz", args=()):
+    return subprocess.Popen(
+        VFKIT + ["fake-robot", "--config", str(tmp / "ros2.toml"), "--seconds", str(seconds), "--record",
+                 str(tmp / record), *args],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
+
+
+def _start(tmp: Path, env: dict[str, str], *, seconds: float, master: bool = True, node_args=()):
+    (tmp / "ros2.toml").write_text(CONFIG)
+    cfg = ["--config", str(tmp / "ros2.toml")]
+    robot = _robot(tmp, env, seconds=seconds + 30)
     node = subprocess.Popen(
-        VFKIT + ["run", "--preset", "A3", *cfg, "--seconds", str(seconds + 3), "--ready-timeout", "30"],
+        VFKIT + ["run", "--preset", "A3", *cfg, "--seconds", str(seconds + 3), "--ready-timeout", "30", *node_args],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     mast = None
@@ -155,7 +183,7 @@ def _loop_metrics(t: np.ndarray, tip1, l1, tip2, r_guide: float) -> tuple[float,
 
 def test_distributed_loop_holds_the_fixtures_and_agrees_with_simulate(tmp_path):
     write_loop_recording(tmp_path / "masters.csv")
-    env = _env(tmp_path, 71)
+    env = _env(tmp_path, 0)
     robot, node, mast = _start(tmp_path, env, seconds=DURATION_S)
     (rs, re_), (ns, ne), (ms, me) = _finish(robot, node, mast)
     assert node.returncode == 0, ne[-3000:]
@@ -212,9 +240,9 @@ def _excess_during(tmp: Path) -> float:
     return max(_fixture_excess(rec["q"]).values())
 
 
-def _node_stderr_until(node, text: str, timeout: float = 40.0) -> str:
+def _node_stderr_until(node, text: str, timeout: float = 40.0, poke=None) -> str:
     """Read the node's stderr (raw, from its file descriptor) until ``text`` appears or the
-    timeout: what it said so far."""
+    timeout: what it said so far. ``poke()`` is called every 0.2 s meanwhile."""
     import selectors
 
     fd = node.stderr.fileno()
@@ -223,6 +251,8 @@ def _node_stderr_until(node, text: str, timeout: float = 40.0) -> str:
     seen = b""
     t_end = time.monotonic() + timeout
     while text.encode() not in seen and time.monotonic() < t_end:
+        if poke is not None:
+            poke()
         if sel.select(timeout=0.2):
             chunk = os.read(fd, 65536)
             if not chunk:
@@ -232,36 +262,106 @@ def _node_stderr_until(node, text: str, timeout: float = 40.0) -> str:
     return seen.decode(errors="replace")
 
 
-def test_robot_killed_mid_run_stops_the_commands_within_the_watchdog_and_says_why(tmp_path):
-    _hold_recording(tmp_path / "masters.csv", 20.0)
-    env = _env(tmp_path, 72)
-    robot, node, mast = _start(tmp_path, env, seconds=5.0)
+def test_robot_killed_mid_run_stops_within_the_watchdog_and_only_a_rearm_restarts_without_a_jump(tmp_path):
+    """The fake robot killed: the node stops commanding within its watchdog and says why. A
+    re-arm while the joint states are still stale is refused. The driver restarted with R1's
+    wrist rolled 0.05 rad from where the node last commanded it: the node holds (no command)
+    until a message on the rearm topic; then its first command is the measured position, not
+    the old target. The node runs with --record and is ended by SIGTERM: the bag is complete,
+    with the stop in it."""
+    from vfkit.ros2 import fastcdr
+    from vfkit.ros2.config import load_config
+    from vfkit.ros2.endpoint import Ros2Participant, matched_publications
+
+    _hold_recording(tmp_path / "masters.csv", 40.0)
+    env = _env(tmp_path, 1)
+    bag = tmp_path / "live.mcap"
+    robot, node, mast = _start(tmp_path, env, seconds=30.0, node_args=["--record", str(bag), "--record-rate-hz", "50"])
     said = _node_stderr_until(node, "ready")
     assert "ready" in said, said
-    time.sleep(1.0)
+    time.sleep(0.5)
     robot.send_signal(signal.SIGKILL)
     t_kill = time.monotonic()
     said += _node_stderr_until(node, "STOPPED", timeout=10.0)
     t_said = time.monotonic()
-    mast.terminate()
-    (_, _), (ns, ne), _ = _finish(robot, node, mast)
-    assert "STOPPED" in said and "joint states are" in said and "watchdog" in said, said + ne
-    # it noticed within the watchdog (300 ms here) plus a reading of stderr
-    assert t_said - t_kill < 0.3 + 1.0, t_said - t_kill
-    assert '"commands_sent"' in ns
+    assert "STOPPED" in said and "joint states are" in said and "watchdog" in said, said
+    # it stopped when the last joint state was just over the watchdog (300 ms here) old, by its
+    # own clock (a cycle late at most; a loaded 2-core machine stalls a process for up to a few
+    # hundred ms)...
+    age_ms = float(re.search(r"joint states are ([0-9.]+) ms old", said).group(1))
+    assert 300.0 < age_ms < 300.0 + 500.0, said
+    # ...and said so at once (the test reads its stderr: slower when other processes share the cores)
+    assert t_said - t_kill < 0.3 + 2.0, t_said - t_kill
+    c = load_config(str(tmp_path / "ros2.toml"))
+    ws = build_workspace()
+    q_new = ws.q0.copy()
+    q_new[5] += 0.05  # R1's wrist roll: the tooltip stays, its frame turns
+    robot2 = None
+    with _on_domain(env):
+        part = Ros2Participant()
+        rearm = part.publisher(c.rearm, "sensor_msgs/msg/Joy")
+
+        def poke():
+            fastcdr.write_raw(rearm, fastcdr.joy_bytes(0, 0, "", (), (1,)))
+
+        said += _node_stderr_until(node, "re-arm refused", timeout=10.0, poke=poke)
+        assert "re-arm refused: R1's joint states are still stale" in said, said
+        cmd_t = c.arm_topic(0, "command")
+        cmds = part.subscription(cmd_t.name, cmd_t.type, "default", 4096)
+        js = part.subscription(c.arm_topic(0, "joint_states").name, "sensor_msgs/msg/JointState", "default", 1)
+        robot2 = _robot(tmp_path, env, seconds=60, record="robot2.npz", args=["--q0=" + ",".join(repr(float(v)) for v in q_new)])
+        t_end = time.monotonic() + 40.0
+        q_meas = None
+        while (q_meas is None or not matched_publications(cmds)) and time.monotonic() < t_end and robot2.poll() is None:
+            data, _ = fastcdr.take_newest_bytes(js)
+            if data is not None:
+                q_meas = np.array(fastcdr.joint_state(data)[2])
+            time.sleep(0.02)
+        assert matched_publications(cmds) == 1  # the node's command writer sees this reader
+        assert q_meas is not None, ("the restarted robot published no joint states", robot2.poll(),
+                                    robot2.stderr.read() if robot2.poll() is not None else "")
+        np.testing.assert_allclose(q_meas, q_new[:6], atol=1e-12)
+        time.sleep(0.3)  # fresh joint states, no re-arm yet: the node holds
+        assert not [x for x in cmds.take(N=4096) if hasattr(x, "data")], "commanded before a re-arm"
+        assert "re-armed" not in said
+        said += _node_stderr_until(node, "re-armed after", timeout=10.0, poke=poke)
+        assert "re-armed after: R" in said and "joint states are" in said.split("re-armed after")[1], said
+        time.sleep(0.3)
+        got = [np.array(x.data) for x in cmds.take(N=4096) if hasattr(x, "data")]
+    node.send_signal(signal.SIGTERM)
+    (_, _), (ns, ne), _ = _finish(robot2, node, mast)
+    assert len(got) >= 10, (len(got), said[-1500:], ne[-1500:])  # it commands again
+    # the first command is where the arm is (one step of a holding arm away), not the old target
+    # 0.05 rad back; and it stays there
+    assert np.max(np.abs(got[0] - q_meas)) < 1e-3, (got[0] - q_meas).tolist()
+    assert max(np.max(np.abs(g - q_meas)) for g in got) < 2e-3
+    # SIGTERM: the node sent its last command, finished the bag and exited as vfkit does
+    assert node.returncode == 143, ne[-2000:]
+    assert "Traceback" not in ne and f"to {bag}" in ne, ne[-2000:]
+    assert bag.is_file() and not (tmp_path / "live.partial.mcap").exists()
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with open(bag, "rb") as f:
+        r = make_reader(f, decoder_factories=[DecoderFactory()])
+        rec = {m.name: m.metadata for m in r.iter_metadata()}
+        q_bag = np.array([m.position for _, ch, _, m in r.iter_decoded_messages(topics=["/vfkit/joint_states"])])
+    assert "joint states are" in rec["vfkit.ros2.record"]["stops"], rec
+    assert int(rec["vfkit.ros2.record"]["rows_written"]) == len(q_bag) > 50 * 3  # 50 Hz over the run
+    assert np.max(np.abs(q_bag[-1, :6] - q_new[:6])) < 2e-3  # up to the end: the arm where the new driver put it
 
 
 @pytest.mark.slow  # CI: the bad-packets test ends with its master falling silent, the same for the node
 def test_master_killed_the_arms_hold(tmp_path):
     _hold_recording(tmp_path / "masters.csv", 30.0)
-    env = _env(tmp_path, 73)
+    env = _env(tmp_path, 2)
     robot, node, mast = _start(tmp_path, env, seconds=5.0)
     said = _node_stderr_until(node, "ready")
     time.sleep(2.0)
     mast.send_signal(signal.SIGKILL)
     (_, _), (ns, ne), _ = _finish(robot, node, mast)
     assert "STOPPED" not in said + ne, said + ne
-    out = __import__("json").loads(ns)
+    out = json.loads(ns)
     assert out["safety_events"].get("master_timeout", 0) >= 1, out  # the guard saw the silence
     rec = np.load(tmp_path / "robot.npz")
     q = rec["q"]
@@ -278,7 +378,7 @@ def test_bad_master_packets_are_rejected_and_no_boundary_is_crossed(tmp_path):
     from vfkit.ros2.config import load_config
     from vfkit.ros2.endpoint import Ros2Participant
 
-    env = _env(tmp_path, 74)
+    env = _env(tmp_path, 3)
     (tmp_path / "ros2.toml").write_text(CONFIG)
     cfg = ["--config", str(tmp_path / "ros2.toml")]
     robot = subprocess.Popen(
@@ -289,14 +389,15 @@ def test_bad_master_packets_are_rejected_and_no_boundary_is_crossed(tmp_path):
         VFKIT + ["run", "--preset", "A3", *cfg, "--seconds", "7", "--ready-timeout", "30"],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
-    saved = dict(os.environ)
-    try:
-        os.environ.update(CYCLONEDDS_URI=env["CYCLONEDDS_URI"], ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"])
+    with _on_domain(env):
         part = Ros2Participant()
         c = load_config(str(tmp_path / "ros2.toml"))
         pose = [part.publisher(c.master_topic(m, "pose").name, "geometry_msgs/msg/PoseStamped") for m in range(2)]
         said = _node_stderr_until(node, "ready")
         assert "ready" in said, said
+        t_end = time.monotonic() + 20.0  # the node's readers matched (discovery is slower on a loaded machine)
+        while min(w.get_publication_matched_status().current_count for w in pose) < 1 and time.monotonic() < t_end:
+            time.sleep(0.02)
         good = [(-0.1, 0.0, 0.0), (0.1, 0.0, 0.0)]
         # each bad packet sent for 10 samples: the node takes the newest sample of each cycle
         bad = {k0 + i: v for k0, v in ((800, (float("nan"), 0.0, 0.0)), (1600, (0.2, 0.0, 0.0)), (2400, "quat"))
@@ -312,11 +413,8 @@ def test_bad_master_packets_are_rejected_and_no_boundary_is_crossed(tmp_path):
                 fastcdr.write_raw(pose[m], fastcdr.pose_stamped_bytes(0, 0, "master", p, q))
             time.sleep(0.001)
         t_silent = time.monotonic()  # then the masters fall silent, as a killed master process does
-    finally:
-        os.environ.clear()
-        os.environ.update(saved)
     (_, _), (ns, ne), _ = _finish(robot, node)
-    out = __import__("json").loads(ns)
+    out = json.loads(ns)
     ev = out["safety_events"]
     assert ev.get("non_finite", 0) >= 1 and ev.get("position_jump", 0) >= 1, ev
     assert ev.get("non_unit_quaternion", 0) >= 1, ev
@@ -332,16 +430,14 @@ def test_a_second_publisher_on_a_command_topic_is_refused(tmp_path):
     from vfkit.ros2.config import load_config
     from vfkit.ros2.endpoint import Ros2Participant
 
-    env = _env(tmp_path, 75)
+    env = _env(tmp_path, 4)
     (tmp_path / "ros2.toml").write_text(CONFIG)
     cfg = ["--config", str(tmp_path / "ros2.toml")]
     robot = subprocess.Popen(
         VFKIT + ["fake-robot", *cfg, "--seconds", "8"], env=env, stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True,
     )
-    saved = dict(os.environ)
-    try:
-        os.environ.update(CYCLONEDDS_URI=env["CYCLONEDDS_URI"], ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"])
+    with _on_domain(env):
         part = Ros2Participant()
         c = load_config(str(tmp_path / "ros2.toml"))
         t = c.arm_topic(0, "command")
@@ -358,9 +454,6 @@ def test_a_second_publisher_on_a_command_topic_is_refused(tmp_path):
             fastcdr.write_raw(other, fastcdr.float64_multiarray([0.3] * 6))
             fastcdr.write_raw(other2, fastcdr.float64_multiarray([0.3] * 6))
             time.sleep(0.002)
-    finally:
-        os.environ.clear()
-        os.environ.update(saved)
     assert node.returncode != 0 and "another publisher is already on" in node.stderr, node.stderr
     assert "Traceback" not in node.stderr
     robot.terminate()
