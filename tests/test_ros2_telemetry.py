@@ -6,6 +6,7 @@ the same channels at the decimated rate over its WebSocket protocol."""
 from __future__ import annotations
 
 import asyncio
+import functools
 import json
 import math
 import struct
@@ -27,11 +28,16 @@ from vfkit.teleop.master import default_camera
 from vfkit.workspace import build_workspace
 
 
+@functools.lru_cache(maxsize=1)
+def _controller() -> tuple[Any, Any]:
+    ws = build_workspace()
+    return ws, make_controller(get_preset("A3"), ws)
+
+
 def _cycles(n: int, dt: float = 1e-3) -> list[tuple[float, Any, Any, Any, Any, Any]]:
     """n cycles of a loop moving both arms slowly (q by explicit Euler of q_dot), with the
     controller's tooltip states, held targets and master forces of each."""
-    ws = build_workspace()
-    ctrl = make_controller(get_preset("A3"), ws)
+    ws, ctrl = _controller()
     out = []
     q = ws.q0.copy()
     for k in range(n):
