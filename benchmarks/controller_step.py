@@ -24,6 +24,7 @@ Then the step time as extra VFI rows are added, and the compile cost: the first 
 an empty numba cache (a fresh process) and with a warm one.
 
     python benchmarks/controller_step.py [--steps 10000] [--cpu 1] [--skip-compile] [--supervised-only]
+        [--arms-only]
 
 Print only: speed is measured here, never asserted in a test.
 """
@@ -355,6 +356,78 @@ print(t1 - t0, t2 - t1, statistics.median(ts[:50]), statistics.median(ts))
 """
 
 
+def other_arms_section(steps: int, rounds: int = 5):
+    """The A3 step on two PSMs and on Panda + VS050 beside the VS050 pair (interleaved rounds,
+    same process), and one 7-joint arm's kinematics: the kernel's (``chain_kinematics``)
+    against Pinocchio's forward kinematics + frame Jacobian called from Python."""
+    from pathlib import Path
+
+    from vfkit.chain import chain_kinematics
+    from vfkit.workspace import load_workspace
+
+    ex = Path(__file__).resolve().parent.parent / "examples" / "robots"
+    preset = get_preset("A3")
+    setups = {"VS050 + VS050": build_workspace()}
+    for name, f in (("PSM + PSM", "psm_pair.toml"), ("Panda + VS050", "panda_vs050.toml")):
+        setups[name] = load_workspace(ex / f)
+    ctrls = {k: make_controller(preset, ws) for k, ws in setups.items()}
+    tgts = {k: double_loop_targets(ws, ctrls[k], steps) for k, ws in setups.items()}
+    times = {k: [] for k in setups}
+    for k in setups:
+        run_controller(ctrls[k], setups[k].q0, tgts[k][:300])  # warm-up
+    for _ in range(rounds):  # interleaved, so that load changes hit every set-up alike
+        for k in setups:
+            ctrls[k].reset()
+            times[k].append(run_controller(ctrls[k], setups[k].q0, tgts[k]))
+    arms = {k: np.concatenate(v) for k, v in times.items()}
+    # one Panda's kinematics: the kernel's compiled chain vs Pinocchio from Python
+    import pinocchio as pin
+
+    panda = setups["Panda + VS050"].robots[0]
+    ch = panda.chain
+    model = pin.buildModelFromUrdf(str(ex / "panda.urdf"))
+    model = pin.buildReducedModel(
+        model, [model.getJointId(f"panda_finger_joint{i}") for i in (1, 2)], pin.neutral(model)
+    )
+    data = model.createData()
+    fid = model.getFrameId("panda_link8")
+    rng = np.random.default_rng(0)
+    qs = rng.uniform(ch.q_min, ch.q_max, size=(steps, ch.n))
+    packed = ch.packed()
+    S = np.zeros(20 + 13 * ch.n)
+    work = np.zeros((ch.n + 4, 8))
+    base = np.array([1.0, 0, 0, 0, 0, 0, 0, 0])
+    chain_kinematics(packed, ch.n, base, 0.25, qs[0], S, work)
+    t_k = np.empty(steps)
+    t_p = np.empty(steps)
+    frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    for i in range(steps):
+        q = qs[i]
+        a = time.perf_counter()
+        chain_kinematics(packed, ch.n, base, 0.25, q, S, work)
+        b = time.perf_counter()
+        pin.forwardKinematics(model, data, q)
+        pin.updateFramePlacements(model, data)
+        pin.computeFrameJacobian(model, data, q, fid, frame)
+        c = time.perf_counter()
+        t_k[i], t_p[i] = b - a, c - b
+    return arms, (t_k, t_p)
+
+
+def print_other_arms(arms, kin) -> None:
+    print("\nother arms (examples/robots), A3 double loop, interleaved rounds:")
+    base = stats(arms["VS050 + VS050"])[0]
+    for k, v in arms.items():
+        m, p = stats(v)
+        print(f"  {k:<16} median {m:7.1f} us, p99 {p:7.1f} us   ({m / base:4.2f}x the VS050 pair)")
+    t_k, t_p = kin
+    mk, pk = stats(t_k)
+    mp, pp = stats(t_p)
+    print(f"  one Panda's tool-frame kinematics (pose + Jacobians): vfkit kernel chain {mk:.2f} us "
+          f"(p99 {pk:.2f}), Pinocchio forwardKinematics + updateFramePlacements + computeFrameJacobian "
+          f"from Python {mp:.2f} us (p99 {pp:.2f}): ratio {mp / mk:.1f}x (target >= 1)")
+
+
 def compile_times():
     with tempfile.TemporaryDirectory() as d:
         env = dict(os.environ, NUMBA_CACHE_DIR=d)
@@ -381,6 +454,8 @@ def main() -> None:
     ap.add_argument("--baseline-steps", type=int, default=3000, help="steps for the slow baselines (default 3000)")
     ap.add_argument("--cpu", type=int, default=None, help="pin this process to one CPU (default: not pinned)")
     ap.add_argument("--skip-compile", action="store_true", help="do not measure the compile times")
+    ap.add_argument("--arms-only", action="store_true",
+                    help="only the other arms' A3 steps and the 7-joint kinematics against Pinocchio (quick)")
     ap.add_argument("--supervised-only", action="store_true",
                     help="only the compiled step beside the supervised cycle (quick)")
     args = ap.parse_args()
@@ -397,6 +472,9 @@ def main() -> None:
     nb = min(args.baseline_steps, args.steps)
     run_controller(ctrl, ws.q0, targets[:1000])  # warm-up (JIT from the cache, daqp workspace)
     supervised = supervised_section(lambda: make_controller(preset, ws), ws.q0, targets)
+    if args.arms_only:
+        print_other_arms(*other_arms_section(min(args.steps, 3000)))
+        return
     if args.supervised_only:
         pin = f"pinned to CPU {args.cpu}" if args.cpu is not None else "not pinned"
         print(f"A3 double loop, dt = 1 ms: {args.steps} steps, {pin}")
@@ -441,6 +519,7 @@ def main() -> None:
     print(f"  |q_plain - q_compiled| after {nb} steps: {np.max(np.abs(q_plain - q_c)):.2e} rad (same QP)")
     print()
     print_supervised(*supervised)
+    print_other_arms(*other_arms_section(min(args.steps, 3000)))
     print("\nstep time as VFI rows are added (entry-sphere rows on R1, compiled):")
     xs, ys = [], []
     for extra in (0, 10, 50, 100, 200):
