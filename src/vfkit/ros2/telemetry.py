@@ -11,14 +11,15 @@ and every fixture's distance and margin computed from those tooltips.
 The 1 kHz loop never waits for either. Every ``every`` cycles (the record rate, else the
 Foxglove rate) it puts one tuple of references to that cycle's own arrays (t, q, q_dot, the
 two tooltip states, the two targets, the two forces: each array is new every cycle and never
-changed afterwards) into a slot of a bounded ring buffer, about 1 us, or drops the cycle and
-counts it when the buffer is full; nothing else happens in the loop. A writer thread takes
-the slots every ``DRAIN_S``, packs them into rows, encodes them in batches and writes them to
-the file (every row) and to the Foxglove server (the first row of each 1/``foxglove_rate_hz``
-interval). Writing costs about 0.25 ms of CPU per recorded step (the ``mcap`` package's
-writer, ~20 messages a step), hence a default record rate of 100 Hz. While the telemetry
-runs, the interpreter's GIL switch interval is ``SWITCH_INTERVAL_S`` (not 5 ms), so the loop
-thread, woken for its release, waits at most that long for the writer to yield.
+changed afterwards) into a slot of a bounded ring buffer (about 2 us of CPU, measured here),
+or drops the cycle and counts it when the buffer is full; nothing else happens in the loop.
+A writer thread takes the slots every ``DRAIN_S``, packs them into rows, encodes them in
+batches and writes them to the file (every row) and to the Foxglove server (the first row of
+each 1/``foxglove_rate_hz`` interval). Writing costs about 0.25 ms of CPU per recorded step
+(the ``mcap`` package's writer, ~20 messages a step), hence a default record rate of 100 Hz.
+While the telemetry runs, the interpreter's GIL switch interval is ``SWITCH_INTERVAL_S``
+(not 5 ms), so the loop thread, woken for its release, waits at most that long for the
+writer to yield.
 
 The file is written as ``NAME.partial.mcap`` and renamed to ``NAME.mcap`` once its summary is
 written, when the node stops (``--seconds``, Ctrl-C, SIGTERM, or an error: the closing is in
