@@ -219,16 +219,20 @@ def test_the_cli_writes_workspace_files_the_workspace_reader_loads(tmp_path, cap
     assert "base_position_mm" not in out.read_text()
 
 
-def test_a_tilted_base_is_warned_about_and_without_out_nothing_is_written(tmp_path, capsys):
+def test_a_tilted_base_is_written_with_its_tilt_and_without_out_nothing_is_written(tmp_path, capsys):
     q = qmul(axis_angle([0.0, 0.0, 1.0], math.radians(163.3)), axis_angle([1.0, 0.0, 0.0], math.radians(2.0)))
     P, Q = pairs_data(5, np.array([0.6175, -0.1822, -0.400]), q)
     pairs = write_pairs(tmp_path / "pairs.csv", P, Q)
     assert main(["calibrate", "base", str(pairs), "--arm", "2"]) == 0
     text = capsys.readouterr()
-    tilt = float(re.search(r"is tilted ([0-9.]+) deg", text.err).group(1))
-    assert abs(tilt - 2.0) < 0.1 and "base_yaw_deg" in text.err
+    tilt = float(re.search(r"is tilted ([0-9.]+) deg", text.out).group(1))
+    assert abs(tilt - 2.0) < 0.1 and "base_rotation" in text.out
     assert "[workspace.R2]" in text.out and "nothing written" in text.out
     assert sorted(p.name for p in tmp_path.iterdir()) == ["pairs.csv"]
+    from vfkit.calibrate import base_calibration, base_table, read_point_pairs
+
+    table = base_table(base_calibration(read_point_pairs(pairs)), arm=2)["R2"]
+    assert angle_deg(rotation_matrix(np.array(table["base_rotation"])), rotation_matrix(q)) < 0.2
 
 
 def test_a_base_from_which_the_start_pose_is_unreachable_is_written_with_a_warning(tmp_path, capsys):

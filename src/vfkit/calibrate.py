@@ -64,8 +64,8 @@ RMS_WARN_M = 1.0e-3
 MIN_LINE_SPREAD_M = 1.0e-3
 #: the predicted standard error of a base's rotation warned about (deg)
 BASE_ROT_STD_WARN_DEG = 0.1
-#: a calibrated base tilted more than this (deg) from upright is warned about: the
-#: [workspace] table takes a base rotation about world z only (base_yaw_deg)
+#: a calibrated base tilted more than this (deg) from upright is said so (it is written: the
+#: [workspace] table takes the full base_rotation)
 TILT_WARN_DEG = 0.2
 #: a calibrated instrument whose tip is further than this (m) off the tracked frame's z axis
 #: is warned about: vfkit's instrument is straight along the flange z axis
@@ -422,9 +422,13 @@ def pivot_table(
 
 
 def base_table(r: BaseResult, *, arm: int) -> dict[str, Any]:
-    """The ``[workspace]`` table of a base calibration: ``base_position_mm`` and
-    ``base_yaw_deg`` of arm ``arm`` (the tracker frame taken as vfkit's world frame)."""
-    return {f"R{arm}": {"base_position_mm": _mm(r.position), "base_yaw_deg": round(r.yaw_deg, 6)}}
+    """The ``[workspace]`` table of a base calibration: ``base_position_mm`` and the full
+    ``base_rotation`` (w, x, y, z; its tilt included) of arm ``arm`` (the tracker frame taken
+    as vfkit's world frame)."""
+    q = np.asarray(r.quaternion, dtype=float)
+    q = q / float(np.sqrt((q * q).sum()))
+    rot = [round(float(x), 12) for x in q]
+    return {f"R{arm}": {"base_position_mm": _mm(r.position), "base_rotation": rot}}
 
 
 def _toml_value(v: Any) -> str:

@@ -117,17 +117,14 @@ def _base(args: argparse.Namespace) -> int:
     print(f"  residual RMS {r.rms * 1e3:.3f} mm; worst pair: line {line} ({worst * 1e3:.3f} mm)")
     warnings = list(r.warnings)
     if r.tilt_deg > cal.TILT_WARN_DEG:
-        warnings.append(
-            f"the base is tilted {r.tilt_deg:.2f} deg from upright; the [workspace] table takes a base "
-            f"rotation about world z only (base_yaw_deg), so the tilt is not written (at 0.6 m from the "
-            f"base it moves the tip by {np.deg2rad(r.tilt_deg) * 600:.1f} mm)"
-        )
+        print(f"  the base is tilted {r.tilt_deg:.2f} deg from upright: written with the rotation "
+              "(base_rotation); check the tracker's vertical if the robot stands on a level floor")
     for w in warnings:
         _warn("base", w)
     comments = [
         f"vfkit calibrate base {args.file} --arm {args.arm}: {len(r.residuals)} pairs, "
         f"RMS {r.rms * 1e3:.3f} mm, worst line {line} ({worst * 1e3:.3f} mm)",
-        f"base quaternion (w, x, y, z) {np.round(q, 6).tolist()}, tilt {r.tilt_deg:.3f} deg (not written); "
+        f"base yaw {r.yaw_deg:.4f} deg, tilt {r.tilt_deg:.3f} deg; "
         "the tracker frame is taken as the world frame",
     ]
     _write(args, "base", cal.base_table(r, arm=args.arm), comments)
