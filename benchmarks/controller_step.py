@@ -448,6 +448,28 @@ def line(name, a):
     return f"  {name:<44} median {m:8.1f} us   p99 {p:8.1f} us"
 
 
+def conditions(ctrl) -> str:
+    """What the compiled step's time depends on, measured in this process: the load of the
+    machine (1-minute load average), whether this process compiled the kernel or loaded it
+    from numba's cache, and whether the step calls daqp's C entry point."""
+    from vfkit import kernel as kn
+
+    st = kn.step_solve_entry.stats
+    compiled = "compiled in this process" if st.cache_misses else "loaded from numba's cache"
+    return (f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; kernel {compiled}; "
+            f"daqp C entry point {'yes' if ctrl._use_c else 'no (daqp.Model)'}")
+
+
+def compiled_rounds(ctrl, q0, targets, rounds: int = 5):
+    """The compiled step over ``rounds`` passes of the double loop: all step times, and each
+    pass's median (their spread shows how steady the machine was)."""
+    runs = []
+    for _ in range(rounds):
+        ctrl.reset()
+        runs.append(run_controller(ctrl, q0, targets))
+    return np.concatenate(runs), [float(np.median(r)) * 1e6 for r in runs]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=10000, help="steps of the double loop (default 10000)")
@@ -480,7 +502,7 @@ def main() -> None:
         print(f"A3 double loop, dt = 1 ms: {args.steps} steps, {pin}")
         print_supervised(*supervised)
         return
-    comp = run_controller(ctrl, ws.q0, targets)
+    comp, round_medians = compiled_rounds(ctrl, ws.q0, targets[: max(1000, args.steps // 5)])
     records: list = []  # the QPs the compiled step solved, for the bare-solve replay (untimed pass)
     ctrl.reset()
     run_controller(ctrl, ws.q0, targets, record=records)
@@ -497,7 +519,10 @@ def main() -> None:
     print(f"A3 double loop, dt = 1 ms: {args.steps} steps (slow baselines {nb}), "
           f"{ctrl.m} rows + {ctrl.n} bounds; pinned to CPU {args.cpu}" if args.cpu is not None else
           f"A3 double loop, dt = 1 ms: {args.steps} steps (slow baselines {nb}), {ctrl.m} rows + {ctrl.n} bounds")
+    print(f"  conditions: {conditions(ctrl)}")
     print(line("vfkit compiled (Controller.step)", comp))
+    print(f"    (5 passes of {max(1000, args.steps // 5)} steps, their medians: "
+          f"{', '.join(f'{m:.1f}' for m in round_medians)} us)")
     print(line("vfkit reference (backend='reference')", refs))
     print(line("plain dqrobotics + daqp.solve", plain_daqp))
     print(line("plain dqrobotics + DQ_QuadprogSolver", plain_qp))
