@@ -454,7 +454,7 @@ def conditions(ctrl) -> str:
     from numba's cache, and whether the step calls daqp's C entry point."""
     from vfkit import kernel as kn
 
-    st = kn.step_solve_entry.stats
+    st = kn.step_solve_entry2.stats
     compiled = "compiled in this process" if st.cache_misses else "loaded from numba's cache"
     return (f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; kernel {compiled}; "
             f"daqp C entry point {'yes' if ctrl._use_c else 'no (daqp.Model)'}")
