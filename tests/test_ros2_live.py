@@ -355,9 +355,19 @@ def test_robot_killed_mid_run_stops_within_the_watchdog_and_only_a_rearm_restart
 def test_master_killed_the_arms_hold(tmp_path):
     _hold_recording(tmp_path / "masters.csv", 30.0)
     env = _env(tmp_path, 2)
-    robot, node, mast = _start(tmp_path, env, seconds=5.0)
+    from vfkit.ros2 import fastcdr
+    from vfkit.ros2.config import load_config
+    from vfkit.ros2.endpoint import Ros2Participant
+
+    robot, node, mast = _start(tmp_path, env, seconds=8.0)
     said = _node_stderr_until(node, "ready")
-    time.sleep(2.0)
+    with _on_domain(env):  # the master is publishing (it starts slowly on a loaded machine)
+        c = load_config(str(tmp_path / "ros2.toml"))
+        seen = Ros2Participant().subscription(c.master_topic(1, "pose").name, "geometry_msgs/msg/PoseStamped")
+        t_end = time.monotonic() + 30.0
+        while fastcdr.take_newest_bytes(seen)[0] is None and time.monotonic() < t_end:
+            time.sleep(0.05)
+    time.sleep(1.5)
     mast.send_signal(signal.SIGKILL)
     (_, _), (ns, ne), _ = _finish(robot, node, mast)
     assert "STOPPED" not in said + ne, said + ne
