@@ -200,6 +200,17 @@ def test_a_wrong_schema_is_refused_at_registration_naming_the_parameter(params, 
     assert set(CONSTRAINT_TYPES) == before and "test_bad_schema" not in ROW_TYPES
 
 
+def test_a_compiled_constraint_pickles_after_use(workspace):
+    import copy
+    import pickle
+
+    for name in ("entry_sphere", "line_line", "moving_plane"):
+        con = CONSTRAINT_TYPES[name].example(workspace)
+        con.kernel_rows()
+        back = pickle.loads(pickle.dumps(con))
+        assert back.kernel_rows() == con.kernel_rows() == copy.deepcopy(con).kernel_rows()
+
+
 def test_kernel_params_by_name_are_checked_when_packed():
     rt = TooltipShaftPoint.row_type
     assert rt.pack({"depth": 0.1}) == (0.1,)

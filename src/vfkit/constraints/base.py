@@ -305,6 +305,12 @@ class VFIConstraint(RowConstraint):
         kernel does not know (it then runs in Python). See ``CompiledConstraint``."""
         return None
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled or copied without the packed spec (it holds compiled functions)."""
+        state = dict(self.__dict__)
+        state.pop("_packed", None)
+        return state
+
     def _packed_spec(self) -> tuple[Any, tuple[int, ...], tuple[float, ...], int] | None:
         """(row type, arms, packed float params, flag) of ``kernel_spec``, packed once."""
         cached = self.__dict__.get("_packed")
