@@ -361,7 +361,8 @@ def _joint_axis(jm: Any, sc: str, p: Path, name: str) -> Array:
 
 # -- compiled kinematics ---------------------------------------------------------------------
 @njit(cache=True, inline="always")
-def _qm(a0, a1, a2, a3, b0, b1, b2, b3):  # type: ignore[no-untyped-def]
+def qmul4(a0, a1, a2, a3, b0, b1, b2, b3):  # type: ignore[no-untyped-def]
+    """The quaternion product of (a0..a3) and (b0..b3), as a 4-tuple (the kernel's too)."""
     return (
         a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
         a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
@@ -371,10 +372,11 @@ def _qm(a0, a1, a2, a3, b0, b1, b2, b3):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def _dqm(x, y, out):  # type: ignore[no-untyped-def]
-    p = _qm(x[0], x[1], x[2], x[3], y[0], y[1], y[2], y[3])
-    d1 = _qm(x[0], x[1], x[2], x[3], y[4], y[5], y[6], y[7])
-    d2 = _qm(x[4], x[5], x[6], x[7], y[0], y[1], y[2], y[3])
+def dqmul8(x, y, out):  # type: ignore[no-untyped-def]
+    """out = x y for dual quaternions as vec8 (out may not alias x or y; the kernel's too)."""
+    p = qmul4(x[0], x[1], x[2], x[3], y[0], y[1], y[2], y[3])
+    d1 = qmul4(x[0], x[1], x[2], x[3], y[4], y[5], y[6], y[7])
+    d2 = qmul4(x[4], x[5], x[6], x[7], y[0], y[1], y[2], y[3])
     for i in range(4):
         out[i] = p[i]
         out[4 + i] = d1[i] + d2[i]
@@ -395,7 +397,7 @@ def chain_kinematics(ch, nj, base, L, q, S, work):  # type: ignore[no-untyped-de
         F[i] = base[i]
     for j in range(nj):
         P = work[j]
-        _dqm(F, ch[j, 0:8], P)
+        dqmul8(F, ch[j, 0:8], P)
         ax, ay, az = ch[j, 8], ch[j, 9], ch[j, 10]
         if ch[j, 11] == 0.0:
             h = 0.5 * q[j]
@@ -406,18 +408,18 @@ def chain_kinematics(ch, nj, base, L, q, S, work):  # type: ignore[no-untyped-de
             h = 0.5 * q[j]
             M[0], M[1], M[2], M[3] = 1.0, 0.0, 0.0, 0.0
             M[4], M[5], M[6], M[7] = 0.0, h * ax, h * ay, h * az
-        _dqm(P, M, F)
-    _dqm(F, ch[nj, 0:8], T)  # the flange
+        dqmul8(P, M, F)
+    dqmul8(F, ch[nj, 0:8], T)  # the flange
     for i in range(8):
         M[i] = 0.0
     M[0] = 1.0
     M[7] = 0.5 * L
-    _dqm(T, M, F)  # the instrument tip: 1 + eps L/2 k
+    dqmul8(T, M, F)  # the instrument tip: 1 + eps L/2 k
     x = F
     for i in range(8):
         S[S_POSE + i] = x[i]
     r0, r1, r2, r3 = x[0], x[1], x[2], x[3]
-    tt = _qm(x[4], x[5], x[6], x[7], r0, -r1, -r2, -r3)
+    tt = qmul4(x[4], x[5], x[6], x[7], r0, -r1, -r2, -r3)
     tx, ty, tz = 2.0 * tt[1], 2.0 * tt[2], 2.0 * tt[3]
     lx = 2.0 * (r1 * r3 + r0 * r2)
     ly = 2.0 * (r2 * r3 - r0 * r1)
@@ -431,15 +433,15 @@ def chain_kinematics(ch, nj, base, L, q, S, work):  # type: ignore[no-untyped-de
         P = work[j]
         # the joint axis in the world: w = r_P a r_P^*; the frame origin p
         a = (ch[j, 8], ch[j, 9], ch[j, 10])
-        u = _qm(P[0], P[1], P[2], P[3], 0.0, a[0], a[1], a[2])
-        w = _qm(u[0], u[1], u[2], u[3], P[0], -P[1], -P[2], -P[3])
+        u = qmul4(P[0], P[1], P[2], P[3], 0.0, a[0], a[1], a[2])
+        w = qmul4(u[0], u[1], u[2], u[3], P[0], -P[1], -P[2], -P[3])
         wx, wy, wz = w[1], w[2], w[3]
         if ch[j, 11] == 0.0:
-            pp = _qm(P[4], P[5], P[6], P[7], P[0], -P[1], -P[2], -P[3])
+            pp = qmul4(P[4], P[5], P[6], P[7], P[0], -P[1], -P[2], -P[3])
             ex, ey, ez = tx - 2.0 * pp[1], ty - 2.0 * pp[2], tz - 2.0 * pp[3]
             jtx, jty, jtz = wy * ez - wz * ey, wz * ex - wx * ez, wx * ey - wy * ex
             jlx, jly, jlz = wy * lz - wz * ly, wz * lx - wx * lz, wx * ly - wy * lx
-            jr = _qm(0.0, wx, wy, wz, r0, r1, r2, r3)
+            jr = qmul4(0.0, wx, wy, wz, r0, r1, r2, r3)
             K[9, j], K[10, j], K[11, j], K[12, j] = 0.5 * jr[0], 0.5 * jr[1], 0.5 * jr[2], 0.5 * jr[3]
         else:
             jtx, jty, jtz = wx, wy, wz

@@ -30,6 +30,8 @@ import numpy as np
 from numba import njit, types
 
 from vfkit.chain import CH_WIDTH, chain_kinematics
+from vfkit.chain import dqmul8 as _dqmul
+from vfkit.chain import qmul4 as _qmul
 from vfkit.geometry import PARALLEL_SIN2_THRESHOLD  # noqa: F401 - re-exported (tests)
 from vfkit.layout import GEOM_ROWS, K_ROWS
 from vfkit.rowtypes import ROW_TYPES_BY_CODE
@@ -150,27 +152,6 @@ TERM_ROWS = {TERM_POSE: 7, TERM_GUIDE: 2}
 
 
 # -- quaternion helpers ----------------------------------------------------------------------
-@njit(cache=True, inline="always")
-def _qmul(a0, a1, a2, a3, b0, b1, b2, b3):  # type: ignore[no-untyped-def]
-    return (
-        a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
-        a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
-        a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
-        a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
-    )
-
-
-@njit(cache=True)
-def _dqmul(x, y, out):  # type: ignore[no-untyped-def]
-    """out = x y for dual quaternions as vec8 (out may not alias x or y)."""
-    p = _qmul(x[0], x[1], x[2], x[3], y[0], y[1], y[2], y[3])
-    d1 = _qmul(x[0], x[1], x[2], x[3], y[4], y[5], y[6], y[7])
-    d2 = _qmul(x[4], x[5], x[6], x[7], y[0], y[1], y[2], y[3])
-    for i in range(4):
-        out[i] = p[i]
-        out[4 + i] = d1[i] + d2[i]
-
-
 @njit(cache=True)
 def _dh_dq(theta, d, a, alpha, out):  # type: ignore[no-untyped-def]
     """Rz(theta) Tz(d) Tx(a) Rx(alpha) as a unit dual quaternion (standard DH)."""
