@@ -132,7 +132,7 @@ class Motion:
 
     @property
     def params(self) -> tuple[float, ...]:
-        """The kernel's 7 motion params: v, A u, f (vfkit.kernel._motion)."""
+        """The 7 motion params of the row types: v, A u, f (``vfkit.geometry.motion``)."""
         a = self.amplitude_m
         ux, uy, uz = self.direction
         return (*self.velocity_m_s, a * ux, a * uy, a * uz, self.frequency_hz)
@@ -456,7 +456,7 @@ class PlanePoint(_Pair):
 @register_constraint("line_line")
 class LineLine(_Pair):
     """Shaft line of ``arm`` to a line, squared: D = (l1.m2 + m1.l2)^2 / |l1 x l2|^2
-    ([VFI] Eqs. 39-47; ``line_line_coeffs``), bound ``radius_m``.
+    ([VFI] Eqs. 39-47; row type ``vfkit.rowtypes.line_line``), bound ``radius_m``.
 
     The second line is the shaft line of ``other_arm`` (both infinite lines; no residual)
     or a workspace line through ``point`` along ``axis``, moving with the motion
