@@ -33,6 +33,7 @@ nav:
       - vfkit.fixtures: api/fixtures.md
       - vfkit.workspace: api/workspace.md
       - vfkit.robots: api/robots.md
+      - vfkit.chain: api/chain.md
       - vfkit.distances: api/distances.md
       - vfkit.fixedla: api/fixedla.md
       - vfkit.teleop: api/teleop.md
@@ -43,6 +44,7 @@ nav:
       - vfkit.sweep: api/sweep.md
       - vfkit.errors: api/errors.md
       - vfkit.procs: api/procs.md
+      - vfkit.numba_cache: api/numba_cache.md
 plugins:
   - search
   # the API reference (docs/api/) from the docstrings: griffe reads src/ statically
