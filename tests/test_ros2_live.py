@@ -426,9 +426,9 @@ def test_bad_master_packets_are_rejected_and_no_boundary_is_crossed(tmp_path):
     (_, _), (ns, ne), _ = _finish(robot, node)
     out = json.loads(ns)
     ev = out["safety_events"]
-    assert ev.get("non_finite", 0) >= 1 and ev.get("position_jump", 0) >= 1, ev
-    assert ev.get("non_unit_quaternion", 0) >= 1, ev
-    assert ev.get("master_timeout", 0) >= 1, ev  # the silence was seen
+    assert ev.get("non_finite", 0) >= 1 and ev.get("position_jump", 0) >= 1, out
+    assert ev.get("non_unit_quaternion", 0) >= 1, out
+    assert ev.get("master_timeout", 0) >= 1, out  # the silence was seen
     assert _excess_during(tmp_path) <= 0.05e-3
     rec = np.load(tmp_path / "robot.npz")
     t, q = rec["t_monotonic"], rec["q"]
