@@ -80,3 +80,14 @@ def test_compiled_true_where_the_python_path_is_needed_is_refused() -> None:
     spec = TrialSpec(preset=get_preset("A3"), profile=naive_profiles()[0], seed=0, timeout_s=0.05)
     with pytest.raises(ConfigError, match="compiled"):
         run_trial(spec, compiled=True, row_extremes=True)
+
+
+def test_the_ablation_without_force_guidance_gives_the_same_bits() -> None:
+    """``guidance_force=False`` (reproduce's A3_no_force_guidance): the flag reaches the
+    compiled forces as it reaches ForceFeedback."""
+    spec = TrialSpec(preset=get_preset("A3"), profile=naive_profiles()[4], seed=21, timeout_s=0.8,
+                     guidance_force=False)
+    py, c = _both(spec)
+    _assert_same(py, c)
+    with_force = run_trial(dataclasses.replace(spec, guidance_force=True))
+    assert not np.array_equal(with_force["log"]["force2"], c["log"]["force2"])
