@@ -52,7 +52,17 @@ OUT_ERROR = 55
 OUT_LATE_OVERRUN = 56  # late steps whose own CPU time exceeded the period
 OUT_LATE_WAKE = 57  # late steps that woke late or were descheduled (the rest)
 OUT_PRIORITY = 58  # 2: SCHED_FIFO, 1: raised nice level, 0: normal
-SIZE = 59
+#: a recorded trial (``vfkit study --live``): the page sets IN_TRIAL to the trial's serial
+#: number (> 0; 0 = none, or abort the one running) after IN_TRIAL_TIMEOUT (s); the loop
+#: starts it from the start pose, records every step (``vfkit.userstudy.recorder``) and,
+#: after two loops or the timeout, sends the log through its ``record`` pipe and sets
+#: OUT_TRIAL_DONE to the serial. Written as single slots, outside the seqlocks.
+IN_TRIAL = 59
+IN_TRIAL_TIMEOUT = 60
+OUT_TRIAL_DONE = 61
+OUT_TRIAL_STEPS = 62  # steps recorded so far in the running trial
+OUT_ANGLE = 63  # its angle of R2's tooltip about R1's shaft (rad; 4 pi = two loops)
+SIZE = 64
 
 STATUSES = ("optimal", "infeasible", "solver_error", "velocity_limit_violation", "iteration_limit")
 DT = 1e-3
@@ -86,14 +96,16 @@ def _on_sigterm(signum: int, frame: Any) -> None:
 
 def control_main(
     shm_name: str, presets: Any, cpu: int | None = None, workspace: Any = None,
-    parent_pid: int | None = None,
+    parent_pid: int | None = None, record: Any = None,
 ) -> None:
     """The control process: the demo's controller, mappings and feedback at 1 kHz
     (pinned to ``cpu`` when given). ``presets``: the demo's conditions (``Preset`` s, the
     page selects one by index); ``workspace``: a ``Workspace`` (None: the infant thorax).
     ``parent_pid``: the demo's process (its ``os.getpid()``); this process ends when that
-    one does, however it ends (``vfkit.procs``). Ctrl-C is left to the demo, which stops
-    this process through the shared table; SIGTERM stops it at once."""
+    one does, however it ends (``vfkit.procs``). ``record``: the sending end of a
+    ``multiprocessing.Pipe`` for recorded trials (see IN_TRIAL; None: no trials). Ctrl-C
+    is left to the demo, which stops this process through the shared table; SIGTERM
+    stops it at once."""
     import os
     import signal
 
@@ -110,7 +122,7 @@ def control_main(
             pass
     shm = shared_memory.SharedMemory(name=shm_name)
     try:
-        _run(np.ndarray((SIZE,), dtype=np.float64, buffer=shm.buf), tuple(presets), workspace)
+        _run(np.ndarray((SIZE,), dtype=np.float64, buffer=shm.buf), tuple(presets), workspace, record)
     except Exception:  # noqa: BLE001 - reported to the page's process, which stops
         traceback.print_exc()
         a = np.ndarray((SIZE,), dtype=np.float64, buffer=shm.buf)
@@ -235,7 +247,7 @@ def _realtime_priority() -> str:
         return "normal priority"
 
 
-def _run(a: np.ndarray, presets: tuple[Any, ...], workspace: Any = None) -> None:
+def _run(a: np.ndarray, presets: tuple[Any, ...], workspace: Any = None, record: Any = None) -> None:
     from vfkit.safety.realtime import late_cause, next_release
     from vfkit.teleop import default_camera
     from vfkit.workspace import build_workspace
@@ -265,6 +277,9 @@ def _run(a: np.ndarray, presets: tuple[Any, ...], workspace: Any = None) -> None
     release = t_wall0 + period
     k = steps = late = skipped = 0
     max_step = 0.0
+    trial = 0.0  # the serial of the recorded trial running (0: none)
+    rec: Any = None
+    rec_t0 = 0.0
     while a[IN_STOP] == 0.0:
         remaining = release - time.perf_counter_ns()
         if remaining > spin:
@@ -284,7 +299,27 @@ def _run(a: np.ndarray, presets: tuple[Any, ...], workspace: Any = None) -> None
             preset_idx, reset_count = new_idx, new_reset
             preset = presets[preset_idx if 0 <= preset_idx < len(presets) else 0]
             ctl = _Control(ws, preset, camera, q, inputs, clutch)
+        if record is not None and a[IN_TRIAL] != trial:
+            trial = float(a[IN_TRIAL])
+            rec = None  # a trial stopped by the page (0) or replaced is not kept
+            if trial > 0:  # a new trial starts from the start pose, its mappings anchored anew
+                from vfkit.userstudy.recorder import LiveTrialRecorder
+
+                q = ws.q0.copy()
+                ctl = _Control(ws, preset, camera, q, inputs, clutch)
+                rec = LiveTrialRecorder(ws=ws, preset=preset, ctrl=ctl.ctrl, camera=camera,
+                                        timeout_s=float(a[IN_TRIAL_TIMEOUT]) or 120.0, dt=DT)
+                rec_t0 = time.perf_counter()
         res, f, _ = ctl.step(q, k * DT, inputs, clutch)
+        if rec is not None:
+            rec.record(q, res, ctl.mappings, ctl.masters, f)
+            a[OUT_TRIAL_STEPS] = rec.log.k
+            a[OUT_ANGLE] = rec.tracker.total
+            if rec.done:  # between trials: the send's late steps are counted, not in a trial
+                arrays, meta = rec.finish(wall_s=time.perf_counter() - rec_t0)
+                record.send((trial, arrays, meta))
+                a[OUT_TRIAL_DONE] = trial
+                rec = None
         q = q + DT * res.q_dot
         k += 1
         status = STATUSES.index(res.status) if res.status in STATUSES else -1

@@ -157,10 +157,13 @@ class DemoServer:
         self, *, host: str = "127.0.0.1", port: int = 8080, preset: str = "A3",
         replay: str | Path | None = None, control_cpu: int | None = None,
         presets: dict[str, Preset] | None = None, workspace: Workspace | None = None,
+        record_trials: bool = False,
     ) -> None:
         """``presets``: the conditions the page offers (default A1, A2, A3; e.g. those of a
         ``--config`` file); ``workspace``: where the arms stand (default: the infant thorax,
-        or, with ``replay``, the workspace the logged trial recorded)."""
+        or, with ``replay``, the workspace the logged trial recorded); ``record_trials``:
+        the control process records trials on request (``control_process.IN_TRIAL``) and
+        sends them to ``trials_conn`` (``vfkit study --live``)."""
         self.presets = dict(presets) if presets else {c: get_preset(c) for c in CONDITIONS}
         self.conditions = tuple(self.presets)
         if preset not in self.presets:
@@ -201,6 +204,8 @@ class DemoServer:
         self.handle_wxyz = [np.array([1.0, 0.0, 0.0, 0.0]) for _ in range(2)]
         self.clutch = [False, False]
         self.server: viser.ViserServer | None = None
+        self.record_trials = record_trials
+        self.trials_conn: Any = None
 
     # -- the control process -------------------------------------------------------------
     @property
@@ -214,7 +219,7 @@ class DemoServer:
     def stats(self) -> LoopStats:
         if self._table is None:
             return LoopStats()
-        o = cp.read_seq(self._table, cp.OUT_SEQ, cp.OUT_STEPS, cp.SIZE).tolist()
+        o = cp.read_seq(self._table, cp.OUT_SEQ, cp.OUT_STEPS, cp.OUT_PRIORITY + 1).tolist()
         steps, late, skipped, wall, max_step, warm = o[:6]
         overrun, wake, prio = o[cp.OUT_LATE_OVERRUN - cp.OUT_STEPS :]
         return LoopStats(
@@ -266,9 +271,12 @@ class DemoServer:
         self._table[:] = 0.0
         self._push_inputs()
         ctx = mp.get_context("spawn")
+        send = None
+        if self.record_trials:
+            self.trials_conn, send = ctx.Pipe(duplex=False)
         self._proc = ctx.Process(
             target=cp.control_main,
-            args=(self._shm.name, tuple(self.presets.values()), self.control_cpu, self.ws, os.getpid()),
+            args=(self._shm.name, tuple(self.presets.values()), self.control_cpu, self.ws, os.getpid(), send),
             name="vfkit-ctrl", daemon=True,
         )
         self._proc.start()

@@ -1,0 +1,257 @@
+"""The live user study without a browser: the protocol file and its errors, the
+counterbalanced order, a participant's session saved atomically and resumed, a trial
+recorded by the control loop's recorder, and the analysis through the simulated study's
+summary."""
+
+from __future__ import annotations
+
+import json
+import os
+from itertools import pairwise
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vfkit.errors import ConfigError
+from vfkit.experiments.study import latin_square_tasks, summarize, williams_sequences
+from vfkit.tlx import PAIRS, SUBSCALES, pair_key
+from vfkit.userstudy.protocol import condition_order, load_protocol, participant_number
+from vfkit.userstudy.session import SESSION_FILE, Session
+
+GOOD = """
+[study]
+conditions = ["A1", "A2", "A3"]
+trials_per_condition = 2
+practice_trials = 1
+consent = "I agree."
+instructions = "Two loops."
+open_question = "What was hard?"
+"""
+
+
+def _protocol_file(tmp_path: Path, text: str = GOOD) -> Path:
+    p = tmp_path / "protocol.toml"
+    p.write_text(text)
+    return p
+
+
+def test_default_protocol_loads():
+    pr = load_protocol()
+    assert pr.conditions == ("A1", "A2", "A3")
+    assert pr.trials_per_condition >= 1 and pr.consent and pr.open_question
+    assert set(pr.presets) >= set(pr.conditions)
+
+
+@pytest.mark.parametrize(
+    "edit, field",
+    [
+        (lambda s: s.replace("trials_per_condition = 2", "trials_per_condition = 0"), "study.trials_per_condition"),
+        (lambda s: s.replace("trials_per_condition = 2", 'trials_per_condition = "2"'), "study.trials_per_condition"),
+        (lambda s: s.replace("trials_per_condition = 2\n", ""), "study.trials_per_condition"),
+        (lambda s: s.replace('"A3"]', '"Z9"]'), "study.conditions"),
+        (lambda s: s.replace('"A3"]', '"A1"]'), "study.conditions"),
+        (lambda s: s + "colour = 1\n", "study.colour"),
+        (lambda s: s + "trial_timeout_s = 1\n", "study.trial_timeout_s"),
+        (lambda s: s + 'practice_condition = "Z9"\n', "study.practice_condition"),
+        (lambda s: s.replace('consent = "I agree."', 'consent = "  "'), "study.consent"),
+        (lambda s: s.replace("open_question", "open_questions"), "study.open_questions"),
+    ],
+)
+def test_protocol_errors_name_the_field(tmp_path, edit, field):
+    p = _protocol_file(tmp_path, edit(GOOD))
+    with pytest.raises(ConfigError) as e:
+        load_protocol(p)
+    assert e.value.field == f"{p}: {field}", e.value
+
+
+def test_protocol_file_errors(tmp_path):
+    with pytest.raises(ConfigError, match="valid TOML"):
+        load_protocol(_protocol_file(tmp_path, "[study\n"))
+    with pytest.raises(ConfigError, match=r"\[study\]"):
+        load_protocol(_protocol_file(tmp_path, "[other]\nx = 1\n"))
+    with pytest.raises(ConfigError, match="protocol file"):
+        load_protocol(tmp_path / "missing.toml")
+
+
+def test_protocol_with_its_own_presets(tmp_path):
+    (tmp_path / "mine.toml").write_text('[WIDE]\nbase = "A3"\nr_guide_mm = 9.0\n')
+    p = _protocol_file(tmp_path, GOOD.replace('"A3"]', '"WIDE"]') + 'config = "mine.toml"\n')
+    pr = load_protocol(p)
+    assert pr.conditions[-1] == "WIDE" and pr.presets["WIDE"].r_guide_m == pytest.approx(9e-3)
+
+
+def test_participant_ids():
+    assert participant_number("P07") == 7 and participant_number("site-b_12") == 12
+    for bad in ("Alice", "P0", "", "P 3", "x" * 40 + "1", "../P1"):
+        with pytest.raises(ConfigError, match="--participant"):
+            participant_number(bad)
+
+
+def test_counterbalancing_is_the_simulated_studys_williams_squares(tmp_path):
+    pr = load_protocol(_protocol_file(tmp_path))
+    orders = [condition_order(pr, n) for n in range(1, 7)]
+    assert [list(o) for o in orders] == [[pr.conditions[i] for i in s] for s in williams_sequences(3)]
+    # participant n in the order of the simulated study's operator n - 1 (its first block)
+    tasks = latin_square_tasks(profiles=[type("P", (), {"name": f"o{o}"})() for o in range(6)],
+                               conditions=pr.conditions, trials=1, seed=0, log_dir=None)
+    for n in range(1, 7):
+        assert tuple(t.condition for t in tasks if t.operator_index == n - 1) == orders[n - 1]
+    assert condition_order(pr, 7) == orders[0]  # 6 sequences, then again
+    # balanced: each condition once in each position, each ordered pair adjacent twice
+    for pos in range(3):
+        assert sorted(o[pos] for o in orders) == sorted(pr.conditions * 2)
+    adj = [p for o in orders for p in pairwise(o)]
+    assert all(adj.count((a, b)) == 2 for a in pr.conditions for b in pr.conditions if a != b)
+
+
+def _form(level: int = 50):
+    return {"ratings": {s: level for s in SUBSCALES}, "choices": {pair_key(a, b): a for a, b in PAIRS}}
+
+
+def test_session_steps_resume_and_refusals(tmp_path):
+    pr = load_protocol(_protocol_file(tmp_path))
+    s = Session.open(tmp_path / "out", "P02", pr)
+    kinds = [st["kind"] for st in s.state["steps"]]
+    assert kinds == ["consent", "instructions", "practice"] + (["trial"] * 2 + ["tlx"]) * 3 + [
+        "open_question", "done"]
+    assert s.state["order"] == list(condition_order(pr, 2))
+    with pytest.raises(ConfigError, match="consent"):
+        s.complete(0, {"consent": False})
+    s.complete(0, {"consent": True})
+    with pytest.raises(ConfigError, match="current step"):
+        s.complete(5, {})
+    s.complete(1, {})
+    # reopened (a reload, a new server): at the same step, nothing lost
+    s2 = Session.open(tmp_path / "out", "P02", pr)
+    assert s2.position == 2 and s2.current["kind"] == "practice" and s2.state["resumed"] == 1
+    # a changed protocol is refused for an existing session
+    pr2 = load_protocol(_protocol_file(tmp_path, GOOD.replace("= 2", "= 3")))
+    with pytest.raises(ConfigError, match="--protocol"):
+        Session.open(tmp_path / "out", "P02", pr2)
+
+
+def test_tlx_step_validated_and_scored(tmp_path):
+    pr = load_protocol(_protocol_file(tmp_path, GOOD.replace("trials_per_condition = 2", "trials_per_condition = 1")
+                                      .replace("practice_trials = 1", "practice_trials = 0")))
+    s = Session.open(tmp_path, "P01", pr)
+    s.complete(0, {"consent": True})
+    s.complete(1, {})
+    s.state["position"] = 3  # skip the trial (a unit test of the form only)
+    bad = _form()
+    bad["ratings"]["effort"] = 130
+    with pytest.raises(ConfigError, match="ratings.effort"):
+        s.complete(3, bad)
+    assert s.position == 3
+    s.complete(3, _form(40))
+    r = s.state["results"]["3"]
+    assert r["raw"] == 40 and r["weighted"] == pytest.approx(40.0) and r["summed"] == 240
+    assert json.loads((tmp_path / "P01" / SESSION_FILE).read_text())["position"] == 4
+
+
+def test_a_failed_save_leaves_the_last_good_session(tmp_path, monkeypatch):
+    pr = load_protocol(_protocol_file(tmp_path))
+    s = Session.open(tmp_path, "P03", pr)
+    s.complete(0, {"consent": True})
+    before = (tmp_path / "P03" / SESSION_FILE).read_bytes()
+
+    def crash(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", crash)
+    with pytest.raises(OSError):
+        s.complete(1, {})
+    monkeypatch.undo()
+    assert (tmp_path / "P03" / SESSION_FILE).read_bytes() == before  # the old file, whole
+    assert not [p for p in (tmp_path / "P03").iterdir() if p.name.endswith(".tmp")]
+    assert Session.open(tmp_path, "P03", pr).position == 1  # resumes at the step not saved
+
+
+def _drive(preset, steps: int):
+    """A person's trial as the demo's control loop runs it (control_process._Control and
+    the recorder), in this process: master R2 pushed along +x in the camera frame."""
+    from vfkit.teleop import default_camera
+    from vfkit.userstudy.recorder import LiveTrialRecorder
+    from vfkit.viz.control_process import IN_HPOS, IN_STOP, _Control
+    from vfkit.viz.demo import HANDLE_OFFSETS
+    from vfkit.workspace import build_workspace
+
+    ws = build_workspace()
+    cam = default_camera(ws.suture_site)
+    q = ws.q0.copy()
+    n1 = ws.robots[0].n
+    tips = (ws.robots[0].state(q[:n1]).t, ws.robots[1].state(q[n1:]).t)
+    inputs = np.zeros(IN_STOP + 1 - IN_HPOS)
+    inputs[0:6] = np.concatenate([tips[i] + HANDLE_OFFSETS[i] for i in range(2)])
+    inputs[6] = inputs[10] = 1.0
+    clutch = np.zeros(2)
+    ctl = _Control(ws, preset, cam, q, inputs, clutch)
+    rec = LiveTrialRecorder(ws=ws, preset=preset, ctrl=ctl.ctrl, camera=cam, timeout_s=steps * 1e-3)
+    for k in range(steps):
+        inputs[3:6] += 1e-5 * cam.R[:, 0]  # 10 mm/s
+        res, f, _ = ctl.step(q, k * 1e-3, inputs, clutch)
+        rec.record(q, res, ctl.mappings, ctl.masters, f)
+        q = q + 1e-3 * res.q_dot
+    assert rec.done
+    return ws, *rec.finish(wall_s=steps * 1e-3)
+
+
+def test_recorded_trial_saved_as_the_simulated_study_saves_it_and_analysed(tmp_path):
+    from vfkit.sim.loop import LOG_FIELDS
+    from vfkit.userstudy.analysis import analyse, render_tables
+    from vfkit.viz.trial_log import load_trial_log
+
+    pr = load_protocol(_protocol_file(tmp_path, GOOD.replace("trials_per_condition = 2", "trials_per_condition = 1")))
+    s = Session.open(tmp_path, "P04", pr)
+    s.complete(0, {"consent": True})
+    s.complete(1, {})
+    ws, arrays, meta = _drive(pr.presets["A3"], 400)
+    assert arrays["t"].shape == (400,) and set(LOG_FIELDS) <= set(arrays)
+    # the R2 tooltip followed its master at half the speed (motion scaling 1/2)
+    assert np.linalg.norm(arrays["tip2"][-1] - arrays["tip2"][0]) > 1e-4
+    row = s.record_trial(2, arrays, meta | {"input": {"device": "test"}}, workspace=ws)
+    assert row["operator"] == "P04" and row["condition"] == "A3"
+    log = s.log_path(s.state["steps"][2])
+    for suffix in (".npz", ".json"):
+        assert Path(f"{log}{suffix}").is_file()
+    assert load_trial_log(f"{log}.npz").t.shape[0] == 41  # every 10th step and the last, as a study saves
+    assert json.loads(Path(f"{log}.json").read_text())["operator"] == "P04"
+    assert s.position == 3 and s.current["kind"] == "trial"
+    # one condition's trial and form, pooled by the analysis through summarize()
+    c0 = s.current["condition"]
+    ws, arrays, meta = _drive(pr.presets[c0], 300)
+    row2 = s.record_trial(3, arrays, meta, workspace=ws)
+    s.complete(4, _form(30))
+    res = analyse([tmp_path])
+    assert res["participants"] == ["P04"] and res["trials"] == 1
+    assert _same(res["conditions"][c0], summarize([row2], [c0])["conditions"][c0])
+    assert res["workload"]["conditions"][c0]["summed"] == 180
+    text = render_tables(res)
+    assert "TLX summed" in text and "median time" in text
+
+
+@pytest.mark.slow  # 4 simulated trials: 10-40 s here
+def test_analysis_of_a_simulated_study_is_its_summary(tmp_path):
+    """The same code path: the rows vfkit study saved, through summarize()."""
+    from vfkit.experiments.study import run_study
+    from vfkit.userstudy.analysis import analyse
+
+    s = run_study(tmp_path, operators=2, trials=1, seed=5, figures=False,
+                  conditions=("A1", "A3"))
+    res = analyse([tmp_path])
+    assert res["participants"] == ["naive1", "naive2"]
+    on_disk = json.loads((tmp_path / "summary.json").read_text())
+    assert _same(res["conditions"], on_disk["conditions"])
+    assert _same(res["wilcoxon"], s["wilcoxon"])
+    assert res["workload"] is None
+
+
+def _same(a, b):
+    """Equal, NaN equal to NaN or null (summary.json writes NaN as null)."""
+    if isinstance(a, dict):
+        return set(a) == set(b) and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, float) and (a != a):
+        return b is None or b != b
+    if isinstance(a, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    return a == b
