@@ -85,8 +85,3 @@ def axis_angle(axis: ArrayLike, angle: float) -> Array:
     a = np.asarray(axis, dtype=float)
     a = fla.unit(a)
     return np.concatenate(([math.cos(angle / 2)], math.sin(angle / 2) * a))
-
-
-def rotate(r: Array, v: Array) -> Array:
-    """r v r* for a 3-vector v."""
-    return fla.matvec(rotation_matrix(r), np.asarray(v, dtype=float))

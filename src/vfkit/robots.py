@@ -230,12 +230,3 @@ class Robot:
         """J_w (3 x n) with omega = J_w q_dot: vec3 of 2 J_r-part of (r_dot r*)."""
         rc = state.r * _C4D
         return (2.0 * fla.matmul(haminus4(rc), state.J_r))[1:]
-
-    def joint_positions(self, q: Array) -> Array:
-        """World positions of the base, each joint frame and the tooltip, (n + 2) x 3."""
-        q = np.asarray(q, dtype=float)
-        pts = [self.base_position.copy()]
-        for i in range(self.n):
-            pts.append(np.asarray(self._kin.fkm(q, i).translation().vec3()))
-        pts.append(np.asarray(self._kin.fkm(q).translation().vec3()))
-        return np.array(pts)

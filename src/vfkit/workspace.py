@@ -38,11 +38,6 @@ class Thorax:
     rib_count: int = 7
     rib_radius_m: float = 0.0025
 
-    @property
-    def volume_m3(self) -> float:
-        a, b, c = self.semi_axes
-        return float(4.0 / 3.0 * np.pi * a * b * c)
-
     def wall_point(self, origin: Array, direction: Array) -> Array:
         """Where the ray origin + s direction (s > 0) leaves the ellipsoid."""
         o = (np.asarray(origin, dtype=float) - self.center) / self.semi_axes

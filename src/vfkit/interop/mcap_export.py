@@ -11,9 +11,10 @@ holds, see docs/export.md):
 * ``/vfkit/meta`` std_msgs/String: the log's JSON metadata, once, at the first time.
 * ``/tf_static`` tf2_msgs/TFMessage: world -> "master" (the camera, whose axes are the
   masters' frame), once.
-* ``/vfkit/joint_states`` sensor_msgs/JointState: R1_joint1..6, R2_joint1..6 in rad; the
-  velocity is the forward difference of the logged q, which is the joint velocity the
-  controller commanded at that step (the loop integrates q by explicit Euler).
+* ``/vfkit/joint_states`` sensor_msgs/JointState: R1_joint1..n1, R2_joint1..n2 in rad (n_i
+  the joint count of arm i); the velocity is the forward difference of the logged q, which is
+  the joint velocity the controller commanded at that step (the loop integrates q by
+  explicit Euler).
 * ``/vfkit/R{1,2}/tooltip_pose``, ``/vfkit/R{1,2}/target_pose`` geometry_msgs/PoseStamped.
 * ``/vfkit/master{1,2}/wrench`` geometry_msgs/WrenchStamped: the force fed back (N).
 * ``/vfkit/constraints/<label>/distance`` and ``.../margin`` std_msgs/Float64 (m), and

@@ -67,10 +67,6 @@ class AdversarialMasters:
         self._k = 0  # step inside the current segment
         self.steps = 0
 
-    @property
-    def total_steps(self) -> int:
-        return sum(s.steps for s in self.segments)
-
     def _pose(self, i: int, extra: Array | None = None) -> Pose:
         t = self.start[i].t + self._offset[i] + (extra if extra is not None else 0.0)
         return Pose(t, qmul(self._rot[i], self.start[i].r))

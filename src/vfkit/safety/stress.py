@@ -87,9 +87,16 @@ def _segments(rng: np.random.Generator, steps: int) -> list[Any]:
     return out
 
 
-def draw_case(seed: int, steps: int = CASE_STEPS) -> dict[str, Any]:
-    """The case of ``seed``: preset, overrides (and their TOML), start, segments."""
+def draw_case(seed: int, steps: int = CASE_STEPS, nq: int | None = None) -> dict[str, Any]:
+    """The case of ``seed``: preset, overrides (and their TOML), start, segments. ``nq``: the
+    workspace's joint count (both arms'; default the infant-thorax workspace's), the size of
+    the start's joint bump."""
     from vfkit.fixtures import get_preset
+
+    if nq is None:
+        from vfkit.workspace import build_workspace
+
+        nq = len(build_workspace().q0)
 
     rng = np.random.default_rng(np.random.SeedSequence([seed, 7919]))
     name = str(rng.choice(PRESET_NAMES))
@@ -106,7 +113,7 @@ def draw_case(seed: int, steps: int = CASE_STEPS) -> dict[str, Any]:
         overrides = {}
     toml = f"[{name}]\n" + "".join(f"{k} = {v!r}\n" for k, v in overrides.items())
     bumped = bool(rng.random() < 0.35)
-    bump = rng.normal(scale=0.03, size=12) if bumped else np.zeros(12)
+    bump = rng.normal(scale=0.03, size=nq) if bumped else np.zeros(nq)
     return {
         "seed": seed, "preset": name, "overrides": overrides, "toml": toml,
         "start": "bumped" if bumped else "q0", "bump": bump, "segments": _segments(rng, steps),
@@ -122,16 +129,13 @@ def run_case(seed: int, steps: int = CASE_STEPS, workspace: Any = None) -> dict[
     from vfkit.safety.scenarios import AdversarialMasters
     from vfkit.workspace import build_workspace
 
-    case = draw_case(seed, steps)
+    ws = workspace or build_workspace()
+    case = draw_case(seed, steps, len(ws.q0))
     # the guard logs every rejected packet; here they are counted, not printed
     logging.getLogger("vfkit").setLevel(logging.ERROR)
-    ws = workspace or build_workspace()
     preset = get_preset(case["preset"]).replace(**case["overrides"])
     ctrl = make_controller(preset, ws)
-    bump = case["bump"]
-    if bump.shape != ws.q0.shape:  # an arm with another joint count: the same draw, cut or padded
-        bump = np.resize(bump, ws.q0.shape)
-    q = ws.q0 + bump
+    q = ws.q0 + case["bump"]
     states = ctrl.states(ws.q0)
     start = [Pose(s.t.copy(), s.r.copy()) for s in states]
     sup = SafetySupervisor(ctrl, start, config=GuardConfig())

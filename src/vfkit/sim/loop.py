@@ -101,9 +101,10 @@ class TrialSpec:
 
 
 class TrialLog:
-    """Preallocated per-step arrays, saved to npz (also on failure)."""
+    """Preallocated per-step arrays, saved to npz (also on failure); ``n`` steps, ``nq`` the
+    workspace's joints (both arms', ``len(ws.q0)``)."""
 
-    def __init__(self, n: int, nq: int = 12) -> None:
+    def __init__(self, n: int, nq: int) -> None:
         self.n = n
         self.k = 0
         self.t = np.zeros(n)
@@ -115,7 +116,7 @@ class TrialLog:
         self.angle = np.zeros(n)
         self.status = np.zeros(n, dtype=np.int8)
         self.active = np.zeros(n, dtype=np.int64)
-        self.q = np.zeros((n, nq))  # both arms' joints (12 for two VS050s)
+        self.q = np.zeros((n, nq))  # both arms' joints, R1's then R2's
 
     #: the order of ``record_step``'s vectors
     STEP_FIELDS = (

@@ -154,15 +154,3 @@ def read_master_csv(path: str | Path) -> MasterRecording:
     clutch = np.stack([a[:, 15] > 0.5, a[:, 16] > 0.5])
     return MasterRecording(a[:, 0] - a[0, 0], pos, ori, clutch)
 
-
-def write_master_csv(path: str | Path, rec: MasterRecording) -> None:
-    """Write a recording (e.g. from a simulated trial) in the replay format."""
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(REQUIRED + OPTIONAL)
-        for k in range(len(rec.t)):
-            row = [f"{rec.t[k]:.6f}"]
-            for i in range(2):
-                row += [f"{v:.9g}" for v in rec.position[i, k]] + [f"{v:.9g}" for v in rec.orientation[i, k]]
-            row += [str(int(rec.clutch[0, k])), str(int(rec.clutch[1, k]))]
-            w.writerow(row)

@@ -79,12 +79,6 @@ class ForceFeedback:
             force_limit_n=preset.force_limit_n,  # type: ignore[attr-defined]
         )
 
-    def saturate(self, F: Array) -> Array:
-        n = fla.norm(F)
-        if n > self.force_limit_n:
-            return F * (self.force_limit_n / n)
-        return F
-
     def forces(
         self,
         *,

@@ -44,12 +44,6 @@ class CameraFrame:
         """The camera rotation as a unit quaternion (w, x, y, z)."""
         return from_matrix(self.R)
 
-    def to_world(self, v_master: Array) -> Array:
-        return fla.matvec(self.R, np.asarray(v_master, dtype=float))
-
-    def to_master(self, v_world: Array) -> Array:
-        return fla.vecmat(np.asarray(v_world, dtype=float), self.R)
-
 
 def look_at(*, position: ArrayLike, target: ArrayLike, up: ArrayLike = (0.0, 0.0, 1.0)) -> CameraFrame:
     """A camera at ``position`` looking at ``target`` with the world ``up`` up in the image."""
