@@ -255,3 +255,39 @@ def _same(a, b):
     if isinstance(a, list):
         return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
     return a == b
+
+
+def test_rate_control_integrates_a_trace_by_its_own_times():
+    """A gamepad trace replayed twice, once in other batches: the same handle path (the
+    samples' times, not the arrival, set the integration); bad samples are dropped."""
+    from vfkit.teleop import default_camera
+    from vfkit.userstudy.devices import SPEED_M_S, RateIntegrator
+
+    trace = json.loads((Path(__file__).parent / "data" / "gamepad_trace.json").read_text())["samples"]
+    cam = default_camera()
+    home = [np.zeros(3), np.array([0.03, 0.0, 0.0])]
+
+    def run(batch):
+        r = RateIntegrator(cam.R, home)
+        path = []
+        for k in range(0, len(trace), batch):
+            for row in trace[k:k + batch]:
+                v = [row[1], -row[2], row[12] - row[11], 0.0, 0.0, 0.0]
+                assert r.sample(row[0], [{"v": [0.0] * 6}, {"v": v, "clutch": False}])
+            path.append(r.pos[1].copy())
+        return r, np.array(path)
+
+    a, pa = run(1)
+    b, pb = run(7)
+    assert np.array_equal(pa[-1], pb[-1]) and np.array_equal(a.wxyz[1], b.wxyz[1])
+    assert np.array_equal(a.pos[0], home[0])  # the other hand did not move
+    # half deflection in camera x at t = 0 for one sample: 0.5 * SPEED * 8 ms along camera x
+    r = RateIntegrator(cam.R, home)
+    r.sample(0.0, [{"v": [0] * 6}, {"v": [0.5, 0, 0, 0, 0, 0]}])
+    r.sample(8.0, [{"v": [0] * 6}, {"v": [0.5, 0, 0, 0, 0, 0]}])
+    assert r.pos[1] - home[1] == pytest.approx(cam.R[:, 0] * 0.5 * SPEED_M_S * 8e-3, abs=1e-15)
+    for bad in ([{"v": [float("nan")] * 6}, {"v": [0] * 6}], [{"v": [0] * 5}, {"v": [0] * 6}], None, [{}]):
+        assert not r.sample(16.0, bad)
+    assert r.stats.rejected == 4 and r.stats.samples == 2
+    st = a.stats.as_dict()
+    assert st["rate_hz"] == pytest.approx(125.0) and st["samples"] == len(trace)

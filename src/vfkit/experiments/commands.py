@@ -83,9 +83,69 @@ def _why_vfi(args: argparse.Namespace) -> int:
     return 0
 
 
+def _study_analyse(args: argparse.Namespace) -> int:
+    """``vfkit study --analyse DIR...``: the tables of people's (or simulated) trials."""
+    from vfkit.userstudy.analysis import analyse, json_text, render_tables
+
+    res = analyse(args.analyse)
+    sim = None
+    if args.compare:
+        sim = analyse([args.compare])
+    text = render_tables(res, sim)
+    print(text, end="")
+    if args.out:
+        from pathlib import Path
+
+        from vfkit.fileio import write_text
+
+        out = Path(args.out)
+        write_text(out / "analysis.md", text)
+        write_text(out / "analysis.json", json_text(res))
+        print(f"wrote {out}/analysis.md and analysis.json")
+    return 0
+
+
+def _study_live(args: argparse.Namespace) -> int:
+    """``vfkit study --live --participant ID --out DIR``: the protocol in the browser."""
+    import sys
+
+    from vfkit.userstudy.live import StudyServer
+    from vfkit.userstudy.protocol import load_protocol, participant_number
+    from vfkit.viz.commands import host_warning
+
+    if not args.participant:
+        raise ConfigError("--participant", None, "a participant ID with --live (P07)")
+    participant_number(args.participant)
+    if not 0 <= args.port <= 65535:
+        raise ConfigError("--port", args.port, "a TCP port from 0 to 65535")
+    server = StudyServer(args.out, args.participant, load_protocol(args.protocol), host=args.host,
+                         port=args.port)
+    warn = host_warning(args.host)
+    if warn:
+        print(warn, file=sys.stderr, flush=True)
+    try:
+        server.start()
+        s = server.session
+        print(f"vfkit study --live: participant {s.participant} (order {'-'.join(s.state['order'])}), "
+              f"step {s.position + 1} of {len(s.state['steps'])}, on http://{args.host}:{server.port} "
+              "(Ctrl-C to stop; run the same command again to resume)", flush=True)
+        server.wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.stop()
+    return 0
+
+
 def _study(args: argparse.Namespace) -> int:
     from vfkit.experiments.study import STUDY_CONDITIONS, run_study
 
+    if args.analyse:
+        return _study_analyse(args)
+    if not args.out:
+        raise ConfigError("--out", None, "an output directory (required unless --analyse)")
+    if args.live:
+        return _study_live(args)
     _jobs(args.jobs)
     conds, presets, sources = _conditions(args, "study", STUDY_CONDITIONS)
     ws = workspace_from_args(args)
@@ -190,8 +250,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "how the simulated people move (docs/operators.md): paced = at their own pace whatever they "
         "feel; reactive = slower against resisting force and near the other shaft (default paced)"
     )
-    p = sub.add_parser("study", help="simulation study A1/A2/A3 with naive simulated users (Table II)")
-    p.add_argument("--out", required=True, help=out_help)
+    p = sub.add_parser("study", help="simulation study A1/A2/A3 with naive simulated users (Table II); "
+                       "--live: with people in the browser; --analyse: the tables of study folders")
+    p.add_argument("--out", default=None, help=out_help + "; with --live the participants' sessions "
+                   "(DIR/ID/); with --analyse where analysis.md/.json go (default: required, "
+                   "except with --analyse: printed only)")
     p.add_argument("--operators", type=int, default=6, help="simulated naive users (default 6)")
     p.add_argument("--trials", type=int, default=5, help="trials per user and condition (default 5)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the users and their noise (default 0)")
@@ -203,6 +266,21 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--operator-model", choices=OPERATOR_MODELS, default="paced", help=model_help)
     p.add_argument("--log-every", type=int, default=None, metavar="N",
                    help=log_every_help)
+    g = p.add_argument_group("people (docs/user-study.md)")
+    g.add_argument("--live", action="store_true",
+                   help="run the protocol with a participant in the browser (default off)")
+    g.add_argument("--participant", default=None, metavar="ID",
+                   help="with --live: the participant's pseudonym ending in their number (P07; default none)")
+    g.add_argument("--protocol", default=None, metavar="FILE",
+                   help="with --live: the protocol TOML file (default: vfkit/presets/user_study.toml)")
+    g.add_argument("--host", default="127.0.0.1", help="with --live: address to bind (default 127.0.0.1)")
+    g.add_argument("--port", type=int, default=8080,
+                   help="with --live: the study page's TCP port (default 8080; the 3D view takes a free one)")
+    g.add_argument("--analyse", nargs="+", default=None, metavar="DIR",
+                   help="pool the trials and NASA-TLX forms of these study folders (--live or simulated) "
+                   "into the paper's tables (default: run a study)")
+    g.add_argument("--compare", default=None, metavar="DIR",
+                   help="with --analyse: a simulated study folder shown beside (default none)")
     p.set_defaults(func=_study)
 
     p = sub.add_parser("experiment", help="B1/B2 with expert and intermediate surgeon profiles (Table III)")

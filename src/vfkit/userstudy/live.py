@@ -1,0 +1,259 @@
+"""``vfkit study --live``: the protocol in the browser, the demo's control loop for the trials.
+
+Two servers on the loopback address: the study page (this module's HTTP server, on
+``--port``; ``vfkit.userstudy.page``) and, in a frame of it, the demo's 3D view (viser, on
+a free port), whose 1 kHz control process (``vfkit.viz.control_process``) records each trial
+(``vfkit.userstudy.recorder``) and sends it back through a pipe; this process saves it in
+the participant's session (``vfkit.userstudy.session``) before the page moves on.
+
+The page's JSON API: ``GET /api/state`` (the current step, texts, trial progress, forces),
+``POST /api/hello`` (a page loaded: a trial left running by a closed or reloaded page is
+stopped, not kept), ``POST /api/step`` (a consent, an instructions page, a NASA-TLX form, the
+open answer), ``POST /api/trial`` (start the current trial) and ``POST /api/input`` (device
+samples, ``vfkit.userstudy.devices``).
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vfkit.errors import ConfigError
+from vfkit.userstudy.devices import DEVICES, RateIntegrator
+from vfkit.userstudy.protocol import Protocol
+from vfkit.userstudy.session import Session
+from vfkit.viz import control_process as cp
+
+
+class StudyServer:
+    def __init__(
+        self, out: str | Path, participant: str, protocol: Protocol, *, host: str = "127.0.0.1",
+        port: int = 8080, viser_port: int = 0, control_cpu: int | None = None,
+    ) -> None:
+        from vfkit.viz.demo import DemoServer
+
+        self.protocol = protocol
+        self.session = Session.open(out, participant, protocol)
+        presets = dict(protocol.presets)
+        self.demo = DemoServer(host=host, port=viser_port, preset=protocol.conditions[0], presets=presets,
+                               control_cpu=control_cpu, record_trials=True)
+        self.host, self.requested_port = host, port
+        self.lock = threading.Lock()
+        self.rates = RateIntegrator(self.demo.camera.R, self.demo.handle_home)
+        self.serial = 0  # the recorded trial's serial number (control_process.IN_TRIAL)
+        self.running: dict[str, Any] | None = None  # {"serial", "index", "t0"}
+        self.last_error = ""
+        self.saved_trials = 0
+        self._stop = threading.Event()
+        self.http: ThreadingHTTPServer | None = None
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def start(self) -> None:
+        self.demo.start()
+        server = self
+
+        class Handler(_Handler):
+            study = server
+
+        self.http = ThreadingHTTPServer((self.host, self.requested_port), Handler)
+        self.http.daemon_threads = True
+        self.port = self.http.server_address[1]
+        threading.Thread(target=self.http.serve_forever, name="vfkit-study-http", daemon=True).start()
+        threading.Thread(target=self._receive, name="vfkit-study-trials", daemon=True).start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self.http is not None:
+            self.http.shutdown()
+            self.http.server_close()
+        self.demo.stop()
+
+    def wait(self) -> None:
+        while not self._stop.is_set():
+            self._stop.wait(0.5)
+
+    # -- trials ----------------------------------------------------------------------------
+    @property
+    def table(self) -> Any:
+        return self.demo._table
+
+    def start_trial(self, index: int) -> None:
+        with self.lock:
+            step = self.session.current
+            if step["index"] != index or step["kind"] not in ("trial", "practice"):
+                raise ConfigError("step", index, f"the current trial step ({self.session.position})")
+            if self.running is not None:
+                raise ConfigError("trial", index, "a trial when none is running")
+            d = self.demo
+            with d.lock:
+                d.preset = d.presets[step["condition"]]
+                d.handle_pos = [p.copy() for p in d.handle_home]
+                d.handle_wxyz = [np.array([1.0, 0.0, 0.0, 0.0]) for _ in range(2)]
+                d.clutch = [False, False]
+                d._push_inputs()
+            self.rates.reset(d.handle_home)
+            self.rates.stats = type(self.rates.stats)(device=self.rates.stats.device)
+            self.serial += 1
+            self.table[cp.IN_TRIAL_TIMEOUT] = self.protocol.trial_timeout_s
+            self.table[cp.IN_TRIAL] = float(self.serial)
+            self.running = {"serial": self.serial, "index": index, "t0": time.time()}
+
+    def abort_trial(self) -> None:
+        with self.lock:
+            if self.running is not None and self.table is not None:
+                self.table[cp.IN_TRIAL] = 0.0
+            self.running = None
+
+    def _receive(self) -> None:
+        conn = self.demo.trials_conn
+        while not self._stop.is_set():
+            try:
+                if conn is None or not conn.poll(0.2):
+                    continue
+                serial, arrays, meta = conn.recv()
+            except (EOFError, OSError):
+                return
+            with self.lock:
+                run = self.running
+                if run is None or run["serial"] != int(serial):
+                    continue  # a trial the page stopped (reloaded or closed) is not kept
+                meta = dict(meta, input=self.rates.stats.as_dict(), loop=_loop_stats(self.demo))
+                try:
+                    self.session.record_trial(run["index"], arrays, meta, workspace=self.demo.ws)
+                    self.saved_trials += 1
+                    self.last_error = ""
+                except Exception as exc:  # noqa: BLE001 - shown on the page, the trial can be rerun
+                    self.last_error = f"the trial could not be saved: {exc}"
+                self.running = None
+                self.table[cp.IN_TRIAL] = 0.0
+
+    # -- the page's requests ---------------------------------------------------------------
+    def state(self) -> dict[str, Any]:
+        from vfkit.tlx import PAIRS, SUBSCALE_TEXT, SUBSCALES
+
+        s = self.session
+        step = s.current
+        order = s.state["order"]
+        if step["kind"] == "trial":  # blinded: the page names a condition by its place only
+            step["condition_number"] = order.index(step["condition"]) + 1
+        if step["kind"] == "tlx":
+            step["condition_number"] = order.index(step["condition"]) + 1
+        step.pop("condition", None)
+        run = None
+        with self.lock:
+            if self.running is not None and self.table is not None:
+                run = {"elapsed_s": time.time() - self.running["t0"],
+                       "loops": float(self.table[cp.OUT_ANGLE]) / (2 * np.pi),
+                       "steps": int(self.table[cp.OUT_TRIAL_STEPS])}
+        f = self.demo.readout.forces_n
+        p = self.protocol
+        return {
+            "participant": s.participant, "position": s.position, "steps": len(s.state["steps"]),
+            "step": step, "conditions": len(order), "trials_per_condition": p.trials_per_condition,
+            "title": p.title, "consent": p.consent, "instructions": p.instructions,
+            "open_question": p.open_question, "timeout_s": p.trial_timeout_s,
+            "viser_port": self.demo.port, "running": run, "error": self.last_error,
+            "forces_n": [[float(x) for x in self.demo.camera.R.T @ fi] for fi in f],
+            "devices": list(DEVICES), "saved_trials": self.saved_trials,
+            "tlx": {"subscales": [[k, *SUBSCALE_TEXT[k]] for k in SUBSCALES],
+                    "pairs": [list(pr) for pr in PAIRS]},
+        }
+
+    def complete_step(self, index: int, result: dict[str, Any]) -> None:
+        with self.lock:
+            kind = self.session.current["kind"]
+            if kind in ("trial", "practice"):
+                raise ConfigError("step", index, "a step that is not a trial (trials end by themselves)")
+            self.session.complete(int(index), result)
+
+    def inputs(self, body: dict[str, Any]) -> int:
+        """Device samples: integrated into the handles, pushed to the control loop."""
+        samples = body.get("samples")
+        if not isinstance(samples, list):
+            raise ConfigError("samples", samples, "a list of {t_ms, hands}")
+        dev = str(body.get("device", ""))
+        used = 0
+        with self.lock:
+            if dev in DEVICES:
+                self.rates.stats.device = dev
+            ts = []
+            for smp in samples[:256]:
+                if isinstance(smp, dict) and self.rates.sample(smp.get("t_ms"), smp.get("hands")):
+                    used += 1
+                    ts.append(float(smp["t_ms"]))
+            if used:
+                d = self.demo
+                with d.lock:
+                    d.handle_pos = [p.copy() for p in self.rates.pos]
+                    d.handle_wxyz = [w.copy() for w in self.rates.wxyz]
+                    d.clutch = list(self.rates.clutch)
+                    d._push_inputs()
+                now = time.time() * 1e3
+                self.rates.stats.latencies_ms.extend(now - t for t in ts)
+        return used
+
+
+def _loop_stats(demo: Any) -> dict[str, Any]:
+    st = demo.stats
+    return {"steps": st.steps, "late_steps": st.late_steps, "skipped": st.skipped, "rate_hz": st.rate_hz,
+            "priority": st.priority}
+
+
+class _Handler(BaseHTTPRequestHandler):
+    study: StudyServer
+
+    def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 - the base's name
+        pass
+
+    def _send(self, code: int, body: bytes, ctype: str = "application/json") -> None:
+        self.send_response(code)
+        self.send_header("Content-Type", ctype)
+        self.send_header("Content-Length", str(len(body)))
+        self.send_header("Cache-Control", "no-store")
+        self.end_headers()
+        self.wfile.write(body)
+
+    def _json(self, code: int, data: Any) -> None:
+        from vfkit.fileio import json_safe
+
+        self._send(code, json.dumps(json_safe(data), allow_nan=False).encode())
+
+    def do_GET(self) -> None:  # noqa: N802 - http.server's name
+        from vfkit.userstudy.page import PAGE
+
+        path = self.path.split("?", 1)[0]
+        if path in ("/", "/index.html"):
+            self._send(200, PAGE.encode(), "text/html; charset=utf-8")
+        elif path == "/api/state":
+            self._json(200, self.study.state())
+        else:
+            self._send(404, b"{}")
+
+    def do_POST(self) -> None:  # noqa: N802
+        try:
+            n = int(self.headers.get("Content-Length", "0"))
+            body = json.loads(self.rfile.read(min(n, 1 << 20)) or b"{}")
+            if not isinstance(body, dict):
+                raise ConfigError("body", body, "a JSON object")
+            s = self.study
+            if self.path == "/api/input":
+                self._json(200, {"used": s.inputs(body)})
+            elif self.path == "/api/hello":
+                s.abort_trial()
+                self._json(200, {"ok": True})
+            elif self.path == "/api/trial":
+                s.start_trial(int(body.get("index", -1)))
+                self._json(200, {"ok": True})
+            elif self.path == "/api/step":
+                s.complete_step(int(body.get("index", -1)), body.get("result") or {})
+                self._json(200, {"ok": True})
+            else:
+                self._send(404, b"{}")
+        except (ConfigError, ValueError, TypeError) as exc:
+            self._json(400, {"error": str(exc)})

@@ -1,0 +1,161 @@
+"""End to end: a whole live-study protocol driven in headless Chromium (Debian's, through
+Playwright): consent, instructions, a practice trial, three conditions with a NASA-TLX form
+after each, the open question, the trials driven by a recorded gamepad trace through a
+stubbed ``navigator.getGamepads``, a reload in the middle of a trial; the files on disk are
+the ones the analysis reads."""
+
+from __future__ import annotations
+
+import json
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]  # the control process, 5 trials of 5 s: ~1-3 min
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = [
+    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+]
+TRACE = Path(__file__).parent / "data" / "gamepad_trace.json"
+
+if not Path(CHROMIUM).exists():
+    pytest.skip(f"{CHROMIUM} is missing (apt-get install chromium)", allow_module_level=True)
+playwright_api = pytest.importorskip("playwright.sync_api")
+
+PROTOCOL = """
+[study]
+conditions = ["A1", "A2", "A3"]
+trials_per_condition = 1
+practice_trials = 1
+trial_timeout_s = 5.0
+consent = "I agree to take part."
+instructions = "Make two loops."
+open_question = "What was hard?"
+"""
+
+STUB = """
+(() => {
+  const trace = %s;
+  const rows = trace.samples, dt = trace.dt_ms, T = rows[rows.length - 1][0] + dt;
+  window.__vfkitTraceStart = null;
+  const pad = (r) => ({id: "recorded trace", index: 0, connected: true, mapping: "standard",
+    timestamp: performance.now(), axes: r.slice(1, 5),
+    buttons: r.slice(5, 13).map((v) => ({value: v, pressed: v > 0.5, touched: v > 0}))});
+  navigator.getGamepads = () => {
+    if (window.__vfkitTraceStart === null) return [pad([0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0])];
+    const t = (performance.now() - window.__vfkitTraceStart) %% T;
+    return [pad(rows[Math.min(rows.length - 1, Math.floor(t / dt))])];
+  };
+})();
+"""
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with playwright_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        yield b
+        b.close()
+
+
+def _wait(cond, timeout=90.0, what=""):
+    t_end = time.time() + timeout
+    while time.time() < t_end:
+        if cond():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def _trial(page, srv, *, reload_midway=False):
+    index = srv.session.position
+    page.locator("#start").click()
+    page.evaluate("window.__vfkitTraceStart = performance.now()")
+    if reload_midway:
+        from vfkit.viz.control_process import OUT_TRIAL_STEPS
+
+        _wait(lambda: srv.running is not None and srv.table[OUT_TRIAL_STEPS] > 500, 30, "the trial running")
+        page.reload(wait_until="domcontentloaded")  # the trial in progress is lost, nothing else
+        _wait(lambda: srv.running is None, 30, "the reloaded page stopping the trial")
+        assert srv.session.position == index
+        assert not srv.session.log_path(srv.session.current).with_suffix(".npz").exists()
+        page.locator("#start").wait_for(timeout=30000)
+        page.locator("#start").click()
+        page.evaluate("window.__vfkitTraceStart = performance.now()")
+    _wait(lambda: srv.session.position == index + 1, 60, "the trial saved")
+
+
+def _tlx(page, level):
+    page.locator("#next").wait_for(timeout=30000)
+    page.evaluate(f"document.querySelectorAll('input[type=range]').forEach((r) => r.value = {level})")
+    for i in range(15):
+        page.locator(f"#pair{i} input").first.check()
+    page.locator("#next").click()
+
+
+def test_whole_protocol_in_the_browser(tmp_path, browser):
+    from vfkit.userstudy.analysis import analyse
+    from vfkit.userstudy.live import StudyServer
+    from vfkit.userstudy.protocol import load_protocol
+
+    (tmp_path / "p.toml").write_text(PROTOCOL)
+    out = tmp_path / "out"
+    srv = StudyServer(out, "P02", load_protocol(tmp_path / "p.toml"), port=_free_port())
+    srv.start()
+    try:
+        page = browser.new_page(viewport={"width": 1200, "height": 800})
+        page.add_init_script(STUB % TRACE.read_text())
+        # without the 3D view: software WebGL here starves the page's 8 ms sampling timer
+        page.goto(f"http://127.0.0.1:{srv.port}/?view=0", wait_until="domcontentloaded")
+        page.locator("#agree").check()
+        page.locator("#next").click()
+        _wait(lambda: srv.session.position == 1, 30, "consent")
+        page.get_by_text("Make two loops.").wait_for(timeout=30000)
+        page.locator("#next").click()
+        _wait(lambda: srv.session.position == 2, 30, "instructions")
+        page.locator("#start").wait_for(timeout=30000)
+        _trial(page, srv)  # practice
+        order = srv.session.state["order"]
+        assert order == ["A2", "A3", "A1"]  # participant 2: the second Williams sequence
+        for k, _cond in enumerate(order):
+            page.locator("#start").wait_for(timeout=30000)
+            _trial(page, srv, reload_midway=(k == 0))
+            _tlx(page, 20 + 20 * k)
+            _wait(lambda: srv.session.current["kind"] != "tlx", 30, "the TLX form saved")
+        page.locator("#answer").fill("seeing depth")
+        page.locator("#next").click()
+        page.locator("#done").wait_for(timeout=30000)
+        page.close()
+    finally:
+        srv.stop()
+    state = json.loads((out / "P02" / "session.json").read_text())
+    assert state["steps"][state["position"]]["kind"] == "done"
+    logs = sorted(p.name for p in (out / "P02" / "logs").glob("*.npz"))
+    assert logs == ["A1_P02_t1.npz", "A2_P02_t1.npz", "A3_P02_t1.npz"]
+    for c in order:
+        meta = json.loads((out / "P02" / "logs" / f"{c}_P02_t1.json").read_text())
+        assert meta["operator"] == "P02" and meta["preset"]["name"] == c
+        inp = meta["input"]
+        print(c, inp, meta["loop"])
+        assert inp["device"] == "gamepad" and inp["samples"] > 100, inp  # 5 s at 8 ms: 625 nominal
+        assert inp["latency_ms_p95"] is not None and inp["rejected"] == 0
+    # the trace moved R2's tooltip (a circle of the left stick)
+    tip2 = np.load(out / "P02" / "logs" / "A2_P02_t1.npz")["tip2"]
+    assert np.ptp(tip2, axis=0).max() > 2e-3
+    res = analyse([out])
+    assert res["participants"] == ["P02"] and res["trials"] == 3
+    assert all(res["conditions"][c]["trials"] == 1 for c in order)
+    assert res["workload"]["conditions"]["A2"]["raw"] == 20
+    assert res["workload"]["conditions"]["A1"]["raw"] == 60
+    assert res["answers"] == {"P02": "seeing depth"}
