@@ -18,6 +18,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from enum import IntEnum
 from time import perf_counter as _clock
 from typing import Any, NamedTuple
 
@@ -51,6 +52,45 @@ _DAQP_STATUS = {
     -5: "nonconvex",
     -6: "overdetermined_initial_active_set",
 }
+
+
+class StepCode(IntEnum):
+    """The first value the compiled step returns (``kernel.step_solve_entry``); codes 3 and
+    4 are 2 + ``kernel.accept_kernel``'s code (1 non-finite, 2 over the velocity limits)."""
+
+    OPTIMAL = 0
+    BAD_INPUT = 1
+    """A non-finite q, t or target (``Controller.validate_inputs`` names it)."""
+    NOT_OPTIMAL = 2
+    """daqp's exitflag is not 1 or 2 (the exitflag, -1 infeasible, says why)."""
+    NON_FINITE_SOLUTION = 3
+    OVER_VELOCITY_LIMITS = 4
+    BUFFER_TOO_SMALL = 5
+    """The state buffer S is smaller than ``kernel.step_buffer_shape``."""
+
+
+#: ``kernel.step_entry``'s nonzero codes as StepCodes
+_ENTRY_CODE = {1: StepCode.BAD_INPUT, 2: StepCode.BUFFER_TOO_SMALL}
+
+#: the ControlResult status and message of a solution refused after the solve
+_REFUSED = {
+    StepCode.NON_FINITE_SOLUTION: (SOLVER_ERROR, "non-finite solution"),
+    StepCode.OVER_VELOCITY_LIMITS: (LIMIT_VIOLATION, "solution outside the joint velocity limits"),
+}
+
+
+def _accept_code(acc: int) -> StepCode:
+    """The StepCode of ``kernel.accept_kernel``'s / ``accept_entry``'s return value."""
+    return StepCode(StepCode.NOT_OPTIMAL + acc) if acc != 0 else StepCode.OPTIMAL
+
+
+def _not_optimal(code: StepCode, exitflag: int) -> tuple[str, str]:
+    """(status, message) of a step that ends in a safe stop: daqp not optimal
+    (``NOT_OPTIMAL`` with its exitflag) or a refused solution (``_REFUSED``)."""
+    if code == StepCode.NOT_OPTIMAL:
+        return _DAQP_STATUS.get(exitflag, f"daqp_exitflag_{exitflag}"), f"daqp exitflag {exitflag}"
+    return _REFUSED[code]
+
 
 _ROW_NORM_FLOOR = 1e-12
 #: daqp's primal tolerance on the unit-norm rows (see ``excess_growth_tolerance``)
@@ -193,6 +233,14 @@ class ControlResult(NamedTuple):
         if self.row_table is None or not self.states:
             return {}
         return self.row_table.diagnostics(self)
+
+
+#: ``ControlResult.__new__``, which the step calls with keywords: a keyword call through the
+#: class itself goes through a dict, about 1 us more per step at 1 kHz
+_new_result = ControlResult.__new__
+#: ``StepCode.OPTIMAL`` as a module global for the compiled step's one comparison (an enum
+#: member read from its class costs several times an int comparison)
+_STEP_OPTIMAL = StepCode.OPTIMAL
 
 
 def _check_finite(name: str, value: Array | float) -> None:
@@ -601,18 +649,18 @@ class Controller:
         S = np.empty(self._S_shape)
         rc = kn.step_entry(self._lay, self._ib, self._fb, q, float(t), S, finish)
         if rc != 0:
-            self._kernel_failed(rc, q, t, targets)
+            self._kernel_failed(_ENTRY_CODE[rc], q, t, targets)
         states = self._kernel_states(q, S)
         if not self._all_compiled:
             self._python_rows(states, t, targets)
         return states, S
 
-    def _kernel_failed(self, rc: int, q: Array, t: float, targets: Sequence[Pose]) -> None:
-        """Raise for a kernel return code: 1 a bad input (named), else a buffer of the wrong size."""
-        if rc == 1:
+    def _kernel_failed(self, code: StepCode, q: Array, t: float, targets: Sequence[Pose]) -> None:
+        """Raise for ``BAD_INPUT`` (naming the input) or ``BUFFER_TOO_SMALL``."""
+        if code == StepCode.BAD_INPUT:
             self.validate_inputs(q, t, targets)  # raises with the field's name
             raise NonFiniteInputError("inputs", "?")  # pragma: no cover - kernel and check agree
-        raise RuntimeError(f"kernel step refused its buffers (code {rc})")  # pragma: no cover
+        raise RuntimeError(f"kernel step refused its buffers (code {int(code)})")  # pragma: no cover
 
     def _pack_targets(self, targets: Sequence[Pose]) -> None:
         tg = self._targets
@@ -765,25 +813,39 @@ class Controller:
     ) -> ControlResult:
         """Solve the relaxed QP after an infeasible strict one; a safe stop if even that fails."""
         x, exitflag, gave, lam = self._solve_relaxed()
-        diag = (float(t), self._row_table, S)
         if exitflag not in (1, 2):
             self._prev[0] = 0.0
-            return ControlResult(
-                self._zero.copy(), INFEASIBLE, (), *times, states, 0,
-                f"infeasible even with every row relaxed to 'its excess does not grow' "
-                f"(daqp exitflag {exitflag})", (), *diag,
+            return self._result(
+                t, states, times, S, status=INFEASIBLE,
+                message=f"infeasible even with every row relaxed to 'its excess does not grow' "
+                f"(daqp exitflag {exitflag})",
             )
-        acc = kn.accept_kernel(
+        code = _accept_code(kn.accept_kernel(
             x, self._v_accept, self._W, self._v, self._rate, float(t), self._prev, self._prev_v,
             self._prev_rate,
-        )
-        if acc != 0:
-            reason = SOLVER_ERROR if acc == 1 else LIMIT_VIOLATION
-            return ControlResult(self._zero.copy(), reason, (), *times, states, 0, "relaxed solve", (), *diag)
+        ))
+        if code != StepCode.OPTIMAL:
+            return self._result(t, states, times, S, status=_REFUSED[code][0], message="relaxed solve")
         self.relaxed_steps += 1
         for lab in gave:
             self.relaxed_counts[lab] = self.relaxed_counts.get(lab, 0) + 1
-        return ControlResult(x, OPTIMAL, self._active(lam), *times, states, 0, "relaxed", gave, *diag)
+        return self._result(
+            t, states, times, S, q_dot=x, active=self._active(lam), message="relaxed", relaxed=gave
+        )
+
+    def _result(
+        self, t: float, states: tuple[RobotState, ...], times: tuple[float, float, float],
+        S: Array | None, *, status: str = OPTIMAL, q_dot: Array | None = None,
+        active: tuple[str, ...] = (), iterations: int = 0, message: str = "",
+        relaxed: tuple[str, ...] = (),
+    ) -> ControlResult:
+        """A step's ControlResult; ``q_dot`` None: zero (a safe stop)."""
+        return _new_result(
+            ControlResult, q_dot=self._zero.copy() if q_dot is None else q_dot, status=status, active=active,
+            state_time_s=times[0], build_time_s=times[1], solve_time_s=times[2], states=states,
+            iterations=iterations, message=message, relaxed=relaxed, t=float(t),
+            row_table=self._row_table, step_buffer=S,
+        )
 
     # -- solve ------------------------------------------------------------------------
     def reset(self) -> None:
@@ -812,33 +874,37 @@ class Controller:
         iterations, active mask, solve seconds) with its state buffer ``S`` (``_step_c``, and
         ``vfkit.sim.compiled`` for the steps its compiled loop hands back)."""
         code, exitflag, iterations, mask, solve_s = out
-        if code == 1 or code == 5:
+        if code != _STEP_OPTIMAL:
+            return self._kernel_stop(StepCode(code), exitflag, q, t, targets, S, t1 - t0 - solve_s, solve_s)
+        self._step_index += 1
+        states = self._kernel_states(q, S)
+        active = self._active_by_mask.get(mask) if mask >= 0 else None
+        if active is None:
+            active = self._active(self._lam)
+            if mask >= 0 and len(self._active_by_mask) < 4096:
+                self._active_by_mask[mask] = active
+        return _new_result(
+            ControlResult, q_dot=self._x.copy(), status=OPTIMAL, active=active, state_time_s=0.0,
+            build_time_s=t1 - t0 - solve_s, solve_time_s=solve_s, states=states,
+            iterations=iterations, message="", relaxed=(), t=float(t), row_table=self._row_table,
+            step_buffer=S,
+        )
+
+    def _kernel_stop(
+        self, code: StepCode, exitflag: int, q: Array, t: float, targets: Sequence[Pose], S: Array,
+        build_s: float, solve_s: float,
+    ) -> ControlResult:
+        """``_kernel_result`` for any code but ``OPTIMAL``: raise for a bad input, else the
+        relaxed solve (daqp infeasible) or a safe stop."""
+        if code == StepCode.BAD_INPUT or code == StepCode.BUFFER_TOO_SMALL:
             self._kernel_failed(code, q, t, targets)
         self._step_index += 1
         states = self._kernel_states(q, S)
-        if code == 0:
-            active = self._active_by_mask.get(mask) if mask >= 0 else None
-            if active is None:
-                active = self._active(self._lam)
-                if mask >= 0 and len(self._active_by_mask) < 4096:
-                    self._active_by_mask[mask] = active
-            return ControlResult(
-                self._x.copy(), OPTIMAL, active, 0.0, t1 - t0 - solve_s, solve_s, states, iterations,
-                "", (), float(t), self._row_table, S,
-            )
-        if code == 2 and exitflag == -1:
-            return self._relaxed_result(t, states, (0.0, t1 - t0 - solve_s, solve_s), S)
-        if code == 2:
-            status = _DAQP_STATUS.get(exitflag, f"daqp_exitflag_{exitflag}")
-            msg = f"daqp exitflag {exitflag}"
-        elif code == 3:
-            status, msg = SOLVER_ERROR, "non-finite solution"
-        else:
-            status, msg = LIMIT_VIOLATION, "solution outside the joint velocity limits"
-        return ControlResult(
-            self._zero.copy(), status, (), 0.0, t1 - t0 - solve_s, solve_s, states, 0, msg, (),
-            float(t), self._row_table, S,
-        )
+        times = (0.0, build_s, solve_s)
+        if code == StepCode.NOT_OPTIMAL and exitflag == -1:
+            return self._relaxed_result(t, states, times, S)
+        status, msg = _not_optimal(code, exitflag)
+        return self._result(t, states, times, S, status=status, message=msg)
 
     def step(self, q: Array, t: float, targets: Sequence[Pose]) -> ControlResult:
         """Solve one control step. Never raises for a failed QP; never returns NaN."""
@@ -865,7 +931,6 @@ class Controller:
             self.validate_inputs(q, t, targets)
         fused = self._all_compiled
         states, S = self._fill(q, t, targets, finish=fused)
-        diag = (float(t), self._row_table, S)
         t1 = time.perf_counter()
         if not fused:
             self._qp_data(q, t)
@@ -879,32 +944,23 @@ class Controller:
             self._prev[0] = 0.0
             self._model = None
             t3 = time.perf_counter()
-            return ControlResult(
-                self._zero.copy(), SOLVER_ERROR, (), t1 - t0, t2 - t1, t3 - t2, states, 0, str(exc), (), *diag
+            return self._result(
+                t, states, (t1 - t0, t2 - t1, t3 - t2), S, status=SOLVER_ERROR, message=str(exc)
             )
         t3 = time.perf_counter()
-        status = _DAQP_STATUS.get(exitflag, f"daqp_exitflag_{exitflag}")
+        times = (t1 - t0, t2 - t1, t3 - t2)
         if exitflag == -1:
-            return self._relaxed_result(t, states, (t1 - t0, t2 - t1, t3 - t2), S)
-        if status != OPTIMAL:
+            return self._relaxed_result(t, states, times, S)
+        if _DAQP_STATUS.get(exitflag) != OPTIMAL:
             self._prev[0] = 0.0
-            return ControlResult(
-                self._zero.copy(), status, (), t1 - t0, t2 - t1, t3 - t2, states, 0,
-                f"daqp exitflag {exitflag}", (), *diag,
-            )
+            status, msg = _not_optimal(StepCode.NOT_OPTIMAL, exitflag)
+            return self._result(t, states, times, S, status=status, message=msg)
         x = np.asarray(x, dtype=float)
-        acc = kn.accept_entry(self._lay, self._fb, x, float(t))
-        if acc != 0:
-            reason, msg = (
-                (SOLVER_ERROR, "non-finite solution") if acc == 1
-                else (LIMIT_VIOLATION, "solution outside the joint velocity limits")
-            )
-            return ControlResult(
-                self._zero.copy(), reason, (), t1 - t0, t2 - t1, t3 - t2, states, 0, msg, (), *diag
-            )
-        return ControlResult(
-            x, OPTIMAL, self._active(lam), t1 - t0, t2 - t1, t3 - t2, states, iterations, "", (), *diag
-        )
+        code = _accept_code(kn.accept_entry(self._lay, self._fb, x, float(t)))
+        if code != StepCode.OPTIMAL:
+            status, msg = _not_optimal(code, exitflag)
+            return self._result(t, states, times, S, status=status, message=msg)
+        return self._result(t, states, times, S, q_dot=x, active=self._active(lam), iterations=iterations)
 
     def _active(self, lam: Array) -> tuple[str, ...]:
         """Labels of the bounds and rows with a nonzero multiplier (cached by index set)."""
