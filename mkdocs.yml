@@ -20,6 +20,7 @@ nav:
   - Exporting to ROS 2 (MCAP): export.md
   - Live on ROS 2: ros2.md
   - Simulated operators: operators.md
+  - A user study with people: user-study.md
   - Parameter sweeps: sweep.md
   - The paper's setup: paper.md
   - Measured results:

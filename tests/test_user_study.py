@@ -291,3 +291,20 @@ def test_rate_control_integrates_a_trace_by_its_own_times():
     assert r.stats.rejected == 4 and r.stats.samples == 2
     st = a.stats.as_dict()
     assert st["rate_hz"] == pytest.approx(125.0) and st["samples"] == len(trace)
+
+
+def test_cli_flags(tmp_path, capsys):
+    from vfkit.cli import main
+
+    assert main(["study", "--operators", "1"]) == 2  # no --out, no --analyse
+    assert "--out" in capsys.readouterr().err
+    assert main(["study", "--live", "--out", str(tmp_path)]) == 2
+    assert "--participant" in capsys.readouterr().err
+    assert main(["study", "--live", "--participant", "Alice", "--out", str(tmp_path)]) == 2
+    assert main(["study", "--analyse", str(tmp_path / "nowhere")]) == 2
+    pr = load_protocol(_protocol_file(tmp_path))
+    s = Session.open(tmp_path / "out", "P05", pr)
+    s.complete(0, {"consent": True})
+    assert main(["study", "--analyse", str(tmp_path / "out"), "--out", str(tmp_path / "an")]) == 0
+    assert "Participants: 1, trials: 0" in capsys.readouterr().out
+    assert json.loads((tmp_path / "an" / "analysis.json").read_text())["participants"] == ["P05"]
