@@ -81,11 +81,11 @@ def _read_csv(path: str | Path, columns: Sequence[str], what: str) -> tuple[Arra
     """The ``columns`` of a CSV file with a header (any order, other columns ignored), as
     floats (N x len(columns)), and each row's line in the file. A damaged file is one
     ``InputFormatError`` naming the file, the line and the column."""
-    from vfkit.sim.master_csv import _rows, _text
+    from vfkit.sim.master_csv import csv_rows, read_text
 
     p = str(path)
-    fh = io.StringIO(_text(path), newline="")
-    reader = _rows(csv.reader(fh), p)
+    fh = io.StringIO(read_text(path), newline="")
+    reader = csv_rows(csv.reader(fh), p)
     try:
         header = [h.strip() for h in next(reader)]
     except StopIteration:

@@ -61,8 +61,7 @@ def parse_conditions(
 ) -> tuple[str, ...]:
     """The names of ``--conditions`` (``default`` when not given), each checked against
     ``presets`` (the built-in ones, with those of ``config`` when given)."""
-    from vfkit.errors import ConfigError
-    from vfkit.fixtures import _did_you_mean
+    from vfkit.errors import ConfigError, did_you_mean
 
     if text is None:
         return default
@@ -78,7 +77,7 @@ def parse_conditions(
         seen.add(s)
         if s not in presets:
             where = f"built in or defined in {config}" if config else "built in; --config FILE adds a file's"
-            hint = _did_you_mean(s, presets)
+            hint = did_you_mean(s, presets)
             raise ConfigError("--conditions", s, f"one of {sorted(presets)} ({where}){hint}")
     return names
 

@@ -2,6 +2,17 @@
 
 from __future__ import annotations
 
+from typing import Any
+
+
+def did_you_mean(word: str, options: Any) -> str:
+    """A hint for a ``ConfigError``'s ``allowed``: ' (did you mean "X"?)' with X the option
+    closest to ``word`` (difflib), or "" when none is close."""
+    import difflib
+
+    close = difflib.get_close_matches(word, list(options), n=1)
+    return f' (did you mean "{close[0]}"?)' if close else ""
+
 
 class VfkitError(Exception):
     """Base class of every error vfkit raises on purpose."""

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from vfkit import fixedla as fla
-from vfkit.errors import ConfigError
+from vfkit.errors import ConfigError, did_you_mean
 from vfkit.fileio import read_toml
 
 DAMPING_READINGS = ("tracking", "literal")
@@ -236,7 +236,7 @@ def _builtin() -> tuple[dict[str, Preset], WhyVFIPreset]:
     known = {f.name for f in fields(WhyVFIPreset)}
     for k in why:
         if k not in known:
-            raise ConfigError(f"{where}: [why_vfi].{k}", why[k], f"a known key{_did_you_mean(k, known)}")
+            raise ConfigError(f"{where}: [why_vfi].{k}", why[k], f"a known key{did_you_mean(k, known)}")
     return presets, WhyVFIPreset(**why)
 
 
@@ -291,7 +291,7 @@ def _apply_tables(
         ospecs = table.pop("objectives", None)
         for k in table:
             if k not in known:
-                hint = _did_you_mean(k, known)
+                hint = did_you_mean(k, known)
                 raise ConfigError(
                     f"{where}: [{table_prefix}{name}].{k}", table[k], f"a known key{hint}: {sorted(known)}"
                 )
@@ -357,7 +357,7 @@ def load_why_vfi(path: str | Path) -> WhyVFIPreset:
     known = {f.name for f in fields(WhyVFIPreset)}
     for k in table:
         if k not in known:
-            hint = _did_you_mean(k, known)
+            hint = did_you_mean(k, known)
             raise ConfigError(f"{p}: [why_vfi].{k}", table[k], f"a known key{hint}: {sorted(known)}")
     try:
         return dataclasses.replace(WHY_VFI, **table)
@@ -372,13 +372,6 @@ def resolve_preset(name: str, config_path: str | Path | None = None) -> Preset:
         where = f"built in or defined in {config_path}" if config_path else "built in"
         raise ConfigError("preset", name, f"one of {sorted(presets)} ({where})")
     return presets[name]
-
-
-def _did_you_mean(word: str, options: Any) -> str:
-    import difflib
-
-    close = difflib.get_close_matches(word, list(options), n=1)
-    return f' (did you mean "{close[0]}"?)' if close else ""
 
 
 def _freeze(v: Any) -> Any:
@@ -407,7 +400,7 @@ def _constraint_specs(
 
             load_entry_points()  # an installed package's types (entry points vfkit.constraints)
         if t not in types:
-            hint = _did_you_mean(str(t), types)
+            hint = did_you_mean(str(t), types)
             raise ConfigError(f"{where}.type", t, f"a registered {what} type{hint}: {sorted(types)}")
         frozen = tuple(sorted((k, _freeze(v)) for k, v in spec.items()))
         build(frozen, None, where=where)  # refuse a bad spec now, naming the field
@@ -464,7 +457,7 @@ def _spec_kwargs(cls: Any, d: dict[str, Any], workspace: Any, where: str) -> dic
                 val = workspace.suture_site if v == "suture_site" else workspace.entry_points[int(v[-1]) - 1]
         if key not in params:
             allowed = sorted(n[:-2] + "_mm" if n.endswith("_m") else n for n in params if n != "self")
-            hint = _did_you_mean(k, allowed)
+            hint = did_you_mean(k, allowed)
             raise ConfigError(f"{where}.{k}", v, f"a parameter of {cls.__name__}{hint}: {allowed}")
         kwargs[key] = val
         given[key] = k

@@ -120,6 +120,20 @@ def init_child(parent_pid: int, initializer: Callable[..., Any] | None = None, *
         initializer(*initargs)
 
 
+def stop_pool(ex: Any) -> None:
+    """Stop a ``ProcessPoolExecutor``'s workers now (not after their current task):
+    terminate, then reap (``vfkit study``, ``experiment`` and ``sweep`` on a stop)."""
+    procs = list(getattr(ex, "_processes", {}).values())
+    for p in procs:
+        try:
+            p.terminate()
+        except Exception:  # noqa: BLE001 - already gone
+            pass
+    ex.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        p.join(timeout=1.0)
+
+
 def _already_stopping(signum: int, frame: Any) -> None:
     """A further SIGTERM while the first one's stop is under way: let that stop finish."""
 

@@ -423,14 +423,13 @@ _DH_KEYS = {"theta_deg", "theta_rad", "d_mm", "a_mm", "alpha_deg", "alpha_rad", 
 
 
 def _check_keys(table: Any, known: set[str], where: str) -> dict[str, Any]:
-    from vfkit.errors import ConfigError
-    from vfkit.fixtures import _did_you_mean
+    from vfkit.errors import ConfigError, did_you_mean
 
     if not isinstance(table, dict):
         raise ConfigError(where, table, "a table")
     for k in table:
         if k not in known:
-            hint = _did_you_mean(k, known)
+            hint = did_you_mean(k, known)
             raise ConfigError(f"{where}.{k}", table[k], f"a known key{hint}: {sorted(known)}")
     return table
 

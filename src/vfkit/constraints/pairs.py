@@ -71,7 +71,7 @@ def _plain(value: Any) -> Any:
     return value.tolist() if isinstance(value, np.ndarray) else value
 
 
-def _arm_index(value: Any, field: str) -> int:
+def arm_index(value: Any, field: str) -> int:
     """A 0-based arm index from an int or a robot name "R1" / "R2"."""
     if isinstance(value, str) and value in _ROBOT_NAMES:
         return _ROBOT_NAMES[value]
@@ -80,13 +80,20 @@ def _arm_index(value: Any, field: str) -> int:
     raise ConfigError(field, value, 'an arm index (0-based int) or a robot name "R1" / "R2"')
 
 
-def _finite(value: Any, field: str, what: str, *, minimum: float | None = None) -> float:
+def finite_value(value: Any, field: str, what: str, *, minimum: float | None = None) -> float:
+    """``value`` as a float; ``ConfigError(field, value, what)`` for a bool, a non-number,
+    NaN, inf or a value under ``minimum``."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
         raise ConfigError(field, value, what)
     v = float(value)
     if not math.isfinite(v) or (minimum is not None and v < minimum):
         raise ConfigError(field, value, what)
     return v
+
+
+#: the old names, which vfkit.constraints.mesh (being written elsewhere) still imports
+_arm_index = arm_index
+_finite = finite_value
 
 
 @dataclass(frozen=True)
@@ -112,8 +119,8 @@ class Motion:
         """A checked Motion from constructor parameters (``direction`` may default to a
         plane's normal; it is needed only with an amplitude)."""
         v = _ZERO if velocity_m_s is None else _vec3(velocity_m_s, f"{name}.velocity_m_s")
-        amp = _finite(amplitude_m, f"{name}.amplitude_m", "a finite amplitude >= 0 m", minimum=0.0)
-        freq = _finite(frequency_hz, f"{name}.frequency_hz", "a finite frequency >= 0 Hz", minimum=0.0)
+        amp = finite_value(amplitude_m, f"{name}.amplitude_m", "a finite amplitude >= 0 m", minimum=0.0)
+        freq = finite_value(frequency_hz, f"{name}.frequency_hz", "a finite frequency >= 0 Hz", minimum=0.0)
         if direction is not None:
             u = _vec3(direction, f"{name}.direction", unit=True)
         elif amp != 0.0:
@@ -155,17 +162,17 @@ class _Pair(CompiledConstraint):
         use_residual: bool, priority: Any, name: str | None, motion: Motion | None,
     ) -> None:
         kind = type(self).type_name  # type: ignore[attr-defined]
-        a = _arm_index(arm, f"{kind}.arm")
-        b = None if other_arm is None else _arm_index(other_arm, f"{kind}.other_arm")
+        a = arm_index(arm, f"{kind}.arm")
+        b = None if other_arm is None else arm_index(other_arm, f"{kind}.other_arm")
         if b is not None and b == a:
             raise ConfigError(f"{kind}.other_arm", other_arm, f"an arm other than arm ({a})")
         z = Zone.parse(zone, f"{kind}.zone")
         if self.squared:
-            _finite(bound_m, f"{kind}.radius_m", "a finite distance > 0 m", minimum=0.0)
+            finite_value(bound_m, f"{kind}.radius_m", "a finite distance > 0 m", minimum=0.0)
             if bound_m <= 0.0:
                 raise ConfigError(f"{kind}.radius_m", bound_m, "a finite distance > 0 m")
-        _finite(eta, f"{kind}.eta", "a finite gain >= 0 (1/s)", minimum=0.0)
-        _finite(margin_m, f"{kind}.margin_m", "a finite margin >= 0 m", minimum=0.0)
+        finite_value(eta, f"{kind}.eta", "a finite gain >= 0 (1/s)", minimum=0.0)
+        finite_value(margin_m, f"{kind}.margin_m", "a finite margin >= 0 m", minimum=0.0)
         if isinstance(priority, bool) or not isinstance(priority, int) or not 0 <= priority <= 6:
             raise ConfigError(f"{kind}.priority", priority, "an integer from 0 to 6 (higher wins)")
         if name is not None and (not isinstance(name, str) or not name):
@@ -371,7 +378,7 @@ class PointPlane(_Pair):
         priority: int = 2, name: str | None = None,
     ) -> None:
         n = _vec3(normal, "point_plane.normal", unit=True)
-        d0 = _finite(offset_m, "point_plane.offset_m", "a finite offset (m)")
+        d0 = finite_value(offset_m, "point_plane.offset_m", "a finite offset (m)")
         motion = Motion.build("point_plane", velocity_m_s, amplitude_m, frequency_hz, direction, n)
         self.normal = n
         self.offset_m = d0
@@ -430,7 +437,7 @@ class PlanePoint(_Pair):
         motion = self._workspace_primitive(
             point, other_arm, velocity_m_s, amplitude_m, frequency_hz, direction
         )
-        self.offset_m = _finite(offset_m, "plane_point.offset_m", "a finite offset (m)")
+        self.offset_m = finite_value(offset_m, "plane_point.offset_m", "a finite offset (m)")
         self._setup(
             arm=arm, other_arm=other_arm, zone=zone, eta=eta, bound_m=self.offset_m, margin_m=margin_m,
             use_residual=use_residual, priority=priority, name=name, motion=motion,

@@ -38,7 +38,7 @@ from vfkit.errors import ConfigError, RunInterruptedError
 from vfkit.fileio import write_json as write_json_atomic
 from vfkit.fileio import write_text
 from vfkit.fixtures import Preset, get_preset
-from vfkit.procs import init_child, stop_reason
+from vfkit.procs import init_child, stop_pool, stop_reason
 from vfkit.sim.loop import BULK_LOG_EVERY, TrialSpec, run_trial
 from vfkit.sim.metrics import trial_metrics
 from vfkit.sim.operators import SURGEONS, OperatorProfile, naive_profiles, with_model
@@ -280,7 +280,7 @@ def _on_sigterm(signum: int, frame: Any) -> None:
     os._exit(128 + signum)  # idle: nothing to clean up
 
 
-def _ignore_sigint() -> None:
+def ignore_sigint() -> None:
     """Worker initializer: Ctrl-C goes to the parent, which stops the workers itself (with
     SIGTERM, which unwinds the worker's stack: no half-written temporary file is left)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -362,14 +362,14 @@ def run_tasks(
             ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
             ex = ProcessPoolExecutor(
                 max_workers=jobs, mp_context=ctx,
-                initializer=init_child, initargs=(os.getpid(), _ignore_sigint),  # vfkit.procs
+                initializer=init_child, initargs=(os.getpid(), ignore_sigint),  # vfkit.procs
             )
             try:
                 futs = {ex.submit(in_worker, run_task, tasks[i]): i for i in todo}
                 for f in as_completed(futs):
                     done(futs[f], f.result())
             except BaseException:
-                _stop_pool(ex)
+                stop_pool(ex)
                 raise
             ex.shutdown(wait=True)
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM in a CLI run (vfkit.procs)
@@ -379,19 +379,6 @@ def run_tasks(
     except OSError as exc:
         raise RunInterruptedError(f"could not write ({exc.strerror})", kept(), len(tasks), where) from None
     return [r for r in results if r is not None]
-
-
-def _stop_pool(ex: ProcessPoolExecutor) -> None:
-    """Stop the workers now (not after their current trial): terminate, then reap."""
-    procs = list(getattr(ex, "_processes", {}).values())
-    for p in procs:
-        try:
-            p.terminate()
-        except Exception:  # noqa: BLE001 - already gone
-            pass
-    ex.shutdown(wait=False, cancel_futures=True)
-    for p in procs:
-        p.join(timeout=1.0)
 
 
 def _fmt(v: Any) -> str:

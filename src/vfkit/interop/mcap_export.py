@@ -280,7 +280,7 @@ def _check_start(start_time_ns: Any, t_first: float, t_last: float) -> int:
     return start
 
 
-def _readable(path: Path) -> None:
+def make_readable(path: Path) -> None:
     """Give the bag the permissions of a file opened normally (0666 less the umask), not
     the 0600 of the temporary file it was written as: it is meant to be shared."""
     import os
@@ -401,7 +401,7 @@ def export_mcap(
                 "joint_states": js_source,
                 "docs": "docs/export.md",
             }})
-        _readable(tmp)
+        make_readable(tmp)
     return {
         "log": str(src),
         "out": str(out),

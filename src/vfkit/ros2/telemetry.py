@@ -247,9 +247,9 @@ class Telemetry:
                     self.failed = self.failed or f"{type(exc).__name__}: {exc}"
                     self.log(f"telemetry: could not finish the recording ({exc}); it stays at {self.path}")
                 else:
-                    from vfkit.interop.mcap_export import _readable
+                    from vfkit.interop.mcap_export import make_readable
 
-                    _readable(self.path)
+                    make_readable(self.path)
                     os.replace(self.path, self.out)
                     self.log(f"recorded {self.rows_written} steps to {self.out} ({self.dropped} dropped)")
         finally:

@@ -61,7 +61,7 @@ class MasterRecording:
         return pos, ori, cl, vel
 
 
-def _text(path: str | Path) -> str:
+def read_text(path: str | Path) -> str:
     """The file as text (UTF-8, an Excel byte-order mark allowed); a binary or damaged file
     is refused, naming the line of its first bad byte."""
     p = str(path)
@@ -83,7 +83,7 @@ def _text(path: str | Path) -> str:
     return text
 
 
-def _rows(reader: Iterator[list[str]], p: str) -> Iterator[list[str]]:
+def csv_rows(reader: Iterator[list[str]], p: str) -> Iterator[list[str]]:
     """The CSV reader's rows; a row it cannot parse is refused with its line."""
     while True:
         try:
@@ -97,9 +97,9 @@ def _rows(reader: Iterator[list[str]], p: str) -> Iterator[list[str]]:
 
 def read_master_csv(path: str | Path) -> MasterRecording:
     p = str(path)
-    fh = io.StringIO(_text(path), newline="")
+    fh = io.StringIO(read_text(path), newline="")
     with fh:
-        reader = _rows(csv.reader(fh), p)
+        reader = csv_rows(csv.reader(fh), p)
         try:
             header = next(reader)
         except StopIteration:

@@ -21,8 +21,8 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any
 
 from vfkit.errors import ConfigError
-from vfkit.experiments.study import Task, _ignore_sigint, _stop_pool, in_worker, run_task
-from vfkit.procs import init_child
+from vfkit.experiments.study import Task, ignore_sigint, in_worker, run_task
+from vfkit.procs import init_child, stop_pool
 from vfkit.sweep.table import failed_metrics, pick_metrics
 
 ENGINES = ("local", "ray")
@@ -47,7 +47,7 @@ def run_local(items: Sequence[tuple[Any, Task]], *, jobs: int, on_result: OnResu
     ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
     ex = ProcessPoolExecutor(
         max_workers=jobs, mp_context=ctx,
-        initializer=init_child, initargs=(os.getpid(), _ignore_sigint),  # vfkit.procs
+        initializer=init_child, initargs=(os.getpid(), ignore_sigint),  # vfkit.procs
     )
     try:
         # a bounded window of submitted trials: a stop cancels little, memory stays small
@@ -69,7 +69,7 @@ def run_local(items: Sequence[tuple[Any, Task]], *, jobs: int, on_result: OnResu
                 on_result(key, f.result())
             refill()
     except BaseException:
-        _stop_pool(ex)
+        stop_pool(ex)
         raise
     ex.shutdown(wait=True)
 

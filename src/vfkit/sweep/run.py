@@ -8,9 +8,8 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
-from vfkit.errors import ConfigError, RunInterruptedError
+from vfkit.errors import ConfigError, RunInterruptedError, did_you_mean
 from vfkit.fileio import write_json
-from vfkit.fixtures import _did_you_mean
 from vfkit.procs import stop_reason
 from vfkit.sweep.engines import ENGINES, import_ray, run_local, run_ray
 from vfkit.sweep.spec import PRESET_PARAMETERS, SweepSpec, build_plan, load_spec
@@ -74,7 +73,7 @@ def run_sweep(
     names a spec given as a dict (in errors, sweep.json and the report; a file is named by its
     path). Returns the run's numbers (and with ``report`` the report's summary)."""
     if engine not in ENGINES:
-        raise ConfigError("--engine", engine, f"one of {list(ENGINES)}{_did_you_mean(str(engine), ENGINES)}")
+        raise ConfigError("--engine", engine, f"one of {list(ENGINES)}{did_you_mean(str(engine), ENGINES)}")
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ConfigError("--jobs", jobs, "an integer >= 1")
     if address is not None and engine != "ray":

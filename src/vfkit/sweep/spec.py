@@ -36,10 +36,10 @@ from typing import Any
 
 import numpy as np
 
-from vfkit.errors import ConfigError
+from vfkit.errors import ConfigError, did_you_mean
 from vfkit.experiments.study import Task, williams_sequences
 from vfkit.fileio import read_toml
-from vfkit.fixtures import PRESETS, Preset, _did_you_mean
+from vfkit.fixtures import PRESETS, Preset
 from vfkit.sim.operators import OperatorProfile
 
 OPERATOR_TAG = 0x5E1EC7
@@ -155,7 +155,7 @@ def parse_dist(v: Any, where: str, *, numeric: bool = True) -> Dist:
     kind = v.get("dist")
     if kind not in DISTRIBUTIONS:
         raise ConfigError(
-            f"{where}.dist", kind, f"one of {list(DISTRIBUTIONS)}{_did_you_mean(str(kind), DISTRIBUTIONS)}"
+            f"{where}.dist", kind, f"one of {list(DISTRIBUTIONS)}{did_you_mean(str(kind), DISTRIBUTIONS)}"
         )
     req, opt = DISTRIBUTIONS[kind]
     for k in v:
@@ -163,7 +163,7 @@ def parse_dist(v: Any, where: str, *, numeric: bool = True) -> Dist:
             raise ConfigError(
                 f"{where}.{k}",
                 v[k],
-                f"a key of a {kind} distribution{_did_you_mean(k, req + opt)}: {list(req + opt)}",
+                f"a key of a {kind} distribution{did_you_mean(k, req + opt)}: {list(req + opt)}",
             )
     for k in req:
         if k not in v:
@@ -467,7 +467,7 @@ def parse_spec(
     for k in data:
         if k not in TOP_KEYS:
             raise ConfigError(
-                f"{src}: {k}", data[k], f"a sweep spec key{_did_you_mean(k, TOP_KEYS)}: {list(TOP_KEYS)}"
+                f"{src}: {k}", data[k], f"a sweep spec key{did_you_mean(k, TOP_KEYS)}: {list(TOP_KEYS)}"
             )
     name = data.get("name", default_name)
     if not isinstance(name, str) or not name:
@@ -502,7 +502,7 @@ def parse_spec(
             raise ConfigError(
                 f"{src}: conditions",
                 c,
-                f"a preset name{_did_you_mean(c, presets)}: {sorted(presets)} (built in, or defined under "
+                f"a preset name{did_you_mean(c, presets)}: {sorted(presets)} (built in, or defined under "
                 "presets)",
             )
     model = data.get("operator_model")
@@ -516,7 +516,7 @@ def parse_spec(
             )
         if model not in models:
             raise ConfigError(
-                f"{src}: operator_model", model, f"one of {list(models)}{_did_you_mean(str(model), models)}"
+                f"{src}: operator_model", model, f"one of {list(models)}{did_you_mean(str(model), models)}"
             )
     # the design
     design = data.get("design", {})
@@ -527,14 +527,14 @@ def parse_spec(
             raise ConfigError(
                 _where(src, "design", k),
                 design[k],
-                f"a key of [design]{_did_you_mean(k, DESIGN_KEYS)}: {list(DESIGN_KEYS)}",
+                f"a key of [design]{did_you_mean(k, DESIGN_KEYS)}: {list(DESIGN_KEYS)}",
             )
     kind = design.get("kind", "grid")
     if kind not in DESIGN_KINDS:
         raise ConfigError(
             _where(src, "design", "kind"),
             kind,
-            f"one of {list(DESIGN_KINDS)}{_did_you_mean(str(kind), DESIGN_KINDS)}",
+            f"one of {list(DESIGN_KINDS)}{did_you_mean(str(kind), DESIGN_KINDS)}",
         )
     samples = 0
     if kind == "random":
@@ -572,7 +572,7 @@ def parse_spec(
         else:
             known = list(PRESET_PARAMETERS) + ["workspace.KEY"]
             raise ConfigError(
-                where, v, f"a Preset field or workspace.KEY{_did_you_mean(pname, PRESET_PARAMETERS)}: {known}"
+                where, v, f"a Preset field or workspace.KEY{did_you_mean(pname, PRESET_PARAMETERS)}: {known}"
             )
         if kind == "grid":
             if not isinstance(v, list) or not v:
@@ -610,7 +610,7 @@ def parse_spec(
             raise ConfigError(
                 _where(src, "operators", k),
                 v,
-                f"an operator parameter{_did_you_mean(k, OPERATOR_PARAMETERS)} (lengths in mm): "
+                f"an operator parameter{did_you_mean(k, OPERATOR_PARAMETERS)} (lengths in mm): "
                 f"{sorted(OPERATOR_PARAMETERS)}",
             )
         dists[k] = parse_dist(v, _where(src, "operators", k))
