@@ -501,6 +501,7 @@ def accept_kernel(x, v_accept, W, v, rate, t, prev, prev_v, prev_rate):  # type:
 # numpy views into one float buffer and one int buffer, and the entry points below cut the
 # same views from them)
 #: slots of the layout vector: offsets into fbuf / ibuf and the sizes
+N_LAYOUT = 53
 (
     L_N, L_M, L_NA, L_NJMAX, L_NKROWS, L_NTERMS, L_NAROWS,
     # int buffer
@@ -512,12 +513,11 @@ def accept_kernel(x, v_accept, W, v, rate, t, prev, prev_v, prev_rate):  # type:
     # the daqp C call: x, lam and the settings struct (float buffer); the problem and result
     # structs and the int32 sense vector (int buffer); their addresses
     L_X, L_LAM, L_SETTINGS, L_PROB, L_RES, L_SENSE, L_ADDR_PROB, L_ADDR_RES, L_ADDR_SET,
-    L_ACTIVE_TOL, L_SCRATCH, L_GIP,  # L_GIP: unused (the guidance term's former fake row)
+    L_ACTIVE_TOL, L_SCRATCH,
     # arms given as general chains (vfkit.chain): per arm 0 (DH table in L_DH) or 1 (packed
     # chain in L_CHAIN) in the int buffer
     L_CHAIN, L_KIND,
-) = range(54)
-N_LAYOUT = 54
+) = range(N_LAYOUT)
 #: rows of the kinematics scratch beyond the n_joints + 2 frames (joint and effector DQs)
 WORK_EXTRA = 4
 #: sizes (in 8-byte words) reserved for daqp's structs; they hold the known leading fields,
@@ -736,9 +736,9 @@ def step_solve_entry2(lay, ib, fb, q, t, S, t1, r1, t2, r2):  # type: ignore[no-
 @njit(cache=True)
 def step_solve_entry(lay, ib, fb, q, t, S):  # type: ignore[no-untyped-def]
     """The whole compiled step: ``step_entry`` (with finish), daqp, ``accept_entry``.
-    Returns (code, exitflag, iterations, active): code 0 optimal, 1 bad input, 2 daqp not
-    optimal, 3 non-finite solution, 4 solution over the velocity limits, 5 S smaller than
-    ``step_buffer_shape``; ``active`` the
+    Returns (code, exitflag, iterations, active): code (``vfkit.controller.StepCode``) 0
+    optimal, 1 bad input, 2 daqp not optimal, 3 non-finite solution, 4 solution over the
+    velocity limits, 5 S smaller than ``step_buffer_shape``; ``active`` the
     bitmask of the bounds and rows with |lam| > active_tol (-1 when there are more than 62),
     then daqp's own solve + setup time (s)."""
     rc = step_entry(lay, ib, fb, q, t, S, True)
