@@ -159,3 +159,70 @@ def test_whole_protocol_in_the_browser(tmp_path, browser):
     assert res["workload"]["conditions"]["A2"]["raw"] == 20
     assert res["workload"]["conditions"]["A1"]["raw"] == 60
     assert res["answers"] == {"P02": "seeing depth"}
+
+
+SPACEMOUSE_STUB = """
+(() => {
+  // synthesized SpaceMouse input reports (12-byte report 1: tx ty tz rx ry rz, int16 LE),
+  // replayed every 8 ms once window.__vfkitHidStart is set: +x (device right) at 200/350
+  window.__vfkitHidStart = null;
+  setInterval(() => {
+    if (window.__vfkitHidStart === null || !window.vfkitSpaceMouseReport) return;
+    const d = new DataView(new ArrayBuffer(12));
+    const t = performance.now() - window.__vfkitHidStart;
+    d.setInt16(0, t < 3000 ? 200 : 0, true);
+    window.vfkitSpaceMouseReport(1, d);
+  }, 8);
+})();
+"""
+
+
+def _moved_along(log: Path, axis: int) -> float:
+    from vfkit.teleop import default_camera
+    from vfkit.workspace import build_workspace
+
+    R = default_camera(build_workspace().suture_site).R
+    tip2 = np.load(log)["tip2"]
+    return float((tip2[-1] - tip2[0]) @ R[:, axis])
+
+
+def test_spacemouse_and_keyboard_paths(tmp_path, browser):
+    from vfkit.userstudy.live import StudyServer
+    from vfkit.userstudy.protocol import load_protocol
+
+    (tmp_path / "p.toml").write_text(PROTOCOL.replace("practice_trials = 1", "practice_trials = 2"))
+    out = tmp_path / "out"
+    srv = StudyServer(out, "P01", load_protocol(tmp_path / "p.toml"), port=_free_port())
+    srv.start()
+    try:
+        page = browser.new_page(viewport={"width": 1200, "height": 800})
+        page.add_init_script(SPACEMOUSE_STUB)
+        page.goto(f"http://127.0.0.1:{srv.port}/?view=0", wait_until="domcontentloaded")
+        page.locator("#agree").check()
+        page.locator("#next").click()
+        page.get_by_text("Make two loops.").wait_for(timeout=30000)
+        page.locator("#next").click()
+        page.locator("#start").wait_for(timeout=30000)
+        page.select_option("#device", "spacemouse")
+        page.locator("#start").click()
+        page.evaluate("window.__vfkitHidStart = performance.now()")
+        _wait(lambda: srv.session.position == 3, 60, "the SpaceMouse trial saved")
+        page.locator("#start").wait_for(timeout=30000)
+        page.select_option("#device", "keyboard")
+        page.locator("#start").click()
+        _wait(lambda: srv.running is not None, 30, "the keyboard trial running")
+        page.keyboard.down("w")  # camera +y (image up) for 2 s
+        page.wait_for_timeout(2000)
+        page.keyboard.up("w")
+        _wait(lambda: srv.session.position == 4, 60, "the keyboard trial saved")
+        page.close()
+    finally:
+        srv.stop()
+    p1, p2 = (out / "P01" / "practice" / f"A3_P01_p{i}" for i in (1, 2))
+    m1 = json.loads(p1.with_suffix(".json").read_text())["input"]
+    m2 = json.loads(p2.with_suffix(".json").read_text())["input"]
+    assert m1["device"] == "spacemouse" and m1["samples"] > 100, m1
+    assert m2["device"] == "keyboard" and m2["samples"] > 100, m2
+    # R2's tooltip went along camera x with the SpaceMouse, along camera y with the W key
+    assert _moved_along(p1.with_suffix(".npz"), 0) > 2e-3
+    assert _moved_along(p2.with_suffix(".npz"), 1) > 2e-3
