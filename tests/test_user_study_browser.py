@@ -216,6 +216,15 @@ def test_spacemouse_and_keyboard_paths(tmp_path, browser):
         page.keyboard.up("w")
         _wait(lambda: srv.session.position == 4, 60, "the keyboard trial saved")
         page.close()
+        # the 3D view: no condition chooser, and a button that puts the camera at the endoscope
+        assert srv.demo._cond.visible is False and srv.demo._reset_button.visible is False
+        view = browser.new_page(viewport={"width": 960, "height": 600})
+        view.goto(f"http://127.0.0.1:{srv.demo.port}", wait_until="domcontentloaded")
+        view.get_by_role("button", name="Endoscope view").click(timeout=90000)
+        cam = srv.demo.camera.position
+        _wait(lambda: any(np.allclose(c.camera.position, cam, atol=1e-4)
+                          for c in srv.demo.server.get_clients().values()), 30, "the endoscope camera")
+        view.close()
     finally:
         srv.stop()
     p1, p2 = (out / "P01" / "practice" / f"A3_P01_p{i}" for i in (1, 2))

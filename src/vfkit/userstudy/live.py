@@ -56,6 +56,7 @@ class StudyServer:
     # -- lifecycle -------------------------------------------------------------------------
     def start(self) -> None:
         self.demo.start()
+        self._study_view()
         server = self
 
         class Handler(_Handler):
@@ -66,6 +67,34 @@ class StudyServer:
         self.port = self.http.server_address[1]
         threading.Thread(target=self.http.serve_forever, name="vfkit-study-http", daemon=True).start()
         threading.Thread(target=self._receive, name="vfkit-study-trials", daemon=True).start()
+
+    def _study_view(self) -> None:
+        """The demo's page for a participant: no condition chooser and no reset (the study
+        sets both; the page names conditions by place only), and buttons that put this
+        viewer's camera at the endoscope (the operators' view in the paper: the camera the
+        masters' motion is mapped in) or back at the overview."""
+        d = self.demo
+        d._cond.visible = False
+        d._reset_button.visible = False
+        assert d.server is not None
+        cam, site = d.camera, d.ws.suture_site
+        gui = d.server.gui
+        endo = gui.add_button("Endoscope view")
+        over = gui.add_button("Overview")
+
+        @endo.on_click
+        def _(ev: Any) -> None:
+            if ev.client is not None:
+                ev.client.camera.position = tuple(float(x) for x in cam.position)
+                ev.client.camera.look_at = tuple(float(x) for x in site)
+                ev.client.camera.up_direction = tuple(float(x) for x in cam.R[:, 1])
+
+        @over.on_click
+        def _(ev: Any) -> None:
+            if ev.client is not None:  # the demo's overview (DemoServer.start)
+                ev.client.camera.position = (0.0, -0.26, 0.17)
+                ev.client.camera.look_at = (0.0, 0.0, 0.01)
+                ev.client.camera.up_direction = (0.0, 0.0, 1.0)
 
     def stop(self) -> None:
         self._stop.set()

@@ -449,7 +449,7 @@ class DemoServer:
                     self.preset = self.presets[str(self._cond.value)]
                     self._push_inputs()
 
-            reset = gui.add_button("Reset")
+            reset = self._reset_button = gui.add_button("Reset")
 
             @reset.on_click
             def _(_: Any) -> None:
