@@ -308,3 +308,26 @@ def test_cli_flags(tmp_path, capsys):
     assert main(["study", "--analyse", str(tmp_path / "out"), "--out", str(tmp_path / "an")]) == 0
     assert "Participants: 1, trials: 0" in capsys.readouterr().out
     assert json.loads((tmp_path / "an" / "analysis.json").read_text())["participants"] == ["P05"]
+
+
+def test_a_replayed_gamepad_trace_gives_the_same_metrics_every_run():
+    """The recorded-trace path offline (vfkit.userstudy.replay): the trace through the rate
+    integrator, the control loop's step and the recorder at 1 ms; metrics equal to 1e-9."""
+    from vfkit.fixtures import get_preset
+    from vfkit.sim.metrics import trial_metrics
+    from vfkit.userstudy.replay import gamepad_samples, replay_samples
+
+    rows = json.loads((Path(__file__).parent / "data" / "gamepad_trace.json").read_text())["samples"]
+    samples = gamepad_samples(rows)
+    preset = get_preset("A3")
+    ms = []
+    for _ in range(2):
+        arrays, meta, ws = replay_samples(samples, preset, timeout_s=3.0)
+        ms.append(trial_metrics(arrays, meta, preset=preset, entry_points=ws.entry_points,
+                                thorax=ws.thorax, workspace=ws))
+        assert np.ptp(arrays["tip2"], axis=0).max() > 2e-3  # the trace moved R2
+    for k, v in ms[0].items():
+        if isinstance(v, float) and np.isfinite(v):
+            assert abs(v - ms[1][k]) <= 1e-9, k
+        else:
+            assert v == ms[1][k] or (v != v and ms[1][k] != ms[1][k]), k
