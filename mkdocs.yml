@@ -43,6 +43,7 @@ nav:
       - vfkit.interop: api/interop.md
       - vfkit.ros2: api/ros2.md
       - vfkit.sweep: api/sweep.md
+      - vfkit.userstudy: api/userstudy.md
       - vfkit.errors: api/errors.md
       - vfkit.procs: api/procs.md
       - vfkit.numba_cache: api/numba_cache.md

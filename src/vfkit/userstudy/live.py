@@ -182,6 +182,9 @@ class StudyServer:
                        "steps": int(self.table[cp.OUT_TRIAL_STEPS])}
         f = self.demo.readout.forces_n
         p = self.protocol
+        proc = self.demo._proc
+        if proc is not None and not proc.is_alive():
+            self.last_error = "the control loop has stopped: restart vfkit study --live (the session resumes)"
         return {
             "participant": s.participant, "position": s.position, "steps": len(s.state["steps"]),
             "step": step, "conditions": len(order), "trials_per_condition": p.trials_per_condition,
