@@ -142,7 +142,8 @@ def test_registered_type_rows_same_on_both_backends(workspace, name):
     assert list(da) == list(con.labels) == list(db)
     for label in con.labels:
         np.testing.assert_allclose(da[label][:3], db[label][:3], rtol=0, atol=1e-9, err_msg=name)
-    if type(con).__module__.startswith("vfkit.") or isinstance(con, CompiledConstraint):
+    python_rows = getattr(type(con), "python_rows", False)  # by design (vfkit.constraints.mesh)
+    if (type(con).__module__.startswith("vfkit.") and not python_rows) or isinstance(con, CompiledConstraint):
         assert not comp._py_blocks, f"{name}: a compiled type runs on the Python fallback"
 
 

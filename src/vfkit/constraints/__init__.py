@@ -13,6 +13,7 @@ from vfkit.constraints.base import (
 from vfkit.constraints.entry_sphere import EntryPointSpeed, EntrySphere
 from vfkit.constraints.joint_limits import JointLimits
 from vfkit.constraints.lvf import LVFCylinder, LVFPlane
+from vfkit.constraints.mesh import MeshKeepOut, TriMesh
 from vfkit.constraints.pairs import (
     LineLine,
     LinePoint,
@@ -36,6 +37,7 @@ __all__ = [
     "JointLimits",
     "LVFCylinder",
     "LVFPlane",
+    "MeshKeepOut",
     "LineLine",
     "LinePoint",
     "Motion",
@@ -49,6 +51,7 @@ __all__ = [
     "ShaftShaft",
     "SinusoidalOffset",
     "TooltipPlane",
+    "TriMesh",
     "VFIConstraint",
     "Zone",
     "moving_plane",

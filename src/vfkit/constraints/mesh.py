@@ -1,0 +1,1106 @@
+"""Anatomy as a constraint: keep an arm's tooltip, or its shaft, out of a triangle mesh.
+
+``MeshKeepOut`` (type ``mesh``, docs/anatomy.md) is a Python ``RowConstraint`` with a fixed
+number of rows (``max_rows``), so the QP keeps its size and the compiled step's buffers do
+not change; it runs through ``fill_rows`` inside the compiled step. Each step:
+
+1. the proximity query: a bounding-volume hierarchy (axis-aligned boxes over the faces,
+   built once at load) is walked by one numba call that returns every face whose closest
+   point to the tooltip (or to the shaft segment) lies within ``influence_m``, with that
+   closest point, the closest feature (the face's interior, one of its edges or vertices)
+   and the distance, all in float64 (``query_point``, ``query_segment``);
+2. rows, one per distinct closest feature (Li, Ishii & Taylor, T-RO 2007; sawConstraintController
+   ``mtsVFMesh``): a face whose closest point is inside it gives the row of its plane (faces
+   of one plane, across flat edges, share it); a face whose closest point is on an edge or a
+   vertex gives, when that feature is convex (or a boundary, or a saddle vertex), the merged
+   row of the feature, the plane through the closest point c normal to p - c (every face
+   meeting there gives that same row, once); when the feature is concave (or flat), the row of
+   the face's own plane, which near a concave crease is the exact boundary (the free space
+   is the intersection of the faces' half-spaces there);
+3. the rows nearest the mesh fill the slots (``max_rows``, the nearest kept); a feature keeps
+   its slot from step to step while it stays in the set; unused slots are inert (zero
+   coefficients, a large positive bound).
+
+Each row is a VFI restricted zone on the signed distance D = <x - c, n> of the tool point x
+(the tooltip, or the closest shaft point x = t - u l with u held: the envelope theorem) from
+the row's plane: -n^T (J_t - u J_l) q_dot <= eta (D - D_safe) + zeta, D_safe = d_safe +
+radius + margin. A mesh that moves rigidly by o(t) (``Motion``) is queried in its own frame
+(x - o(t)) and gives zeta = -<n, o_dot>: the mesh is tracked, not lagged.
+
+The mesh's free side: a closed mesh keeps the tool ``"outside"`` (an organ) or ``"inside"`` (a
+cavity, e.g. the thorax); an open one (a surface patch) on its ``"front"`` (the side its
+counter-clockwise winding faces) or ``"back"``. Hygiene at load (``MeshReport``):
+degenerate faces are dropped, non-manifold edges and inconsistent winding refuse the mesh
+(it has no outside), open boundaries refuse ``"outside"``/``"inside"``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from vfkit.constraints.base import RowConstraint, RowReport, register_constraint
+from vfkit.constraints.pairs import Motion, _arm_index, _finite
+from vfkit.errors import ConfigError
+from vfkit.layout import K_ROWS
+from vfkit.quat import Array
+from vfkit.robots import RobotState
+
+#: the keep-out side of a mesh: closed meshes "outside"/"inside", open ones "front"/"back"
+SIDES = ("outside", "inside", "front", "back")
+PARTS = ("tip", "shaft")
+#: edge and vertex kinds (``TriMesh.edge_kind`` / ``vertex_kind``)
+FLAT, CONVEX, CONCAVE, BOUNDARY, SADDLE = 0, 1, 2, 3, 4
+#: closest-feature regions of a triangle (a, b, c its vertices): ``query_point``'s codes
+R_FACE, R_VA, R_VB, R_VC, R_EAB, R_EBC, R_ECA = 0, 1, 2, 3, 4, 5, 6
+#: an inert row's bound (w) and excess (v): always satisfied, never relaxed
+INERT_W = 1.0
+INERT_V = -1.0
+_LEAF = 4
+
+
+# -- the mesh and its hygiene --------------------------------------------------------------------
+@dataclass(frozen=True)
+class MeshReport:
+    """What the load found: faces dropped as degenerate, edges shared by more than two faces,
+    edges whose two faces wind the same way, edges on an open boundary; closed or not, and
+    the signed volume (m^3, of the mesh as loaded)."""
+
+    name: str
+    faces: int
+    degenerate_faces: int
+    non_manifold_edges: int
+    inconsistent_winding: int
+    boundary_edges: int
+    closed: bool
+    volume_m3: float
+
+    def line(self) -> str:
+        return (
+            f"{self.name}: {self.faces} faces; degenerate faces {self.degenerate_faces} (dropped), "
+            f"non-manifold edges {self.non_manifold_edges}, "
+            f"inconsistent winding {self.inconsistent_winding}, "
+            f"open boundary edges {self.boundary_edges}; {'closed' if self.closed else 'open'}"
+        )
+
+
+class TriMesh:
+    """A checked triangle mesh, oriented so every face normal points to the free side, with
+    its edges (kinds: flat, convex, concave, boundary), vertex kinds, plane groups (faces of
+    one plane across flat edges) and a box hierarchy for the query. SI units."""
+
+    def __init__(self, V: Array, F: np.ndarray, name: str, side: str) -> None:
+        if side not in SIDES:
+            raise ConfigError(f"{name}: mesh.side", side, f"one of {list(SIDES)}")
+        V = np.ascontiguousarray(V, dtype=np.float64)
+        F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
+        V, F = _weld(V, F)
+        a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+        cr = np.cross(b - a, c - a)
+        area2 = np.sqrt((cr * cr).sum(axis=1))
+        scale = float(max(np.ptp(V, axis=0).max(), 1e-12)) if len(V) else 1.0
+        same = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2])
+        bad = (area2 <= 1e-14 * scale * scale) | same
+        n_degenerate = int(bad.sum())
+        F = F[~bad]
+        if len(F) == 0:
+            raise ConfigError(name, "mesh", f"faces with area: all {n_degenerate} faces are degenerate")
+        # edges: each directed half-edge (i -> j) of each face
+        he = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+        key = np.sort(he, axis=1)
+        edges, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+        inv = inv.reshape(-1)
+        nf = len(F)
+        face_edges = inv.reshape(3, nf).T.copy()  # columns: ab, bc, ca
+        non_manifold = int((counts > 2).sum())
+        boundary = int((counts == 1).sum())
+        # winding: the two faces of a manifold edge traverse it in opposite directions
+        forward = he[:, 0] < he[:, 1]
+        fw = np.zeros(len(edges), dtype=np.int64)
+        np.add.at(fw, inv, forward.astype(np.int64))
+        two = counts == 2
+        inconsistent = int((two & (fw != 1)).sum())
+        a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+        volume = float((a * np.cross(b, c)).sum() / 6.0)
+        closed = boundary == 0 and non_manifold == 0
+        self.report = MeshReport(
+            name, nf, n_degenerate, non_manifold, inconsistent, boundary, closed, volume
+        )
+        if non_manifold or inconsistent:
+            raise ConfigError(
+                name, "mesh", f"a mesh with an outside for keep-out: {non_manifold} non-manifold edges, "
+                f"{inconsistent} edges with inconsistent winding ({self.report.line()})",
+            )
+        flip = False
+        if side in ("outside", "inside"):
+            if not closed:
+                raise ConfigError(
+                    name, side, f'"front" or "back": the mesh is open ({boundary} boundary edges), '
+                    "it has no outside or inside",
+                )
+            if abs(volume) <= 1e-18:
+                raise ConfigError(name, side, '"front" or "back": the closed mesh encloses no volume')
+            flip = (volume < 0.0) if side == "outside" else (volume > 0.0)
+        elif side == "back":
+            flip = True
+        if flip:
+            F = F[:, [0, 2, 1]].copy()
+            face_edges = face_edges[:, [2, 1, 0]].copy()  # ab, bc, ca of (a, c, b): ac, cb, ba
+        self.name, self.side = name, side
+        self.V = V
+        self.F = np.ascontiguousarray(F)
+        a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+        cr = np.cross(b - a, c - a)
+        N = cr / np.sqrt((cr * cr).sum(axis=1))[:, None]
+        self.N = np.ascontiguousarray(N)
+        self.d = (N * a).sum(axis=1)
+        self.edges = edges
+        self.face_edges = np.ascontiguousarray(face_edges)
+        self.edge_kind, self.vertex_kind = self._kinds(len(V))
+        self.edge_normal, self.vertex_normal = self._pseudonormals()
+        self.plane_group = self._plane_groups()
+        self.bvh = _build_bvh(self.V, self.F)
+
+    @property
+    def n_faces(self) -> int:
+        return int(len(self.F))
+
+    def _kinds(self, nv: int) -> tuple[np.ndarray, np.ndarray]:
+        F, N, V = self.F, self.N, self.V
+        ne = len(self.edges)
+        kind = np.full(ne, BOUNDARY, dtype=np.int64)
+        first = np.full(ne, -1, dtype=np.int64)
+        for f in range(len(F)):
+            for k in range(3):
+                e = self.face_edges[f, k]
+                g = first[e]
+                if g < 0:
+                    first[e] = f
+                    continue
+                # the third vertex of face f against face g's plane
+                w = [x for x in F[f] if x not in self.edges[e]][0]
+                a = self.edges[e][0]
+                s = float(((V[w] - V[a]) * N[g]).sum())
+                dn = N[f] - N[g]
+                if float((dn * dn).sum()) <= 1e-18:
+                    kind[e] = FLAT
+                else:
+                    kind[e] = CONVEX if s < 0.0 else CONCAVE
+        vk = np.full(nv, FLAT, dtype=np.int64)
+        seen = np.zeros((nv, 5), dtype=bool)
+        for e in range(ne):
+            for v in self.edges[e]:
+                seen[v, kind[e]] = True
+        for v in range(nv):
+            s = seen[v]
+            convexish = s[CONVEX] or s[BOUNDARY]
+            if s[CONCAVE] and convexish:
+                vk[v] = SADDLE
+            elif s[CONCAVE]:
+                vk[v] = CONCAVE
+            elif s[BOUNDARY]:
+                vk[v] = BOUNDARY
+            elif s[CONVEX]:
+                vk[v] = CONVEX
+        return kind, vk
+
+    def _pseudonormals(self) -> tuple[Array, Array]:
+        """The edges' normals (the sum of their faces') and the vertices' angle-weighted
+        normals (Baerentzen & Aanaes 2005): the sign of <x - c, normal> at a closest point c on
+        that feature tells the outside from the inside."""
+        F, N, V = self.F, self.N, self.V
+        en = np.zeros((len(self.edges), 3))
+        vn = np.zeros((len(V), 3))
+        for k in range(3):
+            np.add.at(en, self.face_edges[:, k], N)
+            a, b, c = V[F[:, k]], V[F[:, (k + 1) % 3]], V[F[:, (k + 2) % 3]]
+            u, w = b - a, c - a
+            cosang = (u * w).sum(1) / np.sqrt((u * u).sum(1) * (w * w).sum(1))
+            ang = np.array([math.acos(x) for x in np.clip(cosang, -1.0, 1.0).tolist()])
+            np.add.at(vn, F[:, k], ang[:, None] * N)
+        en /= np.maximum(np.sqrt((en * en).sum(1)), 1e-300)[:, None]
+        vn /= np.maximum(np.sqrt((vn * vn).sum(1)), 1e-300)[:, None]
+        return np.ascontiguousarray(en), np.ascontiguousarray(vn)
+
+    def _plane_groups(self) -> np.ndarray:
+        """Union of the faces across flat edges: one plane row per group."""
+        nf = len(self.F)
+        parent = np.arange(nf)
+
+        def find(i: int) -> int:
+            while parent[i] != i:
+                parent[i] = parent[parent[i]]
+                i = int(parent[i])
+            return i
+
+        owner = np.full(len(self.edges), -1, dtype=np.int64)
+        for f in range(nf):
+            for k in range(3):
+                e = self.face_edges[f, k]
+                if self.edge_kind[e] != FLAT:
+                    continue
+                if owner[e] < 0:
+                    owner[e] = f
+                else:
+                    ra, rb = find(f), find(int(owner[e]))
+                    if ra != rb:
+                        parent[max(ra, rb)] = min(ra, rb)
+        return np.array([find(f) for f in range(nf)], dtype=np.int64)
+
+    def feature_name(self, f: int, region: int) -> str:
+        """'face 12', 'edge 3-7' or 'vertex 5' (0-based indices of the welded mesh)."""
+        if region == R_FACE:
+            return f"face {f}"
+        if region <= R_VC:
+            return f"vertex {int(self.F[f, region - 1])}"
+        a, b = self.edges[self.face_edges[f, region - R_EAB]]
+        return f"edge {int(a)}-{int(b)}"
+
+
+def _weld(V: Array, F: np.ndarray) -> tuple[Array, np.ndarray]:
+    """Vertices with equal coordinates merged (an STL repeats them per facet)."""
+    if len(V) == 0:
+        return V, F
+    uniq, inv = np.unique(V, axis=0, return_inverse=True)
+    return np.ascontiguousarray(uniq), inv.reshape(-1)[F]
+
+
+def _build_bvh(V: Array, F: np.ndarray) -> tuple[Array, Array, np.ndarray, np.ndarray, np.ndarray]:
+    """Boxes over the faces, split at the median of the longest axis, leaves of <= 4 faces:
+    (lo, hi (nodes x 3), child (nodes x 2, -1 for a leaf), range (nodes x 2: first, count)
+    into ``order``) with ``order`` the faces in leaf order (the last array)."""
+    tri = V[F]
+    tlo, thi = tri.min(axis=1), tri.max(axis=1)
+    cen = tri.mean(axis=1)
+    lo_l: list[Any] = []
+    hi_l: list[Any] = []
+    child: list[list[int]] = []
+    rng: list[list[int]] = []
+    order = np.arange(len(F))
+
+    def build(first: int, count: int) -> int:
+        idx = order[first : first + count]
+        node = len(lo_l)
+        lo_l.append(tlo[idx].min(axis=0))
+        hi_l.append(thi[idx].max(axis=0))
+        child.append([-1, -1])
+        rng.append([first, count])
+        if count <= _LEAF:
+            return node
+        c = cen[idx]
+        axis = int(np.argmax(c.max(axis=0) - c.min(axis=0)))
+        srt = idx[np.argsort(c[:, axis], kind="stable")]
+        order[first : first + count] = srt
+        half = count // 2
+        left = build(first, half)
+        right = build(first + half, count - half)
+        child[node] = [left, right]
+        return node
+
+    import sys
+
+    old = sys.getrecursionlimit()
+    sys.setrecursionlimit(max(old, 10000))
+    try:
+        build(0, len(F))
+    finally:
+        sys.setrecursionlimit(old)
+    return (
+        np.ascontiguousarray(np.array(lo_l)), np.ascontiguousarray(np.array(hi_l)),
+        np.array(child, dtype=np.int64), np.array(rng, dtype=np.int64), order.copy(),
+    )
+
+
+# -- geometry (numba, scalar float64) --------------------------------------------------------------
+@njit(cache=True)
+def closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):  # type: ignore[no-untyped-def]
+    """The point of triangle abc closest to p and its region (R_FACE, R_VA.., R_EAB..)
+    (Ericson, Real-Time Collision Detection, 5.1.5)."""
+    abx, aby, abz = bx - ax, by - ay, bz - az
+    acx, acy, acz = cx - ax, cy - ay, cz - az
+    apx, apy, apz = px - ax, py - ay, pz - az
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    if d1 <= 0.0 and d2 <= 0.0:
+        return ax, ay, az, 1
+    bpx, bpy, bpz = px - bx, py - by, pz - bz
+    d3 = abx * bpx + aby * bpy + abz * bpz
+    d4 = acx * bpx + acy * bpy + acz * bpz
+    if d3 >= 0.0 and d4 <= d3:
+        return bx, by, bz, 2
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        v = d1 / (d1 - d3)
+        return ax + v * abx, ay + v * aby, az + v * abz, 4
+    cpx, cpy, cpz = px - cx, py - cy, pz - cz
+    d5 = abx * cpx + aby * cpy + abz * cpz
+    d6 = acx * cpx + acy * cpy + acz * cpz
+    if d6 >= 0.0 and d5 <= d6:
+        return cx, cy, cz, 3
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        w = d2 / (d2 - d6)
+        return ax + w * acx, ay + w * acy, az + w * acz, 6
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        return bx + w * (cx - bx), by + w * (cy - by), bz + w * (cz - bz), 5
+    den = 1.0 / (va + vb + vc)
+    v = vb * den
+    w = vc * den
+    return ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w, 0
+
+
+@njit(cache=True)
+def _seg_seg(a1x, a1y, a1z, b1x, b1y, b1z, a2x, a2y, a2z, b2x, b2y, b2z):  # type: ignore[no-untyped-def]
+    """Parameters (s, u) in [0, 1] of the closest points of two segments (Ericson 5.1.9,
+    with the degenerate cases)."""
+    d1x, d1y, d1z = b1x - a1x, b1y - a1y, b1z - a1z
+    d2x, d2y, d2z = b2x - a2x, b2y - a2y, b2z - a2z
+    rx, ry, rz = a1x - a2x, a1y - a2y, a1z - a2z
+    a = d1x * d1x + d1y * d1y + d1z * d1z
+    e = d2x * d2x + d2y * d2y + d2z * d2z
+    f = d2x * rx + d2y * ry + d2z * rz
+    if a <= 1e-300 and e <= 1e-300:
+        return 0.0, 0.0
+    if a <= 1e-300:
+        return 0.0, min(max(f / e, 0.0), 1.0)
+    c = d1x * rx + d1y * ry + d1z * rz
+    if e <= 1e-300:
+        return min(max(-c / a, 0.0), 1.0), 0.0
+    b = d1x * d2x + d1y * d2y + d1z * d2z
+    denom = a * e - b * b
+    s = min(max((b * f - c * e) / denom, 0.0), 1.0) if denom > 1e-14 * a * e else 0.0
+    u = (b * s + f) / e
+    if u < 0.0:
+        u = 0.0
+        s = min(max(-c / a, 0.0), 1.0)
+    elif u > 1.0:
+        u = 1.0
+        s = min(max((b - c) / a, 0.0), 1.0)
+    return s, u
+
+
+@njit(cache=True)
+def closest_segment_triangle(p0x, p0y, p0z, p1x, p1y, p1z, ax, ay, az, bx, by, bz, cx, cy, cz, nx, ny, nz):  # type: ignore[no-untyped-def]
+    """Closest points of the segment p0 p1 and triangle abc (unit normal n): (sigma in [0, 1]
+    along the segment, the triangle's point, its region, the distance). A segment through
+    the triangle gives distance 0 at the crossing."""
+    best = 1e300
+    bs, bqx, bqy, bqz, breg = 0.0, 0.0, 0.0, 0.0, 0
+    # the endpoints against the triangle
+    for k in range(2):
+        sx, sy, sz = (p0x, p0y, p0z) if k == 0 else (p1x, p1y, p1z)
+        qx, qy, qz, reg = closest_on_triangle(sx, sy, sz, ax, ay, az, bx, by, bz, cx, cy, cz)
+        dd = (sx - qx) ** 2 + (sy - qy) ** 2 + (sz - qz) ** 2
+        if dd < best:
+            best, bs, bqx, bqy, bqz, breg = dd, float(k), qx, qy, qz, reg
+    # the segment against each edge
+    for k in range(3):
+        if k == 0:
+            ex0, ey0, ez0, ex1, ey1, ez1, r0, r1, re = ax, ay, az, bx, by, bz, 1, 2, 4
+        elif k == 1:
+            ex0, ey0, ez0, ex1, ey1, ez1, r0, r1, re = bx, by, bz, cx, cy, cz, 2, 3, 5
+        else:
+            ex0, ey0, ez0, ex1, ey1, ez1, r0, r1, re = cx, cy, cz, ax, ay, az, 3, 1, 6
+        s, u = _seg_seg(p0x, p0y, p0z, p1x, p1y, p1z, ex0, ey0, ez0, ex1, ey1, ez1)
+        sx, sy, sz = p0x + s * (p1x - p0x), p0y + s * (p1y - p0y), p0z + s * (p1z - p0z)
+        qx, qy, qz = ex0 + u * (ex1 - ex0), ey0 + u * (ey1 - ey0), ez0 + u * (ez1 - ez0)
+        dd = (sx - qx) ** 2 + (sy - qy) ** 2 + (sz - qz) ** 2
+        if dd < best:
+            reg = r0 if u <= 0.0 else (r1 if u >= 1.0 else re)
+            best, bs, bqx, bqy, bqz, breg = dd, s, qx, qy, qz, reg
+    # a crossing of the triangle's interior
+    h0 = (p0x - ax) * nx + (p0y - ay) * ny + (p0z - az) * nz
+    h1 = (p1x - ax) * nx + (p1y - ay) * ny + (p1z - az) * nz
+    if (h0 < 0.0 < h1) or (h1 < 0.0 < h0):
+        s = h0 / (h0 - h1)
+        xx, xy, xz = p0x + s * (p1x - p0x), p0y + s * (p1y - p0y), p0z + s * (p1z - p0z)
+        qx, qy, qz, reg = closest_on_triangle(xx, xy, xz, ax, ay, az, bx, by, bz, cx, cy, cz)
+        if reg == 0:
+            return s, xx, xy, xz, 0, 0.0
+    return bs, bqx, bqy, bqz, breg, math.sqrt(best)
+
+
+@njit(cache=True)
+def _box_d2(lo, hi, k, px, py, pz):  # type: ignore[no-untyped-def]
+    d = 0.0
+    for i, x in ((0, px), (1, py), (2, pz)):
+        if x < lo[k, i]:
+            d += (lo[k, i] - x) ** 2
+        elif x > hi[k, i]:
+            d += (x - hi[k, i]) ** 2
+    return d
+
+
+@njit(cache=True)
+def query_point(V, F, N, lo, hi, child, rng, order, px, py, pz, r, back, out_f, out_reg, out_q, out_d):  # type: ignore[no-untyped-def]
+    """Every face whose closest point to p is within r (and p at most ``back`` behind its
+    plane): face, region, closest point and distance into the out arrays, the nearest kept
+    when they are full. Returns how many were written."""
+    cap = out_f.shape[0]
+    n = 0
+    r2 = r * r
+    stack = np.empty(256, dtype=np.int64)
+    top = 0
+    stack[0] = 0
+    top = 1
+    while top > 0:
+        top -= 1
+        k = stack[top]
+        if _box_d2(lo, hi, k, px, py, pz) > r2:
+            continue
+        if child[k, 0] >= 0:
+            stack[top] = child[k, 0]
+            stack[top + 1] = child[k, 1]
+            top += 2
+            continue
+        for j in range(rng[k, 0], rng[k, 0] + rng[k, 1]):
+            f = order[j]
+            ia, ib, ic = F[f, 0], F[f, 1], F[f, 2]
+            h = (px - V[ia, 0]) * N[f, 0] + (py - V[ia, 1]) * N[f, 1] + (pz - V[ia, 2]) * N[f, 2]
+            if h < -back:
+                continue
+            qx, qy, qz, reg = closest_on_triangle(
+                px, py, pz, V[ia, 0], V[ia, 1], V[ia, 2], V[ib, 0], V[ib, 1], V[ib, 2],
+                V[ic, 0], V[ic, 1], V[ic, 2],
+            )
+            dd = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
+            if dd > r2:
+                continue
+            slot = n
+            if n == cap:  # full: replace the farthest if this one is nearer
+                slot = 0
+                for i in range(1, cap):
+                    if out_d[i] > out_d[slot]:
+                        slot = i
+                if out_d[slot] * out_d[slot] <= dd:
+                    continue
+            else:
+                n += 1
+            out_f[slot], out_reg[slot] = f, reg
+            out_q[slot, 0], out_q[slot, 1], out_q[slot, 2] = qx, qy, qz
+            out_d[slot] = math.sqrt(dd)
+    return n
+
+
+@njit(cache=True)
+def query_segment(V, F, N, lo, hi, child, rng, order, p0, p1, r, back, out_f, out_reg, out_q, out_s, out_d):  # type: ignore[no-untyped-def]
+    """``query_point`` for the segment p0 p1: per face within r also the segment parameter
+    sigma in [0, 1] of the closest pair (out_s). The boxes are tested against the segment's
+    box grown by r (conservative); the faces exactly."""
+    cap = out_f.shape[0]
+    n = 0
+    slo0, slo1, slo2 = min(p0[0], p1[0]) - r, min(p0[1], p1[1]) - r, min(p0[2], p1[2]) - r
+    shi0, shi1, shi2 = max(p0[0], p1[0]) + r, max(p0[1], p1[1]) + r, max(p0[2], p1[2]) + r
+    stack = np.empty(256, dtype=np.int64)
+    stack[0] = 0
+    top = 1
+    while top > 0:
+        top -= 1
+        k = stack[top]
+        if (lo[k, 0] > shi0 or hi[k, 0] < slo0 or lo[k, 1] > shi1 or hi[k, 1] < slo1
+                or lo[k, 2] > shi2 or hi[k, 2] < slo2):
+            continue
+        if child[k, 0] >= 0:
+            stack[top] = child[k, 0]
+            stack[top + 1] = child[k, 1]
+            top += 2
+            continue
+        for j in range(rng[k, 0], rng[k, 0] + rng[k, 1]):
+            f = order[j]
+            ia, ib, ic = F[f, 0], F[f, 1], F[f, 2]
+            s, qx, qy, qz, reg, dist = closest_segment_triangle(
+                p0[0], p0[1], p0[2], p1[0], p1[1], p1[2], V[ia, 0], V[ia, 1], V[ia, 2],
+                V[ib, 0], V[ib, 1], V[ib, 2], V[ic, 0], V[ic, 1], V[ic, 2], N[f, 0], N[f, 1], N[f, 2],
+            )
+            if dist > r:
+                continue
+            xx = p0[0] + s * (p1[0] - p0[0])
+            xy = p0[1] + s * (p1[1] - p0[1])
+            xz = p0[2] + s * (p1[2] - p0[2])
+            h = (xx - V[ia, 0]) * N[f, 0] + (xy - V[ia, 1]) * N[f, 1] + (xz - V[ia, 2]) * N[f, 2]
+            if h < -back:
+                continue
+            slot = n
+            if n == cap:
+                slot = 0
+                for i in range(1, cap):
+                    if out_d[i] > out_d[slot]:
+                        slot = i
+                if out_d[slot] <= dist:
+                    continue
+            else:
+                n += 1
+            out_f[slot], out_reg[slot], out_s[slot] = f, reg, s
+            out_q[slot, 0], out_q[slot, 1], out_q[slot, 2] = qx, qy, qz
+            out_d[slot] = dist
+    return n
+
+
+#: a row's key: KIND * KEY_BASE + index (a plane group, an edge, a vertex or, unmerged, a face)
+KEY_BASE = 1 << 40
+K_PLANE, K_EDGE, K_VERTEX, K_FACE = 0, 1, 2, 3
+
+
+@njit(cache=True)
+def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, vn, lo, hi, child, rng, order,  # type: ignore[no-untyped-def]
+              x, lvec, L, shaft, r, back, merge, cf, creg, cq, cs, cd,
+              out_key, out_D, out_n, out_u, out_f, out_reg):
+    """The query and the rows of one step: every face within ``r`` of the point x (or of the
+    segment x, x - L l with ``shaft``), one row per distinct key (the nearest D kept): the
+    plane of the face's plane group when its closest point is inside it or on a flat or
+    concave edge or vertex, else the plane through the closest point c normal to x - c (the
+    merged row of a convex, boundary or saddle feature); with ``merge`` False one row per
+    face. Out: key, signed distance D, unit normal n, shaft parameter u (m back from the
+    tip), the face and region that gave the row. Returns the number of rows."""
+    if shaft:
+        p1 = np.empty(3)
+        for i in range(3):
+            p1[i] = x[i] - L * lvec[i]
+        k = query_segment(V, F, N, lo, hi, child, rng, order, x, p1, r, back, cf, creg, cq, cs, cd)
+    else:
+        k = query_point(V, F, N, lo, hi, child, rng, order, x[0], x[1], x[2], r, back, cf, creg, cq, cd)
+    # inside or outside: the (pseudo-)normal test at the nearest face's closest point (the
+    # sign of every distance row; a plane row has its own)
+    sg = 1.0
+    if k > 0:
+        i0 = 0
+        for i in range(1, k):
+            if cd[i] < cd[i0]:
+                i0 = i
+        f, reg = cf[i0], creg[i0]
+        u = cs[i0] * L if shaft else 0.0
+        if reg == 0:
+            px, py, pz = N[f, 0], N[f, 1], N[f, 2]
+        elif reg <= 3:
+            vtx = F[f, reg - 1]
+            px, py, pz = vn[vtx, 0], vn[vtx, 1], vn[vtx, 2]
+        else:
+            e = face_edges[f, reg - 4]
+            px, py, pz = en[e, 0], en[e, 1], en[e, 2]
+        h = ((x[0] - u * lvec[0] - cq[i0, 0]) * px + (x[1] - u * lvec[1] - cq[i0, 1]) * py
+             + (x[2] - u * lvec[2] - cq[i0, 2]) * pz)
+        if h < 0.0:
+            sg = -1.0
+    nr = 0
+    for i in range(k):
+        f = cf[i]
+        reg = creg[i]
+        u = cs[i] * L if shaft else 0.0
+        xx, xy, xz = x[0] - u * lvec[0], x[1] - u * lvec[1], x[2] - u * lvec[2]
+        plane = True
+        flat = False
+        fkey = 0
+        if reg != 0:
+            if reg <= 3:
+                vtx = F[f, reg - 1]
+                kind = vertex_kind[vtx]
+                fkey = K_VERTEX * KEY_BASE + vtx
+            else:
+                e = face_edges[f, reg - 4]
+                kind = edge_kind[e]
+                fkey = K_EDGE * KEY_BASE + e
+            # a CONCAVE feature for a point: the face's plane (a shaft's closest point moves
+            # along it: its exact row); a FLAT one: the distance, keyed by the plane
+            plane = kind == 2 and not shaft
+            flat = kind == 0
+        if not merge:
+            key = K_FACE * KEY_BASE + f
+        elif plane or flat:
+            key = K_PLANE * KEY_BASE + plane_group[f]
+        else:
+            key = fkey
+        if plane and not shaft:
+            g0 = plane_group[f] if merge else f
+            nx, ny, nz = N[g0, 0], N[g0, 1], N[g0, 2]
+            D = xx * nx + xy * ny + xz * nz - d[g0]
+        else:
+            ex, ey, ez = xx - cq[i, 0], xy - cq[i, 1], xz - cq[i, 2]
+            dist = math.sqrt(ex * ex + ey * ey + ez * ez)
+            if dist < 1e-12:
+                nx, ny, nz = N[f, 0], N[f, 1], N[f, 2]
+                D = 0.0
+            else:
+                nx, ny, nz = sg * ex / dist, sg * ey / dist, sg * ez / dist
+                D = sg * dist
+        j = -1
+        for m in range(nr):
+            if out_key[m] == key:
+                j = m
+                break
+        if j < 0:
+            j = nr
+            nr += 1
+        elif key >= K_EDGE * KEY_BASE and key < K_FACE * KEY_BASE:
+            # one closest point, one |D|: the tool is inside only when behind every face
+            # meeting there (a convex feature), so the positive sign wins
+            if D <= out_D[j]:
+                continue
+        elif D >= out_D[j]:
+            continue
+        out_key[j], out_D[j], out_u[j], out_f[j], out_reg[j] = key, D, u, f, reg
+        out_n[j, 0], out_n[j, 1], out_n[j, 2] = nx, ny, nz
+    return nr
+
+
+@njit(cache=True)
+def assign_slots(nr, out_key, out_D, prev_keys, slot_idx):  # type: ignore[no-untyped-def]
+    """The nearest ``len(prev_keys)`` rows into the slots, each key in the slot it had
+    (``prev_keys``, -1 free); slot_idx[s] the row in slot s (-1 inert). Returns the new keys."""
+    m = prev_keys.shape[0]
+    if nr > m:
+        sel = np.argsort(out_D[:nr])[:m]
+    else:
+        sel = np.arange(nr)
+    new_keys = np.full(m, -1, dtype=np.int64)
+    used = np.zeros(nr, dtype=np.bool_)
+    for s in range(m):
+        slot_idx[s] = -1
+        if prev_keys[s] < 0:
+            continue
+        for j in sel:
+            if out_key[j] == prev_keys[s]:
+                slot_idx[s] = j
+                new_keys[s] = out_key[j]
+                used[j] = True
+                break
+    s = 0
+    for j in sel:
+        if used[j]:
+            continue
+        while slot_idx[s] >= 0:
+            s += 1
+        slot_idx[s] = j
+        new_keys[s] = out_key[j]
+    return new_keys
+
+
+@njit(cache=True)
+def write_rows(slot_idx, out_D, out_n, out_u, base, d_row, eta, ox, oy, oz, use_residual, C, w, v, rate):  # type: ignore[no-untyped-def]
+    """Each slot's VFI row (restricted zone on D, bound d_row; the mesh's velocity o_dot gives
+    zeta = -<n, o_dot>): -n . (J_t - u J_l) q_dot <= eta (D - d_row) + zeta; inert slots
+    zero with w = INERT_W, v = INERT_V."""
+    for s in range(slot_idx.shape[0]):
+        for c in range(C.shape[1]):
+            C[s, c] = 0.0
+        j = slot_idx[s]
+        if j < 0:
+            w[s], v[s], rate[s] = 1.0, -1.0, 0.0
+            continue
+        nx, ny, nz = out_n[j, 0], out_n[j, 1], out_n[j, 2]
+        zeta = -(nx * ox + ny * oy + nz * oz) if use_residual else 0.0
+        u = out_u[j]
+        C[s, base], C[s, base + 1], C[s, base + 2] = -nx, -ny, -nz
+        C[s, base + 3], C[s, base + 4], C[s, base + 5] = u * nx, u * ny, u * nz
+        D = out_D[j]
+        w[s] = eta * (D - d_row) + zeta
+        v[s] = d_row - D
+        rate[s] = -zeta
+
+
+#: mesh_step's integer settings (``dims``) and float parameters (``prm``)
+(D_NV, D_NF, D_NN, D_NE, D_CAP, D_ROWS, D_BASE, D_SHAFT, D_MERGE, D_RESID, D_UPDATE, D_NR,
+ D_CHANGED) = range(13)
+P_R, P_BACK, P_L, P_DROW, P_ETA, P_X, P_LV, P_OD = 0, 1, 2, 3, 4, 5, 8, 11
+N_PRM = 14
+
+
+def pack_mesh(m: TriMesh) -> tuple[Array, np.ndarray]:
+    """The mesh as one float and one int buffer (``mesh_step``'s layout)."""
+    lo, hi, child, rng, order = m.bvh
+    fm = np.concatenate([m.V.ravel(), m.N.ravel(), m.d, lo.ravel(), hi.ravel(), m.edge_normal.ravel(),
+                         m.vertex_normal.ravel()])
+    im = np.concatenate([m.F.ravel(), m.face_edges.ravel(), m.edge_kind, m.vertex_kind, m.plane_group,
+                         child.ravel(), rng.ravel(), order]).astype(np.int64)
+    return np.ascontiguousarray(fm), np.ascontiguousarray(im)
+
+
+@njit(cache=True)
+def mesh_step(fm, im, dims, prm, fw, iw, C, w, v, rate):  # type: ignore[no-untyped-def]
+    """One step of a mesh constraint in one call: the query and the rows (``mesh_rows``), the
+    slots (``assign_slots``, kept in iw unless dims[D_UPDATE] is 0) and the rows into C, w,
+    v, rate (``write_rows``; skipped when C has no rows). dims[D_NR] gets the number of rows
+    found, dims[D_CHANGED] 1 when the slots' features changed."""
+    nv, nf, nn, ne, cap, m = dims[D_NV], dims[D_NF], dims[D_NN], dims[D_NE], dims[D_CAP], dims[D_ROWS]
+    o = 0
+    V = fm[o : o + 3 * nv].reshape(nv, 3)
+    o += 3 * nv
+    N = fm[o : o + 3 * nf].reshape(nf, 3)
+    o += 3 * nf
+    d = fm[o : o + nf]
+    o += nf
+    lo = fm[o : o + 3 * nn].reshape(nn, 3)
+    o += 3 * nn
+    hi = fm[o : o + 3 * nn].reshape(nn, 3)
+    o += 3 * nn
+    en = fm[o : o + 3 * ne].reshape(ne, 3)
+    o += 3 * ne
+    vn = fm[o : o + 3 * nv].reshape(nv, 3)
+    o = 0
+    F = im[o : o + 3 * nf].reshape(nf, 3)
+    o += 3 * nf
+    fe = im[o : o + 3 * nf].reshape(nf, 3)
+    o += 3 * nf
+    ek = im[o : o + ne]
+    o += ne
+    vk = im[o : o + nv]
+    o += nv
+    pg = im[o : o + nf]
+    o += nf
+    child = im[o : o + 2 * nn].reshape(nn, 2)
+    o += 2 * nn
+    rng = im[o : o + 2 * nn].reshape(nn, 2)
+    o += 2 * nn
+    order = im[o : o + nf]
+    # work buffers
+    o = 0
+    cq = fw[o : o + 3 * cap].reshape(cap, 3)
+    o += 3 * cap
+    cs = fw[o : o + cap]
+    o += cap
+    cd = fw[o : o + cap]
+    o += cap
+    rD = fw[o : o + cap]
+    o += cap
+    rn = fw[o : o + 3 * cap].reshape(cap, 3)
+    o += 3 * cap
+    ru = fw[o : o + cap]
+    o = 0
+    cf = iw[o : o + cap]
+    o += cap
+    creg = iw[o : o + cap]
+    o += cap
+    rkey = iw[o : o + cap]
+    o += cap
+    rf = iw[o : o + cap]
+    o += cap
+    rreg = iw[o : o + cap]
+    o += cap
+    slot = iw[o : o + m]
+    o += m
+    keys = iw[o : o + m]
+    nr = mesh_rows(V, F, N, d, fe, ek, vk, pg, en, vn, lo, hi, child, rng, order, prm[P_X : P_X + 3],
+                   prm[P_LV : P_LV + 3], prm[P_L], dims[D_SHAFT] != 0, prm[P_R], prm[P_BACK],
+                   dims[D_MERGE] != 0, cf, creg, cq, cs, cd, rkey, rD, rn, ru, rf, rreg)
+    dims[D_NR] = nr
+    new_keys = assign_slots(nr, rkey, rD, keys, slot)
+    changed = 0
+    for s in range(m):
+        if new_keys[s] != keys[s]:
+            changed = 1
+    dims[D_CHANGED] = changed
+    if dims[D_UPDATE] != 0:
+        for s in range(m):
+            keys[s] = new_keys[s]
+    if C.shape[0] > 0:
+        write_rows(slot, rD, rn, ru, dims[D_BASE], prm[P_DROW], prm[P_ETA], prm[P_OD], prm[P_OD + 1],
+                   prm[P_OD + 2], dims[D_RESID] != 0, C, w, v, rate)
+    return nr
+
+
+# -- loading ----------------------------------------------------------------------------------------
+def icosphere(level: int) -> tuple[Array, np.ndarray]:
+    """A unit icosphere (outward winding), ``level`` subdivisions (20 * 4^level faces)."""
+    t = (1.0 + math.sqrt(5.0)) / 2.0
+    V = [[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t], [0, -1, -t], [0, 1, -t],
+         [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]]
+    F = [[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4], [11, 10, 2],
+         [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5],
+         [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]]
+    verts = [np.array(v, dtype=float) / math.sqrt(1.0 + t * t) for v in V]
+    faces = [tuple(f) for f in F]
+    def midpoint(mid: dict[tuple[int, int], int], i: int, j: int) -> int:
+        k = (min(i, j), max(i, j))
+        if k not in mid:
+            m = verts[i] + verts[j]
+            verts.append(m / math.sqrt(float((m * m).sum())))
+            mid[k] = len(verts) - 1
+        return mid[k]
+
+    for _ in range(level):
+        mid: dict[tuple[int, int], int] = {}
+        nf: list[tuple[int, ...]] = []
+        for a, b, c in faces:
+            ab, bc, ca = midpoint(mid, a, b), midpoint(mid, b, c), midpoint(mid, c, a)
+            nf += [(a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca)]
+        faces = nf
+    return np.array(verts), np.array(faces, dtype=np.int64)
+
+
+#: the thorax as a mesh: an icosphere of this level (1280 faces) on the cavity's ellipsoid
+THORAX_LEVEL = 3
+
+
+@lru_cache(maxsize=8)
+def _thorax_mesh(center: tuple[float, ...], axes: tuple[float, ...], level: int) -> TriMesh:
+    V, F = icosphere(level)
+    V = V * np.array(axes) + np.array(center)
+    return TriMesh(V, F, "thorax", "inside")
+
+
+def thorax_mesh(workspace: Any = None, level: int = THORAX_LEVEL) -> TriMesh:
+    """The thorax cavity's ellipsoid (``workspace.thorax``, else the default ``Thorax``) as a
+    closed mesh whose free side is its inside (the ribs are not in it)."""
+    from vfkit.workspace import Thorax
+
+    th = workspace.thorax if workspace is not None else Thorax()
+    return _thorax_mesh(tuple(th.center.tolist()), tuple(th.semi_axes.tolist()), int(level))
+
+
+@lru_cache(maxsize=16)
+def _file_mesh(path: str, mtime: float, units: str, side: str) -> TriMesh:
+    from vfkit.scene import load_mesh
+
+    V, F = load_mesh(path, units=units)
+    return TriMesh(V, F, path, side)
+
+
+def load_trimesh(file: str, *, units: str = "m", side: str = "outside", workspace: Any = None) -> TriMesh:
+    """A mesh by name: ``"thorax"`` (``thorax_mesh``) or an STL/OBJ file, checked (MeshReport)."""
+    if file == "thorax":
+        if side != "inside":
+            raise ConfigError("mesh.side", side, '"inside" for the thorax (the tools are in the cavity)')
+        return thorax_mesh(workspace)
+    p = Path(file)
+    if not p.is_file():
+        raise ConfigError("mesh.file", file, '"thorax" or an existing .stl / .obj file')
+    return _file_mesh(str(p.resolve()), p.stat().st_mtime, units, side)
+
+
+# -- the constraint ------------------------------------------------------------------------------
+class _Row:
+    __slots__ = ("key", "D", "n", "u", "label")
+
+    def __init__(self, key: int, D: float, n: tuple[float, float, float], u: float, label: str) -> None:
+        self.key, self.D, self.n, self.u, self.label = key, D, n, u, label
+
+
+@register_constraint("mesh")
+class MeshKeepOut(RowConstraint):
+    """The tooltip (``part="tip"``) or the shaft segment (``"shaft"``: the last ``length_m``
+    of the instrument, all of it by default, as a capsule of ``radius_m``) of ``arm`` stays
+    ``d_safe_m`` away from a triangle mesh (``file``: an STL/OBJ path or ``"thorax"``), one
+    VFI row per distinct closest feature within ``influence_m`` (module docstring,
+    docs/anatomy.md), at most ``max_rows`` rows. ``merge=False`` gives one row per face
+    instead (for comparison). The mesh may move rigidly (``velocity_m_s``, ``amplitude_m``,
+    ``frequency_hz``, ``direction`` as a pair's workspace primitive)."""
+
+    priority = 3
+    #: its rows are computed in Python (one numba call) inside the compiled step, by design:
+    #: a varying set of features in a fixed number of slots (tests/test_registry.py)
+    python_rows = True
+
+    def __init__(
+        self, *, file: str, arm: Any, part: str = "tip", d_safe_m: float = 0.002,
+        influence_m: float = 0.01, eta: float = 10.0, max_rows: int = 8, side: str | None = None,
+        units: str = "m", radius_m: float = 0.0, length_m: float | None = None, margin_m: float = 1e-5,
+        backface_m: float = 0.001, merge: bool = True, velocity_m_s: Any = None, amplitude_m: float = 0.0,
+        frequency_hz: float = 0.0, direction: Any = None, use_residual: bool = True, priority: int = 3,
+        name: str | None = None, workspace: Any = None,
+    ) -> None:
+        a = _arm_index(arm, "mesh.arm")
+        if part not in PARTS:
+            raise ConfigError("mesh.part", part, '"tip" (the tooltip) or "shaft" (the shaft segment)')
+        if not isinstance(file, str) or not file:
+            raise ConfigError("mesh.file", file, '"thorax" or a path to an .stl / .obj file')
+        self.d_safe_m = _finite(d_safe_m, "mesh.d_safe_m", "a finite distance >= 0 m", minimum=0.0)
+        self.influence_m = _finite(
+            influence_m, "mesh.influence_m", "a finite distance > d_safe (m)", minimum=0.0
+        )
+        self.radius_m = _finite(radius_m, "mesh.radius_m", "a finite radius >= 0 m", minimum=0.0)
+        self.margin_m = _finite(margin_m, "mesh.margin_m", "a finite margin >= 0 m", minimum=0.0)
+        self.backface_m = _finite(backface_m, "mesh.backface_m", "a finite depth >= 0 m", minimum=0.0)
+        if self.influence_m <= self.d_safe_m + self.radius_m + self.margin_m:
+            raise ConfigError(
+                "mesh.influence_m", influence_m,
+                "an influence distance greater than d_safe + radius + margin "
+                f"({self.d_safe_m + self.radius_m + self.margin_m:g} m)",
+            )
+        self.eta = _finite(eta, "mesh.eta", "a finite gain >= 0 (1/s)", minimum=0.0)
+        if isinstance(max_rows, bool) or not isinstance(max_rows, int) or not 1 <= max_rows <= 64:
+            raise ConfigError("mesh.max_rows", max_rows, "an integer from 1 to 64")
+        if length_m is not None:
+            length_m = _finite(length_m, "mesh.length_m", "a finite length > 0 m", minimum=0.0)
+            if length_m <= 0.0:
+                raise ConfigError("mesh.length_m", length_m, "a finite length > 0 m")
+        if isinstance(priority, bool) or not isinstance(priority, int) or not 0 <= priority <= 6:
+            raise ConfigError("mesh.priority", priority, "an integer from 0 to 6 (higher wins)")
+        if units not in ("m", "mm"):
+            raise ConfigError("mesh.units", units, '"m" or "mm" (the file\'s unit)')
+        if side is None:
+            side = "inside" if file == "thorax" else "outside"
+        if side not in SIDES:
+            raise ConfigError("mesh.side", side, f"one of {list(SIDES)}")
+        self.motion = Motion.build("mesh", velocity_m_s, amplitude_m, frequency_hz, direction)
+        self.file, self.side, self.units = file, side, units
+        self.arm, self.part, self.max_rows = a, part, max_rows
+        self.length_m = length_m
+        self.merge = bool(merge)
+        self.use_residual = bool(use_residual)
+        self.priority = priority
+        self.name = name or f"mesh.R{a + 1}.{part}"
+        self._labels = tuple(f"{self.name}.{k}" for k in range(max_rows))
+        self._workspace = workspace
+        self._mesh: TriMesh | None = None
+        if file != "thorax":
+            self._mesh = load_trimesh(file, units=units, side=side)
+        #: the step's D_safe (the bound as the rows see it) and the true boundary
+        self._d_row = self.d_safe_m + self.radius_m + self.margin_m
+        self._bound = self.d_safe_m + self.radius_m
+        self._cap = max(64, 16 * max_rows)
+        self._packed: tuple[Any, ...] | None = None
+        self._last_key: Any = None
+        #: how often the set of row features changed between successive fills (a counter for tests)
+        self.feature_changes = 0
+
+    @classmethod
+    def example(cls, workspace: Any) -> MeshKeepOut:
+        return cls(file="thorax", arm=1, part="tip", d_safe_m=0.003, influence_m=0.03, eta=20.0, max_rows=6,
+                   workspace=workspace)
+
+    @property
+    def mesh(self) -> TriMesh:
+        if self._mesh is None:
+            self._mesh = load_trimesh(self.file, units=self.units, side=self.side, workspace=self._workspace)
+        return self._mesh
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        return self._labels
+
+    # -- the query and the rows ------------------------------------------------------------------
+    def _offset(self, t: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        if not self.motion.moving:
+            return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+        return self.motion(t)
+
+    def _buffers(self) -> tuple[Any, ...]:
+        """The packed mesh, settings, parameters and work buffers (made at first use), with
+        views of the row outputs."""
+        if self._packed is None:
+            m = self.mesh
+            fm, im = pack_mesh(m)
+            cap, rows = self._cap, self.max_rows
+            dims = np.zeros(13, dtype=np.int64)
+            sizes = (len(m.V), len(m.F), len(m.bvh[0]), len(m.edges), cap, rows)
+            dims[[D_NV, D_NF, D_NN, D_NE, D_CAP, D_ROWS]] = sizes
+            dims[D_BASE] = K_ROWS * self.arm
+            dims[D_SHAFT] = self.part == "shaft"
+            dims[D_MERGE] = self.merge
+            dims[D_RESID] = self.use_residual
+            prm = np.zeros(N_PRM)
+            prm[P_R], prm[P_BACK] = self.influence_m, self.backface_m
+            prm[P_DROW], prm[P_ETA] = self._d_row, self.eta
+            if self.length_m is not None:
+                prm[P_L] = self.length_m
+            fw = np.zeros(10 * cap)
+            iw = np.zeros(5 * cap + 2 * rows, dtype=np.int64)
+            iw[5 * cap + rows :] = -1  # no keys yet
+            views = dict(
+                rD=fw[5 * cap : 6 * cap], rn=fw[6 * cap : 9 * cap].reshape(cap, 3), ru=fw[9 * cap :],
+                rkey=iw[2 * cap : 3 * cap], rf=iw[3 * cap : 4 * cap], rreg=iw[4 * cap : 5 * cap],
+                slot=iw[5 * cap : 5 * cap + rows], keys=iw[5 * cap + rows :],
+            )
+            self._packed = (fm, im, dims, prm, fw, iw, views, np.zeros((0, 1)), np.zeros(0))
+        return self._packed
+
+    def _run(self, states: Sequence[RobotState], t: float, C: Any = None, w: Any = None, v: Any = None,
+             rate: Any = None, update: bool = False) -> int:
+        fm, im, dims, prm, fw, iw, _, C0, z0 = self._buffers()
+        g = states[self.arm].geom
+        if self.motion.moving:
+            (ox, oy, oz), (vx, vy, vz) = self.motion(t)
+            prm[P_OD], prm[P_OD + 1], prm[P_OD + 2] = vx, vy, vz
+        else:
+            ox = oy = oz = 0.0
+        tt = g.t
+        prm[P_X], prm[P_X + 1], prm[P_X + 2] = tt[0] - ox, tt[1] - oy, tt[2] - oz
+        if self.part == "shaft":
+            ll = g.l
+            prm[P_LV], prm[P_LV + 1], prm[P_LV + 2] = ll[0], ll[1], ll[2]
+            if self.length_m is None:
+                prm[P_L] = states[self.arm].length_m
+        dims[D_UPDATE] = update
+        self._last_key = None
+        if C is None:
+            return int(mesh_step(fm, im, dims, prm, fw, iw, C0, z0, z0, z0))
+        return int(mesh_step(fm, im, dims, prm, fw, iw, C, w, v, rate))
+
+    def _evaluate(self, states: Sequence[RobotState], t: float) -> int:
+        """The query and the rows at ``states`` into the row buffers (slots unchanged); the
+        number of rows."""
+        return self._run(states, t)
+
+    def _row(self, j: int) -> _Row:
+        b = self._buffers()[6]
+        n = b["rn"][j]
+        key = int(b["rkey"][j])
+        return _Row(key, float(b["rD"][j]), (float(n[0]), float(n[1]), float(n[2])), float(b["ru"][j]),
+                    self._label(key, int(b["rf"][j]), int(b["rreg"][j])))
+
+    def _label(self, key: int, f: int, reg: int) -> str:
+        kind, idx = divmod(key, KEY_BASE)
+        if kind == K_PLANE:
+            return f"plane of face {idx}"
+        if kind == K_FACE:
+            return f"face {idx} ({self.mesh.feature_name(f, reg)})"
+        return self.mesh.feature_name(f, reg)
+
+    def candidates(self, states: Sequence[RobotState], t: float) -> list[_Row]:
+        """Every row at ``states`` (one per distinct closest feature within the influence
+        distance), before the cap, in no order."""
+        return [self._row(j) for j in range(self._evaluate(states, t))]
+
+    def fill_rows(
+        self, states: Sequence[RobotState], t: float, C: Array, w: Array, v: Array, rate: Array
+    ) -> None:
+        self._run(states, t, C, w, v, rate, update=True)
+        dims = self._packed[2]  # type: ignore[index]
+        self.feature_changes += int(dims[D_CHANGED])
+        self._last_key = (float(t), states[self.arm].geom)
+
+    def _state_key(self, states: Sequence[RobotState], t: float) -> tuple[Any, ...]:
+        g = states[self.arm].geom
+        return (float(t), g.t, g.l)
+
+    def slots(self, states: Sequence[RobotState], t: float) -> list[_Row | None]:
+        """The rows as ``fill_rows`` placed them at ``states`` (the last fill's when they match;
+        else evaluated with the current slot assignment, which this does not change)."""
+        b = self._buffers()[6]
+        if self._last_key != (float(t), states[self.arm].geom):
+            self._evaluate(states, t)
+        return [None if j < 0 else self._row(int(j)) for j in b["slot"]]
+
+    def row_diagnostics(self, states: Sequence[RobotState], t: float) -> tuple[RowReport, ...]:
+        out: list[RowReport] = []
+        b = self._bound
+        for r in self.slots(states, t):
+            if r is None:
+                out.append((math.nan, b, math.nan))
+            else:
+                out.append((r.D, b, r.D - b))
+        return tuple(out)
+
+    def features(self, states: Sequence[RobotState], t: float) -> tuple[str, ...]:
+        """Per row, the mesh feature it stands for ('plane of face 3', 'edge 2-5', 'vertex 4'),
+        '' for an inert row (the row label of the per-row diagnostics)."""
+        return tuple("" if r is None else r.label for r in self.slots(states, t))
+
+    def violation(self, states: Sequence[RobotState], t: float) -> float:
+        nr = self._evaluate(states, t)
+        if nr == 0:
+            return 0.0
+        return max(0.0, self._bound - float(self._buffers()[6]["rD"][:nr].min()))
+
+    def nearest(self, states: Sequence[RobotState], t: float) -> float:
+        """The smallest row distance within the influence distance (inf beyond it)."""
+        nr = self._evaluate(states, t)
+        return float(self._buffers()[6]["rD"][:nr].min()) if nr else math.inf

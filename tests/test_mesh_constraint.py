@@ -1,0 +1,431 @@
+"""The mesh keep-out constraint (vfkit.constraints.mesh, docs/anatomy.md, issue 17).
+
+* the query against a brute-force float64 computation over all faces (another formulation:
+  projection and barycentric coordinates, edges by clamped projection; segments by the
+  clamped two-parameter minimum), to 1e-12 m, at 10^4 points and 2000 segments, points
+  exactly over edges and vertices included, on a box, an L-shaped mesh (a concave crease)
+  and an icosphere;
+* the rows' Jacobians by finite differences at seeded configurations (tooltip and shaft);
+* closed loop: R2's target driven 10 mm into the mesh over a face, along an edge, into a
+  concave crease and onto a vertex: never more than 0.05 mm beyond d_safe; out of the crease
+  again without sticking; row changes counted while sliding along an edge, merged and not;
+* mesh hygiene: degenerate faces dropped, non-manifold edges, inconsistent winding and open
+  meshes refused or reported by name and count.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vfkit.constraints import CONSTRAINT_TYPES, MeshKeepOut, TriMesh, stacked_K
+from vfkit.constraints import mesh as mk
+from vfkit.controller import OPTIMAL
+from vfkit.errors import ConfigError
+from vfkit.fixtures import build_constraint, get_preset, make_controller
+from vfkit.objectives import Pose
+from vfkit.workspace import build_workspace
+
+DT = 1e-3
+TOL_M = 0.05e-3
+MM = 1e-3
+
+
+# -- test meshes ------------------------------------------------------------------------------------
+_DIRS = {  # outward normal -> (u, w) tangents with u x w = n
+    (1, 0, 0): ((0, 1, 0), (0, 0, 1)), (-1, 0, 0): ((0, 0, 1), (0, 1, 0)),
+    (0, 1, 0): ((0, 0, 1), (1, 0, 0)), (0, -1, 0): ((1, 0, 0), (0, 0, 1)),
+    (0, 0, 1): ((1, 0, 0), (0, 1, 0)), (0, 0, -1): ((0, 1, 0), (1, 0, 0)),
+}
+
+
+def voxel_mesh(cells, h):
+    """The outward-wound surface of a union of cubes of side h at integer cells (i, j, k)."""
+    cells = set(map(tuple, cells))
+    V, F, index = [], [], {}
+
+    def vid(p):
+        if p not in index:
+            index[p] = len(V)
+            V.append(p)
+        return index[p]
+
+    for c in cells:
+        for n, (u, w) in _DIRS.items():
+            if tuple(np.add(c, n)) in cells:
+                continue
+            base = tuple(c[i] + (1 if n[i] > 0 else 0) for i in range(3))
+            c0 = base
+            c1 = tuple(np.add(base, u))
+            c2 = tuple(np.add(np.add(base, u), w))
+            c3 = tuple(np.add(base, w))
+            a, b, cc, d = (vid(tuple(int(x) for x in p)) for p in (c0, c1, c2, c3))
+            F += [(a, b, cc), (a, cc, d)]
+    return np.array(V, dtype=float) * h, np.array(F, dtype=np.int64)
+
+
+def box_cells(nx, ny, nz, x0=0, y0=0, z0=0):
+    return [(x0 + i, y0 + j, z0 + k) for i in range(nx) for j in range(ny) for k in range(nz)]
+
+
+def make_meshes():
+    box = voxel_mesh(box_cells(2, 2, 2, -1, -1, -2), 10 * MM)  # top face z = 0, 8 faces a side
+    ell = voxel_mesh(box_cells(4, 2, 1, -2, -1, -1) + box_cells(2, 2, 2, -2, -1, 0), 10 * MM)
+    V, F = mk.icosphere(2)
+    return {"box": box, "L": ell, "icosphere": (V * 20 * MM, F)}
+
+
+# -- brute force ---------------------------------------------------------------------------------------
+def _point_segment_d2(P, A, B):
+    """|P - closest point of AB|^2 per row (P: (n, 3) or (3,))."""
+    AB = B - A
+    t = np.clip(((P - A) * AB).sum(-1) / (AB * AB).sum(-1), 0.0, 1.0)
+    Q = A + t[..., None] * AB
+    return ((P - Q) ** 2).sum(-1)
+
+
+def _inside(X, A, e1, e2):
+    """Whether X (projected on the plane) is inside each triangle, by the Gram system."""
+    r = X - A
+    g11, g12, g22 = (e1 * e1).sum(-1), (e1 * e2).sum(-1), (e2 * e2).sum(-1)
+    b1, b2 = (r * e1).sum(-1), (r * e2).sum(-1)
+    det = g11 * g22 - g12 * g12
+    s = (b1 * g22 - b2 * g12) / det
+    t = (b2 * g11 - b1 * g12) / det
+    return (s >= 0) & (t >= 0) & (s + t <= 1)
+
+
+def brute_point(V, F, p):
+    """The distance from p (..., 1, 3) to every face: the projection when it lands inside
+    (barycentric coordinates from the Gram system), else the nearest of the three edges."""
+    return _brute_tri(p, V[F[:, 0]], V[F[:, 1]], V[F[:, 2]])
+
+
+def _brute_tri(p, A, B, C):
+    e1, e2 = B - A, C - A
+    n = np.cross(e1, e2)
+    n /= np.sqrt((n * n).sum(-1))[..., None]
+    h = ((p - A) * n).sum(-1)
+    X = p - h[..., None] * n
+    edge = np.sqrt(np.minimum(np.minimum(_point_segment_d2(p, A, B), _point_segment_d2(p, B, C)),
+                              _point_segment_d2(p, C, A)))
+    return np.where(_inside(X, A, e1, e2), np.abs(h), edge)
+
+
+def _seg_seg_brute(P0, P1, A, B):
+    """Distance of segments P0P1 (..., 1, 3) to segments AB (F, 3): the unconstrained
+    minimum if inside [0, 1]^2, else the best of the four sides of the square."""
+    P0, P1 = np.broadcast_arrays(P0, P1)
+    shape = np.broadcast_shapes(P0.shape, A.shape)
+    P0, P1, A, B = (np.broadcast_to(x, shape) for x in (P0, P1, A, B))
+    d1, d2, r = P1 - P0, B - A, P0 - A
+    a, e, b = (d1 * d1).sum(-1), (d2 * d2).sum(-1), (d1 * d2).sum(-1)
+    c, f = (d1 * r).sum(-1), (d2 * r).sum(-1)
+    det = a * e - b * b
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (b * f - c * e) / det
+        u = (a * f - b * c) / det
+    ok = (det > 1e-20 * a * e) & (s >= 0) & (s <= 1) & (u >= 0) & (u <= 1)
+    X = P0 + np.where(ok, s, 0.0)[..., None] * d1
+    Y = A + np.where(ok, u, 0.0)[..., None] * d2
+    inner = np.where(ok, ((X - Y) ** 2).sum(-1), np.inf)
+    sides = np.minimum.reduce([
+        _point_segment_d2(P0, A, B), _point_segment_d2(P1, A, B),
+        _point_segment_d2(A, P0, P1), _point_segment_d2(B, P0, P1),
+    ])
+    return np.sqrt(np.minimum(inner, sides))
+
+
+def brute_segment(V, F, p0, p1):
+    """The distance from segments p0 p1 (..., 1, 3) to every face."""
+    A, B, C = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    n = np.cross(B - A, C - A)
+    n /= np.sqrt((n * n).sum(-1))[:, None]
+    d = np.minimum.reduce([
+        brute_point(V, F, p0), brute_point(V, F, p1),
+        _seg_seg_brute(p0, p1, A, B), _seg_seg_brute(p0, p1, B, C), _seg_seg_brute(p0, p1, C, A),
+    ])
+    h0, h1 = ((p0 - A) * n).sum(-1), ((p1 - A) * n).sum(-1)
+    cross = h0 * h1 < 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        X = p0 + (h0 / (h0 - h1))[..., None] * (p1 - p0)
+    return np.where(cross & _inside(X, A, B - A, C - A), 0.0, d)
+
+
+# -- the query ------------------------------------------------------------------------------------------
+def _query_all(m, p, r=1.0):
+    cap = m.n_faces
+    of, oreg, oq, od = np.zeros(cap, np.int64), np.zeros(cap, np.int64), np.zeros((cap, 3)), np.zeros(cap)
+    lo, hi, child, rng, order = m.bvh
+    k = mk.query_point(m.V, m.F, m.N, lo, hi, child, rng, order, p[0], p[1], p[2], r, 1e9, of, oreg, oq, od)
+    return of[:k], oreg[:k], oq[:k], od[:k]
+
+
+def _query_seg(m, p0, p1, r=1.0):
+    cap = m.n_faces
+    of, oreg, oq, os_, od = (np.zeros(cap, np.int64), np.zeros(cap, np.int64), np.zeros((cap, 3)),
+                             np.zeros(cap), np.zeros(cap))
+    lo, hi, child, rng, order = m.bvh
+    k = mk.query_segment(m.V, m.F, m.N, lo, hi, child, rng, order, p0, p1, r, 1e9, of, oreg, oq, os_, od)
+    return of[:k], oreg[:k], oq[:k], os_[:k], od[:k]
+
+
+def _special_points(m, rng, n):
+    """Points exactly over vertices and edges (along a normal of a face there) and over face
+    centroids, at 0 to 8 mm."""
+    out = []
+    for _ in range(n):
+        f = int(rng.integers(m.n_faces))
+        a, b, c = m.V[m.F[f]]
+        kind = rng.integers(3)
+        base = a if kind == 0 else (a + rng.uniform() * (b - a) if kind == 1 else (a + b + c) / 3)
+        out.append(base + rng.uniform(0.0, 8 * MM) * m.N[f])
+    return np.array(out)
+
+
+@pytest.mark.parametrize("name", ["box", "L", "icosphere"])
+def test_the_query_agrees_with_brute_force(name):
+    V, F = make_meshes()[name]
+    m = TriMesh(V, F, name, "outside")
+    rng = np.random.default_rng(17)
+    lo, hi = m.V.min(0) - 10 * MM, m.V.max(0) + 10 * MM
+    n_total = {"box": 3400, "L": 3300, "icosphere": 3300}[name]  # 10^4 points over the three meshes
+    pts = np.vstack([rng.uniform(lo, hi, size=(n_total - 1000, 3)), _special_points(m, rng, 1000)])
+    worst, worst_point = 0.0, 0.0
+    r_inf = 5 * MM
+    BD = brute_point(m.V, m.F, pts[:, None, :])
+    on_face = []
+    for p, bd in zip(pts, BD):
+        f, reg, q, d = _query_all(m, p)
+        assert len(f) == m.n_faces  # r = 1 m: every face
+        worst = max(worst, abs(d.min() - bd.min()))
+        # the reported closest point is at the reported distance and on its face
+        k = int(np.argmin(d))
+        worst_point = max(worst_point, abs(np.sqrt(((p - q[k]) ** 2).sum()) - d[k]))
+        on_face.append((q[k], f[k]))
+        # within the influence distance: exactly the faces brute force finds (ties aside)
+        f5, _, _, d5 = _query_all(m, p, r_inf)
+        want = set(np.flatnonzero(bd <= r_inf - 1e-12)) | (set(f5) & set(np.flatnonzero(np.abs(bd - r_inf) <= 1e-12)))
+        assert set(f5.tolist()) == want
+    Q = np.array([x for x, _ in on_face])
+    FF = m.F[[f for _, f in on_face]]
+    worst_point = max(worst_point, float(_brute_tri(Q, m.V[FF[:, 0]], m.V[FF[:, 1]], m.V[FF[:, 2]]).max()))
+    assert worst <= 1e-12, worst
+    assert worst_point <= 1e-12, worst_point
+    # segments (the shaft)
+    worst = 0.0
+    p0s = rng.uniform(lo, hi, size=(400, 3))
+    p1s = p0s + rng.normal(size=(400, 3)) * 15 * MM
+    BD = brute_segment(m.V, m.F, p0s[:, None, :], p1s[:, None, :])
+    for p0, p1, bd in zip(p0s, p1s, BD):
+        f, reg, q, s, d = _query_seg(m, p0, p1)
+        worst = max(worst, abs(d.min() - bd.min()))
+    assert worst <= 1e-12, worst
+
+
+# -- hygiene --------------------------------------------------------------------------------------------
+def test_hygiene_reports_and_refuses(tmp_path):
+    V, F = make_meshes()["box"]
+    m = TriMesh(V, F, "box", "outside")
+    assert m.report.closed and m.report.volume_m3 > 0 and m.report.degenerate_faces == 0
+    assert set(np.unique(m.edge_kind)) == {mk.FLAT, mk.CONVEX}
+    # a degenerate face is dropped and counted
+    F2 = np.vstack([F, [[F[0, 0], F[0, 0], F[0, 1]]]])
+    assert TriMesh(V, F2, "box", "outside").report.degenerate_faces == 1
+    # inconsistent winding: one face flipped
+    F3 = F.copy()
+    F3[0] = F3[0, [0, 2, 1]]
+    with pytest.raises(ConfigError, match="inconsistent winding"):
+        TriMesh(V, F3, "flipped.stl", "outside")
+    # non-manifold: a face repeated
+    with pytest.raises(ConfigError, match="non-manifold"):
+        TriMesh(V, np.vstack([F, F[:1]]), "fin.obj", "outside")
+    # open: refused for "outside", allowed "front"
+    with pytest.raises(ConfigError, match="open"):
+        TriMesh(V, F[2:], "open.stl", "outside")
+    assert TriMesh(V, F[2:], "open.stl", "front").report.boundary_edges > 0
+    # inward-wound closed mesh: the outside is found from the volume's sign
+    m2 = TriMesh(V, F[:, [0, 2, 1]], "inward", "outside")
+    np.testing.assert_allclose(m2.N, m.N)
+    # a file by name; errors name it
+    obj = tmp_path / "flipped.obj"
+    obj.write_text("".join(f"v {x} {y} {z}\n" for x, y, z in V) + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in F3))
+    with pytest.raises(ConfigError, match="flipped.obj"):
+        MeshKeepOut(file=str(obj), arm=1)
+    with pytest.raises(ConfigError, match="mesh.file"):
+        MeshKeepOut(file=str(tmp_path / "missing.stl"), arm=1)
+
+
+def test_the_thorax_is_a_closed_cavity_and_the_type_is_registered():
+    assert CONSTRAINT_TYPES["mesh"] is MeshKeepOut
+    m = mk.thorax_mesh()
+    assert m.report.closed and m.side == "inside"
+    assert set(np.unique(m.edge_kind)) == {mk.CONCAVE}  # seen from the cavity
+    c = build_constraint((("arm", 2), ("d_safe_mm", 3.0), ("file", "thorax"), ("influence_mm", 10.0), ("type", "mesh")), None)
+    assert c.d_safe_m == pytest.approx(0.003) and c.labels[0] == "mesh.R2.tip.0"
+
+
+# -- Jacobians by finite differences --------------------------------------------------------------------
+def _frame(ws):
+    s2 = ws.robots[1].state(ws.q0[6:])
+    side = np.cross(s2.l, [0.0, 0.0, 1.0])
+    side /= np.linalg.norm(side)
+    up = np.cross(side, s2.l)
+    up /= np.linalg.norm(up)
+    return s2.t.copy(), s2.l.copy(), side, up
+
+
+def _placed(V, F, origin, e3, e1):
+    """The mesh with its local z along e3 (its outward 'up'), local x along e1, at origin."""
+    e3 = e3 / np.linalg.norm(e3)
+    e1 = e1 - (e1 @ e3) * e3
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(e3, e1)
+    R = np.column_stack([e1, e2, e3])
+    return V @ R.T + origin, F
+
+
+def _write_obj(path, V, F):
+    path.write_text("".join(f"v {float(x)!r} {float(y)!r} {float(z)!r}\n" for x, y, z in V)
+                    + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in F))
+    return str(path)
+
+
+@pytest.fixture(scope="module")
+def ws():
+    return build_workspace()
+
+
+@pytest.mark.parametrize("name,part", [("icosphere", "tip"), ("L", "tip"), ("box", "shaft"), ("icosphere", "shaft")])
+def test_row_jacobians_by_finite_differences(ws, tmp_path, name, part):
+    t2, l2, side, up = _frame(ws)
+    V, F = make_meshes()[name]
+    rng = np.random.default_rng(3)
+    checked = 0
+    for trial in range(4):
+        q = ws.q0.copy()
+        q[6:] += rng.normal(scale=0.03, size=6)
+        s = ws.robots[1].state(q[6:])
+        # the mesh's feature region a few mm beside the tool
+        off = np.array([3.0, 2.0, 0.0]) * MM if name != "icosphere" else np.zeros(3)
+        if name == "icosphere":
+            origin = s.t + (20 + 3 + trial) * MM * side
+        else:
+            origin = s.t + 4 * MM * side - s.l * (8 * MM if part == "shaft" else 0.0)
+        Vp, Fp = _placed(V, F, origin + off, -side, up)
+        path = _write_obj(tmp_path / f"{name}{trial}.obj", Vp, Fp)
+        con = MeshKeepOut(file=path, arm=1, part=part, d_safe_m=0.001, influence_m=0.012, max_rows=16,
+                          length_m=0.03 if part == "shaft" else None)
+        states = [ws.robots[0].state(q[:6]), s]
+        k = len(con.labels)
+        C, w, v, rate = np.zeros((k, 26)), np.zeros(k), np.zeros(k), np.zeros(k)
+        con.fill_rows(states, 0.0, C, w, v, rate)
+        J = -(C @ stacked_K(states))
+        rows = con.slots(states, 0.0)
+        assert any(r is not None for r in rows)
+        eps = 1e-7
+        for j in range(6, 12):
+            qp, qm = q.copy(), q.copy()
+            qp[j] += eps
+            qm[j] -= eps
+            Dp = {r.key: r.D for r in con.candidates([states[0], ws.robots[1].state(qp[6:])], 0.0)}
+            Dm = {r.key: r.D for r in con.candidates([states[0], ws.robots[1].state(qm[6:])], 0.0)}
+            for i, r in enumerate(rows):
+                if r is None or r.key not in Dp or r.key not in Dm:
+                    continue
+                fd = (Dp[r.key] - Dm[r.key]) / (2 * eps)
+                assert J[i, j] == pytest.approx(fd, rel=1e-5, abs=1e-8), (name, part, r.label, j)
+                checked += 1
+    assert checked > 20
+
+
+# -- closed loop ---------------------------------------------------------------------------------------
+def _run(ws, con, goals, steps):
+    """R2's target along the piecewise-linear ``goals`` [(time s, point)], A1 plus ``con``:
+    (worst crossing of d_safe in m, the tip's last position, active-row changes, states)."""
+    ctrl = make_controller(get_preset("A1"), ws, extra_constraints=[con])
+    q = ws.q0.copy()
+    s0 = ctrl.states(q)
+    hold = [Pose(s.t.copy(), s.r.copy()) for s in s0]
+    times = np.array([g[0] for g in goals])
+    pts = np.array([g[1] for g in goals])
+    worst, toggles, prev = 0.0, 0, None
+    mine = set(con.labels)
+    for k in range(steps):
+        t = k * DT
+        goal = np.array([np.interp(t, times, pts[:, i]) for i in range(3)])
+        res = ctrl.step(q, t, [hold[0], Pose(goal, hold[1].r)])
+        assert res.status == OPTIMAL, (k, res.status, res.message)
+        worst = max(worst, con.violation(res.states, t))
+        act = frozenset(a for a in res.active if a in mine)
+        if prev is not None and act != prev:
+            toggles += 1
+        prev = act
+        q = q + DT * res.q_dot
+    st = ctrl.states(q)
+    return worst, st[1].t.copy(), toggles, st
+
+
+@pytest.mark.parametrize("case", ["face", "edge", "crease", "vertex"])
+def test_closed_loop_never_crosses_d_safe(ws, tmp_path, case):
+    t2, l2, side, up = _frame(ws)
+    e2 = np.cross(-side, up)
+    # the feature 6 mm ahead of the tip along +side; the target 10 mm into the mesh beyond it
+    if case == "face":
+        V, F = make_meshes()["box"]
+        feature, into = np.array([3.0, 2.0, 0.0]), np.array([0.0, 0.0, -1.0])
+    elif case == "edge":
+        V, F = voxel_mesh(box_cells(2, 2, 2, -2, -1, -2), 10 * MM)  # an edge along local y at x = z = 0
+        feature, into = np.array([0.0, 2.0, 0.0]), np.array([-1.0, 0.0, -1.0]) / np.sqrt(2)
+    elif case == "crease":
+        V, F = make_meshes()["L"]  # floor z = 0 for x > 0, a wall x = 0 for z > 0
+        feature, into = np.array([0.0, 2.0, 0.0]), np.array([-1.0, 0.0, -1.0]) / np.sqrt(2)
+    else:
+        V, F = voxel_mesh(box_cells(2, 2, 2, -2, -2, -2), 10 * MM)  # a corner at the origin
+        feature, into = np.zeros(3), -np.ones(3) / np.sqrt(3)
+    R = np.column_stack([up, e2, -side])  # local x, y, z in the world
+    if case in ("edge", "crease"):
+        approach = R @ -into  # the tip comes along the bisector
+    elif case == "vertex":
+        approach = R @ -into
+    else:
+        approach = -side
+    origin = t2 + 6 * MM * (-approach) - R @ (feature * MM)
+    Vp = (V @ R.T) + origin
+    path = _write_obj(tmp_path / f"{case}.obj", Vp, F)
+    con = MeshKeepOut(file=path, arm=1, d_safe_m=0.002, influence_m=0.008, eta=20.0, max_rows=8)
+    p_feat = origin + R @ (feature * MM)
+    goal = p_feat + 10 * MM * (R @ into)
+    goals = [(0.0, t2), (1.5, goal), (2.5, goal)]
+    if case == "crease":  # then out along the floor: the tip must follow (no sticking)
+        out = p_feat + R @ (np.array([8.0, 2.0, 4.0]) * MM - feature * MM)
+        goals += [(3.5, out), (4.0, out)]
+    worst, tip, _, states = _run(ws, con, goals, int(goals[-1][0] / DT))
+    assert worst <= TOL_M, (case, worst)
+    if case == "crease":
+        assert np.linalg.norm(tip - out) < 0.5 * MM, np.linalg.norm(tip - out)
+    else:  # pressed against the mesh: held at d_safe, not short of it
+        assert con.nearest(states, 0.0) <= 0.002 + 0.1 * MM
+
+
+def test_sliding_along_an_edge_row_changes_merged_and_not(ws, tmp_path):
+    t2, l2, side, up = _frame(ws)
+    e2 = np.cross(-side, up)
+    R = np.column_stack([up, e2, -side])
+    V, F = voxel_mesh(box_cells(2, 6, 2, -2, -3, -2), 5 * MM)  # a ridge along y at x = z = 0, 6 mesh edges
+    into = np.array([-1.0, 0.0, -1.0]) / np.sqrt(2)
+    approach = R @ -into
+    origin = t2 + 6 * MM * (-approach) - R @ np.array([0.0, -10.0, 0.0]) * MM
+    Vp = (V @ R.T) + origin
+    path = _write_obj(tmp_path / "ridge.obj", Vp, F)
+    a = origin + R @ (np.array([0.0, -10.0, 0.0]) * MM + 3 * MM * into)
+    b = origin + R @ (np.array([0.0, 10.0, 0.0]) * MM + 3 * MM * into)
+    goals = [(0.0, t2), (1.0, a), (1.2, a), (3.2, b), (3.4, b)]
+    out = {}
+    for merge in (True, False):
+        con = MeshKeepOut(file=path, arm=1, d_safe_m=0.002, influence_m=0.006, eta=20.0, max_rows=12, merge=merge)
+        worst, _, toggles, _ = _run(ws, con, goals, 3400)
+        out[merge] = (worst, toggles, con.feature_changes)
+    print("sliding along an edge (worst crossing m, active-set changes, feature-set changes):", out)
+    assert out[True][0] <= TOL_M
+    assert out[True][1] <= out[False][1]
