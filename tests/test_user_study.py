@@ -230,8 +230,7 @@ def test_recorded_trial_saved_as_the_simulated_study_saves_it_and_analysed(tmp_p
     assert "TLX summed" in text and "median time" in text
 
 
-@pytest.mark.slow  # 4 simulated trials: 10-40 s here
-def test_analysis_of_a_simulated_study_is_its_summary(tmp_path):
+def test_analysis_of_a_simulated_study_is_its_summary(tmp_path):  # 4 simulated trials: ~3 s
     """The same code path: the rows vfkit study saved, through summarize()."""
     from vfkit.experiments.study import run_study
     from vfkit.userstudy.analysis import analyse
