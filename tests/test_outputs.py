@@ -95,30 +95,32 @@ def test_force_in_reproduce_clears_each_part(tmp_path):
     assert sorted(str(p.relative_to(out)) for p in out.rglob("*")) == ["study", "study/mine.txt"]
 
 
-def _interrupt_after(monkeypatch, steps: int) -> None:
-    """The next trial raises KeyboardInterrupt (as Ctrl-C would) after ``steps`` control steps."""
-    import vfkit.sim.loop as loop
+def _interrupt_after(monkeypatch, blocks: int, when=lambda: True) -> None:
+    """A trial raises KeyboardInterrupt (as Ctrl-C would, seen when a compiled block of up to
+    1000 steps returns) after ``blocks`` blocks run while ``when()`` holds."""
+    import vfkit.sim.compiled as compiled
 
-    real = loop.limit_excess
+    real = compiled.run_block
     calls = {"n": 0}
 
     def counting(*a):
-        calls["n"] += 1
-        if calls["n"] == steps:
-            raise KeyboardInterrupt
-        return real(*a)
+        out = real(*a)
+        if when():
+            calls["n"] += 1
+            if calls["n"] == blocks:
+                raise KeyboardInterrupt
+        return out
 
-    monkeypatch.setattr(loop, "limit_excess", counting)
+    monkeypatch.setattr(compiled, "run_block", counting)
 
 
 def test_a_trial_cut_short_is_partial_and_resume_says_what_it_kept(tmp_path, monkeypatch, capsys):
-    import vfkit.sim.loop as loop
     from vfkit.experiments.study import run_study
 
     out = tmp_path / "s"
     logs = out / "logs"
     # operator 1, block 1 of the Latin square of A1, A2 runs A1 then A2: cut A1 short
-    _interrupt_after(monkeypatch, 200)
+    _interrupt_after(monkeypatch, 1)
     with pytest.raises(RunInterruptedError):
         run_study(out, operators=1, trials=1, conditions=("A1", "A2"), figures=False)
     monkeypatch.undo()
@@ -133,17 +135,7 @@ def test_a_trial_cut_short_is_partial_and_resume_says_what_it_kept(tmp_path, mon
     assert "--resume" in _one_error_line(capsys)
 
     # the next run finishes A1, then is cut short 200 steps into A2
-    real = loop.limit_excess
-    after = {"n": 0}
-
-    def cut_a2(*a):
-        if (logs / "A1_naive1_t1.result.json").is_file():
-            after["n"] += 1
-            if after["n"] == 200:
-                raise KeyboardInterrupt
-        return real(*a)
-
-    monkeypatch.setattr(loop, "limit_excess", cut_a2)
+    _interrupt_after(monkeypatch, 1, when=(logs / "A1_naive1_t1.result.json").is_file)
     assert cli.main([*args, "--resume"]) == 130
     err = capsys.readouterr().err
     assert "kept 0, running 2 (1 of them cut short before)" in err, err

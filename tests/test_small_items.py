@@ -28,7 +28,7 @@ def _refused(tmp_path, body):
     ('type = "point_point"\narm = 2\npoint = "suture_site"\nradius_mm = 2.0\nmargin_mm = -0.5\nzone = "safe"\n',
      "#1.margin_mm = -0.5 is not allowed: a finite margin >= 0 mm"),
     ('type = "entry_sphere"\narm = 1\ncenter = "entry1"\neta = 30.0\nradius_mm = -3.0\n',
-     "#1.radius_mm = -3.0 is not allowed: a finite distance (> 0 mm"),
+     "#1.radius_mm = -3.0 is not allowed: a finite distance > 0 mm"),
 ])
 def test_errors_name_the_key_the_user_wrote_in_the_users_unit(tmp_path, body, said):
     msg = _refused(tmp_path, body)
