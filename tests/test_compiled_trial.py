@@ -36,9 +36,15 @@ def _assert_same(py: dict[str, Any], c: dict[str, Any]) -> None:
     assert np.array_equal(py["final_q"], c["final_q"])
 
 
+_SLOW = pytest.mark.slow  # the same path as the others; the full set runs in the slow suite
+
+
 @pytest.mark.parametrize(
     ("preset", "model", "profile"),
-    [("A1", "paced", 0), ("A2", "paced", 1), ("A3", "paced", 2), ("A3", "reactive", 3), ("B2", "reactive", -1)],
+    [
+        pytest.param("A1", "paced", 0, marks=_SLOW), pytest.param("A2", "paced", 1, marks=_SLOW),
+        ("A3", "paced", 2), pytest.param("A3", "reactive", 3, marks=_SLOW), ("B2", "reactive", -1),
+    ],
 )
 def test_compiled_trial_gives_the_python_paths_bits(preset: str, model: str, profile: int) -> None:
     prof = SURGEONS[0] if profile < 0 else naive_profiles()[profile]
@@ -66,7 +72,7 @@ def test_steps_the_kernel_hands_back_are_finished_the_same(tmp_path: Path, works
     _assert_same(py, c)
 
 
-@pytest.mark.parametrize("stop", [True, False])
+@pytest.mark.parametrize("stop", [True, pytest.param(False, marks=_SLOW)])
 def test_a_completed_trial_ends_on_the_same_step(stop: bool) -> None:
     prof = dataclasses.replace(naive_profiles()[0], loop_time_s=1.5)
     spec = TrialSpec(preset=get_preset("A3"), profile=prof, seed=4, timeout_s=6.5)  # done at 5.9 s
