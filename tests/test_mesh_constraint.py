@@ -210,6 +210,7 @@ def test_the_query_agrees_with_brute_force(name):
     Q = np.array([x for x, _ in on_face])
     FF = m.F[[f for _, f in on_face]]
     worst_point = max(worst_point, float(_brute_tri(Q, m.V[FF[:, 0]], m.V[FF[:, 1]], m.V[FF[:, 2]]).max()))
+    print(f"{name}: points, worst distance error {worst:.2e} m, closest point {worst_point:.2e} m")
     assert worst <= 1e-12, worst
     assert worst_point <= 1e-12, worst_point
     # segments (the shaft)
@@ -220,6 +221,7 @@ def test_the_query_agrees_with_brute_force(name):
     for p0, p1, bd in zip(p0s, p1s, BD):
         f, reg, q, s, d = _query_seg(m, p0, p1)
         worst = max(worst, abs(d.min() - bd.min()))
+    print(f"{name}: segments, worst distance error {worst:.2e} m")
     assert worst <= 1e-12, worst
 
 
@@ -401,6 +403,7 @@ def test_closed_loop_never_crosses_d_safe(ws, tmp_path, case):
         out = p_feat + R @ (np.array([8.0, 2.0, 4.0]) * MM - feature * MM)
         goals += [(3.5, out), (4.0, out)]
     worst, tip, _, states = _run(ws, con, goals, int(goals[-1][0] / DT))
+    print(f"{case}: worst crossing of d_safe {worst * 1e3:.4f} mm")
     assert worst <= TOL_M, (case, worst)
     if case == "crease":
         assert np.linalg.norm(tip - out) < 0.5 * MM, np.linalg.norm(tip - out)
@@ -429,3 +432,45 @@ def test_sliding_along_an_edge_row_changes_merged_and_not(ws, tmp_path):
     print("sliding along an edge (worst crossing m, active-set changes, feature-set changes):", out)
     assert out[True][0] <= TOL_M
     assert out[True][1] <= out[False][1]
+
+
+def test_a_moving_mesh_is_tracked_with_its_residual_and_lagged_without(ws, tmp_path):
+    """The box approaches R2's held tooltip (1 mm/s, plus a 1 mm 0.5 Hz oscillation): with
+    the residual the tooltip gives way at d_safe; without it (use_residual=False), it lags."""
+    t2, l2, side, up = _frame(ws)
+    e2 = np.cross(-side, up)
+    R = np.column_stack([up, e2, -side])
+    V, F = make_meshes()["box"]
+    origin = t2 + 3 * MM * side - R @ np.array([3.0, 2.0, 0.0]) * MM  # the top face 3 mm ahead
+    path = _write_obj(tmp_path / "moving.obj", (V @ R.T) + origin, F)
+    worst = {}
+    for resid in (True, False):
+        con = MeshKeepOut(file=path, arm=1, d_safe_m=0.002, influence_m=0.008, eta=20.0, max_rows=8,
+                          velocity_m_s=(-0.01 * side).tolist(), amplitude_m=0.001, frequency_hz=0.5,
+                          direction=side.tolist(), use_residual=resid)
+        worst[resid], _, _, _ = _run(ws, con, [(0.0, t2), (1.5, t2)], 1500)
+    print("moving mesh, worst crossing (m) with / without the residual:", worst)
+    assert worst[True] <= TOL_M, worst
+    assert worst[False] > 2 * worst[True] + 0.05 * MM, worst
+
+
+def test_a3_anatomy_is_a_preset_with_the_thorax_on_both_tooltips(ws):
+    p = get_preset("A3_ANATOMY")
+    ctrl = make_controller(p, ws)
+    mesh = [c for c in ctrl.constraints if isinstance(c, MeshKeepOut)]
+    assert [(c.arm, c.part, c.file) for c in mesh] == [(0, "tip", "thorax"), (1, "tip", "thorax")]
+    assert mesh[0].mesh is mk.thorax_mesh(ws)
+    assert len(ctrl._py_blocks) == 2  # the rest of A3 stays compiled
+
+
+@pytest.mark.slow
+def test_a_study_trial_with_a3_anatomy_holds():
+    from vfkit.sim.loop import TrialSpec, run_trial
+    from vfkit.sim.operators import naive_profiles
+
+    out = run_trial(TrialSpec(preset=get_preset("A3_ANATOMY"), profile=naive_profiles()[0], seed=1,
+                              timeout_s=20.0), row_extremes=True)
+    meta = out["meta"]
+    assert meta["completed"] and meta["qp_failures"] == 0 and meta["nonfinite_outputs"] == 0
+    for label, r in meta["rows"].items():
+        assert r["min_margin_mm"] >= -0.05, (label, r)

@@ -582,11 +582,16 @@ def build_constraint(spec: tuple[tuple[str, Any], ...], workspace: Any, *, where
     (``*_mm_s`` as ``*_m_s``, ``*_deg`` as ``*_rad``); lists become arrays. A point named
     ``center = "entry1"`` / ``"entry2"`` / ``"suture_site"`` is taken from the workspace.
     Errors name the spec, the field and what is allowed."""
+    import inspect
+
     from vfkit.constraints import CONSTRAINT_TYPES
 
     d = dict(spec)
     cls = CONSTRAINT_TYPES[d.pop("type")]
-    return _construct(cls, _spec_kwargs(cls, d, workspace, where), spec, where)
+    kwargs = _spec_kwargs(cls, d, workspace, where)
+    if workspace is not None and "workspace" in inspect.signature(cls.__init__).parameters:
+        kwargs["workspace"] = workspace  # a type that reads it (the thorax of type "mesh")
+    return _construct(cls, kwargs, spec, where)
 
 
 def build_objective(spec: tuple[tuple[str, Any], ...], workspace: Any, *, where: str = "objective") -> Any:
