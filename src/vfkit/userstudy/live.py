@@ -116,7 +116,10 @@ class StudyServer:
         with self.lock:
             step = self.session.current
             if step["index"] != index or step["kind"] not in ("trial", "practice"):
-                raise ConfigError("step", index, f"the current trial step ({self.session.position})")
+                raise ConfigError(
+                    "step", index,
+                    f"the current step when it is a trial (step {step['index']} is {step['kind']})",
+                )
             if self.running is not None:
                 raise ConfigError("trial", index, "a trial when none is running")
             d = self.demo
