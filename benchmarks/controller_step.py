@@ -24,7 +24,7 @@ Then the step time as extra VFI rows are added, and the compile cost: the first 
 an empty numba cache (a fresh process) and with a warm one.
 
     python benchmarks/controller_step.py [--steps 10000] [--cpu 1] [--skip-compile] [--supervised-only]
-        [--arms-only]
+        [--arms-only] [--mesh-only]
 
 Print only: speed is measured here, never asserted in a test.
 """
@@ -470,6 +470,58 @@ def compiled_rounds(ctrl, q0, targets, rounds: int = 5):
     return np.concatenate(runs), [float(np.median(r)) * 1e6 for r in runs]
 
 
+def mesh_section(ws, steps: int = 2000):
+    """Issue 17: the mesh keep-out's query and rows (one numba call per constraint and step)
+    on the thorax mesh (1280 faces, influence 10 mm) and on a bumpy 81,920-face sphere
+    (convex and concave features; influence 10 mm, then 4 mm), at points within the
+    influence distance of the surface; measure briefly, the machine may be shared; then the A3 step with
+    the thorax on both tooltips (A3_ANATOMY, and with a 30 mm influence so that rows are
+    filled) beside the A3 step. Returns printable lines."""
+    from vfkit.constraints.mesh import MeshKeepOut, TriMesh, icosphere, thorax_mesh
+
+    rng = np.random.default_rng(17)
+    out = []
+    V, F = icosphere(6)
+    bump = 1.0 + 0.03 * np.sin(9 * V[:, 0]) * np.sin(7 * V[:, 1]) * np.sin(8 * V[:, 2])
+    t0 = time.perf_counter()
+    big = TriMesh(V * bump[:, None] * 0.03, F, "bumpy sphere", "outside")
+    build_s = time.perf_counter() - t0
+    s2 = make_controller(get_preset("A1"), ws).states(ws.q0)
+    cases = ((thorax_mesh(ws), "thorax, 1280 faces", 0.01), (big, f"bumpy sphere, {big.n_faces} faces", 0.01),
+             (big, f"bumpy sphere, {big.n_faces} faces, influence 4 mm", 0.004))
+    for mesh, label, influence in cases:
+        con = MeshKeepOut(file="thorax", arm=1, d_safe_m=0.003, influence_m=influence, max_rows=8)
+        con._mesh = mesh
+        k = len(con.labels)
+        C, w, v, rate = np.zeros((k, 26)), np.zeros(k), np.zeros(k), np.zeros(k)
+        # points 1 to 8 mm off the surface on its free side
+        f = rng.integers(mesh.n_faces, size=steps)
+        pts = mesh.V[mesh.F[f]].mean(axis=1) + rng.uniform(0.001, 0.8 * influence, size=(steps, 1)) * mesh.N[f]
+        times, nrows = np.empty(steps), 0
+        for i, p in enumerate(pts):
+            g = s2[1].geom._replace(t=tuple(p.tolist()))
+            st = [s2[0], type("S", (), {"geom": g, "length_m": s2[1].length_m})()]
+            t1 = time.perf_counter()
+            con.fill_rows(st, 0.0, C, w, v, rate)
+            times[i] = time.perf_counter() - t1
+            nrows += int((np.abs(C).sum(axis=1) > 0).sum())
+        out.append(line(f"query + rows, {label}", times) + f"  ({nrows / steps:.1f} rows filled)")
+    out.append(f"  (the {big.n_faces}-face mesh loads and checks in {build_s:.1f} s)")
+    # the A3 step with and without the mesh rows
+    for name, extra in (("A3", None), ("A3_ANATOMY", None), ("A3 + thorax, influence 30 mm", 0.03)):
+        if extra is None:
+            ctrl = make_controller(get_preset(name), ws)
+        else:
+            cons = [MeshKeepOut(file="thorax", arm=a, d_safe_m=0.003, influence_m=extra, eta=20.0, max_rows=6,
+                                workspace=ws) for a in (0, 1)]
+            ctrl = make_controller(get_preset("A3"), ws, extra_constraints=cons)
+        targets = double_loop_targets(ws, ctrl, steps)
+        run_controller(ctrl, ws.q0, targets[:200])
+        ctrl.reset()
+        out.append(line(f"step, {name}", run_controller(ctrl, ws.q0, targets)))
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=10000, help="steps of the double loop (default 10000)")
@@ -480,10 +532,17 @@ def main() -> None:
                     help="only the other arms' A3 steps and the 7-joint kinematics against Pinocchio (quick)")
     ap.add_argument("--supervised-only", action="store_true",
                     help="only the compiled step beside the supervised cycle (quick)")
+    ap.add_argument("--mesh-only", action="store_true",
+                    help="only the mesh keep-out's query and the A3 step with it (issue 17; quick)")
     args = ap.parse_args()
     if args.cpu is not None:
         os.sched_setaffinity(0, {args.cpu})
     ws = build_workspace()
+    if args.mesh_only:
+        print(f"mesh keep-out (issue 17), {min(args.steps, 2000)} samples each; load average "
+              f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
+        print("\n".join(mesh_section(ws, min(args.steps, 2000))))
+        return
     preset = get_preset("A3")
     ctrl = make_controller(preset, ws)
     ref = Controller(
