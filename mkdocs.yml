@@ -15,6 +15,7 @@ nav:
   - The VFI method: vfi.md
   - The controller: controller.md
   - Adding a constraint type: extending.md
+  - Anatomy as a constraint: anatomy.md
   - TOML files: toml.md
   - Robots and calibration: robots.md
   - Exporting to ROS 2 (MCAP): export.md

@@ -10,13 +10,16 @@ not change; it runs through ``fill_rows`` inside the compiled step. Each step:
    closest point, the closest feature (the face's interior, one of its edges or vertices)
    and the distance, all in float64 (``query_point``, ``query_segment``);
 2. rows, one per distinct closest feature (Li, Ishii & Taylor, T-RO 2007; sawConstraintController
-   ``mtsVFMesh``): a face whose closest point is inside it gives the row of its plane (faces
-   of one plane, across flat edges, share it); a face whose closest point is on an edge or a
-   vertex gives, when that feature is convex (or a boundary, or a saddle vertex), the merged
-   row of the feature, the plane through the closest point c normal to p - c (every face
-   meeting there gives that same row, once); when the feature is concave (or flat), the row of
-   the face's own plane, which near a concave crease is the exact boundary (the free space
-   is the intersection of the faces' half-spaces there);
+   ``mtsVFMesh``; the table in docs/anatomy.md): a face whose closest point is inside it
+   gives the row of its plane (faces of one plane, across flat edges, share it, keyed by the
+   plane); on a flat edge or vertex, the distance to it under the same key; on a convex,
+   boundary or saddle edge or vertex, the merged row of that feature, the plane through the
+   closest point c normal to x - c (every face meeting there gives that same row, once); on a
+   concave one, for a tooltip, the face's own plane, which near a concave crease is the exact
+   boundary (the free space is the intersection of the faces' half-spaces there). A shaft's
+   closest point moves along the segment, so its rows are all distances (a plane's value at
+   that point is no distance). Inside or outside comes from the angle-weighted pseudo-normal
+   at the nearest face's closest point;
 3. the rows nearest the mesh fill the slots (``max_rows``, the nearest kept); a feature keeps
    its slot from step to step while it stays in the set; unused slots are inert (zero
    coefficients, a large positive bound).
