@@ -289,3 +289,28 @@ def test_bad_urdf_files_are_refused_with_the_element_and_the_reason(
     with pytest.raises(ConfigError, match=match) as e:
         Chain.from_urdf(p, base_link=base, tip_link=tip)
     assert str(p) in str(e.value)
+
+
+def test_vs050_as_a_chain_gives_todays_rows() -> None:
+    """The A3 controller with both VS050s given as general chains (Chain.from_dh) builds the
+    rows, bounds and objective of today's DH arms to 1e-12 at seeded configurations."""
+    import dataclasses
+
+    from vfkit.fixtures import get_preset, make_controller
+    from vfkit.objectives import Pose
+    from vfkit.workspace import build_workspace
+
+    ws = build_workspace()
+    chained = dataclasses.replace(
+        ws, robots=tuple(dataclasses.replace(r, chain=Chain.from_dh(r.dh)) for r in ws.robots)
+    )
+    assert all(r.chain is not None and r.n == 6 for r in chained.robots)
+    a, b = make_controller(get_preset("A3"), ws), make_controller(get_preset("A3"), chained)
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        q = ws.q0 + rng.normal(0.0, 0.05, ws.q0.shape)
+        targets = [Pose(s.t + rng.normal(0, 1e-3, 3), s.r) for s in a.states(ws.q0)]
+        qa, qb = a.build(a.states(q), 0.01, targets), b.build(b.states(q), 0.01, targets)
+        for name in ("H", "f", "W", "w", "lb", "ub"):
+            x, y = getattr(qa, name), getattr(qb, name)
+            assert np.abs(x - y).max() <= TOL * max(1.0, float(np.abs(x).max())), name
