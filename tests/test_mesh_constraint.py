@@ -161,6 +161,23 @@ def _query_all(m, p, r=1.0):
     return of[:k], oreg[:k], oq[:k], od[:k]
 
 
+def test_a_full_query_keeps_the_nearest_faces():
+    """With fewer slots than faces in range, the nearest ones are kept (the search then
+    prunes by the farthest kept)."""
+    V, F = make_meshes()["icosphere"]
+    m = TriMesh(V, F, "icosphere", "outside")
+    rng = np.random.default_rng(5)
+    lo, hi, child, rngs, order = m.bvh
+    for p in rng.uniform(-0.03, 0.03, size=(300, 3)):
+        bd = np.sort(brute_point(m.V, m.F, p))
+        cap = 8
+        of, oreg, oq, od = np.zeros(cap, np.int64), np.zeros(cap, np.int64), np.zeros((cap, 3)), np.zeros(cap)
+        k = mk.query_point(m.V, m.F, m.N, lo, hi, child, rngs, order, p[0], p[1], p[2], 0.05, 1e9, of, oreg, oq, od)
+        want = bd[bd <= 0.05][:cap]
+        assert k == len(want)
+        np.testing.assert_allclose(np.sort(od[:k]), want, rtol=0, atol=1e-15)
+
+
 def _query_seg(m, p0, p1, r=1.0):
     cap = m.n_faces
     of, oreg, oq, os_, od = (np.zeros(cap, np.int64), np.zeros(cap, np.int64), np.zeros((cap, 3)),

@@ -175,43 +175,38 @@ class TriMesh:
     def n_faces(self) -> int:
         return int(len(self.F))
 
+    def _edge_faces(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per edge with two faces: (edge, face 1, its half-edge slot, face 2, its slot)."""
+        nf = len(self.F)
+        e_flat = self.face_edges.T.ravel()  # half-edge h = slot * nf + face
+        order = np.argsort(e_flat, kind="stable")
+        counts = np.bincount(e_flat, minlength=len(self.edges))
+        start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        two = np.flatnonzero(counts == 2)
+        h1, h2 = order[start[two]], order[start[two] + 1]
+        return two, h1 % nf, h1 // nf, np.stack([h2 % nf, h2 // nf])
+
     def _kinds(self, nv: int) -> tuple[np.ndarray, np.ndarray]:
+        """Edge kinds (flat: equal normals; convex: face 2's third vertex behind face 1's
+        plane; concave: in front; boundary: one face) and vertex kinds from their edges'."""
         F, N, V = self.F, self.N, self.V
-        ne = len(self.edges)
-        kind = np.full(ne, BOUNDARY, dtype=np.int64)
-        first = np.full(ne, -1, dtype=np.int64)
-        for f in range(len(F)):
-            for k in range(3):
-                e = self.face_edges[f, k]
-                g = first[e]
-                if g < 0:
-                    first[e] = f
-                    continue
-                # the third vertex of face f against face g's plane
-                w = [x for x in F[f] if x not in self.edges[e]][0]
-                a = self.edges[e][0]
-                s = float(((V[w] - V[a]) * N[g]).sum())
-                dn = N[f] - N[g]
-                if float((dn * dn).sum()) <= 1e-18:
-                    kind[e] = FLAT
-                else:
-                    kind[e] = CONVEX if s < 0.0 else CONCAVE
-        vk = np.full(nv, FLAT, dtype=np.int64)
+        kind = np.full(len(self.edges), BOUNDARY, dtype=np.int64)
+        two, f1, k1, (f2, k2) = self._edge_faces()
+        w2 = F[f2, (k2 + 2) % 3]
+        a = F[f1, k1]
+        side = ((V[w2] - V[a]) * N[f1]).sum(axis=1)
+        dn = N[f2] - N[f1]
+        flat = (dn * dn).sum(axis=1) <= 1e-18
+        kind[two] = np.where(flat, FLAT, np.where(side < 0.0, CONVEX, CONCAVE))
         seen = np.zeros((nv, 5), dtype=bool)
-        for e in range(ne):
-            for v in self.edges[e]:
-                seen[v, kind[e]] = True
-        for v in range(nv):
-            s = seen[v]
-            convexish = s[CONVEX] or s[BOUNDARY]
-            if s[CONCAVE] and convexish:
-                vk[v] = SADDLE
-            elif s[CONCAVE]:
-                vk[v] = CONCAVE
-            elif s[BOUNDARY]:
-                vk[v] = BOUNDARY
-            elif s[CONVEX]:
-                vk[v] = CONVEX
+        seen[self.edges[:, 0], kind] = True
+        seen[self.edges[:, 1], kind] = True
+        convexish = seen[:, CONVEX] | seen[:, BOUNDARY]
+        vk = np.full(nv, FLAT, dtype=np.int64)
+        vk[seen[:, CONVEX]] = CONVEX
+        vk[seen[:, BOUNDARY]] = BOUNDARY
+        vk[seen[:, CONCAVE]] = CONCAVE
+        vk[seen[:, CONCAVE] & convexish] = SADDLE
         return kind, vk
 
     def _pseudonormals(self) -> tuple[Array, Array]:
@@ -233,29 +228,19 @@ class TriMesh:
         return np.ascontiguousarray(en), np.ascontiguousarray(vn)
 
     def _plane_groups(self) -> np.ndarray:
-        """Union of the faces across flat edges: one plane row per group."""
+        """The faces' groups across flat edges (connected components): one plane row per
+        group, named by its lowest face."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
         nf = len(self.F)
-        parent = np.arange(nf)
-
-        def find(i: int) -> int:
-            while parent[i] != i:
-                parent[i] = parent[parent[i]]
-                i = int(parent[i])
-            return i
-
-        owner = np.full(len(self.edges), -1, dtype=np.int64)
-        for f in range(nf):
-            for k in range(3):
-                e = self.face_edges[f, k]
-                if self.edge_kind[e] != FLAT:
-                    continue
-                if owner[e] < 0:
-                    owner[e] = f
-                else:
-                    ra, rb = find(f), find(int(owner[e]))
-                    if ra != rb:
-                        parent[max(ra, rb)] = min(ra, rb)
-        return np.array([find(f) for f in range(nf)], dtype=np.int64)
+        two, f1, _, (f2, _) = self._edge_faces()
+        flat = self.edge_kind[two] == FLAT
+        g = coo_matrix((np.ones(int(flat.sum())), (f1[flat], f2[flat])), shape=(nf, nf))
+        _, labels = connected_components(g, directed=False)
+        lowest = np.full(labels.max() + 1, nf, dtype=np.int64)
+        np.minimum.at(lowest, labels, np.arange(nf))
+        return lowest[labels]
 
     def feature_name(self, f: int, region: int) -> str:
         """'face 12', 'edge 3-7' or 'vertex 5' (0-based indices of the welded mesh)."""
@@ -452,7 +437,6 @@ def query_point(V, F, N, lo, hi, child, rng, order, px, py, pz, r, back, out_f, 
     n = 0
     r2 = r * r
     stack = np.empty(256, dtype=np.int64)
-    top = 0
     stack[0] = 0
     top = 1
     while top > 0:
@@ -460,9 +444,12 @@ def query_point(V, F, N, lo, hi, child, rng, order, px, py, pz, r, back, out_f, 
         k = stack[top]
         if _box_d2(lo, hi, k, px, py, pz) > r2:
             continue
-        if child[k, 0] >= 0:
-            stack[top] = child[k, 0]
-            stack[top + 1] = child[k, 1]
+        if child[k, 0] >= 0:  # the nearer child on top: it is searched first
+            a, b = child[k, 0], child[k, 1]
+            if _box_d2(lo, hi, a, px, py, pz) < _box_d2(lo, hi, b, px, py, pz):
+                a, b = b, a
+            stack[top] = a
+            stack[top + 1] = b
             top += 2
             continue
         for j in range(rng[k, 0], rng[k, 0] + rng[k, 1]):
@@ -491,6 +478,11 @@ def query_point(V, F, N, lo, hi, child, rng, order, px, py, pz, r, back, out_f, 
             out_f[slot], out_reg[slot] = f, reg
             out_q[slot, 0], out_q[slot, 1], out_q[slot, 2] = qx, qy, qz
             out_d[slot] = math.sqrt(dd)
+            if n == cap:  # full: only what is nearer than the farthest kept can enter
+                far = 0.0
+                for i in range(cap):
+                    far = max(far, out_d[i])
+                r2 = min(r2, far * far)
     return n
 
 
