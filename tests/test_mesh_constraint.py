@@ -491,3 +491,17 @@ def test_a_study_trial_with_a3_anatomy_holds():
     assert meta["completed"] and meta["qp_failures"] == 0 and meta["nonfinite_outputs"] == 0
     for label, r in meta["rows"].items():
         assert r["min_margin_mm"] >= -0.05, (label, r)
+
+
+def test_a_tool_deep_on_the_wrong_side_of_a_closed_mesh_is_seen(ws, tmp_path):
+    """Further inside a closed mesh than the influence distance (a start off the ports): the
+    nearest faces give rows with negative distances, so the tool is pushed out, not ignored."""
+    s = ws.robots[1].state(ws.q0[6:])
+    V, F = make_meshes()["box"]  # 20 mm cube, top face at z = 0
+    path = _write_obj(tmp_path / "deep.obj", V + s.t + np.array([0.0, 0.0, 0.01]), F)  # the tip at its centre
+    con = MeshKeepOut(file=path, arm=1, d_safe_m=0.002, influence_m=0.005, max_rows=4)
+    states = [ws.robots[0].state(ws.q0[:6]), s]
+    assert con.nearest(states, 0.0) == pytest.approx(-0.01, abs=1e-9)
+    assert con.violation(states, 0.0) == pytest.approx(0.012, abs=1e-9)
+    open_con = MeshKeepOut(file=path, arm=1, d_safe_m=0.002, influence_m=0.005, max_rows=4, side="front")
+    assert open_con.nearest(states, 0.0) == np.inf  # an open side: only what is near

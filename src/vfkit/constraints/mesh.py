@@ -547,7 +547,7 @@ K_PLANE, K_EDGE, K_VERTEX, K_FACE = 0, 1, 2, 3
 
 @njit(cache=True)
 def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, vn, lo, hi, child, rng, order,  # type: ignore[no-untyped-def]
-              x, lvec, L, shaft, r, back, merge, cf, creg, cq, cs, cd,
+              x, lvec, L, shaft, r, back, merge, closed, cf, creg, cq, cs, cd,
               out_key, out_D, out_n, out_u, out_f, out_reg):
     """The query and the rows of one step: every face within ``r`` of the point x (or of the
     segment x, x - L l with ``shaft``), one row per distinct key (the nearest D kept): the
@@ -556,13 +556,26 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
     merged row of a convex, boundary or saddle feature); with ``merge`` False one row per
     face. Out: key, signed distance D, unit normal n, shaft parameter u (m back from the
     tip), the face and region that gave the row. Returns the number of rows."""
+    p1 = np.empty(3)
+    for i in range(3):
+        p1[i] = x[i] - L * lvec[i]
     if shaft:
-        p1 = np.empty(3)
-        for i in range(3):
-            p1[i] = x[i] - L * lvec[i]
         k = query_segment(V, F, N, lo, hi, child, rng, order, x, p1, r, back, cf, creg, cq, cs, cd)
     else:
         k = query_point(V, F, N, lo, hi, child, rng, order, x[0], x[1], x[2], r, back, cf, creg, cq, cd)
+    if k == 0 and closed:
+        # nothing near: the tool may be deep on the wrong side of a closed mesh (a start off
+        # the ports); the nearest faces at any distance, kept only if it is inside
+        m = min(8, cf.shape[0])
+        if shaft:
+            k = query_segment(V, F, N, lo, hi, child, rng, order, x, p1, 1e3, 1e300, cf[:m], creg[:m],
+                              cq[:m], cs[:m], cd[:m])
+        else:
+            k = query_point(V, F, N, lo, hi, child, rng, order, x[0], x[1], x[2], 1e3, 1e300, cf[:m],
+                            creg[:m], cq[:m], cd[:m])
+        inside_check = True
+    else:
+        inside_check = False
     # inside or outside: the (pseudo-)normal test at the nearest face's closest point (the
     # sign of every distance row; a plane row has its own)
     sg = 1.0
@@ -585,6 +598,8 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
              + (x[2] - u * lvec[2] - cq[i0, 2]) * pz)
         if h < 0.0:
             sg = -1.0
+    if inside_check and sg > 0.0:
+        k = 0
     nr = 0
     for i in range(k):
         f = cf[i]
@@ -703,7 +718,7 @@ def write_rows(slot_idx, out_D, out_n, out_u, base, d_row, eta, ox, oy, oz, use_
 
 #: mesh_step's integer settings (``dims``) and float parameters (``prm``)
 (D_NV, D_NF, D_NN, D_NE, D_CAP, D_ROWS, D_BASE, D_SHAFT, D_MERGE, D_RESID, D_UPDATE, D_NR,
- D_CHANGED) = range(13)
+ D_CHANGED, D_CLOSED) = range(14)
 P_R, P_BACK, P_L, P_DROW, P_ETA, P_X, P_LV, P_OD = 0, 1, 2, 3, 4, 5, 8, 11
 N_PRM = 14
 
@@ -784,7 +799,7 @@ def mesh_step(fm, im, dims, prm, fw, iw, C, w, v, rate):  # type: ignore[no-unty
     keys = iw[o : o + m]
     nr = mesh_rows(V, F, N, d, fe, ek, vk, pg, en, vn, lo, hi, child, rng, order, prm[P_X : P_X + 3],
                    prm[P_LV : P_LV + 3], prm[P_L], dims[D_SHAFT] != 0, prm[P_R], prm[P_BACK],
-                   dims[D_MERGE] != 0, cf, creg, cq, cs, cd, rkey, rD, rn, ru, rf, rreg)
+                   dims[D_MERGE] != 0, dims[D_CLOSED] != 0, cf, creg, cq, cs, cd, rkey, rD, rn, ru, rf, rreg)
     dims[D_NR] = nr
     new_keys = assign_slots(nr, rkey, rD, keys, slot)
     changed = 0
@@ -984,7 +999,8 @@ class MeshKeepOut(RowConstraint):
             m = self.mesh
             fm, im = pack_mesh(m)
             cap, rows = self._cap, self.max_rows
-            dims = np.zeros(13, dtype=np.int64)
+            dims = np.zeros(14, dtype=np.int64)
+            dims[D_CLOSED] = m.report.closed and m.side in ("outside", "inside")
             sizes = (len(m.V), len(m.F), len(m.bvh[0]), len(m.edges), cap, rows)
             dims[[D_NV, D_NF, D_NN, D_NE, D_CAP, D_ROWS]] = sizes
             dims[D_BASE] = K_ROWS * self.arm
