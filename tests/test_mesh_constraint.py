@@ -501,7 +501,9 @@ def test_a_tool_deep_on_the_wrong_side_of_a_closed_mesh_is_seen(ws, tmp_path):
     path = _write_obj(tmp_path / "deep.obj", V + s.t + np.array([0.0, 0.0, 0.01]), F)  # the tip at its centre
     con = MeshKeepOut(file=path, arm=1, d_safe_m=0.002, influence_m=0.005, max_rows=4)
     states = [ws.robots[0].state(ws.q0[:6]), s]
-    assert con.nearest(states, 0.0) == pytest.approx(-0.01, abs=1e-9)
-    assert con.violation(states, 0.0) == pytest.approx(0.012, abs=1e-9)
+    rows = con.candidates(states, 0.0)
+    assert rows and all(r.D < 0 for r in rows)
+    assert max(r.D for r in rows) == pytest.approx(-0.01, abs=1e-9)  # the faces' planes, 10 mm away
+    assert con.violation(states, 0.0) >= 0.012 - 1e-9  # (deeper features count deeper: conservative)
     open_con = MeshKeepOut(file=path, arm=1, d_safe_m=0.002, influence_m=0.005, max_rows=4, side="front")
     assert open_con.nearest(states, 0.0) == np.inf  # an open side: only what is near

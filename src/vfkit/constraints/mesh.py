@@ -565,7 +565,7 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
         k = query_point(V, F, N, lo, hi, child, rng, order, x[0], x[1], x[2], r, back, cf, creg, cq, cd)
     if k == 0 and closed:
         # nothing near: the tool may be deep on the wrong side of a closed mesh (a start off
-        # the ports); the nearest faces at any distance, kept only if it is inside
+        # the ports); the nearest faces at any distance tell, and if it is, all are searched
         m = min(8, cf.shape[0])
         if shaft:
             k = query_segment(V, F, N, lo, hi, child, rng, order, x, p1, 1e3, 1e300, cf[:m], creg[:m],
@@ -598,8 +598,14 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
              + (x[2] - u * lvec[2] - cq[i0, 2]) * pz)
         if h < 0.0:
             sg = -1.0
-    if inside_check and sg > 0.0:
-        k = 0
+    if inside_check:
+        if sg > 0.0:
+            k = 0
+        elif shaft:  # inside: all slots (the nearest few: an arbitrary pick among ties)
+            k = query_segment(V, F, N, lo, hi, child, rng, order, x, p1, 1e3, 1e300, cf, creg, cq, cs, cd)
+        else:
+            k = query_point(V, F, N, lo, hi, child, rng, order, x[0], x[1], x[2], 1e3, 1e300, cf, creg, cq,
+                            cd)
     nr = 0
     for i in range(k):
         f = cf[i]
@@ -654,7 +660,7 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
             # meeting there (a convex feature), so the positive sign wins
             if D <= out_D[j]:
                 continue
-        elif D >= out_D[j]:
+        elif abs(D) >= abs(out_D[j]):  # the nearest (inside, every distance is negative)
             continue
         out_key[j], out_D[j], out_u[j], out_f[j], out_reg[j] = key, D, u, f, reg
         out_n[j, 0], out_n[j, 1], out_n[j, 2] = nx, ny, nz
@@ -667,7 +673,7 @@ def assign_slots(nr, out_key, out_D, prev_keys, slot_idx):  # type: ignore[no-un
     (``prev_keys``, -1 free); slot_idx[s] the row in slot s (-1 inert). Returns the new keys."""
     m = prev_keys.shape[0]
     if nr > m:
-        sel = np.argsort(out_D[:nr])[:m]
+        sel = np.argsort(np.abs(out_D[:nr]))[:m]
     else:
         sel = np.arange(nr)
     new_keys = np.full(m, -1, dtype=np.int64)
