@@ -28,6 +28,13 @@ def expanded_toml(preset: Preset) -> str:
     name = preset.name
     lines = [f"# {name} as specs: the same controller as the preset (vfkit presets --expand {name})",
              f"[{name}]", f"description = {_toml_value(e.description)}"]
+    if preset.constraints:
+        # a file's [[constraints]] are appended to its base's: start from a built-in preset
+        # with none of its own (every field is given below), not from this one
+        from vfkit.fixtures import PRESETS
+
+        plain = next(n for n, p in PRESETS.items() if not p.constraints)
+        lines.append(f"base = {_toml_value(plain)}  # every field is given: the base only starts the lists")
     for f in fields(e):
         if f.name in ("name", "description", "constraints", "objectives"):
             continue
