@@ -49,8 +49,12 @@ def test_kernel_kinematics_equal_dqrobotics(workspace):
 @pytest.mark.parametrize("name", sorted(PRESETS))
 def test_compiled_qp_equals_reference(workspace, name):
     comp = make_controller(get_preset(name), workspace)
-    ref = _pair(comp, "reference")
-    assert not comp._py_blocks and not comp._py_row_terms  # all of the preset is compiled
+    # its own constraint objects: a mesh keep-out's row slots follow its history (docs/anatomy.md)
+    ref = make_controller(get_preset(name), workspace, backend="reference")
+    # all of the preset is compiled, but for types computed in Python by design (the mesh
+    # keep-out's rows, docs/anatomy.md), which then run inside the compiled step
+    py = {type(c).__name__ for c, _ in comp._py_blocks}
+    assert py <= {"MeshKeepOut"} and not comp._py_row_terms, py
     rng = np.random.default_rng(zlib.crc32(name.encode()))
     for _ in range(N_CONFIGS):
         q = workspace.q0 + rng.normal(scale=0.15, size=12)
@@ -61,9 +65,18 @@ def test_compiled_qp_equals_reference(workspace, name):
             r = s.r + rng.normal(scale=0.2, size=4)
             targets.append(Pose(s.t + rng.normal(scale=0.01, size=3), r / np.linalg.norm(r)))
         a, b = comp.build(st, t, targets), ref.build(st, t, targets)
-        for f in ("H", "f", "W", "w", "lb", "ub"):
+        # the kernel's rows; not a mesh keep-out's (Python, the same code in both): with a
+        # tooltip centimetres outside the thorax many faces are nearly tied for its capped
+        # slots, and which one fills the last slot follows a 1e-16 difference in the states
+        # (seen at 1 of 200 configurations); tests/test_mesh_constraint.py checks its rows
+        keep = np.ones(comp.m, dtype=bool)
+        for _, sl in comp._py_blocks:
+            keep[sl] = False
+        for f in ("H", "f", "lb", "ub"):
             _close(getattr(a, f), getattr(b, f), f"{name} {f}")
-        for k in range(comp.m):  # each row on its own scale
+        _close(a.W[keep], b.W[keep], f"{name} W")
+        _close(a.w[keep], b.w[keep], f"{name} w")
+        for k in np.flatnonzero(keep):  # each row on its own scale
             _close(a.W[k], b.W[k], f"{name} row {comp.labels[k]}")
 
 
