@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -54,6 +55,18 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    rc = _run(args)
+    if getattr(args, "hard_exit", False) and argv is None:
+        # a ROS 2 process (vfkit ros2 ...) run as its own command: everything it writes is
+        # closed by now; end without the interpreter's teardown, in which Cyclone DDS's native
+        # threads and objects were once seen to crash (SIGSEGV) after a clean stop
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(rc)
+    return rc
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         with procs.sigterm_raises():  # kill PID stops a run as Ctrl-C does (vfkit.procs)
             return int(args.func(args) or 0)

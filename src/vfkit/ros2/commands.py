@@ -163,7 +163,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--foxglove-rate-hz", type=float, default=50.0, metavar="HZ",
         help="steps per second streamed (default 50)",
     )
-    r.set_defaults(func=_run)
+    r.set_defaults(func=_run, hard_exit=True)
     f = s.add_parser("fake-robot", help="two simulated arms behind a sas (or CRTK) driver's topics")
     common(f)
     f.add_argument("--latency-ms", type=float, default=0.0, help="delay of the joint states (default 0)")
@@ -175,7 +175,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--q0", default=None, metavar="Q1,...,Qn",
         help="the arms' joint positions at start, rad (default the workspace's q0)",
     )
-    f.set_defaults(func=_fake_robot)
+    f.set_defaults(func=_fake_robot, hard_exit=True)
     m = s.add_parser("fake-master", help="two haptic devices replaying a recorded master CSV")
     common(m)
     m.add_argument("--master-csv", required=True, help="the recording (the columns of vfkit simulate)")
@@ -183,4 +183,4 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--wait", type=float, default=30.0, help="seconds to wait for the node's first wrench (default 30)"
     )
     m.add_argument("--log", default=None, metavar="FILE.npz", help="save the wrenches received on exit")
-    m.set_defaults(func=_fake_master)
+    m.set_defaults(func=_fake_master, hard_exit=True)

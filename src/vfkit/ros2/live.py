@@ -351,7 +351,12 @@ class LiveNode:
         else:
             packets = self.sup.follow_mappings(self.tele.mappings, self.tele.masters, now_s)
             packets = [p if fresh[i] else None for i, p in enumerate(packets)]
-        out = self.sup.step(q, now_s, packets)
+        # streaming positions, the arm is driven along the commanded path: the step is solved
+        # where that path is (q_cmd), so that each command is one step of a QP whose rows hold
+        # at its start; the measured q lags it by the transport and the driver (and is checked
+        # against it: follow_rad)
+        q_solve = self.q_cmd if (self.cfg.command == "positions" and self.q_cmd is not None) else q
+        out = self.sup.step(q_solve, now_s, packets)
         res = out.result
         if res is not None:
             self.states = res.states
@@ -392,10 +397,11 @@ class LiveNode:
                 return  # a stop sends one zero velocity, then nothing (a position command holds)
             q_dot = np.zeros_like(q_dot)
             self._zero_sent = True
-        # a position command moves the arm by q_dot over the time since the last step: the
-        # loop's own period, longer when it fell behind (skipped releases), at most 5 periods
-        period = 1.0 / self.cfg.rate_hz
-        dt = min(max(self._step_dt, period), 5.0 * period)
+        # a position command moves the arm by q_dot over one period, the step the QP was solved
+        # for, also when the loop fell behind: integrating a late step's q_dot over the longer
+        # time would carry the arm past boundaries the rows hold for one period (1.4 mm past an
+        # entry sphere was seen); a late loop moves the arm more slowly instead
+        dt = 1.0 / self.cfg.rate_hz
         for a in range(2):
             qa = q_dot[self.cols[a]]
             if self.cfg.command == "velocities":
