@@ -289,7 +289,7 @@ def test_robot_killed_mid_run_stops_within_the_watchdog_and_only_a_rearm_restart
     # own clock (a cycle late at most; a loaded 2-core machine stalls a process for up to a few
     # hundred ms)...
     age_ms = float(re.search(r"joint states are ([0-9.]+) ms old", said).group(1))
-    assert 300.0 < age_ms < 300.0 + 500.0, said
+    assert 300.0 <= age_ms < 300.0 + 500.0, said  # stopped when the age reaches the watchdog
     # ...and said so at once (the test reads its stderr: slower when other processes share the cores)
     assert t_said - t_kill < 0.3 + 2.0, t_said - t_kill
     c = load_config(str(tmp_path / "ros2.toml"))
