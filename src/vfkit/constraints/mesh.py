@@ -417,162 +417,362 @@ def closest_segment_triangle(p0x, p0y, p0z, p1x, p1y, p1z, ax, ay, az, bx, by, b
     return bs, bqx, bqy, bqz, breg, math.sqrt(best)
 
 
-@njit(cache=True)
-def _box_d2(lo, hi, k, px, py, pz):  # type: ignore[no-untyped-def]
+@njit(cache=True, inline="always")
+def _box_d2(bx, k, px, py, pz):  # type: ignore[no-untyped-def]
+    """Squared distance from the point p to box k (bx[k]: lo, hi; 0 inside)."""
     d = 0.0
-    for i, x in ((0, px), (1, py), (2, pz)):
-        if x < lo[k, i]:
-            d += (lo[k, i] - x) ** 2
-        elif x > hi[k, i]:
-            d += (x - hi[k, i]) ** 2
+    x = bx[k, 0] - px
+    if x > 0.0:
+        d += x * x
+    else:
+        x = px - bx[k, 3]
+        if x > 0.0:
+            d += x * x
+    x = bx[k, 1] - py
+    if x > 0.0:
+        d += x * x
+    else:
+        x = py - bx[k, 4]
+        if x > 0.0:
+            d += x * x
+    x = bx[k, 2] - pz
+    if x > 0.0:
+        d += x * x
+    else:
+        x = pz - bx[k, 5]
+        if x > 0.0:
+            d += x * x
     return d
 
 
 @njit(cache=True)
-def query_point(V, F, N, lo, hi, child, rng, order, px, py, pz, r, back, out_f, out_reg, out_q, out_d):  # type: ignore[no-untyped-def]
-    """Every face whose closest point to p is within r (and p at most ``back`` behind its
-    plane): face, region, closest point and distance into the out arrays, the nearest kept
-    when they are full. Returns how many were written."""
-    cap = out_f.shape[0]
-    n = 0
-    r2 = r * r
-    stack = np.empty(256, dtype=np.int64)
-    stack[0] = 0
-    top = 1
-    while top > 0:
-        top -= 1
-        k = stack[top]
-        if _box_d2(lo, hi, k, px, py, pz) > r2:
+def _seg_box_d2(bx, k, p0, dv, bp):  # type: ignore[no-untyped-def]
+    """Squared distance from the segment p0 + s dv (s in [0, 1]) to box k: the minimum of a
+    convex piecewise quadratic over the pieces between the s where a coordinate enters or
+    leaves the box's slab (each piece's quadratic minimised in closed form). ``bp``: 8 floats."""
+    bp[0], bp[1] = 0.0, 1.0
+    nb = 2
+    for i in range(3):
+        if dv[i] != 0.0:
+            for b in (bx[k, i], bx[k, 3 + i]):
+                s = (b - p0[i]) / dv[i]
+                if 0.0 < s < 1.0:
+                    bp[nb] = s
+                    nb += 1
+    for i in range(1, nb):  # insertion sort (at most 8)
+        x = bp[i]
+        j = i - 1
+        while j >= 0 and bp[j] > x:
+            bp[j + 1] = bp[j]
+            j -= 1
+        bp[j + 1] = x
+    best = 1e300
+    for j in range(nb - 1):
+        s0, s1 = bp[j], bp[j + 1]
+        if s1 <= s0 and nb > 2:
             continue
-        if child[k, 0] >= 0:  # the nearer child on top: it is searched first
-            a, b = child[k, 0], child[k, 1]
-            if _box_d2(lo, hi, a, px, py, pz) < _box_d2(lo, hi, b, px, py, pz):
-                a, b = b, a
-            stack[top] = a
-            stack[top + 1] = b
-            top += 2
-            continue
-        for j in range(rng[k, 0], rng[k, 0] + rng[k, 1]):
-            f = order[j]
-            ia, ib, ic = F[f, 0], F[f, 1], F[f, 2]
-            h = (px - V[ia, 0]) * N[f, 0] + (py - V[ia, 1]) * N[f, 1] + (pz - V[ia, 2]) * N[f, 2]
-            if h < -back:
-                continue
-            qx, qy, qz, reg = closest_on_triangle(
-                px, py, pz, V[ia, 0], V[ia, 1], V[ia, 2], V[ib, 0], V[ib, 1], V[ib, 2],
-                V[ic, 0], V[ic, 1], V[ic, 2],
-            )
-            dd = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
-            if dd > r2:
-                continue
-            slot = n
-            if n == cap:  # full: replace the farthest if this one is nearer
-                slot = 0
-                for i in range(1, cap):
-                    if out_d[i] > out_d[slot]:
-                        slot = i
-                if out_d[slot] * out_d[slot] <= dd:
-                    continue
+        sm = 0.5 * (s0 + s1)
+        qa, qb = 0.0, 0.0
+        for i in range(3):
+            x = p0[i] + sm * dv[i]
+            if x < bx[k, i]:
+                e = p0[i] - bx[k, i]
+            elif x > bx[k, 3 + i]:
+                e = p0[i] - bx[k, 3 + i]
             else:
-                n += 1
-            out_f[slot], out_reg[slot] = f, reg
-            out_q[slot, 0], out_q[slot, 1], out_q[slot, 2] = qx, qy, qz
-            out_d[slot] = math.sqrt(dd)
-            if n == cap:  # full: only what is nearer than the farthest kept can enter
-                far = 0.0
-                for i in range(cap):
-                    far = max(far, out_d[i])
-                r2 = min(r2, far * far)
-    return n
+                continue
+            qa += dv[i] * dv[i]
+            qb += dv[i] * e
+        s = s0
+        if qa > 0.0:
+            s = min(max(-qb / qa, s0), s1)
+        val = 0.0
+        for i in range(3):
+            x = p0[i] + s * dv[i]
+            if x < bx[k, i]:
+                val += (bx[k, i] - x) ** 2
+            elif x > bx[k, 3 + i]:
+                val += (x - bx[k, 3 + i]) ** 2
+        if val < best:
+            best = val
+    return best
 
 
-@njit(cache=True)
-def query_segment(V, F, N, lo, hi, child, rng, order, p0, p1, r, back, out_f, out_reg, out_q, out_s, out_d):  # type: ignore[no-untyped-def]
-    """``query_point`` for the segment p0 p1: per face within r also the segment parameter
-    sigma in [0, 1] of the closest pair (out_s). The boxes are tested against the segment's
-    box grown by r (conservative); the faces exactly."""
-    cap = out_f.shape[0]
-    n = 0
-    slo0, slo1, slo2 = min(p0[0], p1[0]) - r, min(p0[1], p1[1]) - r, min(p0[2], p1[2]) - r
-    shi0, shi1, shi2 = max(p0[0], p1[0]) + r, max(p0[1], p1[1]) + r, max(p0[2], p1[2]) + r
-    stack = np.empty(256, dtype=np.int64)
-    stack[0] = 0
-    top = 1
-    while top > 0:
-        top -= 1
-        k = stack[top]
-        if (lo[k, 0] > shi0 or hi[k, 0] < slo0 or lo[k, 1] > shi1 or hi[k, 1] < slo1
-                or lo[k, 2] > shi2 or hi[k, 2] < slo2):
-            continue
-        if child[k, 0] >= 0:
-            stack[top] = child[k, 0]
-            stack[top + 1] = child[k, 1]
-            top += 2
-            continue
-        for j in range(rng[k, 0], rng[k, 0] + rng[k, 1]):
-            f = order[j]
-            ia, ib, ic = F[f, 0], F[f, 1], F[f, 2]
-            s, qx, qy, qz, reg, dist = closest_segment_triangle(
-                p0[0], p0[1], p0[2], p1[0], p1[1], p1[2], V[ia, 0], V[ia, 1], V[ia, 2],
-                V[ib, 0], V[ib, 1], V[ib, 2], V[ic, 0], V[ic, 1], V[ic, 2], N[f, 0], N[f, 1], N[f, 2],
-            )
-            if dist > r:
-                continue
-            xx = p0[0] + s * (p1[0] - p0[0])
-            xy = p0[1] + s * (p1[1] - p0[1])
-            xz = p0[2] + s * (p1[2] - p0[2])
-            h = (xx - V[ia, 0]) * N[f, 0] + (xy - V[ia, 1]) * N[f, 1] + (xz - V[ia, 2]) * N[f, 2]
-            if h < -back:
-                continue
-            slot = n
-            if n == cap:
-                slot = 0
-                for i in range(1, cap):
-                    if out_d[i] > out_d[slot]:
-                        slot = i
-                if out_d[slot] <= dist:
-                    continue
-            else:
-                n += 1
-            out_f[slot], out_reg[slot], out_s[slot] = f, reg, s
-            out_q[slot, 0], out_q[slot, 1], out_q[slot, 2] = qx, qy, qz
-            out_d[slot] = dist
-    return n
+@njit(cache=True, inline="always")
+def _heap_push(hk, hn, size, key, node):  # type: ignore[no-untyped-def]
+    """Push (key, node) on the min-heap hk/hn of ``size`` entries; returns the new size."""
+    i = size
+    while i > 0:
+        par = (i - 1) >> 1
+        if hk[par] <= key:
+            break
+        hk[i], hn[i] = hk[par], hn[par]
+        i = par
+    hk[i], hn[i] = key, node
+    return size + 1
+
+
+@njit(cache=True, inline="always")
+def _heap_pop(hk, hn, size):  # type: ignore[no-untyped-def]
+    """Remove the smallest entry of the min-heap (read hk[0], hn[0] before); the new size."""
+    size -= 1
+    key, node = hk[size], hn[size]
+    i = 0
+    while True:
+        c = 2 * i + 1
+        if c >= size:
+            break
+        if c + 1 < size and hk[c + 1] < hk[c]:
+            c += 1
+        if hk[c] >= key:
+            break
+        hk[i], hn[i] = hk[c], hn[c]
+        i = c
+    hk[i], hn[i] = key, node
+    return size
+
+
+@njit(cache=True, inline="always")
+def _farthest(out_d, n):  # type: ignore[no-untyped-def]
+    j = 0
+    for i in range(1, n):
+        if out_d[i] > out_d[j]:
+            j = i
+    return j
 
 
 #: a row's key: KIND * KEY_BASE + index (a plane group, an edge, a vertex or, unmerged, a face)
 KEY_BASE = 1 << 40
 K_PLANE, K_EDGE, K_VERTEX, K_FACE = 0, 1, 2, 3
+#: the query's keying (``kmode``): one entry per face, per merged tooltip feature, per merged shaft feature
+KM_FACE, KM_TIP, KM_SHAFT = 0, 1, 2
+
+
+def feature_keys(m: TriMesh, kmode: int) -> np.ndarray:
+    """Per face, the row key of each closest-feature region (R_FACE, R_VA .. R_ECA: faces x 7)
+    under ``kmode`` (the merging rule of ``mesh_rows``: KM_FACE one key per face, KM_TIP and
+    KM_SHAFT per merged feature; a concave feature is the face's plane for a tooltip)."""
+    nf = m.n_faces
+    if kmode == KM_FACE:
+        return np.repeat((K_FACE * KEY_BASE + np.arange(nf, dtype=np.int64))[:, None], 7, axis=1)
+    plane = K_PLANE * KEY_BASE + m.plane_group.astype(np.int64)
+    out = np.empty((nf, 7), dtype=np.int64)
+    out[:, R_FACE] = plane
+    for k in range(3):
+        vtx = m.F[:, k]
+        kind = m.vertex_kind[vtx]
+        as_plane = (kind == FLAT) | ((kind == CONCAVE) & (kmode == KM_TIP))
+        out[:, R_VA + k] = np.where(as_plane, plane, K_VERTEX * KEY_BASE + vtx)
+        e = m.face_edges[:, k]
+        kind = m.edge_kind[e]
+        as_plane = (kind == FLAT) | ((kind == CONCAVE) & (kmode == KM_TIP))
+        out[:, R_EAB + k] = np.where(as_plane, plane, K_EDGE * KEY_BASE + e)
+    return out
+
+
+@njit(cache=True, inline="always")
+def _keep(key, dd, n, cap, far, out_key, out_d):  # type: ignore[no-untyped-def]
+    """Where a face at squared distance dd with ``key`` goes among the n kept (one per key,
+    the nearest): its slot, or -1 (not nearer than what it would replace), and the new n."""
+    for i in range(n):
+        if out_key[i] == key:
+            return (i if dd < out_d[i] else -1), n
+    if n < cap:
+        return n, n + 1
+    return (far if dd < out_d[far] else -1), n
 
 
 @njit(cache=True)
-def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, vn, lo, hi, child, rng, order,  # type: ignore[no-untyped-def]
+def query_point_w(T, order, bx, nd, KT, px, py, pz, r, back, out_f, out_reg, out_q, out_d,  # type: ignore[no-untyped-def]
+                  out_key, hk, hn, cnt):
+    """The faces whose closest point to p is within r (and p at most ``back`` behind its
+    plane), one per row key (KT[j, region]: ``feature_keys`` in leaf order; the nearest face
+    of each): face, region, closest point, distance and key
+    into the out arrays, the nearest keys kept when they are full (then only what is nearer
+    than the farthest kept is searched).
+    The mesh as ``pack_bvh`` lays it out (T: per face in leaf order its vertices a, b, c and
+    unit normal; bx: per box lo, hi; nd: per box its children (-1 for a leaf) and its faces'
+    range in T). Best-first: boxes leave a min-heap (hk, hn: as many entries as boxes)
+    nearest first and the search ends at the first box beyond the search radius.
+    cnt[0] += boxes opened, cnt[1] += faces measured. Returns how many were written."""
+    cap = out_f.shape[0]
+    n = 0
+    far = 0
+    r2 = r * r
+    size = _heap_push(hk, hn, 0, _box_d2(bx, 0, px, py, pz), 0)
+    while size > 0:
+        kd2, k = hk[0], hn[0]
+        size = _heap_pop(hk, hn, size)
+        if kd2 > r2:
+            break
+        cnt[0] += 1
+        a = nd[k, 0]
+        if a >= 0:
+            b = nd[k, 1]
+            da = _box_d2(bx, a, px, py, pz)
+            if da <= r2:
+                size = _heap_push(hk, hn, size, da, a)
+            db = _box_d2(bx, b, px, py, pz)
+            if db <= r2:
+                size = _heap_push(hk, hn, size, db, b)
+            continue
+        for j in range(nd[k, 2], nd[k, 2] + nd[k, 3]):
+            h = (px - T[j, 0]) * T[j, 9] + (py - T[j, 1]) * T[j, 10] + (pz - T[j, 2]) * T[j, 11]
+            if h < -back or h * h > r2:
+                continue
+            cnt[1] += 1
+            qx, qy, qz, reg = closest_on_triangle(
+                px, py, pz, T[j, 0], T[j, 1], T[j, 2], T[j, 3], T[j, 4], T[j, 5], T[j, 6], T[j, 7], T[j, 8]
+            )
+            dd = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
+            if dd > r2:
+                continue
+            key = KT[j, reg]
+            slot, n = _keep(key, dd, n, cap, far, out_key, out_d)
+            if slot < 0:
+                continue
+            out_f[slot], out_reg[slot], out_key[slot] = order[j], reg, key
+            out_q[slot, 0], out_q[slot, 1], out_q[slot, 2] = qx, qy, qz
+            out_d[slot] = dd
+            if n == cap:  # full: only what is nearer than the farthest kept can enter
+                far = _farthest(out_d, n)
+                r2 = min(r2, out_d[far])
+    for i in range(n):
+        out_d[i] = math.sqrt(out_d[i])
+    return n
+
+
+@njit(cache=True)
+def query_segment_w(T, order, bx, nd, KT, p0, p1, r, back, out_f, out_reg, out_q, out_s,  # type: ignore[no-untyped-def]
+                    out_d, out_key, hk, hn, cnt, bp):
+    """``query_point_w`` for the segment p0 p1: per face within r also the segment parameter
+    sigma in [0, 1] of the closest pair (out_s). Boxes by their exact distance to the
+    segment (``_seg_box_d2``; ``bp`` 11 floats of scratch), nearest first; a face is measured
+    only if the segment is not wholly more than the search radius off its plane."""
+    cap = out_f.shape[0]
+    n = 0
+    far = 0
+    r2 = r * r
+    dv = bp[8:11]
+    for i in range(3):
+        dv[i] = p1[i] - p0[i]
+    size = _heap_push(hk, hn, 0, _seg_box_d2(bx, 0, p0, dv, bp), 0)
+    while size > 0:
+        kd2, k = hk[0], hn[0]
+        size = _heap_pop(hk, hn, size)
+        if kd2 > r2 * (1.0 + 1e-9):  # the box distance is exact but for round-off
+            break
+        cnt[0] += 1
+        a = nd[k, 0]
+        if a >= 0:
+            b = nd[k, 1]
+            da = _seg_box_d2(bx, a, p0, dv, bp)
+            if da <= r2 * (1.0 + 1e-9):
+                size = _heap_push(hk, hn, size, da, a)
+            db = _seg_box_d2(bx, b, p0, dv, bp)
+            if db <= r2 * (1.0 + 1e-9):
+                size = _heap_push(hk, hn, size, db, b)
+            continue
+        for j in range(nd[k, 2], nd[k, 2] + nd[k, 3]):
+            nx, ny, nz = T[j, 9], T[j, 10], T[j, 11]
+            h0 = (p0[0] - T[j, 0]) * nx + (p0[1] - T[j, 1]) * ny + (p0[2] - T[j, 2]) * nz
+            h1 = h0 + dv[0] * nx + dv[1] * ny + dv[2] * nz
+            hm = min(abs(h0), abs(h1))
+            if h0 * h1 > 0.0 and hm * hm > r2 * (1.0 + 1e-9):
+                continue
+            cnt[1] += 1
+            s, qx, qy, qz, reg, dist = closest_segment_triangle(
+                p0[0], p0[1], p0[2], p1[0], p1[1], p1[2], T[j, 0], T[j, 1], T[j, 2],
+                T[j, 3], T[j, 4], T[j, 5], T[j, 6], T[j, 7], T[j, 8], nx, ny, nz,
+            )
+            if dist * dist > r2:
+                continue
+            h = h0 + s * (h1 - h0)  # the closest shaft point's height over the face's plane
+            if h < -back:
+                continue
+            key = KT[j, reg]
+            slot, n = _keep(key, dist * dist, n, cap, far, out_key, out_d)
+            if slot < 0:
+                continue
+            out_f[slot], out_reg[slot], out_s[slot], out_key[slot] = order[j], reg, s, key
+            out_q[slot, 0], out_q[slot, 1], out_q[slot, 2] = qx, qy, qz
+            out_d[slot] = dist * dist
+            if n == cap:
+                far = _farthest(out_d, n)
+                r2 = min(r2, out_d[far])
+    for i in range(n):
+        out_d[i] = math.sqrt(out_d[i])
+    return n
+
+
+def pack_bvh(
+    V: Array, F: np.ndarray, N: Array, bvh: tuple[Any, ...]
+) -> tuple[Array, Array, np.ndarray, np.ndarray]:
+    """The query's layout of a mesh and its boxes: T (faces x 12, in leaf order: a, b, c, n),
+    bx (boxes x 6: lo, hi), nd (boxes x 4: children, first face, count) and ``order`` (T's
+    row j is face order[j])."""
+    lo, hi, child, rng, order = bvh
+    T = np.concatenate([V[F[order, 0]], V[F[order, 1]], V[F[order, 2]], N[order]], axis=1)
+    return (np.ascontiguousarray(T), np.ascontiguousarray(np.concatenate([lo, hi], axis=1)),
+            np.ascontiguousarray(np.concatenate([child, rng], axis=1).astype(np.int64)),
+            np.ascontiguousarray(order, dtype=np.int64))
+
+
+def query_point(V: Array, F: np.ndarray, N: Array, lo: Array, hi: Array, child: np.ndarray, rng: np.ndarray,
+                order: np.ndarray, px: float, py: float, pz: float, r: float, back: float, out_f: np.ndarray,
+                out_reg: np.ndarray, out_q: Array, out_d: Array) -> int:
+    """``query_point_w`` on a mesh and its boxes as ``TriMesh`` keeps them (for tests and
+    inspection: packs them each call)."""
+    T, bx, nd, order = pack_bvh(V, F, N, (lo, hi, child, rng, order))
+    hk, hn = np.empty(len(bx) + 1), np.empty(len(bx) + 1, dtype=np.int64)
+    KT = np.repeat((K_FACE * KEY_BASE + order)[:, None], 7, axis=1)
+    return int(query_point_w(T, order, bx, nd, KT, float(px), float(py), float(pz), float(r), float(back),
+                             out_f, out_reg, out_q, out_d, np.zeros(len(out_f), dtype=np.int64), hk, hn,
+                             np.zeros(2, dtype=np.int64)))
+
+
+def query_segment(V: Array, F: np.ndarray, N: Array, lo: Array, hi: Array, child: np.ndarray, rng: np.ndarray,
+                  order: np.ndarray, p0: Array, p1: Array, r: float, back: float, out_f: np.ndarray,
+                  out_reg: np.ndarray, out_q: Array, out_s: Array, out_d: Array) -> int:
+    """``query_segment_w`` on a mesh as ``TriMesh`` keeps it (for tests and inspection)."""
+    T, bx, nd, order = pack_bvh(V, F, N, (lo, hi, child, rng, order))
+    hk, hn = np.empty(len(bx) + 1), np.empty(len(bx) + 1, dtype=np.int64)
+    KT = np.repeat((K_FACE * KEY_BASE + order)[:, None], 7, axis=1)
+    return int(query_segment_w(T, order, bx, nd, KT, np.asarray(p0, dtype=float), np.asarray(p1, dtype=float),
+                               float(r), float(back), out_f, out_reg, out_q, out_s, out_d,
+                               np.zeros(len(out_f), dtype=np.int64), hk, hn, np.zeros(2, dtype=np.int64),
+                               np.empty(11)))
+
+
+@njit(cache=True)
+def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, vn, T, order, bx, nd, KT,  # type: ignore[no-untyped-def]
               x, lvec, L, shaft, r, back, merge, closed, cf, creg, cq, cs, cd,
-              out_key, out_D, out_n, out_u, out_f, out_reg):
+              out_key, out_D, out_n, out_u, out_f, out_reg, ck, hk, hn, cnt, bp, p1):
     """The query and the rows of one step: every face within ``r`` of the point x (or of the
     segment x, x - L l with ``shaft``), one row per distinct key (the nearest D kept): the
     plane of the face's plane group when its closest point is inside it or on a flat or
     concave edge or vertex, else the plane through the closest point c normal to x - c (the
     merged row of a convex, boundary or saddle feature); with ``merge`` False one row per
     face. Out: key, signed distance D, unit normal n, shaft parameter u (m back from the
-    tip), the face and region that gave the row. Returns the number of rows."""
-    p1 = np.empty(3)
+    tip), the face and region that gave the row. Work: ck (the candidates' keys), hk, hn (a
+    heap, one entry per box), cnt (2 counters), bp (11 floats), p1 (3). Returns the number
+    of rows."""
     for i in range(3):
         p1[i] = x[i] - L * lvec[i]
     if shaft:
-        k = query_segment(V, F, N, lo, hi, child, rng, order, x, p1, r, back, cf, creg, cq, cs, cd)
+        k = query_segment_w(T, order, bx, nd, KT, x, p1, r, back, cf, creg, cq, cs, cd, ck, hk, hn, cnt, bp)
     else:
-        k = query_point(V, F, N, lo, hi, child, rng, order, x[0], x[1], x[2], r, back, cf, creg, cq, cd)
+        k = query_point_w(T, order, bx, nd, KT, x[0], x[1], x[2], r, back, cf, creg, cq, cd, ck, hk, hn, cnt)
     if k == 0 and closed:
         # nothing near: the tool may be deep on the wrong side of a closed mesh (a start off
         # the ports); the nearest faces at any distance tell, and if it is, all are searched
         m = min(8, cf.shape[0])
         if shaft:
-            k = query_segment(V, F, N, lo, hi, child, rng, order, x, p1, 1e3, 1e300, cf[:m], creg[:m],
-                              cq[:m], cs[:m], cd[:m])
+            k = query_segment_w(T, order, bx, nd, KT, x, p1, 1e3, 1e300, cf[:m], creg[:m], cq[:m], cs[:m],
+                                cd[:m], ck[:m], hk, hn, cnt, bp)
         else:
-            k = query_point(V, F, N, lo, hi, child, rng, order, x[0], x[1], x[2], 1e3, 1e300, cf[:m],
-                            creg[:m], cq[:m], cd[:m])
+            k = query_point_w(T, order, bx, nd, KT, x[0], x[1], x[2], 1e3, 1e300, cf[:m], creg[:m], cq[:m],
+                              cd[:m], ck[:m], hk, hn, cnt)
         inside_check = True
     else:
         inside_check = False
@@ -602,10 +802,11 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
         if sg > 0.0:
             k = 0
         elif shaft:  # inside: all slots (the nearest few: an arbitrary pick among ties)
-            k = query_segment(V, F, N, lo, hi, child, rng, order, x, p1, 1e3, 1e300, cf, creg, cq, cs, cd)
+            k = query_segment_w(T, order, bx, nd, KT, x, p1, 1e3, 1e300, cf, creg, cq, cs, cd, ck, hk, hn,
+                                cnt, bp)
         else:
-            k = query_point(V, F, N, lo, hi, child, rng, order, x[0], x[1], x[2], 1e3, 1e300, cf, creg, cq,
-                            cd)
+            k = query_point_w(T, order, bx, nd, KT, x[0], x[1], x[2], 1e3, 1e300, cf, creg, cq, cd, ck, hk,
+                              hn, cnt)
     nr = 0
     for i in range(k):
         f = cf[i]
@@ -668,35 +869,49 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
 
 
 @njit(cache=True)
-def assign_slots(nr, out_key, out_D, prev_keys, slot_idx):  # type: ignore[no-untyped-def]
-    """The nearest ``len(prev_keys)`` rows into the slots, each key in the slot it had
-    (``prev_keys``, -1 free); slot_idx[s] the row in slot s (-1 inert). Returns the new keys."""
+def assign_slots(nr, out_key, out_D, prev_keys, slot_idx, new_keys, sel, used):  # type: ignore[no-untyped-def]
+    """The nearest ``len(prev_keys)`` rows (by |D|; the lower row index among ties) into the
+    slots, each key in the slot it had (``prev_keys``, -1 free); slot_idx[s] the row in slot
+    s (-1 inert), new_keys[s] its key. Work: sel (len(prev_keys) ints), used (nr bools)."""
     m = prev_keys.shape[0]
-    if nr > m:
-        sel = np.argsort(np.abs(out_D[:nr]))[:m]
+    ns = min(nr, m)
+    for j in range(nr):
+        used[j] = False
+    if nr > m:  # m passes of a minimum search (m is small)
+        for i in range(ns):
+            best = -1
+            for j in range(nr):
+                if not used[j] and (best < 0 or abs(out_D[j]) < abs(out_D[best])):
+                    best = j
+            sel[i] = best
+            used[best] = True
+        for j in range(nr):
+            used[j] = False
     else:
-        sel = np.arange(nr)
-    new_keys = np.full(m, -1, dtype=np.int64)
-    used = np.zeros(nr, dtype=np.bool_)
+        for i in range(ns):
+            sel[i] = i
     for s in range(m):
         slot_idx[s] = -1
+        new_keys[s] = -1
         if prev_keys[s] < 0:
             continue
-        for j in sel:
+        for i in range(ns):
+            j = sel[i]
             if out_key[j] == prev_keys[s]:
                 slot_idx[s] = j
                 new_keys[s] = out_key[j]
                 used[j] = True
                 break
     s = 0
-    for j in sel:
+    for i in range(ns):
+        j = sel[i]
         if used[j]:
             continue
         while slot_idx[s] >= 0:
             s += 1
         slot_idx[s] = j
         new_keys[s] = out_key[j]
-    return new_keys
+    return ns
 
 
 @njit(cache=True)
@@ -724,27 +939,69 @@ def write_rows(slot_idx, out_D, out_n, out_u, base, d_row, eta, ox, oy, oz, use_
 
 #: mesh_step's integer settings (``dims``) and float parameters (``prm``)
 (D_NV, D_NF, D_NN, D_NE, D_CAP, D_ROWS, D_BASE, D_SHAFT, D_MERGE, D_RESID, D_UPDATE, D_NR,
- D_CHANGED, D_CLOSED) = range(14)
-P_R, P_BACK, P_L, P_DROW, P_ETA, P_X, P_LV, P_OD = 0, 1, 2, 3, 4, 5, 8, 11
-N_PRM = 14
+ D_CHANGED, D_CLOSED, D_BOXES, D_FACES, D_NCHANGES, D_MOVING, D_OWNLEN) = range(19)
+N_DIMS = 19
+P_R, P_BACK, P_L, P_DROW, P_ETA, P_X, P_LV, P_OD, P_MOT = 0, 1, 2, 3, 4, 5, 8, 11, 14
+N_PRM = 21
 
 
-def pack_mesh(m: TriMesh) -> tuple[Array, np.ndarray]:
-    """The mesh as one float and one int buffer (``mesh_step``'s layout)."""
-    lo, hi, child, rng, order = m.bvh
-    fm = np.concatenate([m.V.ravel(), m.N.ravel(), m.d, lo.ravel(), hi.ravel(), m.edge_normal.ravel(),
+def work_sizes(cap: int, rows: int, nn: int) -> tuple[int, int]:
+    """The float and int work buffers' sizes (``_work``'s layout)."""
+    return 10 * cap + nn + 1 + 14, 7 * cap + 4 * rows + nn + 1
+
+
+def pack_mesh(m: TriMesh, kmode: int = KM_TIP) -> tuple[Array, np.ndarray]:
+    """The mesh as one float and one int buffer (``mesh_core``'s layout; the query's part as
+    ``pack_bvh`` lays it out, with the row keys of ``kmode`` in leaf order)."""
+    T, bx, nd, order = pack_bvh(m.V, m.F, m.N, m.bvh)
+    fm = np.concatenate([m.V.ravel(), m.N.ravel(), m.d, T.ravel(), bx.ravel(), m.edge_normal.ravel(),
                          m.vertex_normal.ravel()])
     im = np.concatenate([m.F.ravel(), m.face_edges.ravel(), m.edge_kind, m.vertex_kind, m.plane_group,
-                         child.ravel(), rng.ravel(), order]).astype(np.int64)
+                         nd.ravel(), order, feature_keys(m, kmode)[order].ravel()]).astype(np.int64)
     return np.ascontiguousarray(fm), np.ascontiguousarray(im)
 
 
 @njit(cache=True)
-def mesh_step(fm, im, dims, prm, fw, iw, C, w, v, rate):  # type: ignore[no-untyped-def]
-    """One step of a mesh constraint in one call: the query and the rows (``mesh_rows``), the
-    slots (``assign_slots``, kept in iw unless dims[D_UPDATE] is 0) and the rows into C, w,
-    v, rate (``write_rows``; skipped when C has no rows). dims[D_NR] gets the number of rows
-    found, dims[D_CHANGED] 1 when the slots' features changed."""
+def _work(fw, iw, cap, m, nn):  # type: ignore[no-untyped-def]
+    """Views of the work buffers: the candidates (cq, cs, cd; cf, creg), the rows (rD, rn, ru;
+    rkey, rf, rreg), the slots (slot, keys), the search heap (hk, hn) and scratch."""
+    cq = fw[0 : 3 * cap].reshape(cap, 3)
+    cs = fw[3 * cap : 4 * cap]
+    cd = fw[4 * cap : 5 * cap]
+    rD = fw[5 * cap : 6 * cap]
+    rn = fw[6 * cap : 9 * cap].reshape(cap, 3)
+    ru = fw[9 * cap : 10 * cap]
+    o = 10 * cap
+    hk = fw[o : o + nn + 1]
+    o += nn + 1
+    bp = fw[o : o + 11]
+    p1 = fw[o + 11 : o + 14]
+    cf = iw[0:cap]
+    creg = iw[cap : 2 * cap]
+    rkey = iw[2 * cap : 3 * cap]
+    rf = iw[3 * cap : 4 * cap]
+    rreg = iw[4 * cap : 5 * cap]
+    o = 5 * cap
+    slot = iw[o : o + m]
+    keys = iw[o + m : o + 2 * m]
+    new_keys = iw[o + 2 * m : o + 3 * m]
+    sel = iw[o + 3 * m : o + 4 * m]
+    o += 4 * m
+    used = iw[o : o + cap]
+    ck = iw[o + cap : o + 2 * cap]
+    o += 2 * cap
+    hn = iw[o : o + nn + 1]
+    return (cq, cs, cd, rD, rn, ru, hk, bp, p1, cf, creg, rkey, rf, rreg, slot, keys, new_keys, sel, used, ck,
+            hn)
+
+
+@njit(cache=True)
+def mesh_core(fm, im, dims, prm, fw, iw):  # type: ignore[no-untyped-def]
+    """The query, the rows (``mesh_rows``) and the slots (``assign_slots``, kept in iw unless
+    dims[D_UPDATE] is 0) of one step, from the tool in prm (P_X, P_LV, P_L; the mesh frame).
+    dims[D_NR] gets the number of rows found, dims[D_CHANGED] 1 when the slots' features
+    changed (dims[D_NCHANGES] counts those of updating calls), dims[D_BOXES] and
+    dims[D_FACES] the boxes opened and the faces measured. Returns the number of rows."""
     nv, nf, nn, ne, cap, m = dims[D_NV], dims[D_NF], dims[D_NN], dims[D_NE], dims[D_CAP], dims[D_ROWS]
     o = 0
     V = fm[o : o + 3 * nv].reshape(nv, 3)
@@ -753,10 +1010,10 @@ def mesh_step(fm, im, dims, prm, fw, iw, C, w, v, rate):  # type: ignore[no-unty
     o += 3 * nf
     d = fm[o : o + nf]
     o += nf
-    lo = fm[o : o + 3 * nn].reshape(nn, 3)
-    o += 3 * nn
-    hi = fm[o : o + 3 * nn].reshape(nn, 3)
-    o += 3 * nn
+    T = fm[o : o + 12 * nf].reshape(nf, 12)
+    o += 12 * nf
+    bx = fm[o : o + 6 * nn].reshape(nn, 6)
+    o += 6 * nn
     en = fm[o : o + 3 * ne].reshape(ne, 3)
     o += 3 * ne
     vn = fm[o : o + 3 * nv].reshape(nv, 3)
@@ -771,54 +1028,43 @@ def mesh_step(fm, im, dims, prm, fw, iw, C, w, v, rate):  # type: ignore[no-unty
     o += nv
     pg = im[o : o + nf]
     o += nf
-    child = im[o : o + 2 * nn].reshape(nn, 2)
-    o += 2 * nn
-    rng = im[o : o + 2 * nn].reshape(nn, 2)
-    o += 2 * nn
+    nd = im[o : o + 4 * nn].reshape(nn, 4)
+    o += 4 * nn
     order = im[o : o + nf]
-    # work buffers
-    o = 0
-    cq = fw[o : o + 3 * cap].reshape(cap, 3)
-    o += 3 * cap
-    cs = fw[o : o + cap]
-    o += cap
-    cd = fw[o : o + cap]
-    o += cap
-    rD = fw[o : o + cap]
-    o += cap
-    rn = fw[o : o + 3 * cap].reshape(cap, 3)
-    o += 3 * cap
-    ru = fw[o : o + cap]
-    o = 0
-    cf = iw[o : o + cap]
-    o += cap
-    creg = iw[o : o + cap]
-    o += cap
-    rkey = iw[o : o + cap]
-    o += cap
-    rf = iw[o : o + cap]
-    o += cap
-    rreg = iw[o : o + cap]
-    o += cap
-    slot = iw[o : o + m]
-    o += m
-    keys = iw[o : o + m]
-    nr = mesh_rows(V, F, N, d, fe, ek, vk, pg, en, vn, lo, hi, child, rng, order, prm[P_X : P_X + 3],
+    o += nf
+    KT = im[o : o + 7 * nf].reshape(nf, 7)
+    (cq, cs, cd, rD, rn, ru, hk, bp, p1, cf, creg, rkey, rf, rreg, slot, keys, new_keys, sel, used, ck,
+     hn) = _work(fw, iw, cap, m, nn)
+    cnt = dims[D_BOXES : D_FACES + 1]
+    cnt[0] = 0
+    cnt[1] = 0
+    nr = mesh_rows(V, F, N, d, fe, ek, vk, pg, en, vn, T, order, bx, nd, KT, prm[P_X : P_X + 3],
                    prm[P_LV : P_LV + 3], prm[P_L], dims[D_SHAFT] != 0, prm[P_R], prm[P_BACK],
-                   dims[D_MERGE] != 0, dims[D_CLOSED] != 0, cf, creg, cq, cs, cd, rkey, rD, rn, ru, rf, rreg)
+                   dims[D_MERGE] != 0, dims[D_CLOSED] != 0, cf, creg, cq, cs, cd, rkey, rD, rn, ru, rf, rreg,
+                   ck, hk, hn, cnt, bp, p1)
     dims[D_NR] = nr
-    new_keys = assign_slots(nr, rkey, rD, keys, slot)
+    assign_slots(nr, rkey, rD, keys, slot, new_keys, sel, used)
     changed = 0
     for s in range(m):
         if new_keys[s] != keys[s]:
             changed = 1
     dims[D_CHANGED] = changed
     if dims[D_UPDATE] != 0:
+        dims[D_NCHANGES] += changed
         for s in range(m):
             keys[s] = new_keys[s]
+    return nr
+
+
+@njit(cache=True)
+def mesh_step(fm, im, dims, prm, fw, iw, C, w, v, rate):  # type: ignore[no-untyped-def]
+    """One step of a mesh constraint in one call: ``mesh_core``, then the rows into C, w, v,
+    rate (``write_rows``; skipped when C has no rows)."""
+    nr = mesh_core(fm, im, dims, prm, fw, iw)
     if C.shape[0] > 0:
-        write_rows(slot, rD, rn, ru, dims[D_BASE], prm[P_DROW], prm[P_ETA], prm[P_OD], prm[P_OD + 1],
-                   prm[P_OD + 2], dims[D_RESID] != 0, C, w, v, rate)
+        w_ = _work(fw, iw, dims[D_CAP], dims[D_ROWS], dims[D_NN])
+        write_rows(w_[14], w_[3], w_[4], w_[5], dims[D_BASE], prm[P_DROW], prm[P_ETA], prm[P_OD],
+                   prm[P_OD + 1], prm[P_OD + 2], dims[D_RESID] != 0, C, w, v, rate)
     return nr
 
 
@@ -971,11 +1217,9 @@ class MeshKeepOut(RowConstraint):
         #: the step's D_safe (the bound as the rows see it) and the true boundary
         self._d_row = self.d_safe_m + self.radius_m + self.margin_m
         self._bound = self.d_safe_m + self.radius_m
-        self._cap = max(64, 16 * max_rows)
+        self._cap = max(16, 4 * max_rows)
         self._packed: tuple[Any, ...] | None = None
         self._last_key: Any = None
-        #: how often the set of row features changed between successive fills (a counter for tests)
-        self.feature_changes = 0
 
     @classmethod
     def example(cls, workspace: Any) -> MeshKeepOut:
@@ -992,6 +1236,12 @@ class MeshKeepOut(RowConstraint):
     def labels(self) -> tuple[str, ...]:
         return self._labels
 
+    @property
+    def feature_changes(self) -> int:
+        """How often the set of row features changed between successive steps (fills or
+        compiled steps; a counter for tests)."""
+        return 0 if self._packed is None else int(self._packed[2][D_NCHANGES])
+
     # -- the query and the rows ------------------------------------------------------------------
     def _offset(self, t: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         if not self.motion.moving:
@@ -1003,28 +1253,34 @@ class MeshKeepOut(RowConstraint):
         views of the row outputs."""
         if self._packed is None:
             m = self.mesh
-            fm, im = pack_mesh(m)
+            km = KM_FACE if not self.merge else (KM_SHAFT if self.part == "shaft" else KM_TIP)
+            fm, im = pack_mesh(m, km)
             cap, rows = self._cap, self.max_rows
-            dims = np.zeros(14, dtype=np.int64)
+            dims = np.zeros(N_DIMS, dtype=np.int64)
             dims[D_CLOSED] = m.report.closed and m.side in ("outside", "inside")
-            sizes = (len(m.V), len(m.F), len(m.bvh[0]), len(m.edges), cap, rows)
+            nn = len(m.bvh[0])
+            sizes = (len(m.V), len(m.F), nn, len(m.edges), cap, rows)
             dims[[D_NV, D_NF, D_NN, D_NE, D_CAP, D_ROWS]] = sizes
             dims[D_BASE] = K_ROWS * self.arm
             dims[D_SHAFT] = self.part == "shaft"
             dims[D_MERGE] = self.merge
             dims[D_RESID] = self.use_residual
+            dims[D_MOVING] = self.motion.moving
+            dims[D_OWNLEN] = self.length_m is not None
             prm = np.zeros(N_PRM)
             prm[P_R], prm[P_BACK] = self.influence_m, self.backface_m
             prm[P_DROW], prm[P_ETA] = self._d_row, self.eta
+            prm[P_MOT : P_MOT + 7] = self.motion.params
             if self.length_m is not None:
                 prm[P_L] = self.length_m
-            fw = np.zeros(10 * cap)
-            iw = np.zeros(5 * cap + 2 * rows, dtype=np.int64)
-            iw[5 * cap + rows :] = -1  # no keys yet
+            nfw, niw = work_sizes(cap, rows, nn)
+            fw = np.zeros(nfw)
+            iw = np.zeros(niw, dtype=np.int64)
+            iw[5 * cap + rows : 5 * cap + 2 * rows] = -1  # no keys yet
             views = dict(
-                rD=fw[5 * cap : 6 * cap], rn=fw[6 * cap : 9 * cap].reshape(cap, 3), ru=fw[9 * cap :],
+                rD=fw[5 * cap : 6 * cap], rn=fw[6 * cap : 9 * cap].reshape(cap, 3), ru=fw[9 * cap : 10 * cap],
                 rkey=iw[2 * cap : 3 * cap], rf=iw[3 * cap : 4 * cap], rreg=iw[4 * cap : 5 * cap],
-                slot=iw[5 * cap : 5 * cap + rows], keys=iw[5 * cap + rows :],
+                slot=iw[5 * cap : 5 * cap + rows], keys=iw[5 * cap + rows : 5 * cap + 2 * rows],
             )
             self._packed = (fm, im, dims, prm, fw, iw, views, np.zeros((0, 1)), np.zeros(0))
         return self._packed
@@ -1080,8 +1336,6 @@ class MeshKeepOut(RowConstraint):
         self, states: Sequence[RobotState], t: float, C: Array, w: Array, v: Array, rate: Array
     ) -> None:
         self._run(states, t, C, w, v, rate, update=True)
-        dims = self._packed[2]  # type: ignore[index]
-        self.feature_changes += int(dims[D_CHANGED])
         self._last_key = (float(t), states[self.arm].geom)
 
     def _state_key(self, states: Sequence[RobotState], t: float) -> tuple[Any, ...]:
