@@ -32,7 +32,7 @@ nav:
       - vfkit.controller: api/controller.md
       - vfkit.constraints: api/constraints.md
       - vfkit.objectives: api/objectives.md
-      - vfkit.fixtures: api/fixtures.md
+      - vfkit.presets: api/presets.md
       - vfkit.workspace: api/workspace.md
       - vfkit.robots: api/robots.md
       - vfkit.chain: api/chain.md

@@ -80,7 +80,8 @@ def run_controller(ctrl, q0, targets, record=None):
         res = ctrl.step(q, k * DT, tg)
         tot[k] = time.perf_counter() - t0
         if record is not None:
-            record.append((ctrl._H.copy(), ctrl._f.copy(), ctrl._A.copy(), ctrl._bupper.copy(), ctrl._blower.copy()))
+            b = ctrl.buffers
+            record.append((b.H.copy(), b.f.copy(), b.A.copy(), b.bupper.copy(), b.blower.copy()))
         q = q + DT * res.q_dot
     return tot
 
@@ -457,7 +458,7 @@ def conditions(ctrl) -> str:
     st = kn.step_solve_entry2.stats
     compiled = "compiled in this process" if st.cache_misses else "loaded from numba's cache"
     return (f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; kernel {compiled}; "
-            f"daqp C entry point {'yes' if ctrl._use_c else 'no (daqp.Model)'}")
+            f"daqp C entry point {'yes' if ctrl.fused else 'no (daqp.Model)'}")
 
 
 def compiled_rounds(ctrl, q0, targets, rounds: int = 5):

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from vfkit.controller import Controller
-from vfkit.fixtures import get_preset
+from vfkit.presets import get_preset
 from vfkit.sim.loop import TrialSpec, run_trial
 from vfkit.sim.operators import naive_profiles
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vfkit.fixtures import load_presets, make_controller
+from vfkit.presets import load_presets, make_controller
 from vfkit.objectives import Pose
 from vfkit.workspace import build_workspace
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vfkit.fixtures import get_preset
+from vfkit.presets import get_preset
 from vfkit.sim.loop import TrialSpec, run_trial
 from vfkit.sim.operators import naive_profiles
 from vfkit.viz.trial_log import load_trial_log

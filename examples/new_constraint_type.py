@@ -6,7 +6,7 @@ around where it starts, with the point-to-point distance of docs/vfi.md. No edit
 import numpy as np
 
 from vfkit.constraints import VFIConstraint, Zone
-from vfkit.fixtures import get_preset, make_controller
+from vfkit.presets import get_preset, make_controller
 from vfkit.objectives import Pose
 from vfkit.workspace import build_workspace
 

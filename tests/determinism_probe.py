@@ -26,8 +26,8 @@ def _h(*arrays: np.ndarray) -> str:
 def closed_loop(preset: str, ws, steps: int, backend: str) -> str:
     """``steps`` 1 ms steps of ``preset`` tracking targets that sweep both tooltips through
     a few mm (so the fixtures' rows become active), from the workspace's start pose."""
-    from vfkit.fixtures import get_preset, make_controller
     from vfkit.objectives import Pose
+    from vfkit.presets import get_preset, make_controller
 
     ctrl = make_controller(get_preset(preset), ws, backend=backend)
     q = ws.q0.copy()

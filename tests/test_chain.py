@@ -296,8 +296,8 @@ def test_vs050_as_a_chain_gives_todays_rows() -> None:
     rows, bounds and objective of today's DH arms to 1e-12 at seeded configurations."""
     import dataclasses
 
-    from vfkit.fixtures import get_preset, make_controller
     from vfkit.objectives import Pose
+    from vfkit.presets import get_preset, make_controller
     from vfkit.workspace import build_workspace
 
     ws = build_workspace()

@@ -44,7 +44,7 @@ def test_study_and_simulate_take_a_config(tmp_path):
     meta = json.loads((out / "logs" / "A3_naive1_t1.json").read_text())
     assert meta["preset"]["r_max_mm"] == 25.0
     assert meta["log_every"] == 10  # the study's saved logs keep every 10th step by default
-    from vfkit.fixtures import resolve_preset
+    from vfkit.presets import resolve_preset
 
     assert resolve_preset("MINE", cfg).r_min_mm == 4.0
     with pytest.raises(Exception, match="MINE2"):

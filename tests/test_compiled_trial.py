@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from vfkit.errors import ConfigError
-from vfkit.fixtures import get_preset, load_presets
+from vfkit.presets import get_preset, load_presets
 from vfkit.sim.loop import TrialSpec, run_trial
 from vfkit.sim.operators import SURGEONS, naive_profiles, with_model
 
@@ -58,7 +58,7 @@ def test_compiled_trial_gives_the_python_paths_bits(preset: str, model: str, pro
 def test_steps_the_kernel_hands_back_are_finished_the_same(tmp_path: Path, workspace: Any) -> None:
     """A keep-out ball around R2's starting tooltip: the QP is relaxed on some steps (Python's
     relaxed solve in the middle of a compiled block), and the trial stays bit-identical."""
-    from vfkit.fixtures import make_controller
+    from vfkit.presets import make_controller
 
     p = [float(x) for x in make_controller(get_preset("A3"), workspace).states(workspace.q0)[1].t]
     cfg = tmp_path / "ball.toml"

@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 from vfkit import cli
 from vfkit.errors import ConfigError
-from vfkit.fixtures import PRESETS, Preset, load_presets
+from vfkit.presets import PRESETS, Preset, load_presets
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 TYPES = {f.name: str(f.type) for f in fields(Preset) if f.name != "name"}

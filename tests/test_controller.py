@@ -10,8 +10,8 @@ from vfkit.constraints.plane import SinusoidalOffset
 from vfkit.controller import OPTIMAL, Controller
 from vfkit.distances import closest_parameters
 from vfkit.errors import ConfigError, NonFiniteInputError
-from vfkit.fixtures import get_preset, make_controller
 from vfkit.objectives import Damping, JointTracking, Pose, PoseTracking
+from vfkit.presets import get_preset, make_controller
 
 DT = 1e-3
 TOL_M = 0.05e-3
@@ -289,7 +289,7 @@ def test_keep_out_plane_holds_while_the_target_goes_10_mm_beyond(workspace):
     z0 = float(s0[1].t[2]) - 0.002
     floor = TooltipPlane(arm=1, normal=[0.0, 0.0, 1.0], offset_m=z0, side="above", eta=10.0)
     ctrl = make_controller(get_preset("A3"), workspace, extra_constraints=[floor])
-    assert not ctrl._py_blocks  # it runs inside the compiled kernel
+    assert not ctrl.python_blocks  # it runs inside the compiled kernel
     hold = hold_targets(s0)
     goal = Pose(s0[1].t - np.array([0.0, 0.0, 0.012]), hold[1].r)
     q, log = run(ctrl, workspace.q0.copy(), lambda t, st: [hold[0], goal], 3000)

@@ -32,7 +32,7 @@ def _free_port() -> int:
 def test_scene_is_dark_with_bright_instruments(tmp_path: Path) -> None:
     from PIL import Image
 
-    from vfkit.fixtures import get_preset
+    from vfkit.presets import get_preset
     from vfkit.sim.loop import TrialSpec, run_trial
     from vfkit.sim.operators import naive_profiles
     from vfkit.viz.demo import DemoServer

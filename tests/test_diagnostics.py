@@ -24,8 +24,8 @@ from vfkit.constraints import (
     Zone,
 )
 from vfkit.controller import Controller, RowDiagnostic
-from vfkit.fixtures import get_preset, make_controller
 from vfkit.objectives import Pose
+from vfkit.presets import get_preset, make_controller
 
 
 class PythonKeepIn(VFIConstraint):
@@ -101,7 +101,7 @@ def _independent(con, st, t):
 @pytest.mark.parametrize("python_block", [False, True])
 def test_both_backends_give_the_same_diagnostics_equal_to_independent_distances(workspace, python_block):
     comp, ref = _pair(workspace, python_block)
-    assert bool(comp._py_blocks) == python_block
+    assert bool(comp.python_blocks) == python_block
     rng = np.random.default_rng(17 + python_block)
     strict = 0
     for spread in (0.0, 0.0003, 0.002, 0.05, 0.2):
@@ -141,7 +141,7 @@ def test_diagnostics_are_kept_by_the_result(workspace):
     """The step buffer is new every step: an earlier result's diagnostics do not change
     when the controller steps again, and they describe that step's configuration."""
     ctrl = make_controller(get_preset("A3"), workspace, extra_constraints=_extra(workspace, False))
-    assert ctrl._use_c or not ctrl._py_blocks
+    assert ctrl.fused or not ctrl.python_blocks
     q = workspace.q0.copy()
     s0 = ctrl.states(q)
     hold = [Pose(s.t.copy(), s.r.copy()) for s in s0]
@@ -189,5 +189,5 @@ def test_the_kernel_writes_each_rows_distance(workspace):
         for _ in con.labels:
             if isinstance(con, VFIConstraint):
                 D = con.coefficients(st, 1.3)[0]
-                assert flat[2 * ctrl._ns + k] == pytest.approx(D, rel=1e-10, abs=1e-18), con.name
+                assert flat[2 * ctrl.buffers.ns + k] == pytest.approx(D, rel=1e-10, abs=1e-18), con.name
             k += 1

@@ -18,7 +18,8 @@ import pytest
 import yaml
 
 import vfkit.constraints
-from vfkit.fixtures import (
+from vfkit.objectives import Pose
+from vfkit.presets import (
     PRESETS,
     WHY_VFI,
     Preset,
@@ -27,7 +28,6 @@ from vfkit.fixtures import (
     load_why_vfi,
     make_controller,
 )
-from vfkit.objectives import Pose
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"

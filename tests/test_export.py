@@ -21,10 +21,10 @@ from vfkit.cli import main
 from vfkit.constraints import VFIConstraint
 from vfkit.errors import ConfigError, InputFormatError
 from vfkit.fileio import save_npz
-from vfkit.fixtures import get_preset, make_controller
 from vfkit.interop import ros2_messages as msgs
 from vfkit.interop.commands import parse_rate, parse_start
 from vfkit.interop.mcap_export import JOINT_NAMES, export_mcap, topic_token
+from vfkit.presets import get_preset, make_controller
 from vfkit.quat import rotation_matrix
 from vfkit.sim.loop import TrialSpec, run_trial
 from vfkit.sim.operators import naive_profiles

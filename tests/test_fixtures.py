@@ -5,7 +5,7 @@ import pytest
 
 from vfkit.cli import main
 from vfkit.errors import ConfigError
-from vfkit.fixtures import PRESETS, get_preset, load_presets, make_controller
+from vfkit.presets import PRESETS, get_preset, load_presets, make_controller
 
 
 def test_paper_parameters():

@@ -13,9 +13,9 @@ import pytest
 from vfkit.constraints import JointLimits, RowConstraint, moving_plane
 from vfkit.constraints.plane import SinusoidalOffset
 from vfkit.controller import OPTIMAL, Controller
-from vfkit.fixtures import PRESETS, get_preset, make_controller
 from vfkit.layout import K_ROWS, K_T
 from vfkit.objectives import Damping, ObjectiveTerm, Pose, PoseTracking
+from vfkit.presets import PRESETS, get_preset, make_controller
 
 N_CONFIGS = 200
 
@@ -53,8 +53,8 @@ def test_compiled_qp_equals_reference(workspace, name):
     ref = make_controller(get_preset(name), workspace, backend="reference")
     # all of the preset is compiled, but for types computed in Python by design (the mesh
     # keep-out's rows, docs/anatomy.md), which then run inside the compiled step
-    py = {type(c).__name__ for c, _ in comp._py_blocks}
-    assert py <= {"MeshKeepOut"} and not comp._py_row_terms, py
+    py = {type(c).__name__ for c, _ in comp.python_blocks}
+    assert py <= {"MeshKeepOut"} and not comp.backend.python.row_terms, py
     rng = np.random.default_rng(zlib.crc32(name.encode()))
     for _ in range(N_CONFIGS):
         q = workspace.q0 + rng.normal(scale=0.15, size=12)
@@ -70,7 +70,7 @@ def test_compiled_qp_equals_reference(workspace, name):
         # slots, and which one fills the last slot follows a 1e-16 difference in the states
         # (seen at 1 of 200 configurations); tests/test_mesh_constraint.py checks its rows
         keep = np.ones(comp.m, dtype=bool)
-        for _, sl in comp._py_blocks:
+        for _, sl in comp.python_blocks:
             keep[sl] = False
         for f in ("H", "f", "lb", "ub"):
             _close(getattr(a, f), getattr(b, f), f"{name} {f}")
@@ -178,7 +178,7 @@ def test_python_block_with_both_arms_keeps_both(workspace, backend):
         robots=base.robots, constraints=[*base.constraints, TipOffset()], objectives=base.objectives,
         joint_limits=base.joint_limits, backend=backend,
     )
-    assert backend == "reference" or len(ctrl._py_blocks) == 1
+    assert backend == "reference" or len(ctrl.python_blocks) == 1
     q = workspace.q0 + 0.05
     st = ctrl.states(q)
     qp = ctrl.build(st, 0.0, [Pose(s.t, s.r) for s in st])
@@ -261,7 +261,7 @@ def test_mixed_compiled_and_python_blocks_equal_reference(workspace):
 def test_make_controller_takes_extra_constraints(workspace):
     z0 = float(make_controller(get_preset("A3"), workspace).states(workspace.q0)[1].t[2]) - 0.01
     ctrl = make_controller(get_preset("A3"), workspace, extra_constraints=[Floor(z0)])
-    assert ctrl.labels[-1] == "floor" and len(ctrl._py_blocks) == 1
+    assert ctrl.labels[-1] == "floor" and len(ctrl.python_blocks) == 1
 
 
 def test_targets_may_be_dqrobotics_dq(workspace):

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from vfkit.fileio import numeric, read_npz, save_npz
-from vfkit.fixtures import get_preset
+from vfkit.presets import get_preset
 from vfkit.sim.loop import LOG_DEFLATE, LOG_FLOAT32, TrialSpec, run_trial
 from vfkit.sim.metrics import trial_metrics
 from vfkit.sim.operators import naive_profiles

@@ -477,7 +477,7 @@ def test_a3_anatomy_is_a_preset_with_the_thorax_on_both_tooltips(ws):
     mesh = [c for c in ctrl.constraints if isinstance(c, MeshKeepOut)]
     assert [(c.arm, c.part, c.file) for c in mesh] == [(0, "tip", "thorax"), (1, "tip", "thorax")]
     assert mesh[0].mesh is mk.thorax_mesh(ws)
-    assert len(ctrl._py_blocks) == 2  # the rest of A3 stays compiled
+    assert len(ctrl.python_blocks) == 2  # the rest of A3 stays compiled
 
 
 @pytest.mark.slow

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from vfkit.distances import line_to_point, point_to_line
-from vfkit.fixtures import get_preset, make_controller
 from vfkit.objectives import GuidanceCylinder, Pose, PoseTracking
+from vfkit.presets import get_preset, make_controller
 
 
 def _states_and_targets(ws, rng):

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from vfkit.errors import ConfigError
-from vfkit.fixtures import get_preset
-from vfkit.sim import fast
+from vfkit.presets import get_preset
+from vfkit.sim import numerics
 from vfkit.sim.loop import AngleTracker, TrialSpec, run_trial
 from vfkit.sim.operators import (
     OPERATOR_MODELS,
@@ -93,7 +93,7 @@ def _loop(
         t2 = maps[1].update(masters[1])[0]
         angle = tracker.update(t1, l1, t2)
         s_hist.append(op.speed_factor)
-        x_hist.append(op._st[fast.OP_XDRIFT : fast.OP_XDRIFT + 4].copy())
+        x_hist.append(op._st[numerics.OP_XDRIFT : numerics.OP_XDRIFT + 4].copy())
         tips.append(t2.copy())
         past.append(op.intent)
         if resist_n and len(past) > 20:

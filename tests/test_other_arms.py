@@ -8,8 +8,8 @@ import dataclasses
 
 import numpy as np
 
-from vfkit.fixtures import get_preset, make_controller
 from vfkit.objectives import Pose
+from vfkit.presets import get_preset, make_controller
 from vfkit.robots import Robot
 from vfkit.workspace import build_workspace
 

@@ -32,8 +32,8 @@ from vfkit.constraints import (
 from vfkit.constraints.pairs import Motion
 from vfkit.controller import OPTIMAL, Controller
 from vfkit.errors import ConfigError
-from vfkit.fixtures import get_preset, load_presets, make_controller
 from vfkit.objectives import Damping, Pose
+from vfkit.presets import get_preset, load_presets, make_controller
 from vfkit.rowtypes import LINE_LINE
 
 DT = 1e-3
@@ -257,7 +257,7 @@ def test_line_line_parallel_branch(workspace):
 def _same_rows_on_both_backends(ws, con, qs, ts):
     kw = dict(robots=ws.robots, constraints=[con], objectives=[Damping(arms=[0, 1], weight=1.0, lam=0.1)])
     comp, ref = Controller(**kw), Controller(**kw, backend="reference")
-    assert not comp._py_blocks, f"{con.name} runs on the Python fallback"
+    assert not comp.python_blocks, f"{con.name} runs on the Python fallback"
     for q, t in zip(qs, ts):
         st = _states(ws, q)
         a, b = comp.build(st, t, []), ref.build(st, t, [])
@@ -269,7 +269,7 @@ def _same_rows_on_both_backends(ws, con, qs, ts):
         sk = comp.states(q)
         comp.build(sk, t, [])
         _, w, v, rate = con.row(sk, t)
-        assert (comp._w[0], comp._v[0], comp._rate[0]) == (w, v, rate), con.name
+        assert (comp.buffers.w[0], comp.buffers.v[0], comp.buffers.rate[0]) == (w, v, rate), con.name
 
 
 @pytest.mark.parametrize("i", IDS)
@@ -338,7 +338,7 @@ def _closed_loop(ws, con, goal, steps=2500, arm=1, ramp_s=1.5):
     """R2's (or ``arm``'s) target ramps to ``goal`` over ramp_s (None: hold still) with the A1
     preset plus ``con``; returns (worst crossing in m, smallest slack in m, was it active)."""
     ctrl = make_controller(get_preset("A1"), ws, extra_constraints=[con])
-    assert not ctrl._py_blocks  # the pair runs inside the compiled kernel
+    assert not ctrl.python_blocks  # the pair runs inside the compiled kernel
     q = ws.q0.copy()
     s0 = ctrl.states(q)
     hold = _hold(s0)
@@ -503,7 +503,7 @@ def test_a_pair_from_a_toml_constraints_table(tmp_path, workspace):
     lvf = built["plane_point.R1.R2.restricted"]
     st = _q0_states(workspace)
     np.testing.assert_allclose(lvf.rows(st, 0.0)[0], LVFPlane(side="min", offset_m=-0.008, eta=30.0, margin_m=1e-5).rows(st, 0.0)[0])
-    assert not ctrl._py_blocks
+    assert not ctrl.python_blocks
     s0 = ctrl.states(workspace.q0)
     res = ctrl.step(workspace.q0, 0.0, _hold(s0))
     assert res.ok and "point_point.R2.safe" in res.diagnostics()

@@ -14,7 +14,7 @@ import pytest
 from vfkit.cli import main
 from vfkit.constraints import CONSTRAINT_TYPES
 from vfkit.errors import ConfigError
-from vfkit.fixtures import load_presets, make_controller
+from vfkit.presets import load_presets, make_controller
 from vfkit.rowtypes import ROW_TYPES
 
 PLUGIN = '''\
@@ -100,7 +100,7 @@ def test_a_plugin_named_in_the_toml_file_holds_its_boundary_in_vfkit_simulate(tm
     cfg = _ball_toml(tmp_path / "ball.toml", "plugin_keep_out_ball", center, plugins=["my_ball.py"])
     assert "plugin_keep_out_ball" not in CONSTRAINT_TYPES
     ctrl = make_controller(load_presets(cfg)["BALL"], workspace)
-    assert "plugin_ball" in ctrl.labels and not ctrl._py_blocks  # compiled, by its C entry point
+    assert "plugin_ball" in ctrl.labels and not ctrl.python_blocks  # compiled, by its C entry point
     out = tmp_path / "out"
     assert main(["simulate", "--preset", "BALL", "--config", str(cfg), "--master-csv",
                  str(_master_csv(tmp_path / "m.csv")), "--out", str(out)]) == 0
@@ -119,7 +119,7 @@ def test_a_plugin_found_as_an_installed_entry_point(tmp_path, workspace, clean_r
     monkeypatch.syspath_prepend(str(tmp_path))
     cfg = _ball_toml(tmp_path / "ep.toml", "ep_keep_out_ball", list(workspace.suture_site))
     ctrl = make_controller(load_presets(cfg)["BALL"], workspace)
-    assert "plugin_ball" in ctrl.labels and not ctrl._py_blocks
+    assert "plugin_ball" in ctrl.labels and not ctrl.python_blocks
 
 
 @pytest.mark.parametrize(

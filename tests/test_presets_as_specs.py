@@ -13,8 +13,8 @@ import pytest
 from vfkit.cli import main
 from vfkit.commands_core import expanded_toml
 from vfkit.errors import ConfigError
-from vfkit.fixtures import PRESETS, expand_preset, load_presets, make_controller
 from vfkit.objectives import OBJECTIVE_TYPES, Pose
+from vfkit.presets import PRESETS, expand_preset, load_presets, make_controller
 from vfkit.workspace import build_workspace
 
 WS = build_workspace()

@@ -12,9 +12,9 @@ import pytest
 from vfkit.constraints import JointLimits, RowConstraint
 from vfkit.controller import INFEASIBLE, OPTIMAL, PRIMAL_TOL, Controller, excess_growth_tolerance
 from vfkit.distances import line_to_point
-from vfkit.fixtures import get_preset, make_controller
 from vfkit.layout import K_T
 from vfkit.objectives import Damping, Pose, PoseTracking
+from vfkit.presets import get_preset, make_controller
 
 DT = 1e-3
 TOL_M = 0.05e-3

@@ -144,7 +144,7 @@ def test_registered_type_rows_same_on_both_backends(workspace, name):
         np.testing.assert_allclose(da[label][:3], db[label][:3], rtol=0, atol=1e-9, err_msg=name)
     python_rows = getattr(type(con), "python_rows", False)  # by design (vfkit.constraints.mesh)
     if (type(con).__module__.startswith("vfkit.") and not python_rows) or isinstance(con, CompiledConstraint):
-        assert not comp._py_blocks, f"{name}: a compiled type runs on the Python fallback"
+        assert not comp.python_blocks, f"{name}: a compiled type runs on the Python fallback"
 
 
 def test_a_users_compiled_type_runs_in_the_kernel_by_its_c_entry_point(workspace):
@@ -157,7 +157,7 @@ def test_a_users_compiled_type_runs_in_the_kernel_by_its_c_entry_point(workspace
     assert ip[0, kernel.I_FN] == rt.extern_address() != 0
     ctrl = Controller(robots=workspace.robots, constraints=[con],
                       objectives=[Damping(arms=[0, 1], weight=1.0, lam=0.1)])
-    assert not ctrl._py_blocks
+    assert not ctrl.python_blocks
     st = ctrl.states(workspace.q0)
     D, blocks, zeta = con.coefficients(st, 0.0)
     q2 = st[0].t - 0.05 * st[0].l
@@ -266,7 +266,7 @@ def test_the_compiled_type_of_docs_extending_md_end_to_end(workspace, tmp_path, 
             robots=workspace.robots, constraints=[con],
             objectives=[PoseTracking(arm=1, weight=1.0, alpha=0.999, eta=50.0), Damping(arms=[0, 1], weight=1.0, lam=0.01)],
         )
-        assert not ctrl._py_blocks
+        assert not ctrl.python_blocks
         st0 = ctrl.states(workspace.q0)
         goal = Pose(st0[1].t + np.array([0.0, 0.0, 0.012]), st0[1].r)  # 12 mm away: outside the 5 mm sphere
         q = workspace.q0.copy()

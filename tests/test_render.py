@@ -12,8 +12,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 @pytest.fixture(scope="module")
 def trial_log(tmp_path_factory):
-    from vfkit.fixtures import get_preset, make_controller
     from vfkit.objectives import Pose
+    from vfkit.presets import get_preset, make_controller
     from vfkit.viz.trial_log import save_trial_log
     from vfkit.workspace import build_workspace
 

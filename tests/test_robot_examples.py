@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vfkit.fixtures import get_preset
+from vfkit.presets import get_preset
 from vfkit.sim.loop import TrialSpec, run_trial
 from vfkit.sim.metrics import trial_metrics
 from vfkit.sim.operators import naive_profiles

@@ -24,7 +24,7 @@ import pytest
 
 pytest.importorskip("cyclonedds")
 
-from vfkit.fixtures import get_preset, make_controller  # noqa: E402
+from vfkit.presets import get_preset, make_controller  # noqa: E402
 from vfkit.quat import qmul  # noqa: E402
 from vfkit.sim.loop import AngleTracker, Teleop  # noqa: E402
 from vfkit.teleop.master import default_camera, rotation_between  # noqa: E402

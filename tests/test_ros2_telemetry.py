@@ -20,9 +20,9 @@ import pytest
 
 from vfkit.errors import ConfigError
 from vfkit.fileio import save_npz, write_json
-from vfkit.fixtures import get_preset, make_controller
 from vfkit.interop.mcap_export import export_mcap
 from vfkit.objectives import Pose
+from vfkit.presets import get_preset, make_controller
 from vfkit.ros2.telemetry import Telemetry, partial_path
 from vfkit.teleop.master import default_camera
 from vfkit.workspace import build_workspace

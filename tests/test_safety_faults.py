@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from vfkit.fixtures import get_preset, make_controller
 from vfkit.ik import solve_tip_direction
 from vfkit.objectives import Pose
+from vfkit.presets import get_preset, make_controller
 from vfkit.safety import GuardConfig, SafetySupervisor
 from vfkit.workspace import build_workspace
 

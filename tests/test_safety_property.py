@@ -15,8 +15,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from vfkit.fixtures import get_preset, make_controller
 from vfkit.objectives import Pose
+from vfkit.presets import get_preset, make_controller
 from vfkit.safety import GuardConfig, SafetySupervisor
 from vfkit.safety.scenarios import AdversarialMasters, LoopReport, Segment, run_closed_loop
 from vfkit.workspace import build_workspace

@@ -14,7 +14,7 @@ import pytest
 
 from vfkit.chain import Chain
 from vfkit.robots import VS050_DH, Robot
-from vfkit.scene import _arm_xml, build_mjcf, build_scene
+from vfkit.sim.scene import _arm_xml, build_mjcf, build_scene
 from vfkit.workspace import build_workspace
 
 PANDA = Path(__file__).parent.parent / "examples" / "robots" / "panda.urdf"

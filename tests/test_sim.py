@@ -10,7 +10,7 @@ import pytest
 
 from vfkit.cli import main
 from vfkit.errors import InputFormatError
-from vfkit.fixtures import get_preset
+from vfkit.presets import get_preset
 from vfkit.sim.loop import TrialSpec, run_trial
 from vfkit.sim.master_csv import REQUIRED, read_master_csv
 from vfkit.sim.metrics import line_point_distances, segment_distances

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from vfkit.constraints import LineLine, PointPoint, VFIConstraint, Zone
-from vfkit.fixtures import get_preset, make_controller
 from vfkit.objectives import Pose
+from vfkit.presets import get_preset, make_controller
 from vfkit.sim.commands import simulate
 from vfkit.sim.rowstats import RowExtremes
 

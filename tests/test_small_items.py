@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from vfkit.errors import ConfigError
-from vfkit.fixtures import get_preset, load_presets, make_controller
 from vfkit.objectives import Pose
+from vfkit.presets import get_preset, load_presets, make_controller
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -11,7 +11,7 @@ import pytest
 from vfkit import cli
 from vfkit.constraints import VFIConstraint, Zone, register_constraint
 from vfkit.errors import ConfigError
-from vfkit.fixtures import get_preset, load_presets, make_controller
+from vfkit.presets import get_preset, load_presets, make_controller
 from vfkit.teleop import default_camera
 
 TOL_M = 5e-5

@@ -4,7 +4,7 @@ slip, naming the field, its value, how far it is and the key to use (issue 20, p
 import pytest
 
 from vfkit.errors import ConfigError
-from vfkit.fixtures import load_presets
+from vfkit.presets import load_presets
 from vfkit.workspace import load_workspace
 
 

@@ -312,7 +312,7 @@ def test_cli_flags(tmp_path, capsys):
 def test_a_replayed_gamepad_trace_gives_the_same_metrics_every_run():
     """The recorded-trace path offline (vfkit.userstudy.replay): the trace through the rate
     integrator, the control loop's step and the recorder at 1 ms; metrics equal to 1e-9."""
-    from vfkit.fixtures import get_preset
+    from vfkit.presets import get_preset
     from vfkit.sim.metrics import trial_metrics
     from vfkit.userstudy.replay import gamepad_samples, replay_samples
 

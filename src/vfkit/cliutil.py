@@ -51,7 +51,7 @@ def file_preset_names(config: str | None) -> list[str]:
     if not config:
         return []
     from vfkit.fileio import read_toml
-    from vfkit.fixtures import NON_PRESET_TABLES
+    from vfkit.presets import NON_PRESET_TABLES
 
     return [k for k in read_toml(config, "a readable file") if k not in NON_PRESET_TABLES]
 

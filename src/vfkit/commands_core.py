@@ -8,7 +8,7 @@ from dataclasses import fields
 from typing import Any
 
 from vfkit.errors import ConfigError
-from vfkit.fixtures import PRESETS, UNITS, WHY_VFI, Preset, expand_preset, load_presets
+from vfkit.presets import PRESETS, UNITS, WHY_VFI, Preset, expand_preset, load_presets
 
 
 def _toml_value(v: Any) -> str:
@@ -31,7 +31,7 @@ def expanded_toml(preset: Preset) -> str:
     if preset.constraints:
         # a file's [[constraints]] are appended to its base's: start from a built-in preset
         # with none of its own (every field is given below), not from this one
-        from vfkit.fixtures import PRESETS
+        from vfkit.presets import PRESETS
 
         plain = next(n for n, p in PRESETS.items() if not p.constraints)
         lines.append(f"base = {_toml_value(plain)}  # every field is given: the base only starts the lists")

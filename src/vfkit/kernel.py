@@ -29,6 +29,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, types
 
+from vfkit import daqp_abi as abi
 from vfkit.chain import CH_WIDTH, chain_kinematics
 from vfkit.chain import dqmul8 as _dqmul
 from vfkit.chain import qmul4 as _qmul
@@ -45,7 +46,7 @@ from vfkit.rowtypes import point_point as rt_point_point
 from vfkit.rowtypes import segment_segment as rt_segment_segment
 from vfkit.rowtypes.base import FIRST_EXTERN_CODE, MAX_PARAMS, call_extern
 
-# -- state buffer layout, per arm ------------------------------------------------------------
+# -- the state buffer, per arm ------------------------------------------------------------
 #: pose (vec8 of the tooltip frame's unit dual quaternion)
 S_POSE = 0
 #: tooltip t, shaft direction l, moment m = t x l, shaft start s = t - L l (3 each)
@@ -65,14 +66,14 @@ def state_size(n_joints: int) -> int:
 #: a row's code is its row type's (``vfkit.rowtypes``, one module per type: the geometry, its
 #: parameter schema and its doc); codes from ``FIRST_EXTERN_CODE`` on are types outside vfkit,
 #: called through their C entry point. The names below are the built-in codes.
-OP_LINE_TO_POINT = rt_line_point.ROW.code  # shaft line to a point (i6 = 1: arm b's tooltip)
-OP_ENTRY_SPEED = rt_entry_speed.ROW.code  # one of the 4 lateral-speed rows (i6 = direction 0/1)
-OP_SEGMENT_SEGMENT = rt_segment_segment.ROW.code  # shaft segments of arm_a and arm_b (squared)
-OP_TOOLTIP_TO_PLANE = rt_point_plane.ROW.code  # <t_a, n> - d(t)
-OP_POINT_TO_POINT = rt_point_point.ROW.code  # |t_a - p|^2 (i6 = 1: p the tooltip of arm_b)
-OP_POINT_TO_LINE = rt_point_line.ROW.code  # tooltip of arm_a to a moving workspace line
-OP_PLANE_TO_POINT = rt_plane_point.ROW.code  # <p - t_a, l_a> (i6 = 1: p the tooltip of arm_b)
-OP_LINE_TO_LINE = rt_line_line.ROW.code  # shaft line of arm_a to a moving line (i6 = 1: arm_b's shaft)
+ROW_LINE_TO_POINT = rt_line_point.ROW.code  # shaft line to a point (i6 = 1: arm b's tooltip)
+ROW_ENTRY_SPEED = rt_entry_speed.ROW.code  # one of the 4 lateral-speed rows (i6 = direction 0/1)
+ROW_SEGMENT_SEGMENT = rt_segment_segment.ROW.code  # shaft segments of arm_a and arm_b (squared)
+ROW_TOOLTIP_TO_PLANE = rt_point_plane.ROW.code  # <t_a, n> - d(t)
+ROW_POINT_TO_POINT = rt_point_point.ROW.code  # |t_a - p|^2 (i6 = 1: p the tooltip of arm_b)
+ROW_POINT_TO_LINE = rt_point_line.ROW.code  # tooltip of arm_a to a moving workspace line
+ROW_PLANE_TO_POINT = rt_plane_point.ROW.code  # <p - t_a, l_a> (i6 = 1: p the tooltip of arm_b)
+ROW_LINE_TO_LINE = rt_line_line.ROW.code  # shaft line of arm_a to a moving line (i6 = 1: arm_b's shaft)
 
 #: objective terms
 TERM_POSE = 1  # PoseTracking: 7 rows over arm_a (floats: sw_t, sw_r, k_t, k_r)
@@ -272,21 +273,21 @@ def _row_geometry(rip, rfp, kk, S, L, t, ca, cb, zb):  # type: ignore[no-untyped
     gb = S[ib, S_T:S_K]
     p = rfp[kk, F_P:]
     La, Lb, flag = L[ia], L[ib], rip[kk, I_6]
-    if op == OP_LINE_TO_POINT:
+    if op == ROW_LINE_TO_POINT:
         return rt_line_point.geometry(ga, gb, La, Lb, p, flag, t, ca, cb)
-    if op == OP_POINT_TO_POINT:
+    if op == ROW_POINT_TO_POINT:
         return rt_point_point.geometry(ga, gb, La, Lb, p, flag, t, ca, cb)
-    if op == OP_POINT_TO_LINE:
+    if op == ROW_POINT_TO_LINE:
         return rt_point_line.geometry(ga, gb, La, Lb, p, flag, t, ca, cb)
-    if op == OP_PLANE_TO_POINT:
+    if op == ROW_PLANE_TO_POINT:
         return rt_plane_point.geometry(ga, gb, La, Lb, p, flag, t, ca, cb)
-    if op == OP_LINE_TO_LINE:
+    if op == ROW_LINE_TO_LINE:
         return rt_line_line.geometry(ga, gb, La, Lb, p, flag, t, ca, cb)
-    if op == OP_SEGMENT_SEGMENT:
+    if op == ROW_SEGMENT_SEGMENT:
         return rt_segment_segment.geometry(ga, gb, La, Lb, p, flag, t, ca, cb)
-    if op == OP_TOOLTIP_TO_PLANE:
+    if op == ROW_TOOLTIP_TO_PLANE:
         return rt_point_plane.geometry(ga, gb, La, Lb, p, flag, t, ca, cb)
-    if op == OP_ENTRY_SPEED:
+    if op == ROW_ENTRY_SPEED:
         return rt_entry_speed.geometry(ga, gb, La, Lb, p, flag, t, ca, cb)
     if op >= FIRST_EXTERN_CODE:
         D = call_extern(
@@ -443,7 +444,7 @@ def finish_kernel(  # type: ignore[no-untyped-def]
     """Discrete-time correction of w, joint-velocity bounds and unit-norm rows for daqp.
 
     prev = (valid, t_prev): the previous optimal step's row excess prev_v and its
-    predicted rate prev_rate (see Controller._discrete_correction)."""
+    predicted rate prev_rate (see ``ReferenceBackend.discrete_correction``)."""
     n = q.shape[0]
     m = W.shape[0]
     h = t - prev[1]
@@ -500,8 +501,8 @@ def accept_kernel(x, v_accept, W, v, rate, t, prev, prev_v, prev_rate):  # type:
 # (numba's dispatcher spends ~0.1 us per array argument; the Controller's work arrays are
 # numpy views into one float buffer and one int buffer, and the entry points below cut the
 # same views from them)
-#: slots of the layout vector: offsets into fbuf / ibuf and the sizes
-N_LAYOUT = 53
+#: the slot table (``slots``, an int64 vector): offsets into fbuf / ibuf and the sizes
+N_SLOTS = 53
 (
     L_N, L_M, L_NA, L_NJMAX, L_NKROWS, L_NTERMS, L_NAROWS,
     # int buffer
@@ -517,17 +518,17 @@ N_LAYOUT = 53
     # arms given as general chains (vfkit.chain): per arm 0 (DH table in L_DH) or 1 (packed
     # chain in L_CHAIN) in the int buffer
     L_CHAIN, L_KIND,
-) = range(N_LAYOUT)
+) = range(N_SLOTS)
 #: rows of the kinematics scratch beyond the n_joints + 2 frames (joint and effector DQs)
 WORK_EXTRA = 4
-#: sizes (in 8-byte words) reserved for daqp's structs; they hold the known leading fields,
-#: the rest stays zero (NULL pointers, zero counts: no hierarchy, no binaries)
-DAQP_STRUCT_WORDS = 32
-DAQP_SETTINGS_WORDS = 64
+#: sizes (in 8-byte words) reserved for daqp's structs (``vfkit.daqp_abi``): the declared
+#: fields, the rest zero (NULL pointers, zero counts: no hierarchy, no binaries)
+DAQP_STRUCT_WORDS = abi.STRUCT_WORDS
+DAQP_SETTINGS_WORDS = abi.SETTINGS_WORDS
 
 
 def float_slots(n: int, m: int, na: int, njmax: int, nkrows: int, nterms: int, narows: int) -> dict[int, int]:
-    """Sizes of the float buffer's parts, by layout slot."""
+    """Sizes of the float buffer's parts, by slot."""
     return {
         L_DH: na * 5 * njmax, L_BASE: na * 8, L_LEN: na, L_RFP: nkrows * N_FPAR,
         L_W: m * n, L_w: m, L_V: m, L_RATE: m, L_TFP: nterms * 8, L_A: narows * n, L_B: narows,
@@ -555,89 +556,89 @@ def step_buffer_shape(na: int, ns: int, m: int) -> tuple[int, int]:
 
 
 @njit(cache=True)
-def step_entry(lay, ib, fb, q, t, S, finish):  # type: ignore[no-untyped-def]
+def step_entry(slots, ib, fb, q, t, S, finish):  # type: ignore[no-untyped-def]
     """Kinematics, every kernel row and the objective on the views of the two buffers (see
-    the L_* layout); with ``finish`` also ``finish_entry`` (when no Python block adds rows in
+    the L_* slots); with ``finish`` also ``finish_entry`` (when no Python block adds rows in
     between). S has the shape ``step_buffer_shape``: the arm states, then each kernel row's
     distance. Returns 1 when an input is not finite or a target quaternion is not unit,
     2 when S is too small."""
-    n, m, na, njmax = lay[L_N], lay[L_M], lay[L_NA], lay[L_NJMAX]
+    n, m, na, njmax = slots[L_N], slots[L_M], slots[L_NA], slots[L_NJMAX]
     ns = S.shape[1]
     if S.shape[0] * ns < na * ns + m or ns < S_K + K_ROWS * njmax:
         return 2
     dist = S.reshape(S.shape[0] * ns)[na * ns : na * ns + m]
-    nkr, nt, nar = lay[L_NKROWS], lay[L_NTERMS], lay[L_NAROWS]
-    nj = ib[lay[L_NJ] : lay[L_NJ] + na]
-    col0 = ib[lay[L_COL0] : lay[L_COL0] + na]
-    rip = ib[lay[L_RIP] : lay[L_RIP] + nkr * N_IPAR].reshape((nkr, N_IPAR))
-    tip = ib[lay[L_TIP] : lay[L_TIP] + nt * 4].reshape((nt, 4))
-    dh = fb[lay[L_DH] : lay[L_DH] + na * 5 * njmax].reshape((na, 5, njmax))
-    ch = fb[lay[L_CHAIN] : lay[L_CHAIN] + na * (njmax + 1) * CH_WIDTH].reshape((na, njmax + 1, CH_WIDTH))
-    kind = ib[lay[L_KIND] : lay[L_KIND] + na]
-    base = fb[lay[L_BASE] : lay[L_BASE] + na * 8].reshape((na, 8))
-    L = fb[lay[L_LEN] : lay[L_LEN] + na]
-    rfp = fb[lay[L_RFP] : lay[L_RFP] + nkr * N_FPAR].reshape((nkr, N_FPAR))
-    W = fb[lay[L_W] : lay[L_W] + m * n].reshape((m, n))
-    w = fb[lay[L_w] : lay[L_w] + m]
-    v = fb[lay[L_V] : lay[L_V] + m]
-    rate = fb[lay[L_RATE] : lay[L_RATE] + m]
-    tfp = fb[lay[L_TFP] : lay[L_TFP] + nt * 8].reshape((nt, 8))
-    A = fb[lay[L_A] : lay[L_A] + nar * n].reshape((nar, n))
-    b = fb[lay[L_B] : lay[L_B] + nar]
-    H = fb[lay[L_H] : lay[L_H] + n * n].reshape((n, n))
-    f = fb[lay[L_F] : lay[L_F] + n]
-    Hc = fb[lay[L_HC] : lay[L_HC] + n * n].reshape((n, n))
-    fc = fb[lay[L_FC] : lay[L_FC] + n]
-    tg = fb[lay[L_TG] : lay[L_TG] + na * 7].reshape((na, 7))
-    work = fb[lay[L_WORK] : lay[L_WORK] + (njmax + WORK_EXTRA) * 8].reshape((njmax + WORK_EXTRA, 8))
-    scratch = fb[lay[L_SCRATCH] : lay[L_SCRATCH] + 2 * GEOM_ROWS + 1]
+    nkr, nt, nar = slots[L_NKROWS], slots[L_NTERMS], slots[L_NAROWS]
+    nj = ib[slots[L_NJ] : slots[L_NJ] + na]
+    col0 = ib[slots[L_COL0] : slots[L_COL0] + na]
+    rip = ib[slots[L_RIP] : slots[L_RIP] + nkr * N_IPAR].reshape((nkr, N_IPAR))
+    tip = ib[slots[L_TIP] : slots[L_TIP] + nt * 4].reshape((nt, 4))
+    dh = fb[slots[L_DH] : slots[L_DH] + na * 5 * njmax].reshape((na, 5, njmax))
+    ch = fb[slots[L_CHAIN] : slots[L_CHAIN] + na * (njmax + 1) * CH_WIDTH].reshape((na, njmax + 1, CH_WIDTH))
+    kind = ib[slots[L_KIND] : slots[L_KIND] + na]
+    base = fb[slots[L_BASE] : slots[L_BASE] + na * 8].reshape((na, 8))
+    L = fb[slots[L_LEN] : slots[L_LEN] + na]
+    rfp = fb[slots[L_RFP] : slots[L_RFP] + nkr * N_FPAR].reshape((nkr, N_FPAR))
+    W = fb[slots[L_W] : slots[L_W] + m * n].reshape((m, n))
+    w = fb[slots[L_w] : slots[L_w] + m]
+    v = fb[slots[L_V] : slots[L_V] + m]
+    rate = fb[slots[L_RATE] : slots[L_RATE] + m]
+    tfp = fb[slots[L_TFP] : slots[L_TFP] + nt * 8].reshape((nt, 8))
+    A = fb[slots[L_A] : slots[L_A] + nar * n].reshape((nar, n))
+    b = fb[slots[L_B] : slots[L_B] + nar]
+    H = fb[slots[L_H] : slots[L_H] + n * n].reshape((n, n))
+    f = fb[slots[L_F] : slots[L_F] + n]
+    Hc = fb[slots[L_HC] : slots[L_HC] + n * n].reshape((n, n))
+    fc = fb[slots[L_FC] : slots[L_FC] + n]
+    tg = fb[slots[L_TG] : slots[L_TG] + na * 7].reshape((na, 7))
+    work = fb[slots[L_WORK] : slots[L_WORK] + (njmax + WORK_EXTRA) * 8].reshape((njmax + WORK_EXTRA, 8))
+    scratch = fb[slots[L_SCRATCH] : slots[L_SCRATCH] + 2 * GEOM_ROWS + 1]
     if check_inputs(q, t, tg) != 0:
         return 1
     any_kinematics(dh, ch, kind, nj, base, L, col0, q, S, work)
     constraint_rows(rip, rfp, S, L, nj, col0, t, W, w, v, rate, scratch, dist)
     objective(tip, tfp, S, L, nj, col0, tg, A, b, H, f, Hc, fc, scratch)
     if finish:
-        finish_entry(lay, fb, q, t)
+        finish_entry(slots, fb, q, t)
     return 0
 
 
 @njit(cache=True)
-def finish_entry(lay, fb, q, t):  # type: ignore[no-untyped-def]
+def finish_entry(slots, fb, q, t):  # type: ignore[no-untyped-def]
     """``finish_kernel`` on the views of the float buffer."""
-    n, m = lay[L_N], lay[L_M]
+    n, m = slots[L_N], slots[L_M]
     finish_kernel(
         q, t,
-        fb[lay[L_W] : lay[L_W] + m * n].reshape((m, n)),
-        fb[lay[L_w] : lay[L_w] + m],
-        fb[lay[L_V] : lay[L_V] + m],
-        fb[lay[L_CORR] : lay[L_CORR] + m],
-        fb[lay[L_PREV] : lay[L_PREV] + 2],
-        fb[lay[L_PREVV] : lay[L_PREVV] + m],
-        fb[lay[L_PREVR] : lay[L_PREVR] + m],
-        fb[lay[L_QMIN] : lay[L_QMIN] + n],
-        fb[lay[L_QMAX] : lay[L_QMAX] + n],
-        fb[lay[L_QDMAX] : lay[L_QDMAX] + n],
-        fb[lay[L_ETAJL]],
-        fb[lay[L_AOUT] : lay[L_AOUT] + m * n].reshape((m, n)),
-        fb[lay[L_BU] : lay[L_BU] + n + m],
-        fb[lay[L_BL] : lay[L_BL] + n + m],
+        fb[slots[L_W] : slots[L_W] + m * n].reshape((m, n)),
+        fb[slots[L_w] : slots[L_w] + m],
+        fb[slots[L_V] : slots[L_V] + m],
+        fb[slots[L_CORR] : slots[L_CORR] + m],
+        fb[slots[L_PREV] : slots[L_PREV] + 2],
+        fb[slots[L_PREVV] : slots[L_PREVV] + m],
+        fb[slots[L_PREVR] : slots[L_PREVR] + m],
+        fb[slots[L_QMIN] : slots[L_QMIN] + n],
+        fb[slots[L_QMAX] : slots[L_QMAX] + n],
+        fb[slots[L_QDMAX] : slots[L_QDMAX] + n],
+        fb[slots[L_ETAJL]],
+        fb[slots[L_AOUT] : slots[L_AOUT] + m * n].reshape((m, n)),
+        fb[slots[L_BU] : slots[L_BU] + n + m],
+        fb[slots[L_BL] : slots[L_BL] + n + m],
     )
 
 
 @njit(cache=True)
-def accept_entry(lay, fb, x, t):  # type: ignore[no-untyped-def]
+def accept_entry(slots, fb, x, t):  # type: ignore[no-untyped-def]
     """``accept_kernel`` on the views of the float buffer."""
-    n, m = lay[L_N], lay[L_M]
+    n, m = slots[L_N], slots[L_M]
     return accept_kernel(
         x,
-        fb[lay[L_VACC] : lay[L_VACC] + n],
-        fb[lay[L_W] : lay[L_W] + m * n].reshape((m, n)),
-        fb[lay[L_V] : lay[L_V] + m],
-        fb[lay[L_RATE] : lay[L_RATE] + m],
+        fb[slots[L_VACC] : slots[L_VACC] + n],
+        fb[slots[L_W] : slots[L_W] + m * n].reshape((m, n)),
+        fb[slots[L_V] : slots[L_V] + m],
+        fb[slots[L_RATE] : slots[L_RATE] + m],
         t,
-        fb[lay[L_PREV] : lay[L_PREV] + 2],
-        fb[lay[L_PREVV] : lay[L_PREVV] + m],
-        fb[lay[L_PREVR] : lay[L_PREVR] + m],
+        fb[slots[L_PREV] : slots[L_PREV] + 2],
+        fb[slots[L_PREVV] : slots[L_PREVV] + m],
+        fb[slots[L_PREVR] : slots[L_PREVR] + m],
     )
 
 
@@ -646,7 +647,7 @@ def accept_entry(lay, fb, x, t):  # type: ignore[no-untyped-def]
 # extension module. vfkit calls it from the compiled step (no Python in between) only for the
 # daqp versions whose struct layout it was checked against (``daqp_c_ready``); any other
 # version takes the Python ``daqp.Model`` path, with the same results.
-TESTED_DAQP_VERSIONS = ("0.11.0",)
+TESTED_DAQP_VERSIONS = abi.TESTED_DAQP_VERSIONS
 _daqp_quadprog = types.ExternalFunction("daqp_quadprog", types.int32(types.int64, types.int64, types.int64))
 _DAQP_C: bool | None = None
 
@@ -666,98 +667,112 @@ def _load_daqp_library() -> bool:
         return False
 
 
-def fill_daqp_structs(lay, ib, fb, n: int, m: int) -> None:  # type: ignore[no-untyped-def]
-    """Write daqp's problem, result and settings structs into the buffers (once per
-    Controller: the arrays they point to never move) and their addresses into ``lay``."""
+def fill_daqp_structs(slots, ib, fb, n: int, m: int) -> None:  # type: ignore[no-untyped-def]
+    """Write daqp's problem, result and settings structs into the buffers by field
+    (``vfkit.daqp_abi``; once per Controller: the arrays they point to never move) and
+    their addresses into ``slots``."""
     import ctypes
 
     import daqp
 
     def addr_f(slot: int) -> int:
-        return int(fb.ctypes.data + 8 * lay[slot])
+        return int(fb.ctypes.data + 8 * slots[slot])
 
     def addr_i(slot: int) -> int:
-        return int(ib.ctypes.data + 8 * lay[slot])
+        return int(ib.ctypes.data + 8 * slots[slot])
 
-    prob = ib[lay[L_PROB] : lay[L_PROB] + DAQP_STRUCT_WORDS]
-    prob[:] = 0
-    pi = prob.view(np.int32)
-    pi[0], pi[1], pi[2] = n, n + m, n  # n, m (bounds + rows), ms (simple bounds)
-    prob[2:8] = (addr_f(L_H), addr_f(L_F), addr_f(L_AOUT), addr_f(L_BU), addr_f(L_BL), addr_i(L_SENSE))
-    res = ib[lay[L_RES] : lay[L_RES] + DAQP_STRUCT_WORDS]
-    res[:] = 0
-    res[0], res[1] = addr_f(L_X), addr_f(L_LAM)
-    sett = fb[lay[L_SETTINGS] : lay[L_SETTINGS] + DAQP_SETTINGS_WORDS]
-    sett[:] = 0.0
-    lib = ctypes.CDLL(daqp.__file__)
-    lib.daqp_default_settings(ctypes.c_void_p(int(sett.ctypes.data)))
-    lay[L_ADDR_PROB], lay[L_ADDR_RES], lay[L_ADDR_SET] = addr_i(L_PROB), addr_i(L_RES), int(sett.ctypes.data)
+    ib[slots[L_PROB] : slots[L_PROB] + DAQP_STRUCT_WORDS] = 0
+    ib[slots[L_RES] : slots[L_RES] + DAQP_STRUCT_WORDS] = 0
+    fb[slots[L_SETTINGS] : slots[L_SETTINGS] + DAQP_SETTINGS_WORDS] = 0.0
+    # n, m (the n simple bounds and the m rows), ms = n simple bounds
+    abi.write_problem(
+        addr_i(L_PROB), n, n + m, n, addr_f(L_H), addr_f(L_F), addr_f(L_AOUT), addr_f(L_BU),
+        addr_f(L_BL), addr_i(L_SENSE),
+    )
+    abi.write_result(addr_i(L_RES), addr_f(L_X), addr_f(L_LAM))
+    abi.default_settings(ctypes.CDLL(daqp.__file__), addr_f(L_SETTINGS))
+    slots[L_ADDR_PROB], slots[L_ADDR_RES] = addr_i(L_PROB), addr_i(L_RES)
+    slots[L_ADDR_SET] = addr_f(L_SETTINGS)
 
 
-def set_primal_tol(lay, fb, tol: float) -> None:  # type: ignore[no-untyped-def]
-    fb[lay[L_SETTINGS]] = tol  # DAQPSettings.primal_tol is the first field
+def set_primal_tol(slots, fb, tol: float) -> None:  # type: ignore[no-untyped-def]
+    fb[slots[L_SETTINGS] + abi.SET_PRIMAL_TOL_WORD] = tol  # DAQPSettings.primal_tol
+
+
+_RES_EXITFLAG_WORD, _RES_EXITFLAG_SHIFT = abi.RES_EXITFLAG_WORD, abi.RES_EXITFLAG_SHIFT
+_RES_ITER_WORD, _RES_ITER_SHIFT = abi.RES_ITER_WORD, abi.RES_ITER_SHIFT
+_RES_SOLVE_TIME_WORD, _RES_SETUP_TIME_WORD = abi.RES_SOLVE_TIME_WORD, abi.RES_SETUP_TIME_WORD
 
 
 @njit(cache=True)
-def _exitflag(lay, ib):  # type: ignore[no-untyped-def]
-    """DAQPResult.exitflag (int32 after x, lam, fval, soft_slack) and .iter."""
-    w = ib[lay[L_RES] + 4]
-    e = w & 0xFFFFFFFF
+def _int32_field(word, shift):  # type: ignore[no-untyped-def]
+    """The signed int32 at bit ``shift`` of the int64 ``word``."""
+    e = (word >> shift) & 0xFFFFFFFF
     if e >= 0x80000000:
         e -= 0x100000000
-    return e, (w >> 32) & 0xFFFFFFFF
+    return e
 
 
 @njit(cache=True)
-def solve_entry(lay, ib, fb):  # type: ignore[no-untyped-def]
+def _exitflag(slots, ib):  # type: ignore[no-untyped-def]
+    """DAQPResult.exitflag and .iter (``vfkit.daqp_abi``)."""
+    res = slots[L_RES]
+    return (
+        _int32_field(ib[res + _RES_EXITFLAG_WORD], _RES_EXITFLAG_SHIFT),
+        _int32_field(ib[res + _RES_ITER_WORD], _RES_ITER_SHIFT),
+    )
+
+
+@njit(cache=True)
+def solve_entry(slots, ib, fb):  # type: ignore[no-untyped-def]
     """daqp_quadprog on the buffers' QP; returns (exitflag, iterations)."""
-    n, m = lay[L_N], lay[L_M]
-    for i in range(lay[L_SENSE], lay[L_SENSE] + (n + m + 1) // 2):
+    n, m = slots[L_N], slots[L_M]
+    for i in range(slots[L_SENSE], slots[L_SENSE] + (n + m + 1) // 2):
         ib[i] = 0
-    _daqp_quadprog(lay[L_ADDR_RES], lay[L_ADDR_PROB], lay[L_ADDR_SET])
-    return _exitflag(lay, ib)
+    _daqp_quadprog(slots[L_ADDR_RES], slots[L_ADDR_PROB], slots[L_ADDR_SET])
+    return _exitflag(slots, ib)
 
 
 @njit(cache=True)
-def step_solve_entry2(lay, ib, fb, q, t, S, t1, r1, t2, r2):  # type: ignore[no-untyped-def]
+def step_solve_entry2(slots, ib, fb, q, t, S, t1, r1, t2, r2):  # type: ignore[no-untyped-def]
     """``step_solve_entry`` for two arms with the targets (t_i, r_i) as arrays: the target
     table is filled here, not by numpy calls in Python (a 1 kHz loop runs with cold caches,
     where each numpy call costs several microseconds)."""
-    tg = lay[L_TG]
+    tg = slots[L_TG]
     for i in range(3):
         fb[tg + i] = t1[i]
         fb[tg + 7 + i] = t2[i]
     for i in range(4):
         fb[tg + 3 + i] = r1[i]
         fb[tg + 10 + i] = r2[i]
-    return step_solve_entry(lay, ib, fb, q, t, S)
+    return step_solve_entry(slots, ib, fb, q, t, S)
 
 
 @njit(cache=True)
-def step_solve_entry(lay, ib, fb, q, t, S):  # type: ignore[no-untyped-def]
+def step_solve_entry(slots, ib, fb, q, t, S):  # type: ignore[no-untyped-def]
     """The whole compiled step: ``step_entry`` (with finish), daqp, ``accept_entry``.
     Returns (code, exitflag, iterations, active): code (``vfkit.controller.StepCode``) 0
     optimal, 1 bad input, 2 daqp not optimal, 3 non-finite solution, 4 solution over the
     velocity limits, 5 S smaller than ``step_buffer_shape``; ``active`` the
     bitmask of the bounds and rows with |lam| > active_tol (-1 when there are more than 62),
     then daqp's own solve + setup time (s)."""
-    rc = step_entry(lay, ib, fb, q, t, S, True)
+    rc = step_entry(slots, ib, fb, q, t, S, True)
     if rc != 0:
         return (1 if rc == 1 else 5), 0, 0, 0, 0.0
-    e, it = solve_entry(lay, ib, fb)
-    res = lay[L_RES]
-    solve_s = _as_double(ib[res + 6]) + _as_double(ib[res + 7])  # DAQPResult solve + setup time
+    e, it = solve_entry(slots, ib, fb)
+    res = slots[L_RES]
+    solve_s = _as_double(ib[res + _RES_SOLVE_TIME_WORD]) + _as_double(ib[res + _RES_SETUP_TIME_WORD])
     if e != 1 and e != 2:
-        fb[lay[L_PREV]] = 0.0
+        fb[slots[L_PREV]] = 0.0
         return 2, e, it, 0, solve_s
-    n, m = lay[L_N], lay[L_M]
-    acc = accept_entry(lay, fb, fb[lay[L_X] : lay[L_X] + n], t)
+    n, m = slots[L_N], slots[L_M]
+    acc = accept_entry(slots, fb, fb[slots[L_X] : slots[L_X] + n], t)
     if acc != 0:
         return 2 + acc, e, it, 0, solve_s
     mask = 0
     if n + m <= 62:
-        tol = fb[lay[L_ACTIVE_TOL]]
-        lam0 = lay[L_LAM]
+        tol = fb[slots[L_ACTIVE_TOL]]
+        lam0 = slots[L_LAM]
         for i in range(n + m):
             if abs(fb[lam0 + i]) > tol:
                 mask |= 1 << i
@@ -795,19 +810,22 @@ def _self_check() -> bool:
 
     rng = np.random.default_rng(0)
     n, m = 4, 3
-    lay = np.zeros(N_LAYOUT, dtype=np.int64)
-    lay[L_N], lay[L_M] = n, m
+    slots = np.zeros(N_SLOTS, dtype=np.int64)
+    slots[L_N], slots[L_M] = n, m
     fs = {L_H: n * n, L_F: n, L_AOUT: m * n, L_BU: n + m, L_BL: n + m, L_X: n, L_LAM: n + m,
           L_SETTINGS: DAQP_SETTINGS_WORDS}
     off = 0
     for k, v in fs.items():
-        lay[k] = off
+        slots[k] = off
         off += v
     fb = np.zeros(off)
-    lay[L_PROB], lay[L_RES], lay[L_SENSE] = 0, DAQP_STRUCT_WORDS, 2 * DAQP_STRUCT_WORDS
+    slots[L_PROB], slots[L_RES], slots[L_SENSE] = 0, DAQP_STRUCT_WORDS, 2 * DAQP_STRUCT_WORDS
     ib = np.zeros(2 * DAQP_STRUCT_WORDS + (n + m + 1) // 2, dtype=np.int64)
-    fill_daqp_structs(lay, ib, fb, n, m)
-    set_primal_tol(lay, fb, 1e-10)
+    fill_daqp_structs(slots, ib, fb, n, m)
+    settings = abi.DAQPSettings.from_address(int(fb.ctypes.data + 8 * slots[L_SETTINGS]))
+    if not abi.layout_matches(settings, daqp.Model().settings):
+        return False  # the declared struct is not this library's
+    set_primal_tol(slots, fb, 1e-10)
     M = rng.normal(size=(n, n))
     H = M @ M.T + n * np.eye(n)
     f = rng.normal(size=n)
@@ -815,11 +833,11 @@ def _self_check() -> bool:
     bu = np.concatenate((np.full(n, 0.3), rng.uniform(-0.2, 0.2, m)))
     bl = np.concatenate((np.full(n, -0.3), np.full(m, -1e30)))
     for slot, arr in ((L_H, H.ravel()), (L_F, f), (L_AOUT, A.ravel()), (L_BU, bu), (L_BL, bl)):
-        fb[lay[slot] : lay[slot] + arr.size] = arr
-    e, _ = solve_entry(lay, ib, fb)
+        fb[slots[slot] : slots[slot] + arr.size] = arr
+    e, _ = solve_entry(slots, ib, fb)
     x_ref, _, e_ref, info = daqp.solve(H, f, A, bu, bl, np.zeros(n + m, dtype=np.int32), primal_tol=1e-10)
-    x = fb[lay[L_X] : lay[L_X] + n]
-    lam = fb[lay[L_LAM] : lay[L_LAM] + n + m]
+    x = fb[slots[L_X] : slots[L_X] + n]
+    lam = fb[slots[L_LAM] : slots[L_LAM] + n + m]
     return bool(
         e == e_ref and np.allclose(x, x_ref, atol=1e-12) and np.allclose(lam, info["lam"], atol=1e-12)
     )

@@ -10,6 +10,7 @@ K for each arm it acts on: ``row_block = c @ K``. Coefficient rows of a whole QP
 out arm after arm, ``K_ROWS`` columns per arm (see ``docs/controller.md``).
 
 Distance Jacobians use only the first ``GEOM_ROWS`` (J_t, J_l, J_m); tracking also J_r.
+(numba: compiled constants; the kernel freezes these in, see ``vfkit.numba_cache``.)
 """
 
 from __future__ import annotations

@@ -8,8 +8,8 @@ changes a callee but not its caller, numba would load the caller's stale machine
 may read the kernel's buffers by an old layout: wrong numbers, without an error.
 
 So the cache is one directory per state of vfkit's compiled sources: ``<base>/vfkit-<key>``,
-the key a hash of every ``.py`` file of the package that defines compiled code (relative
-path, size, modification time). The
+the key a hash of every ``.py`` file of the package that defines compiled code or holds
+constants compiled code reads (``MARKER``), by relative path, size and modification time. The
 base is ``NUMBA_CACHE_DIR`` when set, else ``VFKIT_CACHE_DIR``, else
 ``$XDG_CACHE_HOME/vfkit/numba`` (``~/.cache/vfkit/numba``). Directories of earlier states
 are removed when more than ``KEEP`` are there and they are older than a day. This module
@@ -27,19 +27,22 @@ from pathlib import Path
 
 #: cache directories of earlier source states kept (newest first)
 KEEP = 4
+#: a module without compiled code whose constants compiled code reads (frozen in at compile
+#: time: ``vfkit.layout``, ``vfkit.daqp_abi``) says so with this phrase and is hashed too
+MARKER = b"numba: compiled constants"
 
 
 def source_key(root: Path | None = None) -> str:
     """A hash of the package's compiled sources: relative path, size and modification time
-    of each .py file that defines compiled code (``njit``, ``cfunc``; the others cannot
-    change it)."""
+    of each .py file that defines compiled code (``njit``, ``cfunc``) or is marked as holding
+    its constants (``MARKER``); the others cannot change it."""
     root = root or Path(__file__).resolve().parent
     h = hashlib.sha256()
     for p in sorted(root.rglob("*.py")):
         try:
             st = p.stat()
             text = p.read_bytes()
-            if b"njit" not in text and b"cfunc" not in text:
+            if b"njit" not in text and b"cfunc" not in text and MARKER not in text:
                 continue
         except OSError:  # pragma: no cover - a file removed while we list
             continue

@@ -1,6 +1,6 @@
 """The infant-thorax workspace geometry: cavity, entry points, robot bases, start pose.
 
-Pure geometry (no MuJoCo): ``scene.py`` builds the MuJoCo model from it. World frame:
+Pure geometry (no MuJoCo): ``vfkit.sim.scene`` builds the MuJoCo model from it. World frame:
 origin at the suture site, z up, x from R1's side to R2's side. Millimetres never appear.
 """
 
@@ -517,7 +517,7 @@ def workspace_from_table(
 
 
 #: a workspace point further than this from the suture site (m) is refused as a unit slip
-#: (the same limit as ``vfkit.fixtures.FAR_FROM_SUTURE_SITE_M``); a base may stand up to
+#: (the same limit as ``vfkit.presets.FAR_FROM_SUTURE_SITE_M``); a base may stand up to
 #: ``base_distance_mm``'s 3 m away
 FAR_POINT_M = 1.0
 FAR_BASE_M = 3.0

@@ -382,7 +382,7 @@ class PointPlane(_Pair):
         motion = Motion.build("point_plane", velocity_m_s, amplitude_m, frequency_hz, direction, n)
         self.normal = n
         self.offset_m = d0
-        # d(t) = d0 + d_rate t + A_n sin(2 pi f t), the kernel's OP_TOOLTIP_TO_PLANE form
+        # d(t) = d0 + d_rate t + A_n sin(2 pi f t), the kernel's ROW_TOOLTIP_TO_PLANE form
         vx, vy, vz, ax, ay, az, f = motion.params
         self._plane = (d0, ax * n[0] + ay * n[1] + az * n[2], f, vx * n[0] + vy * n[1] + vz * n[2])
         self._coeffs = (*n, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)

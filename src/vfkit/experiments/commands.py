@@ -48,7 +48,7 @@ def _config_presets(args: argparse.Namespace) -> dict | None:  # type: ignore[ty
     """The presets of ``--config`` (None without it)."""
     if not getattr(args, "config", None):
         return None
-    from vfkit.fixtures import load_presets
+    from vfkit.presets import load_presets
 
     return load_presets(args.config)
 
@@ -58,7 +58,7 @@ def _conditions(
 ) -> tuple[tuple[str, ...], dict | None, dict[str, str]]:  # type: ignore[type-arg]
     """(the conditions to run, the --config presets or None, where each condition's preset
     comes from); warns about the file's presets that are not run."""
-    from vfkit.fixtures import PRESETS
+    from vfkit.presets import PRESETS
 
     presets = _config_presets(args)
     conds = parse_conditions(args.conditions, default, presets or PRESETS, args.config)
@@ -71,7 +71,7 @@ def _conditions(
 
 def _why_vfi(args: argparse.Namespace) -> int:
     from vfkit.experiments.why_vfi import run_why_vfi
-    from vfkit.fixtures import WHY_VFI, load_why_vfi
+    from vfkit.presets import WHY_VFI, load_why_vfi
 
     why = load_why_vfi(args.config) if args.config else WHY_VFI
     check_out(args, "why-vfi")

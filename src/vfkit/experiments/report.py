@@ -20,7 +20,7 @@ from vfkit.experiments.study import (
 )
 from vfkit.experiments.why_vfi import run_why_vfi
 from vfkit.fileio import write_text
-from vfkit.fixtures import get_preset
+from vfkit.presets import get_preset
 from vfkit.sim.operators import naive_profiles
 
 #: the paper's Table II (simulation) and Table III (experiment)
@@ -724,7 +724,8 @@ def anatomy_text(sc: dict[str, Any], ec: dict[str, Any]) -> str:
     every = len(hit_conds) == len(sc) + len(ec)
     exits = sum(d[c].get("cavity_wall_exits", 0) for d in (sc, ec) for c in d)
     text = (
-        "\n\n**Instrument-anatomy contacts** (MuJoCo scene of `vfkit.scene`, ribs and thoracic wall, signed "
+        "\n\n**Instrument-anatomy contacts** (MuJoCo scene of `vfkit.sim.scene`, ribs and thoracic wall, "
+        "signed "
         "distance sampled every 25 ms): "
         + "; ".join(parts)
         + f". Geoms touched: {', '.join(geoms) or 'none'}. "

@@ -37,7 +37,7 @@ from scipy.stats import wilcoxon
 from vfkit.errors import ConfigError, RunInterruptedError
 from vfkit.fileio import write_json as write_json_atomic
 from vfkit.fileio import write_text
-from vfkit.fixtures import Preset, get_preset
+from vfkit.presets import Preset, get_preset
 from vfkit.procs import init_child, stop_pool, stop_reason
 from vfkit.sim.loop import BULK_LOG_EVERY, TrialSpec, run_trial
 from vfkit.sim.metrics import trial_metrics
@@ -477,7 +477,7 @@ def describe_presets(
     """Per condition: where its preset came from (``sources``, else "built in" for a
     built-in preset unchanged and "given" for one of ``presets`` that is not) and its
     description (for summary.json and the report)."""
-    from vfkit.fixtures import PRESETS
+    from vfkit.presets import PRESETS
 
     out = {}
     for c in conds:

@@ -20,8 +20,8 @@ import numpy as np
 from vfkit.constraints import JointLimits, SinusoidalOffset, moving_plane
 from vfkit.controller import Controller
 from vfkit.fileio import write_json
-from vfkit.fixtures import WHY_VFI, WhyVFIPreset
 from vfkit.objectives import Damping, Pose, PoseTracking
+from vfkit.presets import WHY_VFI, WhyVFIPreset
 from vfkit.quat import Array
 from vfkit.workspace import Workspace, build_workspace
 

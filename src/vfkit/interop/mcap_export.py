@@ -144,7 +144,7 @@ def _freeze(v: Any) -> Any:
 
 def _preset(meta: dict[str, Any], name: str, where: str) -> Any:
     """The preset the trial ran: its full record in the metadata, else the named built-in."""
-    from vfkit.fixtures import PRESETS, Preset
+    from vfkit.presets import PRESETS, Preset
 
     rec = meta.get("preset")
     if not isinstance(rec, dict):
@@ -230,7 +230,7 @@ def extra_constraint_distances(
     """Distances of the preset's own ``[[NAME.constraints]]`` (docs/extending.md), by each
     constraint's ``coefficients`` at the states of the logged q (sqrt for a squared one)."""
     from vfkit.constraints import VFIConstraint, Zone
-    from vfkit.fixtures import build_constraint
+    from vfkit.presets import build_constraint
 
     out: list[tuple[str, np.ndarray, np.ndarray, str]] = []
     for i, spec in enumerate(preset.constraints):

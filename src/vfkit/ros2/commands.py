@@ -61,7 +61,7 @@ def _q0(text: str | None) -> Any:
 
 def _run(args: argparse.Namespace) -> int:
     _needs_cyclone()
-    from vfkit.fixtures import resolve_preset
+    from vfkit.presets import resolve_preset
     from vfkit.ros2.live import run_live
 
     out = run_live(

@@ -225,8 +225,8 @@ class LiveNode:
         self.log(f"ready: joint states from both arms; preset {self.preset.name}, profile {self.cfg.profile}")
 
     def _build(self) -> None:
-        from vfkit.fixtures import make_controller
         from vfkit.objectives import Pose
+        from vfkit.presets import make_controller
         from vfkit.safety.guard import SafetySupervisor
         from vfkit.sim.loop import Teleop
         from vfkit.teleop.master import default_camera

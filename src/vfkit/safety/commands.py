@@ -57,7 +57,7 @@ def simulated_loop(
 ) -> SimulatedLoop:
     """The loop of ``vfkit realtime-check``: workspace, preset controller, supervisor,
     simulated arms (integrating at 1/rate) and the circle masters."""
-    from vfkit.fixtures import get_preset, load_presets, make_controller
+    from vfkit.presets import get_preset, load_presets, make_controller
     from vfkit.workspace import build_workspace
 
     if config_path:

@@ -11,7 +11,7 @@ import numpy as np
 
 from vfkit.cliutil import add_config_workspace, add_force
 from vfkit.fileio import write_json
-from vfkit.fixtures import resolve_preset
+from vfkit.presets import resolve_preset
 from vfkit.sim.loop import Teleop, TrialSpec, run_trial
 from vfkit.sim.master_csv import read_master_csv
 from vfkit.sim.metrics import trial_metrics
@@ -37,7 +37,7 @@ def simulate(
     rec = read_master_csv(master_csv)
     scene_options: dict[str, Any] = {}
     if anatomy_mesh is not None:
-        from vfkit.scene import load_mesh
+        from vfkit.sim.scene import load_mesh
 
         load_mesh(Path(anatomy_mesh), units=mesh_units)  # refuse a bad mesh before simulating
         scene_options = {"anatomy_mesh": anatomy_mesh, "mesh_units": mesh_units}

@@ -2,9 +2,9 @@
 
 ``run_trial`` with a simulated operator and the compiled controller runs its steps here, a
 block of up to ``BLOCK_STEPS`` steps per call: per step the operator model
-(``fast.operator_step``), both relative mappings (``fast.mapping_update``), the control step
+(``numerics.operator_step``), both relative mappings (``numerics.mapping_update``), the control step
 (``kernel.step_solve_entry2``: rows, objective, daqp's C solve, acceptance), the angle
-about R1's shaft, the master forces (``fast.feedback_forces``), the log row, the Euler step
+about R1's shaft, the master forces (``numerics.feedback_forces``), the log row, the Euler step
 and the joint-limit check. These are the functions the Python path calls, called in the
 same order on the same numbers, so both paths give the same bits (``tests/test_sim.py``
 compares them on every logged series).
@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit
 
 from vfkit import kernel as kn
-from vfkit.sim import fast
+from vfkit.sim import numerics
 from vfkit.teleop.master import RelativeMapping
 
 #: steps per compiled call at most
@@ -49,39 +49,39 @@ MP_SIZE = 36
 
 
 @njit(cache=True)
-def _front(k, ts, ti, op_lay, op_buf, mp, lay, ib, fb, q, S, tg):  # type: ignore[no-untyped-def]
+def _front(k, ts, ti, op_lay, op_buf, mp, slots, ib, fb, q, S, tg):  # type: ignore[no-untyped-def]
     """Operator, mappings and the control step of step k; returns the kernel's code.
     tg: 2 x 7 target poses (t, r) written here."""
     dt = ts[TS_DT]
     t = k * dt
     m2 = mp[MP_SIZE : 2 * MP_SIZE]
-    fast.operator_entry(
+    numerics.operator_entry(
         k, op_lay, op_buf, m2[MP_MA : MP_MA + 3], m2[MP_SA : MP_SA + 3], m2[MP_SC],
         m2[MP_M : MP_M + 16].reshape((4, 4)),
     )
-    o_pos, o_or2 = op_lay[fast.OB_MPOS], op_lay[fast.OB_MORIENT2]
+    o_pos, o_or2 = op_lay[numerics.OB_MPOS], op_lay[numerics.OB_MORIENT2]
     for i in range(2):
         m = mp[i * MP_SIZE : (i + 1) * MP_SIZE]
         orient = m[MP_OR : MP_OR + 4] if i == 0 else op_buf[o_or2 : o_or2 + 4]
-        fast.mapping_update(
+        numerics.mapping_update(
             m[MP_MA : MP_MA + 3], m[MP_SA : MP_SA + 3], m[MP_SC], m[MP_R : MP_R + 9].reshape((3, 3)),
             m[MP_M : MP_M + 16].reshape((4, 4)), op_buf[o_pos + 3 * i : o_pos + 3 * i + 3], orient,
             tg[i, 0:3], tg[i, 3:7],
         )
     code, exitflag, iterations, _, _ = kn.step_solve_entry2(
-        lay, ib, fb, q, t, S, tg[0, 0:3], tg[0, 3:7], tg[1, 0:3], tg[1, 3:7]
+        slots, ib, fb, q, t, S, tg[0, 0:3], tg[0, 3:7], tg[1, 0:3], tg[1, 3:7]
     )
     ti[TI_CODE], ti[TI_EXITFLAG], ti[TI_ITER] = code, exitflag, iterations
     return code
 
 
 @njit(cache=True)
-def _log_mask(lay, fb):  # type: ignore[no-untyped-def]
+def _log_mask(slots, fb):  # type: ignore[no-untyped-def]
     """The log's active mask of an optimal step (``loop.active_mask``): bit j for row j with
     |lam| > active_tol, bit 62 for any active joint bound."""
-    n, m = lay[kn.L_N], lay[kn.L_M]
-    tol = fb[lay[kn.L_ACTIVE_TOL]]
-    lam0 = lay[kn.L_LAM]
+    n, m = slots[kn.L_N], slots[kn.L_M]
+    tol = fb[slots[kn.L_ACTIVE_TOL]]
+    lam0 = slots[kn.L_LAM]
     mask = 0
     for i in range(n + m):
         if abs(fb[lam0 + i]) > tol:
@@ -101,16 +101,16 @@ def finish_step(  # type: ignore[no-untyped-def]
     t = k * dt
     s1, s2 = kn.S_T, kn.S_L
     # AngleTracker.update
-    a = fast.angle_of(ref, S[0, s1 : s1 + 3], S[0, s2 : s2 + 3], S[1, s1 : s1 + 3])
+    a = numerics.angle_of(ref, S[0, s1 : s1 + 3], S[0, s2 : s2 + 3], S[1, s1 : s1 + 3])
     da = a - ts[TS_PREV]
     da = (da + math.pi) % (2 * math.pi) - math.pi
     ts[TS_ANGLE] += da
     ts[TS_PREV] = a
     angle = ts[TS_ANGLE]
     # ForceFeedback.forces: into the operator's force slot (felt at the next step)
-    o_f, o_pos, o_vel = op_lay[fast.OB_FORCES], op_lay[fast.OB_MPOS], op_lay[fast.OB_MVEL]
+    o_f, o_pos, o_vel = op_lay[numerics.OB_FORCES], op_lay[numerics.OB_MPOS], op_lay[numerics.OB_MVEL]
     F = op_buf[o_f : o_f + 6].reshape((2, 3))
-    fast.feedback_forces(
+    numerics.feedback_forces(
         tg[0, 0:3], tg[1, 0:3], S[0, s1 : s1 + 3], S[1, s1 : s1 + 3], S[0, s2 : s2 + 3],
         op_buf[o_vel : o_vel + 3], op_buf[o_vel + 3 : o_vel + 6],
         mp[MP_R : MP_R + 9].reshape((3, 3)), mp[MP_SIZE + MP_R : MP_SIZE + MP_R + 9].reshape((3, 3)),
@@ -144,12 +144,12 @@ def finish_step(  # type: ignore[no-untyped-def]
         ti[TI_NONFINITE] += 1
     for j in range(q.shape[0]):
         q[j] = q[j] + dt * (q_dot[j] if finite else 0.0)
-    jl = fast.limit_excess(q, q_min, q_max)
+    jl = numerics.limit_excess(q, q_min, q_max)
     if jl > 0.0:
         ti[TI_JL] += 1
         ts[TS_JLMAX] = max(ts[TS_JLMAX], jl)
     # the view the operator sees at the next step
-    o_v = op_lay[fast.OB_VIEW]
+    o_v = op_lay[numerics.OB_VIEW]
     for i in range(3):
         op_buf[o_v + i] = S[0, s1 + i]
         op_buf[o_v + 3 + i] = S[0, s2 + i]
@@ -164,20 +164,20 @@ def finish_step(  # type: ignore[no-untyped-def]
 
 @njit(cache=True)
 def run_block(  # type: ignore[no-untyped-def]
-    k0, k_end, ts, ti, op_lay, op_buf, mp, fpar, ref, lay, ib, fb, q, S, tg, q_min, q_max,
+    k0, k_end, ts, ti, op_lay, op_buf, mp, fpar, ref, slots, ib, fb, q, S, tg, q_min, q_max,
     log_t, log_angle, log_status, log_active, log_q, log_vec,
 ):
     """Steps k0 .. k_end - 1 while each is solved; returns (the next step, event).
 
     EV_KERNEL: step k's control step was not an accepted optimum (``ti[TI_CODE]``): its
     operator, mappings and kernel call are done, the rest is Python's (then ``finish_step``)."""
-    n, x0 = lay[kn.L_N], lay[kn.L_X]
+    n, x0 = slots[kn.L_N], slots[kn.L_X]
     for k in range(k0, k_end):
-        if _front(k, ts, ti, op_lay, op_buf, mp, lay, ib, fb, q, S, tg) != 0:
+        if _front(k, ts, ti, op_lay, op_buf, mp, slots, ib, fb, q, S, tg) != 0:
             return k, EV_KERNEL
         ti[TI_SOLVED] += 1
         done = finish_step(
-            k, ts, ti, op_lay, op_buf, mp, fpar, ref, S, tg, q, fb[x0 : x0 + n], 0, _log_mask(lay, fb),
+            k, ts, ti, op_lay, op_buf, mp, fpar, ref, S, tg, q, fb[x0 : x0 + n], 0, _log_mask(slots, fb),
             q_min, q_max, log_t, log_angle, log_status, log_active, log_q, log_vec,
         )
         if done:
@@ -220,7 +220,7 @@ class CompiledSteps:
         self.mp = mapping_vector(tele.mappings, np.asarray(d1.orientation, dtype=float))
         self.ref = np.ascontiguousarray(tracker.ref, dtype=np.float64)
         self.q = np.array(q, dtype=np.float64)
-        self.S = np.zeros(ctrl._S_shape)
+        self.S = np.zeros(ctrl.buffers.S_shape)
         self.tg = np.zeros((2, 7))
         self.q_min = np.ascontiguousarray(ctrl.joint_limits.q_min, dtype=np.float64)
         self.q_max = np.ascontiguousarray(ctrl.joint_limits.q_max, dtype=np.float64)
@@ -239,7 +239,7 @@ class CompiledSteps:
         """The compiled steps of this set-up, or None where it needs the Python path: not the
         compiled fused step, a solver hook, not two arms, more than 62 rows (the log's active
         mask), a row labelled like a joint bound, a master clutched or a mapping in clutch."""
-        if not (ctrl._use_c and ctrl.solver_hook is None and len(ctrl.robots) == 2 and ctrl.m <= 62):
+        if not (ctrl.fused and ctrl.solver_hook is None and len(ctrl.robots) == 2 and ctrl.m <= 62):
             return None
         if any(lab.startswith("joint.") for lab in ctrl.labels) or tracker.prev is None:
             return None
@@ -261,21 +261,22 @@ class CompiledSteps:
         c = self.ctrl
         k_next, event = run_block(
             k, min(n, k + BLOCK_STEPS), self.ts, self.ti, self.op_lay, self.op_buf, self.mp, self.fpar,
-            self.ref, c._lay, c._ib, c._fb, self.q, self.S, self.tg, self.q_min, self.q_max, *self._logs(),
+            self.ref, c.buffers.slots, c.buffers.ib, c.buffers.fb, self.q, self.S, self.tg, self.q_min,
+            self.q_max, *self._logs(),
         )
         self.log.k = int(k_next)
         self._count()
         return int(k_next), int(event)
 
     def kernel_result(self, k: int):  # type: ignore[no-untyped-def]
-        """The ControlResult of step k, handed back by the block (Controller._kernel_result)."""
+        """The ControlResult of step k, handed back by the block (Controller.kernel_result)."""
         from vfkit.objectives import Pose
 
         tg = self.tg
         targets = (Pose(tg[0, 0:3].copy(), tg[0, 3:7].copy()), Pose(tg[1, 0:3].copy(), tg[1, 3:7].copy()))
         out = (int(self.ti[TI_CODE]), int(self.ti[TI_EXITFLAG]), int(self.ti[TI_ITER]), -1, 0.0)
         t = k * self.ts[TS_DT]
-        return self.ctrl._kernel_result(self.q.copy(), t, targets, self.S.copy(), out, 0.0, 0.0)
+        return self.ctrl.kernel_result(self.q.copy(), t, targets, self.S.copy(), out, 0.0, 0.0)
 
     def finish(self, k: int, q_dot: np.ndarray, status: int, mask: int) -> bool:
         """The rest of step k with the q_dot of its ControlResult; True when the trial stops."""

@@ -29,11 +29,11 @@ import numpy as np
 from vfkit import fixedla as fla
 from vfkit.errors import ConfigError
 from vfkit.fileio import json_safe, save_npz, write_text
-from vfkit.fixtures import Preset, make_controller
 from vfkit.objectives import Pose
+from vfkit.presets import Preset, make_controller
 from vfkit.quat import Array
 from vfkit.sim.compiled import EV_DONE, EV_KERNEL, CompiledSteps
-from vfkit.sim.fast import angle_of, limit_excess
+from vfkit.sim.numerics import angle_of, limit_excess
 from vfkit.sim.operators import OperatorProfile, SimulatedOperator, View
 from vfkit.sim.rowstats import RowExtremes
 from vfkit.teleop.feedback import ForceFeedback

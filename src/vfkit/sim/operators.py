@@ -87,7 +87,7 @@ from scipy.signal import lfilter
 from vfkit import fixedla as fla
 from vfkit.errors import ConfigError
 from vfkit.quat import Array
-from vfkit.sim import fast
+from vfkit.sim import numerics
 from vfkit.teleop.master import CameraFrame, MasterDevice, RelativeMapping
 
 #: effective moving mass of hand + master handle (kg); a few hundred grams for a pen-grip
@@ -329,70 +329,71 @@ class SimulatedOperator:
         self.K = K
         self.B = 2.0 * HAND_DAMPING_RATIO * np.sqrt(K * HAND_MASS_KG)
         self.k = 0
-        # the per-step numerics run in vfkit.sim.fast.operator_step
-        par = np.zeros(fast.N_OP_PARAMS)
-        par[fast.P_DT] = dt
-        par[fast.P_DELAY] = self.delay_steps
-        par[fast.P_TOTAL] = self.total_angle
-        par[fast.P_LOOP_T] = p.loop_time_s
-        par[fast.P_MAX_LEAD] = p.max_lead_rad
-        par[fast.P_R_NOM] = self.r_nominal
-        par[fast.P_R_BIAS] = p.radius_bias_m
-        par[fast.P_AX_NOM] = self.axial_nominal
-        par[fast.P_AX_BIAS] = p.axial_bias_m
-        par[fast.P_DEPTH] = p.depth_perception
-        par[fast.P_VGAIN] = p.visual_gain_per_s
-        par[fast.P_VLEAK] = p.visual_leak_s
-        par[fast.P_K] = K
-        par[fast.P_B] = self.B
-        par[fast.P_MASS] = HAND_MASS_KG
+        # the per-step numerics run in vfkit.sim.numerics.operator_step
+        par = np.zeros(numerics.N_OP_PARAMS)
+        par[numerics.P_DT] = dt
+        par[numerics.P_DELAY] = self.delay_steps
+        par[numerics.P_TOTAL] = self.total_angle
+        par[numerics.P_LOOP_T] = p.loop_time_s
+        par[numerics.P_MAX_LEAD] = p.max_lead_rad
+        par[numerics.P_R_NOM] = self.r_nominal
+        par[numerics.P_R_BIAS] = p.radius_bias_m
+        par[numerics.P_AX_NOM] = self.axial_nominal
+        par[numerics.P_AX_BIAS] = p.axial_bias_m
+        par[numerics.P_DEPTH] = p.depth_perception
+        par[numerics.P_VGAIN] = p.visual_gain_per_s
+        par[numerics.P_VLEAK] = p.visual_leak_s
+        par[numerics.P_K] = K
+        par[numerics.P_B] = self.B
+        par[numerics.P_MASS] = HAND_MASS_KG
         # the reactive model's (docs/operators.md); the paced model does not read them
-        par[fast.P_MODEL] = fast.MODEL_REACTIVE if p.model == "reactive" else fast.MODEL_PACED
-        par[fast.P_DRIFT_A] = math.exp(-dt / p.drift_tau_s) if p.drift_tau_s > 0 else 0.0
-        par[fast.P_F_TH] = p.force_threshold_n
-        par[fast.P_C_REF] = max(0.5 * p.effective_width_sd * sig, 1e-9)
-        par[fast.P_CARE] = p.care_exponent
-        par[fast.P_S_MIN] = p.min_speed_factor
-        par[fast.P_TAU_F] = max(p.reaction_delay_s, dt)
-        par[fast.P_CONTACT] = contact_distance_m
-        par[fast.P_SHAFT_L] = shaft_length_m
-        lay, buf, views = fast.make_buffer(fast.operator_slots(n), fast.N_OB)
-        lay[fast.OB_N] = n
+        par[numerics.P_MODEL] = numerics.MODEL_REACTIVE if p.model == "reactive" else numerics.MODEL_PACED
+        par[numerics.P_DRIFT_A] = math.exp(-dt / p.drift_tau_s) if p.drift_tau_s > 0 else 0.0
+        par[numerics.P_F_TH] = p.force_threshold_n
+        par[numerics.P_C_REF] = max(0.5 * p.effective_width_sd * sig, 1e-9)
+        par[numerics.P_CARE] = p.care_exponent
+        par[numerics.P_S_MIN] = p.min_speed_factor
+        par[numerics.P_TAU_F] = max(p.reaction_delay_s, dt)
+        par[numerics.P_CONTACT] = contact_distance_m
+        par[numerics.P_SHAFT_L] = shaft_length_m
+        lay, buf, views = numerics.make_buffer(numerics.operator_slots(n), numerics.N_OB)
+        lay[numerics.OB_N] = n
         self._lay, self._buf = lay, buf
-        views[fast.OB_PAR][:] = par
+        views[numerics.OB_PAR][:] = par
         for slot, value in (
-            (fast.OB_DRIFT, self.drift), (fast.OB_DEPTH, self.depth_drift), (fast.OB_TREMOR, self.tremor),
-            (fast.OB_SPEED, self.speed), (fast.OB_R1DRIFT, self.r1_drift), (fast.OB_R, camera.R),
-            (fast.OB_REF, self.ref), (fast.OB_ENTRY2, self.entry2), (fast.OB_L20, self.l2_0),
-            (fast.OB_R20, self.r2_0), (fast.OB_HOME1, self.hand_home[0]),
+            (numerics.OB_DRIFT, self.drift), (numerics.OB_DEPTH, self.depth_drift),
+            (numerics.OB_TREMOR, self.tremor),
+            (numerics.OB_SPEED, self.speed), (numerics.OB_R1DRIFT, self.r1_drift), (numerics.OB_R, camera.R),
+            (numerics.OB_REF, self.ref), (numerics.OB_ENTRY2, self.entry2), (numerics.OB_L20, self.l2_0),
+            (numerics.OB_R20, self.r2_0), (numerics.OB_HOME1, self.hand_home[0]),
         ):
             views[slot][...] = value
         # the noise trajectories are read from the buffer from now on
-        self.drift, self.depth_drift = views[fast.OB_DRIFT], views[fast.OB_DEPTH]
-        self.tremor = views[fast.OB_TREMOR]
-        self.speed, self.r1_drift = views[fast.OB_SPEED], views[fast.OB_R1DRIFT]
-        self._st = views[fast.OB_ST]
-        self._st[fast.OP_THETA0] = np.nan
-        self._st[fast.OP_XDRIFT : fast.OP_XDRIFT + 4] = self.drift[0]
-        self._st[fast.OP_SF] = 1.0
-        self._st[fast.OP_S] = 1.0
+        self.drift, self.depth_drift = views[numerics.OB_DRIFT], views[numerics.OB_DEPTH]
+        self.tremor = views[numerics.OB_TREMOR]
+        self.speed, self.r1_drift = views[numerics.OB_SPEED], views[numerics.OB_R1DRIFT]
+        self._st = views[numerics.OB_ST]
+        self._st[numerics.OP_THETA0] = np.nan
+        self._st[numerics.OP_XDRIFT : numerics.OP_XDRIFT + 4] = self.drift[0]
+        self._st[numerics.OP_SF] = 1.0
+        self._st[numerics.OP_S] = 1.0
         for i, m in enumerate(masters):
-            self._st[fast.OP_HPREV + 3 * i : fast.OP_HPREV + 3 * i + 3] = m.position
-        self._intents = views[fast.OB_INTENTS]  # the intended point of each step (ring of n)
-        self._view = views[fast.OB_VIEW]
-        self._forces = views[fast.OB_FORCES]
-        self._mpos, self._mvel = views[fast.OB_MPOS], views[fast.OB_MVEL]
-        self._morient = views[fast.OB_MORIENT2]
+            self._st[numerics.OP_HPREV + 3 * i : numerics.OP_HPREV + 3 * i + 3] = m.position
+        self._intents = views[numerics.OB_INTENTS]  # the intended point of each step (ring of n)
+        self._view = views[numerics.OB_VIEW]
+        self._forces = views[numerics.OB_FORCES]
+        self._mpos, self._mvel = views[numerics.OB_MPOS], views[numerics.OB_MVEL]
+        self._morient = views[numerics.OB_MORIENT2]
 
     @property
     def progress(self) -> float:
         """Planned angle travelled so far (rad)."""
-        return float(self._st[fast.OP_PROGRESS])
+        return float(self._st[numerics.OP_PROGRESS])
 
     @property
     def speed_factor(self) -> float:
         """The reactive model's last speed factor s (1 for the paced model)."""
-        return float(self._st[fast.OP_S])
+        return float(self._st[numerics.OP_S])
 
     @property
     def intent(self) -> Array:
@@ -407,7 +408,7 @@ class SimulatedOperator:
         loop (drift, biases, depth); 4. the hand: the master position that commands the
         intent, plus the leaky visual correction and tremor; R2's orientation pivoting
         about its entry point; 5. each hand-master mass-spring-damper with the force felt.
-        (The numerics: ``vfkit.sim.fast.operator_step``.)
+        (The numerics: ``vfkit.sim.numerics.operator_step``.)
         """
         v = self._view
         v[0:3] = view.t1
@@ -424,7 +425,7 @@ class SimulatedOperator:
         mvel[0] = m1.velocity
         mvel[1] = m2.velocity
         mp = self.mappings[1]
-        fast.operator_entry(
+        numerics.operator_entry(
             self.k, self._lay, self._buf, mp.master_anchor_p, mp.slave_anchor_p, mp.scaling, mp._M
         )
         # fresh arrays for the masters (a caller may keep the previous step's)

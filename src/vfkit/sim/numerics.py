@@ -13,6 +13,8 @@ import math
 import numpy as np
 from numba import njit
 
+from vfkit.geometry import closest_parameters
+
 # operator state vector: progress, theta0 (nan until the first step), c_vis (3), h_prev (2 x 3);
 # the reactive model's: its drift (4, the care-scaled copy of the drift trajectory), the
 # low-passed force factor, the last speed factor (docs/operators.md)
@@ -220,27 +222,15 @@ def operator_step(  # type: ignore[no-untyped-def]
 
 @njit(cache=True)
 def segment_distance(p0, p1, q0, q1):  # type: ignore[no-untyped-def]
-    """Distance between the segments [p0, p1] and [q0, q1] (3-tuples; metrics.segment_distances,
-    one row)."""
-    d1 = (p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2])
-    d2 = (q1[0] - q0[0], q1[1] - q0[1], q1[2] - q0[2])
-    r = (p0[0] - q0[0], p0[1] - q0[1], p0[2] - q0[2])
-    a = d1[0] * d1[0] + d1[1] * d1[1] + d1[2] * d1[2]
-    e = d2[0] * d2[0] + d2[1] * d2[1] + d2[2] * d2[2]
-    f = d2[0] * r[0] + d2[1] * r[1] + d2[2] * r[2]
-    c = d1[0] * r[0] + d1[1] * r[1] + d1[2] * r[2]
-    b = d1[0] * d2[0] + d1[1] * d2[1] + d1[2] * d2[2]
-    den = a * e - b * b
-    s = min(max((b * f - c * e) / den, 0.0), 1.0) if den > 1e-15 * a * e else 0.0
-    t = (b * s + f) / e
-    if t < 0.0:
-        s = min(max(-c / a, 0.0), 1.0)
-    elif t > 1.0:
-        s = min(max((b - c) / a, 0.0), 1.0)
-    t = min(max(t, 0.0), 1.0)
+    """Distance between the segments [p0, p1] and [q0, q1] (3-tuples), by the closest points
+    of ``vfkit.geometry.closest_parameters`` (the one routine the constraint rows and the
+    trial metrics use)."""
+    s, t = closest_parameters(
+        p0[0], p0[1], p0[2], p1[0], p1[1], p1[2], q0[0], q0[1], q0[2], q1[0], q1[1], q1[2]
+    )
     n2 = 0.0
     for i in range(3):
-        w = p0[i] + s * d1[i] - q0[i] - t * d2[i]
+        w = p0[i] + s * (p1[i] - p0[i]) - q0[i] - t * (q1[i] - q0[i])
         n2 += w * w
     return math.sqrt(n2)
 
