@@ -11,6 +11,7 @@ master_timeout_ms = 100.0          # master poses older than this hold the arms
 diagnostics = "/vfkit/diagnostics"
 rearm = "/vfkit/rearm"             # a message here re-arms after a stop
 spin_us = 200.0                    # busy wait before each 1 ms release (0: sleep only)
+gid_size = 16                      # ROS 2 graph gids: 16 (Iron, Jazzy and later) or 24 (Humble)
 
 [ros2.remap]                       # any topic by its role, e.g.
 "R1.joint_states" = "/my_robot/get/joint_states"
@@ -46,6 +47,7 @@ _KEYS = (
     "jump_rad",
     "spin_us",
     "follow_rad",
+    "gid_size",
 )
 
 
@@ -78,6 +80,9 @@ class Ros2Config:
     follow_rad: float = 0.1
     #: the loop's busy wait before each release (RealtimeRunner.spin_ns); 0 sleeps only
     spin_us: float = 200.0
+    #: the size of a gid on ros_discovery_info (vfkit.ros2.graph): rmw_dds_common/msg/Gid is
+    #: 16 octets from Iron on, 24 in Humble; every ROS 2 process on the network must agree
+    gid_size: int = 16
     remap: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -89,6 +94,8 @@ class Ros2Config:
             object.__setattr__(self, "command", "positions")  # CRTK servo_jp is a position command
         if not (isinstance(self.spin_us, (int, float)) and 0 <= self.spin_us < 1e6 / self.rate_hz):
             raise ConfigError("[ros2].spin_us", self.spin_us, "0 or more, under one period")
+        if self.gid_size not in (16, 24) or isinstance(self.gid_size, bool):
+            raise ConfigError("[ros2].gid_size", self.gid_size, "16 (ROS 2 Iron and later) or 24 (Humble)")
         for key in ("watchdog_ms", "master_timeout_ms", "rate_hz", "jump_rad", "follow_rad"):
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):

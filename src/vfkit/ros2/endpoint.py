@@ -3,6 +3,11 @@
 The domain is ``ROS_DOMAIN_ID`` (default 0), as ROS 2 takes it; Cyclone DDS reads its own
 configuration from ``CYCLONEDDS_URI`` (docs/ros2.md has one for a single machine and one
 for a lab network).
+
+Given a ``node`` name, the participant is also a ROS 2 node in ROS 2's graph
+(``vfkit.ros2.graph``): every publisher and subscription made here is announced as one of
+that node's on ``ros_discovery_info``, so ``ros2 node list`` and ``ros2 topic info -v`` show
+it.
 """
 
 from __future__ import annotations
@@ -41,12 +46,26 @@ def type_of(ros_type: str) -> tuple[Any, str]:
 class Ros2Participant:
     """One DDS participant; ``publisher`` / ``subscription`` make ROS 2 endpoints on it."""
 
-    def __init__(self, domain: int | None = None) -> None:
+    def __init__(
+        self,
+        domain: int | None = None,
+        *,
+        node: str | None = None,
+        namespace: str = "/",
+        gid_size: int = 16,
+    ) -> None:
+        from cyclonedds.core import Policy, Qos
         from cyclonedds.domain import DomainParticipant
 
+        from vfkit.ros2.graph import PARTICIPANT_USER_DATA, NodeGraph, check_node_name
+
+        if node is not None:
+            check_node_name(node, namespace)  # before a participant exists
         self.domain = domain_id() if domain is None else int(domain)
-        self.dp = DomainParticipant(self.domain)
+        self.dp = DomainParticipant(self.domain, qos=Qos(Policy.Userdata(PARTICIPANT_USER_DATA)))
         self._topics: dict[str, Any] = {}
+        #: the ROS 2 node this participant announces (None: a plain participant, no node)
+        self.graph = NodeGraph(self.dp, node, namespace, gid_size) if node is not None else None
 
     def _topic(self, ros_topic: str, ros_type: str) -> tuple[Any, str]:
         from cyclonedds.topic import Topic
@@ -62,7 +81,8 @@ class Ros2Participant:
         from cyclonedds.pub import DataWriter
 
         topic, h = self._topic(ros_topic, ros_type)
-        return DataWriter(self.dp, topic, qos=endpoint_qos(qos, h))
+        w = DataWriter(self.dp, topic, qos=endpoint_qos(qos, h))
+        return self.graph.add_writer(w) if self.graph else w
 
     def subscription(
         self, ros_topic: str, ros_type: str, qos: str = "default", depth: int | None = None
@@ -70,7 +90,8 @@ class Ros2Participant:
         from cyclonedds.sub import DataReader
 
         topic, h = self._topic(ros_topic, ros_type)
-        return DataReader(self.dp, topic, qos=endpoint_qos(qos, h, depth))
+        r = DataReader(self.dp, topic, qos=endpoint_qos(qos, h, depth))
+        return self.graph.add_reader(r) if self.graph else r
 
 
 def matched_publications(reader: Any) -> int:

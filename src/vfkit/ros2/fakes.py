@@ -28,6 +28,10 @@ from vfkit.ros2.config import Ros2Config
 from vfkit.ros2.endpoint import Ros2Participant, matched_publications
 from vfkit.ros2.live import stamp_now
 
+#: the ROS 2 nodes of `vfkit ros2 fake-robot` and `vfkit ros2 fake-master` (namespace /)
+ROBOT_NODE_NAME = "vfkit_fake_robot"
+MASTER_NODE_NAME = "vfkit_fake_master"
+
 msgs: Any = _msgs  # Cyclone's IDL field types are not types mypy knows
 
 
@@ -57,7 +61,7 @@ class FakeRobot:
     ) -> None:
         self.ws = workspace
         self.cfg = config
-        self.part = Ros2Participant()
+        self.part = Ros2Participant(node=ROBOT_NODE_NAME, gid_size=config.gid_size)
         self.n = [r.n for r in workspace.robots]
         q_start = np.asarray(workspace.q0 if q0 is None else q0, dtype=float)
         if q_start.shape != (sum(self.n),):
@@ -191,7 +195,7 @@ class FakeMaster:
         self.rec = recording
         self.cfg = config
         self.rate_hz = float(rate_hz)
-        self.part = Ros2Participant()
+        self.part = Ros2Participant(node=MASTER_NODE_NAME, gid_size=config.gid_size)
         self.pose_out = [
             self.part.publisher(config.master_topic(m, "pose").name, "geometry_msgs/msg/PoseStamped")
             for m in range(2)

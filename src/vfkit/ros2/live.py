@@ -37,6 +37,8 @@ from vfkit.ros2 import msgs as _msgs
 from vfkit.ros2.config import Ros2Config, Topic
 from vfkit.ros2.endpoint import Ros2Participant, matched_publications
 
+#: the ROS 2 node `vfkit ros2 run` is in ROS 2's graph (namespace /; vfkit.ros2.graph)
+NODE_NAME = "vfkit"
 DIAG_PERIOD_S = 0.02
 
 msgs: Any = _msgs  # Cyclone's IDL field types are not types mypy knows
@@ -108,7 +110,7 @@ class LiveNode:
         self.preset = preset
         self.ws = workspace
         self.cfg = config
-        self.part = part or Ros2Participant()
+        self.part = part or Ros2Participant(node=NODE_NAME, gid_size=config.gid_size)
         self.log = log or (lambda msg: print(f"vfkit ros2: {msg}", file=sys.stderr, flush=True))
         self.n_arm = [r.n for r in workspace.robots]
         self.cols = [slice(sum(self.n_arm[:i]), sum(self.n_arm[: i + 1])) for i in range(2)]

@@ -189,3 +189,67 @@ TYPES: dict[str, tuple[type[IdlStruct], str]] = {
     "diagnostic_msgs/msg/DiagnosticStatus": (DiagnosticStatus, "RIHS01_b0e3e692ea2d54a8af2f4ef1930e81556a2db55216b771f8a7d2724ed47bf0e4"),
     "diagnostic_msgs/msg/DiagnosticArray": (DiagnosticArray, "RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e"),
 }
+
+
+# -- ROS 2's graph: rmw_dds_common (vfkit.ros2.graph publishes these) -------------------------
+# rmw_dds_common/msg/Gid is ``char[16] data`` from Iron on and ``char[24] data`` in Humble (the
+# size of rmw_gid_t); rosidl maps a .msg ``char`` to IDL uint8, so the array is 16 or 24 octets
+# on the wire, a Cyclone GUID in the first 16 and zeros after. The names are
+# ``string<=256`` (bounded, the same bytes as a string in CDR). Not in TYPES: they are not
+# topics of the live node, and their hashes are rosidl's (char as uint8), not rosbags' store
+# (which hashes char as its own type): tests/test_ros2_graph.py.
+
+
+@dataclass
+@final
+class Gid(IdlStruct, typename="rmw_dds_common::msg::dds_::Gid_"):
+    data: t.array[t.uint8, 16] = field(default_factory=lambda: bytes(16))
+
+
+@dataclass
+@final
+class NodeEntitiesInfo(IdlStruct, typename="rmw_dds_common::msg::dds_::NodeEntitiesInfo_"):
+    node_namespace: t.bounded_str[256] = "/"
+    node_name: t.bounded_str[256] = ""
+    reader_gid_seq: t.sequence[Gid] = field(default_factory=list)
+    writer_gid_seq: t.sequence[Gid] = field(default_factory=list)
+
+
+@dataclass
+@final
+class ParticipantEntitiesInfo(IdlStruct, typename="rmw_dds_common::msg::dds_::ParticipantEntitiesInfo_"):
+    gid: Gid = field(default_factory=Gid)
+    node_entities_info_seq: t.sequence[NodeEntitiesInfo] = field(default_factory=list)
+
+
+@dataclass
+@final
+class GidHumble(IdlStruct, typename="rmw_dds_common::msg::dds_::Gid_"):
+    data: t.array[t.uint8, 24] = field(default_factory=lambda: bytes(24))
+
+
+@dataclass
+@final
+class NodeEntitiesInfoHumble(IdlStruct, typename="rmw_dds_common::msg::dds_::NodeEntitiesInfo_"):
+    node_namespace: t.bounded_str[256] = "/"
+    node_name: t.bounded_str[256] = ""
+    reader_gid_seq: t.sequence[GidHumble] = field(default_factory=list)
+    writer_gid_seq: t.sequence[GidHumble] = field(default_factory=list)
+
+
+@dataclass
+@final
+class ParticipantEntitiesInfoHumble(
+    IdlStruct, typename="rmw_dds_common::msg::dds_::ParticipantEntitiesInfo_"
+):
+    gid: GidHumble = field(default_factory=GidHumble)
+    node_entities_info_seq: t.sequence[NodeEntitiesInfoHumble] = field(default_factory=list)
+
+
+#: Gid size (octets) -> (Gid, NodeEntitiesInfo, ParticipantEntitiesInfo, RIHS01 hash of
+#: ParticipantEntitiesInfo or "" where ROS 2 has none: Humble has no type hashes)
+GRAPH_TYPES: dict[int, tuple[type[IdlStruct], type[IdlStruct], type[IdlStruct], str]] = {
+    16: (Gid, NodeEntitiesInfo, ParticipantEntitiesInfo,
+         "RIHS01_91a0593bacdcc50ea9bdcf849a938b128412cc1ea821245c663bcd26f83c295e"),
+    24: (GidHumble, NodeEntitiesInfoHumble, ParticipantEntitiesInfoHumble, ""),
+}
