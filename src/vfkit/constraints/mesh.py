@@ -47,14 +47,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import carray, njit, types
+from numba.extending import intrinsic
 
 from vfkit.constraints.base import RowConstraint, RowReport, register_constraint
 from vfkit.constraints.pairs import Motion, _arm_index, _finite
 from vfkit.errors import ConfigError
+from vfkit.geometry import G_L, G_T, motion
 from vfkit.layout import K_ROWS
 from vfkit.quat import Array
 from vfkit.robots import RobotState
+from vfkit.rowtypes.base import Param, offsets, register_row_type
 
 #: the keep-out side of a mesh: closed meshes "outside"/"inside", open ones "front"/"back"
 SIDES = ("outside", "inside", "front", "back")
@@ -747,7 +751,7 @@ def query_segment(V: Array, F: np.ndarray, N: Array, lo: Array, hi: Array, child
 @njit(cache=True)
 def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, vn, T, order, bx, nd, KT,  # type: ignore[no-untyped-def]
               x, lvec, L, shaft, r, back, merge, closed, cf, creg, cq, cs, cd,
-              out_key, out_D, out_n, out_u, out_f, out_reg, ck, hk, hn, cnt, bp, p1):
+              out_key, out_D, out_n, out_u, out_f, out_reg, ck, hk, hn, cnt, bp, p1, cache):
     """The query and the rows of one step: every face within ``r`` of the point x (or of the
     segment x, x - L l with ``shaft``), one row per distinct key (the nearest D kept): the
     plane of the face's plane group when its closest point is inside it or on a flat or
@@ -755,10 +759,26 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
     merged row of a convex, boundary or saddle feature); with ``merge`` False one row per
     face. Out: key, signed distance D, unit normal n, shaft parameter u (m back from the
     tip), the face and region that gave the row. Work: ck (the candidates' keys), hk, hn (a
-    heap, one entry per box), cnt (2 counters), bp (11 floats), p1 (3). Returns the number
-    of rows."""
+    heap, one entry per box), cnt (2 counters), bp (11 floats), p1 (3), cache (8: where a
+    closed mesh was last seen far, ``mesh_core`` clears it). Returns the number of rows."""
     for i in range(3):
         p1[i] = x[i] - L * lvec[i]
+    if closed and cache[0] != 0.0:
+        # the last step found nothing within r and the tool on the free side, its nearest face
+        # cache[7] away: a tool moved by less than cache[7] - r still has nothing within r and
+        # has not crossed the mesh (the triangle inequality), so nothing changed
+        moved = 0.0
+        for i in range(3):
+            moved += (x[i] - cache[1 + i]) ** 2
+        moved = math.sqrt(moved)
+        if shaft:
+            m1 = 0.0
+            for i in range(3):
+                m1 += (p1[i] - cache[4 + i]) ** 2
+            moved = max(moved, math.sqrt(m1))
+        if moved < cache[7] - r:
+            return 0
+    cache[0] = 0.0
     if shaft:
         k = query_segment_w(T, order, bx, nd, KT, x, p1, r, back, cf, creg, cq, cs, cd, ck, hk, hn, cnt, bp)
     else:
@@ -766,7 +786,7 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
     if k == 0 and closed:
         # nothing near: the tool may be deep on the wrong side of a closed mesh (a start off
         # the ports); the nearest faces at any distance tell, and if it is, all are searched
-        m = min(8, cf.shape[0])
+        m = 1  # the nearest face's side decides
         if shaft:
             k = query_segment_w(T, order, bx, nd, KT, x, p1, 1e3, 1e300, cf[:m], creg[:m], cq[:m], cs[:m],
                                 cd[:m], ck[:m], hk, hn, cnt, bp)
@@ -800,6 +820,12 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
             sg = -1.0
     if inside_check:
         if sg > 0.0:
+            if k > 0:  # nothing near, the free side: remember where and how far (above)
+                cache[0] = 1.0
+                for i in range(3):
+                    cache[1 + i] = x[i]
+                    cache[4 + i] = p1[i]
+                cache[7] = cd[0]
             k = 0
         elif shaft:  # inside: all slots (the nearest few: an arbitrary pick among ties)
             k = query_segment_w(T, order, bx, nd, KT, x, p1, 1e3, 1e300, cf, creg, cq, cs, cd, ck, hk, hn,
@@ -947,7 +973,7 @@ N_PRM = 21
 
 def work_sizes(cap: int, rows: int, nn: int) -> tuple[int, int]:
     """The float and int work buffers' sizes (``_work``'s layout)."""
-    return 10 * cap + nn + 1 + 14, 7 * cap + 4 * rows + nn + 1
+    return 10 * cap + nn + 1 + 22, 7 * cap + 4 * rows + nn + 1
 
 
 def pack_mesh(m: TriMesh, kmode: int = KM_TIP) -> tuple[Array, np.ndarray]:
@@ -976,6 +1002,7 @@ def _work(fw, iw, cap, m, nn):  # type: ignore[no-untyped-def]
     o += nn + 1
     bp = fw[o : o + 11]
     p1 = fw[o + 11 : o + 14]
+    cache = fw[o + 14 : o + 22]
     cf = iw[0:cap]
     creg = iw[cap : 2 * cap]
     rkey = iw[2 * cap : 3 * cap]
@@ -992,7 +1019,7 @@ def _work(fw, iw, cap, m, nn):  # type: ignore[no-untyped-def]
     o += 2 * cap
     hn = iw[o : o + nn + 1]
     return (cq, cs, cd, rD, rn, ru, hk, bp, p1, cf, creg, rkey, rf, rreg, slot, keys, new_keys, sel, used, ck,
-            hn)
+            hn, cache)
 
 
 @njit(cache=True)
@@ -1034,14 +1061,14 @@ def mesh_core(fm, im, dims, prm, fw, iw):  # type: ignore[no-untyped-def]
     o += nf
     KT = im[o : o + 7 * nf].reshape(nf, 7)
     (cq, cs, cd, rD, rn, ru, hk, bp, p1, cf, creg, rkey, rf, rreg, slot, keys, new_keys, sel, used, ck,
-     hn) = _work(fw, iw, cap, m, nn)
+     hn, cache) = _work(fw, iw, cap, m, nn)
     cnt = dims[D_BOXES : D_FACES + 1]
     cnt[0] = 0
     cnt[1] = 0
     nr = mesh_rows(V, F, N, d, fe, ek, vk, pg, en, vn, T, order, bx, nd, KT, prm[P_X : P_X + 3],
                    prm[P_LV : P_LV + 3], prm[P_L], dims[D_SHAFT] != 0, prm[P_R], prm[P_BACK],
                    dims[D_MERGE] != 0, dims[D_CLOSED] != 0, cf, creg, cq, cs, cd, rkey, rD, rn, ru, rf, rreg,
-                   ck, hk, hn, cnt, bp, p1)
+                   ck, hk, hn, cnt, bp, p1, cache)
     dims[D_NR] = nr
     assign_slots(nr, rkey, rD, keys, slot, new_keys, sel, used)
     changed = 0
@@ -1066,6 +1093,90 @@ def mesh_step(fm, im, dims, prm, fw, iw, C, w, v, rate):  # type: ignore[no-unty
         write_rows(w_[14], w_[3], w_[4], w_[5], dims[D_BASE], prm[P_DROW], prm[P_ETA], prm[P_OD],
                    prm[P_OD + 1], prm[P_OD + 2], dims[D_RESID] != 0, C, w, v, rate)
     return nr
+
+
+# -- the rows in the compiled step: a row type called by address from the kernel ------------------
+@intrinsic
+def _f64_ptr(typingctx, addr):  # type: ignore[no-untyped-def]
+    """The int64 ``addr`` as a float64 pointer."""
+    sig = types.CPointer(types.float64)(types.int64)
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        return builder.inttoptr(args[0], ir.DoubleType().as_pointer())
+
+    return sig, codegen
+
+
+@intrinsic
+def _i64_ptr(typingctx, addr):  # type: ignore[no-untyped-def]
+    """The int64 ``addr`` as an int64 pointer."""
+    sig = types.CPointer(types.int64)(types.int64)
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        return builder.inttoptr(args[0], ir.IntType(64).as_pointer())
+
+    return sig, codegen
+
+
+#: the control table a kernel row's flag points to: the constraint's buffers' addresses, sizes
+C_FM, C_NFM, C_IM, C_NIM, C_DIMS, C_PRM, C_FW, C_NFW, C_IW, C_NIW = range(10)
+N_CTL = 10
+
+
+@njit(cache=True)
+def kernel_slot(ctl, ga, La, t, s):  # type: ignore[no-untyped-def]
+    """Slot s of a mesh constraint in the compiled step, from its buffers (``ctl``: their
+    addresses): slot 0, the first of the block's rows the kernel evaluates, runs the step
+    (``mesh_core`` at the tool of ``ga``, the mesh at o(t)); every slot then reads its row.
+    Returns (D, zeta, n, u, active)."""
+    fm = carray(_f64_ptr(ctl[C_FM]), ctl[C_NFM])
+    im = carray(_i64_ptr(ctl[C_IM]), ctl[C_NIM])
+    dims = carray(_i64_ptr(ctl[C_DIMS]), N_DIMS)
+    prm = carray(_f64_ptr(ctl[C_PRM]), N_PRM)
+    fw = carray(_f64_ptr(ctl[C_FW]), ctl[C_NFW])
+    iw = carray(_i64_ptr(ctl[C_IW]), ctl[C_NIW])
+    ox = oy = oz = 0.0
+    if s == 0:
+        if dims[D_MOVING] != 0:
+            ox, oy, oz, vx, vy, vz = motion(prm, P_MOT, t)
+            prm[P_OD], prm[P_OD + 1], prm[P_OD + 2] = vx, vy, vz
+        prm[P_X], prm[P_X + 1], prm[P_X + 2] = ga[G_T] - ox, ga[G_T + 1] - oy, ga[G_T + 2] - oz
+        if dims[D_SHAFT] != 0:
+            prm[P_LV], prm[P_LV + 1], prm[P_LV + 2] = ga[G_L], ga[G_L + 1], ga[G_L + 2]
+            if dims[D_OWNLEN] == 0:
+                prm[P_L] = La
+        dims[D_UPDATE] = 1
+        mesh_core(fm, im, dims, prm, fw, iw)
+    w_ = _work(fw, iw, dims[D_CAP], dims[D_ROWS], dims[D_NN])
+    j = w_[14][s]
+    if j < 0:  # inert: w = eta (D - D_safe) + zeta = 1, v = -1
+        return prm[P_DROW] + 1.0, 1.0 - prm[P_ETA], 0.0, 0.0, 0.0, 0.0, False
+    rn = w_[4]
+    nx, ny, nz = rn[j, 0], rn[j, 1], rn[j, 2]
+    zeta = 0.0
+    if dims[D_RESID] != 0:
+        zeta = -(nx * prm[P_OD] + ny * prm[P_OD + 1] + nz * prm[P_OD + 2])
+    return w_[3][j], zeta, nx, ny, nz, w_[5][j], True
+
+
+ROW_PARAMS = (Param("slot"),)
+(P_SLOT,) = offsets(ROW_PARAMS)
+
+
+@njit(cache=True)
+def kernel_geometry(ga, gb, La, Lb, p, flag, t, ca, cb):  # type: ignore[no-untyped-def]
+    """The row type ``mesh_slot``: slot p[P_SLOT] of the mesh constraint whose control table
+    is at address ``flag`` (``kernel_slot``); D = <x - c, n>, the tool point x = t - u l,
+    so dD = n . (J_t - u J_l)."""
+    ctl = carray(_i64_ptr(flag), N_CTL)
+    D, zeta, nx, ny, nz, u, _ = kernel_slot(ctl, ga, La, t, int(p[P_SLOT]))
+    ca[0], ca[1], ca[2] = nx, ny, nz
+    ca[3], ca[4], ca[5] = -u * nx, -u * ny, -u * nz
+    return D, zeta
+
+
+#: the mesh slot as a compiled row type (called by address from the kernel, vfkit.rowtypes)
+MESH_ROW = register_row_type("mesh_slot", kernel_geometry, ROW_PARAMS, doc=kernel_geometry.__doc__ or "")
 
 
 # -- loading ----------------------------------------------------------------------------------------
@@ -1156,9 +1267,9 @@ class MeshKeepOut(RowConstraint):
     ``frequency_hz``, ``direction`` as a pair's workspace primitive)."""
 
     priority = 3
-    #: its rows are computed in Python (one numba call) inside the compiled step, by design:
-    #: a varying set of features in a fixed number of slots (tests/test_registry.py)
-    python_rows = True
+    #: the compiled step computes its rows itself (``kernel_rows``: the row type ``mesh_slot``,
+    #: called by address; the first slot runs the query); the reference path uses ``fill_rows``
+    python_rows = False
 
     def __init__(
         self, *, file: str, arm: Any, part: str = "tip", d_safe_m: float = 0.002,
@@ -1219,6 +1330,7 @@ class MeshKeepOut(RowConstraint):
         self._bound = self.d_safe_m + self.radius_m
         self._cap = max(16, 4 * max_rows)
         self._packed: tuple[Any, ...] | None = None
+        self._ctl: np.ndarray | None = None
         self._last_key: Any = None
 
     @classmethod
@@ -1284,6 +1396,39 @@ class MeshKeepOut(RowConstraint):
             )
             self._packed = (fm, im, dims, prm, fw, iw, views, np.zeros((0, 1)), np.zeros(0))
         return self._packed
+
+    def _control(self) -> np.ndarray:
+        """The control table (``N_CTL``: the buffers' addresses and sizes) the kernel rows'
+        flag points to; it and the buffers live as long as this constraint."""
+        if self._ctl is None:
+            fm, im, dims, prm, fw, iw = self._buffers()[:6]
+            ctl = np.zeros(N_CTL, dtype=np.int64)
+            ctl[[C_FM, C_NFM, C_IM, C_NIM]] = (fm.ctypes.data, fm.size, im.ctypes.data, im.size)
+            ctl[[C_DIMS, C_PRM]] = (dims.ctypes.data, prm.ctypes.data)
+            ctl[[C_FW, C_NFW, C_IW, C_NIW]] = (fw.ctypes.data, fw.size, iw.ctypes.data, iw.size)
+            self._ctl = ctl
+        return self._ctl
+
+    def kernel_rows(self) -> list[Any] | None:
+        """The slots as rows of the compiled step (row type ``mesh_slot``: slot s reads the
+        buffers at the address in its flag; slot 0 runs the query): restricted-zone VFI rows
+        on D with bound d_safe + radius + margin, sign -1."""
+        from vfkit.kernel import KernelRow
+
+        addr = int(self._control().ctypes.data)
+        return [
+            KernelRow(MESH_ROW.code, (self.arm,), True, True, False, self.eta, self._d_row, 0.0, 0.0, -1.0,
+                      MESH_ROW.pack({"slot": float(s)}, self.name), addr)
+            for s in range(self.max_rows)
+        ]
+
+    def diagnostics_from_distances(self, D: Sequence[float], t: float) -> tuple[RowReport, ...]:
+        """``row_diagnostics`` from the kernel's distances: NaN in an inert slot (the slots
+        as the last step left them)."""
+        b = self._bound
+        slot = self._buffers()[6]["slot"]
+        return tuple((math.nan, b, math.nan) if slot[k] < 0 else (float(D[k]), b, float(D[k]) - b)
+                     for k in range(self.max_rows))
 
     def _run(self, states: Sequence[RobotState], t: float, C: Any = None, w: Any = None, v: Any = None,
              rate: Any = None, update: bool = False) -> int:
