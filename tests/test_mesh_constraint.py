@@ -477,7 +477,44 @@ def test_a3_anatomy_is_a_preset_with_the_thorax_on_both_tooltips(ws):
     mesh = [c for c in ctrl.constraints if isinstance(c, MeshKeepOut)]
     assert [(c.arm, c.part, c.file) for c in mesh] == [(0, "tip", "thorax"), (1, "tip", "thorax")]
     assert mesh[0].mesh is mk.thorax_mesh(ws)
-    assert len(ctrl.python_blocks) == 2  # the rest of A3 stays compiled
+    # the mesh rows run in the compiled step too (row type mesh_slot): no Python blocks
+    assert not getattr(ctrl, "python_blocks", getattr(ctrl, "_py_blocks", None))
+
+
+def test_the_compiled_step_s_mesh_rows_are_the_reference_s(ws):
+    """A3 with the thorax on both tooltips (30 mm influence: rows filled) on the compiled step
+    (the rows by the kernel through the row type mesh_slot) and on the reference path (Python
+    ``fill_rows``), each with its own constraint objects: the same q_dot over 1500 steps of
+    the double loop and the same per-row diagnostics."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from controller_step import double_loop_targets
+
+    def ctrl(backend):
+        cons = [MeshKeepOut(file="thorax", arm=a, d_safe_m=0.003, influence_m=0.03, eta=20.0, max_rows=6,
+                            workspace=ws) for a in (0, 1)]
+        return make_controller(get_preset("A3"), ws, extra_constraints=cons, backend=backend)
+
+    comp, ref = ctrl("compiled"), ctrl("reference")
+    assert not getattr(comp, "python_blocks", getattr(comp, "_py_blocks", None))
+    targets = double_loop_targets(ws, comp, 1500)
+    qa, qb = ws.q0.copy(), ws.q0.copy()
+    worst, filled = 0.0, 0
+    for k, tg in enumerate(targets):
+        ra, rb = comp.step(qa, k * DT, tg), ref.step(qb, k * DT, tg)
+        assert ra.status == rb.status == OPTIMAL
+        worst = max(worst, float(np.abs(ra.q_dot - rb.q_dot).max()))
+        if k % 100 == 0:
+            da, db = ra.diagnostics(), rb.diagnostics()
+            for label in da:
+                if label.startswith("mesh."):
+                    np.testing.assert_allclose(da[label][:3], db[label][:3], rtol=0, atol=1e-9, err_msg=label)
+                    filled += np.isfinite(da[label].distance_m)
+        qa, qb = qa + DT * ra.q_dot, qb + DT * rb.q_dot
+    assert filled > 0
+    assert worst <= 1e-9, worst
 
 
 @pytest.mark.slow
