@@ -471,44 +471,81 @@ def compiled_rounds(ctrl, q0, targets, rounds: int = 5):
     return np.concatenate(runs), [float(np.median(r)) * 1e6 for r in runs]
 
 
+def bumpy_torus(nu: int = 250, nv: int = 200, R: float = 0.03, r: float = 0.012):
+    """A closed torus of 2 nu nv triangles (100,000 by default) with bumps: convex, concave
+    and saddle features everywhere. (V, F)."""
+    u = np.arange(nu) * 2 * np.pi / nu
+    v = np.arange(nv) * 2 * np.pi / nv
+    U, W = np.meshgrid(u, v, indexing="ij")
+    rr = r * (1 + 0.08 * np.sin(7 * U) * np.sin(5 * W))
+    V = np.stack([(R + rr * np.cos(W)) * np.cos(U), (R + rr * np.cos(W)) * np.sin(U), rr * np.sin(W)], -1)
+    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
+    a, b = i * nv + j, ((i + 1) % nu) * nv + j
+    c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
+    F = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
+    return V.reshape(-1, 3), F
+
+
 def mesh_section(ws, steps: int = 2000):
-    """Issue 17: the mesh keep-out's query and rows (one numba call per constraint and step)
-    on the thorax mesh (1280 faces, influence 10 mm) and on a bumpy 81,920-face sphere
-    (convex and concave features; influence 10 mm, then 4 mm), at points within the
-    influence distance of the surface; measure briefly, the machine may be shared; then the A3 step with
-    the thorax on both tooltips (A3_ANATOMY, and with a 30 mm influence so that rows are
-    filled) beside the A3 step. Returns printable lines."""
-    from vfkit.constraints.mesh import MeshKeepOut, TriMesh, icosphere, thorax_mesh
+    """Issue 17: the mesh keep-out's query and rows (one numba call per constraint and step,
+    ``mesh_step``, timed around the call) on the thorax mesh (1280 faces, influence 10 mm)
+    and on a bumpy 100,000-face torus (convex, concave and saddle features; influence 10 mm,
+    then 4 mm), at random points within the influence distance of the surface (each query
+    somewhere else: cold caches) and along a tool sliding 0.1 mm a step 1 to 8 mm over it;
+    wall-clock and CPU time (the machine may be shared), boxes opened and faces measured;
+    then the A3 step with the thorax on both tooltips (A3_ANATOMY, and with a 30 mm
+    influence so that rows are filled) beside the A3 step. Returns printable lines."""
+    from vfkit.constraints import mesh as mk
+    from vfkit.constraints.mesh import MeshKeepOut, TriMesh, thorax_mesh
 
     rng = np.random.default_rng(17)
     out = []
-    V, F = icosphere(6)
-    bump = 1.0 + 0.03 * np.sin(9 * V[:, 0]) * np.sin(7 * V[:, 1]) * np.sin(8 * V[:, 2])
     t0 = time.perf_counter()
-    big = TriMesh(V * bump[:, None] * 0.03, F, "bumpy sphere", "outside")
+    big = TriMesh(*bumpy_torus(), "bumpy torus", "outside")
     build_s = time.perf_counter() - t0
-    s2 = make_controller(get_preset("A1"), ws).states(ws.q0)
-    cases = ((thorax_mesh(ws), "thorax, 1280 faces", 0.01), (big, f"bumpy sphere, {big.n_faces} faces", 0.01),
-             (big, f"bumpy sphere, {big.n_faces} faces, influence 4 mm", 0.004))
+    cases = ((thorax_mesh(ws), "thorax, 1280 faces", 0.01), (big, f"bumpy torus, {big.n_faces} faces", 0.01),
+             (big, f"bumpy torus, {big.n_faces} faces, influence 4 mm", 0.004))
     for mesh, label, influence in cases:
         con = MeshKeepOut(file="thorax", arm=1, d_safe_m=0.003, influence_m=influence, max_rows=8)
         con._mesh = mesh
+        fm, im, dims, prm, fw, iw, _, C0, z0 = con._buffers()
         k = len(con.labels)
         C, w, v, rate = np.zeros((k, 26)), np.zeros(k), np.zeros(k), np.zeros(k)
-        # points 1 to 8 mm off the surface on its free side
         f = rng.integers(mesh.n_faces, size=steps)
-        pts = mesh.V[mesh.F[f]].mean(axis=1) + rng.uniform(0.001, 0.8 * influence, size=(steps, 1)) * mesh.N[f]
-        times, nrows = np.empty(steps), 0
-        for i, p in enumerate(pts):
-            g = s2[1].geom._replace(t=tuple(p.tolist()))
-            st = [s2[0], type("S", (), {"geom": g, "length_m": s2[1].length_m})()]
-            t1 = time.perf_counter()
-            con.fill_rows(st, 0.0, C, w, v, rate)
-            times[i] = time.perf_counter() - t1
-            nrows += int((np.abs(C).sum(axis=1) > 0).sum())
-        out.append(line(f"query + rows, {label}", times) + f"  ({nrows / steps:.1f} rows filled)")
+        rand = mesh.V[mesh.F[f]].mean(axis=1) + rng.uniform(0.001, 0.8 * influence, size=(steps, 1)) * mesh.N[f]
+        # a tool sliding over the surface: 0.1 mm a step at 0.4 influence off it (held at that
+        # height over the nearest vertex along its normal)
+        from scipy.spatial import cKDTree
+
+        tree, h = cKDTree(mesh.V), 0.4 * influence
+        p = mesh.V[mesh.F[int(f[0]), 0]] + h * mesh.vertex_normal[mesh.F[int(f[0]), 0]]
+        dirn, walk = rng.normal(size=3), []
+        for _ in range(steps):
+            vi = int(tree.query(p)[1])
+            nv = mesh.vertex_normal[vi]
+            dirn += 0.3 * rng.normal(size=3)
+            dirn -= (dirn @ nv) * nv
+            dirn /= np.linalg.norm(dirn)
+            p = p + 1e-4 * dirn
+            p = p - ((p - mesh.V[vi]) @ nv - h) * nv
+            walk.append(p.copy())
+        for kind, pts in (("random points", rand), ("sliding tool", np.array(walk))):
+            wall, cpu, boxes, faces, nrows = np.empty(steps), np.empty(steps), 0, 0, 0
+            dims[mk.D_UPDATE] = 1
+            for i, x in enumerate(pts):
+                prm[mk.P_X : mk.P_X + 3] = x
+                c0, t1 = time.thread_time(), time.perf_counter()
+                mk.mesh_step(fm, im, dims, prm, fw, iw, C, w, v, rate)
+                wall[i], cpu[i] = time.perf_counter() - t1, time.thread_time() - c0
+                boxes += int(dims[mk.D_BOXES])
+                faces += int(dims[mk.D_FACES])
+                nrows += int((np.abs(C).sum(axis=1) > 0).sum())
+            out.append(line(f"query + rows, {label}, {kind}", wall)
+                       + f"  cpu median {np.median(cpu) * 1e6:.1f} p99 {np.percentile(cpu, 99) * 1e6:.1f} us;"
+                       + f" {boxes / steps:.0f} boxes, {faces / steps:.0f} faces, {nrows / steps:.1f} rows")
     out.append(f"  (the {big.n_faces}-face mesh loads and checks in {build_s:.1f} s)")
-    # the A3 step with and without the mesh rows
+    # the A3 step with and without the mesh rows: three rounds, interleaved (a shared machine)
+    ctrls = {}
     for name, extra in (("A3", None), ("A3_ANATOMY", None), ("A3 + thorax, influence 30 mm", 0.03)):
         if extra is None:
             ctrl = make_controller(get_preset(name), ws)
@@ -518,8 +555,17 @@ def mesh_section(ws, steps: int = 2000):
             ctrl = make_controller(get_preset("A3"), ws, extra_constraints=cons)
         targets = double_loop_targets(ws, ctrl, steps)
         run_controller(ctrl, ws.q0, targets[:200])
-        ctrl.reset()
-        out.append(line(f"step, {name}", run_controller(ctrl, ws.q0, targets)))
+        ctrls[name] = (ctrl, targets, [])
+    for _ in range(3):
+        for ctrl, targets, runs in ctrls.values():
+            ctrl.reset()
+            runs.append(run_controller(ctrl, ws.q0, targets))
+    base = float(np.median([np.median(r) for r in ctrls["A3"][2]]))
+    for name, (ctrl, _, runs) in ctrls.items():
+        med = float(np.median([np.median(r) for r in runs]))
+        out.append(line(f"step, {name}", np.concatenate(runs))
+                   + f"  (median of 3 rounds {med * 1e6:.1f} us, {med / base:.2f}x A3; "
+                   + f"{'fused compiled step' if getattr(ctrl, 'fused', False) else 'not fused'})")
     return out
 
 

@@ -32,6 +32,15 @@ def test_a_case_replays_from_its_seed():
     assert c["toml"].startswith(f"[{c['preset']}]")
 
 
+def test_the_mesh_preset_is_among_the_cases():
+    """A3_ANATOMY (the thorax as a mesh keep-out) is drawn, with overrides that make it valid,
+    and its mesh constraints are measured as fixtures (a short case holds)."""
+    seeds = [s for s in range(200) if draw_case(s, 10)["preset"] == "A3_ANATOMY"]
+    assert len(seeds) > 15
+    c = run_case(seeds[0], 1500)
+    assert {"mesh.R1.tip", "mesh.R2.tip"} <= set(c["worst_crossing_m"]) and not c["failed"], c
+
+
 def test_cli_stress_and_replay(tmp_path, capsys):
     assert cli.main(["stress", "--steps", "3000", "--jobs", "1", "--out", str(tmp_path)]) == 0
     assert json.loads((tmp_path / "summary.json").read_text())["steps"] == 3000

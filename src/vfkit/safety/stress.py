@@ -1,7 +1,8 @@
 """`vfkit stress`: seeded adversarial runs of the whole loop (guard, controller, arms).
 
 Each case is drawn from one integer seed (so a failing case replays with ``--replay SEED``):
-a preset (A1..B2) with a few random valid overrides of its parameters (written out as the
+a preset (A1..B2, or A3_ANATOMY: A3 with the thorax as a mesh keep-out on both tooltips) with
+a few random valid overrides of its parameters (written out as the
 TOML a user would give to ``--config``), a start pose (the computed start, or bumped by
 N(0, 0.03 rad) per joint so that shafts and tooltips start outside their fixtures), and a
 master stream of segments: 10 cm jumps, fast spins, 10-50 Hz shaking, NaN and inf bursts,
@@ -39,7 +40,8 @@ from vfkit.procs import init_child
 TOL_M = 5e-5
 TOL_RAD = 1e-3
 CASE_STEPS = 5000
-PRESET_NAMES = ("A1", "A2", "A3", "B1", "B2")
+#: the presets a case is drawn from (A3_ANATOMY: its mesh keep-out rows, docs/anatomy.md)
+PRESET_NAMES = ("A1", "A2", "A3", "B1", "B2", "A3_ANATOMY")
 #: parameters a case may override, with the ranges drawn from (units in the names)
 OVERRIDES: dict[str, tuple[float, float]] = {
     "r_max_mm": (15.0, 30.0),
