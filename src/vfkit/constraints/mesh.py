@@ -1,14 +1,19 @@
 """Anatomy as a constraint: keep an arm's tooltip, or its shaft, out of a triangle mesh.
 
-``MeshKeepOut`` (type ``mesh``, docs/anatomy.md) is a Python ``RowConstraint`` with a fixed
-number of rows (``max_rows``), so the QP keeps its size and the compiled step's buffers do
-not change; it runs through ``fill_rows`` inside the compiled step. Each step:
+``MeshKeepOut`` (type ``mesh``, docs/anatomy.md) has a fixed number of rows (``max_rows``),
+so the QP keeps its size and the compiled step's buffers do not change. In the compiled
+step its rows are kernel rows of the row type ``mesh_slot`` (``kernel_rows``: the kernel
+calls it by address; slot 0 runs the step from the constraint's buffers, whose address is
+the rows' flag); the reference path calls the same numba code through ``fill_rows``. Each
+step:
 
 1. the proximity query: a bounding-volume hierarchy (axis-aligned boxes over the faces,
-   built once at load) is walked by one numba call that returns every face whose closest
-   point to the tooltip (or to the shaft segment) lies within ``influence_m``, with that
-   closest point, the closest feature (the face's interior, one of its edges or vertices)
-   and the distance, all in float64 (``query_point``, ``query_segment``);
+   built once at load, faces and boxes packed in leaf order) is searched nearest box first
+   by one numba call that keeps, per row key (step 2), the face nearest the tooltip (or the
+   shaft segment) whose closest point lies within ``influence_m``, with that closest point,
+   the closest feature (the face's interior, one of its edges or vertices) and the
+   distance, all in float64 (``query_point_w``, ``query_segment_w``); the nearest
+   ``max(16, 4 max_rows)`` keys are kept and the search is pruned by the farthest kept;
 2. rows, one per distinct closest feature (Li, Ishii & Taylor, T-RO 2007; sawConstraintController
    ``mtsVFMesh``; the table in docs/anatomy.md): a face whose closest point is inside it
    gives the row of its plane (faces of one plane, across flat edges, share it, keyed by the
