@@ -216,14 +216,18 @@ def test_spacemouse_and_keyboard_paths(tmp_path, browser):
         page.keyboard.up("w")
         _wait(lambda: srv.session.position == 4, 60, "the keyboard trial saved")
         page.close()
-        # the 3D view: no condition chooser, and a button that puts the camera at the endoscope
+        # the 3D views: no condition chooser; the page with its views has two viser clients,
+        # one at the endoscope pose and one at the overview's
+        from vfkit.viz.demo import OVERVIEW_CAMERA
+
         assert srv.demo._cond.visible is False and srv.demo._reset_button.visible is False
-        view = browser.new_page(viewport={"width": 960, "height": 600})
-        view.goto(f"http://127.0.0.1:{srv.demo.port}", wait_until="domcontentloaded")
-        view.get_by_role("button", name="Endoscope view").click(timeout=90000)
-        cam = srv.demo.camera.position
-        _wait(lambda: any(np.allclose(c.camera.position, cam, atol=1e-4)
-                          for c in srv.demo.server.get_clients().values()), 30, "the endoscope camera")
+        view = browser.new_page(viewport={"width": 1200, "height": 600})
+        view.goto(f"http://127.0.0.1:{srv.port}/", wait_until="domcontentloaded")
+        for where, pos in (("endoscope", srv.demo.camera.position), ("overview", OVERVIEW_CAMERA["position"])):
+            _wait(lambda p=pos: any(np.allclose(c.camera.position, p, atol=1e-3)
+                                    for c in srv.demo.server.get_clients().values()), 120, f"the {where} camera")
+        st = json.loads(view.evaluate("fetch('/api/state').then((r) => r.text())"))
+        assert all(h is None or 0.0 <= h < 200.0 for h in st["heights_mm"]), st["heights_mm"]
         view.close()
     finally:
         srv.stop()

@@ -11,6 +11,15 @@ The page's JSON API: ``GET /api/state`` (the current step, texts, trial progress
 stopped, not kept), ``POST /api/step`` (a consent, an instructions page, a NASA-TLX form, the
 open answer), ``POST /api/trial`` (start the current trial) and ``POST /api/input`` (device
 samples, ``vfkit.userstudy.devices``).
+
+Device samples go by a WebSocket (on ``input_port`` of ``/api/state``): the page sends each
+sample as it takes it, one message each, and never waits for an answer. ``POST /api/input``
+takes the same messages, for a page whose WebSocket is not (yet) open. Through HTTP the
+page had to wait for each request's answer before the next (to keep the samples in order),
+and on a loaded machine each request through the browser's network stack took 30-60 ms
+(median; Chromium's per-request loader and its processes), so samples queued behind
+round trips: p95 latency 100-250 ms. On one socket the messages stay in order without
+waiting.
 """
 
 from __future__ import annotations
@@ -52,6 +61,8 @@ class StudyServer:
         self.saved_trials = 0
         self._stop = threading.Event()
         self.http: ThreadingHTTPServer | None = None
+        self.ws_server: Any = None
+        self.input_port = 0
 
     # -- lifecycle -------------------------------------------------------------------------
     def start(self) -> None:
@@ -66,17 +77,23 @@ class StudyServer:
         self.http.daemon_threads = True
         self.port = self.http.server_address[1]
         threading.Thread(target=self.http.serve_forever, name="vfkit-study-http", daemon=True).start()
+        self._start_input_socket()
         threading.Thread(target=self._receive, name="vfkit-study-trials", daemon=True).start()
 
     def _study_view(self) -> None:
         """The demo's page for a participant: no condition chooser and no reset (the study
-        sets both; the page names conditions by place only), and buttons that put this
-        viewer's camera at the endoscope (the operators' view in the paper: the camera the
-        masters' motion is mapped in) or back at the overview."""
+        sets both; the page names conditions by place only), its panel minimised (it would
+        cover the views), and buttons that put this viewer's camera at the endoscope (the
+        operators' view in the paper: the camera the masters' motion is mapped in) or at
+        the overview (the study page shows both views; a viser page opened on its own has
+        the buttons)."""
+        from vfkit.viz.demo import OVERVIEW_CAMERA
+
         d = self.demo
         d._cond.visible = False
         d._reset_button.visible = False
         assert d.server is not None
+        d.server.gui.main_panel.minimize()  # over the views: a participant can open it
         cam, site = d.camera, d.ws.suture_site
         gui = d.server.gui
         endo = gui.add_button("Endoscope view")
@@ -92,12 +109,37 @@ class StudyServer:
         @over.on_click
         def _(ev: Any) -> None:
             if ev.client is not None:  # the demo's overview (DemoServer.start)
-                ev.client.camera.position = (0.0, -0.26, 0.17)
-                ev.client.camera.look_at = (0.0, 0.0, 0.01)
-                ev.client.camera.up_direction = (0.0, 0.0, 1.0)
+                o = OVERVIEW_CAMERA
+                ev.client.camera.position = o["position"]
+                ev.client.camera.look_at = o["look_at"]
+                ev.client.camera.up_direction = o["up"]
+
+    def _start_input_socket(self) -> None:
+        """The WebSocket for device samples (see the module docstring): each message one
+        ``/api/input`` body, handled in the connection's thread as it arrives."""
+        from websockets.sync.server import serve
+
+        def handler(conn: Any) -> None:
+            try:
+                for msg in conn:
+                    try:
+                        body = json.loads(msg)
+                        if isinstance(body, dict):
+                            self.inputs(body)
+                    except (ConfigError, ValueError, TypeError):
+                        continue  # a malformed message is dropped, as a malformed sample
+            except Exception:  # noqa: BLE001 - a closed page's socket
+                return
+
+        self.ws_server = serve(handler, self.host, 0, compression=None, max_size=1 << 20,
+                               ping_interval=None)
+        self.input_port = int(self.ws_server.socket.getsockname()[1])
+        threading.Thread(target=self.ws_server.serve_forever, name="vfkit-study-input", daemon=True).start()
 
     def stop(self) -> None:
         self._stop.set()
+        if self.ws_server is not None:
+            self.ws_server.shutdown()
         if self.http is not None:
             self.http.shutdown()
             self.http.server_close()
@@ -193,7 +235,11 @@ class StudyServer:
             "step": step, "conditions": len(order), "trials_per_condition": p.trials_per_condition,
             "title": p.title, "consent": p.consent, "instructions": p.instructions,
             "open_question": p.open_question, "timeout_s": p.trial_timeout_s,
-            "viser_port": self.demo.port, "running": run, "error": self.last_error,
+            "viser_port": self.demo.port, "input_port": self.input_port, "running": run,
+            "views": {"endoscope": self.demo.endoscope_view_params(),
+                      "overview": self.demo.overview_view_params()},
+            "heights_mm": [1e3 * h if np.isfinite(h) else None for h in self.demo.readout.height_m],
+            "error": self.last_error,
             "forces_n": [[float(x) for x in self.demo.camera.R.T @ fi] for fi in f],
             "devices": list(DEVICES), "saved_trials": self.saved_trials,
             "tlx": {"subscales": [[k, *SUBSCALE_TEXT[k]] for k in SUBSCALES],
@@ -241,7 +287,15 @@ def _loop_stats(demo: Any) -> dict[str, Any]:
 
 
 class _Handler(BaseHTTPRequestHandler):
+    """The page's requests. Kept-alive HTTP/1.1 connections with TCP_NODELAY, and each
+    response in one write: with the base class's defaults (a connection per request, the
+    headers and the body as two writes) a response's body waited behind Nagle's algorithm
+    for the browser's delayed ACK (~40 ms on Linux), and the page's next input batch
+    behind it: the input-to-command latency was 100-160 ms at p95 with ~48 ms round trips."""
+
     study: StudyServer
+    protocol_version = "HTTP/1.1"
+    disable_nagle_algorithm = True
 
     def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 - the base's name
         pass
@@ -252,8 +306,8 @@ class _Handler(BaseHTTPRequestHandler):
             self.send_header("Content-Type", ctype)
             self.send_header("Content-Length", str(len(body)))
             self.send_header("Cache-Control", "no-store")
-            self.end_headers()
-            self.wfile.write(body)
+            self._headers_buffer.append(b"\r\n" + body)  # type: ignore[attr-defined]
+            self.flush_headers()  # headers and body in one write
         except (BrokenPipeError, ConnectionResetError):
             pass  # a page closed or reloaded while its request was answered
 

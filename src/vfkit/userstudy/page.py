@@ -1,7 +1,16 @@
 # ruff: noqa: E501 - the page's HTML and JavaScript
 """The study page (HTML and JavaScript, served by ``vfkit.userstudy.live``).
 
-Left: the demo's 3D view (viser) in a frame. Right: the protocol step, the device chooser
+Left: the demo's 3D view (viser) twice, side by side: the endoscope view (the camera at the
+endoscope pose, the one the masters' motion is mapped in: the instruments, the fixtures'
+overlays) and an overview from the front right, about 60 degrees away from the endoscope's
+line of sight, so that a depth along it shows across the overview. Both show the depth
+cues of ``vfkit.viz.demo`` (each tooltip's drop line to the tissue below and a disc at its
+foot, coloured by the height; the height in mm under the views). Each view is its own viser
+client (its camera set by URL parameters; drag to turn it), loaded from the other loopback
+name than the page's (127.0.0.1 / localhost), so that the browser renders it in another
+process: software WebGL (a machine without a GPU) otherwise starved this page's input
+sampling timer to 1-4 Hz. Right: the protocol step, the device chooser
 and the force display (an arrow in the image plane and a colour from green to red by the
 force's size, for devices that cannot push the hand; a gamepad that can vibrates with it).
 
@@ -11,7 +20,8 @@ Devices (``vfkit.userstudy.devices`` for the mapping): the gamepad through
 clutch; two pads: one per hand), a SpaceMouse through WebHID (3Dconnexion and Logitech
 vendor ids; reports 1/2 translation and rotation, 3 buttons: the left one the clutch), the
 keyboard (W/S, A/D, R/F translation; I/K, J/L, U/O rotation; space the clutch; 1/2 the hand).
-The page samples its device every 8 ms and sends the samples about every 16 ms. ``?view=0``
+The page samples its device every 8 ms and sends each sample at once, by the input
+WebSocket (``vfkit.userstudy.live``; by ``POST /api/input`` until it is open). ``?view=0``
 leaves the 3D view out of the page (open the viser address on a second screen instead).
 """
 
@@ -19,7 +29,10 @@ PAGE = r"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>vfkit user study</title>
 <style>
 body{margin:0;font-family:sans-serif;background:#15171c;color:#e8e8e8;display:flex;height:100vh}
-#view{flex:3;border:0;height:100vh}
+#views{flex:3;display:flex;height:100vh;min-width:0}
+.vw{display:flex;flex-direction:column;min-width:0}#vendo{flex:3}#vover{flex:2;border-left:2px solid #333}
+.vw iframe{flex:1;border:0;width:100%}.cap{font-size:13px;padding:3px 8px;background:#1e2128}
+#heights{font-size:13px;padding:3px 8px;background:#1e2128}
 #panel{flex:2;padding:14px;overflow:auto;max-width:520px}
 button{font-size:15px;padding:6px 14px;margin:6px 4px 6px 0}
 .txt{white-space:pre-wrap;line-height:1.4}
@@ -29,7 +42,11 @@ button{font-size:15px;padding:6px 14px;margin:6px 4px 6px 0}
 #bar{height:10px;background:#333;margin:6px 0}#barfill{height:10px;width:0;background:#4a8}
 .err{color:#f66}
 </style></head><body>
-<iframe id="view" title="endoscope and overview"></iframe>
+<div id="views">
+<div class="vw" id="vendo"><div class="cap">Endoscope view</div><iframe id="view_endo" title="endoscope view"></iframe>
+<div id="heights"></div></div>
+<div class="vw" id="vover"><div class="cap">Overview (front right)</div><iframe id="view_over" title="overview"></iframe></div>
+</div>
 <div id="panel">
 <h3 id="title">vfkit user study</h3>
 <div id="step"></div>
@@ -46,7 +63,7 @@ button{font-size:15px;padding:6px 14px;margin:6px 4px 6px 0}
 <script>
 "use strict";
 const S = {state: null, hand: 1, keys: new Set(), hid: [0,0,0,0,0,0], hidClutch: false, queue: [],
-           sending: false, rendered: "", padY: false};
+           sending: false, rendered: "", padY: false, ws: null, wsOpen: false};
 const $ = (id) => document.getElementById(id);
 // ?view=0: no 3D view in this page (a second screen shows it, or a test on a machine without a GPU)
 const NOVIEW = new URLSearchParams(location.search).get("view") === "0";
@@ -100,13 +117,28 @@ function sample() {
   $("devinfo").textContent = info;
   if (!S.state || !S.state.running) return;
   S.queue.push({t_ms: Date.now(), hands: hands});
+  flush();
+}
+// each sample is sent as it is taken, by the input WebSocket (in order, no answer awaited);
+// until it is open, by POST /api/input, one request at a time (the samples taken while one
+// is in flight go together in the next)
+function openSocket() {
+  if (!S.state || !S.state.input_port || S.ws) return;
+  const ws = new WebSocket("ws://" + location.hostname + ":" + S.state.input_port + "/");
+  S.ws = ws;
+  ws.onclose = () => { S.ws = null; S.wsOpen = false; };
+  ws.onerror = () => ws.close();
+  ws.onopen = () => { S.wsOpen = true; flush(); };
 }
 async function flush() {
   if (S.sending || !S.queue.length) return;
-  S.sending = true;
   const batch = S.queue.splice(0, S.queue.length);
-  try { await api("/api/input", {device: $("device").value, samples: batch}); } catch (e) {}
+  const body = {device: $("device").value, samples: batch};
+  if (S.wsOpen && S.ws.readyState === 1) { S.ws.send(JSON.stringify(body)); return; }
+  S.sending = true;
+  try { await api("/api/input", body); } catch (e) {}
   S.sending = false;
+  if (S.queue.length) flush();
 }
 function setHand(h) { S.hand = h; $("handnow").textContent = "R" + (h + 1); }
 $("hand1").onclick = () => setHand(0); $("hand2").onclick = () => setHand(1);
@@ -215,10 +247,19 @@ async function poll() {
   try {
     const st = await api("/api/state");
     S.state = st;
+    openSocket();
     $("title").textContent = st.title;
     if (st.error) $("error").textContent = st.error;
-    if (NOVIEW) $("view").style.display = "none";
-    else if (!$("view").src) $("view").src = location.protocol + "//" + location.hostname + ":" + st.viser_port + "/";
+    if (NOVIEW) $("views").style.display = "none";
+    else if (!$("view_endo").src) {
+      // the other loopback name: another site, so the browser renders the views in another process
+      const h = location.hostname, other = h === "127.0.0.1" ? "localhost" : h === "localhost" ? "127.0.0.1" : h;
+      const base = location.protocol + "//" + other + ":" + st.viser_port + "/?hideViserLogo&";
+      $("view_endo").src = base + st.views.endoscope;
+      $("view_over").src = base + st.views.overview;
+    }
+    if (st.heights_mm) $("heights").textContent = "tooltip height above the tissue: R1 " +
+      st.heights_mm.map((h) => (h === null ? "-" : h.toFixed(1) + " mm")).join(", R2 ");
     renderStep(st);
     if (st.running && $("barfill")) {
       $("barfill").style.width = Math.min(100, 50 * Math.abs(st.running.loops)) + "%";
@@ -229,7 +270,6 @@ async function poll() {
 }
 api("/api/hello", {}).then(poll);
 setInterval(sample, 8);
-setInterval(flush, 16);
 setInterval(poll, 100);
 </script></body></html>
 """

@@ -44,6 +44,15 @@ CONDITIONS = ("A1", "A2", "A3")
 #: master handles start this far from the tooltips (world m), on each arm's side
 HANDLE_OFFSETS = (np.array([-0.03, -0.02, 0.02]), np.array([0.03, -0.02, 0.02]))
 FORCE_ARROW_M_PER_N = 0.01
+#: depth cues: each tooltip's drop line (straight down, world -z) to the tissue below it (the
+#: thorax wall and ribs, MuJoCo geom group 1) and a disc lying on the tissue at its foot, both
+#: coloured by the height from red (at the tissue) through yellow to green (DROP_FAR_M and up)
+DROP_FAR_M = 0.02
+DROP_GROUPS = np.array([0, 1, 0, 0, 0, 0], dtype=np.uint8)
+#: the overview's camera (world m): from the front, above, and to the right (the endoscope's
+#: viewing direction and this one's are ~60 degrees apart: a depth the endoscope cannot see
+#: is seen across this view)
+OVERVIEW_CAMERA = {"position": (0.20, -0.17, 0.16), "look_at": (0.0, 0.0, 0.01), "up": (0.0, 0.0, 1.0)}
 
 
 # ---------------------------------------------------------------------------------------
@@ -106,6 +115,25 @@ def _rgb(rgba: Array) -> tuple[int, int, int]:
     return (int(255 * rgba[0]), int(255 * rgba[1]), int(255 * rgba[2]))
 
 
+def depth_colour(height_m: float) -> tuple[int, int, int]:
+    """Red at the tissue, yellow at half DROP_FAR_M, green from DROP_FAR_M up."""
+    u = min(1.0, max(0.0, float(height_m) / DROP_FAR_M))
+    return (255, int(255 * min(1.0, 2 * u)), 0) if u < 0.5 else (int(255 * (2 - 2 * u)), 255, 0)
+
+
+def view_params(position: Array, look_at: Array, up: Array, fov_deg: float) -> str:
+    """The viser page's URL parameters that start its camera at this pose."""
+    def v(x: Array) -> str:
+        return ",".join(f"{float(c):.5f}" for c in x)
+
+    return (f"initialCameraPosition={v(position)}&initialCameraLookAt={v(look_at)}"
+            f"&initialCameraUp={v(up)}&initialCameraFov={np.radians(fov_deg):.5f}")
+
+
+#: the endoscope's vertical field of view (MuJoCo's camera default, as ``vfkit render``'s)
+ENDOSCOPE_FOV_DEG = 45.0
+
+
 def _quat_of_axis(axis: Array) -> Array:
     z = axis / np.linalg.norm(axis)
     x = np.cross(z, [1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.cross(z, [0.0, 1.0, 0.0])
@@ -148,6 +176,8 @@ class Readout:
     active: tuple[str, ...] = ()
     tips: tuple[Array, Array] = field(default_factory=lambda: (np.zeros(3), np.zeros(3)))
     anatomy_m: tuple[float, float] = (float("nan"), float("nan"))
+    #: each tooltip's height above the tissue below it (m; nan: no tissue below)
+    height_m: tuple[float, float] = (float("nan"), float("nan"))
 
 
 class DemoServer:
@@ -341,6 +371,13 @@ class DemoServer:
         self._arrows = server.scene.add_line_segments(
             "/forces", np.zeros((2, 2, 3)), (255, 120, 0), thickness=6.0, thickness_units="screen"
         )
+        self._drops = server.scene.add_line_segments(
+            "/depth/drop", np.zeros((2, 2, 3)), np.zeros((2, 2, 3), dtype=np.uint8), thickness=2.5,
+            thickness_units="screen",
+        )
+        disc = _cylinder(1.6e-3, 1e-4, 24)
+        self._feet = [server.scene.add_mesh_simple(f"/depth/foot{i}", disc[0], disc[1], color=(0, 255, 0),
+                                                   opacity=0.85, side="double") for i in range(2)]
         self._handles = []
         for i in range(2):
             h = server.scene.add_transform_controls(
@@ -416,12 +453,43 @@ class DemoServer:
             [[self.handle_pos[i], self.handle_pos[i] + FORCE_ARROW_M_PER_N * F[i]] for i in range(2)]
         )
         anat = sc.anatomy_distances(distmax_m=0.02)
+        heights = self._update_drop_lines(states)
         with self.lock:
+            self.readout.height_m = heights
             self.readout.shaft_distance_m = ov.shaft_distance_m
             self.readout.guide_error_m = ov.guide_error_m
             self.readout.anatomy_m = (float(anat.distance_m[0]), float(anat.distance_m[1]))
             if self.replay is not None:
                 self.readout.tips = (states[0].t.copy(), states[1].t.copy())
+
+    def _update_drop_lines(self, states: Any) -> tuple[float, float]:
+        """The depth cues (see DROP_FAR_M) for the scene's q; the heights (m, nan: none)."""
+        m, d = self.scene.model, self.scene.data
+        gid = np.zeros(1, dtype=np.int32)
+        normal = np.zeros(3)
+        down = np.array([0.0, 0.0, -1.0])
+        pts = np.zeros((2, 2, 3))
+        cols = np.zeros((2, 2, 3), dtype=np.uint8)
+        heights = [float("nan"), float("nan")]
+        for i in range(2):
+            tip = np.asarray(states[i].t, dtype=float)
+            h = mujoco.mj_ray(m, d, tip, down, DROP_GROUPS, 1, -1, gid, normal)
+            foot = self._feet[i]
+            if h < 0.0:  # nothing below (the tooltip outside the cavity)
+                pts[i] = tip
+                foot.visible = False
+                continue
+            heights[i] = h
+            c = depth_colour(h)
+            pts[i] = (tip, tip + h * down)
+            cols[i] = c
+            foot.position = tip + (h - 2e-4) * down
+            foot.wxyz = _quat_of_axis(normal if normal @ normal > 0.5 else -down)
+            foot.color = c
+            foot.visible = True
+        self._drops.points = pts.astype(np.float32)
+        self._drops.colors = cols
+        return heights[0], heights[1]
 
     def _replay_q(self) -> Array:
         assert self.replay is not None
@@ -478,7 +546,7 @@ class DemoServer:
             self._ro: dict[str, Any] = {
                 k: gui.add_text(k, "-", disabled=True)
                 for k in ("F1 (N)", "F2 (N)", "shaft-shaft (mm)", "tip-guide error (mm)",
-                          "QP status", "active", "anatomy clearance (mm)", "loop")
+                          "QP status", "active", "anatomy clearance (mm)", "tip height (mm)", "loop")
             }
 
     def _clutch_callback(self, i: int, h: Any) -> Any:
@@ -512,6 +580,7 @@ class DemoServer:
                 "QP status": r.status if self.replay is None else "replay",
                 "active": ", ".join(r.active) or "none",
                 "anatomy clearance (mm)": f"{1e3 * r.anatomy_m[0]:.1f} / {1e3 * r.anatomy_m[1]:.1f}",
+                "tip height (mm)": f"{1e3 * r.height_m[0]:.1f} / {1e3 * r.height_m[1]:.1f}",
                 "loop": f"{st.rate_hz:.0f} Hz, late {st.late_steps} of {st.steps}",
             }
         for k, v in vals.items():
@@ -534,6 +603,16 @@ class DemoServer:
             k += 1
             self._stop.wait(max(0.0, period - (time.perf_counter() - t0)))
 
+    def endoscope_view_params(self) -> str:
+        """URL parameters for a viser page that looks through the endoscope (the camera the
+        masters' motion is mapped in: image right and up are the masters' x and y)."""
+        cam = self.camera
+        return view_params(cam.position, self.ws.suture_site, cam.R[:, 1], ENDOSCOPE_FOV_DEG)
+
+    def overview_view_params(self) -> str:
+        o = OVERVIEW_CAMERA
+        return view_params(np.array(o["position"]), np.array(o["look_at"]), np.array(o["up"]), 50.0)
+
     # -- lifecycle -----------------------------------------------------------------------
     def start(self) -> None:
         server = viser.ViserServer(host=self.host, port=self.requested_port, verbose=False)
@@ -542,12 +621,12 @@ class DemoServer:
         self._build_gui(server)
         self._build_page(server)
 
-        @server.on_client_connect
-        def _(client: viser.ClientHandle) -> None:
-            # frame the thorax and both instruments (the arms' bases stay partly in view)
-            client.camera.position = (0.0, -0.26, 0.17)
-            client.camera.look_at = (0.0, 0.0, 0.01)
-            client.camera.up_direction = (0.0, 0.0, 1.0)
+        # the overview for a page that does not say otherwise: a page's URL parameters
+        # (initialCameraPosition, ...; see endoscope_view_params) take priority over these
+        ic = server.initial_camera
+        ic.position = OVERVIEW_CAMERA["position"]
+        ic.look_at = OVERVIEW_CAMERA["look_at"]
+        ic.up = OVERVIEW_CAMERA["up"]
         if self.replay is None:
             self._start_control()
         self._threads.append(threading.Thread(target=self._scene_loop, name="vfkit-scene", daemon=True))
