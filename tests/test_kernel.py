@@ -51,10 +51,8 @@ def test_compiled_qp_equals_reference(workspace, name):
     comp = make_controller(get_preset(name), workspace)
     # its own constraint objects: a mesh keep-out's row slots follow its history (docs/anatomy.md)
     ref = make_controller(get_preset(name), workspace, backend="reference")
-    # all of the preset is compiled, but for types computed in Python by design (the mesh
-    # keep-out's rows, docs/anatomy.md), which then run inside the compiled step
-    py = {type(c).__name__ for c, _ in comp.python_blocks}
-    assert py <= {"MeshKeepOut"} and not comp.backend.python.row_terms, py
+    # all of every preset is compiled (the mesh keep-out's slots too: row type mesh_slot)
+    assert not comp.python_blocks and not comp.backend.python.row_terms, comp.python_blocks
     rng = np.random.default_rng(zlib.crc32(name.encode()))
     for _ in range(N_CONFIGS):
         q = workspace.q0 + rng.normal(scale=0.15, size=12)
@@ -65,13 +63,14 @@ def test_compiled_qp_equals_reference(workspace, name):
             r = s.r + rng.normal(scale=0.2, size=4)
             targets.append(Pose(s.t + rng.normal(scale=0.01, size=3), r / np.linalg.norm(r)))
         a, b = comp.build(st, t, targets), ref.build(st, t, targets)
-        # the kernel's rows; not a mesh keep-out's (Python, the same code in both): with a
-        # tooltip centimetres outside the thorax many faces are nearly tied for its capped
-        # slots, and which one fills the last slot follows a 1e-16 difference in the states
-        # (seen at 1 of 200 configurations); tests/test_mesh_constraint.py checks its rows
+        # every row but a mesh keep-out's: with a tooltip centimetres outside the thorax many
+        # faces are nearly tied for its capped slots, and which one fills the last slot
+        # follows a 1e-16 difference in the states (seen at 1 of 200 configurations);
+        # tests/test_mesh_constraint.py checks its rows, compiled against reference
         keep = np.ones(comp.m, dtype=bool)
-        for _, sl in comp.python_blocks:
-            keep[sl] = False
+        for con, sl in zip(comp.constraints, comp.problem.slices):
+            if type(con).__name__ == "MeshKeepOut":
+                keep[sl] = False
         for f in ("H", "f", "lb", "ub"):
             _close(getattr(a, f), getattr(b, f), f"{name} {f}")
         _close(a.W[keep], b.W[keep], f"{name} W")

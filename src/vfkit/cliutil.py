@@ -1,4 +1,6 @@
-"""Options shared by the sub-commands: ``--config`` and ``--workspace`` (docs/toml.md)."""
+"""Options shared by the sub-commands, each declared once here: ``--config`` and
+``--workspace`` (docs/toml.md), ``--out``, ``--seed``, ``--jobs``, ``--resume``, ``--force``
+and ``--conditions``."""
 
 from __future__ import annotations
 
@@ -21,6 +23,56 @@ def add_config_workspace(p: argparse.ArgumentParser, *, config: bool = True) -> 
     if config:
         p.add_argument("--config", default=None, metavar="FILE", help=CONFIG_HELP)
     p.add_argument("--workspace", default=None, metavar="FILE", help=WORKSPACE_HELP)
+
+
+def add_out(p: argparse.ArgumentParser, what: str, *, default: str | None = None,
+            metavar: str = "DIR", required: bool | None = None) -> None:
+    """Add ``--out``: ``what`` says what is written there (e.g. "trial.npz, trial.json");
+    required unless a ``default`` is given (or ``required`` says otherwise)."""
+    req = default is None if required is None else required
+    tail = " (required)" if req else f" (default {default})" if default is not None else ""
+    p.add_argument("--out", required=req, default=default, metavar=metavar, help=f"{what}{tail}")
+
+
+def _int_at_least(text: str, low: int) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not an integer (allowed: an integer >= {low})"
+        ) from None
+    if v < low:
+        raise argparse.ArgumentTypeError(f"{v} is below {low} (allowed: an integer >= {low})")
+    return v
+
+
+def nonnegative_int(text: str) -> int:
+    """argparse type: an integer >= 0 (a seed)."""
+    return _int_at_least(text, 0)
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1 (worker processes)."""
+    return _int_at_least(text, 1)
+
+
+def add_seed(p: argparse.ArgumentParser, what: str = "random seed", default: int = 0) -> None:
+    """Add ``--seed N`` (an integer >= 0)."""
+    p.add_argument(
+        "--seed", type=nonnegative_int, default=default, metavar="N", help=f"{what} (default {default})"
+    )
+
+
+def add_jobs(p: argparse.ArgumentParser, default: int = 1, what: str = "worker processes") -> None:
+    """Add ``--jobs N``: worker processes (an integer >= 1)."""
+    p.add_argument(
+        "--jobs", type=positive_int, default=default, metavar="N", help=f"{what} (default {default})"
+    )
+
+
+def add_resume(p: argparse.ArgumentParser, what: str) -> None:
+    """Add ``--resume``: ``what`` says what is kept and what is run again."""
+    p.add_argument("--resume", action="store_true", help=what)
 
 
 def workspace_from_args(args: argparse.Namespace) -> Any:

@@ -37,6 +37,8 @@ G_SIZE = 12
 #: Squared segment-length product below which two segments are treated as parallel when
 #: solving for their closest points (the relative test denom <= SEG_EPS |d1|^2 |d2|^2)
 SEG_EPS = 1e-18
+#: squared length (m^2) at or below which a segment is taken as a point
+SEG_POINT = 1e-300
 #: Below this value of |l1 x l2|^2 (sin^2 of the angle) two lines are treated as parallel.
 #: 1e-12 = (1e-6 rad)^2: the non-parallel Jacobian's 1/sin factor stays under 1e6.
 PARALLEL_SIN2_THRESHOLD = 1e-12
@@ -45,7 +47,9 @@ PARALLEL_SIN2_THRESHOLD = 1e-12
 @njit(cache=True)
 def closest_parameters(a1x, a1y, a1z, b1x, b1y, b1z, a2x, a2y, a2z, b2x, b2y, b2z):  # type: ignore[no-untyped-def]
     """Parameters s, u in [0, 1] of the closest points a1 + s (b1 - a1), a2 + u (b2 - a2)
-    of two segments. Near-parallel (denom <= SEG_EPS a e) any s gives a closest pair: s = 0."""
+    of two segments (Ericson, Real-Time Collision Detection, 5.1.9). Near-parallel
+    (denom <= SEG_EPS a e) any s gives a closest pair: s = 0. A segment of (near) zero
+    length (squared length <= SEG_POINT) is its first point."""
     d1x, d1y, d1z = b1x - a1x, b1y - a1y, b1z - a1z
     d2x, d2y, d2z = b2x - a2x, b2y - a2y, b2z - a2z
     rx, ry, rz = a1x - a2x, a1y - a2y, a1z - a2z
@@ -53,6 +57,12 @@ def closest_parameters(a1x, a1y, a1z, b1x, b1y, b1z, a2x, a2y, a2z, b2x, b2y, b2
     e = d2x * d2x + d2y * d2y + d2z * d2z
     f = d2x * rx + d2y * ry + d2z * rz
     c = d1x * rx + d1y * ry + d1z * rz
+    if a <= SEG_POINT or e <= SEG_POINT:  # a point and a segment, or two points
+        if a <= SEG_POINT and e <= SEG_POINT:
+            return 0.0, 0.0
+        if a <= SEG_POINT:
+            return 0.0, min(max(f / e, 0.0), 1.0)
+        return min(max(-c / a, 0.0), 1.0), 0.0
     b = d1x * d2x + d1y * d2y + d1z * d2z
     denom = a * e - b * b
     if denom > SEG_EPS * a * e:

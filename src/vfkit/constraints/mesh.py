@@ -57,9 +57,9 @@ from numba import carray, njit, types
 from numba.extending import intrinsic
 
 from vfkit.constraints.base import RowConstraint, RowReport, register_constraint
-from vfkit.constraints.pairs import Motion, _arm_index, _finite
+from vfkit.constraints.pairs import Motion, arm_index, finite_value
 from vfkit.errors import ConfigError
-from vfkit.geometry import G_L, G_T, motion
+from vfkit.geometry import G_L, G_T, closest_parameters, motion
 from vfkit.layout import K_ROWS
 from vfkit.quat import Array
 from vfkit.robots import RobotState
@@ -356,36 +356,6 @@ def closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):  # type
 
 
 @njit(cache=True)
-def _seg_seg(a1x, a1y, a1z, b1x, b1y, b1z, a2x, a2y, a2z, b2x, b2y, b2z):  # type: ignore[no-untyped-def]
-    """Parameters (s, u) in [0, 1] of the closest points of two segments (Ericson 5.1.9,
-    with the degenerate cases)."""
-    d1x, d1y, d1z = b1x - a1x, b1y - a1y, b1z - a1z
-    d2x, d2y, d2z = b2x - a2x, b2y - a2y, b2z - a2z
-    rx, ry, rz = a1x - a2x, a1y - a2y, a1z - a2z
-    a = d1x * d1x + d1y * d1y + d1z * d1z
-    e = d2x * d2x + d2y * d2y + d2z * d2z
-    f = d2x * rx + d2y * ry + d2z * rz
-    if a <= 1e-300 and e <= 1e-300:
-        return 0.0, 0.0
-    if a <= 1e-300:
-        return 0.0, min(max(f / e, 0.0), 1.0)
-    c = d1x * rx + d1y * ry + d1z * rz
-    if e <= 1e-300:
-        return min(max(-c / a, 0.0), 1.0), 0.0
-    b = d1x * d2x + d1y * d2y + d1z * d2z
-    denom = a * e - b * b
-    s = min(max((b * f - c * e) / denom, 0.0), 1.0) if denom > 1e-14 * a * e else 0.0
-    u = (b * s + f) / e
-    if u < 0.0:
-        u = 0.0
-        s = min(max(-c / a, 0.0), 1.0)
-    elif u > 1.0:
-        u = 1.0
-        s = min(max((b - c) / a, 0.0), 1.0)
-    return s, u
-
-
-@njit(cache=True)
 def closest_segment_triangle(p0x, p0y, p0z, p1x, p1y, p1z, ax, ay, az, bx, by, bz, cx, cy, cz, nx, ny, nz):  # type: ignore[no-untyped-def]
     """Closest points of the segment p0 p1 and triangle abc (unit normal n): (sigma in [0, 1]
     along the segment, the triangle's point, its region, the distance). A segment through
@@ -407,7 +377,7 @@ def closest_segment_triangle(p0x, p0y, p0z, p1x, p1y, p1z, ax, ay, az, bx, by, b
             ex0, ey0, ez0, ex1, ey1, ez1, r0, r1, re = bx, by, bz, cx, cy, cz, 2, 3, 5
         else:
             ex0, ey0, ez0, ex1, ey1, ez1, r0, r1, re = cx, cy, cz, ax, ay, az, 3, 1, 6
-        s, u = _seg_seg(p0x, p0y, p0z, p1x, p1y, p1z, ex0, ey0, ez0, ex1, ey1, ez1)
+        s, u = closest_parameters(p0x, p0y, p0z, p1x, p1y, p1z, ex0, ey0, ez0, ex1, ey1, ez1)
         sx, sy, sz = p0x + s * (p1x - p0x), p0y + s * (p1y - p0y), p0z + s * (p1z - p0z)
         qx, qy, qz = ex0 + u * (ex1 - ex0), ey0 + u * (ey1 - ey0), ez0 + u * (ez1 - ez0)
         dd = (sx - qx) ** 2 + (sy - qy) ** 2 + (sz - qz) ** 2
@@ -1284,29 +1254,29 @@ class MeshKeepOut(RowConstraint):
         frequency_hz: float = 0.0, direction: Any = None, use_residual: bool = True, priority: int = 3,
         name: str | None = None, workspace: Any = None,
     ) -> None:
-        a = _arm_index(arm, "mesh.arm")
+        a = arm_index(arm, "mesh.arm")
         if part not in PARTS:
             raise ConfigError("mesh.part", part, '"tip" (the tooltip) or "shaft" (the shaft segment)')
         if not isinstance(file, str) or not file:
             raise ConfigError("mesh.file", file, '"thorax" or a path to an .stl / .obj file')
-        self.d_safe_m = _finite(d_safe_m, "mesh.d_safe_m", "a finite distance >= 0 m", minimum=0.0)
-        self.influence_m = _finite(
+        self.d_safe_m = finite_value(d_safe_m, "mesh.d_safe_m", "a finite distance >= 0 m", minimum=0.0)
+        self.influence_m = finite_value(
             influence_m, "mesh.influence_m", "a finite distance > d_safe (m)", minimum=0.0
         )
-        self.radius_m = _finite(radius_m, "mesh.radius_m", "a finite radius >= 0 m", minimum=0.0)
-        self.margin_m = _finite(margin_m, "mesh.margin_m", "a finite margin >= 0 m", minimum=0.0)
-        self.backface_m = _finite(backface_m, "mesh.backface_m", "a finite depth >= 0 m", minimum=0.0)
+        self.radius_m = finite_value(radius_m, "mesh.radius_m", "a finite radius >= 0 m", minimum=0.0)
+        self.margin_m = finite_value(margin_m, "mesh.margin_m", "a finite margin >= 0 m", minimum=0.0)
+        self.backface_m = finite_value(backface_m, "mesh.backface_m", "a finite depth >= 0 m", minimum=0.0)
         if self.influence_m <= self.d_safe_m + self.radius_m + self.margin_m:
             raise ConfigError(
                 "mesh.influence_m", influence_m,
                 "an influence distance greater than d_safe + radius + margin "
                 f"({self.d_safe_m + self.radius_m + self.margin_m:g} m)",
             )
-        self.eta = _finite(eta, "mesh.eta", "a finite gain >= 0 (1/s)", minimum=0.0)
+        self.eta = finite_value(eta, "mesh.eta", "a finite gain >= 0 (1/s)", minimum=0.0)
         if isinstance(max_rows, bool) or not isinstance(max_rows, int) or not 1 <= max_rows <= 64:
             raise ConfigError("mesh.max_rows", max_rows, "an integer from 1 to 64")
         if length_m is not None:
-            length_m = _finite(length_m, "mesh.length_m", "a finite length > 0 m", minimum=0.0)
+            length_m = finite_value(length_m, "mesh.length_m", "a finite length > 0 m", minimum=0.0)
             if length_m <= 0.0:
                 raise ConfigError("mesh.length_m", length_m, "a finite length > 0 m")
         if isinstance(priority, bool) or not isinstance(priority, int) or not 0 <= priority <= 6:

@@ -91,11 +91,6 @@ def finite_value(value: Any, field: str, what: str, *, minimum: float | None = N
     return v
 
 
-#: the old names, which vfkit.constraints.mesh (being written elsewhere) still imports
-_arm_index = arm_index
-_finite = finite_value
-
-
 @dataclass(frozen=True)
 class Motion:
     """The translation of a workspace primitive: o(t) = v t + A u sin(2 pi f t).

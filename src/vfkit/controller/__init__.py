@@ -128,8 +128,6 @@ class Controller:
         solver_hook: object = None,
         backend: str = "compiled",
     ) -> None:
-        if not robots:
-            raise ConfigError("robots", robots, "one or two Robot objects")
         if backend not in _BACKEND_TYPES:
             raise ConfigError("backend", backend, f"one of {BACKENDS}")
         #: the problem as one table (rows, terms, labels, priorities)

@@ -11,6 +11,10 @@ from vfkit.cliutil import (
     add_conditions,
     add_config_workspace,
     add_force,
+    add_jobs,
+    add_out,
+    add_resume,
+    add_seed,
     check_out,
     parse_conditions,
     preset_sources,
@@ -223,7 +227,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("why-vfi", help="moving-plane comparison: VFI vs Kapoor (paper Fig. 3)")
-    p.add_argument("--out", required=True, help="output directory (required): why_vfi.csv, .json, .png")
+    add_out(p, "output directory: why_vfi.csv, .json, .png")
     p.add_argument(
         "--duration-s", type=float, default=None,
         help="simulated time [s] (default: duration_s of the why_vfi preset, 30)",
@@ -240,7 +244,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     resume_help = (
         "finish an interrupted run in --out: trials already done there are not run again (default off)"
     )
-    out_help = "output directory (required): trials.csv, summary.json, figures, logs/"
+    out_help = "output directory: trials.csv, summary.json, figures, logs/"
     log_every_help = (
         "the saved trial logs keep every N-th control step and the last (default 10: 100 Hz at the "
         "1 ms step; "
@@ -252,14 +256,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p = sub.add_parser("study", help="simulation study A1/A2/A3 with naive simulated users (Table II); "
                        "--live: with people in the browser; --analyse: the tables of study folders")
-    p.add_argument("--out", default=None, help=out_help + "; with --live the participants' sessions "
-                   "(DIR/ID/); with --analyse where analysis.md/.json go (default: required, "
-                   "except with --analyse: printed only)")
+    add_out(p, out_help + "; with --live the participants' sessions (DIR/ID/); with --analyse where "
+            "analysis.md/.json go (default: required, except with --analyse: printed only)", required=False)
     p.add_argument("--operators", type=int, default=6, help="simulated naive users (default 6)")
     p.add_argument("--trials", type=int, default=5, help="trials per user and condition (default 5)")
-    p.add_argument("--seed", type=int, default=0, help="random seed of the users and their noise (default 0)")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
-    p.add_argument("--resume", action="store_true", help=resume_help)
+    add_seed(p, "random seed of the users and their noise")
+    add_jobs(p, 1)
+    add_resume(p, resume_help)
     add_force(p)
     add_config_workspace(p)
     add_conditions(p, ("A1", "A2", "A3"))
@@ -284,11 +287,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.set_defaults(func=_study)
 
     p = sub.add_parser("experiment", help="B1/B2 with expert and intermediate surgeon profiles (Table III)")
-    p.add_argument("--out", required=True, help=out_help)
+    add_out(p, out_help)
     p.add_argument("--trials", type=int, default=5, help="trials per surgeon and condition (default 5)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
-    p.add_argument("--resume", action="store_true", help=resume_help)
+    add_seed(p)
+    add_jobs(p, 1)
+    add_resume(p, resume_help)
     add_force(p)
     add_config_workspace(p)
     add_conditions(p, ("B1", "B2"))
@@ -298,12 +301,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.set_defaults(func=_experiment)
 
     p = sub.add_parser("reproduce", help="run every experiment and write DIR/report.md")
-    p.add_argument(
-        "--out", required=True, help="output directory (required): one folder per experiment, report.md"
-    )
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
-    p.add_argument("--resume", action="store_true", help=resume_help)
+    add_out(p, "output directory: one folder per experiment, report.md")
+    add_seed(p)
+    add_jobs(p, 2)
+    add_resume(p, resume_help)
     add_force(p)
     add_config_workspace(p)
     p.add_argument(

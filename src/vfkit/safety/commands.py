@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from vfkit import fixedla as fla
-from vfkit.cliutil import add_config_workspace, workspace_from_args
+from vfkit.cliutil import add_config_workspace, add_jobs, add_out, add_seed, workspace_from_args
 from vfkit.errors import ConfigError
 from vfkit.objectives import Pose
 from vfkit.quat import Array
@@ -171,9 +171,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "writes DIR/summary.json (crossings, non-finite outputs, relaxed steps, safe stops)",
     )
     s.add_argument("--steps", type=int, default=100_000, help="control steps in all (default 100000)")
-    s.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
-    s.add_argument("--seed", type=int, default=0, help="seed of the case seeds (default 0)")
-    s.add_argument("--out", default="out/stress", help="output directory (default out/stress)")
+    add_jobs(s, 2)
+    add_seed(s, "seed of the case seeds")
+    add_out(s, "output directory: summary.json, failing_case_*.json", default="out/stress")
     s.add_argument(
         "--force", action="store_true",
         help="replace the results already in --out: its summary.json and failing_case_*.json are deleted "

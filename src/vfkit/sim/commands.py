@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from vfkit.cliutil import add_config_workspace, add_force
+from vfkit.cliutil import add_config_workspace, add_force, add_out
 from vfkit.fileio import write_json
 from vfkit.presets import resolve_preset
 from vfkit.sim.loop import Teleop, TrialSpec, run_trial
@@ -127,9 +127,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="the recorded masters (required): t [s], m1_x..m1_z [m], m1_qw..m1_qz, m2_..., "
         "optional m1_clutch, m2_clutch (docs/index.md)",
     )
-    p.add_argument(
-        "--out", required=True, help="output directory (required): trial.npz, trial.json, metrics.json"
-    )
+    add_out(p, "output directory: trial.npz, trial.json, metrics.json")
     add_force(p, resume=False)
     p.add_argument(
         "--anatomy-mesh", default=None,

@@ -73,6 +73,8 @@ def _cmd(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    from vfkit.cliutil import add_force, add_jobs, add_out, add_resume
+
     p = sub.add_parser(
         "sweep",
         help="a parameter sweep over presets/workspace with simulated operators, and its report",
@@ -80,9 +82,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "(and .csv), DIR/report.md and its figures.",
     )
     p.add_argument("spec", nargs="?", default=None, help="the sweep spec, a TOML file (docs/sweep.md)")
-    p.add_argument(
-        "--out", required=True, help="output directory (required): trials.parquet, report.md, figures, parts/"
-    )
+    add_out(p, "output directory: trials.parquet, report.md, figures, parts/")
     p.add_argument(
         "--engine",
         choices=("local", "ray"),
@@ -96,19 +96,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="the Ray cluster to run on, e.g. ray://head:10001 or auto (--engine ray only; "
         "default: none, a new local Ray instance)",
     )
-    p.add_argument(
-        "--jobs",
-        type=int,
-        default=1,
-        help="worker processes (local), or CPUs of the local Ray instance (default 1)",
-    )
-    p.add_argument(
-        "--resume",
-        action="store_true",
-        help="finish an interrupted sweep in --out: trials saved there are not run again (default: off)",
-    )
-    from vfkit.cliutil import add_force
-
+    add_jobs(p, 1, "worker processes (local), or CPUs of the local Ray instance")
+    add_resume(p, "finish an interrupted sweep in --out: trials saved there are not run again (default: off)")
     add_force(p)
     p.add_argument(
         "--report-only",

@@ -8,7 +8,7 @@ import os
 import sys
 from pathlib import Path
 
-from vfkit.cliutil import add_config_workspace
+from vfkit.cliutil import add_config_workspace, add_out
 from vfkit.errors import ConfigError
 
 
@@ -89,7 +89,7 @@ def _demo(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("render", help="render a logged trial (endoscope | overview) to .mp4 or .gif")
     p.add_argument("trial_log", help="trial log .npz (t, q[, preset]) or a vfkit.sim log")
-    p.add_argument("--out", required=True, help="output video, .mp4 or .gif (required)")
+    add_out(p, "output video, .mp4 or .gif", metavar="FILE")
     p.add_argument(
         "--fps", type=float, default=30.0, help="frames per second of the video [1/s] (default 30)"
     )
