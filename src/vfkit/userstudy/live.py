@@ -93,7 +93,9 @@ class StudyServer:
         d._cond.visible = False
         d._reset_button.visible = False
         assert d.server is not None
-        d.server.gui.main_panel.minimize()  # over the views: a participant can open it
+        # meant to keep the viewer's panel off the views; not seen to take effect in
+        # viser 1.1.1 (the panel still shows expanded in the page's screenshots)
+        d.server.gui.main_panel.minimize()
         cam, site = d.camera, d.ws.suture_site
         gui = d.server.gui
         endo = gui.add_button("Endoscope view")

@@ -372,10 +372,10 @@ class DemoServer:
             "/forces", np.zeros((2, 2, 3)), (255, 120, 0), thickness=6.0, thickness_units="screen"
         )
         self._drops = server.scene.add_line_segments(
-            "/depth/drop", np.zeros((2, 2, 3)), np.zeros((2, 2, 3), dtype=np.uint8), thickness=2.5,
+            "/depth/drop", np.zeros((2, 2, 3)), np.zeros((2, 2, 3), dtype=np.uint8), thickness=4.0,
             thickness_units="screen",
         )
-        disc = _cylinder(1.6e-3, 1e-4, 24)
+        disc = _cylinder(2.5e-3, 1e-4, 24)
         self._feet = [server.scene.add_mesh_simple(f"/depth/foot{i}", disc[0], disc[1], color=(0, 255, 0),
                                                    opacity=0.85, side="double") for i in range(2)]
         self._handles = []
