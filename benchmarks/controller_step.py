@@ -12,7 +12,7 @@ Along the same double-loop trajectory (R2's target twice around R1's shaft) it t
   ``daqp.solve`` from scratch, and ``daqp.Model.update + solve`` (the reused workspace);
 * mink (when installed) on a comparable two-arm problem: two frame tasks, velocity,
   configuration and shaft-capsule collision limits, daqp, on the same arms (MuJoCo model
-  from ``vfkit.scene``); none of the entry spheres, LVF, TGC or residuals.
+  from ``vfkit.sim.scene``); none of the entry spheres, LVF, TGC or residuals.
 
 Side by side with the compiled step, the supervised cycle as the live loop runs it
 (``vfkit ros2 run``, ``vfkit realtime-check``): ``SafetySupervisor.step`` with two master
@@ -47,8 +47,8 @@ from dqrobotics.utils import DQ_Geometry
 
 from vfkit.constraints import EntrySphere
 from vfkit.controller import Controller
-from vfkit.fixtures import get_preset, make_controller
 from vfkit.objectives import Pose
+from vfkit.presets import get_preset, make_controller
 from vfkit.workspace import build_workspace
 
 DT = 1e-3
@@ -307,7 +307,7 @@ def run_mink(ws, targets, steps):
         import mink
     except ImportError:
         return None
-    from vfkit.scene import build_scene
+    from vfkit.sim.scene import build_scene
 
     scene = build_scene(ws)
     model = scene.model
@@ -341,7 +341,7 @@ def run_mink(ws, targets, steps):
 COMPILE_PROBE = """
 import time
 t0 = time.perf_counter()
-from vfkit.fixtures import get_preset, make_controller
+from vfkit.presets import get_preset, make_controller
 from vfkit.objectives import Pose
 from vfkit.workspace import build_workspace
 ws = build_workspace(); c = make_controller(get_preset("A3"), ws)

@@ -22,8 +22,8 @@ from vfkit.constraints import CONSTRAINT_TYPES, MeshKeepOut, TriMesh, stacked_K
 from vfkit.constraints import mesh as mk
 from vfkit.controller import OPTIMAL
 from vfkit.errors import ConfigError
-from vfkit.fixtures import build_constraint, get_preset, make_controller
 from vfkit.objectives import Pose
+from vfkit.presets import build_constraint, get_preset, make_controller
 from vfkit.workspace import build_workspace
 
 DT = 1e-3

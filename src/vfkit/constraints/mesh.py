@@ -1205,7 +1205,7 @@ def thorax_mesh(workspace: Any = None, level: int = THORAX_LEVEL) -> TriMesh:
 
 @lru_cache(maxsize=16)
 def _file_mesh(path: str, mtime: float, units: str, side: str) -> TriMesh:
-    from vfkit.scene import load_mesh
+    from vfkit.sim.scene import load_mesh
 
     V, F = load_mesh(path, units=units)
     return TriMesh(V, F, path, side)

@@ -93,7 +93,7 @@ def draw_case(seed: int, steps: int = CASE_STEPS, nq: int | None = None) -> dict
     """The case of ``seed``: preset, overrides (and their TOML), start, segments. ``nq``: the
     workspace's joint count (both arms'; default the infant-thorax workspace's), the size of
     the start's joint bump."""
-    from vfkit.fixtures import get_preset
+    from vfkit.presets import get_preset
 
     if nq is None:
         from vfkit.workspace import build_workspace
@@ -125,8 +125,8 @@ def draw_case(seed: int, steps: int = CASE_STEPS, nq: int | None = None) -> dict
 
 def run_case(seed: int, steps: int = CASE_STEPS, workspace: Any = None) -> dict[str, Any]:
     """Run one case (in ``workspace``, default the infant thorax); its report as plain data."""
-    from vfkit.fixtures import get_preset, make_controller
     from vfkit.objectives import Pose
+    from vfkit.presets import get_preset, make_controller
     from vfkit.safety import GuardConfig, SafetySupervisor
     from vfkit.safety.scenarios import AdversarialMasters
     from vfkit.workspace import build_workspace

@@ -39,7 +39,7 @@ import numpy as np
 from vfkit.errors import ConfigError, did_you_mean
 from vfkit.experiments.study import Task, williams_sequences
 from vfkit.fileio import read_toml
-from vfkit.fixtures import PRESETS, Preset
+from vfkit.presets import PRESETS, Preset
 from vfkit.sim.operators import OperatorProfile
 
 OPERATOR_TAG = 0x5E1EC7
@@ -381,9 +381,9 @@ def _int(v: Any, where: str, lo: int, what: str) -> int:
 
 
 def _presets(data: Mapping[str, Any], src: str, base_dir: Path) -> dict[str, Preset]:
-    """Built-in presets, with ``presets = "FILE.toml"`` (vfkit.fixtures.load_presets) or
+    """Built-in presets, with ``presets = "FILE.toml"`` (vfkit.presets.load_presets) or
     inline ``[presets.NAME]`` tables of the same form (docs/toml.md)."""
-    from vfkit.fixtures import load_presets
+    from vfkit.presets import load_presets
 
     v = data.get("presets")
     if v is None:
@@ -395,7 +395,7 @@ def _presets(data: Mapping[str, Any], src: str, base_dir: Path) -> dict[str, Pre
         return load_presets(p)
     if not isinstance(v, Mapping):
         raise ConfigError(f"{src}: presets", v, "a preset TOML file name or [presets.NAME] tables")
-    from vfkit.fixtures import presets_from_tables
+    from vfkit.presets import presets_from_tables
 
     return presets_from_tables(dict(v), where=src, table_prefix="presets.")
 

@@ -46,7 +46,7 @@ def host_warning(host: str) -> str | None:
 def _config_tables(path: str) -> set[str]:
     """The preset tables a --config file defines (read after load_presets checked it)."""
     from vfkit.fileio import read_toml
-    from vfkit.fixtures import NON_PRESET_TABLES
+    from vfkit.presets import NON_PRESET_TABLES
 
     return {k for k in read_toml(path) if k not in NON_PRESET_TABLES}
 
@@ -63,7 +63,7 @@ def _demo(args: argparse.Namespace) -> int:
 
     presets = None
     if args.config:
-        from vfkit.fixtures import load_presets
+        from vfkit.presets import load_presets
 
         allp = load_presets(args.config)
         defined = _config_tables(args.config)

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vfkit.distances import segment_to_segment
-from vfkit.fixtures import Preset
+from vfkit.presets import Preset
 from vfkit.quat import Array
 from vfkit.robots import RobotState
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from vfkit.errors import ConfigError
-from vfkit.fixtures import Preset
+from vfkit.presets import Preset
 from vfkit.quat import Array
 from vfkit.viz.overlay import Overlay, build_overlay
 from vfkit.viz.trial_log import TrialLog
@@ -25,7 +25,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402  (MUJOCO_GL must be set before the import)
 
-from vfkit.scene import Scene, build_scene  # noqa: E402
+from vfkit.sim.scene import Scene, build_scene  # noqa: E402
 from vfkit.workspace import Workspace, build_workspace  # noqa: E402
 
 VIDEO_SUFFIXES = (".mp4", ".gif")

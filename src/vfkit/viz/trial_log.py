@@ -19,7 +19,7 @@ import numpy as np
 
 from vfkit.errors import ConfigError, InputFormatError
 from vfkit.fileio import numeric, read_json, read_npz
-from vfkit.fixtures import PRESETS
+from vfkit.presets import PRESETS
 from vfkit.quat import Array
 
 
@@ -157,7 +157,7 @@ def _recorded_preset(p: Path) -> Any:
     rec = _recorded_meta(p).get("preset")
     if not isinstance(rec, dict):
         return None
-    from vfkit.fixtures import preset_from_dict
+    from vfkit.presets import preset_from_dict
 
     return preset_from_dict(rec, where=f"{p.with_suffix('.json')}: preset")
 
