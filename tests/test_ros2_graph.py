@@ -199,6 +199,7 @@ class _Observer:
         self.pub_reader = BuiltinDataReader(self.dp, BuiltinTopicDcpsPublication)
         self.sub_reader = BuiltinDataReader(self.dp, BuiltinTopicDcpsSubscription)
         self.info: dict[bytes, object] = {}
+        self.most_readers: dict[str, int] = {}  # node name -> the most readers a sample listed
         self.writers: dict[bytes, dict[bytes, object]] = {}
         self.readers: dict[bytes, dict[bytes, object]] = {}
 
@@ -207,6 +208,10 @@ class _Observer:
 
         for s in self.info_reader.take(64):
             self.info[bytes(s.gid.data)] = s
+            for node in s.node_entities_info_seq:
+                self.most_readers[node.node_name] = max(
+                    self.most_readers.get(node.node_name, 0), len(node.reader_gid_seq)
+                )
         for rd, into in ((self.pub_reader, self.writers), (self.sub_reader, self.readers)):
             for s in rd.take(64):
                 pp = s.participant_key.bytes + bytes(self.n - 16)
@@ -345,6 +350,44 @@ def test_a_fake_master_process_is_a_ros2_node_on_loopback(tmp_path):
             assert {s.topic_name for s in obs.endpoints(pp, "readers").values()} == {
                 "rt" + c.master_topic(m, "wrench").name for m in range(2)
             }
+        finally:
+            proc.terminate()
+            proc.communicate(timeout=30)
+
+
+@pytest.mark.slow  # the node builds its workspace first (about 10 s on a loaded 2-core machine)
+def test_the_live_node_is_a_ros2_node_with_exactly_its_endpoints(tmp_path):
+    """`vfkit ros2 run` waiting for its robots: node /vfkit with its 11 subscriptions (joint
+    states, limits, poses, buttons, re-arm) and 3 publishers (wrenches, diagnostics); the
+    probes of the command topics it makes at start-up are gone from the list."""
+    from vfkit.ros2.config import Ros2Config
+    from vfkit.ros2.live import NODE_NAME
+
+    with _loopback(tmp_path, 3) as domain:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "vfkit.cli", "ros2", "run", "--preset", "A3", "--ready-timeout", "60"],
+            env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )
+        try:
+            obs = _Observer(domain)
+
+            def settled() -> bool:
+                found = obs.node(NODE_NAME)
+                return (
+                    bool(found) and obs.matches(NODE_NAME)
+                    and (len(found[1].reader_gid_seq), len(found[1].writer_gid_seq)) == (11, 3)
+                )  # (the node makes its endpoints one by one: the samples in between list fewer)
+
+            assert obs.wait(lambda: settled() and obs.most_readers[NODE_NAME] == 13, timeout_s=60.0), (
+                obs.info, obs.most_readers, proc.poll()
+            )  # 13: with the two probes, listed while they lived (half a second), then gone
+            pp, node = obs.node(NODE_NAME)
+            c = Ros2Config()
+            want_in = {"rt" + t.name for _, t, d in c.topics() if d == "in"}
+            want_out = {"rt" + t.name for role, t, d in c.topics() if d == "out" and not role.endswith("command")}
+            assert sorted(s.topic_name for s in obs.endpoints(pp, "readers").values()) == sorted(want_in)
+            assert sorted(s.topic_name for s in obs.endpoints(pp, "writers").values()) == sorted(want_out)
+            assert node.node_namespace == "/"
         finally:
             proc.terminate()
             proc.communicate(timeout=30)
