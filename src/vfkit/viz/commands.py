@@ -52,7 +52,7 @@ def _config_tables(path: str) -> set[str]:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from vfkit.viz.demo import DemoServer
+    from vfkit.viz.demo import CONDITIONS, DemoServer
 
     if not 0 <= args.port <= 65535:
         raise ConfigError("--port", args.port, "a TCP port from 0 to 65535")
@@ -67,7 +67,7 @@ def _demo(args: argparse.Namespace) -> int:
 
         allp = load_presets(args.config)
         defined = _config_tables(args.config)
-        presets = {k: v for k, v in allp.items() if k in ("A1", "A2", "A3") or k in defined}
+        presets = {k: v for k, v in allp.items() if k in CONDITIONS or k in defined}
     server = DemoServer(
         host=args.host, port=args.port, preset=args.preset, replay=args.replay, control_cpu=args.control_cpu,
         presets=presets, workspace=workspace_from_args(args),
@@ -113,8 +113,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     d.add_argument("--port", type=int, default=8080, help="TCP port (default 8080; 0 = any free port)")
     d.add_argument(
         "--preset", default="A3",
-        help="the condition at start: A1, A2, A3 or a preset --config defines (default A3); the page "
-        "offers A1-A3 and the presets of --config",
+        help="the condition at start: A1, A2, A3, A3_ANATOMY (A3 with the thorax mesh kept out) or a "
+        "preset --config defines (default A3); the page offers these and the presets of --config",
     )
     add_config_workspace(d)
     d.add_argument(

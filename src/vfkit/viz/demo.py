@@ -40,7 +40,8 @@ from vfkit.workspace import Workspace, build_workspace
 
 DT = 1e-3
 SCENE_HZ = 30.0
-CONDITIONS = ("A1", "A2", "A3")
+#: the conditions the demo offers by default (A3_ANATOMY: A3 with the thorax mesh kept out)
+CONDITIONS = ("A1", "A2", "A3", "A3_ANATOMY")
 #: master handles start this far from the tooltips (world m), on each arm's side
 HANDLE_OFFSETS = (np.array([-0.03, -0.02, 0.02]), np.array([0.03, -0.02, 0.02]))
 FORCE_ARROW_M_PER_N = 0.01
@@ -189,7 +190,7 @@ class DemoServer:
         presets: dict[str, Preset] | None = None, workspace: Workspace | None = None,
         record_trials: bool = False,
     ) -> None:
-        """``presets``: the conditions the page offers (default A1, A2, A3; e.g. those of a
+        """``presets``: the conditions the page offers (default ``CONDITIONS``; e.g. those of a
         ``--config`` file); ``workspace``: where the arms stand (default: the infant thorax,
         or, with ``replay``, the workspace the logged trial recorded); ``record_trials``:
         the control process records trials on request (``control_process.IN_TRIAL``) and
