@@ -28,12 +28,17 @@ DISPATCHED = {
 }
 
 
+#: files in those folders that are not on the step path: the MuJoCo model of the scene (built
+#: once, for rendering and the contact metrics)
+OFF_PATH = {"sim/scene.py"}
+
+
 def _files() -> list[Path]:
     out: list[Path] = []
     for entry in STEP_PATH:
         p = SRC / entry
         out.extend(sorted(p.rglob("*.py")) if p.is_dir() else [p])
-    return out
+    return [f for f in out if f.relative_to(SRC).as_posix() not in OFF_PATH]
 
 
 def _offences(path: Path) -> list[str]:

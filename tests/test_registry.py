@@ -229,7 +229,7 @@ def test_every_built_in_row_type_is_dispatched_by_the_kernel():
         if rt.builtin:
             mod = rt.geometry.py_func.__module__.rsplit(".", 1)[1]
             assert f"rt_{mod}.geometry(" in src, f"row type {name} is not in kernel._row_geometry"
-            assert getattr(kernel, [k for k in dir(kernel) if k.startswith("OP_") and getattr(kernel, k) == rt.code][0]) == rt.code
+            assert getattr(kernel, [k for k in dir(kernel) if k.startswith("ROW_") and getattr(kernel, k) == rt.code][0]) == rt.code
 
 
 def test_every_built_in_row_type_is_in_the_table_of_docs_vfi_md():

@@ -262,6 +262,7 @@ def _node_stderr_until(node, text: str, timeout: float = 40.0, poke=None) -> str
     return seen.decode(errors="replace")
 
 
+@pytest.mark.slow  # three processes for ~20 s; CI runs the distributed loop and the second publisher
 def test_robot_killed_mid_run_stops_within_the_watchdog_and_only_a_rearm_restarts_without_a_jump(tmp_path):
     """The fake robot killed: the node stops commanding within its watchdog and says why. A
     re-arm while the joint states are still stale is refused. The driver restarted with R1's
@@ -351,7 +352,7 @@ def test_robot_killed_mid_run_stops_within_the_watchdog_and_only_a_rearm_restart
     assert np.max(np.abs(q_bag[-1, :6] - q_new[:6])) < 2e-3  # up to the end: the arm where the new driver put it
 
 
-@pytest.mark.slow  # CI: the bad-packets test ends with its master falling silent, the same for the node
+@pytest.mark.slow  # three processes; the bad-packets test (also slow) ends with its master falling silent too
 def test_master_killed_the_arms_hold(tmp_path):
     _hold_recording(tmp_path / "masters.csv", 30.0)
     env = _env(tmp_path, 2)
@@ -382,6 +383,7 @@ def test_master_killed_the_arms_hold(tmp_path):
     assert _excess_during(tmp_path) <= 0.05e-3
 
 
+@pytest.mark.slow  # three processes for ~12 s; the guard's rejections are also tested in process
 def test_bad_master_packets_are_rejected_and_no_boundary_is_crossed(tmp_path):
     """NaN, a 10 cm jump and a non-unit quaternion published on master 2's pose topic."""
     from vfkit.ros2 import fastcdr
