@@ -93,13 +93,17 @@ class StudyServer:
         d._cond.visible = False
         d._reset_button.visible = False
         assert d.server is not None
-        # meant to keep the viewer's panel off the views; not seen to take effect in
-        # viser 1.1.1 (the panel still shows expanded in the page's screenshots)
+        # the viewer's panel off the views: its folders hidden (in a view narrower than viser's
+        # mobile breakpoint the panel is a bottom sheet that minimising does not hide), the
+        # side rail minimised where the view is wide, the camera buttons in a closed folder
+        for h in d.panel_items:
+            h.visible = False
         d.server.gui.main_panel.minimize()
         cam, site = d.camera, d.ws.suture_site
         gui = d.server.gui
-        endo = gui.add_button("Endoscope view")
-        over = gui.add_button("Overview")
+        with gui.add_folder("Camera", expand_by_default=False):
+            endo = gui.add_button("Endoscope view")
+            over = gui.add_button("Overview")
 
         @endo.on_click
         def _(ev: Any) -> None:

@@ -394,7 +394,9 @@ class DemoServer:
         """A dark background and fixed lights (ambient + key + fill): under software WebGL
         (no GPU) viser's default environment lighting washed the scene out to faint grey on
         white; these keep the shafts, arms, thorax and fixtures apart at any renderer."""
-        server.gui.configure_theme(dark_mode=True, show_share_button=False)
+        # the panel as a collapsible side rail (viser's default floating panel covers the view
+        # and ignores ``main_panel.minimize()``; the study page minimises the rail)
+        server.gui.configure_theme(dark_mode=True, show_share_button=False, control_layout="collapsible")
         bg = np.empty((2, 2, 3), dtype=np.uint8)
         bg[0], bg[1] = (34, 38, 48), (18, 20, 26)  # top lighter: a slight vertical gradient
         server.scene.set_background_image(bg, format="png")
@@ -508,7 +510,10 @@ class DemoServer:
 
     def _build_gui(self, server: viser.ViserServer) -> None:
         gui = server.gui
-        gui.add_markdown("**vfkit demo**: VFI + QP, two VS050 arms, infant thorax")
+        #: the panel's title and folders (the study page hides them: the views are for the task)
+        self.panel_items: list[Any] = [
+            gui.add_markdown("**vfkit demo**: VFI + QP, two VS050 arms, infant thorax")
+        ]
         if self.replay is None:
             self._cond = gui.add_dropdown("Condition", self.conditions, initial_value=self.preset.name)
 
@@ -533,7 +538,8 @@ class DemoServer:
 
             self._offsets = []
             for i in range(2):
-                with gui.add_folder(f"Master R{i + 1}"):
+                with gui.add_folder(f"Master R{i + 1}") as folder:
+                    self.panel_items.append(folder)
                     clutch = gui.add_checkbox(f"R{i + 1} clutch", False)
                     clutch.on_update(self._clutch_callback(i, clutch))
                     off = gui.add_vector3(f"R{i + 1} offset (mm)", (0.0, 0.0, 0.0), step=1.0)
@@ -543,7 +549,8 @@ class DemoServer:
             T = float(self.replay.t[-1])
             self._time_slider: Any = gui.add_slider("time (s)", 0.0, T, step=0.01, initial_value=0.0)
             self._play = gui.add_checkbox("play", True)
-        with gui.add_folder("Read-outs"):
+        with gui.add_folder("Read-outs") as folder:
+            self.panel_items.append(folder)
             self._ro: dict[str, Any] = {
                 k: gui.add_text(k, "-", disabled=True)
                 for k in ("F1 (N)", "F2 (N)", "shaft-shaft (mm)", "tip-guide error (mm)",
