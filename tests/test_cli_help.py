@@ -1,5 +1,5 @@
 """Every option of every sub-command says its default (or that it is required) in --help,
-and `vfkit --version` answers."""
+`vfkit --version` answers, and the shared integer options say what is allowed."""
 
 from __future__ import annotations
 
@@ -40,3 +40,15 @@ def test_version(capsys):
     with pytest.raises(SystemExit) as e:
         main(["--version"])
     assert e.value.code == 0 and capsys.readouterr().out.startswith("vfkit ")
+
+
+def test_integer_options_name_the_value_and_what_is_allowed(capsys):
+    for argv, says in (
+        (["stress", "--jobs", "0"], "argument --jobs: 0 is below 1 (allowed: an integer >= 1)"),
+        (["study", "--out", "x", "--seed", "-2"], "argument --seed: -2 is below 0 (allowed: an integer >= 0)"),
+        (["sweep", "--out", "x", "--jobs", "two"], "argument --jobs: 'two' is not an integer"),
+    ):
+        with pytest.raises(SystemExit) as e:
+            main(argv)
+        assert e.value.code == 2
+        assert says in capsys.readouterr().err, argv

@@ -33,6 +33,19 @@ def test_the_key_follows_every_compiled_file_and_only_those(tmp_path: Path) -> N
     assert numba_cache.source_key(root) not in (k0, k1)
 
 
+def test_a_module_of_compiled_constants_is_in_the_key(tmp_path: Path) -> None:
+    """A file without compiled code whose constants the kernel freezes in (layout.py, daqp_abi.py)
+    says so with the marker phrase, and an edit to it changes the key."""
+    root = _pkg(tmp_path)
+    (root / "layout.py").write_text('"""(numba: compiled constants)"""\nK_ROWS = 13\n')
+    k0 = numba_cache.source_key(root)
+    os.utime(root / "layout.py", ns=(3, 3))
+    assert numba_cache.source_key(root) != k0
+    src = Path(numba_cache.__file__).parent
+    for name in ("layout.py", "daqp_abi.py"):  # vfkit's own such modules carry the marker
+        assert numba_cache.MARKER in (src / name).read_bytes(), name
+
+
 def test_numba_caches_in_the_keyed_directory_and_children_share_it(tmp_path: Path) -> None:
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "base"))
     code = "import os, vfkit; from numba.core import config; print(os.environ['NUMBA_CACHE_DIR'], config.CACHE_DIR)"
