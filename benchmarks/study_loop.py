@@ -77,6 +77,8 @@ def main() -> None:
     ap.add_argument("--trial-s", type=float, default=10.0, help="each trial's length [s] (default 10)")
     ap.add_argument("--preset", default="A3", help="the trials' preset (default A3)")
     ap.add_argument("--views", action="store_true", help="the page with its two 3D views")
+    ap.add_argument("--dpr", type=float, default=None,
+                    help="with --views: render them at this many device pixels per CSS pixel (?dpr=)")
     ap.add_argument("--no-pin", dest="pin", action="store_false",
                     help="do not pin the control loop to the last CPU and the browser to the others")
     args = ap.parse_args()
@@ -104,7 +106,7 @@ def main() -> None:
                 b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
                 page = b.new_page(viewport={"width": 1500, "height": 800})
                 page.add_init_script(STUB % TRACE.read_text())
-                page.goto(f"http://127.0.0.1:{port}/" + ("" if args.views else "?view=0"),
+                page.goto(f"http://127.0.0.1:{port}/" + ((f"?dpr={args.dpr}" if args.dpr else "") if args.views else "?view=0"),
                           wait_until="domcontentloaded")
                 if pin:
                     for pid in _chromium_pids():
@@ -145,7 +147,8 @@ def main() -> None:
             srv.stop()
     med = {k: statistics.median(r[k] for r in rows) for k in rows[0]}
     print(f"median of {len(rows)} trials of {args.trial_s:g} s ({args.preset}, "
-          f"{'with' if args.views else 'without'} the 3D views, {priority}): "
+          f"{'with' if args.views else 'without'} the 3D views"
+          f"{f' at dpr {args.dpr:g}' if args.views and args.dpr else ''}, {priority}): "
           f"loop {med['rate_hz']:.1f} steps/s, late {med['late_per_1000']:.2f} per 1,000, "
           f"skipped {med['skipped']:g}; input {med['input_hz']:.0f} Hz, "
           f"input-to-command latency p50 {med['p50_ms']:.1f} ms, p95 {med['p95_ms']:.1f} ms (target <= 50)")

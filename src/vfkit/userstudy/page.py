@@ -67,6 +67,9 @@ const S = {state: null, hand: 1, keys: new Set(), hid: [0,0,0,0,0,0], hidClutch:
 const $ = (id) => document.getElementById(id);
 // ?view=0: no 3D view in this page (a second screen shows it, or a test on a machine without a GPU)
 const NOVIEW = new URLSearchParams(location.search).get("view") === "0";
+// ?dpr=X: the views rendered at X device pixels per CSS pixel (viser's fixedDpr; e.g. 0.5 on a
+// machine without a GPU, where software WebGL otherwise takes the CPUs the loop needs)
+const DPR = parseFloat(new URLSearchParams(location.search).get("dpr") || "");
 async function api(path, body) {
   const r = await fetch(path, body === undefined ? {} : {method: "POST", body: JSON.stringify(body),
                         headers: {"Content-Type": "application/json"}});
@@ -254,7 +257,8 @@ async function poll() {
     else if (!$("view_endo").src) {
       // the other loopback name: another site, so the browser renders the views in another process
       const h = location.hostname, other = h === "127.0.0.1" ? "localhost" : h === "localhost" ? "127.0.0.1" : h;
-      const base = location.protocol + "//" + other + ":" + st.viser_port + "/?hideViserLogo&";
+      const base = location.protocol + "//" + other + ":" + st.viser_port + "/?hideViserLogo&" +
+        (DPR > 0 ? "fixedDpr=" + DPR + "&" : "");
       $("view_endo").src = base + st.views.endoscope;
       $("view_over").src = base + st.views.overview;
     }
