@@ -32,23 +32,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 from demo_loop import ARGS, CHROMIUM, _chromium_pids  # noqa: E402
+from vfkit.userstudy.devices import GAMEPAD_TRACE_STUB  # noqa: E402
 
 TRACE = Path(__file__).parent.parent / "tests" / "data" / "gamepad_trace.json"
-STUB = """
-(() => {
-  const trace = %s;
-  const rows = trace.samples, dt = trace.dt_ms, T = rows[rows.length - 1][0] + dt;
-  window.__vfkitTraceStart = null;
-  const pad = (r) => ({id: "recorded trace", index: 0, connected: true, mapping: "standard",
-    timestamp: performance.now(), axes: r.slice(1, 5),
-    buttons: r.slice(5, 13).map((v) => ({value: v, pressed: v > 0.5, touched: v > 0}))});
-  navigator.getGamepads = () => {
-    if (window.__vfkitTraceStart === null) return [pad([0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0])];
-    const t = (performance.now() - window.__vfkitTraceStart) %% T;
-    return [pad(rows[Math.min(rows.length - 1, Math.floor(t / dt))])];
-  };
-})();
-"""
+STUB = GAMEPAD_TRACE_STUB
 PROTOCOL = """
 [study]
 conditions = ["{preset}"]

@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from vfkit.userstudy.devices import GAMEPAD_TRACE_STUB
+
 pytestmark = [pytest.mark.browser, pytest.mark.slow]  # the control process, 5 trials of 5 s: ~1-3 min
 
 CHROMIUM = "/usr/bin/chromium"
@@ -38,21 +40,7 @@ instructions = "Make two loops."
 open_question = "What was hard?"
 """
 
-STUB = """
-(() => {
-  const trace = %s;
-  const rows = trace.samples, dt = trace.dt_ms, T = rows[rows.length - 1][0] + dt;
-  window.__vfkitTraceStart = null;
-  const pad = (r) => ({id: "recorded trace", index: 0, connected: true, mapping: "standard",
-    timestamp: performance.now(), axes: r.slice(1, 5),
-    buttons: r.slice(5, 13).map((v) => ({value: v, pressed: v > 0.5, touched: v > 0}))});
-  navigator.getGamepads = () => {
-    if (window.__vfkitTraceStart === null) return [pad([0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0])];
-    const t = (performance.now() - window.__vfkitTraceStart) %% T;
-    return [pad(rows[Math.min(rows.length - 1, Math.floor(t / dt))])];
-  };
-})();
-"""
+STUB = GAMEPAD_TRACE_STUB
 
 
 def _free_port() -> int:

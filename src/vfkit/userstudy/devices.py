@@ -100,3 +100,24 @@ class RateIntegrator:
         st.first_ms = t if st.samples == 1 else st.first_ms
         st.last_ms = t
         return True
+
+
+#: a script for the page (Playwright ``add_init_script``, ``% trace_json``) that replays a
+#: recorded gamepad trace (``{"dt_ms": ..., "samples": [[t_ms, 4 axes, 8 buttons], ...]}``)
+#: through a stubbed ``navigator.getGamepads``, looped, from when ``window.__vfkitTraceStart``
+#: is set (tests/test_user_study_browser.py, benchmarks/study_loop.py)
+GAMEPAD_TRACE_STUB = """
+(() => {
+  const trace = %s;
+  const rows = trace.samples, dt = trace.dt_ms, T = rows[rows.length - 1][0] + dt;
+  window.__vfkitTraceStart = null;
+  const pad = (r) => ({id: "recorded trace", index: 0, connected: true, mapping: "standard",
+    timestamp: performance.now(), axes: r.slice(1, 5),
+    buttons: r.slice(5, 13).map((v) => ({value: v, pressed: v > 0.5, touched: v > 0}))});
+  navigator.getGamepads = () => {
+    if (window.__vfkitTraceStart === null) return [pad([0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0])];
+    const t = (performance.now() - window.__vfkitTraceStart) %% T;
+    return [pad(rows[Math.min(rows.length - 1, Math.floor(t / dt))])];
+  };
+})();
+"""
