@@ -163,6 +163,13 @@ def test_options_are_checked_before_the_loop_starts(tmp_path: Path) -> None:
         first.close()
 
 
+EXPECTED_CHANNELS = {
+    "/vfkit/meta", "/tf_static", "/vfkit/joint_states", "/vfkit/R1/tooltip_pose", "/vfkit/R2/tooltip_pose",
+    "/vfkit/R1/target_pose", "/vfkit/R2/target_pose", "/vfkit/master1/wrench", "/vfkit/master2/wrench",
+    "/vfkit/guidance/guide_error",
+} | {f"/vfkit/constraints/{k}/distance" for k in ("shaft_shaft", "lvf/cylinder", "entry_sphere/R1")}
+
+
 def test_foxglove_gets_the_same_channels_decimated(tmp_path: Path) -> None:
     pytest.importorskip("foxglove")
     websockets = pytest.importorskip("websockets")
@@ -183,7 +190,11 @@ def test_foxglove_gets_the_same_channels_decimated(tmp_path: Path) -> None:
                 deadline = asyncio.get_running_loop().time() + 10.0
                 subscribed = False
                 rest = iter(cyc[500:])
-                while asyncio.get_running_loop().time() < deadline and len(data) < 3:
+                # until three data messages came and every expected channel was advertised (the
+                # server may advertise channels in several messages, some after the first data)
+                while asyncio.get_running_loop().time() < deadline and (
+                    len(data) < 3 or not EXPECTED_CHANNELS <= set(channels)
+                ):
                     if subscribed:  # the rest of the loop, while a viewer watches
                         for cy in [x for _, x in zip(range(50), rest)]:
                             tel.push(*cy)
@@ -208,10 +219,7 @@ def test_foxglove_gets_the_same_channels_decimated(tmp_path: Path) -> None:
         channels, data = asyncio.run(client())
     finally:
         summary = tel.close()
-    expected = {"/vfkit/meta", "/tf_static", "/vfkit/joint_states", "/vfkit/R1/tooltip_pose", "/vfkit/R2/tooltip_pose",
-                "/vfkit/R1/target_pose", "/vfkit/R2/target_pose", "/vfkit/master1/wrench", "/vfkit/master2/wrench",
-                "/vfkit/guidance/guide_error"}
-    assert expected <= set(channels), sorted(channels)
+    assert EXPECTED_CHANNELS <= set(channels), sorted(channels)
     assert {f"/vfkit/constraints/{k}/distance" for k in ("shaft_shaft", "lvf/cylinder", "entry_sphere/R1")} <= set(channels)
     js = channels["/vfkit/joint_states"]
     assert (js["encoding"], js["schemaName"], js["schemaEncoding"]) == ("cdr", "sensor_msgs/msg/JointState", "ros2msg")
