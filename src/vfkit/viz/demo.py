@@ -394,9 +394,10 @@ class DemoServer:
         """A dark background and fixed lights (ambient + key + fill): under software WebGL
         (no GPU) viser's default environment lighting washed the scene out to faint grey on
         white; these keep the shafts, arms, thorax and fixtures apart at any renderer."""
-        # the panel as a collapsible side rail (viser's default floating panel covers the view
-        # and ignores ``main_panel.minimize()``; the study page minimises the rail)
-        server.gui.configure_theme(dark_mode=True, show_share_button=False, control_layout="collapsible")
+        server.gui.configure_theme(dark_mode=True, show_share_button=False)
+        # the panel docked at the right edge (viser's default floating panel covers the view
+        # and ignores ``main_panel.minimize()``; the study page minimises the docked one)
+        server.gui.main_panel.dock_right()
         bg = np.empty((2, 2, 3), dtype=np.uint8)
         bg[0], bg[1] = (34, 38, 48), (18, 20, 26)  # top lighter: a slight vertical gradient
         server.scene.set_background_image(bg, format="png")
