@@ -160,7 +160,7 @@ class Controller:
         self._x, self._lam = b.x, b.lam
         self._active_by_mask: dict[int, tuple[str, ...]] = {}
         self._active_cache: dict[bytes, tuple[str, ...]] = {}
-        self._all_compiled = isinstance(self.backend, CompiledBackend) and self.backend.all_compiled
+        self._all_compiled = self.backend.all_compiled
         self._solve_fused = self.backend.solve_fused if self.fused else None  # type: ignore[attr-defined]
 
     def __repr__(self) -> str:

@@ -48,6 +48,8 @@ class Backend:
     (q, t, targets), and the daqp data (bounds, corrected and unit-norm rows)."""
 
     name = ""
+    #: every row and term in the kernel: assembly and the daqp data in one call
+    all_compiled = False
     #: the whole step, daqp included, in one compiled call (``CompiledBackend`` only)
     fused = False
 

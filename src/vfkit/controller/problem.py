@@ -88,15 +88,14 @@ class Problem:
         # objective: constant terms (damping) are summed once
         self.H_const = np.zeros((self.n, self.n))
         self.f_const = np.zeros(self.n)
-        #: the terms that change with the state (the constant ones are in H_const, f_const)
-        self.varying_terms: tuple[ObjectiveTerm, ...] = ()
         varying = []
         for term in self.objectives:
             if term.constant:
                 term.add(self.H_const, self.f_const, (), (), 0.0)
             else:
                 varying.append(term)
-        self.varying_terms = tuple(varying)
+        #: the terms that change with the state (the constant ones are in H_const, f_const)
+        self.varying_terms: tuple[ObjectiveTerm, ...] = tuple(varying)
 
     def blocks(self) -> list[tuple[RowConstraint, slice]]:
         """(constraint, its rows) in row order."""
