@@ -68,6 +68,9 @@ def main() -> None:
                     help="with --views: render them at this many device pixels per CSS pixel (?dpr=)")
     ap.add_argument("--no-pin", dest="pin", action="store_false",
                     help="do not pin the control loop to the last CPU and the browser to the others")
+    ap.add_argument("--browser-all-cpus", action="store_true",
+                    help="pin only the control loop: the browser may run on every CPU, the loop's too "
+                         "(as on a participant's machine; the loop keeps its CPU when it has SCHED_FIFO)")
     args = ap.parse_args()
     from playwright.sync_api import sync_playwright
 
@@ -95,7 +98,7 @@ def main() -> None:
                 page.add_init_script(STUB % TRACE.read_text())
                 page.goto(f"http://127.0.0.1:{port}/" + ((f"?dpr={args.dpr}" if args.dpr else "") if args.views else "?view=0"),
                           wait_until="domcontentloaded")
-                if pin:
+                if pin and not args.browser_all_cpus:
                     for pid in _chromium_pids():
                         try:
                             os.sched_setaffinity(pid, set(cpus[:-1]))
@@ -117,7 +120,8 @@ def main() -> None:
                     s1, t1 = srv.demo.stats, time.perf_counter()
                     _wait(lambda i=index: srv.session.position == i + 1, 120, "the trial saved")
                     log = sorted((Path(tmp) / "out" / "P01" / "practice").glob(f"*_p{k + 1}.json"))[0]
-                    inp = json.loads(log.read_text())["input"]
+                    meta = json.loads(log.read_text())
+                    inp, display = meta["input"], meta.get("display", {})
                     steps = s1.steps - s0.steps
                     row = {"rate_hz": steps / (t1 - t0), "late": s1.late_steps - s0.late_steps,
                            "late_per_1000": 1e3 * (s1.late_steps - s0.late_steps) / max(steps, 1),
@@ -128,6 +132,8 @@ def main() -> None:
                           f"({row['late_per_1000']:.2f} per 1,000), skipped {row['skipped']}; input "
                           f"{row['input_hz']:.0f} Hz, latency p50 {row['p50_ms']:.1f} ms, "
                           f"p95 {row['p95_ms']:.1f} ms", flush=True)
+                    if k == 0:
+                        print(f"  the page's display: {display}", flush=True)
                 b.close()
             priority = srv.demo.stats.priority
         finally:

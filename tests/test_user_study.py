@@ -330,3 +330,60 @@ def test_a_replayed_gamepad_trace_gives_the_same_metrics_every_run():
             assert abs(v - ms[1][k]) <= 1e-9, k
         else:
             assert v == ms[1][k] or (v != v and ms[1][k] != ms[1][k]), k
+
+
+def test_the_compiled_master_step_is_the_python_one():
+    """control_process._teleop (the loop's compiled handle-follow, master pose and velocity
+    filter) against _Control._follow and master_pose, the Python reference, on seeded
+    random goals (far and near: both the rate-limited and the reached branches)."""
+    from vfkit.presets import PRESETS
+    from vfkit.teleop import default_camera
+    from vfkit.viz import control_process as cp
+    from vfkit.workspace import build_workspace
+
+    ws = build_workspace()
+    cam = default_camera(ws.suture_site)
+    rng = np.random.default_rng(7)
+    h0 = np.zeros(cp.IN_STOP + 1 - cp.IN_HPOS)
+    h0[0:6] = rng.normal(size=6) * 0.05
+    h0[6:14] = np.concatenate([v / np.linalg.norm(v) for v in rng.normal(size=(2, 4))])
+    ctl = cp._Control(ws, PRESETS["A3"], cam, ws.q0.copy(), h0, np.zeros(2))
+    ref_h, prev, vel = h0.copy(), np.array(ctl._prev), np.zeros((2, 3))
+    for k in range(300):
+        goal = ref_h.copy()
+        scale = 1e-4 if k % 3 else 0.05  # within a step's reach, or far
+        goal[0:6] += rng.normal(size=6) * scale
+        goal[6:14] = np.concatenate([v / np.linalg.norm(v) for v in (goal[6:14].reshape(2, 4) + rng.normal(size=(2, 4)) * 10 * scale)])
+        # the Python reference
+        ctl.handles = ref_h
+        ctl._follow(goal)
+        want = [ctl.master_pose(ref_h, i) for i in range(2)]
+        for i in range(2):
+            vel[i] = 0.95 * vel[i] + 0.05 * (want[i][0] - prev[i]) / cp.DT
+            prev[i] = want[i][0]
+        # the compiled step, from the same handles before the follow
+        if k == 0:
+            h = h0.copy()
+            c_prev, c_vel, pose = np.array(ctl._prev), np.zeros((2, 3)), np.zeros((2, 7))
+        cp._teleop(h, goal, np.ascontiguousarray(cam.R.T), cam.rotation, c_prev, c_vel, pose,
+                   cp.HANDLE_SPEED_M_S * cp.DT, cp.HANDLE_RATE_RAD_S * cp.DT, cp.DT)
+        np.testing.assert_allclose(h, ref_h, rtol=0, atol=1e-14)
+        for i in range(2):
+            np.testing.assert_allclose(pose[i, :3], want[i][0], rtol=0, atol=1e-14)
+            np.testing.assert_allclose(pose[i, 3:], want[i][1], rtol=0, atol=1e-14)
+        np.testing.assert_allclose(c_vel, vel, rtol=0, atol=1e-9)
+
+
+def test_the_loop_never_waits_for_a_half_written_input_table():
+    """control_process.read_seq_or_last: a consistent copy when the writer is done, the
+    last inputs while it is half-way through (odd sequence number), never a mix."""
+    from vfkit.viz.control_process import IN_HPOS, IN_SEQ, IN_STOP, SIZE, read_seq_or_last, write_seq
+
+    a = np.zeros(SIZE)
+    write_seq(a, IN_SEQ, {IN_HPOS: np.arange(6.0)})
+    last = np.full(IN_STOP + 1 - IN_HPOS, -1.0)
+    got = read_seq_or_last(a, IN_SEQ, IN_HPOS, IN_STOP + 1, last)
+    assert got is not last and np.array_equal(got[:6], np.arange(6.0))
+    a[IN_SEQ] += 1.0  # a writer half-way through
+    a[IN_HPOS] = 99.0
+    assert read_seq_or_last(a, IN_SEQ, IN_HPOS, IN_STOP + 1, got) is got

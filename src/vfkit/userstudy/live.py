@@ -59,6 +59,7 @@ class StudyServer:
         self.running: dict[str, Any] | None = None  # {"serial", "index", "t0"}
         self.last_error = ""
         self.saved_trials = 0
+        self.display: dict[str, Any] = {}  # what the page said of its views (set_display)
         self._stop = threading.Event()
         self.http: ThreadingHTTPServer | None = None
         self.ws_server: Any = None
@@ -184,6 +185,18 @@ class StudyServer:
             self.table[cp.IN_TRIAL] = float(self.serial)
             self.running = {"serial": self.serial, "index": index, "t0": time.time()}
 
+    def set_display(self, display: Any) -> None:
+        """What the page reported of its views (``/api/hello``): the WebGL renderer, whether
+        it is a software one, whether the 3D views are in the page and their device pixel
+        ratio (None: the browser's). Kept in each trial's meta as ``display``; fields
+        other than these, or of another type, are dropped."""
+        d = display if isinstance(display, dict) else {}
+        kinds = {"renderer": str, "software": bool, "views": bool, "view_dpr": (int, float)}
+        with self.lock:
+            self.display = {k: d[k] for k, t in kinds.items()
+                            if k in d and isinstance(d[k], t) and not (k == "renderer" and len(d[k]) > 200)
+                            and not (k == "view_dpr" and (isinstance(d[k], bool) or not 0 < d[k] <= 8))}
+
     def abort_trial(self) -> None:
         with self.lock:
             if self.running is not None and self.table is not None:
@@ -203,7 +216,8 @@ class StudyServer:
                 run = self.running
                 if run is None or run["serial"] != int(serial):
                     continue  # a trial the page stopped (reloaded or closed) is not kept
-                meta = dict(meta, input=self.rates.stats.as_dict(), loop=_loop_stats(self.demo))
+                meta = dict(meta, input=self.rates.stats.as_dict(), loop=_loop_stats(self.demo),
+                            display=dict(self.display))
                 try:
                     self.session.record_trial(run["index"], arrays, meta, workspace=self.demo.ws)
                     self.saved_trials += 1
@@ -344,6 +358,7 @@ class _Handler(BaseHTTPRequestHandler):
                 self._json(200, {"used": s.inputs(body)})
             elif self.path == "/api/hello":
                 s.abort_trial()
+                s.set_display(body.get("display"))
                 self._json(200, {"ok": True})
             elif self.path == "/api/trial":
                 s.start_trial(int(body.get("index", -1)))

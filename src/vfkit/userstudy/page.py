@@ -69,7 +69,27 @@ const $ = (id) => document.getElementById(id);
 const NOVIEW = new URLSearchParams(location.search).get("view") === "0";
 // ?dpr=X: the views rendered at X device pixels per CSS pixel (viser's fixedDpr; e.g. 0.5 on a
 // machine without a GPU, where software WebGL otherwise takes the CPUs the loop needs)
-const DPR = parseFloat(new URLSearchParams(location.search).get("dpr") || "");
+// Without one, on a renderer in software (SwiftShader, llvmpipe: no GPU), the views render at
+// SOFTWARE_DPR: at full resolution two views took the CPU this page needs to sample its device
+// (input-to-command latency p95 about 300 ms on a 2-core machine; docs/user-study.md).
+const SOFTWARE_DPR = 0.5;
+const GL = glInfo();
+const DPR_ASKED = parseFloat(new URLSearchParams(location.search).get("dpr") || "");
+const DPR = DPR_ASKED > 0 ? DPR_ASKED : (GL.software ? SOFTWARE_DPR : NaN);
+function glInfo() {
+  // the renderer WebGL reports (the unmasked name where the browser gives it): what the
+  // participant's views were drawn with, kept in each trial's meta
+  let renderer = "none";
+  try {
+    const gl = document.createElement("canvas").getContext("webgl");
+    if (gl) {
+      const ext = gl.getExtension("WEBGL_debug_renderer_info");
+      renderer = String(gl.getParameter(ext ? ext.UNMASKED_RENDERER_WEBGL : gl.RENDERER));
+      const lose = gl.getExtension("WEBGL_lose_context"); if (lose) lose.loseContext();
+    }
+  } catch (e) {}
+  return {renderer: renderer, software: renderer === "none" || /swiftshader|llvmpipe|softpipe|software|basic render/i.test(renderer)};
+}
 async function api(path, body) {
   const r = await fetch(path, body === undefined ? {} : {method: "POST", body: JSON.stringify(body),
                         headers: {"Content-Type": "application/json"}});
@@ -272,7 +292,7 @@ async function poll() {
     drawForce(st.forces_n);
   } catch (e) {}
 }
-api("/api/hello", {}).then(poll);
+api("/api/hello", {display: {renderer: GL.renderer, software: GL.software, views: !NOVIEW, view_dpr: DPR > 0 ? DPR : null}}).then(poll);
 setInterval(sample, 8);
 setInterval(poll, 100);
 </script></body></html>

@@ -25,6 +25,7 @@ from multiprocessing import shared_memory
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 #: the shared table (float64 slots)
 IN_SEQ = 0
@@ -88,6 +89,68 @@ def read_seq(a: np.ndarray, seq: int, lo: int, hi: int) -> np.ndarray:
             if a[seq] == s1:
                 return out
         time.sleep(0)
+
+
+@njit(cache=True)
+def _teleop(h, goal, RT, qc, prev, vel, pose, step, rstep, dt):  # type: ignore[no-untyped-def]
+    """One step of the masters (the compiled form of ``_Control._follow`` then
+    ``_Control.master_pose`` and the velocity low-pass, per hand): the handles ``h``
+    (updated in place) move toward ``goal`` by at most ``step`` (m) and ``rstep`` (rad);
+    ``pose[i]`` = the master's position (camera frame) and orientation conj(qc) * h * qc;
+    ``vel[i]`` low-passed (20 ms) from the position change since ``prev[i]`` (updated)."""
+    for i in range(2):
+        o = 3 * i
+        d0, d1, d2 = goal[o] - h[o], goal[o + 1] - h[o + 1], goal[o + 2] - h[o + 2]
+        n = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        if n <= step:
+            h[o], h[o + 1], h[o + 2] = goal[o], goal[o + 1], goal[o + 2]
+        else:
+            f = step / n
+            h[o], h[o + 1], h[o + 2] = h[o] + d0 * f, h[o + 1] + d1 * f, h[o + 2] + d2 * f
+        r = 6 + 4 * i
+        a0, a1, a2, a3 = h[r], h[r + 1], h[r + 2], h[r + 3]
+        b0, b1, b2, b3 = goal[r], goal[r + 1], goal[r + 2], goal[r + 3]
+        dot = a0 * b0 + a1 * b1 + a2 * b2 + a3 * b3
+        if dot < 0.0:
+            b0, b1, b2, b3, dot = -b0, -b1, -b2, -b3, -dot
+        ang = 2.0 * math.acos(min(1.0, abs(dot)))
+        w = 1.0 if ang <= rstep else rstep / ang
+        x0, x1, x2, x3 = (1.0 - w) * a0 + w * b0, (1.0 - w) * a1 + w * b1, (1.0 - w) * a2 + w * b2, (1.0 - w) * a3 + w * b3
+        nx = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2 + x3 * x3)
+        x0, x1, x2, x3 = x0 / nx, x1 / nx, x2 / nx, x3 / nx
+        h[r], h[r + 1], h[r + 2], h[r + 3] = x0, x1, x2, x3
+        for k in range(3):  # position: R.T @ h
+            p = RT[k, 0] * h[o] + RT[k, 1] * h[o + 1] + RT[k, 2] * h[o + 2]
+            vel[i, k] = 0.95 * vel[i, k] + 0.05 * ((p - prev[i, k]) / dt)
+            prev[i, k] = p
+            pose[i, k] = p
+        # orientation: conj(qc) * x * qc
+        c0, c1, c2, c3 = qc[0], -qc[1], -qc[2], -qc[3]
+        y0 = c0 * x0 - c1 * x1 - c2 * x2 - c3 * x3
+        y1 = c0 * x1 + c1 * x0 + c2 * x3 - c3 * x2
+        y2 = c0 * x2 - c1 * x3 + c2 * x0 + c3 * x1
+        y3 = c0 * x3 + c1 * x2 - c2 * x1 + c3 * x0
+        e0, e1, e2, e3 = qc[0], qc[1], qc[2], qc[3]
+        pose[i, 3] = y0 * e0 - y1 * e1 - y2 * e2 - y3 * e3
+        pose[i, 4] = y0 * e1 + y1 * e0 + y2 * e3 - y3 * e2
+        pose[i, 5] = y0 * e2 - y1 * e3 + y2 * e0 + y3 * e1
+        pose[i, 6] = y0 * e3 + y1 * e2 - y2 * e1 + y3 * e0
+
+
+def read_seq_or_last(a: np.ndarray, seq: int, lo: int, hi: int, last: np.ndarray) -> np.ndarray:
+    """The control loop's read: a consistent copy of slots lo..hi, or ``last`` when the
+    writer is half-way through (its sequence number odd, or changed during the copy).
+
+    The loop never waits for the writer: with SCHED_FIFO it would spin on the writer's CPU
+    while the writer (a normal thread of the page's process, preempted mid-write) waits for
+    that CPU, a priority inversion that cost up to seconds of skipped releases. The inputs
+    one period old are used instead; the next period reads the new ones."""
+    s1 = a[seq]
+    if int(s1) % 2 == 0:
+        out = a[lo:hi].copy()
+        if a[seq] == s1:
+            return out
+    return last
 
 
 def _on_sigterm(signum: int, frame: Any) -> None:
@@ -166,6 +229,11 @@ class _Control:
         start = [Pose(s.t.copy(), s.r.copy()) for s in states]
         self.sup = SafetySupervisor(self.ctrl, start, config=GuardConfig())
         self.handles = np.array(handles, dtype=float).copy()  # where the masters are now
+        self._RT = np.ascontiguousarray(camera.R.T)
+        self._qc = np.asarray(camera.rotation, dtype=float).copy()
+        self._pose = np.zeros((2, 7))  # _teleop's output: each master's position and orientation
+        self._prev = np.array(self.prev)
+        self._vel = np.zeros((2, 3))
 
     def master_pose(self, handles: np.ndarray, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Handle pose (world) -> master device pose (camera frame)."""
@@ -206,12 +274,13 @@ class _Control:
             h[r] = x / np.linalg.norm(x)
 
     def step(self, q: np.ndarray, t: float, handles: np.ndarray, clutch: np.ndarray) -> tuple[Any, Any, Any]:
-        self._follow(handles)
+        # _follow, master_pose and the velocity filter in one compiled call (_teleop)
+        _teleop(self.handles, np.asarray(handles, dtype=float), self._RT, self._qc, self._prev, self._vel,
+                self._pose, HANDLE_SPEED_M_S * DT, HANDLE_RATE_RAD_S * DT, DT)
         for i in range(2):
-            p, r = self.master_pose(self.handles, i)
             m = self.masters[i]
-            v = (p - self.prev[i]) / DT
-            self.vel[i] = 0.95 * self.vel[i] + 0.05 * v  # 20 ms low-pass
+            p, r = self._pose[i, :3].copy(), self._pose[i, 3:].copy()
+            self.vel[i] = self._vel[i].copy()
             self.prev[i] = p
             m.position, m.orientation, m.velocity, m.clutch = p, r, self.vel[i], bool(clutch[i])
         packets = self.sup.follow_mappings(self.mappings, self.masters, t)
@@ -264,6 +333,14 @@ def _run(a: np.ndarray, presets: tuple[Any, ...], workspace: Any = None, record:
     ctl.warm_up(q)
     warm = time.perf_counter() - t0
     res, f, _ = ctl.step(q, 0.0, inputs, inputs[IN_CLUTCH - IN_HPOS : IN_CLUTCH - IN_HPOS + 2])
+    if record is not None:
+        # a first recorder costs about a second (imports, first calls); paid here, before the
+        # loop starts, not at the first trial's start (where it skipped about 1,200 releases)
+        from vfkit.userstudy.recorder import LiveTrialRecorder
+
+        warm_rec = LiveTrialRecorder(ws=ws, preset=preset, ctrl=ctl.ctrl, camera=camera, timeout_s=0.01, dt=DT)
+        warm_rec.record(q, res, ctl.mappings, ctl.masters, f)
+        warm_rec.finish(wall_s=DT)
     ctl.ctrl.reset()
     write_seq(a, OUT_SEQ, {OUT_Q: q, OUT_TIPS: np.concatenate([s.t for s in res.states]), OUT_WARM_UP: warm})
     prio = _realtime_priority()
@@ -289,7 +366,7 @@ def _run(a: np.ndarray, presets: tuple[Any, ...], workspace: Any = None, record:
             pass
         ts = time.perf_counter_ns()
         c0 = cpu_clock()
-        inputs = read_seq(a, IN_SEQ, IN_HPOS, IN_STOP + 1)
+        inputs = read_seq_or_last(a, IN_SEQ, IN_HPOS, IN_STOP + 1, inputs)
         clutch = inputs[IN_CLUTCH - IN_HPOS : IN_CLUTCH - IN_HPOS + 2]
         new_idx = int(inputs[IN_PRESET - IN_HPOS])
         new_reset = inputs[IN_RESET - IN_HPOS]
