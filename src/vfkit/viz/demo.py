@@ -606,7 +606,13 @@ class DemoServer:
                 T = float(self.replay.t[-1])
                 self._time_slider.value = float((self._time_slider.value + (t0 - last)) % max(T, 1e-9))
             last = t0
-            self._update_scene_nodes()
+            if self.server is not None:
+                # one tick's node updates grouped, so each view applies them together and draws
+                # once per tick (on demand), not once per message
+                with self.server.atomic():
+                    self._update_scene_nodes()
+            else:
+                self._update_scene_nodes()
             if k % 3 == 0:
                 self._update_readouts()
             k += 1
