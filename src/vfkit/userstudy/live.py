@@ -25,6 +25,7 @@ waiting.
 from __future__ import annotations
 
 import json
+import sys
 import threading
 import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -38,6 +39,10 @@ from vfkit.userstudy.devices import DEVICES, RateIntegrator
 from vfkit.userstudy.protocol import Protocol
 from vfkit.userstudy.session import Session
 from vfkit.viz import control_process as cp
+
+
+#: the GIL hand-over interval while a study server runs (see StudyServer.start)
+INPUT_SWITCH_INTERVAL_S = 1e-3
 
 
 class StudyServer:
@@ -67,6 +72,11 @@ class StudyServer:
 
     # -- lifecycle -------------------------------------------------------------------------
     def start(self) -> None:
+        # the input socket's thread waits for the GIL behind the scene thread and viser's
+        # event loop; at 1 ms (Python's default: 5 ms) a sample waits at most about that long
+        # per hand-over. Restored by stop().
+        self._switch = sys.getswitchinterval()
+        sys.setswitchinterval(min(self._switch, INPUT_SWITCH_INTERVAL_S))
         self.demo.start()
         self._study_view()
         server = self
@@ -145,6 +155,9 @@ class StudyServer:
 
     def stop(self) -> None:
         self._stop.set()
+        if getattr(self, "_switch", None) is not None:
+            sys.setswitchinterval(self._switch)
+            self._switch = None
         if self.ws_server is not None:
             self.ws_server.shutdown()
         if self.http is not None:

@@ -364,6 +364,9 @@ class DemoServer:
                 f"/anatomy/part{j}", np.vstack(vs), np.vstack(fs), color=key[:3],
                 opacity=key[3] if key[3] < 1 else None, side="double",
             )
+        self._body_ids = np.array(list(self._body_nodes), dtype=np.int64)
+        self._body_node_list = list(self._body_nodes.values())
+        self._body_sent: tuple[Array, Array] | None = None  # the body poses last sent
         self._fixture_nodes: dict[str, Any] = {}
         self._make_fixture_nodes(server)
         self._closest = server.scene.add_line_segments(
@@ -435,15 +438,27 @@ class DemoServer:
         sc = self.scene
         sc.set_q(q)
         d = sc.data
-        for b, node in self._body_nodes.items():
-            node.position = d.xpos[b].copy()
-            node.wxyz = d.xquat[b].copy()
+        # only the bodies that moved since the last tick are sent (one array comparison here
+        # instead of viser's two per node: the scene thread holds the GIL the input thread needs)
+        ids = self._body_ids
+        pos, quat = d.xpos[ids], d.xquat[ids]
+        last = self._body_sent
+        if last is None:
+            moved = range(len(ids))
+        else:
+            moved = np.flatnonzero((pos != last[0]).any(axis=1) | (quat != last[1]).any(axis=1)).tolist()
+        nodes = self._body_node_list
+        for j in moved:
+            nodes[j].position = pos[j]
+            nodes[j].wxyz = quat[j]
+        self._body_sent = (pos, quat)
         states = self._arm_states(q)
         ov = build_overlay(states, preset)
         shown = {c.name: c for c in ov.cylinders}
         for name, node in self._fixture_nodes.items():
             c = shown.get(name)
-            node.visible = c is not None
+            if node.visible != (c is not None):
+                node.visible = c is not None
             if c is not None:
                 node.position = c.center
                 node.wxyz = _quat_of_axis(c.axis)
@@ -456,13 +471,16 @@ class DemoServer:
         self._arrows.points = np.array(
             [[self.handle_pos[i], self.handle_pos[i] + FORCE_ARROW_M_PER_N * F[i]] for i in range(2)]
         )
-        anat = sc.anatomy_distances(distmax_m=0.02)
+        # the anatomy clearance is a read-out only (shown at a third of the scene rate)
+        self._anat_tick = (getattr(self, "_anat_tick", -1) + 1) % 3
+        anat = sc.anatomy_distances(distmax_m=0.02) if self._anat_tick == 0 else None
         heights = self._update_drop_lines(states)
         with self.lock:
             self.readout.height_m = heights
             self.readout.shaft_distance_m = ov.shaft_distance_m
             self.readout.guide_error_m = ov.guide_error_m
-            self.readout.anatomy_m = (float(anat.distance_m[0]), float(anat.distance_m[1]))
+            if anat is not None:
+                self.readout.anatomy_m = (float(anat.distance_m[0]), float(anat.distance_m[1]))
             if self.replay is not None:
                 self.readout.tips = (states[0].t.copy(), states[1].t.copy())
 
