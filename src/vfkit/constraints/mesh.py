@@ -396,45 +396,149 @@ def closest_segment_triangle(p0x, p0y, p0z, p1x, p1y, p1z, ax, ay, az, bx, by, b
     return bs, bqx, bqy, bqz, breg, math.sqrt(best)
 
 
+#: a node's bound: an oriented box, ``ob[k]`` = centre c (3), axes (3 rows of 3: M), half
+#: extents (3); a point x is at distance sum_i max(0, |M_i (x - c)| - e_i)^2 from it
+OB_C, OB_M, OB_E, OB_W = 0, 3, 12, 15
+#: the search prunes a node only when its bound exceeds the radius by this much (relative):
+#: the bound is exact but for round-off (the extents are padded for it, ``_obb_nodes``)
+PRUNE_SLACK = 1e-9
+
+
+@njit(cache=True)
+def _obb_nodes(T, nd):  # type: ignore[no-untyped-def]
+    """Each node's oriented box (``OB_W`` floats: centre, axes, half extents) over its faces
+    (T's rows nd[k, 2] .. + nd[k, 3], leaf order): the smaller (by surface) of its axis-aligned
+    box and the box along its faces' area-weighted normal, with the in-plane axes along the
+    principal direction of its vertices. Near a surface a node's faces are a thin curved patch,
+    so this box is thin along the normal where the axis-aligned one, on a tilted patch, is not.
+    The half extents are the largest |M_i (v - c)| over the vertices v as the query computes
+    it, padded (1e-9 relative, 1e-15 m) for round-off: a lower bound on every face's distance."""
+    nn = nd.shape[0]
+    ob = np.zeros((nn, OB_W))
+    for k in range(nn):
+        f0, f1 = nd[k, 2], nd[k, 2] + nd[k, 3]
+        sx = sy = sz = 0.0
+        area = 0.0
+        lx = ly = lz = 1e300
+        hx = hy = hz = -1e300
+        for j in range(f0, f1):
+            ux, uy, uz = T[j, 3] - T[j, 0], T[j, 4] - T[j, 1], T[j, 5] - T[j, 2]
+            wx, wy, wz = T[j, 6] - T[j, 0], T[j, 7] - T[j, 1], T[j, 8] - T[j, 2]
+            cx, cy, cz = uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
+            sx += cx
+            sy += cy
+            sz += cz
+            area += math.sqrt(cx * cx + cy * cy + cz * cz)
+            for v in range(3):
+                lx, hx = min(lx, T[j, 3 * v]), max(hx, T[j, 3 * v])
+                ly, hy = min(ly, T[j, 3 * v + 1]), max(hy, T[j, 3 * v + 1])
+                lz, hz = min(lz, T[j, 3 * v + 2]), max(hz, T[j, 3 * v + 2])
+        mx, my, mz = 0.5 * (lx + hx), 0.5 * (ly + hy), 0.5 * (lz + hz)
+        ex, ey, ez = hx - lx, hy - ly, hz - lz
+        cost = ex * ey + ey * ez + ez * ex
+        # the identity frame (the axis-aligned box)
+        m = ob[k, OB_M : OB_M + 9]
+        for i in range(9):
+            m[i] = 0.0
+        m[0] = m[4] = m[8] = 1.0
+        ccx, ccy, ccz = mx, my, mz
+        nrm = math.sqrt(sx * sx + sy * sy + sz * sz)
+        if nrm > 1e-3 * area:
+            zx, zy, zz = sx / nrm, sy / nrm, sz / nrm
+            # a first in-plane axis: z crossed with the coordinate axis least along it
+            if abs(zx) <= abs(zy) and abs(zx) <= abs(zz):
+                ax, ay, az = 0.0, zz, -zy
+            elif abs(zy) <= abs(zz):
+                ax, ay, az = -zz, 0.0, zx
+            else:
+                ax, ay, az = zy, -zx, 0.0
+            na = math.sqrt(ax * ax + ay * ay + az * az)
+            ax, ay, az = ax / na, ay / na, az / na
+            bx_, by_, bz_ = zy * az - zz * ay, zz * ax - zx * az, zx * ay - zy * ax
+            # the principal direction of the vertices in that plane
+            suu = suv = svv = su = sv = 0.0
+            nvx = 0
+            for j in range(f0, f1):
+                for v in range(3):
+                    px, py, pz = T[j, 3 * v] - mx, T[j, 3 * v + 1] - my, T[j, 3 * v + 2] - mz
+                    uu = px * ax + py * ay + pz * az
+                    vv = px * bx_ + py * by_ + pz * bz_
+                    su += uu
+                    sv += vv
+                    suu += uu * uu
+                    suv += uu * vv
+                    svv += vv * vv
+                    nvx += 1
+            su /= nvx
+            sv /= nvx
+            phi = 0.5 * math.atan2(2.0 * (suv / nvx - su * sv), (suu / nvx - su * su) - (svv / nvx - sv * sv))
+            cp, sp = math.cos(phi), math.sin(phi)
+            xx, xy, xz = cp * ax + sp * bx_, cp * ay + sp * by_, cp * az + sp * bz_
+            yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx
+            l0 = l1 = l2 = 1e300
+            h0 = h1 = h2 = -1e300
+            for j in range(f0, f1):
+                for v in range(3):
+                    px, py, pz = T[j, 3 * v] - mx, T[j, 3 * v + 1] - my, T[j, 3 * v + 2] - mz
+                    w0 = xx * px + xy * py + xz * pz
+                    w1 = yx * px + yy * py + yz * pz
+                    w2 = zx * px + zy * py + zz * pz
+                    l0, h0 = min(l0, w0), max(h0, w0)
+                    l1, h1 = min(l1, w1), max(h1, w1)
+                    l2, h2 = min(l2, w2), max(h2, w2)
+            e0, e1, e2 = h0 - l0, h1 - l1, h2 - l2
+            if e0 * e1 + e1 * e2 + e2 * e0 < cost:
+                m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8] = xx, xy, xz, yx, yy, yz, zx, zy, zz
+                c0, c1, c2 = 0.5 * (l0 + h0), 0.5 * (l1 + h1), 0.5 * (l2 + h2)
+                ccx = mx + c0 * xx + c1 * yx + c2 * zx
+                ccy = my + c0 * xy + c1 * yy + c2 * zy
+                ccz = mz + c0 * xz + c1 * yz + c2 * zz
+        ob[k, 0], ob[k, 1], ob[k, 2] = ccx, ccy, ccz
+        # the half extents about the centre as stored, computed as the query computes
+        for i in range(3):
+            e = 0.0
+            for j in range(f0, f1):
+                for v in range(3):
+                    w = (m[3 * i] * (T[j, 3 * v] - ccx) + m[3 * i + 1] * (T[j, 3 * v + 1] - ccy)
+                         + m[3 * i + 2] * (T[j, 3 * v + 2] - ccz))
+                    e = max(e, abs(w))
+            ob[k, OB_E + i] = e * (1.0 + 1e-9) + 1e-15
+    return ob
+
+
 @njit(cache=True, inline="always")
-def _box_d2(bx, k, px, py, pz):  # type: ignore[no-untyped-def]
-    """Squared distance from the point p to box k (bx[k]: lo, hi; 0 inside)."""
+def _obb_d2(ob, k, px, py, pz):  # type: ignore[no-untyped-def]
+    """Squared distance from the point p to node k's oriented box (0 inside)."""
+    dx, dy, dz = px - ob[k, 0], py - ob[k, 1], pz - ob[k, 2]
     d = 0.0
-    x = bx[k, 0] - px
-    if x > 0.0:
-        d += x * x
-    else:
-        x = px - bx[k, 3]
-        if x > 0.0:
-            d += x * x
-    x = bx[k, 1] - py
-    if x > 0.0:
-        d += x * x
-    else:
-        x = py - bx[k, 4]
-        if x > 0.0:
-            d += x * x
-    x = bx[k, 2] - pz
-    if x > 0.0:
-        d += x * x
-    else:
-        x = pz - bx[k, 5]
-        if x > 0.0:
-            d += x * x
+    for i in range(3):
+        w = abs(ob[k, 3 + 3 * i] * dx + ob[k, 4 + 3 * i] * dy + ob[k, 5 + 3 * i] * dz) - ob[k, 12 + i]
+        if w > 0.0:
+            d += w * w
     return d
 
 
 @njit(cache=True)
-def _seg_box_d2(bx, k, p0, dv, bp):  # type: ignore[no-untyped-def]
-    """Squared distance from the segment p0 + s dv (s in [0, 1]) to box k: the minimum of a
-    convex piecewise quadratic over the pieces between the s where a coordinate enters or
-    leaves the box's slab (each piece's quadratic minimised in closed form). ``bp``: 8 floats."""
+def _seg_obb_d2(ob, k, p0, dv, bp):  # type: ignore[no-untyped-def]
+    """Squared distance from the segment p0 + s dv (s in [0, 1]) to node k's oriented box: the
+    segment in the box's frame (bp[11:17] of scratch) against the axis-aligned box there, the
+    minimum of a convex piecewise quadratic over the pieces between the s where a coordinate
+    enters or leaves the box's slab (each piece's quadratic minimised in closed form).
+    ``bp``: 17 floats (0:8 the pieces' ends, 8:11 the caller's dv)."""
+    l0 = bp[11:14]
+    ld = bp[14:17]
+    dx, dy, dz = p0[0] - ob[k, 0], p0[1] - ob[k, 1], p0[2] - ob[k, 2]
+    for i in range(3):
+        m0, m1, m2 = ob[k, 3 + 3 * i], ob[k, 4 + 3 * i], ob[k, 5 + 3 * i]
+        l0[i] = m0 * dx + m1 * dy + m2 * dz
+        ld[i] = m0 * dv[0] + m1 * dv[1] + m2 * dv[2]
     bp[0], bp[1] = 0.0, 1.0
     nb = 2
     for i in range(3):
-        if dv[i] != 0.0:
-            for b in (bx[k, i], bx[k, 3 + i]):
-                s = (b - p0[i]) / dv[i]
+        if ld[i] != 0.0:
+            e = ob[k, 12 + i]
+            for b in (-e, e):
+                s = (b - l0[i]) / ld[i]
                 if 0.0 < s < 1.0:
                     bp[nb] = s
                     nb += 1
@@ -453,25 +557,27 @@ def _seg_box_d2(bx, k, p0, dv, bp):  # type: ignore[no-untyped-def]
         sm = 0.5 * (s0 + s1)
         qa, qb = 0.0, 0.0
         for i in range(3):
-            x = p0[i] + sm * dv[i]
-            if x < bx[k, i]:
-                e = p0[i] - bx[k, i]
-            elif x > bx[k, 3 + i]:
-                e = p0[i] - bx[k, 3 + i]
+            e = ob[k, 12 + i]
+            x = l0[i] + sm * ld[i]
+            if x < -e:
+                g = l0[i] + e
+            elif x > e:
+                g = l0[i] - e
             else:
                 continue
-            qa += dv[i] * dv[i]
-            qb += dv[i] * e
+            qa += ld[i] * ld[i]
+            qb += ld[i] * g
         s = s0
         if qa > 0.0:
             s = min(max(-qb / qa, s0), s1)
         val = 0.0
         for i in range(3):
-            x = p0[i] + s * dv[i]
-            if x < bx[k, i]:
-                val += (bx[k, i] - x) ** 2
-            elif x > bx[k, 3 + i]:
-                val += (x - bx[k, 3 + i]) ** 2
+            e = ob[k, 12 + i]
+            x = l0[i] + s * ld[i]
+            if x < -e:
+                val += (-e - x) ** 2
+            elif x > e:
+                val += (x - e) ** 2
         if val < best:
             best = val
     return best
@@ -512,10 +618,11 @@ def _heap_pop(hk, hn, size):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, inline="always")
-def _farthest(out_d, n):  # type: ignore[no-untyped-def]
+def _farthest(out_d, out_key, n):  # type: ignore[no-untyped-def]
+    """The kept entry last in the order (distance, key)."""
     j = 0
     for i in range(1, n):
-        if out_d[i] > out_d[j]:
+        if out_d[i] > out_d[j] or (out_d[i] == out_d[j] and out_key[i] > out_key[j]):
             j = i
     return j
 
@@ -550,49 +657,54 @@ def feature_keys(m: TriMesh, kmode: int) -> np.ndarray:
 
 
 @njit(cache=True, inline="always")
-def _keep(key, dd, n, cap, far, out_key, out_d):  # type: ignore[no-untyped-def]
-    """Where a face at squared distance dd with ``key`` goes among the n kept (one per key,
-    the nearest): its slot, or -1 (not nearer than what it would replace), and the new n."""
+def _keep(key, dd, f, n, cap, far, out_key, out_d, out_f):  # type: ignore[no-untyped-def]
+    """Where face f at squared distance dd with ``key`` goes among the n kept (one per key,
+    the first in the order (distance, face); when full, the first cap keys in the order
+    (distance, key)): its slot, or -1 (not before what it would replace), and the new n.
+    The orders are total, so what is kept does not depend on the order faces come in."""
     for i in range(n):
         if out_key[i] == key:
-            return (i if dd < out_d[i] else -1), n
+            return (i if (dd < out_d[i] or (dd == out_d[i] and f < out_f[i])) else -1), n
     if n < cap:
         return n, n + 1
-    return (far if dd < out_d[far] else -1), n
+    return (far if (dd < out_d[far] or (dd == out_d[far] and key < out_key[far])) else -1), n
 
 
 @njit(cache=True)
-def query_point_w(T, order, bx, nd, KT, px, py, pz, r, back, out_f, out_reg, out_q, out_d,  # type: ignore[no-untyped-def]
+def query_point_w(T, order, ob, nd, KT, px, py, pz, r, back, out_f, out_reg, out_q, out_d,  # type: ignore[no-untyped-def]
                   out_key, hk, hn, cnt):
     """The faces whose closest point to p is within r (and p at most ``back`` behind its
     plane), one per row key (KT[j, region]: ``feature_keys`` in leaf order; the nearest face
     of each): face, region, closest point, distance and key
     into the out arrays, the nearest keys kept when they are full (then only what is nearer
-    than the farthest kept is searched).
+    than the farthest kept is searched; ``_keep``: ties broken by face and key, so the result
+    does not depend on the search's order).
     The mesh as ``pack_bvh`` lays it out (T: per face in leaf order its vertices a, b, c and
-    unit normal; bx: per box lo, hi; nd: per box its children (-1 for a leaf) and its faces'
-    range in T). Best-first: boxes leave a min-heap (hk, hn: as many entries as boxes)
-    nearest first and the search ends at the first box beyond the search radius.
+    unit normal; ob: per box its oriented bound (``_obb_nodes``); nd: per box its children
+    (-1 for a leaf) and its faces' range in T). Best-first: boxes leave a min-heap (hk, hn:
+    as many entries as boxes) nearest first and the search ends at the first box beyond the
+    search radius (by more than ``PRUNE_SLACK``).
     cnt[0] += boxes opened, cnt[1] += faces measured. Returns how many were written."""
     cap = out_f.shape[0]
     n = 0
     far = 0
     r2 = r * r
-    size = _heap_push(hk, hn, 0, _box_d2(bx, 0, px, py, pz), 0)
+    rs = r2 * (1.0 + PRUNE_SLACK)
+    size = _heap_push(hk, hn, 0, _obb_d2(ob, 0, px, py, pz), 0)
     while size > 0:
         kd2, k = hk[0], hn[0]
         size = _heap_pop(hk, hn, size)
-        if kd2 > r2:
+        if kd2 > rs:
             break
         cnt[0] += 1
         a = nd[k, 0]
         if a >= 0:
             b = nd[k, 1]
-            da = _box_d2(bx, a, px, py, pz)
-            if da <= r2:
+            da = _obb_d2(ob, a, px, py, pz)
+            if da <= rs:
                 size = _heap_push(hk, hn, size, da, a)
-            db = _box_d2(bx, b, px, py, pz)
-            if db <= r2:
+            db = _obb_d2(ob, b, px, py, pz)
+            if db <= rs:
                 size = _heap_push(hk, hn, size, db, b)
             continue
         for j in range(nd[k, 2], nd[k, 2] + nd[k, 3]):
@@ -607,26 +719,28 @@ def query_point_w(T, order, bx, nd, KT, px, py, pz, r, back, out_f, out_reg, out
             if dd > r2:
                 continue
             key = KT[j, reg]
-            slot, n = _keep(key, dd, n, cap, far, out_key, out_d)
+            f = order[j]
+            slot, n = _keep(key, dd, f, n, cap, far, out_key, out_d, out_f)
             if slot < 0:
                 continue
-            out_f[slot], out_reg[slot], out_key[slot] = order[j], reg, key
+            out_f[slot], out_reg[slot], out_key[slot] = f, reg, key
             out_q[slot, 0], out_q[slot, 1], out_q[slot, 2] = qx, qy, qz
             out_d[slot] = dd
             if n == cap:  # full: only what is nearer than the farthest kept can enter
-                far = _farthest(out_d, n)
+                far = _farthest(out_d, out_key, n)
                 r2 = min(r2, out_d[far])
+                rs = r2 * (1.0 + PRUNE_SLACK)
     for i in range(n):
         out_d[i] = math.sqrt(out_d[i])
     return n
 
 
 @njit(cache=True)
-def query_segment_w(T, order, bx, nd, KT, p0, p1, r, back, out_f, out_reg, out_q, out_s,  # type: ignore[no-untyped-def]
+def query_segment_w(T, order, ob, nd, KT, p0, p1, r, back, out_f, out_reg, out_q, out_s,  # type: ignore[no-untyped-def]
                     out_d, out_key, hk, hn, cnt, bp):
     """``query_point_w`` for the segment p0 p1: per face within r also the segment parameter
     sigma in [0, 1] of the closest pair (out_s). Boxes by their exact distance to the
-    segment (``_seg_box_d2``; ``bp`` 11 floats of scratch), nearest first; a face is measured
+    segment (``_seg_obb_d2``; ``bp`` 17 floats of scratch), nearest first; a face is measured
     only if the segment is not wholly more than the search radius off its plane."""
     cap = out_f.shape[0]
     n = 0
@@ -635,21 +749,21 @@ def query_segment_w(T, order, bx, nd, KT, p0, p1, r, back, out_f, out_reg, out_q
     dv = bp[8:11]
     for i in range(3):
         dv[i] = p1[i] - p0[i]
-    size = _heap_push(hk, hn, 0, _seg_box_d2(bx, 0, p0, dv, bp), 0)
+    size = _heap_push(hk, hn, 0, _seg_obb_d2(ob, 0, p0, dv, bp), 0)
     while size > 0:
         kd2, k = hk[0], hn[0]
         size = _heap_pop(hk, hn, size)
-        if kd2 > r2 * (1.0 + 1e-9):  # the box distance is exact but for round-off
+        if kd2 > r2 * (1.0 + PRUNE_SLACK):  # the box distance is exact but for round-off
             break
         cnt[0] += 1
         a = nd[k, 0]
         if a >= 0:
             b = nd[k, 1]
-            da = _seg_box_d2(bx, a, p0, dv, bp)
-            if da <= r2 * (1.0 + 1e-9):
+            da = _seg_obb_d2(ob, a, p0, dv, bp)
+            if da <= r2 * (1.0 + PRUNE_SLACK):
                 size = _heap_push(hk, hn, size, da, a)
-            db = _seg_box_d2(bx, b, p0, dv, bp)
-            if db <= r2 * (1.0 + 1e-9):
+            db = _seg_obb_d2(ob, b, p0, dv, bp)
+            if db <= r2 * (1.0 + PRUNE_SLACK):
                 size = _heap_push(hk, hn, size, db, b)
             continue
         for j in range(nd[k, 2], nd[k, 2] + nd[k, 3]):
@@ -670,14 +784,15 @@ def query_segment_w(T, order, bx, nd, KT, p0, p1, r, back, out_f, out_reg, out_q
             if h < -back:
                 continue
             key = KT[j, reg]
-            slot, n = _keep(key, dist * dist, n, cap, far, out_key, out_d)
+            f = order[j]
+            slot, n = _keep(key, dist * dist, f, n, cap, far, out_key, out_d, out_f)
             if slot < 0:
                 continue
-            out_f[slot], out_reg[slot], out_s[slot], out_key[slot] = order[j], reg, s, key
+            out_f[slot], out_reg[slot], out_s[slot], out_key[slot] = f, reg, s, key
             out_q[slot, 0], out_q[slot, 1], out_q[slot, 2] = qx, qy, qz
             out_d[slot] = dist * dist
             if n == cap:
-                far = _farthest(out_d, n)
+                far = _farthest(out_d, out_key, n)
                 r2 = min(r2, out_d[far])
     for i in range(n):
         out_d[i] = math.sqrt(out_d[i])
@@ -688,13 +803,12 @@ def pack_bvh(
     V: Array, F: np.ndarray, N: Array, bvh: tuple[Any, ...]
 ) -> tuple[Array, Array, np.ndarray, np.ndarray]:
     """The query's layout of a mesh and its boxes: T (faces x 12, in leaf order: a, b, c, n),
-    bx (boxes x 6: lo, hi), nd (boxes x 4: children, first face, count) and ``order`` (T's
-    row j is face order[j])."""
+    ob (boxes x ``OB_W``: each box's oriented bound, ``_obb_nodes``), nd (boxes x 4:
+    children, first face, count) and ``order`` (T's row j is face order[j])."""
     lo, hi, child, rng, order = bvh
-    T = np.concatenate([V[F[order, 0]], V[F[order, 1]], V[F[order, 2]], N[order]], axis=1)
-    return (np.ascontiguousarray(T), np.ascontiguousarray(np.concatenate([lo, hi], axis=1)),
-            np.ascontiguousarray(np.concatenate([child, rng], axis=1).astype(np.int64)),
-            np.ascontiguousarray(order, dtype=np.int64))
+    T = np.ascontiguousarray(np.concatenate([V[F[order, 0]], V[F[order, 1]], V[F[order, 2]], N[order]], axis=1))
+    nd = np.ascontiguousarray(np.concatenate([child, rng], axis=1).astype(np.int64))
+    return T, _obb_nodes(T, nd), nd, np.ascontiguousarray(order, dtype=np.int64)
 
 
 def query_point(V: Array, F: np.ndarray, N: Array, lo: Array, hi: Array, child: np.ndarray, rng: np.ndarray,
@@ -702,10 +816,10 @@ def query_point(V: Array, F: np.ndarray, N: Array, lo: Array, hi: Array, child: 
                 out_reg: np.ndarray, out_q: Array, out_d: Array) -> int:
     """``query_point_w`` on a mesh and its boxes as ``TriMesh`` keeps them (for tests and
     inspection: packs them each call)."""
-    T, bx, nd, order = pack_bvh(V, F, N, (lo, hi, child, rng, order))
-    hk, hn = np.empty(len(bx) + 1), np.empty(len(bx) + 1, dtype=np.int64)
+    T, ob, nd, order = pack_bvh(V, F, N, (lo, hi, child, rng, order))
+    hk, hn = np.empty(len(ob) + 1), np.empty(len(ob) + 1, dtype=np.int64)
     KT = np.repeat((K_FACE * KEY_BASE + order)[:, None], 7, axis=1)
-    return int(query_point_w(T, order, bx, nd, KT, float(px), float(py), float(pz), float(r), float(back),
+    return int(query_point_w(T, order, ob, nd, KT, float(px), float(py), float(pz), float(r), float(back),
                              out_f, out_reg, out_q, out_d, np.zeros(len(out_f), dtype=np.int64), hk, hn,
                              np.zeros(2, dtype=np.int64)))
 
@@ -714,17 +828,17 @@ def query_segment(V: Array, F: np.ndarray, N: Array, lo: Array, hi: Array, child
                   order: np.ndarray, p0: Array, p1: Array, r: float, back: float, out_f: np.ndarray,
                   out_reg: np.ndarray, out_q: Array, out_s: Array, out_d: Array) -> int:
     """``query_segment_w`` on a mesh as ``TriMesh`` keeps it (for tests and inspection)."""
-    T, bx, nd, order = pack_bvh(V, F, N, (lo, hi, child, rng, order))
-    hk, hn = np.empty(len(bx) + 1), np.empty(len(bx) + 1, dtype=np.int64)
+    T, ob, nd, order = pack_bvh(V, F, N, (lo, hi, child, rng, order))
+    hk, hn = np.empty(len(ob) + 1), np.empty(len(ob) + 1, dtype=np.int64)
     KT = np.repeat((K_FACE * KEY_BASE + order)[:, None], 7, axis=1)
-    return int(query_segment_w(T, order, bx, nd, KT, np.asarray(p0, dtype=float), np.asarray(p1, dtype=float),
+    return int(query_segment_w(T, order, ob, nd, KT, np.asarray(p0, dtype=float), np.asarray(p1, dtype=float),
                                float(r), float(back), out_f, out_reg, out_q, out_s, out_d,
                                np.zeros(len(out_f), dtype=np.int64), hk, hn, np.zeros(2, dtype=np.int64),
-                               np.empty(11)))
+                               np.empty(17)))
 
 
 @njit(cache=True)
-def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, vn, T, order, bx, nd, KT,  # type: ignore[no-untyped-def]
+def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, vn, T, order, ob, nd, KT,  # type: ignore[no-untyped-def]
               x, lvec, L, shaft, r, back, merge, closed, cf, creg, cq, cs, cd,
               out_key, out_D, out_n, out_u, out_f, out_reg, ck, hk, hn, cnt, bp, p1, cache):
     """The query and the rows of one step: every face within ``r`` of the point x (or of the
@@ -734,7 +848,7 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
     merged row of a convex, boundary or saddle feature); with ``merge`` False one row per
     face. Out: key, signed distance D, unit normal n, shaft parameter u (m back from the
     tip), the face and region that gave the row. Work: ck (the candidates' keys), hk, hn (a
-    heap, one entry per box), cnt (2 counters), bp (11 floats), p1 (3), cache (8: where a
+    heap, one entry per box), cnt (2 counters), bp (17 floats), p1 (3), cache (8: where a
     closed mesh was last seen far, ``mesh_core`` clears it). Returns the number of rows."""
     for i in range(3):
         p1[i] = x[i] - L * lvec[i]
@@ -755,18 +869,18 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
             return 0
     cache[0] = 0.0
     if shaft:
-        k = query_segment_w(T, order, bx, nd, KT, x, p1, r, back, cf, creg, cq, cs, cd, ck, hk, hn, cnt, bp)
+        k = query_segment_w(T, order, ob, nd, KT, x, p1, r, back, cf, creg, cq, cs, cd, ck, hk, hn, cnt, bp)
     else:
-        k = query_point_w(T, order, bx, nd, KT, x[0], x[1], x[2], r, back, cf, creg, cq, cd, ck, hk, hn, cnt)
+        k = query_point_w(T, order, ob, nd, KT, x[0], x[1], x[2], r, back, cf, creg, cq, cd, ck, hk, hn, cnt)
     if k == 0 and closed:
         # nothing near: the tool may be deep on the wrong side of a closed mesh (a start off
         # the ports); the nearest faces at any distance tell, and if it is, all are searched
         m = 1  # the nearest face's side decides
         if shaft:
-            k = query_segment_w(T, order, bx, nd, KT, x, p1, 1e3, 1e300, cf[:m], creg[:m], cq[:m], cs[:m],
+            k = query_segment_w(T, order, ob, nd, KT, x, p1, 1e3, 1e300, cf[:m], creg[:m], cq[:m], cs[:m],
                                 cd[:m], ck[:m], hk, hn, cnt, bp)
         else:
-            k = query_point_w(T, order, bx, nd, KT, x[0], x[1], x[2], 1e3, 1e300, cf[:m], creg[:m], cq[:m],
+            k = query_point_w(T, order, ob, nd, KT, x[0], x[1], x[2], 1e3, 1e300, cf[:m], creg[:m], cq[:m],
                               cd[:m], ck[:m], hk, hn, cnt)
         inside_check = True
     else:
@@ -803,10 +917,10 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
                 cache[7] = cd[0]
             k = 0
         elif shaft:  # inside: all slots (the nearest few: an arbitrary pick among ties)
-            k = query_segment_w(T, order, bx, nd, KT, x, p1, 1e3, 1e300, cf, creg, cq, cs, cd, ck, hk, hn,
+            k = query_segment_w(T, order, ob, nd, KT, x, p1, 1e3, 1e300, cf, creg, cq, cs, cd, ck, hk, hn,
                                 cnt, bp)
         else:
-            k = query_point_w(T, order, bx, nd, KT, x[0], x[1], x[2], 1e3, 1e300, cf, creg, cq, cd, ck, hk,
+            k = query_point_w(T, order, ob, nd, KT, x[0], x[1], x[2], 1e3, 1e300, cf, creg, cq, cd, ck, hk,
                               hn, cnt)
     nr = 0
     for i in range(k):
@@ -948,14 +1062,14 @@ N_PRM = 21
 
 def work_sizes(cap: int, rows: int, nn: int) -> tuple[int, int]:
     """The float and int work buffers' sizes (``_work``'s layout)."""
-    return 10 * cap + nn + 1 + 22, 7 * cap + 4 * rows + nn + 1
+    return 10 * cap + nn + 1 + 28, 7 * cap + 4 * rows + nn + 1
 
 
 def pack_mesh(m: TriMesh, kmode: int = KM_TIP) -> tuple[Array, np.ndarray]:
     """The mesh as one float and one int buffer (``mesh_core``'s layout; the query's part as
     ``pack_bvh`` lays it out, with the row keys of ``kmode`` in leaf order)."""
-    T, bx, nd, order = pack_bvh(m.V, m.F, m.N, m.bvh)
-    fm = np.concatenate([m.V.ravel(), m.N.ravel(), m.d, T.ravel(), bx.ravel(), m.edge_normal.ravel(),
+    T, ob, nd, order = pack_bvh(m.V, m.F, m.N, m.bvh)
+    fm = np.concatenate([m.V.ravel(), m.N.ravel(), m.d, T.ravel(), ob.ravel(), m.edge_normal.ravel(),
                          m.vertex_normal.ravel()])
     im = np.concatenate([m.F.ravel(), m.face_edges.ravel(), m.edge_kind, m.vertex_kind, m.plane_group,
                          nd.ravel(), order, feature_keys(m, kmode)[order].ravel()]).astype(np.int64)
@@ -975,9 +1089,9 @@ def _work(fw, iw, cap, m, nn):  # type: ignore[no-untyped-def]
     o = 10 * cap
     hk = fw[o : o + nn + 1]
     o += nn + 1
-    bp = fw[o : o + 11]
-    p1 = fw[o + 11 : o + 14]
-    cache = fw[o + 14 : o + 22]
+    bp = fw[o : o + 17]
+    p1 = fw[o + 17 : o + 20]
+    cache = fw[o + 20 : o + 28]
     cf = iw[0:cap]
     creg = iw[cap : 2 * cap]
     rkey = iw[2 * cap : 3 * cap]
@@ -1014,8 +1128,8 @@ def mesh_core(fm, im, dims, prm, fw, iw):  # type: ignore[no-untyped-def]
     o += nf
     T = fm[o : o + 12 * nf].reshape(nf, 12)
     o += 12 * nf
-    bx = fm[o : o + 6 * nn].reshape(nn, 6)
-    o += 6 * nn
+    ob = fm[o : o + OB_W * nn].reshape(nn, OB_W)
+    o += OB_W * nn
     en = fm[o : o + 3 * ne].reshape(ne, 3)
     o += 3 * ne
     vn = fm[o : o + 3 * nv].reshape(nv, 3)
@@ -1040,7 +1154,7 @@ def mesh_core(fm, im, dims, prm, fw, iw):  # type: ignore[no-untyped-def]
     cnt = dims[D_BOXES : D_FACES + 1]
     cnt[0] = 0
     cnt[1] = 0
-    nr = mesh_rows(V, F, N, d, fe, ek, vk, pg, en, vn, T, order, bx, nd, KT, prm[P_X : P_X + 3],
+    nr = mesh_rows(V, F, N, d, fe, ek, vk, pg, en, vn, T, order, ob, nd, KT, prm[P_X : P_X + 3],
                    prm[P_LV : P_LV + 3], prm[P_L], dims[D_SHAFT] != 0, prm[P_R], prm[P_BACK],
                    dims[D_MERGE] != 0, dims[D_CLOSED] != 0, cf, creg, cq, cs, cd, rkey, rD, rn, ru, rf, rreg,
                    ck, hk, hn, cnt, bp, p1, cache)
