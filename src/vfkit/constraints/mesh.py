@@ -396,27 +396,37 @@ def closest_segment_triangle(p0x, p0y, p0z, p1x, p1y, p1z, ax, ay, az, bx, by, b
     return bs, bqx, bqy, bqz, breg, math.sqrt(best)
 
 
-#: a node's bound: an oriented box, ``ob[k]`` = centre c (3), axes (3 rows of 3: M), half
-#: extents (3); a point x is at distance sum_i max(0, |M_i (x - c)| - e_i)^2 from it
-OB_C, OB_M, OB_E, OB_W = 0, 3, 12, 15
+#: a node of the box hierarchy as the query reads it: one 64-byte record, 16 float32 (``ob``)
+#: that are also 16 int32 (``ni``): the centre c (3), two axes x, y (3 each; the third is
+#: z = x cross y, computed in float64), the half extents e (3), then as int32 the right child
+#: (-1 for a leaf; the left one is the next node), the first face and the face count. A point
+#: p is at distance sum_i max(0, |M_i (p - c)| - e_i)^2 from the box (M: rows x, y, z).
+NODE_W = 16
+N_RIGHT, N_FIRST, N_COUNT = 12, 13, 14
 #: the search prunes a node only when its bound exceeds the radius by this much (relative):
-#: the bound is exact but for round-off (the extents are padded for it, ``_obb_nodes``)
-PRUNE_SLACK = 1e-9
+#: the float32 axes are orthonormal to 1e-6 (checked at the build), the bound is exact but
+#: for that and round-off (the extents are padded for it, ``_obb_nodes``)
+PRUNE_SLACK = 1e-5
 
 
 @njit(cache=True)
-def _obb_nodes(T, nd):  # type: ignore[no-untyped-def]
-    """Each node's oriented box (``OB_W`` floats: centre, axes, half extents) over its faces
-    (T's rows nd[k, 2] .. + nd[k, 3], leaf order): the smaller (by surface) of its axis-aligned
-    box and the box along its faces' area-weighted normal, with the in-plane axes along the
-    principal direction of its vertices. Near a surface a node's faces are a thin curved patch,
-    so this box is thin along the normal where the axis-aligned one, on a tilted patch, is not.
-    The half extents are the largest |M_i (v - c)| over the vertices v as the query computes
-    it, padded (1e-9 relative, 1e-15 m) for round-off: a lower bound on every face's distance."""
-    nn = nd.shape[0]
-    ob = np.zeros((nn, OB_W))
+def _obb_nodes(T, rng):  # type: ignore[no-untyped-def]
+    """Each node's oriented box over its faces (T's rows rng[k, 0] .. + rng[k, 1], leaf
+    order; the first 12 float32 of its record, ``NODE_W``): the smaller (by surface) of its
+    axis-aligned box and the box along its faces' area-weighted normal, with the in-plane axes
+    along the principal direction of its vertices. Near a surface a node's faces are a thin
+    curved patch, so this box is thin along the normal where the axis-aligned one, on a tilted
+    patch, is not. The centre and axes are rounded to float32 (a frame whose rows are not
+    orthonormal to 1e-6 by Gershgorin's bound on M M^T is replaced by the identity), and the
+    half extents are the largest |M_i (v - c)| over the vertices v, computed as the query
+    computes it, padded (1e-6 relative, 1e-12 m) for round-off and rounded to float32: every
+    face's points are in the box, so its distance is a lower bound on theirs (to the factor
+    the axes' norm allows, which ``PRUNE_SLACK`` covers)."""
+    nn = rng.shape[0]
+    out = np.zeros((nn, 12), dtype=np.float32)
+    m = np.empty(9)  # the frame's rows x, y, z
     for k in range(nn):
-        f0, f1 = nd[k, 2], nd[k, 2] + nd[k, 3]
+        f0, f1 = rng[k, 0], rng[k, 0] + rng[k, 1]
         sx = sy = sz = 0.0
         area = 0.0
         lx = ly = lz = 1e300
@@ -437,7 +447,6 @@ def _obb_nodes(T, nd):  # type: ignore[no-untyped-def]
         ex, ey, ez = hx - lx, hy - ly, hz - lz
         cost = ex * ey + ey * ez + ez * ex
         # the identity frame (the axis-aligned box)
-        m = ob[k, OB_M : OB_M + 9]
         for i in range(9):
             m[i] = 0.0
         m[0] = m[4] = m[8] = 1.0
@@ -493,28 +502,66 @@ def _obb_nodes(T, nd):  # type: ignore[no-untyped-def]
                 ccx = mx + c0 * xx + c1 * yx + c2 * zx
                 ccy = my + c0 * xy + c1 * yy + c2 * zy
                 ccz = mz + c0 * xz + c1 * yz + c2 * zz
-        ob[k, 0], ob[k, 1], ob[k, 2] = ccx, ccy, ccz
-        # the half extents about the centre as stored, computed as the query computes
-        for i in range(3):
-            e = 0.0
-            for j in range(f0, f1):
-                for v in range(3):
-                    w = (m[3 * i] * (T[j, 3 * v] - ccx) + m[3 * i + 1] * (T[j, 3 * v + 1] - ccy)
-                         + m[3 * i + 2] * (T[j, 3 * v + 2] - ccz))
-                    e = max(e, abs(w))
-            ob[k, OB_E + i] = e * (1.0 + 1e-9) + 1e-15
-    return ob
+        # rounded to float32 as stored; the third axis as the query computes it
+        x0, x1, x2 = np.float64(np.float32(m[0])), np.float64(np.float32(m[1])), np.float64(np.float32(m[2]))
+        y0, y1, y2 = np.float64(np.float32(m[3])), np.float64(np.float32(m[4])), np.float64(np.float32(m[5]))
+        z0, z1, z2 = x1 * y2 - x2 * y1, x2 * y0 - x0 * y2, x0 * y1 - x1 * y0
+        gxx, gyy, gzz = x0 * x0 + x1 * x1 + x2 * x2, y0 * y0 + y1 * y1 + y2 * y2, z0 * z0 + z1 * z1 + z2 * z2
+        gxy, gxz, gyz = x0 * y0 + x1 * y1 + x2 * y2, x0 * z0 + x1 * z1 + x2 * z2, y0 * z0 + y1 * z1 + y2 * z2
+        sig2 = max(gxx + abs(gxy) + abs(gxz), abs(gxy) + gyy + abs(gyz), abs(gxz) + abs(gyz) + gzz)
+        if sig2 > 1.0 + 1e-6:  # (never seen) the axis-aligned box
+            x0, x1, x2, y0, y1, y2, z0, z1, z2 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+            ccx, ccy, ccz = mx, my, mz
+        c0, c1, c2 = np.float64(np.float32(ccx)), np.float64(np.float32(ccy)), np.float64(np.float32(ccz))
+        out[k, 0], out[k, 1], out[k, 2] = c0, c1, c2
+        out[k, 3], out[k, 4], out[k, 5] = x0, x1, x2
+        out[k, 6], out[k, 7], out[k, 8] = y0, y1, y2
+        # the half extents about the centre as stored, computed as the query computes them
+        e0 = e1 = e2 = 0.0
+        for j in range(f0, f1):
+            for v in range(3):
+                dx, dy, dz = T[j, 3 * v] - c0, T[j, 3 * v + 1] - c1, T[j, 3 * v + 2] - c2
+                e0 = max(e0, abs(x0 * dx + x1 * dy + x2 * dz))
+                e1 = max(e1, abs(y0 * dx + y1 * dy + y2 * dz))
+                e2 = max(e2, abs(z0 * dx + z1 * dy + z2 * dz))
+        out[k, 9] = e0 * (1.0 + 1e-6) + 1e-12
+        out[k, 10] = e1 * (1.0 + 1e-6) + 1e-12
+        out[k, 11] = e2 * (1.0 + 1e-6) + 1e-12
+    return out
+
+
+def node_records(T: Array, child: np.ndarray, rng: np.ndarray) -> np.ndarray:
+    """The hierarchy's nodes as the query reads them (nodes x ``NODE_W`` float32; as int32
+    the right child, first face and count): the boxes of ``_obb_nodes``. The nodes are in
+    depth-first order, a node's left child the next one (``_build_bvh``)."""
+    inner = child[:, 0] >= 0
+    if not np.array_equal(child[inner, 0], np.flatnonzero(inner) + 1):
+        raise AssertionError("the box hierarchy's nodes are not in depth-first order")
+    rec = np.zeros((len(child), NODE_W), dtype=np.float32)
+    rec[:, :12] = _obb_nodes(T, np.ascontiguousarray(rng, dtype=np.int64))
+    ri = rec.view(np.int32)
+    ri[:, N_RIGHT] = child[:, 1]
+    ri[:, N_FIRST] = rng[:, 0]
+    ri[:, N_COUNT] = rng[:, 1]
+    return rec
 
 
 @njit(cache=True, inline="always")
 def _obb_d2(ob, k, px, py, pz):  # type: ignore[no-untyped-def]
-    """Squared distance from the point p to node k's oriented box (0 inside)."""
+    """Squared distance from the point p to node k's oriented box (0 inside; ``NODE_W``)."""
     dx, dy, dz = px - ob[k, 0], py - ob[k, 1], pz - ob[k, 2]
+    x0, x1, x2 = np.float64(ob[k, 3]), np.float64(ob[k, 4]), np.float64(ob[k, 5])
+    y0, y1, y2 = np.float64(ob[k, 6]), np.float64(ob[k, 7]), np.float64(ob[k, 8])
     d = 0.0
-    for i in range(3):
-        w = abs(ob[k, 3 + 3 * i] * dx + ob[k, 4 + 3 * i] * dy + ob[k, 5 + 3 * i] * dz) - ob[k, 12 + i]
-        if w > 0.0:
-            d += w * w
+    w = abs(x0 * dx + x1 * dy + x2 * dz) - ob[k, 9]
+    if w > 0.0:
+        d += w * w
+    w = abs(y0 * dx + y1 * dy + y2 * dz) - ob[k, 10]
+    if w > 0.0:
+        d += w * w
+    w = abs((x1 * y2 - x2 * y1) * dx + (x2 * y0 - x0 * y2) * dy + (x0 * y1 - x1 * y0) * dz) - ob[k, 11]
+    if w > 0.0:
+        d += w * w
     return d
 
 
@@ -528,15 +575,22 @@ def _seg_obb_d2(ob, k, p0, dv, bp):  # type: ignore[no-untyped-def]
     l0 = bp[11:14]
     ld = bp[14:17]
     dx, dy, dz = p0[0] - ob[k, 0], p0[1] - ob[k, 1], p0[2] - ob[k, 2]
+    x0, x1, x2 = np.float64(ob[k, 3]), np.float64(ob[k, 4]), np.float64(ob[k, 5])
+    y0, y1, y2 = np.float64(ob[k, 6]), np.float64(ob[k, 7]), np.float64(ob[k, 8])
     for i in range(3):
-        m0, m1, m2 = ob[k, 3 + 3 * i], ob[k, 4 + 3 * i], ob[k, 5 + 3 * i]
+        if i == 0:
+            m0, m1, m2 = x0, x1, x2
+        elif i == 1:
+            m0, m1, m2 = y0, y1, y2
+        else:
+            m0, m1, m2 = x1 * y2 - x2 * y1, x2 * y0 - x0 * y2, x0 * y1 - x1 * y0
         l0[i] = m0 * dx + m1 * dy + m2 * dz
         ld[i] = m0 * dv[0] + m1 * dv[1] + m2 * dv[2]
     bp[0], bp[1] = 0.0, 1.0
     nb = 2
     for i in range(3):
         if ld[i] != 0.0:
-            e = ob[k, 12 + i]
+            e = np.float64(ob[k, 9 + i])
             for b in (-e, e):
                 s = (b - l0[i]) / ld[i]
                 if 0.0 < s < 1.0:
@@ -557,7 +611,7 @@ def _seg_obb_d2(ob, k, p0, dv, bp):  # type: ignore[no-untyped-def]
         sm = 0.5 * (s0 + s1)
         qa, qb = 0.0, 0.0
         for i in range(3):
-            e = ob[k, 12 + i]
+            e = np.float64(ob[k, 9 + i])
             x = l0[i] + sm * ld[i]
             if x < -e:
                 g = l0[i] + e
@@ -572,7 +626,7 @@ def _seg_obb_d2(ob, k, p0, dv, bp):  # type: ignore[no-untyped-def]
             s = min(max(-qb / qa, s0), s1)
         val = 0.0
         for i in range(3):
-            e = ob[k, 12 + i]
+            e = np.float64(ob[k, 9 + i])
             x = l0[i] + s * ld[i]
             if x < -e:
                 val += (-e - x) ** 2
@@ -671,7 +725,7 @@ def _keep(key, dd, f, n, cap, far, out_key, out_d, out_f):  # type: ignore[no-un
 
 
 @njit(cache=True)
-def query_point_w(T, order, ob, nd, KT, px, py, pz, r, back, out_f, out_reg, out_q, out_d,  # type: ignore[no-untyped-def]
+def query_point_w(T, order, ob, ni, KT, px, py, pz, r, back, out_f, out_reg, out_q, out_d,  # type: ignore[no-untyped-def]
                   out_key, hk, hn, cnt):
     """The faces whose closest point to p is within r (and p at most ``back`` behind its
     plane), one per row key (KT[j, region]: ``feature_keys`` in leaf order; the nearest face
@@ -680,10 +734,11 @@ def query_point_w(T, order, ob, nd, KT, px, py, pz, r, back, out_f, out_reg, out
     than the farthest kept is searched; ``_keep``: ties broken by face and key, so the result
     does not depend on the search's order).
     The mesh as ``pack_bvh`` lays it out (T: per face in leaf order its vertices a, b, c and
-    unit normal; ob: per box its oriented bound (``_obb_nodes``); nd: per box its children
-    (-1 for a leaf) and its faces' range in T). Best-first: boxes leave a min-heap (hk, hn:
-    as many entries as boxes) nearest first and the search ends at the first box beyond the
-    search radius (by more than ``PRUNE_SLACK``).
+    unit normal; ob, ni: per box its record (``NODE_W``) as float32 and as int32: its
+    oriented bound, its right child (-1 for a leaf; the left child is the next box) and its
+    faces' range in T). Best-first: boxes leave a min-heap (hk, hn: as many entries as boxes)
+    nearest first and the search ends at the first box beyond the search radius (by more than
+    ``PRUNE_SLACK``).
     cnt[0] += boxes opened, cnt[1] += faces measured. Returns how many were written."""
     cap = out_f.shape[0]
     n = 0
@@ -697,9 +752,9 @@ def query_point_w(T, order, ob, nd, KT, px, py, pz, r, back, out_f, out_reg, out
         if kd2 > rs:
             break
         cnt[0] += 1
-        a = nd[k, 0]
-        if a >= 0:
-            b = nd[k, 1]
+        b = ni[k, N_RIGHT]
+        if b >= 0:
+            a = k + 1
             da = _obb_d2(ob, a, px, py, pz)
             if da <= rs:
                 size = _heap_push(hk, hn, size, da, a)
@@ -707,7 +762,7 @@ def query_point_w(T, order, ob, nd, KT, px, py, pz, r, back, out_f, out_reg, out
             if db <= rs:
                 size = _heap_push(hk, hn, size, db, b)
             continue
-        for j in range(nd[k, 2], nd[k, 2] + nd[k, 3]):
+        for j in range(ni[k, N_FIRST], ni[k, N_FIRST] + ni[k, N_COUNT]):
             h = (px - T[j, 0]) * T[j, 9] + (py - T[j, 1]) * T[j, 10] + (pz - T[j, 2]) * T[j, 11]
             if h < -back or h * h > r2:
                 continue
@@ -736,7 +791,7 @@ def query_point_w(T, order, ob, nd, KT, px, py, pz, r, back, out_f, out_reg, out
 
 
 @njit(cache=True)
-def query_segment_w(T, order, ob, nd, KT, p0, p1, r, back, out_f, out_reg, out_q, out_s,  # type: ignore[no-untyped-def]
+def query_segment_w(T, order, ob, ni, KT, p0, p1, r, back, out_f, out_reg, out_q, out_s,  # type: ignore[no-untyped-def]
                     out_d, out_key, hk, hn, cnt, bp):
     """``query_point_w`` for the segment p0 p1: per face within r also the segment parameter
     sigma in [0, 1] of the closest pair (out_s). Boxes by their exact distance to the
@@ -756,9 +811,9 @@ def query_segment_w(T, order, ob, nd, KT, p0, p1, r, back, out_f, out_reg, out_q
         if kd2 > r2 * (1.0 + PRUNE_SLACK):  # the box distance is exact but for round-off
             break
         cnt[0] += 1
-        a = nd[k, 0]
-        if a >= 0:
-            b = nd[k, 1]
+        b = ni[k, N_RIGHT]
+        if b >= 0:
+            a = k + 1
             da = _seg_obb_d2(ob, a, p0, dv, bp)
             if da <= r2 * (1.0 + PRUNE_SLACK):
                 size = _heap_push(hk, hn, size, da, a)
@@ -766,7 +821,7 @@ def query_segment_w(T, order, ob, nd, KT, p0, p1, r, back, out_f, out_reg, out_q
             if db <= r2 * (1.0 + PRUNE_SLACK):
                 size = _heap_push(hk, hn, size, db, b)
             continue
-        for j in range(nd[k, 2], nd[k, 2] + nd[k, 3]):
+        for j in range(ni[k, N_FIRST], ni[k, N_FIRST] + ni[k, N_COUNT]):
             nx, ny, nz = T[j, 9], T[j, 10], T[j, 11]
             h0 = (p0[0] - T[j, 0]) * nx + (p0[1] - T[j, 1]) * ny + (p0[2] - T[j, 2]) * nz
             h1 = h0 + dv[0] * nx + dv[1] * ny + dv[2] * nz
@@ -801,14 +856,13 @@ def query_segment_w(T, order, ob, nd, KT, p0, p1, r, back, out_f, out_reg, out_q
 
 def pack_bvh(
     V: Array, F: np.ndarray, N: Array, bvh: tuple[Any, ...]
-) -> tuple[Array, Array, np.ndarray, np.ndarray]:
+) -> tuple[Array, np.ndarray, np.ndarray]:
     """The query's layout of a mesh and its boxes: T (faces x 12, in leaf order: a, b, c, n),
-    ob (boxes x ``OB_W``: each box's oriented bound, ``_obb_nodes``), nd (boxes x 4:
-    children, first face, count) and ``order`` (T's row j is face order[j])."""
+    the nodes (boxes x ``NODE_W`` float32, ``node_records``) and ``order`` (T's row j is face
+    order[j])."""
     lo, hi, child, rng, order = bvh
     T = np.ascontiguousarray(np.concatenate([V[F[order, 0]], V[F[order, 1]], V[F[order, 2]], N[order]], axis=1))
-    nd = np.ascontiguousarray(np.concatenate([child, rng], axis=1).astype(np.int64))
-    return T, _obb_nodes(T, nd), nd, np.ascontiguousarray(order, dtype=np.int64)
+    return T, node_records(T, child, rng), np.ascontiguousarray(order, dtype=np.int64)
 
 
 def query_point(V: Array, F: np.ndarray, N: Array, lo: Array, hi: Array, child: np.ndarray, rng: np.ndarray,
@@ -816,10 +870,11 @@ def query_point(V: Array, F: np.ndarray, N: Array, lo: Array, hi: Array, child: 
                 out_reg: np.ndarray, out_q: Array, out_d: Array) -> int:
     """``query_point_w`` on a mesh and its boxes as ``TriMesh`` keeps them (for tests and
     inspection: packs them each call)."""
-    T, ob, nd, order = pack_bvh(V, F, N, (lo, hi, child, rng, order))
+    T, ob, order = pack_bvh(V, F, N, (lo, hi, child, rng, order))
+    ni = ob.view(np.int32)
     hk, hn = np.empty(len(ob) + 1), np.empty(len(ob) + 1, dtype=np.int64)
     KT = np.repeat((K_FACE * KEY_BASE + order)[:, None], 7, axis=1)
-    return int(query_point_w(T, order, ob, nd, KT, float(px), float(py), float(pz), float(r), float(back),
+    return int(query_point_w(T, order, ob, ni, KT, float(px), float(py), float(pz), float(r), float(back),
                              out_f, out_reg, out_q, out_d, np.zeros(len(out_f), dtype=np.int64), hk, hn,
                              np.zeros(2, dtype=np.int64)))
 
@@ -828,17 +883,18 @@ def query_segment(V: Array, F: np.ndarray, N: Array, lo: Array, hi: Array, child
                   order: np.ndarray, p0: Array, p1: Array, r: float, back: float, out_f: np.ndarray,
                   out_reg: np.ndarray, out_q: Array, out_s: Array, out_d: Array) -> int:
     """``query_segment_w`` on a mesh as ``TriMesh`` keeps it (for tests and inspection)."""
-    T, ob, nd, order = pack_bvh(V, F, N, (lo, hi, child, rng, order))
+    T, ob, order = pack_bvh(V, F, N, (lo, hi, child, rng, order))
+    ni = ob.view(np.int32)
     hk, hn = np.empty(len(ob) + 1), np.empty(len(ob) + 1, dtype=np.int64)
     KT = np.repeat((K_FACE * KEY_BASE + order)[:, None], 7, axis=1)
-    return int(query_segment_w(T, order, ob, nd, KT, np.asarray(p0, dtype=float), np.asarray(p1, dtype=float),
+    return int(query_segment_w(T, order, ob, ni, KT, np.asarray(p0, dtype=float), np.asarray(p1, dtype=float),
                                float(r), float(back), out_f, out_reg, out_q, out_s, out_d,
                                np.zeros(len(out_f), dtype=np.int64), hk, hn, np.zeros(2, dtype=np.int64),
                                np.empty(17)))
 
 
 @njit(cache=True)
-def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, vn, T, order, ob, nd, KT,  # type: ignore[no-untyped-def]
+def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, vn, T, order, ob, ni, KT,  # type: ignore[no-untyped-def]
               x, lvec, L, shaft, r, back, merge, closed, cf, creg, cq, cs, cd,
               out_key, out_D, out_n, out_u, out_f, out_reg, ck, hk, hn, cnt, bp, p1, cache):
     """The query and the rows of one step: every face within ``r`` of the point x (or of the
@@ -869,18 +925,18 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
             return 0
     cache[0] = 0.0
     if shaft:
-        k = query_segment_w(T, order, ob, nd, KT, x, p1, r, back, cf, creg, cq, cs, cd, ck, hk, hn, cnt, bp)
+        k = query_segment_w(T, order, ob, ni, KT, x, p1, r, back, cf, creg, cq, cs, cd, ck, hk, hn, cnt, bp)
     else:
-        k = query_point_w(T, order, ob, nd, KT, x[0], x[1], x[2], r, back, cf, creg, cq, cd, ck, hk, hn, cnt)
+        k = query_point_w(T, order, ob, ni, KT, x[0], x[1], x[2], r, back, cf, creg, cq, cd, ck, hk, hn, cnt)
     if k == 0 and closed:
         # nothing near: the tool may be deep on the wrong side of a closed mesh (a start off
         # the ports); the nearest faces at any distance tell, and if it is, all are searched
         m = 1  # the nearest face's side decides
         if shaft:
-            k = query_segment_w(T, order, ob, nd, KT, x, p1, 1e3, 1e300, cf[:m], creg[:m], cq[:m], cs[:m],
+            k = query_segment_w(T, order, ob, ni, KT, x, p1, 1e3, 1e300, cf[:m], creg[:m], cq[:m], cs[:m],
                                 cd[:m], ck[:m], hk, hn, cnt, bp)
         else:
-            k = query_point_w(T, order, ob, nd, KT, x[0], x[1], x[2], 1e3, 1e300, cf[:m], creg[:m], cq[:m],
+            k = query_point_w(T, order, ob, ni, KT, x[0], x[1], x[2], 1e3, 1e300, cf[:m], creg[:m], cq[:m],
                               cd[:m], ck[:m], hk, hn, cnt)
         inside_check = True
     else:
@@ -917,10 +973,10 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
                 cache[7] = cd[0]
             k = 0
         elif shaft:  # inside: all slots (the nearest few: an arbitrary pick among ties)
-            k = query_segment_w(T, order, ob, nd, KT, x, p1, 1e3, 1e300, cf, creg, cq, cs, cd, ck, hk, hn,
+            k = query_segment_w(T, order, ob, ni, KT, x, p1, 1e3, 1e300, cf, creg, cq, cs, cd, ck, hk, hn,
                                 cnt, bp)
         else:
-            k = query_point_w(T, order, ob, nd, KT, x[0], x[1], x[2], 1e3, 1e300, cf, creg, cq, cd, ck, hk,
+            k = query_point_w(T, order, ob, ni, KT, x[0], x[1], x[2], 1e3, 1e300, cf, creg, cq, cd, ck, hk,
                               hn, cnt)
     nr = 0
     for i in range(k):
@@ -1067,13 +1123,19 @@ def work_sizes(cap: int, rows: int, nn: int) -> tuple[int, int]:
 
 def pack_mesh(m: TriMesh, kmode: int = KM_TIP) -> tuple[Array, np.ndarray]:
     """The mesh as one float and one int buffer (``mesh_core``'s layout; the query's part as
-    ``pack_bvh`` lays it out, with the row keys of ``kmode`` in leaf order)."""
-    T, ob, nd, order = pack_bvh(m.V, m.F, m.N, m.bvh)
-    fm = np.concatenate([m.V.ravel(), m.N.ravel(), m.d, T.ravel(), ob.ravel(), m.edge_normal.ravel(),
-                         m.vertex_normal.ravel()])
+    ``pack_bvh`` lays it out, with the row keys of ``kmode`` in leaf order). The float buffer
+    starts on a 64-byte boundary with the nodes, so each node is one cache line."""
+    T, ob, order = pack_bvh(m.V, m.F, m.N, m.bvh)
+    parts = [ob.view(np.float64).ravel(), m.V.ravel(), m.N.ravel(), m.d, T.ravel(), m.edge_normal.ravel(),
+             m.vertex_normal.ravel()]
+    size = sum(len(x) for x in parts)
+    buf = np.empty(size + 8)
+    skip = (-buf.ctypes.data % 64) // 8
+    fm = buf[skip : skip + size]
+    np.concatenate(parts, out=fm)
     im = np.concatenate([m.F.ravel(), m.face_edges.ravel(), m.edge_kind, m.vertex_kind, m.plane_group,
-                         nd.ravel(), order, feature_keys(m, kmode)[order].ravel()]).astype(np.int64)
-    return np.ascontiguousarray(fm), np.ascontiguousarray(im)
+                         order, feature_keys(m, kmode)[order].ravel()]).astype(np.int64)
+    return fm, np.ascontiguousarray(im)
 
 
 @njit(cache=True)
@@ -1119,7 +1181,9 @@ def mesh_core(fm, im, dims, prm, fw, iw):  # type: ignore[no-untyped-def]
     changed (dims[D_NCHANGES] counts those of updating calls), dims[D_BOXES] and
     dims[D_FACES] the boxes opened and the faces measured. Returns the number of rows."""
     nv, nf, nn, ne, cap, m = dims[D_NV], dims[D_NF], dims[D_NN], dims[D_NE], dims[D_CAP], dims[D_ROWS]
-    o = 0
+    o = (NODE_W // 2) * nn
+    ob = fm[0:o].view(np.float32).reshape(nn, NODE_W)
+    ni = fm[0:o].view(np.int32).reshape(nn, NODE_W)
     V = fm[o : o + 3 * nv].reshape(nv, 3)
     o += 3 * nv
     N = fm[o : o + 3 * nf].reshape(nf, 3)
@@ -1128,8 +1192,6 @@ def mesh_core(fm, im, dims, prm, fw, iw):  # type: ignore[no-untyped-def]
     o += nf
     T = fm[o : o + 12 * nf].reshape(nf, 12)
     o += 12 * nf
-    ob = fm[o : o + OB_W * nn].reshape(nn, OB_W)
-    o += OB_W * nn
     en = fm[o : o + 3 * ne].reshape(ne, 3)
     o += 3 * ne
     vn = fm[o : o + 3 * nv].reshape(nv, 3)
@@ -1144,8 +1206,6 @@ def mesh_core(fm, im, dims, prm, fw, iw):  # type: ignore[no-untyped-def]
     o += nv
     pg = im[o : o + nf]
     o += nf
-    nd = im[o : o + 4 * nn].reshape(nn, 4)
-    o += 4 * nn
     order = im[o : o + nf]
     o += nf
     KT = im[o : o + 7 * nf].reshape(nf, 7)
@@ -1154,7 +1214,7 @@ def mesh_core(fm, im, dims, prm, fw, iw):  # type: ignore[no-untyped-def]
     cnt = dims[D_BOXES : D_FACES + 1]
     cnt[0] = 0
     cnt[1] = 0
-    nr = mesh_rows(V, F, N, d, fe, ek, vk, pg, en, vn, T, order, ob, nd, KT, prm[P_X : P_X + 3],
+    nr = mesh_rows(V, F, N, d, fe, ek, vk, pg, en, vn, T, order, ob, ni, KT, prm[P_X : P_X + 3],
                    prm[P_LV : P_LV + 3], prm[P_L], dims[D_SHAFT] != 0, prm[P_R], prm[P_BACK],
                    dims[D_MERGE] != 0, dims[D_CLOSED] != 0, cf, creg, cq, cs, cd, rkey, rD, rn, ru, rf, rreg,
                    ck, hk, hn, cnt, bp, p1, cache)
