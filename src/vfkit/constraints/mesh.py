@@ -7,13 +7,16 @@ calls it by address; slot 0 runs the step from the constraint's buffers, whose a
 the rows' flag); the reference path calls the same numba code through ``fill_rows``. Each
 step:
 
-1. the proximity query: a bounding-volume hierarchy (axis-aligned boxes over the faces,
-   built once at load, faces and boxes packed in leaf order) is searched nearest box first
+1. the proximity query: a bounding-volume hierarchy (oriented boxes over the faces, each
+   thin along its patch's normal where it can be, ``_obb_nodes``; built once at load, faces
+   and boxes packed in leaf order, a box one 64-byte record) is searched nearest box first
    by one numba call that keeps, per row key (step 2), the face nearest the tooltip (or the
    shaft segment) whose closest point lies within ``influence_m``, with that closest point,
    the closest feature (the face's interior, one of its edges or vertices) and the
    distance, all in float64 (``query_point_w``, ``query_segment_w``); the nearest
-   ``max(16, 4 max_rows)`` keys are kept and the search is pruned by the farthest kept;
+   ``max(16, 4 max_rows)`` keys are kept and the search is pruned by the farthest kept
+   (ties broken by face and key: the result does not depend on the search's order); a
+   queued box's children or faces are prefetched;
 2. rows, one per distinct closest feature (Li, Ishii & Taylor, T-RO 2007; sawConstraintController
    ``mtsVFMesh``; the table in docs/anatomy.md): a face whose closest point is inside it
    gives the row of its plane (faces of one plane, across flat edges, share it, keyed by the
@@ -54,6 +57,7 @@ from typing import Any
 import numpy as np
 from llvmlite import ir
 from numba import carray, njit, types
+from numba.core import cgutils
 from numba.extending import intrinsic
 
 from vfkit.constraints.base import RowConstraint, RowReport, register_constraint
@@ -637,6 +641,50 @@ def _seg_obb_d2(ob, k, p0, dv, bp):  # type: ignore[no-untyped-def]
     return best
 
 
+@intrinsic
+def _prefetch(typingctx, addr):  # type: ignore[no-untyped-def]
+    """A hint to the CPU to load the cache line at address ``addr`` (llvm.prefetch: read,
+    keep): the search asks for a box's children and faces when it queues the box, so the
+    loads of the boxes it will open overlap instead of waiting one after another."""
+    sig = types.void(types.int64)
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        i8p = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fn = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]), "llvm.prefetch.p0"
+        )
+        builder.call(fn, [builder.inttoptr(args[0], i8p), ir.Constant(i32, 0), ir.Constant(i32, 3),
+                          ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@njit(cache=True, inline="always")
+def _prefetch_range(start, end):  # type: ignore[no-untyped-def]
+    """Prefetch the cache lines of the bytes [start, end)."""
+    a = start
+    while a < end:
+        _prefetch(a)
+        a += 64
+    _prefetch(end - 1)
+
+
+@njit(cache=True, inline="always")
+def _prefetch_box(ni, c, obase, tbase, kbase):  # type: ignore[no-untyped-def]
+    """Box c is queued: prefetch what opening it reads (its children's records, or its faces'
+    rows of T and of the keys)."""
+    b = ni[c, N_RIGHT]
+    if b >= 0:
+        _prefetch(obase + (c + 1) * (4 * NODE_W))
+        _prefetch(obase + b * (4 * NODE_W))
+    else:
+        j0, j1 = ni[c, N_FIRST], ni[c, N_FIRST] + ni[c, N_COUNT]
+        _prefetch_range(tbase + 96 * j0, tbase + 96 * j1)
+        _prefetch_range(kbase + 56 * j0, kbase + 56 * j1)
+
+
 @njit(cache=True, inline="always")
 def _heap_push(hk, hn, size, key, node):  # type: ignore[no-untyped-def]
     """Push (key, node) on the min-heap hk/hn of ``size`` entries; returns the new size."""
@@ -745,6 +793,7 @@ def query_point_w(T, order, ob, ni, KT, px, py, pz, r, back, out_f, out_reg, out
     far = 0
     r2 = r * r
     rs = r2 * (1.0 + PRUNE_SLACK)
+    obase, tbase, kbase = ob.ctypes.data, T.ctypes.data, KT.ctypes.data
     size = _heap_push(hk, hn, 0, _obb_d2(ob, 0, px, py, pz), 0)
     while size > 0:
         kd2, k = hk[0], hn[0]
@@ -758,9 +807,11 @@ def query_point_w(T, order, ob, ni, KT, px, py, pz, r, back, out_f, out_reg, out
             da = _obb_d2(ob, a, px, py, pz)
             if da <= rs:
                 size = _heap_push(hk, hn, size, da, a)
+                _prefetch_box(ni, a, obase, tbase, kbase)
             db = _obb_d2(ob, b, px, py, pz)
             if db <= rs:
                 size = _heap_push(hk, hn, size, db, b)
+                _prefetch_box(ni, b, obase, tbase, kbase)
             continue
         for j in range(ni[k, N_FIRST], ni[k, N_FIRST] + ni[k, N_COUNT]):
             h = (px - T[j, 0]) * T[j, 9] + (py - T[j, 1]) * T[j, 10] + (pz - T[j, 2]) * T[j, 11]
@@ -804,6 +855,7 @@ def query_segment_w(T, order, ob, ni, KT, p0, p1, r, back, out_f, out_reg, out_q
     dv = bp[8:11]
     for i in range(3):
         dv[i] = p1[i] - p0[i]
+    obase, tbase, kbase = ob.ctypes.data, T.ctypes.data, KT.ctypes.data
     size = _heap_push(hk, hn, 0, _seg_obb_d2(ob, 0, p0, dv, bp), 0)
     while size > 0:
         kd2, k = hk[0], hn[0]
@@ -817,9 +869,11 @@ def query_segment_w(T, order, ob, ni, KT, p0, p1, r, back, out_f, out_reg, out_q
             da = _seg_obb_d2(ob, a, p0, dv, bp)
             if da <= r2 * (1.0 + PRUNE_SLACK):
                 size = _heap_push(hk, hn, size, da, a)
+                _prefetch_box(ni, a, obase, tbase, kbase)
             db = _seg_obb_d2(ob, b, p0, dv, bp)
             if db <= r2 * (1.0 + PRUNE_SLACK):
                 size = _heap_push(hk, hn, size, db, b)
+                _prefetch_box(ni, b, obase, tbase, kbase)
             continue
         for j in range(ni[k, N_FIRST], ni[k, N_FIRST] + ni[k, N_COUNT]):
             nx, ny, nz = T[j, 9], T[j, 10], T[j, 11]
@@ -978,6 +1032,16 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
         else:
             k = query_point_w(T, order, ob, ni, KT, x[0], x[1], x[2], 1e3, 1e300, cf, creg, cq, cd, ck, hk,
                               hn, cnt)
+    # the candidates' faces' data (in the mesh's face order, not near each other): asked for
+    # all at once before they are read
+    fb, feb, pgb, nb_, db_ = F.ctypes.data, face_edges.ctypes.data, plane_group.ctypes.data, N.ctypes.data, d.ctypes.data
+    for i in range(k):
+        f = cf[i]
+        _prefetch(fb + 24 * f)
+        _prefetch(feb + 24 * f)
+        _prefetch(pgb + 8 * f)
+        _prefetch(nb_ + 24 * f)
+        _prefetch(db_ + 8 * f)
     nr = 0
     for i in range(k):
         f = cf[i]
