@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from numba import njit
 
 from vfkit.constraints import CONSTRAINT_TYPES, MeshKeepOut, TriMesh, stacked_K
 from vfkit.constraints import mesh as mk
@@ -240,6 +241,89 @@ def test_the_query_agrees_with_brute_force(name):
         worst = max(worst, abs(d.min() - bd.min()))
     print(f"{name}: segments, worst distance error {worst:.2e} m")
     assert worst <= 1e-12, worst
+
+
+@njit(cache=False)
+def _every_face(T, p0, p1, r, back, shaft, dd, reg):
+    """Every face measured by the routines the search uses (the same floats): squared
+    distance (inf beyond r or more than ``back`` behind the plane) and region."""
+    for j in range(T.shape[0]):
+        if shaft:
+            s, qx, qy, qz, rg, dist = mk.closest_segment_triangle(
+                p0[0], p0[1], p0[2], p1[0], p1[1], p1[2], T[j, 0], T[j, 1], T[j, 2], T[j, 3], T[j, 4],
+                T[j, 5], T[j, 6], T[j, 7], T[j, 8], T[j, 9], T[j, 10], T[j, 11])
+            d2 = dist * dist
+            h0 = (p0[0] - T[j, 0]) * T[j, 9] + (p0[1] - T[j, 1]) * T[j, 10] + (p0[2] - T[j, 2]) * T[j, 11]
+            h1 = (p1[0] - T[j, 0]) * T[j, 9] + (p1[1] - T[j, 1]) * T[j, 10] + (p1[2] - T[j, 2]) * T[j, 11]
+            h = h0 + s * (h1 - h0)
+        else:
+            qx, qy, qz, rg = mk.closest_on_triangle(p0[0], p0[1], p0[2], T[j, 0], T[j, 1], T[j, 2], T[j, 3],
+                                                     T[j, 4], T[j, 5], T[j, 6], T[j, 7], T[j, 8])
+            d2 = (p0[0] - qx) ** 2 + (p0[1] - qy) ** 2 + (p0[2] - qz) ** 2
+            h = (p0[0] - T[j, 0]) * T[j, 9] + (p0[1] - T[j, 1]) * T[j, 10] + (p0[2] - T[j, 2]) * T[j, 11]
+        dd[j] = np.inf if (d2 > r * r or h < -back) else d2
+        reg[j] = rg
+
+
+def _brute_kept(T, order, KT, p0, p1, r, back, cap, shaft):
+    """What the search must keep, from every face: per row key the first face in the order
+    (distance, face) among those within r (and at most ``back`` behind their plane), then
+    the first ``cap`` keys in the order (distance, key): {key: (distance, face, region)}."""
+    dd, reg = np.empty(len(T)), np.empty(len(T), dtype=np.int64)
+    _every_face(T, p0, p1, r, back, shaft, dd, reg)
+    out = {}
+    for j in np.flatnonzero(np.isfinite(dd)):
+        key, f = int(KT[j, reg[j]]), int(order[j])
+        if key not in out or (dd[j], f) < out[key][:2]:
+            out[key] = (float(dd[j]), f, int(reg[j]))
+    keep = sorted(out, key=lambda k: (out[k][0], k))[:cap]
+    return {k: (float(np.sqrt(out[k][0])), out[k][1], out[k][2]) for k in keep}
+
+
+@pytest.mark.parametrize("part", ["tip", "shaft"])
+def test_the_box_search_keeps_exactly_what_every_face_gives(part):
+    """The search (oriented boxes, nearest first, pruned by the farthest kept) against every
+    face at 1500 random poses within the influence distance of a bumpy closed torus (convex,
+    concave and saddle features) and of the thorax, with the row keys and the candidate cap
+    the constraint uses: the same keys, distances (the same floats), faces and regions. The
+    boxes only decide what is measured, so any search that misses nothing a bound allows
+    gives this set (ties broken by face and key); mesh_rows makes the rows from it."""
+    u = np.arange(60) * 2 * np.pi / 60
+    w = np.arange(40) * 2 * np.pi / 40
+    U, W = np.meshgrid(u, w, indexing="ij")
+    rr = 0.012 * (1 + 0.08 * np.sin(7 * U) * np.sin(5 * W))
+    Vt = np.stack([(0.03 + rr * np.cos(W)) * np.cos(U), (0.03 + rr * np.cos(W)) * np.sin(U), rr * np.sin(W)], -1)
+    i, j = np.meshgrid(np.arange(60), np.arange(40), indexing="ij")
+    a, b = i * 40 + j, ((i + 1) % 60) * 40 + j
+    c, d = ((i + 1) % 60) * 40 + (j + 1) % 40, i * 40 + (j + 1) % 40
+    Ft = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
+    rng = np.random.default_rng(23)
+    shaft = part == "shaft"
+    cap, r, back = 32, 0.01, 0.001
+    checked = 0
+    for m in (TriMesh(Vt.reshape(-1, 3), Ft, "torus", "outside"), mk.thorax_mesh()):
+        T, ob, order = mk.pack_bvh(m.V, m.F, m.N, m.bvh)
+        ni = ob.view(np.int32)
+        KT = np.ascontiguousarray(mk.feature_keys(m, mk.KM_SHAFT if shaft else mk.KM_TIP)[order])
+        hk, hn = np.empty(len(ob) + 1), np.empty(len(ob) + 1, dtype=np.int64)
+        of, oreg, ok = np.zeros(cap, np.int64), np.zeros(cap, np.int64), np.zeros(cap, np.int64)
+        oq, os_, od = np.zeros((cap, 3)), np.zeros(cap), np.zeros(cap)
+        cnt = np.zeros(2, dtype=np.int64)
+        for _ in range(750):
+            f = int(rng.integers(m.n_faces))
+            x = m.V[m.F[f]].mean(axis=0) + rng.uniform(-0.0005, 0.8 * r) * m.N[f]
+            if rng.uniform() < 0.3:  # exactly over a vertex or an edge
+                x = (m.V[m.F[f, 0]] if rng.uniform() < 0.5 else m.V[m.F[f, :2]].mean(axis=0)) + rng.uniform(0, 0.8 * r) * m.N[f]
+            x1 = x + rng.normal(size=3) * 0.01
+            if shaft:
+                k = mk.query_segment_w(T, order, ob, ni, KT, x, x1, r, back, of, oreg, oq, os_, od, ok, hk, hn, cnt,
+                                       np.empty(17))
+            else:
+                k = mk.query_point_w(T, order, ob, ni, KT, x[0], x[1], x[2], r, back, of, oreg, oq, od, ok, hk, hn, cnt)
+            got = {int(ok[i]): (float(od[i]), int(of[i]), int(oreg[i])) for i in range(k)}
+            assert got == _brute_kept(T, order, KT, x, x1, r, back, cap, shaft)
+            checked += 1
+    assert checked == 1500
 
 
 # -- hygiene --------------------------------------------------------------------------------------------
