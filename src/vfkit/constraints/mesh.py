@@ -915,7 +915,8 @@ def pack_bvh(
     the nodes (boxes x ``NODE_W`` float32, ``node_records``) and ``order`` (T's row j is face
     order[j])."""
     lo, hi, child, rng, order = bvh
-    T = np.ascontiguousarray(np.concatenate([V[F[order, 0]], V[F[order, 1]], V[F[order, 2]], N[order]], axis=1))
+    T = np.ascontiguousarray(np.concatenate([V[F[order, 0]], V[F[order, 1]], V[F[order, 2]], N[order]],
+                                            axis=1))
     return T, node_records(T, child, rng), np.ascontiguousarray(order, dtype=np.int64)
 
 
@@ -1034,7 +1035,8 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
                               hn, cnt)
     # the candidates' faces' data (in the mesh's face order, not near each other): asked for
     # all at once before they are read
-    fb, feb, pgb, nb_, db_ = F.ctypes.data, face_edges.ctypes.data, plane_group.ctypes.data, N.ctypes.data, d.ctypes.data
+    fb, feb, pgb = F.ctypes.data, face_edges.ctypes.data, plane_group.ctypes.data
+    nb_, db_ = N.ctypes.data, d.ctypes.data
     for i in range(k):
         f = cf[i]
         _prefetch(fb + 24 * f)
