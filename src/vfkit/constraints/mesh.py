@@ -1000,9 +1000,9 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
     # sign of every distance row; a plane row has its own)
     sg = 1.0
     if k > 0:
-        i0 = 0
+        i0 = 0  # the nearest candidate, the lower key among ties (the search's order does not matter)
         for i in range(1, k):
-            if cd[i] < cd[i0]:
+            if cd[i] < cd[i0] or (cd[i] == cd[i0] and ck[i] < ck[i0]):
                 i0 = i
         f, reg = cf[i0], creg[i0]
         u = cs[i0] * L if shaft else 0.0
