@@ -7,13 +7,16 @@ calls it by address; slot 0 runs the step from the constraint's buffers, whose a
 the rows' flag); the reference path calls the same numba code through ``fill_rows``. Each
 step:
 
-1. the proximity query: a bounding-volume hierarchy (axis-aligned boxes over the faces,
-   built once at load, faces and boxes packed in leaf order) is searched nearest box first
+1. the proximity query: a bounding-volume hierarchy (oriented boxes over the faces, each
+   thin along its patch's normal where it can be, ``_obb_nodes``; built once at load, faces
+   and boxes packed in leaf order, a box one 64-byte record) is searched nearest box first
    by one numba call that keeps, per row key (step 2), the face nearest the tooltip (or the
    shaft segment) whose closest point lies within ``influence_m``, with that closest point,
    the closest feature (the face's interior, one of its edges or vertices) and the
    distance, all in float64 (``query_point_w``, ``query_segment_w``); the nearest
-   ``max(16, 4 max_rows)`` keys are kept and the search is pruned by the farthest kept;
+   ``max(16, 4 max_rows)`` keys are kept and the search is pruned by the farthest kept
+   (ties broken by face and key: the result does not depend on the search's order); a
+   queued box's children or faces are prefetched;
 2. rows, one per distinct closest feature (Li, Ishii & Taylor, T-RO 2007; sawConstraintController
    ``mtsVFMesh``; the table in docs/anatomy.md): a face whose closest point is inside it
    gives the row of its plane (faces of one plane, across flat edges, share it, keyed by the
@@ -54,6 +57,7 @@ from typing import Any
 import numpy as np
 from llvmlite import ir
 from numba import carray, njit, types
+from numba.core import cgutils
 from numba.extending import intrinsic
 
 from vfkit.constraints.base import RowConstraint, RowReport, register_constraint
@@ -396,45 +400,203 @@ def closest_segment_triangle(p0x, p0y, p0z, p1x, p1y, p1z, ax, ay, az, bx, by, b
     return bs, bqx, bqy, bqz, breg, math.sqrt(best)
 
 
+#: a node of the box hierarchy as the query reads it: one 64-byte record, 16 float32 (``ob``)
+#: that are also 16 int32 (``ni``): the centre c (3), two axes x, y (3 each; the third is
+#: z = x cross y, computed in float64), the half extents e (3), then as int32 the right child
+#: (-1 for a leaf; the left one is the next node), the first face and the face count. A point
+#: p is at distance sum_i max(0, |M_i (p - c)| - e_i)^2 from the box (M: rows x, y, z).
+NODE_W = 16
+N_RIGHT, N_FIRST, N_COUNT = 12, 13, 14
+#: the search prunes a node only when its bound exceeds the radius by this much (relative):
+#: the float32 axes are orthonormal to 1e-6 (checked at the build), the bound is exact but
+#: for that and round-off (the extents are padded for it, ``_obb_nodes``)
+PRUNE_SLACK = 1e-5
+
+
+@njit(cache=True)
+def _obb_nodes(T, rng):  # type: ignore[no-untyped-def]
+    """Each node's oriented box over its faces (T's rows rng[k, 0] .. + rng[k, 1], leaf
+    order; the first 12 float32 of its record, ``NODE_W``): the smaller (by surface) of its
+    axis-aligned box and the box along its faces' area-weighted normal, with the in-plane axes
+    along the principal direction of its vertices. Near a surface a node's faces are a thin
+    curved patch, so this box is thin along the normal where the axis-aligned one, on a tilted
+    patch, is not. The centre and axes are rounded to float32 (a frame whose rows are not
+    orthonormal to 1e-6 by Gershgorin's bound on M M^T is replaced by the identity), and the
+    half extents are the largest |M_i (v - c)| over the vertices v, computed as the query
+    computes it, padded (1e-6 relative, 1e-12 m) for round-off and rounded to float32: every
+    face's points are in the box, so its distance is a lower bound on theirs (to the factor
+    the axes' norm allows, which ``PRUNE_SLACK`` covers)."""
+    nn = rng.shape[0]
+    out = np.zeros((nn, 12), dtype=np.float32)
+    m = np.empty(9)  # the frame's rows x, y, z
+    for k in range(nn):
+        f0, f1 = rng[k, 0], rng[k, 0] + rng[k, 1]
+        sx = sy = sz = 0.0
+        area = 0.0
+        lx = ly = lz = 1e300
+        hx = hy = hz = -1e300
+        for j in range(f0, f1):
+            ux, uy, uz = T[j, 3] - T[j, 0], T[j, 4] - T[j, 1], T[j, 5] - T[j, 2]
+            wx, wy, wz = T[j, 6] - T[j, 0], T[j, 7] - T[j, 1], T[j, 8] - T[j, 2]
+            cx, cy, cz = uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
+            sx += cx
+            sy += cy
+            sz += cz
+            area += math.sqrt(cx * cx + cy * cy + cz * cz)
+            for v in range(3):
+                lx, hx = min(lx, T[j, 3 * v]), max(hx, T[j, 3 * v])
+                ly, hy = min(ly, T[j, 3 * v + 1]), max(hy, T[j, 3 * v + 1])
+                lz, hz = min(lz, T[j, 3 * v + 2]), max(hz, T[j, 3 * v + 2])
+        mx, my, mz = 0.5 * (lx + hx), 0.5 * (ly + hy), 0.5 * (lz + hz)
+        ex, ey, ez = hx - lx, hy - ly, hz - lz
+        cost = ex * ey + ey * ez + ez * ex
+        # the identity frame (the axis-aligned box)
+        for i in range(9):
+            m[i] = 0.0
+        m[0] = m[4] = m[8] = 1.0
+        ccx, ccy, ccz = mx, my, mz
+        nrm = math.sqrt(sx * sx + sy * sy + sz * sz)
+        if nrm > 1e-3 * area:
+            zx, zy, zz = sx / nrm, sy / nrm, sz / nrm
+            # a first in-plane axis: z crossed with the coordinate axis least along it
+            if abs(zx) <= abs(zy) and abs(zx) <= abs(zz):
+                ax, ay, az = 0.0, zz, -zy
+            elif abs(zy) <= abs(zz):
+                ax, ay, az = -zz, 0.0, zx
+            else:
+                ax, ay, az = zy, -zx, 0.0
+            na = math.sqrt(ax * ax + ay * ay + az * az)
+            ax, ay, az = ax / na, ay / na, az / na
+            bx_, by_, bz_ = zy * az - zz * ay, zz * ax - zx * az, zx * ay - zy * ax
+            # the principal direction of the vertices in that plane
+            suu = suv = svv = su = sv = 0.0
+            nvx = 0
+            for j in range(f0, f1):
+                for v in range(3):
+                    px, py, pz = T[j, 3 * v] - mx, T[j, 3 * v + 1] - my, T[j, 3 * v + 2] - mz
+                    uu = px * ax + py * ay + pz * az
+                    vv = px * bx_ + py * by_ + pz * bz_
+                    su += uu
+                    sv += vv
+                    suu += uu * uu
+                    suv += uu * vv
+                    svv += vv * vv
+                    nvx += 1
+            su /= nvx
+            sv /= nvx
+            phi = 0.5 * math.atan2(2.0 * (suv / nvx - su * sv), (suu / nvx - su * su) - (svv / nvx - sv * sv))
+            cp, sp = math.cos(phi), math.sin(phi)
+            xx, xy, xz = cp * ax + sp * bx_, cp * ay + sp * by_, cp * az + sp * bz_
+            yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx
+            l0 = l1 = l2 = 1e300
+            h0 = h1 = h2 = -1e300
+            for j in range(f0, f1):
+                for v in range(3):
+                    px, py, pz = T[j, 3 * v] - mx, T[j, 3 * v + 1] - my, T[j, 3 * v + 2] - mz
+                    w0 = xx * px + xy * py + xz * pz
+                    w1 = yx * px + yy * py + yz * pz
+                    w2 = zx * px + zy * py + zz * pz
+                    l0, h0 = min(l0, w0), max(h0, w0)
+                    l1, h1 = min(l1, w1), max(h1, w1)
+                    l2, h2 = min(l2, w2), max(h2, w2)
+            e0, e1, e2 = h0 - l0, h1 - l1, h2 - l2
+            if e0 * e1 + e1 * e2 + e2 * e0 < cost:
+                m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8] = xx, xy, xz, yx, yy, yz, zx, zy, zz
+                c0, c1, c2 = 0.5 * (l0 + h0), 0.5 * (l1 + h1), 0.5 * (l2 + h2)
+                ccx = mx + c0 * xx + c1 * yx + c2 * zx
+                ccy = my + c0 * xy + c1 * yy + c2 * zy
+                ccz = mz + c0 * xz + c1 * yz + c2 * zz
+        # rounded to float32 as stored; the third axis as the query computes it
+        x0, x1, x2 = np.float64(np.float32(m[0])), np.float64(np.float32(m[1])), np.float64(np.float32(m[2]))
+        y0, y1, y2 = np.float64(np.float32(m[3])), np.float64(np.float32(m[4])), np.float64(np.float32(m[5]))
+        z0, z1, z2 = x1 * y2 - x2 * y1, x2 * y0 - x0 * y2, x0 * y1 - x1 * y0
+        gxx, gyy, gzz = x0 * x0 + x1 * x1 + x2 * x2, y0 * y0 + y1 * y1 + y2 * y2, z0 * z0 + z1 * z1 + z2 * z2
+        gxy, gxz, gyz = x0 * y0 + x1 * y1 + x2 * y2, x0 * z0 + x1 * z1 + x2 * z2, y0 * z0 + y1 * z1 + y2 * z2
+        sig2 = max(gxx + abs(gxy) + abs(gxz), abs(gxy) + gyy + abs(gyz), abs(gxz) + abs(gyz) + gzz)
+        if sig2 > 1.0 + 1e-6:  # (never seen) the axis-aligned box
+            x0, x1, x2, y0, y1, y2, z0, z1, z2 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+            ccx, ccy, ccz = mx, my, mz
+        c0, c1, c2 = np.float64(np.float32(ccx)), np.float64(np.float32(ccy)), np.float64(np.float32(ccz))
+        out[k, 0], out[k, 1], out[k, 2] = c0, c1, c2
+        out[k, 3], out[k, 4], out[k, 5] = x0, x1, x2
+        out[k, 6], out[k, 7], out[k, 8] = y0, y1, y2
+        # the half extents about the centre as stored, computed as the query computes them
+        e0 = e1 = e2 = 0.0
+        for j in range(f0, f1):
+            for v in range(3):
+                dx, dy, dz = T[j, 3 * v] - c0, T[j, 3 * v + 1] - c1, T[j, 3 * v + 2] - c2
+                e0 = max(e0, abs(x0 * dx + x1 * dy + x2 * dz))
+                e1 = max(e1, abs(y0 * dx + y1 * dy + y2 * dz))
+                e2 = max(e2, abs(z0 * dx + z1 * dy + z2 * dz))
+        out[k, 9] = e0 * (1.0 + 1e-6) + 1e-12
+        out[k, 10] = e1 * (1.0 + 1e-6) + 1e-12
+        out[k, 11] = e2 * (1.0 + 1e-6) + 1e-12
+    return out
+
+
+def node_records(T: Array, child: np.ndarray, rng: np.ndarray) -> np.ndarray:
+    """The hierarchy's nodes as the query reads them (nodes x ``NODE_W`` float32; as int32
+    the right child, first face and count): the boxes of ``_obb_nodes``. The nodes are in
+    depth-first order, a node's left child the next one (``_build_bvh``)."""
+    inner = child[:, 0] >= 0
+    if not np.array_equal(child[inner, 0], np.flatnonzero(inner) + 1):
+        raise AssertionError("the box hierarchy's nodes are not in depth-first order")
+    rec = np.zeros((len(child), NODE_W), dtype=np.float32)
+    rec[:, :12] = _obb_nodes(T, np.ascontiguousarray(rng, dtype=np.int64))
+    ri = rec.view(np.int32)
+    ri[:, N_RIGHT] = child[:, 1]
+    ri[:, N_FIRST] = rng[:, 0]
+    ri[:, N_COUNT] = rng[:, 1]
+    return rec
+
+
 @njit(cache=True, inline="always")
-def _box_d2(bx, k, px, py, pz):  # type: ignore[no-untyped-def]
-    """Squared distance from the point p to box k (bx[k]: lo, hi; 0 inside)."""
+def _obb_d2(ob, k, px, py, pz):  # type: ignore[no-untyped-def]
+    """Squared distance from the point p to node k's oriented box (0 inside; ``NODE_W``)."""
+    dx, dy, dz = px - ob[k, 0], py - ob[k, 1], pz - ob[k, 2]
+    x0, x1, x2 = np.float64(ob[k, 3]), np.float64(ob[k, 4]), np.float64(ob[k, 5])
+    y0, y1, y2 = np.float64(ob[k, 6]), np.float64(ob[k, 7]), np.float64(ob[k, 8])
     d = 0.0
-    x = bx[k, 0] - px
-    if x > 0.0:
-        d += x * x
-    else:
-        x = px - bx[k, 3]
-        if x > 0.0:
-            d += x * x
-    x = bx[k, 1] - py
-    if x > 0.0:
-        d += x * x
-    else:
-        x = py - bx[k, 4]
-        if x > 0.0:
-            d += x * x
-    x = bx[k, 2] - pz
-    if x > 0.0:
-        d += x * x
-    else:
-        x = pz - bx[k, 5]
-        if x > 0.0:
-            d += x * x
+    w = abs(x0 * dx + x1 * dy + x2 * dz) - ob[k, 9]
+    if w > 0.0:
+        d += w * w
+    w = abs(y0 * dx + y1 * dy + y2 * dz) - ob[k, 10]
+    if w > 0.0:
+        d += w * w
+    w = abs((x1 * y2 - x2 * y1) * dx + (x2 * y0 - x0 * y2) * dy + (x0 * y1 - x1 * y0) * dz) - ob[k, 11]
+    if w > 0.0:
+        d += w * w
     return d
 
 
 @njit(cache=True)
-def _seg_box_d2(bx, k, p0, dv, bp):  # type: ignore[no-untyped-def]
-    """Squared distance from the segment p0 + s dv (s in [0, 1]) to box k: the minimum of a
-    convex piecewise quadratic over the pieces between the s where a coordinate enters or
-    leaves the box's slab (each piece's quadratic minimised in closed form). ``bp``: 8 floats."""
+def _seg_obb_d2(ob, k, p0, dv, bp):  # type: ignore[no-untyped-def]
+    """Squared distance from the segment p0 + s dv (s in [0, 1]) to node k's oriented box: the
+    segment in the box's frame (bp[11:17] of scratch) against the axis-aligned box there, the
+    minimum of a convex piecewise quadratic over the pieces between the s where a coordinate
+    enters or leaves the box's slab (each piece's quadratic minimised in closed form).
+    ``bp``: 17 floats (0:8 the pieces' ends, 8:11 the caller's dv)."""
+    l0 = bp[11:14]
+    ld = bp[14:17]
+    dx, dy, dz = p0[0] - ob[k, 0], p0[1] - ob[k, 1], p0[2] - ob[k, 2]
+    x0, x1, x2 = np.float64(ob[k, 3]), np.float64(ob[k, 4]), np.float64(ob[k, 5])
+    y0, y1, y2 = np.float64(ob[k, 6]), np.float64(ob[k, 7]), np.float64(ob[k, 8])
+    for i in range(3):
+        if i == 0:
+            m0, m1, m2 = x0, x1, x2
+        elif i == 1:
+            m0, m1, m2 = y0, y1, y2
+        else:
+            m0, m1, m2 = x1 * y2 - x2 * y1, x2 * y0 - x0 * y2, x0 * y1 - x1 * y0
+        l0[i] = m0 * dx + m1 * dy + m2 * dz
+        ld[i] = m0 * dv[0] + m1 * dv[1] + m2 * dv[2]
     bp[0], bp[1] = 0.0, 1.0
     nb = 2
     for i in range(3):
-        if dv[i] != 0.0:
-            for b in (bx[k, i], bx[k, 3 + i]):
-                s = (b - p0[i]) / dv[i]
+        if ld[i] != 0.0:
+            e = np.float64(ob[k, 9 + i])
+            for b in (-e, e):
+                s = (b - l0[i]) / ld[i]
                 if 0.0 < s < 1.0:
                     bp[nb] = s
                     nb += 1
@@ -453,28 +615,74 @@ def _seg_box_d2(bx, k, p0, dv, bp):  # type: ignore[no-untyped-def]
         sm = 0.5 * (s0 + s1)
         qa, qb = 0.0, 0.0
         for i in range(3):
-            x = p0[i] + sm * dv[i]
-            if x < bx[k, i]:
-                e = p0[i] - bx[k, i]
-            elif x > bx[k, 3 + i]:
-                e = p0[i] - bx[k, 3 + i]
+            e = np.float64(ob[k, 9 + i])
+            x = l0[i] + sm * ld[i]
+            if x < -e:
+                g = l0[i] + e
+            elif x > e:
+                g = l0[i] - e
             else:
                 continue
-            qa += dv[i] * dv[i]
-            qb += dv[i] * e
+            qa += ld[i] * ld[i]
+            qb += ld[i] * g
         s = s0
         if qa > 0.0:
             s = min(max(-qb / qa, s0), s1)
         val = 0.0
         for i in range(3):
-            x = p0[i] + s * dv[i]
-            if x < bx[k, i]:
-                val += (bx[k, i] - x) ** 2
-            elif x > bx[k, 3 + i]:
-                val += (x - bx[k, 3 + i]) ** 2
+            e = np.float64(ob[k, 9 + i])
+            x = l0[i] + s * ld[i]
+            if x < -e:
+                val += (-e - x) ** 2
+            elif x > e:
+                val += (x - e) ** 2
         if val < best:
             best = val
     return best
+
+
+@intrinsic
+def _prefetch(typingctx, addr):  # type: ignore[no-untyped-def]
+    """A hint to the CPU to load the cache line at address ``addr`` (llvm.prefetch: read,
+    keep): the search asks for a box's children and faces when it queues the box, so the
+    loads of the boxes it will open overlap instead of waiting one after another."""
+    sig = types.void(types.int64)
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        i8p = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fn = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]), "llvm.prefetch.p0"
+        )
+        builder.call(fn, [builder.inttoptr(args[0], i8p), ir.Constant(i32, 0), ir.Constant(i32, 3),
+                          ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@njit(cache=True, inline="always")
+def _prefetch_range(start, end):  # type: ignore[no-untyped-def]
+    """Prefetch the cache lines of the bytes [start, end)."""
+    a = start
+    while a < end:
+        _prefetch(a)
+        a += 64
+    _prefetch(end - 1)
+
+
+@njit(cache=True, inline="always")
+def _prefetch_box(ni, c, obase, tbase, kbase):  # type: ignore[no-untyped-def]
+    """Box c is queued: prefetch what opening it reads (its children's records, or its faces'
+    rows of T and of the keys)."""
+    b = ni[c, N_RIGHT]
+    if b >= 0:
+        _prefetch(obase + (c + 1) * (4 * NODE_W))
+        _prefetch(obase + b * (4 * NODE_W))
+    else:
+        j0, j1 = ni[c, N_FIRST], ni[c, N_FIRST] + ni[c, N_COUNT]
+        _prefetch_range(tbase + 96 * j0, tbase + 96 * j1)
+        _prefetch_range(kbase + 56 * j0, kbase + 56 * j1)
 
 
 @njit(cache=True, inline="always")
@@ -512,10 +720,11 @@ def _heap_pop(hk, hn, size):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, inline="always")
-def _farthest(out_d, n):  # type: ignore[no-untyped-def]
+def _farthest(out_d, out_key, n):  # type: ignore[no-untyped-def]
+    """The kept entry last in the order (distance, key)."""
     j = 0
     for i in range(1, n):
-        if out_d[i] > out_d[j]:
+        if out_d[i] > out_d[j] or (out_d[i] == out_d[j] and out_key[i] > out_key[j]):
             j = i
     return j
 
@@ -550,52 +759,61 @@ def feature_keys(m: TriMesh, kmode: int) -> np.ndarray:
 
 
 @njit(cache=True, inline="always")
-def _keep(key, dd, n, cap, far, out_key, out_d):  # type: ignore[no-untyped-def]
-    """Where a face at squared distance dd with ``key`` goes among the n kept (one per key,
-    the nearest): its slot, or -1 (not nearer than what it would replace), and the new n."""
+def _keep(key, dd, f, n, cap, far, out_key, out_d, out_f):  # type: ignore[no-untyped-def]
+    """Where face f at squared distance dd with ``key`` goes among the n kept (one per key,
+    the first in the order (distance, face); when full, the first cap keys in the order
+    (distance, key)): its slot, or -1 (not before what it would replace), and the new n.
+    The orders are total, so what is kept does not depend on the order faces come in."""
     for i in range(n):
         if out_key[i] == key:
-            return (i if dd < out_d[i] else -1), n
+            return (i if (dd < out_d[i] or (dd == out_d[i] and f < out_f[i])) else -1), n
     if n < cap:
         return n, n + 1
-    return (far if dd < out_d[far] else -1), n
+    return (far if (dd < out_d[far] or (dd == out_d[far] and key < out_key[far])) else -1), n
 
 
 @njit(cache=True)
-def query_point_w(T, order, bx, nd, KT, px, py, pz, r, back, out_f, out_reg, out_q, out_d,  # type: ignore[no-untyped-def]
+def query_point_w(T, order, ob, ni, KT, px, py, pz, r, back, out_f, out_reg, out_q, out_d,  # type: ignore[no-untyped-def]
                   out_key, hk, hn, cnt):
     """The faces whose closest point to p is within r (and p at most ``back`` behind its
     plane), one per row key (KT[j, region]: ``feature_keys`` in leaf order; the nearest face
     of each): face, region, closest point, distance and key
     into the out arrays, the nearest keys kept when they are full (then only what is nearer
-    than the farthest kept is searched).
+    than the farthest kept is searched; ``_keep``: ties broken by face and key, so the result
+    does not depend on the search's order).
     The mesh as ``pack_bvh`` lays it out (T: per face in leaf order its vertices a, b, c and
-    unit normal; bx: per box lo, hi; nd: per box its children (-1 for a leaf) and its faces'
-    range in T). Best-first: boxes leave a min-heap (hk, hn: as many entries as boxes)
-    nearest first and the search ends at the first box beyond the search radius.
+    unit normal; ob, ni: per box its record (``NODE_W``) as float32 and as int32: its
+    oriented bound, its right child (-1 for a leaf; the left child is the next box) and its
+    faces' range in T). Best-first: boxes leave a min-heap (hk, hn: as many entries as boxes)
+    nearest first and the search ends at the first box beyond the search radius (by more than
+    ``PRUNE_SLACK``).
     cnt[0] += boxes opened, cnt[1] += faces measured. Returns how many were written."""
     cap = out_f.shape[0]
     n = 0
     far = 0
     r2 = r * r
-    size = _heap_push(hk, hn, 0, _box_d2(bx, 0, px, py, pz), 0)
+    rs = r2 * (1.0 + PRUNE_SLACK)
+    obase, tbase, kbase = ob.ctypes.data, T.ctypes.data, KT.ctypes.data
+    size = _heap_push(hk, hn, 0, _obb_d2(ob, 0, px, py, pz), 0)
     while size > 0:
         kd2, k = hk[0], hn[0]
         size = _heap_pop(hk, hn, size)
-        if kd2 > r2:
+        if kd2 > rs:
             break
         cnt[0] += 1
-        a = nd[k, 0]
-        if a >= 0:
-            b = nd[k, 1]
-            da = _box_d2(bx, a, px, py, pz)
-            if da <= r2:
+        b = ni[k, N_RIGHT]
+        if b >= 0:
+            a = k + 1
+            da = _obb_d2(ob, a, px, py, pz)
+            if da <= rs:
                 size = _heap_push(hk, hn, size, da, a)
-            db = _box_d2(bx, b, px, py, pz)
-            if db <= r2:
+                _prefetch_box(ni, a, obase, tbase, kbase)
+            db = _obb_d2(ob, b, px, py, pz)
+            if db <= rs:
                 size = _heap_push(hk, hn, size, db, b)
+                _prefetch_box(ni, b, obase, tbase, kbase)
             continue
-        for j in range(nd[k, 2], nd[k, 2] + nd[k, 3]):
+        for j in range(ni[k, N_FIRST], ni[k, N_FIRST] + ni[k, N_COUNT]):
             h = (px - T[j, 0]) * T[j, 9] + (py - T[j, 1]) * T[j, 10] + (pz - T[j, 2]) * T[j, 11]
             if h < -back or h * h > r2:
                 continue
@@ -607,26 +825,28 @@ def query_point_w(T, order, bx, nd, KT, px, py, pz, r, back, out_f, out_reg, out
             if dd > r2:
                 continue
             key = KT[j, reg]
-            slot, n = _keep(key, dd, n, cap, far, out_key, out_d)
+            f = order[j]
+            slot, n = _keep(key, dd, f, n, cap, far, out_key, out_d, out_f)
             if slot < 0:
                 continue
-            out_f[slot], out_reg[slot], out_key[slot] = order[j], reg, key
+            out_f[slot], out_reg[slot], out_key[slot] = f, reg, key
             out_q[slot, 0], out_q[slot, 1], out_q[slot, 2] = qx, qy, qz
             out_d[slot] = dd
             if n == cap:  # full: only what is nearer than the farthest kept can enter
-                far = _farthest(out_d, n)
+                far = _farthest(out_d, out_key, n)
                 r2 = min(r2, out_d[far])
+                rs = r2 * (1.0 + PRUNE_SLACK)
     for i in range(n):
         out_d[i] = math.sqrt(out_d[i])
     return n
 
 
 @njit(cache=True)
-def query_segment_w(T, order, bx, nd, KT, p0, p1, r, back, out_f, out_reg, out_q, out_s,  # type: ignore[no-untyped-def]
+def query_segment_w(T, order, ob, ni, KT, p0, p1, r, back, out_f, out_reg, out_q, out_s,  # type: ignore[no-untyped-def]
                     out_d, out_key, hk, hn, cnt, bp):
     """``query_point_w`` for the segment p0 p1: per face within r also the segment parameter
     sigma in [0, 1] of the closest pair (out_s). Boxes by their exact distance to the
-    segment (``_seg_box_d2``; ``bp`` 11 floats of scratch), nearest first; a face is measured
+    segment (``_seg_obb_d2``; ``bp`` 17 floats of scratch), nearest first; a face is measured
     only if the segment is not wholly more than the search radius off its plane."""
     cap = out_f.shape[0]
     n = 0
@@ -635,24 +855,27 @@ def query_segment_w(T, order, bx, nd, KT, p0, p1, r, back, out_f, out_reg, out_q
     dv = bp[8:11]
     for i in range(3):
         dv[i] = p1[i] - p0[i]
-    size = _heap_push(hk, hn, 0, _seg_box_d2(bx, 0, p0, dv, bp), 0)
+    obase, tbase, kbase = ob.ctypes.data, T.ctypes.data, KT.ctypes.data
+    size = _heap_push(hk, hn, 0, _seg_obb_d2(ob, 0, p0, dv, bp), 0)
     while size > 0:
         kd2, k = hk[0], hn[0]
         size = _heap_pop(hk, hn, size)
-        if kd2 > r2 * (1.0 + 1e-9):  # the box distance is exact but for round-off
+        if kd2 > r2 * (1.0 + PRUNE_SLACK):  # the box distance is exact but for round-off
             break
         cnt[0] += 1
-        a = nd[k, 0]
-        if a >= 0:
-            b = nd[k, 1]
-            da = _seg_box_d2(bx, a, p0, dv, bp)
-            if da <= r2 * (1.0 + 1e-9):
+        b = ni[k, N_RIGHT]
+        if b >= 0:
+            a = k + 1
+            da = _seg_obb_d2(ob, a, p0, dv, bp)
+            if da <= r2 * (1.0 + PRUNE_SLACK):
                 size = _heap_push(hk, hn, size, da, a)
-            db = _seg_box_d2(bx, b, p0, dv, bp)
-            if db <= r2 * (1.0 + 1e-9):
+                _prefetch_box(ni, a, obase, tbase, kbase)
+            db = _seg_obb_d2(ob, b, p0, dv, bp)
+            if db <= r2 * (1.0 + PRUNE_SLACK):
                 size = _heap_push(hk, hn, size, db, b)
+                _prefetch_box(ni, b, obase, tbase, kbase)
             continue
-        for j in range(nd[k, 2], nd[k, 2] + nd[k, 3]):
+        for j in range(ni[k, N_FIRST], ni[k, N_FIRST] + ni[k, N_COUNT]):
             nx, ny, nz = T[j, 9], T[j, 10], T[j, 11]
             h0 = (p0[0] - T[j, 0]) * nx + (p0[1] - T[j, 1]) * ny + (p0[2] - T[j, 2]) * nz
             h1 = h0 + dv[0] * nx + dv[1] * ny + dv[2] * nz
@@ -670,14 +893,15 @@ def query_segment_w(T, order, bx, nd, KT, p0, p1, r, back, out_f, out_reg, out_q
             if h < -back:
                 continue
             key = KT[j, reg]
-            slot, n = _keep(key, dist * dist, n, cap, far, out_key, out_d)
+            f = order[j]
+            slot, n = _keep(key, dist * dist, f, n, cap, far, out_key, out_d, out_f)
             if slot < 0:
                 continue
-            out_f[slot], out_reg[slot], out_s[slot], out_key[slot] = order[j], reg, s, key
+            out_f[slot], out_reg[slot], out_s[slot], out_key[slot] = f, reg, s, key
             out_q[slot, 0], out_q[slot, 1], out_q[slot, 2] = qx, qy, qz
             out_d[slot] = dist * dist
             if n == cap:
-                far = _farthest(out_d, n)
+                far = _farthest(out_d, out_key, n)
                 r2 = min(r2, out_d[far])
     for i in range(n):
         out_d[i] = math.sqrt(out_d[i])
@@ -686,15 +910,14 @@ def query_segment_w(T, order, bx, nd, KT, p0, p1, r, back, out_f, out_reg, out_q
 
 def pack_bvh(
     V: Array, F: np.ndarray, N: Array, bvh: tuple[Any, ...]
-) -> tuple[Array, Array, np.ndarray, np.ndarray]:
+) -> tuple[Array, np.ndarray, np.ndarray]:
     """The query's layout of a mesh and its boxes: T (faces x 12, in leaf order: a, b, c, n),
-    bx (boxes x 6: lo, hi), nd (boxes x 4: children, first face, count) and ``order`` (T's
-    row j is face order[j])."""
+    the nodes (boxes x ``NODE_W`` float32, ``node_records``) and ``order`` (T's row j is face
+    order[j])."""
     lo, hi, child, rng, order = bvh
-    T = np.concatenate([V[F[order, 0]], V[F[order, 1]], V[F[order, 2]], N[order]], axis=1)
-    return (np.ascontiguousarray(T), np.ascontiguousarray(np.concatenate([lo, hi], axis=1)),
-            np.ascontiguousarray(np.concatenate([child, rng], axis=1).astype(np.int64)),
-            np.ascontiguousarray(order, dtype=np.int64))
+    T = np.ascontiguousarray(np.concatenate([V[F[order, 0]], V[F[order, 1]], V[F[order, 2]], N[order]],
+                                            axis=1))
+    return T, node_records(T, child, rng), np.ascontiguousarray(order, dtype=np.int64)
 
 
 def query_point(V: Array, F: np.ndarray, N: Array, lo: Array, hi: Array, child: np.ndarray, rng: np.ndarray,
@@ -702,10 +925,11 @@ def query_point(V: Array, F: np.ndarray, N: Array, lo: Array, hi: Array, child: 
                 out_reg: np.ndarray, out_q: Array, out_d: Array) -> int:
     """``query_point_w`` on a mesh and its boxes as ``TriMesh`` keeps them (for tests and
     inspection: packs them each call)."""
-    T, bx, nd, order = pack_bvh(V, F, N, (lo, hi, child, rng, order))
-    hk, hn = np.empty(len(bx) + 1), np.empty(len(bx) + 1, dtype=np.int64)
+    T, ob, order = pack_bvh(V, F, N, (lo, hi, child, rng, order))
+    ni = ob.view(np.int32)
+    hk, hn = np.empty(len(ob) + 1), np.empty(len(ob) + 1, dtype=np.int64)
     KT = np.repeat((K_FACE * KEY_BASE + order)[:, None], 7, axis=1)
-    return int(query_point_w(T, order, bx, nd, KT, float(px), float(py), float(pz), float(r), float(back),
+    return int(query_point_w(T, order, ob, ni, KT, float(px), float(py), float(pz), float(r), float(back),
                              out_f, out_reg, out_q, out_d, np.zeros(len(out_f), dtype=np.int64), hk, hn,
                              np.zeros(2, dtype=np.int64)))
 
@@ -714,17 +938,18 @@ def query_segment(V: Array, F: np.ndarray, N: Array, lo: Array, hi: Array, child
                   order: np.ndarray, p0: Array, p1: Array, r: float, back: float, out_f: np.ndarray,
                   out_reg: np.ndarray, out_q: Array, out_s: Array, out_d: Array) -> int:
     """``query_segment_w`` on a mesh as ``TriMesh`` keeps it (for tests and inspection)."""
-    T, bx, nd, order = pack_bvh(V, F, N, (lo, hi, child, rng, order))
-    hk, hn = np.empty(len(bx) + 1), np.empty(len(bx) + 1, dtype=np.int64)
+    T, ob, order = pack_bvh(V, F, N, (lo, hi, child, rng, order))
+    ni = ob.view(np.int32)
+    hk, hn = np.empty(len(ob) + 1), np.empty(len(ob) + 1, dtype=np.int64)
     KT = np.repeat((K_FACE * KEY_BASE + order)[:, None], 7, axis=1)
-    return int(query_segment_w(T, order, bx, nd, KT, np.asarray(p0, dtype=float), np.asarray(p1, dtype=float),
+    return int(query_segment_w(T, order, ob, ni, KT, np.asarray(p0, dtype=float), np.asarray(p1, dtype=float),
                                float(r), float(back), out_f, out_reg, out_q, out_s, out_d,
                                np.zeros(len(out_f), dtype=np.int64), hk, hn, np.zeros(2, dtype=np.int64),
-                               np.empty(11)))
+                               np.empty(17)))
 
 
 @njit(cache=True)
-def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, vn, T, order, bx, nd, KT,  # type: ignore[no-untyped-def]
+def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, vn, T, order, ob, ni, KT,  # type: ignore[no-untyped-def]
               x, lvec, L, shaft, r, back, merge, closed, cf, creg, cq, cs, cd,
               out_key, out_D, out_n, out_u, out_f, out_reg, ck, hk, hn, cnt, bp, p1, cache):
     """The query and the rows of one step: every face within ``r`` of the point x (or of the
@@ -734,7 +959,7 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
     merged row of a convex, boundary or saddle feature); with ``merge`` False one row per
     face. Out: key, signed distance D, unit normal n, shaft parameter u (m back from the
     tip), the face and region that gave the row. Work: ck (the candidates' keys), hk, hn (a
-    heap, one entry per box), cnt (2 counters), bp (11 floats), p1 (3), cache (8: where a
+    heap, one entry per box), cnt (2 counters), bp (17 floats), p1 (3), cache (8: where a
     closed mesh was last seen far, ``mesh_core`` clears it). Returns the number of rows."""
     for i in range(3):
         p1[i] = x[i] - L * lvec[i]
@@ -755,18 +980,18 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
             return 0
     cache[0] = 0.0
     if shaft:
-        k = query_segment_w(T, order, bx, nd, KT, x, p1, r, back, cf, creg, cq, cs, cd, ck, hk, hn, cnt, bp)
+        k = query_segment_w(T, order, ob, ni, KT, x, p1, r, back, cf, creg, cq, cs, cd, ck, hk, hn, cnt, bp)
     else:
-        k = query_point_w(T, order, bx, nd, KT, x[0], x[1], x[2], r, back, cf, creg, cq, cd, ck, hk, hn, cnt)
+        k = query_point_w(T, order, ob, ni, KT, x[0], x[1], x[2], r, back, cf, creg, cq, cd, ck, hk, hn, cnt)
     if k == 0 and closed:
         # nothing near: the tool may be deep on the wrong side of a closed mesh (a start off
         # the ports); the nearest faces at any distance tell, and if it is, all are searched
         m = 1  # the nearest face's side decides
         if shaft:
-            k = query_segment_w(T, order, bx, nd, KT, x, p1, 1e3, 1e300, cf[:m], creg[:m], cq[:m], cs[:m],
+            k = query_segment_w(T, order, ob, ni, KT, x, p1, 1e3, 1e300, cf[:m], creg[:m], cq[:m], cs[:m],
                                 cd[:m], ck[:m], hk, hn, cnt, bp)
         else:
-            k = query_point_w(T, order, bx, nd, KT, x[0], x[1], x[2], 1e3, 1e300, cf[:m], creg[:m], cq[:m],
+            k = query_point_w(T, order, ob, ni, KT, x[0], x[1], x[2], 1e3, 1e300, cf[:m], creg[:m], cq[:m],
                               cd[:m], ck[:m], hk, hn, cnt)
         inside_check = True
     else:
@@ -775,9 +1000,9 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
     # sign of every distance row; a plane row has its own)
     sg = 1.0
     if k > 0:
-        i0 = 0
+        i0 = 0  # the nearest candidate, the lower key among ties (the search's order does not matter)
         for i in range(1, k):
-            if cd[i] < cd[i0]:
+            if cd[i] < cd[i0] or (cd[i] == cd[i0] and ck[i] < ck[i0]):
                 i0 = i
         f, reg = cf[i0], creg[i0]
         u = cs[i0] * L if shaft else 0.0
@@ -803,11 +1028,22 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
                 cache[7] = cd[0]
             k = 0
         elif shaft:  # inside: all slots (the nearest few: an arbitrary pick among ties)
-            k = query_segment_w(T, order, bx, nd, KT, x, p1, 1e3, 1e300, cf, creg, cq, cs, cd, ck, hk, hn,
+            k = query_segment_w(T, order, ob, ni, KT, x, p1, 1e3, 1e300, cf, creg, cq, cs, cd, ck, hk, hn,
                                 cnt, bp)
         else:
-            k = query_point_w(T, order, bx, nd, KT, x[0], x[1], x[2], 1e3, 1e300, cf, creg, cq, cd, ck, hk,
+            k = query_point_w(T, order, ob, ni, KT, x[0], x[1], x[2], 1e3, 1e300, cf, creg, cq, cd, ck, hk,
                               hn, cnt)
+    # the candidates' faces' data (in the mesh's face order, not near each other): asked for
+    # all at once before they are read
+    fb, feb, pgb = F.ctypes.data, face_edges.ctypes.data, plane_group.ctypes.data
+    nb_, db_ = N.ctypes.data, d.ctypes.data
+    for i in range(k):
+        f = cf[i]
+        _prefetch(fb + 24 * f)
+        _prefetch(feb + 24 * f)
+        _prefetch(pgb + 8 * f)
+        _prefetch(nb_ + 24 * f)
+        _prefetch(db_ + 8 * f)
     nr = 0
     for i in range(k):
         f = cf[i]
@@ -948,18 +1184,24 @@ N_PRM = 21
 
 def work_sizes(cap: int, rows: int, nn: int) -> tuple[int, int]:
     """The float and int work buffers' sizes (``_work``'s layout)."""
-    return 10 * cap + nn + 1 + 22, 7 * cap + 4 * rows + nn + 1
+    return 10 * cap + nn + 1 + 28, 7 * cap + 4 * rows + nn + 1
 
 
 def pack_mesh(m: TriMesh, kmode: int = KM_TIP) -> tuple[Array, np.ndarray]:
     """The mesh as one float and one int buffer (``mesh_core``'s layout; the query's part as
-    ``pack_bvh`` lays it out, with the row keys of ``kmode`` in leaf order)."""
-    T, bx, nd, order = pack_bvh(m.V, m.F, m.N, m.bvh)
-    fm = np.concatenate([m.V.ravel(), m.N.ravel(), m.d, T.ravel(), bx.ravel(), m.edge_normal.ravel(),
-                         m.vertex_normal.ravel()])
+    ``pack_bvh`` lays it out, with the row keys of ``kmode`` in leaf order). The float buffer
+    starts on a 64-byte boundary with the nodes, so each node is one cache line."""
+    T, ob, order = pack_bvh(m.V, m.F, m.N, m.bvh)
+    parts = [ob.view(np.float64).ravel(), m.V.ravel(), m.N.ravel(), m.d, T.ravel(), m.edge_normal.ravel(),
+             m.vertex_normal.ravel()]
+    size = sum(len(x) for x in parts)
+    buf = np.empty(size + 8)
+    skip = (-buf.ctypes.data % 64) // 8
+    fm = buf[skip : skip + size]
+    np.concatenate(parts, out=fm)
     im = np.concatenate([m.F.ravel(), m.face_edges.ravel(), m.edge_kind, m.vertex_kind, m.plane_group,
-                         nd.ravel(), order, feature_keys(m, kmode)[order].ravel()]).astype(np.int64)
-    return np.ascontiguousarray(fm), np.ascontiguousarray(im)
+                         order, feature_keys(m, kmode)[order].ravel()]).astype(np.int64)
+    return fm, np.ascontiguousarray(im)
 
 
 @njit(cache=True)
@@ -975,9 +1217,9 @@ def _work(fw, iw, cap, m, nn):  # type: ignore[no-untyped-def]
     o = 10 * cap
     hk = fw[o : o + nn + 1]
     o += nn + 1
-    bp = fw[o : o + 11]
-    p1 = fw[o + 11 : o + 14]
-    cache = fw[o + 14 : o + 22]
+    bp = fw[o : o + 17]
+    p1 = fw[o + 17 : o + 20]
+    cache = fw[o + 20 : o + 28]
     cf = iw[0:cap]
     creg = iw[cap : 2 * cap]
     rkey = iw[2 * cap : 3 * cap]
@@ -1005,7 +1247,9 @@ def mesh_core(fm, im, dims, prm, fw, iw):  # type: ignore[no-untyped-def]
     changed (dims[D_NCHANGES] counts those of updating calls), dims[D_BOXES] and
     dims[D_FACES] the boxes opened and the faces measured. Returns the number of rows."""
     nv, nf, nn, ne, cap, m = dims[D_NV], dims[D_NF], dims[D_NN], dims[D_NE], dims[D_CAP], dims[D_ROWS]
-    o = 0
+    o = (NODE_W // 2) * nn
+    ob = fm[0:o].view(np.float32).reshape(nn, NODE_W)
+    ni = fm[0:o].view(np.int32).reshape(nn, NODE_W)
     V = fm[o : o + 3 * nv].reshape(nv, 3)
     o += 3 * nv
     N = fm[o : o + 3 * nf].reshape(nf, 3)
@@ -1014,8 +1258,6 @@ def mesh_core(fm, im, dims, prm, fw, iw):  # type: ignore[no-untyped-def]
     o += nf
     T = fm[o : o + 12 * nf].reshape(nf, 12)
     o += 12 * nf
-    bx = fm[o : o + 6 * nn].reshape(nn, 6)
-    o += 6 * nn
     en = fm[o : o + 3 * ne].reshape(ne, 3)
     o += 3 * ne
     vn = fm[o : o + 3 * nv].reshape(nv, 3)
@@ -1030,8 +1272,6 @@ def mesh_core(fm, im, dims, prm, fw, iw):  # type: ignore[no-untyped-def]
     o += nv
     pg = im[o : o + nf]
     o += nf
-    nd = im[o : o + 4 * nn].reshape(nn, 4)
-    o += 4 * nn
     order = im[o : o + nf]
     o += nf
     KT = im[o : o + 7 * nf].reshape(nf, 7)
@@ -1040,7 +1280,7 @@ def mesh_core(fm, im, dims, prm, fw, iw):  # type: ignore[no-untyped-def]
     cnt = dims[D_BOXES : D_FACES + 1]
     cnt[0] = 0
     cnt[1] = 0
-    nr = mesh_rows(V, F, N, d, fe, ek, vk, pg, en, vn, T, order, bx, nd, KT, prm[P_X : P_X + 3],
+    nr = mesh_rows(V, F, N, d, fe, ek, vk, pg, en, vn, T, order, ob, ni, KT, prm[P_X : P_X + 3],
                    prm[P_LV : P_LV + 3], prm[P_L], dims[D_SHAFT] != 0, prm[P_R], prm[P_BACK],
                    dims[D_MERGE] != 0, dims[D_CLOSED] != 0, cf, creg, cq, cs, cd, rkey, rD, rn, ru, rf, rreg,
                    ck, hk, hn, cnt, bp, p1, cache)
