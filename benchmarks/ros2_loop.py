@@ -1,13 +1,20 @@
 """Benchmark: the distributed loop over ROS 2 on this machine (docs/ros2.md).
 
 Starts `vfkit ros2 fake-robot`, `vfkit ros2 run --preset A3` and `vfkit ros2 fake-master`
-(a recording of the double loop, repeated to the duration) on loopback, then prints:
-master-sample-to-command latency p50/p90/p99/max (the node's write time minus the newest
-master pose's stamp: waiting for the next cycle, the step and the transport in), the node's
+(a recording of the double loop, repeated at the test's pace over 80 % of the duration,
+then held) on loopback, then prints: master-sample-to-command latency p50/p90/p99/max (for
+each master pose, the time the first command after it was written minus its stamp: the
+transport, the wait for the node's next cycle and the step), the node's
 late steps per 10^4 by cause, commands sent by the node and received by the robot (lost =
 sent - received; reliable QoS, the robot's reader keeps 256), and each process's CPU use.
 
     python benchmarks/ros2_loop.py [--seconds 60] [--watchdog-ms 20] [--spin-us 200]
+                                   [--cpu 1 --rt-priority 50 --fakes-cpu 0]
+
+By default the processes run as the scheduler places them; ``--realtime`` is shorthand for
+``--cpu N-1 --rt-priority 50 --fakes-cpu 0`` on an N-CPU machine (the node's loop on its own
+CPU at SCHED_FIFO, the stand-ins on another: the ``[ros2]`` keys of docs/ros2.md). The
+configuration used is printed first.
 
 Print only: speed is measured here, never asserted in a test.
 """
@@ -34,20 +41,45 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def _version(dist: str) -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(dist)
+    except PackageNotFoundError:
+        return "?"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--watchdog-ms", type=float, default=20.0)
     ap.add_argument("--spin-us", type=float, default=200.0)
+    ap.add_argument("--cpu", type=int, default=None, help="[ros2].cpu: the node's loop on this CPU")
+    ap.add_argument("--rt-priority", type=int, default=0, help="[ros2].rt_priority (0: off)")
+    ap.add_argument("--fakes-cpu", type=int, default=None, help="[ros2].fakes_cpu: the stand-ins on this CPU")
+    ap.add_argument("--realtime", action="store_true", help="--cpu N-1 --rt-priority 50 --fakes-cpu 0")
     args = ap.parse_args()
+    if args.realtime:
+        n_cpu = len(os.sched_getaffinity(0))
+        args.cpu = n_cpu - 1 if args.cpu is None else args.cpu
+        args.rt_priority = args.rt_priority or 50
+        args.fakes_cpu = 0 if args.fakes_cpu is None else args.fakes_cpu
     import test_ros2_live as t
 
     tmp = Path(tempfile.mkdtemp(prefix="vfkit-ros2-bench-"))
-    t.DURATION_S = args.seconds
-    t.LOOP_S = 8.0
+    # the recording outlasts the node (which stops first, --seconds + 4 after it is ready): no
+    # second of the run without master samples; the loops take the benchmark's --seconds
+    t.DURATION_S = args.seconds + 10.0
+    t.LOOP_S = args.seconds * 0.8
     t.write_loop_recording(tmp / "masters.csv", loops=2.0 * args.seconds / 10.0)
     (tmp / "lo.xml").write_text(t.LOOPBACK)
-    (tmp / "ros2.toml").write_text(f"[ros2]\nwatchdog_ms = {args.watchdog_ms}\nspin_us = {args.spin_us}\n")
+    table = f"[ros2]\nwatchdog_ms = {args.watchdog_ms}\nspin_us = {args.spin_us}\nrt_priority = {args.rt_priority}\n"
+    table += "".join(f"{k} = {v}\n" for k, v in (("cpu", args.cpu), ("fakes_cpu", args.fakes_cpu)) if v is not None)
+    (tmp / "ros2.toml").write_text(table)
+    load = os.getloadavg()
+    print(f"{os.cpu_count()} CPUs, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; cyclonedds "
+          f"{_version('cyclonedds')}; the processes' [ros2] table: " + "; ".join(table.split("\n")[1:-1]))
     env = dict(os.environ, CYCLONEDDS_URI=f"file://{tmp / 'lo.xml'}", ROS_DOMAIN_ID="77")
     cfg = ["--config", str(tmp / "ros2.toml")]
     vf = [sys.executable, "-m", "vfkit.cli", "ros2"]
@@ -66,9 +98,15 @@ def main() -> None:
     n = json.loads(outs["node"][0])
     r = json.loads(outs["fake-robot"][0].strip().splitlines()[-1])
     print(f"{args.seconds:g} s of the double loop, watchdog {args.watchdog_ms:g} ms, spin {args.spin_us:g} us")
+    print(f"node scheduling: {n.get('scheduling') or 'not reported'}")
+    for k in ("fake-robot", "fake-master"):
+        said = [x for x in outs[k][1].splitlines() if "pinn" in x]
+        print(f"{k} scheduling: {said[0].split(': ', 1)[1] if said else 'not pinned, normal scheduler'}")
     print(f"master sample -> command latency (ms): {n['master_to_command_ms']}")
     print(f"node loop: {n['loop']}")
-    print(f"late steps per 10^4: {n['late_per_10k']:.1f}")
+    lc = n.get("late_by_cause", {})
+    print(f"late steps per 10^4: {n['late_per_10k']:.1f}"
+          + (f" (overrun {lc['overrun']:.1f}, preempted {lc['preempted']:.1f}, wake-up {lc['wake-up']:.1f})" if lc else ""))
     print(f"node stops: {n['stops'] or 'none'}")
     sent, got = n["commands_sent"], r["commands"]
     print(f"commands sent {sent}, received by the robot {got} (lost per arm: {[sent - g for g in got]})")

@@ -11,6 +11,9 @@ master_timeout_ms = 100.0          # master poses older than this hold the arms
 diagnostics = "/vfkit/diagnostics"
 rearm = "/vfkit/rearm"             # a message here re-arms after a stop
 spin_us = 200.0                    # busy wait before each 1 ms release (0: sleep only)
+cpu = 1                            # pin the node's loop to this CPU (default: not pinned)
+rt_priority = 50                   # the loop (and its DDS receive thread) SCHED_FIFO (0: off, default)
+fakes_cpu = 0                      # pin fake-robot and fake-master to this CPU (default: not pinned)
 gid_size = 16                      # ROS 2 graph gids: 16 (Iron, Jazzy and later) or 24 (Humble)
 
 [ros2.remap]                       # any topic by its role, e.g.
@@ -48,6 +51,9 @@ _KEYS = (
     "spin_us",
     "follow_rad",
     "gid_size",
+    "cpu",
+    "rt_priority",
+    "fakes_cpu",
 )
 
 
@@ -83,6 +89,15 @@ class Ros2Config:
     #: the size of a gid on ros_discovery_info (vfkit.ros2.graph): rmw_dds_common/msg/Gid is
     #: 16 octets from Iron on, 24 in Humble; every ROS 2 process on the network must agree
     gid_size: int = 16
+    #: the CPU the node's loop thread is pinned to (its DDS threads go to the other CPUs, so
+    #: its busy wait never keeps them from a sample); None: not pinned
+    cpu: int | None = None
+    #: SCHED_FIFO priority of the node's loop thread (and priority - 1 for its DDS receive
+    #: thread); 0: the normal scheduler. Best effort: refused, the node says so and runs on
+    rt_priority: int = 0
+    #: the CPU `vfkit ros2 fake-robot` and `fake-master` are pinned to (all their threads);
+    #: None: not pinned
+    fakes_cpu: int | None = None
     remap: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -94,6 +109,18 @@ class Ros2Config:
             object.__setattr__(self, "command", "positions")  # CRTK servo_jp is a position command
         if not (isinstance(self.spin_us, (int, float)) and 0 <= self.spin_us < 1e6 / self.rate_hz):
             raise ConfigError("[ros2].spin_us", self.spin_us, "0 or more, under one period")
+        for key in ("cpu", "fakes_cpu"):
+            v = getattr(self, key)
+            if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < 0):
+                raise ConfigError(f"[ros2].{key}", v, "a CPU number >= 0 (leave it out: not pinned)")
+        r = self.rt_priority
+        if not isinstance(r, int) or isinstance(r, bool) or not 0 <= r <= 99:
+            raise ConfigError("[ros2].rt_priority", r, "0 (off) or a SCHED_FIFO priority in 1..99")
+        if r and self.spin_us >= 0.9e6 / self.rate_hz:
+            raise ConfigError(
+                "[ros2].spin_us", self.spin_us,
+                "under 90% of the period with rt_priority (Linux stalls a SCHED_FIFO task that never sleeps)",
+            )
         if self.gid_size not in (16, 24) or isinstance(self.gid_size, bool):
             raise ConfigError("[ros2].gid_size", self.gid_size, "16 (ROS 2 Iron and later) or 24 (Humble)")
         for key in ("watchdog_ms", "master_timeout_ms", "rate_hz", "jump_rad", "follow_rad"):

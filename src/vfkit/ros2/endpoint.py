@@ -104,3 +104,9 @@ def matched_publications(reader: Any) -> int:
         except IndexError:
             continue
     return int(reader.get_subscription_matched_status().current_count)
+
+
+def publication_count(reader: Any) -> int:
+    """How many publications a reader is matched with now, from its matched status (one call
+    into the C library: the fake robot asks every cycle)."""
+    return int(reader.get_subscription_matched_status().current_count)

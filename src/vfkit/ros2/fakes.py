@@ -25,8 +25,7 @@ from vfkit.quat import Array
 from vfkit.ros2 import fastcdr
 from vfkit.ros2 import msgs as _msgs
 from vfkit.ros2.config import Ros2Config
-from vfkit.ros2.endpoint import Ros2Participant, matched_publications
-from vfkit.ros2.live import stamp_now
+from vfkit.ros2.endpoint import Ros2Participant, publication_count
 
 #: the ROS 2 nodes of `vfkit ros2 fake-robot` and `vfkit ros2 fake-master` (namespace /)
 ROBOT_NODE_NAME = "vfkit_fake_robot"
@@ -37,6 +36,16 @@ msgs: Any = _msgs  # Cyclone's IDL field types are not types mypy knows
 
 def _log(msg: str) -> None:
     print(f"vfkit ros2: {msg}", file=sys.stderr, flush=True)
+
+
+def _pin(config: Ros2Config) -> str:
+    """``[ros2].fakes_cpu``: this stand-in's threads on that CPU (said on stderr)."""
+    from vfkit.ros2.sched import pin_process
+
+    note = pin_process(config.fakes_cpu)
+    if note:
+        _log(note)
+    return note
 
 
 def _sleep_until(t: float) -> None:
@@ -61,6 +70,7 @@ class FakeRobot:
     ) -> None:
         self.ws = workspace
         self.cfg = config
+        self.scheduling = _pin(config)  # before the participant: its threads inherit the CPU
         self.part = Ros2Participant(node=ROBOT_NODE_NAME, gid_size=config.gid_size)
         self.n = [r.n for r in workspace.robots]
         q_start = np.asarray(workspace.q0 if q0 is None else q0, dtype=float)
@@ -96,12 +106,13 @@ class FakeRobot:
         self.cmd_in = [self.part.subscription(t.name, t.type, t.qos, 256) for t in self.cmd_topics]
         self.refusing = [False, False]
         self.names = [[f"R{a + 1}_joint{j + 1}" for j in range(self.n[a])] for a in range(2)]
+        self._js_bytes = [fastcdr.JointStateEncoder(f"R{a + 1}", self.names[a]) for a in range(2)]
         self.history: list[tuple[float, Array]] = []
         self.commands = [0, 0]
 
     def _take_commands(self, now: float) -> None:
         for a in range(2):
-            n_pubs = matched_publications(self.cmd_in[a])
+            n_pubs = publication_count(self.cmd_in[a])
             if n_pubs > 1:
                 if not self.refusing[a]:
                     _log(
@@ -159,14 +170,9 @@ class FakeRobot:
                     _, qs = pending.popleft()
                     if self.dropout and self.rng.random() < self.dropout:
                         continue
-                    st = stamp_now()
+                    sec, nsec = divmod(time.time_ns(), 1_000_000_000)
                     for a in range(2):
-                        fastcdr.write_raw(
-                            self.js_out[a],
-                            fastcdr.joint_state_bytes(
-                                st.sec, st.nanosec, f"R{a + 1}", self.names[a], qs[a].tolist()
-                            ),
-                        )
+                        fastcdr.write_raw(self.js_out[a], self._js_bytes[a](sec, nsec, qs[a].tolist()))
                 if k % max(1, int(self.rate_hz / 10)) == 0:
                     for a, (lo, hi) in enumerate(self.lim_out):
                         r = self.ws.robots[a]
@@ -187,14 +193,20 @@ class FakeRobot:
 
 
 class FakeMaster:
-    """Two masters replaying a recording: pose and buttons (clutch) at ``rate_hz`` from the
-    moment the node answers with a wrench (the first sample is repeated until then, so the
-    node anchors its mappings there); the wrenches received are logged."""
+    """Two masters replaying a recording: poses at ``rate_hz`` from the moment the node
+    answers with a wrench (the first sample is repeated until then, so the node anchors its
+    mappings there), buttons (clutch) as a CRTK device publishes them: when they change, and
+    again every ``buttons_keepalive_s`` for a reader that came later; the wrenches received
+    are logged."""
+
+    #: the buttons are sent again after this long without a change (s)
+    buttons_keepalive_s = 0.1
 
     def __init__(self, *, recording: Any, config: Ros2Config, rate_hz: float = 1000.0) -> None:
         self.rec = recording
         self.cfg = config
         self.rate_hz = float(rate_hz)
+        self.scheduling = _pin(config)
         self.part = Ros2Participant(node=MASTER_NODE_NAME, gid_size=config.gid_size)
         self.pose_out = [
             self.part.publisher(config.master_topic(m, "pose").name, "geometry_msgs/msg/PoseStamped")
@@ -211,30 +223,34 @@ class FakeMaster:
             for m in range(2)
         ]
         self.wrenches: list[tuple[float, int, Array]] = []
+        self._pose_bytes = fastcdr.PoseStampedEncoder("master")
+        self._joy_bytes = fastcdr.JoyEncoder("", 1)
+        self._buttons_sent: list[tuple[float, int] | None] = [None, None]  # (when, value)
 
     def _publish(self, sample: Any) -> None:
         pos, ori, cl, _ = sample
-        st = stamp_now()
+        now = time.monotonic()
+        sec, nsec = divmod(time.time_ns(), 1_000_000_000)  # both poses sampled now
         for m in range(2):
-            p, q = pos[m], ori[m]
-            fastcdr.write_raw(
-                self.pose_out[m],
-                fastcdr.pose_stamped_bytes(
-                    st.sec, st.nanosec, "master", [float(x) for x in p], [float(x) for x in q]
-                ),
-            )
-            fastcdr.write_raw(
-                self.btn_out[m], fastcdr.joy_bytes(st.sec, st.nanosec, "", (), (int(bool(cl[m])),))
-            )
+            fastcdr.write_raw(self.pose_out[m], self._pose_bytes(sec, nsec, pos[m].tolist(), ori[m].tolist()))
+        for m in range(2):
+            b = int(bool(cl[m]))
+            last = self._buttons_sent[m]
+            if last is None or last[1] != b or now - last[0] >= self.buttons_keepalive_s:
+                sec, nsec = divmod(time.time_ns(), 1_000_000_000)
+                fastcdr.write_raw(self.btn_out[m], self._joy_bytes(sec, nsec, (b,)))
+                self._buttons_sent[m] = (now, b)
 
     def _take_wrenches(self, t: float) -> bool:
         got = False
         for m in range(2):
-            for s in self.wrench_in[m].take(N=64):
-                if not hasattr(s, "wrench"):  # an InvalidSample (the node's writer went away)
+            for data in fastcdr.take_all_bytes(self.wrench_in[m], 64):  # valid samples only
+                try:
+                    f = fastcdr.wrench_force(data)
+                except (ValueError, struct.error, UnicodeDecodeError):
+                    _log("ignored a malformed wrench")
                     continue
-                f = s.wrench.force
-                self.wrenches.append((t, m, np.array([f.x, f.y, f.z])))
+                self.wrenches.append((t, m, np.array(f)))
                 got = True
         return got
 

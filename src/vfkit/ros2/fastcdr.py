@@ -236,3 +236,138 @@ def joy_bytes(sec: int, nanosec: int, frame_id: str, axes: Sequence[float], butt
     if buttons:
         w.buf.extend(struct.pack(f"<{len(buttons)}i", *buttons))
     return w.bytes()  # type: ignore[no-any-return]
+
+
+# -- the stand-ins' and the node's hot encoders: the layout fixed once, one struct.pack a sample
+
+
+def _prefix(frame_id: str) -> Any:
+    """A CdrWriter holding a header with stamp 0 and ``frame_id`` (to lay out what follows)."""
+    return _writer(0, 0, frame_id)
+
+
+class PoseStampedEncoder:
+    """geometry_msgs/msg/PoseStamped with a fixed frame_id: ``(sec, nanosec, position, wxyz)``."""
+
+    def __init__(self, frame_id: str) -> None:
+        w = _prefix(frame_id)
+        w._align(8)  # noqa: SLF001
+        mid = bytes(w.buf[12:])  # frame_id and the padding after sec, nanosec
+        self._s = struct.Struct(f"<4siI{len(mid)}s7d")
+        self._mid = mid
+
+    def __call__(self, sec: int, nanosec: int, position: Sequence[float], wxyz: Sequence[float]) -> bytes:
+        x, y, z = position
+        w, qx, qy, qz = wxyz
+        return self._s.pack(HEADER, sec, nanosec, self._mid, x, y, z, qx, qy, qz, w)
+
+
+class WrenchStampedEncoder:
+    """geometry_msgs/msg/WrenchStamped with a fixed frame_id: ``(sec, nanosec, force, torque)``."""
+
+    def __init__(self, frame_id: str) -> None:
+        w = _prefix(frame_id)
+        w._align(8)  # noqa: SLF001
+        self._mid = bytes(w.buf[12:])
+        self._s = struct.Struct(f"<4siI{len(self._mid)}s6d")
+
+    def __call__(self, sec: int, nanosec: int, force: Sequence[float], torque: Sequence[float]) -> bytes:
+        return self._s.pack(HEADER, sec, nanosec, self._mid, *force, *torque)
+
+
+class JointStateEncoder:
+    """sensor_msgs/msg/JointState with fixed frame_id and names, positions only (empty
+    velocity and effort): ``(sec, nanosec, positions)`` with ``n`` positions (default: one
+    a name; a CRTK ``servo_jp`` command has no names)."""
+
+    def __init__(self, frame_id: str, names: Sequence[str], n: int | None = None) -> None:
+        w = _prefix(frame_id)
+        w.string_seq(names)
+        self.n = n = len(names) if n is None else n
+        w.uint32(n)
+        if n:
+            w._align(8)  # noqa: SLF001
+        self._mid = bytes(w.buf[12:])
+        self._s = struct.Struct(f"<4siI{len(self._mid)}s{n}dII")  # then velocity, effort: 0 each
+
+    def __call__(self, sec: int, nanosec: int, positions: Sequence[float]) -> bytes:
+        if len(positions) != self.n:
+            raise ValueError(f"{len(positions)} positions for {self.n} joint names")
+        return self._s.pack(HEADER, sec, nanosec, self._mid, *positions, 0, 0)
+
+
+class JoyEncoder:
+    """sensor_msgs/msg/Joy with a fixed frame_id, no axes and ``n_buttons`` buttons:
+    ``(sec, nanosec, buttons)``."""
+
+    def __init__(self, frame_id: str, n_buttons: int) -> None:
+        w = _prefix(frame_id)
+        w.uint32(0)  # axes
+        w.uint32(n_buttons)
+        self.n = n_buttons
+        self._mid = bytes(w.buf[12:])
+        self._s = struct.Struct(f"<4siI{len(self._mid)}s{n_buttons}i")
+
+    def __call__(self, sec: int, nanosec: int, buttons: Sequence[int]) -> bytes:
+        return self._s.pack(HEADER, sec, nanosec, self._mid, *buttons)
+
+
+def wrench_force(data: bytes) -> tuple[float, float, float]:
+    """The force of a geometry_msgs/msg/WrenchStamped."""
+    c = _Cursor(data)
+    c.i32()
+    c.u32()
+    c.string()
+    fx, fy, fz, _, _, _ = c.f64s(6)
+    return fx, fy, fz
+
+
+def take_all_bytes(reader: Any, n: int = 64) -> list[bytes]:
+    """The CDR bytes of every valid sample waiting (oldest first), without deserialising."""
+    if ddspy_take is None:  # pragma: no cover
+        return [x.serialize() for x in reader.take(N=n) if hasattr(x, "serialize")]
+    ret = ddspy_take(reader._ref, _MASK, n)  # noqa: SLF001
+    if isinstance(ret, int):
+        from cyclonedds.core import DDSException
+
+        raise DDSException(ret, f"taking from {reader!r}")
+    return [data for data, info in ret if info.valid_data]
+
+
+def diagnostic_array(
+    sec: int,
+    nanosec: int,
+    frame_id: str,
+    statuses: Sequence[tuple[int, str, str, str, Sequence[tuple[str, str]]]],
+) -> bytes:
+    """diagnostic_msgs/msg/DiagnosticArray of (level, name, message, hardware_id, [(key,
+    value)]) statuses."""
+    parts = [HEADER, struct.pack("<iI", sec, nanosec)]
+    off = 8  # from the end of the encapsulation header
+
+    def string(s: str) -> None:
+        nonlocal off
+        b = s.encode() + b"\x00"
+        pad = -off % 4
+        parts.append(b"\x00" * pad + struct.pack("<I", len(b)) + b)
+        off += pad + 4 + len(b)
+
+    def u32(v: int) -> None:
+        nonlocal off
+        pad = -off % 4
+        parts.append(b"\x00" * pad + struct.pack("<I", v))
+        off += pad + 4
+
+    string(frame_id)
+    u32(len(statuses))
+    for level, name, message, hardware_id, values in statuses:
+        parts.append(struct.pack("<B", level))  # byte: an octet, no alignment
+        off += 1
+        string(name)
+        string(message)
+        string(hardware_id)
+        u32(len(values))
+        for k, v in values:
+            string(k)
+            string(v)
+    return b"".join(parts)

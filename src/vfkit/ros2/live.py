@@ -58,6 +58,8 @@ def _decode_js(b: bytes) -> tuple[float, tuple[float, ...]]:
     return sec + 1e-9 * nsec, pos
 
 
+_NO_TORQUE = (0.0, 0.0, 0.0)
+
 #: the hot topics' decoders (vfkit.ros2.fastcdr); others are deserialised by Cyclone
 _DECODERS: dict[str, Any] = {
     "sensor_msgs/msg/JointState": _decode_js,  # (stamp s, positions)
@@ -133,6 +135,8 @@ class LiveNode:
             self.part.publisher(c.master_topic(m, "wrench").name, "geometry_msgs/msg/WrenchStamped")
             for m in range(2)
         ]
+        self._wrench_bytes = fastcdr.WrenchStampedEncoder("master")
+        self._servo_jp = [fastcdr.JointStateEncoder("", (), n) for n in self.n_arm]
         self.diag_out = self.part.publisher(c.diagnostics, "diagnostic_msgs/msg/DiagnosticArray")
         self.stopped: str | None = "not started"
         self.stops: list[tuple[float, str]] = []
@@ -148,8 +152,15 @@ class LiveNode:
         self.seq = 0
         self._step_dt = 0.0
         self._now_s = 0.0
+        #: what step() leaves for after_send(): its time, its supervisor output, whether to
+        #: send wrenches (not while stopped)
+        self._cycle_now = 0.0
+        self._cycle_out: Any = None
+        self._cycle_forces = False
         self._master_stamp = [0.0, 0.0]
-        #: per command: wall time of the write minus the newest master pose's stamp (s)
+        self._fresh = [False, False]  # which master sent a new pose this cycle
+        #: per master pose: wall time of the first command written after it arrived minus
+        #: its stamp (s), the master-sample-to-command latency
         self.latency = np.zeros(1 << 16)
         self.n_latency = 0
         self._last_step_s: float | None = None
@@ -339,9 +350,9 @@ class LiveNode:
         self._last_step_s = now_s
         if self.rearm_in.poll(now) and self.stopped is not None:
             self._rearm(now_s)
-        fresh = self._masters(now)
+        fresh = self._fresh = self._masters(now)
+        self._cycle_now, self._cycle_out, self._cycle_forces = now, None, False
         if self.stopped is not None:
-            self._diagnostics(now, None)
             if self.telemetry is not None:  # the recorded tooltips follow the arms while they hold
                 self.states = self.ctrl.states(q)
             return zero
@@ -365,9 +376,16 @@ class LiveNode:
         q_dot = np.asarray(out.q_dot, dtype=float)
         if not np.isfinite(q_dot).all():  # the supervisor never returns one; never publish one
             q_dot = zero
-        self._forces()
-        self._diagnostics(now, out)
+        self._cycle_out, self._cycle_forces = out, True
         return q_dot
+
+    def after_send(self) -> None:
+        """The cycle's work after its commands are out (RealtimeRunner's ``after``): the
+        wrenches to the masters (from this step's tooltips), then the diagnostics every 20 ms.
+        Neither delays the commands."""
+        if self._cycle_forces:
+            self._forces()
+        self._diagnostics(self._cycle_now, self._cycle_out)
 
     def _forces(self) -> None:
         s1, s2 = self.states[0], self.states[1]
@@ -379,14 +397,11 @@ class LiveNode:
             master_velocities=(d1.velocity, d2.velocity),
         )
         self.forces = F
-        st = stamp_now()
+        sec, nsec = divmod(time.time_ns(), 1_000_000_000)
         for m in range(2):
             f = F[m]
             if np.isfinite(f).all():
-                fastcdr.write_raw(
-                    self.wrench_out[m],
-                    fastcdr.wrench_stamped(st.sec, st.nanosec, "master", f.tolist(), (0.0, 0.0, 0.0)),
-                )
+                fastcdr.write_raw(self.wrench_out[m], self._wrench_bytes(sec, nsec, f.tolist(), _NO_TORQUE))
 
     def send_q_dot(self, q_dot: Array) -> None:
         if not self.cmd_out:
@@ -424,19 +439,19 @@ class LiveNode:
                     )
                 if self.cfg.profile == "sas":
                     fastcdr.write_raw(self.cmd_out[a], fastcdr.float64_multiarray(target.tolist()))
-                else:
-                    self.cmd_out[a].write(
-                        msgs.JointState(
-                            header=msgs.Header(stamp_now(), ""), position=[float(v) for v in target]
-                        )
-                    )
+                else:  # CRTK servo_jp: a JointState of positions, no names
+                    sec, nsec = divmod(time.time_ns(), 1_000_000_000)
+                    fastcdr.write_raw(self.cmd_out[a], self._servo_jp[a](sec, nsec, target.tolist()))
         self.commands_sent += 1
-        stamp = max(self._master_stamp)
-        if stamp > 0.0 and self.stopped is None:
-            if self.n_latency == self.latency.size:
-                self.latency = np.concatenate((self.latency, np.zeros_like(self.latency)))
-            self.latency[self.n_latency] = time.time() - stamp
-            self.n_latency += 1
+        if self.stopped is None:  # each master pose that arrived this cycle: its stamp to now
+            t_now = time.time()
+            for m in range(2):
+                stamp = self._master_stamp[m]
+                if self._fresh[m] and stamp > 0.0:
+                    if self.n_latency == self.latency.size:
+                        self.latency = np.concatenate((self.latency, np.zeros_like(self.latency)))
+                    self.latency[self.n_latency] = t_now - stamp
+                    self.n_latency += 1
 
     def _rearm(self, now_s: float) -> None:
         now = time.monotonic()
@@ -461,7 +476,7 @@ class LiveNode:
         if now - self._last_diag < DIAG_PERIOD_S:
             return
         self._last_diag = now
-        values = []
+        values: list[tuple[str, str]] = []
         level, message = msgs.OK, "running"
         if self.stopped is not None:
             level, message = msgs.ERROR, f"stopped: {self.stopped}"
@@ -472,21 +487,15 @@ class LiveNode:
             if res is not None:
                 for label, d in res.diagnostics().items():
                     if math.isfinite(d.distance_m):
-                        values.append(msgs.KeyValue(f"{label}.distance_mm", f"{d.distance_m * 1e3:.4f}"))
-                        values.append(msgs.KeyValue(f"{label}.margin_mm", f"{d.slack_m * 1e3:.4f}"))
+                        values.append((f"{label}.distance_mm", f"{d.distance_m * 1e3:.4f}"))
+                        values.append((f"{label}.margin_mm", f"{d.slack_m * 1e3:.4f}"))
                 if res.relaxed:
-                    values.append(msgs.KeyValue("relaxed", ",".join(res.relaxed)))
-            values.append(msgs.KeyValue("velocity_scale", f"{out.scale:.3f}"))
-        values.append(msgs.KeyValue("commands_sent", str(self.commands_sent)))
-        self.diag_out.write(
-            msgs.DiagnosticArray(
-                header=msgs.Header(stamp_now(), ""),
-                status=[
-                    msgs.DiagnosticStatus(
-                        level=level, name="vfkit", message=message, hardware_id="vfkit", values=values
-                    )
-                ],
-            )
+                    values.append(("relaxed", ",".join(res.relaxed)))
+            values.append(("velocity_scale", f"{out.scale:.3f}"))
+        values.append(("commands_sent", str(self.commands_sent)))
+        sec, nsec = divmod(time.time_ns(), 1_000_000_000)
+        fastcdr.write_raw(
+            self.diag_out, fastcdr.diagnostic_array(sec, nsec, "", [(level, "vfkit", message, "vfkit", values)])
         )
 
 
@@ -529,6 +538,7 @@ def run_live(
     if tel is not None:
         tel.start()  # a file that cannot be written or a port in use: refused before anything moves
     stats = None
+    scheduling = ""
     try:
         node.refuse_other_commanders()
         node.wait_ready(ready_timeout_s)
@@ -544,14 +554,26 @@ def run_live(
 
             def send_q_dot(self, q_dot: Array) -> None:
                 node.send_q_dot(q_dot)
-                if tel is not None and node.q_in is not None:
-                    tel.push(node._now_s, node.q_in, q_dot, node.states, node.sup.guard.targets, node.forces)  # noqa: SLF001
+                self.q_dot = q_dot
+
+        arms = _Arms()
+
+        def after() -> None:  # after the commands: wrenches, diagnostics, telemetry
+            node.after_send()
+            if tel is not None and node.q_in is not None:
+                tel.push(node._now_s, node.q_in, arms.q_dot, node.states, node.sup.guard.targets, node.forces)  # noqa: SLF001
 
         runner = RealtimeRunner(
-            robot=_Arms(), step=node.step, rate_hz=config.rate_hz, spin_ns=int(config.spin_us * 1e3)
+            robot=arms, step=node.step, rate_hz=config.rate_hz, spin_ns=int(config.spin_us * 1e3), after=after,
+            rt_priority=config.rt_priority, cpu=config.cpu,
         )
+        from vfkit.ros2.sched import dds_threads_elsewhere
+
+        dds_note = dds_threads_elsewhere(config.cpu, config.rt_priority)
         try:
             stats = runner.run(duration_s=duration_s)
+            scheduling = "; ".join(x for x in (runner.scheduling, dds_note) if x) or "not pinned, normal scheduler"
+            node.log(f"loop scheduling: {scheduling}")
         finally:
             if node.stopped is None:  # the end of the run: one last zero velocity (positions hold)
                 node.stopped = "the run ended"
@@ -567,7 +589,13 @@ def run_live(
             })
     out = {
         "loop": stats.summary(),
+        "scheduling": scheduling,
         "late_per_10k": stats.late_per_10k,
+        "late_by_cause": {
+            k: 1e4 * v / max(stats.cycles, 1)
+            for k, v in (("overrun", stats.late_overrun), ("preempted", stats.late_preempted),
+                         ("wake-up", stats.late_wakeup))
+        },
         "cycles": stats.cycles,
         "stops": [why for _, why in node.stops],
         "commands_sent": node.commands_sent,

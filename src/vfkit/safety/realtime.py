@@ -7,10 +7,15 @@ supervisor: guard -> QP -> fault handling), sends q_dot and measures the step. A
 whose q_dot is sent after its deadline is late; when the loop falls more than a whole
 period behind, the missed releases are skipped (and counted) instead of run back to back.
 
-Each late step gets one cause, from the step's wall time and its CPU time
-(``time.thread_time_ns``):
+``after`` (optional) is the cycle's work that must not delay the command (a live node's
+wrenches to the masters, its diagnostics, its telemetry): it runs right after q_dot is
+sent, its wall time is reported apart (``after_p50_s``...), and its CPU time counts in the
+cycle's (below), so a cycle whose work does not fit the period is still an overrun.
 
-* ``overrun``: the step itself needed more CPU time than the period (the code is too slow:
+Each late step gets one cause, from the step's wall time and its CPU time
+(``time.thread_time_ns``; the cycle's, with ``after``):
+
+* ``overrun``: the cycle itself needed more CPU time than the period (the code is too slow:
   this must be 0);
 * ``preempted``: the step's wall time was over budget but its CPU time was not (the
   process was descheduled during the step);
@@ -138,6 +143,10 @@ class LoopStats:
     wake_p99_s: float
     wake_max_s: float
     stopped_by: str
+    #: wall time of the ``after`` work (0 without one)
+    after_p50_s: float = 0.0
+    after_p99_s: float = 0.0
+    after_max_s: float = 0.0
 
     @property
     def late_per_10k(self) -> float:
@@ -147,7 +156,14 @@ class LoopStats:
         return (
             f"cycles {self.cycles} in {self.duration_s:.2f} s at {self.rate_hz:g} Hz; "
             f"step p50 {self.step_p50_s * 1e6:.0f} us, p99 {self.step_p99_s * 1e6:.0f} us, "
-            f"max {self.step_max_s * 1e6:.0f} us; wake-up lateness p99 {self.wake_p99_s * 1e6:.0f} us, "
+            f"max {self.step_max_s * 1e6:.0f} us; "
+            + (
+                f"after the command p50 {self.after_p50_s * 1e6:.0f} us, p99 {self.after_p99_s * 1e6:.0f} us, "
+                f"max {self.after_max_s * 1e6:.0f} us; "
+                if self.after_max_s
+                else ""
+            )
+            + f"wake-up lateness p99 {self.wake_p99_s * 1e6:.0f} us, "
             f"max {self.wake_max_s * 1e6:.0f} us; late steps {self.late} "
             f"({self.late_per_10k:.2f} per 10,000: {self.late_overrun} overrun, "
             f"{self.late_preempted} preempted, {self.late_wakeup} wake-up), skipped releases {self.skipped}; "
@@ -187,6 +203,7 @@ class RealtimeRunner:
     def __init__(
         self, *, robot: RobotInterface, step: StepFn, rate_hz: float = 1000.0,
         spin_ns: int = 200_000, disable_gc: bool = True, rt_priority: int = 0, cpu: int | None = None,
+        after: Callable[[], None] | None = None,
     ) -> None:
         if not (math.isfinite(rate_hz) and 1.0 <= rate_hz <= 20_000.0):
             raise ConfigError("rate_hz", rate_hz, "a rate in [1, 20000] Hz")
@@ -194,6 +211,7 @@ class RealtimeRunner:
             raise ConfigError("spin_ns", spin_ns, "a busy-wait time >= 0 ns")
         self.robot = robot
         self.step_fn = step
+        self.after_fn = after
         self.rate_hz = float(rate_hz)
         self.period_ns = int(round(1e9 / rate_hz))
         self.spin_ns = int(spin_ns)
@@ -274,6 +292,8 @@ class RealtimeRunner:
         )
         steps = np.zeros(min(cap, 50_000_000) if cap < (1 << 62) else 1 << 20)
         wakes = np.zeros_like(steps)
+        afters = np.zeros_like(steps) if self.after_fn is not None else None
+        after_fn = self.after_fn
         count = late = skipped = 0
         overrun = preempted = wakeup = 0
         cpu_clock = time.thread_time_ns
@@ -297,12 +317,20 @@ class RealtimeRunner:
                 q_dot = self.step_fn(q, (release - t_start) * 1e-9)
                 self.robot.send_q_dot(q_dot)
                 done = time.perf_counter_ns()
+                after_done = done
+                if after_fn is not None:
+                    after_fn()
+                    after_done = time.perf_counter_ns()
                 cpu1 = cpu_clock()
                 if count >= steps.size:  # unbounded run: grow the buffers
                     steps = np.concatenate([steps, np.zeros_like(steps)])
                     wakes = np.concatenate([wakes, np.zeros_like(wakes)])
+                    if afters is not None:
+                        afters = np.concatenate([afters, np.zeros_like(afters)])
                 steps[count] = (done - woke) * 1e-9
                 wakes[count] = (woke - release) * 1e-9
+                if afters is not None:
+                    afters[count] = (after_done - done) * 1e-9
                 count += 1
                 cause = late_cause(
                     release_ns=release, woke_ns=woke, done_ns=done, cpu_ns=cpu1 - cpu0, period_ns=period
@@ -312,7 +340,7 @@ class RealtimeRunner:
                     overrun += cause == "overrun"
                     preempted += cause == "preempted"
                     wakeup += cause == "wake-up"
-                release, missed = next_release(release, period, done)
+                release, missed = next_release(release, period, after_done)
                 skipped += missed
         finally:
             self._send_zero()
@@ -324,6 +352,7 @@ class RealtimeRunner:
         duration = (time.perf_counter_ns() - t_start) * 1e-9
         s = steps[:count]
         wk = wakes[:count]
+        af = afters[:count] if afters is not None else np.zeros(0)
 
         def pct(a: Array, p: float) -> float:
             return float(np.percentile(a, p)) if a.size else 0.0
@@ -334,4 +363,5 @@ class RealtimeRunner:
             step_p50_s=pct(s, 50), step_p99_s=pct(s, 99), step_max_s=float(s.max()) if s.size else 0.0,
             wake_p99_s=pct(wk, 99), wake_max_s=float(wk.max()) if wk.size else 0.0,
             stopped_by=self._stopped_by,
+            after_p50_s=pct(af, 50), after_p99_s=pct(af, 99), after_max_s=float(af.max()) if af.size else 0.0,
         )

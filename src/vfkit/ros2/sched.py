@@ -1,0 +1,84 @@
+"""Where the live node's and the stand-ins' threads run (the ``[ros2]`` keys ``cpu``,
+``rt_priority`` and ``fakes_cpu``; docs/ros2.md, *Timing*).
+
+A real-time deployment gives the 1 kHz loop a core of its own and a real-time priority.
+``RealtimeRunner`` does that for the loop thread (``cpu``, ``rt_priority``); the node's
+Cyclone DDS threads (``recv``, ``tev``, ``gc``, ``dq.*``: C threads, started with the
+participant) are moved here to the *other* CPUs, so that the loop's busy wait before each
+release never keeps the receive thread from a sample, and with ``rt_priority`` the receive
+thread gets SCHED_FIFO one below the loop (a master sample reaches the reader's cache as it
+arrives, not when the stand-ins' time slices end). The stand-ins are pinned as a whole.
+
+Best effort, as ``RealtimeRunner``: what was refused is said, never fatal. Linux only
+(``os.sched_setaffinity``); elsewhere nothing happens and the note says so.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+
+#: Cyclone DDS's receive thread(s), by thread name (``recv``; ``recvUC``/``recvMC`` with
+#: several receive threads)
+RECV_THREADS = ("recv", "recvUC", "recvMC")
+
+
+def _threads() -> list[tuple[int, str]]:
+    """(tid, name) of every thread of this process."""
+    out = []
+    for t in os.listdir("/proc/self/task"):
+        try:
+            with open(f"/proc/self/task/{t}/comm") as f:
+                out.append((int(t), f.read().strip()))
+        except OSError:  # the thread ended meanwhile
+            continue
+    return out
+
+
+def pin_process(cpu: int | None) -> str:
+    """Pin every thread of this process to ``cpu`` (call it before the participant exists,
+    so that the threads made later inherit it too); what was done."""
+    if cpu is None:
+        return ""
+    if not hasattr(os, "sched_setaffinity"):
+        return "CPU pinning not available here"
+    try:
+        for tid, _ in _threads():
+            os.sched_setaffinity(tid, {cpu})
+    except OSError as exc:
+        return f"pinning to CPU {cpu} refused ({exc.strerror})"
+    return f"pinned to CPU {cpu}"
+
+
+def dds_threads_elsewhere(cpu: int | None, rt_priority: int) -> str:
+    """Move every thread but the calling one (the loop's) off ``cpu``; with ``rt_priority``
+    give the DDS receive thread SCHED_FIFO ``rt_priority - 1`` (at least 1); what was done."""
+    if cpu is None and not rt_priority:
+        return ""
+    if not hasattr(os, "sched_setaffinity"):
+        return "DDS thread placement not available here"
+    me = threading.get_native_id()
+    notes = []
+    others = [(tid, name) for tid, name in _threads() if tid != me]
+    if cpu is not None:
+        rest = os.sched_getaffinity(0) - {cpu} or set(range(os.cpu_count() or 1)) - {cpu}
+        if not rest:
+            notes.append(f"DDS threads left on CPU {cpu} (no other CPU)")
+        else:
+            try:
+                for tid, _ in others:
+                    os.sched_setaffinity(tid, rest)
+                notes.append(f"DDS threads on CPU {','.join(map(str, sorted(rest)))}")
+            except OSError as exc:
+                notes.append(f"moving the DDS threads refused ({exc.strerror})")
+    if rt_priority:
+        prio = max(1, rt_priority - 1)
+        recv = [tid for tid, name in others if name in RECV_THREADS]
+        try:
+            for tid in recv:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(prio))
+            if recv:
+                notes.append(f"DDS receive thread SCHED_FIFO priority {prio}")
+        except OSError as exc:
+            notes.append(f"SCHED_FIFO for the DDS receive thread refused ({exc.strerror})")
+    return "; ".join(notes)
