@@ -100,3 +100,17 @@ def test_joint_state_encoder_without_names():  # a CRTK servo_jp command
     b = fastcdr.JointStateEncoder("", (), 6)(12, 34, q)
     _same(b, msgs.JointState(header=_hdr(12, 34, ""), position=q), "sensor_msgs/msg/JointState")
     assert fastcdr.joint_state(b) == (12, 34, tuple(q))
+
+
+def test_joint_state_decoder_remembers_a_layout_and_follows_a_change():
+    dec = fastcdr.JointStateDecoder()
+    rng = np.random.default_rng(5)
+    for names, frame in [(["a", "bb", "ccc"], "R1"), (["a", "bb", "ccc"], "R1"), (["x"] * 6, ""), (["a", "bb", "ccc"], "R1")]:
+        for _ in range(3):
+            q = rng.normal(size=len(names)).tolist()
+            b = fastcdr.JointStateEncoder(frame, names)(7, 8, q)
+            assert dec(b) == fastcdr.joint_state(b) == (7, 8, tuple(q))
+    b = fastcdr.joint_state_bytes(1, 2, "R1", ["a", "bb", "ccc"], [1.0, 2.0])  # fewer positions, same names
+    assert dec(b) == (1, 2, (1.0, 2.0))
+    with pytest.raises((ValueError, Exception)):
+        dec(b[:20])

@@ -161,6 +161,42 @@ def joint_state(data: bytes) -> tuple[int, int, tuple[float, ...]]:
     return sec, nsec, pos
 
 
+class JointStateDecoder:
+    """``joint_state`` for one topic's samples: a driver sends the same frame_id and names
+    each time, so the layout up to the positions is remembered and a sample with the same
+    bytes there is read with one ``struct.unpack_from`` (anything else: the full decode)."""
+
+    __slots__ = ("_mid", "_off", "_end", "_s")
+
+    def __init__(self) -> None:
+        self._mid = b""
+        self._off = self._end = 0
+        self._s: struct.Struct | None = None
+
+    def __call__(self, data: bytes) -> tuple[int, int, tuple[float, ...]]:
+        s = self._s
+        if s is not None and len(data) >= self._end and data[1] == 1 and data[12 : self._off] == self._mid:
+            sec, nsec = _STAMP.unpack_from(data, 4)
+            return sec, nsec, s.unpack_from(data, self._off)
+        out = joint_state(data)
+        c = _Cursor(data)  # where the positions start, for the next sample
+        c.i32()
+        c.u32()
+        c.string()
+        for _ in range(c.u32()):
+            c.string()
+        n = c.u32()
+        if n:
+            c._al(8)  # noqa: SLF001
+        self._off, self._mid = c.o, bytes(data[12 : c.o])
+        self._s = struct.Struct(f"<{n}d")
+        self._end = c.o + 8 * n
+        return out
+
+
+_STAMP = struct.Struct("<iI")
+
+
 def pose_stamped(data: bytes) -> tuple[tuple[float, float, float], tuple[float, float, float, float], float]:
     """(position, orientation as w, x, y, z, stamp s) of a geometry_msgs/msg/PoseStamped."""
     c = _Cursor(data)

@@ -53,16 +53,23 @@ def stamp_now() -> msgs.Time:
     return msgs.Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-def _decode_js(b: bytes) -> tuple[float, tuple[float, ...]]:
-    sec, nsec, pos = fastcdr.joint_state(b)
-    return sec + 1e-9 * nsec, pos
+class _DecodeJS:
+    """A JointState topic's samples as (stamp s, positions)."""
+
+    def __init__(self) -> None:
+        self._d = fastcdr.JointStateDecoder()
+
+    def __call__(self, b: bytes) -> tuple[float, tuple[float, ...]]:
+        sec, nsec, pos = self._d(b)
+        return sec + 1e-9 * nsec, pos
 
 
 _NO_TORQUE = (0.0, 0.0, 0.0)
 
-#: the hot topics' decoders (vfkit.ros2.fastcdr); others are deserialised by Cyclone
+#: the hot topics' decoders (vfkit.ros2.fastcdr; a class: one decoder per subscription);
+#: others are deserialised by Cyclone
 _DECODERS: dict[str, Any] = {
-    "sensor_msgs/msg/JointState": _decode_js,  # (stamp s, positions)
+    "sensor_msgs/msg/JointState": _DecodeJS,  # (stamp s, positions)
     "std_msgs/msg/Float64MultiArray": fastcdr.float64_data,  # data
     "geometry_msgs/msg/PoseStamped": fastcdr.pose_stamped,  # (position, (w, x, y, z))
     "sensor_msgs/msg/Joy": fastcdr.joy_buttons,  # buttons
@@ -76,7 +83,8 @@ class Latest:
         self.topic = topic
         self.reader = part.subscription(topic.name, topic.type, topic.qos, topic.depth)
         cls = _msgs.TYPES[topic.type][0]
-        self._decode = _DECODERS.get(topic.type, cls.deserialize)
+        dec = _DECODERS.get(topic.type, cls.deserialize)
+        self._decode = dec() if isinstance(dec, type) else dec
         self.sample: Any = None
         self.t_s = -math.inf
         self.count = 0
@@ -246,6 +254,13 @@ class LiveNode:
 
         self.ctrl = make_controller(self.preset, self.ws)
         self._q_dot_max = np.asarray(self.ctrl.joint_limits.q_dot_max, dtype=float)
+        #: per arm: 1.5 q_dot_max of each joint (the jump check, as floats), the last sample
+        self._jump_v = [tuple((1.5 * self._q_dot_max[c]).tolist()) for c in self.cols]
+        self._prev_list = [tuple(p.tolist()) if p is not None else () for p in self._prev_js]
+        from vfkit.safety.guard import NON_FINITE, NON_UNIT_QUATERNION, SafetyEvent
+
+        self._reasons = (NON_FINITE, NON_UNIT_QUATERNION)
+        self._safety_event = SafetyEvent
         states = self.ctrl.states(self.q)
         self.sup = SafetySupervisor(self.ctrl, [Pose(s.t.copy(), s.r.copy()) for s in states])
         ws_now = replace(self.ws, q0=self.q.copy())
@@ -261,19 +276,22 @@ class LiveNode:
         now = time.monotonic()
         for a, s in enumerate(self.js):
             if s.poll(now):
-                t_pub, pos = s.sample
-                q = np.asarray(pos, dtype=float)
-                if q.shape != (self.n_arm[a],) or not np.isfinite(q).all():
-                    self._stop(f"R{a + 1} sent joint states {q.tolist()} (not {self.n_arm[a]} finite values)")
+                t_pub, pos = s.sample  # a tuple of floats (fastcdr): checked without numpy
+                if len(pos) != self.n_arm[a] or not all(map(math.isfinite, pos)):
+                    self._stop(f"R{a + 1} sent joint states {list(pos)} (not {self.n_arm[a]} finite values)")
                     continue
+                q = np.array(pos)
                 prev = self._prev_js[a]
                 if prev is not None and self.stopped is None:
                     # a joint can move q_dot_max dt between two samples dt apart; more is a fault
                     # between the driver's stamps (else the arrivals)
                     dt_s = max((t_pub if t_pub > 0 else now) - self._prev_t[a], 0.0)
-                    allowed = self.cfg.jump_rad + 1.5 * self._q_dot_max[self.cols[a]] * dt_s
-                    excess = np.abs(q - prev) - allowed
-                    if np.any(excess > 0.0):
+                    jr = self.cfg.jump_rad
+                    if any(
+                        abs(x - p) > jr + v * dt_s for x, p, v in zip(pos, self._prev_list[a], self._jump_v[a])
+                    ):
+                        allowed = jr + 1.5 * self._q_dot_max[self.cols[a]] * dt_s
+                        excess = np.abs(q - prev) - allowed
                         j = int(np.argmax(excess))
                         self._stop(
                             f"R{a + 1}'s joint {j + 1} jumped by {abs(q[j] - prev[j]):.4f} rad between two "
@@ -282,6 +300,7 @@ class LiveNode:
                         )
                 self._prev_t[a] = t_pub or now
                 self._prev_js[a] = q
+                self._prev_list[a] = pos
                 self.q[self.cols[a]] = q
             age_ms = (now - s.t_s) * 1e3
             if self.stopped is None and age_ms > self.cfg.watchdog_ms:
@@ -309,16 +328,14 @@ class LiveNode:
                 dev.clutch = bool(b and b[0])
             if self.pose[m].poll(now):
                 pp, qq, self._master_stamp[m] = self.pose[m].sample
+                reason = self._bad_master_pose(pp, qq)
+                if reason is not None:  # refused before the mapping (it would normalise it)
+                    self.sup.log.add(self._safety_event(self._now_s, m, reason, f"master {m + 1}: {pp} {qq}"))
+                    continue
                 pos = np.array(pp)
                 ori = np.array(qq)
-                reason = self._bad_master_pose(pos, ori)
-                if reason is not None:  # refused before the mapping (it would normalise it)
-                    from vfkit.safety.guard import SafetyEvent
-
-                    self.sup.log.add(SafetyEvent(self._now_s, m, reason, f"master {m + 1}: {pp} {qq}"))
-                    continue
                 prev = self._master_prev[m]
-                if prev is not None and now > prev[0] and np.isfinite(pos).all():
+                if prev is not None and now > prev[0]:  # (pos is finite: checked above)
                     dev.velocity = (pos - prev[1]) / max(now - prev[0], 1e-3)
                 self._master_prev[m] = (now, pos)
                 if not self._master_seen[m]:  # the first sample anchors the mapping
@@ -330,14 +347,14 @@ class LiveNode:
                 fresh[m] = True
         return fresh
 
-    def _bad_master_pose(self, pos: Array, ori: Array) -> str | None:
-        """The guard's reason to refuse a master pose as it arrives, or None."""
-        from vfkit.safety.guard import NON_FINITE, NON_UNIT_QUATERNION
-
-        if not (np.isfinite(pos).all() and np.isfinite(ori).all()):
-            return NON_FINITE
-        if abs(fla.norm(ori) - 1.0) > self.sup.guard.config.quat_norm_tol:
-            return NON_UNIT_QUATERNION
+    def _bad_master_pose(self, pos: Any, ori: Any) -> str | None:
+        """The guard's reason to refuse a master pose (position, w x y z) as it arrives, or
+        None (on the decoded floats: a few of them, quicker without numpy)."""
+        if not (all(map(math.isfinite, pos)) and all(map(math.isfinite, ori))):
+            return self._reasons[0]
+        w, x, y, z = ori
+        if abs(math.sqrt(w * w + x * x + y * y + z * z) - 1.0) > self.sup.guard.config.quat_norm_tol:
+            return self._reasons[1]
         return None
 
     def step(self, q: Array, now_s: float) -> Array:
