@@ -9,12 +9,14 @@ late steps per 10^4 by cause, commands sent by the node and received by the robo
 sent - received; reliable QoS, the robot's reader keeps 256), and each process's CPU use.
 
     python benchmarks/ros2_loop.py [--seconds 60] [--watchdog-ms 20] [--spin-us 200]
-                                   [--cpu 1 --rt-priority 50 --fakes-cpu 0]
+                                   [--no-realtime] [--cpu 1 --rt-priority 50 --fakes-cpu 0 ...]
 
-By default the processes run as the scheduler places them; ``--realtime`` is shorthand for
-``--cpu N-1 --rt-priority 50 --fakes-cpu 0`` on an N-CPU machine (the node's loop on its own
-CPU at SCHED_FIFO, the stand-ins on another: the ``[ros2]`` keys of docs/ros2.md). The
-configuration used is printed first.
+By default (``--realtime``) the processes run as a real-time deployment runs them: ``--cpu N-1
+--rt-priority 50 --fakes-cpu 0 --fakes-rt-priority 40`` on an N-CPU machine (the node's loop
+on its own CPU at SCHED_FIFO, its DDS threads and the stand-ins on another, below it: the
+``[ros2]`` keys of docs/ros2.md; best effort: what the system refused is printed).
+``--no-realtime``: as the scheduler places them (the ``[ros2]`` defaults). The configuration
+used is printed first.
 
 Print only: speed is measured here, never asserted in a test.
 """
@@ -58,13 +60,19 @@ def main() -> None:
     ap.add_argument("--cpu", type=int, default=None, help="[ros2].cpu: the node's loop on this CPU")
     ap.add_argument("--rt-priority", type=int, default=0, help="[ros2].rt_priority (0: off)")
     ap.add_argument("--fakes-cpu", type=int, default=None, help="[ros2].fakes_cpu: the stand-ins on this CPU")
-    ap.add_argument("--realtime", action="store_true", help="--cpu N-1 --rt-priority 50 --fakes-cpu 0")
+    ap.add_argument("--fakes-rt-priority", type=int, default=0, help="[ros2].fakes_rt_priority (0: off)")
+    ap.add_argument(
+        "--realtime", action=argparse.BooleanOptionalAction, default=True,
+        help="--cpu N-1 --rt-priority 50 --fakes-cpu 0 --fakes-rt-priority 40 (the default; --no-realtime: "
+        "the processes as the scheduler places them, unless --cpu... are given)",
+    )
     args = ap.parse_args()
     if args.realtime:
         n_cpu = len(os.sched_getaffinity(0))
         args.cpu = n_cpu - 1 if args.cpu is None else args.cpu
         args.rt_priority = args.rt_priority or 50
         args.fakes_cpu = 0 if args.fakes_cpu is None else args.fakes_cpu
+        args.fakes_rt_priority = args.fakes_rt_priority or 40
     import test_ros2_live as t
 
     tmp = Path(tempfile.mkdtemp(prefix="vfkit-ros2-bench-"))
@@ -75,6 +83,7 @@ def main() -> None:
     t.write_loop_recording(tmp / "masters.csv", loops=2.0 * args.seconds / 10.0)
     (tmp / "lo.xml").write_text(t.LOOPBACK)
     table = f"[ros2]\nwatchdog_ms = {args.watchdog_ms}\nspin_us = {args.spin_us}\nrt_priority = {args.rt_priority}\n"
+    table += f"fakes_rt_priority = {args.fakes_rt_priority}\n"
     table += "".join(f"{k} = {v}\n" for k, v in (("cpu", args.cpu), ("fakes_cpu", args.fakes_cpu)) if v is not None)
     (tmp / "ros2.toml").write_text(table)
     load = os.getloadavg()
@@ -100,8 +109,8 @@ def main() -> None:
     print(f"{args.seconds:g} s of the double loop, watchdog {args.watchdog_ms:g} ms, spin {args.spin_us:g} us")
     print(f"node scheduling: {n.get('scheduling') or 'not reported'}")
     for k in ("fake-robot", "fake-master"):
-        said = [x for x in outs[k][1].splitlines() if "pinn" in x]
-        print(f"{k} scheduling: {said[0].split(': ', 1)[1] if said else 'not pinned, normal scheduler'}")
+        said = [x.split(": ", 1)[1] for x in outs[k][1].splitlines() if "pinn" in x or "SCHED_FIFO" in x]
+        print(f"{k} scheduling: {'; '.join(said) if said else 'not pinned, normal scheduler'}")
     print(f"master sample -> command latency (ms): {n['master_to_command_ms']}")
     print(f"node loop: {n['loop']}")
     lc = n.get("late_by_cause", {})

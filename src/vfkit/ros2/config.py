@@ -14,6 +14,7 @@ spin_us = 200.0                    # busy wait before each 1 ms release (0: slee
 cpu = 1                            # pin the node's loop to this CPU (default: not pinned)
 rt_priority = 50                   # the loop (and its DDS receive thread) SCHED_FIFO (0: off, default)
 fakes_cpu = 0                      # pin fake-robot and fake-master to this CPU (default: not pinned)
+fakes_rt_priority = 40             # their threads SCHED_FIFO (0: off, default), below the node's
 gid_size = 16                      # ROS 2 graph gids: 16 (Iron, Jazzy and later) or 24 (Humble)
 
 [ros2.remap]                       # any topic by its role, e.g.
@@ -54,6 +55,7 @@ _KEYS = (
     "cpu",
     "rt_priority",
     "fakes_cpu",
+    "fakes_rt_priority",
 )
 
 
@@ -98,6 +100,8 @@ class Ros2Config:
     #: the CPU `vfkit ros2 fake-robot` and `fake-master` are pinned to (all their threads);
     #: None: not pinned
     fakes_cpu: int | None = None
+    #: SCHED_FIFO priority of every thread of the stand-ins (0: the normal scheduler)
+    fakes_rt_priority: int = 0
     remap: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -113,9 +117,11 @@ class Ros2Config:
             v = getattr(self, key)
             if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < 0):
                 raise ConfigError(f"[ros2].{key}", v, "a CPU number >= 0 (leave it out: not pinned)")
+        for key in ("rt_priority", "fakes_rt_priority"):
+            r = getattr(self, key)
+            if not isinstance(r, int) or isinstance(r, bool) or not 0 <= r <= 99:
+                raise ConfigError(f"[ros2].{key}", r, "0 (off) or a SCHED_FIFO priority in 1..99")
         r = self.rt_priority
-        if not isinstance(r, int) or isinstance(r, bool) or not 0 <= r <= 99:
-            raise ConfigError("[ros2].rt_priority", r, "0 (off) or a SCHED_FIFO priority in 1..99")
         if r and self.spin_us >= 0.9e6 / self.rate_hz:
             raise ConfigError(
                 "[ros2].spin_us", self.spin_us,

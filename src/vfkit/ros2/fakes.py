@@ -48,6 +48,17 @@ def _pin(config: Ros2Config) -> str:
     return note
 
 
+def _fifo(config: Ros2Config) -> str:
+    """``[ros2].fakes_rt_priority``: every thread of this stand-in (its DDS threads made by
+    now) SCHED_FIFO (said on stderr)."""
+    from vfkit.ros2.sched import fifo_process
+
+    note = fifo_process(config.fakes_rt_priority)
+    if note:
+        _log(note)
+    return f"; {note}" if note else ""
+
+
 def _sleep_until(t: float) -> None:
     """Sleep (no busy wait: the stand-ins share the machine with the node)."""
     d = t - time.monotonic()
@@ -72,6 +83,7 @@ class FakeRobot:
         self.cfg = config
         self.scheduling = _pin(config)  # before the participant: its threads inherit the CPU
         self.part = Ros2Participant(node=ROBOT_NODE_NAME, gid_size=config.gid_size)
+        self.scheduling += _fifo(config)
         self.n = [r.n for r in workspace.robots]
         q_start = np.asarray(workspace.q0 if q0 is None else q0, dtype=float)
         if q_start.shape != (sum(self.n),):
@@ -208,6 +220,7 @@ class FakeMaster:
         self.rate_hz = float(rate_hz)
         self.scheduling = _pin(config)
         self.part = Ros2Participant(node=MASTER_NODE_NAME, gid_size=config.gid_size)
+        self.scheduling += _fifo(config)
         self.pose_out = [
             self.part.publisher(config.master_topic(m, "pose").name, "geometry_msgs/msg/PoseStamped")
             for m in range(2)

@@ -268,8 +268,59 @@ class LiveNode:
             ws=ws_now, preset=self.preset, ctrl=self.ctrl, camera=default_camera(self.ws.suture_site)
         )
         self.states = states
+        self._warm_up()
         for t in self._command_topics:
             self.cmd_out.append(self.part.publisher(t.name, t.type, t.qos))
+
+    def _warm_up(self, steps: int = 30) -> None:
+        """The cycle's code run before the loop, on a throwaway controller, supervisor and
+        mappings at the arms' q (numba loads each compiled function's machine code from its
+        cache at the first call: up to 50 ms for the first step, a few ms for the guard's path
+        with master packets, for the force feedback, for the diagnostics; in the loop each
+        would be a late step). Nothing is sent; the node's own state is untouched."""
+        from vfkit.objectives import Pose
+        from vfkit.presets import make_controller
+        from vfkit.safety.guard import SafetySupervisor
+        from vfkit.sim.loop import Teleop
+        from vfkit.teleop.master import default_camera
+
+        ws = replace(self.ws, q0=self.q.copy())
+        ctrl = make_controller(self.preset, ws)
+        states = ctrl.states(self.q)
+        sup = SafetySupervisor(ctrl, [Pose(s.t.copy(), s.r.copy()) for s in states])
+        sup.log.add = lambda *a, **k: None  # type: ignore[method-assign]  # no events said from here
+        tele = Teleop(ws=ws, preset=self.preset, ctrl=ctrl, camera=default_camera(ws.suture_site))
+        dt = 1.0 / self.cfg.rate_hz
+        t = 0.0
+        for k in range(steps):
+            # the guard's paths: no packet, both, one of either, a clutch, a rejected jump and
+            # NaN (its general path), a master silent past the timeout and back
+            t += dt if k != steps - 8 else 0.2
+            for m, dev in enumerate(tele.masters):  # the masters move 0.05 mm a step
+                dev.position = dev.position + np.array([5e-5, 0.0, 0.0])
+                dev.velocity = np.array([0.05, 0.0, 0.0])
+                dev.clutch = steps - 14 <= k < steps - 12
+            packets = sup.follow_mappings(tele.mappings, tele.masters, t) if k else [None, None]
+            if k == steps - 11:
+                packets[0] = None
+            elif k == steps - 10:
+                packets[1] = None
+            elif k == steps - 9:
+                packets[1] = Pose(packets[1].t + 0.1, packets[1].r)
+            elif k == steps - 8:
+                packets = [None, None]
+            elif k == steps - 6:
+                packets[0] = Pose(packets[0].t * math.nan, packets[0].r)
+            out = sup.step(self.q, t, packets)
+            if out.result is not None:
+                s1, s2 = out.result.states[0], out.result.states[1]
+                tele.feedback.forces(
+                    mappings=tele.mappings, tips=(s1.t, s2.t), l1=s1.l,
+                    master_velocities=(tele.masters[0].velocity, tele.masters[1].velocity),
+                )
+                if k == steps - 1:
+                    out.result.diagnostics()
+        fastcdr.diagnostic_array(0, 0, "", [(0, "vfkit", "running", "vfkit", [("a", "1")])])
 
     # -- the cycle -------------------------------------------------------------------------
     def read_q(self) -> Array:

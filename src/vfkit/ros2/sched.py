@@ -7,7 +7,9 @@ Cyclone DDS threads (``recv``, ``tev``, ``gc``, ``dq.*``: C threads, started wit
 participant) are moved here to the *other* CPUs, so that the loop's busy wait before each
 release never keeps the receive thread from a sample, and with ``rt_priority`` the receive
 thread gets SCHED_FIFO one below the loop (a master sample reaches the reader's cache as it
-arrives, not when the stand-ins' time slices end). The stand-ins are pinned as a whole.
+arrives, not when the stand-ins' time slices end). The stand-ins are placed as a whole
+(``fakes_cpu``, ``fakes_rt_priority``: as the real devices' own real-time controllers, they
+then keep their 1 kHz whatever else the machine runs).
 
 Best effort, as ``RealtimeRunner``: what was refused is said, never fatal. Linux only
 (``os.sched_setaffinity``); elsewhere nothing happens and the note says so.
@@ -48,6 +50,21 @@ def pin_process(cpu: int | None) -> str:
     except OSError as exc:
         return f"pinning to CPU {cpu} refused ({exc.strerror})"
     return f"pinned to CPU {cpu}"
+
+
+def fifo_process(rt_priority: int) -> str:
+    """SCHED_FIFO at ``rt_priority`` for every thread of this process (0: nothing); what
+    was done."""
+    if not rt_priority:
+        return ""
+    if not hasattr(os, "sched_setscheduler"):
+        return "SCHED_FIFO not available here"
+    try:
+        for tid, _ in _threads():
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(rt_priority))
+    except OSError as exc:
+        return f"SCHED_FIFO refused ({exc.strerror})"
+    return f"SCHED_FIFO priority {rt_priority}"
 
 
 def dds_threads_elsewhere(cpu: int | None, rt_priority: int) -> str:
