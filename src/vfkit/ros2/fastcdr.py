@@ -2,10 +2,11 @@
 
 Cyclone DDS's Python binding serialises and deserialises a sample field by field in Python
 (tens of microseconds for a JointState); at 1 kHz with six subscriptions and four
-publications that is most of the millisecond. The node therefore writes its command and
-wrench messages from ``struct`` layouts (the same bytes, tested against Cyclone and rosbags in
-tests/test_ros2_wire.py) and, of all the samples that arrived on a topic since the last
-cycle, deserialises only the newest.
+publications that is most of the millisecond. The node and the stand-ins therefore write
+every message they send each cycle from ``struct`` layouts (the ``*Encoder`` classes fix a
+message's layout once, for a frame_id and joint names; the same bytes as Cyclone's and
+rosbags' serialisers, tested in tests/test_ros2_fastcdr.py) and, of all the samples that
+arrived on a topic since the last cycle, decode only the newest.
 """
 
 from __future__ import annotations
