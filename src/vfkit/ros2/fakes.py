@@ -48,15 +48,34 @@ def _pin(config: Ros2Config) -> str:
     return note
 
 
-def _fifo(config: Ros2Config) -> str:
-    """``[ros2].fakes_rt_priority``: every thread of this stand-in (its DDS threads made by
-    now) SCHED_FIFO (said on stderr)."""
+def _fifo(config: Ros2Config, above: int) -> str:
+    """``[ros2].fakes_rt_priority`` (+ ``above``): every thread of this stand-in (its DDS
+    threads made by now) SCHED_FIFO (said on stderr)."""
     from vfkit.ros2.sched import fifo_process
 
-    note = fifo_process(config.fakes_rt_priority)
+    note = fifo_process(min(config.fakes_rt_priority + above, 98) if config.fakes_rt_priority else 0)
     if note:
         _log(note)
     return f"; {note}" if note else ""
+
+
+def _gc_off() -> bool:
+    """The cyclic garbage collector off for a stand-in's 1 kHz loop, as for the node's
+    (RealtimeRunner): a full collection over a long run's logs takes tens of ms. Whether it
+    was on."""
+    import gc
+
+    on = gc.isenabled()
+    gc.collect()
+    gc.disable()
+    return on
+
+
+def _gc_restore(on: bool) -> None:
+    import gc
+
+    if on:
+        gc.enable()
 
 
 def _sleep_until(t: float) -> None:
@@ -83,7 +102,8 @@ class FakeRobot:
         self.cfg = config
         self.scheduling = _pin(config)  # before the participant: its threads inherit the CPU
         self.part = Ros2Participant(node=ROBOT_NODE_NAME, gid_size=config.gid_size)
-        self.scheduling += _fifo(config)
+        # one above the master's: it preempts it (one FIFO priority does not preempt itself)
+        self.scheduling += _fifo(config, 1)
         self.n = [r.n for r in workspace.robots]
         q_start = np.asarray(workspace.q0 if q0 is None else q0, dtype=float)
         if q_start.shape != (sum(self.n),):
@@ -165,6 +185,7 @@ class FakeRobot:
         t0 = time.monotonic()
         k = 0
         pending: collections.deque[tuple[float, list[Array]]] = collections.deque()
+        gc_on = _gc_off()
         try:
             while duration_s is None or time.monotonic() - t0 < duration_s:
                 release = t0 + k * dt
@@ -194,6 +215,7 @@ class FakeRobot:
         except KeyboardInterrupt:
             pass
         finally:
+            _gc_restore(gc_on)
             if record:
                 t = np.array([h[0] for h in self.history])
                 q = np.array([h[1] for h in self.history]) if self.history else np.zeros((0, sum(self.n)))
@@ -220,7 +242,7 @@ class FakeMaster:
         self.rate_hz = float(rate_hz)
         self.scheduling = _pin(config)
         self.part = Ros2Participant(node=MASTER_NODE_NAME, gid_size=config.gid_size)
-        self.scheduling += _fifo(config)
+        self.scheduling += _fifo(config, 0)
         self.pose_out = [
             self.part.publisher(config.master_topic(m, "pose").name, "geometry_msgs/msg/PoseStamped")
             for m in range(2)
@@ -279,6 +301,7 @@ class FakeMaster:
             time.sleep(dt)
         t0 = self.t0 = time.monotonic()
         k = 0
+        gc_on = _gc_off()
         try:
             while True:
                 _sleep_until(t0 + k * dt)
@@ -292,6 +315,7 @@ class FakeMaster:
         except KeyboardInterrupt:
             pass
         finally:
+            _gc_restore(gc_on)
             if log:
                 from vfkit.fileio import save_npz
 

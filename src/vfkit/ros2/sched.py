@@ -4,9 +4,9 @@
 A real-time deployment gives the 1 kHz loop a core of its own and a real-time priority.
 ``RealtimeRunner`` does that for the loop thread (``cpu``, ``rt_priority``); the node's
 Cyclone DDS threads (``recv``, ``tev``, ``gc``, ``dq.*``: C threads, started with the
-participant) are moved here to the *other* CPUs, so that the loop's busy wait before each
-release never keeps the receive thread from a sample, and with ``rt_priority`` the receive
-thread gets SCHED_FIFO one below the loop (a master sample reaches the reader's cache as it
+participant) keep the normal scheduler; the receive thread is moved here to the *other*
+CPUs, so that the loop's busy wait before each release never keeps it from a sample, and
+with ``rt_priority`` it gets SCHED_FIFO one below the loop (a master sample reaches the reader's cache as it
 arrives, not when the stand-ins' time slices end). The stand-ins are placed as a whole
 (``fakes_cpu``, ``fakes_rt_priority``: as the real devices' own real-time controllers, they
 then keep their 1 kHz whatever else the machine runs).
@@ -54,7 +54,8 @@ def pin_process(cpu: int | None) -> str:
 
 def fifo_process(rt_priority: int) -> str:
     """SCHED_FIFO at ``rt_priority`` for every thread of this process (0: nothing); what
-    was done."""
+    was done. (SCHED_FIFO tasks of one priority do not preempt each other: give two
+    processes on one CPU different priorities.)"""
     if not rt_priority:
         return ""
     if not hasattr(os, "sched_setscheduler"):
@@ -68,29 +69,30 @@ def fifo_process(rt_priority: int) -> str:
 
 
 def dds_threads_elsewhere(cpu: int | None, rt_priority: int) -> str:
-    """Move every thread but the calling one (the loop's) off ``cpu``; with ``rt_priority``
-    give the DDS receive thread SCHED_FIFO ``rt_priority - 1`` (at least 1); what was done."""
+    """Move the DDS receive thread off ``cpu`` (the loop's); with ``rt_priority`` give it
+    SCHED_FIFO ``rt_priority - 1`` (at least 1); what was done. The other DDS threads
+    (discovery, heartbeats, acknowledgements) keep the normal scheduler on any CPU: pinned
+    beside real-time stand-ins they were seen to starve, and discovery then took 30 s."""
     if cpu is None and not rt_priority:
         return ""
     if not hasattr(os, "sched_setaffinity"):
         return "DDS thread placement not available here"
     me = threading.get_native_id()
     notes = []
-    others = [(tid, name) for tid, name in _threads() if tid != me]
+    recv = [tid for tid, name in _threads() if tid != me and name in RECV_THREADS]
     if cpu is not None:
         rest = os.sched_getaffinity(0) - {cpu} or set(range(os.cpu_count() or 1)) - {cpu}
         if not rest:
-            notes.append(f"DDS threads left on CPU {cpu} (no other CPU)")
+            notes.append(f"DDS receive thread left on CPU {cpu} (no other CPU)")
         else:
             try:
-                for tid, _ in others:
+                for tid in recv:
                     os.sched_setaffinity(tid, rest)
-                notes.append(f"DDS threads on CPU {','.join(map(str, sorted(rest)))}")
+                notes.append(f"DDS receive thread on CPU {','.join(map(str, sorted(rest)))}")
             except OSError as exc:
-                notes.append(f"moving the DDS threads refused ({exc.strerror})")
+                notes.append(f"moving the DDS receive thread refused ({exc.strerror})")
     if rt_priority:
         prio = max(1, rt_priority - 1)
-        recv = [tid for tid, name in others if name in RECV_THREADS]
         try:
             for tid in recv:
                 os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(prio))
