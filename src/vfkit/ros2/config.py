@@ -14,7 +14,7 @@ spin_us = 200.0                    # busy wait before each 1 ms release (0: slee
 cpu = 1                            # pin the node's loop to this CPU (default: not pinned)
 rt_priority = 50                   # the loop (and its DDS receive thread) SCHED_FIFO (0: off, default)
 fakes_cpu = 0                      # pin fake-robot and fake-master to this CPU (default: not pinned)
-fakes_rt_priority = 40             # their threads SCHED_FIFO (0: off, default), below the node's
+fakes_rt_priority = 40             # their threads SCHED_FIFO: master 40, robot 41 (0: off, default)
 gid_size = 16                      # ROS 2 graph gids: 16 (Iron, Jazzy and later) or 24 (Humble)
 
 [ros2.remap]                       # any topic by its role, e.g.
@@ -91,8 +91,8 @@ class Ros2Config:
     #: the size of a gid on ros_discovery_info (vfkit.ros2.graph): rmw_dds_common/msg/Gid is
     #: 16 octets from Iron on, 24 in Humble; every ROS 2 process on the network must agree
     gid_size: int = 16
-    #: the CPU the node's loop thread is pinned to (its DDS threads go to the other CPUs, so
-    #: its busy wait never keeps them from a sample); None: not pinned
+    #: the CPU the node's loop thread is pinned to (its DDS receive thread goes to the other
+    #: CPUs, so its busy wait never keeps it from a sample); None: not pinned
     cpu: int | None = None
     #: SCHED_FIFO priority of the node's loop thread (and priority - 1 for its DDS receive
     #: thread); 0: the normal scheduler. Best effort: refused, the node says so and runs on
@@ -100,7 +100,8 @@ class Ros2Config:
     #: the CPU `vfkit ros2 fake-robot` and `fake-master` are pinned to (all their threads);
     #: None: not pinned
     fakes_cpu: int | None = None
-    #: SCHED_FIFO priority of every thread of the stand-ins (0: the normal scheduler)
+    #: SCHED_FIFO priority of every thread of fake-master, fake-robot one above (0: the
+    #: normal scheduler)
     fakes_rt_priority: int = 0
     remap: dict[str, str] = field(default_factory=dict)
 
@@ -117,10 +118,10 @@ class Ros2Config:
             v = getattr(self, key)
             if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < 0):
                 raise ConfigError(f"[ros2].{key}", v, "a CPU number >= 0 (leave it out: not pinned)")
-        for key in ("rt_priority", "fakes_rt_priority"):
+        for key, top in (("rt_priority", 99), ("fakes_rt_priority", 98)):  # fake-robot: one above
             r = getattr(self, key)
-            if not isinstance(r, int) or isinstance(r, bool) or not 0 <= r <= 99:
-                raise ConfigError(f"[ros2].{key}", r, "0 (off) or a SCHED_FIFO priority in 1..99")
+            if not isinstance(r, int) or isinstance(r, bool) or not 0 <= r <= top:
+                raise ConfigError(f"[ros2].{key}", r, f"0 (off) or a SCHED_FIFO priority in 1..{top}")
         r = self.rt_priority
         if r and self.spin_us >= 0.9e6 / self.rate_hz:
             raise ConfigError(

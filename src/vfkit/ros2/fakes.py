@@ -53,7 +53,7 @@ def _fifo(config: Ros2Config, above: int) -> str:
     threads made by now) SCHED_FIFO (said on stderr)."""
     from vfkit.ros2.sched import fifo_process
 
-    note = fifo_process(min(config.fakes_rt_priority + above, 98) if config.fakes_rt_priority else 0)
+    note = fifo_process(config.fakes_rt_priority + above if config.fakes_rt_priority else 0)
     if note:
         _log(note)
     return f"; {note}" if note else ""
