@@ -182,10 +182,10 @@ class FakeRobot:
 
     def run(self, duration_s: float | None = None, record: str | None = None) -> dict[str, Any]:
         dt = 1.0 / self.rate_hz
+        gc_on = _gc_off()  # (its full collection before the first release)
         t0 = time.monotonic()
         k = 0
         pending: collections.deque[tuple[float, list[Array]]] = collections.deque()
-        gc_on = _gc_off()
         try:
             while duration_s is None or time.monotonic() - t0 < duration_s:
                 release = t0 + k * dt
@@ -291,6 +291,7 @@ class FakeMaster:
 
     def run(self, *, wait_s: float = 30.0, log: str | None = None) -> dict[str, Any]:
         dt = 1.0 / self.rate_hz
+        gc_on = _gc_off()  # before the first sample (its full collection took ~50 ms at the replay's start)
         first = self.rec.sample(0.0)
         t_wait = time.monotonic() + wait_s
         while not self._take_wrenches(-1.0):
@@ -301,7 +302,6 @@ class FakeMaster:
             time.sleep(dt)
         t0 = self.t0 = time.monotonic()
         k = 0
-        gc_on = _gc_off()
         try:
             while True:
                 _sleep_until(t0 + k * dt)
