@@ -11,8 +11,10 @@ import pytest
 pytest.importorskip("cyclonedds")
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
-from vfkit.ros2 import fastcdr  # noqa: E402
-from vfkit.ros2 import msgs  # noqa: E402
+from vfkit.ros2 import (
+    fastcdr,  # noqa: E402
+    msgs,  # noqa: E402
+)
 
 JAZZY = get_typestore(Stores.ROS2_JAZZY)
 FRAMES = ("", "master", "R1", "a_longer_frame/é")

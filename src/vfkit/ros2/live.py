@@ -296,11 +296,13 @@ class LiveNode:
             # the guard's paths: no packet, both, one of either, a clutch, a rejected jump and
             # NaN (its general path), a master silent past the timeout and back
             t += dt if k != steps - 8 else 0.2
-            for m, dev in enumerate(tele.masters):  # the masters move 0.05 mm a step
+            for dev in tele.masters:  # the masters move 0.05 mm a step
                 dev.position = dev.position + np.array([5e-5, 0.0, 0.0])
                 dev.velocity = np.array([0.05, 0.0, 0.0])
                 dev.clutch = steps - 14 <= k < steps - 12
-            packets = sup.follow_mappings(tele.mappings, tele.masters, t) if k else [None, None]
+            packets: list[Any] = [None, None]
+            if k:
+                packets = list(sup.follow_mappings(tele.mappings, tele.masters, t))
             if k == steps - 11:
                 packets[0] = None
             elif k == steps - 10:
@@ -338,9 +340,8 @@ class LiveNode:
                     # between the driver's stamps (else the arrivals)
                     dt_s = max((t_pub if t_pub > 0 else now) - self._prev_t[a], 0.0)
                     jr = self.cfg.jump_rad
-                    if any(
-                        abs(x - p) > jr + v * dt_s for x, p, v in zip(pos, self._prev_list[a], self._jump_v[a])
-                    ):
+                    last, v15 = self._prev_list[a], self._jump_v[a]
+                    if any(abs(x - p) > jr + v * dt_s for x, p, v in zip(pos, last, v15)):
                         allowed = jr + 1.5 * self._q_dot_max[self.cols[a]] * dt_s
                         excess = np.abs(q - prev) - allowed
                         j = int(np.argmax(excess))
@@ -563,7 +564,8 @@ class LiveNode:
         values.append(("commands_sent", str(self.commands_sent)))
         sec, nsec = divmod(time.time_ns(), 1_000_000_000)
         fastcdr.write_raw(
-            self.diag_out, fastcdr.diagnostic_array(sec, nsec, "", [(level, "vfkit", message, "vfkit", values)])
+            self.diag_out,
+            fastcdr.diagnostic_array(sec, nsec, "", [(level, "vfkit", message, "vfkit", values)]),
         )
 
 
@@ -632,15 +634,16 @@ def run_live(
                 tel.push(node._now_s, node.q_in, arms.q_dot, node.states, node.sup.guard.targets, node.forces)  # noqa: SLF001
 
         runner = RealtimeRunner(
-            robot=arms, step=node.step, rate_hz=config.rate_hz, spin_ns=int(config.spin_us * 1e3), after=after,
-            rt_priority=config.rt_priority, cpu=config.cpu,
+            robot=arms, step=node.step, rate_hz=config.rate_hz, spin_ns=int(config.spin_us * 1e3),
+            after=after, rt_priority=config.rt_priority, cpu=config.cpu,
         )
         from vfkit.ros2.sched import dds_threads_elsewhere
 
         dds_note = dds_threads_elsewhere(config.cpu, config.rt_priority)
         try:
             stats = runner.run(duration_s=duration_s)
-            scheduling = "; ".join(x for x in (runner.scheduling, dds_note) if x) or "not pinned, normal scheduler"
+            scheduling = "; ".join(x for x in (runner.scheduling, dds_note) if x)
+            scheduling = scheduling or "not pinned, normal scheduler"
             node.log(f"loop scheduling: {scheduling}")
         finally:
             if node.stopped is None:  # the end of the run: one last zero velocity (positions hold)

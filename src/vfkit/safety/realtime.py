@@ -158,7 +158,8 @@ class LoopStats:
             f"step p50 {self.step_p50_s * 1e6:.0f} us, p99 {self.step_p99_s * 1e6:.0f} us, "
             f"max {self.step_max_s * 1e6:.0f} us; "
             + (
-                f"after the command p50 {self.after_p50_s * 1e6:.0f} us, p99 {self.after_p99_s * 1e6:.0f} us, "
+                f"after the command p50 {self.after_p50_s * 1e6:.0f} us, "
+                f"p99 {self.after_p99_s * 1e6:.0f} us, "
                 f"max {self.after_max_s * 1e6:.0f} us; "
                 if self.after_max_s
                 else ""
