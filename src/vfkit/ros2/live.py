@@ -165,6 +165,7 @@ class LiveNode:
         self._cycle_now = 0.0
         self._cycle_out: Any = None
         self._cycle_forces = False
+        self._diag_pending: tuple[Any, ...] | None = None  # computed, to be written next cycle
         self._master_stamp = [0.0, 0.0]
         self._fresh = [False, False]  # which master sent a new pose this cycle
         #: per master pose: wall time of the first command written after it arrived minus
@@ -542,11 +543,21 @@ class LiveNode:
         self.stopped = None
 
     def _diagnostics(self, now: float, out: Any) -> None:
+        """Every DIAG_PERIOD_S: this step's rows (computed now, from the step's own buffers),
+        formatted, encoded and written the cycle after, so that no cycle carries all of it
+        (the diagnostics cycles were the ones nearest to an overrun)."""
+        pending = self._diag_pending
+        if pending is not None:
+            self._diag_pending = None
+            self._write_diagnostics(*pending)
+            return
         if now - self._last_diag < DIAG_PERIOD_S:
             return
         self._last_diag = now
-        values: list[tuple[str, str]] = []
         level, message = msgs.OK, "running"
+        rows: Any = None
+        relaxed: Any = ()
+        scale = None
         if self.stopped is not None:
             level, message = msgs.ERROR, f"stopped: {self.stopped}"
         elif out is not None:
@@ -554,20 +565,30 @@ class LiveNode:
                 level, message = msgs.WARN, f"safe stop this step: {out.status}"
             res = out.result
             if res is not None:
-                for label, d in res.diagnostics().items():
-                    if math.isfinite(d.distance_m):
-                        values.append((f"{label}.distance_mm", f"{d.distance_m * 1e3:.4f}"))
-                        values.append((f"{label}.margin_mm", f"{d.slack_m * 1e3:.4f}"))
-                if res.relaxed:
-                    values.append(("relaxed", ",".join(res.relaxed)))
-            values.append(("velocity_scale", f"{out.scale:.3f}"))
-        values.append(("commands_sent", str(self.commands_sent)))
-        sec, nsec = divmod(time.time_ns(), 1_000_000_000)
+                rows = res.diagnostics()
+                relaxed = res.relaxed
+            scale = out.scale
+        self._diag_pending = (time.time_ns(), level, message, rows, relaxed, scale, self.commands_sent)
+
+    def _write_diagnostics(
+        self, t_ns: int, level: int, message: str, rows: Any, relaxed: Any, scale: float | None, sent: int
+    ) -> None:
+        values: list[tuple[str, str]] = []
+        if rows is not None:
+            for label, d in rows.items():
+                if math.isfinite(d.distance_m):
+                    values.append((f"{label}.distance_mm", f"{d.distance_m * 1e3:.4f}"))
+                    values.append((f"{label}.margin_mm", f"{d.slack_m * 1e3:.4f}"))
+        if relaxed:
+            values.append(("relaxed", ",".join(relaxed)))
+        if scale is not None:
+            values.append(("velocity_scale", f"{scale:.3f}"))
+        values.append(("commands_sent", str(sent)))
+        sec, nsec = divmod(t_ns, 1_000_000_000)  # the stamp of the step described
         fastcdr.write_raw(
             self.diag_out,
             fastcdr.diagnostic_array(sec, nsec, "", [(level, "vfkit", message, "vfkit", values)]),
         )
-
 
 def run_live(
     *,
