@@ -53,14 +53,23 @@ def stamp_now() -> msgs.Time:
     return msgs.Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-def _decode_js(b: bytes) -> tuple[float, tuple[float, ...]]:
-    sec, nsec, pos = fastcdr.joint_state(b)
-    return sec + 1e-9 * nsec, pos
+class _DecodeJS:
+    """A JointState topic's samples as (stamp s, positions)."""
+
+    def __init__(self) -> None:
+        self._d = fastcdr.JointStateDecoder()
+
+    def __call__(self, b: bytes) -> tuple[float, tuple[float, ...]]:
+        sec, nsec, pos = self._d(b)
+        return sec + 1e-9 * nsec, pos
 
 
-#: the hot topics' decoders (vfkit.ros2.fastcdr); others are deserialised by Cyclone
+_NO_TORQUE = (0.0, 0.0, 0.0)
+
+#: the hot topics' decoders (vfkit.ros2.fastcdr; a class: one decoder per subscription);
+#: others are deserialised by Cyclone
 _DECODERS: dict[str, Any] = {
-    "sensor_msgs/msg/JointState": _decode_js,  # (stamp s, positions)
+    "sensor_msgs/msg/JointState": _DecodeJS,  # (stamp s, positions)
     "std_msgs/msg/Float64MultiArray": fastcdr.float64_data,  # data
     "geometry_msgs/msg/PoseStamped": fastcdr.pose_stamped,  # (position, (w, x, y, z))
     "sensor_msgs/msg/Joy": fastcdr.joy_buttons,  # buttons
@@ -74,7 +83,8 @@ class Latest:
         self.topic = topic
         self.reader = part.subscription(topic.name, topic.type, topic.qos, topic.depth)
         cls = _msgs.TYPES[topic.type][0]
-        self._decode = _DECODERS.get(topic.type, cls.deserialize)
+        dec = _DECODERS.get(topic.type, cls.deserialize)
+        self._decode = dec() if isinstance(dec, type) else dec
         self.sample: Any = None
         self.t_s = -math.inf
         self.count = 0
@@ -133,6 +143,8 @@ class LiveNode:
             self.part.publisher(c.master_topic(m, "wrench").name, "geometry_msgs/msg/WrenchStamped")
             for m in range(2)
         ]
+        self._wrench_bytes = fastcdr.WrenchStampedEncoder("master")
+        self._servo_jp = [fastcdr.JointStateEncoder("", (), n) for n in self.n_arm]
         self.diag_out = self.part.publisher(c.diagnostics, "diagnostic_msgs/msg/DiagnosticArray")
         self.stopped: str | None = "not started"
         self.stops: list[tuple[float, str]] = []
@@ -148,8 +160,16 @@ class LiveNode:
         self.seq = 0
         self._step_dt = 0.0
         self._now_s = 0.0
+        #: what step() leaves for after_send(): its time, its supervisor output, whether to
+        #: send wrenches (not while stopped)
+        self._cycle_now = 0.0
+        self._cycle_out: Any = None
+        self._cycle_forces = False
+        self._diag_pending: tuple[Any, ...] | None = None  # computed, to be written next cycle
         self._master_stamp = [0.0, 0.0]
-        #: per command: wall time of the write minus the newest master pose's stamp (s)
+        self._fresh = [False, False]  # which master sent a new pose this cycle
+        #: per master pose: wall time of the first command written after it arrived minus
+        #: its stamp (s), the master-sample-to-command latency
         self.latency = np.zeros(1 << 16)
         self.n_latency = 0
         self._last_step_s: float | None = None
@@ -235,6 +255,13 @@ class LiveNode:
 
         self.ctrl = make_controller(self.preset, self.ws)
         self._q_dot_max = np.asarray(self.ctrl.joint_limits.q_dot_max, dtype=float)
+        #: per arm: 1.5 q_dot_max of each joint (the jump check, as floats), the last sample
+        self._jump_v = [tuple((1.5 * self._q_dot_max[c]).tolist()) for c in self.cols]
+        self._prev_list = [tuple(p.tolist()) if p is not None else () for p in self._prev_js]
+        from vfkit.safety.guard import NON_FINITE, NON_UNIT_QUATERNION, SafetyEvent
+
+        self._reasons = (NON_FINITE, NON_UNIT_QUATERNION)
+        self._safety_event = SafetyEvent
         states = self.ctrl.states(self.q)
         self.sup = SafetySupervisor(self.ctrl, [Pose(s.t.copy(), s.r.copy()) for s in states])
         ws_now = replace(self.ws, q0=self.q.copy())
@@ -242,27 +269,82 @@ class LiveNode:
             ws=ws_now, preset=self.preset, ctrl=self.ctrl, camera=default_camera(self.ws.suture_site)
         )
         self.states = states
+        self._warm_up()
         for t in self._command_topics:
             self.cmd_out.append(self.part.publisher(t.name, t.type, t.qos))
+
+    def _warm_up(self, steps: int = 30) -> None:
+        """The cycle's code run before the loop, on a throwaway controller, supervisor and
+        mappings at the arms' q (numba loads each compiled function's machine code from its
+        cache at the first call: up to 50 ms for the first step, a few ms for the guard's path
+        with master packets, for the force feedback, for the diagnostics; in the loop each
+        would be a late step). Nothing is sent; the node's own state is untouched."""
+        from vfkit.objectives import Pose
+        from vfkit.presets import make_controller
+        from vfkit.safety.guard import SafetySupervisor
+        from vfkit.sim.loop import Teleop
+        from vfkit.teleop.master import default_camera
+
+        ws = replace(self.ws, q0=self.q.copy())
+        ctrl = make_controller(self.preset, ws)
+        states = ctrl.states(self.q)
+        sup = SafetySupervisor(ctrl, [Pose(s.t.copy(), s.r.copy()) for s in states])
+        sup.log.add = lambda *a, **k: None  # type: ignore[method-assign]  # no events said from here
+        tele = Teleop(ws=ws, preset=self.preset, ctrl=ctrl, camera=default_camera(ws.suture_site))
+        dt = 1.0 / self.cfg.rate_hz
+        t = 0.0
+        for k in range(steps):
+            # the guard's paths: no packet, both, one of either, a clutch, a rejected jump and
+            # NaN (its general path), a master silent past the timeout and back
+            t += dt if k != steps - 8 else 0.2
+            for dev in tele.masters:  # the masters move 0.05 mm a step
+                dev.position = dev.position + np.array([5e-5, 0.0, 0.0])
+                dev.velocity = np.array([0.05, 0.0, 0.0])
+                dev.clutch = steps - 14 <= k < steps - 12
+            packets: list[Any] = [None, None]
+            if k:
+                packets = list(sup.follow_mappings(tele.mappings, tele.masters, t))
+            if k == steps - 11:
+                packets[0] = None
+            elif k == steps - 10:
+                packets[1] = None
+            elif k == steps - 9:
+                packets[1] = Pose(packets[1].t + 0.1, packets[1].r)
+            elif k == steps - 8:
+                packets = [None, None]
+            elif k == steps - 6:
+                packets[0] = Pose(packets[0].t * math.nan, packets[0].r)
+            out = sup.step(self.q, t, packets)
+            if out.result is not None:
+                s1, s2 = out.result.states[0], out.result.states[1]
+                tele.feedback.forces(
+                    mappings=tele.mappings, tips=(s1.t, s2.t), l1=s1.l,
+                    master_velocities=(tele.masters[0].velocity, tele.masters[1].velocity),
+                )
+                if k == steps - 1:
+                    out.result.diagnostics()
+        fastcdr.diagnostic_array(0, 0, "", [(0, "vfkit", "running", "vfkit", [("a", "1")])])
 
     # -- the cycle -------------------------------------------------------------------------
     def read_q(self) -> Array:
         now = time.monotonic()
         for a, s in enumerate(self.js):
             if s.poll(now):
-                t_pub, pos = s.sample
-                q = np.asarray(pos, dtype=float)
-                if q.shape != (self.n_arm[a],) or not np.isfinite(q).all():
-                    self._stop(f"R{a + 1} sent joint states {q.tolist()} (not {self.n_arm[a]} finite values)")
+                t_pub, pos = s.sample  # a tuple of floats (fastcdr): checked without numpy
+                if len(pos) != self.n_arm[a] or not all(map(math.isfinite, pos)):
+                    self._stop(f"R{a + 1} sent joint states {list(pos)} (not {self.n_arm[a]} finite values)")
                     continue
+                q = np.array(pos)
                 prev = self._prev_js[a]
                 if prev is not None and self.stopped is None:
                     # a joint can move q_dot_max dt between two samples dt apart; more is a fault
                     # between the driver's stamps (else the arrivals)
                     dt_s = max((t_pub if t_pub > 0 else now) - self._prev_t[a], 0.0)
-                    allowed = self.cfg.jump_rad + 1.5 * self._q_dot_max[self.cols[a]] * dt_s
-                    excess = np.abs(q - prev) - allowed
-                    if np.any(excess > 0.0):
+                    jr = self.cfg.jump_rad
+                    last, v15 = self._prev_list[a], self._jump_v[a]
+                    if any(abs(x - p) > jr + v * dt_s for x, p, v in zip(pos, last, v15)):
+                        allowed = jr + 1.5 * self._q_dot_max[self.cols[a]] * dt_s
+                        excess = np.abs(q - prev) - allowed
                         j = int(np.argmax(excess))
                         self._stop(
                             f"R{a + 1}'s joint {j + 1} jumped by {abs(q[j] - prev[j]):.4f} rad between two "
@@ -271,6 +353,7 @@ class LiveNode:
                         )
                 self._prev_t[a] = t_pub or now
                 self._prev_js[a] = q
+                self._prev_list[a] = pos
                 self.q[self.cols[a]] = q
             age_ms = (now - s.t_s) * 1e3
             if self.stopped is None and age_ms > self.cfg.watchdog_ms:
@@ -298,16 +381,14 @@ class LiveNode:
                 dev.clutch = bool(b and b[0])
             if self.pose[m].poll(now):
                 pp, qq, self._master_stamp[m] = self.pose[m].sample
+                reason = self._bad_master_pose(pp, qq)
+                if reason is not None:  # refused before the mapping (it would normalise it)
+                    self.sup.log.add(self._safety_event(self._now_s, m, reason, f"master {m + 1}: {pp} {qq}"))
+                    continue
                 pos = np.array(pp)
                 ori = np.array(qq)
-                reason = self._bad_master_pose(pos, ori)
-                if reason is not None:  # refused before the mapping (it would normalise it)
-                    from vfkit.safety.guard import SafetyEvent
-
-                    self.sup.log.add(SafetyEvent(self._now_s, m, reason, f"master {m + 1}: {pp} {qq}"))
-                    continue
                 prev = self._master_prev[m]
-                if prev is not None and now > prev[0] and np.isfinite(pos).all():
+                if prev is not None and now > prev[0]:  # (pos is finite: checked above)
                     dev.velocity = (pos - prev[1]) / max(now - prev[0], 1e-3)
                 self._master_prev[m] = (now, pos)
                 if not self._master_seen[m]:  # the first sample anchors the mapping
@@ -319,14 +400,14 @@ class LiveNode:
                 fresh[m] = True
         return fresh
 
-    def _bad_master_pose(self, pos: Array, ori: Array) -> str | None:
-        """The guard's reason to refuse a master pose as it arrives, or None."""
-        from vfkit.safety.guard import NON_FINITE, NON_UNIT_QUATERNION
-
-        if not (np.isfinite(pos).all() and np.isfinite(ori).all()):
-            return NON_FINITE
-        if abs(fla.norm(ori) - 1.0) > self.sup.guard.config.quat_norm_tol:
-            return NON_UNIT_QUATERNION
+    def _bad_master_pose(self, pos: Any, ori: Any) -> str | None:
+        """The guard's reason to refuse a master pose (position, w x y z) as it arrives, or
+        None (on the decoded floats: a few of them, quicker without numpy)."""
+        if not (all(map(math.isfinite, pos)) and all(map(math.isfinite, ori))):
+            return self._reasons[0]
+        w, x, y, z = ori
+        if abs(math.sqrt(w * w + x * x + y * y + z * z) - 1.0) > self.sup.guard.config.quat_norm_tol:
+            return self._reasons[1]
         return None
 
     def step(self, q: Array, now_s: float) -> Array:
@@ -339,9 +420,9 @@ class LiveNode:
         self._last_step_s = now_s
         if self.rearm_in.poll(now) and self.stopped is not None:
             self._rearm(now_s)
-        fresh = self._masters(now)
+        fresh = self._fresh = self._masters(now)
+        self._cycle_now, self._cycle_out, self._cycle_forces = now, None, False
         if self.stopped is not None:
-            self._diagnostics(now, None)
             if self.telemetry is not None:  # the recorded tooltips follow the arms while they hold
                 self.states = self.ctrl.states(q)
             return zero
@@ -365,9 +446,16 @@ class LiveNode:
         q_dot = np.asarray(out.q_dot, dtype=float)
         if not np.isfinite(q_dot).all():  # the supervisor never returns one; never publish one
             q_dot = zero
-        self._forces()
-        self._diagnostics(now, out)
+        self._cycle_out, self._cycle_forces = out, True
         return q_dot
+
+    def after_send(self) -> None:
+        """The cycle's work after its commands are out (RealtimeRunner's ``after``): the
+        wrenches to the masters (from this step's tooltips), then the diagnostics every 20 ms.
+        Neither delays the commands."""
+        if self._cycle_forces:
+            self._forces()
+        self._diagnostics(self._cycle_now, self._cycle_out)
 
     def _forces(self) -> None:
         s1, s2 = self.states[0], self.states[1]
@@ -379,14 +467,11 @@ class LiveNode:
             master_velocities=(d1.velocity, d2.velocity),
         )
         self.forces = F
-        st = stamp_now()
+        sec, nsec = divmod(time.time_ns(), 1_000_000_000)
         for m in range(2):
             f = F[m]
             if np.isfinite(f).all():
-                fastcdr.write_raw(
-                    self.wrench_out[m],
-                    fastcdr.wrench_stamped(st.sec, st.nanosec, "master", f.tolist(), (0.0, 0.0, 0.0)),
-                )
+                fastcdr.write_raw(self.wrench_out[m], self._wrench_bytes(sec, nsec, f.tolist(), _NO_TORQUE))
 
     def send_q_dot(self, q_dot: Array) -> None:
         if not self.cmd_out:
@@ -424,19 +509,19 @@ class LiveNode:
                     )
                 if self.cfg.profile == "sas":
                     fastcdr.write_raw(self.cmd_out[a], fastcdr.float64_multiarray(target.tolist()))
-                else:
-                    self.cmd_out[a].write(
-                        msgs.JointState(
-                            header=msgs.Header(stamp_now(), ""), position=[float(v) for v in target]
-                        )
-                    )
+                else:  # CRTK servo_jp: a JointState of positions, no names
+                    sec, nsec = divmod(time.time_ns(), 1_000_000_000)
+                    fastcdr.write_raw(self.cmd_out[a], self._servo_jp[a](sec, nsec, target.tolist()))
         self.commands_sent += 1
-        stamp = max(self._master_stamp)
-        if stamp > 0.0 and self.stopped is None:
-            if self.n_latency == self.latency.size:
-                self.latency = np.concatenate((self.latency, np.zeros_like(self.latency)))
-            self.latency[self.n_latency] = time.time() - stamp
-            self.n_latency += 1
+        if self.stopped is None:  # each master pose that arrived this cycle: its stamp to now
+            t_now = time.time()
+            for m in range(2):
+                stamp = self._master_stamp[m]
+                if self._fresh[m] and stamp > 0.0:
+                    if self.n_latency == self.latency.size:
+                        self.latency = np.concatenate((self.latency, np.zeros_like(self.latency)))
+                    self.latency[self.n_latency] = t_now - stamp
+                    self.n_latency += 1
 
     def _rearm(self, now_s: float) -> None:
         now = time.monotonic()
@@ -458,11 +543,21 @@ class LiveNode:
         self.stopped = None
 
     def _diagnostics(self, now: float, out: Any) -> None:
+        """Every DIAG_PERIOD_S: this step's rows (computed now, from the step's own buffers),
+        formatted, encoded and written the cycle after, so that no cycle carries all of it
+        (the diagnostics cycles were the ones nearest to an overrun)."""
+        pending = self._diag_pending
+        if pending is not None:
+            self._diag_pending = None
+            self._write_diagnostics(*pending)
+            return
         if now - self._last_diag < DIAG_PERIOD_S:
             return
         self._last_diag = now
-        values = []
         level, message = msgs.OK, "running"
+        rows: Any = None
+        relaxed: Any = ()
+        scale = None
         if self.stopped is not None:
             level, message = msgs.ERROR, f"stopped: {self.stopped}"
         elif out is not None:
@@ -470,25 +565,30 @@ class LiveNode:
                 level, message = msgs.WARN, f"safe stop this step: {out.status}"
             res = out.result
             if res is not None:
-                for label, d in res.diagnostics().items():
-                    if math.isfinite(d.distance_m):
-                        values.append(msgs.KeyValue(f"{label}.distance_mm", f"{d.distance_m * 1e3:.4f}"))
-                        values.append(msgs.KeyValue(f"{label}.margin_mm", f"{d.slack_m * 1e3:.4f}"))
-                if res.relaxed:
-                    values.append(msgs.KeyValue("relaxed", ",".join(res.relaxed)))
-            values.append(msgs.KeyValue("velocity_scale", f"{out.scale:.3f}"))
-        values.append(msgs.KeyValue("commands_sent", str(self.commands_sent)))
-        self.diag_out.write(
-            msgs.DiagnosticArray(
-                header=msgs.Header(stamp_now(), ""),
-                status=[
-                    msgs.DiagnosticStatus(
-                        level=level, name="vfkit", message=message, hardware_id="vfkit", values=values
-                    )
-                ],
-            )
-        )
+                rows = res.diagnostics()
+                relaxed = res.relaxed
+            scale = out.scale
+        self._diag_pending = (time.time_ns(), level, message, rows, relaxed, scale, self.commands_sent)
 
+    def _write_diagnostics(
+        self, t_ns: int, level: int, message: str, rows: Any, relaxed: Any, scale: float | None, sent: int
+    ) -> None:
+        values: list[tuple[str, str]] = []
+        if rows is not None:
+            for label, d in rows.items():
+                if math.isfinite(d.distance_m):
+                    values.append((f"{label}.distance_mm", f"{d.distance_m * 1e3:.4f}"))
+                    values.append((f"{label}.margin_mm", f"{d.slack_m * 1e3:.4f}"))
+        if relaxed:
+            values.append(("relaxed", ",".join(relaxed)))
+        if scale is not None:
+            values.append(("velocity_scale", f"{scale:.3f}"))
+        values.append(("commands_sent", str(sent)))
+        sec, nsec = divmod(t_ns, 1_000_000_000)  # the stamp of the step described
+        fastcdr.write_raw(
+            self.diag_out,
+            fastcdr.diagnostic_array(sec, nsec, "", [(level, "vfkit", message, "vfkit", values)]),
+        )
 
 def run_live(
     *,
@@ -529,6 +629,7 @@ def run_live(
     if tel is not None:
         tel.start()  # a file that cannot be written or a port in use: refused before anything moves
     stats = None
+    scheduling = ""
     try:
         node.refuse_other_commanders()
         node.wait_ready(ready_timeout_s)
@@ -544,14 +645,27 @@ def run_live(
 
             def send_q_dot(self, q_dot: Array) -> None:
                 node.send_q_dot(q_dot)
-                if tel is not None and node.q_in is not None:
-                    tel.push(node._now_s, node.q_in, q_dot, node.states, node.sup.guard.targets, node.forces)  # noqa: SLF001
+                self.q_dot = q_dot
+
+        arms = _Arms()
+
+        def after() -> None:  # after the commands: wrenches, diagnostics, telemetry
+            node.after_send()
+            if tel is not None and node.q_in is not None:
+                tel.push(node._now_s, node.q_in, arms.q_dot, node.states, node.sup.guard.targets, node.forces)  # noqa: SLF001
 
         runner = RealtimeRunner(
-            robot=_Arms(), step=node.step, rate_hz=config.rate_hz, spin_ns=int(config.spin_us * 1e3)
+            robot=arms, step=node.step, rate_hz=config.rate_hz, spin_ns=int(config.spin_us * 1e3),
+            after=after, rt_priority=config.rt_priority, cpu=config.cpu,
         )
+        from vfkit.ros2.sched import dds_threads_elsewhere
+
+        dds_note = dds_threads_elsewhere(config.cpu, config.rt_priority)
         try:
             stats = runner.run(duration_s=duration_s)
+            scheduling = "; ".join(x for x in (runner.scheduling, dds_note) if x)
+            scheduling = scheduling or "not pinned, normal scheduler"
+            node.log(f"loop scheduling: {scheduling}")
         finally:
             if node.stopped is None:  # the end of the run: one last zero velocity (positions hold)
                 node.stopped = "the run ended"
@@ -567,7 +681,13 @@ def run_live(
             })
     out = {
         "loop": stats.summary(),
+        "scheduling": scheduling,
         "late_per_10k": stats.late_per_10k,
+        "late_by_cause": {
+            k: 1e4 * v / max(stats.cycles, 1)
+            for k, v in (("overrun", stats.late_overrun), ("preempted", stats.late_preempted),
+                         ("wake-up", stats.late_wakeup))
+        },
         "cycles": stats.cycles,
         "stops": [why for _, why in node.stops],
         "commands_sent": node.commands_sent,
