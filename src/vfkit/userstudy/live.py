@@ -40,7 +40,6 @@ from vfkit.userstudy.protocol import Protocol
 from vfkit.userstudy.session import Session
 from vfkit.viz import control_process as cp
 
-
 #: the GIL hand-over interval while a study server runs (see StudyServer.start)
 INPUT_SWITCH_INTERVAL_S = 1e-3
 
@@ -65,6 +64,7 @@ class StudyServer:
         self.last_error = ""
         self.saved_trials = 0
         self.display: dict[str, Any] = {}  # what the page said of its views (set_display)
+        self._switch: float | None = None  # the GIL interval before start() (restored by stop())
         self._stop = threading.Event()
         self.http: ThreadingHTTPServer | None = None
         self.ws_server: Any = None
@@ -155,7 +155,7 @@ class StudyServer:
 
     def stop(self) -> None:
         self._stop.set()
-        if getattr(self, "_switch", None) is not None:
+        if self._switch is not None:
             sys.setswitchinterval(self._switch)
             self._switch = None
         if self.ws_server is not None:
@@ -204,7 +204,8 @@ class StudyServer:
         ratio (None: the browser's). Kept in each trial's meta as ``display``; fields
         other than these, or of another type, are dropped."""
         d = display if isinstance(display, dict) else {}
-        kinds = {"renderer": str, "software": bool, "views": bool, "view_dpr": (int, float)}
+        kinds: dict[str, type | tuple[type, ...]] = {
+            "renderer": str, "software": bool, "views": bool, "view_dpr": (int, float)}
         with self.lock:
             self.display = {k: d[k] for k, t in kinds.items()
                             if k in d and isinstance(d[k], t) and not (k == "renderer" and len(d[k]) > 200)

@@ -115,7 +115,8 @@ def _teleop(h, goal, RT, qc, prev, vel, pose, step, rstep, dt):  # type: ignore[
             b0, b1, b2, b3, dot = -b0, -b1, -b2, -b3, -dot
         ang = 2.0 * math.acos(min(1.0, abs(dot)))
         w = 1.0 if ang <= rstep else rstep / ang
-        x0, x1, x2, x3 = (1.0 - w) * a0 + w * b0, (1.0 - w) * a1 + w * b1, (1.0 - w) * a2 + w * b2, (1.0 - w) * a3 + w * b3
+        u = 1.0 - w
+        x0, x1, x2, x3 = u * a0 + w * b0, u * a1 + w * b1, u * a2 + w * b2, u * a3 + w * b3
         nx = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2 + x3 * x3)
         x0, x1, x2, x3 = x0 / nx, x1 / nx, x2 / nx, x3 / nx
         h[r], h[r + 1], h[r + 2], h[r + 3] = x0, x1, x2, x3
@@ -338,7 +339,8 @@ def _run(a: np.ndarray, presets: tuple[Any, ...], workspace: Any = None, record:
         # loop starts, not at the first trial's start (where it skipped about 1,200 releases)
         from vfkit.userstudy.recorder import LiveTrialRecorder
 
-        warm_rec = LiveTrialRecorder(ws=ws, preset=preset, ctrl=ctl.ctrl, camera=camera, timeout_s=0.01, dt=DT)
+        warm_rec = LiveTrialRecorder(ws=ws, preset=preset, ctrl=ctl.ctrl, camera=camera,
+                                     timeout_s=0.01, dt=DT)
         warm_rec.record(q, res, ctl.mappings, ctl.masters, f)
         warm_rec.finish(wall_s=DT)
     ctl.ctrl.reset()

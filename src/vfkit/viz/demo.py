@@ -443,8 +443,9 @@ class DemoServer:
         ids = self._body_ids
         pos, quat = d.xpos[ids], d.xquat[ids]
         last = self._body_sent
+        moved: list[int]
         if last is None:
-            moved = range(len(ids))
+            moved = list(range(len(ids)))
         else:
             moved = np.flatnonzero((pos != last[0]).any(axis=1) | (quat != last[1]).any(axis=1)).tolist()
         nodes = self._body_node_list
