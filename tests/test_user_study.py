@@ -349,6 +349,8 @@ def test_the_compiled_master_step_is_the_python_one():
     h0[6:14] = np.concatenate([v / np.linalg.norm(v) for v in rng.normal(size=(2, 4))])
     ctl = cp._Control(ws, PRESETS["A3"], cam, ws.q0.copy(), h0, np.zeros(2))
     ref_h, prev, vel = h0.copy(), np.array(ctl._prev), np.zeros((2, 3))
+    # the compiled step's state, from the same handles
+    h, c_prev, c_vel, pose = h0.copy(), np.array(ctl._prev), np.zeros((2, 3)), np.zeros((2, 7))
     for k in range(300):
         goal = ref_h.copy()
         scale = 1e-4 if k % 3 else 0.05  # within a step's reach, or far
@@ -361,10 +363,6 @@ def test_the_compiled_master_step_is_the_python_one():
         for i in range(2):
             vel[i] = 0.95 * vel[i] + 0.05 * (want[i][0] - prev[i]) / cp.DT
             prev[i] = want[i][0]
-        # the compiled step, from the same handles before the follow
-        if k == 0:
-            h = h0.copy()
-            c_prev, c_vel, pose = np.array(ctl._prev), np.zeros((2, 3)), np.zeros((2, 7))
         cp._teleop(h, goal, np.ascontiguousarray(cam.R.T), cam.rotation, c_prev, c_vel, pose,
                    cp.HANDLE_SPEED_M_S * cp.DT, cp.HANDLE_RATE_RAD_S * cp.DT, cp.DT)
         np.testing.assert_allclose(h, ref_h, rtol=0, atol=1e-14)
@@ -372,6 +370,18 @@ def test_the_compiled_master_step_is_the_python_one():
             np.testing.assert_allclose(pose[i, :3], want[i][0], rtol=0, atol=1e-14)
             np.testing.assert_allclose(pose[i, 3:], want[i][1], rtol=0, atol=1e-14)
         np.testing.assert_allclose(c_vel, vel, rtol=0, atol=1e-9)
+    # and _Control.step hands the masters what _teleop computed
+    run = cp._Control(ws, PRESETS["A3"], cam, ws.q0.copy(), h0, np.zeros(2))
+    goal = h0.copy()
+    goal[0:3] += 0.01
+    run.step(ws.q0.copy(), 0.0, goal, np.zeros(2))
+    for i in range(2):
+        p, r = run.master_pose(run.handles, i)
+        np.testing.assert_allclose(run.masters[i].position, p, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(run.masters[i].orientation, r, rtol=0, atol=1e-14)
+    # the first step's low-passed velocity: 0.05 of the position change over one period
+    moved = (run.masters[0].position - cam.R.T @ h0[0:3]) / cp.DT
+    np.testing.assert_allclose(run.masters[0].velocity, 0.05 * moved, rtol=0, atol=1e-9)
 
 
 def test_the_loop_never_waits_for_a_half_written_input_table():
@@ -387,3 +397,15 @@ def test_the_loop_never_waits_for_a_half_written_input_table():
     a[IN_SEQ] += 1.0  # a writer half-way through
     a[IN_HPOS] = 99.0
     assert read_seq_or_last(a, IN_SEQ, IN_HPOS, IN_STOP + 1, got) is got
+
+
+def test_a_pages_display_report_keeps_only_its_checked_fields():
+    from vfkit.userstudy.live import display_fields
+
+    good = {"renderer": "ANGLE (SwiftShader)", "software": True, "views": False, "view_dpr": 0.5}
+    assert display_fields(good) == good
+    assert display_fields(dict(good, extra=1, view_dpr=None)) == {k: good[k] for k in ("renderer", "software", "views")}
+    bad = {"renderer": "x" * 201, "software": "yes", "views": 1, "view_dpr": True}
+    assert display_fields(bad) == {}
+    assert display_fields({"view_dpr": 0}) == {} and display_fields({"view_dpr": 9}) == {}
+    assert display_fields("not a dict") == {} and display_fields(None) == {}

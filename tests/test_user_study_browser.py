@@ -138,6 +138,10 @@ def test_whole_protocol_in_the_browser(tmp_path, browser):
         print(c, inp, meta["loop"])
         assert inp["device"] == "gamepad" and inp["samples"] > 100, inp  # 5 s at 8 ms: 625 nominal
         assert inp["latency_ms_p95"] is not None and inp["rejected"] == 0
+        # what the page reported of its display: Chromium's WebGL renderer here, no views
+        disp = meta["display"]
+        assert isinstance(disp["renderer"], str) and disp["renderer"] and disp["views"] is False
+        assert isinstance(disp["software"], bool)
     # the trace moved R2's tooltip (a circle of the left stick)
     tip2 = np.load(out / "P02" / "logs" / "A2_P02_t1.npz")["tip2"]
     assert np.ptp(tip2, axis=0).max() > 2e-3

@@ -203,13 +203,9 @@ class StudyServer:
         it is a software one, whether the 3D views are in the page and their device pixel
         ratio (None: the browser's). Kept in each trial's meta as ``display``; fields
         other than these, or of another type, are dropped."""
-        d = display if isinstance(display, dict) else {}
-        kinds: dict[str, type | tuple[type, ...]] = {
-            "renderer": str, "software": bool, "views": bool, "view_dpr": (int, float)}
+        kept = display_fields(display)
         with self.lock:
-            self.display = {k: d[k] for k, t in kinds.items()
-                            if k in d and isinstance(d[k], t) and not (k == "renderer" and len(d[k]) > 200)
-                            and not (k == "view_dpr" and (isinstance(d[k], bool) or not 0 < d[k] <= 8))}
+            self.display = kept
 
     def abort_trial(self) -> None:
         with self.lock:
@@ -312,6 +308,23 @@ class StudyServer:
                 now = time.time() * 1e3
                 self.rates.stats.latencies_ms.extend(now - t for t in ts)
         return used
+
+
+def display_fields(display: Any) -> dict[str, Any]:
+    """The fields of a page's ``display`` report kept in a trial's meta: ``renderer`` (a
+    string of at most 200 characters), ``software`` and ``views`` (booleans), ``view_dpr``
+    (a number in (0, 8]); anything else, or of another type, is dropped."""
+    d = display if isinstance(display, dict) else {}
+    kept: dict[str, Any] = {}
+    if isinstance(d.get("renderer"), str) and len(d["renderer"]) <= 200:
+        kept["renderer"] = d["renderer"]
+    for k in ("software", "views"):
+        if isinstance(d.get(k), bool):
+            kept[k] = d[k]
+    dpr = d.get("view_dpr")
+    if isinstance(dpr, (int, float)) and not isinstance(dpr, bool) and 0 < dpr <= 8:
+        kept["view_dpr"] = dpr
+    return kept
 
 
 def _loop_stats(demo: Any) -> dict[str, Any]:

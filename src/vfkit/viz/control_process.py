@@ -220,8 +220,6 @@ class _Control:
                     master_position=p, master_orientation=r,
                 )
             )
-        self.prev = [m.position.copy() for m in self.masters]
-        self.vel = [np.zeros(3), np.zeros(3)]
         labels = self.ctrl.joint_limits.labels + self.ctrl.labels
         self.n_labels = len(labels)
         from vfkit.objectives import Pose
@@ -232,9 +230,11 @@ class _Control:
         self.handles = np.array(handles, dtype=float).copy()  # where the masters are now
         self._RT = np.ascontiguousarray(camera.R.T)
         self._qc = np.asarray(camera.rotation, dtype=float).copy()
-        self._pose = np.zeros((2, 7))  # _teleop's output: each master's position and orientation
-        self._prev = np.array(self.prev)
+        # _teleop's state and output: each master's last position, its low-passed velocity
+        # (camera frame) and its pose (position, orientation)
+        self._prev = np.array([m.position for m in self.masters], dtype=float)
         self._vel = np.zeros((2, 3))
+        self._pose = np.zeros((2, 7))
 
     def master_pose(self, handles: np.ndarray, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Handle pose (world) -> master device pose (camera frame)."""
@@ -256,7 +256,8 @@ class _Control:
         self.ctrl.reset()
 
     def _follow(self, goal: np.ndarray) -> None:
-        """Move the master handles toward what the page set, at a hand's pace."""
+        """Move the master handles toward what the page set, at a hand's pace (the Python
+        reference of ``_teleop``'s first half, which the loop runs; tests/test_user_study.py)."""
         h = self.handles
         for i in range(2):
             p = slice(3 * i, 3 * i + 3)
@@ -280,10 +281,8 @@ class _Control:
                 self._pose, HANDLE_SPEED_M_S * DT, HANDLE_RATE_RAD_S * DT, DT)
         for i in range(2):
             m = self.masters[i]
-            p, r = self._pose[i, :3].copy(), self._pose[i, 3:].copy()
-            self.vel[i] = self._vel[i].copy()
-            self.prev[i] = p
-            m.position, m.orientation, m.velocity, m.clutch = p, r, self.vel[i], bool(clutch[i])
+            m.position, m.orientation = self._pose[i, :3].copy(), self._pose[i, 3:].copy()
+            m.velocity, m.clutch = self._vel[i].copy(), bool(clutch[i])
         packets = self.sup.follow_mappings(self.mappings, self.masters, t)
         out = self.sup.step(q, t, packets)
         if out.result is None:  # the supervisor stopped before the controller ran: hold still
@@ -295,7 +294,7 @@ class _Control:
         s1, s2 = res.states
         f = self.fb.forces(
             mappings=(self.mappings[0], self.mappings[1]), tips=(s1.t, s2.t), l1=s1.l,
-            master_velocities=(self.vel[0], self.vel[1]),
+            master_velocities=(self.masters[0].velocity, self.masters[1].velocity),
         )
         return res, f, out
 

@@ -367,6 +367,7 @@ class DemoServer:
         self._body_ids = np.array(list(self._body_nodes), dtype=np.int64)
         self._body_node_list = list(self._body_nodes.values())
         self._body_sent: tuple[Array, Array] | None = None  # the body poses last sent
+        self._anat_tick = -1  # the anatomy clearance is computed every third scene tick
         self._fixture_nodes: dict[str, Any] = {}
         self._make_fixture_nodes(server)
         self._closest = server.scene.add_line_segments(
@@ -473,7 +474,7 @@ class DemoServer:
             [[self.handle_pos[i], self.handle_pos[i] + FORCE_ARROW_M_PER_N * F[i]] for i in range(2)]
         )
         # the anatomy clearance is a read-out only (shown at a third of the scene rate)
-        self._anat_tick = (getattr(self, "_anat_tick", -1) + 1) % 3
+        self._anat_tick = (self._anat_tick + 1) % 3
         anat = sc.anatomy_distances(distmax_m=0.02) if self._anat_tick == 0 else None
         heights = self._update_drop_lines(states)
         with self.lock:
@@ -625,12 +626,9 @@ class DemoServer:
                 T = float(self.replay.t[-1])
                 self._time_slider.value = float((self._time_slider.value + (t0 - last)) % max(T, 1e-9))
             last = t0
-            if self.server is not None:
-                # one tick's node updates grouped, so each view applies them together and draws
-                # once per tick (on demand), not once per message
-                with self.server.atomic():
-                    self._update_scene_nodes()
-            else:
+            assert self.server is not None  # the loop is started by start(), after the server
+            # one tick's node updates grouped: each view applies them in the same frame
+            with self.server.atomic():
                 self._update_scene_nodes()
             if k % 3 == 0:
                 self._update_readouts()
