@@ -15,6 +15,7 @@ import struct
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 from cyclonedds.core import InstanceState, SampleState, ViewState
 
 try:  # the binding's C entry points (cyclonedds 11)
@@ -66,6 +67,68 @@ def write_raw(writer: Any, data: bytes) -> None:
         writer.write(type(writer.data_type).deserialize(data))
         return
     ret = ddspy_write(writer._ref, padded(data))  # noqa: SLF001
+    if ret < 0:
+        from cyclonedds.core import DDSException
+
+        raise DDSException(ret, f"writing on {writer!r}")
+
+
+class Frame:
+    """One message's CDR bytes in a buffer that the live loop updates in place and writes as
+    it is: its ``n`` doubles (``values``, a float64 view, 8-byte aligned in memory so that
+    compiled code writes them directly) and, for a stamped message, its stamp (``stamp``:
+    sec, nanosec). Made from the encoded bytes of one sample whose doubles are ``probe``
+    (found in the bytes, once); everything else of the message (frame_id, names, the empty
+    sequences) stays as encoded. ``write_frame`` hands the buffer to Cyclone, which copies
+    it: the buffer can be changed again right after (tests/test_ros2_fastcdr.py)."""
+
+    __slots__ = ("buf", "values", "stamp")
+
+    def __init__(self, data: bytes, probe: Sequence[float], *, stamped: bool) -> None:
+        data = padded(data)
+        packed = struct.pack(f"<{len(probe)}d", *probe)
+        at = data.find(packed)
+        if at < 0 or data.find(packed, at + 1) >= 0 or (at - 4) % 8:
+            raise ValueError("the probe values are not found once, 8-aligned, in the encoded message")
+        # float64 storage (8-byte aligned), 4 bytes ahead of the message: its body starts 8-aligned
+        back = np.zeros((len(data) + 4 + 7) // 8, dtype=np.float64).view(np.uint8)
+        self.buf = back[4 : 4 + len(data)]
+        self.buf[:] = np.frombuffer(data, dtype=np.uint8)
+        self.values = self.buf[at : at + len(packed)].view("<f8")
+        self.stamp = self.buf[4:12].view("<u4") if stamped else None
+
+    @classmethod
+    def float64_multiarray(cls, n: int) -> Frame:
+        probe = _probe(n)
+        return cls(float64_multiarray(probe), probe, stamped=False)
+
+    @classmethod
+    def wrench_stamped(cls, frame_id: str) -> Frame:
+        """The force's three doubles as ``values`` (the torque stays zero)."""
+        probe = _probe(3)
+        return cls(WrenchStampedEncoder(frame_id)(0, 0, probe, (0.0, 0.0, 0.0)), probe, stamped=True)
+
+    @classmethod
+    def joint_state(cls, frame_id: str, names: Sequence[str], n: int | None = None) -> Frame:
+        enc = JointStateEncoder(frame_id, names, n)
+        probe = _probe(enc.n)
+        return cls(enc(0, 0, probe), probe, stamped=True)
+
+    def bytes(self) -> bytes:
+        return self.buf.tobytes()
+
+
+def _probe(n: int) -> tuple[float, ...]:
+    """n doubles whose bytes occur nowhere else in a small message."""
+    return tuple(-1.2345678901234567e-300 * (i + 3) for i in range(n))
+
+
+def write_frame(writer: Any, frame: Frame) -> None:
+    """Write a ``Frame``'s buffer (already a multiple of 4 bytes) on a Cyclone DataWriter."""
+    if ddspy_write is None:  # pragma: no cover
+        write_raw(writer, frame.bytes())
+        return
+    ret = ddspy_write(writer._ref, frame.buf)  # noqa: SLF001
     if ret < 0:
         from cyclonedds.core import DDSException
 

@@ -35,11 +35,15 @@ from vfkit.quat import Array
 from vfkit.ros2 import fastcdr
 from vfkit.ros2 import msgs as _msgs
 from vfkit.ros2.config import Ros2Config, Topic
+from vfkit.ros2.cycle import advance as _advance
+from vfkit.ros2.cycle import put_finite as _put_finite
 from vfkit.ros2.endpoint import Ros2Participant, matched_publications
 
 #: the ROS 2 node `vfkit ros2 run` is in ROS 2's graph (namespace /; vfkit.ros2.graph)
 NODE_NAME = "vfkit"
 DIAG_PERIOD_S = 0.02
+#: the re-arm topic is read on cycles k with k & REARM_POLL_MASK == 0 (every 16 ms at 1 kHz)
+REARM_POLL_MASK = 15
 
 msgs: Any = _msgs  # Cyclone's IDL field types are not types mypy knows
 
@@ -63,8 +67,6 @@ class _DecodeJS:
         sec, nsec, pos = self._d(b)
         return sec + 1e-9 * nsec, pos
 
-
-_NO_TORQUE = (0.0, 0.0, 0.0)
 
 #: the hot topics' decoders (vfkit.ros2.fastcdr; a class: one decoder per subscription);
 #: others are deserialised by Cyclone
@@ -143,8 +145,16 @@ class LiveNode:
             self.part.publisher(c.master_topic(m, "wrench").name, "geometry_msgs/msg/WrenchStamped")
             for m in range(2)
         ]
-        self._wrench_bytes = fastcdr.WrenchStampedEncoder("master")
-        self._servo_jp = [fastcdr.JointStateEncoder("", (), n) for n in self.n_arm]
+        #: the outgoing messages' buffers, updated in place each cycle (fastcdr.Frame)
+        self._wrench_frames = [fastcdr.Frame.wrench_stamped("master") for _ in range(2)]
+        self._positions = c.command == "positions"
+        self._stamped_cmd = self._positions and c.profile != "sas"  # CRTK servo_jp: a JointState
+        self._cmd_frames = [
+            fastcdr.Frame.joint_state("", (), n) if self._stamped_cmd else fastcdr.Frame.float64_multiarray(n)
+            for n in self.n_arm
+        ]
+        self._dt = 1.0 / c.rate_hz
+        self._zero_q = np.zeros(sum(self.n_arm))
         self.diag_out = self.part.publisher(c.diagnostics, "diagnostic_msgs/msg/DiagnosticArray")
         self.stopped: str | None = "not started"
         self.stops: list[tuple[float, str]] = []
@@ -157,6 +167,7 @@ class LiveNode:
         self._master_seen = [False, False]
         self._master_prev: list[tuple[float, Array] | None] = [None, None]
         self.commands_sent = 0
+        self._cycle_k = 0
         self.seq = 0
         self._step_dt = 0.0
         self._now_s = 0.0
@@ -165,7 +176,8 @@ class LiveNode:
         self._cycle_now = 0.0
         self._cycle_out: Any = None
         self._cycle_forces = False
-        self._diag_pending: tuple[Any, ...] | None = None  # computed, to be written next cycle
+        #: the diagnostics message in the making: (its next stage, what that stage needs)
+        self._diag_stage: tuple[str, tuple[Any, ...]] | None = None
         self._master_stamp = [0.0, 0.0]
         self._fresh = [False, False]  # which master sent a new pose this cycle
         #: per master pose: wall time of the first command written after it arrived minus
@@ -324,6 +336,9 @@ class LiveNode:
                 if k == steps - 1:
                     out.result.diagnostics()
         fastcdr.diagnostic_array(0, 0, "", [(0, "vfkit", "running", "vfkit", [("a", "1")])])
+        from vfkit.ros2 import cycle
+
+        cycle.warm_up()
 
     # -- the cycle -------------------------------------------------------------------------
     def read_q(self) -> Array:
@@ -418,8 +433,9 @@ class LiveNode:
         self.q_in = q
         self._step_dt = now_s - self._last_step_s if self._last_step_s is not None else 0.0
         self._last_step_s = now_s
-        if self.rearm_in.poll(now) and self.stopped is not None:
-            self._rearm(now_s)
+        self._cycle_k += 1
+        if not self._cycle_k & REARM_POLL_MASK and self.rearm_in.poll(now) and self.stopped is not None:
+            self._rearm(now_s)  # (a person's action: read every 16th cycle)
         fresh = self._fresh = self._masters(now)
         self._cycle_now, self._cycle_out, self._cycle_forces = now, None, False
         if self.stopped is not None:
@@ -469,49 +485,48 @@ class LiveNode:
         self.forces = F
         sec, nsec = divmod(time.time_ns(), 1_000_000_000)
         for m in range(2):
-            f = F[m]
-            if np.isfinite(f).all():
-                fastcdr.write_raw(self.wrench_out[m], self._wrench_bytes(sec, nsec, f.tolist(), _NO_TORQUE))
+            frame = self._wrench_frames[m]
+            if _put_finite(frame.values, F[m]):  # a non-finite force is not sent
+                frame.stamp[0], frame.stamp[1] = sec, nsec  # type: ignore[index]
+                fastcdr.write_frame(self.wrench_out[m], frame)
 
     def send_q_dot(self, q_dot: Array) -> None:
         if not self.cmd_out:
             return
-        q_dot = np.asarray(q_dot, dtype=float)
-        if not np.isfinite(q_dot).all():
-            q_dot = np.zeros_like(q_dot)
         if self.stopped is not None:
             if self._zero_sent or self.cfg.command == "positions":
                 return  # a stop sends one zero velocity, then nothing (a position command holds)
-            q_dot = np.zeros_like(q_dot)
+            q_dot = self._zero_q
             self._zero_sent = True
         # a position command moves the arm by q_dot over one period, the step the QP was solved
         # for, also when the loop fell behind: integrating a late step's q_dot over the longer
         # time would carry the arm past boundaries the rows hold for one period (1.4 mm past an
-        # entry sphere was seen); a late loop moves the arm more slowly instead
-        dt = 1.0 / self.cfg.rate_hz
-        for a in range(2):
-            qa = q_dot[self.cols[a]]
-            if self.cfg.command == "velocities":
-                fastcdr.write_raw(self.cmd_out[a], fastcdr.float64_multiarray(qa.tolist()))
-            else:
-                # streamed from the last commanded position, not the measured one: a measurement
-                # a cycle old would take back part of the last command every cycle
-                if self.q_cmd is None:
-                    self.q_cmd = self.q.copy()
-                c = self.cols[a]
-                target = self.q_cmd[c] + dt * qa
-                self.q_cmd[c] = target
-                lag = float(np.max(np.abs(target - self.q[c])))
-                if lag > self.cfg.follow_rad and self.stopped is None:
+        # entry sphere was seen); a late loop moves the arm more slowly instead.
+        # Streamed from the last commanded position, not the measured one: a measurement a
+        # cycle old would take back part of the last command every cycle. One compiled call
+        # (vfkit.ros2.cycle.advance) writes both arms' commands into their messages' buffers;
+        # a non-finite q_dot is sent as zeros.
+        positions = self._positions
+        if positions and self.q_cmd is None:
+            self.q_cmd = self.q.copy()
+        f1, f2 = self._cmd_frames
+        lags = _advance(
+            self.q_cmd if positions else self.q, self.q, np.asarray(q_dot, dtype=float), self._dt,
+            positions, self.n_arm[0], f1.values, f2.values,
+        )
+        if self._stamped_cmd:
+            sec, nsec = divmod(time.time_ns(), 1_000_000_000)
+            for f in self._cmd_frames:
+                f.stamp[0], f.stamp[1] = sec, nsec  # type: ignore[index]
+        fastcdr.write_frame(self.cmd_out[0], f1)
+        fastcdr.write_frame(self.cmd_out[1], f2)
+        if positions and self.stopped is None:
+            for a in range(2):
+                if lags[a] > self.cfg.follow_rad and self.stopped is None:
                     self._stop(
-                        f"R{a + 1} does not follow its position commands: {lag:.3f} rad behind "
+                        f"R{a + 1} does not follow its position commands: {lags[a]:.3f} rad behind "
                         f"(follow_rad {self.cfg.follow_rad:g})"
                     )
-                if self.cfg.profile == "sas":
-                    fastcdr.write_raw(self.cmd_out[a], fastcdr.float64_multiarray(target.tolist()))
-                else:  # CRTK servo_jp: a JointState of positions, no names
-                    sec, nsec = divmod(time.time_ns(), 1_000_000_000)
-                    fastcdr.write_raw(self.cmd_out[a], self._servo_jp[a](sec, nsec, target.tolist()))
         self.commands_sent += 1
         if self.stopped is None:  # each master pose that arrived this cycle: its stamp to now
             t_now = time.time()
@@ -543,19 +558,30 @@ class LiveNode:
         self.stopped = None
 
     def _diagnostics(self, now: float, out: Any) -> None:
-        """Every DIAG_PERIOD_S: this step's rows (computed now, from the step's own buffers),
-        formatted, encoded and written the cycle after, so that no cycle carries all of it
-        (the diagnostics cycles were the ones nearest to an overrun)."""
-        pending = self._diag_pending
-        if pending is not None:
-            self._diag_pending = None
-            self._write_diagnostics(*pending)
+        """Every DIAG_PERIOD_S a DiagnosticArray of this step's rows, spread over four cycles
+        so that no cycle carries much of it (the diagnostics cycles were the ones nearest to
+        an overrun): this cycle keeps a copy of the step's buffer (the next step overwrites
+        it), the next computes the rows from it, the one after formats them, the fourth
+        encodes and writes the message (stamped with this step's time)."""
+        stage = self._diag_stage
+        if stage is not None:
+            kind, args = stage
+            self._diag_stage = None
+            if kind == "rows":
+                t_ns, level, message, res, relaxed, scale, sent = args
+                rows = res.diagnostics() if res is not None else None
+                self._diag_stage = ("format", (t_ns, level, message, rows, relaxed, scale, sent))
+            elif kind == "format":
+                t_ns, level, message = args[:3]
+                self._diag_stage = ("write", (t_ns, level, message, _diag_values(*args[3:])))
+            else:
+                self._write_diagnostics(*args)
             return
         if now - self._last_diag < DIAG_PERIOD_S:
             return
         self._last_diag = now
         level, message = msgs.OK, "running"
-        rows: Any = None
+        res: Any = None
         relaxed: Any = ()
         scale = None
         if self.stopped is not None:
@@ -565,30 +591,43 @@ class LiveNode:
                 level, message = msgs.WARN, f"safe stop this step: {out.status}"
             res = out.result
             if res is not None:
-                rows = res.diagnostics()
                 relaxed = res.relaxed
+                rt = res.row_table
+                if res.step_buffer is not None and rt is not None and all(k for _, _, k in rt.blocks):
+                    # every row's distance is in the step's buffer: a copy is all this cycle keeps
+                    res = res._replace(step_buffer=res.step_buffer.copy())
+                else:  # rows computed from the arm states (views the next step changes): now
+                    rows = res.diagnostics()
+                    self._diag_stage = ("format", (
+                        time.time_ns(), level, message, rows, relaxed, out.scale, self.commands_sent))
+                    return
             scale = out.scale
-        self._diag_pending = (time.time_ns(), level, message, rows, relaxed, scale, self.commands_sent)
+        self._diag_stage = ("rows", (time.time_ns(), level, message, res, relaxed, scale, self.commands_sent))
 
-    def _write_diagnostics(
-        self, t_ns: int, level: int, message: str, rows: Any, relaxed: Any, scale: float | None, sent: int
-    ) -> None:
-        values: list[tuple[str, str]] = []
-        if rows is not None:
-            for label, d in rows.items():
-                if math.isfinite(d.distance_m):
-                    values.append((f"{label}.distance_mm", f"{d.distance_m * 1e3:.4f}"))
-                    values.append((f"{label}.margin_mm", f"{d.slack_m * 1e3:.4f}"))
-        if relaxed:
-            values.append(("relaxed", ",".join(relaxed)))
-        if scale is not None:
-            values.append(("velocity_scale", f"{scale:.3f}"))
-        values.append(("commands_sent", str(sent)))
+    def _write_diagnostics(self, t_ns: int, level: int, message: str, values: list[tuple[str, str]]) -> None:
         sec, nsec = divmod(t_ns, 1_000_000_000)  # the stamp of the step described
         fastcdr.write_raw(
             self.diag_out,
             fastcdr.diagnostic_array(sec, nsec, "", [(level, "vfkit", message, "vfkit", values)]),
         )
+
+
+def _diag_values(rows: Any, relaxed: Any, scale: float | None, sent: int) -> list[tuple[str, str]]:
+    """The diagnostics' key-value pairs: each row's distance and margin (mm), the relaxed
+    rows, the velocity scale, the commands sent."""
+    values: list[tuple[str, str]] = []
+    if rows is not None:
+        for label, d in rows.items():
+            if math.isfinite(d.distance_m):
+                values.append((f"{label}.distance_mm", f"{d.distance_m * 1e3:.4f}"))
+                values.append((f"{label}.margin_mm", f"{d.slack_m * 1e3:.4f}"))
+    if relaxed:
+        values.append(("relaxed", ",".join(relaxed)))
+    if scale is not None:
+        values.append(("velocity_scale", f"{scale:.3f}"))
+    values.append(("commands_sent", str(sent)))
+    return values
+
 
 def run_live(
     *,
