@@ -568,9 +568,9 @@ class LiveNode:
             kind, args = stage
             self._diag_stage = None
             if kind == "rows":
-                t_ns, level, message, res, relaxed, scale, sent = args
-                rows = res.diagnostics() if res is not None else None
-                self._diag_stage = ("format", (t_ns, level, message, rows, relaxed, scale, sent))
+                kept = args[3]  # the step's result, with its own copy of the step's buffer
+                rows = kept.diagnostics() if kept is not None else None
+                self._diag_stage = ("format", (*args[:3], rows, *args[4:]))
             elif kind == "format":
                 t_ns, level, message = args[:3]
                 self._diag_stage = ("write", (t_ns, level, message, _diag_values(*args[3:])))
