@@ -123,14 +123,17 @@ def test_cyclone_copies_a_frame_as_it_is_written(tmp_path):
 @pytest.mark.parametrize(
     "profile,command", [("sas", "positions"), ("sas", "velocities"), ("crtk", "positions")]
 )
-def test_a_node_cycle_by_cycle_sends_the_formulas_and_its_steps_rows(tmp_path, profile, command):
+def test_a_node_cycle_by_cycle_sends_the_formulas_and_its_steps_rows(tmp_path, monkeypatch, profile, command):
     """A LiveNode and a FakeRobot in this process, stepped by hand (no loop, no timing): each
     cycle's commands, as the robot decodes them, are the formula applied to the step's
     q_dot; each DiagnosticArray has every row of the step it is stamped with, with the values
     that step's own result gives (computed right after the step, before the next one)."""
     from vfkit.presets import get_preset
+    from vfkit.ros2 import live
     from vfkit.ros2.fakes import FakeRobot
     from vfkit.ros2.live import LiveNode, _diag_values
+
+    monkeypatch.setattr(live, "DIAG_PERIOD_S", 0.02)  # six messages in these 120 cycles
     from vfkit.workspace import build_workspace
 
     ws = build_workspace()

@@ -6,7 +6,7 @@ relative mappings (motion scaling, clutch re-anchoring) into pose packets; the
 ``SafetySupervisor`` checks them (``InputGuard``: NaN, jumps, non-unit quaternions, a
 silent master) and solves the step's QP; the joint velocities (or the positions they lead
 to) go out on each arm's command topic, the impedance and guidance forces on each master's
-wrench topic, and every 20 ms the per-row distances, margins, relaxed rows and the status
+wrench topic, and every 100 ms the per-row distances, margins, relaxed rows and the status
 on the diagnostics topic.
 
 Safety, beyond the supervisor's: the loop starts only when every arm has sent joint states
@@ -41,7 +41,8 @@ from vfkit.ros2.endpoint import Ros2Participant, matched_publications
 
 #: the ROS 2 node `vfkit ros2 run` is in ROS 2's graph (namespace /; vfkit.ros2.graph)
 NODE_NAME = "vfkit"
-DIAG_PERIOD_S = 0.02
+#: the diagnostics' period (10 Hz: a monitoring channel; --record and --foxglove carry every step)
+DIAG_PERIOD_S = 0.1
 #: the re-arm topic is read on cycles k with k & REARM_POLL_MASK == 0 (every 16 ms at 1 kHz)
 REARM_POLL_MASK = 15
 
@@ -349,27 +350,17 @@ class LiveNode:
                 if len(pos) != self.n_arm[a] or not all(map(math.isfinite, pos)):
                     self._stop(f"R{a + 1} sent joint states {list(pos)} (not {self.n_arm[a]} finite values)")
                     continue
-                q = np.array(pos)
-                prev = self._prev_js[a]
-                if prev is not None and self.stopped is None:
+                last = self._prev_list[a]
+                if last and self.stopped is None:
                     # a joint can move q_dot_max dt between two samples dt apart; more is a fault
                     # between the driver's stamps (else the arrivals)
                     dt_s = max((t_pub if t_pub > 0 else now) - self._prev_t[a], 0.0)
                     jr = self.cfg.jump_rad
-                    last, v15 = self._prev_list[a], self._jump_v[a]
-                    if any(abs(x - p) > jr + v * dt_s for x, p, v in zip(pos, last, v15)):
-                        allowed = jr + 1.5 * self._q_dot_max[self.cols[a]] * dt_s
-                        excess = np.abs(q - prev) - allowed
-                        j = int(np.argmax(excess))
-                        self._stop(
-                            f"R{a + 1}'s joint {j + 1} jumped by {abs(q[j] - prev[j]):.4f} rad between two "
-                            f"samples {dt_s * 1e3:.1f} ms apart (allowed {allowed[j]:.4f} rad: jump_rad "
-                            f"{self.cfg.jump_rad:g} + 1.5 q_dot_max dt)"
-                        )
+                    if any(abs(x - p) > jr + v * dt_s for x, p, v in zip(pos, last, self._jump_v[a])):
+                        self._jumped(a, pos, last, dt_s)
                 self._prev_t[a] = t_pub or now
-                self._prev_js[a] = q
                 self._prev_list[a] = pos
-                self.q[self.cols[a]] = q
+                self.q[self.cols[a]] = pos
             age_ms = (now - s.t_s) * 1e3
             if self.stopped is None and age_ms > self.cfg.watchdog_ms:
                 self._stop(
@@ -378,6 +369,16 @@ class LiveNode:
                     "is its driver running?"
                 )
         return self.q.copy()
+
+    def _jumped(self, a: int, pos: Any, last: Any, dt_s: float) -> None:
+        q, prev = np.array(pos), np.array(last)
+        allowed = self.cfg.jump_rad + 1.5 * self._q_dot_max[self.cols[a]] * dt_s
+        j = int(np.argmax(np.abs(q - prev) - allowed))
+        self._stop(
+            f"R{a + 1}'s joint {j + 1} jumped by {abs(q[j] - prev[j]):.4f} rad between two "
+            f"samples {dt_s * 1e3:.1f} ms apart (allowed {allowed[j]:.4f} rad: jump_rad "
+            f"{self.cfg.jump_rad:g} + 1.5 q_dot_max dt)"
+        )
 
     def _stop(self, why: str) -> None:
         if self.stopped is None:
@@ -467,7 +468,7 @@ class LiveNode:
 
     def after_send(self) -> None:
         """The cycle's work after its commands are out (RealtimeRunner's ``after``): the
-        wrenches to the masters (from this step's tooltips), then the diagnostics every 20 ms.
+        wrenches to the masters (from this step's tooltips), then the diagnostics every 100 ms.
         Neither delays the commands."""
         if self._cycle_forces:
             self._forces()
