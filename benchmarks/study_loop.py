@@ -136,6 +136,9 @@ def main() -> None:
                         print(f"  the page's display: {display}", flush=True)
                 b.close()
             priority = srv.demo.stats.priority
+            inp = getattr(srv, "input", None)  # the input process (vfkit.userstudy.input_process)
+            if inp is not None:
+                priority += f"; input process {inp.priority}"
         finally:
             srv.stop()
     med = {k: statistics.median(r[k] for r in rows) for k in rows[0]}

@@ -1,7 +1,8 @@
 """Every process vfkit starts ends when its parent ends, however the parent ends (issue 20,
-point 0): `vfkit demo` (its 1 kHz control process) and `vfkit study --jobs 2` (its pool
-workers), stopped with SIGTERM (handled: stopped as Ctrl-C stops them) and with SIGKILL
-(not handled: the children see their parent die, ``vfkit.procs``)."""
+point 0): `vfkit demo` (its 1 kHz control process), `vfkit study --live` (its control
+process and its input process) and `vfkit study --jobs 2` (its pool workers), stopped with
+SIGTERM (handled: stopped as Ctrl-C stops them) and with SIGKILL (not handled: the children
+see their parent die, ``vfkit.procs``)."""
 
 from __future__ import annotations
 
@@ -125,6 +126,22 @@ def _demo_running(tmp_path: Path) -> tuple[subprocess.Popen, dict[int, int]]:
     return proc, children
 
 
+def _live_study_running(tmp_path: Path) -> tuple[subprocess.Popen, dict[int, int]]:
+    """``vfkit study --live`` serving its page: the control process and the input process
+    (``vfkit.userstudy.input_process``) running."""
+    proc = _start(["study", "--live", "--participant", "P01", "--out", str(tmp_path / "people"), "--port", "0"],
+                  tmp_path)
+    try:
+        _wait_line(proc, tmp_path, "vfkit study --live: participant")
+        children = descendants(proc.pid)
+        spawned = [p for p in children if "spawn_main" in alive({p: children[p]}).get(p, "")]
+        assert len(spawned) >= 2, f"no control and input processes among {alive(children)}"
+    except BaseException:
+        _cleanup(proc, descendants(proc.pid))
+        raise
+    return proc, children
+
+
 def _study_running(tmp_path: Path) -> tuple[subprocess.Popen, dict[int, int]]:
     out = tmp_path / "study"
     proc = _start(
@@ -163,6 +180,31 @@ def test_demo_sigkill_leaves_no_control_process(tmp_path):
         proc.wait(timeout=10)
         left = _wait_gone(children)
         assert not left, f"still running after the demo was killed: {left}"
+    finally:
+        _cleanup(proc, children)
+
+
+@pytest.mark.slow  # ~10 s: the page's servers, the control loop's warm-up
+def test_live_study_sigterm_stops_its_control_and_input_processes(tmp_path):
+    proc, children = _live_study_running(tmp_path)
+    try:
+        proc.send_signal(signal.SIGTERM)
+        err = _stderr(proc, tmp_path)
+        assert proc.returncode == 0, err  # stopped as Ctrl-C stops it
+        assert "Traceback" not in err, err
+        left = _wait_gone(children)
+        assert not left, f"still running after vfkit study --live ended: {left}"
+    finally:
+        _cleanup(proc, children)
+
+
+def test_live_study_sigkill_leaves_no_control_or_input_process(tmp_path):
+    proc, children = _live_study_running(tmp_path)
+    try:
+        proc.kill()
+        proc.wait(timeout=10)
+        left = _wait_gone(children)
+        assert not left, f"still running after vfkit study --live was killed: {left}"
     finally:
         _cleanup(proc, children)
 

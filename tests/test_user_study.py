@@ -409,3 +409,82 @@ def test_a_pages_display_report_keeps_only_its_checked_fields():
     assert display_fields(bad) == {}
     assert display_fields({"view_dpr": 0}) == {} and display_fields({"view_dpr": 9}) == {}
     assert display_fields("not a dict") == {} and display_fields(None) == {}
+
+
+def _wait_for(cond, timeout_s=20.0):
+    import time
+
+    deadline = time.time() + timeout_s
+    while time.time() < deadline:
+        if cond():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_the_input_process_writes_the_samples_in_order_and_drops_malformed_ones():
+    """vfkit.userstudy.input_process: samples sent one message each on its WebSocket reach
+    the control loop's input table as an in-process RateIntegrator fed the same samples in
+    the same order gives them (with changing rates the handles' path depends on the order);
+    a malformed message or sample is dropped and counted, the process keeps going; the
+    study server's writes (push, reset) go through it; it stops on stop()."""
+    import math
+    from multiprocessing import shared_memory
+
+    from websockets.sync.client import connect
+
+    from vfkit.teleop import default_camera
+    from vfkit.userstudy.devices import RateIntegrator
+    from vfkit.userstudy.input_process import InputProcess
+    from vfkit.viz import control_process as cp
+
+    cam = default_camera()
+    home = [np.array([0.01, 0.02, 0.03]), np.array([0.04, 0.0, -0.01])]
+    shm = shared_memory.SharedMemory(create=True, size=8 * cp.SIZE)
+    table = np.ndarray((cp.SIZE,), dtype=np.float64, buffer=shm.buf)
+    table[:] = 0.0
+    ip = InputProcess(shm.name, cam.R, home)
+    try:
+        assert ip.priority  # what was granted: "SCHED_FIFO 5", "nice -5" or "normal priority"
+        ref = RateIntegrator(cam.R, home)
+        msgs = []
+        for k in range(60):
+            v1 = [math.sin(0.3 * k), math.cos(0.2 * k), 0.5, 0.1 * (k % 7), -0.4, math.sin(k)]
+            hands = [{"v": v1, "clutch": k % 9 == 0}, {"v": [0.2, -0.7, 0.0, 0.3, 0.0, -0.2], "clutch": False}]
+            if k == 20:
+                hands = [{"v": [0.0] * 5}, {"v": [0.0] * 6}]  # a malformed sample: refused
+            msgs.append({"device": "gamepad", "samples": [{"t_ms": 1000.0 + 8.0 * k + (k % 3), "hands": hands}]})
+        with connect(f"ws://127.0.0.1:{ip.port}/") as ws:
+            for k, m in enumerate(msgs):
+                ws.send(json.dumps(m))
+                ref.sample(m["samples"][0]["t_ms"], m["samples"][0]["hands"])
+                if k == 30:
+                    ws.send("not json")  # dropped
+                    ws.send("[1, 2]")  # not an object: dropped
+            assert _wait_for(lambda: ip.stats()["samples"] + ip.stats()["rejected"] == len(msgs))
+        st = ip.stats()
+        assert (st["samples"], st["rejected"], st["device"]) == (59, 1, "gamepad")
+        assert st["latency_ms_p95"] is not None
+        got = cp.read_seq(table, cp.IN_SEQ, cp.IN_HPOS, cp.IN_CLUTCH + 2)
+        want = np.concatenate([*ref.pos, *ref.wxyz, np.array(ref.clutch, dtype=float)])
+        assert np.array_equal(got, want)
+        assert int(table[cp.IN_SEQ]) % 2 == 0
+        # POST /api/input's path: the same integrator
+        smp = {"t_ms": 2000.0, "hands": [{"v": [1.0, 0, 0, 0, 0, 0]}, {"v": [0.0] * 6}]}
+        assert ip.inputs({"device": "keyboard", "samples": [smp, {"t_ms": "x"}]}) == 1
+        ref.sample(smp["t_ms"], smp["hands"])
+        assert np.array_equal(table[cp.IN_HPOS:cp.IN_HPOS + 6], np.concatenate(ref.pos))
+        # the study server's writes go through the one writer, in order with its questions
+        ip.push({cp.IN_PRESET: 2.0, cp.IN_RESET: 3.0})
+        ip.reset(home)
+        assert (table[cp.IN_PRESET], table[cp.IN_RESET]) == (2.0, 3.0)
+        assert np.array_equal(table[cp.IN_HPOS:cp.IN_HPOS + 6], np.concatenate(home))
+        assert np.array_equal(table[cp.IN_HWXYZ:cp.IN_HWXYZ + 8], [1.0, 0, 0, 0, 1.0, 0, 0, 0])
+        st = ip.stats()
+        assert (st["samples"], st["rejected"], st["device"]) == (0, 0, "keyboard")
+    finally:
+        ip.stop()
+        del table
+        shm.close()
+        shm.unlink()
+    assert not ip.proc.is_alive()

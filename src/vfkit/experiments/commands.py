@@ -133,6 +133,12 @@ def _study_live(args: argparse.Namespace) -> int:
         print(f"vfkit study --live: participant {s.participant} (order {'-'.join(s.state['order'])}), "
               f"step {s.position + 1} of {len(s.state['steps'])}, on http://{args.host}:{server.port} "
               "(Ctrl-C to stop; run the same command again to resume)", flush=True)
+        prio = server.input.priority if server.input is not None else ""
+        if not prio.startswith("SCHED_FIFO"):
+            print(f"vfkit study --live: the input process runs at {prio}, not SCHED_FIFO: on a busy "
+                  "machine (the 3D views drawn in software) a device sample can wait for the CPU; "
+                  "allow real-time priority (e.g. an rtprio limit, docs/user-study.md)",
+                  file=sys.stderr, flush=True)
         server.wait()
     except KeyboardInterrupt:
         pass

@@ -19,13 +19,14 @@ page had to wait for each request's answer before the next (to keep the samples 
 and on a loaded machine each request through the browser's network stack took 30-60 ms
 (median; Chromium's per-request loader and its processes), so samples queued behind
 round trips: p95 latency 100-250 ms. On one socket the messages stay in order without
-waiting.
+waiting. The socket is served by a process of its own (``vfkit.userstudy.input_process``),
+which integrates the samples and writes the handles into the control loop's input table:
+in this process its threads waited for the GIL behind the scene thread and viser's.
 """
 
 from __future__ import annotations
 
 import json
-import sys
 import threading
 import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -35,13 +36,10 @@ from typing import Any
 import numpy as np
 
 from vfkit.errors import ConfigError
-from vfkit.userstudy.devices import DEVICES, RateIntegrator
+from vfkit.userstudy.devices import DEVICES
 from vfkit.userstudy.protocol import Protocol
 from vfkit.userstudy.session import Session
 from vfkit.viz import control_process as cp
-
-#: the GIL hand-over interval while a study server runs (see StudyServer.start)
-INPUT_SWITCH_INTERVAL_S = 1e-3
 
 
 class StudyServer:
@@ -58,26 +56,20 @@ class StudyServer:
                                control_cpu=control_cpu, record_trials=True)
         self.host, self.requested_port = host, port
         self.lock = threading.Lock()
-        self.rates = RateIntegrator(self.demo.camera.R, self.demo.handle_home)
         self.serial = 0  # the recorded trial's serial number (control_process.IN_TRIAL)
         self.running: dict[str, Any] | None = None  # {"serial", "index", "t0"}
         self.last_error = ""
         self.saved_trials = 0
         self.display: dict[str, Any] = {}  # what the page said of its views (set_display)
-        self._switch: float | None = None  # the GIL interval before start() (restored by stop())
         self._stop = threading.Event()
         self.http: ThreadingHTTPServer | None = None
-        self.ws_server: Any = None
+        self.input: Any = None  # the input process (vfkit.userstudy.input_process.InputProcess)
         self.input_port = 0
 
     # -- lifecycle -------------------------------------------------------------------------
     def start(self) -> None:
-        # the input socket's thread waits for the GIL behind the scene thread and viser's
-        # event loop; at 1 ms (Python's default: 5 ms) a sample waits at most about that long
-        # per hand-over. Restored by stop().
-        self._switch = sys.getswitchinterval()
-        sys.setswitchinterval(min(self._switch, INPUT_SWITCH_INTERVAL_S))
         self.demo.start()
+        self._start_input()
         self._study_view()
         server = self
 
@@ -88,7 +80,6 @@ class StudyServer:
         self.http.daemon_threads = True
         self.port = self.http.server_address[1]
         threading.Thread(target=self.http.serve_forever, name="vfkit-study-http", daemon=True).start()
-        self._start_input_socket()
         threading.Thread(target=self._receive, name="vfkit-study-trials", daemon=True).start()
 
     def _study_view(self) -> None:
@@ -131,38 +122,27 @@ class StudyServer:
                 ev.client.camera.look_at = o["look_at"]
                 ev.client.camera.up_direction = o["up"]
 
-    def _start_input_socket(self) -> None:
-        """The WebSocket for device samples (see the module docstring): each message one
-        ``/api/input`` body, handled in the connection's thread as it arrives."""
-        from websockets.sync.server import serve
+    def _start_input(self) -> None:
+        """The input process (``vfkit.userstudy.input_process``): the page's samples'
+        WebSocket, and from now on the one writer of the control loop's input table (the
+        demo's own writes, a handle dragged in a view, go through it)."""
+        from vfkit.userstudy.input_process import InputProcess
 
-        def handler(conn: Any) -> None:
-            try:
-                for msg in conn:
-                    try:
-                        body = json.loads(msg)
-                        if isinstance(body, dict):
-                            self.inputs(body)
-                    except (ConfigError, ValueError, TypeError):
-                        continue  # a malformed message is dropped, as a malformed sample
-            except Exception:  # noqa: BLE001 - a closed page's socket
-                return
-
-        self.ws_server = serve(handler, self.host, 0, compression=None, max_size=1 << 20,
-                               ping_interval=None)
-        self.input_port = int(self.ws_server.socket.getsockname()[1])
-        threading.Thread(target=self.ws_server.serve_forever, name="vfkit-study-input", daemon=True).start()
+        d = self.demo
+        assert d._shm is not None  # the control process runs (demo.start)
+        self.input = InputProcess(d._shm.name, d.camera.R, d.handle_home, host=self.host)
+        self.input_port = int(self.input.port)
+        d.push_inputs_to = self.input.push
 
     def stop(self) -> None:
         self._stop.set()
-        if self._switch is not None:
-            sys.setswitchinterval(self._switch)
-            self._switch = None
-        if self.ws_server is not None:
-            self.ws_server.shutdown()
         if self.http is not None:
             self.http.shutdown()
             self.http.server_close()
+        if self.input is not None:
+            self.demo.push_inputs_to = None
+            self.input.stop()
+            self.input = None
         self.demo.stop()
 
     def wait(self) -> None:
@@ -191,8 +171,8 @@ class StudyServer:
                 d.handle_wxyz = [np.array([1.0, 0.0, 0.0, 0.0]) for _ in range(2)]
                 d.clutch = [False, False]
                 d._push_inputs()
-            self.rates.reset(d.handle_home)
-            self.rates.stats = type(self.rates.stats)(device=self.rates.stats.device)
+            if self.input is not None:  # the handles home and the samples' stats anew
+                self.input.reset(d.handle_home)
             self.serial += 1
             self.table[cp.IN_TRIAL_TIMEOUT] = self.protocol.trial_timeout_s
             self.table[cp.IN_TRIAL] = float(self.serial)
@@ -226,7 +206,7 @@ class StudyServer:
                 run = self.running
                 if run is None or run["serial"] != int(serial):
                     continue  # a trial the page stopped (reloaded or closed) is not kept
-                meta = dict(meta, input=self.rates.stats.as_dict(), loop=_loop_stats(self.demo),
+                meta = dict(meta, input=self._input_stats(), loop=_loop_stats(self.demo),
                             display=dict(self.display))
                 try:
                     self.session.record_trial(run["index"], arrays, meta, workspace=self.demo.ws)
@@ -260,6 +240,8 @@ class StudyServer:
         proc = self.demo._proc
         if proc is not None and not proc.is_alive():
             self.last_error = "the control loop has stopped: restart vfkit study --live (the session resumes)"
+        if self.input is not None and not self.input.proc.is_alive():
+            self.last_error = "the input process has stopped: restart vfkit study --live (it resumes)"
         return {
             "participant": s.participant, "position": s.position, "steps": len(s.state["steps"]),
             "step": step, "conditions": len(order), "trials_per_condition": p.trials_per_condition,
@@ -284,30 +266,19 @@ class StudyServer:
             self.session.complete(int(index), result)
 
     def inputs(self, body: dict[str, Any]) -> int:
-        """Device samples: integrated into the handles, pushed to the control loop."""
+        """Device samples (``POST /api/input``): integrated into the handles and pushed to
+        the control loop by the input process (as the WebSocket's); how many were used."""
         samples = body.get("samples")
         if not isinstance(samples, list):
             raise ConfigError("samples", samples, "a list of {t_ms, hands}")
-        dev = str(body.get("device", ""))
-        used = 0
-        with self.lock:
-            if dev in DEVICES:
-                self.rates.stats.device = dev
-            ts = []
-            for smp in samples[:256]:
-                if isinstance(smp, dict) and self.rates.sample(smp.get("t_ms"), smp.get("hands")):
-                    used += 1
-                    ts.append(float(smp["t_ms"]))
-            if used:
-                d = self.demo
-                with d.lock:
-                    d.handle_pos = [p.copy() for p in self.rates.pos]
-                    d.handle_wxyz = [w.copy() for w in self.rates.wxyz]
-                    d.clutch = list(self.rates.clutch)
-                    d._push_inputs()
-                now = time.time() * 1e3
-                self.rates.stats.latencies_ms.extend(now - t for t in ts)
-        return used
+        if self.input is None:
+            return 0
+        return self.input.inputs({"device": str(body.get("device", "")), "samples": samples[:256]})
+
+    def _input_stats(self) -> dict[str, Any]:
+        from vfkit.userstudy.devices import InputStats
+
+        return self.input.stats() if self.input is not None else InputStats().as_dict()
 
 
 def display_fields(display: Any) -> dict[str, Any]:

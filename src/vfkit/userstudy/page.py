@@ -21,7 +21,8 @@ clutch; two pads: one per hand), a SpaceMouse through WebHID (3Dconnexion and Lo
 vendor ids; reports 1/2 translation and rotation, 3 buttons: the left one the clutch), the
 keyboard (W/S, A/D, R/F translation; I/K, J/L, U/O rotation; space the clutch; 1/2 the hand).
 The page samples its device every 8 ms and sends each sample at once, by the input
-WebSocket (``vfkit.userstudy.live``; by ``POST /api/input`` until it is open). ``?view=0``
+WebSocket (served by the study server's input process, ``vfkit.userstudy.input_process``;
+by ``POST /api/input`` until it is open). ``?view=0``
 leaves the 3D view out of the page (open the viser address on a second screen instead).
 """
 

@@ -237,6 +237,9 @@ class DemoServer:
         self.server: viser.ViserServer | None = None
         self.record_trials = record_trials
         self.trials_conn: Any = None
+        #: where ``_push_inputs`` sends the input table's slots instead of writing them
+        #: (``vfkit study --live``: its input process, the table's one writer)
+        self.push_inputs_to: Any = None
 
     # -- the control process -------------------------------------------------------------
     @property
@@ -262,11 +265,35 @@ class DemoServer:
         """The handles, clutches, preset and reset count to the control process."""
         if self._table is None:
             return
-        cp.write_seq(self._table, cp.IN_SEQ, {
+        fields = {
             cp.IN_HPOS: np.concatenate(self.handle_pos), cp.IN_HWXYZ: np.concatenate(self.handle_wxyz),
             cp.IN_CLUTCH: np.array(self.clutch, dtype=float),
             cp.IN_PRESET: self.conditions.index(self.preset.name), cp.IN_RESET: self._reset_count,
-        })
+        }
+        if self.push_inputs_to is not None:
+            self.push_inputs_to(fields)
+        else:
+            cp.write_seq(self._table, cp.IN_SEQ, fields)
+
+    def _sync_from_table(self) -> None:
+        """``handle_pos``, ``handle_wxyz`` and ``clutch`` as the input table has them (another
+        writer, ``push_inputs_to``'s, moves the handles in ``vfkit study --live``)."""
+        if self._table is None:
+            return
+        h = cp.read_seq(self._table, cp.IN_SEQ, cp.IN_HPOS, cp.IN_CLUTCH + 2)
+        o = cp.IN_HWXYZ - cp.IN_HPOS
+        self.handle_pos = [h[0:3].copy(), h[3:6].copy()]
+        self.handle_wxyz = [h[o : o + 4].copy(), h[o + 4 : o + 8].copy()]
+        self.clutch = [bool(h[cp.IN_CLUTCH - cp.IN_HPOS]), bool(h[cp.IN_CLUTCH - cp.IN_HPOS + 1])]
+
+    def _handles_now(self) -> list[Array]:
+        """The handles' positions the control loop was last given (the input table's; in
+        ``vfkit study --live`` its input process writes them), else ``handle_pos``."""
+        t = self._table
+        if t is None:
+            return self.handle_pos
+        h = cp.read_seq(t, cp.IN_SEQ, cp.IN_HPOS, cp.IN_HPOS + 6)
+        return [h[0:3], h[3:6]]
 
     def _pull(self) -> None:
         """The control process's forces, tooltips, status and active rows into ``readout``."""
@@ -432,7 +459,8 @@ class DemoServer:
         with self.lock:
             preset = self.preset
             readout = self.readout
-        key = (q.tobytes(), preset.name, tuple(p.tobytes() for p in self.handle_pos))
+        hpos = self._handles_now()
+        key = (q.tobytes(), preset.name, tuple(p.tobytes() for p in hpos))
         if key == getattr(self, "_last_key", None):
             return  # nothing moved: send nothing, so the browser need not redraw
         self._last_key = key
@@ -471,7 +499,7 @@ class DemoServer:
             self._closest.visible = False
         F = [self.camera.R @ f for f in readout.forces_n]
         self._arrows.points = np.array(
-            [[self.handle_pos[i], self.handle_pos[i] + FORCE_ARROW_M_PER_N * F[i]] for i in range(2)]
+            [[hpos[i], hpos[i] + FORCE_ARROW_M_PER_N * F[i]] for i in range(2)]
         )
         # the anatomy clearance is a read-out only (shown at a third of the scene rate)
         self._anat_tick = (self._anat_tick + 1) % 3
@@ -523,6 +551,8 @@ class DemoServer:
         def cb(_: Any) -> None:
             h = self._handles[i]
             with self.lock:
+                if self.push_inputs_to is not None:  # the other hand as its writer left it
+                    self._sync_from_table()
                 self.handle_pos[i] = np.asarray(h.position, dtype=float).copy()
                 self.handle_wxyz[i] = np.asarray(h.wxyz, dtype=float).copy()
                 self._push_inputs()

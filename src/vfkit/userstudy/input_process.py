@@ -1,0 +1,257 @@
+"""The page's device samples in their own process (``vfkit study --live``).
+
+The study page sends each device sample as one WebSocket message (``vfkit.userstudy.page``).
+A small process of its own receives them, integrates them into the master handles
+(``vfkit.userstudy.devices.RateIntegrator``) and writes the handles into the control
+loop's shared input table (``vfkit.viz.control_process``, its seqlock), as the study
+server's process did before. There the socket's threads waited for the GIL behind the
+scene thread (about 5 ms of Python per 30 Hz tick), viser's asyncio threads and the HTTP
+handlers: on the 2-core machine without a GPU, with the page's two 3D views drawn, the
+server's side (from the kernel's receipt of a sample to the handle written) reached
+60-170 ms in the slowest 5 % of samples (docs/user-study.md). This process holds its own
+GIL and nothing else, and asks for SCHED_FIFO at ``INPUT_PRIORITY`` (below the control
+loop's 10: the loop still preempts it), else a raised nice level (best effort; what was
+granted is ``InputProcess.priority``).
+
+It is then the only writer of the input table's seqlock: what the study server's process
+writes there (a handle dragged in a view, the preset, a trial's start pose) goes through
+this process (``InputProcess.push``, ``InputProcess.reset``), so two writers never
+interleave. The latency is measured as before: from the page's sample time (``Date.now()``)
+to the handle written into the table.
+
+The process ends with its parent however that ends (``vfkit.procs.bind_to_parent``), and
+on ``InputProcess.stop``.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from multiprocessing import shared_memory
+from typing import Any
+
+import numpy as np
+
+#: SCHED_FIFO priority of the input process: above every normal process (the browser),
+#: below the control loop's (``control_process._realtime_priority``: 10)
+INPUT_PRIORITY = 5
+#: the nice level asked for when SCHED_FIFO is refused
+INPUT_NICE = -5
+#: at most this many samples of one message are used (as ``StudyServer.inputs``)
+MAX_SAMPLES = 256
+
+
+def _priority() -> str:
+    """Best effort: SCHED_FIFO at INPUT_PRIORITY, else nice INPUT_NICE; what was granted.
+    Called in the main thread before any other starts: the threads inherit it."""
+    import os
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(INPUT_PRIORITY))
+        return f"SCHED_FIFO {INPUT_PRIORITY}"
+    except (OSError, AttributeError):
+        pass
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, INPUT_NICE)
+        return f"nice {INPUT_NICE}"
+    except (OSError, AttributeError):
+        return "normal priority"
+
+
+class _Inputs:
+    """The integrator and the table, shared by the socket's threads and the commands."""
+
+    def __init__(self, table: np.ndarray, camera_R: Any, home: Any) -> None:
+        from vfkit.userstudy.devices import RateIntegrator
+
+        self.table = table
+        home = [np.asarray(h, dtype=float) for h in home]
+        self.rates = RateIntegrator(np.asarray(camera_R, dtype=float), home)
+        self.lock = threading.Lock()
+
+    def _write(self, fields: dict[int, Any]) -> None:
+        from vfkit.viz import control_process as cp
+
+        cp.write_seq(self.table, cp.IN_SEQ, fields)
+
+    def samples(self, body: dict[str, Any]) -> int:
+        """One message's samples (``StudyServer.inputs``): integrated, the handles written;
+        how many were used (a malformed sample is dropped and counted as rejected)."""
+        from vfkit.userstudy.devices import DEVICES
+        from vfkit.viz import control_process as cp
+
+        samples = body.get("samples")
+        if not isinstance(samples, list):
+            return 0
+        dev = str(body.get("device", ""))
+        used = 0
+        ts = []
+        with self.lock:
+            r = self.rates
+            if dev in DEVICES:
+                r.stats.device = dev
+            for smp in samples[:MAX_SAMPLES]:
+                if isinstance(smp, dict) and r.sample(smp.get("t_ms"), smp.get("hands")):
+                    used += 1
+                    ts.append(float(smp["t_ms"]))
+            if used:
+                self._write({cp.IN_HPOS: np.concatenate(r.pos), cp.IN_HWXYZ: np.concatenate(r.wxyz),
+                             cp.IN_CLUTCH: np.array(r.clutch, dtype=float)})
+                now = time.time() * 1e3
+                r.stats.latencies_ms.extend(now - t for t in ts)
+        return used
+
+    def command(self, msg: tuple[Any, ...]) -> Any:
+        from vfkit.viz import control_process as cp
+
+        kind = msg[0]
+        if kind == "push":  # the study server's own write (a dragged handle, the preset)
+            with self.lock:
+                self._write(msg[1])
+            return None
+        if kind == "reset":  # a trial starts: the handles home, the integrator and stats anew
+            home = [np.asarray(h, dtype=float) for h in msg[1]]
+            with self.lock:
+                r = self.rates
+                r.reset(home)
+                r.clutch = [False, False]
+                r.stats = type(r.stats)(device=r.stats.device)
+                self._write({cp.IN_HPOS: np.concatenate(r.pos), cp.IN_HWXYZ: np.concatenate(r.wxyz),
+                             cp.IN_CLUTCH: np.zeros(2)})
+            return True
+        if kind == "stats":
+            with self.lock:
+                return self.rates.stats.as_dict()
+        if kind == "inputs":  # POST /api/input
+            return self.samples(msg[1])
+        raise ValueError(f"unknown command {kind!r}")
+
+
+def input_main(
+    shm_name: str, camera_R: Any, home: Any, host: str, conn: Any, parent_pid: int | None = None,
+) -> None:
+    """The input process: a WebSocket server on ``host`` (a free port) for the page's
+    samples, and the study server's commands on ``conn`` (one end of a duplex
+    ``multiprocessing.Pipe``). Sends ``("ready", port, priority)`` once it listens, then
+    answers each command that has an answer (see ``InputProcess``); ends on ``("stop",)``,
+    a closed pipe, SIGTERM or its parent's end."""
+    import os
+    import signal
+
+    from vfkit.viz import control_process as cp
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the study server's
+    signal.signal(signal.SIGTERM, cp._on_sigterm)
+    if parent_pid is not None:
+        from vfkit.procs import bind_to_parent
+
+        bind_to_parent(parent_pid)
+    prio = _priority()
+    shm = shared_memory.SharedMemory(name=shm_name)
+    ws_server: Any = None
+    try:
+        from websockets.sync.server import serve
+
+        inp = _Inputs(np.ndarray((cp.SIZE,), dtype=np.float64, buffer=shm.buf), camera_R, home)
+
+        def handler(ws: Any) -> None:
+            try:
+                for msg in ws:
+                    try:
+                        body = json.loads(msg)
+                        if isinstance(body, dict):
+                            inp.samples(body)
+                    except (ValueError, TypeError, KeyError, AttributeError):
+                        continue  # a malformed message is dropped, as a malformed sample
+            except Exception:  # noqa: BLE001 - a closed page's socket
+                return
+
+        ws_server = serve(handler, host, 0, compression=None, max_size=1 << 20, ping_interval=None)
+        threading.Thread(target=ws_server.serve_forever, name="vfkit-input-ws", daemon=True).start()
+        conn.send(("ready", int(ws_server.socket.getsockname()[1]), prio, os.getpid()))
+        while True:
+            try:
+                msg = conn.recv()
+            except (EOFError, OSError):
+                return
+            if not isinstance(msg, tuple) or not msg or msg[0] == "stop":
+                return
+            try:
+                out = inp.command(msg)
+            except Exception as exc:  # noqa: BLE001 - answered, the process keeps running
+                out = ("error", str(exc))
+            if msg[0] != "push":
+                conn.send(out)
+    finally:
+        if ws_server is not None:
+            ws_server.shutdown()
+        try:
+            shm.close()
+        except BufferError:  # the table's view is still referenced: the process's exit unmaps it
+            pass
+
+
+class InputProcess:
+    """The study server's handle on the input process (see the module docstring)."""
+
+    def __init__(self, shm_name: str, camera_R: Any, home: Any, host: str = "127.0.0.1") -> None:
+        import multiprocessing as mp
+        import os
+
+        ctx = mp.get_context("spawn")
+        self._conn, child = ctx.Pipe(duplex=True)
+        self._lock = threading.Lock()  # one command and its answer at a time
+        self.proc = ctx.Process(
+            target=input_main,
+            args=(shm_name, np.asarray(camera_R, dtype=float), [np.asarray(h, dtype=float) for h in home],
+                  host, child, os.getpid()),
+            name="vfkit-input", daemon=True,
+        )
+        self.proc.start()
+        child.close()
+        try:
+            if not self._conn.poll(120.0):
+                raise EOFError
+            _, self.port, self.priority, self.pid = self._conn.recv()
+        except (EOFError, OSError, ValueError) as exc:
+            self.stop()
+            raise RuntimeError("vfkit study: the input process did not start (see above)") from exc
+
+    def _ask(self, *msg: Any) -> Any:
+        with self._lock:
+            self._conn.send(msg)
+            out = self._conn.recv()
+        if isinstance(out, tuple) and out and out[0] == "error":
+            raise RuntimeError(f"the input process: {out[1]}")
+        return out
+
+    def push(self, fields: dict[int, Any]) -> None:
+        """Write these input-table slots (``{slot: values}``), through the one writer."""
+        with self._lock:
+            self._conn.send(("push", fields))
+
+    def reset(self, home: Any) -> None:
+        """A trial starts: the handles at ``home`` (identity orientation, clutches open),
+        the integrator and the input stats anew (the device kept). Returns once written."""
+        self._ask("reset", [np.asarray(h, dtype=float) for h in home])
+
+    def stats(self) -> dict[str, Any]:
+        """``InputStats.as_dict()`` of the samples since the last ``reset``."""
+        return dict(self._ask("stats"))
+
+    def inputs(self, body: dict[str, Any]) -> int:
+        """One ``/api/input`` body (samples); how many were used."""
+        return int(self._ask("inputs", body))
+
+    def stop(self) -> None:
+        try:
+            with self._lock:
+                self._conn.send(("stop",))
+        except (OSError, ValueError):
+            pass
+        self.proc.join(timeout=5.0)
+        if self.proc.is_alive():
+            self.proc.terminate()
+            self.proc.join(timeout=5.0)
+        self._conn.close()
