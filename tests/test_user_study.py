@@ -488,3 +488,30 @@ def test_the_input_process_writes_the_samples_in_order_and_drops_malformed_ones(
         shm.close()
         shm.unlink()
     assert not ip.proc.is_alive()
+
+
+def test_a_dragged_handle_goes_to_the_tables_one_writer_with_the_other_hand_as_it_is():
+    """In vfkit study --live the demo's own writes go to the input process
+    (DemoServer.push_inputs_to): a handle dragged in a view is sent with the other hand
+    where the input table has it (the device's pose), not where the demo last set it; the
+    scene draws the handles from the table."""
+    from types import SimpleNamespace
+
+    from vfkit.viz import control_process as cp
+    from vfkit.viz.demo import DemoServer
+
+    d = DemoServer(port=0)
+    d._table = np.zeros(cp.SIZE)
+    device = {cp.IN_HPOS: np.arange(6.0), cp.IN_HWXYZ: np.array([1.0, 0, 0, 0, 0, 1.0, 0, 0]),
+              cp.IN_CLUTCH: np.array([0.0, 1.0])}
+    cp.write_seq(d._table, cp.IN_SEQ, device)  # as the input process wrote it
+    sent = []
+    d.push_inputs_to = sent.append
+    d._handles = [SimpleNamespace(position=(0.1, 0.2, 0.3), wxyz=(0.0, 0.0, 1.0, 0.0)), None]
+    d._handle_callback(0)(None)
+    (f,) = sent
+    assert np.array_equal(f[cp.IN_HPOS], [0.1, 0.2, 0.3, 3.0, 4.0, 5.0])
+    assert np.array_equal(f[cp.IN_HWXYZ], [0.0, 0, 1.0, 0, 0, 1.0, 0, 0])
+    assert np.array_equal(f[cp.IN_CLUTCH], [0.0, 1.0])
+    assert int(d._table[cp.IN_SEQ]) == 2  # not written here: the writer is push_inputs_to's
+    assert [list(h) for h in d._handles_now()] == [[0.0, 1.0, 2.0], [3.0, 4.0, 5.0]]
