@@ -672,17 +672,16 @@ def _prefetch_range(start, end):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, inline="always")
-def _prefetch_box(ni, c, obase, tbase, kbase):  # type: ignore[no-untyped-def]
+def _prefetch_box(ni, c, obase, rbase):  # type: ignore[no-untyped-def]
     """Box c is queued: prefetch what opening it reads (its children's records, or its faces'
-    rows of T and of the keys)."""
+    records)."""
     b = ni[c, N_RIGHT]
     if b >= 0:
         _prefetch(obase + (c + 1) * (4 * NODE_W))
         _prefetch(obase + b * (4 * NODE_W))
     else:
         j0, j1 = ni[c, N_FIRST], ni[c, N_FIRST] + ni[c, N_COUNT]
-        _prefetch_range(tbase + 96 * j0, tbase + 96 * j1)
-        _prefetch_range(kbase + 56 * j0, kbase + 56 * j1)
+        _prefetch_range(rbase + FACE_B * j0, rbase + FACE_B * j1)
 
 
 @njit(cache=True, inline="always")
@@ -758,6 +757,66 @@ def feature_keys(m: TriMesh, kmode: int) -> np.ndarray:
     return out
 
 
+#: a face as the query and the rows read it: one record of ``FACE_W`` float64 words in leaf
+#: order (``face_records``): its vertices a, b, c (words 0-8), unit normal (9-11) and plane
+#: offset d (12, <x, n> - d is the signed distance), then as int32 (columns of the int32
+#: view) its seven region keys (``RI_KEY``..+6, packed: kind << ``PK_SHIFT`` | index, in the
+#: order of the row keys), the face's index (``RI_FACE``), a mask (``RI_FLAGS``, bit r:
+#: region r's tooltip row is the face's plane: the interior, a concave edge or vertex) and
+#: its plane group (``RI_GROUP``). Everything the query and the rows read of a face is in one
+#: contiguous record, and the faces of a box are contiguous: no face-ordered lookups.
+FACE_W = 18
+FACE_B = 8 * FACE_W
+RI_KEY, RI_FACE, RI_FLAGS, RI_GROUP = 26, 33, 34, 35
+PK_SHIFT = 29
+PK_MASK = (1 << PK_SHIFT) - 1
+
+
+def face_records(T: Array, order: np.ndarray, KT: np.ndarray, d: Array, flags: np.ndarray,
+                 group: np.ndarray) -> Array:
+    """The faces' records (``FACE_W``) in leaf order from T (faces x 12 in leaf order:
+    ``pack_bvh``), order (T's row j is face order[j]), KT (the row keys in leaf order,
+    ``feature_keys``), and per face in the mesh's order its plane offset d, region mask and
+    plane group."""
+    nf = len(T)
+    KT = np.asarray(KT, dtype=np.int64)
+    kind, idx = np.divmod(KT, KEY_BASE)
+    if nf and (idx.max() > PK_MASK or kind.max() > 3 or kind.min() < 0 or idx.min() < 0):
+        raise ConfigError("mesh", f"{nf} faces", f"fewer than {PK_MASK + 1} faces, edges and vertices")
+    R = np.zeros((nf, FACE_W))
+    R[:, :12] = T[:, :12]
+    R[:, 12] = np.asarray(d)[order]
+    RI = R.view(np.int32)
+    RI[:, RI_KEY : RI_KEY + 7] = (kind << PK_SHIFT) | idx
+    RI[:, RI_FACE] = order
+    RI[:, RI_FLAGS] = np.asarray(flags)[order]
+    RI[:, RI_GROUP] = np.asarray(group)[order]
+    return np.ascontiguousarray(R)
+
+
+def plane_flags(m: TriMesh) -> np.ndarray:
+    """Per face the ``RI_FLAGS`` mask: bit R_FACE always, bit R_VA + k for a concave vertex k,
+    bit R_EAB + k for a concave edge k (their tooltip rows are the face's plane)."""
+    out = np.ones(m.n_faces, dtype=np.int64)
+    for k in range(3):
+        out |= (m.vertex_kind[m.F[:, k]] == CONCAVE).astype(np.int64) << (R_VA + k)
+        out |= (m.edge_kind[m.face_edges[:, k]] == CONCAVE).astype(np.int64) << (R_EAB + k)
+    return out
+
+
+def mesh_records(m: TriMesh, kmode: int) -> tuple[Array, Array]:
+    """The mesh's face records under ``kmode`` and its box records: (R, ob)."""
+    T, ob, order = pack_bvh(m.V, m.F, m.N, m.bvh)
+    R = face_records(T, order, feature_keys(m, kmode)[order], m.d, plane_flags(m), m.plane_group)
+    return R, ob
+
+
+@njit(cache=True, inline="always")
+def _unpack_key(pk):  # type: ignore[no-untyped-def]
+    """A packed key (``face_records``) as the row key (KIND * KEY_BASE + index)."""
+    return (pk >> PK_SHIFT) * KEY_BASE + (pk & PK_MASK)
+
+
 @njit(cache=True, inline="always")
 def _keep(key, dd, f, n, cap, far, out_key, out_d, out_f):  # type: ignore[no-untyped-def]
     """Where face f at squared distance dd with ``key`` goes among the n kept (one per key,
@@ -773,27 +832,27 @@ def _keep(key, dd, f, n, cap, far, out_key, out_d, out_f):  # type: ignore[no-un
 
 
 @njit(cache=True)
-def query_point_w(T, order, ob, ni, KT, px, py, pz, r, back, out_f, out_reg, out_q, out_d,  # type: ignore[no-untyped-def]
-                  out_key, hk, hn, cnt):
+def query_point_w(R, RI, ob, ni, px, py, pz, r, back, out_f, out_reg, out_q, out_d,  # type: ignore[no-untyped-def]
+                  out_key, out_j, hk, hn, cnt):
     """The faces whose closest point to p is within r (and p at most ``back`` behind its
-    plane), one per row key (KT[j, region]: ``feature_keys`` in leaf order; the nearest face
-    of each): face, region, closest point, distance and key
-    into the out arrays, the nearest keys kept when they are full (then only what is nearer
-    than the farthest kept is searched; ``_keep``: ties broken by face and key, so the result
-    does not depend on the search's order).
-    The mesh as ``pack_bvh`` lays it out (T: per face in leaf order its vertices a, b, c and
-    unit normal; ob, ni: per box its record (``NODE_W``) as float32 and as int32: its
-    oriented bound, its right child (-1 for a leaf; the left child is the next box) and its
-    faces' range in T). Best-first: boxes leave a min-heap (hk, hn: as many entries as boxes)
-    nearest first and the search ends at the first box beyond the search radius (by more than
-    ``PRUNE_SLACK``).
+    plane), one per row key (the record's key of the region: ``face_records``; the nearest
+    face of each): face, region, closest point, distance, key and the face's record (its leaf
+    position) into the out arrays, the nearest keys kept when they are full (then only what
+    is nearer than the farthest kept is searched; ``_keep``: ties broken by face and key, so
+    the result does not depend on the search's order).
+    The mesh as ``mesh_records`` lays it out (R, RI: per face in leaf order its record as
+    float64 and as int32; ob, ni: per box its record (``NODE_W``) as float32 and as int32:
+    its oriented bound, its right child (-1 for a leaf; the left child is the next box) and
+    its faces' range in R). Best-first: boxes leave a min-heap (hk, hn: as many entries as
+    boxes) nearest first and the search ends at the first box beyond the search radius (by
+    more than ``PRUNE_SLACK``).
     cnt[0] += boxes opened, cnt[1] += faces measured. Returns how many were written."""
     cap = out_f.shape[0]
     n = 0
     far = 0
     r2 = r * r
     rs = r2 * (1.0 + PRUNE_SLACK)
-    obase, tbase, kbase = ob.ctypes.data, T.ctypes.data, KT.ctypes.data
+    obase, rbase = ob.ctypes.data, R.ctypes.data
     size = _heap_push(hk, hn, 0, _obb_d2(ob, 0, px, py, pz), 0)
     while size > 0:
         kd2, k = hk[0], hn[0]
@@ -807,29 +866,29 @@ def query_point_w(T, order, ob, ni, KT, px, py, pz, r, back, out_f, out_reg, out
             da = _obb_d2(ob, a, px, py, pz)
             if da <= rs:
                 size = _heap_push(hk, hn, size, da, a)
-                _prefetch_box(ni, a, obase, tbase, kbase)
+                _prefetch_box(ni, a, obase, rbase)
             db = _obb_d2(ob, b, px, py, pz)
             if db <= rs:
                 size = _heap_push(hk, hn, size, db, b)
-                _prefetch_box(ni, b, obase, tbase, kbase)
+                _prefetch_box(ni, b, obase, rbase)
             continue
         for j in range(ni[k, N_FIRST], ni[k, N_FIRST] + ni[k, N_COUNT]):
-            h = (px - T[j, 0]) * T[j, 9] + (py - T[j, 1]) * T[j, 10] + (pz - T[j, 2]) * T[j, 11]
+            h = (px - R[j, 0]) * R[j, 9] + (py - R[j, 1]) * R[j, 10] + (pz - R[j, 2]) * R[j, 11]
             if h < -back or h * h > r2:
                 continue
             cnt[1] += 1
             qx, qy, qz, reg = closest_on_triangle(
-                px, py, pz, T[j, 0], T[j, 1], T[j, 2], T[j, 3], T[j, 4], T[j, 5], T[j, 6], T[j, 7], T[j, 8]
+                px, py, pz, R[j, 0], R[j, 1], R[j, 2], R[j, 3], R[j, 4], R[j, 5], R[j, 6], R[j, 7], R[j, 8]
             )
             dd = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
             if dd > r2:
                 continue
-            key = KT[j, reg]
-            f = order[j]
+            key = np.int64(RI[j, RI_KEY + reg])
+            f = np.int64(RI[j, RI_FACE])
             slot, n = _keep(key, dd, f, n, cap, far, out_key, out_d, out_f)
             if slot < 0:
                 continue
-            out_f[slot], out_reg[slot], out_key[slot] = f, reg, key
+            out_f[slot], out_reg[slot], out_key[slot], out_j[slot] = f, reg, key, j
             out_q[slot, 0], out_q[slot, 1], out_q[slot, 2] = qx, qy, qz
             out_d[slot] = dd
             if n == cap:  # full: only what is nearer than the farthest kept can enter
@@ -838,12 +897,13 @@ def query_point_w(T, order, ob, ni, KT, px, py, pz, r, back, out_f, out_reg, out
                 rs = r2 * (1.0 + PRUNE_SLACK)
     for i in range(n):
         out_d[i] = math.sqrt(out_d[i])
+        out_key[i] = _unpack_key(out_key[i])
     return n
 
 
 @njit(cache=True)
-def query_segment_w(T, order, ob, ni, KT, p0, p1, r, back, out_f, out_reg, out_q, out_s,  # type: ignore[no-untyped-def]
-                    out_d, out_key, hk, hn, cnt, bp):
+def query_segment_w(R, RI, ob, ni, p0, p1, r, back, out_f, out_reg, out_q, out_s,  # type: ignore[no-untyped-def]
+                    out_d, out_key, out_j, hk, hn, cnt, bp):
     """``query_point_w`` for the segment p0 p1: per face within r also the segment parameter
     sigma in [0, 1] of the closest pair (out_s). Boxes by their exact distance to the
     segment (``_seg_obb_d2``; ``bp`` 17 floats of scratch), nearest first; a face is measured
@@ -855,7 +915,7 @@ def query_segment_w(T, order, ob, ni, KT, p0, p1, r, back, out_f, out_reg, out_q
     dv = bp[8:11]
     for i in range(3):
         dv[i] = p1[i] - p0[i]
-    obase, tbase, kbase = ob.ctypes.data, T.ctypes.data, KT.ctypes.data
+    obase, rbase = ob.ctypes.data, R.ctypes.data
     size = _heap_push(hk, hn, 0, _seg_obb_d2(ob, 0, p0, dv, bp), 0)
     while size > 0:
         kd2, k = hk[0], hn[0]
@@ -869,35 +929,35 @@ def query_segment_w(T, order, ob, ni, KT, p0, p1, r, back, out_f, out_reg, out_q
             da = _seg_obb_d2(ob, a, p0, dv, bp)
             if da <= r2 * (1.0 + PRUNE_SLACK):
                 size = _heap_push(hk, hn, size, da, a)
-                _prefetch_box(ni, a, obase, tbase, kbase)
+                _prefetch_box(ni, a, obase, rbase)
             db = _seg_obb_d2(ob, b, p0, dv, bp)
             if db <= r2 * (1.0 + PRUNE_SLACK):
                 size = _heap_push(hk, hn, size, db, b)
-                _prefetch_box(ni, b, obase, tbase, kbase)
+                _prefetch_box(ni, b, obase, rbase)
             continue
         for j in range(ni[k, N_FIRST], ni[k, N_FIRST] + ni[k, N_COUNT]):
-            nx, ny, nz = T[j, 9], T[j, 10], T[j, 11]
-            h0 = (p0[0] - T[j, 0]) * nx + (p0[1] - T[j, 1]) * ny + (p0[2] - T[j, 2]) * nz
+            nx, ny, nz = R[j, 9], R[j, 10], R[j, 11]
+            h0 = (p0[0] - R[j, 0]) * nx + (p0[1] - R[j, 1]) * ny + (p0[2] - R[j, 2]) * nz
             h1 = h0 + dv[0] * nx + dv[1] * ny + dv[2] * nz
             hm = min(abs(h0), abs(h1))
             if h0 * h1 > 0.0 and hm * hm > r2 * (1.0 + 1e-9):
                 continue
             cnt[1] += 1
             s, qx, qy, qz, reg, dist = closest_segment_triangle(
-                p0[0], p0[1], p0[2], p1[0], p1[1], p1[2], T[j, 0], T[j, 1], T[j, 2],
-                T[j, 3], T[j, 4], T[j, 5], T[j, 6], T[j, 7], T[j, 8], nx, ny, nz,
+                p0[0], p0[1], p0[2], p1[0], p1[1], p1[2], R[j, 0], R[j, 1], R[j, 2],
+                R[j, 3], R[j, 4], R[j, 5], R[j, 6], R[j, 7], R[j, 8], nx, ny, nz,
             )
             if dist * dist > r2:
                 continue
             h = h0 + s * (h1 - h0)  # the closest shaft point's height over the face's plane
             if h < -back:
                 continue
-            key = KT[j, reg]
-            f = order[j]
+            key = np.int64(RI[j, RI_KEY + reg])
+            f = np.int64(RI[j, RI_FACE])
             slot, n = _keep(key, dist * dist, f, n, cap, far, out_key, out_d, out_f)
             if slot < 0:
                 continue
-            out_f[slot], out_reg[slot], out_s[slot], out_key[slot] = f, reg, s, key
+            out_f[slot], out_reg[slot], out_s[slot], out_key[slot], out_j[slot] = f, reg, s, key, j
             out_q[slot, 0], out_q[slot, 1], out_q[slot, 2] = qx, qy, qz
             out_d[slot] = dist * dist
             if n == cap:
@@ -905,6 +965,7 @@ def query_segment_w(T, order, ob, ni, KT, p0, p1, r, back, out_f, out_reg, out_q
                 r2 = min(r2, out_d[far])
     for i in range(n):
         out_d[i] = math.sqrt(out_d[i])
+        out_key[i] = _unpack_key(out_key[i])
     return n
 
 
@@ -920,47 +981,56 @@ def pack_bvh(
     return T, node_records(T, child, rng), np.ascontiguousarray(order, dtype=np.int64)
 
 
+def _face_key_records(V: Array, F: np.ndarray, N: Array, bvh: tuple[Any, ...]) -> tuple[Array, Array]:
+    """The face and box records of a mesh with one key per face (K_FACE: no merging)."""
+    T, ob, order = pack_bvh(V, F, N, bvh)
+    nf = len(F)
+    KT = np.repeat((K_FACE * KEY_BASE + order)[:, None], 7, axis=1)
+    d = (N * V[F[:, 0]]).sum(axis=1)
+    return face_records(T, order, KT, d, np.ones(nf, dtype=np.int64), np.arange(nf)), ob
+
+
 def query_point(V: Array, F: np.ndarray, N: Array, lo: Array, hi: Array, child: np.ndarray, rng: np.ndarray,
                 order: np.ndarray, px: float, py: float, pz: float, r: float, back: float, out_f: np.ndarray,
                 out_reg: np.ndarray, out_q: Array, out_d: Array) -> int:
-    """``query_point_w`` on a mesh and its boxes as ``TriMesh`` keeps them (for tests and
-    inspection: packs them each call)."""
-    T, ob, order = pack_bvh(V, F, N, (lo, hi, child, rng, order))
-    ni = ob.view(np.int32)
+    """``query_point_w`` on a mesh and its boxes as ``TriMesh`` keeps them, one key per face
+    (for tests and inspection: packs them each call)."""
+    R, ob = _face_key_records(V, F, N, (lo, hi, child, rng, order))
     hk, hn = np.empty(len(ob) + 1), np.empty(len(ob) + 1, dtype=np.int64)
-    KT = np.repeat((K_FACE * KEY_BASE + order)[:, None], 7, axis=1)
-    return int(query_point_w(T, order, ob, ni, KT, float(px), float(py), float(pz), float(r), float(back),
-                             out_f, out_reg, out_q, out_d, np.zeros(len(out_f), dtype=np.int64), hk, hn,
+    z = np.zeros(len(out_f), dtype=np.int64)
+    return int(query_point_w(R, R.view(np.int32), ob, ob.view(np.int32), float(px), float(py), float(pz),
+                             float(r), float(back), out_f, out_reg, out_q, out_d, z, z.copy(), hk, hn,
                              np.zeros(2, dtype=np.int64)))
 
 
 def query_segment(V: Array, F: np.ndarray, N: Array, lo: Array, hi: Array, child: np.ndarray, rng: np.ndarray,
                   order: np.ndarray, p0: Array, p1: Array, r: float, back: float, out_f: np.ndarray,
                   out_reg: np.ndarray, out_q: Array, out_s: Array, out_d: Array) -> int:
-    """``query_segment_w`` on a mesh as ``TriMesh`` keeps it (for tests and inspection)."""
-    T, ob, order = pack_bvh(V, F, N, (lo, hi, child, rng, order))
-    ni = ob.view(np.int32)
+    """``query_segment_w`` on a mesh as ``TriMesh`` keeps it, one key per face (for tests
+    and inspection)."""
+    R, ob = _face_key_records(V, F, N, (lo, hi, child, rng, order))
     hk, hn = np.empty(len(ob) + 1), np.empty(len(ob) + 1, dtype=np.int64)
-    KT = np.repeat((K_FACE * KEY_BASE + order)[:, None], 7, axis=1)
-    return int(query_segment_w(T, order, ob, ni, KT, np.asarray(p0, dtype=float), np.asarray(p1, dtype=float),
-                               float(r), float(back), out_f, out_reg, out_q, out_s, out_d,
-                               np.zeros(len(out_f), dtype=np.int64), hk, hn, np.zeros(2, dtype=np.int64),
-                               np.empty(17)))
+    z = np.zeros(len(out_f), dtype=np.int64)
+    return int(query_segment_w(R, R.view(np.int32), ob, ob.view(np.int32), np.asarray(p0, dtype=float),
+                               np.asarray(p1, dtype=float), float(r), float(back), out_f, out_reg, out_q,
+                               out_s, out_d, z, z.copy(), hk, hn, np.zeros(2, dtype=np.int64), np.empty(17)))
 
 
 @njit(cache=True)
-def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, vn, T, order, ob, ni, KT,  # type: ignore[no-untyped-def]
-              x, lvec, L, shaft, r, back, merge, closed, cf, creg, cq, cs, cd,
+def mesh_rows(F, N, d, face_edges, en, vn, R, RI, ob, ni,  # type: ignore[no-untyped-def]
+              x, lvec, L, shaft, r, back, merge, closed, cf, creg, cq, cs, cd, cj,
               out_key, out_D, out_n, out_u, out_f, out_reg, ck, hk, hn, cnt, bp, p1, cache):
     """The query and the rows of one step: every face within ``r`` of the point x (or of the
-    segment x, x - L l with ``shaft``), one row per distinct key (the nearest D kept): the
-    plane of the face's plane group when its closest point is inside it or on a flat or
-    concave edge or vertex, else the plane through the closest point c normal to x - c (the
-    merged row of a convex, boundary or saddle feature); with ``merge`` False one row per
-    face. Out: key, signed distance D, unit normal n, shaft parameter u (m back from the
-    tip), the face and region that gave the row. Work: ck (the candidates' keys), hk, hn (a
-    heap, one entry per box), cnt (2 counters), bp (17 floats), p1 (3), cache (8: where a
-    closed mesh was last seen far, ``mesh_core`` clears it). Returns the number of rows."""
+    segment x, x - L l with ``shaft``), one row per distinct key (the query's keys, one
+    candidate each): the plane of the face's plane group when its closest point is inside it
+    or (for a tooltip) on a concave edge or vertex, else the plane through the closest point
+    c normal to x - c (the merged row of a convex, boundary, saddle or flat feature, keyed by
+    the feature or, flat, by the plane); with ``merge`` False one row per face. The rows are
+    in the candidates' order. Out: key, signed distance D, unit normal n, shaft parameter u
+    (m back from the tip), the face and region that gave the row. Work: ck, cj (the
+    candidates' keys and records), hk, hn (a heap, one entry per box), cnt (2 counters), bp
+    (17 floats), p1 (3), cache (8: where a closed mesh was last seen far, ``mesh_core``
+    clears it). Returns the number of rows."""
     for i in range(3):
         p1[i] = x[i] - L * lvec[i]
     if closed and cache[0] != 0.0:
@@ -980,19 +1050,19 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
             return 0
     cache[0] = 0.0
     if shaft:
-        k = query_segment_w(T, order, ob, ni, KT, x, p1, r, back, cf, creg, cq, cs, cd, ck, hk, hn, cnt, bp)
+        k = query_segment_w(R, RI, ob, ni, x, p1, r, back, cf, creg, cq, cs, cd, ck, cj, hk, hn, cnt, bp)
     else:
-        k = query_point_w(T, order, ob, ni, KT, x[0], x[1], x[2], r, back, cf, creg, cq, cd, ck, hk, hn, cnt)
+        k = query_point_w(R, RI, ob, ni, x[0], x[1], x[2], r, back, cf, creg, cq, cd, ck, cj, hk, hn, cnt)
     if k == 0 and closed:
         # nothing near: the tool may be deep on the wrong side of a closed mesh (a start off
         # the ports); the nearest faces at any distance tell, and if it is, all are searched
         m = 1  # the nearest face's side decides
         if shaft:
-            k = query_segment_w(T, order, ob, ni, KT, x, p1, 1e3, 1e300, cf[:m], creg[:m], cq[:m], cs[:m],
-                                cd[:m], ck[:m], hk, hn, cnt, bp)
+            k = query_segment_w(R, RI, ob, ni, x, p1, 1e3, 1e300, cf[:m], creg[:m], cq[:m], cs[:m],
+                                cd[:m], ck[:m], cj[:m], hk, hn, cnt, bp)
         else:
-            k = query_point_w(T, order, ob, ni, KT, x[0], x[1], x[2], 1e3, 1e300, cf[:m], creg[:m], cq[:m],
-                              cd[:m], ck[:m], hk, hn, cnt)
+            k = query_point_w(R, RI, ob, ni, x[0], x[1], x[2], 1e3, 1e300, cf[:m], creg[:m], cq[:m],
+                              cd[:m], ck[:m], cj[:m], hk, hn, cnt)
         inside_check = True
     else:
         inside_check = False
@@ -1004,10 +1074,10 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
         for i in range(1, k):
             if cd[i] < cd[i0] or (cd[i] == cd[i0] and ck[i] < ck[i0]):
                 i0 = i
-        f, reg = cf[i0], creg[i0]
+        f, reg, j = cf[i0], creg[i0], cj[i0]
         u = cs[i0] * L if shaft else 0.0
         if reg == 0:
-            px, py, pz = N[f, 0], N[f, 1], N[f, 2]
+            px, py, pz = R[j, 9], R[j, 10], R[j, 11]
         elif reg <= 3:
             vtx = F[f, reg - 1]
             px, py, pz = vn[vtx, 0], vn[vtx, 1], vn[vtx, 2]
@@ -1028,81 +1098,41 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
                 cache[7] = cd[0]
             k = 0
         elif shaft:  # inside: all slots (the nearest few: an arbitrary pick among ties)
-            k = query_segment_w(T, order, ob, ni, KT, x, p1, 1e3, 1e300, cf, creg, cq, cs, cd, ck, hk, hn,
+            k = query_segment_w(R, RI, ob, ni, x, p1, 1e3, 1e300, cf, creg, cq, cs, cd, ck, cj, hk, hn,
                                 cnt, bp)
         else:
-            k = query_point_w(T, order, ob, ni, KT, x[0], x[1], x[2], 1e3, 1e300, cf, creg, cq, cd, ck, hk,
+            k = query_point_w(R, RI, ob, ni, x[0], x[1], x[2], 1e3, 1e300, cf, creg, cq, cd, ck, cj, hk,
                               hn, cnt)
-    # the candidates' faces' data (in the mesh's face order, not near each other): asked for
-    # all at once before they are read
-    fb, feb, pgb = F.ctypes.data, face_edges.ctypes.data, plane_group.ctypes.data
-    nb_, db_ = N.ctypes.data, d.ctypes.data
-    for i in range(k):
-        f = cf[i]
-        _prefetch(fb + 24 * f)
-        _prefetch(feb + 24 * f)
-        _prefetch(pgb + 8 * f)
-        _prefetch(nb_ + 24 * f)
-        _prefetch(db_ + 8 * f)
-    nr = 0
+    # one row per candidate (the query keeps one per key): everything read of a face is in
+    # its record, next to what the query read
     for i in range(k):
         f = cf[i]
         reg = creg[i]
+        j = cj[i]
         u = cs[i] * L if shaft else 0.0
         xx, xy, xz = x[0] - u * lvec[0], x[1] - u * lvec[1], x[2] - u * lvec[2]
-        plane = True
-        flat = False
-        fkey = 0
-        if reg != 0:
-            if reg <= 3:
-                vtx = F[f, reg - 1]
-                kind = vertex_kind[vtx]
-                fkey = K_VERTEX * KEY_BASE + vtx
+        # the face's plane for a tooltip whose closest point is inside the face or on a
+        # concave feature; else the distance (a shaft's closest point moves along it)
+        if not shaft and (RI[j, RI_FLAGS] >> reg) & 1 != 0:
+            g0 = RI[j, RI_GROUP] if merge else f
+            if g0 == f:
+                nx, ny, nz = R[j, 9], R[j, 10], R[j, 11]
+                D = xx * nx + xy * ny + xz * nz - R[j, 12]
             else:
-                e = face_edges[f, reg - 4]
-                kind = edge_kind[e]
-                fkey = K_EDGE * KEY_BASE + e
-            # a CONCAVE feature for a point: the face's plane (a shaft's closest point moves
-            # along it: its exact row); a FLAT one: the distance, keyed by the plane
-            plane = kind == 2 and not shaft
-            flat = kind == 0
-        if not merge:
-            key = K_FACE * KEY_BASE + f
-        elif plane or flat:
-            key = K_PLANE * KEY_BASE + plane_group[f]
-        else:
-            key = fkey
-        if plane and not shaft:
-            g0 = plane_group[f] if merge else f
-            nx, ny, nz = N[g0, 0], N[g0, 1], N[g0, 2]
-            D = xx * nx + xy * ny + xz * nz - d[g0]
+                nx, ny, nz = N[g0, 0], N[g0, 1], N[g0, 2]
+                D = xx * nx + xy * ny + xz * nz - d[g0]
         else:
             ex, ey, ez = xx - cq[i, 0], xy - cq[i, 1], xz - cq[i, 2]
             dist = math.sqrt(ex * ex + ey * ey + ez * ez)
             if dist < 1e-12:
-                nx, ny, nz = N[f, 0], N[f, 1], N[f, 2]
+                nx, ny, nz = R[j, 9], R[j, 10], R[j, 11]
                 D = 0.0
             else:
                 nx, ny, nz = sg * ex / dist, sg * ey / dist, sg * ez / dist
                 D = sg * dist
-        j = -1
-        for m in range(nr):
-            if out_key[m] == key:
-                j = m
-                break
-        if j < 0:
-            j = nr
-            nr += 1
-        elif key >= K_EDGE * KEY_BASE and key < K_FACE * KEY_BASE:
-            # one closest point, one |D|: the tool is inside only when behind every face
-            # meeting there (a convex feature), so the positive sign wins
-            if D <= out_D[j]:
-                continue
-        elif abs(D) >= abs(out_D[j]):  # the nearest (inside, every distance is negative)
-            continue
-        out_key[j], out_D[j], out_u[j], out_f[j], out_reg[j] = key, D, u, f, reg
-        out_n[j, 0], out_n[j, 1], out_n[j, 2] = nx, ny, nz
-    return nr
+        out_key[i], out_D[i], out_u[i], out_f[i], out_reg[i] = ck[i], D, u, f, reg
+        out_n[i, 0], out_n[i, 1], out_n[i, 2] = nx, ny, nz
+    return k
 
 
 @njit(cache=True)
@@ -1184,29 +1214,29 @@ N_PRM = 21
 
 def work_sizes(cap: int, rows: int, nn: int) -> tuple[int, int]:
     """The float and int work buffers' sizes (``_work``'s layout)."""
-    return 10 * cap + nn + 1 + 28, 7 * cap + 4 * rows + nn + 1
+    return 10 * cap + nn + 1 + 28, 8 * cap + 4 * rows + nn + 1
 
 
 def pack_mesh(m: TriMesh, kmode: int = KM_TIP) -> tuple[Array, np.ndarray]:
-    """The mesh as one float and one int buffer (``mesh_core``'s layout; the query's part as
-    ``pack_bvh`` lays it out, with the row keys of ``kmode`` in leaf order). The float buffer
+    """The mesh as one float and one int buffer (``mesh_core``'s layout: the box records, then
+    the face records with the row keys of ``kmode``, ``mesh_records``). The float buffer
     starts on a 64-byte boundary with the nodes, so each node is one cache line."""
-    T, ob, order = pack_bvh(m.V, m.F, m.N, m.bvh)
-    parts = [ob.view(np.float64).ravel(), m.V.ravel(), m.N.ravel(), m.d, T.ravel(), m.edge_normal.ravel(),
+    R, ob = mesh_records(m, kmode)
+    parts = [ob.view(np.float64).ravel(), R.ravel(), m.V.ravel(), m.N.ravel(), m.d, m.edge_normal.ravel(),
              m.vertex_normal.ravel()]
     size = sum(len(x) for x in parts)
     buf = np.empty(size + 8)
     skip = (-buf.ctypes.data % 64) // 8
     fm = buf[skip : skip + size]
     np.concatenate(parts, out=fm)
-    im = np.concatenate([m.F.ravel(), m.face_edges.ravel(), m.edge_kind, m.vertex_kind, m.plane_group,
-                         order, feature_keys(m, kmode)[order].ravel()]).astype(np.int64)
+    im = np.concatenate([m.F.ravel(), m.face_edges.ravel(), m.edge_kind, m.vertex_kind,
+                         m.plane_group]).astype(np.int64)
     return fm, np.ascontiguousarray(im)
 
 
 @njit(cache=True)
 def _work(fw, iw, cap, m, nn):  # type: ignore[no-untyped-def]
-    """Views of the work buffers: the candidates (cq, cs, cd; cf, creg), the rows (rD, rn, ru;
+    """Views of the work buffers: the candidates (cq, cs, cd; cf, creg, cj), the rows (rD, rn, ru;
     rkey, rf, rreg), the slots (slot, keys), the search heap (hk, hn) and scratch."""
     cq = fw[0 : 3 * cap].reshape(cap, 3)
     cs = fw[3 * cap : 4 * cap]
@@ -1235,8 +1265,10 @@ def _work(fw, iw, cap, m, nn):  # type: ignore[no-untyped-def]
     ck = iw[o + cap : o + 2 * cap]
     o += 2 * cap
     hn = iw[o : o + nn + 1]
+    o += nn + 1
+    cj = iw[o : o + cap]
     return (cq, cs, cd, rD, rn, ru, hk, bp, p1, cf, creg, rkey, rf, rreg, slot, keys, new_keys, sel, used, ck,
-            hn, cache)
+            hn, cache, cj)
 
 
 @njit(cache=True)
@@ -1250,39 +1282,27 @@ def mesh_core(fm, im, dims, prm, fw, iw):  # type: ignore[no-untyped-def]
     o = (NODE_W // 2) * nn
     ob = fm[0:o].view(np.float32).reshape(nn, NODE_W)
     ni = fm[0:o].view(np.int32).reshape(nn, NODE_W)
-    V = fm[o : o + 3 * nv].reshape(nv, 3)
-    o += 3 * nv
+    R = fm[o : o + FACE_W * nf].reshape(nf, FACE_W)
+    RI = fm[o : o + FACE_W * nf].view(np.int32).reshape(nf, 2 * FACE_W)
+    o += FACE_W * nf
+    o += 3 * nv  # V
     N = fm[o : o + 3 * nf].reshape(nf, 3)
     o += 3 * nf
     d = fm[o : o + nf]
     o += nf
-    T = fm[o : o + 12 * nf].reshape(nf, 12)
-    o += 12 * nf
     en = fm[o : o + 3 * ne].reshape(ne, 3)
     o += 3 * ne
     vn = fm[o : o + 3 * nv].reshape(nv, 3)
-    o = 0
-    F = im[o : o + 3 * nf].reshape(nf, 3)
-    o += 3 * nf
-    fe = im[o : o + 3 * nf].reshape(nf, 3)
-    o += 3 * nf
-    ek = im[o : o + ne]
-    o += ne
-    vk = im[o : o + nv]
-    o += nv
-    pg = im[o : o + nf]
-    o += nf
-    order = im[o : o + nf]
-    o += nf
-    KT = im[o : o + 7 * nf].reshape(nf, 7)
+    F = im[0 : 3 * nf].reshape(nf, 3)
+    fe = im[3 * nf : 6 * nf].reshape(nf, 3)
     (cq, cs, cd, rD, rn, ru, hk, bp, p1, cf, creg, rkey, rf, rreg, slot, keys, new_keys, sel, used, ck,
-     hn, cache) = _work(fw, iw, cap, m, nn)
+     hn, cache, cj) = _work(fw, iw, cap, m, nn)
     cnt = dims[D_BOXES : D_FACES + 1]
     cnt[0] = 0
     cnt[1] = 0
-    nr = mesh_rows(V, F, N, d, fe, ek, vk, pg, en, vn, T, order, ob, ni, KT, prm[P_X : P_X + 3],
+    nr = mesh_rows(F, N, d, fe, en, vn, R, RI, ob, ni, prm[P_X : P_X + 3],
                    prm[P_LV : P_LV + 3], prm[P_L], dims[D_SHAFT] != 0, prm[P_R], prm[P_BACK],
-                   dims[D_MERGE] != 0, dims[D_CLOSED] != 0, cf, creg, cq, cs, cd, rkey, rD, rn, ru, rf, rreg,
+                   dims[D_MERGE] != 0, dims[D_CLOSED] != 0, cf, creg, cq, cs, cd, cj, rkey, rD, rn, ru, rf, rreg,
                    ck, hk, hn, cnt, bp, p1, cache)
     dims[D_NR] = nr
     assign_slots(nr, rkey, rD, keys, slot, new_keys, sel, used)
