@@ -306,7 +306,7 @@ def test_the_box_search_keeps_exactly_what_every_face_gives(part):
         ni = ob.view(np.int32)
         KT = np.ascontiguousarray(mk.feature_keys(m, mk.KM_SHAFT if shaft else mk.KM_TIP)[order])
         R, _ = mk.mesh_records(m, mk.KM_SHAFT if shaft else mk.KM_TIP)
-        RI, oj = R.view(np.int32), np.zeros(cap, np.int64)
+        RI, oj, ht = R.view(np.int32), np.zeros(cap, np.int64), np.zeros(mk.hash_size(cap), np.int64)
         hk, hn = np.empty(len(ob) + 1), np.empty(len(ob) + 1, dtype=np.int64)
         of, oreg, ok = np.zeros(cap, np.int64), np.zeros(cap, np.int64), np.zeros(cap, np.int64)
         oq, os_, od = np.zeros((cap, 3)), np.zeros(cap), np.zeros(cap)
@@ -318,10 +318,10 @@ def test_the_box_search_keeps_exactly_what_every_face_gives(part):
                 x = (m.V[m.F[f, 0]] if rng.uniform() < 0.5 else m.V[m.F[f, :2]].mean(axis=0)) + rng.uniform(0, 0.8 * r) * m.N[f]
             x1 = x + rng.normal(size=3) * 0.01
             if shaft:
-                k = mk.query_segment_w(R, RI, ob, ni, x, x1, r, back, of, oreg, oq, os_, od, ok, oj, hk, hn, cnt,
+                k = mk.query_segment_w(R, RI, ob, ni, x, x1, r, back, of, oreg, oq, os_, od, ok, oj, hk, hn, ht, cnt,
                                        np.empty(17))
             else:
-                k = mk.query_point_w(R, RI, ob, ni, x[0], x[1], x[2], r, back, of, oreg, oq, od, ok, oj, hk, hn, cnt)
+                k = mk.query_point_w(R, RI, ob, ni, x[0], x[1], x[2], r, back, of, oreg, oq, od, ok, oj, hk, hn, ht, cnt)
             got = {int(ok[i]): (float(od[i]), int(of[i]), int(oreg[i])) for i in range(k)}
             assert got == _brute_kept(T, order, KT, x, x1, r, back, cap, shaft)
             checked += 1

@@ -818,22 +818,71 @@ def _unpack_key(pk):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, inline="always")
-def _keep(key, dd, f, n, cap, far, out_key, out_d, out_f):  # type: ignore[no-untyped-def]
+def _hash(key, mask):  # type: ignore[no-untyped-def]
+    """A packed key's home in the hash table of the kept keys (``_keep``)."""
+    return ((key * 2654435761) >> 16) & mask
+
+
+@njit(cache=True)
+def hash_size(cap):  # type: ignore[no-untyped-def]
+    """The kept keys' hash table's size: a power of two, at least 4 cap (at most a quarter full)."""
+    h = 4
+    while h < 4 * cap:
+        h *= 2
+    return h
+
+
+@njit(cache=True, inline="always")
+def _ht_delete(ht, mask, out_key, key):  # type: ignore[no-untyped-def]
+    """Remove ``key`` (kept) from the hash table (linear probing, backward-shift deletion)."""
+    p = _hash(key, mask)
+    while out_key[ht[p] - 1] != key:
+        p = (p + 1) & mask
+    ht[p] = 0
+    q = p
+    while True:
+        q = (q + 1) & mask
+        if ht[q] == 0:
+            return
+        home = _hash(out_key[ht[q] - 1], mask)
+        stay = (p < home <= q) if p <= q else (home > p or home <= q)  # its home cyclically in (p, q]
+        if not stay:
+            ht[p] = ht[q]
+            ht[q] = 0
+            p = q
+
+
+@njit(cache=True, inline="always")
+def _keep(key, dd, f, n, cap, far, out_key, out_d, out_f, ht):  # type: ignore[no-untyped-def]
     """Where face f at squared distance dd with ``key`` goes among the n kept (one per key,
     the first in the order (distance, face); when full, the first cap keys in the order
     (distance, key)): its slot, or -1 (not before what it would replace), and the new n.
-    The orders are total, so what is kept does not depend on the order faces come in."""
-    for i in range(n):
+    The orders are total, so what is kept does not depend on the order faces come in. The
+    kept keys are found through ``ht`` (slot + 1 per key, 0 empty; linear probing), which
+    this keeps up to date (the caller writes the key into the slot)."""
+    mask = ht.shape[0] - 1
+    p = _hash(key, mask)
+    while ht[p] != 0:
+        i = ht[p] - 1
         if out_key[i] == key:
             return (i if (dd < out_d[i] or (dd == out_d[i] and f < out_f[i])) else -1), n
+        p = (p + 1) & mask
     if n < cap:
+        ht[p] = n + 1
         return n, n + 1
-    return (far if (dd < out_d[far] or (dd == out_d[far] and key < out_key[far])) else -1), n
+    if dd < out_d[far] or (dd == out_d[far] and key < out_key[far]):
+        _ht_delete(ht, mask, out_key, out_key[far])
+        p = _hash(key, mask)
+        while ht[p] != 0:
+            p = (p + 1) & mask
+        ht[p] = far + 1
+        return far, n
+    return -1, n
 
 
 @njit(cache=True)
 def query_point_w(R, RI, ob, ni, px, py, pz, r, back, out_f, out_reg, out_q, out_d,  # type: ignore[no-untyped-def]
-                  out_key, out_j, hk, hn, cnt):
+                  out_key, out_j, hk, hn, ht, cnt):
     """The faces whose closest point to p is within r (and p at most ``back`` behind its
     plane), one per row key (the record's key of the region: ``face_records``; the nearest
     face of each): face, region, closest point, distance, key and the face's record (its leaf
@@ -844,8 +893,9 @@ def query_point_w(R, RI, ob, ni, px, py, pz, r, back, out_f, out_reg, out_q, out
     float64 and as int32; ob, ni: per box its record (``NODE_W``) as float32 and as int32:
     its oriented bound, its right child (-1 for a leaf; the left child is the next box) and
     its faces' range in R). Best-first: boxes leave a min-heap (hk, hn: as many entries as
-    boxes) nearest first and the search ends at the first box beyond the search radius (by
-    more than ``PRUNE_SLACK``).
+    boxes) nearest first, an opened box's nearer child is opened next without the heap when
+    no queued box is nearer, and the search ends at the first box beyond the search radius
+    (by more than ``PRUNE_SLACK``). ht: the kept keys' hash table (``hash_size``).
     cnt[0] += boxes opened, cnt[1] += faces measured. Returns how many were written."""
     cap = out_f.shape[0]
     n = 0
@@ -853,48 +903,60 @@ def query_point_w(R, RI, ob, ni, px, py, pz, r, back, out_f, out_reg, out_q, out
     r2 = r * r
     rs = r2 * (1.0 + PRUNE_SLACK)
     obase, rbase = ob.ctypes.data, R.ctypes.data
-    size = _heap_push(hk, hn, 0, _obb_d2(ob, 0, px, py, pz), 0)
-    while size > 0:
-        kd2, k = hk[0], hn[0]
-        size = _heap_pop(hk, hn, size)
-        if kd2 > rs:
-            break
+    for i in range(ht.shape[0]):
+        ht[i] = 0
+    size = 0
+    k = 0
+    if _obb_d2(ob, 0, px, py, pz) > rs:
+        return 0
+    while True:
         cnt[0] += 1
         b = ni[k, N_RIGHT]
         if b >= 0:
             a = k + 1
             da = _obb_d2(ob, a, px, py, pz)
-            if da <= rs:
-                size = _heap_push(hk, hn, size, da, a)
-                _prefetch_box(ni, a, obase, rbase)
             db = _obb_d2(ob, b, px, py, pz)
-            if db <= rs:
-                size = _heap_push(hk, hn, size, db, b)
-                _prefetch_box(ni, b, obase, rbase)
-            continue
-        for j in range(ni[k, N_FIRST], ni[k, N_FIRST] + ni[k, N_COUNT]):
-            h = (px - R[j, 0]) * R[j, 9] + (py - R[j, 1]) * R[j, 10] + (pz - R[j, 2]) * R[j, 11]
-            if h < -back or h * h > r2:
-                continue
-            cnt[1] += 1
-            qx, qy, qz, reg = closest_on_triangle(
-                px, py, pz, R[j, 0], R[j, 1], R[j, 2], R[j, 3], R[j, 4], R[j, 5], R[j, 6], R[j, 7], R[j, 8]
-            )
-            dd = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
-            if dd > r2:
-                continue
-            key = np.int64(RI[j, RI_KEY + reg])
-            f = np.int64(RI[j, RI_FACE])
-            slot, n = _keep(key, dd, f, n, cap, far, out_key, out_d, out_f)
-            if slot < 0:
-                continue
-            out_f[slot], out_reg[slot], out_key[slot], out_j[slot] = f, reg, key, j
-            out_q[slot, 0], out_q[slot, 1], out_q[slot, 2] = qx, qy, qz
-            out_d[slot] = dd
-            if n == cap:  # full: only what is nearer than the farthest kept can enter
-                far = _farthest(out_d, out_key, n)
-                r2 = min(r2, out_d[far])
-                rs = r2 * (1.0 + PRUNE_SLACK)
+            if db < da:
+                a, b, da, db = b, a, db, da
+            if da <= rs:
+                if db <= rs:
+                    size = _heap_push(hk, hn, size, db, b)
+                    _prefetch_box(ni, b, obase, rbase)
+                _prefetch_box(ni, a, obase, rbase)
+                if size == 0 or da <= hk[0]:  # the nearer child is next: opened without the heap
+                    k = a
+                    continue
+                size = _heap_push(hk, hn, size, da, a)
+        else:
+            for j in range(ni[k, N_FIRST], ni[k, N_FIRST] + ni[k, N_COUNT]):
+                h = (px - R[j, 0]) * R[j, 9] + (py - R[j, 1]) * R[j, 10] + (pz - R[j, 2]) * R[j, 11]
+                if h < -back or h * h > r2:
+                    continue
+                cnt[1] += 1
+                qx, qy, qz, reg = closest_on_triangle(
+                    px, py, pz, R[j, 0], R[j, 1], R[j, 2], R[j, 3], R[j, 4], R[j, 5], R[j, 6], R[j, 7], R[j, 8]
+                )
+                dd = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
+                if dd > r2:
+                    continue
+                key = np.int64(RI[j, RI_KEY + reg])
+                f = np.int64(RI[j, RI_FACE])
+                slot, n = _keep(key, dd, f, n, cap, far, out_key, out_d, out_f, ht)
+                if slot < 0:
+                    continue
+                out_f[slot], out_reg[slot], out_key[slot], out_j[slot] = f, reg, key, j
+                out_q[slot, 0], out_q[slot, 1], out_q[slot, 2] = qx, qy, qz
+                out_d[slot] = dd
+                if n == cap:  # full: only what is nearer than the farthest kept can enter
+                    far = _farthest(out_d, out_key, n)
+                    r2 = min(r2, out_d[far])
+                    rs = r2 * (1.0 + PRUNE_SLACK)
+        if size == 0:
+            break
+        kd2, k = hk[0], hn[0]
+        size = _heap_pop(hk, hn, size)
+        if kd2 > rs:
+            break
     for i in range(n):
         out_d[i] = math.sqrt(out_d[i])
         out_key[i] = _unpack_key(out_key[i])
@@ -903,7 +965,7 @@ def query_point_w(R, RI, ob, ni, px, py, pz, r, back, out_f, out_reg, out_q, out
 
 @njit(cache=True)
 def query_segment_w(R, RI, ob, ni, p0, p1, r, back, out_f, out_reg, out_q, out_s,  # type: ignore[no-untyped-def]
-                    out_d, out_key, out_j, hk, hn, cnt, bp):
+                    out_d, out_key, out_j, hk, hn, ht, cnt, bp):
     """``query_point_w`` for the segment p0 p1: per face within r also the segment parameter
     sigma in [0, 1] of the closest pair (out_s). Boxes by their exact distance to the
     segment (``_seg_obb_d2``; ``bp`` 17 floats of scratch), nearest first; a face is measured
@@ -916,24 +978,37 @@ def query_segment_w(R, RI, ob, ni, p0, p1, r, back, out_f, out_reg, out_q, out_s
     for i in range(3):
         dv[i] = p1[i] - p0[i]
     obase, rbase = ob.ctypes.data, R.ctypes.data
-    size = _heap_push(hk, hn, 0, _seg_obb_d2(ob, 0, p0, dv, bp), 0)
-    while size > 0:
-        kd2, k = hk[0], hn[0]
-        size = _heap_pop(hk, hn, size)
-        if kd2 > r2 * (1.0 + PRUNE_SLACK):  # the box distance is exact but for round-off
-            break
+    for i in range(ht.shape[0]):
+        ht[i] = 0
+    size = 0
+    k = 0
+    if _seg_obb_d2(ob, 0, p0, dv, bp) > r2 * (1.0 + PRUNE_SLACK):  # exact but for round-off
+        return 0
+    while True:
         cnt[0] += 1
         b = ni[k, N_RIGHT]
         if b >= 0:
+            rs = r2 * (1.0 + PRUNE_SLACK)
             a = k + 1
             da = _seg_obb_d2(ob, a, p0, dv, bp)
-            if da <= r2 * (1.0 + PRUNE_SLACK):
-                size = _heap_push(hk, hn, size, da, a)
-                _prefetch_box(ni, a, obase, rbase)
             db = _seg_obb_d2(ob, b, p0, dv, bp)
-            if db <= r2 * (1.0 + PRUNE_SLACK):
-                size = _heap_push(hk, hn, size, db, b)
-                _prefetch_box(ni, b, obase, rbase)
+            if db < da:
+                a, b, da, db = b, a, db, da
+            if da <= rs:
+                if db <= rs:
+                    size = _heap_push(hk, hn, size, db, b)
+                    _prefetch_box(ni, b, obase, rbase)
+                _prefetch_box(ni, a, obase, rbase)
+                if size == 0 or da <= hk[0]:
+                    k = a
+                    continue
+                size = _heap_push(hk, hn, size, da, a)
+            if size == 0:
+                break
+            kd2, k = hk[0], hn[0]
+            size = _heap_pop(hk, hn, size)
+            if kd2 > r2 * (1.0 + PRUNE_SLACK):
+                break
             continue
         for j in range(ni[k, N_FIRST], ni[k, N_FIRST] + ni[k, N_COUNT]):
             nx, ny, nz = R[j, 9], R[j, 10], R[j, 11]
@@ -954,7 +1029,7 @@ def query_segment_w(R, RI, ob, ni, p0, p1, r, back, out_f, out_reg, out_q, out_s
                 continue
             key = np.int64(RI[j, RI_KEY + reg])
             f = np.int64(RI[j, RI_FACE])
-            slot, n = _keep(key, dist * dist, f, n, cap, far, out_key, out_d, out_f)
+            slot, n = _keep(key, dist * dist, f, n, cap, far, out_key, out_d, out_f, ht)
             if slot < 0:
                 continue
             out_f[slot], out_reg[slot], out_s[slot], out_key[slot], out_j[slot] = f, reg, s, key, j
@@ -963,6 +1038,12 @@ def query_segment_w(R, RI, ob, ni, p0, p1, r, back, out_f, out_reg, out_q, out_s
             if n == cap:
                 far = _farthest(out_d, out_key, n)
                 r2 = min(r2, out_d[far])
+        if size == 0:
+            break
+        kd2, k = hk[0], hn[0]
+        size = _heap_pop(hk, hn, size)
+        if kd2 > r2 * (1.0 + PRUNE_SLACK):
+            break
     for i in range(n):
         out_d[i] = math.sqrt(out_d[i])
         out_key[i] = _unpack_key(out_key[i])
@@ -1000,7 +1081,7 @@ def query_point(V: Array, F: np.ndarray, N: Array, lo: Array, hi: Array, child: 
     z = np.zeros(len(out_f), dtype=np.int64)
     return int(query_point_w(R, R.view(np.int32), ob, ob.view(np.int32), float(px), float(py), float(pz),
                              float(r), float(back), out_f, out_reg, out_q, out_d, z, z.copy(), hk, hn,
-                             np.zeros(2, dtype=np.int64)))
+                             np.zeros(hash_size(len(out_f)), dtype=np.int64), np.zeros(2, dtype=np.int64)))
 
 
 def query_segment(V: Array, F: np.ndarray, N: Array, lo: Array, hi: Array, child: np.ndarray, rng: np.ndarray,
@@ -1013,22 +1094,34 @@ def query_segment(V: Array, F: np.ndarray, N: Array, lo: Array, hi: Array, child
     z = np.zeros(len(out_f), dtype=np.int64)
     return int(query_segment_w(R, R.view(np.int32), ob, ob.view(np.int32), np.asarray(p0, dtype=float),
                                np.asarray(p1, dtype=float), float(r), float(back), out_f, out_reg, out_q,
-                               out_s, out_d, z, z.copy(), hk, hn, np.zeros(2, dtype=np.int64), np.empty(17)))
+                               out_s, out_d, z, z.copy(), hk, hn, np.zeros(hash_size(len(out_f)), dtype=np.int64),
+                               np.zeros(2, dtype=np.int64), np.empty(17)))
+
+
+@njit(cache=True, inline="always")
+def _nearest(cd, ck, k):  # type: ignore[no-untyped-def]
+    """The first of k candidates in the order (distance, key)."""
+    i0 = 0
+    for i in range(1, k):
+        if cd[i] < cd[i0] or (cd[i] == cd[i0] and ck[i] < ck[i0]):
+            i0 = i
+    return i0
 
 
 @njit(cache=True)
 def mesh_rows(F, N, d, face_edges, en, vn, R, RI, ob, ni,  # type: ignore[no-untyped-def]
-              x, lvec, L, shaft, r, back, merge, closed, cf, creg, cq, cs, cd, cj,
-              out_key, out_D, out_n, out_u, out_f, out_reg, ck, hk, hn, cnt, bp, p1, cache):
+              x, lvec, L, shaft, r, back, merge, closed, cf, creg, cq, cs, cd, cj, perm,
+              out_key, out_D, out_n, out_u, out_f, out_reg, ck, hk, hn, ht, cnt, bp, p1, cache):
     """The query and the rows of one step: every face within ``r`` of the point x (or of the
     segment x, x - L l with ``shaft``), one row per distinct key (the query's keys, one
     candidate each): the plane of the face's plane group when its closest point is inside it
     or (for a tooltip) on a concave edge or vertex, else the plane through the closest point
     c normal to x - c (the merged row of a convex, boundary, saddle or flat feature, keyed by
     the feature or, flat, by the plane); with ``merge`` False one row per face. The rows are
-    in the candidates' order. Out: key, signed distance D, unit normal n, shaft parameter u
+    in the order (distance of the face, key). Out: key, signed distance D, unit normal n, shaft parameter u
     (m back from the tip), the face and region that gave the row. Work: ck, cj (the
-    candidates' keys and records), hk, hn (a heap, one entry per box), cnt (2 counters), bp
+    candidates' keys and records), perm (cap ints), hk, hn (a heap, one entry per box), ht
+    (``hash_size(cap)`` ints), cnt (2 counters), bp
     (17 floats), p1 (3), cache (8: where a closed mesh was last seen far, ``mesh_core``
     clears it). Returns the number of rows."""
     for i in range(3):
@@ -1050,19 +1143,19 @@ def mesh_rows(F, N, d, face_edges, en, vn, R, RI, ob, ni,  # type: ignore[no-unt
             return 0
     cache[0] = 0.0
     if shaft:
-        k = query_segment_w(R, RI, ob, ni, x, p1, r, back, cf, creg, cq, cs, cd, ck, cj, hk, hn, cnt, bp)
+        k = query_segment_w(R, RI, ob, ni, x, p1, r, back, cf, creg, cq, cs, cd, ck, cj, hk, hn, ht, cnt, bp)
     else:
-        k = query_point_w(R, RI, ob, ni, x[0], x[1], x[2], r, back, cf, creg, cq, cd, ck, cj, hk, hn, cnt)
+        k = query_point_w(R, RI, ob, ni, x[0], x[1], x[2], r, back, cf, creg, cq, cd, ck, cj, hk, hn, ht, cnt)
     if k == 0 and closed:
         # nothing near: the tool may be deep on the wrong side of a closed mesh (a start off
         # the ports); the nearest faces at any distance tell, and if it is, all are searched
         m = 1  # the nearest face's side decides
         if shaft:
             k = query_segment_w(R, RI, ob, ni, x, p1, 1e3, 1e300, cf[:m], creg[:m], cq[:m], cs[:m],
-                                cd[:m], ck[:m], cj[:m], hk, hn, cnt, bp)
+                                cd[:m], ck[:m], cj[:m], hk, hn, ht, cnt, bp)
         else:
             k = query_point_w(R, RI, ob, ni, x[0], x[1], x[2], 1e3, 1e300, cf[:m], creg[:m], cq[:m],
-                              cd[:m], ck[:m], cj[:m], hk, hn, cnt)
+                              cd[:m], ck[:m], cj[:m], hk, hn, ht, cnt)
         inside_check = True
     else:
         inside_check = False
@@ -1070,10 +1163,7 @@ def mesh_rows(F, N, d, face_edges, en, vn, R, RI, ob, ni,  # type: ignore[no-unt
     # sign of every distance row; a plane row has its own)
     sg = 1.0
     if k > 0:
-        i0 = 0  # the nearest candidate, the lower key among ties (the search's order does not matter)
-        for i in range(1, k):
-            if cd[i] < cd[i0] or (cd[i] == cd[i0] and ck[i] < ck[i0]):
-                i0 = i
+        i0 = _nearest(cd, ck, k)
         f, reg, j = cf[i0], creg[i0], cj[i0]
         u = cs[i0] * L if shaft else 0.0
         if reg == 0:
@@ -1099,13 +1189,24 @@ def mesh_rows(F, N, d, face_edges, en, vn, R, RI, ob, ni,  # type: ignore[no-unt
             k = 0
         elif shaft:  # inside: all slots (the nearest few: an arbitrary pick among ties)
             k = query_segment_w(R, RI, ob, ni, x, p1, 1e3, 1e300, cf, creg, cq, cs, cd, ck, cj, hk, hn,
-                                cnt, bp)
+                                ht, cnt, bp)
         else:
             k = query_point_w(R, RI, ob, ni, x[0], x[1], x[2], 1e3, 1e300, cf, creg, cq, cd, ck, cj, hk,
-                              hn, cnt)
-    # one row per candidate (the query keeps one per key): everything read of a face is in
-    # its record, next to what the query read
+                              hn, ht, cnt)
+    # one row per candidate (the query keeps one per key), in the order (distance, key): the
+    # rows do not depend on the order the search met the faces. Everything read of a face is
+    # in its record, next to what the query read
     for i in range(k):
+        perm[i] = i
+    for t in range(1, k):  # insertion sort (k <= cap is small)
+        i = perm[t]
+        u = t - 1
+        while u >= 0 and (cd[perm[u]] > cd[i] or (cd[perm[u]] == cd[i] and ck[perm[u]] > ck[i])):
+            perm[u + 1] = perm[u]
+            u -= 1
+        perm[u + 1] = i
+    for t in range(k):
+        i = perm[t]
         f = cf[i]
         reg = creg[i]
         j = cj[i]
@@ -1130,8 +1231,8 @@ def mesh_rows(F, N, d, face_edges, en, vn, R, RI, ob, ni,  # type: ignore[no-unt
             else:
                 nx, ny, nz = sg * ex / dist, sg * ey / dist, sg * ez / dist
                 D = sg * dist
-        out_key[i], out_D[i], out_u[i], out_f[i], out_reg[i] = ck[i], D, u, f, reg
-        out_n[i, 0], out_n[i, 1], out_n[i, 2] = nx, ny, nz
+        out_key[t], out_D[t], out_u[t], out_f[t], out_reg[t] = ck[i], D, u, f, reg
+        out_n[t, 0], out_n[t, 1], out_n[t, 2] = nx, ny, nz
     return k
 
 
@@ -1214,7 +1315,7 @@ N_PRM = 21
 
 def work_sizes(cap: int, rows: int, nn: int) -> tuple[int, int]:
     """The float and int work buffers' sizes (``_work``'s layout)."""
-    return 10 * cap + nn + 1 + 28, 8 * cap + 4 * rows + nn + 1
+    return 10 * cap + nn + 1 + 28, 9 * cap + 4 * rows + nn + 1 + int(hash_size(cap))
 
 
 def pack_mesh(m: TriMesh, kmode: int = KM_TIP) -> tuple[Array, np.ndarray]:
@@ -1236,8 +1337,9 @@ def pack_mesh(m: TriMesh, kmode: int = KM_TIP) -> tuple[Array, np.ndarray]:
 
 @njit(cache=True)
 def _work(fw, iw, cap, m, nn):  # type: ignore[no-untyped-def]
-    """Views of the work buffers: the candidates (cq, cs, cd; cf, creg, cj), the rows (rD, rn, ru;
-    rkey, rf, rreg), the slots (slot, keys), the search heap (hk, hn) and scratch."""
+    """Views of the work buffers: the candidates (cq, cs, cd; cf, creg, cj, perm), the rows (rD, rn, ru;
+    rkey, rf, rreg), the slots (slot, keys), the search heap (hk, hn), the kept keys'
+    hash table (ht) and scratch."""
     cq = fw[0 : 3 * cap].reshape(cap, 3)
     cs = fw[3 * cap : 4 * cap]
     cd = fw[4 * cap : 5 * cap]
@@ -1267,8 +1369,11 @@ def _work(fw, iw, cap, m, nn):  # type: ignore[no-untyped-def]
     hn = iw[o : o + nn + 1]
     o += nn + 1
     cj = iw[o : o + cap]
+    perm = iw[o + cap : o + 2 * cap]
+    o += 2 * cap
+    ht = iw[o : o + hash_size(cap)]
     return (cq, cs, cd, rD, rn, ru, hk, bp, p1, cf, creg, rkey, rf, rreg, slot, keys, new_keys, sel, used, ck,
-            hn, cache, cj)
+            hn, cache, cj, perm, ht)
 
 
 @njit(cache=True)
@@ -1296,14 +1401,14 @@ def mesh_core(fm, im, dims, prm, fw, iw):  # type: ignore[no-untyped-def]
     F = im[0 : 3 * nf].reshape(nf, 3)
     fe = im[3 * nf : 6 * nf].reshape(nf, 3)
     (cq, cs, cd, rD, rn, ru, hk, bp, p1, cf, creg, rkey, rf, rreg, slot, keys, new_keys, sel, used, ck,
-     hn, cache, cj) = _work(fw, iw, cap, m, nn)
+     hn, cache, cj, perm, ht) = _work(fw, iw, cap, m, nn)
     cnt = dims[D_BOXES : D_FACES + 1]
     cnt[0] = 0
     cnt[1] = 0
     nr = mesh_rows(F, N, d, fe, en, vn, R, RI, ob, ni, prm[P_X : P_X + 3],
                    prm[P_LV : P_LV + 3], prm[P_L], dims[D_SHAFT] != 0, prm[P_R], prm[P_BACK],
-                   dims[D_MERGE] != 0, dims[D_CLOSED] != 0, cf, creg, cq, cs, cd, cj, rkey, rD, rn, ru, rf, rreg,
-                   ck, hk, hn, cnt, bp, p1, cache)
+                   dims[D_MERGE] != 0, dims[D_CLOSED] != 0, cf, creg, cq, cs, cd, cj, perm, rkey, rD, rn, ru, rf,
+                   rreg, ck, hk, hn, ht, cnt, bp, p1, cache)
     dims[D_NR] = nr
     assign_slots(nr, rkey, rD, keys, slot, new_keys, sel, used)
     changed = 0
