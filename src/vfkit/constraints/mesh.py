@@ -934,7 +934,8 @@ def query_point_w(R, RI, ob, ni, px, py, pz, r, back, out_f, out_reg, out_q, out
                     continue
                 cnt[1] += 1
                 qx, qy, qz, reg = closest_on_triangle(
-                    px, py, pz, R[j, 0], R[j, 1], R[j, 2], R[j, 3], R[j, 4], R[j, 5], R[j, 6], R[j, 7], R[j, 8]
+                    px, py, pz, R[j, 0], R[j, 1], R[j, 2], R[j, 3], R[j, 4], R[j, 5], R[j, 6], R[j, 7],
+                    R[j, 8],
                 )
                 dd = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
                 if dd > r2:
@@ -1094,8 +1095,9 @@ def query_segment(V: Array, F: np.ndarray, N: Array, lo: Array, hi: Array, child
     z = np.zeros(len(out_f), dtype=np.int64)
     return int(query_segment_w(R, R.view(np.int32), ob, ob.view(np.int32), np.asarray(p0, dtype=float),
                                np.asarray(p1, dtype=float), float(r), float(back), out_f, out_reg, out_q,
-                               out_s, out_d, z, z.copy(), hk, hn, np.zeros(hash_size(len(out_f)), dtype=np.int64),
-                               np.zeros(2, dtype=np.int64), np.empty(17)))
+                               out_s, out_d, z, z.copy(), hk, hn,
+                               np.zeros(hash_size(len(out_f)), dtype=np.int64), np.zeros(2, dtype=np.int64),
+                               np.empty(17)))
 
 
 @njit(cache=True, inline="always")
@@ -1407,8 +1409,8 @@ def mesh_core(fm, im, dims, prm, fw, iw):  # type: ignore[no-untyped-def]
     cnt[1] = 0
     nr = mesh_rows(F, N, d, fe, en, vn, R, RI, ob, ni, prm[P_X : P_X + 3],
                    prm[P_LV : P_LV + 3], prm[P_L], dims[D_SHAFT] != 0, prm[P_R], prm[P_BACK],
-                   dims[D_MERGE] != 0, dims[D_CLOSED] != 0, cf, creg, cq, cs, cd, cj, perm, rkey, rD, rn, ru, rf,
-                   rreg, ck, hk, hn, ht, cnt, bp, p1, cache)
+                   dims[D_MERGE] != 0, dims[D_CLOSED] != 0, cf, creg, cq, cs, cd, cj, perm, rkey, rD, rn, ru,
+                   rf, rreg, ck, hk, hn, ht, cnt, bp, p1, cache)
     dims[D_NR] = nr
     assign_slots(nr, rkey, rD, keys, slot, new_keys, sel, used)
     changed = 0
