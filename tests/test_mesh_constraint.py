@@ -302,12 +302,11 @@ def test_the_box_search_keeps_exactly_what_every_face_gives(part):
     cap, r, back = 32, 0.01, 0.001
     checked = 0
     for m in (TriMesh(Vt.reshape(-1, 3), Ft, "torus", "outside"), mk.thorax_mesh()):
-        T, ob, order = mk.pack_bvh(m.V, m.F, m.N, m.bvh)
-        ni = ob.view(np.int32)
+        T, _, order = mk.pack_bvh(m.V, m.F, m.N, m.bvh)
         KT = np.ascontiguousarray(mk.feature_keys(m, mk.KM_SHAFT if shaft else mk.KM_TIP)[order])
-        R, _ = mk.mesh_records(m, mk.KM_SHAFT if shaft else mk.KM_TIP)
-        RI, oj, ht = R.view(np.int32), np.zeros(cap, np.int64), np.zeros(mk.hash_size(cap), np.int64)
-        hk, hn = np.empty(len(ob) + 1), np.empty(len(ob) + 1, dtype=np.int64)
+        R, ob = mk.mesh_records(m, mk.KM_SHAFT if shaft else mk.KM_TIP)
+        RI, ni, oj, ht = R.view(np.int32), ob.view(np.int32), np.zeros(cap, np.int64), np.zeros(mk.hash_size(cap), np.int64)
+        hk, hn = np.empty(4 * len(ob) + 1), np.empty(4 * len(ob) + 1, dtype=np.int64)
         of, oreg, ok = np.zeros(cap, np.int64), np.zeros(cap, np.int64), np.zeros(cap, np.int64)
         oq, os_, od = np.zeros((cap, 3)), np.zeros(cap), np.zeros(cap)
         cnt = np.zeros(2, dtype=np.int64)
@@ -326,6 +325,56 @@ def test_the_box_search_keeps_exactly_what_every_face_gives(part):
             assert got == _brute_kept(T, order, KT, x, x1, r, back, cap, shaft)
             checked += 1
     assert checked == 1500
+
+
+@njit(cache=False)
+def _box_gap(nb, k, i, V):
+    """The largest squared distance of the points V from child i's box of 4-wide node k."""
+    worst = 0.0
+    for v in range(V.shape[0]):
+        worst = max(worst, mk._obb_d2(nb, k, 12 * i, V[v, 0], V[v, 1], V[v, 2]))
+    return worst
+
+
+def test_the_four_wide_hierarchy_covers_every_face_once_inside_its_boxes():
+    """The 4-wide nodes the search walks (``wide_nodes``): 1 to 4 children each, every node
+    but the root the child of exactly one node after it in depth-first order, the leaves'
+    face ranges covering the face records exactly once, and every vertex of every face under
+    a child inside that child's box (distance 0 as the search measures it)."""
+    meshes = [TriMesh(*make_meshes()["icosphere"], "icosphere", "outside"), mk.thorax_mesh(),
+              TriMesh(*make_meshes()["box"], "box", "outside")]
+    for m in meshes:
+        R, nb = mk.mesh_records(m, mk.KM_TIP)
+        nbi = nb.view(np.int32)
+        T = R[:, :9].reshape(-1, 3, 3)
+        seen = np.zeros(len(R), dtype=np.int64)
+        parents = np.zeros(len(nb), dtype=np.int64)
+
+        def faces(k):  # the face records under node k
+            out = []
+            for i in range(nbi[k, mk.W_N]):
+                c = nbi[k, mk.W_REF + i]
+                out += faces(c) if c >= 0 else list(range(nbi[k, mk.W_FIRST + i], nbi[k, mk.W_FIRST + i] + nbi[k, mk.W_COUNT + i]))
+            return out
+
+        for k in range(len(nb)):
+            nch = nbi[k, mk.W_N]
+            assert 1 <= nch <= 4
+            for i in range(nch):
+                c = nbi[k, mk.W_REF + i]
+                if c >= 0:
+                    assert c > k
+                    parents[c] += 1
+                    under = faces(c)
+                    assert nbi[k, mk.W_COUNT + i] == len(under)
+                else:
+                    j0, cnt = nbi[k, mk.W_FIRST + i], nbi[k, mk.W_COUNT + i]
+                    assert 1 <= cnt <= 4
+                    under = list(range(j0, j0 + cnt))
+                    seen[j0 : j0 + cnt] += 1
+                assert _box_gap(nb, k, i, np.ascontiguousarray(T[under].reshape(-1, 3))) == 0.0
+        assert (seen == 1).all()
+        assert parents[0] == 0 and (parents[1:] == 1).all()
 
 
 # -- hygiene --------------------------------------------------------------------------------------------

@@ -550,37 +550,89 @@ def node_records(T: Array, child: np.ndarray, rng: np.ndarray) -> np.ndarray:
     return rec
 
 
+#: a node of the 4-wide hierarchy the query searches (``wide_nodes``): 64 four-byte words,
+#: four cache lines: the oriented boxes of its up to four children (12 float32 each, as in
+#: ``NODE_W``: child i at words 12 i .. 12 i + 11), then as int32 per child its node (>= 0; -1
+#: for a leaf), first face and face count (``W_REF``, ``W_FIRST``, ``W_COUNT`` + i), and the
+#: number of children (``W_N``). A node's children are its binary node's grandchildren (a leaf
+#: child stands for itself): half the levels, and opening a node reads its children's boxes
+#: from one record.
+W_WORDS = 64
+W_REF, W_FIRST, W_COUNT, W_N = 48, 52, 56, 60
+
+
+def wide_nodes(rec: np.ndarray, child: np.ndarray, rng: np.ndarray) -> np.ndarray:
+    """The 4-wide nodes (nodes x ``W_WORDS`` float32, as int32 the references) from the binary
+    hierarchy's records (``node_records``), children and face ranges; node 0 is the root, the
+    nodes in depth-first order (a node's children after it)."""
+    out: list[np.ndarray] = []
+    ri = rec.view(np.int32)
+
+    def make(members: list[int]) -> int:
+        node = len(out)
+        w = np.zeros(W_WORDS, dtype=np.float32)
+        out.append(w)
+        wi = w.view(np.int32)
+        wi[W_N] = len(members)
+        for i, c in enumerate(members):
+            w[12 * i : 12 * i + 12] = rec[c, :12]
+            wi[W_FIRST + i], wi[W_COUNT + i] = ri[c, N_FIRST], ri[c, N_COUNT]
+            wi[W_REF + i] = -1
+        for i, c in enumerate(members):
+            if child[c, 0] >= 0:
+                wi[W_REF + i] = make(grand(c))
+        return node
+
+    def grand(k: int) -> list[int]:
+        m: list[int] = []
+        for c in (int(child[k, 0]), int(child[k, 1])):
+            m += [c] if child[c, 0] < 0 else [int(child[c, 0]), int(child[c, 1])]
+        return m
+
+    import sys
+
+    old = sys.getrecursionlimit()
+    sys.setrecursionlimit(max(old, 10000))
+    try:
+        make(grand(0) if child[0, 0] >= 0 else [0])
+    finally:
+        sys.setrecursionlimit(old)
+    return np.ascontiguousarray(np.array(out, dtype=np.float32))
+
+
 @njit(cache=True, inline="always")
-def _obb_d2(ob, k, px, py, pz):  # type: ignore[no-untyped-def]
-    """Squared distance from the point p to node k's oriented box (0 inside; ``NODE_W``)."""
-    dx, dy, dz = px - ob[k, 0], py - ob[k, 1], pz - ob[k, 2]
-    x0, x1, x2 = np.float64(ob[k, 3]), np.float64(ob[k, 4]), np.float64(ob[k, 5])
-    y0, y1, y2 = np.float64(ob[k, 6]), np.float64(ob[k, 7]), np.float64(ob[k, 8])
+def _obb_d2(ob, k, o, px, py, pz):  # type: ignore[no-untyped-def]
+    """Squared distance from the point p to the oriented box at words o .. o + 11 of record k
+    (its centre, two axes and half extents, as in ``NODE_W``; 0 inside)."""
+    dx, dy, dz = px - ob[k, o], py - ob[k, o + 1], pz - ob[k, o + 2]
+    x0, x1, x2 = np.float64(ob[k, o + 3]), np.float64(ob[k, o + 4]), np.float64(ob[k, o + 5])
+    y0, y1, y2 = np.float64(ob[k, o + 6]), np.float64(ob[k, o + 7]), np.float64(ob[k, o + 8])
     d = 0.0
-    w = abs(x0 * dx + x1 * dy + x2 * dz) - ob[k, 9]
+    w = abs(x0 * dx + x1 * dy + x2 * dz) - ob[k, o + 9]
     if w > 0.0:
         d += w * w
-    w = abs(y0 * dx + y1 * dy + y2 * dz) - ob[k, 10]
+    w = abs(y0 * dx + y1 * dy + y2 * dz) - ob[k, o + 10]
     if w > 0.0:
         d += w * w
-    w = abs((x1 * y2 - x2 * y1) * dx + (x2 * y0 - x0 * y2) * dy + (x0 * y1 - x1 * y0) * dz) - ob[k, 11]
+    w = abs((x1 * y2 - x2 * y1) * dx + (x2 * y0 - x0 * y2) * dy + (x0 * y1 - x1 * y0) * dz) - ob[k, o + 11]
     if w > 0.0:
         d += w * w
     return d
 
 
 @njit(cache=True)
-def _seg_obb_d2(ob, k, p0, dv, bp):  # type: ignore[no-untyped-def]
-    """Squared distance from the segment p0 + s dv (s in [0, 1]) to node k's oriented box: the
+def _seg_obb_d2(ob, k, o, p0, dv, bp):  # type: ignore[no-untyped-def]
+    """Squared distance from the segment p0 + s dv (s in [0, 1]) to the oriented box at words
+    o .. o + 11 of record k (``_obb_d2``): the
     segment in the box's frame (bp[11:17] of scratch) against the axis-aligned box there, the
     minimum of a convex piecewise quadratic over the pieces between the s where a coordinate
     enters or leaves the box's slab (each piece's quadratic minimised in closed form).
     ``bp``: 17 floats (0:8 the pieces' ends, 8:11 the caller's dv)."""
     l0 = bp[11:14]
     ld = bp[14:17]
-    dx, dy, dz = p0[0] - ob[k, 0], p0[1] - ob[k, 1], p0[2] - ob[k, 2]
-    x0, x1, x2 = np.float64(ob[k, 3]), np.float64(ob[k, 4]), np.float64(ob[k, 5])
-    y0, y1, y2 = np.float64(ob[k, 6]), np.float64(ob[k, 7]), np.float64(ob[k, 8])
+    dx, dy, dz = p0[0] - ob[k, o], p0[1] - ob[k, o + 1], p0[2] - ob[k, o + 2]
+    x0, x1, x2 = np.float64(ob[k, o + 3]), np.float64(ob[k, o + 4]), np.float64(ob[k, o + 5])
+    y0, y1, y2 = np.float64(ob[k, o + 6]), np.float64(ob[k, o + 7]), np.float64(ob[k, o + 8])
     for i in range(3):
         if i == 0:
             m0, m1, m2 = x0, x1, x2
@@ -594,7 +646,7 @@ def _seg_obb_d2(ob, k, p0, dv, bp):  # type: ignore[no-untyped-def]
     nb = 2
     for i in range(3):
         if ld[i] != 0.0:
-            e = np.float64(ob[k, 9 + i])
+            e = np.float64(ob[k, o + 9 + i])
             for b in (-e, e):
                 s = (b - l0[i]) / ld[i]
                 if 0.0 < s < 1.0:
@@ -615,7 +667,7 @@ def _seg_obb_d2(ob, k, p0, dv, bp):  # type: ignore[no-untyped-def]
         sm = 0.5 * (s0 + s1)
         qa, qb = 0.0, 0.0
         for i in range(3):
-            e = np.float64(ob[k, 9 + i])
+            e = np.float64(ob[k, o + 9 + i])
             x = l0[i] + sm * ld[i]
             if x < -e:
                 g = l0[i] + e
@@ -630,7 +682,7 @@ def _seg_obb_d2(ob, k, p0, dv, bp):  # type: ignore[no-untyped-def]
             s = min(max(-qb / qa, s0), s1)
         val = 0.0
         for i in range(3):
-            e = np.float64(ob[k, 9 + i])
+            e = np.float64(ob[k, o + 9 + i])
             x = l0[i] + s * ld[i]
             if x < -e:
                 val += (-e - x) ** 2
@@ -672,16 +724,28 @@ def _prefetch_range(start, end):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, inline="always")
-def _prefetch_box(ni, c, obase, rbase):  # type: ignore[no-untyped-def]
-    """Box c is queued: prefetch what opening it reads (its children's records, or its faces'
-    records)."""
-    b = ni[c, N_RIGHT]
-    if b >= 0:
-        _prefetch(obase + (c + 1) * (4 * NODE_W))
-        _prefetch(obase + b * (4 * NODE_W))
+def _prefetch_ref(ref, nbase, rbase):  # type: ignore[no-untyped-def]
+    """A child is queued (``ref``: a node, >= 0, or a leaf, ``_leaf_ref``): prefetch what opening
+    it reads (the node's record, or the leaf's faces' records)."""
+    if ref >= 0:
+        a = nbase + ref * (4 * W_WORDS)
+        _prefetch(a)
+        _prefetch(a + 64)
+        _prefetch(a + 128)
+        _prefetch(a + 192)
     else:
-        j0, j1 = ni[c, N_FIRST], ni[c, N_FIRST] + ni[c, N_COUNT]
-        _prefetch_range(rbase + FACE_B * j0, rbase + FACE_B * j1)
+        j0 = (-ref - 1) >> 3
+        _prefetch_range(rbase + FACE_B * j0, rbase + FACE_B * (j0 + ((-ref - 1) & 7)))
+
+
+@njit(cache=True, inline="always")
+def _leaf_ref(nbi, k, i):  # type: ignore[no-untyped-def]
+    """Child i of node k as a heap entry: its node (>= 0), or its leaf's faces as
+    -(first * 8 + count) - 1 (a leaf has at most 4 faces)."""
+    c = nbi[k, W_REF + i]
+    if c >= 0:
+        return np.int64(c)
+    return -(np.int64(nbi[k, W_FIRST + i]) * 8 + nbi[k, W_COUNT + i]) - 1
 
 
 @njit(cache=True, inline="always")
@@ -804,11 +868,11 @@ def plane_flags(m: TriMesh) -> np.ndarray:
     return out
 
 
-def mesh_records(m: TriMesh, kmode: int) -> tuple[Array, Array]:
-    """The mesh's face records under ``kmode`` and its box records: (R, ob)."""
+def mesh_records(m: TriMesh, kmode: int) -> tuple[Array, np.ndarray]:
+    """The mesh's face records under ``kmode`` and its 4-wide nodes: (R, nb)."""
     T, ob, order = pack_bvh(m.V, m.F, m.N, m.bvh)
     R = face_records(T, order, feature_keys(m, kmode)[order], m.d, plane_flags(m), m.plane_group)
-    return R, ob
+    return R, wide_nodes(ob, m.bvh[2], m.bvh[3])
 
 
 @njit(cache=True, inline="always")
@@ -881,7 +945,7 @@ def _keep(key, dd, f, n, cap, far, out_key, out_d, out_f, ht):  # type: ignore[n
 
 
 @njit(cache=True)
-def query_point_w(R, RI, ob, ni, px, py, pz, r, back, out_f, out_reg, out_q, out_d,  # type: ignore[no-untyped-def]
+def query_point_w(R, RI, nb, nbi, px, py, pz, r, back, out_f, out_reg, out_q, out_d,  # type: ignore[no-untyped-def]
                   out_key, out_j, hk, hn, ht, cnt):
     """The faces whose closest point to p is within r (and p at most ``back`` behind its
     plane), one per row key (the record's key of the region: ``face_records``; the nearest
@@ -890,45 +954,47 @@ def query_point_w(R, RI, ob, ni, px, py, pz, r, back, out_f, out_reg, out_q, out
     is nearer than the farthest kept is searched; ``_keep``: ties broken by face and key, so
     the result does not depend on the search's order).
     The mesh as ``mesh_records`` lays it out (R, RI: per face in leaf order its record as
-    float64 and as int32; ob, ni: per box its record (``NODE_W``) as float32 and as int32:
-    its oriented bound, its right child (-1 for a leaf; the left child is the next box) and
-    its faces' range in R). Best-first: boxes leave a min-heap (hk, hn: as many entries as
-    boxes) nearest first, an opened box's nearer child is opened next without the heap when
-    no queued box is nearer, and the search ends at the first box beyond the search radius
-    (by more than ``PRUNE_SLACK``). ht: the kept keys' hash table (``hash_size``).
-    cnt[0] += boxes opened, cnt[1] += faces measured. Returns how many were written."""
+    float64 and as int32; nb, nbi: the 4-wide nodes (``W_WORDS``) as float32 and as int32:
+    their children's oriented bounds, nodes and faces' ranges in R). Best-first: boxes leave
+    a min-heap (hk, hn: up to 4 entries per node) nearest first, an opened node's nearest
+    child within the radius is opened next without the heap when no queued box is nearer,
+    and the search ends at the first box beyond the search radius (by more than
+    ``PRUNE_SLACK``). ht: the kept keys' hash table (``hash_size``).
+    cnt[0] += nodes and leaves opened, cnt[1] += faces measured. Returns how many were written."""
     cap = out_f.shape[0]
     n = 0
     far = 0
     r2 = r * r
     rs = r2 * (1.0 + PRUNE_SLACK)
-    obase, rbase = ob.ctypes.data, R.ctypes.data
+    nbase, rbase = nb.ctypes.data, R.ctypes.data
     for i in range(ht.shape[0]):
         ht[i] = 0
     size = 0
     k = 0
-    if _obb_d2(ob, 0, px, py, pz) > rs:
-        return 0
     while True:
         cnt[0] += 1
-        b = ni[k, N_RIGHT]
-        if b >= 0:
-            a = k + 1
-            da = _obb_d2(ob, a, px, py, pz)
-            db = _obb_d2(ob, b, px, py, pz)
-            if db < da:
-                a, b, da, db = b, a, db, da
-            if da <= rs:
-                if db <= rs:
-                    size = _heap_push(hk, hn, size, db, b)
-                    _prefetch_box(ni, b, obase, rbase)
-                _prefetch_box(ni, a, obase, rbase)
-                if size == 0 or da <= hk[0]:  # the nearer child is next: opened without the heap
-                    k = a
+        if k >= 0:  # a node: its children within the radius, the nearest opened next
+            best, bd = np.int64(0), -1.0
+            for i in range(nbi[k, W_N]):
+                d = _obb_d2(nb, k, 12 * i, px, py, pz)
+                if d > rs:
                     continue
-                size = _heap_push(hk, hn, size, da, a)
-        else:
-            for j in range(ni[k, N_FIRST], ni[k, N_FIRST] + ni[k, N_COUNT]):
+                c = _leaf_ref(nbi, k, i)
+                _prefetch_ref(c, nbase, rbase)
+                if bd < 0.0 or d < bd:
+                    if bd >= 0.0:
+                        size = _heap_push(hk, hn, size, bd, best)
+                    best, bd = c, d
+                else:
+                    size = _heap_push(hk, hn, size, d, c)
+            if bd >= 0.0:
+                if size == 0 or bd <= hk[0]:  # nothing queued is nearer: opened without the heap
+                    k = best
+                    continue
+                size = _heap_push(hk, hn, size, bd, best)
+        else:  # a leaf: its faces
+            j0 = (-k - 1) >> 3
+            for j in range(j0, j0 + ((-k - 1) & 7)):
                 h = (px - R[j, 0]) * R[j, 9] + (py - R[j, 1]) * R[j, 10] + (pz - R[j, 2]) * R[j, 11]
                 if h < -back or h * h > r2:
                     continue
@@ -965,7 +1031,7 @@ def query_point_w(R, RI, ob, ni, px, py, pz, r, back, out_f, out_reg, out_q, out
 
 
 @njit(cache=True)
-def query_segment_w(R, RI, ob, ni, p0, p1, r, back, out_f, out_reg, out_q, out_s,  # type: ignore[no-untyped-def]
+def query_segment_w(R, RI, nb, nbi, p0, p1, r, back, out_f, out_reg, out_q, out_s,  # type: ignore[no-untyped-def]
                     out_d, out_key, out_j, hk, hn, ht, cnt, bp):
     """``query_point_w`` for the segment p0 p1: per face within r also the segment parameter
     sigma in [0, 1] of the closest pair (out_s). Boxes by their exact distance to the
@@ -978,32 +1044,33 @@ def query_segment_w(R, RI, ob, ni, p0, p1, r, back, out_f, out_reg, out_q, out_s
     dv = bp[8:11]
     for i in range(3):
         dv[i] = p1[i] - p0[i]
-    obase, rbase = ob.ctypes.data, R.ctypes.data
+    nbase, rbase = nb.ctypes.data, R.ctypes.data
     for i in range(ht.shape[0]):
         ht[i] = 0
     size = 0
     k = 0
-    if _seg_obb_d2(ob, 0, p0, dv, bp) > r2 * (1.0 + PRUNE_SLACK):  # exact but for round-off
-        return 0
     while True:
         cnt[0] += 1
-        b = ni[k, N_RIGHT]
-        if b >= 0:
-            rs = r2 * (1.0 + PRUNE_SLACK)
-            a = k + 1
-            da = _seg_obb_d2(ob, a, p0, dv, bp)
-            db = _seg_obb_d2(ob, b, p0, dv, bp)
-            if db < da:
-                a, b, da, db = b, a, db, da
-            if da <= rs:
-                if db <= rs:
-                    size = _heap_push(hk, hn, size, db, b)
-                    _prefetch_box(ni, b, obase, rbase)
-                _prefetch_box(ni, a, obase, rbase)
-                if size == 0 or da <= hk[0]:
-                    k = a
+        if k >= 0:
+            rs = r2 * (1.0 + PRUNE_SLACK)  # the box distance is exact but for round-off
+            best, bd = np.int64(0), -1.0
+            for i in range(nbi[k, W_N]):
+                d = _seg_obb_d2(nb, k, 12 * i, p0, dv, bp)
+                if d > rs:
                     continue
-                size = _heap_push(hk, hn, size, da, a)
+                c = _leaf_ref(nbi, k, i)
+                _prefetch_ref(c, nbase, rbase)
+                if bd < 0.0 or d < bd:
+                    if bd >= 0.0:
+                        size = _heap_push(hk, hn, size, bd, best)
+                    best, bd = c, d
+                else:
+                    size = _heap_push(hk, hn, size, d, c)
+            if bd >= 0.0:
+                if size == 0 or bd <= hk[0]:
+                    k = best
+                    continue
+                size = _heap_push(hk, hn, size, bd, best)
             if size == 0:
                 break
             kd2, k = hk[0], hn[0]
@@ -1011,7 +1078,8 @@ def query_segment_w(R, RI, ob, ni, p0, p1, r, back, out_f, out_reg, out_q, out_s
             if kd2 > r2 * (1.0 + PRUNE_SLACK):
                 break
             continue
-        for j in range(ni[k, N_FIRST], ni[k, N_FIRST] + ni[k, N_COUNT]):
+        j0 = (-k - 1) >> 3
+        for j in range(j0, j0 + ((-k - 1) & 7)):
             nx, ny, nz = R[j, 9], R[j, 10], R[j, 11]
             h0 = (p0[0] - R[j, 0]) * nx + (p0[1] - R[j, 1]) * ny + (p0[2] - R[j, 2]) * nz
             h1 = h0 + dv[0] * nx + dv[1] * ny + dv[2] * nz
@@ -1069,7 +1137,8 @@ def _face_key_records(V: Array, F: np.ndarray, N: Array, bvh: tuple[Any, ...]) -
     nf = len(F)
     KT = np.repeat((K_FACE * KEY_BASE + order)[:, None], 7, axis=1)
     d = (N * V[F[:, 0]]).sum(axis=1)
-    return face_records(T, order, KT, d, np.ones(nf, dtype=np.int64), np.arange(nf)), ob
+    R = face_records(T, order, KT, d, np.ones(nf, dtype=np.int64), np.arange(nf))
+    return R, wide_nodes(ob, bvh[2], bvh[3])
 
 
 def query_point(V: Array, F: np.ndarray, N: Array, lo: Array, hi: Array, child: np.ndarray, rng: np.ndarray,
@@ -1078,7 +1147,7 @@ def query_point(V: Array, F: np.ndarray, N: Array, lo: Array, hi: Array, child: 
     """``query_point_w`` on a mesh and its boxes as ``TriMesh`` keeps them, one key per face
     (for tests and inspection: packs them each call)."""
     R, ob = _face_key_records(V, F, N, (lo, hi, child, rng, order))
-    hk, hn = np.empty(len(ob) + 1), np.empty(len(ob) + 1, dtype=np.int64)
+    hk, hn = np.empty(4 * len(ob) + 1), np.empty(4 * len(ob) + 1, dtype=np.int64)
     z = np.zeros(len(out_f), dtype=np.int64)
     return int(query_point_w(R, R.view(np.int32), ob, ob.view(np.int32), float(px), float(py), float(pz),
                              float(r), float(back), out_f, out_reg, out_q, out_d, z, z.copy(), hk, hn,
@@ -1091,7 +1160,7 @@ def query_segment(V: Array, F: np.ndarray, N: Array, lo: Array, hi: Array, child
     """``query_segment_w`` on a mesh as ``TriMesh`` keeps it, one key per face (for tests
     and inspection)."""
     R, ob = _face_key_records(V, F, N, (lo, hi, child, rng, order))
-    hk, hn = np.empty(len(ob) + 1), np.empty(len(ob) + 1, dtype=np.int64)
+    hk, hn = np.empty(4 * len(ob) + 1), np.empty(4 * len(ob) + 1, dtype=np.int64)
     z = np.zeros(len(out_f), dtype=np.int64)
     return int(query_segment_w(R, R.view(np.int32), ob, ob.view(np.int32), np.asarray(p0, dtype=float),
                                np.asarray(p1, dtype=float), float(r), float(back), out_f, out_reg, out_q,
@@ -1317,13 +1386,14 @@ N_PRM = 21
 
 def work_sizes(cap: int, rows: int, nn: int) -> tuple[int, int]:
     """The float and int work buffers' sizes (``_work``'s layout)."""
-    return 10 * cap + nn + 1 + 28, 9 * cap + 4 * rows + nn + 1 + int(hash_size(cap))
+    return 10 * cap + 4 * nn + 1 + 28, 9 * cap + 4 * rows + 4 * nn + 1 + int(hash_size(cap))
 
 
-def pack_mesh(m: TriMesh, kmode: int = KM_TIP) -> tuple[Array, np.ndarray]:
-    """The mesh as one float and one int buffer (``mesh_core``'s layout: the box records, then
-    the face records with the row keys of ``kmode``, ``mesh_records``). The float buffer
-    starts on a 64-byte boundary with the nodes, so each node is one cache line."""
+def pack_mesh(m: TriMesh, kmode: int = KM_TIP) -> tuple[Array, np.ndarray, int]:
+    """The mesh as one float and one int buffer (``mesh_core``'s layout: the 4-wide nodes,
+    then the face records with the row keys of ``kmode``, ``mesh_records``) and the number of
+    nodes. The float buffer starts on a 64-byte boundary with the nodes, so each node is four
+    whole cache lines."""
     R, ob = mesh_records(m, kmode)
     parts = [ob.view(np.float64).ravel(), R.ravel(), m.V.ravel(), m.N.ravel(), m.d, m.edge_normal.ravel(),
              m.vertex_normal.ravel()]
@@ -1334,7 +1404,7 @@ def pack_mesh(m: TriMesh, kmode: int = KM_TIP) -> tuple[Array, np.ndarray]:
     np.concatenate(parts, out=fm)
     im = np.concatenate([m.F.ravel(), m.face_edges.ravel(), m.edge_kind, m.vertex_kind,
                          m.plane_group]).astype(np.int64)
-    return fm, np.ascontiguousarray(im)
+    return fm, np.ascontiguousarray(im), len(ob)
 
 
 @njit(cache=True)
@@ -1349,8 +1419,8 @@ def _work(fw, iw, cap, m, nn):  # type: ignore[no-untyped-def]
     rn = fw[6 * cap : 9 * cap].reshape(cap, 3)
     ru = fw[9 * cap : 10 * cap]
     o = 10 * cap
-    hk = fw[o : o + nn + 1]
-    o += nn + 1
+    hk = fw[o : o + 4 * nn + 1]
+    o += 4 * nn + 1
     bp = fw[o : o + 17]
     p1 = fw[o + 17 : o + 20]
     cache = fw[o + 20 : o + 28]
@@ -1368,8 +1438,8 @@ def _work(fw, iw, cap, m, nn):  # type: ignore[no-untyped-def]
     used = iw[o : o + cap]
     ck = iw[o + cap : o + 2 * cap]
     o += 2 * cap
-    hn = iw[o : o + nn + 1]
-    o += nn + 1
+    hn = iw[o : o + 4 * nn + 1]
+    o += 4 * nn + 1
     cj = iw[o : o + cap]
     perm = iw[o + cap : o + 2 * cap]
     o += 2 * cap
@@ -1386,9 +1456,9 @@ def mesh_core(fm, im, dims, prm, fw, iw):  # type: ignore[no-untyped-def]
     changed (dims[D_NCHANGES] counts those of updating calls), dims[D_BOXES] and
     dims[D_FACES] the boxes opened and the faces measured. Returns the number of rows."""
     nv, nf, nn, ne, cap, m = dims[D_NV], dims[D_NF], dims[D_NN], dims[D_NE], dims[D_CAP], dims[D_ROWS]
-    o = (NODE_W // 2) * nn
-    ob = fm[0:o].view(np.float32).reshape(nn, NODE_W)
-    ni = fm[0:o].view(np.int32).reshape(nn, NODE_W)
+    o = (W_WORDS // 2) * nn
+    ob = fm[0:o].view(np.float32).reshape(nn, W_WORDS)
+    ni = fm[0:o].view(np.int32).reshape(nn, W_WORDS)
     R = fm[o : o + FACE_W * nf].reshape(nf, FACE_W)
     RI = fm[o : o + FACE_W * nf].view(np.int32).reshape(nf, 2 * FACE_W)
     o += FACE_W * nf
@@ -1708,11 +1778,10 @@ class MeshKeepOut(RowConstraint):
         if self._packed is None:
             m = self.mesh
             km = KM_FACE if not self.merge else (KM_SHAFT if self.part == "shaft" else KM_TIP)
-            fm, im = pack_mesh(m, km)
+            fm, im, nn = pack_mesh(m, km)
             cap, rows = self._cap, self.max_rows
             dims = np.zeros(N_DIMS, dtype=np.int64)
             dims[D_CLOSED] = m.report.closed and m.side in ("outside", "inside")
-            nn = len(m.bvh[0])
             sizes = (len(m.V), len(m.F), nn, len(m.edges), cap, rows)
             dims[[D_NV, D_NF, D_NN, D_NE, D_CAP, D_ROWS]] = sizes
             dims[D_BASE] = K_ROWS * self.arm
