@@ -492,8 +492,8 @@ def mesh_section(ws, steps: int = 2000):
     and on a bumpy 100,000-face torus (convex, concave and saddle features; influence 10 mm,
     then 4 mm), at random points within the influence distance of the surface (each query
     somewhere else: cold caches) and along a tool sliding 0.1 mm a step 1 to 8 mm over it;
-    wall-clock and CPU time (the machine may be shared), boxes opened and faces measured;
-    then the A3 step with the thorax on both tooltips (A3_ANATOMY, and with a 30 mm
+    wall-clock and CPU time (the machine may be shared), boxes (4-wide nodes and leaves)
+    opened and faces measured; then the A3 step with the thorax on both tooltips (A3_ANATOMY, and with a 30 mm
     influence so that rows are filled) beside the A3 step. Returns printable lines."""
     from vfkit.constraints import mesh as mk
     from vfkit.constraints.mesh import MeshKeepOut, TriMesh, thorax_mesh

@@ -8,15 +8,17 @@ the rows' flag); the reference path calls the same numba code through ``fill_row
 step:
 
 1. the proximity query: a bounding-volume hierarchy (oriented boxes over the faces, each
-   thin along its patch's normal where it can be, ``_obb_nodes``; built once at load, faces
-   and boxes packed in leaf order, a box one 64-byte record) is searched nearest box first
-   by one numba call that keeps, per row key (step 2), the face nearest the tooltip (or the
-   shaft segment) whose closest point lies within ``influence_m``, with that closest point,
-   the closest feature (the face's interior, one of its edges or vertices) and the
-   distance, all in float64 (``query_point_w``, ``query_segment_w``); the nearest
-   ``max(16, 4 max_rows)`` keys are kept and the search is pruned by the farthest kept
-   (ties broken by face and key: the result does not depend on the search's order); a
-   queued box's children or faces are prefetched;
+   thin along its patch's normal where it can be, ``_obb_nodes``; built once at load as a
+   binary tree and walked 4-wide, ``wide_nodes``: a node one 256-byte record with its
+   children's boxes; faces in leaf order, a face one record with everything the query and the
+   rows read, ``face_records``) is searched nearest box first by one numba call that keeps,
+   per row key (step 2), the face nearest the tooltip (or the shaft segment) whose closest
+   point lies within ``influence_m``, with that closest point, the closest feature (the
+   face's interior, one of its edges or vertices) and the distance, all in float64
+   (``query_point_w``, ``query_segment_w``); the nearest ``max(16, 4 max_rows)`` keys are
+   kept (a hash table finds them) and the search is pruned by the farthest kept (ties broken
+   by face and key: the result does not depend on the search's order); a queued box's node
+   or faces are prefetched;
 2. rows, one per distinct closest feature (Li, Ishii & Taylor, T-RO 2007; sawConstraintController
    ``mtsVFMesh``; the table in docs/anatomy.md): a face whose closest point is inside it
    gives the row of its plane (faces of one plane, across flat edges, share it, keyed by the
@@ -27,7 +29,7 @@ step:
    boundary (the free space is the intersection of the faces' half-spaces there). A shaft's
    closest point moves along the segment, so its rows are all distances (a plane's value at
    that point is no distance). Inside or outside comes from the angle-weighted pseudo-normal
-   at the nearest face's closest point;
+   at the nearest face's closest point. The rows come in the order (distance, key);
 3. the rows nearest the mesh fill the slots (``max_rows``, the nearest kept); a feature keeps
    its slot from step to step while it stays in the set; unused slots are inert (zero
    coefficients, a large positive bound).
@@ -400,9 +402,10 @@ def closest_segment_triangle(p0x, p0y, p0z, p1x, p1y, p1z, ax, ay, az, bx, by, b
     return bs, bqx, bqy, bqz, breg, math.sqrt(best)
 
 
-#: a node of the box hierarchy as the query reads it: one 64-byte record, 16 float32 (``ob``)
-#: that are also 16 int32 (``ni``): the centre c (3), two axes x, y (3 each; the third is
-#: z = x cross y, computed in float64), the half extents e (3), then as int32 the right child
+#: a node of the binary box hierarchy (``node_records``; the query walks it 4-wide,
+#: ``wide_nodes``): one 64-byte record, 16 float32 that are also 16 int32: the centre c (3),
+#: two axes x, y (3 each; the third is z = x cross y, computed in float64), the half extents
+#: e (3), then as int32 the right child
 #: (-1 for a leaf; the left one is the next node), the first face and the face count. A point
 #: p is at distance sum_i max(0, |M_i (p - c)| - e_i)^2 from the box (M: rows x, y, z).
 NODE_W = 16
@@ -535,8 +538,9 @@ def _obb_nodes(T, rng):  # type: ignore[no-untyped-def]
 
 
 def node_records(T: Array, child: np.ndarray, rng: np.ndarray) -> np.ndarray:
-    """The hierarchy's nodes as the query reads them (nodes x ``NODE_W`` float32; as int32
-    the right child, first face and count): the boxes of ``_obb_nodes``. The nodes are in
+    """The binary hierarchy's nodes (nodes x ``NODE_W`` float32; as int32 the right child,
+    first face and count): the boxes of ``_obb_nodes``, from which ``wide_nodes`` builds the
+    4-wide nodes the query walks. The nodes are in
     depth-first order, a node's left child the next one (``_build_bvh``)."""
     inner = child[:, 0] >= 0
     if not np.array_equal(child[inner, 0], np.flatnonzero(inner) + 1):
@@ -1454,7 +1458,8 @@ def mesh_core(fm, im, dims, prm, fw, iw):  # type: ignore[no-untyped-def]
     dims[D_UPDATE] is 0) of one step, from the tool in prm (P_X, P_LV, P_L; the mesh frame).
     dims[D_NR] gets the number of rows found, dims[D_CHANGED] 1 when the slots' features
     changed (dims[D_NCHANGES] counts those of updating calls), dims[D_BOXES] and
-    dims[D_FACES] the boxes opened and the faces measured. Returns the number of rows."""
+    dims[D_FACES] the nodes and leaves opened and the faces measured. Returns the number of
+    rows."""
     nv, nf, nn, ne, cap, m = dims[D_NV], dims[D_NF], dims[D_NN], dims[D_NE], dims[D_CAP], dims[D_ROWS]
     o = (W_WORDS // 2) * nn
     ob = fm[0:o].view(np.float32).reshape(nn, W_WORDS)
