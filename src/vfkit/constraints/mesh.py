@@ -8,15 +8,17 @@ the rows' flag); the reference path calls the same numba code through ``fill_row
 step:
 
 1. the proximity query: a bounding-volume hierarchy (oriented boxes over the faces, each
-   thin along its patch's normal where it can be, ``_obb_nodes``; built once at load, faces
-   and boxes packed in leaf order, a box one 64-byte record) is searched nearest box first
-   by one numba call that keeps, per row key (step 2), the face nearest the tooltip (or the
-   shaft segment) whose closest point lies within ``influence_m``, with that closest point,
-   the closest feature (the face's interior, one of its edges or vertices) and the
-   distance, all in float64 (``query_point_w``, ``query_segment_w``); the nearest
-   ``max(16, 4 max_rows)`` keys are kept and the search is pruned by the farthest kept
-   (ties broken by face and key: the result does not depend on the search's order); a
-   queued box's children or faces are prefetched;
+   thin along its patch's normal where it can be, ``_obb_nodes``; built once at load as a
+   binary tree and walked 4-wide, ``wide_nodes``: a node one 256-byte record with its
+   children's boxes; faces in leaf order, a face one record with everything the query and the
+   rows read, ``face_records``) is searched nearest box first by one numba call that keeps,
+   per row key (step 2), the face nearest the tooltip (or the shaft segment) whose closest
+   point lies within ``influence_m``, with that closest point, the closest feature (the
+   face's interior, one of its edges or vertices) and the distance, all in float64
+   (``query_point_w``, ``query_segment_w``); the nearest ``max(16, 4 max_rows)`` keys are
+   kept (a hash table finds them) and the search is pruned by the farthest kept (ties broken
+   by face and key: the result does not depend on the search's order); a queued box's node
+   or faces are prefetched;
 2. rows, one per distinct closest feature (Li, Ishii & Taylor, T-RO 2007; sawConstraintController
    ``mtsVFMesh``; the table in docs/anatomy.md): a face whose closest point is inside it
    gives the row of its plane (faces of one plane, across flat edges, share it, keyed by the
@@ -27,7 +29,7 @@ step:
    boundary (the free space is the intersection of the faces' half-spaces there). A shaft's
    closest point moves along the segment, so its rows are all distances (a plane's value at
    that point is no distance). Inside or outside comes from the angle-weighted pseudo-normal
-   at the nearest face's closest point;
+   at the nearest face's closest point. The rows come in the order (distance, key);
 3. the rows nearest the mesh fill the slots (``max_rows``, the nearest kept); a feature keeps
    its slot from step to step while it stays in the set; unused slots are inert (zero
    coefficients, a large positive bound).
@@ -400,9 +402,10 @@ def closest_segment_triangle(p0x, p0y, p0z, p1x, p1y, p1z, ax, ay, az, bx, by, b
     return bs, bqx, bqy, bqz, breg, math.sqrt(best)
 
 
-#: a node of the box hierarchy as the query reads it: one 64-byte record, 16 float32 (``ob``)
-#: that are also 16 int32 (``ni``): the centre c (3), two axes x, y (3 each; the third is
-#: z = x cross y, computed in float64), the half extents e (3), then as int32 the right child
+#: a node of the binary box hierarchy (``node_records``; the query walks it 4-wide,
+#: ``wide_nodes``): one 64-byte record, 16 float32 that are also 16 int32: the centre c (3),
+#: two axes x, y (3 each; the third is z = x cross y, computed in float64), the half extents
+#: e (3), then as int32 the right child
 #: (-1 for a leaf; the left one is the next node), the first face and the face count. A point
 #: p is at distance sum_i max(0, |M_i (p - c)| - e_i)^2 from the box (M: rows x, y, z).
 NODE_W = 16
@@ -535,8 +538,9 @@ def _obb_nodes(T, rng):  # type: ignore[no-untyped-def]
 
 
 def node_records(T: Array, child: np.ndarray, rng: np.ndarray) -> np.ndarray:
-    """The hierarchy's nodes as the query reads them (nodes x ``NODE_W`` float32; as int32
-    the right child, first face and count): the boxes of ``_obb_nodes``. The nodes are in
+    """The binary hierarchy's nodes (nodes x ``NODE_W`` float32; as int32 the right child,
+    first face and count): the boxes of ``_obb_nodes``, from which ``wide_nodes`` builds the
+    4-wide nodes the query walks. The nodes are in
     depth-first order, a node's left child the next one (``_build_bvh``)."""
     inner = child[:, 0] >= 0
     if not np.array_equal(child[inner, 0], np.flatnonzero(inner) + 1):
@@ -550,37 +554,89 @@ def node_records(T: Array, child: np.ndarray, rng: np.ndarray) -> np.ndarray:
     return rec
 
 
+#: a node of the 4-wide hierarchy the query searches (``wide_nodes``): 64 four-byte words,
+#: four cache lines: the oriented boxes of its up to four children (12 float32 each, as in
+#: ``NODE_W``: child i at words 12 i .. 12 i + 11), then as int32 per child its node (>= 0; -1
+#: for a leaf), first face and face count (``W_REF``, ``W_FIRST``, ``W_COUNT`` + i), and the
+#: number of children (``W_N``). A node's children are its binary node's grandchildren (a leaf
+#: child stands for itself): half the levels, and opening a node reads its children's boxes
+#: from one record.
+W_WORDS = 64
+W_REF, W_FIRST, W_COUNT, W_N = 48, 52, 56, 60
+
+
+def wide_nodes(rec: np.ndarray, child: np.ndarray, rng: np.ndarray) -> np.ndarray:
+    """The 4-wide nodes (nodes x ``W_WORDS`` float32, as int32 the references) from the binary
+    hierarchy's records (``node_records``), children and face ranges; node 0 is the root, the
+    nodes in depth-first order (a node's children after it)."""
+    out: list[np.ndarray] = []
+    ri = rec.view(np.int32)
+
+    def make(members: list[int]) -> int:
+        node = len(out)
+        w = np.zeros(W_WORDS, dtype=np.float32)
+        out.append(w)
+        wi = w.view(np.int32)
+        wi[W_N] = len(members)
+        for i, c in enumerate(members):
+            w[12 * i : 12 * i + 12] = rec[c, :12]
+            wi[W_FIRST + i], wi[W_COUNT + i] = ri[c, N_FIRST], ri[c, N_COUNT]
+            wi[W_REF + i] = -1
+        for i, c in enumerate(members):
+            if child[c, 0] >= 0:
+                wi[W_REF + i] = make(grand(c))
+        return node
+
+    def grand(k: int) -> list[int]:
+        m: list[int] = []
+        for c in (int(child[k, 0]), int(child[k, 1])):
+            m += [c] if child[c, 0] < 0 else [int(child[c, 0]), int(child[c, 1])]
+        return m
+
+    import sys
+
+    old = sys.getrecursionlimit()
+    sys.setrecursionlimit(max(old, 10000))
+    try:
+        make(grand(0) if child[0, 0] >= 0 else [0])
+    finally:
+        sys.setrecursionlimit(old)
+    return np.ascontiguousarray(np.array(out, dtype=np.float32))
+
+
 @njit(cache=True, inline="always")
-def _obb_d2(ob, k, px, py, pz):  # type: ignore[no-untyped-def]
-    """Squared distance from the point p to node k's oriented box (0 inside; ``NODE_W``)."""
-    dx, dy, dz = px - ob[k, 0], py - ob[k, 1], pz - ob[k, 2]
-    x0, x1, x2 = np.float64(ob[k, 3]), np.float64(ob[k, 4]), np.float64(ob[k, 5])
-    y0, y1, y2 = np.float64(ob[k, 6]), np.float64(ob[k, 7]), np.float64(ob[k, 8])
+def _obb_d2(ob, k, o, px, py, pz):  # type: ignore[no-untyped-def]
+    """Squared distance from the point p to the oriented box at words o .. o + 11 of record k
+    (its centre, two axes and half extents, as in ``NODE_W``; 0 inside)."""
+    dx, dy, dz = px - ob[k, o], py - ob[k, o + 1], pz - ob[k, o + 2]
+    x0, x1, x2 = np.float64(ob[k, o + 3]), np.float64(ob[k, o + 4]), np.float64(ob[k, o + 5])
+    y0, y1, y2 = np.float64(ob[k, o + 6]), np.float64(ob[k, o + 7]), np.float64(ob[k, o + 8])
     d = 0.0
-    w = abs(x0 * dx + x1 * dy + x2 * dz) - ob[k, 9]
+    w = abs(x0 * dx + x1 * dy + x2 * dz) - ob[k, o + 9]
     if w > 0.0:
         d += w * w
-    w = abs(y0 * dx + y1 * dy + y2 * dz) - ob[k, 10]
+    w = abs(y0 * dx + y1 * dy + y2 * dz) - ob[k, o + 10]
     if w > 0.0:
         d += w * w
-    w = abs((x1 * y2 - x2 * y1) * dx + (x2 * y0 - x0 * y2) * dy + (x0 * y1 - x1 * y0) * dz) - ob[k, 11]
+    w = abs((x1 * y2 - x2 * y1) * dx + (x2 * y0 - x0 * y2) * dy + (x0 * y1 - x1 * y0) * dz) - ob[k, o + 11]
     if w > 0.0:
         d += w * w
     return d
 
 
 @njit(cache=True)
-def _seg_obb_d2(ob, k, p0, dv, bp):  # type: ignore[no-untyped-def]
-    """Squared distance from the segment p0 + s dv (s in [0, 1]) to node k's oriented box: the
+def _seg_obb_d2(ob, k, o, p0, dv, bp):  # type: ignore[no-untyped-def]
+    """Squared distance from the segment p0 + s dv (s in [0, 1]) to the oriented box at words
+    o .. o + 11 of record k (``_obb_d2``): the
     segment in the box's frame (bp[11:17] of scratch) against the axis-aligned box there, the
     minimum of a convex piecewise quadratic over the pieces between the s where a coordinate
     enters or leaves the box's slab (each piece's quadratic minimised in closed form).
     ``bp``: 17 floats (0:8 the pieces' ends, 8:11 the caller's dv)."""
     l0 = bp[11:14]
     ld = bp[14:17]
-    dx, dy, dz = p0[0] - ob[k, 0], p0[1] - ob[k, 1], p0[2] - ob[k, 2]
-    x0, x1, x2 = np.float64(ob[k, 3]), np.float64(ob[k, 4]), np.float64(ob[k, 5])
-    y0, y1, y2 = np.float64(ob[k, 6]), np.float64(ob[k, 7]), np.float64(ob[k, 8])
+    dx, dy, dz = p0[0] - ob[k, o], p0[1] - ob[k, o + 1], p0[2] - ob[k, o + 2]
+    x0, x1, x2 = np.float64(ob[k, o + 3]), np.float64(ob[k, o + 4]), np.float64(ob[k, o + 5])
+    y0, y1, y2 = np.float64(ob[k, o + 6]), np.float64(ob[k, o + 7]), np.float64(ob[k, o + 8])
     for i in range(3):
         if i == 0:
             m0, m1, m2 = x0, x1, x2
@@ -594,7 +650,7 @@ def _seg_obb_d2(ob, k, p0, dv, bp):  # type: ignore[no-untyped-def]
     nb = 2
     for i in range(3):
         if ld[i] != 0.0:
-            e = np.float64(ob[k, 9 + i])
+            e = np.float64(ob[k, o + 9 + i])
             for b in (-e, e):
                 s = (b - l0[i]) / ld[i]
                 if 0.0 < s < 1.0:
@@ -615,7 +671,7 @@ def _seg_obb_d2(ob, k, p0, dv, bp):  # type: ignore[no-untyped-def]
         sm = 0.5 * (s0 + s1)
         qa, qb = 0.0, 0.0
         for i in range(3):
-            e = np.float64(ob[k, 9 + i])
+            e = np.float64(ob[k, o + 9 + i])
             x = l0[i] + sm * ld[i]
             if x < -e:
                 g = l0[i] + e
@@ -630,7 +686,7 @@ def _seg_obb_d2(ob, k, p0, dv, bp):  # type: ignore[no-untyped-def]
             s = min(max(-qb / qa, s0), s1)
         val = 0.0
         for i in range(3):
-            e = np.float64(ob[k, 9 + i])
+            e = np.float64(ob[k, o + 9 + i])
             x = l0[i] + s * ld[i]
             if x < -e:
                 val += (-e - x) ** 2
@@ -672,17 +728,28 @@ def _prefetch_range(start, end):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, inline="always")
-def _prefetch_box(ni, c, obase, tbase, kbase):  # type: ignore[no-untyped-def]
-    """Box c is queued: prefetch what opening it reads (its children's records, or its faces'
-    rows of T and of the keys)."""
-    b = ni[c, N_RIGHT]
-    if b >= 0:
-        _prefetch(obase + (c + 1) * (4 * NODE_W))
-        _prefetch(obase + b * (4 * NODE_W))
+def _prefetch_ref(ref, nbase, rbase):  # type: ignore[no-untyped-def]
+    """A child is queued (``ref``: a node, >= 0, or a leaf, ``_leaf_ref``): prefetch what opening
+    it reads (the node's record, or the leaf's faces' records)."""
+    if ref >= 0:
+        a = nbase + ref * (4 * W_WORDS)
+        _prefetch(a)
+        _prefetch(a + 64)
+        _prefetch(a + 128)
+        _prefetch(a + 192)
     else:
-        j0, j1 = ni[c, N_FIRST], ni[c, N_FIRST] + ni[c, N_COUNT]
-        _prefetch_range(tbase + 96 * j0, tbase + 96 * j1)
-        _prefetch_range(kbase + 56 * j0, kbase + 56 * j1)
+        j0 = (-ref - 1) >> 3
+        _prefetch_range(rbase + FACE_B * j0, rbase + FACE_B * (j0 + ((-ref - 1) & 7)))
+
+
+@njit(cache=True, inline="always")
+def _leaf_ref(nbi, k, i):  # type: ignore[no-untyped-def]
+    """Child i of node k as a heap entry: its node (>= 0), or its leaf's faces as
+    -(first * 8 + count) - 1 (a leaf has at most 4 faces)."""
+    c = nbi[k, W_REF + i]
+    if c >= 0:
+        return np.int64(c)
+    return -(np.int64(nbi[k, W_FIRST + i]) * 8 + nbi[k, W_COUNT + i]) - 1
 
 
 @njit(cache=True, inline="always")
@@ -758,92 +825,218 @@ def feature_keys(m: TriMesh, kmode: int) -> np.ndarray:
     return out
 
 
+#: a face as the query and the rows read it: one record of ``FACE_W`` float64 words in leaf
+#: order (``face_records``): its vertices a, b, c (words 0-8), unit normal (9-11) and plane
+#: offset d (12, <x, n> - d is the signed distance), then as int32 (columns of the int32
+#: view) its seven region keys (``RI_KEY``..+6, packed: kind << ``PK_SHIFT`` | index, in the
+#: order of the row keys), the face's index (``RI_FACE``), a mask (``RI_FLAGS``, bit r:
+#: region r's tooltip row is the face's plane: the interior, a concave edge or vertex) and
+#: its plane group (``RI_GROUP``). Everything the query and the rows read of a face is in one
+#: contiguous record, and the faces of a box are contiguous: no face-ordered lookups.
+FACE_W = 18
+FACE_B = 8 * FACE_W
+RI_KEY, RI_FACE, RI_FLAGS, RI_GROUP = 26, 33, 34, 35
+PK_SHIFT = 29
+PK_MASK = (1 << PK_SHIFT) - 1
+
+
+def face_records(T: Array, order: np.ndarray, KT: np.ndarray, d: Array, flags: np.ndarray,
+                 group: np.ndarray) -> Array:
+    """The faces' records (``FACE_W``) in leaf order from T (faces x 12 in leaf order:
+    ``pack_bvh``), order (T's row j is face order[j]), KT (the row keys in leaf order,
+    ``feature_keys``), and per face in the mesh's order its plane offset d, region mask and
+    plane group."""
+    nf = len(T)
+    KT = np.asarray(KT, dtype=np.int64)
+    kind, idx = np.divmod(KT, KEY_BASE)
+    if nf and (idx.max() > PK_MASK or kind.max() > 3 or kind.min() < 0 or idx.min() < 0):
+        raise ConfigError("mesh", f"{nf} faces", f"fewer than {PK_MASK + 1} faces, edges and vertices")
+    R = np.zeros((nf, FACE_W))
+    R[:, :12] = T[:, :12]
+    R[:, 12] = np.asarray(d)[order]
+    RI = R.view(np.int32)
+    RI[:, RI_KEY : RI_KEY + 7] = (kind << PK_SHIFT) | idx
+    RI[:, RI_FACE] = order
+    RI[:, RI_FLAGS] = np.asarray(flags)[order]
+    RI[:, RI_GROUP] = np.asarray(group)[order]
+    return np.ascontiguousarray(R)
+
+
+def plane_flags(m: TriMesh) -> np.ndarray:
+    """Per face the ``RI_FLAGS`` mask: bit R_FACE always, bit R_VA + k for a concave vertex k,
+    bit R_EAB + k for a concave edge k (their tooltip rows are the face's plane)."""
+    out = np.ones(m.n_faces, dtype=np.int64)
+    for k in range(3):
+        out |= (m.vertex_kind[m.F[:, k]] == CONCAVE).astype(np.int64) << (R_VA + k)
+        out |= (m.edge_kind[m.face_edges[:, k]] == CONCAVE).astype(np.int64) << (R_EAB + k)
+    return out
+
+
+def mesh_records(m: TriMesh, kmode: int) -> tuple[Array, np.ndarray]:
+    """The mesh's face records under ``kmode`` and its 4-wide nodes: (R, nb)."""
+    T, ob, order = pack_bvh(m.V, m.F, m.N, m.bvh)
+    R = face_records(T, order, feature_keys(m, kmode)[order], m.d, plane_flags(m), m.plane_group)
+    return R, wide_nodes(ob, m.bvh[2], m.bvh[3])
+
+
 @njit(cache=True, inline="always")
-def _keep(key, dd, f, n, cap, far, out_key, out_d, out_f):  # type: ignore[no-untyped-def]
-    """Where face f at squared distance dd with ``key`` goes among the n kept (one per key,
-    the first in the order (distance, face); when full, the first cap keys in the order
-    (distance, key)): its slot, or -1 (not before what it would replace), and the new n.
-    The orders are total, so what is kept does not depend on the order faces come in."""
-    for i in range(n):
-        if out_key[i] == key:
-            return (i if (dd < out_d[i] or (dd == out_d[i] and f < out_f[i])) else -1), n
-    if n < cap:
-        return n, n + 1
-    return (far if (dd < out_d[far] or (dd == out_d[far] and key < out_key[far])) else -1), n
+def _unpack_key(pk):  # type: ignore[no-untyped-def]
+    """A packed key (``face_records``) as the row key (KIND * KEY_BASE + index)."""
+    return (pk >> PK_SHIFT) * KEY_BASE + (pk & PK_MASK)
+
+
+@njit(cache=True, inline="always")
+def _hash(key, mask):  # type: ignore[no-untyped-def]
+    """A packed key's home in the hash table of the kept keys (``_keep``)."""
+    return ((key * 2654435761) >> 16) & mask
 
 
 @njit(cache=True)
-def query_point_w(T, order, ob, ni, KT, px, py, pz, r, back, out_f, out_reg, out_q, out_d,  # type: ignore[no-untyped-def]
-                  out_key, hk, hn, cnt):
+def hash_size(cap):  # type: ignore[no-untyped-def]
+    """The kept keys' hash table's size: a power of two, at least 4 cap (at most a quarter full)."""
+    h = 4
+    while h < 4 * cap:
+        h *= 2
+    return h
+
+
+@njit(cache=True, inline="always")
+def _ht_delete(ht, mask, out_key, key):  # type: ignore[no-untyped-def]
+    """Remove ``key`` (kept) from the hash table (linear probing, backward-shift deletion)."""
+    p = _hash(key, mask)
+    while out_key[ht[p] - 1] != key:
+        p = (p + 1) & mask
+    ht[p] = 0
+    q = p
+    while True:
+        q = (q + 1) & mask
+        if ht[q] == 0:
+            return
+        home = _hash(out_key[ht[q] - 1], mask)
+        stay = (p < home <= q) if p <= q else (home > p or home <= q)  # its home cyclically in (p, q]
+        if not stay:
+            ht[p] = ht[q]
+            ht[q] = 0
+            p = q
+
+
+@njit(cache=True, inline="always")
+def _keep(key, dd, f, n, cap, far, out_key, out_d, out_f, ht):  # type: ignore[no-untyped-def]
+    """Where face f at squared distance dd with ``key`` goes among the n kept (one per key,
+    the first in the order (distance, face); when full, the first cap keys in the order
+    (distance, key)): its slot, or -1 (not before what it would replace), and the new n.
+    The orders are total, so what is kept does not depend on the order faces come in. The
+    kept keys are found through ``ht`` (slot + 1 per key, 0 empty; linear probing), which
+    this keeps up to date (the caller writes the key into the slot)."""
+    mask = ht.shape[0] - 1
+    p = _hash(key, mask)
+    while ht[p] != 0:
+        i = ht[p] - 1
+        if out_key[i] == key:
+            return (i if (dd < out_d[i] or (dd == out_d[i] and f < out_f[i])) else -1), n
+        p = (p + 1) & mask
+    if n < cap:
+        ht[p] = n + 1
+        return n, n + 1
+    if dd < out_d[far] or (dd == out_d[far] and key < out_key[far]):
+        _ht_delete(ht, mask, out_key, out_key[far])
+        p = _hash(key, mask)
+        while ht[p] != 0:
+            p = (p + 1) & mask
+        ht[p] = far + 1
+        return far, n
+    return -1, n
+
+
+@njit(cache=True)
+def query_point_w(R, RI, nb, nbi, px, py, pz, r, back, out_f, out_reg, out_q, out_d,  # type: ignore[no-untyped-def]
+                  out_key, out_j, hk, hn, ht, cnt):
     """The faces whose closest point to p is within r (and p at most ``back`` behind its
-    plane), one per row key (KT[j, region]: ``feature_keys`` in leaf order; the nearest face
-    of each): face, region, closest point, distance and key
-    into the out arrays, the nearest keys kept when they are full (then only what is nearer
-    than the farthest kept is searched; ``_keep``: ties broken by face and key, so the result
-    does not depend on the search's order).
-    The mesh as ``pack_bvh`` lays it out (T: per face in leaf order its vertices a, b, c and
-    unit normal; ob, ni: per box its record (``NODE_W``) as float32 and as int32: its
-    oriented bound, its right child (-1 for a leaf; the left child is the next box) and its
-    faces' range in T). Best-first: boxes leave a min-heap (hk, hn: as many entries as boxes)
-    nearest first and the search ends at the first box beyond the search radius (by more than
-    ``PRUNE_SLACK``).
-    cnt[0] += boxes opened, cnt[1] += faces measured. Returns how many were written."""
+    plane), one per row key (the record's key of the region: ``face_records``; the nearest
+    face of each): face, region, closest point, distance, key and the face's record (its leaf
+    position) into the out arrays, the nearest keys kept when they are full (then only what
+    is nearer than the farthest kept is searched; ``_keep``: ties broken by face and key, so
+    the result does not depend on the search's order).
+    The mesh as ``mesh_records`` lays it out (R, RI: per face in leaf order its record as
+    float64 and as int32; nb, nbi: the 4-wide nodes (``W_WORDS``) as float32 and as int32:
+    their children's oriented bounds, nodes and faces' ranges in R). Best-first: boxes leave
+    a min-heap (hk, hn: up to 4 entries per node) nearest first, an opened node's nearest
+    child within the radius is opened next without the heap when no queued box is nearer,
+    and the search ends at the first box beyond the search radius (by more than
+    ``PRUNE_SLACK``). ht: the kept keys' hash table (``hash_size``).
+    cnt[0] += nodes and leaves opened, cnt[1] += faces measured. Returns how many were written."""
     cap = out_f.shape[0]
     n = 0
     far = 0
     r2 = r * r
     rs = r2 * (1.0 + PRUNE_SLACK)
-    obase, tbase, kbase = ob.ctypes.data, T.ctypes.data, KT.ctypes.data
-    size = _heap_push(hk, hn, 0, _obb_d2(ob, 0, px, py, pz), 0)
-    while size > 0:
+    nbase, rbase = nb.ctypes.data, R.ctypes.data
+    for i in range(ht.shape[0]):
+        ht[i] = 0
+    size = 0
+    k = 0
+    while True:
+        cnt[0] += 1
+        if k >= 0:  # a node: its children within the radius, the nearest opened next
+            best, bd = np.int64(0), -1.0
+            for i in range(nbi[k, W_N]):
+                d = _obb_d2(nb, k, 12 * i, px, py, pz)
+                if d > rs:
+                    continue
+                c = _leaf_ref(nbi, k, i)
+                _prefetch_ref(c, nbase, rbase)
+                if bd < 0.0 or d < bd:
+                    if bd >= 0.0:
+                        size = _heap_push(hk, hn, size, bd, best)
+                    best, bd = c, d
+                else:
+                    size = _heap_push(hk, hn, size, d, c)
+            if bd >= 0.0:
+                if size == 0 or bd <= hk[0]:  # nothing queued is nearer: opened without the heap
+                    k = best
+                    continue
+                size = _heap_push(hk, hn, size, bd, best)
+        else:  # a leaf: its faces
+            j0 = (-k - 1) >> 3
+            for j in range(j0, j0 + ((-k - 1) & 7)):
+                h = (px - R[j, 0]) * R[j, 9] + (py - R[j, 1]) * R[j, 10] + (pz - R[j, 2]) * R[j, 11]
+                if h < -back or h * h > r2:
+                    continue
+                cnt[1] += 1
+                qx, qy, qz, reg = closest_on_triangle(
+                    px, py, pz, R[j, 0], R[j, 1], R[j, 2], R[j, 3], R[j, 4], R[j, 5], R[j, 6], R[j, 7],
+                    R[j, 8],
+                )
+                dd = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
+                if dd > r2:
+                    continue
+                key = np.int64(RI[j, RI_KEY + reg])
+                f = np.int64(RI[j, RI_FACE])
+                slot, n = _keep(key, dd, f, n, cap, far, out_key, out_d, out_f, ht)
+                if slot < 0:
+                    continue
+                out_f[slot], out_reg[slot], out_key[slot], out_j[slot] = f, reg, key, j
+                out_q[slot, 0], out_q[slot, 1], out_q[slot, 2] = qx, qy, qz
+                out_d[slot] = dd
+                if n == cap:  # full: only what is nearer than the farthest kept can enter
+                    far = _farthest(out_d, out_key, n)
+                    r2 = min(r2, out_d[far])
+                    rs = r2 * (1.0 + PRUNE_SLACK)
+        if size == 0:
+            break
         kd2, k = hk[0], hn[0]
         size = _heap_pop(hk, hn, size)
         if kd2 > rs:
             break
-        cnt[0] += 1
-        b = ni[k, N_RIGHT]
-        if b >= 0:
-            a = k + 1
-            da = _obb_d2(ob, a, px, py, pz)
-            if da <= rs:
-                size = _heap_push(hk, hn, size, da, a)
-                _prefetch_box(ni, a, obase, tbase, kbase)
-            db = _obb_d2(ob, b, px, py, pz)
-            if db <= rs:
-                size = _heap_push(hk, hn, size, db, b)
-                _prefetch_box(ni, b, obase, tbase, kbase)
-            continue
-        for j in range(ni[k, N_FIRST], ni[k, N_FIRST] + ni[k, N_COUNT]):
-            h = (px - T[j, 0]) * T[j, 9] + (py - T[j, 1]) * T[j, 10] + (pz - T[j, 2]) * T[j, 11]
-            if h < -back or h * h > r2:
-                continue
-            cnt[1] += 1
-            qx, qy, qz, reg = closest_on_triangle(
-                px, py, pz, T[j, 0], T[j, 1], T[j, 2], T[j, 3], T[j, 4], T[j, 5], T[j, 6], T[j, 7], T[j, 8]
-            )
-            dd = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
-            if dd > r2:
-                continue
-            key = KT[j, reg]
-            f = order[j]
-            slot, n = _keep(key, dd, f, n, cap, far, out_key, out_d, out_f)
-            if slot < 0:
-                continue
-            out_f[slot], out_reg[slot], out_key[slot] = f, reg, key
-            out_q[slot, 0], out_q[slot, 1], out_q[slot, 2] = qx, qy, qz
-            out_d[slot] = dd
-            if n == cap:  # full: only what is nearer than the farthest kept can enter
-                far = _farthest(out_d, out_key, n)
-                r2 = min(r2, out_d[far])
-                rs = r2 * (1.0 + PRUNE_SLACK)
     for i in range(n):
         out_d[i] = math.sqrt(out_d[i])
+        out_key[i] = _unpack_key(out_key[i])
     return n
 
 
 @njit(cache=True)
-def query_segment_w(T, order, ob, ni, KT, p0, p1, r, back, out_f, out_reg, out_q, out_s,  # type: ignore[no-untyped-def]
-                    out_d, out_key, hk, hn, cnt, bp):
+def query_segment_w(R, RI, nb, nbi, p0, p1, r, back, out_f, out_reg, out_q, out_s,  # type: ignore[no-untyped-def]
+                    out_d, out_key, out_j, hk, hn, ht, cnt, bp):
     """``query_point_w`` for the segment p0 p1: per face within r also the segment parameter
     sigma in [0, 1] of the closest pair (out_s). Boxes by their exact distance to the
     segment (``_seg_obb_d2``; ``bp`` 17 floats of scratch), nearest first; a face is measured
@@ -855,56 +1048,78 @@ def query_segment_w(T, order, ob, ni, KT, p0, p1, r, back, out_f, out_reg, out_q
     dv = bp[8:11]
     for i in range(3):
         dv[i] = p1[i] - p0[i]
-    obase, tbase, kbase = ob.ctypes.data, T.ctypes.data, KT.ctypes.data
-    size = _heap_push(hk, hn, 0, _seg_obb_d2(ob, 0, p0, dv, bp), 0)
-    while size > 0:
-        kd2, k = hk[0], hn[0]
-        size = _heap_pop(hk, hn, size)
-        if kd2 > r2 * (1.0 + PRUNE_SLACK):  # the box distance is exact but for round-off
-            break
+    nbase, rbase = nb.ctypes.data, R.ctypes.data
+    for i in range(ht.shape[0]):
+        ht[i] = 0
+    size = 0
+    k = 0
+    while True:
         cnt[0] += 1
-        b = ni[k, N_RIGHT]
-        if b >= 0:
-            a = k + 1
-            da = _seg_obb_d2(ob, a, p0, dv, bp)
-            if da <= r2 * (1.0 + PRUNE_SLACK):
-                size = _heap_push(hk, hn, size, da, a)
-                _prefetch_box(ni, a, obase, tbase, kbase)
-            db = _seg_obb_d2(ob, b, p0, dv, bp)
-            if db <= r2 * (1.0 + PRUNE_SLACK):
-                size = _heap_push(hk, hn, size, db, b)
-                _prefetch_box(ni, b, obase, tbase, kbase)
+        if k >= 0:
+            rs = r2 * (1.0 + PRUNE_SLACK)  # the box distance is exact but for round-off
+            best, bd = np.int64(0), -1.0
+            for i in range(nbi[k, W_N]):
+                d = _seg_obb_d2(nb, k, 12 * i, p0, dv, bp)
+                if d > rs:
+                    continue
+                c = _leaf_ref(nbi, k, i)
+                _prefetch_ref(c, nbase, rbase)
+                if bd < 0.0 or d < bd:
+                    if bd >= 0.0:
+                        size = _heap_push(hk, hn, size, bd, best)
+                    best, bd = c, d
+                else:
+                    size = _heap_push(hk, hn, size, d, c)
+            if bd >= 0.0:
+                if size == 0 or bd <= hk[0]:
+                    k = best
+                    continue
+                size = _heap_push(hk, hn, size, bd, best)
+            if size == 0:
+                break
+            kd2, k = hk[0], hn[0]
+            size = _heap_pop(hk, hn, size)
+            if kd2 > r2 * (1.0 + PRUNE_SLACK):
+                break
             continue
-        for j in range(ni[k, N_FIRST], ni[k, N_FIRST] + ni[k, N_COUNT]):
-            nx, ny, nz = T[j, 9], T[j, 10], T[j, 11]
-            h0 = (p0[0] - T[j, 0]) * nx + (p0[1] - T[j, 1]) * ny + (p0[2] - T[j, 2]) * nz
+        j0 = (-k - 1) >> 3
+        for j in range(j0, j0 + ((-k - 1) & 7)):
+            nx, ny, nz = R[j, 9], R[j, 10], R[j, 11]
+            h0 = (p0[0] - R[j, 0]) * nx + (p0[1] - R[j, 1]) * ny + (p0[2] - R[j, 2]) * nz
             h1 = h0 + dv[0] * nx + dv[1] * ny + dv[2] * nz
             hm = min(abs(h0), abs(h1))
             if h0 * h1 > 0.0 and hm * hm > r2 * (1.0 + 1e-9):
                 continue
             cnt[1] += 1
             s, qx, qy, qz, reg, dist = closest_segment_triangle(
-                p0[0], p0[1], p0[2], p1[0], p1[1], p1[2], T[j, 0], T[j, 1], T[j, 2],
-                T[j, 3], T[j, 4], T[j, 5], T[j, 6], T[j, 7], T[j, 8], nx, ny, nz,
+                p0[0], p0[1], p0[2], p1[0], p1[1], p1[2], R[j, 0], R[j, 1], R[j, 2],
+                R[j, 3], R[j, 4], R[j, 5], R[j, 6], R[j, 7], R[j, 8], nx, ny, nz,
             )
             if dist * dist > r2:
                 continue
             h = h0 + s * (h1 - h0)  # the closest shaft point's height over the face's plane
             if h < -back:
                 continue
-            key = KT[j, reg]
-            f = order[j]
-            slot, n = _keep(key, dist * dist, f, n, cap, far, out_key, out_d, out_f)
+            key = np.int64(RI[j, RI_KEY + reg])
+            f = np.int64(RI[j, RI_FACE])
+            slot, n = _keep(key, dist * dist, f, n, cap, far, out_key, out_d, out_f, ht)
             if slot < 0:
                 continue
-            out_f[slot], out_reg[slot], out_s[slot], out_key[slot] = f, reg, s, key
+            out_f[slot], out_reg[slot], out_s[slot], out_key[slot], out_j[slot] = f, reg, s, key, j
             out_q[slot, 0], out_q[slot, 1], out_q[slot, 2] = qx, qy, qz
             out_d[slot] = dist * dist
             if n == cap:
                 far = _farthest(out_d, out_key, n)
                 r2 = min(r2, out_d[far])
+        if size == 0:
+            break
+        kd2, k = hk[0], hn[0]
+        size = _heap_pop(hk, hn, size)
+        if kd2 > r2 * (1.0 + PRUNE_SLACK):
+            break
     for i in range(n):
         out_d[i] = math.sqrt(out_d[i])
+        out_key[i] = _unpack_key(out_key[i])
     return n
 
 
@@ -920,47 +1135,70 @@ def pack_bvh(
     return T, node_records(T, child, rng), np.ascontiguousarray(order, dtype=np.int64)
 
 
+def _face_key_records(V: Array, F: np.ndarray, N: Array, bvh: tuple[Any, ...]) -> tuple[Array, Array]:
+    """The face and box records of a mesh with one key per face (K_FACE: no merging)."""
+    T, ob, order = pack_bvh(V, F, N, bvh)
+    nf = len(F)
+    KT = np.repeat((K_FACE * KEY_BASE + order)[:, None], 7, axis=1)
+    d = (N * V[F[:, 0]]).sum(axis=1)
+    R = face_records(T, order, KT, d, np.ones(nf, dtype=np.int64), np.arange(nf))
+    return R, wide_nodes(ob, bvh[2], bvh[3])
+
+
 def query_point(V: Array, F: np.ndarray, N: Array, lo: Array, hi: Array, child: np.ndarray, rng: np.ndarray,
                 order: np.ndarray, px: float, py: float, pz: float, r: float, back: float, out_f: np.ndarray,
                 out_reg: np.ndarray, out_q: Array, out_d: Array) -> int:
-    """``query_point_w`` on a mesh and its boxes as ``TriMesh`` keeps them (for tests and
-    inspection: packs them each call)."""
-    T, ob, order = pack_bvh(V, F, N, (lo, hi, child, rng, order))
-    ni = ob.view(np.int32)
-    hk, hn = np.empty(len(ob) + 1), np.empty(len(ob) + 1, dtype=np.int64)
-    KT = np.repeat((K_FACE * KEY_BASE + order)[:, None], 7, axis=1)
-    return int(query_point_w(T, order, ob, ni, KT, float(px), float(py), float(pz), float(r), float(back),
-                             out_f, out_reg, out_q, out_d, np.zeros(len(out_f), dtype=np.int64), hk, hn,
-                             np.zeros(2, dtype=np.int64)))
+    """``query_point_w`` on a mesh and its boxes as ``TriMesh`` keeps them, one key per face
+    (for tests and inspection: packs them each call)."""
+    R, ob = _face_key_records(V, F, N, (lo, hi, child, rng, order))
+    hk, hn = np.empty(4 * len(ob) + 1), np.empty(4 * len(ob) + 1, dtype=np.int64)
+    z = np.zeros(len(out_f), dtype=np.int64)
+    return int(query_point_w(R, R.view(np.int32), ob, ob.view(np.int32), float(px), float(py), float(pz),
+                             float(r), float(back), out_f, out_reg, out_q, out_d, z, z.copy(), hk, hn,
+                             np.zeros(hash_size(len(out_f)), dtype=np.int64), np.zeros(2, dtype=np.int64)))
 
 
 def query_segment(V: Array, F: np.ndarray, N: Array, lo: Array, hi: Array, child: np.ndarray, rng: np.ndarray,
                   order: np.ndarray, p0: Array, p1: Array, r: float, back: float, out_f: np.ndarray,
                   out_reg: np.ndarray, out_q: Array, out_s: Array, out_d: Array) -> int:
-    """``query_segment_w`` on a mesh as ``TriMesh`` keeps it (for tests and inspection)."""
-    T, ob, order = pack_bvh(V, F, N, (lo, hi, child, rng, order))
-    ni = ob.view(np.int32)
-    hk, hn = np.empty(len(ob) + 1), np.empty(len(ob) + 1, dtype=np.int64)
-    KT = np.repeat((K_FACE * KEY_BASE + order)[:, None], 7, axis=1)
-    return int(query_segment_w(T, order, ob, ni, KT, np.asarray(p0, dtype=float), np.asarray(p1, dtype=float),
-                               float(r), float(back), out_f, out_reg, out_q, out_s, out_d,
-                               np.zeros(len(out_f), dtype=np.int64), hk, hn, np.zeros(2, dtype=np.int64),
+    """``query_segment_w`` on a mesh as ``TriMesh`` keeps it, one key per face (for tests
+    and inspection)."""
+    R, ob = _face_key_records(V, F, N, (lo, hi, child, rng, order))
+    hk, hn = np.empty(4 * len(ob) + 1), np.empty(4 * len(ob) + 1, dtype=np.int64)
+    z = np.zeros(len(out_f), dtype=np.int64)
+    return int(query_segment_w(R, R.view(np.int32), ob, ob.view(np.int32), np.asarray(p0, dtype=float),
+                               np.asarray(p1, dtype=float), float(r), float(back), out_f, out_reg, out_q,
+                               out_s, out_d, z, z.copy(), hk, hn,
+                               np.zeros(hash_size(len(out_f)), dtype=np.int64), np.zeros(2, dtype=np.int64),
                                np.empty(17)))
 
 
+@njit(cache=True, inline="always")
+def _nearest(cd, ck, k):  # type: ignore[no-untyped-def]
+    """The first of k candidates in the order (distance, key)."""
+    i0 = 0
+    for i in range(1, k):
+        if cd[i] < cd[i0] or (cd[i] == cd[i0] and ck[i] < ck[i0]):
+            i0 = i
+    return i0
+
+
 @njit(cache=True)
-def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, vn, T, order, ob, ni, KT,  # type: ignore[no-untyped-def]
-              x, lvec, L, shaft, r, back, merge, closed, cf, creg, cq, cs, cd,
-              out_key, out_D, out_n, out_u, out_f, out_reg, ck, hk, hn, cnt, bp, p1, cache):
+def mesh_rows(F, N, d, face_edges, en, vn, R, RI, ob, ni,  # type: ignore[no-untyped-def]
+              x, lvec, L, shaft, r, back, merge, closed, cf, creg, cq, cs, cd, cj, perm,
+              out_key, out_D, out_n, out_u, out_f, out_reg, ck, hk, hn, ht, cnt, bp, p1, cache):
     """The query and the rows of one step: every face within ``r`` of the point x (or of the
-    segment x, x - L l with ``shaft``), one row per distinct key (the nearest D kept): the
-    plane of the face's plane group when its closest point is inside it or on a flat or
-    concave edge or vertex, else the plane through the closest point c normal to x - c (the
-    merged row of a convex, boundary or saddle feature); with ``merge`` False one row per
-    face. Out: key, signed distance D, unit normal n, shaft parameter u (m back from the
-    tip), the face and region that gave the row. Work: ck (the candidates' keys), hk, hn (a
-    heap, one entry per box), cnt (2 counters), bp (17 floats), p1 (3), cache (8: where a
-    closed mesh was last seen far, ``mesh_core`` clears it). Returns the number of rows."""
+    segment x, x - L l with ``shaft``), one row per distinct key (the query's keys, one
+    candidate each): the plane of the face's plane group when its closest point is inside it
+    or (for a tooltip) on a concave edge or vertex, else the plane through the closest point
+    c normal to x - c (the merged row of a convex, boundary, saddle or flat feature, keyed by
+    the feature or, flat, by the plane); with ``merge`` False one row per face. The rows are
+    in the order (distance of the face, key). Out: key, signed distance D, unit normal n, shaft parameter u
+    (m back from the tip), the face and region that gave the row. Work: ck, cj (the
+    candidates' keys and records), perm (cap ints), hk, hn (a heap, one entry per box), ht
+    (``hash_size(cap)`` ints), cnt (2 counters), bp
+    (17 floats), p1 (3), cache (8: where a closed mesh was last seen far, ``mesh_core``
+    clears it). Returns the number of rows."""
     for i in range(3):
         p1[i] = x[i] - L * lvec[i]
     if closed and cache[0] != 0.0:
@@ -980,19 +1218,19 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
             return 0
     cache[0] = 0.0
     if shaft:
-        k = query_segment_w(T, order, ob, ni, KT, x, p1, r, back, cf, creg, cq, cs, cd, ck, hk, hn, cnt, bp)
+        k = query_segment_w(R, RI, ob, ni, x, p1, r, back, cf, creg, cq, cs, cd, ck, cj, hk, hn, ht, cnt, bp)
     else:
-        k = query_point_w(T, order, ob, ni, KT, x[0], x[1], x[2], r, back, cf, creg, cq, cd, ck, hk, hn, cnt)
+        k = query_point_w(R, RI, ob, ni, x[0], x[1], x[2], r, back, cf, creg, cq, cd, ck, cj, hk, hn, ht, cnt)
     if k == 0 and closed:
         # nothing near: the tool may be deep on the wrong side of a closed mesh (a start off
         # the ports); the nearest faces at any distance tell, and if it is, all are searched
         m = 1  # the nearest face's side decides
         if shaft:
-            k = query_segment_w(T, order, ob, ni, KT, x, p1, 1e3, 1e300, cf[:m], creg[:m], cq[:m], cs[:m],
-                                cd[:m], ck[:m], hk, hn, cnt, bp)
+            k = query_segment_w(R, RI, ob, ni, x, p1, 1e3, 1e300, cf[:m], creg[:m], cq[:m], cs[:m],
+                                cd[:m], ck[:m], cj[:m], hk, hn, ht, cnt, bp)
         else:
-            k = query_point_w(T, order, ob, ni, KT, x[0], x[1], x[2], 1e3, 1e300, cf[:m], creg[:m], cq[:m],
-                              cd[:m], ck[:m], hk, hn, cnt)
+            k = query_point_w(R, RI, ob, ni, x[0], x[1], x[2], 1e3, 1e300, cf[:m], creg[:m], cq[:m],
+                              cd[:m], ck[:m], cj[:m], hk, hn, ht, cnt)
         inside_check = True
     else:
         inside_check = False
@@ -1000,14 +1238,11 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
     # sign of every distance row; a plane row has its own)
     sg = 1.0
     if k > 0:
-        i0 = 0  # the nearest candidate, the lower key among ties (the search's order does not matter)
-        for i in range(1, k):
-            if cd[i] < cd[i0] or (cd[i] == cd[i0] and ck[i] < ck[i0]):
-                i0 = i
-        f, reg = cf[i0], creg[i0]
+        i0 = _nearest(cd, ck, k)
+        f, reg, j = cf[i0], creg[i0], cj[i0]
         u = cs[i0] * L if shaft else 0.0
         if reg == 0:
-            px, py, pz = N[f, 0], N[f, 1], N[f, 2]
+            px, py, pz = R[j, 9], R[j, 10], R[j, 11]
         elif reg <= 3:
             vtx = F[f, reg - 1]
             px, py, pz = vn[vtx, 0], vn[vtx, 1], vn[vtx, 2]
@@ -1028,81 +1263,52 @@ def mesh_rows(V, F, N, d, face_edges, edge_kind, vertex_kind, plane_group, en, v
                 cache[7] = cd[0]
             k = 0
         elif shaft:  # inside: all slots (the nearest few: an arbitrary pick among ties)
-            k = query_segment_w(T, order, ob, ni, KT, x, p1, 1e3, 1e300, cf, creg, cq, cs, cd, ck, hk, hn,
-                                cnt, bp)
+            k = query_segment_w(R, RI, ob, ni, x, p1, 1e3, 1e300, cf, creg, cq, cs, cd, ck, cj, hk, hn,
+                                ht, cnt, bp)
         else:
-            k = query_point_w(T, order, ob, ni, KT, x[0], x[1], x[2], 1e3, 1e300, cf, creg, cq, cd, ck, hk,
-                              hn, cnt)
-    # the candidates' faces' data (in the mesh's face order, not near each other): asked for
-    # all at once before they are read
-    fb, feb, pgb = F.ctypes.data, face_edges.ctypes.data, plane_group.ctypes.data
-    nb_, db_ = N.ctypes.data, d.ctypes.data
+            k = query_point_w(R, RI, ob, ni, x[0], x[1], x[2], 1e3, 1e300, cf, creg, cq, cd, ck, cj, hk,
+                              hn, ht, cnt)
+    # one row per candidate (the query keeps one per key), in the order (distance, key): the
+    # rows do not depend on the order the search met the faces. Everything read of a face is
+    # in its record, next to what the query read
     for i in range(k):
-        f = cf[i]
-        _prefetch(fb + 24 * f)
-        _prefetch(feb + 24 * f)
-        _prefetch(pgb + 8 * f)
-        _prefetch(nb_ + 24 * f)
-        _prefetch(db_ + 8 * f)
-    nr = 0
-    for i in range(k):
+        perm[i] = i
+    for t in range(1, k):  # insertion sort (k <= cap is small)
+        i = perm[t]
+        u = t - 1
+        while u >= 0 and (cd[perm[u]] > cd[i] or (cd[perm[u]] == cd[i] and ck[perm[u]] > ck[i])):
+            perm[u + 1] = perm[u]
+            u -= 1
+        perm[u + 1] = i
+    for t in range(k):
+        i = perm[t]
         f = cf[i]
         reg = creg[i]
+        j = cj[i]
         u = cs[i] * L if shaft else 0.0
         xx, xy, xz = x[0] - u * lvec[0], x[1] - u * lvec[1], x[2] - u * lvec[2]
-        plane = True
-        flat = False
-        fkey = 0
-        if reg != 0:
-            if reg <= 3:
-                vtx = F[f, reg - 1]
-                kind = vertex_kind[vtx]
-                fkey = K_VERTEX * KEY_BASE + vtx
+        # the face's plane for a tooltip whose closest point is inside the face or on a
+        # concave feature; else the distance (a shaft's closest point moves along it)
+        if not shaft and (RI[j, RI_FLAGS] >> reg) & 1 != 0:
+            g0 = RI[j, RI_GROUP] if merge else f
+            if g0 == f:
+                nx, ny, nz = R[j, 9], R[j, 10], R[j, 11]
+                D = xx * nx + xy * ny + xz * nz - R[j, 12]
             else:
-                e = face_edges[f, reg - 4]
-                kind = edge_kind[e]
-                fkey = K_EDGE * KEY_BASE + e
-            # a CONCAVE feature for a point: the face's plane (a shaft's closest point moves
-            # along it: its exact row); a FLAT one: the distance, keyed by the plane
-            plane = kind == 2 and not shaft
-            flat = kind == 0
-        if not merge:
-            key = K_FACE * KEY_BASE + f
-        elif plane or flat:
-            key = K_PLANE * KEY_BASE + plane_group[f]
-        else:
-            key = fkey
-        if plane and not shaft:
-            g0 = plane_group[f] if merge else f
-            nx, ny, nz = N[g0, 0], N[g0, 1], N[g0, 2]
-            D = xx * nx + xy * ny + xz * nz - d[g0]
+                nx, ny, nz = N[g0, 0], N[g0, 1], N[g0, 2]
+                D = xx * nx + xy * ny + xz * nz - d[g0]
         else:
             ex, ey, ez = xx - cq[i, 0], xy - cq[i, 1], xz - cq[i, 2]
             dist = math.sqrt(ex * ex + ey * ey + ez * ez)
             if dist < 1e-12:
-                nx, ny, nz = N[f, 0], N[f, 1], N[f, 2]
+                nx, ny, nz = R[j, 9], R[j, 10], R[j, 11]
                 D = 0.0
             else:
                 nx, ny, nz = sg * ex / dist, sg * ey / dist, sg * ez / dist
                 D = sg * dist
-        j = -1
-        for m in range(nr):
-            if out_key[m] == key:
-                j = m
-                break
-        if j < 0:
-            j = nr
-            nr += 1
-        elif key >= K_EDGE * KEY_BASE and key < K_FACE * KEY_BASE:
-            # one closest point, one |D|: the tool is inside only when behind every face
-            # meeting there (a convex feature), so the positive sign wins
-            if D <= out_D[j]:
-                continue
-        elif abs(D) >= abs(out_D[j]):  # the nearest (inside, every distance is negative)
-            continue
-        out_key[j], out_D[j], out_u[j], out_f[j], out_reg[j] = key, D, u, f, reg
-        out_n[j, 0], out_n[j, 1], out_n[j, 2] = nx, ny, nz
-    return nr
+        out_key[t], out_D[t], out_u[t], out_f[t], out_reg[t] = ck[i], D, u, f, reg
+        out_n[t, 0], out_n[t, 1], out_n[t, 2] = nx, ny, nz
+    return k
 
 
 @njit(cache=True)
@@ -1184,30 +1390,32 @@ N_PRM = 21
 
 def work_sizes(cap: int, rows: int, nn: int) -> tuple[int, int]:
     """The float and int work buffers' sizes (``_work``'s layout)."""
-    return 10 * cap + nn + 1 + 28, 7 * cap + 4 * rows + nn + 1
+    return 10 * cap + 4 * nn + 1 + 28, 9 * cap + 4 * rows + 4 * nn + 1 + int(hash_size(cap))
 
 
-def pack_mesh(m: TriMesh, kmode: int = KM_TIP) -> tuple[Array, np.ndarray]:
-    """The mesh as one float and one int buffer (``mesh_core``'s layout; the query's part as
-    ``pack_bvh`` lays it out, with the row keys of ``kmode`` in leaf order). The float buffer
-    starts on a 64-byte boundary with the nodes, so each node is one cache line."""
-    T, ob, order = pack_bvh(m.V, m.F, m.N, m.bvh)
-    parts = [ob.view(np.float64).ravel(), m.V.ravel(), m.N.ravel(), m.d, T.ravel(), m.edge_normal.ravel(),
+def pack_mesh(m: TriMesh, kmode: int = KM_TIP) -> tuple[Array, np.ndarray, int]:
+    """The mesh as one float and one int buffer (``mesh_core``'s layout: the 4-wide nodes,
+    then the face records with the row keys of ``kmode``, ``mesh_records``) and the number of
+    nodes. The float buffer starts on a 64-byte boundary with the nodes, so each node is four
+    whole cache lines."""
+    R, ob = mesh_records(m, kmode)
+    parts = [ob.view(np.float64).ravel(), R.ravel(), m.V.ravel(), m.N.ravel(), m.d, m.edge_normal.ravel(),
              m.vertex_normal.ravel()]
     size = sum(len(x) for x in parts)
     buf = np.empty(size + 8)
     skip = (-buf.ctypes.data % 64) // 8
     fm = buf[skip : skip + size]
     np.concatenate(parts, out=fm)
-    im = np.concatenate([m.F.ravel(), m.face_edges.ravel(), m.edge_kind, m.vertex_kind, m.plane_group,
-                         order, feature_keys(m, kmode)[order].ravel()]).astype(np.int64)
-    return fm, np.ascontiguousarray(im)
+    im = np.concatenate([m.F.ravel(), m.face_edges.ravel(), m.edge_kind, m.vertex_kind,
+                         m.plane_group]).astype(np.int64)
+    return fm, np.ascontiguousarray(im), len(ob)
 
 
 @njit(cache=True)
 def _work(fw, iw, cap, m, nn):  # type: ignore[no-untyped-def]
-    """Views of the work buffers: the candidates (cq, cs, cd; cf, creg), the rows (rD, rn, ru;
-    rkey, rf, rreg), the slots (slot, keys), the search heap (hk, hn) and scratch."""
+    """Views of the work buffers: the candidates (cq, cs, cd; cf, creg, cj, perm), the rows (rD, rn, ru;
+    rkey, rf, rreg), the slots (slot, keys), the search heap (hk, hn), the kept keys'
+    hash table (ht) and scratch."""
     cq = fw[0 : 3 * cap].reshape(cap, 3)
     cs = fw[3 * cap : 4 * cap]
     cd = fw[4 * cap : 5 * cap]
@@ -1215,8 +1423,8 @@ def _work(fw, iw, cap, m, nn):  # type: ignore[no-untyped-def]
     rn = fw[6 * cap : 9 * cap].reshape(cap, 3)
     ru = fw[9 * cap : 10 * cap]
     o = 10 * cap
-    hk = fw[o : o + nn + 1]
-    o += nn + 1
+    hk = fw[o : o + 4 * nn + 1]
+    o += 4 * nn + 1
     bp = fw[o : o + 17]
     p1 = fw[o + 17 : o + 20]
     cache = fw[o + 20 : o + 28]
@@ -1234,9 +1442,14 @@ def _work(fw, iw, cap, m, nn):  # type: ignore[no-untyped-def]
     used = iw[o : o + cap]
     ck = iw[o + cap : o + 2 * cap]
     o += 2 * cap
-    hn = iw[o : o + nn + 1]
+    hn = iw[o : o + 4 * nn + 1]
+    o += 4 * nn + 1
+    cj = iw[o : o + cap]
+    perm = iw[o + cap : o + 2 * cap]
+    o += 2 * cap
+    ht = iw[o : o + hash_size(cap)]
     return (cq, cs, cd, rD, rn, ru, hk, bp, p1, cf, creg, rkey, rf, rreg, slot, keys, new_keys, sel, used, ck,
-            hn, cache)
+            hn, cache, cj, perm, ht)
 
 
 @njit(cache=True)
@@ -1245,45 +1458,34 @@ def mesh_core(fm, im, dims, prm, fw, iw):  # type: ignore[no-untyped-def]
     dims[D_UPDATE] is 0) of one step, from the tool in prm (P_X, P_LV, P_L; the mesh frame).
     dims[D_NR] gets the number of rows found, dims[D_CHANGED] 1 when the slots' features
     changed (dims[D_NCHANGES] counts those of updating calls), dims[D_BOXES] and
-    dims[D_FACES] the boxes opened and the faces measured. Returns the number of rows."""
+    dims[D_FACES] the nodes and leaves opened and the faces measured. Returns the number of
+    rows."""
     nv, nf, nn, ne, cap, m = dims[D_NV], dims[D_NF], dims[D_NN], dims[D_NE], dims[D_CAP], dims[D_ROWS]
-    o = (NODE_W // 2) * nn
-    ob = fm[0:o].view(np.float32).reshape(nn, NODE_W)
-    ni = fm[0:o].view(np.int32).reshape(nn, NODE_W)
-    V = fm[o : o + 3 * nv].reshape(nv, 3)
-    o += 3 * nv
+    o = (W_WORDS // 2) * nn
+    ob = fm[0:o].view(np.float32).reshape(nn, W_WORDS)
+    ni = fm[0:o].view(np.int32).reshape(nn, W_WORDS)
+    R = fm[o : o + FACE_W * nf].reshape(nf, FACE_W)
+    RI = fm[o : o + FACE_W * nf].view(np.int32).reshape(nf, 2 * FACE_W)
+    o += FACE_W * nf
+    o += 3 * nv  # V
     N = fm[o : o + 3 * nf].reshape(nf, 3)
     o += 3 * nf
     d = fm[o : o + nf]
     o += nf
-    T = fm[o : o + 12 * nf].reshape(nf, 12)
-    o += 12 * nf
     en = fm[o : o + 3 * ne].reshape(ne, 3)
     o += 3 * ne
     vn = fm[o : o + 3 * nv].reshape(nv, 3)
-    o = 0
-    F = im[o : o + 3 * nf].reshape(nf, 3)
-    o += 3 * nf
-    fe = im[o : o + 3 * nf].reshape(nf, 3)
-    o += 3 * nf
-    ek = im[o : o + ne]
-    o += ne
-    vk = im[o : o + nv]
-    o += nv
-    pg = im[o : o + nf]
-    o += nf
-    order = im[o : o + nf]
-    o += nf
-    KT = im[o : o + 7 * nf].reshape(nf, 7)
+    F = im[0 : 3 * nf].reshape(nf, 3)
+    fe = im[3 * nf : 6 * nf].reshape(nf, 3)
     (cq, cs, cd, rD, rn, ru, hk, bp, p1, cf, creg, rkey, rf, rreg, slot, keys, new_keys, sel, used, ck,
-     hn, cache) = _work(fw, iw, cap, m, nn)
+     hn, cache, cj, perm, ht) = _work(fw, iw, cap, m, nn)
     cnt = dims[D_BOXES : D_FACES + 1]
     cnt[0] = 0
     cnt[1] = 0
-    nr = mesh_rows(V, F, N, d, fe, ek, vk, pg, en, vn, T, order, ob, ni, KT, prm[P_X : P_X + 3],
+    nr = mesh_rows(F, N, d, fe, en, vn, R, RI, ob, ni, prm[P_X : P_X + 3],
                    prm[P_LV : P_LV + 3], prm[P_L], dims[D_SHAFT] != 0, prm[P_R], prm[P_BACK],
-                   dims[D_MERGE] != 0, dims[D_CLOSED] != 0, cf, creg, cq, cs, cd, rkey, rD, rn, ru, rf, rreg,
-                   ck, hk, hn, cnt, bp, p1, cache)
+                   dims[D_MERGE] != 0, dims[D_CLOSED] != 0, cf, creg, cq, cs, cd, cj, perm, rkey, rD, rn, ru,
+                   rf, rreg, ck, hk, hn, ht, cnt, bp, p1, cache)
     dims[D_NR] = nr
     assign_slots(nr, rkey, rD, keys, slot, new_keys, sel, used)
     changed = 0
@@ -1581,11 +1783,10 @@ class MeshKeepOut(RowConstraint):
         if self._packed is None:
             m = self.mesh
             km = KM_FACE if not self.merge else (KM_SHAFT if self.part == "shaft" else KM_TIP)
-            fm, im = pack_mesh(m, km)
+            fm, im, nn = pack_mesh(m, km)
             cap, rows = self._cap, self.max_rows
             dims = np.zeros(N_DIMS, dtype=np.int64)
             dims[D_CLOSED] = m.report.closed and m.side in ("outside", "inside")
-            nn = len(m.bvh[0])
             sizes = (len(m.V), len(m.F), nn, len(m.edges), cap, rows)
             dims[[D_NV, D_NF, D_NN, D_NE, D_CAP, D_ROWS]] = sizes
             dims[D_BASE] = K_ROWS * self.arm
