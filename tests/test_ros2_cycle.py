@@ -134,6 +134,7 @@ def test_a_node_cycle_by_cycle_sends_the_formulas_and_its_steps_rows(tmp_path, m
     from vfkit.ros2.live import LiveNode, _diag_values
 
     monkeypatch.setattr(live, "DIAG_PERIOD_S", 0.02)  # six messages in these 120 cycles
+    monkeypatch.setattr(live, "LATENCY_CHUNK", 7)  # the latencies cross many chunks
     from vfkit.workspace import build_workspace
 
     ws = build_workspace()
@@ -203,6 +204,9 @@ def test_a_node_cycle_by_cycle_sends_the_formulas_and_its_steps_rows(tmp_path, m
             time.sleep(0.0015)  # 120 cycles: about six diagnostics periods of 20 ms
         assert node.stopped is None, node.stopped
         assert node.tele.mappings[1].target_position[0] != node.tele.mappings[0].target_position[0]
+        lat = node.latencies()  # one per master pose that arrived in a running cycle, in order
+        assert lat.size == node.n_latency >= 200 and len(node._latency_chunks) > 20
+        assert np.isfinite(lat).all() and (lat > 0).all() and (lat < 1.0).all()
         moved = np.abs(np.concatenate(robot.q) - ws.q0).max()
         assert moved > 1e-4  # the masters drove the arms: the commands above were not all zero
         got_msgs = []

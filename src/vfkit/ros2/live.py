@@ -45,6 +45,7 @@ NODE_NAME = "vfkit"
 DIAG_PERIOD_S = 0.1
 #: the re-arm topic is read on cycles k with k & REARM_POLL_MASK == 0 (every 16 ms at 1 kHz)
 REARM_POLL_MASK = 15
+LATENCY_CHUNK = 1 << 16
 
 msgs: Any = _msgs  # Cyclone's IDL field types are not types mypy knows
 
@@ -182,8 +183,11 @@ class LiveNode:
         self._master_stamp = [0.0, 0.0]
         self._fresh = [False, False]  # which master sent a new pose this cycle
         #: per master pose: wall time of the first command written after it arrived minus
-        #: its stamp (s), the master-sample-to-command latency
-        self.latency = np.zeros(1 << 16)
+        #: its stamp (s), the master-sample-to-command latency; kept in chunks of LATENCY_CHUNK
+        #: (a new chunk is one allocation, its pages mapped as they are written: growing one
+        #: array by a copy took a millisecond-long cycle once a run; ``latencies()``)
+        self._latency_chunks = [np.empty(LATENCY_CHUNK)]
+        self._latency_i = 0
         self.n_latency = 0
         self._last_step_s: float | None = None
         self.ctrl: Any = None
@@ -534,10 +538,17 @@ class LiveNode:
             for m in range(2):
                 stamp = self._master_stamp[m]
                 if self._fresh[m] and stamp > 0.0:
-                    if self.n_latency == self.latency.size:
-                        self.latency = np.concatenate((self.latency, np.zeros_like(self.latency)))
-                    self.latency[self.n_latency] = t_now - stamp
+                    i = self._latency_i
+                    if i == LATENCY_CHUNK:
+                        self._latency_chunks.append(np.empty(LATENCY_CHUNK))
+                        i = 0
+                    self._latency_chunks[-1][i] = t_now - stamp
+                    self._latency_i = i + 1
                     self.n_latency += 1
+
+    def latencies(self) -> Array:
+        """Every master-sample-to-command latency so far (s), in order."""
+        return np.concatenate(self._latency_chunks)[: self.n_latency]
 
     def _rearm(self, now_s: float) -> None:
         now = time.monotonic()
@@ -732,7 +743,7 @@ def run_live(
         "stops": [why for _, why in node.stops],
         "commands_sent": node.commands_sent,
         "safety_events": dict(node.sup.counts) if node.sup else {},
-        "master_to_command_ms": _percentiles(node.latency[: node.n_latency] * 1e3),
+        "master_to_command_ms": _percentiles(node.latencies() * 1e3),
         "bad_samples": {s.topic.name: s.bad for s in node.js + node.pose + node.buttons if s.bad},
     }
     if tel_summary is not None:
