@@ -12,7 +12,7 @@ sent - received; reliable QoS, the robot's reader keeps 256), and each process's
                                    [--no-realtime] [--cpu 1 --rt-priority 50 --fakes-cpu 0 ...]
 
 By default (``--realtime``) the processes run as a real-time deployment runs them: ``--cpu N-1
---rt-priority 50 --fakes-cpu 0 --fakes-rt-priority 40`` on an N-CPU machine (the node's loop
+--rt-priority 50 --fakes-cpu 0 --fakes-rt-priority 40 --lock-memory`` on an N-CPU machine (the node's loop
 on its own CPU at SCHED_FIFO, its DDS threads and the stand-ins on another, below it: the
 ``[ros2]`` keys of docs/ros2.md; best effort: what the system refused is printed).
 ``--no-realtime``: as the scheduler places them (the ``[ros2]`` defaults). The configuration
@@ -61,9 +61,10 @@ def main() -> None:
     ap.add_argument("--rt-priority", type=int, default=0, help="[ros2].rt_priority (0: off)")
     ap.add_argument("--fakes-cpu", type=int, default=None, help="[ros2].fakes_cpu: the stand-ins on this CPU")
     ap.add_argument("--fakes-rt-priority", type=int, default=0, help="[ros2].fakes_rt_priority (0: off)")
+    ap.add_argument("--lock-memory", action="store_true", help="[ros2].lock_memory (on with --realtime)")
     ap.add_argument(
         "--realtime", action=argparse.BooleanOptionalAction, default=True,
-        help="--cpu N-1 --rt-priority 50 --fakes-cpu 0 --fakes-rt-priority 40 (the default; --no-realtime: "
+        help="--cpu N-1 --rt-priority 50 --fakes-cpu 0 --fakes-rt-priority 40 --lock-memory (the default; --no-realtime: "
         "the processes as the scheduler places them, unless --cpu... are given)",
     )
     args = ap.parse_args()
@@ -73,6 +74,7 @@ def main() -> None:
         args.rt_priority = args.rt_priority or 50
         args.fakes_cpu = 0 if args.fakes_cpu is None else args.fakes_cpu
         args.fakes_rt_priority = args.fakes_rt_priority or 40
+        args.lock_memory = True
     import test_ros2_live as t
 
     tmp = Path(tempfile.mkdtemp(prefix="vfkit-ros2-bench-"))
@@ -83,7 +85,7 @@ def main() -> None:
     t.write_loop_recording(tmp / "masters.csv", loops=2.0 * args.seconds / 10.0)
     (tmp / "lo.xml").write_text(t.LOOPBACK)
     table = f"[ros2]\nwatchdog_ms = {args.watchdog_ms}\nspin_us = {args.spin_us}\nrt_priority = {args.rt_priority}\n"
-    table += f"fakes_rt_priority = {args.fakes_rt_priority}\n"
+    table += f"fakes_rt_priority = {args.fakes_rt_priority}\nlock_memory = {str(args.lock_memory).lower()}\n"
     table += "".join(f"{k} = {v}\n" for k, v in (("cpu", args.cpu), ("fakes_cpu", args.fakes_cpu)) if v is not None)
     (tmp / "ros2.toml").write_text(table)
     load = os.getloadavg()
@@ -109,7 +111,7 @@ def main() -> None:
     print(f"{args.seconds:g} s of the double loop, watchdog {args.watchdog_ms:g} ms, spin {args.spin_us:g} us")
     print(f"node scheduling: {n.get('scheduling') or 'not reported'}")
     for k in ("fake-robot", "fake-master"):
-        said = [x.split(": ", 1)[1] for x in outs[k][1].splitlines() if "pinn" in x or "SCHED_FIFO" in x]
+        said = [x.split(": ", 1)[1] for x in outs[k][1].splitlines() if "pinn" in x or "SCHED_FIFO" in x or "memory" in x]
         print(f"{k} scheduling: {'; '.join(said) if said else 'not pinned, normal scheduler'}")
     print(f"master sample -> command latency (ms): {n['master_to_command_ms']}")
     print(f"node loop: {n['loop']}")

@@ -53,3 +53,25 @@ def test_placement_in_a_child_process():
     assert out["pin"] == "pinned to CPU 0" and out["affinity_main"] == [0]
     assert out["dds"].startswith("DDS receive thread on CPU ") and 0 not in out["affinity_recv"]
     assert out["none"] == ""  # nothing asked, nothing done
+
+
+def test_lock_memory_is_checked_and_says_what_it_did():
+    assert Ros2Config().lock_memory is False
+    assert config_from_table({"lock_memory": True}).lock_memory is True
+    for bad in (1, "yes", 0.0):
+        with pytest.raises(ConfigError, match="lock_memory"):
+            config_from_table({"lock_memory": bad})
+    # in a child process (a locked test runner would keep its pages for the rest of the suite)
+    code = (
+        "from vfkit.ros2 import sched; import resource\n"
+        "assert sched.lock_memory(False) == ''\n"
+        "note = sched.lock_memory(True)\n"
+        "print(note)\n"
+        "import numpy as np; a = np.ones(1 << 20); assert a.sum() == 1 << 20  # allocations go on\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    note = out.stdout.strip()
+    assert note == "memory locked (mlockall)" or note.startswith(("memory not locked", "memory lock refused")), note
+    if os.geteuid() == 0:
+        assert note == "memory locked (mlockall)"

@@ -15,6 +15,7 @@ cpu = 1                            # pin the node's loop to this CPU (default: n
 rt_priority = 50                   # the loop (and its DDS receive thread) SCHED_FIFO (0: off, default)
 fakes_cpu = 0                      # pin fake-robot and fake-master to this CPU (default: not pinned)
 fakes_rt_priority = 40             # their threads SCHED_FIFO: master 40, robot 41 (0: off, default)
+lock_memory = true                 # mlockall: the node's and the stand-ins' pages stay in RAM (default: false)
 gid_size = 16                      # ROS 2 graph gids: 16 (Iron, Jazzy and later) or 24 (Humble)
 
 [ros2.remap]                       # any topic by its role, e.g.
@@ -56,6 +57,7 @@ _KEYS = (
     "rt_priority",
     "fakes_cpu",
     "fakes_rt_priority",
+    "lock_memory",
 )
 
 
@@ -103,6 +105,9 @@ class Ros2Config:
     #: SCHED_FIFO priority of every thread of fake-master, fake-robot one above (0: the
     #: normal scheduler)
     fakes_rt_priority: int = 0
+    #: lock every page of the node and of the stand-ins in RAM (mlockall; best effort, needs
+    #: an unlimited RLIMIT_MEMLOCK), so that no cycle waits for a page the kernel dropped
+    lock_memory: bool = False
     remap: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -128,6 +133,8 @@ class Ros2Config:
                 "[ros2].spin_us", self.spin_us,
                 "under 90% of the period with rt_priority (Linux stalls a SCHED_FIFO task that never sleeps)",
             )
+        if not isinstance(self.lock_memory, bool):
+            raise ConfigError("[ros2].lock_memory", self.lock_memory, "true or false")
         if self.gid_size not in (16, 24) or isinstance(self.gid_size, bool):
             raise ConfigError("[ros2].gid_size", self.gid_size, "16 (ROS 2 Iron and later) or 24 (Humble)")
         for key in ("watchdog_ms", "master_timeout_ms", "rate_hz", "jump_rad", "follow_rad"):

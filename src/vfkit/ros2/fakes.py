@@ -59,6 +59,16 @@ def _fifo(config: Ros2Config, above: int) -> str:
     return f"; {note}" if note else ""
 
 
+def _lock(config: Ros2Config) -> str:
+    """``[ros2].lock_memory``: this stand-in's pages locked in RAM (said on stderr)."""
+    from vfkit.ros2.sched import lock_memory
+
+    note = lock_memory(config.lock_memory)
+    if note:
+        _log(note)
+    return f"; {note}" if note else ""
+
+
 def _gc_off() -> bool:
     """The cyclic garbage collector off for a stand-in's 1 kHz loop, as for the node's
     (RealtimeRunner): a full collection over a long run's logs takes tens of ms. Whether it
@@ -104,6 +114,7 @@ class FakeRobot:
         self.part = Ros2Participant(node=ROBOT_NODE_NAME, gid_size=config.gid_size)
         # one above the master's: it preempts it (one FIFO priority does not preempt itself)
         self.scheduling += _fifo(config, 1)
+        self.scheduling += _lock(config)
         self.n = [r.n for r in workspace.robots]
         q_start = np.asarray(workspace.q0 if q0 is None else q0, dtype=float)
         if q_start.shape != (sum(self.n),):
@@ -243,6 +254,7 @@ class FakeMaster:
         self.scheduling = _pin(config)
         self.part = Ros2Participant(node=MASTER_NODE_NAME, gid_size=config.gid_size)
         self.scheduling += _fifo(config, 0)
+        self.scheduling += _lock(config)
         self.pose_out = [
             self.part.publisher(config.master_topic(m, "pose").name, "geometry_msgs/msg/PoseStamped")
             for m in range(2)

@@ -709,12 +709,13 @@ def run_live(
             robot=arms, step=node.step, rate_hz=config.rate_hz, spin_ns=int(config.spin_us * 1e3),
             after=after, rt_priority=config.rt_priority, cpu=config.cpu,
         )
-        from vfkit.ros2.sched import dds_threads_elsewhere
+        from vfkit.ros2.sched import dds_threads_elsewhere, lock_memory
 
         dds_note = dds_threads_elsewhere(config.cpu, config.rt_priority)
+        mem_note = lock_memory(config.lock_memory)  # after the warm-up: its code is mapped
         try:
             stats = runner.run(duration_s=duration_s)
-            scheduling = "; ".join(x for x in (runner.scheduling, dds_note) if x)
+            scheduling = "; ".join(x for x in (runner.scheduling, dds_note, mem_note) if x)
             scheduling = scheduling or "not pinned, normal scheduler"
             node.log(f"loop scheduling: {scheduling}")
         finally:

@@ -11,14 +11,25 @@ arrives, not when the stand-ins' time slices end). The stand-ins are placed as a
 (``fakes_cpu``, ``fakes_rt_priority``: as the real devices' own real-time controllers, they
 then keep their 1 kHz whatever else the machine runs).
 
+``lock_memory`` locks every page of the process in RAM (``mlockall``), as real-time
+processes do: on this project's VM the kernel's DAMON page-out (``kdamond``) drops pages it
+finds cold, file-backed ones included (the interpreter's, numpy's, numba's and Cyclone's
+code), and a cycle that touches such a page again waits for it to be read back.
+
 Best effort, as ``RealtimeRunner``: what was refused is said, never fatal. Linux only
 (``os.sched_setaffinity``); elsewhere nothing happens and the note says so.
 """
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import os
+import resource
 import threading
+
+#: mlockall(2) flags (Linux)
+MCL_CURRENT, MCL_FUTURE = 1, 2
 
 #: Cyclone DDS's receive thread(s), by thread name (``recv``; ``recvUC``/``recvMC`` with
 #: several receive threads)
@@ -101,3 +112,23 @@ def dds_threads_elsewhere(cpu: int | None, rt_priority: int) -> str:
         except OSError as exc:
             notes.append(f"SCHED_FIFO for the DDS receive thread refused ({exc.strerror})")
     return "; ".join(notes)
+
+
+def lock_memory(on: bool) -> str:
+    """``mlockall(MCL_CURRENT | MCL_FUTURE)``: every page mapped now and later stays in RAM
+    (``on`` False: nothing); what was done. Only with an unlimited ``RLIMIT_MEMLOCK`` (root,
+    CAP_IPC_LOCK or ``memlock unlimited`` in limits.conf): under a finite limit, later
+    allocations past it would fail, so the lock is not asked for and the note says why."""
+    if not on:
+        return ""
+    soft, _ = resource.getrlimit(resource.RLIMIT_MEMLOCK)
+    if soft != resource.RLIM_INFINITY and os.geteuid() != 0:
+        return f"memory not locked (RLIMIT_MEMLOCK {soft} bytes; allow 'memlock unlimited')"
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+            err = ctypes.get_errno()
+            return f"memory lock refused ({os.strerror(err)})"
+    except (OSError, AttributeError) as exc:
+        return f"memory lock not available here ({exc})"
+    return "memory locked (mlockall)"
