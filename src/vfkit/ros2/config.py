@@ -15,7 +15,7 @@ cpu = 1                            # pin the node's loop to this CPU (default: n
 rt_priority = 50                   # the loop (and its DDS receive thread) SCHED_FIFO (0: off, default)
 fakes_cpu = 0                      # pin fake-robot and fake-master to this CPU (default: not pinned)
 fakes_rt_priority = 40             # their threads SCHED_FIFO: master 40, robot 41 (0: off, default)
-lock_memory = true                 # mlockall: the node's and the stand-ins' pages stay in RAM (default: false)
+lock_memory = true                 # mlockall: the node's and stand-ins' pages stay in RAM (default: false)
 gid_size = 16                      # ROS 2 graph gids: 16 (Iron, Jazzy and later) or 24 (Humble)
 
 [ros2.remap]                       # any topic by its role, e.g.
