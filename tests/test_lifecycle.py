@@ -145,7 +145,7 @@ def _live_study_running(tmp_path: Path) -> tuple[subprocess.Popen, dict[int, int
 def _study_running(tmp_path: Path) -> tuple[subprocess.Popen, dict[int, int]]:
     out = tmp_path / "study"
     proc = _start(
-        ["study", "--operators", "1", "--trials", "1", "--jobs", "2", "--seed", "3", "--out", str(out)], tmp_path
+        ["study", "--operators", "1", "--trials", "6", "--jobs", "2", "--seed", "3", "--out", str(out)], tmp_path
     )
     deadline = time.time() + 90.0
     children: dict[int, int] = {}
@@ -156,7 +156,7 @@ def _study_running(tmp_path: Path) -> tuple[subprocess.Popen, dict[int, int]]:
     if len(children) < 2:
         _cleanup(proc, children)
         raise AssertionError(f"two pool workers were not started: {alive(children)}")
-    time.sleep(1.0)  # the workers are inside their trials
+    time.sleep(1.0)  # the workers are inside their trials (18 of them: a few seconds on a quiet machine)
     return proc, children
 
 
