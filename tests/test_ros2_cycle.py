@@ -181,10 +181,10 @@ def test_a_node_cycle_by_cycle_sends_the_formulas_and_its_steps_rows(tmp_path, m
             q_dot = node.step(q, k * 1e-3)
             node.send_q_dot(q_dot)
             node.after_send()
-            if node._diag_stage is not None and node._diag_stage[0] == "rows":
-                t_ns, level, message, _res, relaxed, scale, sent = node._diag_stage[1]
+            d = node._diag
+            if d is not None and d.stage == "rows":  # a message begun this cycle
                 rows = node._cycle_out.result.diagnostics()  # from the step itself, not the copy
-                expected[t_ns] = _diag_values(rows, relaxed, scale, sent)
+                expected[d.t_ns] = _diag_values(rows, d.relaxed, d.scale, d.sent)
             # what the robot receives is the formula on this step's q_dot
             now = time.monotonic()
             robot._take_commands(now)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 from cyclonedds.core import InstanceState, SampleState, ViewState
@@ -25,6 +25,13 @@ except ImportError:  # pragma: no cover - another binding version: the slow, saf
 
 HEADER = b"\x00\x01\x00\x00"  # XCDR1, little endian
 _MASK = SampleState.Any | ViewState.Any | InstanceState.Any
+
+
+def _failed(ret: int, doing: str) -> NoReturn:
+    """Cyclone's return code ``ret`` (< 0) of ``doing`` as its DDSException."""
+    from cyclonedds.core import DDSException
+
+    raise DDSException(ret, doing)
 
 
 def _string(s: str, offset: int) -> tuple[bytes, int]:
@@ -68,9 +75,7 @@ def write_raw(writer: Any, data: bytes) -> None:
         return
     ret = ddspy_write(writer._ref, padded(data))  # noqa: SLF001
     if ret < 0:
-        from cyclonedds.core import DDSException
-
-        raise DDSException(ret, f"writing on {writer!r}")
+        _failed(ret, f"writing on {writer!r}")
 
 
 class Frame:
@@ -80,7 +85,7 @@ class Frame:
     sec, nanosec). Made from the encoded bytes of one sample whose doubles are ``probe``
     (found in the bytes, once); everything else of the message (frame_id, names, the empty
     sequences) stays as encoded. ``write_frame`` hands the buffer to Cyclone, which copies
-    it: the buffer can be changed again right after (tests/test_ros2_fastcdr.py)."""
+    it: the buffer can be changed again right after (tests/test_ros2_cycle.py)."""
 
     __slots__ = ("buf", "values", "stamp")
 
@@ -130,9 +135,7 @@ def write_frame(writer: Any, frame: Frame) -> None:
         return
     ret = ddspy_write(writer._ref, frame.buf)  # noqa: SLF001
     if ret < 0:
-        from cyclonedds.core import DDSException
-
-        raise DDSException(ret, f"writing on {writer!r}")
+        _failed(ret, f"writing on {writer!r}")
 
 
 def take_newest(reader: Any, cls: Any, n: int = 64) -> tuple[Any, int]:
@@ -142,9 +145,7 @@ def take_newest(reader: Any, cls: Any, n: int = 64) -> tuple[Any, int]:
         return (got[-1] if got else None), len(got)
     ret = ddspy_take(reader._ref, _MASK, n)  # noqa: SLF001
     if isinstance(ret, int):
-        from cyclonedds.core import DDSException
-
-        raise DDSException(ret, f"taking from {reader!r}")
+        _failed(ret, f"taking from {reader!r}")
     valid = [data for data, info in ret if info.valid_data]
     if not valid:
         return None, 0
@@ -158,9 +159,7 @@ def take_newest_bytes(reader: Any, n: int = 64) -> tuple[bytes | None, int]:
         return (got[-1].serialize() if got else None), len(got)
     ret = ddspy_take(reader._ref, _MASK, n)  # noqa: SLF001
     if isinstance(ret, int):
-        from cyclonedds.core import DDSException
-
-        raise DDSException(ret, f"taking from {reader!r}")
+        _failed(ret, f"taking from {reader!r}")
     valid = [data for data, info in ret if info.valid_data]
     return (valid[-1] if valid else None), len(valid)
 
@@ -428,9 +427,7 @@ def take_all_bytes(reader: Any, n: int = 64) -> list[bytes]:
         return [x.serialize() for x in reader.take(N=n) if hasattr(x, "serialize")]
     ret = ddspy_take(reader._ref, _MASK, n)  # noqa: SLF001
     if isinstance(ret, int):
-        from cyclonedds.core import DDSException
-
-        raise DDSException(ret, f"taking from {reader!r}")
+        _failed(ret, f"taking from {reader!r}")
     return [data for data, info in ret if info.valid_data]
 
 

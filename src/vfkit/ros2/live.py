@@ -24,7 +24,7 @@ import math
 import struct
 import sys
 import time
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -162,7 +162,8 @@ class LiveNode:
         self.stops: list[tuple[float, str]] = []
         self.q = np.zeros(sum(self.n_arm))
         self.q_cmd: Array | None = None
-        self._prev_js: list[Array | None] = [None, None]
+        #: per arm: the last joint-state sample's positions (a tuple; () before the first)
+        self._prev_list: list[tuple[float, ...]] = [(), ()]
         self._prev_t = [0.0, 0.0]
         self._zero_sent = False
         self._last_diag = -math.inf
@@ -178,8 +179,7 @@ class LiveNode:
         self._cycle_now = 0.0
         self._cycle_out: Any = None
         self._cycle_forces = False
-        #: the diagnostics message in the making: (its next stage, what that stage needs)
-        self._diag_stage: tuple[str, tuple[Any, ...]] | None = None
+        self._diag: _DiagDraft | None = None  # the diagnostics message in the making
         self._master_stamp = [0.0, 0.0]
         self._fresh = [False, False]  # which master sent a new pose this cycle
         #: per master pose: wall time of the first command written after it arrived minus
@@ -256,7 +256,7 @@ class LiveNode:
                     raise Ros2Error(f"R{a + 1}: the driver's joint limits do not overlap the model's")
                 robots[a] = replace(r, q_min=q_min, q_max=q_max)
             self.q[self.cols[a]] = q
-            self._prev_js[a] = q.copy()
+            self._prev_list[a] = tuple(q.tolist())
             self._prev_t[a] = self.js[a].sample[0] or self.js[a].t_s
         self.ws = replace(self.ws, robots=tuple(robots))
         self._build()
@@ -272,9 +272,8 @@ class LiveNode:
 
         self.ctrl = make_controller(self.preset, self.ws)
         self._q_dot_max = np.asarray(self.ctrl.joint_limits.q_dot_max, dtype=float)
-        #: per arm: 1.5 q_dot_max of each joint (the jump check, as floats), the last sample
+        #: per arm: 1.5 q_dot_max of each joint (the jump check, as floats)
         self._jump_v = [tuple((1.5 * self._q_dot_max[c]).tolist()) for c in self.cols]
-        self._prev_list = [tuple(p.tolist()) if p is not None else () for p in self._prev_js]
         from vfkit.safety.guard import NON_FINITE, NON_UNIT_QUATERNION, SafetyEvent
 
         self._reasons = (NON_FINITE, NON_UNIT_QUATERNION)
@@ -499,7 +498,7 @@ class LiveNode:
         if not self.cmd_out:
             return
         if self.stopped is not None:
-            if self._zero_sent or self.cfg.command == "positions":
+            if self._zero_sent or self._positions:
                 return  # a stop sends one zero velocity, then nothing (a position command holds)
             q_dot = self._zero_q
             self._zero_sent = True
@@ -527,7 +526,7 @@ class LiveNode:
         fastcdr.write_frame(self.cmd_out[1], f2)
         if positions and self.stopped is None:
             for a in range(2):
-                if lags[a] > self.cfg.follow_rad and self.stopped is None:
+                if lags[a] > self.cfg.follow_rad:  # (_stop says only the first)
                     self._stop(
                         f"R{a + 1} does not follow its position commands: {lags[a]:.3f} rad behind "
                         f"(follow_rad {self.cfg.follow_rad:g})"
@@ -575,53 +574,57 @@ class LiveNode:
         an overrun): this cycle keeps a copy of the step's buffer (the next step overwrites
         it), the next computes the rows from it, the one after formats them, the fourth
         encodes and writes the message (stamped with this step's time)."""
-        stage = self._diag_stage
-        if stage is not None:
-            kind, args = stage
-            self._diag_stage = None
-            if kind == "rows":
-                kept = args[3]  # the step's result, with its own copy of the step's buffer
-                rows = kept.diagnostics() if kept is not None else None
-                self._diag_stage = ("format", (*args[:3], rows, *args[4:]))
-            elif kind == "format":
-                t_ns, level, message = args[:3]
-                self._diag_stage = ("write", (t_ns, level, message, _diag_values(*args[3:])))
+        d = self._diag
+        if d is not None:
+            if d.stage == "rows":
+                d.rows = d.result.diagnostics() if d.result is not None else None
+                d.stage = "format"
+            elif d.stage == "format":
+                d.values = _diag_values(d.rows, d.relaxed, d.scale, d.sent)
+                d.stage = "write"
             else:
-                self._write_diagnostics(*args)
+                self._diag = None
+                sec, nsec = divmod(d.t_ns, 1_000_000_000)  # the stamp of the step described
+                status = (d.level, "vfkit", d.message, "vfkit", d.values)
+                fastcdr.write_raw(self.diag_out, fastcdr.diagnostic_array(sec, nsec, "", [status]))
             return
         if now - self._last_diag < DIAG_PERIOD_S:
             return
         self._last_diag = now
-        level, message = msgs.OK, "running"
-        res: Any = None
-        relaxed: Any = ()
-        scale = None
+        d = _DiagDraft(t_ns=time.time_ns(), sent=self.commands_sent)
         if self.stopped is not None:
-            level, message = msgs.ERROR, f"stopped: {self.stopped}"
+            d.level, d.message = msgs.ERROR, f"stopped: {self.stopped}"
         elif out is not None:
             if out.status != "optimal":
-                level, message = msgs.WARN, f"safe stop this step: {out.status}"
+                d.level, d.message = msgs.WARN, f"safe stop this step: {out.status}"
+            d.scale = out.scale
             res = out.result
             if res is not None:
-                relaxed = res.relaxed
+                d.relaxed = res.relaxed
                 rt = res.row_table
                 if res.step_buffer is not None and rt is not None and all(k for _, _, k in rt.blocks):
                     # every row's distance is in the step's buffer: a copy is all this cycle keeps
-                    res = res._replace(step_buffer=res.step_buffer.copy())
+                    d.result = res._replace(step_buffer=res.step_buffer.copy())
                 else:  # rows computed from the arm states (views the next step changes): now
-                    rows = res.diagnostics()
-                    self._diag_stage = ("format", (
-                        time.time_ns(), level, message, rows, relaxed, out.scale, self.commands_sent))
-                    return
-            scale = out.scale
-        self._diag_stage = ("rows", (time.time_ns(), level, message, res, relaxed, scale, self.commands_sent))
+                    d.rows, d.stage = res.diagnostics(), "format"
+        self._diag = d
 
-    def _write_diagnostics(self, t_ns: int, level: int, message: str, values: list[tuple[str, str]]) -> None:
-        sec, nsec = divmod(t_ns, 1_000_000_000)  # the stamp of the step described
-        fastcdr.write_raw(
-            self.diag_out,
-            fastcdr.diagnostic_array(sec, nsec, "", [(level, "vfkit", message, "vfkit", values)]),
-        )
+
+@dataclass
+class _DiagDraft:
+    """A diagnostics message in the making (``LiveNode._diagnostics``): its next stage
+    (rows, format, write) and what the stages need."""
+
+    t_ns: int
+    sent: int
+    stage: str = "rows"
+    level: int = msgs.OK
+    message: str = "running"
+    result: Any = None  # the step's result with its own copy of the step's buffer
+    rows: Any = None
+    relaxed: Any = ()
+    scale: float | None = None
+    values: list[tuple[str, str]] = field(default_factory=list)
 
 
 def _diag_values(rows: Any, relaxed: Any, scale: float | None, sent: int) -> list[tuple[str, str]]:
