@@ -321,3 +321,51 @@ def test_sigterm_raises_terminated_and_restores_the_handler():
     assert procs.stop_reason(exc.value) == procs.TERMINATED
     assert procs.stop_reason(KeyboardInterrupt()) == "interrupted"
     assert signal.getsignal(signal.SIGTERM) == before
+
+
+_FINALIZER_SCRIPT = r"""
+import os, signal, sys, time
+from vfkit import procs
+mode = sys.argv[1]
+
+class Slow:
+    def __del__(self):
+        # the signal comes while this finalizer runs: its handler raises here, where
+        # Python would print "Exception ignored" and drop the exception
+        os.kill(os.getpid(), signal.SIGTERM if mode != "int" else signal.SIGINT)
+        for _ in range(1000):
+            pass
+
+if mode == "study":
+    from vfkit.experiments import study
+    signal.signal(signal.SIGTERM, study._on_sigterm)
+    study._IN_TASK = True
+    expected = study._Terminated
+elif mode == "control":
+    from vfkit.viz import control_process
+    signal.signal(signal.SIGTERM, control_process._on_sigterm)
+    expected = SystemExit
+ctx = procs.sigterm_raises() if mode in ("cli", "int") else None
+if ctx is not None:
+    ctx.__enter__()
+    expected = procs.Terminated if mode == "cli" else KeyboardInterrupt
+try:
+    Slow()  # freed at once: its __del__ runs here
+    for _ in range(5000):
+        time.sleep(0.001)
+    print("not stopped")
+except expected as exc:
+    print("stopped", type(exc).__name__)
+"""
+
+
+@pytest.mark.parametrize("mode", ["study", "control", "cli", "int"])
+def test_a_signal_that_lands_in_a_finalizer_is_not_lost(mode):
+    """CI once saw a pool worker's SIGTERM raise inside llvmlite's ``__del__``: Python
+    printed the traceback, dropped the exception and the worker carried on. Each of vfkit's
+    raising handlers now gets the signal delivered again (``procs.raise_from_signal``)."""
+    r = subprocess.run(
+        [sys.executable, "-c", _FINALIZER_SCRIPT, mode], capture_output=True, text=True, timeout=60,
+    )
+    assert r.stdout.startswith("stopped"), (r.stdout, r.stderr)
+    assert "Traceback" not in r.stderr and "ignored" not in r.stderr, r.stderr

@@ -36,7 +36,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import Any
+from typing import Any, NoReturn
 
 #: prctl option: the signal the kernel sends this process when its parent dies (linux/prctl.h)
 PR_SET_PDEATHSIG = 1
@@ -134,25 +134,83 @@ def stop_pool(ex: Any) -> None:
         p.join(timeout=1.0)
 
 
+#: how long after a signal's exception was swallowed by a finalizer it is delivered again (s)
+REDELIVER_S = 0.001
+_hook_installed = False
+
+
+def _swallowed_signal_hook(unraisable: Any) -> None:
+    """``sys.unraisablehook``: an exception raised by a signal handler while a finalizer
+    (``__del__``, a weakref callback) ran is swallowed by Python, which prints "Exception
+    ignored in ..." and carries on as if the signal had not come. Such an exception is
+    not reported; its signal is delivered again, from a timer thread ``REDELIVER_S``
+    later, to the handler that raised it, which then raises in the code that runs next."""
+    origin = getattr(unraisable.exc_value, "_vfkit_signal", None)
+    if origin is None:
+        sys.__unraisablehook__(unraisable)
+        return
+    signum, handler = origin
+    try:
+        signal.signal(signum, handler)  # back, if the handler had moved itself aside
+    except ValueError:  # not the main thread (a finalizer run by another thread's GC)
+        pass
+    timer = threading.Timer(REDELIVER_S, os.kill, (os.getpid(), signum))
+    timer.daemon = True
+    timer.start()
+
+
+def raise_from_signal(exc: BaseException, signum: int, handler: Callable[[int, Any], Any]) -> NoReturn:
+    """Raise ``exc`` from the signal handler ``handler`` (running for ``signum``) so that
+    it is never lost. Python runs a signal's handler at the next bytecode of the main
+    thread, which may be inside a finalizer; an exception raised there would be printed
+    and dropped (the process would carry on, its stop forgotten). ``sys.unraisablehook``
+    catches that case and delivers the signal again (``_swallowed_signal_hook``)."""
+    global _hook_installed
+    if not _hook_installed:
+        previous = sys.unraisablehook
+
+        def hook(unraisable: Any) -> None:
+            if getattr(unraisable.exc_value, "_vfkit_signal", None) is None:
+                previous(unraisable)
+            else:
+                _swallowed_signal_hook(unraisable)
+
+        sys.unraisablehook = hook
+        _hook_installed = True
+    exc._vfkit_signal = (signum, handler)  # type: ignore[attr-defined]
+    raise exc
+
+
 def _already_stopping(signum: int, frame: Any) -> None:
     """A further SIGTERM while the first one's stop is under way: let that stop finish."""
 
 
 def _raise_terminated(signum: int, frame: Any) -> None:
     signal.signal(signal.SIGTERM, _already_stopping)
-    raise Terminated()
+    raise_from_signal(Terminated(), signum, _raise_terminated)
+
+
+def _raise_interrupt(signum: int, frame: Any) -> None:
+    raise_from_signal(KeyboardInterrupt(), signum, _raise_interrupt)
 
 
 @contextmanager
 def sigterm_raises() -> Iterator[None]:
     """In the block, SIGTERM raises ``Terminated`` in the main thread (once: a second
-    SIGTERM lets the stop finish); the previous handler is back afterwards. Outside the
-    main thread (where no handler can be set) it does nothing."""
+    SIGTERM lets the stop finish), and Ctrl-C (SIGINT, where Python's own handler is set)
+    raises ``KeyboardInterrupt`` as usual; neither is lost if it lands in a finalizer
+    (``raise_from_signal``). The previous handlers are back afterwards. Outside the main
+    thread (where no handler can be set) it does nothing."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     old = signal.signal(signal.SIGTERM, _raise_terminated)
+    old_int = signal.getsignal(signal.SIGINT)
+    if old_int is signal.default_int_handler:
+        signal.signal(signal.SIGINT, _raise_interrupt)
     try:
         yield
     finally:
         signal.signal(signal.SIGTERM, old)
+        if old_int is signal.default_int_handler:
+            signal.signal(signal.SIGINT, old_int)

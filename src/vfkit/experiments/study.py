@@ -276,7 +276,9 @@ _IN_TASK = False
 
 def _on_sigterm(signum: int, frame: Any) -> None:
     if _IN_TASK:
-        raise _Terminated()
+        from vfkit.procs import raise_from_signal
+
+        raise_from_signal(_Terminated(), signum, _on_sigterm)
     os._exit(128 + signum)  # idle: nothing to clean up
 
 

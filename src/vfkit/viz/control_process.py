@@ -155,7 +155,10 @@ def read_seq_or_last(a: np.ndarray, seq: int, lo: int, hi: int, last: np.ndarray
 
 
 def _on_sigterm(signum: int, frame: Any) -> None:
-    raise SystemExit(128 + signum)  # unwinds: the shared memory is closed on the way out
+    from vfkit.procs import raise_from_signal
+
+    # unwinds: the shared memory is closed on the way out (never lost in a finalizer)
+    raise_from_signal(SystemExit(128 + signum), signum, _on_sigterm)
 
 
 def control_main(
