@@ -173,3 +173,33 @@ def test_cli_realtime_check_prints_the_numbers(capsys: pytest.CaptureFixture[str
         assert word in out
     assert cli.main(["realtime-check", "--seconds", "0", "--preset", "A3"]) == 2
     assert cli.main(["realtime-check", "--seconds", "1", "--preset", "Z9"]) == 2
+
+
+def test_machine_stalls_benchmark_keeps_the_gaps_it_sees(monkeypatch) -> None:
+    """benchmarks/machine_stalls.py (the control for the node's overruns): its step keeps a
+    gap between clock reads with the CPU time charged over it, and the script runs."""
+    import importlib.util
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "machine_stalls.py"
+    spec = importlib.util.spec_from_file_location("machine_stalls", path)
+    ms = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ms)
+    wall = iter([0, 10, 20, 5_020, 5_030, 9_000_030])  # two gaps: 5 us and 9 ms
+    cpu = iter([0, 10, 20, 5_020, 5_030, 5_040])  # the first charged, the second not
+    monkeypatch.setattr(ms.time, "perf_counter_ns", lambda: next(wall))
+    monkeypatch.setattr(ms.time, "thread_time_ns", lambda: next(cpu))
+    gaps: list = []
+    step = ms.make_step(5, 1_000, gaps, 0)
+    monkeypatch.undo()
+    assert step(np.zeros(12), 0.0).shape == (12,)
+    assert gaps == [(20, 5_000, 5_000), (5_030, 8_995_000, 10)]
+    assert ms.cpu_counters(0).get("steal_ticks", 0) >= 0
+    r = subprocess.run(
+        [sys.executable, str(path), "--seconds", "0.3", "--rt-priority", "0", "--cpu", "0", "--no-lock-memory"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "late steps" in r.stdout and "gaps between clock reads over 100 us" in r.stdout

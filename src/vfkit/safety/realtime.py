@@ -16,7 +16,10 @@ Each late step gets one cause, from the step's wall time and its CPU time
 (``time.thread_time_ns``; the cycle's, with ``after``):
 
 * ``overrun``: the cycle itself needed more CPU time than the period (the code is too slow:
-  this must be 0);
+  this must be 0). Where the kernel charges interrupts to the thread they interrupt (no
+  ``CONFIG_IRQ_TIME_ACCOUNTING``) or a hypervisor takes time from a running virtual CPU
+  without reporting it as steal, such a stall counts here too: ``benchmarks/machine_stalls.py``
+  measures how often the machine alone causes it (docs/ros2.md, "Timing");
 * ``preempted``: the step's wall time was over budget but its CPU time was not (the
   process was descheduled during the step);
 * ``wake-up``: the step fitted its budget but the loop woke too late (the process was not
