@@ -172,6 +172,8 @@ def main() -> None:
     print(f"  step: {n_iter} iterations of two clock reads, p50 {stats.step_p50_s * 1e6:.0f} us, "
           f"p99 {stats.step_p99_s * 1e6:.0f} us, max {stats.step_max_s * 1e6:.0f} us")
     print(f"  {stats.summary()}")
+    for c in stats.late_cycles:
+        print(f"    late {c.line()}")
     g = np.array(gaps, dtype=float).reshape(-1, 3)
     print(f"  gaps between clock reads over {args.gap_us:.0f} us: {len(g)}")
     for lo in (100, 250, 500, 1000, 2000):

@@ -118,6 +118,8 @@ def main() -> None:
     lc = n.get("late_by_cause", {})
     print(f"late steps per 10^4: {n['late_per_10k']:.1f}"
           + (f" (overrun {lc['overrun']:.1f}, preempted {lc['preempted']:.1f}, wake-up {lc['wake-up']:.1f})" if lc else ""))
+    for line in n.get("late_cycles", []):
+        print(f"  late {line}")
     print(f"node stops: {n['stops'] or 'none'}")
     sent, got = n["commands_sent"], r["commands"]
     print(f"commands sent {sent}, received by the robot {got} (lost per arm: {[sent - g for g in got]})")

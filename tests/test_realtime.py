@@ -98,6 +98,15 @@ def test_late_steps_are_counted_and_missed_releases_skipped() -> None:
     assert stats.late >= 3
     assert stats.skipped >= 6  # each 3.5 ms overrun skips at least 2 releases
     assert stats.step_max_s >= 0.0035
+    # each late cycle's breakdown: the slow ones (cycle k is step call k) have their 3.5 ms
+    # in the step, and a "preempted" cause (asleep: no CPU time); under load CI may add more
+    detail = {c.index + 1: c for c in stats.late_cycles}
+    assert slow_cycles <= set(detail)
+    for k in slow_cycles:
+        c = detail[k]
+        assert c.step_s >= 0.0035 and c.cause == "preempted" and c.cpu_s < c.step_s
+        assert c.step_s >= max(c.read_s, c.send_s, c.after_s)
+        assert f"cycle {c.index}: preempted" in c.line()
 
 
 def test_stop_from_another_thread_sends_zero_first() -> None:

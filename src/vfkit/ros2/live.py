@@ -744,6 +744,7 @@ def run_live(
                          ("wake-up", stats.late_wakeup))
         },
         "cycles": stats.cycles,
+        "late_cycles": [c.line() for c in stats.late_cycles],
         "stops": [why for _, why in node.stops],
         "commands_sent": node.commands_sent,
         "safety_events": dict(node.sup.counts) if node.sup else {},

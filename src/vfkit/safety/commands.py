@@ -111,6 +111,7 @@ def format_report(stats: LoopStats, sup: SafetySupervisor) -> str:
         f"wake-up {stats.late_wakeup} (not scheduled in time)",
         f"  safety events {dict(sup.counts) or 'none'}; safe stops {sup.safe_stops}",
     ]
+    lines += [f"    {c.line()}" for c in stats.late_cycles]
     return "\n".join(lines)
 
 

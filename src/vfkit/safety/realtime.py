@@ -128,6 +128,32 @@ class CallbackArms:
         self._send(q_dot)
 
 
+#: how many late cycles a run keeps the breakdown of (``LoopStats.late_cycles``)
+LATE_DETAIL_MAX = 32
+
+
+@dataclass(frozen=True)
+class LateCycle:
+    """Where a late cycle's time went: wall time of each phase, the cycle's CPU time (s)."""
+
+    index: int
+    cause: str
+    wake_s: float  #: how late the loop woke after the release
+    read_s: float  #: read q
+    step_s: float  #: the step
+    send_s: float  #: send q_dot
+    after_s: float  #: the ``after`` work (0 without one)
+    cpu_s: float  #: thread CPU time of the whole cycle (read to the end of ``after``)
+
+    def line(self) -> str:
+        phases = (self.wake_s, self.read_s, self.step_s, self.send_s, self.after_s, self.cpu_s)
+        us = [round(x * 1e6) for x in phases]
+        return (
+            f"cycle {self.index}: {self.cause}; woke {us[0]} us late; read {us[1]} us, step {us[2]} us, "
+            f"send {us[3]} us, after {us[4]} us (wall); CPU {us[5]} us"
+        )
+
+
 @dataclass(frozen=True)
 class LoopStats:
     """Timing of a run. Step times are of the control step alone (read q to q_dot sent)."""
@@ -150,6 +176,8 @@ class LoopStats:
     after_p50_s: float = 0.0
     after_p99_s: float = 0.0
     after_max_s: float = 0.0
+    #: the first ``LATE_DETAIL_MAX`` late cycles, phase by phase
+    late_cycles: tuple[LateCycle, ...] = ()
 
     @property
     def late_per_10k(self) -> float:
@@ -300,6 +328,7 @@ class RealtimeRunner:
         after_fn = self.after_fn
         count = late = skipped = 0
         overrun = preempted = wakeup = 0
+        late_cycles: list[LateCycle] = []
         cpu_clock = time.thread_time_ns
         period = self.period_ns
         gc_was_enabled = gc.isenabled()
@@ -318,7 +347,9 @@ class RealtimeRunner:
                 woke = time.perf_counter_ns()
                 cpu0 = cpu_clock()
                 q = self.robot.read_q()
+                t_read = time.perf_counter_ns()
                 q_dot = self.step_fn(q, (release - t_start) * 1e-9)
+                t_step = time.perf_counter_ns()
                 self.robot.send_q_dot(q_dot)
                 done = time.perf_counter_ns()
                 after_done = done
@@ -344,6 +375,13 @@ class RealtimeRunner:
                     overrun += cause == "overrun"
                     preempted += cause == "preempted"
                     wakeup += cause == "wake-up"
+                    if len(late_cycles) < LATE_DETAIL_MAX:
+                        late_cycles.append(LateCycle(
+                            index=count - 1, cause=cause, wake_s=(woke - release) * 1e-9,
+                            read_s=(t_read - woke) * 1e-9, step_s=(t_step - t_read) * 1e-9,
+                            send_s=(done - t_step) * 1e-9, after_s=(after_done - done) * 1e-9,
+                            cpu_s=(cpu1 - cpu0) * 1e-9,
+                        ))
                 release, missed = next_release(release, period, after_done)
                 skipped += missed
         finally:
@@ -368,4 +406,5 @@ class RealtimeRunner:
             wake_p99_s=pct(wk, 99), wake_max_s=float(wk.max()) if wk.size else 0.0,
             stopped_by=self._stopped_by,
             after_p50_s=pct(af, 50), after_p99_s=pct(af, 99), after_max_s=float(af.max()) if af.size else 0.0,
+            late_cycles=tuple(late_cycles),
         )
