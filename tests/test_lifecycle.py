@@ -12,6 +12,7 @@ import subprocess
 import sys
 import textwrap
 import time
+import types
 from pathlib import Path
 
 import pytest
@@ -369,3 +370,26 @@ def test_a_signal_that_lands_in_a_finalizer_is_not_lost(mode):
     )
     assert r.stdout.startswith("stopped"), (r.stdout, r.stderr)
     assert "Traceback" not in r.stderr and "ignored" not in r.stderr, r.stderr
+
+
+def test_in_process_a_swallowed_sigterm_comes_again(monkeypatch):
+    """The same in this process, where pytest has put its own ``sys.unraisablehook`` in:
+    vfkit's goes in front of it when the handler runs, and passes other exceptions on."""
+    from vfkit import procs
+
+    class Slow:
+        def __del__(self):
+            os.kill(os.getpid(), signal.SIGTERM)
+            for _ in range(1000):
+                pass
+
+    with pytest.raises(procs.Terminated), procs.sigterm_raises():
+        Slow()
+        for _ in range(5000):
+            time.sleep(0.001)
+    seen: list = []
+    monkeypatch.setattr(procs, "_previous_hook", seen.append)  # what was there before
+    monkeypatch.setattr(sys, "unraisablehook", procs._swallowed_signal_hook)  # noqa: SLF001
+    sys.unraisablehook(types.SimpleNamespace(exc_value=ValueError("other")))
+    monkeypatch.undo()
+    assert len(seen) == 1 and isinstance(seen[0].exc_value, ValueError)

@@ -136,7 +136,8 @@ def stop_pool(ex: Any) -> None:
 
 #: how long after a signal's exception was swallowed by a finalizer it is delivered again (s)
 REDELIVER_S = 0.001
-_hook_installed = False
+#: the ``sys.unraisablehook`` that was there when ``_swallowed_signal_hook`` went in
+_previous_hook: Callable[[Any], Any] = sys.__unraisablehook__
 
 
 def _swallowed_signal_hook(unraisable: Any) -> None:
@@ -144,10 +145,11 @@ def _swallowed_signal_hook(unraisable: Any) -> None:
     (``__del__``, a weakref callback) ran is swallowed by Python, which prints "Exception
     ignored in ..." and carries on as if the signal had not come. Such an exception is
     not reported; its signal is delivered again, from a timer thread ``REDELIVER_S``
-    later, to the handler that raised it, which then raises in the code that runs next."""
+    later, to the handler that raised it, which then raises in the code that runs next.
+    Anything else goes to the hook that was there before."""
     origin = getattr(unraisable.exc_value, "_vfkit_signal", None)
     if origin is None:
-        sys.__unraisablehook__(unraisable)
+        _previous_hook(unraisable)
         return
     signum, handler = origin
     try:
@@ -164,19 +166,12 @@ def raise_from_signal(exc: BaseException, signum: int, handler: Callable[[int, A
     it is never lost. Python runs a signal's handler at the next bytecode of the main
     thread, which may be inside a finalizer; an exception raised there would be printed
     and dropped (the process would carry on, its stop forgotten). ``sys.unraisablehook``
-    catches that case and delivers the signal again (``_swallowed_signal_hook``)."""
-    global _hook_installed
-    if not _hook_installed:
-        previous = sys.unraisablehook
-
-        def hook(unraisable: Any) -> None:
-            if getattr(unraisable.exc_value, "_vfkit_signal", None) is None:
-                previous(unraisable)
-            else:
-                _swallowed_signal_hook(unraisable)
-
-        sys.unraisablehook = hook
-        _hook_installed = True
+    catches that case and delivers the signal again (``_swallowed_signal_hook``; put in
+    place here, each time it is not the one in place, e.g. after a test runner swapped it)."""
+    global _previous_hook
+    if sys.unraisablehook is not _swallowed_signal_hook:
+        _previous_hook = sys.unraisablehook
+        sys.unraisablehook = _swallowed_signal_hook
     exc._vfkit_signal = (signum, handler)  # type: ignore[attr-defined]
     raise exc
 
