@@ -25,6 +25,10 @@ Each late step gets one cause, from the step's wall time and its CPU time
 * ``wake-up``: the step fitted its budget but the loop woke too late (the process was not
   scheduled in time; no code prevents that on a virtual machine).
 
+The first ``LATE_DETAIL_MAX`` late cycles of a run are kept phase by phase
+(``LoopStats.late_cycles``: how late the loop woke, the wall time of read, step, send and
+``after``, and the cycle's CPU time), so a late cycle shows where its time went.
+
 ``rt_priority`` > 0 asks for SCHED_FIFO at that priority and ``cpu`` pins the loop to one
 CPU (best effort, restored after the run; the outcome is in ``scheduling``). A pure busy
 wait (``spin_ns`` >= the period) keeps caches and the CPU warm (measured here: step p50 166
