@@ -38,7 +38,7 @@ from vfkit.errors import ConfigError, RunInterruptedError
 from vfkit.fileio import write_json as write_json_atomic
 from vfkit.fileio import write_text
 from vfkit.presets import Preset, get_preset
-from vfkit.procs import init_child, stop_pool, stop_reason
+from vfkit.procs import init_child, raise_from_signal, stop_pool, stop_reason
 from vfkit.sim.loop import BULK_LOG_EVERY, TrialSpec, run_trial
 from vfkit.sim.metrics import trial_metrics
 from vfkit.sim.operators import SURGEONS, OperatorProfile, naive_profiles, with_model
@@ -276,8 +276,6 @@ _IN_TASK = False
 
 def _on_sigterm(signum: int, frame: Any) -> None:
     if _IN_TASK:
-        from vfkit.procs import raise_from_signal
-
         raise_from_signal(_Terminated(), signum, _on_sigterm)
     os._exit(128 + signum)  # idle: nothing to clean up
 

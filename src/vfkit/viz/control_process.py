@@ -27,6 +27,8 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from vfkit.procs import raise_from_signal
+
 #: the shared table (float64 slots)
 IN_SEQ = 0
 IN_HPOS = 1  # 2 x 3 handle positions (world m)
@@ -155,8 +157,6 @@ def read_seq_or_last(a: np.ndarray, seq: int, lo: int, hi: int, last: np.ndarray
 
 
 def _on_sigterm(signum: int, frame: Any) -> None:
-    from vfkit.procs import raise_from_signal
-
     # unwinds: the shared memory is closed on the way out (never lost in a finalizer)
     raise_from_signal(SystemExit(128 + signum), signum, _on_sigterm)
 
