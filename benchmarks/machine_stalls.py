@@ -84,34 +84,6 @@ def make_step(n_iter: int, gap_ns: int, gaps: list[tuple[int, int, int]], t0: in
     return step
 
 
-class TimedArms:
-    """``SimulatedArms`` whose reads and sends are timed: a cycle over 1 ms is kept whole
-    (read, step, send, each wall and thread CPU ns), wherever in the cycle its time went."""
-
-    def __init__(self, n: int, t0: int) -> None:
-        from vfkit.safety.realtime import SimulatedArms
-
-        self.arms = SimulatedArms(np.zeros(n))
-        self.n = n
-        self.t0 = t0
-        self.marks: list[int] = []
-        self.long_cycles: list[list[int]] = []
-
-    def read_q(self) -> np.ndarray:
-        self.marks = [time.perf_counter_ns(), time.thread_time_ns()]
-        q = self.arms.read_q()
-        self.marks += [time.perf_counter_ns(), time.thread_time_ns()]
-        return q
-
-    def send_q_dot(self, q_dot: np.ndarray) -> None:
-        m = self.marks
-        m += [time.perf_counter_ns(), time.thread_time_ns()]
-        self.arms.send_q_dot(q_dot)
-        m += [time.perf_counter_ns(), time.thread_time_ns()]
-        if len(m) == 8 and m[6] - m[0] > 1_000_000:
-            self.long_cycles.append([m[0] - self.t0] + [m[i] - m[i - 2] for i in range(2, 8)])
-
-
 def calibrate(busy_ns: int) -> int:
     """Iterations of the step's loop that take ``busy_ns`` of CPU (median of 51 tries)."""
     gaps: list[tuple[int, int, int]] = []
@@ -136,7 +108,7 @@ def main() -> None:
     ap.add_argument("--no-lock-memory", action="store_true")
     args = ap.parse_args()
 
-    from vfkit.safety.realtime import RealtimeRunner
+    from vfkit.safety.realtime import RealtimeRunner, SimulatedArms
 
     locked = "not asked"
     if not args.no_lock_memory:
@@ -154,8 +126,8 @@ def main() -> None:
         n_iter = calibrate(int(args.busy_us * 1e3))
         gaps: list[tuple[int, int, int]] = []
         t0 = time.perf_counter_ns()
-        arms = TimedArms(12, t0)
-        arms.arms.send_q_dot(np.zeros(12))  # its finiteness check is compiled: load it first
+        arms = SimulatedArms(np.zeros(12))
+        arms.send_q_dot(np.zeros(12))  # its finiteness check is compiled: load it first
         runner = RealtimeRunner(
             robot=arms, step=make_step(n_iter, int(args.gap_us * 1e3), gaps, t0),
             rt_priority=args.rt_priority, cpu=args.cpu,
@@ -184,11 +156,6 @@ def main() -> None:
         print("  the ten longest (s into the run, wall us, thread CPU us):")
         for t, w, c in sorted(g.tolist(), key=lambda r: -r[1])[:10]:
             print(f"    {t * 1e-9:8.3f}  {w * 1e-3:8.0f}  {c * 1e-3:8.0f}")
-    if arms.long_cycles:
-        print("  cycles over 1 ms, where their time went (wall / thread CPU us of read, step, send):")
-        for t, rw, rc, sw, sc, nw, nc in arms.long_cycles[:10]:
-            print(f"    {t * 1e-9:8.3f} s: read {rw / 1e3:.0f}/{rc / 1e3:.0f}, step {sw / 1e3:.0f}/{sc / 1e3:.0f}, "
-                  f"send {nw / 1e3:.0f}/{nc / 1e3:.0f}")
     tick = os.sysconf("SC_CLK_TCK")
     diff = {k: after[k] - before.get(k, 0) for k in after}
     print(f"  CPU {args.cpu} over the run: steal {diff.get('steal_ticks', 0) / tick * 1e3:.0f} ms, "

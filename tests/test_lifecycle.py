@@ -161,51 +161,37 @@ def _study_running(tmp_path: Path) -> tuple[subprocess.Popen, dict[int, int]]:
     return proc, children
 
 
-def test_demo_sigterm_stops_its_control_process(tmp_path):
-    proc, children = _demo_running(tmp_path)
+#: the programs with child processes: how to start one, and its name in messages
+_APPS = {"demo": (_demo_running, "the demo"), "live study": (_live_study_running, "vfkit study --live")}
+
+
+@pytest.mark.parametrize(
+    "app", ["demo", pytest.param("live study", marks=pytest.mark.slow)]  # ~10 s: servers, warm-up
+)
+def test_sigterm_stops_the_child_processes(app, tmp_path):
+    """The demo's control process; the live study's control and input processes."""
+    start, name = _APPS[app]
+    proc, children = start(tmp_path)
     try:
         proc.send_signal(signal.SIGTERM)
         err = _stderr(proc, tmp_path)
         assert proc.returncode == 0, err  # stopped as Ctrl-C stops it
         assert "Traceback" not in err, err
         left = _wait_gone(children)
-        assert not left, f"still running after the demo ended: {left}"
+        assert not left, f"still running after {name} ended: {left}"
     finally:
         _cleanup(proc, children)
 
 
-def test_demo_sigkill_leaves_no_control_process(tmp_path):
-    proc, children = _demo_running(tmp_path)
+@pytest.mark.parametrize("app", ["demo", "live study"])
+def test_sigkill_leaves_no_child_process(app, tmp_path):
+    start, name = _APPS[app]
+    proc, children = start(tmp_path)
     try:
         proc.kill()
         proc.wait(timeout=10)
         left = _wait_gone(children)
-        assert not left, f"still running after the demo was killed: {left}"
-    finally:
-        _cleanup(proc, children)
-
-
-@pytest.mark.slow  # ~10 s: the page's servers, the control loop's warm-up
-def test_live_study_sigterm_stops_its_control_and_input_processes(tmp_path):
-    proc, children = _live_study_running(tmp_path)
-    try:
-        proc.send_signal(signal.SIGTERM)
-        err = _stderr(proc, tmp_path)
-        assert proc.returncode == 0, err  # stopped as Ctrl-C stops it
-        assert "Traceback" not in err, err
-        left = _wait_gone(children)
-        assert not left, f"still running after vfkit study --live ended: {left}"
-    finally:
-        _cleanup(proc, children)
-
-
-def test_live_study_sigkill_leaves_no_control_or_input_process(tmp_path):
-    proc, children = _live_study_running(tmp_path)
-    try:
-        proc.kill()
-        proc.wait(timeout=10)
-        left = _wait_gone(children)
-        assert not left, f"still running after vfkit study --live was killed: {left}"
+        assert not left, f"still running after {name} was killed: {left}"
     finally:
         _cleanup(proc, children)
 
