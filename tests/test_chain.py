@@ -314,3 +314,51 @@ def test_vs050_as_a_chain_gives_todays_rows() -> None:
         for name in ("H", "f", "W", "w", "lb", "ub"):
             x, y = getattr(qa, name), getattr(qb, name)
             assert np.abs(x - y).max() <= TOL * max(1.0, float(np.abs(x).max())), name
+
+
+def _random_chain_urdf(tmp_path: Path, rng: np.random.Generator, n: int) -> tuple[Path, list[str], list[str]]:
+    """A serial URDF of ``n`` revolute joints with random link and joint names (and a fixed
+    flange at the end); returns the file, its link names and its joint names."""
+    import string
+
+    def name(prefix: str) -> str:
+        return prefix + "".join(rng.choice(list(string.ascii_lowercase), size=int(rng.integers(3, 8))))
+
+    links = [name("l_") for _ in range(n + 2)]
+    joints = [name("j_") for _ in range(n + 1)]
+    body = "".join(f'<link name="{lk}"/>' for lk in links)
+    for k, jn in enumerate(joints):
+        kind = "fixed" if k == n else "revolute"
+        lim = '<limit lower="-1" upper="1" effort="1" velocity="1"/>' if kind == "revolute" else ""
+        body += (f'<joint name="{jn}" type="{kind}"><parent link="{links[k]}"/><child link="{links[k + 1]}"/>'
+                 f'<origin xyz="0 0 0.1"/><axis xyz="0 0 1"/>{lim}</joint>')
+    return _write(tmp_path, body), links, joints
+
+
+@pytest.mark.parametrize("n", [3, 30])
+def test_a_tip_link_must_be_a_link_and_the_refusal_lists_the_real_links(tmp_path: Path, n: int) -> None:
+    """A joint's name is refused as tip_link with the link that joint moves; a name that is
+    nothing of the file gets its links (all of them for a small file, the nearest for a big one),
+    never a joint; every link below the base is accepted with as many joints as lie above it."""
+    rng = np.random.default_rng(n)
+    p, links, joints = _random_chain_urdf(tmp_path, rng, n)
+    for k in rng.choice(n, size=min(n, 4), replace=False):
+        with pytest.raises(ConfigError) as e:
+            Chain.from_urdf(p, base_link=links[0], tip_link=joints[k])
+        msg = str(e.value)
+        assert f"tip_link = '{joints[k]}'" in msg
+        assert f"{joints[k]} is a joint, the link it moves is {links[k + 1]}" in msg
+        assert str(p) in msg
+        assert not any(f"{j}," in msg or msg.endswith(j) for j in joints if j != joints[k])
+        k1 = int(k) + 1
+        assert Chain.from_urdf(p, base_link=links[0], tip_link=links[k1]).n == k1
+    typo = links[n][:-1] + "q"
+    with pytest.raises(ConfigError) as e:
+        Chain.from_urdf(p, base_link=links[0], tip_link=typo)
+    msg = str(e.value)
+    assert f"one of its {len(links)} links" in msg
+    assert links[n] in msg
+    listed = msg.split("links", 1)[1]
+    assert not any(j in listed for j in joints)
+    if len(links) <= 24:
+        assert all(lk in msg for lk in links)

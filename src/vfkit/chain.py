@@ -255,11 +255,8 @@ def _chain_from_urdf(p: Path, base_link: str, tip_link: str) -> Chain:
     model, why = _parse_urdf(pin, p)
     if model is None:
         raise ConfigError(str(p), "urdf", f"a URDF Pinocchio can read: {why}")
-    names = [f.name for f in model.frames]
     for link, what in ((base_link, "base_link"), (tip_link, "tip_link")):
-        if link not in names:
-            some = ", ".join(sorted(set(names))[:12])
-            raise ConfigError(f"{p}: {what}", link, f"a link of the file ({some}, ...)")
+        _check_link(pin, model, p, link=link, what=what)
     data = model.createData()
     q0 = pin.neutral(model)
     pin.forwardKinematics(model, data, q0)
@@ -320,6 +317,40 @@ def _chain_from_urdf(p: Path, base_link: str, tip_link: str) -> Chain:
         tuple(vmax) if all(v > 0 and math.isfinite(v) for v in vmax) else None,
         source=f"{p.name}:{base_link}->{tip_link}",
     )
+
+
+#: a file with at most this many links has them all listed when a name is not one of them
+_LIST_ALL_LINKS = 24
+
+
+def _check_link(pin: Any, model: Any, p: Path, *, link: str, what: str) -> None:
+    """Refuse a ``base_link``/``tip_link`` that is not a link (a ``<link>``) of the file: a
+    joint's name says which link that joint moves; any other name gets the file's links (all
+    of them in the file's order for a small file, else the nearest matches)."""
+    import difflib
+
+    links = [f.name for f in model.frames if f.type == pin.FrameType.BODY]
+    if link in links:
+        return
+    joint = next((f for i, f in enumerate(model.frames) if i > 0 and f.name == link), None)
+    if joint is not None:
+        fid = model.getFrameId(link, joint.type)
+        child = [f.name for f in model.frames if f.type == pin.FrameType.BODY and _previous(f) == fid]
+        hint = f"; {link} is a joint, the link it moves is {child[0]}" if child else f"; {link} is a joint"
+    else:
+        close = difflib.get_close_matches(link, links, n=3)
+        hint = f' (did you mean "{close[0]}"?)' if close else ""
+    if len(links) <= _LIST_ALL_LINKS:
+        listed = f"one of its {len(links)} links: {', '.join(links)}"
+    else:
+        near = difflib.get_close_matches(link, links, n=6, cutoff=0.0)
+        listed = f"one of its {len(links)} links, e.g. the nearest: {', '.join(near)}"
+    raise ConfigError(f"{p}: {what}", link, f"a <link> of the file, {listed}{hint}")
+
+
+def _previous(frame: Any) -> int:
+    """The frame a Pinocchio frame hangs from (``parentFrame``; ``previousFrame`` before 3.0)."""
+    return int(getattr(frame, "parentFrame", getattr(frame, "previousFrame", -1)))
 
 
 def _parse_urdf(pin: Any, p: Path) -> tuple[Any, str]:
