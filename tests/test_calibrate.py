@@ -198,7 +198,7 @@ def test_the_cli_writes_workspace_files_the_workspace_reader_loads(tmp_path, cap
 
     # an existing file is refused without --update or --force; --update merges the tooltip in
     assert main(["calibrate", "pivot", str(tracked), "--arm", "2", "--out", str(out)]) == 2
-    assert "--update merges" in capsys.readouterr().err
+    assert "rerun with --update to merge this calibration into it, --force to replace it" in capsys.readouterr().err
     assert main(["calibrate", "pivot", str(tracked), "--arm", "2", "--out", str(out), "--update",
                  "--instrument-length-mm", "252"]) == 0
     text = capsys.readouterr()

@@ -5,6 +5,7 @@ import csv
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from vfkit import cli
@@ -170,3 +171,47 @@ def test_resume_starts_the_bar_at_what_it_kept(tmp_path, capsys):
     run_study(out, operators=1, trials=1, conditions=("A2",), figures=False, resume=True, progress=bar)
     assert bar.calls == [1]
     assert "kept 1, running 0" in capsys.readouterr().err
+
+
+def test_every_folder_command_refuses_an_out_that_is_a_file_before_it_starts(tmp_path, capsys):
+    """One line naming --out, exit 2, and no progress bar or file written first."""
+    for args, _ in _commands(tmp_path):
+        out = tmp_path / f"{args[0]}_existing.txt"
+        out.write_text("mine")
+        assert cli.main([args[0], "--out", str(out), *args[1:]]) == 2, args
+        line = _one_error_line(capsys)  # one line on stderr: no bar was started
+        assert line == f"vfkit: error: --out = '{out}' is not allowed: a folder ({out} is a file: give another --out)"
+        assert out.read_text() == "mine"
+
+
+def _file_commands(tmp_path: Path, out: Path) -> dict[str, tuple[list[str], str]]:
+    """A command that writes one file -> (its command line with the file, the option)."""
+    log = tmp_path / "bad.npz"  # refused only after the output was checked
+    log.write_bytes(b"not a log")
+    poses = tmp_path / "poses.csv"
+    poses.write_text("x_mm\n1\n")
+    return {
+        "render": (["render", str(log), "--out", str(out.with_suffix(".gif")), "--quiet"], "--out"),
+        "export": (["export", str(log), "--to", str(out.with_suffix(".mcap"))], "--to"),
+        "calibrate": (["calibrate", "pivot", str(poses), "--out", str(out.with_suffix(".toml"))], "--out"),
+    }
+
+
+def test_the_file_commands_refuse_an_existing_file_without_force_in_the_same_words(tmp_path, capsys):
+    for name, (args, option) in _file_commands(tmp_path, tmp_path / f"old_{tmp_path.name}").items():
+        target = Path(args[args.index(option) + 1])
+        target.write_text("mine")
+        if name == "calibrate":  # calibrate checks its file once the calibration is computed
+            from test_calibrate import pivot_data, write_poses
+
+            write_poses(Path(args[2]), *pivot_data(3, tip=np.array([0.0, 0.0, 0.25])))
+        assert cli.main(args) == 2, name
+        line = _one_error_line(capsys)
+        assert line.startswith(f"vfkit: error: {option} = '{target}' is not allowed: a file that does not exist yet "
+                               "(it does: rerun with "), line
+        assert line.endswith(f"--force to replace it, or give another {option})"), line
+        assert target.read_text() == "mine"
+        if name != "calibrate":  # with --force the file passes and the bad log is what is refused
+            assert cli.main([*args, "--force"]) == 2
+            line = _one_error_line(capsys)
+            assert "does not exist yet" not in line and "bad.npz" in line, line

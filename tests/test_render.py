@@ -62,4 +62,4 @@ def test_cli_render_and_bad_inputs(trial_log, tmp_path):
     assert main(["render", str(trial_log), "--out", str(tmp_path / "v.avi"), "--quiet"]) == 2
     bad = tmp_path / "bad.npz"
     np.savez(bad, t=np.zeros(3))
-    assert main(["render", str(bad), "--out", str(out), "--quiet"]) == 2
+    assert main(["render", str(bad), "--out", str(tmp_path / "v2.gif"), "--quiet"]) == 2

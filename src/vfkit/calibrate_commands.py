@@ -34,16 +34,14 @@ def _write(args: argparse.Namespace, command: str, table: dict[str, Any], commen
     if args.update and args.force:
         raise ConfigError("--update/--force", "both",
                           "one of them: --update merges into --out, --force replaces it")
-    if out is not None and out.exists():
-        if args.update:
-            table, before = cal.updated_table(out, table)
-            comments = before + comments
-        elif not args.force:
-            raise ConfigError(
-                "--out", str(out),
-                "a file that does not exist yet (it does: --update merges this calibration into it, --force "
-                "replaces it, or give another --out)",
-            )
+    if out is not None and out.exists() and args.update and not out.is_dir():
+        table, before = cal.updated_table(out, table)
+        comments = before + comments
+    elif out is not None:
+        from vfkit.outdir import prepare_out_file
+
+        prepare_out_file(out, option="--out", force=args.force,
+                         extra="--update to merge this calibration into it, ")
     text = cal.table_toml(table, comments)
     where = f"{out}: [workspace]" if out else "[workspace]"
     try:

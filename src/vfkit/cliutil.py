@@ -13,16 +13,18 @@ CONFIG_HELP = (
 )
 WORKSPACE_HELP = (
     "a TOML file whose [workspace] table places the arms (bases, DH tables, instruments, entry "
-    "points, suture site, anatomy mesh; docs/toml.md); default: the [workspace] of --config, "
-    "else the paper's infant-thorax set-up"
+    "points, suture site, anatomy mesh; docs/toml.md); default: {default}the paper's "
+    "infant-thorax set-up"
 )
 
 
 def add_config_workspace(p: argparse.ArgumentParser, *, config: bool = True) -> None:
-    """Add ``--config FILE`` (unless ``config`` is False) and ``--workspace FILE``."""
+    """Add ``--config FILE`` (unless ``config`` is False) and ``--workspace FILE`` (whose
+    help names --config's [workspace] only where there is a --config)."""
     if config:
         p.add_argument("--config", default=None, metavar="FILE", help=CONFIG_HELP)
-    p.add_argument("--workspace", default=None, metavar="FILE", help=WORKSPACE_HELP)
+    default = "the [workspace] of --config, else " if config else ""
+    p.add_argument("--workspace", default=None, metavar="FILE", help=WORKSPACE_HELP.format(default=default))
 
 
 def add_out(p: argparse.ArgumentParser, what: str, *, default: str | None = None,
@@ -63,10 +65,16 @@ def add_seed(p: argparse.ArgumentParser, what: str = "random seed", default: int
     )
 
 
-def add_jobs(p: argparse.ArgumentParser, default: int = 1, what: str = "worker processes") -> None:
-    """Add ``--jobs N``: worker processes (an integer >= 1)."""
+#: ``--jobs`` of every command that has it: one process unless the user asks for more
+JOBS_DEFAULT = 1
+
+
+def add_jobs(p: argparse.ArgumentParser, what: str = "worker processes") -> None:
+    """Add ``--jobs N``: worker processes (an integer >= 1, default ``JOBS_DEFAULT`` for
+    every command, so that no command uses more of the machine than another unasked)."""
     p.add_argument(
-        "--jobs", type=positive_int, default=default, metavar="N", help=f"{what} (default {default})"
+        "--jobs", type=positive_int, default=JOBS_DEFAULT, metavar="N",
+        help=f"{what} (default {JOBS_DEFAULT})",
     )
 
 

@@ -2,7 +2,10 @@
 
 Every command that writes results into ``--out`` calls ``prepare_out`` first: a folder
 that already holds that command's results is refused (one line naming the folder and
-``--resume`` / ``--force``) unless the run resumes them or ``--force`` replaces them.
+``--resume`` / ``--force``) unless the run resumes them or ``--force`` replaces them; an
+``--out`` that is a file is refused before anything runs. A command that writes one file
+(``render --out``, ``export --to``, ``calibrate --out``) calls ``prepare_out_file``: an
+existing file is replaced only with ``--force``, in the same words.
 ``--force`` deletes only the files the command itself writes (``RESULTS``), so that old
 and new results are not mixed; anything else in the folder is left alone.
 """
@@ -38,6 +41,25 @@ REPRODUCE_PARTS = {
     "study_reactive": "study", "sweep": "sweep",
 }
 REPRODUCE_FILES = ("report.md", "timings.json")
+
+
+#: the one way every command says how to get past an existing output (a folder of results, a
+#: video, a bag, a workspace file); ``resume`` is "" or "--resume to ..., "
+REPLACE_HINT = "rerun with {resume}--force to replace it, or give another {option}"
+
+
+def prepare_out_file(path: str | Path, *, option: str, force: bool, extra: str = "") -> Path:
+    """Check a file ``option`` (``--out FILE``, ``--to FILE``) names before a command writes
+    it: an existing file is refused unless ``force`` (it is then replaced, atomically, by
+    the writer), a folder always is; ``extra`` (e.g. "--update to merge into it, ") goes
+    before ``--force`` in the hint. Returns the path."""
+    p = Path(path)
+    if p.is_dir():
+        raise ConfigError(option, str(path), f"a file ({path} is a folder: give another {option})")
+    if p.exists() and not force:
+        hint = REPLACE_HINT.format(resume=extra, option=option)
+        raise ConfigError(option, str(path), f"a file that does not exist yet (it does: {hint})")
+    return p
 
 
 def _found(out: Path, command: str) -> list[Path]:
@@ -91,18 +113,17 @@ def prepare_out(out: str | Path, command: str, *, resume: bool = False, force: b
             "--resume/--force", "both",
             "one of them: --resume keeps the results in --out, --force deletes them",
         )
+    if out.exists() and not out.is_dir():
+        raise ConfigError("--out", str(out), f"a folder ({out} is a file: give another --out)")
     hits = _found(out, command)
     if not hits or resume:
         return hits
     if not force:
-        how = (
-            "--resume to finish that run (trials already done are kept) or --force to replace it"
-            if can_resume
-            else "--force to replace them (or another --out)"
-        )
+        how = "--resume to finish that run (trials already done are kept), " if can_resume else ""
         raise ConfigError(
             "--out", str(out),
-            f"a folder without results of vfkit {command}; it holds {_describe(out, hits)}: rerun with {how}",
+            f"a folder without results of vfkit {command} (it holds {_describe(out, hits)}: "
+            f"{REPLACE_HINT.format(resume=how, option='--out')})",
         )
     for h in hits:
         h.unlink(missing_ok=True)

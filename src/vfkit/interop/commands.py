@@ -38,7 +38,11 @@ def parse_start(text: str) -> int:
 
 def _cmd(args: argparse.Namespace) -> int:
     from vfkit.interop.mcap_export import export_mcap
+    from vfkit.outdir import prepare_out_file
 
+    if not str(args.to).endswith(".mcap"):
+        raise ConfigError("--to", args.to, "a file name ending in .mcap (rosbag2 picks its storage by it)")
+    prepare_out_file(args.to, option="--to", force=args.force)
     summary = export_mcap(
         args.log, args.to, rate_hz=parse_rate(args.rate_hz), start_time_ns=parse_start(args.start_time_ns)
     )
@@ -60,13 +64,18 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("log", metavar="LOG", help="the trial log: its .npz (or the .json beside it)")
     p.add_argument(
         "--to", required=True, metavar="OUT.mcap",
-        help="the MCAP file to write (required; no default): replaced atomically, nothing is left if "
-        "the export fails",
+        help="the MCAP file to write (required; no default): written atomically, nothing is left if "
+        "the export fails; an existing file only with --force",
+    )
+    p.add_argument(
+        "--force", action="store_true",
+        help="replace --to if it exists (default off: an existing file is refused)",
     )
     p.add_argument(
         "--rate-hz", default="all", metavar="HZ",
         help="messages per second of trial time (Hz): the first logged step at or after every 1/HZ s; "
-        "default: all, every logged step (1000 Hz in vfkit's simulations)",
+        "default: all, every logged step (100 Hz in the logs of vfkit study, experiment and sweep; "
+        "1000 Hz with --log-every 1 and in vfkit simulate's)",
     )
     p.add_argument(
         "--start-time-ns", default="0", metavar="NS",

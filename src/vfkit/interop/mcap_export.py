@@ -320,10 +320,10 @@ def export_mcap(
     rate = check_rate(rate_hz)
     out = Path(out_path)
     if out.suffix != ".mcap":
-        raise ConfigError("out", str(out), "a file name ending in .mcap (rosbag2 picks its storage by it)")
+        raise ConfigError("out_path", str(out), "a file name ending in .mcap (rosbag2 picks its storage by it)")
     src = resolve_log_path(log_path)
     if out.resolve() == src.resolve():
-        raise ConfigError("out", str(out), "a file other than the log")
+        raise ConfigError("out_path", str(out), "a file other than the log")
     # t first: a bad rate is refused before any inverse kinematics runs; a damaged file is
     # refused here in one line (read_npz), a readable one without t by load_trial_log
     arrays = read_npz(src)

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from vfkit import fixedla as fla
-from vfkit.cliutil import add_config_workspace, add_jobs, add_out, add_seed, workspace_from_args
+from vfkit.cliutil import add_config_workspace, add_force, add_jobs, add_out, add_seed, workspace_from_args
 from vfkit.errors import ConfigError
 from vfkit.objectives import Pose
 from vfkit.quat import Array
@@ -154,6 +154,8 @@ def _stress(args: argparse.Namespace) -> int:
 
     from vfkit.cliutil import check_out
 
+    if args.out is None:
+        raise ConfigError("--out", None, "an output directory for summary.json (required unless --replay)")
     check_out(args, "stress")
     with tqdm(total=args.steps, desc="stress", unit="step", unit_scale=True) as bar:
         s = run_stress(
@@ -172,14 +174,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "writes DIR/summary.json (crossings, non-finite outputs, relaxed steps, safe stops)",
     )
     s.add_argument("--steps", type=int, default=100_000, help="control steps in all (default 100000)")
-    add_jobs(s, 2)
+    add_jobs(s)
     add_seed(s, "seed of the case seeds")
-    add_out(s, "output directory: summary.json, failing_case_*.json", default="out/stress")
-    s.add_argument(
-        "--force", action="store_true",
-        help="replace the results already in --out: its summary.json and failing_case_*.json are deleted "
-        "first (default off: a folder holding results is refused)",
-    )
+    add_out(s, "output directory: summary.json, failing_case_*.json (default: required, except with --replay, which "
+            "prints its one case)", required=False)
+    add_force(s, resume=False)
     s.add_argument(
         "--replay", type=int, default=None,
         help="run the one case of this case seed and print it (default: none, run --steps)",

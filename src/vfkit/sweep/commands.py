@@ -96,7 +96,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="the Ray cluster to run on, e.g. ray://head:10001 or auto (--engine ray only; "
         "default: none, a new local Ray instance)",
     )
-    add_jobs(p, 1, "worker processes (local), or CPUs of the local Ray instance")
+    add_jobs(p, "worker processes (local), or CPUs of the local Ray instance")
     add_resume(p, "finish an interrupted sweep in --out: trials saved there are not run again (default: off)")
     add_force(p)
     p.add_argument(

@@ -13,9 +13,13 @@ from vfkit.errors import ConfigError
 
 
 def _render(args: argparse.Namespace) -> int:
+    from vfkit.outdir import prepare_out_file
     from vfkit.viz.render import render_trial
     from vfkit.viz.trial_log import load_trial_log
 
+    if Path(args.out).suffix.lower() not in (".mp4", ".gif"):
+        raise ConfigError("--out", args.out, "a video file name ending in .mp4 or .gif")
+    prepare_out_file(args.out, option="--out", force=args.force)
     log = load_trial_log(args.trial_log)
     if args.workspace:
         from vfkit.workspace import load_workspace
@@ -89,7 +93,11 @@ def _demo(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("render", help="render a logged trial (endoscope | overview) to .mp4 or .gif")
     p.add_argument("trial_log", help="trial log .npz (t, q[, preset]) or a vfkit.sim log")
-    add_out(p, "output video, .mp4 or .gif", metavar="FILE")
+    add_out(p, "output video, .mp4 or .gif; an existing file only with --force", metavar="FILE")
+    p.add_argument(
+        "--force", action="store_true",
+        help="replace --out if it exists (default off: an existing file is refused)",
+    )
     p.add_argument(
         "--fps", type=float, default=30.0, help="frames per second of the video [1/s] (default 30)"
     )
