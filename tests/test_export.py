@@ -392,7 +392,7 @@ def test_bad_input_is_refused_with_a_clear_error(trial: dict[str, Any], tmp_path
     assert e.value.field == "start_time_ns"
     with pytest.raises(ConfigError, match="ending in .mcap") as e:
         export_mcap(log, tmp_path / "x.bag")
-    assert e.value.field == "out"
+    assert e.value.field == "out_path"
     assert not out.exists() and not (tmp_path / "x.bag").exists()
     # the command line: exit code 2 and the message, nothing written
     assert main(["export", str(log), "--to", str(out), "--rate-hz", "fast"]) == 2
