@@ -63,3 +63,37 @@ def test_cli_render_and_bad_inputs(trial_log, tmp_path):
     bad = tmp_path / "bad.npz"
     np.savez(bad, t=np.zeros(3))
     assert main(["render", str(bad), "--out", str(tmp_path / "v2.gif"), "--quiet"]) == 2
+
+
+@pytest.mark.parametrize("suffix", [".mp4", ".gif"])
+def test_a_video_is_written_as_its_frames_come_and_appears_whole(tmp_path, monkeypatch, suffix):
+    """An .mp4 holds at most a couple of RGB frames at a time whatever the trial's length (a
+    GIF its palette frames); the file appears only once written (no partial file left)."""
+    import weakref
+
+    from PIL import Image
+
+    from vfkit.viz import render
+
+    alive: set[int] = set()
+    peak = [0]
+    n = int(np.random.default_rng(7).integers(25, 60))
+
+    def frames(*_args, **_kwargs):
+        for i in range(n):
+            fr = np.full((32, 48, 3), (5 * i) % 256, dtype=np.uint8)
+            alive.add(i)
+            weakref.finalize(fr, alive.discard, i)
+            peak[0] = max(peak[0], len(alive))
+            yield fr
+            del fr
+
+    monkeypatch.setattr(render, "render_frames", frames)
+    out = tmp_path / f"v{suffix}"
+    info = render.render_trial(object(), out, fps=10.0, width=48, height=32)  # type: ignore[arg-type]
+    assert info["frames"] == n and out.stat().st_size > 0
+    assert [p.name for p in tmp_path.iterdir()] == [out.name]
+    if suffix == ".mp4":
+        assert peak[0] <= 2, peak
+    else:
+        assert Image.open(out).n_frames == n

@@ -157,3 +157,48 @@ def test_vs050_dh_scene_unchanged(ws):
     for i in range(2):
         xml = _arm_xml(w2, i, link_radius_m=0.035)
         assert hashlib.sha256(xml.encode()).hexdigest() == VS050_ARM_SHA256[i]
+
+
+def _inside_geoms(sc, ws_c, margin_m: float = 0.002) -> list[tuple[str, float, float]]:
+    """(geom, its radius, the shaft radius of its arm) of every capsule or cylinder of an arm
+    that reaches into the thorax (the ellipsoid shrunk by ``margin_m``) at the current q."""
+    m, d = sc.model, sc.data
+    c, ax = ws_c.thorax.center, ws_c.thorax.semi_axes - margin_m
+    found = []
+    for g in range(m.ngeom):
+        body = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[g])) or ""
+        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"{body}: geom {g}"
+        if not body.startswith(("R1_", "R2_")) or int(m.geom_type[g]) not in (
+                int(mujoco.mjtGeom.mjGEOM_CAPSULE), int(mujoco.mjtGeom.mjGEOM_CYLINDER)):
+            continue
+        z = d.geom_xmat[g].reshape(3, 3)[:, 2]
+        pts = d.geom_xpos[g] + np.linspace(-1.0, 1.0, 41)[:, None] * m.geom_size[g, 1] * z
+        if np.any((((pts - c) / ax) ** 2).sum(axis=1) < 1.0):
+            arm = ws_c.robots[0 if name.startswith("R1_") else 1]
+            found.append((name, float(m.geom_size[g, 0]), 0.5 * arm.instrument.diameter_m))
+    return found
+
+
+@pytest.mark.parametrize("toml", ["psm_pair.toml", "panda_vs050.toml", "ur5_vs050.toml", None])
+def test_inside_the_patient_an_arm_is_only_its_thin_instrument(toml):
+    """At the start pose and at seeded poses about it (the PSM's anywhere in its limits: its
+    remote centre keeps the shaft in the port), nothing of an arm thicker than its instrument
+    reaches into the thorax; at the start pose something of each arm (its instrument) does."""
+    from vfkit.workspace import load_workspace
+
+    ws_c = build_workspace() if toml is None else load_workspace(PANDA.parent / toml)
+    sc = build_scene(ws_c)
+    rng = np.random.default_rng(len(toml or ""))
+    qs = [ws_c.q0]
+    for _ in range(6):
+        if toml == "psm_pair.toml":
+            qs.append(np.concatenate([rng.uniform(r.q_min, r.q_max) for r in ws_c.robots]))
+        else:
+            qs.append(ws_c.q0 + rng.uniform(-0.02, 0.02, ws_c.q0.shape))
+    for k, q in enumerate(qs):
+        sc.set_q(q)
+        inside = _inside_geoms(sc, ws_c)
+        if k == 0:
+            assert {n[:2] for n, _, _ in inside} == {"R1", "R2"}, inside
+        thick = [(n, r, rs) for n, r, rs in inside if r > rs * (1 + 1e-9)]
+        assert not thick, f"{toml}: drawn thicker than the instrument inside the patient: {thick}"

@@ -320,7 +320,9 @@ def export_mcap(
     rate = check_rate(rate_hz)
     out = Path(out_path)
     if out.suffix != ".mcap":
-        raise ConfigError("out_path", str(out), "a file name ending in .mcap (rosbag2 picks its storage by it)")
+        raise ConfigError(
+            "out_path", str(out), "a file name ending in .mcap (rosbag2 picks its storage by it)"
+        )
     src = resolve_log_path(log_path)
     if out.resolve() == src.resolve():
         raise ConfigError("out_path", str(out), "a file other than the log")

@@ -176,8 +176,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     s.add_argument("--steps", type=int, default=100_000, help="control steps in all (default 100000)")
     add_jobs(s)
     add_seed(s, "seed of the case seeds")
-    add_out(s, "output directory: summary.json, failing_case_*.json (default: required, except with --replay, which "
-            "prints its one case)", required=False)
+    add_out(s, "output directory: summary.json, failing_case_*.json (default: required, except with "
+            "--replay, which prints its one case)", required=False)
     add_force(s, resume=False)
     s.add_argument(
         "--replay", type=int, default=None,

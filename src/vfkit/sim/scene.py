@@ -34,7 +34,7 @@ import numpy as np
 
 from vfkit.chain import Chain
 from vfkit.errors import ConfigError, InputFormatError, KinematicsError
-from vfkit.quat import Array, axis_angle, conj, from_matrix, qmul
+from vfkit.quat import Array, axis_angle, conj, from_matrix, qmul, rotation_matrix
 from vfkit.workspace import Workspace
 
 ARM_NAMES = ("R1", "R2")
@@ -162,6 +162,58 @@ def _limits_attr(lo: float, hi: float) -> str:
     return ""
 
 
+def _sample_q(chain: Chain, lo: Array, hi: Array, count: int = 4) -> list[Array]:
+    """Configurations that probe a chain's geometry: the middle of its limits and ``count``
+    seeded draws inside them (unbounded joints: one turn, or 0.1 m, either way)."""
+    pris = chain.prismatic
+    span = np.where(pris, 0.1, np.pi)
+    lo = np.where(np.isfinite(lo), lo, -span)
+    hi = np.where(np.isfinite(hi) & (hi > lo), hi, lo + 2 * span)
+    rng = np.random.default_rng(0)
+    return [0.5 * (lo + hi)] + [rng.uniform(lo, hi) for _ in range(count)]
+
+
+def _dq_inverse(x: Array) -> Array:
+    """The inverse of a unit dual quaternion (vec8): both parts conjugated."""
+    return np.concatenate((conj(x[:4]), conj(x[4:])))
+
+
+def _instrument_splits(chain: Chain, *, q_min: Array, q_max: Array) -> dict[int, tuple[float, float]]:
+    """The links on the instrument's line: link k (k = 0: base -> joint 1, k: joint k ->
+    joint k + 1, n: joint n -> flange) -> (s, u), where the flange is at the fraction ``s``
+    of the link (from its start) and ``u`` = +1 when the tooltip lies toward the link's end
+    (-1 toward its start), the same in every configuration probed. The part of such a link in
+    front of the flange is the instrument (a roll joint's offset back along the tool, an
+    insertion stage through the dVRK PSM's remote centre) and is drawn as the shaft; the part
+    behind the flange is the robot's, outside the patient, and is drawn as a link."""
+    from vfkit.chain import dq_mul, dq_rotation, dq_translation
+
+    found: dict[int, tuple[float, float]] | None = None
+    for q in _sample_q(chain, np.asarray(q_min, dtype=float), np.asarray(q_max, dtype=float)):
+        frames = [np.array([1.0, 0, 0, 0, 0, 0, 0, 0])]
+        for j, joint in enumerate(chain.joints):
+            ax = np.asarray(joint.axis, dtype=float)
+            motion = dq_translation(ax * q[j]) if joint.prismatic else dq_rotation(ax, float(q[j]))
+            frames.append(dq_mul(dq_mul(frames[-1], np.asarray(joint.origin)), motion))
+        flange = dq_mul(frames[-1], np.asarray(chain.end))
+        here: dict[int, tuple[float, float]] = {}
+        for k in range(chain.n + 1):
+            to = _origin_pos_quat(chain.joints[k].origin if k < chain.n else chain.end)[0]
+            length = float(np.linalg.norm(to))
+            if length < 1e-9:
+                continue
+            f, r = _origin_pos_quat(dq_mul(_dq_inverse(frames[k]), flange))  # the flange in body k
+            z = rotation_matrix(r)[:, 2]
+            off = [(p - f) - ((p - f) @ z) * z for p in (np.zeros(3), to)]
+            if max(float(np.linalg.norm(o)) for o in off) < 1e-6:
+                here[k] = (float(f @ to) / length**2, float(np.sign(z @ to)))
+        if found is None:
+            found = here
+        else:
+            found = {k: v for k, v in found.items() if k in here and np.allclose(here[k], v, atol=1e-9)}
+    return found or {}
+
+
 def _chain_arm_xml(ws: Workspace, i: int, chain: Chain, *, link_radius_m: float) -> str:
     """A serial chain arm (``vfkit.chain.Chain``): body j at joint j's origin in body j-1 (the
     base for j = 1), a hinge about (revolute) or slide along (prismatic) the joint's axis, a
@@ -178,9 +230,13 @@ def _chain_arm_xml(ws: Workspace, i: int, chain: Chain, *, link_radius_m: float)
     A prismatic joint also draws its travel (q_min to q_max along the axis) as a thin rail
     in the parent body, and a link lying along a prismatic joint's axis line (the link the
     joint carries along it, or the one leading to it) is an insertion stage's instrument: it
-    is drawn as thin as the shaft (1.5 shaft radii). The dVRK PSM, whose chain is its
-    instrument's line through a virtual remote centre, is thus drawn as a thin rod and its
-    insertion rail, not as a fat link through the port.
+    is drawn as thin as the shaft (1.5 shaft radii). A link on the instrument's own line
+    (``_instrument_splits``: a roll joint's offset back along the tool, an insertion stage
+    reaching through the port) is the instrument in front of the flange, drawn as the shaft
+    itself, and a link only behind it. The dVRK PSM, whose chain is its instrument's line
+    through a virtual remote centre, is thus drawn as its insertion rail and rod outside the
+    patient and its 3.5 mm instrument inside, not as a fat link through the port (a test
+    checks that nothing thicker than the instrument of any example arm reaches into the thorax).
     """
     robot = ws.robots[i]
     name = ARM_NAMES[i]
@@ -213,22 +269,37 @@ def _chain_arm_xml(ws: Workspace, i: int, chain: Chain, *, link_radius_m: float)
         taper = link_radius_m * (1.0 - 0.6 * k / n)
         return max(min(taper, 0.5 * length), min(taper, 1.5 * r_shaft))
 
+    splits = _instrument_splits(chain, q_min=robot.q_min, q_max=robot.q_max)
+
+    def capsule(k: int, a: Array, b: Array, size: float, color: str, part: str = "") -> str:
+        return (f'<geom name="{name}_link{k}{part}_geom" type="capsule" fromto="{_f(a)} {_f(b)}" '
+                f'size="{size:.6g}" rgba="{color}" group="{GROUP_ROBOT}"/>')
+
+    def robot_part(k: int, a: Array, b: Array, part: str = "") -> list[str]:
+        """Link k from a to b (body k), outside the patient: an insertion stage's rod or a link."""
+        length = float(np.linalg.norm(b - a))
+        if length <= 1e-9:
+            return []
+        if on_insertion(k, b - a):
+            return [capsule(k, a, b, 1.5 * r_shaft, SHAFT_RGBA, part)]
+        return [capsule(k, a, b, radius(k, length), rgba, part)]
+
     def link(k: int, to: Array) -> list[str]:
         length = float(np.linalg.norm(to))
-        if length > 1e-9 and on_insertion(k, to):
-            return [
-                f'<geom name="{name}_link{k}_geom" type="capsule" fromto="0 0 0 {_f(to)}" '
-                f'size="{1.5 * r_shaft:.6g}" rgba="{SHAFT_RGBA}" group="{GROUP_ROBOT}"/>'
-            ]
         if length <= 1e-9:
             if k == 0:
                 return []
             # nothing drawn, but a moving body needs a mass (the model is kinematic only)
             return ['<inertial pos="0 0 0" mass="1e-3" diaginertia="1e-9 1e-9 1e-9"/>']
-        return [
-            f'<geom name="{name}_link{k}_geom" type="capsule" fromto="0 0 0 {_f(to)}" '
-            f'size="{radius(k, length):.6g}" rgba="{rgba}" group="{GROUP_ROBOT}"/>'
-        ]
+        if k not in splits:
+            return robot_part(k, np.zeros(3), to)
+        s_f, u = splits[k]
+        at = float(np.clip(s_f, 0.0, 1.0)) * to  # the flange's point on the link
+        front, back = (to, np.zeros(3)) if u > 0 else (np.zeros(3), to)
+        out = robot_part(k, back, at)
+        if np.linalg.norm(front - at) > 1e-9:  # in front of the flange: the instrument
+            out.append(capsule(k, at, front, r_shaft, SHAFT_RGBA, "_instrument" if out else ""))
+        return out
 
     lines = [f'<body name="{name}_base" pos="{_f(robot.base_position)}" quat="{_f(robot.base_rotation)}">']
     if np.linalg.norm(poses[0][0]) > 1e-9:  # a base frame at the first joint (the PSM's RCM) has none

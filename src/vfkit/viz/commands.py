@@ -8,7 +8,7 @@ import os
 import sys
 from pathlib import Path
 
-from vfkit.cliutil import add_config_workspace, add_out
+from vfkit.cliutil import add_config_workspace, add_out, positive_int
 from vfkit.errors import ConfigError
 
 
@@ -106,7 +106,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("--height", type=int, default=384, help="height [pixels, a multiple of 16] (default 384)")
     p.add_argument(
-        "--max-frames", type=int, default=None, help="render only the first N frames (default: all)"
+        "--max-frames", type=positive_int, default=None, metavar="N",
+        help="render only the first N frames (default: all)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar (default off)")
     p.add_argument(

@@ -133,9 +133,9 @@ def render_trial(log: TrialLog, out: str | Path, *, fps: float = 30.0, width: in
                  height: int = 384, progress: bool = True, max_frames: int | None = None) -> dict[str, float]:
     """Write the video (.mp4 or .gif; endoscope | overview side by side, so 2 ``width`` x
     ``height`` pixels); returns {'frames', 'seconds', 'fps_rendered'}. ``width`` and
-    ``height`` must be multiples of 16 (the H.264 macroblock: other sizes get rescaled)."""
-    import imageio.v3 as iio
-
+    ``height`` must be multiples of 16 (the H.264 macroblock: other sizes get rescaled). An
+    .mp4 is streamed to the encoder frame by frame (memory does not grow with the trial's
+    length); the file appears, atomically, once it is whole."""
     out = Path(out)
     suffix = out.suffix.lower()
     if suffix not in VIDEO_SUFFIXES:
@@ -146,19 +146,44 @@ def render_trial(log: TrialLog, out: str | Path, *, fps: float = 30.0, width: in
         if isinstance(v, bool) or not isinstance(v, int) or v < 16 or v % 16:
             near = max(16, int(round(float(v) / 16.0)) * 16) if isinstance(v, (int, float)) else 16
             raise ConfigError(name, v, f"a multiple of 16 pixels (H.264 macroblocks), e.g. {near}")
+    if max_frames is not None and (isinstance(max_frames, bool) or int(max_frames) < 1):
+        raise ConfigError("--max-frames", max_frames, "an integer >= 1 (default: all frames)")
     if suffix == ".mp4":
         _check_mp4_writer()
     out.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    frames = list(render_frames(log, fps=fps, width=width, height=height, progress=progress,
-                                max_frames=max_frames))
+    frames = render_frames(log, fps=fps, width=width, height=height, progress=progress, max_frames=max_frames)
+    tmp = out.with_name(f".{out.name}.part{out.suffix}")
+    try:
+        count = _write_gif(tmp, frames, fps) if suffix == ".gif" else _write_mp4(tmp, frames, fps)
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
     elapsed = time.perf_counter() - t0
-    if suffix == ".gif":
-        iio.imwrite(out, np.stack(frames), extension=".gif", duration=1000.0 / fps, loop=0)
-    else:
-        iio.imwrite(out, np.stack(frames), fps=fps, codec="libx264")
-    rate = len(frames) / max(elapsed, 1e-9)
-    return {"frames": float(len(frames)), "seconds": elapsed, "fps_rendered": rate}
+    rate = count / max(elapsed, 1e-9)
+    return {"frames": float(count), "seconds": elapsed, "fps_rendered": rate}
+
+
+def _write_mp4(out: Path, frames: Iterator[np.ndarray], fps: float) -> int:
+    """Stream the frames to ffmpeg (H.264) one at a time: memory stays one frame's."""
+    import imageio.v2 as iio2
+
+    count = 0
+    with iio2.get_writer(out, format="FFMPEG", mode="I", fps=fps, codec="libx264", macro_block_size=16) as w:
+        for fr in frames:
+            w.append_data(fr)  # type: ignore[attr-defined]
+            count += 1
+    return count
+
+
+def _write_gif(out: Path, frames: Iterator[np.ndarray], fps: float) -> int:
+    """A looping GIF: each frame is reduced to its 256-colour palette as it is rendered (one
+    byte a pixel, a third of the RGB frame; a GIF encoder needs all frames before it writes)."""
+    from PIL import Image
+
+    pal = [Image.fromarray(fr).quantize(colors=256, method=Image.Quantize.MEDIANCUT) for fr in frames]
+    pal[0].save(out, format="GIF", save_all=True, append_images=pal[1:], duration=1000.0 / fps, loop=0)
+    return len(pal)
 
 
 def _check_mp4_writer() -> None:
