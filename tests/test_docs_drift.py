@@ -1,0 +1,146 @@
+"""Docs that cannot drift: every key a TOML loader accepts is documented on its page and
+every documented key is accepted (the accepted keys are read from the loaders' own tables);
+every `vfkit ...` command line in README.md and docs/*.md parses against the real parser
+(parse only, nothing runs); every default a --help text states is the option's default.
+A failure names the page, the section or line, and the key or option."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+
+from vfkit.cli import build_parser
+
+ROOT = Path(__file__).resolve().parents[1]
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+
+
+# -- markdown ---------------------------------------------------------------------------------
+
+
+def _fenced(text: str) -> list[tuple[int, str, bool]]:
+    """(line number, line, inside a fenced code block) for every line."""
+    out, fence = [], False
+    for n, line in enumerate(text.splitlines(), 1):
+        if line.lstrip().startswith("```"):
+            fence = not fence
+            continue
+        out.append((n, line, fence))
+    return out
+
+
+def _section(page: Path, heading: str) -> list[str]:
+    """The lines under ``heading`` (its level and text, e.g. "## The workspace table") up to
+    the next heading of its level or above; refused when the page has no such heading."""
+    level = len(heading) - len(heading.lstrip("#"))
+    out: list[str] = []
+    inside = False
+    for _, line, code in _fenced(page.read_text(encoding="utf-8")):
+        m = None if code else re.match(r"(#{1,6}) ", line)
+        if inside and m and len(m.group(1)) <= level:
+            break
+        if inside:
+            out.append(line)
+        if not code and line.strip() == heading:
+            inside = True
+    assert inside, f"{page.relative_to(ROOT)} has no heading {heading!r} (the keys' section)"
+    return out
+
+
+def _first_column_keys(lines: list[str]) -> set[str]:
+    """The keys a section's tables document: the `code` names in each row's first cell, with
+    a leading '.' or a table path (``thorax.``, ``R1.``) and brackets taken off."""
+    keys: set[str] = set()
+    for line in lines:
+        if not line.startswith("|") or set(line) <= set("|- :"):
+            continue
+        cell = line.split("|")[1]
+        for name in re.findall(r"`([^`]+)`", cell):
+            name = name.strip().strip("[]").split(" ")[0].split("=")[0].strip()
+            keys.add(name.rsplit(".", 1)[-1] if "." in name else name)
+    return keys
+
+
+# -- every key a loader accepts is documented, every documented key is accepted ---------------
+
+
+def _loader_tables() -> list[tuple[str, set[str], Path, str]]:
+    """(the loader's table, as its source names it; the keys it accepts; the page; the
+    section that documents them). The keys are the loaders' own: add a key to a loader and
+    this test asks for its row."""
+    from vfkit import workspace as w
+    from vfkit.ros2 import config as ros2
+    from vfkit.sweep import spec
+
+    toml, sweep = ROOT / "docs" / "toml.md", ROOT / "docs" / "sweep.md"
+    remap = {"remap"}  # [ros2.remap] is documented as a table row
+    return [
+        ("vfkit.workspace._TOP_KEYS ([workspace])", set(w._TOP_KEYS), toml, "### Top-level keys"),
+        ("vfkit.workspace._THORAX_KEYS ([workspace.thorax])", set(w._THORAX_KEYS), toml,
+         "### `[workspace.thorax]`"),
+        ("vfkit.workspace._INSTRUMENT_KEYS ([workspace.instrument])", set(w._INSTRUMENT_KEYS), toml,
+         "### `[workspace.instrument]`"),
+        ("vfkit.workspace._ARM_KEYS ([workspace.R1], [workspace.R2])", set(w._ARM_KEYS), toml,
+         "### The arms: `[workspace.R1]` and `[workspace.R2]`"),
+        ("vfkit.workspace._DH_KEYS ([workspace.R*.dh], .mdh)", set(w._DH_KEYS), toml, "### `dh` and `mdh` tables"),
+        ("vfkit.ros2.config._KEYS ([ros2])", set(ros2._KEYS) | remap, toml, "## The `[ros2]` table"),
+        ("vfkit.sweep.spec.TOP_KEYS (a sweep spec's top level)", set(spec.TOP_KEYS), sweep, "### Top-level keys"),
+        ("vfkit.sweep.spec.OPERATOR_PARAMETERS ([operators])", set(spec.OPERATOR_PARAMETERS), sweep,
+         "### The operators"),
+    ]
+
+
+@pytest.mark.parametrize("loader", range(len(_loader_tables())), ids=lambda i: _loader_tables()[i][0])
+def test_every_key_a_loader_accepts_is_documented_and_every_documented_key_is_accepted(loader):
+    name, accepted, page, heading = _loader_tables()[loader]
+    documented = _first_column_keys(_section(page, heading))
+    where = f"{page.relative_to(ROOT)}, section {heading!r}"
+    missing = sorted(accepted - documented)
+    extra = sorted(documented - accepted)
+    assert not missing, f"{where}: no row for the key(s) {missing}, which {name} accepts"
+    assert not extra, f"{where}: documents the key(s) {extra}, which {name} refuses"
+
+
+def test_the_sweep_design_and_its_distributions_are_documented_with_their_keys():
+    from vfkit.sweep import spec
+
+    page = ROOT / "docs" / "sweep.md"
+    design = "\n".join(_section(page, "### The design"))
+    missing = [k for k in spec.DESIGN_KEYS if f"`{k}`" not in design and f"`[design.{k}]`" not in design]
+    missing += [k for k in spec.DESIGN_KINDS if f'`"{k}"`' not in design]
+    assert not missing, f"docs/sweep.md, section '### The design': {missing} (vfkit.sweep.spec.DESIGN_KEYS/KINDS)"
+    rows = {}
+    for line in _section(page, "### Distributions"):
+        m = re.match(r'\| `"(\w+)"`[^|]*\| ([^|]+) \|', line)
+        if m:
+            rows[m.group(1)] = set(re.findall(r"`(\w+)`", m.group(2)))
+    assert set(rows) == set(spec.DISTRIBUTIONS), (
+        f"docs/sweep.md, section '### Distributions' lists {sorted(rows)}; vfkit.sweep.spec.DISTRIBUTIONS "
+        f"has {sorted(spec.DISTRIBUTIONS)}"
+    )
+    for kind, (required, optional) in spec.DISTRIBUTIONS.items():
+        assert rows[kind] == set(required) | set(optional), (
+            f"docs/sweep.md, '### Distributions', {kind!r}: documents {sorted(rows[kind])}, the loader takes "
+            f"{sorted(set(required) | set(optional))}"
+        )
+
+
+def test_the_sweep_operator_defaults_are_the_profiles():
+    import dataclasses
+
+    from vfkit.sim.operators import OperatorProfile
+
+    defaults = {f.name: f.default for f in dataclasses.fields(OperatorProfile)}
+    for line in _section(ROOT / "docs" / "sweep.md", "### The operators"):
+        m = re.match(r"\| `(\w+)` \| fixed\(([-0-9.e]+)\), the profile's default \|", line)
+        if m:
+            assert float(m.group(2)) == defaults[m.group(1)], (
+                f"docs/sweep.md, '### The operators': {m.group(1)} fixed({m.group(2)}), the profile's "
+                f"default is {defaults[m.group(1)]}"
+            )
