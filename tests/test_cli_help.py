@@ -23,7 +23,9 @@ def test_every_option_says_its_default_or_that_it_is_required():
             if isinstance(a, argparse._HelpAction) or not a.option_strings:
                 continue
             h = (a.help or "").lower()
-            if "default" not in h and not (a.required and "required" in h):
+            # an option of a required either-or group (stress: --out or --replay) says so
+            either = any(a in g._group_actions and g.required for g in p._mutually_exclusive_groups)
+            if "default" not in h and not ((a.required or either) and "required" in h):
                 missing.append(f"vfkit {name} {a.option_strings[-1]}: {a.help!r}")
     assert not missing, "\n".join(missing)
 

@@ -144,3 +144,93 @@ def test_the_sweep_operator_defaults_are_the_profiles():
                 f"docs/sweep.md, '### The operators': {m.group(1)} fixed({m.group(2)}), the profile's "
                 f"default is {defaults[m.group(1)]}"
             )
+
+
+# -- every command line in the docs parses ----------------------------------------------------
+
+
+def _command_lines(*, blocks: bool = True) -> list[tuple[str, str]]:
+    """("page:line", the vfkit command line) for every `vfkit ...` in README.md and docs/*.md:
+    lines of code blocks (unless ``blocks`` is False; a prompt, `.venv/bin/` or `&&` before it
+    allowed, `\\` continuations joined, comments cut) and inline `vfkit ...` code spans."""
+    out = []
+    for page in PAGES:
+        rel = page.relative_to(ROOT)
+        lines = _fenced(page.read_text(encoding="utf-8"))
+        k = 0
+        while k < len(lines):
+            n, line, in_block = lines[k]
+            k += 1
+            if not in_block:
+                out += [(f"{rel}:{n}", span) for span in re.findall(r"`(vfkit [^`]+)`", line)]
+                continue
+            while line.rstrip().endswith("\\") and k < len(lines):
+                line = line.rstrip()[:-1] + " " + lines[k][1]
+                k += 1
+            for part in re.split(r"&&|;|\|\|", line):
+                m = re.match(r"\s*(?:\$ )?(?:\S*/)?vfkit (.*)$", part)
+                if blocks and m and not part.lstrip().startswith("#"):
+                    out.append((f"{rel}:{n}", "vfkit " + m.group(1)))
+    return out
+
+
+def _argv(command: str) -> list[str] | None:
+    """The arguments of a documented command line (None for one that names a command only or
+    shows a placeholder: `vfkit render`, `vfkit simulate|study|...`)."""
+    try:
+        words = shlex.split(command, comments=True)
+    except ValueError:
+        words = command.split()
+    words = words[1:]
+    cut = next((i for i, w in enumerate(words) if w in (">", "2>", "|", "&", ">>") or w.startswith(">")), None)
+    words = words[:cut]
+    if any("|" in w or w in ("...", "…") for w in words):
+        return None
+    return words
+
+
+def _placeholder_or_mention(why: str, *, inline: bool) -> bool:
+    """A parser error that is no drift: a placeholder where a value goes (``--arm N``,
+    ``vfkit COMMAND --help``), or, in prose, an option named without the rest of its
+    command line (`vfkit demo --replay`, `vfkit why-vfi --config FILE`)."""
+    if re.search(r"invalid (?:\w+ value|choice): '[A-Z][A-Z0-9_.]*'", why):
+        return True
+    return inline and ("the following arguments are required" in why or "expected one argument" in why)
+
+
+def _parse(argv: list[str]) -> str | None:
+    """None when the real parser takes ``argv``, else its error line."""
+    err = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            build_parser().parse_args(argv)
+    except SystemExit as exc:
+        if exc.code not in (0, None):
+            return err.getvalue().strip().splitlines()[-1] if err.getvalue().strip() else f"exit {exc.code}"
+    return None
+
+
+def test_the_docs_show_command_lines():
+    """The extraction is not vacuous: the README's own quick start is found."""
+    found = [c for _, c in _command_lines()]
+    assert any(c.startswith("vfkit reproduce --out out") for c in found), found[:5]
+    assert len(found) > 40
+
+
+def test_every_documented_command_line_parses():
+    subcommands = set(next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)).choices)
+    bad = []
+    inline = set(_command_lines(blocks=False))
+    for where, command in _command_lines():
+        argv = _argv(command)
+        if argv is None:
+            continue
+        if len(argv) <= 1 or (len(argv) == 2 and argv[0] in ("ros2", "calibrate") and not argv[1].startswith("-")):
+            # a command named in prose (`vfkit render`): the command exists
+            if argv and argv[0] not in subcommands:
+                bad.append(f"{where}: {command!r}: no command {argv[0]!r}")
+            continue
+        why = _parse(argv)
+        if why is not None and not _placeholder_or_mention(why, inline=(where, command) in inline):
+            bad.append(f"{where}: {command!r}: {why}")
+    assert not bad, "documented command lines the parser refuses:\n" + "\n".join(bad)

@@ -27,7 +27,7 @@ def add_config_workspace(p: argparse.ArgumentParser, *, config: bool = True) -> 
     p.add_argument("--workspace", default=None, metavar="FILE", help=WORKSPACE_HELP.format(default=default))
 
 
-def add_out(p: argparse.ArgumentParser, what: str, *, default: str | None = None,
+def add_out(p: argparse._ActionsContainer, what: str, *, default: str | None = None,
             metavar: str = "DIR", required: bool | None = None) -> None:
     """Add ``--out``: ``what`` says what is written there (e.g. "trial.npz, trial.json");
     required unless a ``default`` is given (or ``required`` says otherwise)."""

@@ -154,8 +154,6 @@ def _stress(args: argparse.Namespace) -> int:
 
     from vfkit.cliutil import check_out
 
-    if args.out is None:
-        raise ConfigError("--out", None, "an output directory for summary.json (required unless --replay)")
     check_out(args, "stress")
     with tqdm(total=args.steps, desc="stress", unit="step", unit_scale=True) as bar:
         s = run_stress(
@@ -176,13 +174,17 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     s.add_argument("--steps", type=int, default=100_000, help="control steps in all (default 100000)")
     add_jobs(s)
     add_seed(s, "seed of the case seeds")
-    add_out(s, "output directory: summary.json, failing_case_*.json (default: required, except with "
-            "--replay, which prints its one case)", required=False)
-    add_force(s, resume=False)
-    s.add_argument(
-        "--replay", type=int, default=None,
-        help="run the one case of this case seed and print it (default: none, run --steps)",
+    # --out is required as for every command that writes results, except with --replay,
+    # which prints its one case and writes nothing: one of the two, as argparse checks it
+    one = s.add_mutually_exclusive_group(required=True)
+    add_out(one, "output directory: summary.json, failing_case_*.json (required unless --replay)",
+            required=False)
+    one.add_argument(
+        "--replay", type=int, default=None, metavar="SEED",
+        help="run the one case of this case seed and print it, writing nothing (default: none; "
+        "required unless --out)",
     )
+    add_force(s, resume=False)
     s.add_argument("--case-steps", type=int, default=5000, help="steps of a replayed case (default 5000)")
     add_config_workspace(s, config=False)
     s.set_defaults(func=_stress)
