@@ -234,3 +234,75 @@ def test_every_documented_command_line_parses():
         if why is not None and not _placeholder_or_mention(why, inline=(where, command) in inline):
             bad.append(f"{where}: {command!r}: {why}")
     assert not bad, "documented command lines the parser refuses:\n" + "\n".join(bad)
+
+
+# -- every default a --help text states is the option's ---------------------------------------
+
+
+def _all_parsers() -> dict[str, argparse.ArgumentParser]:
+    """'vfkit CMD [SUB]' -> its parser, nested sub-commands (ros2 run, calibrate base) too."""
+    out: dict[str, argparse.ArgumentParser] = {}
+
+    def walk(prefix: str, p: argparse.ArgumentParser) -> None:
+        out[prefix] = p
+        for a in p._actions:
+            if isinstance(a, argparse._SubParsersAction):
+                for name, q in a.choices.items():
+                    walk(f"{prefix} {name}", q)
+
+    walk("vfkit", build_parser())
+    return out
+
+
+_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:e[-+]?\d+)?"
+
+
+def _stated_default(text: str) -> str | None:
+    """What a help text says the default is: the word or number after 'default' ('default
+    30', 'default: all', '(default off)'), or None when it says none."""
+    m = re.search(r"\bdefault:?\s+([^\s,;()]+)", text)
+    return m.group(1).rstrip(".:") if m else None
+
+
+def _matches(stated: str, action: argparse.Action) -> bool:
+    d = action.default
+    if isinstance(action, (argparse._StoreTrueAction, argparse._StoreFalseAction)):
+        return stated.lower() in (("on", "true") if d else ("off", "false"))
+    if re.fullmatch(_NUMBER, stated) and isinstance(d, (int, float)) and not isinstance(d, bool):
+        return float(stated) == float(d)
+    if re.fullmatch(_NUMBER, stated) and isinstance(d, str) and re.fullmatch(_NUMBER, d):
+        return float(stated) == float(d)
+    if isinstance(d, str):
+        return stated.strip("'\"") == d or stated.lower() == d.lower()
+    if d is None:  # "default: none", "default: all", "default: the ...": said in words
+        return not re.fullmatch(_NUMBER, stated)
+    return True  # a list or other default, described in words
+
+
+def test_every_default_a_help_text_states_is_the_code_default():
+    wrong = []
+    for prog, p in _all_parsers().items():
+        for a in p._actions:
+            if not a.option_strings or isinstance(a, (argparse._HelpAction, argparse._VersionAction)):
+                continue
+            stated = _stated_default(a.help or "")
+            if stated is not None and not _matches(stated, a):
+                wrong.append(f"{prog} {a.option_strings[-1]}: the help says 'default {stated}', the code's "
+                             f"default is {a.default!r}")
+    assert not wrong, "\n".join(wrong)
+
+
+def test_a_wrong_stated_default_is_caught():
+    """The check above is not vacuous: it sees a help text that misstates a default."""
+    p = argparse.ArgumentParser()
+    a = p.add_argument("--jobs", type=int, default=1, help="worker processes (default 2)")
+    b = p.add_argument("--quiet", action="store_true", help="no bar (default on)")
+    c = p.add_argument("--preset", default="A3", help="the preset (default A2)")
+    assert not any(_matches(_stated_default(x.help or "") or "", x) for x in (a, b, c))
+
+
+def test_the_log_every_default_is_the_simulators():
+    from vfkit.experiments.commands import LOG_EVERY_DEFAULT
+    from vfkit.sim.loop import BULK_LOG_EVERY
+
+    assert LOG_EVERY_DEFAULT == BULK_LOG_EVERY, "vfkit study/experiment --log-every's default is not BULK_LOG_EVERY"

@@ -9,7 +9,7 @@ from typing import Any
 
 CONFIG_HELP = (
     "a TOML file of preset overrides and new presets ([NAME] tables, [[NAME.constraints]]) and "
-    "optionally a [workspace] table (docs/toml.md); default: none, the built-in presets"
+    "optionally a [workspace] table{tables} (docs/toml.md); default: none, the built-in presets"
 )
 WORKSPACE_HELP = (
     "a TOML file whose [workspace] table places the arms (bases, DH tables, instruments, entry "
@@ -18,11 +18,12 @@ WORKSPACE_HELP = (
 )
 
 
-def add_config_workspace(p: argparse.ArgumentParser, *, config: bool = True) -> None:
-    """Add ``--config FILE`` (unless ``config`` is False) and ``--workspace FILE`` (whose
-    help names --config's [workspace] only where there is a --config)."""
+def add_config_workspace(p: argparse.ArgumentParser, *, config: bool = True, tables: str = "") -> None:
+    """Add ``--config FILE`` (unless ``config`` is False; ``tables`` names the other tables
+    the command reads from it, e.g. " and a [ros2] table (...)") and ``--workspace FILE``
+    (whose help names --config's [workspace] only where there is a --config)."""
     if config:
-        p.add_argument("--config", default=None, metavar="FILE", help=CONFIG_HELP)
+        p.add_argument("--config", default=None, metavar="FILE", help=CONFIG_HELP.format(tables=tables))
     default = "the [workspace] of --config, else " if config else ""
     p.add_argument("--workspace", default=None, metavar="FILE", help=WORKSPACE_HELP.format(default=default))
 

@@ -37,6 +37,11 @@ def _jobs(v: int) -> int:
     return v
 
 
+#: --log-every's default: vfkit.sim.loop.BULK_LOG_EVERY (written here so that the parser does
+#: not import the simulator; tests/test_docs_drift.py checks that the two agree)
+LOG_EVERY_DEFAULT = 10
+
+
 def _log_every(v: int | None) -> int:
     """--log-every (None: the bulk default, ``vfkit.sim.loop.BULK_LOG_EVERY``)."""
     from vfkit.sim.loop import BULK_LOG_EVERY
@@ -252,8 +257,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     out_help = "output directory: trials.csv, summary.json, figures, logs/"
     log_every_help = (
-        "the saved trial logs keep every N-th control step and the last (default 10: 100 Hz at the "
-        "1 ms step; "
+        f"the saved trial logs keep every N-th control step and the last (default {LOG_EVERY_DEFAULT}: "
+        f"{1000 // LOG_EVERY_DEFAULT} Hz at the 1 ms step; "
         "1 keeps every step). The metrics are computed from every step either way (docs/index.md)"
     )
     model_help = (
@@ -273,7 +278,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     add_config_workspace(p)
     add_conditions(p, ("A1", "A2", "A3"))
     p.add_argument("--operator-model", choices=OPERATOR_MODELS, default="paced", help=model_help)
-    p.add_argument("--log-every", type=int, default=None, metavar="N",
+    p.add_argument("--log-every", type=int, default=LOG_EVERY_DEFAULT, metavar="N",
                    help=log_every_help)
     g = p.add_argument_group("people (docs/user-study.md)")
     g.add_argument("--live", action="store_true",
@@ -302,7 +307,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     add_config_workspace(p)
     add_conditions(p, ("B1", "B2"))
     p.add_argument("--operator-model", choices=OPERATOR_MODELS, default="paced", help=model_help)
-    p.add_argument("--log-every", type=int, default=None, metavar="N",
+    p.add_argument("--log-every", type=int, default=LOG_EVERY_DEFAULT, metavar="N",
                    help=log_every_help)
     p.set_defaults(func=_experiment)
 

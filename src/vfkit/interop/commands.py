@@ -74,7 +74,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument(
         "--rate-hz", default="all", metavar="HZ",
         help="messages per second of trial time (Hz): the first logged step at or after every 1/HZ s; "
-        "default: all, every logged step (100 Hz in the logs of vfkit study, experiment and sweep; "
+        "default: all, every logged step (100 Hz in the logs of vfkit study and experiment; "
         "1000 Hz with --log-every 1 and in vfkit simulate's)",
     )
     p.add_argument(

@@ -112,7 +112,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     s = p.add_subparsers(dest="ros2_command", required=True)
 
     def common(q: argparse.ArgumentParser) -> None:
-        add_config_workspace(q)
+        add_config_workspace(q, tables=" and a [ros2] table (profile, topics, rates, watchdogs)")
         q.add_argument(
             "--profile",
             choices=("sas", "crtk"),
