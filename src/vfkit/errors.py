@@ -28,6 +28,16 @@ class ConfigError(VfkitError, ValueError):
         super().__init__(f"{field} = {value!r} is not allowed: {allowed}")
 
 
+class TomlSyntaxError(ConfigError):
+    """A TOML file that does not parse: ``FILE:LINE: reason``, as compilers say it (a
+    ``ConfigError`` whose field is the file, for the code that catches those)."""
+
+    def __init__(self, path: str, line: int, reason: str) -> None:
+        self.field, self.value, self.allowed = path, "<file>", f"valid TOML ({reason})"
+        self.path, self.line, self.reason = path, line, reason
+        Exception.__init__(self, f"{path}:{line}: {reason} (not valid TOML)")
+
+
 class NonFiniteInputError(VfkitError, ValueError):
     """NaN or inf in an input of the control step (q, time, targets)."""
 

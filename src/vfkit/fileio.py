@@ -113,7 +113,17 @@ def read_toml(path: str | Path, what: str = "a readable file") -> dict[str, Any]
     try:
         return tomllib.loads(p.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(str(p), "<file>", f"valid TOML ({exc})") from None
+        import re
+
+        from vfkit.errors import TomlSyntaxError
+
+        # tomllib ends its message with "(at line L, column C)" (3.11; lineno from 3.14)
+        m = re.search(r"\s*\(at line (\d+), column (\d+)\)$", str(exc))
+        line = int(getattr(exc, "lineno", 0) or (m.group(1) if m else 0))
+        reason = str(exc)[: m.start()] if m else str(exc)
+        if m:
+            reason += f" (column {m.group(2)})"
+        raise TomlSyntaxError(str(p), line, reason) from None
     except UnicodeDecodeError as exc:
         raise ConfigError(str(p), "<file>", f"UTF-8 text (byte {exc.start} is not)") from None
     except OSError as exc:

@@ -303,7 +303,11 @@ def _chain_robot(name: str, base: Array, rot: Array, inst: Instrument, p: ArmPla
                               f"joint limits for the {n}-joint chain ({ch.source}: it gives none)")
         v = np.asarray(v, dtype=float)
         if v.shape != (n,) or not np.isfinite(v).all():
-            raise ConfigError(f"{where}.{name}.{key}", v.tolist(), f"{n} finite values (one per joint)")
+            # as the user wrote it: the revolute joints' values in degrees (a chain with
+            # prismatic joints has had its _deg and _mm lists' lengths checked already)
+            user = f"{key}_deg_s" if key == "q_dot_max" else f"{key}_deg"
+            raise ConfigError(f"{where}.{name}.{user}", np.round(np.rad2deg(v), 9).tolist(),
+                              f"{n} finite values, one per joint of the {n}-joint chain ({ch.source})")
         lim[key] = v
     return Robot(name, base, rot, inst, chain=ch, q_min=lim["q_min"], q_max=lim["q_max"],
                  q_dot_max=lim["q_dot_max"])

@@ -210,7 +210,9 @@ def config_from_table(table: Any, where: str = "[ros2]") -> Ros2Config:
         raise ConfigError(where, table, "a table")
     for k in table:
         if k not in _KEYS:
-            raise ConfigError(f"{where}.{k}", table[k], f"one of the keys {list(_KEYS)}")
+            from vfkit.errors import did_you_mean
+
+            raise ConfigError(f"{where}.{k}", table[k], f"a known key{did_you_mean(k, _KEYS)}: {list(_KEYS)}")
     kw: dict[str, Any] = {}
     for k, v in table.items():
         if k in ("arms", "masters"):
@@ -235,4 +237,4 @@ def load_config(path: str | None, profile: str | None = None) -> Ros2Config:
         table = dict(read_toml(path).get("ros2", {}))
     if profile:
         table["profile"] = profile
-    return config_from_table(table)
+    return config_from_table(table, where=f"{path}: [ros2]" if path else "[ros2]")
