@@ -225,7 +225,12 @@ def config_from_table(table: Any, where: str = "[ros2]") -> Ros2Config:
             kw[k] = dict(v)
         else:
             kw[k] = v
-    return Ros2Config(**kw)
+    try:
+        return Ros2Config(**kw)
+    except ConfigError as exc:  # a value refused: named with the file, as the keys are
+        if where == "[ros2]" or not exc.field.startswith("[ros2"):
+            raise
+        raise ConfigError(where.rsplit("[ros2]", 1)[0] + exc.field, exc.value, exc.allowed) from None
 
 
 def load_config(path: str | None, profile: str | None = None) -> Ros2Config:
