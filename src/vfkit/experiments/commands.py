@@ -181,8 +181,48 @@ def _study(args: argparse.Namespace) -> int:
             sources=sources,
             log_every=_log_every(args.log_every),
         )
-    print(json.dumps({"conditions": s["conditions"], "wilcoxon": s["wilcoxon"]}, indent=2))
+    print(summary_table(s, args.out))
     return 0
+
+
+#: the columns of the printed summary: (header, key in a condition's summary, format)
+_COLUMNS = (
+    ("trials", "trials", "{:d}"), ("done", "completed", "{:d}"), ("time [s]", "median_time_s", "{:.2f}"),
+    ("error [mm]", "mean_error_mm", "{:.2f}"), ("min shaft [mm]", "min_shaft_distance_mm", "{:.2f}"),
+    ("shaft coll.", "shaft_collisions", "{:d}"), ("anatomy coll.", "anatomy_collisions", "{:d}"),
+    ("peak force [N]", "peak_force_n", "{:.2f}"), ("QP fails", "qp_failures", "{:d}"),
+)
+
+
+def _cell(fmt: str, v: object) -> str:
+    import math
+
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "n/a"
+    return fmt.format(int(v) if fmt == "{:d}" else v)  # type: ignore[call-overload]
+
+
+def summary_table(s: dict[str, object], out: str) -> str:
+    """What `vfkit study` / `experiment` print: one line per condition (median completion
+    time, mean guide error, closest shafts, collisions, peak force) and the paired Wilcoxon
+    p-values ("n/a" with too few pairs); every number is in OUT/summary.json."""
+    conds: dict[str, dict[str, object]] = s["conditions"]  # type: ignore[assignment]
+    head = ["condition", *(h for h, _, _ in _COLUMNS)]
+    rows = [[c, *(_cell(f, d.get(k)) for _, k, f in _COLUMNS)] for c, d in conds.items()]
+    w = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
+    lines = ["  ".join(x.ljust(w[i]) if i == 0 else x.rjust(w[i]) for i, x in enumerate(r))
+             for r in [head, *rows]]
+    tests: dict[str, dict[str, object]] = s.get("wilcoxon") or {}  # type: ignore[assignment]
+    if tests:
+        lines.append("Wilcoxon signed-rank, paired by (operator, trial), two-tailed:")
+        for pair, t in tests.items():
+            n = int(t.get("pairs", 0))  # type: ignore[call-overload]
+            note = "" if n >= 2 else " (a test needs 2 pairs or more)"
+            lines.append(f"  {pair}: {n} pair{'s' if n != 1 else ''}, "
+                         f"time p = {_cell('{:.3g}', t.get('time_p'))}, "
+                         f"error p = {_cell('{:.3g}', t.get('error_p'))}{note}")
+    lines.append(f"all numbers: {out}/summary.json; every trial: {out}/trials.csv")
+    return "\n".join(lines)
 
 
 def _experiment(args: argparse.Namespace) -> int:
@@ -200,7 +240,7 @@ def _experiment(args: argparse.Namespace) -> int:
             operator_model=args.operator_model, conditions=conds, sources=sources,
             log_every=_log_every(args.log_every),
         )
-    print(json.dumps({"conditions": s["conditions"], "wilcoxon": s["wilcoxon"]}, indent=2))
+    print(summary_table(s, args.out))
     return 0
 
 

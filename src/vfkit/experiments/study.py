@@ -421,8 +421,14 @@ def condition_summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+#: fewer usable pairs than this give no p-value (NaN, written null, shown "n/a"): a signed-rank
+#: test of one pair has p = 1 whatever the difference, which would read as a finding
+MIN_WILCOXON_PAIRS = 2
+
+
 def paired_wilcoxon(rows: Sequence[dict[str, Any]], a: str, b: str) -> dict[str, Any]:
-    """Two-tailed Wilcoxon signed-rank of condition a vs b, paired by (operator, trial)."""
+    """Two-tailed Wilcoxon signed-rank of condition a vs b, paired by (operator, trial); a
+    metric with fewer than ``MIN_WILCOXON_PAIRS`` usable pairs has p = NaN (no test)."""
     ka = {(r["operator"], r["trial"]): r for r in rows if r["condition"] == a}
     kb = {(r["operator"], r["trial"]): r for r in rows if r["condition"] == b}
     keys = sorted(set(ka) & set(kb))
@@ -431,8 +437,8 @@ def paired_wilcoxon(rows: Sequence[dict[str, Any]], a: str, b: str) -> dict[str,
         x = np.array([ka[k][metric] for k in keys], dtype=float)
         y = np.array([kb[k][metric] for k in keys], dtype=float)
         ok = np.isfinite(x) & np.isfinite(y)
-        if ok.sum() < 1 or np.all(x[ok] == y[ok]):
-            out[name] = float("nan") if ok.sum() < 1 else 1.0
+        if ok.sum() < MIN_WILCOXON_PAIRS or np.all(x[ok] == y[ok]):
+            out[name] = float("nan") if ok.sum() < MIN_WILCOXON_PAIRS else 1.0
             continue
         out[name] = float(wilcoxon(x[ok], y[ok], alternative="two-sided").pvalue)
     return out
