@@ -151,7 +151,7 @@ def workload_table(
             ps = sorted({p for p, c in by if c == a} & {p for p, c in by if c == b})
             x = np.array([by[p, a].summed for p in ps])
             y = np.array([by[p, b].summed for p in ps])
-            if len(ps) < 1:
+            if len(ps) < 2:  # one pair tests nothing (p = 1 whatever it is): no p, "n/a"
                 pv = float("nan")
             elif np.all(x == y):
                 pv = 1.0
