@@ -81,6 +81,10 @@ def _run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print("\nvfkit: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `vfkit presets | head`: the reader has what it wanted
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # no second error when Python flushes stdout
+        return 0
     except VfkitError as exc:
         print(f"vfkit: error: {exc}", file=sys.stderr)
         return 2

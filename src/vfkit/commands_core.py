@@ -48,6 +48,14 @@ def expanded_toml(preset: Preset) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _label(key: str) -> str:
+    """A preset field and its unit: ``eta [1/s]``; a key that says its unit in its name
+    (``r_min_mm``, ``rcm_speed_max_mm_s``, ``force_limit_n``) as it is."""
+    unit = UNITS.get(key)
+    suffix = {"mm": "_mm", "mm/s": "_mm_s", "N": "_n"}.get(unit or "")
+    return key if unit is None or (suffix and key.endswith(suffix)) else f"{key} [{unit}]"
+
+
 def _presets(args: argparse.Namespace) -> int:
     presets = load_presets(args.config) if args.config else PRESETS
     if args.expand:
@@ -60,15 +68,15 @@ def _presets(args: argparse.Namespace) -> int:
         f.name for f in fields(next(iter(presets.values())))
         if f.name not in ("name", "description", "constraints", "objectives")
     ]
-    width = max(len(k) + len(UNITS.get(k, "")) + 3 for k in keys)
-    print(" " * width + "".join(f"{n:>10}" for n in names))
+    labels = {k: _label(k) for k in keys}
+    width = max(len(v) for v in labels.values()) + 1
+    cells = {(n, k): (("yes" if v else "no") if isinstance(v, bool) else str(v))
+             for n in names for k in keys for v in [getattr(presets[n], k)]}
+    # a column as wide as its name or its widest value and two spaces (A3_ANATOMY keeps a gap)
+    cols = [max(10, len(n) + 2, *(len(cells[n, k]) + 2 for k in keys)) for n in names]
+    print(" " * width + "".join(f"{n:>{c}}" for n, c in zip(names, cols)))
     for k in keys:
-        label = f"{k} [{UNITS[k]}]" if k in UNITS else k
-        vals = []
-        for n in names:
-            v = getattr(presets[n], k)
-            vals.append(f"{('yes' if v else 'no') if isinstance(v, bool) else v:>10}")
-        print(f"{label:<{width}}" + "".join(vals))
+        print(f"{labels[k]:<{width}}" + "".join(f"{cells[n, k]:>{c}}" for n, c in zip(names, cols)))
     print()
     for n in names:
         print(f"{n}: {presets[n].description}")
