@@ -56,3 +56,21 @@ def test_the_printed_summary_is_a_table_with_n_a_for_one_pair():
     assert "A1-A3: 1 pair, time p = n/a, error p = n/a" in text
     assert "{" not in text and len(lines) < 12
     assert lines[-1] == "all numbers: out/x/summary.json; every trial: out/x/trials.csv"
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_loop_path_caption_says_when_its_one_trial_ranks_otherwise_than_all(seed):
+    from vfkit.experiments.report import loop_paths_caption
+
+    rng = np.random.default_rng(seed)
+    rows = _rows(rng, int(rng.integers(2, 5)), int(rng.integers(2, 4)))
+    first = {c: next(r for r in rows if r["condition"] == c) for c in ("A1", "A2", "A3")}
+    first["A1"]["mean_error_mm"] = 2.3
+    first["A2"]["mean_error_mm"], first["A3"]["mean_error_mm"] = 1.58, 1.71  # this trial: A3 worse
+    for r in rows[3:]:  # every other trial: A3 better than A2
+        r["mean_error_mm"] = {"A1": 2.5, "A2": 1.6, "A3": 1.2}[r["condition"]]
+    text = loop_paths_caption(rows, ["A1", "A2", "A3"])
+    assert "naive1's trial 1 in each condition" in text and "A2 1.58 mm, A3 1.71 mm" in text
+    assert "ranks the conditions A2 < A3 < A1" in text and "ranks them A3 < A2 < A1" in text, text
+    first["A3"]["mean_error_mm"] = 1.0  # now the one trial agrees with the means: no such sentence
+    assert "ranks" not in loop_paths_caption(rows, ["A1", "A2", "A3"])

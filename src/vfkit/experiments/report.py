@@ -427,6 +427,37 @@ def reconcile_text(
     return "".join(L)
 
 
+def loop_paths_caption(rows: list[dict[str, Any]], conditions: list[str]) -> str:
+    """What the loop-path figure's panels are: the first trial of each condition in the run's
+    order (as ``vfkit.experiments.study`` picks them: not chosen for how they look), its mean
+    errors, and, when that one trial ranks the conditions otherwise than all trials do, so."""
+    pick = {c: next((r for r in rows if r["condition"] == c), None) for c in conditions}
+    pick = {c: r for c, r in pick.items() if r is not None}
+    if not pick:
+        return ""
+    first = next(iter(pick.values()))
+    same = all(r["operator"] == first["operator"] and int(r["trial"]) == int(first["trial"])
+               for r in pick.values())
+    who = (f"{first['operator']}'s trial {int(first['trial'])} in each condition" if same
+           else "each condition's first trial")
+    errs = ", ".join(f"{c} {float(r['mean_error_mm']):.2f} mm" for c, r in pick.items())
+    text = (f"The loop-path panels show one trial, not a chosen one: {who}, the first of the run. "
+            f"Their mean errors: {errs}.")
+    means = {c: float(np.nanmean([float(r["mean_error_mm"]) for r in rows if r["condition"] == c]))
+             for c in pick}
+    order_one = sorted(pick, key=lambda c: float(pick[c]["mean_error_mm"]))
+    order_all = sorted(pick, key=lambda c: means[c])
+    if order_one != order_all:
+        n = sum(1 for r in rows if r["condition"] == conditions[0])
+        text += (
+            f" This one trial ranks the conditions {' < '.join(order_one)}, the mean over all {n} trials of "
+            f"each ranks them {' < '.join(order_all)} ("
+            + ", ".join(f"{c} {means[c]:.2f} mm" for c in order_all)
+            + "): one trial's path shows its operator's noise of that run, the table above the conditions."
+        )
+    return text
+
+
 def _read_rows(path: Path) -> list[dict[str, Any]]:
     import csv
 
@@ -537,7 +568,7 @@ def render(
         + " |"
     )
     L.append(
-        "| Instrument-anatomy contacts (events / trials with any) | (A1 studied) | | | "
+        "| Instrument-anatomy contacts (events / trials with any) | not in the paper | | | "
         + " | ".join(
             f"{sc[c]['anatomy_collisions']} / {sc[c].get('trials_with_anatomy_collision', 'n/a')}"
             for c in ("A1", "A2", "A3")
@@ -572,6 +603,8 @@ def render(
         L.append(f"| {k} | {_p(v['time_p'])} | {_p(v['error_p'])} | {paper_p.get(k, '')} |")
     L.append("\n![force and shaft distance](study/force_shaft_distance.png)\n")
     L.append("\n![R2's tooltip about R1's shaft, with the guide cylinder](study/loop_paths.png)\n")
+    if study_rows:
+        L.append(loop_paths_caption(study_rows, list(sc)) + "\n")
     L.append("![distributions](study/distributions.png)\n")
     # --- experiment
     L.append("## 3. Experiment, surgeon profiles (paper Table III)\n")
