@@ -164,9 +164,11 @@ def _figure(path: Path, runs: dict[str, dict[str, Any]], eta_d: float) -> None:
         ax.set_title(title)
         ax.set_ylim(*ylim)
         ax.grid(alpha=0.3)
-        ax.legend(loc="upper right")
     axes[-1].set_xlabel("time [s]")
     fig.suptitle("Tooltip held on a moving plane d(t) = d0 + 10 mm sin(2 pi 0.1 t)")
-    fig.tight_layout()
+    # one legend for the three panels, above them: inside a panel it covered the zoom's curves
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", ncol=2, bbox_to_anchor=(0.5, 0.955), frameon=False)
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.93))
     fig.savefig(path, dpi=120)
     plt.close(fig)
