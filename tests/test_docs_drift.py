@@ -306,3 +306,11 @@ def test_the_log_every_default_is_the_simulators():
     from vfkit.sim.loop import BULK_LOG_EVERY
 
     assert LOG_EVERY_DEFAULT == BULK_LOG_EVERY, "vfkit study/experiment --log-every's default is not BULK_LOG_EVERY"
+
+
+def test_the_start_pose_tolerances_are_the_documented_ones():
+    from vfkit.workspace import START_ANGLE_TOL_RAD, START_TIP_TOL_M
+
+    text = "\n".join(_section(ROOT / "docs" / "toml.md", "## The workspace table"))
+    assert START_TIP_TOL_M == 1e-7 and "within 0.1 µm" in text, "docs/toml.md: the IK's tip tolerance"
+    assert START_ANGLE_TOL_RAD == 1e-6 and "within 1 µrad" in text, "docs/toml.md: the IK's angle tolerance"

@@ -121,6 +121,13 @@ class ArmPlacement:
 DEFAULT_Q_SEED = np.array([0.0, 0.3, 1.2, 0.0, 0.8, 0.0])
 
 
+#: how closely the start pose's inverse kinematics must reach the start tooltip (m) and shaft
+#: direction (rad) for a workspace to be built (docs/toml.md, "The workspace table"): the
+#: trial starts where the table says, not near it
+START_TIP_TOL_M = 1e-7
+START_ANGLE_TOL_RAD = 1e-6
+
+
 def build_workspace(
     *,
     thorax: Thorax | None = None,
@@ -242,7 +249,7 @@ def build_workspace(
         if seed.shape != (n,):
             raise ConfigError(f"{where}.{name}.q_seed_deg", np.rad2deg(seed).tolist(), f"{n} joint values")
         q_ik, err, ang = tip_direction_ik(robot, tip=tip, direction=l, q0=seed)
-        if err > 1e-7 or ang > 1e-6:
+        if err > START_TIP_TOL_M or ang > START_ANGLE_TOL_RAD:
             reach = fla.norm(flange - base)
             raise ConfigError(
                 f"{where}.{name}",
@@ -250,8 +257,10 @@ def build_workspace(
                  "tip_mm": np.round(tip * 1e3, 2).tolist(), "direction": np.round(l, 4).tolist()},
                 f"a placement from which the start pose is reachable inside the joint limits: the "
                 f"inverse kinematics misses the tip by {err * 1e3:.3g} mm and the shaft direction by "
-                f"{np.rad2deg(ang):.3g} deg (the flange is {reach * 1e3:.0f} mm from the base); move the "
-                "base nearer the entry point, change the tip or the direction, or give q_seed_deg",
+                f"{np.rad2deg(ang):.3g} deg (it must reach both within {START_TIP_TOL_M * 1e3:g} mm and "
+                f"{np.rad2deg(START_ANGLE_TOL_RAD):.2g} deg; the flange is {reach * 1e3:.0f} mm from the "
+                "base); move the base nearer the entry point, change the tip or the direction, or give "
+                "q_seed_deg",
             )
         qs.append(q_ik)
         robots.append(robot)
