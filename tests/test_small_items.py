@@ -54,7 +54,7 @@ def test_presets_prints_each_arms_absolute_base_yaw(tmp_path, capsys):
 
 def test_toml_md_documents_the_default_base_yaw():
     text = (ROOT / "docs" / "toml.md").read_text()
-    row = next(line for line in text.splitlines() if line.startswith("| `.base_yaw_deg`"))
+    row = next(line for line in text.splitlines() if line.startswith("| `base_yaw_deg`"))
     assert "16.7" in row and "163.3" in row and "absolute" in row
 
 
