@@ -431,8 +431,11 @@ def loop_paths_caption(rows: list[dict[str, Any]], conditions: list[str]) -> str
     """What the loop-path figure's panels are: the first trial of each condition in the run's
     order (as ``vfkit.experiments.study`` picks them: not chosen for how they look), its mean
     errors, and, when that one trial ranks the conditions otherwise than all trials do, so."""
-    pick = {c: next((r for r in rows if r["condition"] == c), None) for c in conditions}
-    pick = {c: r for c, r in pick.items() if r is not None}
+    pick: dict[str, dict[str, Any]] = {}
+    for c in conditions:
+        r = next((x for x in rows if x["condition"] == c), None)
+        if r is not None:
+            pick[c] = r
     if not pick:
         return ""
     first = next(iter(pick.values()))

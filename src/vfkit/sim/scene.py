@@ -214,6 +214,71 @@ def _instrument_splits(chain: Chain, *, q_min: Array, q_max: Array) -> dict[int,
     return found or {}
 
 
+class _ChainLinks:
+    """The link geoms of a chain arm's bodies (``_chain_arm_xml``): link k runs from body k's
+    origin to the next joint's (k = 0: the base's to joint 1's; k = n: joint n's to the
+    flange), as a tapered capsule, an insertion stage's thin rod, or, in front of the flange
+    on the instrument's line, the instrument itself (``_instrument_splits``)."""
+
+    def __init__(self, chain: Chain, *, name: str, rgba: str, r_shaft: float, link_radius_m: float,
+                 splits: dict[int, tuple[float, float]]) -> None:
+        self.chain, self.name, self.rgba, self.r_shaft = chain, name, rgba, r_shaft
+        self.link_radius_m, self.splits = link_radius_m, splits
+        self.poses = [_origin_pos_quat(j.origin) for j in chain.joints]
+
+    def axis_in_parent(self, j: int) -> Array:
+        """Joint j's axis in its parent body (j - 1's, or the base's)."""
+        R = np.empty(9)
+        mujoco.mju_quat2Mat(R, self.poses[j][1])
+        return R.reshape(3, 3) @ np.asarray(self.chain.joints[j].axis, dtype=float)
+
+    def on_insertion(self, k: int, to: Array) -> bool:
+        """Link k (in body k) lies along a prismatic joint's axis line: joint k's own (it
+        carries the link along it) or joint k + 1's (the link leads to it)."""
+        u, joints = _unit(to), self.chain.joints
+        if k >= 1 and joints[k - 1].prismatic:
+            if abs(abs(u @ np.asarray(joints[k - 1].axis, dtype=float)) - 1.0) < 1e-9:
+                return True
+        if k >= self.chain.n or not joints[k].prismatic:
+            return False
+        return bool(abs(abs(u @ self.axis_in_parent(k)) - 1.0) < 1e-9)
+
+    def radius(self, k: int, length: float) -> float:
+        """Link k's radius: tapering from the base, at most half its length, at least 1.5 shafts."""
+        taper = self.link_radius_m * (1.0 - 0.6 * k / self.chain.n)
+        return max(min(taper, 0.5 * length), min(taper, 1.5 * self.r_shaft))
+
+    def capsule(self, k: int, a: Array, b: Array, size: float, color: str, part: str = "") -> str:
+        return (f'<geom name="{self.name}_link{k}{part}_geom" type="capsule" fromto="{_f(a)} {_f(b)}" '
+                f'size="{size:.6g}" rgba="{color}" group="{GROUP_ROBOT}"/>')
+
+    def robot_part(self, k: int, a: Array, b: Array) -> list[str]:
+        """Link k from a to b (body k), outside the patient: an insertion stage's rod or a link."""
+        length = float(np.linalg.norm(b - a))
+        if length <= 1e-9:
+            return []
+        if self.on_insertion(k, b - a):
+            return [self.capsule(k, a, b, 1.5 * self.r_shaft, SHAFT_RGBA)]
+        return [self.capsule(k, a, b, self.radius(k, length), self.rgba)]
+
+    def link(self, k: int, to: Array) -> list[str]:
+        """The geoms of link k, from body k's origin to ``to``."""
+        if float(np.linalg.norm(to)) <= 1e-9:
+            if k == 0:
+                return []
+            # nothing drawn, but a moving body needs a mass (the model is kinematic only)
+            return ['<inertial pos="0 0 0" mass="1e-3" diaginertia="1e-9 1e-9 1e-9"/>']
+        if k not in self.splits:
+            return self.robot_part(k, np.zeros(3), to)
+        s_f, u = self.splits[k]
+        at = float(np.clip(s_f, 0.0, 1.0)) * to  # the flange's point on the link
+        front, back = (to, np.zeros(3)) if u > 0 else (np.zeros(3), to)
+        out = self.robot_part(k, back, at)
+        if np.linalg.norm(front - at) > 1e-9:  # in front of the flange: the instrument
+            out.append(self.capsule(k, at, front, self.r_shaft, SHAFT_RGBA, "_instrument" if out else ""))
+        return out
+
+
 def _chain_arm_xml(ws: Workspace, i: int, chain: Chain, *, link_radius_m: float) -> str:
     """A serial chain arm (``vfkit.chain.Chain``): body j at joint j's origin in body j-1 (the
     base for j = 1), a hinge about (revolute) or slide along (prismatic) the joint's axis, a
@@ -245,61 +310,10 @@ def _chain_arm_xml(ws: Workspace, i: int, chain: Chain, *, link_radius_m: float)
         raise ConfigError(f"{name}.chain", n, f"{robot.n} joints, as the robot has")
     L = robot.instrument.length_m
     r_shaft = 0.5 * robot.instrument.diameter_m
-    rgba = ARM_RGBA[i]
-    poses = [_origin_pos_quat(j.origin) for j in chain.joints]
+    d = _ChainLinks(chain, name=name, rgba=ARM_RGBA[i], r_shaft=r_shaft, link_radius_m=link_radius_m,
+                    splits=_instrument_splits(chain, q_min=robot.q_min, q_max=robot.q_max))
+    poses, radius, axis_in_parent, link = d.poses, d.radius, d.axis_in_parent, d.link
     end_pos, end_quat = _origin_pos_quat(chain.end)
-
-    def axis_in_parent(j: int) -> Array:
-        """Joint j's axis in its parent body (j - 1's, or the base's)."""
-        R = np.empty(9)
-        mujoco.mju_quat2Mat(R, poses[j][1])
-        return R.reshape(3, 3) @ np.asarray(chain.joints[j].axis, dtype=float)
-
-    def on_insertion(k: int, to: Array) -> bool:
-        """Link k (in body k) lies along a prismatic joint's axis line: joint k's own (it
-        carries the link along it) or joint k + 1's (the link leads to it)."""
-        u = _unit(to)
-        if k >= 1 and chain.joints[k - 1].prismatic:
-            if abs(abs(u @ np.asarray(chain.joints[k - 1].axis, dtype=float)) - 1.0) < 1e-9:
-                return True
-        return k < n and chain.joints[k].prismatic and bool(abs(abs(u @ axis_in_parent(k)) - 1.0) < 1e-9)
-
-    def radius(k: int, length: float) -> float:
-        # link k: 0 = base -> joint 1, k = joint k -> joint k + 1 (or the flange for k = n)
-        taper = link_radius_m * (1.0 - 0.6 * k / n)
-        return max(min(taper, 0.5 * length), min(taper, 1.5 * r_shaft))
-
-    splits = _instrument_splits(chain, q_min=robot.q_min, q_max=robot.q_max)
-
-    def capsule(k: int, a: Array, b: Array, size: float, color: str, part: str = "") -> str:
-        return (f'<geom name="{name}_link{k}{part}_geom" type="capsule" fromto="{_f(a)} {_f(b)}" '
-                f'size="{size:.6g}" rgba="{color}" group="{GROUP_ROBOT}"/>')
-
-    def robot_part(k: int, a: Array, b: Array, part: str = "") -> list[str]:
-        """Link k from a to b (body k), outside the patient: an insertion stage's rod or a link."""
-        length = float(np.linalg.norm(b - a))
-        if length <= 1e-9:
-            return []
-        if on_insertion(k, b - a):
-            return [capsule(k, a, b, 1.5 * r_shaft, SHAFT_RGBA, part)]
-        return [capsule(k, a, b, radius(k, length), rgba, part)]
-
-    def link(k: int, to: Array) -> list[str]:
-        length = float(np.linalg.norm(to))
-        if length <= 1e-9:
-            if k == 0:
-                return []
-            # nothing drawn, but a moving body needs a mass (the model is kinematic only)
-            return ['<inertial pos="0 0 0" mass="1e-3" diaginertia="1e-9 1e-9 1e-9"/>']
-        if k not in splits:
-            return robot_part(k, np.zeros(3), to)
-        s_f, u = splits[k]
-        at = float(np.clip(s_f, 0.0, 1.0)) * to  # the flange's point on the link
-        front, back = (to, np.zeros(3)) if u > 0 else (np.zeros(3), to)
-        out = robot_part(k, back, at)
-        if np.linalg.norm(front - at) > 1e-9:  # in front of the flange: the instrument
-            out.append(capsule(k, at, front, r_shaft, SHAFT_RGBA, "_instrument" if out else ""))
-        return out
 
     lines = [f'<body name="{name}_base" pos="{_f(robot.base_position)}" quat="{_f(robot.base_rotation)}">']
     if np.linalg.norm(poses[0][0]) > 1e-9:  # a base frame at the first joint (the PSM's RCM) has none
