@@ -350,7 +350,7 @@ def _check_link(pin: Any, model: Any, p: Path, *, link: str, what: str) -> None:
 
 def _previous(frame: Any) -> int:
     """The frame a Pinocchio frame hangs from (``parentFrame``; ``previousFrame`` before 3.0)."""
-    return int(getattr(frame, "parentFrame", getattr(frame, "previousFrame", -1)))
+    return int(frame.parentFrame if hasattr(frame, "parentFrame") else frame.previousFrame)
 
 
 def _parse_urdf(pin: Any, p: Path) -> tuple[Any, str]:
