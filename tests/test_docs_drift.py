@@ -314,3 +314,27 @@ def test_the_start_pose_tolerances_are_the_documented_ones():
     text = "\n".join(_section(ROOT / "docs" / "toml.md", "## The workspace table"))
     assert START_TIP_TOL_M == 1e-7 and "within 0.1 µm" in text, "docs/toml.md: the IK's tip tolerance"
     assert START_ANGLE_TOL_RAD == 1e-6 and "within 1 µrad" in text, "docs/toml.md: the IK's angle tolerance"
+
+
+def test_every_objective_type_is_documented_with_the_keys_it_takes():
+    """docs/toml.md's objectives table: a row per registered type, its keys those of the
+    type's constructor in the TOML spelling (``*_m`` as ``*_mm``; ``KEY_deg`` for an angle)."""
+    import inspect
+
+    from vfkit.objectives import OBJECTIVE_TYPES
+
+    rows = {}
+    for line in _section(ROOT / "docs" / "toml.md", "## Objectives: `[[NAME.objectives]]`"):
+        cells = line.split("|")
+        if len(cells) > 4 and re.fullmatch(r"\s*`\w+`\s*", cells[1]):
+            rows[cells[1].strip(" `")] = set(re.findall(r"`(\w+)`", cells[3]))
+    assert set(rows) == set(OBJECTIVE_TYPES), (
+        f"docs/toml.md, '## Objectives': rows {sorted(rows)}, registered types {sorted(OBJECTIVE_TYPES)}"
+    )
+    for name, cls in OBJECTIVE_TYPES.items():
+        params = [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
+        expected = {p[:-2] + "_mm" if p.endswith("_m") else p for p in params}
+        missing = sorted(expected - rows[name])
+        extra = sorted(k for k in rows[name] - expected if not (k.endswith("_deg") and k[:-4] in expected))
+        assert not missing, f"docs/toml.md, '## Objectives', {name}: no key(s) {missing} ({cls.__name__} takes them)"
+        assert not extra, f"docs/toml.md, '## Objectives', {name}: key(s) {extra}, which {cls.__name__} does not take"
