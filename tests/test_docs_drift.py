@@ -338,3 +338,22 @@ def test_every_objective_type_is_documented_with_the_keys_it_takes():
         extra = sorted(k for k in rows[name] - expected if not (k.endswith("_deg") and k[:-4] in expected))
         assert not missing, f"docs/toml.md, '## Objectives', {name}: no key(s) {missing} ({cls.__name__} takes them)"
         assert not extra, f"docs/toml.md, '## Objectives', {name}: key(s) {extra}, which {cls.__name__} does not take"
+
+
+def test_every_key_table_of_the_loaders_has_a_documented_section():
+    """A new key table in a loader (say a ``_SERVO_KEYS`` for ``[workspace.R1.servo]``) needs
+    its section in the docs and its line in ``_loader_tables`` above, or this says which."""
+    from vfkit import workspace as w
+    from vfkit.ros2 import config as ros2
+    from vfkit.sweep import spec
+
+    mapped = {name.split(" ")[0] for name, *_ in _loader_tables()}
+    mapped |= {"vfkit.sweep.spec.DESIGN_KEYS"}  # test_the_sweep_design_and_its_distributions_...
+    found = {f"{mod.__name__}.{n}" for mod in (w, ros2, spec) for n in vars(mod)
+             if re.fullmatch(r"_?([A-Z][A-Z0-9_]*_)?KEYS", n) and isinstance(getattr(mod, n), (set, frozenset, tuple))}
+    assert {"vfkit.workspace._ARM_KEYS", "vfkit.ros2.config._KEYS", "vfkit.sweep.spec.TOP_KEYS"} <= found, found
+    unmapped = sorted(found - mapped)
+    assert not unmapped, (
+        f"key tables without a documented section: {unmapped}; give each a section (docs/toml.md or "
+        "docs/sweep.md) with a key table and a line in tests/test_docs_drift.py::_loader_tables"
+    )
