@@ -6,7 +6,11 @@ profile = "sas"                    # sas (sas_robot_driver) or crtk (dVRK-style)
 arms = ["/vfkit/R1", "/vfkit/R2"]  # each robot driver's namespace
 masters = ["/vfkit/M1", "/vfkit/M2"]  # each haptic device's namespace (CRTK)
 command = "positions"              # sas: positions (q + dt q_dot, held if vfkit stalls) or velocities
-watchdog_ms = 20.0                 # robot joint states older than this stop the arms
+watchdog_ms = 100.0                # robot joint states older than this stop the arms (default:
+                                   # the larger of 100 ms and 10 driver periods, said at start)
+joint_names = [["R1_joint1", ...], ["R2_joint1", ...]]  # each arm's JointState names (any order)
+rearm_from = ["/operator_console"]  # ROS 2 nodes whose messages on rearm re-arm (default: none,
+                                   # only `rearm` typed on the node's terminal)
 master_timeout_ms = 100.0          # master poses older than this hold the arms
 diagnostics = "/vfkit/diagnostics"
 rearm = "/vfkit/rearm"             # a message here re-arms after a stop
@@ -58,7 +62,13 @@ _KEYS = (
     "fakes_cpu",
     "fakes_rt_priority",
     "lock_memory",
+    "joint_names",
+    "rearm_from",
 )
+#: the watchdog when ``watchdog_ms`` is not set: the larger of this and WATCHDOG_PERIODS of
+#: the joint-state period seen at start-up (docs/ros2.md, "What the node guarantees")
+WATCHDOG_FLOOR_MS = 100.0
+WATCHDOG_PERIODS = 10.0
 
 
 @dataclass(frozen=True)
@@ -79,7 +89,9 @@ class Ros2Config:
     #: positions: q + dt q_dot each cycle, which a driver holds if vfkit stalls (as the authors'
     #: VS050 driver takes them); velocities are held too, and run on while vfkit stalls
     command: str = "positions"
-    watchdog_ms: float = 20.0
+    #: joint states older than this stop the arms; None: derived at start-up from the
+    #: drivers' period (WATCHDOG_FLOOR_MS, WATCHDOG_PERIODS), said on stderr
+    watchdog_ms: float | None = None
     master_timeout_ms: float = 100.0
     diagnostics: str = "/vfkit/diagnostics"
     rearm: str = "/vfkit/rearm"
@@ -109,6 +121,10 @@ class Ros2Config:
     #: an unlimited RLIMIT_MEMLOCK), so that no cycle waits for a page the kernel dropped
     lock_memory: bool = False
     remap: dict[str, str] = field(default_factory=dict)
+    #: each arm's joint names as its JointState lists them (any order); None: R1_joint1 ...
+    joint_names: tuple[tuple[str, ...], ...] | None = None
+    #: the ROS 2 nodes (fully qualified) whose messages on ``rearm`` re-arm the node
+    rearm_from: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.profile not in PROFILES:
@@ -137,7 +153,29 @@ class Ros2Config:
             raise ConfigError("[ros2].lock_memory", self.lock_memory, "true or false")
         if self.gid_size not in (16, 24) or isinstance(self.gid_size, bool):
             raise ConfigError("[ros2].gid_size", self.gid_size, "16 (ROS 2 Iron and later) or 24 (Humble)")
-        for key in ("watchdog_ms", "master_timeout_ms", "rate_hz", "jump_rad", "follow_rad"):
+        if self.joint_names is not None:
+            jn = self.joint_names
+            ok = len(jn) == 2 and all(
+                len(set(a)) == len(a) and all(isinstance(x, str) and x for x in a) for a in jn
+            )
+            if not ok:
+                raise ConfigError("[ros2].joint_names", jn, "two lists of distinct joint names, one per arm")
+        from vfkit.ros2.graph import check_node_name
+
+        for who in self.rearm_from:
+            ns, _, name = str(who).rpartition("/")
+            try:
+                if not str(who).startswith("/"):
+                    raise ConfigError("", "", "")
+                check_node_name(name, ns or "/")
+            except ConfigError:
+                why = "fully qualified ROS 2 node names: /operator_console"
+                raise ConfigError("[ros2].rearm_from", who, why) from None
+        if self.watchdog_ms is not None:
+            v = self.watchdog_ms
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
+                raise ConfigError("[ros2].watchdog_ms", v, "a finite number > 0 (left out: derived at start)")
+        for key in ("master_timeout_ms", "rate_hz", "jump_rad", "follow_rad"):
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"[ros2].{key}", v, "a finite number > 0")
@@ -182,6 +220,17 @@ class Ros2Config:
         }[role]
         return Topic(self.remap.get(f"M{master + 1}.{role}", name), typ, "default", 1)
 
+    def joint_names_of(self, arm: int, n: int) -> tuple[str, ...]:
+        """The joint names arm ``arm`` (0, 1) with ``n`` joints lists in its JointState."""
+        from vfkit.ros2.guards import default_joint_names
+
+        if self.joint_names is None:
+            return default_joint_names(arm, n)
+        names = tuple(self.joint_names[arm])
+        if len(names) != n:
+            raise ConfigError(f"[ros2].joint_names[{arm}]", list(names), f"{n} names (R{arm + 1}'s joints)")
+        return names
+
     def topics(self) -> list[tuple[str, Topic, str]]:
         """Every topic: (role, topic, "in" or "out" for the live node)."""
         out = []
@@ -216,6 +265,14 @@ def config_from_table(table: Any, where: str = "[ros2]") -> Ros2Config:
         if k in ("arms", "masters"):
             if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
                 raise ConfigError(f"{where}.{k}", v, "a list of two namespaces")
+            kw[k] = tuple(v)
+        elif k == "joint_names":
+            if not (isinstance(v, list) and len(v) == 2 and all(isinstance(a, list) for a in v)):
+                raise ConfigError(f"{where}.joint_names", v, "two lists of joint names, one per arm")
+            kw[k] = tuple(tuple(a) for a in v)
+        elif k == "rearm_from":
+            if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+                raise ConfigError(f"{where}.rearm_from", v, "a list of ROS 2 node names: /operator_console")
             kw[k] = tuple(v)
         elif k == "remap":
             if not isinstance(v, dict) or not all(isinstance(x, str) for x in v.values()):

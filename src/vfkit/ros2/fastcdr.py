@@ -421,6 +421,17 @@ def wrench_force(data: bytes) -> tuple[float, float, float]:
     return fx, fy, fz
 
 
+def take_with_info(reader: Any, n: int = 64) -> list[tuple[bytes, Any]]:
+    """(CDR bytes, SampleInfo) of every valid sample waiting, oldest first (the info names
+    the writer: ``publication_handle``)."""
+    if ddspy_take is None:  # pragma: no cover
+        return [(x.serialize(), x.sample_info) for x in reader.take(N=n) if hasattr(x, "serialize")]
+    ret = ddspy_take(reader._ref, _MASK, n)  # noqa: SLF001
+    if isinstance(ret, int):
+        _failed(ret, f"taking from {reader!r}")
+    return [(data, info) for data, info in ret if info.valid_data]
+
+
 def take_all_bytes(reader: Any, n: int = 64) -> list[bytes]:
     """The CDR bytes of every valid sample waiting (oldest first), without deserialising."""
     if ddspy_take is None:  # pragma: no cover

@@ -24,7 +24,7 @@ import math
 import struct
 import sys
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -34,10 +34,12 @@ from vfkit.errors import ConfigError, VfkitError
 from vfkit.quat import Array
 from vfkit.ros2 import fastcdr
 from vfkit.ros2 import msgs as _msgs
-from vfkit.ros2.config import Ros2Config, Topic
+from vfkit.ros2.config import WATCHDOG_FLOOR_MS, WATCHDOG_PERIODS, Ros2Config, Topic
 from vfkit.ros2.cycle import advance as _advance
 from vfkit.ros2.cycle import put_finite as _put_finite
-from vfkit.ros2.endpoint import Ros2Participant, matched_publications
+from vfkit.ros2.endpoint import Ros2Participant, publication_count
+from vfkit.ros2.guards import NamedJointStates, RearmSources, other_publishers
+from vfkit.ros2.live_parts import DiagDraft, diag_values, warm_up
 
 #: the ROS 2 node `vfkit ros2 run` is in ROS 2's graph (namespace /; vfkit.ros2.graph)
 NODE_NAME = "vfkit"
@@ -81,24 +83,35 @@ _DECODERS: dict[str, Any] = {
 
 
 class Latest:
-    """The newest sample of a subscription (decoded) and when it arrived (monotonic s)."""
+    """The newest sample of a subscription (decoded) and when it arrived (monotonic s).
 
-    def __init__(self, part: Ros2Participant, topic: Topic) -> None:
+    An input topic has one publisher: while more than one is matched, what arrives is
+    refused (counted in ``refused``; ``crowded`` says how many publishers there were)."""
+
+    def __init__(self, part: Ros2Participant, topic: Topic, decode: Any = None) -> None:
         self.topic = topic
         self.reader = part.subscription(topic.name, topic.type, topic.qos, topic.depth)
         cls = _msgs.TYPES[topic.type][0]
-        dec = _DECODERS.get(topic.type, cls.deserialize)
+        dec = decode or _DECODERS.get(topic.type, cls.deserialize)
         self._decode = dec() if isinstance(dec, type) else dec
         self.sample: Any = None
         self.t_s = -math.inf
         self.count = 0
         self.bad = 0
+        self.refused = 0
+        self.crowded = 0
 
     def poll(self, now_s: float) -> bool:
         """Take what arrived (the newest valid sample); True when something new did."""
         data, n = fastcdr.take_newest_bytes(self.reader)
         if data is None:
             return False
+        pubs = publication_count(self.reader)  # (a writer is matched before its data is taken)
+        if pubs > 1:
+            self.crowded = pubs
+            self.refused += n
+            return False
+        self.crowded = 0
         try:
             self.sample = self._decode(data)
         except (ValueError, struct.error, UnicodeDecodeError):
@@ -129,7 +142,12 @@ class LiveNode:
         self.n_arm = [r.n for r in workspace.robots]
         self.cols = [slice(sum(self.n_arm[:i]), sum(self.n_arm[: i + 1])) for i in range(2)]
         c = config
-        self.js = [Latest(self.part, c.arm_topic(a, "joint_states")) for a in range(2)]
+        self.js = [
+            Latest(self.part, c.arm_topic(a, "joint_states"), NamedJointStates(c.joint_names_of(a, n)))
+            for a, n in enumerate(self.n_arm)
+        ]
+        #: the watchdog in force (ms): [ros2].watchdog_ms, else derived at start (wait_ready)
+        self.watchdog_ms = c.watchdog_ms if c.watchdog_ms is not None else WATCHDOG_FLOOR_MS
         self.lim = (
             [
                 (Latest(self.part, c.arm_topic(a, "q_min")), Latest(self.part, c.arm_topic(a, "q_max")))
@@ -140,11 +158,14 @@ class LiveNode:
         )
         self.pose = [Latest(self.part, c.master_topic(m, "pose")) for m in range(2)]
         self.buttons = [Latest(self.part, c.master_topic(m, "buttons")) for m in range(2)]
-        self.rearm_in = Latest(self.part, Topic(c.rearm, "sensor_msgs/msg/Joy", "default", 10))
+        self.rearm_in = RearmSources(
+            self.part, self.part.subscription(c.rearm, "sensor_msgs/msg/Joy", "default", 10), c.rearm_from
+        )
+        self._said: dict[str, float] = {}  # what was said when (monotonic s), said again after 1 s
         self._command_topics = [c.arm_topic(a, "command") for a in range(2)]
         self.cmd_out: list[Any] = []
         self.wrench_out = [
-            self.part.publisher(c.master_topic(m, "wrench").name, "geometry_msgs/msg/WrenchStamped")
+            self.part.publisher(c.master_topic(m, "wrench").name, "geometry_msgs/msg/WrenchStamped", depth=1)
             for m in range(2)
         ]
         #: the outgoing messages' buffers, updated in place each cycle (fastcdr.Frame)
@@ -165,6 +186,7 @@ class LiveNode:
         #: per arm: the last joint-state sample's positions (a tuple; () before the first)
         self._prev_list: list[tuple[float, ...]] = [(), ()]
         self._prev_t = [0.0, 0.0]
+        self._prev_arrival = [0.0, 0.0]
         self._zero_sent = False
         self._last_diag = -math.inf
         self._master_seen = [False, False]
@@ -179,7 +201,7 @@ class LiveNode:
         self._cycle_now = 0.0
         self._cycle_out: Any = None
         self._cycle_forces = False
-        self._diag: _DiagDraft | None = None  # the diagnostics message in the making
+        self._diag: DiagDraft | None = None  # the diagnostics message in the making
         self._master_stamp = [0.0, 0.0]
         self._fresh = [False, False]  # which master sent a new pose this cycle
         #: per master pose: wall time of the first command written after it arrived minus
@@ -199,19 +221,16 @@ class LiveNode:
 
     # -- start-up ------------------------------------------------------------------------
     def refuse_other_commanders(self, wait_s: float = 0.5) -> None:
-        """Ros2Error when another node already publishes on a command topic."""
-        probes = [self.part.subscription(t.name, t.type, t.qos, t.depth) for t in self._command_topics]
-        t_end = time.monotonic() + wait_s
-        while time.monotonic() < t_end:
-            for t, r in zip(self._command_topics, probes):
-                if matched_publications(r):
-                    raise Ros2Error(
-                        f"another publisher is already on {t.name}: one node commands an arm "
-                        "(as sas_robot_driver accepts one); stop it first"
-                    )
-            time.sleep(0.02)
-        for r in probes:
-            del r
+        """Ros2Error when another node already publishes on a command topic (seen in DDS
+        discovery's data: no probe endpoint that other vendors' graphs would list)."""
+        from vfkit.ros2.names import dds_topic
+
+        names = {dds_topic(t.name): t.name for t in self._command_topics}
+        for dds, n in other_publishers(self.part, list(names), wait_s).items():
+            raise Ros2Error(
+                f"another publisher is already on {names[dds]} ({n}): one node commands an arm "
+                "(as sas_robot_driver accepts one); stop it first"
+            )
 
     def wait_ready(self, timeout_s: float) -> None:
         """Block until every arm has sent joint states (and limits with sas); then build the
@@ -222,6 +241,12 @@ class LiveNode:
             now = time.monotonic()
             for s in need:
                 s.poll(now)
+            crowded = [f"{s.topic.name} ({s.crowded} publishers)" for s in need if s.crowded]
+            if crowded:
+                raise Ros2Error(f"more than one publisher on {', '.join(crowded)}: stop the other one")
+            bad = [f"{s.topic.name}: {s.sample[2]}" for s in self.js if s.sample is not None and s.sample[2]]
+            if bad:
+                raise Ros2Error("; ".join(bad))
             missing = [s.topic.name for s in need if s.sample is None]
             if not missing:
                 break
@@ -230,6 +255,7 @@ class LiveNode:
                     f"no message within {timeout_s:g} s on {', '.join(missing)}: is the robot driver running?"
                 )
             time.sleep(0.005)
+        self._derive_watchdog()
         robots = list(self.ws.robots)
         for a in range(2):
             q = np.asarray(self.js[a].sample[1], dtype=float)
@@ -258,10 +284,32 @@ class LiveNode:
             self.q[self.cols[a]] = q
             self._prev_list[a] = tuple(q.tolist())
             self._prev_t[a] = self.js[a].sample[0] or self.js[a].t_s
+            self._prev_arrival[a] = self.js[a].t_s
         self.ws = replace(self.ws, robots=tuple(robots))
         self._build()
         self.stopped = None
         self.log(f"ready: joint states from both arms; preset {self.preset.name}, profile {self.cfg.profile}")
+
+    def _derive_watchdog(self, window_s: float = 0.3) -> None:
+        """``watchdog_ms`` unset: WATCHDOG_PERIODS of the slower driver's joint-state period,
+        observed over ``window_s``, and at least WATCHDOG_FLOOR_MS; said on stderr."""
+        if self.cfg.watchdog_ms is not None:
+            self.log(f"watchdog {self.watchdog_ms:g} ms ([ros2].watchdog_ms)")
+            return
+        c0 = [s.count for s in self.js]
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < window_s:
+            time.sleep(0.005)
+            for s in self.js:
+                s.poll(time.monotonic())
+        dt = time.monotonic() - t0
+        periods = [dt / max(s.count - c, 1) for s, c in zip(self.js, c0)]
+        self.watchdog_ms = max(WATCHDOG_FLOOR_MS, WATCHDOG_PERIODS * max(periods) * 1e3)
+        self.log(
+            f"watchdog {self.watchdog_ms:.0f} ms: joint states every "
+            f"{' and '.join(f'{p * 1e3:.1f}' for p in periods)} ms (R1, R2); the larger of "
+            f"{WATCHDOG_FLOOR_MS:g} ms and {WATCHDOG_PERIODS:g} periods ([ros2].watchdog_ms sets it)"
+        )
 
     def _build(self) -> None:
         from vfkit.objectives import Pose
@@ -287,88 +335,45 @@ class LiveNode:
         self.states = states
         self._warm_up()
         for t in self._command_topics:
-            self.cmd_out.append(self.part.publisher(t.name, t.type, t.qos))
+            self.cmd_out.append(self.part.publisher(t.name, t.type, t.qos, depth=t.depth))
 
     def _warm_up(self, steps: int = 30) -> None:
-        """The cycle's code run before the loop, on a throwaway controller, supervisor and
-        mappings at the arms' q (numba loads each compiled function's machine code from its
-        cache at the first call: up to 50 ms for the first step, a few ms for the guard's path
-        with master packets, for the force feedback, for the diagnostics; in the loop each
-        would be a late step). Nothing is sent; the node's own state is untouched."""
-        from vfkit.objectives import Pose
-        from vfkit.presets import make_controller
-        from vfkit.safety.guard import SafetySupervisor
-        from vfkit.sim.loop import Teleop
-        from vfkit.teleop.master import default_camera
-
-        ws = replace(self.ws, q0=self.q.copy())
-        ctrl = make_controller(self.preset, ws)
-        states = ctrl.states(self.q)
-        sup = SafetySupervisor(ctrl, [Pose(s.t.copy(), s.r.copy()) for s in states])
-        sup.log.add = lambda *a, **k: None  # type: ignore[method-assign]  # no events said from here
-        tele = Teleop(ws=ws, preset=self.preset, ctrl=ctrl, camera=default_camera(ws.suture_site))
-        dt = 1.0 / self.cfg.rate_hz
-        t = 0.0
-        for k in range(steps):
-            # the guard's paths: no packet, both, one of either, a clutch, a rejected jump and
-            # NaN (its general path), a master silent past the timeout and back
-            t += dt if k != steps - 8 else 0.2
-            for dev in tele.masters:  # the masters move 0.05 mm a step
-                dev.position = dev.position + np.array([5e-5, 0.0, 0.0])
-                dev.velocity = np.array([0.05, 0.0, 0.0])
-                dev.clutch = steps - 14 <= k < steps - 12
-            packets: list[Any] = [None, None]
-            if k:
-                packets = list(sup.follow_mappings(tele.mappings, tele.masters, t))
-            if k == steps - 11:
-                packets[0] = None
-            elif k == steps - 10:
-                packets[1] = None
-            elif k == steps - 9:
-                packets[1] = Pose(packets[1].t + 0.1, packets[1].r)
-            elif k == steps - 8:
-                packets = [None, None]
-            elif k == steps - 6:
-                packets[0] = Pose(packets[0].t * math.nan, packets[0].r)
-            out = sup.step(self.q, t, packets)
-            if out.result is not None:
-                s1, s2 = out.result.states[0], out.result.states[1]
-                tele.feedback.forces(
-                    mappings=tele.mappings, tips=(s1.t, s2.t), l1=s1.l,
-                    master_velocities=(tele.masters[0].velocity, tele.masters[1].velocity),
-                )
-                if k == steps - 1:
-                    out.result.diagnostics()
-        fastcdr.diagnostic_array(0, 0, "", [(0, "vfkit", "running", "vfkit", [("a", "1")])])
-        from vfkit.ros2 import cycle
-
-        cycle.warm_up()
+        """The cycle's code run before the loop (vfkit.ros2.live_parts.warm_up)."""
+        warm_up(self, steps)
 
     # -- the cycle -------------------------------------------------------------------------
     def read_q(self) -> Array:
         now = time.monotonic()
         for a, s in enumerate(self.js):
             if s.poll(now):
-                t_pub, pos = s.sample  # a tuple of floats (fastcdr): checked without numpy
+                t_pub, pos, problem = s.sample  # a tuple of floats (fastcdr): checked without numpy
+                if problem is not None:
+                    self._stop(f"R{a + 1} sent joint states on {s.topic.name} with {problem}")
+                    continue
                 if len(pos) != self.n_arm[a] or not all(map(math.isfinite, pos)):
                     self._stop(f"R{a + 1} sent joint states {list(pos)} (not {self.n_arm[a]} finite values)")
                     continue
                 last = self._prev_list[a]
                 if last and self.stopped is None:
-                    # a joint can move q_dot_max dt between two samples dt apart; more is a fault
-                    # between the driver's stamps (else the arrivals)
-                    dt_s = max((t_pub if t_pub > 0 else now) - self._prev_t[a], 0.0)
+                    # a joint can move q_dot_max dt between two samples dt apart; more is a fault.
+                    # dt: the shorter of the driver's stamps' and the arrivals' (a stamp far
+                    # ahead does not excuse a jump)
+                    dt_stamp = (t_pub if t_pub > 0 else now) - self._prev_t[a]
+                    dt_s = max(min(dt_stamp, now - self._prev_arrival[a]), 0.0)
                     jr = self.cfg.jump_rad
                     if any(abs(x - p) > jr + v * dt_s for x, p, v in zip(pos, last, self._jump_v[a])):
                         self._jumped(a, pos, last, dt_s)
                 self._prev_t[a] = t_pub or now
+                self._prev_arrival[a] = now
                 self._prev_list[a] = pos
                 self.q[self.cols[a]] = pos
+            elif s.crowded and self.stopped is None:
+                self._stop(f"{s.crowded} publishers on {s.topic.name}: one driver per arm; stop the other")
             age_ms = (now - s.t_s) * 1e3
-            if self.stopped is None and age_ms > self.cfg.watchdog_ms:
+            if self.stopped is None and age_ms > self.watchdog_ms:
                 self._stop(
                     f"R{a + 1}'s joint states are {age_ms:.1f} ms old "
-                    f"(watchdog {self.cfg.watchdog_ms:g} ms): "
+                    f"(watchdog {self.watchdog_ms:g} ms): "
                     "is its driver running?"
                 )
         return self.q.copy()
@@ -387,7 +392,9 @@ class LiveNode:
         if self.stopped is None:
             self.stopped = why
             self.stops.append((time.monotonic(), why))
-            self.log(f"STOPPED: {why}; publish on {self.cfg.rearm} to re-arm")
+            nodes = ", ".join(self.cfg.rearm_from)
+            src = f" or publish on {self.cfg.rearm} from {nodes}" if nodes else ""
+            self.log(f"STOPPED: {why}; type 'rearm' here{src} to re-arm")
             self._zero_sent = False
 
     def _masters(self, now: float) -> list[bool]:
@@ -398,6 +405,9 @@ class LiveNode:
             if self.buttons[m].poll(now):
                 b = list(self.buttons[m].sample)
                 dev.clutch = bool(b and b[0])
+            for s in (self.buttons[m], self.pose[m]):
+                if s.crowded:
+                    self._say(f"refusing {s.topic.name}: {s.crowded} publishers (one device per master)")
             if self.pose[m].poll(now):
                 pp, qq, self._master_stamp[m] = self.pose[m].sample
                 reason = self._bad_master_pose(pp, qq)
@@ -438,8 +448,8 @@ class LiveNode:
         self._step_dt = now_s - self._last_step_s if self._last_step_s is not None else 0.0
         self._last_step_s = now_s
         self._cycle_k += 1
-        if not self._cycle_k & REARM_POLL_MASK and self.rearm_in.poll(now) and self.stopped is not None:
-            self._rearm(now_s)  # (a person's action: read every 16th cycle)
+        if not self._cycle_k & REARM_POLL_MASK:  # (a person's action: read every 16th cycle)
+            self._poll_rearm(now_s)
         fresh = self._fresh = self._masters(now)
         self._cycle_now, self._cycle_out, self._cycle_forces = now, None, False
         if self.stopped is not None:
@@ -549,9 +559,28 @@ class LiveNode:
         """Every master-sample-to-command latency so far (s), in order."""
         return np.concatenate(self._latency_chunks)[: self.n_latency]
 
-    def _rearm(self, now_s: float) -> None:
+    def _say(self, msg: str, every_s: float = 1.0) -> None:
+        """``log`` a message, at most once per ``every_s`` for the same text."""
         now = time.monotonic()
-        stale = [a for a, s in enumerate(self.js) if (now - s.t_s) * 1e3 > self.cfg.watchdog_ms]
+        if now - self._said.get(msg, -math.inf) >= every_s:
+            self._said[msg] = now
+            self.log(msg)
+
+    def _poll_rearm(self, now_s: float) -> None:
+        n0 = self.rearm_in.n_refused
+        who = self.rearm_in.poll()
+        if self.rearm_in.n_refused > n0:
+            allowed = list(self.cfg.rearm_from) or "none: only 'rearm' typed on the node's terminal"
+            self._say(
+                f"re-arm refused: a message on {self.cfg.rearm} from {self.rearm_in.refused[-1]} "
+                f"(allowed: [ros2].rearm_from = {allowed})"
+            )
+        if who is not None and self.stopped is not None:
+            self._rearm(now_s, who)
+
+    def _rearm(self, now_s: float, who: str = "") -> None:
+        now = time.monotonic()
+        stale = [a for a, s in enumerate(self.js) if (now - s.t_s) * 1e3 > self.watchdog_ms]
         if stale:
             self.log(f"re-arm refused: R{stale[0] + 1}'s joint states are still stale")
             return
@@ -565,7 +594,7 @@ class LiveNode:
             self.sup.guard.resync(i, pose, now_s=now_s)
         self.states = states
         self.q_cmd = self.q.copy()
-        self.log(f"re-armed after: {self.stopped}")
+        self.log(f"re-armed ({who}) after: {self.stopped}")
         self.stopped = None
 
     def _diagnostics(self, now: float, out: Any) -> None:
@@ -580,7 +609,7 @@ class LiveNode:
                 d.rows = d.result.diagnostics() if d.result is not None else None
                 d.stage = "format"
             elif d.stage == "format":
-                d.values = _diag_values(d.rows, d.relaxed, d.scale, d.sent)
+                d.values = diag_values(d.rows, d.relaxed, d.scale, d.sent)
                 d.stage = "write"
             else:
                 self._diag = None
@@ -591,7 +620,7 @@ class LiveNode:
         if now - self._last_diag < DIAG_PERIOD_S:
             return
         self._last_diag = now
-        d = _DiagDraft(t_ns=time.time_ns(), sent=self.commands_sent)
+        d = DiagDraft(t_ns=time.time_ns(), sent=self.commands_sent)
         if self.stopped is not None:
             d.level, d.message = msgs.ERROR, f"stopped: {self.stopped}"
         elif out is not None:
@@ -608,40 +637,6 @@ class LiveNode:
                 else:  # rows computed from the arm states (views the next step changes): now
                     d.rows, d.stage = res.diagnostics(), "format"
         self._diag = d
-
-
-@dataclass
-class _DiagDraft:
-    """A diagnostics message in the making (``LiveNode._diagnostics``): its next stage
-    (rows, format, write) and what the stages need."""
-
-    t_ns: int
-    sent: int
-    stage: str = "rows"
-    level: int = msgs.OK
-    message: str = "running"
-    result: Any = None  # the step's result with its own copy of the step's buffer
-    rows: Any = None
-    relaxed: Any = ()
-    scale: float | None = None
-    values: list[tuple[str, str]] = field(default_factory=list)
-
-
-def _diag_values(rows: Any, relaxed: Any, scale: float | None, sent: int) -> list[tuple[str, str]]:
-    """The diagnostics' key-value pairs: each row's distance and margin (mm), the relaxed
-    rows, the velocity scale, the commands sent."""
-    values: list[tuple[str, str]] = []
-    if rows is not None:
-        for label, d in rows.items():
-            if math.isfinite(d.distance_m):
-                values.append((f"{label}.distance_mm", f"{d.distance_m * 1e3:.4f}"))
-                values.append((f"{label}.margin_mm", f"{d.slack_m * 1e3:.4f}"))
-    if relaxed:
-        values.append(("relaxed", ",".join(relaxed)))
-    if scale is not None:
-        values.append(("velocity_scale", f"{scale:.3f}"))
-    values.append(("commands_sent", str(sent)))
-    return values
 
 
 def run_live(
@@ -750,6 +745,9 @@ def run_live(
         "safety_events": dict(node.sup.counts) if node.sup else {},
         "master_to_command_ms": _percentiles(node.latencies() * 1e3),
         "bad_samples": {s.topic.name: s.bad for s in node.js + node.pose + node.buttons if s.bad},
+        "refused_samples": {s.topic.name: s.refused for s in node.js + node.pose + node.buttons if s.refused},
+        "rearm_refused": node.rearm_in.n_refused,
+        "watchdog_ms": node.watchdog_ms,
     }
     if tel_summary is not None:
         out["telemetry"] = tel_summary

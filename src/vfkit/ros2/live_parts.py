@@ -1,0 +1,108 @@
+"""What ``vfkit ros2 run``'s cycle runs besides the step (vfkit.ros2.live): the warm-up of
+the cycle's compiled code before the loop, and the diagnostics message in the making."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from vfkit.ros2 import fastcdr
+from vfkit.ros2 import msgs as _msgs
+
+msgs: Any = _msgs
+
+
+def warm_up(node: Any, steps: int = 30) -> None:
+    """The cycle's code run before the loop, on a throwaway controller, supervisor and
+    mappings at the arms' q (numba loads each compiled function's machine code from its
+    cache at the first call: up to 50 ms for the first step, a few ms for the guard's path
+    with master packets, for the force feedback, for the diagnostics; in the loop each
+    would be a late step). Nothing is sent; the node's own state is untouched."""
+    from vfkit.objectives import Pose
+    from vfkit.presets import make_controller
+    from vfkit.safety.guard import SafetySupervisor
+    from vfkit.sim.loop import Teleop
+    from vfkit.teleop.master import default_camera
+
+    ws = replace(node.ws, q0=node.q.copy())
+    ctrl = make_controller(node.preset, ws)
+    states = ctrl.states(node.q)
+    sup = SafetySupervisor(ctrl, [Pose(s.t.copy(), s.r.copy()) for s in states])
+    sup.log.add = lambda *a, **k: None  # type: ignore[method-assign]  # no events said from here
+    tele = Teleop(ws=ws, preset=node.preset, ctrl=ctrl, camera=default_camera(ws.suture_site))
+    dt = 1.0 / node.cfg.rate_hz
+    t = 0.0
+    for k in range(steps):
+        # the guard's paths: no packet, both, one of either, a clutch, a rejected jump and
+        # NaN (its general path), a master silent past the timeout and back
+        t += dt if k != steps - 8 else 0.2
+        for dev in tele.masters:  # the masters move 0.05 mm a step
+            dev.position = dev.position + np.array([5e-5, 0.0, 0.0])
+            dev.velocity = np.array([0.05, 0.0, 0.0])
+            dev.clutch = steps - 14 <= k < steps - 12
+        packets: list[Any] = [None, None]
+        if k:
+            packets = list(sup.follow_mappings(tele.mappings, tele.masters, t))
+        if k == steps - 11:
+            packets[0] = None
+        elif k == steps - 10:
+            packets[1] = None
+        elif k == steps - 9:
+            packets[1] = Pose(packets[1].t + 0.1, packets[1].r)
+        elif k == steps - 8:
+            packets = [None, None]
+        elif k == steps - 6:
+            packets[0] = Pose(packets[0].t * math.nan, packets[0].r)
+        out = sup.step(node.q, t, packets)
+        if out.result is not None:
+            s1, s2 = out.result.states[0], out.result.states[1]
+            tele.feedback.forces(
+                mappings=tele.mappings, tips=(s1.t, s2.t), l1=s1.l,
+                master_velocities=(tele.masters[0].velocity, tele.masters[1].velocity),
+            )
+            if k == steps - 1:
+                out.result.diagnostics()
+    fastcdr.diagnostic_array(0, 0, "", [(0, "vfkit", "running", "vfkit", [("a", "1")])])
+    from vfkit.ros2 import cycle
+
+    cycle.warm_up()
+
+
+
+@dataclass
+class DiagDraft:
+    """A diagnostics message in the making (``LiveNode._diagnostics``): its next stage
+    (rows, format, write) and what the stages need."""
+
+    t_ns: int
+    sent: int
+    stage: str = "rows"
+    level: int = msgs.OK
+    message: str = "running"
+    result: Any = None  # the step's result with its own copy of the step's buffer
+    rows: Any = None
+    relaxed: Any = ()
+    scale: float | None = None
+    values: list[tuple[str, str]] = field(default_factory=list)
+
+
+def diag_values(rows: Any, relaxed: Any, scale: float | None, sent: int) -> list[tuple[str, str]]:
+    """The diagnostics' key-value pairs: each row's distance and margin (mm), the relaxed
+    rows, the velocity scale, the commands sent."""
+    values: list[tuple[str, str]] = []
+    if rows is not None:
+        for label, d in rows.items():
+            if math.isfinite(d.distance_m):
+                values.append((f"{label}.distance_mm", f"{d.distance_m * 1e3:.4f}"))
+                values.append((f"{label}.margin_mm", f"{d.slack_m * 1e3:.4f}"))
+    if relaxed:
+        values.append(("relaxed", ",".join(relaxed)))
+    if scale is not None:
+        values.append(("velocity_scale", f"{scale:.3f}"))
+    values.append(("commands_sent", str(sent)))
+    return values
+
+
