@@ -131,7 +131,8 @@ def test_a_node_cycle_by_cycle_sends_the_formulas_and_its_steps_rows(tmp_path, m
     from vfkit.presets import get_preset
     from vfkit.ros2 import live
     from vfkit.ros2.fakes import FakeRobot
-    from vfkit.ros2.live import LiveNode, _diag_values
+    from vfkit.ros2.live import LiveNode
+    from vfkit.ros2.live_parts import diag_values as _diag_values
 
     monkeypatch.setattr(live, "DIAG_PERIOD_S", 0.02)  # six messages in these 120 cycles
     monkeypatch.setattr(live, "LATENCY_CHUNK", 7)  # the latencies cross many chunks

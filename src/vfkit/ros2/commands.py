@@ -59,6 +59,17 @@ def _q0(text: str | None) -> Any:
     return q
 
 
+def _seconds(v: float | None) -> float | None:
+    """``--seconds``: None (until Ctrl-C) or a finite duration > 0."""
+    import math
+
+    from vfkit.errors import ConfigError
+
+    if v is not None and not (math.isfinite(v) and v > 0):
+        raise ConfigError("--seconds", v, "a duration > 0 s")
+    return v
+
+
 def _run(args: argparse.Namespace) -> int:
     _needs_cyclone()
     from vfkit.presets import resolve_preset
@@ -76,8 +87,25 @@ def _run(args: argparse.Namespace) -> int:
         foxglove_host=args.foxglove_host,
         foxglove_rate_hz=args.foxglove_rate_hz,
     )
-    print(json.dumps(out, indent=1))
-    return 0
+    print(json.dumps(out, indent=1), flush=True)
+    return _exit_status(out)
+
+
+def _exit_status(out: dict[str, Any]) -> int:
+    """0 after --seconds; 130 after Ctrl-C and 143 after SIGTERM, saying what was kept
+    (docs/index.md): the summary above and, with --record, the finished bag."""
+    import sys
+
+    how = out.get("stopped_by", "")
+    if how not in ("SIGINT", "SIGTERM"):
+        return 0
+    kept = "kept: the summary above"
+    rec = (out.get("telemetry") or {}).get("record") if isinstance(out.get("telemetry"), dict) else None
+    if rec:
+        kept += f" and the recording {rec}"
+    what = "interrupted (Ctrl-C)" if how == "SIGINT" else "terminated (SIGTERM)"
+    print(f"vfkit: {what}: {kept} ({out.get('commands_sent', 0)} commands sent)", file=sys.stderr, flush=True)
+    return 130 if how == "SIGINT" else 143
 
 
 def _fake_robot(args: argparse.Namespace) -> int:
@@ -91,7 +119,7 @@ def _fake_robot(args: argparse.Namespace) -> int:
         dropout=args.dropout,
         q0=_q0(args.q0),
     )
-    print(json.dumps(fr.run(args.seconds, record=args.record)))
+    print(json.dumps(fr.run(_seconds(args.seconds), record=args.record)))
     return 0
 
 
@@ -101,7 +129,7 @@ def _fake_master(args: argparse.Namespace) -> int:
     from vfkit.sim.master_csv import read_master_csv
 
     fm = FakeMaster(recording=read_master_csv(args.master_csv), config=_config(args))
-    print(json.dumps(fm.run(wait_s=args.wait, log=args.log)))
+    print(json.dumps(fm.run(wait_s=args.wait, log=args.log, duration_s=_seconds(args.seconds))))
     return 0
 
 

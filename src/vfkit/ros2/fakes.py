@@ -301,11 +301,17 @@ class FakeMaster:
                 got = True
         return got
 
-    def run(self, *, wait_s: float = 30.0, log: str | None = None) -> dict[str, Any]:
+    def run(
+        self, *, wait_s: float = 30.0, log: str | None = None, duration_s: float | None = None
+    ) -> dict[str, Any]:
+        """Replay (after the wait for the node); ``duration_s``: the process's whole run, the
+        wait included, the recording's last sample held once it ends (None: until it ends)."""
         dt = 1.0 / self.rate_hz
         gc_on = _gc_off()  # before the first sample (its full collection took ~50 ms at the replay's start)
         first = self.rec.sample(0.0)
-        t_wait = time.monotonic() + wait_s
+        t_start = time.monotonic()
+        t_end = math.inf if duration_s is None else t_start + duration_s
+        t_wait = min(time.monotonic() + wait_s, t_end)
         while not self._take_wrenches(-1.0):
             if time.monotonic() > t_wait:
                 _log(f"no wrench from the node within {wait_s:g} s; replaying anyway")
@@ -314,13 +320,17 @@ class FakeMaster:
             time.sleep(dt)
         t0 = self.t0 = time.monotonic()
         k = 0
+        last = first
         try:
-            while True:
+            while t0 + k * dt < t_end:
                 _sleep_until(t0 + k * dt)
                 t = k * dt
                 s = self.rec.sample(t)
                 if s is None:
-                    break
+                    if duration_s is None:
+                        break
+                    s = last  # held until --seconds
+                last = s
                 self._publish(s)
                 self._take_wrenches(t)
                 k += 1

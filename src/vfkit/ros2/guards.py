@@ -86,11 +86,10 @@ def other_publishers(part: Any, dds_topics: Sequence[str], wait_s: float = 0.5) 
     """Other participants' writers on ``dds_topics`` ("rt/..."), by topic, seen within
     ``wait_s`` from DDS discovery's built-in publication topic: a local view of discovery
     data, so (unlike a probe subscription) it announces nothing to anyone."""
-    from cyclonedds.builtin import BuiltinTopicDcpsPublication
+    from cyclonedds.builtin import BuiltinDataReader, BuiltinTopicDcpsPublication
     from cyclonedds.core import InstanceState
-    from cyclonedds.sub import DataReader
 
-    reader = DataReader(part.dp, BuiltinTopicDcpsPublication)
+    reader = BuiltinDataReader(part.dp, BuiltinTopicDcpsPublication)
     own = part.dp.guid
     want = set(dds_topics)
     seen: dict[str, set[Any]] = {}

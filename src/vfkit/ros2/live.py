@@ -20,10 +20,12 @@ A second publisher already on a command topic keeps the node from starting.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import struct
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import replace
 from typing import Any
 
@@ -712,7 +714,8 @@ def run_live(
         dds_note = dds_threads_elsewhere(config.cpu, config.rt_priority)
         mem_note = lock_memory(config.lock_memory)  # after the warm-up: its code is mapped
         try:
-            stats = runner.run(duration_s=duration_s)
+            with _sigterm_stops(runner):
+                stats = runner.run(duration_s=duration_s)
             scheduling = "; ".join(x for x in (runner.scheduling, dds_note, mem_note) if x)
             scheduling = scheduling or "not pinned, normal scheduler"
             node.log(f"loop scheduling: {scheduling}")
@@ -730,6 +733,7 @@ def run_live(
                 "stopped_by": stats.stopped_by if stats is not None else "an exception (SIGTERM?)",
             })
     out = {
+        "stopped_by": stats.stopped_by,
         "loop": stats.summary(),
         "scheduling": scheduling,
         "late_per_10k": stats.late_per_10k,
@@ -752,6 +756,23 @@ def run_live(
     if tel_summary is not None:
         out["telemetry"] = tel_summary
     return out
+
+
+@contextlib.contextmanager
+def _sigterm_stops(runner: Any) -> Iterator[None]:
+    """While the loop runs, SIGTERM stops it as Ctrl-C does (at the next cycle, the summary
+    kept; ``stopped_by`` SIGTERM): the handler in place before is put back after."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGTERM, lambda signum, frame: runner.stop("SIGTERM"))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 def _percentiles(x: Array) -> dict[str, float]:

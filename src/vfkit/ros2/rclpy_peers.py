@@ -96,9 +96,15 @@ def robot(args: argparse.Namespace) -> dict[str, Any]:
             node.create_subscription(JointState, f"{ns}/servo_jp", on_cmd, _qos(1))
     t0 = time.monotonic()
     sent = [0]
+    silent = [False]  # SIGUSR1 toggles: the driver falls silent, then speaks again
+
+    def toggle(*_: Any) -> None:
+        silent[0] = not silent[0]
+
+    signal.signal(signal.SIGUSR1, toggle)
 
     def tick(now: float) -> None:
-        if args.silent_after is not None and now - t0 > args.silent_after:
+        if silent[0] or (args.silent_after is not None and now - t0 > args.silent_after):
             return
         stamp = node.get_clock().now().to_msg()
         for a in range(2):
@@ -191,47 +197,37 @@ def rogue(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def graph(args: argparse.Namespace) -> dict[str, Any]:
-    """What ROS 2's graph (rmw_fastrtps_cpp's) shows of ``--node`` after up to ``--seconds``:
-    the nodes, the node's topics and the node name of each endpoint on them."""
+    """What ROS 2's graph (rmw_fastrtps_cpp's) shows of ``--node`` once it has at least
+    ``--min-topics`` topics (or after ``--seconds``): the nodes, the node's publications and
+    subscriptions by type, and every endpoint on them (node name, type hash, QoS)."""
+    import rclpy
+
     node = _node("rclpy_graph_probe")
-    want = "/" + args.node.lstrip("/")
-    t_end = time.monotonic() + args.seconds
+    name = args.node.lstrip("/")
+    t_end = time.monotonic() + (args.seconds if args.seconds is not None else 60.0)
     out: dict[str, Any] = {}
     try:
         while time.monotonic() < t_end:
-            import rclpy
-
             rclpy.spin_once(node, timeout_sec=0.1)
             nodes = [f"{ns.rstrip('/')}/{n}" for n, ns in node.get_node_names_and_namespaces()]
-            if want not in nodes:
+            if "/" + name not in nodes:
                 continue
-            ns = "/"
-            pubs = node.get_publisher_names_and_types_by_node(args.node.lstrip("/"), ns)
-            subs = node.get_subscriber_names_and_types_by_node(args.node.lstrip("/"), ns)
+            pubs = node.get_publisher_names_and_types_by_node(name, "/")
+            subs = node.get_subscriber_names_and_types_by_node(name, "/")
+            out = {"nodes": nodes, "publishes": pubs, "subscribes": subs, "endpoints": {}}
             if len(pubs) + len(subs) >= args.min_topics:
-                out = {"nodes": nodes, "publishes": pubs, "subscribes": subs, "endpoints": {}}
-                for t, _ in pubs + subs:
-                    infos = node.get_publishers_info_by_topic(t) + node.get_subscriptions_info_by_topic(t)
-                    out["endpoints"][t] = [
-                        {"node": i.node_name, "kind": str(i.endpoint_type), "type": i.topic_type,
-                         "hash": str(i.topic_type_hash), "reliability": str(i.qos_profile.reliability),
-                         "durability": str(i.qos_profile.durability), "depth": i.qos_profile.depth}
-                        for i in infos
-                    ]
-                if not args.wait_probes_gone or _no_probe(out["endpoints"]):
-                    break
+                break
+        for t, _ in out.get("publishes", []) + out.get("subscribes", []):
+            infos = node.get_publishers_info_by_topic(t) + node.get_subscriptions_info_by_topic(t)
+            out["endpoints"][t] = [
+                {"node": i.node_name, "kind": i.endpoint_type.name, "type": i.topic_type,
+                 "hash": str(i.topic_type_hash), "reliability": i.qos_profile.reliability.name,
+                 "durability": i.qos_profile.durability.name, "depth": i.qos_profile.depth}
+                for i in infos
+            ]
     except (_StopError, KeyboardInterrupt):
         pass
     return out
-
-
-def _no_probe(endpoints: dict[str, Any]) -> bool:
-    """No subscription of vfkit's on a topic it publishes (its start-up probes gone)."""
-    return all(
-        not (any(e["node"] == "vfkit" and "PUBLISHER" in e["kind"] for e in es)
-             and any(e["node"] == "vfkit" and "SUBSCRIPTION" in e["kind"] for e in es))
-        for es in endpoints.values()
-    )
 
 
 def _node(name: str) -> Any:
@@ -260,7 +256,6 @@ def main(argv: list[str] | None = None) -> int:
     q = s.add_parser("graph")
     q.add_argument("--node", default="vfkit")
     q.add_argument("--min-topics", type=int, default=1)
-    q.add_argument("--wait-probes-gone", action="store_true")
     for x in (r, m, g, q):
         x.add_argument("--seconds", type=float, default=None)
     args = p.parse_args(argv)
