@@ -26,7 +26,7 @@ pytest.importorskip("cyclonedds")
 try:
     import rclpy  # noqa: F401
 except ImportError:  # pragma: no cover - the wheels are in the ros extra (.ci/run installs it)
-    pytest.skip("rclpy not installed (pip install 'vfkit[ros]': the ros-rclpy wheels)", allow_module_level=True)
+    pytest.skip("rclpy not installed (pip install 'vfkit[rclpy]': the ros-rclpy wheels)", allow_module_level=True)
 
 from vfkit.workspace import build_workspace  # noqa: E402
 
@@ -150,7 +150,7 @@ def test_sas_driver_and_masters_in_rclpy_with_faults_and_rogues(tmp_path, kill_a
     assert node.returncode == 143, err.text[-3000:]
     assert "terminated (SIGTERM): kept: the summary above" in err.text
     assert "Traceback" not in err.text
-    assert out["stopped_by"] == "SIGTERM" and out["rearm_refused"] > 0
+    assert out["stopped_by"] == "SIGTERM" and out["rearm_refused"].get("/stray", 0) > 0
     assert out["refused_samples"].get("/vfkit/M1/measured_cp", 0) > 0, out
     assert len(out["stops"]) == 1 and out["commands_sent"] > 500, out
     # the ROS side: commands by name and wrenches, the graph

@@ -120,20 +120,25 @@ class RearmSources:
         self.part = part
         self.reader = reader
         self.allowed = tuple(allowed)
-        self.refused: list[str] = []  # who was refused, one line each (bounded)
+        self.refused: dict[str, int] = {}  # who was refused, how many times (at most 100 sources)
+        self.last_refused = ""
         self.n_refused = 0
         self._typed = threading.Event()
         self._writer_node: dict[bytes, str] = {}  # writer GUID (16 octets) -> node, per discovery info
         self._by_participant: dict[bytes, dict[bytes, str]] = {}
         self._info = None
         if self.allowed:
+            from cyclonedds.core import Policy, Qos
             from cyclonedds.sub import DataReader
-
-            from vfkit.ros2.graph import discovery_qos
+            from cyclonedds.util import duration
 
             g = part.graph
-            if g is not None:
-                self._info = DataReader(part.dp, g.topic, qos=discovery_qos(""))
+            if g is not None:  # every participant's sample kept (keyless: one history for all)
+                qos = Qos(
+                    Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.Durability.TransientLocal,
+                    Policy.History.KeepLast(256), Policy.DataRepresentation(use_cdrv0_representation=True),
+                )
+                self._info = DataReader(part.dp, g.topic, qos=qos)
         src = sys.stdin if stdin is None else stdin
         if src is not None:
             t = threading.Thread(target=self._read_terminal, args=(src,), daemon=True, name="vfkit-stdin")
@@ -177,8 +182,9 @@ class RearmSources:
                 who = who or f"node {node}"
             else:
                 self.n_refused += 1
-                if len(self.refused) < 20:
-                    self.refused.append(node or "a writer of no ROS 2 node")
+                self.last_refused = src = node or "a writer of no ROS 2 node"
+                if src in self.refused or len(self.refused) < 100:
+                    self.refused[src] = self.refused.get(src, 0) + 1
         return who
 
     def _node_of(self, handle: int) -> str | None:

@@ -574,7 +574,7 @@ class LiveNode:
         if self.rearm_in.n_refused > n0:
             allowed = list(self.cfg.rearm_from) or "none: only 'rearm' typed on the node's terminal"
             self._say(
-                f"re-arm refused: a message on {self.cfg.rearm} from {self.rearm_in.refused[-1]} "
+                f"re-arm refused: a message on {self.cfg.rearm} from {self.rearm_in.last_refused} "
                 f"(allowed: [ros2].rearm_from = {allowed})"
             )
         if who is not None and self.stopped is not None:
@@ -750,7 +750,7 @@ def run_live(
         "master_to_command_ms": _percentiles(node.latencies() * 1e3),
         "bad_samples": {s.topic.name: s.bad for s in node.js + node.pose + node.buttons if s.bad},
         "refused_samples": {s.topic.name: s.refused for s in node.js + node.pose + node.buttons if s.refused},
-        "rearm_refused": node.rearm_in.n_refused,
+        "rearm_refused": node.rearm_in.refused,
         "watchdog_ms": node.watchdog_ms,
     }
     if tel_summary is not None:
