@@ -39,6 +39,7 @@ LOOPBACK = """<CycloneDDS><Domain id="any"><General><Interfaces><NetworkInterfac
 CONFIG = """[ros2]
 watchdog_ms = 300.0
 spin_us = 0.0
+rearm_from = ["/vfkit_test_operator"]
 """
 VFKIT = [sys.executable, "-m", "vfkit.cli", "ros2"]
 LOOP_S = 8.0
@@ -299,7 +300,7 @@ def test_robot_killed_mid_run_stops_within_the_watchdog_and_only_a_rearm_restart
     q_new[5] += 0.05  # R1's wrist roll: the tooltip stays, its frame turns
     robot2 = None
     with _on_domain(env):
-        part = Ros2Participant()
+        part = Ros2Participant(node="vfkit_test_operator")  # a re-arm source [ros2].rearm_from names
         rearm = part.publisher(c.rearm, "sensor_msgs/msg/Joy")
 
         def poke():
@@ -325,8 +326,8 @@ def test_robot_killed_mid_run_stops_within_the_watchdog_and_only_a_rearm_restart
         time.sleep(0.3)  # fresh joint states, no re-arm yet: the node holds
         assert not [x for x in cmds.take(N=4096) if hasattr(x, "data")], "commanded before a re-arm"
         assert "re-armed" not in said
-        said += _node_stderr_until(node, "re-armed after", timeout=10.0, poke=poke)
-        assert "re-armed after: R" in said and "joint states are" in said.split("re-armed after")[1], said
+        said += _node_stderr_until(node, "re-armed (node /vfkit_test_operator) after", timeout=10.0, poke=poke)
+        assert "after: R" in said and "joint states are" in said.split("re-armed (")[1], said
         time.sleep(0.3)
         got = [np.array(x.data) for x in cmds.take(N=4096) if hasattr(x, "data")]
     node.send_signal(signal.SIGTERM)

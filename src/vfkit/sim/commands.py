@@ -27,14 +27,16 @@ def simulate(
     mesh_units: str = "m",
     config_path: str | Path | None = None,
     workspace: Any = None,
+    recording: Any = None,
 ) -> dict[str, Any]:
     """Replay the masters of ``master_csv`` through preset ``preset_name`` (built in, or
     defined in the TOML ``config_path``) in ``workspace`` (default: the infant thorax);
     write log + metrics.json.
 
     With ``anatomy_mesh`` (STL or OBJ) the instrument-anatomy collisions are measured against
-    that mesh instead of the parametric thorax."""
-    rec = read_master_csv(master_csv)
+    that mesh instead of the parametric thorax. ``recording``: the masters already read (a
+    ROS 2 bag's, vfkit.interop.bag_masters) instead of ``master_csv``."""
+    rec = recording if recording is not None else read_master_csv(master_csv)
     scene_options: dict[str, Any] = {}
     if anatomy_mesh is not None:
         from vfkit.sim.scene import load_mesh
@@ -110,12 +112,19 @@ def _cmd(args: argparse.Namespace) -> int:
 
     check_out(args, "simulate")
     m = simulate(
-        preset_name=args.preset, master_csv=args.master_csv, out=args.out,
+        preset_name=args.preset, master_csv=args.master_csv or args.master_bag, out=args.out,
         anatomy_mesh=args.anatomy_mesh, mesh_units=args.mesh_units, config_path=args.config,
-        workspace=workspace_from_args(args),
+        workspace=workspace_from_args(args), recording=_bag(args),
     )
     print(json.dumps(m, indent=2))
     return 0
+
+
+def _bag(args: argparse.Namespace) -> Any:
+    """``--master-bag`` and its topics: the recording (None: a CSV; vfkit.interop.bag_masters)."""
+    from vfkit.interop.bag_masters import recording_from_cli
+
+    return recording_from_cli(args.master_csv, args.master_bag, args.pose_topics, args.button_topics)
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -123,10 +132,18 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--preset", required=True, help="A1, A2, A3, B1, B2 or a preset of --config (required)")
     add_config_workspace(p)
     p.add_argument(
-        "--master-csv", required=True,
-        help="the recorded masters (required): t [s], m1_x..m1_z [m], m1_qw..m1_qz, m2_..., "
+        "--master-csv", default=None,
+        help="the recorded masters (this or --master-bag): t [s], m1_x..m1_z [m], m1_qw..m1_qz, m2_..., "
         "optional m1_clutch, m2_clutch (docs/index.md)",
     )
+    p.add_argument(
+        "--master-bag", default=None, metavar="BAG",
+        help="or a ROS 2 bag (rosbag2 folder, .mcap or .db3) with --pose-topics (docs/ros2.md)",
+    )
+    p.add_argument("--pose-topics", default=None, metavar="M1,M2",
+                   help="the bag's two PoseStamped (CRTK measured_cp) or TransformStamped topics")
+    p.add_argument("--button-topics", default=None, metavar="M1,M2",
+                   help="the bag's two Joy topics (button 0: clutch; default: no clutch)")
     add_out(p, "output directory: trial.npz, trial.json, metrics.json")
     add_force(p, resume=False)
     p.add_argument(
