@@ -182,7 +182,7 @@ def _recording(
         c_v = np.array([x[1] for x in clicks[i]], dtype=bool)
         j = np.searchsorted(c_t, grid, side="right") - 1
         clutch.append(np.where(j >= 0, c_v[np.maximum(j, 0)] if c_v.size else False, False))
-    return MasterRecording((grid - grid[0]) * 1e-9, np.stack(pos), np.stack(ori), np.stack(clutch))
+    return MasterRecording((grid - grid[0]) / 1e9, np.stack(pos), np.stack(ori), np.stack(clutch))
 
 
 def recording_from_cli(
