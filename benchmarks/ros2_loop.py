@@ -10,6 +10,12 @@ sent - received; reliable QoS, the robot's reader keeps 256), and each process's
 
     python benchmarks/ros2_loop.py [--seconds 60] [--watchdog-ms 20] [--spin-us 200]
                                    [--no-realtime] [--cpu 1 --rt-priority 50 --fakes-cpu 0 ...]
+                                   [--driver vfkit|rclpy]
+
+``--driver rclpy``: the robot and the masters are real ROS 2 nodes (``vfkit.ros2.rclpy_peers``,
+rclpy on rmw_fastrtps_cpp, 1 kHz timers; the masters move on a small circle instead of the
+recording) with nothing set on their side but the domain and the discovery range; their
+scheduling is the system's (the fakes_* keys do not apply to them).
 
 By default (``--realtime``) the processes run as a real-time deployment runs them: ``--cpu N-1
 --rt-priority 50 --fakes-cpu 0 --fakes-rt-priority 40 --lock-memory`` on an N-CPU machine (the node's loop
@@ -62,6 +68,8 @@ def main() -> None:
     ap.add_argument("--fakes-cpu", type=int, default=None, help="[ros2].fakes_cpu: the stand-ins on this CPU")
     ap.add_argument("--fakes-rt-priority", type=int, default=0, help="[ros2].fakes_rt_priority (0: off)")
     ap.add_argument("--lock-memory", action="store_true", help="[ros2].lock_memory (on with --realtime)")
+    ap.add_argument("--driver", choices=("vfkit", "rclpy"), default="vfkit",
+                    help="the robot and masters: vfkit's stand-ins (default) or rclpy nodes (the rclpy extra)")
     ap.add_argument(
         "--realtime", action=argparse.BooleanOptionalAction, default=True,
         help="--cpu N-1 --rt-priority 50 --fakes-cpu 0 --fakes-rt-priority 40 --lock-memory (the default; --no-realtime: "
@@ -95,10 +103,20 @@ def main() -> None:
     cfg = ["--config", str(tmp / "ros2.toml")]
     vf = [sys.executable, "-m", "vfkit.cli", "ros2"]
     pipes = dict(stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    robot = subprocess.Popen(vf + ["fake-robot", *cfg, "--seconds", str(args.seconds + 12)], **pipes)
+    peers = [sys.executable, "-m", "vfkit.ros2.rclpy_peers"]
+    ros_pipes = dict(pipes, env=dict(env, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
+    if args.driver == "rclpy":
+        robot = subprocess.Popen(peers + ["robot", "--rate-hz", "1000", "--depth", "256",
+                                          "--seconds", str(args.seconds + 12)], **ros_pipes)
+    else:
+        robot = subprocess.Popen(vf + ["fake-robot", *cfg, "--seconds", str(args.seconds + 12)], **pipes)
     node = subprocess.Popen(vf + ["run", "--preset", "A3", *cfg, "--seconds", str(args.seconds + 4)], **pipes)
     time.sleep(2.0)
-    master = subprocess.Popen(vf + ["fake-master", *cfg, "--master-csv", str(tmp / "masters.csv")], **pipes)
+    if args.driver == "rclpy":
+        master = subprocess.Popen(peers + ["masters", "--rate-hz", "1000", "--seconds", str(args.seconds + 8)],
+                                  **ros_pipes)
+    else:
+        master = subprocess.Popen(vf + ["fake-master", *cfg, "--master-csv", str(tmp / "masters.csv")], **pipes)
     procs = {"fake-robot": robot, "node": node, "fake-master": master}
     t0 = time.monotonic()
     c0 = {k: cpu_s(p.pid) for k, p in procs.items()}
@@ -108,6 +126,7 @@ def main() -> None:
     outs = {k: p.communicate(timeout=120) for k, p in procs.items()}
     n = json.loads(outs["node"][0])
     r = json.loads(outs["fake-robot"][0].strip().splitlines()[-1])
+    print(f"driver: {args.driver} (robot and masters)")
     print(f"{args.seconds:g} s of the double loop, watchdog {args.watchdog_ms:g} ms, spin {args.spin_us:g} us")
     print(f"node scheduling: {n.get('scheduling') or 'not reported'}")
     for k in ("fake-robot", "fake-master"):

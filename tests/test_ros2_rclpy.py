@@ -173,7 +173,8 @@ def test_sas_driver_and_masters_in_rclpy_with_faults_and_rogues(tmp_path, kill_a
     for t, eps in g["endpoints"].items():
         assert len({e["hash"] for e in eps}) == 1, (t, eps)
     cmd = [e for e in g["endpoints"]["/vfkit/R1/set/target_joint_positions"] if "PUBLISHER" in e["kind"]]
-    assert len(cmd) == 1 and cmd[0]["depth"] == 1 and "RELIABLE" in cmd[0]["reliability"], cmd
+    assert len(cmd) == 1 and cmd[0]["depth"] == 10 and "RELIABLE" in cmd[0]["reliability"], cmd
+    assert "VOLATILE" in cmd[0]["durability"], cmd
 
 
 def test_crtk_driver_in_rclpy_servo_jp_and_a_silent_driver(tmp_path, kill_all):

@@ -131,7 +131,7 @@ class FakeRobot:
         self.command_timeout_s = float(command_timeout_s)
         c = config
         self.js_out = [
-            self.part.publisher(c.arm_topic(a, "joint_states").name, "sensor_msgs/msg/JointState", depth=1)
+            self.part.publisher(c.arm_topic(a, "joint_states").name, "sensor_msgs/msg/JointState")
             for a in range(2)
         ]
         self.lim_out = (

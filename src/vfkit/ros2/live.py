@@ -167,7 +167,7 @@ class LiveNode:
         self._command_topics = [c.arm_topic(a, "command") for a in range(2)]
         self.cmd_out: list[Any] = []
         self.wrench_out = [
-            self.part.publisher(c.master_topic(m, "wrench").name, "geometry_msgs/msg/WrenchStamped", depth=1)
+            self.part.publisher(c.master_topic(m, "wrench").name, "geometry_msgs/msg/WrenchStamped")
             for m in range(2)
         ]
         #: the outgoing messages' buffers, updated in place each cycle (fastcdr.Frame)
@@ -337,7 +337,9 @@ class LiveNode:
         self.states = states
         self._warm_up()
         for t in self._command_topics:
-            self.cmd_out.append(self.part.publisher(t.name, t.type, t.qos, depth=t.depth))
+            # keep last 10 (rmw's default) on the writer: a reader a moment behind still gets
+            # every command (the readers keep the last one; docs/ros2.md, "Names, types, QoS")
+            self.cmd_out.append(self.part.publisher(t.name, t.type, t.qos))
 
     def _warm_up(self, steps: int = 30) -> None:
         """The cycle's code run before the loop (vfkit.ros2.live_parts.warm_up)."""

@@ -91,9 +91,10 @@ def robot(args: argparse.Namespace) -> dict[str, Any]:
                     first_cmd[a] = vals
 
         if sas:
-            node.create_subscription(Float64MultiArray, f"{ns}/set/target_joint_positions", on_cmd, _qos(1))
+            node.create_subscription(Float64MultiArray, f"{ns}/set/target_joint_positions", on_cmd,
+                                     _qos(args.depth))
         else:
-            node.create_subscription(JointState, f"{ns}/servo_jp", on_cmd, _qos(1))
+            node.create_subscription(JointState, f"{ns}/servo_jp", on_cmd, _qos(args.depth))
     t0 = time.monotonic()
     sent = [0]
     silent = [False]  # SIGUSR1 toggles: the driver falls silent, then speaks again
@@ -246,6 +247,7 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--silent-after", type=float, default=None)
     r.add_argument("--reverse-names", action="store_true")
     r.add_argument("--q0", default=None, help="12 comma-separated joint positions (rad)")
+    r.add_argument("--depth", type=int, default=1, help="command history (default 1)")
     m = s.add_parser("masters")
     m.add_argument("--rate-hz", type=float, default=500.0)
     m.add_argument("--radius-mm", type=float, default=5.0)
