@@ -300,8 +300,8 @@ class LiveNode:
             return
         c0 = [s.count for s in self.js]
         t0 = time.monotonic()
-        while time.monotonic() - t0 < window_s:
-            time.sleep(0.005)
+        while time.monotonic() - t0 < window_s:  # (a reader keeps the newest sample: polled each ms)
+            time.sleep(0.001)
             for s in self.js:
                 s.poll(time.monotonic())
         dt = time.monotonic() - t0
