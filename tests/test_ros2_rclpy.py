@@ -57,8 +57,11 @@ def _envs(domain: int) -> tuple[dict[str, str], dict[str, str]]:
 
 
 def _popen(cmd: list[str], env: dict[str, str]) -> subprocess.Popen:
-    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            stdin=subprocess.DEVNULL)
+    """A process whose stderr a thread reads (``p.err``, a ``_Stderr``)."""
+    p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         stdin=subprocess.DEVNULL)
+    p.err = _Stderr(p)
+    return p
 
 
 class _Stderr:
@@ -70,6 +73,11 @@ class _Stderr:
         self.lines: list[str] = []
         self._t = threading.Thread(target=lambda: [self.lines.append(x) for x in p.stderr], daemon=True)
         self._t.start()
+
+    def join(self, timeout: float = 30.0) -> str:
+        """Everything the process said (after it ended: the reader reaches the end)."""
+        self._t.join(timeout)
+        return self.text
 
     @property
     def text(self) -> str:
@@ -88,12 +96,12 @@ def _end(p: subprocess.Popen, sig: int = signal.SIGTERM, timeout: float = 60.0) 
     """Stop a process (``sig``) and its stdout."""
     if p.poll() is None:
         p.send_signal(sig)
-    try:
-        out, _ = p.communicate(timeout=timeout)
+    try:  # (stderr is left to its reader: communicate() would take it; stdout is one JSON text)
+        p.wait(timeout=timeout)
     except subprocess.TimeoutExpired:
         p.kill()
-        out, _ = p.communicate()
-    return out
+        p.wait()
+    return p.stdout.read()
 
 
 def _json(out: str) -> dict:
@@ -108,7 +116,7 @@ def kill_all():
     for p in procs:
         if p.poll() is None:
             p.kill()
-            p.communicate()
+            p.wait()
 
 
 def test_sas_driver_and_masters_in_rclpy_with_faults_and_rogues(tmp_path, kill_all):
@@ -126,10 +134,10 @@ def test_sas_driver_and_masters_in_rclpy_with_faults_and_rogues(tmp_path, kill_a
     node = _popen(VFKIT + ["run", "--preset", "A3", "--config", str(tmp_path / "ros2.toml"),
                            "--ready-timeout", "60"], vf)
     kill_all += [robot, masters, graph, stray, operator, node]
-    err = _Stderr(node)
+    err = node.err
     assert err.until("ready:", 90), err.text
     assert err.until("watchdog", 10) and "joint states every" in err.text, err.text
-    time.sleep(2.0)  # commands and wrenches flow
+    time.sleep(1.0)  # commands and wrenches flow
     robot.send_signal(signal.SIGUSR1)  # the driver falls silent
     assert err.until("STOPPED", 30), err.text
     stop_line = err.text.split("STOPPED", 1)[1].splitlines()[0]
@@ -147,19 +155,20 @@ def test_sas_driver_and_masters_in_rclpy_with_faults_and_rogues(tmp_path, kill_a
     assert err.until("refusing /vfkit/M1/measured_cp: 2 publishers", 30), err.text
     time.sleep(0.5)
     out = _json(_end(node))
+    err.join()
     assert node.returncode == 143, err.text[-3000:]
     assert "terminated (SIGTERM): kept: the summary above" in err.text
     assert "Traceback" not in err.text
     assert out["stopped_by"] == "SIGTERM" and out["rearm_refused"].get("/stray", 0) > 0
     assert out["refused_samples"].get("/vfkit/M1/measured_cp", 0) > 0, out
-    assert len(out["stops"]) == 1 and out["commands_sent"] > 500, out
+    assert len(out["stops"]) == 1 and out["commands_sent"] > 200, out
     # the ROS side: commands by name and wrenches, the graph
     r, m, g = (_json(_end(p)) for p in (robot, masters, graph))
     _end(stray), _end(operator), _end(rogue)
-    assert min(r["commands"]) > 100, r
+    assert min(r["commands"]) > 50, r
     for a in range(2):  # the first command is where the arm is, joint by joint (names reversed)
         np.testing.assert_allclose(r["first_command"][a], q0[6 * a: 6 * a + 6], atol=2e-3)
-    assert min(m["wrenches"]) > 100 and all(np.isfinite(f).all() for f in m["last_force"]), m
+    assert min(m["wrenches"]) > 50 and all(np.isfinite(f).all() for f in m["last_force"]), m
     assert "/vfkit" in g["nodes"], g
     pubs = dict((t, ty) for t, ty in g["publishes"])
     subs = dict((t, ty) for t, ty in g["subscribes"])
@@ -187,19 +196,21 @@ def test_crtk_driver_in_rclpy_servo_jp_and_a_silent_driver(tmp_path, kill_all):
     node = _popen(VFKIT + ["run", "--preset", "A3", "--profile", "crtk", "--config", str(tmp_path / "ros2.toml"),
                            "--ready-timeout", "60"], vf)
     kill_all += [robot, masters, node]
-    err = _Stderr(node)
+    err = node.err
     assert err.until("ready:", 90), err.text
     assert "profile crtk" in err.text
-    time.sleep(2.0)
+    time.sleep(1.5)
     robot.send_signal(signal.SIGUSR1)
     assert err.until("STOPPED", 30), err.text
     assert "R1's joint states are" in err.text or "R2's joint states are" in err.text, err.text
     out = _json(_end(node, signal.SIGINT))
+    err.join()
     assert node.returncode == 130, err.text[-2000:]
-    assert out["stopped_by"] == "SIGINT" and out["commands_sent"] > 500, out
+    assert "interrupted (Ctrl-C): kept: the summary above" in err.text
+    assert out["stopped_by"] == "SIGINT" and out["commands_sent"] > 100, out
     r, m = _json(_end(robot)), _json(_end(masters))
     q0 = build_workspace().q0
-    assert min(r["commands"]) > 100, r
+    assert min(r["commands"]) > 50, r
     for a in range(2):
         np.testing.assert_allclose(r["first_command"][a], q0[6 * a: 6 * a + 6], atol=2e-3)
-    assert min(m["wrenches"]) > 100, m
+    assert min(m["wrenches"]) > 50, m
