@@ -314,7 +314,8 @@ class FakeMaster:
         t_wait = min(time.monotonic() + wait_s, t_end)
         while not self._take_wrenches(-1.0):
             if time.monotonic() > t_wait:
-                _log(f"no wrench from the node within {wait_s:g} s; replaying anyway")
+                waited = min(wait_s, t_end - t_start)
+                _log(f"no wrench from the node within {waited:g} s; replaying anyway")
                 break
             self._publish(first)
             time.sleep(dt)
