@@ -586,7 +586,7 @@ class LiveNode:
         now = time.monotonic()
         stale = [a for a, s in enumerate(self.js) if (now - s.t_s) * 1e3 > self.watchdog_ms]
         if stale:
-            self.log(f"re-arm refused: R{stale[0] + 1}'s joint states are still stale")
+            self._say(f"re-arm refused: R{stale[0] + 1}'s joint states are still stale")
             return
         from vfkit.objectives import Pose
 
