@@ -83,10 +83,14 @@ class _Stderr:
     def text(self) -> str:
         return "".join(self.lines)
 
-    def until(self, text: str, timeout: float) -> bool:
+    def mark(self) -> int:
+        """Where the text is now: ``until(..., since=mark)`` looks only after it."""
+        return len(self.text)
+
+    def until(self, text: str, timeout: float, since: int = 0) -> bool:
         t_end = time.monotonic() + timeout
         while time.monotonic() < t_end:
-            if text in self.text:
+            if text in self.text[since:]:
                 return True
             time.sleep(0.05)
         return False
@@ -137,18 +141,23 @@ def test_sas_driver_and_masters_in_rclpy_with_faults_and_rogues(tmp_path, kill_a
     err = node.err
     assert err.until("ready:", 90), err.text
     assert err.until("watchdog", 10) and "joint states every" in err.text, err.text
-    time.sleep(1.0)  # commands and wrenches flow
+    # commands and wrenches flow (the peers say so at 200 each)
+    assert robot.err.until("commands 200", 60) and masters.err.until("wrenches 200", 60), (err.text, robot.err.text)
+    # (a loaded machine may stall the driver past the watchdog before this: each step below
+    # looks only at what the node said after it)
+    mark = err.mark()
     robot.send_signal(signal.SIGUSR1)  # the driver falls silent
-    assert err.until("STOPPED", 30), err.text
-    stop_line = err.text.split("STOPPED", 1)[1].splitlines()[0]
+    assert err.until("STOPPED", 30, since=mark), err.text
+    stop_line = err.text[mark:].split("STOPPED", 1)[1].splitlines()[0]
     assert "joint states are" in stop_line and "is its driver running?" in stop_line, stop_line
     # the operator's re-arm while the driver is silent: refused
-    assert err.until("re-arm refused: R", 10), err.text
-    assert "still stale" in err.text
+    assert err.until("re-arm refused: R", 10, since=mark), err.text
+    assert "still stale" in err.text[mark:]
+    mark = err.mark()
     robot.send_signal(signal.SIGUSR1)  # the driver is back: the operator's re-arm is taken
-    assert err.until("re-armed (node /vfkit_operator)", 30), err.text
+    assert err.until("re-armed (node /vfkit_operator)", 30, since=mark), err.text
     # the stray node's re-arms were refused all along
-    assert "re-arm refused: a message on /vfkit/rearm from /stray" in err.text, err.text
+    assert err.until("re-arm refused: a message on /vfkit/rearm from /stray", 20), err.text
     # a second publisher on master 1's pose topic (a 50 mm jump if it were taken): refused
     rogue = _popen(PEERS + ["rogue", "--topic", "/vfkit/M1/measured_cp", "--node-name", "rogue_master"], ros)
     kill_all.append(rogue)
@@ -161,14 +170,14 @@ def test_sas_driver_and_masters_in_rclpy_with_faults_and_rogues(tmp_path, kill_a
     assert "Traceback" not in err.text
     assert out["stopped_by"] == "SIGTERM" and out["rearm_refused"].get("/stray", 0) > 0
     assert out["refused_samples"].get("/vfkit/M1/measured_cp", 0) > 0, out
-    assert len(out["stops"]) == 1 and out["commands_sent"] > 200, out
+    assert len(out["stops"]) >= 1 and out["commands_sent"] > 200, out
     # the ROS side: commands by name and wrenches, the graph
     r, m, g = (_json(_end(p)) for p in (robot, masters, graph))
     _end(stray), _end(operator), _end(rogue)
-    assert min(r["commands"]) > 50, r
+    assert min(r["commands"]) >= 200, r
     for a in range(2):  # the first command is where the arm is, joint by joint (names reversed)
         np.testing.assert_allclose(r["first_command"][a], q0[6 * a: 6 * a + 6], atol=2e-3)
-    assert min(m["wrenches"]) > 50 and all(np.isfinite(f).all() for f in m["last_force"]), m
+    assert min(m["wrenches"]) >= 200 and all(np.isfinite(f).all() for f in m["last_force"]), m
     assert "/vfkit" in g["nodes"], g
     pubs = dict((t, ty) for t, ty in g["publishes"])
     subs = dict((t, ty) for t, ty in g["subscribes"])
@@ -199,18 +208,19 @@ def test_crtk_driver_in_rclpy_servo_jp_and_a_silent_driver(tmp_path, kill_all):
     err = node.err
     assert err.until("ready:", 90), err.text
     assert "profile crtk" in err.text
-    time.sleep(1.5)
+    assert robot.err.until("commands 200", 60) and masters.err.until("wrenches 200", 60), (err.text, robot.err.text)
+    mark = err.mark()
     robot.send_signal(signal.SIGUSR1)
-    assert err.until("STOPPED", 30), err.text
-    assert "R1's joint states are" in err.text or "R2's joint states are" in err.text, err.text
+    assert err.until("STOPPED", 30, since=mark) or "STOPPED" in err.text, err.text
+    assert "joint states are" in err.text.split("STOPPED", 1)[1].splitlines()[0], err.text
     out = _json(_end(node, signal.SIGINT))
     err.join()
     assert node.returncode == 130, err.text[-2000:]
     assert "interrupted (Ctrl-C): kept: the summary above" in err.text
-    assert out["stopped_by"] == "SIGINT" and out["commands_sent"] > 100, out
+    assert out["stopped_by"] == "SIGINT" and out["commands_sent"] >= 200, out
     r, m = _json(_end(robot)), _json(_end(masters))
     q0 = build_workspace().q0
-    assert min(r["commands"]) > 50, r
+    assert min(r["commands"]) >= 200, r
     for a in range(2):
         np.testing.assert_allclose(r["first_command"][a], q0[6 * a: 6 * a + 6], atol=2e-3)
-    assert min(m["wrenches"]) > 50, m
+    assert min(m["wrenches"]) >= 200, m

@@ -87,6 +87,7 @@ def robot(args: argparse.Namespace) -> dict[str, Any]:
             if len(vals) == N_JOINTS and all(map(math.isfinite, vals)):
                 q[a] = vals
                 got[a] += 1
+                _progress("commands", got)
                 if first_cmd[a] is None:
                     first_cmd[a] = vals
 
@@ -141,6 +142,7 @@ def masters(args: argparse.Namespace) -> dict[str, Any]:
 
         def on_wrench(msg: Any, m: int = m) -> None:
             wrenches[m] += 1
+            _progress("wrenches", wrenches)
             f = msg.wrench.force
             last_force[m] = [f.x, f.y, f.z]
 
@@ -229,6 +231,17 @@ def graph(args: argparse.Namespace) -> dict[str, Any]:
     except (_StopError, KeyboardInterrupt):
         pass
     return out
+
+
+_SAID: set[tuple[str, int]] = set()
+
+
+def _progress(what: str, counts: list[int]) -> None:
+    """``WHAT N`` on stderr, once, when the smaller count reaches 1, 100, 200, 500, 1000, 2000 ..."""
+    n = min(counts)
+    if (n in (1, 100, 200, 500) or (n > 0 and n % 1000 == 0)) and (what, n) not in _SAID:
+        _SAID.add((what, n))
+        print(f"{what} {n}", file=sys.stderr, flush=True)
 
 
 def _node(name: str) -> Any:
