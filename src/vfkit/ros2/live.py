@@ -734,6 +734,12 @@ def run_live(
                 "commands_sent": str(node.commands_sent),
                 "stopped_by": stats.stopped_by if stats is not None else "an exception (SIGTERM?)",
             })
+    return _summary(node, stats, scheduling, tel_summary)
+
+
+def _summary(node: LiveNode, stats: Any, scheduling: str, tel_summary: Any) -> dict[str, Any]:
+    """What ``vfkit ros2 run`` prints when it ends: the loop's statistics, the stops, what was
+    sent and refused, the watchdog in force, and the telemetry's summary."""
     out = {
         "stopped_by": stats.stopped_by,
         "loop": stats.summary(),
