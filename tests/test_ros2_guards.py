@@ -182,3 +182,27 @@ def test_jump_on_arrival_time_and_a_second_joint_state_publisher_stop_the_arms(t
             node.read_q()
         assert node.stopped == "2 publishers on /guard_test/R2/measured_js: one driver per arm; stop the other"
         assert node.js[1].refused > 0
+
+
+def test_rearm_typed_on_the_terminal_and_nothing_else_typed(tmp_path):
+    """`rearm` typed on the node's standard input re-arms (once per line); other lines, a
+    closed input, and no allowed node: nothing."""
+    import io
+
+    from vfkit.ros2.endpoint import Ros2Participant
+    from vfkit.ros2.guards import RearmSources
+
+    with _loopback(tmp_path):
+        part = Ros2Participant(node="guard_terminal")
+        reader = part.subscription("/guard_terminal/rearm", "sensor_msgs/msg/Joy", "default", 10)
+        src = RearmSources(part, reader, [], stdin=io.StringIO("hello\n  REARM \nrearm now\n"))
+        t_end = time.monotonic() + 5.0
+        who = None
+        while who is None and time.monotonic() < t_end:
+            who = src.poll()
+            time.sleep(0.01)
+        assert who == "the node's terminal"
+        assert src.poll() is None  # one line, one re-arm
+        quiet = RearmSources(part, reader, [], stdin=io.StringIO("re-arm\nyes\n"))
+        time.sleep(0.2)
+        assert quiet.poll() is None and quiet._info is None  # no allowed node: no discovery reader
