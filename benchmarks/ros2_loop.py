@@ -117,7 +117,8 @@ def main() -> None:
                                   **ros_pipes)
     else:
         master = subprocess.Popen(vf + ["fake-master", *cfg, "--master-csv", str(tmp / "masters.csv")], **pipes)
-    procs = {"fake-robot": robot, "node": node, "fake-master": master}
+    rname, mname = ("rclpy robot", "rclpy masters") if args.driver == "rclpy" else ("fake-robot", "fake-master")
+    procs = {rname: robot, "node": node, mname: master}
     t0 = time.monotonic()
     c0 = {k: cpu_s(p.pid) for k, p in procs.items()}
     time.sleep(args.seconds)
@@ -125,11 +126,11 @@ def main() -> None:
     c1 = {k: cpu_s(p.pid) for k, p in procs.items() if p.poll() is None}
     outs = {k: p.communicate(timeout=120) for k, p in procs.items()}
     n = json.loads(outs["node"][0])
-    r = json.loads(outs["fake-robot"][0].strip().splitlines()[-1])
+    r = json.loads(outs[rname][0].strip().splitlines()[-1])
     print(f"driver: {args.driver} (robot and masters)")
     print(f"{args.seconds:g} s of the double loop, watchdog {args.watchdog_ms:g} ms, spin {args.spin_us:g} us")
     print(f"node scheduling: {n.get('scheduling') or 'not reported'}")
-    for k in ("fake-robot", "fake-master"):
+    for k in (rname, mname):
         said = [x.split(": ", 1)[1] for x in outs[k][1].splitlines() if "pinn" in x or "SCHED_FIFO" in x or "memory" in x]
         print(f"{k} scheduling: {'; '.join(said) if said else 'not pinned, normal scheduler'}")
     print(f"master sample -> command latency (ms): {n['master_to_command_ms']}")
