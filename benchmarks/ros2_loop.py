@@ -61,7 +61,8 @@ def _version(dist: str) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=60.0)
-    ap.add_argument("--watchdog-ms", type=float, default=20.0)
+    ap.add_argument("--watchdog-ms", type=float, default=None,
+                    help="[ros2].watchdog_ms (default 20 with vfkit's stand-ins; with rclpy: left to the node)")
     ap.add_argument("--spin-us", type=float, default=200.0)
     ap.add_argument("--cpu", type=int, default=None, help="[ros2].cpu: the node's loop on this CPU")
     ap.add_argument("--rt-priority", type=int, default=0, help="[ros2].rt_priority (0: off)")
@@ -76,6 +77,8 @@ def main() -> None:
         "the processes as the scheduler places them, unless --cpu... are given)",
     )
     args = ap.parse_args()
+    if args.watchdog_ms is None and args.driver == "vfkit":
+        args.watchdog_ms = 20.0
     if args.realtime:
         n_cpu = len(os.sched_getaffinity(0))
         args.cpu = n_cpu - 1 if args.cpu is None else args.cpu
@@ -92,7 +95,8 @@ def main() -> None:
     t.LOOP_S = args.seconds * 0.8
     t.write_loop_recording(tmp / "masters.csv", loops=2.0 * args.seconds / 10.0)
     (tmp / "lo.xml").write_text(t.LOOPBACK)
-    table = f"[ros2]\nwatchdog_ms = {args.watchdog_ms}\nspin_us = {args.spin_us}\nrt_priority = {args.rt_priority}\n"
+    table = f"[ros2]\nspin_us = {args.spin_us}\nrt_priority = {args.rt_priority}\n"
+    table += f"watchdog_ms = {args.watchdog_ms}\n" if args.watchdog_ms is not None else ""
     table += f"fakes_rt_priority = {args.fakes_rt_priority}\nlock_memory = {str(args.lock_memory).lower()}\n"
     table += "".join(f"{k} = {v}\n" for k, v in (("cpu", args.cpu), ("fakes_cpu", args.fakes_cpu)) if v is not None)
     (tmp / "ros2.toml").write_text(table)
@@ -128,7 +132,8 @@ def main() -> None:
     n = json.loads(outs["node"][0])
     r = json.loads(outs[rname][0].strip().splitlines()[-1])
     print(f"driver: {args.driver} (robot and masters)")
-    print(f"{args.seconds:g} s of the double loop, watchdog {args.watchdog_ms:g} ms, spin {args.spin_us:g} us")
+    wd = f"{args.watchdog_ms:g} ms" if args.watchdog_ms is not None else f"{n.get('watchdog_ms', 0):g} ms (derived)"
+    print(f"{args.seconds:g} s of the double loop, watchdog {wd}, spin {args.spin_us:g} us")
     print(f"node scheduling: {n.get('scheduling') or 'not reported'}")
     for k in (rname, mname):
         said = [x.split(": ", 1)[1] for x in outs[k][1].splitlines() if "pinn" in x or "SCHED_FIFO" in x or "memory" in x]
