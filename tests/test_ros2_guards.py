@@ -206,3 +206,21 @@ def test_rearm_typed_on_the_terminal_and_nothing_else_typed(tmp_path):
         quiet = RearmSources(part, reader, [], stdin=io.StringIO("re-arm\nyes\n"))
         time.sleep(0.2)
         assert quiet.poll() is None and quiet._info is None  # no allowed node: no discovery reader
+
+
+def test_fake_master_honours_seconds_without_a_node(tmp_path):
+    """`fake-master --seconds`: the run ends then, the wait for the node included (it used to
+    wait 30 s and replay the whole recording whatever --seconds said)."""
+    from vfkit.ros2.fakes import FakeMaster
+    from vfkit.sim.master_csv import MasterRecording
+
+    n = 20_000  # a 20 s recording
+    rec = MasterRecording(np.arange(n) * 1e-3, np.zeros((2, n, 3)), np.tile([1.0, 0, 0, 0], (2, n, 1)),
+                          np.zeros((2, n), dtype=bool))
+    with _loopback(tmp_path):
+        fm = FakeMaster(recording=rec, config=Ros2Config(masters=("/guard_fm/M1", "/guard_fm/M2")))
+        t0 = time.monotonic()
+        out = fm.run(wait_s=30.0, duration_s=0.5)
+        took = time.monotonic() - t0
+    assert took < 15.0, took  # not the 30 s wait, nor the 20 s recording
+    assert out["samples"] == 0 and out["wrenches"] == 0  # no node answered: nothing replayed
