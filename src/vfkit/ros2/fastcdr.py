@@ -421,6 +421,23 @@ def wrench_force(data: bytes) -> tuple[float, float, float]:
     return fx, fy, fz
 
 
+def take_newest_from(reader: Any, n: int = 64) -> tuple[bytes | None, int, int]:
+    """``take_newest_bytes`` and the instance handle of the writer of the newest sample (its
+    ``publication_handle``; 0 when nothing arrived)."""
+    if ddspy_take is None:  # pragma: no cover
+        got = [x for x in reader.take(N=n) if getattr(getattr(x, "sample_info", None), "valid_data", True)]
+        if not got:
+            return None, 0, 0
+        return got[-1].serialize(), len(got), int(got[-1].sample_info.publication_handle)
+    ret = ddspy_take(reader._ref, _MASK, n)  # noqa: SLF001
+    if isinstance(ret, int):
+        _failed(ret, f"taking from {reader!r}")
+    valid = [(data, info) for data, info in ret if info.valid_data]
+    if not valid:
+        return None, 0, 0
+    return valid[-1][0], len(valid), int(valid[-1][1].publication_handle)
+
+
 def take_with_info(reader: Any, n: int = 64) -> list[tuple[bytes, Any]]:
     """(CDR bytes, SampleInfo) of every valid sample waiting, oldest first (the info names
     the writer: ``publication_handle``)."""

@@ -87,8 +87,10 @@ _DECODERS: dict[str, Any] = {
 class Latest:
     """The newest sample of a subscription (decoded) and when it arrived (monotonic s).
 
-    An input topic has one publisher: while more than one is matched, what arrives is
-    refused (counted in ``refused``; ``crowded`` says how many publishers there were)."""
+    An input topic has one publisher: once a sample comes from a second one, everything that
+    arrives is refused while more than one is matched (counted in ``refused``; ``crowded``
+    says how many publishers there were). The count is asked only then (the samples' writer
+    handle is compared otherwise: nothing in the normal cycle)."""
 
     def __init__(self, part: Ros2Participant, topic: Topic, decode: Any = None) -> None:
         self.topic = topic
@@ -102,17 +104,20 @@ class Latest:
         self.bad = 0
         self.refused = 0
         self.crowded = 0
+        self._owner = 0  # the instance handle of the one writer whose samples are taken
 
     def poll(self, now_s: float) -> bool:
         """Take what arrived (the newest valid sample); True when something new did."""
-        data, n = fastcdr.take_newest_bytes(self.reader)
+        data, n, writer = fastcdr.take_newest_from(self.reader)
         if data is None:
             return False
-        pubs = publication_count(self.reader)  # (a writer is matched before its data is taken)
-        if pubs > 1:
-            self.crowded = pubs
-            self.refused += n
-            return False
+        if writer != self._owner or self.crowded:  # another writer, or two seen: how many now?
+            pubs = publication_count(self.reader)  # (a writer is matched before its data is taken)
+            if pubs > 1:  # everything refused until one is left, the first writer's too
+                self.crowded = pubs
+                self.refused += n
+                return False
+            self._owner = writer  # the only one (the first, or a driver that came back)
         self.crowded = 0
         try:
             self.sample = self._decode(data)
