@@ -306,7 +306,7 @@ def test_robot_killed_mid_run_stops_within_the_watchdog_and_only_a_rearm_restart
         def poke():
             fastcdr.write_raw(rearm, fastcdr.joy_bytes(0, 0, "", (), (1,)))
 
-        said += _node_stderr_until(node, "re-arm refused", timeout=10.0, poke=poke)
+        said += _node_stderr_until(node, "re-arm refused: R1", timeout=10.0, poke=poke)
         assert "re-arm refused: R1's joint states are still stale" in said, said
         cmd_t = c.arm_topic(0, "command")
         cmds = part.subscription(cmd_t.name, cmd_t.type, "default", 4096)

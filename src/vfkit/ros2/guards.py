@@ -110,6 +110,10 @@ def other_publishers(part: Any, dds_topics: Sequence[str], wait_s: float = 0.5) 
     return {t: len(k) for t, k in seen.items() if k}
 
 
+#: how long a re-arm message from a writer whose node is not known yet waits for it (s)
+UNKNOWN_GRACE_S = 1.0
+
+
 class RearmSources:
     """Who may re-arm: a line ``rearm`` typed on the node's own terminal (stdin), and
     messages on the re-arm topic from writers of the ROS 2 nodes ``allowed`` names (fully
@@ -123,6 +127,7 @@ class RearmSources:
         self.refused: dict[str, int] = {}  # who was refused, how many times (at most 100 sources)
         self.last_refused = ""
         self.n_refused = 0
+        self._pending: list[tuple[int, float]] = []  # (writer handle, first seen) of undecided messages
         self._typed = threading.Event()
         self._writer_node: dict[bytes, str] = {}  # writer GUID (16 octets) -> node, per discovery info
         self._by_participant: dict[bytes, dict[bytes, str]] = {}
@@ -167,25 +172,39 @@ class RearmSources:
         self._writer_node = {k: v for d in self._by_participant.values() for k, v in d.items()}
 
     def poll(self) -> str | None:
-        """Who asked for a re-arm since the last poll (allowed ones only), or None."""
+        """Who asked for a re-arm since the last poll (allowed ones only), or None. A message
+        whose writer's node is not known yet (its ``ros_discovery_info`` may come a moment
+        after its first message) is decided within UNKNOWN_GRACE_S, then refused."""
         if self._typed.is_set():
             self._typed.clear()
             return "the node's terminal"
-        got = fastcdr.take_with_info(self.reader)
-        if not got:
+        now = time.monotonic()
+        for _, info in fastcdr.take_with_info(self.reader):
+            if len(self._pending) >= 256:  # a flood: the oldest is refused unread
+                self._refuse("a writer of no ROS 2 node")
+                self._pending.pop(0)
+            self._pending.append((int(info.publication_handle), now))
+        if not self._pending:
             return None
         self._refresh()
-        who = None
-        for _, info in got:
-            node = self._node_of(info.publication_handle)
+        who, keep = None, []
+        for handle, t0 in self._pending:
+            node = self._node_of(handle) if self.allowed else None
             if node is not None and node in self.allowed:
                 who = who or f"node {node}"
+            elif node is not None or not self.allowed or now - t0 > UNKNOWN_GRACE_S:
+                unknown = "a writer of no ROS 2 node" if self.allowed else "a writer on the topic"
+                self._refuse(node or unknown)
             else:
-                self.n_refused += 1
-                self.last_refused = src = node or "a writer of no ROS 2 node"
-                if src in self.refused or len(self.refused) < 100:
-                    self.refused[src] = self.refused.get(src, 0) + 1
+                keep.append((handle, t0))
+        self._pending = keep
         return who
+
+    def _refuse(self, src: str) -> None:
+        self.n_refused += 1
+        self.last_refused = src
+        if src in self.refused or len(self.refused) < 100:
+            self.refused[src] = self.refused.get(src, 0) + 1
 
     def _node_of(self, handle: int) -> str | None:
         try:
