@@ -10,6 +10,12 @@ sent - received; reliable QoS, the robot's reader keeps 256), and each process's
 
     python benchmarks/ros2_loop.py [--seconds 60] [--watchdog-ms 20] [--spin-us 200]
                                    [--no-realtime] [--cpu 1 --rt-priority 50 --fakes-cpu 0 ...]
+                                   [--driver vfkit|rclpy]
+
+``--driver rclpy``: the robot and the masters are real ROS 2 nodes (``vfkit.ros2.rclpy_peers``,
+rclpy on rmw_fastrtps_cpp, 1 kHz timers; the masters move on a small circle instead of the
+recording) with nothing set on their side but the domain and the discovery range; their
+scheduling is the system's (the fakes_* keys do not apply to them).
 
 By default (``--realtime``) the processes run as a real-time deployment runs them: ``--cpu N-1
 --rt-priority 50 --fakes-cpu 0 --fakes-rt-priority 40 --lock-memory`` on an N-CPU machine (the node's loop
@@ -55,19 +61,24 @@ def _version(dist: str) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=60.0)
-    ap.add_argument("--watchdog-ms", type=float, default=20.0)
+    ap.add_argument("--watchdog-ms", type=float, default=None,
+                    help="[ros2].watchdog_ms (default 20 with vfkit's stand-ins; with rclpy: left to the node)")
     ap.add_argument("--spin-us", type=float, default=200.0)
     ap.add_argument("--cpu", type=int, default=None, help="[ros2].cpu: the node's loop on this CPU")
     ap.add_argument("--rt-priority", type=int, default=0, help="[ros2].rt_priority (0: off)")
     ap.add_argument("--fakes-cpu", type=int, default=None, help="[ros2].fakes_cpu: the stand-ins on this CPU")
     ap.add_argument("--fakes-rt-priority", type=int, default=0, help="[ros2].fakes_rt_priority (0: off)")
     ap.add_argument("--lock-memory", action="store_true", help="[ros2].lock_memory (on with --realtime)")
+    ap.add_argument("--driver", choices=("vfkit", "rclpy"), default="vfkit",
+                    help="the robot and masters: vfkit's stand-ins (default) or rclpy nodes (the rclpy extra)")
     ap.add_argument(
         "--realtime", action=argparse.BooleanOptionalAction, default=True,
         help="--cpu N-1 --rt-priority 50 --fakes-cpu 0 --fakes-rt-priority 40 --lock-memory (the default; --no-realtime: "
         "the processes as the scheduler places them, unless --cpu... are given)",
     )
     args = ap.parse_args()
+    if args.watchdog_ms is None and args.driver == "vfkit":
+        args.watchdog_ms = 20.0
     if args.realtime:
         n_cpu = len(os.sched_getaffinity(0))
         args.cpu = n_cpu - 1 if args.cpu is None else args.cpu
@@ -84,7 +95,8 @@ def main() -> None:
     t.LOOP_S = args.seconds * 0.8
     t.write_loop_recording(tmp / "masters.csv", loops=2.0 * args.seconds / 10.0)
     (tmp / "lo.xml").write_text(t.LOOPBACK)
-    table = f"[ros2]\nwatchdog_ms = {args.watchdog_ms}\nspin_us = {args.spin_us}\nrt_priority = {args.rt_priority}\n"
+    table = f"[ros2]\nspin_us = {args.spin_us}\nrt_priority = {args.rt_priority}\n"
+    table += f"watchdog_ms = {args.watchdog_ms}\n" if args.watchdog_ms is not None else ""
     table += f"fakes_rt_priority = {args.fakes_rt_priority}\nlock_memory = {str(args.lock_memory).lower()}\n"
     table += "".join(f"{k} = {v}\n" for k, v in (("cpu", args.cpu), ("fakes_cpu", args.fakes_cpu)) if v is not None)
     (tmp / "ros2.toml").write_text(table)
@@ -95,11 +107,22 @@ def main() -> None:
     cfg = ["--config", str(tmp / "ros2.toml")]
     vf = [sys.executable, "-m", "vfkit.cli", "ros2"]
     pipes = dict(stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    robot = subprocess.Popen(vf + ["fake-robot", *cfg, "--seconds", str(args.seconds + 12)], **pipes)
+    peers = [sys.executable, "-m", "vfkit.ros2.rclpy_peers"]
+    ros_pipes = dict(pipes, env=dict(env, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
+    if args.driver == "rclpy":
+        robot = subprocess.Popen(peers + ["robot", "--rate-hz", "1000", "--depth", "256",
+                                          "--seconds", str(args.seconds + 12)], **ros_pipes)
+    else:
+        robot = subprocess.Popen(vf + ["fake-robot", *cfg, "--seconds", str(args.seconds + 12)], **pipes)
     node = subprocess.Popen(vf + ["run", "--preset", "A3", *cfg, "--seconds", str(args.seconds + 4)], **pipes)
     time.sleep(2.0)
-    master = subprocess.Popen(vf + ["fake-master", *cfg, "--master-csv", str(tmp / "masters.csv")], **pipes)
-    procs = {"fake-robot": robot, "node": node, "fake-master": master}
+    if args.driver == "rclpy":
+        master = subprocess.Popen(peers + ["masters", "--rate-hz", "1000", "--seconds", str(args.seconds + 8)],
+                                  **ros_pipes)
+    else:
+        master = subprocess.Popen(vf + ["fake-master", *cfg, "--master-csv", str(tmp / "masters.csv")], **pipes)
+    rname, mname = ("rclpy robot", "rclpy masters") if args.driver == "rclpy" else ("fake-robot", "fake-master")
+    procs = {rname: robot, "node": node, mname: master}
     t0 = time.monotonic()
     c0 = {k: cpu_s(p.pid) for k, p in procs.items()}
     time.sleep(args.seconds)
@@ -107,10 +130,12 @@ def main() -> None:
     c1 = {k: cpu_s(p.pid) for k, p in procs.items() if p.poll() is None}
     outs = {k: p.communicate(timeout=120) for k, p in procs.items()}
     n = json.loads(outs["node"][0])
-    r = json.loads(outs["fake-robot"][0].strip().splitlines()[-1])
-    print(f"{args.seconds:g} s of the double loop, watchdog {args.watchdog_ms:g} ms, spin {args.spin_us:g} us")
+    r = json.loads(outs[rname][0].strip().splitlines()[-1])
+    print(f"driver: {args.driver} (robot and masters)")
+    wd = f"{args.watchdog_ms:g} ms" if args.watchdog_ms is not None else f"{n.get('watchdog_ms', 0):g} ms (derived)"
+    print(f"{args.seconds:g} s of the double loop, watchdog {wd}, spin {args.spin_us:g} us")
     print(f"node scheduling: {n.get('scheduling') or 'not reported'}")
-    for k in ("fake-robot", "fake-master"):
+    for k in (rname, mname):
         said = [x.split(": ", 1)[1] for x in outs[k][1].splitlines() if "pinn" in x or "SCHED_FIFO" in x or "memory" in x]
         print(f"{k} scheduling: {'; '.join(said) if said else 'not pinned, normal scheduler'}")
     print(f"master sample -> command latency (ms): {n['master_to_command_ms']}")
