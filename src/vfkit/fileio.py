@@ -111,13 +111,59 @@ def read_toml(path: str | Path, what: str = "a readable file") -> dict[str, Any]
 
     p = Path(path)
     try:
-        return tomllib.loads(p.read_text(encoding="utf-8"))
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(str(p), "<file>", f"valid TOML ({exc})") from None
+    except (RecursionError, MemoryError):
+        raise ConfigError(str(p), "<file>", f"TOML nested at most {MAX_NESTING} deep (it nests deeper "
+                          "than can be read)") from None
     except UnicodeDecodeError as exc:
         raise ConfigError(str(p), "<file>", f"UTF-8 text (byte {exc.start} is not)") from None
     except OSError as exc:
         raise ConfigError(str(p), "<file>", f"{what} ({exc.strerror})") from None
+    depth = nesting_depth(data)
+    if depth > MAX_NESTING:
+        raise ConfigError(str(p), "<file>", f"TOML nested at most {MAX_NESTING} deep (it nests {depth}+)")
+    return data
+
+
+#: the deepest nesting of arrays and tables a TOML or JSON file of vfkit's may have (a preset
+#: nests 4 deep, a trial's meta 5)
+MAX_NESTING = 64
+
+
+def nesting_depth(obj: Any, limit: int = MAX_NESTING) -> int:
+    """How deep lists and dicts nest in ``obj`` (a scalar: 0), counted without recursion and
+    only up to ``limit + 1``."""
+    deepest = 0
+    stack: list[tuple[Any, int]] = [(obj, 0)]
+    while stack:
+        o, d = stack.pop()
+        if isinstance(o, dict):
+            o = list(o.values())
+        elif not isinstance(o, list):
+            continue
+        deepest = max(deepest, d + 1)
+        if deepest > limit:
+            return deepest
+        stack.extend((v, d + 1) for v in o if isinstance(v, dict | list))
+    return deepest
+
+
+def loads_bounded(text: str | bytes, *, what: str) -> Any:
+    """``json.loads`` of a request body or file; deeper than ``MAX_NESTING``, or not JSON, is
+    a ``ConfigError`` naming ``what``."""
+    from vfkit.errors import ConfigError
+
+    try:
+        data = json.loads(text)
+    except (RecursionError, MemoryError):
+        raise ConfigError(what, "<json>", f"JSON nested at most {MAX_NESTING} deep") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(what, "<json>", f"valid JSON ({exc})") from None
+    if nesting_depth(data) > MAX_NESTING:
+        raise ConfigError(what, "<json>", f"JSON nested at most {MAX_NESTING} deep")
+    return data
 
 
 # ---------------------------------------------------------------------------------------
@@ -222,7 +268,15 @@ def read_json(path: str | Path) -> Any:
     if not text.strip():
         raise InputFormatError(str(p), 0, "the file is empty: JSON is needed")
     try:
-        return json.loads(text)
+        data = json.loads(text)
     except json.JSONDecodeError as exc:
         reason = f"not valid JSON ({exc.msg}, column {exc.colno})"
         raise InputFormatError(str(p), exc.lineno, reason) from None
+    except (RecursionError, MemoryError):
+        raise InputFormatError(str(p), 0, f"JSON nested at most {MAX_NESTING} deep is needed (it nests "
+                               "deeper than can be read)") from None
+    depth = nesting_depth(data)
+    if depth > MAX_NESTING:
+        raise InputFormatError(str(p), 0, f"JSON nested at most {MAX_NESTING} deep is needed (it nests "
+                               f"{depth}+)")
+    return data

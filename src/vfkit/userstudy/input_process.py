@@ -19,13 +19,17 @@ this process (``InputProcess.push``, ``InputProcess.reset``), so two writers nev
 interleave. The latency is measured as before: from the page's sample time (``Date.now()``)
 to the handle written into the table.
 
+The socket serves only the study page: each handshake passes the run's guard
+(``vfkit.web``: Host, Origin the study page's, the token in ``?token=``), and only the
+writer tab's socket (``?lease=`` the writer's lease, ``vfkit.userstudy.live``) is read: a
+socket of another lease is closed (code 4409) when it opens or when the lease moves.
+
 The process ends with its parent however that ends (``vfkit.procs.bind_to_parent``), and
 on ``InputProcess.stop``.
 """
 
 from __future__ import annotations
 
-import json
 import threading
 import time
 from multiprocessing import shared_memory
@@ -69,6 +73,14 @@ class _Inputs:
         home = [np.asarray(h, dtype=float) for h in home]
         self.rates = RateIntegrator(np.asarray(camera_R, dtype=float), home)
         self.lock = threading.Lock()
+        self.lease: str | None = None  # the writer tab's lease (None: no tab may write)
+        self.sockets: set[Any] = set()
+
+    def writer_ok(self, lease: str | None) -> bool:
+        from vfkit.web import tokens_equal
+
+        cur = self.lease
+        return cur is not None and tokens_equal(lease, cur)
 
     def _write(self, fields: dict[int, Any]) -> None:
         from vfkit.viz import control_process as cp
@@ -120,6 +132,15 @@ class _Inputs:
                 self._write({cp.IN_HPOS: np.concatenate(r.pos), cp.IN_HWXYZ: np.concatenate(r.wxyz),
                              cp.IN_CLUTCH: np.zeros(2)})
             return True
+        if kind == "writer":  # the writer's lease moved: other sockets are closed
+            with self.lock:
+                self.lease = msg[1]
+                socks = list(self.sockets)
+            for ws in socks:  # closed in threads: a close waits for the page's answer
+                if not self.writer_ok(getattr(ws, "vfkit_lease", None)):
+                    threading.Thread(target=ws.close, args=(4409, "another tab controls the study"),
+                                     daemon=True).start()
+            return None
         if kind == "stats":
             with self.lock:
                 return self.rates.stats.as_dict()
@@ -130,6 +151,7 @@ class _Inputs:
 
 def input_main(
     shm_name: str, camera_R: Any, home: Any, host: str, conn: Any, parent_pid: int | None = None,
+    guard: Any = None,
 ) -> None:
     """The input process: a WebSocket server on ``host`` (a free port) for the page's
     samples, and the study server's commands on ``conn`` (one end of a duplex
@@ -155,19 +177,38 @@ def input_main(
 
         inp = _Inputs(np.ndarray((cp.SIZE,), dtype=np.float64, buffer=shm.buf), camera_R, home)
 
+        from vfkit.fileio import loads_bounded
+        from vfkit.web import guarded
+
         def handler(ws: Any) -> None:
+            from urllib.parse import parse_qs, urlsplit
+
+            q = parse_qs(urlsplit(ws.request.path).query).get("lease", [None])
+            ws.vfkit_lease = q[0] if len(q) == 1 else None
+            with inp.lock:
+                inp.sockets.add(ws)
             try:
+                if not inp.writer_ok(ws.vfkit_lease):
+                    ws.close(4409, "another tab controls the study")
+                    return
                 for msg in ws:
+                    if not inp.writer_ok(ws.vfkit_lease):
+                        ws.close(4409, "another tab controls the study")
+                        return
                     try:
-                        body = json.loads(msg)
+                        body = loads_bounded(msg, what="a device message")
                         if isinstance(body, dict):
                             inp.samples(body)
                     except (ValueError, TypeError, KeyError, AttributeError):
                         continue  # a malformed message is dropped, as a malformed sample
             except Exception:  # noqa: BLE001 - a closed page's socket
                 return
+            finally:
+                with inp.lock:
+                    inp.sockets.discard(ws)
 
-        ws_server = serve(handler, host, 0, compression=None, max_size=1 << 20, ping_interval=None)
+        ws_server = serve(handler, host.strip("[]"), 0, compression=None, max_size=1 << 20,
+                          ping_interval=None, process_request=guarded(guard) if guard is not None else None)
         threading.Thread(target=ws_server.serve_forever, name="vfkit-input-ws", daemon=True).start()
         conn.send(("ready", int(ws_server.socket.getsockname()[1]), prio, os.getpid()))
         while True:
@@ -181,7 +222,7 @@ def input_main(
                 out = inp.command(msg)
             except Exception as exc:  # noqa: BLE001 - answered, the process keeps running
                 out = ("error", str(exc))
-            if msg[0] != "push":
+            if msg[0] not in ("push", "writer"):  # these two are not answered
                 conn.send(out)
     finally:
         if ws_server is not None:
@@ -195,7 +236,9 @@ def input_main(
 class InputProcess:
     """The study server's handle on the input process (see the module docstring)."""
 
-    def __init__(self, shm_name: str, camera_R: Any, home: Any, host: str = "127.0.0.1") -> None:
+    def __init__(self, shm_name: str, camera_R: Any, home: Any, host: str = "127.0.0.1", *,
+                 guard: Any = None) -> None:
+        """``guard``: the ``vfkit.web.Guard`` every handshake passes (None: none, a test's)."""
         import multiprocessing as mp
         import os
 
@@ -205,7 +248,7 @@ class InputProcess:
         self.proc = ctx.Process(
             target=input_main,
             args=(shm_name, np.asarray(camera_R, dtype=float), [np.asarray(h, dtype=float) for h in home],
-                  host, child, os.getpid()),
+                  host, child, os.getpid(), guard),
             name="vfkit-input", daemon=True,
         )
         self.proc.start()
@@ -235,6 +278,11 @@ class InputProcess:
         """A trial starts: the handles at ``home`` (identity orientation, clutches open),
         the integrator and the input stats anew (the device kept). Returns once written."""
         self._ask("reset", [np.asarray(h, dtype=float) for h in home])
+
+    def set_writer(self, lease: str | None) -> None:
+        """The writer tab's lease (None: none): other sockets are closed, new ones refused."""
+        with self._lock:
+            self._conn.send(("writer", lease))
 
     def stats(self) -> dict[str, Any]:
         """``InputStats.as_dict()`` of the samples since the last ``reset``."""

@@ -6,6 +6,15 @@ a free port), whose 1 kHz control process (``vfkit.viz.control_process``) record
 (``vfkit.userstudy.recorder``) and sends it back through a pipe; this process saves it in
 the participant's session (``vfkit.userstudy.session``) before the page moves on.
 
+Every request passes the run's guard (``vfkit.web``: its Host, its Origin, the token of the
+address the command prints, in ``?token=`` or the ``X-Vfkit-Token`` header; docs/security.md).
+One tab writes: ``POST /api/hello`` gives the first tab (or a reload of it, known by the
+tab id it keeps in ``sessionStorage``) the writer's lease, sent back in ``X-Vfkit-Lease``;
+another tab is a viewer (it can read ``/api/state``; its writes are refused with 409 and it
+says so) until the writer has not been heard of for ``LEASE_S``. A writer that goes away
+(closed, crashed, its machine asleep) during a trial stops that trial: it is not kept, and
+the page that takes over starts it again.
+
 The page's JSON API: ``GET /api/state`` (the current step, texts, trial progress, forces),
 ``POST /api/hello`` (a page loaded: a trial left running by a closed or reloaded page is
 stopped, not kept), ``POST /api/step`` (a consent, an instructions page, a NASA-TLX form, the
@@ -35,25 +44,45 @@ from typing import Any
 
 import numpy as np
 
-from vfkit.errors import ConfigError
+from vfkit.errors import ConfigError, VfkitError
 from vfkit.userstudy.devices import DEVICES
 from vfkit.userstudy.protocol import Protocol
 from vfkit.userstudy.session import Session
 from vfkit.viz import control_process as cp
+from vfkit.web import TOKEN_HEADER, Guard, check_bind, display_address, new_token, tokens_equal
+
+#: the header the writer's requests carry its lease in
+LEASE_HEADER = "X-Vfkit-Lease"
+#: the writer tab is gone when not heard of for this long (s): its trial is stopped (the page
+#: polls every 0.1 s; a hidden tab's timers run at least once a second)
+LEASE_S = 5.0
+
+
+class NotWriterError(VfkitError):
+    """A request of a tab that does not hold the writer's lease (HTTP 409)."""
 
 
 class StudyServer:
     def __init__(
         self, out: str | Path, participant: str, protocol: Protocol, *, host: str = "127.0.0.1",
-        port: int = 8080, viser_port: int = 0, control_cpu: int | None = None,
+        port: int = 8080, viser_port: int = 0, control_cpu: int | None = None, token: str | None = None,
+        allow_remote: bool = False,
     ) -> None:
         from vfkit.viz.demo import DemoServer
 
+        check_bind(host, allow_remote=allow_remote)
+        self.token = token or new_token()
         self.protocol = protocol
         self.session = Session.open(out, participant, protocol)
         presets = dict(protocol.presets)
         self.demo = DemoServer(host=host, port=viser_port, preset=protocol.conditions[0], presets=presets,
-                               control_cpu=control_cpu, record_trials=True)
+                               control_cpu=control_cpu, record_trials=True, token=self.token,
+                               allow_remote=allow_remote, writer="none")
+        self.demo.condition_locked = True
+        self.writer_tab: str | None = None
+        self.writer_lease: str | None = None
+        self.writer_seen = 0.0  # time.monotonic() of the writer's last request
+        self.guard: Guard | None = None
         self.host, self.requested_port = host, port
         self.lock = threading.Lock()
         self.serial = 0  # the recorded trial's serial number (control_process.IN_TRIAL)
@@ -67,20 +96,38 @@ class StudyServer:
         self.input_port = 0
 
     # -- lifecycle -------------------------------------------------------------------------
+    @property
+    def url(self) -> str:
+        """The address the operator opens (the run's token in it)."""
+        return f"http://{display_address(self.host)}:{self.port}/?token={self.token}"
+
     def start(self) -> None:
-        self.demo.start()
-        self._start_input()
-        self._study_view()
+        import socket
+
         server = self
 
         class Handler(_Handler):
             study = server
 
-        self.http = ThreadingHTTPServer((self.host, self.requested_port), Handler)
+        family = socket.AF_INET6 if ":" in self.host else socket.AF_INET
+
+        class _Server(ThreadingHTTPServer):
+            address_family = family
+
+        self.http = _Server((self.host.strip("[]"), self.requested_port), Handler)
         self.http.daemon_threads = True
-        self.port = self.http.server_address[1]
+        self.port = int(self.http.server_address[1])
+        self.guard = Guard.for_host(self.host, token=self.token)
+        try:
+            self.demo.start()
+            self._start_input()
+            self._study_view()
+        except BaseException:
+            self.http.server_close()
+            raise
         threading.Thread(target=self.http.serve_forever, name="vfkit-study-http", daemon=True).start()
         threading.Thread(target=self._receive, name="vfkit-study-trials", daemon=True).start()
+        threading.Thread(target=self._watch_writer, name="vfkit-study-writer", daemon=True).start()
 
     def _study_view(self) -> None:
         """The demo's page for a participant: no condition chooser and no reset (the study
@@ -107,6 +154,9 @@ class StudyServer:
             endo = gui.add_button("Endoscope view")
             over = gui.add_button("Overview")
 
+        if d.writer is not None:  # every tab may move its own camera
+            d.writer.view_only.update({endo._impl.uuid, over._impl.uuid})
+
         @endo.on_click
         def _(ev: Any) -> None:
             if ev.client is not None:
@@ -130,7 +180,9 @@ class StudyServer:
 
         d = self.demo
         assert d._shm is not None  # the control process runs (demo.start)
-        self.input = InputProcess(d._shm.name, d.camera.R, d.handle_home, host=self.host)
+        assert self.guard is not None
+        page = Guard(token=self.token, names=self.guard.names, origin_ports=(self.port,))
+        self.input = InputProcess(d._shm.name, d.camera.R, d.handle_home, host=self.host, guard=page)
         self.input_port = int(self.input.port)
         d.push_inputs_to = self.input.push
 
@@ -189,9 +241,65 @@ class StudyServer:
 
     def abort_trial(self) -> None:
         with self.lock:
-            if self.running is not None and self.table is not None:
-                self.table[cp.IN_TRIAL] = 0.0
-            self.running = None
+            self._abort_locked()
+
+    def _abort_locked(self) -> None:
+        if self.running is not None and self.table is not None:
+            self.table[cp.IN_TRIAL] = 0.0
+        self.running = None
+
+    # -- one writer ------------------------------------------------------------------------
+    def hello(self, tab: Any, display: Any) -> dict[str, Any]:
+        """A page loaded (``/api/hello``): ``tab`` is the id it keeps in its tab's
+        ``sessionStorage``. The writer's tab reloaded, or no writer heard of within
+        ``LEASE_S``: this page becomes the writer (a trial left running is stopped, not
+        kept) with a new lease. Else it is a viewer."""
+        import secrets
+
+        tab = tab if isinstance(tab, str) and 0 < len(tab) <= 64 else None
+        now = time.monotonic()
+        with self.lock:
+            lapsed = self.writer_lease is None or now - self.writer_seen > LEASE_S
+            same = tab is not None and self.writer_tab is not None and tokens_equal(tab, self.writer_tab)
+            if not lapsed and not same:
+                return {"role": "viewer", "error": VIEWER_TEXT}
+            self._abort_locked()
+            self.writer_tab, self.writer_lease, self.writer_seen = tab, secrets.token_urlsafe(24), now
+            lease = self.writer_lease
+        if self.input is not None:
+            self.input.set_writer(lease)
+        self.set_display(display)
+        return {"role": "writer", "lease": lease}
+
+    def check_writer(self, lease: str | None) -> None:
+        """Raise ``NotWriterError`` unless ``lease`` is the writer's (and note it was heard)."""
+        with self.lock:
+            if self.writer_lease is None or not tokens_equal(lease, self.writer_lease):
+                raise NotWriterError(VIEWER_TEXT)
+            self.writer_seen = time.monotonic()
+
+    def seen(self, lease: str | None) -> bool:
+        """Whether ``lease`` is the writer's; if so the writer was heard from now."""
+        try:
+            self.check_writer(lease)
+        except NotWriterError:
+            return False
+        return True
+
+    def _watch_writer(self) -> None:
+        """The writer not heard of within ``LEASE_S``: its trial is stopped (not kept, it starts
+        again when a page takes over), and the lease is free."""
+        while not self._stop.wait(0.2):
+            with self.lock:
+                if self.writer_lease is None or time.monotonic() - self.writer_seen <= LEASE_S:
+                    continue
+                if self.running is not None:
+                    self._abort_locked()
+                    self.last_error = ("the controlling page went away during the trial: the trial "
+                                       "was stopped and is not kept; press Start to run it again")
+                self.writer_tab = self.writer_lease = None
+            if self.input is not None:
+                self.input.set_writer(None)
 
     def _receive(self) -> None:
         conn = self.demo.trials_conn
@@ -247,7 +355,8 @@ class StudyServer:
             "step": step, "conditions": len(order), "trials_per_condition": p.trials_per_condition,
             "title": p.title, "consent": p.consent, "instructions": p.instructions,
             "open_question": p.open_question, "timeout_s": p.trial_timeout_s,
-            "viser_port": self.demo.port, "input_port": self.input_port, "running": run,
+            "viser_port": self.demo.port, "viser_path": self.demo.view_path, "input_port": self.input_port,
+            "running": run,
             "views": {"endoscope": self.demo.endoscope_view_params(),
                       "overview": self.demo.overview_view_params()},
             "heights_mm": [1e3 * h if np.isfinite(h) else None for h in self.demo.readout.height_m],
@@ -281,6 +390,11 @@ class StudyServer:
         return self.input.stats() if self.input is not None else InputStats().as_dict()
 
 
+#: what a viewer tab says (and a refused write answers)
+VIEWER_TEXT = ("another tab controls this study: this one is a viewer and cannot change anything "
+               f"(close the other tab; this one takes over {LEASE_S:.0f} s after)")
+
+
 def display_fields(display: Any) -> dict[str, Any]:
     """The fields of a page's ``display`` report kept in a trial's meta: ``renderer`` (a
     string of at most 200 characters), ``software`` and ``views`` (booleans), ``view_dpr``
@@ -304,6 +418,10 @@ def _loop_stats(demo: Any) -> dict[str, Any]:
             "priority": st.priority}
 
 
+#: the largest request body (bytes): a message of MAX_SAMPLES device samples is ~60 kB
+MAX_BODY = 1 << 20
+
+
 class _Handler(BaseHTTPRequestHandler):
     """The page's requests. Kept-alive HTTP/1.1 connections with TCP_NODELAY, and each
     response in one write: with the base class's defaults (a connection per request, the
@@ -318,12 +436,15 @@ class _Handler(BaseHTTPRequestHandler):
     def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 - the base's name
         pass
 
-    def _send(self, code: int, body: bytes, ctype: str = "application/json") -> None:
+    def _send(self, code: int, body: bytes, ctype: str = "application/json", *, page: bool = False) -> None:
         try:
             self.send_response(code)
             self.send_header("Content-Type", ctype)
             self.send_header("Content-Length", str(len(body)))
             self.send_header("Cache-Control", "no-store")
+            if page:  # the token in the address goes to no other site; no other site frames the page
+                self.send_header("Referrer-Policy", "no-referrer")
+                self.send_header("Content-Security-Policy", "frame-ancestors 'none'")
             self._headers_buffer.append(b"\r\n" + body)  # type: ignore[attr-defined]
             self.flush_headers()  # headers and body in one write
         except (BrokenPipeError, ConnectionResetError):
@@ -334,37 +455,77 @@ class _Handler(BaseHTTPRequestHandler):
 
         self._send(code, json.dumps(json_safe(data), allow_nan=False).encode())
 
+    def _refused(self) -> bool:
+        """The guard (``vfkit.web``): a request of another Host, Origin or without this run's
+        token is answered 403 with the reason (and nothing else is done)."""
+        from vfkit.web.guard import token_from_query
+
+        g = self.study.guard
+        hosts, origins = self.headers.get_all("Host") or [], self.headers.get_all("Origin") or []
+        tokens = self.headers.get_all(TOKEN_HEADER) or []
+        token = tokens[0] if len(tokens) == 1 else token_from_query(self.path) if not tokens else None
+        why = "refused: not started" if g is None else g.refuse(
+            host=hosts[0] if len(hosts) == 1 else None,
+            origin=None if not origins else origins[0] if len(origins) == 1 else "(several)",
+            token=token, port=self.study.port)
+        if why is None:
+            return False
+        self.close_connection = True
+        self._json(403, {"error": why})
+        return True
+
     def do_GET(self) -> None:  # noqa: N802 - http.server's name
         from vfkit.userstudy.page import PAGE
 
+        if self._refused():
+            return
         path = self.path.split("?", 1)[0]
         if path in ("/", "/index.html"):
-            self._send(200, PAGE.encode(), "text/html; charset=utf-8")
+            self._send(200, PAGE.encode(), "text/html; charset=utf-8", page=True)
         elif path == "/api/state":
-            self._json(200, self.study.state())
+            st = self.study.state()
+            st["role"] = "writer" if self.study.seen(self.headers.get(LEASE_HEADER)) else "viewer"
+            self._json(200, st)
         else:
             self._send(404, b"{}")
 
+    def _body(self) -> dict[str, Any]:
+        ctype = (self.headers.get("Content-Type") or "").split(";")[0].strip().lower()
+        if ctype != "application/json":  # a form or text/plain: what a foreign page can send unasked
+            raise ConfigError("Content-Type", ctype, "application/json")
+        n = int(self.headers.get("Content-Length", "0"))
+        if not 0 <= n <= MAX_BODY:
+            raise ConfigError("Content-Length", n, f"at most {MAX_BODY} bytes")
+        from vfkit.fileio import loads_bounded
+
+        body = loads_bounded(self.rfile.read(n) or b"{}", what="the request body")
+        if not isinstance(body, dict):
+            raise ConfigError("body", type(body).__name__, "a JSON object")
+        return body
+
     def do_POST(self) -> None:  # noqa: N802
+        if self._refused():
+            return
         try:
-            n = int(self.headers.get("Content-Length", "0"))
-            body = json.loads(self.rfile.read(min(n, 1 << 20)) or b"{}")
-            if not isinstance(body, dict):
-                raise ConfigError("body", body, "a JSON object")
+            body = self._body()
             s = self.study
-            if self.path == "/api/input":
+            path = self.path.split("?", 1)[0]
+            if path == "/api/hello":
+                self._json(200, s.hello(body.get("tab"), body.get("display")))
+                return
+            if path not in ("/api/input", "/api/trial", "/api/step"):
+                self._send(404, b"{}")
+                return
+            s.check_writer(self.headers.get(LEASE_HEADER))
+            if path == "/api/input":
                 self._json(200, {"used": s.inputs(body)})
-            elif self.path == "/api/hello":
-                s.abort_trial()
-                s.set_display(body.get("display"))
-                self._json(200, {"ok": True})
-            elif self.path == "/api/trial":
+            elif path == "/api/trial":
                 s.start_trial(int(body.get("index", -1)))
                 self._json(200, {"ok": True})
-            elif self.path == "/api/step":
+            else:
                 s.complete_step(int(body.get("index", -1)), body.get("result") or {})
                 self._json(200, {"ok": True})
-            else:
-                self._send(404, b"{}")
-        except (ConfigError, ValueError, TypeError) as exc:
+        except NotWriterError as exc:
+            self._json(409, {"error": str(exc), "role": "viewer"})
+        except (VfkitError, ValueError, TypeError) as exc:
             self._json(400, {"error": str(exc)})

@@ -50,6 +50,7 @@ button{font-size:15px;padding:6px 14px;margin:6px 4px 6px 0}
 </div>
 <div id="panel">
 <h3 id="title">vfkit user study</h3>
+<div id="role" class="err" style="display:none"></div>
 <div id="step"></div>
 <hr>
 <div>Device: <select id="device"><option value="gamepad">gamepad</option>
@@ -64,7 +65,7 @@ button{font-size:15px;padding:6px 14px;margin:6px 4px 6px 0}
 <script>
 "use strict";
 const S = {state: null, hand: 1, keys: new Set(), hid: [0,0,0,0,0,0], hidClutch: false, queue: [],
-           sending: false, rendered: "", padY: false, ws: null, wsOpen: false};
+           sending: false, rendered: "", padY: false, ws: null, wsOpen: false, role: "", lease: "", retry: 0};
 const $ = (id) => document.getElementById(id);
 // ?view=0: no 3D view in this page (a second screen shows it, or a test on a machine without a GPU)
 const NOVIEW = new URLSearchParams(location.search).get("view") === "0";
@@ -91,12 +92,31 @@ function glInfo() {
   } catch (e) {}
   return {renderer: renderer, software: renderer === "none" || /swiftshader|llvmpipe|softpipe|software|basic render/i.test(renderer)};
 }
+// the run's token (from the address vfkit printed) goes with every request; the writer's
+// lease (POST /api/hello) with each of this tab's; a tab keeps its id over a reload
+const TOKEN = new URLSearchParams(location.search).get("token") || "";
+const TAB = sessionStorage.getItem("vfkitTab") || (crypto.randomUUID ? crypto.randomUUID() : String(Math.random()).slice(2));
+sessionStorage.setItem("vfkitTab", TAB);
 async function api(path, body) {
-  const r = await fetch(path, body === undefined ? {} : {method: "POST", body: JSON.stringify(body),
-                        headers: {"Content-Type": "application/json"}});
+  const headers = {"X-Vfkit-Token": TOKEN, "X-Vfkit-Lease": S.lease || ""};
+  if (body !== undefined) headers["Content-Type"] = "application/json";
+  const r = await fetch(path, body === undefined ? {headers} : {method: "POST", body: JSON.stringify(body), headers});
   const j = await r.json();
+  if (r.status === 409) viewer(j.error);
   if (!r.ok) { $("error").textContent = j.error || ("error " + r.status); throw new Error(j.error); }
   return j;
+}
+function viewer(why) {
+  if (!S.retry) S.retry = setTimeout(() => { S.retry = 0; hello().catch(() => viewer()); }, 2000);
+  S.role = "viewer"; S.lease = ""; S.rendered = "";
+  if (S.ws) S.ws.close();
+  $("role").textContent = why || "another tab controls this study: this one is a viewer";
+  $("role").style.display = "block";
+}
+async function hello() {
+  const j = await api("/api/hello", {tab: TAB, display: {renderer: GL.renderer, software: GL.software, views: !NOVIEW, view_dpr: DPR > 0 ? DPR : null}});
+  if (j.role === "writer") { S.role = "writer"; S.lease = j.lease; S.rendered = ""; $("role").style.display = "none"; }
+  else viewer(j.error);
 }
 function esc(s) { const d = document.createElement("div"); d.textContent = s; return d.innerHTML; }
 function dz(x) { return Math.abs(x) < 0.08 ? 0 : x; }
@@ -139,7 +159,7 @@ function sample() {
   else hands = keyboardHands();
   for (const h of hands) delete h.y;
   $("devinfo").textContent = info;
-  if (!S.state || !S.state.running) return;
+  if (!S.state || !S.state.running || S.role !== "writer") return;
   S.queue.push({t_ms: Date.now(), hands: hands});
   flush();
 }
@@ -147,8 +167,9 @@ function sample() {
 // until it is open, by POST /api/input, one request at a time (the samples taken while one
 // is in flight go together in the next)
 function openSocket() {
-  if (!S.state || !S.state.input_port || S.ws) return;
-  const ws = new WebSocket("ws://" + location.hostname + ":" + S.state.input_port + "/");
+  if (!S.state || !S.state.input_port || S.ws || S.role !== "writer") return;
+  const ws = new WebSocket("ws://" + location.host.replace(/:\d+$/, "") + ":" + S.state.input_port + "/?token=" +
+                           encodeURIComponent(TOKEN) + "&lease=" + encodeURIComponent(S.lease));
   S.ws = ws;
   ws.onclose = () => { S.ws = null; S.wsOpen = false; };
   ws.onerror = () => ws.close();
@@ -210,12 +231,14 @@ function drawForce(fs) {
 }
 // ---- the protocol steps ----------------------------------------------------------------
 function renderStep(st) {
-  const s = st.step, key = s.index + ":" + (st.running ? "run" : "idle");
+  const s = st.step, key = s.index + ":" + (st.running ? "run" : "idle") + ":" + S.role;
   if (key === S.rendered) return;
   S.rendered = key;
   const el = $("step");
   const head = `<div>Step ${st.position + 1} of ${st.steps}</div>`;
-  if (s.kind === "consent") {
+  if (S.role !== "writer") {  // a viewer: the step's name, no control
+    el.innerHTML = head + `<h4>${esc(s.kind)}</h4><div>This tab is a viewer.</div>`;
+  } else if (s.kind === "consent") {
     el.innerHTML = head + `<h4>Consent</h4><div class="txt">${esc(st.consent)}</div>
       <label><input type="checkbox" id="agree"> I have read this and agree to take part</label><br>
       <button id="next">Continue</button>`;
@@ -271,6 +294,7 @@ async function poll() {
   try {
     const st = await api("/api/state");
     S.state = st;
+    if (S.role === "writer" && st.role !== "writer") viewer();  // the lease lapsed (a sleeping tab)
     openSocket();
     $("title").textContent = st.title;
     if (st.error) $("error").textContent = st.error;
@@ -278,7 +302,7 @@ async function poll() {
     else if (!$("view_endo").src) {
       // the other loopback name: another site, so the browser renders the views in another process
       const h = location.hostname, other = h === "127.0.0.1" ? "localhost" : h === "localhost" ? "127.0.0.1" : h;
-      const base = location.protocol + "//" + other + ":" + st.viser_port + "/?hideViserLogo&" +
+      const base = location.protocol + "//" + other + ":" + st.viser_port + st.viser_path + "?hideViserLogo&" +
         (DPR > 0 ? "fixedDpr=" + DPR + "&" : "");
       $("view_endo").src = base + st.views.endoscope;
       $("view_over").src = base + st.views.overview;
@@ -293,7 +317,7 @@ async function poll() {
     drawForce(st.forces_n);
   } catch (e) {}
 }
-api("/api/hello", {display: {renderer: GL.renderer, software: GL.software, views: !NOVIEW, view_dpr: DPR > 0 ? DPR : null}}).then(poll);
+hello().then(poll);
 setInterval(sample, 8);
 setInterval(poll, 100);
 </script></body></html>

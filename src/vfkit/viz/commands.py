@@ -32,15 +32,11 @@ def _render(args: argparse.Namespace) -> int:
     return 0
 
 
-def host_warning(host: str) -> str | None:
+def host_warning(host: str, what: str = "vfkit demo") -> str | None:
     """The warning printed when the demo listens beyond this machine (None on loopback)."""
-    if host in ("127.0.0.1", "localhost", "::1"):
-        return None
-    return (
-        f"warning: vfkit demo listens on {host}: anyone who can reach this address can drive the "
-        "(simulated) arms from the page; there is no authentication. Use the default 127.0.0.1 "
-        "unless this network is yours alone."
-    )
+    from vfkit.web import remote_warning
+
+    return remote_warning(host, what)
 
 
 def _config_tables(path: str) -> set[str]:
@@ -70,14 +66,15 @@ def _demo(args: argparse.Namespace) -> int:
         presets = {k: v for k, v in allp.items() if k in CONDITIONS or k in defined}
     server = DemoServer(
         host=args.host, port=args.port, preset=args.preset, replay=args.replay, control_cpu=args.control_cpu,
-        presets=presets, workspace=workspace_from_args(args),
+        presets=presets, workspace=workspace_from_args(args), allow_remote=args.allow_remote,
     )
     warn = host_warning(args.host)
     if warn:
         print(warn, file=sys.stderr, flush=True)
     try:  # Ctrl-C or SIGTERM (vfkit.procs.Terminated, a KeyboardInterrupt), even while starting
         server.start()
-        print(f"vfkit demo on http://{args.host}:{server.port} (Ctrl-C to stop)", flush=True)
+        print(f"vfkit demo: open {server.url} (Ctrl-C to stop; the address holds this run's token, "
+              "the first tab controls, others view)", flush=True)
         server.wait()
     except KeyboardInterrupt:
         pass
@@ -110,6 +107,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
     d = sub.add_parser("demo", help="interactive browser demo (viser): drag the masters")
     d.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1, loopback only)")
+    d.add_argument("--allow-remote", action="store_true",
+                   help="allow a --host beyond loopback (default off; docs/security.md)")
     d.add_argument("--port", type=int, default=8080, help="TCP port (default 8080; 0 = any free port)")
     d.add_argument(
         "--preset", default="A3",

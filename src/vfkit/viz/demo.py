@@ -188,13 +188,27 @@ class DemoServer:
         self, *, host: str = "127.0.0.1", port: int = 8080, preset: str = "A3",
         replay: str | Path | None = None, control_cpu: int | None = None,
         presets: dict[str, Preset] | None = None, workspace: Workspace | None = None,
-        record_trials: bool = False,
+        record_trials: bool = False, token: str | None = None, allow_remote: bool = False,
+        writer: str = "first",
     ) -> None:
         """``presets``: the conditions the page offers (default ``CONDITIONS``; e.g. those of a
         ``--config`` file); ``workspace``: where the arms stand (default: the infant thorax,
         or, with ``replay``, the workspace the logged trial recorded); ``record_trials``:
         the control process records trials on request (``control_process.IN_TRIAL``) and
-        sends them to ``trials_conn`` (``vfkit study --live``)."""
+        sends them to ``trials_conn`` (``vfkit study --live``). ``token``: the run's secret
+        in the page's address (default: a new one; ``vfkit.web``); ``allow_remote``: listen
+        on a ``host`` beyond loopback; ``writer``: ``"first"`` (the first page connected
+        controls the demo, the others view) or ``"none"`` (every page views: the study)."""
+        from vfkit.web import check_bind, new_token
+
+        check_bind(host, allow_remote=allow_remote)
+        if writer not in ("first", "none"):
+            raise ConfigError("writer", writer, '"first" or "none"')
+        self.token = token or new_token()
+        self.writer_policy = writer
+        self.writer: Any = None
+        #: the page's condition chooser changes nothing (``vfkit study --live`` sets it)
+        self.condition_locked = False
         self.presets = dict(presets) if presets else {c: get_preset(c) for c in CONDITIONS}
         self.conditions = tuple(self.presets)
         if preset not in self.presets:
@@ -571,6 +585,10 @@ class DemoServer:
             @self._cond.on_update
             def _(_: Any) -> None:
                 with self.lock:
+                    if self.condition_locked:  # the study sets the condition, never the page
+                        if self._cond.value != self.preset.name:
+                            self._cond.value = self.preset.name
+                        return
                     self.preset = self.presets[str(self._cond.value)]
                     self._push_inputs()
 
@@ -578,6 +596,8 @@ class DemoServer:
 
             @reset.on_click
             def _(_: Any) -> None:
+                if self.condition_locked:  # the study homes the handles itself
+                    return
                 with self.lock:
                     self._reset_count += 1
                     self.handle_pos = [p.copy() for p in self.handle_home]
@@ -676,10 +696,28 @@ class DemoServer:
         return view_params(np.array(o["position"]), np.array(o["look_at"]), np.array(o["up"]), 50.0)
 
     # -- lifecycle -----------------------------------------------------------------------
+    @property
+    def view_path(self) -> str:
+        """The path of the page (with the run's token: ``vfkit.web``), ending in ``/``."""
+        from vfkit.web import TOKEN_PATH
+
+        return f"{TOKEN_PATH}{self.token}/"
+
+    @property
+    def url(self) -> str:
+        """The address a person opens (the token in its path)."""
+        from vfkit.web import display_address
+
+        return f"http://{display_address(self.host)}:{self.port}{self.view_path}"
+
     def start(self) -> None:
-        server = viser.ViserServer(host=self.host, port=self.requested_port, verbose=False)
+        from vfkit.web import Guard, ViserWriter, start_viser
+
+        guard = Guard.for_host(self.host, token=self.token)
+        server = start_viser(guard, host=self.host, port=self.requested_port, verbose=False)
         self.server = server
         self.port = server.get_port()
+        self.writer = ViserWriter(server, policy=self.writer_policy)
         self._build_gui(server)
         self._build_page(server)
 
