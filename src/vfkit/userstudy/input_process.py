@@ -66,7 +66,7 @@ def _priority() -> str:
 class _Inputs:
     """The integrator and the table, shared by the socket's threads and the commands."""
 
-    def __init__(self, table: np.ndarray, camera_R: Any, home: Any) -> None:
+    def __init__(self, table: np.ndarray, camera_R: Any, home: Any, *, leased: bool = True) -> None:
         from vfkit.userstudy.devices import RateIntegrator
 
         self.table = table
@@ -74,11 +74,14 @@ class _Inputs:
         self.rates = RateIntegrator(np.asarray(camera_R, dtype=float), home)
         self.lock = threading.Lock()
         self.lease: str | None = None  # the writer tab's lease (None: no tab may write)
+        self.leased = leased  # False: any socket writes (an unguarded process: a test's)
         self.sockets: set[Any] = set()
 
     def writer_ok(self, lease: str | None) -> bool:
         from vfkit.web import tokens_equal
 
+        if not self.leased:
+            return True
         cur = self.lease
         return cur is not None and tokens_equal(lease, cur)
 
@@ -175,7 +178,8 @@ def input_main(
     try:
         from websockets.sync.server import serve
 
-        inp = _Inputs(np.ndarray((cp.SIZE,), dtype=np.float64, buffer=shm.buf), camera_R, home)
+        inp = _Inputs(np.ndarray((cp.SIZE,), dtype=np.float64, buffer=shm.buf), camera_R, home,
+                      leased=guard is not None)
 
         from vfkit.fileio import loads_bounded
         from vfkit.web import guarded
