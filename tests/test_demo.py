@@ -49,7 +49,7 @@ def browser():
 
 def _open(browser, server):
     page = browser.new_page(viewport={"width": 960, "height": 600})
-    page.goto(f"http://127.0.0.1:{server.port}", wait_until="domcontentloaded")
+    page.goto(server.url, wait_until="domcontentloaded")  # the token in its path (vfkit.web)
     _readout(page, "F2 (N)").wait_for(timeout=90000)  # generous: CI machines are loaded
     return page
 

@@ -117,7 +117,7 @@ def _wait_line(proc: subprocess.Popen, cwd: Path, text: str, timeout_s: float = 
 def _demo_running(tmp_path: Path) -> tuple[subprocess.Popen, dict[int, int]]:
     proc = _start(["demo", "--port", "0"], tmp_path)  # any free port; it opens no browser
     try:
-        _wait_line(proc, tmp_path, "vfkit demo on http://")
+        _wait_line(proc, tmp_path, "vfkit demo: open http://")
         children = descendants(proc.pid)
         ctrl = [p for p in children if "spawn_main" in alive({p: children[p]}).get(p, "")]
         assert ctrl, f"no control process among {alive(children)}"
@@ -175,8 +175,11 @@ def test_sigterm_stops_the_child_processes(app, tmp_path):
     try:
         proc.send_signal(signal.SIGTERM)
         err = _stderr(proc, tmp_path)
-        assert proc.returncode == 0, err  # stopped as Ctrl-C stops it
+        # the demo stops as Ctrl-C stops it; the live study says what it kept, status 143
+        assert proc.returncode == (0 if app == "demo" else 143), err
         assert "Traceback" not in err, err
+        if app == "live study":
+            assert "terminated (SIGTERM): kept 0 of" in err and "run the same command again" in err, err
         left = _wait_gone(children)
         assert not left, f"still running after {name} ended: {left}"
     finally:

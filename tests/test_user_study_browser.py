@@ -105,7 +105,7 @@ def test_whole_protocol_in_the_browser(tmp_path, browser):
         page = browser.new_page(viewport={"width": 1200, "height": 800})
         page.add_init_script(STUB % TRACE.read_text())
         # without the 3D view: software WebGL here starves the page's 8 ms sampling timer
-        page.goto(f"http://127.0.0.1:{srv.port}/?view=0", wait_until="domcontentloaded")
+        page.goto(srv.url + "&view=0", wait_until="domcontentloaded")
         page.locator("#agree").check()
         page.locator("#next").click()
         _wait(lambda: srv.session.position == 1, 30, "consent")
@@ -189,7 +189,7 @@ def test_spacemouse_and_keyboard_paths(tmp_path, browser):
     try:
         page = browser.new_page(viewport={"width": 1200, "height": 800})
         page.add_init_script(SPACEMOUSE_STUB)
-        page.goto(f"http://127.0.0.1:{srv.port}/?view=0", wait_until="domcontentloaded")
+        page.goto(srv.url + "&view=0", wait_until="domcontentloaded")
         page.locator("#agree").check()
         page.locator("#next").click()
         page.get_by_text("Make two loops.").wait_for(timeout=30000)
@@ -214,11 +214,11 @@ def test_spacemouse_and_keyboard_paths(tmp_path, browser):
 
         assert srv.demo._cond.visible is False and srv.demo._reset_button.visible is False
         view = browser.new_page(viewport={"width": 1200, "height": 600})
-        view.goto(f"http://127.0.0.1:{srv.port}/", wait_until="domcontentloaded")
+        view.goto(srv.url, wait_until="domcontentloaded")
         for where, pos in (("endoscope", srv.demo.camera.position), ("overview", OVERVIEW_CAMERA["position"])):
             _wait(lambda p=pos: any(np.allclose(c.camera.position, p, atol=1e-3)
                                     for c in srv.demo.server.get_clients().values()), 120, f"the {where} camera")
-        st = json.loads(view.evaluate("fetch('/api/state').then((r) => r.text())"))
+        st = json.loads(view.evaluate("fetch('/api/state', {headers: {'X-Vfkit-Token': TOKEN}}).then((r) => r.text())"))
         assert all(h is None or 0.0 <= h < 200.0 for h in st["heights_mm"]), st["heights_mm"]
         view.close()
     finally:

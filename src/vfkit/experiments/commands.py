@@ -111,40 +111,9 @@ def _study_analyse(args: argparse.Namespace) -> int:
 
 def _study_live(args: argparse.Namespace) -> int:
     """``vfkit study --live --participant ID --out DIR``: the protocol in the browser."""
-    import sys
+    from vfkit.userstudy.live_command import run_live
 
-    from vfkit.userstudy.live import StudyServer
-    from vfkit.userstudy.protocol import load_protocol, participant_number
-    from vfkit.viz.commands import host_warning
-
-    if not args.participant:
-        raise ConfigError("--participant", None, "a participant ID with --live (P07)")
-    participant_number(args.participant)
-    if not 0 <= args.port <= 65535:
-        raise ConfigError("--port", args.port, "a TCP port from 0 to 65535")
-    server = StudyServer(args.out, args.participant, load_protocol(args.protocol), host=args.host,
-                         port=args.port)
-    warn = host_warning(args.host)
-    if warn:
-        print(warn, file=sys.stderr, flush=True)
-    try:
-        server.start()
-        s = server.session
-        print(f"vfkit study --live: participant {s.participant} (order {'-'.join(s.state['order'])}), "
-              f"step {s.position + 1} of {len(s.state['steps'])}, on http://{args.host}:{server.port} "
-              "(Ctrl-C to stop; run the same command again to resume)", flush=True)
-        prio = server.input.priority if server.input is not None else ""
-        if not prio.startswith("SCHED_FIFO"):
-            print(f"vfkit study --live: the input process runs at {prio}, not SCHED_FIFO: on a busy "
-                  "machine (the 3D views drawn in software) a device sample can wait for the CPU; "
-                  "allow real-time priority (e.g. an rtprio limit, docs/user-study.md)",
-                  file=sys.stderr, flush=True)
-        server.wait()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        server.stop()
-    return 0
+    return run_live(args)
 
 
 def _study(args: argparse.Namespace) -> int:
@@ -283,6 +252,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     g.add_argument("--protocol", default=None, metavar="FILE",
                    help="with --live: the protocol TOML file (default: vfkit/presets/user_study.toml)")
     g.add_argument("--host", default="127.0.0.1", help="with --live: address to bind (default 127.0.0.1)")
+    g.add_argument("--allow-remote", action="store_true",
+                   help="with --live: allow a --host beyond loopback (default off; docs/security.md)")
     g.add_argument("--port", type=int, default=8080,
                    help="with --live: the study page's TCP port (default 8080; the 3D view takes a free one)")
     g.add_argument("--analyse", nargs="+", default=None, metavar="DIR",

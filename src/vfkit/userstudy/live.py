@@ -92,6 +92,7 @@ class StudyServer:
         self.display: dict[str, Any] = {}  # what the page said of its views (set_display)
         self._stop = threading.Event()
         self.http: ThreadingHTTPServer | None = None
+        self._serving = False
         self.input: Any = None  # the input process (vfkit.userstudy.input_process.InputProcess)
         self.input_port = 0
 
@@ -123,8 +124,9 @@ class StudyServer:
             self._start_input()
             self._study_view()
         except BaseException:
-            self.http.server_close()
+            self.stop()
             raise
+        self._serving = True
         threading.Thread(target=self.http.serve_forever, name="vfkit-study-http", daemon=True).start()
         threading.Thread(target=self._receive, name="vfkit-study-trials", daemon=True).start()
         threading.Thread(target=self._watch_writer, name="vfkit-study-writer", daemon=True).start()
@@ -187,10 +189,13 @@ class StudyServer:
         d.push_inputs_to = self.input.push
 
     def stop(self) -> None:
+        """Stop every server and process (again: nothing more)."""
         self._stop.set()
-        if self.http is not None:
-            self.http.shutdown()
-            self.http.server_close()
+        http, self.http = self.http, None
+        if http is not None:
+            if self._serving:
+                http.shutdown()
+            http.server_close()
         if self.input is not None:
             self.demo.push_inputs_to = None
             self.input.stop()

@@ -758,5 +758,6 @@ class DemoServer:
         for t in self._threads:
             if t.ident is not None:  # started
                 t.join(timeout=2.0)
-        if self.server is not None:
-            self.server.stop()
+        server, self.server = self.server, None
+        if server is not None:
+            server.stop()
