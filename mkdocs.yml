@@ -22,6 +22,7 @@ nav:
   - Live on ROS 2: ros2.md
   - Simulated operators: operators.md
   - A user study with people: user-study.md
+  - Security: security.md
   - Parameter sweeps: sweep.md
   - The paper's setup: paper.md
   - Measured results:

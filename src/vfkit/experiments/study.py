@@ -260,8 +260,13 @@ def _load_result(task: Task) -> dict[str, Any] | None:
         return None
     if not isinstance(data, dict) or data.get("fingerprint") != _fingerprint(task):
         return None
-    row = data["row"]
-    for k in data.get("nan_keys", []):
+    row = data.get("row")
+    nan_keys = data.get("nan_keys", [])
+    # a damaged result (a field missing or of another type) is no finished trial: it runs again
+    if (not isinstance(row, dict) or not set(TRIAL_COLUMNS) <= row.keys() or not isinstance(nan_keys, list)
+            or not all(isinstance(k, str) for k in nan_keys)):
+        return None
+    for k in nan_keys:
         row[k] = float("nan")
     return row
 

@@ -22,7 +22,9 @@ from vfkit.errors import ConfigError
 from vfkit.fixtures import Preset
 
 #: a participant ID: a pseudonym of letters, digits, '-' or '_' that ends in the participant number
-PARTICIPANT_RE = re.compile(r"^[A-Za-z0-9_-]{0,31}?(\d+)$")
+#: a participant ID, matched whole (``fullmatch``: no trailing newline) and ASCII only (no
+#: other script's digits: "P\u0661" would be a second copy of participant 1)
+PARTICIPANT_RE = re.compile(r"[A-Za-z0-9_-]{0,31}?([0-9]+)", re.ASCII)
 KEYS = {
     "title": str, "conditions": list, "trials_per_condition": int, "practice_trials": int,
     "practice_condition": str, "trial_timeout_s": float, "config": str, "consent": str,
@@ -133,7 +135,7 @@ def load_protocol(path: str | Path | None = None) -> Protocol:
 
 def participant_number(participant: str) -> int:
     """The number that ends a participant ID (P07 -> 7); a ConfigError otherwise."""
-    m = PARTICIPANT_RE.match(participant or "")
+    m = PARTICIPANT_RE.fullmatch(participant) if isinstance(participant, str) else None
     if m is None or int(m.group(1)) < 1:
         raise ConfigError(
             "--participant", participant,
