@@ -587,7 +587,7 @@ class DemoServer:
                 with self.lock:
                     if self.condition_locked:  # the study sets the condition, never the page
                         if self._cond.value != self.preset.name:
-                            self._cond.value = self.preset.name
+                            self._cond.value = self.preset.name  # type: ignore[misc] # viser's stub
                         return
                     self.preset = self.presets[str(self._cond.value)]
                     self._push_inputs()

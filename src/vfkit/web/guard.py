@@ -22,7 +22,6 @@ import hmac
 import ipaddress
 import secrets
 import socket
-import sys
 from dataclasses import dataclass
 from urllib.parse import parse_qs, urlsplit
 
@@ -185,8 +184,3 @@ class Guard:
         if not tokens_equal(token, self.token):
             return "refused: wrong token (open the address vfkit printed, with its ?token=)"
         return None
-
-
-def print_address(what: str, url: str, *, file: object = None) -> None:
-    """The address a person opens, on a line of its own (stdout unless ``file``)."""
-    print(f"{what}: {url}", file=file or sys.stdout, flush=True)
