@@ -104,7 +104,8 @@ _NEVER = ("ShareUrlRequest", "ShareUrlDisconnect")
 class ViserWriter:
     """One writer on a viser server: the controlling client (the first connected, then the
     oldest still connected; or none, ``policy="none"``) is the only one whose writes reach
-    the server's handlers; every other client is a viewer and is told so once. Buttons in
+    the server's handlers; every other client is a viewer and is told so once (with
+    ``"none"``, the study's 3D views, nothing is said: they are views by design). Buttons in
     ``view_only`` (camera moves of the pressing client) work for every client."""
 
     def __init__(self, server: Any, *, policy: str = "first", on_viewer: Callable[[Any], None] | None = None,
@@ -148,7 +149,7 @@ class ViserWriter:
 
     def _tell(self, client: Any) -> None:
         cid = int(client.client_id)
-        if cid in self._told:
+        if cid in self._told or self.policy == "none":  # "none": every page views, by design
             return
         self._told.add(cid)
         if self._on_viewer is not None:
