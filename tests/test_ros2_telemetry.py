@@ -153,7 +153,7 @@ def test_options_are_checked_before_the_loop_starts(tmp_path: Path) -> None:
     first = Telemetry(workspace=ws, preset=preset, loop_rate_hz=1000.0, foxglove_port=0)
     first.start()
     try:
-        port = int(first.url.rsplit(":", 1)[1])
+        port = first.port
         taken = Telemetry(workspace=ws, preset=preset, loop_rate_hz=1000.0, record=tmp_path / "y.mcap",
                           foxglove_port=port)
         with pytest.raises(ConfigError, match="a free TCP port"):

@@ -416,3 +416,46 @@ def test_the_demo_has_one_writer(bare_viser):
 def test_the_study_page_says_where_it_is(study, tmp_path: Path):
     assert study.url.startswith(f"http://127.0.0.1:{study.port}/?token=")
     assert study.demo.url == f"http://127.0.0.1:{study.demo.port}/t/{study.token}/"
+
+
+# ---------------------------------------------------------------------------------------
+# Foxglove (vfkit ros2 run --foxglove): the SDK's server behind the guard
+# ---------------------------------------------------------------------------------------
+def test_the_foxglove_stream_refuses_each_attack():
+    pytest.importorskip("foxglove")
+    pytest.importorskip("cryptography")
+    from vfkit.presets import get_preset
+    from vfkit.ros2.telemetry import Telemetry
+    from vfkit.workspace import build_workspace
+
+    logs: list[str] = []
+    tel = Telemetry(workspace=build_workspace(), preset=get_preset("A3"), loop_rate_hz=1000.0, foxglove_port=0,
+                    log=logs.append)
+    tel.start()
+    try:
+        assert tel.url == f"ws://127.0.0.1:{tel.port}/?token={tel.token}" and tel.token
+        assert any(tel.url in line for line in logs)
+        rng = random.Random(3)
+        req = dict(port=tel.port, target="/?token={t}", host=f"127.0.0.1:{tel.port}", origin=None, ws=True, ok=101)
+        fox = {"Sec-WebSocket-Protocol": "foxglove.sdk.v1"}
+        for origin in (None, "https://app.foxglove.dev", f"http://localhost:{tel.port}"):
+            own = {"Host": req["host"]} | fox | ({"Origin": origin} if origin else {})
+            assert _send(req, own, tel.token) == 101, origin
+        for kind in ATTACKS:
+            for _ in range(3):
+                headers, token = _attack(kind, host=req["host"], origin=req["origin"], token=tel.token, rng=rng)
+                assert _send(req, headers | fox, token) == 403, (kind, headers)
+        # the SDK's own port takes no plain WebSocket (TLS with this run's certificate only)
+        inner = int(tel._fox[2].port)
+        with pytest.raises((OSError, ValueError, IndexError)):
+            status, _ = _raw(inner, "/", {"Host": f"127.0.0.1:{inner}"} | fox, ws=True, timeout_s=5)
+            assert status != 101
+            raise ValueError(status)
+        # the real client through the guard gets the server's hello
+        from websockets.sync.client import connect
+
+        with connect(tel.url, subprotocols=["foxglove.sdk.v1"], open_timeout=10) as c:  # type: ignore[list-item]
+            assert json.loads(c.recv(timeout=10))["op"] == "serverInfo"
+    finally:
+        tel.close()
+    assert "token" not in json.dumps(tel.summary())

@@ -25,6 +25,11 @@ The file is written as ``NAME.partial.mcap`` and renamed to ``NAME.mcap`` once i
 written, when the node stops (``--seconds``, Ctrl-C, SIGTERM, or an error: the closing is in
 a ``finally``). A ``.partial.mcap`` left behind is a run killed outright (SIGKILL, power):
 its chunks up to the last flushed one are readable (``mcap recover``).
+
+The Foxglove SDK's server checks no Origin and no token: it listens on 127.0.0.1 behind a
+TLS certificate made for the run (no browser opens it), and the run's guard
+(``vfkit.web.proxy``, a process of its own) listens on ``--foxglove-host:PORT``, accepting
+only this machine's pages or Foxglove's web app with the printed token (docs/security.md).
 """
 
 from __future__ import annotations
@@ -52,6 +57,9 @@ BUFFER_S = 2.0
 #: /vfkit/meta and /tf_static are sent to Foxglove again this often (s), for viewers that
 #: connect late (a WebSocket channel has no latching)
 FOXGLOVE_LATCH_S = 1.0
+#: the pages besides this machine's own that may open the Foxglove stream (with the token):
+#: Foxglove's web app (the desktop app sends no Origin)
+FOXGLOVE_ORIGINS = ("https://app.foxglove.dev",)
 PARTIAL = ".partial"
 
 
@@ -138,7 +146,11 @@ class Telemetry:
         self.meta = dict(meta or {})
         self.start_ns = 0
         self.path: Path | None = None
-        self.url: str | None = None
+        self.url: str | None = None  # the address to open, with the run's token
+        self.address: str | None = None  # the same without the token (kept in summaries)
+        self.token: str | None = None
+        self.port: int | None = None
+        self._proxy: Any = None
         self._fh: Any = None
         self._bag: Any = None
         self._fox: Any = None
@@ -175,24 +187,47 @@ class Telemetry:
                 raise ConfigError(
                     "--foxglove", self.foxglove_port, "pip install 'vfkit[ros2]' (foxglove-sdk)"
                 ) from None
-            ctx = foxglove.Context()
-            try:
-                server = foxglove.start_server(
-                    name="vfkit", host=self.foxglove_host, port=self.foxglove_port, context=ctx
-                )
-            except Exception as exc:  # the SDK raises its own error type (port taken, bad host)
-                self._abandon_file()
-                raise ConfigError(
-                    "--foxglove", self.foxglove_port, f"a free TCP port on {self.foxglove_host} ({exc})"
-                ) from None
-            self._fox = (foxglove, ctx, server)
-            self.url = f"ws://{self.foxglove_host}:{server.port}"
-            self.log(f"Foxglove: open a Foxglove WebSocket connection to {self.url}")
+            self._start_foxglove(foxglove)
         self._warm_up()
         self._switch = sys.getswitchinterval()
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         self._thread = threading.Thread(target=self._run, name="vfkit-telemetry", daemon=True)
         self._thread.start()
+
+    def _start_foxglove(self, foxglove: Any) -> None:
+        """The SDK's server on 127.0.0.1 behind TLS only this run can open, and in front of it
+        the run's guard on ``foxglove_host:foxglove_port`` (``vfkit.web.proxy``): Host, Origin
+        (this machine's pages or Foxglove's web app) and the token in ``?token=``."""
+        from vfkit.web import Guard, display_address, new_token, remote_warning
+        from vfkit.web.proxy import GuardedProxy, self_signed
+
+        cert, key = self_signed()
+        ctx = foxglove.Context()
+        try:
+            server = foxglove.start_server(name="vfkit", host="127.0.0.1", port=0, context=ctx,
+                                           tls_cert=cert, tls_key=key)
+        except Exception as exc:  # the SDK raises its own error type
+            self._abandon_file()
+            raise ConfigError("--foxglove", self.foxglove_port,
+                              f"the Foxglove server to start ({exc})") from None
+        self._fox = (foxglove, ctx, server)
+        self.token = new_token()
+        guard = Guard.for_host(self.foxglove_host, token=self.token, extra_origins=FOXGLOVE_ORIGINS)
+        try:
+            self._proxy = GuardedProxy(host=self.foxglove_host, port=int(self.foxglove_port or 0),
+                                       upstream_port=int(server.port), cert_pem=cert, guard=guard)
+        except ConfigError:
+            server.stop()
+            self._fox = None
+            self._abandon_file()
+            raise
+        self.port = self._proxy.port
+        self.address = f"ws://{display_address(self.foxglove_host)}:{self.port}"
+        self.url = f"{self.address}/?token={self.token}"
+        warn = remote_warning(self.foxglove_host, "the Foxglove stream")
+        if warn:
+            self.log(warn)
+        self.log(f"Foxglove: open a Foxglove WebSocket connection to {self.url}")
 
     def _warm_up(self) -> None:
         """Build and encode one row's messages once, before the loop runs: the first call of
@@ -255,6 +290,8 @@ class Telemetry:
         finally:
             if self._fh is not None and not self._fh.closed:
                 self._fh.close()
+            if self._proxy is not None:
+                self._proxy.stop()
             if self._fox is not None:
                 self._fox[2].stop()
         return self.summary()
@@ -266,7 +303,7 @@ class Telemetry:
             out |= {"record": str(self.out if done else self.path), "rows_written": self.rows_written,
                     "record_rate_hz": self.record_rate_hz}
         if self.url is not None:
-            out |= {"foxglove": self.url, "rows_streamed": self.rows_streamed,
+            out |= {"foxglove": self.address, "rows_streamed": self.rows_streamed,
                     "foxglove_rate_hz": self.foxglove_rate_hz}
         if self.failed:
             out["writer_error"] = self.failed

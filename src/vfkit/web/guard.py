@@ -153,10 +153,14 @@ class Guard:
     token: str
     names: tuple[str, ...] = LOOPBACK_NAMES
     origin_ports: tuple[int, ...] | None = None
+    #: other pages allowed (exact ``Origin`` values, e.g. Foxglove's web app)
+    extra_origins: tuple[str, ...] = ()
 
     @classmethod
-    def for_host(cls, host: str, *, token: str, origin_ports: tuple[int, ...] | None = None) -> Guard:
-        return cls(token=token, names=reachable_names(host), origin_ports=origin_ports)
+    def for_host(cls, host: str, *, token: str, origin_ports: tuple[int, ...] | None = None,
+                 extra_origins: tuple[str, ...] = ()) -> Guard:
+        return cls(token=token, names=reachable_names(host), origin_ports=origin_ports,
+                   extra_origins=extra_origins)
 
     def host_ok(self, header: str | None, port: int) -> bool:
         if not isinstance(header, str):
@@ -170,6 +174,8 @@ class Guard:
         if header is None:
             return True
         o = header.strip().lower()
+        if o in self.extra_origins:
+            return True
         ports = self.origin_ports if self.origin_ports is not None else (port,)
         return any(o == f"http://{n}:{p}" for n in self.names for p in ports)
 
