@@ -91,8 +91,11 @@ def proxy_main(host: str, port: int, upstream_port: int, cert_pem: bytes, guard:
         conn.send(("ready", int(next(iter(server.sockets)).getsockname()[1])))
         loop = asyncio.get_running_loop()
         stop = loop.create_future()
-        threading.Thread(target=lambda: (_wait(conn), loop.call_soon_threadsafe(stop.set_result, None)),
-                         daemon=True).start()
+        def watch() -> None:
+            _wait(conn)
+            loop.call_soon_threadsafe(stop.set_result, None)
+
+        threading.Thread(target=watch, daemon=True).start()
         await stop
         server.close()
 
