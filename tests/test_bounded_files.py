@@ -128,6 +128,26 @@ def test_a_damaged_saved_result_is_run_again_not_a_key_error(tmp_path):
     assert s["conditions"]
 
 
+def test_a_command_that_only_lists_imports_no_plugin(tmp_path, capsys):
+    """``vfkit presets --config`` lists a file's presets without running its ``plugins``
+    (a constraint of a type only they register is listed, unchecked); a command that uses
+    the presets does import them."""
+    marker = tmp_path / "ran"
+    (tmp_path / "vfkit_plugin_marker.py").write_text(f"open({str(marker)!r}, 'w').write('x')\n")
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('plugins = ["vfkit_plugin_marker.py"]\n\n[BALL]\nbase = "A3"\n\n[[BALL.constraints]]\n'
+                   'type = "some_plugin_type"\narm = 2\n')
+    assert main(["presets", "--config", str(cfg)]) == 0
+    out = capsys.readouterr().out
+    assert "BALL" in out and "some_plugin_type" in out
+    assert not marker.exists()
+    from vfkit.presets import load_presets
+
+    with pytest.raises(ConfigError, match="some_plugin_type"):
+        load_presets(cfg)  # a command that uses the presets imports the plugins (no such type here)
+    assert marker.exists()
+
+
 def test_the_docs_say_plugins_are_code():
     text = (Path(__file__).parent.parent / "docs" / "toml.md").read_text()
     assert "plugins" in text and "runs" in text.lower() and "code" in text.lower()

@@ -49,7 +49,8 @@ def expanded_toml(preset: Preset) -> str:
 
 
 def _presets(args: argparse.Namespace) -> int:
-    presets = load_presets(args.config) if args.config else PRESETS
+    # listing only: the file's plugins are not imported (that would run them, docs/toml.md)
+    presets = load_presets(args.config, import_plugins=False) if args.config else PRESETS
     if args.expand:
         if args.expand not in presets:
             raise ConfigError("--expand", args.expand, f"one of {sorted(presets)}")

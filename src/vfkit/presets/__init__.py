@@ -250,29 +250,33 @@ def get_preset(name: str) -> Preset:
     return PRESETS[name]
 
 
-def load_presets(path: str | Path) -> dict[str, Preset]:
+def load_presets(path: str | Path, *, import_plugins: bool = True) -> dict[str, Preset]:
     """Presets with the overrides of a TOML file: one table per preset name, e.g.
 
     [A3]
     r_max_mm = 25.0
 
     A table with a new name needs ``base = "A3"`` (the preset it starts from).
+    With ``import_plugins=False`` (a command that only lists, ``vfkit presets --config``)
+    the modules ``plugins = [...]`` names are not imported (importing runs them: docs/toml.md),
+    and a constraint of a type only they would register is kept unchecked.
     """
     p = Path(path)
     data = read_toml(p, 'a readable file')
-    return _apply_tables(str(p), data, PRESETS)
+    return _apply_tables(str(p), data, PRESETS, run_plugins=import_plugins)
 
 
 def _apply_tables(
     where: str, data: dict[str, Any], presets: dict[str, Preset], *, default_base: str | None = "",
-    table_prefix: str = "",
+    table_prefix: str = "", run_plugins: bool = True,
 ) -> dict[str, Preset]:
     """``presets`` with the tables of a parsed TOML file applied in order: a table of a
     known name overrides it, a new name needs ``base``; with ``default_base=None`` (the
     package's own file) a table without ``base`` starts from the ``Preset`` defaults."""
     out = dict(presets)
     known = {f.name for f in fields(Preset)} - {"name"}
-    if "plugins" in data and not table_prefix:  # modules that register constraint types
+    unchecked = "plugins" in data and not table_prefix and not run_plugins
+    if "plugins" in data and not table_prefix and run_plugins:  # modules that register types
         from vfkit.plugins import import_plugins
 
         import_plugins(data["plugins"], base=Path(where).parent, where=where)
@@ -298,9 +302,10 @@ def _apply_tables(
         base = out[base_name] if base_name is not None else None
         if specs is not None:
             prior = base.constraints if base is not None else ()
-            table["constraints"] = prior + _constraint_specs(Path(where), name, specs)
+            table["constraints"] = prior + _constraint_specs(Path(where), name, specs, unchecked=unchecked)
         if ospecs is not None:  # a preset's objective is replaced whole, not appended to
-            table["objectives"] = _constraint_specs(Path(where), name, ospecs, kind="objectives")
+            table["objectives"] = _constraint_specs(Path(where), name, ospecs, kind="objectives",
+                                                    unchecked=unchecked)
         try:
             if base is None:
                 out[name] = Preset(name=name, **{"description": "", **table})
@@ -379,10 +384,11 @@ def _freeze(v: Any) -> Any:
 
 
 def _constraint_specs(
-    path: Path, preset: str, specs: Any, *, kind: str = "constraints"
+    path: Path, preset: str, specs: Any, *, kind: str = "constraints", unchecked: bool = False
 ) -> tuple[tuple[tuple[str, Any], ...], ...]:
     """``[[NAME.constraints]]`` (or ``[[NAME.objectives]]``) tables as frozen specs, each
-    checked by building it."""
+    checked by building it (``unchecked``: a spec of a type not registered is kept as it is,
+    the file's plugins not imported)."""
     from vfkit.constraints import CONSTRAINT_TYPES
     from vfkit.objectives import OBJECTIVE_TYPES
 
@@ -399,6 +405,9 @@ def _constraint_specs(
             from vfkit.plugins import load_entry_points
 
             load_entry_points()  # an installed package's types (entry points vfkit.constraints)
+        if t not in types and unchecked and isinstance(t, str):
+            out.append(tuple(sorted((k, _freeze(v)) for k, v in spec.items())))
+            continue
         if t not in types:
             hint = did_you_mean(str(t), types)
             raise ConfigError(f"{where}.type", t, f"a registered {what} type{hint}: {sorted(types)}")

@@ -186,7 +186,7 @@ class Guard:
         if not self.origin_ok(origin, port):
             return f"refused: Origin {origin!r} is not this server's page"
         if token is None:
-            return "refused: no token (open the address vfkit printed, with its ?token=)"
+            return "refused: no token (open the whole address vfkit printed: it holds the token)"
         if not tokens_equal(token, self.token):
-            return "refused: wrong token (open the address vfkit printed, with its ?token=)"
+            return "refused: wrong token (open the whole address vfkit printed: it holds the token)"
         return None

@@ -68,11 +68,19 @@ def guarded(guard: Guard, inner: Callable[..., Any] | None = None) -> Callable[.
 
 def start_viser(guard: Guard, **kwargs: Any) -> Any:
     """A ``viser.ViserServer(**kwargs)`` whose every HTTP request and WebSocket handshake
-    passes ``guard`` first."""
+    passes ``guard`` first. viser's boxed banner (its address without the token, printed
+    even when not ``verbose``) is left out: the command prints the address to open."""
+    import rich
     import viser
     import websockets.asyncio.server as wss
 
     original = wss.serve
+    rich_print = rich.print
+
+    def no_banner(*args: Any, **kw: Any) -> None:
+        if args and type(args[0]).__name__ == "Panel":
+            return
+        rich_print(*args, **kw)
 
     class _GuardedServe(original):  # type: ignore[misc, valid-type]
         def __init__(self, *args: Any, **kw: Any) -> None:
@@ -81,10 +89,12 @@ def start_viser(guard: Guard, **kwargs: Any) -> Any:
 
     with _VISER_LOCK:
         wss.serve = _GuardedServe  # type: ignore[misc]
+        rich.print = no_banner
         try:
             server = viser.ViserServer(**kwargs)
         finally:
             wss.serve = original  # type: ignore[misc]
+            rich.print = rich_print
     return server
 
 
