@@ -159,3 +159,27 @@ def test_security_page_is_in_the_docs_nav():
     text = (root / "docs" / "security.md").read_text()
     for word in ("token", "Origin", "Host", "--allow-remote", "viewer", "Foxglove"):
         assert word in text, word
+
+
+def test_a_repeated_safety_event_is_logged_once_a_second_with_a_count(caplog):
+    import logging
+
+    from vfkit.safety.guard import LOG_EVERY_S, EventLog, SafetyEvent
+
+    rng = random.Random(9)
+    ev = EventLog()
+    n = rng.randint(2500, 3500)
+    with caplog.at_level(logging.WARNING, logger="vfkit.safety"):
+        for k in range(n):  # a NaN master pose held at 1 kHz, and a second kind now and then
+            ev.add(SafetyEvent(k * 1e-3, 0, "non-finite pose", "held"))
+            if k % 700 == 0:
+                ev.add(SafetyEvent(k * 1e-3, 1, "jump", ""))
+    lines = [r.getMessage() for r in caplog.records if "non-finite pose" in r.getMessage()]
+    assert len(lines) == int((n - 1) * 1e-3 / LOG_EVERY_S) + 1  # one a second of event time
+    assert all("more like it not logged" in ln for ln in lines[1:]) and "999 more" in lines[1]
+    assert ev.counts["non-finite pose"] == n and ev.total == n + len(range(0, n, 700))
+    want, last = 0, -9.0  # every 0.7 s: logged when a second has passed since the last logged one
+    for k in range(0, n, 700):
+        if k * 1e-3 - last >= LOG_EVERY_S:
+            want, last = want + 1, k * 1e-3
+    assert sum("jump" in r.getMessage() for r in caplog.records) == want

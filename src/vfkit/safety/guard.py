@@ -111,13 +111,22 @@ def rotation_angle(r_a: Array, r_b: Array) -> float:
     return 2.0 * math.acos(min(1.0, c))
 
 
+#: a repeated event (the same arm and reason) is logged at most once per this much of its
+#: time (s), with the count of those not logged since (a held NaN pose at 1 kHz would be
+#: 1000 lines a second)
+LOG_EVERY_S = 1.0
+
+
 class EventLog:
-    """Counted, bounded event log shared by the guard and the supervisor."""
+    """Counted, bounded event log shared by the guard and the supervisor. Every event is
+    kept and counted; the logging module hears of a repeated one at most once per
+    ``LOG_EVERY_S`` of event time, with how many were not logged since."""
 
     def __init__(self, max_events: int = 10_000) -> None:
         self.events: deque[SafetyEvent] = deque(maxlen=max_events)
         self.counts: Counter[str] = Counter()
         self.total = 0
+        self._logged: dict[tuple[int | None, str], tuple[float, int]] = {}  # last logged t, not logged since
 
     def since(self, total_before: int) -> list[SafetyEvent]:
         """The events added after ``total`` was ``total_before`` (those still kept)."""
@@ -128,8 +137,15 @@ class EventLog:
         self.events.append(event)
         self.total += 1
         self.counts[event.reason] += 1
+        key = (event.arm, event.reason)
+        last = self._logged.get(key)
+        if last is not None and 0.0 <= event.time_s - last[0] < LOG_EVERY_S:
+            self._logged[key] = (last[0], last[1] + 1)
+            return
+        self._logged[key] = (event.time_s, 0)
         arm = "both arms" if event.arm is None else f"arm {event.arm + 1}"
-        log.log(level, "t=%.4f s %s: %s %s", event.time_s, arm, event.reason, event.detail)
+        more = f" ({last[1]} more like it not logged since t={last[0]:.4f} s)" if last and last[1] else ""
+        log.log(level, "t=%.4f s %s: %s %s%s", event.time_s, arm, event.reason, event.detail, more)
 
 
 @dataclass
