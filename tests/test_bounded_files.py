@@ -183,3 +183,27 @@ def test_a_repeated_safety_event_is_logged_once_a_second_with_a_count(caplog):
         if k * 1e-3 - last >= LOG_EVERY_S:
             want, last = want + 1, k * 1e-3
     assert sum("jump" in r.getMessage() for r in caplog.records) == want
+
+
+def test_a_full_disk_at_the_figure_stage_is_one_line_and_keeps_what_was_written(tmp_path, monkeypatch, capsys):
+    """The figure's writer fails as PIL does on a full disk (an OSError naming no file): one
+    line naming the figure, exit 1, no half-written figure, the data files written before it
+    kept."""
+    import errno
+
+    from matplotlib.figure import Figure
+
+    def full(self, fname, *a, **k):  # PIL writes a part, then the disk is full
+        with open(fname, "wb") as fh:
+            fh.write(b"\x89PNG partial")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(Figure, "savefig", full)
+    out = tmp_path / "w"
+    assert main(["why-vfi", "--out", str(out), "--duration-s", "1"]) == 1
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip() and "why-vfi" not in ln.split(":")[0]]
+    assert len([ln for ln in lines if ln.startswith("vfkit: error:")]) == 1 and "Traceback" not in err, err
+    assert f"{out / 'why_vfi.png'}: No space left on device" in err
+    assert (out / "why_vfi.csv").is_file() and (out / "why_vfi.json").is_file()  # kept
+    assert not (out / "why_vfi.png").exists() and not list(out.glob(".why_vfi.png.*"))  # no partial figure

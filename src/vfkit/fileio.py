@@ -56,6 +56,21 @@ def write_text(path: str | Path, text: str) -> None:
         tmp.write_text(text, encoding="utf-8")
 
 
+def save_figure(fig: Any, path: str | Path, **kwargs: Any) -> None:
+    """``fig.savefig(path, **kwargs)`` written atomically (a temporary file renamed over
+    ``path``); a failed write (a full disk) is an ``OSError`` naming ``path`` (one line from
+    the CLI) and leaves no partial figure."""
+    p = Path(path)
+    kwargs.setdefault("format", p.suffix.lstrip(".") or "png")
+    try:
+        with atomic_path(p) as tmp:
+            fig.savefig(tmp, **kwargs)
+    except OSError as exc:
+        if exc.filename is not None and str(exc.filename) == str(p):
+            raise
+        raise OSError(exc.errno, exc.strerror or str(exc), str(p)) from None
+
+
 def json_safe(o: Any) -> Any:
     """``o`` with every NaN or infinity replaced by null (standard JSON has neither); in a
     mapping, ``KEY_note`` beside it says what the value was."""

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from vfkit.fileio import save_figure
 from vfkit.sim.metrics import shaft_distance_series
 
 
@@ -55,7 +56,7 @@ def force_distance_figure(path: Path, rows: Sequence[dict[str, Any]]) -> None:
     a2.legend(fontsize=8)
     a2.set_title("signed distance between shaft surfaces (< 0: collision)", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
@@ -96,7 +97,7 @@ def distribution_figure(
         "One dot per trial; box: quartiles and median, whiskers to the last trial within 1.5 IQR", fontsize=9
     )
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
@@ -138,5 +139,5 @@ def loop_paths_figure(path: Path, rows: Sequence[dict[str, Any]]) -> None:
     )
     fig.text(0.5, 0.03, LOOP_CAPTION, ha="center", va="bottom", fontsize=8.5, wrap=True)
     fig.subplots_adjust(left=0.02, right=0.96, top=0.9, bottom=0.24, wspace=0.12)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)

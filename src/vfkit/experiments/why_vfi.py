@@ -19,7 +19,7 @@ import numpy as np
 
 from vfkit.constraints import JointLimits, SinusoidalOffset, moving_plane
 from vfkit.controller import Controller
-from vfkit.fileio import write_json
+from vfkit.fileio import atomic_path, save_figure, write_json
 from vfkit.objectives import Damping, Pose, PoseTracking
 from vfkit.presets import WHY_VFI, WhyVFIPreset
 from vfkit.quat import Array
@@ -132,7 +132,7 @@ def run_why_vfi(
         s = summarize(r["t"], r["distance_m"], eta_d=r["eta_d"], preset=why)
         s["qp_failures"] = int(r["qp_failures"])
         summary[key] = s
-    with open(out / "why_vfi.csv", "w", newline="") as fh:
+    with atomic_path(out / "why_vfi.csv") as tmp, open(tmp, "w", newline="") as fh:
         wr = csv.writer(fh)
         wr.writerow(["time_s"] + [f"{k}_distance_mm" for k in runs])
         cols = [runs[k]["distance_m"] * 1e3 for k in runs]
@@ -168,5 +168,5 @@ def _figure(path: Path, runs: dict[str, dict[str, Any]], eta_d: float) -> None:
     axes[-1].set_xlabel("time [s]")
     fig.suptitle("Tooltip held on a moving plane d(t) = d0 + 10 mm sin(2 pi 0.1 t)")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)

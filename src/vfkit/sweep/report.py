@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from vfkit.fileio import write_json, write_text
+from vfkit.fileio import save_figure, write_json, write_text
 
 #: (column, label, unit) of the metrics plotted against each parameter
 REPORT_METRICS = (
@@ -553,7 +553,7 @@ def _fig_effect(path: Path, d: _Data, name: str, eff: Mapping[str, Any]) -> None
     what = "binned design values" if d.kind == "random" else "averaged over the other parameters"
     fig.suptitle(f"{name}: mean over {d.n_ops} operators ({what}); 95 % bootstrap CI resampling operators")
     fig.tight_layout()
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    save_figure(fig, path, dpi=110, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -703,7 +703,7 @@ def _fig_pareto(
     import textwrap
 
     fig.text(0.01, 0.01, textwrap.fill(note, 150), fontsize=7.5, ha="left", va="bottom")
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -768,7 +768,7 @@ def _fig_sensitivity(path: Path, d: _Data, sens: Mapping[str, Any]) -> None:
             ha="center", va="bottom", fontsize=8,
         )
     fig.tight_layout(rect=(0, 0.05 if any_noise else 0, 1, 1))
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    save_figure(fig, path, dpi=110, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -804,7 +804,7 @@ def _fig_power(path: Path, d: _Data, pw: Mapping[str, Any]) -> None:
         fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), title="design point", title_fontsize=8
     )
     fig.tight_layout()
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    save_figure(fig, path, dpi=110, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -843,7 +843,7 @@ def _fig_heatmap(path: Path, d: _Data, pp: Mapping[str, Any]) -> None:
             fig.colorbar(im, ax=ax, fraction=0.046)
     fig.suptitle(f"Mean over {d.n_ops} operators at each design point")
     fig.tight_layout()
-    fig.savefig(path, dpi=100, bbox_inches="tight")
+    save_figure(fig, path, dpi=100, bbox_inches="tight")
     plt.close(fig)
 
 

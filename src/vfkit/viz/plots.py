@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from vfkit.errors import ConfigError
+from vfkit.fileio import save_figure
 from vfkit.quat import Array
 
 
@@ -137,5 +138,5 @@ def plot_loop_3d(
                   frameon=False)
     if out is not None:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
-        ax.figure.savefig(out, dpi=150, bbox_inches="tight")
+        save_figure(ax.figure, out, dpi=150, bbox_inches="tight")
     return ax

@@ -48,9 +48,17 @@ class TrialLog:
 
 
 def save_trial_log(path: str | Path, *, t: Array, q: Array, preset: str, **extra: Array) -> None:
-    np.savez_compressed(
-        path, t=np.asarray(t, float), q=np.asarray(q, float), preset=np.array(preset), **extra  # type: ignore[arg-type]
-    )
+    """The log as an .npz (``.npz`` added to a name without it, as numpy does), written
+    atomically (``vfkit.fileio.atomic_path``)."""
+    from vfkit.fileio import atomic_path
+
+    p = Path(path)
+    if p.suffix != ".npz":
+        p = p.with_name(p.name + ".npz")
+    with atomic_path(p) as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(
+            fh, t=np.asarray(t, float), q=np.asarray(q, float), preset=np.array(preset), **extra  # type: ignore[arg-type]
+        )
 
 
 def _preset_from_json(p: Path) -> str:
