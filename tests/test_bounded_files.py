@@ -112,7 +112,7 @@ def test_participant_ids_are_matched_whole_and_ascii_only():
             participant_number(bad)
 
 
-def test_a_damaged_saved_result_is_run_again_not_a_key_error(tmp_path):
+def test_a_damaged_saved_result_is_run_again_not_a_key_error(tmp_path, capsys):
     from vfkit.experiments import study
 
     out = tmp_path / "s"
@@ -126,6 +126,15 @@ def test_a_damaged_saved_result_is_run_again_not_a_key_error(tmp_path):
     s = study.run_study(out, resume=True, **argv)  # reruns that trial, no KeyError
     assert json.loads(res[0].read_text())["row"]["operator"]
     assert s["conditions"]
+    data = json.loads(res[0].read_text())
+    del data["row"]["operator"]
+    res[0].write_text(json.dumps(data))
+    capsys.readouterr()
+    assert main(["study", "--analyse", str(out)]) == 2  # --analyse: one line naming the file
+    _one_line(capsys.readouterr().err, f"{res[0]}: row.operator")
+    res[0].write_text("[" * 100_000 + "]" * 100_000)
+    assert main(["study", "--analyse", str(out)]) == 2
+    _one_line(capsys.readouterr().err, str(res[0]), "nested at most")
 
 
 def test_a_command_that_only_lists_imports_no_plugin(tmp_path, capsys):

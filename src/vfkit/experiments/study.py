@@ -256,7 +256,7 @@ def _load_result(task: Task) -> dict[str, Any] | None:
         return None
     try:
         data = json.loads(p.read_text())
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):  # damaged: the trial runs again
         return None
     if not isinstance(data, dict) or data.get("fingerprint") != _fingerprint(task):
         return None

@@ -32,14 +32,38 @@ def _rows_of(logs: Path) -> list[dict[str, Any]]:
     for p in sorted(logs.glob("*.result.json")):
         if ".partial" in p.name:
             continue
+        from vfkit.experiments.study import TRIAL_COLUMNS
+
         data = read_json(p)
         if not isinstance(data, dict) or not isinstance(data.get("row"), dict):
             raise ConfigError(str(p), "<file>", "a trial row as vfkit study writes it")
         row = dict(data["row"])
-        for k in data.get("nan_keys", []):
+        missing = [k for k in TRIAL_COLUMNS if k not in row]
+        if missing:
+            raise ConfigError(f"{p}: row.{missing[0]}", None, "a value: the trial's row lacks it (a damaged "
+                              "file: delete it and rerun that trial with vfkit study --resume)")
+        nan_keys = data.get("nan_keys", [])
+        if not isinstance(nan_keys, list) or not all(isinstance(k, str) for k in nan_keys):
+            raise ConfigError(f"{p}: nan_keys", nan_keys, "a list of field names")
+        for k in nan_keys:
             row[k] = float("nan")
         rows.append(row)
     return rows
+
+
+def _session_state(s: Path) -> dict[str, Any]:
+    """A participant's ``session.json``, its fields checked (a damaged one: one error)."""
+    p = s / SESSION_FILE
+    state = read_json(p)
+    ok = (isinstance(state, dict) and isinstance(state.get("participant"), str)
+          and isinstance(state.get("protocol"), dict)
+          and isinstance(state["protocol"].get("conditions"), list)
+          and isinstance(state.get("steps"), list) and isinstance(state.get("results"), dict)
+          and all(isinstance(st, dict) and isinstance(st.get("kind"), str) for st in state["steps"]))
+    if not ok:
+        raise ConfigError(str(p), "<file>", "a session as vfkit study --live writes it (participant, "
+                          "protocol, steps, results)")
+    return state
 
 
 def _sources(d: Path) -> tuple[list[Path], list[Path]]:
@@ -66,7 +90,7 @@ def load_study(dirs: Sequence[str | Path]) -> dict[str, Any]:
         if not sessions and not sims:
             raise ConfigError("--analyse", str(d), "a folder with participants' sessions or a logs/ folder")
         for s in sessions:
-            state = read_json(s / SESSION_FILE)
+            state = _session_state(s)
             pid = str(state["participant"])
             if pid in participants:
                 raise ConfigError("--analyse", str(s), f"each participant once ({pid} is given twice)")
@@ -77,8 +101,8 @@ def load_study(dirs: Sequence[str | Path]) -> dict[str, Any]:
             forms += tlx_forms(s)
             for i, st in enumerate(state["steps"]):
                 r = state["results"].get(str(i))
-                if st["kind"] == "open_question" and r is not None:
-                    answers[pid] = r["answer"]
+                if st["kind"] == "open_question" and isinstance(r, dict):
+                    answers[pid] = str(r.get("answer", ""))
         for logs in sims:
             summ = logs.parent / "summary.json"
             if summ.is_file():
