@@ -41,9 +41,9 @@ def test_a_master_csv_past_its_row_or_size_limit_is_one_line(tmp_path, monkeypat
     p = tmp_path / "m.csv"
     p.write_text(_rows(n, rng))
     assert len(read_master_csv(p, max_rows=n).t) == n
-    with pytest.raises(InputFormatError, match=f"more than {n - 1} data rows") as e:
-        read_master_csv(p, max_rows=n - 1)
-    assert e.value.line == n + 1  # the first row past the limit
+    with pytest.raises(InputFormatError, match=f"{n + 1} lines: more than {n - 1} data rows") as e:
+        read_master_csv(p, max_rows=n - 1)  # refused before any row is parsed
+    assert e.value.line == 0
     monkeypatch.setattr(master_csv, "MAX_ROWS", n - 1)
     argv = ["simulate", "--preset", "A3", "--master-csv", str(p), "--out", str(tmp_path / "o")]
     assert main(argv) == 2
@@ -57,8 +57,8 @@ def test_a_master_csv_past_its_row_or_size_limit_is_one_line(tmp_path, monkeypat
 
 @pytest.mark.slow
 def test_simulate_on_a_ten_million_row_master_csv_stays_small(tmp_path):
-    """10^7 rows (2.8 h at 1 kHz, ~380 MB): refused in one line at the row limit, the
-    process's peak memory under 1.5 GB."""
+    """10^7 rows (2.8 h at 1 kHz, ~430 MB): refused in one line (its lines counted before any
+    row is parsed), the process's peak memory under 1.5 GB."""
     p = tmp_path / "big.csv"
     zeros = ",0,0,0,1,0,0,0,0,0,0,1,0,0,0,0,0\n"
     with p.open("w") as fh:

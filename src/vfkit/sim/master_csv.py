@@ -149,6 +149,22 @@ def text_lines(path: str | Path, *, max_bytes: int | None = None, max_line: int 
             yield text
 
 
+def _count_lines(path: str | Path) -> int | None:
+    """The file's lines (newlines, and a last line without one), counted in 1 MiB blocks up
+    to ``MAX_BYTES`` (a larger file is refused by ``text_lines``); None if unreadable."""
+    n, last = 0, b"\n"
+    try:
+        with open(path, "rb") as fh:
+            while block := fh.read(1 << 20):
+                n += block.count(b"\n")
+                last = block[-1:]
+                if fh.tell() > MAX_BYTES:
+                    return None
+    except OSError:
+        return None
+    return n + (last != b"\n")
+
+
 def _row_values(row: list[str], idx: dict[str, int], p: str, line_no: int) -> list[float]:
     vals = []
     for c in REQUIRED + OPTIONAL:
@@ -179,6 +195,10 @@ def read_master_csv(path: str | Path, *, max_rows: int | None = None) -> MasterR
     at most ``max_rows`` (default ``MAX_ROWS``) data rows."""
     p = str(path)
     max_rows = MAX_ROWS if max_rows is None else max_rows
+    lines = _count_lines(path)
+    if lines is not None and lines > max_rows + 1:  # refused at once, not after parsing max_rows
+        raise InputFormatError(p, 0, f"{lines} lines: more than {max_rows} data rows (about "
+                               f"{max_rows / 6e4:.0f} min at 1 kHz) and a header: split the recording")
     reader = csv.reader(text_lines(path))
     rows = csv_rows(reader, p)
     try:
