@@ -48,6 +48,7 @@ nav:
       - vfkit.userstudy: api/userstudy.md
       - vfkit.errors: api/errors.md
       - vfkit.procs: api/procs.md
+      - vfkit.web: api/web.md
       - vfkit.numba_cache: api/numba_cache.md
 plugins:
   - search
