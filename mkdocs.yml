@@ -22,6 +22,7 @@ nav:
   - Live on ROS 2: ros2.md
   - Simulated operators: operators.md
   - A user study with people: user-study.md
+  - Security: security.md
   - Parameter sweeps: sweep.md
   - The paper's setup: paper.md
   - Measured results:
@@ -47,6 +48,7 @@ nav:
       - vfkit.userstudy: api/userstudy.md
       - vfkit.errors: api/errors.md
       - vfkit.procs: api/procs.md
+      - vfkit.web: api/web.md
       - vfkit.numba_cache: api/numba_cache.md
 plugins:
   - search
