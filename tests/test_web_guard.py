@@ -459,3 +459,16 @@ def test_the_foxglove_stream_refuses_each_attack():
     finally:
         tel.close()
     assert "token" not in json.dumps(tel.summary())
+
+
+def test_ros2_run_refuses_a_foxglove_host_beyond_loopback_without_allow_remote(capsys):
+    """`vfkit ros2 run --foxglove-host 0.0.0.0` without --allow-remote: one line, exit 2, before
+    anything starts (docs/security.md)."""
+    from vfkit.cli import main
+
+    rc = main(["ros2", "run", "--preset", "A3", "--foxglove", "0", "--foxglove-host", "0.0.0.0",
+               "--seconds", "1"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "--foxglove-host = '0.0.0.0'" in err and "--allow-remote" in err
+    assert "watch the robots' live state" in err and len(err.strip().splitlines()) == 1

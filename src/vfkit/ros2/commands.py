@@ -71,6 +71,11 @@ def _seconds(v: float | None) -> float | None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from vfkit.web import check_bind
+
+    if args.foxglove is not None:
+        check_bind(args.foxglove_host, allow_remote=args.allow_remote, flag="--foxglove-host",
+                   grants="watch the robots' live state")
     _needs_cyclone()
     from vfkit.presets import resolve_preset
     from vfkit.ros2.live import run_live
@@ -185,8 +190,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     r.add_argument(
         "--foxglove-host", default="127.0.0.1",
-        help="the address the Foxglove server binds (default 127.0.0.1)",
+        help="the address the Foxglove server binds (default 127.0.0.1, loopback only)",
     )
+    r.add_argument("--allow-remote", action="store_true",
+                   help="allow a --foxglove-host beyond loopback (default off; docs/security.md)")
     r.add_argument(
         "--foxglove-rate-hz", type=float, default=50.0, metavar="HZ",
         help="steps per second streamed (default 50)",

@@ -61,14 +61,17 @@ def is_loopback(host: str) -> bool:
         return False
 
 
-def check_bind(host: str, *, allow_remote: bool, flag: str = "--host") -> None:
-    """Refuse to listen beyond loopback unless the operator said so (``--allow-remote``)."""
+def check_bind(
+    host: str, *, allow_remote: bool, flag: str = "--host", grants: str = "drive the arms"
+) -> None:
+    """Refuse to listen beyond loopback unless the operator said so (``--allow-remote``);
+    ``grants`` says what a client of the server can do."""
     if not is_loopback(host) and not allow_remote:
         raise ConfigError(
             flag, host,
             "a loopback address (127.0.0.1, localhost, ::1); to listen beyond this machine add "
-            "--allow-remote (anyone who can reach the address and has the printed token can "
-            "drive the arms; docs/security.md)",
+            f"--allow-remote (anyone who can reach the address and has the printed token can "
+            f"{grants}; docs/security.md)",
         )
 
 
