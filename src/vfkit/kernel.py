@@ -439,22 +439,43 @@ def check_inputs(q, t, targets):  # type: ignore[no-untyped-def]
 @njit(cache=True)
 def finish_kernel(  # type: ignore[no-untyped-def]
     q, t, W, w, v, correct, prev, prev_v, prev_rate,
-    q_min, q_max, q_dot_max, eta_jl, A_out, bu, bl,
+    q_min, q_max, q_dot_max, eta_jl, A_out, bu, bl, servo,
 ):
     """Discrete-time correction of w, joint-velocity bounds and unit-norm rows for daqp.
 
-    prev = (valid, t_prev): the previous optimal step's row excess prev_v and its
-    predicted rate prev_rate (see ``ReferenceBackend.discrete_correction``)."""
+    prev = (valid, t_prev, q_dot_prev...): the previous optimal step's row excess prev_v,
+    its predicted rate prev_rate and its solution (see ``ReferenceBackend.discrete_correction``).
+    ``servo`` (``servo_layout``; servo[0] == 0: off) limits the command's acceleration
+    (|q_dot - q_dot_prev| <= a_dt per joint, the joint limits' bounds winning a conflict)
+    and moves every distance row's boundary in by eta_k sum_j |W_kj| e_j
+    (docs/controller.md, "On a real arm")."""
     n = q.shape[0]
     m = W.shape[0]
     h = t - prev[1]
     use = prev[0] != 0.0 and 0.0 < h <= 0.1
+    on = servo[0] != 0.0
     for i in range(n):
         vmax = q_dot_max[i]
         ub = min(vmax, eta_jl * (q_max[i] - q[i]))
         lb = max(-vmax, -eta_jl * (q[i] - q_min[i]))
-        bu[i] = max(ub, -vmax)
-        bl[i] = min(lb, vmax)
+        ub = max(ub, -vmax)
+        lb = min(lb, vmax)
+        if on:
+            c = prev[2 + i] if use else 0.0
+            a = servo[1 + i]
+            lo = max(lb, c - a)
+            hi = min(ub, c + a)
+            if lo > hi:  # the acceleration box is outside the joint limits' range: theirs wins
+                if c - a > ub:
+                    lo = ub
+                    hi = ub
+                else:
+                    lo = lb
+                    hi = lb
+            ub = hi
+            lb = lo
+        bu[i] = ub
+        bl[i] = lb
     for k in range(m):
         wk = w[k]
         if use and correct[k] != 0.0:
@@ -464,11 +485,23 @@ def finish_kernel(  # type: ignore[no-untyped-def]
         nrm = 0.0
         for j in range(n):
             nrm += W[k, j] * W[k, j]
+        if on:
+            g = servo[1 + 2 * n + k]
+            if g != 0.0:
+                mu = 0.0
+                for j in range(n):
+                    mu += abs(W[k, j]) * servo[1 + n + j]
+                wk = wk - g * mu
         s = 1.0 / max(math.sqrt(nrm), 1e-12)
         for j in range(n):
             A_out[k, j] = W[k, j] * s
         bu[n + k] = wk * s
         bl[n + k] = -1e30
+
+
+def servo_size(n: int, m: int) -> int:
+    """Floats of the ``servo`` vector: on, a_dt (n), e (n), row gains (m)."""
+    return 1 + 2 * n + m
 
 
 @njit(cache=True)
@@ -492,6 +525,8 @@ def accept_kernel(x, v_accept, W, v, rate, t, prev, prev_v, prev_rate):  # type:
             acc += W[k, j] * x[j]
         prev_rate[k] = acc
         prev_v[k] = v[k]
+    for i in range(n):
+        prev[2 + i] = x[i]
     prev[0] = 1.0
     prev[1] = t
     return 0
@@ -502,7 +537,7 @@ def accept_kernel(x, v_accept, W, v, rate, t, prev, prev_v, prev_rate):  # type:
 # numpy views into one float buffer and one int buffer, and the entry points below cut the
 # same views from them)
 #: the slot table (``slots``, an int64 vector): offsets into fbuf / ibuf and the sizes
-N_SLOTS = 53
+N_SLOTS = 54
 (
     L_N, L_M, L_NA, L_NJMAX, L_NKROWS, L_NTERMS, L_NAROWS,
     # int buffer
@@ -518,6 +553,8 @@ N_SLOTS = 53
     # arms given as general chains (vfkit.chain): per arm 0 (DH table in L_DH) or 1 (packed
     # chain in L_CHAIN) in the int buffer
     L_CHAIN, L_KIND,
+    # the servo model's command limits and row margins (``finish_kernel``)
+    L_SERVO,
 ) = range(N_SLOTS)
 #: rows of the kinematics scratch beyond the n_joints + 2 frames (joint and effector DQs)
 WORK_EXTRA = 4
@@ -532,11 +569,11 @@ def float_slots(n: int, m: int, na: int, njmax: int, nkrows: int, nterms: int, n
     return {
         L_DH: na * 5 * njmax, L_BASE: na * 8, L_LEN: na, L_RFP: nkrows * N_FPAR,
         L_W: m * n, L_w: m, L_V: m, L_RATE: m, L_TFP: nterms * 8, L_A: narows * n, L_B: narows,
-        L_H: n * n, L_F: n, L_HC: n * n, L_FC: n, L_CORR: m, L_PREV: 2, L_PREVV: m, L_PREVR: m,
+        L_H: n * n, L_F: n, L_HC: n * n, L_FC: n, L_CORR: m, L_PREV: 2 + n, L_PREVV: m, L_PREVR: m,
         L_QMIN: n, L_QMAX: n, L_QDMAX: n, L_ETAJL: 1, L_AOUT: m * n, L_BU: n + m, L_BL: n + m,
         L_TG: na * 7, L_WORK: (njmax + WORK_EXTRA) * 8, L_VACC: n, L_SCRATCH: 2 * GEOM_ROWS + 1,
         L_X: n, L_LAM: n + m, L_SETTINGS: DAQP_SETTINGS_WORDS, L_ACTIVE_TOL: 1,
-        L_CHAIN: na * (njmax + 1) * CH_WIDTH,
+        L_CHAIN: na * (njmax + 1) * CH_WIDTH, L_SERVO: servo_size(n, m),
     }
 
 
@@ -612,7 +649,7 @@ def finish_entry(slots, fb, q, t):  # type: ignore[no-untyped-def]
         fb[slots[L_w] : slots[L_w] + m],
         fb[slots[L_V] : slots[L_V] + m],
         fb[slots[L_CORR] : slots[L_CORR] + m],
-        fb[slots[L_PREV] : slots[L_PREV] + 2],
+        fb[slots[L_PREV] : slots[L_PREV] + 2 + n],
         fb[slots[L_PREVV] : slots[L_PREVV] + m],
         fb[slots[L_PREVR] : slots[L_PREVR] + m],
         fb[slots[L_QMIN] : slots[L_QMIN] + n],
@@ -622,6 +659,7 @@ def finish_entry(slots, fb, q, t):  # type: ignore[no-untyped-def]
         fb[slots[L_AOUT] : slots[L_AOUT] + m * n].reshape((m, n)),
         fb[slots[L_BU] : slots[L_BU] + n + m],
         fb[slots[L_BL] : slots[L_BL] + n + m],
+        fb[slots[L_SERVO] : slots[L_SERVO] + 1 + 2 * n + m],
     )
 
 
@@ -636,7 +674,7 @@ def accept_entry(slots, fb, x, t):  # type: ignore[no-untyped-def]
         fb[slots[L_V] : slots[L_V] + m],
         fb[slots[L_RATE] : slots[L_RATE] + m],
         t,
-        fb[slots[L_PREV] : slots[L_PREV] + 2],
+        fb[slots[L_PREV] : slots[L_PREV] + 2 + n],
         fb[slots[L_PREVV] : slots[L_PREVV] + m],
         fb[slots[L_PREVR] : slots[L_PREVR] + m],
     )

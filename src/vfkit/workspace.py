@@ -68,6 +68,9 @@ class Workspace:
     mesh_units: str = "m"
     #: per arm: True when it enters through a port (entry sphere and entry-point speed rows)
     ports: tuple[bool, bool] = (True, True)
+    #: per arm: its servo (``vfkit.controller.servo.ServoModel``; None: the ideal integrator,
+    #: the arm is the command), from ``[workspace.R*.servo]`` (docs/controller.md, "On a real arm")
+    servos: tuple[Any, Any] | None = None
 
 
 #: Shaft directions (tip-pointing) at the start: R1 enters from the left lateral chest wall,
@@ -357,7 +360,38 @@ def workspace_to_dict(ws: Workspace) -> dict[str, Any]:
         "anatomy_mesh": ws.anatomy_mesh,
         "mesh_units": ws.mesh_units,
         **({"ports": list(ws.ports)} if ws.ports != (True, True) else {}),
+        **({"servos": [_servo_dict(m) for m in ws.servos]} if has_servo(ws) else {}),
     }
+
+
+def has_servo(ws: Workspace) -> bool:
+    """Some arm of ``ws`` has a servo model other than the ideal integrator."""
+    return ws.servos is not None and not all(m is None or m.is_ideal for m in ws.servos)
+
+
+def servo_models(ws: Workspace) -> tuple[Any, Any]:
+    """Each arm's servo model (``ideal`` where none is given)."""
+    from vfkit.controller.servo import SERVO_PRESETS
+
+    ideal = SERVO_PRESETS["ideal"]
+    if ws.servos is None:
+        return ideal, ideal
+    return tuple(m or ideal for m in ws.servos)  # type: ignore[return-value]
+
+
+def _servo_dict(m: Any) -> dict[str, Any] | None:
+    from vfkit.controller.servo import servo_to_table
+
+    return None if m is None else servo_to_table(m)
+
+
+def with_servos(ws: Workspace, servos: Any) -> Workspace:
+    """``ws`` with these servo models (one per arm, or one for both; None: ideal)."""
+    import dataclasses
+
+    if servos is not None and not isinstance(servos, (tuple, list)):
+        servos = (servos, servos)
+    return dataclasses.replace(ws, servos=None if servos is None else tuple(servos))
 
 
 def workspace_from_dict(d: Any, *, where: str = "workspace") -> Workspace:
@@ -397,11 +431,22 @@ def workspace_from_dict(d: Any, *, where: str = "workspace") -> Workspace:
             anatomy_mesh=d.get("anatomy_mesh"),
             mesh_units=str(d.get("mesh_units", "m")),
             ports=(bool(d.get("ports", (True, True))[0]), bool(d.get("ports", (True, True))[1])),
+            servos=_servos_from(d.get("servos"), where),
         )
     except (KeyError, IndexError, TypeError) as exc:
         raise ConfigError(
             where, "<recorded workspace>", f"the fields workspace_to_dict writes ({exc!r})"
         ) from None
+
+
+def _servos_from(v: Any, where: str) -> tuple[Any, Any] | None:
+    from vfkit.controller.servo import servo_from_table
+
+    if v is None:
+        return None
+    return tuple(  # type: ignore[return-value]
+        None if t is None else servo_from_table(t, where=f"{where}.servos[{i}]") for i, t in enumerate(v[:2])
+    )
 
 
 # ---------------------------------------------------------------------------------------
@@ -417,7 +462,7 @@ _ARM_KEYS = {
     "tip_mm", "direction", "entry_point_mm", "base_position_mm", "base_offset_mm", "base_yaw_deg",
     "q_seed_deg", "q_min_deg", "q_max_deg", "q_dot_max_deg_s", "instrument", "dh",
     "mdh", "urdf", "base_link", "tip_link", "base_rotation", "tool_offset_mm",
-    "q_seed_mm", "q_min_mm", "q_max_mm", "q_dot_max_mm_s", "port", "rcm",
+    "q_seed_mm", "q_min_mm", "q_max_mm", "q_dot_max_mm_s", "port", "rcm", "servo",
 }
 _DH_KEYS = {"theta_deg", "theta_rad", "d_mm", "a_mm", "alpha_deg", "alpha_rad", "type"}
 
@@ -511,9 +556,22 @@ def workspace_from_table(
         if t["mesh_units"] not in ("m", "mm"):
             raise ConfigError(f"{where}.mesh_units", t["mesh_units"], '"m" or "mm"')
         kw["mesh_units"] = t["mesh_units"]
-    kw["arms"] = tuple(_arm(t[n], f"{where}.{n}", base_dir) if n in t else None for n in ("R1", "R2"))
+    arms = {n: {k: v for k, v in t[n].items() if k != "servo"} if isinstance(t.get(n), dict) else t.get(n)
+            for n in ("R1", "R2")}
+    kw["arms"] = tuple(_arm(arms[n], f"{where}.{n}", base_dir) if n in t else None for n in ("R1", "R2"))
     _refuse_far(t, kw, where)
-    return build_workspace(**kw)
+    ws = build_workspace(**kw)
+    servos = tuple(_arm_servo(t.get(n), f"{where}.{n}.servo") for n in ("R1", "R2"))
+    return ws if servos == (None, None) else with_servos(ws, servos)
+
+
+def _arm_servo(arm: Any, where: str) -> Any:
+    """The ``servo`` table of an arm's table (None when absent)."""
+    from vfkit.controller.servo import servo_from_table
+
+    if not isinstance(arm, dict) or "servo" not in arm:
+        return None
+    return servo_from_table(arm["servo"], where=where)
 
 
 #: a workspace point further than this from the suture site (m) is refused as a unit slip

@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
+from typing import Any
 from time import perf_counter as _clock
 
 import numpy as np
@@ -64,6 +65,7 @@ from vfkit.controller.result import (
     new_result,
     stop_reason,
 )
+from vfkit.controller.servo import ServoModel
 from vfkit.controller.solver import DaqpSolver
 from vfkit.errors import ConfigError, NonFiniteInputError
 from vfkit.objectives.base import ObjectiveTerm, Pose
@@ -162,6 +164,61 @@ class Controller:
         self._active_cache: dict[bytes, tuple[str, ...]] = {}
         self._all_compiled = self.backend.all_compiled
         self._solve_fused = self.backend.solve_fused if self.fused else None  # type: ignore[attr-defined]
+        #: the arms' servo models, their bounds and the notes of ``set_servo`` (none: ideal)
+        self.servo_models: tuple[ServoModel, ...] = ()
+        self.servo_bounds: tuple[Any, ...] = ()
+        self.servo_notes: tuple[str, ...] = ()
+
+    # -- a real arm's servo ---------------------------------------------------------------
+    def set_servo(self, models: Sequence[ServoModel], *, dt: float = 1e-3) -> tuple[str, ...]:
+        """Keep the boundaries on arms behind these servos (one ``ServoModel`` per arm;
+        docs/controller.md, "On a real arm"): the command's acceleration is limited to each
+        model's ``a_cmd``, its speed clamped to the servo's ``v_cmd`` (a note says so), and
+        every distance row's boundary moves in by eta sum_j |W_kj| e_j, e_j the model's
+        ``margin_rad``. All ideal: off (the controller as before). Returns the notes."""
+        if len(models) != self._na:
+            raise ConfigError("servo", len(models), f"one servo model per arm ({self._na})")
+        b, jl = self.buffers, self.joint_limits
+        sv = b.servo
+        sv[:] = 0.0
+        self.servo_models = tuple(models)
+        self.servo_bounds = ()
+        self.servo_notes = ()
+        if all(m.is_ideal for m in models):
+            return ()
+        n = self.n
+        bounds = tuple(m.bound(dt) for m in models)
+        notes = []
+        for arm, (m, bd, cols) in enumerate(zip(models, bounds, self.problem.cols)):
+            sv[1 + cols.start : 1 + cols.stop] = bd.a_cmd * dt
+            sv[1 + n + cols.start : 1 + n + cols.stop] = bd.margin_rad
+            over = jl.q_dot_max[cols] > bd.v_cmd
+            if over.any():
+                notes.append(
+                    f"R{arm + 1}: q_dot_max {float(jl.q_dot_max[cols].max()):g} rad/s clamped to the servo "
+                    f"{m.name!r}'s {bd.v_cmd:.4g} rad/s (its v_max over the lag's gain)"
+                )
+                jl.q_dot_max[cols] = np.minimum(jl.q_dot_max[cols], bd.v_cmd)
+        b.v_accept[:] = jl.q_dot_max * (1.0 + 1e-6) + 1e-9
+        b.fb[b.slots[kn.L_QDMAX] : b.slots[kn.L_QDMAX] + n] = jl.q_dot_max
+        for c, sl in self.problem.blocks():
+            eta = getattr(c, "eta", 0.0)
+            if isinstance(c, JointLimits) or not isinstance(eta, (int, float)):
+                continue
+            sv[1 + 2 * n + sl.start : 1 + 2 * n + sl.stop] = float(eta)
+        sv[0] = 1.0
+        self.servo_bounds = bounds
+        self.servo_notes = tuple(notes)
+        return self.servo_notes
+
+    @property
+    def servo_rows(self) -> str:
+        """Which joint state the rows are built from: "commanded" (the guarantee with a servo
+        model set) or "measured" (the state as read; always with no servo model)."""
+        models = self.servo_models
+        if not models or all(m.is_ideal for m in models):
+            return "measured"
+        return "measured" if any(m.rows == "measured" for m in models) else "commanded"
 
     def __repr__(self) -> str:
         return f"<Controller ({self.backend.name}{', fused' if self.fused else ''}): {self._row_table!r}>"

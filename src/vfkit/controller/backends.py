@@ -239,10 +239,27 @@ class ReferenceBackend(Backend):
         w = self.discrete_correction(t, b.w)
         # unit-norm rows; a (near-)zero row keeps its sign through the floor
         scale = 1.0 / np.maximum(np.sqrt((W * W).sum(axis=1)), ROW_NORM_FLOOR)
+        if b.servo[0] != 0.0:
+            lb, ub, w = self.servo_limits(t, lb, ub, w)
         b.A[:] = W * scale[:, None]
         b.bupper[:n] = ub
         b.bupper[n:] = w * scale
         b.blower[:n] = lb
+
+    def servo_limits(self, t: float, lb: Array, ub: Array, w: Array) -> tuple[Array, Array, Array]:
+        """The servo model's acceleration box and row margins (``kernel.finish_kernel``)."""
+        b, n = self.buffers, self.problem.n
+        sv = b.servo
+        h = t - b.prev[1]
+        c = b.prev[2:] if (b.prev[0] != 0.0 and 0.0 < h <= 0.1) else np.zeros(n)
+        a = sv[1 : 1 + n]
+        lo, hi = np.maximum(lb, c - a), np.minimum(ub, c + a)
+        bad = lo > hi
+        above = bad & (c - a > ub)
+        lo = np.where(above, ub, np.where(bad, lb, lo))
+        hi = np.where(above, ub, np.where(bad, lb, hi))
+        mu = np.abs(b.W) @ sv[1 + n : 1 + 2 * n]
+        return lo, hi, w - sv[1 + 2 * n :] * mu
 
 
 BACKENDS: dict[str, Callable[[Problem], Backend]] = {

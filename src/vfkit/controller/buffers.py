@@ -90,8 +90,8 @@ class StepBuffers:
         self.f_const[:] = problem.f_const
         self.correct = fv(kn.L_CORR, m)
         self.correct[:] = problem.correct
-        #: (valid, t) of the previous optimal step; its excesses and predicted rates
-        self.prev = fv(kn.L_PREV, 2)
+        #: (valid, t, q_dot...) of the previous optimal step; its excesses and predicted rates
+        self.prev = fv(kn.L_PREV, 2 + n)
         self.prev_v, self.prev_rate = fv(kn.L_PREVV, m), fv(kn.L_PREVR, m)
         jl = problem.joint_limits
         fv(kn.L_QMIN, n)[:] = jl.q_min
@@ -107,6 +107,8 @@ class StepBuffers:
         self.v_accept = fv(kn.L_VACC, n)
         self.v_accept[:] = jl.q_dot_max * (1.0 + 1e-6) + 1e-9
         self.x, self.lam = fv(kn.L_X, n), fv(kn.L_LAM, n + m)
+        #: the servo model's command limits and row margins (all zero: off; ``Controller.set_servo``)
+        self.servo = fv(kn.L_SERVO, kn.servo_size(n, m))
         self._c_solver = False
 
     def attach_daqp(self, primal_tol: float) -> None:

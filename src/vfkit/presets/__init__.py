@@ -692,13 +692,19 @@ def make_controller(
     cons: list[Any] = [build_constraint(sp, workspace, where=f"{preset.name}.constraints") for sp in cspecs]
     objs: list[Any] = [build_objective(sp, workspace, where=f"{preset.name}.objectives") for sp in ospecs]
     cons.extend(extra_constraints)
-    return Controller(
+    ctrl = Controller(
         robots=robots,
         constraints=cons,
         objectives=objs,
         joint_limits=JointLimits(robots, eta=preset.joint_limit_gain, q_dot_max=preset.q_dot_max),
         backend=backend or os.environ.get("VFKIT_BACKEND", "compiled"),
     )
+    servos = getattr(workspace, "servos", None)
+    if servos is not None and not all(m is None or m.is_ideal for m in servos):
+        from vfkit.controller.servo import SERVO_PRESETS
+
+        ctrl.set_servo(tuple(m or SERVO_PRESETS["ideal"] for m in servos))
+    return ctrl
 
 
 #: the paper's presets A1, A2, A3, B1, B2 and the why-vfi plane, from the package's TOML file

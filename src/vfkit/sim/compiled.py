@@ -24,7 +24,9 @@ import numpy as np
 from numba import njit
 
 from vfkit import kernel as kn
+from vfkit.controller.servo import servo_step
 from vfkit.sim import numerics
+from vfkit.sim.servo import follow_joint, idle_servo_args
 from vfkit.teleop.master import RelativeMapping
 
 #: steps per compiled call at most
@@ -33,12 +35,15 @@ BLOCK_STEPS = 1000
 EV_END, EV_DONE, EV_KERNEL = 0, 1, 2
 
 # trial scalars (float vector ``ts``)
-TS_DT, TS_ANGLE, TS_PREV, TS_COMPLETION, TS_JLMAX, TS_STOP = range(6)
-N_TS = 6
+TS_DT, TS_ANGLE, TS_PREV, TS_COMPLETION, TS_JLMAX, TS_STOP, TS_SERVO, TS_STOPPED, TS_STOP_DEV = range(9)
+N_TS = 9
+#: ts[TS_SERVO]: no servo (the arm is the command), rows from the command, rows from the
+#: measured joints (``vfkit.sim.servo``)
+SERVO_OFF, SERVO_COMMANDED, SERVO_MEASURED = 0.0, 1.0, 2.0
 # trial counters (int vector ``ti``): joint-limit excess steps, non-finite outputs, the
 # steps the block solved, the step it handed back (code, exitflag, iterations)
-TI_JL, TI_NONFINITE, TI_SOLVED, TI_CODE, TI_EXITFLAG, TI_ITER = range(6)
-N_TI = 6
+TI_JL, TI_NONFINITE, TI_SOLVED, TI_CODE, TI_EXITFLAG, TI_ITER, TI_STOPS, TI_STOP_JOINT, TI_STOP_STEP = range(9)
+N_TI = 9
 # feedback parameters (float vector ``fpar``)
 FP_ETA_F, FP_ETA_V, FP_GAMMA, FP_GUIDANCE, FP_R_GUIDE, FP_F_MAX = range(6)
 N_FP = 6
@@ -49,9 +54,10 @@ MP_SIZE = 36
 
 
 @njit(cache=True)
-def _front(k, ts, ti, op_lay, op_buf, mp, slots, ib, fb, q, S, tg):  # type: ignore[no-untyped-def]
+def _front(k, ts, ti, op_lay, op_buf, mp, slots, ib, fb, q, S, tg, sv):  # type: ignore[no-untyped-def]
     """Operator, mappings and the control step of step k; returns the kernel's code.
-    tg: 2 x 7 target poses (t, r) written here."""
+    tg: 2 x 7 target poses (t, r) written here; the rows from the measured joints sv[5]
+    when ts[TS_SERVO] says so, and no acceleration box once the command is stopped."""
     dt = ts[TS_DT]
     t = k * dt
     m2 = mp[MP_SIZE : 2 * MP_SIZE]
@@ -68,8 +74,11 @@ def _front(k, ts, ti, op_lay, op_buf, mp, slots, ib, fb, q, S, tg):  # type: ign
             m[MP_M : MP_M + 16].reshape((4, 4)), op_buf[o_pos + 3 * i : o_pos + 3 * i + 3], orient,
             tg[i, 0:3], tg[i, 3:7],
         )
+    if ts[TS_STOPPED] != 0.0:
+        fb[slots[kn.L_PREV]] = 0.0  # Controller.reset
+    qr = sv[5] if ts[TS_SERVO] == SERVO_MEASURED else q
     code, exitflag, iterations, _, _ = kn.step_solve_entry2(
-        slots, ib, fb, q, t, S, tg[0, 0:3], tg[0, 3:7], tg[1, 0:3], tg[1, 3:7]
+        slots, ib, fb, qr, t, S, tg[0, 0:3], tg[0, 3:7], tg[1, 0:3], tg[1, 3:7]
     )
     ti[TI_CODE], ti[TI_EXITFLAG], ti[TI_ITER] = code, exitflag, iterations
     return code
@@ -92,11 +101,11 @@ def _log_mask(slots, fb):  # type: ignore[no-untyped-def]
 @njit(cache=True)
 def finish_step(  # type: ignore[no-untyped-def]
     k, ts, ti, op_lay, op_buf, mp, fpar, ref, S, tg, q, q_dot, status, mask, q_min, q_max,
-    log_t, log_angle, log_status, log_active, log_q, log_vec,
+    log_t, log_angle, log_status, log_active, log_q, log_vec, sv,
 ):
     """The rest of step k after its control step (q_dot, status code, active mask): the angle,
-    the master forces, the log row, the Euler step, the joint limits, completion. Returns
-    True when two loops are completed and the trial stops there."""
+    the master forces, the follow check, the log row, the Euler step, the servos, the joint
+    limits, completion. Returns True when two loops are completed and the trial stops there."""
     dt = ts[TS_DT]
     t = k * dt
     s1, s2 = kn.S_T, kn.S_L
@@ -117,13 +126,25 @@ def finish_step(  # type: ignore[no-untyped-def]
         mp[MP_SC], mp[MP_SIZE + MP_SC], fpar[FP_ETA_F], fpar[FP_ETA_V], fpar[FP_GAMMA],
         fpar[FP_GUIDANCE] != 0.0, fpar[FP_R_GUIDE], fpar[FP_F_MAX], F,
     )
+    # TrialServo.check
+    servo = ts[TS_SERVO] != SERVO_OFF
+    if servo and ts[TS_STOPPED] == 0.0:
+        j = follow_joint(sv[5], sv[13], sv[14])
+        if j >= 0:
+            ts[TS_STOPPED] = 1.0
+            ti[TI_STOPS] += 1
+            ti[TI_STOP_JOINT] = j
+            ti[TI_STOP_STEP] = k
+            ts[TS_STOP_DEV] = sv[5][j] - sv[13][j]
+    stopped = servo and ts[TS_STOPPED] != 0.0
     # TrialLog.record_step: tip1, tip2, l1, l2, target1, target2, master1, master2, F1, F2
     log_t[k] = t
     log_angle[k] = angle
-    log_status[k] = status
+    log_status[k] = 2 if stopped else status
     log_active[k] = mask
+    qlog = sv[5] if servo else q
     for j in range(q.shape[0]):
-        log_q[k, j] = q[j]
+        log_q[k, j] = qlog[j]
     for i in range(3):
         log_vec[k, 0, i] = S[0, s1 + i]
         log_vec[k, 1, i] = S[1, s1 + i]
@@ -143,7 +164,10 @@ def finish_step(  # type: ignore[no-untyped-def]
     if not finite:
         ti[TI_NONFINITE] += 1
     for j in range(q.shape[0]):
-        q[j] = q[j] + dt * (q_dot[j] if finite else 0.0)
+        q[j] = q[j] + dt * (q_dot[j] if finite and not stopped else 0.0)
+    if servo:  # TrialServo.advance
+        servo_step(sv[0], sv[1], sv[2], sv[3], sv[4], q, sv[5], sv[6])
+        servo_step(sv[7], sv[8], sv[9], sv[10], sv[11], q, sv[12], sv[13])
     jl = numerics.limit_excess(q, q_min, q_max)
     if jl > 0.0:
         ti[TI_JL] += 1
@@ -165,7 +189,7 @@ def finish_step(  # type: ignore[no-untyped-def]
 @njit(cache=True)
 def run_block(  # type: ignore[no-untyped-def]
     k0, k_end, ts, ti, op_lay, op_buf, mp, fpar, ref, slots, ib, fb, q, S, tg, q_min, q_max,
-    log_t, log_angle, log_status, log_active, log_q, log_vec,
+    log_t, log_angle, log_status, log_active, log_q, log_vec, sv,
 ):
     """Steps k0 .. k_end - 1 while each is solved; returns (the next step, event).
 
@@ -173,12 +197,12 @@ def run_block(  # type: ignore[no-untyped-def]
     operator, mappings and kernel call are done, the rest is Python's (then ``finish_step``)."""
     n, x0 = slots[kn.L_N], slots[kn.L_X]
     for k in range(k0, k_end):
-        if _front(k, ts, ti, op_lay, op_buf, mp, slots, ib, fb, q, S, tg) != 0:
+        if _front(k, ts, ti, op_lay, op_buf, mp, slots, ib, fb, q, S, tg, sv) != 0:
             return k, EV_KERNEL
         ti[TI_SOLVED] += 1
         done = finish_step(
             k, ts, ti, op_lay, op_buf, mp, fpar, ref, S, tg, q, fb[x0 : x0 + n], 0, _log_mask(slots, fb),
-            q_min, q_max, log_t, log_angle, log_status, log_active, log_q, log_vec,
+            q_min, q_max, log_t, log_angle, log_status, log_active, log_q, log_vec, sv,
         )
         if done:
             return k + 1, EV_DONE
@@ -203,8 +227,10 @@ def mapping_vector(mappings: tuple[RelativeMapping, RelativeMapping], orientatio
 class CompiledSteps:
     """The compiled steps of one ``run_trial`` (its controller, masters, operator and log)."""
 
-    def __init__(self, ctrl, tele, op, log, tracker, q, F, dt: float, stop: bool) -> None:  # type: ignore[no-untyped-def]
+    def __init__(self, ctrl, tele, op, log, tracker, q, F, dt: float, stop: bool, sv=None) -> None:  # type: ignore[no-untyped-def]
         self.ctrl, self.log = ctrl, log
+        #: the trial's servos (``vfkit.sim.servo.TrialServo``; None: the arm is the command)
+        self.servo = sv
         d1 = tele.masters[0]
         fb = tele.feedback
         self.ts = np.zeros(N_TS)
@@ -213,6 +239,11 @@ class CompiledSteps:
         self.ts[TS_PREV] = tracker.prev
         self.ts[TS_COMPLETION] = math.nan
         self.ts[TS_STOP] = 1.0 if stop else 0.0
+        if sv is None:
+            self.sv = idle_servo_args(len(q))
+        else:
+            self.sv = sv.compiled_args()
+            self.ts[TS_SERVO] = SERVO_COMMANDED if sv.commanded else SERVO_MEASURED
         self.ti = np.zeros(N_TI, dtype=np.int64)
         self.fpar = np.array(
             [fb.eta_f, fb.eta_v, fb.gamma, 1.0 if fb.guidance else 0.0, fb.r_guide_m, fb.force_limit_n]
@@ -235,7 +266,7 @@ class CompiledSteps:
         self._solved = 0
 
     @classmethod
-    def make(cls, ctrl, tele, op, log, tracker, q, F, dt: float, stop: bool) -> CompiledSteps | None:  # type: ignore[no-untyped-def]
+    def make(cls, ctrl, tele, op, log, tracker, q, F, dt: float, stop: bool, sv=None) -> CompiledSteps | None:  # type: ignore[no-untyped-def]
         """The compiled steps of this set-up, or None where it needs the Python path: not the
         compiled fused step, a solver hook, not two arms, more than 62 rows (the log's active
         mask), a row labelled like a joint bound, a master clutched or a mapping in clutch."""
@@ -245,7 +276,7 @@ class CompiledSteps:
             return None
         if any(m.clutch for m in tele.masters) or any(mp._clutched for mp in tele.mappings):
             return None
-        return cls(ctrl, tele, op, log, tracker, q, F, dt, stop)
+        return cls(ctrl, tele, op, log, tracker, q, F, dt, stop, sv)
 
     def _logs(self) -> tuple[np.ndarray, ...]:
         lg = self.log
@@ -262,7 +293,7 @@ class CompiledSteps:
         k_next, event = run_block(
             k, min(n, k + BLOCK_STEPS), self.ts, self.ti, self.op_lay, self.op_buf, self.mp, self.fpar,
             self.ref, c.buffers.slots, c.buffers.ib, c.buffers.fb, self.q, self.S, self.tg, self.q_min,
-            self.q_max, *self._logs(),
+            self.q_max, *self._logs(), self.sv,
         )
         self.log.k = int(k_next)
         self._count()
@@ -283,10 +314,19 @@ class CompiledSteps:
         done = finish_step(
             k, self.ts, self.ti, self.op_lay, self.op_buf, self.mp, self.fpar, self.ref, self.S, self.tg,
             self.q, np.ascontiguousarray(q_dot, dtype=np.float64), status, mask, self.q_min, self.q_max,
-            *self._logs(),
+            *self._logs(), self.sv,
         )
         self.log.k = k + 1
         return bool(done)
+
+    def sync_servo(self) -> None:
+        """The follow check's outcome into the ``TrialServo`` (its message as Python's)."""
+        sv = self.servo
+        if sv is None or self.ti[TI_STOPS] == 0 or sv.stopped:
+            return
+        j, k = int(self.ti[TI_STOP_JOINT]), int(self.ti[TI_STOP_STEP])
+        sv.stopped, sv.stops = True, int(self.ti[TI_STOPS])
+        sv.stop_message = sv.message(k * self.ts[TS_DT], j, float(self.ts[TS_STOP_DEV]))
 
     def results(self) -> tuple[np.ndarray, float | None, int, float, int]:
         """(q, completion time or None, joint-limit steps, worst excess, non-finite outputs)."""

@@ -36,6 +36,7 @@ from vfkit.sim.compiled import EV_DONE, EV_KERNEL, CompiledSteps
 from vfkit.sim.numerics import angle_of, limit_excess
 from vfkit.sim.operators import OperatorProfile, SimulatedOperator, View
 from vfkit.sim.rowstats import RowExtremes
+from vfkit.sim.servo import TrialServo, measured_poses, measured_rows
 from vfkit.teleop.feedback import ForceFeedback
 from vfkit.teleop.master import CameraFrame, MasterDevice, RelativeMapping, cross3, default_camera
 from vfkit.workspace import Workspace, build_workspace, workspace_to_dict
@@ -93,6 +94,10 @@ class TrialSpec:
     #: the saved log keeps every ``log_every``-th step and the last one (1: every step);
     #: ``run_trial``'s returned log always has every step
     log_every: int = 1
+    #: the simulated arms' servo models (one ``ServoModel`` for both arms or one per arm; None:
+    #: the workspace's ``servos``, ideal when it has none); the controller assumes the
+    #: workspace's (a different one here tests the follow check, docs/controller.md)
+    servo: Any = None
 
     def __post_init__(self) -> None:
         le = self.log_every
@@ -221,6 +226,8 @@ class Teleop:
 
 
 _STATUS_CODES = {"optimal": 0}
+#: the log's status of a step whose command the follow check stopped (``vfkit.sim.servo``)
+STATUS_SERVO_STOP = 2
 
 
 def status_code(status: str) -> int:
@@ -364,6 +371,7 @@ def run_trial(
     }
     rows = RowExtremes(labels) if row_extremes else None
     runner: CompiledSteps | None = None
+    sv = TrialServo.make(ctrl, ws, spec.servo, q, dt)
     try:
         angle = tracker.update(states[0].t, states[0].l, states[1].t)
         m1, m2 = tele.mappings
@@ -372,7 +380,7 @@ def run_trial(
         zero3 = np.zeros(3)
         masks: dict[tuple[str, ...], int] = {}
         if compiled is not False and op is not None and not row_extremes:
-            runner = CompiledSteps.make(ctrl, tele, op, log, tracker, q, F, dt, stop_at_completion)
+            runner = CompiledSteps.make(ctrl, tele, op, log, tracker, q, F, dt, stop_at_completion, sv)
         if compiled and runner is None:
             raise ConfigError(
                 "compiled", True,
@@ -410,7 +418,9 @@ def run_trial(
                         break
                     F = (zero3, zero3)
                 targets = (Pose(*m1.update(d1)), Pose(*m2.update(d2)))  # fresh arrays each step
-                res = ctrl.step(q, t, targets)
+                if sv is not None and sv.stopped:
+                    ctrl.reset()  # the command stands still: no acceleration box around the last q_dot
+                res = ctrl.step(q if sv is None or sv.commanded else sv.q_meas, t, targets)
                 states = res.states
                 if rows is not None:
                     rows.update(res)
@@ -429,15 +439,21 @@ def run_trial(
                 mask = masks.get(res.active)
                 if mask is None:
                     mask = masks[res.active] = active_mask(labels, res.active)
+                q_dot = res.q_dot
+                stopped = sv is not None and sv.check(t)
                 log.record_step(
-                    t, angle, status_code(res.status), mask, q,
+                    t, angle, STATUS_SERVO_STOP if stopped else status_code(res.status), mask,
+                    q if sv is None else sv.q_meas,
                     (tip1, tip2, l1, s2.l, targets[0].t, targets[1].t, d1.position, d2.position, F[0], F[1]),
                 )
-                q_dot = res.q_dot
                 if not math.isfinite(float(q_dot.sum())):
                     nonfinite += 1
                     q_dot = np.zeros_like(q_dot)
+                if stopped:
+                    q_dot = np.zeros_like(q_dot)
                 q = q + dt * q_dot
+                if sv is not None:
+                    sv.advance(q)
                 jl = limit_excess(q, q_min, q_max)
                 if jl > 0.0:
                     jl_count += 1
@@ -450,6 +466,7 @@ def run_trial(
         wall = time.perf_counter() - t_wall
         if runner is not None:
             q, completion_s, jl_count, jl_max, nonfinite = runner.results()
+            runner.sync_servo()
         meta.update(
             completion_time_s=completion_s,
             completed=completion_s is not None,
@@ -464,6 +481,10 @@ def run_trial(
             joint_limit_violations=jl_count,
             joint_limit_violation_rad=jl_max,
         )
+        if sv is not None:
+            meta["servo"] = dict(sv.meta(), notes=list(ctrl.servo_notes))
+            measured_poses(ctrl, log)
+            meta["servo"]["rows_measured"] = measured_rows(ctrl, log.q[: log.k], log.t[: log.k])
         if rows is not None:
             meta["rows"] = rows.as_dict()
             meta["rows_without_distance"] = rows.without_distance()
