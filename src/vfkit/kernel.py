@@ -445,22 +445,23 @@ def finish_kernel(  # type: ignore[no-untyped-def]
 
     prev = (valid, t_prev, q_dot_prev...): the previous optimal step's row excess prev_v,
     its predicted rate prev_rate and its solution (see ``ReferenceBackend.discrete_correction``).
-    ``servo`` (``servo_layout``; servo[0] == 0: off) limits the command's acceleration
-    (|q_dot - q_dot_prev| <= a_dt per joint, the joint limits' bounds winning a conflict)
-    and moves every distance row's boundary in by eta_k sum_j |W_kj| e_j
-    (docs/controller.md, "On a real arm")."""
+    ``servo`` (``servo_size``; servo[0]: 0 off, 1 on, 2 on without the acceleration box)
+    limits the command's acceleration (|q_dot - q_dot_prev| <= a_dt per joint, the joint
+    limits' bounds winning a conflict) and moves every distance row's boundary in by
+    eta_k sum_j |W_kj| e_j (docs/controller.md, "On a real arm")."""
     n = q.shape[0]
     m = W.shape[0]
     h = t - prev[1]
     use = prev[0] != 0.0 and 0.0 < h <= 0.1
     on = servo[0] != 0.0
+    box = servo[0] == 1.0
     for i in range(n):
         vmax = q_dot_max[i]
         ub = min(vmax, eta_jl * (q_max[i] - q[i]))
         lb = max(-vmax, -eta_jl * (q[i] - q_min[i]))
         ub = max(ub, -vmax)
         lb = min(lb, vmax)
-        if on:
+        if box:
             c = prev[2 + i] if use else 0.0
             a = servo[1 + i]
             lo = max(lb, c - a)
@@ -500,8 +501,9 @@ def finish_kernel(  # type: ignore[no-untyped-def]
 
 
 def servo_size(n: int, m: int) -> int:
-    """Floats of the ``servo`` vector: on, a_dt (n), e (n), row gains (m)."""
-    return 1 + 2 * n + m
+    """Floats of the ``servo`` vector: on, a_dt (n), e (n), row gains (m), then the count of
+    steps solved without the acceleration box (it made the QP infeasible)."""
+    return 2 + 2 * n + m
 
 
 @njit(cache=True)
@@ -659,7 +661,7 @@ def finish_entry(slots, fb, q, t):  # type: ignore[no-untyped-def]
         fb[slots[L_AOUT] : slots[L_AOUT] + m * n].reshape((m, n)),
         fb[slots[L_BU] : slots[L_BU] + n + m],
         fb[slots[L_BL] : slots[L_BL] + n + m],
-        fb[slots[L_SERVO] : slots[L_SERVO] + 1 + 2 * n + m],
+        fb[slots[L_SERVO] : slots[L_SERVO] + 2 + 2 * n + m],
     )
 
 
@@ -798,6 +800,14 @@ def step_solve_entry(slots, ib, fb, q, t, S):  # type: ignore[no-untyped-def]
     if rc != 0:
         return (1 if rc == 1 else 5), 0, 0, 0, 0.0
     e, it = solve_entry(slots, ib, fb)
+    sv = slots[L_SERVO]
+    if e == -1 and fb[sv] == 1.0:  # infeasible within the acceleration box: once more without it
+        n, m = slots[L_N], slots[L_M]
+        fb[sv] = 2.0
+        finish_entry(slots, fb, q, t)
+        fb[sv] = 1.0
+        fb[sv + 1 + 2 * n + m] += 1.0
+        e, it = solve_entry(slots, ib, fb)
     res = slots[L_RES]
     solve_s = _as_double(ib[res + _RES_SOLVE_TIME_WORD]) + _as_double(ib[res + _RES_SETUP_TIME_WORD])
     if e != 1 and e != 2:

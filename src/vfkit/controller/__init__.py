@@ -212,6 +212,11 @@ class Controller:
         return self.servo_notes
 
     @property
+    def box_released(self) -> int:
+        """Steps solved without the servo's acceleration box (it made the QP infeasible)."""
+        return int(self.buffers.servo[-1])
+
+    @property
     def servo_rows(self) -> str:
         """Which joint state the rows are built from: "commanded" (the guarantee with a servo
         model set) or "measured" (the state as read; always with no servo model)."""
@@ -412,6 +417,7 @@ class Controller:
             self.backend.qp_data(q, t)
         t2 = time.perf_counter()
         self._step_index += 1
+        b = self.buffers
         try:
             if self.solver_hook is not None and self.solver_hook(self._step_index):  # type: ignore[operator]
                 raise RuntimeError("solver failure injected by solver_hook")
@@ -423,6 +429,17 @@ class Controller:
             return self._result(
                 t, states, (t1 - t0, t2 - t1, t3 - t2), S, status=SOLVER_ERROR, message=str(exc)
             )
+        if exitflag == -1 and b.servo[0] == 1.0:  # as the kernel: once more without the box
+            b.servo[0] = 2.0
+            self.backend.qp_data(q, t)
+            b.servo[0] = 1.0
+            b.servo[-1] += 1.0
+            try:
+                x, exitflag, lam, iterations = self._solver.solve()
+            except Exception as exc:  # noqa: BLE001 - as above
+                self._prev[0] = 0.0
+                self._solver.reset()
+                return self._result(t, states, (t1 - t0, t2 - t1, 0.0), S, status=SOLVER_ERROR, message=str(exc))
         t3 = time.perf_counter()
         times = (t1 - t0, t2 - t1, t3 - t2)
         if exitflag == -1:
@@ -432,7 +449,6 @@ class Controller:
             status, msg = stop_reason(StepCode.NOT_OPTIMAL, exitflag)
             return self._result(t, states, times, S, status=status, message=msg)
         x = np.asarray(x, dtype=float)
-        b = self.buffers
         code = accept_code(kn.accept_entry(b.slots, b.fb, x, float(t)))
         if code != StepCode.OPTIMAL:
             status, msg = stop_reason(code, exitflag)

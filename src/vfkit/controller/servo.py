@@ -54,7 +54,7 @@ class ServoModel:
     a_max: float = 0.0
     quantum_rad: float = 0.0
     noise_rad: float = 0.0
-    follow_tol_rad: float = 2e-4
+    follow_tol_rad: float = 5e-5
     a_cmd: float = 0.0
     seed: int = 0
     #: the rows are built from "commanded" (the command stream: the guarantee) or
@@ -147,7 +147,7 @@ class ServoModel:
 
 
 #: the command's acceleration limit when the servo states none (rad/s^2)
-DEFAULT_A_CMD = 20.0
+DEFAULT_A_CMD = 5.0
 
 
 @dataclass(frozen=True)
@@ -176,13 +176,13 @@ SERVO_PRESETS: dict[str, ServoModel] = {
     "ideal": ServoModel(name="ideal", source="the ideal integrator (no servo)"),
     "industrial": ServoModel(
         name="industrial", delay_s=0.008, order=1, bandwidth_hz=30.0, v_max=2.0, a_max=40.0,
-        quantum_rad=2e-6, noise_rad=0.0, follow_tol_rad=2e-4,
+        quantum_rad=2e-6, noise_rad=0.0, follow_tol_rad=5e-5, a_cmd=5.0,
         source="assumed: one 8 ms streaming cycle of a position interface, a 30 Hz position loop, "
         "encoder counts of about 2 urad",
     ),
     "surgical": ServoModel(
         name="surgical", delay_s=0.003, order=2, bandwidth_hz=15.0, zeta=0.8, v_max=1.2, a_max=30.0,
-        quantum_rad=1e-5, noise_rad=1e-5, follow_tol_rad=2e-4,
+        quantum_rad=1e-5, noise_rad=1e-5, follow_tol_rad=5e-5, a_cmd=5.0,
         source="assumed: a 1 kHz joint-state stream over CRTK topics (~3 ms), a cable-driven "
         "joint's position loop as a damped 15 Hz second-order system",
     ),

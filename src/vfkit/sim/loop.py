@@ -482,7 +482,7 @@ def run_trial(
             joint_limit_violation_rad=jl_max,
         )
         if sv is not None:
-            meta["servo"] = dict(sv.meta(), notes=list(ctrl.servo_notes))
+            meta["servo"] = dict(sv.meta(), notes=list(ctrl.servo_notes), box_released=ctrl.box_released)
             measured_poses(ctrl, log)
             meta["servo"]["rows_measured"] = measured_rows(ctrl, log.q[: log.k], log.t[: log.k])
         if rows is not None:
