@@ -445,7 +445,8 @@ def finish_kernel(  # type: ignore[no-untyped-def]
 
     prev = (valid, t_prev, q_dot_prev...): the previous optimal step's row excess prev_v,
     its predicted rate prev_rate and its solution (see ``ReferenceBackend.discrete_correction``).
-    ``servo`` (``servo_size``; servo[0]: 0 off, 1 on, 2 on without the acceleration box)
+    ``servo`` (``servo_size``; servo[0]: 0 off, 1 on, 2 on with the servo's own wider
+    acceleration box, 0 in it: none)
     limits the command's acceleration (|q_dot - q_dot_prev| <= a_dt per joint, the joint
     limits' bounds winning a conflict) and moves every distance row's boundary in by
     eta_k sum_j |W_kj| e_j (docs/controller.md, "On a real arm")."""
@@ -454,7 +455,8 @@ def finish_kernel(  # type: ignore[no-untyped-def]
     h = t - prev[1]
     use = prev[0] != 0.0 and 0.0 < h <= 0.1
     on = servo[0] != 0.0
-    box = servo[0] == 1.0
+    box = servo[0] == 1.0 or servo[0] == 2.0
+    a0 = 1 if servo[0] == 1.0 else 2 + 2 * n + m
     for i in range(n):
         vmax = q_dot_max[i]
         ub = min(vmax, eta_jl * (q_max[i] - q[i]))
@@ -463,7 +465,9 @@ def finish_kernel(  # type: ignore[no-untyped-def]
         lb = min(lb, vmax)
         if box:
             c = prev[2 + i] if use else 0.0
-            a = servo[1 + i]
+            a = servo[a0 + i]
+            if a == 0.0:
+                a = 1e30
             lo = max(lb, c - a)
             hi = min(ub, c + a)
             if lo > hi:  # the acceleration box is outside the joint limits' range: theirs wins
@@ -501,9 +505,9 @@ def finish_kernel(  # type: ignore[no-untyped-def]
 
 
 def servo_size(n: int, m: int) -> int:
-    """Floats of the ``servo`` vector: on, a_dt (n), e (n), row gains (m), then the count of
-    steps solved without the acceleration box (it made the QP infeasible)."""
-    return 2 + 2 * n + m
+    """Floats of the ``servo`` vector: on, a_dt (n), e (n), row gains (m), the count of steps
+    solved in the wider box (the command's box made the QP infeasible), the wider a_dt (n)."""
+    return 2 + 3 * n + m
 
 
 @njit(cache=True)
@@ -661,7 +665,7 @@ def finish_entry(slots, fb, q, t):  # type: ignore[no-untyped-def]
         fb[slots[L_AOUT] : slots[L_AOUT] + m * n].reshape((m, n)),
         fb[slots[L_BU] : slots[L_BU] + n + m],
         fb[slots[L_BL] : slots[L_BL] + n + m],
-        fb[slots[L_SERVO] : slots[L_SERVO] + 2 + 2 * n + m],
+        fb[slots[L_SERVO] : slots[L_SERVO] + 2 + 3 * n + m],
     )
 
 
@@ -801,7 +805,7 @@ def step_solve_entry(slots, ib, fb, q, t, S):  # type: ignore[no-untyped-def]
         return (1 if rc == 1 else 5), 0, 0, 0, 0.0
     e, it = solve_entry(slots, ib, fb)
     sv = slots[L_SERVO]
-    if e == -1 and fb[sv] == 1.0:  # infeasible within the acceleration box: once more without it
+    if e == -1 and fb[sv] == 1.0:  # infeasible within the command's box: once more in the servo's
         n, m = slots[L_N], slots[L_M]
         fb[sv] = 2.0
         finish_entry(slots, fb, q, t)

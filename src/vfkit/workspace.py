@@ -360,7 +360,7 @@ def workspace_to_dict(ws: Workspace) -> dict[str, Any]:
         "anatomy_mesh": ws.anatomy_mesh,
         "mesh_units": ws.mesh_units,
         **({"ports": list(ws.ports)} if ws.ports != (True, True) else {}),
-        **({"servos": [_servo_dict(m) for m in ws.servos]} if has_servo(ws) else {}),
+        **({"servos": [_servo_dict(m) for m in ws.servos or ()]} if has_servo(ws) else {}),
     }
 
 

@@ -26,8 +26,8 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from typing import Any
 from time import perf_counter as _clock
+from typing import Any
 
 import numpy as np
 
@@ -192,6 +192,9 @@ class Controller:
         for arm, (m, bd, cols) in enumerate(zip(models, bounds, self.problem.cols)):
             sv[1 + cols.start : 1 + cols.stop] = bd.a_cmd * dt
             sv[1 + n + cols.start : 1 + n + cols.stop] = bd.margin_rad
+            # the wider box of a step the command's makes infeasible: the servo's own limit
+            w0 = 2 + 2 * n + self.m
+            sv[w0 + cols.start : w0 + cols.stop] = (m.a_max / bd.gain_abs) * dt if m.a_max else 0.0
             over = jl.q_dot_max[cols] > bd.v_cmd
             if over.any():
                 notes.append(
@@ -214,7 +217,7 @@ class Controller:
     @property
     def box_released(self) -> int:
         """Steps solved without the servo's acceleration box (it made the QP infeasible)."""
-        return int(self.buffers.servo[-1])
+        return int(self.buffers.servo[1 + 2 * self.n + self.m])
 
     @property
     def servo_rows(self) -> str:
@@ -433,13 +436,14 @@ class Controller:
             b.servo[0] = 2.0
             self.backend.qp_data(q, t)
             b.servo[0] = 1.0
-            b.servo[-1] += 1.0
+            b.servo[1 + 2 * self.n + self.m] += 1.0
             try:
                 x, exitflag, lam, iterations = self._solver.solve()
             except Exception as exc:  # noqa: BLE001 - as above
                 self._prev[0] = 0.0
                 self._solver.reset()
-                return self._result(t, states, (t1 - t0, t2 - t1, 0.0), S, status=SOLVER_ERROR, message=str(exc))
+                times = (t1 - t0, t2 - t1, 0.0)
+                return self._result(t, states, times, S, status=SOLVER_ERROR, message=str(exc))
         t3 = time.perf_counter()
         times = (t1 - t0, t2 - t1, t3 - t2)
         if exitflag == -1:

@@ -252,15 +252,14 @@ class ReferenceBackend(Backend):
         sv = b.servo
         h = t - b.prev[1]
         c = b.prev[2:] if (b.prev[0] != 0.0 and 0.0 < h <= 0.1) else np.zeros(n)
-        a = sv[1 : 1 + n]
-        if sv[0] != 1.0:  # the acceleration box released for this step
-            a = np.full(n, np.inf)
+        m = self.problem.m
+        a = sv[1 : 1 + n] if sv[0] == 1.0 else sv[2 + 2 * n + m : 2 + 3 * n + m]  # 2: the servo's box
+        a = np.where(a == 0.0, 1e30, a)
         lo, hi = np.maximum(lb, c - a), np.minimum(ub, c + a)
         bad = lo > hi
         above = bad & (c - a > ub)
         lo = np.where(above, ub, np.where(bad, lb, lo))
         hi = np.where(above, ub, np.where(bad, lb, hi))
-        m = self.problem.m
         mu = np.abs(b.W) @ sv[1 + n : 1 + 2 * n]
         return lo, hi, w - sv[1 + 2 * n : 1 + 2 * n + m] * mu
 

@@ -75,7 +75,7 @@ class ServoModel:
         if self.order not in ORDERS:
             raise ConfigError(f"{w}.order", self.order, "0 (no lag), 1 (first order) or 2 (second order)")
         if self.order and not 0.1 <= self.bandwidth_hz <= 150.0:
-            raise ConfigError(f"{w}.bandwidth_hz", self.bandwidth_hz, "0.1 to 150 Hz with a lag (order 1 or 2)")
+            raise ConfigError(f"{w}.bandwidth_hz", self.bandwidth_hz, "0.1 to 150 Hz with a lag (order 1, 2)")
         if not (isinstance(self.zeta, (int, float)) and 0.3 <= self.zeta <= 3.0):
             raise ConfigError(f"{w}.zeta", self.zeta, "a damping ratio from 0.3 to 3")
         if self.rows not in ("commanded", "measured"):
@@ -204,7 +204,8 @@ def get_servo(name: str, *, where: str = "servo") -> ServoModel:
     from vfkit.errors import did_you_mean
 
     if name not in SERVO_PRESETS:
-        raise ConfigError(where, name, f"one of {sorted(SERVO_PRESETS)}{did_you_mean(str(name), SERVO_PRESETS)}")
+        hint = did_you_mean(str(name), SERVO_PRESETS)
+        raise ConfigError(where, name, f"one of {sorted(SERVO_PRESETS)}{hint}")
     return SERVO_PRESETS[name]
 
 
@@ -220,8 +221,12 @@ def servo_from_table(table: Any, *, where: str) -> ServoModel:
         raise ConfigError(where, table, "a table of servo fields or a preset name")
     for k in table:
         if k not in SERVO_KEYS:
-            raise ConfigError(f"{where}.{k}", table[k], f"one of {sorted(SERVO_KEYS)}{did_you_mean(k, SERVO_KEYS)}")
-    base = get_servo(table["preset"], where=f"{where}.preset") if "preset" in table else ServoModel(name="custom")
+            hint = did_you_mean(k, SERVO_KEYS)
+            raise ConfigError(f"{where}.{k}", table[k], f"one of {sorted(SERVO_KEYS)}{hint}")
+    if "preset" in table:
+        base = get_servo(table["preset"], where=f"{where}.preset")
+    else:
+        base = ServoModel(name="custom")
     kw: dict[str, Any] = {}
     for key, (field_name, scale) in _FIELD_UNITS.items():
         if key not in table:
@@ -301,7 +306,8 @@ def servo_step(par, state, ring, head, rng, q_cmd, q_meas, q_clean):  # type: ig
         u = ring[j, (h - nd) % nr]
         dt = par[j, SP_DT]
         order = int(par[j, SP_ORDER])
-        y = state[j, ST_Y]
+        y0 = state[j, ST_Y]
+        y = y0
         if order == 0:
             y = u
         elif order == 1:
@@ -315,9 +321,15 @@ def servo_step(par, state, ring, head, rng, q_cmd, q_meas, q_clean):  # type: ig
         out = state[j, ST_OUT]
         vmax, amax = par[j, SP_VMAX], par[j, SP_AMAX]
         if vmax > 0.0 or amax > 0.0:
-            v = (y - out) / dt
+            e = y - out
+            v = e / dt
             if amax > 0.0:
                 v0 = state[j, ST_V]
+                if abs(v - v0) > amax * dt:  # saturated: brake onto the lag's output (no overshoot growth)
+                    vy = (y - y0) / dt
+                    v = vy + math.copysign(math.sqrt(2.0 * amax * abs(e)), e)
+                    if abs(v - vy) > abs(e) / dt:
+                        v = e / dt
                 v = min(max(v, v0 - amax * dt), v0 + amax * dt)
             if vmax > 0.0:
                 v = min(max(v, -vmax), vmax)
@@ -341,7 +353,9 @@ def servo_step(par, state, ring, head, rng, q_cmd, q_meas, q_clean):  # type: ig
 class ServoArm:
     """The servos of all arms on one joint vector (each arm's model on its joints)."""
 
-    def __init__(self, models: tuple[ServoModel, ...], joints: tuple[int, ...], q0: np.ndarray, dt: float) -> None:
+    def __init__(
+        self, models: tuple[ServoModel, ...], joints: tuple[int, ...], q0: np.ndarray, dt: float
+    ) -> None:
         par = np.concatenate([np.tile(m.params(dt), (nj, 1)) for m, nj in zip(models, joints)])
         ring = max(m.delay_steps(dt) for m in models) + 1
         seed = 0

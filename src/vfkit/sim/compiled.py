@@ -42,7 +42,8 @@ N_TS = 9
 SERVO_OFF, SERVO_COMMANDED, SERVO_MEASURED = 0.0, 1.0, 2.0
 # trial counters (int vector ``ti``): joint-limit excess steps, non-finite outputs, the
 # steps the block solved, the step it handed back (code, exitflag, iterations)
-TI_JL, TI_NONFINITE, TI_SOLVED, TI_CODE, TI_EXITFLAG, TI_ITER, TI_STOPS, TI_STOP_JOINT, TI_STOP_STEP = range(9)
+(TI_JL, TI_NONFINITE, TI_SOLVED, TI_CODE, TI_EXITFLAG, TI_ITER,
+ TI_STOPS, TI_STOP_JOINT, TI_STOP_STEP) = range(9)
 N_TI = 9
 # feedback parameters (float vector ``fpar``)
 FP_ETA_F, FP_ETA_V, FP_GAMMA, FP_GUIDANCE, FP_R_GUIDE, FP_F_MAX = range(6)
@@ -290,7 +291,7 @@ class CompiledSteps:
     def block(self, k: int, n: int) -> tuple[int, int]:
         """Steps from k until an event, at most BLOCK_STEPS of them; (next step, event)."""
         c = self.ctrl
-        k_next, event = run_block(
+        k_next, event = run_block(  # type: ignore[call-arg]
             k, min(n, k + BLOCK_STEPS), self.ts, self.ti, self.op_lay, self.op_buf, self.mp, self.fpar,
             self.ref, c.buffers.slots, c.buffers.ib, c.buffers.fb, self.q, self.S, self.tg, self.q_min,
             self.q_max, *self._logs(), self.sv,
@@ -311,7 +312,7 @@ class CompiledSteps:
 
     def finish(self, k: int, q_dot: np.ndarray, status: int, mask: int) -> bool:
         """The rest of step k with the q_dot of its ControlResult; True when the trial stops."""
-        done = finish_step(
+        done = finish_step(  # type: ignore[call-arg]
             k, self.ts, self.ti, self.op_lay, self.op_buf, self.mp, self.fpar, self.ref, self.S, self.tg,
             self.q, np.ascontiguousarray(q_dot, dtype=np.float64), status, mask, self.q_min, self.q_max,
             *self._logs(), self.sv,

@@ -1,0 +1,210 @@
+"""The servo model (vfkit.controller.servo), the trial's simulated arm behind it
+(vfkit.sim.servo) and the controller's servo mode: the lag bound, the boundaries of the
+measured arm under seeded random servo models and pushes, the compiled trial against the
+Python path, the ideal model as before, the follow check and the table's errors."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+import pytest
+
+from vfkit.controller.servo import SERVO_PRESETS, ServoArm, ServoModel, servo_from_table, servo_to_table
+from vfkit.errors import ConfigError
+from vfkit.objectives import Pose
+from vfkit.presets import get_preset, make_controller
+from vfkit.sim.loop import TrialSpec, run_trial
+from vfkit.sim.operators import naive_profiles
+from vfkit.sim.servo import measured_rows
+from vfkit.workspace import with_servos, workspace_from_table
+
+DT = 1e-3
+
+
+def random_model(rng: np.random.Generator, *, limits: bool = True, name: str = "random") -> ServoModel:
+    """A servo model drawn as ``vfkit stress`` draws them: delay 0-20 ms, no lag or a first-
+    or second-order lag of 8-60 Hz, limits and measurement errors sometimes."""
+    order = int(rng.integers(0, 3))
+    return ServoModel(
+        name=name, delay_s=float(rng.choice([0.0, 0.002, 0.005, 0.010, 0.020]) + rng.uniform(0, 1e-3)),
+        order=order, bandwidth_hz=float(rng.uniform(8.0, 60.0)) if order else 0.0,
+        zeta=float(rng.uniform(0.7, 1.5)),
+        v_max=float(rng.uniform(1.0, 3.0)) if limits and rng.random() < 0.5 else 0.0,
+        a_max=float(rng.uniform(10.0, 60.0)) if limits and rng.random() < 0.5 else 0.0,
+        quantum_rad=float(rng.choice([0.0, 1e-6, 1e-5])), noise_rad=float(rng.choice([0.0, 5e-6, 2e-5])),
+        a_cmd=float(rng.uniform(2.0, 8.0)), seed=int(rng.integers(0, 1 << 30)),
+    )
+
+
+# -- the lag bound ---------------------------------------------------------------------------
+@pytest.mark.parametrize("seed", range(6))
+def test_the_noise_free_arm_stays_within_the_lag_bound_of_the_delayed_command(seed: int) -> None:
+    """Random command streams with |q_ddot| <= a_cmd, |q_dot| <= v_cmd (bang-bang and random
+    accelerations): the arm is within ``lag_rad`` of the command delayed by ``delay_eq_s``."""
+    rng = np.random.default_rng(seed)
+    m = dataclasses.replace(random_model(rng), quantum_rad=0.0, noise_rad=0.0)
+    b = m.bound(DT)
+    n, steps = 4, 3000
+    v_cmd = min(b.v_cmd, 1.5)
+    arm = ServoArm((m,), (n,), np.zeros(n), DT)
+    q, v = np.zeros(n), np.zeros(n)
+    qc, qm = np.zeros((steps, n)), np.zeros((steps, n))
+    for k in range(steps):
+        qc[k] = q
+        qm[k] = arm.q_clean
+        a = b.a_cmd * (np.sign(rng.standard_normal(n)) if (k // 150) % 2 else rng.uniform(-1, 1, n))
+        v = np.clip(v + DT * a, -v_cmd, v_cmd)
+        q = q + DT * v
+        arm.step(q)
+    t = np.arange(steps) * DT
+    start = int(np.ceil(b.delay_eq_s / DT)) + 1
+    for j in range(n):
+        ref = np.interp(t[start:] - b.delay_eq_s, t, qc[:, j])
+        err = np.abs(qm[start:, j] - ref).max()
+        assert err <= b.lag_rad * (1 + 1e-9) + 1e-12, (j, err, b.lag_rad, m)
+
+
+def test_a_pure_delay_has_no_lag_and_the_ideal_model_is_the_command() -> None:
+    b = ServoModel(name="d", delay_s=0.007).bound(DT)
+    assert b.delay_eq_s == pytest.approx(0.007) and b.lag_rad == 0.0
+    arm = ServoArm((SERVO_PRESETS["ideal"],), (3,), np.zeros(3), DT)
+    for k in range(5):
+        assert np.array_equal(arm.step(np.full(3, 0.1 * k)), np.full(3, 0.1 * k))
+
+
+# -- the controller's servo mode on an arm pushed at its boundaries ----------------------------
+def _push_run(ctrl: Any, ws: Any, model: ServoModel, rng: np.random.Generator, seconds: float) -> dict[str, Any]:
+    """Targets pushing each tooltip 10-15 mm out in random directions and back in 0.3-0.5 s;
+    the controller builds its rows from the command, the arm is behind ``model``."""
+    q = ws.q0.copy()
+    arm = ServoArm((model, model), (ws.robots[0].n, ws.robots[1].n), q, DT)
+    st = ctrl.states(q)
+    home = [s.t.copy() for s in st]
+    rot = [s.r.copy() for s in st]
+    steps = int(seconds / DT)
+    qm = np.zeros((steps, len(q)))
+    pushes: list[tuple[float, float, list[np.ndarray]]] = []
+    t0 = 0.0
+    while t0 < seconds:
+        dur = float(rng.uniform(0.3, 0.5))
+        dirs = [rng.standard_normal(3) for _ in range(2)]
+        pushes.append((t0, dur, [d / np.linalg.norm(d) * rng.uniform(0.010, 0.015) for d in dirs]))
+        t0 += dur
+    stops = 0
+    pinned = 0
+    pi = 0
+    for k in range(steps):
+        t = k * DT
+        while pi + 1 < len(pushes) and t >= pushes[pi + 1][0]:
+            pi += 1
+        ts, dur, amp = pushes[pi]
+        s = np.sin(np.pi * min((t - ts) / dur, 1.0))
+        targets = [Pose(home[i] + s * amp[i], rot[i]) for i in range(2)]
+        res = ctrl.step(q, t, targets)
+        if res.status != "optimal":
+            stops += 1
+        pinned += int(np.any(np.abs(res.q_dot) >= ctrl.joint_limits.q_dot_max * (1 - 1e-9)))
+        q = q + DT * res.q_dot
+        qm[k] = arm.step(q)
+    rows = measured_rows(ctrl, qm, np.arange(steps) * DT)
+    return {"rows": rows, "stops": stops, "pinned": pinned / steps, "box": ctrl.box_released}
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_measured_arm_keeps_every_boundary_under_random_servos_and_pushes(workspace: Any, seed: int) -> None:
+    rng = np.random.default_rng(100 + seed)
+    model = random_model(rng)
+    ws = with_servos(workspace, model)
+    ctrl = make_controller(get_preset("A3"), ws)
+    state = rng.bit_generator.state
+    out = _push_run(ctrl, ws, model, rng, 1.2)
+    worst = {lab: -r["min_margin_mm"] for lab, r in out["rows"].items()}
+    assert max(worst.values()) <= 0.05, (worst, model)
+    # no chatter: no safe stop, and the joints no more often at their speed limit than
+    # with an ideal arm under the same pushes (the wrists are near a singularity at the start)
+    rng.bit_generator.state = state
+    ideal = _push_run(make_controller(get_preset("A3"), workspace), workspace, SERVO_PRESETS["ideal"], rng, 1.2)
+    assert out["stops"] == 0 and out["pinned"] <= ideal["pinned"] + 0.02, (out, ideal, model)
+
+
+# -- trials ----------------------------------------------------------------------------------
+def _trial(ws: Any, *, compiled: bool, servo: Any = None, seconds: float = 0.6) -> dict[str, Any]:
+    spec = TrialSpec(preset=get_preset("A3"), profile=naive_profiles()[2], seed=7, timeout_s=seconds,
+                     workspace=ws, servo=servo)
+    return run_trial(spec, compiled=compiled)
+
+
+def _same(py: dict[str, Any], c: dict[str, Any]) -> None:
+    for k, a in py["log"].items():
+        assert np.array_equal(a, c["log"][k]), k
+    clock = ("wall_s", "real_time_factor")
+    assert {k: v for k, v in py["meta"].items() if k not in clock} == {
+        k: v for k, v in c["meta"].items() if k not in clock
+    }
+
+
+@pytest.mark.parametrize("name", ["industrial", "surgical", "random", "today"])
+def test_the_compiled_trial_equals_the_python_path_with_every_servo_model(workspace: Any, name: str) -> None:
+    rng = np.random.default_rng(5)
+    model = random_model(rng) if name == "random" else SERVO_PRESETS["industrial" if name == "today" else name]
+    ws = workspace if name == "today" else with_servos(workspace, model)  # today: rows from the measured q
+    py, c = _trial(ws, compiled=False, servo=model), _trial(ws, compiled=True, servo=model)
+    _same(py, c)
+    assert py["meta"]["servo"]["rows"] == ("measured" if name == "today" else "commanded")
+
+
+def test_the_ideal_model_is_the_trial_as_before(workspace: Any) -> None:
+    before = _trial(workspace, compiled=True)
+    ideal = _trial(with_servos(workspace, SERVO_PRESETS["ideal"]), compiled=True, servo=SERVO_PRESETS["ideal"])
+    assert "servo" not in before["meta"] and "servo" not in ideal["meta"]
+    _same(before, ideal)
+
+
+def test_an_arm_that_does_not_follow_is_stopped_once_not_chattering(workspace: Any) -> None:
+    """The controller assumes the industrial servo; the arm is four times slower: the follow
+    check stops the command with a message naming the joint, and it stays stopped."""
+    assumed = SERVO_PRESETS["industrial"]
+    actual = dataclasses.replace(assumed, bandwidth_hz=7.5)
+    for compiled in (False, True):
+        out = _trial(with_servos(workspace, assumed), compiled=compiled, servo=actual, seconds=1.0)
+        sv = out["meta"]["servo"]
+        assert sv["stops"] == 1 and "from where the servo model puts it" in sv["stop_message"]
+        st = out["log"]["status"]
+        first = int(np.argmax(st == 2))
+        assert (st[first:] == 2).all()
+    assert _trial(with_servos(workspace, assumed), compiled=True, seconds=1.0)["meta"]["servo"]["stops"] == 0
+
+
+# -- the table -------------------------------------------------------------------------------
+def test_the_servo_table_reads_presets_and_fields_with_their_units() -> None:
+    m = servo_from_table({"preset": "industrial", "delay_ms": 5, "bandwidth_hz": 20}, where="w.R1.servo")
+    assert m.delay_s == pytest.approx(0.005) and m.bandwidth_hz == 20.0 and m.order == 1
+    back = servo_from_table(servo_to_table(m), where="x")
+    assert dataclasses.replace(back, name=m.name, source=m.source) == m
+    assert servo_from_table("surgical", where="x") is SERVO_PRESETS["surgical"]
+    ws = workspace_from_table({"R1": {"servo": {"preset": "surgical"}}, "R2": {"servo": "industrial"}})
+    assert ws.servos is not None and ws.servos[0].name == "surgical" and ws.servos[1].name == "industrial"
+
+
+@pytest.mark.parametrize(
+    ("table", "field"),
+    [
+        ({"delay_ms": -1}, "w.delay_ms"), ({"delay_ms": 500}, "w.delay_ms"),
+        ({"order": 1, "bandwidth_hz": 0}, "w.bandwidth_hz"), ({"order": 3}, "w.order"),
+        ({"rows": "both"}, "w.rows"), ({"preset": "robot"}, "w.preset"), ({"dealy_ms": 1}, "w.dealy_ms"),
+        ({"a_max_rad_s2": "fast"}, "w.a_max_rad_s2"),
+    ],
+)
+def test_a_bad_servo_field_is_named_as_written(table: dict[str, Any], field: str) -> None:
+    with pytest.raises(ConfigError) as exc:
+        servo_from_table(table, where="w")
+    assert exc.value.field == field, exc.value
+
+
+def test_the_controller_clamps_its_speed_to_the_servo_and_says_so(workspace: Any) -> None:
+    slow = dataclasses.replace(SERVO_PRESETS["industrial"], v_max=1.0)
+    ctrl = make_controller(get_preset("A3"), with_servos(workspace, slow))
+    assert np.all(ctrl.joint_limits.q_dot_max <= 1.0 + 1e-9)
+    assert ctrl.servo_notes and "clamped" in ctrl.servo_notes[0]
