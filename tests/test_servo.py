@@ -13,11 +13,10 @@ import pytest
 
 from vfkit.controller.servo import SERVO_PRESETS, ServoArm, ServoModel, servo_from_table, servo_to_table
 from vfkit.errors import ConfigError
-from vfkit.objectives import Pose
 from vfkit.presets import get_preset, make_controller
 from vfkit.sim.loop import TrialSpec, run_trial
 from vfkit.sim.operators import naive_profiles
-from vfkit.sim.servo import measured_rows
+from vfkit.sim.servo import push_run
 from vfkit.workspace import with_servos, workspace_from_table
 
 DT = 1e-3
@@ -76,40 +75,7 @@ def test_a_pure_delay_has_no_lag_and_the_ideal_model_is_the_command() -> None:
 
 # -- the controller's servo mode on an arm pushed at its boundaries ----------------------------
 def _push_run(ctrl: Any, ws: Any, model: ServoModel, rng: np.random.Generator, seconds: float) -> dict[str, Any]:
-    """Targets pushing each tooltip 10-15 mm out in random directions and back in 0.3-0.5 s;
-    the controller builds its rows from the command, the arm is behind ``model``."""
-    q = ws.q0.copy()
-    arm = ServoArm((model, model), (ws.robots[0].n, ws.robots[1].n), q, DT)
-    st = ctrl.states(q)
-    home = [s.t.copy() for s in st]
-    rot = [s.r.copy() for s in st]
-    steps = int(seconds / DT)
-    qm = np.zeros((steps, len(q)))
-    pushes: list[tuple[float, float, list[np.ndarray]]] = []
-    t0 = 0.0
-    while t0 < seconds:
-        dur = float(rng.uniform(0.3, 0.5))
-        dirs = [rng.standard_normal(3) for _ in range(2)]
-        pushes.append((t0, dur, [d / np.linalg.norm(d) * rng.uniform(0.010, 0.015) for d in dirs]))
-        t0 += dur
-    stops = 0
-    pinned = 0
-    pi = 0
-    for k in range(steps):
-        t = k * DT
-        while pi + 1 < len(pushes) and t >= pushes[pi + 1][0]:
-            pi += 1
-        ts, dur, amp = pushes[pi]
-        s = np.sin(np.pi * min((t - ts) / dur, 1.0))
-        targets = [Pose(home[i] + s * amp[i], rot[i]) for i in range(2)]
-        res = ctrl.step(q, t, targets)
-        if res.status != "optimal":
-            stops += 1
-        pinned += int(np.any(np.abs(res.q_dot) >= ctrl.joint_limits.q_dot_max * (1 - 1e-9)))
-        q = q + DT * res.q_dot
-        qm[k] = arm.step(q)
-    rows = measured_rows(ctrl, qm, np.arange(steps) * DT)
-    return {"rows": rows, "stops": stops, "pinned": pinned / steps, "box": ctrl.box_released}
+    return push_run(ctrl, ws, model, rng, seconds=seconds)
 
 
 @pytest.mark.parametrize("seed", range(3))

@@ -454,7 +454,7 @@ def _servos_from(v: Any, where: str) -> tuple[Any, Any] | None:
 # ---------------------------------------------------------------------------------------
 _TOP_KEYS = {
     "suture_site_mm", "base_distance_mm", "base_height_mm", "r2_offset_mm", "anatomy_mesh",
-    "mesh_units", "thorax", "instrument", "R1", "R2",
+    "mesh_units", "thorax", "instrument", "R1", "R2", "servo",
 }
 _THORAX_KEYS = {"center_mm", "semi_axes_mm", "rib_count", "rib_radius_mm"}
 _INSTRUMENT_KEYS = {"length_mm", "diameter_mm"}
@@ -561,7 +561,8 @@ def workspace_from_table(
     kw["arms"] = tuple(_arm(arms[n], f"{where}.{n}", base_dir) if n in t else None for n in ("R1", "R2"))
     _refuse_far(t, kw, where)
     ws = build_workspace(**kw)
-    servos = tuple(_arm_servo(t.get(n), f"{where}.{n}.servo") for n in ("R1", "R2"))
+    both = _arm_servo(t, f"{where}.servo")  # [workspace.servo]: both arms, unless an arm has its own
+    servos = tuple(_arm_servo(t.get(n), f"{where}.{n}.servo") or both for n in ("R1", "R2"))
     return ws if servos == (None, None) else with_servos(ws, servos)
 
 

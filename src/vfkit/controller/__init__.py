@@ -175,7 +175,8 @@ class Controller:
         docs/controller.md, "On a real arm"): the command's acceleration is limited to each
         model's ``a_cmd``, its speed clamped to the servo's ``v_cmd`` (a note says so), and
         every distance row's boundary moves in by eta sum_j |W_kj| e_j, e_j the model's
-        ``margin_rad``. All ideal: off (the controller as before). Returns the notes."""
+        ``margin_rad``. All ideal, or any model with ``rows = "measured"``: off (the
+        controller as before, its rows from the joint states as read). Returns the notes."""
         if len(models) != self._na:
             raise ConfigError("servo", len(models), f"one servo model per arm ({self._na})")
         b, jl = self.buffers, self.joint_limits
@@ -184,7 +185,7 @@ class Controller:
         self.servo_models = tuple(models)
         self.servo_bounds = ()
         self.servo_notes = ()
-        if all(m.is_ideal for m in models):
+        if all(m.is_ideal for m in models) or any(m.rows == "measured" for m in models):
             return ()
         n = self.n
         bounds = tuple(m.bound(dt) for m in models)

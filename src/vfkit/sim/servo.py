@@ -160,3 +160,53 @@ def measured_poses(ctrl: Any, log: Any) -> None:
         s1, s2 = ctrl.states(np.ascontiguousarray(log.q[i], dtype=np.float64))
         log.v3["tip1"][i], log.v3["tip2"][i] = s1.t, s2.t
         log.v3["l1"][i], log.v3["l2"][i] = s1.l, s2.l
+
+
+def push_run(
+    ctrl: Any, ws: Any, model: ServoModel, rng: np.random.Generator, *, seconds: float, dt: float = 1e-3,
+    rows_from_measured: bool = False,
+) -> dict[str, Any]:
+    """The issue's protocol: targets push each tooltip 10-15 mm out in random directions and
+    back in 0.3-0.5 s (``Controller.step`` at 1/dt); both arms behind ``model``. The rows
+    from the command (``rows_from_measured``: from the measured joints, vfkit before servo
+    models). Returns the measured arm's rows (``measured_rows``), the safe stops, the share
+    of steps with a joint at its speed limit, the steps the acceleration box was widened and
+    the mean tooltip tracking error (mm)."""
+    q = ws.q0.copy()
+    arm = ServoArm((model, model), tuple(r.n for r in ws.robots), q, dt)
+    st = ctrl.states(q)
+    home = [s.t.copy() for s in st]
+    rot = [s.r.copy() for s in st]
+    steps = int(round(seconds / dt))
+    qm = np.zeros((steps, len(q)))
+    pushes: list[tuple[float, float, list[np.ndarray]]] = []
+    t0 = 0.0
+    while t0 < seconds:
+        dur = float(rng.uniform(0.3, 0.5))
+        dirs = [rng.standard_normal(3) for _ in range(2)]
+        pushes.append((t0, dur, [d / np.linalg.norm(d) * rng.uniform(0.010, 0.015) for d in dirs]))
+        t0 += dur
+    stops = pinned = 0
+    err = 0.0
+    pi = 0
+    vmax = ctrl.joint_limits.q_dot_max * (1 - 1e-9)
+    for k in range(steps):
+        t = k * dt
+        while pi + 1 < len(pushes) and t >= pushes[pi + 1][0]:
+            pi += 1
+        ts, dur, amp = pushes[pi]
+        s = math.sin(math.pi * min((t - ts) / dur, 1.0))
+        targets = [Pose(home[i] + s * amp[i], rot[i]) for i in range(2)]
+        res = ctrl.step(arm.q_meas.copy() if rows_from_measured else q, t, targets)
+        stops += res.status != "optimal"
+        pinned += int(np.any(np.abs(res.q_dot) >= vmax))
+        q = q + dt * res.q_dot
+        qm[k] = arm.step(q)
+        if k % 10 == 0:
+            s1, s2 = ctrl.states(np.ascontiguousarray(qm[k]))
+            err += float(np.linalg.norm(s1.t - targets[0].t) + np.linalg.norm(s2.t - targets[1].t)) / 2
+    rows = measured_rows(ctrl, qm, np.arange(steps) * dt)
+    return {
+        "rows": rows, "stops": stops, "pinned": pinned / steps, "box_released": ctrl.box_released,
+        "mean_tracking_error_mm": err / max(1, (steps + 9) // 10) * 1e3,
+    }
