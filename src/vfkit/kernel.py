@@ -805,7 +805,7 @@ def step_solve_entry(slots, ib, fb, q, t, S):  # type: ignore[no-untyped-def]
         return (1 if rc == 1 else 5), 0, 0, 0, 0.0
     e, it = solve_entry(slots, ib, fb)
     sv = slots[L_SERVO]
-    if e == -1 and fb[sv] == 1.0:  # infeasible within the command's box: once more in the servo's
+    if (e == -1 or e == -2) and fb[sv] == 1.0:  # infeasible (or cycling) in the command's box: in the servo's
         n, m = slots[L_N], slots[L_M]
         fb[sv] = 2.0
         finish_entry(slots, fb, q, t)

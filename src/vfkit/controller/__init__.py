@@ -433,7 +433,7 @@ class Controller:
             return self._result(
                 t, states, (t1 - t0, t2 - t1, t3 - t2), S, status=SOLVER_ERROR, message=str(exc)
             )
-        if exitflag == -1 and b.servo[0] == 1.0:  # as the kernel: once more without the box
+        if exitflag in (-1, -2) and b.servo[0] == 1.0:  # as the kernel: once more in the wider box
             b.servo[0] = 2.0
             self.backend.qp_data(q, t)
             b.servo[0] = 1.0

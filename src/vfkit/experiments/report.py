@@ -9,6 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from vfkit.experiments.servo import cases as servo_cases
+from vfkit.experiments.servo import run_servo_table, servo_section
 from vfkit.experiments.study import (
     condition_summary,
     latin_square_tasks,
@@ -132,6 +134,8 @@ def reproduce(
         source="`vfkit.sweep.small_spec()`, the small sweep of `vfkit reproduce`",
     )
     t6 = time.perf_counter()
+    servo = run_servo_table(out / "servo", jobs=jobs, progress=_Forward(progress))
+    t7 = time.perf_counter()
     timings = {
         "why_vfi_s": t1 - t0,
         "study_s": t2 - t1,
@@ -139,7 +143,8 @@ def reproduce(
         "ablations_s": t4 - t3,
         "study_reactive_s": t5 - t4,
         "sweep_s": t6 - t5,
-        "total_s": t6 - t0,
+        "servo_s": t7 - t6,
+        "total_s": t7 - t0,
         "jobs": jobs,
     }
     study_rows = _read_rows(out / "study" / "trials.csv")
@@ -147,7 +152,7 @@ def reproduce(
     text = render(
         wv=wv, st=st, ex=ex, ab=ab, timings=timings, a3_trial1=a3_t1, reactive=sr,
         sweep_md=report_section(out / "sweep", heading="###", title="A parameter sweep"),
-        sweep=sweep_facts(out / "sweep"), study_rows=study_rows,
+        sweep=sweep_facts(out / "sweep"), study_rows=study_rows, servo=servo,
     )
     write_text(out / "report.md", text)
     write_json(out / "timings.json", timings)
@@ -182,7 +187,7 @@ def reproduce_runs(jobs: int = 2) -> int:
     from vfkit.sweep import load_spec, small_spec
 
     spec = load_spec(small_spec())
-    return 4 + 90 + 20 + 12 + 90 + int(spec.n_trials)
+    return 4 + 90 + 20 + 12 + 90 + int(spec.n_trials) + len(servo_cases())
 
 
 def render_from_dir(out: str | Path) -> str:
@@ -211,6 +216,7 @@ def render_from_dir(out: str | Path) -> str:
         if (out / "sweep/sweep.json").is_file() else None,
         sweep=sweep_facts(out / "sweep") if (out / "sweep/sweep.json").is_file() else None,
         study_rows=study_rows,
+        servo=load("servo/summary.json") if (out / "servo/summary.json").is_file() else None,
     )
     write_text(out / "report.md", text)
     return text
@@ -451,6 +457,7 @@ def render(
     sweep_md: str | None = None,
     sweep: dict[str, Any] | None = None,
     study_rows: list[dict[str, Any]] | None = None,
+    servo: dict[str, Any] | None = None,
 ) -> str:
     """report.md from the parts' summaries. Sections are numbered in order; each says which
     simulated operators it uses; ``sweep`` (``sweep_facts``) sets the sweep beside the study."""
@@ -666,7 +673,7 @@ def render(
             f"{c['mean_force_n']:.3f} / {c['peak_force_n']:.2f} |"
         )
     L.append(discussion(st=st, ex=ex, ab=ab, a3_err=float(a3_err)))
-    if reactive is not None or sweep_md:
+    if reactive is not None or sweep_md or servo is not None:
         L.append("## 6. Beyond the paper\n")
     if reactive is not None:
         L.extend(_reactive_section(st["conditions"], reactive["conditions"], n_users=n_users))
@@ -691,6 +698,8 @@ def render(
             "`examples/sweeps/rguide_gamma.toml`) runs with `vfkit sweep SPEC.toml --out DIR --jobs N`, "
             "on this machine or a Ray cluster (`--engine ray --address ADDR`); docs/sweep.md.\n"
         )
+    if servo is not None:
+        L.extend(servo_section(servo))
     return "\n".join(L) + "\n"
 
 

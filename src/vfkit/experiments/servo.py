@@ -90,17 +90,19 @@ def run_case(case: dict[str, Any]) -> dict[str, Any]:
         rows = sv["rows_measured"] if "rows_measured" in sv else measured_rows(
             make_controller(preset, ws), log["q"], log["t"]
         )
-        k = len(log["t"]) if meta["completion_time_s"] is None else int(round(meta["completion_time_s"] / 1e-3)) + 1
+        ct = meta["completion_time_s"]
+        k = len(log["t"]) if ct is None else int(round(ct / 1e-3)) + 1
         err, _, _ = guide_error_series({kk: v[:k] for kk, v in log.items()}, preset.r_guide_m)
         row.update(
             safe_stops=int(meta["qp_failures"]), relaxed_steps=int(meta["relaxed_steps"]),
             follow_stops=int(sv["stops"]), box_widened=int(sv["box_released"]),
-            completion_time_s=meta["completion_time_s"] if meta["completion_time_s"] is not None else math.nan,
+            completion_time_s=ct if ct is not None else math.nan,
             cost_mm=float(np.abs(err).mean() * 1e3), pinned=math.nan,
         )
     else:
         ctrl = make_controller(preset, ws)
-        out = push_run(ctrl, ws, m, np.random.default_rng(29), seconds=PUSH_SECONDS, rows_from_measured=before)
+        rng = np.random.default_rng(29)
+        out = push_run(ctrl, ws, m, rng, seconds=PUSH_SECONDS, rows_from_measured=before)
         rows = out["rows"]
         row.update(
             safe_stops=int(out["stops"]), relaxed_steps=int(ctrl.relaxed_steps), follow_stops=0,
@@ -143,7 +145,9 @@ def run_servo_table(out: str | Path, *, jobs: int = 2, progress: Any = None) -> 
                 progress.update(1)
     else:
         ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
-        ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=init_child, initargs=(os.getpid(),))
+        ex = ProcessPoolExecutor(
+            max_workers=jobs, mp_context=ctx, initializer=init_child, initargs=(os.getpid(),)
+        )
         try:
             futs = {ex.submit(run_case, c): i for i, c in enumerate(todo)}
             for f in as_completed(futs):
@@ -193,7 +197,9 @@ def figure(rows: list[dict[str, Any]], path: Path) -> None:
         ax.axhline(0.0, color="k", lw=0.8)
         ax.set_yscale("symlog", linthresh=0.05)
         ax.set_xlabel("transport delay [ms]")
-        ax.set_title("the paper's task (A3, simulated operator)" if task == "task" else "pushes (10-15 mm, 0.3-0.5 s)")
+        ax.set_title(
+            "the paper's task (A3, simulated operator)" if task == "task" else "pushes (10-15 mm, 0.3-0.5 s)"
+        )
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("worst excess of the measured arm [mm]\n(> 0: a boundary crossed; dotted: 0.05 mm)")
     axes[1].legend(fontsize=8, loc="upper left")
@@ -220,7 +226,9 @@ def servo_table_md(summary: dict[str, Any], task: str) -> list[str]:
     for r in summary["rows"]:
         if r["task"] != task:
             continue
-        last = _cell(r["completion_time_s"], 2).lstrip("+") if task == "task" else f"{100 * r['pinned']:.0f}%"
+        ct = r["completion_time_s"]
+        done = ct is not None and math.isfinite(ct)
+        last = (f"{ct:.2f}" if done else "not done") if task == "task" else f"{100 * r['pinned']:.0f}%"
         L.append(
             f"| {r['servo']} | {r['controller']} | " + " | ".join(_cell(r[c]) for c in fx)
             + f" | {r['safe_stops']} | {r['box_widened']} | {r['cost_mm']:.3f} | {last} |"
@@ -240,7 +248,9 @@ def servo_section(summary: dict[str, Any], *, heading: str = "###") -> list[str]
         "acceleration box, the margin from the lag bound and the follow check. Cost: mean distance of "
         "R2's tooltip to the guide cylinder (task) or mean tooltip tracking error (pushes).\n"
     )
-    L.append(f"**The paper's task** (A3, one simulated naive operator, at most {summary['task_seconds']:g} s):\n")
+    L.append(
+        f"**The paper's task** (A3, one simulated naive operator, at most {summary['task_seconds']:g} s):\n"
+    )
     L += servo_table_md(summary, "task")
     L.append(f"\n**Pushes** (the tooltips pushed 10-15 mm out and back in 0.3-0.5 s for "
              f"{summary['push_seconds']:g} s):\n")

@@ -81,6 +81,10 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _fake_robot(args: argparse.Namespace) -> int:
+    if args.servo is not None:  # a bad name: refused before anything starts
+        from vfkit.controller.servo import get_servo
+
+        get_servo(args.servo, where="--servo")
     _needs_cyclone()
     from vfkit.ros2.fakes import FakeRobot
 
@@ -90,6 +94,7 @@ def _fake_robot(args: argparse.Namespace) -> int:
         latency_ms=args.latency_ms,
         dropout=args.dropout,
         q0=_q0(args.q0),
+        servo=args.servo,
     )
     print(json.dumps(fr.run(args.seconds, record=args.record)))
     return 0
@@ -171,6 +176,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--dropout", type=float, default=0.0, help="fraction of joint-state samples dropped (default 0)"
     )
     f.add_argument("--record", default=None, metavar="FILE.npz", help="save the published t, q on exit")
+    f.add_argument(
+        "--servo", default=None, metavar="NAME",
+        help="the arms behind this servo preset (ideal, industrial, surgical; default: the workspace's "
+        "[workspace.R*.servo], else ideal; docs/controller.md)",
+    )
     f.add_argument(
         "--q0", default=None, metavar="Q1,...,Qn",
         help="the arms' joint positions at start, rad (default the workspace's q0)",

@@ -6,7 +6,10 @@ The fake robot integrates the commands it receives (velocities held until the ne
 at most ``command_timeout_s``; positions taken as they come), publishes joint states at
 ``rate_hz`` (optionally late by ``latency_ms`` and dropping a fraction ``dropout`` of
 them) and its joint limits at 10 Hz, and refuses commands while more than one publisher is
-on a command topic (as sas_robot_driver does). ``record`` saves what it published: t, q.
+on a command topic (as sas_robot_driver does). With a ``servo`` model (``--servo NAME``, or
+the workspace's ``[workspace.R*.servo]``) the arms reach the commanded joints through it
+(``vfkit.controller.servo``: delay, lag, limits, quantization, noise; docs/controller.md)
+and the joint states are what their encoders read. ``record`` saves what it published: t, q.
 """
 
 from __future__ import annotations
@@ -95,6 +98,20 @@ def _sleep_until(t: float) -> None:
         time.sleep(d)
 
 
+def _servo_arm(workspace: Any, servo: Any, n: list[int], q0: Array, dt: float) -> Any:
+    """The fake robot's servos: ``servo`` (a model or a preset name) for both arms, else the
+    workspace's models; None when every arm is ideal."""
+    from vfkit.controller.servo import ServoArm, ServoModel, get_servo
+
+    if isinstance(servo, str):
+        servo = get_servo(servo, where="--servo")
+    models = (servo, servo) if isinstance(servo, ServoModel) else getattr(workspace, "servos", None)
+    if models is None or all(m is None or m.is_ideal for m in models):
+        return None
+    ideal = get_servo("ideal")
+    return ServoArm(tuple(m or ideal for m in models), tuple(n), q0, dt)
+
+
 class FakeRobot:
     def __init__(
         self,
@@ -107,6 +124,7 @@ class FakeRobot:
         seed: int = 0,
         command_timeout_s: float = 0.05,
         q0: Any = None,
+        servo: Any = None,
     ) -> None:
         self.ws = workspace
         self.cfg = config
@@ -125,6 +143,8 @@ class FakeRobot:
         self.q_dot = [np.zeros(k) for k in self.n]
         self.cmd_t = [-math.inf, -math.inf]
         self.rate_hz = float(rate_hz)
+        #: the arms behind their servos (None: the arm is the command, as before)
+        self.servo = _servo_arm(workspace, servo, self.n, q_start, 1.0 / self.rate_hz)
         self.latency_s = float(latency_ms) * 1e-3
         self.dropout = float(dropout)
         self.rng = np.random.default_rng(seed)
@@ -208,8 +228,12 @@ class FakeRobot:
                         self.q_dot[a][:] = 0.0  # a driver's own watchdog
                     r = self.ws.robots[a]
                     self.q[a] = np.clip(self.q[a] + dt * self.q_dot[a], r.q_min, r.q_max)
-                self.history.append((now, np.concatenate(self.q)))
-                pending.append((now + self.latency_s, [q.copy() for q in self.q]))
+                qs_now = self.q
+                if self.servo is not None:
+                    qm = self.servo.step(np.concatenate(self.q))
+                    qs_now = [qm[: self.n[0]], qm[self.n[0] :]]
+                self.history.append((now, np.concatenate(qs_now)))
+                pending.append((now + self.latency_s, [q.copy() for q in qs_now]))
                 while pending and pending[0][0] <= now:
                     _, qs = pending.popleft()
                     if self.dropout and self.rng.random() < self.dropout:

@@ -8,7 +8,10 @@ N(0, 0.03 rad) per joint so that shafts and tooltips start outside their fixture
 master stream of segments: 10 cm jumps, fast spins, 10-50 Hz shaking, NaN and inf bursts,
 non-unit quaternions, dropouts (also longer than the guard's timeout), clutching, drifts
 and holds (``vfkit.safety.scenarios``). The case runs through ``SafetySupervisor`` and the
-compiled controller on simulated arms integrating q += dt q_dot at dt = 1 ms.
+compiled controller on simulated arms integrating q += dt q_dot at dt = 1 ms; in most cases
+the arms are behind a random servo model (``draw_servo``: delay, lag, limits, quantization,
+noise; docs/controller.md, "On a real arm"), the controller in its servo mode, and every
+fixture is measured at the arm's measured joints.
 
 Measured over every step: each fixture's crossing beyond its boundary from the moment the
 state is first inside it (a start outside is first returned to), joint-limit excursions,
@@ -123,6 +126,31 @@ def draw_case(seed: int, steps: int = CASE_STEPS, nq: int | None = None) -> dict
     }
 
 
+#: the share of cases whose arms are behind a random servo model
+SERVO_SHARE = 0.7
+
+
+def draw_servo(seed: int) -> Any:
+    """The servo model of case ``seed`` (None: the ideal integrator), from its own stream so
+    that the rest of the case is drawn as without servos: a delay of 0-20 ms, no lag or a
+    first- or second-order one of 8-60 Hz, the arm's own speed and acceleration limits
+    sometimes, quantization and noise sometimes, a command acceleration of 2-8 rad/s^2."""
+    from vfkit.controller.servo import ServoModel
+
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 29]))
+    if rng.random() >= SERVO_SHARE:
+        return None
+    order = int(rng.integers(0, 3))
+    return ServoModel(
+        name=f"stress{seed}", delay_s=float(rng.uniform(0.0, 0.020)), order=order,
+        bandwidth_hz=float(rng.uniform(8.0, 60.0)) if order else 0.0, zeta=float(rng.uniform(0.7, 1.5)),
+        v_max=float(rng.uniform(1.0, 3.0)) if rng.random() < 0.5 else 0.0,
+        a_max=float(rng.uniform(10.0, 60.0)) if rng.random() < 0.5 else 0.0,
+        quantum_rad=float(rng.choice([0.0, 1e-6, 1e-5])), noise_rad=float(rng.choice([0.0, 5e-6, 2e-5])),
+        a_cmd=float(rng.uniform(2.0, 8.0)), seed=int(rng.integers(0, 1 << 30)),
+    )
+
+
 def run_case(seed: int, steps: int = CASE_STEPS, workspace: Any = None) -> dict[str, Any]:
     """Run one case (in ``workspace``, default the infant thorax); its report as plain data."""
     from vfkit.objectives import Pose
@@ -136,8 +164,18 @@ def run_case(seed: int, steps: int = CASE_STEPS, workspace: Any = None) -> dict[
     # the guard logs every rejected packet; here they are counted, not printed
     logging.getLogger("vfkit").setLevel(logging.ERROR)
     preset = get_preset(case["preset"]).replace(**case["overrides"])
+    servo = draw_servo(seed)
+    if servo is not None:
+        from vfkit.workspace import with_servos
+
+        ws = with_servos(ws, servo)
     ctrl = make_controller(preset, ws)
     q = ws.q0 + case["bump"]
+    arm = None
+    if servo is not None:  # the arm behind its servo; the rows from the command (q)
+        from vfkit.controller.servo import ServoArm
+
+        arm = ServoArm((servo, servo), tuple(r.n for r in ws.robots), q, 1e-3)
     states = ctrl.states(ws.q0)
     start = [Pose(s.t.copy(), s.r.copy()) for s in states]
     sup = SafetySupervisor(ctrl, start, config=GuardConfig())
@@ -155,14 +193,17 @@ def run_case(seed: int, steps: int = CASE_STEPS, workspace: Any = None) -> dict[
         t = k * 1e-3
         out = sup.step(q, t, masters.next())
         res = out.result
-        st = res.states if res is not None and res.states else ctrl.states(q)
+        if arm is not None:
+            st = ctrl.states(arm.q_meas.copy())
+        else:
+            st = res.states if res is not None and res.states else ctrl.states(q)
         for c in fixtures:
             v = float(c.violation(st, t))
             if inside[c.name]:
                 worst[c.name] = max(worst[c.name], v)
             elif v == 0.0:
                 inside[c.name] = True
-        joint = max(joint, ctrl.joint_limits.violation(q))
+        joint = max(joint, ctrl.joint_limits.violation(q if arm is None else arm.q_meas))
         statuses[out.status] += 1
         if res is not None and res.relaxed:
             relaxed += 1
@@ -171,12 +212,15 @@ def run_case(seed: int, steps: int = CASE_STEPS, workspace: Any = None) -> dict[
             continue
         speed = max(speed, float(np.max(np.abs(out.q_dot) / vmax)))
         q = q + 1e-3 * out.q_dot
+        if arm is not None:
+            arm.step(q)
     wall = time.perf_counter() - t0
     crossings = {k: v for k, v in worst.items() if v > TOL_M}
     failed = bool(crossings) or joint > TOL_RAD or nonfinite > 0 or speed > 1.0 + 1e-6
     return {
         "seed": seed, "preset": case["preset"], "overrides": case["overrides"], "toml": case["toml"],
         "start": case["start"], "steps": steps, "wall_s": wall,
+        "servo": None if servo is None else dataclasses.asdict(servo),
         "worst_crossing_m": worst, "crossings": crossings,
         "never_inside": [k for k, v in inside.items() if not v],
         "max_joint_violation_rad": joint, "max_q_dot_ratio": speed, "non_finite_outputs": nonfinite,
@@ -214,6 +258,7 @@ def summarize(
         "statuses": dict(statuses),
         "cases_started_outside": sum(c["start"] == "bumped" for c in cases),
         "presets": dict(Counter(c["preset"] for c in cases)),
+        "cases_with_servo": sum(c.get("servo") is not None for c in cases),
         "failing_seeds": [c["seed"] for c in cases if c["failed"]],
         "replay": "vfkit stress --replay SEED",
     }
