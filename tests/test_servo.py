@@ -174,3 +174,41 @@ def test_the_controller_clamps_its_speed_to_the_servo_and_says_so(workspace: Any
     ctrl = make_controller(get_preset("A3"), with_servos(workspace, slow))
     assert np.all(ctrl.joint_limits.q_dot_max <= 1.0 + 1e-9)
     assert ctrl.servo_notes and "clamped" in ctrl.servo_notes[0]
+
+
+# -- the fake robot ----------------------------------------------------------------------------
+def test_the_fake_robot_puts_the_named_servo_behind_its_topics(workspace: Any) -> None:
+    from vfkit.ros2.fakes import _servo_arm
+
+    n = [r.n for r in workspace.robots]
+    assert _servo_arm(workspace, None, n, workspace.q0, DT) is None
+    assert _servo_arm(workspace, "ideal", n, workspace.q0, DT) is None
+    arm = _servo_arm(workspace, "industrial", n, workspace.q0, DT)
+    assert arm is not None and arm.models == (SERVO_PRESETS["industrial"],) * 2
+    q = workspace.q0 + 0.01  # a step command: the joint states reach it 8 ms later, then lag
+    seen = [arm.step(q).copy() for _ in range(12)]
+    assert np.allclose(seen[7], workspace.q0, atol=3e-6) and not np.allclose(seen[11], workspace.q0, atol=1e-4)
+    ws = with_servos(workspace, SERVO_PRESETS["surgical"])
+    assert _servo_arm(ws, None, n, workspace.q0, DT).models[0].name == "surgical"
+
+
+def test_fake_robot_refuses_an_unknown_servo_with_exit_2(capsys: Any) -> None:
+    from vfkit.cli import main
+
+    assert main(["ros2", "fake-robot", "--servo", "industrail"]) == 2
+    err = capsys.readouterr().err
+    assert "--servo" in err and "industrial" in err and "Traceback" not in err
+
+
+# -- vfkit stress --------------------------------------------------------------------------------
+def test_stress_draws_servo_models_and_measures_the_arm_behind_them() -> None:
+    from vfkit.safety.stress import case_seeds, draw_servo, run_case
+
+    seeds = case_seeds(11, 40)
+    drawn = [draw_servo(s) for s in seeds]
+    assert 0.5 < sum(m is not None for m in drawn) / len(drawn) < 0.9
+    assert drawn == [draw_servo(s) for s in seeds]  # replayable
+    seed = next(s for s, m in zip(seeds, drawn) if m is not None and m.order and m.delay_s > 0.005)
+    c = run_case(seed, 1500)
+    assert c["servo"] is not None and c["servo"]["delay_s"] > 0.005
+    assert not c["failed"], c["crossings"]

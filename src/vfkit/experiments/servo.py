@@ -183,7 +183,7 @@ def figure(rows: list[dict[str, Any]], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.8), sharey=True)
     colors = {"no lag": "tab:blue", "30 Hz": "tab:orange", "10 Hz": "tab:green"}
     for ax, task in zip(axes, ("task", "pushes")):
         for lag, _, _ in LAGS:
@@ -202,8 +202,9 @@ def figure(rows: list[dict[str, Any]], path: Path) -> None:
         )
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("worst excess of the measured arm [mm]\n(> 0: a boundary crossed; dotted: 0.05 mm)")
-    axes[1].legend(fontsize=8, loc="upper left")
-    fig.tight_layout()
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
