@@ -212,3 +212,19 @@ def test_stress_draws_servo_models_and_measures_the_arm_behind_them() -> None:
     c = run_case(seed, 1500)
     assert c["servo"] is not None and c["servo"]["delay_s"] > 0.005
     assert not c["failed"], c["crossings"]
+
+
+def test_the_servo_sweep_spec_builds_servo_workspaces() -> None:
+    from pathlib import Path
+
+    from vfkit.sweep.spec import design_values, load_spec, point_workspace
+
+    spec = load_spec(Path(__file__).resolve().parents[1] / "examples" / "sweeps" / "servo.toml")
+    values = design_values(spec)
+    assert spec.n_points == 10
+    for i, v in enumerate(values):
+        ws = point_workspace(spec, i, v)
+        m = ws.servos[0]
+        assert m == ws.servos[1] and m.order == 1 and m.bandwidth_hz == 30.0
+        assert m.delay_s == pytest.approx(v["workspace.servo.delay_ms"] * 1e-3) and m.rows == v["workspace.servo.rows"]
+        assert make_controller(get_preset("A3"), ws).servo_rows == ("measured" if m.is_ideal else m.rows)

@@ -448,8 +448,9 @@ def finish_kernel(  # type: ignore[no-untyped-def]
     ``servo`` (``servo_size``; servo[0]: 0 off, 1 on, 2 on with the servo's own wider
     acceleration box, 0 in it: none)
     limits the command's acceleration (|q_dot - q_dot_prev| <= a_dt per joint, the joint
-    limits' bounds winning a conflict) and moves every distance row's boundary in by
-    eta_k sum_j |W_kj| e_j (docs/controller.md, "On a real arm")."""
+    limits' bounds winning a conflict; those bounds also keep |q_dot| <= sqrt(2 a d), d the
+    distance to the limit, so that the command can stop there) and moves every distance
+    row's boundary in by eta_k sum_j |W_kj| e_j (docs/controller.md, "On a real arm")."""
     n = q.shape[0]
     m = W.shape[0]
     h = t - prev[1]
@@ -461,6 +462,10 @@ def finish_kernel(  # type: ignore[no-untyped-def]
         vmax = q_dot_max[i]
         ub = min(vmax, eta_jl * (q_max[i] - q[i]))
         lb = max(-vmax, -eta_jl * (q[i] - q_min[i]))
+        if on:  # the joint limits' braking curve: stoppable within the command's acceleration
+            a_brake = 2.0 * servo[1 + i] / servo[2 + 3 * n + m]
+            ub = min(ub, math.sqrt(a_brake * max(q_max[i] - q[i], 0.0)))
+            lb = max(lb, -math.sqrt(a_brake * max(q[i] - q_min[i], 0.0)))
         ub = max(ub, -vmax)
         lb = min(lb, vmax)
         if box:
@@ -506,8 +511,8 @@ def finish_kernel(  # type: ignore[no-untyped-def]
 
 def servo_size(n: int, m: int) -> int:
     """Floats of the ``servo`` vector: on, a_dt (n), e (n), row gains (m), the count of steps
-    solved in the wider box (the command's box made the QP infeasible), the wider a_dt (n)."""
-    return 2 + 3 * n + m
+    solved in the wider box (the command's box made the QP infeasible), the wider a_dt (n), dt."""
+    return 3 + 3 * n + m
 
 
 @njit(cache=True)
@@ -665,7 +670,7 @@ def finish_entry(slots, fb, q, t):  # type: ignore[no-untyped-def]
         fb[slots[L_AOUT] : slots[L_AOUT] + m * n].reshape((m, n)),
         fb[slots[L_BU] : slots[L_BU] + n + m],
         fb[slots[L_BL] : slots[L_BL] + n + m],
-        fb[slots[L_SERVO] : slots[L_SERVO] + 2 + 3 * n + m],
+        fb[slots[L_SERVO] : slots[L_SERVO] + 3 + 3 * n + m],
     )
 
 

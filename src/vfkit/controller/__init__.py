@@ -195,7 +195,8 @@ class Controller:
             sv[1 + n + cols.start : 1 + n + cols.stop] = bd.margin_rad
             # the wider box of a step the command's makes infeasible: the servo's own limit
             w0 = 2 + 2 * n + self.m
-            sv[w0 + cols.start : w0 + cols.stop] = (m.a_max / bd.gain_abs) * dt if m.a_max else 0.0
+            wide = (m.a_max / bd.gain_abs) * dt * (1 - 1e-6) if m.a_max else 0.0
+            sv[w0 + cols.start : w0 + cols.stop] = wide
             over = jl.q_dot_max[cols] > bd.v_cmd
             if over.any():
                 notes.append(
@@ -203,6 +204,7 @@ class Controller:
                     f"{m.name!r}'s {bd.v_cmd:.4g} rad/s (its v_max over the lag's gain)"
                 )
                 jl.q_dot_max[cols] = np.minimum(jl.q_dot_max[cols], bd.v_cmd)
+        sv[2 + 3 * n + self.m] = dt
         b.v_accept[:] = jl.q_dot_max * (1.0 + 1e-6) + 1e-9
         b.fb[b.slots[kn.L_QDMAX] : b.slots[kn.L_QDMAX] + n] = jl.q_dot_max
         for c, sl in self.problem.blocks():

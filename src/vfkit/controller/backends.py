@@ -198,6 +198,7 @@ class ReferenceBackend(Backend):
         python = PythonRows(problem, blocks, row_terms, add_terms)
         table = RowTable([(c, sl, False) for c, sl in blocks], problem.na * buffers.ns)
         super().__init__(problem, buffers, python, table)
+        self._q = np.zeros(problem.n)  # the step's q, for ``servo_limits``
 
     def states(self, q: Array) -> tuple[RobotState, ...]:
         return tuple(r.state_unchecked(q[c]) for r, c in zip(self.problem.robots, self.problem.cols))
@@ -240,6 +241,7 @@ class ReferenceBackend(Backend):
         # unit-norm rows; a (near-)zero row keeps its sign through the floor
         scale = 1.0 / np.maximum(np.sqrt((W * W).sum(axis=1)), ROW_NORM_FLOOR)
         if b.servo[0] != 0.0:
+            self._q = q
             lb, ub, w = self.servo_limits(t, lb, ub, w)
         b.A[:] = W * scale[:, None]
         b.bupper[:n] = ub
@@ -250,9 +252,14 @@ class ReferenceBackend(Backend):
         """The servo model's acceleration box and row margins (``kernel.finish_kernel``)."""
         b, n = self.buffers, self.problem.n
         sv = b.servo
+        m = self.problem.m
+        jl = self.problem.joint_limits
+        q = self._q
+        a_brake = 2.0 * sv[1 : 1 + n] / sv[2 + 3 * n + m]
+        ub = np.maximum(np.minimum(ub, np.sqrt(a_brake * np.maximum(jl.q_max - q, 0.0))), -jl.q_dot_max)
+        lb = np.minimum(np.maximum(lb, -np.sqrt(a_brake * np.maximum(q - jl.q_min, 0.0))), jl.q_dot_max)
         h = t - b.prev[1]
         c = b.prev[2:] if (b.prev[0] != 0.0 and 0.0 < h <= 0.1) else np.zeros(n)
-        m = self.problem.m
         a = sv[1 : 1 + n] if sv[0] == 1.0 else sv[2 + 2 * n + m : 2 + 3 * n + m]  # 2: the servo's box
         a = np.where(a == 0.0, 1e30, a)
         lo, hi = np.maximum(lb, c - a), np.minimum(ub, c + a)

@@ -274,9 +274,9 @@ def model_fields() -> tuple[str, ...]:
 SP_DELAY, SP_ORDER, SP_A, SP_ZETA, SP_VMAX, SP_AMAX, SP_QUANT, SP_NOISE, SP_DT = range(9)
 N_SP = 9
 # per joint state (``state``, shape (n, N_ST)): lag output, its rate (second order), the
-# limited output and its velocity
-ST_Y, ST_YD, ST_OUT, ST_V = range(4)
-N_ST = 4
+# limited output and its velocity, the steps the arm's own limits held it off the lag
+ST_Y, ST_YD, ST_OUT, ST_V, ST_SAT = range(5)
+N_ST = 5
 
 
 @njit(cache=True)
@@ -323,16 +323,20 @@ def servo_step(par, state, ring, head, rng, q_cmd, q_meas, q_clean):  # type: ig
         if vmax > 0.0 or amax > 0.0:
             e = y - out
             v = e / dt
+            v_lin = v
             if amax > 0.0:
                 v0 = state[j, ST_V]
-                if abs(v - v0) > amax * dt:  # saturated: brake onto the lag's output (no overshoot growth)
+                if abs(v - v0) > amax * dt * (1.0 + 1e-9):  # saturated: brake onto the lag's output
+                    # r: how far the arm was from the lag's output before this step; close it
+                    # at the lag's velocity plus the braking curve's sqrt(2 a |r|)
                     vy = (y - y0) / dt
-                    v = vy + math.copysign(math.sqrt(2.0 * amax * abs(e)), e)
-                    if abs(v - vy) > abs(e) / dt:
-                        v = e / dt
+                    r = y0 - out
+                    v = vy + math.copysign(min(abs(r) / dt, math.sqrt(2.0 * amax * abs(r))), r)
                 v = min(max(v, v0 - amax * dt), v0 + amax * dt)
             if vmax > 0.0:
                 v = min(max(v, -vmax), vmax)
+            if v != v_lin:
+                state[j, ST_SAT] += 1.0
             state[j, ST_V] = v
             out = out + dt * v
         else:
@@ -386,6 +390,12 @@ class ServoArm:
         #: the arm's joints (noise-free) and what its encoders read, after the last step
         self.q_clean = q0.copy()
         self.q_meas = q0.copy()
+
+    @property
+    def saturated_steps(self) -> int:
+        """Joint-steps in which the arm's own speed or acceleration limit held it off the lag's
+        output (the command asked for more than the servo can do: beyond the lag bound)."""
+        return int(self.state[:, ST_SAT].sum())
 
     def step(self, q_cmd: np.ndarray) -> np.ndarray:
         """One control step with the new command; returns the measured joints (a view)."""

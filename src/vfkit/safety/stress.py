@@ -221,6 +221,8 @@ def run_case(seed: int, steps: int = CASE_STEPS, workspace: Any = None) -> dict[
         "seed": seed, "preset": case["preset"], "overrides": case["overrides"], "toml": case["toml"],
         "start": case["start"], "steps": steps, "wall_s": wall,
         "servo": None if servo is None else dataclasses.asdict(servo),
+        # joint-steps the servo's own limits engaged (its command beyond the lag bound's terms)
+        "servo_saturated_steps": 0 if arm is None else arm.saturated_steps,
         "worst_crossing_m": worst, "crossings": crossings,
         "never_inside": [k for k, v in inside.items() if not v],
         "max_joint_violation_rad": joint, "max_q_dot_ratio": speed, "non_finite_outputs": nonfinite,
@@ -259,6 +261,12 @@ def summarize(
         "cases_started_outside": sum(c["start"] == "bumped" for c in cases),
         "presets": dict(Counter(c["preset"] for c in cases)),
         "cases_with_servo": sum(c.get("servo") is not None for c in cases),
+        # crossings of cases whose arms never left the servo model's linear range (the lag
+        # bound's assumption, docs/controller.md): the stated guarantee
+        "cases_with_crossing_within_bound": sum(
+            1 for c in cases if c["crossings"] and not c.get("servo_saturated_steps", 0)
+        ),
+        "cases_servo_saturated": sum(1 for c in cases if c.get("servo_saturated_steps", 0)),
         "failing_seeds": [c["seed"] for c in cases if c["failed"]],
         "replay": "vfkit stress --replay SEED",
     }

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from vfkit.controller.servo import ServoArm, ServoModel
+from vfkit.controller.servo import N_SP, N_ST, ServoArm, ServoModel
 from vfkit.objectives import Pose
 from vfkit.sim.rowstats import RowExtremes
 
@@ -120,8 +120,8 @@ class TrialServo:
 
 def idle_servo_args(n: int) -> tuple[Any, ...]:
     """Placeholder arrays for a compiled loop without servos (never stepped)."""
-    par = np.zeros((n, 9))
-    st = np.zeros((n, 4))
+    par = np.zeros((n, N_SP))
+    st = np.zeros((n, N_ST))
     ring = np.zeros((n, 1))
     head = np.zeros(1, dtype=np.int64)
     rng = np.ones(1, dtype=np.int64)
