@@ -228,3 +228,33 @@ def test_the_servo_sweep_spec_builds_servo_workspaces() -> None:
         assert m == ws.servos[1] and m.order == 1 and m.bandwidth_hz == 30.0
         assert m.delay_s == pytest.approx(v["workspace.servo.delay_ms"] * 1e-3) and m.rows == v["workspace.servo.rows"]
         assert make_controller(get_preset("A3"), ws).servo_rows == ("measured" if m.is_ideal else m.rows)
+
+
+def test_the_reference_backend_applies_the_same_servo_mode(workspace: Any) -> None:
+    """The acceleration box, the joint limits' braking curve and the row margins in
+    ``ReferenceBackend.servo_limits`` and ``kernel.finish_kernel``: the same QP data, the
+    same steps, along a pushed run (the reference backend fed the compiled one's q)."""
+    from vfkit.objectives import Pose
+
+    model = SERVO_PRESETS["surgical"]
+    ws = with_servos(workspace, model)
+    pc = make_controller(get_preset("A3"), ws, backend="compiled")
+    pr = make_controller(get_preset("A3"), ws, backend="reference")
+    q = ws.q0.copy()
+    st = pc.states(q)
+    rng = np.random.default_rng(3)
+    push = [rng.standard_normal(3) * 0.004 for _ in range(2)]
+    n = pc.n
+    for k in range(150):
+        t = k * DT
+        s = np.sin(np.pi * min(t / 0.1, 1.0))
+        targets = [Pose(st[i].t + s * push[i], st[i].r.copy()) for i in range(2)]
+        rc, rr = pc.step(q, t, targets), pr.step(q, t, targets)
+        assert rc.status == rr.status == "optimal"
+        for name in ("bupper", "blower"):
+            a, b = getattr(pc.buffers, name), getattr(pr.buffers, name)
+            assert np.allclose(a, b, rtol=1e-7, atol=1e-9), (k, name, np.abs(a - b).max())
+        assert np.allclose(rc.q_dot, rr.q_dot, atol=1e-6), (k, np.abs(rc.q_dot - rr.q_dot).max())
+        pr.buffers.prev[2:] = pc.buffers.prev[2:]  # the same box centre from here on
+        q = q + DT * rc.q_dot
+    assert np.abs(pc.buffers.servo[1 : 1 + n]).min() > 0

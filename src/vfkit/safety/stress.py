@@ -18,7 +18,9 @@ state is first inside it (a start outside is first returned to), joint-limit exc
 non-finite outputs, |q_dot| over its limit, relaxed steps, safe stops, QP failures and the
 smallest distance to every boundary. A case fails on a crossing beyond 0.05 mm (1e-3 rad
 for joints), a non-finite output or a velocity over its limit; the summary lists the seeds
-of failing cases.
+of failing cases. A crossing of an arm whose servo left its linear range (its own speed or
+acceleration limit engaged: a stop faster than the arm can stop) is beyond the stated bound:
+listed apart (``crossing_seeds_beyond_bound``), not a failure.
 """
 
 from __future__ import annotations
@@ -216,13 +218,16 @@ def run_case(seed: int, steps: int = CASE_STEPS, workspace: Any = None) -> dict[
             arm.step(q)
     wall = time.perf_counter() - t0
     crossings = {k: v for k, v in worst.items() if v > TOL_M}
-    failed = bool(crossings) or joint > TOL_RAD or nonfinite > 0 or speed > 1.0 + 1e-6
+    saturated = 0 if arm is None else arm.saturated_steps
+    # a crossing fails the case within the stated bound: an ideal arm, or a servo that stayed
+    # in its linear range (docs/controller.md, "On a real arm"); beyond it, it is reported
+    failed = (bool(crossings) and not saturated) or joint > TOL_RAD or nonfinite > 0 or speed > 1.0 + 1e-6
     return {
         "seed": seed, "preset": case["preset"], "overrides": case["overrides"], "toml": case["toml"],
         "start": case["start"], "steps": steps, "wall_s": wall,
         "servo": None if servo is None else dataclasses.asdict(servo),
         # joint-steps the servo's own limits engaged (its command beyond the lag bound's terms)
-        "servo_saturated_steps": 0 if arm is None else arm.saturated_steps,
+        "servo_saturated_steps": saturated,
         "worst_crossing_m": worst, "crossings": crossings,
         "never_inside": [k for k, v in inside.items() if not v],
         "max_joint_violation_rad": joint, "max_q_dot_ratio": speed, "non_finite_outputs": nonfinite,
@@ -267,6 +272,9 @@ def summarize(
             1 for c in cases if c["crossings"] and not c.get("servo_saturated_steps", 0)
         ),
         "cases_servo_saturated": sum(1 for c in cases if c.get("servo_saturated_steps", 0)),
+        "crossing_seeds_beyond_bound": [
+            c["seed"] for c in cases if c["crossings"] and c.get("servo_saturated_steps", 0)
+        ],
         "failing_seeds": [c["seed"] for c in cases if c["failed"]],
         "replay": "vfkit stress --replay SEED",
     }
