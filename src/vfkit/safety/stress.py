@@ -318,5 +318,7 @@ def run_stress(
     for c in cases:
         if c["failed"]:
             write_json(out / f"failing_case_{c['seed']}.json", c, indent=1)
+        elif c["crossings"]:  # a servo beyond its linear range: kept for --replay as well
+            write_json(out / f"beyond_bound_case_{c['seed']}.json", c, indent=1)
     write_json(out / "summary.json", summary, indent=2)
     return summary
