@@ -180,7 +180,12 @@ def run_case(seed: int, steps: int = CASE_STEPS, workspace: Any = None) -> dict[
         arm = ServoArm((servo, servo), tuple(r.n for r in ws.robots), q, 1e-3)
     states = ctrl.states(ws.q0)
     start = [Pose(s.t.copy(), s.r.copy()) for s in states]
-    sup = SafetySupervisor(ctrl, start, config=GuardConfig())
+    cfg = GuardConfig()
+    if servo is not None and servo.a_max:  # the guard's stop ramp no faster than the arm can stop
+        v = float(np.max(ctrl.joint_limits.q_dot_max))
+        cfg = dataclasses.replace(cfg, stop_time_s=max(cfg.stop_time_s, 1.2 * v * ctrl.servo_bounds[0].gain_abs
+                                                       / servo.a_max))
+    sup = SafetySupervisor(ctrl, start, config=cfg)
     masters = AdversarialMasters(start, case["segments"])
     fixtures = [c for c in ctrl.constraints if any(c.boundaries)]  # not the entry-point speed rows
     inside = {c.name: False for c in fixtures}
