@@ -183,8 +183,8 @@ def run_case(seed: int, steps: int = CASE_STEPS, workspace: Any = None) -> dict[
     cfg = GuardConfig()
     if servo is not None and servo.a_max:  # the guard's stop ramp no faster than the arm can stop
         v = float(np.max(ctrl.joint_limits.q_dot_max))
-        cfg = dataclasses.replace(cfg, stop_time_s=max(cfg.stop_time_s, 1.2 * v * ctrl.servo_bounds[0].gain_abs
-                                                       / servo.a_max))
+        ramp = 1.2 * v * ctrl.servo_bounds[0].gain_abs / servo.a_max
+        cfg = dataclasses.replace(cfg, stop_time_s=max(cfg.stop_time_s, ramp))
     sup = SafetySupervisor(ctrl, start, config=cfg)
     masters = AdversarialMasters(start, case["segments"])
     fixtures = [c for c in ctrl.constraints if any(c.boundaries)]  # not the entry-point speed rows
