@@ -21,7 +21,7 @@ tables with it) and imports nothing above the controller.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -263,10 +263,6 @@ def servo_to_table(m: ServoModel) -> dict[str, Any]:
         if v != getattr(d, field_name):
             out[key] = v if scale is None or field_name in ("order", "seed") else v / scale
     return out
-
-
-def model_fields() -> tuple[str, ...]:
-    return tuple(f.name for f in fields(ServoModel))
 
 
 # -- the compiled servo ------------------------------------------------------------------
