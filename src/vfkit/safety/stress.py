@@ -247,12 +247,16 @@ def summarize(
 ) -> dict[str, Any]:
     crossings: Counter[str] = Counter()
     worst: dict[str, float] = {}
+    beyond: Counter[str] = Counter()  # cases whose servo left its linear range: apart
+    worst_beyond: dict[str, float] = {}
     statuses: Counter[str] = Counter()
     for c in cases:
+        sat = bool(c.get("servo_saturated_steps", 0))
         for k, v in c["worst_crossing_m"].items():
-            worst[k] = max(worst.get(k, 0.0), v)
+            w, n = (worst_beyond, beyond) if sat else (worst, crossings)
+            w[k] = max(w.get(k, 0.0), v)
             if v > TOL_M:
-                crossings[k] += 1
+                n[k] += 1
         statuses.update(c["statuses"])
     steps = sum(c["steps"] for c in cases)
     return {
@@ -261,6 +265,9 @@ def summarize(
         "tolerance_mm": TOL_M * 1e3, "tolerance_joint_rad": TOL_RAD,
         "cases_with_crossing_by_constraint": dict(crossings),
         "worst_crossing_mm": {k: v * 1e3 for k, v in sorted(worst.items())},
+        # the same for the cases whose servo left its linear range (beyond the stated bound)
+        "cases_with_crossing_beyond_bound_by_constraint": dict(beyond),
+        "worst_crossing_beyond_bound_mm": {k: v * 1e3 for k, v in sorted(worst_beyond.items())},
         "max_joint_violation_rad": max((c["max_joint_violation_rad"] for c in cases), default=0.0),
         "max_q_dot_ratio": max((c["max_q_dot_ratio"] for c in cases), default=0.0),
         "non_finite_outputs": sum(c["non_finite_outputs"] for c in cases),
