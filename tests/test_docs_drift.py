@@ -75,6 +75,7 @@ def _loader_tables() -> list[tuple[str, set[str], Path, str]]:
     section that documents them). The keys are the loaders' own: add a key to a loader and
     this test asks for its row."""
     from vfkit import workspace as w
+    from vfkit.controller import servo
     from vfkit.ros2 import config as ros2
     from vfkit.sweep import spec
 
@@ -89,6 +90,8 @@ def _loader_tables() -> list[tuple[str, set[str], Path, str]]:
         ("vfkit.workspace._ARM_KEYS ([workspace.R1], [workspace.R2])", set(w._ARM_KEYS), toml,
          "### The arms: `[workspace.R1]` and `[workspace.R2]`"),
         ("vfkit.workspace._DH_KEYS ([workspace.R*.dh], .mdh)", set(w._DH_KEYS), toml, "### `dh` and `mdh` tables"),
+        ("vfkit.controller.servo.SERVO_KEYS ([workspace.servo], [workspace.R*.servo])", set(servo.SERVO_KEYS),
+         toml, "### The servo table: `[workspace.servo]`"),
         ("vfkit.ros2.config._KEYS ([ros2])", set(ros2._KEYS) | remap, toml, "## The `[ros2]` table"),
         ("vfkit.sweep.spec.TOP_KEYS (a sweep spec's top level)", set(spec.TOP_KEYS), sweep, "### Top-level keys"),
         ("vfkit.sweep.spec.OPERATOR_PARAMETERS ([operators])", set(spec.OPERATOR_PARAMETERS), sweep,
@@ -149,14 +152,28 @@ def test_the_sweep_operator_defaults_are_the_profiles():
 # -- every command line in the docs parses ----------------------------------------------------
 
 
+def _printed_blocks_cut(text: str) -> str:
+    """``text`` with the bodies of ```text blocks blanked: those show what a command prints
+    (``vfkit demo: open http://...``), not command lines."""
+    out, printed = [], False
+    for line in text.splitlines():
+        if line.lstrip().startswith("```"):
+            printed = (not printed) and line.strip() == "```text"
+            out.append(line)
+            continue
+        out.append("" if printed else line)
+    return "\n".join(out)
+
+
 def _command_lines(*, blocks: bool = True) -> list[tuple[str, str]]:
     """("page:line", the vfkit command line) for every `vfkit ...` in README.md and docs/*.md:
     lines of code blocks (unless ``blocks`` is False; a prompt, `.venv/bin/` or `&&` before it
-    allowed, `\\` continuations joined, comments cut) and inline `vfkit ...` code spans."""
+    allowed, `\\` continuations joined, comments cut; not ```text blocks, which show output)
+    and inline `vfkit ...` code spans."""
     out = []
     for page in PAGES:
         rel = page.relative_to(ROOT)
-        lines = _fenced(page.read_text(encoding="utf-8"))
+        lines = _fenced(_printed_blocks_cut(page.read_text(encoding="utf-8")))
         k = 0
         while k < len(lines):
             n, line, in_block = lines[k]

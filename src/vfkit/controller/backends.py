@@ -198,6 +198,7 @@ class ReferenceBackend(Backend):
         python = PythonRows(problem, blocks, row_terms, add_terms)
         table = RowTable([(c, sl, False) for c, sl in blocks], problem.na * buffers.ns)
         super().__init__(problem, buffers, python, table)
+        self._q = np.zeros(problem.n)  # the step's q, for ``servo_limits``
 
     def states(self, q: Array) -> tuple[RobotState, ...]:
         return tuple(r.state_unchecked(q[c]) for r, c in zip(self.problem.robots, self.problem.cols))
@@ -239,10 +240,35 @@ class ReferenceBackend(Backend):
         w = self.discrete_correction(t, b.w)
         # unit-norm rows; a (near-)zero row keeps its sign through the floor
         scale = 1.0 / np.maximum(np.sqrt((W * W).sum(axis=1)), ROW_NORM_FLOOR)
+        if b.servo[0] != 0.0:
+            self._q = q
+            lb, ub, w = self.servo_limits(t, lb, ub, w)
         b.A[:] = W * scale[:, None]
         b.bupper[:n] = ub
         b.bupper[n:] = w * scale
         b.blower[:n] = lb
+
+    def servo_limits(self, t: float, lb: Array, ub: Array, w: Array) -> tuple[Array, Array, Array]:
+        """The servo model's acceleration box and row margins (``kernel.finish_kernel``)."""
+        b, n = self.buffers, self.problem.n
+        sv = b.servo
+        m = self.problem.m
+        jl = self.problem.joint_limits
+        q = self._q
+        a_brake = 2.0 * sv[1 : 1 + n] / sv[2 + 3 * n + m]
+        ub = np.maximum(np.minimum(ub, np.sqrt(a_brake * np.maximum(jl.q_max - q, 0.0))), -jl.q_dot_max)
+        lb = np.minimum(np.maximum(lb, -np.sqrt(a_brake * np.maximum(q - jl.q_min, 0.0))), jl.q_dot_max)
+        h = t - b.prev[1]
+        c = b.prev[2:] if (b.prev[0] != 0.0 and 0.0 < h <= 0.1) else np.zeros(n)
+        a = sv[1 : 1 + n] if sv[0] == 1.0 else sv[2 + 2 * n + m : 2 + 3 * n + m]  # 2: the servo's box
+        a = np.where(a == 0.0, 1e30, a)
+        lo, hi = np.maximum(lb, c - a), np.minimum(ub, c + a)
+        bad = lo > hi
+        above = bad & (c - a > ub)
+        lo = np.where(above, ub, np.where(bad, lb, lo))
+        hi = np.where(above, ub, np.where(bad, lb, hi))
+        mu = np.abs(b.W) @ sv[1 + n : 1 + 2 * n]
+        return lo, hi, w - sv[1 + 2 * n : 1 + 2 * n + m] * mu
 
 
 BACKENDS: dict[str, Callable[[Problem], Backend]] = {
