@@ -85,4 +85,4 @@ def test_demo_warns_when_listening_beyond_loopback():
 
     assert host_warning("127.0.0.1") is None and host_warning("localhost") is None
     w = host_warning("0.0.0.0")
-    assert w and "no authentication" in w and "0.0.0.0" in w
+    assert w and "token" in w and "not encrypted" in w and "0.0.0.0" in w

@@ -68,7 +68,7 @@ def test_unknown_preset():
 def test_cli_presets_lists_units(capsys, tmp_path):
     assert main(["presets"]) == 0
     out = capsys.readouterr().out
-    assert "r_guide_mm [mm]" in out and "A3" in out and "B2" in out and "why-vfi" in out
+    assert "r_guide_mm" in out and "r_guide_mm [mm]" not in out and "A3" in out and "B2" in out and "why-vfi" in out
     bad = tmp_path / "bad.toml"
     bad.write_text("[A3]\nr_max_mm = -3\n")
     assert main(["presets", "--config", str(bad)]) == 2

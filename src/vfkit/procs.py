@@ -156,9 +156,30 @@ def _swallowed_signal_hook(unraisable: Any) -> None:
         signal.signal(signum, handler)  # back, if the handler had moved itself aside
     except ValueError:  # not the main thread (a finalizer run by another thread's GC)
         pass
-    timer = threading.Timer(REDELIVER_S, os.kill, (os.getpid(), signum))
-    timer.daemon = True
-    timer.start()
+    t = threading.Thread(target=_redeliver, args=(signum, threading.main_thread().ident), daemon=True)
+    t.start()
+
+
+def _in_hook(frame: Any) -> bool:
+    """Whether ``frame`` (a thread's innermost) runs inside ``_swallowed_signal_hook``."""
+    while frame is not None:
+        if frame.f_code is _swallowed_signal_hook.__code__:
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _redeliver(signum: int, main_ident: int | None, *, give_up_s: float = 10.0) -> None:
+    """Send ``signum`` again once the main thread has left ``_swallowed_signal_hook`` (a
+    signal handled while the hook itself runs would raise in the hook, where Python drops it
+    for good), checked every ``REDELIVER_S``; after ``give_up_s`` it is sent anyway."""
+    deadline = time.monotonic() + give_up_s
+    while time.monotonic() < deadline:
+        time.sleep(REDELIVER_S)
+        frame = sys._current_frames().get(main_ident) if main_ident is not None else None
+        if not _in_hook(frame):
+            break
+    os.kill(os.getpid(), signum)
 
 
 def raise_from_signal(exc: BaseException, signum: int, handler: Callable[[int, Any], Any]) -> NoReturn:

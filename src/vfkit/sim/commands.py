@@ -133,15 +133,17 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     add_config_workspace(p)
     p.add_argument(
         "--master-csv", default=None,
-        help="the recorded masters (this or --master-bag): t [s], m1_x..m1_z [m], m1_qw..m1_qz, m2_..., "
-        "optional m1_clutch, m2_clutch (docs/index.md)",
+        help="the recorded masters (default none: this or --master-bag is required): t [s], m1_x..m1_z [m], "
+        "m1_qw..m1_qz, m2_..., optional m1_clutch, m2_clutch (docs/index.md)",
     )
     p.add_argument(
         "--master-bag", default=None, metavar="BAG",
-        help="or a ROS 2 bag (rosbag2 folder, .mcap or .db3) with --pose-topics (docs/ros2.md)",
+        help="or a ROS 2 bag (rosbag2 folder, .mcap or .db3) with --pose-topics (default none: this or "
+        "--master-csv is required; docs/ros2.md)",
     )
     p.add_argument("--pose-topics", default=None, metavar="M1,M2",
-                   help="the bag's two PoseStamped (CRTK measured_cp) or TransformStamped topics")
+                   help="the bag's two PoseStamped (CRTK measured_cp) or TransformStamped topics (default "
+                   "none: required with --master-bag)")
     p.add_argument("--button-topics", default=None, metavar="M1,M2",
                    help="the bag's two Joy topics (button 0: clutch; default: no clutch)")
     add_out(p, "output directory: trial.npz, trial.json, metrics.json")
