@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from vfkit.errors import ConfigError
-from vfkit.fixtures import Preset
+from vfkit.presets import Preset
 
 #: a participant ID: a pseudonym of letters, digits, '-' or '_' that ends in the participant number
 #: a participant ID, matched whole (``fullmatch``: no trailing newline) and ASCII only (no
@@ -71,7 +71,7 @@ def load_protocol(path: str | Path | None = None) -> Protocol:
     """The protocol of ``path`` (default: the package's); every mistake is a ConfigError
     naming the file and the field (``study.trials_per_condition``)."""
     from vfkit.fileio import read_toml
-    from vfkit.fixtures import PRESETS, load_presets
+    from vfkit.presets import PRESETS, load_presets
 
     p = Path(path) if path is not None else default_protocol_path()
     data = read_toml(p, "a protocol file (TOML)")

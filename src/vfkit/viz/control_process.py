@@ -204,7 +204,7 @@ class _Control:
     def __init__(
         self, ws: Any, preset: Any, camera: Any, q: np.ndarray, handles: np.ndarray, clutch: np.ndarray
     ) -> None:
-        from vfkit.fixtures import make_controller
+        from vfkit.presets import make_controller
         from vfkit.teleop import ForceFeedback, MasterDevice, RelativeMapping
 
         self.camera = camera

@@ -29,9 +29,9 @@ import numpy as np
 import viser
 
 from vfkit.errors import ConfigError
-from vfkit.fixtures import Preset, get_preset, make_controller
+from vfkit.presets import Preset, get_preset, make_controller
 from vfkit.quat import Array, from_matrix
-from vfkit.scene import GROUP_COLLISION_ONLY, Scene, build_scene
+from vfkit.sim.scene import GROUP_COLLISION_ONLY, Scene, build_scene
 from vfkit.teleop import default_camera
 from vfkit.viz import control_process as cp
 from vfkit.viz.overlay import build_overlay
