@@ -138,20 +138,6 @@ def write_frame(writer: Any, frame: Frame) -> None:
         _failed(ret, f"writing on {writer!r}")
 
 
-def take_newest(reader: Any, cls: Any, n: int = 64) -> tuple[Any, int]:
-    """(the newest valid sample of everything waiting, deserialised; how many arrived)."""
-    if ddspy_take is None:  # pragma: no cover
-        got = [x for x in reader.take(N=n) if isinstance(x, cls)]
-        return (got[-1] if got else None), len(got)
-    ret = ddspy_take(reader._ref, _MASK, n)  # noqa: SLF001
-    if isinstance(ret, int):
-        _failed(ret, f"taking from {reader!r}")
-    valid = [data for data, info in ret if info.valid_data]
-    if not valid:
-        return None, 0
-    return cls.deserialize(valid[-1]), len(valid)
-
-
 def take_newest_bytes(reader: Any, n: int = 64) -> tuple[bytes | None, int]:
     """(the newest valid sample's CDR bytes, how many arrived) without deserialising."""
     if ddspy_take is None:  # pragma: no cover

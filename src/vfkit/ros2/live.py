@@ -58,11 +58,6 @@ class Ros2Error(VfkitError, RuntimeError):
     """The ROS 2 side is not as the node needs it (no robot, a second commander...)."""
 
 
-def stamp_now() -> msgs.Time:
-    ns = time.time_ns()
-    return msgs.Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
 class _DecodeJS:
     """A JointState topic's samples as (stamp s, positions)."""
 
