@@ -1,4 +1,4 @@
-"""Bounded input (issue 31): a master CSV past its row or size limit, a TOML or JSON file
+"""Bounded input: a master CSV past its row or size limit, a TOML or JSON file
 nested too deep, participant IDs matched whole and ASCII only, a damaged saved result: one
 line and exit status 2 (or the trial run again), never a traceback or a MemoryError."""
 

@@ -11,19 +11,18 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
-pin = pytest.importorskip("pinocchio")
-
-from vfkit.chain import (  # noqa: E402
+from vfkit.chain import (
     Chain,
     ChainKinematics,
     chain_kinematics,
     dq_from_matrix,
     dq_mul,
 )
-from vfkit.errors import ConfigError  # noqa: E402
-from vfkit.robots import VS050_DH  # noqa: E402
+from vfkit.errors import ConfigError
+from vfkit.robots import VS050_DH
 
 DATA = Path(__file__).parent.parent / "examples" / "robots"
 L = 0.25  # instrument length along the flange z axis

@@ -1,5 +1,5 @@
 """A damaged user file is refused in one line naming the file and what is wrong, with a
-non-zero exit and no traceback (issue 20, point 3): trial logs (.npz and the .json beside
+non-zero exit and no traceback: trial logs (.npz and the .json beside
 them) for `vfkit export`, `vfkit render` and `vfkit demo --replay`; master CSVs; STL and OBJ
 meshes; TOML files."""
 

@@ -16,7 +16,6 @@ ARGS = [
     "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
     "--disable-background-networking", "--disable-component-update", "--disable-sync",
 ]
-SHOTS = Path(__file__).resolve().parents[1] / "out" / "screenshots"
 
 if not Path(CHROMIUM).exists():
     pytest.skip(f"{CHROMIUM} is missing (apt-get install chromium)", allow_module_level=True)
@@ -73,7 +72,7 @@ def _shaft_distance(server) -> float:
     return shaft_closest_points(s1, s2)[0]
 
 
-def test_drive_r2_master_from_the_page(server, browser):
+def test_drive_r2_master_from_the_page(server, browser, tmp_path):
     page = _open(browser, server)
     tip0 = server.readout.tips[1].copy()
     f2_before = _readout(page, "F2 (N)").input_value()
@@ -114,9 +113,8 @@ def test_drive_r2_master_from_the_page(server, browser):
     while time.time() < deadline and float(_readout(page, "F2 (N)").input_value()) <= 0.1:
         time.sleep(0.1)
     assert float(_readout(page, "F2 (N)").input_value()) > 0.1  # the fixture is felt
-    SHOTS.mkdir(parents=True, exist_ok=True)
     page.wait_for_timeout(300)
-    page.screenshot(path=str(SHOTS / "demo_push.png"))
+    page.screenshot(path=str(tmp_path / "demo_push.png"))  # kept in pytest's temporary folder
     # the control loop is alive and advancing (its rate is measured in benchmarks/demo_loop.py,
     # not asserted here: a loaded CI machine is not a real-time one)
     steps = server.stats.steps
@@ -127,7 +125,7 @@ def test_drive_r2_master_from_the_page(server, browser):
     page.close()
 
 
-def test_second_tab_does_not_break_the_first(server, browser):
+def test_second_tab_does_not_break_the_first(server, browser, tmp_path):
     a = _open(browser, server)
     b = _open(browser, server)
     _set_offset(b, 1, 1, 5.0)
@@ -144,5 +142,5 @@ def test_second_tab_does_not_break_the_first(server, browser):
     while time.time() < deadline and np.linalg.norm(server.handle_pos[0] - home) > 1e-9:
         time.sleep(0.05)
     assert np.linalg.norm(server.handle_pos[0] - home) < 1e-9  # and still drives the demo
-    a.screenshot(path=str(SHOTS / "demo_tab_a.png"))
+    a.screenshot(path=str(tmp_path / "demo_tab_a.png"))
     a.close()

@@ -1,4 +1,4 @@
-"""The demo's 3D scene under software WebGL (issue 20, point 8): a dark background and fixed
+"""The demo's 3D scene under software WebGL: a dark background and fixed
 lights, not viser's environment lighting, which washed it out to faint grey on white."""
 
 from __future__ import annotations
@@ -16,7 +16,6 @@ pytestmark = [pytest.mark.browser, pytest.mark.slow]
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--use-gl=swiftshader",
         "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"]
-SHOTS = Path(__file__).resolve().parents[1] / "out" / "screenshots"
 
 if not Path(CHROMIUM).exists():
     pytest.skip(f"{CHROMIUM} is missing (apt-get install chromium)", allow_module_level=True)
@@ -41,8 +40,7 @@ def test_scene_is_dark_with_bright_instruments(tmp_path: Path) -> None:
                         log_path=str(tmp_path / "a3")))
     srv = DemoServer(host="127.0.0.1", port=_free_port(), preset="A3", replay=tmp_path / "a3.npz")
     srv.start()
-    SHOTS.mkdir(parents=True, exist_ok=True)
-    shot = SHOTS / "demo_scene.png"
+    shot = tmp_path / "demo_scene.png"  # kept in pytest's temporary folder
     try:
         with playwright_api.sync_playwright() as p:
             b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)

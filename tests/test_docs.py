@@ -322,3 +322,16 @@ def test_every_docs_page_is_in_the_nav():
     assert not missing, f"docs pages not in the mkdocs.yml nav: {missing}"
     dangling = [p for p in nav if not (DOCS / p).is_file()]
     assert not dangling, f"mkdocs.yml nav entries without a page: {dangling}"
+
+
+def test_toml_md_documents_the_default_base_yaw():
+    text = (ROOT / "docs" / "toml.md").read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| `base_yaw_deg`"))
+    assert "16.7" in row and "163.3" in row and "absolute" in row
+
+
+def test_toml_md_links_its_objectives_section_and_strict_builds_check_anchors():
+    text = (ROOT / "docs" / "toml.md").read_text()
+    assert "#objectives-namesobjectives" not in text and "(#objectives-nameobjectives)" in text
+    cfg = (ROOT / "mkdocs.yml").read_text()
+    assert re.search(r"^validation:\n(\s+\w+: \w+\n)*\s+anchors: warn$", cfg, re.M)

@@ -409,3 +409,16 @@ def test_help_names_defaults_and_units(capsys: pytest.CaptureFixture[str]) -> No
     assert "(Hz)" in text and "default: all, every logged step" in text
     assert "in ns since the Unix epoch" in text and "default: 0" in text
     assert "docs/export.md" in text
+
+
+def test_the_exports_margin_topics_have_their_own_description(tmp_path):
+    spec = TrialSpec(preset=get_preset("A3"), profile=naive_profiles(1)[0], seed=5, timeout_s=0.05,
+                     log_path=str(tmp_path / "a3"))
+    run_trial(spec)
+    topics = export_mcap(tmp_path / "a3.npz", tmp_path / "a3.mcap")["topics"]
+    bases = sorted({t.rsplit("/", 1)[0] for t in topics if t.startswith("/vfkit/constraints/")})
+    assert "/vfkit/constraints/shaft_shaft" in bases
+    for base in bases:
+        d, m = topics[base + "/distance"]["source"], topics[base + "/margin"]["source"]
+        assert d != m
+        assert "distance (m)" in d and "margin (m): the signed room to its boundary" in m

@@ -1,5 +1,5 @@
-"""Every process vfkit starts ends when its parent ends, however the parent ends (issue 20,
-point 0): `vfkit demo` (its 1 kHz control process), `vfkit study --live` (its control
+"""Every process vfkit starts ends when its parent ends, however the parent ends:
+`vfkit demo` (its 1 kHz control process), `vfkit study --live` (its control
 process and its input process) and `vfkit study --jobs 2` (its pool workers), stopped with
 SIGTERM (handled: stopped as Ctrl-C stops them) and with SIGKILL (not handled: the children
 see their parent die, ``vfkit.procs``)."""

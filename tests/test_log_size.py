@@ -1,4 +1,4 @@
-"""Trial logs on disk (issue 20, point 6): float32 only where no metric or comparison reads
+"""Trial logs on disk: float32 only where no metric or comparison reads
 the series, deflate only where it pays; a re-read log gives the run's metrics exactly, and
 an old log (every series float64, stored) still reads."""
 
@@ -80,7 +80,7 @@ def test_saved_log_is_smaller_than_the_old_format(trial: dict[str, Any]) -> None
     _old_format(a, old)
     new_size, old_size = trial["log"].stat().st_size, old.stat().st_size
     # float32 for 5 of the 13 step series' 67 values a step and deflated t/status/active:
-    # 16% on a study trial. Not the 10x issue 20 asked for: q and every series a metric reads
+    # 16% on a study trial. Not a 10x saving: q and every series a metric reads
     # stay float64 (see docs/index.md, "Trial logs", for why 10x cannot be had that way)
     assert new_size <= 0.86 * old_size, (new_size, old_size)
 

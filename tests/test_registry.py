@@ -92,6 +92,9 @@ class TooltipShaftPoint(CompiledConstraint):
 
 
 NAMES = sorted(CONSTRAINT_TYPES)
+#: the types whose rows come from a distance (the others, rate limits and the mesh's Python
+#: rows, are checked by their rows on both backends below)
+VFI_NAMES = [n for n in NAMES if issubclass(CONSTRAINT_TYPES[n], VFIConstraint)]
 H = 1e-7
 
 
@@ -114,11 +117,10 @@ def _states(ws, q):
     return ws.robots[0].state(q[:6]), ws.robots[1].state(q[6:])
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", VFI_NAMES)
 def test_registered_type_jacobian_fd(workspace, name):
     con = CONSTRAINT_TYPES[name].example(workspace)
-    if not isinstance(con, VFIConstraint):
-        return  # a rate limit, not a distance: its rows are checked below
+    assert isinstance(con, VFIConstraint), f"{name}: its example is not a distance constraint"
     check_distance_fd(workspace, con, np.random.default_rng(zlib.crc32(name.encode())), 20)
 
 

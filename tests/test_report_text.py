@@ -1,4 +1,4 @@
-"""The report reads true (issue 20, point 7): sections numbered once each, every section
+"""The report reads true: sections numbered once each, every section
 says which simulated operators it uses, the sweep is set beside the study with the reasons
 its numbers differ, sensitivity wording follows the ANOVA, the noise ratio is not called a
 share, the sweep report names its spec."""

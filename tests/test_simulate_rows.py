@@ -1,5 +1,5 @@
 """`vfkit simulate` reports every constraint row's worst distance and margin by label, the
-rows a TOML file adds included, and the relaxed steps (issue 20, point 4); the running
+rows a TOML file adds included, and the relaxed steps; the running
 extremes of vfkit.sim.rowstats equal the worst of every step's ControlResult.diagnostics()."""
 
 import csv

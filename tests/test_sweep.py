@@ -155,9 +155,6 @@ def test_a_bad_toml_file_is_named(tmp_path):
 
 
 def test_workspace_parameters_build_each_points_workspace():
-    ws_mod = pytest.importorskip("vfkit.workspace")
-    if not hasattr(ws_mod, "workspace_from_table"):
-        pytest.skip("vfkit.workspace.workspace_from_table is not in this vfkit")
     d = base_spec()
     d["design"]["parameters"] = {"workspace": {"base_distance_mm": [400.0, 440.0]}}
     spec = parse_spec(d, source="s.toml")

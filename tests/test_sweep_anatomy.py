@@ -1,4 +1,4 @@
-"""examples/sweeps/anatomy.toml: a sweep with the mesh keep-out preset (issue 17) parses and
+"""examples/sweeps/anatomy.toml: a sweep with the mesh keep-out preset parses and
 expands (its design points' A3_ANATOMY presets keep the thorax on both tooltips)."""
 
 from pathlib import Path

@@ -1,5 +1,5 @@
 """Geometry far outside the workspace (more than 1 m from the suture site) is refused as a unit
-slip, naming the field, its value, how far it is and the key to use (issue 20, point 5)."""
+slip, naming the field, its value, how far it is and the key to use."""
 
 import pytest
 

@@ -1,4 +1,5 @@
-"""Presets: the paper's parameters, TOML overrides, and refusals that name the field."""
+"""Presets (vfkit.presets): the paper's parameters, TOML overrides, and refusals that name the field
+(the key the user wrote, in the user's unit); `vfkit presets` prints each arm's base yaw."""
 
 import numpy as np
 import pytest
@@ -75,3 +76,39 @@ def test_cli_presets_lists_units(capsys, tmp_path):
     err = capsys.readouterr().err
     assert "[A3].r_max_mm" in err and "Traceback" not in err
     assert np.isfinite(get_preset("B2").r_max_m)
+
+
+def _refused(tmp_path, body):
+    p = tmp_path / "p.toml"
+    p.write_text('[P]\nbase = "A3"\n\n[[P.constraints]]\n' + body)
+    with pytest.raises(ConfigError) as exc:
+        load_presets(p)
+    return str(exc.value)
+
+
+@pytest.mark.parametrize("body, said", [
+    ('type = "point_point"\narm = 2\npoint = "suture_site"\nradius_mm = -2.0\nzone = "restricted"\n',
+     "#1.radius_mm = -2.0 is not allowed: a finite distance > 0 mm"),
+    ('type = "point_point"\narm = 2\npoint = "suture_site"\nradius_mm = 2.0\nmargin_mm = -0.5\nzone = "safe"\n',
+     "#1.margin_mm = -0.5 is not allowed: a finite margin >= 0 mm"),
+    ('type = "entry_sphere"\narm = 1\ncenter = "entry1"\neta = 30.0\nradius_mm = -3.0\n',
+     "#1.radius_mm = -3.0 is not allowed: a finite distance > 0 mm"),
+])
+def test_errors_name_the_key_the_user_wrote_in_the_users_unit(tmp_path, body, said):
+    msg = _refused(tmp_path, body)
+    assert said in msg, msg
+    assert "radius_m =" not in msg and "margin_m =" not in msg and "bound_m" not in msg
+
+
+def test_presets_prints_each_arms_absolute_base_yaw(tmp_path, capsys):
+    assert main(["presets"]) == 0
+    out = capsys.readouterr().out
+    assert "base_yaw_deg = 16.7 (absolute, about world z" in out  # R1's default, facing its port
+    assert "base_yaw_deg = 163.3" in out
+    ws = tmp_path / "ws.toml"
+    ws.write_text("[workspace.R2]\nbase_yaw_deg = 150.0\n")
+    assert main(["presets", "--workspace", str(ws)]) == 0
+    out = capsys.readouterr().out
+    assert f"the [workspace] of {ws}" in out
+    assert "base_yaw_deg = 16.7" in out and "base_yaw_deg = 150.0" in out  # absolute, as given
+    assert "tip_mm = [0.0, 0.0, 0.0]" in out  # no -0.0
