@@ -26,6 +26,7 @@ import json
 import math
 import warnings
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -1018,7 +1019,7 @@ def render_report(out: str | Path) -> dict[str, Any]:
         "run": d.run,
     }
     write_json(out / "summary.json", summary, indent=2)
-    write_text(out / "report.md", _markdown(d, eff, pp, sens, pw, front, figs, findings))
+    write_text(out / "report.md", _markdown(_ReportParts(d, eff, pp, sens, pw, front, figs, findings)))
     return summary
 
 
@@ -1026,16 +1027,33 @@ def _safe(name: str) -> str:
     return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in name)
 
 
-def _markdown(
-    d: _Data,
-    eff: Mapping[str, Any],
-    pp: Mapping[str, Any],
-    sens: Mapping[str, Any],
-    pw: Mapping[str, Any] | None,
-    front: Mapping[str, list[int]],
-    figs: Mapping[str, str],
-    findings: list[str],
-) -> str:
+@dataclass(frozen=True)
+class _ReportParts:
+    """What report.md is written from: the trials and the analyses of ``write_report``."""
+
+    data: _Data
+    effects: Mapping[str, Any]  # parameter name -> its groups and each condition's metric intervals
+    per_point: Mapping[str, Any]  # condition -> metric -> mean, low, high at each design point
+    sensitivity: Mapping[str, Any]  # the indices of each condition and metric
+    power: Mapping[str, Any] | None  # None without both conditions of POWER_PAIR
+    front: Mapping[str, list[int]]  # condition -> the design points on its Pareto front
+    figures: Mapping[str, str]  # figure key -> file name
+    findings: list[str]
+
+
+def _markdown(parts: _ReportParts) -> str:
+    """report.md, one section after the other."""
+    sections = (_md_header, _md_findings, _md_effects, _md_pareto, _md_sensitivity, _md_power, _md_methods)
+    L: list[str] = []
+    for section in sections:
+        L.extend(section(parts))
+    return "\n".join(L)
+
+
+
+def _md_header(parts: _ReportParts) -> list[str]:
+    """The title, the design and its parameters, the operators, the last run, the intervals."""
+    d = parts.data
     s = d.spec
     L: list[str] = [f"# Sweep: {s['name']}", ""]
     L.append(
@@ -1073,6 +1091,14 @@ def _markdown(
         f"({N_BOOT} resamples), not trials."
     )
     L.append("")
+    return L
+
+
+def _md_findings(parts: _ReportParts) -> list[str]:
+    """The findings and the figure of the means at each design point."""
+    figs = parts.figures
+    findings = parts.findings
+    L: list[str] = []
     L.append("## Findings")
     L.append("")
     L.extend(f"- {x}" for x in findings)
@@ -1080,6 +1106,15 @@ def _markdown(
     if "grid" in figs:
         L.append(f"![means at each design point]({figs['grid']})")
         L.append("")
+    return L
+
+
+def _md_effects(parts: _ReportParts) -> list[str]:
+    """Each parameter's effect: a table of intervals per value and its figure."""
+    d = parts.data
+    eff = parts.effects
+    figs = parts.figures
+    L: list[str] = []
     L.append("## Effect of each parameter")
     L.append("")
     for name, e in eff.items():
@@ -1099,6 +1134,16 @@ def _markdown(
         L.append("")
         L.append(f"![{name}]({figs['effect:' + name]})")
         L.append("")
+    return L
+
+
+def _md_pareto(parts: _ReportParts) -> list[str]:
+    """Error against completion time: each design point and whether it is on the front."""
+    d = parts.data
+    pp = parts.per_point
+    front = parts.front
+    figs = parts.figures
+    L: list[str] = []
     L.append("## Error against time: the Pareto front")
     L.append("")
     L.append(
@@ -1124,6 +1169,15 @@ def _markdown(
     L.append("")
     L.append(f"![Pareto front]({figs['pareto']})")
     L.append("")
+    return L
+
+
+def _md_sensitivity(parts: _ReportParts) -> list[str]:
+    """Which parameters matter: Sobol indices on a grid, regression coefficients otherwise."""
+    d = parts.data
+    sens = parts.sensitivity
+    figs = parts.figures
+    L: list[str] = []
     L.append("## Which parameters matter")
     L.append("")
     if not sens.get("conditions"):
@@ -1193,6 +1247,15 @@ def _markdown(
     if "sensitivity" in figs:
         L.append(f"![sensitivity]({figs['sensitivity']})")
         L.append("")
+    return L
+
+
+def _md_power(parts: _ReportParts) -> list[str]:
+    """Power of the study test for POWER_PAIR: the operators needed at each design point."""
+    d = parts.data
+    pw = parts.power
+    figs = parts.figures
+    L: list[str] = []
     L.append(f"## Power: how many operators for {POWER_PAIR[0]} vs {POWER_PAIR[1]}")
     L.append("")
     if pw is None:
@@ -1228,6 +1291,12 @@ def _markdown(
         L.append("")
         L.append(f"![power]({figs['power']})")
     L.append("")
+    return L
+
+
+def _md_methods(parts: _ReportParts) -> list[str]:
+    """How the operators and the intervals were made."""
+    L: list[str] = []
     L.append("## Methods")
     L.append("")
     L.append(
@@ -1242,7 +1311,7 @@ def _markdown(
         "two loops. See docs/sweep.md."
     )
     L.append("")
-    return "\n".join(L)
+    return L
 
 
 def _spec_source(source: str) -> str:
