@@ -72,14 +72,7 @@ def run_sweep(
     worker or a write error raise ``RunInterruptedError``; what finished is kept. ``source``
     names a spec given as a dict (in errors, sweep.json and the report; a file is named by its
     path). Returns the run's numbers (and with ``report`` the report's summary)."""
-    if engine not in ENGINES:
-        raise ConfigError("--engine", engine, f"one of {list(ENGINES)}{did_you_mean(str(engine), ENGINES)}")
-    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
-        raise ConfigError("--jobs", jobs, "an integer >= 1")
-    if address is not None and engine != "ray":
-        raise ConfigError("--address", address, "nothing unless --engine ray (the Ray cluster to run on)")
-    if engine == "ray":
-        import_ray()  # a missing Ray is refused before anything is planned
+    _check_engine(engine, jobs, address)
     spec = load_spec(spec_or_path, source=source)
     points, plan = build_plan(spec)
     out = Path(out)
@@ -93,28 +86,7 @@ def run_sweep(
         if m is not None:
             results[p.key] = m
     resumed = len(results)
-    nominal = nominal_point(spec, points)
-    write_json(
-        out / SPEC_JSON,
-        {
-            **spec.describe(),
-            "parameters": [
-                {
-                    "name": p.name,
-                    "kind": p.kind,
-                    "numeric": p.numeric,
-                    "values": list(p.values) if p.values is not None else None,
-                    "dist": p.dist.describe() if p.dist is not None else None,
-                }
-                for p in spec.parameters
-            ],
-            "points": points,
-            "primary_condition": primary_condition(spec),
-            "nominal_point": nominal,
-            "spec": dict(spec.data),
-        },
-        indent=2,
-    )
+    _write_spec_json(out, spec, points)
     by_key = {p.key: p for p in plan}
     todo = [(p.key, p.task) for p in plan if p.key not in results]
     if resume:
@@ -132,28 +104,8 @@ def run_sweep(
             progress.update(1)
 
     t0 = time.perf_counter()
-    where = str(out)
-    try:
-        if engine == "local":
-            run_local(todo, jobs=jobs, on_result=on_result)
-        else:
-            run_ray(todo, jobs=jobs, address=address, on_result=on_result)
-    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM in a CLI run (vfkit.procs)
-        raise RunInterruptedError(stop_reason(exc), len(results), len(plan), where) from None
-    except BrokenProcessPool:
-        raise RunInterruptedError("a worker process died", len(results), len(plan), where) from None
-    except OSError as exc:
-        raise RunInterruptedError(
-            f"could not write ({exc.strerror})", len(results), len(plan), where
-        ) from None
-    except Exception as exc:
-        if type(exc).__module__.startswith("ray"):
-            raise RunInterruptedError(
-                f"Ray stopped ({type(exc).__name__})", len(results), len(plan), where
-            ) from exc
-        raise
-    finally:
-        writer.close()
+    _run_trials(todo, engine=engine, jobs=jobs, address=address, on_result=on_result, writer=writer,
+                done=results, total=len(plan), where=str(out))
     wall = time.perf_counter() - t0
     ran = len(results) - resumed
     names, types, rows = build_rows(plan, results)
@@ -179,3 +131,79 @@ def run_sweep(
         result["report"] = str(out / "report.md")
         result["summary"] = summary
     return result
+
+
+def _check_engine(engine: str, jobs: int, address: str | None) -> None:
+    """Refuse a bad engine, job count or address (and a missing Ray) before anything is planned."""
+    if engine not in ENGINES:
+        raise ConfigError("--engine", engine, f"one of {list(ENGINES)}{did_you_mean(str(engine), ENGINES)}")
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ConfigError("--jobs", jobs, "an integer >= 1")
+    if address is not None and engine != "ray":
+        raise ConfigError("--address", address, "nothing unless --engine ray (the Ray cluster to run on)")
+    if engine == "ray":
+        import_ray()  # a missing Ray is refused before anything is planned
+
+
+def _write_spec_json(out: Path, spec: SweepSpec, points: Any) -> None:
+    """sweep.json: the checked spec, its parameters, design points and nominal point."""
+    nominal = nominal_point(spec, points)
+    write_json(
+        out / SPEC_JSON,
+        {
+            **spec.describe(),
+            "parameters": [
+                {
+                    "name": p.name,
+                    "kind": p.kind,
+                    "numeric": p.numeric,
+                    "values": list(p.values) if p.values is not None else None,
+                    "dist": p.dist.describe() if p.dist is not None else None,
+                }
+                for p in spec.parameters
+            ],
+            "points": points,
+            "primary_condition": primary_condition(spec),
+            "nominal_point": nominal,
+            "spec": dict(spec.data),
+        },
+        indent=2,
+    )
+
+
+def _run_trials(
+    todo: list[tuple[Any, Any]],
+    *,
+    engine: str,
+    jobs: int,
+    address: str | None,
+    on_result: Any,
+    writer: PartWriter,
+    done: dict[tuple[int, ...], dict[str, Any]],
+    total: int,
+    where: str,
+) -> None:
+    """Run ``todo`` on the engine; Ctrl-C, a dead worker, a write error or Ray stopping raise
+    ``RunInterruptedError`` (with ``len(done)`` of ``total`` finished); the parts writer is
+    closed whatever happens."""
+    try:
+        if engine == "local":
+            run_local(todo, jobs=jobs, on_result=on_result)
+        else:
+            run_ray(todo, jobs=jobs, address=address, on_result=on_result)
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM in a CLI run (vfkit.procs)
+        raise RunInterruptedError(stop_reason(exc), len(done), total, where) from None
+    except BrokenProcessPool:
+        raise RunInterruptedError("a worker process died", len(done), total, where) from None
+    except OSError as exc:
+        raise RunInterruptedError(
+            f"could not write ({exc.strerror})", len(done), total, where
+        ) from None
+    except Exception as exc:
+        if type(exc).__module__.startswith("ray"):
+            raise RunInterruptedError(
+                f"Ray stopped ({type(exc).__name__})", len(done), total, where
+            ) from exc
+        raise
+    finally:
+        writer.close()

@@ -462,6 +462,49 @@ def parse_spec(
     condition are built, so a bad combination is refused before anything runs)."""
     src = source
     base_dir = Path(base_dir)
+    _check_keys(data, src)
+    name, seed, trials, timeout, crn = _scalars(data, src, default_name)
+    presets = _presets(data, src, base_dir)
+    conds = _conditions(data, src, presets)
+    model = _operator_model(data, src)
+    kind, samples, ptab = _design(data, src)
+    ws_fn = _workspace_fn()
+    params = [
+        _parameter(pname, v, _where(src, "design.parameters", pname), kind, ws_fn)
+        for pname, v in _flatten_params(ptab, src, kind)
+    ]
+    n_ops, dists = _operators(data, src)
+    ws_table = _workspace_table(data, src, ws_fn)
+    spec = SweepSpec(
+        name=name,
+        source=src,
+        base_dir=str(base_dir),
+        seed=seed,
+        conditions=tuple(conds),
+        trials=trials,
+        timeout_s=float(timeout) if timeout is not None else None,
+        operator_model=model,
+        common_random_numbers=crn,
+        kind=kind,
+        samples=samples,
+        parameters=tuple(params),
+        n_operators=n_ops,
+        operator_dists=tuple(sorted(dists.items())),
+        presets=presets,
+        workspace_table=copy.deepcopy(dict(ws_table)) if ws_table is not None else None,
+        data=copy.deepcopy(dict(data)),
+    )
+    # every design point's presets now (cheap), so a bad value is refused before anything runs
+    for i, values in enumerate(design_values(spec)):
+        point_presets(spec, i, values)
+    population(spec)  # the draws are checked too
+    return spec
+
+
+
+
+def _check_keys(data: Any, src: str) -> None:
+    """A table whose every key is a spec key."""
     if not isinstance(data, Mapping):
         raise ConfigError(src, data, "a table of sweep settings")
     for k in data:
@@ -469,6 +512,10 @@ def parse_spec(
             raise ConfigError(
                 f"{src}: {k}", data[k], f"a sweep spec key{did_you_mean(k, TOP_KEYS)}: {list(TOP_KEYS)}"
             )
+
+
+def _scalars(data: Mapping[str, Any], src: str, default_name: str) -> tuple[str, int, int, Any, bool]:
+    """(name, seed, trials, timeout_s or None, common_random_numbers), each checked."""
     name = data.get("name", default_name)
     if not isinstance(name, str) or not name:
         raise ConfigError(f"{src}: name", name, "a non-empty string")
@@ -487,7 +534,11 @@ def parse_spec(
     crn = data.get("common_random_numbers", False)
     if not isinstance(crn, bool):
         raise ConfigError(f"{src}: common_random_numbers", crn, "true or false")
-    presets = _presets(data, src, base_dir)
+    return name, seed, trials, timeout, crn
+
+
+def _conditions(data: Mapping[str, Any], src: str, presets: Mapping[str, Any]) -> list[str]:
+    """The conditions: distinct names of built-in or spec-defined presets."""
     conds = data.get("conditions")
     if not isinstance(conds, list) or not conds or not all(isinstance(c, str) for c in conds):
         raise ConfigError(
@@ -505,6 +556,11 @@ def parse_spec(
                 f"a preset name{did_you_mean(c, presets)}: {sorted(presets)} (built in, or defined under "
                 "presets)",
             )
+    return conds
+
+
+def _operator_model(data: Mapping[str, Any], src: str) -> Any:
+    """The operator model's name (or None), one of this vfkit's models."""
     model = data.get("operator_model")
     models = operator_models()
     if model is not None:
@@ -518,7 +574,11 @@ def parse_spec(
             raise ConfigError(
                 f"{src}: operator_model", model, f"one of {list(models)}{did_you_mean(str(model), models)}"
             )
-    # the design
+    return model
+
+
+def _design(data: Mapping[str, Any], src: str) -> tuple[str, int, Mapping[str, Any]]:
+    """(kind, samples, the [design.parameters] table) of the [design] table."""
     design = data.get("design", {})
     if not isinstance(design, Mapping):
         raise ConfigError(f"{src}: design", design, "a table [design] with kind and [design.parameters]")
@@ -557,43 +617,48 @@ def parse_spec(
             ptab,
             "a table NAME = [values] (grid) or NAME = {dist = ...} (random)",
         )
-    ws_fn = _workspace_fn()
-    params = []
-    for pname, v in _flatten_params(ptab, src, kind):
-        where = _where(src, "design.parameters", pname)
-        if pname.startswith("workspace."):
-            if ws_fn is None:
-                raise ConfigError(
-                    where, v, "a preset parameter: this vfkit has no vfkit.workspace.workspace_from_table"
-                )
-            pk, path = "workspace", tuple(pname.split(".")[1:])
-        elif pname in PRESET_PARAMETERS:
-            pk, path = "preset", (pname,)
-        else:
-            known = list(PRESET_PARAMETERS) + ["workspace.KEY"]
+    return kind, samples, ptab
+
+
+def _parameter(pname: str, v: Any, where: str, kind: str, ws_fn: Any) -> Parameter:
+    """One design parameter: a preset field or workspace.KEY, with a grid's values or a random
+    design's distribution."""
+    if pname.startswith("workspace."):
+        if ws_fn is None:
             raise ConfigError(
-                where, v, f"a Preset field or workspace.KEY{did_you_mean(pname, PRESET_PARAMETERS)}: {known}"
+                where, v, "a preset parameter: this vfkit has no vfkit.workspace.workspace_from_table"
             )
-        if kind == "grid":
-            if not isinstance(v, list) or not v:
-                raise ConfigError(where, v, "a non-empty list of values (a grid takes every combination)")
-            vals = tuple(_coerce_preset_value(pname, x, where) if pk == "preset" else x for x in v)
-            canon = [json.dumps(_canon(x), sort_keys=True) for x in vals]
-            if len(set(canon)) != len(canon):
-                raise ConfigError(where, list(v), "each value once")
-            params.append(Parameter(pname, pk, path, values=vals))
-        else:
-            numeric = pk == "workspace" or _PRESET_TYPES[pname] in ("float", "<class 'float'>")
-            d = parse_dist(v, where, numeric=numeric)
-            if not numeric and d.kind not in ("fixed", "choice"):
-                raise ConfigError(f"{where}.dist", d.kind, f'"choice" or "fixed" ({pname} is not a number)')
-            if d.kind == "choice" and pk == "preset":
-                d = Dist(
-                    "choice",
-                    (("values", tuple(_coerce_preset_value(pname, x, where) for x in d.arg("values"))),),
-                )
-            params.append(Parameter(pname, pk, path, dist=d))
-    # operators
+        pk, path = "workspace", tuple(pname.split(".")[1:])
+    elif pname in PRESET_PARAMETERS:
+        pk, path = "preset", (pname,)
+    else:
+        known = list(PRESET_PARAMETERS) + ["workspace.KEY"]
+        raise ConfigError(
+            where, v, f"a Preset field or workspace.KEY{did_you_mean(pname, PRESET_PARAMETERS)}: {known}"
+        )
+    if kind == "grid":
+        if not isinstance(v, list) or not v:
+            raise ConfigError(where, v, "a non-empty list of values (a grid takes every combination)")
+        vals = tuple(_coerce_preset_value(pname, x, where) if pk == "preset" else x for x in v)
+        canon = [json.dumps(_canon(x), sort_keys=True) for x in vals]
+        if len(set(canon)) != len(canon):
+            raise ConfigError(where, list(v), "each value once")
+        return Parameter(pname, pk, path, values=vals)
+    else:
+        numeric = pk == "workspace" or _PRESET_TYPES[pname] in ("float", "<class 'float'>")
+        d = parse_dist(v, where, numeric=numeric)
+        if not numeric and d.kind not in ("fixed", "choice"):
+            raise ConfigError(f"{where}.dist", d.kind, f'"choice" or "fixed" ({pname} is not a number)')
+        if d.kind == "choice" and pk == "preset":
+            d = Dist(
+                "choice",
+                (("values", tuple(_coerce_preset_value(pname, x, where) for x in d.arg("values"))),),
+            )
+        return Parameter(pname, pk, path, dist=d)
+
+
+def _operators(data: Mapping[str, Any], src: str) -> tuple[int, dict[str, Any]]:
+    """(how many operators, each operator parameter's distribution) of [operators]."""
     ops = data.get("operators")
     if not isinstance(ops, Mapping):
         raise ConfigError(
@@ -614,6 +679,11 @@ def parse_spec(
                 f"{sorted(OPERATOR_PARAMETERS)}",
             )
         dists[k] = parse_dist(v, _where(src, "operators", k))
+    return n_ops, dists
+
+
+def _workspace_table(data: Mapping[str, Any], src: str, ws_fn: Any) -> Any:
+    """The spec's [workspace] table, or None."""
     ws_table = data.get("workspace")
     if ws_table is not None:
         if not isinstance(ws_table, Mapping):
@@ -624,30 +694,7 @@ def parse_spec(
                 dict(ws_table),
                 "nothing: this vfkit has no vfkit.workspace.workspace_from_table",
             )
-    spec = SweepSpec(
-        name=name,
-        source=src,
-        base_dir=str(base_dir),
-        seed=seed,
-        conditions=tuple(conds),
-        trials=trials,
-        timeout_s=float(timeout) if timeout is not None else None,
-        operator_model=model,
-        common_random_numbers=crn,
-        kind=kind,
-        samples=samples,
-        parameters=tuple(params),
-        n_operators=n_ops,
-        operator_dists=tuple(sorted(dists.items())),
-        presets=presets,
-        workspace_table=copy.deepcopy(dict(ws_table)) if ws_table is not None else None,
-        data=copy.deepcopy(dict(data)),
-    )
-    # every design point's presets now (cheap), so a bad value is refused before anything runs
-    for i, values in enumerate(design_values(spec)):
-        point_presets(spec, i, values)
-    population(spec)  # the draws are checked too
-    return spec
+    return ws_table
 
 
 # ---------------------------------------------------------------------------------------
