@@ -313,7 +313,7 @@ def export_mcap(
     epoch). Returns a summary: topics with their types, message counts and sources, and
     what the log did not allow to export (``skipped``). See docs/export.md.
     """
-    from vfkit.fileio import atomic_path, read_npz
+    from vfkit.fileio import atomic_path
     from vfkit.viz.trial_log import load_trial_log
     from vfkit.workspace import build_workspace
 
@@ -328,14 +328,7 @@ def export_mcap(
         raise ConfigError("out_path", str(out), "a file other than the log")
     # t first: a bad rate is refused before any inverse kinematics runs; a damaged file is
     # refused here in one line (read_npz), a readable one without t by load_trial_log
-    arrays = read_npz(src)
-    has_q = "q" in arrays
-    t_log = numeric(arrays["t"], "t", src).ravel() if "t" in arrays else None
-    del arrays
-    if t_log is not None:
-        if len(t_log) < 2 or not np.all(np.diff(t_log) > 0):
-            raise InputFormatError(str(src), 0, "t must have two samples or more and increase strictly")
-        select_samples(t_log, rate)
+    has_q, t_log = _read_times(src, rate)
     tl = load_trial_log(src, ik_rate_hz=rate or 50.0)
     assert t_log is not None  # load_trial_log refuses a file without a readable t
     idx = select_samples(t_log, rate)
@@ -351,15 +344,7 @@ def export_mcap(
     q_log = tl.q if has_q else None
     q_sel = q_log[idx] if q_log is not None else None
     v = {k: a[idx] for k, a in vec.items()}
-    fk_poses = []  # arms whose tooltip and shaft direction come from q (a log of t and q only)
-    if q_sel is not None:
-        for arm in (1, 2):
-            if f"tip{arm}" not in v or f"l{arm}" not in v:
-                robot = ws.robots[arm - 1]
-                states = [robot.state(qk) for qk in q_sel[:, _cols(ws, arm)]]
-                v[f"tip{arm}"] = np.array([st.t for st in states])
-                v[f"l{arm}"] = np.array([st.l for st in states])
-                fk_poses.append(arm)
+    fk_poses = _tooltips_from_q(ws, q_sel, v)  # arms whose tooltip and shaft come from q
     skipped: dict[str, str] = {}
     streams: list[_Stream] = []
 
@@ -369,20 +354,12 @@ def export_mcap(
     streams += tf_static_streams(first, ws, meta.get("camera_R"), skipped)
 
     # joint states ---------------------------------------------------------------------
+    js_source = _joint_state_source(has_q, rate)
     if has_q:
-        assert q_log is not None
-        vel = _velocity(q_log, t_log)[idx]
-        qs = q_sel
-        js_ns = ns
-        js_source = "q as logged; velocity: forward difference of the logged q (the commanded q_dot)"
+        assert q_log is not None and q_sel is not None
+        streams.append(joint_state_stream(ns, ws, q_sel, _velocity(q_log, t_log)[idx], js_source))
     else:
-        qs = tl.q
-        vel = _velocity(tl.q, tl.t)
-        js_ns = _ns(start, tl.t)
-        js_source = (f"q recovered by inverse kinematics at {rate or 50.0:g} Hz from the logged tooltips "
-                     "and shaft directions (vfkit.viz.trial_log); velocity: forward difference")
-    assert qs is not None
-    streams.append(joint_state_stream(js_ns, ws, qs, vel, js_source))
+        streams.append(joint_state_stream(_ns(start, tl.t), ws, tl.q, _velocity(tl.q, tl.t), js_source))
 
     # tooltip and target poses, master forces, distances --------------------------------
     rots = {arm: tooltip_rotations(ws, arm, q_sel, v) for arm in (1, 2)}
@@ -419,6 +396,44 @@ def export_mcap(
         "skipped": skipped,
     }
 
+
+def _read_times(src: Path, rate: float | None) -> tuple[bool, np.ndarray | None]:
+    """(whether the log has q, its t or None): t first, so a bad rate is refused before any
+    inverse kinematics runs; a damaged file is refused here in one line (read_npz)."""
+    from vfkit.fileio import read_npz
+
+    arrays = read_npz(src)
+    has_q = "q" in arrays
+    t_log = numeric(arrays["t"], "t", src).ravel() if "t" in arrays else None
+    del arrays
+    if t_log is not None:
+        if len(t_log) < 2 or not np.all(np.diff(t_log) > 0):
+            raise InputFormatError(str(src), 0, "t must have two samples or more and increase strictly")
+        select_samples(t_log, rate)
+    return has_q, t_log
+
+
+def _tooltips_from_q(ws: Any, q_sel: np.ndarray | None, v: dict[str, np.ndarray]) -> list[int]:
+    """Each arm's tooltip and shaft direction from q where the log has none (a log of t and q
+    only), into ``v``; returns those arms."""
+    fk_poses = []  # arms whose tooltip and shaft direction come from q (a log of t and q only)
+    if q_sel is not None:
+        for arm in (1, 2):
+            if f"tip{arm}" not in v or f"l{arm}" not in v:
+                robot = ws.robots[arm - 1]
+                states = [robot.state(qk) for qk in q_sel[:, _cols(ws, arm)]]
+                v[f"tip{arm}"] = np.array([st.t for st in states])
+                v[f"l{arm}"] = np.array([st.l for st in states])
+                fk_poses.append(arm)
+    return fk_poses
+
+
+def _joint_state_source(has_q: bool, rate: float | None) -> str:
+    """Where /joint_states comes from: the logged q, or inverse kinematics of the tooltips."""
+    if has_q:
+        return "q as logged; velocity: forward difference of the logged q (the commanded q_dot)"
+    return (f"q recovered by inverse kinematics at {rate or 50.0:g} Hz from the logged tooltips "
+            "and shaft directions (vfkit.viz.trial_log); velocity: forward difference")
 
 # ---------------------------------------------------------------------------------------
 # the channels, as streams of messages (also what ``vfkit ros2 run --record/--foxglove``
