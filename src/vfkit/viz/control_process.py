@@ -337,19 +337,9 @@ def _run(a: np.ndarray, presets: tuple[Any, ...], workspace: Any = None, record:
     warm = time.perf_counter() - t0
     res, f, _ = ctl.step(q, 0.0, inputs, inputs[IN_CLUTCH - IN_HPOS : IN_CLUTCH - IN_HPOS + 2])
     if record is not None:
-        # a first recorder costs about a second (imports, first calls); paid here, before the
-        # loop starts, not at the first trial's start (where it skipped about 1,200 releases)
-        from vfkit.userstudy.recorder import LiveTrialRecorder
-
-        warm_rec = LiveTrialRecorder(ws=ws, preset=preset, ctrl=ctl.ctrl, camera=camera,
-                                     timeout_s=0.01, dt=DT)
-        warm_rec.record(q, res, ctl.mappings, ctl.masters, f)
-        warm_rec.finish(wall_s=DT)
+        _warm_up_recorder(ws, preset, ctl, camera, q, res, f)
     ctl.ctrl.reset()
-    write_seq(a, OUT_SEQ, {OUT_Q: q, OUT_TIPS: np.concatenate([s.t for s in res.states]), OUT_WARM_UP: warm})
-    prio = _realtime_priority()
-    a[OUT_PRIORITY] = 2.0 if prio.startswith("SCHED") else 1.0 if prio.startswith("nice") else 0.0
-    a[OUT_READY] = 1.0
+    _publish_ready(a, q, res, warm)
     late_overrun = late_wake = 0
     cpu_clock = time.thread_time_ns
     period = int(DT * 1e9)
@@ -404,13 +394,7 @@ def _run(a: np.ndarray, presets: tuple[Any, ...], workspace: Any = None, record:
         q = q + DT * res.q_dot
         k += 1
         status = STATUSES.index(res.status) if res.status in STATUSES else -1
-        labels = ctl.ctrl.joint_limits.labels + ctl.ctrl.labels
-        mask = 0
-        if len(labels) <= 52:
-            for lab in res.active:
-                mask |= 1 << labels.index(lab)
-        else:
-            mask = -1
+        mask = _active_mask(ctl.ctrl.joint_limits.labels + ctl.ctrl.labels, res.active)
         te = time.perf_counter_ns()
         c1 = cpu_clock()
         steps += 1
@@ -430,3 +414,34 @@ def _run(a: np.ndarray, presets: tuple[Any, ...], workspace: Any = None, record:
             OUT_STEPS: steps, OUT_LATE: late, OUT_SKIPPED: skipped, OUT_WALL: (te - t_wall0) * 1e-9,
             OUT_MAX_STEP: max_step, OUT_LATE_OVERRUN: late_overrun, OUT_LATE_WAKE: late_wake,
         })
+
+
+def _warm_up_recorder(
+    ws: Any, preset: Any, ctl: _Control, camera: Any, q: np.ndarray, res: Any, f: Any
+) -> None:
+    """A first recorder costs about a second (imports, first calls); paid before the loop
+    starts, not at the first trial's start (where it skipped about 1,200 releases)."""
+    from vfkit.userstudy.recorder import LiveTrialRecorder
+
+    warm_rec = LiveTrialRecorder(ws=ws, preset=preset, ctrl=ctl.ctrl, camera=camera, timeout_s=0.01, dt=DT)
+    warm_rec.record(q, res, ctl.mappings, ctl.masters, f)
+    warm_rec.finish(wall_s=DT)
+
+
+def _publish_ready(a: np.ndarray, q: np.ndarray, res: Any, warm: float) -> None:
+    """The start pose, the warm-up time and the scheduling priority, then ready."""
+    write_seq(a, OUT_SEQ, {OUT_Q: q, OUT_TIPS: np.concatenate([s.t for s in res.states]), OUT_WARM_UP: warm})
+    prio = _realtime_priority()
+    a[OUT_PRIORITY] = 2.0 if prio.startswith("SCHED") else 1.0 if prio.startswith("nice") else 0.0
+    a[OUT_READY] = 1.0
+
+
+def _active_mask(labels: Any, active: Any) -> int:
+    """The active rows as a bit mask over ``labels`` (-1: more rows than the 52 bits a float
+    holds exactly)."""
+    if len(labels) > 52:
+        return -1
+    mask = 0
+    for lab in active:
+        mask |= 1 << labels.index(lab)
+    return mask
