@@ -51,8 +51,6 @@ ALLOWED: dict[str, dict[str, int]] = {
         "constraints/mesh.py": 1938,  # the mesh keep-out, to become a package
         "experiments/report.py": 958,
         "kernel.py": 843,
-        "sweep/report.py": 1359,
-        "sweep/spec.py": 915,
     },
     # functions over MAX_FUNCTION_LINES lines (file::qualified name)
     "function": {
