@@ -28,6 +28,7 @@ process, and the exit status is 143 (128 + SIGTERM).
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import signal
@@ -132,6 +133,28 @@ def stop_pool(ex: Any) -> None:
     ex.shutdown(wait=False, cancel_futures=True)
     for p in procs:
         p.join(timeout=1.0)
+
+
+def end_process(proc: Any, *, grace_s: float = 5.0, timeout_s: float = 5.0) -> None:
+    """Wait up to ``grace_s`` for a child process to end by itself, then terminate it and
+    wait up to ``timeout_s`` (the demo's control process, the servers' child processes)."""
+    proc.join(timeout=grace_s)
+    if proc.is_alive():
+        proc.terminate()
+        proc.join(timeout=timeout_s)
+
+
+def stop_child(proc: Any, conn: Any, *, lock: Any = None) -> None:
+    """Ask a child process to stop over its pipe (``("stop",)``; a broken pipe is fine), end
+    it (``end_process``) and close the pipe. ``lock``: held while sending, when others write
+    on the same pipe."""
+    try:
+        with lock if lock is not None else contextlib.nullcontext():
+            conn.send(("stop",))
+    except (OSError, ValueError):
+        pass
+    end_process(proc)
+    conn.close()
 
 
 #: how long after a signal's exception was swallowed by a finalizer it is delivered again (s)

@@ -118,11 +118,8 @@ def latin_square_tasks(
         k = 0
         for b in range(trials):
             for ci in seqs[(o + b) % len(seqs)]:
-                cond = conditions[ci]
-                preset = (presets or {}).get(cond) or get_preset(cond)
-                log = str(log_dir / f"{cond}_{prof.name}_t{b + 1}") if log_dir is not None else None
-                tasks.append(Task(o, prof, cond, ci, b + 1, k, trial_seed(seed, o, ci, b), preset, log,
-                              workspace=workspace, log_every=log_every))
+                tasks.append(_task(o, prof, conditions[ci], ci, b, k, seed=seed, log_dir=log_dir,
+                                   presets=presets, workspace=workspace, log_every=log_every))
                 k += 1
     return tasks
 
@@ -145,12 +142,31 @@ def random_order_tasks(
         rng = np.random.default_rng(np.random.SeedSequence([seed, 104729, o]))
         order = [order[i] for i in rng.permutation(len(order))]
         for k, (ci, b) in enumerate(order):
-            cond = conditions[ci]
-            log = str(log_dir / f"{cond}_{prof.name}_t{b + 1}") if log_dir is not None else None
-            preset = (presets or {}).get(cond) or get_preset(cond)
-            tasks.append(Task(o, prof, cond, ci, b + 1, k, trial_seed(seed, o, ci, b), preset, log,
-                              workspace=workspace, log_every=log_every))
+            tasks.append(_task(o, prof, conditions[ci], ci, b, k, seed=seed, log_dir=log_dir,
+                               presets=presets, workspace=workspace, log_every=log_every))
     return tasks
+
+
+def _task(
+    o: int,
+    prof: OperatorProfile,
+    cond: str,
+    ci: int,
+    b: int,
+    k: int,
+    *,
+    seed: int,
+    log_dir: Path | None,
+    presets: dict[str, Preset] | None,
+    workspace: Workspace | None,
+    log_every: int,
+) -> Task:
+    """Operator ``o``'s trial ``b`` (from 0) of condition ``cond`` (index ``ci``), their
+    ``k``-th: its preset (the spec's, else the built-in one), seed and log path."""
+    preset = (presets or {}).get(cond) or get_preset(cond)
+    log = str(log_dir / f"{cond}_{prof.name}_t{b + 1}") if log_dir is not None else None
+    return Task(o, prof, cond, ci, b + 1, k, trial_seed(seed, o, ci, b), preset, log,
+                workspace=workspace, log_every=log_every)
 
 
 #: a trial cut short (Ctrl-C, a stopped worker, an error) keeps its log under this name,

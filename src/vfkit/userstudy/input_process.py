@@ -37,6 +37,8 @@ from typing import Any
 
 import numpy as np
 
+from vfkit.procs import stop_child
+
 #: SCHED_FIFO priority of the input process: above every normal process (the browser),
 #: below the control loop's (``control_process._realtime_priority``: 10)
 INPUT_PRIORITY = 5
@@ -297,13 +299,4 @@ class InputProcess:
         return int(self._ask("inputs", body))
 
     def stop(self) -> None:
-        try:
-            with self._lock:
-                self._conn.send(("stop",))
-        except (OSError, ValueError):
-            pass
-        self.proc.join(timeout=5.0)
-        if self.proc.is_alive():
-            self.proc.terminate()
-            self.proc.join(timeout=5.0)
-        self._conn.close()
+        stop_child(self.proc, self._conn, lock=self._lock)

@@ -30,6 +30,7 @@ import viser
 
 from vfkit.errors import ConfigError
 from vfkit.presets import Preset, get_preset, make_controller
+from vfkit.procs import end_process
 from vfkit.quat import Array, from_matrix
 from vfkit.sim.scene import GROUP_COLLISION_ONLY, Scene, build_scene
 from vfkit.teleop import default_camera
@@ -745,10 +746,7 @@ class DemoServer:
             # a running loop sees IN_STOP within a period; one still starting up (compiling,
             # warming up) does not look at it yet: SIGTERM stops it at once
             running = self._table is not None and self._table[cp.OUT_READY] != 0.0
-            self._proc.join(timeout=5.0 if running else 0.0)
-            if self._proc.is_alive():
-                self._proc.terminate()
-                self._proc.join(timeout=5.0)
+            end_process(self._proc, grace_s=5.0 if running else 0.0)
             self._proc = None
         if self._shm is not None:
             self._table = None

@@ -15,6 +15,8 @@ from __future__ import annotations
 import threading
 from typing import Any
 
+from vfkit.procs import stop_child
+
 #: the WebSocket subprotocols relayed (the Foxglove SDK's)
 FOXGLOVE_SUBPROTOCOLS = ("foxglove.sdk.v1", "foxglove.websocket.v1")
 
@@ -136,12 +138,4 @@ class GuardedProxy:
         self.port = int(msg[1])
 
     def stop(self) -> None:
-        try:
-            self._conn.send(("stop",))
-        except (OSError, ValueError):
-            pass
-        self.proc.join(timeout=5.0)
-        if self.proc.is_alive():
-            self.proc.terminate()
-            self.proc.join(timeout=5.0)
-        self._conn.close()
+        stop_child(self.proc, self._conn)
