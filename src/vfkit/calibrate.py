@@ -269,16 +269,8 @@ def pivot_calibration(
             f"the tip is determined to {tip_std * 1e3:.2f} mm (standard error along its least-determined "
             f"direction; the poses spread {spread:.3g} deg): more poses or more tilt would pin it down"
         )
-    if rms > RMS_WARN_M:
-        r.warnings.append(
-            f"residual RMS {rms * 1e3:.2f} mm (over {RMS_WARN_M * 1e3:g} mm): did the tip slip in its divot, "
-            f"or a marker get partly hidden? The worst pose is line {line} ({worst * 1e3:.2f} mm)"
-        )
-    elif worst > max(3.0 * rms, RMS_WARN_M):
-        r.warnings.append(
-            f"the pose on line {line} is {worst * 1e3:.2f} mm off the pivot point, {worst / rms:.1f} x the "
-            "RMS: an outlier? (remove it and calibrate again)"
-        )
+    _residual_warnings(r.warnings, rms, line, worst, what="pose", off="the pivot point",
+                       question="did the tip slip in its divot, or a marker get partly hidden?")
     return r
 
 
@@ -390,17 +382,26 @@ def base_calibration(pairs: PointPairs) -> BaseResult:
             f"the base rotation is determined to {rot_std:.2g} deg (standard error; the base origin to "
             f"{pos_std * 1e3:.2g} mm): spread the points further apart or measure more of them"
         )
+    _residual_warnings(r.warnings, rms, line, worst, what="pair", off="the fit",
+                       question="are the pairs measured at the same instants, and the tooltip calibrated?")
+    return r
+
+
+def _residual_warnings(
+    out: list[str], rms: float, line: int, worst: float, *, what: str, off: str, question: str
+) -> None:
+    """A fit's residual warnings into ``out``: its RMS over RMS_WARN_M (``question`` asks what
+    went wrong), else one ``what`` (a pose, a pair) far off ``off`` (an outlier)."""
     if rms > RMS_WARN_M:
-        r.warnings.append(
-            f"residual RMS {rms * 1e3:.2f} mm (over {RMS_WARN_M * 1e3:g} mm): are the pairs measured at the "
-            f"same instants, and the tooltip calibrated? The worst pair is line {line} ({worst * 1e3:.2f} mm)"
+        out.append(
+            f"residual RMS {rms * 1e3:.2f} mm (over {RMS_WARN_M * 1e3:g} mm): {question} The worst {what} is "
+            f"line {line} ({worst * 1e3:.2f} mm)"
         )
     elif worst > max(3.0 * rms, RMS_WARN_M):
-        r.warnings.append(
-            f"the pair on line {line} is {worst * 1e3:.2f} mm off the fit, {worst / rms:.1f} x the RMS: an "
+        out.append(
+            f"the {what} on line {line} is {worst * 1e3:.2f} mm off {off}, {worst / rms:.1f} x the RMS: an "
             "outlier? (remove it and calibrate again)"
         )
-    return r
 
 
 # ---------------------------------------------------------------------------------------
