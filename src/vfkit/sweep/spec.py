@@ -27,7 +27,6 @@ import hashlib
 import inspect
 import itertools
 import json
-import math
 import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
@@ -41,6 +40,7 @@ from vfkit.experiments.study import Task, williams_sequences
 from vfkit.fileio import read_toml
 from vfkit.presets import PRESETS, Preset
 from vfkit.sim.operators import OperatorProfile
+from vfkit.sweep.dists import DISTRIBUTIONS, Dist, _is_num, parse_dist  # noqa: F401 - DISTRIBUTIONS handed on
 
 OPERATOR_TAG = 0x5E1EC7
 DESIGN_TAG = 0xDE5196
@@ -65,164 +65,6 @@ DESIGN_KINDS = ("grid", "random")
 _NOT_SWEPT = ("name", "description", "constraints")
 PRESET_PARAMETERS = tuple(f.name for f in fields(Preset) if f.name not in _NOT_SWEPT)
 _PRESET_TYPES = {f.name: str(f.type) for f in fields(Preset)}
-
-#: distributions and their keys (docs/sweep.md, "Distributions")
-DISTRIBUTIONS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
-    # kind: (required keys, optional keys)
-    "fixed": (("value",), ()),
-    "uniform": (("low", "high"), ()),
-    "loguniform": (("low", "high"), ()),
-    "normal": (("mean", "sd"), ("low", "high")),
-    "lognormal": (("median", "sigma"), ("low", "high")),
-    "choice": (("values",), ()),
-}
-
-
-# ---------------------------------------------------------------------------------------
-# distributions
-# ---------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Dist:
-    """One distribution: ``kind`` (a key of DISTRIBUTIONS) and its parameters."""
-
-    kind: str
-    args: tuple[tuple[str, Any], ...]
-
-    def arg(self, k: str, default: Any = None) -> Any:
-        return dict(self.args).get(k, default)
-
-    def sample(self, rng: np.random.Generator) -> Any:
-        """One draw (a bounded normal or lognormal by its inverse CDF: one uniform per draw)."""
-        from scipy.stats import norm
-
-        a = dict(self.args)
-        if self.kind == "fixed":
-            return a["value"]
-        if self.kind == "choice":
-            return a["values"][int(rng.integers(len(a["values"])))]
-        u = float(rng.uniform())
-        if self.kind == "uniform":
-            return a["low"] + u * (a["high"] - a["low"])
-        if self.kind == "loguniform":
-            return float(math.exp(math.log(a["low"]) + u * (math.log(a["high"]) - math.log(a["low"]))))
-        if self.kind == "normal":
-            mu, sd, tr = a["mean"], a["sd"], (lambda x: x)
-        else:  # lognormal: ln x ~ N(ln median, sigma)
-            mu, sd, tr = math.log(a["median"]), a["sigma"], math.exp
-        lo = a.get("low")
-        hi = a.get("high")
-        to_z = (lambda x: (x - mu) / sd) if self.kind == "normal" else (lambda x: (math.log(x) - mu) / sd)
-        c_lo = float(norm.cdf(to_z(lo))) if lo is not None else 0.0
-        c_hi = float(norm.cdf(to_z(hi))) if hi is not None else 1.0
-        p = min(max(c_lo + u * (c_hi - c_lo), 1e-300), 1.0 - 1e-16)
-        x = float(tr(mu + sd * float(norm.ppf(p))))
-        if lo is not None:
-            x = max(x, lo)
-        if hi is not None:
-            x = min(x, hi)
-        return x
-
-    def describe(self) -> str:
-        a = dict(self.args)
-        if self.kind == "fixed":
-            return f"{a['value']}"
-        if self.kind == "choice":
-            return f"one of {list(a['values'])}"
-        if self.kind in ("uniform", "loguniform"):
-            return f"{self.kind}({a['low']:g}, {a['high']:g})"
-        b = ""
-        if "low" in a or "high" in a:
-            b = f" in [{a.get('low', '-inf')}, {a.get('high', 'inf')}]"
-        if self.kind == "normal":
-            return f"normal(mean {a['mean']:g}, sd {a['sd']:g}){b}"
-        return f"lognormal(median {a['median']:g}, sigma {a['sigma']:g}){b}"
-
-
-def _is_num(v: Any) -> bool:
-    return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
-
-
-def parse_dist(v: Any, where: str, *, numeric: bool = True) -> Dist:
-    """A distribution from a number (fixed) or a table ``{dist = "uniform", low = .., high = ..}``."""
-    if _is_num(v):
-        return Dist("fixed", (("value", float(v)),))
-    if not numeric and isinstance(v, (bool, str)):
-        return Dist("fixed", (("value", v),))
-    if not isinstance(v, Mapping):
-        raise ConfigError(
-            where, v, f"a number or a table {{dist = ..., ...}} with dist one of {list(DISTRIBUTIONS)}"
-        )
-    kind = v.get("dist")
-    if kind not in DISTRIBUTIONS:
-        raise ConfigError(
-            f"{where}.dist", kind, f"one of {list(DISTRIBUTIONS)}{did_you_mean(str(kind), DISTRIBUTIONS)}"
-        )
-    req, opt = DISTRIBUTIONS[kind]
-    for k in v:
-        if k != "dist" and k not in req + opt:
-            raise ConfigError(
-                f"{where}.{k}",
-                v[k],
-                f"a key of a {kind} distribution{did_you_mean(k, req + opt)}: {list(req + opt)}",
-            )
-    for k in req:
-        if k not in v:
-            raise ConfigError(f"{where}.{k}", None, f"given: a {kind} distribution needs {list(req)}")
-    args: dict[str, Any] = {}
-    if kind == "choice":
-        vals = v["values"]
-        if not isinstance(vals, list) or not vals:
-            raise ConfigError(f"{where}.values", vals, "a non-empty list")
-        if numeric and not all(_is_num(x) for x in vals):
-            raise ConfigError(f"{where}.values", vals, "finite numbers")
-        args["values"] = tuple(float(x) if _is_num(x) else x for x in vals)
-        return Dist(kind, tuple(args.items()))
-    if kind == "fixed":
-        x = v["value"]
-        if numeric and not _is_num(x):
-            raise ConfigError(f"{where}.value", x, "a finite number")
-        return Dist(kind, (("value", float(x) if _is_num(x) else x),))
-    for k in req + opt:
-        if k in v:
-            if not _is_num(v[k]):
-                raise ConfigError(f"{where}.{k}", v[k], "a finite number")
-            args[k] = float(v[k])
-    lo, hi = args.get("low"), args.get("high")
-    if lo is not None and hi is not None and not lo < hi:
-        raise ConfigError(f"{where}.low", lo, f"less than high ({hi})")
-    if kind == "loguniform" and lo is not None and lo <= 0:
-        raise ConfigError(
-            f"{where}.low", lo, "a value > 0 (a log-uniform distribution is over positive values)"
-        )
-    if kind == "normal" and args["sd"] <= 0:
-        raise ConfigError(f"{where}.sd", args["sd"], "a standard deviation > 0")
-    if kind == "lognormal":
-        if args["median"] <= 0:
-            raise ConfigError(f"{where}.median", args["median"], "a median > 0")
-        if args["sigma"] <= 0:
-            raise ConfigError(f"{where}.sigma", args["sigma"], "a log standard deviation > 0")
-        if lo is not None and lo < 0:
-            raise ConfigError(f"{where}.low", lo, "a bound >= 0 (a lognormal value is positive)")
-    if kind in ("normal", "lognormal") and (lo is not None or hi is not None):
-        from scipy.stats import norm
-
-        mu = args["mean"] if kind == "normal" else math.log(args["median"])
-        sd = args["sd"] if kind == "normal" else args["sigma"]
-
-        def z(x: float) -> float:
-            if kind == "lognormal":
-                return -math.inf if x <= 0 else (math.log(x) - mu) / sd
-            return (x - mu) / sd
-
-        mass = float(norm.cdf(z(hi)) if hi is not None else 1.0) - float(
-            norm.cdf(z(lo)) if lo is not None else 0.0
-        )
-        if mass < 1e-9:
-            raise ConfigError(
-                f"{where}", dict(v), "bounds low/high that keep some of the distribution (they cut it all)"
-            )
-    return Dist(kind, tuple(args.items()))
-
 
 # ---------------------------------------------------------------------------------------
 # operators
@@ -462,6 +304,49 @@ def parse_spec(
     condition are built, so a bad combination is refused before anything runs)."""
     src = source
     base_dir = Path(base_dir)
+    _check_keys(data, src)
+    name, seed, trials, timeout, crn = _scalars(data, src, default_name)
+    presets = _presets(data, src, base_dir)
+    conds = _conditions(data, src, presets)
+    model = _operator_model(data, src)
+    kind, samples, ptab = _design(data, src)
+    ws_fn = _workspace_fn()
+    params = [
+        _parameter(pname, v, _where(src, "design.parameters", pname), kind, ws_fn)
+        for pname, v in _flatten_params(ptab, src, kind)
+    ]
+    n_ops, dists = _operators(data, src)
+    ws_table = _workspace_table(data, src, ws_fn)
+    spec = SweepSpec(
+        name=name,
+        source=src,
+        base_dir=str(base_dir),
+        seed=seed,
+        conditions=tuple(conds),
+        trials=trials,
+        timeout_s=float(timeout) if timeout is not None else None,
+        operator_model=model,
+        common_random_numbers=crn,
+        kind=kind,
+        samples=samples,
+        parameters=tuple(params),
+        n_operators=n_ops,
+        operator_dists=tuple(sorted(dists.items())),
+        presets=presets,
+        workspace_table=copy.deepcopy(dict(ws_table)) if ws_table is not None else None,
+        data=copy.deepcopy(dict(data)),
+    )
+    # every design point's presets now (cheap), so a bad value is refused before anything runs
+    for i, values in enumerate(design_values(spec)):
+        point_presets(spec, i, values)
+    population(spec)  # the draws are checked too
+    return spec
+
+
+
+
+def _check_keys(data: Any, src: str) -> None:
+    """A table whose every key is a spec key."""
     if not isinstance(data, Mapping):
         raise ConfigError(src, data, "a table of sweep settings")
     for k in data:
@@ -469,6 +354,10 @@ def parse_spec(
             raise ConfigError(
                 f"{src}: {k}", data[k], f"a sweep spec key{did_you_mean(k, TOP_KEYS)}: {list(TOP_KEYS)}"
             )
+
+
+def _scalars(data: Mapping[str, Any], src: str, default_name: str) -> tuple[str, int, int, Any, bool]:
+    """(name, seed, trials, timeout_s or None, common_random_numbers), each checked."""
     name = data.get("name", default_name)
     if not isinstance(name, str) or not name:
         raise ConfigError(f"{src}: name", name, "a non-empty string")
@@ -487,7 +376,11 @@ def parse_spec(
     crn = data.get("common_random_numbers", False)
     if not isinstance(crn, bool):
         raise ConfigError(f"{src}: common_random_numbers", crn, "true or false")
-    presets = _presets(data, src, base_dir)
+    return name, seed, trials, timeout, crn
+
+
+def _conditions(data: Mapping[str, Any], src: str, presets: Mapping[str, Any]) -> list[str]:
+    """The conditions: distinct names of built-in or spec-defined presets."""
     conds = data.get("conditions")
     if not isinstance(conds, list) or not conds or not all(isinstance(c, str) for c in conds):
         raise ConfigError(
@@ -505,6 +398,11 @@ def parse_spec(
                 f"a preset name{did_you_mean(c, presets)}: {sorted(presets)} (built in, or defined under "
                 "presets)",
             )
+    return conds
+
+
+def _operator_model(data: Mapping[str, Any], src: str) -> Any:
+    """The operator model's name (or None), one of this vfkit's models."""
     model = data.get("operator_model")
     models = operator_models()
     if model is not None:
@@ -518,7 +416,11 @@ def parse_spec(
             raise ConfigError(
                 f"{src}: operator_model", model, f"one of {list(models)}{did_you_mean(str(model), models)}"
             )
-    # the design
+    return model
+
+
+def _design(data: Mapping[str, Any], src: str) -> tuple[str, int, Mapping[str, Any]]:
+    """(kind, samples, the [design.parameters] table) of the [design] table."""
     design = data.get("design", {})
     if not isinstance(design, Mapping):
         raise ConfigError(f"{src}: design", design, "a table [design] with kind and [design.parameters]")
@@ -557,43 +459,48 @@ def parse_spec(
             ptab,
             "a table NAME = [values] (grid) or NAME = {dist = ...} (random)",
         )
-    ws_fn = _workspace_fn()
-    params = []
-    for pname, v in _flatten_params(ptab, src, kind):
-        where = _where(src, "design.parameters", pname)
-        if pname.startswith("workspace."):
-            if ws_fn is None:
-                raise ConfigError(
-                    where, v, "a preset parameter: this vfkit has no vfkit.workspace.workspace_from_table"
-                )
-            pk, path = "workspace", tuple(pname.split(".")[1:])
-        elif pname in PRESET_PARAMETERS:
-            pk, path = "preset", (pname,)
-        else:
-            known = list(PRESET_PARAMETERS) + ["workspace.KEY"]
+    return kind, samples, ptab
+
+
+def _parameter(pname: str, v: Any, where: str, kind: str, ws_fn: Any) -> Parameter:
+    """One design parameter: a preset field or workspace.KEY, with a grid's values or a random
+    design's distribution."""
+    if pname.startswith("workspace."):
+        if ws_fn is None:
             raise ConfigError(
-                where, v, f"a Preset field or workspace.KEY{did_you_mean(pname, PRESET_PARAMETERS)}: {known}"
+                where, v, "a preset parameter: this vfkit has no vfkit.workspace.workspace_from_table"
             )
-        if kind == "grid":
-            if not isinstance(v, list) or not v:
-                raise ConfigError(where, v, "a non-empty list of values (a grid takes every combination)")
-            vals = tuple(_coerce_preset_value(pname, x, where) if pk == "preset" else x for x in v)
-            canon = [json.dumps(_canon(x), sort_keys=True) for x in vals]
-            if len(set(canon)) != len(canon):
-                raise ConfigError(where, list(v), "each value once")
-            params.append(Parameter(pname, pk, path, values=vals))
-        else:
-            numeric = pk == "workspace" or _PRESET_TYPES[pname] in ("float", "<class 'float'>")
-            d = parse_dist(v, where, numeric=numeric)
-            if not numeric and d.kind not in ("fixed", "choice"):
-                raise ConfigError(f"{where}.dist", d.kind, f'"choice" or "fixed" ({pname} is not a number)')
-            if d.kind == "choice" and pk == "preset":
-                d = Dist(
-                    "choice",
-                    (("values", tuple(_coerce_preset_value(pname, x, where) for x in d.arg("values"))),),
-                )
-            params.append(Parameter(pname, pk, path, dist=d))
-    # operators
+        pk, path = "workspace", tuple(pname.split(".")[1:])
+    elif pname in PRESET_PARAMETERS:
+        pk, path = "preset", (pname,)
+    else:
+        known = list(PRESET_PARAMETERS) + ["workspace.KEY"]
+        raise ConfigError(
+            where, v, f"a Preset field or workspace.KEY{did_you_mean(pname, PRESET_PARAMETERS)}: {known}"
+        )
+    if kind == "grid":
+        if not isinstance(v, list) or not v:
+            raise ConfigError(where, v, "a non-empty list of values (a grid takes every combination)")
+        vals = tuple(_coerce_preset_value(pname, x, where) if pk == "preset" else x for x in v)
+        canon = [json.dumps(_canon(x), sort_keys=True) for x in vals]
+        if len(set(canon)) != len(canon):
+            raise ConfigError(where, list(v), "each value once")
+        return Parameter(pname, pk, path, values=vals)
+    else:
+        numeric = pk == "workspace" or _PRESET_TYPES[pname] in ("float", "<class 'float'>")
+        d = parse_dist(v, where, numeric=numeric)
+        if not numeric and d.kind not in ("fixed", "choice"):
+            raise ConfigError(f"{where}.dist", d.kind, f'"choice" or "fixed" ({pname} is not a number)')
+        if d.kind == "choice" and pk == "preset":
+            d = Dist(
+                "choice",
+                (("values", tuple(_coerce_preset_value(pname, x, where) for x in d.arg("values"))),),
+            )
+        return Parameter(pname, pk, path, dist=d)
+
+
+def _operators(data: Mapping[str, Any], src: str) -> tuple[int, dict[str, Any]]:
+    """(how many operators, each operator parameter's distribution) of [operators]."""
     ops = data.get("operators")
     if not isinstance(ops, Mapping):
         raise ConfigError(
@@ -614,6 +521,11 @@ def parse_spec(
                 f"{sorted(OPERATOR_PARAMETERS)}",
             )
         dists[k] = parse_dist(v, _where(src, "operators", k))
+    return n_ops, dists
+
+
+def _workspace_table(data: Mapping[str, Any], src: str, ws_fn: Any) -> Any:
+    """The spec's [workspace] table, or None."""
     ws_table = data.get("workspace")
     if ws_table is not None:
         if not isinstance(ws_table, Mapping):
@@ -624,30 +536,7 @@ def parse_spec(
                 dict(ws_table),
                 "nothing: this vfkit has no vfkit.workspace.workspace_from_table",
             )
-    spec = SweepSpec(
-        name=name,
-        source=src,
-        base_dir=str(base_dir),
-        seed=seed,
-        conditions=tuple(conds),
-        trials=trials,
-        timeout_s=float(timeout) if timeout is not None else None,
-        operator_model=model,
-        common_random_numbers=crn,
-        kind=kind,
-        samples=samples,
-        parameters=tuple(params),
-        n_operators=n_ops,
-        operator_dists=tuple(sorted(dists.items())),
-        presets=presets,
-        workspace_table=copy.deepcopy(dict(ws_table)) if ws_table is not None else None,
-        data=copy.deepcopy(dict(data)),
-    )
-    # every design point's presets now (cheap), so a bad value is refused before anything runs
-    for i, values in enumerate(design_values(spec)):
-        point_presets(spec, i, values)
-    population(spec)  # the draws are checked too
-    return spec
+    return ws_table
 
 
 # ---------------------------------------------------------------------------------------
