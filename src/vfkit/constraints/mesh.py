@@ -82,6 +82,13 @@ R_FACE, R_VA, R_VB, R_VC, R_EAB, R_EBC, R_ECA = 0, 1, 2, 3, 4, 5, 6
 INERT_W = 1.0
 INERT_V = -1.0
 _LEAF = 4
+#: the coplanarity tolerances (``TriMesh._tolerances``, docs/anatomy.md): faces are one plane
+#: when their normals differ by at most this angle (rad) ...
+FLAT_ANGLE_RAD = 1e-3
+#: ... and each one's vertices lie within this fraction of the mesh's largest coordinate
+#: magnitude (but at least ``FLAT_OFFSET_MIN_M``) of the other's plane
+FLAT_OFFSET_REL = 2e-6
+FLAT_OFFSET_MIN_M = 1e-9
 
 
 # -- the mesh and its hygiene --------------------------------------------------------------------
@@ -201,18 +208,35 @@ class TriMesh:
         h1, h2 = order[start[two]], order[start[two] + 1]
         return two, h1 % nf, h1 // nf, np.stack([h2 % nf, h2 // nf])
 
+    def _tolerances(self) -> tuple[float, float]:
+        """(offset m, cos of the angle): two faces are one plane when each one's vertices lie
+        within ``FLAT_OFFSET_REL`` of the largest coordinate (at least ``FLAT_OFFSET_MIN_M``)
+        of the other's plane and their normals within ``FLAT_ANGLE_RAD``: float32 rounding
+        (an STL) moves a vertex by 6e-8 of its coordinate, far less."""
+        big = float(np.abs(self.V).max()) if len(self.V) else 0.0
+        return max(FLAT_OFFSET_MIN_M, FLAT_OFFSET_REL * big), math.cos(FLAT_ANGLE_RAD)
+
     def _kinds(self, nv: int) -> tuple[np.ndarray, np.ndarray]:
-        """Edge kinds (flat: equal normals; convex: face 2's third vertex behind face 1's
-        plane; concave: in front; boundary: one face) and vertex kinds from their edges'."""
+        """Edge kinds (flat: its faces one plane to the tolerances, ``_tolerances``; convex:
+        face 2's third vertex behind face 1's plane; concave: in front; boundary: one face).
+        Vertex kinds follow from their edges' (``vertex_kinds``)."""
         F, N, V = self.F, self.N, self.V
+        tol, cmin = self._tolerances()
         kind = np.full(len(self.edges), BOUNDARY, dtype=np.int64)
         two, f1, k1, (f2, k2) = self._edge_faces()
         w2 = F[f2, (k2 + 2) % 3]
+        w1 = F[f1, (k1 + 2) % 3]
         a = F[f1, k1]
         side = ((V[w2] - V[a]) * N[f1]).sum(axis=1)
-        dn = N[f2] - N[f1]
-        flat = (dn * dn).sum(axis=1) <= 1e-18
+        side1 = ((V[w1] - V[a]) * N[f2]).sum(axis=1)
+        cosang = (N[f1] * N[f2]).sum(axis=1)
+        flat = (cosang >= cmin) & (np.abs(side) <= tol) & (np.abs(side1) <= tol)
         kind[two] = np.where(flat, FLAT, np.where(side < 0.0, CONVEX, CONCAVE))
+        return kind, self.vertex_kinds(kind, nv)
+
+    def vertex_kinds(self, kind: np.ndarray, nv: int) -> np.ndarray:
+        """Vertex kinds from their edges': flat (all flat), convex, boundary, concave, or
+        saddle (concave and convex or boundary edges meet)."""
         seen = np.zeros((nv, 5), dtype=bool)
         seen[self.edges[:, 0], kind] = True
         seen[self.edges[:, 1], kind] = True
@@ -222,7 +246,7 @@ class TriMesh:
         vk[seen[:, BOUNDARY]] = BOUNDARY
         vk[seen[:, CONCAVE]] = CONCAVE
         vk[seen[:, CONCAVE] & convexish] = SADDLE
-        return kind, vk
+        return vk
 
     def _pseudonormals(self) -> tuple[Array, Array]:
         """The edges' normals (the sum of their faces') and the vertices' angle-weighted
@@ -243,8 +267,12 @@ class TriMesh:
         return np.ascontiguousarray(en), np.ascontiguousarray(vn)
 
     def _plane_groups(self) -> np.ndarray:
-        """The faces' groups across flat edges (connected components): one plane row per
-        group, named by its lowest face."""
+        """The faces' groups across flat edges, each one plane: a connected component whose
+        faces all lie within the tolerances (``_tolerances``) of its lowest face's plane is
+        one group; another is split, grown from its lowest unassigned face across flat edges
+        to faces within the tolerances of that face's plane. Flat edges between groups become
+        convex or concave (their side), and the vertex kinds follow. One plane row per group,
+        named by its lowest face (whose plane the row is)."""
         from scipy.sparse import coo_matrix
         from scipy.sparse.csgraph import connected_components
 
@@ -255,7 +283,58 @@ class TriMesh:
         _, labels = connected_components(g, directed=False)
         lowest = np.full(labels.max() + 1, nf, dtype=np.int64)
         np.minimum.at(lowest, labels, np.arange(nf))
-        return lowest[labels]
+        group = lowest[labels]
+        bad = ~self._in_plane(group)
+        if bad.any():
+            group = self._split_groups(group, np.unique(group[bad]), f1[flat], f2[flat])
+        # flat edges between two groups are creases after all
+        across = flat & (group[f1] != group[f2])
+        if across.any():
+            e = two[across]
+            F, N, V = self.F, self.N, self.V
+            _, _, k1, (ff2, k2) = self._edge_faces()
+            w2 = F[ff2[across], (k2[across] + 2) % 3]
+            side = ((V[w2] - V[F[f1[across], k1[across]]]) * N[f1[across]]).sum(axis=1)
+            self.edge_kind[e] = np.where(side < 0.0, CONVEX, CONCAVE)
+            self.vertex_kind = self.vertex_kinds(self.edge_kind, len(V))
+        return group
+
+    def _in_plane(self, group: np.ndarray) -> np.ndarray:
+        """Per face: its vertices within the offset tolerance of its group's plane and its
+        normal within the angle tolerance of the group's."""
+        tol, cmin = self._tolerances()
+        n, d = self.N[group], self.d[group]
+        off = np.abs(np.einsum("fkj,fj->fk", self.V[self.F], n) - d[:, None]).max(axis=1)
+        return (off <= tol) & ((self.N * n).sum(axis=1) >= cmin)
+
+    def _split_groups(self, group: np.ndarray, comps: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """The components ``comps`` (by their lowest face) that are not one plane, split by
+        growing groups from their lowest unassigned face (``_plane_groups``)."""
+        tol, cmin = self._tolerances()
+        nbr: dict[int, list[int]] = {}
+        sel = np.isin(group[a], comps)
+        for i, j in zip(a[sel].tolist(), b[sel].tolist()):
+            nbr.setdefault(i, []).append(j)
+            nbr.setdefault(j, []).append(i)
+        out = group.copy()
+        todo = set(np.flatnonzero(np.isin(group, comps)).tolist())
+        while todo:
+            seed = min(todo)
+            n, d = self.N[seed], self.d[seed]
+            todo.discard(seed)
+            out[seed] = seed
+            stack = [seed]
+            while stack:
+                f = stack.pop()
+                for h in nbr.get(f, ()):
+                    if h not in todo:
+                        continue
+                    off = np.abs(self.V[self.F[h]] @ n - d).max()
+                    if off <= tol and float(self.N[h] @ n) >= cmin:
+                        todo.discard(h)
+                        out[h] = seed
+                        stack.append(h)
+        return out
 
     def feature_name(self, f: int, region: int) -> str:
         """'face 12', 'edge 3-7' or 'vertex 5' (0-based indices of the welded mesh)."""
@@ -806,7 +885,8 @@ KM_FACE, KM_TIP, KM_SHAFT = 0, 1, 2
 def feature_keys(m: TriMesh, kmode: int) -> np.ndarray:
     """Per face, the row key of each closest-feature region (R_FACE, R_VA .. R_ECA: faces x 7)
     under ``kmode`` (the merging rule of ``mesh_rows``: KM_FACE one key per face, KM_TIP and
-    KM_SHAFT per merged feature; a concave feature is the face's plane for a tooltip)."""
+    KM_SHAFT per feature: the interior, a flat edge or a flat vertex is the face's plane group;
+    any other edge or vertex is itself, whatever its kind)."""
     nf = m.n_faces
     if kmode == KM_FACE:
         return np.repeat((K_FACE * KEY_BASE + np.arange(nf, dtype=np.int64))[:, None], 7, axis=1)
@@ -815,13 +895,9 @@ def feature_keys(m: TriMesh, kmode: int) -> np.ndarray:
     out[:, R_FACE] = plane
     for k in range(3):
         vtx = m.F[:, k]
-        kind = m.vertex_kind[vtx]
-        as_plane = (kind == FLAT) | ((kind == CONCAVE) & (kmode == KM_TIP))
-        out[:, R_VA + k] = np.where(as_plane, plane, K_VERTEX * KEY_BASE + vtx)
+        out[:, R_VA + k] = np.where(m.vertex_kind[vtx] == FLAT, plane, K_VERTEX * KEY_BASE + vtx)
         e = m.face_edges[:, k]
-        kind = m.edge_kind[e]
-        as_plane = (kind == FLAT) | ((kind == CONCAVE) & (kmode == KM_TIP))
-        out[:, R_EAB + k] = np.where(as_plane, plane, K_EDGE * KEY_BASE + e)
+        out[:, R_EAB + k] = np.where(m.edge_kind[e] == FLAT, plane, K_EDGE * KEY_BASE + e)
     return out
 
 
@@ -863,13 +939,10 @@ def face_records(T: Array, order: np.ndarray, KT: np.ndarray, d: Array, flags: n
 
 
 def plane_flags(m: TriMesh) -> np.ndarray:
-    """Per face the ``RI_FLAGS`` mask: bit R_FACE always, bit R_VA + k for a concave vertex k,
-    bit R_EAB + k for a concave edge k (their tooltip rows are the face's plane)."""
-    out = np.ones(m.n_faces, dtype=np.int64)
-    for k in range(3):
-        out |= (m.vertex_kind[m.F[:, k]] == CONCAVE).astype(np.int64) << (R_VA + k)
-        out |= (m.edge_kind[m.face_edges[:, k]] == CONCAVE).astype(np.int64) << (R_EAB + k)
-    return out
+    """Per face the ``RI_FLAGS`` mask: bit R_FACE (the interior's tooltip row is the face's
+    plane). An edge's or vertex's row is its distance whatever its kind: a plane row where the
+    closest point is not inside the face could wall the tool off free space beyond it."""
+    return np.ones(m.n_faces, dtype=np.int64)
 
 
 def mesh_records(m: TriMesh, kmode: int) -> tuple[Array, np.ndarray]:
@@ -1311,28 +1384,80 @@ def mesh_rows(F, N, d, face_edges, en, vn, R, RI, ob, ni,  # type: ignore[no-unt
     return k
 
 
+#: the cones of ``select_rows`` (cosines of their half-angles: 0.5, 2, 5, 10, 20, 30, 45, 60, 90
+#: and 180 degrees), tried in turn until the rows they keep fit the budget
+CONE_COS = (0.9999619230641713, 0.9993908270190958, 0.9961946980917455, 0.984807753012208,
+            0.9396926207859084, 0.8660254037844387, 0.7071067811865476, 0.5, 0.0, -1.0)
+
+
 @njit(cache=True)
-def assign_slots(nr, out_key, out_D, prev_keys, slot_idx, new_keys, sel, used):  # type: ignore[no-untyped-def]
-    """The nearest ``len(prev_keys)`` rows (by |D|; the lower row index among ties) into the
-    slots, each key in the slot it had (``prev_keys``, -1 free); slot_idx[s] the row in slot
-    s (-1 inert), new_keys[s] its key. Work: sel (len(prev_keys) ints), used (nr bools)."""
-    m = prev_keys.shape[0]
-    ns = min(nr, m)
+def select_rows(nr, out_D, out_n, m, sel, used, order):  # type: ignore[no-untyped-def]
+    """The rows that fill m slots when there are more (nr > m): for the narrowest cone of
+    ``CONE_COS`` for which it gives at most m, the rows in the order (|D|, row) skipping each
+    whose normal is within the cone of one already kept; then the nearest others up to m.
+    Every row left out has a kept row at most as far whose normal is within that cone of its
+    own: every direction of approach keeps its nearest row (docs/anatomy.md). Into sel (m
+    ints); work: used (nr bools), order (nr ints). Returns how many (m)."""
+    for i in range(nr):
+        order[i] = i
+    for t in range(1, nr):  # insertion sort by |D| (nr is small)
+        i = order[t]
+        u = t - 1
+        while u >= 0 and abs(out_D[order[u]]) > abs(out_D[i]):
+            order[u + 1] = order[u]
+            u -= 1
+        order[u + 1] = i
+    ns = 0
+    for ci in range(len(CONE_COS)):
+        c = CONE_COS[ci]
+        ns = 0
+        for t in range(nr):
+            j = order[t]
+            ok = True
+            for q in range(ns):
+                k = sel[q]
+                if out_n[j, 0] * out_n[k, 0] + out_n[j, 1] * out_n[k, 1] + out_n[j, 2] * out_n[k, 2] > c:
+                    ok = False
+                    break
+            if ok:
+                if ns == m:
+                    ns = m + 1
+                    break
+                sel[ns] = j
+                ns += 1
+        if ns <= m:
+            break
+    if ns > m:  # (m = 1 and two opposite rows) the nearest
+        ns = 0
     for j in range(nr):
         used[j] = False
-    if nr > m:  # m passes of a minimum search (m is small)
-        for i in range(ns):
-            best = -1
-            for j in range(nr):
-                if not used[j] and (best < 0 or abs(out_D[j]) < abs(out_D[best])):
-                    best = j
-            sel[i] = best
-            used[best] = True
-        for j in range(nr):
-            used[j] = False
+    for q in range(ns):
+        used[sel[q]] = True
+    t = 0
+    while ns < m and t < nr:
+        j = order[t]
+        if not used[j]:
+            sel[ns] = j
+            used[j] = True
+            ns += 1
+        t += 1
+    return ns
+
+
+@njit(cache=True)
+def assign_slots(nr, out_key, out_D, out_n, prev_keys, slot_idx, new_keys, sel, used, order):  # type: ignore[no-untyped-def]
+    """The rows into the slots: all of them when they fit, else those ``select_rows`` keeps;
+    each key in the slot it had (``prev_keys``, -1 free); slot_idx[s] the row in slot s (-1
+    inert), new_keys[s] its key. Work: sel (len(prev_keys) ints), used, order (nr each)."""
+    m = prev_keys.shape[0]
+    ns = min(nr, m)
+    if nr > m:
+        select_rows(nr, out_D, out_n, m, sel, used, order)
     else:
         for i in range(ns):
             sel[i] = i
+    for j in range(nr):
+        used[j] = False
     for s in range(m):
         slot_idx[s] = -1
         new_keys[s] = -1
@@ -1382,15 +1507,15 @@ def write_rows(slot_idx, out_D, out_n, out_u, base, d_row, eta, ox, oy, oz, use_
 
 #: mesh_step's integer settings (``dims``) and float parameters (``prm``)
 (D_NV, D_NF, D_NN, D_NE, D_CAP, D_ROWS, D_BASE, D_SHAFT, D_MERGE, D_RESID, D_UPDATE, D_NR,
- D_CHANGED, D_CLOSED, D_BOXES, D_FACES, D_NCHANGES, D_MOVING, D_OWNLEN) = range(19)
-N_DIMS = 19
+ D_CHANGED, D_CLOSED, D_BOXES, D_FACES, D_NCHANGES, D_MOVING, D_OWNLEN, D_OVER, D_NOVER) = range(21)
+N_DIMS = 21
 P_R, P_BACK, P_L, P_DROW, P_ETA, P_X, P_LV, P_OD, P_MOT = 0, 1, 2, 3, 4, 5, 8, 11, 14
 N_PRM = 21
 
 
 def work_sizes(cap: int, rows: int, nn: int) -> tuple[int, int]:
     """The float and int work buffers' sizes (``_work``'s layout)."""
-    return 10 * cap + 4 * nn + 1 + 28, 9 * cap + 4 * rows + 4 * nn + 1 + int(hash_size(cap))
+    return 10 * cap + 4 * nn + 1 + 28, 10 * cap + 4 * rows + 4 * nn + 1 + int(hash_size(cap))
 
 
 def pack_mesh(m: TriMesh, kmode: int = KM_TIP) -> tuple[Array, np.ndarray, int]:
@@ -1448,8 +1573,10 @@ def _work(fw, iw, cap, m, nn):  # type: ignore[no-untyped-def]
     perm = iw[o + cap : o + 2 * cap]
     o += 2 * cap
     ht = iw[o : o + hash_size(cap)]
+    o += hash_size(cap)
+    order = iw[o : o + cap]
     return (cq, cs, cd, rD, rn, ru, hk, bp, p1, cf, creg, rkey, rf, rreg, slot, keys, new_keys, sel, used, ck,
-            hn, cache, cj, perm, ht)
+            hn, cache, cj, perm, ht, order)
 
 
 @njit(cache=True)
@@ -1478,7 +1605,7 @@ def mesh_core(fm, im, dims, prm, fw, iw):  # type: ignore[no-untyped-def]
     F = im[0 : 3 * nf].reshape(nf, 3)
     fe = im[3 * nf : 6 * nf].reshape(nf, 3)
     (cq, cs, cd, rD, rn, ru, hk, bp, p1, cf, creg, rkey, rf, rreg, slot, keys, new_keys, sel, used, ck,
-     hn, cache, cj, perm, ht) = _work(fw, iw, cap, m, nn)
+     hn, cache, cj, perm, ht, order) = _work(fw, iw, cap, m, nn)
     cnt = dims[D_BOXES : D_FACES + 1]
     cnt[0] = 0
     cnt[1] = 0
@@ -1487,7 +1614,8 @@ def mesh_core(fm, im, dims, prm, fw, iw):  # type: ignore[no-untyped-def]
                    dims[D_MERGE] != 0, dims[D_CLOSED] != 0, cf, creg, cq, cs, cd, cj, perm, rkey, rD, rn, ru,
                    rf, rreg, ck, hk, hn, ht, cnt, bp, p1, cache)
     dims[D_NR] = nr
-    assign_slots(nr, rkey, rD, keys, slot, new_keys, sel, used)
+    assign_slots(nr, rkey, rD, rn, keys, slot, new_keys, sel, used, order)
+    dims[D_OVER] = nr > m
     changed = 0
     for s in range(m):
         if new_keys[s] != keys[s]:
@@ -1495,6 +1623,7 @@ def mesh_core(fm, im, dims, prm, fw, iw):  # type: ignore[no-untyped-def]
     dims[D_CHANGED] = changed
     if dims[D_UPDATE] != 0:
         dims[D_NCHANGES] += changed
+        dims[D_NOVER] += nr > m
         for s in range(m):
             keys[s] = new_keys[s]
     return nr
@@ -1770,6 +1899,12 @@ class MeshKeepOut(RowConstraint):
         """How often the set of row features changed between successive steps (fills or
         compiled steps; a counter for tests)."""
         return 0 if self._packed is None else int(self._packed[2][D_NCHANGES])
+
+    @property
+    def budget_hits(self) -> int:
+        """How many steps (fills or compiled steps) found more rows than ``max_rows``: their
+        slots got the rows ``select_rows`` keeps (every direction of approach)."""
+        return 0 if self._packed is None else int(self._packed[2][D_NOVER])
 
     # -- the query and the rows ------------------------------------------------------------------
     def _offset(self, t: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
