@@ -284,9 +284,10 @@ class TriMesh:
         lowest = np.full(labels.max() + 1, nf, dtype=np.int64)
         np.minimum.at(lowest, labels, np.arange(nf))
         group = lowest[labels]
-        bad = ~self._in_plane(group)
+        bad = ~self._in_plane(group, *self._group_planes(group))
         if bad.any():
             group = self._split_groups(group, np.unique(group[bad]), f1[flat], f2[flat])
+        self.group_normal, self.group_offset = self._group_planes(group)
         # flat edges between two groups are creases after all
         across = flat & (group[f1] != group[f2])
         if across.any():
@@ -299,11 +300,34 @@ class TriMesh:
             self.vertex_kind = self.vertex_kinds(self.edge_kind, len(V))
         return group
 
-    def _in_plane(self, group: np.ndarray) -> np.ndarray:
-        """Per face: its vertices within the offset tolerance of its group's plane and its
-        normal within the angle tolerance of the group's."""
+    def _group_planes(self, group: np.ndarray) -> tuple[Array, Array]:
+        """Per face index g, the plane of the group named g (faces x 3 unit normals, faces
+        offsets; a face's own plane where it names no group): the area-weighted mean normal of
+        the group's faces and their mean offset along it (area-weighted centroids), so the
+        float32 rounding of one face does not tilt a large group's plane. A one-face group's
+        plane is its face's, exactly."""
+        F, V = self.F, self.V
+        cr = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+        area = np.sqrt((cr * cr).sum(axis=1))
+        n = np.zeros_like(self.N)
+        np.add.at(n, group, cr)
+        count = np.bincount(group, minlength=len(F))
+        n /= np.maximum(np.sqrt((n * n).sum(axis=1)), 1e-300)[:, None]
+        cen = V[F].mean(axis=1)
+        off = np.zeros(len(F))
+        np.add.at(off, group, area * (cen * n[group]).sum(axis=1))
+        wsum = np.zeros(len(F))
+        np.add.at(wsum, group, area)
+        off /= np.maximum(wsum, 1e-300)
+        single = count <= 1
+        n[single], off[single] = self.N[single], self.d[single]
+        return np.ascontiguousarray(n), off
+
+    def _in_plane(self, group: np.ndarray, gn: Array, gd: Array) -> np.ndarray:
+        """Per face: its vertices within the offset tolerance of its group's plane (gn, gd:
+        ``_group_planes``) and its normal within the angle tolerance of the group's."""
         tol, cmin = self._tolerances()
-        n, d = self.N[group], self.d[group]
+        n, d = gn[group], gd[group]
         off = np.abs(np.einsum("fkj,fj->fk", self.V[self.F], n) - d[:, None]).max(axis=1)
         return (off <= tol) & ((self.N * n).sum(axis=1) >= cmin)
 
@@ -1360,14 +1384,15 @@ def mesh_rows(F, N, d, face_edges, en, vn, R, RI, ob, ni,  # type: ignore[no-unt
         j = cj[i]
         u = cs[i] * L if shaft else 0.0
         xx, xy, xz = x[0] - u * lvec[0], x[1] - u * lvec[1], x[2] - u * lvec[2]
-        # the face's plane for a tooltip whose closest point is inside the face or on a
-        # concave feature; else the distance (a shaft's closest point moves along it)
+        # the plane of the face's group (N, d: ``TriMesh.group_normal``, ``group_offset``;
+        # unmerged, the face's) for a tooltip whose closest point is inside the face; else
+        # the distance (a shaft's closest point moves along it)
         if not shaft and (RI[j, RI_FLAGS] >> reg) & 1 != 0:
-            g0 = RI[j, RI_GROUP] if merge else f
-            if g0 == f:
+            if not merge:
                 nx, ny, nz = R[j, 9], R[j, 10], R[j, 11]
                 D = xx * nx + xy * ny + xz * nz - R[j, 12]
             else:
+                g0 = RI[j, RI_GROUP]
                 nx, ny, nz = N[g0, 0], N[g0, 1], N[g0, 2]
                 D = xx * nx + xy * ny + xz * nz - d[g0]
         else:
@@ -1381,7 +1406,54 @@ def mesh_rows(F, N, d, face_edges, en, vn, R, RI, ob, ni,  # type: ignore[no-unt
                 D = sg * dist
         out_key[t], out_D[t], out_u[t], out_f[t], out_reg[t] = ck[i], D, u, f, reg
         out_n[t, 0], out_n[t, 1], out_n[t, 2] = nx, ny, nz
+    if merge and not shaft:
+        return drop_hidden(k, x, R, RI, cj, perm, out_key, out_D, out_n, out_u, out_f, out_reg)
     return k
+
+
+#: a feature at most this far in front of a plane row's plane counts as behind it (m)
+HIDDEN_EPS_M = 1e-6
+#: a region's vertices in a face record (R_FACE unused; a vertex, then an edge's two)
+_REG_V0 = (0, 0, 1, 2, 0, 1, 2)
+_REG_V1 = (0, 0, 1, 2, 1, 2, 0)
+
+
+@njit(cache=True)
+def drop_hidden(k, x, R, RI, cj, perm, out_key, out_D, out_n, out_u, out_f, out_reg):  # type: ignore[no-untyped-def]
+    """The tooltip's rows without the edge and vertex rows whose feature lies wholly behind
+    (or at most ``HIDDEN_EPS_M`` in front of) the plane of one of the plane rows: for every
+    point y, |y - p| >= <y - p, n> >= (<y, n> - d) - eps for each such feature point p, so the
+    plane row keeps the feature at least d_safe - eps away and its row adds nothing. The rows
+    keep their order; returns how many are left (row t's candidate is perm[t], its face
+    record cj[perm[t]]; x the tooltip)."""
+    out = 0
+    for t in range(k):
+        reg = out_reg[t]
+        j = cj[perm[t]]
+        hidden = False
+        if not ((RI[j, RI_FLAGS] >> reg) & 1 != 0):  # an edge or vertex row
+            a, b = _REG_V0[reg], _REG_V1[reg]
+            for p in range(k):
+                jp = cj[perm[p]]
+                if (RI[jp, RI_FLAGS] >> out_reg[p]) & 1 == 0:
+                    continue  # not a plane row
+                nx, ny, nz = out_n[p, 0], out_n[p, 1], out_n[p, 2]
+                # the plane row's plane: <y, n> - (<x, n> - D) at the tool point x
+                ha = R[j, 3 * a] * nx + R[j, 3 * a + 1] * ny + R[j, 3 * a + 2] * nz
+                hb = R[j, 3 * b] * nx + R[j, 3 * b + 1] * ny + R[j, 3 * b + 2] * nz
+                off = x[0] * nx + x[1] * ny + x[2] * nz - out_D[p]  # the row's plane: <y, n> = off
+                if max(ha, hb) - off <= HIDDEN_EPS_M:
+                    hidden = True
+                    break
+        if hidden:
+            continue
+        if out != t:
+            out_key[out], out_D[out], out_u[out], out_f[out], out_reg[out] = (
+                out_key[t], out_D[t], out_u[t], out_f[t], out_reg[t])
+            out_n[out, 0], out_n[out, 1], out_n[out, 2] = out_n[t, 0], out_n[t, 1], out_n[t, 2]
+            perm[out] = perm[t]
+        out += 1
+    return out
 
 
 #: the cones of ``select_rows`` (cosines of their half-angles: 0.5, 2, 5, 10, 20, 30, 45, 60, 90
@@ -1524,7 +1596,8 @@ def pack_mesh(m: TriMesh, kmode: int = KM_TIP) -> tuple[Array, np.ndarray, int]:
     nodes. The float buffer starts on a 64-byte boundary with the nodes, so each node is four
     whole cache lines."""
     R, ob = mesh_records(m, kmode)
-    parts = [ob.view(np.float64).ravel(), R.ravel(), m.V.ravel(), m.N.ravel(), m.d, m.edge_normal.ravel(),
+    parts = [ob.view(np.float64).ravel(), R.ravel(), m.V.ravel(), m.group_normal.ravel(), m.group_offset,
+             m.edge_normal.ravel(),
              m.vertex_normal.ravel()]
     size = sum(len(x) for x in parts)
     buf = np.empty(size + 8)
