@@ -204,6 +204,15 @@ class ControlResult(NamedTuple):
         """``status == OPTIMAL``."""
         return self.status == OPTIMAL
 
+    @property
+    def row_budget_hits(self) -> int:
+        """How many steps so far found more mesh keep-out rows than a constraint's
+        ``max_rows`` (summed over the controller's mesh keep-outs, as of now: a counter that
+        the step increments; docs/anatomy.md). 0 for a result built without a controller."""
+        if self.row_table is None:
+            return 0
+        return sum(int(getattr(con, "budget_hits", 0)) for con, _, _ in self.row_table.blocks)
+
     def diagnostics(self) -> dict[str, RowDiagnostic]:
         """Every constraint row of this step by label: (distance_m, bound_m, slack_m, active),
         see ``RowDiagnostic``. Computed on call from numbers the step kept (the compiled

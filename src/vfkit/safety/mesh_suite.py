@@ -1,6 +1,6 @@
 """The generated mesh suite: closed-loop drives of R2's tooltip and shaft into generated meshes.
 
-Each mesh (``vfkit.constraints.mesh_generate``: creases of 20-170 degrees, concave corners of
+Each mesh (``vfkit.constraints.mesh.generate``: creases of 20-170 degrees, concave corners of
 two and three planes, pits, saddles, bowls, slabs thinner than ``2 d_safe``; fine and coarse,
 some with noise) is written as a float64 OBJ (m) or a float32 binary STL (mm), placed rigidly
 at random near R2's tooltip, and loaded as a user's file. Each drive moves R2's target from
@@ -31,7 +31,13 @@ from typing import Any
 
 import numpy as np
 
-from vfkit.constraints.mesh_generate import GeneratedMesh, generate_mesh, random_rotation, write_obj, write_stl
+from vfkit.constraints.mesh.generate import (
+    GeneratedMesh,
+    generate_mesh,
+    random_rotation,
+    write_obj,
+    write_stl,
+)
 from vfkit.quat import Array
 
 DT = 1e-3
@@ -262,7 +268,8 @@ def drive(ws: Any, path: str, units: str, g: GeneratedMesh, fi: int, shaft: bool
     return {
         "mesh": g.name, "kind": g.kind, "file": Path(path).suffix, "feature": f.kind, "shaft_drive": shaft,
         "worst_tip_margin_m": worst[0], "worst_shaft_margin_m": worst[1], "qp_failures": fails,
-        "tip_budget_hits": tip.budget_hits, "shaft_budget_hits": sh.budget_hits, "steps": int(round(T_END / DT)),
+        "tip_budget_hits": tip.budget_hits, "shaft_budget_hits": sh.budget_hits,
+        "steps": int(round(T_END / DT)),
         "reach_m": reach, "free_run_to_target_m": free,
     }
 
@@ -273,7 +280,7 @@ def run_mesh(seed: int, drives: int, folder: str) -> list[dict[str, Any]]:
 
     ws = build_workspace()
     rng = np.random.default_rng(np.random.SeedSequence([seed, 271]))
-    from vfkit.constraints.mesh_generate import KINDS
+    from vfkit.constraints.mesh.generate import KINDS
 
     g0 = generate_mesh(seed, kind=KINDS[seed % len(KINDS)], d_safe_m=TIP_D_M)
     stl = (seed // len(KINDS)) % 2 == 1
@@ -318,7 +325,7 @@ def summarize(drives: list[dict[str, Any]], wall_s: float) -> dict[str, Any]:
         "qp_failures": sum(d["qp_failures"] for d in drives),
         "tip_steps_over_row_budget": sum(d["tip_budget_hits"] for d in drives),
         "shaft_steps_over_row_budget": sum(d["shaft_budget_hits"] for d in drives),
-        "free_runs_to_target_worst_mm": max((d["free_run_to_target_m"] or 0.0 for d in drives), default=0) * 1e3,
+        "free_runs_to_target_worst_mm": 1e3 * max(d["free_run_to_target_m"] or 0.0 for d in drives),
         "reach_targets": len(reach), "reached_within_0.1mm": int(sum(r <= REACH_M for r in reach)),
         "worst_reach_mm": max(reach) * 1e3 if reach else None,
         "by_kind": {k: int(sum(d["kind"] == k for d in drives)) for k in sorted({d["kind"] for d in drives})},

@@ -153,7 +153,8 @@ def _feature_list(kind: str, p: dict[str, float]) -> list[Feature]:
     elif kind == "pit4":
         out.append(Feature("vertex", np.array([0.0, 0.0, -p["depth"]]), z, np.zeros(3)))
         r = p["depth"] / p["slope"]
-        out.append(Feature("crease", np.array([0.5 * r, 0.5 * r, -0.5 * p["depth"]]), z, _unit([1.0, 1.0, 0.0])))
+        mid = np.array([0.5 * r, 0.5 * r, -0.5 * p["depth"]])
+        out.append(Feature("crease", mid, z, _unit([1.0, 1.0, 0.0])))
         out.append(Feature("rim", np.array([r, 0.0, 0.0]), _unit(z + _unit([-p["slope"], 0.0, 1.0])), ey))
     elif kind == "saddle":
         out.append(Feature("saddle", np.zeros(3), z, ey))
@@ -170,7 +171,8 @@ def _feature_list(kind: str, p: dict[str, float]) -> list[Feature]:
     return out
 
 
-def _top(kind: str, rng: np.random.Generator, half: float, d_safe: float) -> tuple[object, list[float], dict[str, float]]:
+def _top(kind: str, rng: np.random.Generator, half: float, d_safe: float
+         ) -> tuple[object, list[float], dict[str, float]]:
     """The height function of a top, its kinks' grid coordinates and its parameters."""
     p: dict[str, float] = {}
     if kind == "crease":
@@ -188,7 +190,8 @@ def _top(kind: str, rng: np.random.Generator, half: float, d_safe: float) -> tup
             return (lambda X, Y: np.clip(s * X, -dep, 0.0)), [x0, 0.0], p
         if kind == "corner3":
             return (lambda X, Y: np.clip(np.maximum(s * X, s * Y), -dep, 0.0)), [x0, 0.0], p
-        return (lambda X, Y: np.minimum(0.0, np.maximum(s * np.abs(X), s * np.abs(Y)) - dep)), [0.0, x0, -x0], p
+        pit = lambda X, Y: np.minimum(0.0, np.maximum(s * np.abs(X), s * np.abs(Y)) - dep)  # noqa: E731
+        return pit, [0.0, x0, -x0], p
     if kind == "saddle":
         p["a"], p["b"] = float(rng.uniform(0.2, 2.0)), float(rng.uniform(0.2, 2.0))
         a, b = p["a"], p["b"]
