@@ -16,8 +16,10 @@ SI units (m).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -59,7 +61,7 @@ class GeneratedMesh:
         return GeneratedMesh(self.name, self.kind, self.V @ R.T + origin, self.F, feats, self.angle_deg)
 
 
-def _unit(v: Array) -> Array:
+def _unit(v: Any) -> Array:
     return np.asarray(v, dtype=float) / float(np.linalg.norm(v))
 
 
@@ -75,7 +77,7 @@ def _grid(half_m: float, step_m: float, breaks: list[float]) -> Array:
 
 
 def heightfield_box(
-    h: object, xs: Array, *, bottom_m: float, crossed: bool = True, noise_m: float = 0.0,
+    h: Callable[[Array, Array], Any], xs: Array, *, bottom_m: float, crossed: bool = True, noise_m: float = 0.0,
     rng: np.random.Generator | None = None,
 ) -> tuple[Array, np.ndarray]:
     """A closed box: the top z = h(x, y) on the grid xs x xs (each cell split in four at its
@@ -83,7 +85,7 @@ def heightfield_box(
     bottom at z = bottom_m; outward winding. ``noise_m``: N(0, noise) on the inner top heights."""
     n = len(xs)
     X, Y = np.meshgrid(xs, xs, indexing="ij")
-    Z = np.asarray(h(X, Y), dtype=float)  # type: ignore[operator]
+    Z = np.array(h(X, Y), dtype=np.float64)
     if noise_m > 0.0 and rng is not None:
         Z[1:-1, 1:-1] += rng.normal(scale=noise_m, size=(n - 2, n - 2))
     V = [np.column_stack([X.ravel(), Y.ravel(), Z.ravel()])]
@@ -92,7 +94,7 @@ def heightfield_box(
     nv = n * n
     if crossed:
         CX, CY = np.meshgrid(0.5 * (xs[:-1] + xs[1:]), 0.5 * (xs[:-1] + xs[1:]), indexing="ij")
-        CZ = np.asarray(h(CX, CY), dtype=float)  # type: ignore[operator]
+        CZ = np.array(h(CX, CY), dtype=np.float64)
         if noise_m > 0.0 and rng is not None:
             CZ += rng.normal(scale=noise_m, size=CZ.shape)
         V.append(np.column_stack([CX.ravel(), CY.ravel(), CZ.ravel()]))
@@ -172,7 +174,7 @@ def _feature_list(kind: str, p: dict[str, float]) -> list[Feature]:
 
 
 def _top(kind: str, rng: np.random.Generator, half: float, d_safe: float
-         ) -> tuple[object, list[float], dict[str, float]]:
+         ) -> tuple[Callable[[Array, Array], Any], list[float], dict[str, float]]:
     """The height function of a top, its kinks' grid coordinates and its parameters."""
     p: dict[str, float] = {}
     if kind == "crease":
