@@ -77,7 +77,8 @@ def _grid(half_m: float, step_m: float, breaks: list[float]) -> Array:
 
 
 def heightfield_box(
-    h: Callable[[Array, Array], Any], xs: Array, *, bottom_m: float, crossed: bool = True, noise_m: float = 0.0,
+    h: Callable[[Array, Array], Any], xs: Array, *, bottom_m: float, crossed: bool = True,
+    noise_m: float = 0.0,
     rng: np.random.Generator | None = None,
 ) -> tuple[Array, np.ndarray]:
     """A closed box: the top z = h(x, y) on the grid xs x xs (each cell split in four at its
