@@ -332,11 +332,14 @@ def summarize(drives: list[dict[str, Any]], wall_s: float) -> dict[str, Any]:
     }
 
 
-def run_suite(*, meshes: int, drives: int, seed: int = 0, jobs: int = 1) -> tuple[dict[str, Any], list[Any]]:
-    """Run ``meshes`` meshes (seeds seed .. seed + meshes - 1) of ``drives`` drives each."""
+def run_suite(*, meshes: int, drives: int, seed: int = 0, jobs: int = 1, seeds: list[int] | None = None
+              ) -> tuple[dict[str, Any], list[Any]]:
+    """Run ``meshes`` meshes (seeds seed .. seed + meshes - 1, or ``seeds``) of ``drives``
+    drives each."""
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as folder:
-        seeds = list(range(seed, seed + meshes))
+        seeds = list(range(seed, seed + meshes)) if seeds is None else list(seeds)
+        meshes = len(seeds)
         if jobs == 1:
             parts = [run_mesh(s, drives, folder) for s in seeds]
         else:
