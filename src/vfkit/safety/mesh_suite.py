@@ -306,6 +306,48 @@ def run_mesh(seed: int, drives: int, folder: str) -> list[dict[str, Any]]:
     return out
 
 
+def stress_mesh(spec: dict[str, Any], ws: Any, folder: str) -> list[Any]:
+    """A ``vfkit stress`` case's random mesh (``spec``: seed, arm 0/1, stl, max_rows): the
+    generated mesh written to ``folder`` (a float32 STL in mm or a float64 OBJ), placed with a
+    feature 4-10 mm in front of that arm's starting tooltip (the start clear of it), and its
+    keep-outs on that arm's tooltip (d_safe 2 mm) and the last 40 mm of its shaft (1 mm).
+    Empty when no clear placement is found."""
+    from vfkit.constraints.mesh import MeshKeepOut
+
+    rng = np.random.default_rng(np.random.SeedSequence([int(spec["seed"]), 613]))
+    arm = int(spec["arm"])
+    g0 = generate_mesh(int(spec["seed"]), d_safe_m=TIP_D_M)
+    n0 = ws.robots[0].n
+    s = ws.robots[arm].state(ws.q0[:n0] if arm == 0 else ws.q0[n0:])
+    port = np.asarray(ws.entry_points[arm], dtype=float)
+    l = s.l / np.linalg.norm(s.l)
+    for _ in range(20):
+        f = g0.features[int(rng.integers(len(g0.features)))]
+        perp = rng.normal(size=3)
+        perp -= (perp @ l) * l
+        perp /= np.linalg.norm(perp)
+        phi = math.radians(float(rng.uniform(0.0, 80.0)))
+        w = -l * math.cos(phi) + perp * math.sin(phi)
+        Rm = _axis_angle(w, float(rng.uniform(0, 2 * math.pi))) @ _align(f.up, w)
+        g = g0.placed(Rm, s.t - float(rng.uniform(4e-3, 10e-3)) * w - Rm @ f.point)
+        if _free(g, s.t, port, TIP_D_M + 1e-3, SHAFT_D_M + 1e-3):
+            break
+    else:
+        return []
+    name = f"stress-{int(spec['seed'])}"
+    if spec["stl"]:
+        path, units = str(write_stl(Path(folder) / f"{name}.stl", g.V, g.F, scale=1000.0)), "mm"
+    else:
+        path, units = str(write_obj(Path(folder) / f"{name}.obj", g.V, g.F)), "m"
+    rows = int(spec["max_rows"])
+    return [
+        MeshKeepOut(file=path, units=units, arm=arm, part="tip", d_safe_m=TIP_D_M, influence_m=0.008,
+                    eta=20.0, max_rows=rows, name=f"mesh.R{arm + 1}.tip.random"),
+        MeshKeepOut(file=path, units=units, arm=arm, part="shaft", d_safe_m=SHAFT_D_M, influence_m=0.006,
+                    eta=20.0, max_rows=rows, length_m=SHAFT_L_M, name=f"mesh.R{arm + 1}.shaft.random"),
+    ]
+
+
 def summarize(drives: list[dict[str, Any]], wall_s: float) -> dict[str, Any]:
     """The suite's numbers: drives, meshes, crossings, worst margins and their spread, QP
     failures, steps over the row budget, reach."""

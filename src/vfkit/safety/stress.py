@@ -24,6 +24,7 @@ import dataclasses
 import logging
 import math
 import os
+import tempfile
 import time
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -42,6 +43,8 @@ TOL_RAD = 1e-3
 CASE_STEPS = 5000
 #: the presets a case is drawn from (A3_ANATOMY: its mesh keep-out rows, docs/anatomy.md)
 PRESET_NAMES = ("A1", "A2", "A3", "B1", "B2", "A3_ANATOMY")
+#: the share of cases with a random generated mesh keep-out (tooltip and shaft of one arm)
+MESH_P = 0.4
 #: parameters a case may override, with the ranges drawn from (units in the names)
 OVERRIDES: dict[str, tuple[float, float]] = {
     "r_max_mm": (15.0, 30.0),
@@ -116,10 +119,17 @@ def draw_case(seed: int, steps: int = CASE_STEPS, nq: int | None = None) -> dict
     toml = f"[{name}]\n" + "".join(f"{k} = {v!r}\n" for k, v in overrides.items())
     bumped = bool(rng.random() < 0.35)
     bump = rng.normal(scale=0.03, size=nq) if bumped else np.zeros(nq)
+    segments = _segments(rng, steps)
+    # a random generated mesh (vfkit.safety.mesh_suite.stress_mesh) on one arm, drawn last so
+    # that the rest of a seed's case is what it was before meshes were drawn
+    mesh = None
+    if rng.random() < MESH_P:
+        mesh = {"seed": int(rng.integers(2**31)), "arm": int(rng.integers(0, 2)),
+                "stl": bool(rng.random() < 0.5), "max_rows": int(rng.integers(2, 9))}
     return {
         "seed": seed, "preset": name, "overrides": overrides, "toml": toml,
-        "start": "bumped" if bumped else "q0", "bump": bump, "segments": _segments(rng, steps),
-        "steps": steps,
+        "start": "bumped" if bumped else "q0", "bump": bump, "segments": segments,
+        "steps": steps, "mesh": mesh,
     }
 
 
@@ -128,6 +138,7 @@ def run_case(seed: int, steps: int = CASE_STEPS, workspace: Any = None) -> dict[
     from vfkit.objectives import Pose
     from vfkit.presets import get_preset, make_controller
     from vfkit.safety import GuardConfig, SafetySupervisor
+    from vfkit.safety.mesh_suite import stress_mesh
     from vfkit.safety.scenarios import AdversarialMasters
     from vfkit.workspace import build_workspace
 
@@ -136,7 +147,9 @@ def run_case(seed: int, steps: int = CASE_STEPS, workspace: Any = None) -> dict[
     # the guard logs every rejected packet; here they are counted, not printed
     logging.getLogger("vfkit").setLevel(logging.ERROR)
     preset = get_preset(case["preset"]).replace(**case["overrides"])
-    ctrl = make_controller(preset, ws)
+    with tempfile.TemporaryDirectory() as folder:
+        extra = stress_mesh(case["mesh"], ws, folder) if case["mesh"] else []
+        ctrl = make_controller(preset, ws, extra_constraints=extra)
     q = ws.q0 + case["bump"]
     states = ctrl.states(ws.q0)
     start = [Pose(s.t.copy(), s.r.copy()) for s in states]
@@ -182,6 +195,8 @@ def run_case(seed: int, steps: int = CASE_STEPS, workspace: Any = None) -> dict[
         "max_joint_violation_rad": joint, "max_q_dot_ratio": speed, "non_finite_outputs": nonfinite,
         "relaxed_steps": relaxed, "safe_stops": sup.safe_stops, "statuses": dict(statuses),
         "qp_failures": sum(n for s, n in statuses.items() if s == "solver_fault"), "failed": failed,
+        "mesh": case["mesh"] if extra else None,
+        "row_budget_hits": sum(int(getattr(c, "budget_hits", 0)) for c in ctrl.constraints),
         "segments": [dataclasses.asdict(s) for s in case["segments"]],
     }
 
@@ -214,6 +229,8 @@ def summarize(
         "statuses": dict(statuses),
         "cases_started_outside": sum(c["start"] == "bumped" for c in cases),
         "presets": dict(Counter(c["preset"] for c in cases)),
+        "cases_with_random_mesh": sum(c.get("mesh") is not None for c in cases),
+        "row_budget_hits": sum(c.get("row_budget_hits", 0) for c in cases),
         "failing_seeds": [c["seed"] for c in cases if c["failed"]],
         "replay": "vfkit stress --replay SEED",
     }

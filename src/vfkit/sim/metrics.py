@@ -13,6 +13,10 @@
   the scene (no MuJoCo): shaft points deeper than ``wall_allowance_m`` past the entry
   point that lie outside the analytic cavity ellipsoid.
 * max entry-sphere distance: shaft line to entry point, per arm.
+* anatomy clearance (with mesh keep-outs in the preset, ``anatomy_clearances``): each arm's
+  smallest signed distance from the preset's meshes, of its tooltip and of its shaft inside
+  the body (from the tooltip to ``SHAFT_PORT_GAP_M`` short of its entry point), every 5 ms
+  and at every step around the smallest.
 * force mean and peak: norm of the force on the right master (master 2).
 * LVF: R2's tooltip inside the region r <= r_max, d_min <= <t2 - t1, l1> <= d_max; the
   violation is how far outside (m), and whether it ever left after first entering.
@@ -117,6 +121,56 @@ def anatomy_collisions(
     return _events(hit), float(hit.sum() * dt)
 
 
+#: the shaft's anatomy clearance is taken from its tooltip to this far short of the entry point
+SHAFT_PORT_GAP_M = 5e-3
+#: the anatomy-clearance keys of ``trial_metrics`` (mm; NaN without a mesh keep-out)
+CLEARANCE_KEYS = tuple(f"min_anatomy_clearance_{p}_r{a}_mm" for p in ("tip", "shaft") for a in (1, 2))
+
+
+#: anatomy clearances are taken every this many steps, then at every step around the smallest
+CLEARANCE_STRIDE = 5
+
+
+def _smallest(f: Any, n: int) -> float:
+    """The smallest of f over the samples 0 .. n-1 (f maps an index array to values): every
+    ``CLEARANCE_STRIDE`` samples, then every sample within a stride of the three smallest."""
+    idx = np.arange(0, n, CLEARANCE_STRIDE)
+    v = f(idx)
+    best = float(v.min())
+    for k in idx[np.argsort(v)[:3]]:
+        win = np.arange(max(0, k - CLEARANCE_STRIDE), min(n, k + CLEARANCE_STRIDE + 1))
+        best = min(best, float(f(win).min()))
+    return best
+
+
+def anatomy_clearances(log: dict[str, Array], preset: Any, entry_points: tuple[Array, Array],
+                       workspace: Any = None) -> dict[str, float]:
+    """Each arm's minimum anatomy clearance (mm, ``CLEARANCE_KEYS``): the smallest signed
+    distance over the trial from the meshes of the preset's mesh keep-outs (any arm's), of the
+    arm's tooltip and of its shaft inside the body; NaN when the preset has no mesh."""
+    from vfkit.constraints.mesh import mesh_clearance
+    from vfkit.presets import build_constraint
+
+    out = dict.fromkeys(CLEARANCE_KEYS, float("nan"))
+    seen: dict[tuple[Any, ...], Any] = {}
+    for spec in getattr(preset, "constraints", ()):
+        d = dict(spec)
+        if d.get("type") == "mesh":
+            con = build_constraint(spec, workspace)
+            seen.setdefault((con.file, con.side, con.units), con.mesh)
+    if not seen or len(log["t"]) == 0:
+        return out
+    for a in (0, 1):
+        tip, l = log[f"tip{a + 1}"], log[f"l{a + 1}"]
+        length = np.maximum(fla.row_norms(tip - entry_points[a]) - SHAFT_PORT_GAP_M, 0.0)
+        ct = min(_smallest(lambda i, m=m: mesh_clearance(m, tip[i]), len(tip)) for m in seen.values())
+        cs = min(_smallest(lambda i, m=m: mesh_clearance(m, tip[i], l[i], length[i]), len(tip))
+                 for m in seen.values())
+        out[f"min_anatomy_clearance_tip_r{a + 1}_mm"] = ct * 1e3
+        out[f"min_anatomy_clearance_shaft_r{a + 1}_mm"] = cs * 1e3
+    return out
+
+
 def trial_metrics(
     log: dict[str, Array],
     meta: dict[str, Any],
@@ -181,4 +235,5 @@ def trial_metrics(
         "joint_limit_violation_rad": float(meta.get("joint_limit_violation_rad", 0.0)),
         "steps": n,
         "wall_s": float(meta.get("wall_s", float("nan"))),
+        **anatomy_clearances(log, preset, entry_points, workspace),
     }

@@ -57,6 +57,7 @@ from vfkit.constraints.mesh.constraint import (  # noqa: F401
     MeshKeepOut,
     _Row,
 )
+from vfkit.constraints.mesh.clearance import mesh_clearance  # noqa: F401
 from vfkit.constraints.mesh.generate import (  # noqa: F401
     GeneratedMesh,
     generate_mesh,
