@@ -49,6 +49,7 @@ degenerate faces are dropped, non-manifold edges and inconsistent winding refuse
 
 from __future__ import annotations
 
+from vfkit.constraints.mesh.clearance import mesh_clearance  # noqa: F401
 from vfkit.constraints.mesh.closest import (  # noqa: F401
     closest_on_triangle,
     closest_segment_triangle,
@@ -57,7 +58,6 @@ from vfkit.constraints.mesh.constraint import (  # noqa: F401
     MeshKeepOut,
     _Row,
 )
-from vfkit.constraints.mesh.clearance import mesh_clearance  # noqa: F401
 from vfkit.constraints.mesh.generate import (  # noqa: F401
     GeneratedMesh,
     generate_mesh,
