@@ -24,6 +24,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -163,9 +164,11 @@ def anatomy_clearances(log: dict[str, Array], preset: Any, entry_points: tuple[A
     for a in (0, 1):
         tip, l = log[f"tip{a + 1}"], log[f"l{a + 1}"]
         length = np.maximum(fla.row_norms(tip - entry_points[a]) - SHAFT_PORT_GAP_M, 0.0)
-        ct = min(_smallest(lambda i, m=m: mesh_clearance(m, tip[i]), len(tip)) for m in seen.values())
-        cs = min(_smallest(lambda i, m=m: mesh_clearance(m, tip[i], l[i], length[i]), len(tip))
-                 for m in seen.values())
+        ct = cs = math.inf
+        for m in seen.values():
+            ct = min(ct, _smallest(lambda i, m=m, tip=tip: mesh_clearance(m, tip[i]), len(tip)))
+            cs = min(cs, _smallest(lambda i, m=m, tip=tip, l=l, L=length: mesh_clearance(m, tip[i], l[i], L[i]),
+                                   len(tip)))
         out[f"min_anatomy_clearance_tip_r{a + 1}_mm"] = ct * 1e3
         out[f"min_anatomy_clearance_shaft_r{a + 1}_mm"] = cs * 1e3
     return out

@@ -68,7 +68,8 @@ def _clearances(R, RI, nb, nbi, F, fe, en, vn, P, Lv, Ls, shaft, out):  # type: 
             e = fe[f, reg - 4]
             px, py, pz = en[e, 0], en[e, 1], en[e, 2]
         lx, ly, lz = (Lv[k, 0], Lv[k, 1], Lv[k, 2]) if shaft else (0.0, 0.0, 0.0)
-        h = ((x[0] - u * lx - cq[0, 0]) * px + (x[1] - u * ly - cq[0, 1]) * py + (x[2] - u * lz - cq[0, 2]) * pz)
+        h = ((x[0] - u * lx - cq[0, 0]) * px + (x[1] - u * ly - cq[0, 1]) * py
+             + (x[2] - u * lz - cq[0, 2]) * pz)
         out[k] = -cd[0] if h < 0.0 else cd[0]
 
 
