@@ -167,8 +167,8 @@ def anatomy_clearances(log: dict[str, Array], preset: Any, entry_points: tuple[A
         ct = cs = math.inf
         for m in seen.values():
             ct = min(ct, _smallest(lambda i, m=m, tip=tip: mesh_clearance(m, tip[i]), len(tip)))
-            cs = min(cs, _smallest(lambda i, m=m, tip=tip, l=l, L=length: mesh_clearance(m, tip[i], l[i], L[i]),
-                                   len(tip)))
+            seg = lambda i, m=m, tip=tip, l=l, L=length: mesh_clearance(m, tip[i], l[i], L[i])  # noqa: E731
+            cs = min(cs, _smallest(seg, len(tip)))
         out[f"min_anatomy_clearance_tip_r{a + 1}_mm"] = ct * 1e3
         out[f"min_anatomy_clearance_shaft_r{a + 1}_mm"] = cs * 1e3
     return out
