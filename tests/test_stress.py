@@ -46,3 +46,15 @@ def test_cli_stress_and_replay(tmp_path, capsys):
     assert json.loads((tmp_path / "summary.json").read_text())["steps"] == 3000
     assert cli.main(["stress", "--replay", "7", "--case-steps", "500"]) == 0
     assert '"seed": 7' in capsys.readouterr().out
+
+
+def test_random_generated_meshes_are_among_the_cases():
+    """A share of cases gets a random generated mesh (vfkit.constraints.mesh.generate: a crease,
+    corner, pit, saddle, bowl or thin slab, OBJ or float32 STL) on one arm's tooltip and shaft,
+    measured as fixtures (a short case holds) and replayed from its seed."""
+    seeds = [s for s in range(60) if draw_case(s, 1500)["mesh"] is not None]
+    assert len(seeds) > 10
+    c = run_case(seeds[0], 1500)
+    arm = draw_case(seeds[0], 1500)["mesh"]["arm"] + 1
+    assert {f"mesh.R{arm}.tip.random", f"mesh.R{arm}.shaft.random"} <= set(c["worst_crossing_m"]), c
+    assert not c["failed"] and c["mesh"] is not None, c
