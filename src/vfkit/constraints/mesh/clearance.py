@@ -15,6 +15,7 @@ from numba import njit
 
 from vfkit.constraints.mesh.query import query_point_w, query_segment_w
 from vfkit.constraints.mesh.records import KM_FACE, mesh_records
+from vfkit.constraints.mesh.rows import side_of
 from vfkit.constraints.mesh.search import hash_size
 from vfkit.constraints.mesh.trimesh import TriMesh
 from vfkit.quat import Array
@@ -58,18 +59,9 @@ def _clearances(R, RI, nb, nbi, F, fe, en, vn, P, Lv, Ls, shaft, out):  # type: 
         if n == 0:
             out[k] = math.inf
             continue
-        f, reg, j = cf[0], creg[0], cj[0]
-        if reg == 0:
-            px, py, pz = R[j, 9], R[j, 10], R[j, 11]
-        elif reg <= 3:
-            vtx = F[f, reg - 1]
-            px, py, pz = vn[vtx, 0], vn[vtx, 1], vn[vtx, 2]
-        else:
-            e = fe[f, reg - 4]
-            px, py, pz = en[e, 0], en[e, 1], en[e, 2]
         lx, ly, lz = (Lv[k, 0], Lv[k, 1], Lv[k, 2]) if shaft else (0.0, 0.0, 0.0)
-        h = ((x[0] - u * lx - cq[0, 0]) * px + (x[1] - u * ly - cq[0, 1]) * py
-             + (x[2] - u * lz - cq[0, 2]) * pz)
+        h = side_of(F, fe, en, vn, R, cf[0], creg[0], cj[0], x[0] - u * lx - cq[0, 0],
+                    x[1] - u * ly - cq[0, 1], x[2] - u * lz - cq[0, 2])
         out[k] = -cd[0] if h < 0.0 else cd[0]
 
 

@@ -24,6 +24,64 @@ N_RIGHT, N_FIRST, N_COUNT = 12, 13, 14
 PRUNE_SLACK = 1e-5
 
 
+@njit(cache=True, inline="always")
+def _normal_box(T, f0, f1, zx, zy, zz, mx, my, mz, cost, m):  # type: ignore[no-untyped-def]
+    """The box along the unit normal z of faces f0 .. f1 - 1 of T (in-plane axes along the
+    principal direction of their vertices about (mx, my, mz)): when its surface measure is
+    below ``cost`` its frame goes into m (rows x, y, z) and its centre is returned, else
+    (mx, my, mz)."""
+    ccx, ccy, ccz = mx, my, mz
+    # a first in-plane axis: z crossed with the coordinate axis least along it
+    if abs(zx) <= abs(zy) and abs(zx) <= abs(zz):
+        ax, ay, az = 0.0, zz, -zy
+    elif abs(zy) <= abs(zz):
+        ax, ay, az = -zz, 0.0, zx
+    else:
+        ax, ay, az = zy, -zx, 0.0
+    na = math.sqrt(ax * ax + ay * ay + az * az)
+    ax, ay, az = ax / na, ay / na, az / na
+    bx_, by_, bz_ = zy * az - zz * ay, zz * ax - zx * az, zx * ay - zy * ax
+    # the principal direction of the vertices in that plane
+    suu = suv = svv = su = sv = 0.0
+    nvx = 0
+    for j in range(f0, f1):
+        for v in range(3):
+            px, py, pz = T[j, 3 * v] - mx, T[j, 3 * v + 1] - my, T[j, 3 * v + 2] - mz
+            uu = px * ax + py * ay + pz * az
+            vv = px * bx_ + py * by_ + pz * bz_
+            su += uu
+            sv += vv
+            suu += uu * uu
+            suv += uu * vv
+            svv += vv * vv
+            nvx += 1
+    su /= nvx
+    sv /= nvx
+    phi = 0.5 * math.atan2(2.0 * (suv / nvx - su * sv), (suu / nvx - su * su) - (svv / nvx - sv * sv))
+    cp, sp = math.cos(phi), math.sin(phi)
+    xx, xy, xz = cp * ax + sp * bx_, cp * ay + sp * by_, cp * az + sp * bz_
+    yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx
+    l0 = l1 = l2 = 1e300
+    h0 = h1 = h2 = -1e300
+    for j in range(f0, f1):
+        for v in range(3):
+            px, py, pz = T[j, 3 * v] - mx, T[j, 3 * v + 1] - my, T[j, 3 * v + 2] - mz
+            w0 = xx * px + xy * py + xz * pz
+            w1 = yx * px + yy * py + yz * pz
+            w2 = zx * px + zy * py + zz * pz
+            l0, h0 = min(l0, w0), max(h0, w0)
+            l1, h1 = min(l1, w1), max(h1, w1)
+            l2, h2 = min(l2, w2), max(h2, w2)
+    e0, e1, e2 = h0 - l0, h1 - l1, h2 - l2
+    if e0 * e1 + e1 * e2 + e2 * e0 < cost:
+        m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8] = xx, xy, xz, yx, yy, yz, zx, zy, zz
+        c0, c1, c2 = 0.5 * (l0 + h0), 0.5 * (l1 + h1), 0.5 * (l2 + h2)
+        ccx = mx + c0 * xx + c1 * yx + c2 * zx
+        ccy = my + c0 * xy + c1 * yy + c2 * zy
+        ccz = mz + c0 * xz + c1 * yz + c2 * zz
+    return ccx, ccy, ccz
+
+
 @njit(cache=True)
 def _obb_nodes(T, rng):  # type: ignore[no-untyped-def]
     """Each node's oriented box over its faces (T's rows rng[k, 0] .. + rng[k, 1], leaf
@@ -68,55 +126,7 @@ def _obb_nodes(T, rng):  # type: ignore[no-untyped-def]
         ccx, ccy, ccz = mx, my, mz
         nrm = math.sqrt(sx * sx + sy * sy + sz * sz)
         if nrm > 1e-3 * area:
-            zx, zy, zz = sx / nrm, sy / nrm, sz / nrm
-            # a first in-plane axis: z crossed with the coordinate axis least along it
-            if abs(zx) <= abs(zy) and abs(zx) <= abs(zz):
-                ax, ay, az = 0.0, zz, -zy
-            elif abs(zy) <= abs(zz):
-                ax, ay, az = -zz, 0.0, zx
-            else:
-                ax, ay, az = zy, -zx, 0.0
-            na = math.sqrt(ax * ax + ay * ay + az * az)
-            ax, ay, az = ax / na, ay / na, az / na
-            bx_, by_, bz_ = zy * az - zz * ay, zz * ax - zx * az, zx * ay - zy * ax
-            # the principal direction of the vertices in that plane
-            suu = suv = svv = su = sv = 0.0
-            nvx = 0
-            for j in range(f0, f1):
-                for v in range(3):
-                    px, py, pz = T[j, 3 * v] - mx, T[j, 3 * v + 1] - my, T[j, 3 * v + 2] - mz
-                    uu = px * ax + py * ay + pz * az
-                    vv = px * bx_ + py * by_ + pz * bz_
-                    su += uu
-                    sv += vv
-                    suu += uu * uu
-                    suv += uu * vv
-                    svv += vv * vv
-                    nvx += 1
-            su /= nvx
-            sv /= nvx
-            phi = 0.5 * math.atan2(2.0 * (suv / nvx - su * sv), (suu / nvx - su * su) - (svv / nvx - sv * sv))
-            cp, sp = math.cos(phi), math.sin(phi)
-            xx, xy, xz = cp * ax + sp * bx_, cp * ay + sp * by_, cp * az + sp * bz_
-            yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx
-            l0 = l1 = l2 = 1e300
-            h0 = h1 = h2 = -1e300
-            for j in range(f0, f1):
-                for v in range(3):
-                    px, py, pz = T[j, 3 * v] - mx, T[j, 3 * v + 1] - my, T[j, 3 * v + 2] - mz
-                    w0 = xx * px + xy * py + xz * pz
-                    w1 = yx * px + yy * py + yz * pz
-                    w2 = zx * px + zy * py + zz * pz
-                    l0, h0 = min(l0, w0), max(h0, w0)
-                    l1, h1 = min(l1, w1), max(h1, w1)
-                    l2, h2 = min(l2, w2), max(h2, w2)
-            e0, e1, e2 = h0 - l0, h1 - l1, h2 - l2
-            if e0 * e1 + e1 * e2 + e2 * e0 < cost:
-                m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8] = xx, xy, xz, yx, yy, yz, zx, zy, zz
-                c0, c1, c2 = 0.5 * (l0 + h0), 0.5 * (l1 + h1), 0.5 * (l2 + h2)
-                ccx = mx + c0 * xx + c1 * yx + c2 * zx
-                ccy = my + c0 * xy + c1 * yy + c2 * zy
-                ccz = mz + c0 * xz + c1 * yz + c2 * zz
+            ccx, ccy, ccz = _normal_box(T, f0, f1, sx / nrm, sy / nrm, sz / nrm, mx, my, mz, cost, m)
         # rounded to float32 as stored; the third axis as the query computes it
         x0, x1, x2 = np.float64(np.float32(m[0])), np.float64(np.float32(m[1])), np.float64(np.float32(m[2]))
         y0, y1, y2 = np.float64(np.float32(m[3])), np.float64(np.float32(m[4])), np.float64(np.float32(m[5]))

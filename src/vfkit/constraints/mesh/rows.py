@@ -21,6 +21,39 @@ def _nearest(cd, ck, k):  # type: ignore[no-untyped-def]
     return i0
 
 
+@njit(cache=True, inline="always")
+def _unchanged_far(x, p1, shaft, r, cache):  # type: ignore[no-untyped-def]
+    """The last step found nothing within r and the tool on the free side, its nearest face
+    cache[7] away: a tool moved by less than cache[7] - r still has nothing within r and has
+    not crossed the mesh (the triangle inequality), so nothing changed."""
+    moved = 0.0
+    for i in range(3):
+        moved += (x[i] - cache[1 + i]) ** 2
+    moved = math.sqrt(moved)
+    if shaft:
+        m1 = 0.0
+        for i in range(3):
+            m1 += (p1[i] - cache[4 + i]) ** 2
+        moved = max(moved, math.sqrt(m1))
+    return moved < cache[7] - r
+
+
+@njit(cache=True, inline="always")
+def side_of(F, face_edges, en, vn, R, f, reg, j, vx, vy, vz):  # type: ignore[no-untyped-def]
+    """<v, n> for v = x - c (c the closest point of face f, record j, in region reg) and n the
+    (pseudo-)normal there: the face's normal, the edge's or the vertex's angle-weighted one
+    (< 0: x is beyond the surface)."""
+    if reg == 0:
+        px, py, pz = R[j, 9], R[j, 10], R[j, 11]
+    elif reg <= 3:
+        vtx = F[f, reg - 1]
+        px, py, pz = vn[vtx, 0], vn[vtx, 1], vn[vtx, 2]
+    else:
+        e = face_edges[f, reg - 4]
+        px, py, pz = en[e, 0], en[e, 1], en[e, 2]
+    return vx * px + vy * py + vz * pz
+
+
 @njit(cache=True)
 def mesh_rows(F, N, d, face_edges, en, vn, R, RI, ob, ni,  # type: ignore[no-untyped-def]
               x, lvec, L, shaft, r, back, merge, closed, cf, creg, cq, cs, cd, cj, perm,
@@ -39,21 +72,8 @@ def mesh_rows(F, N, d, face_edges, en, vn, R, RI, ob, ni,  # type: ignore[no-unt
     clears it). Returns the number of rows."""
     for i in range(3):
         p1[i] = x[i] - L * lvec[i]
-    if closed and cache[0] != 0.0:
-        # the last step found nothing within r and the tool on the free side, its nearest face
-        # cache[7] away: a tool moved by less than cache[7] - r still has nothing within r and
-        # has not crossed the mesh (the triangle inequality), so nothing changed
-        moved = 0.0
-        for i in range(3):
-            moved += (x[i] - cache[1 + i]) ** 2
-        moved = math.sqrt(moved)
-        if shaft:
-            m1 = 0.0
-            for i in range(3):
-                m1 += (p1[i] - cache[4 + i]) ** 2
-            moved = max(moved, math.sqrt(m1))
-        if moved < cache[7] - r:
-            return 0
+    if closed and cache[0] != 0.0 and _unchanged_far(x, p1, shaft, r, cache):
+        return 0
     cache[0] = 0.0
     if shaft:
         k = query_segment_w(R, RI, ob, ni, x, p1, r, back, cf, creg, cq, cs, cd, ck, cj, hk, hn, ht, cnt, bp)
@@ -77,18 +97,9 @@ def mesh_rows(F, N, d, face_edges, en, vn, R, RI, ob, ni,  # type: ignore[no-unt
     sg = 1.0
     if k > 0:
         i0 = _nearest(cd, ck, k)
-        f, reg, j = cf[i0], creg[i0], cj[i0]
         u = cs[i0] * L if shaft else 0.0
-        if reg == 0:
-            px, py, pz = R[j, 9], R[j, 10], R[j, 11]
-        elif reg <= 3:
-            vtx = F[f, reg - 1]
-            px, py, pz = vn[vtx, 0], vn[vtx, 1], vn[vtx, 2]
-        else:
-            e = face_edges[f, reg - 4]
-            px, py, pz = en[e, 0], en[e, 1], en[e, 2]
-        h = ((x[0] - u * lvec[0] - cq[i0, 0]) * px + (x[1] - u * lvec[1] - cq[i0, 1]) * py
-             + (x[2] - u * lvec[2] - cq[i0, 2]) * pz)
+        h = side_of(F, face_edges, en, vn, R, cf[i0], creg[i0], cj[i0], x[0] - u * lvec[0] - cq[i0, 0],
+                    x[1] - u * lvec[1] - cq[i0, 1], x[2] - u * lvec[2] - cq[i0, 2])
         if h < 0.0:
             sg = -1.0
     if inside_check:
