@@ -20,19 +20,21 @@ step:
    by face and key: the result does not depend on the search's order); a queued box's node
    or faces are prefetched;
 2. rows, one per distinct closest feature (Li, Ishii & Taylor, T-RO 2007; sawConstraintController
-   ``mtsVFMesh``; the table in docs/anatomy.md): a face whose closest point is inside it
-   gives the row of its plane (faces of one plane, across flat edges, share it, keyed by the
-   plane); on a flat edge or vertex, the distance to it under the same key; on a convex,
-   boundary or saddle edge or vertex, the merged row of that feature, the plane through the
-   closest point c normal to x - c (every face meeting there gives that same row, once); on a
-   concave one, for a tooltip, the face's own plane, which near a concave crease is the exact
-   boundary (the free space is the intersection of the faces' half-spaces there). A shaft's
-   closest point moves along the segment, so its rows are all distances (a plane's value at
-   that point is no distance). Inside or outside comes from the angle-weighted pseudo-normal
-   at the nearest face's closest point. The rows come in the order (distance, key);
-3. the rows nearest the mesh fill the slots (``max_rows``, the nearest kept); a feature keeps
-   its slot from step to step while it stays in the set; unused slots are inert (zero
-   coefficients, a large positive bound).
+   ``mtsVFMesh``; the table in docs/anatomy.md), each the exact distance from the tool point
+   to that feature: a face whose closest point is inside it gives the row of its plane group
+   (faces of one plane, across flat edges, to the tolerances of ``TriMesh._tolerances``,
+   share it, keyed by the group); on a flat edge or vertex, the distance to it under the same
+   key; on any other edge or vertex (convex, concave, boundary, saddle), the merged row of
+   that feature, the plane through the closest point c normal to x - c (every face meeting
+   there gives that same row, once), never a face's plane (it would wall the tool off free
+   space past a rim). A tooltip's edge and vertex rows that lie behind one of its plane rows
+   are dropped (``drop_hidden``). A shaft's closest point moves along the segment, so its
+   rows are all distances. Inside or outside comes from the angle-weighted pseudo-normal at
+   the nearest face's closest point. The rows come in the order (distance, key);
+3. the slots (``max_rows``): all rows when they fit, else those ``select_rows`` keeps (every
+   direction of approach keeps its nearest row; counted, ``MeshKeepOut.budget_hits``); a
+   feature keeps its slot from step to step while it stays in the set; unused slots are
+   inert (zero coefficients, a large positive bound).
 
 Each row is a VFI restricted zone on the signed distance D = <x - c, n> of the tool point x
 (the tooltip, or the closest shaft point x = t - u l with u held: the envelope theorem) from
@@ -45,6 +47,13 @@ cavity, e.g. the thorax); an open one (a surface patch) on its ``"front"`` (the 
 counter-clockwise winding faces) or ``"back"``. Hygiene at load (``MeshReport``):
 degenerate faces are dropped, non-manifold edges and inconsistent winding refuse the mesh
 (it has no outside), open boundaries refuse ``"outside"``/``"inside"``.
+
+The package: ``trimesh`` (the mesh, hygiene, kinds, plane groups), ``closest`` (point and
+segment to triangle), ``hierarchy`` (the boxes), ``search`` (heap, hash table, prefetch),
+``records`` (keys and face records), ``query``, ``rows`` (rows and slots), ``step`` (one
+step in one call, the row type ``mesh_slot``), ``loading`` (the thorax, files),
+``constraint`` (``MeshKeepOut``), ``clearance`` (distances for metrics) and ``generate``
+(adversarial test meshes). This module only re-exports them.
 """
 
 from __future__ import annotations
