@@ -133,10 +133,16 @@ def test_the_rows_are_exact_distances_and_no_plane_row_lies_off_its_face(tmp_pat
     assert checked > 20
 
 
-def _greedy_count(order, n, c):
+def _covers(k, j, D, n, c):
+    """Kept row k covers row j: at most as far, and within the cone c or far enough behind."""
+    return abs(D[k]) <= abs(D[j]) and (n[j] @ n[k] > c or abs(D[j]) - abs(D[k])
+                                       >= mk.COVER_M * np.linalg.norm(n[j] - n[k]) - 1e-15)
+
+
+def _greedy_count(order, D, n, c):
     kept = []
     for j in order:
-        if all(n[j] @ n[k] <= c for k in kept):
+        if not any(_covers(k, j, D, n, c) for k in kept):
             kept.append(j)
     return len(kept)
 
@@ -154,17 +160,16 @@ def test_over_budget_every_direction_keeps_its_nearest_row():
         ns = mk.select_rows(nr, D, n, m, sel, np.zeros(nr, dtype=np.bool_), np.zeros(nr, dtype=np.int64))
         assert ns == m and len(set(sel.tolist())) == m
         order = np.argsort(np.abs(D), kind="stable")
-        cone = next((c for c in mk.CONE_COS if _greedy_count(order, n, c) <= m), None)
+        cone = next((c for c in mk.CONE_COS if _greedy_count(order, D, n, c) <= m), None)
         for j in set(range(nr)) - set(sel.tolist()):
             if cone is None:
                 continue
-            near = [k for k in sel if abs(D[k]) <= abs(D[j]) and n[k] @ n[j] > cone]
-            assert near, (trial, j)
+            assert any(_covers(k, j, D, n, cone) for k in sel), (trial, j)
     # six copies of one plane nearer than a second plane: the second keeps a slot
     n = np.array([[0, 0, 1.0]] * 6 + [[1.0, 0, 0]])
     n[:6] += 1e-7 * rng.normal(size=(6, 3))
     n /= np.linalg.norm(n, axis=1)[:, None]
-    D = np.array([1.0, 1.1, 1.2, 1.3, 1.4, 1.5, 1.6]) * 1e-3
+    D = np.array([1.0, 1.01, 1.02, 1.03, 1.04, 1.05, 1.06]) * 1e-3
     sel = np.zeros(6, dtype=np.int64)
     mk.select_rows(7, D, n, 6, sel, np.zeros(7, dtype=np.bool_), np.zeros(7, dtype=np.int64))
     assert 6 in sel and 0 in sel

@@ -214,13 +214,20 @@ CONE_COS = (0.9999619230641713, 0.9993908270190958, 0.9961946980917455, 0.984807
             0.9396926207859084, 0.8660254037844387, 0.7071067811865476, 0.5, 0.0, -1.0)
 
 
+#: a row is also covered by a kept one whose |D| is smaller by at least this length times the
+#: difference of their unit normals (m): a step of less than it (1 m/s at 1 kHz) cannot bring
+#: the covered feature nearer than the kept one's bound (docs/anatomy.md)
+COVER_M = 1e-3
+
+
 @njit(cache=True)
 def select_rows(nr, out_D, out_n, m, sel, used, order):  # type: ignore[no-untyped-def]
     """The rows that fill m slots when there are more (nr > m): for the narrowest cone of
     ``CONE_COS`` for which it gives at most m, the rows in the order (|D|, row) skipping each
-    whose normal is within the cone of one already kept; then the nearest others up to m.
-    Every row left out has a kept row at most as far whose normal is within that cone of its
-    own: every direction of approach keeps its nearest row (docs/anatomy.md). Into sel (m
+    covered by one already kept (its normal within the cone of the kept one's, or its |D|
+    larger by ``COVER_M`` |n - n_kept| or more); then the nearest others up to m. Every row
+    left out has a kept row at most as far that covers it: every direction of approach keeps
+    its nearest row (docs/anatomy.md). Into sel (m
     ints); work: used (nr bools), order (nr ints). Returns how many (m)."""
     for i in range(nr):
         order[i] = i
@@ -240,7 +247,9 @@ def select_rows(nr, out_D, out_n, m, sel, used, order):  # type: ignore[no-untyp
             ok = True
             for q in range(ns):
                 k = sel[q]
-                if out_n[j, 0] * out_n[k, 0] + out_n[j, 1] * out_n[k, 1] + out_n[j, 2] * out_n[k, 2] > c:
+                dot = out_n[j, 0] * out_n[k, 0] + out_n[j, 1] * out_n[k, 1] + out_n[j, 2] * out_n[k, 2]
+                # |n_j - n_k| = sqrt(2 - 2 dot); covered within the cone, or far enough behind
+                if dot > c or abs(out_D[j]) - abs(out_D[k]) >= COVER_M * math.sqrt(max(0.0, 2.0 - 2.0 * dot)):
                     ok = False
                     break
             if ok:
