@@ -16,6 +16,8 @@
 
 from __future__ import annotations
 
+import zlib
+
 import numpy as np
 import pytest
 
@@ -52,7 +54,7 @@ def _pair(tmp_path, g):
 
 @pytest.mark.parametrize("kind", ["crease", "corner3", "pit4", "saddle", "slab", "bowl"])
 def test_obj_and_stl_give_the_same_groups_kinds_and_rows(tmp_path, kind):
-    rng = np.random.default_rng(abs(hash(kind)) % 1000)
+    rng = np.random.default_rng(zlib.crc32(kind.encode()))
     g = _placed(int(rng.integers(1000)), kind, rng)
     ca, cb = _pair(tmp_path, g)
     a, b = ca.mesh, cb.mesh
@@ -68,6 +70,9 @@ def test_obj_and_stl_give_the_same_groups_kinds_and_rows(tmp_path, kind):
         kb, Db, nb = _rows_at(cb, x)
         if len(ka) == ca._cap or len(kb) == cb._cap:
             continue  # the cap cut the set: near-ties at its edge may differ
+        # (a feature within rounding of the influence distance may be in one set only)
+        ina, inb = np.abs(Da) < 0.008 - 1e-6, np.abs(Db) < 0.008 - 1e-6
+        ka, Da, na, kb, Db, nb = ka[ina], Da[ina], na[ina], kb[inb], Db[inb], nb[inb]
         assert len(ka) == len(kb), (x, len(ka), len(kb))
         for i in range(len(ka)):  # each OBJ row has the STL's row of the same kind, to rounding
             same = ((ka[i] // mk.KEY_BASE == kb // mk.KEY_BASE) & (np.abs(Db - Da[i]) < 1e-6)

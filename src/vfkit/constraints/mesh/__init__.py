@@ -132,12 +132,14 @@ from vfkit.constraints.mesh.rows import (  # noqa: F401
     _REG_V0,
     _REG_V1,
     CONE_COS,
+    COVER_M,
     HIDDEN_EPS_M,
     _nearest,
     assign_slots,
     drop_hidden,
     mesh_rows,
     select_rows,
+    side_of,
     write_rows,
 )
 from vfkit.constraints.mesh.search import (  # noqa: F401
