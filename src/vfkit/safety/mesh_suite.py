@@ -306,19 +306,25 @@ def run_mesh(seed: int, drives: int, folder: str) -> list[dict[str, Any]]:
     return out
 
 
-def stress_mesh(spec: dict[str, Any], ws: Any, folder: str) -> list[Any]:
+def stress_mesh(spec: dict[str, Any], ws: Any, folder: str, q_start: Array | None = None) -> list[Any]:
     """A ``vfkit stress`` case's random mesh (``spec``: seed, arm 0/1, stl, max_rows): the
     generated mesh written to ``folder`` (a float32 STL in mm or a float64 OBJ), placed with a
     feature 4-10 mm in front of that arm's starting tooltip (the start clear of it), and its
     keep-outs on that arm's tooltip (d_safe 2 mm) and the last 40 mm of its shaft (1 mm).
-    Empty when no clear placement is found."""
+    The start (``ws.q0`` and ``q_start``, a bumped start) is clear of the mesh: a start with
+    the shaft through it could not be brought out. Empty when no clear placement is found."""
     from vfkit.constraints.mesh import MeshKeepOut
 
     rng = np.random.default_rng(np.random.SeedSequence([int(spec["seed"]), 613]))
     arm = int(spec["arm"])
     g0 = generate_mesh(int(spec["seed"]), d_safe_m=TIP_D_M)
     n0 = ws.robots[0].n
+
+    def tip_at(q: Array) -> Array:
+        return np.asarray(ws.robots[arm].state(q[:n0] if arm == 0 else q[n0:]).t, dtype=float)
+
     s = ws.robots[arm].state(ws.q0[:n0] if arm == 0 else ws.q0[n0:])
+    starts = [tip_at(ws.q0)] + ([tip_at(np.asarray(q_start, dtype=float))] if q_start is not None else [])
     port = np.asarray(ws.entry_points[arm], dtype=float)
     l = s.l / np.linalg.norm(s.l)
     for _ in range(20):
@@ -330,7 +336,7 @@ def stress_mesh(spec: dict[str, Any], ws: Any, folder: str) -> list[Any]:
         w = -l * math.cos(phi) + perp * math.sin(phi)
         Rm = _axis_angle(w, float(rng.uniform(0, 2 * math.pi))) @ _align(f.up, w)
         g = g0.placed(Rm, s.t - float(rng.uniform(4e-3, 10e-3)) * w - Rm @ f.point)
-        if _free(g, s.t, port, TIP_D_M + 1e-3, SHAFT_D_M + 1e-3):
+        if all(_free(g, t, port, TIP_D_M + 1e-3, SHAFT_D_M + 1e-3) for t in starts):
             break
     else:
         return []

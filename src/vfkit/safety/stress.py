@@ -148,7 +148,7 @@ def run_case(seed: int, steps: int = CASE_STEPS, workspace: Any = None) -> dict[
     logging.getLogger("vfkit").setLevel(logging.ERROR)
     preset = get_preset(case["preset"]).replace(**case["overrides"])
     with tempfile.TemporaryDirectory() as folder:
-        extra = stress_mesh(case["mesh"], ws, folder) if case["mesh"] else []
+        extra = stress_mesh(case["mesh"], ws, folder, ws.q0 + case["bump"]) if case["mesh"] else []
         ctrl = make_controller(preset, ws, extra_constraints=extra)
     q = ws.q0 + case["bump"]
     states = ctrl.states(ws.q0)
