@@ -390,6 +390,7 @@ def _constraint_specs(
     checked by building it (``unchecked``: a spec of a type not registered is kept as it is,
     the file's plugins not imported)."""
     from vfkit.constraints import CONSTRAINT_TYPES
+    from vfkit.constraints.mesh.loading import mesh_file_from
     from vfkit.objectives import OBJECTIVE_TYPES
 
     types: dict[str, Any] = CONSTRAINT_TYPES if kind == "constraints" else OBJECTIVE_TYPES
@@ -412,20 +413,11 @@ def _constraint_specs(
             hint = did_you_mean(str(t), types)
             raise ConfigError(f"{where}.type", t, f"a registered {what} type{hint}: {sorted(types)}")
         if kind == "constraints" and t == "mesh":
-            spec = _mesh_file_from(path, spec)
+            spec = mesh_file_from(path, spec)
         frozen = tuple(sorted((k, _freeze(v)) for k, v in spec.items()))
         build(frozen, None, where=where)  # refuse a bad spec now, naming the field
         out.append(frozen)
     return tuple(out)
-
-
-def _mesh_file_from(path: Path, spec: dict[str, Any]) -> dict[str, Any]:
-    """A mesh table's relative ``file`` taken from the TOML file's folder (as the workspace's
-    ``anatomy_mesh`` is); "thorax", an absolute path or a table not from a file unchanged."""
-    f = spec.get("file")
-    if not isinstance(f, str) or f == "thorax" or Path(f).is_absolute() or not path.is_file():
-        return spec
-    return {**spec, "file": str(path.parent / f)}
 
 
 _NAMED_POINTS = ("entry1", "entry2", "suture_site")

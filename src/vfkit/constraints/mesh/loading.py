@@ -91,3 +91,13 @@ def load_trimesh(file: str, *, units: str = "m", side: str = "outside", workspac
     if units not in ("m", "mm"):
         raise ConfigError("mesh.units", units, '"m" or "mm" (the file\'s unit)')
     return _file_mesh(str(p.resolve()), p.stat().st_mtime, units, side)
+
+
+def mesh_file_from(path: Path, spec: dict[str, Any]) -> dict[str, Any]:
+    """A ``[[X.constraints]]`` mesh table's relative ``file`` taken from the folder of the TOML
+    file ``path`` (as the workspace's ``anatomy_mesh`` is); "thorax", an absolute path or a
+    table not read from a file unchanged."""
+    f = spec.get("file")
+    if not isinstance(f, str) or f == "thorax" or Path(f).is_absolute() or not path.is_file():
+        return spec
+    return {**spec, "file": str(path.parent / f)}

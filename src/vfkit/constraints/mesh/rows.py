@@ -54,6 +54,21 @@ def side_of(F, face_edges, en, vn, R, f, reg, j, vx, vy, vz):  # type: ignore[no
     return vx * px + vy * py + vz * pz
 
 
+@njit(cache=True, inline="always")
+def _order_rows(perm, cd, ck, k):  # type: ignore[no-untyped-def]
+    """``perm[:k]``: the candidates in the order (distance cd, key ck), by insertion sort (k is
+    at most the query's cap, small)."""
+    for i in range(k):
+        perm[i] = i
+    for t in range(1, k):
+        i = perm[t]
+        u = t - 1
+        while u >= 0 and (cd[perm[u]] > cd[i] or (cd[perm[u]] == cd[i] and ck[perm[u]] > ck[i])):
+            perm[u + 1] = perm[u]
+            u -= 1
+        perm[u + 1] = i
+
+
 @njit(cache=True)
 def mesh_rows(F, N, d, face_edges, en, vn, R, RI, ob, ni,  # type: ignore[no-untyped-def]
               x, lvec, L, shaft, r, back, merge, closed, cf, creg, cq, cs, cd, cj, perm,
@@ -120,15 +135,7 @@ def mesh_rows(F, N, d, face_edges, en, vn, R, RI, ob, ni,  # type: ignore[no-unt
     # one row per candidate (the query keeps one per key), in the order (distance, key): the
     # rows do not depend on the order the search met the faces. Everything read of a face is
     # in its record, next to what the query read
-    for i in range(k):
-        perm[i] = i
-    for t in range(1, k):  # insertion sort (k <= cap is small)
-        i = perm[t]
-        u = t - 1
-        while u >= 0 and (cd[perm[u]] > cd[i] or (cd[perm[u]] == cd[i] and ck[perm[u]] > ck[i])):
-            perm[u + 1] = perm[u]
-            u -= 1
-        perm[u + 1] = i
+    _order_rows(perm, cd, ck, k)
     for t in range(k):
         i = perm[t]
         f = cf[i]
