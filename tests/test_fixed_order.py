@@ -29,8 +29,10 @@ DISPATCHED = {
 
 
 #: files in those folders that are not on the step path: the MuJoCo model of the scene (built
-#: once, for rendering and the contact metrics)
-OFF_PATH = {"sim/scene.py"}
+#: once, for rendering and the contact metrics), and the generated mesh suite's harness (its
+#: drives and checks; stress draws its placements there: not bit for bit across CPUs, while the
+#: meshes it generates and the keep-out built from them are)
+OFF_PATH = {"sim/scene.py", "safety/mesh_suite.py"}
 
 
 def _files() -> list[Path]:

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from vfkit import fixedla as fla
 from vfkit import kernel as kn
 from vfkit.constraints.base import RowConstraint
 from vfkit.controller.buffers import StepBuffers
@@ -267,7 +268,7 @@ class ReferenceBackend(Backend):
         above = bad & (c - a > ub)
         lo = np.where(above, ub, np.where(bad, lb, lo))
         hi = np.where(above, ub, np.where(bad, lb, hi))
-        mu = np.abs(b.W) @ sv[1 + n : 1 + 2 * n]
+        mu = fla.matvec(np.abs(b.W), sv[1 + n : 1 + 2 * n])
         return lo, hi, w - sv[1 + 2 * n : 1 + 2 * n + m] * mu
 
 

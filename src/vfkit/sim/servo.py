@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from vfkit import fixedla as fla
 from vfkit.controller.servo import N_SP, N_ST, ServoArm, ServoModel
 from vfkit.objectives import Pose
 from vfkit.sim.rowstats import RowExtremes
@@ -184,7 +185,7 @@ def push_run(
     while t0 < seconds:
         dur = float(rng.uniform(0.3, 0.5))
         dirs = [rng.standard_normal(3) for _ in range(2)]
-        pushes.append((t0, dur, [d / np.linalg.norm(d) * rng.uniform(0.010, 0.015) for d in dirs]))
+        pushes.append((t0, dur, [d / fla.norm(d) * rng.uniform(0.010, 0.015) for d in dirs]))
         t0 += dur
     stops = pinned = 0
     err = 0.0
@@ -204,7 +205,7 @@ def push_run(
         qm[k] = arm.step(q)
         if k % 10 == 0:
             s1, s2 = ctrl.states(np.ascontiguousarray(qm[k]))
-            err += float(np.linalg.norm(s1.t - targets[0].t) + np.linalg.norm(s2.t - targets[1].t)) / 2
+            err += (fla.norm(s1.t - targets[0].t) + fla.norm(s2.t - targets[1].t)) / 2
     rows = measured_rows(ctrl, qm, np.arange(steps) * dt)
     return {
         "rows": rows, "stops": stops, "pinned": pinned / steps, "box_released": ctrl.box_released,

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from vfkit import fixedla as fla
 from vfkit.quat import Array
 
 #: the kinds ``generate_mesh`` draws from
@@ -57,12 +58,16 @@ class GeneratedMesh:
 
     def placed(self, R: Array, origin: Array) -> GeneratedMesh:
         """The mesh and its features moved rigidly: x -> R x + origin."""
-        feats = tuple(Feature(f.kind, R @ f.point + origin, R @ f.up, R @ f.along) for f in self.features)
-        return GeneratedMesh(self.name, self.kind, self.V @ R.T + origin, self.F, feats, self.angle_deg)
+        feats = tuple(
+            Feature(f.kind, fla.matvec(R, f.point) + origin, fla.matvec(R, f.up), fla.matvec(R, f.along))
+            for f in self.features
+        )
+        V = fla.matmul(self.V, R.T) + origin
+        return GeneratedMesh(self.name, self.kind, V, self.F, feats, self.angle_deg)
 
 
 def _unit(v: Any) -> Array:
-    return np.asarray(v, dtype=float) / float(np.linalg.norm(v))
+    return np.asarray(v, dtype=float) / fla.norm(v)
 
 
 def _grid(half_m: float, step_m: float, breaks: list[float]) -> Array:
@@ -239,7 +244,7 @@ def generate_mesh(seed: int, *, kind: str | None = None, d_safe_m: float = 0.002
 def random_rotation(rng: np.random.Generator) -> Array:
     """A uniformly random rotation matrix."""
     q = rng.normal(size=4)
-    w, x, y, z = q / np.linalg.norm(q)
+    w, x, y, z = q / fla.norm(q)
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
@@ -262,7 +267,7 @@ def write_stl(path: str | Path, V: Array, F: np.ndarray, *, scale: float = 1.0) 
     p = Path(path)
     tri = (np.asarray(V, dtype=np.float64) * scale)[np.asarray(F)]
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    n /= np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
+    n /= np.maximum(fla.row_norms(n), 1e-300)[:, None]
     rec = np.zeros(len(tri), dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")]))
     rec["n"] = n
     rec["v"] = tri

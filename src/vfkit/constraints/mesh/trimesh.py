@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from vfkit import fixedla as fla
 from vfkit.errors import ConfigError
 from vfkit.quat import Array
 
@@ -272,7 +273,9 @@ class TriMesh:
         ``_group_planes``) and its normal within the angle tolerance of the group's."""
         tol, cmin = self._tolerances()
         n, d = gn[group], gd[group]
-        off = np.abs(np.einsum("fkj,fj->fk", self.V[self.F], n) - d[:, None]).max(axis=1)
+        P = self.V[self.F]  # (faces, 3 vertices, xyz): each vertex . n in a fixed order
+        vn = P[:, :, 0] * n[:, None, 0] + P[:, :, 1] * n[:, None, 1] + P[:, :, 2] * n[:, None, 2]
+        off = np.abs(vn - d[:, None]).max(axis=1)
         return (off <= tol) & ((self.N * n).sum(axis=1) >= cmin)
 
     def _split_groups(self, group: np.ndarray, comps: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -297,8 +300,8 @@ class TriMesh:
                 for h in nbr.get(f, ()):
                     if h not in todo:
                         continue
-                    off = np.abs(self.V[self.F[h]] @ n - d).max()
-                    if off <= tol and float(self.N[h] @ n) >= cmin:
+                    off = np.abs(fla.matvec(self.V[self.F[h]], n) - d).max()
+                    if off <= tol and fla.dot(self.N[h], n) >= cmin:
                         todo.discard(h)
                         out[h] = seed
                         stack.append(h)
