@@ -260,16 +260,16 @@ def _viser_client(server: Any, port: int, token: str) -> Any:
     import viser._messages as vm
     from websockets.sync.client import connect
 
-    n = len(server.get_clients())
+    before = set(server.get_clients())  # ids: a client of the previous call may still be leaving
     ws = connect(f"ws://127.0.0.1:{port}/t/{token}", origin=f"http://localhost:{port}",
                  subprotocols=[f"viser-v{viser.__version__}"], open_timeout=10)  # type: ignore[list-item]
     cam = vm.ViewerCameraMessage((1.0, 0.0, 0.0, 0.0), (0.2, 0.2, 0.2), 1.0, 0.01, 10.0, 480, 640,
                                  (0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
     ws.send(msgspec.msgpack.encode(cam.as_serializable_dict()))
-    deadline = time.time() + 10
-    while len(server.get_clients()) <= n and time.time() < deadline:
+    deadline = time.time() + 20
+    while not set(server.get_clients()) - before and time.time() < deadline:
         time.sleep(0.02)
-    assert len(server.get_clients()) > n
+    assert set(server.get_clients()) - before, "the page's socket was not registered as a client"
     return ws
 
 
