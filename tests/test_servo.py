@@ -174,6 +174,12 @@ def test_the_controller_clamps_its_speed_to_the_servo_and_says_so(workspace: Any
     ctrl = make_controller(get_preset("A3"), with_servos(workspace, slow))
     assert np.all(ctrl.joint_limits.q_dot_max <= 1.0 + 1e-9)
     assert ctrl.servo_notes and "clamped" in ctrl.servo_notes[0]
+    # set again, to the ideal arm: the arms' own limits are back, in the step's copies too
+    own = make_controller(get_preset("A3"), workspace).joint_limits.q_dot_max
+    assert ctrl.set_servo([SERVO_PRESETS["ideal"]] * 2) == ()
+    assert np.array_equal(ctrl.joint_limits.q_dot_max, own) and np.any(own > 1.0)
+    b = ctrl.buffers
+    assert np.array_equal(b.v_accept, own * (1.0 + 1e-6) + 1e-9)
 
 
 # -- the fake robot ----------------------------------------------------------------------------
