@@ -43,7 +43,7 @@ from vfkit.controller.backends import (
     KernelStepError,
     ReferenceBackend,
 )
-from vfkit.controller.buffers import StepBuffers
+from vfkit.controller.buffers import StepBuffers, set_speed_limits
 from vfkit.controller.problem import Problem, PythonRows
 from vfkit.controller.result import (
     DAQP_STATUS,
@@ -171,14 +171,6 @@ class Controller:
         #: the speed limits before any servo clamped them (``set_servo`` starts from these)
         self._q_dot_max_unclamped = self.joint_limits.q_dot_max.copy()
 
-    def _set_q_dot_max(self, q_dot_max: np.ndarray) -> None:
-        """The joint speed limits and what the step derives from them (the acceptance bound
-        and the kernel's copy)."""
-        b, jl, n = self.buffers, self.joint_limits, self.n
-        jl.q_dot_max[:] = q_dot_max
-        b.v_accept[:] = jl.q_dot_max * (1.0 + 1e-6) + 1e-9
-        b.fb[b.slots[kn.L_QDMAX] : b.slots[kn.L_QDMAX] + n] = jl.q_dot_max
-
     # -- a real arm's servo ---------------------------------------------------------------
     def set_servo(self, models: Sequence[ServoModel], *, dt: float = 1e-3) -> tuple[str, ...]:
         """Keep the boundaries on arms behind these servos (one ``ServoModel`` per arm;
@@ -192,7 +184,7 @@ class Controller:
         b, jl = self.buffers, self.joint_limits
         sv = b.servo
         sv[:] = 0.0
-        self._set_q_dot_max(self._q_dot_max_unclamped)  # a second call starts from the arms' own
+        set_speed_limits(b, jl, self._q_dot_max_unclamped)  # a second call starts from the arms' own
         self.servo_models = tuple(models)
         self.servo_bounds = ()
         self.servo_notes = ()
@@ -216,7 +208,7 @@ class Controller:
                 )
                 jl.q_dot_max[cols] = np.minimum(jl.q_dot_max[cols], bd.v_cmd)
         sv[2 + 3 * n + self.m] = dt
-        self._set_q_dot_max(jl.q_dot_max.copy())
+        set_speed_limits(b, jl, jl.q_dot_max.copy())
         for c, sl in self.problem.blocks():
             eta = getattr(c, "eta", 0.0)
             if isinstance(c, JointLimits) or not isinstance(eta, (int, float)):

@@ -9,6 +9,7 @@ use these arrays (the reference backend fills them in Python).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -122,3 +123,13 @@ class StepBuffers:
 
     def new_state_buffer(self) -> Array:
         return np.empty(self.S_shape)
+
+
+def set_speed_limits(buffers: Any, joint_limits: Any, q_dot_max: Array) -> None:
+    """The joint speed limits (rad/s, m/s) and what the step derives from them: the
+    acceptance bound ``v_accept`` and the kernel's copy in ``fb`` (``Controller.set_servo``)."""
+    b, jl = buffers, joint_limits
+    jl.q_dot_max[:] = q_dot_max
+    b.v_accept[:] = jl.q_dot_max * (1.0 + 1e-6) + 1e-9
+    n = len(jl.q_dot_max)
+    b.fb[b.slots[kn.L_QDMAX] : b.slots[kn.L_QDMAX] + n] = jl.q_dot_max
