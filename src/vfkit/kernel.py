@@ -445,19 +445,19 @@ def finish_kernel(  # type: ignore[no-untyped-def]
 
     prev = (valid, t_prev, q_dot_prev...): the previous optimal step's row excess prev_v,
     its predicted rate prev_rate and its solution (see ``ReferenceBackend.discrete_correction``).
-    ``servo`` (``servo_size``; servo[0]: 0 off, 1 on, 2 on with the servo's own wider
-    acceleration box, 0 in it: none)
-    limits the command's acceleration (|q_dot - q_dot_prev| <= a_dt per joint, the joint
-    limits' bounds winning a conflict; those bounds also keep |q_dot| <= sqrt(2 a d), d the
-    distance to the limit, so that the command can stop there) and moves every distance
-    row's boundary in by eta_k sum_j |W_kj| e_j (docs/controller.md, "On a real arm")."""
+    ``servo`` (``servo_size``; servo[0]: 0 off, 1 on, 2 on with the braking box) limits the
+    command's acceleration (|q_dot - c| <= a_dt per joint, c the last command, the joint
+    limits' bounds winning a conflict; in the braking box a joint may also slow towards 0 by
+    up to the servo's own a_dt, 0: none; the joint bounds keep |q_dot| <= sqrt(2 a d), d the
+    distance to the limit) and moves every distance row's boundary in by
+    eta_k sum_j |W_kj| e_j (docs/controller.md, "On a real arm")."""
     n = q.shape[0]
     m = W.shape[0]
     h = t - prev[1]
     use = prev[0] != 0.0 and 0.0 < h <= 0.1
     on = servo[0] != 0.0
     box = servo[0] == 1.0 or servo[0] == 2.0
-    a0 = 1 if servo[0] == 1.0 else 2 + 2 * n + m
+    aw0 = 2 + 2 * n + m if servo[0] == 2.0 else 1
     for i in range(n):
         vmax = q_dot_max[i]
         ub = min(vmax, eta_jl * (q_max[i] - q[i]))
@@ -469,14 +469,12 @@ def finish_kernel(  # type: ignore[no-untyped-def]
         ub = max(ub, -vmax)
         lb = min(lb, vmax)
         if box:
-            c = prev[2 + i] if use else 0.0
-            a = servo[a0 + i]
-            if a == 0.0:
-                a = 1e30
+            c = prev[2 + i]  # the last command (Controller keeps it across failed steps)
+            a = servo[aw0 + i] if servo[aw0 + i] != 0.0 else 1e30
             lo = max(lb, c - a)
             hi = min(ub, c + a)
             if lo > hi:  # the acceleration box is outside the joint limits' range: theirs wins
-                if c - a > ub:
+                if lo > ub:  # the box above the range
                     lo = ub
                     hi = ub
                 else:

@@ -65,7 +65,7 @@ from vfkit.controller.result import (
     new_result,
     stop_reason,
 )
-from vfkit.controller.servo import ServoModel
+from vfkit.controller.servo import ServoModel, braking_speed_clamp, stop_q_dot
 from vfkit.controller.solver import DaqpSolver
 from vfkit.errors import ConfigError, NonFiniteInputError
 from vfkit.objectives.base import ObjectiveTerm, Pose
@@ -208,12 +208,13 @@ class Controller:
                 )
                 jl.q_dot_max[cols] = np.minimum(jl.q_dot_max[cols], bd.v_cmd)
         sv[2 + 3 * n + self.m] = dt
-        set_speed_limits(b, jl, jl.q_dot_max.copy())
         for c, sl in self.problem.blocks():
             eta = getattr(c, "eta", 0.0)
             if isinstance(c, JointLimits) or not isinstance(eta, (int, float)):
                 continue
             sv[1 + 2 * n + sl.start : 1 + 2 * n + sl.stop] = float(eta)
+        notes += braking_speed_clamp(jl, models, bounds, self.problem.cols, sv[1 + 2 * n : 1 + 2 * n + self.m])
+        set_speed_limits(b, jl, jl.q_dot_max.copy())
         sv[0] = 1.0
         self.servo_bounds = bounds
         self.servo_notes = tuple(notes)
@@ -335,7 +336,7 @@ class Controller:
     ) -> ControlResult:
         """A step's ControlResult; ``q_dot`` None: zero (a safe stop)."""
         return new_result(
-            ControlResult, q_dot=self._zero.copy() if q_dot is None else q_dot, status=status, active=active,
+            ControlResult, q_dot=stop_q_dot(self) if q_dot is None else q_dot, status=status, active=active,
             state_time_s=times[0], build_time_s=times[1], solve_time_s=times[2], states=states,
             iterations=iterations, message=message, relaxed=relaxed, t=float(t),
             row_table=self._row_table, step_buffer=S,
@@ -343,8 +344,10 @@ class Controller:
 
     # -- solve ------------------------------------------------------------------------
     def reset(self) -> None:
-        """Forget the previous step (after a jump in q or time, e.g. a simulator reset)."""
+        """Forget the previous step (after a jump in q or time, e.g. a simulator reset; in
+        servo mode the command is taken to stand still)."""
         self._prev[0] = 0.0
+        self._prev[2:] = 0.0
 
     def _step_c(self, q: Array, t: float, targets: Sequence[Pose]) -> ControlResult:
         """``step`` as one compiled call: kernel, daqp's C solve and the acceptance checks."""

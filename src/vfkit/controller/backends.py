@@ -259,13 +259,12 @@ class ReferenceBackend(Backend):
         a_brake = 2.0 * sv[1 : 1 + n] / sv[2 + 3 * n + m]
         ub = np.maximum(np.minimum(ub, np.sqrt(a_brake * np.maximum(jl.q_max - q, 0.0))), -jl.q_dot_max)
         lb = np.minimum(np.maximum(lb, -np.sqrt(a_brake * np.maximum(q - jl.q_min, 0.0))), jl.q_dot_max)
-        h = t - b.prev[1]
-        c = b.prev[2:] if (b.prev[0] != 0.0 and 0.0 < h <= 0.1) else np.zeros(n)
+        c = b.prev[2:].copy()  # the last command (the Controller keeps it across failed steps)
         a = sv[1 : 1 + n] if sv[0] == 1.0 else sv[2 + 2 * n + m : 2 + 3 * n + m]  # 2: the servo's box
         a = np.where(a == 0.0, 1e30, a)
         lo, hi = np.maximum(lb, c - a), np.minimum(ub, c + a)
         bad = lo > hi
-        above = bad & (c - a > ub)
+        above = bad & (lo > ub)
         lo = np.where(above, ub, np.where(bad, lb, lo))
         hi = np.where(above, ub, np.where(bad, lb, hi))
         mu = fla.matvec(np.abs(b.W), sv[1 + n : 1 + 2 * n])

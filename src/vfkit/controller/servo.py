@@ -148,6 +148,62 @@ class ServoModel:
 
 #: the command's acceleration limit when the servo states none (rad/s^2)
 DEFAULT_A_CMD = 5.0
+#: the braking condition's safety factor: the joint speed is clamped to
+#: (a_max/sum|k|) / (BRAKE_FACTOR eta_max), so that braking every joint in proportion at the
+#: servo's own acceleration slows every row's approach faster than its gain (docs/controller.md)
+BRAKE_FACTOR = 2.0
+
+
+def braking_speed(model: ServoModel, bound: ServoBound, eta_max: float) -> float:
+    """The joint speed (rad/s) below which a stop braking in proportion within the servo's
+    own acceleration a_max/sum|k| keeps every row of gain <= eta_max (inf: no a_max)."""
+    if not model.a_max or eta_max <= 0.0:
+        return math.inf
+    return model.a_max / bound.gain_abs / (BRAKE_FACTOR * eta_max)
+
+
+def braking_speed_clamp(
+    jl: Any, models: Any, bounds: Any, cols: Any, gains: np.ndarray
+) -> list[str]:
+    """Clamp the joint speed limits ``jl.q_dot_max`` of each arm to ``braking_speed`` with
+    the largest row gain (``gains``) or the joint limits' own; the notes that say so."""
+    eta_max = max(float(gains.max()) if len(gains) else 0.0, float(jl.eta))
+    notes = []
+    for arm, (m, bd, c) in enumerate(zip(models, bounds, cols)):
+        v = braking_speed(m, bd, eta_max)
+        if float(jl.q_dot_max[c].max()) > v:
+            notes.append(
+                f"R{arm + 1}: q_dot_max {float(jl.q_dot_max[c].max()):g} rad/s clamped to {v:.4g} rad/s "
+                f"(a stop braking at the servo {m.name!r}'s a_max {m.a_max:g} rad/s^2 over the lag's gain "
+                f"{bd.gain_abs:.4g} must slow the rows faster than their largest gain {eta_max:g} 1/s, "
+                f"with a factor {BRAKE_FACTOR:g})"
+            )
+            jl.q_dot_max[c] = np.minimum(jl.q_dot_max[c], v)
+    return notes
+
+
+def stop_q_dot(ctrl: Any) -> np.ndarray:
+    """The q_dot of a step that ends in a stop (``Controller``'s failed steps, the safety
+    supervisor's stops): zero, or in servo mode ``brake_command``."""
+    if ctrl.buffers.servo[0] == 0.0:
+        return np.zeros(ctrl.n)
+    return brake_command(ctrl.buffers, ctrl.n, ctrl.m)
+
+
+def brake_command(buffers: Any, n: int, m: int) -> np.ndarray:
+    """A stopping step in servo mode: the last command (``buffers.prev[2:]``) scaled down so
+    that no joint slows by more than the servo's own a_max/sum|k| dt (``servo`` vector's
+    braking box; a joint whose servo has none does not limit it), in proportion, so the arms
+    brake along their path; written back as the last command. Returns a copy."""
+    c = buffers.prev[2 : 2 + n]
+    aw = buffers.servo[2 + 2 * n + m : 2 + 3 * n + m]
+    ratio = math.inf
+    for j in range(n):
+        if c[j] != 0.0 and aw[j] > 0.0:
+            ratio = min(ratio, aw[j] / abs(c[j]))
+    s = 0.0 if ratio >= 1.0 else 1.0 - ratio
+    c *= s
+    return c.copy()
 
 
 @dataclass(frozen=True)

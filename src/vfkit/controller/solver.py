@@ -6,6 +6,7 @@ from __future__ import annotations
 import daqp
 import numpy as np
 
+from vfkit import fixedla as fla
 from vfkit.controller.backends import ROW_NORM_FLOOR
 from vfkit.controller.buffers import StepBuffers
 from vfkit.controller.problem import Problem
@@ -68,7 +69,11 @@ class DaqpSolver:
         # w_k - w_corr_k >= 0) and s_k <= -rate_k - w_k give W_k q_dot <= -rate_k - c_k: the
         # excess does not grow over the step, its one-step linearisation error included
         # (bounded by -rate_k alone, a boundary sliding at u left by about (u dt)^2 a step)
-        smax = np.where(p.boundary, np.maximum(0.0, -b.rate - b.w) / norms, 1e30)
+        lim = -b.rate - b.w
+        sv = b.servo
+        if sv[0] != 0.0:  # servo mode: the row's servo margin (kernel.finish_kernel) may give way too
+            lim = lim + sv[1 + 2 * n : 1 + 2 * n + m] * fla.matvec(np.abs(b.W), sv[1 + n : 1 + 2 * n])
+        smax = np.where(p.boundary, np.maximum(0.0, lim) / norms, 1e30)
         idx = np.flatnonzero(smax > 0.0)
         r = idx.size
         if r == 0:

@@ -426,7 +426,16 @@ class SafetySupervisor:
     def _stop(self, now_s: float, reason: str, detail: str, scale: float, result: Any) -> SupervisedResult:
         self.log.add(SafetyEvent(now_s, None, reason, detail))
         self.safe_stops += 1
-        return SupervisedResult(self._zero.copy(), reason, scale, result, self.log.since(self._n_before))
+        q_dot = self._zero.copy()
+        if getattr(self.controller, "servo_rows", "") == "commanded":  # an arm behind a servo model:
+            # the stop brakes within the servo's own acceleration (docs/controller.md, "On a real arm")
+            from vfkit.controller.servo import stop_q_dot
+
+            q_dot = result.q_dot.copy() if reason == SOLVER_FAULT and result is not None else stop_q_dot(
+                self.controller
+            )
+            q_dot *= scale
+        return SupervisedResult(q_dot, reason, scale, result, self.log.since(self._n_before))
 
     def step(self, q: Array, now_s: float, packets: Sequence[Any | None]) -> SupervisedResult:
         """One cycle: returns the joint velocities to send. Never raises for bad inputs,
