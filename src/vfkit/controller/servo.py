@@ -454,3 +454,49 @@ class ServoArm:
         servo_step(self.par, self.state, self.ring, self.head, self.rng,
                    np.ascontiguousarray(q_cmd, dtype=float), self.q_meas, self.q_clean)
         return self.q_meas
+
+
+class CommandFollow:
+    """A live loop's joint states under the servo mode's rule (docs/controller.md, "On a
+    real arm"): the rows are built at the command the loop has sent, integrated here
+    (``q_cmd``; a velocity-commanded arm's position follows the integral of its velocity
+    commands through the same delay and lag), and the joint states as read are only
+    compared with the controller's servo models run noise-free on that command
+    (``check``: the follow check of the simulator, ``vfkit.sim.servo.TrialServo``)."""
+
+    def __init__(self, ctrl: Any, q0: np.ndarray, dt: float) -> None:
+        joints = tuple(c.stop - c.start for c in ctrl.problem.cols)
+        self.dt = float(dt)
+        self._models = tuple(replace(m, quantum_rad=0.0, noise_rad=0.0) for m in ctrl.servo_models)
+        self._joints = joints
+        self.tol = np.concatenate([np.full(nj, b.follow_rad) for b, nj in zip(ctrl.servo_bounds, joints)])
+        self.reset(q0)
+
+    @classmethod
+    def make(cls, ctrl: Any, q0: np.ndarray, dt: float) -> CommandFollow | None:
+        """The rule for ``ctrl``, or None when it builds its rows from the joint states as
+        read (no servo model, all ideal, or ``rows = "measured"``)."""
+        return cls(ctrl, q0, dt) if ctrl.servo_rows == "commanded" else None
+
+    def reset(self, q: np.ndarray) -> None:
+        """Start again with the arm standing at q (the loop's start, a re-arm)."""
+        self.q_cmd = np.array(q, dtype=float)
+        self.pred = ServoArm(self._models, self._joints, self.q_cmd, self.dt)
+
+    def advance(self, q_dot: np.ndarray) -> None:
+        """The command after one period of ``q_dot`` (as sent), and the prediction with it."""
+        self.q_cmd += self.dt * np.asarray(q_dot, dtype=float)
+        self.pred.step(self.q_cmd)
+
+    def check(self, q_meas: np.ndarray) -> str | None:
+        """None, or why the arm is stopped: a joint further from the prediction than the
+        model's ``follow_rad`` (quantum/2 + noise + follow_tol)."""
+        d = np.abs(np.asarray(q_meas, dtype=float) - self.pred.q_clean) - self.tol
+        j = int(np.argmax(d))
+        if d[j] <= 0.0:
+            return None
+        dev = float(q_meas[j] - self.pred.q_clean[j])
+        return (
+            f"joint {j} is {dev * 1e3:.3g} mrad from where the servo model puts it "
+            f"(allowed {self.tol[j] * 1e3:.3g} mrad): the arm does not follow its servo model"
+        )

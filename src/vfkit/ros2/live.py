@@ -41,7 +41,7 @@ from vfkit.ros2.cycle import advance as _advance
 from vfkit.ros2.cycle import put_finite as _put_finite
 from vfkit.ros2.endpoint import Ros2Participant, publication_count
 from vfkit.ros2.guards import NamedJointStates, RearmSources, other_publishers
-from vfkit.ros2.live_parts import DiagDraft, diag_values, warm_up
+from vfkit.ros2.live_parts import CommandFollow, DiagDraft, diag_values, solve_state, warm_up
 
 #: the ROS 2 node `vfkit ros2 run` is in ROS 2's graph (namespace /; vfkit.ros2.graph)
 NODE_NAME = "vfkit"
@@ -215,6 +215,7 @@ class LiveNode:
         self.n_latency = 0
         self._last_step_s: float | None = None
         self.ctrl: Any = None
+        self.follow: Any = None  # the servo mode's rule (vfkit.controller.servo.CommandFollow)
         self.sup: Any = None
         #: --record / --foxglove (vfkit.ros2.telemetry): fed each cycle by run_live
         self.telemetry: Any = None
@@ -321,6 +322,7 @@ class LiveNode:
         from vfkit.teleop.master import default_camera
 
         self.ctrl = make_controller(self.preset, self.ws)
+        self.follow = CommandFollow.make(self.ctrl, self.q, self._dt)  # servo mode: rows at the command
         self._q_dot_max = np.asarray(self.ctrl.joint_limits.q_dot_max, dtype=float)
         #: per arm: 1.5 q_dot_max of each joint (the jump check, as floats)
         self._jump_v = [tuple((1.5 * self._q_dot_max[c]).tolist()) for c in self.cols]
@@ -473,6 +475,9 @@ class LiveNode:
         # at its start; the measured q lags it by the transport and the driver (and is checked
         # against it: follow_rad)
         q_solve = self.q_cmd if (self.cfg.command == "positions" and self.q_cmd is not None) else q
+        q_solve = solve_state(self, q, q_solve)  # a servo model: at the command sent (live_parts)
+        if q_solve is None:
+            return zero
         out = self.sup.step(q_solve, now_s, packets)
         res = out.result
         if res is not None:
@@ -538,6 +543,8 @@ class LiveNode:
                 f.stamp[0], f.stamp[1] = sec, nsec  # type: ignore[index]
         fastcdr.write_frame(self.cmd_out[0], f1)
         fastcdr.write_frame(self.cmd_out[1], f2)
+        if self.follow is not None:
+            self.follow.advance(q_dot if lags[2] else self._zero_q)
         if positions and self.stopped is None:
             for a in range(2):
                 if lags[a] > self.cfg.follow_rad:  # (_stop says only the first)
@@ -598,6 +605,8 @@ class LiveNode:
             self.sup.guard.resync(i, pose, now_s=now_s)
         self.states = states
         self.q_cmd = self.q.copy()
+        if self.follow is not None:
+            self.follow.reset(self.q)
         self.log(f"re-armed ({who}) after: {self.stopped}")
         self.stopped = None
 

@@ -1,5 +1,6 @@
 """What ``vfkit ros2 run``'s cycle runs besides the step (vfkit.ros2.live): the warm-up of
-the cycle's compiled code before the loop, and the diagnostics message in the making."""
+the cycle's compiled code before the loop, the diagnostics message in the making, and the
+state the step is solved at behind a servo model (``solve_state``)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from vfkit.controller.servo import CommandFollow
 from vfkit.ros2 import fastcdr
 from vfkit.ros2 import msgs as _msgs
 
@@ -106,3 +108,22 @@ def diag_values(rows: Any, relaxed: Any, scale: float | None, sent: int) -> list
     return values
 
 
+
+
+__all__ = ["CommandFollow", "DiagDraft", "diag_values", "solve_state", "warm_up"]
+
+
+def solve_state(node: Any, q: Any, q_solve: Any) -> Any:
+    """The joint state the node's step is solved at: ``q_solve`` as the node chose it (the
+    joint states as read, or the streamed position command), or, when the controller is in
+    servo mode (``node.follow``, a ``CommandFollow``), the command the node has sent, in
+    velocity and in position mode alike (docs/controller.md, "On a real arm"). None when
+    the joint states ``q`` left the servo model's prediction: the node is stopped."""
+    follow = node.follow
+    if follow is None:
+        return q_solve
+    why = follow.check(q)
+    if why is not None:
+        node._stop(why)  # noqa: SLF001 - the node's own stop
+        return None
+    return follow.q_cmd
