@@ -65,7 +65,7 @@ from vfkit.controller.result import (
     new_result,
     stop_reason,
 )
-from vfkit.controller.servo import ServoModel, braking_speed_clamp, stop_q_dot
+from vfkit.controller.servo import ServoModel, braking_speed_clamp, check_bound, stop_q_dot
 from vfkit.controller.solver import DaqpSolver
 from vfkit.errors import ConfigError, NonFiniteInputError
 from vfkit.objectives.base import ObjectiveTerm, Pose
@@ -181,6 +181,10 @@ class Controller:
         controller as before, its rows from the joint states as read). Returns the notes."""
         if len(models) != self._na:
             raise ConfigError("servo", len(models), f"one servo model per arm ({self._na})")
+        off = all(m.is_ideal for m in models) or any(m.rows == "measured" for m in models)
+        bounds = () if off else tuple(m.bound(dt) for m in models)
+        for arm, (m, bd) in enumerate(zip(models, bounds)):
+            check_bound(arm, m, bd, dt)  # beyond the stated bound: refused (naming the field), nothing set
         b, jl = self.buffers, self.joint_limits
         sv = b.servo
         sv[:] = 0.0
@@ -188,10 +192,9 @@ class Controller:
         self.servo_models = tuple(models)
         self.servo_bounds = ()
         self.servo_notes = ()
-        if all(m.is_ideal for m in models) or any(m.rows == "measured" for m in models):
+        if off:
             return ()
         n = self.n
-        bounds = tuple(m.bound(dt) for m in models)
         notes = []
         for arm, (m, bd, cols) in enumerate(zip(models, bounds, self.problem.cols)):
             sv[1 + cols.start : 1 + cols.stop] = bd.a_cmd * dt
@@ -200,13 +203,14 @@ class Controller:
             w0 = 2 + 2 * n + self.m
             wide = (m.a_max / bd.gain_abs) * dt * (1 - 1e-6) if m.a_max else 0.0
             sv[w0 + cols.start : w0 + cols.stop] = wide
-            over = jl.q_dot_max[cols] > bd.v_cmd
+            v_cmd = bd.v_cmd * (1 - 1e-6)  # the QP's round-off below the servo's own limit
+            over = jl.q_dot_max[cols] > v_cmd
             if over.any():
                 notes.append(
                     f"R{arm + 1}: q_dot_max {float(jl.q_dot_max[cols].max()):g} rad/s clamped to the servo "
-                    f"{m.name!r}'s {bd.v_cmd:.4g} rad/s (its v_max over the lag's gain)"
+                    f"{m.name!r}'s {v_cmd:.4g} rad/s (its v_max over the lag's gain)"
                 )
-                jl.q_dot_max[cols] = np.minimum(jl.q_dot_max[cols], bd.v_cmd)
+                jl.q_dot_max[cols] = np.minimum(jl.q_dot_max[cols], v_cmd)
         sv[2 + 3 * n + self.m] = dt
         for c, sl in self.problem.blocks():
             eta = getattr(c, "eta", 0.0)

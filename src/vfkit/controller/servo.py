@@ -154,6 +154,47 @@ DEFAULT_A_CMD = 5.0
 BRAKE_FACTOR = 2.0
 
 
+#: the largest per-joint margin (rad) the guarantee is stated for: the lag bound, half the
+#: quantum, the noise and the follow tolerance (``ServoBound.margin_rad``); ``set_servo``
+#: refuses a model beyond it (docs/controller.md, "On a real arm": the first-order margin
+#: holds, tested by ``vfkit stress``, up to here; beyond, the fixtures' own curvature over
+#: the margin is no longer small)
+MAX_MARGIN_RAD = 2e-3
+
+
+def check_bound(arm: int, model: ServoModel, bound: ServoBound, dt: float) -> None:
+    """ConfigError when ``model``'s margin is beyond ``MAX_MARGIN_RAD``, naming the field of
+    ``[workspace.R<arm>.servo]`` to change and the value that brings it within: the command
+    acceleration ``a_cmd_rad_s2`` (the lag term is a_cmd/2 sum|k| ((s - T)^2 + dt |s - T|)),
+    or, when the measurement alone is too large, ``noise_rad``."""
+    if bound.margin_rad <= MAX_MARGIN_RAD:
+        return
+    where = f"workspace.R{arm + 1}.servo"
+    fixed = bound.margin_rad - bound.lag_rad
+    if fixed >= MAX_MARGIN_RAD:
+        raise ConfigError(
+            f"{where}.noise_rad", model.noise_rad,
+            f"a measurement (quantum/2 + noise + follow_tol = {fixed * 1e3:.3g} mrad) within the servo "
+            f"mode's largest margin, {MAX_MARGIN_RAD * 1e3:g} mrad per joint (docs/controller.md, 'On a real arm')",
+        )
+    a_ok = 2.0 * (MAX_MARGIN_RAD - fixed) / bound.sigma2_s2
+    hint = ""
+    if model.order:
+        lo, hi = model.bandwidth_hz, 60.0  # (a 1 ms semi-implicit Euler step: well below 1/(2 pi dt))
+        if replace(model, bandwidth_hz=hi).bound(dt).margin_rad <= MAX_MARGIN_RAD:
+            for _ in range(30):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if replace(model, bandwidth_hz=mid).bound(dt).margin_rad > MAX_MARGIN_RAD else (lo, mid)
+            hint = f", or a servo of at least {hi:.3g} Hz (bandwidth_hz) at this a_cmd"
+    raise ConfigError(
+        f"{where}.a_cmd_rad_s2", round(bound.a_cmd, 6),
+        f"at most {a_ok:.4g} rad/s^2 for the servo {model.name!r} ({model.bandwidth_hz:g} Hz, order "
+        f"{model.order}): its lag margin a_cmd/2 sum|k|((s - T)^2 + dt|s - T|) plus quantum/2, noise and "
+        f"follow_tol is {bound.margin_rad * 1e3:.3g} mrad per joint, beyond the servo mode's largest, "
+        f"{MAX_MARGIN_RAD * 1e3:g} mrad{hint} (docs/controller.md, 'On a real arm')",
+    )
+
+
 def braking_speed(model: ServoModel, bound: ServoBound, eta_max: float) -> float:
     """The joint speed (rad/s) below which a stop braking in proportion within the servo's
     own acceleration a_max/sum|k| keeps every row of gain <= eta_max (inf: no a_max)."""
@@ -180,6 +221,23 @@ def braking_speed_clamp(
             )
             jl.q_dot_max[c] = np.minimum(jl.q_dot_max[c], v)
     return notes
+
+
+@njit(cache=True)
+def limit_command(last, q_dot, a_dt):  # type: ignore[no-untyped-def]
+    """The command after ``last`` towards ``q_dot``: the largest step of the same direction
+    with no joint changing by more than ``a_dt`` (0: no limit), in place of ``q_dot``, and
+    kept in ``last``. Returns the fraction taken (1: ``q_dot`` as it was)."""
+    lam = 1.0
+    for j in range(q_dot.shape[0]):
+        d = abs(q_dot[j] - last[j])
+        if a_dt[j] > 0.0 and d > a_dt[j]:
+            lam = min(lam, a_dt[j] / d)
+    for j in range(q_dot.shape[0]):
+        if lam < 1.0:
+            q_dot[j] = last[j] + lam * (q_dot[j] - last[j])
+        last[j] = q_dot[j]
+    return lam
 
 
 def stop_q_dot(ctrl: Any) -> np.ndarray:

@@ -401,6 +401,27 @@ class SafetySupervisor:
         self.steps = 0
         self.safe_stops = 0
         self._n_before = 0
+        #: a controller's servo vector (its servo mode on when [0] != 0) and the last command sent
+        self._servo = getattr(getattr(controller, "buffers", None), "servo", None)
+        self._sent = np.zeros(self.q_dot_max.shape)
+        #: cycles whose command the servo's acceleration limit shortened (``_servo_limit``)
+        self.servo_limited = 0
+
+    def _servo_limit(self, q_dot: Array) -> Array:
+        """In servo mode: no joint's command changes by more than the servo's own a_max/sum|k|
+        in a cycle (the velocity scale's ramp on top of the controller's acceleration box
+        could), the step shortened along its direction (docs/controller.md, "On a real arm")."""
+        sv = self._servo
+        if sv is None or sv[0] == 0.0:
+            return q_dot
+        from vfkit.controller.servo import limit_command
+
+        n = len(q_dot)
+        m = (len(sv) - 3 - 3 * n)
+        q_dot = np.array(q_dot, dtype=float)
+        if limit_command(self._sent, q_dot, sv[2 + 2 * n + m : 2 + 3 * n + m]) < 1.0:
+            self.servo_limited += 1
+        return q_dot
 
     @property
     def counts(self) -> Counter[str]:
@@ -434,7 +455,7 @@ class SafetySupervisor:
             q_dot = result.q_dot.copy() if reason == SOLVER_FAULT and result is not None else stop_q_dot(
                 self.controller
             )
-            q_dot *= scale
+            q_dot = self._servo_limit(q_dot * scale)
         return SupervisedResult(q_dot, reason, scale, result, self.log.since(self._n_before))
 
     def step(self, q: Array, now_s: float, packets: Sequence[Any | None]) -> SupervisedResult:
@@ -472,4 +493,6 @@ class SafetySupervisor:
             self.log.add(SafetyEvent(now_s, None, RELAXED, ", ".join(res.relaxed)), level=logging.INFO)
         new_events = self.log.since(n_before) if self.log.total > n_before else []
         q_dot = q_dot if out.scale == 1.0 else q_dot * out.scale
+        if self._servo is not None and self._servo[0] != 0.0:
+            q_dot = self._servo_limit(q_dot)
         return SupervisedResult(q_dot, res.status, out.scale, res, new_events)

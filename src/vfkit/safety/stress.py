@@ -10,17 +10,22 @@ non-unit quaternions, dropouts (also longer than the guard's timeout), clutching
 and holds (``vfkit.safety.scenarios``). The case runs through ``SafetySupervisor`` and the
 compiled controller on simulated arms integrating q += dt q_dot at dt = 1 ms; in most cases
 the arms are behind a random servo model (``draw_servo``: delay, lag, limits, quantization,
-noise; docs/controller.md, "On a real arm"), the controller in its servo mode, and every
-fixture is measured at the arm's measured joints.
+noise; docs/controller.md, "On a real arm"), the controller in its servo mode, every fixture
+measured at the arm's measured joints and the measured joints checked against the model
+(``CommandFollow``, as the live node does). ``draw_servo_case`` also draws servos beyond
+the stated bound: too slow for the servo mode's largest margin (``set_servo`` must refuse
+them, naming the servo table's field), or an arm that is not the controller's model (slower
+or later: the follow check must stop it, braking within the servo's a_max).
 
 Measured over every step: each fixture's crossing beyond its boundary from the moment the
 state is first inside it (a start outside is first returned to), joint-limit excursions,
-non-finite outputs, |q_dot| over its limit, relaxed steps, safe stops, QP failures and the
-smallest distance to every boundary. A case fails on a crossing beyond 0.05 mm (1e-3 rad
-for joints), a non-finite output or a velocity over its limit; the summary lists the seeds
-of failing cases. A crossing of an arm whose servo left its linear range (its own speed or
-acceleration limit engaged: a stop faster than the arm can stop) is beyond the stated bound:
-listed apart (``crossing_seeds_beyond_bound``), not a failure.
+non-finite outputs, |q_dot| over its limit, relaxed steps, safe stops, QP failures, the
+joint-steps a servo's own speed or acceleration limit engaged and the smallest distance to
+every boundary. A case fails on a crossing beyond 0.05 mm (1e-3 rad for joints), a
+non-finite output or a velocity over its limit; within the stated bound also on a servo
+driven out of its linear range or a follow stop, beyond it on a refusal that does not name
+the servo field, or a crossing before the follow check stopped an arm that is not its
+model. The summary lists the seeds of failing cases.
 """
 
 from __future__ import annotations
@@ -163,34 +168,88 @@ def draw_servo(seed: int) -> Any:
     )
 
 
+#: the shares of servo cases drawn beyond the stated bound (``draw_servo_case``): a servo too
+#: slow for the servo mode's largest margin (set_servo must refuse it, naming the field), and
+#: an arm that is not the controller's model (the follow check must stop it)
+BEYOND_MARGIN_P = 0.12
+NOT_THE_MODEL_P = 0.12
+
+
+def draw_servo_case(seed: int) -> dict[str, Any]:
+    """The servo of case ``seed`` (docs/controller.md, "On a real arm"): ``model`` the
+    controller's (``draw_servo``; None: the ideal integrator) and ``actual`` the simulated
+    arm's, with ``kind``: "inside" (the arm is the model), "beyond_margin" (a lag of 1-5 Hz
+    under a command box of 4-8 rad/s^2: a margin beyond ``servo.MAX_MARGIN_RAD``, which
+    ``Controller.set_servo`` refuses) or "not_the_model" (the arm's bandwidth 0.3-0.7 of the
+    model's, or 3-10 ms more delay, and half its acceleration limit: the follow check's
+    case). Drawn from a stream of its own, so the rest of the case is as before."""
+    model = draw_servo(seed)
+    out: dict[str, Any] = {"kind": "ideal" if model is None else "inside", "model": model, "actual": model}
+    if model is None:
+        return out
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 31]))
+    u = float(rng.random())
+    if u < BEYOND_MARGIN_P:
+        order = int(rng.integers(1, 3))
+        m = dataclasses.replace(model, order=order, bandwidth_hz=float(rng.uniform(1.0, 5.0)),
+                                a_cmd=float(rng.uniform(4.0, 8.0)))
+        out.update(kind="beyond_margin", model=m, actual=m)
+    elif u < BEYOND_MARGIN_P + NOT_THE_MODEL_P:
+        if model.order:
+            actual = dataclasses.replace(model, bandwidth_hz=model.bandwidth_hz * float(rng.uniform(0.3, 0.7)))
+        else:
+            actual = dataclasses.replace(model, delay_s=model.delay_s + float(rng.uniform(0.003, 0.010)))
+        out.update(kind="not_the_model", actual=dataclasses.replace(actual, a_max=0.5 * model.a_max))
+    return out
+
+
+def _refused(seed: int, steps: int, case: dict[str, Any], sc: dict[str, Any], exc: ConfigError) -> dict[str, Any]:
+    """The report of a case whose servo model ``Controller.set_servo`` refused: nothing ran;
+    it fails unless the error names the servo table's field ("workspace.R1.servo.KEY")."""
+    named = ".servo." in exc.field and exc.field.startswith("workspace.R")
+    return {
+        "seed": seed, "preset": case["preset"], "overrides": case["overrides"], "toml": case["toml"],
+        "start": case["start"], "steps": 0, "requested_steps": steps, "wall_s": 0.0, "servo_kind": sc["kind"],
+        "servo": dataclasses.asdict(sc["model"]), "servo_refused": str(exc), "servo_refused_field": exc.field,
+        "servo_saturated_steps": 0, "servo_limited": 0, "follow_stop_step": None, "worst_crossing_m": {},
+        "crossings": {}, "crossings_after_stop": {}, "never_inside": [], "max_joint_violation_rad": 0.0,
+        "max_q_dot_ratio": 0.0, "non_finite_outputs": 0, "relaxed_steps": 0, "safe_stops": 0, "statuses": {},
+        "qp_failures": 0, "failed": not named, "mesh": None, "row_budget_hits": 0, "segments": [],
+    }
+
+
 def run_case(seed: int, steps: int = CASE_STEPS, workspace: Any = None) -> dict[str, Any]:
     """Run one case (in ``workspace``, default the infant thorax); its report as plain data."""
+    from vfkit.controller.servo import CommandFollow, ServoArm, stop_q_dot
     from vfkit.objectives import Pose
     from vfkit.presets import get_preset, make_controller
     from vfkit.safety import GuardConfig, SafetySupervisor
     from vfkit.safety.mesh_suite import stress_mesh
     from vfkit.safety.scenarios import AdversarialMasters
-    from vfkit.workspace import build_workspace
+    from vfkit.workspace import build_workspace, with_servos
 
     ws = workspace or build_workspace()
     case = draw_case(seed, steps, len(ws.q0))
     # the guard logs every rejected packet; here they are counted, not printed
     logging.getLogger("vfkit").setLevel(logging.ERROR)
     preset = get_preset(case["preset"]).replace(**case["overrides"])
-    servo = draw_servo(seed)
+    sc = draw_servo_case(seed)
+    servo, actual = sc["model"], sc["actual"]
     if servo is not None:
-        from vfkit.workspace import with_servos
-
         ws = with_servos(ws, servo)
-    with tempfile.TemporaryDirectory() as folder:
-        extra = stress_mesh(case["mesh"], ws, folder, ws.q0 + case["bump"]) if case["mesh"] else []
-        ctrl = make_controller(preset, ws, extra_constraints=extra)
+    try:
+        with tempfile.TemporaryDirectory() as folder:
+            extra = stress_mesh(case["mesh"], ws, folder, ws.q0 + case["bump"]) if case["mesh"] else []
+            ctrl = make_controller(preset, ws, extra_constraints=extra)
+    except ConfigError as exc:  # beyond the stated bound: the documented refusal
+        if servo is None or "servo" not in exc.field:
+            raise
+        return _refused(seed, steps, case, sc, exc)
     q = ws.q0 + case["bump"]
-    arm = None
+    arm = follow = None
     if servo is not None:  # the arm behind its servo; the rows from the command (q)
-        from vfkit.controller.servo import ServoArm
-
-        arm = ServoArm((servo, servo), tuple(r.n for r in ws.robots), q, 1e-3)
+        arm = ServoArm((actual, actual), tuple(r.n for r in ws.robots), q, 1e-3)
+        follow = CommandFollow.make(ctrl, q, 1e-3)
     states = ctrl.states(ws.q0)
     start = [Pose(s.t.copy(), s.r.copy()) for s in states]
     cfg = GuardConfig()
@@ -203,50 +262,71 @@ def run_case(seed: int, steps: int = CASE_STEPS, workspace: Any = None) -> dict[
     fixtures = [c for c in ctrl.constraints if any(c.boundaries)]  # not the entry-point speed rows
     inside = {c.name: False for c in fixtures}
     worst = {c.name: 0.0 for c in fixtures}
+    after = {c.name: 0.0 for c in fixtures}  # the worst after a follow stop (the arm not its model)
     vmax = np.asarray(ctrl.joint_limits.q_dot_max, dtype=float)
     statuses: Counter[str] = Counter()
     nonfinite = relaxed = 0
     joint = 0.0
     speed = 0.0
+    stopped_at: int | None = None
     t0 = time.perf_counter()
     for k in range(steps):
         t = k * 1e-3
-        out = sup.step(q, t, masters.next())
-        res = out.result
+        res = None
+        if follow is not None and stopped_at is None and follow.check(arm.q_meas) is not None:  # type: ignore[union-attr]
+            stopped_at = k  # latched: the command brakes within the servo's a_max from here on
+        if stopped_at is not None:
+            q_dot = stop_q_dot(ctrl)
+            statuses["follow_stop"] += 1
+        else:
+            out = sup.step(q, t, masters.next())
+            res, q_dot = out.result, out.q_dot
+            statuses[out.status] += 1
         if arm is not None:
             st = ctrl.states(arm.q_meas.copy())
         else:
             st = res.states if res is not None and res.states else ctrl.states(q)
         for c in fixtures:
             v = float(c.violation(st, t))
-            if inside[c.name]:
+            if stopped_at is not None:
+                after[c.name] = max(after[c.name], v)
+            elif inside[c.name]:
                 worst[c.name] = max(worst[c.name], v)
             elif v == 0.0:
                 inside[c.name] = True
         joint = max(joint, ctrl.joint_limits.violation(q if arm is None else arm.q_meas))
-        statuses[out.status] += 1
         if res is not None and res.relaxed:
             relaxed += 1
-        if not np.isfinite(out.q_dot).all():
+        if not np.isfinite(q_dot).all():
             nonfinite += 1
             continue
-        speed = max(speed, float(np.max(np.abs(out.q_dot) / vmax)))
-        q = q + 1e-3 * out.q_dot
+        speed = max(speed, float(np.max(np.abs(q_dot) / vmax)))
+        q = q + 1e-3 * q_dot
         if arm is not None:
             arm.step(q)
+            follow.advance(q_dot)  # type: ignore[union-attr]
     wall = time.perf_counter() - t0
     crossings = {k: v for k, v in worst.items() if v > TOL_M}
     saturated = 0 if arm is None else arm.saturated_steps
-    # a crossing fails the case within the stated bound: an ideal arm, or a servo that stayed
-    # in its linear range (docs/controller.md, "On a real arm"); beyond it, it is reported
-    failed = (bool(crossings) and not saturated) or joint > TOL_RAD or nonfinite > 0 or speed > 1.0 + 1e-6
+    kind = sc["kind"]
+    # within the stated bound (the arm is its model, accepted by set_servo) a crossing, a servo
+    # driven out of its linear range or a follow stop fails the case; an arm that is not its
+    # model must be stopped by the follow check before it crosses (what it does after the stop
+    # is reported: ``crossings_after_stop``)
+    failed = bool(crossings) or joint > TOL_RAD or nonfinite > 0 or speed > 1.0 + 1e-6
+    if kind == "inside" or kind == "beyond_margin":
+        failed = failed or saturated > 0 or stopped_at is not None
     return {
         "seed": seed, "preset": case["preset"], "overrides": case["overrides"], "toml": case["toml"],
-        "start": case["start"], "steps": steps, "wall_s": wall,
+        "start": case["start"], "steps": steps, "wall_s": wall, "servo_kind": kind,
         "servo": None if servo is None else dataclasses.asdict(servo),
+        "servo_actual": None if actual is None or actual == servo else dataclasses.asdict(actual),
+        "servo_refused": None,
         # joint-steps the servo's own limits engaged (its command beyond the lag bound's terms)
-        "servo_saturated_steps": saturated,
+        "servo_saturated_steps": saturated, "servo_limited": sup.servo_limited,
+        "follow_stop_step": stopped_at,
         "worst_crossing_m": worst, "crossings": crossings,
+        "crossings_after_stop": {k: v for k, v in after.items() if v > TOL_M},
         "never_inside": [k for k, v in inside.items() if not v],
         "max_joint_violation_rad": joint, "max_q_dot_ratio": speed, "non_finite_outputs": nonfinite,
         "relaxed_steps": relaxed, "safe_stops": sup.safe_stops, "statuses": dict(statuses),
@@ -262,27 +342,25 @@ def summarize(
 ) -> dict[str, Any]:
     crossings: Counter[str] = Counter()
     worst: dict[str, float] = {}
-    beyond: Counter[str] = Counter()  # cases whose servo left its linear range: apart
-    worst_beyond: dict[str, float] = {}
     statuses: Counter[str] = Counter()
     for c in cases:
-        sat = bool(c.get("servo_saturated_steps", 0))
         for k, v in c["worst_crossing_m"].items():
-            w, n = (worst_beyond, beyond) if sat else (worst, crossings)
-            w[k] = max(w.get(k, 0.0), v)
+            worst[k] = max(worst.get(k, 0.0), v)
             if v > TOL_M:
-                n[k] += 1
+                crossings[k] += 1
         statuses.update(c["statuses"])
     steps = sum(c["steps"] for c in cases)
+    kinds = Counter(c.get("servo_kind", "ideal") for c in cases)
+    servo = [c for c in cases if c.get("servo") is not None and c.get("servo_refused") is None]
+    inside = [c for c in servo if c["servo_kind"] != "not_the_model"]
+    other = [c for c in servo if c["servo_kind"] == "not_the_model"]
+    refused = [c for c in cases if c.get("servo_refused")]
     return {
         "seed": seed, "requested_steps": requested_steps, "steps": steps, "cases": len(cases),
         "wall_s": wall_s, "steps_per_s": steps / wall_s if wall_s > 0 else None,
         "tolerance_mm": TOL_M * 1e3, "tolerance_joint_rad": TOL_RAD,
         "cases_with_crossing_by_constraint": dict(crossings),
         "worst_crossing_mm": {k: v * 1e3 for k, v in sorted(worst.items())},
-        # the same for the cases whose servo left its linear range (beyond the stated bound)
-        "cases_with_crossing_beyond_bound_by_constraint": dict(beyond),
-        "worst_crossing_beyond_bound_mm": {k: v * 1e3 for k, v in sorted(worst_beyond.items())},
         "max_joint_violation_rad": max((c["max_joint_violation_rad"] for c in cases), default=0.0),
         "max_q_dot_ratio": max((c["max_q_dot_ratio"] for c in cases), default=0.0),
         "non_finite_outputs": sum(c["non_finite_outputs"] for c in cases),
@@ -292,16 +370,28 @@ def summarize(
         "statuses": dict(statuses),
         "cases_started_outside": sum(c["start"] == "bumped" for c in cases),
         "presets": dict(Counter(c["preset"] for c in cases)),
-        "cases_with_servo": sum(c.get("servo") is not None for c in cases),
-        # crossings of cases whose arms never left the servo model's linear range (the lag
-        # bound's assumption, docs/controller.md): the stated guarantee
-        "cases_with_crossing_within_bound": sum(
-            1 for c in cases if c["crossings"] and not c.get("servo_saturated_steps", 0)
+        # the servo models (docs/controller.md, "On a real arm"): drawn inside the stated
+        # bound (the arm is its model, accepted by set_servo), refused by set_servo beyond
+        # it, or an arm that is not its model (the follow check's case)
+        "servo_kinds": dict(kinds),
+        "cases_with_servo": len(servo) + len(refused),
+        "servo_cases_within_bound": len(inside),
+        "servo_within_bound_crossings": sum(1 for c in inside if c["crossings"]),
+        "servo_within_bound_worst_crossing_mm": max(
+            (v * 1e3 for c in inside for v in c["worst_crossing_m"].values()), default=0.0
         ),
-        "cases_servo_saturated": sum(1 for c in cases if c.get("servo_saturated_steps", 0)),
-        "crossing_seeds_beyond_bound": [
-            c["seed"] for c in cases if c["crossings"] and c.get("servo_saturated_steps", 0)
-        ],
+        "servo_within_bound_saturated_cases": sum(1 for c in inside if c["servo_saturated_steps"]),
+        "servo_within_bound_follow_stops": sum(1 for c in inside if c["follow_stop_step"] is not None),
+        "servo_limited_cycles": sum(c.get("servo_limited", 0) for c in servo),
+        "servo_refused": len(refused),
+        "servo_refused_fields": dict(Counter(c["servo_refused_field"].rsplit(".", 1)[-1] for c in refused)),
+        "servo_not_the_model": len(other),
+        "servo_not_the_model_stopped": sum(1 for c in other if c["follow_stop_step"] is not None),
+        "servo_not_the_model_crossings_before_stop": sum(1 for c in other if c["crossings"]),
+        "servo_not_the_model_crossings_after_stop": sum(1 for c in other if c["crossings_after_stop"]),
+        "servo_not_the_model_worst_after_stop_mm": max(
+            (v * 1e3 for c in other for v in c["crossings_after_stop"].values()), default=0.0
+        ),
         "cases_with_random_mesh": sum(c.get("mesh") is not None for c in cases),
         "row_budget_hits": sum(c.get("row_budget_hits", 0) for c in cases),
         "failing_seeds": [c["seed"] for c in cases if c["failed"]],
@@ -347,7 +437,5 @@ def run_stress(
     for c in cases:
         if c["failed"]:
             write_json(out / f"failing_case_{c['seed']}.json", c, indent=1)
-        elif c["crossings"]:  # a servo beyond its linear range: kept for --replay as well
-            write_json(out / f"beyond_bound_case_{c['seed']}.json", c, indent=1)
     write_json(out / "summary.json", summary, indent=2)
     return summary
