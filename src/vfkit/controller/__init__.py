@@ -217,7 +217,8 @@ class Controller:
             if isinstance(c, JointLimits) or not isinstance(eta, (int, float)):
                 continue
             sv[1 + 2 * n + sl.start : 1 + 2 * n + sl.stop] = float(eta)
-        notes += braking_speed_clamp(jl, models, bounds, self.problem.cols, sv[1 + 2 * n : 1 + 2 * n + self.m])
+        gains = sv[1 + 2 * n : 1 + 2 * n + self.m]
+        notes += braking_speed_clamp(jl, models, bounds, self.problem.cols, gains)
         set_speed_limits(b, jl, jl.q_dot_max.copy())
         sv[0] = 1.0
         self.servo_bounds = bounds

@@ -175,7 +175,8 @@ def check_bound(arm: int, model: ServoModel, bound: ServoBound, dt: float) -> No
         raise ConfigError(
             f"{where}.noise_rad", model.noise_rad,
             f"a measurement (quantum/2 + noise + follow_tol = {fixed * 1e3:.3g} mrad) within the servo "
-            f"mode's largest margin, {MAX_MARGIN_RAD * 1e3:g} mrad per joint (docs/controller.md, 'On a real arm')",
+            f"mode's largest margin, {MAX_MARGIN_RAD * 1e3:g} mrad per joint "
+            "(docs/controller.md, 'On a real arm')",
         )
     a_ok = 2.0 * (MAX_MARGIN_RAD - fixed) / bound.sigma2_s2
     hint = ""
@@ -184,7 +185,8 @@ def check_bound(arm: int, model: ServoModel, bound: ServoBound, dt: float) -> No
         if replace(model, bandwidth_hz=hi).bound(dt).margin_rad <= MAX_MARGIN_RAD:
             for _ in range(30):
                 mid = 0.5 * (lo + hi)
-                lo, hi = (mid, hi) if replace(model, bandwidth_hz=mid).bound(dt).margin_rad > MAX_MARGIN_RAD else (lo, mid)
+                over = replace(model, bandwidth_hz=mid).bound(dt).margin_rad > MAX_MARGIN_RAD
+                lo, hi = (mid, hi) if over else (lo, mid)
             hint = f", or a servo of at least {hi:.3g} Hz (bandwidth_hz) at this a_cmd"
     raise ConfigError(
         f"{where}.a_cmd_rad_s2", round(bound.a_cmd, 6),

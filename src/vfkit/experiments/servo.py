@@ -7,7 +7,10 @@ follow check), on two tasks:
 - **task**: the paper's looping task with A3 and a simulated naive operator
   (``run_trial``; the arms behind the servo; the excess computed from the measured joints);
 - **pushes**: the adversarial protocol of the issue (targets pushing each tooltip 10-15 mm
-  out and back in 0.3-0.5 s, ``vfkit.sim.servo.push_run``).
+  out and back in 0.3-0.5 s, ``vfkit.sim.servo.push_run``);
+- **anatomy task** and **anatomy pushes**: both again with A3_ANATOMY (A3 with the thorax
+  as a mesh keep-out on both tooltips, docs/anatomy.md), for the slower models of the grid
+  and the presets (``ANATOMY_MODELS``).
 
 ``run_servo_table(out, jobs=...)`` writes ``out/cases.csv``, ``out/summary.json`` and
 ``out/servo_excess.png``; ``servo_section(summary)`` is the report's markdown.
@@ -36,11 +39,20 @@ DELAYS_MS = (0.0, 2.0, 5.0, 10.0, 20.0)
 LAGS = (("no lag", 0, 0.0), ("30 Hz", 1, 30.0), ("10 Hz", 1, 10.0))
 PRESET_CASES = ("industrial", "surgical")
 CONTROLLERS = ("before", "servo mode")
-#: the rows of A3 reported (label, column)
+#: the rows reported (label, column); a label ending in "." is every row it begins (the
+#: mesh keep-out's rows, A3_ANATOMY only)
 FIXTURES = (
     ("entry_sphere.R1", "entry R1"), ("entry_sphere.R2", "entry R2"), ("shaft_shaft", "shaft-shaft"),
     ("lvf.cylinder", "LVF cylinder"), ("lvf.plane_min", "LVF plane min"), ("lvf.plane_max", "LVF plane max"),
+    ("mesh.R1.", "mesh R1"), ("mesh.R2.", "mesh R2"),
 )
+#: the tasks: (name, preset, trial or pushes)
+TASKS = (
+    ("task", "A3", "task"), ("pushes", "A3", "pushes"),
+    ("anatomy task", "A3_ANATOMY", "task"), ("anatomy pushes", "A3_ANATOMY", "pushes"),
+)
+#: the models the anatomy tasks run (the grid's names, and the presets)
+ANATOMY_MODELS = ("10 ms, 30 Hz", "10 ms, 10 Hz", "industrial", "surgical")
 TASK_SECONDS = 25.0
 PUSH_SECONDS = 6.0
 
@@ -55,11 +67,24 @@ def cases() -> list[dict[str, Any]]:
             models.append((lag, m))
     for name in PRESET_CASES:
         models.append(("preset", SERVO_PRESETS[name]))
-    for task in ("task", "pushes"):
+    for task, _, _ in TASKS:
         for lag, m in models:
+            if task.startswith("anatomy") and m.name not in ANATOMY_MODELS:
+                continue
             for c in CONTROLLERS:
                 out.append({"task": task, "lag": lag, "model": m, "controller": c})
     return out
+
+
+def _worst(rows: dict[str, Any], label: str) -> float:
+    """A column's worst excess (mm, > 0 crossed; NaN: the task has no such row, or its rows
+    never had a feature within reach, as a mesh keep-out's beyond its influence distance)."""
+    if label.endswith("."):
+        vals = [-float(r["min_margin_mm"]) for lab, r in rows.items() if lab.startswith(label)]
+        vals = [v for v in vals if math.isfinite(v)]
+        return max(vals) if vals else math.nan
+    r = rows.get(label)
+    return -float(r["min_margin_mm"]) if r else math.nan
 
 
 def run_case(case: dict[str, Any]) -> dict[str, Any]:
@@ -75,12 +100,13 @@ def run_case(case: dict[str, Any]) -> dict[str, Any]:
     before = case["controller"] == "before"
     assumed = dataclasses.replace(m, rows="measured") if before else m
     ws = with_servos(build_workspace(), assumed)
-    preset = get_preset("A3")
+    _, preset_name, kind = next(t for t in TASKS if t[0] == case["task"])
+    preset = get_preset(preset_name)
     row: dict[str, Any] = {
         "task": case["task"], "servo": m.name, "delay_ms": m.delay_s * 1e3, "lag": case["lag"],
         "order": m.order, "bandwidth_hz": m.bandwidth_hz, "controller": case["controller"],
     }
-    if case["task"] == "task":
+    if kind == "task":
         spec = TrialSpec(preset=preset, profile=naive_profiles()[1], seed=3, timeout_s=TASK_SECONDS,
                          workspace=ws, servo=m)
         r = run_trial(spec)
@@ -110,9 +136,8 @@ def run_case(case: dict[str, Any]) -> dict[str, Any]:
             cost_mm=float(out["mean_tracking_error_mm"]), pinned=float(out["pinned"]),
         )
     for label, col in FIXTURES:
-        r_ = rows.get(label)
-        row[col] = -float(r_["min_margin_mm"]) if r_ else math.nan
-    row["worst"] = max(row[c] for _, c in FIXTURES)
+        row[col] = _worst(rows, label)
+    row["worst"] = max(row[c] for _, c in FIXTURES if math.isfinite(row[c]))
     return row
 
 
@@ -219,17 +244,20 @@ def _cell(v: Any, nd: int = 3) -> str:
 
 
 def servo_table_md(summary: dict[str, Any], task: str) -> list[str]:
-    """One task's rows as a markdown table."""
-    fx = summary["fixtures"]
+    """One task's rows as a markdown table (the columns of the fixtures it has)."""
+    preset = next((p for t, p, _ in TASKS if t == task), "A3")
+    fx = [c for lab, c in FIXTURES
+          if c in summary["fixtures"] and (preset == "A3_ANATOMY" or not lab.startswith("mesh"))]
+    trial = task.endswith("task")
     L = ["| servo | controller | " + " | ".join(fx) + " | safe stops | box widened | cost [mm] |"
-         + (" time [s] |" if task == "task" else " at speed limit |")]
+         + (" time [s] |" if trial else " at speed limit |")]
     L.append("|---" * (len(fx) + 5 + 1) + "|")
     for r in summary["rows"]:
         if r["task"] != task:
             continue
         ct = r["completion_time_s"]
         done = ct is not None and math.isfinite(ct)
-        last = (f"{ct:.2f}" if done else "not done") if task == "task" else f"{100 * r['pinned']:.0f}%"
+        last = (f"{ct:.2f}" if done else "not done") if trial else f"{100 * r['pinned']:.0f}%"
         L.append(
             f"| {r['servo']} | {r['controller']} | " + " | ".join(_cell(r[c]) for c in fx)
             + f" | {r['safe_stops']} | {r['box_widened']} | {r['cost_mm']:.3f} | {last} |"
@@ -238,7 +266,7 @@ def servo_table_md(summary: dict[str, Any], task: str) -> list[str]:
 
 
 def servo_section(summary: dict[str, Any], *, heading: str = "###") -> list[str]:
-    """The report's section beyond the paper: both tables and the figure."""
+    """The report's section beyond the paper: the tables and the figure."""
     L = [f"{heading} The guarantee on a real arm: servo delay and bandwidth\n"]
     L.append(
         "Each arm behind a servo: a transport delay, a first-order lag of the stated bandwidth (or none), "
@@ -256,5 +284,12 @@ def servo_section(summary: dict[str, Any], *, heading: str = "###") -> list[str]
     L.append(f"\n**Pushes** (the tooltips pushed 10-15 mm out and back in 0.3-0.5 s for "
              f"{summary['push_seconds']:g} s):\n")
     L += servo_table_md(summary, "pushes")
+    if any(r["task"].startswith("anatomy") for r in summary["rows"]):
+        L.append("\n**With the anatomy** (A3_ANATOMY: the thorax as a mesh keep-out on both tooltips, "
+                 "docs/anatomy.md; the paper's task, then the pushes; a mesh column's \u2013: that tooltip "
+                 "never came within the mesh's influence distance):\n")
+        L += servo_table_md(summary, "anatomy task")
+        L.append("")
+        L += servo_table_md(summary, "anatomy pushes")
     L.append("\n![worst excess against delay](servo/servo_excess.png)\n")
     return L

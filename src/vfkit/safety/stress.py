@@ -196,14 +196,17 @@ def draw_servo_case(seed: int) -> dict[str, Any]:
         out.update(kind="beyond_margin", model=m, actual=m)
     elif u < BEYOND_MARGIN_P + NOT_THE_MODEL_P:
         if model.order:
-            actual = dataclasses.replace(model, bandwidth_hz=model.bandwidth_hz * float(rng.uniform(0.3, 0.7)))
+            slower = model.bandwidth_hz * float(rng.uniform(0.3, 0.7))
+            actual = dataclasses.replace(model, bandwidth_hz=slower)
         else:
             actual = dataclasses.replace(model, delay_s=model.delay_s + float(rng.uniform(0.003, 0.010)))
         out.update(kind="not_the_model", actual=dataclasses.replace(actual, a_max=0.5 * model.a_max))
     return out
 
 
-def _refused(seed: int, steps: int, case: dict[str, Any], sc: dict[str, Any], exc: ConfigError) -> dict[str, Any]:
+def _refused(
+    seed: int, steps: int, case: dict[str, Any], sc: dict[str, Any], exc: ConfigError
+) -> dict[str, Any]:
     """The report of a case whose servo model ``Controller.set_servo`` refused: nothing ran;
     it fails unless the error names the servo table's field ("workspace.R1.servo.KEY")."""
     named = ".servo." in exc.field and exc.field.startswith("workspace.R")
