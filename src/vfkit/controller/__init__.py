@@ -175,9 +175,13 @@ class Controller:
     def set_servo(self, models: Sequence[ServoModel], *, dt: float = 1e-3) -> tuple[str, ...]:
         """Keep the boundaries on arms behind these servos (one ``ServoModel`` per arm;
         docs/controller.md, "On a real arm"): the command's acceleration is limited to each
-        model's ``a_cmd``, its speed clamped to the servo's ``v_cmd`` (a note says so), and
-        every distance row's boundary moves in by eta sum_j |W_kj| e_j, e_j the model's
-        ``margin_rad``. All ideal, or any model with ``rows = "measured"``: off (the
+        model's ``a_cmd`` (a step that box makes infeasible: the servo's own a_max/sum|k|),
+        its speed clamped to the servo's ``v_cmd`` and to the braking speed
+        (``servo.braking_speed``; notes say so), every distance row's boundary moves in by
+        eta sum_j |W_kj| e_j, e_j the model's ``margin_rad``, and a failed step brakes the
+        last command within a_max/sum|k| (``servo.stop_q_dot``). A model beyond the stated
+        bound (``servo.check_bound``) is refused with a ConfigError naming its field, and
+        nothing is changed. All ideal, or any model with ``rows = "measured"``: off (the
         controller as before, its rows from the joint states as read). Returns the notes."""
         if len(models) != self._na:
             raise ConfigError("servo", len(models), f"one servo model per arm ({self._na})")

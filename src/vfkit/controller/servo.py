@@ -12,7 +12,12 @@ check runs the same model (noise-free) to predict where the arm should be.
 ``a_cmd`` and its speed to ``v_cmd``, the noise-free arm is, joint by joint, within
 ``lag_rad`` of the commanded path delayed by ``delay_eq_s`` (the impulse response's first
 moment), and ``margin_rad`` adds the quantization, the noise and the follow tolerance.
-The controller turns it into a margin on every distance row (``Controller.set_servo``).
+The controller turns it into a margin on every distance row (``Controller.set_servo``),
+refuses a model whose margin is beyond ``MAX_MARGIN_RAD`` (``check_bound``), clamps the
+joint speed so that a stop braking within the servo's own acceleration keeps every row
+(``braking_speed``), and stops by braking (``stop_q_dot``, ``brake_command``), never by a
+velocity step; ``limit_command`` keeps a supervisor's output within that acceleration, and
+``CommandFollow`` is the same rule for a live loop (docs/controller.md, "On a real arm").
 
 This module sits below the presets and the workspace (they read ``[workspace.R*.servo]``
 tables with it) and imports nothing above the controller.

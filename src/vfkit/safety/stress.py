@@ -291,10 +291,9 @@ def run_case(seed: int, steps: int = CASE_STEPS, workspace: Any = None) -> dict[
             st = res.states if res is not None and res.states else ctrl.states(q)
         for c in fixtures:
             v = float(c.violation(st, t))
-            if stopped_at is not None:
-                after[c.name] = max(after[c.name], v)
-            elif inside[c.name]:
-                worst[c.name] = max(worst[c.name], v)
+            if inside[c.name]:
+                w = after if stopped_at is not None else worst
+                w[c.name] = max(w[c.name], v)
             elif v == 0.0:
                 inside[c.name] = True
         joint = max(joint, ctrl.joint_limits.violation(q if arm is None else arm.q_meas))
