@@ -221,14 +221,27 @@ def _refused(
     }
 
 
+def _supervised(ctrl: Any, ws: Any, servo: Any, segments: Any) -> tuple[Any, Any]:
+    """The case's supervisor and master stream, from the start's poses; behind a servo with
+    its own acceleration limit the guard's stop ramp is no faster than the arm can stop."""
+    from vfkit.objectives import Pose
+    from vfkit.safety import GuardConfig, SafetySupervisor
+    from vfkit.safety.scenarios import AdversarialMasters
+
+    start = [Pose(s.t.copy(), s.r.copy()) for s in ctrl.states(ws.q0)]
+    cfg = GuardConfig()
+    if servo is not None and servo.a_max:
+        v = float(np.max(ctrl.joint_limits.q_dot_max))
+        ramp = 1.2 * v * ctrl.servo_bounds[0].gain_abs / servo.a_max
+        cfg = dataclasses.replace(cfg, stop_time_s=max(cfg.stop_time_s, ramp))
+    return SafetySupervisor(ctrl, start, config=cfg), AdversarialMasters(start, segments)
+
+
 def run_case(seed: int, steps: int = CASE_STEPS, workspace: Any = None) -> dict[str, Any]:
     """Run one case (in ``workspace``, default the infant thorax); its report as plain data."""
     from vfkit.controller.servo import CommandFollow, ServoArm, stop_q_dot
-    from vfkit.objectives import Pose
     from vfkit.presets import get_preset, make_controller
-    from vfkit.safety import GuardConfig, SafetySupervisor
     from vfkit.safety.mesh_suite import stress_mesh
-    from vfkit.safety.scenarios import AdversarialMasters
     from vfkit.workspace import build_workspace, with_servos
 
     ws = workspace or build_workspace()
@@ -253,15 +266,7 @@ def run_case(seed: int, steps: int = CASE_STEPS, workspace: Any = None) -> dict[
     if servo is not None:  # the arm behind its servo; the rows from the command (q)
         arm = ServoArm((actual, actual), tuple(r.n for r in ws.robots), q, 1e-3)
         follow = CommandFollow.make(ctrl, q, 1e-3)
-    states = ctrl.states(ws.q0)
-    start = [Pose(s.t.copy(), s.r.copy()) for s in states]
-    cfg = GuardConfig()
-    if servo is not None and servo.a_max:  # the guard's stop ramp no faster than the arm can stop
-        v = float(np.max(ctrl.joint_limits.q_dot_max))
-        ramp = 1.2 * v * ctrl.servo_bounds[0].gain_abs / servo.a_max
-        cfg = dataclasses.replace(cfg, stop_time_s=max(cfg.stop_time_s, ramp))
-    sup = SafetySupervisor(ctrl, start, config=cfg)
-    masters = AdversarialMasters(start, case["segments"])
+    sup, masters = _supervised(ctrl, ws, servo, case["segments"])
     fixtures = [c for c in ctrl.constraints if any(c.boundaries)]  # not the entry-point speed rows
     inside = {c.name: False for c in fixtures}
     worst = {c.name: 0.0 for c in fixtures}
@@ -308,18 +313,30 @@ def run_case(seed: int, steps: int = CASE_STEPS, workspace: Any = None) -> dict[
             arm.step(q)
             follow.advance(q_dot)  # type: ignore[union-attr]
     wall = time.perf_counter() - t0
-    crossings = {k: v for k, v in worst.items() if v > TOL_M}
-    saturated = 0 if arm is None else arm.saturated_steps
-    kind = sc["kind"]
+    return _report(case, sc, steps, wall, {
+        "worst": worst, "after": after, "inside": inside, "joint": joint, "speed": speed,
+        "nonfinite": nonfinite, "relaxed": relaxed, "statuses": statuses, "stopped_at": stopped_at,
+        "saturated": 0 if arm is None else arm.saturated_steps, "sup": sup, "ctrl": ctrl, "mesh": bool(extra),
+    })
+
+
+def _report(
+    case: dict[str, Any], sc: dict[str, Any], steps: int, wall: float, r: dict[str, Any]
+) -> dict[str, Any]:
+    """A run case's report (``run_case``) from what its loop measured (``r``)."""
+    crossings = {k: v for k, v in r["worst"].items() if v > TOL_M}
+    kind, servo, actual = sc["kind"], sc["model"], sc["actual"]
+    saturated, stopped_at = r["saturated"], r["stopped_at"]
     # within the stated bound (the arm is its model, accepted by set_servo) a crossing, a servo
     # driven out of its linear range or a follow stop fails the case; an arm that is not its
     # model must be stopped by the follow check before it crosses (what it does after the stop
     # is reported: ``crossings_after_stop``)
-    failed = bool(crossings) or joint > TOL_RAD or nonfinite > 0 or speed > 1.0 + 1e-6
+    failed = bool(crossings) or r["joint"] > TOL_RAD or r["nonfinite"] > 0 or r["speed"] > 1.0 + 1e-6
     if kind == "inside" or kind == "beyond_margin":
         failed = failed or saturated > 0 or stopped_at is not None
+    sup, statuses = r["sup"], r["statuses"]
     return {
-        "seed": seed, "preset": case["preset"], "overrides": case["overrides"], "toml": case["toml"],
+        "seed": case["seed"], "preset": case["preset"], "overrides": case["overrides"], "toml": case["toml"],
         "start": case["start"], "steps": steps, "wall_s": wall, "servo_kind": kind,
         "servo": None if servo is None else dataclasses.asdict(servo),
         "servo_actual": None if actual is None or actual == servo else dataclasses.asdict(actual),
@@ -327,14 +344,15 @@ def run_case(seed: int, steps: int = CASE_STEPS, workspace: Any = None) -> dict[
         # joint-steps the servo's own limits engaged (its command beyond the lag bound's terms)
         "servo_saturated_steps": saturated, "servo_limited": sup.servo_limited,
         "follow_stop_step": stopped_at,
-        "worst_crossing_m": worst, "crossings": crossings,
-        "crossings_after_stop": {k: v for k, v in after.items() if v > TOL_M},
-        "never_inside": [k for k, v in inside.items() if not v],
-        "max_joint_violation_rad": joint, "max_q_dot_ratio": speed, "non_finite_outputs": nonfinite,
-        "relaxed_steps": relaxed, "safe_stops": sup.safe_stops, "statuses": dict(statuses),
+        "worst_crossing_m": r["worst"], "crossings": crossings,
+        "crossings_after_stop": {k: v for k, v in r["after"].items() if v > TOL_M},
+        "never_inside": [k for k, v in r["inside"].items() if not v],
+        "max_joint_violation_rad": r["joint"], "max_q_dot_ratio": r["speed"],
+        "non_finite_outputs": r["nonfinite"],
+        "relaxed_steps": r["relaxed"], "safe_stops": sup.safe_stops, "statuses": dict(statuses),
         "qp_failures": sum(n for s, n in statuses.items() if s == "solver_fault"), "failed": failed,
-        "mesh": case["mesh"] if extra else None,
-        "row_budget_hits": sum(int(getattr(c, "budget_hits", 0)) for c in ctrl.constraints),
+        "mesh": case["mesh"] if r["mesh"] else None,
+        "row_budget_hits": sum(int(getattr(c, "budget_hits", 0)) for c in r["ctrl"].constraints),
         "segments": [dataclasses.asdict(s) for s in case["segments"]],
     }
 
