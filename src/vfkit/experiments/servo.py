@@ -38,6 +38,8 @@ from vfkit.fileio import write_json, write_text
 DELAYS_MS = (0.0, 2.0, 5.0, 10.0, 20.0)
 LAGS = (("no lag", 0, 0.0), ("30 Hz", 1, 30.0), ("10 Hz", 1, 10.0))
 PRESET_CASES = ("industrial", "surgical")
+#: the presets again with this delay (ms): their bandwidths, limits and encoders at 10 ms
+PRESET_DELAY_MS = 10.0
 CONTROLLERS = ("before", "servo mode")
 #: the rows reported (label, column); a label ending in "." is every row it begins (the
 #: mesh keep-out's rows, A3_ANATOMY only)
@@ -67,6 +69,10 @@ def cases() -> list[dict[str, Any]]:
             models.append((lag, m))
     for name in PRESET_CASES:
         models.append(("preset", SERVO_PRESETS[name]))
+    for name in PRESET_CASES:
+        m = SERVO_PRESETS[name]
+        models.append(("preset", dataclasses.replace(
+            m, name=f"{name}, {PRESET_DELAY_MS:g} ms", delay_s=PRESET_DELAY_MS * 1e-3)))
     for task, _, _ in TASKS:
         for lag, m in models:
             if task.startswith("anatomy") and m.name not in ANATOMY_MODELS:
