@@ -423,27 +423,61 @@ def case_seeds(seed: int, n: int) -> list[int]:
     return [int(x) for x in np.random.SeedSequence(seed).generate_state(n, dtype=np.uint32)]
 
 
+def servo_refused(seed: int) -> bool:
+    """Whether case ``seed``'s servo model is one ``Controller.set_servo`` refuses (its case
+    runs no step; ``servo.check_bound``)."""
+    from vfkit.controller.servo import check_bound
+
+    m = draw_servo_case(seed)["model"]
+    if m is None:
+        return False
+    try:
+        check_bound(0, m, m.bound(1e-3), 1e-3)
+    except ConfigError:
+        return True
+    return False
+
+
+def plan(seed: int, steps: int) -> tuple[list[int], list[int]]:
+    """The case seeds and their steps: cases of CASE_STEPS (the last one shorter) until the
+    cases that run (not refused, ``servo_refused``) make ``steps``."""
+    n = math.ceil(steps / CASE_STEPS)
+    while True:
+        pool = case_seeds(seed, 2 * n + 8)  # a prefix of the longer draw is the shorter one
+        seeds: list[int] = []
+        sizes: list[int] = []
+        left = steps
+        for s in pool:
+            if left <= 0:
+                return seeds, sizes
+            k = min(CASE_STEPS, left)
+            seeds.append(s)
+            sizes.append(k)
+            if not servo_refused(s):
+                left -= k
+        n *= 2
+
+
 def run_stress(
     *, steps: int, jobs: int, seed: int, out: str | Path, progress: Any = None, workspace: Any = None
 ) -> dict[str, Any]:
-    """Cases of CASE_STEPS steps until ``steps``; writes out/summary.json (and a file per
-    failing case, with its TOML and segments)."""
+    """Cases of CASE_STEPS steps until ``steps`` have run (``plan``: a refused servo's case
+    runs none); writes out/summary.json (and a file per failing case, with its TOML and
+    segments)."""
     if steps < 1:
         raise ConfigError("--steps", steps, "at least 1")
     if jobs < 1:
         raise ConfigError("--jobs", jobs, "an integer >= 1")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    n = math.ceil(steps / CASE_STEPS)
-    seeds = case_seeds(seed, n)
-    sizes = [min(CASE_STEPS, steps - i * CASE_STEPS) for i in range(n)]
+    seeds, sizes = plan(seed, steps)
     t0 = time.perf_counter()
     cases: list[dict[str, Any]] = []
     if jobs == 1:
         for s, k in zip(seeds, sizes):
             cases.append(run_case(s, k, workspace))
             if progress is not None:
-                progress.update(k)
+                progress.update(cases[-1]["steps"])
     else:
         with ProcessPoolExecutor(max_workers=jobs, initializer=init_child, initargs=(os.getpid(),)) as ex:
             futs = [ex.submit(run_case, s, k, workspace) for s, k in zip(seeds, sizes)]
