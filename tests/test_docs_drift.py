@@ -320,7 +320,7 @@ def test_a_wrong_stated_default_is_caught():
 
 def test_the_log_every_default_is_the_simulators():
     from vfkit.experiments.commands import LOG_EVERY_DEFAULT
-    from vfkit.sim.loop import BULK_LOG_EVERY
+    from vfkit.teleop.record import BULK_LOG_EVERY
 
     assert LOG_EVERY_DEFAULT == BULK_LOG_EVERY, "vfkit study/experiment --log-every's default is not BULK_LOG_EVERY"
 

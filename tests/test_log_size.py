@@ -13,12 +13,13 @@ import pytest
 
 from vfkit.fileio import numeric, read_npz, save_npz
 from vfkit.presets import get_preset
-from vfkit.sim.loop import LOG_DEFLATE, LOG_FLOAT32, TrialSpec, run_trial
-from vfkit.sim.metrics import trial_metrics
+from vfkit.sim.loop import TrialSpec, run_trial
+from vfkit.teleop.record import LOG_DEFLATE, LOG_FLOAT32
+from vfkit.teleop.metrics import trial_metrics
 from vfkit.sim.operators import naive_profiles
 from vfkit.viz.trial_log import load_trial_log
 
-#: what a study trial's metrics read from a log (sim.metrics.trial_metrics)
+#: what a study trial's metrics read from a log (teleop.metrics.trial_metrics)
 METRIC_SERIES = ("t", "q", "tip1", "tip2", "l1", "l2", "force1", "force2")
 
 
@@ -111,7 +112,7 @@ def test_a_decimated_log_keeps_every_nth_step_and_the_runs_extremes(tmp_path: Pa
     .json keeps the 1 kHz extremes of the distances and forces; about a tenth of the size."""
     import json
 
-    from vfkit.sim.loop import BULK_LOG_EVERY, derived_series, extremes
+    from vfkit.teleop.record import BULK_LOG_EVERY, derived_series, extremes
 
     preset = get_preset("A3")
     spec = TrialSpec(preset=preset, profile=naive_profiles(1)[0], seed=5, timeout_s=1.234,

@@ -10,7 +10,8 @@ import pytest
 from vfkit.errors import ConfigError
 from vfkit.presets import get_preset
 from vfkit.sim import numerics
-from vfkit.sim.loop import AngleTracker, TrialSpec, run_trial
+from vfkit.sim.loop import TrialSpec, run_trial
+from vfkit.teleop.record import AngleTracker
 from vfkit.sim.operators import (
     OPERATOR_MODELS,
     OperatorProfile,

@@ -13,7 +13,7 @@ import pytest
 
 from vfkit.presets import get_preset
 from vfkit.sim.loop import TrialSpec, run_trial
-from vfkit.sim.metrics import trial_metrics
+from vfkit.teleop.metrics import trial_metrics
 from vfkit.sim.operators import naive_profiles
 from vfkit.workspace import load_workspace
 

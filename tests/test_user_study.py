@@ -197,7 +197,7 @@ def _drive(preset, steps: int):
 
 
 def test_recorded_trial_saved_as_the_simulated_study_saves_it_and_analysed(tmp_path):
-    from vfkit.sim.loop import LOG_FIELDS
+    from vfkit.teleop.record import LOG_FIELDS
     from vfkit.userstudy.analysis import analyse, render_tables
     from vfkit.viz.trial_log import load_trial_log
 
@@ -313,7 +313,7 @@ def test_a_replayed_gamepad_trace_gives_the_same_metrics_every_run():
     """The recorded-trace path offline (vfkit.userstudy.replay): the trace through the rate
     integrator, the control loop's step and the recorder at 1 ms; metrics equal to 1e-9."""
     from vfkit.presets import get_preset
-    from vfkit.sim.metrics import trial_metrics
+    from vfkit.teleop.metrics import trial_metrics
     from vfkit.userstudy.replay import gamepad_samples, replay_samples
 
     rows = json.loads((Path(__file__).parent / "data" / "gamepad_trace.json").read_text())["samples"]

@@ -44,7 +44,7 @@ LOG_EVERY_DEFAULT = 10
 
 def _log_every(v: int | None) -> int:
     """--log-every (None: the bulk default, ``vfkit.sim.loop.BULK_LOG_EVERY``)."""
-    from vfkit.sim.loop import BULK_LOG_EVERY
+    from vfkit.teleop.record import BULK_LOG_EVERY
 
     if v is None:
         return BULK_LOG_EVERY

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from vfkit.fileio import save_figure
-from vfkit.sim.metrics import shaft_distance_series
+from vfkit.teleop.metrics import shaft_distance_series
 
 
 def _plt() -> Any:

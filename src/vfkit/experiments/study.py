@@ -40,7 +40,7 @@ from vfkit.fileio import write_text
 from vfkit.presets import Preset, get_preset
 from vfkit.procs import init_child, raise_from_signal, stop_pool, stop_reason
 from vfkit.sim.loop import BULK_LOG_EVERY, TrialSpec, run_trial
-from vfkit.sim.metrics import trial_metrics
+from vfkit.teleop.metrics import trial_metrics
 from vfkit.sim.operators import SURGEONS, OperatorProfile, naive_profiles, with_model
 from vfkit.workspace import Workspace, workspace_to_dict
 

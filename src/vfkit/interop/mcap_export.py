@@ -203,7 +203,7 @@ def built_in_distances(
     forbidden side (no ``margin_mm`` allowance). Computed whether or not the preset
     enforced the constraint.
     """
-    from vfkit.sim.metrics import guide_error_series, line_point_distances, segment_distances
+    from vfkit.teleop.metrics import guide_error_series, line_point_distances, segment_distances
 
     t1, l1, t2, l2 = v["tip1"], v["l1"], v["tip2"], v["l2"]
     L1 = ws.robots[0].instrument.length_m
@@ -544,7 +544,7 @@ def distance_streams(ns: np.ndarray, v: dict[str, np.ndarray], *, ws: Any, prese
     streams = []
     series: list[tuple[str, np.ndarray, np.ndarray, str]] = []
     if all(k in v for k in ("tip1", "l1", "tip2", "l2")):
-        from vfkit.sim.metrics import guide_error_series
+        from vfkit.teleop.metrics import guide_error_series
 
         series = built_in_distances(v, ws=ws, preset=preset)
         err = guide_error_series(v, preset.r_guide_m)[0]

@@ -12,9 +12,10 @@ import numpy as np
 from vfkit.cliutil import add_config_workspace, add_force, add_out
 from vfkit.fileio import write_json
 from vfkit.presets import resolve_preset
-from vfkit.sim.loop import Teleop, TrialSpec, run_trial
+from vfkit.sim.loop import TrialSpec, run_trial
+from vfkit.teleop.cycle import TeleopCycle
 from vfkit.sim.master_csv import read_master_csv
-from vfkit.sim.metrics import trial_metrics
+from vfkit.teleop.metrics import trial_metrics
 
 
 def simulate(
@@ -48,7 +49,7 @@ def simulate(
     out.mkdir(parents=True, exist_ok=True)
     origin: list[np.ndarray] = []
 
-    def source(t: float, tele: Teleop) -> bool:
+    def source(t: float, tele: TeleopCycle) -> bool:
         s = rec.sample(t)
         if s is None:
             return False

@@ -2,9 +2,11 @@
 
 ``run_trial`` with a simulated operator and the compiled controller runs its steps here, a
 block of up to ``BLOCK_STEPS`` steps per call: per step the operator model
-(``numerics.operator_step``), both relative mappings (``numerics.mapping_update``), the control step
+(``numerics.operator_step``), both relative mappings
+(``vfkit.teleop.numerics.mapping_update``), the control step
 (``kernel.step_solve_entry2``: rows, objective, daqp's C solve, acceptance), the angle
-about R1's shaft, the master forces (``numerics.feedback_forces``), the log row, the Euler step
+about R1's shaft, the master forces (``vfkit.teleop.numerics.feedback_forces``), the log
+row, the Euler step
 and the joint-limit check. These are the functions the Python path calls, called in the
 same order on the same numbers, so both paths give the same bits (``tests/test_sim.py``
 compares them on every logged series).
@@ -27,6 +29,7 @@ from vfkit import kernel as kn
 from vfkit.controller.servo import servo_step
 from vfkit.sim import numerics
 from vfkit.sim.servo import follow_joint, idle_servo_args
+from vfkit.teleop import numerics as tnum
 from vfkit.teleop.master import RelativeMapping
 
 #: steps per compiled call at most
@@ -70,7 +73,7 @@ def _front(k, ts, ti, op_lay, op_buf, mp, slots, ib, fb, q, S, tg, sv):  # type:
     for i in range(2):
         m = mp[i * MP_SIZE : (i + 1) * MP_SIZE]
         orient = m[MP_OR : MP_OR + 4] if i == 0 else op_buf[o_or2 : o_or2 + 4]
-        numerics.mapping_update(
+        tnum.mapping_update(
             m[MP_MA : MP_MA + 3], m[MP_SA : MP_SA + 3], m[MP_SC], m[MP_R : MP_R + 9].reshape((3, 3)),
             m[MP_M : MP_M + 16].reshape((4, 4)), op_buf[o_pos + 3 * i : o_pos + 3 * i + 3], orient,
             tg[i, 0:3], tg[i, 3:7],
@@ -111,7 +114,7 @@ def finish_step(  # type: ignore[no-untyped-def]
     t = k * dt
     s1, s2 = kn.S_T, kn.S_L
     # AngleTracker.update
-    a = numerics.angle_of(ref, S[0, s1 : s1 + 3], S[0, s2 : s2 + 3], S[1, s1 : s1 + 3])
+    a = tnum.angle_of(ref, S[0, s1 : s1 + 3], S[0, s2 : s2 + 3], S[1, s1 : s1 + 3])
     da = a - ts[TS_PREV]
     da = (da + math.pi) % (2 * math.pi) - math.pi
     ts[TS_ANGLE] += da
@@ -120,7 +123,7 @@ def finish_step(  # type: ignore[no-untyped-def]
     # ForceFeedback.forces: into the operator's force slot (felt at the next step)
     o_f, o_pos, o_vel = op_lay[numerics.OB_FORCES], op_lay[numerics.OB_MPOS], op_lay[numerics.OB_MVEL]
     F = op_buf[o_f : o_f + 6].reshape((2, 3))
-    numerics.feedback_forces(
+    tnum.feedback_forces(
         tg[0, 0:3], tg[1, 0:3], S[0, s1 : s1 + 3], S[1, s1 : s1 + 3], S[0, s2 : s2 + 3],
         op_buf[o_vel : o_vel + 3], op_buf[o_vel + 3 : o_vel + 6],
         mp[MP_R : MP_R + 9].reshape((3, 3)), mp[MP_SIZE + MP_R : MP_SIZE + MP_R + 9].reshape((3, 3)),
@@ -169,7 +172,7 @@ def finish_step(  # type: ignore[no-untyped-def]
     if servo:  # TrialServo.advance
         servo_step(sv[0], sv[1], sv[2], sv[3], sv[4], q, sv[5], sv[6])
         servo_step(sv[7], sv[8], sv[9], sv[10], sv[11], q, sv[12], sv[13])
-    jl = numerics.limit_excess(q, q_min, q_max)
+    jl = tnum.limit_excess(q, q_min, q_max)
     if jl > 0.0:
         ti[TI_JL] += 1
         ts[TS_JLMAX] = max(ts[TS_JLMAX], jl)

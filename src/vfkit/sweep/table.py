@@ -28,7 +28,7 @@ from typing import Any
 
 from vfkit.fileio import atomic_path, write_text
 
-#: the per-trial metrics kept in the table (vfkit.sim.metrics.trial_metrics; wall-clock
+#: the per-trial metrics kept in the table (vfkit.teleop.metrics.trial_metrics; wall-clock
 #: timings are left out: they differ from run to run and the table must not)
 METRICS: tuple[tuple[str, str], ...] = (
     ("completed", "bool"),

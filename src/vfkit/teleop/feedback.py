@@ -90,8 +90,8 @@ class ForceFeedback:
         """(Gamma_1, Gamma_2) in the master frame (N), saturated.
 
         t_err_i and g are seen from master i as ``m.slave_to_master_vector`` (R_cam^T / s);
-        the numerics are ``vfkit.sim.numerics.feedback_forces``."""
-        from vfkit.sim.numerics import feedback_forces
+        the numerics are ``vfkit.teleop.numerics.feedback_forces``."""
+        from vfkit.teleop.numerics import feedback_forces
 
         m1, m2 = mappings
         out = np.empty((2, 3))

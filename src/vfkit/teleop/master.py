@@ -142,7 +142,7 @@ class RelativeMapping:
             self._anchor(master.position, master.orientation)
             self._clutched = False
             self.reanchored = True
-        from vfkit.sim.numerics import mapping_update
+        from vfkit.teleop.numerics import mapping_update
 
         p = np.empty(3)
         r = np.empty(4)

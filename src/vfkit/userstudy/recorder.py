@@ -1,5 +1,5 @@
 """A trial of a person recorded inside the demo's 1 kHz control loop, in the simulated
-trial-log format (``vfkit.sim.loop.TrialLog``, ``LOG_FIELDS``): every control step's
+trial-log format (``vfkit.teleop.record.TrialLog``, ``LOG_FIELDS``): every control step's
 time, joints, tooltips, shafts, targets, masters, forces, the angle of R2's tooltip about
 R1's shaft (completion at 4 pi, two loops, as a simulated trial), the QP status and the
 active rows. What is not recorded there (the page's input rate and latency) is added to
@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from vfkit.sim.loop import AngleTracker, TrialLog, active_mask, status_code
+from vfkit.teleop.record import AngleTracker, TrialLog, active_mask, status_code
 from vfkit.workspace import workspace_to_dict
 
 

@@ -4,7 +4,7 @@
   session in order and, for each step done, what it gave (consent given, a trial's metrics
   row, a NASA-TLX form, the open answer), and ``position`` (the first step not done).
 * ``logs/<cond>_<ID>_t<n>.npz`` / ``.json`` / ``.result.json``: each trial of a condition,
-  in the simulated study's trial-log format (``vfkit.sim.loop``; ``operator = ID``) and
+  in the simulated study's trial-log format (``vfkit.teleop.record``; ``operator = ID``) and
   its metrics row as ``vfkit study`` saves it (what the analysis reads).
 * ``practice/``: the practice trials, the same files (not analysed).
 
@@ -146,8 +146,8 @@ class Session:
         """A finished trial of step ``index``: its log and metrics row saved as the simulated
         study saves them, then the step marked done. Returns the row."""
         from vfkit.experiments.study import TRIAL_COLUMNS  # noqa: F401 - the row's columns
-        from vfkit.sim.loop import derived_series, extremes
-        from vfkit.sim.metrics import trial_metrics
+        from vfkit.teleop.record import derived_series, extremes
+        from vfkit.teleop.metrics import trial_metrics
 
         step = self.state["steps"][index]
         if step["kind"] not in ("trial", "practice") or index != self.position:
@@ -176,8 +176,8 @@ def save_log(
     path: Path, arrays: dict[str, np.ndarray], meta: dict[str, Any], derived: dict[str, np.ndarray],
     *, every: int,
 ) -> None:
-    """``path.npz`` / ``path.json`` exactly as ``vfkit.sim.loop.TrialLog.save`` writes them."""
-    from vfkit.sim.loop import TrialLog
+    """``path.npz`` / ``path.json`` exactly as ``vfkit.teleop.record.TrialLog.save`` writes them."""
+    from vfkit.teleop.record import TrialLog
 
     class _Given(TrialLog):
         def __init__(self) -> None:
