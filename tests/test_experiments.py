@@ -20,8 +20,8 @@ from vfkit.experiments.study import (
 )
 from vfkit.experiments.why_vfi import run_plane
 from vfkit.presets import get_preset
-from vfkit.teleop.metrics import trial_metrics
 from vfkit.sim.operators import EXPERT, naive_profiles
+from vfkit.teleop.metrics import trial_metrics
 from vfkit.workspace import build_workspace
 
 

@@ -14,9 +14,9 @@ import pytest
 from vfkit.fileio import numeric, read_npz, save_npz
 from vfkit.presets import get_preset
 from vfkit.sim.loop import TrialSpec, run_trial
-from vfkit.teleop.record import LOG_DEFLATE, LOG_FLOAT32
-from vfkit.teleop.metrics import trial_metrics
 from vfkit.sim.operators import naive_profiles
+from vfkit.teleop.metrics import trial_metrics
+from vfkit.teleop.record import LOG_DEFLATE, LOG_FLOAT32
 from vfkit.viz.trial_log import load_trial_log
 
 #: what a study trial's metrics read from a log (teleop.metrics.trial_metrics)

@@ -11,7 +11,6 @@ from vfkit.errors import ConfigError
 from vfkit.presets import get_preset
 from vfkit.sim import numerics
 from vfkit.sim.loop import TrialSpec, run_trial
-from vfkit.teleop.record import AngleTracker
 from vfkit.sim.operators import (
     OPERATOR_MODELS,
     OperatorProfile,
@@ -21,6 +20,7 @@ from vfkit.sim.operators import (
     with_model,
 )
 from vfkit.teleop.master import MasterDevice, RelativeMapping, default_camera
+from vfkit.teleop.record import AngleTracker
 
 ENTRY1 = np.array([-0.08, 0.0, 0.06])
 ENTRY2 = np.array([0.08, 0.0, 0.06])

@@ -13,8 +13,8 @@ import pytest
 
 from vfkit.presets import get_preset
 from vfkit.sim.loop import TrialSpec, run_trial
-from vfkit.teleop.metrics import trial_metrics
 from vfkit.sim.operators import naive_profiles
+from vfkit.teleop.metrics import trial_metrics
 from vfkit.workspace import load_workspace
 
 EXAMPLES = Path(__file__).parent.parent / "examples" / "robots"

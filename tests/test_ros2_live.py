@@ -26,8 +26,9 @@ pytest.importorskip("cyclonedds")
 
 from vfkit.presets import get_preset, make_controller  # noqa: E402
 from vfkit.quat import qmul  # noqa: E402
-from vfkit.sim.loop import AngleTracker, Teleop  # noqa: E402
+from vfkit.teleop.cycle import TeleopCycle  # noqa: E402
 from vfkit.teleop.master import default_camera, rotation_between  # noqa: E402
+from vfkit.teleop.record import AngleTracker  # noqa: E402
 from vfkit.workspace import build_workspace  # noqa: E402
 
 LOOPBACK = """<CycloneDDS><Domain id="any"><General><Interfaces><NetworkInterface name="lo"/></Interfaces>
@@ -82,7 +83,7 @@ def write_loop_recording(path: Path, *, loops: float = 2.0) -> None:
     preset = get_preset("A3")
     ctrl = make_controller(preset, ws)
     cam = default_camera(ws.suture_site)
-    tele = Teleop(ws=ws, preset=preset, ctrl=ctrl, camera=cam)
+    tele = TeleopCycle(ws=ws, preset=preset, ctrl=ctrl, camera=cam)
     s = ctrl.states(ws.q0)
     t1, l1, t2, r2 = s[0].t, s[0].l, s[1].t, s[1].r
     c = t1 + float((t2 - t1) @ l1) * l1

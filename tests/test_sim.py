@@ -13,8 +13,8 @@ from vfkit.errors import InputFormatError
 from vfkit.presets import get_preset
 from vfkit.sim.loop import TrialSpec, run_trial
 from vfkit.sim.master_csv import REQUIRED, read_master_csv
-from vfkit.teleop.metrics import line_point_distances, segment_distances
 from vfkit.sim.operators import EXPERT, INTERMEDIATE, naive_profiles
+from vfkit.teleop.metrics import line_point_distances, segment_distances
 
 
 def test_naive_profiles_are_seeded_and_distinct() -> None:

@@ -66,9 +66,9 @@ def run_case(case: dict[str, Any]) -> dict[str, Any]:
     """One case's row: worst excess per fixture (mm, > 0 crossed), stops, cost."""
     from vfkit.presets import get_preset, make_controller
     from vfkit.sim.loop import TrialSpec, run_trial
-    from vfkit.teleop.metrics import guide_error_series
     from vfkit.sim.operators import naive_profiles
     from vfkit.sim.servo import measured_rows, push_run
+    from vfkit.teleop.metrics import guide_error_series
     from vfkit.workspace import build_workspace, with_servos
 
     m: ServoModel = case["model"]

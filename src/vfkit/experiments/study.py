@@ -40,8 +40,8 @@ from vfkit.fileio import write_text
 from vfkit.presets import Preset, get_preset
 from vfkit.procs import init_child, raise_from_signal, stop_pool, stop_reason
 from vfkit.sim.loop import BULK_LOG_EVERY, TrialSpec, run_trial
-from vfkit.teleop.metrics import trial_metrics
 from vfkit.sim.operators import SURGEONS, OperatorProfile, naive_profiles, with_model
+from vfkit.teleop.metrics import trial_metrics
 from vfkit.workspace import Workspace, workspace_to_dict
 
 TRIAL_COLUMNS = (

@@ -314,10 +314,8 @@ class LiveNode:
         )
 
     def _build(self) -> None:
-        from vfkit.objectives import Pose
         from vfkit.presets import make_controller
-        from vfkit.safety.guard import SafetySupervisor
-        from vfkit.sim.loop import Teleop
+        from vfkit.teleop.cycle import TeleopCycle
         from vfkit.teleop.master import default_camera
 
         self.ctrl = make_controller(self.preset, self.ws)
@@ -328,13 +326,13 @@ class LiveNode:
 
         self._reasons = (NON_FINITE, NON_UNIT_QUATERNION)
         self._safety_event = SafetyEvent
-        states = self.ctrl.states(self.q)
-        self.sup = SafetySupervisor(self.ctrl, [Pose(s.t.copy(), s.r.copy()) for s in states])
         ws_now = replace(self.ws, q0=self.q.copy())
-        self.tele = Teleop(
-            ws=ws_now, preset=self.preset, ctrl=self.ctrl, camera=default_camera(self.ws.suture_site)
+        self.tele = TeleopCycle(
+            ws=ws_now, preset=self.preset, ctrl=self.ctrl, camera=default_camera(self.ws.suture_site),
+            supervised=True,
         )
-        self.states = states
+        self.sup = self.tele.sup
+        self.states = self.tele.states
         self._warm_up()
         for t in self._command_topics:
             # keep last 10 (rmw's default) on the writer: a reader a moment behind still gets
@@ -460,20 +458,15 @@ class LiveNode:
             if self.telemetry is not None:  # the recorded tooltips follow the arms while they hold
                 self.states = self.ctrl.states(q)
             return zero
-        if not any(self._master_seen):
-            packets: list[Any] = [None, None]
-            self.sup.guard._last_time = now_s  # noqa: SLF001 - no master yet: hold without a timeout
-            for a in self.sup.guard._arms:  # noqa: SLF001
-                a.last_packet_s = now_s
-        else:
-            packets = self.sup.follow_mappings(self.tele.mappings, self.tele.masters, now_s)
-            packets = [p if fresh[i] else None for i, p in enumerate(packets)]
         # streaming positions, the arm is driven along the commanded path: the step is solved
         # where that path is (q_cmd), so that each command is one step of a QP whose rows hold
         # at its start; the measured q lags it by the transport and the driver (and is checked
         # against it: follow_rad)
         q_solve = self.q_cmd if (self.cfg.command == "positions" and self.q_cmd is not None) else q
-        out = self.sup.step(q_solve, now_s, packets)
+        if not any(self._master_seen):  # no master yet: the targets held, no timeout counted
+            out = self.tele.hold(q_solve, now_s).supervised
+        else:
+            out = self.tele.step(q_solve, now_s, fresh).supervised
         res = out.result
         if res is not None:
             self.states = res.states
@@ -492,15 +485,7 @@ class LiveNode:
         self._diagnostics(self._cycle_now, self._cycle_out)
 
     def _forces(self) -> None:
-        s1, s2 = self.states[0], self.states[1]
-        d1, d2 = self.tele.masters
-        F = self.tele.feedback.forces(
-            mappings=self.tele.mappings,
-            tips=(s1.t, s2.t),
-            l1=s1.l,
-            master_velocities=(d1.velocity, d2.velocity),
-        )
-        self.forces = F
+        F = self.forces = self.tele.forces(self.states)
         sec, nsec = divmod(time.time_ns(), 1_000_000_000)
         for m in range(2):
             frame = self._wrench_frames[m]
@@ -588,15 +573,8 @@ class LiveNode:
         if stale:
             self._say(f"re-arm refused: R{stale[0] + 1}'s joint states are still stale")
             return
-        from vfkit.objectives import Pose
-
-        self.ctrl.reset()
-        states = self.ctrl.states(self.q)
-        for i in range(2):
-            pose = Pose(states[i].t.copy(), states[i].r.copy())
-            self.tele.mappings[i].reanchor_to(pose.t, pose.r, self.tele.masters[i])
-            self.sup.guard.resync(i, pose, now_s=now_s)
-        self.states = states
+        self.tele.reanchor(self.q, now_s)
+        self.states = self.tele.states
         self.q_cmd = self.q.copy()
         self.log(f"re-armed ({who}) after: {self.stopped}")
         self.stopped = None

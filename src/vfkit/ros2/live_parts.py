@@ -22,17 +22,13 @@ def warm_up(node: Any, steps: int = 30) -> None:
     with master packets, for the force feedback, for the diagnostics; in the loop each
     would be a late step). Nothing is sent; the node's own state is untouched."""
     from vfkit.objectives import Pose
-    from vfkit.presets import make_controller
-    from vfkit.safety.guard import SafetySupervisor
-    from vfkit.sim.loop import Teleop
+    from vfkit.teleop.cycle import TeleopCycle
     from vfkit.teleop.master import default_camera
 
     ws = replace(node.ws, q0=node.q.copy())
-    ctrl = make_controller(node.preset, ws)
-    states = ctrl.states(node.q)
-    sup = SafetySupervisor(ctrl, [Pose(s.t.copy(), s.r.copy()) for s in states])
-    sup.log.add = lambda *a, **k: None  # type: ignore[method-assign]  # no events said from here
-    tele = Teleop(ws=ws, preset=node.preset, ctrl=ctrl, camera=default_camera(ws.suture_site))
+    tele = TeleopCycle(ws=ws, preset=node.preset, camera=default_camera(ws.suture_site), supervised=True)
+    sup = tele.sup
+    sup.log.add = lambda *a, **k: None  # no events said from here
     dt = 1.0 / node.cfg.rate_hz
     t = 0.0
     for k in range(steps):
@@ -58,11 +54,7 @@ def warm_up(node: Any, steps: int = 30) -> None:
             packets[0] = Pose(packets[0].t * math.nan, packets[0].r)
         out = sup.step(node.q, t, packets)
         if out.result is not None:
-            s1, s2 = out.result.states[0], out.result.states[1]
-            tele.feedback.forces(
-                mappings=tele.mappings, tips=(s1.t, s2.t), l1=s1.l,
-                master_velocities=(tele.masters[0].velocity, tele.masters[1].velocity),
-            )
+            tele.forces(out.result.states)
             if k == steps - 1:
                 out.result.diagnostics()
     fastcdr.diagnostic_array(0, 0, "", [(0, "vfkit", "running", "vfkit", [("a", "1")])])

@@ -13,8 +13,8 @@ from vfkit.cliutil import add_config_workspace, add_force, add_out
 from vfkit.fileio import write_json
 from vfkit.presets import resolve_preset
 from vfkit.sim.loop import TrialSpec, run_trial
-from vfkit.teleop.cycle import TeleopCycle
 from vfkit.sim.master_csv import read_master_csv
+from vfkit.teleop.cycle import TeleopCycle
 from vfkit.teleop.metrics import trial_metrics
 
 

@@ -146,8 +146,8 @@ class Session:
         """A finished trial of step ``index``: its log and metrics row saved as the simulated
         study saves them, then the step marked done. Returns the row."""
         from vfkit.experiments.study import TRIAL_COLUMNS  # noqa: F401 - the row's columns
-        from vfkit.teleop.record import derived_series, extremes
         from vfkit.teleop.metrics import trial_metrics
+        from vfkit.teleop.record import derived_series, extremes
 
         step = self.state["steps"][index]
         if step["kind"] not in ("trial", "practice") or index != self.position:

@@ -204,32 +204,19 @@ class _Control:
     def __init__(
         self, ws: Any, preset: Any, camera: Any, q: np.ndarray, handles: np.ndarray, clutch: np.ndarray
     ) -> None:
-        from vfkit.presets import make_controller
-        from vfkit.teleop import ForceFeedback, MasterDevice, RelativeMapping
+        from vfkit.safety import GuardConfig
+        from vfkit.teleop.cycle import TeleopCycle
 
         self.camera = camera
-        self.ctrl = make_controller(preset, ws)
-        self.fb = ForceFeedback.from_preset(preset)
-        states = self.ctrl.states(q)
-        self.masters = []
-        self.mappings = []
-        for i in range(2):
-            p, r = self.master_pose(handles, i)
-            self.masters.append(MasterDevice(position=p, orientation=r, clutch=bool(clutch[i])))
-            self.mappings.append(
-                RelativeMapping(
-                    camera=camera, motion_scaling=preset.motion_scaling,
-                    slave_position=states[i].t, slave_rotation=states[i].r,
-                    master_position=p, master_orientation=r,
-                )
-            )
+        self.tele = TeleopCycle(
+            ws=ws, preset=preset, camera=camera, q=q,
+            masters=[self.master_pose(handles, i) for i in range(2)], clutch=[bool(c) for c in clutch[:2]],
+            supervised=True, guard_config=GuardConfig(),
+        )
+        self.ctrl, self.sup = self.tele.ctrl, self.tele.sup
+        self.masters, self.mappings = self.tele.masters, self.tele.mappings
         labels = self.ctrl.joint_limits.labels + self.ctrl.labels
         self.n_labels = len(labels)
-        from vfkit.objectives import Pose
-        from vfkit.safety import GuardConfig, SafetySupervisor
-
-        start = [Pose(s.t.copy(), s.r.copy()) for s in states]
-        self.sup = SafetySupervisor(self.ctrl, start, config=GuardConfig())
         self.handles = np.array(handles, dtype=float).copy()  # where the masters are now
         self._RT = np.ascontiguousarray(camera.R.T)
         self._qc = np.asarray(camera.rotation, dtype=float).copy()
@@ -286,20 +273,14 @@ class _Control:
             m = self.masters[i]
             m.position, m.orientation = self._pose[i, :3].copy(), self._pose[i, 3:].copy()
             m.velocity, m.clutch = self._vel[i].copy(), bool(clutch[i])
-        packets = self.sup.follow_mappings(self.mappings, self.masters, t)
-        out = self.sup.step(q, t, packets)
+        out = self.tele.step(q, t).supervised
         if out.result is None:  # the supervisor stopped before the controller ran: hold still
             from vfkit.controller import ControlResult
 
             res = ControlResult(out.q_dot, out.status, (), 0.0, 0.0, 0.0, self.ctrl.states(q))
         else:
             res = out.result._replace(q_dot=out.q_dot, status=out.status)
-        s1, s2 = res.states
-        f = self.fb.forces(
-            mappings=(self.mappings[0], self.mappings[1]), tips=(s1.t, s2.t), l1=s1.l,
-            master_velocities=(self.masters[0].velocity, self.masters[1].velocity),
-        )
-        return res, f, out
+        return res, self.tele.forces(res.states), out
 
 
 def _realtime_priority() -> str:
