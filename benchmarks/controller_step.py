@@ -12,7 +12,7 @@ Along the same double-loop trajectory (R2's target twice around R1's shaft) it t
   ``daqp.solve`` from scratch, and ``daqp.Model.update + solve`` (the reused workspace);
 * mink (when installed) on a comparable two-arm problem: two frame tasks, velocity,
   configuration and shaft-capsule collision limits, daqp, on the same arms (MuJoCo model
-  from ``vfkit.sim.scene``); none of the entry spheres, LVF, TGC or residuals.
+  from ``vfkit.mjscene``); none of the entry spheres, LVF, TGC or residuals.
 
 Side by side with the compiled step, the supervised cycle as the live loop runs it
 (``vfkit ros2 run``, ``vfkit realtime-check``): ``SafetySupervisor.step`` with two master
@@ -307,7 +307,7 @@ def run_mink(ws, targets, steps):
         import mink
     except ImportError:
         return None
-    from vfkit.sim.scene import build_scene
+    from vfkit.mjscene import build_scene
 
     scene = build_scene(ws)
     model = scene.model

@@ -1,5 +1,5 @@
-"""The old-name modules ``vfkit.fixtures`` (now ``vfkit.presets``) and ``vfkit.scene`` (now
-``vfkit.sim.scene``): each is the new module itself, warns on import naming the new module, and
+"""The old-name modules ``vfkit.fixtures`` (now ``vfkit.presets``), ``vfkit.scene`` and
+``vfkit.sim.scene`` (both now ``vfkit.mjscene``): each is the new module itself, warns on import naming the new module, and
 nothing inside vfkit imports through it."""
 
 from __future__ import annotations
@@ -11,21 +11,21 @@ from pathlib import Path
 
 import pytest
 
-import vfkit
-
 SRC = Path(__file__).resolve().parents[1] / "src" / "vfkit"
-ALIASES = {"vfkit.fixtures": "vfkit.presets", "vfkit.scene": "vfkit.sim.scene"}
+ALIASES = {"vfkit.fixtures": "vfkit.presets", "vfkit.scene": "vfkit.mjscene", "vfkit.sim.scene": "vfkit.mjscene"}
 
 
 @pytest.mark.parametrize("old, new", sorted(ALIASES.items()))
 def test_old_name_warns_and_is_the_new_module(old, new, monkeypatch):
     monkeypatch.delitem(sys.modules, old, raising=False)  # a fresh import runs the module body
-    monkeypatch.delattr(vfkit, old.split(".")[1], raising=False)
+    parent_name, _, attr = old.rpartition(".")
+    parent = importlib.import_module(parent_name)
+    monkeypatch.delattr(parent, attr, raising=False)
     with pytest.warns(DeprecationWarning, match=rf"{old} is deprecated: import {new} instead") as seen:
         __import__(old)  # the builtin: no Python frame between this test and the import
     module = sys.modules[old]
     assert module is importlib.import_module(new)
-    assert getattr(vfkit, old.split(".")[1]) is module
+    assert getattr(parent, attr) is module
     # the warning points at the importer (this file), not at the alias module
     assert {Path(w.filename).name for w in seen if w.category is DeprecationWarning} == {Path(__file__).name}
 

@@ -18,8 +18,8 @@ import pytest
 from vfkit.cli import main
 from vfkit.errors import ConfigError, InputFormatError
 from vfkit.fileio import read_json, read_npz
+from vfkit.mjscene import load_mesh
 from vfkit.sim.master_csv import OPTIONAL, REQUIRED, read_master_csv
-from vfkit.sim.scene import load_mesh
 from vfkit.viz.trial_log import load_trial_log, save_trial_log
 
 #: (command, the arguments after the log) reading a trial log

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from vfkit.errors import ConfigError
-from vfkit.sim.scene import build_scene, load_mesh
+from vfkit.mjscene import build_scene, load_mesh
 from vfkit.workspace import build_workspace
 
 

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from vfkit.chain import Chain
+from vfkit.mjscene import _arm_xml, build_mjcf, build_scene
 from vfkit.robots import VS050_DH, Robot
-from vfkit.sim.scene import _arm_xml, build_mjcf, build_scene
 from vfkit.workspace import build_workspace
 
 PANDA = Path(__file__).parent.parent / "examples" / "robots" / "panda.urdf"

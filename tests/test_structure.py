@@ -33,7 +33,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("chains", ("chain", "robots", "distances", "ik")),
     ("rows", ("rowtypes", "kernel", "constraints", "objectives")),
     ("controller", ("controller",)),
-    ("presets", ("presets", "workspace")),
+    ("presets", ("presets", "workspace", "mjscene")),
     ("teleop", ("teleop", "safety", "web")),
     ("applications", ("sim", "userstudy", "viz", "ros2", "interop", "calibrate")),
     ("studies", ("experiments", "sweep")),
@@ -71,13 +71,9 @@ ALLOWED: dict[str, dict[str, int]] = {
     },
     # imports against the layers (importer -> imported: how many module -> module imports)
     "import": {
-        "constraints -> sim": 1,  # mesh.py: sim.scene.load_mesh
+        "constraints -> mjscene": 1,  # mesh/loading.py: mjscene.load_mesh (the file readers, to move down)
         "constraints -> workspace": 1,  # mesh.py: workspace.Thorax
-        "ros2 -> sim": 2,  # live.py, live_parts.py: sim.loop.Teleop (the teleoperation core to come)
-        "teleop -> sim": 2,  # master.py, feedback.py: sim.numerics (the compiled mapping and feedback)
         "userstudy -> experiments": 4,  # protocol, session, analysis: the simulated study's format
-        "userstudy -> sim": 3,  # recorder, session: sim.loop.TrialLog, sim.metrics
-        "viz -> sim": 2,  # demo.py, render.py: sim.scene (the MuJoCo model)
     },
 }
 

@@ -7,11 +7,11 @@ import dataclasses
 import numpy as np
 
 from vfkit.ik import solve_tip_direction
+from vfkit.mjscene import build_scene
 from vfkit.presets import get_preset
 from vfkit.robots import Robot
 from vfkit.sim.loop import TrialSpec, run_trial
 from vfkit.sim.operators import naive_profiles
-from vfkit.sim.scene import build_scene
 from vfkit.viz.trial_log import load_trial_log
 from vfkit.workspace import build_workspace, workspace_from_dict, workspace_to_dict
 

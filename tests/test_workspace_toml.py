@@ -14,9 +14,9 @@ import pytest
 
 from vfkit.errors import ConfigError
 from vfkit.experiments.study import latin_square_tasks, run_tasks
+from vfkit.mjscene import build_scene
 from vfkit.presets import load_presets
 from vfkit.sim.operators import naive_profiles
-from vfkit.sim.scene import build_scene
 from vfkit.viz.trial_log import load_trial_log
 from vfkit.workspace import (
     build_workspace,

@@ -1,15 +1,15 @@
-"""The former name of ``vfkit.sim.scene`` (the MuJoCo model of the workspace): this module is
+"""The former name of ``vfkit.mjscene`` (the MuJoCo model of the workspace): this module is
 that one, so code written against ``vfkit.scene`` keeps working, with a DeprecationWarning on
 import that names the new module. Nothing inside vfkit imports it."""
 
 import sys
 import warnings
 
-import vfkit.sim.scene as _module
-from vfkit.sim.scene import *  # noqa: F403 - the names, for type checkers
+import vfkit.mjscene as _module
+from vfkit.mjscene import *  # noqa: F403 - the names, for type checkers
 
 warnings.warn(
-    "vfkit.scene is deprecated: import vfkit.sim.scene instead (the same module)",
+    "vfkit.scene is deprecated: import vfkit.mjscene instead (the same module)",
     DeprecationWarning,
     stacklevel=2,
 )

@@ -1,6 +1,6 @@
 """The infant-thorax workspace geometry: cavity, entry points, robot bases, start pose.
 
-Pure geometry (no MuJoCo): ``vfkit.sim.scene`` builds the MuJoCo model from it. World frame:
+Pure geometry (no MuJoCo): ``vfkit.mjscene`` builds the MuJoCo model from it. World frame:
 origin at the suture site, z up, x from R1's side to R2's side. Millimetres never appear.
 """
 

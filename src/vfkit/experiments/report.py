@@ -769,7 +769,7 @@ def anatomy_text(sc: dict[str, Any], ec: dict[str, Any]) -> str:
     every = len(hit_conds) == len(sc) + len(ec)
     exits = sum(d[c].get("cavity_wall_exits", 0) for d in (sc, ec) for c in d)
     text = (
-        "\n\n**Instrument-anatomy contacts** (MuJoCo scene of `vfkit.sim.scene`, ribs and thoracic wall, "
+        "\n\n**Instrument-anatomy contacts** (MuJoCo scene of `vfkit.mjscene`, ribs and thoracic wall, "
         "signed "
         "distance sampled every 25 ms): "
         + "; ".join(parts)

@@ -40,7 +40,7 @@ def simulate(
     rec = recording if recording is not None else read_master_csv(master_csv)
     scene_options: dict[str, Any] = {}
     if anatomy_mesh is not None:
-        from vfkit.sim.scene import load_mesh
+        from vfkit.mjscene import load_mesh
 
         load_mesh(Path(anatomy_mesh), units=mesh_units)  # refuse a bad mesh before simulating
         scene_options = {"anatomy_mesh": anatomy_mesh, "mesh_units": mesh_units}

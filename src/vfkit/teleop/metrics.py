@@ -7,7 +7,7 @@
   cylinder of radius r_guide about R1's shaft line, as the TGC's D_{l_z1,t2}).
 * shaft collisions: centre-line segment distance below r_min (3.5 mm = two radii); events
   are entries into that state, plus the time spent in it.
-* anatomy collisions: with the MuJoCo scene (``vfkit.sim.scene``, ribs and thoracic wall), the
+* anatomy collisions: with the MuJoCo scene (``vfkit.mjscene``, ribs and thoracic wall), the
   signed instrument-anatomy distance of ``Scene.anatomy_distances`` sampled every
   ``scene_stride_s`` (25 ms: a call costs about 0.5 ms); negative = penetration. Without
   the scene (no MuJoCo): shaft points deeper than ``wall_allowance_m`` past the entry
@@ -97,7 +97,7 @@ def anatomy_collisions(
     dt = float(log["t"][1] - log["t"][0]) if n > 1 else 0.0
     if workspace is not None and "q" in log:
         try:
-            from vfkit.sim.scene import build_scene
+            from vfkit.mjscene import build_scene
         except ImportError:  # no MuJoCo: the analytic cavity below
             build_scene = None  # type: ignore[assignment]
         if build_scene is not None:
@@ -186,7 +186,7 @@ def trial_metrics(
 ) -> dict[str, Any]:
     """Every metric of one trial (SI inside, ``*_mm`` / ``*_n`` / ``*_s`` at this edge).
 
-    ``scene_options`` go to ``vfkit.sim.scene.build_scene`` (e.g. ``anatomy_mesh`` and
+    ``scene_options`` go to ``vfkit.mjscene.build_scene`` (e.g. ``anatomy_mesh`` and
     ``mesh_units`` for a user's anatomy instead of the parametric thorax)."""
     length = float(meta["instrument_length_m"])
     t = log["t"]

@@ -29,10 +29,10 @@ import numpy as np
 import viser
 
 from vfkit.errors import ConfigError
+from vfkit.mjscene import GROUP_COLLISION_ONLY, Scene, build_scene
 from vfkit.presets import Preset, get_preset, make_controller
 from vfkit.procs import end_process
 from vfkit.quat import Array, from_matrix
-from vfkit.sim.scene import GROUP_COLLISION_ONLY, Scene, build_scene
 from vfkit.teleop import default_camera
 from vfkit.viz import control_process as cp
 from vfkit.viz.overlay import build_overlay

@@ -25,7 +25,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402  (MUJOCO_GL must be set before the import)
 
-from vfkit.sim.scene import Scene, build_scene  # noqa: E402
+from vfkit.mjscene import Scene, build_scene  # noqa: E402
 from vfkit.workspace import Workspace, build_workspace  # noqa: E402
 
 VIDEO_SUFFIXES = (".mp4", ".gif")

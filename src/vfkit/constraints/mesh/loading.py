@@ -65,7 +65,7 @@ def thorax_mesh(workspace: Any = None, level: int = THORAX_LEVEL) -> TriMesh:
 
 @lru_cache(maxsize=16)
 def _file_mesh(path: str, mtime: float, units: str, side: str) -> TriMesh:
-    from vfkit.sim.scene import load_mesh
+    from vfkit.mjscene import load_mesh
 
     V, F = load_mesh(path, units=units)
     m = TriMesh(V, F, path, side)
