@@ -19,7 +19,7 @@ ARGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--use-gl=swiftshader
 
 if not Path(CHROMIUM).exists():
     pytest.skip(f"{CHROMIUM} is missing (apt-get install chromium)", allow_module_level=True)
-playwright_api = pytest.importorskip("playwright.sync_api")
+playwright_api = pytest.importorskip("playwright.sync_api", reason="Playwright is not installed (pip install -e '.[browser]')")
 
 
 def _free_port() -> int:

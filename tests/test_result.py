@@ -23,7 +23,7 @@ def test_the_row_table_prints_readably(workspace):
 
 
 def test_the_api_reference_shows_rowdiagnostic_and_every_controlresult_field():
-    griffe = pytest.importorskip("griffe")
+    griffe = pytest.importorskip("griffe", reason="griffe is not installed (pip install -e '.[docs]')")
     import vfkit.controller as vc
 
     mod = griffe.load("vfkit.controller", search_paths=[str(ROOT / "src")])

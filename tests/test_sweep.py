@@ -374,7 +374,7 @@ def test_sigkill_then_resume_gives_the_uninterrupted_table(reference, quick, tmp
 
 
 def test_ray_engine_gives_the_same_table(reference, quick, tmp_path):
-    pytest.importorskip("ray", reason="Ray is not installed (pip install 'vfkit[ray]')")
+    pytest.importorskip("ray", reason="Ray is not installed (pip install -e '.[ray]')")
     run_sweep(quick, tmp_path, engine="ray", jobs=2, report=False)
     _same_table(reference[0], tmp_path)
 

@@ -27,7 +27,7 @@ TRACE = Path(__file__).parent / "data" / "gamepad_trace.json"
 
 if not Path(CHROMIUM).exists():
     pytest.skip(f"{CHROMIUM} is missing (apt-get install chromium)", allow_module_level=True)
-playwright_api = pytest.importorskip("playwright.sync_api")
+playwright_api = pytest.importorskip("playwright.sync_api", reason="Playwright is not installed (pip install -e '.[browser]')")
 
 PROTOCOL = """
 [study]
