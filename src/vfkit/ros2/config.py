@@ -21,6 +21,8 @@ fakes_cpu = 0                      # pin fake-robot and fake-master to this CPU 
 fakes_rt_priority = 40             # their threads SCHED_FIFO: master 40, robot 41 (0: off, default)
 lock_memory = true                 # mlockall: the node's and stand-ins' pages stay in RAM (default: false)
 gid_size = 16                      # ROS 2 graph gids: 16 (Iron, Jazzy and later) or 24 (Humble)
+transport = "cyclone"              # the node's endpoints: Cyclone DDS (default) or "rclpy" (the
+                                   # rclpy extra: the node under its name in every graph query)
 
 [ros2.remap]                       # any topic by its role, e.g.
 "R1.joint_states" = "/my_robot/get/joint_states"
@@ -64,7 +66,10 @@ _KEYS = (
     "lock_memory",
     "joint_names",
     "rearm_from",
+    "transport",
 )
+#: the node's transports (vfkit.ros2.transport; docs/ros2.md, "Transports")
+TRANSPORTS = ("cyclone", "rclpy")
 #: the watchdog when ``watchdog_ms`` is not set: the larger of this and WATCHDOG_PERIODS of
 #: the joint-state period seen at start-up (docs/ros2.md, "What the node guarantees")
 WATCHDOG_FLOOR_MS = 100.0
@@ -125,8 +130,14 @@ class Ros2Config:
     joint_names: tuple[tuple[str, ...], ...] | None = None
     #: the ROS 2 nodes (fully qualified) whose messages on ``rearm`` re-arm the node
     rearm_from: tuple[str, ...] = ()
+    #: how ``vfkit ros2 run`` makes its endpoints: a Cyclone DDS participant (``cyclone``) or
+    #: an rclpy node (``rclpy``, the rclpy extra); the stand-ins always use Cyclone
+    transport: str = "cyclone"
 
     def __post_init__(self) -> None:
+        if self.transport not in TRANSPORTS:
+            why = f"one of {list(TRANSPORTS)} (docs/ros2.md, \"Transports\")"
+            raise ConfigError("[ros2].transport", self.transport, why)
         if self.profile not in PROFILES:
             raise ConfigError("[ros2].profile", self.profile, f"one of {list(PROFILES)}")
         if self.command not in ("velocities", "positions"):

@@ -17,7 +17,7 @@ import os
 from typing import Any
 
 from vfkit.errors import ConfigError
-from vfkit.ros2 import msgs
+from vfkit.ros2 import fastcdr, msgs
 from vfkit.ros2.names import check_topic, dds_topic
 from vfkit.ros2.qos import endpoint_qos
 
@@ -148,5 +148,8 @@ def matched_publications(reader: Any) -> int:
 
 def publication_count(reader: Any) -> int:
     """How many publications a reader is matched with now, from its matched status (one call
-    into the C library: the fake robot asks every cycle)."""
+    into the C library: the fake robot asks every cycle; another transport's reader, a
+    ``fastcdr.RawEndpoint``, counts them itself)."""
+    if isinstance(reader, fastcdr.RawEndpoint):
+        return reader.publication_count()
     return int(reader.get_subscription_matched_status().current_count)

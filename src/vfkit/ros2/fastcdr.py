@@ -27,6 +27,26 @@ HEADER = b"\x00\x01\x00\x00"  # XCDR1, little endian
 _MASK = SampleState.Any | ViewState.Any | InstanceState.Any
 
 
+class RawEndpoint:
+    """An endpoint of another transport (``vfkit.ros2.transport``: rclpy) that takes and
+    writes CDR bytes itself: the take and write functions here hand such an endpoint on to
+    these methods, so the live node's code is the same on either transport."""
+
+    __slots__ = ()
+
+    def write_bytes(self, data: bytes) -> None:
+        raise TypeError(f"{type(self).__name__} is not a writer")
+
+    def take_newest(self, n: int = 64) -> tuple[bytes | None, int, int]:
+        raise TypeError(f"{type(self).__name__} is not a reader")
+
+    def take_with_info(self, n: int = 64) -> list[tuple[bytes, Any]]:
+        raise TypeError(f"{type(self).__name__} is not a reader")
+
+    def publication_count(self) -> int:
+        raise TypeError(f"{type(self).__name__} is not a reader")
+
+
 def _failed(ret: int, doing: str) -> NoReturn:
     """Cyclone's return code ``ret`` (< 0) of ``doing`` as its DDSException."""
     from cyclonedds.core import DDSException
@@ -69,7 +89,10 @@ def padded(data: bytes) -> bytes:
 
 
 def write_raw(writer: Any, data: bytes) -> None:
-    """Write pre-serialised CDR bytes on a Cyclone DataWriter."""
+    """Write pre-serialised CDR bytes on a Cyclone DataWriter (or a ``RawEndpoint``)."""
+    if isinstance(writer, RawEndpoint):
+        writer.write_bytes(data)
+        return
     if ddspy_write is None:  # pragma: no cover
         writer.write(type(writer.data_type).deserialize(data))
         return
@@ -129,7 +152,11 @@ def _probe(n: int) -> tuple[float, ...]:
 
 
 def write_frame(writer: Any, frame: Frame) -> None:
-    """Write a ``Frame``'s buffer (already a multiple of 4 bytes) on a Cyclone DataWriter."""
+    """Write a ``Frame``'s buffer (already a multiple of 4 bytes) on a Cyclone DataWriter
+    (or a ``RawEndpoint``: a copy of the buffer as bytes)."""
+    if isinstance(writer, RawEndpoint):
+        writer.write_bytes(frame.buf.tobytes())
+        return
     if ddspy_write is None:  # pragma: no cover
         write_raw(writer, frame.bytes())
         return
@@ -140,6 +167,8 @@ def write_frame(writer: Any, frame: Frame) -> None:
 
 def take_newest_bytes(reader: Any, n: int = 64) -> tuple[bytes | None, int]:
     """(the newest valid sample's CDR bytes, how many arrived) without deserialising."""
+    if isinstance(reader, RawEndpoint):
+        return reader.take_newest(n)[:2]  # type: ignore[return-value]
     if ddspy_take is None:  # pragma: no cover
         got = [x for x in reader.take(N=n) if getattr(getattr(x, "sample_info", None), "valid_data", True)]
         return (got[-1].serialize() if got else None), len(got)
@@ -410,6 +439,8 @@ def wrench_force(data: bytes) -> tuple[float, float, float]:
 def take_newest_from(reader: Any, n: int = 64) -> tuple[bytes | None, int, int]:
     """``take_newest_bytes`` and the instance handle of the writer of the newest sample (its
     ``publication_handle``; 0 when nothing arrived)."""
+    if isinstance(reader, RawEndpoint):
+        return reader.take_newest(n)
     if ddspy_take is None:  # pragma: no cover
         got = [x for x in reader.take(N=n) if getattr(getattr(x, "sample_info", None), "valid_data", True)]
         if not got:
@@ -427,6 +458,8 @@ def take_newest_from(reader: Any, n: int = 64) -> tuple[bytes | None, int, int]:
 def take_with_info(reader: Any, n: int = 64) -> list[tuple[bytes, Any]]:
     """(CDR bytes, SampleInfo) of every valid sample waiting, oldest first (the info names
     the writer: ``publication_handle``)."""
+    if isinstance(reader, RawEndpoint):
+        return reader.take_with_info(n)
     if ddspy_take is None:  # pragma: no cover
         return [(x.serialize(), x.sample_info) for x in reader.take(N=n) if hasattr(x, "serialize")]
     ret = ddspy_take(reader._ref, _MASK, n)  # noqa: SLF001
@@ -437,6 +470,8 @@ def take_with_info(reader: Any, n: int = 64) -> list[tuple[bytes, Any]]:
 
 def take_all_bytes(reader: Any, n: int = 64) -> list[bytes]:
     """The CDR bytes of every valid sample waiting (oldest first), without deserialising."""
+    if isinstance(reader, RawEndpoint):
+        return [data for data, _ in reader.take_with_info(n)]
     if ddspy_take is None:  # pragma: no cover
         return [x.serialize() for x in reader.take(N=n) if hasattr(x, "serialize")]
     ret = ddspy_take(reader._ref, _MASK, n)  # noqa: SLF001

@@ -86,6 +86,8 @@ def other_publishers(part: Any, dds_topics: Sequence[str], wait_s: float = 0.5) 
     """Other participants' writers on ``dds_topics`` ("rt/..."), by topic, seen within
     ``wait_s`` from DDS discovery's built-in publication topic: a local view of discovery
     data, so (unlike a probe subscription) it announces nothing to anyone."""
+    if hasattr(part, "other_publishers"):  # another transport's graph (vfkit.ros2.transport)
+        return dict(part.other_publishers(dds_topics, wait_s))
     from cyclonedds.builtin import BuiltinDataReader, BuiltinTopicDcpsPublication
     from cyclonedds.core import InstanceState
 
@@ -207,6 +209,8 @@ class RearmSources:
             self.refused[src] = self.refused.get(src, 0) + 1
 
     def _node_of(self, handle: int) -> str | None:
+        if isinstance(self.reader, fastcdr.RawEndpoint):  # rclpy's reader: rmw's graph names it
+            return self.reader.node_of(handle)  # type: ignore[attr-defined,no-any-return]
         try:
             ep = self.reader.get_matched_publication_data(handle)
         except Exception:  # noqa: BLE001 - gone since (the binding raises several kinds)

@@ -42,6 +42,8 @@ from vfkit.ros2.cycle import put_finite as _put_finite
 from vfkit.ros2.endpoint import Ros2Participant, publication_count
 from vfkit.ros2.guards import NamedJointStates, RearmSources, other_publishers
 from vfkit.ros2.live_parts import DiagDraft, diag_values, warm_up
+from vfkit.ros2.transport import close as _close_transport
+from vfkit.ros2.transport import participant as _participant
 
 #: the ROS 2 node `vfkit ros2 run` is in ROS 2's graph (namespace /; vfkit.ros2.graph)
 NODE_NAME = "vfkit"
@@ -139,7 +141,7 @@ class LiveNode:
         self.preset = preset
         self.ws = workspace
         self.cfg = config
-        self.part = part or Ros2Participant(node=NODE_NAME, gid_size=config.gid_size)
+        self.part = part or _participant(config.transport, NODE_NAME, gid_size=config.gid_size)
         self.log = log or (lambda msg: print(f"vfkit ros2: {msg}", file=sys.stderr, flush=True))
         self.n_arm = [r.n for r in workspace.robots]
         self.cols = [slice(sum(self.n_arm[:i]), sum(self.n_arm[: i + 1])) for i in range(2)]
@@ -727,6 +729,7 @@ def run_live(
                 node._zero_sent = False  # noqa: SLF001
             node.send_q_dot(np.zeros(int(sum(node.n_arm))))
     finally:
+        _close_transport(node.part)  # an rclpy node leaves the graph at once
         tel_summary = None
         if tel is not None:  # however the run ends (SIGTERM, Ctrl-C, an error): a complete file
             tel_summary = tel.close({

@@ -4,12 +4,13 @@
 A real-time deployment gives the 1 kHz loop a core of its own and a real-time priority.
 ``RealtimeRunner`` does that for the loop thread (``cpu``, ``rt_priority``); the node's
 Cyclone DDS threads (``recv``, ``tev``, ``gc``, ``dq.*``: C threads, started with the
-participant) keep the normal scheduler; the receive thread is moved here to the *other*
-CPUs, so that the loop's busy wait before each release never keeps it from a sample, and
-with ``rt_priority`` it gets SCHED_FIFO one below the loop (a master sample reaches the reader's cache as it
-arrives, not when the stand-ins' time slices end). The stand-ins are placed as a whole
-(``fakes_cpu``, ``fakes_rt_priority``: as the real devices' own real-time controllers, they
-then keep their 1 kHz whatever else the machine runs).
+participant; Fast DDS's ``dds.*`` with the rclpy transport) keep the normal scheduler; the
+receive thread is moved here to the *other* CPUs, so that the loop's busy wait before each
+release never keeps it from a sample, and with ``rt_priority`` it gets SCHED_FIFO one below
+the loop (a master sample reaches the reader's cache as it arrives, not when the stand-ins'
+time slices end). The stand-ins are placed as a whole (``fakes_cpu``, ``fakes_rt_priority``:
+as the real devices' own real-time controllers, they then keep their 1 kHz whatever else the
+machine runs).
 
 ``lock_memory`` locks every page of the process in RAM (``mlockall``), as real-time
 processes do: on this project's VM the kernel's DAMON page-out (``kdamond``) drops pages it
@@ -34,6 +35,13 @@ MCL_CURRENT, MCL_FUTURE = 1, 2
 #: Cyclone DDS's receive thread(s), by thread name (``recv``; ``recvUC``/``recvMC`` with
 #: several receive threads)
 RECV_THREADS = ("recv", "recvUC", "recvMC")
+#: Fast DDS's receive threads (the rclpy transport on rmw_fastrtps_cpp), by name prefix:
+#: ``dds.udp.PORT``, ``dds.shm.PORT`` (not its watchdog ``dds.shm.wdog``)
+RECV_PREFIXES = ("dds.udp.", "dds.shm.")
+
+
+def _is_recv(name: str) -> bool:
+    return name in RECV_THREADS or (name.startswith(RECV_PREFIXES) and name[-1].isdigit())
 
 
 def _threads() -> list[tuple[int, str]]:
@@ -90,7 +98,7 @@ def dds_threads_elsewhere(cpu: int | None, rt_priority: int) -> str:
         return "DDS thread placement not available here"
     me = threading.get_native_id()
     notes = []
-    recv = [tid for tid, name in _threads() if tid != me and name in RECV_THREADS]
+    recv = [tid for tid, name in _threads() if tid != me and _is_recv(name)]
     if cpu is not None:
         rest = os.sched_getaffinity(0) - {cpu} or set(range(os.cpu_count() or 1)) - {cpu}
         if not rest:
