@@ -125,17 +125,17 @@ def test_run_over_rclpy_is_node_vfkit_per_endpoint(tmp_path, kill_all):  # noqa:
     (tmp_path / "ros2.toml").write_text(CONFIG)
     robot = _popen(PEERS + ["robot", "--profile", "sas"], ros)
     masters = _popen(PEERS + ["masters"], ros)
+    # it ends by itself once it sees the node's 17 topics (11 subscriptions, 5 publications and
+    # rclpy's /parameter_events): the command publishers come last, when the node is ready
+    graph = _popen(PEERS + ["graph", "--seconds", "120", "--min-topics", "17"], ros)
     node = _popen(VFKIT + ["run", "--preset", "A3", "--config", str(tmp_path / "ros2.toml"),
                            "--ready-timeout", "60"], vf)
-    kill_all += [robot, masters, node]
+    kill_all += [robot, masters, graph, node]
     err = node.err
     assert err.until("ready:", 90), err.text
     assert robot.err.until("commands 200", 60) and masters.err.until("wrenches 200", 60), (err.text, robot.err.text)
-    # 18 topics: 11 subscriptions, 6 publications and rclpy's /parameter_events
-    graph = _popen(PEERS + ["graph", "--seconds", "60", "--min-topics", "18"], ros)
-    kill_all.append(graph)
-    try:  # (it ends by itself once it sees the node's 18 topics)
-        graph.wait(timeout=90)
+    try:
+        graph.wait(timeout=60)
     except subprocess.TimeoutExpired:
         pass
     g = _json(_end(graph))
