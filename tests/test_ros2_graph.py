@@ -358,8 +358,9 @@ def test_a_fake_master_process_is_a_ros2_node_on_loopback(tmp_path):
 @pytest.mark.slow  # the node builds its workspace first (about 10 s on a loaded 2-core machine)
 def test_the_live_node_is_a_ros2_node_with_exactly_its_endpoints(tmp_path):
     """`vfkit ros2 run` waiting for its robots: node /vfkit with its 11 subscriptions (joint
-    states, limits, poses, buttons, re-arm) and 3 publishers (wrenches, diagnostics); the
-    probes of the command topics it makes at start-up are gone from the list."""
+    states, limits, poses, buttons, re-arm) and 3 publishers (wrenches, diagnostics), and never
+    more: the start-up look for another commander reads Cyclone's local discovery data and
+    makes no endpoint (docs/ros2.md), so no announcement ever lists a probe."""
     from vfkit.ros2.config import Ros2Config
     from vfkit.ros2.live import NODE_NAME
 
@@ -378,9 +379,11 @@ def test_the_live_node_is_a_ros2_node_with_exactly_its_endpoints(tmp_path):
                     and (len(found[1].reader_gid_seq), len(found[1].writer_gid_seq)) == (11, 3)
                 )  # (the node makes its endpoints one by one: the samples in between list fewer)
 
-            assert obs.wait(lambda: settled() and obs.most_readers[NODE_NAME] == 13, timeout_s=60.0), (
-                obs.info, obs.most_readers, proc.poll()
-            )  # 13: with the two probes, listed while they lived (half a second), then gone
+            assert obs.wait(settled, timeout_s=60.0), (obs.info, obs.most_readers, proc.poll())
+            time.sleep(1.0)  # past the start-up look (half a second): still no more than 11 readers
+            assert obs.wait(settled, timeout_s=5.0) and obs.most_readers[NODE_NAME] == 11, (
+                obs.info, obs.most_readers
+            )
             pp, node = obs.node(NODE_NAME)
             c = Ros2Config()
             want_in = {"rt" + t.name for _, t, d in c.topics() if d == "in"}
