@@ -729,7 +729,6 @@ def run_live(
                 node._zero_sent = False  # noqa: SLF001
             node.send_q_dot(np.zeros(int(sum(node.n_arm))))
     finally:
-        _close_transport(node.part)  # an rclpy node leaves the graph at once
         tel_summary = None
         if tel is not None:  # however the run ends (SIGTERM, Ctrl-C, an error): a complete file
             tel_summary = tel.close({
@@ -737,6 +736,7 @@ def run_live(
                 "commands_sent": str(node.commands_sent),
                 "stopped_by": stats.stopped_by if stats is not None else "an exception (SIGTERM?)",
             })
+        _close_transport(node.part)  # an rclpy node leaves the graph at once
     return _summary(node, stats, scheduling, tel_summary)
 
 

@@ -50,7 +50,10 @@ def close(part: Any) -> None:
     """Leave the graph now (an rclpy node is destroyed, which its peers are told at once);
     a Cyclone participant is left as it is (the process's end removes it)."""
     if isinstance(part, RclpyParticipant):
-        part.close()
+        try:
+            part.close()
+        except Exception:  # noqa: BLE001 - best effort at the end of a run: its peers' lease ends it too
+            pass
 
 
 def _rclpy() -> Any:
