@@ -95,6 +95,9 @@ def test_frames_take_count_look_and_rearm_sources_over_rclpy(domain):
         joy = fastcdr.JoyEncoder("", 1)(0, 0, (1,))
         pubs = {p: p.publisher("/t/rearm", "sensor_msgs/msg/Joy") for p in (peer, stray)}
         assert _until(lambda: rearm_in.publication_count() == 2)
+        # (and rmw's graph names both writers' nodes: what the sources are decided by)
+        names = lambda: sorted(i.node_name for i in node.node.get_publishers_info_by_topic("/t/rearm"))  # noqa: E731
+        assert _until(lambda: names() == ["stray", "vfkit_operator"]), names()
         fastcdr.write_raw(pubs[stray], joy)
         fastcdr.write_raw(pubs[peer], joy)
         who = _until(src.poll, 5.0)
