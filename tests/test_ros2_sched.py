@@ -75,3 +75,13 @@ def test_lock_memory_is_checked_and_says_what_it_did():
     assert note == "memory locked (mlockall)" or note.startswith(("memory not locked", "memory lock refused")), note
     if os.geteuid() == 0:
         assert note == "memory locked (mlockall)"
+
+
+def test_the_receive_threads_are_cyclones_and_fast_ddss_by_name():
+    """Cyclone's ``recv`` threads and, with the rclpy transport, Fast DDS's UDP and shared
+    memory receive threads (by port) are moved; their other threads are not."""
+    from vfkit.ros2.sched import _is_recv
+
+    assert all(_is_recv(n) for n in ("recv", "recvUC", "recvMC", "dds.udp.7400", "dds.shm.30161"))
+    assert not any(_is_recv(n) for n in ("tev", "gc", "dq.builtins", "dds.shm.wdog", "dds.ev.0", "dds.asyn.0.1",
+                                         "python"))
