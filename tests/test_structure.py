@@ -29,7 +29,7 @@ MAX_MEDIAN_MODULE_LINES = 200
 #: vfkit/ (a module or a package); every ``*/commands.py`` is in the command-line layer.
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("foundations", ("errors", "geometry", "quat", "fixedla", "layout", "numba_cache", "fileio", "daqp_abi",
-                     "procs", "outdir", "plugins", "tlx")),
+                     "procs", "outdir", "plugins", "tlx", "anatomy")),
     ("chains", ("chain", "robots", "distances", "ik")),
     ("rows", ("rowtypes", "kernel", "constraints", "objectives")),
     ("controller", ("controller",)),
@@ -71,8 +71,6 @@ ALLOWED: dict[str, dict[str, int]] = {
     },
     # imports against the layers (importer -> imported: how many module -> module imports)
     "import": {
-        "constraints -> sim": 1,  # mesh.py: sim.scene.load_mesh
-        "constraints -> workspace": 1,  # mesh.py: workspace.Thorax
         "ros2 -> sim": 2,  # live.py, live_parts.py: sim.loop.Teleop (the teleoperation core to come)
         "teleop -> sim": 2,  # master.py, feedback.py: sim.numerics (the compiled mapping and feedback)
         "userstudy -> experiments": 4,  # protocol, session, analysis: the simulated study's format

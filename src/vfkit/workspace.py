@@ -7,7 +7,7 @@ origin at the suture site, z up, x from R1's side to R2's side. Millimetres neve
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from vfkit import fixedla as fla
+from vfkit.anatomy import Thorax
 from vfkit.ik import tip_direction_ik
 from vfkit.quat import Array, axis_angle
 from vfkit.robots import Instrument, Robot
@@ -23,34 +24,6 @@ from vfkit.robots import Instrument, Robot
 def _unit(v: ArrayLike) -> Array:
     v = np.asarray(v, dtype=float)
     return fla.unit(v)
-
-
-@dataclass(frozen=True)
-class Thorax:
-    """An ellipsoidal infant thoracic cavity (semi-axes in m) centred at ``center``.
-
-    Default 45 x 35 x 30 mm semi-axes: 4/3 pi abc = 198 cm^3, inside the 200 cm^3 of a
-    "constrained workspace" (paper Section I).
-    """
-
-    center: Array = field(default_factory=lambda: np.array([0.0, 0.0, 0.008]))
-    semi_axes: Array = field(default_factory=lambda: np.array([0.045, 0.035, 0.030]))
-    rib_count: int = 7
-    rib_radius_m: float = 0.0025
-
-    def wall_point(self, origin: Array, direction: Array) -> Array:
-        """Where the ray origin + s direction (s > 0) leaves the ellipsoid."""
-        o = (np.asarray(origin, dtype=float) - self.center) / self.semi_axes
-        d = np.asarray(direction, dtype=float) / self.semi_axes
-        a = fla.dot(d, d)
-        b = 2 * fla.dot(o, d)
-        c = fla.dot(o, o) - 1.0
-        s = (-b + np.sqrt(b * b - 4 * a * c)) / (2 * a)
-        return np.asarray(origin, dtype=float) + s * np.asarray(direction, dtype=float)
-
-    def inside(self, p: Array) -> bool:
-        o = (np.asarray(p, dtype=float) - self.center) / self.semi_axes
-        return bool(fla.dot(o, o) <= 1.0)
 
 
 @dataclass(frozen=True)

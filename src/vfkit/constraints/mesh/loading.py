@@ -57,7 +57,7 @@ def _thorax_mesh(center: tuple[float, ...], axes: tuple[float, ...], level: int)
 def thorax_mesh(workspace: Any = None, level: int = THORAX_LEVEL) -> TriMesh:
     """The thorax cavity's ellipsoid (``workspace.thorax``, else the default ``Thorax``) as a
     closed mesh whose free side is its inside (the ribs are not in it)."""
-    from vfkit.workspace import Thorax
+    from vfkit.anatomy import Thorax
 
     th = workspace.thorax if workspace is not None else Thorax()
     return _thorax_mesh(tuple(th.center.tolist()), tuple(th.semi_axes.tolist()), int(level))
@@ -65,7 +65,7 @@ def thorax_mesh(workspace: Any = None, level: int = THORAX_LEVEL) -> TriMesh:
 
 @lru_cache(maxsize=16)
 def _file_mesh(path: str, mtime: float, units: str, side: str) -> TriMesh:
-    from vfkit.sim.scene import load_mesh
+    from vfkit.anatomy import load_mesh
 
     V, F = load_mesh(path, units=units)
     m = TriMesh(V, F, path, side)
