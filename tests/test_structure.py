@@ -29,7 +29,8 @@ MAX_MEDIAN_MODULE_LINES = 200
 #: vfkit/ (a module or a package); every ``*/commands.py`` is in the command-line layer.
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("foundations", ("errors", "geometry", "quat", "fixedla", "layout", "numba_cache", "fileio", "daqp_abi",
-                     "procs", "outdir", "plugins", "tlx", "anatomy")),
+                     "procs", "outdir", "plugins", "tlx", "anatomy",
+                     "studyformat")),
     ("chains", ("chain", "robots", "distances", "ik")),
     ("rows", ("rowtypes", "kernel", "constraints", "objectives")),
     ("controller", ("controller",)),
@@ -73,7 +74,6 @@ ALLOWED: dict[str, dict[str, int]] = {
     "import": {
         "ros2 -> sim": 2,  # live.py, live_parts.py: sim.loop.Teleop (the teleoperation core to come)
         "teleop -> sim": 2,  # master.py, feedback.py: sim.numerics (the compiled mapping and feedback)
-        "userstudy -> experiments": 4,  # protocol, session, analysis: the simulated study's format
         "userstudy -> sim": 3,  # recorder, session: sim.loop.TrialLog, sim.metrics
         "viz -> sim": 2,  # demo.py, render.py: sim.scene (the MuJoCo model)
     },

@@ -24,14 +24,8 @@ from vfkit.experiments.why_vfi import run_why_vfi
 from vfkit.fileio import write_text
 from vfkit.presets import get_preset
 from vfkit.sim.operators import naive_profiles
+from vfkit.studyformat import PAPER_TABLE_II, PAPER_TABLE_III
 
-#: the paper's Table II (simulation) and Table III (experiment)
-PAPER_TABLE_II = {"A1": (14.56, 2.267), "A2": (17.12, 1.261), "A3": (17.10, 1.211)}
-PAPER_TABLE_III = {
-    "expert": {"B1": (33.0, 0.89), "B2": (32.0, 0.59)},
-    "intermediate": {"B1": (31.5, 2.16), "B2": (28.0, 1.92)},
-    "total": {"B1": (32.0, 1.82), "B2": (31.0, 1.40)},
-}
 PAPER_WHY_VFI_KAPOOR_MM = 5.27
 #: the presets ``reproduce`` runs (a --config file's others are named in a warning)
 REPRODUCE_CONDITIONS = ("A1", "A2", "A3", "B1", "B2")

@@ -11,6 +11,8 @@ trial]) -- distinct per condition, as a person never repeats a motion exactly --
 do not depend on how many processes (--jobs) run the trials or in which order.
 
 Statistics: scipy.stats.wilcoxon (two-tailed signed-rank), paired by (operator, trial).
+The row's columns, the sequences and the summary are ``vfkit.studyformat``'s (the study with
+people uses the same), named here too.
 """
 
 from __future__ import annotations
@@ -32,7 +34,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.stats import wilcoxon
 
 from vfkit.errors import ConfigError, RunInterruptedError
 from vfkit.fileio import write_json as write_json_atomic
@@ -42,38 +43,15 @@ from vfkit.procs import init_child, raise_from_signal, stop_pool, stop_reason
 from vfkit.sim.loop import BULK_LOG_EVERY, TrialSpec, run_trial
 from vfkit.sim.metrics import trial_metrics
 from vfkit.sim.operators import SURGEONS, OperatorProfile, naive_profiles, with_model
-from vfkit.workspace import Workspace, workspace_to_dict
-
-TRIAL_COLUMNS = (
-    "operator",
-    "condition",
-    "trial",
-    "completion_time_s",
-    "mean_error_mm",
-    "shaft_collisions",
-    "min_shaft_distance_mm",
-    "anatomy_collisions",
-    "max_rcm_distance_mm",
-    "mean_force_n",
-    "peak_force_n",
+from vfkit.studyformat import MIN_WILCOXON_PAIRS as MIN_WILCOXON_PAIRS  # named here too
+from vfkit.studyformat import (  # the row, the order and the summary (with vfkit.userstudy)
+    TRIAL_COLUMNS,
+    condition_summary,
+    paired_wilcoxon,
+    summarize,
+    williams_sequences,
 )
-
-
-def williams_sequences(k: int) -> list[list[int]]:
-    """Carry-over balanced sequences of k conditions (2k of them for odd k, k for even k)."""
-    base = [0]
-    lo, hi = 1, k - 1
-    for j in range(1, k):
-        if j % 2 == 1:
-            base.append(lo)
-            lo += 1
-        else:
-            base.append(hi)
-            hi -= 1
-    seqs = [[(c + r) % k for c in base] for r in range(k)]
-    if k % 2 == 1:
-        seqs += [list(reversed(s)) for s in seqs]
-    return seqs
+from vfkit.workspace import Workspace, workspace_to_dict
 
 
 @dataclass(frozen=True)
@@ -415,66 +393,6 @@ def write_trials_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
     for r in rows:
         w.writerow([_fmt(r[c]) for c in TRIAL_COLUMNS])
     write_text(path, buf.getvalue())
-
-
-def condition_summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    times = np.array([r["completion_time_s"] for r in rows], dtype=float)
-    errs = np.array([r["mean_error_mm"] for r in rows], dtype=float)
-    return {
-        "median_time_s": float(np.nanmedian(times)) if np.isfinite(times).any() else float("nan"),
-        "mean_error_mm": float(np.nanmean(errs)) if np.isfinite(errs).any() else float("nan"),
-        "shaft_collisions": int(sum(r["shaft_collisions"] for r in rows)),
-        "anatomy_collisions": int(sum(r["anatomy_collisions"] for r in rows)),
-        "trials_with_anatomy_collision": int(sum(r["anatomy_collisions"] > 0 for r in rows)),
-        "anatomy_collision_time_s": float(sum(r.get("anatomy_collision_time_s", 0.0) for r in rows)),
-        "anatomy_geoms_hit": sorted({g for r in rows for g in r.get("anatomy_geoms_hit", [])}),
-        "cavity_wall_exits": int(sum(r.get("cavity_wall_exits", 0) for r in rows)),
-        "trials": len(rows),
-        "completed": int(sum(bool(r["completed"]) for r in rows)),
-        "trials_with_shaft_collision": int(sum(r["shaft_collisions"] > 0 for r in rows)),
-        "shaft_collision_time_s": float(sum(r["shaft_collision_time_s"] for r in rows)),
-        "min_shaft_distance_mm": float(min(r["min_shaft_distance_mm"] for r in rows)),
-        "max_rcm_distance_mm": float(max(r["max_rcm_distance_mm"] for r in rows)),
-        "mean_force_n": float(np.mean([r["mean_force_n"] for r in rows])),
-        "peak_force_n": float(max(r["peak_force_n"] for r in rows)),
-        "qp_failures": int(sum(r["qp_failures"] for r in rows)),
-        "median_error_mm": float(np.nanmedian(errs)) if np.isfinite(errs).any() else float("nan"),
-    }
-
-
-#: fewer usable pairs than this give no p-value (NaN, written null, shown "n/a"): a signed-rank
-#: test of one pair has p = 1 whatever the difference, which would read as a finding
-MIN_WILCOXON_PAIRS = 2
-
-
-def paired_wilcoxon(rows: Sequence[dict[str, Any]], a: str, b: str) -> dict[str, Any]:
-    """Two-tailed Wilcoxon signed-rank of condition a vs b, paired by (operator, trial); a
-    metric with fewer than ``MIN_WILCOXON_PAIRS`` usable pairs has p = NaN (no test)."""
-    ka = {(r["operator"], r["trial"]): r for r in rows if r["condition"] == a}
-    kb = {(r["operator"], r["trial"]): r for r in rows if r["condition"] == b}
-    keys = sorted(set(ka) & set(kb))
-    out: dict[str, Any] = {"pairs": len(keys)}
-    for metric, name in (("completion_time_s", "time_p"), ("mean_error_mm", "error_p")):
-        x = np.array([ka[k][metric] for k in keys], dtype=float)
-        y = np.array([kb[k][metric] for k in keys], dtype=float)
-        ok = np.isfinite(x) & np.isfinite(y)
-        if ok.sum() < MIN_WILCOXON_PAIRS or np.all(x[ok] == y[ok]):
-            out[name] = float("nan") if ok.sum() < MIN_WILCOXON_PAIRS else 1.0
-            continue
-        out[name] = float(wilcoxon(x[ok], y[ok], alternative="two-sided").pvalue)
-    return out
-
-
-def summarize(rows: Sequence[dict[str, Any]], conditions: Sequence[str]) -> dict[str, Any]:
-    out: dict[str, Any] = {
-        "conditions": {c: condition_summary([r for r in rows if r["condition"] == c]) for c in conditions},
-        "wilcoxon": {},
-    }
-    for i in range(len(conditions)):
-        for j in range(i + 1, len(conditions)):
-            a, b = conditions[i], conditions[j]
-            out["wilcoxon"][f"{a}-{b}"] = paired_wilcoxon(rows, a, b)
-    return out
 
 
 def write_json(path: Path, data: dict[str, Any]) -> None:

@@ -3,7 +3,7 @@ paper's tables.
 
 The trial rows are read from the ``*.result.json`` files beside the trial logs (the rows
 ``vfkit study`` saves for simulated operators, and ``vfkit study --live`` for people) and
-go through the simulated study's own summary, ``vfkit.experiments.study.summarize`` (median
+go through the simulated study's own summary, ``vfkit.studyformat.summarize`` (median
 time, mean tooltip error, collisions; the two-tailed Wilcoxon signed-rank between
 conditions paired by (operator, trial)), so a simulated study's folder gives the tables of
 its ``summary.json``. The workload (NASA-TLX: each subscale, raw, weighted and summed,
@@ -32,7 +32,7 @@ def _rows_of(logs: Path) -> list[dict[str, Any]]:
     for p in sorted(logs.glob("*.result.json")):
         if ".partial" in p.name:
             continue
-        from vfkit.experiments.study import TRIAL_COLUMNS
+        from vfkit.studyformat import TRIAL_COLUMNS
 
         data = read_json(p)
         if not isinstance(data, dict) or not isinstance(data.get("row"), dict):
@@ -118,7 +118,7 @@ def load_study(dirs: Sequence[str | Path]) -> dict[str, Any]:
 
 def analyse(dirs: Sequence[str | Path]) -> dict[str, Any]:
     """The tables of ``dirs`` (see the module docstring)."""
-    from vfkit.experiments.study import summarize
+    from vfkit.studyformat import summarize
     from vfkit.tlx import workload_table
 
     data = load_study(dirs)
@@ -143,7 +143,7 @@ def render_tables(res: dict[str, Any], simulated: dict[str, Any] | None = None) 
     """The tables as markdown: per condition the people's (and, given ``simulated``, the
     simulated operators') time and error beside the paper's Table II, collisions, the
     workload, and the Wilcoxon p values."""
-    from vfkit.experiments.report import PAPER_TABLE_II
+    from vfkit.studyformat import PAPER_TABLE_II
 
     conds = list(res["conditions"])
     L = [f"Participants: {len(res['participants'])}, trials: {res['trials']}", ""]
@@ -158,11 +158,11 @@ def render_tables(res: dict[str, Any], simulated: dict[str, Any] | None = None) 
     line("median time (s)", [_f(C[c]["median_time_s"]) for c in conds])
     if simulated:
         line("  simulated", [_f(simulated["conditions"].get(c, {}).get("median_time_s")) for c in conds])
-    line("  paper", [_f(PAPER_TABLE_II[c][0]) if c in PAPER_TABLE_II else "-" for c in conds])
+    line("  paper", [_f(PAPER_TABLE_II[c].median_time_s) if c in PAPER_TABLE_II else "-" for c in conds])
     line("mean error (mm)", [_f(C[c]["mean_error_mm"], 3) for c in conds])
     if simulated:
         line("  simulated", [_f(simulated["conditions"].get(c, {}).get("mean_error_mm"), 3) for c in conds])
-    line("  paper", [_f(PAPER_TABLE_II[c][1], 3) if c in PAPER_TABLE_II else "-" for c in conds])
+    line("  paper", [_f(PAPER_TABLE_II[c].mean_error_mm, 3) if c in PAPER_TABLE_II else "-" for c in conds])
     line("shaft collisions", [str(C[c]["shaft_collisions"]) for c in conds])
     line("anatomy collisions", [str(C[c]["anatomy_collisions"]) for c in conds])
     line("trials (completed)", [f"{C[c]['trials']} ({C[c]['completed']})" for c in conds])

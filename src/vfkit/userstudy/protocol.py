@@ -4,7 +4,7 @@ order of a participant's conditions.
 
 Order: the participant number n (the digits that end the participant ID, P07 -> 7) picks
 Williams sequence (n - 1) mod len(sequences) of the conditions, the same sequences
-(``vfkit.experiments.study.williams_sequences``) as the simulated study's operators.
+(``vfkit.studyformat.williams_sequences``) as the simulated study's operators.
 """
 
 from __future__ import annotations
@@ -148,7 +148,7 @@ def participant_number(participant: str) -> int:
 def condition_order(protocol: Protocol, number: int) -> tuple[str, ...]:
     """The conditions in participant ``number``'s order (Williams sequence (number - 1) mod
     len, as the simulated study's operator number - 1 in its first block)."""
-    from vfkit.experiments.study import williams_sequences
+    from vfkit.studyformat import williams_sequences
 
     seqs = williams_sequences(len(protocol.conditions))
     return tuple(protocol.conditions[i] for i in seqs[(number - 1) % len(seqs)])

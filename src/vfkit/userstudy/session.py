@@ -145,7 +145,6 @@ class Session:
     ) -> dict[str, Any]:
         """A finished trial of step ``index``: its log and metrics row saved as the simulated
         study saves them, then the step marked done. Returns the row."""
-        from vfkit.experiments.study import TRIAL_COLUMNS  # noqa: F401 - the row's columns
         from vfkit.sim.loop import derived_series, extremes
         from vfkit.sim.metrics import trial_metrics
 
