@@ -68,7 +68,6 @@ ALLOWED: dict[str, dict[str, int]] = {
     # classes and functions defined in an __init__.py (how many)
     "init_definitions": {
         "controller/__init__.py": 22,  # Controller, to move to controller/controller.py
-        "presets/__init__.py": 40,  # the loader, to move to presets/loader.py
     },
     # imports against the layers (importer -> imported: how many module -> module imports)
     "import": {
