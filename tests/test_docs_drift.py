@@ -74,22 +74,22 @@ def _loader_tables() -> list[tuple[str, set[str], Path, str]]:
     """(the loader's table, as its source names it; the keys it accepts; the page; the
     section that documents them). The keys are the loaders' own: add a key to a loader and
     this test asks for its row."""
-    from vfkit import workspace as w
     from vfkit.controller import servo
     from vfkit.ros2 import config as ros2
     from vfkit.sweep import spec
+    from vfkit.workspace import keys as w
 
     toml, sweep = ROOT / "docs" / "toml.md", ROOT / "docs" / "sweep.md"
     remap = {"remap"}  # [ros2.remap] is documented as a table row
     return [
-        ("vfkit.workspace._TOP_KEYS ([workspace])", set(w._TOP_KEYS), toml, "### Top-level keys"),
-        ("vfkit.workspace._THORAX_KEYS ([workspace.thorax])", set(w._THORAX_KEYS), toml,
+        ("vfkit.workspace.keys._TOP_KEYS ([workspace])", set(w._TOP_KEYS), toml, "### Top-level keys"),
+        ("vfkit.workspace.keys._THORAX_KEYS ([workspace.thorax])", set(w._THORAX_KEYS), toml,
          "### `[workspace.thorax]`"),
-        ("vfkit.workspace._INSTRUMENT_KEYS ([workspace.instrument])", set(w._INSTRUMENT_KEYS), toml,
+        ("vfkit.workspace.keys._INSTRUMENT_KEYS ([workspace.instrument])", set(w._INSTRUMENT_KEYS), toml,
          "### `[workspace.instrument]`"),
-        ("vfkit.workspace._ARM_KEYS ([workspace.R1], [workspace.R2])", set(w._ARM_KEYS), toml,
+        ("vfkit.workspace.keys._ARM_KEYS ([workspace.R1], [workspace.R2])", set(w._ARM_KEYS), toml,
          "### The arms: `[workspace.R1]` and `[workspace.R2]`"),
-        ("vfkit.workspace._DH_KEYS ([workspace.R*.dh], .mdh)", set(w._DH_KEYS), toml, "### `dh` and `mdh` tables"),
+        ("vfkit.workspace.keys._DH_KEYS ([workspace.R*.dh], .mdh)", set(w._DH_KEYS), toml, "### `dh` and `mdh` tables"),
         ("vfkit.controller.servo.SERVO_KEYS ([workspace.servo], [workspace.R*.servo])", set(servo.SERVO_KEYS),
          toml, "### The servo table: `[workspace.servo]`"),
         ("vfkit.ros2.config._KEYS ([ros2])", set(ros2._KEYS) | remap, toml, "## The `[ros2]` table"),
@@ -360,15 +360,15 @@ def test_every_objective_type_is_documented_with_the_keys_it_takes():
 def test_every_key_table_of_the_loaders_has_a_documented_section():
     """A new key table in a loader (say a ``_SERVO_KEYS`` for ``[workspace.R1.servo]``) needs
     its section in the docs and its line in ``_loader_tables`` above, or this says which."""
-    from vfkit import workspace as w
     from vfkit.ros2 import config as ros2
     from vfkit.sweep import spec
+    from vfkit.workspace import keys as w
 
     mapped = {name.split(" ")[0] for name, *_ in _loader_tables()}
     mapped |= {"vfkit.sweep.spec.DESIGN_KEYS"}  # test_the_sweep_design_and_its_distributions_...
     found = {f"{mod.__name__}.{n}" for mod in (w, ros2, spec) for n in vars(mod)
              if re.fullmatch(r"_?([A-Z][A-Z0-9_]*_)?KEYS", n) and isinstance(getattr(mod, n), (set, frozenset, tuple))}
-    assert {"vfkit.workspace._ARM_KEYS", "vfkit.ros2.config._KEYS", "vfkit.sweep.spec.TOP_KEYS"} <= found, found
+    assert {"vfkit.workspace.keys._ARM_KEYS", "vfkit.ros2.config._KEYS", "vfkit.sweep.spec.TOP_KEYS"} <= found, found
     unmapped = sorted(found - mapped)
     assert not unmapped, (
         f"key tables without a documented section: {unmapped}; give each a section (docs/toml.md or "

@@ -53,7 +53,6 @@ ALLOWED: dict[str, dict[str, int]] = {
         "constraints/mesh.py": 1938,  # the mesh keep-out, to become a package
         "experiments/report.py": 967,
         "kernel.py": 900,
-        "workspace.py": 829,
     },
     # functions over MAX_FUNCTION_LINES lines (file::qualified name)
     "function": {
@@ -63,7 +62,6 @@ ALLOWED: dict[str, dict[str, int]] = {
         "experiments/report.py::render": 258,
         "sim/loop.py::run_trial": 209,
         "sim/operators.py::SimulatedOperator.__init__": 110,
-        "workspace.py::build_workspace": 148,
     },
     # classes and functions defined in an __init__.py (how many)
     "init_definitions": {
