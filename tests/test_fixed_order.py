@@ -18,7 +18,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "vfkit"
 #: the step path: set-up (workspace, IK, presets), both controller backends, constraints, their
 #: compiled row types and the shared geometry, objectives, teleoperation, the simulator and operator models, metrics, the safety layer
 STEP_PATH = [
-    "controller", "kernel.py", "distances.py", "geometry.py", "ik.py", "workspace.py", "robots.py",
+    "controller", "kernel.py", "distances.py", "geometry.py", "ik.py", "workspace", "anatomy.py", "robots.py",
     "quat.py", "presets", "layout.py", "constraints", "rowtypes", "objectives", "teleop", "sim", "safety",
 ]
 BLAS_CALLS = {"dot", "vdot", "inner", "outer_product", "matmul", "einsum", "tensordot", "linalg", "kron"}
