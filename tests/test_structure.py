@@ -61,7 +61,6 @@ ALLOWED: dict[str, dict[str, int]] = {
         "experiments/report.py::discussion": 118,
         "experiments/report.py::render": 258,
         "sim/loop.py::run_trial": 209,
-        "sim/operators.py::SimulatedOperator.__init__": 110,
     },
     # classes and functions defined in an __init__.py (how many)
     "init_definitions": {

@@ -305,11 +305,23 @@ class SimulatedOperator:
         self.r_nominal = r_guide_m
         self.axial_nominal = axial_offset_m
         self.ref = camera.R[:, 2] if basis_reference is None else np.asarray(basis_reference, dtype=float)
-        n = int(np.ceil(duration_s / dt)) + 2
-        self.n = n
+        self.n = int(np.ceil(duration_s / dt)) + 2
         practice = 1.0 - p.learning * (1.0 - math.exp(-practice_index / 4.0))
         sig = p.drift_sigma_m * practice
-        # drift: [centre u, centre v, radius, axial] with the view-axis part larger
+        self._draw_noise(rng, sig)
+        self.delay_steps = max(1, int(round(p.reaction_delay_s / dt)))
+        self.total_angle = 4.0 * np.pi
+        self.hand_home = [m.position.copy() for m in masters]
+        self.K = p.hand_stiffness_n_per_m
+        self.B = 2.0 * HAND_DAMPING_RATIO * np.sqrt(self.K * HAND_MASS_KG)
+        self.k = 0
+        self._make_buffer(self._step_parameters(sig, contact_distance_m, shaft_length_m))
+
+    def _draw_noise(self, rng: np.random.Generator, sig: float) -> None:
+        """The trial's noise trajectories, drawn from ``rng`` in this order: the drift of the
+        loop ([centre u, centre v, radius, axial]) and of its depth, each hand's tremor, the
+        speed jitter and the non-dominant hand's drift (drift SD ``sig`` after practice)."""
+        p, n, dt = self.p, self.n, self.dt
         self.drift = _ou(rng, n, 4, sigma=sig, tau=p.drift_tau_s, dt=dt)
         self.depth_drift = _ou(rng, n, 1, sigma=sig * 0.8, tau=p.drift_tau_s * 1.5, dt=dt)[:, 0]
         # tremor: 3 axes per hand, frequency-modulated sinusoid with OU amplitude modulation
@@ -322,14 +334,10 @@ class SimulatedOperator:
             self.tremor[h] = amp * env * fla.sin(phase)
         self.speed = np.clip(1.0 + _ou(rng, n, 1, sigma=p.speed_jitter, tau=1.0, dt=dt)[:, 0], 0.3, None)
         self.r1_drift = _ou(rng, n, 3, sigma=0.3e-3, tau=3.0, dt=dt)  # non-dominant hand, master m
-        self.delay_steps = max(1, int(round(p.reaction_delay_s / dt)))
-        self.total_angle = 4.0 * np.pi
-        self.hand_home = [m.position.copy() for m in masters]
-        K = p.hand_stiffness_n_per_m
-        self.K = K
-        self.B = 2.0 * HAND_DAMPING_RATIO * np.sqrt(K * HAND_MASS_KG)
-        self.k = 0
-        # the per-step numerics run in vfkit.sim.numerics.operator_step
+
+    def _step_parameters(self, sig: float, contact_distance_m: float, shaft_length_m: float) -> Array:
+        """The parameter vector of ``vfkit.sim.numerics.operator_step`` (its ``P_*`` slots)."""
+        p, dt = self.p, self.dt
         par = np.zeros(numerics.N_OP_PARAMS)
         par[numerics.P_DT] = dt
         par[numerics.P_DELAY] = self.delay_steps
@@ -343,7 +351,7 @@ class SimulatedOperator:
         par[numerics.P_DEPTH] = p.depth_perception
         par[numerics.P_VGAIN] = p.visual_gain_per_s
         par[numerics.P_VLEAK] = p.visual_leak_s
-        par[numerics.P_K] = K
+        par[numerics.P_K] = self.K
         par[numerics.P_B] = self.B
         par[numerics.P_MASS] = HAND_MASS_KG
         # the reactive model's (docs/operators.md); the paced model does not read them
@@ -356,14 +364,21 @@ class SimulatedOperator:
         par[numerics.P_TAU_F] = max(p.reaction_delay_s, dt)
         par[numerics.P_CONTACT] = contact_distance_m
         par[numerics.P_SHAFT_L] = shaft_length_m
+        return par
+
+    def _make_buffer(self, par: Array) -> None:
+        """The one buffer the per-step numerics run on (``vfkit.sim.numerics.operator_slots``):
+        the parameters, the noise trajectories (read from the buffer from now on), the start
+        state and the views of what each step reads and writes."""
+        n = self.n
         lay, buf, views = numerics.make_buffer(numerics.operator_slots(n), numerics.N_OB)
         lay[numerics.OB_N] = n
         self._lay, self._buf = lay, buf
         views[numerics.OB_PAR][:] = par
         for slot, value in (
             (numerics.OB_DRIFT, self.drift), (numerics.OB_DEPTH, self.depth_drift),
-            (numerics.OB_TREMOR, self.tremor),
-            (numerics.OB_SPEED, self.speed), (numerics.OB_R1DRIFT, self.r1_drift), (numerics.OB_R, camera.R),
+            (numerics.OB_TREMOR, self.tremor), (numerics.OB_SPEED, self.speed),
+            (numerics.OB_R1DRIFT, self.r1_drift), (numerics.OB_R, self.camera.R),
             (numerics.OB_REF, self.ref), (numerics.OB_ENTRY2, self.entry2), (numerics.OB_L20, self.l2_0),
             (numerics.OB_R20, self.r2_0), (numerics.OB_HOME1, self.hand_home[0]),
         ):
@@ -377,7 +392,7 @@ class SimulatedOperator:
         self._st[numerics.OP_XDRIFT : numerics.OP_XDRIFT + 4] = self.drift[0]
         self._st[numerics.OP_SF] = 1.0
         self._st[numerics.OP_S] = 1.0
-        for i, m in enumerate(masters):
+        for i, m in enumerate(self.masters):
             self._st[numerics.OP_HPREV + 3 * i : numerics.OP_HPREV + 3 * i + 3] = m.position
         self._intents = views[numerics.OB_INTENTS]  # the intended point of each step (ring of n)
         self._view = views[numerics.OB_VIEW]
