@@ -9,6 +9,7 @@ import re
 import numpy as np
 
 from vfkit.experiments import report as rep
+from vfkit.experiments.report_data import ReportParts, SweepFacts
 from vfkit.experiments.study import summarize
 from vfkit.sweep import report as srep
 
@@ -53,21 +54,21 @@ def _inputs():
     timings = {"total_s": 100.0, "jobs": 2, "why_vfi_s": 1.0, "study_s": 50.0, "experiment_s": 20.0,
                "ablations_s": 10.0, "study_reactive_s": 10.0, "sweep_s": 9.0}
     a3_t1 = {r["operator"]: r for r in srows if r["condition"] == "A3" and r["trial"] == 1}
-    sweep = {
-        "name": "small", "n_operators": 16, "trials": 1, "points": 6, "common_random_numbers": True,
-        "operator_model": "paced", "custom_operators": [], "nominal": 2,
-        "error": {"A2": (1.9, 1.7, 2.1), "A3": (1.76, 1.6, 1.9)},
-        "pair": {"diff": -0.14, "diff_low": -0.4, "diff_high": 0.1, "p_all": 0.32, "operators": 16, "n80": 60},
-        "population": {"|radius bias|": 0.71, "drift sigma": 1.6},
-        "corr": {"|radius bias|": 0.8, "drift sigma": 0.05}, "corr_condition": "A3",
-    }
-    return dict(wv=wv, st=st, ex=ex, ab=ab, timings=timings, a3_trial1=a3_t1, reactive=st,
-                sweep_md="### Beyond the paper: a parameter sweep (small)\n\nA grid design.\n\n- a finding\n", sweep=sweep,
-                study_rows=srows)
+    sweep = SweepFacts(
+        name="small", n_operators=16, trials=1, points=6, common_random_numbers=True,
+        operator_model="paced", custom_operators=[], nominal=2,
+        error={"A2": (1.9, 1.7, 2.1), "A3": (1.76, 1.6, 1.9)},
+        pair={"diff": -0.14, "diff_low": -0.4, "diff_high": 0.1, "p_all": 0.32, "operators": 16, "n80": 60},
+        population={"|radius bias|": 0.71, "drift sigma": 1.6},
+        corr={"|radius bias|": 0.8, "drift sigma": 0.05}, corr_condition="A3",
+    )
+    return ReportParts(why_vfi=wv, study=st, experiment=ex, ablations=ab, timings=timings, a3_trial1=a3_t1,
+                       reactive=st, sweep_md="### Beyond the paper: a parameter sweep (small)\n\nA grid design.\n\n"
+                       "- a finding\n", sweep=sweep, study_rows=srows)
 
 
 def test_sections_are_numbered_once_each_and_name_their_operators():
-    text = rep.render(**_inputs())
+    text = rep.render(_inputs())
     nums = re.findall(r"^## (\d+)\. ", text, flags=re.M)
     assert nums == [str(i) for i in range(1, len(nums) + 1)] and len(nums) == 6, nums
     # every section with simulated people says which
@@ -82,14 +83,14 @@ def test_sections_are_numbered_once_each_and_name_their_operators():
 
 def test_the_sweep_is_reconciled_with_the_study():
     inp = _inputs()
-    text = rep.render(**inp)
+    text = rep.render(inp)
     para = text.split("**The sweep beside section 2.**", 1)[1].split("\n", 1)[0]
-    a3 = inp["st"]["conditions"]["A3"]["mean_error_mm"]
+    a3 = inp.study["conditions"]["A3"]["mean_error_mm"]
     assert "1.76 mm [1.60, 1.90]" in para and f"{a3:.2f} mm in section 2" in para
     assert "other individuals" in para and "goes with |radius bias| (r = +0.80), not with drift sigma" in para
-    pop = rep.study_population(inp["st"]["design"])["|radius bias|"]
+    pop = rep.study_population(inp.study["design"])["|radius bias|"]
     assert f"|radius bias| {pop:.2f} mm (section 2) vs 0.71 mm (sweep)" in para
-    assert f"p = {inp['st']['wilcoxon']['A2-A3']['error_p']:.3g} pairs its 30 (user, trial)" in para
+    assert f"p = {inp.study['wilcoxon']['A2-A3']['error_p']:.3g} pairs its 30 (user, trial)" in para
     assert "with one value per user" in para and "over 6 users" in para
     assert "The sweep's p = 0.32 tests 16 operators" in para and "n = 60 operators" in para
 

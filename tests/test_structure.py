@@ -51,15 +51,12 @@ ALLOWED: dict[str, dict[str, int]] = {
     # source files over MAX_FILE_LINES lines
     "file": {
         "constraints/mesh.py": 1938,  # the mesh keep-out, to become a package
-        "experiments/report.py": 967,
         "kernel.py": 900,
     },
     # functions over MAX_FUNCTION_LINES lines (file::qualified name)
     "function": {
         "constraints/mesh.py::_obb_nodes": 118,
         "constraints/mesh.py::mesh_rows": 125,
-        "experiments/report.py::discussion": 118,
-        "experiments/report.py::render": 258,
         "sim/loop.py::run_trial": 209,
     },
     # classes and functions defined in an __init__.py (how many)
