@@ -81,7 +81,7 @@ def _read_csv(path: str | Path, columns: Sequence[str], what: str) -> tuple[Arra
     """The ``columns`` of a CSV file with a header (any order, other columns ignored), as
     floats (N x len(columns)), and each row's line in the file. A damaged file is one
     ``InputFormatError`` naming the file, the line and the column."""
-    from vfkit.sim.master_csv import csv_rows, read_text
+    from vfkit.sim.master_csv import csv_number, csv_rows, read_text
 
     p = str(path)
     fh = io.StringIO(read_text(path), newline="")
@@ -101,17 +101,7 @@ def _read_csv(path: str | Path, columns: Sequence[str], what: str) -> tuple[Arra
             continue
         if len(row) < len(header):
             raise InputFormatError(p, line_no, f"{len(row)} fields, the header has {len(header)}")
-        vals = []
-        for c, i in zip(columns, idx):
-            s = row[i].strip()
-            try:
-                v = float(s)
-            except ValueError:
-                raise InputFormatError(p, line_no, f"column '{c}' = {s!r} is not a number") from None
-            if not math.isfinite(v):
-                raise InputFormatError(p, line_no, f"column '{c}' = {s!r} is not finite (NaN or inf)")
-            vals.append(v)
-        rows.append(vals)
+        rows.append([csv_number(row[i], c, p, line_no) for c, i in zip(columns, idx)])
         lines.append(line_no)
     if not rows:
         raise InputFormatError(p, 2, f"no data rows ({what} needs one per line after the header)")

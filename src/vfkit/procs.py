@@ -135,6 +135,26 @@ def stop_pool(ex: Any) -> None:
         p.join(timeout=1.0)
 
 
+@contextmanager
+def worker_pool(jobs: int, initializer: Callable[[], Any] | None = None) -> Iterator[Any]:
+    """A ``ProcessPoolExecutor`` of ``jobs`` forked workers (spawned where there is no fork)
+    that end with this process (``init_child``, then ``initializer()`` in each). An exception
+    in the block stops the workers at once (``stop_pool``) and goes on; else the pool is shut
+    down once its tasks are done (``vfkit study``, ``experiment``, ``sweep``, the servo table)."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
+    initargs = (os.getpid(),) if initializer is None else (os.getpid(), initializer)
+    ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=init_child, initargs=initargs)
+    try:
+        yield ex
+    except BaseException:
+        stop_pool(ex)
+        raise
+    ex.shutdown(wait=True)
+
+
 def end_process(proc: Any, *, grace_s: float = 5.0, timeout_s: float = 5.0) -> None:
     """Wait up to ``grace_s`` for a child process to end by itself, then terminate it and
     wait up to ``timeout_s`` (the demo's control process, the servers' child processes)."""

@@ -20,9 +20,7 @@ import dataclasses
 import io
 import json
 import math
-import multiprocessing as mp
-import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from pathlib import Path
 from typing import Any
 
@@ -132,7 +130,7 @@ def _fmt(v: Any) -> str:
 def run_servo_table(out: str | Path, *, jobs: int = 2, progress: Any = None) -> dict[str, Any]:
     """Every case (``cases``) on ``jobs`` processes; writes cases.csv, summary.json and the
     figure; returns the summary."""
-    from vfkit.procs import init_child, stop_pool
+    from vfkit.procs import worker_pool
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -144,20 +142,12 @@ def run_servo_table(out: str | Path, *, jobs: int = 2, progress: Any = None) -> 
             if progress is not None:
                 progress.update(1)
     else:
-        ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
-        ex = ProcessPoolExecutor(
-            max_workers=jobs, mp_context=ctx, initializer=init_child, initargs=(os.getpid(),)
-        )
-        try:
+        with worker_pool(jobs) as ex:
             futs = {ex.submit(run_case, c): i for i, c in enumerate(todo)}
             for f in as_completed(futs):
                 rows[futs[f]] = f.result()
                 if progress is not None:
                     progress.update(1)
-        except BaseException:
-            stop_pool(ex)
-            raise
-        ex.shutdown(wait=True)
     done = [r for r in rows if r is not None]
     buf = io.StringIO(newline="")
     w = csv.writer(buf)

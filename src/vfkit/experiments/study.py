@@ -23,11 +23,10 @@ import hashlib
 import io
 import json
 import math
-import multiprocessing as mp
 import os
 import signal
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,7 +38,7 @@ from vfkit.errors import ConfigError, RunInterruptedError
 from vfkit.fileio import write_json as write_json_atomic
 from vfkit.fileio import write_text
 from vfkit.presets import Preset, get_preset
-from vfkit.procs import init_child, raise_from_signal, stop_pool, stop_reason
+from vfkit.procs import raise_from_signal, stop_reason, worker_pool
 from vfkit.sim.loop import BULK_LOG_EVERY, TrialSpec, run_trial
 from vfkit.sim.metrics import trial_metrics
 from vfkit.sim.operators import SURGEONS, OperatorProfile, naive_profiles, with_model
@@ -79,7 +78,8 @@ def trial_seed(seed: int, operator: int, condition: int, trial: int) -> int:
     return int(np.random.SeedSequence([seed, operator, condition, trial]).generate_state(1)[0])
 
 
-def latin_square_tasks(
+def study_tasks(
+    order: str,
     *,
     profiles: Sequence[OperatorProfile],
     conditions: Sequence[str],
@@ -90,39 +90,43 @@ def latin_square_tasks(
     workspace: Workspace | None = None,
     log_every: int = BULK_LOG_EVERY,
 ) -> list[Task]:
-    seqs = williams_sequences(len(conditions))
+    """Every operator's ``trials`` trials of every condition, each operator's in ``order``:
+    "latin_square" (the study: replicated balanced Latin squares, operator o's block b in
+    Williams sequence (o + b) mod len) or "random" (the experiment: a random order per
+    operator). The k-th trial in an operator's order has practice index k."""
+    orders = {"latin_square": _latin_square_order, "random": _random_order}
+    if order not in orders:
+        raise ConfigError("order", order, f"one of {sorted(orders)}")
     tasks = []
     for o, prof in enumerate(profiles):
-        k = 0
-        for b in range(trials):
-            for ci in seqs[(o + b) % len(seqs)]:
-                tasks.append(_task(o, prof, conditions[ci], ci, b, k, seed=seed, log_dir=log_dir,
-                                   presets=presets, workspace=workspace, log_every=log_every))
-                k += 1
-    return tasks
-
-
-def random_order_tasks(
-    *,
-    profiles: Sequence[OperatorProfile],
-    conditions: Sequence[str],
-    trials: int,
-    seed: int,
-    log_dir: Path | None,
-    presets: dict[str, Preset] | None = None,
-    workspace: Workspace | None = None,
-    log_every: int = BULK_LOG_EVERY,
-) -> list[Task]:
-    """The experiment: each surgeon does every condition ``trials`` times in a random order."""
-    tasks = []
-    for o, prof in enumerate(profiles):
-        order = [(ci, b) for ci in range(len(conditions)) for b in range(trials)]
-        rng = np.random.default_rng(np.random.SeedSequence([seed, 104729, o]))
-        order = [order[i] for i in rng.permutation(len(order))]
-        for k, (ci, b) in enumerate(order):
+        for k, (ci, b) in enumerate(orders[order](o, len(conditions), trials, seed)):
             tasks.append(_task(o, prof, conditions[ci], ci, b, k, seed=seed, log_dir=log_dir,
                                presets=presets, workspace=workspace, log_every=log_every))
     return tasks
+
+
+def latin_square_tasks(**kw: Any) -> list[Task]:
+    """The study's trials: ``study_tasks("latin_square", **kw)``."""
+    return study_tasks("latin_square", **kw)
+
+
+def random_order_tasks(**kw: Any) -> list[Task]:
+    """The experiment: each surgeon does every condition ``trials`` times in a random order
+    (``study_tasks("random", **kw)``)."""
+    return study_tasks("random", **kw)
+
+
+def _latin_square_order(o: int, n_conditions: int, trials: int, seed: int) -> list[tuple[int, int]]:
+    """Operator ``o``'s (condition index, trial from 0), block b in Williams sequence (o + b) mod len."""
+    seqs = williams_sequences(n_conditions)
+    return [(ci, b) for b in range(trials) for ci in seqs[(o + b) % len(seqs)]]
+
+
+def _random_order(o: int, n_conditions: int, trials: int, seed: int) -> list[tuple[int, int]]:
+    """Operator ``o``'s (condition index, trial from 0) in a random order of their own (seeded)."""
+    order = [(ci, b) for ci in range(n_conditions) for b in range(trials)]
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 104729, o]))
+    return [order[i] for i in rng.permutation(len(order))]
 
 
 def _task(
@@ -358,19 +362,10 @@ def run_tasks(
             for i in todo:
                 done(i, run_task(tasks[i]))
         elif todo:
-            ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
-            ex = ProcessPoolExecutor(
-                max_workers=jobs, mp_context=ctx,
-                initializer=init_child, initargs=(os.getpid(), ignore_sigint),  # vfkit.procs
-            )
-            try:
+            with worker_pool(jobs, ignore_sigint) as ex:
                 futs = {ex.submit(in_worker, run_task, tasks[i]): i for i in todo}
                 for f in as_completed(futs):
                     done(futs[f], f.result())
-            except BaseException:
-                stop_pool(ex)
-                raise
-            ex.shutdown(wait=True)
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM in a CLI run (vfkit.procs)
         raise RunInterruptedError(stop_reason(exc), kept(), len(tasks), where) from None
     except BrokenProcessPool:

@@ -165,6 +165,19 @@ def _count_lines(path: str | Path) -> int | None:
     return n + (last != b"\n")
 
 
+def csv_number(cell: str, column: str, p: str, line_no: int) -> float:
+    """A CSV cell as a finite float; else an ``InputFormatError`` naming the file ``p``, the
+    line and the column (the calibration files are read with it too)."""
+    s = cell.strip()
+    try:
+        v = float(s)
+    except ValueError:
+        raise InputFormatError(p, line_no, f"column '{column}' = {s!r} is not a number") from None
+    if not np.isfinite(v):
+        raise InputFormatError(p, line_no, f"column '{column}' = {s!r} is not finite (NaN or inf)")
+    return v
+
+
 def _row_values(row: list[str], idx: dict[str, int], p: str, line_no: int) -> list[float]:
     vals = []
     for c in REQUIRED + OPTIONAL:
@@ -172,12 +185,7 @@ def _row_values(row: list[str], idx: dict[str, int], p: str, line_no: int) -> li
             vals.append(0.0)
             continue
         s = row[idx[c]].strip()
-        try:
-            v = float(s)
-        except ValueError:
-            raise InputFormatError(p, line_no, f"column '{c}' = {s!r} is not a number") from None
-        if not np.isfinite(v):
-            raise InputFormatError(p, line_no, f"column '{c}' = {s!r} is not finite (NaN or inf)")
+        v = csv_number(s, c, p, line_no)
         if c in OPTIONAL and v not in (0.0, 1.0):
             raise InputFormatError(p, line_no, f"column '{c}' = {s!r} must be 0 or 1")
         vals.append(v)

@@ -14,15 +14,13 @@ error (``metrics["error"]``) and NaN metrics, not retried.
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, wait
 from typing import Any
 
 from vfkit.errors import ConfigError
 from vfkit.experiments.study import Task, ignore_sigint, in_worker, run_task
-from vfkit.procs import init_child, stop_pool
+from vfkit.procs import worker_pool
 from vfkit.sweep.table import failed_metrics, pick_metrics
 
 ENGINES = ("local", "ray")
@@ -44,12 +42,7 @@ def run_local(items: Sequence[tuple[Any, Task]], *, jobs: int, on_result: OnResu
         for key, task in items:
             on_result(key, trial_row(task))
         return
-    ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
-    ex = ProcessPoolExecutor(
-        max_workers=jobs, mp_context=ctx,
-        initializer=init_child, initargs=(os.getpid(), ignore_sigint),  # vfkit.procs
-    )
-    try:
+    with worker_pool(jobs, ignore_sigint) as ex:
         # a bounded window of submitted trials: a stop cancels little, memory stays small
         it = iter(items)
         pending: dict[Any, Any] = {}
@@ -68,10 +61,6 @@ def run_local(items: Sequence[tuple[Any, Task]], *, jobs: int, on_result: OnResu
                 key = pending.pop(f)
                 on_result(key, f.result())
             refill()
-    except BaseException:
-        stop_pool(ex)
-        raise
-    ex.shutdown(wait=True)
 
 
 def import_ray() -> Any:
