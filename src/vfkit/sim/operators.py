@@ -274,6 +274,15 @@ class View:
 class SimulatedOperator:
     """Both hands of one simulated person during one trial."""
 
+    #: the trial's noise trajectories (drawn by ``_draw_noise``, then views of the numerics
+    #: buffer): the loop's drift [centre u, centre v, radius, axial] and its depth drift, each
+    #: hand's tremor, the speed jitter and the non-dominant hand's drift
+    drift: Array
+    depth_drift: Array
+    tremor: Array
+    speed: Array
+    r1_drift: Array
+
     def __init__(
         self,
         *,
