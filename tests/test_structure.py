@@ -29,7 +29,8 @@ MAX_MEDIAN_MODULE_LINES = 200
 #: vfkit/ (a module or a package); every ``*/commands.py`` is in the command-line layer.
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("foundations", ("errors", "geometry", "quat", "fixedla", "layout", "numba_cache", "fileio", "daqp_abi",
-                     "procs", "outdir", "plugins", "tlx")),
+                     "procs", "outdir", "plugins", "tlx", "anatomy",
+                     "studyformat")),
     ("chains", ("chain", "robots", "distances", "ik")),
     ("rows", ("rowtypes", "kernel", "constraints", "objectives")),
     ("controller", ("controller",)),
@@ -49,32 +50,17 @@ LIVE_NEVER_IMPORTS = ("sim",)
 ALLOWED: dict[str, dict[str, int]] = {
     # source files over MAX_FILE_LINES lines
     "file": {
-        "constraints/mesh.py": 1938,  # the mesh keep-out, to become a package
-        "experiments/report.py": 967,
         "kernel.py": 900,
-        "workspace.py": 829,
     },
     # functions over MAX_FUNCTION_LINES lines (file::qualified name)
     "function": {
-        "constraints/mesh.py::_obb_nodes": 118,
-        "constraints/mesh.py::mesh_rows": 125,
-        "experiments/report.py::discussion": 118,
-        "experiments/report.py::render": 258,
-        "sim/loop.py::run_trial": 209,
-        "sim/operators.py::SimulatedOperator.__init__": 110,
-        "workspace.py::build_workspace": 148,
     },
     # classes and functions defined in an __init__.py (how many)
     "init_definitions": {
         "controller/__init__.py": 22,  # Controller, to move to controller/controller.py
-        "presets/__init__.py": 40,  # the loader, to move to presets/loader.py
     },
     # imports against the layers (importer -> imported: how many module -> module imports)
-    "import": {
-        "constraints -> mjscene": 1,  # mesh/loading.py: mjscene.load_mesh (the file readers, to move down)
-        "constraints -> workspace": 1,  # mesh.py: workspace.Thorax
-        "userstudy -> experiments": 4,  # protocol, session, analysis: the simulated study's format
-    },
+    "import": {},
 }
 
 
