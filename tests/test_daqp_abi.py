@@ -11,6 +11,7 @@ import numpy as np
 
 from vfkit import daqp_abi as abi
 from vfkit import kernel as kn
+from vfkit.kernel import daqp_c
 
 
 def test_the_result_fields_the_kernel_reads_sit_where_the_declaration_says():
@@ -23,8 +24,8 @@ def test_the_result_fields_the_kernel_reads_sit_where_the_declaration_says():
     r = abi.DAQPResult.from_address(buf.ctypes.data)
     r.exitflag, r.iter, r.solve_time = -3, 17, 0.25
     w = int(buf[abi.RES_EXITFLAG_WORD])
-    assert kn._int32_field(w, abi.RES_EXITFLAG_SHIFT) == -3
-    assert kn._int32_field(int(buf[abi.RES_ITER_WORD]), abi.RES_ITER_SHIFT) == 17
+    assert daqp_c._int32_field(w, abi.RES_EXITFLAG_SHIFT) == -3
+    assert daqp_c._int32_field(int(buf[abi.RES_ITER_WORD]), abi.RES_ITER_SHIFT) == 17
     assert buf[abi.RES_SOLVE_TIME_WORD:].view(np.float64)[0] == 0.25
 
 

@@ -18,7 +18,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "vfkit"
 #: the step path: set-up (workspace, IK, presets), both controller backends, constraints, their
 #: compiled row types and the shared geometry, objectives, teleoperation, the simulator and operator models, metrics, the safety layer
 STEP_PATH = [
-    "controller", "kernel.py", "distances.py", "geometry.py", "ik.py", "workspace.py", "robots.py",
+    "controller", "kernel", "distances.py", "geometry.py", "ik.py", "workspace.py", "robots.py",
     "quat.py", "presets", "layout.py", "constraints", "rowtypes", "objectives", "teleop", "sim", "safety",
 ]
 BLAS_CALLS = {"dot", "vdot", "inner", "outer_product", "matmul", "einsum", "tensordot", "linalg", "kron"}
@@ -64,8 +64,6 @@ def test_the_step_path_calls_no_blas_and_no_cpu_dispatched_numpy_loop():
     files = _files()
     assert len(files) > 25
     bad = [b for f in files for b in _offences(f)]
-    # the kernel's daqp self-check builds its random test QP with numpy once: not on the step
-    bad = [b for b in bad if not b.startswith("kernel.py") or "M @ M.T" not in b]
     assert not bad, "use vfkit.fixedla instead:\n" + "\n".join(bad)
 
 

@@ -13,7 +13,6 @@ import pytest
 
 from conftest import check_distance_fd
 from vfkit import distances as dist
-from vfkit import kernel
 from vfkit.constraints import (
     EntrySphere,
     LineLine,
@@ -34,7 +33,7 @@ from vfkit.controller import OPTIMAL, Controller
 from vfkit.errors import ConfigError
 from vfkit.objectives import Damping, Pose
 from vfkit.presets import get_preset, load_presets, make_controller
-from vfkit.rowtypes import LINE_LINE
+from vfkit.rowtypes import line_line
 
 DT = 1e-3
 TOL_M = 0.05e-3
@@ -232,7 +231,7 @@ def test_equals_the_distance_functions(workspace, i):
 def test_line_line_parallel_branch(workspace):
     """Lines closer to parallel than the threshold use the parallel-line distance, in the
     kernel as in Python (and as distances.line_to_line)."""
-    assert kernel.PARALLEL_SIN2_THRESHOLD == dist.PARALLEL_SIN2_THRESHOLD
+    assert line_line.PARALLEL_SIN2_THRESHOLD == dist.PARALLEL_SIN2_THRESHOLD
     s1, s2 = _q0_states(workspace)
     for axis in (s2.l, -s2.l):
         con = LineLine(arm=1, point=s2.t + [0.0, 0.0, 0.004], axis=axis, radius_m=0.002, zone="restricted", **MOVE)
@@ -249,7 +248,7 @@ def test_line_line_parallel_branch(workspace):
     for s in (1.0, -1.0):
         ga = (0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.003, 0.0, 0.0, 0.0, 0.0)  # t, l, m, s
         gb = (0.0, 0.0, 0.0, 0.0, 0.0, s, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        D, c1, c2, _ = LINE_LINE.evaluate(ga, gb, 0.1, 0.1, (0.0,) * LINE_LINE.size, 1, 0.0)
+        D, c1, c2, _ = line_line.ROW.evaluate(ga, gb, 0.1, 0.1, (0.0,) * line_line.ROW.size, 1, 0.0)
         assert D == pytest.approx(0.003**2)
         assert c1[6:] == tuple(-s * x for x in c2[6:]) and not any(c2[:6])
 

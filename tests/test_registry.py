@@ -226,12 +226,52 @@ def test_kernel_params_by_name_are_checked_when_packed():
 
 
 def test_every_built_in_row_type_is_dispatched_by_the_kernel():
-    src = inspect.getsource(kernel._row_geometry.py_func)
-    for name, rt in ROW_TYPES.items():
-        if rt.builtin:
-            mod = rt.geometry.py_func.__module__.rsplit(".", 1)[1]
-            assert f"rt_{mod}.geometry(" in src, f"row type {name} is not in kernel._row_geometry"
-            assert getattr(kernel, [k for k in dir(kernel) if k.startswith("ROW_") and getattr(kernel, k) == rt.code][0]) == rt.code
+    """The kernel's dispatch is generated from the registry: a one-row table of each built-in
+    type (both flags), at random arm geometry, gives in the compiled ``constraint_rows`` the
+    type's own distance, coefficient blocks and residual (its geometry run as Python)."""
+    from vfkit.kernel import dispatch, tables
+    from vfkit.layout import GEOM_ROWS, K_ROWS
+
+    builtins = [rt for rt in ROW_TYPES.values() if rt.builtin]
+    assert len(builtins) >= 8 and set(dispatch.BUILTIN_ROW_TYPES) == set(builtins)
+    rng = np.random.default_rng(5)
+    nj = GEOM_ROWS  # K's first GEOM_ROWS rows the identity: W's row is the coefficient blocks
+    S = np.zeros((2, tables.S_K + K_ROWS * nj))
+    L = np.array([0.3, 0.25])
+    for a in range(2):
+        t, u = rng.normal(scale=0.05, size=3), rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        S[a, tables.S_T : tables.S_K] = (*t, *u, *np.cross(t, u), *(t - L[a] * u))
+        for i in range(GEOM_ROWS):
+            S[a, tables.S_K + i * nj + i] = 1.0
+    nj_arr, col0 = np.array([nj, nj], dtype=np.int64), np.array([0, nj], dtype=np.int64)
+    for rt in builtins:
+        for flag in (0, 1):
+            p = tuple(rng.normal(scale=0.05, size=rt.size))
+            row = kernel.KernelRow(rt.code, (0, 1), False, True, False, 0.0, 0.0, 0.0, 0.0, 1.0, p, flag)
+            ip, fp = kernel.pack_rows([row], [0])
+            assert ip[0, kernel.I_FN] == 0, rt.name  # called directly, not through a C entry point
+            W, w, v, rate, dist = np.zeros((1, 2 * nj)), np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1)
+            kernel.constraint_rows(ip, fp, S, L, nj_arr, col0, 0.7, W, w, v, rate, np.zeros(2 * GEOM_ROWS + 1), dist)
+            ga, gb = tuple(S[0, tables.S_T : tables.S_K]), tuple(S[1, tables.S_T : tables.S_K])
+            D, ca, cb, zeta = rt.evaluate(ga, gb, L[0], L[1], p, flag, 0.7)
+            np.testing.assert_allclose([dist[0], rate[0]], [D, zeta], rtol=1e-12, atol=1e-15, err_msg=rt.name)
+            np.testing.assert_allclose(W[0], (*ca, *cb), rtol=1e-12, atol=1e-15, err_msg=rt.name)
+
+
+def test_a_built_in_code_is_refused_outside_vfkit_rowtypes_and_after_the_kernel_is_made():
+    """A code under FIRST_EXTERN_CODE is a built-in type: the module vfkit.rowtypes.<name>,
+    registered before the kernel generated its dispatch; any other type gets a code of its own."""
+    from vfkit.rowtypes import FIRST_EXTERN_CODE, register_row_type
+
+    with pytest.raises(ConfigError, match="a built-in type is the module vfkit.rowtypes.test_late"):
+        register_row_type("test_late", tooltip_shaft_point, TSP_PARAMS, code=500)
+    ns = {"njit": njit, "G_T": G_T, "G_L": G_L, "P_DEPTH": P_DEPTH, "__name__": "vfkit.rowtypes.test_late"}
+    src = inspect.getsource(tooltip_shaft_point.py_func).replace("@njit(cache=True)\n", "")
+    exec(src.replace("tooltip_shaft_point", "geometry"), ns)  # noqa: S102 - a module's function, by its name
+    with pytest.raises(ConfigError, match="the kernel's dispatch is made"):
+        register_row_type("test_late", njit(ns["geometry"]), TSP_PARAMS, code=500)
+    assert "test_late" not in ROW_TYPES and TooltipShaftPoint.row_type.code >= FIRST_EXTERN_CODE
 
 
 def test_every_built_in_row_type_is_in_the_table_of_docs_vfi_md():
@@ -285,3 +325,91 @@ def test_the_compiled_type_of_docs_extending_md_end_to_end(workspace, tmp_path, 
         CONSTRAINT_TYPES.pop(name, None)
         ROW_TYPES.pop(name, None)
         sys.modules.pop("my_orbit", None)
+
+
+_BUILT_IN_SCRIPT = """
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import vfkit
+from vfkit import kernel
+from vfkit.constraints import CompiledConstraint, KernelSpec, Zone
+from vfkit.controller import OPTIMAL, Controller
+from vfkit.objectives import Damping, Pose
+from vfkit.rowtypes import ROW_TYPES
+from vfkit.workspace import build_workspace
+
+assert Path(vfkit.__file__).parent == Path(sys.argv[1]), vfkit.__file__  # the copy of the package
+rt = ROW_TYPES[sys.argv[2]]
+assert rt.builtin and rt in kernel.dispatch.BUILTIN_ROW_TYPES
+
+
+class UsesIt(CompiledConstraint):
+    squared = False
+
+    def __init__(self, arm, z0):
+        super().__init__(name="uses_it", zone=Zone.RESTRICTED, eta=10.0, bound_m=0.0)
+        self.arm, self.z0 = arm, z0
+
+    def kernel_spec(self):
+        return KernelSpec(rt, (self.arm,), {"z0": self.z0})
+
+
+ws = build_workspace()
+t0 = ws.robots[1].state(ws.q0[6:]).t
+con = UsesIt(1, float(t0[2]) - 0.003)
+ip, _ = kernel.pack_rows(con.kernel_rows(), [0])
+assert ip[0, kernel.I_FN] == 0  # called directly by the dispatch, not through a C entry point
+kw = dict(robots=ws.robots, constraints=[con], objectives=[Damping(arms=[0, 1], weight=1.0, lam=0.1)])
+comp, ref = Controller(**kw), Controller(**kw, backend="reference")
+assert not comp.python_blocks
+rng = np.random.default_rng(1)
+for _ in range(5):
+    q = ws.q0 + rng.normal(scale=0.1, size=12)
+    st = (ws.robots[0].state(q[:6]), ws.robots[1].state(q[6:]))
+    a, b = comp.build(st, 0.3, []), ref.build(st, 0.3, [])
+    assert np.any(a.W != 0.0) and np.isfinite(a.w).all()
+    np.testing.assert_allclose(a.W, b.W, rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(a.w, b.w, rtol=1e-10, atol=1e-14)
+st = comp.states(ws.q0)
+res = comp.step(ws.q0, 0.0, [Pose(s.t, s.r) for s in st])
+assert res.status == OPTIMAL, res.status
+assert abs(res.diagnostics()["uses_it"].distance_m - 0.003) < 1e-12
+print("dispatched", rt.name, rt.code)
+"""
+
+
+def _docs_built_in_example():
+    """The block of docs/extending.md that is a built-in row type (``# src/vfkit/rowtypes/...``):
+    (its path under the package, its name, its text)."""
+    text = (DOCS / "extending.md").read_text(encoding="utf-8")
+    (block,) = [b for b in re.findall(r"^```python\n(.*?)^```", text, flags=re.S | re.M)
+                if b.startswith("# src/vfkit/rowtypes/")]
+    rel = block.splitlines()[0].removeprefix("# src/")
+    return rel, Path(rel).stem, block
+
+
+def test_a_built_in_row_type_added_as_docs_extending_md_says(tmp_path):
+    """docs/extending.md's built-in type, added as it says: its one module dropped into the
+    package's rowtypes/ (of a copy of the package, in a process of its own with its own numba
+    cache), and nothing else edited. The compiled step calls it directly (no C entry point,
+    no Python fallback) and its rows are the reference backend's from the same function."""
+    import os
+    import shutil
+    import subprocess
+
+    import vfkit
+
+    rel, name, block = _docs_built_in_example()
+    assert name not in ROW_TYPES
+    pkg = tmp_path / "vfkit"
+    shutil.copytree(Path(vfkit.__file__).parent, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    assert not (tmp_path / rel).exists()
+    (tmp_path / rel).write_text(block, encoding="utf-8")
+    env = dict(os.environ, PYTHONPATH=str(tmp_path), NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    out = subprocess.run([sys.executable, "-c", _BUILT_IN_SCRIPT, str(pkg), name], env=env,
+                         capture_output=True, text=True, timeout=1800)
+    assert out.returncode == 0, out.stderr[-4000:]
+    assert out.stdout.split() == ["dispatched", name, "50"], out.stdout

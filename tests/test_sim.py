@@ -55,7 +55,7 @@ def test_segment_distance_matches_brute_force() -> None:
 def test_the_shaft_metric_and_the_shaft_constraint_agree() -> None:
     """segment_distances (the collision metric) is the square root of the segment_segment
     row's D, near-parallel shafts included: one closest-points routine, one threshold."""
-    from vfkit.rowtypes import SEGMENT_SEGMENT
+    from vfkit.rowtypes import segment_segment
 
     rng = np.random.default_rng(2)
     t1, t2 = rng.normal(scale=0.05, size=(40, 3)), rng.normal(scale=0.05, size=(40, 3))
@@ -69,7 +69,7 @@ def test_the_shaft_metric_and_the_shaft_constraint_agree() -> None:
     for k in range(40):
         ga = (*t1[k], *l1[k], *np.cross(t1[k], l1[k]), *(t1[k] - L * l1[k]))
         gb = (*t2[k], *l2[k], *np.cross(t2[k], l2[k]), *(t2[k] - L * l2[k]))
-        D = SEGMENT_SEGMENT.evaluate(ga, gb, L, L, (), 0, 0.0)[0]
+        D = segment_segment.ROW.evaluate(ga, gb, L, L, (), 0, 0.0)[0]
         assert d[k] == pytest.approx(np.sqrt(D), rel=1e-9, abs=1e-15), k
 
 

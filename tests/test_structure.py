@@ -51,7 +51,6 @@ ALLOWED: dict[str, dict[str, int]] = {
     "file": {
         "constraints/mesh.py": 1938,  # the mesh keep-out, to become a package
         "experiments/report.py": 967,
-        "kernel.py": 900,
         "workspace.py": 829,
     },
     # functions over MAX_FUNCTION_LINES lines (file::qualified name)

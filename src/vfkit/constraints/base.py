@@ -37,6 +37,20 @@ class Zone(Enum):
         raise ConfigError(field, value, '"safe" (stay inside the boundary) or "restricted" (stay outside)')
 
 
+#: the priorities a constraint may have (``RowConstraint.priority``; higher wins)
+PRIORITIES = range(0, 7)
+
+
+def check_priority(value: Any, field: str) -> int:
+    """``value`` if it is one of ``PRIORITIES`` (an int, not a bool), else
+    ``ConfigError(field, ...)``: the one check of a priority (constructors and ``Problem``)."""
+    if isinstance(value, bool) or not isinstance(value, int) or value not in PRIORITIES:
+        raise ConfigError(
+            field, value, f"an integer from {PRIORITIES[0]} to {PRIORITIES[-1]} (higher wins)"
+        )
+    return value
+
+
 #: a row's (distance_m, bound_m, slack_m), see RowConstraint.row_diagnostics
 RowReport = tuple[float, float, float]
 _NO_REPORT: RowReport = (math.nan, math.nan, math.nan)

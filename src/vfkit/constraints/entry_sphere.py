@@ -27,7 +27,7 @@ from vfkit.geometry import normal_basis, python_twin
 from vfkit.layout import GEOM_ROWS, K_ROWS
 from vfkit.quat import Array
 from vfkit.robots import RobotState
-from vfkit.rowtypes import ENTRY_SPEED
+from vfkit.rowtypes import entry_speed
 
 _basis = python_twin(normal_basis)
 
@@ -99,7 +99,7 @@ class EntryPointSpeed(RowConstraint):
         ga = g[0] + g[1] + g[2] + g[3]
         base = K_ROWS * self.arm
         for k in range(2):
-            _, c, _, _ = ENTRY_SPEED.evaluate(ga, ga, st.length_m, st.length_m, self._p, k, t)
+            _, c, _, _ = entry_speed.ROW.evaluate(ga, ga, st.length_m, st.length_m, self._p, k, t)
             for j, sign in enumerate((1.0, -1.0)):
                 C[2 * k + j, base : base + GEOM_ROWS] = [sign * x for x in c]
         w[:] = self.speed_max_m_s
@@ -111,10 +111,10 @@ class EntryPointSpeed(RowConstraint):
         bound speed_max is its slack (w = speed_max, v = rate = 0)."""
         from vfkit.kernel import KernelRow
 
-        p = ENTRY_SPEED.pack({"point": self._p}, self.name)
-        speed = self.speed_max_m_s
+        p = entry_speed.ROW.pack({"point": self._p}, self.name)
+        speed, code = self.speed_max_m_s, entry_speed.ROW.code
         return [
-            KernelRow(ENTRY_SPEED.code, (self.arm,), False, False, False, 0.0, 0.0, 0.0, speed, sign, p, k)
+            KernelRow(code, (self.arm,), False, False, False, 0.0, 0.0, 0.0, speed, sign, p, k)
             for k in (0, 1)
             for sign in (1.0, -1.0)
         ]

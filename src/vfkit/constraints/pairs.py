@@ -24,6 +24,7 @@ tooltip plane to R2's tooltip, ``ShaftShaft`` a restricted ``SegmentSegment`` an
 
 from __future__ import annotations
 
+import inspect
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -31,12 +32,20 @@ from typing import Any
 import numpy as np
 
 from vfkit import fixedla as fla
-from vfkit import rowtypes
-from vfkit.constraints.base import CompiledConstraint, KernelSpec, Zone, register_constraint
+from vfkit.constraints.base import CompiledConstraint, KernelSpec, Zone, check_priority, register_constraint
 from vfkit.errors import ConfigError
 from vfkit.geometry import motion as _motion_c
 from vfkit.geometry import plane_offset as _plane_offset_c
 from vfkit.geometry import python_twin
+from vfkit.rowtypes import (
+    line_line,
+    line_point,
+    plane_point,
+    point_line,
+    point_plane,
+    point_point,
+    segment_segment,
+)
 
 Vec3 = tuple[float, float, float]
 _ZERO: Vec3 = (0.0, 0.0, 0.0)
@@ -145,12 +154,89 @@ class Motion:
         return (ox, oy, oz), (vx, vy, vz)
 
 
+#: a pair type's keyword without a default
+REQUIRED = inspect.Parameter.empty
+#: the keywords every pair type takes after its own, with their defaults: the gains, the
+#: motion of its workspace primitive (``_MOTION``, for a type whose primitive may move) and
+#: the row's flags
+_GAINS: tuple[tuple[str, Any], ...] = (("eta", 10.0), ("margin_m", 1e-5))
+_MOTION: tuple[tuple[str, Any], ...] = (
+    ("velocity_m_s", None), ("amplitude_m", 0.0), ("frequency_hz", 0.0), ("direction", None),
+)
+_FLAGS: tuple[tuple[str, Any], ...] = (("use_residual", True), ("priority", 2), ("name", None))
+
+
+def pair_keywords(*own: str | tuple[str, Any], moving: bool = True) -> tuple[tuple[str, Any], ...]:
+    """A pair type's constructor keywords, in order: its ``own`` (a name: required; or
+    (name, default)), then eta, margin_m, the motion's four (``moving``), use_residual,
+    priority and name (``_GAINS``, ``_MOTION``, ``_FLAGS``)."""
+    head = tuple((k, REQUIRED) if isinstance(k, str) else k for k in own)
+    return (*head, *_GAINS, *(_MOTION if moving else ()), *_FLAGS)
+
+
+def _pair_init(cls: type, keywords: tuple[tuple[str, Any], ...]) -> Any:
+    """The ``__init__`` of a pair type from its keywords (keyword-only, as written out by hand:
+    a missing or unknown keyword is Python's own TypeError): it hands them, by name, to the
+    type's ``_build``."""
+    names = [k for k, _ in keywords]
+    defaults = {f"_d_{k}": d for k, d in keywords if d is not REQUIRED}
+    sig = ", ".join(k if d is REQUIRED else f"{k}=_d_{k}" for k, d in keywords)
+    src = f"def __init__(self, *, {sig}):\n    self._build({{{', '.join(f'{k!r}: {k}' for k in names)}}})\n"
+    ns: dict[str, Any] = dict(defaults)
+    exec(compile(src, f"<{cls.__name__}.__init__: vfkit.constraints.pairs>", "exec"), ns)  # noqa: S102
+    init = ns["__init__"]
+    init.__qualname__ = f"{cls.__name__}.__init__"
+    init.__module__ = cls.__module__
+    init.__doc__ = f"The keywords of ``{cls.__name__}`` (see the class)."
+    return init
+
+
 class _Pair(CompiledConstraint):
-    """What every pair shares: the arm(s), zone, gains, the name and a moving primitive."""
+    """What every pair shares: the arm(s), zone, gains, the name and a moving primitive.
+
+    A pair type declares its constructor as data, ``keywords`` (``pair_keywords``), and its
+    one ``__init__`` is made from it; ``_build`` then checks and keeps the values: the second
+    primitive (``_primitive``), the bound (``_bound``) and the rest (``_setup``)."""
 
     arm: int
     other_arm: int | None
     motion: Motion
+    #: the constructor's keywords and defaults (``pair_keywords``); a type that declares them
+    #: gets its ``__init__`` from them
+    keywords: tuple[tuple[str, Any], ...] = ()
+    #: the keyword that is the row's bound (m)
+    bound_keyword = "radius_m"
+    #: the second primitive is a workspace line (``point`` and ``axis``) or the other arm's
+    with_axis = False
+
+    def __init__(self, **kwargs: Any) -> None:
+        """Each pair type's own, made from its ``keywords`` (``__init_subclass__``)."""
+        raise TypeError(f"{type(self).__name__} declares no keywords")  # pragma: no cover
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "keywords" in cls.__dict__:
+            cls.__init__ = _pair_init(cls, cls.keywords)  # type: ignore[method-assign]
+
+    def _build(self, v: dict[str, Any]) -> None:
+        motion = self._primitive(v)
+        self._setup(
+            arm=v["arm"], other_arm=v.get("other_arm"), zone=v["zone"], eta=v["eta"], bound_m=self._bound(v),
+            margin_m=v["margin_m"], use_residual=v["use_residual"], priority=v["priority"], name=v["name"],
+            motion=motion,
+        )
+
+    def _primitive(self, v: dict[str, Any]) -> Motion | None:
+        """Check and keep the second primitive; its motion (a workspace point or line that
+        may move, or ``other_arm``'s)."""
+        return self._workspace_primitive(
+            v["point"], v["other_arm"], v["velocity_m_s"], v["amplitude_m"], v["frequency_hz"],
+            v["direction"], axis=v.get("axis"), with_axis=self.with_axis,
+        )
+
+    def _bound(self, v: dict[str, Any]) -> float:
+        """The row's bound (m), checked by ``_setup`` for a squared distance."""
+        return v[self.bound_keyword]  # type: ignore[no-any-return]
 
     def _setup(
         self, *, arm: Any, other_arm: Any, zone: Any, eta: float, bound_m: float, margin_m: float,
@@ -168,8 +254,7 @@ class _Pair(CompiledConstraint):
                 raise ConfigError(f"{kind}.radius_m", bound_m, "a finite distance > 0 m")
         finite_value(eta, f"{kind}.eta", "a finite gain >= 0 (1/s)", minimum=0.0)
         finite_value(margin_m, f"{kind}.margin_m", "a finite margin >= 0 m", minimum=0.0)
-        if isinstance(priority, bool) or not isinstance(priority, int) or not 0 <= priority <= 6:
-            raise ConfigError(f"{kind}.priority", priority, "an integer from 0 to 6 (higher wins)")
+        check_priority(priority, f"{kind}.priority")
         if name is not None and (not isinstance(name, str) or not name):
             raise ConfigError(f"{kind}.name", name, "a non-empty row label")
         pair = f".R{b + 1}" if b is not None else ""
@@ -241,19 +326,7 @@ class PointPoint(_Pair):
     of ``other_arm`` (a tooltip-tooltip distance: J_other = -2 (t - p)^T J_t,other).
     """
 
-    def __init__(
-        self, *, arm: Any, radius_m: float, zone: Any, point: Any = None, other_arm: Any = None,
-        eta: float = 10.0, margin_m: float = 1e-5, velocity_m_s: Any = None, amplitude_m: float = 0.0,
-        frequency_hz: float = 0.0, direction: Any = None, use_residual: bool = True, priority: int = 2,
-        name: str | None = None,
-    ) -> None:
-        motion = self._workspace_primitive(
-            point, other_arm, velocity_m_s, amplitude_m, frequency_hz, direction
-        )
-        self._setup(
-            arm=arm, other_arm=other_arm, zone=zone, eta=eta, bound_m=radius_m, margin_m=margin_m,
-            use_residual=use_residual, priority=priority, name=name, motion=motion,
-        )
+    keywords = pair_keywords("arm", "radius_m", "zone", ("point", None), ("other_arm", None))
 
     @classmethod
     def example(cls, workspace: Any) -> PointPoint:
@@ -265,9 +338,9 @@ class PointPoint(_Pair):
 
     def kernel_spec(self) -> KernelSpec:
         if self.other_arm is not None:
-            return KernelSpec(rowtypes.POINT_POINT, (self.arm, self.other_arm), _NO_POINT, 1)
+            return KernelSpec(point_point.ROW, (self.arm, self.other_arm), _NO_POINT, 1)
         return KernelSpec(
-            rowtypes.POINT_POINT, (self.arm,), {"point": self.point, "motion": self.motion.params}
+            point_point.ROW, (self.arm,), {"point": self.point, "motion": self.motion.params}
         )
 
 
@@ -282,19 +355,8 @@ class PointLine(_Pair):
     ``other_arm`` (then the row is the LVF cylinder's, with the arms' roles swapped).
     """
 
-    def __init__(
-        self, *, arm: Any, radius_m: float, zone: Any, point: Any = None, axis: Any = None,
-        other_arm: Any = None, eta: float = 10.0, margin_m: float = 1e-5, velocity_m_s: Any = None,
-        amplitude_m: float = 0.0, frequency_hz: float = 0.0, direction: Any = None,
-        use_residual: bool = True, priority: int = 2, name: str | None = None,
-    ) -> None:
-        motion = self._workspace_primitive(
-            point, other_arm, velocity_m_s, amplitude_m, frequency_hz, direction, axis=axis, with_axis=True
-        )
-        self._setup(
-            arm=arm, other_arm=other_arm, zone=zone, eta=eta, bound_m=radius_m, margin_m=margin_m,
-            use_residual=use_residual, priority=priority, name=name, motion=motion,
-        )
+    keywords = pair_keywords("arm", "radius_m", "zone", ("point", None), ("axis", None), ("other_arm", None))
+    with_axis = True
 
     @classmethod
     def example(cls, workspace: Any) -> PointLine:
@@ -306,9 +368,9 @@ class PointLine(_Pair):
 
     def kernel_spec(self) -> KernelSpec:
         if self.other_arm is not None:  # the other arm's shaft line to this arm's tooltip
-            return KernelSpec(rowtypes.LINE_POINT, (self.other_arm, self.arm), _NO_POINT, 1)
+            return KernelSpec(line_point.ROW, (self.other_arm, self.arm), _NO_POINT, 1)
         return KernelSpec(
-            rowtypes.POINT_LINE, (self.arm,),
+            point_line.ROW, (self.arm,),
             {"point": self.point, "axis": self.axis, "motion": self.motion.params},
         )
 
@@ -323,19 +385,7 @@ class LinePoint(_Pair):
     tooltip of ``other_arm`` (the LVF cylinder: R2's tooltip within r_max of R1's shaft).
     """
 
-    def __init__(
-        self, *, arm: Any, radius_m: float, zone: Any, point: Any = None, other_arm: Any = None,
-        eta: float = 10.0, margin_m: float = 1e-5, velocity_m_s: Any = None, amplitude_m: float = 0.0,
-        frequency_hz: float = 0.0, direction: Any = None, use_residual: bool = True, priority: int = 2,
-        name: str | None = None,
-    ) -> None:
-        motion = self._workspace_primitive(
-            point, other_arm, velocity_m_s, amplitude_m, frequency_hz, direction
-        )
-        self._setup(
-            arm=arm, other_arm=other_arm, zone=zone, eta=eta, bound_m=radius_m, margin_m=margin_m,
-            use_residual=use_residual, priority=priority, name=name, motion=motion,
-        )
+    keywords = pair_keywords("arm", "radius_m", "zone", ("point", None), ("other_arm", None))
 
     @classmethod
     def example(cls, workspace: Any) -> LinePoint:
@@ -347,9 +397,9 @@ class LinePoint(_Pair):
 
     def kernel_spec(self) -> KernelSpec:
         if self.other_arm is not None:
-            return KernelSpec(rowtypes.LINE_POINT, (self.arm, self.other_arm), _NO_POINT, 1)
+            return KernelSpec(line_point.ROW, (self.arm, self.other_arm), _NO_POINT, 1)
         return KernelSpec(
-            rowtypes.LINE_POINT, (self.arm,), {"point": self.point, "motion": self.motion.params}
+            line_point.ROW, (self.arm,), {"point": self.point, "motion": self.motion.params}
         )
 
 
@@ -366,25 +416,24 @@ class PointPlane(_Pair):
 
     squared = False
 
-    def __init__(
-        self, *, arm: Any, normal: Any, offset_m: float, zone: Any, eta: float = 10.0,
-        margin_m: float = 1e-5, velocity_m_s: Any = None, amplitude_m: float = 0.0,
-        frequency_hz: float = 0.0, direction: Any = None, use_residual: bool = True,
-        priority: int = 2, name: str | None = None,
-    ) -> None:
-        n = _vec3(normal, "point_plane.normal", unit=True)
-        d0 = finite_value(offset_m, "point_plane.offset_m", "a finite offset (m)")
-        motion = Motion.build("point_plane", velocity_m_s, amplitude_m, frequency_hz, direction, n)
+    keywords = pair_keywords("arm", "normal", "offset_m", "zone")
+
+    def _primitive(self, v: dict[str, Any]) -> Motion:
+        n = _vec3(v["normal"], "point_plane.normal", unit=True)
+        d0 = finite_value(v["offset_m"], "point_plane.offset_m", "a finite offset (m)")
+        motion = Motion.build(
+            "point_plane", v["velocity_m_s"], v["amplitude_m"], v["frequency_hz"], v["direction"], n
+        )
         self.normal = n
         self.offset_m = d0
-        # d(t) = d0 + d_rate t + A_n sin(2 pi f t), the kernel's ROW_TOOLTIP_TO_PLANE form
+        # d(t) = d0 + d_rate t + A_n sin(2 pi f t), row type point_plane's form
         vx, vy, vz, ax, ay, az, f = motion.params
         self._plane = (d0, ax * n[0] + ay * n[1] + az * n[2], f, vx * n[0] + vy * n[1] + vz * n[2])
         self._coeffs = (*n, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        self._setup(
-            arm=arm, other_arm=None, zone=zone, eta=eta, bound_m=0.0, margin_m=margin_m,
-            use_residual=use_residual, priority=priority, name=name, motion=motion,
-        )
+        return motion
+
+    def _bound(self, v: dict[str, Any]) -> float:
+        return 0.0
 
     @classmethod
     def example(cls, workspace: Any) -> PointPlane:
@@ -403,7 +452,7 @@ class PointPlane(_Pair):
     def kernel_spec(self) -> KernelSpec:
         d0, amp, f, d_rate = self._plane
         return KernelSpec(
-            rowtypes.POINT_PLANE, (self.arm,),
+            point_plane.ROW, (self.arm,),
             {"normal": self.normal, "d0": d0, "amplitude": amp, "frequency": f, "d_rate": d_rate},
         )
 
@@ -423,20 +472,11 @@ class PlanePoint(_Pair):
 
     squared = False
 
-    def __init__(
-        self, *, arm: Any, offset_m: float, zone: Any, point: Any = None, other_arm: Any = None,
-        eta: float = 10.0, margin_m: float = 1e-5, velocity_m_s: Any = None, amplitude_m: float = 0.0,
-        frequency_hz: float = 0.0, direction: Any = None, use_residual: bool = True, priority: int = 2,
-        name: str | None = None,
-    ) -> None:
-        motion = self._workspace_primitive(
-            point, other_arm, velocity_m_s, amplitude_m, frequency_hz, direction
-        )
-        self.offset_m = finite_value(offset_m, "plane_point.offset_m", "a finite offset (m)")
-        self._setup(
-            arm=arm, other_arm=other_arm, zone=zone, eta=eta, bound_m=self.offset_m, margin_m=margin_m,
-            use_residual=use_residual, priority=priority, name=name, motion=motion,
-        )
+    keywords = pair_keywords("arm", "offset_m", "zone", ("point", None), ("other_arm", None))
+
+    def _bound(self, v: dict[str, Any]) -> float:
+        self.offset_m = finite_value(v["offset_m"], "plane_point.offset_m", "a finite offset (m)")
+        return self.offset_m
 
     @classmethod
     def example(cls, workspace: Any) -> PlanePoint:
@@ -448,9 +488,9 @@ class PlanePoint(_Pair):
 
     def kernel_spec(self) -> KernelSpec:
         if self.other_arm is not None:
-            return KernelSpec(rowtypes.PLANE_POINT, (self.arm, self.other_arm), _NO_POINT, 1)
+            return KernelSpec(plane_point.ROW, (self.arm, self.other_arm), _NO_POINT, 1)
         return KernelSpec(
-            rowtypes.PLANE_POINT, (self.arm,), {"point": self.point, "motion": self.motion.params}
+            plane_point.ROW, (self.arm,), {"point": self.point, "motion": self.motion.params}
         )
 
 
@@ -466,19 +506,8 @@ class LineLine(_Pair):
     parallel-line distance.
     """
 
-    def __init__(
-        self, *, arm: Any, radius_m: float, zone: Any, point: Any = None, axis: Any = None,
-        other_arm: Any = None, eta: float = 10.0, margin_m: float = 1e-5, velocity_m_s: Any = None,
-        amplitude_m: float = 0.0, frequency_hz: float = 0.0, direction: Any = None,
-        use_residual: bool = True, priority: int = 2, name: str | None = None,
-    ) -> None:
-        motion = self._workspace_primitive(
-            point, other_arm, velocity_m_s, amplitude_m, frequency_hz, direction, axis=axis, with_axis=True
-        )
-        self._setup(
-            arm=arm, other_arm=other_arm, zone=zone, eta=eta, bound_m=radius_m, margin_m=margin_m,
-            use_residual=use_residual, priority=priority, name=name, motion=motion,
-        )
+    keywords = pair_keywords("arm", "radius_m", "zone", ("point", None), ("axis", None), ("other_arm", None))
+    with_axis = True
 
     @classmethod
     def example(cls, workspace: Any) -> LineLine:
@@ -491,9 +520,9 @@ class LineLine(_Pair):
 
     def kernel_spec(self) -> KernelSpec:
         if self.other_arm is not None:
-            return KernelSpec(rowtypes.LINE_LINE, (self.arm, self.other_arm), _NO_LINE, 1)
+            return KernelSpec(line_line.ROW, (self.arm, self.other_arm), _NO_LINE, 1)
         return KernelSpec(
-            rowtypes.LINE_LINE, (self.arm,),
+            line_line.ROW, (self.arm,),
             {"point": self.point, "axis": self.axis, "motion": self.motion.params},
         )
 
@@ -508,23 +537,19 @@ class SegmentSegment(_Pair):
     ``"safe"`` keeps them within radius_m of each other. Both are driven: no residual.
     """
 
-    def __init__(
-        self, *, radius_m: float, zone: Any, arm: Any = 0, other_arm: Any = 1, eta: float = 10.0,
-        margin_m: float = 1e-5, use_residual: bool = True, priority: int = 2, name: str | None = None,
-    ) -> None:
-        if other_arm is None:
+    keywords = pair_keywords("radius_m", "zone", ("arm", 0), ("other_arm", 1), moving=False)
+
+    def _primitive(self, v: dict[str, Any]) -> None:
+        if v["other_arm"] is None:
             raise ConfigError("segment_segment.other_arm", None, "the arm of the second shaft")
-        self._setup(
-            arm=arm, other_arm=other_arm, zone=zone, eta=eta, bound_m=radius_m, margin_m=margin_m,
-            use_residual=use_residual, priority=priority, name=name, motion=None,
-        )
+        return None
 
     @classmethod
     def example(cls, workspace: Any) -> SegmentSegment:
         return cls(radius_m=0.02, zone="safe", eta=20.0)
 
     def kernel_spec(self) -> KernelSpec:
-        return KernelSpec(rowtypes.SEGMENT_SEGMENT, (self.arm, self.other_arm), {})  # type: ignore[arg-type]
+        return KernelSpec(segment_segment.ROW, (self.arm, self.other_arm), {})  # type: ignore[arg-type]
 
 
 PAIR_TYPES = (PointPoint, PointLine, LinePoint, PointPlane, PlanePoint, LineLine, SegmentSegment)

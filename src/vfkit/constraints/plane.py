@@ -29,7 +29,7 @@ from vfkit.errors import ConfigError
 from vfkit.geometry import plane_offset, python_twin
 from vfkit.quat import Array
 from vfkit.robots import RobotState
-from vfkit.rowtypes import POINT_PLANE
+from vfkit.rowtypes import point_plane
 
 _plane_offset = python_twin(plane_offset)
 
@@ -107,7 +107,7 @@ class MovingPlaneSide(CompiledConstraint):
         if type(o) is not SinusoidalOffset:
             return None
         return KernelSpec(
-            POINT_PLANE, (self.arm,),
+            point_plane.ROW, (self.arm,),
             {"normal": self._coeffs[0:3], "d0": o.d0_m, "amplitude": o.amplitude_m,
              "frequency": o.frequency_hz, "d_rate": 0.0},
         )

@@ -25,7 +25,7 @@ from vfkit import kernel as kn
 from vfkit.constraints.base import RowConstraint
 from vfkit.controller.buffers import StepBuffers
 from vfkit.controller.problem import Problem, PythonRows
-from vfkit.controller.result import ENTRY_CODE, KernelState, RowTable, StepCode
+from vfkit.controller.result import KernelState, RowTable, StepCode
 from vfkit.errors import ConfigError
 from vfkit.objectives.base import ObjectiveTerm, Pose
 from vfkit.quat import Array
@@ -174,8 +174,8 @@ class CompiledBackend(Backend):
         self.pack_targets(targets)
         S = np.empty(b.S_shape)
         rc = kn.step_entry(b.slots, b.ib, b.fb, q, float(t), S, finish)
-        if rc != 0:
-            raise KernelStepError(ENTRY_CODE[rc])
+        if rc != StepCode.OPTIMAL:
+            raise KernelStepError(StepCode(rc))
         states = self.kernel_states(q, S)
         if not self.all_compiled:
             self.python.fill(states, t, targets, b.W, b.w, b.v, b.rate, b.H, b.f)

@@ -15,16 +15,14 @@ from collections.abc import Sequence
 import numpy as np
 
 from vfkit import fixedla as fla
-from vfkit.constraints.base import RowConstraint
+from vfkit.constraints.base import PRIORITIES as PRIORITIES  # the priorities a row may have (checked once)
+from vfkit.constraints.base import RowConstraint, check_priority
 from vfkit.constraints.joint_limits import JointLimits
 from vfkit.errors import ConfigError
 from vfkit.layout import K_ROWS, arm_block
 from vfkit.objectives.base import ObjectiveTerm, Pose
 from vfkit.quat import Array
 from vfkit.robots import Robot, RobotState
-
-#: the priorities a constraint may have (``RowConstraint.priority``; higher wins)
-PRIORITIES = range(0, 7)
 
 
 class Problem:
@@ -65,10 +63,7 @@ class Problem:
                     raise ConfigError(f"{c.name}.{what}", flags, f"{k} flags (one per row)")
             correct.extend(c.corrections)
             bound.extend(c.boundaries)
-            p = getattr(c, "priority", 2)
-            if isinstance(p, bool) or not isinstance(p, int) or p not in PRIORITIES:
-                raise ConfigError(f"{c.name}.priority", p, "an integer from 0 to 6 (higher wins)")
-            prio.extend([p] * k)
+            prio.extend([check_priority(getattr(c, "priority", 2), f"{c.name}.priority")] * k)
         if len(set(labels)) != len(labels):
             raise ConfigError("constraints", labels, "distinct row labels")
         #: the row labels, in row order

@@ -1,18 +1,19 @@
 """What one control step returns, and why: ``ControlResult``, the step codes of the compiled
-step (``StepCode``), the one mapping from a code and daqp's exitflag to a status and message
-(``stop_reason``), the per-row diagnostics and the assembled ``QP`` (docs/controller.md)."""
+step (``StepCode``, the kernel's own: ``vfkit.kernel.codes``), the one mapping from a code and
+daqp's exitflag to a status and message (``stop_reason``), the per-row diagnostics and the
+assembled ``QP`` (docs/controller.md)."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import IntEnum
 from typing import NamedTuple
 
 import numpy as np
 
 from vfkit import kernel as kn
 from vfkit.constraints.base import RowConstraint
+from vfkit.kernel.codes import StepCode
 from vfkit.layout import K_ROWS
 from vfkit.quat import Array
 from vfkit.robots import Geom, Robot, RobotState
@@ -35,24 +36,6 @@ DAQP_STATUS = {
 }
 
 
-class StepCode(IntEnum):
-    """The first value the compiled step returns (``kernel.step_solve_entry``); codes 3 and
-    4 are 2 + ``kernel.accept_kernel``'s code (1 non-finite, 2 over the velocity limits)."""
-
-    OPTIMAL = 0
-    BAD_INPUT = 1
-    """A non-finite q, t or target (``Controller.validate_inputs`` names it)."""
-    NOT_OPTIMAL = 2
-    """daqp's exitflag is not 1 or 2 (the exitflag, -1 infeasible, says why)."""
-    NON_FINITE_SOLUTION = 3
-    OVER_VELOCITY_LIMITS = 4
-    BUFFER_TOO_SMALL = 5
-    """The state buffer S is smaller than ``kernel.step_buffer_shape``."""
-
-
-#: ``kernel.step_entry``'s nonzero codes as StepCodes
-ENTRY_CODE = {1: StepCode.BAD_INPUT, 2: StepCode.BUFFER_TOO_SMALL}
-
 #: the ControlResult status and message of a solution refused after the solve
 REFUSED = {
     StepCode.NON_FINITE_SOLUTION: (SOLVER_ERROR, "non-finite solution"),
@@ -61,8 +44,8 @@ REFUSED = {
 
 
 def accept_code(acc: int) -> StepCode:
-    """The StepCode of ``kernel.accept_kernel``'s / ``accept_entry``'s return value."""
-    return StepCode(StepCode.NOT_OPTIMAL + acc) if acc != 0 else StepCode.OPTIMAL
+    """``kernel.accept_kernel``'s / ``accept_entry``'s return value (a step code) as a StepCode."""
+    return StepCode(acc)
 
 
 def stop_reason(code: StepCode, exitflag: int) -> tuple[str, str]:

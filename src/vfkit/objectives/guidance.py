@@ -15,9 +15,9 @@ from vfkit.layout import arm_geom_block
 from vfkit.objectives.base import ObjectiveTerm, Pose, register_objective
 from vfkit.quat import Array
 from vfkit.robots import RobotState
-from vfkit.rowtypes import LINE_POINT
+from vfkit.rowtypes import line_point
 
-_NO_PARAMS = (0.0,) * LINE_POINT.size
+_NO_PARAMS = (0.0,) * line_point.ROW.size
 
 
 @register_objective("guidance_cylinder")
@@ -35,7 +35,7 @@ class GuidanceCylinder(ObjectiveTerm):
         # R1's shaft line to R2's tooltip: the row type line_point with flag 1 (as the kernel)
         s1, s2 = states[0], states[1]
         g1, g2 = s1.geom, s2.geom
-        D, c1, c2, _ = LINE_POINT.evaluate(
+        D, c1, c2, _ = line_point.ROW.evaluate(
             g1[0] + g1[1] + g1[2] + g1[3], g2[0] + g2[1] + g2[2] + g2[3], s1.length_m, s2.length_m,
             _NO_PARAMS, 1, t,
         )

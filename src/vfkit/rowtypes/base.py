@@ -20,9 +20,9 @@ second primitive is the other arm's"), the time, and two zeroed blocks of ``GEOM
 coefficients ``ca``, ``cb`` it fills (J_arm = c . [J_t; J_l; J_m]); it returns the distance
 D and the residual zeta. From that one declaration:
 
-* the kernel calls ``geometry`` for every row of the type (``kernel._row_geometry``: a
-  built-in type by its code, any other through its compiled C entry point, see
-  ``extern_address``);
+* the kernel calls ``geometry`` for every row of the type (``vfkit.kernel.dispatch``, made
+  from this registry: a built-in type by its code, any other through its compiled C entry
+  point, see ``extern_address``);
 * ``RowType.pack`` turns a constraint's parameters, given by name, into the row's floats,
   in the schema's order; a missing, unknown or wrongly sized parameter is an error naming it;
 * ``RowType.evaluate`` is the reference path's ``coefficients``: the same ``geometry`` run
@@ -143,9 +143,12 @@ ROW_TYPES_BY_CODE: dict[int, RowType] = {}
 def register_row_type(
     name: str, geometry: Any, params: Sequence[Param], *, code: int | None = None, doc: str = ""
 ) -> RowType:
-    """Register a compiled row type (see the module docstring). ``code`` is given by vfkit's
-    own types (the kernel dispatches on it); a type outside vfkit leaves it out and gets
-    one from ``FIRST_EXTERN_CODE`` on. Checks the schema against ``geometry``."""
+    """Register a compiled row type (see the module docstring). ``code`` (1 to
+    ``FIRST_EXTERN_CODE - 1``) is given by vfkit's own, built-in types, each the module
+    ``vfkit.rowtypes.<name>``, before the kernel generates its dispatch from them
+    (``seal_builtins``); a type outside vfkit leaves it out and gets one from
+    ``FIRST_EXTERN_CODE`` on (called through its C entry point). Checks the schema against
+    ``geometry``."""
     if not isinstance(name, str) or not name:
         raise ConfigError("row type name", name, "a non-empty string")
     if name in ROW_TYPES:
@@ -161,10 +164,43 @@ def register_row_type(
         code = max([FIRST_EXTERN_CODE - 1, *ROW_TYPES_BY_CODE]) + 1
     elif code in ROW_TYPES_BY_CODE:
         raise ConfigError(f"{name}.code", code, f"a code not taken (by {ROW_TYPES_BY_CODE[code].name!r})")
+    elif code < FIRST_EXTERN_CODE:
+        _check_builtin(name, geometry, code)
     rt = RowType(name, geometry, params, code, doc)
     ROW_TYPES[name] = rt
     ROW_TYPES_BY_CODE[code] = rt
     return rt
+
+
+def _check_builtin(name: str, geometry: Any, code: int) -> None:
+    """A built-in type (a code under ``FIRST_EXTERN_CODE``) is the module ``vfkit.rowtypes.<name>``
+    (its one name), registered before the kernel generated its dispatch (``seal_builtins``)."""
+    if not 0 < code < FIRST_EXTERN_CODE:
+        raise ConfigError(f"{name}.code", code, f"a built-in code from 1 to {FIRST_EXTERN_CODE - 1}")
+    module = getattr(geometry.py_func, "__module__", "")
+    if module != f"{__package__}.{name}":
+        raise ConfigError(
+            f"{name}.code", code,
+            f"no code for a type outside vfkit ({module}): a built-in type is the module "
+            f"{__package__}.{name}",
+        )
+    if _SEALED:
+        raise ConfigError(
+            f"{name}.code", code,
+            "no code: the kernel's dispatch is made (vfkit.kernel imported); a type registered now "
+            "gets a code of its own and is called through its C entry point",
+        )
+
+
+#: set once the kernel made its dispatch from the built-in types (``seal_builtins``)
+_SEALED: list[bool] = []
+
+
+def seal_builtins() -> tuple[RowType, ...]:
+    """The built-in row types (those with a code under ``FIRST_EXTERN_CODE``), by code, for the
+    kernel's dispatch (``vfkit.kernel.dispatch``); from now on a built-in code is refused."""
+    _SEALED.append(True)
+    return tuple(rt for _, rt in sorted(ROW_TYPES_BY_CODE.items()) if rt.builtin)
 
 
 def _check_schema(name: str, geometry: Any, params: tuple[Param, ...]) -> None:

@@ -25,6 +25,7 @@ from numba import njit
 
 from vfkit import kernel as kn
 from vfkit.controller.servo import servo_step
+from vfkit.kernel import codes
 from vfkit.sim import numerics
 from vfkit.sim.servo import follow_joint, idle_servo_args
 from vfkit.teleop.master import RelativeMapping
@@ -198,7 +199,7 @@ def run_block(  # type: ignore[no-untyped-def]
     operator, mappings and kernel call are done, the rest is Python's (then ``finish_step``)."""
     n, x0 = slots[kn.L_N], slots[kn.L_X]
     for k in range(k0, k_end):
-        if _front(k, ts, ti, op_lay, op_buf, mp, slots, ib, fb, q, S, tg, sv) != 0:
+        if _front(k, ts, ti, op_lay, op_buf, mp, slots, ib, fb, q, S, tg, sv) != codes.OPTIMAL:
             return k, EV_KERNEL
         ti[TI_SOLVED] += 1
         done = finish_step(
