@@ -1,6 +1,9 @@
 site_name: vfkit
 site_description: Virtual-fixture assistance (vector-field inequalities, one QP per step) for robot-aided surgery
 docs_dir: docs
+# the API reference's griffe extension (docs/_ext) is not a page
+exclude_docs: |
+  _ext/
 site_dir: site
 strict: true
 # a link to a missing page or anchor fails the strict build (mkdocs 1.6 only reports anchors
@@ -61,6 +64,9 @@ plugins:
           options:
             # the docstrings are free-form prose and formulas (no Args:/Returns: sections)
             docstring_style: null
+            # the pair types' constructors, made from their keyword tables (docs/_ext)
+            extensions:
+              - docs/_ext/pair_signatures.py:PairSignatures
             filters: public
             members_order: source
             merge_init_into_class: true

@@ -156,38 +156,47 @@ class Motion:
 
 #: a pair type's keyword without a default
 REQUIRED = inspect.Parameter.empty
-#: the keywords every pair type takes after its own, with their defaults: the gains, the
-#: motion of its workspace primitive (``_MOTION``, for a type whose primitive may move) and
-#: the row's flags
-_GAINS: tuple[tuple[str, Any], ...] = (("eta", 10.0), ("margin_m", 1e-5))
-_MOTION: tuple[tuple[str, Any], ...] = (
-    ("velocity_m_s", None), ("amplitude_m", 0.0), ("frequency_hz", 0.0), ("direction", None),
+#: a keyword of a pair type's constructor: its name, default (or ``REQUIRED``) and annotation
+Keyword = tuple[str, Any, str]
+#: the keywords every pair type takes after its own: the gains, the motion of its workspace
+#: primitive (``_MOTION``, for a type whose primitive may move) and the row's flags
+_GAINS: tuple[Keyword, ...] = (("eta", 10.0, "float"), ("margin_m", 1e-5, "float"))
+_MOTION: tuple[Keyword, ...] = (
+    ("velocity_m_s", None, "Any"), ("amplitude_m", 0.0, "float"), ("frequency_hz", 0.0, "float"),
+    ("direction", None, "Any"),
 )
-_FLAGS: tuple[tuple[str, Any], ...] = (("use_residual", True), ("priority", 2), ("name", None))
+_FLAGS: tuple[Keyword, ...] = (
+    ("use_residual", True, "bool"), ("priority", 2, "int"), ("name", None, "str | None"),
+)
 
 
-def pair_keywords(*own: str | tuple[str, Any], moving: bool = True) -> tuple[tuple[str, Any], ...]:
+def pair_keywords(*own: str | tuple[str, Any], moving: bool = True) -> tuple[Keyword, ...]:
     """A pair type's constructor keywords, in order: its ``own`` (a name: required; or
-    (name, default)), then eta, margin_m, the motion's four (``moving``), use_residual,
-    priority and name (``_GAINS``, ``_MOTION``, ``_FLAGS``)."""
-    head = tuple((k, REQUIRED) if isinstance(k, str) else k for k in own)
+    (name, default); a length ``*_m`` is a float, anything else ``Any``), then eta, margin_m,
+    the motion's four (``moving``), use_residual, priority and name (``_GAINS``, ``_MOTION``,
+    ``_FLAGS``)."""
+    head = []
+    for k in own:
+        name, default = (k, REQUIRED) if isinstance(k, str) else k
+        head.append((name, default, "float" if name.endswith("_m") else "Any"))
     return (*head, *_GAINS, *(_MOTION if moving else ()), *_FLAGS)
 
 
-def _pair_init(cls: type, keywords: tuple[tuple[str, Any], ...]) -> Any:
-    """The ``__init__`` of a pair type from its keywords (keyword-only, as written out by hand:
-    a missing or unknown keyword is Python's own TypeError): it hands them, by name, to the
-    type's ``_build``."""
-    names = [k for k, _ in keywords]
-    defaults = {f"_d_{k}": d for k, d in keywords if d is not REQUIRED}
-    sig = ", ".join(k if d is REQUIRED else f"{k}=_d_{k}" for k, d in keywords)
-    src = f"def __init__(self, *, {sig}):\n    self._build({{{', '.join(f'{k!r}: {k}' for k in names)}}})\n"
-    ns: dict[str, Any] = dict(defaults)
-    exec(compile(src, f"<{cls.__name__}.__init__: vfkit.constraints.pairs>", "exec"), ns)  # noqa: S102
+def _pair_init(cls: type, keywords: tuple[Keyword, ...]) -> Any:
+    """The ``__init__`` of a pair type from its keywords, keyword-only, as it would be written
+    out by hand (a missing or unknown keyword is Python's own TypeError; ``inspect.signature``
+    gives the keywords, annotations and defaults): it hands them, by name, to ``_build``."""
+    params = ", ".join(
+        f"{k}: {a!r}" if d is REQUIRED else f"{k}: {a!r} = _d_{k}" for k, d, a in keywords
+    )
+    values = ", ".join(f"{k!r}: {k}" for k, _, _ in keywords)
+    src = f"def __init__(self, *, {params}) -> 'None':\n    self._build({{{values}}})\n"
+    ns: dict[str, Any] = {f"_d_{k}": d for k, d, _ in keywords if d is not REQUIRED}
+    code = compile(src, f"<{cls.__name__}.__init__: vfkit.constraints.pairs>", "exec", dont_inherit=True)
+    exec(code, ns)  # noqa: S102 - the text above, from the class's own table
     init = ns["__init__"]
     init.__qualname__ = f"{cls.__name__}.__init__"
     init.__module__ = cls.__module__
-    init.__doc__ = f"The keywords of ``{cls.__name__}`` (see the class)."
     return init
 
 
@@ -201,9 +210,9 @@ class _Pair(CompiledConstraint):
     arm: int
     other_arm: int | None
     motion: Motion
-    #: the constructor's keywords and defaults (``pair_keywords``); a type that declares them
-    #: gets its ``__init__`` from them
-    keywords: tuple[tuple[str, Any], ...] = ()
+    #: the constructor's keywords (``pair_keywords``); a type that declares them gets its
+    #: ``__init__`` from them
+    keywords: tuple[Keyword, ...] = ()
     #: the keyword that is the row's bound (m)
     bound_keyword = "radius_m"
     #: the second primitive is a workspace line (``point`` and ``axis``) or the other arm's
@@ -417,6 +426,9 @@ class PointPlane(_Pair):
     squared = False
 
     keywords = pair_keywords("arm", "normal", "offset_m", "zone")
+    #: the unit normal n and the offset d0 (m)
+    normal: Vec3
+    offset_m: float
 
     def _primitive(self, v: dict[str, Any]) -> Motion:
         n = _vec3(v["normal"], "point_plane.normal", unit=True)
@@ -473,6 +485,8 @@ class PlanePoint(_Pair):
     squared = False
 
     keywords = pair_keywords("arm", "offset_m", "zone", ("point", None), ("other_arm", None))
+    #: the bound along the shaft (m)
+    offset_m: float
 
     def _bound(self, v: dict[str, Any]) -> float:
         self.offset_m = finite_value(v["offset_m"], "plane_point.offset_m", "a finite offset (m)")
