@@ -42,7 +42,8 @@ def test_a_module_of_compiled_constants_is_in_the_key(tmp_path: Path) -> None:
     os.utime(root / "layout.py", ns=(3, 3))
     assert numba_cache.source_key(root) != k0
     src = Path(numba_cache.__file__).parent
-    for name in ("layout.py", "daqp_abi.py"):  # vfkit's own such modules carry the marker
+    # vfkit's own such modules carry the marker
+    for name in ("layout.py", "daqp_abi.py", "kernel/tables.py", "kernel/slots.py", "kernel/codes.py"):
         assert numba_cache.MARKER in (src / name).read_bytes(), name
 
 
@@ -58,3 +59,23 @@ def test_numba_caches_in_the_keyed_directory_and_children_share_it(tmp_path: Pat
     env2 = dict(os.environ, NUMBA_CACHE_DIR=env_dir)
     out2 = subprocess.run([sys.executable, "-c", code], env=env2, capture_output=True, text=True, check=True)
     assert out2.stdout.split() == [env_dir, env_dir]
+
+
+def test_a_warm_start_loads_the_step_without_compiling_the_generated_dispatch() -> None:
+    """The row-type dispatch is generated at import (``vfkit.kernel.dispatch``, not cached
+    itself); the step that calls it is, so a process after the first loads the step from the
+    cache and compiles neither the dispatch nor the rows."""
+    code = (
+        "from vfkit import kernel; from vfkit.objectives import Pose; from vfkit.presets import get_preset, "
+        "make_controller; from vfkit.workspace import build_workspace\n"
+        "ws = build_workspace(); c = make_controller(get_preset('A3'), ws); st = c.states(ws.q0)\n"
+        "assert c.step(ws.q0, 0.0, [Pose(s.t, s.r) for s in st]).ok\n"
+        "entry = kernel.step_solve_entry2 if kernel.daqp_c_ready() else kernel.step_entry\n"
+        "print(sum(entry.stats.cache_hits.values()), len(kernel.dispatch.row_geometry.signatures),"
+        " len(kernel.constraint_rows.signatures))\n"
+    )
+    env = dict(os.environ)
+    for _ in range(2):  # the first may compile (a cold cache), the second must not
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=1800)
+        assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.split() == ["1", "0", "0"], out.stdout
