@@ -49,12 +49,9 @@ LIVE_NEVER_IMPORTS = ("sim",)
 #: never add one.
 ALLOWED: dict[str, dict[str, int]] = {
     # source files over MAX_FILE_LINES lines
-    "file": {
-        "kernel.py": 900,
-    },
+    "file": {},
     # functions over MAX_FUNCTION_LINES lines (file::qualified name)
-    "function": {
-    },
+    "function": {},
     # classes and functions defined in an __init__.py (how many)
     "init_definitions": {
         "controller/__init__.py": 22,  # Controller, to move to controller/controller.py
