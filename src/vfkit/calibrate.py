@@ -33,7 +33,9 @@ from typing import Any
 import numpy as np
 
 from vfkit.errors import ConfigError, InputFormatError
+from vfkit.fileio import read_toml
 from vfkit.quat import Array, from_matrix, rotation_matrix
+from vfkit.sim.master_csv import csv_number, csv_rows, read_text
 
 #: columns of a tracked-pose CSV: the tracked frame's position (mm, tracker frame) and its
 #: orientation as a unit quaternion (w, x, y, z); other columns (e.g. a time) are ignored
@@ -81,8 +83,6 @@ def _read_csv(path: str | Path, columns: Sequence[str], what: str) -> tuple[Arra
     """The ``columns`` of a CSV file with a header (any order, other columns ignored), as
     floats (N x len(columns)), and each row's line in the file. A damaged file is one
     ``InputFormatError`` naming the file, the line and the column."""
-    from vfkit.sim.master_csv import csv_number, csv_rows, read_text
-
     p = str(path)
     fh = io.StringIO(read_text(path), newline="")
     reader = csv_rows(csv.reader(fh), p)
@@ -458,8 +458,6 @@ def updated_table(path: str | Path, new: dict[str, Any]) -> tuple[dict[str, Any]
     """The ``[workspace]`` table of the TOML file ``path`` with ``new`` merged in, and the
     file's leading comment lines (``--update``). A file with anything else than a
     ``[workspace]`` table of plain values (which rewriting would lose) is refused."""
-    from vfkit.fileio import read_toml
-
     data = read_toml(path)
     other = sorted(k for k in data if k != "workspace")
     if other or not _plain(data.get("workspace", {})):

@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from vfkit.errors import ConfigError, InputFormatError, TomlSyntaxError
+
 
 @contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
@@ -122,15 +124,11 @@ def read_toml(path: str | Path, what: str = "a readable file") -> dict[str, Any]
     ``ConfigError`` naming the file and why (``what`` says what the file should be)."""
     import tomllib
 
-    from vfkit.errors import ConfigError
-
     p = Path(path)
     try:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         import re
-
-        from vfkit.errors import TomlSyntaxError
 
         # tomllib ends its message with "(at line L, column C)" (3.11; lineno from 3.14)
         m = re.search(r"\s*\(at line (\d+), column (\d+)\)$", str(exc))
@@ -178,8 +176,6 @@ def nesting_depth(obj: Any, limit: int = MAX_NESTING) -> int:
 def loads_bounded(text: str | bytes, *, what: str) -> Any:
     """``json.loads`` of a request body or file; deeper than ``MAX_NESTING``, or not JSON, is
     a ``ConfigError`` naming ``what``."""
-    from vfkit.errors import ConfigError
-
     try:
         data = json.loads(text)
     except (RecursionError, MemoryError):
@@ -219,8 +215,6 @@ def read_npz(path: str | Path) -> dict[str, np.ndarray]:
     truncated or otherwise damaged file, or one that is no .npz, is an ``InputFormatError``
     naming the file and what is wrong (never a zipfile or numpy traceback)."""
     import zlib
-
-    from vfkit.errors import InputFormatError
 
     p = Path(path)
 
@@ -270,8 +264,6 @@ def read_npz(path: str | Path) -> dict[str, np.ndarray]:
 def numeric(a: np.ndarray, name: str, path: str | Path) -> np.ndarray:
     """An array read from a file as float64; one of strings, objects or other non-numbers
     is an ``InputFormatError`` naming the file and the array."""
-    from vfkit.errors import InputFormatError
-
     if a.dtype.kind not in "biuf":
         raise InputFormatError(str(path), 0, f"array '{name}' holds {a.dtype} values, not numbers")
     return np.asarray(a, dtype=float)
@@ -280,8 +272,6 @@ def numeric(a: np.ndarray, name: str, path: str | Path) -> np.ndarray:
 def read_json(path: str | Path) -> Any:
     """A JSON file's content; an unreadable, non-UTF-8 or invalid file is an
     ``InputFormatError`` naming the file (and the line of a syntax error)."""
-    from vfkit.errors import InputFormatError
-
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")

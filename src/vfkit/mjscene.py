@@ -33,7 +33,7 @@ import mujoco
 import numpy as np
 
 from vfkit.anatomy import load_mesh
-from vfkit.chain import Chain
+from vfkit.chain import Chain, dq_mul, dq_rotation, dq_translation
 from vfkit.errors import ConfigError, KinematicsError
 from vfkit.quat import Array, axis_angle, conj, from_matrix, qmul, rotation_matrix
 from vfkit.workspace import Workspace
@@ -186,8 +186,6 @@ def _instrument_splits(chain: Chain, *, q_min: Array, q_max: Array) -> dict[int,
     front of the flange is the instrument (a roll joint's offset back along the tool, an
     insertion stage through the dVRK PSM's remote centre) and is drawn as the shaft; the part
     behind the flange is the robot's, outside the patient, and is drawn as a link."""
-    from vfkit.chain import dq_mul, dq_rotation, dq_translation
-
     found: dict[int, tuple[float, float]] | None = None
     for q in _sample_q(chain, np.asarray(q_min, dtype=float), np.asarray(q_max, dtype=float)):
         frames = [np.array([1.0, 0, 0, 0, 0, 0, 0, 0])]

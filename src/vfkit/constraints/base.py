@@ -18,9 +18,11 @@ import numpy as np
 
 from vfkit import fixedla as fla
 from vfkit.errors import ConfigError
+from vfkit.kernel import KernelRow
 from vfkit.layout import GEOM_ROWS, K_ROWS, arm_block, arm_geom_block
 from vfkit.quat import Array
 from vfkit.robots import RobotState
+from vfkit.rowtypes import register_row_type
 
 
 class Zone(Enum):
@@ -171,8 +173,6 @@ def register_constraint(name: str, *, geometry: Any = None, params: Sequence[Any
         if getattr(cls.example, "__func__", None) is RowConstraint.example.__func__:  # type: ignore[attr-defined]
             raise ConfigError(f"{cls.__name__}.example", None, "a classmethod example(workspace) -> instance")
         if geometry is not None:
-            from vfkit.rowtypes import register_row_type
-
             cls.row_type = register_row_type(name, geometry, params, doc=cls.__doc__ or "")  # type: ignore[attr-defined]
         cls.type_name = name  # type: ignore[attr-defined]
         CONSTRAINT_TYPES[name] = cls
@@ -338,8 +338,6 @@ class VFIConstraint(RowConstraint):
         return cached  # type: ignore[no-any-return]
 
     def kernel_rows(self) -> list[Any] | None:
-        from vfkit.kernel import KernelRow
-
         spec = self._packed_spec()
         if spec is None or self._static_safe is None:
             return None

@@ -24,6 +24,7 @@ from vfkit.constraints.base import RowConstraint, Zone, register_constraint
 from vfkit.constraints.pairs import LinePoint
 from vfkit.errors import ConfigError
 from vfkit.geometry import normal_basis, python_twin
+from vfkit.kernel import KernelRow
 from vfkit.layout import GEOM_ROWS, K_ROWS
 from vfkit.quat import Array
 from vfkit.robots import RobotState
@@ -109,8 +110,6 @@ class EntryPointSpeed(RowConstraint):
     def kernel_rows(self) -> list[Any]:
         """Four ``entry_speed`` rows: a rate limit is a row with eta = 0 and D = 0 whose
         bound speed_max is its slack (w = speed_max, v = rate = 0)."""
-        from vfkit.kernel import KernelRow
-
         p = entry_speed.ROW.pack({"point": self._p}, self.name)
         speed, code = self.speed_max_m_s, entry_speed.ROW.code
         return [

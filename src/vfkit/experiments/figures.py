@@ -11,6 +11,7 @@ import numpy as np
 
 from vfkit.fileio import save_figure
 from vfkit.teleop.metrics import shaft_distance_series
+from vfkit.viz.plots import LOOP_CAPTION, loop_limits, plot_loop_3d, to_shaft_frame
 
 
 def _plt() -> Any:
@@ -105,8 +106,6 @@ def loop_paths_figure(path: Path, rows: Sequence[dict[str, Any]]) -> None:
     """R2's tooltip path about R1's shaft in R1's shaft frame, with the guide cylinder (and
     the LVF cylinder and planes where the condition has them), one 3D panel per trial, every
     panel to the same scale; each panel's legend says what its cylinders are."""
-    from vfkit.viz.plots import LOOP_CAPTION, loop_limits, plot_loop_3d, to_shaft_frame
-
     plt = _plt()
     panels = []
     for r in rows:

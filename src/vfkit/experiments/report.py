@@ -31,6 +31,7 @@ from vfkit.experiments.servo import run_servo_table
 from vfkit.experiments.study import (
     condition_summary,
     latin_square_tasks,
+    progress_note,
     run_experiment,
     run_study,
     run_tasks,
@@ -42,6 +43,7 @@ from vfkit.fileio import write_text
 from vfkit.presets import get_preset
 from vfkit.sim.operators import naive_profiles
 from vfkit.studyformat import PAPER_TABLE_II, PAPER_TABLE_III
+from vfkit.sweep import load_spec, report_section, run_sweep, small_spec
 
 #: the names the report's modules hand on here (where they were before the split)
 __all__ = [
@@ -132,7 +134,6 @@ def reproduce(
         workspace=workspace, operator_model="reactive", sources=sources,
     )
     t5 = time.perf_counter()
-    from vfkit.sweep import run_sweep, small_spec
 
     run_sweep(
         small_spec(), out / "sweep", jobs=jobs, resume=resume, progress=_Forward(progress),
@@ -171,8 +172,6 @@ def _report_parts(
     """The parts' summaries with what the report reads of the run's files: the study's rows
     and, ``with_sweep``, the sweep's own section (written first, when its summary is not
     there yet) and its facts."""
-    from vfkit.sweep import report_section
-
     study_rows = read_rows(out / "study" / "trials.csv")
     sweep_md = report_section(out / "sweep", heading="###", title="A parameter sweep") if with_sweep else None
     return ReportParts(
@@ -197,15 +196,11 @@ class _Forward:
             self.bar.update(n)
 
     def write(self, msg: str, file: Any = None) -> None:
-        from vfkit.experiments.study import progress_note
-
         progress_note(self.bar, msg)
 
 
 def reproduce_runs(jobs: int = 2) -> int:
     """How many runs ``reproduce`` does (its progress bar's total)."""
-    from vfkit.sweep import load_spec, small_spec
-
     spec = load_spec(small_spec())
     return 4 + 90 + 20 + 12 + 90 + int(spec.n_trials) + len(servo_cases())
 

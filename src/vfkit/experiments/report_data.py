@@ -15,6 +15,8 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from vfkit.sim.operators import naive_profiles
+from vfkit.sweep.spec import DEFAULT_OPERATOR_DISTS
+from vfkit.sweep.table import read_table
 
 #: the paper's lag of the Kapoor method on the moving plane (its Fig. 3), mm
 PAPER_WHY_VFI_KAPOOR_MM = 5.27
@@ -166,8 +168,6 @@ def sweep_facts(sweep_dir: str | Path) -> SweepFacts | None:
 def _add_operators(facts: SweepFacts, d: Path, spec: Mapping[str, Any]) -> None:
     """The sweep's operators from its table: their parameters' means (``population``) and,
     at the paper's values, how each one's error goes with them (``corr``)."""
-    from vfkit.sweep.table import read_table
-
     t = read_table(d)
     ops = np.asarray(t["operator"], dtype=int)
     first = [int(np.flatnonzero(ops == o)[0]) for o in sorted(set(ops.tolist()))]
@@ -195,8 +195,6 @@ def _add_operators(facts: SweepFacts, d: Path, spec: Mapping[str, Any]) -> None:
 
 def _custom_operator_dists(operators: Mapping[str, Any]) -> list[str]:
     """The operator parameters a sweep draws otherwise than its default population."""
-    from vfkit.sweep.spec import DEFAULT_OPERATOR_DISTS
-
     return sorted(
         k for k, v in operators.items()
         if k != "n" and (k not in DEFAULT_OPERATOR_DISTS or DEFAULT_OPERATOR_DISTS[k].describe() != v)

@@ -35,9 +35,10 @@ from typing import Any
 import numpy as np
 
 from vfkit.errors import ConfigError, RunInterruptedError
+from vfkit.experiments.figures import distribution_figure, force_distance_figure, loop_paths_figure
 from vfkit.fileio import write_json as write_json_atomic
 from vfkit.fileio import write_text
-from vfkit.presets import Preset, get_preset
+from vfkit.presets import PRESETS, Preset, get_preset
 from vfkit.procs import raise_from_signal, stop_reason, worker_pool
 from vfkit.sim.loop import BULK_LOG_EVERY, TrialSpec, run_trial
 from vfkit.sim.operators import SURGEONS, OperatorProfile, naive_profiles, with_model
@@ -417,8 +418,6 @@ def describe_presets(
     """Per condition: where its preset came from (``sources``, else "built in" for a
     built-in preset unchanged and "given" for one of ``presets`` that is not) and its
     description (for summary.json and the report)."""
-    from vfkit.presets import PRESETS
-
     out = {}
     for c in conds:
         p = (presets or {}).get(c) or get_preset(c)
@@ -480,8 +479,6 @@ def run_study(
     summary["real_time_factor_median"] = float(np.median([r["real_time_factor"] for r in rows]))
     write_json(out / "summary.json", summary)
     if figures:
-        from vfkit.experiments.figures import distribution_figure, force_distance_figure, loop_paths_figure
-
         pick = [next(r for r in rows if r["condition"] == c) for c in conds]
         force_distance_figure(out / "force_shaft_distance.png", pick)
         loop_paths_figure(out / "loop_paths.png", pick)
@@ -534,8 +531,6 @@ def run_experiment(
     }
     write_json(out / "summary.json", summary)
     if figures:
-        from vfkit.experiments.figures import distribution_figure, force_distance_figure, loop_paths_figure
-
         pick = [next(r for r in rows if r["condition"] == c) for c in conds]
         force_distance_figure(out / "force_shaft_distance.png", pick)
         loop_paths_figure(out / "loop_paths.png", pick)

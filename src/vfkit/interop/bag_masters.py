@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from vfkit.errors import InputFormatError
+from vfkit.errors import ConfigError, InputFormatError
 from vfkit.sim.master_csv import QUAT_TOL, MasterRecording
 
 POSE_TYPES = ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/TransformStamped")
@@ -190,8 +190,6 @@ def recording_from_cli(
 ) -> MasterRecording | None:
     """``vfkit simulate``'s ``--master-bag BAG --pose-topics M1,M2 [--button-topics M1,M2]``:
     the bag's recording, or None when ``--master-csv`` is given instead (one of the two)."""
-    from vfkit.errors import ConfigError
-
     if (master_csv is None) == (master_bag is None):
         raise ConfigError("--master-csv/--master-bag", master_csv or master_bag, "exactly one of the two")
     if master_bag is None:

@@ -35,9 +35,16 @@ from typing import Any
 
 import numpy as np
 
+from vfkit.constraints import VFIConstraint, Zone
 from vfkit.errors import ConfigError, InputFormatError
-from vfkit.fileio import numeric
+from vfkit.fileio import atomic_path, json_safe, numeric, read_json, read_npz
 from vfkit.interop import ros2_messages as msgs
+from vfkit.presets import PRESETS, Preset, build_constraint
+from vfkit.quat import from_matrix
+from vfkit.teleop.master import default_camera
+from vfkit.teleop.metrics import guide_error_series, line_point_distances, segment_distances
+from vfkit.viz.trial_log import load_trial_log
+from vfkit.workspace import build_workspace
 
 #: the joint names of /vfkit/joint_states for two VS050s, in the order of the log's q
 #: (``joint_names(ws)`` for other arms)
@@ -127,8 +134,6 @@ def check_rate(rate_hz: Any) -> float | None:
 
 
 def _read_meta(npz: Path) -> tuple[dict[str, Any], str | None]:
-    from vfkit.fileio import read_json
-
     js = npz.with_suffix(".json")
     if not js.is_file():
         return {}, None
@@ -144,8 +149,6 @@ def _freeze(v: Any) -> Any:
 
 def _preset(meta: dict[str, Any], name: str, where: str) -> Any:
     """The preset the trial ran: its full record in the metadata, else the named built-in."""
-    from vfkit.presets import PRESETS, Preset
-
     rec = meta.get("preset")
     if not isinstance(rec, dict):
         return PRESETS[name]
@@ -203,8 +206,6 @@ def built_in_distances(
     forbidden side (no ``margin_mm`` allowance). Computed whether or not the preset
     enforced the constraint.
     """
-    from vfkit.teleop.metrics import guide_error_series, line_point_distances, segment_distances
-
     t1, l1, t2, l2 = v["tip1"], v["l1"], v["tip2"], v["l2"]
     L1 = ws.robots[0].instrument.length_m
     L2 = ws.robots[1].instrument.length_m
@@ -229,9 +230,6 @@ def extra_constraint_distances(
 ) -> list[tuple[str, np.ndarray, np.ndarray, str]]:
     """Distances of the preset's own ``[[NAME.constraints]]`` (docs/extending.md), by each
     constraint's ``coefficients`` at the states of the logged q (sqrt for a squared one)."""
-    from vfkit.constraints import VFIConstraint, Zone
-    from vfkit.presets import build_constraint
-
     out: list[tuple[str, np.ndarray, np.ndarray, str]] = []
     for i, spec in enumerate(preset.constraints):
         c = build_constraint(spec, ws, where=f"preset.constraints #{i + 1}")
@@ -313,10 +311,6 @@ def export_mcap(
     epoch). Returns a summary: topics with their types, message counts and sources, and
     what the log did not allow to export (``skipped``). See docs/export.md.
     """
-    from vfkit.fileio import atomic_path
-    from vfkit.viz.trial_log import load_trial_log
-    from vfkit.workspace import build_workspace
-
     rate = check_rate(rate_hz)
     out = Path(out_path)
     if out.suffix != ".mcap":
@@ -400,8 +394,6 @@ def export_mcap(
 def _read_times(src: Path, rate: float | None) -> tuple[bool, np.ndarray | None]:
     """(whether the log has q, its t or None): t first, so a bad rate is refused before any
     inverse kinematics runs; a damaged file is refused here in one line (read_npz)."""
-    from vfkit.fileio import read_npz
-
     arrays = read_npz(src)
     has_q = "q" in arrays
     t_log = numeric(arrays["t"], "t", src).ravel() if "t" in arrays else None
@@ -441,8 +433,6 @@ def _joint_state_source(has_q: bool, rate: float | None) -> str:
 # ---------------------------------------------------------------------------------------
 def meta_stream(first_ns: np.ndarray, meta: dict[str, Any], source: str) -> _Stream:
     """``/vfkit/meta``: the metadata as standard JSON, once (latched)."""
-    from vfkit.fileio import json_safe
-
     meta_text = json.dumps(json_safe(meta), separators=(",", ":"), allow_nan=False)  # standard JSON
     return _Stream("/vfkit/meta", "std_msgs/msg/String", first_ns,
                    lambda i, s: msgs.string_msg(meta_text), source, latched=True)
@@ -454,8 +444,6 @@ def tf_static_streams(first_ns: np.ndarray, ws: Any, cam_R: Any, skipped: dict[s
     if cam_R is None:
         skipped["/tf_static"] = "the metadata has no camera_R"
         return []
-    from vfkit.quat import from_matrix
-    from vfkit.teleop.master import default_camera
 
     cam = default_camera(ws.suture_site)
     if not np.allclose(cam.R, np.asarray(cam_R, dtype=float), atol=1e-12):
@@ -544,8 +532,6 @@ def distance_streams(ns: np.ndarray, v: dict[str, np.ndarray], *, ws: Any, prese
     streams = []
     series: list[tuple[str, np.ndarray, np.ndarray, str]] = []
     if all(k in v for k in ("tip1", "l1", "tip2", "l2")):
-        from vfkit.teleop.metrics import guide_error_series
-
         series = built_in_distances(v, ws=ws, preset=preset)
         err = guide_error_series(v, preset.r_guide_m)[0]
         streams.append(_Stream("/vfkit/guidance/guide_error", "std_msgs/msg/Float64", ns,

@@ -20,6 +20,8 @@ import struct
 from collections.abc import Sequence
 from typing import Any
 
+from vfkit.errors import ConfigError
+
 #: CDR, little endian (the representation identifier of ROS 2's default serialisation)
 ENCAPSULATION = b"\x00\x01\x00\x00"
 
@@ -150,8 +152,6 @@ def stamp(t_ns: int) -> tuple[int, int]:
     """builtin_interfaces/Time (sec, nanosec) of a time in ns (sec must fit an int32)."""
     sec, nanosec = divmod(int(t_ns), 1_000_000_000)
     if not -(2**31) <= sec < 2**31:
-        from vfkit.errors import ConfigError
-
         raise ConfigError("stamp", t_ns, "a time whose seconds fit builtin_interfaces/Time's int32")
     return sec, nanosec
 

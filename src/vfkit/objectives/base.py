@@ -13,9 +13,12 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from vfkit import fixedla as fla
+from vfkit.constraints.base import stacked_K
+from vfkit.errors import ConfigError
+from vfkit.kernel import TERM_POSE, KernelTerm
 from vfkit.layout import K_R, K_ROWS, K_T, arm_block
 from vfkit.quat import Array
-from vfkit.robots import RobotState
+from vfkit.robots import RobotState, dq_from_pose
 
 
 class Pose(NamedTuple):
@@ -31,8 +34,6 @@ class Pose(NamedTuple):
 
     def to_dq(self) -> Any:
         """As a dqrobotics ``DQ`` (r + eps 1/2 t r)."""
-        from vfkit.robots import dq_from_pose
-
         return dq_from_pose(self.t, self.r)
 
 
@@ -44,8 +45,6 @@ def register_objective(name: str) -> Any:
     """Class decorator: register an objective term type under ``name`` (for TOML specs)."""
 
     def deco(cls: type) -> type:
-        from vfkit.errors import ConfigError
-
         if name in OBJECTIVE_TYPES and OBJECTIVE_TYPES[name] is not cls:
             taken = OBJECTIVE_TYPES[name].__name__
             raise ConfigError("objective type name", name, f"a name not taken (by {taken})")
@@ -92,7 +91,6 @@ class ObjectiveTerm(ABC):
         implementation of each term); other terms override it."""
         if self.n_rows <= 0:
             raise NotImplementedError(f"{type(self).__name__} defines neither add nor fill_rows")
-        from vfkit.constraints.base import stacked_K
 
         C = np.zeros((self.n_rows, K_ROWS * len(states)))
         b = np.zeros(self.n_rows)
@@ -136,8 +134,6 @@ class PoseTracking(ObjectiveTerm):
             C[3 + j, base + K_R.start + j] = sw[3 + j]  # sqrt(w_r) J_r
 
     def kernel_term(self) -> Any:
-        from vfkit.kernel import TERM_POSE, KernelTerm
-
         params = (float(self._sw[0]), float(self._sw[3]), self._k_t, self._k_r)
         return KernelTerm(TERM_POSE, (self.arm,), params)
 

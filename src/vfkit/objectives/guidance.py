@@ -11,6 +11,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+from vfkit.kernel import TERM_GUIDE, KernelTerm
 from vfkit.layout import arm_geom_block
 from vfkit.objectives.base import ObjectiveTerm, Pose, register_objective
 from vfkit.quat import Array
@@ -45,6 +46,4 @@ class GuidanceCylinder(ObjectiveTerm):
         b[:] = sw * self.eta_guide * (D - self.r_guide_m**2)
 
     def kernel_term(self) -> Any:
-        from vfkit.kernel import TERM_GUIDE, KernelTerm
-
         return KernelTerm(TERM_GUIDE, (0, 1), (math.sqrt(self.weight), self.r_guide_m**2, self.eta_guide))

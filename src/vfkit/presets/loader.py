@@ -12,8 +12,12 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
+from vfkit.constraints import CONSTRAINT_TYPES
+from vfkit.constraints.mesh.loading import mesh_file_from
 from vfkit.errors import ConfigError, did_you_mean
 from vfkit.fileio import read_toml
+from vfkit.objectives import OBJECTIVE_TYPES
+from vfkit.plugins import import_plugins, load_entry_points
 from vfkit.presets.preset import Preset, WhyVFIPreset
 from vfkit.presets.specs import build_constraint, build_objective
 
@@ -77,7 +81,6 @@ def _apply_tables(
     known = {f.name for f in fields(Preset)} - {"name"}
     unchecked = "plugins" in data and not table_prefix and not run_plugins
     if "plugins" in data and not table_prefix and run_plugins:  # modules that register types
-        from vfkit.plugins import import_plugins
 
         import_plugins(data["plugins"], base=Path(where).parent, where=where)
     for name, table in data.items():
@@ -189,10 +192,6 @@ def _constraint_specs(
     """``[[NAME.constraints]]`` (or ``[[NAME.objectives]]``) tables as frozen specs, each
     checked by building it (``unchecked``: a spec of a type not registered is kept as it is,
     the file's plugins not imported)."""
-    from vfkit.constraints import CONSTRAINT_TYPES
-    from vfkit.constraints.mesh.loading import mesh_file_from
-    from vfkit.objectives import OBJECTIVE_TYPES
-
     types: dict[str, Any] = CONSTRAINT_TYPES if kind == "constraints" else OBJECTIVE_TYPES
     build = build_constraint if kind == "constraints" else build_objective
     what = "constraint" if kind == "constraints" else "objective"
@@ -203,8 +202,6 @@ def _constraint_specs(
         where = f"{path}: [[{preset}.{kind}]] #{i + 1}"
         t = spec.get("type")
         if t not in types and kind == "constraints":
-            from vfkit.plugins import load_entry_points
-
             load_entry_points()  # an installed package's types (entry points vfkit.constraints)
         if t not in types and unchecked and isinstance(t, str):
             out.append(tuple(sorted((k, _freeze(v)) for k, v in spec.items())))

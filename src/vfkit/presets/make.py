@@ -8,6 +8,9 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+from vfkit.constraints import JointLimits
+from vfkit.controller import Controller
+from vfkit.controller.servo import SERVO_PRESETS
 from vfkit.presets.preset import Preset
 from vfkit.presets.specs import build_constraint, build_objective
 
@@ -78,9 +81,6 @@ def make_controller(
     ``VFKIT_BACKEND`` environment variable, else "compiled" (see ``Controller``)."""
     import os
 
-    from vfkit.constraints import JointLimits
-    from vfkit.controller import Controller
-
     robots = workspace.robots
     cspecs, ospecs = named_specs(preset)
     ports = getattr(workspace, "ports", (True, True))
@@ -101,8 +101,6 @@ def make_controller(
     )
     servos = getattr(workspace, "servos", None)
     if servos is not None and not all(m is None or m.is_ideal for m in servos):
-        from vfkit.controller.servo import SERVO_PRESETS
-
         ctrl.set_servo(tuple(m or SERVO_PRESETS["ideal"] for m in servos))
     return ctrl
 

@@ -12,7 +12,9 @@ from typing import Any
 import numpy as np
 
 from vfkit import fixedla as fla
+from vfkit.constraints import CONSTRAINT_TYPES
 from vfkit.errors import ConfigError, did_you_mean
+from vfkit.objectives import OBJECTIVE_TYPES
 
 _NAMED_POINTS = ("entry1", "entry2", "suture_site")
 _ARM_NAMES = {1: 0, 2: 1, "R1": 0, "R2": 1}
@@ -190,8 +192,6 @@ def build_constraint(spec: tuple[tuple[str, Any], ...], workspace: Any, *, where
     Errors name the spec, the field and what is allowed."""
     import inspect
 
-    from vfkit.constraints import CONSTRAINT_TYPES
-
     d = dict(spec)
     cls = CONSTRAINT_TYPES[d.pop("type")]
     kwargs = _spec_kwargs(cls, d, workspace, where)
@@ -206,8 +206,6 @@ def build_objective(spec: tuple[tuple[str, Any], ...], workspace: Any, *, where:
     ``build_constraint``; ``arms = [1, 2]`` lists arms. A term with per-arm joint columns
     (``damping``) gets the workspace's joint counts."""
     import inspect
-
-    from vfkit.objectives import OBJECTIVE_TYPES
 
     d = dict(spec)
     cls: Any = OBJECTIVE_TYPES[d.pop("type")]

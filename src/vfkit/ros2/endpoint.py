@@ -18,6 +18,7 @@ from typing import Any
 
 from vfkit.errors import ConfigError
 from vfkit.ros2 import fastcdr, msgs
+from vfkit.ros2.graph import PARTICIPANT_USER_DATA, NodeGraph, check_node_name
 from vfkit.ros2.names import check_topic, dds_topic
 from vfkit.ros2.qos import endpoint_qos
 
@@ -95,8 +96,6 @@ class Ros2Participant:
     ) -> None:
         from cyclonedds.core import Policy, Qos
         from cyclonedds.domain import DomainParticipant
-
-        from vfkit.ros2.graph import PARTICIPANT_USER_DATA, NodeGraph, check_node_name
 
         if node is not None:
             check_node_name(node, namespace)  # before a participant exists

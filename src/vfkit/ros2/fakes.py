@@ -24,11 +24,15 @@ from typing import Any
 
 import numpy as np
 
+from vfkit.controller.servo import ServoArm, ServoModel, get_servo
+from vfkit.errors import ConfigError
+from vfkit.fileio import save_npz
 from vfkit.quat import Array
 from vfkit.ros2 import fastcdr
 from vfkit.ros2 import msgs as _msgs
 from vfkit.ros2.config import Ros2Config
 from vfkit.ros2.endpoint import Ros2Participant, publication_count
+from vfkit.ros2.sched import fifo_process, lock_memory, pin_process
 
 #: the ROS 2 nodes of `vfkit ros2 fake-robot` and `vfkit ros2 fake-master` (namespace /)
 ROBOT_NODE_NAME = "vfkit_fake_robot"
@@ -43,8 +47,6 @@ def _log(msg: str) -> None:
 
 def _pin(config: Ros2Config) -> str:
     """``[ros2].fakes_cpu``: this stand-in's threads on that CPU (said on stderr)."""
-    from vfkit.ros2.sched import pin_process
-
     note = pin_process(config.fakes_cpu)
     if note:
         _log(note)
@@ -54,8 +56,6 @@ def _pin(config: Ros2Config) -> str:
 def _fifo(config: Ros2Config, above: int) -> str:
     """``[ros2].fakes_rt_priority`` (+ ``above``): every thread of this stand-in (its DDS
     threads made by now) SCHED_FIFO (said on stderr)."""
-    from vfkit.ros2.sched import fifo_process
-
     note = fifo_process(config.fakes_rt_priority + above if config.fakes_rt_priority else 0)
     if note:
         _log(note)
@@ -64,8 +64,6 @@ def _fifo(config: Ros2Config, above: int) -> str:
 
 def _lock(config: Ros2Config) -> str:
     """``[ros2].lock_memory``: this stand-in's pages locked in RAM (said on stderr)."""
-    from vfkit.ros2.sched import lock_memory
-
     note = lock_memory(config.lock_memory)
     if note:
         _log(note)
@@ -101,8 +99,6 @@ def _sleep_until(t: float) -> None:
 def _servo_arm(workspace: Any, servo: Any, n: list[int], q0: Array, dt: float) -> Any:
     """The fake robot's servos: ``servo`` (a model or a preset name) for both arms, else the
     workspace's models; None when every arm is ideal."""
-    from vfkit.controller.servo import ServoArm, ServoModel, get_servo
-
     if isinstance(servo, str):
         servo = get_servo(servo, where="--servo")
     models = (servo, servo) if isinstance(servo, ServoModel) else getattr(workspace, "servos", None)
@@ -136,8 +132,6 @@ class FakeRobot:
         self.n = [r.n for r in workspace.robots]
         q_start = np.asarray(workspace.q0 if q0 is None else q0, dtype=float)
         if q_start.shape != (sum(self.n),):
-            from vfkit.errors import ConfigError
-
             raise ConfigError("q0", q_start.tolist(), f"{sum(self.n)} joint positions (rad), both arms")
         self.q = [q_start[sum(self.n[:a]) : sum(self.n[: a + 1])].copy() for a in range(2)]
         self.q_dot = [np.zeros(k) for k in self.n]
@@ -254,7 +248,6 @@ class FakeRobot:
             if record:
                 t = np.array([h[0] for h in self.history])
                 q = np.array([h[1] for h in self.history]) if self.history else np.zeros((0, sum(self.n)))
-                from vfkit.fileio import save_npz
 
                 # t: time.monotonic() (one clock for every process of the machine)
                 save_npz(Path(record), {"t_monotonic": t, "q": q})
@@ -364,7 +357,6 @@ class FakeMaster:
         finally:
             _gc_restore(gc_on)
             if log:
-                from vfkit.fileio import save_npz
 
                 w = self.wrenches
                 save_npz(

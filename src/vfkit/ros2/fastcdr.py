@@ -18,6 +18,8 @@ from typing import Any, NoReturn
 import numpy as np
 from cyclonedds.core import InstanceState, SampleState, ViewState
 
+from vfkit.interop.ros2_messages import CdrWriter
+
 try:  # the binding's C entry points (cyclonedds 11)
     from cyclonedds._clayer import ddspy_take, ddspy_write
 except ImportError:  # pragma: no cover - another binding version: the slow, safe path
@@ -310,8 +312,6 @@ def float64_data(data: bytes) -> tuple[float, ...]:
 
 
 def _writer(sec: int, nanosec: int, frame_id: str) -> Any:
-    from vfkit.interop.ros2_messages import CdrWriter
-
     w = CdrWriter()
     w.int32(sec)
     w.uint32(nanosec)

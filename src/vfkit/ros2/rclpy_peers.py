@@ -19,6 +19,8 @@ import sys
 import time
 from typing import Any
 
+from vfkit.workspace import build_workspace
+
 ARMS = ("/vfkit/R1", "/vfkit/R2")
 MASTERS = ("/vfkit/M1", "/vfkit/M2")
 #: the joints of each arm as vfkit's fake robot names them (vfkit.ros2.config.default_joint_names)
@@ -65,8 +67,6 @@ def robot(args: argparse.Namespace) -> dict[str, Any]:
     if args.q0:
         q0 = [float(x) for x in args.q0.split(",")]
     else:
-        from vfkit.workspace import build_workspace
-
         q0 = [float(x) for x in build_workspace().q0]
     q = [q0[:N_JOINTS], q0[N_JOINTS:]]
     names = [[f"R{a + 1}_joint{j + 1}" for j in range(N_JOINTS)] for a in range(2)]

@@ -46,7 +46,14 @@ from typing import Any
 import numpy as np
 
 from vfkit.errors import ConfigError
+from vfkit.interop import mcap_export as mx
+from vfkit.interop import ros2_messages as msgs
+from vfkit.interop.mcap_export import BagWriter, meta_stream, tf_static_streams, time_order
 from vfkit.quat import Array
+from vfkit.teleop.master import default_camera
+from vfkit.web import Guard, display_address, new_token, remote_warning
+from vfkit.web.proxy import GuardedProxy, self_signed
+from vfkit.workspace import workspace_to_dict
 
 #: the writer thread takes the rows this often (s)
 DRAIN_S = 0.02
@@ -171,8 +178,6 @@ class Telemetry:
     def start(self) -> None:
         """Open the file and start the server (errors here, before the loop runs), then the
         writer thread."""
-        from vfkit.interop.mcap_export import BagWriter
-
         if self.out is not None:
             self.path = partial_path(self.out)
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -198,9 +203,6 @@ class Telemetry:
         """The SDK's server on 127.0.0.1 behind TLS only this run can open, and in front of it
         the run's guard on ``foxglove_host:foxglove_port`` (``vfkit.web.proxy``): Host, Origin
         (this machine's pages or Foxglove's web app) and the token in ``?token=``."""
-        from vfkit.web import Guard, display_address, new_token, remote_warning
-        from vfkit.web.proxy import GuardedProxy, self_signed
-
         cert, key = self_signed()
         ctx = foxglove.Context()
         try:
@@ -341,10 +343,6 @@ class Telemetry:
 
     def _latched(self) -> list[Any]:
         """/vfkit/meta and /tf_static at the loop's t = 0 (once the first cycle fixed it)."""
-        from vfkit.interop.mcap_export import meta_stream, tf_static_streams
-        from vfkit.teleop.master import default_camera
-        from vfkit.workspace import workspace_to_dict
-
         cam = default_camera(self.ws.suture_site)
         self.meta = {
             "source": "vfkit ros2 run",
@@ -386,8 +384,6 @@ class Telemetry:
     def streams(self, rows: Array) -> list[Any]:
         """The export's channels (joint states, tooltip and target poses, master wrenches,
         guide error, constraint distances and margins) of ``rows``."""
-        from vfkit.interop import mcap_export as mx
-
         c = self.lay.cols
         t = rows[:, 0]
         ns = self.start_ns + np.rint(t * 1e9).astype(np.int64)
@@ -420,9 +416,6 @@ class Telemetry:
                 self.rows_streamed += int(pick.sum())
 
     def _fox_log(self, streams: list[Any], stamp_ns: int | None = None) -> None:
-        from vfkit.interop import ros2_messages as msgs
-        from vfkit.interop.mcap_export import time_order
-
         foxglove, ctx, _ = self._fox
         streams = [s for s in streams if len(s.times_ns)]
         chans = []

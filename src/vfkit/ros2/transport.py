@@ -24,8 +24,9 @@ from typing import Any, NamedTuple
 from vfkit.errors import ConfigError
 from vfkit.ros2 import fastcdr
 from vfkit.ros2.config import TRANSPORTS
-from vfkit.ros2.endpoint import domain_id, type_of
-from vfkit.ros2.names import check_topic
+from vfkit.ros2.endpoint import Ros2Participant, domain_id, type_of
+from vfkit.ros2.graph import check_node_name
+from vfkit.ros2.names import TOPIC_PREFIX, check_topic
 
 #: what rmw_dds_common names an endpoint whose participant it cannot tie to a node
 BARE_DDS = "_CREATED_BY_BARE_DDS_APP_"
@@ -38,8 +39,6 @@ def participant(transport: str, node: str, *, gid_size: int = 16, namespace: str
     """The node's participant on ``transport`` (``TRANSPORTS``): a Cyclone ``Ros2Participant``
     or an ``RclpyParticipant``; ConfigError naming ``[ros2].transport`` otherwise."""
     if transport == "cyclone":
-        from vfkit.ros2.endpoint import Ros2Participant
-
         return Ros2Participant(node=node, namespace=namespace, gid_size=gid_size)
     if transport == "rclpy":
         return RclpyParticipant(node, namespace)
@@ -178,8 +177,6 @@ class RclpyParticipant:
     graph = None
 
     def __init__(self, node: str, namespace: str = "/", domain: int | None = None) -> None:
-        from vfkit.ros2.graph import check_node_name
-
         self.name, self.namespace = check_node_name(node, namespace)
         self.domain = domain_id() if domain is None else int(domain)
         rclpy = _rclpy()
@@ -219,8 +216,6 @@ class RclpyParticipant:
     def other_publishers(self, dds_topics: Sequence[str], wait_s: float = 0.5) -> dict[str, int]:
         """``guards.other_publishers`` from rmw's graph: the other nodes' (and bare DDS
         participants') publishers on ``dds_topics`` ("rt/..."), as seen after ``wait_s``."""
-        from vfkit.ros2.names import TOPIC_PREFIX
-
         topics = {t: t[len(TOPIC_PREFIX):] for t in dds_topics}
         t_end = time.monotonic() + wait_s
         seen: dict[str, int] = {}

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from vfkit.sweep.stats import POWER_NS, _sort_key, operator_means
+from vfkit.sweep.table import read_table
 
 
 def _plt() -> Any:
@@ -41,8 +42,6 @@ class _Data:
     """The table and spec of a sweep directory, with the groupings the report needs."""
 
     def __init__(self, out: Path) -> None:
-        from vfkit.sweep.table import read_table
-
         self.out = out
         self.spec = json.loads((out / "sweep.json").read_text())
         run = out / "run.json"

@@ -9,9 +9,11 @@ from pathlib import Path
 from typing import Any
 
 from vfkit.errors import ConfigError, RunInterruptedError, did_you_mean
+from vfkit.experiments.study import progress_note
 from vfkit.fileio import write_json
 from vfkit.procs import stop_reason
 from vfkit.sweep.engines import ENGINES, import_ray, run_local, run_ray
+from vfkit.sweep.report import render_report
 from vfkit.sweep.spec import PRESET_PARAMETERS, SweepSpec, build_plan, load_spec
 from vfkit.sweep.table import PartWriter, build_rows, read_parts, write_table
 
@@ -90,8 +92,6 @@ def run_sweep(
     by_key = {p.key: p for p in plan}
     todo = [(p.key, p.task) for p in plan if p.key not in results]
     if resume:
-        from vfkit.experiments.study import progress_note
-
         progress_note(progress, f"resume {out}: kept {resumed}, running {len(todo)}")
     _start_progress(progress, len(plan), resumed)
     writer = PartWriter(out)
@@ -125,8 +125,6 @@ def run_sweep(
     write_json(out / RUN_JSON, info, indent=2)
     result: dict[str, Any] = {"out": str(out), "table": str(table), **info}
     if report:
-        from vfkit.sweep.report import render_report
-
         summary = render_report(out)
         result["report"] = str(out / "report.md")
         result["summary"] = summary

@@ -38,9 +38,11 @@ import numpy as np
 from vfkit.errors import ConfigError, did_you_mean
 from vfkit.experiments.study import Task, williams_sequences
 from vfkit.fileio import read_toml
-from vfkit.presets import PRESETS, Preset
+from vfkit.presets import PRESETS, Preset, load_presets, presets_from_tables
+from vfkit.sim import operators
 from vfkit.sim.operators import OperatorProfile
 from vfkit.sweep.dists import DISTRIBUTIONS, Dist, _is_num, parse_dist  # noqa: F401 - DISTRIBUTIONS handed on
+from vfkit.workspace import workspace_from_table, workspace_to_dict
 
 OPERATOR_TAG = 0x5E1EC7
 DESIGN_TAG = 0xDE5196
@@ -105,7 +107,6 @@ def operator_models() -> tuple[str, ...] | None:
     names = {f.name: f for f in fields(OperatorProfile)}
     if "model" not in names:
         return None
-    from vfkit.sim import operators
 
     for attr in ("OPERATOR_MODELS", "MODELS"):
         v = getattr(operators, attr, None)
@@ -225,8 +226,6 @@ def _int(v: Any, where: str, lo: int, what: str) -> int:
 def _presets(data: Mapping[str, Any], src: str, base_dir: Path) -> dict[str, Preset]:
     """Built-in presets, with ``presets = "FILE.toml"`` (vfkit.presets.load_presets) or
     inline ``[presets.NAME]`` tables of the same form (docs/toml.md)."""
-    from vfkit.presets import load_presets
-
     v = data.get("presets")
     if v is None:
         return dict(PRESETS)
@@ -237,7 +236,6 @@ def _presets(data: Mapping[str, Any], src: str, base_dir: Path) -> dict[str, Pre
         return load_presets(p)
     if not isinstance(v, Mapping):
         raise ConfigError(f"{src}: presets", v, "a preset TOML file name or [presets.NAME] tables")
-    from vfkit.presets import presets_from_tables
 
     return presets_from_tables(dict(v), where=src, table_prefix="presets.")
 
@@ -591,11 +589,8 @@ def _show(values: Mapping[str, Any]) -> str:
 
 
 def _workspace_fn() -> Any:
-    try:
-        from vfkit import workspace as wsmod
-    except ImportError:  # pragma: no cover
-        return None
-    return getattr(wsmod, "workspace_from_table", None)
+    """The workspace's table reader (what a design point's workspace is built with)."""
+    return workspace_from_table
 
 
 def point_workspace(spec: SweepSpec, index: int, values: Mapping[str, Any]) -> Any:
@@ -682,8 +677,6 @@ class Planned:
 
 def fingerprint(task: Task) -> str:
     """Everything that decides a trial's outcome (resume keeps a saved row only if it matches)."""
-    from vfkit.workspace import workspace_to_dict
-
     key = dataclasses.replace(task, log_path=None, workspace=None)
     ws = (
         json.dumps(workspace_to_dict(task.workspace), sort_keys=True, default=str)

@@ -23,7 +23,9 @@ from pathlib import Path
 from typing import Any
 
 from vfkit.errors import ConfigError
-from vfkit.fileio import read_json
+from vfkit.fileio import json_safe, read_json
+from vfkit.studyformat import PAPER_TABLE_II, TRIAL_COLUMNS, summarize
+from vfkit.tlx import SUBSCALES, workload_table
 from vfkit.userstudy.session import SESSION_FILE, tlx_forms
 
 
@@ -32,7 +34,6 @@ def _rows_of(logs: Path) -> list[dict[str, Any]]:
     for p in sorted(logs.glob("*.result.json")):
         if ".partial" in p.name:
             continue
-        from vfkit.studyformat import TRIAL_COLUMNS
 
         data = read_json(p)
         if not isinstance(data, dict) or not isinstance(data.get("row"), dict):
@@ -118,9 +119,6 @@ def load_study(dirs: Sequence[str | Path]) -> dict[str, Any]:
 
 def analyse(dirs: Sequence[str | Path]) -> dict[str, Any]:
     """The tables of ``dirs`` (see the module docstring)."""
-    from vfkit.studyformat import summarize
-    from vfkit.tlx import workload_table
-
     data = load_study(dirs)
     conds = [c for c in data["conditions"] if any(r["condition"] == c for r in data["rows"])]
     formed = {f["condition"] for f in data["forms"]}
@@ -143,8 +141,6 @@ def render_tables(res: dict[str, Any], simulated: dict[str, Any] | None = None) 
     """The tables as markdown: per condition the people's (and, given ``simulated``, the
     simulated operators') time and error beside the paper's Table II, collisions, the
     workload, and the Wilcoxon p values."""
-    from vfkit.studyformat import PAPER_TABLE_II
-
     conds = list(res["conditions"])
     L = [f"Participants: {len(res['participants'])}, trials: {res['trials']}", ""]
     head = "| | " + " | ".join(conds) + " |"
@@ -168,8 +164,6 @@ def render_tables(res: dict[str, Any], simulated: dict[str, Any] | None = None) 
     line("trials (completed)", [f"{C[c]['trials']} ({C[c]['completed']})" for c in conds])
     w = res.get("workload")
     if w:
-        from vfkit.tlx import SUBSCALES
-
         for s in (*SUBSCALES, "raw", "weighted", "summed"):
             line(f"TLX {s}", [_f(w["conditions"][c][s], 1) for c in conds])
     L += ["", "Wilcoxon signed-rank (two-tailed) p:", "", "| pair | time | error | workload (summed) |",
@@ -181,6 +175,4 @@ def render_tables(res: dict[str, Any], simulated: dict[str, Any] | None = None) 
 
 
 def json_text(res: dict[str, Any]) -> str:
-    from vfkit.fileio import json_safe
-
     return json.dumps(json_safe(res), indent=2, allow_nan=False)

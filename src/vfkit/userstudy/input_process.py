@@ -37,7 +37,11 @@ from typing import Any
 
 import numpy as np
 
-from vfkit.procs import stop_child
+from vfkit.fileio import loads_bounded
+from vfkit.procs import bind_to_parent, stop_child
+from vfkit.userstudy.devices import DEVICES, RateIntegrator
+from vfkit.viz import control_process as cp
+from vfkit.web import guarded, tokens_equal
 
 #: SCHED_FIFO priority of the input process: above every normal process (the browser),
 #: below the control loop's (``control_process._realtime_priority``: 10)
@@ -69,8 +73,6 @@ class _Inputs:
     """The integrator and the table, shared by the socket's threads and the commands."""
 
     def __init__(self, table: np.ndarray, camera_R: Any, home: Any, *, leased: bool = True) -> None:
-        from vfkit.userstudy.devices import RateIntegrator
-
         self.table = table
         home = [np.asarray(h, dtype=float) for h in home]
         self.rates = RateIntegrator(np.asarray(camera_R, dtype=float), home)
@@ -80,24 +82,17 @@ class _Inputs:
         self.sockets: set[Any] = set()
 
     def writer_ok(self, lease: str | None) -> bool:
-        from vfkit.web import tokens_equal
-
         if not self.leased:
             return True
         cur = self.lease
         return cur is not None and tokens_equal(lease, cur)
 
     def _write(self, fields: dict[int, Any]) -> None:
-        from vfkit.viz import control_process as cp
-
         cp.write_seq(self.table, cp.IN_SEQ, fields)
 
     def samples(self, body: dict[str, Any]) -> int:
         """One message's samples (``StudyServer.inputs``): integrated, the handles written;
         how many were used (a malformed sample is dropped and counted as rejected)."""
-        from vfkit.userstudy.devices import DEVICES
-        from vfkit.viz import control_process as cp
-
         samples = body.get("samples")
         if not isinstance(samples, list):
             return 0
@@ -120,8 +115,6 @@ class _Inputs:
         return used
 
     def command(self, msg: tuple[Any, ...]) -> Any:
-        from vfkit.viz import control_process as cp
-
         kind = msg[0]
         if kind == "push":  # the study server's own write (a dragged handle, the preset)
             with self.lock:
@@ -166,13 +159,9 @@ def input_main(
     import os
     import signal
 
-    from vfkit.viz import control_process as cp
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the study server's
     signal.signal(signal.SIGTERM, cp._on_sigterm)
     if parent_pid is not None:
-        from vfkit.procs import bind_to_parent
-
         bind_to_parent(parent_pid)
     prio = _priority()
     shm = shared_memory.SharedMemory(name=shm_name)
@@ -183,8 +172,6 @@ def input_main(
         inp = _Inputs(np.ndarray((cp.SIZE,), dtype=np.float64, buffer=shm.buf), camera_R, home,
                       leased=guard is not None)
 
-        from vfkit.fileio import loads_bounded
-        from vfkit.web import guarded
 
         def handler(ws: Any) -> None:
             from urllib.parse import parse_qs, urlsplit

@@ -45,11 +45,17 @@ from typing import Any
 import numpy as np
 
 from vfkit.errors import ConfigError, VfkitError
-from vfkit.userstudy.devices import DEVICES
+from vfkit.fileio import json_safe, loads_bounded
+from vfkit.tlx import PAIRS, SUBSCALE_TEXT, SUBSCALES
+from vfkit.userstudy.devices import DEVICES, InputStats
+from vfkit.userstudy.input_process import InputProcess
+from vfkit.userstudy.page import PAGE
 from vfkit.userstudy.protocol import Protocol
 from vfkit.userstudy.session import Session
 from vfkit.viz import control_process as cp
+from vfkit.viz.demo import OVERVIEW_CAMERA, DemoServer
 from vfkit.web import TOKEN_HEADER, Guard, check_bind, display_address, new_token, tokens_equal
+from vfkit.web.guard import token_from_query
 
 #: the header the writer's requests carry its lease in
 LEASE_HEADER = "X-Vfkit-Lease"
@@ -68,8 +74,6 @@ class StudyServer:
         port: int = 8080, viser_port: int = 0, control_cpu: int | None = None, token: str | None = None,
         allow_remote: bool = False,
     ) -> None:
-        from vfkit.viz.demo import DemoServer
-
         check_bind(host, allow_remote=allow_remote)
         self.token = token or new_token()
         self.protocol = protocol
@@ -138,8 +142,6 @@ class StudyServer:
         operators' view in the paper: the camera the masters' motion is mapped in) or at
         the overview (the study page shows both views; a viser page opened on its own has
         the buttons)."""
-        from vfkit.viz.demo import OVERVIEW_CAMERA
-
         d = self.demo
         d._cond.visible = False
         d._reset_button.visible = False
@@ -178,8 +180,6 @@ class StudyServer:
         """The input process (``vfkit.userstudy.input_process``): the page's samples'
         WebSocket, and from now on the one writer of the control loop's input table (the
         demo's own writes, a handle dragged in a view, go through it)."""
-        from vfkit.userstudy.input_process import InputProcess
-
         d = self.demo
         assert d._shm is not None  # the control process runs (demo.start)
         assert self.guard is not None
@@ -332,8 +332,6 @@ class StudyServer:
 
     # -- the page's requests ---------------------------------------------------------------
     def state(self) -> dict[str, Any]:
-        from vfkit.tlx import PAIRS, SUBSCALE_TEXT, SUBSCALES
-
         s = self.session
         step = s.current
         order = s.state["order"]
@@ -390,8 +388,6 @@ class StudyServer:
         return self.input.inputs({"device": str(body.get("device", "")), "samples": samples[:256]})
 
     def _input_stats(self) -> dict[str, Any]:
-        from vfkit.userstudy.devices import InputStats
-
         return self.input.stats() if self.input is not None else InputStats().as_dict()
 
 
@@ -456,15 +452,11 @@ class _Handler(BaseHTTPRequestHandler):
             pass  # a page closed or reloaded while its request was answered
 
     def _json(self, code: int, data: Any) -> None:
-        from vfkit.fileio import json_safe
-
         self._send(code, json.dumps(json_safe(data), allow_nan=False).encode())
 
     def _refused(self) -> bool:
         """The guard (``vfkit.web``): a request of another Host, Origin or without this run's
         token is answered 403 with the reason (and nothing else is done)."""
-        from vfkit.web.guard import token_from_query
-
         g = self.study.guard
         hosts, origins = self.headers.get_all("Host") or [], self.headers.get_all("Origin") or []
         tokens = self.headers.get_all(TOKEN_HEADER) or []
@@ -480,7 +472,6 @@ class _Handler(BaseHTTPRequestHandler):
         return True
 
     def do_GET(self) -> None:  # noqa: N802 - http.server's name
-        from vfkit.userstudy.page import PAGE
 
         if self._refused():
             return
@@ -501,7 +492,6 @@ class _Handler(BaseHTTPRequestHandler):
         n = int(self.headers.get("Content-Length", "0"))
         if not 0 <= n <= MAX_BODY:
             raise ConfigError("Content-Length", n, f"at most {MAX_BODY} bytes")
-        from vfkit.fileio import loads_bounded
 
         body = loads_bounded(self.rfile.read(n) or b"{}", what="the request body")
         if not isinstance(body, dict):

@@ -7,16 +7,15 @@ from __future__ import annotations
 import argparse
 import sys
 
+from vfkit import procs
 from vfkit.errors import ConfigError
+from vfkit.userstudy.live import StudyServer
+from vfkit.userstudy.protocol import load_protocol, participant_number
+from vfkit.web import remote_warning
 
 
 def run_live(args: argparse.Namespace) -> int:
     """The command (``vfkit.experiments.commands`` parses its flags)."""
-    from vfkit import procs
-    from vfkit.userstudy.live import StudyServer
-    from vfkit.userstudy.protocol import load_protocol, participant_number
-    from vfkit.web import remote_warning
-
     if not args.participant:
         raise ConfigError("--participant", None, "a participant ID with --live (P07)")
     participant_number(args.participant)

@@ -19,7 +19,9 @@ from pathlib import Path
 from typing import Any
 
 from vfkit.errors import ConfigError
-from vfkit.presets import Preset
+from vfkit.fileio import read_toml
+from vfkit.presets import PRESETS, Preset, load_presets
+from vfkit.studyformat import williams_sequences
 
 #: a participant ID: a pseudonym of letters, digits, '-' or '_' that ends in the participant number
 #: a participant ID, matched whole (``fullmatch``: no trailing newline) and ASCII only (no
@@ -70,9 +72,6 @@ def default_protocol_path() -> Path:
 def load_protocol(path: str | Path | None = None) -> Protocol:
     """The protocol of ``path`` (default: the package's); every mistake is a ConfigError
     naming the file and the field (``study.trials_per_condition``)."""
-    from vfkit.fileio import read_toml
-    from vfkit.presets import PRESETS, load_presets
-
     p = Path(path) if path is not None else default_protocol_path()
     data = read_toml(p, "a protocol file (TOML)")
     where = str(p)
@@ -148,7 +147,5 @@ def participant_number(participant: str) -> int:
 def condition_order(protocol: Protocol, number: int) -> tuple[str, ...]:
     """The conditions in participant ``number``'s order (Williams sequence (number - 1) mod
     len, as the simulated study's operator number - 1 in its first block)."""
-    from vfkit.studyformat import williams_sequences
-
     seqs = williams_sequences(len(protocol.conditions))
     return tuple(protocol.conditions[i] for i in seqs[(number - 1) % len(seqs)])

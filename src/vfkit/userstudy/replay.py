@@ -14,18 +14,18 @@ from typing import Any
 
 import numpy as np
 
+from vfkit.teleop import default_camera
+from vfkit.userstudy.devices import RateIntegrator
+from vfkit.userstudy.recorder import LiveTrialRecorder
+from vfkit.viz.control_process import DT, IN_CLUTCH, IN_HPOS, IN_STOP, _Control
+from vfkit.viz.demo import HANDLE_OFFSETS
+from vfkit.workspace import build_workspace
+
 
 def replay_samples(
     samples: Sequence[dict[str, Any]], preset: Any, *, ws: Any = None, timeout_s: float = 10.0,
 ) -> tuple[dict[str, np.ndarray], dict[str, Any], Any]:
     """(arrays, meta, workspace) of the trial the samples drive (times from the first)."""
-    from vfkit.teleop import default_camera
-    from vfkit.userstudy.devices import RateIntegrator
-    from vfkit.userstudy.recorder import LiveTrialRecorder
-    from vfkit.viz.control_process import DT, IN_CLUTCH, IN_HPOS, IN_STOP, _Control
-    from vfkit.viz.demo import HANDLE_OFFSETS
-    from vfkit.workspace import build_workspace
-
     ws = ws or build_workspace()
     cam = default_camera(ws.suture_site)
     q = ws.q0.copy()

@@ -24,6 +24,9 @@ import numpy as np
 
 from vfkit.errors import ConfigError
 from vfkit.fileio import read_json, write_json
+from vfkit.teleop.metrics import trial_metrics
+from vfkit.teleop.record import TrialLog, derived_series, extremes
+from vfkit.tlx import score
 from vfkit.userstudy.protocol import Protocol, condition_order, participant_number
 
 SESSION_FILE = "session.json"
@@ -123,8 +126,6 @@ class Session:
         if kind == "done":
             raise ConfigError("step", index, "a step before the end (the session is done)")
         if kind == "tlx":
-            from vfkit.tlx import score
-
             sc = score(result.get("ratings", {}), result.get("choices"))
             result = {"ratings": sc.ratings, "choices": dict(result.get("choices") or {}), **sc.as_dict()}
         elif kind == "consent" and result.get("consent") is not True:
@@ -145,9 +146,6 @@ class Session:
     ) -> dict[str, Any]:
         """A finished trial of step ``index``: its log and metrics row saved as the simulated
         study saves them, then the step marked done. Returns the row."""
-        from vfkit.teleop.metrics import trial_metrics
-        from vfkit.teleop.record import derived_series, extremes
-
         step = self.state["steps"][index]
         if step["kind"] not in ("trial", "practice") or index != self.position:
             raise ConfigError("step", index, f"the current trial step ({self.position})")
@@ -176,8 +174,6 @@ def save_log(
     *, every: int,
 ) -> None:
     """``path.npz`` / ``path.json`` exactly as ``vfkit.teleop.record.TrialLog.save`` writes them."""
-    from vfkit.teleop.record import TrialLog
-
     class _Given(TrialLog):
         def __init__(self) -> None:
             self.k = len(arrays["t"])

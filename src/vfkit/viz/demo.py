@@ -37,6 +37,7 @@ from vfkit.teleop import default_camera
 from vfkit.viz import control_process as cp
 from vfkit.viz.overlay import build_overlay
 from vfkit.viz.trial_log import TrialLog, load_trial_log
+from vfkit.web import TOKEN_PATH, Guard, ViserWriter, check_bind, display_address, new_token, start_viser
 from vfkit.workspace import Workspace, build_workspace
 
 DT = 1e-3
@@ -200,8 +201,6 @@ class DemoServer:
         in the page's address (default: a new one; ``vfkit.web``); ``allow_remote``: listen
         on a ``host`` beyond loopback; ``writer``: ``"first"`` (the first page connected
         controls the demo, the others view) or ``"none"`` (every page views: the study)."""
-        from vfkit.web import check_bind, new_token
-
         check_bind(host, allow_remote=allow_remote)
         if writer not in ("first", "none"):
             raise ConfigError("writer", writer, '"first" or "none"')
@@ -700,20 +699,14 @@ class DemoServer:
     @property
     def view_path(self) -> str:
         """The path of the page (with the run's token: ``vfkit.web``), ending in ``/``."""
-        from vfkit.web import TOKEN_PATH
-
         return f"{TOKEN_PATH}{self.token}/"
 
     @property
     def url(self) -> str:
         """The address a person opens (the token in its path)."""
-        from vfkit.web import display_address
-
         return f"http://{display_address(self.host)}:{self.port}{self.view_path}"
 
     def start(self) -> None:
-        from vfkit.web import Guard, ViserWriter, start_viser
-
         guard = Guard.for_host(self.host, token=self.token)
         server = start_viser(guard, host=self.host, port=self.requested_port, verbose=False)
         self.server = server

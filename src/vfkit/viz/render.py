@@ -26,6 +26,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402  (MUJOCO_GL must be set before the import)
 
 from vfkit.mjscene import Scene, build_scene  # noqa: E402
+from vfkit.teleop.master import default_camera
 from vfkit.workspace import Workspace, build_workspace  # noqa: E402
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
@@ -69,8 +70,6 @@ class TrialRenderer:
         self, *, ws: Workspace | None = None, preset: Preset, width: int = 480, height: int = 360,
         scene: Scene | None = None,
     ) -> None:
-        from vfkit.teleop.master import default_camera
-
         self.ws = ws or build_workspace()
         cam = default_camera(self.ws.suture_site)
         self.scene = scene or build_scene(

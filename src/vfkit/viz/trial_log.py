@@ -18,9 +18,11 @@ from typing import Any
 import numpy as np
 
 from vfkit.errors import ConfigError, InputFormatError
-from vfkit.fileio import numeric, read_json, read_npz
-from vfkit.presets import PRESETS
+from vfkit.fileio import atomic_path, numeric, read_json, read_npz
+from vfkit.ik import solve_tip_direction
+from vfkit.presets import PRESETS, preset_from_dict
 from vfkit.quat import Array
+from vfkit.workspace import build_workspace, workspace_from_dict
 
 
 @dataclass(frozen=True)
@@ -50,8 +52,6 @@ class TrialLog:
 def save_trial_log(path: str | Path, *, t: Array, q: Array, preset: str, **extra: Array) -> None:
     """The log as an .npz (``.npz`` added to a name without it, as numpy does), written
     atomically (``vfkit.fileio.atomic_path``)."""
-    from vfkit.fileio import atomic_path
-
     p = Path(path)
     if p.suffix != ".npz":
         p = p.with_name(p.name + ".npz")
@@ -76,9 +76,6 @@ def _preset_from_json(p: Path) -> str:
 def _q_from_tips(
     t: Array, data: dict[str, np.ndarray], rate_hz: float, ws: Any = None
 ) -> tuple[Array, Array]:
-    from vfkit.ik import solve_tip_direction
-    from vfkit.workspace import build_workspace
-
     ws = ws or build_workspace()
     nq = len(ws.q0)
     if len(t) < 2:
@@ -155,7 +152,6 @@ def _recorded_workspace(p: Path) -> Any:
     rec = _recorded_meta(p).get("workspace")
     if rec is None:
         return None
-    from vfkit.workspace import workspace_from_dict
 
     return workspace_from_dict(rec, where=f"{p.with_suffix('.json')}: workspace")
 
@@ -165,7 +161,6 @@ def _recorded_preset(p: Path) -> Any:
     rec = _recorded_meta(p).get("preset")
     if not isinstance(rec, dict):
         return None
-    from vfkit.presets import preset_from_dict
 
     return preset_from_dict(rec, where=f"{p.with_suffix('.json')}: preset")
 

@@ -15,7 +15,9 @@ from __future__ import annotations
 import threading
 from typing import Any
 
-from vfkit.procs import stop_child
+from vfkit.errors import ConfigError
+from vfkit.procs import bind_to_parent, stop_child
+from vfkit.web.ws import guarded
 
 #: the WebSocket subprotocols relayed (the Foxglove SDK's)
 FOXGLOVE_SUBPROTOCOLS = ("foxglove.sdk.v1", "foxglove.websocket.v1")
@@ -56,12 +58,8 @@ def proxy_main(host: str, port: int, upstream_port: int, cert_pem: bytes, guard:
     import websockets
     from websockets.asyncio.server import serve
 
-    from vfkit.web.ws import guarded
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's
     if parent_pid is not None:
-        from vfkit.procs import bind_to_parent
-
         bind_to_parent(parent_pid)
     tls = ssl.create_default_context(cadata=cert_pem.decode())
 
@@ -117,8 +115,6 @@ class GuardedProxy:
     def __init__(self, *, host: str, port: int, upstream_port: int, cert_pem: bytes, guard: Any) -> None:
         import multiprocessing as mp
         import os
-
-        from vfkit.errors import ConfigError
 
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe(duplex=True)

@@ -11,6 +11,8 @@ from typing import Any
 import numpy as np
 
 from vfkit import fixedla as fla
+from vfkit.chain import Chain, with_tool_offset
+from vfkit.errors import ConfigError
 from vfkit.quat import Array
 from vfkit.robots import Instrument
 from vfkit.workspace.build import ArmPlacement
@@ -18,8 +20,6 @@ from vfkit.workspace.keys import _ARM_KEYS, _DH_KEYS, _INSTRUMENT_KEYS, _check_k
 
 
 def _instrument(table: Any, where: str) -> Instrument:
-    from vfkit.errors import ConfigError
-
     it = _check_keys(table, _INSTRUMENT_KEYS, where)
     d = Instrument()
     length = _num(it["length_mm"], f"{where}.length_mm") * 1e-3 if "length_mm" in it else d.length_m
@@ -33,8 +33,6 @@ def _instrument(table: Any, where: str) -> Instrument:
 
 
 def _arm(table: Any, where: str, base_dir: str | Path | None = None) -> ArmPlacement:
-    from vfkit.errors import ConfigError
-
     a = _check_keys(table, _ARM_KEYS, where)
     kw: dict[str, Any] = {}
     for key, field_name, scale in (("tip_mm", "tip", 1e-3), ("entry_point_mm", "entry_point", 1e-3),
@@ -65,8 +63,6 @@ def _arm(table: Any, where: str, base_dir: str | Path | None = None) -> ArmPlace
         kw["dh"] = _dh(a["dh"], f"{where}.dh")
         prismatic = kw["dh"][4] != 0.0
     elif "mdh" in a:
-        from vfkit.chain import Chain
-
         kw["chain"] = Chain.from_mdh(_dh(a["mdh"], f"{where}.mdh"), source=f"{where}.mdh")
     elif "urdf" in a:
         kw["chain"] = _urdf_chain(a, where, base_dir)
@@ -76,7 +72,6 @@ def _arm(table: Any, where: str, base_dir: str | Path | None = None) -> ArmPlace
     if "tool_offset_mm" in a:
         if "chain" not in kw:
             raise ConfigError(f"{where}.tool_offset_mm", a["tool_offset_mm"], "given with mdh or urdf only")
-        from vfkit.chain import with_tool_offset
 
         off = _vec(a["tool_offset_mm"], 3, f"{where}.tool_offset_mm", 1e-3)
         kw["chain"] = with_tool_offset(kw["chain"], off)
@@ -100,9 +95,6 @@ def _arm(table: Any, where: str, base_dir: str | Path | None = None) -> ArmPlace
 
 
 def _urdf_chain(a: dict[str, Any], where: str, base_dir: str | Path | None) -> Any:
-    from vfkit.chain import Chain
-    from vfkit.errors import ConfigError
-
     f = a["urdf"]
     if not isinstance(f, str) or not f:
         raise ConfigError(f"{where}.urdf", f, "a path to a URDF file")
@@ -120,8 +112,6 @@ def _urdf_chain(a: dict[str, Any], where: str, base_dir: str | Path | None) -> A
 def _joint_values(a: dict[str, Any], kw: dict[str, Any], where: str, prismatic: Array | None) -> None:
     """Joint limits and seeds in their units at the edge: the ``_deg`` lists hold the revolute
     joints' values, the ``_mm`` lists the prismatic joints' (each in joint order)."""
-    from vfkit.errors import ConfigError
-
     for deg, mm, field_name in (
         ("q_seed_deg", "q_seed_mm", "q_seed"), ("q_min_deg", "q_min_mm", "q_min"),
         ("q_max_deg", "q_max_mm", "q_max"), ("q_dot_max_deg_s", "q_dot_max_mm_s", "q_dot_max"),
@@ -152,8 +142,6 @@ def _joint_values(a: dict[str, Any], kw: dict[str, Any], where: str, prismatic: 
 def _dh(table: Any, where: str) -> Array:
     """Standard DH rows (revolute joints) from ``theta_deg|theta_rad, d_mm, a_mm,
     alpha_deg|alpha_rad`` lists of equal length."""
-    from vfkit.errors import ConfigError
-
     d = _check_keys(table, _DH_KEYS, where)
     rows = []
     n = None

@@ -16,9 +16,11 @@ from numpy.typing import ArrayLike
 
 from vfkit import fixedla as fla
 from vfkit.anatomy import Thorax
+from vfkit.chain import dq_from_matrix
+from vfkit.errors import ConfigError
 from vfkit.ik import tip_direction_ik
 from vfkit.quat import Array, axis_angle
-from vfkit.robots import Instrument, Robot
+from vfkit.robots import DEFAULT_Q_DOT_MAX, VS050_DH, VS050_Q_MAX, VS050_Q_MIN, Instrument, Robot
 
 
 def _unit(v: ArrayLike) -> Array:
@@ -203,8 +205,6 @@ def _entry_point(
 ) -> Array:
     """The placement's entry point, checked to lie on the start shaft line within the
     instrument's length behind the tip; else where the shaft line leaves the cavity."""
-    from vfkit.errors import ConfigError
-
     if p.entry_point is None:
         return thorax.wall_point(tip, -l)
     entry = np.asarray(p.entry_point, dtype=float)
@@ -255,9 +255,6 @@ def _base_pose(
 def _arm_robot(name: str, base: Array, rot: Array, inst: Instrument, p: ArmPlacement, where: str) -> Robot:
     """The arm's Robot: a chain arm's (``_chain_robot``), else a DH table's (the VS050's by
     default) with the placement's joint limits, each checked against its joint count."""
-    from vfkit.errors import ConfigError
-    from vfkit.robots import DEFAULT_Q_DOT_MAX, VS050_DH, VS050_Q_MAX, VS050_Q_MIN
-
     if p.chain is not None:
         robot = _chain_robot(name, base, rot, inst, p, where)
     else:
@@ -290,8 +287,6 @@ def _start_joints(
     """The joints that put the tooltip at ``tip`` along ``l`` (IK from the placement's seed,
     the VS050's default one, or mid-range), refused when they miss by more than the start
     tolerances."""
-    from vfkit.errors import ConfigError
-
     n = robot.n
     if p.q_seed is not None:
         seed = np.asarray(p.q_seed, dtype=float)
@@ -321,8 +316,6 @@ def _start_joints(
 def _minus_z_along(l: Array, horiz: Array) -> Array:
     """A base rotation whose -z axis is ``l`` and whose x axis is as horizontal as it can be
     (toward ``horiz``), as a unit quaternion."""
-    from vfkit.chain import dq_from_matrix
-
     z = -_unit(l)
     x = np.asarray(horiz, dtype=float) - fla.dot(np.asarray(horiz, dtype=float), z) * z
     if fla.norm(x) < 1e-9:
@@ -336,9 +329,6 @@ def _minus_z_along(l: Array, horiz: Array) -> Array:
 
 def _chain_robot(name: str, base: Array, rot: Array, inst: Instrument, p: ArmPlacement, where: str) -> Robot:
     """The Robot of a chain arm: limits from the placement, else the chain's (URDF)."""
-    from vfkit.errors import ConfigError
-    from vfkit.robots import DEFAULT_Q_DOT_MAX
-
     ch = p.chain
     n = ch.n
     lim = {}

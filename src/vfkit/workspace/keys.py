@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from vfkit.errors import ConfigError, did_you_mean
 from vfkit.quat import Array
 
 _TOP_KEYS = {
@@ -26,8 +27,6 @@ _DH_KEYS = {"theta_deg", "theta_rad", "d_mm", "a_mm", "alpha_deg", "alpha_rad", 
 
 
 def _check_keys(table: Any, known: set[str], where: str) -> dict[str, Any]:
-    from vfkit.errors import ConfigError, did_you_mean
-
     if not isinstance(table, dict):
         raise ConfigError(where, table, "a table")
     for k in table:
@@ -38,16 +37,12 @@ def _check_keys(table: Any, known: set[str], where: str) -> dict[str, Any]:
 
 
 def _num(v: Any, where: str, what: str = "a finite number") -> float:
-    from vfkit.errors import ConfigError
-
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
         raise ConfigError(where, v, what)
     return float(v)
 
 
 def _vec(v: Any, n: int | None, where: str, scale: float = 1.0) -> Array:
-    from vfkit.errors import ConfigError
-
     what = f"{n} finite numbers" if n else "a list of finite numbers"
     if not isinstance(v, list) or (n is not None and len(v) != n) or not v:
         raise ConfigError(where, v, what)

@@ -10,6 +10,9 @@ from typing import Any
 import numpy as np
 
 from vfkit.anatomy import Thorax
+from vfkit.chain import Chain, ChainJoint
+from vfkit.controller.servo import SERVO_PRESETS, servo_from_table, servo_to_table
+from vfkit.errors import ConfigError
 from vfkit.quat import Array
 from vfkit.robots import Instrument, Robot
 from vfkit.workspace.build import Workspace
@@ -27,8 +30,6 @@ def chain_to_dict(ch: Any) -> dict[str, Any]:
 
 
 def chain_from_dict(d: Any) -> Any:
-    from vfkit.chain import Chain, ChainJoint
-
     joints = tuple(
         ChainJoint(str(j["name"]), tuple(float(x) for x in j["origin"]),
                    (float(j["axis"][0]), float(j["axis"][1]), float(j["axis"][2])), bool(j["prismatic"]))
@@ -74,8 +75,6 @@ def has_servo(ws: Workspace) -> bool:
 
 def servo_models(ws: Workspace) -> tuple[Any, Any]:
     """Each arm's servo model (``ideal`` where none is given)."""
-    from vfkit.controller.servo import SERVO_PRESETS
-
     ideal = SERVO_PRESETS["ideal"]
     if ws.servos is None:
         return ideal, ideal
@@ -83,8 +82,6 @@ def servo_models(ws: Workspace) -> tuple[Any, Any]:
 
 
 def _servo_dict(m: Any) -> dict[str, Any] | None:
-    from vfkit.controller.servo import servo_to_table
-
     return None if m is None else servo_to_table(m)
 
 
@@ -99,8 +96,6 @@ def with_servos(ws: Workspace, servos: Any) -> Workspace:
 
 def workspace_from_dict(d: Any, *, where: str = "workspace") -> Workspace:
     """The workspace ``workspace_to_dict`` wrote; errors name the field."""
-    from vfkit.errors import ConfigError
-
     def vec(x: Any, n: int, field_name: str) -> Array:
         a = np.asarray(x, dtype=float)
         if a.shape != (n,) or not np.isfinite(a).all():
@@ -143,8 +138,6 @@ def workspace_from_dict(d: Any, *, where: str = "workspace") -> Workspace:
 
 
 def _servos_from(v: Any, where: str) -> tuple[Any, Any] | None:
-    from vfkit.controller.servo import servo_from_table
-
     if v is None:
         return None
     return tuple(  # type: ignore[return-value]

@@ -12,6 +12,9 @@ import numpy as np
 
 from vfkit import fixedla as fla
 from vfkit.anatomy import Thorax
+from vfkit.controller.servo import servo_from_table
+from vfkit.errors import ConfigError
+from vfkit.fileio import read_toml
 from vfkit.quat import Array
 from vfkit.workspace.arms import _arm, _instrument
 from vfkit.workspace.build import Workspace, build_workspace
@@ -26,8 +29,6 @@ def workspace_from_table(
     edge, SI inside); every key is optional and defaults to the paper's infant-thorax set-up.
     A relative ``anatomy_mesh`` path is taken from ``base_dir`` (the TOML file's folder).
     Errors name the table and field (``where``), the value and what is allowed."""
-    from vfkit.errors import ConfigError
-
     t = _check_keys(table, _TOP_KEYS, where)
     kw: dict[str, Any] = {"where": where}
     if "suture_site_mm" in t:
@@ -63,8 +64,6 @@ def workspace_from_table(
 
 def _thorax(table: Any, where: str) -> Thorax:
     """The ``[workspace.thorax]`` table: the cavity's centre and semi-axes, its ribs."""
-    from vfkit.errors import ConfigError
-
     th = _check_keys(table, _THORAX_KEYS, where)
     d = Thorax()
     axes = d.semi_axes
@@ -88,8 +87,6 @@ def _thorax(table: Any, where: str) -> Thorax:
 
 def _anatomy_mesh(mesh: Any, where: str, base_dir: str | Path | None) -> str:
     """The ``anatomy_mesh`` file, a relative path taken from ``base_dir``: its absolute path."""
-    from vfkit.errors import ConfigError
-
     if not isinstance(mesh, str) or not mesh:
         raise ConfigError(where, mesh, "a path to an .stl or .obj file")
     p = Path(mesh)
@@ -102,8 +99,6 @@ def _anatomy_mesh(mesh: Any, where: str, base_dir: str | Path | None) -> str:
 
 def _arm_servo(arm: Any, where: str) -> Any:
     """The ``servo`` table of an arm's table (None when absent)."""
-    from vfkit.controller.servo import servo_from_table
-
     if not isinstance(arm, dict) or "servo" not in arm:
         return None
     return servo_from_table(arm["servo"], where=where)
@@ -119,8 +114,6 @@ FAR_BASE_M = 3.0
 def _refuse_far(t: dict[str, Any], kw: dict[str, Any], where: str) -> None:
     """Refuse tips, entry points, R2's offset and the thorax centre more than 1 m from the
     suture site and bases more than 3 m from it, naming the field, its value and the unit."""
-    from vfkit.errors import ConfigError
-
     site = kw.get("suture_site", np.zeros(3))
     checks: list[tuple[str, Any, Array, float]] = []
     if "r2_offset" in kw:
@@ -150,9 +143,6 @@ def _refuse_far(t: dict[str, Any], kw: dict[str, Any], where: str) -> None:
 def load_workspace(path: str | Path) -> Workspace:
     """The workspace of the ``[workspace]`` table of a TOML file (the default workspace if
     the file has none is refused: a file given as a workspace must describe one)."""
-    from vfkit.errors import ConfigError
-    from vfkit.fileio import read_toml
-
     p = Path(path)
     data = read_toml(p)
     if "workspace" not in data:
@@ -169,8 +159,6 @@ def named_workspace(
 ) -> Workspace | None:
     """The workspace ``--workspace FILE`` names, else the ``[workspace]`` table of the
     ``--config`` file if it has one; None when neither names one."""
-    from vfkit.fileio import read_toml
-
     if workspace_path:
         return load_workspace(workspace_path)
     if config_path:
