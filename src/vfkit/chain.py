@@ -402,6 +402,29 @@ def qmul4(a0, a1, a2, a3, b0, b1, b2, b3):  # type: ignore[no-untyped-def]
     )
 
 
+@njit(cache=True, inline="always")
+def joint_column(K, j, revolute, wx, wy, wz, ex, ey, ez, tx, ty, tz, lx, ly, lz, r0, r1, r2, r3):  # type: ignore[no-untyped-def]
+    """Column ``j`` of the coefficient matrix K = [J_t; J_l; J_m; J_r] for a joint of world
+    axis w (unit), through (e = t - p, p on the axis) for a revolute joint, of a tool at t
+    with shaft l and rotation r: J_t = w x e, J_l = w x l, J_m = J_t x l + t x J_l,
+    J_r = 1/2 w r; a prismatic joint moves t along w. The one formula the chains' compiled
+    kinematics and the kernel's DH kinematics share."""
+    if revolute:
+        jtx, jty, jtz = wy * ez - wz * ey, wz * ex - wx * ez, wx * ey - wy * ex
+        jlx, jly, jlz = wy * lz - wz * ly, wz * lx - wx * lz, wx * ly - wy * lx
+        jr = qmul4(0.0, wx, wy, wz, r0, r1, r2, r3)
+        K[9, j], K[10, j], K[11, j], K[12, j] = 0.5 * jr[0], 0.5 * jr[1], 0.5 * jr[2], 0.5 * jr[3]
+    else:
+        jtx, jty, jtz = wx, wy, wz
+        jlx, jly, jlz = 0.0, 0.0, 0.0
+        K[9, j], K[10, j], K[11, j], K[12, j] = 0.0, 0.0, 0.0, 0.0
+    K[0, j], K[1, j], K[2, j] = jtx, jty, jtz
+    K[3, j], K[4, j], K[5, j] = jlx, jly, jlz
+    K[6, j] = (jty * lz - jtz * ly) + (ty * jlz - tz * jly)
+    K[7, j] = (jtz * lx - jtx * lz) + (tz * jlx - tx * jlz)
+    K[8, j] = (jtx * ly - jty * lx) + (tx * jly - ty * jlx)
+
+
 @njit(cache=True)
 def dqmul8(x, y, out):  # type: ignore[no-untyped-def]
     """out = x y for dual quaternions as vec8 (out may not alias x or y; the kernel's too)."""
@@ -467,22 +490,12 @@ def chain_kinematics(ch, nj, base, L, q, S, work):  # type: ignore[no-untyped-de
         u = qmul4(P[0], P[1], P[2], P[3], 0.0, a[0], a[1], a[2])
         w = qmul4(u[0], u[1], u[2], u[3], P[0], -P[1], -P[2], -P[3])
         wx, wy, wz = w[1], w[2], w[3]
-        if ch[j, 11] == 0.0:
+        revolute = ch[j, 11] == 0.0
+        ex = ey = ez = 0.0
+        if revolute:
             pp = qmul4(P[4], P[5], P[6], P[7], P[0], -P[1], -P[2], -P[3])
             ex, ey, ez = tx - 2.0 * pp[1], ty - 2.0 * pp[2], tz - 2.0 * pp[3]
-            jtx, jty, jtz = wy * ez - wz * ey, wz * ex - wx * ez, wx * ey - wy * ex
-            jlx, jly, jlz = wy * lz - wz * ly, wz * lx - wx * lz, wx * ly - wy * lx
-            jr = qmul4(0.0, wx, wy, wz, r0, r1, r2, r3)
-            K[9, j], K[10, j], K[11, j], K[12, j] = 0.5 * jr[0], 0.5 * jr[1], 0.5 * jr[2], 0.5 * jr[3]
-        else:
-            jtx, jty, jtz = wx, wy, wz
-            jlx, jly, jlz = 0.0, 0.0, 0.0
-            K[9, j], K[10, j], K[11, j], K[12, j] = 0.0, 0.0, 0.0, 0.0
-        K[0, j], K[1, j], K[2, j] = jtx, jty, jtz
-        K[3, j], K[4, j], K[5, j] = jlx, jly, jlz
-        K[6, j] = (jty * lz - jtz * ly) + (ty * jlz - tz * jly)
-        K[7, j] = (jtz * lx - jtx * lz) + (tz * jlx - tx * jlz)
-        K[8, j] = (jtx * ly - jty * lx) + (tx * jly - ty * jlx)
+        joint_column(K, j, revolute, wx, wy, wz, ex, ey, ez, tx, ty, tz, lx, ly, lz, r0, r1, r2, r3)
 
 
 # -- reference kinematics (dqrobotics) -------------------------------------------------------

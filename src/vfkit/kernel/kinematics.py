@@ -10,7 +10,7 @@ import math
 
 from numba import njit
 
-from vfkit.chain import chain_kinematics
+from vfkit.chain import chain_kinematics, joint_column
 from vfkit.chain import dqmul8 as _dqmul
 from vfkit.chain import qmul4 as _qmul
 from vfkit.kernel.tables import S_K, S_L, S_M, S_POSE, S_S, S_T
@@ -86,23 +86,12 @@ def arm_kinematics(dh, nj, base, L, q, S, work):  # type: ignore[no-untyped-def]
         wx = 2.0 * (f[1] * f[3] + f[0] * f[2])
         wy = 2.0 * (f[2] * f[3] - f[0] * f[1])
         wz = 1.0 - 2.0 * (f[1] * f[1] + f[2] * f[2])
-        if dh[4, i] == 0.0:
+        revolute = dh[4, i] == 0.0
+        ex = ey = ez = 0.0
+        if revolute:
             px, py, pz = _translation(f)
             ex, ey, ez = tx - px, ty - py, tz - pz
-            # J_t = w x (t - p), J_l = w x l, J_m = J_t x l + t x J_l, J_r = 1/2 w r
-            jtx, jty, jtz = wy * ez - wz * ey, wz * ex - wx * ez, wx * ey - wy * ex
-            jlx, jly, jlz = wy * lz - wz * ly, wz * lx - wx * lz, wx * ly - wy * lx
-            jr = _qmul(0.0, wx, wy, wz, r0, r1, r2, r3)
-            K[9, i], K[10, i], K[11, i], K[12, i] = 0.5 * jr[0], 0.5 * jr[1], 0.5 * jr[2], 0.5 * jr[3]
-        else:
-            jtx, jty, jtz = wx, wy, wz
-            jlx, jly, jlz = 0.0, 0.0, 0.0
-            K[9, i], K[10, i], K[11, i], K[12, i] = 0.0, 0.0, 0.0, 0.0
-        K[0, i], K[1, i], K[2, i] = jtx, jty, jtz
-        K[3, i], K[4, i], K[5, i] = jlx, jly, jlz
-        K[6, i] = (jty * lz - jtz * ly) + (ty * jlz - tz * jly)
-        K[7, i] = (jtz * lx - jtx * lz) + (tz * jlx - tx * jlz)
-        K[8, i] = (jtx * ly - jty * lx) + (tx * jly - ty * jlx)
+        joint_column(K, i, revolute, wx, wy, wz, ex, ey, ez, tx, ty, tz, lx, ly, lz, r0, r1, r2, r3)
 
 
 @njit(cache=True)
