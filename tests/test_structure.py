@@ -29,11 +29,12 @@ MAX_MEDIAN_MODULE_LINES = 200
 #: vfkit/ (a module or a package); every ``*/commands.py`` is in the command-line layer.
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("foundations", ("errors", "geometry", "quat", "fixedla", "layout", "numba_cache", "fileio", "daqp_abi",
-                     "procs", "outdir", "plugins", "tlx")),
+                     "procs", "outdir", "plugins", "tlx", "anatomy",
+                     "studyformat")),
     ("chains", ("chain", "robots", "distances", "ik")),
     ("rows", ("rowtypes", "kernel", "constraints", "objectives")),
     ("controller", ("controller",)),
-    ("presets", ("presets", "workspace")),
+    ("presets", ("presets", "workspace", "mjscene")),
     ("teleop", ("teleop", "safety", "web")),
     ("applications", ("sim", "userstudy", "viz", "ros2", "interop", "calibrate")),
     ("studies", ("experiments", "sweep")),
@@ -48,37 +49,15 @@ LIVE_NEVER_IMPORTS = ("sim",)
 #: never add one.
 ALLOWED: dict[str, dict[str, int]] = {
     # source files over MAX_FILE_LINES lines
-    "file": {
-        "constraints/mesh.py": 1938,  # the mesh keep-out, to become a package
-        "experiments/report.py": 967,
-        "kernel.py": 900,
-        "workspace.py": 829,
-    },
+    "file": {},
     # functions over MAX_FUNCTION_LINES lines (file::qualified name)
-    "function": {
-        "constraints/mesh.py::_obb_nodes": 118,
-        "constraints/mesh.py::mesh_rows": 125,
-        "experiments/report.py::discussion": 118,
-        "experiments/report.py::render": 258,
-        "sim/loop.py::run_trial": 209,
-        "sim/operators.py::SimulatedOperator.__init__": 110,
-        "workspace.py::build_workspace": 148,
-    },
+    "function": {},
     # classes and functions defined in an __init__.py (how many)
     "init_definitions": {
         "controller/__init__.py": 22,  # Controller, to move to controller/controller.py
-        "presets/__init__.py": 40,  # the loader, to move to presets/loader.py
     },
     # imports against the layers (importer -> imported: how many module -> module imports)
-    "import": {
-        "constraints -> sim": 1,  # mesh.py: sim.scene.load_mesh
-        "constraints -> workspace": 1,  # mesh.py: workspace.Thorax
-        "ros2 -> sim": 2,  # live.py, live_parts.py: sim.loop.Teleop (the teleoperation core to come)
-        "teleop -> sim": 2,  # master.py, feedback.py: sim.numerics (the compiled mapping and feedback)
-        "userstudy -> experiments": 4,  # protocol, session, analysis: the simulated study's format
-        "userstudy -> sim": 3,  # recorder, session: sim.loop.TrialLog, sim.metrics
-        "viz -> sim": 2,  # demo.py, render.py: sim.scene (the MuJoCo model)
-    },
+    "import": {},
 }
 
 

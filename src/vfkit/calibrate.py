@@ -33,7 +33,9 @@ from typing import Any
 import numpy as np
 
 from vfkit.errors import ConfigError, InputFormatError
+from vfkit.fileio import read_toml
 from vfkit.quat import Array, from_matrix, rotation_matrix
+from vfkit.sim.master_csv import csv_number, csv_rows, read_text
 
 #: columns of a tracked-pose CSV: the tracked frame's position (mm, tracker frame) and its
 #: orientation as a unit quaternion (w, x, y, z); other columns (e.g. a time) are ignored
@@ -81,8 +83,6 @@ def _read_csv(path: str | Path, columns: Sequence[str], what: str) -> tuple[Arra
     """The ``columns`` of a CSV file with a header (any order, other columns ignored), as
     floats (N x len(columns)), and each row's line in the file. A damaged file is one
     ``InputFormatError`` naming the file, the line and the column."""
-    from vfkit.sim.master_csv import csv_rows, read_text
-
     p = str(path)
     fh = io.StringIO(read_text(path), newline="")
     reader = csv_rows(csv.reader(fh), p)
@@ -101,17 +101,7 @@ def _read_csv(path: str | Path, columns: Sequence[str], what: str) -> tuple[Arra
             continue
         if len(row) < len(header):
             raise InputFormatError(p, line_no, f"{len(row)} fields, the header has {len(header)}")
-        vals = []
-        for c, i in zip(columns, idx):
-            s = row[i].strip()
-            try:
-                v = float(s)
-            except ValueError:
-                raise InputFormatError(p, line_no, f"column '{c}' = {s!r} is not a number") from None
-            if not math.isfinite(v):
-                raise InputFormatError(p, line_no, f"column '{c}' = {s!r} is not finite (NaN or inf)")
-            vals.append(v)
-        rows.append(vals)
+        rows.append([csv_number(row[i], c, p, line_no) for c, i in zip(columns, idx)])
         lines.append(line_no)
     if not rows:
         raise InputFormatError(p, 2, f"no data rows ({what} needs one per line after the header)")
@@ -468,8 +458,6 @@ def updated_table(path: str | Path, new: dict[str, Any]) -> tuple[dict[str, Any]
     """The ``[workspace]`` table of the TOML file ``path`` with ``new`` merged in, and the
     file's leading comment lines (``--update``). A file with anything else than a
     ``[workspace]`` table of plain values (which rewriting would lose) is refused."""
-    from vfkit.fileio import read_toml
-
     data = read_toml(path)
     other = sorted(k for k in data if k != "workspace")
     if other or not _plain(data.get("workspace", {})):

@@ -18,9 +18,11 @@ import numpy as np
 
 from vfkit import fixedla as fla
 from vfkit.errors import ConfigError
+from vfkit.kernel import KernelRow
 from vfkit.layout import GEOM_ROWS, K_ROWS, arm_block, arm_geom_block
 from vfkit.quat import Array
 from vfkit.robots import RobotState
+from vfkit.rowtypes import register_row_type
 
 
 class Zone(Enum):
@@ -35,6 +37,20 @@ class Zone(Enum):
         if isinstance(value, str) and value.lower() in ("safe", "restricted"):
             return cls(value.lower())
         raise ConfigError(field, value, '"safe" (stay inside the boundary) or "restricted" (stay outside)')
+
+
+#: the priorities a constraint may have (``RowConstraint.priority``; higher wins)
+PRIORITIES = range(0, 7)
+
+
+def check_priority(value: Any, field: str) -> int:
+    """``value`` if it is one of ``PRIORITIES`` (an int, not a bool), else
+    ``ConfigError(field, ...)``: the one check of a priority (constructors and ``Problem``)."""
+    if isinstance(value, bool) or not isinstance(value, int) or value not in PRIORITIES:
+        raise ConfigError(
+            field, value, f"an integer from {PRIORITIES[0]} to {PRIORITIES[-1]} (higher wins)"
+        )
+    return value
 
 
 #: a row's (distance_m, bound_m, slack_m), see RowConstraint.row_diagnostics
@@ -157,8 +173,6 @@ def register_constraint(name: str, *, geometry: Any = None, params: Sequence[Any
         if getattr(cls.example, "__func__", None) is RowConstraint.example.__func__:  # type: ignore[attr-defined]
             raise ConfigError(f"{cls.__name__}.example", None, "a classmethod example(workspace) -> instance")
         if geometry is not None:
-            from vfkit.rowtypes import register_row_type
-
             cls.row_type = register_row_type(name, geometry, params, doc=cls.__doc__ or "")  # type: ignore[attr-defined]
         cls.type_name = name  # type: ignore[attr-defined]
         CONSTRAINT_TYPES[name] = cls
@@ -324,8 +338,6 @@ class VFIConstraint(RowConstraint):
         return cached  # type: ignore[no-any-return]
 
     def kernel_rows(self) -> list[Any] | None:
-        from vfkit.kernel import KernelRow
-
         spec = self._packed_spec()
         if spec is None or self._static_safe is None:
             return None

@@ -23,9 +23,7 @@ import dataclasses
 import io
 import json
 import math
-import multiprocessing as mp
-import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from pathlib import Path
 from typing import Any
 
@@ -97,9 +95,9 @@ def run_case(case: dict[str, Any]) -> dict[str, Any]:
     """One case's row: worst excess per fixture (mm, > 0 crossed), stops, cost."""
     from vfkit.presets import get_preset, make_controller
     from vfkit.sim.loop import TrialSpec, run_trial
-    from vfkit.sim.metrics import guide_error_series
     from vfkit.sim.operators import naive_profiles
     from vfkit.sim.servo import measured_rows, push_run
+    from vfkit.teleop.metrics import guide_error_series
     from vfkit.workspace import build_workspace, with_servos
 
     m: ServoModel = case["model"]
@@ -163,7 +161,7 @@ def _fmt(v: Any) -> str:
 def run_servo_table(out: str | Path, *, jobs: int = 2, progress: Any = None) -> dict[str, Any]:
     """Every case (``cases``) on ``jobs`` processes; writes cases.csv, summary.json and the
     figure; returns the summary."""
-    from vfkit.procs import init_child, stop_pool
+    from vfkit.procs import worker_pool
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -175,20 +173,12 @@ def run_servo_table(out: str | Path, *, jobs: int = 2, progress: Any = None) -> 
             if progress is not None:
                 progress.update(1)
     else:
-        ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
-        ex = ProcessPoolExecutor(
-            max_workers=jobs, mp_context=ctx, initializer=init_child, initargs=(os.getpid(),)
-        )
-        try:
+        with worker_pool(jobs) as ex:
             futs = {ex.submit(run_case, c): i for i, c in enumerate(todo)}
             for f in as_completed(futs):
                 rows[futs[f]] = f.result()
                 if progress is not None:
                     progress.update(1)
-        except BaseException:
-            stop_pool(ex)
-            raise
-        ex.shutdown(wait=True)
     done = [r for r in rows if r is not None]
     buf = io.StringIO(newline="")
     w = csv.writer(buf)

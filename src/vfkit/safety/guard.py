@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from vfkit import fixedla as fla
+from vfkit.controller.servo import limit_command, stop_q_dot
 from vfkit.errors import ConfigError, NonFiniteInputError
 from vfkit.objectives import Pose
 from vfkit.quat import Array
@@ -414,8 +415,6 @@ class SafetySupervisor:
         sv = self._servo
         if sv is None or sv[0] == 0.0:
             return q_dot
-        from vfkit.controller.servo import limit_command
-
         n = len(q_dot)
         m = (len(sv) - 3 - 3 * n)
         q_dot = np.array(q_dot, dtype=float)
@@ -450,8 +449,6 @@ class SafetySupervisor:
         q_dot = self._zero.copy()
         if getattr(self.controller, "servo_rows", "") == "commanded":  # an arm behind a servo model:
             # the stop brakes within the servo's own acceleration (docs/controller.md, "On a real arm")
-            from vfkit.controller.servo import stop_q_dot
-
             q_dot = result.q_dot.copy() if reason == SOLVER_FAULT and result is not None else stop_q_dot(
                 self.controller
             )
