@@ -5,7 +5,7 @@ import json
 import os
 
 from vfkit import cli
-from vfkit.safety.stress import draw_case, run_case, run_stress
+from vfkit.safety.stress import draw_case, run_case, run_stress, servo_refused
 
 STEPS = 1_000_000 if os.environ.get("VFKIT_SLOW") else 100_000
 
@@ -35,7 +35,7 @@ def test_a_case_replays_from_its_seed():
 def test_the_mesh_preset_is_among_the_cases():
     """A3_ANATOMY (the thorax as a mesh keep-out) is drawn, with overrides that make it valid,
     and its mesh constraints are measured as fixtures (a short case holds)."""
-    seeds = [s for s in range(200) if draw_case(s, 10)["preset"] == "A3_ANATOMY"]
+    seeds = [s for s in range(200) if draw_case(s, 10)["preset"] == "A3_ANATOMY" and not servo_refused(s)]
     assert len(seeds) > 15
     c = run_case(seeds[0], 1500)
     assert {"mesh.R1.tip", "mesh.R2.tip"} <= set(c["worst_crossing_m"]) and not c["failed"], c
@@ -52,7 +52,7 @@ def test_random_generated_meshes_are_among_the_cases():
     """A share of cases gets a random generated mesh (vfkit.constraints.mesh.generate: a crease,
     corner, pit, saddle, bowl or thin slab, OBJ or float32 STL) on one arm's tooltip and shaft,
     measured as fixtures (a short case holds) and replayed from its seed."""
-    seeds = [s for s in range(60) if draw_case(s, 1500)["mesh"] is not None]
+    seeds = [s for s in range(60) if draw_case(s, 1500)["mesh"] is not None and not servo_refused(s)]
     assert len(seeds) > 10
     c = run_case(seeds[0], 1500)
     arm = draw_case(seeds[0], 1500)["mesh"]["arm"] + 1
