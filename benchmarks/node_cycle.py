@@ -6,9 +6,19 @@ controller, the node's floor) measured in the same run. Prints medians and p99 (
 ratio of the node's command path (read + step + send) to the supervised step.
 
     python benchmarks/node_cycle.py [--cycles 20000] [--preset A3] [--profile sas]
-                                    [--command velocities|positions] [--pyspy OUT.txt]
+                                    [--command velocities|positions] [--marks]
 
 Print only: speed is measured here, never asserted in a test.
+
+Instruction counts (load-independent, unlike the times on a shared machine): with ``--marks``
+the benchmark calls ``os.getppid()`` right before and after the node's cycles and the
+supervised steps alone, so that
+
+    valgrind --tool=callgrind --dump-before=getppid python benchmarks/node_cycle.py --cycles 2000 --marks
+
+writes one profile per part: callgrind.out.PID.2 holds the node's cycles (with the fake
+master's and robot's writes from this process, the same in every run), .4 the supervised
+steps alone; divide their totals (``callgrind_annotate``'s first line) by the cycles.
 """
 
 from __future__ import annotations
@@ -35,6 +45,7 @@ def main() -> None:
     ap.add_argument("--profile", default="sas", choices=("sas", "crtk"))
     ap.add_argument("--command", default="velocities", choices=("velocities", "positions"))
     ap.add_argument("--domain", type=int, default=97, help="ROS_DOMAIN_ID of this run (its own)")
+    ap.add_argument("--marks", action="store_true", help="os.getppid() between the parts (callgrind)")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="vfkit-node-cycle-"))
     (tmp / "lo.xml").write_text(LOOPBACK)
@@ -85,6 +96,8 @@ def main() -> None:
     node.wait_ready(10.0)
     parts = np.zeros((args.cycles, 4))
     dt = 1.0 / cfg.rate_hz
+    mark = os.getppid if args.marks else (lambda: 0)
+    mark()
     for k in range(args.cycles):
         publish(k)
         robot_q = np.concatenate(robot.q)
@@ -101,6 +114,7 @@ def main() -> None:
         n1 = len(robot.q[0])  # the robot integrates the command it would have received
         nxt = robot_q + dt * q_dot if args.command == "velocities" else robot_q
         robot.q[0][:], robot.q[1][:] = nxt[:n1], nxt[n1:]
+    mark()
     if node.stopped:
         print(f"node stopped: {node.stopped}")
 
@@ -111,11 +125,13 @@ def main() -> None:
     targets = [Pose(s.t.copy(), s.r.copy()) for s in st]
     q = ws.q0.copy()
     floor = np.zeros(args.cycles)
+    mark()
     for k in range(args.cycles):
         t0 = time.perf_counter_ns()
         out = sup.step(q, k * dt, targets)
         floor[k] = time.perf_counter_ns() - t0
         q = q + dt * out.q_dot
+    mark()
     warm = args.cycles // 10
     parts, floor = parts[warm:] / 1e3, floor[warm:] / 1e3
     cmd = parts[:, :3].sum(axis=1)

@@ -432,35 +432,48 @@ class SafetySupervisor:
         """One cycle: returns the joint velocities to send. Never raises for bad inputs,
         solver faults or bad solutions; they all give a zero q_dot and a logged event."""
         self.steps += 1
-        self._n_before = n_before = self.log.total
+        self._n_before = self.log.total
         out = self.guard.update(now_s, packets)
+        return self.control(q, now_s, out.targets, out.scale)
+
+    def control(self, q: Array, now_s: float, targets: Sequence[Pose], scale: float) -> SupervisedResult:
+        """``step`` after the guard (its targets and velocity scale): the joint state's check,
+        the controller, then ``judge``."""
         if type(q) is not np.ndarray or q.dtype is not _F64:
             q = np.asarray(q, dtype=float)
         if q.shape != self._zero.shape or not all_finite(q):
-            return self._stop(now_s, NON_FINITE_STATE, f"q = {q.tolist()}", out.scale, None)
+            return self._stop(now_s, NON_FINITE_STATE, f"q = {q.tolist()}", scale, None)
         try:
-            res = self.controller.step(q, now_s, out.targets)
+            res = self.controller.step(q, now_s, targets)
         except NonFiniteInputError as exc:  # cannot happen through the guard; defence in depth
-            return self._stop(now_s, NON_FINITE_STATE, str(exc), out.scale, None)
+            return self._stop(now_s, NON_FINITE_STATE, str(exc), scale, None)
+        return self.judge(now_s, res, scale)
+
+    def judge(self, now_s: float, res: Any, scale: float) -> SupervisedResult:
+        """The controller's result as the q_dot to send: a failed step, a non-finite q_dot or
+        one over the speed limits is a safe stop (logged); a relaxed step is logged; the
+        q_dot is scaled by the guard's ``scale``. (``step``, and the compiled live cycle,
+        ``vfkit.teleop.fastcycle``, for the steps it hands back.)"""
+        n_before = self._n_before
         if res.status != "optimal":
-            return self._stop(now_s, SOLVER_FAULT, f"{res.status}: {res.message}", out.scale, res)
+            return self._stop(now_s, SOLVER_FAULT, f"{res.status}: {res.message}", scale, res)
         q_dot = res.q_dot
         if type(q_dot) is not np.ndarray or q_dot.dtype is not _F64:
             q_dot = np.asarray(q_dot, dtype=float)
         if q_dot.shape != self._zero.shape:
-            return self._stop(now_s, NON_FINITE_Q_DOT, f"q_dot = {q_dot.tolist()}", out.scale, res)
+            return self._stop(now_s, NON_FINITE_Q_DOT, f"q_dot = {q_dot.tolist()}", scale, res)
         finite, _, excess_max = q_dot_excess(q_dot, self._q_dot_bound)
         if not finite:
-            return self._stop(now_s, NON_FINITE_Q_DOT, f"q_dot = {q_dot.tolist()}", out.scale, res)
+            return self._stop(now_s, NON_FINITE_Q_DOT, f"q_dot = {q_dot.tolist()}", scale, res)
         if excess_max > 0.0:
             excess = np.abs(q_dot) - self.q_dot_max
             j = int(np.argmax(excess))
             return self._stop(
                 now_s, VELOCITY_LIMIT,
-                f"joint {j}: |q_dot| = {abs(q_dot[j]):.6g} > {self.q_dot_max[j]:.6g} rad/s", out.scale, res,
+                f"joint {j}: |q_dot| = {abs(q_dot[j]):.6g} > {self.q_dot_max[j]:.6g} rad/s", scale, res,
             )
         if getattr(res, "relaxed", ()):  # the strict QP was infeasible: the rows that gave way
             self.log.add(SafetyEvent(now_s, None, RELAXED, ", ".join(res.relaxed)), level=logging.INFO)
         new_events = self.log.since(n_before) if self.log.total > n_before else []
-        q_dot = q_dot if out.scale == 1.0 else q_dot * out.scale
-        return SupervisedResult(q_dot, res.status, out.scale, res, new_events)
+        q_dot = q_dot if scale == 1.0 else q_dot * scale
+        return SupervisedResult(q_dot, res.status, scale, res, new_events)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from time import perf_counter as _clock
 from typing import Any
 
 import numpy as np
@@ -96,6 +97,8 @@ class TeleopCycle:
             start = [Pose(s.t.copy(), s.r.copy()) for s in states]
             self.sup = SafetySupervisor(ctrl, start, config=guard_config)
         self.states = states
+        #: the compiled cycle (``vfkit.teleop.fastcycle``), made by the first ``run``
+        self.fast: Any = None
 
     # -- the cycle ---------------------------------------------------------------------------
     def targets(self) -> tuple[Pose, Pose]:
@@ -117,6 +120,30 @@ class TeleopCycle:
         if fresh is not None:
             packets = [p if f else None for p, f in zip(packets, fresh)]
         out = self.sup.step(q, t, packets)
+        if out.result is not None:
+            self.states = out.result.states
+        return CycleStep(out.q_dot, out.status, out.result, out, self.states, self.sup.guard.targets)
+
+    def run(self, q: Array, t: float, fresh: Sequence[bool] | None = None, wrench: Any = None) -> CycleStep | None:
+        """``step`` (supervised) as one compiled call when nothing unusual happens
+        (``vfkit.teleop.fastcycle``): None then, its q_dot in ``self.fast.q_dot``, its forces
+        (the ``forces()`` of its states) in ``self.fast.forces`` and, when finite, in
+        ``wrench`` (two arrays of 3; ``self.fast.result()`` is its ControlResult); else the
+        ``CycleStep`` of the Python path, the same as ``step`` gives for the same inputs."""
+        fast = self.fast
+        if fast is None:
+            if self.sup is None or not self.ctrl.fused or len(self.ctrl.robots) != 2:
+                return self.step(q, t, fresh)
+            from vfkit.teleop.fastcycle import FastCycle
+
+            fast = self.fast = FastCycle(self)
+        t0 = _clock()
+        r = fast.cycle(q, t, fresh, wrench)
+        if r >= 0:
+            return None
+        if r == -1 or r == -4:  # fastcycle.EV_GUARD, EV_PYTHON: the Python path, from the start
+            return self.step(q, t, fresh)
+        out = fast.finish(r, q, t, t0)  # a joint state or a step to judge: from there on
         if out.result is not None:
             self.states = out.result.states
         return CycleStep(out.q_dot, out.status, out.result, out, self.states, self.sup.guard.targets)
