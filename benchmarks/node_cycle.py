@@ -11,14 +11,18 @@ ratio of the node's command path (read + step + send) to the supervised step.
 Print only: speed is measured here, never asserted in a test.
 
 Instruction counts (load-independent, unlike the times on a shared machine): with ``--marks``
-the benchmark calls ``os.getppid()`` right before and after the node's cycles and the
-supervised steps alone, so that
+the benchmark, once set up, prints ``marks: ready`` and waits for a line on its standard
+input, then calls ``os.getppid()`` right before and after the node's cycles and the
+supervised steps alone. Run under
 
-    valgrind --tool=callgrind --dump-before=getppid python benchmarks/node_cycle.py --cycles 2000 --marks
+    valgrind --tool=callgrind --trace-children=yes --instr-atstart=no --dump-before=getppid \
+        python benchmarks/node_cycle.py --cycles 2000 --marks
 
-writes one profile per part: callgrind.out.PID.2 holds the node's cycles (with the fake
-master's and robot's writes from this process, the same in every run), .4 the supervised
-steps alone; divide their totals (``callgrind_annotate``'s first line) by the cycles.
+(the set-up, uninstrumented, takes minutes instead of hours), turn the instrumentation on at
+``marks: ready`` (``callgrind_control -i on PID``) and send the line: callgrind.out.PID.2
+then holds the node's cycles (with the fake master's and robot's writes from this process,
+the same in every run), .4 the supervised steps alone; divide their totals
+(``callgrind_annotate``'s first line) by the cycles.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -97,6 +102,9 @@ def main() -> None:
     parts = np.zeros((args.cycles, 4))
     dt = 1.0 / cfg.rate_hz
     mark = os.getppid if args.marks else (lambda: 0)
+    if args.marks:
+        print("marks: ready", flush=True)
+        sys.stdin.readline()
     mark()
     for k in range(args.cycles):
         publish(k)

@@ -120,6 +120,14 @@ def test_cyclone_copies_a_frame_as_it_is_written(tmp_path):
         assert got == [(k, k + 0.5, -k) for k in range(5)]
 
 
+def _step_result(node):
+    """The ControlResult of the node's last step: the Python path's, or the compiled cycle's
+    (on that cycle's own buffers)."""
+    if node._cycle_out is not None:
+        return node._cycle_out.result
+    return node._cycle_fast.result()
+
+
 @pytest.mark.parametrize(
     "profile,command", [("sas", "positions"), ("sas", "velocities"), ("crtk", "positions")]
 )
@@ -184,7 +192,7 @@ def test_a_node_cycle_by_cycle_sends_the_formulas_and_its_steps_rows(tmp_path, m
             node.after_send()
             d = node._diag
             if d is not None and d.stage == "rows":  # a message begun this cycle
-                rows = node._cycle_out.result.diagnostics()  # from the step itself, not the copy
+                rows = _step_result(node).diagnostics()  # from the step itself, not the copy
                 expected[d.t_ns] = _diag_values(rows, d.relaxed, d.scale, d.sent)
             # what the robot receives is the formula on this step's q_dot
             now = time.monotonic()
@@ -215,7 +223,8 @@ def test_a_node_cycle_by_cycle_sends_the_formulas_and_its_steps_rows(tmp_path, m
         while len(got_msgs) < len(expected) - 1 and time.monotonic() < t_end:
             got_msgs += diag_rd.take(N=64)
             time.sleep(0.01)
-    rows = node._cycle_out.result.diagnostics()
+    assert node._cycle_fast is not None  # the compiled cycle ran (TeleopCycle.run)
+    rows = _step_result(node).diagnostics()
     labels = {lab for lab, d in rows.items() if math.isfinite(d.distance_m)}  # (speed rows: no distance)
     assert len(labels) >= 6, sorted(rows)
     assert len(expected) >= 4 and len(got_msgs) >= len(expected) - 1  # the last may be in the making

@@ -400,34 +400,38 @@ class LiveNode:
             self._zero_sent = False
 
     def _masters(self, now: float) -> list[bool]:
-        """Update the master devices from their topics; which sent something new."""
+        """Update the master devices from their topics; which sent something new. The
+        devices' arrays are written in place (the compiled cycle's buffers, ``TeleopCycle.run``),
+        from the decoded floats: no numpy array is made here in the usual cycle."""
         fresh = [False, False]
         for m in range(2):
             dev = self.tele.masters[m]
-            if self.buttons[m].poll(now):
-                b = list(self.buttons[m].sample)
+            buttons, pose = self.buttons[m], self.pose[m]
+            if buttons.poll(now):
+                b = buttons.sample
                 dev.clutch = bool(b and b[0])
-            for s in (self.buttons[m], self.pose[m]):
+            for s in (buttons, pose):
                 if s.crowded:
                     self._say(f"refusing {s.topic.name}: {s.crowded} publishers (one device per master)")
-            if self.pose[m].poll(now):
-                pp, qq, self._master_stamp[m] = self.pose[m].sample
+            if pose.poll(now):
+                pp, qq, self._master_stamp[m] = pose.sample
                 reason = self._bad_master_pose(pp, qq)
                 if reason is not None:  # refused before the mapping (it would normalise it)
                     self.sup.log.add(self._safety_event(self._now_s, m, reason, f"master {m + 1}: {pp} {qq}"))
                     continue
-                pos = np.array(pp)
-                ori = np.array(qq)
                 prev = self._master_prev[m]
-                if prev is not None and now > prev[0]:  # (pos is finite: checked above)
-                    dev.velocity = (pos - prev[1]) / max(now - prev[0], 1e-3)
-                self._master_prev[m] = (now, pos)
+                if prev is not None and now > prev[0]:  # (pp is finite: checked above)
+                    d = max(now - prev[0], 1e-3)  # as numpy's (pos - prev) / d, float by float
+                    (x, y, z), (px, py, pz) = pp, prev[1]
+                    dev.velocity[:] = ((x - px) / d, (y - py) / d, (z - pz) / d)
+                self._master_prev[m] = (now, pp)
                 if not self._master_seen[m]:  # the first sample anchors the mapping
                     self._master_seen[m] = True
                     mp = self.tele.mappings[m]  # (a bad pose was refused above)
-                    mp.master_anchor_p = pos.copy()
-                    mp.master_anchor_r = fla.unit(ori)
-                dev.position, dev.orientation = pos, ori
+                    mp.master_anchor_p = np.array(pp, dtype=float)
+                    mp.master_anchor_r = fla.unit(np.array(qq, dtype=float))
+                dev.position[:] = pp
+                dev.orientation[:] = qq
                 fresh[m] = True
         return fresh
 
@@ -442,8 +446,10 @@ class LiveNode:
         return None
 
     def step(self, q: Array, now_s: float) -> Array:
-        """The supervised step: q_dot to send (zeros when stopped)."""
-        zero = np.zeros_like(q)
+        """The supervised step: q_dot to send (zeros when stopped). Without telemetry (whose
+        ring buffer keeps each cycle's own arrays) the cycle is ``TeleopCycle.run``: one
+        compiled call when nothing unusual happens, its q_dot and forces in its buffers (the
+        forces straight into the wrench messages), else the Python path as before."""
         now = time.monotonic()
         self._now_s = now_s
         self.q_in = q
@@ -454,25 +460,37 @@ class LiveNode:
             self._poll_rearm(now_s)
         fresh = self._fresh = self._masters(now)
         self._cycle_now, self._cycle_out, self._cycle_forces = now, None, False
+        self._cycle_fast: Any = None
         if self.stopped is not None:
             if self.telemetry is not None:  # the recorded tooltips follow the arms while they hold
                 self.states = self.ctrl.states(q)
-            return zero
+            return np.zeros_like(q)
         # streaming positions, the arm is driven along the commanded path: the step is solved
         # where that path is (q_cmd), so that each command is one step of a QP whose rows hold
         # at its start; the measured q lags it by the transport and the driver (and is checked
         # against it: follow_rad)
         q_solve = self.q_cmd if (self.cfg.command == "positions" and self.q_cmd is not None) else q
+        tele = self.tele
         if not any(self._master_seen):  # no master yet: the targets held, no timeout counted
-            out = self.tele.hold(q_solve, now_s).supervised
+            out = tele.hold(q_solve, now_s).supervised
+        elif self.telemetry is None:
+            wrench = self.__dict__.get("_wrench_values")
+            if wrench is None:
+                wrench = self._wrench_values = tuple(f.values for f in self._wrench_frames)
+            cs = tele.run(q_solve, now_s, fresh, wrench)
+            if cs is None:  # done in compiled code: q_dot finite, forces in the wrench messages
+                self.states = tele.states
+                self._cycle_fast, self._cycle_forces = tele.fast, True
+                return tele.fast.q_dot  # type: ignore[no-any-return]
+            out = cs.supervised
         else:
-            out = self.tele.step(q_solve, now_s, fresh).supervised
+            out = tele.step(q_solve, now_s, fresh).supervised
         res = out.result
         if res is not None:
             self.states = res.states
         q_dot = np.asarray(out.q_dot, dtype=float)
         if not np.isfinite(q_dot).all():  # the supervisor never returns one; never publish one
-            q_dot = zero
+            q_dot = np.zeros_like(q)
         self._cycle_out, self._cycle_forces = out, True
         return q_dot
 
@@ -482,14 +500,23 @@ class LiveNode:
         Neither delays the commands."""
         if self._cycle_forces:
             self._forces()
-        self._diagnostics(self._cycle_now, self._cycle_out)
+        out, fast = self._cycle_out, getattr(self, "_cycle_fast", None)
+        if fast is not None and self._diag is None and self._cycle_now - self._last_diag >= DIAG_PERIOD_S:
+            out = fast.supervised()  # a compiled cycle's outcome, made when the diagnostics take it
+        self._diagnostics(self._cycle_now, out)
 
     def _forces(self) -> None:
-        F = self.forces = self.tele.forces(self.states)
+        fast = getattr(self, "_cycle_fast", None)
+        if fast is not None:  # the compiled cycle wrote the finite forces into the messages
+            F = self.forces = fast.forces
+            bits = fast.bits
+        else:
+            F = self.forces = self.tele.forces(self.states)
+            bits = -1
         sec, nsec = divmod(time.time_ns(), 1_000_000_000)
         for m in range(2):
             frame = self._wrench_frames[m]
-            if _put_finite(frame.values, F[m]):  # a non-finite force is not sent
+            if (bits >> m) & 1 if bits >= 0 else _put_finite(frame.values, F[m]):  # a non-finite force is not sent
                 frame.stamp[0], frame.stamp[1] = sec, nsec  # type: ignore[index]
                 fastcdr.write_frame(self.wrench_out[m], frame)
 

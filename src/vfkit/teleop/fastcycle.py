@@ -198,7 +198,9 @@ class FastCycle:
         self._held = [Pose(cb[HELD0 + 7 * i : HELD0 + 7 * i + 3], cb[HELD0 + 7 * i + 3 : HELD0 + 7 * i + 7])
                       for i in range(2)]
         self._seen: tuple[Any, ...] = ()
+        #: the time of the last cycle done here, and which of its forces were finite (bits)
         self.t = math.nan
+        self.bits = 0
         self.bind()
 
     def bind(self) -> None:
@@ -288,7 +290,7 @@ class FastCycle:
         if r >= 0:
             ctrl._step_index += 1  # noqa: SLF001
             tele.states = self.states
-            self.t = now
+            self.t, self.bits = now, r
         return r
 
     def finish(self, r: int, q: Any, t: float, t0: float) -> Any:
@@ -306,6 +308,13 @@ class FastCycle:
         except NonFiniteInputError as exc:  # as SafetySupervisor.control
             return sup._stop(now, "non_finite_state", str(exc), scale, None)  # noqa: SLF001
         return sup.judge(now, res, scale)
+
+    def supervised(self) -> Any:
+        """The SupervisedResult of the last cycle done here, on copies of its buffers (for the
+        ROS 2 node's diagnostics, which read it over the next cycles)."""
+        from vfkit.safety.guard import SupervisedResult
+
+        return SupervisedResult(self.q_dot.copy(), OPTIMAL, self.guard._scale, self.result(copy=True), [])  # noqa: SLF001
 
     def result(self, *, copy: bool = False) -> ControlResult:
         """The ControlResult of the last cycle done here (``Controller.kernel_result``'s, its

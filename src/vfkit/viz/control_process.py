@@ -266,14 +266,21 @@ class _Control:
             h[r] = x / np.linalg.norm(x)
 
     def step(self, q: np.ndarray, t: float, handles: np.ndarray, clutch: np.ndarray) -> tuple[Any, Any, Any]:
+        """One cycle: the step's ControlResult (its q_dot and status the supervisor's), the
+        master forces and the supervisor's output (None when the compiled cycle did it: its
+        result and forces are then on that cycle's buffers, for this cycle only)."""
         # _follow, master_pose and the velocity filter in one compiled call (_teleop)
         _teleop(self.handles, np.asarray(handles, dtype=float), self._RT, self._qc, self._prev, self._vel,
                 self._pose, HANDLE_SPEED_M_S * DT, HANDLE_RATE_RAD_S * DT, DT)
-        for i in range(2):
+        for i in range(2):  # in place: the compiled cycle's buffers (TeleopCycle.run)
             m = self.masters[i]
-            m.position, m.orientation = self._pose[i, :3].copy(), self._pose[i, 3:].copy()
-            m.velocity, m.clutch = self._vel[i].copy(), bool(clutch[i])
-        out = self.tele.step(q, t).supervised
+            m.position[:], m.orientation[:], m.velocity[:] = self._pose[i, :3], self._pose[i, 3:], self._vel[i]
+            m.clutch = bool(clutch[i])
+        cs = self.tele.run(q, t)
+        if cs is None:  # the compiled cycle: optimal, its q_dot scaled by the guard's scale
+            fast = self.tele.fast
+            return fast.result()._replace(q_dot=fast.q_dot), fast.forces, None
+        out = cs.supervised
         if out.result is None:  # the supervisor stopped before the controller ran: hold still
             from vfkit.controller import ControlResult
 
