@@ -30,6 +30,30 @@ def _hdr(sec, nsec, frame):
     return msgs.Header(msgs.Time(sec=sec, nanosec=nsec), frame)
 
 
+def _outcome(f, data):
+    try:
+        return f(data)
+    except (ValueError, UnicodeDecodeError) as exc:
+        return type(exc)
+    except Exception as exc:  # noqa: BLE001 - struct.error
+        return type(exc).__name__
+
+
+def test_pose_decoder_reads_as_the_cursor_does_malformed_samples_too():
+    """``pose_stamped`` at fixed offsets against its field-by-field reference: the values of
+    every sample, the error of every truncated or damaged one (the node counts those bad)."""
+    rng = np.random.default_rng(7)
+    for frame in FRAMES + ("\u00e9\u00e9\u00e9",):
+        b = fastcdr.PoseStampedEncoder(frame)(3, 4, rng.normal(size=3).tolist(), rng.normal(size=4).tolist())
+        cases = [b, b[:3], b[:15], b[:-1], b[: len(b) // 2], b"\x00\x00" + b[2:]]
+        for _ in range(40):
+            d = bytearray(b)
+            d[int(rng.integers(0, len(d)))] = int(rng.integers(0, 256))
+            cases.append(bytes(d))
+        for d in cases:
+            assert repr(_outcome(fastcdr.pose_stamped, d)) == repr(_outcome(fastcdr._pose_stamped_cursor, d))
+
+
 @pytest.mark.parametrize("frame", FRAMES)
 def test_pose_wrench_joy_encoders(frame):
     rng = np.random.default_rng(len(frame))
