@@ -101,6 +101,8 @@ def test_the_compiled_cycle_gives_the_python_paths_bits(workspace, preset_name, 
         q_step = q.copy()
         if k == 1100:
             q_step[3] = math.nan  # a joint state with NaN: a safe stop before the controller
+        if k == 1300:  # a joint far past its limit: the QP's bounds cross (not solved, a safe stop)
+            q_step[0] = ws.robots[0].q_max[0] + 0.5
         if k == 1200:  # a q_dot over the speed limits (the bound made tiny for one step)
             bounds = [tele.sup._q_dot_bound.copy() for tele in (py, fa)]
             for tele in (py, fa):
@@ -121,6 +123,8 @@ def test_the_compiled_cycle_gives_the_python_paths_bits(workspace, preset_name, 
             forces_f = list(fa.forces()) if fa_out.result is not None else None
         forces_p = list(py.forces()) if a.result is not None else None
         assert status_f == a.status, k
+        if k == 1300:
+            assert a.status != "optimal", a.status
         assert np.array_equal(q_dot_f, a.q_dot), k
         if forces_p is not None:
             assert forces_f is not None, k
@@ -133,7 +137,7 @@ def test_the_compiled_cycle_gives_the_python_paths_bits(workspace, preset_name, 
         q = q + dt * a.q_dot
     counts = dict(py.sup.counts)
     for reason in ("position_jump", "non_finite", "master_timeout", "master_resumed", "resync",
-                   "non_finite_state", "velocity_limit"):
+                   "non_finite_state", "velocity_limit", "solver_fault"):
         assert counts.get(reason, 0) >= 1, (reason, counts)
     assert fast_steps > 0.8 * n_steps, fast_steps
 

@@ -266,7 +266,7 @@ def pose_stamped(data: bytes) -> tuple[tuple[float, float, float], tuple[float, 
     return (x, y, z), (qw, qx, qy, qz), sec + 1e-9 * nsec
 
 
-def _pose_stamped_cursor(data: bytes) -> tuple[tuple[float, float, float], tuple[float, float, float, float], float]:
+def _pose_stamped_cursor(data: bytes) -> tuple[tuple[float, ...], tuple[float, ...], float]:
     """``pose_stamped`` field by field (its reference, tests/test_ros2_fastcdr.py)."""
     c = _Cursor(data)
     sec = c.i32()

@@ -516,7 +516,8 @@ class LiveNode:
         sec, nsec = divmod(time.time_ns(), 1_000_000_000)
         for m in range(2):
             frame = self._wrench_frames[m]
-            if (bits >> m) & 1 if bits >= 0 else _put_finite(frame.values, F[m]):  # a non-finite force is not sent
+            sent = (bits >> m) & 1 if bits >= 0 else _put_finite(frame.values, F[m])
+            if sent:  # a non-finite force is not sent
                 frame.stamp[0], frame.stamp[1] = sec, nsec  # type: ignore[index]
                 fastcdr.write_frame(self.wrench_out[m], frame)
 

@@ -124,7 +124,9 @@ class TeleopCycle:
             self.states = out.result.states
         return CycleStep(out.q_dot, out.status, out.result, out, self.states, self.sup.guard.targets)
 
-    def run(self, q: Array, t: float, fresh: Sequence[bool] | None = None, wrench: Any = None) -> CycleStep | None:
+    def run(
+        self, q: Array, t: float, fresh: Sequence[bool] | None = None, wrench: Any = None
+    ) -> CycleStep | None:
         """``step`` (supervised) as one compiled call when nothing unusual happens
         (``vfkit.teleop.fastcycle``): None then, its q_dot in ``self.fast.q_dot``, its forces
         (the ``forces()`` of its states) in ``self.fast.forces`` and, when finite, in

@@ -153,9 +153,10 @@ def cycle_entry(  # type: ignore[no-untyped-def]
     st, sl = kn.S_T, kn.S_L
     d1, d2, m2 = MST0 + 7, MST0 + MST_SIZE + 7, MAP_SIZE
     tnum.feedback_forces(
-        cb[TGT0 : TGT0 + 3], cb[TGT0 + 7 : TGT0 + 10], S[0, st : st + 3], S[1, st : st + 3], S[0, sl : sl + 3],
-        cb[d1 : d1 + 3], cb[d2 : d2 + 3], cb[MR : MR + 9].reshape((3, 3)), cb[m2 + MR : m2 + MR + 9].reshape((3, 3)),
-        cb[SC], cb[m2 + SC], cb[FP0], cb[FP0 + 1], cb[FP0 + 2], cb[FP0 + 3] != 0.0, cb[FP0 + 4], cb[FP0 + 5], F,
+        cb[TGT0 : TGT0 + 3], cb[TGT0 + 7 : TGT0 + 10], S[0, st : st + 3], S[1, st : st + 3],
+        S[0, sl : sl + 3], cb[d1 : d1 + 3], cb[d2 : d2 + 3], cb[MR : MR + 9].reshape((3, 3)),
+        cb[m2 + MR : m2 + MR + 9].reshape((3, 3)), cb[SC], cb[m2 + SC], cb[FP0], cb[FP0 + 1],
+        cb[FP0 + 2], cb[FP0 + 3] != 0.0, cb[FP0 + 4], cb[FP0 + 5], F,
     )
     bits = 0
     for a in range(2):
@@ -216,9 +217,11 @@ class FastCycle:
             cb[o + MR : o + MR + 9] = np.asarray(mp._R, dtype=float).ravel()  # noqa: SLF001
             cb[o + MM : o + MM + 16] = np.asarray(mp._M, dtype=float).ravel()  # noqa: SLF001
             seen += [mp._M, mp.master_anchor_p, mp.slave_anchor_p]  # noqa: SLF001
-            for view, obj, name in ((self._tp[i], mp, "target_position"), (self._tr[i], mp, "target_rotation"),
-                                    (self._mp[i], dev, "position"), (self._mo[i], dev, "orientation"),
-                                    (self._mv[i], dev, "velocity")):
+            for view, obj, name in (
+                (self._tp[i], mp, "target_position"), (self._tr[i], mp, "target_rotation"),
+                (self._mp[i], dev, "position"), (self._mo[i], dev, "orientation"),
+                (self._mv[i], dev, "velocity"),
+            ):
                 cur = getattr(obj, name)
                 if cur is not view:
                     view[:] = cur
@@ -230,7 +233,8 @@ class FastCycle:
         g = self.guard.config
         cb[GP0 : GP0 + 5] = (g.quat_norm_tol, g.max_jump_m, g.max_jump_rad, g.timeout_s, g.stop_time_s)
         f = tele.feedback
-        cb[FP0 : FP0 + 6] = (f.eta_f, f.eta_v, f.gamma, 1.0 if f.guidance else 0.0, f.r_guide_m, f.force_limit_n)
+        guide = 1.0 if f.guidance else 0.0
+        cb[FP0 : FP0 + 6] = (f.eta_f, f.eta_v, f.gamma, guide, f.r_guide_m, f.force_limit_n)
         self._seen = (*seen, g, f)
 
     def _bound(self) -> bool:

@@ -274,7 +274,8 @@ class _Control:
                 self._pose, HANDLE_SPEED_M_S * DT, HANDLE_RATE_RAD_S * DT, DT)
         for i in range(2):  # in place: the compiled cycle's buffers (TeleopCycle.run)
             m = self.masters[i]
-            m.position[:], m.orientation[:], m.velocity[:] = self._pose[i, :3], self._pose[i, 3:], self._vel[i]
+            pose = self._pose[i]
+            m.position[:], m.orientation[:], m.velocity[:] = pose[:3], pose[3:], self._vel[i]
             m.clutch = bool(clutch[i])
         cs = self.tele.run(q, t)
         if cs is None:  # the compiled cycle: optimal, its q_dot scaled by the guard's scale
