@@ -161,3 +161,31 @@ def test_the_compiled_cycles_result_is_the_controllers(workspace):
         assert np.array_equal(res.step_buffer.reshape(-1)[:used], a.result.step_buffer.reshape(-1)[:used])
         assert res.diagnostics() == a.result.diagnostics()
         q = q + 1e-3 * a.q_dot
+
+
+def test_the_live_cycle_commands_what_the_simulated_one_does(workspace):
+    """The same master motions through the simulated trial's cycle (``TeleopCycle.step``
+    unsupervised, the Python path the compiled trial is tested against) and through the live
+    one (``run``, supervised, compiled): the same status every step and the same q_dot and
+    forces to round-off; not bit for bit, because the guard hands the controller each target
+    quaternion normalised once more (``InputGuard``: r / |r| of the already unit r)."""
+    ws, preset = workspace, get_preset("A3")
+    sim = TeleopCycle(ws=ws, preset=preset)
+    live = TeleopCycle(ws=ws, preset=preset, supervised=True)
+    rng = np.random.default_rng(3)
+    q = ws.q0.copy()
+    worst = worst_f = 0.0
+    for k in range(300):
+        for i in range(2):
+            step = rng.normal(scale=2e-4, size=3)
+            live.masters[i].position[:] = live.masters[i].position + step
+            live.masters[i].velocity[:] = step / 1e-3
+            sim.masters[i].position = live.masters[i].position.copy()
+            sim.masters[i].velocity = step / 1e-3
+        a = sim.step(q, k * 1e-3)
+        assert live.run(q, k * 1e-3) is None, k  # the compiled cycle every step
+        assert a.status == "optimal"
+        worst = max(worst, float(np.abs(a.q_dot - live.fast.q_dot).max()))
+        worst_f = max(worst_f, max(float(np.abs(x - y).max()) for x, y in zip(sim.forces(), live.fast.forces)))
+        q = q + 1e-3 * a.q_dot
+    assert worst < 1e-12 and worst_f < 1e-9, (worst, worst_f)
