@@ -11,18 +11,20 @@ ratio of the node's command path (read + step + send) to the supervised step.
 Print only: speed is measured here, never asserted in a test.
 
 Instruction counts (load-independent, unlike the times on a shared machine): with ``--marks``
-the benchmark, once set up, prints ``marks: ready`` and waits for a line on its standard
-input, then calls ``os.getppid()`` right before and after the node's cycles and the
-supervised steps alone. Run under
+the benchmark calls ``os.getppid()`` right before and after the node's cycles and the
+supervised steps alone, so that
 
-    valgrind --tool=callgrind --trace-children=yes --instr-atstart=no --dump-before=getppid \
+    valgrind --tool=callgrind --trace-children=yes --dump-before=getppid \
         python benchmarks/node_cycle.py --cycles 2000 --marks
 
-(the set-up, uninstrumented, takes minutes instead of hours), turn the instrumentation on at
-``marks: ready`` (``callgrind_control -i on PID``) and send the line: callgrind.out.PID.2
-then holds the node's cycles (with the fake master's and robot's writes from this process,
-the same in every run), .4 the supervised steps alone; divide their totals
-(``callgrind_annotate``'s first line) by the cycles.
+writes one profile per part: callgrind.out.PID.2 holds the node's cycles (with the fake
+master's and robot's writes from this process, the same in every run), .4 the supervised
+steps alone; divide their totals (``callgrind_annotate``'s first line) by the cycles. The
+set-up under full instrumentation takes an hour on a loaded machine; with
+``--instr-atstart=no`` and ``os.getppid`` replaced by callgrind's client requests
+(``CALLGRIND_START_INSTRUMENTATION`` at the first mark, ``CALLGRIND_DUMP_STATS`` at the
+others: a two-function C helper loaded with ctypes) it takes minutes, and the parts are
+callgrind.out.PID.1 (the node's cycles) and .3 (the supervised steps).
 """
 
 from __future__ import annotations
@@ -30,7 +32,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -102,9 +103,6 @@ def main() -> None:
     parts = np.zeros((args.cycles, 4))
     dt = 1.0 / cfg.rate_hz
     mark = os.getppid if args.marks else (lambda: 0)
-    if args.marks:
-        print("marks: ready", flush=True)
-        sys.stdin.readline()
     mark()
     for k in range(args.cycles):
         publish(k)
