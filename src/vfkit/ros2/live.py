@@ -378,7 +378,9 @@ class LiveNode:
                     f"(watchdog {self.watchdog_ms:g} ms): "
                     "is its driver running?"
                 )
-        return self.q.copy()
+        # the node's own buffer (read by this cycle only), or a copy each cycle for the
+        # telemetry, whose ring buffer keeps each cycle's arrays
+        return self.q if self.telemetry is None else self.q.copy()
 
     def _jumped(self, a: int, pos: Any, last: Any, dt_s: float) -> None:
         q, prev = np.array(pos), np.array(last)

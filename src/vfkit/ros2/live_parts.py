@@ -57,11 +57,12 @@ def warm_up(node: Any, steps: int = 30) -> None:
             tele.forces(out.result.states)
             if k == steps - 1:
                 out.result.diagnostics()
+    wrench = tuple(fastcdr.Frame.wrench_stamped("master").values for _ in range(2))  # (the node's kind)
     for _ in range(3):  # the compiled cycle (TeleopCycle.run), and its result for the diagnostics
         t += dt
         for dev in tele.masters:
             dev.position[:] = dev.position + np.array([5e-5, 0.0, 0.0])
-        if tele.run(node.q, t, [True, True], None) is None:
+        if tele.run(node.q, t, [True, True], wrench) is None:
             tele.fast.supervised().result.diagnostics()
     fastcdr.diagnostic_array(0, 0, "", [(0, "vfkit", "running", "vfkit", [("a", "1")])])
     from vfkit.ros2 import cycle
