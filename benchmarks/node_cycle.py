@@ -2,8 +2,10 @@
 (docs/ros2.md): a ``LiveNode`` and a ``FakeRobot`` on a loopback domain, the masters
 published from here, and each cycle's parts timed (``read_q``, ``step``, ``send_q_dot``,
 ``after_send``), beside the supervised step alone (``SafetySupervisor.step`` on the same
-controller, the node's floor) measured in the same run. Prints medians and p99 (us) and the
-ratio of the node's command path (read + step + send) to the supervised step.
+controller, the node's floor on the Python path) and the compiled cycle alone
+(``TeleopCycle.run`` on its own controller, masters held: the floor of the compiled path)
+measured in the same run. Prints medians and p99 (us) and the ratio of the node's command
+path (read + step + send) to each.
 
     python benchmarks/node_cycle.py [--cycles 20000] [--preset A3] [--profile sas]
                                     [--command velocities|positions] [--marks]
@@ -11,20 +13,21 @@ ratio of the node's command path (read + step + send) to the supervised step.
 Print only: speed is measured here, never asserted in a test.
 
 Instruction counts (load-independent, unlike the times on a shared machine): with ``--marks``
-the benchmark calls ``os.getppid()`` right before and after the node's cycles and the
-supervised steps alone, so that
+the benchmark calls ``os.getppid()`` right before and after the node's cycles, the
+supervised steps alone and the compiled cycles alone, so that
 
     valgrind --tool=callgrind --trace-children=yes --dump-before=getppid \
         python benchmarks/node_cycle.py --cycles 2000 --marks
 
 writes one profile per part: callgrind.out.PID.2 holds the node's cycles (with the fake
 master's and robot's writes from this process, the same in every run), .4 the supervised
-steps alone; divide their totals (``callgrind_annotate``'s first line) by the cycles. The
-set-up under full instrumentation takes an hour on a loaded machine; with
+steps alone, .6 the compiled cycles alone; divide their totals (``callgrind_annotate``'s
+first line) by the cycles. The set-up under full instrumentation takes an hour on a loaded machine; with
 ``--instr-atstart=no`` and ``os.getppid`` replaced by callgrind's client requests
 (``CALLGRIND_START_INSTRUMENTATION`` at the first mark, ``CALLGRIND_DUMP_STATS`` at the
 others: a two-function C helper loaded with ctypes) it takes minutes, and the parts are
-callgrind.out.PID.1 (the node's cycles) and .3 (the supervised steps).
+callgrind.out.PID.1 (the node's cycles), .3 (the supervised steps) and .5 (the compiled
+cycles).
 """
 
 from __future__ import annotations
@@ -138,16 +141,32 @@ def main() -> None:
         floor[k] = time.perf_counter_ns() - t0
         q = q + dt * out.q_dot
     mark()
+    floors = [("supervised step alone", floor)]
+    from vfkit.teleop.cycle import TeleopCycle
+
+    if hasattr(TeleopCycle, "run"):  # the compiled cycle alone: masters held, no event
+        tele = TeleopCycle(ws=ws, preset=preset, supervised=True)
+        q = ws.q0.copy()
+        fast = np.zeros(args.cycles)
+        mark()
+        for k in range(args.cycles):
+            t0 = time.perf_counter_ns()
+            cs = tele.run(q, k * dt)
+            fast[k] = time.perf_counter_ns() - t0
+            q = q + dt * (tele.fast.q_dot if cs is None else cs.q_dot)
+        mark()
+        floors.append(("compiled cycle alone", fast))
     warm = args.cycles // 10
-    parts, floor = parts[warm:] / 1e3, floor[warm:] / 1e3
+    parts = parts[warm:] / 1e3
+    floors = [(name, x[warm:] / 1e3) for name, x in floors]
     cmd = parts[:, :3].sum(axis=1)
     print(f"{args.cycles - warm} cycles (after {warm} warm-up), preset {args.preset}, {args.profile}, {args.command}; "
           f"load average {os.getloadavg()[0]:.2f}")
     for name, x in (("read_q", parts[:, 0]), ("step", parts[:, 1]), ("send_q_dot", parts[:, 2]),
-                    ("after_send", parts[:, 3]), ("command path (read+step+send)", cmd),
-                    ("supervised step alone", floor)):
+                    ("after_send", parts[:, 3]), ("command path (read+step+send)", cmd), *floors):
         print(f"  {name:32s} p50 {np.median(x):7.1f} us   p99 {np.percentile(x, 99):7.1f} us")
-    print(f"  command path / supervised step: {np.median(cmd) / np.median(floor):.2f}x (medians)")
+    for name, x in floors:
+        print(f"  command path / {name}: {np.median(cmd) / np.median(x):.2f}x (medians)")
 
 
 if __name__ == "__main__":
