@@ -438,6 +438,10 @@ def take_newest_from(reader: Any, n: int = 64) -> tuple[bytes | None, int, int]:
     ret = ddspy_take(reader._ref, _MASK, n)  # noqa: SLF001
     if isinstance(ret, int):
         _failed(ret, f"taking from {reader!r}")
+    if len(ret) < 2:  # the usual cycle: nothing, or the one sample since the last
+        if not ret or not ret[0][1].valid_data:
+            return None, 0, 0
+        return ret[0][0], 1, int(ret[0][1].publication_handle)
     valid = [(data, info) for data, info in ret if info.valid_data]
     if not valid:
         return None, 0, 0

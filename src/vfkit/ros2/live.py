@@ -363,8 +363,10 @@ class LiveNode:
                     dt_stamp = (t_pub if t_pub > 0 else now) - self._prev_t[a]
                     dt_s = max(min(dt_stamp, now - self._prev_arrival[a]), 0.0)
                     jr = self.cfg.jump_rad
-                    if any(abs(x - p) > jr + v * dt_s for x, p, v in zip(pos, last, self._jump_v[a])):
-                        self._jumped(a, pos, last, dt_s)
+                    for x, p, v in zip(pos, last, self._jump_v[a]):  # (a loop: no generator each cycle)
+                        if abs(x - p) > jr + v * dt_s:
+                            self._jumped(a, pos, last, dt_s)
+                            break
                 self._prev_t[a] = t_pub or now
                 self._prev_arrival[a] = now
                 self._prev_list[a] = pos
@@ -424,16 +426,17 @@ class LiveNode:
                 prev = self._master_prev[m]
                 if prev is not None and now > prev[0]:  # (pp is finite: checked above)
                     d = max(now - prev[0], 1e-3)  # as numpy's (pos - prev) / d, float by float
-                    (x, y, z), (px, py, pz) = pp, prev[1]
-                    dev.velocity[:] = ((x - px) / d, (y - py) / d, (z - pz) / d)
+                    (x, y, z), (px, py, pz), v = pp, prev[1], dev.velocity
+                    v[0], v[1], v[2] = (x - px) / d, (y - py) / d, (z - pz) / d
                 self._master_prev[m] = (now, pp)
                 if not self._master_seen[m]:  # the first sample anchors the mapping
                     self._master_seen[m] = True
                     mp = self.tele.mappings[m]  # (a bad pose was refused above)
                     mp.master_anchor_p = np.array(pp, dtype=float)
                     mp.master_anchor_r = fla.unit(np.array(qq, dtype=float))
-                dev.position[:] = pp
-                dev.orientation[:] = qq
+                p, o = dev.position, dev.orientation  # (item by item: half a slice's cost from a tuple)
+                p[0], p[1], p[2] = pp
+                o[0], o[1], o[2], o[3] = qq
                 fresh[m] = True
         return fresh
 
