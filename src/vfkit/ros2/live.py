@@ -380,9 +380,7 @@ class LiveNode:
                     f"(watchdog {self.watchdog_ms:g} ms): "
                     "is its driver running?"
                 )
-        # the node's own buffer (read by this cycle only), or a copy each cycle for the
-        # telemetry, whose ring buffer keeps each cycle's arrays
-        return self.q if self.telemetry is None else self.q.copy()
+        return self.q if self.telemetry is None else self.q.copy()  # (the telemetry keeps each q)
 
     def _jumped(self, a: int, pos: Any, last: Any, dt_s: float) -> None:
         q, prev = np.array(pos), np.array(last)
@@ -404,9 +402,8 @@ class LiveNode:
             self._zero_sent = False
 
     def _masters(self, now: float) -> list[bool]:
-        """Update the master devices from their topics; which sent something new. The
-        devices' arrays are written in place (the compiled cycle's buffers, ``TeleopCycle.run``),
-        from the decoded floats: no numpy array is made here in the usual cycle."""
+        """Update the master devices from their topics; which sent something new. Their arrays
+        are written in place (``TeleopCycle.run``'s buffers): no array is made in the cycle."""
         fresh = [False, False]
         for m in range(2):
             dev = self.tele.masters[m]
@@ -479,10 +476,8 @@ class LiveNode:
         if not any(self._master_seen):  # no master yet: the targets held, no timeout counted
             out = tele.hold(q_solve, now_s).supervised
         elif self.telemetry is None:
-            wrench = self.__dict__.get("_wrench_values")
-            if wrench is None:
-                wrench = self._wrench_values = tuple(f.values for f in self._wrench_frames)
-            cs = tele.run(q_solve, now_s, fresh, wrench)
+            w1, w2 = self._wrench_frames
+            cs = tele.run(q_solve, now_s, fresh, (w1.values, w2.values))
             if cs is None:  # done in compiled code: q_dot finite, forces in the wrench messages
                 self.states = tele.states
                 self._cycle_fast, self._cycle_forces = tele.fast, True

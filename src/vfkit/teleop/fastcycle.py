@@ -24,8 +24,10 @@ timed out: the Python path.
 The Python objects stay the state's owners: the mappings' targets, the masters' position,
 orientation and velocity and the guard's held targets are views into this cycle's buffer
 (updated in place), bound again (their values copied in) whenever something replaced them;
-the anchors are copied in whenever a mapping re-anchored; the guard's clocks and scale, the
-step counters and ``TeleopCycle.states`` are written back after each call.
+the anchors are copied in whenever a mapping re-anchored, the guard's limits and the force
+feedback's parameters whenever their objects are replaced (they are read once then, not each
+cycle); the guard's clocks and scale, the step counters and ``TeleopCycle.states`` are
+written back after each call.
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ from vfkit.controller.result import OPTIMAL, ControlResult, new_result
 from vfkit.errors import NonFiniteInputError
 from vfkit.objectives import Pose
 from vfkit.safety import fastcheck as fc
+from vfkit.safety.guard import NON_FINITE_STATE, SupervisedResult
 from vfkit.teleop import numerics as tnum
 
 #: what a call ended on (negative: an event for Python; >= 0: done, the bits of the masters
@@ -310,14 +313,12 @@ class FastCycle:
         try:
             res = self.ctrl.kernel_result(q, now, targets, self.S.copy(), out, t0, _clock())
         except NonFiniteInputError as exc:  # as SafetySupervisor.control
-            return sup._stop(now, "non_finite_state", str(exc), scale, None)  # noqa: SLF001
+            return sup._stop(now, NON_FINITE_STATE, str(exc), scale, None)  # noqa: SLF001
         return sup.judge(now, res, scale)
 
     def supervised(self) -> Any:
         """The SupervisedResult of the last cycle done here, on copies of its buffers (for the
         ROS 2 node's diagnostics, which read it over the next cycles)."""
-        from vfkit.safety.guard import SupervisedResult
-
         return SupervisedResult(self.q_dot.copy(), OPTIMAL, self.guard._scale, self.result(copy=True), [])  # noqa: SLF001
 
     def result(self, *, copy: bool = False) -> ControlResult:
