@@ -12,6 +12,9 @@ mappings and the controller.
 
 The force of step k is computed from the slave state of step k and acts on the masters at
 step k + 1 (one sample of device latency).
+
+The live loops call ``run``: the supervised cycle as one compiled call when nothing unusual
+happens (``vfkit.teleop.fastcycle``), ``step`` (its oracle) otherwise.
 """
 
 from __future__ import annotations
