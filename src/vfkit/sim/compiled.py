@@ -28,6 +28,7 @@ from numba import njit
 from vfkit import kernel as kn
 from vfkit.controller.servo import servo_step
 from vfkit.kernel import codes
+from vfkit.objectives import Pose
 from vfkit.sim import numerics
 from vfkit.sim.servo import follow_joint, idle_servo_args
 from vfkit.teleop import numerics as tnum
@@ -306,8 +307,6 @@ class CompiledSteps:
 
     def kernel_result(self, k: int):  # type: ignore[no-untyped-def]
         """The ControlResult of step k, handed back by the block (Controller.kernel_result)."""
-        from vfkit.objectives import Pose
-
         tg = self.tg
         targets = (Pose(tg[0, 0:3].copy(), tg[0, 3:7].copy()), Pose(tg[1, 0:3].copy(), tg[1, 3:7].copy()))
         out = (int(self.ti[TI_CODE]), int(self.ti[TI_EXITFLAG]), int(self.ti[TI_ITER]), -1, 0.0)

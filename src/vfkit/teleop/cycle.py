@@ -27,7 +27,10 @@ from typing import Any
 import numpy as np
 
 from vfkit.objectives import Pose
+from vfkit.presets import make_controller
 from vfkit.quat import Array
+from vfkit.safety.guard import SafetySupervisor
+from vfkit.teleop.fastcycle import FastCycle
 from vfkit.teleop.feedback import ForceFeedback
 from vfkit.teleop.master import CameraFrame, MasterDevice, RelativeMapping, default_camera
 
@@ -66,8 +69,6 @@ class TeleopCycle:
         clutch: Sequence[bool] = (False, False), supervised: bool = False, guard_config: Any = None,
     ) -> None:
         if ctrl is None:
-            from vfkit.presets import make_controller
-
             ctrl = make_controller(preset, ws)
         self.ctrl = ctrl
         self.camera = camera if camera is not None else default_camera(ws.suture_site)
@@ -95,8 +96,6 @@ class TeleopCycle:
         self.feedback = ForceFeedback.from_preset(preset)
         self.sup: Any = None
         if supervised:
-            from vfkit.safety.guard import SafetySupervisor
-
             start = [Pose(s.t.copy(), s.r.copy()) for s in states]
             self.sup = SafetySupervisor(ctrl, start, config=guard_config)
         self.states = states
@@ -139,7 +138,6 @@ class TeleopCycle:
         if fast is None:
             if self.sup is None or not self.ctrl.fused or len(self.ctrl.robots) != 2:
                 return self.step(q, t, fresh)
-            from vfkit.teleop.fastcycle import FastCycle
 
             fast = self.fast = FastCycle(self)
         t0 = _clock()

@@ -29,6 +29,7 @@ from vfkit import fixedla as fla
 from vfkit.errors import ConfigError
 from vfkit.quat import Array
 from vfkit.teleop.master import RelativeMapping
+from vfkit.teleop.numerics import feedback_forces
 
 
 def guide_error(t1: Array, l1: Array, t2: Array, r_guide_m: float) -> tuple[Array, float]:
@@ -91,8 +92,6 @@ class ForceFeedback:
 
         t_err_i and g are seen from master i as ``m.slave_to_master_vector`` (R_cam^T / s);
         the numerics are ``vfkit.teleop.numerics.feedback_forces``."""
-        from vfkit.teleop.numerics import feedback_forces
-
         m1, m2 = mappings
         out = np.empty((2, 3))
         f64 = np.float64

@@ -22,6 +22,7 @@ from numpy.typing import ArrayLike
 from vfkit import fixedla as fla
 from vfkit.errors import ConfigError
 from vfkit.quat import Array, conj, from_matrix, haminus4, hamiplus4, qmul, rotation_matrix
+from vfkit.teleop.numerics import mapping_update
 
 
 def _unit(v: Array) -> Array:
@@ -142,7 +143,6 @@ class RelativeMapping:
             self._anchor(master.position, master.orientation)
             self._clutched = False
             self.reanchored = True
-        from vfkit.teleop.numerics import mapping_update
 
         p = np.empty(3)
         r = np.empty(4)

@@ -30,7 +30,9 @@ from typing import Any
 import numpy as np
 
 from vfkit import fixedla as fla
+from vfkit.constraints.mesh import mesh_clearance
 from vfkit.geometry import closest_parameters_rows
+from vfkit.presets import build_constraint
 from vfkit.quat import Array
 from vfkit.workspace import Thorax
 
@@ -149,9 +151,6 @@ def anatomy_clearances(log: dict[str, Array], preset: Any, entry_points: tuple[A
     """Each arm's minimum anatomy clearance (mm, ``CLEARANCE_KEYS``): the smallest signed
     distance over the trial from the meshes of the preset's mesh keep-outs (any arm's), of the
     arm's tooltip and of its shaft inside the body; NaN when the preset has no mesh."""
-    from vfkit.constraints.mesh import mesh_clearance
-    from vfkit.presets import build_constraint
-
     out = dict.fromkeys(CLEARANCE_KEYS, float("nan"))
     seen: dict[tuple[Any, ...], Any] = {}
     for spec in getattr(preset, "constraints", ()):

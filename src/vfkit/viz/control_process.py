@@ -27,7 +27,16 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from vfkit.procs import raise_from_signal
+from vfkit.controller import ControlResult
+from vfkit.objectives import Pose
+from vfkit.procs import bind_to_parent, raise_from_signal
+from vfkit.quat import conj, qmul
+from vfkit.safety import GuardConfig
+from vfkit.safety.realtime import late_cause, next_release
+from vfkit.teleop import default_camera
+from vfkit.teleop.cycle import TeleopCycle
+from vfkit.userstudy.recorder import LiveTrialRecorder
+from vfkit.workspace import build_workspace
 
 #: the shared table (float64 slots)
 IN_SEQ = 0
@@ -179,8 +188,6 @@ def control_main(
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _on_sigterm)
     if parent_pid is not None:
-        from vfkit.procs import bind_to_parent
-
         bind_to_parent(parent_pid)
     if cpu is not None:
         try:
@@ -204,9 +211,6 @@ class _Control:
     def __init__(
         self, ws: Any, preset: Any, camera: Any, q: np.ndarray, handles: np.ndarray, clutch: np.ndarray
     ) -> None:
-        from vfkit.safety import GuardConfig
-        from vfkit.teleop.cycle import TeleopCycle
-
         self.camera = camera
         self.tele = TeleopCycle(
             ws=ws, preset=preset, camera=camera, q=q,
@@ -228,16 +232,12 @@ class _Control:
 
     def master_pose(self, handles: np.ndarray, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Handle pose (world) -> master device pose (camera frame)."""
-        from vfkit.quat import conj, qmul
-
         qc = self.camera.rotation
         pos = handles[IN_HPOS - IN_HPOS + 3 * i : IN_HPOS - IN_HPOS + 3 * i + 3]
         wxyz = handles[IN_HWXYZ - IN_HPOS + 4 * i : IN_HWXYZ - IN_HPOS + 4 * i + 4]
         return self.camera.R.T @ pos, qmul(qmul(conj(qc), wxyz), qc)
 
     def warm_up(self, q: np.ndarray, steps: int = 1000) -> None:
-        from vfkit.objectives import Pose
-
         states = self.ctrl.states(q)
         hold = [Pose(s.t.copy(), s.r.copy()) for s in states]
         x = q.copy()
@@ -283,7 +283,6 @@ class _Control:
             return fast.result()._replace(q_dot=fast.q_dot), fast.forces, None
         out = cs.supervised
         if out.result is None:  # the supervisor stopped before the controller ran: hold still
-            from vfkit.controller import ControlResult
 
             res = ControlResult(out.q_dot, out.status, (), 0.0, 0.0, 0.0, self.ctrl.states(q))
         else:
@@ -309,10 +308,6 @@ def _realtime_priority() -> str:
 
 
 def _run(a: np.ndarray, presets: tuple[Any, ...], workspace: Any = None, record: Any = None) -> None:
-    from vfkit.safety.realtime import late_cause, next_release
-    from vfkit.teleop import default_camera
-    from vfkit.workspace import build_workspace
-
     ws = workspace or build_workspace()
     camera = default_camera(ws.suture_site)
     q = ws.q0.copy()
@@ -363,7 +358,6 @@ def _run(a: np.ndarray, presets: tuple[Any, ...], workspace: Any = None, record:
             trial = float(a[IN_TRIAL])
             rec = None  # a trial stopped by the page (0) or replaced is not kept
             if trial > 0:  # a new trial starts from the start pose, its mappings anchored anew
-                from vfkit.userstudy.recorder import LiveTrialRecorder
 
                 q = ws.q0.copy()
                 ctl = _Control(ws, preset, camera, q, inputs, clutch)
@@ -410,8 +404,6 @@ def _warm_up_recorder(
 ) -> None:
     """A first recorder costs about a second (imports, first calls); paid before the loop
     starts, not at the first trial's start (where it skipped about 1,200 releases)."""
-    from vfkit.userstudy.recorder import LiveTrialRecorder
-
     warm_rec = LiveTrialRecorder(ws=ws, preset=preset, ctrl=ctl.ctrl, camera=camera, timeout_s=0.01, dt=DT)
     warm_rec.record(q, res, ctl.mappings, ctl.masters, f)
     warm_rec.finish(wall_s=DT)
