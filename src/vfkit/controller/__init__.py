@@ -65,7 +65,7 @@ from vfkit.controller.result import (
     new_result,
     stop_reason,
 )
-from vfkit.controller.servo import ServoModel
+from vfkit.controller.servo import ServoModel, braking_speed_clamp, check_bound, stop_q_dot
 from vfkit.controller.solver import DaqpSolver
 from vfkit.errors import ConfigError, NonFiniteInputError
 from vfkit.objectives.base import ObjectiveTerm, Pose
@@ -175,12 +175,20 @@ class Controller:
     def set_servo(self, models: Sequence[ServoModel], *, dt: float = 1e-3) -> tuple[str, ...]:
         """Keep the boundaries on arms behind these servos (one ``ServoModel`` per arm;
         docs/controller.md, "On a real arm"): the command's acceleration is limited to each
-        model's ``a_cmd``, its speed clamped to the servo's ``v_cmd`` (a note says so), and
-        every distance row's boundary moves in by eta sum_j |W_kj| e_j, e_j the model's
-        ``margin_rad``. All ideal, or any model with ``rows = "measured"``: off (the
+        model's ``a_cmd`` (a step that box makes infeasible: the servo's own a_max/sum|k|),
+        its speed clamped to the servo's ``v_cmd`` and to the braking speed
+        (``servo.braking_speed``; notes say so), every distance row's boundary moves in by
+        eta sum_j |W_kj| e_j, e_j the model's ``margin_rad``, and a failed step brakes the
+        last command within a_max/sum|k| (``servo.stop_q_dot``). A model beyond the stated
+        bound (``servo.check_bound``) is refused with a ConfigError naming its field, and
+        nothing is changed. All ideal, or any model with ``rows = "measured"``: off (the
         controller as before, its rows from the joint states as read). Returns the notes."""
         if len(models) != self._na:
             raise ConfigError("servo", len(models), f"one servo model per arm ({self._na})")
+        off = all(m.is_ideal for m in models) or any(m.rows == "measured" for m in models)
+        bounds = () if off else tuple(m.bound(dt) for m in models)
+        for arm, (m, bd) in enumerate(zip(models, bounds)):
+            check_bound(arm, m, bd, dt)  # beyond the stated bound: refused (naming the field), nothing set
         b, jl = self.buffers, self.joint_limits
         sv = b.servo
         sv[:] = 0.0
@@ -188,10 +196,9 @@ class Controller:
         self.servo_models = tuple(models)
         self.servo_bounds = ()
         self.servo_notes = ()
-        if all(m.is_ideal for m in models) or any(m.rows == "measured" for m in models):
+        if off:
             return ()
         n = self.n
-        bounds = tuple(m.bound(dt) for m in models)
         notes = []
         for arm, (m, bd, cols) in enumerate(zip(models, bounds, self.problem.cols)):
             sv[1 + cols.start : 1 + cols.stop] = bd.a_cmd * dt
@@ -200,20 +207,23 @@ class Controller:
             w0 = 2 + 2 * n + self.m
             wide = (m.a_max / bd.gain_abs) * dt * (1 - 1e-6) if m.a_max else 0.0
             sv[w0 + cols.start : w0 + cols.stop] = wide
-            over = jl.q_dot_max[cols] > bd.v_cmd
+            v_cmd = bd.v_cmd * (1 - 1e-6)  # the QP's round-off below the servo's own limit
+            over = jl.q_dot_max[cols] > v_cmd
             if over.any():
                 notes.append(
                     f"R{arm + 1}: q_dot_max {float(jl.q_dot_max[cols].max()):g} rad/s clamped to the servo "
-                    f"{m.name!r}'s {bd.v_cmd:.4g} rad/s (its v_max over the lag's gain)"
+                    f"{m.name!r}'s {v_cmd:.4g} rad/s (its v_max over the lag's gain)"
                 )
-                jl.q_dot_max[cols] = np.minimum(jl.q_dot_max[cols], bd.v_cmd)
+                jl.q_dot_max[cols] = np.minimum(jl.q_dot_max[cols], v_cmd)
         sv[2 + 3 * n + self.m] = dt
-        set_speed_limits(b, jl, jl.q_dot_max.copy())
         for c, sl in self.problem.blocks():
             eta = getattr(c, "eta", 0.0)
             if isinstance(c, JointLimits) or not isinstance(eta, (int, float)):
                 continue
             sv[1 + 2 * n + sl.start : 1 + 2 * n + sl.stop] = float(eta)
+        gains = sv[1 + 2 * n : 1 + 2 * n + self.m]
+        notes += braking_speed_clamp(jl, models, bounds, self.problem.cols, gains)
+        set_speed_limits(b, jl, jl.q_dot_max.copy())
         sv[0] = 1.0
         self.servo_bounds = bounds
         self.servo_notes = tuple(notes)
@@ -335,7 +345,7 @@ class Controller:
     ) -> ControlResult:
         """A step's ControlResult; ``q_dot`` None: zero (a safe stop)."""
         return new_result(
-            ControlResult, q_dot=self._zero.copy() if q_dot is None else q_dot, status=status, active=active,
+            ControlResult, q_dot=stop_q_dot(self) if q_dot is None else q_dot, status=status, active=active,
             state_time_s=times[0], build_time_s=times[1], solve_time_s=times[2], states=states,
             iterations=iterations, message=message, relaxed=relaxed, t=float(t),
             row_table=self._row_table, step_buffer=S,
@@ -343,8 +353,10 @@ class Controller:
 
     # -- solve ------------------------------------------------------------------------
     def reset(self) -> None:
-        """Forget the previous step (after a jump in q or time, e.g. a simulator reset)."""
+        """Forget the previous step (after a jump in q or time, e.g. a simulator reset; in
+        servo mode the command is taken to stand still)."""
         self._prev[0] = 0.0
+        self._prev[2:] = 0.0
 
     def _step_c(self, q: Array, t: float, targets: Sequence[Pose]) -> ControlResult:
         """``step`` as one compiled call: kernel, daqp's C solve and the acceptance checks."""

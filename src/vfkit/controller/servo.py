@@ -12,7 +12,12 @@ check runs the same model (noise-free) to predict where the arm should be.
 ``a_cmd`` and its speed to ``v_cmd``, the noise-free arm is, joint by joint, within
 ``lag_rad`` of the commanded path delayed by ``delay_eq_s`` (the impulse response's first
 moment), and ``margin_rad`` adds the quantization, the noise and the follow tolerance.
-The controller turns it into a margin on every distance row (``Controller.set_servo``).
+The controller turns it into a margin on every distance row (``Controller.set_servo``),
+refuses a model whose margin is beyond ``MAX_MARGIN_RAD`` (``check_bound``), clamps the
+joint speed so that a stop braking within the servo's own acceleration keeps every row
+(``braking_speed``), and stops by braking (``stop_q_dot``, ``brake_command``), never by a
+velocity step; ``limit_command`` keeps a supervisor's output within that acceleration, and
+``CommandFollow`` is the same rule for a live loop (docs/controller.md, "On a real arm").
 
 This module sits below the presets and the workspace (they read ``[workspace.R*.servo]``
 tables with it) and imports nothing above the controller.
@@ -148,6 +153,122 @@ class ServoModel:
 
 #: the command's acceleration limit when the servo states none (rad/s^2)
 DEFAULT_A_CMD = 5.0
+#: the braking condition's safety factor: the joint speed is clamped to
+#: (a_max/sum|k|) / (BRAKE_FACTOR eta_max), so that braking every joint in proportion at the
+#: servo's own acceleration slows every row's approach faster than its gain (docs/controller.md)
+BRAKE_FACTOR = 2.0
+
+
+#: the largest per-joint margin (rad) the guarantee is stated for: the lag bound, half the
+#: quantum, the noise and the follow tolerance (``ServoBound.margin_rad``); ``set_servo``
+#: refuses a model beyond it (docs/controller.md, "On a real arm": the first-order margin
+#: holds, tested by ``vfkit stress``, up to here; beyond, the fixtures' own curvature over
+#: the margin is no longer small)
+MAX_MARGIN_RAD = 2e-3
+
+
+def check_bound(arm: int, model: ServoModel, bound: ServoBound, dt: float) -> None:
+    """ConfigError when ``model``'s margin is beyond ``MAX_MARGIN_RAD``, naming the field of
+    ``[workspace.R<arm>.servo]`` to change and the value that brings it within: the command
+    acceleration ``a_cmd_rad_s2`` (the lag term is a_cmd/2 sum|k| ((s - T)^2 + dt |s - T|)),
+    or, when the measurement alone is too large, ``noise_rad``."""
+    if bound.margin_rad <= MAX_MARGIN_RAD:
+        return
+    where = f"workspace.R{arm + 1}.servo"
+    fixed = bound.margin_rad - bound.lag_rad
+    if fixed >= MAX_MARGIN_RAD:
+        raise ConfigError(
+            f"{where}.noise_rad", model.noise_rad,
+            f"a measurement (quantum/2 + noise + follow_tol = {fixed * 1e3:.3g} mrad) within the servo "
+            f"mode's largest margin, {MAX_MARGIN_RAD * 1e3:g} mrad per joint "
+            "(docs/controller.md, 'On a real arm')",
+        )
+    a_ok = 2.0 * (MAX_MARGIN_RAD - fixed) / bound.sigma2_s2
+    hint = ""
+    if model.order:
+        lo, hi = model.bandwidth_hz, 60.0  # (a 1 ms semi-implicit Euler step: well below 1/(2 pi dt))
+        if replace(model, bandwidth_hz=hi).bound(dt).margin_rad <= MAX_MARGIN_RAD:
+            for _ in range(30):
+                mid = 0.5 * (lo + hi)
+                over = replace(model, bandwidth_hz=mid).bound(dt).margin_rad > MAX_MARGIN_RAD
+                lo, hi = (mid, hi) if over else (lo, mid)
+            hint = f", or a servo of at least {hi:.3g} Hz (bandwidth_hz) at this a_cmd"
+    raise ConfigError(
+        f"{where}.a_cmd_rad_s2", round(bound.a_cmd, 6),
+        f"at most {a_ok:.4g} rad/s^2 for the servo {model.name!r} ({model.bandwidth_hz:g} Hz, order "
+        f"{model.order}): its lag margin a_cmd/2 sum|k|((s - T)^2 + dt|s - T|) plus quantum/2, noise and "
+        f"follow_tol is {bound.margin_rad * 1e3:.3g} mrad per joint, beyond the servo mode's largest, "
+        f"{MAX_MARGIN_RAD * 1e3:g} mrad{hint} (docs/controller.md, 'On a real arm')",
+    )
+
+
+def braking_speed(model: ServoModel, bound: ServoBound, eta_max: float) -> float:
+    """The joint speed (rad/s) below which a stop braking in proportion within the servo's
+    own acceleration a_max/sum|k| keeps every row of gain <= eta_max (inf: no a_max)."""
+    if not model.a_max or eta_max <= 0.0:
+        return math.inf
+    return model.a_max / bound.gain_abs / (BRAKE_FACTOR * eta_max)
+
+
+def braking_speed_clamp(
+    jl: Any, models: Any, bounds: Any, cols: Any, gains: np.ndarray
+) -> list[str]:
+    """Clamp the joint speed limits ``jl.q_dot_max`` of each arm to ``braking_speed`` with
+    the largest row gain (``gains``) or the joint limits' own; the notes that say so."""
+    eta_max = max(float(gains.max()) if len(gains) else 0.0, float(jl.eta))
+    notes = []
+    for arm, (m, bd, c) in enumerate(zip(models, bounds, cols)):
+        v = braking_speed(m, bd, eta_max)
+        if float(jl.q_dot_max[c].max()) > v:
+            notes.append(
+                f"R{arm + 1}: q_dot_max {float(jl.q_dot_max[c].max()):g} rad/s clamped to {v:.4g} rad/s "
+                f"(a stop braking at the servo {m.name!r}'s a_max {m.a_max:g} rad/s^2 over the lag's gain "
+                f"{bd.gain_abs:.4g} must slow the rows faster than their largest gain {eta_max:g} 1/s, "
+                f"with a factor {BRAKE_FACTOR:g})"
+            )
+            jl.q_dot_max[c] = np.minimum(jl.q_dot_max[c], v)
+    return notes
+
+
+@njit(cache=True)
+def limit_command(last, q_dot, a_dt):  # type: ignore[no-untyped-def]
+    """The command after ``last`` towards ``q_dot``: the largest step of the same direction
+    with no joint changing by more than ``a_dt`` (0: no limit), in place of ``q_dot``, and
+    kept in ``last``. Returns the fraction taken (1: ``q_dot`` as it was)."""
+    lam = 1.0
+    for j in range(q_dot.shape[0]):
+        d = abs(q_dot[j] - last[j])
+        if a_dt[j] > 0.0 and d > a_dt[j]:
+            lam = min(lam, a_dt[j] / d)
+    for j in range(q_dot.shape[0]):
+        if lam < 1.0:
+            q_dot[j] = last[j] + lam * (q_dot[j] - last[j])
+        last[j] = q_dot[j]
+    return lam
+
+
+def stop_q_dot(ctrl: Any) -> np.ndarray:
+    """The q_dot of a step that ends in a stop (``Controller``'s failed steps, the safety
+    supervisor's stops): zero, or in servo mode ``brake_command``."""
+    if ctrl.buffers.servo[0] == 0.0:
+        return np.zeros(ctrl.n)
+    return brake_command(ctrl.buffers, ctrl.n, ctrl.m)
+
+
+def brake_command(buffers: Any, n: int, m: int) -> np.ndarray:
+    """A stopping step in servo mode: the last command (``buffers.prev[2:]``) scaled down so
+    that no joint slows by more than the servo's own a_max/sum|k| dt (``servo`` vector's
+    braking box; a joint whose servo has none does not limit it), in proportion, so the arms
+    brake along their path; written back as the last command. Returns a copy."""
+    c = buffers.prev[2 : 2 + n]
+    aw = buffers.servo[2 + 2 * n + m : 2 + 3 * n + m]
+    ratio = math.inf
+    for j in range(n):
+        if c[j] != 0.0 and aw[j] > 0.0:
+            ratio = min(ratio, aw[j] / abs(c[j]))
+    s = 0.0 if ratio >= 1.0 else 1.0 - ratio
+    c *= s
+    return c.copy()
 
 
 @dataclass(frozen=True)
@@ -398,3 +519,49 @@ class ServoArm:
         servo_step(self.par, self.state, self.ring, self.head, self.rng,
                    np.ascontiguousarray(q_cmd, dtype=float), self.q_meas, self.q_clean)
         return self.q_meas
+
+
+class CommandFollow:
+    """A live loop's joint states under the servo mode's rule (docs/controller.md, "On a
+    real arm"): the rows are built at the command the loop has sent, integrated here
+    (``q_cmd``; a velocity-commanded arm's position follows the integral of its velocity
+    commands through the same delay and lag), and the joint states as read are only
+    compared with the controller's servo models run noise-free on that command
+    (``check``: the follow check of the simulator, ``vfkit.sim.servo.TrialServo``)."""
+
+    def __init__(self, ctrl: Any, q0: np.ndarray, dt: float) -> None:
+        joints = tuple(c.stop - c.start for c in ctrl.problem.cols)
+        self.dt = float(dt)
+        self._models = tuple(replace(m, quantum_rad=0.0, noise_rad=0.0) for m in ctrl.servo_models)
+        self._joints = joints
+        self.tol = np.concatenate([np.full(nj, b.follow_rad) for b, nj in zip(ctrl.servo_bounds, joints)])
+        self.reset(q0)
+
+    @classmethod
+    def make(cls, ctrl: Any, q0: np.ndarray, dt: float) -> CommandFollow | None:
+        """The rule for ``ctrl``, or None when it builds its rows from the joint states as
+        read (no servo model, all ideal, or ``rows = "measured"``)."""
+        return cls(ctrl, q0, dt) if ctrl.servo_rows == "commanded" else None
+
+    def reset(self, q: np.ndarray) -> None:
+        """Start again with the arm standing at q (the loop's start, a re-arm)."""
+        self.q_cmd = np.array(q, dtype=float)
+        self.pred = ServoArm(self._models, self._joints, self.q_cmd, self.dt)
+
+    def advance(self, q_dot: np.ndarray) -> None:
+        """The command after one period of ``q_dot`` (as sent), and the prediction with it."""
+        self.q_cmd += self.dt * np.asarray(q_dot, dtype=float)
+        self.pred.step(self.q_cmd)
+
+    def check(self, q_meas: np.ndarray) -> str | None:
+        """None, or why the arm is stopped: a joint further from the prediction than the
+        model's ``follow_rad`` (quantum/2 + noise + follow_tol)."""
+        d = np.abs(np.asarray(q_meas, dtype=float) - self.pred.q_clean) - self.tol
+        j = int(np.argmax(d))
+        if d[j] <= 0.0:
+            return None
+        dev = float(q_meas[j] - self.pred.q_clean[j])
+        return (
+            f"joint {j} is {dev * 1e3:.3g} mrad from where the servo model puts it "
+            f"(allowed {self.tol[j] * 1e3:.3g} mrad): the arm does not follow its servo model"
+        )

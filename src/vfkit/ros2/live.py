@@ -20,12 +20,10 @@ A second publisher already on a command topic keeps the node from starting.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import struct
 import sys
 import time
-from collections.abc import Iterator
 from dataclasses import replace
 from typing import Any
 
@@ -41,7 +39,15 @@ from vfkit.ros2.cycle import advance as _advance
 from vfkit.ros2.cycle import put_finite as _put_finite
 from vfkit.ros2.endpoint import Ros2Participant, publication_count
 from vfkit.ros2.guards import NamedJointStates, RearmSources, other_publishers
-from vfkit.ros2.live_parts import DiagDraft, diag_values, warm_up
+from vfkit.ros2.live_parts import (
+    CommandFollow,
+    DiagDraft,
+    diag_values,
+    percentiles,
+    sigterm_stops,
+    solve_state,
+    warm_up,
+)
 from vfkit.ros2.transport import close as _close_transport
 from vfkit.ros2.transport import participant as _participant
 
@@ -217,6 +223,7 @@ class LiveNode:
         self.n_latency = 0
         self._last_step_s: float | None = None
         self.ctrl: Any = None
+        self.follow: Any = None  # the servo mode's rule (vfkit.controller.servo.CommandFollow)
         self.sup: Any = None
         #: --record / --foxglove (vfkit.ros2.telemetry): fed each cycle by run_live
         self.telemetry: Any = None
@@ -321,6 +328,7 @@ class LiveNode:
         from vfkit.teleop.master import default_camera
 
         self.ctrl = make_controller(self.preset, self.ws)
+        self.follow = CommandFollow.make(self.ctrl, self.q, self._dt)  # servo mode: rows at the command
         self._q_dot_max = np.asarray(self.ctrl.joint_limits.q_dot_max, dtype=float)
         #: per arm: 1.5 q_dot_max of each joint (the jump check, as floats)
         self._jump_v = [tuple((1.5 * self._q_dot_max[c]).tolist()) for c in self.cols]
@@ -474,6 +482,9 @@ class LiveNode:
         # at its start; the measured q lags it by the transport and the driver (and is checked
         # against it: follow_rad)
         q_solve = self.q_cmd if (self.cfg.command == "positions" and self.q_cmd is not None) else q
+        q_solve = solve_state(self, q, q_solve)  # a servo model: at the command sent (live_parts)
+        if q_solve is None:
+            return np.zeros_like(q)
         tele = self.tele
         if not any(self._master_seen):  # no master yet: the targets held, no timeout counted
             out = tele.hold(q_solve, now_s).supervised
@@ -553,6 +564,8 @@ class LiveNode:
                 f.stamp[0], f.stamp[1] = sec, nsec  # type: ignore[index]
         fastcdr.write_frame(self.cmd_out[0], f1)
         fastcdr.write_frame(self.cmd_out[1], f2)
+        if self.follow is not None:
+            self.follow.advance(q_dot if lags[2] else self._zero_q)
         if positions and self.stopped is None:
             for a in range(2):
                 if lags[a] > self.cfg.follow_rad:  # (_stop says only the first)
@@ -606,6 +619,8 @@ class LiveNode:
         self.tele.reanchor(self.q, now_s)
         self.states = self.tele.states
         self.q_cmd = self.q.copy()
+        if self.follow is not None:
+            self.follow.reset(self.q)
         self.log(f"re-armed ({who}) after: {self.stopped}")
         self.stopped = None
 
@@ -724,7 +739,7 @@ def run_live(
         dds_note = dds_threads_elsewhere(config.cpu, config.rt_priority)
         mem_note = lock_memory(config.lock_memory)  # after the warm-up: its code is mapped
         try:
-            with _sigterm_stops(runner):
+            with sigterm_stops(runner):
                 stats = runner.run(duration_s=duration_s)
             scheduling = "; ".join(x for x in (runner.scheduling, dds_note, mem_note) if x)
             scheduling = scheduling or "not pinned, normal scheduler"
@@ -764,7 +779,7 @@ def _summary(node: LiveNode, stats: Any, scheduling: str, tel_summary: Any) -> d
         "stops": [why for _, why in node.stops],
         "commands_sent": node.commands_sent,
         "safety_events": dict(node.sup.counts) if node.sup else {},
-        "master_to_command_ms": _percentiles(node.latencies() * 1e3),
+        "master_to_command_ms": percentiles(node.latencies() * 1e3),
         "bad_samples": {s.topic.name: s.bad for s in node.js + node.pose + node.buttons if s.bad},
         "refused_samples": {s.topic.name: s.refused for s in node.js + node.pose + node.buttons if s.refused},
         "rearm_refused": node.rearm_in.refused,
@@ -773,27 +788,3 @@ def _summary(node: LiveNode, stats: Any, scheduling: str, tel_summary: Any) -> d
     if tel_summary is not None:
         out["telemetry"] = tel_summary
     return out
-
-
-@contextlib.contextmanager
-def _sigterm_stops(runner: Any) -> Iterator[None]:
-    """While the loop runs, SIGTERM stops it as Ctrl-C does (at the next cycle, the summary
-    kept; ``stopped_by`` SIGTERM): the handler in place before is put back after."""
-    import signal
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = signal.signal(signal.SIGTERM, lambda signum, frame: runner.stop("SIGTERM"))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
-
-
-def _percentiles(x: Array) -> dict[str, float]:
-    if not x.size:
-        return {}
-    out = {f"p{p}": round(float(np.percentile(x, p)), 3) for p in (50, 90, 99)}
-    return out | {"max": round(float(x.max()), 3)}

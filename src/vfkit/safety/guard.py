@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from vfkit import fixedla as fla
+from vfkit.controller.servo import limit_command, stop_q_dot
 from vfkit.errors import ConfigError, NonFiniteInputError
 from vfkit.objectives import Pose
 from vfkit.quat import Array
@@ -401,6 +402,25 @@ class SafetySupervisor:
         self.steps = 0
         self.safe_stops = 0
         self._n_before = 0
+        #: a controller's servo vector (its servo mode on when [0] != 0) and the last command sent
+        self._servo = getattr(getattr(controller, "buffers", None), "servo", None)
+        self._sent = np.zeros(self.q_dot_max.shape)
+        #: cycles whose command the servo's acceleration limit shortened (``_servo_limit``)
+        self.servo_limited = 0
+
+    def _servo_limit(self, q_dot: Array) -> Array:
+        """In servo mode: no joint's command changes by more than the servo's own a_max/sum|k|
+        in a cycle (the velocity scale's ramp on top of the controller's acceleration box
+        could), the step shortened along its direction (docs/controller.md, "On a real arm")."""
+        sv = self._servo
+        if sv is None or sv[0] == 0.0:
+            return q_dot
+        n = len(q_dot)
+        m = (len(sv) - 3 - 3 * n)
+        q_dot = np.array(q_dot, dtype=float)
+        if limit_command(self._sent, q_dot, sv[2 + 2 * n + m : 2 + 3 * n + m]) < 1.0:
+            self.servo_limited += 1
+        return q_dot
 
     @property
     def counts(self) -> Counter[str]:
@@ -426,7 +446,14 @@ class SafetySupervisor:
     def _stop(self, now_s: float, reason: str, detail: str, scale: float, result: Any) -> SupervisedResult:
         self.log.add(SafetyEvent(now_s, None, reason, detail))
         self.safe_stops += 1
-        return SupervisedResult(self._zero.copy(), reason, scale, result, self.log.since(self._n_before))
+        q_dot = self._zero.copy()
+        if getattr(self.controller, "servo_rows", "") == "commanded":  # an arm behind a servo model:
+            # the stop brakes within the servo's own acceleration (docs/controller.md, "On a real arm")
+            q_dot = result.q_dot.copy() if reason == SOLVER_FAULT and result is not None else stop_q_dot(
+                self.controller
+            )
+            q_dot = self._servo_limit(q_dot * scale)
+        return SupervisedResult(q_dot, reason, scale, result, self.log.since(self._n_before))
 
     def step(self, q: Array, now_s: float, packets: Sequence[Any | None]) -> SupervisedResult:
         """One cycle: returns the joint velocities to send. Never raises for bad inputs,
@@ -476,4 +503,6 @@ class SafetySupervisor:
             self.log.add(SafetyEvent(now_s, None, RELAXED, ", ".join(res.relaxed)), level=logging.INFO)
         new_events = self.log.since(n_before) if self.log.total > n_before else []
         q_dot = q_dot if scale == 1.0 else q_dot * scale
+        if self._servo is not None and self._servo[0] != 0.0:
+            q_dot = self._servo_limit(q_dot)
         return SupervisedResult(q_dot, res.status, scale, res, new_events)

@@ -80,8 +80,11 @@ def _front(k, ts, ti, op_lay, op_buf, mp, slots, ib, fb, q, S, tg, sv):  # type:
             m[MP_M : MP_M + 16].reshape((4, 4)), op_buf[o_pos + 3 * i : o_pos + 3 * i + 3], orient,
             tg[i, 0:3], tg[i, 3:7],
         )
-    if ts[TS_STOPPED] != 0.0:
-        fb[slots[kn.L_PREV]] = 0.0  # Controller.reset
+    if ts[TS_STOPPED] != 0.0:  # Controller.reset: no previous step, the command standing still
+        p0 = slots[kn.L_PREV]
+        fb[p0] = 0.0
+        for j in range(q.shape[0]):
+            fb[p0 + 2 + j] = 0.0
     qr = sv[5] if ts[TS_SERVO] == SERVO_MEASURED else q
     code, exitflag, iterations, _, _ = kn.step_solve_entry2(
         slots, ib, fb, qr, t, S, tg[0, 0:3], tg[0, 3:7], tg[1, 0:3], tg[1, 3:7]

@@ -134,6 +134,9 @@ class TeleopCycle:
         (the ``forces()`` of its states) in ``self.fast.forces`` and, when finite, in
         ``wrench`` (two arrays of 3; ``self.fast.result()`` is its ControlResult); else the
         ``CycleStep`` of the Python path, the same as ``step`` gives for the same inputs."""
+        sv = getattr(self.sup, "_servo", None)
+        if sv is not None and sv[0] != 0.0:  # the servo mode's output limit: the Python path
+            return self.step(q, t, fresh)
         fast = self.fast
         if fast is None:
             if self.sup is None or not self.ctrl.fused or len(self.ctrl.robots) != 2:
