@@ -53,9 +53,7 @@ ALLOWED: dict[str, dict[str, int]] = {
     # functions over MAX_FUNCTION_LINES lines (file::qualified name)
     "function": {},
     # classes and functions defined in an __init__.py (how many)
-    "init_definitions": {
-        "controller/__init__.py": 22,  # Controller, to move to controller/controller.py
-    },
+    "init_definitions": {},
     # imports against the layers (importer -> imported: how many module -> module imports)
     "import": {},
 }

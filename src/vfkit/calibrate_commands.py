@@ -25,6 +25,7 @@ def _warn(command: str, msg: str) -> None:
 def _write(args: argparse.Namespace, command: str, table: dict[str, Any], comments: list[str]) -> None:
     """Print the table, check it loads as a workspace, and write it to --out (atomically;
     an existing file only with --force)."""
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.fileio import write_text
     from vfkit.workspace import workspace_from_table
 

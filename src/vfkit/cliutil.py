@@ -87,6 +87,7 @@ def add_resume(p: argparse.ArgumentParser, what: str) -> None:
 def workspace_from_args(args: argparse.Namespace) -> Any:
     """The workspace the options name (``vfkit.workspace.named_workspace``), or None when
     neither names one (the callee's default, the infant thorax, without building it twice)."""
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.workspace import named_workspace
 
     return named_workspace(getattr(args, "workspace", None), getattr(args, "config", None))
@@ -111,6 +112,7 @@ def file_preset_names(config: str | None) -> list[str]:
     in the file's order; [] without a file."""
     if not config:
         return []
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.fileio import read_toml
     from vfkit.presets import NON_PRESET_TABLES
 
@@ -122,6 +124,7 @@ def parse_conditions(
 ) -> tuple[str, ...]:
     """The names of ``--conditions`` (``default`` when not given), each checked against
     ``presets`` (the built-in ones, with those of ``config`` when given)."""
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.errors import ConfigError, did_you_mean
 
     if text is None:
@@ -183,6 +186,7 @@ def add_force(p: argparse.ArgumentParser, *, resume: bool = True) -> None:
 def check_out(args: argparse.Namespace, command: str) -> None:
     """Refuse an --out that holds results of ``command`` unless --resume or --force (and with
     --force delete them first): ``vfkit.outdir.prepare_out``."""
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.outdir import prepare_out
 
     prepare_out(

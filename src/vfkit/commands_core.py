@@ -31,6 +31,7 @@ def expanded_toml(preset: Preset) -> str:
     if preset.constraints:
         # a file's [[constraints]] are appended to its base's: start from a built-in preset
         # with none of its own (every field is given below), not from this one
+        # imported here, not at the top: `vfkit --help` and other commands start fast
         from vfkit.presets import PRESETS
 
         plain = next(n for n, p in PRESETS.items() if not p.constraints)
@@ -99,6 +100,7 @@ def describe_workspace(workspace_path: str | None = None, config_path: str | Non
 
     import numpy as np
 
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.workspace import named_workspace
 
     ws = named_workspace(workspace_path, config_path)

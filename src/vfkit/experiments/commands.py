@@ -44,6 +44,7 @@ LOG_EVERY_DEFAULT = 10
 
 def _log_every(v: int | None) -> int:
     """--log-every (None: the bulk default, ``vfkit.sim.loop.BULK_LOG_EVERY``)."""
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.teleop.record import BULK_LOG_EVERY
 
     if v is None:
@@ -57,6 +58,7 @@ def _config_presets(args: argparse.Namespace) -> dict | None:  # type: ignore[ty
     """The presets of ``--config`` (None without it)."""
     if not getattr(args, "config", None):
         return None
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.presets import load_presets
 
     return load_presets(args.config)
@@ -67,6 +69,7 @@ def _conditions(
 ) -> tuple[tuple[str, ...], dict | None, dict[str, str]]:  # type: ignore[type-arg]
     """(the conditions to run, the --config presets or None, where each condition's preset
     comes from); warns about the file's presets that are not run."""
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.presets import PRESETS
 
     presets = _config_presets(args)
@@ -79,6 +82,7 @@ def _conditions(
 
 
 def _why_vfi(args: argparse.Namespace) -> int:
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.experiments.why_vfi import run_why_vfi
     from vfkit.presets import WHY_VFI, load_why_vfi
 
@@ -94,6 +98,7 @@ def _why_vfi(args: argparse.Namespace) -> int:
 
 def _study_analyse(args: argparse.Namespace) -> int:
     """``vfkit study --analyse DIR...``: the tables of people's (or simulated) trials."""
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.userstudy.analysis import analyse, json_text, render_tables
 
     res = analyse(args.analyse)
@@ -116,12 +121,14 @@ def _study_analyse(args: argparse.Namespace) -> int:
 
 def _study_live(args: argparse.Namespace) -> int:
     """``vfkit study --live --participant ID --out DIR``: the protocol in the browser."""
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.userstudy.live_command import run_live
 
     return run_live(args)
 
 
 def _study(args: argparse.Namespace) -> int:
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.experiments.study import STUDY_CONDITIONS, run_study
 
     if args.analyse:
@@ -195,6 +202,7 @@ def summary_table(s: dict[str, object], out: str) -> str:
 
 
 def _experiment(args: argparse.Namespace) -> int:
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.experiments.study import EXPERIMENT_CONDITIONS, run_experiment
     from vfkit.sim.operators import SURGEONS
 
@@ -214,6 +222,7 @@ def _experiment(args: argparse.Namespace) -> int:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.experiments.report import reproduce
 
     _jobs(args.jobs)

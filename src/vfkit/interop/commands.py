@@ -37,6 +37,7 @@ def parse_start(text: str) -> int:
 
 
 def _cmd(args: argparse.Namespace) -> int:
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.interop.mcap_export import export_mcap
     from vfkit.outdir import prepare_out_file
 

@@ -11,18 +11,21 @@ def _needs_cyclone() -> None:
     try:
         import cyclonedds  # noqa: F401
     except ImportError:
+        # imported here, not at the top: `vfkit --help` and other commands start fast
         from vfkit.errors import ConfigError
 
         raise ConfigError("vfkit ros2", "cyclonedds missing", "pip install 'vfkit[ros2]'") from None
 
 
 def _config(args: argparse.Namespace) -> Any:
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.ros2.config import load_config
 
     return load_config(args.config, args.profile)
 
 
 def _workspace(args: argparse.Namespace) -> Any:
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.cliutil import workspace_from_args
     from vfkit.workspace import build_workspace
 
@@ -31,6 +34,7 @@ def _workspace(args: argparse.Namespace) -> Any:
 
 def _rate(text: str) -> float | None:
     """``--record-rate-hz``: a number of Hz > 0, or 'all' (every cycle: None)."""
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.errors import ConfigError
 
     if text.strip().lower() in ("all", "every"):
@@ -48,6 +52,7 @@ def _q0(text: str | None) -> Any:
         return None
     import numpy as np
 
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.errors import ConfigError
 
     try:
@@ -63,6 +68,7 @@ def _seconds(v: float | None) -> float | None:
     """``--seconds``: None (until Ctrl-C) or a finite duration > 0."""
     import math
 
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.errors import ConfigError
 
     if v is not None and not (math.isfinite(v) and v > 0):
@@ -71,6 +77,7 @@ def _seconds(v: float | None) -> float | None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.web import check_bind
 
     if args.foxglove is not None:
@@ -115,6 +122,7 @@ def _exit_status(out: dict[str, Any]) -> int:
 
 def _fake_robot(args: argparse.Namespace) -> int:
     if args.servo is not None:  # a bad name: refused before anything starts
+        # imported here, not at the top: `vfkit --help` and other commands start fast
         from vfkit.controller.servo import get_servo
 
         get_servo(args.servo, where="--servo")
@@ -135,6 +143,7 @@ def _fake_robot(args: argparse.Namespace) -> int:
 
 def _fake_master(args: argparse.Namespace) -> int:
     _needs_cyclone()
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.ros2.fakes import FakeMaster
     from vfkit.sim.master_csv import read_master_csv
 
@@ -144,6 +153,7 @@ def _fake_master(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.cliutil import add_config_workspace
 
     p = sub.add_parser("ros2", help="the live ROS 2 node and its stand-ins (docs/ros2.md)")

@@ -171,6 +171,7 @@ class Ros2Config:
             )
             if not ok:
                 raise ConfigError("[ros2].joint_names", jn, "two lists of distinct joint names, one per arm")
+        # imported here, not at the top: the ros2 extra (Cyclone DDS) loads only when used
         from vfkit.ros2.graph import check_node_name
 
         for who in self.rearm_from:
@@ -233,6 +234,7 @@ class Ros2Config:
 
     def joint_names_of(self, arm: int, n: int) -> tuple[str, ...]:
         """The joint names arm ``arm`` (0, 1) with ``n`` joints lists in its JointState."""
+        # imported here, not at the top: the ros2 extra (Cyclone DDS) loads only when used
         from vfkit.ros2.guards import default_joint_names
 
         if self.joint_names is None:
@@ -270,6 +272,7 @@ def config_from_table(table: Any, where: str = "[ros2]") -> Ros2Config:
         raise ConfigError(where, table, "a table")
     for k in table:
         if k not in _KEYS:
+            # imported here, not at the top: the ros2 extra (Cyclone DDS) loads only when used
             from vfkit.errors import did_you_mean
 
             raise ConfigError(f"{where}.{k}", table[k], f"a known key{did_you_mean(k, _KEYS)}: {list(_KEYS)}")
@@ -305,6 +308,7 @@ def load_config(path: str | None, profile: str | None = None) -> Ros2Config:
     """The ``[ros2]`` table of a TOML file (defaults without one), with ``profile`` overriding."""
     table: dict[str, Any] = {}
     if path:
+        # imported here, not at the top: the ros2 extra (Cyclone DDS) loads only when used
         from vfkit.fileio import read_toml
 
         table = dict(read_toml(path).get("ros2", {}))

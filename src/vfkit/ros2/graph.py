@@ -63,6 +63,7 @@ def discovery_qos(type_hash: str) -> Any:
     from cyclonedds.core import Policy, Qos
     from cyclonedds.util import duration
 
+    # imported here, not at the top: the ros2 extra (Cyclone DDS) loads only when used
     from vfkit.ros2.qos import user_data
 
     pol = [
@@ -89,6 +90,7 @@ class NodeGraph:
         from cyclonedds.pub import DataWriter
         from cyclonedds.topic import Topic
 
+        # imported here, not at the top: the ros2 extra (Cyclone DDS) loads only when used
         from vfkit.ros2 import msgs
 
         self.name, self.namespace = check_node_name(name, namespace)

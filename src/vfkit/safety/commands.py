@@ -57,6 +57,7 @@ def simulated_loop(
 ) -> SimulatedLoop:
     """The loop of ``vfkit realtime-check``: workspace, preset controller, supervisor,
     simulated arms (integrating at 1/rate) and the circle masters."""
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.presets import get_preset, load_presets, make_controller
     from vfkit.workspace import build_workspace
 
@@ -143,6 +144,7 @@ def _realtime_check(args: argparse.Namespace) -> int:
 def _stress(args: argparse.Namespace) -> int:
     import json
 
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.safety.stress import run_case, run_stress
 
     if args.replay is not None:

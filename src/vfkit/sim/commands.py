@@ -40,6 +40,7 @@ def simulate(
     rec = recording if recording is not None else read_master_csv(master_csv)
     scene_options: dict[str, Any] = {}
     if anatomy_mesh is not None:
+        # imported here, not at the top: `vfkit --help` and other commands start fast
         from vfkit.mjscene import load_mesh
 
         load_mesh(Path(anatomy_mesh), units=mesh_units)  # refuse a bad mesh before simulating
@@ -109,6 +110,7 @@ def simulate(
 
 
 def _cmd(args: argparse.Namespace) -> int:
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.cliutil import check_out, workspace_from_args
 
     check_out(args, "simulate")
@@ -123,6 +125,7 @@ def _cmd(args: argparse.Namespace) -> int:
 
 def _bag(args: argparse.Namespace) -> Any:
     """``--master-bag`` and its topics: the recording (None: a CSV; vfkit.interop.bag_masters)."""
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.interop.bag_masters import recording_from_cli
 
     return recording_from_cli(args.master_csv, args.master_bag, args.pose_topics, args.button_topics)

@@ -32,6 +32,7 @@ class _Bar:
 
 def _cmd(args: argparse.Namespace) -> int:
     if args.report_only:
+        # imported here, not at the top: `vfkit --help` and other commands start fast
         from vfkit.sweep.report import render_report
 
         s = render_report(args.out)
@@ -73,6 +74,7 @@ def _cmd(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.cliutil import add_force, add_jobs, add_out, add_resume
 
     p = sub.add_parser(

@@ -13,6 +13,7 @@ from vfkit.errors import ConfigError
 
 
 def _render(args: argparse.Namespace) -> int:
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.outdir import prepare_out_file
     from vfkit.viz.render import render_trial
     from vfkit.viz.trial_log import load_trial_log
@@ -38,6 +39,7 @@ def _render(args: argparse.Namespace) -> int:
 
 def host_warning(host: str, what: str = "vfkit demo") -> str | None:
     """The warning printed when the demo listens beyond this machine (None on loopback)."""
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.web import remote_warning
 
     return remote_warning(host, what)
@@ -45,6 +47,7 @@ def host_warning(host: str, what: str = "vfkit demo") -> str | None:
 
 def _config_tables(path: str) -> set[str]:
     """The preset tables a --config file defines (read after load_presets checked it)."""
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.fileio import read_toml
     from vfkit.presets import NON_PRESET_TABLES
 
@@ -52,6 +55,7 @@ def _config_tables(path: str) -> set[str]:
 
 
 def _demo(args: argparse.Namespace) -> int:
+    # imported here, not at the top: `vfkit --help` and other commands start fast
     from vfkit.viz.demo import CONDITIONS, DemoServer
 
     if not 0 <= args.port <= 65535:
