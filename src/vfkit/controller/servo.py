@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from vfkit.errors import ConfigError
+from vfkit.errors import ConfigError, did_you_mean
 
 #: lag orders: 0 none (a pure delay), 1 first order (time constant 1/(2 pi B)), 2 second
 #: order (natural frequency 2 pi B, damping ratio zeta)
@@ -322,8 +322,6 @@ SERVO_KEYS = frozenset({"preset", *_FIELD_UNITS})
 
 def get_servo(name: str, *, where: str = "servo") -> ServoModel:
     """A servo preset by name (ConfigError naming ``where`` if unknown)."""
-    from vfkit.errors import did_you_mean
-
     if name not in SERVO_PRESETS:
         hint = did_you_mean(str(name), SERVO_PRESETS)
         raise ConfigError(where, name, f"one of {sorted(SERVO_PRESETS)}{hint}")
@@ -334,8 +332,6 @@ def servo_from_table(table: Any, *, where: str) -> ServoModel:
     """A ``[workspace.R*.servo]`` table: ``preset = NAME`` and/or fields with their units
     (``delay_ms``, ``bandwidth_hz``, ``order``, ``zeta``, ``v_max_rad_s``, ``a_max_rad_s2``,
     ``quantum_rad``, ``noise_rad``, ``follow_tol_rad``, ``a_cmd_rad_s2``, ``seed``, ``rows``)."""
-    from vfkit.errors import did_you_mean
-
     if isinstance(table, str):
         return get_servo(table, where=where)
     if not isinstance(table, dict):

@@ -31,6 +31,13 @@ import numpy as np
 
 from vfkit.controller.servo import SERVO_PRESETS, ServoModel
 from vfkit.fileio import write_json, write_text
+from vfkit.presets import get_preset, make_controller
+from vfkit.procs import worker_pool
+from vfkit.sim.loop import TrialSpec, run_trial
+from vfkit.sim.operators import naive_profiles
+from vfkit.sim.servo import measured_rows, push_run
+from vfkit.teleop.metrics import guide_error_series
+from vfkit.workspace import build_workspace, with_servos
 
 #: the delays (ms) and lags (name, order, bandwidth Hz) of the grid; then the presets
 DELAYS_MS = (0.0, 2.0, 5.0, 10.0, 20.0)
@@ -93,13 +100,6 @@ def _worst(rows: dict[str, Any], label: str) -> float:
 
 def run_case(case: dict[str, Any]) -> dict[str, Any]:
     """One case's row: worst excess per fixture (mm, > 0 crossed), stops, cost."""
-    from vfkit.presets import get_preset, make_controller
-    from vfkit.sim.loop import TrialSpec, run_trial
-    from vfkit.sim.operators import naive_profiles
-    from vfkit.sim.servo import measured_rows, push_run
-    from vfkit.teleop.metrics import guide_error_series
-    from vfkit.workspace import build_workspace, with_servos
-
     m: ServoModel = case["model"]
     before = case["controller"] == "before"
     assumed = dataclasses.replace(m, rows="measured") if before else m
@@ -161,8 +161,6 @@ def _fmt(v: Any) -> str:
 def run_servo_table(out: str | Path, *, jobs: int = 2, progress: Any = None) -> dict[str, Any]:
     """Every case (``cases``) on ``jobs`` processes; writes cases.csv, summary.json and the
     figure; returns the summary."""
-    from vfkit.procs import worker_pool
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     todo = cases()

@@ -31,6 +31,7 @@ import numpy as np
 
 from vfkit import fixedla as fla
 from vfkit.errors import ConfigError, VfkitError
+from vfkit.presets import make_controller
 from vfkit.quat import Array
 from vfkit.ros2 import fastcdr
 from vfkit.ros2 import msgs as _msgs
@@ -48,8 +49,14 @@ from vfkit.ros2.live_parts import (
     solve_state,
     warm_up,
 )
+from vfkit.ros2.names import dds_topic
+from vfkit.ros2.telemetry import Telemetry
 from vfkit.ros2.transport import close as _close_transport
 from vfkit.ros2.transport import participant as _participant
+from vfkit.safety.guard import NON_FINITE, NON_UNIT_QUATERNION, SafetyEvent
+from vfkit.safety.realtime import RealtimeRunner
+from vfkit.teleop.cycle import TeleopCycle
+from vfkit.teleop.master import default_camera
 
 #: the ROS 2 node `vfkit ros2 run` is in ROS 2's graph (namespace /; vfkit.ros2.graph)
 NODE_NAME = "vfkit"
@@ -234,8 +241,6 @@ class LiveNode:
     def refuse_other_commanders(self, wait_s: float = 0.5) -> None:
         """Ros2Error when another node already publishes on a command topic (seen in DDS
         discovery's data: no probe endpoint that other vendors' graphs would list)."""
-        from vfkit.ros2.names import dds_topic
-
         names = {dds_topic(t.name): t.name for t in self._command_topics}
         for dds, n in other_publishers(self.part, list(names), wait_s).items():
             raise Ros2Error(
@@ -323,16 +328,11 @@ class LiveNode:
         )
 
     def _build(self) -> None:
-        from vfkit.presets import make_controller
-        from vfkit.teleop.cycle import TeleopCycle
-        from vfkit.teleop.master import default_camera
-
         self.ctrl = make_controller(self.preset, self.ws)
         self.follow = CommandFollow.make(self.ctrl, self.q, self._dt)  # servo mode: rows at the command
         self._q_dot_max = np.asarray(self.ctrl.joint_limits.q_dot_max, dtype=float)
         #: per arm: 1.5 q_dot_max of each joint (the jump check, as floats)
         self._jump_v = [tuple((1.5 * self._q_dot_max[c]).tolist()) for c in self.cols]
-        from vfkit.safety.guard import NON_FINITE, NON_UNIT_QUATERNION, SafetyEvent
 
         self._reasons = (NON_FINITE, NON_UNIT_QUATERNION)
         self._safety_event = SafetyEvent
@@ -687,9 +687,6 @@ def run_live(
     None: every cycle); ``foxglove_port``: stream them to Foxglove at ``foxglove_rate_hz``
     (vfkit.ros2.telemetry). The file is finished and renamed however the run ends."""
     from dataclasses import asdict
-
-    from vfkit.ros2.telemetry import Telemetry
-    from vfkit.safety.realtime import RealtimeRunner
 
     if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
         raise ConfigError("--seconds", duration_s, "a duration > 0 s")

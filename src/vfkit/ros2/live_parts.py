@@ -13,8 +13,11 @@ from typing import Any
 import numpy as np
 
 from vfkit.controller.servo import CommandFollow
-from vfkit.ros2 import fastcdr
+from vfkit.objectives import Pose
+from vfkit.ros2 import cycle, fastcdr
 from vfkit.ros2 import msgs as _msgs
+from vfkit.teleop.cycle import TeleopCycle
+from vfkit.teleop.master import default_camera
 
 msgs: Any = _msgs
 
@@ -25,10 +28,6 @@ def warm_up(node: Any, steps: int = 30) -> None:
     cache at the first call: up to 50 ms for the first step, a few ms for the guard's path
     with master packets, for the force feedback, for the diagnostics; in the loop each
     would be a late step). Nothing is sent; the node's own state is untouched."""
-    from vfkit.objectives import Pose
-    from vfkit.teleop.cycle import TeleopCycle
-    from vfkit.teleop.master import default_camera
-
     ws = replace(node.ws, q0=node.q.copy())
     tele = TeleopCycle(ws=ws, preset=node.preset, camera=default_camera(ws.suture_site), supervised=True)
     sup = tele.sup
@@ -69,7 +68,6 @@ def warm_up(node: Any, steps: int = 30) -> None:
         if tele.run(node.q, t, [True, True], wrench) is None:
             tele.fast.supervised().result.diagnostics()
     fastcdr.diagnostic_array(0, 0, "", [(0, "vfkit", "running", "vfkit", [("a", "1")])])
-    from vfkit.ros2 import cycle
 
     cycle.warm_up()
 

@@ -44,9 +44,16 @@ from typing import Any
 import numpy as np
 
 from vfkit import fixedla as fla
+from vfkit.controller.servo import CommandFollow, ServoArm, ServoModel, check_bound, stop_q_dot
 from vfkit.errors import ConfigError
 from vfkit.fileio import write_json
+from vfkit.objectives import Pose
+from vfkit.presets import get_preset, make_controller
 from vfkit.procs import init_child
+from vfkit.safety import GuardConfig, SafetySupervisor
+from vfkit.safety.mesh_suite import stress_mesh
+from vfkit.safety.scenarios import AdversarialMasters, Segment
+from vfkit.workspace import build_workspace, with_servos
 
 TOL_M = 5e-5
 TOL_RAD = 1e-3
@@ -74,8 +81,6 @@ OVERRIDES: dict[str, tuple[float, float]] = {
 
 
 def _segments(rng: np.random.Generator, steps: int) -> list[Any]:
-    from vfkit.safety.scenarios import Segment
-
     out: list[Any] = []
     total = 0
     while total < steps:
@@ -106,11 +111,7 @@ def draw_case(seed: int, steps: int = CASE_STEPS, nq: int | None = None) -> dict
     """The case of ``seed``: preset, overrides (and their TOML), start, segments. ``nq``: the
     workspace's joint count (both arms'; default the infant-thorax workspace's), the size of
     the start's joint bump."""
-    from vfkit.presets import get_preset
-
     if nq is None:
-        from vfkit.workspace import build_workspace
-
         nq = len(build_workspace().q0)
 
     rng = np.random.default_rng(np.random.SeedSequence([seed, 7919]))
@@ -152,8 +153,6 @@ def draw_servo(seed: int) -> Any:
     that the rest of the case is drawn as without servos: a delay of 0-20 ms, no lag or a
     first- or second-order one of 8-60 Hz, the arm's own speed and acceleration limits
     sometimes, quantization and noise sometimes, a command acceleration of 2-8 rad/s^2."""
-    from vfkit.controller.servo import ServoModel
-
     rng = np.random.default_rng(np.random.SeedSequence([seed, 29]))
     if rng.random() >= SERVO_SHARE:
         return None
@@ -224,10 +223,6 @@ def _refused(
 def _supervised(ctrl: Any, ws: Any, servo: Any, segments: Any) -> tuple[Any, Any]:
     """The case's supervisor and master stream, from the start's poses; behind a servo with
     its own acceleration limit the guard's stop ramp is no faster than the arm can stop."""
-    from vfkit.objectives import Pose
-    from vfkit.safety import GuardConfig, SafetySupervisor
-    from vfkit.safety.scenarios import AdversarialMasters
-
     start = [Pose(s.t.copy(), s.r.copy()) for s in ctrl.states(ws.q0)]
     cfg = GuardConfig()
     if servo is not None and servo.a_max:
@@ -239,11 +234,6 @@ def _supervised(ctrl: Any, ws: Any, servo: Any, segments: Any) -> tuple[Any, Any
 
 def run_case(seed: int, steps: int = CASE_STEPS, workspace: Any = None) -> dict[str, Any]:
     """Run one case (in ``workspace``, default the infant thorax); its report as plain data."""
-    from vfkit.controller.servo import CommandFollow, ServoArm, stop_q_dot
-    from vfkit.presets import get_preset, make_controller
-    from vfkit.safety.mesh_suite import stress_mesh
-    from vfkit.workspace import build_workspace, with_servos
-
     ws = workspace or build_workspace()
     case = draw_case(seed, steps, len(ws.q0))
     # the guard logs every rejected packet; here they are counted, not printed
@@ -426,8 +416,6 @@ def case_seeds(seed: int, n: int) -> list[int]:
 def servo_refused(seed: int) -> bool:
     """Whether case ``seed``'s servo model is one ``Controller.set_servo`` refuses (its case
     runs no step; ``servo.check_bound``)."""
-    from vfkit.controller.servo import check_bound
-
     m = draw_servo_case(seed)["model"]
     if m is None:
         return False

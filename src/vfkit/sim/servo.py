@@ -25,9 +25,10 @@ import numpy as np
 from numba import njit
 
 from vfkit import fixedla as fla
-from vfkit.controller.servo import N_SP, N_ST, ServoArm, ServoModel
+from vfkit.controller.servo import N_SP, N_ST, ServoArm, ServoModel, servo_to_table
 from vfkit.objectives import Pose
 from vfkit.sim.rowstats import RowExtremes
+from vfkit.workspace import servo_models
 
 
 @njit(cache=True)
@@ -65,8 +66,6 @@ class TrialServo:
     @classmethod
     def make(cls, ctrl: Any, ws: Any, actual: Any, q0: np.ndarray, dt: float) -> TrialServo | None:
         """The trial's servos, or None when every arm is ideal (the trial as before)."""
-        from vfkit.workspace import servo_models
-
         models = servo_models(ws) if actual is None else (
             tuple(actual) if isinstance(actual, (tuple, list)) else (actual, actual)
         )
@@ -108,8 +107,6 @@ class TrialServo:
                 p.par, p.state, p.ring, p.head, p.rng, p.q_meas, p.q_clean, self.tol)
 
     def meta(self) -> dict[str, Any]:
-        from vfkit.controller.servo import servo_to_table
-
         return {
             "actual": [servo_to_table(m) for m in self.actual],
             "assumed": [servo_to_table(m) for m in self.assumed],
