@@ -50,6 +50,7 @@ from vfkit.ros2.live_parts import (
     warm_up,
 )
 from vfkit.ros2.names import dds_topic
+from vfkit.ros2.sched import dds_threads_elsewhere, lock_memory
 from vfkit.ros2.telemetry import Telemetry
 from vfkit.ros2.transport import close as _close_transport
 from vfkit.ros2.transport import participant as _participant
@@ -731,8 +732,6 @@ def run_live(
             robot=arms, step=node.step, rate_hz=config.rate_hz, spin_ns=int(config.spin_us * 1e3),
             after=after, rt_priority=config.rt_priority, cpu=config.cpu,
         )
-        from vfkit.ros2.sched import dds_threads_elsewhere, lock_memory
-
         dds_note = dds_threads_elsewhere(config.cpu, config.rt_priority)
         mem_note = lock_memory(config.lock_memory)  # after the warm-up: its code is mapped
         try:

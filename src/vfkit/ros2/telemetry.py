@@ -284,7 +284,7 @@ class Telemetry:
                     self.failed = self.failed or f"{type(exc).__name__}: {exc}"
                     self.log(f"telemetry: could not finish the recording ({exc}); it stays at {self.path}")
                 else:
-                    # imported here, not at the top: the MCAP export (and its readers) loads only when a recording ends
+                    # imported here, not at the top: the MCAP export loads only when a recording ends
                     from vfkit.interop.mcap_export import make_readable
 
                     make_readable(self.path)

@@ -98,7 +98,7 @@ def anatomy_collisions(
         return 0, 0.0
     dt = float(log["t"][1] - log["t"][0]) if n > 1 else 0.0
     if workspace is not None and "q" in log:
-        try:
+        try:  # imported here, not at the top: without MuJoCo the metric uses the analytic cavity
             from vfkit.mjscene import build_scene
         except ImportError:  # no MuJoCo: the analytic cavity below
             build_scene = None  # type: ignore[assignment]
