@@ -41,7 +41,7 @@ def _key_error(capsys, argv: list[str], *, file: Path, key: str, value: str, mea
 
 
 def _keys(name: str) -> list[str]:
-    from vfkit import workspace as w
+    from vfkit.workspace import keys as w
     from vfkit.presets import Preset
     from vfkit.ros2 import config as ros2
     from vfkit.sweep import spec
