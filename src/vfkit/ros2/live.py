@@ -20,12 +20,10 @@ A second publisher already on a command topic keeps the node from starting.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import struct
 import sys
 import time
-from collections.abc import Iterator
 from dataclasses import replace
 from typing import Any
 
@@ -33,6 +31,7 @@ import numpy as np
 
 from vfkit import fixedla as fla
 from vfkit.errors import ConfigError, VfkitError
+from vfkit.presets import make_controller
 from vfkit.quat import Array
 from vfkit.ros2 import fastcdr
 from vfkit.ros2 import msgs as _msgs
@@ -41,9 +40,24 @@ from vfkit.ros2.cycle import advance as _advance
 from vfkit.ros2.cycle import put_finite as _put_finite
 from vfkit.ros2.endpoint import Ros2Participant, publication_count
 from vfkit.ros2.guards import NamedJointStates, RearmSources, other_publishers
-from vfkit.ros2.live_parts import CommandFollow, DiagDraft, diag_values, solve_state, warm_up
+from vfkit.ros2.live_parts import (
+    CommandFollow,
+    DiagDraft,
+    diag_values,
+    percentiles,
+    sigterm_stops,
+    solve_state,
+    warm_up,
+)
+from vfkit.ros2.names import dds_topic
+from vfkit.ros2.sched import dds_threads_elsewhere, lock_memory
+from vfkit.ros2.telemetry import Telemetry
 from vfkit.ros2.transport import close as _close_transport
 from vfkit.ros2.transport import participant as _participant
+from vfkit.safety.guard import NON_FINITE, NON_UNIT_QUATERNION, SafetyEvent
+from vfkit.safety.realtime import RealtimeRunner
+from vfkit.teleop.cycle import TeleopCycle
+from vfkit.teleop.master import default_camera
 
 #: the ROS 2 node `vfkit ros2 run` is in ROS 2's graph (namespace /; vfkit.ros2.graph)
 NODE_NAME = "vfkit"
@@ -228,8 +242,6 @@ class LiveNode:
     def refuse_other_commanders(self, wait_s: float = 0.5) -> None:
         """Ros2Error when another node already publishes on a command topic (seen in DDS
         discovery's data: no probe endpoint that other vendors' graphs would list)."""
-        from vfkit.ros2.names import dds_topic
-
         names = {dds_topic(t.name): t.name for t in self._command_topics}
         for dds, n in other_publishers(self.part, list(names), wait_s).items():
             raise Ros2Error(
@@ -317,16 +329,11 @@ class LiveNode:
         )
 
     def _build(self) -> None:
-        from vfkit.presets import make_controller
-        from vfkit.teleop.cycle import TeleopCycle
-        from vfkit.teleop.master import default_camera
-
         self.ctrl = make_controller(self.preset, self.ws)
         self.follow = CommandFollow.make(self.ctrl, self.q, self._dt)  # servo mode: rows at the command
         self._q_dot_max = np.asarray(self.ctrl.joint_limits.q_dot_max, dtype=float)
         #: per arm: 1.5 q_dot_max of each joint (the jump check, as floats)
         self._jump_v = [tuple((1.5 * self._q_dot_max[c]).tolist()) for c in self.cols]
-        from vfkit.safety.guard import NON_FINITE, NON_UNIT_QUATERNION, SafetyEvent
 
         self._reasons = (NON_FINITE, NON_UNIT_QUATERNION)
         self._safety_event = SafetyEvent
@@ -367,8 +374,10 @@ class LiveNode:
                     dt_stamp = (t_pub if t_pub > 0 else now) - self._prev_t[a]
                     dt_s = max(min(dt_stamp, now - self._prev_arrival[a]), 0.0)
                     jr = self.cfg.jump_rad
-                    if any(abs(x - p) > jr + v * dt_s for x, p, v in zip(pos, last, self._jump_v[a])):
-                        self._jumped(a, pos, last, dt_s)
+                    for x, p, v in zip(pos, last, self._jump_v[a]):  # (a loop: no generator each cycle)
+                        if abs(x - p) > jr + v * dt_s:
+                            self._jumped(a, pos, last, dt_s)
+                            break
                 self._prev_t[a] = t_pub or now
                 self._prev_arrival[a] = now
                 self._prev_list[a] = pos
@@ -382,7 +391,7 @@ class LiveNode:
                     f"(watchdog {self.watchdog_ms:g} ms): "
                     "is its driver running?"
                 )
-        return self.q.copy()
+        return self.q if self.telemetry is None else self.q.copy()  # (the telemetry keeps each q)
 
     def _jumped(self, a: int, pos: Any, last: Any, dt_s: float) -> None:
         q, prev = np.array(pos), np.array(last)
@@ -404,34 +413,38 @@ class LiveNode:
             self._zero_sent = False
 
     def _masters(self, now: float) -> list[bool]:
-        """Update the master devices from their topics; which sent something new."""
+        """Update the master devices from their topics; which sent something new. Their arrays
+        are written in place (``TeleopCycle.run``'s buffers): no array is made in the cycle."""
         fresh = [False, False]
         for m in range(2):
             dev = self.tele.masters[m]
-            if self.buttons[m].poll(now):
-                b = list(self.buttons[m].sample)
+            buttons, pose = self.buttons[m], self.pose[m]
+            if buttons.poll(now):
+                b = buttons.sample
                 dev.clutch = bool(b and b[0])
-            for s in (self.buttons[m], self.pose[m]):
+            for s in (buttons, pose):
                 if s.crowded:
                     self._say(f"refusing {s.topic.name}: {s.crowded} publishers (one device per master)")
-            if self.pose[m].poll(now):
-                pp, qq, self._master_stamp[m] = self.pose[m].sample
+            if pose.poll(now):
+                pp, qq, self._master_stamp[m] = pose.sample
                 reason = self._bad_master_pose(pp, qq)
                 if reason is not None:  # refused before the mapping (it would normalise it)
                     self.sup.log.add(self._safety_event(self._now_s, m, reason, f"master {m + 1}: {pp} {qq}"))
                     continue
-                pos = np.array(pp)
-                ori = np.array(qq)
                 prev = self._master_prev[m]
-                if prev is not None and now > prev[0]:  # (pos is finite: checked above)
-                    dev.velocity = (pos - prev[1]) / max(now - prev[0], 1e-3)
-                self._master_prev[m] = (now, pos)
+                if prev is not None and now > prev[0]:  # (pp is finite: checked above)
+                    d = max(now - prev[0], 1e-3)  # as numpy's (pos - prev) / d, float by float
+                    (x, y, z), (px, py, pz), v = pp, prev[1], dev.velocity
+                    v[0], v[1], v[2] = (x - px) / d, (y - py) / d, (z - pz) / d
+                self._master_prev[m] = (now, pp)
                 if not self._master_seen[m]:  # the first sample anchors the mapping
                     self._master_seen[m] = True
                     mp = self.tele.mappings[m]  # (a bad pose was refused above)
-                    mp.master_anchor_p = pos.copy()
-                    mp.master_anchor_r = fla.unit(ori)
-                dev.position, dev.orientation = pos, ori
+                    mp.master_anchor_p = np.array(pp, dtype=float)
+                    mp.master_anchor_r = fla.unit(np.array(qq, dtype=float))
+                p, o = dev.position, dev.orientation  # (item by item: half a slice's cost from a tuple)
+                p[0], p[1], p[2] = pp
+                o[0], o[1], o[2], o[3] = qq
                 fresh[m] = True
         return fresh
 
@@ -446,8 +459,10 @@ class LiveNode:
         return None
 
     def step(self, q: Array, now_s: float) -> Array:
-        """The supervised step: q_dot to send (zeros when stopped)."""
-        zero = np.zeros_like(q)
+        """The supervised step: q_dot to send (zeros when stopped). Without telemetry (whose
+        ring buffer keeps each cycle's own arrays) the cycle is ``TeleopCycle.run``: one
+        compiled call when nothing unusual happens, its q_dot and forces in its buffers (the
+        forces straight into the wrench messages), else the Python path as before."""
         now = time.monotonic()
         self._now_s = now_s
         self.q_in = q
@@ -458,10 +473,11 @@ class LiveNode:
             self._poll_rearm(now_s)
         fresh = self._fresh = self._masters(now)
         self._cycle_now, self._cycle_out, self._cycle_forces = now, None, False
+        self._cycle_fast: Any = None
         if self.stopped is not None:
             if self.telemetry is not None:  # the recorded tooltips follow the arms while they hold
                 self.states = self.ctrl.states(q)
-            return zero
+            return np.zeros_like(q)
         # streaming positions, the arm is driven along the commanded path: the step is solved
         # where that path is (q_cmd), so that each command is one step of a QP whose rows hold
         # at its start; the measured q lags it by the transport and the driver (and is checked
@@ -469,17 +485,26 @@ class LiveNode:
         q_solve = self.q_cmd if (self.cfg.command == "positions" and self.q_cmd is not None) else q
         q_solve = solve_state(self, q, q_solve)  # a servo model: at the command sent (live_parts)
         if q_solve is None:
-            return zero
+            return np.zeros_like(q)
+        tele = self.tele
         if not any(self._master_seen):  # no master yet: the targets held, no timeout counted
-            out = self.tele.hold(q_solve, now_s).supervised
+            out = tele.hold(q_solve, now_s).supervised
+        elif self.telemetry is None:
+            w1, w2 = self._wrench_frames
+            cs = tele.run(q_solve, now_s, fresh, (w1.values, w2.values))
+            if cs is None:  # done in compiled code: q_dot finite, forces in the wrench messages
+                self.states = tele.states
+                self._cycle_fast, self._cycle_forces = tele.fast, True
+                return tele.fast.q_dot  # type: ignore[no-any-return]
+            out = cs.supervised
         else:
-            out = self.tele.step(q_solve, now_s, fresh).supervised
+            out = tele.step(q_solve, now_s, fresh).supervised
         res = out.result
         if res is not None:
             self.states = res.states
         q_dot = np.asarray(out.q_dot, dtype=float)
         if not np.isfinite(q_dot).all():  # the supervisor never returns one; never publish one
-            q_dot = zero
+            q_dot = np.zeros_like(q)
         self._cycle_out, self._cycle_forces = out, True
         return q_dot
 
@@ -489,14 +514,24 @@ class LiveNode:
         Neither delays the commands."""
         if self._cycle_forces:
             self._forces()
-        self._diagnostics(self._cycle_now, self._cycle_out)
+        out, fast = self._cycle_out, getattr(self, "_cycle_fast", None)
+        if fast is not None and self._diag is None and self._cycle_now - self._last_diag >= DIAG_PERIOD_S:
+            out = fast.supervised()  # a compiled cycle's outcome, made when the diagnostics take it
+        self._diagnostics(self._cycle_now, out)
 
     def _forces(self) -> None:
-        F = self.forces = self.tele.forces(self.states)
+        fast = getattr(self, "_cycle_fast", None)
+        if fast is not None:  # the compiled cycle wrote the finite forces into the messages
+            F = self.forces = fast.forces
+            bits = fast.bits
+        else:
+            F = self.forces = self.tele.forces(self.states)
+            bits = -1
         sec, nsec = divmod(time.time_ns(), 1_000_000_000)
         for m in range(2):
             frame = self._wrench_frames[m]
-            if _put_finite(frame.values, F[m]):  # a non-finite force is not sent
+            sent = (bits >> m) & 1 if bits >= 0 else _put_finite(frame.values, F[m])
+            if sent:  # a non-finite force is not sent
                 frame.stamp[0], frame.stamp[1] = sec, nsec  # type: ignore[index]
                 fastcdr.write_frame(self.wrench_out[m], frame)
 
@@ -654,9 +689,6 @@ def run_live(
     (vfkit.ros2.telemetry). The file is finished and renamed however the run ends."""
     from dataclasses import asdict
 
-    from vfkit.ros2.telemetry import Telemetry
-    from vfkit.safety.realtime import RealtimeRunner
-
     if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
         raise ConfigError("--seconds", duration_s, "a duration > 0 s")
     tel = None
@@ -700,12 +732,10 @@ def run_live(
             robot=arms, step=node.step, rate_hz=config.rate_hz, spin_ns=int(config.spin_us * 1e3),
             after=after, rt_priority=config.rt_priority, cpu=config.cpu,
         )
-        from vfkit.ros2.sched import dds_threads_elsewhere, lock_memory
-
         dds_note = dds_threads_elsewhere(config.cpu, config.rt_priority)
         mem_note = lock_memory(config.lock_memory)  # after the warm-up: its code is mapped
         try:
-            with _sigterm_stops(runner):
+            with sigterm_stops(runner):
                 stats = runner.run(duration_s=duration_s)
             scheduling = "; ".join(x for x in (runner.scheduling, dds_note, mem_note) if x)
             scheduling = scheduling or "not pinned, normal scheduler"
@@ -745,7 +775,7 @@ def _summary(node: LiveNode, stats: Any, scheduling: str, tel_summary: Any) -> d
         "stops": [why for _, why in node.stops],
         "commands_sent": node.commands_sent,
         "safety_events": dict(node.sup.counts) if node.sup else {},
-        "master_to_command_ms": _percentiles(node.latencies() * 1e3),
+        "master_to_command_ms": percentiles(node.latencies() * 1e3),
         "bad_samples": {s.topic.name: s.bad for s in node.js + node.pose + node.buttons if s.bad},
         "refused_samples": {s.topic.name: s.refused for s in node.js + node.pose + node.buttons if s.refused},
         "rearm_refused": node.rearm_in.refused,
@@ -754,27 +784,3 @@ def _summary(node: LiveNode, stats: Any, scheduling: str, tel_summary: Any) -> d
     if tel_summary is not None:
         out["telemetry"] = tel_summary
     return out
-
-
-@contextlib.contextmanager
-def _sigterm_stops(runner: Any) -> Iterator[None]:
-    """While the loop runs, SIGTERM stops it as Ctrl-C does (at the next cycle, the summary
-    kept; ``stopped_by`` SIGTERM): the handler in place before is put back after."""
-    import signal
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = signal.signal(signal.SIGTERM, lambda signum, frame: runner.stop("SIGTERM"))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
-
-
-def _percentiles(x: Array) -> dict[str, float]:
-    if not x.size:
-        return {}
-    out = {f"p{p}": round(float(np.percentile(x, p)), 3) for p in (50, 90, 99)}
-    return out | {"max": round(float(x.max()), 3)}

@@ -4,15 +4,20 @@ state the step is solved at behind a servo model (``solve_state``)."""
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from vfkit.controller.servo import CommandFollow
-from vfkit.ros2 import fastcdr
+from vfkit.objectives import Pose
+from vfkit.ros2 import cycle, fastcdr
 from vfkit.ros2 import msgs as _msgs
+from vfkit.teleop.cycle import TeleopCycle
+from vfkit.teleop.master import default_camera
 
 msgs: Any = _msgs
 
@@ -23,10 +28,6 @@ def warm_up(node: Any, steps: int = 30) -> None:
     cache at the first call: up to 50 ms for the first step, a few ms for the guard's path
     with master packets, for the force feedback, for the diagnostics; in the loop each
     would be a late step). Nothing is sent; the node's own state is untouched."""
-    from vfkit.objectives import Pose
-    from vfkit.teleop.cycle import TeleopCycle
-    from vfkit.teleop.master import default_camera
-
     ws = replace(node.ws, q0=node.q.copy())
     tele = TeleopCycle(ws=ws, preset=node.preset, camera=default_camera(ws.suture_site), supervised=True)
     sup = tele.sup
@@ -59,8 +60,14 @@ def warm_up(node: Any, steps: int = 30) -> None:
             tele.forces(out.result.states)
             if k == steps - 1:
                 out.result.diagnostics()
+    wrench = tuple(fastcdr.Frame.wrench_stamped("master").values for _ in range(2))  # (the node's kind)
+    for _ in range(3):  # the compiled cycle (TeleopCycle.run), and its result for the diagnostics
+        t += dt
+        for dev in tele.masters:
+            dev.position[:] = dev.position + np.array([5e-5, 0.0, 0.0])
+        if tele.run(node.q, t, [True, True], wrench) is None:
+            tele.fast.supervised().result.diagnostics()
     fastcdr.diagnostic_array(0, 0, "", [(0, "vfkit", "running", "vfkit", [("a", "1")])])
-    from vfkit.ros2 import cycle
 
     cycle.warm_up()
 
@@ -119,3 +126,27 @@ def solve_state(node: Any, q: Any, q_solve: Any) -> Any:
         node._stop(why)  # noqa: SLF001 - the node's own stop
         return None
     return follow.q_cmd
+
+
+@contextlib.contextmanager
+def sigterm_stops(runner: Any) -> Iterator[None]:
+    """While the loop runs, SIGTERM stops it as Ctrl-C does (at the next cycle, the summary
+    kept; ``stopped_by`` SIGTERM): the handler in place before is put back after."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGTERM, lambda signum, frame: runner.stop("SIGTERM"))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def percentiles(x: np.ndarray) -> dict[str, float]:
+    if not x.size:
+        return {}
+    out = {f"p{p}": round(float(np.percentile(x, p)), 3) for p in (50, 90, 99)}
+    return out | {"max": round(float(x.max()), 3)}

@@ -30,7 +30,9 @@ from typing import Any
 import numpy as np
 
 from vfkit import fixedla as fla
+from vfkit.constraints.mesh import mesh_clearance
 from vfkit.geometry import closest_parameters_rows
+from vfkit.presets import build_constraint
 from vfkit.quat import Array
 from vfkit.workspace import Thorax
 
@@ -96,7 +98,7 @@ def anatomy_collisions(
         return 0, 0.0
     dt = float(log["t"][1] - log["t"][0]) if n > 1 else 0.0
     if workspace is not None and "q" in log:
-        try:
+        try:  # imported here, not at the top: without MuJoCo the metric uses the analytic cavity
             from vfkit.mjscene import build_scene
         except ImportError:  # no MuJoCo: the analytic cavity below
             build_scene = None  # type: ignore[assignment]
@@ -149,9 +151,6 @@ def anatomy_clearances(log: dict[str, Array], preset: Any, entry_points: tuple[A
     """Each arm's minimum anatomy clearance (mm, ``CLEARANCE_KEYS``): the smallest signed
     distance over the trial from the meshes of the preset's mesh keep-outs (any arm's), of the
     arm's tooltip and of its shaft inside the body; NaN when the preset has no mesh."""
-    from vfkit.constraints.mesh import mesh_clearance
-    from vfkit.presets import build_constraint
-
     out = dict.fromkeys(CLEARANCE_KEYS, float("nan"))
     seen: dict[tuple[Any, ...], Any] = {}
     for spec in getattr(preset, "constraints", ()):
