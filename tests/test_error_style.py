@@ -41,10 +41,10 @@ def _key_error(capsys, argv: list[str], *, file: Path, key: str, value: str, mea
 
 
 def _keys(name: str) -> list[str]:
-    from vfkit.workspace import keys as w
     from vfkit.presets import Preset
     from vfkit.ros2 import config as ros2
     from vfkit.sweep import spec
+    from vfkit.workspace import keys as w
 
     return {
         "preset": sorted(f.name for f in __import__("dataclasses").fields(Preset) if len(f.name) > 5),
